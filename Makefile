@@ -1,0 +1,38 @@
+# Quick start: `make demo` runs the main job, `make test` runs every test. Both install what is
+# missing first (deploy/install-deps.sh, Debian packages only).
+BUILD ?= build
+JOBS ?= $(shell nproc)
+SCENARIOS ?= $(abspath ../shared/scenarios)
+CMAKE_FLAGS ?=
+
+.PHONY: all deps configure build test demo bench clean
+
+all: build
+
+deps:
+	@bash deploy/install-deps.sh
+
+configure: deps
+	@cmake -S . -B $(BUILD) -G Ninja -DFEEDER_SCENARIO_DIR=$(SCENARIOS) $(CMAKE_FLAGS) >/dev/null
+
+build: configure
+	@cmake --build $(BUILD) -j $(JOBS)
+
+test: build
+	@cd $(BUILD) && ctest --output-on-failure -j $(JOBS) --timeout 900
+
+# The main job. Until the gateway exists: calibrate a simulated dispenser on the paper's rig and
+# dose with it, printing the result.
+demo: build
+	@$(BUILD)/firmware/sim/feeder-sim demo --scenario $(SCENARIOS)/paper-lab.json --seed 1
+
+# Benchmarks of the estimator (issue 2) on the three public scenarios; JSON and PNG in bench-out/.
+bench: build
+	@mkdir -p bench-out
+	@for s in paper-lab random-sea still; do \
+	  $(BUILD)/firmware/sim/feeder-sim bench estimator --scenario $(SCENARIOS)/$$s.json --pipeline both \
+	    --seed 1 --json bench-out/estimator-$$s.json --plot bench-out/estimator-$$s.png || exit 1; \
+	done
+
+clean:
+	@rm -rf $(BUILD)

@@ -1,0 +1,38 @@
+#!/usr/bin/env bash
+# Installs the Debian 12 packages the build and the tests need, only those missing.
+# Every dependency of the project goes through this one list, so a fresh machine
+# (or CI) gets exactly what a developer's machine has.
+set -euo pipefail
+
+PACKAGES=(
+  # host build
+  build-essential cmake ninja-build ccache pkg-config
+  libgtest-dev libgmock-dev
+  nlohmann-json3-dev libcli11-dev libspdlog-dev
+  # calibration (least squares) and the fuzzy reference used by tests
+  libceres-dev libfuzzylite-dev
+  # firmware cross build
+  gcc-arm-none-eabi libnewlib-arm-none-eabi
+  libstdc++-arm-none-eabi-newlib libstdc++-arm-none-eabi-dev binutils-arm-none-eabi
+  # plots of benchmark results
+  gnuplot-nox
+)
+
+missing=()
+for p in "${PACKAGES[@]}"; do
+  if ! dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed"; then
+    missing+=("$p")
+  fi
+done
+
+if [ ${#missing[@]} -eq 0 ]; then
+  echo "deploy/install-deps.sh: all ${#PACKAGES[@]} packages present"
+  exit 0
+fi
+
+echo "deploy/install-deps.sh: installing ${missing[*]}"
+SUDO=""
+if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
+export DEBIAN_FRONTEND=noninteractive
+$SUDO apt-get update -qq
+$SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"

@@ -1,0 +1,9 @@
+# Firmware core (freestanding, also built for the host) and the host simulation of the plant.
+include(${CMAKE_CURRENT_SOURCE_DIR}/core/sources.cmake)
+
+add_library(feeder_core STATIC ${FEEDER_CORE_SOURCES})
+target_include_directories(feeder_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/core/include)
+# The same rules as on the chip: no exceptions, no RTTI, no silent float -> double.
+target_compile_options(feeder_core PRIVATE ${FEEDER_CORE_FLAGS})
+
+add_subdirectory(sim)

@@ -1,0 +1,121 @@
+// Wave-compensated feed-mass estimators, fed one SensorSample a tick: `paper` (Eq. 5 + 0.1 Hz
+// FIR, the published baseline) and `best` (rigid-body model + heave + encoder Kalman filter).
+#pragma once
+#include <stdint.h>
+
+#include "feeder/fir.hpp"
+#include "feeder/mass_model.hpp"
+#include "feeder/sample.hpp"
+
+namespace feeder {
+
+enum class Pipeline : uint8_t { kPaper = 0, kBest = 1, kUncompensated = 2 };
+
+// Everything the estimators know about the dispenser: fitted by calibration, stored in flash.
+struct EstimatorConfig {
+    float tick_hz = 10.0f;
+    // scale's linear calibration (mean counts against known mass): counts = a + b * m
+    float lin_offset_counts = 0.0f;
+    float lin_counts_per_g = 1.0f;
+    // paper pipeline
+    float paper_c[kPaperCoeffs] = {350.0f, 1.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f};
+    int16_t fir_taps = 85;
+    float fir_cutoff_hz = 0.1f;
+    // best pipeline
+    float best_p[kBestCoeffs] = {};
+    float noise_g = 0.5f;           // per-sample model residual (1 sigma) seen at calibration
+    float washout_s = 20.0f;        // high-pass time constant for the accelerometer heave
+    int16_t flow_delay_ticks = 2;   // belt slot to tray: fall time, in ticks
+    float g_per_count = 0.0f;       // belt flow per encoder count, 0 = unknown (learned online)
+};
+
+// The estimator's view of inputs common to every pipeline: history of angles and rates,
+// derived angular acceleration, and the washed-out heave regressors.
+class FeatureTracker {
+public:
+    void configure(float tick_hz, float washout_s, float gravity_m_s2);
+    void reset();
+    // Updates with one sample; IMU values are held when the IMU gave nothing new.
+    void step(const SensorSample& s);
+    const BestFeatures& best() const { return best_; }
+    float pitch_rad() const { return best_.theta_rad[0]; }
+    float pitch_rate_rad_s() const { return best_.wy[0]; }
+    float pitch_accel_rad_s2() const { return best_.aly_mean; }
+    bool primed() const { return count_ >= 3; }
+
+private:
+    float dt_s_ = 0.1f;
+    float hp_alpha_ = 0.995f;
+    float gravity_ = 9.80665f;
+    BestFeatures best_{};
+    float hp_in_prev_[4] = {};
+    float hp_out_[4] = {};
+    float acc_hist_[3] = {}, grav_hist_[3] = {}, pxz_hist_[3] = {}, pyz_hist_[3] = {}, w2_hist_[3] = {};
+    float last_accel_z_ = 0.0f;
+    uint32_t count_ = 0;
+};
+
+struct MassEstimate {
+    float mass_g = 0.0f;      // filtered estimate of the feed on the tray
+    float raw_g = 0.0f;       // this tick's model output before filtering
+    float sigma_g = 0.0f;     // 1-sigma uncertainty of mass_g (best only; 0 when unknown)
+    float flow_g_s = 0.0f;    // estimated inflow rate (best only)
+    bool valid = false;       // false until the filter has enough history
+};
+
+// Kalman filter over [mass, grams per encoder count]: the belt encoder predicts the inflow,
+// the compensated load cell corrects it; a jump in the reading (feed added by hand, tray
+// tipped) restarts the mass state instead of being averaged in slowly.
+class FlowKalman {
+public:
+    void configure(float noise_g, int delay_ticks, float g_per_count, float tick_hz);
+    void reset(float mass_g);
+    float step(float z_g, uint32_t encoder_counts, bool measured);
+    float mass_g() const { return m_; }
+    float sigma_g() const;
+    float g_per_count() const { return gpc_; }
+    float flow_g_s() const { return flow_g_s_; }
+    float noise_g() const;
+
+private:
+    static constexpr int kDelayMax = 8;
+    float m_ = 0.0f, gpc_ = 0.0f;
+    float p_mm_ = 1.0e4f, p_mg_ = 0.0f, p_gg_ = 0.0f;
+    float gpc_prior_ = 0.0f;
+    float r_ = 0.25f;           // measurement variance, adapted online
+    float z_hist_[2] = {};
+    int z_count_ = 0;
+    uint32_t last_enc_ = 0;
+    bool have_enc_ = false;
+    int32_t delta_[kDelayMax] = {};
+    int head_ = 0;
+    int delay_ = 2;
+    float tick_hz_ = 10.0f;
+    float flow_g_s_ = 0.0f;
+    bool started_ = false;
+};
+
+class MassEstimator {
+public:
+    // Returns false for a configuration the estimator cannot run (bad FIR design, zero gain).
+    bool configure(const EstimatorConfig& cfg, Pipeline pipeline, float gravity_m_s2 = 9.80665f);
+    void reset();
+    MassEstimate step(const SensorSample& s);
+    Pipeline pipeline() const { return pipeline_; }
+    const FeatureTracker& features() const { return tracker_; }
+    // Linear-calibration grams of this sample: what an uncompensated scale shows.
+    float linear_g(int32_t counts) const;
+    // Restarts the filtered estimate at `mass_g` (used after the tray is tipped).
+    void restart(float mass_g);
+
+private:
+    EstimatorConfig cfg_{};
+    Pipeline pipeline_ = Pipeline::kBest;
+    FeatureTracker tracker_{};
+    FirLowpass fir_{};
+    FlowKalman kf_{};
+    int32_t last_counts_ = 0;
+    uint32_t ticks_ = 0;
+};
+
+}  // namespace feeder

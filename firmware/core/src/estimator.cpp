@@ -1,0 +1,274 @@
+// Feature tracking, the encoder-driven Kalman filter, and the two estimator pipelines.
+#include "feeder/estimator.hpp"
+
+#include <math.h>
+
+namespace feeder {
+
+// ---------------------------------------------------------------- FeatureTracker
+void FeatureTracker::configure(float tick_hz, float washout_s, float gravity_m_s2) {
+    dt_s_ = 1.0f / tick_hz;
+    // first-order high-pass y_k = a (y_{k-1} + x_k - x_{k-1}), a = tau / (tau + dt)
+    hp_alpha_ = washout_s / (washout_s + dt_s_);
+    gravity_ = gravity_m_s2;
+    reset();
+}
+
+void FeatureTracker::reset() {
+    const float g = gravity_;
+    best_ = BestFeatures{};
+    best_.gravity_m_s2 = g;
+    for (int i = 0; i < 4; ++i) {
+        hp_in_prev_[i] = 0.0f;
+        hp_out_[i] = 0.0f;
+    }
+    for (int i = 0; i < 3; ++i)
+        acc_hist_[i] = grav_hist_[i] = pxz_hist_[i] = pyz_hist_[i] = w2_hist_[i] = 0.0f;
+    last_accel_z_ = 0.0f;
+    count_ = 0;
+}
+
+namespace {
+template <typename T>
+void shift3(T (&a)[3], T v) {
+    a[2] = a[1];
+    a[1] = a[0];
+    a[0] = v;
+}
+}  // namespace
+
+void FeatureTracker::step(const SensorSample& s) {
+    BestFeatures& b = best_;
+    b.counts = static_cast<float>(s.load_counts);
+    // IMU values are held when nothing new arrived, so the window means stay defined
+    const bool fresh = s.imu_new || count_ == 0;
+    const float th = fresh ? s.pitch_rad : b.theta_rad[0];
+    const float ph = fresh ? s.roll_rad : b.phi_rad[0];
+    const float wx = fresh ? s.gyro_rad_s[0] : b.wx[0];
+    const float wy = fresh ? s.gyro_rad_s[1] : b.wy[0];
+    const float wz = fresh ? s.gyro_rad_s[2] : b.wz[0];
+    const float az = fresh ? s.accel_m_s2[2] : last_accel_z_;
+    last_accel_z_ = az;
+
+    if (count_ == 0) {
+        // start the history as if the platform had been in this state for three ticks
+        for (int i = 0; i < 3; ++i) {
+            b.theta_rad[i] = th;
+            b.phi_rad[i] = ph;
+            b.wx[i] = wx;
+            b.wy[i] = wy;
+            b.wz[i] = wz;
+        }
+    } else {
+        shift3(b.theta_rad, th);
+        shift3(b.phi_rad, ph);
+        shift3(b.wx, wx);
+        shift3(b.wy, wy);
+        shift3(b.wz, wz);
+    }
+    // the mean of a derivative over the converter's window is the difference quotient
+    b.alx_mean = (b.wx[0] - b.wx[1]) / dt_s_;
+    b.aly_mean = (b.wy[0] - b.wy[1]) / dt_s_;
+
+    // Heave regressors at the IMU: what the accelerometer reads along the cell axis beyond
+    // gravity, minus the rotation terms whose weights are the IMU's position (fitted).
+    shift3(acc_hist_, az);
+    shift3(grav_hist_, gravity_ * cosf(th) * cosf(ph));
+    shift3(pxz_hist_, wz * wx);
+    shift3(pyz_hist_, wz * wy);
+    shift3(w2_hist_, wx * wx + wy * wy);
+    if (count_ == 0) {
+        for (int i = 1; i < 3; ++i) {
+            acc_hist_[i] = acc_hist_[0];
+            grav_hist_[i] = grav_hist_[0];
+            pxz_hist_[i] = pxz_hist_[0];
+            pyz_hist_[i] = pyz_hist_[0];
+            w2_hist_[i] = w2_hist_[0];
+        }
+    }
+    const float x[4] = {
+        window_mean(acc_hist_[0], acc_hist_[1], acc_hist_[2]) -
+            window_mean(grav_hist_[0], grav_hist_[1], grav_hist_[2]),
+        window_mean(pxz_hist_[0], pxz_hist_[1], pxz_hist_[2]) - b.aly_mean,
+        b.alx_mean + window_mean(pyz_hist_[0], pyz_hist_[1], pyz_hist_[2]),
+        window_mean(w2_hist_[0], w2_hist_[1], w2_hist_[2]),
+    };
+    for (int i = 0; i < 4; ++i) {
+        if (count_ == 0) {
+            hp_in_prev_[i] = x[i];
+            hp_out_[i] = 0.0f;
+        } else {
+            // washout: the accelerometer's bias and slow model error never reach the mass
+            hp_out_[i] = hp_alpha_ * (hp_out_[i] + x[i] - hp_in_prev_[i]);
+            hp_in_prev_[i] = x[i];
+        }
+        b.heave[i] = hp_out_[i];
+    }
+    ++count_;
+}
+
+// ---------------------------------------------------------------- FlowKalman
+void FlowKalman::configure(float noise_g, int delay_ticks, float g_per_count, float tick_hz) {
+    r_ = noise_g * noise_g;
+    if (r_ < 1.0e-4f) r_ = 1.0e-4f;
+    delay_ = delay_ticks < 0 ? 0 : (delay_ticks >= kDelayMax ? kDelayMax - 1 : delay_ticks);
+    gpc_prior_ = g_per_count;
+    tick_hz_ = tick_hz;
+    reset(0.0f);
+    started_ = false;
+}
+
+void FlowKalman::reset(float mass_g) {
+    m_ = mass_g;
+    p_mm_ = r_;
+    p_mg_ = 0.0f;
+    if (!started_) {
+        gpc_ = gpc_prior_;
+        // unknown flow gain: wide prior; a known one still drifts with the hopper and the feed
+        p_gg_ = gpc_prior_ > 0.0f ? 0.04f * gpc_prior_ * gpc_prior_ : 2.5e-5f;
+    }
+    z_count_ = 0;
+    started_ = true;
+}
+
+float FlowKalman::sigma_g() const { return sqrtf(p_mm_ > 0.0f ? p_mm_ : 0.0f); }
+float FlowKalman::noise_g() const { return sqrtf(r_); }
+
+float FlowKalman::step(float z, uint32_t enc, bool measured) {
+    // encoder delta, delayed by the fall from the belt slot onto the tray
+    int32_t d_now = 0;
+    if (have_enc_) d_now = static_cast<int32_t>(enc - last_enc_);
+    last_enc_ = enc;
+    have_enc_ = true;
+    delta_[head_] = d_now;
+    const int idx = (head_ - delay_ + kDelayMax) % kDelayMax;
+    const float de = static_cast<float>(delta_[idx]);
+    head_ = (head_ + 1) % kDelayMax;
+
+    if (!started_) reset(z);
+
+    // predict: m += gpc * de ; gpc random walk while the belt moves
+    const bool flowing = de > 0.5f;
+    m_ += gpc_ * de;
+    // P = F P F' + Q, F = [[1, de], [0, 1]]
+    const float pmm = p_mm_ + 2.0f * de * p_mg_ + de * de * p_gg_;
+    const float pmg = p_mg_ + de * p_gg_;
+    float qm = 1.0e-4f;  // idle: drift and slow model error only
+    float qg = 0.0f;
+    if (flowing) {
+        const float inc = gpc_ * de;
+        qm += 0.01f + 0.05f * inc * inc;        // pellet granularity, clumps
+        const float rel = 0.03f * (gpc_ > 0.0f ? gpc_ : 0.003f);
+        qg = rel * rel;                          // flow noise, hopper gain change
+    }
+    p_mm_ = pmm + qm;
+    p_mg_ = pmg;
+    p_gg_ += qg;
+    flow_g_s_ = gpc_ * de * tick_hz_;
+
+    if (!measured) return m_;
+
+    // measurement noise: adapted from second differences of the raw estimate (removes a ramp)
+    if (z_count_ >= 2) {
+        const float d2 = z - 2.0f * z_hist_[0] + z_hist_[1];
+        float v = d2 * d2 / 6.0f;
+        if (v > 25.0f * r_) v = 25.0f * r_;  // a jump is not noise
+        r_ += 0.01f * (v - r_);
+        if (r_ < 1.0e-4f) r_ = 1.0e-4f;
+    }
+    z_hist_[1] = z_hist_[0];
+    z_hist_[0] = z;
+    if (z_count_ < 2) ++z_count_;
+
+    const float nu = z - m_;
+    const float s = p_mm_ + r_;
+    // a change far beyond the filter's belief is a real jump (hand-added feed, tipped tray)
+    if (nu * nu > 36.0f * s && nu * nu > 1.0f) {
+        m_ = z;
+        p_mm_ = r_;
+        p_mg_ = 0.0f;
+        return m_;
+    }
+    const float km = p_mm_ / s, kg = p_mg_ / s;
+    m_ += km * nu;
+    gpc_ += kg * nu;
+    if (gpc_ < 0.0f) gpc_ = 0.0f;
+    const float pmm2 = (1.0f - km) * p_mm_;
+    const float pmg2 = (1.0f - km) * p_mg_;
+    const float pgg2 = p_gg_ - kg * p_mg_;
+    p_mm_ = pmm2;
+    p_mg_ = pmg2;
+    p_gg_ = pgg2 > 1.0e-12f ? pgg2 : 1.0e-12f;
+    return m_;
+}
+
+// ---------------------------------------------------------------- MassEstimator
+bool MassEstimator::configure(const EstimatorConfig& cfg, Pipeline pipeline, float gravity_m_s2) {
+    cfg_ = cfg;
+    pipeline_ = pipeline;
+    if (!(cfg.tick_hz > 0.0f) || cfg.lin_counts_per_g == 0.0f) return false;
+    tracker_.configure(cfg.tick_hz, cfg.washout_s, gravity_m_s2);
+    if (pipeline == Pipeline::kPaper && !fir_.design(cfg.fir_taps, cfg.fir_cutoff_hz, cfg.tick_hz))
+        return false;
+    if (pipeline == Pipeline::kBest &&
+        (cfg.best_p[kCountsPerG] == 0.0f || !(cfg.best_p[kCdG] > 0.0f)))
+        return false;
+    kf_.configure(cfg.noise_g, cfg.flow_delay_ticks, cfg.g_per_count, cfg.tick_hz);
+    reset();
+    return true;
+}
+
+void MassEstimator::reset() {
+    tracker_.reset();
+    fir_.reset();
+    kf_.configure(cfg_.noise_g, cfg_.flow_delay_ticks, cfg_.g_per_count, cfg_.tick_hz);
+    ticks_ = 0;
+}
+
+void MassEstimator::restart(float mass_g) {
+    if (pipeline_ == Pipeline::kBest) kf_.reset(mass_g);
+}
+
+float MassEstimator::linear_g(int32_t counts) const {
+    return (static_cast<float>(counts) - cfg_.lin_offset_counts) / cfg_.lin_counts_per_g;
+}
+
+MassEstimate MassEstimator::step(const SensorSample& s) {
+    // a converter that produced nothing new repeats its last value for the models
+    SensorSample in = s;
+    if (!s.load_new && ticks_ > 0) in.load_counts = last_counts_;
+    last_counts_ = in.load_counts;
+    tracker_.step(in);
+    ++ticks_;
+
+    MassEstimate out;
+    switch (pipeline_) {
+    case Pipeline::kUncompensated:
+        out.raw_g = linear_g(in.load_counts);
+        out.mass_g = out.raw_g;
+        out.valid = true;
+        break;
+    case Pipeline::kPaper: {
+        PaperFeatures f;
+        f.y_g = linear_g(in.load_counts);
+        f.theta_rad = tracker_.pitch_rad();
+        f.rate_rad_s = tracker_.pitch_rate_rad_s();
+        f.accel_rad_s2 = tracker_.pitch_accel_rad_s2();
+        out.raw_g = paper_mass(f, cfg_.paper_c);
+        out.mass_g = fir_.step(out.raw_g);
+        out.valid = ticks_ > static_cast<uint32_t>(fir_.taps());
+        break;
+    }
+    case Pipeline::kBest: {
+        out.raw_g = best_mass(tracker_.best(), cfg_.best_p);
+        out.mass_g = kf_.step(out.raw_g, in.encoder_counts, s.load_new);
+        out.sigma_g = kf_.sigma_g();
+        out.flow_g_s = kf_.flow_g_s();
+        out.valid = tracker_.primed();
+        break;
+    }
+    }
+    return out;
+}
+
+}  // namespace feeder

@@ -1,0 +1,152 @@
+// feeder-sim: the simulated rig on the command line (calibrate, benchmark, trace, dose).
+#include <cstdio>
+#include <fstream>
+#include <iostream>
+#include <string>
+
+#include <CLI/CLI.hpp>
+
+#include "feeder/sim/calibration_io.hpp"
+#include "feeder/sim/harness.hpp"
+#include "feeder/sim/scenario.hpp"
+
+using namespace feeder;
+using namespace feeder::sim;
+
+namespace {
+
+// Exit codes: 0 ok, 1 runtime failure, 2 bad input (scenario, calibration, arguments).
+constexpr int kBadInput = 2;
+
+bool write_json(const std::string& path, const nlohmann::json& j) {
+    if (path.empty() || path == "-") {
+        std::cout << j.dump(2) << "\n";
+        return true;
+    }
+    const std::string tmp = path + ".tmp";
+    {
+        std::ofstream out(tmp, std::ios::trunc);
+        if (!out) return false;
+        out << j.dump(2) << "\n";
+        if (!out) return false;
+    }
+    return std::rename(tmp.c_str(), path.c_str()) == 0;
+}
+
+FitMethod parse_method(const std::string& m) { return m == "lm" ? FitMethod::kLm : FitMethod::kGa; }
+
+}  // namespace
+
+int main(int argc, char** argv) {
+    CLI::App app{"feeder-sim: plant simulator of a wave-proof feed dispenser (scenario files: feeder-scenario/1)"};
+    app.require_subcommand(1);
+
+    std::string scenario_path, out_path, json_path, method = "lm", pipeline = "both", plot_png, trace_path;
+    uint64_t seed = 1;
+    double seconds = 100.0, duty = 0.5;
+    int eval_seeds = 3, population = 800, generations = 10000;
+
+    auto* check = app.add_subcommand("check", "Validate a scenario file");
+    check->add_option("--scenario", scenario_path, "scenario JSON")->required();
+
+    auto* trace = app.add_subcommand("trace", "Run the plant at a fixed duty and write the per-tick CSV trace");
+    trace->add_option("--scenario", scenario_path, "scenario JSON")->required();
+    trace->add_option("--seed", seed, "random seed");
+    trace->add_option("--seconds", seconds, "simulated time")->check(CLI::PositiveNumber);
+    trace->add_option("--duty", duty, "belt motor duty [0, 1]")->check(CLI::Range(0.0, 1.0));
+    trace->add_option("--calibration", out_path, "calibration JSON for the estimators (default: calibrate first)");
+    trace->add_option("--trace", trace_path, "CSV output")->required();
+
+    auto* cal = app.add_subcommand("calibrate", "Record known masses under motion and fit the estimators");
+    cal->add_option("--scenario", scenario_path, "scenario JSON")->required();
+    cal->add_option("--method", method, "solver for the paper model: ga or lm")->check(CLI::IsMember({"ga", "lm"}));
+    cal->add_option("--seed", seed, "random seed of the recording and the GA");
+    cal->add_option("--population", population, "GA population")->check(CLI::PositiveNumber);
+    cal->add_option("--generations", generations, "GA generation limit")->check(CLI::PositiveNumber);
+    cal->add_option("--out", out_path, "calibration JSON to write")->required();
+
+    auto* bench = app.add_subcommand("bench", "Benchmarks (JSON)");
+    bench->require_subcommand(1);
+    auto* best = bench->add_subcommand("estimator", "Steady error, step delay and ramp lag of the estimators");
+    best->add_option("--scenario", scenario_path, "scenario JSON")->required();
+    best->add_option("--pipeline", pipeline, "paper, best or both")->check(CLI::IsMember({"paper", "best", "both"}));
+    best->add_option("--seed", seed, "calibration seed; evaluation uses other seeds");
+    best->add_option("--eval-seeds", eval_seeds, "evaluation runs per case")->check(CLI::Range(1, 50));
+    best->add_option("--paper-solver", method, "solver for the paper pipeline's coefficients")->check(CLI::IsMember({"ga", "lm"}));
+    best->add_option("--population", population, "GA population")->check(CLI::PositiveNumber);
+    best->add_option("--generations", generations, "GA generation limit")->check(CLI::PositiveNumber);
+    best->add_option("--json", json_path, "output JSON (default: stdout)");
+    best->add_option("--plot", plot_png, "PNG of estimate against truth (gnuplot)");
+    best->add_option("--trace-dir", trace_path, "folder for the CSV traces behind the figure");
+    bool bench_method_given = false;
+    best->callback([&] { bench_method_given = best->count("--paper-solver") > 0; });
+
+    CLI11_PARSE(app, argc, argv);
+
+    Scenario sc;
+    try {
+        sc = load_scenario(scenario_path);
+    } catch (const ScenarioError& e) {
+        std::cerr << "feeder-sim: bad scenario: " << e.what() << "\n";
+        return kBadInput;
+    }
+
+    try {
+        if (check->parsed()) {
+            std::cout << sc.name << ": ok\n";
+            return 0;
+        }
+        calib::GaOptions ga;
+        ga.population = population;
+        ga.max_generations = generations;
+        ga.seed = seed;
+        if (cal->parsed()) {
+            const CalibrationResult r = calibrate(sc, seed, parse_method(method), ga);
+            save_calibration(out_path, r.to_json());
+            std::cerr << "feeder-sim: calibration written to " << out_path << " (paper " << method
+                      << " cost " << r.paper_fit.cost << " g^2 in " << r.paper_fit.seconds << " s; best cost "
+                      << r.best_fit.cost << " g^2 in " << r.best_fit.seconds << " s)\n";
+            return 0;
+        }
+        if (trace->parsed()) {
+            EstimatorConfig cfg;
+            if (!out_path.empty()) cfg = load_calibration(out_path);
+            else cfg = calibrate(sc, seed, FitMethod::kLm, ga).config;
+            PlantOptions po;
+            po.seed = seed;
+            const int ticks = static_cast<int>(seconds * sc.control_rate_hz);
+            const float d = static_cast<float>(duty);
+            const auto rows = run_pipelines(sc, cfg, po, ticks, [d](Plant&, int) {
+                ActuatorCommand c;
+                c.motor_duty = d;
+                return c;
+            });
+            write_trace_csv(trace_path, rows);
+            return 0;
+        }
+        if (best->parsed()) {
+            EstimatorBenchOptions o;
+            o.seed = seed;
+            o.eval_seeds = eval_seeds;
+            o.paper = pipeline != "best";
+            o.best = pipeline != "paper";
+            o.paper_method = bench_method_given ? parse_method(method) : FitMethod::kGa;
+            o.ga = ga;
+            o.plot_png = plot_png;
+            o.trace_dir = trace_path;
+            const auto j = bench_estimator(sc, o);
+            if (!write_json(json_path, j)) {
+                std::cerr << "feeder-sim: cannot write " << json_path << "\n";
+                return 1;
+            }
+            return 0;
+        }
+    } catch (const CalibrationError& e) {
+        std::cerr << "feeder-sim: bad calibration: " << e.what() << "\n";
+        return kBadInput;
+    } catch (const std::exception& e) {
+        std::cerr << "feeder-sim: " << e.what() << "\n";
+        return 1;
+    }
+    return 0;
+}

@@ -1,0 +1,29 @@
+# Test tiers: unit (pure libraries), functional (tools and modules), sil (firmware + plant).
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+file(GLOB UNIT_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/unit/*.cpp)
+add_executable(unit_tests ${UNIT_TEST_SOURCES})
+target_link_libraries(unit_tests PRIVATE feeder_sim feeder_calib feeder_core GTest::gtest_main)
+target_compile_definitions(unit_tests PRIVATE
+  FEEDER_SCENARIO_DIR="${FEEDER_SCENARIO_DIR}"
+  FEEDER_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data")
+gtest_discover_tests(unit_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)
+
+file(GLOB FUNCTIONAL_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/functional/*.cpp)
+if(FUNCTIONAL_TEST_SOURCES)
+  add_executable(functional_tests ${FUNCTIONAL_TEST_SOURCES})
+  target_link_libraries(functional_tests PRIVATE feeder_sim feeder_calib feeder_core GTest::gtest_main)
+  target_compile_definitions(functional_tests PRIVATE
+    FEEDER_SCENARIO_DIR="${FEEDER_SCENARIO_DIR}"
+    FEEDER_SIM_EXE="$<TARGET_FILE:feeder-sim>"
+    FEEDER_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data")
+  add_dependencies(functional_tests feeder-sim)
+  gtest_discover_tests(functional_tests PROPERTIES LABELS functional DISCOVERY_TIMEOUT 60)
+endif()
+
+if(FEEDER_CROSS)
+  add_test(NAME firmware_arm_elf
+    COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/arm/check_elf.sh ${FEEDER_ARM_ELF})
+  set_tests_properties(firmware_arm_elf PROPERTIES LABELS unit)
+endif()

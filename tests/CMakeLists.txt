@@ -27,3 +27,8 @@ if(FEEDER_CROSS)
     COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/arm/check_elf.sh ${FEEDER_ARM_ELF})
   set_tests_properties(firmware_arm_elf PROPERTIES LABELS unit)
 endif()
+
+# fuzzylite (Debian libfuzzylite-dev) for the Fuzzy-P equivalence test.
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(FUZZYLITE REQUIRED IMPORTED_TARGET fuzzylite)
+target_link_libraries(unit_tests PRIVATE PkgConfig::FUZZYLITE)

@@ -227,30 +227,53 @@ TEST(ArxRls, ConvergesOnKnownArxPlant) {
     EXPECT_NEAR(rls.theta(3), m.b2, 1e-2);
 }
 
-TEST(ArxRls, ConvergesWithMeasurementNoise) {
+TEST(StrEstimator, ConvergesOnIntegratingPlantWithNoise) {
+    // The dispenser's own ARX model (ZOH of 20/(s(0.4 s + 1)) at 10 Hz) over a long run where
+    // the mass grows to ~1 kg: the float covariance update has to stay sound.
     const Arx m = zoh_arx(20.0, 0.4, 0.1);
-    ArxRls rls;
+    feeder::StrEstimator est;
     const float theta0[4] = {0, 0, 0, 0};
-    rls.configure(1.0f, 1000.0f, 0.0f, theta0);
+    est.configure(1.0f, 1000.0f, 0.0f, theta0);
     std::mt19937 rng(11);
     std::normal_distribution<double> noise(0.0, 0.01);
     double y1 = 0, y2 = 0, u1 = 0, u2 = 0;
-    for (int k = 0; k < 2000; ++k) {
+    for (int k = 0; k < 1000; ++k) {
         const double u = (k / 7) % 2 ? 0.8 : 0.2;
         const double y = -m.a1 * y1 - m.a2 * y2 + m.b1 * u1 + m.b2 * u2 + noise(rng);  // equation error
-        const float phi[4] = {static_cast<float>(-y1), static_cast<float>(-y2), static_cast<float>(u1),
-                              static_cast<float>(u2)};
-        rls.update(phi, static_cast<float>(y));
+        est.update(static_cast<float>(y), static_cast<float>(u1));
         y2 = y1;
         y1 = y;
         u2 = u1;
         u1 = u;
     }
-    EXPECT_NEAR(rls.theta(0), m.a1, 0.02);
-    EXPECT_NEAR(rls.theta(1), m.a2, 0.02);
-    EXPECT_NEAR(1.0f + rls.theta(0) + rls.theta(1), 0.0f, 1e-3f);  // the integrator is seen
-    EXPECT_NEAR(rls.theta(2), m.b1, 0.05);
-    EXPECT_NEAR(rls.theta(3), m.b2, 0.05);
+    EXPECT_GT(y1, 900.0);
+    EXPECT_EQ(est.updates(), 998u);
+    EXPECT_NEAR(est.a1(), m.a1, 0.01);
+    EXPECT_NEAR(est.a2(), m.a2, 0.01);
+    EXPECT_NEAR(est.constraint(), 0.0f, 1e-4f);  // the integrator is seen (Eq. 17)
+    EXPECT_NEAR(est.b1(), m.b1, 0.02);
+    EXPECT_NEAR(est.b2(), m.b2, 0.02);
+}
+
+TEST(StrEstimator, ExactOnNoiseFreeKnownPlant) {
+    const Arx m = {-1.6, 0.6, 0.4, 0.3};
+    feeder::StrEstimator est;
+    est.configure(0.99f, 1000.0f, 0.0f, nullptr);
+    std::mt19937 rng(3);
+    double y1 = 0, y2 = 0, u1 = 0, u2 = 0;
+    for (int k = 0; k < 300; ++k) {
+        const double u = (rng() & 1u) ? 1.0 : 0.0;
+        const double y = -m.a1 * y1 - m.a2 * y2 + m.b1 * u1 + m.b2 * u2;
+        est.update(static_cast<float>(y), static_cast<float>(u1));
+        y2 = y1;
+        y1 = y;
+        u2 = u1;
+        u1 = u;
+    }
+    EXPECT_NEAR(est.a1(), -1.6f, 1e-3f);
+    EXPECT_NEAR(est.a2(), 0.6f, 1e-3f);
+    EXPECT_NEAR(est.b1(), 0.4f, 1e-3f);
+    EXPECT_NEAR(est.b2(), 0.3f, 1e-3f);
 }
 
 TEST(StrController, ConstantEffortUntilValidThenTunedGain) {
@@ -267,7 +290,7 @@ TEST(StrController, ConstantEffortUntilValidThenTunedGain) {
     plant.mass_g = 50.0;  // feed left on the tray: the STR works on the increment
     const float target = 400.0f;
     int first_valid = -1;
-    for (int k = 0; k < 200; ++k) {
+    for (int k = 0; k < 400; ++k) {
         const float u = ctl.step(target, static_cast<float>(plant.mass_g));
         if (first_valid < 0 && ctl.str_valid()) first_valid = k;
         if (!ctl.str_valid()) {
@@ -279,7 +302,8 @@ TEST(StrController, ConstantEffortUntilValidThenTunedGain) {
         }
         plant.step(u);
     }
-    ASSERT_GE(first_valid, 20);
+    ASSERT_GE(first_valid, 20);  // min_ticks of constant effort at least
+    ASSERT_LT(first_valid, 40);
     const Arx m = zoh_arx(kp, tp, dt);
     EXPECT_NEAR(ctl.a1(), m.a1, 0.02);
     EXPECT_NEAR(ctl.a2(), m.a2, 0.02);
@@ -311,25 +335,64 @@ TEST(StrController, ConstantEffortStopsAtTarget) {
     EXPECT_FALSE(ctl.configure(c));
 }
 
+TEST(StrController, DitherExcitesTheConstantPhase) {
+    // A constant effort only reveals b1 + b2; with 0.05 g of measurement noise the gain tuned
+    // at the end of the constant phase is then far off. The optional PRBS dither fixes that.
+    const double kp = 20.0, tp = 0.4, dt = 0.1;
+    const Arx m = zoh_arx(kp, tp, dt);
+    const float k_true = feeder::str_gain(static_cast<float>(m.a1), static_cast<float>(m.a2),
+                                          static_cast<float>(m.b1), static_cast<float>(m.b2));
+    float k_at_valid[2] = {0.0f, 0.0f};
+    for (int with_dither = 0; with_dither < 2; ++with_dither) {
+        ControllerConfig c;
+        c.kind = ControllerKind::kStr;
+        c.str.init_duty = 0.4f;
+        c.str.dither_duty = with_dither ? 0.2f : 0.0f;
+        DoseController ctl;
+        ASSERT_TRUE(ctl.configure(c));
+        Plant plant{kp, tp, dt};
+        std::mt19937 rng(1);
+        std::normal_distribution<double> noise(0.0, 0.05);
+        for (int k = 0; k < 200 && !ctl.str_valid(); ++k) {
+            const float u = ctl.step(250.0f, static_cast<float>(plant.mass_g + noise(rng)));
+            if (!ctl.str_valid()) {
+                if (with_dither)
+                    EXPECT_TRUE(std::fabs(u - 0.6f) < 1e-6f || std::fabs(u - 0.2f) < 1e-6f) << u;
+                else
+                    EXPECT_FLOAT_EQ(u, 0.4f);
+            }
+            plant.step(u);
+        }
+        ASSERT_TRUE(ctl.str_valid());
+        k_at_valid[with_dither] = ctl.gain();
+    }
+    EXPECT_GT(k_at_valid[0], 3.0f * k_true);
+    EXPECT_LT(k_at_valid[1], 2.0f * k_true);
+    EXPECT_GT(k_at_valid[1], 0.5f * k_true);
+}
+
 TEST(ClosedLoop, EveryControllerDosesWithoutOvershoot) {
     const double kp = 20.0, tp = 0.4, dt = 0.1;
+    // A Fuzzy-P curve below the critical P gain 1/(4 K T) = 0.03125 duty/g, saturating at 1;
+    // symmetric output triangles as the trainer builds them.
     FuzzySystem fs;
-    // A Fuzzy-P curve close to the critical P gain 1/(4 K T) = 0.03125 duty/g, saturating at 1.
-    const float in[5] = {0.0f, 4.0f, 12.0f, 24.0f, 100.0f};
-    const float out[5] = {0.0f, 0.12f, 0.37f, 0.75f, 1.0f};
+    const float in[5] = {0.0f, 5.0f, 15.0f, 40.0f, 120.0f};
+    const float out[5] = {0.0f, 0.05f, 0.18f, 0.5f, 1.0f};
+    const float half[5] = {0.05f, 0.09f, 0.225f, 0.41f, 0.5f};
     for (int i = 0; i < 5; ++i) {
         fs.in_center_g[i] = in[i];
         fs.out_center_duty[i] = out[i];
-    }
-    for (int i = 0; i < 5; ++i) {
-        fs.out_left_duty[i] = i > 0 ? out[i - 1] : 2.0f * out[0] - out[1];
-        fs.out_right_duty[i] = i < 4 ? out[i + 1] : 2.0f * out[4] - out[3];
+        fs.out_left_duty[i] = out[i] - half[i];
+        fs.out_right_duty[i] = out[i] + half[i];
     }
     fs.e_min_g = -10.0f;
     fs.e_max_g = 250.0f;
-    fs.out_min_duty = fs.out_left_duty[0];
-    fs.out_max_duty = fs.out_right_duty[4];
+    fs.out_min_duty = -0.05f;
+    fs.out_max_duty = 1.5f;
     fs.resolution = 200;
+    float max_secant = 0.0f;
+    for (float e = 0.25f; e < 250.0f; e += 0.25f) max_secant = std::fmax(max_secant, feeder::fuzzy_infer(fs, e) / e);
+    ASSERT_LT(max_secant, 0.03125f);
 
     for (ControllerKind kind : {ControllerKind::kP, ControllerKind::kFuzzy, ControllerKind::kStr}) {
         ControllerConfig c;

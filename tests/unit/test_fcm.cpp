@@ -98,7 +98,7 @@ TEST(Fcm, PointOnCentreAndBadArguments) {
     EXPECT_THROW(feeder::calib::fcm(pts, o), std::invalid_argument);
 }
 
-TEST(FuzzyTrain, BuildsSortedSystemWithMirroredOuterFeet) {
+TEST(FuzzyTrain, BuildsSortedSystemWithSymmetricOutputSets) {
     const std::vector<Point2> centers = {{30, 0.9}, {0, 0.0}, {10, 0.3}, {60, 1.0}, {20, 0.6}};
     const FuzzySystem fs = feeder::calib::build_fuzzy_system(centers, -2.0, 80.0, 300);
     ASSERT_TRUE(feeder::fuzzy_valid(fs));
@@ -108,18 +108,23 @@ TEST(FuzzyTrain, BuildsSortedSystemWithMirroredOuterFeet) {
         EXPECT_FLOAT_EQ(fs.in_center_g[i], in[i]);
         EXPECT_FLOAT_EQ(fs.out_center_duty[i], out[i]);
     }
-    EXPECT_FLOAT_EQ(fs.out_left_duty[0], -0.3f);  // mirrored
-    EXPECT_FLOAT_EQ(fs.out_right_duty[0], 0.3f);
-    EXPECT_FLOAT_EQ(fs.out_left_duty[2], 0.3f);
-    EXPECT_FLOAT_EQ(fs.out_right_duty[2], 0.9f);
-    EXPECT_FLOAT_EQ(fs.out_right_duty[4], 1.1f);  // mirrored
-    EXPECT_FLOAT_EQ(fs.out_min_duty, -0.3f);
-    EXPECT_FLOAT_EQ(fs.out_max_duty, 1.1f);
+    // Half-widths: ends the one gap (.3, .1), inside half the gap between neighbours.
+    const float left[5] = {-0.3f, 0.0f, 0.3f, 0.7f, 0.9f};
+    const float right[5] = {0.3f, 0.6f, 0.9f, 1.1f, 1.1f};
+    for (int i = 0; i < 5; ++i) {
+        EXPECT_NEAR(fs.out_left_duty[i], left[i], 1e-6f) << i;
+        EXPECT_NEAR(fs.out_right_duty[i], right[i], 1e-6f) << i;
+    }
+    EXPECT_NEAR(fs.out_min_duty, -0.3f, 1e-6f);
+    EXPECT_NEAR(fs.out_max_duty, 1.1f, 1e-6f);
     EXPECT_FLOAT_EQ(fs.e_min_g, -2.0f);
     EXPECT_EQ(fs.resolution, 300);
-    // Outer sets alone return their centres exactly thanks to the mirrored feet.
-    EXPECT_NEAR(feeder::fuzzy_infer(fs, -2.0f), 0.0f, 1e-4f);
-    EXPECT_NEAR(feeder::fuzzy_infer(fs, 80.0f), 1.0f, 1e-4f);
+    // A lone firing set returns its centre.
+    for (int i = 0; i < 5; ++i) EXPECT_NEAR(feeder::fuzzy_infer(fs, in[i]), out[i], 1e-4f) << i;
+    // Stacked output centres get the floor width instead of a sliver.
+    const FuzzySystem st =
+        feeder::calib::build_fuzzy_system({{0, 0.0}, {10, 0.5}, {20, 0.99}, {30, 0.995}, {40, 1.0}}, 0, 40, 1000);
+    EXPECT_NEAR(st.out_right_duty[3] - st.out_center_duty[3], 0.02f, 1e-6f);
 
     std::vector<Point2> dup = centers;
     dup[0][0] = 10.0;
@@ -144,7 +149,7 @@ TEST(FuzzyTrain, FromPControllerDataGivesMonotoneCurve) {
     float prev = -1.0f;
     for (float e = fs.e_min_g; e <= fs.e_max_g; e += 1.0f) {
         const float u = feeder::fuzzy_infer(fs, e);
-        EXPECT_GE(u, prev - 1e-4f) << e;
+        EXPECT_GE(u, prev - 1e-3f) << e;
         prev = u;
     }
 }

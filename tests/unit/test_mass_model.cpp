@@ -65,7 +65,7 @@ TEST(MassModel, BestInvertsStaticTilt) {
     BestFeatures f = constant_state(0.12, -0.04, w);
     const double m = 240;
     f.counts = static_cast<float>(83500 + 420 * (350 + m) * std::cos(0.12) * std::cos(-0.04));
-    EXPECT_NEAR(best_mass(f, p), m, 1e-6);
+    EXPECT_NEAR(best_mass(f, p), m, 1e-3);  // features are float, as in the firmware
 }
 
 TEST(MassModel, BestCentripetalAndCouplingByHand) {

@@ -156,6 +156,40 @@ float ArxRls::update(const float phi[kN], float y) {
     return err;
 }
 
+void StrEstimator::configure(float lambda, float p0, float trace_max, const float theta0_a1a2b1b2[4]) {
+    float t[ArxRls::kN] = {0.0f, 0.0f, 0.0f, 0.0f};
+    if (theta0_a1a2b1b2) {
+        const float* q = theta0_a1a2b1b2;
+        t[0] = q[0];
+        t[1] = 1.0f + q[0] + q[1];
+        t[2] = q[2];
+        t[3] = q[3];
+    }
+    rls_.configure(lambda, p0, trace_max, t);
+    reset();
+}
+
+void StrEstimator::reset() {
+    rls_.reset();
+    y_[0] = y_[1] = 0.0f;
+    u_[0] = u_[1] = 0.0f;
+    seen_ = 0;
+    updates_ = 0;
+}
+
+void StrEstimator::update(float y, float u_prev) {
+    u_[1] = u_[0];
+    u_[0] = u_prev;
+    if (seen_ >= 2) {
+        const float phi[ArxRls::kN] = {-(y_[0] - y_[1]), -y_[1], u_[0], u_[1]};
+        rls_.update(phi, y - y_[1]);
+        ++updates_;
+    }
+    y_[1] = y_[0];
+    y_[0] = y;
+    ++seen_;
+}
+
 bool DoseController::configure(const ControllerConfig& cfg) {
     configured_ = false;
     cfg_ = cfg;
@@ -178,9 +212,10 @@ bool DoseController::configure(const ControllerConfig& cfg) {
             if (!finite(s.constraint_tol) || !(s.constraint_tol > 0.0f)) return false;
             if (!finite(s.kmax) || !(s.kmax > 0.0f)) return false;
             if (!finite(s.trace_max) || s.trace_max < 0.0f) return false;
+            if (!finite(s.dither_duty) || s.dither_duty < 0.0f) return false;
             for (float t : s.theta0)
                 if (!finite(t)) return false;
-            rls_.configure(s.lambda, s.p0, s.trace_max, s.theta0);
+            est_.configure(s.lambda, s.p0, s.trace_max, s.theta0);
             break;
         }
         default:
@@ -192,29 +227,21 @@ bool DoseController::configure(const ControllerConfig& cfg) {
 }
 
 void DoseController::start() {
-    rls_.reset();
+    est_.reset();
     y0_g_ = 0.0f;
-    y_hist_[0] = y_hist_[1] = 0.0f;
-    u_hist_[0] = u_hist_[1] = 0.0f;
     k_ = 0.0f;
     tuned_ = false;
     estimate_valid_ = false;
     last_error_g_ = 0.0f;
     last_duty_ = cfg_.duty_min;
     ticks_ = 0;
+    prbs_ = 0x5Au;
 }
 
-float DoseController::str_law(float error_g, float y_g) {
+float DoseController::str_law(float error_g) {
     const StrParams& s = cfg_.str;
-    // Needs y_{k-1}, y_{k-2} and u_{k-1}, u_{k-2}: the first two ticks only fill the history.
-    if (ticks_ >= 2) {
-        const float phi[ArxRls::kN] = {-y_hist_[0], -y_hist_[1], u_hist_[0], u_hist_[1]};
-        rls_.update(phi, y_g);
-    }
-    const float a1v = rls_.theta(0), a2v = rls_.theta(1);
-    const float k = str_gain(a1v, a2v, rls_.theta(2), rls_.theta(3));
-    const float c = 1.0f + a1v + a2v;
-    estimate_valid_ = ticks_ >= static_cast<uint32_t>(s.min_ticks) && fabsf(c) <= s.constraint_tol &&
+    const float k = str_gain(est_.a1(), est_.a2(), est_.b1(), est_.b2());
+    estimate_valid_ = ticks_ >= static_cast<uint32_t>(s.min_ticks) && fabsf(est_.constraint()) <= s.constraint_tol &&
                       finite(k) && k > 0.0f && k <= s.kmax;
     if (estimate_valid_) {
         k_ = k;
@@ -222,7 +249,14 @@ float DoseController::str_law(float error_g, float y_g) {
     }
     // Once tuned, a tick of bad estimates keeps the last good gain instead of falling back.
     if (tuned_) return k_ * error_g;
-    return error_g > 0.0f ? s.init_duty : cfg_.duty_min;
+    if (!(error_g > 0.0f)) return cfg_.duty_min;
+    if (s.dither_duty > 0.0f) {
+        // 7-bit maximal-length LFSR (x^7 + x^6 + 1): deterministic, period 127 ticks.
+        const uint8_t bit = static_cast<uint8_t>(((prbs_ >> 6) ^ (prbs_ >> 5)) & 1u);
+        prbs_ = static_cast<uint8_t>(((prbs_ << 1) | bit) & 0x7Fu);
+        return bit ? s.init_duty + s.dither_duty : s.init_duty - s.dither_duty;
+    }
+    return s.init_duty;
 }
 
 float DoseController::step(float target_g, float mass_g) {
@@ -240,14 +274,9 @@ float DoseController::step(float target_g, float mass_g) {
             // Mass since the segment started: the integrating model does not care about the
             // offset, and float RLS keeps more digits on small numbers.
             if (ticks_ == 0) y0_g_ = mass_g;
-            const float y = mass_g - y0_g_;
-            u = str_law(e, y);
-            u = clampf(u, cfg_.duty_min, cfg_.duty_max);
-            // The regression must see the duty actually applied, after saturation.
-            y_hist_[1] = y_hist_[0];
-            y_hist_[0] = y;
-            u_hist_[1] = u_hist_[0];
-            u_hist_[0] = u;
+            // The regression sees the duty actually applied, after saturation.
+            est_.update(mass_g - y0_g_, last_duty_);
+            u = str_law(e);
             break;
         }
     }

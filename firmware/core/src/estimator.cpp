@@ -8,8 +8,7 @@ namespace feeder {
 // ---------------------------------------------------------------- FeatureTracker
 void FeatureTracker::configure(float tick_hz, float washout_s, float gravity_m_s2) {
     dt_s_ = 1.0f / tick_hz;
-    // first-order high-pass y_k = a (y_{k-1} + x_k - x_{k-1}), a = tau / (tau + dt)
-    hp_alpha_ = washout_s / (washout_s + dt_s_);
+    (void)washout_s;
     gravity_ = gravity_m_s2;
     reset();
 }
@@ -18,10 +17,7 @@ void FeatureTracker::reset() {
     const float g = gravity_;
     best_ = BestFeatures{};
     best_.gravity_m_s2 = g;
-    for (int i = 0; i < 4; ++i) {
-        hp_in_prev_[i] = 0.0f;
-        hp_out_[i] = 0.0f;
-    }
+    bias_.configure(dt_s_);
     for (int i = 0; i < 3; ++i)
         acc_hist_[i] = grav_hist_[i] = pxz_hist_[i] = pyz_hist_[i] = w2_hist_[i] = 0.0f;
     last_accel_z_ = 0.0f;
@@ -93,18 +89,67 @@ void FeatureTracker::step(const SensorSample& s) {
         b.alx_mean + window_mean(pyz_hist_[0], pyz_hist_[1], pyz_hist_[2]),
         window_mean(w2_hist_[0], w2_hist_[1], w2_hist_[2]),
     };
-    for (int i = 0; i < 4; ++i) {
-        if (count_ == 0) {
-            hp_in_prev_[i] = x[i];
-            hp_out_[i] = 0.0f;
-        } else {
-            // washout: the accelerometer's bias and slow model error never reach the mass
-            hp_out_[i] = hp_alpha_ * (hp_out_[i] + x[i] - hp_in_prev_[i]);
-            hp_in_prev_[i] = x[i];
-        }
-        b.heave[i] = hp_out_[i];
-    }
+    // Washout of the accelerometer's bias. Heave is an acceleration whose double integral (the
+    // platform's height) stays bounded, so a bias shows as a height that runs away
+    // quadratically: a Kalman filter on [height, velocity, bias] with the pseudo-measurement
+    // "height is about zero" finds it as 1/t^2, and once its gain has decayed the subtraction
+    // is a constant that distorts no wave. Its gains do not depend on the data, so one gain
+    // sequence serves all four regressors and the model stays linear in their weights.
+    bias_.predict_update();
+    for (int i = 0; i < 4; ++i) b.heave[i] = bias_.apply(i, x[i]);
     ++count_;
+}
+
+// ---------------------------------------------------------------- BiasObserver
+void BiasObserver::configure(float dt_s) {
+    dt_ = dt_s;
+    // Priors: height within a few cm, vertical speed within 0.1 m/s, bias (with the gravity
+    // model's own error) within 0.2 m/s^2. Input noise 0.03 m/s^2; the bias may creep slowly.
+    const float p0[3] = {4.0e-4f, 1.0e-2f, 4.0e-2f};
+    for (int i = 0; i < 3; ++i)
+        for (int j = 0; j < 3; ++j) p_[i][j] = (i == j) ? p0[i] : 0.0f;
+    for (auto& st : x_)
+        for (float& v : st) v = 0.0f;
+}
+
+void BiasObserver::predict_update() {
+    const float dt = dt_;
+    // F = [[1, dt, -dt^2/2], [0, 1, -dt], [0, 0, 1]]; input a enters as [dt^2/2, dt, 0]
+    const float f[3][3] = {{1.0f, dt, -0.5f * dt * dt}, {0.0f, 1.0f, -dt}, {0.0f, 0.0f, 1.0f}};
+    float fp[3][3];
+    for (int i = 0; i < 3; ++i)
+        for (int j = 0; j < 3; ++j) fp[i][j] = f[i][0] * p_[0][j] + f[i][1] * p_[1][j] + f[i][2] * p_[2][j];
+    for (int i = 0; i < 3; ++i)
+        for (int j = 0; j < 3; ++j) p_[i][j] = fp[i][0] * f[j][0] + fp[i][1] * f[j][1] + fp[i][2] * f[j][2];
+    const float qa = 0.03f * 0.03f;  // input noise, (m/s^2)^2
+    const float g0 = 0.5f * dt * dt, g1 = dt;
+    p_[0][0] += qa * g0 * g0;
+    p_[0][1] += qa * g0 * g1;
+    p_[1][0] += qa * g0 * g1;
+    p_[1][1] += qa * g1 * g1;
+    p_[2][2] += 4.0e-10f;  // bias creep
+    // pseudo-measurement: height = 0 with a few centimetres of spread
+    const float r = 4.0e-4f;
+    const float s = p_[0][0] + r;
+    for (int i = 0; i < 3; ++i) k_[i] = p_[i][0] / s;
+    float np[3][3];
+    for (int i = 0; i < 3; ++i)
+        for (int j = 0; j < 3; ++j) np[i][j] = p_[i][j] - k_[i] * p_[0][j];
+    for (int i = 0; i < 3; ++i)
+        for (int j = 0; j < 3; ++j) p_[i][j] = 0.5f * (np[i][j] + np[j][i]);
+}
+
+float BiasObserver::apply(int ch, float a) {
+    float* st = x_[ch];
+    const float dt = dt_;
+    // propagate with the measured input, then correct towards zero height
+    const float z = st[0] + dt * st[1] + 0.5f * dt * dt * (a - st[2]);
+    const float v = st[1] + dt * (a - st[2]);
+    const float e = -z;
+    st[0] = z + k_[0] * e;
+    st[1] = v + k_[1] * e;
+    st[2] = st[2] + k_[2] * e;
+    return a - st[2];
 }
 
 // ---------------------------------------------------------------- FlowKalman
@@ -127,7 +172,7 @@ void FlowKalman::reset(float mass_g) {
         // unknown flow gain: wide prior; a known one still drifts with the hopper and the feed
         p_gg_ = gpc_prior_ > 0.0f ? 0.04f * gpc_prior_ * gpc_prior_ : 2.5e-5f;
     }
-    z_count_ = 0;
+    jump_pending_ = false;
     started_ = true;
 }
 
@@ -153,7 +198,7 @@ float FlowKalman::step(float z, uint32_t enc, bool measured) {
     // P = F P F' + Q, F = [[1, de], [0, 1]]
     const float pmm = p_mm_ + 2.0f * de * p_mg_ + de * de * p_gg_;
     const float pmg = p_mg_ + de * p_gg_;
-    float qm = 1.0e-4f;  // idle: drift and slow model error only
+    float qm = 1.0e-6f;  // idle: the cell's drift only: a still tray is averaged for a long time
     float qg = 0.0f;
     if (flowing) {
         const float inc = gpc_ * de;
@@ -164,31 +209,37 @@ float FlowKalman::step(float z, uint32_t enc, bool measured) {
     p_mm_ = pmm + qm;
     p_mg_ = pmg;
     p_gg_ += qg;
-    flow_g_s_ = gpc_ * de * tick_hz_;
+    // the belt's flow now (undelayed): what is leaving the slot and will land shortly
+    flow_g_s_ = gpc_ * static_cast<float>(d_now) * tick_hz_;
 
     if (!measured) return m_;
 
-    // measurement noise: adapted from second differences of the raw estimate (removes a ramp)
-    if (z_count_ >= 2) {
-        const float d2 = z - 2.0f * z_hist_[0] + z_hist_[1];
-        float v = d2 * d2 / 6.0f;
-        if (v > 25.0f * r_) v = 25.0f * r_;  // a jump is not noise
-        r_ += 0.01f * (v - r_);
-        if (r_ < 1.0e-4f) r_ = 1.0e-4f;
-    }
-    z_hist_[1] = z_hist_[0];
-    z_hist_[0] = z;
-    if (z_count_ < 2) ++z_count_;
-
     const float nu = z - m_;
     const float s = p_mm_ + r_;
-    // a change far beyond the filter's belief is a real jump (hand-added feed, tipped tray)
-    if (nu * nu > 36.0f * s && nu * nu > 1.0f) {
-        m_ = z;
+    // A change far beyond the filter's belief on two ticks running, the same way, is a real
+    // jump (hand-added feed, a tipped tray): restart there instead of averaging it in slowly.
+    // One wild sample alone is not believed.
+    const bool wild = nu * nu > 25.0f * s && nu * nu > 1.0f;
+    if (wild && jump_pending_ && (nu > 0.0f) == (jump_sign_ > 0)) {
+        m_ = z;  // the newer sample: the older one may straddle the jump
         p_mm_ = r_;
         p_mg_ = 0.0f;
+        jump_pending_ = false;
+        z_hist_[0] = z;
         return m_;
     }
+    jump_pending_ = wild;
+    jump_sign_ = nu > 0.0f ? 1 : -1;
+    z_hist_[0] = z;
+    if (wild) return m_;  // hold this tick; the next one confirms or refutes the jump
+
+    // measurement noise from the innovations (any spectrum, unlike sample differences),
+    // clipped so a single outlier moves it little
+    float v = nu * nu - p_mm_;
+    if (v > 9.0f * r_) v = 9.0f * r_;
+    r_ += 0.01f * (v - r_);
+    if (r_ < 1.0e-4f) r_ = 1.0e-4f;
+
     const float km = p_mm_ / s, kg = p_mg_ / s;
     m_ += km * nu;
     gpc_ += kg * nu;

@@ -5,6 +5,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <filesystem>
 #include <fstream>
 #include <numeric>
 #include <stdexcept>
@@ -14,6 +15,10 @@
 namespace feeder::sim {
 
 using nlohmann::json;
+
+// The best model is fitted per sample (block means, calib::fit_best_lm's `average`, leave the
+// mass-dependent terms poorly determined: measured worse on random-sea).
+constexpr int kBestFitBlock = 1;
 
 EstimatorConfig base_config(const Scenario& s) {
     EstimatorConfig c;
@@ -82,7 +87,7 @@ CalibrationResult calibrate(const Scenario& s, uint64_t seed, FitMethod method, 
                                              : calib::fit_paper_lm(rec.records, p0);
     for (int i = 0; i < kPaperCoeffs; ++i) out.config.paper_c[i] = static_cast<float>(out.paper_fit.coeffs[i]);
     const auto b0 = calib::best_initial_guess(rec.records);
-    out.best_fit = calib::fit_best_lm(rec.records, b0);
+    out.best_fit = calib::fit_best_lm(rec.records, b0, {}, kBestFitBlock);
     for (int i = 0; i < kBestCoeffs; ++i) out.config.best_p[i] = static_cast<float>(out.best_fit.coeffs[i]);
     out.config.noise_g = static_cast<float>(std::max(0.05, std::sqrt(out.best_fit.cost)));
     return out;
@@ -113,7 +118,13 @@ std::vector<TickRecord> run_pipelines(const Scenario& s, const EstimatorConfig& 
         r.t_s = plant.time_s();
         r.tray_g = plant.truth().tray_g;
         r.in_flight_g = plant.truth().in_flight_g;
+        r.hopper_g = plant.truth().hopper_g;
+        r.true_pitch_rad = plant.truth().pitch_rad;
+        r.true_roll_rad = plant.truth().roll_rad;
+        r.true_heave_m = plant.truth().heave_m;
+        r.sensors = smp;
         r.duty = cmd.motor_duty;
+        r.release = cmd.release;
         for (int i = 0; i < 3; ++i) {
             const MassEstimate e = est[i].step(smp);
             r.est_g[static_cast<int>(kinds[i])] = e.mass_g;
@@ -127,10 +138,21 @@ std::vector<TickRecord> run_pipelines(const Scenario& s, const EstimatorConfig& 
 void write_trace_csv(const std::string& path, const std::vector<TickRecord>& rows) {
     std::ofstream out(path);
     if (!out) throw std::runtime_error(path + ": cannot write trace");
-    out << "t_s,tray_g,in_flight_g,duty,paper_g,best_g,uncompensated_g,paper_raw_g,best_raw_g\n";
-    for (const auto& r : rows)
+    // columns 1-9 are what the figures plot; the rest: sensors, actuators, ground truth
+    out << "t_s,tray_g,in_flight_g,duty,paper_g,best_g,uncompensated_g,paper_raw_g,best_raw_g,"
+           "load_counts,load_new,pitch_rad,roll_rad,gyro_x_rad_s,gyro_y_rad_s,gyro_z_rad_s,"
+           "accel_x_m_s2,accel_y_m_s2,accel_z_m_s2,imu_new,encoder_counts,release,"
+           "hopper_g,true_pitch_rad,true_roll_rad,true_heave_m\n";
+    out.precision(9);
+    for (const auto& r : rows) {
+        const SensorSample& s = r.sensors;
         out << r.t_s << ',' << r.tray_g << ',' << r.in_flight_g << ',' << r.duty << ',' << r.est_g[0] << ','
-            << r.est_g[1] << ',' << r.est_g[2] << ',' << r.raw_g[0] << ',' << r.raw_g[1] << '\n';
+            << r.est_g[1] << ',' << r.est_g[2] << ',' << r.raw_g[0] << ',' << r.raw_g[1] << ',' << s.load_counts
+            << ',' << s.load_new << ',' << s.pitch_rad << ',' << s.roll_rad << ',' << s.gyro_rad_s[0] << ','
+            << s.gyro_rad_s[1] << ',' << s.gyro_rad_s[2] << ',' << s.accel_m_s2[0] << ',' << s.accel_m_s2[1] << ','
+            << s.accel_m_s2[2] << ',' << s.imu_new << ',' << s.encoder_counts << ',' << r.release << ','
+            << r.hopper_g << ',' << r.true_pitch_rad << ',' << r.true_roll_rad << ',' << r.true_heave_m << '\n';
+    }
 }
 
 namespace {
@@ -198,7 +220,7 @@ json bench_estimator(const Scenario& s, const EstimatorBenchOptions& o) {
     paper_fit = (o.paper_method == FitMethod::kGa) ? ga : lm;
     for (int i = 0; i < kPaperCoeffs; ++i) cfg.paper_c[i] = static_cast<float>(paper_fit.coeffs[i]);
     const auto b0 = calib::best_initial_guess(rec.records);
-    const calib::FitResult best_fit = calib::fit_best_lm(rec.records, b0);
+    const calib::FitResult best_fit = calib::fit_best_lm(rec.records, b0, {}, kBestFitBlock);
     for (int i = 0; i < kBestCoeffs; ++i) cfg.best_p[i] = static_cast<float>(best_fit.coeffs[i]);
     cfg.noise_g = static_cast<float>(std::max(0.05, std::sqrt(best_fit.cost)));
     calj["best_lm"] = {{"cost", best_fit.cost}, {"seconds", best_fit.seconds}, {"iterations", best_fit.iterations}};
@@ -321,6 +343,9 @@ json bench_estimator(const Scenario& s, const EstimatorBenchOptions& o) {
             if (d == nullptr) throw std::runtime_error("cannot create a temporary folder for the figure");
             dir = d;
         }
+        std::error_code ec;
+        std::filesystem::create_directories(dir, ec);
+        if (ec) throw std::runtime_error(dir + ": cannot create folder: " + ec.message());
         write_trace_csv(dir + "/hold100.csv", example_hold);
         write_trace_csv(dir + "/step.csv", step_rows);
         write_trace_csv(dir + "/ramp.csv", ramp_rows);

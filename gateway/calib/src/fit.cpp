@@ -195,6 +195,29 @@ struct BestResidual {
     }
 };
 
+// Residual of block means: mean of best_mass over `len` consecutive records minus the known
+// mass. The per-sample model error at the wave frequencies and above is zero-mean and is
+// averaged away by the firmware's filter; what reaches the output is the slow error, which is
+// what a fit on block means weighs (a per-sample fit lets the aliased wave terms bias it).
+struct BestBlockResidual {
+    const CalibRecord* rec;
+    const std::vector<std::pair<size_t, size_t>>* blocks;  // (first record, length)
+    size_t first_block, n_blocks;
+    const BestMap* map;
+    template <typename T>
+    bool operator()(const T* q, T* r) const {
+        T p[kBestCoeffs];
+        map->to_params(q, p);
+        for (size_t b = 0; b < n_blocks; ++b) {
+            const auto [start, len] = (*blocks)[first_block + b];
+            T sum(0);
+            for (size_t i = 0; i < len; ++i) sum += best_mass(rec[start + i].best, p);
+            r[b] = sum / T(static_cast<double>(len)) - T(rec[start].known_mass_g);
+        }
+        return true;
+    }
+};
+
 void set_lm_options(ceres::Solver::Options& o) {
     o.minimizer_type = ceres::TRUST_REGION;
     o.trust_region_strategy_type = ceres::LEVENBERG_MARQUARDT;
@@ -411,7 +434,7 @@ FitResult fit_paper_lm(const std::vector<CalibRecord>& data, const std::vector<d
 
 // ---------------------------------------------------------------------------------------
 FitResult fit_best_lm(const std::vector<CalibRecord>& data, const std::vector<double>& initial,
-                      const std::vector<int>& fixed) {
+                      const std::vector<int>& fixed, int average) {
     check_inputs(data, initial, kBestCoeffs, "fit_best_lm");
     if (!(initial[kCdG] > 0.0))
         throw std::invalid_argument("fit_best_lm: initial cd must be > 0");
@@ -446,12 +469,36 @@ FitResult fit_best_lm(const std::vector<CalibRecord>& data, const std::vector<do
 
     std::vector<double> q(kBestCoeffs, 0.0);
     ceres::Problem problem;
-    for (size_t i = 0; i < data.size(); i += kChunk) {
-        const size_t n = std::min(kChunk, data.size() - i);
-        problem.AddResidualBlock(
-            new ceres::AutoDiffCostFunction<BestResidual, ceres::DYNAMIC, kBestCoeffs>(
-                new BestResidual{&data[i], n, &map}, static_cast<int>(n)),
-            nullptr, q.data());
+    std::vector<std::pair<size_t, size_t>> blocks;
+    if (average <= 1) {
+        for (size_t i = 0; i < data.size(); i += kChunk) {
+            const size_t n = std::min(kChunk, data.size() - i);
+            problem.AddResidualBlock(
+                new ceres::AutoDiffCostFunction<BestResidual, ceres::DYNAMIC, kBestCoeffs>(
+                    new BestResidual{&data[i], n, &map}, static_cast<int>(n)),
+                nullptr, q.data());
+        }
+    } else {
+        // blocks of `average` consecutive records that share one known mass
+        size_t i = 0;
+        while (i < data.size()) {
+            size_t len = 1;
+            while (i + len < data.size() && len < static_cast<size_t>(average) &&
+                   data[i + len].known_mass_g == data[i].known_mass_g)
+                ++len;
+            if (len == static_cast<size_t>(average)) blocks.emplace_back(i, len);
+            i += len;
+        }
+        if (blocks.size() < static_cast<size_t>(kBestCoeffs))
+            throw std::invalid_argument("fit_best_lm: too few records for the averaging block");
+        const size_t per = 16;
+        for (size_t b = 0; b < blocks.size(); b += per) {
+            const size_t n = std::min(per, blocks.size() - b);
+            problem.AddResidualBlock(
+                new ceres::AutoDiffCostFunction<BestBlockResidual, ceres::DYNAMIC, kBestCoeffs>(
+                    new BestBlockResidual{data.data(), &blocks, b, n, &map}, static_cast<int>(n)),
+                nullptr, q.data());
+        }
     }
     if (static_cast<int>(constant.size()) >= kBestCoeffs)
         problem.SetParameterBlockConstant(q.data());

@@ -149,21 +149,38 @@ FuzzySystem build_fuzzy_system(std::vector<Point2> centers, double e_min_g, doub
             throw std::invalid_argument("build_fuzzy_system: two clusters share an error centre");
     }
 
-    // Output feet: the neighbouring output centres in the order of the output values, the
-    // outer ones mirrored so that a lone firing set defuzzifies to its own centre.
+    // Output sets: symmetric triangles, so that a lone firing rule gives exactly its centre.
+    // Half-width: half the distance between the two neighbouring output centres (in the order
+    // of the output values; the single neighbour at the ends), so evenly spaced centres give
+    // the usual partition. A floor keeps sets that FCM stacked on the saturated duty from
+    // collapsing under the centroid's grid spacing (a set missed by every point has no area).
     std::array<int, kFuzzySets> order{};
     std::iota(order.begin(), order.end(), 0);
     std::stable_sort(order.begin(), order.end(),
                      [&](int a, int b) { return fs.out_center_duty[a] < fs.out_center_duty[b]; });
-    const float w = static_cast<float>(min_half_width_duty);
+    std::array<double, kFuzzySets> half{};
     for (int r = 0; r < kFuzzySets; ++r) {
-        const int i = order[r];
-        const float c = fs.out_center_duty[i];
-        const float prev = (r > 0) ? fs.out_center_duty[order[r - 1]] : 2.0f * c - fs.out_center_duty[order[r + 1]];
-        const float next = (r + 1 < kFuzzySets) ? fs.out_center_duty[order[r + 1]]
-                                                : 2.0f * c - fs.out_center_duty[order[r - 1]];
-        fs.out_left_duty[i] = std::min(prev, c - w);
-        fs.out_right_duty[i] = std::max(next, c + w);
+        const double c = fs.out_center_duty[order[r]];
+        const double prev = (r > 0) ? fs.out_center_duty[order[r - 1]] : c;
+        const double next = (r + 1 < kFuzzySets) ? fs.out_center_duty[order[r + 1]] : c;
+        const bool end = (r == 0 || r + 1 == kFuzzySets);
+        half[order[r]] = end ? (next - prev) : 0.5 * (next - prev);
+    }
+    double floor_w = min_half_width_duty;
+    for (int pass = 0; pass < 2; ++pass) {
+        double lo = 1e300, hi = -1e300;
+        for (int i = 0; i < kFuzzySets; ++i) {
+            const double w = std::max(half[i], floor_w);
+            lo = std::min(lo, fs.out_center_duty[i] - w);
+            hi = std::max(hi, fs.out_center_duty[i] + w);
+        }
+        // Every set at least three grid steps wide each side.
+        floor_w = std::max(min_half_width_duty, 3.0 * (hi - lo) / resolution);
+    }
+    for (int i = 0; i < kFuzzySets; ++i) {
+        const float w = static_cast<float>(std::max(half[i], floor_w));
+        fs.out_left_duty[i] = fs.out_center_duty[i] - w;
+        fs.out_right_duty[i] = fs.out_center_duty[i] + w;
     }
     fs.out_min_duty = *std::min_element(std::begin(fs.out_left_duty), std::end(fs.out_left_duty));
     fs.out_max_duty = *std::max_element(std::begin(fs.out_right_duty), std::end(fs.out_right_duty));

@@ -18,9 +18,10 @@ constexpr int kFuzzySets = 5;
 //      e_4 = Ramp(c3 -> c4): 0 for x <= c3, 1 for x >= c4 (right shoulder).
 //    The error is saturated to [e_min_g, e_max_g] (the training range) before fuzzification,
 //    so at most two adjacent sets fire and their degrees sum to 1.
-//  - output d_i: Triangle(out_left_duty[i], out_center_duty[i], out_right_duty[i]).
-//    The trainer puts the feet on the neighbouring output centres and mirrors the outer ones,
-//    so a lone firing set defuzzifies to its own centre.
+//  - output d_i: Triangle(out_left_duty[i], out_center_duty[i], out_right_duty[i]); any
+//    left < centre < right is accepted. The trainer makes them symmetric (half-width: half the
+//    gap between the neighbouring output centres, at least a floor), so a lone firing set
+//    defuzzifies to its own centre.
 //  - centroid: midpoint rule over `resolution` points of [out_min_duty, out_max_duty]
 //    (fuzzylite's Centroid::defuzzify); the points are not stored.
 struct FuzzySystem {
@@ -34,7 +35,11 @@ struct FuzzySystem {
 };
 
 // Self-tuning regulator: RLS on y_k = -a1 y_{k-1} - a2 y_{k-2} + b1 u_{k-1} + b2 u_{k-2},
-// y = mass since the segment started, u = applied duty.
+// y = mass since the segment started, u = applied duty. The estimates of a tick are valid when
+// ticks since start() >= min_ticks, |1 + a1 + a2| <= constraint_tol, and K = str_gain() is
+// finite with 0 < K <= kmax. Until the first valid tick the duty is init_duty (+- dither)
+// while the error is positive, duty_min otherwise; from then on u = K e, with K taken from
+// every valid tick and held through invalid ones.
 struct StrParams {
     float lambda = 0.98f;          // forgetting factor, 0 < lambda <= 1
     float p0 = 1000.0f;            // initial covariance P = p0 * I
@@ -44,6 +49,9 @@ struct StrParams {
     float kmax = 1.0f;             // duty per g; a larger tuned gain means the model is not there yet
     float trace_max = 0.0f;        // covariance trace above which forgetting stops; 0 = 4 * p0
     float theta0[4] = {0.0f, 0.0f, 0.0f, 0.0f};  // initial a1, a2, b1, b2
+    // Pseudo-random +-dither on the constant effort (0 = the paper's plain constant effort).
+    // A constant duty only shows b1 + b2, not b1 and b2 apart; the dither excites them.
+    float dither_duty = 0.0f;
 };
 
 struct ControllerConfig {
@@ -136,6 +144,7 @@ public:
     float a2() const { return est_.a2(); }
     float b1() const { return est_.b1(); }
     float b2() const { return est_.b2(); }
+    const StrEstimator& str_estimator() const { return est_; }
     uint32_t ticks() const { return ticks_; }
     bool configured() const { return configured_; }
     const ControllerConfig& config() const { return cfg_; }
@@ -153,6 +162,7 @@ private:
     float last_error_g_ = 0.0f;
     float last_duty_ = 0.0f;
     uint32_t ticks_ = 0;
+    uint8_t prbs_ = 0x5Au;
 };
 
 }  // namespace feeder

@@ -29,6 +29,23 @@ struct EstimatorConfig {
     float g_per_count = 0.0f;       // belt flow per encoder count, 0 = unknown (learned online)
 };
 
+// Finds the constant bias of an acceleration whose double integral must stay bounded (heave);
+// one shared gain sequence, several channels.
+class BiasObserver {
+public:
+    static constexpr int kChannels = 4;
+    void configure(float dt_s);
+    void predict_update();         // once per tick, before apply()
+    float apply(int ch, float a);  // returns a minus its estimated bias
+    float bias(int ch) const { return x_[ch][2]; }
+
+private:
+    float dt_ = 0.1f;
+    float p_[3][3] = {};
+    float k_[3] = {};
+    float x_[kChannels][3] = {};
+};
+
 // The estimator's view of inputs common to every pipeline: history of angles and rates,
 // derived angular acceleration, and the washed-out heave regressors.
 class FeatureTracker {
@@ -45,11 +62,9 @@ public:
 
 private:
     float dt_s_ = 0.1f;
-    float hp_alpha_ = 0.995f;
+    BiasObserver bias_{};
     float gravity_ = 9.80665f;
     BestFeatures best_{};
-    float hp_in_prev_[4] = {};
-    float hp_out_[4] = {};
     float acc_hist_[3] = {}, grav_hist_[3] = {}, pxz_hist_[3] = {}, pyz_hist_[3] = {}, w2_hist_[3] = {};
     float last_accel_z_ = 0.0f;
     uint32_t count_ = 0;
@@ -83,8 +98,9 @@ private:
     float p_mm_ = 1.0e4f, p_mg_ = 0.0f, p_gg_ = 0.0f;
     float gpc_prior_ = 0.0f;
     float r_ = 0.25f;           // measurement variance, adapted online
-    float z_hist_[2] = {};
-    int z_count_ = 0;
+    float z_hist_[1] = {};
+    bool jump_pending_ = false;
+    int8_t jump_sign_ = 0;
     uint32_t last_enc_ = 0;
     bool have_enc_ = false;
     int32_t delta_[kDelayMax] = {};

@@ -38,10 +38,13 @@ EstimatorConfig base_config(const Scenario& s);
 
 // One evaluation run: the plant, plus every pipeline fed the very same samples.
 struct TickRecord {
-    double t_s, tray_g, in_flight_g;
-    float est_g[3];  // indexed by Pipeline
+    double t_s, tray_g, in_flight_g, hopper_g;
+    double true_pitch_rad, true_roll_rad, true_heave_m;
+    SensorSample sensors;  // what the firmware saw
+    float est_g[3];        // indexed by Pipeline
     float raw_g[3];
     float duty;
+    bool release;
 };
 using Script = std::function<ActuatorCommand(Plant&, int tick)>;
 std::vector<TickRecord> run_pipelines(const Scenario& s, const EstimatorConfig& cfg, const PlantOptions& po,

@@ -1,5 +1,4 @@
-// Host calibration solvers for the per-sample mass models: the paper's genetic algorithm and
-// Ceres Levenberg-Marquardt fits, all minimising Eq. (6) (mean squared mass error, g^2).
+// Host calibration solvers for the mass models (paper GA, Ceres LM), all minimising Eq. (6).
 #pragma once
 #include <cstdint>
 #include <string>
@@ -53,8 +52,10 @@ FitResult fit_paper_lm(const std::vector<CalibRecord>& data, const std::vector<d
 // Best model (kBestCoeffs) by Ceres Levenberg-Marquardt. Indices in `fixed` (BestCoeff values)
 // stay at their initial value; kSpare is always fixed. Internally the parameters are scaled
 // around `initial` (and cd is log-parametrised so it stays positive).
+// With `average` > 1 the residuals are means over blocks of that many consecutive records of
+// one known mass (see fit.cpp); FitResult::cost stays the per-sample Eq. (6) value.
 FitResult fit_best_lm(const std::vector<CalibRecord>& data, const std::vector<double>& initial,
-                      const std::vector<int>& fixed = {});
+                      const std::vector<int>& fixed = {}, int average = 1);
 
 // Starting points computed from the data (linear least squares; see fit.cpp).
 std::vector<double> paper_initial_guess(const std::vector<CalibRecord>& data);

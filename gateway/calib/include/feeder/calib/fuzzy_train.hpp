@@ -37,14 +37,16 @@ struct FuzzyTrainOptions {
     FcmOptions fcm{};
     bool normalize = true;   // cluster on min-max scaled axes: grams would swamp duty otherwise
     int resolution = 200;    // centroid points (also written to the FLL)
-    double min_half_width_duty = 1e-3;  // output triangles never narrower than this each side
+    double min_half_width_duty = 0.02;  // output triangles never narrower than this each side
 };
 
 // FuzzySystem from five (error_g, duty) cluster centres: sorted by error, input range
-// [e_min, e_max], output triangles on the neighbouring output centres (outer ones mirrored).
+// [e_min, e_max], symmetric output triangles with half-width = half the gap between the
+// neighbouring output centres (the one gap at the ends), at least min_half_width_duty and
+// three centroid grid steps.
 // Throws std::invalid_argument when two input centres coincide or the range is empty.
 FuzzySystem build_fuzzy_system(std::vector<Point2> centers, double e_min_g, double e_max_g, int resolution,
-                               double min_half_width_duty = 1e-3);
+                               double min_half_width_duty = 0.02);
 
 // FCM on P-controller data, then build_fuzzy_system with the data's error range.
 FuzzySystem train_fuzzy(const std::vector<Point2>& points_error_duty, const FuzzyTrainOptions& options = {});

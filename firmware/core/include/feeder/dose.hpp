@@ -1,0 +1,181 @@
+// The dose cycle on the dispenser: tare, fill, settle, verify, release, re-tare; its journal and safety.
+#pragma once
+#include <stdint.h>
+
+#include "feeder/control.hpp"
+#include "feeder/estimator.hpp"
+#include "feeder/sample.hpp"
+
+namespace feeder {
+
+enum class DoseState : uint8_t { kIdle = 0, kTare, kFill, kSettle, kRelease, kRetare, kRecover };
+enum class DoseStatus : uint8_t { kNone = 0, kRunning = 1, kDelivered = 2, kAborted = 3, kFailed = 4 };
+// One reason id per way a dose can end badly (Klipper-style: a fixed code, never a string).
+enum class FaultCode : uint8_t {
+    kNone = 0,
+    kMotorStall,      // drive commanded, belt encoder not moving
+    kNoFlow,          // belt moving, no mass arriving: hopper bridged or empty
+    kLoadcellStuck,   // converter repeating one value
+    kLoadcellRange,   // converter at full scale or far outside the calibrated range
+    kLoadcellStale,   // converter silent
+    kImuStuck,        // IMU repeating one sample
+    kImuStale,        // IMU silent
+    kReset,           // the dispenser restarted during the dose (brownout, watchdog)
+    kTimeout,         // dose exceeded its maximum duration
+    kStopped,         // emergency stop
+    kOverfill,        // tray mass beyond its capacity
+};
+const char* fault_name(FaultCode f);
+
+// A dose journal entry; the journal survives resets (flash on the chip, a blob in simulation).
+struct JournalEntry {
+    uint32_t dose_id = 0;
+    int32_t target_mg = 0;
+    int32_t delivered_mg = 0;
+    uint32_t start_s = 0;      // dispenser uptime (or synced time) when it started
+    uint32_t duration_ds = 0;  // tenths of a second
+    float tare_g = 0.0f;       // tray mass at the start of the current cycle
+    float cycle_delivered_g = 0.0f;  // completed cycles, before the current one
+    uint8_t status = 0;        // DoseStatus
+    uint8_t fault = 0;         // FaultCode
+    uint8_t controller = 0;    // ControllerKind
+    uint8_t cycles = 0;
+};
+
+struct Journal {
+    static constexpr int kCapacity = 16;
+    JournalEntry entries[kCapacity];
+    uint16_t head = 0;   // next slot to write
+    uint16_t count = 0;
+    uint32_t sequence = 0;
+    // most recent first: i = 0 is the last dose
+    const JournalEntry* recent(int i) const;
+    JournalEntry* find(uint32_t dose_id);
+    JournalEntry& append(const JournalEntry& e);
+};
+
+// Where the journal lives. The board writes flash pages; the host keeps a blob across resets.
+class JournalStore {
+public:
+    virtual bool load(Journal& out) = 0;
+    virtual bool save(const Journal& j) = 0;
+
+protected:
+    ~JournalStore() = default;
+};
+
+struct DoseConfig {
+    float tick_hz = 10.0f;
+    Pipeline pipeline = Pipeline::kBest;
+    ControllerConfig controllers[3]{};   // indexed by ControllerKind
+    // paper pipeline: one fixed reference offset, set from trial doses at full storage
+    float reference_offset_g = 0.0f;
+    // best pipeline: predicted stop and dribble
+    float deadzone_duty = 0.0f;          // identified; the drive is compensated for it
+    float after_s = 0.45f;               // mass still to come after cut-off = flow * after_s
+    bool learn_after = true;             // refine after_s dose by dose from what landed
+    float dribble = 0.12f;               // minimum drive above the dead zone near the end
+    float verify_tol_g = 0.15f;          // a shortfall above this is topped up
+    int16_t max_topups = 3;
+    // both
+    float settle_s = 1.2f;               // after the belt stops and the in-flight feed landed
+    float tare_s = 1.5f;                 // minimum averaging before the tare is taken
+    float sigma_ready_g = 0.06f;         // estimator uncertainty good enough to tare or verify
+    float tray_capacity_g = 600.0f;
+    float cycle_margin_g = 20.0f;        // headroom kept on the tray per cycle
+    float max_dose_g = 5000.0f;
+    float max_duration_s = 1200.0f;
+    float nominal_flow_g_s = 3.0f;       // identified flow at full drive (timeouts, no-flow check)
+    float g_per_count = 0.0f;            // identified belt mass per encoder count (0 = unknown)
+    float release_s = 2.5f;              // servo held, then the tray settles
+};
+
+struct DoseCommand {
+    uint32_t dose_id = 0;
+    int32_t target_mg = 0;
+    ControllerKind controller = ControllerKind::kFuzzy;
+    bool auto_release = true;            // tip the tray when done (the bench holds it to weigh)
+};
+
+enum class StartResult : uint8_t { kAccepted = 0, kDuplicate, kBusy, kBadTarget, kFaulted, kNotReady };
+
+// Fault detection from what the sensors do, independent of the dose logic.
+class SafetyMonitor {
+public:
+    void configure(const DoseConfig& cfg);
+    void reset();
+    // `driving` = the drive was commanded above the dead zone during the last tick.
+    FaultCode step(const SensorSample& s, const MassEstimate& e, bool driving, bool filling);
+
+private:
+    DoseConfig cfg_{};
+    int32_t last_counts_ = 0;
+    int same_counts_ = 0;
+    SensorSample last_imu_{};
+    int same_imu_ = 0;
+    int load_silent_ = 0, imu_silent_ = 0;
+    uint32_t last_enc_ = 0;
+    int still_enc_ = 0;
+    uint32_t flow_enc_start_ = 0;
+    float flow_mass_start_ = 0.0f;
+    bool flow_window_ = false;
+    uint32_t ticks_ = 0;
+};
+
+class DoseCycle {
+public:
+    void configure(const DoseConfig& cfg, JournalStore* store);
+    // After power-up: loads the journal; a dose that was running is closed as aborted with
+    // the mass the tray holds once the estimate has settled (kRecover).
+    void boot(uint32_t uptime_s = 0);
+    StartResult start(const DoseCommand& cmd, uint32_t now_s = 0);
+    void stop_all();  // emergency stop: motor off now, the dose ends aborted
+    bool request_release();  // tip the tray while idle
+    // One tick. The returned command is what the motor and servo get this tick.
+    ActuatorCommand step(const SensorSample& s, const MassEstimate& e);
+
+    DoseState state() const { return state_; }
+    FaultCode last_fault() const { return last_fault_; }
+    bool busy() const { return state_ != DoseState::kIdle; }
+    uint32_t current_id() const { return cur_.dose_id; }
+    float delivered_g() const { return delivered_now_g_; }  // this dose so far
+    float target_g() const { return static_cast<float>(cur_.target_mg) * 1e-3f; }
+    float duty() const { return duty_; }
+    float after_s() const { return after_s_; }
+    const Journal& journal() const { return journal_; }
+    const JournalEntry* last_result() const { return journal_.recent(0); }
+    uint32_t finished_doses() const { return finished_; }
+
+private:
+    void finish(DoseStatus st, FaultCode f);
+    void persist();
+    float ticks_to_s(uint32_t t) const { return static_cast<float>(t) / cfg_.tick_hz; }
+    float drive(float u_ctrl) const;
+    void begin_fill();
+
+    DoseConfig cfg_{};
+    JournalStore* store_ = nullptr;
+    Journal journal_{};
+    JournalEntry cur_{};
+    JournalEntry* cur_slot_ = nullptr;
+    DoseController ctrl_{};
+    SafetyMonitor safety_{};
+    DoseState state_ = DoseState::kIdle;
+    FaultCode last_fault_ = FaultCode::kNone;
+    bool auto_release_ = true;
+    bool release_requested_ = false;
+    bool release_then_idle_ = false;
+    uint32_t state_ticks_ = 0, dose_ticks_ = 0, no_motion_ticks_ = 0;
+    float cycle_target_g_ = 0.0f, tare_g_ = 0.0f, delivered_now_g_ = 0.0f;
+    float cut_mass_g_ = 0.0f, cut_flow_g_s_ = 0.0f;
+    float after_s_ = 0.45f;
+    float last_good_mass_g_ = 0.0f;
+    int16_t topups_ = 0;
+    bool cut_ = false;
+    bool last_cycle_ = true;
+    float duty_ = 0.0f;
+    uint32_t last_enc_ = 0;
+    uint32_t finished_ = 0;
+};
+
+}  // namespace feeder

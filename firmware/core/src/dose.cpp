@@ -1,0 +1,406 @@
+// Dose cycle state machine, its journal, and the sensor-level safety monitor.
+#include "feeder/dose.hpp"
+
+#include <math.h>
+
+namespace feeder {
+
+const char* fault_name(FaultCode f) {
+    switch (f) {
+    case FaultCode::kNone: return "none";
+    case FaultCode::kMotorStall: return "motor_stall";
+    case FaultCode::kNoFlow: return "no_flow";
+    case FaultCode::kLoadcellStuck: return "loadcell_stuck";
+    case FaultCode::kLoadcellRange: return "loadcell_range";
+    case FaultCode::kLoadcellStale: return "loadcell_stale";
+    case FaultCode::kImuStuck: return "imu_stuck";
+    case FaultCode::kImuStale: return "imu_stale";
+    case FaultCode::kReset: return "reset";
+    case FaultCode::kTimeout: return "timeout";
+    case FaultCode::kStopped: return "stopped";
+    case FaultCode::kOverfill: return "overfill";
+    }
+    return "?";
+}
+
+// ---------------------------------------------------------------- Journal
+const JournalEntry* Journal::recent(int i) const {
+    if (i < 0 || i >= count) return nullptr;
+    const int idx = (static_cast<int>(head) - 1 - i + 2 * kCapacity) % kCapacity;
+    return &entries[idx];
+}
+
+JournalEntry* Journal::find(uint32_t id) {
+    for (int i = 0; i < count; ++i) {
+        JournalEntry* e = const_cast<JournalEntry*>(recent(i));
+        if (e->dose_id == id) return e;
+    }
+    return nullptr;
+}
+
+JournalEntry& Journal::append(const JournalEntry& e) {
+    JournalEntry& slot = entries[head];
+    slot = e;
+    head = static_cast<uint16_t>((head + 1) % kCapacity);
+    if (count < kCapacity) ++count;
+    ++sequence;
+    return slot;
+}
+
+// ---------------------------------------------------------------- SafetyMonitor
+void SafetyMonitor::configure(const DoseConfig& cfg) {
+    cfg_ = cfg;
+    reset();
+}
+
+void SafetyMonitor::reset() {
+    same_counts_ = same_imu_ = load_silent_ = imu_silent_ = still_enc_ = 0;
+    flow_window_ = false;
+    ticks_ = 0;
+}
+
+namespace {
+bool same_imu(const SensorSample& a, const SensorSample& b) {
+    if (a.pitch_rad != b.pitch_rad || a.roll_rad != b.roll_rad) return false;
+    for (int i = 0; i < 3; ++i)
+        if (a.gyro_rad_s[i] != b.gyro_rad_s[i] || a.accel_m_s2[i] != b.accel_m_s2[i]) return false;
+    return true;
+}
+// A healthy converter and IMU never repeat themselves for a whole second: their noise alone
+// changes the last bits. Stale means nothing new for a few ticks.
+constexpr int kStuckTicks = 10;
+constexpr int kStaleTicks = 3;
+constexpr int kStallTicks = 5;
+}  // namespace
+
+FaultCode SafetyMonitor::step(const SensorSample& s, const MassEstimate& e, bool driving, bool filling) {
+    ++ticks_;
+    load_silent_ = s.load_new ? 0 : load_silent_ + 1;
+    imu_silent_ = s.imu_new ? 0 : imu_silent_ + 1;
+    if (s.load_new) {
+        same_counts_ = (ticks_ > 1 && s.load_counts == last_counts_) ? same_counts_ + 1 : 0;
+        last_counts_ = s.load_counts;
+    }
+    if (s.imu_new) {
+        same_imu_ = (ticks_ > 1 && same_imu(s, last_imu_)) ? same_imu_ + 1 : 0;
+        last_imu_ = s;
+    }
+    const uint32_t enc = s.encoder_counts;
+    still_enc_ = (ticks_ > 1 && enc == last_enc_) ? still_enc_ + 1 : 0;
+    last_enc_ = enc;
+
+    if (load_silent_ > kStaleTicks) return FaultCode::kLoadcellStale;
+    if (imu_silent_ > kStaleTicks) return FaultCode::kImuStale;
+    if (same_counts_ >= kStuckTicks) return FaultCode::kLoadcellStuck;
+    if (same_imu_ >= kStuckTicks) return FaultCode::kImuStuck;
+    const float range_g = cfg_.tray_capacity_g + 150.0f;
+    if (e.raw_g > range_g || e.raw_g < -150.0f) return FaultCode::kLoadcellRange;
+    if (e.mass_g > cfg_.tray_capacity_g) return FaultCode::kOverfill;
+    if (driving && still_enc_ >= kStallTicks) return FaultCode::kMotorStall;
+
+    // no flow: the belt carried enough for several grams and the tray did not gain a fifth of it
+    if (filling && cfg_.g_per_count > 0.0f) {
+        if (!flow_window_) {
+            flow_window_ = true;
+            flow_enc_start_ = enc;
+            flow_mass_start_ = e.mass_g;
+        }
+        const float expected_g = cfg_.g_per_count * static_cast<float>(enc - flow_enc_start_);
+        if (expected_g >= 6.0f) {
+            const float got = e.mass_g - flow_mass_start_;
+            flow_window_ = false;
+            if (got < 0.2f * expected_g) return FaultCode::kNoFlow;
+        }
+    } else {
+        flow_window_ = false;
+    }
+    return FaultCode::kNone;
+}
+
+// ---------------------------------------------------------------- DoseCycle
+void DoseCycle::configure(const DoseConfig& cfg, JournalStore* store) {
+    cfg_ = cfg;
+    store_ = store;
+    after_s_ = cfg.after_s;
+    safety_.configure(cfg);
+    state_ = DoseState::kIdle;
+}
+
+void DoseCycle::persist() {
+    if (store_ != nullptr) store_->save(journal_);
+}
+
+void DoseCycle::boot(uint32_t) {
+    journal_ = Journal{};
+    if (store_ != nullptr && !store_->load(journal_)) journal_ = Journal{};
+    state_ = DoseState::kIdle;
+    cur_slot_ = nullptr;
+    // a dose that was running when the power went: close it with what the tray holds
+    for (int i = 0; i < journal_.count; ++i) {
+        JournalEntry* e = const_cast<JournalEntry*>(journal_.recent(i));
+        if (e->status == static_cast<uint8_t>(DoseStatus::kRunning)) {
+            cur_slot_ = e;
+            cur_ = *e;
+            tare_g_ = e->tare_g;
+            state_ = DoseState::kRecover;
+            state_ticks_ = 0;
+            break;
+        }
+    }
+    safety_.reset();
+}
+
+StartResult DoseCycle::start(const DoseCommand& cmd, uint32_t now_s) {
+    if (journal_.find(cmd.dose_id) != nullptr || (busy() && cur_.dose_id == cmd.dose_id))
+        return StartResult::kDuplicate;  // the same id never doses twice
+    if (busy()) return StartResult::kBusy;
+    const float target_g = static_cast<float>(cmd.target_mg) * 1e-3f;
+    if (cmd.target_mg <= 0 || target_g > cfg_.max_dose_g) return StartResult::kBadTarget;
+    if (static_cast<int>(cmd.controller) > 2) return StartResult::kBadTarget;
+    JournalEntry e;
+    e.dose_id = cmd.dose_id;
+    e.target_mg = cmd.target_mg;
+    e.start_s = now_s;
+    e.status = static_cast<uint8_t>(DoseStatus::kRunning);
+    e.controller = static_cast<uint8_t>(cmd.controller);
+    cur_ = e;
+    // written before the motor moves: a reset at any later point leaves an honest record
+    cur_slot_ = &journal_.append(e);
+    persist();
+    if (!ctrl_.configure(cfg_.controllers[static_cast<int>(cmd.controller)])) {
+        finish(DoseStatus::kFailed, FaultCode::kNone);
+        return StartResult::kBadTarget;
+    }
+    auto_release_ = cmd.auto_release;
+    delivered_now_g_ = 0.0f;
+    dose_ticks_ = 0;
+    state_ = DoseState::kTare;
+    state_ticks_ = 0;
+    last_fault_ = FaultCode::kNone;
+    return StartResult::kAccepted;
+}
+
+void DoseCycle::stop_all() {
+    release_requested_ = false;
+    if (state_ == DoseState::kRelease && !cur_slot_) {
+        state_ = DoseState::kIdle;
+        return;
+    }
+    if (busy()) finish(DoseStatus::kAborted, FaultCode::kStopped);
+}
+
+bool DoseCycle::request_release() {
+    if (busy()) return false;
+    release_requested_ = true;
+    return true;
+}
+
+void DoseCycle::finish(DoseStatus st, FaultCode f) {
+    duty_ = 0.0f;
+    last_fault_ = f;
+    cur_.status = static_cast<uint8_t>(st);
+    cur_.fault = static_cast<uint8_t>(f);
+    cur_.delivered_mg = static_cast<int32_t>(lroundf(delivered_now_g_ * 1000.0f));
+    cur_.duration_ds = static_cast<uint32_t>(lroundf(static_cast<float>(dose_ticks_) * 10.0f / cfg_.tick_hz));
+    if (cur_slot_ != nullptr) *cur_slot_ = cur_;
+    persist();
+    cur_slot_ = nullptr;
+    ++finished_;
+    if (st == DoseStatus::kDelivered && auto_release_) {
+        state_ = DoseState::kRelease;
+        release_then_idle_ = true;
+    } else {
+        state_ = DoseState::kIdle;
+    }
+    state_ticks_ = 0;
+}
+
+float DoseCycle::drive(float u) const {
+    if (u <= 0.0f) return 0.0f;
+    if (cfg_.pipeline != Pipeline::kBest) return u;
+    // best: compensate the identified dead zone and never crawl slower than the dribble
+    const float dz = cfg_.deadzone_duty;
+    const float v = u < cfg_.dribble ? cfg_.dribble : (u > 1.0f ? 1.0f : u);
+    return dz + (1.0f - dz) * v;
+}
+
+void DoseCycle::begin_fill() {
+    ctrl_.start();
+    cut_ = false;
+    state_ = DoseState::kFill;
+    state_ticks_ = 0;
+    no_motion_ticks_ = 0;
+}
+
+ActuatorCommand DoseCycle::step(const SensorSample& s, const MassEstimate& e) {
+    ActuatorCommand out;
+    const bool filling = state_ == DoseState::kFill;
+    const bool driving = duty_ > (cfg_.pipeline == Pipeline::kBest ? cfg_.deadzone_duty + 0.05f : 0.35f);
+    const FaultCode f = safety_.step(s, e, driving, filling && duty_ > 0.0f);
+    ++state_ticks_;
+    if (busy()) ++dose_ticks_;
+    const bool moved = s.encoder_counts != last_enc_;
+    last_enc_ = s.encoder_counts;
+    no_motion_ticks_ = moved ? 0 : no_motion_ticks_ + 1;
+
+    const bool dose_active = cur_slot_ != nullptr;
+    if (f != FaultCode::kNone) last_fault_ = f;
+    if (dose_active && f != FaultCode::kNone) {
+        // motor off in this very tick; report what was delivered before the fault
+        delivered_now_g_ = cur_.cycle_delivered_g + (last_good_mass_g_ - tare_g_);
+        finish(DoseStatus::kAborted, f);
+        return out;
+    }
+    if (f == FaultCode::kNone) last_good_mass_g_ = e.mass_g;
+    const float limit_s = cfg_.max_duration_s;
+    if (dose_active && state_ != DoseState::kRecover && ticks_to_s(dose_ticks_) > limit_s) {
+        delivered_now_g_ = cur_.cycle_delivered_g + (e.mass_g - tare_g_);
+        finish(DoseStatus::kAborted, FaultCode::kTimeout);
+        return out;
+    }
+
+    const bool paper = cfg_.pipeline != Pipeline::kBest;
+    const float fir_wait_s = 8.6f;  // the paper's 85-tap filter must see a still tray
+    switch (state_) {
+    case DoseState::kIdle:
+        duty_ = 0.0f;
+        if (release_requested_) {
+            release_requested_ = false;
+            release_then_idle_ = true;
+            state_ = DoseState::kRelease;
+            state_ticks_ = 0;
+        }
+        break;
+
+    case DoseState::kRecover: {
+        duty_ = 0.0f;
+        const bool ready = ticks_to_s(state_ticks_) >= (paper ? fir_wait_s : cfg_.tare_s) &&
+                           (paper || e.sigma_g <= cfg_.sigma_ready_g);
+        if (ready || ticks_to_s(state_ticks_) > 10.0f) {
+            delivered_now_g_ = cur_.cycle_delivered_g + (e.mass_g - cur_.tare_g);
+            auto_release_ = false;  // the gateway decides what happens to a tray after a reset
+            finish(DoseStatus::kAborted, FaultCode::kReset);
+        }
+        break;
+    }
+
+    case DoseState::kTare:
+    case DoseState::kRetare: {
+        duty_ = 0.0f;
+        const float t = ticks_to_s(state_ticks_);
+        const bool ready = paper ? t >= (state_ == DoseState::kRetare ? fir_wait_s : cfg_.tare_s)
+                                 : (t >= cfg_.tare_s && e.sigma_g <= cfg_.sigma_ready_g);
+        if (ready || t > 8.0f + fir_wait_s) {
+            tare_g_ = e.mass_g;
+            cur_.tare_g = tare_g_;
+            const float remaining = target_g() - cur_.cycle_delivered_g;
+            const float room = cfg_.tray_capacity_g - tare_g_ - cfg_.cycle_margin_g;
+            if (room <= 1.0f) {
+                finish(DoseStatus::kFailed, FaultCode::kOverfill);
+                break;
+            }
+            last_cycle_ = remaining <= room;
+            cycle_target_g_ = last_cycle_ ? remaining : room;
+            ++cur_.cycles;
+            topups_ = 0;
+            if (cur_slot_ != nullptr) *cur_slot_ = cur_;
+            persist();
+            begin_fill();
+        }
+        break;
+    }
+
+    case DoseState::kFill: {
+        const float m = e.mass_g - tare_g_;
+        delivered_now_g_ = cur_.cycle_delivered_g + m;
+        if (paper) {
+            // the paper's rule: reference lowered by a fixed offset against the filter's delay
+            const float ref = cycle_target_g_ - cfg_.reference_offset_g;
+            const float u = ctrl_.step(ref, m);
+            duty_ = u;
+            // ends when the estimate reaches the reference or the P law no longer moves the belt
+            if (m >= ref || (state_ticks_ > 20 && no_motion_ticks_ >= 20)) {
+                duty_ = 0.0f;
+                cut_mass_g_ = m;
+                state_ = DoseState::kSettle;
+                state_ticks_ = 0;
+            }
+        } else {
+            // best: predicted stop. What lands after the cut scales with the belt's flow.
+            const float after_g = e.flow_g_s * after_s_;
+            if (m + after_g >= cycle_target_g_) {
+                duty_ = 0.0f;
+                cut_ = true;
+                cut_mass_g_ = m;
+                cut_flow_g_s_ = e.flow_g_s;
+                state_ = DoseState::kSettle;
+                state_ticks_ = 0;
+            } else {
+                const float u = ctrl_.step(cycle_target_g_ - after_g, m);
+                duty_ = drive(topups_ > 0 ? cfg_.dribble : u);
+            }
+        }
+        break;
+    }
+
+    case DoseState::kSettle: {
+        duty_ = 0.0f;
+        const float m = e.mass_g - tare_g_;
+        delivered_now_g_ = cur_.cycle_delivered_g + m;
+        const float t = ticks_to_s(state_ticks_);
+        bool ready;
+        if (paper) {
+            ready = t >= fir_wait_s;
+        } else {
+            ready = no_motion_ticks_ >= 3 && t >= after_s_ + cfg_.settle_s && e.sigma_g <= cfg_.sigma_ready_g;
+            ready = ready || t > 8.0f;
+        }
+        if (!ready) break;
+        if (!paper) {
+            if (cfg_.learn_after && cut_flow_g_s_ > 0.3f) {
+                // learn how long the flow goes on after the cut, dose by dose
+                const float obs = (m - cut_mass_g_) / cut_flow_g_s_;
+                after_s_ += 0.3f * (obs - after_s_);
+                if (after_s_ < 0.0f) after_s_ = 0.0f;
+                if (after_s_ > 3.0f) after_s_ = 3.0f;
+            }
+            cut_flow_g_s_ = 0.0f;
+            if (cycle_target_g_ - m > cfg_.verify_tol_g && topups_ < cfg_.max_topups) {
+                ++topups_;
+                ctrl_.start();
+                cut_ = false;
+                state_ = DoseState::kFill;
+                state_ticks_ = 0;
+                no_motion_ticks_ = 0;
+                break;
+            }
+        }
+        cur_.cycle_delivered_g += m;
+        delivered_now_g_ = cur_.cycle_delivered_g;
+        if (last_cycle_) {
+            finish(DoseStatus::kDelivered, FaultCode::kNone);
+        } else {
+            if (cur_slot_ != nullptr) *cur_slot_ = cur_;
+            persist();
+            release_then_idle_ = false;
+            state_ = DoseState::kRelease;
+            state_ticks_ = 0;
+        }
+        break;
+    }
+
+    case DoseState::kRelease:
+        duty_ = 0.0f;
+        out.release = ticks_to_s(state_ticks_) < cfg_.release_s * 0.5f;
+        if (ticks_to_s(state_ticks_) >= cfg_.release_s) {
+            state_ticks_ = 0;
+            state_ = release_then_idle_ ? DoseState::kIdle : DoseState::kRetare;
+            release_then_idle_ = false;
+        }
+        break;
+    }
+    out.motor_duty = duty_;
+    return out;
+}
+
+}  // namespace feeder

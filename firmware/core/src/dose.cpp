@@ -85,7 +85,7 @@ FaultCode SafetyMonitor::step(const SensorSample& s, const MassEstimate& e, bool
         same_imu_ = (ticks_ > 1 && same_imu(s, last_imu_)) ? same_imu_ + 1 : 0;
         last_imu_ = s;
     }
-    const uint32_t enc = s.encoder_counts;
+    uint32_t enc = s.encoder_counts;
     still_enc_ = (ticks_ > 1 && enc == last_enc_) ? still_enc_ + 1 : 0;
     last_enc_ = enc;
 
@@ -99,15 +99,26 @@ FaultCode SafetyMonitor::step(const SensorSample& s, const MassEstimate& e, bool
     if (driving && still_enc_ >= kStallTicks) return FaultCode::kMotorStall;
 
     // no flow: the belt carried enough for several grams and the tray did not gain a fifth of it
+    // The paper's estimate lags its filter by 4.2 s, so that pipeline compares it with the
+    // belt as it was that long ago (its raw model output is far too noisy under waves).
+    const bool lagging = cfg_.pipeline != Pipeline::kBest;
+    enc_hist_[enc_head_] = enc;
+    enc_head_ = static_cast<uint8_t>((enc_head_ + 1) % kEncHist);
+    if (lagging) {
+        const int back = ticks_ >= kEncHist ? kEncHist : static_cast<int>(ticks_);
+        enc = enc_hist_[(enc_head_ + kEncHist - back) % kEncHist];
+    }
+    const float mass = e.mass_g;
+    const float window_g = lagging ? 20.0f : 6.0f;
     if (filling && cfg_.g_per_count > 0.0f) {
         if (!flow_window_) {
             flow_window_ = true;
             flow_enc_start_ = enc;
-            flow_mass_start_ = e.mass_g;
+            flow_mass_start_ = mass;
         }
         const float expected_g = cfg_.g_per_count * static_cast<float>(enc - flow_enc_start_);
-        if (expected_g >= 6.0f) {
-            const float got = e.mass_g - flow_mass_start_;
+        if (expected_g >= window_g) {
+            const float got = mass - flow_mass_start_;
             flow_window_ = false;
             if (got < 0.2f * expected_g) return FaultCode::kNoFlow;
         }
@@ -246,12 +257,29 @@ ActuatorCommand DoseCycle::step(const SensorSample& s, const MassEstimate& e) {
     const bool dose_active = cur_slot_ != nullptr;
     if (f != FaultCode::kNone) last_fault_ = f;
     if (dose_active && f != FaultCode::kNone) {
-        // motor off in this very tick; report what was delivered before the fault
-        delivered_now_g_ = cur_.cycle_delivered_g + (last_good_mass_g_ - tare_g_);
+        // motor off in this very tick; report what was delivered before the fault plus what
+        // the belt had already sent on its way (the estimate itself may be what failed)
+        const float after_g = state_ == DoseState::kFill ? last_good_flow_g_s_ * after_s_ : 0.0f;
+        float mass = last_good_mass_g_;
+        if (f == FaultCode::kImuStuck || f == FaultCode::kLoadcellStuck) {
+            // found only after a second of repeats: take the mass from before they began and
+            // add what the belt carried since, by its encoder
+            const int back = (hist_head_ + kHist - (kHist - 1)) % kHist;
+            if (hist_count_ >= kHist && cfg_.g_per_count > 0.0f)
+                mass = hist_mass_[back] + cfg_.g_per_count * static_cast<float>(s.encoder_counts - hist_enc_[back]);
+        }
+        delivered_now_g_ = cur_.cycle_delivered_g + (mass - tare_g_) + after_g;
         finish(DoseStatus::kAborted, f);
         return out;
     }
-    if (f == FaultCode::kNone) last_good_mass_g_ = e.mass_g;
+    if (f == FaultCode::kNone) {
+        last_good_mass_g_ = e.mass_g;
+        last_good_flow_g_s_ = e.flow_g_s;
+    }
+    hist_mass_[hist_head_] = e.mass_g;
+    hist_enc_[hist_head_] = s.encoder_counts;
+    hist_head_ = static_cast<uint8_t>((hist_head_ + 1) % kHist);
+    if (hist_count_ < kHist) ++hist_count_;
     const float limit_s = cfg_.max_duration_s;
     if (dose_active && state_ != DoseState::kRecover && ticks_to_s(dose_ticks_) > limit_s) {
         delivered_now_g_ = cur_.cycle_delivered_g + (e.mass_g - tare_g_);
@@ -288,8 +316,9 @@ ActuatorCommand DoseCycle::step(const SensorSample& s, const MassEstimate& e) {
     case DoseState::kRetare: {
         duty_ = 0.0f;
         const float t = ticks_to_s(state_ticks_);
-        const bool ready = paper ? t >= (state_ == DoseState::kRetare ? fir_wait_s : cfg_.tare_s)
-                                 : (t >= cfg_.tare_s && e.sigma_g <= cfg_.sigma_ready_g);
+        // the paper's filter must have seen a still tray for its whole length: after a release
+        // (or a hand on the tray) anything sooner is a mix of before and after
+        const bool ready = paper ? t >= fir_wait_s : (t >= cfg_.tare_s && e.sigma_g <= cfg_.sigma_ready_g);
         if (ready || t > 8.0f + fir_wait_s) {
             tare_g_ = e.mass_g;
             cur_.tare_g = tare_g_;
@@ -317,6 +346,8 @@ ActuatorCommand DoseCycle::step(const SensorSample& s, const MassEstimate& e) {
             // the paper's rule: reference lowered by a fixed offset against the filter's delay
             const float ref = cycle_target_g_ - cfg_.reference_offset_g;
             const float u = ctrl_.step(ref, m);
+            ctrl_error_g_ = ref - m;
+            ctrl_out_ = u;
             duty_ = u;
             // ends when the estimate reaches the reference or the P law no longer moves the belt
             if (m >= ref || (state_ticks_ > 20 && no_motion_ticks_ >= 20)) {
@@ -337,6 +368,8 @@ ActuatorCommand DoseCycle::step(const SensorSample& s, const MassEstimate& e) {
                 state_ticks_ = 0;
             } else {
                 const float u = ctrl_.step(cycle_target_g_ - after_g, m);
+                ctrl_error_g_ = cycle_target_g_ - after_g - m;
+                ctrl_out_ = u;
                 duty_ = drive(topups_ > 0 ? cfg_.dribble : u);
             }
         }

@@ -6,7 +6,9 @@
 
 #include <CLI/CLI.hpp>
 
+#include "feeder/calib/fuzzy_train.hpp"
 #include "feeder/sim/calibration_io.hpp"
+#include "feeder/sim/dose_bench.hpp"
 #include "feeder/sim/harness.hpp"
 #include "feeder/sim/scenario.hpp"
 
@@ -78,6 +80,34 @@ int main(int argc, char** argv) {
     best->add_option("--json", json_path, "output JSON (default: stdout)");
     best->add_option("--plot", plot_png, "PNG of estimate against truth (gnuplot)");
     best->add_option("--trace-dir", trace_path, "folder for the CSV traces behind the figure");
+    int runs = 4;
+    std::string markdown;
+    auto* t4 = bench->add_subcommand("table4", "The paper's Table 4: P, Fuzzy-P and STR doses of 100/250/500 g, first and second");
+    t4->add_option("--scenario", scenario_path, "scenario JSON")->required();
+    t4->add_option("--pipeline", pipeline, "paper, best or both")->check(CLI::IsMember({"paper", "best", "both"}));
+    t4->add_option("--runs", runs, "runs per controller and target")->check(CLI::Range(1, 200));
+    t4->add_option("--seed", seed, "random seed");
+    t4->add_option("--paper-solver", method, "solver of the paper model's coefficients: ga or lm (same cost)")->check(CLI::IsMember({"ga", "lm"}));
+    t4->add_option("--json", json_path, "output JSON (default: stdout)");
+    t4->add_option("--markdown", markdown, "Table 4 in Markdown");
+    t4->add_option("--plot", plot_png, "PNG of 100 g dose responses (gnuplot)");
+
+    auto* ident = app.add_subcommand("identify", "The step test (full duty, no motion): K and T of K/(s(Ts+1)), P gain, dead zone");
+    ident->add_option("--scenario", scenario_path, "scenario JSON")->required();
+    ident->add_option("--seed", seed, "random seed");
+    ident->add_option("--json", json_path, "output JSON (default: stdout)");
+
+    auto* fz = app.add_subcommand("train-fuzzy", "Fuzzy-P sets by Fuzzy C-Means on P-controller doses; JSON and fuzzylite FLL");
+    fz->add_option("--scenario", scenario_path, "scenario JSON")->required();
+    fz->add_option("--pipeline", pipeline, "whose P doses: paper or best")->check(CLI::IsMember({"paper", "best"}));
+    fz->add_option("--seed", seed, "random seed");
+    fz->add_option("--out", out_path, "FIS JSON to write (the FLL goes beside it, .fll)")->required();
+
+    double target_g = 100.0;
+    auto* demo = app.add_subcommand("demo", "Commission a simulated dispenser and dose with each controller");
+    demo->add_option("--scenario", scenario_path, "scenario JSON")->required();
+    demo->add_option("--seed", seed, "random seed");
+    demo->add_option("--target", target_g, "dose in grams")->check(CLI::Range(1.0, 5000.0));
     bool bench_method_given = false;
     best->callback([&] { bench_method_given = best->count("--paper-solver") > 0; });
 
@@ -122,6 +152,76 @@ int main(int argc, char** argv) {
                 return c;
             });
             write_trace_csv(trace_path, rows);
+            return 0;
+        }
+        if (t4->parsed()) {
+            Table4Options o;
+            o.seed = seed;
+            o.runs = runs;
+            o.paper = pipeline != "best";
+            o.best = pipeline != "paper";
+            o.paper_solver = parse_method(method);
+            o.markdown = markdown;
+            o.plot_png = plot_png;
+            const auto j = bench_table4(sc, o);
+            if (!write_json(json_path, j)) {
+                std::cerr << "feeder-sim: cannot write " << json_path << "\n";
+                return 1;
+            }
+            return 0;
+        }
+        if (ident->parsed()) {
+            const CalibrationResult cal = calibrate(sc, seed, FitMethod::kLm, ga);
+            const Identification id = identify(sc, seed, cal.config);
+            nlohmann::json j = id.to_json();
+            j["scenario"] = sc.name;
+            if (!write_json(json_path, j)) {
+                std::cerr << "feeder-sim: cannot write " << json_path << "\n";
+                return 1;
+            }
+            return 0;
+        }
+        if (fz->parsed()) {
+            CommissionOptions co;
+            co.seed = seed;
+            nlohmann::json rep;
+            const AppConfig cfg = commission(sc, pipeline == "paper" ? Pipeline::kPaper : Pipeline::kBest, co, &rep);
+            nlohmann::json j;
+            j["schema"] = "feeder-fuzzy/1";
+            j["scenario"] = sc.name;
+            j["pipeline"] = pipeline == "paper" ? "paper" : "best";
+            j["training_points"] = rep["fuzzy_training_points"];
+            j["system"] = cfg.dose.controllers[1].fuzzy;
+            std::string fll_path = out_path;
+            const auto dot = fll_path.rfind(".json");
+            fll_path = (dot != std::string::npos ? fll_path.substr(0, dot) : fll_path) + ".fll";
+            if (!write_json(out_path, j)) {
+                std::cerr << "feeder-sim: cannot write " << out_path << "\n";
+                return 1;
+            }
+            std::ofstream fll(fll_path);
+            fll << calib::to_fll(cfg.dose.controllers[1].fuzzy);
+            if (!fll) {
+                std::cerr << "feeder-sim: cannot write " << fll_path << "\n";
+                return 1;
+            }
+            std::cerr << "feeder-sim: fuzzy system written to " << out_path << " and " << fll_path << "\n";
+            return 0;
+        }
+        if (demo->parsed()) {
+            std::cerr << "feeder-sim: commissioning a simulated dispenser on " << sc.name
+                      << " (calibration, step test, trial doses), then one dose per controller...\n";
+            const auto j = demo_dose(sc, seed, target_g);
+            std::cout << j.dump(2) << "\n";
+            std::cout << "\nResult on " << sc.name << ":\n";
+            for (const auto& d : j["doses"]) {
+                char line[256];
+                std::snprintf(line, sizeof line, "  %-6s target %.1f g  delivered %.2f g (dispenser says %.2f g)  error %+.2f g  in %.1f s  %s\n",
+                              d["controller"].get<std::string>().c_str(), d["target_g"].get<double>(),
+                              d["true_g"].get<double>(), d["reported_g"].get<double>(), d["error_g"].get<double>(),
+                              d["duration_s"].get<double>(), d["status"].get<std::string>().c_str());
+                std::cout << line;
+            }
             return 0;
         }
         if (best->parsed()) {

@@ -120,6 +120,9 @@ private:
     float flow_mass_start_ = 0.0f;
     bool flow_window_ = false;
     uint32_t ticks_ = 0;
+    static constexpr int kEncHist = 48;  // > the paper filter's 42-tick delay
+    uint32_t enc_hist_[kEncHist] = {};
+    uint8_t enc_head_ = 0;
 };
 
 class DoseCycle {
@@ -145,6 +148,10 @@ public:
     const Journal& journal() const { return journal_; }
     const JournalEntry* last_result() const { return journal_.recent(0); }
     uint32_t finished_doses() const { return finished_; }
+    // what the controller saw and said on the last fill tick (for training and traces)
+    float controller_error_g() const { return ctrl_error_g_; }
+    float controller_output() const { return ctrl_out_; }
+    bool filling() const { return state_ == DoseState::kFill; }
 
 private:
     void finish(DoseStatus st, FaultCode f);
@@ -169,11 +176,17 @@ private:
     float cycle_target_g_ = 0.0f, tare_g_ = 0.0f, delivered_now_g_ = 0.0f;
     float cut_mass_g_ = 0.0f, cut_flow_g_s_ = 0.0f;
     float after_s_ = 0.45f;
-    float last_good_mass_g_ = 0.0f;
+    float last_good_mass_g_ = 0.0f, last_good_flow_g_s_ = 0.0f;
+    // the last ticks' mass and encoder, for faults that are recognised only after repeats
+    static constexpr int kHist = 13;
+    float hist_mass_[kHist] = {};
+    uint32_t hist_enc_[kHist] = {};
+    uint8_t hist_head_ = 0, hist_count_ = 0;
     int16_t topups_ = 0;
     bool cut_ = false;
     bool last_cycle_ = true;
     float duty_ = 0.0f;
+    float ctrl_error_g_ = 0.0f, ctrl_out_ = 0.0f;
     uint32_t last_enc_ = 0;
     uint32_t finished_ = 0;
 };

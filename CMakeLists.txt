@@ -34,9 +34,6 @@ get_filename_component(FEEDER_SCENARIO_DIR "${FEEDER_SCENARIO_DIR}" ABSOLUTE)
 enable_testing()
 add_subdirectory(firmware)
 add_subdirectory(gateway)
-if(FEEDER_TESTS)
-  add_subdirectory(tests)
-endif()
 
 # The firmware, built again for the chip by its own toolchain in a nested build, so that the
 # freestanding rules (no heap, no exceptions, no RTTI, float only) are checked on every build.
@@ -56,4 +53,8 @@ if(FEEDER_CROSS)
     BUILD_ALWAYS ON
     INSTALL_COMMAND "")
   set(FEEDER_ARM_ELF ${CMAKE_BINARY_DIR}/firmware-arm/feeder-fw.elf CACHE INTERNAL "")
+endif()
+
+if(FEEDER_TESTS)
+  add_subdirectory(tests)
 endif()

@@ -1,13 +1,10 @@
-// Placeholder main that links both estimator pipelines into the image until the board layer exists.
+// Core image for the chip until the board layer exists: the whole dispenser application (both
+// estimator pipelines, the three controllers, the dose cycle) fed from volatile stand-ins.
 #include <stdint.h>
 
 #include <new>
 
-#include "feeder/estimator.hpp"
-#include "feeder/sample.hpp"
-
-// TODO(lead): wire feeder::DoseController (feeder/control.hpp) here once it lands; until then
-// only the estimators are exercised, so the flash/RAM figures do not include the controller.
+#include "feeder/app.hpp"
 
 namespace {
 
@@ -21,23 +18,43 @@ struct VolatileSource {
     float accel_m_s2[3];
     uint8_t imu_new;
     uint32_t encoder_counts;
+    uint32_t command_id;
+    int32_t command_target_mg;
+    uint8_t command_controller;
+    uint8_t command_pipeline;
 };
 volatile VolatileSource g_source;
 
 struct VolatileSink {
-    float best_mass_g, best_sigma_g, best_flow_g_s;
-    float paper_mass_g;
-    uint8_t valid_mask;
-    uint8_t configured_mask;
+    float mass_g, duty;
+    uint8_t release, state, fault;
 };
 volatile VolatileSink g_sink;
 
-// Static, not on the 2 KB stack: each estimator holds two 129-tap FIR buffers (~1.5 KB in all).
-// Raw .bss storage constructed in main(): as plain globals their few non-zero member
-// initialisers put the whole objects in .data, i.e. ~3 KB of mostly zeros copied from flash.
-// Placement new is inline (<new>) and allocates nothing.
-alignas(feeder::MassEstimator) uint8_t g_best_storage[sizeof(feeder::MassEstimator)];
-alignas(feeder::MassEstimator) uint8_t g_paper_storage[sizeof(feeder::MassEstimator)];
+// The journal lives in RAM here; flash pages with wear levelling come with the board layer.
+class RamJournalStore final : public feeder::JournalStore {
+public:
+    bool load(feeder::Journal& out) override {
+        if (!has_) return false;
+        out = j_;
+        return true;
+    }
+    bool save(const feeder::Journal& j) override {
+        j_ = j;
+        has_ = true;
+        return true;
+    }
+
+private:
+    feeder::Journal j_{};
+    bool has_ = false;
+};
+
+// Raw .bss storage constructed in main(): as plain globals the objects' few non-zero member
+// initialisers would put them whole in .data (copied from flash). Placement new allocates nothing.
+alignas(feeder::DispenserApp) uint8_t g_app_storage[sizeof(feeder::DispenserApp)];
+alignas(RamJournalStore) uint8_t g_store_storage[sizeof(RamJournalStore)];
+alignas(feeder::AppConfig) uint8_t g_cfg_storage[sizeof(feeder::AppConfig)];
 
 feeder::SensorSample read_source() {
     feeder::SensorSample s;
@@ -57,29 +74,28 @@ feeder::SensorSample read_source() {
 }  // namespace
 
 int main() {
-    // Default configuration, except the two `best` coefficients configure() rejects at zero:
-    // nominal placeholders until calibration values are read from flash by the board layer.
-    feeder::EstimatorConfig best_cfg{};
-    best_cfg.best_p[feeder::kCountsPerG] = 1.0f;
-    best_cfg.best_p[feeder::kCdG] = 50.0f;
-    const feeder::EstimatorConfig paper_cfg{};
-
-    feeder::MassEstimator& best_est = *new (g_best_storage) feeder::MassEstimator();
-    feeder::MassEstimator& paper_est = *new (g_paper_storage) feeder::MassEstimator();
-
-    uint8_t configured = 0;
-    if (best_est.configure(best_cfg, feeder::Pipeline::kBest)) configured |= 1u;
-    if (paper_est.configure(paper_cfg, feeder::Pipeline::kPaper)) configured |= 2u;
-    g_sink.configured_mask = configured;
-
+    feeder::AppConfig& cfg = *new (g_cfg_storage) feeder::AppConfig();
+    // placeholders the estimator rejects at zero, until calibration is read from flash
+    cfg.estimator.best_p[feeder::kCountsPerG] = 1.0f;
+    cfg.estimator.best_p[feeder::kCdG] = 50.0f;
+    cfg.pipeline = g_source.command_pipeline ? feeder::Pipeline::kBest : feeder::Pipeline::kPaper;
+    auto* store = new (g_store_storage) RamJournalStore();
+    feeder::DispenserApp& app = *new (g_app_storage) feeder::DispenserApp();
+    app.configure(cfg, store);
+    app.boot();
     for (;;) {
-        const feeder::SensorSample s = read_source();
-        const feeder::MassEstimate best = best_est.step(s);
-        const feeder::MassEstimate paper = paper_est.step(s);
-        g_sink.best_mass_g = best.mass_g;
-        g_sink.best_sigma_g = best.sigma_g;
-        g_sink.best_flow_g_s = best.flow_g_s;
-        g_sink.paper_mass_g = paper.mass_g;
-        g_sink.valid_mask = static_cast<uint8_t>((best.valid ? 1u : 0u) | (paper.valid ? 2u : 0u));
+        if (g_source.command_id != 0) {
+            feeder::DoseCommand c;
+            c.dose_id = g_source.command_id;
+            c.target_mg = g_source.command_target_mg;
+            c.controller = static_cast<feeder::ControllerKind>(g_source.command_controller % 3);
+            app.start_dose(c);
+        }
+        const feeder::ActuatorCommand out = app.tick(read_source());
+        g_sink.mass_g = app.estimate().mass_g;
+        g_sink.duty = out.motor_duty;
+        g_sink.release = out.release ? 1 : 0;
+        g_sink.state = static_cast<uint8_t>(app.dose().state());
+        g_sink.fault = static_cast<uint8_t>(app.dose().last_fault());
     }
 }

@@ -164,6 +164,7 @@ AppConfig commission(const Scenario& s, Pipeline p, const CommissionOptions& o, 
     const float kp = static_cast<float>(id.fit.kp_duty_per_g);  // damping ratio 1, Eq. (11)
     for (auto& c : dc.controllers) c.kp_duty_per_g = kp;
     dc.controllers[2].str.init_duty = 0.6f;
+    dc.controllers[2].str.kmax = 20.0f * kp;  // a tuned gain far beyond the identified one is not believed
     dc.nominal_flow_g_s = static_cast<float>(id.fit.k_g_s);
     dc.g_per_count = static_cast<float>(id.g_per_count);
     dc.tray_capacity_g = static_cast<float>(s.feeder.tray_capacity_g);  // a property of the design

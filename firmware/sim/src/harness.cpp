@@ -178,11 +178,11 @@ void plot(const std::string& png, const std::string& dir, const std::string& tit
        << "set datafile separator ','\nset key top left\nset grid\nset multiplot layout 3,1 title '" << title << "'\n"
        << "set xlabel 't [s]'\nset ylabel 'mass [g]'\n"
        << "set title 'hold 100 g under motion'\n"
-       << "plot '" << dir << "/hold100.csv' every ::1 u 1:7 w l lc rgb '#bbbbbb' t 'uncompensated', '' every ::1 u 1:5 w l lw 2 t 'paper', '' every ::1 u 1:6 w l lw 2 t 'best', '' every ::1 u 1:2 w l lw 2 lc rgb 'black' t 'true'\n"
+       << "plot '" << dir << "/hold100.csv' every ::1 u 1:7 w l lc rgb '#bbbbbb' t 'uncompensated', '' every ::1 u 1:5 w l lw 2 t 'paper', '' every ::1 u 1:2 w l lw 3 lc rgb 'black' t 'true', '' every ::1 u 1:6 w l lw 1 lc rgb '#0072b2' t 'best'\n"
        << "set title 'step 0 -> 100 g'\n"
-       << "plot '" << dir << "/step.csv' every ::1 u 1:7 w l lc rgb '#bbbbbb' t 'uncompensated', '' every ::1 u 1:5 w l lw 2 t 'paper', '' every ::1 u 1:6 w l lw 2 t 'best', '' every ::1 u 1:2 w l lw 2 lc rgb 'black' t 'true'\n"
+       << "plot '" << dir << "/step.csv' every ::1 u 1:7 w l lc rgb '#bbbbbb' t 'uncompensated', '' every ::1 u 1:5 w l lw 2 t 'paper', '' every ::1 u 1:2 w l lw 3 lc rgb 'black' t 'true', '' every ::1 u 1:6 w l lw 1 lc rgb '#0072b2' t 'best'\n"
        << "set title 'ramp from the belt, about 3 g/s'\n"
-       << "plot '" << dir << "/ramp.csv' every ::1 u 1:7 w l lc rgb '#bbbbbb' t 'uncompensated', '' every ::1 u 1:5 w l lw 2 t 'paper', '' every ::1 u 1:6 w l lw 2 t 'best', '' every ::1 u 1:2 w l lw 2 lc rgb 'black' t 'true'\n"
+       << "plot '" << dir << "/ramp.csv' every ::1 u 1:7 w l lc rgb '#bbbbbb' t 'uncompensated', '' every ::1 u 1:5 w l lw 2 t 'paper', '' every ::1 u 1:2 w l lw 3 lc rgb 'black' t 'true', '' every ::1 u 1:6 w l lw 1 lc rgb '#0072b2' t 'best'\n"
        << "unset multiplot\n";
     gp.close();
     const std::string cmd = "gnuplot '" + script + "' 2>&1";

@@ -523,7 +523,7 @@ FitResult fit_best_lm(const std::vector<CalibRecord>& data, const std::vector<do
 // ---------------------------------------------------------------------------------------
 // Paper initial guess. For fixed c0 and c6 the model is linear in c1..c5:
 //   m + c0 = c1 * (y + c0)/cos(theta) + E*(c2 theta + c3 w^2 + c4 w + c5 a),  E = exp(-c6 y+)
-// so a grid over c6 (0 .. 0.02 1/g) and c0 (0 .. 3000 g) with a linear least-squares solve
+// so a grid over c6 (0 .. 0.02 1/g) and c0 (-3000 .. 3000 g: without tilt c0 is barely identified and may go negative) with a linear least-squares solve
 // per node finds the global minimum of Eq. (6) to the grid's resolution. The Gram matrix of
 // the base columns is formed once per c6; every c0 is then a 5x5 solve.
 // ---------------------------------------------------------------------------------------
@@ -546,7 +546,7 @@ std::vector<double> paper_initial_guess(const std::vector<CalibRecord>& data) {
                 E * d.a[i], d.m[i], 1.0;
             G.noalias() += v * v.transpose();
         }
-        for (double c0 = 0.0; c0 <= 3000.0; c0 += 10.0) {
+        for (double c0 = -3000.0; c0 <= 3000.0; c0 += 10.0) {  // no sign assumed: the paper bounds nothing
             // regressors X = [col0 + c0 col1, col2..col5], target t = col6 + c0 col7
             Eigen::Matrix<double, 5, B> L = Eigen::Matrix<double, 5, B>::Zero();
             L(0, 0) = 1.0;

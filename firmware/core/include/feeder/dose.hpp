@@ -152,6 +152,7 @@ public:
     float controller_error_g() const { return ctrl_error_g_; }
     float controller_output() const { return ctrl_out_; }
     bool filling() const { return state_ == DoseState::kFill; }
+    const DoseController& controller() const { return ctrl_; }
 
 private:
     void finish(DoseStatus st, FaultCode f);

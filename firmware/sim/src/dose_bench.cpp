@@ -48,10 +48,16 @@ Identification identify(const Scenario& scen, uint64_t seed, const EstimatorConf
             m.push_back(est.step(smp).mass_g - base);
             enc.push_back(smp.encoder_counts);
         }
+        // The paper's structure, K/(s(Ts+1)) without dead time: T then carries every lag of the
+        // loop (motor, fall, converter), which is what the P gain of Eq. (11) must respect. A
+        // second fit with a dead time gives the fall delay for the flow model only: with both
+        // free, T and the delay trade against each other and T can collapse to zero.
         calib::StepFitOptions fo;
-        fo.fit_dead_time = true;
         fo.fit_offset = true;
         id.fit = calib::fit_step_response(t, m, 1.0, fo);
+        calib::StepFitOptions fd = fo;
+        fd.fit_dead_time = true;
+        id.fit.dead_time_s = calib::fit_step_response(t, m, 1.0, fd).dead_time_s;
         // grams per encoder count over the steady part, encoder shifted by the dead time
         const int lag = static_cast<int>(std::lround(id.fit.dead_time_s * rate));
         const int a = static_cast<int>(5 * rate), b = n - 1;
@@ -173,7 +179,7 @@ AppConfig commission(const Scenario& s, Pipeline p, const CommissionOptions& o, 
         cfg.estimator.flow_delay_ticks =
             static_cast<int16_t>(std::clamp<long>(std::lround(id.fit.dead_time_s * hz), 0, 7));
         dc.deadzone_duty = static_cast<float>(id.deadzone_duty);
-        dc.after_s = static_cast<float>(id.fit.dead_time_s + id.fit.t_s);
+        dc.after_s = static_cast<float>(id.fit.t_s);
     }
 
     // trial doses with the P controller at full storage: the paper's offset, the best

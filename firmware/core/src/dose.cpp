@@ -133,6 +133,7 @@ void DoseCycle::configure(const DoseConfig& cfg, JournalStore* store) {
     cfg_ = cfg;
     store_ = store;
     after_s_ = cfg.after_s;
+    after_n_ = cfg.after_n;
     safety_.configure(cfg);
     state_ = DoseState::kIdle;
 }
@@ -392,8 +393,11 @@ ActuatorCommand DoseCycle::step(const SensorSample& s, const MassEstimate& e) {
         if (!paper) {
             if (cfg_.learn_after && cut_flow_g_s_ > 0.3f) {
                 // learn how long the flow goes on after the cut, dose by dose
+                // a plain mean over the first doses, then an exponential one that follows the feed
                 const float obs = (m - cut_mass_g_) / cut_flow_g_s_;
-                after_s_ += 0.3f * (obs - after_s_);
+                if (after_n_ < 1000) ++after_n_;
+                const float rate = 1.0f / static_cast<float>(after_n_ < 4 ? after_n_ : 4);
+                after_s_ += rate * (obs - after_s_);
                 if (after_s_ < 0.0f) after_s_ = 0.0f;
                 if (after_s_ > 3.0f) after_s_ = 3.0f;
             }

@@ -184,7 +184,6 @@ void RtuSlave::start_frame(uint8_t b, uint32_t now_us) {
 }
 
 void RtuSlave::on_byte(uint8_t b, uint32_t now_us) {
-    if (rx_ == Rx::kOff) return;
     // Half duplex: while we drive the line, what comes back is our own echo (RE not gated).
     if (tx_ == Tx::kActive) return;
     // Time the line was silent: timestamps mark the end of a character, so one character

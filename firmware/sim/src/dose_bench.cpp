@@ -210,7 +210,10 @@ AppConfig commission(const Scenario& s, Pipeline p, const CommissionOptions& o, 
         const JournalEntry* e = d.app().dose().last_result();
         const double reported = e ? e->delivered_mg * 1e-3 : 0.0;
         offset_sum += reported - targets[i % 5];
-        if (p == Pipeline::kBest) dc.after_s = d.app().dose().after_s();  // learned, kept in flash
+        if (p == Pipeline::kBest) {  // learned, kept in flash
+            dc.after_s = d.app().dose().after_s();
+            dc.after_n = d.app().dose().after_n();
+        }
         trials.push_back({{"target_g", targets[i % 5]}, {"reported_g", reported}});
     }
     if (p == Pipeline::kPaper) dc.reference_offset_g = static_cast<float>(offset_sum / std::max(1, o.trial_doses));

@@ -74,6 +74,7 @@ struct DoseConfig {
     float deadzone_duty = 0.0f;          // identified; the drive is compensated for it
     float after_s = 0.45f;               // mass still to come after cut-off = flow * after_s
     bool learn_after = true;             // refine after_s dose by dose from what landed
+    uint16_t after_n = 0;                // doses after_s has learned from (kept with it)
     float dribble = 0.12f;               // minimum drive above the dead zone near the end
     float verify_tol_g = 0.15f;          // a shortfall above this is topped up
     int16_t max_topups = 3;
@@ -145,6 +146,7 @@ public:
     float target_g() const { return static_cast<float>(cur_.target_mg) * 1e-3f; }
     float duty() const { return duty_; }
     float after_s() const { return after_s_; }
+    uint16_t after_n() const { return after_n_; }
     const Journal& journal() const { return journal_; }
     const JournalEntry* last_result() const { return journal_.recent(0); }
     uint32_t finished_doses() const { return finished_; }
@@ -177,6 +179,7 @@ private:
     float cycle_target_g_ = 0.0f, tare_g_ = 0.0f, delivered_now_g_ = 0.0f;
     float cut_mass_g_ = 0.0f, cut_flow_g_s_ = 0.0f;
     float after_s_ = 0.45f;
+    uint16_t after_n_ = 0;
     float last_good_mass_g_ = 0.0f, last_good_flow_g_s_ = 0.0f;
     // the last ticks' mass and encoder, for faults that are recognised only after repeats
     static constexpr int kHist = 13;

@@ -46,7 +46,7 @@ void release_tray(SimDispenser& d);
 struct CommissionOptions {
     uint64_t seed = 1;
     FitMethod paper_solver = FitMethod::kLm;
-    int trial_doses = 3;
+    int trial_doses = 5;
 };
 // Everything a dispenser is given before it doses on its own: calibration, identification,
 // P gain (damping 1), the paper's reference offset or the best pipeline's learned after-flow,

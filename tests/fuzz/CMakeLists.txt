@@ -1,0 +1,58 @@
+# libFuzzer targets, compiled by clang++ directly (the main build may be g++) and run briefly by ctest (label fuzz).
+find_program(FEEDER_FUZZ_CXX NAMES clang++-14 clang++ DOC "clang++ with libFuzzer, for the fuzz targets")
+if(NOT FEEDER_FUZZ_CXX)
+  message(STATUS "fuzz: no clang++, fuzz targets skipped (Debian: clang libclang-rt-14-dev)")
+  return()
+endif()
+
+set(FEEDER_FUZZ_FLAGS -std=c++17 -g -O1 -Wall -Wextra
+    -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all)
+
+# clang without compiler-rt's libFuzzer links nothing: probe once per compiler, keep the answer.
+if(NOT FEEDER_FUZZ_PROBED STREQUAL FEEDER_FUZZ_CXX)
+  set(probe_dir ${CMAKE_CURRENT_BINARY_DIR}/probe)
+  file(WRITE ${probe_dir}/probe.cpp
+    "#include <stddef.h>\n#include <stdint.h>\n"
+    "extern \"C\" int LLVMFuzzerTestOneInput(const uint8_t*, size_t) { return 0; }\n")
+  execute_process(
+    COMMAND ${FEEDER_FUZZ_CXX} ${FEEDER_FUZZ_FLAGS} probe.cpp -o probe
+    WORKING_DIRECTORY ${probe_dir}
+    RESULT_VARIABLE probe_rc OUTPUT_QUIET ERROR_QUIET)
+  if(probe_rc EQUAL 0)
+    set(FEEDER_FUZZ_OK ON CACHE INTERNAL "")
+  else()
+    set(FEEDER_FUZZ_OK OFF CACHE INTERNAL "")
+  endif()
+  set(FEEDER_FUZZ_PROBED "${FEEDER_FUZZ_CXX}" CACHE INTERNAL "")
+endif()
+if(NOT FEEDER_FUZZ_OK)
+  message(STATUS "fuzz: ${FEEDER_FUZZ_CXX} cannot link -fsanitize=fuzzer, fuzz targets skipped "
+                 "(Debian: libclang-rt-14-dev)")
+  return()
+endif()
+message(STATUS "fuzz: building fuzz targets with ${FEEDER_FUZZ_CXX}")
+
+set(FEEDER_CORE_DIR ${PROJECT_SOURCE_DIR}/firmware/core)
+set(FUZZ_RTU_SLAVE ${CMAKE_CURRENT_BINARY_DIR}/fuzz_rtu_slave)
+add_custom_command(
+  OUTPUT ${FUZZ_RTU_SLAVE}
+  COMMAND ${FEEDER_FUZZ_CXX} ${FEEDER_FUZZ_FLAGS} -I${FEEDER_CORE_DIR}/include
+          ${CMAKE_CURRENT_SOURCE_DIR}/fuzz_rtu_slave.cpp ${FEEDER_CORE_DIR}/src/modbus_rtu.cpp
+          -o ${FUZZ_RTU_SLAVE}
+  DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/fuzz_rtu_slave.cpp
+          ${FEEDER_CORE_DIR}/src/modbus_rtu.cpp
+          ${FEEDER_CORE_DIR}/include/feeder/modbus_rtu.hpp
+  COMMENT "fuzz: fuzz_rtu_slave (clang++, libFuzzer + ASan + UBSan)"
+  VERBATIM)
+add_custom_target(fuzz_targets ALL DEPENDS ${FUZZ_RTU_SLAVE})
+
+# A fresh, empty corpus on every run, so the run time and the result do not drift with history;
+# crash inputs land in fuzz-artifacts/ of the build tree.
+add_test(NAME fuzz_rtu_slave
+  COMMAND ${CMAKE_COMMAND}
+          -DFUZZER=${FUZZ_RTU_SLAVE}
+          -DCORPUS=${CMAKE_CURRENT_BINARY_DIR}/corpus/fuzz_rtu_slave
+          -DARTIFACTS=${CMAKE_CURRENT_BINARY_DIR}/fuzz-artifacts
+          "-DFUZZ_ARGS=-max_total_time=20;-rss_limit_mb=1024"
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/run_fuzzer.cmake)
+set_tests_properties(fuzz_rtu_slave PROPERTIES LABELS fuzz TIMEOUT 120)

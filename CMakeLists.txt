@@ -32,6 +32,7 @@ set(FEEDER_SCENARIO_DIR "${CMAKE_SOURCE_DIR}/../shared/scenarios" CACHE PATH "Fo
 get_filename_component(FEEDER_SCENARIO_DIR "${FEEDER_SCENARIO_DIR}" ABSOLUTE)
 
 enable_testing()
+add_subdirectory(protocol)
 add_subdirectory(firmware)
 add_subdirectory(gateway)
 

@@ -6,7 +6,7 @@ set -euo pipefail
 
 PACKAGES=(
   # host build
-  build-essential cmake ninja-build ccache pkg-config
+  build-essential cmake ninja-build ccache pkg-config python3
   libgtest-dev libgmock-dev
   nlohmann-json3-dev libcli11-dev libspdlog-dev
   # calibration (least squares) and the fuzzy reference used by tests

@@ -40,7 +40,7 @@ TYPES = {  # name: (words, code, raw min, raw max, C type)
     "i32": (2, 3, -0x80000000, 0x7FFFFFFF, "int32_t"),
     "f32": (2, 4, None, None, "float"),
 }
-TABLES = {"input": 0, "holding": 1}  # input: FC 0x04; holding: FC 0x03, 0x06, 0x10 (0x17)
+TABLES = {"input": 0, "holding": 1}  # input: FC 0x04; holding: FC 0x03, 0x06, 0x10
 ACCESS = {"R": 1, "W": 2, "RW": 3}   # bit 0 readable, bit 1 writable
 NAME_RE = re.compile(r"^[a-z][a-z0-9_]*$")
 TOPIC_RE = re.compile(r"^[A-Z][A-Za-z0-9]*$")
@@ -48,9 +48,16 @@ IDL_TYPES = {"boolean", "octet", "short", "unsigned short", "long", "unsigned lo
              "unsigned long long", "float", "double", "string"}
 IDL_OF = {"u16": "unsigned short", "i16": "short", "u32": "unsigned long", "i32": "long", "f32": "float"}
 F32_MAX = 3.4028234663852886e38
+# IDL 4.2 keywords: a field may not collide with one, case-insensitively (idlc refuses the file)
+IDL_KEYWORDS = set("""abstract any alias attribute bitfield bitmask bitset boolean case char component connector
+    const consumes context custom default double exception emits enum eventtype factory false finder fixed float
+    getraises getter home import in inout interface local long manages map mirrorport module multiple native
+    object octet oneway out primarykey private port porttype provides public publishes raises readonly setraises
+    setter sequence short string struct supports switch true truncatable typedef typeid typename typeprefix
+    unsigned union uses valuebase valuetype void wchar wstring int8 uint8 int16 int32 int64 uint16 uint32 uint64""".split())
 EXCEPTIONS = [  # code, name, when this unit answers it
-    (0x01, "illegal_function", "function code other than 0x03, 0x04, 0x06, 0x10, 0x17; FC 0x06 to a 32-bit register or an atomic block"),
-    (0x02, "illegal_data_address", "an address not in the map, a request starting or ending inside a 32-bit value, a write to a read-only register, an atomic block written in part, quantity 0 or above 125 (read) / 123 (write)"),
+    (0x01, "illegal_function", "function code other than 0x03, 0x04, 0x06, 0x08 (sub-function 0) and 0x10"),
+    (0x02, "illegal_data_address", "an address not in the map, a request starting or ending inside a 32-bit value, a write to a read-only register, a 32-bit value or an atomic block written in part (also by FC 0x06), quantity 0 or above 125 (read) / 123 (write)"),
     (0x03, "illegal_data_value", "a value outside its range, not one of its enumeration's values, a wrong key, a commit whose CRC does not match, byte count not 2 x quantity"),
     (0x04, "server_device_failure", "flash write failed"),
     (0x06, "server_device_busy", "configuration commit while a dose runs"),
@@ -269,6 +276,9 @@ def validate(doc, errors):
                 errors.append(f"{fw}: bad or repeated name")
                 continue
             seen.add(fn)
+            if fn.lower() in IDL_KEYWORDS:
+                errors.append(f"{fw}: '{fn}' is an IDL keyword")
+                continue
             fld = {"name": fn, "key": bool(f.get("key", False)), "description": f.get("description", "")}
             if "register" in f:
                 r = by_name.get(f["register"])
@@ -439,8 +449,8 @@ def range_text(r):
         return f"{fmt_g(r['min'])} .. {fmt_g(r['max'])}"
     if r["scale"] != 1:
         return f"{r['min']} .. {r['max']} ({fmt_g(r['min'] * r['scale'])} .. {fmt_g(r['max'] * r['scale'])} {r['unit']})"
-    if r["max"] > 9999:
-        return f"{r['min']} .. {r['max']} (0x{r['max']:X})" if r["min"] >= 0 else f"{r['min']} .. {r['max']}"
+    if r["enum"] and r["max"] > 255:  # keys read better in hex
+        return f"0x{r['min']:04X} .. 0x{r['max']:04X}"
     return f"{r['min']} .. {r['max']}"
 
 
@@ -465,7 +475,7 @@ def gen_registers(s, h):
         o.append(f"constexpr uint32_t k{camel(c['name'])} = {v};  // {c['description']}\n")
     o.append("\nenum Type : uint8_t { kU16 = 0, kI16 = 1, kU32 = 2, kI32 = 3, kF32 = 4 };\n")
     o.append("enum Access : uint8_t { kRead = 1, kWrite = 2, kReadWrite = 3 };  // bit 0 read, bit 1 write\n")
-    o.append("enum Table : uint8_t { kInput = 0, kHolding = 1 };  // FC 0x04; FC 0x03/0x06/0x10/0x17\n")
+    o.append("enum Table : uint8_t { kInput = 0, kHolding = 1 };  // FC 0x04; FC 0x03/0x06/0x10\n")
     o.append("enum BlockFlags : uint8_t { kAtomic = 1, kStaged = 2, kBroadcast = 4 };\n\n")
     o.append("// Modbus exception codes this slave answers with.\n")
     for code, name, why in EXCEPTIONS:
@@ -586,13 +596,11 @@ constexpr uint8_t check_read(uint8_t table, uint16_t first, uint16_t quantity) {
     }
     return a == end ? kExNone : kExIllegalDataAddress;
 }
-// Writes (FC 0x06 when quantity == 1 and single = true, FC 0x10 otherwise): writable, whole
-// 32-bit values, an atomic block whole and alone; FC 0x06 cannot carry a 32-bit value.
-constexpr uint8_t check_write(uint16_t first, uint16_t quantity, bool single) {
+// Writes (FC 0x06 arrives as quantity 1, FC 0x10 as its quantity: RegisterBank::write_holding
+// cannot tell them apart and need not): every register writable, 32-bit values whole (so FC 0x06
+// never carries half of one), an atomic block whole.
+constexpr uint8_t check_write(uint16_t first, uint16_t quantity) {
     if (quantity == 0 || quantity > kMaxWriteWords) return kExIllegalDataAddress;
-    const RegisterInfo* r0 = find_holding(first);
-    if (r0 == nullptr) return kExIllegalDataAddress;
-    if (single && (r0->words != 1 || (kBlocks[r0->block].flags & kAtomic) != 0)) return kExIllegalFunction;
     uint32_t a = first;
     const uint32_t end = static_cast<uint32_t>(first) + quantity;
     if (end > 0x10000u) return kExIllegalDataAddress;
@@ -824,7 +832,8 @@ def gen_idl(s, h):
          f"  const unsigned long SCHEMA_HASH = 0x{h:08X};\n\n"]
     for e in s["enums"].values():
         if e["kind"] == "values":
-            o.append(f"  // {e['name']}: {e['description']} " + ", ".join(f"{v['value']} = {v['name']}" for v in e["values"]) + "\n")
+            o.append(f"  // {e['name']}: {e['description']} " + ", ".join(
+                f"{v['value'] if v['value'] < 256 else hex(v['value'])} = {v['name']}" for v in e["values"]) + "\n")
         else:
             o.append(f"  // {e['name']} (bits): {e['description']} " + ", ".join(f"bit {v['value']} = {v['name']}" for v in e["values"]) + "\n")
     o.append("\n")
@@ -859,11 +868,11 @@ def gen_markdown(s, h):
          f"Schema `{s['name']}` version **{s['version']}**, hash **0x{h:08X}**.\n\n",
          "## Conventions\n\n",
          "- Modbus RTU on RS-485. Function codes: 0x03 read holding, 0x04 read input, 0x06 write single, "
-         "0x10 write multiple, 0x17 read/write multiple (select a window and read it in one transaction). "
+         "0x08 diagnostics (sub-function 0, echo), 0x10 write multiple. "
          "Addresses are PDU addresses (0-based), in hex and decimal.\n",
          "- **32-bit values** (u32, i32, f32 IEEE-754 single) take two registers, **high word first** (the high 16 bits at "
          "the lower address); bytes within a register are big-endian, as always in Modbus. Example: u32 0x12345678 at "
-         "0x0107 is 0x1234 in 0x0107 and 0x5678 in 0x0108. A request must not start or end inside a 32-bit value.\n",
+         "address A is 0x1234 in A and 0x5678 in A+1. A request must not start or end inside a 32-bit value.\n",
          "- **value = raw × scale**, in the unit given. Ranges: raw integers (engineering value in brackets when scaled); "
          "f32 ranges are engineering values, and NaN or infinity is always refused.\n",
          "- Access: R read-only, W write-only (reads as 0), RW read-write. Input registers are read-only.\n",
@@ -898,7 +907,7 @@ def gen_markdown(s, h):
              "bridge retries with the same id.\n\n"
              "## Windows: journal and samples\n\n"
              "The journal (last doses, kept in flash, survives resets) and the calibration sample buffer are read through a "
-             "window: write the select register, then read the entry (FC 0x17 does both in one transaction). Each entry "
+             "window: write the select register, then read the entry. Each entry "
              "carries its own sequence / sample number, so a shift between select and read is seen.\n\n"
              "## Broadcast (address 0)\n\n"
              "Only the broadcast blocks act on address 0 (`bc_stop_all` = 0x5AFE by FC 0x06: every unit stops its motor and "
@@ -912,6 +921,8 @@ def gen_markdown(s, h):
     o.append("\n")
     for b in s["blocks"]:
         fc = "FC 0x04" if b["table"] == "input" else {"R": "FC 0x03", "W": "FC 0x06/0x10", "RW": "FC 0x03/0x06/0x10"}[b["access"]]
+        if b["atomic"]:
+            fc = "FC 0x10, whole block" if b["table"] == "holding" else fc
         o.append(f"### {b['name']}\n\n{md_cell(b['description'])} ({b['table']} registers, {fc}.)\n\n")
         o.append("| address | dec | name | type | unit | scale | range | default | access | description |\n|---|---|---|---|---|---|---|---|---|---|\n")
         for r in b["registers"]:

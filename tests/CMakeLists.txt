@@ -33,3 +33,10 @@ find_package(PkgConfig REQUIRED)
 pkg_check_modules(FUZZYLITE REQUIRED IMPORTED_TARGET fuzzylite)
 target_link_libraries(unit_tests PRIVATE PkgConfig::FUZZYLITE)
 add_subdirectory(fuzz)
+
+# Protocol tests: the generated tables and codec against the schema they came from.
+target_link_libraries(unit_tests PRIVATE feeder_protocol)
+target_compile_definitions(unit_tests PRIVATE
+  FEEDER_PROTOCOL_SCHEMA="${CMAKE_SOURCE_DIR}/protocol/feeder-registers.json"
+  FEEDER_PROTOCOL_GENERATOR="${CMAKE_SOURCE_DIR}/protocol/generate.py"
+  FEEDER_PYTHON="${FEEDER_PYTHON}")

@@ -35,6 +35,13 @@ bool write_json(const std::string& path, const nlohmann::json& j) {
     return std::rename(tmp.c_str(), path.c_str()) == 0;
 }
 
+// Writes JSON (atomically) or says which file could not be written; returns the exit code.
+int emit(const std::string& path, const nlohmann::json& j) {
+    if (write_json(path, j)) return 0;
+    std::cerr << "feeder-sim: cannot write " << path << "\n";
+    return 1;
+}
+
 FitMethod parse_method(const std::string& m) { return m == "lm" ? FitMethod::kLm : FitMethod::kGa; }
 
 }  // namespace
@@ -164,22 +171,14 @@ int main(int argc, char** argv) {
             o.markdown = markdown;
             o.plot_png = plot_png;
             const auto j = bench_table4(sc, o);
-            if (!write_json(json_path, j)) {
-                std::cerr << "feeder-sim: cannot write " << json_path << "\n";
-                return 1;
-            }
-            return 0;
+            return emit(json_path, j);
         }
         if (ident->parsed()) {
             const CalibrationResult cal = calibrate(sc, seed, FitMethod::kLm, ga);
             const Identification id = identify(sc, seed, cal.config);
             nlohmann::json j = id.to_json();
             j["scenario"] = sc.name;
-            if (!write_json(json_path, j)) {
-                std::cerr << "feeder-sim: cannot write " << json_path << "\n";
-                return 1;
-            }
-            return 0;
+            return emit(json_path, j);
         }
         if (fz->parsed()) {
             CommissionOptions co;
@@ -235,11 +234,7 @@ int main(int argc, char** argv) {
             o.plot_png = plot_png;
             o.trace_dir = trace_path;
             const auto j = bench_estimator(sc, o);
-            if (!write_json(json_path, j)) {
-                std::cerr << "feeder-sim: cannot write " << json_path << "\n";
-                return 1;
-            }
-            return 0;
+            return emit(json_path, j);
         }
     } catch (const CalibrationError& e) {
         std::cerr << "feeder-sim: bad calibration: " << e.what() << "\n";

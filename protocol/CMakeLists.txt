@@ -1,0 +1,44 @@
+# Generates the register table, gateway codec, DDS IDL and register map from the one schema, at build time.
+find_package(Python3 REQUIRED COMPONENTS Interpreter)
+
+set(FEEDER_PROTOCOL_SCHEMA ${CMAKE_CURRENT_SOURCE_DIR}/feeder-registers.json)
+set(FEEDER_PROTOCOL_GENERATOR ${CMAKE_CURRENT_SOURCE_DIR}/generate.py)
+set(FEEDER_PROTOCOL_OUT ${CMAKE_BINARY_DIR}/generated/protocol)
+# Exposed to the tests (and later the gateway) without reaching into this folder.
+set(FEEDER_PROTOCOL_SCHEMA ${FEEDER_PROTOCOL_SCHEMA} CACHE INTERNAL "")
+set(FEEDER_PROTOCOL_GENERATOR ${FEEDER_PROTOCOL_GENERATOR} CACHE INTERNAL "")
+set(FEEDER_PROTOCOL_OUT ${FEEDER_PROTOCOL_OUT} CACHE INTERNAL "")
+# find_package results are directory-scoped; the generator tests run the same interpreter.
+set(FEEDER_PYTHON ${Python3_EXECUTABLE} CACHE INTERNAL "")
+
+set(FEEDER_PROTOCOL_OUTPUTS
+  ${FEEDER_PROTOCOL_OUT}/feeder/proto/registers.hpp
+  ${FEEDER_PROTOCOL_OUT}/feeder/proto/codec.hpp
+  ${FEEDER_PROTOCOL_OUT}/feeder.idl
+  ${FEEDER_PROTOCOL_OUT}/register-map.md)
+
+add_custom_command(
+  OUTPUT ${FEEDER_PROTOCOL_OUTPUTS}
+  COMMAND ${Python3_EXECUTABLE} ${FEEDER_PROTOCOL_GENERATOR}
+          --schema ${FEEDER_PROTOCOL_SCHEMA} --out ${FEEDER_PROTOCOL_OUT}
+  DEPENDS ${FEEDER_PROTOCOL_SCHEMA} ${FEEDER_PROTOCOL_GENERATOR}
+  COMMENT "Generating the Modbus register table, codec, IDL and register map from feeder-registers.json"
+  VERBATIM)
+add_custom_target(feeder_protocol_generate DEPENDS ${FEEDER_PROTOCOL_OUTPUTS})
+
+# Header-only: include as "feeder/proto/registers.hpp" (freestanding, firmware and host) and
+# "feeder/proto/codec.hpp" (host). The dependency makes the headers exist before a dependent compiles.
+add_library(feeder_protocol INTERFACE)
+target_include_directories(feeder_protocol INTERFACE ${FEEDER_PROTOCOL_OUT})
+add_dependencies(feeder_protocol feeder_protocol_generate)
+
+# The IDL must stay compilable by Cyclone DDS's idlc (catches keywords used as field names, bad
+# annotations). Optional: idlc is not in deploy/install-deps.sh yet, so the test exists only where it is.
+find_program(FEEDER_IDLC idlc)
+if(FEEDER_TESTS AND FEEDER_IDLC)
+  add_test(NAME protocol_idl_compiles
+    COMMAND ${CMAKE_COMMAND} -E chdir ${FEEDER_PROTOCOL_OUT}
+            ${FEEDER_IDLC} -l c -o ${CMAKE_CURRENT_BINARY_DIR}/idlc-check ${FEEDER_PROTOCOL_OUT}/feeder.idl)
+  set_tests_properties(protocol_idl_compiles PROPERTIES LABELS unit)
+  file(MAKE_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR}/idlc-check)
+endif()

@@ -50,7 +50,10 @@ if(FEEDER_CROSS)
     CMAKE_ARGS -DCMAKE_TOOLCHAIN_FILE=${CMAKE_SOURCE_DIR}/firmware/arm/toolchain-arm-none-eabi.cmake
                -DCMAKE_BUILD_TYPE=MinSizeRel
                -DFEEDER_ROOT=${CMAKE_SOURCE_DIR}
+               -DFEEDER_GENERATED_DIR=${CMAKE_BINARY_DIR}/generated/protocol
                ${FEEDER_ARM_LAUNCHER}
+    # the core includes the generated register table, made by the host build
+    DEPENDS feeder_protocol_generate
     BUILD_ALWAYS ON
     INSTALL_COMMAND "")
   set(FEEDER_ARM_ELF ${CMAKE_BINARY_DIR}/firmware-arm/feeder-fw.elf CACHE INTERNAL "")

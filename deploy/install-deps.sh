@@ -16,6 +16,8 @@ PACKAGES=(
   libstdc++-arm-none-eabi-newlib libstdc++-arm-none-eabi-dev binutils-arm-none-eabi
   # plots of benchmark results
   gnuplot-nox
+  # the wire: a Modbus master nobody here wrote, for the register-map test
+  mbpoll
   # fuzzers (libFuzzer: clang with compiler-rt's fuzzer runtime)
   clang libclang-rt-14-dev
 )

@@ -5,5 +5,9 @@ add_library(feeder_core STATIC ${FEEDER_CORE_SOURCES})
 target_include_directories(feeder_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/core/include)
 # The same rules as on the chip: no exceptions, no RTTI, no silent float -> double.
 target_compile_options(feeder_core PRIVATE ${FEEDER_CORE_FLAGS})
+# The register bank includes the generated register table (feeder/proto/registers.hpp); the
+# explicit dependency makes the generation run before the core's sources compile.
+target_link_libraries(feeder_core PUBLIC feeder_protocol)
+add_dependencies(feeder_core feeder_protocol_generate)
 
 add_subdirectory(sim)

@@ -11,6 +11,9 @@ target_compile_definitions(unit_tests PRIVATE
 gtest_discover_tests(unit_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)
 
 file(GLOB FUNCTIONAL_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/functional/*.cpp)
+if(NOT TARGET feeder-sitl)
+  list(FILTER FUNCTIONAL_TEST_SOURCES EXCLUDE REGEX ".*/test_mbpoll\\.cpp$")
+endif()
 if(FUNCTIONAL_TEST_SOURCES)
   add_executable(functional_tests ${FUNCTIONAL_TEST_SOURCES})
   target_link_libraries(functional_tests PRIVATE feeder_sim feeder_calib feeder_core GTest::gtest_main)
@@ -19,6 +22,11 @@ if(FUNCTIONAL_TEST_SOURCES)
     FEEDER_SIM_EXE="$<TARGET_FILE:feeder-sim>"
     FEEDER_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data")
   add_dependencies(functional_tests feeder-sim)
+  if(TARGET feeder-sitl)
+    target_link_libraries(functional_tests PRIVATE feeder_protocol)
+    target_compile_definitions(functional_tests PRIVATE FEEDER_SITL_EXE="$<TARGET_FILE:feeder-sitl>")
+    add_dependencies(functional_tests feeder-sitl)
+  endif()
   gtest_discover_tests(functional_tests PROPERTIES LABELS functional DISCOVERY_TIMEOUT 60)
 endif()
 

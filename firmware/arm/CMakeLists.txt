@@ -27,6 +27,14 @@ include(${FEEDER_ROOT}/firmware/core/sources.cmake)
 
 add_library(feeder_core STATIC ${FEEDER_CORE_SOURCES})
 target_include_directories(feeder_core PUBLIC ${FEEDER_ROOT}/firmware/core/include)
+# Generated register table (feeder/proto/registers.hpp), written by the host build's
+# feeder_protocol_generate into its build tree and passed down by ExternalProject_Add.
+set(FEEDER_GENERATED_DIR "" CACHE PATH "Folder holding feeder/proto/registers.hpp (host build's generated/protocol)")
+if(NOT EXISTS "${FEEDER_GENERATED_DIR}/feeder/proto/registers.hpp")
+  message(FATAL_ERROR "FEEDER_GENERATED_DIR='${FEEDER_GENERATED_DIR}' has no feeder/proto/registers.hpp: "
+                      "configure the top-level project (it generates the header and passes the folder)")
+endif()
+target_include_directories(feeder_core PUBLIC ${FEEDER_GENERATED_DIR})
 target_compile_options(feeder_core PRIVATE ${FEEDER_CORE_FLAGS})
 
 set(FEEDER_LINKER_SCRIPT ${CMAKE_CURRENT_SOURCE_DIR}/stm32f103c8.ld)

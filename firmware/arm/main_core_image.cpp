@@ -1,10 +1,13 @@
 // Core image for the chip until the board layer exists: the whole dispenser application (both
-// estimator pipelines, the three controllers, the dose cycle) fed from volatile stand-ins.
+// estimator pipelines, the three controllers, the dose cycle) and its Modbus slave with the
+// register bank, fed from volatile stand-ins.
 #include <stdint.h>
 
 #include <new>
 
 #include "feeder/app.hpp"
+#include "feeder/modbus_bank.hpp"
+#include "feeder/modbus_rtu.hpp"
 
 namespace {
 
@@ -22,12 +25,18 @@ struct VolatileSource {
     int32_t command_target_mg;
     uint8_t command_controller;
     uint8_t command_pipeline;
+    // the RS-485 UART as the ISR would queue it: a byte, its arrival time, a flag that it is new
+    uint8_t rx_byte, rx_new;
+    uint32_t now_us;
+    uint8_t tx_done;
 };
 volatile VolatileSource g_source;
 
 struct VolatileSink {
     float mass_g, duty;
     uint8_t release, state, fault;
+    uint8_t tx_byte;
+    uint16_t tx_len;
 };
 volatile VolatileSink g_sink;
 
@@ -55,6 +64,8 @@ private:
 alignas(feeder::DispenserApp) uint8_t g_app_storage[sizeof(feeder::DispenserApp)];
 alignas(RamJournalStore) uint8_t g_store_storage[sizeof(RamJournalStore)];
 alignas(feeder::AppConfig) uint8_t g_cfg_storage[sizeof(feeder::AppConfig)];
+alignas(feeder::DispenserRegisters) uint8_t g_bank_storage[sizeof(feeder::DispenserRegisters)];
+alignas(feeder::RtuSlave) uint8_t g_slave_storage[sizeof(feeder::RtuSlave)];
 
 feeder::SensorSample read_source() {
     feeder::SensorSample s;
@@ -83,7 +94,26 @@ int main() {
     feeder::DispenserApp& app = *new (g_app_storage) feeder::DispenserApp();
     app.configure(cfg, store);
     app.boot();
+    feeder::UnitIdentity id;
+    id.unit_id = 1;
+    id.serial = g_source.command_id;
+    feeder::DispenserRegisters& bank = *new (g_bank_storage) feeder::DispenserRegisters(app, id);
+    feeder::RtuSlave& slave = *new (g_slave_storage) feeder::RtuSlave();
+    slave.configure(bank.modbus_address(), 115200, &bank);
+    bank.attach_link(&slave);
     for (;;) {
+        if (g_source.rx_new != 0) slave.on_byte(g_source.rx_byte, g_source.now_us);
+        slave.poll(g_source.now_us);
+        const uint8_t* tx = nullptr;
+        size_t tx_len = 0;
+        if (slave.take_response(tx, tx_len)) {
+            g_sink.tx_byte = tx[0];
+            g_sink.tx_len = static_cast<uint16_t>(tx_len);
+        }
+        if (g_source.tx_done != 0) {
+            slave.on_tx_complete();
+            if (bank.modbus_address() != slave.unit_address()) slave.configure(bank.modbus_address(), 115200, &bank);
+        }
         if (g_source.command_id != 0) {
             feeder::DoseCommand c;
             c.dose_id = g_source.command_id;
@@ -92,6 +122,7 @@ int main() {
             app.start_dose(c);
         }
         const feeder::ActuatorCommand out = app.tick(read_source());
+        bank.tick();
         g_sink.mass_g = app.estimate().mass_g;
         g_sink.duty = out.motor_duty;
         g_sink.release = out.release ? 1 : 0;

@@ -9,3 +9,7 @@ target_link_libraries(feeder_sim PUBLIC feeder_core feeder_calib nlohmann_json::
 
 add_executable(feeder-sim ${CMAKE_CURRENT_SOURCE_DIR}/src/main_feeder_sim.cpp)
 target_link_libraries(feeder-sim PRIVATE feeder_sim CLI11::CLI11)
+
+# feeder-sitl: several simulated dispensers answering Modbus RTU on one pseudo-terminal
+add_executable(feeder-sitl ${CMAKE_CURRENT_SOURCE_DIR}/src/main_feeder_sitl.cpp)
+target_link_libraries(feeder-sitl PRIVATE feeder_sim CLI11::CLI11)

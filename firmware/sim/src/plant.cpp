@@ -189,6 +189,7 @@ void Plant::physics_step(const ActuatorCommand& cmd_in, double t_tick_end) {
     const double force_n = axial_n + coupling * across_n;
     // mechanical resonance of the cell and tray (semi-implicit Euler, stable for w dt << 1)
     const double wn = 2.0 * M_PI * sc.resonance_hz;
+    if (step_count_ == 1) res_x_ = force_n;  // the rig starts at rest, its cell already loaded
     res_v_ += dt_ * (wn * wn * (force_n - res_x_) - 2.0 * sc.resonance_damping * wn * res_v_);
     res_x_ += dt_ * res_v_;
     // the converter averages the force over the window that ends at the tick

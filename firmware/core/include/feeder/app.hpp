@@ -18,12 +18,23 @@ public:
     // Power-up: RAM state fresh, the journal from the store (a running dose gets closed).
     void boot(uint32_t uptime_s = 0);
     ActuatorCommand tick(const SensorSample& s);
-    StartResult start_dose(const DoseCommand& cmd) { return ok_ ? dose_.start(cmd, uptime_s()) : StartResult::kNotReady; }
+    StartResult start_dose(const DoseCommand& cmd) { return start_dose(cmd, uptime_s()); }
+    // start_s: what the journal records as the start (synced time when the unit has it).
+    StartResult start_dose(const DoseCommand& cmd, uint32_t start_s) {
+        return ok_ ? dose_.start(cmd, start_s) : StartResult::kNotReady;
+    }
+    // A new configuration while no dose runs (the register bank's commit). Refused (false) when
+    // busy or when the estimator rejects it; a refused set leaves the previous one running
+    // (the estimator's filters restart either way). cfg.dose.pipeline and tick_hz must equal
+    // cfg.pipeline and cfg.estimator.tick_hz (configure() patches them; this refuses instead).
+    bool reconfigure(const AppConfig& cfg);
     void stop_all() { dose_.stop_all(); }
     bool release() { return dose_.request_release(); }
     const MassEstimate& estimate() const { return est_out_; }
     const DoseCycle& dose() const { return dose_; }
     const MassEstimator& estimator() const { return est_; }
+    const SensorSample& last_sample() const { return last_; }  // what the last tick() got
+    float tick_hz() const { return tick_hz_; }
     uint32_t ticks() const { return ticks_; }
     uint32_t uptime_s() const { return static_cast<uint32_t>(static_cast<float>(ticks_) / tick_hz_); }
     bool ok() const { return ok_; }
@@ -32,6 +43,8 @@ private:
     MassEstimator est_{};
     DoseCycle dose_{};
     MassEstimate est_out_{};
+    SensorSample last_{};
+    JournalStore* store_ = nullptr;
     float tick_hz_ = 10.0f;
     uint32_t ticks_ = 0;
     bool ok_ = false;

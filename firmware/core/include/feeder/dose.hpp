@@ -145,6 +145,8 @@ public:
     float delivered_g() const { return delivered_now_g_; }  // this dose so far
     float target_g() const { return static_cast<float>(cur_.target_mg) * 1e-3f; }
     float duty() const { return duty_; }
+    uint32_t dose_ticks() const { return dose_ticks_; }  // ticks since the dose started
+    const DoseConfig& config() const { return cfg_; }
     float after_s() const { return after_s_; }
     uint16_t after_n() const { return after_n_; }
     const Journal& journal() const { return journal_; }

@@ -118,6 +118,7 @@ public:
     void reset();
     MassEstimate step(const SensorSample& s);
     Pipeline pipeline() const { return pipeline_; }
+    const EstimatorConfig& config() const { return cfg_; }
     const FeatureTracker& features() const { return tracker_; }
     // Linear-calibration grams of this sample: what an uncompensated scale shows.
     float linear_g(int32_t counts) const;

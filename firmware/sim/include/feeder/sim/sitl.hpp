@@ -41,6 +41,8 @@ public:
     const ActuatorCommand& command() const { return cmd_; }
     const SensorSample& last_sample() const { return sample_; }
     uint32_t boots() const { return boots_; }
+    // A reset from outside (bus tests): RAM lost, the journal kept, as at a brownout.
+    void power_cycle() { power_up(); }
     // A hung firmware (for the watchdog test): no ticks for `ticks` control periods.
     void hang(int ticks) { hang_ = ticks; }
 

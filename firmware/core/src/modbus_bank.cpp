@@ -1,0 +1,627 @@
+// Register bank of the dispenser: identify, live state, dose command, journal window, unit and broadcast commands, staged configuration.
+#include "feeder/modbus_bank.hpp"
+
+#include <math.h>
+#include <string.h>
+
+namespace feeder {
+
+namespace p = proto;
+
+namespace {
+
+// ---- layout of the staged configuration image: the staged blocks' used words, in address order
+constexpr uint8_t kStagedBlocks[] = {p::kBlockConfigUnit, p::kBlockConfigDose, p::kBlockConfigController,
+                                     p::kBlockConfigCalibration};
+constexpr uint16_t staged_words() {
+    uint16_t n = 0;
+    for (uint8_t b : kStagedBlocks) n = static_cast<uint16_t>(n + p::kBlocks[b].words);
+    return n;
+}
+static_assert(staged_words() == DispenserRegisters::kConfigWords, "staged image size follows the schema");
+constexpr bool staged_flags_match() {
+    uint16_t count = 0;
+    for (size_t i = 0; i < p::kBlockCount; ++i) count = static_cast<uint16_t>(count + ((p::kBlocks[i].flags & p::kStaged) ? 1 : 0));
+    for (uint8_t b : kStagedBlocks)
+        if ((p::kBlocks[b].flags & p::kStaged) == 0) return false;
+    return count == sizeof(kStagedBlocks);
+}
+static_assert(staged_flags_match(), "kStagedBlocks lists exactly the schema's staged blocks");
+constexpr uint16_t max_block_words() {
+    uint16_t m = 0;
+    for (size_t i = 0; i < p::kBlockCount; ++i) m = p::kBlocks[i].words > m ? p::kBlocks[i].words : m;
+    return m;
+}
+constexpr uint16_t kMaxBlockWords = max_block_words();
+static_assert(kMaxBlockWords <= p::kMaxReadWords, "a block fits one read");
+static_assert(Journal::kCapacity == static_cast<int>(p::kJournalCapacity), "journal capacity as in the schema");
+static_assert(kPaperCoeffs == p::kRegPaperCCount && kBestCoeffs == p::kRegBestPCount, "calibration arrays");
+static_assert(kFuzzySets == p::kRegFuzzyInCenterGCount && p::kRegStrTheta0Count == 4, "controller arrays");
+// the firmware enumerations carry the wire values
+static_assert(static_cast<int>(DoseState::kRecover) == p::dose_state::kRecover, "dose_state");
+static_assert(static_cast<int>(DoseStatus::kFailed) == p::dose_status::kFailed, "dose_status");
+static_assert(static_cast<int>(FaultCode::kOverfill) == p::fault_code::kOverfill, "fault_code");
+static_assert(static_cast<int>(StartResult::kNotReady) == p::start_result::kNotReady, "start_result");
+static_assert(static_cast<int>(ControllerKind::kStr) == p::controller::kStr, "controller");
+static_assert(static_cast<int>(Pipeline::kUncompensated) == p::pipeline::kUncompensated, "pipeline");
+
+// Index of a staged register's first word in the image (the address is a mapped staged one).
+uint16_t staged_index(uint16_t addr) {
+    uint16_t off = 0;
+    for (uint8_t b : kStagedBlocks) {
+        const p::BlockInfo& bi = p::kBlocks[b];
+        if (addr >= bi.first && addr < bi.first + bi.words) return static_cast<uint16_t>(off + (addr - bi.first));
+        off = static_cast<uint16_t>(off + bi.words);
+    }
+    return 0;  // not reached for schema addresses
+}
+
+// ---- image access; puts clamp to the register's range so an image is always valid on the wire
+void put_int(uint16_t* img, uint16_t addr, int64_t v) {
+    const p::RegisterInfo* r = p::find_holding(addr);
+    if (v < r->min_raw) v = r->min_raw;
+    if (v > r->max_raw) v = r->max_raw;
+    uint16_t* w = img + staged_index(addr);
+    const uint32_t u = static_cast<uint32_t>(v);
+    if (r->words == 1) {
+        w[0] = static_cast<uint16_t>(u);
+    } else {
+        w[0] = p::high16(u);
+        w[1] = p::low16(u);
+    }
+}
+void put_f32(uint16_t* img, uint16_t addr, float f) {
+    const p::RegisterInfo* r = p::find_holding(addr);
+    if (!(f >= r->min_f)) f = r->min_f;  // NaN lands on the low end
+    if (f > r->max_f) f = r->max_f;
+    const uint32_t b = p::f32_to_bits(f);
+    uint16_t* w = img + staged_index(addr);
+    w[0] = p::high16(b);
+    w[1] = p::low16(b);
+}
+// A float rounded to an integer, saturated to +-2e9 first so it fits a 32-bit long. lroundf,
+// not llroundf: newlib's llroundf pulls libgcc's double-precision float -> int64 conversion.
+int64_t round_sat(float v) {
+    if (!(v >= -2.0e9f)) v = -2.0e9f;  // NaN too; put_int then clamps to the register's range
+    if (v > 2.0e9f) v = 2.0e9f;
+    return static_cast<int64_t>(lroundf(v));
+}
+// grams (firmware) -> integer milligrams (wire); seconds -> tenths
+int64_t mg(float g) { return round_sat(g * 1000.0f); }
+int64_t ds(float s) { return round_sat(s * 10.0f); }
+
+uint16_t get_u16(const uint16_t* img, uint16_t addr) { return img[staged_index(addr)]; }
+int32_t get_i32(const uint16_t* img, uint16_t addr) {
+    const uint16_t* w = img + staged_index(addr);
+    return static_cast<int32_t>(p::join32(w[0], w[1]));
+}
+float get_f32(const uint16_t* img, uint16_t addr) {
+    const uint16_t* w = img + staged_index(addr);
+    return p::f32_from_bits(p::join32(w[0], w[1]));
+}
+uint32_t get_bits(const uint16_t* img, uint16_t addr) {
+    const uint16_t* w = img + staged_index(addr);
+    return p::join32(w[0], w[1]);
+}
+float mg_to_g(int32_t v) { return static_cast<float>(v) * 1e-3f; }
+
+// Fields of the staged blocks that are not in AppConfig, kept in the image only.
+struct UnitFields {
+    uint16_t modbus_address, default_controller, sample_period_ticks;
+    int32_t hopper_full_mg;
+};
+
+// AppConfig (plus the unit-only fields) -> image. Only at construction and for factory
+// defaults: from then on the image is the truth and AppConfig is derived from it.
+void encode(const EstimatorConfig& e, Pipeline pl, const DoseConfig& d, const UnitFields& u, uint16_t* img) {
+    memset(img, 0, DispenserRegisters::kConfigWords * sizeof(uint16_t));
+    put_int(img, p::kRegModbusAddress, u.modbus_address);
+    put_int(img, p::kRegPipeline, static_cast<int64_t>(pl));
+    put_int(img, p::kRegDefaultController, u.default_controller);
+    put_int(img, p::kRegMaxDoseMg, mg(d.max_dose_g));
+    put_int(img, p::kRegTrayCapacityMg, mg(d.tray_capacity_g));
+    put_int(img, p::kRegCycleMarginMg, mg(d.cycle_margin_g));
+    put_int(img, p::kRegMaxDurationS, round_sat(d.max_duration_s));
+    put_int(img, p::kRegVerifyTolMg, mg(d.verify_tol_g));
+    put_int(img, p::kRegMaxTopups, d.max_topups);
+    put_int(img, p::kRegSettleDs, ds(d.settle_s));
+    put_int(img, p::kRegTareDs, ds(d.tare_s));
+    put_int(img, p::kRegReleaseDs, ds(d.release_s));
+    put_int(img, p::kRegSigmaReadyMg, mg(d.sigma_ready_g));
+    put_int(img, p::kRegHopperFullMg, u.hopper_full_mg);
+    put_int(img, p::kRegSamplePeriodTicks, u.sample_period_ticks);
+
+    put_f32(img, p::kRegReferenceOffsetG, d.reference_offset_g);
+    put_f32(img, p::kRegDeadzoneDuty, d.deadzone_duty);
+    put_f32(img, p::kRegAfterS, d.after_s);
+    put_int(img, p::kRegLearnAfter, d.learn_after ? 1 : 0);
+    put_f32(img, p::kRegDribble, d.dribble);
+    put_f32(img, p::kRegNominalFlowGS, d.nominal_flow_g_s);
+    put_f32(img, p::kRegDoseGPerCount, d.g_per_count);
+
+    // one controller set on the wire: P's gain, Fuzzy-P's system, the STR's parameters; the
+    // duty limits are P's (they apply to all)
+    const ControllerConfig& cp = d.controllers[static_cast<int>(ControllerKind::kP)];
+    const FuzzySystem& fz = d.controllers[static_cast<int>(ControllerKind::kFuzzy)].fuzzy;
+    const StrParams& st = d.controllers[static_cast<int>(ControllerKind::kStr)].str;
+    put_f32(img, p::kRegKpDutyPerG, cp.kp_duty_per_g);
+    put_f32(img, p::kRegDutyMin, cp.duty_min);
+    put_f32(img, p::kRegDutyMax, cp.duty_max);
+    for (uint16_t i = 0; i < kFuzzySets; ++i) {
+        put_f32(img, static_cast<uint16_t>(p::kRegFuzzyInCenterG + 2 * i), fz.in_center_g[i]);
+        put_f32(img, static_cast<uint16_t>(p::kRegFuzzyOutCenterDuty + 2 * i), fz.out_center_duty[i]);
+        put_f32(img, static_cast<uint16_t>(p::kRegFuzzyOutLeftDuty + 2 * i), fz.out_left_duty[i]);
+        put_f32(img, static_cast<uint16_t>(p::kRegFuzzyOutRightDuty + 2 * i), fz.out_right_duty[i]);
+    }
+    put_f32(img, p::kRegFuzzyEMinG, fz.e_min_g);
+    put_f32(img, p::kRegFuzzyEMaxG, fz.e_max_g);
+    put_f32(img, p::kRegFuzzyOutMinDuty, fz.out_min_duty);
+    put_f32(img, p::kRegFuzzyOutMaxDuty, fz.out_max_duty);
+    put_int(img, p::kRegFuzzyResolution, fz.resolution);
+    put_f32(img, p::kRegStrLambda, st.lambda);
+    put_f32(img, p::kRegStrP0, st.p0);
+    put_f32(img, p::kRegStrInitDuty, st.init_duty);
+    put_int(img, p::kRegStrMinTicks, st.min_ticks);
+    put_f32(img, p::kRegStrConstraintTol, st.constraint_tol);
+    put_f32(img, p::kRegStrKmax, st.kmax);
+    put_f32(img, p::kRegStrTraceMax, st.trace_max);
+    for (uint16_t i = 0; i < 4; ++i) put_f32(img, static_cast<uint16_t>(p::kRegStrTheta0 + 2 * i), st.theta0[i]);
+    put_f32(img, p::kRegStrDitherDuty, st.dither_duty);
+
+    put_f32(img, p::kRegLinOffsetCounts, e.lin_offset_counts);
+    put_f32(img, p::kRegLinCountsPerG, e.lin_counts_per_g);
+    for (uint16_t i = 0; i < kPaperCoeffs; ++i) put_f32(img, static_cast<uint16_t>(p::kRegPaperC + 2 * i), e.paper_c[i]);
+    put_int(img, p::kRegFirTaps, e.fir_taps);
+    put_f32(img, p::kRegFirCutoffHz, e.fir_cutoff_hz);
+    for (uint16_t i = 0; i < kBestCoeffs; ++i) put_f32(img, static_cast<uint16_t>(p::kRegBestP + 2 * i), e.best_p[i]);
+    put_f32(img, p::kRegNoiseG, e.noise_g);
+    put_f32(img, p::kRegWashoutS, e.washout_s);
+    put_int(img, p::kRegFlowDelayTicks, e.flow_delay_ticks);
+    put_f32(img, p::kRegGPerCount, e.g_per_count);
+}
+
+// Image -> the AppConfig fields the schema carries; everything else in `c` is left as it was
+// (tick rate, controller kinds and tick rates, learned after-flow count).
+void decode(const uint16_t* img, AppConfig& c) {
+    DoseConfig& d = c.dose;
+    EstimatorConfig& e = c.estimator;
+    c.pipeline = static_cast<Pipeline>(get_u16(img, p::kRegPipeline));
+    d.max_dose_g = mg_to_g(get_i32(img, p::kRegMaxDoseMg));
+    d.tray_capacity_g = mg_to_g(get_i32(img, p::kRegTrayCapacityMg));
+    d.cycle_margin_g = mg_to_g(get_i32(img, p::kRegCycleMarginMg));
+    d.max_duration_s = static_cast<float>(get_u16(img, p::kRegMaxDurationS));
+    d.verify_tol_g = static_cast<float>(get_u16(img, p::kRegVerifyTolMg)) * 1e-3f;
+    d.max_topups = static_cast<int16_t>(get_u16(img, p::kRegMaxTopups));
+    d.settle_s = static_cast<float>(get_u16(img, p::kRegSettleDs)) * 0.1f;
+    d.tare_s = static_cast<float>(get_u16(img, p::kRegTareDs)) * 0.1f;
+    d.release_s = static_cast<float>(get_u16(img, p::kRegReleaseDs)) * 0.1f;
+    d.sigma_ready_g = static_cast<float>(get_u16(img, p::kRegSigmaReadyMg)) * 1e-3f;
+
+    d.reference_offset_g = get_f32(img, p::kRegReferenceOffsetG);
+    d.deadzone_duty = get_f32(img, p::kRegDeadzoneDuty);
+    d.after_s = get_f32(img, p::kRegAfterS);
+    d.learn_after = get_u16(img, p::kRegLearnAfter) != 0;
+    d.dribble = get_f32(img, p::kRegDribble);
+    d.nominal_flow_g_s = get_f32(img, p::kRegNominalFlowGS);
+    d.g_per_count = get_f32(img, p::kRegDoseGPerCount);
+
+    for (ControllerConfig& cc : d.controllers) {
+        cc.duty_min = get_f32(img, p::kRegDutyMin);
+        cc.duty_max = get_f32(img, p::kRegDutyMax);
+        cc.kp_duty_per_g = get_f32(img, p::kRegKpDutyPerG);
+        FuzzySystem& fz = cc.fuzzy;
+        for (uint16_t i = 0; i < kFuzzySets; ++i) {
+            fz.in_center_g[i] = get_f32(img, static_cast<uint16_t>(p::kRegFuzzyInCenterG + 2 * i));
+            fz.out_center_duty[i] = get_f32(img, static_cast<uint16_t>(p::kRegFuzzyOutCenterDuty + 2 * i));
+            fz.out_left_duty[i] = get_f32(img, static_cast<uint16_t>(p::kRegFuzzyOutLeftDuty + 2 * i));
+            fz.out_right_duty[i] = get_f32(img, static_cast<uint16_t>(p::kRegFuzzyOutRightDuty + 2 * i));
+        }
+        fz.e_min_g = get_f32(img, p::kRegFuzzyEMinG);
+        fz.e_max_g = get_f32(img, p::kRegFuzzyEMaxG);
+        fz.out_min_duty = get_f32(img, p::kRegFuzzyOutMinDuty);
+        fz.out_max_duty = get_f32(img, p::kRegFuzzyOutMaxDuty);
+        fz.resolution = static_cast<int16_t>(get_u16(img, p::kRegFuzzyResolution));
+        StrParams& st = cc.str;
+        st.lambda = get_f32(img, p::kRegStrLambda);
+        st.p0 = get_f32(img, p::kRegStrP0);
+        st.init_duty = get_f32(img, p::kRegStrInitDuty);
+        st.min_ticks = static_cast<int16_t>(get_u16(img, p::kRegStrMinTicks));
+        st.constraint_tol = get_f32(img, p::kRegStrConstraintTol);
+        st.kmax = get_f32(img, p::kRegStrKmax);
+        st.trace_max = get_f32(img, p::kRegStrTraceMax);
+        for (uint16_t i = 0; i < 4; ++i) st.theta0[i] = get_f32(img, static_cast<uint16_t>(p::kRegStrTheta0 + 2 * i));
+        st.dither_duty = get_f32(img, p::kRegStrDitherDuty);
+    }
+
+    e.lin_offset_counts = get_f32(img, p::kRegLinOffsetCounts);
+    e.lin_counts_per_g = get_f32(img, p::kRegLinCountsPerG);
+    for (uint16_t i = 0; i < kPaperCoeffs; ++i) e.paper_c[i] = get_f32(img, static_cast<uint16_t>(p::kRegPaperC + 2 * i));
+    e.fir_taps = static_cast<int16_t>(get_u16(img, p::kRegFirTaps));
+    e.fir_cutoff_hz = get_f32(img, p::kRegFirCutoffHz);
+    for (uint16_t i = 0; i < kBestCoeffs; ++i) e.best_p[i] = get_f32(img, static_cast<uint16_t>(p::kRegBestP + 2 * i));
+    e.noise_g = get_f32(img, p::kRegNoiseG);
+    e.washout_s = get_f32(img, p::kRegWashoutS);
+    e.flow_delay_ticks = static_cast<int16_t>(get_u16(img, p::kRegFlowDelayTicks));
+    e.g_per_count = get_f32(img, p::kRegGPerCount);
+}
+
+uint16_t image_crc(const uint16_t* img) { return p::crc16_modbus(img, DispenserRegisters::kConfigWords); }
+
+// Separate frame so its 332 B DoseController is not on the stack together with the commit's
+// AppConfig (the MCU has a 2 KB stack).
+__attribute__((noinline)) bool controller_accepts(const ControllerConfig& c) {
+    DoseController probe;
+    return probe.configure(c);
+}
+
+// Own frame: the 704 B of defaults must not sit in write_holding's frame under every request.
+__attribute__((noinline)) void stage_factory(uint16_t address, uint16_t* img) {
+    const AppConfig defaults{};
+    UnitFields u{};
+    u.modbus_address = address;
+    u.default_controller = p::controller::kFuzzy;
+    u.sample_period_ticks = 1;
+    u.hopper_full_mg = 0;
+    encode(defaults.estimator, defaults.pipeline, defaults.dose, u, img);
+}
+
+// ---- block words
+void put32(uint16_t* w, uint16_t i, uint32_t v) {
+    w[i] = p::high16(v);
+    w[i + 1] = p::low16(v);
+}
+// a float quantity in the integer unit of a register, saturated to [lo, hi]
+int32_t sat(float v, float lo, float hi) {
+    if (!(v >= lo)) v = lo;
+    if (v > hi) v = hi;
+    return static_cast<int32_t>(lroundf(v));
+}
+
+}  // namespace
+
+DispenserRegisters::DispenserRegisters(DispenserApp& app, const UnitIdentity& id)
+    : app_(app), serial_(id.serial), boot_count_(id.boot_count), fw_{id.fw_major, id.fw_minor, id.fw_patch},
+      hw_revision_(id.hw_revision) {
+    // The running configuration becomes the active image (on the board it will come from flash).
+    UnitFields u{};
+    u.modbus_address = id.unit_id;
+    u.default_controller = p::controller::kFuzzy;  // schema default
+    u.sample_period_ticks = 1;
+    u.hopper_full_mg = 0;
+    encode(app_.estimator().config(), app_.estimator().pipeline(), app_.dose().config(), u, active_);
+    memcpy(staged_, active_, sizeof staged_);
+    active_crc_ = image_crc(active_);
+    seen_finished_ = app_.dose().finished_doses();
+}
+
+uint8_t DispenserRegisters::modbus_address() const {
+    return static_cast<uint8_t>(get_u16(active_, p::kRegModbusAddress));
+}
+
+uint32_t DispenserRegisters::time_s() const { return synced_ ? app_.uptime_s() + time_offset_s_ : 0; }
+
+int32_t DispenserRegisters::hopper_mg() const {
+    if (hopper_base_mg_ < 0) return -1;
+    int32_t h = hopper_base_mg_;
+    const JournalEntry* e = app_.dose().journal().recent(0);
+    if (e != nullptr && e->status == static_cast<uint8_t>(DoseStatus::kRunning))
+        h -= sat(app_.dose().delivered_g() * 1000.0f, 0.0f, 5.0e7f) - hopper_dose_offset_mg_;
+    return h < 0 ? 0 : h;
+}
+
+void DispenserRegisters::tick() {
+    const uint32_t f = app_.dose().finished_doses();
+    if (f == seen_finished_) return;
+    // at most one dose ends per tick; a missed tick only loses the earlier one's figure
+    seen_finished_ = f;
+    const JournalEntry* e = app_.dose().last_result();
+    if (hopper_base_mg_ >= 0 && e != nullptr) {
+        const int32_t d = (e->delivered_mg > 0 ? e->delivered_mg : 0) - hopper_dose_offset_mg_;
+        hopper_base_mg_ = hopper_base_mg_ > d ? hopper_base_mg_ - d : 0;
+    }
+    hopper_dose_offset_mg_ = 0;
+}
+
+// ---------------------------------------------------------------- reads
+uint8_t DispenserRegisters::read_input(uint16_t addr, uint16_t count, uint16_t* out) {
+    return read(p::kInput, addr, count, out);
+}
+uint8_t DispenserRegisters::read_holding(uint16_t addr, uint16_t count, uint16_t* out) {
+    return read(p::kHolding, addr, count, out);
+}
+
+uint8_t DispenserRegisters::read(uint8_t table, uint16_t addr, uint16_t count, uint16_t* out) {
+    const uint8_t ex = p::check_read(table, addr, count);
+    if (ex != p::kExNone) return ex;
+    // Whole blocks are built and the requested part copied: a 32-bit value and the values of
+    // one block come from the same instant.
+    uint32_t a = addr;
+    const uint32_t end = static_cast<uint32_t>(addr) + count;
+    while (a < end) {
+        const p::RegisterInfo* r = p::find_register(table, static_cast<uint16_t>(a));
+        if (r == nullptr) return kMbIllegalDataAddress;  // not after check_read
+        const p::BlockInfo& b = p::kBlocks[r->block];
+        uint16_t w[kMaxBlockWords];
+        fill(r->block, w);
+        const uint32_t stop = end < static_cast<uint32_t>(b.first) + b.words ? end : static_cast<uint32_t>(b.first) + b.words;
+        for (; a < stop; ++a) out[a - addr] = w[a - b.first];
+    }
+    return kMbOk;
+}
+
+void DispenserRegisters::fill(uint8_t block, uint16_t* w) const {
+    const p::BlockInfo& b = p::kBlocks[block];
+    memset(w, 0, b.words * sizeof(uint16_t));  // write-only blocks read as 0
+    const Journal& j = app_.dose().journal();
+    switch (block) {
+        case p::kBlockIdentify:
+            w[p::kRegIdVendor] = static_cast<uint16_t>(p::kVendorId);
+            w[p::kRegIdModel] = static_cast<uint16_t>(p::kModelId);
+            w[p::kRegIdHwRevision] = hw_revision_;
+            w[p::kRegIdFwMajor] = fw_[0];
+            w[p::kRegIdFwMinor] = fw_[1];
+            w[p::kRegIdFwPatch] = fw_[2];
+            w[p::kRegIdProtocolVersion] = p::kSchemaVersion;
+            put32(w, p::kRegIdSchemaHash, p::kSchemaHash);
+            w[p::kRegIdUnitId] = modbus_address();
+            put32(w, p::kRegIdSerial, serial_);
+            w[p::kRegIdJournalCapacity] = static_cast<uint16_t>(Journal::kCapacity);
+            w[p::kRegIdSampleCapacity] = 0;  // no calibration recorder in this firmware yet
+            break;
+        case p::kBlockLiveState: fill_live(w); break;
+        case p::kBlockConfigStatus:
+            w[p::kRegCfgState - b.first] = cfg_state_;
+            put32(w, p::kRegCfgGeneration - b.first, cfg_generation_);
+            w[p::kRegCfgActiveCrc - b.first] = active_crc_;
+            w[p::kRegCfgStagedCrc - b.first] = image_crc(staged_);
+            break;
+        case p::kBlockConfigUnit:
+        case p::kBlockConfigDose:
+        case p::kBlockConfigController:
+        case p::kBlockConfigCalibration:
+            // reads return the staged copy; it equals the active one until a write
+            memcpy(w, staged_ + staged_index(b.first), b.words * sizeof(uint16_t));
+            break;
+        case p::kBlockDoseResult:
+            put32(w, p::kRegResDoseId - b.first, res_dose_id_);
+            w[p::kRegResResult - b.first] = res_result_;
+            break;
+        case p::kBlockJournalSelect: w[0] = jrn_select_; break;
+        case p::kBlockJournalStatus:
+            w[p::kRegJrnCount - b.first] = j.count;
+            put32(w, p::kRegJrnNewestSequence - b.first, j.count > 0 ? j.sequence : 0);
+            break;
+        case p::kBlockJournalEntry: fill_journal_entry(w); break;
+        case p::kBlockSampleSelect: put32(w, 0, smp_select_); break;
+        // no recorder: idle, nothing held (first = next = 0), the selected sample not valid
+        case p::kBlockSampleStatus: break;
+        case p::kBlockSampleEntry: break;
+        default: break;  // write-only blocks
+    }
+}
+
+void DispenserRegisters::fill_live(uint16_t* w) const {
+    const uint16_t o = p::kBlocks[p::kBlockLiveState].first;
+    const DoseCycle& d = app_.dose();
+    const MassEstimate& est = app_.estimate();
+    const SensorSample& s = app_.last_sample();
+    const JournalEntry* last = d.journal().recent(0);  // the running dose's entry while it runs
+    const bool running = last != nullptr && last->status == static_cast<uint8_t>(DoseStatus::kRunning);
+
+    uint16_t mode = p::unit_mode::kReady;
+    if (!app_.ok()) mode = p::unit_mode::kNotConfigured;
+    else if (d.busy()) mode = p::unit_mode::kDosing;
+    else if (last != nullptr && last->status == static_cast<uint8_t>(DoseStatus::kAborted) &&
+             last->fault == static_cast<uint8_t>(FaultCode::kStopped))
+        mode = p::unit_mode::kStopped;
+    w[p::kRegMode - o] = mode;
+    w[p::kRegDoseState - o] = static_cast<uint16_t>(d.state());
+    // Bits 1..11 (faults active now) are not tracked by the firmware: it keeps the last fault
+    // (last_fault) only, so they read 0. The unit conditions are known.
+    uint32_t bits = 0;
+    if (!app_.ok()) bits |= p::fault_bits::kConfigInvalid;
+    if (!synced_) bits |= p::fault_bits::kTimeUnsynced;
+    w[p::kRegFaultBits - o] = static_cast<uint16_t>(bits);
+    w[p::kRegLastFault - o] = static_cast<uint16_t>(d.last_fault());
+    put32(w, p::kRegMassRawMg - o, static_cast<uint32_t>(sat(est.raw_g * 1000.0f, -1.0e6f, 5.0e7f)));
+    put32(w, p::kRegMassFilteredMg - o, static_cast<uint32_t>(sat(est.mass_g * 1000.0f, -1.0e6f, 5.0e7f)));
+    w[p::kRegMassSigmaMg - o] = static_cast<uint16_t>(sat(est.sigma_g * 1000.0f, 0.0f, 65535.0f));
+    put32(w, p::kRegFlowMgS - o, static_cast<uint32_t>(sat(est.flow_g_s * 1000.0f, -1.0e6f, 1.0e6f)));
+    put32(w, p::kRegHopperMg - o, static_cast<uint32_t>(hopper_mg()));
+    w[p::kRegDuty - o] = static_cast<uint16_t>(sat(d.duty() * 10000.0f, 0.0f, 10000.0f));
+    w[p::kRegPitch - o] = static_cast<uint16_t>(static_cast<int16_t>(sat(s.pitch_rad * 10000.0f, -31416.0f, 31416.0f)));
+    w[p::kRegRoll - o] = static_cast<uint16_t>(static_cast<int16_t>(sat(s.roll_rad * 10000.0f, -31416.0f, 31416.0f)));
+
+    // the running dose, or the last one when idle
+    uint32_t id = 0, elapsed_ds = 0;
+    int32_t target = 0, delivered = 0;
+    uint16_t status = p::dose_status::kNone;
+    if (last != nullptr) {
+        id = last->dose_id;
+        status = last->status;
+        target = last->target_mg;
+        if (running) {
+            delivered = sat(d.delivered_g() * 1000.0f, -1.0e6f, 5.0e7f);
+            elapsed_ds = static_cast<uint32_t>(lroundf(static_cast<float>(d.dose_ticks()) * 10.0f / app_.tick_hz()));
+        } else {
+            delivered = last->delivered_mg;
+            elapsed_ds = last->duration_ds;
+        }
+    }
+    put32(w, p::kRegDoseId - o, id);
+    w[p::kRegDoseStatus - o] = status;
+    put32(w, p::kRegDoseTargetMg - o, static_cast<uint32_t>(target));
+    put32(w, p::kRegDoseDeliveredMg - o, static_cast<uint32_t>(delivered));
+    const float progress = target > 0 ? static_cast<float>(delivered) / static_cast<float>(target) * 10000.0f : 0.0f;
+    w[p::kRegDoseProgress - o] = static_cast<uint16_t>(sat(progress, 0.0f, 10000.0f));
+    put32(w, p::kRegDoseElapsedDs - o, elapsed_ds);
+    put32(w, p::kRegDosesFinished - o, d.finished_doses());
+    put32(w, p::kRegJournalSequence - o, d.journal().count > 0 ? d.journal().sequence : 0);
+    put32(w, p::kRegLoadCounts - o, static_cast<uint32_t>(s.load_counts));
+    put32(w, p::kRegEncoderCounts - o, s.encoder_counts);
+    put32(w, p::kRegUptimeS - o, app_.uptime_s());
+    put32(w, p::kRegTimeS - o, time_s());
+    w[p::kRegBootCount - o] = boot_count_;
+    if (link_ != nullptr) {
+        const RtuCounters& c = link_->counters();
+        put32(w, p::kRegBusFrames - o, c.frames_ok - base_frames_);
+        put32(w, p::kRegBusCrcErrors - o, c.crc_errors - base_crc_);
+        put32(w, p::kRegBusExceptions - o, c.exceptions_sent - base_exceptions_);
+    }
+}
+
+void DispenserRegisters::fill_journal_entry(uint16_t* w) const {
+    const uint16_t o = p::kBlocks[p::kBlockJournalEntry].first;
+    const Journal& j = app_.dose().journal();
+    const JournalEntry* e = j.recent(jrn_select_);
+    if (e == nullptr) return;  // empty slot: sequence 0
+    // Journal::sequence counts appends, so the entry i places before the newest is sequence - i
+    put32(w, p::kRegJrnSequence - o, j.sequence - jrn_select_);
+    put32(w, p::kRegJrnDoseId - o, e->dose_id);
+    put32(w, p::kRegJrnTargetMg - o, static_cast<uint32_t>(e->target_mg));
+    put32(w, p::kRegJrnDeliveredMg - o, static_cast<uint32_t>(e->delivered_mg));
+    w[p::kRegJrnStatus - o] = e->status;
+    w[p::kRegJrnFault - o] = e->fault;
+    w[p::kRegJrnController - o] = e->controller;
+    w[p::kRegJrnCycles - o] = e->cycles;
+    put32(w, p::kRegJrnStartS - o, e->start_s);
+    put32(w, p::kRegJrnDurationDs - o, e->duration_ds);
+}
+
+// ---------------------------------------------------------------- writes
+uint8_t DispenserRegisters::write_holding(uint16_t addr, uint16_t count, const uint16_t* v, bool broadcast) {
+    // address 0: only the broadcast blocks act; anything else is ignored (no reply either way)
+    if (broadcast && !p::broadcast_allowed(addr)) return kMbOk;
+    const uint8_t ex = p::check_write(addr, count);
+    if (ex != p::kExNone) return ex;
+    // every value checked before anything changes: a refused request changes nothing
+    for (uint16_t i = 0; i < count;) {
+        const p::RegisterInfo* r = p::find_holding(static_cast<uint16_t>(addr + i));
+        if (!p::valid_value(*r, v + i)) return kMbIllegalDataValue;
+        i = static_cast<uint16_t>(i + r->words);
+    }
+    const p::RegisterInfo* first = p::find_holding(addr);
+    const uint8_t block = first->block;
+    const p::BlockInfo& b = p::kBlocks[block];
+    if (static_cast<uint32_t>(addr) + count > static_cast<uint32_t>(b.first) + b.words)
+        return kMbIllegalDataAddress;  // one request, one block (no two writable blocks touch today)
+
+    switch (block) {
+        case p::kBlockConfigCommit: {
+            // atomic: check_write made it the whole block, crc then command
+            const uint16_t crc = v[p::kRegCfgCrc - addr];
+            const uint16_t cmd = v[p::kRegCfgCommand - addr];
+            if (cmd == p::config_command::kCommit) return commit(crc);
+            if (cmd == p::config_command::kDiscard) {
+                memcpy(staged_, active_, sizeof staged_);
+                cfg_state_ = p::config_state::kActive;
+            } else {  // factory: the firmware's own defaults; the address stays so the unit stays reachable
+                stage_factory(modbus_address(), staged_);
+                cfg_state_ = p::config_state::kStaged;
+            }
+            return kMbOk;
+        }
+        case p::kBlockConfigUnit:
+        case p::kBlockConfigDose:
+        case p::kBlockConfigController:
+        case p::kBlockConfigCalibration:
+            memcpy(staged_ + staged_index(addr), v, count * sizeof(uint16_t));
+            cfg_state_ = p::config_state::kStaged;
+            return kMbOk;
+        case p::kBlockDoseCommand: {
+            DoseCommand c;
+            c.dose_id = p::join32(v[0], v[1]);
+            c.target_mg = static_cast<int32_t>(p::join32(v[2], v[3]));
+            c.controller = static_cast<ControllerKind>(v[p::kRegCmdController - p::kRegCmdDoseId]);
+            c.auto_release = (v[p::kRegCmdFlags - p::kRegCmdDoseId] & p::dose_flags::kAutoRelease) != 0;
+            // the journal refuses an id it has seen (duplicate), so a retried command is safe
+            res_result_ = static_cast<uint8_t>(app_.start_dose(c, start_time_s()));
+            res_dose_id_ = c.dose_id;
+            return kMbOk;
+        }
+        case p::kBlockUnitControl:
+            switch (v[0]) {
+                case p::unit_command::kStop: app_.stop_all(); break;
+                case p::unit_command::kRelease:
+                    // the schema allows it only while idle; say so instead of doing nothing silently
+                    if (!app_.release()) return kMbServerBusy;
+                    break;
+                case p::unit_command::kHopperRefilled: {
+                    const int32_t full = get_i32(active_, p::kRegHopperFullMg);
+                    hopper_base_mg_ = full > 0 ? full : -1;
+                    const JournalEntry* e = app_.dose().journal().recent(0);
+                    const bool running = e != nullptr && e->status == static_cast<uint8_t>(DoseStatus::kRunning);
+                    hopper_dose_offset_mg_ = running ? sat(app_.dose().delivered_g() * 1000.0f, 0.0f, 5.0e7f) : 0;
+                    break;
+                }
+                case p::unit_command::kClearCounters:
+                    if (link_ != nullptr) {
+                        base_frames_ = link_->counters().frames_ok;
+                        base_crc_ = link_->counters().crc_errors;
+                        base_exceptions_ = link_->counters().exceptions_sent;
+                    }
+                    break;
+                default: break;  // not reached: valid_value() checked the key
+            }
+            return kMbOk;
+        case p::kBlockJournalSelect: jrn_select_ = v[0]; return kMbOk;
+        case p::kBlockSampleControl:
+            // no recorder in this firmware (id_sample_capacity = 0): start cannot be done;
+            // stop and clear have nothing to act on
+            return v[0] == p::sample_command::kStart ? kMbServerDeviceFailure : kMbOk;
+        case p::kBlockSampleSelect: smp_select_ = p::join32(v[0], v[1]); return kMbOk;
+        case p::kBlockBroadcastStop: app_.stop_all(); return kMbOk;
+        case p::kBlockBroadcastTime:
+            time_offset_s_ = p::join32(v[0], v[1]) - app_.uptime_s();
+            synced_ = true;
+            return kMbOk;
+        default: return kMbIllegalDataAddress;  // no other writable block
+    }
+}
+
+uint8_t DispenserRegisters::commit(uint16_t crc) {
+    if (app_.dose().busy()) {
+        cfg_state_ = p::config_state::kRejectedBusy;
+        return kMbServerBusy;
+    }
+    if (crc != image_crc(staged_)) {
+        cfg_state_ = p::config_state::kRejectedCrc;
+        return kMbIllegalDataValue;
+    }
+    if (!apply(staged_)) {
+        // Not in the schema's exception table (it names cfg_state for the outcome); 03 because
+        // the values, taken as a set, are not acceptable.
+        cfg_state_ = p::config_state::kRejectedValue;
+        return kMbIllegalDataValue;
+    }
+    // no flash layer yet: the active copy is RAM (flash_error / exception 04 come with it)
+    memcpy(active_, staged_, sizeof active_);
+    active_crc_ = crc;
+    ++cfg_generation_;
+    cfg_state_ = p::config_state::kActive;
+    return kMbOk;
+}
+
+bool DispenserRegisters::apply(const uint16_t* img) {
+    const uint16_t def = get_u16(img, p::kRegDefaultController);
+    AppConfig c;
+    c.estimator = app_.estimator().config();
+    c.pipeline = app_.estimator().pipeline();
+    c.dose = app_.dose().config();
+    decode(img, c);
+    c.dose.pipeline = c.pipeline;
+    c.dose.tick_hz = c.estimator.tick_hz;
+    // the after-flow learned dose by dose survives a commit that did not touch after_s
+    if (get_bits(img, p::kRegAfterS) == get_bits(active_, p::kRegAfterS)) {
+        c.dose.after_s = app_.dose().after_s();
+        c.dose.after_n = app_.dose().after_n();
+    } else {
+        c.dose.after_n = 0;
+    }
+    // the controller the bridge uses by default must accept the set; the others are checked when
+    // a dose starts with them (the dose then ends failed, answered bad_target)
+    if (!controller_accepts(c.dose.controllers[def])) return false;
+    return app_.reconfigure(c);
+}
+
+}  // namespace feeder

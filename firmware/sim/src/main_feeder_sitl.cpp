@@ -1,0 +1,260 @@
+// feeder-sitl: several simulated dispensers (firmware + plant) on one RS-485 line, a pseudo-terminal.
+#include <fcntl.h>
+#include <poll.h>
+#include <signal.h>
+#include <sys/stat.h>
+#include <termios.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <chrono>
+#include <cstring>
+#include <iostream>
+#include <memory>
+#include <random>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include <CLI/CLI.hpp>
+
+#include "feeder/modbus_bank.hpp"
+#include "feeder/modbus_rtu.hpp"
+#include "feeder/sim/dose_bench.hpp"
+#include "feeder/sim/scenario.hpp"
+#include "feeder/sim/sitl.hpp"
+
+using namespace feeder;
+using namespace feeder::sim;
+
+namespace {
+
+volatile sig_atomic_t g_stop = 0;
+void on_signal(int) { g_stop = 1; }
+
+uint32_t now_us() {
+    using namespace std::chrono;
+    return static_cast<uint32_t>(duration_cast<microseconds>(steady_clock::now().time_since_epoch()).count());
+}
+
+// "1,2,5-8" -> {1, 2, 5, 6, 7, 8}; addresses 1..247
+std::vector<int> parse_units(const std::string& text) {
+    std::vector<int> out;
+    std::stringstream ss(text);
+    std::string part;
+    while (std::getline(ss, part, ',')) {
+        const auto dash = part.find('-');
+        int a = 0, b = 0;
+        try {
+            a = std::stoi(part.substr(0, dash));
+            b = dash == std::string::npos ? a : std::stoi(part.substr(dash + 1));
+        } catch (const std::exception&) {
+            throw std::invalid_argument("--units: \"" + part + "\" is not a unit address or range (e.g. 1,2,5-8)");
+        }
+        if (a < 1 || b > 247 || a > b) throw std::invalid_argument("--units: addresses must be 1..247 (got \"" + part + "\")");
+        for (int u = a; u <= b; ++u) out.push_back(u);
+    }
+    if (out.empty()) throw std::invalid_argument("--units: no unit given");
+    return out;
+}
+
+struct Faults {
+    double corrupt = 0, drop = 0, delay = 0, reset = 0;  // per reply (reset: per unit and tick)
+};
+Faults parse_faults(const std::string& text) {
+    Faults f;
+    if (text.empty()) return f;
+    std::stringstream ss(text);
+    std::string kv;
+    while (std::getline(ss, kv, ',')) {
+        const auto eq = kv.find('=');
+        const std::string k = kv.substr(0, eq);
+        double v = 0;
+        try {
+            v = eq == std::string::npos ? -1 : std::stod(kv.substr(eq + 1));
+        } catch (const std::exception&) {
+            v = -1;
+        }
+        if (v < 0 || v > 1) throw std::invalid_argument("--faults: \"" + kv + "\" needs a probability in [0, 1], e.g. corrupt=0.02");
+        if (k == "corrupt") f.corrupt = v;
+        else if (k == "drop") f.drop = v;
+        else if (k == "delay") f.delay = v;
+        else if (k == "reset") f.reset = v;
+        else throw std::invalid_argument("--faults: unknown kind \"" + k + "\" (corrupt, drop, delay, reset)");
+    }
+    return f;
+}
+
+// One dispenser on the line: its plant and firmware, the register bank, the RTU slave.
+struct Unit {
+    int address = 0;
+    std::unique_ptr<SimDispenser> sim;
+    std::unique_ptr<DispenserRegisters> bank;
+    RtuSlave slave;
+    uint32_t boots_seen = 0;
+};
+
+// (Re)binds the bank to the unit's firmware: a reset gives the firmware, and so the bank, fresh RAM.
+void bind(Unit& u, uint32_t baud) {
+    UnitIdentity id;
+    id.unit_id = static_cast<uint8_t>(u.address);
+    id.serial = 0x5100u + static_cast<uint32_t>(u.address);
+    id.fw_major = 0;
+    id.fw_minor = 1;
+    id.boot_count = static_cast<uint16_t>(u.sim->boots());
+    u.bank = std::make_unique<DispenserRegisters>(u.sim->app(), id);
+    u.slave.configure(u.bank->modbus_address(), baud, u.bank.get());
+    u.bank->attach_link(&u.slave);
+    u.boots_seen = u.sim->boots();
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+    CLI::App app{"feeder-sitl: simulated dispensers answering Modbus RTU on one pseudo-terminal, as on an RS-485 line"};
+    std::string bus, units_text = "1", scenario_path, faults_text;
+    uint64_t seed = 1;
+    uint32_t baud = 115200;
+    double duration_s = 0;
+    app.add_option("--bus", bus, "path of the line: a link to the pseudo-terminal is made there")->required();
+    app.add_option("--units", units_text, "unit addresses, e.g. 1,2,3 or 1-8");
+    app.add_option("--scenario", scenario_path, "scenario JSON of the plant")->required();
+    app.add_option("--seed", seed, "random seed of the plants and faults");
+    app.add_option("--baud", baud, "line speed (character timing of the slaves)")->check(CLI::Range(1200, 921600));
+    app.add_option("--faults", faults_text, "corrupt=P,drop=P,delay=P,reset=P: per-reply corruption, loss, 50 ms delay; per-tick unit reset");
+    app.add_option("--duration", duration_s, "stop after this many seconds (0 = until Ctrl-C)");
+    CLI11_PARSE(app, argc, argv);
+
+    Scenario sc;
+    std::vector<int> addrs;
+    Faults faults;
+    try {
+        sc = load_scenario(scenario_path);
+        addrs = parse_units(units_text);
+        faults = parse_faults(faults_text);
+    } catch (const ScenarioError& e) {
+        std::cerr << "feeder-sitl: bad scenario: " << e.what() << "\n";
+        return 2;
+    } catch (const std::invalid_argument& e) {
+        std::cerr << "feeder-sitl: " << e.what() << "\n";
+        return 2;
+    }
+
+    // the line: a pseudo-terminal in raw mode, linked at --bus
+    const int master = posix_openpt(O_RDWR | O_NOCTTY | O_NONBLOCK);
+    if (master < 0 || grantpt(master) != 0 || unlockpt(master) != 0) {
+        std::cerr << "feeder-sitl: cannot create a pseudo-terminal: " << std::strerror(errno) << "\n";
+        return 1;
+    }
+    const std::string pts = ptsname(master);
+    // keep the slave side open so the line survives a master program closing and reopening it
+    const int keep = open(pts.c_str(), O_RDWR | O_NOCTTY);
+    termios tio{};
+    if (keep < 0 || tcgetattr(keep, &tio) != 0) {
+        std::cerr << "feeder-sitl: cannot open " << pts << ": " << std::strerror(errno) << "\n";
+        return 1;
+    }
+    cfmakeraw(&tio);
+    tcsetattr(keep, TCSANOW, &tio);
+    struct stat st{};
+    if (lstat(bus.c_str(), &st) == 0) {
+        if (!S_ISLNK(st.st_mode)) {
+            std::cerr << "feeder-sitl: " << bus << " exists and is not a link; not replacing it\n";
+            return 2;
+        }
+        unlink(bus.c_str());
+    }
+    if (symlink(pts.c_str(), bus.c_str()) != 0) {
+        std::cerr << "feeder-sitl: cannot link " << bus << " -> " << pts << ": " << std::strerror(errno) << "\n";
+        return 1;
+    }
+
+    std::cerr << "feeder-sitl: commissioning the simulated dispensers on " << sc.name << "...\n";
+    CommissionOptions co;
+    co.seed = seed;
+    const AppConfig cfg = commission(sc, Pipeline::kBest, co, nullptr);
+    std::vector<std::unique_ptr<Unit>> line;
+    for (int a : addrs) {
+        auto u = std::make_unique<Unit>();
+        u->address = a;
+        PlantOptions po;
+        po.seed = seed * 1000 + static_cast<uint64_t>(a);
+        u->sim = std::make_unique<SimDispenser>(sc, po, cfg);
+        bind(*u, baud);
+        line.push_back(std::move(u));
+    }
+    std::cerr << "feeder-sitl: units " << units_text << " on " << bus << " (" << pts << "), " << baud << " baud, scenario "
+              << sc.name << "\n";
+
+    signal(SIGINT, on_signal);
+    signal(SIGTERM, on_signal);
+    std::mt19937_64 rng(seed ^ 0xfa17ULL);
+    std::uniform_real_distribution<double> u01(0.0, 1.0);
+    const uint32_t tick_us = static_cast<uint32_t>(1e6 / sc.control_rate_hz);
+    const uint32_t char_us = line.front()->slave.char_us();
+    const uint32_t t0 = now_us();
+    uint32_t next_tick = t0 + tick_us;
+    struct Pending {
+        uint32_t due_us;
+        std::vector<uint8_t> bytes;
+    };
+    std::vector<Pending> delayed;
+    uint8_t buf[512];
+
+    while (!g_stop) {
+        uint32_t now = now_us();
+        if (duration_s > 0 && (now - t0) > duration_s * 1e6) break;
+        // firmware ticks at the control rate, in real time: the master polls a live line
+        while (static_cast<int32_t>(now - next_tick) >= 0) {
+            for (auto& u : line) {
+                if (faults.reset > 0 && u01(rng) < faults.reset) u->sim->power_cycle();
+                u->sim->tick();
+                if (u->sim->boots() != u->boots_seen) bind(*u, baud);  // fresh RAM: a fresh bank
+                u->bank->tick();
+            }
+            next_tick += tick_us;
+        }
+        pollfd pfd{master, POLLIN, 0};
+        const int wait_ms = 1;  // the RTU frame end (t3.5) is under 2 ms at 115200 baud
+        if (poll(&pfd, 1, wait_ms) > 0 && (pfd.revents & POLLIN)) {
+            const ssize_t n = read(master, buf, sizeof buf);
+            now = now_us();
+            // a pty delivers a frame in one burst: give its bytes the line's character timing
+            for (ssize_t i = 0; i < n; ++i)
+                for (auto& u : line) u->slave.on_byte(buf[i], now - static_cast<uint32_t>(n - 1 - i) * char_us);
+        }
+        now = now_us();
+        for (auto& u : line) {
+            u->slave.poll(now);
+            const uint8_t* data = nullptr;
+            size_t len = 0;
+            if (!u->slave.take_response(data, len)) continue;
+            std::vector<uint8_t> out(data, data + len);
+            u->slave.on_tx_complete();
+            // a written Modbus address takes effect after the reply went out on the old one
+            if (u->bank->modbus_address() != u->slave.unit_address())
+                u->slave.configure(u->bank->modbus_address(), baud, u->bank.get());
+            if (faults.drop > 0 && u01(rng) < faults.drop) continue;
+            if (faults.corrupt > 0 && u01(rng) < faults.corrupt)
+                out[static_cast<size_t>(u01(rng) * out.size()) % out.size()] ^= static_cast<uint8_t>(1u << (rng() % 8));
+            if (faults.delay > 0 && u01(rng) < faults.delay) {
+                delayed.push_back({now + 50000, out});
+                continue;
+            }
+            if (write(master, out.data(), out.size()) < 0 && errno != EAGAIN) break;
+        }
+        for (size_t i = 0; i < delayed.size();) {
+            if (static_cast<int32_t>(now - delayed[i].due_us) >= 0) {
+                (void)!write(master, delayed[i].bytes.data(), delayed[i].bytes.size());
+                delayed.erase(delayed.begin() + static_cast<long>(i));
+            } else {
+                ++i;
+            }
+        }
+    }
+    unlink(bus.c_str());
+    close(keep);
+    close(master);
+    std::cerr << "feeder-sitl: stopped\n";
+    return 0;
+}

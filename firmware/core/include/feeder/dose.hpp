@@ -81,7 +81,7 @@ struct DoseConfig {
     // both
     float settle_s = 1.2f;               // after the belt stops and the in-flight feed landed
     float tare_s = 1.5f;                 // minimum averaging before the tare is taken
-    float sigma_ready_g = 0.06f;         // estimator uncertainty good enough to tare or verify
+    float sigma_ready_g = 0.04f;         // estimator uncertainty good enough to tare or verify
     float tray_capacity_g = 600.0f;
     float cycle_margin_g = 20.0f;        // headroom kept on the tray per cycle
     float max_dose_g = 5000.0f;

@@ -8,7 +8,9 @@ PACKAGES=(
   # host build
   build-essential cmake ninja-build ccache pkg-config python3
   libgtest-dev libgmock-dev
-  nlohmann-json3-dev libcli11-dev libspdlog-dev
+  nlohmann-json3-dev libcli11-dev libspdlog-dev libmodbus-dev
+  # DDS bridge: Cyclone DDS library and headers, idlc for the generated IDL
+  cyclonedds-dev cyclonedds-tools
   # calibration (least squares) and the fuzzy reference used by tests
   libceres-dev libfuzzylite-dev
   # firmware cross build

@@ -33,9 +33,10 @@ target_include_directories(feeder_protocol INTERFACE ${FEEDER_PROTOCOL_OUT})
 add_dependencies(feeder_protocol feeder_protocol_generate)
 
 # The IDL must stay compilable by Cyclone DDS's idlc (catches keywords used as field names, bad
-# annotations). Optional: idlc is not in deploy/install-deps.sh yet, so the test exists only where it is.
-find_program(FEEDER_IDLC idlc)
-if(FEEDER_TESTS AND FEEDER_IDLC)
+# annotations). idlc comes with deploy/install-deps.sh (cyclonedds-tools); the gateway's DDS
+# types are generated from the same file, so a missing idlc already stops the build there.
+find_program(FEEDER_IDLC idlc REQUIRED)
+if(FEEDER_TESTS)
   add_test(NAME protocol_idl_compiles
     COMMAND ${CMAKE_COMMAND} -E chdir ${FEEDER_PROTOCOL_OUT}
             ${FEEDER_IDLC} -l c -o ${CMAKE_CURRENT_BINARY_DIR}/idlc-check ${FEEDER_PROTOCOL_OUT}/feeder.idl)

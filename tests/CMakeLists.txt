@@ -48,3 +48,15 @@ target_compile_definitions(unit_tests PRIVATE
   FEEDER_PROTOCOL_SCHEMA="${CMAKE_SOURCE_DIR}/protocol/feeder-registers.json"
   FEEDER_PROTOCOL_GENERATOR="${CMAKE_SOURCE_DIR}/protocol/generate.py"
   FEEDER_PYTHON="${FEEDER_PYTHON}")
+
+# DDS tests: two processes on loopback with the test-only Cyclone configuration.
+target_link_libraries(functional_tests PRIVATE feeder_dds)
+target_compile_definitions(functional_tests PRIVATE
+  FEEDER_DDS_LOOPBACK_XML="${CMAKE_CURRENT_SOURCE_DIR}/data/cyclonedds-loopback.xml")
+
+# Bus bridge tests (functional/test_bridge.cpp): the Bridge in-process and feeder-bridge as a user runs it.
+if(TARGET functional_tests AND TARGET feeder-sitl)
+  target_link_libraries(functional_tests PRIVATE feeder_bus)
+  target_compile_definitions(functional_tests PRIVATE FEEDER_BRIDGE_EXE="$<TARGET_FILE:feeder-bridge>")
+  add_dependencies(functional_tests feeder-bridge)
+endif()

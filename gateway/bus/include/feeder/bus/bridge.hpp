@@ -1,0 +1,166 @@
+// Bridge core: polls the units of each line, runs queued doses exactly once, reports through a BridgeSink.
+#pragma once
+#include <atomic>
+#include <chrono>
+#include <cstdint>
+#include <filesystem>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "feeder/bus/dose_store.hpp"
+#include "feeder/proto/codec.hpp"
+
+namespace feeder::bus {
+
+// ---- what the bridge reports (shaped after feeder.idl so a DDS sink maps them field by field)
+
+struct UnitIdentityMsg {
+    std::string bus;
+    int unit = 0;
+    proto::Identify id;
+    bool compatible = false;
+    std::string mismatch;  // identify field that did not match ("ok" when compatible)
+};
+
+struct UnitStateMsg {
+    std::string bus;
+    int unit = 0;
+    uint64_t stamp_ns = 0;  // gateway time of the poll, ns since the Unix epoch
+    bool online = false;    // false: the poll failed, `live` is the last one answered
+    proto::LiveState live;
+};
+
+struct DoseProgressMsg {
+    std::string bus;
+    int unit = 0;
+    uint32_t dose_id = 0;
+    uint64_t stamp_ns = 0;
+    uint16_t dose_state = 0, status = 0;
+    int32_t target_mg = 0, delivered_mg = 0;
+    double progress = 0;  // %
+    uint32_t elapsed_ds = 0;
+};
+
+// The one final record of a commanded dose. outcome: delivered / aborted / failed (the unit's
+// journal entry, with the mass it measured) or, from the bridge, rejected (the unit refused the
+// command: reason is its start_result; or the unit is incompatible), cancelled (a stop-all came
+// before the unit started it), unknown (the evidence is gone: journal wiped or rolled over).
+struct DoseResultMsg {
+    std::string bus;
+    int unit = 0;
+    uint32_t dose_id = 0;
+    uint32_t journal_sequence = 0;
+    int32_t target_mg = 0, delivered_mg = 0;
+    uint16_t status = 0, fault = 0, controller = 0, cycles = 0;
+    uint32_t start_s = 0, duration_ds = 0;
+    std::string outcome, reason;
+    int attempts = 0;  // writes of the command, same id each time
+};
+
+struct BusHealthMsg {
+    std::string bus;
+    uint64_t stamp_ns = 0;
+    int units_configured = 0, units_online = 0, units_incompatible = 0;
+    uint64_t requests = 0, timeouts = 0, crc_errors = 0, exceptions = 0, bad_frames = 0, retries = 0;
+    uint32_t poll_period_ms = 0;  // measured time for one round of all units
+};
+
+struct BridgeEvent {
+    enum class Level { kInfo, kWarn, kError };
+    Level level = Level::kInfo;
+    std::string bus;
+    int unit = 0;          // 0: the line itself
+    uint32_t dose_id = 0;  // 0: not about a dose
+    std::string kind;      // short machine name: unit_incompatible, unit_reset, dose_sent, ...
+    std::string text;
+};
+
+// Called from the line threads (one per line): an implementation shared by several lines must
+// be thread-safe. Calls must return quickly; the line waits for them.
+class BridgeSink {
+public:
+    virtual ~BridgeSink() = default;
+    virtual void on_unit_identity(const UnitIdentityMsg&) {}
+    virtual void on_unit_state(const UnitStateMsg&) = 0;
+    virtual void on_dose_progress(const DoseProgressMsg&) = 0;
+    virtual void on_dose_result(const DoseResultMsg&) = 0;
+    virtual void on_bus_health(const BusHealthMsg&) = 0;
+    virtual void on_event(const BridgeEvent&) = 0;
+};
+
+// ---- configuration and commands
+
+struct LineConfig {
+    std::string name;  // bus name (DDS key, state key); default: the device's file name
+    std::string path;
+    int baud = 115200;
+    std::vector<int> units;
+    std::chrono::milliseconds poll_period{200};  // each unit's live state this often
+    std::chrono::milliseconds response_timeout{100};
+    int retries = 2;
+    std::chrono::seconds time_sync_period{60};
+    int offline_after = 3;  // failed polls in a row before a unit is reported offline
+};
+
+struct BridgeConfig {
+    std::vector<LineConfig> lines;
+    std::filesystem::path state_dir;
+    std::chrono::milliseconds health_period{1000};
+};
+
+struct DoseRequest {
+    std::string bus;  // empty: the bridge's only line
+    int unit = 0;
+    uint32_t dose_id = 0;  // chosen by the commander; unique per (bus, unit)
+    int32_t target_mg = 0;
+    uint16_t controller = proto::controller::kFuzzy;
+    uint16_t flags = 0;  // dose_flags (auto_release)
+};
+
+enum class SubmitResult {
+    kQueued,        // persisted; it will end with exactly one DoseResult
+    kAlreadyKnown,  // same id and parameters already queued or running: nothing new (idempotent)
+    kAlreadyFinal,  // same id already final: not run and not reported again (see final_result())
+    kConflict,      // same id with other parameters: refused, an id is never reused
+    kUnknownBus,
+    kUnknownUnit,
+    kInvalid,       // id 0, target out of range, bad controller/flags
+};
+const char* to_string(SubmitResult r);
+
+class LineWorker;
+
+// Owns one thread per line. Construction loads the state directory (doses not final resume, in
+// their order, and are reconciled against the units' journals before anything is sent) and
+// starts the threads; destruction stops and joins them (a dose running on a unit keeps running;
+// the next bridge on the same state directory picks it up).
+class Bridge {
+public:
+    Bridge(BridgeConfig cfg, BridgeSink& sink);
+    ~Bridge();
+    Bridge(const Bridge&) = delete;
+    Bridge& operator=(const Bridge&) = delete;
+
+    // Any thread. The dose is on disk (fdatasync'd) when this returns kQueued.
+    SubmitResult submit_dose(const DoseRequest& r);
+    // Any thread. Broadcast stop on the line (empty: every line), done before any queued work;
+    // doses not yet started on a unit are cancelled (a stop must not be followed by a new dose).
+    void stop_all(const std::string& bus = "");
+    std::optional<DoseResultMsg> final_result(const std::string& bus, int unit, uint32_t dose_id) const;
+    void stop();  // joins the line threads; idempotent
+
+private:
+    BridgeConfig cfg_;
+    BridgeSink& sink_;
+    std::unique_ptr<DoseStore> store_;
+    std::vector<std::unique_ptr<LineWorker>> lines_;
+    std::mutex submit_mu_;  // makes "look up the id, then persist it" one step
+    bool stopped_ = false;
+};
+
+DoseResultMsg to_result_msg(const DoseRecord& r);
+
+}  // namespace feeder::bus

@@ -1,0 +1,632 @@
+// Bridge: one thread per line polls its units round-robin and drives each unit's dose queue exactly once.
+#include "feeder/bus/bridge.hpp"
+
+#include <algorithm>
+#include <condition_variable>
+#include <deque>
+#include <thread>
+
+#include <spdlog/spdlog.h>
+
+#include "feeder/bus/rtu_line.hpp"
+#include "feeder/bus/unit_client.hpp"
+
+namespace feeder::bus {
+namespace p = feeder::proto;
+using Clock = std::chrono::steady_clock;
+using Level = BridgeEvent::Level;
+
+const char* to_string(SubmitResult r) {
+    switch (r) {
+        case SubmitResult::kQueued: return "queued";
+        case SubmitResult::kAlreadyKnown: return "already_known";
+        case SubmitResult::kAlreadyFinal: return "already_final";
+        case SubmitResult::kConflict: return "conflict";
+        case SubmitResult::kUnknownBus: return "unknown_bus";
+        case SubmitResult::kUnknownUnit: return "unknown_unit";
+        case SubmitResult::kInvalid: return "invalid";
+    }
+    return "?";
+}
+
+DoseResultMsg to_result_msg(const DoseRecord& r) {
+    DoseResultMsg m;
+    m.bus = r.line;
+    m.unit = r.unit;
+    m.dose_id = r.dose_id;
+    m.journal_sequence = r.journal_sequence;
+    m.target_mg = r.target_mg;
+    m.delivered_mg = r.delivered_mg;
+    m.status = r.status;
+    m.fault = r.fault;
+    m.controller = r.used_controller;
+    m.cycles = r.cycles;
+    m.start_s = r.start_s;
+    m.duration_ds = r.duration_ds;
+    m.outcome = r.outcome;
+    m.reason = r.reason;
+    m.attempts = r.attempts;
+    return m;
+}
+
+namespace {
+uint64_t wall_ns() {
+    using namespace std::chrono;
+    return static_cast<uint64_t>(duration_cast<nanoseconds>(system_clock::now().time_since_epoch()).count());
+}
+}  // namespace
+
+// ---------------------------------------------------------------- one line, its thread
+class LineWorker {
+public:
+    LineWorker(LineConfig cfg, DoseStore& store, BridgeSink& sink, std::chrono::milliseconds health_period)
+        : cfg_(std::move(cfg)), store_(store), sink_(sink), health_period_(health_period) {}
+    ~LineWorker() { stop(); }
+
+    const std::string& name() const { return cfg_.name; }
+    bool has_unit(int u) const { return std::find(cfg_.units.begin(), cfg_.units.end(), u) != cfg_.units.end(); }
+
+    void start() { th_ = std::thread([this] { run(); }); }
+    void stop() {
+        {
+            std::lock_guard<std::mutex> g(mu_);
+            quit_ = true;
+        }
+        cv_.notify_all();
+        if (th_.joinable()) th_.join();
+    }
+    void enqueue(DoseRecord r) {
+        std::lock_guard<std::mutex> g(mu_);
+        incoming_.push_back(std::move(r));
+    }
+    void request_stop_all() {
+        {
+            std::lock_guard<std::mutex> g(mu_);
+            stop_all_ = true;
+        }
+        cv_.notify_all();
+    }
+
+private:
+    struct Unit {
+        Unit(RtuLine& line, int a) : client(line, a), addr(a) {}
+        UnitClient client;
+        int addr;
+        bool identified = false;  // identify read since the unit was last seen online
+        Clock::time_point next_identify{};
+        bool online = false;
+        int fails = 0;
+        bool have_live = false;
+        p::LiveState live;
+        std::deque<DoseRecord> doses;  // not final, in submission order; front is the one in work
+        bool running_on_unit = false;  // front confirmed started on the unit
+        bool reconcile = true;         // re-derive the front dose's state from the unit
+        Clock::time_point not_before{};  // backoff before the next send
+    };
+
+    void event(Level l, int unit, uint32_t dose, const char* kind, const std::string& text) {
+        BridgeEvent e;
+        e.level = l;
+        e.bus = cfg_.name;
+        e.unit = unit;
+        e.dose_id = dose;
+        e.kind = kind;
+        e.text = text;
+        sink_.on_event(e);
+    }
+
+    void run();
+    void drain();
+    void do_stop_all();
+    void sync_time();
+    void publish_health();
+    void service(Unit& u);
+    void identify(Unit& u);
+    void on_failure(Unit& u, const std::string& what);
+    void drive(Unit& u);
+    void reconcile(Unit& u);
+    void try_send(Unit& u);
+    void finalize_from_entry(Unit& u, const p::JournalEntry& e);
+    void finalize_bridge(Unit& u, const char* outcome, const std::string& reason, uint16_t fault = 0);
+    void finalize(Unit& u, DoseRecord f);  // the front dose
+    void emit_final(Unit& u, const DoseRecord& f);
+    void reject_all(Unit& u, const std::string& why);
+
+    LineConfig cfg_;
+    DoseStore& store_;
+    BridgeSink& sink_;
+    std::chrono::milliseconds health_period_;
+    std::unique_ptr<RtuLine> line_;
+    std::vector<std::unique_ptr<Unit>> units_;
+    std::thread th_;
+    std::mutex mu_;
+    std::condition_variable cv_;
+    bool quit_ = false;
+    bool stop_all_ = false;
+    std::deque<DoseRecord> incoming_;
+    uint32_t round_ms_ = 0;
+    Clock::time_point next_sync_{}, last_sync_{};
+};
+
+void LineWorker::run() {
+    RtuLineOptions o;
+    o.path = cfg_.path;
+    o.baud = cfg_.baud;
+    o.response_timeout = cfg_.response_timeout;
+    o.retries = cfg_.retries;
+    bool told = false;
+    while (!line_) {
+        try {
+            line_ = std::make_unique<RtuLine>(o);
+        } catch (const BusError& e) {
+            if (!told) event(Level::kError, 0, 0, "line_open_failed", std::string(e.what()) + "; retrying every second");
+            told = true;
+            std::unique_lock<std::mutex> g(mu_);
+            if (cv_.wait_for(g, std::chrono::seconds(1), [this] { return quit_; })) return;
+        }
+    }
+    event(Level::kInfo, 0, 0, "line_open", cfg_.path + " at " + std::to_string(cfg_.baud) + " baud");
+    for (int a : cfg_.units) units_.push_back(std::make_unique<Unit>(*line_, a));
+
+    const auto slot = std::max(std::chrono::milliseconds(1), cfg_.poll_period / static_cast<int>(units_.size()));
+    auto next_slot = Clock::now();
+    next_sync_ = Clock::now();
+    auto next_health = Clock::now() + health_period_;
+    auto round_start = Clock::now();
+    size_t rr = 0;
+    for (;;) {
+        {
+            std::lock_guard<std::mutex> g(mu_);
+            if (quit_) break;
+        }
+        drain();
+        const auto now = Clock::now();
+        if (now >= next_sync_) {
+            sync_time();
+            last_sync_ = now;
+            next_sync_ = now + cfg_.time_sync_period;
+        }
+        try {
+            service(*units_[rr]);
+        } catch (const std::exception& e) {
+            // a bug or a full disk must not kill the line: the dose stays where it was and is retried
+            event(Level::kError, units_[rr]->addr, 0, "internal_error", e.what());
+            units_[rr]->reconcile = true;
+            units_[rr]->not_before = Clock::now() + std::chrono::seconds(1);
+        }
+        if (++rr == units_.size()) {
+            rr = 0;
+            const auto t = Clock::now();
+            round_ms_ = static_cast<uint32_t>(std::chrono::duration_cast<std::chrono::milliseconds>(t - round_start).count());
+            round_start = t;
+        }
+        if (Clock::now() >= next_health) {
+            publish_health();
+            next_health += health_period_;
+        }
+        next_slot += slot;
+        if (next_slot < Clock::now() - slot) next_slot = Clock::now();  // overloaded line: no burst to catch up
+        std::unique_lock<std::mutex> g(mu_);
+        cv_.wait_until(g, next_slot, [this] { return quit_ || stop_all_; });
+    }
+}
+
+void LineWorker::drain() {
+    std::deque<DoseRecord> in;
+    bool stop_all = false;
+    {
+        std::lock_guard<std::mutex> g(mu_);
+        in.swap(incoming_);
+        stop_all = stop_all_;
+        stop_all_ = false;
+    }
+    // the stop goes first: a dose submitted just before it must not start after it
+    if (stop_all) do_stop_all();
+    for (auto& r : in) {
+        for (auto& u : units_) {
+            if (u->addr != r.unit) continue;
+            if (r.phase == DosePhase::kPending && r.cancel == false && stop_all) r.cancel = true;
+            u->doses.push_back(std::move(r));
+            u->reconcile = true;
+            break;
+        }
+    }
+}
+
+void LineWorker::do_stop_all() {
+    event(Level::kWarn, 0, 0, "stop_all", "broadcast stop to every unit on " + cfg_.name);
+    try {
+        // a broadcast is never acknowledged: a second copy covers one lost to noise
+        broadcast_stop_all(*line_);
+        broadcast_stop_all(*line_);
+    } catch (const BusError& e) {
+        event(Level::kError, 0, 0, "stop_all_failed", e.what());
+    }
+    for (auto& u : units_) {
+        // nothing not yet started on a unit may start after a stop: pending doses end cancelled,
+        // sent ones are marked so that a reconcile that finds them absent cancels, not re-sends
+        std::deque<DoseRecord> keep;
+        for (auto& d : u->doses) {
+            DoseRecord c = d;
+            if (c.phase == DosePhase::kPending) {
+                c.phase = DosePhase::kFinal;
+                c.outcome = "cancelled";
+                c.reason = "stop_all before it was sent";
+                c.status = p::dose_status::kFailed;
+                c.fault = p::fault_code::kStopped;
+                c.used_controller = c.controller;
+                emit_final(*u, c);
+                continue;
+            }
+            if (!c.cancel) {
+                c.cancel = true;
+                store_.put(c);  // a restart must not re-send it either
+            }
+            keep.push_back(c);
+        }
+        u->doses.swap(keep);
+        u->reconcile = true;
+        // verify: a unit that missed both broadcasts gets its own stop
+        if (!u->identified || u->client.compat() != UnitClient::Compat::kCompatible) continue;
+        try {
+            const p::LiveState s = u->client.read_live_state();
+            if (s.mode == p::unit_mode::kDosing) {
+                u->client.stop();
+                event(Level::kWarn, u->addr, 0, "stop_unicast", "still dosing after the broadcast: stopped directly");
+            }
+        } catch (const std::exception& e) {
+            event(Level::kError, u->addr, 0, "stop_verify_failed", e.what());
+        }
+    }
+}
+
+void LineWorker::sync_time() {
+    const auto s = std::chrono::duration_cast<std::chrono::seconds>(std::chrono::system_clock::now().time_since_epoch()).count();
+    try {
+        broadcast_time(*line_, static_cast<uint32_t>(s));
+    } catch (const BusError& e) {
+        event(Level::kWarn, 0, 0, "time_sync_failed", e.what());
+    }
+}
+
+void LineWorker::publish_health() {
+    const LineStats& s = line_->stats();
+    BusHealthMsg h;
+    h.bus = cfg_.name;
+    h.stamp_ns = wall_ns();
+    h.units_configured = static_cast<int>(units_.size());
+    for (auto& u : units_) {
+        if (u->online) ++h.units_online;
+        if (u->identified && u->client.compat() == UnitClient::Compat::kIncompatible) ++h.units_incompatible;
+    }
+    h.requests = s.requests;
+    h.timeouts = s.timeouts;
+    h.crc_errors = s.crc_errors;
+    h.exceptions = s.exceptions;
+    h.bad_frames = s.bad_frames;
+    h.retries = s.retries;
+    h.poll_period_ms = round_ms_;
+    sink_.on_bus_health(h);
+}
+
+void LineWorker::identify(Unit& u) {
+    const p::Identify id = u.client.read_identify();
+    u.identified = true;
+    u.next_identify = Clock::now() + std::chrono::seconds(10);
+    UnitIdentityMsg m;
+    m.bus = cfg_.name;
+    m.unit = u.addr;
+    m.id = id;
+    m.compatible = u.client.compat() == UnitClient::Compat::kCompatible;
+    m.mismatch = to_string(u.client.identify_check());
+    sink_.on_unit_identity(m);
+    char hash[16];
+    std::snprintf(hash, sizeof hash, "0x%08X", id.schema_hash);
+    char mine[16];
+    std::snprintf(mine, sizeof mine, "0x%08X", p::kSchemaHash);
+    if (m.compatible) {
+        event(Level::kInfo, u.addr, 0, "unit_identified",
+              "fw " + std::to_string(id.fw_major) + "." + std::to_string(id.fw_minor) + "." + std::to_string(id.fw_patch) +
+                  ", serial " + std::to_string(id.serial) + ", schema " + hash);
+    } else {
+        event(Level::kError, u.addr, 0, "unit_incompatible",
+              std::string("identify mismatch on ") + m.mismatch + " (vendor " + std::to_string(id.vendor) + ", protocol " +
+                  std::to_string(id.protocol_version) + ", schema " + hash + ", bridge " + mine + ", unit id " +
+                  std::to_string(id.unit_id) + "): this unit is never dosed");
+    }
+}
+
+void LineWorker::on_failure(Unit& u, const std::string& what) {
+    ++u.fails;
+    spdlog::debug("{} unit {}: {}", cfg_.name, u.addr, what);
+    // whatever was in flight, its effect on the unit is unknown: ask the unit, not our memory
+    if (!u.doses.empty()) u.reconcile = true;
+    if (!u.identified) u.next_identify = Clock::now() + std::chrono::seconds(2);
+    if (u.online && u.fails >= cfg_.offline_after) {
+        u.online = false;
+        u.identified = false;  // a board swapped while it was away must identify again
+        u.next_identify = Clock::now() + std::chrono::seconds(1);
+        event(Level::kWarn, u.addr, 0, "unit_offline", what);
+        UnitStateMsg m;
+        m.bus = cfg_.name;
+        m.unit = u.addr;
+        m.stamp_ns = wall_ns();
+        m.online = false;
+        m.live = u.live;
+        sink_.on_unit_state(m);
+    }
+}
+
+void LineWorker::service(Unit& u) {
+    try {
+        if (!u.identified) {
+            if (Clock::now() < u.next_identify) return;
+            identify(u);
+        }
+        const bool compatible = u.client.compat() == UnitClient::Compat::kCompatible;
+        if (!compatible) {
+            reject_all(u, std::string("unit incompatible (") + to_string(u.client.identify_check()) + ")");
+            // another protocol version: nothing of the map but identify can be trusted
+            if (!u.client.protocol_matches()) {
+                if (Clock::now() >= u.next_identify) identify(u);  // maybe the firmware was updated
+                return;
+            }
+        }
+        const p::LiveState live = u.client.read_live_state();
+        u.fails = 0;
+        if (!u.online) {
+            u.online = true;
+            event(Level::kInfo, u.addr, 0, "unit_online", "answering");
+        }
+        if (u.have_live && (live.boot_count != u.live.boot_count || live.uptime_s < u.live.uptime_s)) {
+            event(Level::kWarn, u.addr, 0, "unit_reset",
+                  "boot count " + std::to_string(u.live.boot_count) + " -> " + std::to_string(live.boot_count) + ", uptime " +
+                      std::to_string(u.live.uptime_s) + " -> " + std::to_string(live.uptime_s) + " s");
+            u.reconcile = true;
+        }
+        // a unit that booted (or missed the broadcast) has no time: sync again soon, not in a minute
+        if ((live.fault_bits & p::fault_bits::kTimeUnsynced) != 0 && Clock::now() - last_sync_ > std::chrono::seconds(5))
+            next_sync_ = Clock::now();
+        u.live = live;
+        u.have_live = true;
+        UnitStateMsg m;
+        m.bus = cfg_.name;
+        m.unit = u.addr;
+        m.stamp_ns = wall_ns();
+        m.online = true;
+        m.live = live;
+        sink_.on_unit_state(m);
+        if (compatible && !u.doses.empty()) drive(u);
+    } catch (const BusError& e) {
+        on_failure(u, e.what());
+    } catch (const DecodeError& e) {
+        // values outside our map's ranges: not the unit we identified; identify again
+        event(Level::kError, u.addr, 0, "decode_error", e.what());
+        u.identified = false;
+        on_failure(u, e.what());
+    }
+}
+
+void LineWorker::drive(Unit& u) {
+    DoseRecord& d = u.doses.front();
+    if (d.phase == DosePhase::kPending) {
+        if (d.cancel) return finalize_bridge(u, "cancelled", "stop_all before it was sent", p::fault_code::kStopped);
+        return try_send(u);
+    }
+    // sent: the live state tells a running dose; anything else is read from the journal
+    if (u.live.dose_id == d.dose_id && u.live.dose_status == p::dose_status::kRunning) {
+        if (!u.running_on_unit) event(Level::kInfo, u.addr, d.dose_id, "dose_running", "running on the unit");
+        u.running_on_unit = true;
+        u.reconcile = false;
+        DoseProgressMsg m;
+        m.bus = cfg_.name;
+        m.unit = u.addr;
+        m.dose_id = d.dose_id;
+        m.stamp_ns = wall_ns();
+        m.dose_state = u.live.dose_state;
+        m.status = u.live.dose_status;
+        m.target_mg = u.live.dose_target_mg;
+        m.delivered_mg = u.live.dose_delivered_mg;
+        m.progress = u.live.dose_progress;
+        m.elapsed_ds = u.live.dose_elapsed_ds;
+        sink_.on_dose_progress(m);
+        return;
+    }
+    reconcile(u);
+}
+
+void LineWorker::reconcile(Unit& u) {
+    const DoseRecord& d = u.doses.front();
+    const JournalLookup jl = u.client.find_in_journal(d.dose_id, d.seq_before);
+    if (jl.entry) {
+        if (jl.entry->status == p::dose_status::kRunning) return;  // closing (e.g. recover after a reset): wait
+        if (jl.entry->sequence <= d.seq_before)
+            event(Level::kWarn, u.addr, d.dose_id, "dose_id_predates_send",
+                  "the unit's journal held this id before the bridge sent it; reporting that entry");
+        return finalize_from_entry(u, *jl.entry);
+    }
+    if (!jl.complete)
+        return finalize_bridge(u, "unknown",
+                               "not in the unit's journal, and the journal no longer covers the send (wiped or rolled over)");
+    // proven never started on the unit
+    if (d.cancel) return finalize_bridge(u, "cancelled", "stop_all before the unit started it", p::fault_code::kStopped);
+    if (d.attempts > 0)
+        event(Level::kWarn, u.addr, d.dose_id, "dose_resend",
+              "not in the unit's journal and not running: sending again with the same id (attempt " +
+                  std::to_string(d.attempts + 1) + ")");
+    try_send(u);
+}
+
+void LineWorker::try_send(Unit& u) {
+    if (Clock::now() < u.not_before) return;
+    // another dose (not ours, or a reset's recovery) is running: the unit would answer busy
+    if (u.live.mode == p::unit_mode::kDosing) return;
+    DoseRecord s = u.doses.front();
+    s.phase = DosePhase::kSent;
+    s.seq_before = u.live.journal_sequence;  // read in this same service call, just now
+    ++s.attempts;
+    store_.put(s);  // on disk before the write: a crash from here on is reconciled, never re-sent blind
+    u.doses.front() = s;
+    u.running_on_unit = false;
+    u.reconcile = true;  // until the unit's answer says otherwise
+    event(Level::kInfo, u.addr, s.dose_id, "dose_sent",
+          "target " + std::to_string(s.target_mg) + " mg, controller " + std::to_string(s.controller) + ", attempt " +
+              std::to_string(s.attempts));
+    const p::DoseResult r = u.client.send_dose(s.dose_id, s.target_mg, s.controller, s.flags);
+    if (r.dose_id != s.dose_id) return;  // reset between write and read: the journal will tell
+    switch (r.result) {
+        case p::start_result::kAccepted:
+            u.running_on_unit = true;
+            u.reconcile = false;
+            event(Level::kInfo, u.addr, s.dose_id, "dose_accepted", "started");
+            break;
+        case p::start_result::kDuplicate: break;  // an earlier copy arrived: running or in the journal
+        case p::start_result::kBusy:
+            u.not_before = Clock::now() + std::chrono::milliseconds(500);
+            event(Level::kInfo, u.addr, s.dose_id, "dose_busy", "unit busy; will send again when idle");
+            break;
+        default:
+            finalize_bridge(u, "rejected", start_result_name(r.result));
+            break;
+    }
+}
+
+void LineWorker::finalize_from_entry(Unit& u, const p::JournalEntry& e) {
+    DoseRecord f = u.doses.front();
+    f.phase = DosePhase::kFinal;
+    f.outcome = dose_status_name(e.status);
+    f.delivered_mg = e.delivered_mg;
+    f.status = e.status;
+    f.fault = e.fault;
+    f.cycles = e.cycles;
+    f.used_controller = e.controller;
+    f.journal_sequence = e.sequence;
+    f.start_s = e.start_s;
+    f.duration_ds = e.duration_ds;
+    finalize(u, std::move(f));
+}
+
+void LineWorker::finalize_bridge(Unit& u, const char* outcome, const std::string& reason, uint16_t fault) {
+    DoseRecord f = u.doses.front();
+    f.phase = DosePhase::kFinal;
+    f.outcome = outcome;
+    f.reason = reason;
+    f.status = p::dose_status::kFailed;
+    f.fault = fault;
+    f.used_controller = f.controller;
+    finalize(u, std::move(f));
+}
+
+void LineWorker::finalize(Unit& u, DoseRecord f) {
+    emit_final(u, f);
+    u.doses.pop_front();
+    u.running_on_unit = false;
+    u.reconcile = true;
+}
+
+void LineWorker::emit_final(Unit& u, const DoseRecord& f) {
+    // persisted before it is reported: a crash in between loses the report, never doubles it
+    store_.put(f);
+    const Level l = f.outcome == "delivered" ? Level::kInfo : (f.outcome == "unknown" ? Level::kError : Level::kWarn);
+    event(l, u.addr, f.dose_id, "dose_final",
+          f.outcome + ", " + std::to_string(f.delivered_mg) + " of " + std::to_string(f.target_mg) + " mg" +
+              (f.reason.empty() ? "" : " (" + f.reason + ")"));
+    sink_.on_dose_result(to_result_msg(f));
+}
+
+void LineWorker::reject_all(Unit& u, const std::string& why) {
+    while (!u.doses.empty()) {
+        if (u.doses.front().phase == DosePhase::kPending) finalize_bridge(u, "rejected", why);
+        else finalize_bridge(u, "unknown", "sent, then the unit identified incompatible: " + why);
+    }
+}
+
+// ---------------------------------------------------------------- Bridge
+Bridge::Bridge(BridgeConfig cfg, BridgeSink& sink) : cfg_(std::move(cfg)), sink_(sink) {
+    if (cfg_.lines.empty()) throw std::invalid_argument("bridge: no line configured");
+    store_ = std::make_unique<DoseStore>(cfg_.state_dir);
+    for (auto& l : cfg_.lines) {
+        if (l.name.empty()) l.name = std::filesystem::path(l.path).filename().string();
+        if (l.units.empty()) throw std::invalid_argument("bridge: line " + l.name + " has no units");
+        lines_.push_back(std::make_unique<LineWorker>(l, *store_, sink_, cfg_.health_period));
+    }
+    // doses not final resume in their order; each is reconciled with its unit before any send
+    for (const DoseRecord& r : store_->all()) {
+        if (r.phase == DosePhase::kFinal) continue;
+        bool placed = false;
+        for (auto& w : lines_)
+            if (w->name() == r.line && w->has_unit(r.unit)) {
+                w->enqueue(r);
+                placed = true;
+            }
+        if (!placed) {
+            BridgeEvent e;
+            e.level = Level::kError;
+            e.bus = r.line;
+            e.unit = r.unit;
+            e.dose_id = r.dose_id;
+            e.kind = "dose_orphaned";
+            e.text = std::string("dose ") + to_string(r.phase) + " for a unit not configured now; kept in the state";
+            sink_.on_event(e);
+        }
+    }
+    for (auto& w : lines_) w->start();
+}
+
+Bridge::~Bridge() { stop(); }
+
+void Bridge::stop() {
+    if (stopped_) return;
+    stopped_ = true;
+    for (auto& w : lines_) w->stop();
+}
+
+SubmitResult Bridge::submit_dose(const DoseRequest& req) {
+    LineWorker* w = nullptr;
+    if (req.bus.empty() && lines_.size() == 1) w = lines_.front().get();
+    for (auto& l : lines_)
+        if (l->name() == req.bus) w = l.get();
+    if (w == nullptr) return SubmitResult::kUnknownBus;
+    if (!w->has_unit(req.unit)) return SubmitResult::kUnknownUnit;
+    p::DoseCommand c;
+    c.dose_id = req.dose_id;
+    c.target_mg = req.target_mg;
+    c.controller = req.controller;
+    c.flags = req.flags;
+    uint16_t words[p::kDoseCommandWords];
+    if (!p::encode_dose_command(c, words, p::kDoseCommandWords)) return SubmitResult::kInvalid;
+
+    std::lock_guard<std::mutex> g(submit_mu_);
+    if (auto old = store_->get(w->name(), req.unit, req.dose_id)) {
+        if (old->target_mg != req.target_mg || old->controller != req.controller || old->flags != req.flags)
+            return SubmitResult::kConflict;
+        return old->phase == DosePhase::kFinal ? SubmitResult::kAlreadyFinal : SubmitResult::kAlreadyKnown;
+    }
+    DoseRecord r;
+    r.line = w->name();
+    r.unit = req.unit;
+    r.dose_id = req.dose_id;
+    r.target_mg = req.target_mg;
+    r.controller = req.controller;
+    r.flags = req.flags;
+    r.phase = DosePhase::kPending;
+    r.order = store_->next_order();
+    store_->put(r);  // throws on a disk error: then the dose is not accepted
+    w->enqueue(std::move(r));
+    return SubmitResult::kQueued;
+}
+
+void Bridge::stop_all(const std::string& bus) {
+    for (auto& l : lines_)
+        if (bus.empty() || l->name() == bus) l->request_stop_all();
+}
+
+std::optional<DoseResultMsg> Bridge::final_result(const std::string& bus, int unit, uint32_t dose_id) const {
+    std::string b = bus;
+    if (b.empty() && lines_.size() == 1) b = lines_.front()->name();
+    auto r = store_->get(b, unit, dose_id);
+    if (!r || r->phase != DosePhase::kFinal) return std::nullopt;
+    return to_result_msg(*r);
+}
+
+}  // namespace feeder::bus

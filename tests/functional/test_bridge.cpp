@@ -1,0 +1,496 @@
+// The bus bridge against feeder-sitl: identify, live state, exactly-once doses through faults and a restart, line budget.
+#include <gtest/gtest.h>
+
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <mutex>
+#include <set>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "feeder/bus/bridge.hpp"
+#include "feeder/bus/dose_store.hpp"
+#include "feeder/bus/line_budget.hpp"
+#include "feeder/bus/rtu_line.hpp"
+#include "feeder/bus/unit_client.hpp"
+
+namespace fs = std::filesystem;
+using namespace feeder::bus;
+using Clock = std::chrono::steady_clock;
+
+namespace {
+
+// feeder-sitl in a child process; the pty link appears before commissioning ends, the bridge copes
+struct SitlLine {
+    pid_t pid = -1;
+    std::string bus;
+    SitlLine(const std::string& dir, const std::string& units, const std::string& faults = "", int duration_s = 120) {
+        bus = dir + "/bus";
+        pid = fork();
+        if (pid == 0) {
+            const std::string scen = std::string(FEEDER_SCENARIO_DIR) + "/paper-lab.json";
+            const std::string dur = std::to_string(duration_s);
+            std::vector<const char*> argv = {FEEDER_SITL_EXE, "--bus", bus.c_str(), "--units", units.c_str(),
+                                             "--scenario", scen.c_str(), "--duration", dur.c_str()};
+            if (!faults.empty()) {
+                argv.push_back("--faults");
+                argv.push_back(faults.c_str());
+            }
+            argv.push_back(nullptr);
+            execv(FEEDER_SITL_EXE, const_cast<char* const*>(argv.data()));
+            _exit(127);
+        }
+        for (int i = 0; i < 200 && !fs::is_symlink(bus); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    }
+    ~SitlLine() {
+        if (pid > 0) {
+            kill(pid, SIGTERM);
+            int st = 0;
+            waitpid(pid, &st, 0);
+        }
+    }
+};
+
+struct TempDir {
+    fs::path path;
+    explicit TempDir(const std::string& tag) {
+        path = fs::temp_directory_path() / ("feeder-bridge-" + tag + "-" + std::to_string(getpid()));
+        fs::remove_all(path);
+        fs::create_directories(path);
+    }
+    ~TempDir() { fs::remove_all(path); }
+};
+
+// Everything the bridge reports, under a lock (the line thread calls in).
+class RecordingSink final : public BridgeSink {
+public:
+    void on_unit_identity(const UnitIdentityMsg& m) override {
+        std::lock_guard<std::mutex> g(mu_);
+        identity[m.unit] = m;
+    }
+    void on_unit_state(const UnitStateMsg& m) override {
+        std::lock_guard<std::mutex> g(mu_);
+        if (m.online) ++states[m.unit];
+        last_state[m.unit] = m;
+    }
+    void on_dose_progress(const DoseProgressMsg& m) override {
+        std::lock_guard<std::mutex> g(mu_);
+        ++progress[m.dose_id];
+    }
+    void on_dose_result(const DoseResultMsg& m) override {
+        std::lock_guard<std::mutex> g(mu_);
+        results[m.dose_id].push_back(m);
+    }
+    void on_bus_health(const BusHealthMsg& h) override {
+        std::lock_guard<std::mutex> g(mu_);
+        health = h;
+        ++health_count;
+    }
+    void on_event(const BridgeEvent& e) override {
+        std::lock_guard<std::mutex> g(mu_);
+        ++events[e.kind];
+    }
+    template <class F>
+    auto with(F f) {
+        std::lock_guard<std::mutex> g(mu_);
+        return f(*this);
+    }
+
+    std::map<int, UnitIdentityMsg> identity;
+    std::map<int, int> states;
+    std::map<int, UnitStateMsg> last_state;
+    std::map<uint32_t, int> progress;
+    std::map<uint32_t, std::vector<DoseResultMsg>> results;
+    std::map<std::string, int> events;
+    BusHealthMsg health;
+    int health_count = 0;
+
+private:
+    std::mutex mu_;
+};
+
+template <class P>
+bool wait_for(P pred, std::chrono::seconds timeout) {
+    const auto end = Clock::now() + timeout;
+    while (Clock::now() < end) {
+        if (pred()) return true;
+        std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    }
+    return pred();
+}
+
+BridgeConfig config_for(const std::string& bus, const fs::path& state, std::vector<int> units) {
+    BridgeConfig c;
+    c.state_dir = state;
+    LineConfig l;
+    l.name = "pond-a";
+    l.path = bus;
+    l.units = std::move(units);
+    l.poll_period = std::chrono::milliseconds(200);
+    c.lines.push_back(l);
+    return c;
+}
+
+bool identified(RecordingSink& s, std::vector<int> units) {
+    return s.with([&](RecordingSink& r) {
+        for (int u : units)
+            if (!r.identity.count(u) || !r.identity[u].compatible || r.states[u] == 0) return false;
+        return true;
+    });
+}
+
+std::string counts_json(const char* test, RecordingSink& a, RecordingSink* b, const std::vector<uint32_t>& ids) {
+    nlohmann::json j;
+    j["test"] = test;
+    int finals = 0;
+    std::map<std::string, int> outcomes, events;
+    for (RecordingSink* s : {&a, b}) {
+        if (s == nullptr) continue;
+        s->with([&](RecordingSink& r) {
+            for (auto& [id, v] : r.results) {
+                finals += static_cast<int>(v.size());
+                for (auto& m : v) ++outcomes[m.outcome];
+            }
+            for (auto& [k, n] : r.events) events[k] += n;
+        });
+    }
+    j["doses"] = ids.size();
+    j["final_results"] = finals;
+    j["outcomes"] = outcomes;
+    j["events"] = events;
+    return j.dump();
+}
+
+}  // namespace
+
+TEST(DoseStore, KeepsTheLatestRecordAndDropsATornLastLine) {
+    TempDir dir("store");
+    {
+        DoseStore s(dir.path);
+        DoseRecord r;
+        r.line = "l";
+        r.unit = 1;
+        r.dose_id = 7;
+        r.target_mg = 1000;
+        r.order = s.next_order();
+        s.put(r);
+        r.phase = DosePhase::kSent;
+        r.attempts = 1;
+        s.put(r);
+        // a second bridge on the same state directory is refused
+        EXPECT_THROW(DoseStore other(dir.path), std::runtime_error);
+    }
+    {
+        std::ofstream f(dir.path / "doses.jsonl", std::ios::app);
+        f << "{\"line\":\"l\",\"unit\":1,\"dose_id\":7,\"phase\":\"fin";  // a crash in the middle of an append
+    }
+    DoseStore s(dir.path);
+    auto r = s.get("l", 1, 7);
+    ASSERT_TRUE(r.has_value());
+    EXPECT_EQ(r->phase, DosePhase::kSent);
+    EXPECT_EQ(r->attempts, 1);
+    EXPECT_EQ(s.all().size(), 1u);
+}
+
+TEST(Bridge, IdentifiesTwoUnitsAndDeliversSixDosesExactlyOnce) {
+    TempDir dir("doses");
+    SitlLine sitl(dir.path.string(), "1,2", "", 120);
+    ASSERT_TRUE(fs::is_symlink(sitl.bus));
+    const auto t0 = Clock::now();
+    RecordingSink sink;
+    std::vector<uint32_t> ids;
+    {
+        Bridge bridge(config_for(sitl.bus, dir.path / "state", {1, 2}), sink);
+        ASSERT_TRUE(wait_for([&] { return identified(sink, {1, 2}); }, std::chrono::seconds(20)))
+            << "both units identified and polled";
+        sink.with([](RecordingSink& r) {
+            EXPECT_EQ(r.identity[1].id.serial, 0x5101u);
+            EXPECT_EQ(r.identity[2].id.unit_id, 2);
+            EXPECT_EQ(r.last_state[1].live.mode, feeder::proto::unit_mode::kReady);
+        });
+        for (uint32_t i = 0; i < 6; ++i) {
+            DoseRequest q;
+            q.bus = "pond-a";
+            q.unit = 1 + static_cast<int>(i % 2);
+            q.dose_id = 1001 + i;
+            q.target_mg = 3000;
+            ASSERT_EQ(bridge.submit_dose(q), SubmitResult::kQueued);
+            ids.push_back(q.dose_id);
+        }
+        // the same command again is idempotent; the same id with another target is refused
+        DoseRequest again{"pond-a", 1, 1001, 3000};
+        EXPECT_EQ(bridge.submit_dose(again), SubmitResult::kAlreadyKnown);
+        again.target_mg = 4000;
+        EXPECT_EQ(bridge.submit_dose(again), SubmitResult::kConflict);
+        EXPECT_EQ(bridge.submit_dose(DoseRequest{"pond-a", 9, 5, 3000}), SubmitResult::kUnknownUnit);
+        EXPECT_EQ(bridge.submit_dose(DoseRequest{"pond-a", 1, 0, 3000}), SubmitResult::kInvalid);
+
+        ASSERT_TRUE(wait_for([&] { return sink.with([](RecordingSink& r) { return r.results.size() == 6; }); },
+                             std::chrono::seconds(55)))
+            << counts_json("doses", sink, nullptr, ids);
+        std::this_thread::sleep_for(std::chrono::milliseconds(600));  // nothing more may come
+    }
+    sink.with([&](RecordingSink& r) {
+        for (uint32_t id : ids) {
+            ASSERT_EQ(r.results[id].size(), 1u) << "dose " << id;
+            const DoseResultMsg& m = r.results[id][0];
+            EXPECT_EQ(m.outcome, "delivered") << "dose " << id << " " << m.reason;
+            EXPECT_NEAR(m.delivered_mg, 3000, 450) << "dose " << id;
+            EXPECT_EQ(m.attempts, 1);
+            EXPECT_GT(r.progress[id], 0) << "progress of dose " << id;
+        }
+        EXPECT_GT(r.health_count, 0);
+        EXPECT_EQ(r.health.units_online, 2);
+    });
+    // a restarted bridge knows them final: nothing is run or reported again
+    RecordingSink after;
+    {
+        Bridge bridge(config_for(sitl.bus, dir.path / "state", {1, 2}), after);
+        EXPECT_EQ(bridge.submit_dose(DoseRequest{"pond-a", 1, 1001, 3000}), SubmitResult::kAlreadyFinal);
+        const auto r = bridge.final_result("pond-a", 2, 1002);
+        ASSERT_TRUE(r.has_value());
+        EXPECT_EQ(r->outcome, "delivered");
+        std::this_thread::sleep_for(std::chrono::seconds(1));
+    }
+    EXPECT_TRUE(after.results.empty());
+    const double secs = std::chrono::duration<double>(Clock::now() - t0).count();
+    std::printf("%s\n", counts_json("doses", sink, nullptr, ids).c_str());
+    std::printf("{\"test\":\"doses\",\"seconds\":%.1f}\n", secs);
+}
+
+TEST(Bridge, FaultyLineAndRestartStillEndEveryDoseExactlyOnce) {
+    TempDir dir("faults");
+    SitlLine sitl(dir.path.string(), "1,2", "corrupt=0.02,drop=0.05", 120);
+    ASSERT_TRUE(fs::is_symlink(sitl.bus));
+    const auto t0 = Clock::now();
+    std::vector<uint32_t> ids;
+    RecordingSink first, second;
+    {
+        Bridge bridge(config_for(sitl.bus, dir.path / "state", {1, 2}), first);
+        ASSERT_TRUE(wait_for([&] { return identified(first, {1, 2}); }, std::chrono::seconds(20)));
+        for (uint32_t i = 0; i < 6; ++i) {
+            DoseRequest q{"pond-a", 1 + static_cast<int>(i % 2), 2001 + i, 2500};
+            ASSERT_EQ(bridge.submit_dose(q), SubmitResult::kQueued);
+            ids.push_back(q.dose_id);
+        }
+        // stop the bridge in the middle of the second round of doses
+        ASSERT_TRUE(wait_for([&] { return first.with([](RecordingSink& r) { return r.results.size() >= 2; }); },
+                             std::chrono::seconds(30)));
+        std::this_thread::sleep_for(std::chrono::seconds(2));
+    }
+    const size_t before = first.results.size();
+    // no bridge for a while: a running dose may end unseen; the journal keeps it
+    std::this_thread::sleep_for(std::chrono::seconds(3));
+    {
+        Bridge bridge(config_for(sitl.bus, dir.path / "state", {1, 2}), second);
+        ASSERT_TRUE(wait_for(
+            [&] {
+                size_t n = 0;
+                for (uint32_t id : ids)
+                    n += first.with([&](RecordingSink& r) { return r.results.count(id); }) +
+                         second.with([&](RecordingSink& r) { return r.results.count(id); });
+                return n >= ids.size();
+            },
+            std::chrono::seconds(50)))
+            << counts_json("faults", first, &second, ids);
+        std::this_thread::sleep_for(std::chrono::milliseconds(600));
+        second.with([](RecordingSink& r) {
+            // the faults were real: the line saw errors and recovered from them
+            EXPECT_GT(r.health.timeouts + r.health.crc_errors, 0u);
+        });
+    }
+    for (uint32_t id : ids) {
+        const size_t a = first.results.count(id) ? first.results[id].size() : 0;
+        const size_t b = second.results.count(id) ? second.results[id].size() : 0;
+        EXPECT_EQ(a + b, 1u) << "dose " << id << ": " << a << " before and " << b << " after the restart";
+        const DoseResultMsg& m = a ? first.results[id][0] : second.results[id][0];
+        EXPECT_EQ(m.outcome, "delivered") << "dose " << id << " " << m.reason;
+        EXPECT_NEAR(m.delivered_mg, 2500, 400) << "dose " << id;
+    }
+    // the restarted bridge reports none of those the first one did
+    for (auto& [id, v] : first.results) EXPECT_EQ(second.results.count(id), 0u) << "dose " << id << " reported twice";
+    std::printf("%s\n", counts_json("faults", first, &second, ids).c_str());
+    std::printf("{\"test\":\"faults\",\"final_before_restart\":%zu,\"final_after_restart\":%zu,\"seconds\":%.1f}\n", before,
+                second.results.size(), std::chrono::duration<double>(Clock::now() - t0).count());
+}
+
+// The two crash windows of a send, made by hand: "sent" on disk but the write never made (must be
+// re-sent with the same id), and "sent" on disk with the unit already dosing it (must not be re-sent).
+TEST(Bridge, ReconcilesSentDosesFromTheUnitsJournal) {
+    TempDir dir("reconcile");
+    SitlLine sitl(dir.path.string(), "1", "", 90);
+    ASSERT_TRUE(fs::is_symlink(sitl.bus));
+    uint32_t seq = 0;
+    {
+        RtuLineOptions o;
+        o.path = sitl.bus;
+        RtuLine line(o);
+        UnitClient unit(line, 1);
+        ASSERT_TRUE(wait_for(
+            [&] {
+                try {
+                    unit.read_identify();
+                    return unit.compat() == UnitClient::Compat::kCompatible;
+                } catch (const BusError&) {
+                    return false;
+                }
+            },
+            std::chrono::seconds(20)));
+        seq = unit.read_live_state().journal_sequence;
+        // a bridge that died right after its write: the unit runs 3003, the bridge's record says "sent"
+        const auto r = unit.send_dose(3003, 2000, feeder::proto::controller::kFuzzy);
+        ASSERT_EQ(r.result, feeder::proto::start_result::kAccepted);
+        EXPECT_EQ(unit.send_dose(3003, 2000, feeder::proto::controller::kFuzzy).result,
+                  feeder::proto::start_result::kDuplicate);
+    }
+    {
+        DoseStore store(dir.path / "state");
+        DoseRecord a;
+        a.line = "pond-a";
+        a.unit = 1;
+        a.dose_id = 3003;
+        a.target_mg = 2000;
+        a.phase = DosePhase::kSent;
+        a.attempts = 1;
+        a.seq_before = seq;
+        a.order = store.next_order();
+        store.put(a);
+        // a bridge that died between persisting "sent" and the write
+        DoseRecord b = a;
+        b.dose_id = 3002;
+        b.seq_before = seq + 1;
+        b.order = store.next_order();
+        store.put(b);
+    }
+    RecordingSink sink;
+    {
+        Bridge bridge(config_for(sitl.bus, dir.path / "state", {1}), sink);
+        ASSERT_TRUE(wait_for([&] { return sink.with([](RecordingSink& r) { return r.results.size() == 2; }); },
+                             std::chrono::seconds(45)))
+            << counts_json("reconcile", sink, nullptr, {3003, 3002});
+        std::this_thread::sleep_for(std::chrono::milliseconds(600));
+    }
+    ASSERT_EQ(sink.results[3003].size(), 1u);
+    ASSERT_EQ(sink.results[3002].size(), 1u);
+    EXPECT_EQ(sink.results[3003][0].outcome, "delivered");
+    EXPECT_EQ(sink.results[3003][0].attempts, 1) << "the running dose was not sent again";
+    EXPECT_EQ(sink.results[3002][0].outcome, "delivered");
+    EXPECT_EQ(sink.results[3002][0].attempts, 2) << "the unsent dose was sent, with the same id";
+    EXPECT_EQ(sink.events["dose_resend"], 1);
+    EXPECT_EQ(sink.events["dose_sent"], 1);
+    std::printf("%s\n", counts_json("reconcile", sink, nullptr, {3003, 3002}).c_str());
+}
+
+// The broadcast stop: the running dose ends aborted (stopped) by the unit, the queued one is cancelled.
+TEST(Bridge, StopAllAbortsTheRunningDoseAndCancelsTheQueue) {
+    TempDir dir("stop");
+    SitlLine sitl(dir.path.string(), "1", "", 60);
+    ASSERT_TRUE(fs::is_symlink(sitl.bus));
+    RecordingSink sink;
+    {
+        Bridge bridge(config_for(sitl.bus, dir.path / "state", {1}), sink);
+        ASSERT_EQ(bridge.submit_dose(DoseRequest{"pond-a", 1, 4001, 20000}), SubmitResult::kQueued);
+        ASSERT_EQ(bridge.submit_dose(DoseRequest{"pond-a", 1, 4002, 20000}), SubmitResult::kQueued);
+        ASSERT_TRUE(wait_for([&] { return sink.with([](RecordingSink& r) { return r.progress[4001] > 10; }); },
+                             std::chrono::seconds(25)));
+        bridge.stop_all();
+        ASSERT_TRUE(wait_for([&] { return sink.with([](RecordingSink& r) { return r.results.size() == 2; }); },
+                             std::chrono::seconds(10)));
+        std::this_thread::sleep_for(std::chrono::milliseconds(600));
+    }
+    ASSERT_EQ(sink.results[4001].size(), 1u);
+    ASSERT_EQ(sink.results[4002].size(), 1u);
+    EXPECT_EQ(sink.results[4001][0].outcome, "aborted");
+    EXPECT_EQ(sink.results[4001][0].fault, feeder::proto::fault_code::kStopped);
+    EXPECT_LT(sink.results[4001][0].delivered_mg, 20000);
+    EXPECT_EQ(sink.results[4002][0].outcome, "cancelled");
+    EXPECT_EQ(sink.events["stop_unicast"], 0) << "the broadcast itself stopped the unit";
+    std::printf("%s\n", counts_json("stop_all", sink, nullptr, {4001, 4002}).c_str());
+}
+
+TEST(LineBudget, ComputedAndMeasuredPollsPerSecondAt115200) {
+    LineBudgetInput in;
+    in.baud = 115200;
+    in.words = static_cast<int>(feeder::proto::kLiveStateWords);
+    const LineBudget b = compute_line_budget(in);
+    EXPECT_EQ(b.bytes_per_poll, 8 + 5 + 2 * 45);
+    EXPECT_GT(b.polls_per_s, 50);
+    EXPECT_LT(b.polls_per_s, 100);
+
+    TempDir dir("budget");
+    SitlLine sitl(dir.path.string(), "1", "", 30);
+    ASSERT_TRUE(fs::is_symlink(sitl.bus));
+    RtuLineOptions o;
+    o.path = sitl.bus;
+    RtuLine line(o);
+    UnitClient unit(line, 1);
+    ASSERT_TRUE(wait_for(
+        [&] {
+            try {
+                unit.read_identify();
+                return true;
+            } catch (const BusError&) {
+                return false;
+            }
+        },
+        std::chrono::seconds(20)));
+    int polls = 0, failed = 0;
+    const auto t0 = Clock::now();
+    while (Clock::now() - t0 < std::chrono::seconds(3)) {
+        try {
+            unit.read_live_state();
+            ++polls;
+        } catch (const BusError&) {
+            ++failed;
+        }
+    }
+    const double measured = polls / std::chrono::duration<double>(Clock::now() - t0).count();
+    EXPECT_GT(measured, 20.0);
+    EXPECT_EQ(failed, 0);
+    nlohmann::json j = nlohmann::json::parse(to_json(in, b));
+    j["measured_polls_per_s"] = measured;
+    j["measured_units_at_rate"] = static_cast<int>(measured / in.rate_hz);
+    // the pty has no wire time: add the computed wire time and gaps to the measured round trip
+    const double on_wire = 1000.0 / (b.wire_ms + 2 * b.gap_us / 1000.0 + 1000.0 / measured);
+    j["modelled_polls_per_s_on_wire"] = on_wire;
+    j["modelled_units_at_rate"] = static_cast<int>(on_wire / in.rate_hz);
+    j["note"] = "measured on a pty: no wire time, the simulator's 1 ms loop and frame-end detection set the pace";
+    std::printf("%s\n", j.dump().c_str());
+}
+
+#ifdef FEEDER_BRIDGE_EXE
+TEST(FeederBridgeCli, DosesFromTheCommandLineAndNeverTwice) {
+    TempDir dir("cli");
+    SitlLine sitl(dir.path.string(), "3", "", 60);
+    ASSERT_TRUE(fs::is_symlink(sitl.bus));
+    const std::string cmd = std::string(FEEDER_BRIDGE_EXE) + " --bus " + sitl.bus + " --units 3 --state " +
+                            (dir.path / "state").string() + " --dose 3:77:2000:p --exit-when-done --exit-after 40 2>/dev/null";
+    auto run = [](const std::string& c) {
+        std::string out;
+        FILE* p = popen(c.c_str(), "r");
+        char buf[1024];
+        while (p && fgets(buf, sizeof buf, p)) out += buf;
+        if (p) pclose(p);
+        return out;
+    };
+    const std::string out = run(cmd);
+    ASSERT_FALSE(out.empty());
+    const auto j = nlohmann::json::parse(out.substr(0, out.find('\n')));
+    EXPECT_EQ(j["dose_id"], 77);
+    EXPECT_EQ(j["outcome"], "delivered");
+    EXPECT_EQ(j["controller"], 0);
+    EXPECT_NEAR(j["delivered_mg"].get<int>(), 2000, 400);
+    // the same command again: already final, so nothing is dosed or printed
+    EXPECT_EQ(run(cmd), "");
+}
+#endif

@@ -44,7 +44,27 @@ add_custom_command(
           ${FEEDER_CORE_DIR}/include/feeder/modbus_rtu.hpp
   COMMENT "fuzz: fuzz_rtu_slave (clang++, libFuzzer + ASan + UBSan)"
   VERBATIM)
-add_custom_target(fuzz_targets ALL DEPENDS ${FUZZ_RTU_SLAVE})
+
+# The master side: the generated host codec's decoders, and UnitClient's parsing over a fake
+# RtuLine (unit_client.cpp as is; rtu_line.cpp and so libmodbus are not linked).
+set(FEEDER_BUS_DIR ${PROJECT_SOURCE_DIR}/gateway/bus)
+set(FUZZ_MASTER_DECODE ${CMAKE_CURRENT_BINARY_DIR}/fuzz_master_decode)
+add_custom_command(
+  OUTPUT ${FUZZ_MASTER_DECODE}
+  COMMAND ${FEEDER_FUZZ_CXX} ${FEEDER_FUZZ_FLAGS}
+          -I${FEEDER_PROTOCOL_OUT} -I${FEEDER_BUS_DIR}/include
+          ${CMAKE_CURRENT_SOURCE_DIR}/fuzz_master_decode.cpp ${FEEDER_BUS_DIR}/src/unit_client.cpp
+          -o ${FUZZ_MASTER_DECODE}
+  DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/fuzz_master_decode.cpp
+          ${FEEDER_BUS_DIR}/src/unit_client.cpp
+          ${FEEDER_BUS_DIR}/include/feeder/bus/unit_client.hpp
+          ${FEEDER_BUS_DIR}/include/feeder/bus/rtu_line.hpp
+          ${FEEDER_PROTOCOL_OUT}/feeder/proto/codec.hpp
+          ${FEEDER_PROTOCOL_OUT}/feeder/proto/registers.hpp
+  COMMENT "fuzz: fuzz_master_decode (clang++, libFuzzer + ASan + UBSan)"
+  VERBATIM)
+add_custom_target(fuzz_targets ALL DEPENDS ${FUZZ_RTU_SLAVE} ${FUZZ_MASTER_DECODE})
+add_dependencies(fuzz_targets feeder_protocol_generate)  # codec.hpp exists before the compile
 
 # A fresh, empty corpus on every run, so the run time and the result do not drift with history;
 # crash inputs land in fuzz-artifacts/ of the build tree.
@@ -56,3 +76,12 @@ add_test(NAME fuzz_rtu_slave
           "-DFUZZ_ARGS=-max_total_time=20;-rss_limit_mb=1024"
           -P ${CMAKE_CURRENT_SOURCE_DIR}/run_fuzzer.cmake)
 set_tests_properties(fuzz_rtu_slave PROPERTIES LABELS fuzz TIMEOUT 120)
+
+add_test(NAME fuzz_master_decode
+  COMMAND ${CMAKE_COMMAND}
+          -DFUZZER=${FUZZ_MASTER_DECODE}
+          -DCORPUS=${CMAKE_CURRENT_BINARY_DIR}/corpus/fuzz_master_decode
+          -DARTIFACTS=${CMAKE_CURRENT_BINARY_DIR}/fuzz-artifacts
+          "-DFUZZ_ARGS=-max_total_time=15;-rss_limit_mb=1024"
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/run_fuzzer.cmake)
+set_tests_properties(fuzz_master_decode PROPERTIES LABELS fuzz TIMEOUT 120)

@@ -1,9 +1,11 @@
-// feeder-bridge: runs the Bridge on one RS-485 line; events to the log, dose results as JSON lines on stdout.
+// feeder-bridge: runs the Bridge on one RS-485 line; events to the log, dose results as JSON lines on stdout, optionally DDS.
 #include <signal.h>
 
 #include <atomic>
 #include <chrono>
 #include <cstdio>
+#include <filesystem>
+#include <memory>
 #include <iostream>
 #include <mutex>
 #include <sstream>
@@ -15,6 +17,7 @@
 #include <spdlog/spdlog.h>
 
 #include "feeder/bus/bridge.hpp"
+#include "feeder/bus/dds_sink.hpp"
 #include "feeder/bus/line_budget.hpp"
 
 using namespace feeder::bus;
@@ -108,10 +111,11 @@ int main(int argc, char** argv) {
     std::string bus, name, units_text = "1", state_dir, log_level = "info";
     int baud = 115200, poll_ms = 200, timeout_ms = 100, retries = 2;
     double exit_after_s = 0;
-    bool auto_release = false, budget = false, exit_when_done = false;
+    bool auto_release = false, budget = false, exit_when_done = false, use_dds = false;
+    int domain = -1;
     std::vector<std::string> doses;
     app.add_option("--bus", bus, "serial device of the line (or a feeder-sitl pty link)");
-    app.add_option("--name", name, "bus name in results and state (default: the device's file name)");
+    app.add_option("--name,--bus-name", name, "bus name in results, state and DDS keys (default: the device's file name)");
     app.add_option("--baud", baud, "line speed")->check(CLI::Range(1200, 921600));
     app.add_option("--units", units_text, "unit addresses, e.g. 1-8 or 1,3,5");
     app.add_option("--state", state_dir, "state directory: the dose record that makes doses exactly-once");
@@ -122,6 +126,9 @@ int main(int argc, char** argv) {
     app.add_flag("--auto-release", auto_release, "tip the tray after each --dose");
     app.add_flag("--exit-when-done", exit_when_done, "exit once every --dose has its result");
     app.add_option("--exit-after", exit_after_s, "exit after this many seconds (0 = at SIGINT/SIGTERM)");
+    app.add_flag("--dds", use_dds, "publish the feeder topics on DDS and take DoseCommandMsg / StopAll for this bus");
+    app.add_option("--domain", domain, "DDS domain id (default: Cyclone's default, i.e. CYCLONEDDS_URI's)")
+        ->check(CLI::Range(0, 232));
     app.add_option("--log-level", log_level, "trace, debug, info, warn, error");
     app.add_flag("--line-budget", budget, "print the computed line budget for --baud as JSON and exit");
     CLI11_PARSE(app, argc, argv);
@@ -140,6 +147,8 @@ int main(int argc, char** argv) {
     }
     BridgeConfig cfg;
     cfg.state_dir = state_dir;
+    // the DDS key and the state key are the same name, so it is fixed here, not in the Bridge
+    if (name.empty()) name = std::filesystem::path(bus).filename().string();
     LineConfig line;
     line.name = name;
     line.path = bus;
@@ -161,7 +170,16 @@ int main(int argc, char** argv) {
     signal(SIGTERM, on_signal);
     LogSink sink;
     try {
-        Bridge bridge(cfg, sink);
+        // --dds: the DDS sink publishes and passes every report on to the log sink
+        std::unique_ptr<DdsSink> dds_sink;
+        if (use_dds) dds_sink = std::make_unique<DdsSink>(domain < 0 ? DDS_DOMAIN_DEFAULT : domain, &sink);
+        BridgeSink& active = dds_sink ? static_cast<BridgeSink&>(*dds_sink) : sink;
+        Bridge bridge(cfg, active);
+        std::unique_ptr<DdsCommandListener> commands;
+        if (dds_sink) {
+            commands = std::make_unique<DdsCommandListener>(dds_sink->participant(), bridge, name);
+            spdlog::info("dds: domain {}, bus {}", domain < 0 ? std::string("default") : std::to_string(domain), name);
+        }
         int expected = 0;
         for (const auto& r : requests) {
             const SubmitResult s = bridge.submit_dose(r);
@@ -174,6 +192,7 @@ int main(int argc, char** argv) {
             if (exit_when_done && sink.results() >= expected) break;
             if (exit_after_s > 0 && std::chrono::steady_clock::now() - t0 > std::chrono::duration<double>(exit_after_s)) break;
         }
+        if (commands) commands->stop();  // no submit_dose after the line threads are gone
         bridge.stop();
     } catch (const std::exception& e) {
         spdlog::error("{}", e.what());

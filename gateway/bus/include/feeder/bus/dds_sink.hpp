@@ -1,0 +1,74 @@
+// DDS side of the bridge: a BridgeSink publishing the feeder topics, and a listener turning DDS commands into Bridge calls.
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+#include <memory>
+#include <string>
+
+#include "feeder/bus/bridge.hpp"
+#include "feeder/dds/dds.hpp"
+
+namespace feeder::bus {
+
+// Publishes what the bridge reports on UnitIdentity, UnitState, DoseProgress, DoseResult and
+// BusHealth, and passes every call on to `next` (if any) as well, so the logging output stays.
+// Owns the domain participant; a DdsCommandListener made from participant() must be destroyed
+// before this sink. Thread-safe (dds_write is); a failed write is logged, never thrown into the
+// line thread.
+class DdsSink final : public BridgeSink {
+public:
+    explicit DdsSink(dds_domainid_t domain, BridgeSink* next = nullptr);
+    ~DdsSink() override;
+    DdsSink(const DdsSink&) = delete;
+    DdsSink& operator=(const DdsSink&) = delete;
+
+    void on_unit_identity(const UnitIdentityMsg& m) override;
+    void on_unit_state(const UnitStateMsg& m) override;
+    void on_dose_progress(const DoseProgressMsg& m) override;
+    void on_dose_result(const DoseResultMsg& m) override;
+    void on_bus_health(const BusHealthMsg& m) override;
+    void on_event(const BridgeEvent& e) override;
+
+    const dds::Participant& participant() const noexcept { return pp_; }
+
+private:
+    dds::Participant pp_;
+    dds::Writer<feeder_UnitIdentity> identity_;
+    dds::Writer<feeder_UnitState> state_;
+    dds::Writer<feeder_DoseProgress> progress_;
+    dds::Writer<feeder_DoseResult> result_;
+    dds::Writer<feeder_BusHealth> health_;
+    BridgeSink* next_;
+};
+
+// Takes DoseCommandMsg (only those for `bus`) into bridge.submit_dose and StopAll (for `bus` or
+// every bus) into bridge.stop_all, each on a TakeLoop thread of its own. submit_dose only
+// persists the dose (no bus I/O), stop_all only flags the line, so the callbacks stay short.
+// Destroy (or stop()) before the Bridge and before the participant's owner.
+class DdsCommandListener {
+public:
+    DdsCommandListener(const dds::Participant& pp, Bridge& bridge, std::string bus);
+    ~DdsCommandListener();
+    DdsCommandListener(const DdsCommandListener&) = delete;
+    DdsCommandListener& operator=(const DdsCommandListener&) = delete;
+    void stop();  // joins both loops; idempotent
+
+    // Counters, for logs and tests.
+    uint64_t commands_taken() const noexcept { return commands_; }
+    uint64_t stops_taken() const noexcept { return stops_; }
+
+private:
+    void on_command(const dds::Sample<feeder_DoseCommandMsg>& s);
+    void on_stop(const dds::Sample<feeder_StopAll>& s);
+
+    Bridge& bridge_;
+    std::string bus_;
+    std::atomic<uint64_t> commands_{0}, stops_{0};
+    dds::Reader<feeder_DoseCommandMsg> cmd_reader_;
+    dds::Reader<feeder_StopAll> stop_reader_;
+    std::unique_ptr<dds::TakeLoop<feeder_DoseCommandMsg>> cmd_loop_;
+    std::unique_ptr<dds::TakeLoop<feeder_StopAll>> stop_loop_;
+};
+
+}  // namespace feeder::bus

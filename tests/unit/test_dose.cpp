@@ -7,24 +7,16 @@
 #include "feeder/sim/dose_bench.hpp"
 #include "feeder/sim/scenario.hpp"
 #include "feeder/sim/sitl.hpp"
+#include "sil_support.hpp"
 
 using namespace feeder;
 using namespace feeder::sim;
 
+using feeder::test::best_config;
+using feeder::test::lab;
+using feeder::test::with_fault;
+
 namespace {
-const Scenario& lab() {
-    static const Scenario s = load_scenario(std::string(FEEDER_SCENARIO_DIR) + "/paper-lab.json");
-    return s;
-}
-// commissioning is the expensive part: once for the whole suite
-const AppConfig& best_config() {
-    static const AppConfig c = [] {
-        CommissionOptions o;
-        o.seed = 5;
-        return commission(lab(), Pipeline::kBest, o, nullptr);
-    }();
-    return c;
-}
 DoseCommand dose(uint32_t id, double g, bool release = false, ControllerKind k = ControllerKind::kP) {
     DoseCommand c;
     c.dose_id = id;
@@ -35,15 +27,6 @@ DoseCommand dose(uint32_t id, double g, bool release = false, ControllerKind k =
 }
 void run(SimDispenser& d, double s) {
     for (int i = 0; i < static_cast<int>(s * 10); ++i) d.tick();
-}
-Scenario with_fault(FaultKind k, double at, double dur = 1e9) {
-    Scenario s = lab();
-    Fault f;
-    f.kind = k;
-    f.at_s = at;
-    f.duration_s = dur;
-    s.faults.push_back(f);
-    return s;
 }
 }  // namespace
 

@@ -11,6 +11,7 @@
 #include "feeder/sim/dose_bench.hpp"
 #include "feeder/sim/scenario.hpp"
 #include "feeder/sim/sitl.hpp"
+#include "sil_support.hpp"
 
 using namespace feeder;
 using namespace feeder::sim;
@@ -18,21 +19,10 @@ namespace pr = feeder::proto;
 using Bytes = std::vector<uint8_t>;
 using Words = std::vector<uint16_t>;
 
-namespace {
+using feeder::test::best_config;
+using feeder::test::lab;
 
-const Scenario& lab() {
-    static const Scenario s = load_scenario(std::string(FEEDER_SCENARIO_DIR) + "/paper-lab.json");
-    return s;
-}
-// commissioning is the expensive part: once for the whole suite
-const AppConfig& best_config() {
-    static const AppConfig c = [] {
-        CommissionOptions o;
-        o.seed = 5;
-        return commission(lab(), Pipeline::kBest, o, nullptr);
-    }();
-    return c;
-}
+namespace {
 
 constexpr uint8_t kUnit = 5;
 

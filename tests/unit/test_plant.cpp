@@ -6,6 +6,7 @@
 #include "feeder/sim/motion.hpp"
 #include "feeder/sim/plant.hpp"
 #include "feeder/sim/scenario.hpp"
+#include "sil_support.hpp"
 
 using namespace feeder;
 using namespace feeder::sim;
@@ -203,17 +204,7 @@ TEST(Plant, ReleaseLeavesResidue) {
     EXPECT_NEAR(p.truth().pond_g + p.truth().tray_g, 120.0, 1e-9);
 }
 
-namespace {
-Scenario with_fault(FaultKind k, double at, double dur) {
-    Scenario s = scenario("paper-lab.json");
-    Fault f;
-    f.kind = k;
-    f.at_s = at;
-    f.duration_s = dur;
-    s.faults.push_back(f);
-    return s;
-}
-}  // namespace
+using feeder::test::with_fault;
 
 TEST(PlantFaults, MotorStallStopsBeltAndEncoder) {
     Plant p(with_fault(FaultKind::kMotorStall, 2.05, 3.0), PlantOptions{});

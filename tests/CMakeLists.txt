@@ -27,7 +27,11 @@ if(FUNCTIONAL_TEST_SOURCES)
     target_compile_definitions(functional_tests PRIVATE FEEDER_SITL_EXE="$<TARGET_FILE:feeder-sitl>")
     add_dependencies(functional_tests feeder-sitl)
   endif()
-  gtest_discover_tests(functional_tests PROPERTIES LABELS functional DISCOVERY_TIMEOUT 60)
+  gtest_discover_tests(functional_tests TEST_FILTER "-FaultSoak.*" PROPERTIES LABELS functional DISCOVERY_TIMEOUT 60)
+  # functional/test_fault_soak.cpp: 1,000 doses through faults and bridge kills, ~4 min of wall time.
+  # Its own discovery call only for the longer timeout; it runs in every `make test`.
+  gtest_discover_tests(functional_tests TEST_FILTER "FaultSoak.*" PROPERTIES LABELS functional TIMEOUT 900
+                       DISCOVERY_TIMEOUT 60)
 endif()
 
 if(FEEDER_CROSS)

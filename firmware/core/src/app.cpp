@@ -43,7 +43,13 @@ ActuatorCommand DispenserApp::tick(const SensorSample& s) {
     last_ = s;
     if (!ok_) return ActuatorCommand{};
     est_out_ = est_.step(s);
-    return dose_.step(s, est_out_);
+    const bool was_releasing = dose_.state() == DoseState::kRelease;
+    const ActuatorCommand out = dose_.step(s, est_out_);
+    // The tray was tipped: its mass fell gradually over the release, which the slow idle filter
+    // would follow for many seconds (a few grams never look like a jump). Start afresh from the
+    // tray as it now is, so the next tare waits for a fresh, settled estimate.
+    if (was_releasing && dose_.state() != DoseState::kRelease) est_.restart(est_out_.raw_g);
+    return out;
 }
 
 }  // namespace feeder

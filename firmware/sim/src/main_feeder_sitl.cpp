@@ -8,12 +8,15 @@
 
 #include <cerrno>
 #include <chrono>
+#include <cstdio>
 #include <cstring>
 #include <iostream>
+#include <map>
 #include <memory>
 #include <random>
 #include <sstream>
 #include <string>
+#include <set>
 #include <vector>
 
 #include <CLI/CLI.hpp>
@@ -59,7 +62,13 @@ std::vector<int> parse_units(const std::string& text) {
 }
 
 struct Faults {
-    double corrupt = 0, drop = 0, delay = 0, reset = 0;  // per reply (reset: per unit and tick)
+    double corrupt = 0, drop = 0, delay = 0, reset = 0;  // per frame (reset: per unit and tick)
+};
+
+// Ground truth of the doses (--truth): what each dose really put on the tray and into the pond.
+struct DoseTruth {
+    double tray0_g = 0, pond0_g = 0;
+    int executions = 0;
 };
 Faults parse_faults(const std::string& text) {
     Faults f;
@@ -92,7 +101,56 @@ struct Unit {
     std::unique_ptr<DispenserRegisters> bank;
     RtuSlave slave;
     uint32_t boots_seen = 0;
+    // --truth bookkeeping: kept across firmware resets (it watches from outside the firmware)
+    uint32_t last_id = 0;
+    bool last_busy = false;
+    DoseState last_state = DoseState::kIdle;
+    std::map<uint32_t, DoseTruth> doses;
+    std::set<uint32_t> reported;
 };
+
+// After a tick: count dose starts (the running id changes, or a fresh tare from idle; a reset's
+// recovery of the same id is not a start) and write one truth line per dose that left running.
+void watch_doses(Unit& u, const Truth& before, std::FILE* out) {
+    const DoseCycle& d = u.sim->app().dose();
+    const bool busy = d.busy();
+    const DoseState st = d.state();
+    if (busy && st != DoseState::kRecover &&
+        (d.current_id() != u.last_id || (st == DoseState::kTare && !u.last_busy))) {
+        DoseTruth& t = u.doses[d.current_id()];
+        if (t.executions++ == 0) {
+            t.tray0_g = before.tray_g;
+            t.pond0_g = before.pond_g;
+        }
+    }
+    if (busy) u.last_id = d.current_id();
+    u.last_busy = busy;
+    u.last_state = st;
+    const Journal& j = d.journal();
+    for (int i = 0; i < j.count; ++i) {
+        const JournalEntry* e = j.recent(i);
+        if (e == nullptr || e->status == static_cast<uint8_t>(DoseStatus::kRunning) ||
+            e->status == static_cast<uint8_t>(DoseStatus::kNone) || u.reported.count(e->dose_id))
+            continue;
+        u.reported.insert(e->dose_id);
+        const Truth& now = u.sim->plant().truth();
+        const auto it = u.doses.find(e->dose_id);
+        const char* status = e->status == static_cast<uint8_t>(DoseStatus::kDelivered) ? "delivered"
+                             : e->status == static_cast<uint8_t>(DoseStatus::kAborted) ? "aborted"
+                                                                                        : "failed";
+        if (it == u.doses.end()) {
+            std::fprintf(out, "{\"unit\":%d,\"dose_id\":%u,\"status\":\"%s\",\"reported_mg\":%d,"
+                         "\"true_delivered_mg\":null,\"executions\":0}\n",
+                         u.address, e->dose_id, status, e->delivered_mg);
+        } else {
+            const double true_g = (now.tray_g - it->second.tray0_g) + (now.pond_g - it->second.pond0_g);
+            std::fprintf(out, "{\"unit\":%d,\"dose_id\":%u,\"status\":\"%s\",\"reported_mg\":%d,"
+                         "\"true_delivered_mg\":%.1f,\"executions\":%d}\n",
+                         u.address, e->dose_id, status, e->delivered_mg, true_g * 1000.0, it->second.executions);
+        }
+        std::fflush(out);
+    }
+}
 
 // (Re)binds the bank to the unit's firmware: a reset gives the firmware, and so the bank, fresh RAM.
 void bind(Unit& u, uint32_t baud) {
@@ -116,12 +174,19 @@ int main(int argc, char** argv) {
     uint64_t seed = 1;
     uint32_t baud = 115200;
     double duration_s = 0;
+    int speed = 1;
+    std::string truth_path;
     app.add_option("--bus", bus, "path of the line: a link to the pseudo-terminal is made there")->required();
     app.add_option("--units", units_text, "unit addresses, e.g. 1,2,3 or 1-8");
     app.add_option("--scenario", scenario_path, "scenario JSON of the plant")->required();
     app.add_option("--seed", seed, "random seed of the plants and faults");
     app.add_option("--baud", baud, "line speed (character timing of the slaves)")->check(CLI::Range(1200, 921600));
-    app.add_option("--faults", faults_text, "corrupt=P,drop=P,delay=P,reset=P: per-reply corruption, loss, 50 ms delay; per-tick unit reset");
+    app.add_option("--faults", faults_text,
+                   "corrupt=P,drop=P,delay=P,reset=P: corruption and loss per frame (requests and replies), 50 ms reply delay; "
+                   "per-tick unit reset");
+    app.add_option("--speed", speed, "control ticks per real tick period: simulated time runs this many times faster")
+        ->check(CLI::Range(1, 1000));
+    app.add_option("--truth", truth_path, "append one JSON line per finished dose: the plant's ground truth of it");
     app.add_option("--duration", duration_s, "stop after this many seconds (0 = until Ctrl-C)");
     CLI11_PARSE(app, argc, argv);
 
@@ -138,6 +203,12 @@ int main(int argc, char** argv) {
     } catch (const std::invalid_argument& e) {
         std::cerr << "feeder-sitl: " << e.what() << "\n";
         return 2;
+    }
+
+    std::FILE* truth_out = nullptr;
+    if (!truth_path.empty() && (truth_out = std::fopen(truth_path.c_str(), "a")) == nullptr) {
+        std::cerr << "feeder-sitl: cannot open " << truth_path << ": " << std::strerror(errno) << "\n";
+        return 1;
     }
 
     // the line: a pseudo-terminal in raw mode, linked at --bus
@@ -190,7 +261,8 @@ int main(int argc, char** argv) {
     signal(SIGTERM, on_signal);
     std::mt19937_64 rng(seed ^ 0xfa17ULL);
     std::uniform_real_distribution<double> u01(0.0, 1.0);
-    const uint32_t tick_us = static_cast<uint32_t>(1e6 / sc.control_rate_hz);
+    // --speed N: N control ticks in each real tick period, spread evenly over it
+    const uint32_t tick_us = static_cast<uint32_t>(1e6 / sc.control_rate_hz / speed);
     const uint32_t char_us = line.front()->slave.char_us();
     const uint32_t t0 = now_us();
     uint32_t next_tick = t0 + tick_us;
@@ -200,6 +272,7 @@ int main(int argc, char** argv) {
     };
     std::vector<Pending> delayed;
     uint8_t buf[512];
+    uint64_t resets = 0, req_dropped = 0, req_corrupted = 0, rep_dropped = 0, rep_corrupted = 0;
 
     while (!g_stop) {
         uint32_t now = now_us();
@@ -207,8 +280,13 @@ int main(int argc, char** argv) {
         // firmware ticks at the control rate, in real time: the master polls a live line
         while (static_cast<int32_t>(now - next_tick) >= 0) {
             for (auto& u : line) {
-                if (faults.reset > 0 && u01(rng) < faults.reset) u->sim->power_cycle();
+                if (faults.reset > 0 && u01(rng) < faults.reset) {
+                    u->sim->power_cycle();
+                    ++resets;
+                }
+                const Truth before = u->sim->plant().truth();
                 u->sim->tick();
+                if (truth_out != nullptr) watch_doses(*u, before, truth_out);
                 if (u->sim->boots() != u->boots_seen) bind(*u, baud);  // fresh RAM: a fresh bank
                 u->bank->tick();
             }
@@ -217,8 +295,18 @@ int main(int argc, char** argv) {
         pollfd pfd{master, POLLIN, 0};
         const int wait_ms = 1;  // the RTU frame end (t3.5) is under 2 ms at 115200 baud
         if (poll(&pfd, 1, wait_ms) > 0 && (pfd.revents & POLLIN)) {
-            const ssize_t n = read(master, buf, sizeof buf);
+            ssize_t n = read(master, buf, sizeof buf);
             now = now_us();
+            // request-side faults: a pty read is one frame from the master
+            if (n > 0 && faults.drop > 0 && u01(rng) < faults.drop) {
+                ++req_dropped;
+                n = 0;
+            }
+            if (n > 0 && faults.corrupt > 0 && u01(rng) < faults.corrupt) {
+                ++req_corrupted;
+                buf[static_cast<size_t>(u01(rng) * static_cast<double>(n)) % static_cast<size_t>(n)] ^=
+                    static_cast<uint8_t>(1u << (rng() % 8));
+            }
             // a pty delivers a frame in one burst: give its bytes the line's character timing
             for (ssize_t i = 0; i < n; ++i)
                 for (auto& u : line) u->slave.on_byte(buf[i], now - static_cast<uint32_t>(n - 1 - i) * char_us);
@@ -234,9 +322,14 @@ int main(int argc, char** argv) {
             // a written Modbus address takes effect after the reply went out on the old one
             if (u->bank->modbus_address() != u->slave.unit_address())
                 u->slave.configure(u->bank->modbus_address(), baud, u->bank.get());
-            if (faults.drop > 0 && u01(rng) < faults.drop) continue;
-            if (faults.corrupt > 0 && u01(rng) < faults.corrupt)
+            if (faults.drop > 0 && u01(rng) < faults.drop) {
+                ++rep_dropped;
+                continue;
+            }
+            if (faults.corrupt > 0 && u01(rng) < faults.corrupt) {
+                ++rep_corrupted;
                 out[static_cast<size_t>(u01(rng) * out.size()) % out.size()] ^= static_cast<uint8_t>(1u << (rng() % 8));
+            }
             if (faults.delay > 0 && u01(rng) < faults.delay) {
                 delayed.push_back({now + 50000, out});
                 continue;
@@ -255,6 +348,8 @@ int main(int argc, char** argv) {
     unlink(bus.c_str());
     close(keep);
     close(master);
-    std::cerr << "feeder-sitl: stopped\n";
+    if (truth_out != nullptr) std::fclose(truth_out);
+    std::cerr << "feeder-sitl: stopped; faults: " << resets << " resets, requests " << req_corrupted << " corrupted "
+              << req_dropped << " dropped, replies " << rep_corrupted << " corrupted " << rep_dropped << " dropped\n";
     return 0;
 }

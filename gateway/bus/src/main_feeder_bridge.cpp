@@ -8,6 +8,7 @@
 #include <memory>
 #include <iostream>
 #include <mutex>
+#include <set>
 #include <sstream>
 #include <thread>
 
@@ -80,7 +81,7 @@ public:
                             {"start_s", m.start_s},   {"duration_ds", m.duration_ds}, {"attempts", m.attempts}};
         std::lock_guard<std::mutex> g(mu_);
         std::cout << j.dump() << std::endl;  // flushed: a reader (test, pipe) sees it at once
-        ++results_;
+        reported_.insert({m.unit, m.dose_id});
     }
     void on_bus_health(const BusHealthMsg& h) override {
         spdlog::debug("{}: {} / {} online, {} requests, {} timeouts, {} crc, round {} ms", h.bus, h.units_online,
@@ -94,14 +95,17 @@ public:
         else if (e.unit != 0) spdlog::log(lvl, "{} unit {}: {}: {}", e.bus, e.unit, e.kind, e.text);
         else spdlog::log(lvl, "{}: {}: {}", e.bus, e.kind, e.text);
     }
-    int results() {
+    // every (unit, id) in `want` has had its result printed by this run
+    bool reported_all(const std::vector<std::pair<int, uint32_t>>& want) {
         std::lock_guard<std::mutex> g(mu_);
-        return results_;
+        for (const auto& k : want)
+            if (!reported_.count(k)) return false;
+        return true;
     }
 
 private:
     std::mutex mu_;
-    int results_ = 0;
+    std::set<std::pair<int, uint32_t>> reported_;
 };
 
 }  // namespace
@@ -180,16 +184,18 @@ int main(int argc, char** argv) {
             commands = std::make_unique<DdsCommandListener>(dds_sink->participant(), bridge, name);
             spdlog::info("dds: domain {}, bus {}", domain < 0 ? std::string("default") : std::to_string(domain), name);
         }
-        int expected = 0;
+        // by id, not by count: a dose resumed from the state directory may finish (and be reported)
+        // before its own submit_dose, which then says kAlreadyFinal
+        std::vector<std::pair<int, uint32_t>> expected;
         for (const auto& r : requests) {
             const SubmitResult s = bridge.submit_dose(r);
             spdlog::info("dose {} on unit {}: {}", r.dose_id, r.unit, to_string(s));
-            if (s == SubmitResult::kQueued || s == SubmitResult::kAlreadyKnown) ++expected;
+            if (s == SubmitResult::kQueued || s == SubmitResult::kAlreadyKnown) expected.push_back({r.unit, r.dose_id});
         }
         const auto t0 = std::chrono::steady_clock::now();
         while (!g_stop) {
             std::this_thread::sleep_for(std::chrono::milliseconds(100));
-            if (exit_when_done && sink.results() >= expected) break;
+            if (exit_when_done && sink.reported_all(expected)) break;
             if (exit_after_s > 0 && std::chrono::steady_clock::now() - t0 > std::chrono::duration<double>(exit_after_s)) break;
         }
         if (commands) commands->stop();  // no submit_dose after the line threads are gone

@@ -50,7 +50,7 @@ struct SitlLine {
             execv(FEEDER_SITL_EXE, const_cast<char* const*>(argv.data()));
             _exit(127);
         }
-        for (int i = 0; i < 200 && !fs::is_symlink(bus); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+        for (int i = 0; i < 600 && !fs::is_symlink(bus); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(50));
     }
     ~SitlLine() {
         if (pid > 0) {

@@ -99,7 +99,7 @@ TEST(FeederBridgeDds, DoseCommandOverDdsGivesExactlyOneDeliveredResult) {
     Child sitl({FEEDER_SITL_EXE, "--bus", link, "--units", "1", "--scenario",
                 std::string(FEEDER_SCENARIO_DIR) + "/paper-lab.json", "--duration", "120"},
                dir / "sitl.log");
-    for (int i = 0; i < 200 && !fs::is_symlink(link); ++i) std::this_thread::sleep_for(50ms);
+    for (int i = 0; i < 600 && !fs::is_symlink(link); ++i) std::this_thread::sleep_for(50ms);
     ASSERT_TRUE(fs::is_symlink(link)) << slurp(dir / "sitl.log");
     Child bridge({FEEDER_BRIDGE_EXE, "--bus", link, "--units", "1", "--state", (dir / "state").string(), "--dds",
                   "--domain", std::to_string(domain), "--bus-name", bus_name, "--log-level", "debug"},

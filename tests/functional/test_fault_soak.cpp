@@ -82,7 +82,7 @@ TEST(FaultSoak, ThousandDosesThroughFaultsResetsAndBridgeKills) {
                               "--duration", "900"},
                              dir / "sitl.out", sitl_log);
     ASSERT_GT(sitl, 0);
-    for (int i = 0; i < 200 && !fs::is_symlink(bus); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    for (int i = 0; i < 600 && !fs::is_symlink(bus); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(50));
     ASSERT_TRUE(fs::is_symlink(bus));
 
     // ids 1..1000 round-robin over units 1..4, 1000..3000 mg, auto-release

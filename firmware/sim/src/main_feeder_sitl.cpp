@@ -228,16 +228,9 @@ int main(int argc, char** argv) {
     cfmakeraw(&tio);
     tcsetattr(keep, TCSANOW, &tio);
     struct stat st{};
-    if (lstat(bus.c_str(), &st) == 0) {
-        if (!S_ISLNK(st.st_mode)) {
-            std::cerr << "feeder-sitl: " << bus << " exists and is not a link; not replacing it\n";
-            return 2;
-        }
-        unlink(bus.c_str());
-    }
-    if (symlink(pts.c_str(), bus.c_str()) != 0) {
-        std::cerr << "feeder-sitl: cannot link " << bus << " -> " << pts << ": " << std::strerror(errno) << "\n";
-        return 1;
+    if (lstat(bus.c_str(), &st) == 0 && !S_ISLNK(st.st_mode)) {
+        std::cerr << "feeder-sitl: " << bus << " exists and is not a link; not replacing it\n";
+        return 2;
     }
 
     std::cerr << "feeder-sitl: commissioning the simulated dispensers on " << sc.name << "...\n";
@@ -253,6 +246,15 @@ int main(int argc, char** argv) {
         u->sim = std::make_unique<SimDispenser>(sc, po, cfg);
         bind(*u, baud);
         line.push_back(std::move(u));
+    }
+
+    // The line appears only now that every unit can answer: a master that waits for the link
+    // never talks into a line nobody listens to (its bytes would pile up and time out).
+    tcflush(master, TCIOFLUSH);
+    unlink(bus.c_str());
+    if (symlink(pts.c_str(), bus.c_str()) != 0) {
+        std::cerr << "feeder-sitl: cannot link " << bus << " -> " << pts << ": " << std::strerror(errno) << "\n";
+        return 1;
     }
     std::cerr << "feeder-sitl: units " << units_text << " on " << bus << " (" << pts << "), " << baud << " baud, scenario "
               << sc.name << "\n";

@@ -22,6 +22,11 @@ PACKAGES=(
   mbpoll
   # fuzzers (libFuzzer: clang with compiler-rt's fuzzer runtime)
   clang libclang-rt-14-dev
+  # gateway service: HTTP/WebSocket (Boost.Beast, headers only; 1.81, not 1.74: they conflict),
+  # history (SQLite), API tokens (libsodium), meal times in the farm's time zone (date/tz)
+  libboost1.81-dev libsqlite3-dev sqlite3 libsodium-dev libhowardhinnant-date-dev tzdata
+  # load test of the API against nginx serving the same JSON
+  wrk nginx-light
 )
 
 missing=()

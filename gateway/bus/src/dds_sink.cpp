@@ -150,8 +150,9 @@ void DdsSink::on_event(const BridgeEvent& e) {
     if (next_) next_->on_event(e);  // events have no topic (yet): log only
 }
 
-DdsCommandListener::DdsCommandListener(const dds::Participant& pp, Bridge& bridge, std::string bus)
-    : bridge_(bridge), bus_(std::move(bus)), cmd_reader_(pp), stop_reader_(pp) {
+DdsCommandListener::DdsCommandListener(const dds::Participant& pp, Bridge& bridge, std::string bus,
+                                       BridgeSink* results)
+    : bridge_(bridge), bus_(std::move(bus)), results_(results), cmd_reader_(pp), stop_reader_(pp) {
     // the readers exist before the loops start, and the loops before the first sample is taken
     cmd_loop_ = std::make_unique<dds::TakeLoop<feeder_DoseCommandMsg>>(
         cmd_reader_, [this](const dds::Sample<feeder_DoseCommandMsg>& s) { on_command(s); });
@@ -186,6 +187,10 @@ void DdsCommandListener::on_command(const dds::Sample<feeder_DoseCommandMsg>& s)
     try {
         const SubmitResult res = bridge_.submit_dose(r);
         spdlog::info("dds: dose {} on unit {} ({} mg): {}", r.dose_id, r.unit, r.target_mg, to_string(res));
+        // Asked again for a dose that is over: the commander missed the result (it restarted and
+        // the transient-local sample was gone with an earlier bridge process). Answer it again.
+        if (res == SubmitResult::kAlreadyFinal && results_ != nullptr)
+            if (auto fr = bridge_.final_result(r.bus, r.unit, r.dose_id)) results_->on_dose_result(*fr);
     } catch (const std::exception& e) {
         spdlog::error("dds: dose {} on unit {}: {}", r.dose_id, r.unit, e.what());
     }

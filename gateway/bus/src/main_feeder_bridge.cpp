@@ -181,7 +181,7 @@ int main(int argc, char** argv) {
         Bridge bridge(cfg, active);
         std::unique_ptr<DdsCommandListener> commands;
         if (dds_sink) {
-            commands = std::make_unique<DdsCommandListener>(dds_sink->participant(), bridge, name);
+            commands = std::make_unique<DdsCommandListener>(dds_sink->participant(), bridge, name, dds_sink.get());
             spdlog::info("dds: domain {}, bus {}", domain < 0 ? std::string("default") : std::to_string(domain), name);
         }
         // by id, not by count: a dose resumed from the state directory may finish (and be reported)

@@ -48,7 +48,9 @@ private:
 // Destroy (or stop()) before the Bridge and before the participant's owner.
 class DdsCommandListener {
 public:
-    DdsCommandListener(const dds::Participant& pp, Bridge& bridge, std::string bus);
+    // results: where a command for a dose already final gets its result again (the commander
+    // asks again when it lost the first answer, e.g. after its own restart); may be null.
+    DdsCommandListener(const dds::Participant& pp, Bridge& bridge, std::string bus, BridgeSink* results = nullptr);
     ~DdsCommandListener();
     DdsCommandListener(const DdsCommandListener&) = delete;
     DdsCommandListener& operator=(const DdsCommandListener&) = delete;
@@ -64,6 +66,7 @@ private:
 
     Bridge& bridge_;
     std::string bus_;
+    BridgeSink* results_ = nullptr;
     std::atomic<uint64_t> commands_{0}, stops_{0};
     dds::Reader<feeder_DoseCommandMsg> cmd_reader_;
     dds::Reader<feeder_StopAll> stop_reader_;

@@ -1,0 +1,34 @@
+// The gateway's side of the bridges: commands out (doses, stop-all) and the bridges' reports in.
+//
+// Inbound reports use the bridge's own message types (feeder::bus::*Msg, shaped after feeder.idl),
+// delivered to a bus::BridgeSink, so the core reads the same structs whether they came over DDS
+// or from a Bridge in the same process (tests).
+#pragma once
+
+#include <functional>
+#include <memory>
+#include <string>
+
+#include "feeder/bus/bridge.hpp"
+
+namespace feeder::service {
+
+class DoseLink {
+public:
+    virtual ~DoseLink() = default;
+    // Publishes one dose command. Re-sending the same request (same id) is safe: the bridge and
+    // the unit execute an id once. Throws std::runtime_error when it could not be published.
+    virtual void send(const bus::DoseRequest& r) = 0;
+    // Emergency stop of one bus ("" = every bus).
+    virtual void stop_all(const std::string& bus, const std::string& reason) = 0;
+    // Bridges currently matched (readers of our commands), for /healthz.
+    virtual int bridges_matched() const = 0;
+};
+
+// Runs f on the core's executor (the I/O context): DDS threads never touch core state directly.
+using Post = std::function<void(std::function<void()>)>;
+
+// DDS implementation on Cyclone (feeder_dds). Reports are taken on DDS threads and posted.
+std::unique_ptr<DoseLink> make_dds_link(int domain, bus::BridgeSink& sink, Post post);
+
+}  // namespace feeder::service

@@ -1,0 +1,83 @@
+// Meal times in the farm's time zone turned into UTC instants, and which meals fire after downtime.
+//
+// Meals are local wall-clock times ("06:00" in Asia/Ho_Chi_Minh). The calendar answers "which meal
+// occurrences fall in the UTC interval (from, to]" by walking local days, so daylight-saving
+// changes and time-zone edits are handled by the tz database (Howard Hinnant's date/tz, on the
+// OS's /usr/share/zoneinfo), not by adding 24 h:
+//   - a local time that does not exist that day (spring forward, 02:30) fires at the transition;
+//   - a local time that exists twice (fall back, 01:30) fires once, at the first (earliest);
+//   - each occurrence is named by (pond, meal, local date): the store refuses a second run of
+//     the same name, so neither a repeated local hour nor a clock set back can fire it twice.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace date {
+class time_zone;
+}
+
+namespace feeder::service {
+
+using TimeMs = std::int64_t;  // ms since the Unix epoch, UTC
+
+struct MealTime {
+    std::string pond;
+    std::string meal;
+    int minute_of_day = 0;  // local, 0..1439
+};
+
+struct MealSlot {
+    std::string pond;
+    std::string meal;
+    std::string local_date;  // YYYY-MM-DD in the farm zone: the meal's day
+    int minute_of_day = 0;
+    TimeMs scheduled_ms = 0;  // the UTC instant it is due
+};
+
+class MealCalendar {
+public:
+    // Throws std::invalid_argument naming the zone when the tz database does not know it.
+    explicit MealCalendar(const std::string& timezone);
+
+    // Occurrences with from_ms < scheduled_ms <= to_ms, in time order (ties: input order).
+    std::vector<MealSlot> occurrences(const std::vector<MealTime>& meals, TimeMs from_ms, TimeMs to_ms) const;
+    // The local calendar date of an instant, YYYY-MM-DD.
+    std::string local_date(TimeMs t_ms) const;
+    // The UTC instant of a local date and minute (see the DST rules above).
+    TimeMs to_utc(const std::string& local_date, int minute_of_day) const;
+    // Minutes east of UTC at t (for display).
+    int utc_offset_min(TimeMs t_ms) const;
+    const std::string& name() const { return name_; }
+
+private:
+    std::string name_;
+    const date::time_zone* zone_ = nullptr;
+};
+
+// What to do with missed meals after downtime or a clock jump.
+struct MissedMealPolicy {
+    bool catch_up = false;         // false: skip
+    TimeMs catch_up_window_ms = 0;  // catch_up: a meal this late or less still fires
+    TimeMs on_time_ms = 120'000;    // lateness that is normal scheduling (tick period, start-up)
+};
+
+struct MealDecision {
+    MealSlot slot;
+    bool fire = false;
+    std::string reason;  // why it fires late or why it does not fire
+};
+
+// Decides each due occurrence: on time -> fire; late -> catch up within the window, else missed.
+std::vector<MealDecision> decide_due(const std::vector<MealSlot>& due, TimeMs now_ms, const MissedMealPolicy& p);
+
+// "HH:MM" -> minute of day; -1 when malformed.
+int parse_hh_mm(const std::string& s);
+std::string format_hh_mm(int minute_of_day);
+// RFC 3339 UTC with milliseconds ("2026-12-13T06:00:00.000Z"), and back (-1 when malformed;
+// accepts a "Z" or a numeric offset, and a bare YYYY-MM-DD as midnight UTC).
+std::string format_utc(TimeMs t_ms);
+TimeMs parse_utc(const std::string& s);
+
+}  // namespace feeder::service

@@ -7,7 +7,7 @@ add_subdirectory(dds)
 add_subdirectory(bus)
 # The gateway service (issue 5), one job per folder. Each folder is added once it exists, so a
 # folder under construction does not break the others.
-foreach(part farm planner store api service)
+foreach(part farm planner store api service ctl)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${part}/CMakeLists.txt)
     add_subdirectory(${part})
   endif()

@@ -497,6 +497,10 @@ def gen_registers(s, h):
         else:
             cond = " || ".join(f"v == 0x{v['value']:04X}" for v in e["values"])
             o.append(f"constexpr bool valid(uint32_t v) {{ return {cond}; }}\n")
+        # the schema's value names, for logs and the gateway's JSON (an unused inline costs no flash);
+        # for a bit set, the name of bit number v
+        cases = " ".join(f"case {v['value']}: return \"{v['name']}\";" for v in e["values"])
+        o.append(f"constexpr const char* name(uint32_t v) {{ switch (v) {{ {cases} default: return nullptr; }} }}\n")
         o.append(f"}}  // namespace {e['name']}\n")
     o.append("\n// Register addresses (array registers: the first element; elements follow at +words).\n")
     for r in s["registers"]:

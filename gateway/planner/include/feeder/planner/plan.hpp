@@ -1,0 +1,96 @@
+// A pond's feeding plan for one farm-local day, and one meal's plan at meal time; JSON as the API's "Plan".
+//
+// plan_pond_day() previews a whole day under the conditions given (the latest DO and temperature, the last tray
+// check, the zone estimate, the dispensers' state now); the scheduler calls plan_meal() at each meal with fresh
+// inputs, so a preview made in the morning does not decide the evening meal. Time is always a parameter: no
+// clock is read, no file or network touched.
+//
+// Conditions: a DO or temperature reading older than policies.observation_max_age_h (at `now`) is ignored and
+// the plan says so; so is a tray check older than policies.tray.max_age_h.
+// Meal status: "held" when DO is below the hold threshold, or for the first meal after a tray check whose
+// leftover falls in a skip band (aqtinfo: more than 50 % left => skip the next meal); "reduced" when DO or
+// temperature lowers the ration; "planned" otherwise. Tray adjustments are applied to the table ration of the
+// day (they do not compound from day to day: the feeding table stays the baseline).
+// Hoppers over the day: upcoming meals draw on each hopper in turn; meals before `now` are split as if hoppers
+// were full and draw nothing. One refill request per dispenser that falls short, before the first meal it
+// cannot serve, for enough to serve the rest of the day (within its capacity).
+#pragma once
+
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "feeder/farm/farm.hpp"
+#include "feeder/planner/allocation.hpp"
+#include "feeder/planner/ration.hpp"
+#include "feeder/planner/zone_estimator.hpp"
+
+namespace feeder::planner {
+
+struct Reading {
+    double value = 0;
+    farm::UtcTime at;
+};
+
+struct TrayReading {
+    std::string zone;  // informational here (the zone estimator uses it); the tray rule takes the pond mean
+    double leftover_pct = 0;
+};
+struct TrayCheck {
+    farm::UtcTime at;  // when the trays were read (1-3 h after a meal)
+    std::vector<TrayReading> trays;
+};
+
+struct PlanInputs {
+    farm::UtcTime now;
+    int utc_offset_min = 0;  // the farm zone's UTC offset on the plan date (+420 for Asia/Ho_Chi_Minh)
+    std::optional<Reading> do_mg_l;
+    std::optional<Reading> temperature_c;
+    std::optional<TrayCheck> last_tray_check;
+    ZoneEstimator zones;      // the pond's; an empty one or another pond's means the priors
+    Availability dispensers;  // by dispenser id
+};
+
+enum class MealStatus { kPlanned, kHeld, kReduced };
+const char* to_string(MealStatus s);  // "planned", "held", "reduced"
+
+struct PlannedMeal {
+    std::string meal;
+    farm::LocalTime time;
+    farm::UtcTime at;
+    MealStatus status = MealStatus::kPlanned;
+    std::string reason;        // why held / reduced ("" when planned)
+    double share = 0;
+    double nominal_g = 0;      // its share of the ration before the meal gates (DO, tray skip)
+    MealAllocation allocation; // total_g, zones, dispensers, doses, unserved_g; empty when held
+};
+
+struct Plan {
+    std::string pond;
+    farm::Date date;
+    StockProjection stock;
+    Factor rate_pct;  // value in % of biomass per day
+    Factor temperature;
+    Factor tray;
+    Factor water_quality;
+    double daily_ration_g = 0;  // biomass x rate x temperature x tray x water quality, 0.1 g
+    std::vector<std::string> reasons;
+    std::vector<PlannedMeal> meals;
+    std::vector<RefillRequest> refill_requests;
+};
+
+// Throws std::invalid_argument for an unknown pond.
+Plan plan_pond_day(const farm::Farm& farm, const std::string& pond_id, const farm::Date& date,
+                   const PlanInputs& inputs);
+// One meal with fresh inputs: its status and allocation against the hoppers as they are now, with this meal's
+// refill requests. Throws std::invalid_argument for an unknown pond or meal.
+PlannedMeal plan_meal(const farm::Farm& farm, const std::string& pond_id, const farm::Date& date,
+                      const std::string& meal_id, const PlanInputs& inputs);
+
+nlohmann::json to_json(const Plan& plan);
+nlohmann::json to_json(const PlannedMeal& meal);
+nlohmann::json to_json(const RefillRequest& r);
+
+}  // namespace feeder::planner

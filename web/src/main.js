@@ -1,0 +1,151 @@
+// The dashboard's shell: header, navigation, hash routing, sign-in and sign-out.
+import 'uplot/dist/uPlot.min.css';
+import './style.css';
+import { setUnauthorizedHandler } from './api.js';
+import { openStopAllDialog } from './actions.js';
+import { h, replace, toast } from './dom.js';
+import { can, on, signIn, signOut, state, storedToken } from './store.js';
+import * as signinPage from './pages/signin.js';
+import * as mapPage from './pages/map.js';
+import * as todayPage from './pages/today.js';
+import * as livePage from './pages/live.js';
+import * as historyPage from './pages/history.js';
+import * as alarmsPage from './pages/alarms.js';
+import * as actionsPage from './pages/actions.js';
+import * as calibrationPage from './pages/calibration.js';
+
+// name -> {label, module, visible()}; the order is the nav's.
+const PAGES = {
+  map: { label: 'Pond map', module: mapPage },
+  today: { label: 'Today', module: todayPage },
+  live: { label: 'Live dose', module: livePage },
+  history: { label: 'History', module: historyPage },
+  alarms: { label: 'Alarms', module: alarmsPage },
+  actions: { label: 'Actions', module: actionsPage, visible: () => can('ingest') },
+  calibration: { label: 'Calibration', module: calibrationPage },
+};
+
+const app = document.getElementById('app');
+let current = null; // {name, view}
+
+function parseHash() {
+  const raw = location.hash.replace(/^#\/?/, '');
+  const [name, qs] = raw.split('?');
+  return { name: name || '', params: Object.fromEntries(new URLSearchParams(qs || '')) };
+}
+export function navigate(name, params) {
+  const qs = params ? new URLSearchParams(Object.entries(params).filter(([, v]) => v !== undefined && v !== '')).toString() : '';
+  location.hash = `#/${name}${qs ? `?${qs}` : ''}`;
+}
+
+// ---- shell ----------------------------------------------------------------------------------
+const badge = h('span', { class: 'live-badge', testid: 'live-badge', 'data-status': 'offline', title: 'live updates from the gateway' }, 'offline');
+const alarmCount = h('span', { class: 'count', testid: 'alarm-count', hidden: true }, '0');
+const nav = h('nav', { class: 'nav', 'aria-label': 'Pages' });
+const who = h('span', { class: 'who', testid: 'whoami' });
+const headerActions = h('div', { class: 'header-actions' });
+const header = h('header', { class: 'header' },
+  h('div', { class: 'header-row' },
+    h('a', { class: 'brand', href: '#/map', testid: 'brand' }, h('span', { class: 'brand-mark', 'aria-hidden': 'true' }), h('span', { class: 'brand-name' }, 'Feeder')),
+    badge, h('span', { class: 'spacer' }), who, headerActions),
+  nav);
+const main = h('main', { class: 'main', id: 'main', tabindex: '-1' });
+const banner = h('div', { class: 'banner', testid: 'banner', hidden: true });
+
+function setBadge(status) {
+  const text = { live: 'live', reconnecting: 'reconnecting', connecting: 'connecting', offline: 'offline' }[status] || status;
+  badge.textContent = text;
+  badge.dataset.status = status;
+}
+function setAlarmCount() {
+  const n = state.alarms.size;
+  alarmCount.textContent = String(n);
+  alarmCount.hidden = n === 0;
+}
+
+function renderShell() {
+  const signedIn = Boolean(state.me);
+  header.hidden = !signedIn;
+  replace(nav, signedIn ? Object.entries(PAGES).filter(([, p]) => !p.visible || p.visible()).map(([name, p]) =>
+    h('a', { href: `#/${name}`, class: 'nav-link', testid: `nav-${name}`, 'data-page': name },
+      p.label, name === 'alarms' ? alarmCount : null)) : []);
+  if (signedIn) {
+    const farmName = (state.farm && state.farm.name) || '';
+    header.querySelector('.brand-name').textContent = farmName || 'Feeder';
+    replace(who, h('span', { class: 'who-user' }, state.me.user || 'signed in'), ' ',
+      h('span', { class: ['role', `role-${state.me.role}`], testid: 'role' }, state.me.role));
+    replace(headerActions,
+      can('operate') ? h('button', { type: 'button', class: 'btn btn-danger btn-small', testid: 'stop-all', onclick: openStopAllDialog }, 'Stop all') : null,
+      h('button', { type: 'button', class: 'btn btn-small', testid: 'signout', onclick: () => { signOut(); navigate('signin'); } }, 'Sign out'));
+    banner.hidden = state.roleKnown;
+    banner.textContent = state.roleKnown ? '' : 'This gateway does not say which role the token has (no /api/v1/whoami): only read-only pages are shown.';
+  } else {
+    banner.hidden = true;
+  }
+  setAlarmCount();
+  markNav();
+}
+function markNav() {
+  const { name } = parseHash();
+  for (const a of nav.querySelectorAll('a')) {
+    if (a.dataset.page === name) a.setAttribute('aria-current', 'page');
+    else a.removeAttribute('aria-current');
+  }
+}
+
+async function route() {
+  const { name, params } = parseHash();
+  if (!state.me) {
+    if (name !== 'signin') return navigate('signin', name && name !== 'signin' ? { next: location.hash.slice(2) } : undefined);
+  } else if (name === 'signin' || !PAGES[name] || (PAGES[name].visible && !PAGES[name].visible())) {
+    return navigate('map');
+  }
+  if (current && current.view && current.view.destroy) current.view.destroy();
+  current = null;
+  markNav();
+  const mod = name === 'signin' ? signinPage : PAGES[name].module;
+  const view = mod.render({ params, navigate, onSignedIn });
+  current = { name, view };
+  replace(main, view.el || view);
+  document.title = `${name === 'signin' ? 'Sign in' : PAGES[name].label} · Feeder`;
+  main.dataset.page = name;
+  window.scrollTo(0, 0);
+  return undefined;
+}
+
+function onSignedIn(next) {
+  renderShell();
+  const target = next && !next.startsWith('signin') ? next : 'map';
+  location.hash = `#/${target}`;
+}
+
+setUnauthorizedHandler(() => {
+  if (!state.me) return;
+  signOut();
+  toast('The gateway refused the token (expired or revoked): sign in again.', 'error', 10000);
+  navigate('signin');
+});
+on('stream', setBadge);
+on('alarms', setAlarmCount);
+on('session', renderShell);
+on('farm', renderShell);
+window.addEventListener('hashchange', route);
+
+async function boot() {
+  app.replaceChildren(header, banner, main);
+  renderShell();
+  const token = storedToken();
+  if (token) {
+    main.replaceChildren(h('p', { class: 'muted pad' }, 'Connecting to the gateway…'));
+    try {
+      await signIn(token);
+    } catch (e) {
+      // A refused token is forgotten; an unreachable gateway keeps it in the sign-in field.
+      if (e.status === 401) signOut();
+      else toast(`Could not reach the gateway: ${e.title}${e.detail ? ` — ${e.detail}` : ''}`, 'error', 10000);
+    }
+    renderShell();
+  }
+  route();
+}
+boot();

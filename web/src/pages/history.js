@@ -1,0 +1,147 @@
+// History: doses with filters and paging (next_cursor), feed per zone and day (uPlot), the FCR
+// table, and the CSV export (fetched with the token as a blob, then saved).
+import uPlot from 'uplot';
+import { api, download, items } from '../api.js';
+import { busy, field, grams, h, problemText, replace, select, showProblem } from '../dom.js';
+import { dispensers, farmDay, farmToday, fmtTime, on, pondName, ponds, zoneName, zones } from '../store.js';
+
+const STATUSES = ['', 'pending', 'sent', 'running', 'delivered', 'aborted', 'failed', 'lost'];
+const PALETTE = ['#1971c2', '#e8590c', '#2b8a3e', '#9c36b5', '#c92a2a', '#0c8599', '#5f3dc4', '#a61e4d', '#364fc7', '#5c940d'];
+
+const COLS = ['Dose', 'Created', 'Pond', 'Zone', 'Unit', 'Meal', 'Target', 'Delivered', 'Error', 'Ctrl', 'Status', 'By'];
+const NUM = new Set([0, 6, 7, 8]);
+
+function doseRow(d) {
+  const cells = [
+    `#${d.id}`,
+    fmtTime(d.created_at, { date: 'always' }),
+    pondName(d.pond),
+    zoneName(d.zone),
+    d.dispenser,
+    d.meal ? h('span', { title: d.meal }, String(d.meal).split(':').pop()) : h('span', { class: 'chip chip-info' }, 'manual'),
+    grams(d.target_g),
+    grams(d.delivered_g),
+    d.error_g == null ? '—' : `${d.error_g > 0 ? '+' : ''}${grams(d.error_g)}`,
+    d.controller || '—',
+    [h('span', { class: ['chip', `status-${d.status}`] }, d.status), d.fault ? h('span', { class: 'muted small' }, ` ${d.fault}`) : null],
+    d.requested_by || '—',
+  ];
+  return h('tr', { testid: 'history-row', 'data-dose-id': d.id, 'data-status': d.status, class: `status-row-${d.status}` },
+    cells.map((c, i) => h('td', { class: NUM.has(i) ? 'num' : '', 'data-label': COLS[i] }, c)));
+}
+
+function feedChart(box, rows) {
+  box.replaceChildren();
+  if (!rows.length) {
+    box.append(h('p', { class: 'muted' }, 'No feed delivered in this period.'));
+    return null;
+  }
+  const days = [...new Set(rows.map((r) => r.day))].sort();
+  const keys = [...new Set(rows.map((r) => r.zone || r.pond))];
+  const xs = days.map((d) => Date.parse(`${d}T12:00:00Z`) / 1000);
+  const series = keys.map((k) => days.map((d) => {
+    const r = rows.find((x) => x.day === d && (x.zone || x.pond) === k);
+    return r ? Math.round(r.delivered_g) / 1000 : null;
+  }));
+  const width = Math.max(280, box.clientWidth || 600);
+  const plot = new uPlot({
+    width,
+    height: Math.round(Math.min(320, Math.max(220, width * 0.42))),
+    scales: { x: { time: true }, y: { range: (u, min, max) => [0, Math.max(1, max * 1.1)] } },
+    axes: [
+      { values: (u, vals) => vals.map((v) => new Date(v * 1000).toISOString().slice(5, 10)), space: 50 },
+      { label: 'kg per day', size: 50 },
+    ],
+    series: [
+      { label: 'day', value: (u, v) => (v == null ? '—' : new Date(v * 1000).toISOString().slice(0, 10)) },
+      ...keys.map((k, i) => ({
+        label: zoneName(k) !== k ? zoneName(k) : pondName(k),
+        stroke: PALETTE[i % PALETTE.length], width: 2, points: { show: true, size: 6 },
+        value: (u, v) => (v == null ? '—' : `${v.toFixed(1)} kg`),
+      })),
+    ],
+  }, [xs, ...series], box);
+  return plot;
+}
+
+export function render({ params, navigate }) {
+  const pondSel = select({ name: 'pond', testid: 'filter-pond' }, [{ value: '', label: 'All' }, ...ponds().map((p) => ({ value: p.id, label: p.name || p.id }))], params.pond);
+  const zoneSel = select({ name: 'zone', testid: 'filter-zone' }, [{ value: '', label: 'All' }, ...zones().map((z) => ({ value: z.id, label: z.name || z.id }))], params.zone);
+  const dispSel = select({ name: 'dispenser', testid: 'filter-dispenser' }, [{ value: '', label: 'All' }, ...dispensers().map((d) => d.id)], params.dispenser);
+  const statusSel = select({ name: 'status', testid: 'filter-status' }, STATUSES.map((s) => ({ value: s, label: s || 'All' })), params.status);
+  const week = farmDay(new Date(Date.now() - 6 * 86400e3));
+  const from = h('input', { type: 'date', name: 'from', testid: 'filter-from', value: params.from ?? week });
+  const to = h('input', { type: 'date', name: 'to', testid: 'filter-to', value: params.to ?? farmToday() });
+  const apply = h('button', { type: 'submit', class: 'btn btn-primary', testid: 'history-apply' }, 'Apply');
+  const csv = h('button', { type: 'button', class: 'btn', testid: 'history-csv' }, 'Download CSV');
+  const filters = () => ({ pond: pondSel.value, zone: zoneSel.value, dispenser: dispSel.value, status: statusSel.value, from: from.value, to: to.value });
+  const form = h('form', {
+    class: 'filters', testid: 'history-filters', novalidate: true,
+    onsubmit: (e) => {
+      e.preventDefault();
+      const f = filters();
+      navigate('history', f);
+    },
+  }, field('Pond', pondSel), field('Zone', zoneSel), field('Dispenser', dispSel), field('Status', statusSel), field('From', from), field('To', to),
+  h('div', { class: 'filter-buttons' }, apply, csv));
+  csv.addEventListener('click', () => busy(csv, async () => {
+    const f = filters();
+    await download('/export/doses.csv', { from: f.from, to: f.to, pond: f.pond }, `doses${f.pond ? `-${f.pond}` : ''}${f.from ? `-${f.from}` : ''}${f.to ? `-${f.to}` : ''}.csv`);
+  }, form));
+
+  const tbody = h('tbody', { testid: 'history-rows' });
+  const more = h('button', { type: 'button', class: 'btn', testid: 'history-more', hidden: true }, 'Load more');
+  const count = h('span', { class: 'muted small', testid: 'history-count' });
+  const table = h('div', { class: 'table-wrap' }, h('table', { class: 'table history-table stack' },
+    h('thead', {}, h('tr', {}, COLS.map((c, i) => h('th', { class: NUM.has(i) ? 'num' : '' }, c)))),
+    tbody));
+  const chartBox = h('div', { class: 'chart', testid: 'feed-chart' });
+  const fcrBody = h('tbody', { testid: 'fcr-rows' });
+  const el = h('section', { class: 'page page-history', testid: 'page-history' },
+    h('div', { class: 'page-head' }, h('h1', {}, 'History')),
+    h('div', { class: 'card' }, form),
+    h('div', { class: 'card' }, h('div', { class: 'card-head' }, h('h2', {}, 'Doses'), count), table, h('div', { class: 'actions' }, more)),
+    h('div', { class: 'grid-2' },
+      h('div', { class: 'card' }, h('h2', {}, 'Feed per zone and day'), chartBox),
+      h('div', { class: 'card' }, h('h2', {}, 'Feed conversion (FCR)'),
+        h('div', { class: 'table-wrap' }, h('table', { class: 'table compact' },
+          h('thead', {}, h('tr', {}, h('th', {}, 'Pond'), h('th', {}, 'Period'), h('th', { class: 'num' }, 'Feed'), h('th', { class: 'num' }, 'Gain'), h('th', { class: 'num' }, 'FCR'))),
+          fcrBody)))));
+
+  let cursor = null;
+  let shown = 0;
+  const q = filters();
+  const loadPage = async () => {
+    const r = await api('GET', '/doses', { query: { ...q, limit: 50, cursor: cursor || undefined } });
+    const rows = items(r);
+    tbody.append(...rows.map(doseRow));
+    shown += rows.length;
+    cursor = r.next_cursor || null;
+    more.hidden = !cursor;
+    count.textContent = `${shown} shown${cursor ? ', more available' : ''}`;
+    if (!shown) tbody.append(h('tr', {}, h('td', { colspan: '12', class: 'muted' }, 'No doses match.')));
+  };
+  more.addEventListener('click', () => busy(more, loadPage));
+  loadPage().catch((e) => showProblem(form, e));
+
+  let plot = null;
+  api('GET', '/reports/feed', { query: { group: 'zone', from: q.from, to: q.to, pond: q.pond || undefined } })
+    .then((r) => { plot = feedChart(chartBox, items(r).filter((x) => !q.zone || x.zone === q.zone)); })
+    .catch((e) => replace(chartBox, h('p', { class: 'form-error' }, problemText(e))));
+  api('GET', '/reports/fcr', { query: { pond: q.pond || undefined } })
+    .then((r) => replace(fcrBody, items(r).map((x) => h('tr', { testid: 'fcr-row' },
+      h('td', {}, pondName(x.pond)), h('td', {}, `${x.from || '?'} – ${x.to || '?'}`), h('td', { class: 'num' }, grams(x.feed_g)),
+      h('td', { class: 'num' }, grams(x.biomass_gain_g)), h('td', { class: 'num', testid: `fcr-${x.pond}` }, x.fcr == null ? '—' : Number(x.fcr).toFixed(2))))))
+    .catch((e) => replace(fcrBody, h('tr', {}, h('td', { colspan: '5', class: 'form-error' }, problemText(e)))));
+
+  // A dose that ends while the page is open updates its row (or appears on top when it matches).
+  const off = on('dose', (d) => {
+    const row = tbody.querySelector(`tr[data-dose-id="${CSS.escape(String(d.id))}"]`);
+    if (row) row.replaceWith(doseRow(d));
+  });
+  const ro = new ResizeObserver(() => {
+    if (plot) plot.setSize({ width: Math.max(280, chartBox.clientWidth), height: Math.round(Math.min(320, Math.max(220, chartBox.clientWidth * 0.42))) });
+  });
+  ro.observe(chartBox);
+  return { el, destroy: () => { off(); ro.disconnect(); if (plot) plot.destroy(); } };
+}

@@ -1,0 +1,143 @@
+// Today: each meal's plan per zone and dispenser against what was delivered, held meals with
+// their reason, and the refill requests (GET /plans?pond=&date=, /meals?date=, /doses).
+import { api, items } from '../api.js';
+import { refillButton } from '../actions.js';
+import { field, grams, h, pct, problemText, replace, select } from '../dom.js';
+import { farmToday, fmtTime, on, pondName, ponds, state, zoneName } from '../store.js';
+
+// Every page of a list call (bounded).
+export async function all(path, query, maxPages = 20) {
+  const out = [];
+  let cursor;
+  for (let i = 0; i < maxPages; i++) {
+    const r = await api('GET', path, { query: { ...query, limit: 500, cursor } });
+    out.push(...items(r));
+    cursor = r && r.next_cursor;
+    if (!cursor) break;
+  }
+  return out;
+}
+
+const STATUS_CLASS = { done: 'ok', running: 'info', pending: 'muted', planned: 'muted', held: 'warn', reduced: 'warn', skipped: 'warn', missed: 'bad' };
+
+function mealCard(pondId, m, run, doses) {
+  const status = run ? run.status : m.status;
+  const planned = run && run.planned_g != null ? run.planned_g : m.total_g;
+  const delivered = run ? run.delivered_g : null;
+  const byDisp = new Map();
+  const byZone = new Map();
+  for (const d of doses) {
+    if (d.delivered_g == null) continue;
+    byDisp.set(d.dispenser, (byDisp.get(d.dispenser) || 0) + d.delivered_g);
+    byZone.set(d.zone, (byZone.get(d.zone) || 0) + d.delivered_g);
+  }
+  // Delivered counts once the meal started (a pending run's 0 g says nothing yet).
+  const started = run && (run.started_at || ['running', 'done'].includes(run.status) || Number(run.delivered_g) > 0);
+  const shownDelivered = started ? delivered : null;
+  const frac = planned > 0 && shownDelivered != null ? shownDelivered / planned : 0;
+  const reason = m.reason || (run && run.reason);
+  return h('article', { class: ['meal', `meal-${status}`], testid: `meal-${pondId}-${m.meal}`, 'data-status': status },
+    h('div', { class: 'meal-head' },
+      h('strong', { class: 'meal-time' }, m.time || (run && run.time) || ''),
+      h('span', { class: 'muted' }, m.meal),
+      h('span', { class: ['chip', `chip-${STATUS_CLASS[status] || 'muted'}`], testid: `meal-status-${pondId}-${m.meal}` }, status),
+      m.status && run && m.status !== 'planned' && m.status !== run.status ? h('span', { class: 'chip chip-warn' }, m.status) : null,
+      h('span', { class: 'spacer' }),
+      h('span', { class: 'meal-total', testid: `meal-total-${pondId}-${m.meal}` }, shownDelivered != null ? `${grams(shownDelivered)} of ${grams(planned)}` : `${grams(planned)} planned`)),
+    reason ? h('p', { class: ['meal-reason', status === 'held' ? 'warn' : 'muted'], testid: `meal-reason-${pondId}-${m.meal}` }, `${status === 'held' ? 'Held: ' : ''}${reason}`) : null,
+    shownDelivered != null ? h('div', { class: 'bar progress-bar', 'data-pct': Math.round(frac * 100) }, h('div', { class: 'bar-fill', style: { width: `${Math.min(1, frac) * 100}%` } }), h('span', { class: 'bar-text' }, pct(frac * 100))) : null,
+    run && (run.started_at || run.finished_at) ? h('p', { class: 'muted small' }, `started ${fmtTime(run.started_at)}${run.finished_at ? ` · finished ${fmtTime(run.finished_at)}` : ''}`) : null,
+    h('div', { class: 'meal-tables' },
+      h('div', { class: 'table-wrap' }, h('table', { class: 'table compact' },
+        h('thead', {}, h('tr', {}, h('th', {}, 'Zone'), h('th', { class: 'num' }, 'Share'), h('th', { class: 'num' }, 'Plan'), h('th', { class: 'num' }, 'Delivered'))),
+        h('tbody', {}, (m.zones || []).map((z) => h('tr', {},
+          h('td', {}, zoneName(z.zone)), h('td', { class: 'num' }, pct((z.weight || 0) * 100)), h('td', { class: 'num' }, grams(z.mass_g)),
+          h('td', { class: 'num' }, byZone.has(z.zone) ? grams(byZone.get(z.zone)) : '—')))))),
+      h('div', { class: 'table-wrap' }, h('table', { class: 'table compact' },
+        h('thead', {}, h('tr', {}, h('th', {}, 'Dispenser'), h('th', { class: 'num' }, 'Plan'), h('th', { class: 'num' }, 'Doses'), h('th', { class: 'num' }, 'Delivered'))),
+        h('tbody', {}, (m.dispensers || []).map((d) => h('tr', { testid: `plan-row-${pondId}-${m.meal}-${d.dispenser}` },
+          h('td', {}, d.dispenser), h('td', { class: 'num' }, grams(d.mass_g)),
+          h('td', { class: 'num' }, (d.doses || []).length),
+          h('td', { class: 'num' }, byDisp.has(d.dispenser) ? grams(byDisp.get(d.dispenser)) : '—'))))))));
+}
+
+function refills(plan) {
+  const rr = plan.refill_requests || [];
+  if (!rr.length) return null;
+  return h('div', { class: 'refills', testid: `refills-${plan.pond}` },
+    h('h3', {}, 'Refill requests'),
+    h('ul', { class: 'refill-list' }, rr.map((r) => h('li', { class: 'refill-item', testid: `refill-row-${r.dispenser}` },
+      h('strong', {}, r.dispenser),
+      h('span', {}, 'needs ', h('strong', { class: 'warn' }, `+${grams(r.needed_g)}`), r.before_meal ? ` before ${r.before_meal}` : ''),
+      h('span', { class: 'muted small' }, `hopper ${grams(r.hopper_g)}`),
+      h('span', { class: 'spacer' }),
+      state.dispensers.has(r.dispenser) ? refillButton(state.dispensers.get(r.dispenser), { testid: `refill-open-${r.dispenser}` }) : null))));
+}
+
+async function pondSection(pondId, date) {
+  const [plan, runs, doses] = await Promise.all([
+    api('GET', '/plans', { query: { pond: pondId, date } }),
+    all('/meals', { pond: pondId, date }),
+    all('/doses', { pond: pondId, from: date, to: date }, 5).catch(() => []),
+  ]);
+  const f = plan.factors || {};
+  const factorText = [
+    f.rate_pct != null ? `rate ${f.rate_pct} %/day` : null,
+    f.temperature != null ? `temperature ×${f.temperature}` : null,
+    f.tray != null ? `tray ×${f.tray}` : null,
+    f.water_quality != null ? `water ×${f.water_quality}` : null,
+  ].filter(Boolean).join(' · ');
+  const planMeals = plan.meals || [];
+  // Runs of meals the plan no longer lists (edited times) still show.
+  const extra = runs.filter((r) => !planMeals.some((m) => m.meal === r.meal)).map((r) => ({ meal: r.meal, time: r.time, status: r.status, total_g: r.planned_g, zones: [], dispensers: [] }));
+  const list = [...planMeals, ...extra].sort((a, b) => String(a.time).localeCompare(String(b.time)));
+  const delivered = runs.reduce((a, r) => a + (Number(r.delivered_g) || 0), 0);
+  return h('section', { class: 'card today-pond', testid: `today-${pondId}` },
+    h('div', { class: 'card-head' },
+      h('h2', {}, pondName(pondId)),
+      h('span', { class: 'muted small' }, `ration ${grams(plan.daily_ration_g)} · delivered ${grams(delivered)}`),
+      state.ponds.get(pondId) && state.ponds.get(pondId).paused ? h('span', { class: 'chip chip-warn' }, 'Paused') : null),
+    factorText ? h('p', { class: 'muted small' }, factorText) : null,
+    (plan.reasons || []).length ? h('ul', { class: 'reasons' }, plan.reasons.map((r) => h('li', {}, r))) : null,
+    refills(plan),
+    h('div', { class: 'meals' }, list.map((m) => {
+      const run = runs.find((r) => r.meal === m.meal);
+      return mealCard(pondId, m, run, run ? doses.filter((d) => d.meal === run.id || (run.doses || []).includes(d.id)) : []);
+    })));
+}
+
+export function render({ params, navigate }) {
+  const date = h('input', { type: 'date', name: 'date', value: params.date || farmToday(), testid: 'today-date' });
+  const pondSel = select({ name: 'pond', testid: 'today-pond' }, [{ value: '', label: 'All ponds' }, ...ponds().map((p) => ({ value: p.id, label: p.name || p.id }))], params.pond || '');
+  const body = h('div', { class: 'today-body', testid: 'today-body' });
+  const el = h('section', { class: 'page page-today', testid: 'page-today' },
+    h('div', { class: 'page-head' }, h('h1', {}, 'Today'), h('span', { class: 'muted small' }, state.farm && state.farm.timezone ? `farm time (${state.farm.timezone})` : '')),
+    h('form', { class: 'filters', onsubmit: (e) => e.preventDefault() }, field('Date', date), field('Pond', pondSel)),
+    body);
+  let seq = 0;
+  const load = async () => {
+    const my = ++seq;
+    const ids = pondSel.value ? [pondSel.value] : ponds().map((p) => p.id);
+    if (!body.firstChild) body.append(h('p', { class: 'muted' }, 'Loading…'));
+    const sections = await Promise.all(ids.map((id) => pondSection(id, date.value).catch((e) =>
+      h('section', { class: 'card' }, h('h2', {}, pondName(id)), h('p', { class: 'form-error', role: 'alert' }, problemText(e))))));
+    if (my !== seq) return;
+    replace(body, sections.length ? sections : h('p', { class: 'muted' }, 'No ponds.'));
+  };
+  const change = () => navigate('today', { date: date.value === farmToday() ? '' : date.value, pond: pondSel.value });
+  date.addEventListener('change', change);
+  pondSel.addEventListener('change', change);
+  load();
+  let timer = null;
+  const soon = () => {
+    clearTimeout(timer);
+    timer = setTimeout(load, 1500);
+  };
+  const offs = [
+    on('meal', (m) => { if (!m.date || m.date === date.value) soon(); }),
+    on('dose', (d) => { if (['delivered', 'aborted', 'failed', 'lost'].includes(d.status)) soon(); }),
+    on('pond', soon),
+    on('zone', soon),
+  ];
+  return { el, destroy: () => { offs.forEach((f) => f()); clearTimeout(timer); } };
+}

@@ -1,0 +1,333 @@
+// The dashboard's shared state: who is signed in, the farm model (ponds, zones, dispensers with
+// live state), the active alarms, and the live stream that keeps them current.
+import { api, getToken, items, setToken } from './api.js';
+import { LiveStream } from './stream.js';
+
+const listeners = new Map(); // topic -> Set<fn>
+
+// on('dispenser', fn) -> unsubscribe. Topics: session, farm, dispenser, pond, zone, dose,
+// dose_progress, event, meal, alarms, stream.
+export function on(topic, fn) {
+  if (!listeners.has(topic)) listeners.set(topic, new Set());
+  listeners.get(topic).add(fn);
+  return () => listeners.get(topic).delete(fn);
+}
+export function emit(topic, data) {
+  for (const fn of [...(listeners.get(topic) || [])]) {
+    try {
+      fn(data);
+    } catch (e) {
+      console.error(`listener of ${topic}`, e);
+    }
+  }
+}
+
+export const state = {
+  token: '',
+  me: null, // {user, role}
+  roleKnown: false,
+  farm: null,
+  ponds: new Map(),
+  zones: new Map(),
+  dispensers: new Map(),
+  alarms: new Map(), // id -> Event (warning/alarm, active and not acknowledged)
+  streamStatus: 'offline',
+  stream: null,
+};
+
+// ---- roles ----------------------------------------------------------------------------------
+// What a role may do, as gateway/api/include/feeder/api/api.hpp's Permission.
+const PERMS = {
+  read: ['viewer', 'operator', 'admin', 'integration'],
+  ingest: ['operator', 'admin', 'integration'], // POST /doses, /observations
+  operate: ['operator', 'admin'], // pause/resume, stop-all, overrides, refill, ack, calibration
+  admin: ['admin'], // farm, ponds (meal times), dispensers, users
+};
+export function can(perm) {
+  return Boolean(state.me && PERMS[perm] && PERMS[perm].includes(state.me.role));
+}
+
+// ---- farm model -----------------------------------------------------------------------------
+function putPond(p) {
+  const old = state.ponds.get(p.id);
+  const pond = { ...old, ...p };
+  if (Array.isArray(p.zones)) {
+    for (const z of p.zones) state.zones.set(z.id, { ...state.zones.get(z.id), ...z, pond: z.pond || p.id });
+    pond.zoneIds = p.zones.map((z) => z.id);
+  } else if (old) {
+    pond.zoneIds = old.zoneIds;
+  }
+  delete pond.zones;
+  state.ponds.set(p.id, pond);
+  return pond;
+}
+// Answers of writes (PATCH /ponds, PUT /zones/.../override, refill) applied before the stream echoes them.
+export function pondChanged(p) {
+  if (p && p.id) emit('pond', putPond(p));
+}
+export function zoneChanged(z) {
+  if (!z || !z.id) return;
+  const zz = { ...state.zones.get(z.id), ...z };
+  state.zones.set(z.id, zz);
+  emit('zone', zz);
+}
+export function dispenserChanged(d) {
+  if (d && d.id) unitState(d);
+}
+export function pondZones(pondId) {
+  const p = state.ponds.get(pondId);
+  const ids = (p && p.zoneIds) || [...state.zones.values()].filter((z) => z.pond === pondId).map((z) => z.id);
+  return ids.map((id) => state.zones.get(id)).filter(Boolean);
+}
+export function pondDispensers(pondId) {
+  return [...state.dispensers.values()].filter((d) => d.pond === pondId);
+}
+export const ponds = () => [...state.ponds.values()];
+export const dispensers = () => [...state.dispensers.values()];
+export const zones = () => [...state.zones.values()];
+export const pondName = (id) => (state.ponds.get(id) || {}).name || id || '—';
+export const zoneName = (id) => (state.zones.get(id) || {}).name || id || '—';
+
+export async function loadFarm(given) {
+  const farm = given || (await api('GET', '/farm'));
+  state.farm = farm;
+  state.ponds.clear();
+  state.zones.clear();
+  for (const p of farm.ponds || []) putPond(p);
+  if (!farm.ponds) for (const p of await api('GET', '/ponds').then(items)) putPond(p);
+  state.dispensers.clear();
+  for (const d of farm.dispensers || []) state.dispensers.set(d.id, { ...d, state: normalize(d.state || {}) });
+  emit('farm', farm);
+  return farm;
+}
+
+export async function loadAlarms() {
+  try {
+    const r = await api('GET', '/events', { query: { active: 'true', limit: 500 } });
+    state.alarms.clear();
+    for (const e of items(r)) putEvent(e, false);
+    emit('alarms', state.alarms);
+  } catch (e) {
+    console.warn('alarms', e);
+  }
+}
+function putEvent(e, notify = true) {
+  const open = e.severity !== 'info' && e.active !== false && !e.acked_by;
+  const had = state.alarms.has(e.id);
+  if (open) state.alarms.set(e.id, e);
+  else state.alarms.delete(e.id);
+  if (notify && (open || had)) emit('alarms', state.alarms);
+}
+export function eventChanged(e) {
+  putEvent(e);
+  emit('event', e);
+}
+
+// Targets of doses seen on the stream (dose id -> grams), for the progress bars.
+const doseTargets = new Map();
+export const doseTarget = (id) => (id === undefined || id === null ? undefined : doseTargets.get(id));
+export function rememberDose(dose) {
+  if (dose && dose.id !== undefined && dose.target_g !== undefined) doseTargets.set(dose.id, dose.target_g);
+}
+
+// Unit enums as protocol/feeder-registers.json names them; a number from the registers is mapped.
+const MODES = ['not_configured', 'ready', 'dosing', 'recording', 'stopped'];
+const DOSE_STATES = ['idle', 'tare', 'fill', 'settle', 'release', 'retare', 'recover'];
+function normalize(s) {
+  const out = { ...s };
+  if (typeof out.mode === 'number') out.mode = MODES[out.mode] ?? String(out.mode);
+  if (typeof out.dose_state === 'number') out.dose_state = DOSE_STATES[out.dose_state] ?? String(out.dose_state);
+  if (out.faults !== undefined && !Array.isArray(out.faults)) out.faults = out.faults ? [String(out.faults)] : [];
+  return out;
+}
+
+// ---- live messages --------------------------------------------------------------------------
+// unit_state data may be a whole Dispenser ({id, ..., state{...}}), {dispenser, state{...}} or
+// the state itself with the dispenser's id ({dispenser|id, online, mode, ...}).
+function unitState(data) {
+  const id = data.dispenser ?? data.id ?? data.dispenser_id;
+  if (id === undefined) return;
+  const d = state.dispensers.get(id) || { id, pond: data.pond, zone: data.zone, state: {} };
+  if (data.state && typeof data.state === 'object') {
+    const { state: s, ...rest } = data;
+    if ('position_m' in rest || 'pond' in rest) Object.assign(d, rest);
+    d.state = normalize({ ...d.state, ...s });
+  } else {
+    const { dispenser, id: _id, ...s } = data;
+    d.state = normalize({ ...d.state, ...s });
+  }
+  d.id = id;
+  state.dispensers.set(id, d);
+  emit('dispenser', d);
+}
+// dose_progress data: {dispenser, dose_id|dose, mass_g, progress_pct, flow_g_s?, dose_state?, target_g?, at?}
+function doseProgress(data) {
+  const id = data.dispenser ?? data.dispenser_id;
+  const d = state.dispensers.get(id);
+  const p = { ...data, dispenser: id, dose_id: data.dose_id ?? data.dose ?? data.id };
+  if (p.dose_id !== undefined && p.target_g !== undefined) doseTargets.set(p.dose_id, p.target_g);
+  if (d) {
+    const s = { ...d.state };
+    for (const k of ['mass_g', 'progress_pct', 'flow_g_s', 'dose_state']) if (p[k] !== undefined) s[k] = p[k];
+    if (p.dose_id !== undefined) s.dose_id = p.dose_id;
+    if (s.mode === undefined || s.mode === 'ready') s.mode = 'dosing';
+    d.state = normalize(s);
+    emit('dispenser', d);
+  }
+  emit('dose_progress', p);
+}
+
+function onMessage({ type, data }) {
+  if (!data || typeof data !== 'object') return;
+  switch (type) {
+    case 'unit_state':
+      unitState(data);
+      break;
+    case 'dose_progress':
+      doseProgress(data);
+      break;
+    case 'dose':
+      if (data.id !== undefined && data.target_g !== undefined) doseTargets.set(data.id, data.target_g);
+      emit('dose', data);
+      break;
+    case 'event':
+      eventChanged(data);
+      break;
+    case 'meal':
+      emit('meal', data);
+      break;
+    case 'pond':
+      emit('pond', putPond(data));
+      break;
+    case 'zone': {
+      const z = { ...state.zones.get(data.id), ...data };
+      state.zones.set(z.id, z);
+      emit('zone', z);
+      break;
+    }
+    default:
+      break;
+  }
+}
+
+function startStream() {
+  stopStream();
+  state.stream = new LiveStream({
+    token: state.token,
+    onMessage,
+    onStatus: (s) => {
+      const wasLive = state.streamStatus === 'live';
+      state.streamStatus = s;
+      emit('stream', s);
+      // After a gap, the REST state may have moved on (events missed while away).
+      if (s === 'live' && !wasLive && state.streamEverLive) loadAlarms();
+      if (s === 'live') state.streamEverLive = true;
+    },
+    onAuthFailure: () => {
+      // A REST call tells whether the token still holds; a 401 signs out (api.js handler).
+      api('GET', '/farm').catch(() => {});
+    },
+  });
+  state.stream.start();
+}
+function stopStream() {
+  if (state.stream) state.stream.stop();
+  state.stream = null;
+  state.streamStatus = 'offline';
+  state.streamEverLive = false;
+}
+
+// ---- session --------------------------------------------------------------------------------
+// Validates a token (GET /farm), learns the role (GET /whoami), loads the farm, starts the stream.
+export async function signIn(token) {
+  const farm = await api('GET', '/farm', { token, quiet401: true });
+  let me;
+  let roleKnown = true;
+  try {
+    me = await api('GET', '/whoami', { token, quiet401: true });
+  } catch (e) {
+    if (e.status === 401) throw e;
+    // No /whoami on this gateway: show read-only pages (what a viewer may do).
+    me = { user: '', role: 'viewer' };
+    roleKnown = false;
+  }
+  setToken(token);
+  state.token = token;
+  state.me = { user: me.user || me.name || '', role: me.role || 'viewer' };
+  state.roleKnown = roleKnown;
+  await loadFarm(farm);
+  await loadAlarms();
+  startStream();
+  emit('session', state.me);
+  return state.me;
+}
+
+export function signOut() {
+  stopStream();
+  setToken('');
+  Object.assign(state, { token: '', me: null, farm: null, roleKnown: false });
+  state.ponds.clear();
+  state.zones.clear();
+  state.dispensers.clear();
+  state.alarms.clear();
+  emit('session', null);
+}
+
+export const storedToken = getToken;
+
+document.addEventListener('visibilitychange', () => {
+  if (document.visibilityState === 'visible' && state.stream) state.stream.nudge();
+});
+window.addEventListener('online', () => state.stream && state.stream.nudge());
+
+// ---- derived unit state ---------------------------------------------------------------------
+// One of feeding / idle / faulted / offline / empty (the map's colours).
+export const EMPTY_FRACTION = 0.05;
+export function unitKind(d) {
+  const s = (d && d.state) || {};
+  if (s.online === false || d.enabled === false) return 'offline';
+  if ((s.faults && s.faults.length) || s.mode === 'stopped' || s.mode === 'not_configured') return 'faulted';
+  const dosing = s.mode === 'dosing' || (s.dose_state && s.dose_state !== 'idle');
+  if (dosing) return 'feeding';
+  const cap = Number(d.hopper_capacity_g) || 0;
+  if (s.hopper_g !== undefined && s.hopper_g !== null && (Number(s.hopper_g) <= 0 || (cap > 0 && Number(s.hopper_g) / cap < EMPTY_FRACTION))) return 'empty';
+  return 'idle';
+}
+export const KIND_LABEL = { feeding: 'Feeding', idle: 'Idle', faulted: 'Faulted', offline: 'Offline', empty: 'Empty' };
+
+// "YYYY-MM-DD" of now in the farm's time zone.
+export function farmToday() {
+  return farmDay(new Date());
+}
+export function farmDay(date) {
+  try {
+    return new Intl.DateTimeFormat('en-CA', { timeZone: tz(), year: 'numeric', month: '2-digit', day: '2-digit' }).format(date);
+  } catch {
+    return new Date(date).toISOString().slice(0, 10);
+  }
+}
+export function tz() {
+  const t = state.farm && state.farm.timezone;
+  try {
+    if (t) new Intl.DateTimeFormat('en', { timeZone: t });
+    return t || undefined;
+  } catch {
+    return undefined;
+  }
+}
+// A time as the farm reads it: "14:05:09" today, "12 Dec 14:05" otherwise.
+export function fmtTime(isoString, { seconds = false, date = 'auto' } = {}) {
+  if (!isoString) return '—';
+  const d = new Date(isoString);
+  if (Number.isNaN(d.getTime())) return String(isoString);
+  const zone = tz();
+  const sameDay = farmDay(d) === farmToday();
+  const opts = { timeZone: zone, hour: '2-digit', minute: '2-digit', hourCycle: 'h23' };
+  if (seconds) opts.second = '2-digit';
+  if (date === 'always' || (date === 'auto' && !sameDay)) Object.assign(opts, { day: 'numeric', month: 'short' });
+  try {
+    return new Intl.DateTimeFormat('en-GB', opts).format(d);
+  } catch {
+    return d.toISOString();
+  }
+}

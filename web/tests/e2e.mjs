@@ -1,0 +1,461 @@
+#!/usr/bin/env node
+// Browser test of the dashboard against a running gateway (or dev/mock-server.mjs).
+//
+//   FEEDER_URL=http://127.0.0.1:8080 FEEDER_SHOTS=/tmp/shots node tests/e2e.mjs
+//
+// Environment:
+//   FEEDER_URL              gateway base URL, serving web/dist at / and the API at /api/v1 (required)
+//   FEEDER_SHOTS            folder for the screenshots (default: a new temporary folder)
+//   FEEDER_FAULT_CMD        shell command that makes a unit fault (run at the alarm step; the step
+//                           is skipped when unset). FEEDER_URL is in its environment.
+//   FEEDER_OPERATOR_TOKEN   default demo-operator;  FEEDER_VIEWER_TOKEN  default demo-viewer;
+//   FEEDER_ADMIN_TOKEN      default demo-admin (set it to "" to skip the admin step)
+//   FEEDER_UNITS            dispensers expected on the map (default 6)
+//   FEEDER_DOSE_G           grams of the manual dose (default 10)
+//   FEEDER_DOSE_TIMEOUT_S   how long the dose may take (default 120)
+//   FEEDER_ALARM_TIMEOUT_S  how long the alarm may take to show (default 60)
+//   FEEDER_CALIB_TIMEOUT_S  how long a calibration job may take to record and fit (default 120;
+//                           0 skips the calibration step). The job is cancelled at the end, so
+//                           the unit keeps its calibration.
+//   FEEDER_E2E_STOP_ALL     0 skips the stop-all step (it stops every unit, then resumes every pond)
+//   FEEDER_CHROMIUM         browser binary (default /usr/bin/chromium)
+//
+// Prints one line per step and closes with "e2e: N passed, N failed, N skipped"; exits 1 on a failure.
+import { chromium } from 'playwright-core';
+import { exec } from 'node:child_process';
+import fs from 'node:fs';
+import os from 'node:os';
+import path from 'node:path';
+
+const BASE = (process.env.FEEDER_URL || '').replace(/\/+$/, '');
+if (!BASE) {
+  console.error('e2e: set FEEDER_URL to the gateway base URL (e.g. http://127.0.0.1:8080)');
+  process.exit(2);
+}
+const ORIGIN = new URL(BASE).origin;
+const SHOTS = process.env.FEEDER_SHOTS || fs.mkdtempSync(path.join(os.tmpdir(), 'feeder-shots-'));
+fs.mkdirSync(SHOTS, { recursive: true });
+const OPERATOR = process.env.FEEDER_OPERATOR_TOKEN || 'demo-operator';
+const VIEWER = process.env.FEEDER_VIEWER_TOKEN || 'demo-viewer';
+const ADMIN = process.env.FEEDER_ADMIN_TOKEN ?? 'demo-admin';
+const CALIB_TIMEOUT = Number(process.env.FEEDER_CALIB_TIMEOUT_S ?? 120) * 1000;
+const UNITS = Number(process.env.FEEDER_UNITS || 6);
+const DOSE_G = Number(process.env.FEEDER_DOSE_G || 10);
+const DOSE_TIMEOUT = Number(process.env.FEEDER_DOSE_TIMEOUT_S || 120) * 1000;
+const ALARM_TIMEOUT = Number(process.env.FEEDER_ALARM_TIMEOUT_S || 60) * 1000;
+const FAULT_CMD = process.env.FEEDER_FAULT_CMD || '';
+const PAGES = ['map', 'today', 'live', 'history', 'alarms', 'actions', 'calibration'];
+const WIDTHS = [390, 1280];
+const FINAL = ['delivered', 'aborted', 'failed', 'lost'];
+
+const results = [];
+const ctx = {}; // what later steps need of earlier ones
+class Skip extends Error {}
+
+async function step(name, fn, { needs = [] } = {}) {
+  const missing = needs.filter((k) => ctx[k] === undefined);
+  const t0 = Date.now();
+  if (missing.length) {
+    results.push({ name, status: 'skipped' });
+    console.log(`SKIP  ${name} (needs ${missing.join(', ')})`);
+    return;
+  }
+  try {
+    const note = await fn();
+    results.push({ name, status: 'passed' });
+    console.log(`PASS  ${name} (${((Date.now() - t0) / 1000).toFixed(1)} s)${note ? ` — ${note}` : ''}`);
+  } catch (e) {
+    if (e instanceof Skip) {
+      results.push({ name, status: 'skipped' });
+      console.log(`SKIP  ${name} — ${e.message}`);
+      return;
+    }
+    results.push({ name, status: 'failed' });
+    console.log(`FAIL  ${name} (${((Date.now() - t0) / 1000).toFixed(1)} s) — ${e.message.split('\n')[0]}`);
+    if (process.env.FEEDER_E2E_VERBOSE) console.log(e.stack);
+    try {
+      await page.screenshot({ path: path.join(SHOTS, `failure-${slug(name)}.png`), fullPage: true });
+    } catch {
+      // the page may be gone
+    }
+  }
+}
+const slug = (s) => s.toLowerCase().replace(/[^a-z0-9]+/g, '-').replace(/^-|-$/g, '');
+function assert(cond, msg) {
+  if (!cond) throw new Error(msg);
+}
+const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
+
+// ---- browser --------------------------------------------------------------------------------
+const userDataDir = fs.mkdtempSync(path.join(os.tmpdir(), 'feeder-e2e-profile-'));
+const context = await chromium.launchPersistentContext(userDataDir, {
+  executablePath: process.env.FEEDER_CHROMIUM || '/usr/bin/chromium',
+  headless: true,
+  args: ['--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run', '--disable-background-networking', '--disable-component-update', '--disable-sync'],
+  viewport: { width: 1280, height: 900 },
+  acceptDownloads: true,
+});
+const page = context.pages()[0] || (await context.newPage());
+page.setDefaultTimeout(15000);
+const foreign = new Set();
+const pageErrors = [];
+page.on('request', (r) => {
+  const u = r.url();
+  if (u.startsWith('data:') || u.startsWith('blob:')) return;
+  const o = new URL(u);
+  const sameHost = o.host === new URL(ORIGIN).host;
+  if (!sameHost) foreign.add(u);
+});
+page.on('pageerror', (e) => pageErrors.push(String(e)));
+page.on('console', (m) => {
+  if (m.type() === 'error' && !/Failed to load resource|WebSocket/.test(m.text())) pageErrors.push(`console: ${m.text()}`);
+});
+
+const tid = (id) => page.getByTestId(id);
+async function go(hash) {
+  await page.goto(`${BASE}/#/${hash}`);
+}
+async function signIn(token, role) {
+  await go('signin');
+  await tid('signin-token').waitFor();
+  await tid('signin-token').fill(token);
+  await tid('signin-submit').click();
+  await tid('page-map').waitFor({ timeout: 20000 });
+  const shown = (await tid('role').textContent()).trim();
+  assert(shown === role, `the header shows role "${shown}", expected "${role}"`);
+}
+async function waitLive() {
+  await page.waitForFunction(() => document.querySelector('[data-testid="live-badge"]')?.dataset.status === 'live', null, { timeout: 20000 });
+}
+async function shoot(name, width) {
+  await page.setViewportSize({ width, height: width < 500 ? 844 : 900 });
+  await sleep(350); // charts follow the width
+  if (!(await page.locator('dialog[open]').count())) await page.evaluate(() => window.scrollTo(0, 0));
+  await page.screenshot({ path: path.join(SHOTS, `${name}-${width}.png`), fullPage: true });
+}
+async function shootPages(prefix, pages) {
+  for (const width of WIDTHS) {
+    await page.setViewportSize({ width, height: width < 500 ? 844 : 900 });
+    for (const p of pages) {
+      await go(p);
+      await tid(`page-${p}`).waitFor();
+      await page.waitForLoadState('networkidle').catch(() => {});
+      await sleep(400);
+      await page.screenshot({ path: path.join(SHOTS, `${prefix}-${p}-${width}.png`), fullPage: true });
+    }
+  }
+  await page.setViewportSize({ width: 1280, height: 900 });
+}
+
+// ---- steps ----------------------------------------------------------------------------------
+console.log(`e2e against ${BASE}, screenshots in ${SHOTS}`);
+
+await step('sign-in page renders', async () => {
+  await go('signin');
+  await tid('signin-token').waitFor();
+  for (const w of WIDTHS) await shoot('signin', w);
+  await page.setViewportSize({ width: 1280, height: 900 });
+});
+
+await step('a wrong token is refused with a message', async () => {
+  await go('signin');
+  await tid('signin-token').fill('not-a-token');
+  await tid('signin-submit').click();
+  await tid('form-error').waitFor();
+  assert(await page.locator('[data-testid="page-map"]').count() === 0, 'signed in with a wrong token');
+});
+
+await step('sign in as operator', async () => {
+  await signIn(OPERATOR, 'operator');
+  await waitLive();
+  ctx.operator = true;
+  return `badge: ${await tid('live-badge').textContent()}`;
+});
+
+await step(`the map shows ${UNITS} units`, async () => {
+  await go('map');
+  const units = page.locator('svg g.unit[data-testid^="dispenser-"]');
+  await page.waitForFunction((n) => document.querySelectorAll('svg g.unit[data-testid^="dispenser-"]').length >= n, UNITS, { timeout: 15000 });
+  const n = await units.count();
+  assert(n === UNITS, `${n} units on the map, expected ${UNITS}`);
+  const states = await units.evaluateAll((els) => els.map((e) => `${e.dataset.id}:${e.dataset.state}`));
+  const idle = states.find((s) => s.endsWith(':idle'));
+  assert(idle, `no idle unit to dose with (${states.join(', ')})`);
+  ctx.unit = idle.split(':')[0];
+  assert(await page.locator('[data-testid^="zone-"] rect').count() > 0, 'no zones drawn');
+  return states.join(' ');
+}, { needs: ['operator'] });
+
+await step('a bad dose shows the API error next to the field', async () => {
+  await go(`live?d=${encodeURIComponent(ctx.unit)}`);
+  await tid('dose-open').click();
+  await tid('dose-dialog').waitFor();
+  await tid('dose-target').fill('-5');
+  const resp = page.waitForResponse((r) => r.url().includes('/api/v1/doses') && r.request().method() === 'POST');
+  await tid('dose-submit').click();
+  const r = await resp;
+  assert(r.status() >= 400 && r.status() < 500, `POST /doses with -5 g answered ${r.status()}`);
+  await tid('dose-dialog').getByTestId('form-error').waitFor();
+  const problem = await r.json().catch(() => ({}));
+  const pointed = (problem.errors || []).some((e) => e.pointer === '/target_g');
+  if (pointed) await tid('field-error-target_g').waitFor();
+  await tid('dose-cancel').click();
+  return `${r.status()} ${problem.title || ''}${pointed ? ', shown at target_g' : ''}`;
+}, { needs: ['unit'] });
+
+await step('a manual dose runs to completion on the live page', async () => {
+  await go(`live?d=${encodeURIComponent(ctx.unit)}`);
+  await tid('page-live').waitFor();
+  await tid('dose-open').click();
+  await tid('dose-dialog').waitFor();
+  await tid('dose-target').fill(String(DOSE_G));
+  const posts = [];
+  const onResp = (r) => {
+    if (r.url().includes('/api/v1/doses') && r.request().method() === 'POST') posts.push(r);
+  };
+  page.on('response', onResp);
+  await shoot('operator-dose-dialog', 390);
+  await page.setViewportSize({ width: 1280, height: 900 });
+  await tid('dose-submit').dblclick(); // a double click doses once
+  await tid('dose-dialog').waitFor({ state: 'detached', timeout: 15000 });
+  await sleep(300);
+  page.off('response', onResp);
+  assert(posts.length >= 1, 'no POST /doses');
+  const bodies = await Promise.all(posts.map((p) => p.json()));
+  const created = bodies.filter((b) => b.created !== false);
+  const ids = new Set(bodies.map((b) => (b.dose || b).id));
+  assert(ids.size === 1 && created.length === 1, `the double click made ${ids.size} doses (${created.length} created)`);
+  ctx.doseId = [...ids][0];
+  const seen = new Set();
+  const deadline = Date.now() + DOSE_TIMEOUT;
+  let status = '';
+  let shot = false;
+  while (Date.now() < deadline) {
+    const [pct, st] = await page.evaluate(() => [
+      document.querySelector('[data-testid="live-progress"]')?.dataset.pct,
+      document.querySelector('[data-testid="live-status"]')?.dataset.status,
+    ]);
+    if (pct !== undefined) seen.add(Number(pct));
+    status = st;
+    if (!shot && st === 'running' && Number(pct) > 20) {
+      shot = true;
+      for (const w of WIDTHS) await shoot('operator-live-running', w);
+      await page.setViewportSize({ width: 1280, height: 900 });
+    }
+    if (FINAL.includes(st)) break;
+    await sleep(100);
+  }
+  assert(status === 'delivered', `the dose ended "${status || 'not at all'}" within ${DOSE_TIMEOUT / 1000} s`);
+  const finalPct = Number(await tid('live-progress').getAttribute('data-pct'));
+  assert(finalPct >= 99, `progress stopped at ${finalPct} %`);
+  const mid = [...seen].filter((v) => v > 0 && v < 100);
+  const points = await page.evaluate(() => document.querySelectorAll('[data-testid="live-chart"] canvas').length);
+  assert(points > 0, 'no chart drawn');
+  for (const w of WIDTHS) await shoot('operator-live-done', w);
+  await page.setViewportSize({ width: 1280, height: 900 });
+  return `dose #${ctx.doseId}, progress seen ${mid.length ? `${Math.min(...mid)}..${Math.max(...mid)} %` : '(too fast to sample)'} then 100 %`;
+}, { needs: ['unit'] });
+
+await step('the dose is in the history', async () => {
+  await go(`history?dispenser=${encodeURIComponent(ctx.unit)}`);
+  const row = page.locator(`[data-testid="history-row"][data-dose-id="${ctx.doseId}"]`);
+  await row.waitFor({ timeout: 15000 });
+  const st = await row.getAttribute('data-status');
+  assert(st === 'delivered', `history says ${st}`);
+  return `row #${ctx.doseId} ${st}`;
+}, { needs: ['doseId'] });
+
+await step('history pages with next_cursor and downloads the CSV', async () => {
+  await go('history');
+  await tid('history-row').first().waitFor();
+  const before = await tid('history-row').count();
+  if (await tid('history-more').isVisible()) {
+    await tid('history-more').click();
+    await page.waitForFunction((n) => document.querySelectorAll('[data-testid="history-row"]').length > n, before);
+  }
+  const after = await tid('history-row').count();
+  const [dl] = await Promise.all([page.waitForEvent('download'), tid('history-csv').click()]);
+  const file = path.join(SHOTS, 'doses.csv');
+  await dl.saveAs(file);
+  const text = fs.readFileSync(file, 'utf8');
+  assert(text.split('\n')[0].includes(','), 'the CSV has no header line');
+  return `${before} → ${after} rows, CSV ${text.split('\n').filter(Boolean).length - 1} lines`;
+}, { needs: ['operator'] });
+
+await step('an injected fault raises an alarm, and it can be acknowledged', async () => {
+  if (!FAULT_CMD) throw new Skip('FEEDER_FAULT_CMD is not set');
+  await go('alarms');
+  await tid('page-alarms').waitFor();
+  await page.waitForLoadState('networkidle').catch(() => {});
+  const before = new Set(await page.locator('[data-testid="alarm-row"]').evaluateAll((els) => els.map((e) => e.dataset.eventId)));
+  await new Promise((resolve, reject) => exec(FAULT_CMD, { env: { ...process.env, FEEDER_URL: BASE }, timeout: 60000 }, (err, out, errOut) => {
+    if (err) reject(new Error(`FEEDER_FAULT_CMD failed: ${err.message} ${errOut}`));
+    else resolve(out);
+  }));
+  const handle = await page.waitForFunction((seen) => {
+    const rows = [...document.querySelectorAll('[data-testid="alarm-row"]')];
+    const r = rows.find((e) => !seen.includes(e.dataset.eventId) && e.dataset.severity === 'alarm');
+    return r ? r.dataset.eventId : null;
+  }, [...before], { timeout: ALARM_TIMEOUT });
+  const id = await handle.jsonValue();
+  const count = Number(await tid('alarm-count').textContent());
+  assert(count >= 1, 'the nav shows no open alarm');
+  await tid(`ack-${id}`).click();
+  await page.locator(`[data-testid="alarm-row"][data-event-id="${id}"][data-acked="true"]`).waitFor();
+  ctx.alarm = id;
+  return `alarm #${id} shown live, acknowledged`;
+}, { needs: ['operator'] });
+
+await step('a calibration job records, fits and shows its quality', async () => {
+  if (!CALIB_TIMEOUT) throw new Skip('FEEDER_CALIB_TIMEOUT_S=0');
+  await go(`calibration?d=${encodeURIComponent(ctx.unit)}`);
+  await tid('calib-form').waitFor();
+  await tid('calib-dispenser').selectOption(ctx.unit);
+  await tid('calib-masses').fill('50, 100, 200');
+  const created = page.waitForResponse((r) => r.url().endsWith('/api/v1/calibration-jobs') && r.request().method() === 'POST');
+  await tid('calib-start').click();
+  const cr = await created;
+  assert(cr.status() === 201 || cr.status() === 200, `POST /calibration-jobs answered ${cr.status()}`);
+  const job = await cr.json();
+  await page.locator(`[data-testid="calib-state"]`).waitFor();
+  const deadline = Date.now() + CALIB_TIMEOUT;
+  let clicks = 0;
+  while (Date.now() < deadline) {
+    if (await tid('calib-fit').first().isVisible()) break;
+    const next = tid('calib-next');
+    if (await next.isVisible() && await next.isEnabled()) {
+      const before = await page.locator('[data-testid="calib-steps"] [data-state="done"]').count();
+      await next.click();
+      clicks++;
+      await page.waitForFunction((n) => document.querySelectorAll('[data-testid="calib-steps"] [data-state="done"]').length > n
+        || document.querySelector('[data-testid="calib-recording"]') || document.querySelector('[data-testid="calib-fit"]'), before, { timeout: 30000 });
+    } else {
+      await sleep(250);
+    }
+  }
+  await tid('calib-fit').click();
+  await tid('calib-rms').waitFor({ timeout: Math.max(5000, deadline - Date.now()) });
+  const rms = await tid('calib-rms').textContent();
+  const p95 = await tid('calib-p95').textContent();
+  assert(/\d/.test(rms) && /\d/.test(p95), `no fit quality shown (${rms}, ${p95})`);
+  for (const w of WIDTHS) await shoot('operator-calibration-fitted', w);
+  await page.setViewportSize({ width: 1280, height: 900 });
+  await tid('calib-cancel').click();
+  await tid('calib-confirm-cancel-ok').click();
+  await page.locator('[data-testid="calib-state"][data-state="failed"], [data-testid="calib-state"][data-state="cancelled"]').waitFor();
+  return `job #${job.id}: ${clicks} steps, rms ${rms}, p95 ${p95}, cancelled`;
+}, { needs: ['unit'] });
+
+await step('screenshots of every page as operator (390 and 1280 px)', async () => {
+  await shootPages('operator', PAGES);
+  return `${PAGES.length * WIDTHS.length} screenshots`;
+}, { needs: ['operator'] });
+
+await step('the stream badge survives a reload (token kept in the tab)', async () => {
+  await page.reload();
+  await tid('page-map').or(tid(`page-${PAGES[PAGES.length - 1]}`)).first().waitFor({ timeout: 20000 });
+  await waitLive();
+  assert(await tid('signin-token').count() === 0, 'asked to sign in again after a reload');
+}, { needs: ['operator'] });
+
+await step('stop-all (confirmed, with a reason) pauses every pond; each pond resumes', async () => {
+  if (process.env.FEEDER_E2E_STOP_ALL === '0') throw new Skip('FEEDER_E2E_STOP_ALL=0');
+  await go('actions');
+  await tid('page-actions').waitFor();
+  await tid('stop-all').click();
+  await tid('stop-all-dialog').waitFor();
+  await tid('stop-all-confirm').click();
+  await tid('field-error-reason').waitFor(); // a reason is required
+  await tid('stop-all-reason').fill('e2e test');
+  const resp = page.waitForResponse((r) => r.url().endsWith('/api/v1/stop-all'));
+  await tid('stop-all-confirm').click();
+  const r = await resp;
+  assert(r.status() === 200, `POST /stop-all answered ${r.status()}`);
+  await tid('stop-all-dialog').waitFor({ state: 'detached' });
+  await go('map');
+  await page.waitForFunction(() => {
+    const ps = [...document.querySelectorAll('[data-testid^="pond-"][data-paused]')];
+    return ps.length > 0 && ps.every((p) => p.dataset.paused === 'true');
+  }, null, { timeout: 15000 });
+  const ids = await page.locator('[data-testid^="pond-"][data-paused]').evaluateAll((els) => els.map((e) => e.dataset.testid.slice(5)));
+  for (const id of ids) {
+    await tid(`resume-${id}`).click();
+    await page.locator(`[data-testid="pond-${id}"][data-paused="false"]`).waitFor();
+  }
+  return `paused and resumed ${ids.join(', ')}`;
+}, { needs: ['operator'] });
+
+await step('admin: meal times can be edited, and a bad share is shown at its field', async () => {
+  if (!ADMIN) throw new Skip('FEEDER_ADMIN_TOKEN is empty');
+  await go('map');
+  await tid('signout').click();
+  await signIn(ADMIN, 'admin');
+  await go('actions');
+  const form = page.locator('[data-testid^="meals-form-"]').first();
+  await form.waitFor();
+  const share = form.locator('[data-testid*="meal-share-"]').first();
+  const was = await share.inputValue();
+  await share.fill('0');
+  const resp = page.waitForResponse((r) => /\/api\/v1\/ponds\/[^/]+$/.test(r.url()) && r.request().method() === 'PATCH');
+  await form.locator('[data-testid^="meals-save-"]').click();
+  const r = await resp;
+  assert(r.status() === 400 || r.status() === 422, `a zero share was answered ${r.status()}`);
+  await form.getByTestId('form-error').waitFor();
+  const atField = await form.locator('[data-testid^="field-error-meals"]').count();
+  await share.fill(was);
+  for (const w of WIDTHS) await shoot('admin-actions', w);
+  await page.setViewportSize({ width: 1280, height: 900 });
+  ctx.admin = true;
+  return `${r.status()}, ${atField} field message(s)`;
+}, { needs: ['operator'] });
+
+await step('sign out, then sign in as viewer', async () => {
+  await go('map');
+  await tid('signout').click();
+  await tid('signin-token').waitFor();
+  const stored = await page.evaluate(() => sessionStorage.getItem('feeder.token'));
+  assert(!stored, 'the token is still stored after signing out');
+  await signIn(VIEWER, 'viewer');
+  ctx.viewer = true;
+}, { needs: ['operator'] });
+
+await step('the viewer sees no dose button nor any other action', async () => {
+  const found = [];
+  for (const p of ['map', 'live', 'today', 'alarms', 'calibration']) {
+    await go(p);
+    await tid(`page-${p}`).waitFor();
+    await page.waitForLoadState('networkidle').catch(() => {});
+    await sleep(300);
+    const n = await page.locator('[data-testid^="dose-open"], [data-testid="dose-submit"], [data-testid="stop-all"], [data-testid^="ack-"], [data-testid^="refill-open"], [data-testid^="pause-"], [data-testid="calib-start"]').count();
+    if (n) found.push(`${p}:${n}`);
+  }
+  assert(await tid('nav-actions').count() === 0, 'the viewer has an Actions page in the nav');
+  assert(!found.length, `action buttons shown to a viewer (${found.join(', ')})`);
+  await shootPages('viewer', ['map', 'live']);
+}, { needs: ['viewer'] });
+
+await step('POST /doses with the viewer token is refused with 403', async () => {
+  const r = await fetch(`${BASE}/api/v1/doses`, {
+    method: 'POST',
+    headers: { Authorization: `Bearer ${VIEWER}`, 'Content-Type': 'application/json' },
+    body: JSON.stringify({ dispenser: ctx.unit || 'a1', target_g: DOSE_G, request_id: crypto.randomUUID() }),
+  });
+  const type = r.headers.get('content-type') || '';
+  assert(r.status === 403, `answered ${r.status}`);
+  return `403 ${type}`;
+});
+
+await step('no request left the machine', async () => {
+  assert(foreign.size === 0, `requests to other hosts: ${[...foreign].slice(0, 5).join(', ')}`);
+});
+
+await step('no script errors in the page', async () => {
+  assert(pageErrors.length === 0, pageErrors.slice(0, 3).join(' | '));
+});
+
+await context.close();
+fs.rmSync(userDataDir, { recursive: true, force: true });
+const n = (s) => results.filter((r) => r.status === s).length;
+console.log(`screenshots: ${SHOTS}`);
+console.log(`e2e: ${n('passed')} passed, ${n('failed')} failed, ${n('skipped')} skipped`);
+process.exit(n('failed') ? 1 : 0);

@@ -1,5 +1,8 @@
 // DdsLink: DoseCommandMsg / StopAll written to the bridges, their topics read back as bus::*Msg.
 #include <atomic>
+#include <map>
+#include <mutex>
+#include <utility>
 #include <cstring>
 #include <stdexcept>
 
@@ -129,8 +132,20 @@ public:
           sink_(sink),
           post_(std::move(post)),
           // Each loop converts on its DDS thread and posts the plain struct to the core.
+          // Unit states come at the poll rate of every unit (5 Hz each): only the newest per unit
+          // matters, so they are coalesced and at most one drain is queued at a time. A slow core
+          // then never builds a backlog of stale states in front of the scheduler's tick.
           state_loop_(state_r_, [this](const dds::Sample<feeder_UnitState>& s) {
-              if (s.valid()) forward([m = from_dds(s.value), this] { sink_.on_unit_state(m); });
+              if (!s.valid()) return;
+              bus::UnitStateMsg m = from_dds(s.value);
+              bool schedule = false;
+              {
+                  std::lock_guard<std::mutex> g(pending_mu_);
+                  pending_states_[{m.bus, m.unit}] = std::move(m);
+                  schedule = !drain_queued_;
+                  drain_queued_ = true;
+              }
+              if (schedule) forward([this] { drain_states(); });
           }),
           progress_loop_(progress_r_, [this](const dds::Sample<feeder_DoseProgress>& s) {
               if (s.valid()) forward([m = from_dds(s.value), this] { sink_.on_dose_progress(m); });
@@ -180,6 +195,16 @@ public:
     int bridges_matched() const override { return static_cast<int>(cmd_.matched_readers()); }
 
 private:
+    void drain_states() {
+        std::map<std::pair<std::string, int>, bus::UnitStateMsg> batch;
+        {
+            std::lock_guard<std::mutex> g(pending_mu_);
+            batch.swap(pending_states_);
+            drain_queued_ = false;
+        }
+        for (const auto& [key, m] : batch) sink_.on_unit_state(m);
+    }
+
     template <class F>
     void forward(F&& f) {
         post_(std::function<void()>(std::forward<F>(f)));
@@ -196,6 +221,9 @@ private:
     bus::BridgeSink& sink_;
     Post post_;
     std::atomic<uint32_t> stop_seq_{0};
+    std::mutex pending_mu_;
+    std::map<std::pair<std::string, int>, bus::UnitStateMsg> pending_states_;
+    bool drain_queued_ = false;
     dds::TakeLoop<feeder_UnitState> state_loop_;
     dds::TakeLoop<feeder_DoseProgress> progress_loop_;
     dds::TakeLoop<feeder_DoseResult> result_loop_;

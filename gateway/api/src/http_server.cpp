@@ -1,0 +1,471 @@
+// Beast server, after Beast's websocket/server/chat-multi: a listener accepts, an http_session reads
+// requests and answers them through Api, a websocket_session serves /api/v1/stream, and the shared
+// state (Hub) knows the stream clients. The only TU of feeder_api that includes Beast.
+#include "feeder/api/http_server.hpp"
+
+#include <deque>
+#include <mutex>
+#include <unordered_set>
+
+#include <boost/asio/dispatch.hpp>
+#include <boost/asio/ip/tcp.hpp>
+#include <boost/asio/steady_timer.hpp>
+#include <boost/asio/strand.hpp>
+#include <boost/beast/core.hpp>
+#include <boost/beast/http.hpp>
+#include <boost/beast/websocket.hpp>
+#include <spdlog/spdlog.h>
+
+#include "feeder/api/api.hpp"
+#include "feeder/api/static_files.hpp"
+
+namespace feeder::api {
+namespace {
+
+namespace beast = boost::beast;
+namespace http = beast::http;
+namespace websocket = beast::websocket;
+namespace net = boost::asio;
+using tcp = net::ip::tcp;
+using Clock = std::chrono::steady_clock;
+
+constexpr const char* kServerName = "feeder-gateway";
+
+class WebsocketSession;
+class HttpSession;
+
+// What every session shares: the Api, the files, and the set of live sessions (for broadcast and stop).
+struct Hub {
+    Hub(Api& a, ServerOptions o) : api(a), options(std::move(o)), files(options.web_root) {}
+
+    Api& api;
+    const ServerOptions options;
+    const StaticFiles files;
+    std::atomic<bool> stopped{false};
+
+    mutable std::mutex mu;
+    std::unordered_set<WebsocketSession*> streams;
+    std::unordered_set<HttpSession*> https;
+
+    void join(WebsocketSession* s);
+    void leave(WebsocketSession* s);
+    void send(std::shared_ptr<const std::string> message);
+    std::size_t stream_count() const {
+        std::lock_guard<std::mutex> lock(mu);
+        return streams.size();
+    }
+};
+
+void log_failure(beast::error_code ec, const char* what) {
+    // Closed connections and timeouts are the normal end of a session, not worth a warning.
+    if (ec == net::error::operation_aborted || ec == websocket::error::closed || ec == beast::error::timeout ||
+        ec == net::error::eof || ec == http::error::end_of_stream || ec == net::error::connection_reset ||
+        ec == net::error::broken_pipe)
+        return;
+    spdlog::debug("http_server: {}: {}", what, ec.message());
+}
+
+std::string remote_of(const tcp::socket& s) {
+    beast::error_code ec;
+    const auto ep = s.remote_endpoint(ec);
+    return ec ? std::string() : ep.address().to_string();
+}
+
+// Beast request -> plain Request.
+Request to_plain(const http::request<http::string_body>& req, const std::string& remote) {
+    Headers headers;
+    for (const auto& f : req) headers.emplace(std::string(f.name_string()), std::string(f.value()));
+    return Request::make(std::string(req.method_string()), std::string(req.target()), req.body(), std::move(headers),
+                         remote);
+}
+
+// plain Response -> Beast response.
+http::response<http::string_body> to_beast(const Response& r, unsigned version, bool keep_alive) {
+    http::response<http::string_body> res{static_cast<http::status>(r.status), version};
+    res.set(http::field::server, kServerName);
+    if (!r.content_type.empty()) res.set(http::field::content_type, r.content_type);
+    for (const auto& [k, v] : r.headers) res.insert(k, v);
+    res.body() = r.body;
+    res.keep_alive(keep_alive);
+    res.prepare_payload();
+    return res;
+}
+
+bool is_api_path(const std::string& path) {
+    return path == "/api" || path.rfind("/api/", 0) == 0 || path == "/healthz" || path == "/metrics";
+}
+
+// ---- /api/v1/stream ------------------------------------------------------------------------------
+class WebsocketSession : public std::enable_shared_from_this<WebsocketSession> {
+public:
+    WebsocketSession(tcp::socket&& socket, std::shared_ptr<Hub> hub, Principal who)
+        : ws_(std::move(socket)), hub_(std::move(hub)), who_(std::move(who)), drop_timer_(ws_.get_executor()) {}
+
+    ~WebsocketSession() {
+        if (joined_) {
+            hub_->leave(this);
+            hub_->api.metrics().ws_clients_add(-1);
+        }
+    }
+
+    void run(http::request<http::string_body> req) {
+        // The websocket stream has its own timeouts (handshake, idle pings); the tcp_stream's would fight them.
+        beast::get_lowest_layer(ws_).expires_never();
+        ws_.set_option(websocket::stream_base::timeout::suggested(beast::role_type::server));
+        ws_.set_option(websocket::stream_base::decorator(
+            [](websocket::response_type& res) { res.set(http::field::server, kServerName); }));
+        ws_.read_message_max(4096);  // clients have nothing to say; keep what they send small
+        ws_.async_accept(req, beast::bind_front_handler(&WebsocketSession::on_accept, shared_from_this()));
+    }
+
+    // Any thread: queue onto this session's strand.
+    void send(std::shared_ptr<const std::string> message) {
+        net::post(ws_.get_executor(),
+                  beast::bind_front_handler(&WebsocketSession::on_send, shared_from_this(), std::move(message)));
+    }
+
+    void close(websocket::close_reason why) {
+        net::post(ws_.get_executor(), beast::bind_front_handler(&WebsocketSession::do_close, shared_from_this(), why));
+    }
+
+private:
+    void on_accept(beast::error_code ec) {
+        if (ec) return log_failure(ec, "websocket accept");
+        if (hub_->stopped) {
+            do_close(websocket::close_reason(websocket::close_code::going_away, "server stopping"));
+            return;
+        }
+        // Join first, then snapshot, both on this strand: a broadcast that races the snapshot is queued
+        // behind it, so the client never sees an update overtaken by older state.
+        hub_->join(this);
+        joined_ = true;
+        hub_->api.metrics().ws_clients_add(1);
+        try {
+            // The snapshot may be longer than the queue limit: it is allowed on top of the limit.
+            auto messages = hub_->api.snapshot_messages();
+            snapshot_size_ = messages.size();
+            for (auto& m : messages) queue_.push_back(std::make_shared<const std::string>(std::move(m)));
+            if (!queue_.empty()) do_write();
+        } catch (const std::exception& e) {
+            spdlog::error("http_server: stream snapshot for '{}' failed: {}", who_.user, e.what());
+            do_close(websocket::close_reason(websocket::close_code::internal_error, "snapshot failed"));
+            return;
+        }
+        do_read();
+    }
+
+    void do_read() {
+        ws_.async_read(buffer_, beast::bind_front_handler(&WebsocketSession::on_read, shared_from_this()));
+    }
+
+    void on_read(beast::error_code ec, std::size_t) {
+        if (ec) return log_failure(ec, "websocket read");
+        buffer_.consume(buffer_.size());  // the stream is one-way; client messages are ignored
+        do_read();
+    }
+
+    void on_send(std::shared_ptr<const std::string> message) {
+        if (closing_) return;
+        if (queue_.size() >= std::max<std::size_t>(1, hub_->options.ws_queue_limit) + snapshot_size_) {
+            // A client that cannot keep up is dropped rather than let its queue grow without bound.
+            spdlog::warn("http_server: stream client '{}' is {} messages behind; dropping it", who_.user,
+                         queue_.size());
+            queue_.erase(queue_.begin() + 1, queue_.end());  // the front one is being written
+            do_close(websocket::close_reason(websocket::close_code::policy_error, "client too slow"));
+            return;
+        }
+        queue_.push_back(std::move(message));
+        if (queue_.size() > 1) return;  // a write is in flight; on_write takes the next
+        do_write();
+    }
+
+    void do_write() {
+        ws_.text(true);
+        ws_.async_write(net::buffer(*queue_.front()),
+                        beast::bind_front_handler(&WebsocketSession::on_write, shared_from_this()));
+    }
+
+    void on_write(beast::error_code ec, std::size_t) {
+        if (ec) return log_failure(ec, "websocket write");
+        queue_.pop_front();
+        if (!queue_.empty() && !closing_) do_write();
+    }
+
+    void do_close(websocket::close_reason why) {
+        if (closing_) return;
+        closing_ = true;
+        // The close frame waits for a write in flight; a client that reads nothing would hold it forever.
+        drop_timer_.expires_after(hub_->options.ws_drop_grace);
+        drop_timer_.async_wait([self = shared_from_this()](beast::error_code ec) {
+            if (ec) return;
+            beast::error_code ignored;
+            beast::get_lowest_layer(self->ws_).socket().shutdown(tcp::socket::shutdown_both, ignored);
+            beast::get_lowest_layer(self->ws_).socket().close(ignored);
+        });
+        ws_.async_close(why, [self = shared_from_this()](beast::error_code ec) {
+            self->drop_timer_.cancel();
+            if (ec) log_failure(ec, "websocket close");
+        });
+    }
+
+    websocket::stream<beast::tcp_stream> ws_;
+    beast::flat_buffer buffer_;
+    std::shared_ptr<Hub> hub_;
+    Principal who_;
+    net::steady_timer drop_timer_;
+    std::deque<std::shared_ptr<const std::string>> queue_;
+    std::size_t snapshot_size_ = 0;
+    bool joined_ = false;
+    bool closing_ = false;
+};
+
+void Hub::join(WebsocketSession* s) {
+    std::lock_guard<std::mutex> lock(mu);
+    streams.insert(s);
+}
+
+void Hub::leave(WebsocketSession* s) {
+    std::lock_guard<std::mutex> lock(mu);
+    streams.erase(s);
+}
+
+void Hub::send(std::shared_ptr<const std::string> message) {
+    if (stopped) return;
+    // Copy weak pointers under the lock, send without it: a session's send only posts.
+    std::vector<std::weak_ptr<WebsocketSession>> targets;
+    {
+        std::lock_guard<std::mutex> lock(mu);
+        targets.reserve(streams.size());
+        for (auto* s : streams) targets.push_back(s->weak_from_this());
+    }
+    for (const auto& w : targets)
+        if (auto s = w.lock()) s->send(message);
+}
+
+// ---- plain HTTP -------------------------------------------------------------------------------------
+class HttpSession : public std::enable_shared_from_this<HttpSession> {
+public:
+    HttpSession(tcp::socket&& socket, std::shared_ptr<Hub> hub) : stream_(std::move(socket)), hub_(std::move(hub)) {}
+
+    ~HttpSession() {
+        std::lock_guard<std::mutex> lock(hub_->mu);
+        hub_->https.erase(this);
+    }
+
+    void run() {
+        {
+            std::lock_guard<std::mutex> lock(hub_->mu);
+            hub_->https.insert(this);
+        }
+        remote_ = remote_of(stream_.socket());
+        net::dispatch(stream_.get_executor(), beast::bind_front_handler(&HttpSession::do_read, shared_from_this()));
+    }
+
+    void shutdown() {
+        net::post(stream_.get_executor(), [self = shared_from_this()] { self->do_close(); });
+    }
+
+private:
+    void do_read() {
+        parser_.emplace();
+        parser_->body_limit(hub_->options.body_limit);
+        parser_->header_limit(16 * 1024);
+        stream_.expires_after(hub_->options.read_timeout);
+        http::async_read_header(stream_, buffer_, *parser_,
+                                beast::bind_front_handler(&HttpSession::on_header, shared_from_this()));
+    }
+
+    void on_header(beast::error_code ec, std::size_t) {
+        if (ec) return on_read_error(ec);
+        auto& req = parser_->get();
+        if (websocket::is_upgrade(req)) return upgrade();
+        if (auto n = parser_->content_length(); n && *n > hub_->options.body_limit) return too_large();
+        if (req[http::field::expect] == "100-continue") {
+            // curl and others wait for this before sending a body.
+            auto cont = std::make_shared<http::response<http::empty_body>>(http::status::continue_, req.version());
+            http::async_write(stream_, *cont, [self = shared_from_this(), cont](beast::error_code ec, std::size_t) {
+                if (ec) return log_failure(ec, "write 100-continue");
+                self->read_body();
+            });
+            return;
+        }
+        read_body();
+    }
+
+    void read_body() {
+        http::async_read(stream_, buffer_, *parser_, beast::bind_front_handler(&HttpSession::on_read, shared_from_this()));
+    }
+
+    void on_read_error(beast::error_code ec) {
+        if (ec == http::error::body_limit) return too_large();
+        if (ec == http::error::end_of_stream || ec == beast::error::timeout || ec == net::error::operation_aborted)
+            return do_close();
+        if (ec.category() == beast::error_code(http::error::bad_method).category()) {
+            // A malformed request still gets an answer before the connection is closed.
+            const int status = ec == http::error::header_limit ? 431 : 400;
+            return reply(Api::problem(status, "Bad request", "the request could not be parsed: " + ec.message(), ""),
+                         11, false, "unparsed");
+        }
+        log_failure(ec, "read");
+        do_close();
+    }
+
+    void too_large() {
+        const std::string limit = std::to_string(hub_->options.body_limit);
+        reply(Api::problem(413, "Body too large", "the body is larger than the limit of " + limit + " bytes",
+                           std::string(parser_->get().target())),
+              parser_->get().version(), false, "body_limit");
+    }
+
+    void on_read(beast::error_code ec, std::size_t) {
+        if (ec) return on_read_error(ec);
+        auto& req = parser_->get();
+        const bool keep = req.keep_alive() && hub_->options.keep_alive && !hub_->stopped;
+        const Request plain = to_plain(req, remote_);
+        const auto t0 = Clock::now();
+        Response res;
+        std::string label;
+        if (is_api_path(plain.path) || hub_->options.web_root.empty()) {
+            res = hub_->api.handle(plain);  // Api counts its own metrics
+        } else {
+            res = hub_->files.serve(plain);
+            label = "static";
+        }
+        if (!label.empty())
+            hub_->api.metrics().observe(label, plain.method, res.status,
+                                        std::chrono::duration<double>(Clock::now() - t0).count());
+        reply(res, req.version(), keep, {});
+    }
+
+    void reply(const Response& r, unsigned version, bool keep_alive, const std::string& metric_label) {
+        if (!metric_label.empty()) hub_->api.metrics().observe(metric_label, "?", r.status, 0);
+        auto res = std::make_shared<http::response<http::string_body>>(to_beast(r, version, keep_alive));
+        stream_.expires_after(hub_->options.read_timeout);  // a slow handler must not eat the write's time
+        http::async_write(stream_, *res, [self = shared_from_this(), res](beast::error_code ec, std::size_t) {
+            if (ec) return log_failure(ec, "write");
+            if (!res->keep_alive()) return self->do_close();
+            self->do_read();
+        });
+    }
+
+    void upgrade() {
+        auto req = parser_->release();
+        auto admission = hub_->api.admit_stream(to_plain(req, remote_));
+        if (!admission.who) return reply(admission.refusal, req.version(), false, {});
+        std::make_shared<WebsocketSession>(stream_.release_socket(), hub_, *admission.who)->run(std::move(req));
+    }
+
+    void do_close() {
+        beast::error_code ec;
+        stream_.socket().shutdown(tcp::socket::shutdown_send, ec);
+        stream_.socket().close(ec);
+    }
+
+    beast::tcp_stream stream_;
+    beast::flat_buffer buffer_;
+    std::shared_ptr<Hub> hub_;
+    std::optional<http::request_parser<http::string_body>> parser_;
+    std::string remote_;
+};
+
+// ---- accepting ----------------------------------------------------------------------------------------
+class Listener : public std::enable_shared_from_this<Listener> {
+public:
+    Listener(net::io_context& ioc, tcp::endpoint endpoint, std::shared_ptr<Hub> hub)
+        : ioc_(ioc), acceptor_(net::make_strand(ioc)), hub_(std::move(hub)) {
+        acceptor_.open(endpoint.protocol());
+        acceptor_.set_option(net::socket_base::reuse_address(true));
+        acceptor_.bind(endpoint);
+        acceptor_.listen(net::socket_base::max_listen_connections);
+    }
+
+    std::uint16_t port() const { return acceptor_.local_endpoint().port(); }
+
+    void run() { do_accept(); }
+
+    void stop() {
+        net::post(acceptor_.get_executor(), [self = shared_from_this()] {
+            beast::error_code ec;
+            self->acceptor_.close(ec);
+        });
+    }
+
+private:
+    void do_accept() {
+        // Each connection gets its own strand: handlers of one session never run concurrently.
+        acceptor_.async_accept(net::make_strand(ioc_),
+                               beast::bind_front_handler(&Listener::on_accept, shared_from_this()));
+    }
+
+    void on_accept(beast::error_code ec, tcp::socket socket) {
+        if (ec == net::error::operation_aborted || !acceptor_.is_open()) return;
+        if (ec) {
+            log_failure(ec, "accept");
+        } else {
+            std::make_shared<HttpSession>(std::move(socket), hub_)->run();
+        }
+        do_accept();
+    }
+
+    net::io_context& ioc_;
+    tcp::acceptor acceptor_;
+    std::shared_ptr<Hub> hub_;
+};
+
+}  // namespace
+
+struct HttpServer::Impl {
+    std::shared_ptr<Hub> hub;
+    std::shared_ptr<Listener> listener;
+    std::uint16_t port = 0;
+};
+
+HttpServer::HttpServer(boost::asio::io_context& ioc, Api& api, ServerOptions options)
+    : impl_(std::make_shared<Impl>()) {
+    const auto address = net::ip::make_address(options.address);
+    const tcp::endpoint endpoint{address, options.port};
+    impl_->hub = std::make_shared<Hub>(api, std::move(options));
+    try {
+        impl_->listener = std::make_shared<Listener>(ioc, endpoint, impl_->hub);
+    } catch (const boost::system::system_error& e) {
+        throw std::system_error(e.code(), "http_server: cannot listen on " + address.to_string() + ":" +
+                                              std::to_string(endpoint.port()));
+    }
+    impl_->port = impl_->listener->port();
+    // The callback may be called from any thread, and after this server is gone: it holds the hub weakly.
+    std::weak_ptr<Hub> weak = impl_->hub;
+    api.service().set_stream([weak](const json& message) {
+        if (auto hub = weak.lock()) hub->send(std::make_shared<const std::string>(message.dump(-1, ' ', false,
+                                                                                  json::error_handler_t::replace)));
+    });
+    impl_->listener->run();
+    spdlog::info("http_server: listening on {}:{}", address.to_string(), impl_->port);
+}
+
+HttpServer::~HttpServer() { stop(); }
+
+std::uint16_t HttpServer::port() const { return impl_->port; }
+
+void HttpServer::stop() {
+    if (impl_->hub->stopped.exchange(true)) return;
+    impl_->listener->stop();
+    std::vector<std::weak_ptr<WebsocketSession>> streams;
+    std::vector<std::weak_ptr<HttpSession>> https;
+    {
+        std::lock_guard<std::mutex> lock(impl_->hub->mu);
+        for (auto* s : impl_->hub->streams) streams.push_back(s->weak_from_this());
+        for (auto* s : impl_->hub->https) https.push_back(s->weak_from_this());
+    }
+    for (auto& w : streams)
+        if (auto s = w.lock()) s->close(websocket::close_reason(websocket::close_code::going_away, "server stopping"));
+    for (auto& w : https)
+        if (auto s = w.lock()) s->shutdown();
+}
+
+void HttpServer::broadcast(const nlohmann::json& message) {
+    impl_->hub->send(std::make_shared<const std::string>(message.dump(-1, ' ', false, json::error_handler_t::replace)));
+}
+
+std::size_t HttpServer::stream_clients() const { return impl_->hub->stream_count(); }
+
+}  // namespace feeder::api

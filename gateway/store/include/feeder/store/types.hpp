@@ -1,0 +1,299 @@
+// Rows of the history store (doses, meal runs, observations, events, audit, users, kv, state) and their filters.
+//
+// Times: every *_ms field is UTC, integer milliseconds since the Unix epoch (the column holds the
+// same integer). Days: local_day / local_date are "YYYY-MM-DD" in the farm's time zone, computed
+// by the caller (the store never converts time zones). Masses: grams, as doubles.
+#pragma once
+
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <vector>
+
+namespace feeder::store {
+
+using TimeMs = std::int64_t;  // UTC ms since the Unix epoch
+
+// A page of a list. next_cursor is opaque (pass it back as `cursor`); empty optional: last page.
+template <class T>
+struct Page {
+    std::vector<T> items;
+    std::optional<std::string> next_cursor;
+};
+
+constexpr std::size_t kMaxPageLimit = 1000;  // limit must be 1..kMaxPageLimit
+
+// ---- doses ---------------------------------------------------------------------------------
+
+// pending: written, command not yet out; sent: written to the bus; running: the unit reports it;
+// delivered/aborted/failed: the unit's final word; lost: the outcome can never be known.
+enum class DoseStatus { kPending, kSent, kRunning, kDelivered, kAborted, kFailed, kLost };
+const char* to_string(DoseStatus s);
+std::optional<DoseStatus> dose_status_from_string(const std::string& s);
+inline bool is_final(DoseStatus s) { return s >= DoseStatus::kDelivered; }
+
+struct NewDose {
+    std::string pond, zone, dispenser, bus;
+    int unit_id = 0;                      // Modbus address 1..247
+    std::optional<std::int64_t> meal_run;  // meal run id, none for a manual dose
+    double target_g = 0;
+    std::string controller;               // "fuzzy", "p", "str", ...
+    std::string requested_by;             // user name, or "scheduler"
+    std::optional<std::string> request_id;  // client idempotency key (manual doses)
+    TimeMs created_at_ms = 0;
+    std::string local_day;                // farm-local day of created_at, for the daily reports
+};
+
+struct DoseRecord {
+    std::uint32_t id = 0;  // goes to the dispenser: 1..2^32-1, never reused
+    std::string pond, zone, dispenser, bus;
+    int unit_id = 0;
+    std::optional<std::int64_t> meal_run;
+    double target_g = 0;
+    std::optional<double> delivered_g, error_g;  // error_g = delivered_g - target_g
+    std::string controller;
+    DoseStatus status = DoseStatus::kPending;
+    std::string fault;  // "" = none
+    std::string requested_by;
+    std::optional<std::string> request_id;
+    TimeMs created_at_ms = 0;
+    std::optional<TimeMs> sent_at_ms, started_at_ms, finished_at_ms;
+    std::string local_day;
+};
+
+struct CreatedDose {
+    DoseRecord dose;
+    bool created = false;  // false: the request_id was already used for these parameters
+};
+
+// The final outcome of a dose, as reported once by the bus side.
+struct DoseResult {
+    DoseStatus status = DoseStatus::kDelivered;  // must be final
+    std::optional<double> delivered_g;           // none for lost (nothing measured)
+    std::string fault;
+    TimeMs finished_at_ms = 0;
+    std::optional<TimeMs> started_at_ms;  // kept only when the dose has none yet
+};
+
+enum class CompleteOutcome {
+    kApplied,     // the dose is now final with this result
+    kSameResult,  // it was already final with this result: nothing changed (a repeated report)
+    kConflict,    // it was already final with another result: refused, kept the first, event logged
+};
+const char* to_string(CompleteOutcome o);
+
+struct Completion {
+    CompleteOutcome outcome = CompleteOutcome::kApplied;
+    DoseRecord dose;  // as stored after the call
+    bool changed() const { return outcome == CompleteOutcome::kApplied; }
+};
+
+struct DoseFilter {
+    std::optional<std::string> pond, zone, dispenser;
+    std::optional<DoseStatus> status;
+    std::optional<TimeMs> from_ms, to_ms;          // created_at in [from, to)
+    std::optional<std::string> from_day, to_day;  // local_day in [from_day, to_day] (inclusive)
+    std::optional<std::int64_t> meal_run;
+};
+
+// ---- meal runs -----------------------------------------------------------------------------
+
+enum class MealStatus { kPending, kRunning, kDone, kHeld, kSkipped, kMissed };
+const char* to_string(MealStatus s);
+std::optional<MealStatus> meal_status_from_string(const std::string& s);
+// done, skipped and missed are final: a meal that ended is never started again.
+inline bool is_final(MealStatus s) {
+    return s == MealStatus::kDone || s == MealStatus::kSkipped || s == MealStatus::kMissed;
+}
+
+struct NewMealRun {
+    std::string pond, meal, local_date;
+    std::string local_time;  // "HH:MM" of the meal in the farm zone, shown by the API
+    TimeMs scheduled_at_ms = 0;
+    double planned_g = 0;
+    std::string plan_json = "{}";  // JSON text of the plan the scheduler dosed from
+    TimeMs now_ms = 0;
+};
+
+struct MealClaim {
+    std::int64_t id = 0;
+    bool inserted = false;  // false: the meal was already claimed (by us before a restart, or another thread)
+    MealStatus status = MealStatus::kPending;
+};
+
+struct MealRunRecord {
+    std::int64_t id = 0;
+    std::string pond, meal, local_date, local_time;
+    TimeMs scheduled_at_ms = 0;
+    double planned_g = 0;
+    std::string plan_json;
+    MealStatus status = MealStatus::kPending;
+    std::string reason;
+    TimeMs created_at_ms = 0, updated_at_ms = 0;
+    std::optional<TimeMs> started_at_ms, finished_at_ms;
+    double delivered_g = 0;              // sum over its doses' delivered_g (running ones: so far)
+    std::vector<std::uint32_t> dose_ids;  // ascending
+};
+
+struct MealFilter {
+    std::optional<std::string> pond, local_date;
+    std::optional<MealStatus> status;
+};
+
+// ---- observations and samplings ------------------------------------------------------------
+
+struct NewObservation {
+    std::string pond;
+    std::optional<std::string> zone;
+    std::string kind;  // tray_leftover_pct, shrimp_count, activity_index, do_mg_l, temperature_c, ...
+    double value = 0;
+    TimeMs at_ms = 0;
+    std::string source, by;
+};
+
+struct ObservationRecord {
+    std::int64_t id = 0;
+    std::string pond;
+    std::optional<std::string> zone;
+    std::string kind;
+    double value = 0;
+    TimeMs at_ms = 0;
+    std::string source, by;
+};
+
+struct ObservationFilter {
+    std::optional<std::string> pond, zone, kind;
+    std::optional<TimeMs> from_ms, to_ms;  // at in [from, to)
+};
+
+struct NewSampling {
+    std::string pond;
+    TimeMs at_ms = 0;
+    std::int64_t count = 0;  // shrimp in the pond (estimate)
+    double abw_g = 0;        // average body weight
+    std::string by;
+    std::string local_day;   // farm-local day of at_ms (the FCR report's from/to)
+};
+
+struct SamplingRecord {
+    std::int64_t id = 0;
+    std::string pond;
+    TimeMs at_ms = 0;
+    std::int64_t count = 0;
+    double abw_g = 0;
+    std::string by;
+    std::string local_day;
+    double biomass_g() const { return static_cast<double>(count) * abw_g; }
+};
+
+// ---- events and audit ----------------------------------------------------------------------
+
+enum class Severity { kInfo, kWarning, kAlarm };
+const char* to_string(Severity s);
+std::optional<Severity> severity_from_string(const std::string& s);
+
+struct NewEvent {
+    TimeMs at_ms = 0;
+    Severity severity = Severity::kInfo;
+    std::string kind, text;
+    std::optional<std::string> pond, dispenser;
+    std::optional<std::uint32_t> dose;
+    // Active: needs attention until acknowledged or cleared. Default: warnings and alarms are.
+    std::optional<bool> active;
+};
+
+struct EventRecord {
+    std::int64_t id = 0;
+    TimeMs at_ms = 0;
+    Severity severity = Severity::kInfo;
+    std::string kind, text;
+    std::optional<std::string> pond, dispenser;
+    std::optional<std::uint32_t> dose;
+    bool active = false;
+    std::optional<std::string> acked_by;
+    std::optional<TimeMs> acked_at_ms, cleared_at_ms;
+};
+
+struct AckResult {
+    EventRecord event;
+    bool changed = false;  // false: it was already acknowledged (the first ack is kept)
+};
+
+struct EventFilter {
+    std::optional<std::string> pond, dispenser, kind;
+    std::optional<Severity> severity;
+    std::optional<bool> active;
+    std::optional<TimeMs> from_ms, to_ms;
+};
+
+struct NewAudit {
+    TimeMs at_ms = 0;
+    std::string user, role, method, path;
+    int status = 0;  // HTTP status of the answer
+    std::string summary;
+};
+
+struct AuditRecord {
+    std::int64_t id = 0;
+    TimeMs at_ms = 0;
+    std::string user, role, method, path;
+    int status = 0;
+    std::string summary;
+};
+
+struct AuditFilter {
+    std::optional<std::string> user;
+    std::optional<TimeMs> from_ms, to_ms;
+};
+
+// ---- users, kv, dispenser state ------------------------------------------------------------
+
+struct UserRecord {
+    std::string name, role, token_hash;
+    TimeMs created_at_ms = 0;
+    std::optional<TimeMs> revoked_at_ms;
+};
+
+struct KvEntry {
+    std::string key;
+    std::string value_json;
+    TimeMs updated_at_ms = 0;
+};
+
+struct StateSample {
+    std::string dispenser;
+    TimeMs at_ms = 0;
+    std::optional<double> hopper_g, mass_g;
+    bool online = false;
+};
+
+// ---- reports -------------------------------------------------------------------------------
+
+enum class FeedGroup { kPond, kZone };
+
+struct FeedQuery {
+    std::string from_day, to_day;  // inclusive, "YYYY-MM-DD" farm-local
+    FeedGroup group = FeedGroup::kPond;
+    std::optional<std::string> pond;
+};
+
+// Feed of final doses (delivered, aborted, failed) that recorded a delivered mass.
+struct FeedRow {
+    std::string day, pond;
+    std::optional<std::string> zone;  // with FeedGroup::kZone only
+    double delivered_g = 0;
+    std::int64_t doses = 0;
+};
+
+// Between two consecutive samplings of a pond.
+struct FcrRow {
+    std::string pond;
+    TimeMs from_ms = 0, to_ms = 0;
+    std::string from_day, to_day;  // the samplings' local days
+    double feed_g = 0;          // delivered by doses finished in [from, to)
+    double biomass_gain_g = 0;  // count2 * abw2 - count1 * abw1
+    std::optional<double> fcr;  // feed_g / biomass_gain_g; none when the gain is <= 0
+    std::string reason;         // why fcr is none ("" otherwise)
+};
+
+}  // namespace feeder::store

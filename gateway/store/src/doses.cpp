@@ -1,0 +1,290 @@
+// Doses: written pending before the command goes out, then sent/running/final; ids never reused.
+#include <cmath>
+#include <cstdint>
+
+#include "internal.hpp"
+
+namespace feeder::store {
+
+using namespace detail;
+
+namespace detail {
+
+const char* const kDoseColumns =
+    "id, pond, zone, dispenser, bus, unit_id, meal_run, target_g, delivered_g, error_g, controller, status, "
+    "fault, requested_by, request_id, created_at, sent_at, started_at, finished_at, local_day";
+
+DoseRecord read_dose(const sql::Stmt& st) {
+    DoseRecord d;
+    d.id = static_cast<std::uint32_t>(st.col_int(0));
+    d.pond = st.col_text(1);
+    d.zone = st.col_text(2);
+    d.dispenser = st.col_text(3);
+    d.bus = st.col_text(4);
+    d.unit_id = static_cast<int>(st.col_int(5));
+    d.meal_run = st.col_opt_int(6);
+    d.target_g = st.col_double(7);
+    d.delivered_g = st.col_opt_double(8);
+    d.error_g = st.col_opt_double(9);
+    d.controller = st.col_text(10);
+    const std::string status = st.col_text(11);
+    auto s = dose_status_from_string(status);
+    // the CHECK constraint admits only known names; anything else is a damaged file
+    if (!s) throw StoreError(ErrorCode::kCorrupt, "doses: dose " + std::to_string(d.id) + " has status '" + status + "'");
+    d.status = *s;
+    d.fault = st.col_text(12);
+    d.requested_by = st.col_text(13);
+    d.request_id = st.col_opt_text(14);
+    d.created_at_ms = st.col_int(15);
+    d.sent_at_ms = st.col_opt_int(16);
+    d.started_at_ms = st.col_opt_int(17);
+    d.finished_at_ms = st.col_opt_int(18);
+    d.local_day = st.col_text(19);
+    return d;
+}
+
+void add_dose_filter(Where& w, const DoseFilter& f) {
+    if (f.from_day) check_day(*f.from_day, "doses", "from_day");
+    if (f.to_day) check_day(*f.to_day, "doses", "to_day");
+    w.add("pond = ?", f.pond);
+    w.add("zone = ?", f.zone);
+    w.add("dispenser = ?", f.dispenser);
+    if (f.status) w.add("status = ?", std::string(to_string(*f.status)));
+    w.add("created_at >= ?", f.from_ms);
+    w.add("created_at < ?", f.to_ms);
+    w.add("local_day >= ?", f.from_day);
+    w.add("local_day <= ?", f.to_day);
+    w.add("meal_run = ?", f.meal_run);
+}
+
+}  // namespace detail
+
+namespace {
+
+constexpr double kSameMassTolerance_g = 1e-3;  // a repeated report of a result is "the same" within 1 mg
+
+void validate(const NewDose& d) {
+    const char* w = "doses";
+    check_nonempty(d.pond, w, "pond");
+    check_nonempty(d.dispenser, w, "dispenser");
+    check_nonempty(d.controller, w, "controller");
+    check_nonempty(d.requested_by, w, "requested_by");
+    if (d.unit_id < 1 || d.unit_id > 247) invalid("doses: unit_id " + std::to_string(d.unit_id) + " is outside 1..247");
+    check_finite(d.target_g, w, "target_g");
+    if (d.target_g <= 0) invalid("doses: target_g " + std::to_string(d.target_g) + " is not positive");
+    check_day(d.local_day, w, "local_day");
+    if (d.request_id && d.request_id->empty()) invalid("doses: request_id is empty (omit it instead)");
+}
+
+std::string describe(const DoseRecord& d) {
+    std::string s = to_string(d.status);
+    if (d.delivered_g) s += " " + std::to_string(*d.delivered_g) + " g";
+    if (!d.fault.empty()) s += " (fault '" + d.fault + "')";
+    return s;
+}
+
+std::string describe(const DoseResult& r) {
+    std::string s = to_string(r.status);
+    if (r.delivered_g) s += " " + std::to_string(*r.delivered_g) + " g";
+    if (!r.fault.empty()) s += " (fault '" + r.fault + "')";
+    return s;
+}
+
+bool same_result(const DoseRecord& d, const DoseResult& r) {
+    if (d.status != r.status || d.fault != r.fault) return false;
+    if (d.delivered_g.has_value() != r.delivered_g.has_value()) return false;
+    return !d.delivered_g || std::fabs(*d.delivered_g - *r.delivered_g) <= kSameMassTolerance_g;
+}
+
+}  // namespace
+
+DoseRecord Store::load_dose(std::uint32_t id, const char* what) const {
+    sql::Stmt st(db_, std::string("SELECT ") + kDoseColumns + " FROM doses WHERE id = ?");
+    st.bind(1, id);
+    if (!st.step()) not_found(std::string(what) + ": no dose " + std::to_string(id));
+    return read_dose(st);
+}
+
+CreatedDose Store::create_locked(const NewDose& d, bool idempotent) {
+    sql::Txn txn(db_);
+    if (d.request_id) {
+        sql::Stmt q(db_, std::string("SELECT ") + kDoseColumns + " FROM doses WHERE request_id = ?");
+        q.bind(1, *d.request_id);
+        if (q.step()) {
+            DoseRecord old = read_dose(q);
+            std::string msg = "doses: request_id " + quoted(*d.request_id) + " already used by dose " +
+                              std::to_string(old.id);
+            if (!idempotent) conflict(msg);
+            if (old.dispenser != d.dispenser || old.controller != d.controller ||
+                std::fabs(old.target_g - d.target_g) > kSameMassTolerance_g) {
+                conflict(msg + " with other parameters (dispenser " + quoted(old.dispenser) + ", " +
+                         std::to_string(old.target_g) + " g, controller " + quoted(old.controller) + ")");
+            }
+            return {old, false};  // the transaction rolls back: nothing was written
+        }
+    }
+    if (d.meal_run) {
+        sql::Stmt q(db_, "SELECT 1 FROM meal_runs WHERE id = ?");
+        q.bind(1, *d.meal_run);
+        if (!q.step()) not_found("doses: meal run " + std::to_string(*d.meal_run) + " does not exist");
+    }
+    // The CHECK on id is the backstop; this gives the reason in words.
+    if (db_.query_int("SELECT seq FROM sqlite_sequence WHERE name = 'doses'") >= 4294967295LL) {
+        conflict("doses: the uint32 dose id space is used up");
+    }
+    db_.prepare("INSERT INTO doses (pond, zone, dispenser, bus, unit_id, meal_run, target_g, controller, status, "
+                "requested_by, request_id, created_at, local_day) VALUES (?,?,?,?,?,?,?,?,'pending',?,?,?,?)")
+        .bind_all(d.pond, d.zone, d.dispenser, d.bus, d.unit_id, d.meal_run, d.target_g, d.controller,
+                  d.requested_by, d.request_id, d.created_at_ms, d.local_day)
+        .run();
+    const auto id = static_cast<std::uint32_t>(db_.last_insert_rowid());
+    DoseRecord rec = load_dose(id, "doses: create");
+    // With synchronous=FULL the commit returns after the WAL is fsync'd: once the caller has the
+    // id, a power cut cannot make the store forget it (and hand it out again).
+    txn.commit();
+    return {rec, true};
+}
+
+DoseRecord Store::create_dose(const NewDose& d) {
+    validate(d);
+    return locked("doses: create", [&] { return create_locked(d, false).dose; });
+}
+
+CreatedDose Store::create_or_get_dose(const NewDose& d) {
+    validate(d);
+    return locked("doses: create", [&] { return create_locked(d, true); });
+}
+
+bool Store::mark_sent(std::uint32_t id, TimeMs at_ms) {
+    return locked("doses: mark_sent " + std::to_string(id), [&] {
+        sql::Txn txn(db_);
+        db_.prepare("UPDATE doses SET status = 'sent', sent_at = ? WHERE id = ? AND status = 'pending'")
+            .bind_all(at_ms, id)
+            .run();
+        if (db_.changes() == 0) {
+            load_dose(id, "doses: mark_sent");  // throws for an unknown id
+            return false;
+        }
+        txn.commit();
+        return true;
+    });
+}
+
+bool Store::mark_running(std::uint32_t id, TimeMs at_ms) {
+    return locked("doses: mark_running " + std::to_string(id), [&] {
+        sql::Txn txn(db_);
+        // A running dose was sent, even if our own mark_sent has not landed yet.
+        db_.prepare("UPDATE doses SET status = 'running', sent_at = coalesce(sent_at, ?1), "
+                    "started_at = coalesce(started_at, ?1) WHERE id = ?2 AND status IN ('pending', 'sent')")
+            .bind_all(at_ms, id)
+            .run();
+        if (db_.changes() == 0) {
+            load_dose(id, "doses: mark_running");
+            return false;
+        }
+        txn.commit();
+        return true;
+    });
+}
+
+bool Store::update_progress(std::uint32_t id, double delivered_g) {
+    check_finite(delivered_g, "doses", "delivered_g");
+    return locked("doses: update_progress " + std::to_string(id), [&] {
+        sql::Txn txn(db_);
+        db_.prepare("UPDATE doses SET delivered_g = ?1, error_g = ?1 - target_g "
+                    "WHERE id = ?2 AND status IN ('pending', 'sent', 'running')")
+            .bind_all(delivered_g, id)
+            .run();
+        if (db_.changes() == 0) {
+            load_dose(id, "doses: update_progress");
+            return false;  // final: a late report never overwrites the result
+        }
+        txn.commit();
+        return true;
+    });
+}
+
+Completion Store::complete_locked(std::uint32_t id, const DoseResult& r) {
+    sql::Txn txn(db_);
+    DoseRecord d = load_dose(id, "doses: complete");
+    if (is_final(d.status)) {
+        if (same_result(d, r)) return {CompleteOutcome::kSameResult, d};
+        // Refused, and kept where an operator will see it: two different outcomes for one dose
+        // mean a bug or a unit that reused an id, and feed may be unaccounted for.
+        const std::string text = "dose " + std::to_string(id) + ": second result " + describe(r) +
+                                 " refused; kept " + describe(d);
+        db_.prepare("INSERT INTO events (at, severity, kind, pond, dispenser, dose, text, active) "
+                    "VALUES (?, 'warning', 'dose_result_conflict', ?, ?, ?, ?, 1)")
+            .bind_all(r.finished_at_ms, d.pond, d.dispenser, id, text)
+            .run();
+        txn.commit();
+        return {CompleteOutcome::kConflict, d};
+    }
+    db_.prepare("UPDATE doses SET status = ?1, delivered_g = ?2, error_g = ?2 - target_g, fault = ?3, "
+                "finished_at = ?4, started_at = coalesce(started_at, ?5) WHERE id = ?6")
+        .bind_all(std::string(to_string(r.status)), r.delivered_g, r.fault, r.finished_at_ms, r.started_at_ms, id)
+        .run();
+    DoseRecord after = load_dose(id, "doses: complete");
+    txn.commit();
+    return {CompleteOutcome::kApplied, after};
+}
+
+Completion Store::complete_dose(std::uint32_t id, const DoseResult& r) {
+    const std::string what = "doses: complete " + std::to_string(id);
+    if (!is_final(r.status)) invalid(what + ": status '" + to_string(r.status) + "' is not final");
+    if (r.delivered_g) check_finite(*r.delivered_g, "doses", "delivered_g");
+    if (r.status == DoseStatus::kDelivered && !r.delivered_g) invalid(what + ": delivered without delivered_g");
+    return locked(what, [&] { return complete_locked(id, r); });
+}
+
+std::optional<DoseRecord> Store::get_dose(std::uint32_t id) const {
+    return locked("doses: get " + std::to_string(id), [&]() -> std::optional<DoseRecord> {
+        sql::Stmt st(db_, std::string("SELECT ") + kDoseColumns + " FROM doses WHERE id = ?");
+        st.bind(1, id);
+        if (!st.step()) return std::nullopt;
+        return read_dose(st);
+    });
+}
+
+std::optional<DoseRecord> Store::find_by_request_id(const std::string& request_id) const {
+    return locked("doses: find request_id " + quoted(request_id), [&]() -> std::optional<DoseRecord> {
+        sql::Stmt st(db_, std::string("SELECT ") + kDoseColumns + " FROM doses WHERE request_id = ?");
+        st.bind(1, request_id);
+        if (!st.step()) return std::nullopt;
+        return read_dose(st);
+    });
+}
+
+std::vector<DoseRecord> Store::unfinished_doses() const {
+    return locked("doses: unfinished", [&] {
+        sql::Stmt st(db_, std::string("SELECT ") + kDoseColumns +
+                              " FROM doses WHERE status IN ('pending', 'sent', 'running') ORDER BY id");
+        std::vector<DoseRecord> out;
+        while (st.step()) out.push_back(read_dose(st));
+        return out;
+    });
+}
+
+Page<DoseRecord> Store::list_doses(const DoseFilter& f, std::size_t limit, const std::string& cursor) const {
+    check_limit(limit, "doses");
+    auto before = parse_cursor(cursor, "d", "doses");
+    Where w;
+    add_dose_filter(w, f);
+    w.add("id < ?", before);
+    return locked("doses: list", [&] {
+        sql::Stmt st(db_, std::string("SELECT ") + kDoseColumns + " FROM doses" + w.sql() +
+                              " ORDER BY id DESC LIMIT ?");
+        st.bind(w.bind(st), static_cast<std::int64_t>(limit + 1));
+        Page<DoseRecord> page;
+        while (st.step()) {
+            if (page.items.size() == limit) {  // one more row exists: there is a next page
+                page.next_cursor = make_cursor("d", page.items.back().id);
+                break;
+            }
+            page.items.push_back(read_dose(st));
+        }
+        return page;
+    });
+}
+
+}  // namespace feeder::store

@@ -1,0 +1,77 @@
+// Private helpers of the store's sources: the locking wrapper, cursors, WHERE builder, validation.
+#pragma once
+
+#include <cmath>
+#include <string>
+#include <variant>
+#include <vector>
+
+#include "feeder/store/store.hpp"
+
+namespace feeder::store {
+
+template <class F>
+auto Store::locked(const std::string& what, F&& fn) const -> decltype(fn()) {
+    std::lock_guard<std::mutex> lock(mu_);
+    try {
+        return fn();
+    } catch (const sql::SqlError& e) {
+        // name the operation: SQLite's message alone ("database or disk is full") says too little
+        throw StoreError(e.code(), what + ": " + e.what());
+    } catch (const StoreError&) {
+        throw;  // already says what failed
+    } catch (const std::exception& e) {
+        throw StoreError(ErrorCode::kSql, what + ": " + e.what());  // e.g. bad_alloc: still a StoreError
+    }
+}
+
+namespace detail {
+
+[[noreturn]] inline void invalid(const std::string& msg) { throw StoreError(ErrorCode::kInvalid, msg); }
+[[noreturn]] inline void not_found(const std::string& msg) { throw StoreError(ErrorCode::kNotFound, msg); }
+[[noreturn]] inline void conflict(const std::string& msg) { throw StoreError(ErrorCode::kConflict, msg); }
+
+inline std::string quoted(const std::string& s) { return "'" + s + "'"; }
+
+// "YYYY-MM-DD" with digits in place (the calendar itself is the caller's business)
+bool is_day(const std::string& s);
+void check_day(const std::string& s, const char* what, const char* field);
+void check_finite(double v, const char* what, const char* field);
+void check_nonempty(const std::string& s, const char* what, const char* field);
+void check_limit(std::size_t limit, const char* what);
+
+// Keyset cursors: "<tag>.<last key>". Opaque to clients; the tag catches a cursor of another list.
+std::string make_cursor(const char* tag, std::int64_t key);
+std::optional<std::int64_t> parse_cursor(const std::string& cursor, const char* tag, const char* what);
+std::string make_text_cursor(const char* tag, const std::string& key);  // hex of the key
+std::optional<std::string> parse_text_cursor(const std::string& cursor, const char* tag, const char* what);
+
+// Collects "col = ?" clauses and their values for the dynamic list queries (values bind in the
+// order they were added; raw clauses carry no parameter).
+class Where {
+public:
+    using Value = std::variant<std::int64_t, double, std::string>;
+    template <class T>
+    void add(const std::string& clause, const std::optional<T>& v) {
+        if (v) add(clause, Value(*v));
+    }
+    void add(const std::string& clause, Value v) {
+        clauses_.push_back(clause);
+        values_.push_back(std::move(v));
+    }
+    void add_raw(const std::string& clause) { clauses_.push_back(clause); }  // no parameter
+    std::string sql() const;  // "" or " WHERE a AND b"
+    int bind(sql::Stmt& st, int first = 1) const;  // returns the next parameter index
+
+private:
+    std::vector<std::string> clauses_;
+    std::vector<Value> values_;
+};
+
+// Dose rows: the column list every dose query selects, and its reader.
+extern const char* const kDoseColumns;
+DoseRecord read_dose(const sql::Stmt& st);
+void add_dose_filter(Where& w, const DoseFilter& f);
+
+}  // namespace detail
+}  // namespace feeder::store

@@ -1,0 +1,196 @@
+// Schema migrations of the history store, applied in order, one transaction each.
+#include "feeder/store/migrations.hpp"
+
+#include <string>
+
+namespace feeder::store {
+
+namespace {
+
+// v1: doses, meal runs, events, audit, users, kv.
+// Times are INTEGER ms since the Unix epoch (UTC); days are TEXT 'YYYY-MM-DD' (farm-local).
+const char* const kV1 = R"sql(
+CREATE TABLE meal_runs (
+  id           INTEGER PRIMARY KEY AUTOINCREMENT,
+  pond         TEXT NOT NULL CHECK (pond <> ''),
+  meal         TEXT NOT NULL CHECK (meal <> ''),
+  local_date   TEXT NOT NULL CHECK (local_date GLOB '[0-9][0-9][0-9][0-9]-[0-9][0-9]-[0-9][0-9]'),
+  local_time   TEXT NOT NULL DEFAULT '',
+  scheduled_at INTEGER NOT NULL,
+  planned_g    REAL NOT NULL CHECK (planned_g >= 0),
+  plan_json    TEXT NOT NULL DEFAULT '{}' CHECK (json_valid(plan_json)),
+  status       TEXT NOT NULL DEFAULT 'pending'
+               CHECK (status IN ('pending','running','done','held','skipped','missed')),
+  reason       TEXT NOT NULL DEFAULT '',
+  created_at   INTEGER NOT NULL,
+  updated_at   INTEGER NOT NULL,
+  started_at   INTEGER,
+  finished_at  INTEGER,
+  UNIQUE (pond, meal, local_date)
+);
+CREATE INDEX meal_runs_date ON meal_runs (local_date, pond);
+
+-- AUTOINCREMENT: ids come from sqlite_sequence and are never handed out twice, even after the
+-- newest rows were deleted (a plain rowid would reuse max(id)+1). The id goes to a dispenser,
+-- which refuses an id it has seen; it must fit the register's uint32 (0 means "no dose").
+CREATE TABLE doses (
+  id           INTEGER PRIMARY KEY AUTOINCREMENT CHECK (id BETWEEN 1 AND 4294967295),
+  pond         TEXT NOT NULL CHECK (pond <> ''),
+  zone         TEXT NOT NULL,
+  dispenser    TEXT NOT NULL CHECK (dispenser <> ''),
+  bus          TEXT NOT NULL,
+  unit_id      INTEGER NOT NULL CHECK (unit_id BETWEEN 1 AND 247),
+  meal_run     INTEGER REFERENCES meal_runs (id),
+  target_g     REAL NOT NULL CHECK (target_g > 0),
+  delivered_g  REAL,
+  error_g      REAL,
+  controller   TEXT NOT NULL,
+  status       TEXT NOT NULL DEFAULT 'pending'
+               CHECK (status IN ('pending','sent','running','delivered','aborted','failed','lost')),
+  fault        TEXT NOT NULL DEFAULT '',
+  requested_by TEXT NOT NULL,
+  request_id   TEXT UNIQUE,  -- NULLs are distinct in SQLite: unique only when given
+  created_at   INTEGER NOT NULL,
+  sent_at      INTEGER,
+  started_at   INTEGER,
+  finished_at  INTEGER,
+  local_day    TEXT NOT NULL CHECK (local_day GLOB '[0-9][0-9][0-9][0-9]-[0-9][0-9]-[0-9][0-9]'),
+  -- a row is consistent or it is not written at all
+  CHECK ((status IN ('delivered','aborted','failed','lost')) = (finished_at IS NOT NULL)),
+  CHECK (status <> 'sent' OR sent_at IS NOT NULL),
+  CHECK (status <> 'running' OR started_at IS NOT NULL),
+  CHECK ((delivered_g IS NULL) = (error_g IS NULL))
+);
+CREATE INDEX doses_unfinished ON doses (id) WHERE status IN ('pending','sent','running');
+CREATE INDEX doses_meal ON doses (meal_run) WHERE meal_run IS NOT NULL;
+CREATE INDEX doses_day ON doses (local_day, pond);
+CREATE INDEX doses_dispenser ON doses (dispenser, id);
+
+CREATE TABLE events (
+  id         INTEGER PRIMARY KEY AUTOINCREMENT,
+  at         INTEGER NOT NULL,
+  severity   TEXT NOT NULL CHECK (severity IN ('info','warning','alarm')),
+  kind       TEXT NOT NULL CHECK (kind <> ''),
+  pond       TEXT,
+  dispenser  TEXT,
+  dose       INTEGER,  -- no foreign key: the bus may report a dose this store never made
+  text       TEXT NOT NULL DEFAULT '',
+  active     INTEGER NOT NULL DEFAULT 0 CHECK (active IN (0, 1)),
+  acked_by   TEXT,
+  acked_at   INTEGER,
+  cleared_at INTEGER,
+  CHECK ((acked_by IS NULL) = (acked_at IS NULL))
+);
+CREATE INDEX events_active ON events (id) WHERE active = 1;
+
+CREATE TABLE audit (
+  id        INTEGER PRIMARY KEY AUTOINCREMENT,
+  at        INTEGER NOT NULL,
+  user_name TEXT NOT NULL,
+  role      TEXT NOT NULL,
+  method    TEXT NOT NULL,
+  path      TEXT NOT NULL,
+  status    INTEGER NOT NULL,
+  summary   TEXT NOT NULL DEFAULT ''
+);
+CREATE TRIGGER audit_no_update BEFORE UPDATE ON audit BEGIN SELECT RAISE(ABORT, 'audit is append-only'); END;
+CREATE TRIGGER audit_no_delete BEFORE DELETE ON audit BEGIN SELECT RAISE(ABORT, 'audit is append-only'); END;
+
+CREATE TABLE users (
+  name       TEXT PRIMARY KEY CHECK (name <> ''),
+  role       TEXT NOT NULL,
+  token_hash TEXT NOT NULL,
+  created_at INTEGER NOT NULL,
+  revoked_at INTEGER
+);
+CREATE UNIQUE INDEX users_token ON users (token_hash) WHERE revoked_at IS NULL;
+
+CREATE TABLE kv (
+  key        TEXT PRIMARY KEY,
+  value      TEXT NOT NULL CHECK (json_valid(value)),
+  updated_at INTEGER NOT NULL
+);
+)sql";
+
+// v2: observations and samplings (tray checks, water quality, stock estimates).
+const char* const kV2 = R"sql(
+CREATE TABLE observations (
+  id      INTEGER PRIMARY KEY AUTOINCREMENT,
+  pond    TEXT NOT NULL CHECK (pond <> ''),
+  zone    TEXT,
+  kind    TEXT NOT NULL CHECK (kind <> ''),
+  value   REAL NOT NULL,
+  at      INTEGER NOT NULL,
+  source  TEXT NOT NULL DEFAULT '',
+  by_user TEXT NOT NULL DEFAULT ''
+);
+CREATE INDEX observations_pond ON observations (pond, kind, at);
+
+CREATE TABLE samplings (
+  id      INTEGER PRIMARY KEY AUTOINCREMENT,
+  pond    TEXT NOT NULL CHECK (pond <> ''),
+  at      INTEGER NOT NULL,
+  count   INTEGER NOT NULL CHECK (count > 0),
+  abw_g   REAL NOT NULL CHECK (abw_g > 0),
+  by_user TEXT NOT NULL DEFAULT '',
+  local_day TEXT NOT NULL CHECK (local_day GLOB '[0-9][0-9][0-9][0-9]-[0-9][0-9]-[0-9][0-9]')
+);
+CREATE INDEX samplings_pond ON samplings (pond, at);
+)sql";
+
+// v3: downsampled dispenser state history; the FCR report's index on dose end times.
+const char* const kV3 = R"sql(
+CREATE TABLE state_samples (
+  dispenser TEXT NOT NULL,
+  at        INTEGER NOT NULL,
+  hopper_g  REAL,
+  mass_g    REAL,
+  online    INTEGER NOT NULL CHECK (online IN (0, 1)),
+  PRIMARY KEY (dispenser, at)
+) WITHOUT ROWID;
+CREATE INDEX state_samples_at ON state_samples (at);
+CREATE INDEX doses_finished ON doses (pond, finished_at) WHERE finished_at IS NOT NULL;
+)sql";
+
+}  // namespace
+
+const std::vector<Migration>& migrations() {
+    static const std::vector<Migration> list = {
+        {1, "doses, meal runs, events, audit, users, kv", kV1},
+        {2, "observations, samplings", kV2},
+        {3, "state samples, dose end-time index", kV3},
+    };
+    return list;
+}
+
+int latest_schema_version() { return migrations().back().version; }
+
+int migrate(sql::Db& db, int target) {
+    const int latest = latest_schema_version();
+    if (target < 0) target = latest;
+    int version = static_cast<int>(db.query_int("PRAGMA user_version"));
+    if (version > target) {
+        throw StoreError(ErrorCode::kSchema,
+                         "store: database schema version " + std::to_string(version) +
+                             " is newer than this build knows (" + std::to_string(latest) +
+                             "); run a newer gateway or restore a matching backup");
+    }
+    for (const Migration& m : migrations()) {
+        if (m.version <= version || m.version > target) continue;
+        try {
+            sql::Txn txn(db);
+            db.exec(m.sql);
+            // user_version lives in the database header and is part of the transaction: a
+            // migration and its version number are committed together or not at all.
+            db.exec("PRAGMA user_version = " + std::to_string(m.version));
+            txn.commit();
+        } catch (const StoreError& e) {
+            throw StoreError(e.code(), "store: migration " + std::to_string(m.version) + " (" + m.description +
+                                           ") failed: " + e.what());
+        }
+        version = m.version;
+    }
+    return version;
+}
+
+}  // namespace feeder::store

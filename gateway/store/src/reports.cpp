@@ -1,0 +1,180 @@
+// Reports: feed per day per pond/zone, FCR between samplings, and the RFC 4180 CSV export of doses.
+#include "feeder/store/format.hpp"
+#include "internal.hpp"
+
+namespace feeder::store {
+
+using namespace detail;
+
+namespace {
+
+// Feed that went into the water: final doses with a measured mass (an aborted or failed dose
+// still dropped what it delivered). Running doses are not counted until they end.
+const char* const kFedDoses = "status IN ('delivered', 'aborted', 'failed') AND delivered_g IS NOT NULL";
+
+constexpr int kMaxReportDays = 366;
+
+// Days since 1970-01-01 of a proleptic Gregorian date (H. Hinnant's days_from_civil).
+long days_from_civil(int y, unsigned m, unsigned d) {
+    y -= m <= 2;
+    const long era = (y >= 0 ? y : y - 399) / 400;
+    const unsigned yoe = static_cast<unsigned>(y - era * 400);
+    const unsigned doy = (153 * (m + (m > 2 ? -3 : 9)) + 2) / 5 + d - 1;
+    const unsigned doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
+    return era * 146097 + static_cast<long>(doe) - 719468;
+}
+
+long day_number(const std::string& day) {
+    return days_from_civil(std::stoi(day.substr(0, 4)), static_cast<unsigned>(std::stoi(day.substr(5, 2))),
+                           static_cast<unsigned>(std::stoi(day.substr(8, 2))));
+}
+
+}  // namespace
+
+const char* const kDoseCsvColumns[] = {
+    "id",          "created_at", "local_day",  "pond",       "zone",         "dispenser",  "bus",
+    "unit_id",     "meal_run",   "target_g",   "delivered_g", "error_g",     "controller", "status",
+    "fault",       "requested_by", "request_id", "sent_at",   "started_at",   "finished_at", nullptr};
+
+std::vector<FeedRow> Store::feed_report(const FeedQuery& q) const {
+    check_day(q.from_day, "reports", "from_day");
+    check_day(q.to_day, "reports", "to_day");
+    const long days = day_number(q.to_day) - day_number(q.from_day) + 1;
+    if (days < 1) invalid("reports: to_day " + q.to_day + " is before from_day " + q.from_day);
+    if (days > kMaxReportDays) {
+        invalid("reports: " + std::to_string(days) + " days asked, at most " + std::to_string(kMaxReportDays));
+    }
+    const bool by_zone = q.group == FeedGroup::kZone;
+    Where w;
+    w.add("local_day >= ?", Where::Value(q.from_day));
+    w.add("local_day <= ?", Where::Value(q.to_day));
+    w.add_raw(kFedDoses);
+    w.add("pond = ?", q.pond);
+    const std::string keys = by_zone ? "local_day, pond, zone" : "local_day, pond";
+    return locked("reports: feed", [&] {
+        sql::Stmt st(db_, "SELECT local_day, pond, " + std::string(by_zone ? "zone" : "NULL") +
+                              ", total(delivered_g), count(*) FROM doses" + w.sql() + " GROUP BY " + keys +
+                              " ORDER BY " + keys);
+        w.bind(st);
+        std::vector<FeedRow> rows;
+        while (st.step()) {
+            rows.push_back({st.col_text(0), st.col_text(1), st.col_opt_text(2), st.col_double(3), st.col_int(4)});
+        }
+        return rows;
+    });
+}
+
+std::vector<FcrRow> Store::fcr_report(const std::optional<std::string>& pond) const {
+    Where w;
+    w.add("pond = ?", pond);
+    return locked("reports: fcr", [&] {
+        // One read transaction: the samplings and the feed sums come from the same snapshot.
+        sql::Txn txn(db_, sql::Txn::Kind::kDeferred);
+        sql::Stmt st(db_, "SELECT pond, at, count, abw_g, local_day FROM samplings" + w.sql() + " ORDER BY pond, at, id");
+        w.bind(st);
+        struct S {
+            std::string pond;
+            TimeMs at;
+            double biomass_g;
+            std::string day;
+        };
+        std::vector<S> samplings;
+        while (st.step()) {
+            samplings.push_back({st.col_text(0), st.col_int(1), static_cast<double>(st.col_int(2)) * st.col_double(3),
+                                 st.col_text(4)});
+        }
+        sql::Stmt feed(db_, std::string("SELECT total(delivered_g) FROM doses WHERE pond = ? AND finished_at >= ? "
+                                        "AND finished_at < ? AND ") + kFedDoses);
+        std::vector<FcrRow> rows;
+        for (std::size_t i = 1; i < samplings.size(); ++i) {
+            const S& a = samplings[i - 1];
+            const S& b = samplings[i];
+            if (a.pond != b.pond) continue;
+            FcrRow r;
+            r.pond = b.pond;
+            r.from_ms = a.at;
+            r.to_ms = b.at;
+            r.from_day = a.day;
+            r.to_day = b.day;
+            feed.reset();
+            feed.bind_all(b.pond, a.at, b.at);
+            r.feed_g = feed.step() ? feed.col_double(0) : 0.0;
+            r.biomass_gain_g = b.biomass_g - a.biomass_g;
+            if (r.biomass_gain_g > 0) {
+                r.fcr = r.feed_g / r.biomass_gain_g;
+            } else {
+                // a loss or no change (mortality, a sampling error): a ratio would be meaningless
+                r.reason = "biomass did not increase (gain " + format_number(r.biomass_gain_g) + " g)";
+            }
+            rows.push_back(std::move(r));
+        }
+        txn.commit();
+        return rows;
+    });
+}
+
+void Store::export_doses_csv(const DoseFilter& f, const std::function<void(std::string_view)>& sink) const {
+    auto opt_time = [](const std::optional<TimeMs>& t) { return t ? format_utc_ms(*t) : std::string(); };
+    auto opt_num = [](const std::optional<double>& v) { return v ? format_number(*v) : std::string(); };
+    std::string header;
+    for (const char* const* c = kDoseCsvColumns; *c; ++c) header += (c == kDoseCsvColumns ? "" : ",") + std::string(*c);
+    sink(header + "\r\n");
+    constexpr std::size_t kChunk = 500;
+    std::int64_t after = 0;
+    for (;;) {
+        Where w;
+        add_dose_filter(w, f);
+        w.add("id > ?", Where::Value(after));
+        // One page per lock: a long export lets dose writes in between pages. Oldest first, and
+        // keyed on id, so every row that existed when the export began is written exactly once.
+        std::vector<DoseRecord> page = locked("doses: export", [&] {
+            sql::Stmt st(db_, std::string("SELECT ") + kDoseColumns + " FROM doses" + w.sql() +
+                                  " ORDER BY id LIMIT " + std::to_string(kChunk));
+            w.bind(st);
+            std::vector<DoseRecord> out;
+            while (st.step()) out.push_back(read_dose(st));
+            return out;
+        });
+        std::string text;
+        for (const DoseRecord& d : page) {
+            const std::string fields[] = {std::to_string(d.id),
+                                          format_utc_ms(d.created_at_ms),
+                                          d.local_day,
+                                          d.pond,
+                                          d.zone,
+                                          d.dispenser,
+                                          d.bus,
+                                          std::to_string(d.unit_id),
+                                          d.meal_run ? std::to_string(*d.meal_run) : std::string(),
+                                          format_number(d.target_g),
+                                          opt_num(d.delivered_g),
+                                          opt_num(d.error_g),
+                                          d.controller,
+                                          to_string(d.status),
+                                          d.fault,
+                                          d.requested_by,
+                                          d.request_id.value_or(""),
+                                          opt_time(d.sent_at_ms),
+                                          opt_time(d.started_at_ms),
+                                          opt_time(d.finished_at_ms)};
+            bool first = true;
+            for (const std::string& s : fields) {
+                if (!first) text += ',';
+                text += csv_field(s);
+                first = false;
+            }
+            text += "\r\n";
+        }
+        if (!text.empty()) sink(text);
+        if (page.size() < kChunk) break;
+        after = page.back().id;
+    }
+}
+
+std::string Store::export_doses_csv(const DoseFilter& f) const {
+    std::string out;
+    export_doses_csv(f, [&](std::string_view s) { out.append(s); });
+    return out;
+}
+
+}  // namespace feeder::store

@@ -1,0 +1,301 @@
+// HttpServer over real sockets on 127.0.0.1: HTTP requests, static files and traversal, the WebSocket
+// stream (snapshot, broadcast, slow-client drop). The only test TU with Beast; the client runs its own
+// io_context with deadlines so a broken server fails a test instead of hanging it.
+#include <gtest/gtest.h>
+
+#include <thread>
+
+#include <boost/asio/connect.hpp>
+#include <boost/asio/io_context.hpp>
+#include <boost/asio/ip/tcp.hpp>
+#include <boost/beast/core.hpp>
+#include <boost/beast/http.hpp>
+#include <boost/beast/websocket.hpp>
+
+#include "fake_service.hpp"
+#include "feeder/api/api.hpp"
+#include "feeder/api/http_server.hpp"
+#include "web_root.hpp"
+
+namespace feeder::api {
+namespace {
+
+namespace beast = boost::beast;
+namespace http = beast::http;
+namespace websocket = beast::websocket;
+namespace net = boost::asio;
+using tcp = net::ip::tcp;
+using namespace std::chrono_literals;
+using testing::FakeService;
+
+// Runs `start(handler)` on the client io_context until the handler ran or 10 s passed.
+template <class Start>
+beast::error_code await(net::io_context& ioc, Start&& start, std::chrono::milliseconds limit = 10s) {
+    auto result = std::make_shared<std::optional<beast::error_code>>();
+    start([result](beast::error_code ec, auto&&...) { *result = ec; });
+    ioc.restart();
+    const auto deadline = std::chrono::steady_clock::now() + limit;
+    while (!*result && std::chrono::steady_clock::now() < deadline) ioc.run_one_for(50ms);
+    return result->value_or(beast::error::timeout);
+}
+
+bool eventually(const std::function<bool()>& f, std::chrono::milliseconds limit = 10s) {
+    const auto deadline = std::chrono::steady_clock::now() + limit;
+    while (std::chrono::steady_clock::now() < deadline) {
+        if (f()) return true;
+        std::this_thread::sleep_for(10ms);
+    }
+    return f();
+}
+
+class ServerTest : public ::testing::Test {
+protected:
+    void start(ServerOptions o = {}) {
+        o.address = "127.0.0.1";
+        o.port = 0;
+        o.web_root = web.root().string();
+        server = std::make_unique<HttpServer>(ioc, api, o);
+        for (int i = 0; i < 2; ++i) threads.emplace_back([this] { ioc.run(); });
+    }
+    void TearDown() override {
+        if (server) server->stop();
+        for (auto& t : threads) t.join();
+        server.reset();
+    }
+
+    struct Reply {
+        int status = 0;
+        std::string body, content_type;
+        http::response<http::string_body> raw;
+    };
+
+    // One request on a connection of its own (or on `stream` when given).
+    Reply request(http::verb method, const std::string& target, const std::string& body = {},
+                  const char* token = FakeService::kViewer, beast::tcp_stream* stream = nullptr) {
+        std::unique_ptr<beast::tcp_stream> own;
+        if (!stream) {
+            own = std::make_unique<beast::tcp_stream>(client);
+            EXPECT_FALSE(connect(*own));
+            stream = own.get();
+        }
+        http::request<http::string_body> req{method, target, 11};
+        req.set(http::field::host, "127.0.0.1");
+        if (token) req.set(http::field::authorization, std::string("Bearer ") + token);
+        if (!body.empty()) req.set(http::field::content_type, "application/json");
+        req.body() = body;
+        req.prepare_payload();
+        Reply out;
+        beast::flat_buffer buffer;
+        stream->expires_after(10s);
+        EXPECT_FALSE(await(client, [&](auto h) { http::async_write(*stream, req, h); }));
+        const auto ec = await(client, [&](auto h) { http::async_read(*stream, buffer, out.raw, h); });
+        EXPECT_FALSE(ec) << ec.message();
+        out.status = static_cast<int>(out.raw.result_int());
+        out.body = out.raw.body();
+        out.content_type = std::string(out.raw[http::field::content_type]);
+        return out;
+    }
+
+    beast::error_code connect(beast::tcp_stream& s) {
+        s.expires_after(10s);
+        return await(client, [&](auto h) { s.async_connect(tcp::endpoint(net::ip::make_address("127.0.0.1"), server->port()), h); });
+    }
+
+    using Ws = websocket::stream<beast::tcp_stream>;
+    std::unique_ptr<Ws> open_stream(const std::string& target, beast::error_code& ec, http::response<http::string_body>* res = nullptr) {
+        auto ws = std::make_unique<Ws>(client);
+        ec = connect(beast::get_lowest_layer(*ws));
+        if (ec) return ws;
+        beast::get_lowest_layer(*ws).expires_never();
+        ws->set_option(websocket::stream_base::timeout::suggested(beast::role_type::client));
+        websocket::response_type r;
+        ec = await(client, [&](auto h) { ws->async_handshake(r, "127.0.0.1", target, h); });
+        if (res) {
+            res->result(r.result());
+            res->body() = r.body();
+        }
+        return ws;
+    }
+
+    std::string read_text(Ws& ws, beast::error_code& ec, std::chrono::milliseconds limit = 10s) {
+        beast::flat_buffer b;
+        ec = await(client, [&](auto h) { ws.async_read(b, h); }, limit);
+        return beast::buffers_to_string(b.data());
+    }
+
+    testing::WebRoot web;
+    FakeService fake;
+    Api api{fake};
+    net::io_context ioc;
+    net::io_context client;
+    std::unique_ptr<HttpServer> server;
+    std::vector<std::thread> threads;
+};
+
+TEST_F(ServerTest, AnswersHttpThroughTheApi) {
+    start();
+    ASSERT_NE(server->port(), 0);
+    Reply r = request(http::verb::get, "/api/v1/farm");
+    EXPECT_EQ(r.status, 200);
+    EXPECT_EQ(r.content_type, "application/json");
+    EXPECT_EQ(json::parse(r.body)["name"], "Farm");
+    EXPECT_EQ(r.raw[http::field::server], "feeder-gateway");
+    r = request(http::verb::get, "/healthz", {}, nullptr);
+    EXPECT_EQ(r.status, 200);
+    r = request(http::verb::get, "/api/v1/farm", {}, nullptr);
+    EXPECT_EQ(r.status, 401);
+    EXPECT_EQ(r.content_type, "application/problem+json");
+    r = request(http::verb::post, "/api/v1/doses", R"({"dispenser":"d1","target_g":5})", FakeService::kOperator);
+    EXPECT_EQ(r.status, 201);
+    EXPECT_EQ(r.raw[http::field::location], "/api/v1/doses/7");
+    r = request(http::verb::get, "/api/v1/nothing");
+    EXPECT_EQ(r.status, 404);
+    // The remote address reaches the Api (the rate-limit key of anonymous callers).
+    EXPECT_GE(fake.authentications(), 3);
+}
+
+TEST_F(ServerTest, KeepAliveServesSeveralRequestsOnOneConnection) {
+    start();
+    beast::tcp_stream s(client);
+    ASSERT_FALSE(connect(s));
+    for (int i = 0; i < 3; ++i) {
+        const Reply r = request(http::verb::get, "/api/v1/ponds/p1", {}, FakeService::kViewer, &s);
+        EXPECT_EQ(r.status, 200);
+        EXPECT_TRUE(r.raw.keep_alive());
+    }
+}
+
+TEST_F(ServerTest, BodyOverTheLimitIs413BeforeItIsRead) {
+    ServerOptions o;
+    o.body_limit = 1024;
+    start(o);
+    const Reply r = request(http::verb::post, "/api/v1/stop-all", R"({"reason":")" + std::string(4096, 'x') + "\"}",
+                            FakeService::kOperator);
+    EXPECT_EQ(r.status, 413);
+    EXPECT_EQ(r.content_type, "application/problem+json");
+    EXPECT_TRUE(fake.calls().empty());
+}
+
+TEST_F(ServerTest, ServesTheDashboardAndRefusesTraversal) {
+    start();
+    Reply r = request(http::verb::get, "/", {}, nullptr);
+    EXPECT_EQ(r.status, 200);
+    EXPECT_EQ(r.content_type, "text/html; charset=utf-8");
+    r = request(http::verb::get, "/assets/app.js", {}, nullptr);
+    EXPECT_EQ(r.status, 200);
+    EXPECT_EQ(r.content_type, "text/javascript; charset=utf-8");
+    EXPECT_EQ(r.body, "console.log('feeder');");
+    r = request(http::verb::get, "/ponds/p1", {}, nullptr);
+    EXPECT_EQ(r.status, 200);
+    EXPECT_NE(r.body.find("<title>Feeder</title>"), std::string::npos);
+    for (const char* bad : {"/../../etc/passwd", "/%2e%2e/%2e%2e/etc/passwd", "/..%2f..%2fetc%2fpasswd",
+                            "/%2E%2E/secret.txt", "/assets/../../secret.txt", "/leak.txt"}) {
+        SCOPED_TRACE(bad);
+        r = request(http::verb::get, bad, {}, nullptr);
+        EXPECT_EQ(r.status, 400);
+        EXPECT_EQ(r.body.find("root:"), std::string::npos);
+    }
+    // /api paths never fall through to the files.
+    r = request(http::verb::get, "/api/v1/index.html", {}, FakeService::kViewer);
+    EXPECT_EQ(r.status, 404);
+    EXPECT_EQ(r.content_type, "application/problem+json");
+}
+
+TEST_F(ServerTest, StreamSendsSnapshotThenBroadcasts) {
+    start();
+    ASSERT_TRUE(fake.has_stream()) << "the server installs the stream callback";
+    beast::error_code ec;
+    auto ws = open_stream(std::string("/api/v1/stream?access_token=") + FakeService::kViewer, ec);
+    ASSERT_FALSE(ec) << ec.message();
+    const json first = json::parse(read_text(*ws, ec));
+    ASSERT_FALSE(ec);
+    EXPECT_EQ(first["type"], "unit_state");
+    EXPECT_EQ(json::parse(read_text(*ws, ec))["type"], "pond");
+    ASSERT_TRUE(eventually([&] { return server->stream_clients() == 1; }));
+    EXPECT_EQ(api.metrics().ws_clients(), 1);
+
+    // The core calls the callback from a thread of its own.
+    const json update = {{"type", "dose_progress"}, {"data", {{"dose", 7}, {"progress_pct", 40}}}};
+    std::thread core([&] { EXPECT_TRUE(fake.emit(update)); });
+    core.join();
+    EXPECT_EQ(json::parse(read_text(*ws, ec)), update);
+    ASSERT_FALSE(ec);
+    server->broadcast({{"type", "event"}, {"data", json::object()}});
+    EXPECT_EQ(json::parse(read_text(*ws, ec))["type"], "event");
+
+    // A second client with the Authorization header gets its own snapshot and the same broadcasts.
+    auto ws2 = std::make_unique<Ws>(client);
+    ASSERT_FALSE(connect(beast::get_lowest_layer(*ws2)));
+    ws2->set_option(websocket::stream_base::decorator([](websocket::request_type& r) {
+        r.set(http::field::authorization, std::string("Bearer ") + FakeService::kIntegration);
+    }));
+    ASSERT_FALSE(await(client, [&](auto h) { ws2->async_handshake("127.0.0.1", "/api/v1/stream", h); }));
+    read_text(*ws2, ec);
+    read_text(*ws2, ec);
+    ASSERT_TRUE(eventually([&] { return server->stream_clients() == 2; }));
+    fake.emit({{"type", "meal"}, {"data", json::object()}});
+    EXPECT_EQ(json::parse(read_text(*ws, ec))["type"], "meal");
+    EXPECT_EQ(json::parse(read_text(*ws2, ec))["type"], "meal");
+
+    ASSERT_FALSE(await(client, [&](auto h) { ws->async_close(websocket::close_code::normal, h); }));
+    EXPECT_TRUE(eventually([&] { return server->stream_clients() == 1; }));
+}
+
+TEST_F(ServerTest, StreamWithoutAValidTokenIs401) {
+    start();
+    for (const char* target : {"/api/v1/stream", "/api/v1/stream?access_token=wrong"}) {
+        SCOPED_TRACE(target);
+        beast::error_code ec;
+        http::response<http::string_body> res;
+        open_stream(target, ec, &res);
+        EXPECT_EQ(ec, websocket::error::upgrade_declined);
+        EXPECT_EQ(res.result_int(), 401u);
+    }
+    EXPECT_EQ(server->stream_clients(), 0u);
+    // Without an upgrade the stream route says how to use it.
+    EXPECT_EQ(request(http::verb::get, "/api/v1/stream").status, 426);
+}
+
+TEST_F(ServerTest, SlowStreamClientIsDropped) {
+    ServerOptions o;
+    o.ws_queue_limit = 8;
+    o.ws_drop_grace = 300ms;
+    start(o);
+    beast::error_code ec;
+    auto ws = open_stream(std::string("/api/v1/stream?access_token=") + FakeService::kViewer, ec);
+    ASSERT_FALSE(ec);
+    ASSERT_TRUE(eventually([&] { return server->stream_clients() == 1; }));
+    // The client reads nothing while far more than the socket buffers can hold is broadcast.
+    const json big = {{"type", "unit_state"}, {"data", {{"blob", std::string(256 * 1024, 'x')}}}};
+    for (int i = 0; i < 400 && server->stream_clients() == 1; ++i) fake.emit(big);
+    EXPECT_TRUE(eventually([&] { return server->stream_clients() == 0; }))
+        << "the slow client should have been dropped";
+    EXPECT_TRUE(eventually([&] { return api.metrics().ws_clients() == 0; }));
+    // The client sees its stream end (the close frame, or the socket closed after the grace period).
+    bool ended = false;
+    for (int i = 0; i < 1000 && !ended; ++i) {
+        read_text(*ws, ec, 5s);
+        ended = ec.failed();
+    }
+    EXPECT_TRUE(ended);
+}
+
+TEST_F(ServerTest, StopEndsRunWithClientsConnected) {
+    start();
+    beast::error_code ec;
+    auto ws = open_stream(std::string("/api/v1/stream?access_token=") + FakeService::kViewer, ec);
+    ASSERT_FALSE(ec);
+    beast::tcp_stream idle(client);
+    ASSERT_FALSE(connect(idle));
+    ASSERT_TRUE(eventually([&] { return server->stream_clients() == 1; }));
+    server->stop();
+    // Keep the client side reading so the close handshake can finish.
+    std::string got;
+    for (int i = 0; i < 10 && !ec; ++i) got = read_text(*ws, ec, 2s);
+    for (auto& t : threads) t.join();
+    threads.clear();
+    EXPECT_EQ(ws->reason().code, websocket::close_code::going_away);
+}
+
+}  // namespace
+}  // namespace feeder::api

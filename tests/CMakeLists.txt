@@ -65,3 +65,11 @@ if(TARGET functional_tests AND TARGET feeder-sitl)
   add_dependencies(functional_tests feeder-bridge)
 endif()
 add_subdirectory(gateway)
+
+# The whole system (functional/test_gateway_day.cpp): gateway + bridges + SITL lines.
+if(TARGET functional_tests AND TARGET feeder-gateway AND TARGET feeder-sitl)
+  target_compile_definitions(functional_tests PRIVATE
+    FEEDER_GATEWAY_EXE="$<TARGET_FILE:feeder-gateway>"
+    FEEDER_CONFIG_DIR="${CMAKE_SOURCE_DIR}/config")
+  add_dependencies(functional_tests feeder-gateway)
+endif()

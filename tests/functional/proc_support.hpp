@@ -1,0 +1,82 @@
+// Test support: child processes with their output in a log file, and reading a file whole.
+#pragma once
+
+#include <fcntl.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+namespace feeder::test {
+
+// A child process from argv, stdout and stderr appended to `log`; SIGTERM and a bounded wait at the end.
+struct Child {
+    pid_t pid = -1;
+    Child() = default;
+    Child(std::vector<std::string> args, const std::filesystem::path& log) { start(std::move(args), log); }
+    void start(std::vector<std::string> args, const std::filesystem::path& log) {
+        pid = fork();
+        if (pid == 0) {
+            const int fd = open(log.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
+            if (fd >= 0) {
+                dup2(fd, 1);
+                dup2(fd, 2);
+            }
+            std::vector<char*> argv;
+            for (auto& a : args) argv.push_back(a.data());
+            argv.push_back(nullptr);
+            execv(argv[0], argv.data());
+            _exit(127);
+        }
+    }
+    Child(const Child&) = delete;
+    Child& operator=(const Child&) = delete;
+    bool running() const {
+        if (pid <= 0) return false;
+        int st = 0;
+        return waitpid(pid, &st, WNOHANG) == 0;
+    }
+    // SIGKILL now (a crash, a power cut of the process); the wait status.
+    int kill_hard() {
+        if (pid <= 0) return 0;
+        ::kill(pid, SIGKILL);
+        int st = 0;
+        waitpid(pid, &st, 0);
+        pid = -1;
+        return st;
+    }
+    // SIGTERM, then up to 15 s for the exit (SIGKILL after that); the wait status, -1 if killed.
+    int stop() {
+        if (pid <= 0) return 0;
+        ::kill(pid, SIGTERM);
+        int st = 0;
+        for (int i = 0; i < 300; ++i) {
+            if (waitpid(pid, &st, WNOHANG) == pid) {
+                pid = -1;
+                return st;
+            }
+            std::this_thread::sleep_for(std::chrono::milliseconds(50));
+        }
+        ::kill(pid, SIGKILL);
+        waitpid(pid, &st, 0);
+        pid = -1;
+        return -1;
+    }
+    ~Child() { stop(); }
+};
+
+inline std::string slurp(const std::filesystem::path& p) {
+    std::ifstream f(p);
+    std::stringstream ss;
+    ss << f.rdbuf();
+    return ss.str();
+}
+
+}  // namespace feeder::test

@@ -5,7 +5,7 @@ JOBS ?= $(shell nproc)
 SCENARIOS ?= $(abspath ../shared/scenarios)
 CMAKE_FLAGS ?=
 
-.PHONY: all deps configure build test demo bench clean
+.PHONY: all deps configure build test demo bench bench-api clean
 
 all: build
 
@@ -33,6 +33,10 @@ bench: build
 	  $(BUILD)/firmware/sim/feeder-sim bench estimator --scenario $(SCENARIOS)/$$s.json --pipeline both \
 	    --seed 1 --json bench-out/estimator-$$s.json --plot bench-out/estimator-$$s.png || exit 1; \
 	done
+
+# wrk against GET /api/v1/dispensers and nginx serving the same JSON, while the bridges poll (issue 5).
+bench-api: build
+	@BUILD=$(BUILD) SCENARIOS=$(SCENARIOS) tests/bench/api_vs_nginx.sh docs/bench/api-vs-nginx.json
 
 clean:
 	@rm -rf $(BUILD)

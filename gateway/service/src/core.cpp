@@ -68,7 +68,15 @@ FarmClock::FarmClock(TimeMs start_ms, double scale)
       scale_(scale),
       simulated_(true) {}
 
+FarmClock FarmClock::manual(TimeMs start_ms) {
+    FarmClock c;
+    c.manual_ = std::make_shared<std::atomic<TimeMs>>(start_ms);
+    c.scale_ = 60.0;  // behaves as a fast clock: unfinished doses are re-sent whatever their age
+    return c;
+}
+
 TimeMs FarmClock::now_ms() const {
+    if (manual_) return manual_->load();
     if (!simulated_) return system_ms();
     const auto elapsed_ns = std::chrono::steady_clock::now().time_since_epoch().count() - steady_start_ns_;
     return start_ms_ + static_cast<TimeMs>(static_cast<double>(elapsed_ns) / 1e6 * scale_);

@@ -39,10 +39,14 @@ class FarmClock {
 public:
     FarmClock();                                  // real time
     FarmClock(TimeMs start_ms, double scale);     // simulated
+    // A clock that moves only when told (tests); copies share the time.
+    static FarmClock manual(TimeMs start_ms);
+    void set_ms(TimeMs t) const { if (manual_) manual_->store(t); }
     TimeMs now_ms() const;
     double scale() const { return scale_; }
 
 private:
+    std::shared_ptr<std::atomic<TimeMs>> manual_;
     TimeMs start_ms_ = 0;
     std::int64_t steady_start_ns_ = 0;
     double scale_ = 1.0;

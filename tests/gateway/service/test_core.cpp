@@ -1,0 +1,320 @@
+// GatewayCore without sockets or DDS: meals fire once, doses go out with their ids, restarts, holds, pauses, manual doses.
+#include <gtest/gtest.h>
+#include <stdlib.h>
+
+#include <filesystem>
+#include <fstream>
+#include <memory>
+#include <mutex>
+#include <vector>
+
+#include "feeder/proto/registers.hpp"
+#include "feeder/service/core.hpp"
+
+namespace feeder::service {
+namespace {
+
+namespace fs = std::filesystem;
+using api::json;
+
+// The bridges as the core sees them: every command is recorded.
+class FakeLink : public DoseLink {
+public:
+    void send(const bus::DoseRequest& r) override {
+        std::lock_guard<std::mutex> g(mu);
+        if (fail) throw std::runtime_error("link down");
+        sent.push_back(r);
+    }
+    void stop_all(const std::string& bus, const std::string&) override { stops.push_back(bus); }
+    int bridges_matched() const override { return 2; }
+    std::mutex mu;
+    std::vector<bus::DoseRequest> sent;
+    std::vector<std::string> stops;
+    bool fail = false;
+};
+
+class CoreTest : public ::testing::Test {
+protected:
+    CoreTest() {
+        std::string tmpl = (fs::temp_directory_path() / "feeder-core-XXXXXX").string();
+        if (!mkdtemp(tmpl.data())) throw std::runtime_error("mkdtemp");
+        dir = tmpl;
+        json farm = json::parse(std::ifstream(std::string(FEEDER_CONFIG_DIR) + "/farm-example.json"));
+        for (auto& p : farm["ponds"]) {
+            p["stock"]["count"] = 600;
+            p["stock"]["sampled_on"] = "2026-12-10";
+        }
+        std::ofstream(dir / "farm.json") << farm.dump();
+    }
+    ~CoreTest() override { fs::remove_all(dir); }
+
+    // Farm time "YYYY-MM-DDTHH:MM" local (UTC+7) as ms.
+    static TimeMs local(const std::string& s) { return parse_utc(s + ":00+07:00"); }
+
+    std::unique_ptr<GatewayCore> make(const std::string& missed = "skip") {
+        if (missed != "skip") {
+            json farm = json::parse(std::ifstream(dir / "farm.json"));
+            farm["policies"]["missed_meal"] = missed;
+            farm["policies"]["catch_up_window_min"] = 90;
+            std::ofstream(dir / "farm.json") << farm.dump();
+        }
+        CoreOptions o;
+        o.config_path = dir / "farm.json";
+        o.data_dir = dir / "data";
+        o.clock = clock;
+        auto c = std::make_unique<GatewayCore>(o);
+        c->set_link(&link);
+        return c;
+    }
+    // every unit of the farm online, ready, with a full hopper
+    static void all_online(GatewayCore& c, std::uint32_t fault_bits = 0) {
+        for (const char* bus : {"line-a", "line-b"})
+            for (int u = 1; u <= 3; ++u) {
+                bus::UnitStateMsg m;
+                m.bus = bus;
+                m.unit = u;
+                m.online = true;
+                m.live.mode = proto::unit_mode::kReady;
+                m.live.hopper_mg = 900'000;
+                m.live.fault_bits = static_cast<uint16_t>(fault_bits);
+                c.on_unit_state(m);
+            }
+    }
+    static void deliver(GatewayCore& c, const bus::DoseRequest& r, std::uint16_t status = proto::dose_status::kDelivered) {
+        bus::DoseResultMsg m;
+        m.bus = r.bus;
+        m.unit = r.unit;
+        m.dose_id = r.dose_id;
+        m.journal_sequence = 1;
+        m.target_mg = r.target_mg;
+        m.delivered_mg = status == proto::dose_status::kDelivered ? r.target_mg + 40 : r.target_mg / 2;
+        m.status = status;
+        m.fault = status == proto::dose_status::kDelivered ? 0 : proto::fault_code::kMotorStall;
+        c.on_dose_result(m);
+    }
+    json meals(GatewayCore& c) { return c.list_meals(api::ListQuery{})["items"]; }
+
+    fs::path dir;
+    FarmClock clock = FarmClock::manual(local("2026-12-14T05:50"));
+    FakeLink link;
+    api::Principal op{"operator", api::Role::kOperator};
+};
+
+TEST_F(CoreTest, AMealFiresOnceAndEachDoseGoesOutWithItsOwnId) {
+    auto c = make();
+    all_online(*c);
+    c->start();
+    c->tick();
+    EXPECT_TRUE(link.sent.empty()) << "nothing is due at 05:50";
+    clock.set_ms(local("2026-12-14T06:00") + 500);
+    c->tick();
+    ASSERT_FALSE(link.sent.empty());
+    std::set<std::uint32_t> ids;
+    double sent_g = 0;
+    for (const auto& r : link.sent) {
+        EXPECT_TRUE(ids.insert(r.dose_id).second) << "dose id used twice";
+        EXPECT_GT(r.target_mg, 0);
+        EXPECT_EQ(r.flags & 1, 1) << "auto_release";
+        sent_g += r.target_mg / 1000.0;
+    }
+    double planned_g = 0;
+    for (const auto& m : meals(*c)) {
+        EXPECT_EQ(m["status"], "running");
+        planned_g += m["planned_g"].get<double>();
+    }
+    EXPECT_NEAR(sent_g, planned_g, 0.01) << "the doses are the plan";
+    // a second tick in the same minute, and a second one after a restart, send nothing new
+    const auto n = link.sent.size();
+    c->tick();
+    EXPECT_EQ(link.sent.size(), n);
+    for (const auto& r : link.sent) deliver(*c, r);
+    for (const auto& m : meals(*c)) EXPECT_EQ(m["status"], "done") << m.dump();
+    c.reset();
+    link.sent.clear();
+    c = make();
+    all_online(*c);
+    c->start();
+    clock.set_ms(local("2026-12-14T06:02"));
+    c->tick();
+    EXPECT_TRUE(link.sent.empty()) << "the 06:00 meal ran already";
+}
+
+TEST_F(CoreTest, ARestartSendsUnfinishedDosesAgainWithTheSameIds) {
+    auto c = make();
+    all_online(*c);
+    c->start();
+    clock.set_ms(local("2026-12-14T06:00") + 500);
+    c->tick();
+    ASSERT_GE(link.sent.size(), 2u);
+    deliver(*c, link.sent.front());  // one finished before the "crash"
+    std::set<std::uint32_t> open;
+    for (std::size_t i = 1; i < link.sent.size(); ++i) open.insert(link.sent[i].dose_id);
+    c.reset();
+    link.sent.clear();
+    c = make();
+    c->start();
+    std::set<std::uint32_t> again;
+    for (const auto& r : link.sent) again.insert(r.dose_id);
+    EXPECT_EQ(again, open) << "exactly the unfinished ones, with their ids";
+}
+
+TEST_F(CoreTest, DowntimeMissesAMealUnderSkipAndCatchesUpWithinTheWindow) {
+    {
+        auto c = make();
+        c->start();
+        clock.set_ms(local("2026-12-14T05:55"));
+        c->tick();  // the scheduler's mark is now 05:55
+    }
+    clock.set_ms(local("2026-12-14T06:40"));  // down over 06:00
+    auto c = make();
+    all_online(*c);
+    c->start();
+    c->tick();
+    EXPECT_TRUE(link.sent.empty());
+    for (const auto& m : meals(*c)) {
+        EXPECT_EQ(m["status"], "missed");
+        EXPECT_NE(m["reason"].get<std::string>().find("policy skip"), std::string::npos) << m.dump();
+    }
+}
+
+TEST_F(CoreTest, CatchUpPolicyFeedsAMealMissedWithinTheWindow) {
+    {
+        auto c = make("catch_up");
+        c->start();
+        clock.set_ms(local("2026-12-14T05:55"));
+        c->tick();
+    }
+    clock.set_ms(local("2026-12-14T06:40"));
+    auto c = make("catch_up");
+    all_online(*c);
+    c->start();
+    c->tick();
+    EXPECT_FALSE(link.sent.empty());
+    for (const auto& m : meals(*c)) {
+        EXPECT_EQ(m["status"], "running");
+        EXPECT_NE(m["reason"].get<std::string>().find("late"), std::string::npos) << m.dump();
+    }
+}
+
+TEST_F(CoreTest, LowOxygenHoldsTheMealAndSaysWhy) {
+    auto c = make();
+    all_online(*c);
+    c->start();
+    c->post_observation({{"pond", "pond-a"}, {"kind", "do_mg_l"}, {"value", 2.5}}, op);
+    clock.set_ms(local("2026-12-14T06:00") + 500);
+    c->tick();
+    for (const auto& m : meals(*c)) {
+        if (m["pond"] == "pond-a") {
+            EXPECT_EQ(m["status"], "held");
+            EXPECT_NE(m["reason"].get<std::string>().find("DO 2.5"), std::string::npos) << m.dump();
+        } else {
+            EXPECT_EQ(m["status"], "running");
+        }
+    }
+    for (const auto& r : link.sent) EXPECT_EQ(r.bus, "line-b") << "nothing dosed in the held pond";
+    const auto events = c->list_events(api::ListQuery{})["items"];
+    bool said = false;
+    for (const auto& e : events) said = said || e["kind"] == "meal_held";
+    EXPECT_TRUE(said);
+}
+
+TEST_F(CoreTest, APausedPondSkipsItsMealAndResumesLater) {
+    auto c = make();
+    all_online(*c);
+    c->start();
+    c->set_pond_paused("pond-b", true, "net repair", op);
+    clock.set_ms(local("2026-12-14T06:00") + 500);
+    c->tick();
+    for (const auto& r : link.sent) EXPECT_EQ(r.bus, "line-a");
+    for (const auto& m : meals(*c))
+        if (m["pond"] == "pond-b") EXPECT_EQ(m["status"], "skipped") << m.dump();
+    EXPECT_THROW(c->create_manual_dose({{"dispenser", "d-b-inlet"}, {"target_g", 10}}, op), api::ApiError);
+    c->set_pond_paused("pond-b", false, "", op);
+    const auto r = c->create_manual_dose({{"dispenser", "d-b-inlet"}, {"target_g", 10}}, op);
+    EXPECT_TRUE(r["created"].get<bool>());
+}
+
+TEST_F(CoreTest, AFaultedOrOfflineDispenserGetsNothingAndRaisesAnAlarm) {
+    auto c = make();
+    all_online(*c);
+    bus::UnitStateMsg m;
+    m.bus = "line-a";
+    m.unit = 2;  // d-a-centre
+    m.online = true;
+    m.live.mode = proto::unit_mode::kReady;
+    m.live.hopper_mg = 900'000;
+    m.live.fault_bits = static_cast<uint16_t>(proto::fault_bits::kLoadcellStuck);
+    c->on_unit_state(m);
+    c->start();
+    clock.set_ms(local("2026-12-14T06:00") + 500);
+    c->tick();
+    for (const auto& r : link.sent) EXPECT_FALSE(r.bus == "line-a" && r.unit == 2) << "the faulted unit dosed";
+    bool alarm = false;
+    const json events = c->list_events(api::ListQuery{})["items"];  // named: a temporary's member would dangle
+    for (const auto& e : events)
+        alarm = alarm || (e["kind"] == "unit_fault" && e["dispenser"] == "d-a-centre" && e["severity"] == "alarm");
+    EXPECT_TRUE(alarm) << events.dump();
+    // its share went to the pond's other units: the meal is still served in full
+    double a_g = 0;
+    for (const auto& r : link.sent)
+        if (r.bus == "line-a") a_g += r.target_mg / 1000.0;
+    for (const auto& meal : meals(*c))
+        if (meal["pond"] == "pond-a") EXPECT_NEAR(a_g, meal["planned_g"].get<double>(), 0.01);
+}
+
+TEST_F(CoreTest, ManualDosesAreValidatedAndIdempotentByRequestId) {
+    auto c = make();
+    all_online(*c);
+    c->start();
+    try {
+        c->create_manual_dose({{"dispenser", "nope"}, {"target_g", 10}}, op);
+        FAIL();
+    } catch (const api::ApiError& e) {
+        EXPECT_EQ(e.status(), 400);
+        EXPECT_EQ(e.field(), "/dispenser");
+    }
+    try {
+        c->create_manual_dose({{"dispenser", "d-a-inlet"}, {"target_g", 5000}}, op);
+        FAIL();
+    } catch (const api::ApiError& e) {
+        EXPECT_EQ(e.field(), "/target_g");
+        EXPECT_NE(std::string(e.what()).find("max_dose_g"), std::string::npos);
+    }
+    EXPECT_TRUE(link.sent.empty()) << "nothing sent for refused requests";
+    const json body = {{"dispenser", "d-a-inlet"}, {"target_g", 12.5}, {"request_id", "r-1"}};
+    const auto first = c->create_manual_dose(body, op);
+    const auto again = c->create_manual_dose(body, op);
+    EXPECT_TRUE(first["created"].get<bool>());
+    EXPECT_FALSE(again["created"].get<bool>());
+    EXPECT_EQ(first["dose"]["id"], again["dose"]["id"]);
+    EXPECT_EQ(link.sent.size(), 1u);
+    EXPECT_EQ(link.sent[0].target_mg, 12'500);
+    // the same key with another target is refused, and a busy unit too
+    json other = body;
+    other["target_g"] = 20;
+    EXPECT_THROW(c->create_manual_dose(other, op), api::ApiError);
+    EXPECT_THROW(c->create_manual_dose({{"dispenser", "d-a-inlet"}, {"target_g", 5}}, op), api::ApiError);
+    // an aborted dose is recorded with its fault and raises an alarm
+    deliver(*c, link.sent[0], proto::dose_status::kAborted);
+    const auto d = c->get_dose(link.sent[0].dose_id);
+    EXPECT_EQ(d["status"], "aborted");
+    EXPECT_EQ(d["fault"], "motor_stall");
+    EXPECT_NEAR(d["delivered_g"].get<double>(), 6.25, 1e-6);
+}
+
+TEST_F(CoreTest, StopAllReachesTheBridgesAndPausesEveryPond) {
+    auto c = make();
+    c->start();
+    const auto r = c->stop_all({{"reason", "storm"}}, op);
+    EXPECT_TRUE(r["sent"].get<bool>());
+    ASSERT_EQ(link.stops.size(), 1u);
+    EXPECT_EQ(link.stops[0], "") << "every bus";
+    for (const auto& p : c->list_ponds()) EXPECT_TRUE(p["paused"].get<bool>());
+    // kept across a restart: an outage does not resume feeding by itself
+    c.reset();
+    c = make();
+    for (const auto& p : c->list_ponds()) EXPECT_TRUE(p["paused"].get<bool>());
+}
+
+}  // namespace
+}  // namespace feeder::service

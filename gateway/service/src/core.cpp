@@ -294,6 +294,7 @@ void GatewayCore::tick() {
         try {
             run_due_meals_locked(now, out);
             watch_doses_locked(out);
+            refill_check_locked(now, out);
             // the mark moves on at most every 10 s of real time (and after any meal) to spare the disk
             if (now - last_mark_saved_ms_ >= static_cast<TimeMs>(10'000 * options_.clock.scale()) || !out.empty()) {
                 store_->put_kv("scheduler_mark", json{{"checked_ms", last_tick_ms_}}.dump(), now);
@@ -438,12 +439,6 @@ void GatewayCore::run_meal_locked(const MealDecision& d, TimeMs now, Messages& o
     store_->set_meal_status(claim.id, store::MealStatus::kRunning, d.reason, now);
     spdlog::info("meal {}: {:.1f} g {}", name, planned_g, d.reason);
     ensure_meal_doses_locked(claim.id, plan_meal, pond->id, now, out);
-    for (const auto& rr : plan_meal.value("refill_requests", json::array()))
-        event_locked(store::Severity::kWarning, "refill_needed",
-                     "dispenser " + rr.value("dispenser", "?") + " needs a refill: " +
-                         std::to_string(static_cast<int>(rr.value("needed_g", 0.0))) + " g planned, hopper " +
-                         std::to_string(static_cast<int>(rr.value("hopper_g", 0.0))) + " g",
-                     pond->id, rr.value("dispenser", ""), std::nullopt, out);
     finish_meal_if_done_locked(claim.id, now, out);
     if (auto m = store_->get_meal_run(claim.id)) out.push_back({{"type", "meal"}, {"data", meal_json(*m)}});
 }
@@ -540,6 +535,32 @@ void GatewayCore::watch_doses_locked(Messages& out) {
                              "' for " + std::to_string(options_.dose_answer_timeout_ms / 1000) +
                              " s (is feeder-bridge@" + d.bus + " running and the unit on the line?)",
                          d.pond, d.dispenser, d.id, out);
+        }
+    }
+}
+
+// Ahead of the meals: the rest of today's plan per pond, and an event for each dispenser whose
+// hopper will not serve an upcoming meal, once per dispenser, meal and day (every 30 s real).
+void GatewayCore::refill_check_locked(TimeMs now, Messages& out) {
+    const std::int64_t st = steady_ms();
+    if (st - last_refill_check_steady_ms_ < 30'000) return;
+    last_refill_check_steady_ms_ = st;
+    const std::string today = calendar_->local_date(now);
+    for (const auto& pond : farm_.ponds) {
+        try {
+            const auto plan =
+                planner::plan_pond_day(farm_, pond.id, *farm::parse_date(today), plan_inputs_locked(pond.id, now));
+            for (const auto& r : plan.refill_requests) {
+                const std::string key = today + "/" + r.dispenser + "/" + r.before_meal;
+                if (!refills_raised_.insert(key).second) continue;
+                char buf[220];
+                std::snprintf(buf, sizeof buf, "refill %s before the %s meal: add %.0f g (hopper %s)",
+                              r.dispenser.c_str(), r.before_meal.c_str(), r.needed_g,
+                              r.hopper_g ? (std::to_string(static_cast<int>(*r.hopper_g)) + " g").c_str() : "unknown");
+                event_locked(store::Severity::kWarning, "refill_needed", buf, pond.id, r.dispenser, std::nullopt, out);
+            }
+        } catch (const std::exception& e) {
+            spdlog::warn("refill check of pond {}: {}", pond.id, e.what());
         }
     }
 }

@@ -318,3 +318,37 @@ TEST_F(CoreTest, StopAllReachesTheBridgesAndPausesEveryPond) {
 
 }  // namespace
 }  // namespace feeder::service
+
+namespace feeder::service {
+namespace {
+
+TEST_F(CoreTest, ARefillIsRequestedBeforeTheMealAHopperCannotServe) {
+    auto c = make();
+    all_online(*c);
+    bus::UnitStateMsg m;
+    m.bus = "line-a";
+    m.unit = 1;  // d-a-inlet, nearly empty
+    m.online = true;
+    m.live.mode = proto::unit_mode::kReady;
+    m.live.hopper_mg = 25'000;
+    c->on_unit_state(m);
+    c->start();
+    c->tick();  // 05:50, before the first meal
+    const json events = c->list_events(api::ListQuery{})["items"];
+    int refills = 0;
+    for (const auto& e : events)
+        if (e["kind"] == "refill_needed") {
+            ++refills;
+            EXPECT_EQ(e["dispenser"], "d-a-inlet") << e.dump();
+        }
+    EXPECT_EQ(refills, 1) << events.dump();
+    EXPECT_TRUE(link.sent.empty()) << "nothing dosed yet";
+    c->tick();  // announced once
+    int again = 0;
+    const json later = c->list_events(api::ListQuery{})["items"];
+    for (const auto& e : later) again += e["kind"] == "refill_needed";
+    EXPECT_EQ(again, 1);
+}
+
+}  // namespace
+}  // namespace feeder::service

@@ -184,6 +184,7 @@ private:
     store::DoseRecord create_and_send_locked(const store::NewDose& d, Messages& out);
     void send_locked(const store::DoseRecord& d);
     void watch_doses_locked(Messages& out);
+    void refill_check_locked(TimeMs now_ms, Messages& out);
     std::int64_t event_locked(store::Severity sev, const std::string& kind, const std::string& text,
                               std::optional<std::string> pond, std::optional<std::string> dispenser,
                               std::optional<std::uint32_t> dose, Messages& out);
@@ -212,6 +213,8 @@ private:
     std::map<std::string, bus::BusHealthMsg> bus_health_;
     TimeMs last_tick_ms_ = 0;
     TimeMs last_mark_saved_ms_ = 0;
+    std::int64_t last_refill_check_steady_ms_ = -1'000'000;
+    std::set<std::string> refills_raised_;  // "date/dispenser/meal" already announced
     bool started_ = false;
     // counters for /metrics
     std::uint64_t doses_sent_ = 0, doses_resent_ = 0, doses_final_ = 0, meals_fired_ = 0, meals_held_ = 0,

@@ -62,3 +62,6 @@ endif()
 if(FEEDER_TESTS)
   add_subdirectory(tests)
 endif()
+
+# Installation: programs, dashboard, units, configuration (cmake/install.cmake, docs/deploy.md).
+include(cmake/install.cmake)

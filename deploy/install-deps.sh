@@ -27,6 +27,8 @@ PACKAGES=(
   libboost1.81-dev libsqlite3-dev sqlite3 libsodium-dev libhowardhinnant-date-dev tzdata
   # load test of the API against nginx serving the same JSON
   wrk nginx-light
+  # deployment test: systemd-analyze verify and systemd-sysusers on the installed units
+  systemd
 )
 
 missing=()

@@ -2,6 +2,8 @@
 #include <gtest/gtest.h>
 
 #include <chrono>
+#include <cmath>
+#include <cstdio>
 #include <cstdlib>
 #include <ctime>
 #include <filesystem>
@@ -289,6 +291,13 @@ TEST(GatewayDay, TwoPondsThroughASimulatedDay) {
     EXPECT_TRUE(st >= 0 && WIFEXITED(st) && WEXITSTATUS(st) == 0) << "feeder-gateway exit status " << st;
     RecordProperty("doses", static_cast<int>(doses.size()));
     RecordProperty("delivered", delivered);
+    double worst_g = 0;
+    for (const auto& d : doses)
+        worst_g = std::max(worst_g, std::abs(d["delivered_g"].get<double>() - truth.at(d["id"].get<std::uint32_t>()).second));
+    std::printf("gateway day: %zu meals, %zu doses, %d delivered, %.1f g fed, worst recorded-vs-true %.3f g; "
+                "pond-a inlet-drain share early %.3f -> midday %.3f\n",
+                meals.size(), doses.size(), delivered, recorded, worst_g, share(early, "a-inlet") - share(early, "a-drain"),
+                share(midday, "a-inlet") - share(midday, "a-drain"));
 }
 
 // kill -9 of the gateway while a meal is being dosed, then a restart on the same data: every dose
@@ -347,6 +356,8 @@ TEST(GatewayDay, KillNineDuringAMealLosesAndRepeatsNothing) {
     int midday_runs = 0;
     for (const auto& m : meals) midday_runs += m["meal"] == "midday";
     EXPECT_EQ(midday_runs, 2) << "each pond's midday meal ran once";
+    std::printf("kill -9: killed while dose %u ran; %zu doses before the kill, %zu after, all delivered once\n",
+                killed_at_dose, before.size(), doses.size());
     rig.stop_gateway();
     // the database after the crash
     const std::string cmd = "sqlite3 " + (rig.dir() / "data" / "gateway.db").string() + " 'PRAGMA integrity_check'";

@@ -5,7 +5,7 @@ JOBS ?= $(shell nproc)
 SCENARIOS ?= $(abspath ../shared/scenarios)
 CMAKE_FLAGS ?=
 
-.PHONY: all deps configure build test demo bench bench-api clean
+.PHONY: all deps configure build test demo demo-dose bench bench-api clean
 
 all: build
 
@@ -21,9 +21,14 @@ build: configure
 test: build
 	@cd $(BUILD) && ctest --output-on-failure -j $(JOBS) --timeout 900
 
-# The main job. Until the gateway exists: calibrate a simulated dispenser on the paper's rig and
-# dose with it, printing the result.
+# The main job: the example farm (2 ponds, 6 simulated dispensers on two RS-485 lines, paper-lab
+# and random-sea motion), two bridges and the gateway with its dashboard; meals every few minutes
+# on a fast farm clock. Prints the dashboard's address and the demo tokens; Ctrl-C stops it all.
 demo: build
+	@BUILD=$(BUILD) SCENARIOS=$(SCENARIOS) bash scripts/demo.sh
+
+# The first demo: commission one simulated dispenser on the paper's rig and dose with P, Fuzzy-P and STR.
+demo-dose: build
 	@$(BUILD)/firmware/sim/feeder-sim demo --scenario $(SCENARIOS)/paper-lab.json --seed 1
 
 # Benchmarks of the estimator (issue 2) on the three public scenarios; JSON and PNG in bench-out/.

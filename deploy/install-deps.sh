@@ -29,7 +29,12 @@ PACKAGES=(
   wrk nginx-light
   # deployment test: systemd-analyze verify and systemd-sysusers on the installed units
   systemd
+  # the dashboard's browser test: Debian's chromium driven by playwright-core
+  chromium
 )
+# Node.js and npm build the dashboard (Vite 8 needs Node >= 20.19). A machine that already has a
+# node (e.g. NodeSource's nodejs, which bundles npm) keeps it: Debian's npm package would conflict.
+if ! command -v node >/dev/null 2>&1; then PACKAGES+=(nodejs npm); fi
 
 missing=()
 for p in "${PACKAGES[@]}"; do

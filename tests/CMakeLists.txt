@@ -73,3 +73,6 @@ if(TARGET functional_tests AND TARGET feeder-gateway AND TARGET feeder-sitl)
     FEEDER_CONFIG_DIR="${CMAKE_SOURCE_DIR}/config")
   add_dependencies(functional_tests feeder-gateway)
 endif()
+
+# Browser test of the dashboard against the whole system (cmake/e2e.cmake).
+include(${CMAKE_SOURCE_DIR}/cmake/e2e.cmake)

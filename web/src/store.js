@@ -33,6 +33,7 @@ export const state = {
   alarms: new Map(), // id -> Event (warning/alarm, active and not acknowledged)
   streamStatus: 'offline',
   stream: null,
+  clockOffsetMs: 0, // the farm clock (GET /farm `now`) minus this browser's
 };
 
 // ---- roles ----------------------------------------------------------------------------------
@@ -88,8 +89,23 @@ export const zones = () => [...state.zones.values()];
 export const pondName = (id) => (state.ponds.get(id) || {}).name || id || '—';
 export const zoneName = (id) => (state.zones.get(id) || {}).name || id || '—';
 
+// GET /farm as service.hpp has it is {name, timezone, ...}; the gateway also answers with them
+// under `farm` (the config file's shape), and with its farm clock: `now` (RFC 3339) and
+// `local_date`. Both shapes are read; the clock's offset from this browser's is kept, so "today"
+// is the farm's day also on a simulated clock (--start-time; a --time-scale clock drifts from
+// it between two loads of the farm).
+function normalizeFarm(farm) {
+  const inner = farm && typeof farm.farm === 'object' && farm.farm ? farm.farm : {};
+  const out = { ...farm, name: farm.name ?? inner.name, timezone: farm.timezone ?? inner.timezone };
+  const now = Date.parse(farm.now || '');
+  state.clockOffsetMs = Number.isFinite(now) ? now - Date.now() : 0;
+  return out;
+}
+// The farm's clock as this browser best knows it (ms since the epoch).
+export const farmNow = () => Date.now() + (state.clockOffsetMs || 0);
+
 export async function loadFarm(given) {
-  const farm = given || (await api('GET', '/farm'));
+  const farm = normalizeFarm(given || (await api('GET', '/farm')));
   state.farm = farm;
   state.ponds.clear();
   state.zones.clear();
@@ -118,10 +134,22 @@ function putEvent(e, notify = true) {
   else state.alarms.delete(e.id);
   if (notify && (open || had)) emit('alarms', state.alarms);
 }
+// An event as a list (GET /events) shows it: the open-alarm count follows alarms that were cleared
+// meanwhile (the stream does not repeat an event when it is cleared).
+export function eventSeen(e) {
+  if (e && e.id !== undefined && (state.alarms.has(e.id) || e.severity !== 'info')) putEvent(e);
+}
 export function eventChanged(e) {
   putEvent(e);
   emit('event', e);
+  // An info event may be an alarm clearing (unit_online after unit_offline): the stream does not
+  // resend the cleared alarm, so the open alarms are asked again (once per burst of events).
+  if (e && e.severity === 'info' && state.alarms.size) {
+    clearTimeout(alarmReload);
+    alarmReload = setTimeout(() => { if (state.me) loadAlarms(); }, 500);
+  }
 }
+let alarmReload = null;
 
 // Targets of doses seen on the stream (dose id -> grams), for the progress bars.
 const doseTargets = new Map();
@@ -160,11 +188,13 @@ function unitState(data) {
   state.dispensers.set(id, d);
   emit('dispenser', d);
 }
-// dose_progress data: {dispenser, dose_id|dose, mass_g, progress_pct, flow_g_s?, dose_state?, target_g?, at?}
+// dose_progress data: {dispenser, dose_id|dose, mass_g, progress_pct, flow_g_s?, dose_state? (or state, as the gateway sends it), target_g?, at?}
 function doseProgress(data) {
   const id = data.dispenser ?? data.dispenser_id;
   const d = state.dispensers.get(id);
   const p = { ...data, dispenser: id, dose_id: data.dose_id ?? data.dose ?? data.id };
+  // the gateway names the dose state `state` (a name such as "fill")
+  if (p.dose_state === undefined && typeof data.state === 'string') p.dose_state = data.state;
   if (p.dose_id !== undefined && p.target_g !== undefined) doseTargets.set(p.dose_id, p.target_g);
   if (d) {
     const s = { ...d.state };
@@ -297,7 +327,7 @@ export const KIND_LABEL = { feeding: 'Feeding', idle: 'Idle', faulted: 'Faulted'
 
 // "YYYY-MM-DD" of now in the farm's time zone.
 export function farmToday() {
-  return farmDay(new Date());
+  return farmDay(new Date(farmNow()));
 }
 export function farmDay(date) {
   try {

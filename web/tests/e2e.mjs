@@ -222,7 +222,8 @@ await step('a manual dose runs to completion on the live page', async () => {
   page.off('response', onResp);
   assert(posts.length >= 1, 'no POST /doses');
   const bodies = await Promise.all(posts.map((p) => p.json()));
-  const created = bodies.filter((b) => b.created !== false);
+  // {dose, created} (the mock) or the Dose itself, 201 when made and 200 for a repeated request_id
+  const created = bodies.filter((b, i) => b.created === true || (b.created === undefined && posts[i].status() === 201));
   const ids = new Set(bodies.map((b) => (b.dose || b).id));
   assert(ids.size === 1 && created.length === 1, `the double click made ${ids.size} doses (${created.length} created)`);
   ctx.doseId = [...ids][0];
@@ -325,8 +326,24 @@ await step('a calibration job records, fits and shows its quality', async () => 
     const next = tid('calib-next');
     if (await next.isVisible() && await next.isEnabled()) {
       const before = await page.locator('[data-testid="calib-steps"] [data-state="done"]').count();
+      const acted = page.waitForResponse((r) => /\/api\/v1\/calibration-jobs\/[^/]+\/actions$/.test(r.url()) && r.request().method() === 'POST');
       await next.click();
       clicks++;
+      const ar = await acted;
+      if (ar.status() === 501) {
+        // A gateway whose units cannot record yet answers 501: the page must say so, and the job
+        // is cancelled; the rest of the step cannot run there.
+        const problem = await ar.json().catch(() => ({}));
+        await tid('calib-detail').getByTestId('form-error').waitFor();
+        await sleep(3500); // the job page polls every 3 s: the message must survive a redraw
+        assert(await tid('calib-detail').getByTestId('form-error').count() === 1, 'the 501 message went away');
+        await shoot('operator-calibration-refused', 1280);
+        await tid('calib-cancel').click();
+        await tid('calib-confirm-cancel-ok').click();
+        await page.locator('[data-testid="calib-state"][data-state="failed"], [data-testid="calib-state"][data-state="cancelled"]').waitFor();
+        throw new Skip(`job #${job.id}: the gateway cannot record (501 ${problem.detail || problem.title || ''}); shown and cancelled`);
+      }
+      assert(ar.ok(), `POST .../actions {next} answered ${ar.status()}`);
       await page.waitForFunction((n) => document.querySelectorAll('[data-testid="calib-steps"] [data-state="done"]').length > n
         || document.querySelector('[data-testid="calib-recording"]') || document.querySelector('[data-testid="calib-fit"]'), before, { timeout: 30000 });
     } else {

@@ -629,6 +629,7 @@ void GatewayCore::on_unit_state(const bus::UnitStateMsg& m) {
                                            d->pond, d->id, std::nullopt, out);
         if (m.online && u.offline_event) {
             store_->clear_event(*u.offline_event, now);
+            if (auto e = store_->get_event(*u.offline_event)) out.push_back({{"type", "event"}, {"data", event_json(*e)}});
             u.offline_event.reset();
             event_locked(store::Severity::kInfo, "unit_online", d->id + " answers again", d->pond, d->id,
                          std::nullopt, out);
@@ -638,6 +639,8 @@ void GatewayCore::on_unit_state(const bus::UnitStateMsg& m) {
             if (bits != (u.fault_bits & kBlockingFaults)) {
                 if (u.fault_event) {
                     store_->clear_event(*u.fault_event, now);
+                    if (auto e = store_->get_event(*u.fault_event))
+                        out.push_back({{"type", "event"}, {"data", event_json(*e)}});
                     u.fault_event.reset();
                 }
                 if (bits) {
@@ -700,9 +703,16 @@ void GatewayCore::on_dose_progress(const bus::DoseProgressMsg& m) {
             w.progress_saved_steady_ms = st;
         }
         const char* state_name = p::dose_state::name(m.dose_state);
+        auto& u = units_[rec->dispenser];
+        u.dose_id = m.dose_id;
+        u.progress_pct = m.progress;
+        u.dose_status = "running";
         out.push_back({{"type", "dose_progress"},
                        {"data",
                         {{"dose", m.dose_id},
+                         {"dose_id", m.dose_id},
+                         {"mass_g", m.delivered_mg / 1000.0},
+                         {"dose_state", state_name ? state_name : "?"},
                          {"dispenser", rec->dispenser},
                          {"pond", rec->pond},
                          {"zone", rec->zone},
@@ -756,6 +766,11 @@ void GatewayCore::on_dose_result(const bus::DoseResultMsg& m) {
         // the hopper lost what was delivered; the unit's own figure replaces this at its next poll
         auto& u = units_[rec->dispenser];
         if (u.hopper_g && r.delivered_g) u.hopper_g = std::max(0.0, *u.hopper_g - *r.delivered_g);
+        u.dose_id = m.dose_id;
+        u.dose_status = store::to_string(r.status);
+        if (rec->target_g > 0 && r.delivered_g) u.progress_pct = std::min(100.0, 100.0 * *r.delivered_g / rec->target_g);
+        if (const auto* d = farm_.find_dispenser(rec->dispenser))
+            out.push_back({{"type", "unit_state"}, {"data", dispenser_json_locked(*d)}});
         out.push_back({{"type", "dose"}, {"data", dose_json(c.dose)}});
         if (c.dose.meal_run) finish_meal_if_done_locked(*c.dose.meal_run, options_.clock.now_ms(), out);
     }

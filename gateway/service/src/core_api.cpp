@@ -252,9 +252,9 @@ json GatewayCore::dispenser_json_locked(const farm::Dispenser& d) const {
               {"mass_g", l.mass_filtered_mg / 1000.0},
               {"flow_g_s", l.flow_mg_s / 1000.0},
               {"duty_pct", l.duty},
-              {"dose_id", l.dose_id ? json(l.dose_id) : json(nullptr)},
-              {"dose_status", p::dose_status::name(l.dose_status) ? p::dose_status::name(l.dose_status) : "?"},
-              {"progress_pct", l.dose_progress},
+              {"dose_id", u.dose_id ? json(u.dose_id) : (l.dose_id ? json(l.dose_id) : json(nullptr))},
+              {"dose_status", u.dose_status.empty() ? json(nullptr) : json(u.dose_status)},
+              {"progress_pct", u.dose_id ? json(u.progress_pct) : json(nullptr)},
               {"updated_at", format_utc(u.updated_ms)}};
     }
     j["state"] = st;
@@ -267,6 +267,11 @@ json GatewayCore::get_farm() const {
     Lock lock(mu_);
     json j = farm::to_json(farm_);
     j.erase("users");  // token hashes are not for the API; /users lists accounts
+    // the API's Farm is flat: name and timezone at the top, no file format tag
+    j.erase("format");
+    j.erase("farm");
+    j["name"] = farm_.name;
+    j["timezone"] = farm_.timezone;
     json ponds = json::array();
     for (const auto& p : farm_.ponds) ponds.push_back(pond_json_locked(p));
     j["ponds"] = ponds;

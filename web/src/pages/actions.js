@@ -167,17 +167,18 @@ export function render() {
     mealsPanel());
   draw();
   // Pond and zone changes redraw the panels, unless a field has focus (someone is typing).
-  let pending = false;
+  // The timer is cleared when the page goes (a redraw after signing out has no role to show).
+  let pending = null;
   const soon = () => {
     if (pending) return;
-    pending = true;
-    setTimeout(() => {
-      pending = false;
+    pending = setTimeout(() => {
+      pending = null;
+      if (!state.me) return;
       if (el.contains(document.activeElement) && document.activeElement.matches('input,select,textarea')) soon();
       else if (!document.querySelector('dialog[open]')) draw();
       else soon();
     }, 300);
   };
   const offs = [on('pond', soon), on('zone', soon)];
-  return { el, destroy: () => offs.forEach((f) => f()) };
+  return { el, destroy: () => { offs.forEach((f) => f()); clearTimeout(pending); pending = null; } };
 }

@@ -1,7 +1,7 @@
 // Alarms and events: newest first, severity, acknowledge (POST /events/{id}/ack); live.
 import { api, items } from '../api.js';
 import { busy, field, h, replace, select, showProblem } from '../dom.js';
-import { can, eventChanged, fmtTime, on, pondName } from '../store.js';
+import { can, eventChanged, eventSeen, fmtTime, on, pondName } from '../store.js';
 
 const SEVERITIES = [{ value: '', label: 'All' }, { value: 'alarm', label: 'Alarms' }, { value: 'warning', label: 'Warnings' }, { value: 'info', label: 'Info' }];
 
@@ -64,7 +64,10 @@ export function render({ params, navigate }) {
   let cursor = null;
   const load = async () => {
     const r = await api('GET', '/events', { query: { active: active.checked ? 'true' : undefined, limit: 100, cursor: cursor || undefined } });
-    for (const e of items(r)) put(e, false);
+    for (const e of items(r)) {
+      eventSeen(e);
+      put(e, false);
+    }
     cursor = r.next_cursor || null;
     more.hidden = !cursor;
     if (!rows.size) replace(tbody, h('tr', { class: 'none' }, h('td', { colspan: '6', class: 'muted' }, 'Nothing to show.')));

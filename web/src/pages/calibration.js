@@ -15,6 +15,9 @@ export function render({ params, navigate }) {
   const detail = h('div', { class: 'calib-detail', testid: 'calib-detail' });
   let selected = params.job || '';
   let poll = null;
+  // The last refused action of the shown job: the poll below redraws the job, and an answer such
+  // as 501 (the unit cannot record) must stay on screen until the job changes or another action.
+  let refused = null; // {id, state, err}
 
   const startPanel = () => {
     if (!can('operate')) return null;
@@ -56,10 +59,16 @@ export function render({ params, navigate }) {
       const b = h('button', { type: 'button', class: cls, testid: `calib-${action}` }, label);
       b.addEventListener('click', async () => {
         if (confirmText && !(await confirmDialog({ title: label, message: confirmText, confirmLabel: label, danger: action === 'cancel', testid: `calib-confirm-${action}` }))) return;
+        refused = null;
         busy(b, async () => {
-          const r = await api('POST', `/calibration-jobs/${encodeURIComponent(job.id)}/actions`, { body: { action } });
-          showJob(r);
-          refreshList();
+          try {
+            const r = await api('POST', `/calibration-jobs/${encodeURIComponent(job.id)}/actions`, { body: { action } });
+            showJob(r);
+            refreshList();
+          } catch (err) {
+            refused = { id: String(job.id), state: job.state, err };
+            throw err;
+          }
         }, form);
       });
       return b;
@@ -88,7 +97,10 @@ export function render({ params, navigate }) {
         h('div', { class: 'stat' }, h('span', { class: 'stat-label' }, 'RMS error'), h('span', { class: 'stat-big', testid: 'calib-rms' }, grams(fit.rms_g))),
         h('div', { class: 'stat' }, h('span', { class: 'stat-label' }, '95th percentile'), h('span', { class: 'stat-big', testid: 'calib-p95' }, grams(fit.p95_g))),
         h('p', { class: 'muted small' }, fitVerdict(fit))) : null,
+      job.note ? h('p', { class: 'muted small', testid: 'calib-note' }, job.note) : null,
       form, actions);
+    if (refused && refused.id === String(job.id) && refused.state === job.state) showProblem(form, refused.err);
+    else refused = null;
     // A recording step may finish on the unit's time: look again while the job is open.
     if (OPEN.has(job.state) && job.state !== 'fitted') {
       poll = setTimeout(() => api('GET', `/calibration-jobs/${encodeURIComponent(job.id)}`).then((j) => {

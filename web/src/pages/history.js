@@ -3,7 +3,7 @@
 import uPlot from 'uplot';
 import { api, download, items } from '../api.js';
 import { busy, field, grams, h, problemText, replace, select, showProblem } from '../dom.js';
-import { dispensers, farmDay, farmToday, fmtTime, on, pondName, ponds, zoneName, zones } from '../store.js';
+import { dispensers, farmDay, farmNow, farmToday, fmtTime, on, pondName, ponds, zoneName, zones } from '../store.js';
 
 const STATUSES = ['', 'pending', 'sent', 'running', 'delivered', 'aborted', 'failed', 'lost'];
 const PALETTE = ['#1971c2', '#e8590c', '#2b8a3e', '#9c36b5', '#c92a2a', '#0c8599', '#5f3dc4', '#a61e4d', '#364fc7', '#5c940d'];
@@ -18,7 +18,8 @@ function doseRow(d) {
     pondName(d.pond),
     zoneName(d.zone),
     d.dispenser,
-    d.meal ? h('span', { title: d.meal }, String(d.meal).split(':').pop()) : h('span', { class: 'chip chip-info' }, 'manual'),
+    // a MealRun id: "pond:day:meal" names the meal; a bare number is only the run's id
+    d.meal != null ? h('span', { title: `meal run ${d.meal}` }, typeof d.meal === 'number' ? `run #${d.meal}` : String(d.meal).split(':').pop()) : h('span', { class: 'chip chip-info' }, 'manual'),
     grams(d.target_g),
     grams(d.delivered_g),
     d.error_g == null ? '—' : `${d.error_g > 0 ? '+' : ''}${grams(d.error_g)}`,
@@ -43,19 +44,29 @@ function feedChart(box, rows) {
     const r = rows.find((x) => x.day === d && (x.zone || x.pond) === k);
     return r ? Math.round(r.delivered_g) / 1000 : null;
   }));
+  // zones of several ponds may share a name ("Inlet third"): the pond goes first then
+  const manyPonds = new Set(rows.map((r) => r.pond)).size > 1;
+  const seriesLabel = (k) => {
+    const r = rows.find((x) => (x.zone || x.pond) === k);
+    if (!r || !r.zone) return pondName(k);
+    return manyPonds ? `${pondName(r.pond)} · ${zoneName(k)}` : zoneName(k);
+  };
   const width = Math.max(280, box.clientWidth || 600);
   const plot = new uPlot({
     width,
     height: Math.round(Math.min(320, Math.max(220, width * 0.42))),
-    scales: { x: { time: true }, y: { range: (u, min, max) => [0, Math.max(1, max * 1.1)] } },
+    // fixed to the days shown, half a day either side (the points sit at noon): left to itself,
+    // uPlot spans a single day's point over 1,000 days
+    scales: { x: { time: true, auto: false, min: xs[0] - 43200, max: xs[xs.length - 1] + 43200 }, y: { range: (u, min, max) => [0, Math.max(1, max * 1.1)] } },
     axes: [
-      { values: (u, vals) => vals.map((v) => new Date(v * 1000).toISOString().slice(5, 10)), space: 50 },
+      // a tick per day shown (up to two weeks), so a short period does not repeat one date
+      { values: (u, vals) => vals.map((v) => new Date(v * 1000).toISOString().slice(5, 10)), space: 50, ...(xs.length <= 14 ? { splits: () => xs } : {}) },
       { label: 'kg per day', size: 50 },
     ],
     series: [
       { label: 'day', value: (u, v) => (v == null ? '—' : new Date(v * 1000).toISOString().slice(0, 10)) },
       ...keys.map((k, i) => ({
-        label: zoneName(k) !== k ? zoneName(k) : pondName(k),
+        label: seriesLabel(k),
         stroke: PALETTE[i % PALETTE.length], width: 2, points: { show: true, size: 6 },
         value: (u, v) => (v == null ? '—' : `${v.toFixed(1)} kg`),
       })),
@@ -69,7 +80,7 @@ export function render({ params, navigate }) {
   const zoneSel = select({ name: 'zone', testid: 'filter-zone' }, [{ value: '', label: 'All' }, ...zones().map((z) => ({ value: z.id, label: z.name || z.id }))], params.zone);
   const dispSel = select({ name: 'dispenser', testid: 'filter-dispenser' }, [{ value: '', label: 'All' }, ...dispensers().map((d) => d.id)], params.dispenser);
   const statusSel = select({ name: 'status', testid: 'filter-status' }, STATUSES.map((s) => ({ value: s, label: s || 'All' })), params.status);
-  const week = farmDay(new Date(Date.now() - 6 * 86400e3));
+  const week = farmDay(new Date(farmNow() - 6 * 86400e3));
   const from = h('input', { type: 'date', name: 'from', testid: 'filter-from', value: params.from ?? week });
   const to = h('input', { type: 'date', name: 'to', testid: 'filter-to', value: params.to ?? farmToday() });
   const apply = h('button', { type: 'submit', class: 'btn btn-primary', testid: 'history-apply' }, 'Apply');
@@ -129,7 +140,7 @@ export function render({ params, navigate }) {
     .then((r) => { plot = feedChart(chartBox, items(r).filter((x) => !q.zone || x.zone === q.zone)); })
     .catch((e) => replace(chartBox, h('p', { class: 'form-error' }, problemText(e))));
   api('GET', '/reports/fcr', { query: { pond: q.pond || undefined } })
-    .then((r) => replace(fcrBody, items(r).map((x) => h('tr', { testid: 'fcr-row' },
+    .then((r) => replace(fcrBody, !items(r).length ? h('tr', {}, h('td', { colspan: '5', class: 'muted' }, 'No feed conversion figures yet.')) : items(r).map((x) => h('tr', { testid: 'fcr-row' },
       h('td', {}, pondName(x.pond)), h('td', {}, `${x.from || '?'} – ${x.to || '?'}`), h('td', { class: 'num' }, grams(x.feed_g)),
       h('td', { class: 'num' }, grams(x.biomass_gain_g)), h('td', { class: 'num', testid: `fcr-${x.pond}` }, x.fcr == null ? '—' : Number(x.fcr).toFixed(2))))))
     .catch((e) => replace(fcrBody, h('tr', {}, h('td', { colspan: '5', class: 'form-error' }, problemText(e)))));

@@ -31,7 +31,8 @@ function bounds(zs, ds) {
 
 const hopperFraction = (d) => {
   const cap = Number(d.hopper_capacity_g);
-  const g = d.state ? Number(d.state.hopper_g) : NaN;
+  const raw = d.state ? d.state.hopper_g : null;
+  const g = raw === null || raw === undefined || raw === '' ? NaN : Number(raw); // null: not known yet (no refill recorded)
   if (!(cap > 0) || !Number.isFinite(g)) return null;
   return Math.max(0, Math.min(1, g / cap));
 };
@@ -72,6 +73,14 @@ function bar(fraction, { testid, cls, label, pctValue }) {
     h('span', { class: 'bar-text' }, label));
 }
 
+// After a dose: its status when the unit reports one, else its progress if any (the gateway's
+// unit state may carry neither: 0 % would read as "nothing delivered").
+function lastDoseNote(s, prog) {
+  const st = s.dose_status;
+  if (st && st !== 'none' && st !== '?') return `: ${String(st).replace(/_/g, ' ')}`;
+  return prog > 0 ? `: ${pct(prog)}` : '';
+}
+
 function unitCard(d) {
   const kind = unitKind(d);
   const s = d.state || {};
@@ -87,7 +96,7 @@ function unitCard(d) {
       h('span', { class: ['chip', `kind-${kind}`], testid: `unit-state-${d.id}` }, KIND_LABEL[kind])),
     bar(frac, { testid: `hopper-${d.id}`, cls: ['hopper-bar', frac !== null && frac < 0.15 ? 'low' : ''], label: `Hopper ${frac === null ? '—' : `${grams(s.hopper_g)} (${Math.round(frac * 100)} %)`}` }),
     kind === 'feeding' || s.dose_id
-      ? bar(prog / 100, { testid: `progress-${d.id}`, cls: 'progress-bar', pctValue: Math.round(prog), label: kind === 'feeding' ? `Dose #${s.dose_id ?? '?'}: ${grams(s.mass_g)}${target ? ` of ${grams(target)}` : ''} · ${pct(prog)}${s.dose_state ? ` · ${s.dose_state}` : ''}` : `Last dose #${s.dose_id}: ${pct(prog)}` })
+      ? bar(prog / 100, { testid: `progress-${d.id}`, cls: 'progress-bar', pctValue: Math.round(prog), label: kind === 'feeding' ? `Dose #${s.dose_id ?? '?'}: ${grams(s.mass_g)}${target ? ` of ${grams(target)}` : ''} · ${pct(prog)}${s.dose_state ? ` · ${s.dose_state}` : ''}` : `Last dose #${s.dose_id}${lastDoseNote(s, prog)}` })
       : null,
     s.faults && s.faults.length ? h('p', { class: 'faults', testid: `faults-${d.id}` }, 'Fault: ', s.faults.map((f) => String(f).replace(/_/g, ' ')).join(', ')) : null,
     h('p', { class: 'unit-meta muted' }, `mode ${s.mode ?? '—'} · ${s.online === false ? 'no answer since' : 'updated'} ${fmtTime(s.updated_at, { seconds: true })}`),

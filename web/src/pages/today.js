@@ -80,7 +80,11 @@ async function pondSection(pondId, date) {
     all('/meals', { pond: pondId, date }),
     all('/doses', { pond: pondId, from: date, to: date }, 5).catch(() => []),
   ]);
-  const f = plan.factors || {};
+  // a factor is a number, or {value, reason} as the gateway gives it (the reasons are listed below)
+  const f = Object.fromEntries(Object.entries(plan.factors || {}).map(([k, v]) => {
+    const n = Number(v && typeof v === 'object' ? v.value : v);
+    return [k, v == null || !Number.isFinite(n) ? null : Math.round(n * 100) / 100];
+  }));
   const factorText = [
     f.rate_pct != null ? `rate ${f.rate_pct} %/day` : null,
     f.temperature != null ? `temperature ×${f.temperature}` : null,

@@ -154,6 +154,10 @@ private:
         std::uint16_t streamed_mode = 0xFFFF, streamed_dose_state = 0xFFFF;
         std::uint32_t streamed_faults = 0xFFFFFFFF;
         bool streamed_online = false;
+        // the unit's current or last dose, from DoseProgress / DoseResult (UnitState has no progress)
+        std::uint32_t dose_id = 0;
+        double progress_pct = 0;
+        std::string dose_status;
     };
     struct DoseWatch {
         std::int64_t sent_steady_ms = 0;  // real time of the (last) send

@@ -1,0 +1,154 @@
+#!/usr/bin/env bash
+# Browser test of the dashboard against the real system (ctest: e2e_dashboard):
+# two feeder-sitl lines (pond-a on paper-lab, pond-b on random-sea; units 1-3 each, --speed 3), a
+# feeder-bridge --dds per line, and feeder-gateway with config/farm-example.json serving a dashboard
+# built into the build folder, all on a private DDS domain over loopback; then web/tests/e2e.mjs.
+#
+#   tests/e2e/run_e2e.sh [--build DIR] [--source DIR] [--scenarios DIR] [--sitl EXE] [--bridge EXE]
+#                        [--gateway EXE] [--keep] [--serve]
+#
+# Defaults: --source is this checkout, --build is <source>/build, --scenarios ../shared/scenarios,
+# the executables those of --build. Screenshots go to <build>/e2e-shots, logs and state to
+# <build>/e2e-run (kept: ctest shows the log tails on a failure; --keep keeps the state too).
+# --serve starts the same system and waits for Ctrl-C instead of running the browser test.
+# Everything started here is stopped at the end whatever happens (trap).
+#
+# The injected fault (FEEDER_FAULT_CMD): SIGSTOP of pond-b's feeder-sitl. Its three units stop
+# answering, the bridge reports each offline after offline_after failed polls, and the gateway
+# raises a unit_offline alarm per unit. This was chosen over a scenario `faults` entry because it
+# happens exactly when the test asks for it (a scenario fault fires at a fixed plant time, which
+# may fall before the alarm step and would then not be a *new* alarm), and it needs no dose to be
+# running. A watcher started here sends SIGCONT once one unit_offline alarm is acknowledged (the
+# step's end), so the units are back for the later steps; teardown sends SIGCONT too.
+set -euo pipefail
+
+here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
+source_dir=$(cd "$here/../.." && pwd)
+build_dir="" scenarios="" sitl="" bridge="" gateway="" keep=0 serve=0
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --build) build_dir=$2; shift 2 ;;
+    --source) source_dir=$2; shift 2 ;;
+    --scenarios) scenarios=$2; shift 2 ;;
+    --sitl) sitl=$2; shift 2 ;;
+    --bridge) bridge=$2; shift 2 ;;
+    --gateway) gateway=$2; shift 2 ;;
+    --keep) keep=1; shift ;;
+    --serve) serve=1; shift ;;
+    -h|--help) sed -n '2,22p' "$0"; exit 0 ;;
+    *) echo "run_e2e.sh: unknown option $1" >&2; exit 2 ;;
+  esac
+done
+build_dir=$(cd "${build_dir:-$source_dir/build}" && pwd)
+scenarios=${scenarios:-$source_dir/../shared/scenarios}
+sitl=${sitl:-$build_dir/firmware/sim/feeder-sitl}
+bridge=${bridge:-$build_dir/gateway/bus/feeder-bridge}
+gateway=${gateway:-$build_dir/gateway/service/feeder-gateway}
+chromium=${FEEDER_CHROMIUM:-/usr/bin/chromium}
+
+fail() { echo "run_e2e.sh: $*" >&2; exit 1; }
+# what is missing fails the test with what to install: a browser test that cannot run is not a pass
+for t in node npm; do command -v "$t" >/dev/null || fail "'$t' not found: install nodejs and npm (deploy/install-deps.sh)"; done
+[ -x "$chromium" ] || fail "$chromium not found: install chromium (deploy/install-deps.sh)"
+for x in "$sitl" "$bridge" "$gateway"; do [ -x "$x" ] || fail "$x not built"; done
+for s in paper-lab random-sea; do [ -f "$scenarios/$s.json" ] || fail "no scenario $scenarios/$s.json"; done
+
+run="$build_dir/e2e-run"
+shots="$build_dir/e2e-shots"
+rm -rf "$run"
+mkdir -p "$run"
+if [ "$serve" -eq 0 ]; then rm -rf "$shots"; mkdir -p "$shots"; fi
+
+# ---- teardown: every child, whatever happened ------------------------------------------------
+pids=()
+stop_pid() { # SIGCONT first (a stopped process never sees SIGTERM), SIGTERM, 15 s, SIGKILL
+  local p=$1 i
+  kill -0 "$p" 2>/dev/null || { wait "$p" 2>/dev/null || true; return 0; }
+  kill -CONT "$p" 2>/dev/null || true
+  kill -TERM "$p" 2>/dev/null || true
+  for i in $(seq 150); do kill -0 "$p" 2>/dev/null || break; sleep 0.1; done
+  kill -KILL "$p" 2>/dev/null || true
+  wait "$p" 2>/dev/null || true
+}
+teardown() {
+  local rc=$? i
+  trap - EXIT INT TERM
+  for ((i = ${#pids[@]} - 1; i >= 0; i--)); do stop_pid "${pids[i]}"; done # gateway first, lines last
+  if [ "$rc" -ne 0 ]; then
+    for f in gateway bridge-a bridge-b sitl-a sitl-b; do
+      [ -s "$run/$f.log" ] && { echo "--- $run/$f.log (tail)"; tail -n 25 "$run/$f.log"; }
+    done
+  elif [ "$keep" -eq 0 ]; then
+    rm -rf "$run/data" "$run/state-a" "$run/state-b"
+  fi
+  echo "run_e2e.sh: screenshots in $shots, logs in $run (exit $rc)"
+  exit "$rc"
+}
+trap teardown EXIT
+trap 'exit 130' INT
+trap 'exit 143' TERM
+start() { # start LOG CMD...: a child with its output in $run/LOG.log
+  local log=$1; shift
+  "$@" >"$run/$log.log" 2>&1 &
+  pids+=($!)
+}
+
+# ---- the dashboard, built in the build folder ---------------------------------------------------
+dist=$("$here/build_web.sh" "$source_dir/web" "$build_dir/web" | tail -n 1)
+[ -f "$dist/index.html" ] || fail "no dashboard build in $dist"
+
+# ---- the farm: two lines, two bridges, the gateway ----------------------------------------------
+export CYCLONEDDS_URI="file://$source_dir/tests/data/cyclonedds-loopback.xml"
+domain=$(( (RANDOM + $$) % 200 + 1 ))
+start sitl-a "$sitl" --bus "$run/line-a" --units 1-3 --scenario "$scenarios/paper-lab.json" --speed 3 --seed 21
+start sitl-b "$sitl" --bus "$run/line-b" --units 1-3 --scenario "$scenarios/random-sea.json" --speed 3 --seed 22
+sitl_b_pid=${pids[1]}
+for i in $(seq 1200); do [ -L "$run/line-a" ] && [ -L "$run/line-b" ] && break; sleep 0.1; done
+[ -L "$run/line-a" ] && [ -L "$run/line-b" ] || fail "the SITL lines did not come up within 120 s"
+for l in a b; do
+  start "bridge-$l" "$bridge" --bus "$run/line-$l" --bus-name "line-$l" --units 1-3 --state "$run/state-$l" \
+    --dds --domain "$domain"
+done
+# The farm clock: real time, but from 08:00 farm-local of today (between the 06:00 and 11:30
+# meals), so no scheduled meal competes with the test's manual dose and calibration whatever the
+# wall clock says. Of today's date: the dashboard follows the farm clock (GET /farm `now`), but a
+# farm day other than the wall clock's would puzzle whoever reads the screenshots.
+farm_tz=$(node -e 'console.log(JSON.parse(require("fs").readFileSync(process.argv[1])).farm.timezone)' \
+  "$source_dir/config/farm-example.json")
+start_time="$(TZ=$farm_tz date +%F)T08:00:00$(TZ=$farm_tz date +%:z)"
+start gateway "$gateway" --config "$source_dir/config/farm-example.json" --data "$run/data" --web "$dist" \
+  --listen 127.0.0.1:0 --port-file "$run/port" --domain "$domain" --rate-limit 0 \
+  --time-scale 1 --start-time "$start_time"
+for i in $(seq 200); do [ -s "$run/port" ] && break; sleep 0.1; done
+[ -s "$run/port" ] || fail "the gateway did not listen within 20 s"
+url="http://127.0.0.1:$(cat "$run/port")"
+node "$here/wait.mjs" online "$url" 6 60 || fail "not all 6 dispensers online within 60 s"
+echo "run_e2e.sh: gateway $url (DDS domain $domain), dashboard $dist"
+
+if [ "$serve" -eq 1 ]; then
+  echo "run_e2e.sh: serving; pond-b's feeder-sitl is pid $sitl_b_pid; Ctrl-C stops everything"
+  sleep infinity &
+  pids+=($!)
+  wait $! || true
+  exit 0
+fi
+
+# ---- the fault: pond-b's line stops answering; it comes back once the alarm is acknowledged -----
+node "$here/wait.mjs" resume "$url" "$sitl_b_pid" 300 >"$run/fault-watcher.log" 2>&1 &
+pids+=($!)
+export FEEDER_FAULT_CMD="kill -STOP $sitl_b_pid"
+
+# ---- the browser test ----------------------------------------------------------------------------
+export FEEDER_URL="$url" FEEDER_SHOTS="$shots" FEEDER_CHROMIUM="$chromium"
+# the build copy of web/tests/e2e.mjs (build_web.sh copied it), so playwright-core resolves from
+# the copy's node_modules; in the background, so a signal reaches the trap at once
+# (its output also in $run/e2e.log)
+node "$build_dir/web/src/tests/e2e.mjs" >"$run/e2e.log" 2>&1 &
+e2e_pid=$!
+pids+=("$e2e_pid")
+tail -n +1 -f --pid="$e2e_pid" "$run/e2e.log" &
+pids+=($!)
+e2e_rc=0
+wait "$e2e_pid" || e2e_rc=$?
+sleep 0.3 # tail's last lines
+exit "$e2e_rc"

@@ -11,3 +11,4 @@ target_link_libraries(feeder_core PUBLIC feeder_protocol)
 add_dependencies(feeder_core feeder_protocol_generate)
 
 add_subdirectory(sim)
+add_subdirectory(board/stm32f103)

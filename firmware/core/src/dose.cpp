@@ -55,7 +55,8 @@ void SafetyMonitor::configure(const DoseConfig& cfg) {
 
 void SafetyMonitor::reset() {
     same_counts_ = same_imu_ = load_silent_ = imu_silent_ = still_enc_ = 0;
-    flow_window_ = false;
+    flow_[0].open = flow_[1].open = false;
+    flow_started_ = false;
     ticks_ = 0;
 }
 
@@ -109,30 +110,66 @@ FaultCode SafetyMonitor::step(const SensorSample& s, const MassEstimate& e, bool
         enc = enc_hist_[(enc_head_ + kEncHist - back) % kEncHist];
     }
     const float mass = e.mass_g;
-    const float window_g = lagging ? 20.0f : 6.0f;
+    // The best estimate follows the tray while the belt runs, but over a window it can wander by
+    // a sample's noise or two (a wave-correlated residual, a flow that changes under way, the
+    // filter catching up): a window of eight sample noises of belt travel, 3 g at least,
+    // keeps that well inside the 80 % shortfall that means no flow. On a still platform that
+    // is 3 g; in waves it grows. Two windows half a window apart bound the delay to 1.5
+    // windows wherever the flow stops (one window alone may need two).
+    const float window_g = lagging ? 20.0f : (8.0f * e.noise_g > 3.0f ? 8.0f * e.noise_g : 3.0f);
+    const int windows = lagging ? 1 : 2;
     if (filling && cfg_.g_per_count > 0.0f) {
-        if (!flow_window_) {
-            flow_window_ = true;
-            flow_enc_start_ = enc;
-            flow_mass_start_ = mass;
+        for (int w = 0; w < windows; ++w) {
+            FlowWindow& fw = flow_[w];
+            if (!fw.open) {
+                fw.open = true;
+                fw.enc_start = enc;
+                fw.mass_start = mass;
+                fw.need_g = (w == 1 && !flow_started_) ? 1.5f * window_g : window_g;
+            }
+            const float expected_g = cfg_.g_per_count * static_cast<float>(enc - fw.enc_start);
+            if (expected_g >= fw.need_g) {
+                const float got = mass - fw.mass_start;
+                fw.open = false;
+                if (got < 0.2f * expected_g) return FaultCode::kNoFlow;
+            }
         }
-        const float expected_g = cfg_.g_per_count * static_cast<float>(enc - flow_enc_start_);
-        if (expected_g >= window_g) {
-            const float got = mass - flow_mass_start_;
-            flow_window_ = false;
-            if (got < 0.2f * expected_g) return FaultCode::kNoFlow;
-        }
+        flow_started_ = true;
     } else {
-        flow_window_ = false;
+        flow_[0].open = flow_[1].open = false;
+        flow_started_ = false;
     }
     return FaultCode::kNone;
+}
+
+// ---------------------------------------------------------------- AfterFlowLearner
+void AfterFlowLearner::reset(float after_s, float var_s2) {
+    after_s_ = after_s < 0.0f ? 0.0f : (after_s > kMaxS ? kMaxS : after_s);
+    if (!(after_s_ == after_s_)) after_s_ = 0.0f;
+    var_s2_ = var_s2 > 0.0f && var_s2 <= kPriorVarS2 ? var_s2 : kPriorVarS2;
+}
+
+float AfterFlowLearner::observe(float miss_g, float flow_g_s, float var_g2) {
+    if (!(flow_g_s > 1.0e-3f) || !(var_g2 > 0.0f) || !(miss_g == miss_g)) return 0.0f;
+    const float r = var_g2 / (flow_g_s * flow_g_s);
+    const float prior = var_s2_ + kDriftVarS2;
+    const float sd = sqrtf(prior + r);
+    float nu = miss_g / flow_g_s;  // the observed after_s is after_s_ + nu
+    if (nu > 3.0f * sd) nu = 3.0f * sd;
+    if (nu < -3.0f * sd) nu = -3.0f * sd;
+    const float k = prior / (prior + r);
+    after_s_ += k * nu;
+    if (after_s_ < 0.0f) after_s_ = 0.0f;
+    if (after_s_ > kMaxS) after_s_ = kMaxS;
+    var_s2_ = (1.0f - k) * prior;
+    return k;
 }
 
 // ---------------------------------------------------------------- DoseCycle
 void DoseCycle::configure(const DoseConfig& cfg, JournalStore* store) {
     cfg_ = cfg;
     store_ = store;
-    after_s_ = cfg.after_s;
+    after_.reset(cfg.after_s, cfg.after_var_s2);  // 0: unknown, a guess
     after_n_ = cfg.after_n;
     safety_.configure(cfg);
     state_ = DoseState::kIdle;
@@ -254,13 +291,15 @@ ActuatorCommand DoseCycle::step(const SensorSample& s, const MassEstimate& e) {
     const bool moved = s.encoder_counts != last_enc_;
     last_enc_ = s.encoder_counts;
     no_motion_ticks_ = moved ? 0 : no_motion_ticks_ + 1;
+    // how long the tray has been left alone: no belt, no release (idle time counts too)
+    still_ticks_ = (moved || state_ == DoseState::kRelease) ? 0 : (still_ticks_ < 60000 ? still_ticks_ + 1 : still_ticks_);
 
     const bool dose_active = cur_slot_ != nullptr;
     if (f != FaultCode::kNone) last_fault_ = f;
     if (dose_active && f != FaultCode::kNone) {
         // motor off in this very tick; report what was delivered before the fault plus what
         // the belt had already sent on its way (the estimate itself may be what failed)
-        const float after_g = state_ == DoseState::kFill ? last_good_flow_g_s_ * after_s_ : 0.0f;
+        const float after_g = state_ == DoseState::kFill ? last_good_flow_g_s_ * after_.after_s() : 0.0f;
         float mass = last_good_mass_g_;
         if (f == FaultCode::kImuStuck || f == FaultCode::kLoadcellStuck) {
             // found only after a second of repeats: take the mass from before they began and
@@ -319,7 +358,16 @@ ActuatorCommand DoseCycle::step(const SensorSample& s, const MassEstimate& e) {
         const float t = ticks_to_s(state_ticks_);
         // the paper's filter must have seen a still tray for its whole length: after a release
         // (or a hand on the tray) anything sooner is a mix of before and after
-        const bool ready = paper ? t >= fir_wait_s : (t >= cfg_.tare_s && e.sigma_g <= cfg_.sigma_ready_g);
+        // best: the tray must have been still for tare_s (idle time before the dose counts:
+        // the filter has been averaging it all along), and the tare, which enters the delivered
+        // mass one to one, is taken at half the uncertainty the verify accepts. After a release
+        // the filter has restarted: without this the second dose of a pair would start from a
+        // tare averaged over a second or two, twice as uncertain as the first dose's after idling.
+        // At least one whole tick in this state: the tare is a sample taken with the dose under
+        // way, and the live state shows the tare.
+        const bool ready = paper ? t >= fir_wait_s
+                                 : (state_ticks_ >= 2 && ticks_to_s(still_ticks_) >= cfg_.tare_s &&
+                                    e.sigma_g <= 0.5f * cfg_.sigma_ready_g);
         if (ready || t > 8.0f + fir_wait_s) {
             tare_g_ = e.mass_g;
             cur_.tare_g = tare_g_;
@@ -358,13 +406,16 @@ ActuatorCommand DoseCycle::step(const SensorSample& s, const MassEstimate& e) {
                 state_ticks_ = 0;
             }
         } else {
-            // best: predicted stop. What lands after the cut scales with the belt's flow.
-            const float after_g = e.flow_g_s * after_s_;
+            // best: predicted stop. What lands after the cut scales with the belt's flow. The
+            // estimate grows by a tick's flow between two looks, so the crossing is caught
+            // anywhere within that tick: looking half a tick ahead centres it on the target.
+            const float after_g = e.flow_g_s * (after_.after_s() + 0.5f / cfg_.tick_hz);
             if (m + after_g >= cycle_target_g_) {
                 duty_ = 0.0f;
                 cut_ = true;
                 cut_mass_g_ = m;
                 cut_flow_g_s_ = e.flow_g_s;
+                cut_sigma_g_ = e.sigma_g;
                 state_ = DoseState::kSettle;
                 state_ticks_ = 0;
             } else {
@@ -386,20 +437,19 @@ ActuatorCommand DoseCycle::step(const SensorSample& s, const MassEstimate& e) {
         if (paper) {
             ready = t >= fir_wait_s;
         } else {
-            ready = no_motion_ticks_ >= 3 && t >= after_s_ + cfg_.settle_s && e.sigma_g <= cfg_.sigma_ready_g;
+            ready = no_motion_ticks_ >= 3 && t >= after_.after_s() + cfg_.settle_s && e.sigma_g <= cfg_.sigma_ready_g;
             ready = ready || t > 8.0f;
         }
         if (!ready) break;
         if (!paper) {
-            if (cfg_.learn_after && cut_flow_g_s_ > 0.3f) {
-                // learn how long the flow goes on after the cut, dose by dose
-                // a plain mean over the first doses, then an exponential one that follows the feed
-                const float obs = (m - cut_mass_g_) / cut_flow_g_s_;
-                if (after_n_ < 1000) ++after_n_;
-                const float rate = 1.0f / static_cast<float>(after_n_ < 4 ? after_n_ : 4);
-                after_s_ += rate * (obs - after_s_);
-                if (after_s_ < 0.0f) after_s_ = 0.0f;
-                if (after_s_ > 3.0f) after_s_ = 3.0f;
+            if (cfg_.learn_after && cut_flow_g_s_ > 0.0f) {
+                // learn how long the flow goes on after the cut from where this stop ended,
+                // weighted by what it can tell: the estimate's uncertainty at the cut and now,
+                // and the grain of what landed in between
+                const float landed = m - cut_mass_g_;
+                const float var_g2 = cut_sigma_g_ * cut_sigma_g_ + e.sigma_g * e.sigma_g +
+                                     kFeedGrainG * (landed > 0.0f ? landed : 0.0f);
+                if (after_.observe(m - cycle_target_g_, cut_flow_g_s_, var_g2) > 0.0f && after_n_ < 1000) ++after_n_;
             }
             cut_flow_g_s_ = 0.0f;
             if (cycle_target_g_ - m > cfg_.verify_tol_g && topups_ < cfg_.max_topups) {

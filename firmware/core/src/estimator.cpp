@@ -156,6 +156,8 @@ float BiasObserver::apply(int ch, float a) {
 void FlowKalman::configure(float noise_g, int delay_ticks, float g_per_count, float tick_hz) {
     r_ = noise_g * noise_g;
     if (r_ < 1.0e-4f) r_ = 1.0e-4f;
+    r_now_ = r_;
+    kv_ = s_ww_ = s_wv_ = 0.0f;
     delay_ = delay_ticks < 0 ? 0 : (delay_ticks >= kDelayMax ? kDelayMax - 1 : delay_ticks);
     gpc_prior_ = g_per_count;
     tick_hz_ = tick_hz;
@@ -165,7 +167,7 @@ void FlowKalman::configure(float noise_g, int delay_ticks, float g_per_count, fl
 
 void FlowKalman::reset(float mass_g) {
     m_ = mass_g;
-    p_mm_ = r_;
+    p_mm_ = r_now_;
     p_mg_ = 0.0f;
     if (!started_) {
         gpc_ = gpc_prior_;
@@ -177,7 +179,7 @@ void FlowKalman::reset(float mass_g) {
 }
 
 float FlowKalman::sigma_g() const { return sqrtf(p_mm_ > 0.0f ? p_mm_ : 0.0f); }
-float FlowKalman::noise_g() const { return sqrtf(r_); }
+float FlowKalman::noise_g() const { return sqrtf(r_now_); }
 
 float FlowKalman::step(float z, uint32_t enc, bool measured) {
     // encoder delta, delayed by the fall from the belt slot onto the tray
@@ -202,7 +204,10 @@ float FlowKalman::step(float z, uint32_t enc, bool measured) {
     float qg = 0.0f;
     if (flowing) {
         const float inc = gpc_ * de;
-        qm += 0.01f + 0.05f * inc * inc;        // pellet granularity, clumps
+        // granularity: feed arrives in pellets and clumps, so the spread of a tick's mass grows
+        // with the mass (kFeedGrainG), plus a share of the flow itself. A constant instead would
+        // make the filter follow the noisy cell during the slow dribble at the end of a dose.
+        qm += kFeedGrainG * inc + 0.05f * inc * inc;
         const float rel = 0.03f * (gpc_ > 0.0f ? gpc_ : 0.003f);
         qg = rel * rel;                          // flow noise, hopper gain change
     }
@@ -214,15 +219,21 @@ float FlowKalman::step(float z, uint32_t enc, bool measured) {
 
     if (!measured) return m_;
 
+    // Measurement noise: the cell's own (r_, learned while the belt stands still) plus the
+    // motor's vibration, which grows with the belt's speed: kv_ * (counts this tick)^2. One
+    // number for both would carry the full-speed vibration into the still tray after the
+    // stop and make every settled reading look five times noisier than it is.
+    const float w = static_cast<float>(d_now) * static_cast<float>(d_now);
+    r_now_ = r_ + kv_ * w;
     const float nu = z - m_;
-    const float s = p_mm_ + r_;
+    const float s = p_mm_ + r_now_;
     // A change far beyond the filter's belief on two ticks running, the same way, is a real
     // jump (hand-added feed, a tipped tray): restart there instead of averaging it in slowly.
     // One wild sample alone is not believed.
     const bool wild = nu * nu > 25.0f * s && nu * nu > 1.0f;
     if (wild && jump_pending_ && (nu > 0.0f) == (jump_sign_ > 0)) {
         m_ = z;  // the newer sample: the older one may straddle the jump
-        p_mm_ = r_;
+        p_mm_ = r_now_;
         p_mg_ = 0.0f;
         jump_pending_ = false;
         z_hist_[0] = z;
@@ -236,9 +247,17 @@ float FlowKalman::step(float z, uint32_t enc, bool measured) {
     // measurement noise from the innovations (any spectrum, unlike sample differences),
     // clipped so a single outlier moves it little
     float v = nu * nu - p_mm_;
-    if (v > 9.0f * r_) v = 9.0f * r_;
-    r_ += 0.01f * (v - r_);
-    if (r_ < 1.0e-4f) r_ = 1.0e-4f;
+    if (v > 9.0f * r_now_) v = 9.0f * r_now_;
+    if (d_now == 0 && !flowing) {
+        r_ += 0.01f * (v - r_);
+        if (r_ < 1.0e-4f) r_ = 1.0e-4f;
+    } else if (d_now > 0) {
+        // least-squares slope of the excess over the still noise against w, old speeds
+        // forgotten slowly (a few hundred moving ticks)
+        s_ww_ = 0.995f * s_ww_ + w * w;
+        s_wv_ = 0.995f * s_wv_ + w * (v - r_);
+        kv_ = s_wv_ > 0.0f ? s_wv_ / s_ww_ : 0.0f;
+    }
 
     const float km = p_mm_ / s, kg = p_mg_ / s;
     m_ += km * nu;
@@ -274,6 +293,7 @@ void MassEstimator::reset() {
     fir_.reset();
     kf_.configure(cfg_.noise_g, cfg_.flow_delay_ticks, cfg_.g_per_count, cfg_.tick_hz);
     ticks_ = 0;
+    comp_ready_ = false;
 }
 
 void MassEstimator::restart(float mass_g) {
@@ -289,6 +309,8 @@ MassEstimate MassEstimator::step(const SensorSample& s) {
     SensorSample in = s;
     if (!s.load_new && ticks_ > 0) in.load_counts = last_counts_;
     last_counts_ = in.load_counts;
+    float bias_before[BiasObserver::kChannels];
+    for (int i = 0; i < BiasObserver::kChannels; ++i) bias_before[i] = tracker_.bias_observer().bias(i);
     tracker_.step(in);
     ++ticks_;
 
@@ -312,10 +334,34 @@ MassEstimate MassEstimator::step(const SensorSample& s) {
     }
     case Pipeline::kBest: {
         out.raw_g = best_mass(tracker_.best(), cfg_.best_p);
-        out.mass_g = kf_.step(out.raw_g, in.encoder_counts, s.load_new);
+        // The heave bias observer refines its estimates every tick (fast after a start, then
+        // ever slower). Every sample the filter has averaged was compensated with the older
+        // estimates: carry the filtered mass to the newer ones, or the start-up transient stays
+        // in the average for as long as the filter remembers (its idle memory is many seconds).
+        // A heave bias b moves the axial factor by -W b / g, the mass by (M + m) W b / g.
+        if (kf_.started()) {
+            float dax = 0.0f;
+            for (int i = 0; i < BiasObserver::kChannels; ++i)
+                dax += cfg_.best_p[kW0 + i] * (tracker_.bias_observer().bias(i) - bias_before[i]);
+            kf_.shift((cfg_.best_p[kTareG] + kf_.mass_g()) * dax / tracker_.best().gravity_m_s2);
+        }
+        // Right after a start the observer knows the heave biases only to its prior: samples
+        // whose compensation is less certain than their own noise would dominate the average
+        // for the filter's whole memory. They are skipped until the observer has converged
+        // that far (a second or two), or in any case after ten seconds.
+        if (!comp_ready_) {
+            float w2 = 0.0f;
+            for (int i = 0; i < BiasObserver::kChannels; ++i) w2 += cfg_.best_p[kW0 + i] * cfg_.best_p[kW0 + i];
+            const float k = (cfg_.best_p[kTareG] + out.raw_g) / tracker_.best().gravity_m_s2;
+            const float noise = kf_.noise_g();
+            comp_ready_ = tracker_.primed() && (k * k * w2 * tracker_.bias_observer().bias_var() <= noise * noise ||
+                                                static_cast<float>(ticks_) > 10.0f * cfg_.tick_hz);
+        }
+        out.mass_g = kf_.step(out.raw_g, in.encoder_counts, s.load_new && comp_ready_);
         out.sigma_g = kf_.sigma_g();
+        out.noise_g = kf_.noise_g();
         out.flow_g_s = kf_.flow_g_s();
-        out.valid = tracker_.primed();
+        out.valid = comp_ready_;
         break;
     }
     }

@@ -615,8 +615,10 @@ bool DispenserRegisters::apply(const uint16_t* img) {
     if (get_bits(img, p::kRegAfterS) == get_bits(active_, p::kRegAfterS)) {
         c.dose.after_s = app_.dose().after_s();
         c.dose.after_n = app_.dose().after_n();
+        c.dose.after_var_s2 = app_.dose().after_var_s2();
     } else {
         c.dose.after_n = 0;
+        c.dose.after_var_s2 = 0.0f;  // a value given by hand: learned afresh from it
     }
     // the controller the bridge uses by default must accept the set; the others are checked when
     // a dose starts with them (the dose then ends failed, answered bad_target)

@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -17,7 +18,82 @@ using nlohmann::json;
 
 json Identification::to_json() const {
     return {{"k_g_s", fit.k_g_s}, {"t_s", fit.t_s}, {"dead_time_s", fit.dead_time_s}, {"rmse_g", fit.rmse_g},
-            {"kp_duty_per_g", fit.kp_duty_per_g}, {"deadzone_duty", deadzone_duty}, {"g_per_count", g_per_count}};
+            {"kp_duty_per_g", fit.kp_duty_per_g}, {"deadzone_duty", deadzone_duty}, {"g_per_count", g_per_count},
+            {"motor_tau_s", motor_tau_s}, {"transport_s", transport_s}};
+}
+
+double fit_motor_lag(const std::vector<double>& t, const std::vector<double>& c) {
+    if (t.size() != c.size() || t.size() < 3) throw std::invalid_argument("fit_motor_lag: too few samples");
+    const auto sse = [&](double tau) {
+        double sxy = 0, sxx = 0;
+        std::vector<double> x(t.size());
+        for (size_t i = 0; i < t.size(); ++i) {
+            x[i] = tau > 0 ? t[i] - tau * (1.0 - std::exp(-t[i] / tau)) : t[i];
+            sxy += x[i] * c[i];
+            sxx += x[i] * x[i];
+        }
+        const double a = sxx > 0 ? sxy / sxx : 0.0;
+        double r = 0;
+        for (size_t i = 0; i < t.size(); ++i) r += (c[i] - a * x[i]) * (c[i] - a * x[i]);
+        return r;
+    };
+    // coarse scan up to a third of the record, then golden section around the best
+    const double hi = t.back() / 3.0, step = hi / 300.0;
+    double best = 0, best_r = sse(0);
+    for (double tau = step; tau <= hi; tau += step) {
+        const double r = sse(tau);
+        if (r < best_r) best_r = r, best = tau;
+    }
+    double a = std::max(0.0, best - step), b = best + step;
+    const double gr = 0.5 * (std::sqrt(5.0) - 1.0);
+    for (int it = 0; it < 60; ++it) {
+        const double x1 = b - gr * (b - a), x2 = a + gr * (b - a);
+        if (sse(x1) < sse(x2)) b = x2; else a = x1;
+    }
+    return 0.5 * (a + b);
+}
+
+double fit_transport_delay(const std::vector<double>& t, const std::vector<double>& m, const std::vector<double>& c,
+                           const std::vector<int>& start, double max_s) {
+    if (t.size() != m.size() || t.size() != c.size() || t.size() < 4 || start.size() < 2)
+        throw std::invalid_argument("fit_transport_delay: too few samples or pulses");
+    const double dt = t[1] - t[0];
+    // counts at any time, by linear interpolation between the samples
+    const auto counts_at = [&](double tt) {
+        const double x = (tt - t[0]) / dt;
+        if (x <= 0) return c.front();
+        const size_t i = static_cast<size_t>(x);
+        if (i + 1 >= c.size()) return c.back();
+        const double f = x - static_cast<double>(i);
+        return c[i] * (1.0 - f) + c[i + 1] * f;
+    };
+    const auto sse = [&](double d) {
+        double r = 0;
+        for (size_t j = 0; j + 1 < start.size(); ++j) {
+            const int a = start[j], b = start[j + 1];
+            const double c0 = c[a], carried = c[b - 1] - c0;
+            double n = 0, sx = 0, sy = 0, sxx = 0, sxy = 0;
+            for (int i = a; i < b; ++i) {
+                const double x = std::clamp(counts_at(t[i] - d) - c0, 0.0, carried);
+                n += 1, sx += x, sy += m[i], sxx += x * x, sxy += x * m[i];
+            }
+            const double det = n * sxx - sx * sx;
+            const double g = det > 0 ? (n * sxy - sx * sy) / det : 0.0;
+            const double lvl = (sy - g * sx) / n;
+            for (int i = a; i < b; ++i) {
+                const double x = std::clamp(counts_at(t[i] - d) - c0, 0.0, carried);
+                const double e = m[i] - lvl - g * x;
+                r += e * e;
+            }
+        }
+        return r;
+    };
+    double best = 0, best_r = sse(0);
+    for (double d = 0.005; d <= max_s; d += 0.005) {
+        const double r = sse(d);
+        if (r < best_r) best_r = r, best = d;
+    }
+    return best;
 }
 
 Identification identify(const Scenario& scen, uint64_t seed, const EstimatorConfig& cal) {
@@ -64,6 +140,47 @@ Identification identify(const Scenario& scen, uint64_t seed, const EstimatorConf
         const int ea = std::max(0, a - lag), eb = std::max(0, b - lag);
         const double dc = static_cast<double>(enc[eb]) - static_cast<double>(enc[ea]);
         id.g_per_count = dc > 0 ? (m[b] - m[a]) / dc : 0.0;
+    }
+    {
+        // the belt's own lag from the step's encoder: counts from rest, first order
+        PlantOptions po;
+        po.seed = seed + 2;
+        Plant p(s, po);
+        std::vector<double> t, c;
+        ActuatorCommand full;
+        full.motor_duty = 1.0f;
+        const double c0 = p.tick({}).encoder_counts;
+        for (int k = 0; k < static_cast<int>(10 * rate); ++k) {
+            t.push_back((k + 1) / rate);
+            c.push_back(static_cast<double>(p.tick(full).encoder_counts) - c0);
+        }
+        id.motor_tau_s = fit_motor_lag(t, c);
+        // then start/stop pulses for the delay from the belt to the reading: long enough off
+        // for the belt to coast out and the last feed to land
+        MassEstimator est;
+        est.configure(cal, Pipeline::kUncompensated);
+        for (int k = 0; k < static_cast<int>(2 * rate); ++k) est.step(p.tick({}));
+        const double on_s = std::max(3.0, 6.0 * id.motor_tau_s);
+        const double off_s = std::max(4.0, 8.0 * id.motor_tau_s + 2.0);
+        std::vector<double> tp, mp, cp;
+        std::vector<int> starts;
+        const int pulses = 4;
+        const int n_on = static_cast<int>(on_s * rate), n_all = static_cast<int>((on_s + off_s) * rate);
+        for (int j = 0; j < pulses; ++j) {
+            starts.push_back(static_cast<int>(tp.size()));
+            for (int k = 0; k < n_all; ++k) {
+                ActuatorCommand cmd;
+                cmd.motor_duty = k < n_on ? 1.0f : 0.0f;
+                const SensorSample smp = p.tick(cmd);
+                tp.push_back(static_cast<double>(tp.size() + 1) / rate);
+                mp.push_back(est.step(smp).mass_g);
+                cp.push_back(static_cast<double>(smp.encoder_counts));
+            }
+        }
+        starts.push_back(static_cast<int>(tp.size()));
+        // counts and mass are sampled at the same tick ends: the shift between them is the
+        // delay (the impact of the falling feed makes the reading lead the mass a little)
+        id.transport_s = fit_transport_delay(tp, mp, cp, starts, 1.5);
     }
     {
         // dead zone: raise the duty slowly until the belt's encoder moves
@@ -128,6 +245,11 @@ DoseOutcome run_dose(SimDispenser& d, const DoseCommand& cmd, double max_s, bool
     return out;
 }
 
+double second_dose_hopper_g(double left_g, double target_g) {
+    const double need_g = 1.1 * target_g;
+    return left_g < need_g ? need_g : left_g;
+}
+
 void release_tray(SimDispenser& d) {
     d.app().release();
     const double rate = d.plant().scenario().control_rate_hz;
@@ -176,10 +298,22 @@ AppConfig commission(const Scenario& s, Pipeline p, const CommissionOptions& o, 
     dc.tray_capacity_g = static_cast<float>(s.feeder.tray_capacity_g);  // a property of the design
     if (p == Pipeline::kBest) {
         cfg.estimator.g_per_count = static_cast<float>(id.g_per_count);
+        // The step fit cannot tell the motor's lag from a slow wander of the flow (its T and
+        // dead time trade against each other and against the flow noise from one run to the
+        // next); the encoder shows the belt itself, and pulses the delay from belt to reading.
         cfg.estimator.flow_delay_ticks =
-            static_cast<int16_t>(std::clamp<long>(std::lround(id.fit.dead_time_s * hz), 0, 7));
+            static_cast<int16_t>(std::clamp<long>(std::lround(id.transport_s * hz), 0, 7));
         dc.deadzone_duty = static_cast<float>(id.deadzone_duty);
-        dc.after_s = static_cast<float>(id.fit.t_s);
+        // what lands after a cut: the belt's coast plus the feed in flight, refined by the trial
+        // doses; known to about a tenth of a second (the filter's whole-tick delay, the impact)
+        dc.after_s = static_cast<float>(id.motor_tau_s + id.transport_s);
+        dc.after_var_s2 = 0.01f;
+        // Eq. 11 on the lag that is left in the loop: the predicted stop already accounts for
+        // the transport, so the motor's lag is what the P gain must respect.
+        const float kp_best = static_cast<float>(
+            calib::p_gain_for_damping(id.fit.k_g_s, std::max(id.motor_tau_s, 1.0 / s.control_rate_hz), 1.0));
+        for (auto& c : dc.controllers) c.kp_duty_per_g = kp_best;
+        dc.controllers[2].str.kmax = 20.0f * kp_best;
     }
 
     // trial doses with the P controller at full storage: the paper's offset, the best
@@ -213,6 +347,7 @@ AppConfig commission(const Scenario& s, Pipeline p, const CommissionOptions& o, 
         if (p == Pipeline::kBest) {  // learned, kept in flash
             dc.after_s = d.app().dose().after_s();
             dc.after_n = d.app().dose().after_n();
+            dc.after_var_s2 = d.app().dose().after_var_s2();
         }
         trials.push_back({{"target_g", targets[i % 5]}, {"reported_g", reported}});
     }
@@ -221,6 +356,19 @@ AppConfig commission(const Scenario& s, Pipeline p, const CommissionOptions& o, 
 
     calib::FuzzyTrainOptions fo;
     fo.fcm.seed = o.seed;
+    if (p == Pipeline::kBest) {
+        // Most of a P dose is spent saturated at full duty far from the target: clustered as
+        // they are, those points take four of the five rules and leave one to span the whole
+        // approach, which then crawls over tens of grams. The law only has a shape where it
+        // is not saturated, so the best pipeline trains on the approach: errors up to three
+        // times the P law's saturation knee (1 / kp); beyond that the input saturates to the
+        // last rule, full duty.
+        const double knee_g = 1.0 / std::max(1e-6f, dc.controllers[0].kp_duty_per_g);
+        std::vector<calib::Point2> near;
+        for (const auto& q : pts)
+            if (q[0] <= 3.0 * knee_g) near.push_back(q);
+        if (near.size() >= 50) pts.swap(near);
+    }
     dc.controllers[1].fuzzy = calib::train_fuzzy(pts, fo);
 
     if (report != nullptr) {
@@ -298,6 +446,8 @@ json bench_table4(const Scenario& s, const Table4Options& o) {
                     idle(d, 10);
                     const bool fig = (target == 100 && r == 0);
                     for (int stage = 0; stage < 2; ++stage) {
+                        if (stage == 1) d.plant().set_hopper(second_dose_hopper_g(d.plant().truth().hopper_g, target));
+                        const double hopper_g = d.plant().truth().hopper_g;
                         DoseCommand cmd;
                         cmd.dose_id = static_cast<uint32_t>(1 + stage + 2 * (r + 100 * (k + 10 * target)));
                         cmd.target_mg = static_cast<int32_t>(target * 1000);
@@ -313,6 +463,7 @@ json bench_table4(const Scenario& s, const Table4Options& o) {
                                          {"storage", stage == 0 ? "first" : "second"}, {"run", r},
                                          {"error_g", res.error_g}, {"reported_g", res.reported_g},
                                          {"duration_s", res.duration_s}, {"time_ratio", ratio},
+                                         {"hopper_start_g", hopper_g},
                                          {"status", static_cast<int>(res.status)},
                                          {"fault", fault_name(res.fault)}});
                         if (fig) {
@@ -339,6 +490,7 @@ json bench_table4(const Scenario& s, const Table4Options& o) {
     out["doses"] = doses;
     out["commissioning"] = commissioning;
     out["protocol"] = {{"targets_g", {100, 250, 500}}, {"hopper_start_g", s.feeder.hopper_capacity_g},
+                       {"second_dose_hopper", "what the first dose left, topped up to 1.1 x target when less"},
                        {"error", "true tray mass 2 s after done minus the tray mass at the dose's start, minus the target"},
                        {"robustness", "|MAE(second) - MAE(first)| / MAE(first), %"},
                        {"critical", "the larger of first and second"}};

@@ -75,6 +75,7 @@ struct DoseConfig {
     float after_s = 0.45f;               // mass still to come after cut-off = flow * after_s
     bool learn_after = true;             // refine after_s dose by dose from what landed
     uint16_t after_n = 0;                // doses after_s has learned from (kept with it)
+    float after_var_s2 = 0.0f;           // its variance, kept with it (0 = unknown: a guess)
     float dribble = 0.12f;               // minimum drive above the dead zone near the end
     float verify_tol_g = 0.15f;          // a shortfall above this is topped up
     int16_t max_topups = 3;
@@ -89,6 +90,34 @@ struct DoseConfig {
     float nominal_flow_g_s = 3.0f;       // identified flow at full drive (timeouts, no-flow check)
     float g_per_count = 0.0f;            // identified belt mass per encoder count (0 = unknown)
     float release_s = 2.5f;              // servo held, then the tray settles
+};
+
+// What still lands after the belt is told to stop is flow x after_s: the belt's coast (its lag)
+// and the feed in flight. A scalar Kalman filter learns after_s dose by dose. Each cut gives
+// an observation: the verify finds the tray `miss` grams over the cycle's target after a cut
+// at flow f, so the stop should have been predicted miss / f seconds earlier (what the
+// estimate overshot by between two looks at the crossing is in it, so it is learned too). The
+// miss in grams is as uncertain as the estimate at the cut and at the verify (and the grain of
+// what landed between), so in seconds its variance is var_g / f^2: a dose cut at a low flow
+// tells less about after_s than one cut at a high flow, and a single noisy dose moves it by
+// its weight, not by a fixed share. A small random walk per dose lets it follow a changing
+// feed; an observation beyond three of its expected sigmas (a clump after the cut) is
+// clipped there.
+class AfterFlowLearner {
+public:
+    static constexpr float kPriorVarS2 = 0.0625f;  // (0.25 s)^2: a value that is only a guess
+    static constexpr float kDriftVarS2 = 1.0e-4f;  // (0.01 s)^2 per dose
+    static constexpr float kMaxS = 3.0f;
+    void reset(float after_s, float var_s2);
+    // One cut at `flow_g_s` that ended `miss_g` over its target (negative: short), `var_g2`
+    // the variance of that miss. Returns the gain applied (0: nothing learned, e.g. no flow).
+    float observe(float miss_g, float flow_g_s, float var_g2);
+    float after_s() const { return after_s_; }
+    float var_s2() const { return var_s2_; }
+
+private:
+    float after_s_ = 0.45f;
+    float var_s2_ = kPriorVarS2;
 };
 
 struct DoseCommand {
@@ -117,9 +146,14 @@ private:
     int load_silent_ = 0, imu_silent_ = 0;
     uint32_t last_enc_ = 0;
     int still_enc_ = 0;
-    uint32_t flow_enc_start_ = 0;
-    float flow_mass_start_ = 0.0f;
-    bool flow_window_ = false;
+    struct FlowWindow {
+        uint32_t enc_start = 0;
+        float mass_start = 0.0f;
+        float need_g = 0.0f;
+        bool open = false;
+    };
+    FlowWindow flow_[2] = {};
+    bool flow_started_ = false;
     uint32_t ticks_ = 0;
     static constexpr int kEncHist = 48;  // > the paper filter's 42-tick delay
     uint32_t enc_hist_[kEncHist] = {};
@@ -147,7 +181,8 @@ public:
     float duty() const { return duty_; }
     uint32_t dose_ticks() const { return dose_ticks_; }  // ticks since the dose started
     const DoseConfig& config() const { return cfg_; }
-    float after_s() const { return after_s_; }
+    float after_s() const { return after_.after_s(); }
+    float after_var_s2() const { return after_.var_s2(); }
     uint16_t after_n() const { return after_n_; }
     const Journal& journal() const { return journal_; }
     const JournalEntry* last_result() const { return journal_.recent(0); }
@@ -178,9 +213,10 @@ private:
     bool release_requested_ = false;
     bool release_then_idle_ = false;
     uint32_t state_ticks_ = 0, dose_ticks_ = 0, no_motion_ticks_ = 0;
+    uint16_t still_ticks_ = 0;  // tray left alone: belt still, no release
     float cycle_target_g_ = 0.0f, tare_g_ = 0.0f, delivered_now_g_ = 0.0f;
-    float cut_mass_g_ = 0.0f, cut_flow_g_s_ = 0.0f;
-    float after_s_ = 0.45f;
+    float cut_mass_g_ = 0.0f, cut_flow_g_s_ = 0.0f, cut_sigma_g_ = 0.0f;
+    AfterFlowLearner after_{};
     uint16_t after_n_ = 0;
     float last_good_mass_g_ = 0.0f, last_good_flow_g_s_ = 0.0f;
     // the last ticks' mass and encoder, for faults that are recognised only after repeats

@@ -11,6 +11,11 @@ namespace feeder {
 
 enum class Pipeline : uint8_t { kPaper = 0, kBest = 1, kUncompensated = 2 };
 
+// Grain of the feed: beyond what the belt's encoder predicts, a tick's mass varies as if it came
+// in grains of this many grams (variance = grain x mass, g^2 per g). Less than a pellet of 2-3 mm:
+// pellets leave the slot in a file, not at random; clumps come on top, rarely.
+constexpr float kFeedGrainG = 0.01f;
+
 // Everything the estimators know about the dispenser: fitted by calibration, stored in flash.
 struct EstimatorConfig {
     float tick_hz = 10.0f;
@@ -38,6 +43,7 @@ public:
     void predict_update();         // once per tick, before apply()
     float apply(int ch, float a);  // returns a minus its estimated bias
     float bias(int ch) const { return x_[ch][2]; }
+    float bias_var() const { return p_[2][2]; }  // variance of every channel's bias estimate
 
 private:
     float dt_ = 0.1f;
@@ -58,6 +64,7 @@ public:
     float pitch_rad() const { return best_.theta_rad[0]; }
     float pitch_rate_rad_s() const { return best_.wy[0]; }
     float pitch_accel_rad_s2() const { return best_.aly_mean; }
+    const BiasObserver& bias_observer() const { return bias_; }
     bool primed() const { return count_ >= 3; }
 
 private:
@@ -74,6 +81,7 @@ struct MassEstimate {
     float mass_g = 0.0f;      // filtered estimate of the feed on the tray
     float raw_g = 0.0f;       // this tick's model output before filtering
     float sigma_g = 0.0f;     // 1-sigma uncertainty of mass_g (best only; 0 when unknown)
+    float noise_g = 0.0f;     // 1-sigma noise of one raw sample now (best only)
     float flow_g_s = 0.0f;    // estimated inflow rate (best only)
     bool valid = false;       // false until the filter has enough history
 };
@@ -87,6 +95,10 @@ public:
     void reset(float mass_g);
     float step(float z_g, uint32_t encoder_counts, bool measured);
     float mass_g() const { return m_; }
+    bool started() const { return started_; }
+    // Moves the mass state (and nothing else) by dm: a known change of the model's calibration
+    // that applies to every sample averaged so far.
+    void shift(float dm_g) { m_ += dm_g; }
     float sigma_g() const;
     float g_per_count() const { return gpc_; }
     float flow_g_s() const { return flow_g_s_; }
@@ -97,7 +109,10 @@ private:
     float m_ = 0.0f, gpc_ = 0.0f;
     float p_mm_ = 1.0e4f, p_mg_ = 0.0f, p_gg_ = 0.0f;
     float gpc_prior_ = 0.0f;
-    float r_ = 0.25f;           // measurement variance, adapted online
+    float r_ = 0.25f;           // measurement variance of a still belt, adapted online
+    float kv_ = 0.0f;           // vibration variance per (encoder counts per tick)^2, learned
+    float s_ww_ = 0.0f, s_wv_ = 0.0f;  // its least-squares sums
+    float r_now_ = 0.25f;       // this tick's measurement variance: r_ + kv_ * counts^2
     float z_hist_[1] = {};
     bool jump_pending_ = false;
     int8_t jump_sign_ = 0;
@@ -133,6 +148,7 @@ private:
     FlowKalman kf_{};
     int32_t last_counts_ = 0;
     uint32_t ticks_ = 0;
+    bool comp_ready_ = false;  // best: the heave compensation is good enough to average
 };
 
 }  // namespace feeder

@@ -16,13 +16,27 @@
 namespace feeder::sim {
 
 // The paper's step test (full duty, no motion) plus what the best pipeline also needs: the
-// belt's dead zone (slow duty sweep) and grams per encoder count.
+// belt's dead zone (slow duty sweep), grams per encoder count, the motor's own lag from the
+// encoder (which the flow noise does not touch, unlike the mass) and the delay from the belt to
+// the reading from a few start/stop pulses.
 struct Identification {
     calib::StepFit fit;
     double deadzone_duty = 0;
     double g_per_count = 0;
+    double motor_tau_s = 0;   // first-order lag of the belt speed, fitted to the encoder
+    double transport_s = 0;   // belt slot to the reading (fall, converter, impact), from pulses
     nlohmann::json to_json() const;
 };
+// The encoder's counts after a duty step at t = 0 from rest: A (t - tau (1 - exp(-t / tau))).
+// Least squares over tau (A in closed form for each); samples at t_s[i] > 0.
+double fit_motor_lag(const std::vector<double>& t_s, const std::vector<double>& counts);
+// Delay d of the mass behind the belt over start/stop pulses: in pulse j (samples
+// [start[j], start[j+1]) ), mass = b_j + g_j * (counts(t - d) - counts at the pulse's start),
+// capped at what the pulse carried; b_j and g_j in closed form, d by a scan to max_s.
+// The per-pulse gain absorbs the flow's slow irregularity, the free level its drift.
+double fit_transport_delay(const std::vector<double>& t_s, const std::vector<double>& mass_g,
+                           const std::vector<double>& counts, const std::vector<int>& pulse_start,
+                           double max_s = 1.5);
 Identification identify(const Scenario& s, uint64_t seed, const EstimatorConfig& cal);
 
 struct DoseTraceRow {
@@ -42,6 +56,11 @@ struct DoseOutcome {
 DoseOutcome run_dose(SimDispenser& d, const DoseCommand& cmd, double max_s = 900, bool trace = false);
 // Tips the tray and waits for the release to finish.
 void release_tray(SimDispenser& d);
+// Table 4's second dose runs on what the first left in the hopper (the paper's partial
+// storage). A hopper that cannot hold the whole second dose would score the feed that is
+// missing, not the controller (two 500 g doses from a 1000 g hopper end short by the first
+// one's excess), so it is topped up to the dose plus a tenth, which keeps it partial.
+double second_dose_hopper_g(double left_g, double target_g);
 
 struct CommissionOptions {
     uint64_t seed = 1;

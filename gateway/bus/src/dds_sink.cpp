@@ -7,22 +7,14 @@
 
 #include <spdlog/spdlog.h>
 
+#include "feeder/dds/strings.hpp"
+
 namespace feeder::bus {
 
 namespace {
 
-// Bounded IDL strings are char arrays; truncate (the bus name is at most 32 in the IDL too).
-template <std::size_t N>
-void put(char (&dst)[N], const std::string& src) {
-    const std::size_t n = src.size() < N - 1 ? src.size() : N - 1;
-    std::memcpy(dst, src.data(), n);
-    dst[n] = '\0';
-}
-
-template <std::size_t N>
-std::string get(const char (&src)[N]) {
-    return std::string(src, strnlen(src, N));
-}
+using dds::get;
+using dds::put;
 
 // A write that fails (e.g. TIMEOUT on a full reliable history) is logged; the line thread goes on.
 template <class F>

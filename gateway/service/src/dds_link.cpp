@@ -9,23 +9,15 @@
 #include <spdlog/spdlog.h>
 
 #include "feeder/dds/dds.hpp"
+#include "feeder/dds/strings.hpp"
 #include "feeder/service/dose_link.hpp"
 
 namespace feeder::service {
 
 namespace {
 
-template <std::size_t N>
-void put(char (&dst)[N], const std::string& src) {
-    const std::size_t n = src.size() < N - 1 ? src.size() : N - 1;
-    std::memcpy(dst, src.data(), n);
-    dst[n] = '\0';
-}
-
-template <std::size_t N>
-std::string get(const char (&src)[N]) {
-    return std::string(src, strnlen(src, N));
-}
+using dds::get;
+using dds::put;
 
 bus::UnitStateMsg from_dds(const feeder_UnitState& s) {
     bus::UnitStateMsg m;

@@ -19,6 +19,7 @@
 #include <vector>
 
 #include "feeder/dds/dds.hpp"
+#include "proc_support.hpp"
 
 #if defined(FEEDER_SITL_EXE) && defined(FEEDER_BRIDGE_EXE) && defined(FEEDER_DDS_LOOPBACK_XML)
 
@@ -36,50 +37,8 @@ std::string str(const char (&s)[N]) {
     return std::string(s, strnlen(s, N));
 }
 
-// A child process from argv, stdout and stderr to `log`; SIGTERM and a bounded wait at the end.
-struct Child {
-    pid_t pid = -1;
-    Child(std::vector<std::string> args, const fs::path& log) {
-        pid = fork();
-        if (pid == 0) {
-            const int fd = open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-            if (fd >= 0) {
-                dup2(fd, 1);
-                dup2(fd, 2);
-            }
-            std::vector<char*> argv;
-            for (auto& a : args) argv.push_back(a.data());
-            argv.push_back(nullptr);
-            execv(argv[0], argv.data());
-            _exit(127);
-        }
-    }
-    // SIGTERM, then up to 15 s for the exit (SIGKILL after that); the wait status, -1 if killed.
-    int stop() {
-        if (pid <= 0) return 0;
-        kill(pid, SIGTERM);
-        int st = 0;
-        for (int i = 0; i < 300; ++i) {
-            if (waitpid(pid, &st, WNOHANG) == pid) {
-                pid = -1;
-                return st;
-            }
-            std::this_thread::sleep_for(50ms);
-        }
-        kill(pid, SIGKILL);
-        waitpid(pid, &st, 0);
-        pid = -1;
-        return -1;
-    }
-    ~Child() { stop(); }
-};
-
-std::string slurp(const fs::path& p) {
-    std::ifstream f(p);
-    std::stringstream ss;
-    ss << f.rdbuf();
-    return ss.str();
-}
+using feeder::test::Child;
+using feeder::test::slurp;
 
 }  // namespace
 

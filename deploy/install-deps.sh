@@ -16,6 +16,8 @@ PACKAGES=(
   # firmware cross build
   gcc-arm-none-eabi libnewlib-arm-none-eabi
   libstdc++-arm-none-eabi-newlib libstdc++-arm-none-eabi-dev binutils-arm-none-eabi
+  # the firmware image in the loop: QEMU's netduino2 (Cortex-M3) runs the F103-linked image
+  qemu-system-arm
   # plots of benchmark results
   gnuplot-nox
   # the wire: a Modbus master nobody here wrote, for the register-map test

@@ -529,13 +529,24 @@ struct RegisterInfo {
     uint8_t table;   // Table
     uint8_t block;   // index into kBlocks
     int64_t min_raw, max_raw;  // 64-bit so u32 ranges up to 0xFFFFFFFF fit
+#if !defined(FEEDER_PROTO_NO_NAMES)
     const char* name;
     const char* unit;
+#endif
     float scale;
     float min_f, max_f;
     uint8_t enum_kind;  // 0 none, 1 values, 2 bits: valid_value() also checks membership
     uint8_t enum_id;    // index of the enumeration (see enum_valid)
 };
+
+""")
+    o.append("""// The firmware image builds with FEEDER_PROTO_NO_NAMES: it never prints a register's name or
+// unit, and the strings with their pointers would cost some 5 KB of its 48 KB of flash.
+#if defined(FEEDER_PROTO_NO_NAMES)
+#define FEEDER_PROTO_TEXT(name, unit)
+#else
+#define FEEDER_PROTO_TEXT(name, unit) name, unit,
+#endif
 
 """)
     enum_ids = {name: i for i, name in enumerate(s["enums"])}
@@ -561,7 +572,7 @@ struct RegisterInfo {
                 acc = {"R": "kRead", "W": "kWrite", "RW": "kReadWrite"}[r["access"]]
                 rows.append(f"    {{0x{addr:04X}, {r['elem_words']}, k{r['type'].upper()}, {acc}, "
                             f"{'kInput' if table == 'input' else 'kHolding'}, {block_idx[r['block']]}, {rmin}, {rmax}, "
-                            f"{c_str(ename)}, {c_str(r['unit'])}, {c_float(r['scale'])}, {fmin}, {fmax}, {ek}, {eid}}},\n")
+                            f"FEEDER_PROTO_TEXT({c_str(ename)}, {c_str(r['unit'])}) {c_float(r['scale'])}, {fmin}, {fmax}, {ek}, {eid}}},\n")
         o.append(f"constexpr RegisterInfo {arr}[] = {{\n" + "".join(rows) + "};\n")
         o.append(f"constexpr size_t {arr[:-9]}Count = sizeof({arr}) / sizeof({arr}[0]);\n\n".replace("kInputCount", "kInputRegisterCount").replace("kHoldingCount", "kHoldingRegisterCount"))
     o.append("""// ---- lookups (binary search over the sorted tables) ----

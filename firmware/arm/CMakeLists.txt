@@ -1,4 +1,5 @@
-# Cross build of the firmware image for the STM32F103C8: core library + startup + main -> feeder-fw.elf/.bin/.hex.
+# Cross build of the firmware images for the STM32F103C8: feeder-fw (the board) and feeder-fw-pil
+# (the same firmware on the QEMU netduino2 board variant), each as ELF, BIN and HEX.
 cmake_minimum_required(VERSION 3.25)
 project(feeder_fw_arm LANGUAGES C CXX)
 
@@ -35,29 +36,43 @@ if(NOT EXISTS "${FEEDER_GENERATED_DIR}/feeder/proto/registers.hpp")
                       "configure the top-level project (it generates the header and passes the folder)")
 endif()
 target_include_directories(feeder_core PUBLIC ${FEEDER_GENERATED_DIR})
+# register names and units stay out of the image (see the generated header)
+target_compile_definitions(feeder_core PUBLIC FEEDER_PROTO_NO_NAMES)
 target_compile_options(feeder_core PRIVATE ${FEEDER_CORE_FLAGS})
 
+# Board-independent firmware: driver logic (journal, HX711, BNO055), the PIL link and the main
+# loop over the hardware interface (feeder/board/hal.hpp).
+set(FEEDER_BOARD ${FEEDER_ROOT}/firmware/board)
+file(GLOB FEEDER_BOARD_LOGIC_SOURCES CONFIGURE_DEPENDS ${FEEDER_BOARD}/stm32f103/src/*.cpp ${FEEDER_BOARD}/common/src/*.cpp)
+add_library(feeder_firmware STATIC ${FEEDER_BOARD_LOGIC_SOURCES})
+target_include_directories(feeder_firmware PUBLIC ${FEEDER_BOARD}/stm32f103/include ${FEEDER_BOARD}/common/include)
+target_compile_options(feeder_firmware PRIVATE ${FEEDER_CORE_FLAGS})
+target_link_libraries(feeder_firmware PUBLIC feeder_core)
+
 set(FEEDER_LINKER_SCRIPT ${CMAKE_CURRENT_SOURCE_DIR}/stm32f103c8.ld)
-set(FEEDER_MAP_FILE ${CMAKE_CURRENT_BINARY_DIR}/feeder-fw.map)
 
-add_executable(feeder-fw
-  ${CMAKE_CURRENT_SOURCE_DIR}/startup_stm32f103.cpp
-  ${CMAKE_CURRENT_SOURCE_DIR}/main_core_image.cpp)
-set_target_properties(feeder-fw PROPERTIES
-  SUFFIX ".elf"
-  LINK_DEPENDS ${FEEDER_LINKER_SCRIPT})
-# The image code obeys the core's rules too (no silent float -> double in particular).
-target_compile_options(feeder-fw PRIVATE ${FEEDER_CORE_FLAGS})
-target_link_libraries(feeder-fw PRIVATE feeder_core m)
-target_link_options(feeder-fw PRIVATE
-  -T${FEEDER_LINKER_SCRIPT}
-  -Wl,-Map=${FEEDER_MAP_FILE},--cref
-  -Wl,--print-memory-usage)
+# One image per board variant: the same startup, main and firmware, a different hal_*.cpp.
+function(feeder_image name)
+  add_executable(${name} ${CMAKE_CURRENT_SOURCE_DIR}/startup_stm32f103.cpp ${FEEDER_BOARD}/stm32f103/main.cpp ${ARGN})
+  set_target_properties(${name} PROPERTIES SUFFIX ".elf" LINK_DEPENDS ${FEEDER_LINKER_SCRIPT})
+  # The image code obeys the core's rules too (no silent float -> double in particular).
+  target_compile_options(${name} PRIVATE ${FEEDER_CORE_FLAGS})
+  target_link_libraries(${name} PRIVATE feeder_firmware m)
+  target_link_options(${name} PRIVATE
+    -T${FEEDER_LINKER_SCRIPT}
+    -Wl,-Map=${CMAKE_CURRENT_BINARY_DIR}/${name}.map,--cref
+    -Wl,--print-memory-usage)
+  add_custom_command(TARGET ${name} POST_BUILD
+    COMMAND ${CMAKE_OBJCOPY} -O binary $<TARGET_FILE:${name}> ${CMAKE_CURRENT_BINARY_DIR}/${name}.bin
+    COMMAND ${CMAKE_OBJCOPY} -O ihex $<TARGET_FILE:${name}> ${CMAKE_CURRENT_BINARY_DIR}/${name}.hex
+    COMMAND ${CMAKE_SIZE} --format=berkeley $<TARGET_FILE:${name}>
+    BYPRODUCTS ${CMAKE_CURRENT_BINARY_DIR}/${name}.bin ${CMAKE_CURRENT_BINARY_DIR}/${name}.hex ${CMAKE_CURRENT_BINARY_DIR}/${name}.map
+    COMMENT "${name}: writing .bin/.hex, size report"
+    VERBATIM)
+endfunction()
 
-add_custom_command(TARGET feeder-fw POST_BUILD
-  COMMAND ${CMAKE_OBJCOPY} -O binary $<TARGET_FILE:feeder-fw> ${CMAKE_CURRENT_BINARY_DIR}/feeder-fw.bin
-  COMMAND ${CMAKE_OBJCOPY} -O ihex $<TARGET_FILE:feeder-fw> ${CMAKE_CURRENT_BINARY_DIR}/feeder-fw.hex
-  COMMAND ${CMAKE_SIZE} --format=berkeley $<TARGET_FILE:feeder-fw>
-  BYPRODUCTS ${CMAKE_CURRENT_BINARY_DIR}/feeder-fw.bin ${CMAKE_CURRENT_BINARY_DIR}/feeder-fw.hex ${FEEDER_MAP_FILE}
-  COMMENT "feeder-fw: writing .bin/.hex, size report"
-  VERBATIM)
+file(GLOB FEEDER_CHIP_SOURCES CONFIGURE_DEPENDS ${FEEDER_BOARD}/stm32f103/chip/*.cpp)
+if(FEEDER_CHIP_SOURCES)
+  feeder_image(feeder-fw ${FEEDER_CHIP_SOURCES})
+endif()
+feeder_image(feeder-fw-pil ${FEEDER_BOARD}/stm32f103/pil/hal_pil.cpp)

@@ -5,7 +5,7 @@
 
 // Linker-script symbols (stm32f103c8.ld); only their addresses mean anything.
 extern "C" {
-extern uint32_t _sidata, _sdata, _edata, _sbss, _ebss, _estack;
+extern uint32_t _sidata, _sdata, _edata, _sbss, _ebss, _sstack, _estack;
 using InitFn = void (*)();
 extern InitFn __init_array_start[], __init_array_end[];
 
@@ -22,10 +22,15 @@ namespace {
 }
 }  // namespace
 
+namespace feeder::hal {
+void safe_outputs();
+}
+
 // Only `used` and noexcept: each weak alias below must declare what its target declares.
 extern "C" __attribute__((used)) void Default_Handler() noexcept {
-    // TODO(board): force the belt motor PWM off and the tray servo to hold before parking here;
-    // the board layer (firmware/board/stm32f103/) owns the pins, so for now just stop.
+    // A fault or a stray interrupt: belt off and tray closed, then park; the independent
+    // watchdog resets the chip within half a second, and the journal closes the dose.
+    feeder::hal::safe_outputs();
     halt();
 }
 
@@ -144,7 +149,16 @@ static_assert(sizeof(VectorTable) == (1 + kSystemVectors + kIrqVectors) * 4,
 }  // namespace
 
 // ------------------------------------------------------------------ reset
+// Also read by the board layers' stack_used_bytes().
+extern "C" const uint32_t kStackFill = 0xA5A5A5A5u;
 extern "C" __attribute__((noreturn, used)) void Reset_Handler() {
+    // Stack fill pattern for the high-water mark (hal::stack_used_bytes): every word below this
+    // frame, down to the end of the reservation. 64 B of margin for this function's own frame.
+    {
+        uint32_t* sp = nullptr;
+        __asm volatile("mov %0, sp" : "=r"(sp));
+        for (uint32_t* w = &_sstack; w < sp - 16;) *w++ = kStackFill;
+    }
     // Plain loops: GCC may turn them into memcpy/memset, which is fine, as newlib's versions
     // touch no static data. Nothing before this point may rely on .data or .bss.
     const uint32_t* src = &_sidata;

@@ -1,15 +1,20 @@
-/* Memory layout of the STM32F103C8: 64 KB flash, 20 KB SRAM, fixed 2 KB stack, no heap. */
+/* Memory layout of the STM32F103C8: 60 KB image + 4 KB flash journal, 20 KB SRAM, fixed stack, no heap. */
 
 ENTRY(Reset_Handler)
 
 MEMORY
 {
-  FLASH (rx)  : ORIGIN = 0x08000000, LENGTH = 64K
+  FLASH (rx)  : ORIGIN = 0x08000000, LENGTH = 60K
+  /* pages 60..63: the flash journal (configuration, dose journal, boot count); never linked into */
+  STORAGE (r) : ORIGIN = 0x0800F000, LENGTH = 4K
   RAM   (rwx) : ORIGIN = 0x20000000, LENGTH = 20K
 }
+_sstorage = ORIGIN(STORAGE);
+_storage_bytes = LENGTH(STORAGE);
 
-/* Reserved as its own section so the size report and check_elf.sh count it as static RAM. */
-__stack_size = 2K;
+/* Reserved as its own section so the size report and check_elf.sh count it as static RAM. The
+   PIL run measures the high-water mark (fill pattern): about 2 KB at boot, so 3 KB leaves room. */
+__stack_size = 3K;
 
 SECTIONS
 {

@@ -13,3 +13,7 @@ target_link_libraries(feeder-sim PRIVATE feeder_sim CLI11::CLI11)
 # feeder-sitl: several simulated dispensers answering Modbus RTU on one pseudo-terminal
 add_executable(feeder-sitl ${CMAKE_CURRENT_SOURCE_DIR}/src/main_feeder_sitl.cpp)
 target_link_libraries(feeder-sitl PRIVATE feeder_sim CLI11::CLI11)
+
+# feeder-pil: the firmware image under QEMU as one dispenser on a line, its plant on the host
+add_executable(feeder-pil ${CMAKE_CURRENT_SOURCE_DIR}/src/main_feeder_pil.cpp)
+target_link_libraries(feeder-pil PRIVATE feeder_sim feeder_board_logic CLI11::CLI11)

@@ -594,12 +594,31 @@ uint8_t DispenserRegisters::commit(uint16_t crc) {
         cfg_state_ = p::config_state::kRejectedValue;
         return kMbIllegalDataValue;
     }
-    // no flash layer yet: the active copy is RAM (flash_error / exception 04 come with it)
+    // Applied; now kept. A failed write puts the previous image back in the app, so what runs
+    // is always what a reset would come back with.
+    if (store_ != nullptr && !store_->save(staged_, kConfigWords, cfg_generation_ + 1)) {
+        apply(active_);
+        cfg_state_ = p::config_state::kFlashError;
+        return kMbServerDeviceFailure;
+    }
     memcpy(active_, staged_, sizeof active_);
     active_crc_ = crc;
     ++cfg_generation_;
     cfg_state_ = p::config_state::kActive;
     return kMbOk;
+}
+
+bool DispenserRegisters::adopt_active(const uint16_t* image, uint32_t generation) {
+    if (app_.dose().busy() || !apply(image)) {
+        apply(active_);
+        return false;
+    }
+    memcpy(active_, image, sizeof active_);
+    memcpy(staged_, image, sizeof staged_);
+    active_crc_ = image_crc(active_);
+    cfg_generation_ = generation;
+    cfg_state_ = p::config_state::kActive;
+    return true;
 }
 
 bool DispenserRegisters::apply(const uint16_t* img) {

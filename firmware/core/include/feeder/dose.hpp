@@ -176,6 +176,7 @@ public:
     FaultCode last_fault() const { return last_fault_; }
     bool busy() const { return state_ != DoseState::kIdle; }
     uint32_t current_id() const { return cur_.dose_id; }
+    ControllerKind current_controller() const { return static_cast<ControllerKind>(cur_.controller); }
     float delivered_g() const { return delivered_now_g_; }  // this dose so far
     float target_g() const { return static_cast<float>(cur_.target_mg) * 1e-3f; }
     float duty() const { return duty_; }

@@ -36,12 +36,28 @@ struct UnitIdentity {
 // the flash page that the board layer will hold (memory-mapped, so it then costs no RAM).
 // Stack: a commit builds one AppConfig (704 B) in the Modbus handler; the deepest path (commit)
 // is about 1.5 KB of the 2 KB stack (-fstack-usage, arm MinSizeRel).
+// Where a committed configuration image is kept (the board's flash journal). save() returns
+// false when the write failed; the commit then rolls back and reports flash_error.
+class ConfigStore {
+public:
+    virtual bool save(const uint16_t* image, uint16_t words, uint32_t generation) = 0;
+
+protected:
+    ~ConfigStore() = default;
+};
+
 class DispenserRegisters final : public RegisterBank {
 public:
     static constexpr uint16_t kConfigWords = 166;  // staged blocks' registers, in address order
 
     DispenserRegisters(DispenserApp& app, const UnitIdentity& id);
 
+    // Boot from flash: the image read back from the ConfigStore becomes the active (and staged)
+    // copy, unit-only fields included. Returns false, changing nothing, when the app does not
+    // take it (a corrupt or outdated record: the unit then reports not_configured).
+    bool adopt_active(const uint16_t* image, uint32_t generation);
+    // Commits go to this store first; nullptr (default) keeps them in RAM only.
+    void attach_config_store(ConfigStore* store) { store_ = store; }
     // The RTU slave whose counters live state reports; nullptr (default) reads them as 0.
     void attach_link(const RtuSlave* link) { link_ = link; }
     // Once per control tick after app.tick(): the hopper estimate follows finished doses.
@@ -71,9 +87,10 @@ private:
 
     DispenserApp& app_;
     const RtuSlave* link_ = nullptr;
+    ConfigStore* store_ = nullptr;
     uint32_t serial_;
     uint32_t time_offset_s_ = 0;   // synced time = uptime + offset
-    uint32_t cfg_generation_ = 0;  // RAM only until the flash layer keeps it
+    uint32_t cfg_generation_ = 0;  // kept with the image by the ConfigStore
     uint32_t smp_select_ = 0;
     uint32_t res_dose_id_ = 0;
     uint32_t base_frames_ = 0, base_crc_ = 0, base_exceptions_ = 0;  // clear_counters baseline

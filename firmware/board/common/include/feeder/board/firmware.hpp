@@ -1,0 +1,75 @@
+// The dispenser firmware's main loop on any board: boot from the flash journal, then the Modbus
+// slave and the 10 Hz control tick, over the hardware interface of feeder/board/hal.hpp.
+#pragma once
+#include <stdint.h>
+
+#include "feeder/app.hpp"
+#include "feeder/board/flash_journal.hpp"
+#include "feeder/board/hal.hpp"
+#include "feeder/modbus_bank.hpp"
+#include "feeder/modbus_rtu.hpp"
+
+namespace feeder::board {
+
+// The configuration as the journal keeps it: the register bank's active image and the commit
+// count. Fixed layout (little-endian on both the chip and the host tools that write it).
+struct ConfigRecord {
+    uint32_t generation = 0;
+    uint16_t words[DispenserRegisters::kConfigWords] = {};
+};
+static_assert(sizeof(ConfigRecord) == 4 + 2 * DispenserRegisters::kConfigWords, "no padding in the record");
+
+// A commit of the register bank, written to the journal before it counts.
+class JournalConfigStore final : public ConfigStore {
+public:
+    explicit JournalConfigStore(FlashJournal& j) : j_(j) {}
+    bool save(const uint16_t* image, uint16_t words, uint32_t generation) override;
+
+private:
+    FlashJournal& j_;
+};
+
+struct FirmwareVersion {
+    uint8_t major = 0, minor = 1, patch = 0, hw_revision = 0;
+};
+
+// Owns the application, its register bank and the RTU slave. Construct once (it is large:
+// put it in .bss, not on the stack), then boot() and poll() for ever.
+class Firmware {
+public:
+    static constexpr uint32_t kBaud = 115200;
+
+    Firmware() = default;
+    Firmware(const Firmware&) = delete;
+    Firmware& operator=(const Firmware&) = delete;
+
+    // After hal::init(): mounts the journal, counts the boot, restores the configuration and the
+    // dose journal, opens the bus and starts the watchdog.
+    void boot(hal::ResetCause cause, const FirmwareVersion& v = {});
+    // One pass of the main loop; sleeps when there is nothing to do.
+    void poll();
+
+    const DispenserApp& app() const { return app_; }
+    bool configured() const { return app_.ok(); }
+    FlashJournal::Status mount_status() const { return mount_; }
+    uint32_t max_tick_cycles() const { return max_tick_cycles_; }
+
+private:
+    void control_tick();
+    void pump_bus();
+    DispenserRegisters& bank() { return *reinterpret_cast<DispenserRegisters*>(bank_storage_); }
+
+    FlashJournal journal_{};
+    FlashJournalStore dose_store_{journal_};
+    JournalConfigStore config_store_{journal_};
+    DispenserApp app_{};
+    RtuSlave slave_{};
+    // The bank holds a reference to the app and is built in boot(), when the identity is known.
+    alignas(DispenserRegisters) uint8_t bank_storage_[sizeof(DispenserRegisters)] = {};
+    bool bank_built_ = false;
+    FlashJournal::Status mount_ = FlashJournal::Status::kNotMounted;
+    uint32_t ticks_ = 0;
+    uint32_t max_tick_cycles_ = 0;
+};
+
+}  // namespace feeder::board

@@ -1,0 +1,74 @@
+// The dispenser's hardware interface: declared once, implemented by the STM32F103 board, its
+// QEMU variant (pil) and the host simulation, one of which is linked into each image.
+#pragma once
+#include <stdint.h>
+
+#include "feeder/board/flash_journal.hpp"
+#include "feeder/sample.hpp"
+
+// Free functions, not a virtual class: one board per image, chosen at link time, so the calls
+// cost nothing and the compiler sees every register access of the real board.
+//
+// Timing contract (Firmware::poll relies on it):
+//   - take_tick() turns true once per control period (100 ms), set by a timer interrupt; a
+//     period missed because the loop was late is counted by missed_ticks(), not queued.
+//   - bus bytes are received by an interrupt into a ring; bus_receive() hands them out in
+//     order with the time each arrived (the RTU slave needs it for the t1.5/t3.5 gaps).
+//   - bus_send() turns the RS-485 driver on and queues the frame; bus_sent() reports, once,
+//     that the last stop bit left the wire and the driver is off again.
+namespace feeder::hal {
+
+enum class ResetCause : uint8_t { kPowerOn = 0, kPin = 1, kWatchdog = 2, kSoftware = 3, kBrownOut = 4, kUnknown = 5 };
+
+// Clocks, pins and peripherals; outputs come up safe (motor off, tray closed). The tick timer
+// runs from here on. The reason for this reset is returned (and cleared in the hardware).
+ResetCause init();
+
+uint32_t now_us();                      // free-running, wraps after 71 minutes
+bool take_tick();                       // a control period began (clears the flag)
+uint32_t missed_ticks();                // periods that passed while the previous one was still set
+void idle();                            // sleep until the next interrupt (WFI)
+
+// One control tick of sensor data. Load cell: the newest HX711 conversion (load_new false when
+// none arrived since the last call); IMU: one burst read; encoder: the free-running count.
+SensorSample read_sensors();
+void drive(const ActuatorCommand& cmd);  // belt motor PWM duty, tray servo position
+void safe_outputs();                     // motor off, tray closed: before a halt or a reset
+
+// The RS-485 line (Modbus RTU slave).
+void bus_open(uint32_t baud);
+bool bus_receive(uint8_t* byte, uint32_t* at_us);
+bool bus_send(const uint8_t* data, uint16_t n);  // false while a frame is still going out
+bool bus_sent();
+
+void watchdog_start();                   // independent watchdog, about 0.5 s
+void watchdog_kick();
+
+board::FlashDevice& storage();          // the pages of the flash journal
+uint32_t unique_id();                   // the 96-bit device id folded to 32 bits
+
+// Cost of a stretch of code: CPU cycles on the chip (DWT), instructions under QEMU (-icount).
+uint32_t cycles();
+
+// What the firmware reports about itself after each tick (the PIL host collects it; the real
+// board keeps nothing of it).
+struct TickReport {
+    uint32_t tick = 0;
+    uint32_t tick_cycles = 0;   // cycles() across app.tick() + bank.tick()
+    uint32_t stack_used_bytes = 0;
+    uint8_t dose_state = 0;
+    uint8_t pipeline = 0;
+    uint8_t controller = 0;
+    float mass_g = 0.0f;        // the estimate, for the host's trace
+    uint32_t dose_id = 0;       // the running (or last) dose
+};
+void report(const TickReport& r);
+// Once after Firmware::boot(): whether a configuration came from flash, the journal's mount
+// status (FlashJournal::Status). The PIL host waits for it; the real board ignores it.
+void booted(bool configured, uint8_t mount_status);
+
+// Stack high-water mark: bytes of the stack region no longer holding the fill pattern the
+// reset handler wrote (0 where the board cannot tell).
+uint32_t stack_used_bytes();
+
+}  // namespace feeder::hal

@@ -1,0 +1,115 @@
+// Main loop of the dispenser firmware: flash-journal boot, Modbus slave, control tick, watchdog.
+#include "feeder/board/firmware.hpp"
+
+#include <new>
+
+namespace feeder::board {
+
+bool JournalConfigStore::save(const uint16_t* image, uint16_t words, uint32_t generation) {
+    if (words != DispenserRegisters::kConfigWords) return false;
+    ConfigRecord r;
+    r.generation = generation;
+    for (uint16_t i = 0; i < words; ++i) r.words[i] = image[i];
+    return j_.write(RecordType::kConfiguration, &r, sizeof r) == FlashJournal::Status::kOk;
+}
+
+void Firmware::boot(hal::ResetCause /*cause*/, const FirmwareVersion& v) {
+    hal::safe_outputs();
+    mount_ = journal_.mount(hal::storage());
+
+    // Power-ups counted in the journal (the identify block reports them; 0 = no flash).
+    uint16_t boots = 0;
+    if (mount_ == FlashJournal::Status::kOk) {
+        uint32_t n = 0;
+        if (journal_.read(RecordType::kBootCount, &n, sizeof n) != static_cast<int32_t>(sizeof n)) n = 0;
+        ++n;
+        if (journal_.write(RecordType::kBootCount, &n, sizeof n) == FlashJournal::Status::kOk)
+            boots = static_cast<uint16_t>(n);
+    }
+
+    // Factory defaults first: the estimator refuses them (no calibration), so a unit without a
+    // configuration in flash answers on the bus as not_configured and never drives the motor.
+    // The journal store is the real one either way: without a mount its writes just fail.
+    static_assert(sizeof(AppConfig) < 1024, "AppConfig lives briefly on the boot stack");
+    {
+        const AppConfig defaults{};
+        app_.configure(defaults, mount_ == FlashJournal::Status::kOk ? &dose_store_ : nullptr);
+    }
+
+    UnitIdentity id;
+    id.unit_id = 247;  // the Modbus default address until a configuration says otherwise
+    id.serial = hal::unique_id();
+    id.fw_major = v.major;
+    id.fw_minor = v.minor;
+    id.fw_patch = v.patch;
+    id.hw_revision = v.hw_revision;
+    id.boot_count = boots;
+    DispenserRegisters* bank = new (bank_storage_) DispenserRegisters(app_, id);
+    bank_built_ = true;
+
+    if (mount_ == FlashJournal::Status::kOk) {
+        // static: 336 B is too much for the 2 KB stack next to the apply path's AppConfig
+        static ConfigRecord rec;
+        if (journal_.read(RecordType::kConfiguration, &rec, sizeof rec) == static_cast<int32_t>(sizeof rec))
+            bank->adopt_active(rec.words, rec.generation);
+        bank->attach_config_store(&config_store_);
+    }
+    // After the configuration: a dose the power cut left running is closed with the estimator
+    // of the configuration it ran under.
+    app_.boot();
+
+    slave_.configure(bank->modbus_address(), kBaud, bank);
+    bank->attach_link(&slave_);
+    hal::bus_open(kBaud);
+    hal::watchdog_start();
+}
+
+void Firmware::pump_bus() {
+    uint8_t b = 0;
+    uint32_t at_us = 0;
+    while (hal::bus_receive(&b, &at_us)) slave_.on_byte(b, at_us);
+    slave_.poll(hal::now_us());
+    const uint8_t* tx = nullptr;
+    size_t tx_len = 0;
+    if (slave_.take_response(tx, tx_len)) hal::bus_send(tx, static_cast<uint16_t>(tx_len));
+    if (hal::bus_sent()) {
+        slave_.on_tx_complete();
+        // a written Modbus address takes effect after the reply went out on the old one
+        if (bank().modbus_address() != slave_.unit_address())
+            slave_.configure(bank().modbus_address(), kBaud, &bank());
+    }
+}
+
+void Firmware::control_tick() {
+    const SensorSample s = hal::read_sensors();
+    const uint32_t c0 = hal::cycles();
+    const ActuatorCommand cmd = app_.tick(s);
+    bank().tick();
+    const uint32_t cost = hal::cycles() - c0;
+    hal::drive(cmd);
+    hal::watchdog_kick();
+    if (cost > max_tick_cycles_) max_tick_cycles_ = cost;
+
+    hal::TickReport r;
+    r.tick = ++ticks_;
+    r.tick_cycles = cost;
+    r.stack_used_bytes = hal::stack_used_bytes();
+    r.dose_state = static_cast<uint8_t>(app_.dose().state());
+    r.pipeline = static_cast<uint8_t>(app_.estimator().pipeline());
+    r.controller = static_cast<uint8_t>(app_.dose().current_controller());
+    r.mass_g = app_.estimate().mass_g;
+    r.dose_id = app_.dose().current_id();
+    hal::report(r);
+}
+
+void Firmware::poll() {
+    pump_bus();
+    if (hal::take_tick()) {
+        control_tick();
+        pump_bus();  // a request that arrived during the tick is answered without a sleep
+        return;
+    }
+    hal::idle();
+}
+
+}  // namespace feeder::board

@@ -1,0 +1,271 @@
+// The board under QEMU (netduino2, STM32F205 model): the firmware image runs unchanged, its
+// sensors and actuators go over USART3 to the host plant, Modbus over USART2 to the bridge.
+//
+// What QEMU 7.2's netduino2 models and what this board uses of it (checked with a probe image):
+//   - USART2 (0x40004400, IRQ 38) and USART3 (0x40004800, IRQ 39): the same addresses, IRQs and
+//     SR/DR/BRR/CR1 layout as on the F103, so the Modbus side is driven as on the chip. TX is
+//     synchronous in QEMU (TXE/TC are set again at once); RX is flow-controlled by the model
+//     (no overrun), one byte in DR until it is read.
+//   - TIM2..TIM5 count a 1 GHz clock of virtual time. With `-icount shift=0` one instruction is
+//     one nanosecond, so TIM2 (32 bits on the F2) at PSC 0 counts instructions: cycles().
+//     TIM5 (32 bits) at PSC 999 is the microsecond clock; TIM3 gives the 10 Hz tick.
+//   - No RCC, GPIO, I2C, IWDG or flash controller of the F103: clocks are not set up, the
+//     RS-485 driver enable and the watchdog are no-ops, and the journal's flash pages are 4 KB
+//     of the F205's SRAM beyond the F103's 20 KB (0x20010000), which the host preloads with
+//     `-device loader`. None of this RAM is counted as the firmware's: on the chip it is flash.
+#include <stddef.h>
+#include <stdint.h>
+#include <string.h>
+
+#include "feeder/board/hal.hpp"
+#include "feeder/board/pil_link.hpp"
+
+extern "C" {
+extern uint32_t _sdata, _sstack, _estack;
+extern const uint32_t kStackFill;
+}
+
+namespace feeder::hal {
+
+namespace {
+
+struct Usart {
+    volatile uint32_t SR, DR, BRR, CR1, CR2, CR3, GTPR;
+};
+struct Tim {
+    volatile uint32_t CR1, CR2, SMCR, DIER, SR, EGR, CCMR1, CCMR2, CCER, CNT, PSC, ARR;
+};
+static_assert(offsetof(Tim, ARR) == 0x2C, "TIMx_ARR at 0x2C (RM0008 15.4)");
+static_assert(offsetof(Usart, CR1) == 0x0C, "USART_CR1 at 0x0C (RM0008 27.6)");
+
+Usart& usart2() { return *reinterpret_cast<Usart*>(0x40004400u); }
+Usart& usart3() { return *reinterpret_cast<Usart*>(0x40004800u); }
+Tim& tim2() { return *reinterpret_cast<Tim*>(0x40000000u); }
+Tim& tim3() { return *reinterpret_cast<Tim*>(0x40000400u); }
+Tim& tim5() { return *reinterpret_cast<Tim*>(0x40000C00u); }
+volatile uint32_t* const kNvicIser = reinterpret_cast<volatile uint32_t*>(0xE000E100u);
+
+constexpr uint32_t kSrRxne = 1u << 5, kSrTxe = 1u << 7;
+constexpr uint32_t kCr1Re = 1u << 2, kCr1Te = 1u << 3, kCr1Rxneie = 1u << 5, kCr1Ue = 1u << 13;
+constexpr uint32_t kTimCen = 1u << 0, kTimUie = 1u << 0, kTimUif = 1u << 0, kTimUg = 1u << 0;
+constexpr uint32_t kTimerClockHz = 1000000000u;  // QEMU's stm32f2xx_timer: virtual ns
+constexpr int kIrqTim3 = 29, kIrqUsart2 = 38;
+
+// the journal's "flash": see the file comment
+constexpr uintptr_t kStorageBase = 0x20010000u;
+constexpr uint16_t kStoragePages = 4;
+
+volatile bool g_tick = false;
+volatile uint32_t g_missed = 0;
+
+// Modbus RX ring: written by the USART2 ISR only (head), read by the main loop only (tail).
+constexpr uint32_t kRing = 128;  // 11 ms of bytes at 115200 baud: longer than any tick
+struct RxSlot {
+    uint8_t byte;
+    uint32_t at_us;
+};
+RxSlot g_rx[kRing];
+volatile uint32_t g_rx_head = 0, g_rx_tail = 0;
+bool g_sent = false;
+
+ActuatorCommand g_cmd{};
+TickReport g_report{};
+SensorSample g_last{};
+pil::FrameReader g_reader;
+
+void enable_irq(int n) { kNvicIser[n / 32] = 1u << (n % 32); }
+
+void link_send(const uint8_t* p, size_t n) {
+    Usart& u = usart3();
+    for (size_t i = 0; i < n; ++i) {
+        while ((u.SR & kSrTxe) == 0) {
+        }
+        u.DR = p[i];
+    }
+}
+
+class SramFlash final : public board::FlashDevice {
+public:
+    uint16_t page_count() const override { return kStoragePages; }
+    bool erase_page(uint16_t page) override {
+        if (page >= kStoragePages) return false;
+        memset(base() + page * kPageBytes, 0xFF, kPageBytes);
+        return true;
+    }
+    bool program_halfword(uint32_t addr, uint16_t value) override {
+        if (addr % 2 != 0 || addr + 2 > kStoragePages * kPageBytes) return false;
+        volatile uint16_t* cell = reinterpret_cast<volatile uint16_t*>(base() + addr);
+        if (*cell != 0xFFFF && value != 0) return false;  // the F103 programs erased cells only
+        *cell = value;
+        return *cell == value;
+    }
+    void read(uint32_t addr, void* buf, uint32_t n_bytes) const override {
+        if (addr + n_bytes > kStoragePages * kPageBytes) {
+            memset(buf, 0xFF, n_bytes);
+            return;
+        }
+        memcpy(buf, base() + addr, n_bytes);
+    }
+
+private:
+    static uint8_t* base() { return reinterpret_cast<uint8_t*>(kStorageBase); }
+};
+SramFlash g_storage;
+
+}  // namespace
+
+ResetCause init() {
+    // cycles(): TIM2 free-running at one count per instruction
+    tim2().PSC = 0;
+    tim2().ARR = 0xFFFFFFFFu;
+    tim2().EGR = kTimUg;
+    tim2().CR1 = kTimCen;
+    // now_us(): TIM5 at 1 MHz, 32 bits
+    tim5().PSC = kTimerClockHz / 1000000u - 1u;
+    tim5().ARR = 0xFFFFFFFFu;
+    tim5().EGR = kTimUg;
+    tim5().CR1 = kTimCen;
+    // control tick: TIM3 at 20 kHz, 2000 counts = 100 ms
+    tim3().PSC = kTimerClockHz / 20000u - 1u;
+    tim3().ARR = 2000u - 1u;
+    tim3().EGR = kTimUg;
+    tim3().SR = 0;
+    tim3().DIER = kTimUie;
+    tim3().CR1 = kTimCen;
+    enable_irq(kIrqTim3);
+    // the plant link: polled (it only ever answers the firmware)
+    usart3().CR1 = kCr1Ue | kCr1Te | kCr1Re;
+    return ResetCause::kPowerOn;
+}
+
+uint32_t now_us() { return tim5().CNT; }
+uint32_t cycles() { return tim2().CNT; }
+
+bool take_tick() {
+    __asm volatile("cpsid i" ::: "memory");
+    const bool t = g_tick;
+    g_tick = false;
+    __asm volatile("cpsie i" ::: "memory");
+    return t;
+}
+uint32_t missed_ticks() { return g_missed; }
+void idle() { __asm volatile("wfi"); }
+
+SensorSample read_sensors() {
+    // Tick k begins: the command of tick k-1 and its report go to the plant, which steps one
+    // period under that command and answers with the sensors as they are now.
+    pil::TickMsg m;
+    m.tick = g_report.tick;
+    m.motor_duty = g_cmd.motor_duty;
+    m.release = g_cmd.release ? 1 : 0;
+    m.dose_state = g_report.dose_state;
+    m.pipeline = g_report.pipeline;
+    m.controller = g_report.controller;
+    m.tick_cycles = g_report.tick_cycles;
+    m.stack_used_bytes = g_report.stack_used_bytes;
+    m.missed_ticks = g_missed;
+    m.mass_g = g_report.mass_g;
+    m.dose_id = g_report.dose_id;
+    uint8_t frame[pil::kMaxPayload + 5];
+    link_send(frame, pil::encode_tick(m, frame));
+    // The plant answers within microseconds of host time; 50 ms of virtual time is generous and
+    // still leaves the tick its period. No answer: the sensors produced nothing new.
+    const uint32_t t0 = now_us();
+    Usart& u = usart3();
+    while (now_us() - t0 < 50000u) {
+        if ((u.SR & kSrRxne) == 0) continue;
+        if (!g_reader.push(static_cast<uint8_t>(u.DR)) || g_reader.type() != pil::MsgType::kSample) continue;
+        SensorSample s;
+        if (pil::decode_sample(g_reader.payload(), g_reader.length(), &s)) {
+            g_last = s;
+            return s;
+        }
+    }
+    SensorSample stale = g_last;
+    stale.load_new = false;
+    stale.imu_new = false;
+    return stale;
+}
+
+void drive(const ActuatorCommand& cmd) { g_cmd = cmd; }
+void safe_outputs() { g_cmd = ActuatorCommand{}; }
+
+void bus_open(uint32_t baud) {
+    Usart& u = usart2();
+    u.BRR = 36000000u / baud;  // as on the chip (PCLK1 36 MHz); QEMU ignores the rate
+    u.CR1 = kCr1Ue | kCr1Te | kCr1Re | kCr1Rxneie;
+    enable_irq(kIrqUsart2);
+}
+
+bool bus_receive(uint8_t* byte, uint32_t* at_us) {
+    const uint32_t tail = g_rx_tail;
+    if (tail == g_rx_head) return false;
+    *byte = g_rx[tail % kRing].byte;
+    *at_us = g_rx[tail % kRing].at_us;
+    g_rx_tail = tail + 1;
+    return true;
+}
+
+bool bus_send(const uint8_t* data, uint16_t n) {
+    // DE would go high here (no GPIO in QEMU); the model sends each byte as DR is written.
+    Usart& u = usart2();
+    for (uint16_t i = 0; i < n; ++i) {
+        while ((u.SR & kSrTxe) == 0) {
+        }
+        u.DR = data[i];
+    }
+    g_sent = true;
+    return true;
+}
+
+bool bus_sent() {
+    const bool s = g_sent;
+    g_sent = false;
+    return s;
+}
+
+void watchdog_start() {}  // QEMU has no IWDG for this machine
+void watchdog_kick() {}
+
+board::FlashDevice& storage() { return g_storage; }
+uint32_t unique_id() { return 0x51100001u; }
+
+void report(const TickReport& r) { g_report = r; }
+
+void booted(bool configured, uint8_t mount_status) {
+    pil::BootMsg b;
+    b.reset_cause = static_cast<uint8_t>(ResetCause::kPowerOn);
+    b.configured = configured ? 1 : 0;
+    b.mount_status = mount_status;
+    b.static_ram_bytes = static_cast<uint32_t>(reinterpret_cast<uintptr_t>(&_estack) - reinterpret_cast<uintptr_t>(&_sdata));
+    b.stack_bytes = static_cast<uint32_t>(reinterpret_cast<uintptr_t>(&_estack) - reinterpret_cast<uintptr_t>(&_sstack));
+    uint8_t frame[pil::kMaxPayload + 5];
+    link_send(frame, pil::encode_boot(b, frame));
+}
+
+uint32_t stack_used_bytes() {
+    const uint32_t* w = &_sstack;
+    while (w < &_estack && *w == kStackFill) ++w;
+    return static_cast<uint32_t>(reinterpret_cast<uintptr_t>(&_estack) - reinterpret_cast<uintptr_t>(w));
+}
+
+}  // namespace feeder::hal
+
+extern "C" void TIM3_IRQHandler() noexcept {
+    feeder::hal::tim3().SR = 0;
+    if (feeder::hal::g_tick) ++feeder::hal::g_missed;
+    feeder::hal::g_tick = true;
+}
+
+extern "C" void USART2_IRQHandler() noexcept {
+    using namespace feeder::hal;
+    Usart& u = usart2();
+    while ((u.SR & kSrRxne) != 0) {
+        const uint8_t b = static_cast<uint8_t>(u.DR);
+        const uint32_t head = g_rx_head;
+        if (head - g_rx_tail < kRing) {
+            g_rx[head % kRing] = RxSlot{b, now_us()};
+            g_rx_head = head + 1;
+        }
+    }
+}

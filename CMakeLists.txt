@@ -57,6 +57,7 @@ if(FEEDER_CROSS)
     BUILD_ALWAYS ON
     INSTALL_COMMAND "")
   set(FEEDER_ARM_ELF ${CMAKE_BINARY_DIR}/firmware-arm/feeder-fw.elf CACHE INTERNAL "")
+  set(FEEDER_ARM_PIL_ELF ${CMAKE_BINARY_DIR}/firmware-arm/feeder-fw-pil.elf CACHE INTERNAL "")
 endif()
 
 if(FEEDER_TESTS)

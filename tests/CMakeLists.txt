@@ -27,7 +27,7 @@ if(FUNCTIONAL_TEST_SOURCES)
     target_compile_definitions(functional_tests PRIVATE FEEDER_SITL_EXE="$<TARGET_FILE:feeder-sitl>")
     add_dependencies(functional_tests feeder-sitl)
   endif()
-  gtest_discover_tests(functional_tests TEST_FILTER "-FaultSoak.*" PROPERTIES LABELS functional DISCOVERY_TIMEOUT 60)
+  gtest_discover_tests(functional_tests TEST_FILTER "-FaultSoak.*:Pil.*" PROPERTIES LABELS functional DISCOVERY_TIMEOUT 60)
   # functional/test_fault_soak.cpp: 1,000 doses through faults and bridge kills, ~4 min of wall time.
   # Its own discovery call only for the longer timeout; it runs in every `make test`.
   gtest_discover_tests(functional_tests TEST_FILTER "FaultSoak.*" PROPERTIES LABELS functional TIMEOUT 900
@@ -35,9 +35,23 @@ if(FUNCTIONAL_TEST_SOURCES)
 endif()
 
 if(FEEDER_CROSS)
+  # Both images: the board's (feeder-fw) and the QEMU variant's (feeder-fw-pil).
   add_test(NAME firmware_arm_elf
     COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/arm/check_elf.sh ${FEEDER_ARM_ELF})
-  set_tests_properties(firmware_arm_elf PROPERTIES LABELS unit)
+  add_test(NAME firmware_arm_elf_pil
+    COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/arm/check_elf.sh ${FEEDER_ARM_PIL_ELF})
+  set_tests_properties(firmware_arm_elf firmware_arm_elf_pil PROPERTIES LABELS unit)
+  # The image in the loop (functional/test_pil.cpp): QEMU runs feeder-fw-pil against the host
+  # plant (feeder-pil); real time, a minute or two per test.
+  if(TARGET functional_tests AND TARGET feeder-pil)
+    target_compile_definitions(functional_tests PRIVATE
+      FEEDER_PIL_EXE="$<TARGET_FILE:feeder-pil>"
+      FEEDER_FW_PIL_ELF="${FEEDER_ARM_PIL_ELF}"
+      FEEDER_BENCH_OUT_DIR="${CMAKE_BINARY_DIR}")
+    add_dependencies(functional_tests feeder-pil firmware_arm)
+    gtest_discover_tests(functional_tests TEST_FILTER "Pil.*" PROPERTIES LABELS sil TIMEOUT 600
+                         DISCOVERY_TIMEOUT 60)
+  endif()
 endif()
 
 # fuzzylite (Debian libfuzzylite-dev) for the Fuzzy-P equivalence test.

@@ -48,7 +48,7 @@ constexpr uint16_t kStoragePages = 4;
 constexpr const char* kStorageAddr = "0x20010000";  // hal_pil.cpp: the journal's pages in QEMU
 
 const char* controller_name(int c) { return c == 0 ? "p" : c == 1 ? "fuzzy" : c == 2 ? "str" : "?"; }
-const char* pipeline_name(int p) { return p == 0 ? "uncompensated" : p == 1 ? "paper" : p == 2 ? "best" : "?"; }
+const char* pipeline_name(int p) { return p == 0 ? "paper" : p == 1 ? "best" : p == 2 ? "uncompensated" : "?"; }
 
 // The flash journal as the factory leaves it: the commissioned configuration at `address`.
 std::vector<uint8_t> storage_image(const AppConfig& cfg, int address) {

@@ -3,6 +3,12 @@
 
 #include <new>
 
+// The two calls only the PIL board has a use for: weak no-ops that a board may replace.
+namespace feeder::hal {
+__attribute__((weak)) void booted(bool, uint8_t) {}
+__attribute__((weak)) void report(const TickReport&) {}
+}  // namespace feeder::hal
+
 namespace feeder::board {
 
 bool JournalConfigStore::save(const uint16_t* image, uint16_t words, uint32_t generation) {

@@ -1,0 +1,223 @@
+// The firmware image in the loop: feeder-fw-pil under QEMU doses through the bridge and the gateway; tick cost, stack and RAM measured, and the dose compared with the host SITL build on the same seed.
+#include <gtest/gtest.h>
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <ctime>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "proc_support.hpp"
+
+#if defined(FEEDER_PIL_EXE) && defined(FEEDER_FW_PIL_ELF) && defined(FEEDER_BRIDGE_EXE) && defined(FEEDER_SITL_EXE)
+#include "http_support.hpp"
+
+namespace {
+
+namespace fs = std::filesystem;
+using namespace std::chrono_literals;
+using feeder::test::Child;
+using feeder::test::slurp;
+using json = nlohmann::json;
+
+constexpr double kTickCycles = 7.2e6;   // 100 ms at 72 MHz
+constexpr double kTickShare = 0.05;     // the budget: under 5 % of a tick
+constexpr int kRamBudget = 12 * 1024;   // stack included
+
+fs::path fresh_dir(const std::string& name) {
+    const fs::path d = fs::temp_directory_path() / ("feeder-" + name + "-" + std::to_string(getpid()));
+    fs::remove_all(d);
+    fs::create_directories(d);
+    return d;
+}
+
+template <class F>
+bool wait_until(F f, std::chrono::seconds timeout) {
+    const auto end = std::chrono::steady_clock::now() + timeout;
+    while (std::chrono::steady_clock::now() < end) {
+        if (f()) return true;
+        std::this_thread::sleep_for(200ms);
+    }
+    return f();
+}
+
+std::vector<json> json_lines(const fs::path& p) {
+    std::vector<json> out;
+    std::ifstream in(p);
+    for (std::string line; std::getline(in, line);)
+        if (!line.empty() && line[0] == '{') out.push_back(json::parse(line));
+    return out;
+}
+
+// One dose per controller on a unit commissioned for `pipeline`, straight from the bridge:
+// the figures of every tick class come back in feeder-pil's report.
+void budget_run(const std::string& pipeline) {
+    const fs::path dir = fresh_dir("pil-" + pipeline);
+    const std::string scen = std::string(FEEDER_SCENARIO_DIR) + "/paper-lab.json";
+    Child pil({FEEDER_PIL_EXE, "--firmware", FEEDER_FW_PIL_ELF, "--bus", (dir / "line").string(), "--scenario", scen,
+               "--seed", "5", "--address", "1", "--pipeline", pipeline, "--report", (dir / "report.json").string(),
+               "--truth", (dir / "truth.jsonl").string()},
+              dir / "pil.log");
+    ASSERT_TRUE(wait_until([&] { return fs::is_symlink(dir / "line"); }, 60s)) << slurp(dir / "pil.log");
+    Child bridge({FEEDER_BRIDGE_EXE, "--bus", (dir / "line").string(), "--units", "1", "--state",
+                  (dir / "state").string(), "--dose", "1:11:12000:p", "--dose", "1:12:12000:fuzzy", "--dose",
+                  "1:13:12000:str", "--auto-release", "--exit-when-done", "--exit-after", "240"},
+                 dir / "bridge.log");
+    ASSERT_TRUE(wait_until([&] { return !bridge.running(); }, 260s)) << slurp(dir / "bridge.log");
+    // the last dose's release and re-tare finish on the unit after its result was read
+    ASSERT_TRUE(wait_until([&] { return json_lines(dir / "truth.jsonl").size() >= 3; }, 30s)) << slurp(dir / "pil.log");
+    pil.stop();
+    const json r = json::parse(slurp(dir / "report.json"));
+    const std::vector<json> results = json_lines(dir / "bridge.log");
+    int delivered = 0;
+    for (const auto& d : results) delivered += d.value("outcome", "") == "delivered";
+    EXPECT_EQ(delivered, 3) << slurp(dir / "bridge.log");
+    EXPECT_TRUE(r["booted"].get<bool>());
+    EXPECT_TRUE(r["configured"].get<bool>()) << "the configuration came from the preloaded flash journal";
+    EXPECT_EQ(r["tick_gaps"], 0) << "every tick reached the plant, in order";
+    EXPECT_EQ(r["bad_frames"], 0);
+    for (const char* c : {"p", "fuzzy", "str"}) {
+        const std::string key = pipeline + "/" + c;
+        ASSERT_TRUE(r["dosing"].contains(key)) << r.dump(2);
+        const json& k = r["dosing"][key];
+        EXPECT_GT(k["ticks"].get<int>(), 20);
+        EXPECT_LT(k["max_instructions"].get<double>(), kTickShare * kTickCycles) << key;
+        std::printf("PIL %-14s %4d ticks: mean %8.0f  p99 %8.0f  max %8.0f instructions (%.2f %% of a tick)\n",
+                    key.c_str(), k["ticks"].get<int>(), k["mean_instructions"].get<double>(),
+                    k["p99_instructions"].get<double>(), k["max_instructions"].get<double>(),
+                    100.0 * k["max_share_of_tick"].get<double>());
+    }
+    const json& idle = r["idle"];
+    EXPECT_LT(idle["max_instructions"].get<double>(), kTickShare * kTickCycles);
+    EXPECT_LT(r["stack_used_max_bytes"].get<int>(), r["stack_region_bytes"].get<int>())
+        << "the fill pattern survived at the bottom of the stack";
+    EXPECT_LE(r["ram_used_bytes"].get<int>(), kRamBudget);
+    EXPECT_LE(r["static_ram_bytes"].get<int>(), kRamBudget);
+    std::printf("PIL %s idle: max %.0f instructions; stack high-water %d of %d B; RAM used %d B "
+                "(.data+.bss+stack peak), allocated %d B\n",
+                pipeline.c_str(), idle["max_instructions"].get<double>(), r["stack_used_max_bytes"].get<int>(),
+                r["stack_region_bytes"].get<int>(), r["ram_used_bytes"].get<int>(), r["static_ram_bytes"].get<int>());
+    // kept for the closing figures (docs/bench/README.md): the build tree's copy of the report
+    fs::copy_file(dir / "report.json", fs::path(FEEDER_BENCH_OUT_DIR) / ("pil-budget-" + pipeline + ".json"),
+                  fs::copy_options::overwrite_existing);
+    if (!::testing::Test::HasFailure()) fs::remove_all(dir);
+}
+
+TEST(Pil, TickBudgetBestPipeline) { budget_run("best"); }
+TEST(Pil, TickBudgetPaperPipeline) { budget_run("paper"); }
+
+#if defined(FEEDER_GATEWAY_EXE) && defined(FEEDER_DDS_LOOPBACK_XML) && defined(FEEDER_CONFIG_DIR)
+
+// The example farm with line-a's unit 1 the QEMU firmware and line-b's unit 1 the host SITL
+// build, on the same scenario, seed and address, so that their plants and commissioning are the
+// same. A manual dose to each through the REST API, the bridges and DDS.
+TEST(Pil, GatewayDoseMatchesSitlOnTheSameSeed) {
+    setenv("CYCLONEDDS_URI", "file://" FEEDER_DDS_LOOPBACK_XML, 1);
+    const int domain = 1 + static_cast<int>((getpid() * 7919u + time(nullptr)) % 200);
+    const fs::path dir = fresh_dir("pil-gw");
+    json farm = json::parse(slurp(std::string(FEEDER_CONFIG_DIR) + "/farm-example.json"));
+    std::ofstream(dir / "farm.json") << farm.dump(2);
+    const std::string scen = std::string(FEEDER_SCENARIO_DIR) + "/paper-lab.json";
+    const std::string seed = "21";
+    Child pil({FEEDER_PIL_EXE, "--firmware", FEEDER_FW_PIL_ELF, "--bus", (dir / "line-a").string(), "--scenario", scen,
+               "--seed", seed, "--address", "1", "--truth", (dir / "truth-pil.jsonl").string(), "--report",
+               (dir / "report.json").string()},
+              dir / "pil.log");
+    Child sitl({FEEDER_SITL_EXE, "--bus", (dir / "line-b").string(), "--units", "1", "--scenario", scen, "--seed",
+                seed, "--truth", (dir / "truth-sitl.jsonl").string()},
+               dir / "sitl.log");
+    ASSERT_TRUE(wait_until([&] { return fs::is_symlink(dir / "line-a") && fs::is_symlink(dir / "line-b"); }, 90s))
+        << slurp(dir / "pil.log") << slurp(dir / "sitl.log");
+    std::vector<std::unique_ptr<Child>> bridges;
+    for (const char* l : {"a", "b"}) {
+        const std::string line = std::string("line-") + l;
+        bridges.push_back(std::make_unique<Child>(
+            std::vector<std::string>{FEEDER_BRIDGE_EXE, "--bus", (dir / line).string(), "--units", "1", "--state",
+                                     (dir / ("state-" + std::string(l))).string(), "--dds", "--domain",
+                                     std::to_string(domain), "--bus-name", line},
+            dir / ("bridge-" + std::string(l) + ".log")));
+    }
+    // 23:00 local: no meal for seven hours, only the manual doses run
+    Child gateway({FEEDER_GATEWAY_EXE, "--config", (dir / "farm.json").string(), "--data", (dir / "data").string(),
+                   "--listen", "127.0.0.1:0", "--port-file", (dir / "port").string(), "--domain",
+                   std::to_string(domain), "--start-time", "2026-12-14T23:00:00+07:00", "--rate-limit", "0"},
+                  dir / "gateway.log");
+    ASSERT_TRUE(wait_until([&] { return fs::exists(dir / "port") && !slurp(dir / "port").empty(); }, 30s));
+    const int port = std::atoi(slurp(dir / "port").c_str());
+    auto dispenser_online = [&](const std::string& id) {
+        const auto r = feeder::test::http(port, "GET", "/api/v1/dispensers/" + id, "demo-viewer");
+        if (r.status != 200) return false;
+        const json j = r.json();
+        return j.contains("state") && j["state"].is_object() && j["state"].value("online", false);
+    };
+    ASSERT_TRUE(wait_until([&] { return dispenser_online("d-a-inlet") && dispenser_online("d-b-inlet"); }, 60s))
+        << slurp(dir / "gateway.log");
+
+    std::map<std::string, std::uint32_t> dose_of;
+    for (const char* d : {"d-a-inlet", "d-b-inlet"}) {
+        const json body = {{"dispenser", d}, {"target_g", 25.0}, {"controller", "fuzzy"}};
+        const auto r = feeder::test::http(port, "POST", "/api/v1/doses", "demo-operator", body.dump());
+        ASSERT_EQ(r.status, 201) << r.body;
+        dose_of[d] = r.json()["id"].get<std::uint32_t>();
+    }
+    std::map<std::string, json> final_of;
+    ASSERT_TRUE(wait_until(
+        [&] {
+            for (const auto& [d, id] : dose_of) {
+                const auto r = feeder::test::http(port, "GET", "/api/v1/doses/" + std::to_string(id), "demo-viewer");
+                if (r.status != 200) return false;
+                const json j = r.json();
+                const std::string st = j["status"];
+                if (st == "pending" || st == "sent" || st == "running") return false;
+                final_of[d] = j;
+            }
+            return true;
+        },
+        180s))
+        << slurp(dir / "gateway.log");
+    ASSERT_TRUE(wait_until([&] {
+        return !json_lines(dir / "truth-pil.jsonl").empty() && !json_lines(dir / "truth-sitl.jsonl").empty();
+    }, 30s));
+    gateway.stop();
+    for (auto& b : bridges) b->stop();
+    pil.stop();
+    sitl.stop();
+
+    auto truth_g = [&](const fs::path& f, std::uint32_t id) {
+        for (const auto& j : json_lines(f))
+            if (j["dose_id"].get<std::uint32_t>() == id) return j["true_delivered_mg"].get<double>() / 1000.0;
+        return -1.0;
+    };
+    const json& pil_dose = final_of["d-a-inlet"];
+    const json& sitl_dose = final_of["d-b-inlet"];
+    EXPECT_EQ(pil_dose["status"], "delivered") << pil_dose.dump();
+    EXPECT_EQ(sitl_dose["status"], "delivered") << sitl_dose.dump();
+    const double pil_true = truth_g(dir / "truth-pil.jsonl", dose_of["d-a-inlet"]);
+    const double sitl_true = truth_g(dir / "truth-sitl.jsonl", dose_of["d-b-inlet"]);
+    const double pil_rec = pil_dose["delivered_g"].get<double>(), sitl_rec = sitl_dose["delivered_g"].get<double>();
+    ASSERT_GT(pil_true, 0) << "the PIL plant saw the dose " << dose_of["d-a-inlet"];
+    ASSERT_GT(sitl_true, 0) << "the SITL plant saw the dose " << dose_of["d-b-inlet"];
+    // The estimator's error (the paper's bar: under 1 g) bounds what each unit records against its
+    // plant, and so how far the chip's dose may be from the host build's on the same plant.
+    EXPECT_LT(std::fabs(pil_rec - pil_true), 1.0);
+    EXPECT_LT(std::fabs(sitl_rec - sitl_true), 1.0);
+    EXPECT_LT(std::fabs(pil_true - sitl_true), 1.0) << "PIL " << pil_true << " g, SITL " << sitl_true << " g";
+    std::printf("gateway dose of 25 g: PIL (QEMU firmware) recorded %.3f g, plant %.3f g; SITL recorded %.3f g, "
+                "plant %.3f g; PIL - SITL = %+.3f g\n",
+                pil_rec, pil_true, sitl_rec, sitl_true, pil_true - sitl_true);
+    if (!::testing::Test::HasFailure()) fs::remove_all(dir);
+}
+
+#endif
+
+}  // namespace
+
+#endif

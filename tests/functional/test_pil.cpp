@@ -67,9 +67,11 @@ void budget_run(const std::string& pipeline) {
                "--truth", (dir / "truth.jsonl").string()},
               dir / "pil.log");
     ASSERT_TRUE(wait_until([&] { return fs::is_symlink(dir / "line"); }, 60s)) << slurp(dir / "pil.log");
+    // the paper pipeline doses only above its reference offset (about 14 g on this rig)
+    const std::string mg = pipeline == "paper" ? "30000" : "12000";
     Child bridge({FEEDER_BRIDGE_EXE, "--bus", (dir / "line").string(), "--units", "1", "--state",
-                  (dir / "state").string(), "--dose", "1:11:12000:p", "--dose", "1:12:12000:fuzzy", "--dose",
-                  "1:13:12000:str", "--auto-release", "--exit-when-done", "--exit-after", "240"},
+                  (dir / "state").string(), "--dose", "1:11:" + mg + ":p", "--dose", "1:12:" + mg + ":fuzzy",
+                  "--dose", "1:13:" + mg + ":str", "--auto-release", "--exit-when-done", "--exit-after", "240"},
                  dir / "bridge.log");
     ASSERT_TRUE(wait_until([&] { return !bridge.running(); }, 260s)) << slurp(dir / "bridge.log");
     // the last dose's release and re-tare finish on the unit after its result was read
@@ -80,6 +82,8 @@ void budget_run(const std::string& pipeline) {
     int delivered = 0;
     for (const auto& d : results) delivered += d.value("outcome", "") == "delivered";
     EXPECT_EQ(delivered, 3) << slurp(dir / "bridge.log");
+    for (const auto& t : json_lines(dir / "truth.jsonl"))
+        EXPECT_GT(t["true_delivered_mg"].get<double>(), 5000.0) << "the belt ran: " << t.dump();
     EXPECT_TRUE(r["booted"].get<bool>());
     EXPECT_TRUE(r["configured"].get<bool>()) << "the configuration came from the preloaded flash journal";
     EXPECT_EQ(r["tick_gaps"], 0) << "every tick reached the plant, in order";

@@ -206,6 +206,9 @@ StartResult DoseCycle::start(const DoseCommand& cmd, uint32_t now_s) {
     const float target_g = static_cast<float>(cmd.target_mg) * 1e-3f;
     if (cmd.target_mg <= 0 || target_g > cfg_.max_dose_g) return StartResult::kBadTarget;
     if (static_cast<int>(cmd.controller) > 2) return StartResult::kBadTarget;
+    // The paper's rule stops the belt when the estimate reaches target - offset: a target at or
+    // under the offset would stop it at once and end "delivered" with nothing on the tray.
+    if (cfg_.pipeline != Pipeline::kBest && target_g <= cfg_.reference_offset_g) return StartResult::kBadTarget;
     JournalEntry e;
     e.dose_id = cmd.dose_id;
     e.target_mg = cmd.target_mg;

@@ -205,7 +205,11 @@ void decode(const uint16_t* img, AppConfig& c) {
     d.nominal_flow_g_s = get_f32(img, p::kRegNominalFlowGS);
     d.g_per_count = get_f32(img, p::kRegDoseGPerCount);
 
-    for (ControllerConfig& cc : d.controllers) {
+    for (int k = 0; k < 3; ++k) {
+        ControllerConfig& cc = d.controllers[k];
+        // controllers[] is indexed by kind: a unit that starts from factory defaults (boot
+        // from flash) would otherwise run the P law whatever controller a dose asks for
+        cc.kind = static_cast<ControllerKind>(k);
         cc.duty_min = get_f32(img, p::kRegDutyMin);
         cc.duty_max = get_f32(img, p::kRegDutyMax);
         cc.kp_duty_per_g = get_f32(img, p::kRegKpDutyPerG);

@@ -10,6 +10,7 @@ namespace feeder::chip {
 template <typename Regs, uintptr_t kBase>
 struct Periph {
     Regs* operator->() const { return reinterpret_cast<Regs*>(kBase); }
+    Regs& operator*() const { return *reinterpret_cast<Regs*>(kBase); }
 };
 
 // ------------------------------------------------------------------ RCC (RM0008 7.3)

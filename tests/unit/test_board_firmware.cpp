@@ -96,7 +96,9 @@ TEST_P(ConfigThroughFlash, DosesAsTheCommissionedConfig) {
     EXPECT_EQ(st_image, DoseStatus::kDelivered);
     // (the paper's fixed offset and Fuzzy-P sets are made for its larger doses: the best
     // pipeline is the one held to the dose accuracy here)
-    if (GetParam() == Pipeline::kBest) EXPECT_NEAR(direct_g, target_g, 1.0);
+    if (GetParam() == Pipeline::kBest) {
+        EXPECT_NEAR(direct_g, target_g, 1.0);
+    }
     EXPECT_GT(direct_g, 1.0);
     EXPECT_NEAR(image_g, direct_g, 0.05) << "the image carries everything the dose depends on";
 }

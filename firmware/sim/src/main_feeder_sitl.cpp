@@ -1,4 +1,6 @@
 // feeder-sitl: several simulated dispensers (firmware + plant) on one RS-485 line, a pseudo-terminal.
+// Each unit runs the chip's firmware (board::Firmware: boot from the flash journal, Modbus slave,
+// control tick) over the host implementation of the hardware interface (sim/host/hal_host.cpp).
 #include <fcntl.h>
 #include <poll.h>
 #include <signal.h>
@@ -21,11 +23,11 @@
 
 #include <CLI/CLI.hpp>
 
-#include "feeder/modbus_bank.hpp"
 #include "feeder/modbus_rtu.hpp"
 #include "feeder/sim/dose_bench.hpp"
+#include "feeder/sim/host_board.hpp"
+#include "feeder/sim/plant.hpp"
 #include "feeder/sim/scenario.hpp"
-#include "feeder/sim/sitl.hpp"
 
 using namespace feeder;
 using namespace feeder::sim;
@@ -94,13 +96,13 @@ Faults parse_faults(const std::string& text) {
     return f;
 }
 
-// One dispenser on the line: its plant and firmware, the register bank, the RTU slave.
+// One dispenser on the line: its plant and the firmware on its (host) board.
 struct Unit {
     int address = 0;
-    std::unique_ptr<SimDispenser> sim;
-    std::unique_ptr<DispenserRegisters> bank;
-    RtuSlave slave;
-    uint32_t boots_seen = 0;
+    std::unique_ptr<Plant> plant;
+    std::unique_ptr<HostUnit> fw;
+    ActuatorCommand cmd{};  // applied by the plant over the next period
+    bool powered = true;
     // --truth bookkeeping: kept across firmware resets (it watches from outside the firmware)
     uint32_t last_id = 0;
     bool last_busy = false;
@@ -112,7 +114,8 @@ struct Unit {
 // After a tick: count dose starts (the running id changes, or a fresh tare from idle; a reset's
 // recovery of the same id is not a start) and write one truth line per dose that left running.
 void watch_doses(Unit& u, const Truth& before, std::FILE* out) {
-    const DoseCycle& d = u.sim->app().dose();
+    if (!u.fw->powered()) return;
+    const DoseCycle& d = u.fw->app().dose();
     const bool busy = d.busy();
     const DoseState st = d.state();
     if (busy && st != DoseState::kRecover &&
@@ -133,7 +136,7 @@ void watch_doses(Unit& u, const Truth& before, std::FILE* out) {
             e->status == static_cast<uint8_t>(DoseStatus::kNone) || u.reported.count(e->dose_id))
             continue;
         u.reported.insert(e->dose_id);
-        const Truth& now = u.sim->plant().truth();
+        const Truth& now = u.plant->truth();
         const auto it = u.doses.find(e->dose_id);
         const char* status = e->status == static_cast<uint8_t>(DoseStatus::kDelivered) ? "delivered"
                              : e->status == static_cast<uint8_t>(DoseStatus::kAborted) ? "aborted"
@@ -152,18 +155,21 @@ void watch_doses(Unit& u, const Truth& before, std::FILE* out) {
     }
 }
 
-// (Re)binds the bank to the unit's firmware: a reset gives the firmware, and so the bank, fresh RAM.
-void bind(Unit& u, uint32_t baud) {
-    UnitIdentity id;
-    id.unit_id = static_cast<uint8_t>(u.address);
-    id.serial = 0x5100u + static_cast<uint32_t>(u.address);
-    id.fw_major = 0;
-    id.fw_minor = 1;
-    id.boot_count = static_cast<uint16_t>(u.sim->boots());
-    u.bank = std::make_unique<DispenserRegisters>(u.sim->app(), id);
-    u.slave.configure(u.bank->modbus_address(), baud, u.bank.get());
-    u.bank->attach_link(&u.slave);
-    u.boots_seen = u.sim->boots();
+// One control period of a unit: the plant moves under the last command, the firmware sees the
+// result. When the plant's supply fails the firmware is gone (RAM lost) and boots on return.
+void tick_unit(Unit& u, uint32_t now) {
+    const SensorSample s = u.plant->tick(u.cmd);
+    if (!u.plant->mcu_powered()) {
+        if (u.powered) u.fw->power_down();
+        u.powered = false;
+        u.cmd = ActuatorCommand{};
+        return;
+    }
+    if (!u.powered) {
+        u.powered = true;
+        u.fw->power_up();
+    }
+    u.cmd = u.fw->tick(s, now);
 }
 
 }  // namespace
@@ -243,10 +249,17 @@ int main(int argc, char** argv) {
         u->address = a;
         PlantOptions po;
         po.seed = seed * 1000 + static_cast<uint64_t>(a);
-        u->sim = std::make_unique<SimDispenser>(sc, po, cfg);
-        bind(*u, baud);
+        u->plant = std::make_unique<Plant>(sc, po);
+        // the factory's flash: the commissioned configuration at this address
+        u->fw = std::make_unique<HostUnit>(0x5100u + static_cast<uint32_t>(a), cfg, static_cast<uint8_t>(a), baud);
+        if (!u->fw->firmware().configured()) {
+            std::cerr << "feeder-sitl: unit " << a << " did not boot configured from its flash journal\n";
+            return 1;
+        }
         line.push_back(std::move(u));
     }
+    // 11 bits a character (start, 8 data, parity or second stop, stop): the RTU slave's timing
+    const uint32_t char_us = static_cast<uint32_t>(11.0e6 / baud + 0.5);
 
     // The line appears only now that every unit can answer: a master that waits for the link
     // never talks into a line nobody listens to (its bytes would pile up and time out).
@@ -265,7 +278,6 @@ int main(int argc, char** argv) {
     std::uniform_real_distribution<double> u01(0.0, 1.0);
     // --speed N: N control ticks in each real tick period, spread evenly over it
     const uint32_t tick_us = static_cast<uint32_t>(1e6 / sc.control_rate_hz / speed);
-    const uint32_t char_us = line.front()->slave.char_us();
     const uint32_t t0 = now_us();
     uint32_t next_tick = t0 + tick_us;
     struct Pending {
@@ -283,14 +295,12 @@ int main(int argc, char** argv) {
         while (static_cast<int32_t>(now - next_tick) >= 0) {
             for (auto& u : line) {
                 if (faults.reset > 0 && u01(rng) < faults.reset) {
-                    u->sim->power_cycle();
+                    u->fw->power_up();  // a reset: RAM lost, the flash journal kept
                     ++resets;
                 }
-                const Truth before = u->sim->plant().truth();
-                u->sim->tick();
+                const Truth before = u->plant->truth();
+                tick_unit(*u, now);
                 if (truth_out != nullptr) watch_doses(*u, before, truth_out);
-                if (u->sim->boots() != u->boots_seen) bind(*u, baud);  // fresh RAM: a fresh bank
-                u->bank->tick();
             }
             next_tick += tick_us;
         }
@@ -310,20 +320,14 @@ int main(int argc, char** argv) {
                     static_cast<uint8_t>(1u << (rng() % 8));
             }
             // a pty delivers a frame in one burst: give its bytes the line's character timing
-            for (ssize_t i = 0; i < n; ++i)
-                for (auto& u : line) u->slave.on_byte(buf[i], now - static_cast<uint32_t>(n - 1 - i) * char_us);
+            if (n > 0)
+                for (auto& u : line) u->fw->receive(buf, static_cast<size_t>(n), now, char_us);
         }
         now = now_us();
         for (auto& u : line) {
-            u->slave.poll(now);
-            const uint8_t* data = nullptr;
-            size_t len = 0;
-            if (!u->slave.take_response(data, len)) continue;
-            std::vector<uint8_t> out(data, data + len);
-            u->slave.on_tx_complete();
-            // a written Modbus address takes effect after the reply went out on the old one
-            if (u->bank->modbus_address() != u->slave.unit_address())
-                u->slave.configure(u->bank->modbus_address(), baud, u->bank.get());
+            // a pass of the unit's main loop: it ends frames on its t3.5 timer and answers
+            std::vector<uint8_t> out = u->fw->poll(now);
+            if (out.empty()) continue;
             if (faults.drop > 0 && u01(rng) < faults.drop) {
                 ++rep_dropped;
                 continue;

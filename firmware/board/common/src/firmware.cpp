@@ -19,7 +19,8 @@ bool JournalConfigStore::save(const uint16_t* image, uint16_t words, uint32_t ge
     return j_.write(RecordType::kConfiguration, &r, sizeof r) == FlashJournal::Status::kOk;
 }
 
-void Firmware::boot(hal::ResetCause /*cause*/, const FirmwareVersion& v) {
+void Firmware::boot(hal::ResetCause /*cause*/, const FirmwareVersion& v, uint32_t baud) {
+    baud_ = baud;
     hal::safe_outputs();
     mount_ = journal_.mount(hal::storage());
 
@@ -64,9 +65,9 @@ void Firmware::boot(hal::ResetCause /*cause*/, const FirmwareVersion& v) {
     // of the configuration it ran under.
     app_.boot();
 
-    slave_.configure(bank->modbus_address(), kBaud, bank);
+    slave_.configure(bank->modbus_address(), baud_, bank);
     bank->attach_link(&slave_);
-    hal::bus_open(kBaud);
+    hal::bus_open(baud_);
     hal::watchdog_start();
 }
 
@@ -82,7 +83,7 @@ void Firmware::pump_bus() {
         slave_.on_tx_complete();
         // a written Modbus address takes effect after the reply went out on the old one
         if (bank().modbus_address() != slave_.unit_address())
-            slave_.configure(bank().modbus_address(), kBaud, &bank());
+            slave_.configure(bank().modbus_address(), baud_, &bank());
     }
 }
 

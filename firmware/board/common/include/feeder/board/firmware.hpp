@@ -45,7 +45,7 @@ public:
 
     // After hal::init(): mounts the journal, counts the boot, restores the configuration and the
     // dose journal, opens the bus and starts the watchdog.
-    void boot(hal::ResetCause cause, const FirmwareVersion& v = {});
+    void boot(hal::ResetCause cause, const FirmwareVersion& v = {}, uint32_t baud = kBaud);
     // One pass of the main loop; sleeps when there is nothing to do.
     void poll();
 
@@ -70,6 +70,7 @@ private:
     FlashJournal::Status mount_ = FlashJournal::Status::kNotMounted;
     uint32_t ticks_ = 0;
     uint32_t max_tick_cycles_ = 0;
+    uint32_t baud_ = kBaud;
 };
 
 }  // namespace feeder::board

@@ -90,4 +90,4 @@ endif()
 
 # Browser test of the dashboard against the whole system (cmake/e2e.cmake).
 include(${CMAKE_SOURCE_DIR}/cmake/e2e.cmake)
-target_link_libraries(unit_tests PRIVATE feeder_board_logic)
+target_link_libraries(unit_tests PRIVATE feeder_board_logic feeder_hal_host)

@@ -59,6 +59,7 @@ public:
     const board::Firmware& firmware() const { return *fw_; }
     const DispenserApp& app() const { return fw_->app(); }
     uint32_t boots() const { return boots_; }
+    HostBoard& board() { return board_; }  // tests: the flash (power cuts), the pins
 
 private:
     HostBoard board_;

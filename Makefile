@@ -5,7 +5,7 @@ JOBS ?= $(shell nproc)
 SCENARIOS ?= $(abspath ../shared/scenarios)
 CMAKE_FLAGS ?=
 
-.PHONY: all deps configure build test demo demo-dose bench bench-api clean
+.PHONY: all deps configure build test demo demo-dose bench bench-api bench-fw clean
 
 all: build
 
@@ -42,6 +42,12 @@ bench: build
 # wrk against GET /api/v1/dispensers and nginx serving the same JSON, while the bridges poll (issue 5).
 bench-api: build
 	@BUILD=$(BUILD) SCENARIOS=$(SCENARIOS) tests/bench/api_vs_nginx.sh docs/bench/api-vs-nginx.json
+
+# Firmware budgets: both images' flash/RAM and, under QEMU, instructions per control tick for both
+# pipelines and all three controllers, stack high-water and RAM in use (docs/bench/firmware-budget.json).
+bench-fw: build
+	@cd $(BUILD) && ctest -R "Pil.TickBudget|firmware_arm_elf" --output-on-failure
+	@python3 scripts/fw_budget_report.py $(BUILD) docs/bench/firmware-budget.json
 
 clean:
 	@rm -rf $(BUILD)

@@ -28,9 +28,13 @@ void safe_outputs();
 
 // Only `used` and noexcept: each weak alias below must declare what its target declares.
 extern "C" __attribute__((used)) void Default_Handler() noexcept {
-    // A fault or a stray interrupt: belt off and tray closed, then park; the independent
-    // watchdog resets the chip within half a second, and the journal closes the dose.
+    // A fault or a stray interrupt: belt off and tray closed, then a system reset (also before
+    // the watchdog runs); after it the journal closes the dose that was running.
     feeder::hal::safe_outputs();
+    constexpr uint32_t kAircrVectKey = 0x05FAu << 16, kAircrSysResetReq = 1u << 2;
+    __asm volatile("dsb" ::: "memory");
+    *reinterpret_cast<volatile uint32_t*>(0xE000ED0Cu) = kAircrVectKey | kAircrSysResetReq;  // SCB->AIRCR
+    __asm volatile("dsb" ::: "memory");
     halt();
 }
 

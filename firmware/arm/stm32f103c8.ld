@@ -63,6 +63,17 @@ SECTIONS
     . = ALIGN(4);
   } > FLASH
 
+  /* The stack at the bottom of RAM, growing down towards 0x20000000: an overflow runs into
+     unmapped memory and faults (the F103 has no MPU) instead of silently overwriting .bss.
+     8-byte aligned top, as AAPCS requires. No heap and no `end` symbol. */
+  .stack (NOLOAD) :
+  {
+    _sstack = .;
+    . = . + __stack_size;
+    . = ALIGN(8);
+    _estack = .;
+  } > RAM
+
   /* Initial values of .data live in flash and are copied to RAM at reset. */
   _sidata = LOADADDR(.data);
 
@@ -85,15 +96,6 @@ SECTIONS
     _ebss = .;
   } > RAM
 
-  /* Fixed stack right after .bss; 8-byte aligned top, as AAPCS requires at public interfaces.
-     No heap section and no `end` symbol: nothing can grow into the rest of RAM. */
-  .stack (NOLOAD) : ALIGN(8)
-  {
-    _sstack = .;
-    . = . + __stack_size;
-    . = ALIGN(8);
-    _estack = .;
-  } > RAM
 
   /* main() never returns, so static destructors would never run: drop them. */
   /DISCARD/ :
@@ -104,4 +106,4 @@ SECTIONS
   .ARM.attributes 0 : { *(.ARM.attributes) }
 }
 
-ASSERT(_estack <= ORIGIN(RAM) + LENGTH(RAM), "static RAM + stack exceed 20 KB")
+ASSERT(_ebss <= ORIGIN(RAM) + LENGTH(RAM), "static RAM + stack exceed 20 KB")

@@ -21,4 +21,4 @@ target_link_libraries(feeder-sitl PRIVATE feeder_hal_host CLI11::CLI11)
 
 # feeder-pil: the firmware image under QEMU as one dispenser on a line, its plant on the host
 add_executable(feeder-pil ${CMAKE_CURRENT_SOURCE_DIR}/src/main_feeder_pil.cpp)
-target_link_libraries(feeder-pil PRIVATE feeder_sim feeder_board_logic CLI11::CLI11)
+target_link_libraries(feeder-pil PRIVATE feeder_hal_host CLI11::CLI11)

@@ -3,10 +3,13 @@
 
 #include <algorithm>
 #include <cstring>
+#include <vector>
 
 #include "feeder/board/firmware.hpp"
 #include "feeder/board/ram_flash.hpp"
 #include "feeder/modbus_bank.hpp"
+#include "feeder/proto/codec.hpp"
+#include "feeder/proto/registers.hpp"
 #include "feeder/sim/dose_bench.hpp"
 #include "feeder/sim/sitl.hpp"
 #include "sil_support.hpp"
@@ -32,19 +35,17 @@ AppConfig through_the_image(const AppConfig& cfg) {
     UnitIdentity id;
     id.unit_id = 7;
     DispenserRegisters src_bank(src, id);
-    board::ConfigRecord rec;
-    rec.generation = 3;
-    std::copy_n(src_bank.active_image(), DispenserRegisters::kConfigWords, rec.words);
-
     static board::RamFlash<4> flash;
     flash = board::RamFlash<4>();
     board::FlashJournal j;
     EXPECT_EQ(j.mount(flash), board::FlashJournal::Status::kOk);
-    EXPECT_EQ(j.write(board::RecordType::kConfiguration, &rec, sizeof rec), board::FlashJournal::Status::kOk);
+    board::JournalConfigStore store(j);
+    EXPECT_TRUE(store.save(src_bank.active_image(), DispenserRegisters::kConfigWords, 3));
     board::FlashJournal j2;
     EXPECT_EQ(j2.mount(flash), board::FlashJournal::Status::kOk);
     board::ConfigRecord back;
     EXPECT_EQ(j2.read(board::RecordType::kConfiguration, &back, sizeof back), static_cast<int32_t>(sizeof back));
+    EXPECT_EQ(back.schema_hash, proto::kSchemaHash);
 
     DispenserApp dst;
     EXPECT_FALSE(dst.configure(AppConfig{}, nullptr)) << "factory defaults are not a calibration";
@@ -118,6 +119,71 @@ TEST(PaperPipeline, RefusesATargetItsOffsetWouldSwallow) {
     EXPECT_EQ(app.start_dose(c), StartResult::kBadTarget);
     c.target_mg += 5000;
     EXPECT_EQ(app.start_dose(c), StartResult::kAccepted);
+}
+
+}  // namespace
+
+namespace {
+
+// A store whose flash is gone: every save fails.
+class FailingStore final : public ConfigStore {
+public:
+    bool save(const uint16_t*, uint16_t, uint32_t) override { return false; }
+};
+
+// Copies the staged blocks of `from` into `to` as a master would write them.
+void stage_all(DispenserRegisters& from, DispenserRegisters& to) {
+    for (uint8_t b : {proto::kBlockConfigUnit, proto::kBlockConfigDose, proto::kBlockConfigController,
+                      proto::kBlockConfigCalibration}) {
+        const proto::BlockInfo& bi = proto::kBlocks[b];
+        std::vector<uint16_t> w(bi.words);
+        ASSERT_EQ(from.read_holding(bi.first, bi.words, w.data()), 0);
+        ASSERT_EQ(to.write_holding(bi.first, bi.words, w.data(), false), 0) << "block " << int(b);
+    }
+}
+
+TEST(ConfigCommit, AFailedFlashWriteLeavesAnUnconfiguredUnitUnconfigured) {
+    DispenserApp src;
+    ASSERT_TRUE(src.configure(test::best_config(), nullptr));
+    UnitIdentity id;
+    id.unit_id = 3;
+    DispenserRegisters src_bank(src, id);
+
+    DispenserApp dst;
+    EXPECT_FALSE(dst.configure(AppConfig{}, nullptr));
+    DispenserRegisters dst_bank(dst, id);
+    FailingStore store;
+    dst_bank.attach_config_store(&store);
+    stage_all(src_bank, dst_bank);
+    uint16_t st[proto::kConfigStatusWords];
+    ASSERT_EQ(dst_bank.read_holding(proto::kConfigStatusAddress, proto::kConfigStatusWords, st), 0);
+    proto::ConfigStatus cs;
+    ASSERT_TRUE(proto::decode_config_status(st, proto::kConfigStatusWords, cs));
+    const uint16_t cmd[2] = {cs.staged_crc, proto::config_command::kCommit};
+    EXPECT_EQ(dst_bank.write_holding(proto::kRegCfgCrc, 2, cmd, false), kMbServerDeviceFailure);
+    EXPECT_EQ(dst_bank.config_state(), proto::config_state::kFlashError);
+    EXPECT_FALSE(dst.ok()) << "a configuration that is not in flash must not run";
+    EXPECT_EQ(dst_bank.config_generation(), 0u);
+}
+
+TEST(ConfigCommit, ABadImageFromFlashIsNotAdopted) {
+    DispenserApp src;
+    ASSERT_TRUE(src.configure(test::best_config(), nullptr));
+    UnitIdentity id;
+    id.unit_id = 3;
+    DispenserRegisters src_bank(src, id);
+    std::vector<uint16_t> img(src_bank.active_image(), src_bank.active_image() + DispenserRegisters::kConfigWords);
+    // the Modbus address is the image's first word (config_unit block, first register)
+    ASSERT_EQ(img[0], 3);
+    for (uint16_t bad_addr : {uint16_t{0}, uint16_t{248}}) {
+        img[0] = bad_addr;
+        DispenserApp dst;
+        dst.configure(AppConfig{}, nullptr);
+        DispenserRegisters dst_bank(dst, UnitIdentity{});
+        EXPECT_FALSE(dst_bank.adopt_active(img.data(), 1)) << "address " << bad_addr;
+        EXPECT_FALSE(dst.ok());
+        EXPECT_EQ(dst_bank.modbus_address(), 247) << "still on the default address";
+    }
 }
 
 }  // namespace

@@ -146,7 +146,9 @@ TEST(BoardFlashJournal, PowerCutAtEveryStepNeverLosesTheLatestRecord) {
             ASSERT_EQ(cut.mount(*trial), Status::kOk);
             trial->power_cut_after(k);
             const Status st = cut.write(t, p.data(), n);
-            EXPECT_EQ(st == Status::kOk, k == total) << "v " << v << " k " << k;
+            // kOk once the record is committed (what a reset reads back), even when the cut
+            // then stops the compaction after it
+            EXPECT_EQ(st == Status::kOk, k >= commit) << "v " << v << " k " << k;
             trial->restore_power();
             FlashJournal boot;
             ASSERT_EQ(boot.mount(*trial), Status::kOk) << "v " << v << " k " << k;

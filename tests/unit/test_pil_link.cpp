@@ -12,7 +12,7 @@ using namespace feeder::pil;
 
 std::vector<uint8_t> frame_of(const SensorSample& s) {
     uint8_t buf[kMaxPayload + 5];
-    const size_t n = encode_sample(s, buf);
+    const size_t n = encode_sample(5, s, buf);
     return std::vector<uint8_t>(buf, buf + n);
 }
 
@@ -40,7 +40,9 @@ TEST(PilLink, SampleAndTickRoundTrip) {
     ASSERT_TRUE(feed(r, frame_of(s), &frames));
     ASSERT_EQ(r.type(), MsgType::kSample);
     SensorSample back;
-    ASSERT_TRUE(decode_sample(r.payload(), r.length(), &back));
+    uint32_t answered = 0;
+    ASSERT_TRUE(decode_sample(r.payload(), r.length(), &answered, &back));
+    EXPECT_EQ(answered, 5u);
     EXPECT_EQ(back.load_counts, s.load_counts);
     EXPECT_TRUE(back.load_new);
     EXPECT_FALSE(back.imu_new);
@@ -67,7 +69,7 @@ TEST(PilLink, SampleAndTickRoundTrip) {
     EXPECT_EQ(tb.release, 1);
     // a payload of the wrong length is not a TickMsg
     EXPECT_FALSE(decode_tick(r.payload(), static_cast<uint8_t>(r.length() - 1), &tb));
-    EXPECT_FALSE(decode_sample(r.payload(), r.length(), &back));
+    EXPECT_FALSE(decode_sample(r.payload(), r.length(), &answered, &back));
 }
 
 TEST(PilLink, ACorruptFrameIsDroppedAndTheNextOneRead) {
@@ -84,7 +86,8 @@ TEST(PilLink, ACorruptFrameIsDroppedAndTheNextOneRead) {
     EXPECT_TRUE(feed(r, frame_of(s), &frames));
     EXPECT_EQ(frames, 1);
     SensorSample back;
-    ASSERT_TRUE(decode_sample(r.payload(), r.length(), &back));
+    uint32_t answered = 0;
+    ASSERT_TRUE(decode_sample(r.payload(), r.length(), &answered, &back));
     EXPECT_EQ(back.load_counts, 42);
 }
 

@@ -18,6 +18,19 @@ void DispenserApp::boot(uint32_t uptime_s) {
     est_.reset();
     ticks_ = 0;
     dose_.boot(uptime_s);
+    // A dose the power cut left running cannot be recovered without a configuration (tick()
+    // does nothing then): close it now, aborted, or it would hold the unit busy for ever and
+    // every commit would be refused.
+    if (!ok_ && dose_.busy()) dose_.stop_all();
+}
+
+void DispenserApp::config(AppConfig& c) const {
+    c.estimator = est_.config();
+    c.pipeline = est_.pipeline();
+    c.dose = dose_.config();
+    c.dose.after_s = dose_.after_s();
+    c.dose.after_n = dose_.after_n();
+    c.dose.after_var_s2 = dose_.after_var_s2();
 }
 
 bool DispenserApp::reconfigure(const AppConfig& cfg) {

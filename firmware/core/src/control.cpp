@@ -72,8 +72,22 @@ float fuzzy_infer(const FuzzySystem& fs, float error_g) {
     const int n = fs.resolution;
     const float lo = fs.out_min_duty;
     const float dx = (fs.out_max_duty - lo) / static_cast<float>(n);
+    // Points outside every fired consequent's support add exactly 0 to both sums: sample only
+    // [min left, max right] of the fired sets (a point or more of margin each side). Same
+    // result to the bit, at a fraction of the soft-float work on the chip.
+    int j0 = 0, j1 = n;
+    if (n_active > 0 && dx > 0.0f) {
+        float s_lo = fs.out_right_duty[active[0]], s_hi = fs.out_left_duty[active[0]];
+        for (int a = 0; a < n_active; ++a) {
+            if (fs.out_left_duty[active[a]] < s_lo) s_lo = fs.out_left_duty[active[a]];
+            if (fs.out_right_duty[active[a]] > s_hi) s_hi = fs.out_right_duty[active[a]];
+        }
+        const float f0 = (s_lo - lo) / dx - 1.5f, f1 = (s_hi - lo) / dx + 1.5f;
+        if (f0 > 0.0f) j0 = f0 < static_cast<float>(n) ? static_cast<int>(f0) : n;
+        if (f1 < static_cast<float>(n)) j1 = f1 > 0.0f ? static_cast<int>(f1) + 1 : 0;
+    }
     float area = 0.0f, moment = 0.0f;
-    for (int j = 0; j < n; ++j) {
+    for (int j = j0; j < j1; ++j) {
         const float x = lo + (static_cast<float>(j) + 0.5f) * dx;
         float mu = 0.0f;
         for (int a = 0; a < n_active; ++a) {

@@ -4,6 +4,8 @@
 #include <math.h>
 #include <string.h>
 
+#include <new>
+
 namespace feeder {
 
 namespace p = proto;
@@ -181,7 +183,7 @@ void encode(const EstimatorConfig& e, Pipeline pl, const DoseConfig& d, const Un
 }
 
 // Image -> the AppConfig fields the schema carries; everything else in `c` is left as it was
-// (tick rate, controller kinds and tick rates, learned after-flow count).
+// (tick rates, learned after-flow count). Controller kinds are set by index.
 void decode(const uint16_t* img, AppConfig& c) {
     DoseConfig& d = c.dose;
     EstimatorConfig& e = c.estimator;
@@ -248,6 +250,19 @@ void decode(const uint16_t* img, AppConfig& c) {
     e.flow_delay_ticks = static_cast<int16_t>(get_u16(img, p::kRegFlowDelayTicks));
     e.g_per_count = get_f32(img, p::kRegGPerCount);
 }
+
+// The app as it was before a commit or an adoption, to put back exactly when the flash write
+// fails or the image is refused. One copy for the process: both uses are synchronous, within
+// one call; static because 708 B would not fit next to apply()'s AppConfig on the 3 KB stack.
+// Raw .bss storage made an AppConfig at first use: as a plain global its default member
+// initialisers would put all 708 B in .data as well (a flash copy on top of the RAM).
+alignas(AppConfig) uint8_t g_before_storage[sizeof(AppConfig)];
+AppConfig* g_before_ptr = nullptr;
+AppConfig& before_cfg() {
+    if (g_before_ptr == nullptr) g_before_ptr = new (g_before_storage) AppConfig();
+    return *g_before_ptr;
+}
+bool g_before_ok = false;
 
 uint16_t image_crc(const uint16_t* img) { return p::crc16_modbus(img, DispenserRegisters::kConfigWords); }
 
@@ -592,18 +607,25 @@ uint8_t DispenserRegisters::commit(uint16_t crc) {
         cfg_state_ = p::config_state::kRejectedCrc;
         return kMbIllegalDataValue;
     }
+    if (store_ != nullptr) {
+        app_.config(before_cfg());
+        g_before_ok = app_.ok();
+    }
     if (!apply(staged_)) {
         // Not in the schema's exception table (it names cfg_state for the outcome); 03 because
         // the values, taken as a set, are not acceptable.
         cfg_state_ = p::config_state::kRejectedValue;
         return kMbIllegalDataValue;
     }
-    // Applied; now kept. A failed write puts the previous image back in the app, so what runs
-    // is always what a reset would come back with.
-    if (store_ != nullptr && !store_->save(staged_, kConfigWords, cfg_generation_ + 1)) {
-        apply(active_);
-        cfg_state_ = p::config_state::kFlashError;
-        return kMbServerDeviceFailure;
+    // Applied; now kept. A failed write puts the app back exactly as it was (learned
+    // after-flow and an unconfigured state included), so what runs is what a reset comes back
+    // with. Static: 708 B would not fit next to apply()'s frame on the 3 KB stack.
+    if (store_ != nullptr) {
+        if (!store_->save(staged_, kConfigWords, cfg_generation_ + 1)) {
+            app_.restore(before_cfg(), g_before_ok);
+            cfg_state_ = p::config_state::kFlashError;
+            return kMbServerDeviceFailure;
+        }
     }
     memcpy(active_, staged_, sizeof active_);
     active_crc_ = crc;
@@ -613,8 +635,29 @@ uint8_t DispenserRegisters::commit(uint16_t crc) {
 }
 
 bool DispenserRegisters::adopt_active(const uint16_t* image, uint32_t generation) {
+    // The record passed its CRC, but it is checked as a master's write would be: every value
+    // in its register's range (a default controller past the array, an address the slave
+    // cannot take would otherwise be taken as they are).
+    uint16_t off = 0;
+    for (uint8_t b : kStagedBlocks) {
+        const p::BlockInfo& bi = p::kBlocks[b];
+        for (uint16_t a = bi.first; a < bi.first + bi.words;) {
+            const p::RegisterInfo* r = p::find_holding(a);
+            if (r == nullptr) {
+                ++a;
+                continue;
+            }
+            if (!p::valid_value(*r, image + off + (a - bi.first))) return false;
+            a = static_cast<uint16_t>(a + r->words);
+        }
+        off = static_cast<uint16_t>(off + bi.words);
+    }
+    const uint16_t addr = get_u16(image, p::kRegModbusAddress);
+    if (addr < 1 || addr > 247) return false;
+    app_.config(before_cfg());
+    g_before_ok = app_.ok();
     if (app_.dose().busy() || !apply(image)) {
-        apply(active_);
+        app_.restore(before_cfg(), g_before_ok);
         return false;
     }
     memcpy(active_, image, sizeof active_);

@@ -25,12 +25,11 @@ void write_factory_config(HostBoard& b, const AppConfig& cfg, uint8_t address) {
     UnitIdentity id;
     id.unit_id = address;
     DispenserRegisters bank(app, id);
-    board::ConfigRecord rec;
-    rec.generation = 1;
-    std::copy_n(bank.active_image(), DispenserRegisters::kConfigWords, rec.words);
+    // the very store a commit on the unit writes through: the same record, schema hash included
     board::FlashJournal j;
+    board::JournalConfigStore store(j);
     if (j.mount(b.storage) != board::FlashJournal::Status::kOk ||
-        j.write(board::RecordType::kConfiguration, &rec, sizeof rec) != board::FlashJournal::Status::kOk)
+        !store.save(bank.active_image(), DispenserRegisters::kConfigWords, 1))
         throw std::runtime_error("cannot write the configuration into the flash journal");
 }
 

@@ -3,6 +3,7 @@
 #include <fcntl.h>
 #include <poll.h>
 #include <signal.h>
+#include <sys/prctl.h>
 #include <sys/socket.h>
 #include <sys/stat.h>
 #include <sys/un.h>
@@ -28,8 +29,7 @@
 
 #include "feeder/board/firmware.hpp"
 #include "feeder/board/pil_link.hpp"
-#include "feeder/board/ram_flash.hpp"
-#include "feeder/modbus_bank.hpp"
+#include "feeder/sim/host_board.hpp"
 #include "feeder/sim/dose_bench.hpp"
 #include "feeder/sim/plant.hpp"
 #include "feeder/sim/scenario.hpp"
@@ -44,28 +44,17 @@ namespace {
 volatile sig_atomic_t g_stop = 0;
 void on_signal(int) { g_stop = 1; }
 
-constexpr uint16_t kStoragePages = 4;
 constexpr const char* kStorageAddr = "0x20010000";  // hal_pil.cpp: the journal's pages in QEMU
 
 const char* controller_name(int c) { return c == 0 ? "p" : c == 1 ? "fuzzy" : c == 2 ? "str" : "?"; }
 const char* pipeline_name(int p) { return p == 0 ? "paper" : p == 1 ? "best" : p == 2 ? "uncompensated" : "?"; }
 
-// The flash journal as the factory leaves it: the commissioned configuration at `address`.
+// The flash journal as the factory leaves it: the commissioned configuration at `address`,
+// written as the host board of feeder-sitl writes it (sim/host/hal_host.cpp).
 std::vector<uint8_t> storage_image(const AppConfig& cfg, int address) {
-    DispenserApp app;
-    if (!app.configure(cfg, nullptr)) throw std::runtime_error("the commissioned configuration is not valid");
-    UnitIdentity id;
-    id.unit_id = static_cast<uint8_t>(address);
-    DispenserRegisters bank(app, id);
-    board::ConfigRecord rec;
-    rec.generation = 1;
-    std::copy_n(bank.active_image(), DispenserRegisters::kConfigWords, rec.words);
-    static board::RamFlash<kStoragePages> flash;
-    board::FlashJournal j;
-    if (j.mount(flash) != board::FlashJournal::Status::kOk ||
-        j.write(board::RecordType::kConfiguration, &rec, sizeof rec) != board::FlashJournal::Status::kOk)
-        throw std::runtime_error("cannot build the flash journal image");
-    return std::vector<uint8_t>(flash.raw(), flash.raw() + board::RamFlash<kStoragePages>::kBytes);
+    static HostBoard board;  // 4 KB of flash
+    write_factory_config(board, cfg, static_cast<uint8_t>(address));
+    return std::vector<uint8_t>(board.storage.raw(), board.storage.raw() + decltype(board.storage)::kBytes);
 }
 
 void write_file(const fs::path& p, const std::vector<uint8_t>& bytes) {
@@ -195,6 +184,7 @@ int main(int argc, char** argv) {
                                             "unix:" + sock_path.string()};
     const pid_t qpid = fork();
     if (qpid == 0) {
+        prctl(PR_SET_PDEATHSIG, SIGTERM);  // QEMU goes with feeder-pil, however that ends
         dup2(out_pipe[1], 1);
         dup2(out_pipe[1], 2);
         close(out_pipe[0]);
@@ -356,7 +346,7 @@ int main(int argc, char** argv) {
             cmd.release = m.release != 0;
             const SensorSample s = plant.tick(cmd);
             uint8_t frame[pil::kMaxPayload + 5];
-            const size_t len = pil::encode_sample(s, frame);
+            const size_t len = pil::encode_sample(m.exchange, s, frame);
             if (write(link, frame, len) != static_cast<ssize_t>(len)) {
                 std::cerr << "feeder-pil: write to the plant link failed\n";
                 g_stop = 1;

@@ -3,6 +3,8 @@
 
 #include <new>
 
+#include "feeder/proto/registers.hpp"
+
 // The two calls only the PIL board has a use for: weak no-ops that a board may replace.
 namespace feeder::hal {
 __attribute__((weak)) void booted(bool, uint8_t) {}
@@ -11,9 +13,16 @@ __attribute__((weak)) void report(const TickReport&) {}
 
 namespace feeder::board {
 
+namespace {
+// One record buffer for the boot read and every commit's write (never both at once): 340 B is
+// too much for the stack under the commit path, which already holds an AppConfig.
+ConfigRecord g_record;
+}  // namespace
+
 bool JournalConfigStore::save(const uint16_t* image, uint16_t words, uint32_t generation) {
     if (words != DispenserRegisters::kConfigWords) return false;
-    ConfigRecord r;
+    ConfigRecord& r = g_record;
+    r.schema_hash = proto::kSchemaHash;
     r.generation = generation;
     for (uint16_t i = 0; i < words; ++i) r.words[i] = image[i];
     return j_.write(RecordType::kConfiguration, &r, sizeof r) == FlashJournal::Status::kOk;
@@ -36,11 +45,12 @@ void Firmware::boot(hal::ResetCause /*cause*/, const FirmwareVersion& v, uint32_
 
     // Factory defaults first: the estimator refuses them (no calibration), so a unit without a
     // configuration in flash answers on the bus as not_configured and never drives the motor.
-    // The journal store is the real one either way: without a mount its writes just fail.
+    // The stores are attached even when the mount failed: their writes then fail visibly (the
+    // dose journal's fault, a commit's flash_error) instead of being kept in RAM only.
     static_assert(sizeof(AppConfig) < 1024, "AppConfig lives briefly on the boot stack");
     {
         const AppConfig defaults{};
-        app_.configure(defaults, mount_ == FlashJournal::Status::kOk ? &dose_store_ : nullptr);
+        app_.configure(defaults, &dose_store_);
     }
 
     UnitIdentity id;
@@ -51,16 +61,16 @@ void Firmware::boot(hal::ResetCause /*cause*/, const FirmwareVersion& v, uint32_
     id.fw_patch = v.patch;
     id.hw_revision = v.hw_revision;
     id.boot_count = boots;
-    DispenserRegisters* bank = new (bank_storage_) DispenserRegisters(app_, id);
-    bank_built_ = true;
+    bank_ = new (bank_storage_) DispenserRegisters(app_, id);
+    DispenserRegisters* bank = bank_;
 
     if (mount_ == FlashJournal::Status::kOk) {
-        // static: 336 B is too much for the 2 KB stack next to the apply path's AppConfig
-        static ConfigRecord rec;
-        if (journal_.read(RecordType::kConfiguration, &rec, sizeof rec) == static_cast<int32_t>(sizeof rec))
+        ConfigRecord& rec = g_record;
+        if (journal_.read(RecordType::kConfiguration, &rec, sizeof rec) == static_cast<int32_t>(sizeof rec) &&
+            rec.schema_hash == proto::kSchemaHash)
             bank->adopt_active(rec.words, rec.generation);
-        bank->attach_config_store(&config_store_);
     }
+    bank->attach_config_store(&config_store_);
     // After the configuration: a dose the power cut left running is closed with the estimator
     // of the configuration it ran under.
     app_.boot();
@@ -116,7 +126,9 @@ void Firmware::poll() {
         pump_bus();  // a request that arrived during the tick is answered without a sleep
         return;
     }
-    hal::idle();
+    // Mid-frame the slave ends the frame on its t3.5 timer, which only poll() looks at: no
+    // sleep until it is done (the next interrupt could be the tick, 100 ms away).
+    if (!slave_.needs_poll()) hal::idle();
 }
 
 }  // namespace feeder::board

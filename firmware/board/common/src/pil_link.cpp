@@ -88,6 +88,7 @@ size_t encode_tick(const TickMsg& m, uint8_t* out) {
     w.put(m.missed_ticks);
     w.put(m.mass_g);
     w.put(m.dose_id);
+    w.put(m.exchange);
     return w.finish(MsgType::kTick);
 }
 
@@ -104,11 +105,13 @@ bool decode_tick(const uint8_t* payload, uint8_t len, TickMsg* m) {
     r.get(&m->missed_ticks);
     r.get(&m->mass_g);
     r.get(&m->dose_id);
+    r.get(&m->exchange);
     return r.done();
 }
 
-size_t encode_sample(const SensorSample& s, uint8_t* out) {
+size_t encode_sample(uint32_t tick, const SensorSample& s, uint8_t* out) {
     Writer w(out);
+    w.put(tick);
     w.put(s.load_counts);
     const uint8_t flags = static_cast<uint8_t>((s.load_new ? 1 : 0) | (s.imu_new ? 2 : 0));
     w.put(flags);
@@ -120,9 +123,10 @@ size_t encode_sample(const SensorSample& s, uint8_t* out) {
     return w.finish(MsgType::kSample);
 }
 
-bool decode_sample(const uint8_t* payload, uint8_t len, SensorSample* s) {
+bool decode_sample(const uint8_t* payload, uint8_t len, uint32_t* tick, SensorSample* s) {
     Reader r(payload, len);
     uint8_t flags = 0;
+    r.get(tick);
     r.get(&s->load_counts);
     r.get(&flags);
     r.get(&s->pitch_rad);

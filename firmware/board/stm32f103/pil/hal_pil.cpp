@@ -21,7 +21,7 @@
 #include "feeder/board/pil_link.hpp"
 
 extern "C" {
-extern uint32_t _sdata, _sstack, _estack;
+extern uint32_t _ebss, _sstack, _estack;
 extern const uint32_t kStackFill;
 }
 
@@ -59,14 +59,13 @@ volatile bool g_tick = false;
 volatile uint32_t g_missed = 0;
 
 // Modbus RX ring: written by the USART2 ISR only (head), read by the main loop only (tail).
-constexpr uint32_t kRing = 128;  // 11 ms of bytes at 115200 baud: longer than any tick
-struct RxSlot {
-    uint8_t byte;
-    uint32_t at_us;
-};
-RxSlot g_rx[kRing];
+constexpr uint32_t kRing = 256;  // a whole RTU frame: QEMU delivers bytes faster than the baud rate
+// two arrays, not an array of {byte, time}: that would pad every slot to 8 bytes
+volatile uint8_t g_rx_byte[kRing];
+volatile uint32_t g_rx_at_us[kRing];
 volatile uint32_t g_rx_head = 0, g_rx_tail = 0;
 bool g_sent = false;
+uint32_t g_exchange = 0;  // numbers the TickMsg/sample pairs
 
 ActuatorCommand g_cmd{};
 TickReport g_report{};
@@ -156,6 +155,7 @@ SensorSample read_sensors() {
     // period under that command and answers with the sensors as they are now.
     pil::TickMsg m;
     m.tick = g_report.tick;
+    ++g_exchange;
     m.motor_duty = g_cmd.motor_duty;
     m.release = g_cmd.release ? 1 : 0;
     m.dose_state = g_report.dose_state;
@@ -166,6 +166,7 @@ SensorSample read_sensors() {
     m.missed_ticks = g_missed;
     m.mass_g = g_report.mass_g;
     m.dose_id = g_report.dose_id;
+    m.exchange = g_exchange;
     uint8_t frame[pil::kMaxPayload + 5];
     link_send(frame, pil::encode_tick(m, frame));
     // The plant answers within microseconds of host time; 50 ms of virtual time is generous and
@@ -176,7 +177,9 @@ SensorSample read_sensors() {
         if ((u.SR & kSrRxne) == 0) continue;
         if (!g_reader.push(static_cast<uint8_t>(u.DR)) || g_reader.type() != pil::MsgType::kSample) continue;
         SensorSample s;
-        if (pil::decode_sample(g_reader.payload(), g_reader.length(), &s)) {
+        uint32_t answered = 0;
+        // an answer to an earlier exchange came after its timeout: not this tick's sensors
+        if (pil::decode_sample(g_reader.payload(), g_reader.length(), &answered, &s) && answered == g_exchange) {
             g_last = s;
             return s;
         }
@@ -200,8 +203,9 @@ void bus_open(uint32_t baud) {
 bool bus_receive(uint8_t* byte, uint32_t* at_us) {
     const uint32_t tail = g_rx_tail;
     if (tail == g_rx_head) return false;
-    *byte = g_rx[tail % kRing].byte;
-    *at_us = g_rx[tail % kRing].at_us;
+    *byte = g_rx_byte[tail % kRing];
+    *at_us = g_rx_at_us[tail % kRing];
+    __asm volatile("" ::: "memory");  // the slot is read before it is handed back to the ISR
     g_rx_tail = tail + 1;
     return true;
 }
@@ -237,7 +241,8 @@ void booted(bool configured, uint8_t mount_status) {
     b.reset_cause = static_cast<uint8_t>(ResetCause::kPowerOn);
     b.configured = configured ? 1 : 0;
     b.mount_status = mount_status;
-    b.static_ram_bytes = static_cast<uint32_t>(reinterpret_cast<uintptr_t>(&_estack) - reinterpret_cast<uintptr_t>(&_sdata));
+    // RAM from the stack's bottom (its start) to the end of .bss: stack + .data + .bss
+    b.static_ram_bytes = static_cast<uint32_t>(reinterpret_cast<uintptr_t>(&_ebss) - reinterpret_cast<uintptr_t>(&_sstack));
     b.stack_bytes = static_cast<uint32_t>(reinterpret_cast<uintptr_t>(&_estack) - reinterpret_cast<uintptr_t>(&_sstack));
     uint8_t frame[pil::kMaxPayload + 5];
     link_send(frame, pil::encode_boot(b, frame));
@@ -264,7 +269,9 @@ extern "C" void USART2_IRQHandler() noexcept {
         const uint8_t b = static_cast<uint8_t>(u.DR);
         const uint32_t head = g_rx_head;
         if (head - g_rx_tail < kRing) {
-            g_rx[head % kRing] = RxSlot{b, now_us()};
+            g_rx_byte[head % kRing] = b;
+            g_rx_at_us[head % kRing] = now_us();
+            __asm volatile("" ::: "memory");  // the slot is written before the head moves
             g_rx_head = head + 1;
         }
     }

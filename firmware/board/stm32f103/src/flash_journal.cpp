@@ -247,7 +247,11 @@ FlashJournal::Status FlashJournal::write(uint8_t type, const void* data, uint16_
     // The new record first: the oldest page's copy of this type is then no longer live.
     st = append(type, src, 0, n_bytes);
     if (st != Status::kOk) return st;
-    return reclaim_after_head();
+    // The record is committed: it is what a reset reads back, so the write happened, whatever
+    // the compaction after it does. A failed compaction leaves the next page not erased: the
+    // write that needs it then answers kNoSpace (mount() finishes an interrupted one).
+    (void)reclaim_after_head();
+    return Status::kOk;
 }
 
 bool FlashJournal::has(uint8_t type) const {

@@ -28,6 +28,17 @@ public:
     // (the estimator's filters restart either way). cfg.dose.pipeline and tick_hz must equal
     // cfg.pipeline and cfg.estimator.tick_hz (configure() patches them; this refuses instead).
     bool reconfigure(const AppConfig& cfg);
+    // Puts back a configuration taken from config()/ok() before a change that must be undone
+    // (the register bank's commit whose flash write failed): exactly, valid or not.
+    void restore(const AppConfig& cfg, bool ok) {
+        est_.configure(cfg.estimator, cfg.pipeline);
+        dose_.configure(cfg.dose, store_);
+        tick_hz_ = cfg.estimator.tick_hz;
+        ok_ = ok;
+    }
+    // What runs now, learned after-flow included (the counterpart of restore()). Written into
+    // `out`: an AppConfig is 708 B, not something to return through the stack.
+    void config(AppConfig& out) const;
     void stop_all() { dose_.stop_all(); }
     bool release() { return dose_.request_release(); }
     const MassEstimate& estimate() const { return est_out_; }

@@ -35,7 +35,8 @@ struct UnitIdentity {
 // of state: 736 B on the Cortex-M3 (the unit test checks sizeof <= 800). The active image stands in for
 // the flash page that the board layer will hold (memory-mapped, so it then costs no RAM).
 // Stack: a commit builds one AppConfig (704 B) in the Modbus handler; the deepest path (commit)
-// is about 1.5 KB of the 2 KB stack (-fstack-usage, arm MinSizeRel).
+// is about 1.5 KB (-fstack-usage, arm MinSizeRel); the PIL run measures the whole image's
+// high-water mark at about 2 KB of the 3 KB stack.
 // Where a committed configuration image is kept (the board's flash journal). save() returns
 // false when the write failed; the commit then rolls back and reports flash_error.
 class ConfigStore {

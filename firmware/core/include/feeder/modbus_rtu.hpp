@@ -107,6 +107,9 @@ public:
     uint32_t t15_us() const { return t15_us_; }
     uint32_t t35_us() const { return t35_us_; }
     bool transmitting() const { return tx_ == Tx::kActive; }
+    // A frame is coming in, a reply is pending or going out, or the initial t3.5 is running:
+    // the slave needs poll() soon, so the main loop must not sleep until the next tick.
+    bool needs_poll() const { return rx_ == Rx::kReceiving || rx_ == Rx::kInit || tx_ != Tx::kNone; }
 
 private:
     enum class Rx : uint8_t { kOff, kInit, kIdle, kReceiving };

@@ -13,11 +13,14 @@ namespace feeder::board {
 
 // The configuration as the journal keeps it: the register bank's active image and the commit
 // count. Fixed layout (little-endian on both the chip and the host tools that write it).
+// schema_hash ties the words to the register layout they were written under: a firmware with
+// another schema starts unconfigured rather than misread them.
 struct ConfigRecord {
+    uint32_t schema_hash = 0;
     uint32_t generation = 0;
     uint16_t words[DispenserRegisters::kConfigWords] = {};
 };
-static_assert(sizeof(ConfigRecord) == 4 + 2 * DispenserRegisters::kConfigWords, "no padding in the record");
+static_assert(sizeof(ConfigRecord) == 8 + 2 * DispenserRegisters::kConfigWords, "no padding in the record");
 
 // A commit of the register bank, written to the journal before it counts.
 class JournalConfigStore final : public ConfigStore {
@@ -57,7 +60,7 @@ public:
 private:
     void control_tick();
     void pump_bus();
-    DispenserRegisters& bank() { return *reinterpret_cast<DispenserRegisters*>(bank_storage_); }
+    DispenserRegisters& bank() { return *bank_; }
 
     FlashJournal journal_{};
     FlashJournalStore dose_store_{journal_};
@@ -66,7 +69,7 @@ private:
     RtuSlave slave_{};
     // The bank holds a reference to the app and is built in boot(), when the identity is known.
     alignas(DispenserRegisters) uint8_t bank_storage_[sizeof(DispenserRegisters)] = {};
-    bool bank_built_ = false;
+    DispenserRegisters* bank_ = nullptr;  // what placement new returned (no laundering needed)
     FlashJournal::Status mount_ = FlashJournal::Status::kNotMounted;
     uint32_t ticks_ = 0;
     uint32_t max_tick_cycles_ = 0;

@@ -17,7 +17,7 @@ constexpr uint8_t kMaxPayload = 64;
 enum class MsgType : uint8_t {
     kBoot = 1,    // firmware -> host: it (re)started; BootMsg
     kTick = 2,    // firmware -> host: a control tick begins; TickMsg (asks for the sample)
-    kSample = 3,  // host -> firmware: the sensors of this tick; SensorSample
+    kSample = 3,  // host -> firmware: the sensors of this tick; the tick number, SensorSample
 };
 
 struct BootMsg {
@@ -42,15 +42,17 @@ struct TickMsg {
     uint32_t missed_ticks = 0;
     float mass_g = 0.0f;
     uint32_t dose_id = 0;       // the running (or last) dose
+    uint32_t exchange = 0;      // numbers this request: the sample that answers it echoes it
 };
 
 // Encoders return the frame length written to `out` (at least kMaxPayload + 5 bytes).
 size_t encode_boot(const BootMsg& m, uint8_t* out);
 size_t encode_tick(const TickMsg& m, uint8_t* out);
-size_t encode_sample(const SensorSample& s, uint8_t* out);
+// The sample answers the TickMsg of the same tick number: a late answer is told from the next.
+size_t encode_sample(uint32_t tick, const SensorSample& s, uint8_t* out);
 bool decode_boot(const uint8_t* payload, uint8_t len, BootMsg* m);
 bool decode_tick(const uint8_t* payload, uint8_t len, TickMsg* m);
-bool decode_sample(const uint8_t* payload, uint8_t len, SensorSample* s);
+bool decode_sample(const uint8_t* payload, uint8_t len, uint32_t* tick, SensorSample* s);
 
 // Byte-at-a-time frame receiver.
 class FrameReader {

@@ -1,0 +1,48 @@
+#!/usr/bin/env python3
+"""Merges the firmware budget figures of one run into one JSON: both images' flash and RAM
+(tests/arm/check_elf.sh) and the PIL reports of both pipelines (functional/test_pil.cpp)."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+
+def main() -> int:
+    if len(sys.argv) != 3:
+        print("usage: fw_budget_report.py BUILD_DIR OUT.json", file=sys.stderr)
+        return 2
+    build, out = Path(sys.argv[1]), Path(sys.argv[2])
+    root = Path(__file__).resolve().parent.parent
+    images = {}
+    for name in ("feeder-fw", "feeder-fw-pil"):
+        elf = build / "firmware-arm" / f"{name}.elf"
+        r = subprocess.run([str(root / "tests/arm/check_elf.sh"), str(elf)], capture_output=True, text=True)
+        if r.returncode != 0:
+            print(r.stderr, file=sys.stderr)
+            return 1
+        images[name] = json.loads(r.stdout.strip().splitlines()[-1])
+    pil = {}
+    for p in ("best", "paper"):
+        f = build / f"pil-budget-{p}.json"
+        if not f.exists():
+            print(f"fw_budget_report.py: {f} missing: run ctest -R Pil.TickBudget first", file=sys.stderr)
+            return 1
+        r = json.loads(f.read_text())
+        pil[p] = {k: r[k] for k in ("ticks", "worst_tick_instructions", "worst_share_of_tick", "idle", "dosing",
+                                   "static_ram_bytes", "stack_region_bytes", "stack_used_max_bytes",
+                                   "ram_used_bytes", "doses")}
+    doc = {
+        "what": "firmware budgets: image sizes (check_elf.sh) and tick cost, stack and RAM measured under "
+                "qemu-system-arm -M netduino2 -icount shift=0 (instructions stand in for cycles)",
+        "budgets": {"flash_bytes": 49152, "ram_bytes": 12288, "tick_cycles": 7.2e6, "tick_share": 0.05},
+        "images": images,
+        "pil": pil,
+    }
+    out.write_text(json.dumps(doc, indent=2) + "\n")
+    print(json.dumps({"images": images, "worst_tick_instructions": {p: pil[p]["worst_tick_instructions"] for p in pil},
+                      "ram_used_bytes": {p: pil[p]["ram_used_bytes"] for p in pil}}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

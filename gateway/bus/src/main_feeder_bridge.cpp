@@ -6,6 +6,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <memory>
+#include <fstream>
 #include <iostream>
 #include <mutex>
 #include <set>
@@ -80,8 +81,30 @@ public:
                             {"controller", m.controller}, {"cycles", m.cycles}, {"journal_sequence", m.journal_sequence},
                             {"start_s", m.start_s},   {"duration_ds", m.duration_ds}, {"attempts", m.attempts}};
         std::lock_guard<std::mutex> g(mu_);
+        if (printed_.count({m.unit, m.dose_id})) {
+            reported_.insert({m.unit, m.dose_id});
+            return;  // printed by an earlier run of this state directory
+        }
         std::cout << j.dump() << std::endl;  // flushed: a reader (test, pipe) sees it at once
         reported_.insert({m.unit, m.dose_id});
+        note_printed(m.unit, m.dose_id);
+    }
+    // The results this state directory's runs have printed (`printed.txt`, a line each). The
+    // bridge persists a result before it reports it, so a run killed in between would never
+    // print it: the next run prints what is final but not in this ledger. The ledger line is
+    // written right after the print (no fsync: a killed process loses nothing it wrote), which
+    // narrows the double-print window to microseconds.
+    void open_ledger(const std::filesystem::path& file) {
+        std::lock_guard<std::mutex> g(mu_);
+        std::ifstream in(file);
+        int unit = 0;
+        uint32_t id = 0;
+        while (in >> unit >> id) printed_.insert({unit, id});
+        ledger_.open(file, std::ios::app);
+    }
+    bool printed(int unit, uint32_t id) {
+        std::lock_guard<std::mutex> g(mu_);
+        return printed_.count({unit, id}) != 0;
     }
     void on_bus_health(const BusHealthMsg& h) override {
         spdlog::debug("{}: {} / {} online, {} requests, {} timeouts, {} crc, round {} ms", h.bus, h.units_online,
@@ -104,8 +127,14 @@ public:
     }
 
 private:
+    void note_printed(int unit, uint32_t id) {
+        printed_.insert({unit, id});
+        if (ledger_) ledger_ << unit << ' ' << id << '\n' << std::flush;
+    }
     std::mutex mu_;
     std::set<std::pair<int, uint32_t>> reported_;
+    std::set<std::pair<int, uint32_t>> printed_;
+    std::ofstream ledger_;
 };
 
 }  // namespace
@@ -179,6 +208,7 @@ int main(int argc, char** argv) {
         if (use_dds) dds_sink = std::make_unique<DdsSink>(domain < 0 ? DDS_DOMAIN_DEFAULT : domain, &sink);
         BridgeSink& active = dds_sink ? static_cast<BridgeSink&>(*dds_sink) : sink;
         Bridge bridge(cfg, active);
+        sink.open_ledger(std::filesystem::path(state_dir) / "printed.txt");  // the bridge made the folder
         std::unique_ptr<DdsCommandListener> commands;
         if (dds_sink) {
             commands = std::make_unique<DdsCommandListener>(dds_sink->participant(), bridge, name, dds_sink.get());
@@ -191,6 +221,10 @@ int main(int argc, char** argv) {
             const SubmitResult s = bridge.submit_dose(r);
             spdlog::info("dose {} on unit {}: {}", r.dose_id, r.unit, to_string(s));
             if (s == SubmitResult::kQueued || s == SubmitResult::kAlreadyKnown) expected.push_back({r.unit, r.dose_id});
+            // final in the state directory but never printed (an earlier run was killed between
+            // persisting and printing it): printed now
+            if (s == SubmitResult::kAlreadyFinal && !sink.printed(r.unit, r.dose_id))
+                if (auto f = bridge.final_result(name, r.unit, r.dose_id)) sink.on_dose_result(*f);
         }
         const auto t0 = std::chrono::steady_clock::now();
         while (!g_stop) {

@@ -13,7 +13,7 @@ class Writer {
 public:
     explicit Writer(uint8_t* out) : p_(out + 3) {}
     template <typename T>
-    void put(const T& v) {
+    void field(const T& v) {
         memcpy(p_ + n_, &v, sizeof v);  // both ends are little-endian (Cortex-M3, x86-64, arm64)
         n_ = static_cast<uint8_t>(n_ + sizeof v);
     }
@@ -37,13 +37,13 @@ class Reader {
 public:
     Reader(const uint8_t* p, uint8_t len) : p_(p), len_(len) {}
     template <typename T>
-    void get(T* v) {
-        if (n_ + sizeof *v > len_) {
+    void field(T& v) {
+        if (n_ + sizeof v > len_) {
             ok_ = false;
             return;
         }
-        memcpy(v, p_ + n_, sizeof *v);
-        n_ = static_cast<uint8_t>(n_ + sizeof *v);
+        memcpy(&v, p_ + n_, sizeof v);
+        n_ = static_cast<uint8_t>(n_ + sizeof v);
     }
     bool done() const { return ok_ && n_ == len_; }  // every field, and nothing more
 
@@ -53,90 +53,116 @@ private:
     bool ok_ = true;
 };
 
+// One field list per message, walked by the Writer to encode and by the Reader to decode:
+// the two directions cannot disagree on the order.
+template <typename IO, typename M>
+void boot_fields(IO& io, M& m) {
+    io.field(m.reset_cause);
+    io.field(m.configured);
+    io.field(m.mount_status);
+    io.field(m.static_ram_bytes);
+    io.field(m.stack_bytes);
+}
+
+template <typename IO, typename M>
+void tick_fields(IO& io, M& m) {
+    io.field(m.tick);
+    io.field(m.motor_duty);
+    io.field(m.release);
+    io.field(m.dose_state);
+    io.field(m.pipeline);
+    io.field(m.controller);
+    io.field(m.tick_cycles);
+    io.field(m.stack_used_bytes);
+    io.field(m.missed_ticks);
+    io.field(m.mass_g);
+    io.field(m.dose_id);
+    io.field(m.exchange);
+}
+
+// The sample's two flags travel as one byte.
+struct SampleWire {
+    uint32_t exchange = 0;
+    int32_t load_counts = 0;
+    uint8_t flags = 0;
+    float pitch_rad = 0.0f, roll_rad = 0.0f;
+    float gyro_rad_s[3] = {};
+    float accel_m_s2[3] = {};
+    uint32_t encoder_counts = 0;
+};
+
+template <typename IO, typename M>
+void sample_fields(IO& io, M& m) {
+    io.field(m.exchange);
+    io.field(m.load_counts);
+    io.field(m.flags);
+    io.field(m.pitch_rad);
+    io.field(m.roll_rad);
+    for (auto& g : m.gyro_rad_s) io.field(g);
+    for (auto& a : m.accel_m_s2) io.field(a);
+    io.field(m.encoder_counts);
+}
+
 }  // namespace
 
 size_t encode_boot(const BootMsg& m, uint8_t* out) {
     Writer w(out);
-    w.put(m.reset_cause);
-    w.put(m.configured);
-    w.put(m.mount_status);
-    w.put(m.static_ram_bytes);
-    w.put(m.stack_bytes);
+    boot_fields(w, m);
     return w.finish(MsgType::kBoot);
 }
 
 bool decode_boot(const uint8_t* payload, uint8_t len, BootMsg* m) {
     Reader r(payload, len);
-    r.get(&m->reset_cause);
-    r.get(&m->configured);
-    r.get(&m->mount_status);
-    r.get(&m->static_ram_bytes);
-    r.get(&m->stack_bytes);
+    boot_fields(r, *m);
     return r.done();
 }
 
 size_t encode_tick(const TickMsg& m, uint8_t* out) {
     Writer w(out);
-    w.put(m.tick);
-    w.put(m.motor_duty);
-    w.put(m.release);
-    w.put(m.dose_state);
-    w.put(m.pipeline);
-    w.put(m.controller);
-    w.put(m.tick_cycles);
-    w.put(m.stack_used_bytes);
-    w.put(m.missed_ticks);
-    w.put(m.mass_g);
-    w.put(m.dose_id);
-    w.put(m.exchange);
+    tick_fields(w, m);
     return w.finish(MsgType::kTick);
 }
 
 bool decode_tick(const uint8_t* payload, uint8_t len, TickMsg* m) {
     Reader r(payload, len);
-    r.get(&m->tick);
-    r.get(&m->motor_duty);
-    r.get(&m->release);
-    r.get(&m->dose_state);
-    r.get(&m->pipeline);
-    r.get(&m->controller);
-    r.get(&m->tick_cycles);
-    r.get(&m->stack_used_bytes);
-    r.get(&m->missed_ticks);
-    r.get(&m->mass_g);
-    r.get(&m->dose_id);
-    r.get(&m->exchange);
+    tick_fields(r, *m);
     return r.done();
 }
 
 size_t encode_sample(uint32_t tick, const SensorSample& s, uint8_t* out) {
+    SampleWire x;
+    x.exchange = tick;
+    x.load_counts = s.load_counts;
+    x.flags = static_cast<uint8_t>((s.load_new ? 1 : 0) | (s.imu_new ? 2 : 0));
+    x.pitch_rad = s.pitch_rad;
+    x.roll_rad = s.roll_rad;
+    for (int i = 0; i < 3; ++i) {
+        x.gyro_rad_s[i] = s.gyro_rad_s[i];
+        x.accel_m_s2[i] = s.accel_m_s2[i];
+    }
+    x.encoder_counts = s.encoder_counts;
     Writer w(out);
-    w.put(tick);
-    w.put(s.load_counts);
-    const uint8_t flags = static_cast<uint8_t>((s.load_new ? 1 : 0) | (s.imu_new ? 2 : 0));
-    w.put(flags);
-    w.put(s.pitch_rad);
-    w.put(s.roll_rad);
-    for (float g : s.gyro_rad_s) w.put(g);
-    for (float a : s.accel_m_s2) w.put(a);
-    w.put(s.encoder_counts);
+    sample_fields(w, x);
     return w.finish(MsgType::kSample);
 }
 
 bool decode_sample(const uint8_t* payload, uint8_t len, uint32_t* tick, SensorSample* s) {
+    SampleWire x;
     Reader r(payload, len);
-    uint8_t flags = 0;
-    r.get(tick);
-    r.get(&s->load_counts);
-    r.get(&flags);
-    r.get(&s->pitch_rad);
-    r.get(&s->roll_rad);
-    for (float& g : s->gyro_rad_s) r.get(&g);
-    for (float& a : s->accel_m_s2) r.get(&a);
-    r.get(&s->encoder_counts);
-    s->load_new = (flags & 1) != 0;
-    s->imu_new = (flags & 2) != 0;
-    return r.done();
+    sample_fields(r, x);
+    if (!r.done()) return false;
+    *tick = x.exchange;
+    s->load_counts = x.load_counts;
+    s->load_new = (x.flags & 1) != 0;
+    s->imu_new = (x.flags & 2) != 0;
+    s->pitch_rad = x.pitch_rad;
+    s->roll_rad = x.roll_rad;
+    for (int i = 0; i < 3; ++i) {
+        s->gyro_rad_s[i] = x.gyro_rad_s[i];
+        s->accel_m_s2[i] = x.accel_m_s2[i];
+    }
+    s->encoder_counts = x.encoder_counts;
+    return true;
 }
 
 bool FrameReader::push(uint8_t b) {

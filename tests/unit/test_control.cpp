@@ -3,6 +3,7 @@
 
 #include <cmath>
 #include <cstdint>
+#include <cstring>
 #include <random>
 
 #include "feeder/control.hpp"
@@ -412,4 +413,78 @@ TEST(ClosedLoop, EveryControllerDosesWithoutOvershoot) {
         EXPECT_LE(peak, 200.0 + 0.1) << static_cast<int>(kind);
         EXPECT_NEAR(plant.mass_g, 200.0, 1.0) << static_cast<int>(kind);
     }
+}
+
+namespace {
+
+// The inference as it was first written: every sample point, each fired set by comparing x.
+// fuzzy_infer() now finds each set's pieces as index ranges once; the sums must not change.
+float triangle_ref(float x, float l, float c, float r) {
+    if (x < l || x > r) return 0.0f;
+    if (x == c) return 1.0f;
+    if (x < c) return (x - l) / (c - l);
+    return (r - x) / (r - c);
+}
+float fuzzy_infer_reference(const FuzzySystem& fs, float error_g) {
+    float w[feeder::kFuzzySets];
+    int best = 0;
+    for (int i = 0; i < feeder::kFuzzySets; ++i) {
+        w[i] = feeder::fuzzy_input_degree(fs, i, error_g);
+        if (w[i] > w[best]) best = i;
+    }
+    const int n = fs.resolution;
+    const float lo = fs.out_min_duty;
+    const float dx = (fs.out_max_duty - lo) / static_cast<float>(n);
+    float area = 0.0f, moment = 0.0f;
+    for (int j = 0; j < n; ++j) {
+        const float x = lo + (static_cast<float>(j) + 0.5f) * dx;
+        float mu = 0.0f;
+        for (int i = 0; i < feeder::kFuzzySets; ++i) {
+            if (!(w[i] > 0.0f)) continue;
+            float m = triangle_ref(x, fs.out_left_duty[i], fs.out_center_duty[i], fs.out_right_duty[i]);
+            if (m > w[i]) m = w[i];
+            if (m > mu) mu = m;
+        }
+        area += mu;
+        moment += mu * x;
+    }
+    if (!(area > 0.0f)) return fs.out_center_duty[best];
+    return moment / area;
+}
+
+}  // namespace
+
+TEST(FuzzyInfer, IndexRangesGiveTheSameResultToTheBit) {
+    std::mt19937 rng(20261213);
+    std::uniform_real_distribution<float> u(0.0f, 1.0f);
+    int compared = 0;
+    for (int sys = 0; sys < 300; ++sys) {
+        FuzzySystem fs;
+        fs.e_min_g = 0.0f;
+        fs.e_max_g = 10.0f + 490.0f * u(rng);
+        float c = 0.0f;
+        for (int i = 0; i < feeder::kFuzzySets; ++i) {
+            c += (i == 0 ? 0.0f : 0.05f + u(rng)) * fs.e_max_g / 4.0f;
+            fs.in_center_g[i] = c;
+        }
+        fs.out_min_duty = sys % 3 == 0 ? -0.1f * u(rng) : 0.0f;
+        fs.out_max_duty = 1.0f + (sys % 5 == 0 ? 0.2f * u(rng) : 0.0f);
+        fs.resolution = static_cast<int16_t>(sys % 4 == 0 ? 10 + sys : 200);
+        for (int i = 0; i < feeder::kFuzzySets; ++i) {
+            const float centre = fs.out_min_duty + (fs.out_max_duty - fs.out_min_duty) * (0.1f + 0.8f * u(rng));
+            fs.out_center_duty[i] = centre;
+            // some sets on exact sample points or degenerate (left == centre): the boundaries
+            fs.out_left_duty[i] = sys % 7 == 0 ? centre : centre - 0.4f * u(rng);
+            fs.out_right_duty[i] = centre + 0.4f * u(rng) + 1e-3f;
+        }
+        if (!feeder::fuzzy_valid(fs)) continue;
+        for (int k = 0; k <= 60; ++k) {
+            const float e = -20.0f + (fs.e_max_g + 40.0f) * static_cast<float>(k) / 60.0f;
+            const float got = feeder::fuzzy_infer(fs, e), want = fuzzy_infer_reference(fs, e);
+            ASSERT_EQ(std::memcmp(&got, &want, sizeof got), 0) << "system " << sys << " error " << e << ": " << got
+                                                                << " vs " << want;
+            ++compared;
+        }
+    }
+    EXPECT_GT(compared, 3000);
 }

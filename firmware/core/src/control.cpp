@@ -57,6 +57,34 @@ float fuzzy_input_degree(const FuzzySystem& fs, int set, float error_g) {
     return triangle(x, c[set - 1], c[set], c[set + 1]);
 }
 
+namespace {
+
+// x_j of the centroid's midpoint rule, computed one way everywhere so that index bounds found
+// by comparing x_j agree exactly with the per-point comparisons they replace.
+inline float sample_x(float lo, float dx, int j) { return lo + (static_cast<float>(j) + 0.5f) * dx; }
+
+// First j in [j_lo, j_hi] with x_j >= v (strict: x_j > v), j_hi + 1 when none. x_j is
+// non-decreasing in j (rounding is monotonic), so the answer is a boundary; a guess from the
+// arithmetic, then single steps with the real comparisons.
+int first_at_or_above(float lo, float dx, float v, int j_lo, int j_hi, bool strict) {
+    auto hit = [&](int j) { return strict ? sample_x(lo, dx, j) > v : sample_x(lo, dx, j) >= v; };
+    const float g = (v - lo) / dx - 0.5f;  // NaN-safe: a NaN guess starts at j_lo
+    int j = j_lo;
+    if (g > static_cast<float>(j_lo)) j = g < static_cast<float>(j_hi) ? static_cast<int>(g) : j_hi + 1;
+    while (j > j_lo && hit(j - 1)) --j;
+    while (j <= j_hi && !hit(j)) ++j;
+    return j;
+}
+
+// Where a fired consequent triangle (l, c, r) is which piece, in sample indices: 0 before
+// `rise`, (x - l) / (c - l) before `peak`, 1 before `fall` (x == c), (r - x) / (r - c) before
+// `end`, 0 from there. The same pieces triangle() picks by comparing x.
+struct Piece {
+    int rise, peak, fall, end;
+};
+
+}  // namespace
+
 float fuzzy_infer(const FuzzySystem& fs, float error_g) {
     // Rule firing degrees; only the (at most two) firing rules are looked at per point.
     float w[kFuzzySets];
@@ -72,27 +100,35 @@ float fuzzy_infer(const FuzzySystem& fs, float error_g) {
     const int n = fs.resolution;
     const float lo = fs.out_min_duty;
     const float dx = (fs.out_max_duty - lo) / static_cast<float>(n);
-    // Points outside every fired consequent's support add exactly 0 to both sums: sample only
-    // [min left, max right] of the fired sets (a point or more of margin each side). Same
-    // result to the bit, at a fraction of the soft-float work on the chip.
-    int j0 = 0, j1 = n;
-    if (n_active > 0 && dx > 0.0f) {
-        float s_lo = fs.out_right_duty[active[0]], s_hi = fs.out_left_duty[active[0]];
-        for (int a = 0; a < n_active; ++a) {
-            if (fs.out_left_duty[active[a]] < s_lo) s_lo = fs.out_left_duty[active[a]];
-            if (fs.out_right_duty[active[a]] > s_hi) s_hi = fs.out_right_duty[active[a]];
-        }
-        const float f0 = (s_lo - lo) / dx - 1.5f, f1 = (s_hi - lo) / dx + 1.5f;
-        if (f0 > 0.0f) j0 = f0 < static_cast<float>(n) ? static_cast<int>(f0) : n;
-        if (f1 < static_cast<float>(n)) j1 = f1 > 0.0f ? static_cast<int>(f1) + 1 : 0;
+    // Each fired set's pieces as index ranges, found once: the loop below then compares no x
+    // against l, c or r (four soft-float comparisons per set and point on the chip), and points
+    // outside every fired set, which add exactly 0 to both sums, are not visited. The sums are
+    // the same to the bit as sampling every point with triangle() (test_control.cpp).
+    Piece pc[kFuzzySets];
+    int j0 = n, j1 = 0;
+    for (int a = 0; a < n_active; ++a) {
+        const int i = active[a];
+        const float l = fs.out_left_duty[i], c = fs.out_center_duty[i], r = fs.out_right_duty[i];
+        Piece& p = pc[a];
+        p.rise = first_at_or_above(lo, dx, l, 0, n - 1, false);       // x >= l
+        p.peak = first_at_or_above(lo, dx, c, p.rise, n - 1, false);  // x >= c
+        p.fall = first_at_or_above(lo, dx, c, p.peak, n - 1, true);   // x > c
+        p.end = first_at_or_above(lo, dx, r, p.fall, n - 1, true);    // x > r
+        if (p.rise < j0) j0 = p.rise;
+        if (p.end > j1) j1 = p.end;
     }
     float area = 0.0f, moment = 0.0f;
     for (int j = j0; j < j1; ++j) {
-        const float x = lo + (static_cast<float>(j) + 0.5f) * dx;
+        const float x = sample_x(lo, dx, j);
         float mu = 0.0f;
         for (int a = 0; a < n_active; ++a) {
+            const Piece& p = pc[a];
+            if (j < p.rise || j >= p.end) continue;
             const int i = active[a];
-            float m = triangle(x, fs.out_left_duty[i], fs.out_center_duty[i], fs.out_right_duty[i]);
+            float m;
+            if (j < p.peak) m = (x - fs.out_left_duty[i]) / (fs.out_center_duty[i] - fs.out_left_duty[i]);
+            else if (j < p.fall) m = 1.0f;
+            else m = (fs.out_right_duty[i] - x) / (fs.out_right_duty[i] - fs.out_center_duty[i]);
             if (m > w[i]) m = w[i];  // min implication
             if (m > mu) mu = m;      // max aggregation
         }

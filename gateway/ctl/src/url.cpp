@@ -1,6 +1,8 @@
 // --url parsing and percent-encoding of request targets.
 #include "feeder/ctl/url.hpp"
 
+#include "feeder/api/http.hpp"
+
 #include <algorithm>
 #include <cctype>
 
@@ -73,20 +75,9 @@ Endpoint parse_endpoint(const std::string& url) {
     return ep;
 }
 
-std::string percent_encode(const std::string& s) {
-    static const char* hex = "0123456789ABCDEF";
-    std::string out;
-    for (unsigned char c : s) {
-        if (std::isalnum(c) || c == '-' || c == '.' || c == '_' || c == '~') {
-            out += static_cast<char>(c);
-        } else {
-            out += '%';
-            out += hex[c >> 4];
-            out += hex[c & 15];
-        }
-    }
-    return out;
-}
+// RFC 3986 unreserved characters kept, everything else %XX: the very encoding the gateway's
+// router decodes (feeder::api), not a second copy of it.
+std::string percent_encode(const std::string& s) { return api::percent_encode(s); }
 
 Target& Target::param(const std::string& name, const std::optional<std::string>& value) {
     if (!value) return *this;

@@ -294,7 +294,7 @@ int main(int argc, char** argv) {
         // firmware ticks at the control rate, in real time: the master polls a live line
         while (static_cast<int32_t>(now - next_tick) >= 0) {
             for (auto& u : line) {
-                if (faults.reset > 0 && u01(rng) < faults.reset) {
+                if (faults.reset > 0 && u01(rng) < faults.reset && u->powered) {
                     u->fw->power_up();  // a reset: RAM lost, the flash journal kept
                     ++resets;
                 }

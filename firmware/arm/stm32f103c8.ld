@@ -1,12 +1,14 @@
-/* Memory layout of the STM32F103C8: 60 KB image + 4 KB flash journal, 20 KB SRAM, fixed stack, no heap. */
+/* Memory layout of the STM32F103C8: 48 KB image + 16 KB flash journal, 20 KB SRAM, fixed stack, no heap. */
 
 ENTRY(Reset_Handler)
 
 MEMORY
 {
-  FLASH (rx)  : ORIGIN = 0x08000000, LENGTH = 60K
-  /* pages 60..63: the flash journal (configuration, dose journal, boot count); never linked into */
-  STORAGE (r) : ORIGIN = 0x0800F000, LENGTH = 4K
+  /* the image budget: an image that outgrows it fails to link */
+  FLASH (rx)  : ORIGIN = 0x08000000, LENGTH = 48K
+  /* pages 48..63: the flash journal (configuration, dose journal, boot count); never linked into.
+     hal::kStoragePages and the board's journal base follow this. */
+  STORAGE (r) : ORIGIN = 0x0800C000, LENGTH = 16K
   RAM   (rwx) : ORIGIN = 0x20000000, LENGTH = 20K
 }
 _sstorage = ORIGIN(STORAGE);

@@ -533,10 +533,10 @@ ResetCause take_reset_cause() {
 constexpr uint32_t kIwdgReload = 625;
 constexpr uint32_t kIwdgUpdateUs = 1000;  // PR/RLR reach the LSI domain in <= 5 LSI periods
 
-// ------------------------------------------------------------------ flash journal pages 60..63
+// ------------------------------------------------------------------ flash journal pages 48..63
 // The linker script keeps the image out of these pages (its STORAGE region).
-constexpr uintptr_t kJournalBase = 0x0800F000;
-constexpr uint16_t kJournalPages = 4;
+constexpr uintptr_t kJournalBase = 0x0800C000;
+constexpr uint16_t kJournalPages = kStoragePages;
 constexpr uint32_t kJournalBytes = kJournalPages * board::FlashDevice::kPageBytes;
 constexpr uintptr_t kFlashEnd = 0x08010000;  // 64 KB
 static_assert(kJournalBase + kJournalBytes == kFlashEnd);

@@ -10,7 +10,7 @@
 //     one nanosecond, so TIM2 (32 bits on the F2) at PSC 0 counts instructions: cycles().
 //     TIM5 (32 bits) at PSC 999 is the microsecond clock; TIM3 gives the 10 Hz tick.
 //   - No RCC, GPIO, I2C, IWDG or flash controller of the F103: clocks are not set up, the
-//     RS-485 driver enable and the watchdog are no-ops, and the journal's flash pages are 4 KB
+//     RS-485 driver enable and the watchdog are no-ops, and the journal's flash pages are 16 KB
 //     of the F205's SRAM beyond the F103's 20 KB (0x20010000), which the host preloads with
 //     `-device loader`. None of this RAM is counted as the firmware's: on the chip it is flash.
 #include <stddef.h>
@@ -53,7 +53,6 @@ constexpr int kIrqTim3 = 29, kIrqUsart2 = 38;
 
 // the journal's "flash": see the file comment
 constexpr uintptr_t kStorageBase = 0x20010000u;
-constexpr uint16_t kStoragePages = 4;
 
 volatile bool g_tick = false;
 volatile uint32_t g_missed = 0;

@@ -17,7 +17,7 @@ namespace feeder::sim {
 // and reads: the sensors of the current tick, the actuator command, the UART's bytes, the flash.
 // The flash survives a reset of the firmware (a new Firmware object), as the chip's does.
 struct HostBoard {
-    static constexpr uint16_t kStoragePages = 4;
+    static constexpr uint16_t kStoragePages = hal::kStoragePages;  // as on the chip
 
     SensorSample sample{};            // what read_sensors() returns this tick
     ActuatorCommand command{};        // the last drive()

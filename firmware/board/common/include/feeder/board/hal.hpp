@@ -44,7 +44,12 @@ bool bus_sent();
 void watchdog_start();                   // independent watchdog, about 0.5 s
 void watchdog_kick();
 
-board::FlashDevice& storage();          // the pages of the flash journal
+// The flash journal's pages: the top 16 KB of the F103C8's 64 KB, everything the 48 KB image
+// budget leaves. Every save of the dose journal (a 520 B record) opens a page and erases the
+// oldest, so the page count sets the wear: 16 pages x 10k erase cycles = 160k saves, some
+// 50k doses of two or three saves each.
+constexpr uint16_t kStoragePages = 16;
+board::FlashDevice& storage();          // the pages of the flash journal (kStoragePages)
 uint32_t unique_id();                   // the 96-bit device id folded to 32 bits
 
 // Cost of a stretch of code: CPU cycles on the chip (DWT), instructions under QEMU (-icount).

@@ -1,4 +1,4 @@
-// Test support: child processes with their output in a log file, and reading a file whole.
+// Test support: child processes with their output in a log file, reading a file whole or as JSON lines, waiting for a condition.
 #pragma once
 
 #include <fcntl.h>
@@ -9,6 +9,7 @@
 #include <chrono>
 #include <filesystem>
 #include <fstream>
+#include <nlohmann/json.hpp>
 #include <sstream>
 #include <string>
 #include <thread>
@@ -71,6 +72,31 @@ struct Child {
     }
     ~Child() { stop(); }
 };
+
+// Polls f every 200 ms until it holds or `timeout` passes; f's last answer.
+template <class F>
+bool wait_until(F f, std::chrono::seconds timeout) {
+    const auto deadline = std::chrono::steady_clock::now() + timeout;
+    while (std::chrono::steady_clock::now() < deadline) {
+        if (f()) return true;
+        std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    }
+    return f();
+}
+
+// The JSON objects of a file, a line each; other lines (log text, a line torn by kill -9) skipped.
+inline std::vector<nlohmann::json> read_json_lines(const std::filesystem::path& p) {
+    std::vector<nlohmann::json> out;
+    std::ifstream f(p);
+    for (std::string line; std::getline(f, line);) {
+        if (line.empty() || line[0] != '{') continue;
+        try {
+            out.push_back(nlohmann::json::parse(line));
+        } catch (const std::exception&) {
+        }
+    }
+    return out;
+}
 
 inline std::string slurp(const std::filesystem::path& p) {
     std::ifstream f(p);

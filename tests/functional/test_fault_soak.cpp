@@ -21,7 +21,10 @@
 
 #include <nlohmann/json.hpp>
 
+#include "proc_support.hpp"
+
 namespace fs = std::filesystem;
+using feeder::test::read_json_lines;
 using Clock = std::chrono::steady_clock;
 
 namespace {
@@ -44,21 +47,6 @@ pid_t spawn(const std::vector<std::string>& args, const fs::path& out, const fs:
         _exit(127);
     }
     return pid;
-}
-
-std::vector<nlohmann::json> read_json_lines(const fs::path& p) {
-    std::vector<nlohmann::json> out;
-    std::ifstream f(p);
-    std::string line;
-    while (std::getline(f, line)) {
-        if (line.empty()) continue;
-        try {
-            out.push_back(nlohmann::json::parse(line));
-        } catch (const std::exception&) {
-            // a line torn by kill -9 is not a record
-        }
-    }
-    return out;
 }
 
 size_t count_lines(const std::vector<fs::path>& files) {

@@ -30,6 +30,7 @@ using Clock = std::chrono::steady_clock;
 using feeder::test::Child;
 using feeder::test::http;
 using feeder::test::slurp;
+using feeder::test::wait_until;
 using json = nlohmann::json;
 
 constexpr const char* kOperator = "demo-operator";
@@ -154,16 +155,6 @@ private:
     fs::path dir_;
     Child sitl_a_, sitl_b_, bridge_a_, bridge_b_, gateway_;
 };
-
-template <class F>
-bool wait_until(F f, std::chrono::seconds timeout) {
-    const auto deadline = Clock::now() + timeout;
-    while (Clock::now() < deadline) {
-        if (f()) return true;
-        std::this_thread::sleep_for(250ms);
-    }
-    return f();
-}
 
 std::map<std::string, double> target_by_zone(const std::vector<json>& doses, const json& meal_ids) {
     std::set<std::uint32_t> ids;

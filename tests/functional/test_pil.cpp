@@ -25,7 +25,9 @@ namespace {
 namespace fs = std::filesystem;
 using namespace std::chrono_literals;
 using feeder::test::Child;
+using feeder::test::read_json_lines;
 using feeder::test::slurp;
+using feeder::test::wait_until;
 using json = nlohmann::json;
 
 constexpr double kTickCycles = 7.2e6;   // 100 ms at 72 MHz
@@ -37,24 +39,6 @@ fs::path fresh_dir(const std::string& name) {
     fs::remove_all(d);
     fs::create_directories(d);
     return d;
-}
-
-template <class F>
-bool wait_until(F f, std::chrono::seconds timeout) {
-    const auto end = std::chrono::steady_clock::now() + timeout;
-    while (std::chrono::steady_clock::now() < end) {
-        if (f()) return true;
-        std::this_thread::sleep_for(200ms);
-    }
-    return f();
-}
-
-std::vector<json> json_lines(const fs::path& p) {
-    std::vector<json> out;
-    std::ifstream in(p);
-    for (std::string line; std::getline(in, line);)
-        if (!line.empty() && line[0] == '{') out.push_back(json::parse(line));
-    return out;
 }
 
 // One dose per controller on a unit commissioned for `pipeline`, straight from the bridge:
@@ -75,14 +59,14 @@ void budget_run(const std::string& pipeline) {
                  dir / "bridge.log");
     ASSERT_TRUE(wait_until([&] { return !bridge.running(); }, 260s)) << slurp(dir / "bridge.log");
     // the last dose's release and re-tare finish on the unit after its result was read
-    ASSERT_TRUE(wait_until([&] { return json_lines(dir / "truth.jsonl").size() >= 3; }, 30s)) << slurp(dir / "pil.log");
+    ASSERT_TRUE(wait_until([&] { return read_json_lines(dir / "truth.jsonl").size() >= 3; }, 30s)) << slurp(dir / "pil.log");
     pil.stop();
     const json r = json::parse(slurp(dir / "report.json"));
-    const std::vector<json> results = json_lines(dir / "bridge.log");
+    const std::vector<json> results = read_json_lines(dir / "bridge.log");
     int delivered = 0;
     for (const auto& d : results) delivered += d.value("outcome", "") == "delivered";
     EXPECT_EQ(delivered, 3) << slurp(dir / "bridge.log");
-    for (const auto& t : json_lines(dir / "truth.jsonl"))
+    for (const auto& t : read_json_lines(dir / "truth.jsonl"))
         EXPECT_GT(t["true_delivered_mg"].get<double>(), 5000.0) << "the belt ran: " << t.dump();
     EXPECT_TRUE(r["booted"].get<bool>());
     EXPECT_TRUE(r["configured"].get<bool>()) << "the configuration came from the preloaded flash journal";
@@ -188,7 +172,7 @@ TEST(Pil, GatewayDoseMatchesSitlOnTheSameSeed) {
         180s))
         << slurp(dir / "gateway.log");
     ASSERT_TRUE(wait_until([&] {
-        return !json_lines(dir / "truth-pil.jsonl").empty() && !json_lines(dir / "truth-sitl.jsonl").empty();
+        return !read_json_lines(dir / "truth-pil.jsonl").empty() && !read_json_lines(dir / "truth-sitl.jsonl").empty();
     }, 30s));
     gateway.stop();
     for (auto& b : bridges) b->stop();
@@ -196,7 +180,7 @@ TEST(Pil, GatewayDoseMatchesSitlOnTheSameSeed) {
     sitl.stop();
 
     auto truth_g = [&](const fs::path& f, std::uint32_t id) {
-        for (const auto& j : json_lines(f))
+        for (const auto& j : read_json_lines(f))
             if (j["dose_id"].get<std::uint32_t>() == id) return j["true_delivered_mg"].get<double>() / 1000.0;
         return -1.0;
     };

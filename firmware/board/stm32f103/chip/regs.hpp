@@ -97,6 +97,7 @@ struct UsartRegs {
 };
 static_assert(offsetof(UsartRegs, BRR) == 0x08 && offsetof(UsartRegs, CR1) == 0x0C && offsetof(UsartRegs, GTPR) == 0x18);
 inline constexpr Periph<UsartRegs, 0x40004400> USART2{};
+inline constexpr Periph<UsartRegs, 0x40004800> USART3{};  // the PIL board's plant link
 
 constexpr uint32_t USART_SR_PE = 1u << 0;
 constexpr uint32_t USART_SR_FE = 1u << 1;

@@ -19,6 +19,7 @@
 
 #include "feeder/board/hal.hpp"
 #include "feeder/board/pil_link.hpp"
+#include "../chip/regs.hpp"
 
 extern "C" {
 extern uint32_t _ebss, _sstack, _estack;
@@ -29,25 +30,15 @@ namespace feeder::hal {
 
 namespace {
 
-struct Usart {
-    volatile uint32_t SR, DR, BRR, CR1, CR2, CR3, GTPR;
-};
-struct Tim {
-    volatile uint32_t CR1, CR2, SMCR, DIER, SR, EGR, CCMR1, CCMR2, CCER, CNT, PSC, ARR;
-};
-static_assert(offsetof(Tim, ARR) == 0x2C, "TIMx_ARR at 0x2C (RM0008 15.4)");
-static_assert(offsetof(Usart, CR1) == 0x0C, "USART_CR1 at 0x0C (RM0008 27.6)");
+using namespace feeder::chip;  // the F103's register layouts: the F205 model shares them
 
-Usart& usart2() { return *reinterpret_cast<Usart*>(0x40004400u); }
-Usart& usart3() { return *reinterpret_cast<Usart*>(0x40004800u); }
-Tim& tim2() { return *reinterpret_cast<Tim*>(0x40000000u); }
-Tim& tim3() { return *reinterpret_cast<Tim*>(0x40000400u); }
-Tim& tim5() { return *reinterpret_cast<Tim*>(0x40000C00u); }
-volatile uint32_t* const kNvicIser = reinterpret_cast<volatile uint32_t*>(0xE000E100u);
+UsartRegs& usart2() { return *USART2; }
+UsartRegs& usart3() { return *USART3; }
+TimRegs& tim2() { return *TIM2; }
+TimRegs& tim3() { return *TIM3; }
+// TIM5 is the F205's (32 bits, as TIM2 there); the F103C8 has none
+TimRegs& tim5() { return *Periph<TimRegs, 0x40000C00>{}; }
 
-constexpr uint32_t kSrRxne = 1u << 5, kSrTxe = 1u << 7;
-constexpr uint32_t kCr1Re = 1u << 2, kCr1Te = 1u << 3, kCr1Rxneie = 1u << 5, kCr1Ue = 1u << 13;
-constexpr uint32_t kTimCen = 1u << 0, kTimUie = 1u << 0, kTimUif = 1u << 0, kTimUg = 1u << 0;
 constexpr uint32_t kTimerClockHz = 1000000000u;  // QEMU's stm32f2xx_timer: virtual ns
 constexpr int kIrqTim3 = 29, kIrqUsart2 = 38;
 
@@ -71,12 +62,12 @@ TickReport g_report{};
 SensorSample g_last{};
 pil::FrameReader g_reader;
 
-void enable_irq(int n) { kNvicIser[n / 32] = 1u << (n % 32); }
+void enable_irq(int n) { NVIC->ISER[n / 32] = 1u << (n % 32); }
 
 void link_send(const uint8_t* p, size_t n) {
-    Usart& u = usart3();
+    UsartRegs& u = usart3();
     for (size_t i = 0; i < n; ++i) {
-        while ((u.SR & kSrTxe) == 0) {
+        while ((u.SR & USART_SR_TXE) == 0) {
         }
         u.DR = p[i];
     }
@@ -116,23 +107,23 @@ ResetCause init() {
     // cycles(): TIM2 free-running at one count per instruction
     tim2().PSC = 0;
     tim2().ARR = 0xFFFFFFFFu;
-    tim2().EGR = kTimUg;
-    tim2().CR1 = kTimCen;
+    tim2().EGR = TIM_EGR_UG;
+    tim2().CR1 = TIM_CR1_CEN;
     // now_us(): TIM5 at 1 MHz, 32 bits
     tim5().PSC = kTimerClockHz / 1000000u - 1u;
     tim5().ARR = 0xFFFFFFFFu;
-    tim5().EGR = kTimUg;
-    tim5().CR1 = kTimCen;
+    tim5().EGR = TIM_EGR_UG;
+    tim5().CR1 = TIM_CR1_CEN;
     // control tick: TIM3 at 20 kHz, 2000 counts = 100 ms
     tim3().PSC = kTimerClockHz / 20000u - 1u;
     tim3().ARR = 2000u - 1u;
-    tim3().EGR = kTimUg;
+    tim3().EGR = TIM_EGR_UG;
     tim3().SR = 0;
-    tim3().DIER = kTimUie;
-    tim3().CR1 = kTimCen;
+    tim3().DIER = TIM_DIER_UIE;
+    tim3().CR1 = TIM_CR1_CEN;
     enable_irq(kIrqTim3);
     // the plant link: polled (it only ever answers the firmware)
-    usart3().CR1 = kCr1Ue | kCr1Te | kCr1Re;
+    usart3().CR1 = USART_CR1_UE | USART_CR1_TE | USART_CR1_RE;
     return ResetCause::kPowerOn;
 }
 
@@ -171,9 +162,9 @@ SensorSample read_sensors() {
     // The plant answers within microseconds of host time; 50 ms of virtual time is generous and
     // still leaves the tick its period. No answer: the sensors produced nothing new.
     const uint32_t t0 = now_us();
-    Usart& u = usart3();
+    UsartRegs& u = usart3();
     while (now_us() - t0 < 50000u) {
-        if ((u.SR & kSrRxne) == 0) continue;
+        if ((u.SR & USART_SR_RXNE) == 0) continue;
         if (!g_reader.push(static_cast<uint8_t>(u.DR)) || g_reader.type() != pil::MsgType::kSample) continue;
         SensorSample s;
         uint32_t answered = 0;
@@ -193,9 +184,9 @@ void drive(const ActuatorCommand& cmd) { g_cmd = cmd; }
 void safe_outputs() { g_cmd = ActuatorCommand{}; }
 
 void bus_open(uint32_t baud) {
-    Usart& u = usart2();
+    UsartRegs& u = usart2();
     u.BRR = 36000000u / baud;  // as on the chip (PCLK1 36 MHz); QEMU ignores the rate
-    u.CR1 = kCr1Ue | kCr1Te | kCr1Re | kCr1Rxneie;
+    u.CR1 = USART_CR1_UE | USART_CR1_TE | USART_CR1_RE | USART_CR1_RXNEIE;
     enable_irq(kIrqUsart2);
 }
 
@@ -211,9 +202,9 @@ bool bus_receive(uint8_t* byte, uint32_t* at_us) {
 
 bool bus_send(const uint8_t* data, uint16_t n) {
     // DE would go high here (no GPIO in QEMU); the model sends each byte as DR is written.
-    Usart& u = usart2();
+    UsartRegs& u = usart2();
     for (uint16_t i = 0; i < n; ++i) {
-        while ((u.SR & kSrTxe) == 0) {
+        while ((u.SR & USART_SR_TXE) == 0) {
         }
         u.DR = data[i];
     }
@@ -263,8 +254,8 @@ extern "C" void TIM3_IRQHandler() noexcept {
 
 extern "C" void USART2_IRQHandler() noexcept {
     using namespace feeder::hal;
-    Usart& u = usart2();
-    while ((u.SR & kSrRxne) != 0) {
+    UsartRegs& u = usart2();
+    while ((u.SR & USART_SR_RXNE) != 0) {
         const uint8_t b = static_cast<uint8_t>(u.DR);
         const uint32_t head = g_rx_head;
         if (head - g_rx_tail < kRing) {

@@ -27,8 +27,8 @@ endif()
 
 add_compile_options(-Wall -Wextra)
 
-# Scenario files of the simulated rig: ../shared/scenarios beside the checkout, or set explicitly.
-set(FEEDER_SCENARIO_DIR "${CMAKE_SOURCE_DIR}/../shared/scenarios" CACHE PATH "Folder of scenario JSON files")
+# Scenario files of the simulated rig: the project's copies in scenarios/, or set explicitly.
+set(FEEDER_SCENARIO_DIR "${CMAKE_SOURCE_DIR}/scenarios" CACHE PATH "Folder of scenario JSON files")
 get_filename_component(FEEDER_SCENARIO_DIR "${FEEDER_SCENARIO_DIR}" ABSOLUTE)
 
 enable_testing()

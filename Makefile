@@ -2,7 +2,7 @@
 # missing first (deploy/install-deps.sh, Debian packages only).
 BUILD ?= build
 JOBS ?= $(shell nproc)
-SCENARIOS ?= $(abspath ../shared/scenarios)
+SCENARIOS ?= $(abspath scenarios)
 CMAKE_FLAGS ?=
 
 .PHONY: all deps configure build test demo demo-dose bench bench-api bench-fw clean

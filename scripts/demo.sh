@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The demo (`make demo`): a simulated farm fed by the real gateway, with the dashboard.
 #
-#   scripts/demo.sh            (environment: BUILD=build SCENARIOS=../shared/scenarios
+#   scripts/demo.sh            (environment: BUILD=build SCENARIOS=scenarios
 #                               FEEDER_DEMO_LISTEN=127.0.0.1:8080 FEEDER_DEMO_SCALE=60)
 #
 # The example farm (config/farm-example.json: 2 ponds, 3 zones each, 6 dispensers) on two
@@ -23,7 +23,7 @@ set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 build=${BUILD:-build}
 case "$build" in /*) ;; *) build="$root/$build" ;; esac
-scenarios=${SCENARIOS:-$root/../shared/scenarios}
+scenarios=${SCENARIOS:-$root/scenarios}
 listen=${FEEDER_DEMO_LISTEN:-127.0.0.1:8080}
 scale=${FEEDER_DEMO_SCALE:-60}
 sitl="$build/firmware/sim/feeder-sitl"

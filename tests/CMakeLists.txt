@@ -91,3 +91,9 @@ endif()
 # Browser test of the dashboard against the whole system (cmake/e2e.cmake).
 include(${CMAKE_SOURCE_DIR}/cmake/e2e.cmake)
 target_link_libraries(unit_tests PRIVATE feeder_board_logic feeder_hal_host)
+
+# The project's copies of the rig's scenario files stay byte-identical to the published ones.
+add_test(NAME scenario_copies_identical
+  COMMAND ${CMAKE_COMMAND} -DPROJECT_DIR=${CMAKE_SOURCE_DIR}/scenarios
+          -DPUBLISHED_DIR=${CMAKE_SOURCE_DIR}/../shared/scenarios -P ${CMAKE_SOURCE_DIR}/scenarios/check_copies.cmake)
+set_tests_properties(scenario_copies_identical PROPERTIES LABELS unit)

@@ -5,7 +5,7 @@
 # gateway's latency percentiles, and the bus poll period before and during the load.
 set -euo pipefail
 BUILD=${BUILD:-build}
-SCEN=${SCENARIOS:-../shared/scenarios}
+SCEN=${SCENARIOS:-scenarios}
 OUT=${1:-}
 DURATION=${DURATION:-10}
 CONNS=${CONNS:-32}

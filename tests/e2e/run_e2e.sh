@@ -7,7 +7,7 @@
 #   tests/e2e/run_e2e.sh [--build DIR] [--source DIR] [--scenarios DIR] [--sitl EXE] [--bridge EXE]
 #                        [--gateway EXE] [--keep] [--serve]
 #
-# Defaults: --source is this checkout, --build is <source>/build, --scenarios ../shared/scenarios,
+# Defaults: --source is this checkout, --build is <source>/build, --scenarios scenarios/,
 # the executables those of --build. Screenshots go to <build>/e2e-shots, logs and state to
 # <build>/e2e-run (kept: ctest shows the log tails on a failure; --keep keeps the state too).
 # --serve starts the same system and waits for Ctrl-C instead of running the browser test.
@@ -40,7 +40,7 @@ while [ $# -gt 0 ]; do
   esac
 done
 build_dir=$(cd "${build_dir:-$source_dir/build}" && pwd)
-scenarios=${scenarios:-$source_dir/../shared/scenarios}
+scenarios=${scenarios:-$source_dir/scenarios}
 sitl=${sitl:-$build_dir/firmware/sim/feeder-sitl}
 bridge=${bridge:-$build_dir/gateway/bus/feeder-bridge}
 gateway=${gateway:-$build_dir/gateway/service/feeder-gateway}

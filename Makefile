@@ -5,7 +5,7 @@ JOBS ?= $(shell nproc)
 SCENARIOS ?= $(abspath scenarios)
 CMAKE_FLAGS ?=
 
-.PHONY: all deps configure build test demo demo-dose bench bench-api bench-fw clean
+.PHONY: all deps configure build test test-asan demo demo-dose bench bench-api bench-fw clean
 
 all: build
 
@@ -20,6 +20,15 @@ build: configure
 
 test: build
 	@cd $(BUILD) && ctest --output-on-failure -j $(JOBS) --timeout 900
+
+# The unit tests again, built by the asan preset (AddressSanitizer and UBSan, host only, Debug) in
+# build-asan/: only the unit test programs are built there, so it costs a few minutes, not a second build.
+ASAN_TARGETS = unit_tests gateway_time_tests gateway_farm_tests gateway_planner_tests gateway_store_tests \
+               gateway_api_tests gateway_service_tests gateway_ctl_tests
+test-asan: deps
+	@cmake --preset asan -DFEEDER_SCENARIO_DIR=$(SCENARIOS) >/dev/null
+	@cmake --build --preset asan -j $(JOBS) --target $(ASAN_TARGETS)
+	@ctest --preset asan-unit -j $(JOBS) --timeout 900
 
 # The main job: the example farm (2 ponds, 6 simulated dispensers on two RS-485 lines, paper-lab
 # and random-sea motion), two bridges and the gateway with its dashboard; meals every few minutes
@@ -50,4 +59,4 @@ bench-fw: build
 	@python3 scripts/fw_budget_report.py $(BUILD) docs/bench/firmware-budget.json
 
 clean:
-	@rm -rf $(BUILD)
+	@rm -rf $(BUILD) build-asan

@@ -22,40 +22,38 @@ if(FEEDER_NODE AND FEEDER_NPM)
     USES_TERMINAL VERBATIM)
 endif()
 
-if(TARGET feeder-gateway AND TARGET feeder-bridge AND TARGET feeder-sitl)
-  set(_missing "")
-  if(NOT FEEDER_NODE)
-    list(APPEND _missing "node (nodejs)")
-  endif()
-  if(NOT FEEDER_NPM)
-    list(APPEND _missing "npm")
-  endif()
-  if(NOT EXISTS ${FEEDER_CHROMIUM})
-    list(APPEND _missing "${FEEDER_CHROMIUM} (chromium)")
-  endif()
-  if(_missing)
-    list(JOIN _missing ", " _missing)
-    message(STATUS "e2e_dashboard: ${_missing} missing; the test is registered to fail until they are installed")
-    add_test(NAME e2e_dashboard
-      COMMAND ${CMAKE_COMMAND} -E echo
-        "e2e_dashboard: cannot run, missing ${_missing}: run deploy/install-deps.sh (packages nodejs npm chromium), then reconfigure")
-    # the echo succeeds: the regex turns it into the failure it is
-    set_tests_properties(e2e_dashboard PROPERTIES LABELS functional FAIL_REGULAR_EXPRESSION "cannot run")
-  else()
-    add_test(NAME e2e_dashboard
-      COMMAND ${FEEDER_E2E_SCRIPT}
-        --source ${CMAKE_SOURCE_DIR}
-        --build ${CMAKE_BINARY_DIR}
-        --scenarios ${FEEDER_SCENARIO_DIR}
-        --sitl $<TARGET_FILE:feeder-sitl>
-        --bridge $<TARGET_FILE:feeder-bridge>
-        --gateway $<TARGET_FILE:feeder-gateway>)
-    # Real-time doses and a browser on 2 cores: not beside the other system tests (GatewayDay,
-    # FaultSoak), whose timing it would disturb and which would disturb its own.
-    set_tests_properties(e2e_dashboard PROPERTIES
-      LABELS functional
-      TIMEOUT 600
-      RUN_SERIAL TRUE
-      ENVIRONMENT "FEEDER_CHROMIUM=${FEEDER_CHROMIUM}")
-  endif()
+set(_missing "")
+if(NOT FEEDER_NODE)
+  list(APPEND _missing "node (nodejs)")
+endif()
+if(NOT FEEDER_NPM)
+  list(APPEND _missing "npm")
+endif()
+if(NOT EXISTS ${FEEDER_CHROMIUM})
+  list(APPEND _missing "${FEEDER_CHROMIUM} (chromium)")
+endif()
+if(_missing)
+  list(JOIN _missing ", " _missing)
+  message(STATUS "e2e_dashboard: ${_missing} missing; the test is registered to fail until they are installed")
+  add_test(NAME e2e_dashboard
+    COMMAND ${CMAKE_COMMAND} -E echo
+      "e2e_dashboard: cannot run, missing ${_missing}: run deploy/install-deps.sh (packages nodejs npm chromium), then reconfigure")
+  # the echo succeeds: the regex turns it into the failure it is
+  set_tests_properties(e2e_dashboard PROPERTIES LABELS functional FAIL_REGULAR_EXPRESSION "cannot run")
+else()
+  add_test(NAME e2e_dashboard
+    COMMAND ${FEEDER_E2E_SCRIPT}
+      --source ${CMAKE_SOURCE_DIR}
+      --build ${CMAKE_BINARY_DIR}
+      --scenarios ${FEEDER_SCENARIO_DIR}
+      --sitl $<TARGET_FILE:feeder-sitl>
+      --bridge $<TARGET_FILE:feeder-bridge>
+      --gateway $<TARGET_FILE:feeder-gateway>)
+  # Real-time doses and a browser on 2 cores: not beside the other system tests (GatewayDay,
+  # FaultSoak), whose timing it would disturb and which would disturb its own.
+  set_tests_properties(e2e_dashboard PROPERTIES
+    LABELS functional
+    TIMEOUT 600
+    RUN_SERIAL TRUE
+    ENVIRONMENT "FEEDER_CHROMIUM=${FEEDER_CHROMIUM}")
 endif()

@@ -24,6 +24,8 @@ PACKAGES=(
   mbpoll
   # fuzzers (libFuzzer: clang with compiler-rt's fuzzer runtime)
   clang libclang-rt-14-dev
+  # the habits checked by make test: layout (.clang-format) and static checks (.clang-tidy)
+  clang-format clang-tidy
   # gateway service: HTTP/WebSocket (Boost.Beast, headers only; 1.81, not 1.74: they conflict),
   # history (SQLite), API tokens (libsodium), meal times in the farm's time zone (date/tz)
   libboost1.81-dev libsqlite3-dev sqlite3 libsodium-dev libhowardhinnant-date-dev tzdata

@@ -10,5 +10,9 @@ target_compile_options(feeder_core PRIVATE ${FEEDER_CORE_FLAGS})
 target_link_libraries(feeder_core PUBLIC feeder_protocol)
 add_dependencies(feeder_core feeder_protocol_generate)
 
+# The boards: chip-independent drivers, the firmware every board runs, and the host board. The
+# STM32F103 board itself (board/stm32f103/) is built by the arm project only (firmware/arm).
+add_subdirectory(board/drivers)
+add_subdirectory(board/common)
+add_subdirectory(board/host)
 add_subdirectory(sim)
-add_subdirectory(board/stm32f103)

@@ -5,10 +5,8 @@ add_subdirectory(calib)
 add_subdirectory(dds)
 # The RS-485 side: Modbus RTU master and the exactly-once dose bridge (feeder-bridge).
 add_subdirectory(bus)
-# The gateway service (issue 5), one job per folder. Each folder is added once it exists, so a
-# folder under construction does not break the others.
-foreach(part farm planner store api service ctl)
-  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${part}/CMakeLists.txt)
-    add_subdirectory(${part})
-  endif()
+# The gateway service, one job per folder: the time vocabulary, the farm model, the planner, the
+# history store, the HTTP API, the core that runs them, and feederctl.
+foreach(part time farm planner store api service ctl)
+  add_subdirectory(${part})
 endforeach()

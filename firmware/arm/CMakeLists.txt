@@ -40,14 +40,19 @@ target_include_directories(feeder_core PUBLIC ${FEEDER_GENERATED_DIR})
 target_compile_definitions(feeder_core PUBLIC FEEDER_PROTO_NO_NAMES)
 target_compile_options(feeder_core PRIVATE ${FEEDER_CORE_FLAGS})
 
-# Board-independent firmware: driver logic (journal, HX711, BNO055), the PIL link and the main
-# loop over the hardware interface (feeder/board/hal.hpp).
+# Chip-independent drivers (journal, HX711, BNO055), then the firmware every board runs: the main
+# loop over the hardware interface (feeder/board/hal.hpp) and the PIL link.
 set(FEEDER_BOARD ${FEEDER_ROOT}/firmware/board)
-file(GLOB FEEDER_BOARD_LOGIC_SOURCES CONFIGURE_DEPENDS ${FEEDER_BOARD}/stm32f103/src/*.cpp ${FEEDER_BOARD}/common/src/*.cpp)
-add_library(feeder_firmware STATIC ${FEEDER_BOARD_LOGIC_SOURCES})
-target_include_directories(feeder_firmware PUBLIC ${FEEDER_BOARD}/stm32f103/include ${FEEDER_BOARD}/common/include)
-target_compile_options(feeder_firmware PRIVATE ${FEEDER_CORE_FLAGS})
-target_link_libraries(feeder_firmware PUBLIC feeder_core)
+file(GLOB FEEDER_BOARD_DRIVERS_SOURCES CONFIGURE_DEPENDS ${FEEDER_BOARD}/drivers/src/*.cpp)
+add_library(feeder_board_drivers STATIC ${FEEDER_BOARD_DRIVERS_SOURCES})
+target_include_directories(feeder_board_drivers PUBLIC ${FEEDER_BOARD}/drivers/include)
+target_compile_options(feeder_board_drivers PRIVATE ${FEEDER_CORE_FLAGS})
+target_link_libraries(feeder_board_drivers PUBLIC feeder_core)
+file(GLOB FEEDER_BOARD_FIRMWARE_SOURCES CONFIGURE_DEPENDS ${FEEDER_BOARD}/common/src/*.cpp)
+add_library(feeder_board_firmware STATIC ${FEEDER_BOARD_FIRMWARE_SOURCES})
+target_include_directories(feeder_board_firmware PUBLIC ${FEEDER_BOARD}/common/include)
+target_compile_options(feeder_board_firmware PRIVATE ${FEEDER_CORE_FLAGS})
+target_link_libraries(feeder_board_firmware PUBLIC feeder_board_drivers feeder_core)
 
 set(FEEDER_LINKER_SCRIPT ${CMAKE_CURRENT_SOURCE_DIR}/stm32f103c8.ld)
 
@@ -57,7 +62,7 @@ function(feeder_image name)
   set_target_properties(${name} PROPERTIES SUFFIX ".elf" LINK_DEPENDS ${FEEDER_LINKER_SCRIPT})
   # The image code obeys the core's rules too (no silent float -> double in particular).
   target_compile_options(${name} PRIVATE ${FEEDER_CORE_FLAGS})
-  target_link_libraries(${name} PRIVATE feeder_firmware m)
+  target_link_libraries(${name} PRIVATE feeder_board_firmware m)
   target_link_options(${name} PRIVATE
     -T${FEEDER_LINKER_SCRIPT}
     -Wl,-Map=${CMAKE_CURRENT_BINARY_DIR}/${name}.map,--cref

@@ -10,15 +10,10 @@ target_link_libraries(feeder_sim PUBLIC feeder_core feeder_calib nlohmann_json::
 add_executable(feeder-sim ${CMAKE_CURRENT_SOURCE_DIR}/src/main_feeder_sim.cpp)
 target_link_libraries(feeder-sim PRIVATE feeder_sim CLI11::CLI11)
 
-# The host implementation of the firmware's hardware interface (feeder/board/hal.hpp): the
-# chip's main loop (board::Firmware) over simulated boards, for feeder-sitl and the tests.
-add_library(feeder_hal_host STATIC ${CMAKE_CURRENT_SOURCE_DIR}/host/hal_host.cpp)
-target_link_libraries(feeder_hal_host PUBLIC feeder_sim feeder_board_logic)
-
 # feeder-sitl: several simulated dispensers answering Modbus RTU on one pseudo-terminal
 add_executable(feeder-sitl ${CMAKE_CURRENT_SOURCE_DIR}/src/main_feeder_sitl.cpp)
-target_link_libraries(feeder-sitl PRIVATE feeder_hal_host CLI11::CLI11)
+target_link_libraries(feeder-sitl PRIVATE feeder_board_host feeder_sim CLI11::CLI11)
 
 # feeder-pil: the firmware image under QEMU as one dispenser on a line, its plant on the host
 add_executable(feeder-pil ${CMAKE_CURRENT_SOURCE_DIR}/src/main_feeder_pil.cpp)
-target_link_libraries(feeder-pil PRIVATE feeder_hal_host CLI11::CLI11)
+target_link_libraries(feeder-pil PRIVATE feeder_board_host feeder_sim CLI11::CLI11)

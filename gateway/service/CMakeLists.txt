@@ -1,6 +1,5 @@
 # The gateway core (feeder_service): scheduler, dose dispatch over DDS, the API's Service on the
 # farm model, planner and store; and the feeder-gateway executable that wires them to the server.
-find_package(date REQUIRED)
 find_package(spdlog REQUIRED)
 find_package(nlohmann_json REQUIRED)
 
@@ -9,7 +8,7 @@ list(FILTER FEEDER_SERVICE_SOURCES EXCLUDE REGEX ".*/main_.*\\.cpp$")
 add_library(feeder_service STATIC ${FEEDER_SERVICE_SOURCES})
 target_include_directories(feeder_service PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(feeder_service
-  PUBLIC feeder_bus date::date-tz nlohmann_json::nlohmann_json
+  PUBLIC feeder_bus feeder_time nlohmann_json::nlohmann_json
   PRIVATE feeder_dds spdlog::spdlog)
 foreach(dep feeder_farm feeder_planner feeder_store feeder_api)
   if(TARGET ${dep})

@@ -468,7 +468,6 @@ TEST(LineBudget, ComputedAndMeasuredPollsPerSecondAt115200) {
     std::printf("%s\n", j.dump().c_str());
 }
 
-#ifdef FEEDER_BRIDGE_EXE
 TEST(FeederBridgeCli, DosesFromTheCommandLineAndNeverTwice) {
     TempDir dir("cli");
     SitlLine sitl(dir.path.string(), "3", "", 60);
@@ -493,4 +492,3 @@ TEST(FeederBridgeCli, DosesFromTheCommandLineAndNeverTwice) {
     // the same command again: already final, so nothing is dosed or printed
     EXPECT_EQ(run(cmd), "");
 }
-#endif

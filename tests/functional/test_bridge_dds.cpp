@@ -21,7 +21,6 @@
 #include "feeder/dds/dds.hpp"
 #include "proc_support.hpp"
 
-#if defined(FEEDER_SITL_EXE) && defined(FEEDER_BRIDGE_EXE) && defined(FEEDER_DDS_LOOPBACK_XML)
 
 namespace {
 
@@ -145,4 +144,3 @@ TEST(FeederBridgeDds, DoseCommandOverDdsGivesExactlyOneDeliveredResult) {
     fs::remove_all(dir);
 }
 
-#endif

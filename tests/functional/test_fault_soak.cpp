@@ -1,7 +1,6 @@
 // Fault soak: 1,000 doses to 4 SITL units through corrupted/dropped frames, unit resets and two bridge kills, against ground truth.
 #include <gtest/gtest.h>
 
-#if defined(FEEDER_SITL_EXE) && defined(FEEDER_BRIDGE_EXE)
 
 #include <fcntl.h>
 #include <signal.h>
@@ -218,4 +217,3 @@ TEST(FaultSoak, ThousandDosesThroughFaultsResetsAndBridgeKills) {
     else std::printf("kept %s\n", dir.c_str());
 }
 
-#endif

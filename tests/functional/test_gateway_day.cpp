@@ -19,8 +19,6 @@
 #include "http_support.hpp"
 #include "proc_support.hpp"
 
-#if defined(FEEDER_SITL_EXE) && defined(FEEDER_BRIDGE_EXE) && defined(FEEDER_GATEWAY_EXE) && \
-    defined(FEEDER_DDS_LOOPBACK_XML) && defined(FEEDER_CONFIG_DIR)
 
 namespace {
 
@@ -360,4 +358,3 @@ TEST(GatewayDay, KillNineDuringAMealLosesAndRepeatsNothing) {
     EXPECT_EQ(out, "ok\n");
 }
 
-#endif

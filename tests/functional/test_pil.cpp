@@ -17,7 +17,6 @@
 
 #include "proc_support.hpp"
 
-#if defined(FEEDER_PIL_EXE) && defined(FEEDER_FW_PIL_ELF) && defined(FEEDER_BRIDGE_EXE) && defined(FEEDER_SITL_EXE)
 #include "http_support.hpp"
 
 namespace {
@@ -34,6 +33,14 @@ constexpr double kTickCycles = 7.2e6;   // 100 ms at 72 MHz
 constexpr double kTickShare = 0.05;     // the issue's budget: under 5 % of a tick
 constexpr int kRamBudget = 12 * 1024;   // stack included
 
+// The QEMU image is built only with FEEDER_CROSS=ON: without it a PIL test fails saying so, it does not vanish.
+bool pil_image_built() {
+    return std::string(FEEDER_FW_PIL_ELF).size() > 0 && fs::exists(FEEDER_FW_PIL_ELF);
+}
+#define REQUIRE_PIL_IMAGE()                                                                                 \
+    ASSERT_TRUE(pil_image_built()) << "the QEMU image feeder-fw-pil.elf is missing (\"" FEEDER_FW_PIL_ELF  \
+                                      "\"): configure with -DFEEDER_CROSS=ON (arm-none-eabi toolchain) and build"
+
 fs::path fresh_dir(const std::string& name) {
     const fs::path d = fs::temp_directory_path() / ("feeder-" + name + "-" + std::to_string(getpid()));
     fs::remove_all(d);
@@ -44,6 +51,7 @@ fs::path fresh_dir(const std::string& name) {
 // One dose per controller on a unit commissioned for `pipeline`, straight from the bridge:
 // the figures of every tick class come back in feeder-pil's report.
 void budget_run(const std::string& pipeline) {
+    REQUIRE_PIL_IMAGE();
     const fs::path dir = fresh_dir("pil-" + pipeline);
     const std::string scen = std::string(FEEDER_SCENARIO_DIR) + "/paper-lab.json";
     Child pil({FEEDER_PIL_EXE, "--firmware", FEEDER_FW_PIL_ELF, "--bus", (dir / "line").string(), "--scenario", scen,
@@ -102,12 +110,12 @@ void budget_run(const std::string& pipeline) {
 TEST(Pil, TickBudgetBestPipeline) { budget_run("best"); }
 TEST(Pil, TickBudgetPaperPipeline) { budget_run("paper"); }
 
-#if defined(FEEDER_GATEWAY_EXE) && defined(FEEDER_DDS_LOOPBACK_XML) && defined(FEEDER_CONFIG_DIR)
 
 // The example farm with line-a's unit 1 the QEMU firmware and line-b's unit 1 the host SITL
 // build, on the same scenario, seed and address, so that their plants and commissioning are the
 // same. A manual dose to each through the REST API, the bridges and DDS.
 TEST(Pil, GatewayDoseMatchesSitlOnTheSameSeed) {
+    REQUIRE_PIL_IMAGE();
     setenv("CYCLONEDDS_URI", "file://" FEEDER_DDS_LOOPBACK_XML, 1);
     const int domain = 1 + static_cast<int>((getpid() * 7919u + time(nullptr)) % 200);
     const fs::path dir = fresh_dir("pil-gw");
@@ -204,8 +212,6 @@ TEST(Pil, GatewayDoseMatchesSitlOnTheSameSeed) {
     if (!::testing::Test::HasFailure()) fs::remove_all(dir);
 }
 
-#endif
 
 }  // namespace
 
-#endif

@@ -1,7 +1,15 @@
 # libFuzzer targets, compiled by clang++ directly (the main build may be g++) and run briefly by ctest (label fuzz).
 find_program(FEEDER_FUZZ_CXX NAMES clang++-14 clang++ DOC "clang++ with libFuzzer, for the fuzz targets")
+# Without clang and its libFuzzer runtime the fuzz tests are still registered, failing with what to install:
+# a fuzzer that cannot run must not look like a pass.
+function(feeder_fuzz_unavailable why)
+  message(STATUS "fuzz: ${why}; the fuzz test is registered to fail until it is installed")
+  add_test(NAME fuzz_unavailable COMMAND ${CMAKE_COMMAND} -E echo
+    "fuzz: cannot run, ${why}: run deploy/install-deps.sh (packages clang libclang-rt-14-dev), then reconfigure")
+  set_tests_properties(fuzz_unavailable PROPERTIES LABELS fuzz FAIL_REGULAR_EXPRESSION "cannot run")
+endfunction()
 if(NOT FEEDER_FUZZ_CXX)
-  message(STATUS "fuzz: no clang++, fuzz targets skipped (Debian: clang libclang-rt-14-dev)")
+  feeder_fuzz_unavailable("no clang++")
   return()
 endif()
 
@@ -26,8 +34,7 @@ if(NOT FEEDER_FUZZ_PROBED STREQUAL FEEDER_FUZZ_CXX)
   set(FEEDER_FUZZ_PROBED "${FEEDER_FUZZ_CXX}" CACHE INTERNAL "")
 endif()
 if(NOT FEEDER_FUZZ_OK)
-  message(STATUS "fuzz: ${FEEDER_FUZZ_CXX} cannot link -fsanitize=fuzzer, fuzz targets skipped "
-                 "(Debian: libclang-rt-14-dev)")
+  feeder_fuzz_unavailable("${FEEDER_FUZZ_CXX} cannot link -fsanitize=fuzzer")
   return()
 endif()
 message(STATUS "fuzz: building fuzz targets with ${FEEDER_FUZZ_CXX}")

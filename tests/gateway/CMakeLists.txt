@@ -1,8 +1,8 @@
 # Gateway tests: one executable per gateway folder (tests/gateway/<part>/*.cpp -> gateway_<part>_tests),
 # linked against that folder's library feeder_<part>, so one part can be built and tested alone.
-foreach(part farm planner store api service ctl)
+foreach(part time farm planner store api service ctl)
   file(GLOB GW_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${part}/*.cpp)
-  if(GW_TEST_SOURCES AND TARGET feeder_${part})
+  if(GW_TEST_SOURCES)
     add_executable(gateway_${part}_tests ${GW_TEST_SOURCES})
     target_link_libraries(gateway_${part}_tests PRIVATE feeder_${part} GTest::gtest_main GTest::gmock)
     target_compile_definitions(gateway_${part}_tests PRIVATE

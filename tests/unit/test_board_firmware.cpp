@@ -11,7 +11,7 @@
 #include "feeder/proto/codec.hpp"
 #include "feeder/proto/registers.hpp"
 #include "feeder/sim/dose_bench.hpp"
-#include "feeder/sim/sitl.hpp"
+#include "feeder/sim/sim_dispenser.hpp"
 #include "sil_support.hpp"
 
 namespace {

@@ -7,7 +7,7 @@
 #include "feeder/modbus_rtu.hpp"
 #include "feeder/proto/codec.hpp"
 #include "feeder/proto/registers.hpp"
-#include "feeder/sim/host_board.hpp"
+#include "feeder/board/host_board.hpp"
 #include "feeder/sim/plant.hpp"
 #include "sil_support.hpp"
 
@@ -15,6 +15,7 @@ namespace {
 
 using namespace feeder;
 using namespace feeder::sim;
+using namespace feeder::board;  // the host board (HostUnit, HostBoard)
 namespace pr = feeder::proto;
 using Bytes = std::vector<uint8_t>;
 using Words = std::vector<uint16_t>;

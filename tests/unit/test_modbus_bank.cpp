@@ -10,7 +10,7 @@
 #include "feeder/proto/registers.hpp"
 #include "feeder/sim/dose_bench.hpp"
 #include "feeder/sim/scenario.hpp"
-#include "feeder/sim/sitl.hpp"
+#include "feeder/sim/sim_dispenser.hpp"
 #include "sil_support.hpp"
 
 using namespace feeder;

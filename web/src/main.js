@@ -2,7 +2,7 @@
 import 'uplot/dist/uPlot.min.css';
 import './style.css';
 import { setUnauthorizedHandler } from './api.js';
-import { openStopAllDialog } from './actions.js';
+import { openStopAllDialog } from './dialogs.js';
 import { h, replace, toast } from './dom.js';
 import { can, on, signIn, signOut, state, storedToken } from './store.js';
 import * as signinPage from './pages/signin.js';

@@ -1,5 +1,5 @@
 #!/usr/bin/env node
-// Browser test of the dashboard against a running gateway (or dev/mock-server.mjs).
+// Browser test of the dashboard against a running gateway (tests/e2e/run_e2e.sh starts one on SITL units).
 //
 //   FEEDER_URL=http://127.0.0.1:8080 FEEDER_SHOTS=/tmp/shots node tests/e2e.mjs
 //

@@ -29,13 +29,14 @@
 
 #include "feeder/board/firmware.hpp"
 #include "feeder/board/pil_link.hpp"
-#include "feeder/sim/host_board.hpp"
+#include "feeder/board/host_board.hpp"
 #include "feeder/sim/dose_bench.hpp"
 #include "feeder/sim/plant.hpp"
 #include "feeder/sim/scenario.hpp"
 
 using namespace feeder;
 using namespace feeder::sim;
+using namespace feeder::board;
 namespace fs = std::filesystem;
 using json = nlohmann::json;
 
@@ -50,7 +51,7 @@ const char* controller_name(int c) { return c == 0 ? "p" : c == 1 ? "fuzzy" : c 
 const char* pipeline_name(int p) { return p == 0 ? "paper" : p == 1 ? "best" : p == 2 ? "uncompensated" : "?"; }
 
 // The flash journal as the factory leaves it: the commissioned configuration at `address`,
-// written as the host board of feeder-sitl writes it (sim/host/hal_host.cpp).
+// written as the host board of feeder-sitl writes it (board/host/hal_host.cpp).
 std::vector<uint8_t> storage_image(const AppConfig& cfg, int address) {
     static HostBoard board;  // 4 KB of flash
     write_factory_config(board, cfg, static_cast<uint8_t>(address));

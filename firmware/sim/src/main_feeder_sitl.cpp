@@ -1,6 +1,6 @@
 // feeder-sitl: several simulated dispensers (firmware + plant) on one RS-485 line, a pseudo-terminal.
 // Each unit runs the chip's firmware (board::Firmware: boot from the flash journal, Modbus slave,
-// control tick) over the host implementation of the hardware interface (sim/host/hal_host.cpp).
+// control tick) over the host implementation of the hardware interface (board/host/hal_host.cpp).
 #include <fcntl.h>
 #include <poll.h>
 #include <signal.h>
@@ -25,12 +25,13 @@
 
 #include "feeder/modbus_rtu.hpp"
 #include "feeder/sim/dose_bench.hpp"
-#include "feeder/sim/host_board.hpp"
+#include "feeder/board/host_board.hpp"
 #include "feeder/sim/plant.hpp"
 #include "feeder/sim/scenario.hpp"
 
 using namespace feeder;
 using namespace feeder::sim;
+using namespace feeder::board;
 
 namespace {
 

@@ -126,12 +126,12 @@ Day day_factors(const farm::Farm& farm, const std::string& pond_id, const farm::
 
 // The first meal of the schedule strictly after `t` (looking at the day of t and the next).
 std::optional<std::pair<farm::Date, std::string>> next_meal_after(const farm::Pond& pond, const farm::UtcTime& t,
-                                                                 int utc_offset_min) {
-    const farm::Date first = farm::local_date_of(t, utc_offset_min);
+                                                                 const time::Zone& zone) {
+    const farm::Date first = zone.local_date(t);
     for (int k = 0; k <= 1; ++k) {
         const farm::Date day = farm::civil_from_days(farm::days_from_civil(first) + k);
         for (const auto& m : pond.meals)
-            if (t < farm::local_to_utc(day, m.time, utc_offset_min)) return std::make_pair(day, m.id);
+            if (t < zone.to_utc(day, m.time)) return std::make_pair(day, m.id);
     }
     return std::nullopt;
 }
@@ -141,7 +141,7 @@ void gate_meal(const Day& d, const farm::Date& date, const PlanInputs& in, Plann
     std::vector<std::string> held, reduced;
     if (d.gate == Gate::kHold) held.push_back(d.water.reason);
     if (d.tray_skip && d.tray_at) {
-        auto next = next_meal_after(*d.pond, *d.tray_at, in.utc_offset_min);
+        auto next = next_meal_after(*d.pond, *d.tray_at, in.zone);
         if (next && next->first == date && next->second == pm.meal)
             held.push_back(d.tray.reason + " (tray check of " + farm::to_rfc3339(*d.tray_at) + ")");
     }
@@ -194,7 +194,7 @@ Plan plan_pond_day(const farm::Farm& farm, const std::string& pond_id, const far
         PlannedMeal pm;
         pm.meal = m.id;
         pm.time = m.time;
-        pm.at = farm::local_to_utc(date, m.time, in.utc_offset_min);
+        pm.at = in.zone.to_utc(date, m.time);
         pm.share = m.share;
         pm.nominal_g = to_g(nominal[i]);
         gate_meal(d, date, in, pm);
@@ -244,7 +244,7 @@ PlannedMeal plan_meal(const farm::Farm& farm, const std::string& pond_id, const 
     PlannedMeal pm;
     pm.meal = m.id;
     pm.time = m.time;
-    pm.at = farm::local_to_utc(date, m.time, in.utc_offset_min);
+    pm.at = in.zone.to_utc(date, m.time);
     pm.share = m.share;
     pm.nominal_g = to_g(split_by_shares(d.before_gate_dg, d.pond->meals)[i]);
     gate_meal(d, date, in, pm);

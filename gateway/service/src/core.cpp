@@ -330,7 +330,7 @@ void GatewayCore::run_due_meals_locked(TimeMs now, Messages& out) {
 planner::PlanInputs GatewayCore::plan_inputs_locked(const std::string& pond_id, TimeMs now) const {
     planner::PlanInputs in;
     in.now = to_utc_s(now);
-    in.utc_offset_min = calendar_->utc_offset_min(now);
+    in.zone = calendar_->zone();
     // latest water readings of the pond (the planner ignores stale ones and says so)
     for (const char* kind : {"do_mg_l", "temperature_c"}) {
         store::ObservationFilter f;

@@ -1,69 +1,22 @@
-// MealCalendar and the missed-meal decision on Howard Hinnant's date/tz (the OS tz database).
+// MealCalendar and the missed-meal decision, on the time module's farm zone (tz database).
 #include "feeder/service/meal_calendar.hpp"
 
 #include <algorithm>
-#include <chrono>
-#include <cstdio>
-#include <sstream>
 #include <stdexcept>
-
-#include <date/date.h>
-#include <date/tz.h>
 
 namespace feeder::service {
 
-namespace {
-
-using std::chrono::milliseconds;
-using std::chrono::minutes;
-using sys_ms = date::sys_time<milliseconds>;
-
-date::year_month_day parse_date(const std::string& s) {
-    int y = 0;
-    unsigned m = 0, d = 0;
-    char tail = 0;
-    if (std::sscanf(s.c_str(), "%4d-%2u-%2u%c", &y, &m, &d, &tail) != 3)
-        throw std::invalid_argument("date '" + s + "': expected YYYY-MM-DD");
-    const date::year_month_day ymd{date::year{y}, date::month{m}, date::day{d}};
-    if (!ymd.ok()) throw std::invalid_argument("date '" + s + "' does not exist");
-    return ymd;
-}
-
-std::string format_date(date::year_month_day ymd) {
-    char buf[16];
-    std::snprintf(buf, sizeof buf, "%04d-%02u-%02u", static_cast<int>(ymd.year()), static_cast<unsigned>(ymd.month()),
-                  static_cast<unsigned>(ymd.day()));
-    return buf;
-}
-
-}  // namespace
-
-MealCalendar::MealCalendar(const std::string& timezone) : name_(timezone) {
-    try {
-        zone_ = date::locate_zone(timezone);
-    } catch (const std::exception&) {
-        throw std::invalid_argument("time zone '" + timezone +
-                                    "' is not in the tz database (use an IANA name such as Asia/Ho_Chi_Minh)");
-    }
-}
+MealCalendar::MealCalendar(const std::string& timezone) : zone_(timezone) {}
 
 TimeMs MealCalendar::to_utc(const std::string& local_date, int minute_of_day) const {
-    const auto day = date::local_days{parse_date(local_date)};
-    const auto local = date::local_time<milliseconds>{day + minutes{minute_of_day}};
-    // nonexistent: both choices give the transition instant; ambiguous: the first occurrence
-    const auto sys = zone_->to_sys(local, date::choose::earliest);
-    return sys.time_since_epoch().count();
+    const auto day = time::parse_date(local_date);
+    if (!day) throw std::invalid_argument("date '" + local_date + "': expected an existing YYYY-MM-DD");
+    return time::ms_of(zone_.to_utc(*day, time::LocalTime{minute_of_day}));
 }
 
-std::string MealCalendar::local_date(TimeMs t_ms) const {
-    const auto local = zone_->to_local(sys_ms{milliseconds{t_ms}});
-    return format_date(date::year_month_day{date::floor<date::days>(local)});
-}
+std::string MealCalendar::local_date(TimeMs t_ms) const { return time::to_string(zone_.local_date(t_ms)); }
 
-int MealCalendar::utc_offset_min(TimeMs t_ms) const {
-    const auto info = zone_->get_info(sys_ms{milliseconds{t_ms}});
-    return static_cast<int>(std::chrono::duration_cast<minutes>(info.offset).count());
-}
+int MealCalendar::utc_offset_min(TimeMs t_ms) const { return zone_.utc_offset_min(time::utc_of_ms(t_ms)); }
 
 std::vector<MealSlot> MealCalendar::occurrences(const std::vector<MealTime>& meals, TimeMs from_ms,
                                                 TimeMs to_ms) const {
@@ -71,13 +24,13 @@ std::vector<MealSlot> MealCalendar::occurrences(const std::vector<MealTime>& mea
     if (to_ms <= from_ms) return out;
     // Walk the local days that can hold an instant of (from, to]: one day of margin either side
     // covers any UTC offset (at most ±14 h) and a DST shift.
-    const auto first = date::floor<date::days>(zone_->to_local(sys_ms{milliseconds{from_ms}})) - date::days{1};
-    const auto last = date::floor<date::days>(zone_->to_local(sys_ms{milliseconds{to_ms}})) + date::days{1};
-    for (auto day = first; day <= last; day += date::days{1}) {
-        const std::string ds = format_date(date::year_month_day{day});
+    const std::int64_t first = time::days_from_civil(zone_.local_date(from_ms)) - 1;
+    const std::int64_t last = time::days_from_civil(zone_.local_date(to_ms)) + 1;
+    for (std::int64_t n = first; n <= last; ++n) {
+        const time::Date day = time::civil_from_days(n);
+        const std::string ds = time::to_string(day);
         for (const auto& m : meals) {
-            const auto local = date::local_time<milliseconds>{day + minutes{m.minute_of_day}};
-            const TimeMs t = zone_->to_sys(local, date::choose::earliest).time_since_epoch().count();
+            const TimeMs t = time::ms_of(zone_.to_utc(day, time::LocalTime{m.minute_of_day}));
             if (t > from_ms && t <= to_ms) out.push_back({m.pond, m.meal, ds, m.minute_of_day, t});
         }
     }
@@ -112,43 +65,15 @@ std::vector<MealDecision> decide_due(const std::vector<MealSlot>& due, TimeMs no
 }
 
 int parse_hh_mm(const std::string& s) {
-    if (s.size() != 5 || s[2] != ':') return -1;
-    for (int i : {0, 1, 3, 4})
-        if (s[i] < '0' || s[i] > '9') return -1;
-    const int h = (s[0] - '0') * 10 + (s[1] - '0');
-    const int m = (s[3] - '0') * 10 + (s[4] - '0');
-    if (h > 23 || m > 59) return -1;
-    return h * 60 + m;
+    const auto t = time::parse_local_time(s);
+    return t ? t->minutes : -1;
 }
 
-std::string format_hh_mm(int minute_of_day) {
-    char buf[16];
-    std::snprintf(buf, sizeof buf, "%02d:%02d", minute_of_day / 60, minute_of_day % 60);
-    return buf;
-}
-
-std::string format_utc(TimeMs t_ms) {
-    return date::format("%FT%TZ", sys_ms{milliseconds{t_ms}});
-}
+std::string format_hh_mm(int minute_of_day) { return time::to_string(time::LocalTime{minute_of_day}); }
 
 TimeMs parse_utc(const std::string& s) {
-    if (s.size() == 10) {
-        try {
-            return date::sys_days{parse_date(s)}.time_since_epoch().count() * 86'400'000LL;
-        } catch (const std::exception&) {
-            return -1;
-        }
-    }
-    for (const char* fmt : {"%FT%TZ", "%FT%T%Ez", "%FT%T%z"}) {
-        std::istringstream in(s);
-        sys_ms t;
-        in >> date::parse(fmt, t);
-        if (!in.fail()) {
-            in.peek();
-            if (in.eof()) return t.time_since_epoch().count();
-        }
-    }
-    return -1;
+    if (const auto day = time::parse_date(s)) return time::days_from_civil(*day) * 86'400'000LL;
+    return time::parse_utc_ms(s).value_or(-1);
 }
 
 }  // namespace feeder::service

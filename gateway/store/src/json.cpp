@@ -1,7 +1,7 @@
 // JSON forms of the store's rows, matching the shapes documented in gateway/api service.hpp.
 #include "feeder/store/json.hpp"
 
-#include "feeder/store/format.hpp"
+#include "feeder/time/time.hpp"
 
 namespace feeder::store {
 
@@ -11,7 +11,7 @@ nlohmann::json opt(const std::optional<T>& v) {
     return v ? nlohmann::json(*v) : nlohmann::json(nullptr);
 }
 nlohmann::json opt_time(const std::optional<TimeMs>& t) {
-    return t ? nlohmann::json(format_utc_ms(*t)) : nlohmann::json(nullptr);
+    return t ? nlohmann::json(time::format_utc_ms(*t)) : nlohmann::json(nullptr);
 }
 }  // namespace
 
@@ -28,7 +28,7 @@ void to_json(nlohmann::json& j, const DoseRecord& d) {
          {"status", to_string(d.status)},
          {"fault", d.fault.empty() ? nlohmann::json(nullptr) : nlohmann::json(d.fault)},
          {"requested_by", d.requested_by},
-         {"created_at", format_utc_ms(d.created_at_ms)},
+         {"created_at", time::format_utc_ms(d.created_at_ms)},
          {"started_at", opt_time(d.started_at_ms)},
          {"finished_at", opt_time(d.finished_at_ms)}};
 }
@@ -50,18 +50,18 @@ void to_json(nlohmann::json& j, const MealRunRecord& m) {
 
 void to_json(nlohmann::json& j, const ObservationRecord& o) {
     j = {{"id", o.id},       {"pond", o.pond},   {"zone", opt(o.zone)},
-         {"kind", o.kind},   {"value", o.value}, {"at", format_utc_ms(o.at_ms)},
+         {"kind", o.kind},   {"value", o.value}, {"at", time::format_utc_ms(o.at_ms)},
          {"source", o.source}, {"by", o.by}};
 }
 
 void to_json(nlohmann::json& j, const SamplingRecord& s) {
-    j = {{"id", s.id},       {"pond", s.pond},   {"at", format_utc_ms(s.at_ms)},
+    j = {{"id", s.id},       {"pond", s.pond},   {"at", time::format_utc_ms(s.at_ms)},
          {"count", s.count}, {"abw_g", s.abw_g}, {"by", s.by}};  // local_day is the store's, not the API's
 }
 
 void to_json(nlohmann::json& j, const EventRecord& e) {
     j = {{"id", e.id},
-         {"at", format_utc_ms(e.at_ms)},
+         {"at", time::format_utc_ms(e.at_ms)},
          {"severity", to_string(e.severity)},
          {"kind", e.kind},
          {"pond", opt(e.pond)},
@@ -74,12 +74,12 @@ void to_json(nlohmann::json& j, const EventRecord& e) {
 }
 
 void to_json(nlohmann::json& j, const AuditRecord& a) {
-    j = {{"id", a.id},         {"at", format_utc_ms(a.at_ms)}, {"user", a.user},     {"role", a.role},
+    j = {{"id", a.id},         {"at", time::format_utc_ms(a.at_ms)}, {"user", a.user},     {"role", a.role},
          {"method", a.method}, {"path", a.path},               {"status", a.status}, {"summary", a.summary}};
 }
 
 void to_json(nlohmann::json& j, const UserRecord& u) {
-    j = {{"name", u.name}, {"role", u.role}, {"created_at", format_utc_ms(u.created_at_ms)}};
+    j = {{"name", u.name}, {"role", u.role}, {"created_at", time::format_utc_ms(u.created_at_ms)}};
 }
 
 void to_json(nlohmann::json& j, const FeedRow& r) {

@@ -1,5 +1,6 @@
 // Reports: feed per day per pond/zone, FCR between samplings, and the RFC 4180 CSV export of doses.
 #include "feeder/store/format.hpp"
+#include "feeder/time/time.hpp"
 #include "internal.hpp"
 
 namespace feeder::store {
@@ -14,19 +15,11 @@ const char* const kFedDoses = "status IN ('delivered', 'aborted', 'failed') AND 
 
 constexpr int kMaxReportDays = 366;
 
-// Days since 1970-01-01 of a proleptic Gregorian date (H. Hinnant's days_from_civil).
-long days_from_civil(int y, unsigned m, unsigned d) {
-    y -= m <= 2;
-    const long era = (y >= 0 ? y : y - 399) / 400;
-    const unsigned yoe = static_cast<unsigned>(y - era * 400);
-    const unsigned doy = (153 * (m + (m > 2 ? -3 : 9)) + 2) / 5 + d - 1;
-    const unsigned doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
-    return era * 146097 + static_cast<long>(doe) - 719468;
-}
-
-long day_number(const std::string& day) {
-    return days_from_civil(std::stoi(day.substr(0, 4)), static_cast<unsigned>(std::stoi(day.substr(5, 2))),
-                           static_cast<unsigned>(std::stoi(day.substr(8, 2))));
+// Day number of a "YYYY-MM-DD" that check_day has passed (digits in place; an out-of-range day counts on
+// into the next month, as date's year_month_day does).
+std::int64_t day_number(const std::string& day) {
+    return time::days_from_civil(
+        time::Date{std::stoi(day.substr(0, 4)), std::stoi(day.substr(5, 2)), std::stoi(day.substr(8, 2))});
 }
 
 }  // namespace
@@ -39,7 +32,7 @@ const char* const kDoseCsvColumns[] = {
 std::vector<FeedRow> Store::feed_report(const FeedQuery& q) const {
     check_day(q.from_day, "reports", "from_day");
     check_day(q.to_day, "reports", "to_day");
-    const long days = day_number(q.to_day) - day_number(q.from_day) + 1;
+    const std::int64_t days = day_number(q.to_day) - day_number(q.from_day) + 1;
     if (days < 1) invalid("reports: to_day " + q.to_day + " is before from_day " + q.from_day);
     if (days > kMaxReportDays) {
         invalid("reports: " + std::to_string(days) + " days asked, at most " + std::to_string(kMaxReportDays));
@@ -114,7 +107,7 @@ std::vector<FcrRow> Store::fcr_report(const std::optional<std::string>& pond) co
 }
 
 void Store::export_doses_csv(const DoseFilter& f, const std::function<void(std::string_view)>& sink) const {
-    auto opt_time = [](const std::optional<TimeMs>& t) { return t ? format_utc_ms(*t) : std::string(); };
+    auto opt_time = [](const std::optional<TimeMs>& t) { return t ? time::format_utc_ms(*t) : std::string(); };
     auto opt_num = [](const std::optional<double>& v) { return v ? format_number(*v) : std::string(); };
     std::string header;
     for (const char* const* c = kDoseCsvColumns; *c; ++c) header += (c == kDoseCsvColumns ? "" : ",") + std::string(*c);
@@ -138,7 +131,7 @@ void Store::export_doses_csv(const DoseFilter& f, const std::function<void(std::
         std::string text;
         for (const DoseRecord& d : page) {
             const std::string fields[] = {std::to_string(d.id),
-                                          format_utc_ms(d.created_at_ms),
+                                          time::format_utc_ms(d.created_at_ms),
                                           d.local_day,
                                           d.pond,
                                           d.zone,

@@ -52,7 +52,7 @@ inline farm::Farm fixture_farm(const json& patch = json::object()) {
 
 inline farm::UtcTime at(const char* rfc3339) { return *farm::parse_rfc3339(rfc3339); }
 
-constexpr int kOffsetMin = 420;  // Asia/Ho_Chi_Minh
+inline time::Zone farm_zone() { return time::Zone("Asia/Ho_Chi_Minh"); }  // the fixture's farm.timezone (UTC+7)
 inline const farm::Date kDay{2026, 3, 10};
 // 05:00 local on the plan day: before every meal.
 inline farm::UtcTime morning() { return at("2026-03-10T05:00:00+07:00"); }
@@ -66,7 +66,7 @@ inline Availability all_online(const farm::Farm& f, double hopper_g = 50000) {
 inline PlanInputs base_inputs(const farm::Farm& f) {
     PlanInputs in;
     in.now = morning();
-    in.utc_offset_min = kOffsetMin;
+    in.zone = farm_zone();
     in.temperature_c = Reading{30.0, in.now};  // within the optimum
     in.do_mg_l = Reading{6.0, in.now};         // no limit
     in.zones = ZoneEstimator::for_pond(f.ponds[0], f.policies.zone_model);

@@ -258,13 +258,43 @@ TEST(Plan, OneMealAtMealTimeMatchesThePreviewWithFreshState) {
     EXPECT_THROW(plan_pond_day(f, "nope", kDay, in), std::invalid_argument);
 }
 
+// A plan on the day clocks change puts every meal at its local time on that day (the tz database, not one
+// offset for the whole day), the same instants the scheduler's calendar fires at.
+TEST(Plan, MealsKeepTheirLocalTimeAcrossDaylightSavingChanges) {
+    const farm::Farm f = fixture_farm({{"farm", {{"timezone", "Europe/Berlin"}}}});
+    PlanInputs in = base_inputs(f);
+    in.zone = time::Zone("Europe/Berlin");
+    // 2026-03-29: 02:00 CET -> 03:00 CEST. 06:00, 14:00 and 20:00 are all after it: UTC+2.
+    in.now = at("2026-03-29T00:30:00Z");
+    in.do_mg_l = Reading{6.0, in.now};
+    in.temperature_c = Reading{30.0, in.now};
+    Plan p = plan_pond_day(f, "p1", {2026, 3, 29}, in);
+    ASSERT_EQ(p.meals.size(), 3u);
+    EXPECT_EQ(farm::to_rfc3339(p.meals[0].at), "2026-03-29T04:00:00Z");
+    EXPECT_EQ(farm::to_rfc3339(p.meals[1].at), "2026-03-29T12:00:00Z");
+    EXPECT_EQ(farm::to_rfc3339(p.meals[2].at), "2026-03-29T18:00:00Z");
+    // the day before is still on CET (UTC+1): one offset taken at `now` would put these an hour off
+    p = plan_pond_day(f, "p1", {2026, 3, 28}, in);
+    EXPECT_EQ(farm::to_rfc3339(p.meals[0].at), "2026-03-28T05:00:00Z");
+    // 2026-10-25: 03:00 CEST -> 02:00 CET; a plan made the evening before (CEST) for that day is on CET
+    in.now = at("2026-10-24T18:00:00Z");
+    in.do_mg_l = Reading{6.0, in.now};
+    in.temperature_c = Reading{30.0, in.now};
+    p = plan_pond_day(f, "p1", {2026, 10, 25}, in);
+    EXPECT_EQ(farm::to_rfc3339(p.meals[0].at), "2026-10-25T05:00:00Z");
+    EXPECT_EQ(farm::to_rfc3339(p.meals[2].at), "2026-10-25T19:00:00Z");
+    // and plan_meal (what the scheduler runs at meal time) agrees with the preview
+    in.now = p.meals[0].at;
+    EXPECT_EQ(plan_meal(f, "p1", {2026, 10, 25}, "m1", in).at, p.meals[0].at);
+}
+
 TEST(Plan, ExampleFarmDayIsSmall) {
     farm::LoadResult r = farm::load_farm_file(std::string(FEEDER_CONFIG_DIR) + "/farm-example.json");
     ASSERT_TRUE(r.ok());
     const farm::Farm& f = *r.farm;
     PlanInputs in;
     in.now = at("2026-03-01T05:00:00+07:00");
-    in.utc_offset_min = kOffsetMin;
+    in.zone = time::Zone(f.timezone);
     in.dispensers = all_online(f, 1000);
     const Plan p = plan_pond_day(f, "pond-a", {2026, 3, 1}, in);
     // 2,000 x 5 g = 10 kg at 7 - 4 x 2/9 = 6.111 %/day = 611.1 g/day

@@ -3,6 +3,7 @@
 
 #include "feeder/store/format.hpp"
 #include "feeder/store/json.hpp"
+#include "feeder/time/time.hpp"
 #include "store_test_util.hpp"
 
 namespace feeder::store::test {
@@ -222,9 +223,9 @@ TEST_F(StoreTest, CsvExportPagesThroughManyRows) {
 }
 
 TEST(Format, TimesNumbersAndFields) {
-    EXPECT_EQ(format_utc_ms(0), "1970-01-01T00:00:00.000Z");
-    EXPECT_EQ(format_utc_ms(-1), "1969-12-31T23:59:59.999Z");
-    EXPECT_EQ(format_utc_ms(kT0 + 123), "2027-01-15T08:00:00.123Z");
+    EXPECT_EQ(time::format_utc_ms(0), "1970-01-01T00:00:00.000Z");
+    EXPECT_EQ(time::format_utc_ms(-1), "1969-12-31T23:59:59.999Z");
+    EXPECT_EQ(time::format_utc_ms(kT0 + 123), "2027-01-15T08:00:00.123Z");
     EXPECT_EQ(format_number(0.1), "0.1");
     EXPECT_EQ(format_number(250), "250");
     EXPECT_EQ(csv_field("plain"), "plain");

@@ -1,7 +1,7 @@
 // Actions, by role (what a role may not do is not shown): manual dose, pause/resume, stop-all,
 // meal times (admin), zone weight overrides, observations.
 import { api, items } from '../api.js';
-import { doseButton, openStopAllDialog, pauseButton } from '../actions.js';
+import { doseButton, openStopAllDialog, pauseButton } from '../dialogs.js';
 import { busy, field, h, pct, replace, select, toast } from '../dom.js';
 import { can, fmtTime, on, pondChanged, pondName, pondZones, ponds, state, zoneChanged, zoneName } from '../store.js';
 

@@ -3,7 +3,7 @@
 // (or GET /doses/{id} when the unit turns idle without one).
 import uPlot from 'uplot';
 import { api } from '../api.js';
-import { doseButton } from '../actions.js';
+import { doseButton } from '../dialogs.js';
 import { field, grams, h, pct, replace, select } from '../dom.js';
 import { dispensers, doseTarget, fmtTime, KIND_LABEL, on, pondName, rememberDose, state, unitKind, zoneName } from '../store.js';
 

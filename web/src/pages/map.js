@@ -1,7 +1,7 @@
 // Pond map: each pond's zones to scale (rect_m), coloured by the estimated shrimp density (zone
 // weight), and its dispensers at position_m coloured by state, with hopper level and dose
 // progress; kept current by the live stream.
-import { doseButton, pauseButton, refillButton } from '../actions.js';
+import { doseButton, pauseButton, refillButton } from '../dialogs.js';
 import { grams, h, pct, replace } from '../dom.js';
 import { doseTarget, fmtTime, KIND_LABEL, on, pondDispensers, pondZones, ponds, state, unitKind, zoneName } from '../store.js';
 

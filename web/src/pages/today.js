@@ -1,7 +1,7 @@
 // Today: each meal's plan per zone and dispenser against what was delivered, held meals with
 // their reason, and the refill requests (GET /plans?pond=&date=, /meals?date=, /doses).
 import { api, items } from '../api.js';
-import { refillButton } from '../actions.js';
+import { refillButton } from '../dialogs.js';
 import { field, grams, h, pct, problemText, replace, select } from '../dom.js';
 import { farmToday, fmtTime, on, pondName, ponds, state, zoneName } from '../store.js';
 

@@ -11,7 +11,7 @@
 #include "feeder/calib/fuzzy_train.hpp"
 #include "feeder/calib/identify.hpp"
 #include "feeder/sim/harness.hpp"
-#include "feeder/sim/sitl.hpp"
+#include "feeder/sim/sim_dispenser.hpp"
 
 namespace feeder::sim {
 

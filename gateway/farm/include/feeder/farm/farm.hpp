@@ -10,9 +10,24 @@
 #include <string>
 #include <vector>
 
-#include "feeder/farm/time.hpp"
+#include "feeder/time/time.hpp"
 
 namespace feeder::farm {
+
+// The model's dates, meal times and instants are the gateway's one time vocabulary (gateway/time); they are
+// named here too so the model reads as farm::Date, farm::LocalTime and farm::UtcTime.
+using time::civil_from_days;
+using time::Date;
+using time::days_between;
+using time::days_from_civil;
+using time::hours_between;
+using time::LocalTime;
+using time::parse_date;
+using time::parse_local_time;
+using time::parse_rfc3339;
+using time::to_rfc3339;
+using time::to_string;
+using time::UtcTime;
 
 // ---- geometry (pond-local coordinates in metres, origin at a pond corner) ---------------------------------
 struct PointM {

@@ -3,7 +3,8 @@
 // plan_pond_day() previews a whole day under the conditions given (the latest DO and temperature, the last tray
 // check, the zone estimate, the dispensers' state now); the scheduler calls plan_meal() at each meal with fresh
 // inputs, so a preview made in the morning does not decide the evening meal. Time is always a parameter: no
-// clock is read, no file or network touched.
+// clock is read, no file or network touched. Each meal's instant is its local time on the plan date in the
+// farm's zone (time::Zone::to_utc), so a plan across a daylight-saving change agrees with the scheduler.
 //
 // Conditions: a DO or temperature reading older than policies.observation_max_age_h (at `now`) is ignored and
 // the plan says so; so is a tray check older than policies.tray.max_age_h.
@@ -26,6 +27,7 @@
 #include "feeder/planner/allocation.hpp"
 #include "feeder/planner/ration.hpp"
 #include "feeder/planner/zone_estimator.hpp"
+#include "feeder/time/time.hpp"
 
 namespace feeder::planner {
 
@@ -45,7 +47,7 @@ struct TrayCheck {
 
 struct PlanInputs {
     farm::UtcTime now;
-    int utc_offset_min = 0;  // the farm zone's UTC offset on the plan date (+420 for Asia/Ho_Chi_Minh)
+    time::Zone zone;  // the farm's (farm.timezone); maps each meal's local time on the date to its instant
     std::optional<Reading> do_mg_l;
     std::optional<Reading> temperature_c;
     std::optional<TrayCheck> last_tray_check;

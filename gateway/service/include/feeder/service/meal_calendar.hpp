@@ -1,9 +1,10 @@
 // Meal times in the farm's time zone turned into UTC instants, and which meals fire after downtime.
 //
 // Meals are local wall-clock times ("06:00" in Asia/Ho_Chi_Minh). The calendar answers "which meal
-// occurrences fall in the UTC interval (from, to]" by walking local days, so daylight-saving
-// changes and time-zone edits are handled by the tz database (Howard Hinnant's date/tz, on the
-// OS's /usr/share/zoneinfo), not by adding 24 h:
+// occurrences fall in the UTC interval (from, to]" by walking local days and mapping each meal's local
+// time on that day through the time module's Zone (gateway/time, on the tz database), the same mapping
+// the planner uses for a plan's meal instants, so daylight-saving changes and time-zone edits are
+// handled by the tz database, not by adding 24 h:
 //   - a local time that does not exist that day (spring forward, 02:30) fires at the transition;
 //   - a local time that exists twice (fall back, 01:30) fires once, at the first (earliest);
 //   - each occurrence is named by (pond, meal, local date): the store refuses a second run of
@@ -14,13 +15,11 @@
 #include <string>
 #include <vector>
 
-namespace date {
-class time_zone;
-}
+#include "feeder/time/time.hpp"
 
 namespace feeder::service {
 
-using TimeMs = std::int64_t;  // ms since the Unix epoch, UTC
+using TimeMs = time::TimeMs;  // ms since the Unix epoch, UTC
 
 struct MealTime {
     std::string pond;
@@ -49,11 +48,12 @@ public:
     TimeMs to_utc(const std::string& local_date, int minute_of_day) const;
     // Minutes east of UTC at t (for display).
     int utc_offset_min(TimeMs t_ms) const;
-    const std::string& name() const { return name_; }
+    const std::string& name() const { return zone_.name(); }
+    // The farm zone itself, for the planner (PlanInputs::zone).
+    const time::Zone& zone() const { return zone_; }
 
 private:
-    std::string name_;
-    const date::time_zone* zone_ = nullptr;
+    time::Zone zone_;
 };
 
 // What to do with missed meals after downtime or a clock jump.
@@ -72,12 +72,12 @@ struct MealDecision {
 // Decides each due occurrence: on time -> fire; late -> catch up within the window, else missed.
 std::vector<MealDecision> decide_due(const std::vector<MealSlot>& due, TimeMs now_ms, const MissedMealPolicy& p);
 
-// "HH:MM" -> minute of day; -1 when malformed.
+// "HH:MM" -> minute of day; -1 when malformed (time::parse_local_time as the scheduler counts).
 int parse_hh_mm(const std::string& s);
 std::string format_hh_mm(int minute_of_day);
-// RFC 3339 UTC with milliseconds ("2026-12-13T06:00:00.000Z"), and back (-1 when malformed;
-// accepts a "Z" or a numeric offset, and a bare YYYY-MM-DD as midnight UTC).
-std::string format_utc(TimeMs t_ms);
+// RFC 3339 UTC with milliseconds ("2026-12-13T06:00:00.000Z"): time::format_utc_ms.
+inline std::string format_utc(TimeMs t_ms) { return time::format_utc_ms(t_ms); }
+// time::parse_utc_ms, and a bare YYYY-MM-DD as midnight UTC (the API's ?from= and ?to=); -1 when malformed.
 TimeMs parse_utc(const std::string& s);
 
 }  // namespace feeder::service

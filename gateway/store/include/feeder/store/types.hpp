@@ -10,9 +10,11 @@
 #include <string>
 #include <vector>
 
+#include "feeder/time/time.hpp"
+
 namespace feeder::store {
 
-using TimeMs = std::int64_t;  // UTC ms since the Unix epoch
+using TimeMs = time::TimeMs;  // UTC ms since the Unix epoch
 
 // A page of a list. next_cursor is opaque (pass it back as `cursor`); empty optional: last page.
 template <class T>

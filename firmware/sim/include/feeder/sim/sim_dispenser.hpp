@@ -1,4 +1,4 @@
-// Software in the loop: the real firmware application on the simulated plant, with power loss.
+// SimDispenser: the firmware application (without the board main loop) on the simulated plant, with power loss.
 #pragma once
 #include <memory>
 
@@ -29,7 +29,7 @@ private:
     uint32_t writes_ = 0;
 };
 
-// One dispenser: plant + firmware. The host implementation of the board: it samples the
+// One dispenser: plant + firmware application, the board stood in for here: it samples the
 // plant at the tick, runs the firmware, and applies the command during the next tick. When
 // the plant's supply fails the firmware is gone (RAM lost) and a fresh one boots on return.
 class SimDispenser {

@@ -4,14 +4,14 @@
 
 #include "feeder/board/hal.hpp"
 #include "feeder/modbus_bank.hpp"
-#include "feeder/sim/host_board.hpp"
+#include "feeder/board/host_board.hpp"
 
-namespace feeder::sim {
+namespace feeder::board {
 
 namespace {
 HostBoard* g_board = nullptr;
 
-HostBoard& board() {
+HostBoard& selected() {
     if (g_board == nullptr) throw std::logic_error("feeder::hal called with no HostBoard selected");
     return *g_board;
 }
@@ -26,9 +26,9 @@ void write_factory_config(HostBoard& b, const AppConfig& cfg, uint8_t address) {
     id.unit_id = address;
     DispenserRegisters bank(app, id);
     // the very store a commit on the unit writes through: the same record, schema hash included
-    board::FlashJournal j;
-    board::JournalConfigStore store(j);
-    if (j.mount(b.storage) != board::FlashJournal::Status::kOk ||
+    FlashJournal j;
+    JournalConfigStore store(j);
+    if (j.mount(b.storage) != FlashJournal::Status::kOk ||
         !store.save(bank.active_image(), DispenserRegisters::kConfigWords, 1))
         throw std::runtime_error("cannot write the configuration into the flash journal");
 }
@@ -46,8 +46,8 @@ void HostUnit::power_up() {
     board_.sent = false;
     board_.tick_pending = false;
     board_.command = ActuatorCommand{};
-    fw_ = std::make_unique<board::Firmware>();
-    fw_->boot(hal::init(), board::FirmwareVersion{}, baud_);
+    fw_ = std::make_unique<Firmware>();
+    fw_->boot(hal::init(), FirmwareVersion{}, baud_);
     hal::booted(fw_->configured(), static_cast<uint8_t>(fw_->mount_status()));
     ++boots_;
     select_board(nullptr);
@@ -80,30 +80,30 @@ std::vector<uint8_t> HostUnit::poll(uint32_t now_us) {
     return out;
 }
 
-}  // namespace feeder::sim
+}  // namespace feeder::board
 
 namespace feeder::hal {
 
-using sim::HostBoard;
+using board::HostBoard;
 
 ResetCause init() { return ResetCause::kPowerOn; }
-uint32_t now_us() { return sim::board().now_us; }
+uint32_t now_us() { return board::selected().now_us; }
 bool take_tick() {
-    HostBoard& b = sim::board();
+    HostBoard& b = board::selected();
     const bool t = b.tick_pending;
     b.tick_pending = false;
     return t;
 }
 uint32_t missed_ticks() { return 0; }
 void idle() {}  // the simulation's loop is the clock
-SensorSample read_sensors() { return sim::board().sample; }
-void drive(const ActuatorCommand& cmd) { sim::board().command = cmd; }
+SensorSample read_sensors() { return board::selected().sample; }
+void drive(const ActuatorCommand& cmd) { board::selected().command = cmd; }
 void safe_outputs() {
-    if (HostBoard* b = sim::g_board) b->command = ActuatorCommand{};
+    if (HostBoard* b = board::g_board) b->command = ActuatorCommand{};
 }
 void bus_open(uint32_t) {}
 bool bus_receive(uint8_t* byte, uint32_t* at_us) {
-    HostBoard& b = sim::board();
+    HostBoard& b = board::selected();
     if (b.rx.empty()) return false;
     *byte = b.rx.front().first;
     *at_us = b.rx.front().second;
@@ -111,21 +111,21 @@ bool bus_receive(uint8_t* byte, uint32_t* at_us) {
     return true;
 }
 bool bus_send(const uint8_t* data, uint16_t n) {
-    HostBoard& b = sim::board();
+    HostBoard& b = board::selected();
     b.tx.insert(b.tx.end(), data, data + n);
     b.sent = true;  // a pty takes the frame at once
     return true;
 }
 bool bus_sent() {
-    HostBoard& b = sim::board();
+    HostBoard& b = board::selected();
     const bool s = b.sent;
     b.sent = false;
     return s;
 }
 void watchdog_start() {}
 void watchdog_kick() {}
-board::FlashDevice& storage() { return sim::board().storage; }
-uint32_t unique_id() { return sim::board().unique_id; }
+board::FlashDevice& storage() { return board::selected().storage; }
+uint32_t unique_id() { return board::selected().unique_id; }
 uint32_t cycles() { return 0; }
 uint32_t stack_used_bytes() { return 0; }
 void report(const TickReport&) {}

@@ -1,5 +1,5 @@
-// Host board for the firmware: tick timing, motor lease, brownout resets.
-#include "feeder/sim/sitl.hpp"
+// SimDispenser: the firmware application on the simulated plant, with tick timing, the motor lease and brownout resets.
+#include "feeder/sim/sim_dispenser.hpp"
 
 namespace feeder::sim {
 

@@ -11,7 +11,7 @@
 #include "feeder/board/ram_flash.hpp"
 #include "feeder/sample.hpp"
 
-namespace feeder::sim {
+namespace feeder::board {
 
 // What the chip's pins and peripherals are to the firmware, as plain data the simulation fills
 // and reads: the sensors of the current tick, the actuator command, the UART's bytes, the flash.
@@ -27,7 +27,7 @@ struct HostBoard {
     std::deque<std::pair<uint8_t, uint32_t>> rx;  // bytes from the line, with arrival times
     std::vector<uint8_t> tx;          // the frame the firmware sent (taken by the simulation)
     bool sent = false;
-    board::RamFlash<kStoragePages> storage;
+    RamFlash<kStoragePages> storage;
 };
 
 // Points the hal at `b` (nullptr: none). Single-threaded, as the firmware is.
@@ -42,7 +42,7 @@ void write_factory_config(HostBoard& b, const AppConfig& cfg, uint8_t address);
 // firmware (RAM lost, flash kept).
 class HostUnit {
 public:
-    HostUnit(uint32_t unique_id, const AppConfig& cfg, uint8_t address, uint32_t baud = board::Firmware::kBaud);
+    HostUnit(uint32_t unique_id, const AppConfig& cfg, uint8_t address, uint32_t baud = Firmware::kBaud);
     HostUnit(const HostUnit&) = delete;  // the firmware's journal points into board_
     HostUnit& operator=(const HostUnit&) = delete;
     void power_up();
@@ -56,16 +56,16 @@ public:
     // A pass of the main loop at `now_us` (the slave ends frames on its t3.5 timer); returns the
     // frame it sent, if any.
     std::vector<uint8_t> poll(uint32_t now_us);
-    const board::Firmware& firmware() const { return *fw_; }
+    const Firmware& firmware() const { return *fw_; }
     const DispenserApp& app() const { return fw_->app(); }
     uint32_t boots() const { return boots_; }
     HostBoard& board() { return board_; }  // tests: the flash (power cuts), the pins
 
 private:
     HostBoard board_;
-    std::unique_ptr<board::Firmware> fw_;
+    std::unique_ptr<Firmware> fw_;
     uint32_t boots_ = 0;
     uint32_t baud_;
 };
 
-}  // namespace feeder::sim
+}  // namespace feeder::board

@@ -1,9 +1,18 @@
-// The gateway core: the farm model, the meal scheduler and the dose dispatcher behind the API's Service port.
+// The gateway core: the API's Service and the bridges' sink, a facade over the farm editor, scheduler, dispatcher and live units.
 //
-// One object owns the running farm: the model (from the config file, then as edited through the
-// API and kept in the store), the store, the live state of every dispenser as the bridges report
-// it, and the link to the bridges. Every public call takes one mutex, so the API's io threads, the
-// scheduler tick and the bridges' reports (posted by the DDS link) see one consistent state.
+// The running farm is four components, each with its own lock and typed values between them:
+//   FarmEditor     the farm model (immutable snapshots), its edits, the zone model, users
+//   MealScheduler  due meals, claims, planning, holds and pauses, refill requests, meal completion
+//   DoseDispatcher doses into the store and over the DoseLink, re-sends, the watchdog, results
+//   LiveUnits      the units' reports: live state, alarms, hopper estimates, unit_state throttling
+// and the Stream the messages of a call go out on once every lock is released. The store has its
+// own lock (one connection, one mutex), always the innermost.
+//
+// Lock order (no deadlock): every component's data lock is a leaf — held only inside the
+// component's own method, never while calling another component (the store and the DoseLink
+// excepted, which call nothing back). The one lock held across calls is MealScheduler's run lock
+// (a tick, the start-up, a meal's completion), and it is always taken first: nothing takes it
+// while holding another lock. The facade holds no lock of its own.
 //
 // Exactly-once, end to end: a meal occurrence is claimed in the store before anything is dosed
 // (pond, meal, local date unique); each dose is written `pending` before its command goes out; a
@@ -11,47 +20,26 @@
 // restart re-sends what was not final, so nothing is lost and nothing doses twice.
 #pragma once
 
-#include <atomic>
 #include <cstdint>
 #include <filesystem>
-#include <functional>
-#include <map>
 #include <memory>
 #include <mutex>
 #include <optional>
-#include <set>
 #include <string>
-#include <vector>
 
 #include "feeder/api/service.hpp"
 #include "feeder/bus/bridge.hpp"
-#include "feeder/farm/config.hpp"
-#include "feeder/planner/plan.hpp"
+#include "feeder/service/dose_dispatcher.hpp"
 #include "feeder/service/dose_link.hpp"
+#include "feeder/service/farm_clock.hpp"
+#include "feeder/service/farm_editor.hpp"
+#include "feeder/service/live_units.hpp"
 #include "feeder/service/meal_calendar.hpp"
+#include "feeder/service/meal_scheduler.hpp"
+#include "feeder/service/stream.hpp"
 #include "feeder/store/store.hpp"
 
 namespace feeder::service {
-
-// The farm's clock: real time, or a simulated day that runs `scale` times faster from `start`
-// (tests and the demo). Doses still take their physical time on the dispensers.
-class FarmClock {
-public:
-    FarmClock();                                  // real time
-    FarmClock(TimeMs start_ms, double scale);     // simulated
-    // A clock that moves only when told (tests); copies share the time.
-    static FarmClock manual(TimeMs start_ms);
-    void set_ms(TimeMs t) const { if (manual_) manual_->store(t); }
-    TimeMs now_ms() const;
-    double scale() const { return scale_; }
-
-private:
-    std::shared_ptr<std::atomic<TimeMs>> manual_;
-    TimeMs start_ms_ = 0;
-    std::int64_t steady_start_ns_ = 0;
-    double scale_ = 1.0;
-    bool simulated_ = false;
-};
 
 struct CoreOptions {
     std::filesystem::path config_path;  // the farm config file (feeder-farm/1)
@@ -142,87 +130,21 @@ public:
     std::string whoami_role(const api::Principal& p) const;
 
 private:
-    struct LiveUnit {
-        bool seen = false, online = false, compatible = true;
-        bus::UnitStateMsg last;
-        TimeMs updated_ms = 0;          // farm time of the last report
-        std::uint32_t fault_bits = 0;   // as last reported
-        std::optional<std::int64_t> fault_event, offline_event;  // active alarms of this unit
-        std::optional<double> hopper_g;  // from the unit; refill sets it until the unit reports
-        std::int64_t sampled_steady_ms = -1'000'000;  // last state history row (real time)
-        std::int64_t streamed_steady_ms = -1'000'000;  // last unit_state stream message (real time)
-        std::uint16_t streamed_mode = 0xFFFF, streamed_dose_state = 0xFFFF;
-        std::uint32_t streamed_faults = 0xFFFFFFFF;
-        bool streamed_online = false;
-        // the unit's current or last dose, from DoseProgress / DoseResult (UnitState has no progress)
-        std::uint32_t dose_id = 0;
-        double progress_pct = 0;
-        std::string dose_status;
-    };
-    struct DoseWatch {
-        std::int64_t sent_steady_ms = 0;  // real time of the (last) send
-        bool warned = false;
-        bool heard = false;  // progress or result seen
-        bool running_marked = false;
-        std::int64_t progress_saved_steady_ms = -1'000'000;  // progress is written at most every 2 s
-    };
-    struct PondRuntime {
-        bool paused = false;
-        std::string paused_reason;
-    };
-    using Lock = std::unique_lock<std::mutex>;
-    using Messages = std::vector<api::json>;
-
-    // all of these run with mu_ held
-    void load_farm_locked();
-    void persist_farm_locked(const farm::Farm& f);
-    void apply_farm_locked(farm::Farm f);
-    void persist_runtime_locked();
-    const farm::Dispenser* dispenser_by_address(const std::string& bus, int unit) const;
-    planner::PlanInputs plan_inputs_locked(const std::string& pond, TimeMs now_ms) const;
-    void run_due_meals_locked(TimeMs now_ms, Messages& out);
-    void run_meal_locked(const MealDecision& d, TimeMs now_ms, Messages& out);
-    void ensure_meal_doses_locked(std::int64_t meal_run, const api::json& plan_meal, const std::string& pond,
-                                  TimeMs now_ms, Messages& out);
-    void finish_meal_if_done_locked(std::int64_t meal_run, TimeMs now_ms, Messages& out);
-    store::DoseRecord create_and_send_locked(const store::NewDose& d, Messages& out);
-    void send_locked(const store::DoseRecord& d);
-    void watch_doses_locked(Messages& out);
-    void refill_check_locked(TimeMs now_ms, Messages& out);
-    std::int64_t event_locked(store::Severity sev, const std::string& kind, const std::string& text,
-                              std::optional<std::string> pond, std::optional<std::string> dispenser,
-                              std::optional<std::uint32_t> dose, Messages& out);
-    void emit(Messages& msgs);
-
-    api::json pond_json_locked(const farm::Pond& p) const;
-    api::json zone_json_locked(const farm::Pond& p, const farm::Zone& z) const;
-    api::json dispenser_json_locked(const farm::Dispenser& d) const;
-    api::json dose_json(const store::DoseRecord& d) const;
-    api::json meal_json(const store::MealRunRecord& m) const;
-    api::json event_json(const store::EventRecord& e) const;
-    std::map<std::string, double> zone_weights_locked(const farm::Pond& p, TimeMs now_ms) const;
-    planner::ZoneEstimator& estimator_locked(const std::string& pond);
+    // Stream messages out; call with no lock held.
+    void emit(Outbox& out) { stream_.emit(out); }
+    // Views with the current state of the other components.
+    api::json pond_view(const farm::Farm& farm, const farm::Pond& p) const;
+    api::json zone_view(const farm::Farm& farm, const farm::Pond& p, const farm::Zone& z) const;
+    api::json dispenser_view(const farm::Dispenser& d) const;
 
     CoreOptions options_;
-    mutable std::mutex mu_;
     std::unique_ptr<store::Store> store_;
-    farm::Farm farm_;
-    std::unique_ptr<MealCalendar> calendar_;
-    DoseLink* link_ = nullptr;
-    StreamFn stream_;
-    std::map<std::string, LiveUnit> units_;  // by dispenser id
-    std::map<std::uint32_t, DoseWatch> watch_;
-    std::map<std::string, PondRuntime> ponds_rt_;
-    mutable std::map<std::string, planner::ZoneEstimator> estimators_;  // by pond
-    std::map<std::string, bus::BusHealthMsg> bus_health_;
-    TimeMs last_tick_ms_ = 0;
-    TimeMs last_mark_saved_ms_ = 0;
-    std::int64_t last_refill_check_steady_ms_ = -1'000'000;
-    std::set<std::string> refills_raised_;  // "date/dispenser/meal" already announced
-    bool started_ = false;
-    // counters for /metrics
-    std::uint64_t doses_sent_ = 0, doses_resent_ = 0, doses_final_ = 0, meals_fired_ = 0, meals_held_ = 0,
-                  meals_missed_ = 0, reports_ = 0;
+    std::unique_ptr<FarmEditor> editor_;
+    LiveUnits units_;
+    DoseDispatcher dispatcher_;
+    std::unique_ptr<MealScheduler> scheduler_;
+    Stream stream_;
+    std::mutex calibration_mu_;  // leaf: the calibration jobs' list is read and written whole
 };
 
 }  // namespace feeder::service

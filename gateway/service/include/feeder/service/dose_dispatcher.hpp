@@ -1,0 +1,93 @@
+// The dose dispatcher: doses written to the store, then sent over the DoseLink; re-sends with the same id; the watchdog; results.
+//
+// Exactly-once: each dose is written `pending` before its command goes out, and a command is only
+// ever re-sent with the same id (the bridge and the unit run an id once). A restart re-sends what
+// was not final (reconcile), so nothing is lost and nothing doses twice.
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+#include <map>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "feeder/bus/bridge.hpp"
+#include "feeder/farm/farm.hpp"
+#include "feeder/planner/allocation.hpp"
+#include "feeder/service/dose_link.hpp"
+#include "feeder/service/farm_clock.hpp"
+#include "feeder/service/stream.hpp"
+#include "feeder/store/store.hpp"
+
+namespace feeder::service {
+
+class DoseDispatcher {
+public:
+    struct Options {
+        std::int64_t answer_timeout_ms = 60'000;  // a sent dose with no word this long raises an alarm (real time)
+        std::int64_t resend_max_age_ms = 10 * 60'000;  // older unfinished doses are waited for, not re-sent
+    };
+    struct Counters {
+        std::uint64_t sent = 0, resent = 0, final = 0;
+    };
+    // A dose that reached its final status just now, for the unit's state and the meal.
+    struct Completed {
+        store::DoseRecord dose;
+        store::DoseStatus status = store::DoseStatus::kDelivered;
+        std::optional<double> delivered_g;
+    };
+
+    DoseDispatcher(store::Store& store, const FarmClock& clock, Options o) : store_(store), clock_(clock), opt_(o) {}
+
+    void set_link(DoseLink* link);
+    bool has_link() const;
+    int bridges_matched() const;
+
+    // Start-up: the doses an earlier run left unfinished are asked for again, with their ids.
+    void reconcile();
+    // Creates (durably) and sends one dose; a failed send leaves it pending for the watchdog.
+    store::DoseRecord create_and_send(const store::NewDose& d, Outbox& out);
+    // A meal's planned doses that do not exist yet (all the first time; the rest after a crash
+    // between two creations), each created and sent.
+    void send_meal_doses(std::int64_t meal_run, const std::vector<planner::DispenserShare>& shares,
+                         const farm::Farm& farm, const std::string& pond, const std::string& local_day, TimeMs now_ms,
+                         Outbox& out);
+    // A manual dose: the dose of the same request_id if any (409 when its parameters differ) ...
+    std::optional<store::DoseRecord> prior_request(const std::string& request_id, const store::NewDose& d) const;
+    // ... else created, unless the dispenser is busy with another dose (409), in one step.
+    store::DoseRecord create_manual(const store::NewDose& d, Outbox& out);
+    // Emergency stop of every bus; false (and why) when it could not be sent.
+    bool stop_all(const std::string& reason, std::string& error);
+
+    // The watchdog (each tick): pending doses sent again, an alarm for a dose no bridge answers.
+    void watch(Outbox& out);
+    // The bridges' reports of our doses; others' are ignored.
+    std::optional<DoseProgressMessage> on_progress(const bus::DoseProgressMsg& m);
+    std::optional<Completed> on_result(const bus::DoseResultMsg& m, Outbox& out);
+
+    Counters counters() const { return {sent_.load(), resent_.load(), final_.load()}; }
+
+private:
+    struct DoseWatch {
+        std::int64_t sent_steady_ms = 0;  // real time of the (last) send
+        bool warned = false;
+        bool heard = false;  // progress or result seen
+        bool running_marked = false;
+        std::int64_t progress_saved_steady_ms = -1'000'000;  // progress is written at most every 2 s
+    };
+    using Lock = std::unique_lock<std::mutex>;
+    store::DoseRecord create_and_send_locked(const store::NewDose& d, Outbox& out);
+    void send_locked(const store::DoseRecord& d);
+
+    store::Store& store_;
+    const FarmClock& clock_;
+    const Options opt_;
+    mutable std::mutex mu_;
+    DoseLink* link_ = nullptr;
+    std::map<std::uint32_t, DoseWatch> watch_;
+    std::atomic<std::uint64_t> sent_{0}, resent_{0}, final_{0};
+};
+
+}  // namespace feeder::service

@@ -1,0 +1,218 @@
+// GatewayCore's API for feeding: plans, meals, doses, stop-all and observations (bodies arrive validated by openapi.json).
+#include <spdlog/spdlog.h>
+
+#include "api_support.hpp"
+#include "feeder/service/core.hpp"
+#include "feeder/store/json.hpp"
+
+namespace feeder::service {
+
+using api::ApiError;
+using api::json;
+using detail::guard_store;
+using detail::is_day;
+using detail::page_json;
+using detail::time_param;
+
+namespace {
+
+store::DoseFilter dose_filter(const api::ListQuery& q) {
+    store::DoseFilter f;
+    f.pond = q.pond;
+    f.zone = q.zone;
+    f.dispenser = q.dispenser;
+    if (q.status) {
+        f.status = store::dose_status_from_string(*q.status);
+        if (!f.status)
+            throw ApiError::bad_request("status", "status must be one of pending, sent, running, delivered, aborted, "
+                                                  "failed, lost; got '" + *q.status + "'");
+    }
+    // a bare date is a farm-local day; a full time is an instant
+    if (q.from && is_day(*q.from)) f.from_day = *q.from;
+    else f.from_ms = time_param(q.from, "from");
+    if (q.to && is_day(*q.to)) f.to_day = *q.to;
+    else f.to_ms = time_param(q.to, "to");
+    if (q.meal) {
+        try {
+            f.meal_run = std::stoll(*q.meal);
+        } catch (const std::exception&) {
+            throw ApiError::bad_request("meal", "meal must be a meal run id (a number)");
+        }
+    }
+    return f;
+}
+
+}  // namespace
+
+std::string GatewayCore::export_doses_csv(const api::ListQuery& q) const {
+    const auto f = dose_filter(q);
+    return guard_store([&] { return store_->export_doses_csv(f); });
+}
+
+// ---- plans and meals --------------------------------------------------------------------------------
+
+json GatewayCore::get_plan(const std::string& pond, const std::string& date) const {
+    const auto f = editor_->farm();
+    if (!f->find_pond(pond)) throw ApiError::not_found("no pond '" + pond + "'");
+    const auto d = farm::parse_date(date);
+    if (!d) throw ApiError::bad_request("date", "date must be YYYY-MM-DD (a day that exists), got '" + date + "'");
+    try {
+        json j = planner::to_json(scheduler_->preview(*f, pond, *d));
+        j["preview"] = true;
+        return j;
+    } catch (const std::invalid_argument& e) {
+        throw ApiError::bad_request("", e.what());
+    }
+}
+
+json GatewayCore::list_meals(const api::ListQuery& q) const {
+    store::MealFilter f;
+    f.pond = q.pond;
+    if (q.from && !is_day(*q.from)) throw ApiError::bad_request("date", "date must be YYYY-MM-DD");
+    f.local_date = q.from;  // the API passes ?date= as from
+    if (q.status) {
+        f.status = store::meal_status_from_string(*q.status);
+        if (!f.status) throw ApiError::bad_request("status", "unknown meal status '" + *q.status + "'");
+    }
+    return guard_store([&] {
+        return page_json<store::MealRunRecord>(store_->list_meal_runs(f, q.limit, q.cursor),
+                                               [](const store::MealRunRecord& m) { return json(m); });
+    });
+}
+
+// ---- doses ------------------------------------------------------------------------------------------
+
+json GatewayCore::list_doses(const api::ListQuery& q) const {
+    const auto f = dose_filter(q);
+    return guard_store([&] {
+        return page_json<store::DoseRecord>(store_->list_doses(f, q.limit, q.cursor),
+                                            [](const store::DoseRecord& d) { return json(d); });
+    });
+}
+
+json GatewayCore::get_dose(std::uint32_t id) const {
+    auto d = store_->get_dose(id);
+    if (!d) throw ApiError::not_found("no dose " + std::to_string(id));
+    return json(*d);
+}
+
+json GatewayCore::create_manual_dose(const json& body, const api::Principal& who) {
+    const auto s = editor_->snapshot();
+    const std::string id = body.at("dispenser").get<std::string>();
+    const farm::Dispenser* d = s.farm->find_dispenser(id);
+    if (!d) throw ApiError::bad_request("/dispenser", "no dispenser '" + id + "' (see GET /api/v1/dispensers)");
+    const double target = body.at("target_g").get<double>();
+    const double max_g = s.farm->policies.max_dose_g;
+    if (target > max_g)
+        throw ApiError::bad_request("/target_g", "target_g must be between 1 and " +
+                                                     std::to_string(static_cast<int>(max_g)) +
+                                                     " g (policies.max_dose_g); split larger doses");
+    store::NewDose nd;
+    nd.pond = d->pond;
+    nd.zone = d->zone;
+    nd.dispenser = id;
+    nd.bus = d->bus;
+    nd.unit_id = d->unit_id;
+    nd.target_g = target;
+    nd.controller = body.value("controller", farm::to_string(d->controller));
+    nd.requested_by = who.user;
+    if (auto r = body.find("request_id"); r != body.end()) {
+        nd.request_id = r->get<std::string>();
+        if (auto prior = dispatcher_.prior_request(*nd.request_id, nd)) return {{"dose", json(*prior)}, {"created", false}};
+    }
+    if (!d->enabled) throw ApiError::conflict("dispenser '" + id + "' is disabled in the farm model");
+    const PondRuntime rt = scheduler_->runtime(d->pond);
+    if (rt.paused)
+        throw ApiError::conflict("pond '" + d->pond + "' is paused (" + rt.paused_reason + "): resume it first");
+    const UnitView u = units_.view(id);
+    if (!u.seen || !u.online) throw ApiError::conflict("dispenser '" + id + "' is offline: it cannot dose now");
+    if (blocking_faults(u.fault_bits))
+        throw ApiError::conflict("dispenser '" + id + "' is faulted (" + fault_list(blocking_faults(u.fault_bits)) + ")");
+    if (u.hopper_g && *u.hopper_g < target)
+        throw ApiError::conflict("dispenser '" + id + "' holds about " + std::to_string(static_cast<int>(*u.hopper_g)) +
+                                 " g: refill it first");
+    nd.created_at_ms = options_.clock.now_ms();
+    nd.local_day = s.calendar->local_date(nd.created_at_ms);
+    Outbox out;
+    const auto rec = guard_store([&] { return dispatcher_.create_manual(nd, out); });
+    emit(out);
+    return {{"dose", json(rec)}, {"created", true}};
+}
+
+json GatewayCore::stop_all(const json& body, const api::Principal& who) {
+    std::string reason = body.is_object() ? body.value("reason", "") : "";
+    reason = (reason.empty() ? "stop-all" : reason) + " (" + who.user + ")";
+    std::string error;
+    const bool sent = dispatcher_.stop_all(reason, error);
+    const auto f = editor_->farm();
+    json paused = scheduler_->pause_all(*f, "stop-all: " + reason);
+    Outbox out;
+    raise_event(*store_, options_.clock.now_ms(), store::Severity::kAlarm, "stop_all",
+                "stop-all by " + who.user + ": " + reason + (sent ? "" : " — NOT sent to the bridges: " + error),
+                std::nullopt, std::nullopt, std::nullopt, out);
+    for (const auto& p : f->ponds) out.push(PondMessage{pond_view(*f, p)});
+    emit(out);
+    json j = {{"sent", sent}, {"paused_ponds", paused}, {"reason", reason}};
+    if (!sent) j["error"] = error.empty() ? "no link to the bridges" : error;
+    return j;
+}
+
+// ---- observations -----------------------------------------------------------------------------------
+
+json GatewayCore::list_observations(const api::ListQuery& q) const {
+    store::ObservationFilter f;
+    f.pond = q.pond;
+    f.zone = q.zone;
+    f.kind = q.kind;
+    f.from_ms = time_param(q.from, "from");
+    f.to_ms = time_param(q.to, "to");
+    return guard_store([&] {
+        return page_json<store::ObservationRecord>(store_->list_observations(f, q.limit, q.cursor),
+                                                   [](const store::ObservationRecord& o) { return json(o); });
+    });
+}
+
+// The kind's range, and whether it needs a zone, are openapi.json's ObservationRequest rules.
+json GatewayCore::post_observation(const json& body, const api::Principal& who) {
+    const auto f = editor_->farm();
+    const std::string pond = body.at("pond").get<std::string>();
+    const farm::Pond* p = f->find_pond(pond);
+    if (!p) throw ApiError::bad_request("/pond", "no pond '" + pond + "'");
+    const auto z = body.find("zone");
+    const std::string zone = z != body.end() && z->is_string() ? z->get<std::string>() : "";
+    if (!zone.empty() && !p->find_zone(zone))
+        throw ApiError::bad_request("/zone", "pond '" + pond + "' has no zone '" + zone + "'");
+    store::NewObservation o;
+    o.pond = pond;
+    if (!zone.empty()) o.zone = zone;
+    o.kind = body.at("kind").get<std::string>();
+    o.value = body.at("value").get<double>();
+    o.at_ms = options_.clock.now_ms();
+    if (auto at = body.find("at"); at != body.end()) {
+        const TimeMs t = parse_utc(at->get<std::string>());
+        if (t > o.at_ms + 300'000) throw ApiError::bad_request("/at", "at is in the future");
+        o.at_ms = t;
+    }
+    o.source = body.value("source", "api");
+    o.by = who.user;
+    // the zone model first: a value it refuses is not recorded either
+    std::string note;
+    const auto zone_kind = planner::observation_kind_from_string(o.kind);
+    if (zone_kind) {
+        try {
+            note = editor_->observe(pond, *zone_kind, o.at_ms, zone, o.value);
+        } catch (const std::invalid_argument& e) {
+            throw ApiError::bad_request("/value", e.what());
+        }
+    }
+    const auto rec = guard_store([&] { return store_->add_observation(o); });
+    if (!note.empty()) spdlog::info("observation {}: {}", rec.id, note);
+    json j = json(rec);
+    if (!note.empty()) j["note"] = note;
+    Outbox out;
+    out.push(PondMessage{pond_view(*f, *p)});
+    emit(out);
+    return j;
+}
+
+}  // namespace feeder::service

@@ -1,0 +1,271 @@
+// DoseDispatcher: dose creation and sending, re-sends, the no-answer watchdog, progress and results into the store.
+#include "feeder/service/dose_dispatcher.hpp"
+
+#include <cmath>
+#include <cstdio>
+
+#include <spdlog/spdlog.h>
+
+#include "feeder/api/service.hpp"
+#include "feeder/farm/config.hpp"
+#include "feeder/proto/registers.hpp"
+
+namespace feeder::service {
+
+namespace p = feeder::proto;
+
+namespace {
+
+std::uint16_t controller_code(farm::Controller c) {
+    switch (c) {
+        case farm::Controller::kP: return p::controller::kP;
+        case farm::Controller::kFuzzy: return p::controller::kFuzzy;
+        case farm::Controller::kStr: return p::controller::kStr;
+    }
+    return p::controller::kFuzzy;
+}
+
+}  // namespace
+
+void DoseDispatcher::set_link(DoseLink* link) {
+    Lock lock(mu_);
+    link_ = link;
+}
+
+bool DoseDispatcher::has_link() const {
+    Lock lock(mu_);
+    return link_ != nullptr;
+}
+
+int DoseDispatcher::bridges_matched() const {
+    Lock lock(mu_);
+    return link_ ? link_->bridges_matched() : 0;
+}
+
+void DoseDispatcher::send_locked(const store::DoseRecord& d) {
+    if (!link_) throw std::runtime_error("no link to the bridges");
+    bus::DoseRequest r;
+    r.bus = d.bus;
+    r.unit = d.unit_id;
+    r.dose_id = d.id;
+    r.target_mg = static_cast<std::int32_t>(std::lround(d.target_g * 1000.0));
+    const auto c = farm::controller_from_string(d.controller);
+    r.controller = controller_code(c.value_or(farm::Controller::kFuzzy));
+    r.flags = static_cast<std::uint16_t>(1u << 0);  // auto_release: the tray tips the feed into the pond
+    link_->send(r);
+    store_.mark_sent(d.id, clock_.now_ms());
+    auto& w = watch_[d.id];
+    w.sent_steady_ms = steady_ms();
+    w.warned = false;
+}
+
+void DoseDispatcher::reconcile() {
+    Lock lock(mu_);
+    const TimeMs now = clock_.now_ms();
+    // Ask again with the same id (the bridge runs an id once and answers again for one that is
+    // over); a very old one is only waited for.
+    for (const auto& d : store_.unfinished_doses()) {
+        const TimeMs age = now - d.created_at_ms;
+        if (age <= opt_.resend_max_age_ms || clock_.scale() != 1.0) {
+            try {
+                send_locked(d);
+                ++resent_;
+                spdlog::info("dose {} ({}, {:.1f} g): {} before the restart, asked again", d.id, d.dispenser,
+                             d.target_g, store::to_string(d.status));
+            } catch (const std::exception& e) {
+                spdlog::error("dose {}: re-send failed: {}", d.id, e.what());
+            }
+        } else {
+            watch_[d.id] = DoseWatch{steady_ms(), false, false};
+            spdlog::warn("dose {} ({}): {} and {} min old at start-up: waiting for its result, not re-sent", d.id,
+                         d.dispenser, store::to_string(d.status), age / 60'000);
+        }
+    }
+}
+
+store::DoseRecord DoseDispatcher::create_and_send_locked(const store::NewDose& nd, Outbox& out) {
+    auto rec = store_.create_dose(nd);  // durable before anything goes out
+    try {
+        send_locked(rec);
+        ++sent_;
+        if (auto r = store_.get_dose(rec.id)) rec = *r;
+    } catch (const std::exception& e) {
+        // stays pending; the tick sends it again
+        raise_event(store_, clock_.now_ms(), store::Severity::kWarning, "dose_send_failed",
+                    "dose " + std::to_string(rec.id) + " not sent yet: " + e.what(), rec.pond, rec.dispenser, rec.id,
+                    out);
+    }
+    out.push(DoseMessage{rec});
+    return rec;
+}
+
+store::DoseRecord DoseDispatcher::create_and_send(const store::NewDose& nd, Outbox& out) {
+    Lock lock(mu_);
+    return create_and_send_locked(nd, out);
+}
+
+void DoseDispatcher::send_meal_doses(std::int64_t meal_run, const std::vector<planner::DispenserShare>& shares,
+                                     const farm::Farm& farm, const std::string& pond, const std::string& local_day,
+                                     TimeMs now, Outbox& out) {
+    Lock lock(mu_);
+    store::DoseFilter f;
+    f.meal_run = meal_run;
+    std::map<std::string, std::size_t> have;
+    for (const auto& d : store_.list_doses(f, 500).items) ++have[d.dispenser];
+    for (const auto& share : shares) {
+        const farm::Dispenser* disp = farm.find_dispenser(share.dispenser);
+        if (!disp) continue;
+        for (std::size_t i = have[share.dispenser]; i < share.doses_g.size(); ++i) {
+            store::NewDose nd;
+            nd.pond = pond;
+            nd.zone = disp->zone;
+            nd.dispenser = disp->id;
+            nd.bus = disp->bus;
+            nd.unit_id = disp->unit_id;
+            nd.meal_run = meal_run;
+            nd.target_g = share.doses_g[i];
+            nd.controller = farm::to_string(disp->controller);
+            nd.requested_by = "scheduler";
+            nd.created_at_ms = now;
+            nd.local_day = local_day;
+            create_and_send_locked(nd, out);
+        }
+    }
+}
+
+std::optional<store::DoseRecord> DoseDispatcher::prior_request(const std::string& request_id,
+                                                               const store::NewDose& d) const {
+    auto prior = store_.find_by_request_id(request_id);
+    if (!prior) return std::nullopt;
+    if (prior->dispenser != d.dispenser || std::fabs(prior->target_g - d.target_g) > 1e-6 ||
+        prior->controller != d.controller)
+        throw api::ApiError::conflict("request_id '" + request_id + "' was used for dose " +
+                                      std::to_string(prior->id) + " with other parameters");
+    return prior;
+}
+
+store::DoseRecord DoseDispatcher::create_manual(const store::NewDose& nd, Outbox& out) {
+    Lock lock(mu_);  // the busy check and the creation are one step
+    for (const auto& x : store_.unfinished_doses())
+        if (x.dispenser == nd.dispenser)
+            throw api::ApiError::conflict("dispenser '" + nd.dispenser + "' is busy with dose " +
+                                          std::to_string(x.id) + " (" + store::to_string(x.status) + ")");
+    return create_and_send_locked(nd, out);
+}
+
+bool DoseDispatcher::stop_all(const std::string& reason, std::string& error) {
+    Lock lock(mu_);
+    if (!link_) return false;
+    try {
+        link_->stop_all("", reason);
+        return true;
+    } catch (const std::exception& e) {
+        error = e.what();
+        return false;
+    }
+}
+
+void DoseDispatcher::watch(Outbox& out) {
+    Lock lock(mu_);
+    const std::int64_t now_steady = steady_ms();
+    for (const auto& d : store_.unfinished_doses()) {
+        auto it = watch_.find(d.id);
+        if (d.status == store::DoseStatus::kPending) {
+            // never went out (the link failed): try again every few seconds
+            if (it == watch_.end() || now_steady - it->second.sent_steady_ms > 5'000) {
+                try {
+                    send_locked(d);
+                    ++sent_;
+                } catch (const std::exception&) {
+                    watch_[d.id].sent_steady_ms = now_steady;
+                }
+            }
+            continue;
+        }
+        if (it == watch_.end()) {
+            watch_[d.id] = DoseWatch{now_steady, false, false};
+            continue;
+        }
+        auto& w = it->second;
+        if (!w.heard && !w.warned && now_steady - w.sent_steady_ms > opt_.answer_timeout_ms) {
+            w.warned = true;
+            raise_event(store_, clock_.now_ms(), store::Severity::kAlarm, "dose_no_answer",
+                        "dose " + std::to_string(d.id) + " on " + d.dispenser + ": no word from bridge '" + d.bus +
+                            "' for " + std::to_string(opt_.answer_timeout_ms / 1000) + " s (is feeder-bridge@" +
+                            d.bus + " running and the unit on the line?)",
+                        d.pond, d.dispenser, d.id, out);
+        }
+    }
+}
+
+std::optional<DoseProgressMessage> DoseDispatcher::on_progress(const bus::DoseProgressMsg& m) {
+    Lock lock(mu_);
+    auto rec = store_.get_dose(m.dose_id);
+    if (!rec || rec->bus != m.bus || rec->unit_id != m.unit) return std::nullopt;  // not one of ours
+    auto& w = watch_[m.dose_id];
+    w.heard = true;
+    if (store::is_final(rec->status)) return std::nullopt;
+    // each write is an fsync: mark running once, keep the mass so far every 2 s (the result
+    // has the final figure; this is for a meal's "delivered so far" and a crash's record)
+    if (!w.running_marked) {
+        store_.mark_running(m.dose_id, clock_.now_ms());
+        w.running_marked = true;
+    }
+    const std::int64_t st = steady_ms();
+    if (st - w.progress_saved_steady_ms >= 2'000) {
+        store_.update_progress(m.dose_id, m.delivered_mg / 1000.0);
+        w.progress_saved_steady_ms = st;
+    }
+    const char* state_name = p::dose_state::name(m.dose_state);
+    DoseProgressMessage msg;
+    msg.dose_id = m.dose_id;
+    msg.dispenser = rec->dispenser;
+    msg.pond = rec->pond;
+    msg.zone = rec->zone;
+    msg.target_g = rec->target_g;
+    msg.delivered_g = m.delivered_mg / 1000.0;
+    msg.progress_pct = m.progress;
+    msg.dose_state = state_name ? state_name : "?";
+    msg.elapsed_s = m.elapsed_ds / 10.0;
+    msg.at_ms = clock_.now_ms();
+    return msg;
+}
+
+std::optional<DoseDispatcher::Completed> DoseDispatcher::on_result(const bus::DoseResultMsg& m, Outbox& out) {
+    Lock lock(mu_);
+    auto rec = store_.get_dose(m.dose_id);
+    if (!rec || rec->bus != m.bus || rec->unit_id != m.unit) {
+        spdlog::debug("result of dose {} on {} unit {}: not one of ours", m.dose_id, m.bus, m.unit);
+        return std::nullopt;
+    }
+    watch_[m.dose_id].heard = true;
+    store::DoseResult r;
+    switch (m.status) {
+        case p::dose_status::kDelivered: r.status = store::DoseStatus::kDelivered; break;
+        case p::dose_status::kAborted: r.status = store::DoseStatus::kAborted; break;
+        default: r.status = store::DoseStatus::kFailed; break;
+    }
+    // a bridge-side end (rejected, cancelled) has no journal entry and measured nothing
+    if (m.journal_sequence != 0 || m.delivered_mg != 0) r.delivered_g = m.delivered_mg / 1000.0;
+    else r.delivered_g = 0.0;
+    const char* fault = m.fault ? p::fault_code::name(m.fault) : nullptr;
+    r.fault = fault ? fault : (m.fault ? "fault" + std::to_string(m.fault) : "");
+    if (m.journal_sequence == 0 && r.status == store::DoseStatus::kFailed && r.fault.empty())
+        r.fault = m.outcome.empty() ? "refused_by_bridge" : m.outcome;
+    r.finished_at_ms = clock_.now_ms();
+    const auto c = store_.complete_dose(m.dose_id, r);
+    watch_.erase(m.dose_id);
+    if (!c.changed()) return std::nullopt;
+    ++final_;
+    if (r.status != store::DoseStatus::kDelivered) {
+        char buf[200];
+        std::snprintf(buf, sizeof buf, "dose %u on %s %s: %.1f g of %.1f g (%s)", m.dose_id, rec->dispenser.c_str(),
+                      store::to_string(r.status), r.delivered_g.value_or(0), rec->target_g,
+                      r.fault.empty() ? "no fault code" : r.fault.c_str());
+        raise_event(store_, clock_.now_ms(), store::Severity::kAlarm, "dose_" + std::string(store::to_string(r.status)),
+                    buf, rec->pond, rec->dispenser, m.dose_id, out);
+    }
+    return Completed{c.dose, r.status, r.delivered_g};
+}
+
+}  // namespace feeder::service

@@ -1,0 +1,325 @@
+// MealScheduler: due meals, claims, planning, holds and pauses, refill requests, meal completion.
+#include "feeder/service/meal_scheduler.hpp"
+
+#include <algorithm>
+#include <cstdio>
+
+#include <spdlog/spdlog.h>
+
+#include "feeder/store/json.hpp"
+
+namespace feeder::service {
+
+using api::json;
+
+namespace {
+
+farm::UtcTime to_utc_s(TimeMs ms) { return farm::UtcTime{ms / 1000}; }
+
+// The dispenser shares of a meal run's kept plan (the record planner::to_json(PlannedMeal) wrote).
+std::vector<planner::DispenserShare> shares_of_record(const json& plan) {
+    std::vector<planner::DispenserShare> out;
+    const auto list = plan.find("dispensers");
+    if (list == plan.end() || !list->is_array()) return out;
+    for (const auto& a : *list) {
+        planner::DispenserShare s;
+        s.dispenser = a.value("dispenser", "");
+        s.zone = a.value("zone", "");
+        s.mass_g = a.value("mass_g", 0.0);
+        if (auto d = a.find("doses"); d != a.end() && d->is_array()) s.doses_g = d->get<std::vector<double>>();
+        out.push_back(std::move(s));
+    }
+    return out;
+}
+
+}  // namespace
+
+MealScheduler::MealScheduler(store::Store& store, const FarmClock& clock, FarmEditor& editor, LiveUnits& units,
+                             DoseDispatcher& dispatcher, Options o)
+    : store_(store), clock_(clock), editor_(editor), units_(units), dispatcher_(dispatcher), opt_(o) {
+    // pond pause state survives restarts
+    if (auto kv = store_.get_kv("ponds_runtime")) {
+        const auto j = json::parse(kv->value_json);
+        for (auto it = j.begin(); it != j.end(); ++it)
+            ponds_rt_[it.key()] = PondRuntime{it->value("paused", false), it->value("reason", "")};
+    }
+}
+
+void MealScheduler::persist_runtime_locked() {
+    json pr = json::object();
+    for (const auto& [id, rt] : ponds_rt_) pr[id] = {{"paused", rt.paused}, {"reason", rt.paused_reason}};
+    store_.put_kv("ponds_runtime", pr.dump(), clock_.now_ms());
+}
+
+PondRuntime MealScheduler::runtime(const std::string& pond) const {
+    Lock lock(mu_);
+    auto it = ponds_rt_.find(pond);
+    return it == ponds_rt_.end() ? PondRuntime{} : it->second;
+}
+
+bool MealScheduler::set_paused(const std::string& pond, bool paused, const std::string& reason) {
+    Lock lock(mu_);
+    auto& rt = ponds_rt_[pond];
+    if (rt.paused == paused) return false;
+    rt.paused = paused;
+    rt.paused_reason = paused ? reason : "";
+    persist_runtime_locked();
+    return true;
+}
+
+std::vector<std::string> MealScheduler::pause_all(const farm::Farm& farm, const std::string& reason) {
+    Lock lock(mu_);
+    std::vector<std::string> paused;
+    for (const auto& p : farm.ponds) {
+        auto& rt = ponds_rt_[p.id];
+        if (!rt.paused) {
+            rt.paused = true;
+            rt.paused_reason = reason;
+            paused.push_back(p.id);
+        }
+    }
+    persist_runtime_locked();
+    return paused;
+}
+
+void MealScheduler::start(Outbox& out) {
+    Lock run(run_mu_);
+    const TimeMs now = clock_.now_ms();
+    // Where the scheduler stopped. Meals between then and now were missed while we were down
+    // (decide_due applies the policy); on a first start only the look-back counts.
+    TimeMs mark = now - opt_.first_start_lookback_ms;
+    if (auto kv = store_.get_kv("scheduler_mark")) {
+        const auto j = json::parse(kv->value_json);
+        mark = j.value("checked_ms", mark);
+        if (mark > now) {
+            spdlog::warn("the clock went back {} s since the last run: meals already past are not run again",
+                         (mark - now) / 1000);
+            mark = now;
+        }
+    }
+    last_tick_ms_ = mark;
+    // Meals that were being dosed: create the doses the plan had that were not made yet.
+    const auto s = editor_.snapshot();
+    store::MealFilter mf;
+    for (auto st : {store::MealStatus::kPending, store::MealStatus::kRunning}) {
+        mf.status = st;
+        for (const auto& m : store_.list_meal_runs(mf, 200).items) {
+            try {
+                if (now - m.scheduled_at_ms <= opt_.resend_max_age_ms || clock_.scale() != 1.0)
+                    dispatcher_.send_meal_doses(m.id, shares_of_record(json::parse(m.plan_json)), *s.farm, m.pond,
+                                                s.calendar->local_date(now), now, out);
+                finish_locked(m.id, now, out);
+            } catch (const std::exception& e) {
+                spdlog::error("meal run {}: resume failed: {}", m.id, e.what());
+            }
+        }
+    }
+    started_ = true;
+}
+
+void MealScheduler::tick(Outbox& out) {
+    Lock run(run_mu_);
+    if (!started_) return;
+    const TimeMs now = clock_.now_ms();
+    try {
+        const auto s = editor_.snapshot();
+        run_due_meals(s, now, out);
+        dispatcher_.watch(out);
+        refill_check(s, now, out);
+        // the mark moves on at most every 10 s of real time (and after any meal) to spare the disk
+        if (now - last_mark_saved_ms_ >= static_cast<TimeMs>(10'000 * clock_.scale()) || !out.empty()) {
+            store_.put_kv("scheduler_mark", json{{"checked_ms", last_tick_ms_}}.dump(), now);
+            last_mark_saved_ms_ = now;
+        }
+    } catch (const std::exception& e) {
+        spdlog::error("scheduler tick: {}", e.what());
+    }
+}
+
+void MealScheduler::run_due_meals(const FarmEditor::Snapshot& s, TimeMs now, Outbox& out) {
+    if (now <= last_tick_ms_) {
+        last_tick_ms_ = std::min(last_tick_ms_, now);
+        return;
+    }
+    const farm::Farm& farm = *s.farm;
+    std::vector<MealTime> meals;
+    for (const auto& pond : farm.ponds)
+        for (const auto& m : pond.meals) meals.push_back({pond.id, m.id, m.time.minutes});
+    const auto due = s.calendar->occurrences(meals, last_tick_ms_, now);
+    MissedMealPolicy pol;
+    pol.catch_up = farm.policies.missed_meal == farm::MissedMeal::kCatchUp;
+    pol.catch_up_window_ms = static_cast<TimeMs>(farm.policies.catch_up_window_min) * 60'000;
+    // "on time" is a few ticks of the farm clock
+    pol.on_time_ms = std::max<TimeMs>(120'000, static_cast<TimeMs>(5'000 * clock_.scale()));
+    if (!due.empty())
+        spdlog::debug("scheduler: {} meal(s) due in ({}, {}]", due.size(), format_utc(last_tick_ms_), format_utc(now));
+    for (const auto& d : decide_due(due, now, pol)) run_meal(s, d, now, out);
+    last_tick_ms_ = now;
+}
+
+planner::PlanInputs MealScheduler::plan_inputs(const farm::Farm& farm, const MealCalendar& cal,
+                                               const std::string& pond_id, TimeMs now) const {
+    planner::PlanInputs in;
+    in.now = to_utc_s(now);
+    in.utc_offset_min = cal.utc_offset_min(now);
+    // latest water readings of the pond (the planner ignores stale ones and says so)
+    for (const char* kind : {"do_mg_l", "temperature_c"}) {
+        store::ObservationFilter f;
+        f.pond = pond_id;
+        f.kind = kind;
+        const auto page = store_.list_observations(f, 1);
+        if (!page.items.empty()) {
+            planner::Reading r{page.items.front().value, to_utc_s(page.items.front().at_ms)};
+            if (std::string(kind) == "do_mg_l") in.do_mg_l = r;
+            else in.temperature_c = r;
+        }
+    }
+    // the last tray check: the newest tray reading and those of the same round (within 3 h before it)
+    {
+        store::ObservationFilter f;
+        f.pond = pond_id;
+        f.kind = "tray_leftover_pct";
+        f.from_ms = now - static_cast<TimeMs>(farm.policies.tray.max_age_h * 3600'000.0);
+        const auto items = store_.list_observations(f, 100).items;  // newest first
+        if (!items.empty()) {
+            planner::TrayCheck tc;
+            tc.at = to_utc_s(items.front().at_ms);
+            std::set<std::string> zones;
+            for (const auto& o : items) {
+                if (items.front().at_ms - o.at_ms > 3 * 3600'000LL) break;
+                const std::string z = o.zone.value_or("");
+                if (!zones.insert(z).second) continue;  // the newest per zone
+                tc.trays.push_back({z, o.value});
+            }
+            in.last_tray_check = tc;
+        }
+    }
+    if (auto est = editor_.estimator(pond_id)) in.zones = std::move(*est);
+    in.dispensers = units_.availability(farm, pond_id);
+    return in;
+}
+
+planner::Plan MealScheduler::preview(const farm::Farm& farm, const std::string& pond, const farm::Date& date) const {
+    const auto s = editor_.snapshot();
+    const TimeMs now = clock_.now_ms();
+    return planner::plan_pond_day(farm, pond, date, plan_inputs(farm, *s.calendar, pond, now));
+}
+
+void MealScheduler::run_meal(const FarmEditor::Snapshot& s, const MealDecision& d, TimeMs now, Outbox& out) {
+    const farm::Farm& farm = *s.farm;
+    const farm::Pond* pond = farm.find_pond(d.slot.pond);
+    if (!pond) return;
+    const auto date = farm::parse_date(d.slot.local_date);
+    // the plan of this meal, with the dispensers as they are now
+    std::optional<planner::PlannedMeal> plan;
+    std::string hold_reason;
+    try {
+        plan = planner::plan_meal(farm, pond->id, *date, d.slot.meal, plan_inputs(farm, *s.calendar, pond->id, now));
+        if (plan->status == planner::MealStatus::kHeld) hold_reason = plan->reason.empty() ? "held" : plan->reason;
+    } catch (const std::exception& e) {
+        hold_reason = std::string("no plan: ") + e.what();
+    }
+
+    store::NewMealRun nm;
+    nm.pond = pond->id;
+    nm.meal = d.slot.meal;
+    nm.local_date = d.slot.local_date;
+    nm.local_time = format_hh_mm(d.slot.minute_of_day);
+    nm.scheduled_at_ms = d.slot.scheduled_ms;
+    nm.planned_g = plan ? plan->allocation.total_g : 0.0;
+    nm.plan_json = plan ? planner::to_json(*plan).dump() : "{}";  // the meal run's record
+    nm.now_ms = now;
+    const auto claim = store_.claim_meal_run(nm);
+    if (!claim.inserted) {
+        spdlog::info("meal {} {} {}: already {} (not run again)", pond->id, d.slot.meal, d.slot.local_date,
+                     store::to_string(claim.status));
+        return;
+    }
+    const PondRuntime rt = runtime(pond->id);
+    const std::string name = pond->id + " " + d.slot.meal + " (" + nm.local_time + ")";
+    auto finish = [&](store::MealStatus st, const std::string& why, store::Severity sev, const char* kind) {
+        store_.set_meal_status(claim.id, st, why, now);
+        raise_event(store_, clock_.now_ms(), sev, kind, "meal " + name + ": " + why, pond->id, std::nullopt,
+                    std::nullopt, out);
+        if (auto m = store_.get_meal_run(claim.id)) out.push(MealMessage{*m});
+    };
+    if (!d.fire) {
+        ++missed_;
+        finish(store::MealStatus::kMissed, d.reason, store::Severity::kWarning, "meal_missed");
+        return;
+    }
+    if (rt.paused) {
+        ++missed_;
+        finish(store::MealStatus::kSkipped, "pond paused" + (rt.paused_reason.empty() ? "" : ": " + rt.paused_reason),
+               store::Severity::kInfo, "meal_skipped");
+        return;
+    }
+    if (!hold_reason.empty()) {
+        ++held_;
+        finish(store::MealStatus::kHeld, hold_reason, store::Severity::kWarning, "meal_held");
+        return;
+    }
+    ++fired_;
+    store_.set_meal_status(claim.id, store::MealStatus::kRunning, d.reason, now);
+    spdlog::info("meal {}: {:.1f} g {}", name, nm.planned_g, d.reason);
+    dispatcher_.send_meal_doses(claim.id, plan->allocation.dispensers, farm, pond->id, s.calendar->local_date(now), now,
+                                out);
+    finish_locked(claim.id, now, out);
+    if (auto m = store_.get_meal_run(claim.id)) out.push(MealMessage{*m});
+}
+
+// Ahead of the meals: the rest of today's plan per pond, and an event for each dispenser whose
+// hopper will not serve an upcoming meal, once per dispenser, meal and day (every 30 s real).
+void MealScheduler::refill_check(const FarmEditor::Snapshot& s, TimeMs now, Outbox& out) {
+    const std::int64_t st = steady_ms();
+    if (st - last_refill_check_steady_ms_ < 30'000) return;
+    last_refill_check_steady_ms_ = st;
+    const std::string today = s.calendar->local_date(now);
+    for (const auto& pond : s.farm->ponds) {
+        try {
+            const auto plan = planner::plan_pond_day(*s.farm, pond.id, *farm::parse_date(today),
+                                                     plan_inputs(*s.farm, *s.calendar, pond.id, now));
+            for (const auto& r : plan.refill_requests) {
+                const std::string key = today + "/" + r.dispenser + "/" + r.before_meal;
+                if (!refills_raised_.insert(key).second) continue;
+                char buf[220];
+                std::snprintf(buf, sizeof buf, "refill %s before the %s meal: add %.0f g (hopper %s)",
+                              r.dispenser.c_str(), r.before_meal.c_str(), r.needed_g,
+                              r.hopper_g ? (std::to_string(static_cast<int>(*r.hopper_g)) + " g").c_str() : "unknown");
+                raise_event(store_, clock_.now_ms(), store::Severity::kWarning, "refill_needed", buf, pond.id,
+                            r.dispenser, std::nullopt, out);
+            }
+        } catch (const std::exception& e) {
+            spdlog::warn("refill check of pond {}: {}", pond.id, e.what());
+        }
+    }
+}
+
+void MealScheduler::finish_meal_if_done(std::int64_t meal_run, Outbox& out) {
+    Lock run(run_mu_);
+    finish_locked(meal_run, clock_.now_ms(), out);
+}
+
+void MealScheduler::finish_locked(std::int64_t meal_run, TimeMs now, Outbox& out) {
+    auto m = store_.get_meal_run(meal_run);
+    if (!m || store::is_final(m->status) || m->status == store::MealStatus::kHeld) return;
+    store::DoseFilter f;
+    f.meal_run = meal_run;
+    const auto doses = store_.list_doses(f, 500).items;
+    for (const auto& d : doses)
+        if (!store::is_final(d.status)) return;
+    int bad = 0;
+    for (const auto& d : doses) bad += d.status != store::DoseStatus::kDelivered;
+    char buf[160];
+    std::snprintf(buf, sizeof buf, "%zu doses, %.1f g of %.1f g planned", doses.size(), m->delivered_g, m->planned_g);
+    std::string why = buf;
+    if (bad) why += ", " + std::to_string(bad) + " not delivered";
+    if (doses.empty()) why = "nothing to dose (no dispenser could serve it)";
+    store_.set_meal_status(meal_run, store::MealStatus::kDone, why, now);
+    if (bad || doses.empty())
+        raise_event(store_, clock_.now_ms(), store::Severity::kWarning, "meal_short",
+                    "meal " + m->pond + " " + m->meal + ": " + why, m->pond, std::nullopt, std::nullopt, out);
+    if (auto mm = store_.get_meal_run(meal_run)) out.push(MealMessage{*mm});
+}
+
+}  // namespace feeder::service

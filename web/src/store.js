@@ -188,18 +188,17 @@ function unitState(data) {
   state.dispensers.set(id, d);
   emit('dispenser', d);
 }
-// dose_progress data: {dispenser, dose_id|dose, mass_g, progress_pct, flow_g_s?, dose_state? (or state, as the gateway sends it), target_g?, at?}
+// dose_progress data: openapi.json's DoseProgress {dose_id, dispenser, pond, zone, target_g, delivered_g,
+// progress_pct, dose_state, elapsed_s, at}; those names only.
 function doseProgress(data) {
-  const id = data.dispenser ?? data.dispenser_id;
-  const d = state.dispensers.get(id);
-  const p = { ...data, dispenser: id, dose_id: data.dose_id ?? data.dose ?? data.id };
-  // the gateway names the dose state `state` (a name such as "fill")
-  if (p.dose_state === undefined && typeof data.state === 'string') p.dose_state = data.state;
+  const d = state.dispensers.get(data.dispenser);
+  const p = { ...data };
   if (p.dose_id !== undefined && p.target_g !== undefined) doseTargets.set(p.dose_id, p.target_g);
   if (d) {
     const s = { ...d.state };
-    for (const k of ['mass_g', 'progress_pct', 'flow_g_s', 'dose_state']) if (p[k] !== undefined) s[k] = p[k];
-    if (p.dose_id !== undefined) s.dose_id = p.dose_id;
+    // the feed delivered so far is what is on the tray: shown as the unit's mass until its next unit_state
+    if (p.delivered_g !== undefined) s.mass_g = p.delivered_g;
+    for (const k of ['progress_pct', 'dose_state', 'dose_id']) if (p[k] !== undefined) s[k] = p[k];
     if (s.mode === undefined || s.mode === 'ready') s.mode = 'dosing';
     d.state = normalize(s);
     emit('dispenser', d);

@@ -147,6 +147,15 @@ public:
                 else out.push_back({ptr, "matches more than one of the allowed forms"});
             }
         }
+        if (auto it = schema.find("allOf"); it != schema.end() && it->is_array())
+            for (const auto& sub : *it) check(sub, v, ptr, out, depth + 1);
+        // if/then/else: a rule that depends on another field (an observation's range by its kind)
+        if (auto it = schema.find("if"); it != schema.end()) {
+            std::vector<SchemaError> cond;
+            check(*it, v, ptr, cond, depth + 1);
+            auto branch = schema.find(cond.empty() ? "then" : "else");
+            if (branch != schema.end()) check(*branch, v, ptr, out, depth + 1);
+        }
     }
 
 private:

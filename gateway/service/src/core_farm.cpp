@@ -94,7 +94,11 @@ json GatewayCore::post_sampling(const std::string& pond, const json& body, const
     sm.abw_g = body.at("abw_g").get<double>();
     sm.by = who.user;
     sm.at_ms = options_.clock.now_ms();
-    if (auto at = body.find("at"); at != body.end()) sm.at_ms = parse_utc(at->get<std::string>());
+    if (auto at = body.find("at"); at != body.end()) {
+        // the schema checks the syntax; whether the day exists is ours to say
+        sm.at_ms = parse_utc(at->get<std::string>());
+        if (sm.at_ms < 0) throw ApiError::bad_request("/at", "at must be RFC 3339, e.g. 2026-12-13T06:00:00Z");
+    }
     sm.local_day = s.calendar->local_date(sm.at_ms);
     const auto rec = guard_store([&] { return store_->add_sampling(sm); });
     // the stock the planner projects from follows the newest sampling

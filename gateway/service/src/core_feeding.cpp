@@ -189,7 +189,8 @@ json GatewayCore::post_observation(const json& body, const api::Principal& who) 
     o.value = body.at("value").get<double>();
     o.at_ms = options_.clock.now_ms();
     if (auto at = body.find("at"); at != body.end()) {
-        const TimeMs t = parse_utc(at->get<std::string>());
+        const TimeMs t = parse_utc(at->get<std::string>());  // the schema checks the syntax only
+        if (t < 0) throw ApiError::bad_request("/at", "at must be RFC 3339, e.g. 2026-12-13T06:00:00Z");
         if (t > o.at_ms + 300'000) throw ApiError::bad_request("/at", "at is in the future");
         o.at_ms = t;
     }

@@ -160,7 +160,7 @@ export function render({ params, navigate }) {
       if (!dose || (p.dose_id !== undefined && p.dose_id !== dose.id)) reset(p.dose_id, p.target_g);
       if (p.target_g !== undefined) dose.target_g = p.target_g;
       if (!FINAL.has(dose.status)) dose.status = 'running';
-      push(p.mass_g);
+      push(p.delivered_g);
     }),
     on('dispenser', (d) => {
       if (d.id !== id) return;

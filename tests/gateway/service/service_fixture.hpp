@@ -1,0 +1,106 @@
+// Shared by the service's tests: a farm in a temporary folder, a recording DoseLink, unit reports and dose results.
+#pragma once
+
+#include <gtest/gtest.h>
+#include <stdlib.h>
+
+#include <filesystem>
+#include <fstream>
+#include <mutex>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "feeder/bus/bridge.hpp"
+#include "feeder/proto/registers.hpp"
+#include "feeder/service/dose_link.hpp"
+#include "feeder/service/meal_calendar.hpp"
+
+namespace feeder::service::testing {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+// The bridges as the core sees them: every command is recorded.
+class FakeLink : public DoseLink {
+public:
+    void send(const bus::DoseRequest& r) override {
+        std::lock_guard<std::mutex> g(mu);
+        if (fail) throw std::runtime_error("link down");
+        sent.push_back(r);
+    }
+    void stop_all(const std::string& bus, const std::string&) override { stops.push_back(bus); }
+    int bridges_matched() const override { return 2; }
+    std::mutex mu;
+    std::vector<bus::DoseRequest> sent;
+    std::vector<std::string> stops;
+    bool fail = false;
+};
+
+// config/farm-example.json (pond-a, pond-b; line-a and line-b, units 1..3 each; UTC+7) with a
+// stock sampled on 2026-12-10, in a folder removed at the end.
+class FarmDir {
+public:
+    FarmDir() {
+        std::string tmpl = (fs::temp_directory_path() / "feeder-service-XXXXXX").string();
+        if (!mkdtemp(tmpl.data())) throw std::runtime_error("mkdtemp");
+        dir = tmpl;
+        json farm = json::parse(std::ifstream(std::string(FEEDER_CONFIG_DIR) + "/farm-example.json"));
+        for (auto& p : farm["ponds"]) {
+            p["stock"]["count"] = 600;
+            p["stock"]["sampled_on"] = "2026-12-10";
+        }
+        std::ofstream(dir / "farm.json") << farm.dump();
+    }
+    ~FarmDir() { fs::remove_all(dir); }
+    FarmDir(const FarmDir&) = delete;
+    FarmDir& operator=(const FarmDir&) = delete;
+
+    fs::path config() const { return dir / "farm.json"; }
+    fs::path db() const { return dir / "gateway.db"; }
+    fs::path dir;
+};
+
+// Farm time "YYYY-MM-DDTHH:MM" local (UTC+7) as ms.
+inline TimeMs local(const std::string& s) { return parse_utc(s + ":00+07:00"); }
+
+// A ready unit with a full hopper (900 g), as the bridge reports it.
+inline bus::UnitStateMsg ready_unit(const std::string& bus, int unit, std::uint32_t fault_bits = 0) {
+    bus::UnitStateMsg m;
+    m.bus = bus;
+    m.unit = unit;
+    m.online = true;
+    m.live.mode = proto::unit_mode::kReady;
+    m.live.hopper_mg = 900'000;
+    m.live.fault_bits = static_cast<std::uint16_t>(fault_bits);
+    return m;
+}
+
+// The unit's result for a command: delivered 40 mg over, or half of it with a motor stall.
+inline bus::DoseResultMsg result_of(const bus::DoseRequest& r, std::uint16_t status = proto::dose_status::kDelivered) {
+    bus::DoseResultMsg m;
+    m.bus = r.bus;
+    m.unit = r.unit;
+    m.dose_id = r.dose_id;
+    m.journal_sequence = 1;
+    m.target_mg = r.target_mg;
+    m.delivered_mg = status == proto::dose_status::kDelivered ? r.target_mg + 40 : r.target_mg / 2;
+    m.status = status;
+    m.fault = status == proto::dose_status::kDelivered ? 0 : proto::fault_code::kMotorStall;
+    return m;
+}
+
+// Half-way through a command, in the fill state.
+inline bus::DoseProgressMsg progress_of(const bus::DoseRequest& r) {
+    bus::DoseProgressMsg m;
+    m.bus = r.bus;
+    m.unit = r.unit;
+    m.dose_id = r.dose_id;
+    m.delivered_mg = r.target_mg / 2;
+    m.progress = 50;
+    m.dose_state = proto::dose_state::kFill;
+    m.elapsed_ds = 42;
+    return m;
+}
+
+}  // namespace feeder::service::testing

@@ -3,6 +3,7 @@
 
 #include <variant>
 
+#include "feeder/farm/config.hpp"
 #include "feeder/service/dose_dispatcher.hpp"
 #include "service_fixture.hpp"
 

@@ -53,7 +53,12 @@ TEST_F(FarmEditorTest, EditsAreKeptAcrossRestartsUntilTheConfigIsReloaded) {
 
 TEST_F(FarmEditorTest, AddAndRemoveADispenser) {
     auto ed = make();
-    ed->add_dispenser({{"id", "d-a-extra"}, {"pond", "pond-a"}, {"zone", "a-inlet"}, {"bus", "line-a"}, {"unit_id", 9}});
+    ed->add_dispenser({{"id", "d-a-extra"},
+                       {"pond", "pond-a"},
+                       {"zone", "a-inlet"},
+                       {"bus", "line-a"},
+                       {"unit_id", 9},
+                       {"position_m", {{"x", 5}, {"y", 5}}}});
     ASSERT_NE(ed->farm()->find_dispenser("d-a-extra"), nullptr);
     ed->remove_dispenser("d-a-extra");
     EXPECT_EQ(ed->farm()->find_dispenser("d-a-extra"), nullptr);

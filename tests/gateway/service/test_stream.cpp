@@ -28,7 +28,7 @@ TEST(Stream, EachMessageHasItsTypeAndItsDocumentedFields) {
     EXPECT_EQ(j["data"]["dose_id"], 9);
     EXPECT_EQ(j["data"]["delivered_g"], 12.5);
     EXPECT_EQ(j["data"]["dose_state"], "fill");
-    EXPECT_EQ(j["data"]["at"], "2026-12-13T23:00:00Z");
+    EXPECT_EQ(j["data"]["at"], "2026-12-13T23:00:00.000Z");
     EXPECT_EQ(j["data"].size(), 10u) << j.dump();
 
     EXPECT_EQ(to_json(PondMessage{{{"id", "pond-a"}}})["type"], "pond");

@@ -16,7 +16,8 @@ struct SchemaError {
 // Checks `value` against `schema`; "$ref": "#/..." is resolved in `root` (the whole OpenAPI document).
 // Keywords: $ref, type (string or list), enum, const, properties, required, additionalProperties,
 // items, minItems, maxItems, minimum, maximum, exclusiveMinimum, exclusiveMaximum, minLength, maxLength,
-// pattern, format (date, date-time, time), anyOf, oneOf, allOf, if/then/else. Others (description, examples...) are ignored.
+// pattern, format (date, date-time, time), anyOf, oneOf, allOf, if/then/else. Others (description,
+// examples...) are ignored.
 std::vector<SchemaError> validate_schema(const nlohmann::json& root, const nlohmann::json& schema,
                                          const nlohmann::json& value);
 

@@ -161,14 +161,15 @@ public:
 private:
     void check_number(const json& s, const json& v, const std::string& ptr, std::vector<SchemaError>& out) const {
         const double d = v.get<double>();
-        if (auto it = s.find("minimum"); it != s.end() && it->is_number() && d < it->get<double>())
-            out.push_back({ptr, "must be at least " + num(*it)});
-        if (auto it = s.find("maximum"); it != s.end() && it->is_number() && d > it->get<double>())
-            out.push_back({ptr, "must be at most " + num(*it)});
+        // the exclusive bounds first: "greater than 0" is the plainer first complaint when a floor is also set
         if (auto it = s.find("exclusiveMinimum"); it != s.end() && it->is_number() && d <= it->get<double>())
             out.push_back({ptr, "must be greater than " + num(*it)});
         if (auto it = s.find("exclusiveMaximum"); it != s.end() && it->is_number() && d >= it->get<double>())
             out.push_back({ptr, "must be less than " + num(*it)});
+        if (auto it = s.find("minimum"); it != s.end() && it->is_number() && d < it->get<double>())
+            out.push_back({ptr, "must be at least " + num(*it)});
+        if (auto it = s.find("maximum"); it != s.end() && it->is_number() && d > it->get<double>())
+            out.push_back({ptr, "must be at most " + num(*it)});
     }
 
     void check_string(const json& s, const std::string& v, const std::string& ptr,

@@ -170,21 +170,14 @@ function normalize(s) {
 }
 
 // ---- live messages --------------------------------------------------------------------------
-// unit_state data may be a whole Dispenser ({id, ..., state{...}}), {dispenser, state{...}} or
-// the state itself with the dispenser's id ({dispenser|id, online, mode, ...}).
+// unit_state data: openapi.json's Dispenser, its live state in `state` (DispenserState).
 function unitState(data) {
-  const id = data.dispenser ?? data.id ?? data.dispenser_id;
+  const id = data.id;
   if (id === undefined) return;
-  const d = state.dispensers.get(id) || { id, pond: data.pond, zone: data.zone, state: {} };
-  if (data.state && typeof data.state === 'object') {
-    const { state: s, ...rest } = data;
-    if ('position_m' in rest || 'pond' in rest) Object.assign(d, rest);
-    d.state = normalize({ ...d.state, ...s });
-  } else {
-    const { dispenser, id: _id, ...s } = data;
-    d.state = normalize({ ...d.state, ...s });
-  }
-  d.id = id;
+  const d = state.dispensers.get(id) || { id, state: {} };
+  const { state: s, ...rest } = data;
+  Object.assign(d, rest);
+  d.state = normalize({ ...d.state, ...(s || {}) });
   state.dispensers.set(id, d);
   emit('dispenser', d);
 }

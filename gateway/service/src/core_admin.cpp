@@ -173,7 +173,11 @@ std::optional<api::Principal> GatewayCore::authenticate(const std::string& token
     return editor_->authenticate(token);
 }
 
-json GatewayCore::list_users() const { return editor_->list_users(); }
+json GatewayCore::list_users() const {
+    json a = json::array();
+    for (const auto& u : editor_->list_users()) a.push_back(json(u));
+    return a;
+}
 
 json GatewayCore::create_user(const json& body, const api::Principal& who) {
     const std::string name = body.at("name").get<std::string>();

@@ -170,11 +170,7 @@ std::optional<api::Principal> FarmEditor::authenticate(const std::string& token)
     return api::Principal{u->name, *role};
 }
 
-json FarmEditor::list_users() const {
-    json a = json::array();
-    for (const auto& u : store_.list_users(1000).items) a.push_back(json(u));
-    return a;
-}
+std::vector<store::UserRecord> FarmEditor::list_users() const { return store_.list_users(1000).items; }
 
 std::string FarmEditor::create_user(const std::string& name, const std::string& role) {
     const std::string token = api::new_token();

@@ -59,7 +59,7 @@ public:
 
     // ---- users (kept in the store; the config's are the initial accounts) ------------------------------
     std::optional<api::Principal> authenticate(const std::string& bearer_token) const;
-    api::json list_users() const;
+    std::vector<store::UserRecord> list_users() const;
     // Returns the new account's token (shown once).
     std::string create_user(const std::string& name, const std::string& role);
     void remove_user(const std::string& name);

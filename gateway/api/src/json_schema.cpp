@@ -160,16 +160,21 @@ public:
 
 private:
     void check_number(const json& s, const json& v, const std::string& ptr, std::vector<SchemaError>& out) const {
+        // One complaint per value, the first bound it breaks: exclusive before inclusive, so -5 against
+        // {exclusiveMinimum: 0, minimum: 1} is "greater than 0", once (a form shows one error per field).
         const double d = v.get<double>();
-        // the exclusive bounds first: "greater than 0" is the plainer first complaint when a floor is also set
-        if (auto it = s.find("exclusiveMinimum"); it != s.end() && it->is_number() && d <= it->get<double>())
-            out.push_back({ptr, "must be greater than " + num(*it)});
-        if (auto it = s.find("exclusiveMaximum"); it != s.end() && it->is_number() && d >= it->get<double>())
-            out.push_back({ptr, "must be less than " + num(*it)});
-        if (auto it = s.find("minimum"); it != s.end() && it->is_number() && d < it->get<double>())
-            out.push_back({ptr, "must be at least " + num(*it)});
-        if (auto it = s.find("maximum"); it != s.end() && it->is_number() && d > it->get<double>())
-            out.push_back({ptr, "must be at most " + num(*it)});
+        auto bound = [&](const char* kw) -> const json* {
+            auto it = s.find(kw);
+            return it != s.end() && it->is_number() ? &*it : nullptr;
+        };
+        if (const json* b = bound("exclusiveMinimum"); b && d <= b->get<double>())
+            out.push_back({ptr, "must be greater than " + num(*b)});
+        else if (const json* b = bound("minimum"); b && d < b->get<double>())
+            out.push_back({ptr, "must be at least " + num(*b)});
+        else if (const json* b = bound("exclusiveMaximum"); b && d >= b->get<double>())
+            out.push_back({ptr, "must be less than " + num(*b)});
+        else if (const json* b = bound("maximum"); b && d > b->get<double>())
+            out.push_back({ptr, "must be at most " + num(*b)});
     }
 
     void check_string(const json& s, const std::string& v, const std::string& ptr,

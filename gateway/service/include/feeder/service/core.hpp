@@ -5,14 +5,16 @@
 //   MealScheduler  due meals, claims, planning, holds and pauses, refill requests, meal completion
 //   DoseDispatcher doses into the store and over the DoseLink, re-sends, the watchdog, results
 //   LiveUnits      the units' reports: live state, alarms, hopper estimates, unit_state throttling
-// and the Stream the messages of a call go out on once every lock is released. The store has its
-// own lock (one connection, one mutex), always the innermost.
+// and the Stream the messages of a call go out on once every lock is released.
 //
-// Lock order (no deadlock): every component's data lock is a leaf — held only inside the
-// component's own method, never while calling another component (the store and the DoseLink
-// excepted, which call nothing back). The one lock held across calls is MealScheduler's run lock
-// (a tick, the start-up, a meal's completion), and it is always taken first: nothing takes it
-// while holding another lock. The facade holds no lock of its own.
+// Lock order (no deadlock), outermost first:
+//   1. MealScheduler::run_mu_   a tick, the start-up, a meal's completion; taken with no other lock held
+//   2. one component data lock  FarmEditor, MealScheduler (pond switches), DoseDispatcher, LiveUnits,
+//                               the facade's calibration_mu_, Stream: each a leaf, held only inside its
+//                               own method, never two at once
+//   3. the Store's own lock     innermost (one connection, one mutex); the DoseLink calls nothing back
+// A component may call the store and the DoseLink with its lock held, never another component. The
+// facade holds no lock across calls, and emits an Outbox only once every lock is released.
 //
 // Exactly-once, end to end: a meal occurrence is claimed in the store before anything is dosed
 // (pond, meal, local date unique); each dose is written `pending` before its command goes out; a

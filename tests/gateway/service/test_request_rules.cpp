@@ -60,6 +60,7 @@ TEST(RequestRules, ObservationRangesAndZonesFollowTheKind) {
 
 TEST(RequestRules, TheOtherBodiesCarryTheCoresFormerLimits) {
     EXPECT_EQ(errors("DoseRequest", {{"dispenser", "d"}, {"target_g", 0.5}}), "/target_g");
+    EXPECT_EQ(errors("DoseRequest", {{"dispenser", "d"}, {"target_g", -5}}), "/target_g") << "one complaint per field";
     EXPECT_EQ(errors("DoseRequest", {{"dispenser", "d"}, {"target_g", 1}}), "");
     EXPECT_EQ(errors("DoseRequest", {{"dispenser", "d"}, {"target_g", 10}, {"controller", "pid"}}), "/controller");
     EXPECT_EQ(errors("DoseRequest", {{"dispenser", "d"}, {"target_g", 10}, {"controller", "str"}}), "");

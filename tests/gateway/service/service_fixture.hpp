@@ -1,4 +1,4 @@
-// Shared by the service's tests: a farm in a temporary folder, a recording DoseLink, unit reports and dose results.
+// Shared by the service's tests: a farm in a temporary folder, a recording DoseLink, unit reports, openapi.json.
 #pragma once
 
 #include <gtest/gtest.h>
@@ -11,6 +11,7 @@
 #include <string>
 #include <vector>
 
+#include "feeder/api/api.hpp"
 #include "feeder/bus/bridge.hpp"
 #include "feeder/proto/registers.hpp"
 #include "feeder/service/dose_link.hpp"
@@ -60,6 +61,12 @@ public:
     fs::path db() const { return dir / "gateway.db"; }
     fs::path dir;
 };
+
+// gateway/api/openapi.json, as the API embeds it.
+inline const json& openapi() {
+    static const json d = json::parse(api::Api::openapi_text());
+    return d;
+}
 
 // Farm time "YYYY-MM-DDTHH:MM" local (UTC+7) as ms.
 inline TimeMs local(const std::string& s) { return parse_utc(s + ":00+07:00"); }

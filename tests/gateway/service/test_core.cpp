@@ -1,56 +1,26 @@
 // GatewayCore without sockets or DDS: meals fire once, doses go out with their ids, restarts, holds, pauses, manual doses.
 #include <gtest/gtest.h>
-#include <stdlib.h>
 
 #include <filesystem>
 #include <fstream>
 #include <memory>
-#include <mutex>
+#include <set>
 #include <vector>
 
 #include "feeder/proto/registers.hpp"
 #include "feeder/service/core.hpp"
+#include "service_fixture.hpp"
 
 namespace feeder::service {
 namespace {
 
 namespace fs = std::filesystem;
 using api::json;
-
-// The bridges as the core sees them: every command is recorded.
-class FakeLink : public DoseLink {
-public:
-    void send(const bus::DoseRequest& r) override {
-        std::lock_guard<std::mutex> g(mu);
-        if (fail) throw std::runtime_error("link down");
-        sent.push_back(r);
-    }
-    void stop_all(const std::string& bus, const std::string&) override { stops.push_back(bus); }
-    int bridges_matched() const override { return 2; }
-    std::mutex mu;
-    std::vector<bus::DoseRequest> sent;
-    std::vector<std::string> stops;
-    bool fail = false;
-};
+using testing::FakeLink;
+using testing::local;
 
 class CoreTest : public ::testing::Test {
 protected:
-    CoreTest() {
-        std::string tmpl = (fs::temp_directory_path() / "feeder-core-XXXXXX").string();
-        if (!mkdtemp(tmpl.data())) throw std::runtime_error("mkdtemp");
-        dir = tmpl;
-        json farm = json::parse(std::ifstream(std::string(FEEDER_CONFIG_DIR) + "/farm-example.json"));
-        for (auto& p : farm["ponds"]) {
-            p["stock"]["count"] = 600;
-            p["stock"]["sampled_on"] = "2026-12-10";
-        }
-        std::ofstream(dir / "farm.json") << farm.dump();
-    }
-    ~CoreTest() override { fs::remove_all(dir); }
-
-    // Farm time "YYYY-MM-DDTHH:MM" local (UTC+7) as ms.
-    static TimeMs local(const std::string& s) { return parse_utc(s + ":00+07:00"); }
-
     std::unique_ptr<GatewayCore> make(const std::string& missed = "skip") {
         if (missed != "skip") {
             json farm = json::parse(std::ifstream(dir / "farm.json"));
@@ -69,32 +39,15 @@ protected:
     // every unit of the farm online, ready, with a full hopper
     static void all_online(GatewayCore& c, std::uint32_t fault_bits = 0) {
         for (const char* bus : {"line-a", "line-b"})
-            for (int u = 1; u <= 3; ++u) {
-                bus::UnitStateMsg m;
-                m.bus = bus;
-                m.unit = u;
-                m.online = true;
-                m.live.mode = proto::unit_mode::kReady;
-                m.live.hopper_mg = 900'000;
-                m.live.fault_bits = static_cast<uint16_t>(fault_bits);
-                c.on_unit_state(m);
-            }
+            for (int u = 1; u <= 3; ++u) c.on_unit_state(testing::ready_unit(bus, u, fault_bits));
     }
     static void deliver(GatewayCore& c, const bus::DoseRequest& r, std::uint16_t status = proto::dose_status::kDelivered) {
-        bus::DoseResultMsg m;
-        m.bus = r.bus;
-        m.unit = r.unit;
-        m.dose_id = r.dose_id;
-        m.journal_sequence = 1;
-        m.target_mg = r.target_mg;
-        m.delivered_mg = status == proto::dose_status::kDelivered ? r.target_mg + 40 : r.target_mg / 2;
-        m.status = status;
-        m.fault = status == proto::dose_status::kDelivered ? 0 : proto::fault_code::kMotorStall;
-        c.on_dose_result(m);
+        c.on_dose_result(testing::result_of(r, status));
     }
     json meals(GatewayCore& c) { return c.list_meals(api::ListQuery{})["items"]; }
 
-    fs::path dir;
+    testing::FarmDir farm;
+    const fs::path& dir = farm.dir;
     FarmClock clock = FarmClock::manual(local("2026-12-14T05:50"));
     FakeLink link;
     api::Principal op{"operator", api::Role::kOperator};

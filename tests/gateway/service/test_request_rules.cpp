@@ -5,7 +5,6 @@
 #include <memory>
 #include <string>
 
-#include "feeder/api/api.hpp"
 #include "feeder/api/json_schema.hpp"
 #include "feeder/service/core.hpp"
 #include "service_fixture.hpp"
@@ -15,11 +14,6 @@ namespace {
 
 using api::json;
 using namespace feeder::service::testing;
-
-const json& openapi() {
-    static const json d = json::parse(api::Api::openapi_text());
-    return d;
-}
 
 // The pointers of the errors of `body` against components.schemas.<name>, "" when it is valid.
 std::string errors(const std::string& name, const json& body) {

@@ -7,7 +7,6 @@
 #include <string>
 #include <vector>
 
-#include "feeder/api/api.hpp"
 #include "feeder/api/json_schema.hpp"
 #include "feeder/service/core.hpp"
 #include "service_fixture.hpp"
@@ -17,11 +16,6 @@ namespace {
 
 using api::json;
 using namespace feeder::service::testing;
-
-const json& openapi() {
-    static const json d = json::parse(api::Api::openapi_text());
-    return d;
-}
 
 // "" when `m` is a StreamMessage, else every error (pointer: detail).
 std::string stream_errors(const json& m) {

@@ -1,4 +1,4 @@
-// GatewayCore's API for operations: events, audit, calibration jobs, reports, users, health, metrics, the stream's snapshot.
+// GatewayCore's API for operations: events, audit, calibration jobs, reports, users, health, metrics, stream snapshot.
 #include <algorithm>
 #include <sstream>
 
@@ -10,12 +10,7 @@
 
 namespace feeder::service {
 
-using api::ApiError;
-using api::json;
-using detail::guard_store;
-using detail::is_day;
-using detail::page_json;
-using detail::time_param;
+using namespace detail;  // api::json, api::ApiError and the helpers of api_support.hpp
 
 // ---- events, audit ----------------------------------------------------------------------------------
 

@@ -1,4 +1,4 @@
-// GatewayCore's API for the farm model: farm, ponds, samplings, zones and dispensers (bodies arrive validated by openapi.json).
+// GatewayCore's API for the farm model: farm, ponds, samplings, zones, dispensers (bodies validated by openapi.json).
 #include <spdlog/spdlog.h>
 
 #include "api_support.hpp"
@@ -7,9 +7,7 @@
 
 namespace feeder::service {
 
-using api::ApiError;
-using api::json;
-using detail::guard_store;
+using namespace detail;  // api::json, api::ApiError and the helpers of api_support.hpp
 
 // ---- farm -------------------------------------------------------------------------------------------
 

@@ -1,4 +1,4 @@
-// GatewayCore's API for feeding: plans, meals, doses, stop-all and observations (bodies arrive validated by openapi.json).
+// GatewayCore's API for feeding: plans, meals, doses, stop-all, observations (bodies validated by openapi.json).
 #include <spdlog/spdlog.h>
 
 #include "api_support.hpp"
@@ -7,12 +7,7 @@
 
 namespace feeder::service {
 
-using api::ApiError;
-using api::json;
-using detail::guard_store;
-using detail::is_day;
-using detail::page_json;
-using detail::time_param;
+using namespace detail;  // api::json, api::ApiError and the helpers of api_support.hpp
 
 namespace {
 
@@ -118,7 +113,8 @@ json GatewayCore::create_manual_dose(const json& body, const api::Principal& who
     nd.requested_by = who.user;
     if (auto r = body.find("request_id"); r != body.end()) {
         nd.request_id = r->get<std::string>();
-        if (auto prior = dispatcher_.prior_request(*nd.request_id, nd)) return {{"dose", json(*prior)}, {"created", false}};
+        if (auto prior = dispatcher_.prior_request(*nd.request_id, nd))
+            return {{"dose", json(*prior)}, {"created", false}};
     }
     if (!d->enabled) throw ApiError::conflict("dispenser '" + id + "' is disabled in the farm model");
     const PondRuntime rt = scheduler_->runtime(d->pond);
@@ -127,7 +123,8 @@ json GatewayCore::create_manual_dose(const json& body, const api::Principal& who
     const UnitView u = units_.view(id);
     if (!u.seen || !u.online) throw ApiError::conflict("dispenser '" + id + "' is offline: it cannot dose now");
     if (blocking_faults(u.fault_bits))
-        throw ApiError::conflict("dispenser '" + id + "' is faulted (" + fault_list(blocking_faults(u.fault_bits)) + ")");
+        throw ApiError::conflict("dispenser '" + id + "' is faulted (" + fault_list(blocking_faults(u.fault_bits)) +
+                                 ")");
     if (u.hopper_g && *u.hopper_g < target)
         throw ApiError::conflict("dispenser '" + id + "' holds about " + std::to_string(static_cast<int>(*u.hopper_g)) +
                                  " g: refill it first");

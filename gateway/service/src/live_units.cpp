@@ -19,7 +19,9 @@ const farm::Dispenser* by_address(const farm::Farm& farm, const std::string& bus
 
 }  // namespace
 
-std::uint32_t blocking_faults(std::uint32_t bits) { return bits & p::fault_bits::kMask & ~p::fault_bits::kTimeUnsynced; }
+std::uint32_t blocking_faults(std::uint32_t bits) {
+    return bits & p::fault_bits::kMask & ~p::fault_bits::kTimeUnsynced;
+}
 
 std::string fault_list(std::uint32_t bits) {
     std::string names;
@@ -78,10 +80,11 @@ void LiveUnits::on_state(const farm::Farm& farm, const bus::UnitStateMsg& m, Out
                 if (auto e = store_.get_event(*lu.fault_event)) out.push(EventMessage{*e});
                 lu.fault_event.reset();
             }
-            if (bits)
-                lu.fault_event = raise_event(store_, now, store::Severity::kAlarm, "unit_fault",
-                                             d->id + " reports " + fault_list(bits) + ": it will not dose until cleared",
-                                             d->pond, d->id, std::nullopt, out);
+            if (bits) {
+                const std::string text = d->id + " reports " + fault_list(bits) + ": it will not dose until cleared";
+                lu.fault_event = raise_event(store_, now, store::Severity::kAlarm, "unit_fault", text, d->pond, d->id,
+                                             std::nullopt, out);
+            }
             else
                 raise_event(store_, now, store::Severity::kInfo, "unit_fault_cleared", d->id + ": faults cleared",
                             d->pond, d->id, std::nullopt, out);

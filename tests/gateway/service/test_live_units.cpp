@@ -1,4 +1,4 @@
-// LiveUnits: the units' reports into live state, offline and fault alarms, what the planner may count on, unit_state throttling.
+// LiveUnits: the units' reports into live state, offline and fault alarms, what the planner counts on, unit_state throttling.
 #include <gtest/gtest.h>
 
 #include <variant>

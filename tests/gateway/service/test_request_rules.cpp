@@ -1,4 +1,4 @@
-// The request rules the core once checked by hand are openapi.json's, once: each is refused by the schema, every example agrees.
+// The request rules the core once checked by hand are openapi.json's only: the schema refuses each, every example agrees.
 #include <gtest/gtest.h>
 
 #include <functional>
@@ -42,10 +42,11 @@ TEST(RequestRules, ObservationRangesAndZonesFollowTheKind) {
     EXPECT_EQ(errors("ObservationRequest",
                      {{"pond", "p"}, {"zone", nullptr}, {"kind", "tray_leftover_pct"}, {"value", 10}}),
               "/zone");
-    EXPECT_EQ(errors("ObservationRequest", {{"pond", "p"}, {"zone", "z"}, {"kind", "tray_leftover_pct"}, {"value", 10}}),
-              "");
-    EXPECT_EQ(errors("ObservationRequest", {{"pond", "p"}, {"zone", "z"}, {"kind", "tray_leftover_pct"}, {"value", 101}}),
-              "/value");
+    const auto tray = [](double value_pct) {
+        return json{{"pond", "p"}, {"zone", "z"}, {"kind", "tray_leftover_pct"}, {"value", value_pct}};
+    };
+    EXPECT_EQ(errors("ObservationRequest", tray(10)), "");
+    EXPECT_EQ(errors("ObservationRequest", tray(101)), "/value");
     EXPECT_EQ(errors("ObservationRequest", {{"pond", "p"}, {"zone", "z"}, {"kind", "activity_index"}, {"value", 1.5}}),
               "/value");
     EXPECT_EQ(errors("ObservationRequest", {{"pond", "p"}, {"zone", "z"}, {"kind", "shrimp_count"}, {"value", -1}}),

@@ -1,4 +1,4 @@
-// Every stream message the core emits, through a meal, its doses and the operator's actions, is openapi.json's StreamMessage.
+// Every stream message the core emits, through a meal, its doses and the operator's actions, is a StreamMessage.
 #include <gtest/gtest.h>
 
 #include <map>

@@ -1,4 +1,4 @@
-// The gateway core: the API's Service and the bridges' sink, a facade over the farm editor, scheduler, dispatcher and live units.
+// The gateway core: the API's Service and the bridges' sink, over the farm editor, scheduler, dispatcher and live units.
 //
 // The running farm is four components, each with its own lock and typed values between them:
 //   FarmEditor     the farm model (immutable snapshots), its edits, the zone model, users

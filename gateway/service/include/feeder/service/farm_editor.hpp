@@ -1,4 +1,4 @@
-// The farm model and its edits: loaded from the config or the kept model, merge-patched, kept in the store; the zone model; users.
+// The farm model and its edits: loaded from the config or the kept model, merge-patched, kept; the zone model; users.
 //
 // Readers take an immutable snapshot (a shared_ptr to a const Farm and its calendar): a read holds
 // the editor's lock only to copy two pointers, and a snapshot stays valid however the model changes

@@ -1,4 +1,4 @@
-// The live state of every dispenser as the bridges report it: online/offline and fault alarms, hopper estimate, stream throttling.
+// Every dispenser's live state as the bridges report it: offline and fault alarms, hopper estimate, stream throttling.
 //
 // Each report updates one unit under the component's lock, writes alarms and the trend row to the
 // store, and queues the stream messages an operator should see (a unit_state at once when something

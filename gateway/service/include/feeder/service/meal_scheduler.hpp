@@ -1,4 +1,4 @@
-// The meal scheduler: due meals on the meal calendar, claimed in the store, planned, held, skipped or dosed, and completed.
+// The meal scheduler: due meals on the meal calendar, claimed in the store, planned, held, skipped or dosed, completed.
 //
 // A meal occurrence is claimed in the store (pond, meal, local date unique) before anything is
 // dosed. Its plan (planner::PlannedMeal, typed) goes to the dispatcher as dispenser shares; the

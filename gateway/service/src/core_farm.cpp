@@ -188,13 +188,16 @@ json GatewayCore::patch_dispenser(const std::string& id, const json& patch, cons
 }
 
 void GatewayCore::remove_dispenser(const std::string& id, const api::Principal& who) {
-    if (!editor_->farm()->find_dispenser(id)) throw ApiError::not_found("no dispenser '" + id + "'");
-    for (const auto& d : store_->unfinished_doses())
-        if (d.dispenser == id)
-            throw ApiError::conflict("dispenser '" + id + "' has dose " + std::to_string(d.id) + " " +
-                                     store::to_string(d.status) + ": wait for it to end (or stop it) first");
-    editor_->remove_dispenser(id);
-    units_.forget(id);
+    // under the run lock: no meal makes a dose for it between the check and the removal
+    scheduler_->exclusive([&] {
+        if (!editor_->farm()->find_dispenser(id)) throw ApiError::not_found("no dispenser '" + id + "'");
+        for (const auto& d : store_->unfinished_doses())
+            if (d.dispenser == id)
+                throw ApiError::conflict("dispenser '" + id + "' has dose " + std::to_string(d.id) + " " +
+                                         store::to_string(d.status) + ": wait for it to end (or stop it) first");
+        editor_->remove_dispenser(id);
+        units_.forget(id);
+    });
     spdlog::info("dispenser {} removed by {}", id, who.user);
 }
 

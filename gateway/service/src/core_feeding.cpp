@@ -92,48 +92,53 @@ json GatewayCore::get_dose(std::uint32_t id) const {
 }
 
 json GatewayCore::create_manual_dose(const json& body, const api::Principal& who) {
-    const auto s = editor_->snapshot();
-    const std::string id = body.at("dispenser").get<std::string>();
-    const farm::Dispenser* d = s.farm->find_dispenser(id);
-    if (!d) throw ApiError::bad_request("/dispenser", "no dispenser '" + id + "' (see GET /api/v1/dispensers)");
-    const double target = body.at("target_g").get<double>();
-    const double max_g = s.farm->policies.max_dose_g;
-    if (target > max_g)
-        throw ApiError::bad_request("/target_g", "target_g must be between 1 and " +
-                                                     std::to_string(static_cast<int>(max_g)) +
-                                                     " g (policies.max_dose_g); split larger doses");
-    store::NewDose nd;
-    nd.pond = d->pond;
-    nd.zone = d->zone;
-    nd.dispenser = id;
-    nd.bus = d->bus;
-    nd.unit_id = d->unit_id;
-    nd.target_g = target;
-    nd.controller = body.value("controller", farm::to_string(d->controller));
-    nd.requested_by = who.user;
-    if (auto r = body.find("request_id"); r != body.end()) {
-        nd.request_id = r->get<std::string>();
-        if (auto prior = dispatcher_.prior_request(*nd.request_id, nd))
-            return {{"dose", json(*prior)}, {"created", false}};
-    }
-    if (!d->enabled) throw ApiError::conflict("dispenser '" + id + "' is disabled in the farm model");
-    const PondRuntime rt = scheduler_->runtime(d->pond);
-    if (rt.paused)
-        throw ApiError::conflict("pond '" + d->pond + "' is paused (" + rt.paused_reason + "): resume it first");
-    const UnitView u = units_.view(id);
-    if (!u.seen || !u.online) throw ApiError::conflict("dispenser '" + id + "' is offline: it cannot dose now");
-    if (blocking_faults(u.fault_bits))
-        throw ApiError::conflict("dispenser '" + id + "' is faulted (" + fault_list(blocking_faults(u.fault_bits)) +
-                                 ")");
-    if (u.hopper_g && *u.hopper_g < target)
-        throw ApiError::conflict("dispenser '" + id + "' holds about " + std::to_string(static_cast<int>(*u.hopper_g)) +
-                                 " g: refill it first");
-    nd.created_at_ms = options_.clock.now_ms();
-    nd.local_day = s.calendar->local_date(nd.created_at_ms);
     Outbox out;
-    const auto rec = guard_store([&] { return dispatcher_.create_manual(nd, out); });
+    // Under the scheduler's run lock, as a meal's doses are made: the checks (busy, paused, offline),
+    // the request id's first use and the creation are one step, as they were behind the one mutex.
+    const json result = scheduler_->exclusive([&]() -> json {
+        const auto s = editor_->snapshot();
+        const std::string id = body.at("dispenser").get<std::string>();
+        const farm::Dispenser* d = s.farm->find_dispenser(id);
+        if (!d)
+            throw ApiError::bad_request("/dispenser", "no dispenser '" + id + "' (see GET /api/v1/dispensers)");
+        const double target = body.at("target_g").get<double>();
+        const double max_g = s.farm->policies.max_dose_g;
+        if (target > max_g)
+            throw ApiError::bad_request("/target_g", "target_g must be between 1 and " +
+                                                         std::to_string(static_cast<int>(max_g)) +
+                                                         " g (policies.max_dose_g); split larger doses");
+        store::NewDose nd;
+        nd.pond = d->pond;
+        nd.zone = d->zone;
+        nd.dispenser = id;
+        nd.bus = d->bus;
+        nd.unit_id = d->unit_id;
+        nd.target_g = target;
+        nd.controller = body.value("controller", farm::to_string(d->controller));
+        nd.requested_by = who.user;
+        if (auto r = body.find("request_id"); r != body.end()) {
+            nd.request_id = r->get<std::string>();
+            if (auto prior = dispatcher_.prior_request(*nd.request_id, nd))
+                return {{"dose", json(*prior)}, {"created", false}};
+        }
+        if (!d->enabled) throw ApiError::conflict("dispenser '" + id + "' is disabled in the farm model");
+        const PondRuntime rt = scheduler_->runtime(d->pond);
+        if (rt.paused)
+            throw ApiError::conflict("pond '" + d->pond + "' is paused (" + rt.paused_reason + "): resume it first");
+        const UnitView u = units_.view(id);
+        if (!u.seen || !u.online) throw ApiError::conflict("dispenser '" + id + "' is offline: it cannot dose now");
+        if (const std::uint32_t faults = blocking_faults(u.fault_bits))
+            throw ApiError::conflict("dispenser '" + id + "' is faulted (" + fault_list(faults) + ")");
+        if (u.hopper_g && *u.hopper_g < target)
+            throw ApiError::conflict("dispenser '" + id + "' holds about " +
+                                     std::to_string(static_cast<int>(*u.hopper_g)) + " g: refill it first");
+        nd.created_at_ms = options_.clock.now_ms();
+        nd.local_day = s.calendar->local_date(nd.created_at_ms);
+        const auto rec = guard_store([&] { return dispatcher_.create_manual(nd, out); });
+        return {{"dose", json(rec)}, {"created", true}};
+    });
     emit(out);
-    return {{"dose", json(rec)}, {"created", true}};
+    return result;
 }
 
 json GatewayCore::stop_all(const json& body, const api::Principal& who) {

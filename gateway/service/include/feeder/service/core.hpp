@@ -1,4 +1,4 @@
-// The gateway core: the API's Service and the bridges' sink, over the farm editor, scheduler, dispatcher and live units.
+// The gateway core: the API's Service and the bridges' sink, over the farm editor, scheduler, dispatcher, live units.
 //
 // The running farm is four components, each with its own lock and typed values between them:
 //   FarmEditor     the farm model (immutable snapshots), its edits, the zone model, users
@@ -8,7 +8,8 @@
 // and the Stream the messages of a call go out on once every lock is released.
 //
 // Lock order (no deadlock), outermost first:
-//   1. MealScheduler::run_mu_   a tick, the start-up, a meal's completion; taken with no other lock held
+//   1. MealScheduler::run_mu_   a tick, the start-up, a meal's completion, a manual dose, removing a
+//                               dispenser; taken with no other lock held
 //   2. one component data lock  FarmEditor, MealScheduler (pond switches), DoseDispatcher, LiveUnits,
 //                               the facade's calibration_mu_, Stream: each a leaf, held only inside its
 //                               own method, never two at once

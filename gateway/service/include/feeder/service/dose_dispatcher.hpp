@@ -1,4 +1,4 @@
-// The dose dispatcher: doses kept in the store, then sent over the DoseLink; re-sends with the same id; watchdog; results.
+// The dose dispatcher: doses kept in the store, then sent over the DoseLink; re-sent with their ids; watchdog; results.
 //
 // Exactly-once: each dose is written `pending` before its command goes out, and a command is only
 // ever re-sent with the same id (the bridge and the unit run an id once). A restart re-sends what

@@ -6,8 +6,9 @@
 // doses that were not made yet.
 //
 // Locks: run_mu_ is held across a whole tick, a start-up and a meal's completion, so a dose result
-// cannot complete a meal whose doses are still being created; it is the only lock the core holds
-// while calling other components (see core.hpp). mu_ guards the ponds' switches and is a leaf.
+// cannot complete a meal whose doses are still being created, and across exclusive() (a manual dose,
+// removing a dispenser); it is the only lock the core holds while calling other components (see
+// core.hpp). mu_ guards the ponds' switches and is a leaf.
 #pragma once
 
 #include <atomic>
@@ -51,6 +52,13 @@ public:
     bool started() const { return started_.load(); }
     // Done once every dose of the meal is final (called after each dose result).
     void finish_meal_if_done(std::int64_t meal_run, Outbox& out);
+    // Runs f under the run lock, so it does not interleave with a meal's dose creation (a manual dose,
+    // removing a dispenser). f may take component locks, not call the scheduler's tick, start or finish.
+    template <class F>
+    auto exclusive(F&& f) -> decltype(f()) {
+        Lock run(run_mu_);
+        return f();
+    }
 
     // The day's plan as it would be now (nothing is dosed). Throws std::invalid_argument as the planner.
     planner::Plan preview(const farm::Farm& farm, const std::string& pond, const farm::Date& date) const;

@@ -207,7 +207,7 @@ json GatewayCore::refill_dispenser(const std::string& id, const json& body, cons
     if (!d) throw ApiError::not_found("no dispenser '" + id + "'");
     const double mass = body.is_object() ? body.value("mass_g", d->hopper_capacity_g) : d->hopper_capacity_g;
     if (mass > d->hopper_capacity_g)
-        throw ApiError::bad_request("/mass_g", "mass_g must be between 0 and the hopper capacity (" +
+        throw ApiError::bad_request("/mass_g", "mass_g must be at most the hopper capacity (" +
                                                    std::to_string(static_cast<int>(d->hopper_capacity_g)) + " g)");
     Outbox out;
     auto msg = units_.refill(*d, mass);

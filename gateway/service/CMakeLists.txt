@@ -10,11 +10,7 @@ target_include_directories(feeder_service PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/inc
 target_link_libraries(feeder_service
   PUBLIC feeder_bus feeder_time nlohmann_json::nlohmann_json
   PRIVATE feeder_dds spdlog::spdlog)
-foreach(dep feeder_farm feeder_planner feeder_store feeder_api)
-  if(TARGET ${dep})
-    target_link_libraries(feeder_service PUBLIC ${dep})
-  endif()
-endforeach()
+target_link_libraries(feeder_service PUBLIC feeder_farm feeder_planner feeder_store feeder_api)
 
 if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/src/main_feeder_gateway.cpp)
   find_package(CLI11 REQUIRED)

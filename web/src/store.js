@@ -170,36 +170,28 @@ function normalize(s) {
 }
 
 // ---- live messages --------------------------------------------------------------------------
-// unit_state data may be a whole Dispenser ({id, ..., state{...}}), {dispenser, state{...}} or
-// the state itself with the dispenser's id ({dispenser|id, online, mode, ...}).
+// unit_state data: openapi.json's Dispenser, its live state in `state` (DispenserState).
 function unitState(data) {
-  const id = data.dispenser ?? data.id ?? data.dispenser_id;
+  const id = data.id;
   if (id === undefined) return;
-  const d = state.dispensers.get(id) || { id, pond: data.pond, zone: data.zone, state: {} };
-  if (data.state && typeof data.state === 'object') {
-    const { state: s, ...rest } = data;
-    if ('position_m' in rest || 'pond' in rest) Object.assign(d, rest);
-    d.state = normalize({ ...d.state, ...s });
-  } else {
-    const { dispenser, id: _id, ...s } = data;
-    d.state = normalize({ ...d.state, ...s });
-  }
-  d.id = id;
+  const d = state.dispensers.get(id) || { id, state: {} };
+  const { state: s, ...rest } = data;
+  Object.assign(d, rest);
+  d.state = normalize({ ...d.state, ...(s || {}) });
   state.dispensers.set(id, d);
   emit('dispenser', d);
 }
-// dose_progress data: {dispenser, dose_id|dose, mass_g, progress_pct, flow_g_s?, dose_state? (or state, as the gateway sends it), target_g?, at?}
+// dose_progress data: openapi.json's DoseProgress {dose_id, dispenser, pond, zone, target_g, delivered_g,
+// progress_pct, dose_state, elapsed_s, at}; those names only.
 function doseProgress(data) {
-  const id = data.dispenser ?? data.dispenser_id;
-  const d = state.dispensers.get(id);
-  const p = { ...data, dispenser: id, dose_id: data.dose_id ?? data.dose ?? data.id };
-  // the gateway names the dose state `state` (a name such as "fill")
-  if (p.dose_state === undefined && typeof data.state === 'string') p.dose_state = data.state;
+  const d = state.dispensers.get(data.dispenser);
+  const p = { ...data };
   if (p.dose_id !== undefined && p.target_g !== undefined) doseTargets.set(p.dose_id, p.target_g);
   if (d) {
     const s = { ...d.state };
-    for (const k of ['mass_g', 'progress_pct', 'flow_g_s', 'dose_state']) if (p[k] !== undefined) s[k] = p[k];
-    if (p.dose_id !== undefined) s.dose_id = p.dose_id;
+    // the feed delivered so far is what is on the tray: shown as the unit's mass until its next unit_state
+    if (p.delivered_g !== undefined) s.mass_g = p.delivered_g;
+    for (const k of ['progress_pct', 'dose_state', 'dose_id']) if (p[k] !== undefined) s[k] = p[k];
     if (s.mode === undefined || s.mode === 'ready') s.mode = 'dosing';
     d.state = normalize(s);
     emit('dispenser', d);

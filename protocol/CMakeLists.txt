@@ -1,4 +1,4 @@
-# Generates the register table, gateway codec, DDS IDL and register map from the one schema, at build time.
+# Generates the register table, configuration image, gateway codec and topic structs, DDS IDL and mappings, and register map from the one schema, at build time.
 find_package(Python3 REQUIRED COMPONENTS Interpreter)
 
 set(FEEDER_PROTOCOL_SCHEMA ${CMAKE_CURRENT_SOURCE_DIR}/feeder-registers.json)
@@ -14,6 +14,9 @@ set(FEEDER_PYTHON ${Python3_EXECUTABLE} CACHE INTERNAL "")
 set(FEEDER_PROTOCOL_OUTPUTS
   ${FEEDER_PROTOCOL_OUT}/feeder/proto/registers.hpp
   ${FEEDER_PROTOCOL_OUT}/feeder/proto/codec.hpp
+  ${FEEDER_PROTOCOL_OUT}/feeder/proto/config_image.hpp
+  ${FEEDER_PROTOCOL_OUT}/feeder/bus/messages.hpp
+  ${FEEDER_PROTOCOL_OUT}/feeder/dds/topic_map.hpp
   ${FEEDER_PROTOCOL_OUT}/feeder.idl
   ${FEEDER_PROTOCOL_OUT}/register-map.md)
 
@@ -22,12 +25,14 @@ add_custom_command(
   COMMAND ${Python3_EXECUTABLE} ${FEEDER_PROTOCOL_GENERATOR}
           --schema ${FEEDER_PROTOCOL_SCHEMA} --out ${FEEDER_PROTOCOL_OUT}
   DEPENDS ${FEEDER_PROTOCOL_SCHEMA} ${FEEDER_PROTOCOL_GENERATOR}
-  COMMENT "Generating the Modbus register table, codec, IDL and register map from feeder-registers.json"
+  COMMENT "Generating the Modbus register table, codec, configuration image, IDL, topic structs and their DDS mappings, and the register map from feeder-registers.json"
   VERBATIM)
 add_custom_target(feeder_protocol_generate DEPENDS ${FEEDER_PROTOCOL_OUTPUTS})
 
-# Header-only: include as "feeder/proto/registers.hpp" (freestanding, firmware and host) and
-# "feeder/proto/codec.hpp" (host). The dependency makes the headers exist before a dependent compiles.
+# Header-only: include as "feeder/proto/registers.hpp" (freestanding, firmware and host),
+# "feeder/proto/config_image.hpp" (freestanding, with the firmware core's feeder/app.hpp),
+# "feeder/proto/codec.hpp" and "feeder/bus/messages.hpp" (host), "feeder/dds/topic_map.hpp" (host,
+# with feeder_dds for feeder.h). The dependency makes the headers exist before a dependent compiles.
 add_library(feeder_protocol INTERFACE)
 target_include_directories(feeder_protocol INTERFACE ${FEEDER_PROTOCOL_OUT})
 add_dependencies(feeder_protocol feeder_protocol_generate)

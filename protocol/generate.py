@@ -279,7 +279,20 @@ def validate(doc, errors):
             if fn.lower() in IDL_KEYWORDS:
                 errors.append(f"{fw}: '{fn}' is an IDL keyword")
                 continue
-            fld = {"name": fn, "key": bool(f.get("key", False)), "description": f.get("description", "")}
+            fld = {"name": fn, "key": bool(f.get("key", False)), "description": f.get("description", ""),
+                   "local": bool(f.get("local", False))}
+            for k in ("cpp_name", "cpp_type", "cpp_default", "cpp_description"):
+                if k in f:
+                    if not isinstance(f[k], str) or not f[k]:
+                        errors.append(f"{fw}: {k} must be a non-empty string")
+                    fld[k] = f[k]
+            if fld["local"]:
+                # in the gateway's struct only, never on the wire: no IDL type, a C++ one
+                if "register" in f or "type" in f or "key" in f or "cpp_type" not in f:
+                    errors.append(f"{fw}: a local field has a cpp_type and no register, type or key")
+                    continue
+                fields.append(fld)
+                continue
             if "register" in f:
                 r = by_name.get(f["register"])
                 if r is None:
@@ -299,12 +312,128 @@ def validate(doc, errors):
                     continue
                 fld["idl"] = ty
             fields.append(fld)
-        topics.append({"name": tname, "extensibility": t.get("extensibility"), "why": t.get("why", ""),
-                       "fields": fields})
+        topic = {"name": tname, "extensibility": t.get("extensibility"), "why": t.get("why", ""),
+                 "fields": fields, "cpp": None}
+        if "cpp" in t:
+            topic["cpp"] = validate_topic_cpp(t["cpp"], topic, blocks, enums, what, errors)
+        topics.append(topic)
+
+    for blk in blocks:
+        if blk["staged"]:
+            validate_app_paths(blk, errors)
 
     return {"name": doc["schema"], "version": version, "title": doc.get("title", doc["schema"]),
             "notes": doc.get("notes", ""), "constants": constants, "enums": enums, "blocks": blocks,
             "registers": regs, "topics": topics, "max_read": max_read, "max_write": max_write}
+
+
+CPP_ID_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+APP_PATH_RE = re.compile(r"^[a-z_][a-z0-9_]*(\[\*\])?(\.[a-z_][a-z0-9_]*(\[\*\])?)*$")
+IDL_C = {"boolean": "bool", "octet": "uint8_t", "short": "int16_t", "unsigned short": "uint16_t", "long": "int32_t",
+         "unsigned long": "uint32_t", "long long": "int64_t", "unsigned long long": "uint64_t", "float": "float",
+         "double": "double"}
+
+
+def validate_topic_cpp(c, topic, blocks, enums, what, errors):
+    """The gateway's plain C++ struct of a topic: name, blocks nested whole (proto::<Block> member),
+    per field its C++ name/type/default; the DDS mappings are generated from the same list."""
+    if not isinstance(c, dict) or not isinstance(c.get("struct"), str) or not CPP_ID_RE.match(c["struct"]):
+        errors.append(f"{what}: cpp.struct must be a C++ identifier")
+        return None
+    by_block = {b["name"]: b for b in blocks}
+    nest = c.get("nest", {})
+    if not isinstance(nest, dict):
+        errors.append(f"{what}: cpp.nest must map a member name to a block")
+        nest = {}
+    nest_of = {}
+    for member, bname in nest.items():
+        if not CPP_ID_RE.match(member) or bname not in by_block:
+            errors.append(f"{what}: cpp.nest '{member}': unknown block '{bname}'")
+            continue
+        nest_of[bname] = member
+    fields = []
+    for f in topic["fields"]:
+        fw = f"{what} field '{f['name']}'"
+        r = f.get("register")
+        g = {"topic_field": f["name"], "local": f["local"], "description": f.get("cpp_description", f["description"]),
+             "member": None}
+        # a register of a nested block is that struct's member, unless cpp_name makes it one of its own
+        if r is not None and r["block"] in nest_of and "cpp_name" not in f:
+            if any(k in f for k in ("cpp_type", "cpp_default")):
+                errors.append(f"{fw}: a field of a nested block takes the block struct's type")
+            g["member"] = nest_of[r["block"]]
+            g["path"] = f"{nest_of[r['block']]}.{r['field']}"
+            g["type"] = field_ctype(r)
+        else:
+            name = f.get("cpp_name", f["name"])
+            if not CPP_ID_RE.match(name):
+                errors.append(f"{fw}: cpp_name {name!r} is not a C++ identifier")
+            g["path"] = name
+            if "cpp_type" in f:
+                g["type"] = f["cpp_type"]
+            elif r is not None:
+                g["type"] = field_ctype(r)
+            elif f["idl"].startswith("string"):
+                g["type"] = "std::string"
+            else:
+                g["type"] = IDL_C.get(f["idl"])
+            g["init"] = "" if g["type"] == "std::string" else "{}"
+            if "cpp_default" in f:
+                d = f["cpp_default"]
+                if r is not None and r["enum"]:
+                    vals = {v["name"] for v in enums[r["enum"]]["values"]}
+                    if d not in vals:
+                        errors.append(f"{fw}: cpp_default '{d}' is not a value of enum '{r['enum']}'")
+                    g["init"] = f"{{proto::{r['enum']}::k{camel(d)}}}"
+                else:
+                    g["init"] = f"{{{d}}}"
+        if not f["local"]:
+            if f["idl"] == "string":
+                errors.append(f"{fw}: an unbounded string has no mapping; give it a bound (string<N>)")
+            elif not f["idl"].startswith("string") and f["idl"] not in IDL_C:
+                errors.append(f"{fw}: IDL type {f['idl']!r} has no C mapping")
+            g["idl"] = f["idl"]
+        fields.append(g)
+    paths = [g["path"] for g in fields]
+    for dup in sorted({p for p in paths if paths.count(p) > 1}):
+        errors.append(f"{what}: C++ field '{dup}' used twice")
+    return {"struct": c["struct"], "description": c.get("description", ""), "nest": nest_of, "fields": fields}
+
+
+def validate_app_paths(blk, errors):
+    """Every register of a staged block names the firmware field it configures ("app": root.path,
+    e.g. "dose.max_dose_g"; "[*]" = every element of an array, encode reads element app_from), with
+    app = wire x app_scale; "app": null keeps it in the image only (ConfigImageOnly)."""
+    for r in blk["registers"]:
+        what = f"register '{r['name']}'"
+        if "app" not in r["raw"]:
+            errors.append(f"{what}: a staged register needs \"app\" (the firmware field, or null for image-only)")
+            continue
+        app = r["raw"]["app"]
+        scale = r["raw"].get("app_scale", 1)
+        src = r["raw"].get("app_from", 0)
+        if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not math.isfinite(scale) or scale <= 0:
+            errors.append(f"{what}: app_scale must be a positive number")
+            scale = 1
+        if isinstance(src, bool) or not isinstance(src, int) or not 0 <= src <= 15:
+            errors.append(f"{what}: app_from must be an element index 0..15")
+            src = 0
+        if app is not None:
+            if not isinstance(app, str) or not APP_PATH_RE.match(app) or app.count("[*]") > 1:
+                errors.append(f"{what}: app {app!r} must be root.member.member (one [*] at most)")
+                continue
+            if app.split(".")[0].split("[")[0] == "image_only":
+                errors.append(f"{what}: 'image_only' is the root of the null fields")
+                continue
+            if r["type"] == "f32" and scale != 1:
+                errors.append(f"{what}: an f32 register carries the firmware's value (app_scale 1)")
+            if scale != 1 and r["type"] == "u32":
+                errors.append(f"{what}: a scaled firmware value needs a 16-bit or i32 register")
+        elif "app_scale" in r["raw"] or "app_from" in r["raw"]:
+            errors.append(f"{what}: app_scale/app_from need an app field")
+        r["app"] = app
+        r["app_scale"] = scale
+        r["app_from"] = src
 
 
 def validate_register(r, j, blk, enums, claim, errors):
@@ -388,7 +517,7 @@ def validate_register(r, j, blk, enums, claim, errors):
     return {"name": rname, "field": field, "address": addr, "type": typ, "count": count,
             "words": words1 * count, "elem_words": words1, "type_code": code, "access": blk["access"],
             "table": blk["table"], "block": blk["name"], "unit": unit, "scale": scale, "min": lo, "max": hi,
-            "enum": enum, "default": default, "description": r.get("description", "")}
+            "enum": enum, "default": default, "description": r.get("description", ""), "raw": r}
 
 
 # ------------------------------------------------------------------------------------------
@@ -856,6 +985,8 @@ def gen_idl(s, h):
         o.append(f"  // {t['why']}\n" if t["why"] else "")
         o.append(f"  @{t['extensibility']}\n  struct {t['name']} {{\n")
         for f in t["fields"]:
+            if f["local"]:
+                continue  # the gateway's struct only
             key = "@key " if f["key"] else ""
             note = f["description"]
             r = f.get("register")
@@ -966,6 +1097,347 @@ def gen_markdown(s, h):
     return "".join(o)
 
 
+# ------------------------------------------------------------------------------------------
+# feeder/bus/messages.hpp (gateway): the topics as plain C++ structs
+# ------------------------------------------------------------------------------------------
+def cpp_topics(s):
+    return [t for t in s["topics"] if t["cpp"] is not None]
+
+
+def gen_messages(s):
+    o = [HEADER,
+         "// The bridge's topics as the gateway's plain C++ structs (feeder.idl's topics, same fields, gateway types),\n",
+         "// with a visitor over the fields that go on the wire; feeder/dds/topic_map.hpp maps them to the DDS types.\n",
+         "#pragma once\n#include <cstdint>\n#include <string>\n\n",
+         '#include "feeder/proto/codec.hpp"\n\n',
+         "namespace feeder::bus {\n\n"]
+    for t in cpp_topics(s):
+        c = t["cpp"]
+        if c["description"]:
+            o.append("".join(f"// {line}\n" for line in wrap(c["description"], 100)))
+        o.append(f"// Topic {t['name']} of feeder.idl.\n")
+        o.append(f"struct {c['struct']} {{\n")
+        o.append(f"    static constexpr const char* kTopic = {c_str(t['name'])};\n")
+        seen = set()
+        for g in c["fields"]:
+            if g["member"] is not None:
+                if g["member"] in seen:
+                    continue
+                seen.add(g["member"])
+                bname = next(b for b, m in c["nest"].items() if m == g["member"])
+                o.append(f"    proto::{camel(bname)} {g['member']};  // registers of block {bname}\n")
+                continue
+            note = f"  // {g['description']}" if g["description"] else ""
+            if g["local"]:
+                note = f"  // (not on the wire) {g['description']}"
+            o.append(f"    {g['type']} {g['path']}{g['init']};{note}\n")
+        o.append("};\n")
+        o.append(f"// Every field {t['name']} carries, by its IDL name, in IDL order: f(\"name\", member).\n")
+        o.append(f"template <class M, class F>\nauto visit_wire_fields(M& m, F&& f) -> decltype(static_cast<const {c['struct']}&>(m), void()) {{\n")
+        for g in c["fields"]:
+            if not g["local"]:
+                o.append(f"    f({c_str(g['topic_field'])}, m.{g['path']});\n")
+        o.append("}\n\n")
+    o.append("}  // namespace feeder::bus\n")
+    return "".join(o)
+
+
+def wrap(text, width):
+    lines, cur = [], ""
+    for w in text.split():
+        if cur and len(cur) + 1 + len(w) > width:
+            lines.append(cur)
+            cur = w
+        else:
+            cur = f"{cur} {w}" if cur else w
+    return lines + ([cur] if cur else [])
+
+
+# ------------------------------------------------------------------------------------------
+# feeder/dds/topic_map.hpp (gateway): struct <-> DDS sample, both directions
+# ------------------------------------------------------------------------------------------
+def gen_topic_map(s):
+    o = [HEADER,
+         "// The gateway's topic structs (feeder/bus/messages.hpp) to and from the DDS samples of feeder.idl's C types.\n",
+         "// Host C++ over Cyclone DDS's generated feeder.h; bounded strings are cut to their bound.\n",
+         "#pragma once\n#include <cstdint>\n#include <string>\n\n",
+         '#include "feeder.h"\n#include "feeder/bus/messages.hpp"\n#include "feeder/dds/strings.hpp"\n\n',
+         "namespace feeder::dds {\n\n"]
+    for t in cpp_topics(s):
+        c = t["cpp"]
+        dt = f"feeder_{t['name']}"
+        wire = [g for g in c["fields"] if not g["local"]]
+        o.append(f"inline {dt} to_dds(const bus::{c['struct']}& m) {{\n    {dt} s{{}};\n")
+        for g in wire:
+            if g["idl"].startswith("string"):
+                o.append(f"    put(s.{g['topic_field']}, m.{g['path']});\n")
+            else:
+                o.append(f"    s.{g['topic_field']} = static_cast<{IDL_C[g['idl']]}>(m.{g['path']});\n")
+        o.append("    return s;\n}\n")
+        o.append(f"// Fields not on the wire ({', '.join(g['path'] for g in c['fields'] if g['local']) or 'none'}) keep their defaults.\n")
+        o.append(f"inline bus::{c['struct']} from_dds(const {dt}& s) {{\n    bus::{c['struct']} m;\n")
+        for g in wire:
+            if g["idl"].startswith("string"):
+                o.append(f"    m.{g['path']} = get(s.{g['topic_field']});\n")
+            else:
+                o.append(f"    m.{g['path']} = static_cast<{g['type']}>(s.{g['topic_field']});\n")
+        o.append("    return m;\n}\n\n")
+    o.append("}  // namespace feeder::dds\n")
+    return "".join(o)
+
+
+# ------------------------------------------------------------------------------------------
+# feeder/proto/config_image.hpp (firmware): the staged configuration image <-> AppConfig
+# ------------------------------------------------------------------------------------------
+def staged_layout(s):
+    """The staged blocks' used words, in address order, as one image: (block, register, first word)."""
+    out, off = [], 0
+    for b in sorted((b for b in s["blocks"] if b["staged"]), key=lambda b: b["start"]):
+        for r in b["registers"]:
+            out.append((b, r, off + r["address"] - b["start"]))
+        off += b["words"]
+    return out, off
+
+
+def app_root(path):
+    return path.split(".")[0] if path is not None else "image_only"
+
+
+def gen_config_image(s):
+    layout, words = staged_layout(s)
+    holding = sorted((e for r in s["registers"] if r["table"] == "holding" for e in elements(r)), key=lambda e: e[1])
+    row_of = {addr: i for i, (_, addr) in enumerate(holding)}
+    if len(holding) > 255 or words > 255:
+        raise SchemaError("config image: more than 255 holding rows or image words; widen ConfigField")
+    roots = []
+    for _, r, _ in layout:
+        root = app_root(r["app"])
+        if root not in roots:
+            roots.append(root)
+    if len(roots) > 15:
+        raise SchemaError("config image: more than 15 roots")
+    scales = [1]
+    for _, r, _ in layout:
+        if r["app_scale"] not in scales:
+            scales.append(r["app_scale"])
+
+    def root_type(root):
+        return "ConfigImageOnly" if root == "image_only" else f"Root{camel(root)}"
+
+    o = [HEADER,
+         "// The staged configuration image (the staged blocks' words in address order) to and from the firmware's\n",
+         "// AppConfig: which field each register configures, in what unit, as a table in flash, and its encode/decode.\n",
+         "// Freestanding (no heap, float only); the firmware's register bank is its user.\n",
+         "#pragma once\n#include <math.h>\n#include <stddef.h>\n#include <stdint.h>\n\n#include <type_traits>\n\n",
+         '#include "feeder/app.hpp"\n#include "feeder/proto/registers.hpp"\n\n',
+         "namespace feeder {\nnamespace proto {\n\n",
+         f"constexpr uint16_t kConfigImageWords = {words};\n",
+         "// Word of each staged register in the image (array registers: the first element).\n"]
+    for _, r, off in layout:
+        o.append(f"constexpr uint16_t kImg{camel(r['name'])} = {off};\n")
+    o.append("\n// The staged registers AppConfig does not hold (\"app\": null): kept in the image only.\n")
+    o.append("struct ConfigImageOnly {\n")
+    for _, r, _ in layout:
+        if r["app"] is None:
+            d = r["default"]
+            init = "{}" if d is None else (f"{{{c_float(d)}}}" if r["type"] == "f32" else f"{{{as_int(d, '', [])}}}")
+            unit = f" [{r['unit']}]" if r["unit"] else ""
+            o.append(f"    {field_ctype(r)} {r['field']}{init};  // {r['description']}{unit}\n")
+    o.append("};\n\n")
+    o.append("// The roots' types, and a null pointer to one for the decltype of a member.\n")
+    for x in roots:
+        if x != "image_only":
+            o.append(f"using Root{camel(x)} = decltype(AppConfig::{x});\n")
+    o.append("template <class T>\nconstexpr T* kNil = nullptr;\n")
+    o.append("// Where a field lives: the AppConfig member it is under, or ConfigImageOnly.\n")
+    o.append("enum ConfigRoot : uint8_t { " + ", ".join(f"kRoot{camel(x)} = {i}" for i, x in enumerate(roots)) +
+             f", kConfigRoots = {len(roots)} }};\n")
+    o.append("""// The firmware field's C++ type, taken from the struct itself (a type the table cannot carry fails below).
+enum AppKind : uint8_t { kAppFloat = 1, kAppI16, kAppU16, kAppI32, kAppBool, kAppU8 };
+template <class T>
+constexpr uint8_t app_kind() {
+    using U = typename std::remove_cv<typename std::remove_reference<T>::type>::type;
+    return std::is_same<U, float>::value ? kAppFloat
+         : std::is_same<U, int16_t>::value ? kAppI16
+         : std::is_same<U, uint16_t>::value ? kAppU16
+         : std::is_same<U, int32_t>::value ? kAppI32
+         : std::is_same<U, bool>::value ? kAppBool
+         : (std::is_enum<U>::value && sizeof(U) == 1) ? kAppU8
+         : 0;
+}
+
+// firmware value = wire value x to_app; wire = round(firmware x to_wire) (both written out: 1 / to_app
+// in float is not always to_wire).
+struct ConfigScale {
+    float to_app, to_wire;
+};
+""")
+    o.append("constexpr ConfigScale kConfigScales[] = {" + ", ".join(f"{{{c_float(x)}, {c_float(1.0 / x)}}}" for x in scales) + "};\n\n")
+    o.append("""// One row per register element of the staged blocks, in image order.
+struct ConfigField {
+    uint16_t offset;       // bytes from the start of the root to the field
+    uint16_t stride;       // bytes between the copies of an array of structs ("[*]"), 0 for one
+    uint8_t image;         // word in the image
+    uint8_t reg;           // row in kHoldingRegisters: type, words, range
+    uint8_t root_kind;     // ConfigRoot | AppKind << 4
+    uint8_t copies_from;   // copies decode writes | copy encode reads << 4
+    uint8_t scale;         // index in kConfigScales
+};
+
+""")
+    rows, checks = [], []
+    for _, r, off in layout:
+        root = app_root(r["app"])
+        rt = root_type(root)
+        if r["app"] is None:
+            member, star = r["field"], None
+        else:
+            rest = r["app"].split(".", 1)
+            if len(rest) == 1:
+                member, star = None, None
+            else:
+                member = rest[1]
+                star = member.split("[*]")[0] if "[*]" in member else None
+        scaled = f" x {fmt_g(r['app_scale'])}" if r["app_scale"] != 1 else ""
+        for i, (_, addr) in enumerate(elements(r)):
+            if member is None:
+                desig, off_expr = None, "0"
+            else:
+                desig = member.replace("[*]", "[0]") + (f"[{i}]" if r["count"] > 1 else "")
+                off_expr = f"offsetof({rt}, {desig})"
+            obj = f"kNil<{rt}>"
+            kind = f"app_kind<{rt}>()" if desig is None else f"app_kind<decltype({obj}->{desig})>()"
+            if star is not None:
+                stride = f"sizeof({obj}->{star}[0])"
+                copies = f"sizeof({obj}->{star}) / {stride}"
+            else:
+                stride, copies = "0", "1"
+            rows.append(f"    // {r['name']}{f'[{i}]' if r['count'] > 1 else ''} -> {r['app'] or 'image_only.' + r['field']}"
+                        f"{scaled}\n"
+                        f"    {{{off_expr}, {stride}, {off + i * r['elem_words']}, {row_of[addr]}, kRoot{camel(root)} | {kind} << 4, "
+                        f"({copies}) | {r['app_from']} << 4, {scales.index(r['app_scale'])}}},\n")
+        if r["count"] > 1 and member is not None:
+            arr = member.replace("[*]", "[0]")
+            checks.append(f"static_assert(sizeof(kNil<{rt}>->{arr}) == {r['count']} * sizeof(kNil<{rt}>->{arr}[0]), "
+                          f"\"{r['name']}: {r['count']} registers for {r['app']}\");\n")
+    o.append("constexpr ConfigField kConfigFields[] = {\n" + "".join(rows) + "};\n")
+    o.append("constexpr size_t kConfigFieldCount = sizeof(kConfigFields) / sizeof(kConfigFields[0]);\n\n")
+    o.append("// An array register and the firmware array it configures have the same length.\n" + "".join(checks))
+    o.append("""
+// Each row: a type the table carries; an f32 register holds a float as it is; a scaled value is a float;
+// app_from is one of the copies; every image word is a row's.
+constexpr bool config_fields_valid() {
+    uint16_t next = 0;
+    for (size_t i = 0; i < kConfigFieldCount; ++i) {
+        const ConfigField& f = kConfigFields[i];
+        const RegisterInfo& r = kHoldingRegisters[f.reg];
+        const uint8_t kind = static_cast<uint8_t>(f.root_kind >> 4);
+        if (kind == 0 || (f.copies_from & 15) == 0 || (f.copies_from >> 4) >= (f.copies_from & 15)) return false;
+        if (r.type == kF32 && (kind != kAppFloat || f.scale != 0)) return false;
+        if (f.scale != 0 && kind != kAppFloat) return false;
+        if (f.image != next) return false;
+        next = static_cast<uint16_t>(next + r.words);
+    }
+    return next == kConfigImageWords;
+}
+static_assert(config_fields_valid(), "config image table");
+
+namespace detail {
+// A float rounded to an integer, saturated to +-2e9 first so it fits a 32-bit long. lroundf,
+// not llroundf: newlib's llroundf pulls libgcc's double-precision float -> int64 conversion.
+inline int64_t config_round_sat(float v) {
+    if (!(v >= -2.0e9f)) v = -2.0e9f;  // NaN too; the register's range clamps it next
+    if (v > 2.0e9f) v = 2.0e9f;
+    return static_cast<int64_t>(lroundf(v));
+}
+}  // namespace detail
+
+// roots[ConfigRoot] -> image. Every value is clamped to its register's range (NaN to the low end),
+// so an image is always valid on the wire. Arrays of structs: the copy app_from is encoded.
+inline void encode_config(const void* const* roots, uint16_t* img) {
+    __builtin_memset(img, 0, kConfigImageWords * sizeof(uint16_t));
+    for (const ConfigField& f : kConfigFields) {
+        const RegisterInfo& r = kHoldingRegisters[f.reg];
+        const uint8_t* src = static_cast<const uint8_t*>(roots[f.root_kind & 15]) + f.offset + (f.copies_from >> 4) * f.stride;
+        uint16_t* w = img + f.image;
+        if (r.type == kF32) {
+            float v;
+            __builtin_memcpy(&v, src, sizeof v);
+            if (!(v >= r.min_f)) v = r.min_f;
+            if (v > r.max_f) v = r.max_f;
+            const uint32_t b = f32_to_bits(v);
+            w[0] = high16(b);
+            w[1] = low16(b);
+            continue;
+        }
+        int64_t raw = 0;
+        switch (f.root_kind >> 4) {
+            case kAppFloat: {
+                float v;
+                __builtin_memcpy(&v, src, sizeof v);
+                raw = detail::config_round_sat(v * kConfigScales[f.scale].to_wire);
+                break;
+            }
+            case kAppI16: { int16_t v; __builtin_memcpy(&v, src, sizeof v); raw = v; break; }
+            case kAppU16: { uint16_t v; __builtin_memcpy(&v, src, sizeof v); raw = v; break; }
+            case kAppI32: { int32_t v; __builtin_memcpy(&v, src, sizeof v); raw = v; break; }
+            case kAppBool: { bool v; __builtin_memcpy(&v, src, sizeof v); raw = v ? 1 : 0; break; }
+            default: { uint8_t v; __builtin_memcpy(&v, src, sizeof v); raw = v; break; }
+        }
+        if (raw < r.min_raw) raw = r.min_raw;
+        if (raw > r.max_raw) raw = r.max_raw;
+        const uint32_t u = static_cast<uint32_t>(raw);
+        if (r.words == 1) {
+            w[0] = static_cast<uint16_t>(u);
+        } else {
+            w[0] = high16(u);
+            w[1] = low16(u);
+        }
+    }
+}
+
+// image -> roots[ConfigRoot]; a null root is skipped, and nothing else in the roots changes. Arrays of
+// structs: every copy gets the value.
+inline void decode_config(const uint16_t* img, void* const* roots) {
+    for (const ConfigField& f : kConfigFields) {
+        if (roots[f.root_kind & 15] == nullptr) continue;
+        const RegisterInfo& r = kHoldingRegisters[f.reg];
+        const uint16_t* w = img + f.image;
+        const uint8_t kind = static_cast<uint8_t>(f.root_kind >> 4);
+        float fv = 0.0f;
+        int64_t raw = 0;
+        if (r.type == kF32) fv = f32_from_bits(join32(w[0], w[1]));
+        else raw = raw_value(r, w);
+        // through int32: a 16-bit or i32 raw value is exact in it, and int64 -> float is a libgcc call
+        if (r.type != kF32 && kind == kAppFloat) fv = static_cast<float>(static_cast<int32_t>(raw)) * kConfigScales[f.scale].to_app;
+        for (uint8_t c = 0; c < (f.copies_from & 15); ++c) {
+            uint8_t* dst = static_cast<uint8_t*>(roots[f.root_kind & 15]) + f.offset + c * f.stride;
+            switch (kind) {
+                case kAppFloat: __builtin_memcpy(dst, &fv, sizeof fv); break;
+                case kAppI16: { const int16_t v = static_cast<int16_t>(raw); __builtin_memcpy(dst, &v, sizeof v); break; }
+                case kAppU16: { const uint16_t v = static_cast<uint16_t>(raw); __builtin_memcpy(dst, &v, sizeof v); break; }
+                case kAppI32: { const int32_t v = static_cast<int32_t>(raw); __builtin_memcpy(dst, &v, sizeof v); break; }
+                case kAppBool: { const bool v = raw != 0; __builtin_memcpy(dst, &v, sizeof v); break; }
+                default: { const uint8_t v = static_cast<uint8_t>(raw); __builtin_memcpy(dst, &v, sizeof v); break; }
+            }
+        }
+    }
+}
+
+""")
+    params = ", ".join(f"const {root_type(x)}& {x}" for x in roots)
+    o.append(f"// Typed: the firmware's configuration (and the image-only fields) -> image.\n")
+    o.append(f"inline void encode_config({params}, uint16_t* img) {{\n")
+    o.append("    const void* const roots[kConfigRoots] = {" + ", ".join(f"&{x}" for x in roots) + "};\n")
+    o.append("    encode_config(roots, img);\n}\n")
+    o.append("// Typed: image -> the AppConfig fields the schema carries (and, when given, the image-only fields).\n")
+    o.append("inline void decode_config(const uint16_t* img, AppConfig& c, ConfigImageOnly* only = nullptr) {\n")
+    o.append("    void* const roots[kConfigRoots] = {" + ", ".join("only" if x == "image_only" else f"&c.{x}" for x in roots) + "};\n")
+    o.append("    decode_config(img, roots);\n}\n\n")
+    o.append("}  // namespace proto\n}  // namespace feeder\n")
+    return "".join(o)
+
+
 def write(path, text):
     os.makedirs(os.path.dirname(path), exist_ok=True)
     tmp = path + ".tmp"
@@ -1000,6 +1472,9 @@ def main(argv):
     write(os.path.join(a.out, "feeder", "proto", "codec.hpp"), gen_codec(s))
     write(os.path.join(a.out, "feeder.idl"), gen_idl(s, h))
     write(os.path.join(a.out, "register-map.md"), gen_markdown(s, h))
+    write(os.path.join(a.out, "feeder", "bus", "messages.hpp"), gen_messages(s))
+    write(os.path.join(a.out, "feeder", "dds", "topic_map.hpp"), gen_topic_map(s))
+    write(os.path.join(a.out, "feeder", "proto", "config_image.hpp"), gen_config_image(s))
     return 0
 
 

@@ -1,6 +1,8 @@
 // Register bank of the dispenser: identify, live state, dose command, journal window, unit and broadcast commands, staged configuration.
 #include "feeder/modbus_bank.hpp"
 
+#include "feeder/proto/config_image.hpp"
+
 #include <math.h>
 #include <string.h>
 
@@ -21,6 +23,7 @@ constexpr uint16_t staged_words() {
     return n;
 }
 static_assert(staged_words() == DispenserRegisters::kConfigWords, "staged image size follows the schema");
+static_assert(p::kConfigImageWords == DispenserRegisters::kConfigWords, "the generated image is this one");
 constexpr bool staged_flags_match() {
     uint16_t count = 0;
     for (size_t i = 0; i < p::kBlockCount; ++i) count = static_cast<uint16_t>(count + ((p::kBlocks[i].flags & p::kStaged) ? 1 : 0));
@@ -58,197 +61,24 @@ uint16_t staged_index(uint16_t addr) {
     return 0;  // not reached for schema addresses
 }
 
-// ---- image access; puts clamp to the register's range so an image is always valid on the wire
-void put_int(uint16_t* img, uint16_t addr, int64_t v) {
-    const p::RegisterInfo* r = p::find_holding(addr);
-    if (v < r->min_raw) v = r->min_raw;
-    if (v > r->max_raw) v = r->max_raw;
-    uint16_t* w = img + staged_index(addr);
-    const uint32_t u = static_cast<uint32_t>(v);
-    if (r->words == 1) {
-        w[0] = static_cast<uint16_t>(u);
-    } else {
-        w[0] = p::high16(u);
-        w[1] = p::low16(u);
-    }
-}
-void put_f32(uint16_t* img, uint16_t addr, float f) {
-    const p::RegisterInfo* r = p::find_holding(addr);
-    if (!(f >= r->min_f)) f = r->min_f;  // NaN lands on the low end
-    if (f > r->max_f) f = r->max_f;
-    const uint32_t b = p::f32_to_bits(f);
-    uint16_t* w = img + staged_index(addr);
-    w[0] = p::high16(b);
-    w[1] = p::low16(b);
-}
-// A float rounded to an integer, saturated to +-2e9 first so it fits a 32-bit long. lroundf,
-// not llroundf: newlib's llroundf pulls libgcc's double-precision float -> int64 conversion.
-int64_t round_sat(float v) {
-    if (!(v >= -2.0e9f)) v = -2.0e9f;  // NaN too; put_int then clamps to the register's range
-    if (v > 2.0e9f) v = 2.0e9f;
-    return static_cast<int64_t>(lroundf(v));
-}
-// grams (firmware) -> integer milligrams (wire); seconds -> tenths
-int64_t mg(float g) { return round_sat(g * 1000.0f); }
-int64_t ds(float s) { return round_sat(s * 10.0f); }
-
+// ---- image access (the generated feeder/proto/config_image.hpp encodes and decodes it whole)
 uint16_t get_u16(const uint16_t* img, uint16_t addr) { return img[staged_index(addr)]; }
 int32_t get_i32(const uint16_t* img, uint16_t addr) {
     const uint16_t* w = img + staged_index(addr);
     return static_cast<int32_t>(p::join32(w[0], w[1]));
 }
-float get_f32(const uint16_t* img, uint16_t addr) {
-    const uint16_t* w = img + staged_index(addr);
-    return p::f32_from_bits(p::join32(w[0], w[1]));
-}
 uint32_t get_bits(const uint16_t* img, uint16_t addr) {
     const uint16_t* w = img + staged_index(addr);
     return p::join32(w[0], w[1]);
 }
-float mg_to_g(int32_t v) { return static_cast<float>(v) * 1e-3f; }
-
-// Fields of the staged blocks that are not in AppConfig, kept in the image only.
-struct UnitFields {
-    uint16_t modbus_address, default_controller, sample_period_ticks;
-    int32_t hopper_full_mg;
-};
-
-// AppConfig (plus the unit-only fields) -> image. Only at construction and for factory
-// defaults: from then on the image is the truth and AppConfig is derived from it.
-void encode(const EstimatorConfig& e, Pipeline pl, const DoseConfig& d, const UnitFields& u, uint16_t* img) {
-    memset(img, 0, DispenserRegisters::kConfigWords * sizeof(uint16_t));
-    put_int(img, p::kRegModbusAddress, u.modbus_address);
-    put_int(img, p::kRegPipeline, static_cast<int64_t>(pl));
-    put_int(img, p::kRegDefaultController, u.default_controller);
-    put_int(img, p::kRegMaxDoseMg, mg(d.max_dose_g));
-    put_int(img, p::kRegTrayCapacityMg, mg(d.tray_capacity_g));
-    put_int(img, p::kRegCycleMarginMg, mg(d.cycle_margin_g));
-    put_int(img, p::kRegMaxDurationS, round_sat(d.max_duration_s));
-    put_int(img, p::kRegVerifyTolMg, mg(d.verify_tol_g));
-    put_int(img, p::kRegMaxTopups, d.max_topups);
-    put_int(img, p::kRegSettleDs, ds(d.settle_s));
-    put_int(img, p::kRegTareDs, ds(d.tare_s));
-    put_int(img, p::kRegReleaseDs, ds(d.release_s));
-    put_int(img, p::kRegSigmaReadyMg, mg(d.sigma_ready_g));
-    put_int(img, p::kRegHopperFullMg, u.hopper_full_mg);
-    put_int(img, p::kRegSamplePeriodTicks, u.sample_period_ticks);
-
-    put_f32(img, p::kRegReferenceOffsetG, d.reference_offset_g);
-    put_f32(img, p::kRegDeadzoneDuty, d.deadzone_duty);
-    put_f32(img, p::kRegAfterS, d.after_s);
-    put_int(img, p::kRegLearnAfter, d.learn_after ? 1 : 0);
-    put_f32(img, p::kRegDribble, d.dribble);
-    put_f32(img, p::kRegNominalFlowGS, d.nominal_flow_g_s);
-    put_f32(img, p::kRegDoseGPerCount, d.g_per_count);
-
-    // one controller set on the wire: P's gain, Fuzzy-P's system, the STR's parameters; the
-    // duty limits are P's (they apply to all)
-    const ControllerConfig& cp = d.controllers[static_cast<int>(ControllerKind::kP)];
-    const FuzzySystem& fz = d.controllers[static_cast<int>(ControllerKind::kFuzzy)].fuzzy;
-    const StrParams& st = d.controllers[static_cast<int>(ControllerKind::kStr)].str;
-    put_f32(img, p::kRegKpDutyPerG, cp.kp_duty_per_g);
-    put_f32(img, p::kRegDutyMin, cp.duty_min);
-    put_f32(img, p::kRegDutyMax, cp.duty_max);
-    for (uint16_t i = 0; i < kFuzzySets; ++i) {
-        put_f32(img, static_cast<uint16_t>(p::kRegFuzzyInCenterG + 2 * i), fz.in_center_g[i]);
-        put_f32(img, static_cast<uint16_t>(p::kRegFuzzyOutCenterDuty + 2 * i), fz.out_center_duty[i]);
-        put_f32(img, static_cast<uint16_t>(p::kRegFuzzyOutLeftDuty + 2 * i), fz.out_left_duty[i]);
-        put_f32(img, static_cast<uint16_t>(p::kRegFuzzyOutRightDuty + 2 * i), fz.out_right_duty[i]);
-    }
-    put_f32(img, p::kRegFuzzyEMinG, fz.e_min_g);
-    put_f32(img, p::kRegFuzzyEMaxG, fz.e_max_g);
-    put_f32(img, p::kRegFuzzyOutMinDuty, fz.out_min_duty);
-    put_f32(img, p::kRegFuzzyOutMaxDuty, fz.out_max_duty);
-    put_int(img, p::kRegFuzzyResolution, fz.resolution);
-    put_f32(img, p::kRegStrLambda, st.lambda);
-    put_f32(img, p::kRegStrP0, st.p0);
-    put_f32(img, p::kRegStrInitDuty, st.init_duty);
-    put_int(img, p::kRegStrMinTicks, st.min_ticks);
-    put_f32(img, p::kRegStrConstraintTol, st.constraint_tol);
-    put_f32(img, p::kRegStrKmax, st.kmax);
-    put_f32(img, p::kRegStrTraceMax, st.trace_max);
-    for (uint16_t i = 0; i < 4; ++i) put_f32(img, static_cast<uint16_t>(p::kRegStrTheta0 + 2 * i), st.theta0[i]);
-    put_f32(img, p::kRegStrDitherDuty, st.dither_duty);
-
-    put_f32(img, p::kRegLinOffsetCounts, e.lin_offset_counts);
-    put_f32(img, p::kRegLinCountsPerG, e.lin_counts_per_g);
-    for (uint16_t i = 0; i < kPaperCoeffs; ++i) put_f32(img, static_cast<uint16_t>(p::kRegPaperC + 2 * i), e.paper_c[i]);
-    put_int(img, p::kRegFirTaps, e.fir_taps);
-    put_f32(img, p::kRegFirCutoffHz, e.fir_cutoff_hz);
-    for (uint16_t i = 0; i < kBestCoeffs; ++i) put_f32(img, static_cast<uint16_t>(p::kRegBestP + 2 * i), e.best_p[i]);
-    put_f32(img, p::kRegNoiseG, e.noise_g);
-    put_f32(img, p::kRegWashoutS, e.washout_s);
-    put_int(img, p::kRegFlowDelayTicks, e.flow_delay_ticks);
-    put_f32(img, p::kRegGPerCount, e.g_per_count);
-}
 
 // Image -> the AppConfig fields the schema carries; everything else in `c` is left as it was
-// (tick rates, learned after-flow count). Controller kinds are set by index.
+// (tick rates, learned after-flow count).
 void decode(const uint16_t* img, AppConfig& c) {
-    DoseConfig& d = c.dose;
-    EstimatorConfig& e = c.estimator;
-    c.pipeline = static_cast<Pipeline>(get_u16(img, p::kRegPipeline));
-    d.max_dose_g = mg_to_g(get_i32(img, p::kRegMaxDoseMg));
-    d.tray_capacity_g = mg_to_g(get_i32(img, p::kRegTrayCapacityMg));
-    d.cycle_margin_g = mg_to_g(get_i32(img, p::kRegCycleMarginMg));
-    d.max_duration_s = static_cast<float>(get_u16(img, p::kRegMaxDurationS));
-    d.verify_tol_g = static_cast<float>(get_u16(img, p::kRegVerifyTolMg)) * 1e-3f;
-    d.max_topups = static_cast<int16_t>(get_u16(img, p::kRegMaxTopups));
-    d.settle_s = static_cast<float>(get_u16(img, p::kRegSettleDs)) * 0.1f;
-    d.tare_s = static_cast<float>(get_u16(img, p::kRegTareDs)) * 0.1f;
-    d.release_s = static_cast<float>(get_u16(img, p::kRegReleaseDs)) * 0.1f;
-    d.sigma_ready_g = static_cast<float>(get_u16(img, p::kRegSigmaReadyMg)) * 1e-3f;
-
-    d.reference_offset_g = get_f32(img, p::kRegReferenceOffsetG);
-    d.deadzone_duty = get_f32(img, p::kRegDeadzoneDuty);
-    d.after_s = get_f32(img, p::kRegAfterS);
-    d.learn_after = get_u16(img, p::kRegLearnAfter) != 0;
-    d.dribble = get_f32(img, p::kRegDribble);
-    d.nominal_flow_g_s = get_f32(img, p::kRegNominalFlowGS);
-    d.g_per_count = get_f32(img, p::kRegDoseGPerCount);
-
-    for (int k = 0; k < 3; ++k) {
-        ControllerConfig& cc = d.controllers[k];
-        // controllers[] is indexed by kind: a unit that starts from factory defaults (boot
-        // from flash) would otherwise run the P law whatever controller a dose asks for
-        cc.kind = static_cast<ControllerKind>(k);
-        cc.duty_min = get_f32(img, p::kRegDutyMin);
-        cc.duty_max = get_f32(img, p::kRegDutyMax);
-        cc.kp_duty_per_g = get_f32(img, p::kRegKpDutyPerG);
-        FuzzySystem& fz = cc.fuzzy;
-        for (uint16_t i = 0; i < kFuzzySets; ++i) {
-            fz.in_center_g[i] = get_f32(img, static_cast<uint16_t>(p::kRegFuzzyInCenterG + 2 * i));
-            fz.out_center_duty[i] = get_f32(img, static_cast<uint16_t>(p::kRegFuzzyOutCenterDuty + 2 * i));
-            fz.out_left_duty[i] = get_f32(img, static_cast<uint16_t>(p::kRegFuzzyOutLeftDuty + 2 * i));
-            fz.out_right_duty[i] = get_f32(img, static_cast<uint16_t>(p::kRegFuzzyOutRightDuty + 2 * i));
-        }
-        fz.e_min_g = get_f32(img, p::kRegFuzzyEMinG);
-        fz.e_max_g = get_f32(img, p::kRegFuzzyEMaxG);
-        fz.out_min_duty = get_f32(img, p::kRegFuzzyOutMinDuty);
-        fz.out_max_duty = get_f32(img, p::kRegFuzzyOutMaxDuty);
-        fz.resolution = static_cast<int16_t>(get_u16(img, p::kRegFuzzyResolution));
-        StrParams& st = cc.str;
-        st.lambda = get_f32(img, p::kRegStrLambda);
-        st.p0 = get_f32(img, p::kRegStrP0);
-        st.init_duty = get_f32(img, p::kRegStrInitDuty);
-        st.min_ticks = static_cast<int16_t>(get_u16(img, p::kRegStrMinTicks));
-        st.constraint_tol = get_f32(img, p::kRegStrConstraintTol);
-        st.kmax = get_f32(img, p::kRegStrKmax);
-        st.trace_max = get_f32(img, p::kRegStrTraceMax);
-        for (uint16_t i = 0; i < 4; ++i) st.theta0[i] = get_f32(img, static_cast<uint16_t>(p::kRegStrTheta0 + 2 * i));
-        st.dither_duty = get_f32(img, p::kRegStrDitherDuty);
-    }
-
-    e.lin_offset_counts = get_f32(img, p::kRegLinOffsetCounts);
-    e.lin_counts_per_g = get_f32(img, p::kRegLinCountsPerG);
-    for (uint16_t i = 0; i < kPaperCoeffs; ++i) e.paper_c[i] = get_f32(img, static_cast<uint16_t>(p::kRegPaperC + 2 * i));
-    e.fir_taps = static_cast<int16_t>(get_u16(img, p::kRegFirTaps));
-    e.fir_cutoff_hz = get_f32(img, p::kRegFirCutoffHz);
-    for (uint16_t i = 0; i < kBestCoeffs; ++i) e.best_p[i] = get_f32(img, static_cast<uint16_t>(p::kRegBestP + 2 * i));
-    e.noise_g = get_f32(img, p::kRegNoiseG);
-    e.washout_s = get_f32(img, p::kRegWashoutS);
-    e.flow_delay_ticks = static_cast<int16_t>(get_u16(img, p::kRegFlowDelayTicks));
-    e.g_per_count = get_f32(img, p::kRegGPerCount);
+    p::decode_config(img, c);
+    // controllers[] is indexed by kind: a unit that starts from factory defaults (boot from
+    // flash) would otherwise run the P law whatever controller a dose asks for
+    for (int k = 0; k < 3; ++k) c.dose.controllers[k].kind = static_cast<ControllerKind>(k);
 }
 
 // The app as it was before a commit or an adoption, to put back exactly when the flash write
@@ -276,12 +106,9 @@ __attribute__((noinline)) bool controller_accepts(const ControllerConfig& c) {
 // Own frame: the 704 B of defaults must not sit in write_holding's frame under every request.
 __attribute__((noinline)) void stage_factory(uint16_t address, uint16_t* img) {
     const AppConfig defaults{};
-    UnitFields u{};
+    p::ConfigImageOnly u{};  // the schema's defaults
     u.modbus_address = address;
-    u.default_controller = p::controller::kFuzzy;
-    u.sample_period_ticks = 1;
-    u.hopper_full_mg = 0;
-    encode(defaults.estimator, defaults.pipeline, defaults.dose, u, img);
+    p::encode_config(u, defaults.pipeline, defaults.dose, defaults.estimator, img);
 }
 
 // ---- block words
@@ -302,12 +129,11 @@ DispenserRegisters::DispenserRegisters(DispenserApp& app, const UnitIdentity& id
     : app_(app), serial_(id.serial), boot_count_(id.boot_count), fw_{id.fw_major, id.fw_minor, id.fw_patch},
       hw_revision_(id.hw_revision) {
     // The running configuration becomes the active image (on the board it will come from flash).
-    UnitFields u{};
+    p::ConfigImageOnly u{};  // the schema's defaults
     u.modbus_address = id.unit_id;
-    u.default_controller = p::controller::kFuzzy;  // schema default
-    u.sample_period_ticks = 1;
-    u.hopper_full_mg = 0;
-    encode(app_.estimator().config(), app_.estimator().pipeline(), app_.dose().config(), u, active_);
+    // p::encode_config is only called here and for factory defaults: from then on the image is the
+    // truth and AppConfig is derived from it.
+    p::encode_config(u, app_.estimator().pipeline(), app_.dose().config(), app_.estimator().config(), active_);
     memcpy(staged_, active_, sizeof staged_);
     active_crc_ = image_crc(active_);
     seen_finished_ = app_.dose().finished_doses();

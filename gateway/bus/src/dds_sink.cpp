@@ -1,4 +1,4 @@
-// DdsSink and DdsCommandListener: the bridge's reports mapped field by field onto the feeder.idl topics, and commands back.
+// DdsSink and DdsCommandListener: the bridge's reports published on the feeder.idl topics (generated mappings), and commands back.
 #include "feeder/bus/dds_sink.hpp"
 
 #include <cstring>
@@ -8,13 +8,13 @@
 #include <spdlog/spdlog.h>
 
 #include "feeder/dds/strings.hpp"
+#include "feeder/dds/topic_map.hpp"
 
 namespace feeder::bus {
 
 namespace {
 
 using dds::get;
-using dds::put;
 
 // A write that fails (e.g. TIMEOUT on a full reliable history) is logged; the line thread goes on.
 template <class F>
@@ -34,106 +34,41 @@ DdsSink::DdsSink(dds_domainid_t domain, BridgeSink* next)
 DdsSink::~DdsSink() = default;
 
 void DdsSink::on_unit_identity(const UnitIdentityMsg& m) {
-    feeder_UnitIdentity s{};
-    put(s.bus, m.bus);
-    s.unit_id = static_cast<uint16_t>(m.unit);
-    s.vendor = m.id.vendor;
-    s.model = m.id.model;
-    s.hw_revision = m.id.hw_revision;
-    s.fw_major = m.id.fw_major;
-    s.fw_minor = m.id.fw_minor;
-    s.fw_patch = m.id.fw_patch;
-    s.protocol_version = m.id.protocol_version;
-    s.schema_hash = m.id.schema_hash;
-    s.serial = m.id.serial;
-    s.compatible = m.compatible;
+    const feeder_UnitIdentity s = dds::to_dds(m);
     guarded("write UnitIdentity", [&] { identity_.write(s); });
     if (next_) next_->on_unit_identity(m);
 }
 
 void DdsSink::on_unit_state(const UnitStateMsg& m) {
-    feeder_UnitState s{};
-    put(s.bus, m.bus);
-    s.unit_id = static_cast<uint16_t>(m.unit);
-    s.stamp_ns = m.stamp_ns;
-    s.online = m.online;
-    const auto& l = m.live;
-    s.mode = l.mode;
-    s.dose_state = l.dose_state;
-    s.fault_bits = l.fault_bits;
-    s.last_fault = l.last_fault;
-    s.mass_raw_mg = l.mass_raw_mg;
-    s.mass_filtered_mg = l.mass_filtered_mg;
-    s.mass_sigma_mg = l.mass_sigma_mg;
-    s.flow_mg_s = l.flow_mg_s;
-    s.hopper_mg = l.hopper_mg;
-    s.duty = static_cast<float>(l.duty);
-    s.pitch = static_cast<float>(l.pitch);
-    s.roll = static_cast<float>(l.roll);
-    s.dose_id = l.dose_id;
-    s.doses_finished = l.doses_finished;
-    s.uptime_s = l.uptime_s;
-    s.time_s = l.time_s;
+    const feeder_UnitState s = dds::to_dds(m);
     guarded("write UnitState", [&] { state_.write(s); });
     if (next_) next_->on_unit_state(m);
 }
 
 void DdsSink::on_dose_progress(const DoseProgressMsg& m) {
-    feeder_DoseProgress s{};
-    put(s.bus, m.bus);
-    s.unit_id = static_cast<uint16_t>(m.unit);
-    s.dose_id = m.dose_id;
-    s.stamp_ns = m.stamp_ns;
-    s.dose_state = m.dose_state;
-    s.status = m.status;
-    s.target_mg = m.target_mg;
-    s.delivered_mg = m.delivered_mg;
-    s.progress = static_cast<float>(m.progress);
-    s.elapsed_ds = m.elapsed_ds;
+    const feeder_DoseProgress s = dds::to_dds(m);
     guarded("write DoseProgress", [&] { progress_.write(s); });
     if (next_) next_->on_dose_progress(m);
 }
 
 void DdsSink::on_dose_result(const DoseResultMsg& m) {
-    feeder_DoseResult s{};
-    put(s.bus, m.bus);
-    s.unit_id = static_cast<uint16_t>(m.unit);
-    s.dose_id = m.dose_id;
-    s.journal_sequence = m.journal_sequence;
-    s.target_mg = m.target_mg;
-    s.delivered_mg = m.delivered_mg;
-    s.status = m.status;
-    s.fault = m.fault;
-    s.controller = m.controller;
-    s.cycles = m.cycles;
-    s.start_s = m.start_s;
-    s.duration_ds = m.duration_ds;
+    const feeder_DoseResult s = dds::to_dds(m);
     guarded("write DoseResult", [&] { result_.write(s); });
     // The dose is over: its DoseProgress instance is done (the writer need not keep it). A dose
     // that never ran has no such instance; Cyclone's refusal then is expected and ignored.
-    feeder_DoseProgress key{};
-    put(key.bus, m.bus);
-    key.unit_id = s.unit_id;
+    DoseProgressMsg key;
+    key.bus = m.bus;
+    key.unit = m.unit;
     key.dose_id = m.dose_id;
     try {
-        progress_.unregister(key);
+        progress_.unregister(dds::to_dds(key));
     } catch (const std::exception&) {
     }
     if (next_) next_->on_dose_result(m);
 }
 
 void DdsSink::on_bus_health(const BusHealthMsg& m) {
-    feeder_BusHealth s{};
-    put(s.bus, m.bus);
-    s.stamp_ns = m.stamp_ns;
-    s.units_configured = static_cast<uint16_t>(m.units_configured);
-    s.units_online = static_cast<uint16_t>(m.units_online);
-    s.units_incompatible = static_cast<uint16_t>(m.units_incompatible);
-    s.requests = static_cast<uint32_t>(m.requests);
-    s.timeouts = static_cast<uint32_t>(m.timeouts);
-    s.crc_errors = static_cast<uint32_t>(m.crc_errors);
-    s.exceptions = static_cast<uint32_t>(m.exceptions);
-    s.poll_period_ms = m.poll_period_ms;
+    const feeder_BusHealth s = dds::to_dds(m);
     guarded("write BusHealth", [&] { health_.write(s); });
     if (next_) next_->on_bus_health(m);
 }
@@ -169,13 +104,7 @@ void DdsCommandListener::on_command(const dds::Sample<feeder_DoseCommandMsg>& s)
     if (age_ns > DDS_SECS(30))
         spdlog::warn("dds: dose {} on unit {} arrived {:.0f} s after it was written", c.dose_id, c.unit_id,
                      static_cast<double>(age_ns) / 1e9);
-    DoseRequest r;
-    r.bus = bus_;
-    r.unit = c.unit_id;
-    r.dose_id = c.dose_id;
-    r.target_mg = c.target_mg;
-    r.controller = c.controller;
-    r.flags = c.flags;
+    DoseRequest r = dds::from_dds(c);
     try {
         const SubmitResult res = bridge_.submit_dose(r);
         spdlog::info("dds: dose {} on unit {} ({} mg): {}", r.dose_id, r.unit, r.target_mg, to_string(res));

@@ -10,103 +10,21 @@
 
 #include "feeder/dds/dds.hpp"
 #include "feeder/dds/strings.hpp"
+#include "feeder/dds/topic_map.hpp"
 #include "feeder/service/dose_link.hpp"
 
 namespace feeder::service {
 
 namespace {
 
-using dds::get;
+using dds::from_dds;
 using dds::put;
 
-bus::UnitStateMsg from_dds(const feeder_UnitState& s) {
-    bus::UnitStateMsg m;
-    m.bus = get(s.bus);
-    m.unit = s.unit_id;
-    m.stamp_ns = s.stamp_ns;
-    m.online = s.online;
-    auto& l = m.live;
-    l.mode = s.mode;
-    l.dose_state = s.dose_state;
-    l.fault_bits = s.fault_bits;
-    l.last_fault = s.last_fault;
-    l.mass_raw_mg = s.mass_raw_mg;
-    l.mass_filtered_mg = s.mass_filtered_mg;
-    l.mass_sigma_mg = s.mass_sigma_mg;
-    l.flow_mg_s = s.flow_mg_s;
-    l.hopper_mg = s.hopper_mg;
-    l.duty = s.duty;
-    l.pitch = s.pitch;
-    l.roll = s.roll;
-    l.dose_id = s.dose_id;
-    l.doses_finished = s.doses_finished;
-    l.uptime_s = s.uptime_s;
-    l.time_s = s.time_s;
-    return m;
-}
-
-bus::DoseProgressMsg from_dds(const feeder_DoseProgress& s) {
-    bus::DoseProgressMsg m;
-    m.bus = get(s.bus);
-    m.unit = s.unit_id;
-    m.dose_id = s.dose_id;
-    m.stamp_ns = s.stamp_ns;
-    m.dose_state = s.dose_state;
-    m.status = s.status;
-    m.target_mg = s.target_mg;
-    m.delivered_mg = s.delivered_mg;
-    m.progress = s.progress;
-    m.elapsed_ds = s.elapsed_ds;
-    return m;
-}
-
-bus::DoseResultMsg from_dds(const feeder_DoseResult& s) {
-    bus::DoseResultMsg m;
-    m.bus = get(s.bus);
-    m.unit = s.unit_id;
-    m.dose_id = s.dose_id;
-    m.journal_sequence = s.journal_sequence;
-    m.target_mg = s.target_mg;
-    m.delivered_mg = s.delivered_mg;
-    m.status = s.status;
-    m.fault = s.fault;
-    m.controller = s.controller;
-    m.cycles = s.cycles;
-    m.start_s = s.start_s;
-    m.duration_ds = s.duration_ds;
-    return m;
-}
-
-bus::UnitIdentityMsg from_dds(const feeder_UnitIdentity& s) {
-    bus::UnitIdentityMsg m;
-    m.bus = get(s.bus);
-    m.unit = s.unit_id;
-    m.id.vendor = s.vendor;
-    m.id.model = s.model;
-    m.id.hw_revision = s.hw_revision;
-    m.id.fw_major = s.fw_major;
-    m.id.fw_minor = s.fw_minor;
-    m.id.fw_patch = s.fw_patch;
-    m.id.protocol_version = s.protocol_version;
-    m.id.schema_hash = s.schema_hash;
-    m.id.serial = s.serial;
-    m.compatible = s.compatible;
+// The identify field that did not match is the bridge's finding, not on the wire: "ok" tells a
+// compatible unit from one whose reason is unknown here.
+bus::UnitIdentityMsg identity_from_dds(const feeder_UnitIdentity& s) {
+    bus::UnitIdentityMsg m = from_dds(s);
     m.mismatch = s.compatible ? "ok" : "";
-    return m;
-}
-
-bus::BusHealthMsg from_dds(const feeder_BusHealth& s) {
-    bus::BusHealthMsg m;
-    m.bus = get(s.bus);
-    m.stamp_ns = s.stamp_ns;
-    m.units_configured = s.units_configured;
-    m.units_online = s.units_online;
-    m.units_incompatible = s.units_incompatible;
-    m.requests = s.requests;
-    m.timeouts = s.timeouts;
-    m.crc_errors = s.crc_errors;
-    m.exceptions = s.exceptions;
-    m.poll_period_ms = s.poll_period_ms;
     return m;
 }
 
@@ -146,7 +64,7 @@ public:
               if (s.valid()) forward([m = from_dds(s.value), this] { sink_.on_dose_result(m); });
           }),
           identity_loop_(identity_r_, [this](const dds::Sample<feeder_UnitIdentity>& s) {
-              if (s.valid()) forward([m = from_dds(s.value), this] { sink_.on_unit_identity(m); });
+              if (s.valid()) forward([m = identity_from_dds(s.value), this] { sink_.on_unit_identity(m); });
           }),
           health_loop_(health_r_, [this](const dds::Sample<feeder_BusHealth>& s) {
               if (s.valid()) forward([m = from_dds(s.value), this] { sink_.on_bus_health(m); });
@@ -162,13 +80,7 @@ public:
     }
 
     void send(const bus::DoseRequest& r) override {
-        feeder_DoseCommandMsg c{};
-        put(c.bus, r.bus);
-        c.unit_id = static_cast<uint16_t>(r.unit);
-        c.dose_id = r.dose_id;
-        c.target_mg = r.target_mg;
-        c.controller = r.controller;
-        c.flags = r.flags;
+        const feeder_DoseCommandMsg c = dds::to_dds(r);
         try {
             cmd_.write(c);
         } catch (const std::exception& e) {

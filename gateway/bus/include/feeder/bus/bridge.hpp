@@ -11,62 +11,14 @@
 #include <vector>
 
 #include "feeder/bus/dose_store.hpp"
+#include "feeder/bus/messages.hpp"
 #include "feeder/proto/codec.hpp"
 
 namespace feeder::bus {
 
-// ---- what the bridge reports (shaped after feeder.idl so a DDS sink maps them field by field)
-
-struct UnitIdentityMsg {
-    std::string bus;
-    int unit = 0;
-    proto::Identify id;
-    bool compatible = false;
-    std::string mismatch;  // identify field that did not match ("ok" when compatible)
-};
-
-struct UnitStateMsg {
-    std::string bus;
-    int unit = 0;
-    uint64_t stamp_ns = 0;  // gateway time of the poll, ns since the Unix epoch
-    bool online = false;    // false: the poll failed, `live` is the last one answered
-    proto::LiveState live;
-};
-
-struct DoseProgressMsg {
-    std::string bus;
-    int unit = 0;
-    uint32_t dose_id = 0;
-    uint64_t stamp_ns = 0;
-    uint16_t dose_state = 0, status = 0;
-    int32_t target_mg = 0, delivered_mg = 0;
-    double progress = 0;  // %
-    uint32_t elapsed_ds = 0;
-};
-
-// The one final record of a commanded dose. outcome: delivered / aborted / failed (the unit's
-// journal entry, with the mass it measured) or, from the bridge, rejected (the unit refused the
-// command: reason is its start_result; or the unit is incompatible), cancelled (a stop-all came
-// before the unit started it), unknown (the evidence is gone: journal wiped or rolled over).
-struct DoseResultMsg {
-    std::string bus;
-    int unit = 0;
-    uint32_t dose_id = 0;
-    uint32_t journal_sequence = 0;
-    int32_t target_mg = 0, delivered_mg = 0;
-    uint16_t status = 0, fault = 0, controller = 0, cycles = 0;
-    uint32_t start_s = 0, duration_ds = 0;
-    std::string outcome, reason;
-    int attempts = 0;  // writes of the command, same id each time
-};
-
-struct BusHealthMsg {
-    std::string bus;
-    uint64_t stamp_ns = 0;
-    int units_configured = 0, units_online = 0, units_incompatible = 0;
-    uint64_t requests = 0, timeouts = 0, crc_errors = 0, exceptions = 0, bad_frames = 0, retries = 0;
-    uint32_t poll_period_ms = 0;  // measured time for one round of all units
-};
+// ---- what the bridge reports (UnitIdentityMsg, UnitStateMsg, DoseProgressMsg, DoseResultMsg,
+// BusHealthMsg) and the command it takes (DoseRequest) are feeder-registers.json's topics as plain
+// structs, generated into feeder/bus/messages.hpp with their DDS mappings (feeder/dds/topic_map.hpp)
 
 struct BridgeEvent {
     enum class Level { kInfo, kWarn, kError };
@@ -109,15 +61,6 @@ struct BridgeConfig {
     std::vector<LineConfig> lines;
     std::filesystem::path state_dir;
     std::chrono::milliseconds health_period{1000};
-};
-
-struct DoseRequest {
-    std::string bus;  // empty: the bridge's only line
-    int unit = 0;
-    uint32_t dose_id = 0;  // chosen by the commander; unique per (bus, unit)
-    int32_t target_mg = 0;
-    uint16_t controller = proto::controller::kFuzzy;
-    uint16_t flags = 0;  // dose_flags (auto_release)
 };
 
 enum class SubmitResult {

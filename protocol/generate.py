@@ -380,7 +380,7 @@ def validate_topic_cpp(c, topic, blocks, enums, what, errors):
             g["init"] = "" if g["type"] == "std::string" else "{}"
             if "cpp_default" in f:
                 d = f["cpp_default"]
-                if r is not None and r["enum"]:
+                if r is not None and r["enum"] in enums:  # an unknown enum is the register's error already
                     vals = {v["name"] for v in enums[r["enum"]]["values"]}
                     if d not in vals:
                         errors.append(f"{fw}: cpp_default '{d}' is not a value of enum '{r['enum']}'")

@@ -1156,6 +1156,16 @@ def wrap(text, width):
 # ------------------------------------------------------------------------------------------
 # feeder/dds/topic_map.hpp (gateway): struct <-> DDS sample, both directions
 # ------------------------------------------------------------------------------------------
+def topic_copy(g, to_wire):
+    """One field's assignment in to_dds (to_wire) or from_dds: strings through put/get (cut to their bound),
+    numbers cast to the receiving side's type."""
+    wire, plain = f"s.{g['topic_field']}", f"m.{g['path']}"
+    if g["idl"].startswith("string"):
+        return f"    put({wire}, {plain});\n" if to_wire else f"    {plain} = get({wire});\n"
+    dst, src, ty = (wire, plain, IDL_C[g["idl"]]) if to_wire else (plain, wire, g["type"])
+    return f"    {dst} = static_cast<{ty}>({src});\n"
+
+
 def gen_topic_map(s):
     o = [HEADER,
          "// The gateway's topic structs (feeder/bus/messages.hpp) to and from the DDS samples of feeder.idl's C types.\n",
@@ -1167,20 +1177,13 @@ def gen_topic_map(s):
         c = t["cpp"]
         dt = f"feeder_{t['name']}"
         wire = [g for g in c["fields"] if not g["local"]]
+        local = ", ".join(g["path"] for g in c["fields"] if g["local"]) or "none"
         o.append(f"inline {dt} to_dds(const bus::{c['struct']}& m) {{\n    {dt} s{{}};\n")
-        for g in wire:
-            if g["idl"].startswith("string"):
-                o.append(f"    put(s.{g['topic_field']}, m.{g['path']});\n")
-            else:
-                o.append(f"    s.{g['topic_field']} = static_cast<{IDL_C[g['idl']]}>(m.{g['path']});\n")
+        o.extend(topic_copy(g, True) for g in wire)
         o.append("    return s;\n}\n")
-        o.append(f"// Fields not on the wire ({', '.join(g['path'] for g in c['fields'] if g['local']) or 'none'}) keep their defaults.\n")
+        o.append(f"// Fields not on the wire ({local}) keep their defaults.\n")
         o.append(f"inline bus::{c['struct']} from_dds(const {dt}& s) {{\n    bus::{c['struct']} m;\n")
-        for g in wire:
-            if g["idl"].startswith("string"):
-                o.append(f"    m.{g['path']} = get(s.{g['topic_field']});\n")
-            else:
-                o.append(f"    m.{g['path']} = static_cast<{g['type']}>(s.{g['topic_field']});\n")
+        o.extend(topic_copy(g, False) for g in wire)
         o.append("    return m;\n}\n\n")
     o.append("}  // namespace feeder::dds\n")
     return "".join(o)
@@ -1232,6 +1235,21 @@ def gen_config_image(s):
          '#include "feeder/app.hpp"\n#include "feeder/proto/registers.hpp"\n\n',
          "namespace feeder {\nnamespace proto {\n\n",
          f"constexpr uint16_t kConfigImageWords = {words};\n",
+         "// The staged blocks in address order: the image is their words, one block after the other.\n",
+         "constexpr uint8_t kConfigImageBlocks[] = {" +
+         ", ".join(f"kBlock{camel(b['name'])}" for b in sorted((b for b in s["blocks"] if b["staged"]),
+                                                                key=lambda b: b["start"])) + "};\n",
+         """// Word in the image of an address in a staged block (0 for any other address: callers pass staged ones).
+constexpr uint16_t config_image_word(uint16_t addr) {
+    uint16_t off = 0;
+    for (uint8_t b : kConfigImageBlocks) {
+        const BlockInfo& bi = kBlocks[b];
+        if (addr >= bi.first && addr < bi.first + bi.words) return static_cast<uint16_t>(off + (addr - bi.first));
+        off = static_cast<uint16_t>(off + bi.words);
+    }
+    return 0;
+}
+""",
          "// Word of each staged register in the image (array registers: the first element).\n"]
     for _, r, off in layout:
         o.append(f"constexpr uint16_t kImg{camel(r['name'])} = {off};\n")
@@ -1314,7 +1332,8 @@ struct ConfigField {
                 stride, copies = "0", "1"
             rows.append(f"    // {r['name']}{f'[{i}]' if r['count'] > 1 else ''} -> {r['app'] or 'image_only.' + r['field']}"
                         f"{scaled}\n"
-                        f"    {{{off_expr}, {stride}, {off + i * r['elem_words']}, {row_of[addr]}, kRoot{camel(root)} | {kind} << 4, "
+                        f"    {{{off_expr}, {stride}, {off + i * r['elem_words']}, {row_of[addr]},\n"
+                        f"     kRoot{camel(root)} | {kind} << 4, "
                         f"({copies}) | {r['app_from']} << 4, {scales.index(r['app_scale'])}}},\n")
         if r["count"] > 1 and member is not None:
             arr = member.replace("[*]", "[0]")
@@ -1325,7 +1344,7 @@ struct ConfigField {
     o.append("// An array register and the firmware array it configures have the same length.\n" + "".join(checks))
     o.append("""
 // Each row: a type the table carries; an f32 register holds a float as it is; a scaled value is a float;
-// app_from is one of the copies; every image word is a row's.
+// app_from is one of the copies; every image word is a row's, at its register's place in the staged blocks.
 constexpr bool config_fields_valid() {
     uint16_t next = 0;
     for (size_t i = 0; i < kConfigFieldCount; ++i) {
@@ -1335,7 +1354,7 @@ constexpr bool config_fields_valid() {
         if (kind == 0 || (f.copies_from & 15) == 0 || (f.copies_from >> 4) >= (f.copies_from & 15)) return false;
         if (r.type == kF32 && (kind != kAppFloat || f.scale != 0)) return false;
         if (f.scale != 0 && kind != kAppFloat) return false;
-        if (f.image != next) return false;
+        if (f.image != next || f.image != config_image_word(r.address)) return false;
         next = static_cast<uint16_t>(next + r.words);
     }
     return next == kConfigImageWords;
@@ -1440,6 +1459,12 @@ inline void decode_config(const uint16_t* img, void* const* roots) {
 
 def write(path, text):
     os.makedirs(os.path.dirname(path), exist_ok=True)
+    try:
+        with open(path, encoding="utf-8", newline="") as f:
+            if f.read() == text:
+                return  # unchanged: its time stays, so the build (restat) recompiles none of its users
+    except OSError:
+        pass
     tmp = path + ".tmp"
     with open(tmp, "w", encoding="utf-8", newline="\n") as f:
         f.write(text)

@@ -66,6 +66,8 @@ target_compile_definitions(unit_tests PRIVATE
   FEEDER_PROTOCOL_SCHEMA="${CMAKE_SOURCE_DIR}/protocol/feeder-registers.json"
   FEEDER_PROTOCOL_GENERATOR="${CMAKE_SOURCE_DIR}/protocol/generate.py"
   FEEDER_PYTHON="${FEEDER_PYTHON}")
+# unit/test_protocol_one_source.cpp: the generated topic mappings need the idlc-generated feeder.h.
+target_link_libraries(unit_tests PRIVATE feeder_dds)
 
 # DDS tests: two processes on loopback with the test-only Cyclone configuration.
 target_link_libraries(functional_tests PRIVATE feeder_dds)

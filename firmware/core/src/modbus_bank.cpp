@@ -1,8 +1,6 @@
 // Register bank of the dispenser: identify, live state, dose command, journal window, unit and broadcast commands, staged configuration.
 #include "feeder/modbus_bank.hpp"
 
-#include "feeder/proto/config_image.hpp"
-
 #include <math.h>
 #include <string.h>
 
@@ -14,24 +12,8 @@ namespace p = proto;
 
 namespace {
 
-// ---- layout of the staged configuration image: the staged blocks' used words, in address order
-constexpr uint8_t kStagedBlocks[] = {p::kBlockConfigUnit, p::kBlockConfigDose, p::kBlockConfigController,
-                                     p::kBlockConfigCalibration};
-constexpr uint16_t staged_words() {
-    uint16_t n = 0;
-    for (uint8_t b : kStagedBlocks) n = static_cast<uint16_t>(n + p::kBlocks[b].words);
-    return n;
-}
-static_assert(staged_words() == DispenserRegisters::kConfigWords, "staged image size follows the schema");
-static_assert(p::kConfigImageWords == DispenserRegisters::kConfigWords, "the generated image is this one");
-constexpr bool staged_flags_match() {
-    uint16_t count = 0;
-    for (size_t i = 0; i < p::kBlockCount; ++i) count = static_cast<uint16_t>(count + ((p::kBlocks[i].flags & p::kStaged) ? 1 : 0));
-    for (uint8_t b : kStagedBlocks)
-        if ((p::kBlocks[b].flags & p::kStaged) == 0) return false;
-    return count == sizeof(kStagedBlocks);
-}
-static_assert(staged_flags_match(), "kStagedBlocks lists exactly the schema's staged blocks");
+// The staged configuration image (DispenserRegisters::kConfigWords): its layout, encode and decode are generated
+// in feeder/proto/config_image.hpp.
 constexpr uint16_t max_block_words() {
     uint16_t m = 0;
     for (size_t i = 0; i < p::kBlockCount; ++i) m = p::kBlocks[i].words > m ? p::kBlocks[i].words : m;
@@ -50,25 +32,14 @@ static_assert(static_cast<int>(StartResult::kNotReady) == p::start_result::kNotR
 static_assert(static_cast<int>(ControllerKind::kStr) == p::controller::kStr, "controller");
 static_assert(static_cast<int>(Pipeline::kUncompensated) == p::pipeline::kUncompensated, "pipeline");
 
-// Index of a staged register's first word in the image (the address is a mapped staged one).
-uint16_t staged_index(uint16_t addr) {
-    uint16_t off = 0;
-    for (uint8_t b : kStagedBlocks) {
-        const p::BlockInfo& bi = p::kBlocks[b];
-        if (addr >= bi.first && addr < bi.first + bi.words) return static_cast<uint16_t>(off + (addr - bi.first));
-        off = static_cast<uint16_t>(off + bi.words);
-    }
-    return 0;  // not reached for schema addresses
-}
-
-// ---- image access (the generated feeder/proto/config_image.hpp encodes and decodes it whole)
-uint16_t get_u16(const uint16_t* img, uint16_t addr) { return img[staged_index(addr)]; }
+// ---- image access by register address (the generated feeder/proto/config_image.hpp encodes and decodes it whole)
+uint16_t get_u16(const uint16_t* img, uint16_t addr) { return img[p::config_image_word(addr)]; }
 int32_t get_i32(const uint16_t* img, uint16_t addr) {
-    const uint16_t* w = img + staged_index(addr);
+    const uint16_t* w = img + p::config_image_word(addr);
     return static_cast<int32_t>(p::join32(w[0], w[1]));
 }
 uint32_t get_bits(const uint16_t* img, uint16_t addr) {
-    const uint16_t* w = img + staged_index(addr);
+    const uint16_t* w = img + p::config_image_word(addr);
     return p::join32(w[0], w[1]);
 }
 
@@ -225,7 +196,7 @@ void DispenserRegisters::fill(uint8_t block, uint16_t* w) const {
         case p::kBlockConfigController:
         case p::kBlockConfigCalibration:
             // reads return the staged copy; it equals the active one until a write
-            memcpy(w, staged_ + staged_index(b.first), b.words * sizeof(uint16_t));
+            memcpy(w, staged_ + p::config_image_word(b.first), b.words * sizeof(uint16_t));
             break;
         case p::kBlockDoseResult:
             put32(w, p::kRegResDoseId - b.first, res_dose_id_);
@@ -370,7 +341,7 @@ uint8_t DispenserRegisters::write_holding(uint16_t addr, uint16_t count, const u
         case p::kBlockConfigDose:
         case p::kBlockConfigController:
         case p::kBlockConfigCalibration:
-            memcpy(staged_ + staged_index(addr), v, count * sizeof(uint16_t));
+            memcpy(staged_ + p::config_image_word(addr), v, count * sizeof(uint16_t));
             cfg_state_ = p::config_state::kStaged;
             return kMbOk;
         case p::kBlockDoseCommand: {
@@ -464,20 +435,8 @@ bool DispenserRegisters::adopt_active(const uint16_t* image, uint32_t generation
     // The record passed its CRC, but it is checked as a master's write would be: every value
     // in its register's range (a default controller past the array, an address the slave
     // cannot take would otherwise be taken as they are).
-    uint16_t off = 0;
-    for (uint8_t b : kStagedBlocks) {
-        const p::BlockInfo& bi = p::kBlocks[b];
-        for (uint16_t a = bi.first; a < bi.first + bi.words;) {
-            const p::RegisterInfo* r = p::find_holding(a);
-            if (r == nullptr) {
-                ++a;
-                continue;
-            }
-            if (!p::valid_value(*r, image + off + (a - bi.first))) return false;
-            a = static_cast<uint16_t>(a + r->words);
-        }
-        off = static_cast<uint16_t>(off + bi.words);
-    }
+    for (const p::ConfigField& f : p::kConfigFields)  // every register element of the image
+        if (!p::valid_value(p::kHoldingRegisters[f.reg], image + f.image)) return false;
     const uint16_t addr = get_u16(image, p::kRegModbusAddress);
     if (addr < 1 || addr > 247) return false;
     app_.config(before_cfg());

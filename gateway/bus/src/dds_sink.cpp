@@ -18,42 +18,34 @@ using dds::get;
 
 // A write that fails (e.g. TIMEOUT on a full reliable history) is logged; the line thread goes on.
 template <class F>
-void guarded(const char* what, F f) {
+void guarded(const char* topic, F f) {
     try {
         f();
     } catch (const std::exception& e) {
-        spdlog::warn("dds: {}: {}", what, e.what());
+        spdlog::warn("dds: write {}: {}", topic, e.what());
     }
 }
 
 }  // namespace
+
+// One report on its topic (the generated mapping), then on to `next` as well.
+template <class Msg, class Writer>
+void DdsSink::publish(Writer& writer, const Msg& m, void (BridgeSink::*pass_on)(const Msg&)) {
+    guarded(Msg::kTopic, [&] { writer.write(dds::to_dds(m)); });
+    if (next_) (next_->*pass_on)(m);
+}
 
 DdsSink::DdsSink(dds_domainid_t domain, BridgeSink* next)
     : pp_(domain), identity_(pp_), state_(pp_), progress_(pp_), result_(pp_), health_(pp_), next_(next) {}
 
 DdsSink::~DdsSink() = default;
 
-void DdsSink::on_unit_identity(const UnitIdentityMsg& m) {
-    const feeder_UnitIdentity s = dds::to_dds(m);
-    guarded("write UnitIdentity", [&] { identity_.write(s); });
-    if (next_) next_->on_unit_identity(m);
-}
-
-void DdsSink::on_unit_state(const UnitStateMsg& m) {
-    const feeder_UnitState s = dds::to_dds(m);
-    guarded("write UnitState", [&] { state_.write(s); });
-    if (next_) next_->on_unit_state(m);
-}
-
-void DdsSink::on_dose_progress(const DoseProgressMsg& m) {
-    const feeder_DoseProgress s = dds::to_dds(m);
-    guarded("write DoseProgress", [&] { progress_.write(s); });
-    if (next_) next_->on_dose_progress(m);
-}
+void DdsSink::on_unit_identity(const UnitIdentityMsg& m) { publish(identity_, m, &BridgeSink::on_unit_identity); }
+void DdsSink::on_unit_state(const UnitStateMsg& m) { publish(state_, m, &BridgeSink::on_unit_state); }
+void DdsSink::on_dose_progress(const DoseProgressMsg& m) { publish(progress_, m, &BridgeSink::on_dose_progress); }
 
 void DdsSink::on_dose_result(const DoseResultMsg& m) {
-    const feeder_DoseResult s = dds::to_dds(m);
-    guarded("write DoseResult", [&] { result_.write(s); });
+    guarded(DoseResultMsg::kTopic, [&] { result_.write(dds::to_dds(m)); });
     // The dose is over: its DoseProgress instance is done (the writer need not keep it). A dose
     // that never ran has no such instance; Cyclone's refusal then is expected and ignored.
     DoseProgressMsg key;
@@ -67,11 +59,7 @@ void DdsSink::on_dose_result(const DoseResultMsg& m) {
     if (next_) next_->on_dose_result(m);
 }
 
-void DdsSink::on_bus_health(const BusHealthMsg& m) {
-    const feeder_BusHealth s = dds::to_dds(m);
-    guarded("write BusHealth", [&] { health_.write(s); });
-    if (next_) next_->on_bus_health(m);
-}
+void DdsSink::on_bus_health(const BusHealthMsg& m) { publish(health_, m, &BridgeSink::on_bus_health); }
 
 void DdsSink::on_event(const BridgeEvent& e) {
     if (next_) next_->on_event(e);  // events have no topic (yet): log only

@@ -4,6 +4,7 @@
 
 #include "feeder/app.hpp"
 #include "feeder/modbus_rtu.hpp"
+#include "feeder/proto/config_image.hpp"
 #include "feeder/proto/registers.hpp"
 
 namespace feeder {
@@ -49,7 +50,7 @@ protected:
 
 class DispenserRegisters final : public RegisterBank {
 public:
-    static constexpr uint16_t kConfigWords = 166;  // staged blocks' registers, in address order
+    static constexpr uint16_t kConfigWords = proto::kConfigImageWords;  // staged blocks' registers, in address order
 
     DispenserRegisters(DispenserApp& app, const UnitIdentity& id);
 

@@ -33,6 +33,9 @@ public:
     const dds::Participant& participant() const noexcept { return pp_; }
 
 private:
+    template <class Msg, class Writer>
+    void publish(Writer& writer, const Msg& m, void (BridgeSink::*pass_on)(const Msg&));
+
     dds::Participant pp_;
     dds::Writer<feeder_UnitIdentity> identity_;
     dds::Writer<feeder_UnitState> state_;

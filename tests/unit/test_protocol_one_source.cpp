@@ -1,0 +1,218 @@
+// One source for each contract: every field the generator lists round-trips struct -> DDS -> struct and image -> AppConfig -> image.
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <array>
+#include <cstdint>
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <type_traits>
+#include <vector>
+
+#include "feeder/app.hpp"
+#include "feeder/bus/messages.hpp"
+#include "feeder/dds/topic_map.hpp"
+#include "feeder/proto/config_image.hpp"
+
+namespace proto = feeder::proto;
+namespace bus = feeder::bus;
+using nlohmann::json;
+
+namespace {
+
+json read_schema() {
+    std::ifstream in(FEEDER_PROTOCOL_SCHEMA);
+    return json::parse(in);
+}
+
+// A topic's fields that go on the wire, by IDL name, read from the schema itself and not from the generator's output.
+std::vector<std::string> schema_wire_fields(const std::string& topic) {
+    const json doc = read_schema();
+    std::vector<std::string> names;
+    for (const auto& t : doc.at("topics"))
+        if (t.at("name") == topic)
+            for (const auto& field : t.at("fields"))
+                if (!field.value("local", false)) names.push_back(field.at("name"));
+    return names;
+}
+
+// Gives every wire field a value of its own (its position, 1-based; strings "f<n>"), so a field that a mapping
+// drops, or crosses with another, in either direction shows in the round trip.
+struct FillDistinct {
+    int n = 0;
+    std::vector<std::string> names;
+    template <class T>
+    void operator()(const char* name, T& v) {
+        ++n;
+        names.emplace_back(name);
+        if constexpr (std::is_same_v<T, std::string>)
+            v = "f" + std::to_string(n);
+        else if constexpr (std::is_same_v<T, bool>)
+            v = (n % 2) == 1;
+        else
+            v = static_cast<T>(n);  // small integers: exact in every wire type, float included
+    }
+};
+
+// The wire fields' values as text, in visit order.
+struct DumpValues {
+    std::vector<std::string> values;
+    template <class T>
+    void operator()(const char*, const T& v) {
+        if constexpr (std::is_same_v<T, std::string>)
+            values.push_back(v);
+        else
+            values.push_back(std::to_string(v));
+    }
+};
+
+template <class Msg>
+void expect_dds_round_trip() {
+    SCOPED_TRACE(Msg::kTopic);
+    Msg m;
+    FillDistinct fill;
+    bus::visit_wire_fields(m, fill);
+    // the struct's wire fields are the schema's topic fields, same names, same order
+    EXPECT_EQ(fill.names, schema_wire_fields(Msg::kTopic));
+    const Msg back = feeder::dds::from_dds(feeder::dds::to_dds(m));
+    DumpValues sent, received;
+    bus::visit_wire_fields(m, sent);
+    bus::visit_wire_fields(back, received);
+    EXPECT_EQ(sent.values, received.values);
+}
+
+// Bytes of a firmware field of the kind the configuration table records.
+size_t kind_bytes(uint8_t kind) {
+    switch (kind) {
+        case proto::kAppFloat:
+        case proto::kAppI32: return 4;
+        case proto::kAppI16:
+        case proto::kAppU16: return 2;
+        default: return 1;
+    }
+}
+
+// An image with a distinct value in range in every register element: f32 registers a fraction of their range,
+// integer ones (scaled or not) an offset from their low end small enough to be exact as grams in a float.
+std::vector<uint16_t> distinct_image() {
+    std::vector<uint16_t> img(proto::kConfigImageWords, 0);
+    for (size_t i = 0; i < proto::kConfigFieldCount; ++i) {
+        const proto::ConfigField& f = proto::kConfigFields[i];
+        const proto::RegisterInfo& r = proto::kHoldingRegisters[f.reg];
+        uint16_t* w = img.data() + f.image;
+        uint32_t bits = 0;
+        if (r.type == proto::kF32) {
+            bits = proto::f32_to_bits(r.min_f + (r.max_f - r.min_f) * static_cast<float>(i + 1) / 256.0f);
+        } else {
+            const int64_t span = std::min<int64_t>(r.max_raw - r.min_raw, 100000);
+            bits = static_cast<uint32_t>(r.min_raw + static_cast<int64_t>(i + 1) % (span + 1));
+        }
+        if (r.words == 1) {
+            w[0] = static_cast<uint16_t>(bits);
+        } else {
+            w[0] = proto::high16(bits);
+            w[1] = proto::low16(bits);
+        }
+    }
+    return img;
+}
+
+// The table's roots of one configuration: where each row's field lives.
+std::array<const uint8_t*, proto::kConfigRoots> roots_of(const feeder::AppConfig& c, const proto::ConfigImageOnly& u) {
+    std::array<const uint8_t*, proto::kConfigRoots> r{};
+    r[proto::kRootImageOnly] = reinterpret_cast<const uint8_t*>(&u);
+    r[proto::kRootPipeline] = reinterpret_cast<const uint8_t*>(&c.pipeline);
+    r[proto::kRootDose] = reinterpret_cast<const uint8_t*>(&c.dose);
+    r[proto::kRootEstimator] = reinterpret_cast<const uint8_t*>(&c.estimator);
+    return r;
+}
+
+}  // namespace
+
+// Every topic the generator gives a struct: each wire field, listed by the generated visitor, goes to the
+// idlc-generated C type and back unchanged; the fields that are not on the wire keep their defaults.
+TEST(OneSource, TopicStructsRoundTripThroughDds) {
+    expect_dds_round_trip<bus::UnitIdentityMsg>();
+    expect_dds_round_trip<bus::UnitStateMsg>();
+    expect_dds_round_trip<bus::DoseProgressMsg>();
+    expect_dds_round_trip<bus::DoseResultMsg>();
+    expect_dds_round_trip<bus::BusHealthMsg>();
+    expect_dds_round_trip<bus::DoseRequest>();
+
+    bus::DoseResultMsg r;
+    r.outcome = "delivered";
+    r.attempts = 3;
+    const bus::DoseResultMsg back = feeder::dds::from_dds(feeder::dds::to_dds(r));
+    EXPECT_EQ(back.outcome, "");
+    EXPECT_EQ(back.attempts, 0);
+    // the schema's cpp_default
+    EXPECT_EQ(bus::DoseRequest{}.controller, proto::controller::kFuzzy);
+}
+
+// Bus names are bounded on the wire (string<32>): cut to the bound, never past it.
+TEST(OneSource, BoundedStringsAreCutToTheirBound) {
+    bus::BusHealthMsg m;
+    m.bus = std::string(40, 'b');
+    EXPECT_EQ(feeder::dds::from_dds(feeder::dds::to_dds(m)).bus, std::string(32, 'b'));
+}
+
+// Every register of the staged blocks, as the generated table lists it: image -> AppConfig -> image gives the
+// image back, and AppConfig -> image -> AppConfig every field (every copy of an array of structs) back.
+TEST(OneSource, ConfigImageRoundTripsThroughAppConfig) {
+    const std::vector<uint16_t> img = distinct_image();
+    feeder::AppConfig cfg;
+    proto::ConfigImageOnly only;
+    proto::decode_config(img.data(), cfg, &only);
+    std::vector<uint16_t> back(proto::kConfigImageWords, 0xFFFF);
+    proto::encode_config(only, cfg.pipeline, cfg.dose, cfg.estimator, back.data());
+    for (size_t i = 0; i < proto::kConfigFieldCount; ++i) {
+        const proto::ConfigField& f = proto::kConfigFields[i];
+        for (int k = 0; k < proto::kHoldingRegisters[f.reg].words; ++k)
+            EXPECT_EQ(back[f.image + k], img[f.image + k]) << "row " << i << ", register 0x" << std::hex
+                                                           << proto::kHoldingRegisters[f.reg].address;
+    }
+    EXPECT_EQ(back, img);
+
+    feeder::AppConfig again;
+    proto::ConfigImageOnly only_again;
+    proto::decode_config(back.data(), again, &only_again);
+    const auto a = roots_of(cfg, only);
+    const auto b = roots_of(again, only_again);
+    for (size_t i = 0; i < proto::kConfigFieldCount; ++i) {
+        const proto::ConfigField& f = proto::kConfigFields[i];
+        const int root = f.root_kind & 15;
+        const size_t bytes = kind_bytes(static_cast<uint8_t>(f.root_kind >> 4));
+        for (int c = 0; c < (f.copies_from & 15); ++c) {
+            const size_t at = f.offset + static_cast<size_t>(c) * f.stride;
+            EXPECT_EQ(std::memcmp(a[root] + at, b[root] + at, bytes), 0) << "row " << i << ", copy " << c;
+            // an array of structs: decode gives every copy the one value on the wire
+            EXPECT_EQ(std::memcmp(a[root] + at, a[root] + f.offset, bytes), 0) << "row " << i << ", copy " << c;
+        }
+    }
+}
+
+// A staged register that names no firmware field (nor "app": null for the image only) is refused by the
+// generator: a field added to the configuration blocks cannot be forgotten by the firmware's encode/decode.
+TEST(OneSource, StagedRegisterWithoutAppFieldIsRefused) {
+    json doc = read_schema();
+    for (auto& b : doc["blocks"])
+        if (b["name"] == "config_unit") b["registers"][0].erase("app");
+    const auto dir = std::filesystem::temp_directory_path() / ("feeder-one-source-" + std::to_string(::getpid()));
+    std::filesystem::create_directories(dir);
+    std::ofstream(dir / "schema.json") << doc.dump();
+    const std::string cmd = std::string("\"") + FEEDER_PYTHON + "\" \"" + FEEDER_PROTOCOL_GENERATOR + "\" --check --schema \"" +
+                            (dir / "schema.json").string() + "\" 2>&1";
+    std::string out;
+    if (FILE* p = ::popen(cmd.c_str(), "r")) {
+        for (int ch; (ch = std::fgetc(p)) != EOF;) out.push_back(static_cast<char>(ch));
+        EXPECT_NE(::pclose(p), 0) << out;
+    }
+    std::filesystem::remove_all(dir);
+    EXPECT_NE(out.find("'modbus_address'"), std::string::npos) << out;
+    EXPECT_NE(out.find("\"app\""), std::string::npos) << out;
+}

@@ -1108,7 +1108,7 @@ def gen_messages(s):
     o = [HEADER,
          "// The bridge's topics as the gateway's plain C++ structs (feeder.idl's topics, same fields, gateway types),\n",
          "// with a visitor over the fields that go on the wire; feeder/dds/topic_map.hpp maps them to the DDS types.\n",
-         "#pragma once\n#include <cstdint>\n#include <string>\n\n",
+         "#pragma once\n#include <cstdint>\n#include <string>\n#include <type_traits>\n\n",
          '#include "feeder/proto/codec.hpp"\n\n',
          "namespace feeder::bus {\n\n"]
     for t in cpp_topics(s):
@@ -1133,7 +1133,8 @@ def gen_messages(s):
             o.append(f"    {g['type']} {g['path']}{g['init']};{note}\n")
         o.append("};\n")
         o.append(f"// Every field {t['name']} carries, by its IDL name, in IDL order: f(\"name\", member).\n")
-        o.append(f"template <class M, class F>\nauto visit_wire_fields(M& m, F&& f) -> decltype(static_cast<const {c['struct']}&>(m), void()) {{\n")
+        o.append(f"template <class M, class F>\nstd::enable_if_t<std::is_same_v<std::remove_const_t<M>, {c['struct']}>> "
+                 f"visit_wire_fields(M& m, F&& f) {{\n")
         for g in c["fields"]:
             if not g["local"]:
                 o.append(f"    f({c_str(g['topic_field'])}, m.{g['path']});\n")
@@ -1290,7 +1291,8 @@ struct ConfigScale {
     float to_app, to_wire;
 };
 """)
-    o.append("constexpr ConfigScale kConfigScales[] = {" + ", ".join(f"{{{c_float(x)}, {c_float(1.0 / x)}}}" for x in scales) + "};\n\n")
+    pairs = ", ".join(f"{{{c_float(x)}, {c_float(1.0 / x)}}}" for x in scales)
+    o.append(f"constexpr ConfigScale kConfigScales[] = {{{pairs}}};\n\n")
     o.append("""// One row per register element of the staged blocks, in image order.
 struct ConfigField {
     uint16_t offset;       // bytes from the start of the root to the field
@@ -1451,7 +1453,8 @@ inline void decode_config(const uint16_t* img, void* const* roots) {
     o.append("    encode_config(roots, img);\n}\n")
     o.append("// Typed: image -> the AppConfig fields the schema carries (and, when given, the image-only fields).\n")
     o.append("inline void decode_config(const uint16_t* img, AppConfig& c, ConfigImageOnly* only = nullptr) {\n")
-    o.append("    void* const roots[kConfigRoots] = {" + ", ".join("only" if x == "image_only" else f"&c.{x}" for x in roots) + "};\n")
+    targets = ", ".join("only" if x == "image_only" else f"&c.{x}" for x in roots)
+    o.append(f"    void* const roots[kConfigRoots] = {{{targets}}};\n")
     o.append("    decode_config(img, roots);\n}\n\n")
     o.append("}  // namespace proto\n}  // namespace feeder\n")
     return "".join(o)

@@ -205,8 +205,8 @@ TEST(OneSource, StagedRegisterWithoutAppFieldIsRefused) {
     const auto dir = std::filesystem::temp_directory_path() / ("feeder-one-source-" + std::to_string(::getpid()));
     std::filesystem::create_directories(dir);
     std::ofstream(dir / "schema.json") << doc.dump();
-    const std::string cmd = std::string("\"") + FEEDER_PYTHON + "\" \"" + FEEDER_PROTOCOL_GENERATOR + "\" --check --schema \"" +
-                            (dir / "schema.json").string() + "\" 2>&1";
+    const std::string cmd = std::string("\"") + FEEDER_PYTHON + "\" \"" + FEEDER_PROTOCOL_GENERATOR +
+                            "\" --check --schema \"" + (dir / "schema.json").string() + "\" 2>&1";
     std::string out;
     if (FILE* p = ::popen(cmd.c_str(), "r")) {
         for (int ch; (ch = std::fgetc(p)) != EOF;) out.push_back(static_cast<char>(ch));

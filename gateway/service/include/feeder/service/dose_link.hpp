@@ -1,6 +1,6 @@
 // The gateway's side of the bridges: commands out (doses, stop-all) and the bridges' reports in.
 //
-// Inbound reports use the bridge's own message types (feeder::bus::*Msg, shaped after feeder.idl),
+// Inbound reports use the bridge's own message types (feeder::bus::*Msg, generated from the register schema with feeder.idl),
 // delivered to a bus::BridgeSink, so the core reads the same structs whether they came over DDS
 // or from a Bridge in the same process (tests).
 #pragma once

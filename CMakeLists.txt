@@ -21,9 +21,10 @@ if(CCACHE_PROGRAM)
 endif()
 
 if(FEEDER_SANITIZE)
-  # -fno-sanitize-recover: undefined behaviour fails the test that hits it, it is not just printed
-  add_compile_options(-fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer)
-  add_link_options(-fsanitize=address,undefined)
+  # -fno-sanitize-recover: undefined behaviour fails the test that hits it, it is not just printed.
+  # -fno-sanitize=vptr: the firmware is built without RTTI (as on the chip), which the vptr check needs.
+  add_compile_options(-fsanitize=address,undefined -fno-sanitize-recover=all -fno-sanitize=vptr -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=address,undefined -fno-sanitize=vptr)
 endif()
 
 add_compile_options(-Wall -Wextra)

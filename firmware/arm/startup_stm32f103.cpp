@@ -17,8 +17,7 @@ void Default_Handler() noexcept;
 // ------------------------------------------------------------------ fault / unused IRQs
 namespace {
 [[noreturn]] void halt() {
-    for (;;) {
-    }
+    for (;;) {}
 }
 }  // namespace
 
@@ -39,8 +38,7 @@ extern "C" __attribute__((used)) void Default_Handler() noexcept {
 }
 
 // Weak so the board layer overrides any of them just by defining a function of the same name.
-#define FEEDER_WEAK_HANDLER(name) \
-    extern "C" void name() noexcept __attribute__((weak, alias("Default_Handler")))
+#define FEEDER_WEAK_HANDLER(name) extern "C" void name() noexcept __attribute__((weak, alias("Default_Handler")))
 
 FEEDER_WEAK_HANDLER(NMI_Handler);
 FEEDER_WEAK_HANDLER(HardFault_Handler);
@@ -121,7 +119,10 @@ __attribute__((section(".isr_vector"), used)) constexpr VectorTable kVectorTable
         MemManage_Handler,
         BusFault_Handler,
         UsageFault_Handler,
-        nullptr, nullptr, nullptr, nullptr,  // reserved
+        nullptr,
+        nullptr,
+        nullptr,
+        nullptr,  // reserved
         SVC_Handler,
         DebugMon_Handler,
         nullptr,  // reserved
@@ -129,20 +130,48 @@ __attribute__((section(".isr_vector"), used)) constexpr VectorTable kVectorTable
         SysTick_Handler,
     },
     {
-        WWDG_IRQHandler,          PVD_IRQHandler,           TAMPER_IRQHandler,
-        RTC_IRQHandler,           FLASH_IRQHandler,         RCC_IRQHandler,
-        EXTI0_IRQHandler,         EXTI1_IRQHandler,         EXTI2_IRQHandler,
-        EXTI3_IRQHandler,         EXTI4_IRQHandler,         DMA1_Channel1_IRQHandler,
-        DMA1_Channel2_IRQHandler, DMA1_Channel3_IRQHandler, DMA1_Channel4_IRQHandler,
-        DMA1_Channel5_IRQHandler, DMA1_Channel6_IRQHandler, DMA1_Channel7_IRQHandler,
-        ADC1_2_IRQHandler,        USB_HP_CAN1_TX_IRQHandler, USB_LP_CAN1_RX0_IRQHandler,
-        CAN1_RX1_IRQHandler,      CAN1_SCE_IRQHandler,      EXTI9_5_IRQHandler,
-        TIM1_BRK_IRQHandler,      TIM1_UP_IRQHandler,       TIM1_TRG_COM_IRQHandler,
-        TIM1_CC_IRQHandler,       TIM2_IRQHandler,          TIM3_IRQHandler,
-        TIM4_IRQHandler,          I2C1_EV_IRQHandler,       I2C1_ER_IRQHandler,
-        I2C2_EV_IRQHandler,       I2C2_ER_IRQHandler,       SPI1_IRQHandler,
-        SPI2_IRQHandler,          USART1_IRQHandler,        USART2_IRQHandler,
-        USART3_IRQHandler,        EXTI15_10_IRQHandler,     RTC_Alarm_IRQHandler,
+        WWDG_IRQHandler,
+        PVD_IRQHandler,
+        TAMPER_IRQHandler,
+        RTC_IRQHandler,
+        FLASH_IRQHandler,
+        RCC_IRQHandler,
+        EXTI0_IRQHandler,
+        EXTI1_IRQHandler,
+        EXTI2_IRQHandler,
+        EXTI3_IRQHandler,
+        EXTI4_IRQHandler,
+        DMA1_Channel1_IRQHandler,
+        DMA1_Channel2_IRQHandler,
+        DMA1_Channel3_IRQHandler,
+        DMA1_Channel4_IRQHandler,
+        DMA1_Channel5_IRQHandler,
+        DMA1_Channel6_IRQHandler,
+        DMA1_Channel7_IRQHandler,
+        ADC1_2_IRQHandler,
+        USB_HP_CAN1_TX_IRQHandler,
+        USB_LP_CAN1_RX0_IRQHandler,
+        CAN1_RX1_IRQHandler,
+        CAN1_SCE_IRQHandler,
+        EXTI9_5_IRQHandler,
+        TIM1_BRK_IRQHandler,
+        TIM1_UP_IRQHandler,
+        TIM1_TRG_COM_IRQHandler,
+        TIM1_CC_IRQHandler,
+        TIM2_IRQHandler,
+        TIM3_IRQHandler,
+        TIM4_IRQHandler,
+        I2C1_EV_IRQHandler,
+        I2C1_ER_IRQHandler,
+        I2C2_EV_IRQHandler,
+        I2C2_ER_IRQHandler,
+        SPI1_IRQHandler,
+        SPI2_IRQHandler,
+        USART1_IRQHandler,
+        USART2_IRQHandler,
+        USART3_IRQHandler,
+        EXTI15_10_IRQHandler,
+        RTC_Alarm_IRQHandler,
         USBWakeUp_IRQHandler,
     },
 };
@@ -195,17 +224,11 @@ extern "C" int* __errno() {
 }
 
 // A pure virtual call is a bug; libstdc++'s version would print through stdio and abort.
-extern "C" void __cxa_pure_virtual() {
-    halt();
-}
+extern "C" void __cxa_pure_virtual() { halt(); }
 
 // Virtual destructors make GCC emit "deleting destructors" that reference operator delete even
 // though nothing is ever deleted. Defining them here keeps libstdc++'s (and free()) out.
 // No operator new is defined on purpose: a `new` pulls libstdc++'s, hence malloc, and fails
 // check_elf.sh.
-void operator delete(void* /*p*/) noexcept {
-    halt();
-}
-void operator delete(void* /*p*/, size_t /*size*/) noexcept {
-    halt();
-}
+void operator delete(void* /*p*/) noexcept { halt(); }
+void operator delete(void* /*p*/, size_t /*size*/) noexcept { halt(); }

@@ -68,9 +68,10 @@ int main(int argc, char** argv) {
                           r.seconds, r.seconds > 0 ? r.doses / r.seconds : 0.0);
             return std::string(buf);
         };
-        std::printf("{\"bench\": \"store_dose_insert\", \"journal\": \"wal\", \"dir\": \"%s\",\n"
-                    " \"synchronous_full\": %s,\n \"synchronous_normal\": %s}\n",
-                    dir.string().c_str(), obj(full).c_str(), obj(normal).c_str());
+        std::printf(
+            "{\"bench\": \"store_dose_insert\", \"journal\": \"wal\", \"dir\": \"%s\",\n"
+            " \"synchronous_full\": %s,\n \"synchronous_normal\": %s}\n",
+            dir.string().c_str(), obj(full).c_str(), obj(normal).c_str());
         return 0;
     } catch (const std::exception& e) {
         std::fprintf(stderr, "bench_store: %s\n", e.what());

@@ -92,8 +92,7 @@ inline std::vector<nlohmann::json> read_json_lines(const std::filesystem::path& 
         if (line.empty() || line[0] != '{') continue;
         try {
             out.push_back(nlohmann::json::parse(line));
-        } catch (const std::exception&) {
-        }
+        } catch (const std::exception&) {}
     }
     return out;
 }

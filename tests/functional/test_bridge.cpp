@@ -40,8 +40,8 @@ struct SitlLine {
         if (pid == 0) {
             const std::string scen = std::string(FEEDER_SCENARIO_DIR) + "/paper-lab.json";
             const std::string dur = std::to_string(duration_s);
-            std::vector<const char*> argv = {FEEDER_SITL_EXE, "--bus", bus.c_str(), "--units", units.c_str(),
-                                             "--scenario", scen.c_str(), "--duration", dur.c_str()};
+            std::vector<const char*> argv = {FEEDER_SITL_EXE, "--bus",      bus.c_str(),  "--units",  units.c_str(),
+                                             "--scenario",    scen.c_str(), "--duration", dur.c_str()};
             if (!faults.empty()) {
                 argv.push_back("--faults");
                 argv.push_back(faults.c_str());
@@ -50,7 +50,8 @@ struct SitlLine {
             execv(FEEDER_SITL_EXE, const_cast<char* const*>(argv.data()));
             _exit(127);
         }
-        for (int i = 0; i < 600 && !fs::is_symlink(bus); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+        for (int i = 0; i < 600 && !fs::is_symlink(bus); ++i)
+            std::this_thread::sleep_for(std::chrono::milliseconds(50));
     }
     ~SitlLine() {
         if (pid > 0) {
@@ -211,7 +212,11 @@ TEST(Bridge, IdentifiesTwoUnitsAndDeliversSixDosesExactlyOnce) {
     std::vector<uint32_t> ids;
     {
         Bridge bridge(config_for(sitl.bus, dir.path / "state", {1, 2}), sink);
-        ASSERT_TRUE(wait_for([&] { return identified(sink, {1, 2}); }, std::chrono::seconds(20)))
+        ASSERT_TRUE(wait_for(
+            [&] {
+                return identified(sink, {1, 2});
+            },
+            std::chrono::seconds(20)))
             << "both units identified and polled";
         sink.with([](RecordingSink& r) {
             EXPECT_EQ(r.identity[1].id.serial, 0x5101u);
@@ -320,8 +325,8 @@ TEST(Bridge, FaultyLineAndRestartStillEndEveryDoseExactlyOnce) {
     // the restarted bridge reports none of those the first one did
     for (auto& [id, v] : first.results) EXPECT_EQ(second.results.count(id), 0u) << "dose " << id << " reported twice";
     std::printf("%s\n", counts_json("faults", first, &second, ids).c_str());
-    std::printf("{\"test\":\"faults\",\"final_before_restart\":%zu,\"final_after_restart\":%zu,\"seconds\":%.1f}\n", before,
-                second.results.size(), std::chrono::duration<double>(Clock::now() - t0).count());
+    std::printf("{\"test\":\"faults\",\"final_before_restart\":%zu,\"final_after_restart\":%zu,\"seconds\":%.1f}\n",
+                before, second.results.size(), std::chrono::duration<double>(Clock::now() - t0).count());
 }
 
 // The two crash windows of a send, made by hand: "sent" on disk but the write never made (must be
@@ -473,7 +478,8 @@ TEST(FeederBridgeCli, DosesFromTheCommandLineAndNeverTwice) {
     SitlLine sitl(dir.path.string(), "3", "", 60);
     ASSERT_TRUE(fs::is_symlink(sitl.bus));
     const std::string cmd = std::string(FEEDER_BRIDGE_EXE) + " --bus " + sitl.bus + " --units 3 --state " +
-                            (dir.path / "state").string() + " --dose 3:77:2000:p --exit-when-done --exit-after 40 2>/dev/null";
+                            (dir.path / "state").string() +
+                            " --dose 3:77:2000:p --exit-when-done --exit-after 40 2>/dev/null";
     auto run = [](const std::string& c) {
         std::string out;
         FILE* p = popen(c.c_str(), "r");

@@ -21,7 +21,6 @@
 #include "feeder/dds/dds.hpp"
 #include "proc_support.hpp"
 
-
 namespace {
 
 namespace fs = std::filesystem;
@@ -89,8 +88,10 @@ TEST(FeederBridgeDds, DoseCommandOverDdsGivesExactlyOneDeliveredResult) {
         const auto drain = [&] {
             for (const auto& s : results.take())
                 if (s.valid() && str(s.value.bus) == bus_name) {
-                    if (s.value.dose_id == cmd.dose_id) mine.push_back(s.value);
-                    else ++foreign;
+                    if (s.value.dose_id == cmd.dose_id)
+                        mine.push_back(s.value);
+                    else
+                        ++foreign;
                 }
             for (const auto& s : states.take())
                 if (s.valid() && str(s.value.bus) == bus_name && s.value.unit_id == 1) {
@@ -143,4 +144,3 @@ TEST(FeederBridgeDds, DoseCommandOverDdsGivesExactlyOneDeliveredResult) {
     EXPECT_NE(out.find("\"dose_id\":4242"), std::string::npos) << "the log output stays with --dds";
     fs::remove_all(dir);
 }
-

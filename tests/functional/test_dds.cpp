@@ -113,7 +113,8 @@ std::optional<T> wait_for_bus(Reader<T>& reader, const std::string& bus, std::ch
     for (;;) {
         for (const Sample<T>& s : reader.take())
             if (s.valid() && bus == s.value.bus) return s.value;
-        const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now());
+        const auto left =
+            std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now());
         if (left <= 0ms) return std::nullopt;
         reader.wait_for_data(left);
     }
@@ -131,10 +132,9 @@ bool write_byte(int fd, char c) { return write(fd, &c, 1) == 1; }
 
 bool result_equal(const feeder_DoseResult& a, const feeder_DoseResult& b) {
     return std::strcmp(a.bus, b.bus) == 0 && a.unit_id == b.unit_id && a.dose_id == b.dose_id &&
-           a.journal_sequence == b.journal_sequence && a.target_mg == b.target_mg &&
-           a.delivered_mg == b.delivered_mg && a.status == b.status && a.fault == b.fault &&
-           a.controller == b.controller && a.cycles == b.cycles && a.start_s == b.start_s &&
-           a.duration_ds == b.duration_ds;
+           a.journal_sequence == b.journal_sequence && a.target_mg == b.target_mg && a.delivered_mg == b.delivered_mg &&
+           a.status == b.status && a.fault == b.fault && a.controller == b.controller && a.cycles == b.cycles &&
+           a.start_s == b.start_s && a.duration_ds == b.duration_ds;
 }
 
 // Exit codes of the child, so the parent's failure message says which step failed.

@@ -1,7 +1,6 @@
 // Fault soak: 1,000 doses to 4 SITL units through corrupted/dropped frames, unit resets and two bridge kills, against ground truth.
 #include <gtest/gtest.h>
 
-
 #include <fcntl.h>
 #include <signal.h>
 #include <sys/wait.h>
@@ -63,24 +62,26 @@ TEST(FaultSoak, ThousandDosesThroughFaultsResetsAndBridgeKills) {
     fs::create_directories(dir);
     const fs::path bus = dir / "bus", truth = dir / "truth.jsonl", state = dir / "state", sitl_log = dir / "sitl.log";
 
-    const pid_t sitl = spawn({FEEDER_SITL_EXE, "--bus", bus.string(), "--units", "1-4", "--scenario",
-                              std::string(FEEDER_SCENARIO_DIR) + "/paper-lab.json", "--seed", "7", "--speed", "20",
-                              "--faults", "corrupt=0.02,drop=0.05,reset=0.0002", "--truth", truth.string(),
-                              "--duration", "900"},
-                             dir / "sitl.out", sitl_log);
+    const pid_t sitl =
+        spawn({FEEDER_SITL_EXE, "--bus", bus.string(), "--units", "1-4", "--scenario",
+               std::string(FEEDER_SCENARIO_DIR) + "/paper-lab.json", "--seed", "7", "--speed", "20", "--faults",
+               "corrupt=0.02,drop=0.05,reset=0.0002", "--truth", truth.string(), "--duration", "900"},
+              dir / "sitl.out", sitl_log);
     ASSERT_GT(sitl, 0);
     for (int i = 0; i < 600 && !fs::is_symlink(bus); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(50));
     ASSERT_TRUE(fs::is_symlink(bus));
 
     // ids 1..1000 round-robin over units 1..4, 1000..3000 mg, auto-release
-    std::vector<std::string> bridge_args = {FEEDER_BRIDGE_EXE, "--bus", bus.string(), "--units", "1-4", "--state",
-                                            state.string(), "--auto-release", "--exit-when-done", "--log-level", "warn"};
+    std::vector<std::string> bridge_args = {
+        FEEDER_BRIDGE_EXE, "--bus",          bus.string(),       "--units",     "1-4", "--state",
+        state.string(),    "--auto-release", "--exit-when-done", "--log-level", "warn"};
     std::map<int, int> unit_of, target_of;
     for (int id = 1; id <= kDoses; ++id) {
         unit_of[id] = (id - 1) % kUnits + 1;
         target_of[id] = 1000 + (id * 397) % 2001;
         bridge_args.push_back("--dose");
-        bridge_args.push_back(std::to_string(unit_of[id]) + ":" + std::to_string(id) + ":" + std::to_string(target_of[id]));
+        bridge_args.push_back(std::to_string(unit_of[id]) + ":" + std::to_string(id) + ":" +
+                              std::to_string(target_of[id]));
     }
 
     // three bridge runs on one state directory: the first two killed (-9) at different points
@@ -133,7 +134,8 @@ TEST(FaultSoak, ThousandDosesThroughFaultsResetsAndBridgeKills) {
         }
         if (n == 0) {
             // persisted, then killed before it was printed: the bridge's documented window
-            if (stored.count(id)) ++lost_report;
+            if (stored.count(id))
+                ++lost_report;
             else {
                 ++missing;
                 ADD_FAILURE() << "dose " << id << " has no final record";
@@ -213,7 +215,8 @@ TEST(FaultSoak, ThousandDosesThroughFaultsResetsAndBridgeKills) {
     c["sitl"] = sitl_stats;
     c["wall_s"] = std::chrono::duration<double>(Clock::now() - t_start).count();
     std::printf("%s\n", c.dump().c_str());
-    if (!HasFailure()) fs::remove_all(dir);
-    else std::printf("kept %s\n", dir.c_str());
+    if (!HasFailure())
+        fs::remove_all(dir);
+    else
+        std::printf("kept %s\n", dir.c_str());
 }
-

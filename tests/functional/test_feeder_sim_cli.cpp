@@ -57,7 +57,8 @@ TEST(FeederSimCli, BadScenarioExitsTwoNamingTheFieldAndWritesNothing) {
 
 TEST(FeederSimCli, CalibrateWritesAFileTheFirmwareConfigurationLoads) {
     const std::string d = tmpdir();
-    const CliRun r = sh("calibrate --scenario " + std::string(FEEDER_SCENARIO_DIR) + "/still.json --method lm --out " + d + "/cal.json");
+    const CliRun r = sh("calibrate --scenario " + std::string(FEEDER_SCENARIO_DIR) + "/still.json --method lm --out " +
+                        d + "/cal.json");
     ASSERT_EQ(r.code, 0) << r.out;
     const feeder::EstimatorConfig c = feeder::sim::load_calibration(d + "/cal.json");
     EXPECT_NEAR(c.lin_counts_per_g, 420.0f, 2.0f);

@@ -19,7 +19,6 @@
 #include "http_support.hpp"
 #include "proc_support.hpp"
 
-
 namespace {
 
 namespace fs = std::filesystem;
@@ -52,14 +51,14 @@ public:
         }
         std::ofstream(dir_ / "farm.json") << farm.dump(2);
         const std::string scen = FEEDER_SCENARIO_DIR;
-        sitl_a_.start({FEEDER_SITL_EXE, "--bus", (dir_ / "line-a").string(), "--units", "1-3", "--scenario",
-                       scen + "/paper-lab.json", "--speed", "3", "--seed", "11", "--truth",
-                       (dir_ / "truth-a.jsonl").string()},
-                      dir_ / "sitl-a.log");
-        sitl_b_.start({FEEDER_SITL_EXE, "--bus", (dir_ / "line-b").string(), "--units", "1-3", "--scenario",
-                       scen + "/random-sea.json", "--speed", "3", "--seed", "12", "--truth",
-                       (dir_ / "truth-b.jsonl").string()},
-                      dir_ / "sitl-b.log");
+        sitl_a_.start(
+            {FEEDER_SITL_EXE, "--bus", (dir_ / "line-a").string(), "--units", "1-3", "--scenario",
+             scen + "/paper-lab.json", "--speed", "3", "--seed", "11", "--truth", (dir_ / "truth-a.jsonl").string()},
+            dir_ / "sitl-a.log");
+        sitl_b_.start(
+            {FEEDER_SITL_EXE, "--bus", (dir_ / "line-b").string(), "--units", "1-3", "--scenario",
+             scen + "/random-sea.json", "--speed", "3", "--seed", "12", "--truth", (dir_ / "truth-b.jsonl").string()},
+            dir_ / "sitl-b.log");
         for (int i = 0; i < 1200 && !(fs::is_symlink(dir_ / "line-a") && fs::is_symlink(dir_ / "line-b")); ++i)
             std::this_thread::sleep_for(50ms);
         for (const char* l : {"a", "b"}) {
@@ -84,11 +83,11 @@ public:
     // Starts the gateway with its farm clock at `start` (RFC 3339), `scale` times real time.
     void start_gateway(const std::string& start, int scale) {
         fs::remove(dir_ / "port");
-        gateway_.start({FEEDER_GATEWAY_EXE, "--config", (dir_ / "farm.json").string(), "--data",
-                        (dir_ / "data").string(), "--listen", "127.0.0.1:0", "--port-file",
-                        (dir_ / "port").string(), "--domain", std::to_string(domain_), "--time-scale",
-                        std::to_string(scale), "--start-time", start, "--rate-limit", "0"},
-                       dir_ / "gateway.log");
+        gateway_.start(
+            {FEEDER_GATEWAY_EXE, "--config", (dir_ / "farm.json").string(), "--data", (dir_ / "data").string(),
+             "--listen", "127.0.0.1:0", "--port-file", (dir_ / "port").string(), "--domain", std::to_string(domain_),
+             "--time-scale", std::to_string(scale), "--start-time", start, "--rate-limit", "0"},
+            dir_ / "gateway.log");
         for (int i = 0; i < 400 && !fs::exists(dir_ / "port"); ++i) std::this_thread::sleep_for(50ms);
         port_ = std::atoi(slurp(dir_ / "port").c_str());
     }
@@ -195,7 +194,8 @@ TEST(GatewayDay, TwoPondsThroughASimulatedDay) {
         90s))
         << rig.logs();
     const json zones_before = rig.get("/api/v1/zones?pond=pond-a");
-    for (auto [zone, left] : std::vector<std::pair<std::string, double>>{{"a-inlet", 0}, {"a-centre", 30}, {"a-drain", 85}}) {
+    for (auto [zone, left] :
+         std::vector<std::pair<std::string, double>>{{"a-inlet", 0}, {"a-centre", 30}, {"a-drain", 85}}) {
         const auto r = rig.post("/api/v1/observations",
                                 {{"pond", "pond-a"}, {"zone", zone}, {"kind", "tray_leftover_pct"}, {"value", left}});
         ASSERT_EQ(r.status, 201) << r.body;
@@ -237,7 +237,8 @@ TEST(GatewayDay, TwoPondsThroughASimulatedDay) {
             for (const auto& d : doses)
                 if (d["id"] == id) planned_targets += d["target_g"].get<double>();
         }
-        EXPECT_NEAR(planned_targets, m["planned_g"].get<double>(), 0.05) << "the meal's doses are its plan: " << m.dump();
+        EXPECT_NEAR(planned_targets, m["planned_g"].get<double>(), 0.05)
+            << "the meal's doses are its plan: " << m.dump();
         EXPECT_GT(m["doses"].size(), 0u) << m.dump();
     }
     EXPECT_EQ(doses.size(), meal_dose_ids.size()) << "no dose outside the meals";
@@ -282,11 +283,13 @@ TEST(GatewayDay, TwoPondsThroughASimulatedDay) {
     RecordProperty("delivered", delivered);
     double worst_g = 0;
     for (const auto& d : doses)
-        worst_g = std::max(worst_g, std::abs(d["delivered_g"].get<double>() - truth.at(d["id"].get<std::uint32_t>()).second));
-    std::printf("gateway day: %zu meals, %zu doses, %d delivered, %.1f g fed, worst recorded-vs-true %.3f g; "
-                "pond-a inlet-drain share early %.3f -> midday %.3f\n",
-                meals.size(), doses.size(), delivered, recorded, worst_g, share(early, "a-inlet") - share(early, "a-drain"),
-                share(midday, "a-inlet") - share(midday, "a-drain"));
+        worst_g =
+            std::max(worst_g, std::abs(d["delivered_g"].get<double>() - truth.at(d["id"].get<std::uint32_t>()).second));
+    std::printf(
+        "gateway day: %zu meals, %zu doses, %d delivered, %.1f g fed, worst recorded-vs-true %.3f g; "
+        "pond-a inlet-drain share early %.3f -> midday %.3f\n",
+        meals.size(), doses.size(), delivered, recorded, worst_g, share(early, "a-inlet") - share(early, "a-drain"),
+        share(midday, "a-inlet") - share(midday, "a-drain"));
 }
 
 // kill -9 of the gateway while a meal is being dosed, then a restart on the same data: every dose
@@ -357,4 +360,3 @@ TEST(GatewayDay, KillNineDuringAMealLosesAndRepeatsNothing) {
     pclose(f);
     EXPECT_EQ(out, "ok\n");
 }
-

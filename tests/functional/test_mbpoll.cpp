@@ -32,7 +32,8 @@ struct Sitl {
             _exit(127);
         }
         // wait for the link to the pty (commissioning takes a moment)
-        for (int i = 0; i < 600 && !fs::is_symlink(bus); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+        for (int i = 0; i < 600 && !fs::is_symlink(bus); ++i)
+            std::this_thread::sleep_for(std::chrono::milliseconds(50));
         std::this_thread::sleep_for(std::chrono::milliseconds(300));
     }
     ~Sitl() {

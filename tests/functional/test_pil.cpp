@@ -29,16 +29,14 @@ using feeder::test::slurp;
 using feeder::test::wait_until;
 using json = nlohmann::json;
 
-constexpr double kTickCycles = 7.2e6;   // 100 ms at 72 MHz
-constexpr double kTickShare = 0.05;     // the issue's budget: under 5 % of a tick
-constexpr int kRamBudget = 12 * 1024;   // stack included
+constexpr double kTickCycles = 7.2e6;  // 100 ms at 72 MHz
+constexpr double kTickShare = 0.05;    // the issue's budget: under 5 % of a tick
+constexpr int kRamBudget = 12 * 1024;  // stack included
 
 // The QEMU image is built only with FEEDER_CROSS=ON: without it a PIL test fails saying so, it does not vanish.
-bool pil_image_built() {
-    return std::string(FEEDER_FW_PIL_ELF).size() > 0 && fs::exists(FEEDER_FW_PIL_ELF);
-}
-#define REQUIRE_PIL_IMAGE()                                                                                 \
-    ASSERT_TRUE(pil_image_built()) << "the QEMU image feeder-fw-pil.elf is missing (\"" FEEDER_FW_PIL_ELF  \
+bool pil_image_built() { return std::string(FEEDER_FW_PIL_ELF).size() > 0 && fs::exists(FEEDER_FW_PIL_ELF); }
+#define REQUIRE_PIL_IMAGE()                                                                               \
+    ASSERT_TRUE(pil_image_built()) << "the QEMU image feeder-fw-pil.elf is missing (\"" FEEDER_FW_PIL_ELF \
                                       "\"): configure with -DFEEDER_CROSS=ON (arm-none-eabi toolchain) and build"
 
 fs::path fresh_dir(const std::string& name) {
@@ -62,12 +60,13 @@ void budget_run(const std::string& pipeline) {
     // the paper pipeline doses only above its reference offset (about 14 g on this rig)
     const std::string mg = pipeline == "paper" ? "30000" : "12000";
     Child bridge({FEEDER_BRIDGE_EXE, "--bus", (dir / "line").string(), "--units", "1", "--state",
-                  (dir / "state").string(), "--dose", "1:11:" + mg + ":p", "--dose", "1:12:" + mg + ":fuzzy",
-                  "--dose", "1:13:" + mg + ":str", "--auto-release", "--exit-when-done", "--exit-after", "240"},
+                  (dir / "state").string(), "--dose", "1:11:" + mg + ":p", "--dose", "1:12:" + mg + ":fuzzy", "--dose",
+                  "1:13:" + mg + ":str", "--auto-release", "--exit-when-done", "--exit-after", "240"},
                  dir / "bridge.log");
     ASSERT_TRUE(wait_until([&] { return !bridge.running(); }, 260s)) << slurp(dir / "bridge.log");
     // the last dose's release and re-tare finish on the unit after its result was read
-    ASSERT_TRUE(wait_until([&] { return read_json_lines(dir / "truth.jsonl").size() >= 3; }, 30s)) << slurp(dir / "pil.log");
+    ASSERT_TRUE(wait_until([&] { return read_json_lines(dir / "truth.jsonl").size() >= 3; }, 30s))
+        << slurp(dir / "pil.log");
     pil.stop();
     const json r = json::parse(slurp(dir / "report.json"));
     const std::vector<json> results = read_json_lines(dir / "bridge.log");
@@ -97,10 +96,11 @@ void budget_run(const std::string& pipeline) {
         << "the fill pattern survived at the bottom of the stack";
     EXPECT_LE(r["ram_used_bytes"].get<int>(), kRamBudget);
     EXPECT_LE(r["static_ram_bytes"].get<int>(), kRamBudget);
-    std::printf("PIL %s idle: max %.0f instructions; stack high-water %d of %d B; RAM used %d B "
-                "(.data+.bss+stack peak), allocated %d B\n",
-                pipeline.c_str(), idle["max_instructions"].get<double>(), r["stack_used_max_bytes"].get<int>(),
-                r["stack_region_bytes"].get<int>(), r["ram_used_bytes"].get<int>(), r["static_ram_bytes"].get<int>());
+    std::printf(
+        "PIL %s idle: max %.0f instructions; stack high-water %d of %d B; RAM used %d B "
+        "(.data+.bss+stack peak), allocated %d B\n",
+        pipeline.c_str(), idle["max_instructions"].get<double>(), r["stack_used_max_bytes"].get<int>(),
+        r["stack_region_bytes"].get<int>(), r["ram_used_bytes"].get<int>(), r["static_ram_bytes"].get<int>());
     // kept for the closing figures (docs/bench/README.md): the build tree's copy of the report
     fs::copy_file(dir / "report.json", fs::path(FEEDER_BENCH_OUT_DIR) / ("pil-budget-" + pipeline + ".json"),
                   fs::copy_options::overwrite_existing);
@@ -109,7 +109,6 @@ void budget_run(const std::string& pipeline) {
 
 TEST(Pil, TickBudgetBestPipeline) { budget_run("best"); }
 TEST(Pil, TickBudgetPaperPipeline) { budget_run("paper"); }
-
 
 // The example farm with line-a's unit 1 the QEMU firmware and line-b's unit 1 the host SITL
 // build, on the same scenario, seed and address, so that their plants and commissioning are the
@@ -127,8 +126,8 @@ TEST(Pil, GatewayDoseMatchesSitlOnTheSameSeed) {
                "--seed", seed, "--address", "1", "--truth", (dir / "truth-pil.jsonl").string(), "--report",
                (dir / "report.json").string()},
               dir / "pil.log");
-    Child sitl({FEEDER_SITL_EXE, "--bus", (dir / "line-b").string(), "--units", "1", "--scenario", scen, "--seed",
-                seed, "--truth", (dir / "truth-sitl.jsonl").string()},
+    Child sitl({FEEDER_SITL_EXE, "--bus", (dir / "line-b").string(), "--units", "1", "--scenario", scen, "--seed", seed,
+                "--truth", (dir / "truth-sitl.jsonl").string()},
                dir / "sitl.log");
     ASSERT_TRUE(wait_until([&] { return fs::is_symlink(dir / "line-a") && fs::is_symlink(dir / "line-b"); }, 90s))
         << slurp(dir / "pil.log") << slurp(dir / "sitl.log");
@@ -179,9 +178,12 @@ TEST(Pil, GatewayDoseMatchesSitlOnTheSameSeed) {
         },
         180s))
         << slurp(dir / "gateway.log");
-    ASSERT_TRUE(wait_until([&] {
-        return !read_json_lines(dir / "truth-pil.jsonl").empty() && !read_json_lines(dir / "truth-sitl.jsonl").empty();
-    }, 30s));
+    ASSERT_TRUE(wait_until(
+        [&] {
+            return !read_json_lines(dir / "truth-pil.jsonl").empty() &&
+                   !read_json_lines(dir / "truth-sitl.jsonl").empty();
+        },
+        30s));
     gateway.stop();
     for (auto& b : bridges) b->stop();
     pil.stop();
@@ -206,12 +208,11 @@ TEST(Pil, GatewayDoseMatchesSitlOnTheSameSeed) {
     EXPECT_LT(std::fabs(pil_rec - pil_true), 1.0);
     EXPECT_LT(std::fabs(sitl_rec - sitl_true), 1.0);
     EXPECT_LT(std::fabs(pil_true - sitl_true), 1.0) << "PIL " << pil_true << " g, SITL " << sitl_true << " g";
-    std::printf("gateway dose of 25 g: PIL (QEMU firmware) recorded %.3f g, plant %.3f g; SITL recorded %.3f g, "
-                "plant %.3f g; PIL - SITL = %+.3f g\n",
-                pil_rec, pil_true, sitl_rec, sitl_true, pil_true - sitl_true);
+    std::printf(
+        "gateway dose of 25 g: PIL (QEMU firmware) recorded %.3f g, plant %.3f g; SITL recorded %.3f g, "
+        "plant %.3f g; PIL - SITL = %+.3f g\n",
+        pil_rec, pil_true, sitl_rec, sitl_true, pil_true - sitl_true);
     if (!::testing::Test::HasFailure()) fs::remove_all(dir);
 }
 
-
 }  // namespace
-

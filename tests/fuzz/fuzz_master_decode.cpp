@@ -23,12 +23,12 @@
 #include "feeder/bus/unit_client.hpp"
 #include "feeder/proto/codec.hpp"
 
-#define CHECK(c)                                                                                \
-    do {                                                                                        \
-        if (!(c)) {                                                                             \
+#define CHECK(c)                                                                                   \
+    do {                                                                                           \
+        if (!(c)) {                                                                                \
             fprintf(stderr, "fuzz_master_decode: invariant failed: %s (line %d)\n", #c, __LINE__); \
-            abort();                                                                            \
-        }                                                                                       \
+            abort();                                                                               \
+        }                                                                                          \
     } while (0)
 
 namespace p = feeder::proto;
@@ -53,26 +53,26 @@ struct Reader {
 };
 
 // Every block of the generated codec: name, struct, address and size constants.
-#define FEEDER_BLOCKS(X)                                        \
-    X(identify, Identify, kIdentifyAddress, kIdentifyWords)     \
-    X(live_state, LiveState, kLiveStateAddress, kLiveStateWords) \
-    X(config_status, ConfigStatus, kConfigStatusAddress, kConfigStatusWords) \
-    X(config_commit, ConfigCommit, kConfigCommitAddress, kConfigCommitWords) \
-    X(config_unit, ConfigUnit, kConfigUnitAddress, kConfigUnitWords) \
-    X(config_dose, ConfigDose, kConfigDoseAddress, kConfigDoseWords) \
-    X(config_controller, ConfigController, kConfigControllerAddress, kConfigControllerWords) \
+#define FEEDER_BLOCKS(X)                                                                         \
+    X(identify, Identify, kIdentifyAddress, kIdentifyWords)                                      \
+    X(live_state, LiveState, kLiveStateAddress, kLiveStateWords)                                 \
+    X(config_status, ConfigStatus, kConfigStatusAddress, kConfigStatusWords)                     \
+    X(config_commit, ConfigCommit, kConfigCommitAddress, kConfigCommitWords)                     \
+    X(config_unit, ConfigUnit, kConfigUnitAddress, kConfigUnitWords)                             \
+    X(config_dose, ConfigDose, kConfigDoseAddress, kConfigDoseWords)                             \
+    X(config_controller, ConfigController, kConfigControllerAddress, kConfigControllerWords)     \
     X(config_calibration, ConfigCalibration, kConfigCalibrationAddress, kConfigCalibrationWords) \
-    X(dose_command, DoseCommand, kDoseCommandAddress, kDoseCommandWords) \
-    X(dose_result, DoseResult, kDoseResultAddress, kDoseResultWords) \
-    X(unit_control, UnitControl, kUnitControlAddress, kUnitControlWords) \
-    X(journal_select, JournalSelect, kJournalSelectAddress, kJournalSelectWords) \
-    X(journal_status, JournalStatus, kJournalStatusAddress, kJournalStatusWords) \
-    X(journal_entry, JournalEntry, kJournalEntryAddress, kJournalEntryWords) \
-    X(sample_control, SampleControl, kSampleControlAddress, kSampleControlWords) \
-    X(sample_select, SampleSelect, kSampleSelectAddress, kSampleSelectWords) \
-    X(sample_status, SampleStatus, kSampleStatusAddress, kSampleStatusWords) \
-    X(sample_entry, SampleEntry, kSampleEntryAddress, kSampleEntryWords) \
-    X(broadcast_stop, BroadcastStop, kBroadcastStopAddress, kBroadcastStopWords) \
+    X(dose_command, DoseCommand, kDoseCommandAddress, kDoseCommandWords)                         \
+    X(dose_result, DoseResult, kDoseResultAddress, kDoseResultWords)                             \
+    X(unit_control, UnitControl, kUnitControlAddress, kUnitControlWords)                         \
+    X(journal_select, JournalSelect, kJournalSelectAddress, kJournalSelectWords)                 \
+    X(journal_status, JournalStatus, kJournalStatusAddress, kJournalStatusWords)                 \
+    X(journal_entry, JournalEntry, kJournalEntryAddress, kJournalEntryWords)                     \
+    X(sample_control, SampleControl, kSampleControlAddress, kSampleControlWords)                 \
+    X(sample_select, SampleSelect, kSampleSelectAddress, kSampleSelectWords)                     \
+    X(sample_status, SampleStatus, kSampleStatusAddress, kSampleStatusWords)                     \
+    X(sample_entry, SampleEntry, kSampleEntryAddress, kSampleEntryWords)                         \
+    X(broadcast_stop, BroadcastStop, kBroadcastStopAddress, kBroadcastStopWords)                 \
     X(broadcast_time, BroadcastTime, kBroadcastTimeAddress, kBroadcastTimeWords)
 
 constexpr size_t kBlocks = 0
@@ -99,7 +99,9 @@ void check_refusal(const p::CodecResult& r, uint16_t addr, size_t words, size_t 
 // A valid struct per block, so patches on its encoding reach past the magic keys and the
 // first range check (the generated defaults where they encode, else the fields fixed up).
 template <class T>
-T valid_block() { return T{}; }
+T valid_block() {
+    return T{};
+}
 template <>
 p::Identify valid_block<p::Identify>() {
     p::Identify id;
@@ -112,15 +114,36 @@ p::Identify valid_block<p::Identify>() {
     return id;
 }
 template <>
-p::ConfigCommit valid_block<p::ConfigCommit>() { p::ConfigCommit c; c.command = p::config_command::kCommit; return c; }
+p::ConfigCommit valid_block<p::ConfigCommit>() {
+    p::ConfigCommit c;
+    c.command = p::config_command::kCommit;
+    return c;
+}
 template <>
-p::DoseCommand valid_block<p::DoseCommand>() { p::DoseCommand c; c.dose_id = 1; c.target_mg = 1000; return c; }
+p::DoseCommand valid_block<p::DoseCommand>() {
+    p::DoseCommand c;
+    c.dose_id = 1;
+    c.target_mg = 1000;
+    return c;
+}
 template <>
-p::UnitControl valid_block<p::UnitControl>() { p::UnitControl c; c.command = p::unit_command::kStop; return c; }
+p::UnitControl valid_block<p::UnitControl>() {
+    p::UnitControl c;
+    c.command = p::unit_command::kStop;
+    return c;
+}
 template <>
-p::SampleControl valid_block<p::SampleControl>() { p::SampleControl c; c.command = p::sample_command::kStart; return c; }
+p::SampleControl valid_block<p::SampleControl>() {
+    p::SampleControl c;
+    c.command = p::sample_command::kStart;
+    return c;
+}
 template <>
-p::BroadcastTime valid_block<p::BroadcastTime>() { p::BroadcastTime t; t.time_s = 1700000000u; return t; }
+p::BroadcastTime valid_block<p::BroadcastTime>() {
+    p::BroadcastTime t;
+    t.time_s = 1700000000u;
+    return t;
+}
 
 template <class T>
 using Dec = p::CodecResult (*)(const uint16_t*, size_t, T&);
@@ -160,8 +183,8 @@ void fuzz_decode(Reader& r, Dec<T> dec, Enc<T> enc, uint16_t addr, size_t words)
     CHECK(e);  // decoded values are within the ranges encode enforces
     for (size_t i = 0; i < words; ++i) {
         if (y[i] != w[i]) {
-            fprintf(stderr, "fuzz_master_decode: word %zu of block at 0x%04X: in 0x%04X, re-encoded 0x%04X\n", i,
-                    addr, w[i], y[i]);
+            fprintf(stderr, "fuzz_master_decode: word %zu of block at 0x%04X: in 0x%04X, re-encoded 0x%04X\n", i, addr,
+                    w[i], y[i]);
             CHECK(!"encode(decode(x)) != x");
         }
     }
@@ -207,12 +230,26 @@ void fuzz_config_crc(Reader& r) {
     p::ConfigController c;
     p::ConfigCalibration k;
     uint16_t w[p::kConfigControllerWords];
-    auto fill = [&](size_t n) { for (size_t i = 0; i < n; ++i) w[i] = r.word(); };
+    auto fill = [&](size_t n) {
+        for (size_t i = 0; i < n; ++i) w[i] = r.word();
+    };
     const uint8_t defaults = r.next();  // bit i: keep block i's defaults instead of decoding
-    if (!(defaults & 1u)) { fill(p::kConfigUnitWords); if (!p::decode_config_unit(w, p::kConfigUnitWords, u)) return; }
-    if (!(defaults & 2u)) { fill(p::kConfigDoseWords); if (!p::decode_config_dose(w, p::kConfigDoseWords, d)) return; }
-    if (!(defaults & 4u)) { fill(p::kConfigControllerWords); if (!p::decode_config_controller(w, p::kConfigControllerWords, c)) return; }
-    if (!(defaults & 8u)) { fill(p::kConfigCalibrationWords); if (!p::decode_config_calibration(w, p::kConfigCalibrationWords, k)) return; }
+    if (!(defaults & 1u)) {
+        fill(p::kConfigUnitWords);
+        if (!p::decode_config_unit(w, p::kConfigUnitWords, u)) return;
+    }
+    if (!(defaults & 2u)) {
+        fill(p::kConfigDoseWords);
+        if (!p::decode_config_dose(w, p::kConfigDoseWords, d)) return;
+    }
+    if (!(defaults & 4u)) {
+        fill(p::kConfigControllerWords);
+        if (!p::decode_config_controller(w, p::kConfigControllerWords, c)) return;
+    }
+    if (!(defaults & 8u)) {
+        fill(p::kConfigCalibrationWords);
+        if (!p::decode_config_calibration(w, p::kConfigCalibrationWords, k)) return;
+    }
     uint16_t crc1 = 0, crc2 = 0;
     const p::CodecResult res = p::config_crc(u, d, c, k, crc1);
     // the generated defaults and anything decoded are encodable: the CRC is always computable
@@ -225,7 +262,7 @@ void fuzz_config_crc(Reader& r) {
 
 struct FakeLine {
     Reader* r = nullptr;
-    bool echo_select = false;  // answer the journal select with what was written (reaches deeper)
+    bool echo_select = false;    // answer the journal select with what was written (reaches deeper)
     bool good_identify = false;  // answer identify with a matching unit (reaches send_dose)
     uint16_t last_select = 0;
     uint32_t reads = 0;
@@ -278,78 +315,81 @@ void fuzz_unit_client(Reader& r) {
         const uint8_t op = r.next();
         try {
             switch (op % 8u) {
-            case 0: {
-                const p::Identify id = unit.read_identify();  // never DecodeError: refusal = incompatible
-                if (unit.compat() == bus::UnitClient::Compat::kCompatible) {
-                    CHECK(p::check_identify(id, static_cast<uint16_t>(address)) == p::IdentifyCheck::kOk);
-                    uint16_t w[p::kIdentifyWords];
-                    CHECK(p::encode_identify(id, w, p::kIdentifyWords));
-                    CHECK(unit.protocol_matches());
-                } else {
-                    CHECK(unit.compat() == bus::UnitClient::Compat::kIncompatible);
-                    CHECK(unit.identify_check() != p::IdentifyCheck::kOk);
-                }
-                if (unit.protocol_matches())
-                    CHECK(id.vendor == p::kVendorId && id.protocol_version == p::kSchemaVersion);
-                CHECK(bus::to_string(unit.identify_check())[0] != '?');
-                break;
-            }
-            case 1: check_encodes(unit.read_live_state()); break;
-            case 2: {
-                const p::DoseResult d = unit.read_dose_result();
-                check_encodes(d);
-                CHECK(bus::start_result_name(d.result)[0] != '?');
-                break;
-            }
-            case 3: {
-                const bus::JournalRead j = unit.read_journal(r.next());
-                check_encodes(j.status);
-                check_encodes(j.entry);
-                CHECK(bus::dose_status_name(j.entry.status)[0] != '?');
-                break;
-            }
-            case 4: {
-                const uint32_t dose_id = r.u32();
-                const uint32_t after = r.u32();
-                const uint32_t reads = g_fake.reads;
-                const bus::JournalLookup l = unit.find_in_journal(dose_id, after);
-                check_encodes(l.status);
-                // at most three passes over a journal of at most 64 entries
-                CHECK(g_fake.reads - reads <= 3u * 64u);
-                if (l.entry) {
-                    CHECK(l.entry->dose_id == dose_id);
-                    CHECK(!l.complete);
-                    check_encodes(*l.entry);
-                } else if (l.complete) {
-                    // proven absent: every sequence after `after` up to the newest was looked at
-                    const uint64_t newest = l.status.newest_sequence;
-                    if (l.status.count == 0) {
-                        CHECK(after == 0);
+                case 0: {
+                    const p::Identify id = unit.read_identify();  // never DecodeError: refusal = incompatible
+                    if (unit.compat() == bus::UnitClient::Compat::kCompatible) {
+                        CHECK(p::check_identify(id, static_cast<uint16_t>(address)) == p::IdentifyCheck::kOk);
+                        uint16_t w[p::kIdentifyWords];
+                        CHECK(p::encode_identify(id, w, p::kIdentifyWords));
+                        CHECK(unit.protocol_matches());
                     } else {
-                        CHECK(newest >= after);
-                        CHECK(newest - after <= l.status.count);
+                        CHECK(unit.compat() == bus::UnitClient::Compat::kIncompatible);
+                        CHECK(unit.identify_check() != p::IdentifyCheck::kOk);
                     }
+                    if (unit.protocol_matches())
+                        CHECK(id.vendor == p::kVendorId && id.protocol_version == p::kSchemaVersion);
+                    CHECK(bus::to_string(unit.identify_check())[0] != '?');
+                    break;
                 }
-                break;
-            }
-            case 5: {
-                const bool compatible = unit.compat() == bus::UnitClient::Compat::kCompatible;
-                const uint32_t writes = g_fake.writes;
-                try {
-                    const p::DoseResult d = unit.send_dose(r.u32(), static_cast<int32_t>(r.u32()), r.next(), r.next());
-                    CHECK(compatible);
+                case 1: check_encodes(unit.read_live_state()); break;
+                case 2: {
+                    const p::DoseResult d = unit.read_dose_result();
                     check_encodes(d);
-                } catch (const bus::IncompatibleUnit&) {
-                    CHECK(!compatible);
-                    CHECK(g_fake.writes == writes);  // nothing was sent to it
+                    CHECK(bus::start_result_name(d.result)[0] != '?');
+                    break;
                 }
-                break;
-            }
-            case 6: unit.stop(); break;
-            case 7:
-                if (op & 8u) bus::broadcast_stop_all(line);
-                else bus::broadcast_time(line, r.u32());
-                break;
+                case 3: {
+                    const bus::JournalRead j = unit.read_journal(r.next());
+                    check_encodes(j.status);
+                    check_encodes(j.entry);
+                    CHECK(bus::dose_status_name(j.entry.status)[0] != '?');
+                    break;
+                }
+                case 4: {
+                    const uint32_t dose_id = r.u32();
+                    const uint32_t after = r.u32();
+                    const uint32_t reads = g_fake.reads;
+                    const bus::JournalLookup l = unit.find_in_journal(dose_id, after);
+                    check_encodes(l.status);
+                    // at most three passes over a journal of at most 64 entries
+                    CHECK(g_fake.reads - reads <= 3u * 64u);
+                    if (l.entry) {
+                        CHECK(l.entry->dose_id == dose_id);
+                        CHECK(!l.complete);
+                        check_encodes(*l.entry);
+                    } else if (l.complete) {
+                        // proven absent: every sequence after `after` up to the newest was looked at
+                        const uint64_t newest = l.status.newest_sequence;
+                        if (l.status.count == 0) {
+                            CHECK(after == 0);
+                        } else {
+                            CHECK(newest >= after);
+                            CHECK(newest - after <= l.status.count);
+                        }
+                    }
+                    break;
+                }
+                case 5: {
+                    const bool compatible = unit.compat() == bus::UnitClient::Compat::kCompatible;
+                    const uint32_t writes = g_fake.writes;
+                    try {
+                        const p::DoseResult d =
+                            unit.send_dose(r.u32(), static_cast<int32_t>(r.u32()), r.next(), r.next());
+                        CHECK(compatible);
+                        check_encodes(d);
+                    } catch (const bus::IncompatibleUnit&) {
+                        CHECK(!compatible);
+                        CHECK(g_fake.writes == writes);  // nothing was sent to it
+                    }
+                    break;
+                }
+                case 6: unit.stop(); break;
+                case 7:
+                    if (op & 8u)
+                        bus::broadcast_stop_all(line);
+                    else
+                        bus::broadcast_time(line, r.u32());
+                    break;
             }
         } catch (const bus::DecodeError& e) {
             CHECK(op % 8u != 0);  // identify handles a refusal itself

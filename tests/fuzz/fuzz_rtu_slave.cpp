@@ -11,12 +11,12 @@
 
 #include "feeder/modbus_rtu.hpp"
 
-#define CHECK(c)                                                                        \
-    do {                                                                                \
-        if (!(c)) {                                                                     \
+#define CHECK(c)                                                                               \
+    do {                                                                                       \
+        if (!(c)) {                                                                            \
             fprintf(stderr, "fuzz_rtu_slave: invariant failed: %s (line %d)\n", #c, __LINE__); \
-            abort();                                                                    \
-        }                                                                               \
+            abort();                                                                           \
+        }                                                                                      \
     } while (0)
 
 namespace {
@@ -70,9 +70,7 @@ private:
 
 CheckingBank g_bank;  // static: 128 KB of registers, off the stack
 
-bool allowed_exception(uint8_t code) {
-    return code == 1 || code == 2 || code == 3 || code == 4 || code == 6;
-}
+bool allowed_exception(uint8_t code) { return code == 1 || code == 2 || code == 3 || code == 4 || code == 6; }
 
 // Shape of a response PDU (function + data) for the functions the slave implements.
 void check_pdu(const uint8_t* p, size_t n) {
@@ -84,19 +82,12 @@ void check_pdu(const uint8_t* p, size_t n) {
         return;
     }
     switch (fn) {
-    case kMbReadHolding:
-    case kMbReadInput:
-        CHECK(p[1] == n - 2 && p[1] >= 2 && p[1] <= 250 && p[1] % 2 == 0);
-        return;
-    case kMbWriteSingle:
-    case kMbWriteMultiple:
-        CHECK(n == 5);
-        return;
-    case kMbDiagnostics:
-        CHECK(n >= 3 && p[1] == 0 && p[2] == 0);
-        return;
-    default:
-        CHECK(!"response with a function the slave does not implement");
+        case kMbReadHolding:
+        case kMbReadInput: CHECK(p[1] == n - 2 && p[1] >= 2 && p[1] <= 250 && p[1] % 2 == 0); return;
+        case kMbWriteSingle:
+        case kMbWriteMultiple: CHECK(n == 5); return;
+        case kMbDiagnostics: CHECK(n >= 3 && p[1] == 0 && p[2] == 0); return;
+        default: CHECK(!"response with a function the slave does not implement");
     }
 }
 
@@ -192,68 +183,66 @@ void fuzz_line(Reader& r, uint8_t flags) {
         const uint8_t op = r.next();
         const uint32_t arg = op >> 3;
         switch (op & 7u) {
-        case 0:  // one byte, arriving soon (may be impossibly soon)
-            b.now_us += arg * 16u;
-            b.slave.on_byte(r.next(), b.now_us);
-            break;
-        case 1:  // one byte after a long gap
-            b.now_us += arg * 512u;
-            b.slave.on_byte(r.next(), b.now_us);
-            break;
-        case 2: {  // a frame with a correct CRC, bytes close together
-            uint8_t frame[1 + 6 + 254 + 2];  // the longest either branch builds
-            size_t n = 0;
-            frame[n++] = (arg & 1u) ? b.unit : r.next();
-            if (arg & 2u) {
-                // Write multiple with a consistent byte count: quantity 0..127 straddles 1..123.
-                const uint8_t count = r.next() & 0x7Fu;
-                frame[n++] = kMbWriteMultiple;
-                frame[n++] = r.next();
-                frame[n++] = r.next();
-                frame[n++] = 0;
-                frame[n++] = count;
-                frame[n++] = static_cast<uint8_t>(2u * count);
-                for (size_t i = 0; i < 2u * count; ++i) frame[n++] = r.next();
-            } else {
-                const size_t body = r.next();  // function + data, up to 255 bytes: may overrun
-                for (size_t i = 0; i < body; ++i) frame[n++] = r.next();
+            case 0:  // one byte, arriving soon (may be impossibly soon)
+                b.now_us += arg * 16u;
+                b.slave.on_byte(r.next(), b.now_us);
+                break;
+            case 1:  // one byte after a long gap
+                b.now_us += arg * 512u;
+                b.slave.on_byte(r.next(), b.now_us);
+                break;
+            case 2: {                            // a frame with a correct CRC, bytes close together
+                uint8_t frame[1 + 6 + 254 + 2];  // the longest either branch builds
+                size_t n = 0;
+                frame[n++] = (arg & 1u) ? b.unit : r.next();
+                if (arg & 2u) {
+                    // Write multiple with a consistent byte count: quantity 0..127 straddles 1..123.
+                    const uint8_t count = r.next() & 0x7Fu;
+                    frame[n++] = kMbWriteMultiple;
+                    frame[n++] = r.next();
+                    frame[n++] = r.next();
+                    frame[n++] = 0;
+                    frame[n++] = count;
+                    frame[n++] = static_cast<uint8_t>(2u * count);
+                    for (size_t i = 0; i < 2u * count; ++i) frame[n++] = r.next();
+                } else {
+                    const size_t body = r.next();  // function + data, up to 255 bytes: may overrun
+                    for (size_t i = 0; i < body; ++i) frame[n++] = r.next();
+                }
+                const uint16_t crc = modbus_crc16(frame, n);
+                frame[n++] = static_cast<uint8_t>(crc & 0xFFu);
+                frame[n++] = static_cast<uint8_t>(crc >> 8);
+                const uint32_t gap_us = char_us + (arg >> 2) * 16u;  // up to 112 us of silence
+                for (size_t i = 0; i < n; ++i) {
+                    b.now_us += gap_us;
+                    b.slave.on_byte(frame[i], b.now_us);
+                }
+                break;
             }
-            const uint16_t crc = modbus_crc16(frame, n);
-            frame[n++] = static_cast<uint8_t>(crc & 0xFFu);
-            frame[n++] = static_cast<uint8_t>(crc >> 8);
-            const uint32_t gap_us = char_us + (arg >> 2) * 16u;  // up to 112 us of silence
-            for (size_t i = 0; i < n; ++i) {
-                b.now_us += gap_us;
-                b.slave.on_byte(frame[i], b.now_us);
-            }
-            break;
-        }
-        case 3:
-            b.now_us += arg * 128u;
-            b.slave.poll(b.now_us);
-            break;
-        case 4:
-            take_and_check(b, (arg & 1u) == 0);
-            break;
-        case 5:
-            if (arg == 31) {  // rare: reconfigure on the fly
-                b.slave.configure(b.unit, kBauds[r.next() & 3u], &g_bank);
-                CHECK(!b.slave.transmitting());
-                b.de = false;  // configure() switched DE off through the hook if it was on
-            } else {
-                b.slave.on_tx_complete();
-                CHECK(!b.slave.transmitting());
-            }
-            break;
-        case 6:
-            b.now_us += arg * 16u;
-            b.slave.on_rx_error(b.now_us);
-            break;
-        case 7:  // end of frame: silence, then the board answers at once
-            b.now_us += b.slave.t35_us() + arg;
-            b.slave.poll(b.now_us);
-            take_and_check(b, true);
-            break;
+            case 3:
+                b.now_us += arg * 128u;
+                b.slave.poll(b.now_us);
+                break;
+            case 4: take_and_check(b, (arg & 1u) == 0); break;
+            case 5:
+                if (arg == 31) {  // rare: reconfigure on the fly
+                    b.slave.configure(b.unit, kBauds[r.next() & 3u], &g_bank);
+                    CHECK(!b.slave.transmitting());
+                    b.de = false;  // configure() switched DE off through the hook if it was on
+                } else {
+                    b.slave.on_tx_complete();
+                    CHECK(!b.slave.transmitting());
+                }
+                break;
+            case 6:
+                b.now_us += arg * 16u;
+                b.slave.on_rx_error(b.now_us);
+                break;
+            case 7:  // end of frame: silence, then the board answers at once
+                b.now_us += b.slave.t35_us() + arg;
+                b.slave.poll(b.now_us);
+                take_and_check(b, true);
+                break;
         }
         CHECK(b.de == b.slave.transmitting());
         if (!b.configured) CHECK(b.slave.counters().frames_ok == 0);

@@ -26,19 +26,31 @@ TEST(BoardBno055, BlockLayoutMatchesTheRegisterMap) {
 TEST(BoardBno055, DecodesTheDataBlock) {
     uint8_t raw[r::kBlockBytes] = {};
     // accel 1 m/s^2 = 100 LSB: 9.81, -1.00, 0
-    raw[0] = 0xD5; raw[1] = 0x03;  // 981, LSB first
+    raw[0] = 0xD5;
+    raw[1] = 0x03;  // 981, LSB first
     put16(raw, 0x0A, -100);
     put16(raw, 0x0C, 0);
     // mag 1 uT = 16 LSB
-    put16(raw, 0x0E, 16); put16(raw, 0x10, -800); put16(raw, 0x12, 320);
+    put16(raw, 0x0E, 16);
+    put16(raw, 0x10, -800);
+    put16(raw, 0x12, 320);
     // gyro 1 dps = 16 LSB: 1 dps, -90 dps, 360 dps
-    put16(raw, 0x14, 16); put16(raw, 0x16, -1440); put16(raw, 0x18, 5760);
+    put16(raw, 0x14, 16);
+    put16(raw, 0x16, -1440);
+    put16(raw, 0x18, 5760);
     // Euler 1 deg = 16 LSB: heading 180, roll -90, pitch 45
-    put16(raw, 0x1A, 2880); put16(raw, 0x1C, -1440); put16(raw, 0x1E, 720);
+    put16(raw, 0x1A, 2880);
+    put16(raw, 0x1C, -1440);
+    put16(raw, 0x1E, 720);
     // quaternion 2^14 = 1
-    put16(raw, 0x20, 16384); put16(raw, 0x22, -8192); put16(raw, 0x24, 4096); put16(raw, 0x26, 0);
+    put16(raw, 0x20, 16384);
+    put16(raw, 0x22, -8192);
+    put16(raw, 0x24, 4096);
+    put16(raw, 0x26, 0);
     // linear acceleration, same scale as accel
-    put16(raw, 0x28, 250); put16(raw, 0x2A, -5); put16(raw, 0x2C, 32767);
+    put16(raw, 0x28, 250);
+    put16(raw, 0x2A, -5);
+    put16(raw, 0x2C, 32767);
 
     b::Bno055Data d;
     b::bno055_decode_block(raw, &d);

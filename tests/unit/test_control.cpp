@@ -308,8 +308,9 @@ TEST(StrController, ConstantEffortUntilValidThenTunedGain) {
     const Arx m = zoh_arx(kp, tp, dt);
     EXPECT_NEAR(ctl.a1(), m.a1, 0.02);
     EXPECT_NEAR(ctl.a2(), m.a2, 0.02);
-    EXPECT_NEAR(ctl.gain(), feeder::str_gain(static_cast<float>(m.a1), static_cast<float>(m.a2),
-                                             static_cast<float>(m.b1), static_cast<float>(m.b2)),
+    EXPECT_NEAR(ctl.gain(),
+                feeder::str_gain(static_cast<float>(m.a1), static_cast<float>(m.a2), static_cast<float>(m.b1),
+                                 static_cast<float>(m.b2)),
                 0.1 * ctl.gain());
     EXPECT_NEAR(plant.mass_g, target, 1.0);
     EXPECT_LE(plant.mass_g, target + 0.05);
@@ -341,8 +342,8 @@ TEST(StrController, DitherExcitesTheConstantPhase) {
     // at the end of the constant phase is then far off. The optional PRBS dither fixes that.
     const double kp = 20.0, tp = 0.4, dt = 0.1;
     const Arx m = zoh_arx(kp, tp, dt);
-    const float k_true = feeder::str_gain(static_cast<float>(m.a1), static_cast<float>(m.a2),
-                                          static_cast<float>(m.b1), static_cast<float>(m.b2));
+    const float k_true = feeder::str_gain(static_cast<float>(m.a1), static_cast<float>(m.a2), static_cast<float>(m.b1),
+                                          static_cast<float>(m.b2));
     float k_at_valid[2] = {0.0f, 0.0f};
     for (int with_dither = 0; with_dither < 2; ++with_dither) {
         ControllerConfig c;
@@ -481,8 +482,8 @@ TEST(FuzzyInfer, IndexRangesGiveTheSameResultToTheBit) {
         for (int k = 0; k <= 60; ++k) {
             const float e = -20.0f + (fs.e_max_g + 40.0f) * static_cast<float>(k) / 60.0f;
             const float got = feeder::fuzzy_infer(fs, e), want = fuzzy_infer_reference(fs, e);
-            ASSERT_EQ(std::memcmp(&got, &want, sizeof got), 0) << "system " << sys << " error " << e << ": " << got
-                                                                << " vs " << want;
+            ASSERT_EQ(std::memcmp(&got, &want, sizeof got), 0)
+                << "system " << sys << " error " << e << ": " << got << " vs " << want;
             ++compared;
         }
     }

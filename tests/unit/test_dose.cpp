@@ -61,7 +61,7 @@ TEST(DoseCycle, SameIdNeverDosesTwice) {
     ASSERT_EQ(d.app().start_dose(dose(7, 20.0)), StartResult::kAccepted);
     EXPECT_EQ(d.app().start_dose(dose(7, 20.0)), StartResult::kDuplicate);  // while running
     EXPECT_EQ(d.app().start_dose(dose(8, 20.0)), StartResult::kBusy);
-    const DoseOutcome o = run_dose(d, dose(9, 1.0), 1);                       // busy: refused
+    const DoseOutcome o = run_dose(d, dose(9, 1.0), 1);  // busy: refused
     EXPECT_FALSE(o.finished);
     for (int i = 0; i < 900 && d.app().dose().busy(); ++i) d.tick();
     ASSERT_FALSE(d.app().dose().busy());
@@ -208,12 +208,13 @@ TEST_P(DoseFaults, EndsAbortedWithMotorOffAndTheMassSoFar) {
     }
 }
 
-INSTANTIATE_TEST_SUITE_P(
-    EveryKind, DoseFaults,
-    ::testing::Values(FaultCase{FaultKind::kMotorStall, FaultCode::kMotorStall, true},
-                      FaultCase{FaultKind::kHopperBridge, FaultCode::kNoFlow, true},
-                      FaultCase{FaultKind::kLoadcellStuck, FaultCode::kLoadcellStuck, false},
-                      FaultCase{FaultKind::kLoadcellDisconnected, FaultCode::kLoadcellRange, true},
-                      FaultCase{FaultKind::kImuStuck, FaultCode::kImuStuck, true},
-                      FaultCase{FaultKind::kImuSilent, FaultCode::kImuStale, true}),
-    [](const ::testing::TestParamInfo<FaultCase>& i) { return std::string(fault_kind_name(i.param.kind)); });
+INSTANTIATE_TEST_SUITE_P(EveryKind, DoseFaults,
+                         ::testing::Values(FaultCase{FaultKind::kMotorStall, FaultCode::kMotorStall, true},
+                                           FaultCase{FaultKind::kHopperBridge, FaultCode::kNoFlow, true},
+                                           FaultCase{FaultKind::kLoadcellStuck, FaultCode::kLoadcellStuck, false},
+                                           FaultCase{FaultKind::kLoadcellDisconnected, FaultCode::kLoadcellRange, true},
+                                           FaultCase{FaultKind::kImuStuck, FaultCode::kImuStuck, true},
+                                           FaultCase{FaultKind::kImuSilent, FaultCode::kImuStale, true}),
+                         [](const ::testing::TestParamInfo<FaultCase>& i) {
+                             return std::string(fault_kind_name(i.param.kind));
+                         });

@@ -399,7 +399,8 @@ TEST(NoFlow, ABridgedHopperIsFoundWithinTwoSecondsWhereverTheWindowsStand) {
 TEST(NoFlow, ARunningBeltIsNeverTakenForABridge) {
     // whole doses, full flow and dribble, first and second: no false no_flow
     for (int r = 0; r < 4; ++r) {
-        sim::SimDispenser d(feeder::test::lab(), sim::PlantOptions{static_cast<uint64_t>(41 + r)}, feeder::test::best_config());
+        sim::SimDispenser d(feeder::test::lab(), sim::PlantOptions{static_cast<uint64_t>(41 + r)},
+                            feeder::test::best_config());
         for (int i = 0; i < 80; ++i) d.tick();
         for (int stage = 0; stage < 2; ++stage) {
             DoseCommand c;
@@ -460,7 +461,7 @@ TEST(NoFlow, TheWindowGrowsWithTheSampleNoise) {
             s.load_counts = 1000 + k % 7;
             s.pitch_rad = 0.001f * static_cast<float>(k % 5);
             e.mass_g = e.raw_g = std::fmod(truth, 400.0f) + e.sigma_g * n01(rng);  // (emptied now and then)
-            if (std::fmod(truth, 400.0f) < 0.4f) m.reset();                          // a new dose
+            if (std::fmod(truth, 400.0f) < 0.4f) m.reset();                        // a new dose
             if (m.step(s, e, true, true) == FaultCode::kNoFlow) ++false_alarms;
         }
         EXPECT_EQ(false_alarms, 0) << noise;
@@ -506,8 +507,8 @@ TEST(AfterFlowLearner, ACommitKeepsWhatWasLearnedUnlessAfterSIsGivenAnew) {
     ASSERT_NE(var, feeder::test::best_config().dose.after_var_s2);
     auto commit = [&]() {
         uint16_t crc = 0xFFFF;
-        for (uint8_t b : {pr::kBlockConfigUnit, pr::kBlockConfigDose, pr::kBlockConfigController,
-                          pr::kBlockConfigCalibration}) {
+        for (uint8_t b :
+             {pr::kBlockConfigUnit, pr::kBlockConfigDose, pr::kBlockConfigController, pr::kBlockConfigCalibration}) {
             std::vector<uint16_t> w(pr::kBlocks[b].words);
             EXPECT_EQ(bank.read_holding(pr::kBlocks[b].first, pr::kBlocks[b].words, w.data()), 0);
             crc = pr::crc16_modbus(w.data(), w.size(), crc);

@@ -11,7 +11,8 @@ using feeder::FirLowpass;
 namespace {
 double gain_at(const FirLowpass& f, double hz, double rate) {
     std::complex<double> h = 0;
-    for (int n = 0; n < f.taps(); ++n) h += static_cast<double>(f.coefficient(n)) * std::polar(1.0, -2 * M_PI * hz / rate * n);
+    for (int n = 0; n < f.taps(); ++n)
+        h += static_cast<double>(f.coefficient(n)) * std::polar(1.0, -2 * M_PI * hz / rate * n);
     return std::abs(h);
 }
 }  // namespace
@@ -40,7 +41,7 @@ TEST(Fir, PaperDesign) {
     EXPECT_GT(gain_at(f, 0.1, 10), 0.5);
     EXPECT_LT(gain_at(f, 0.1, 10), 0.75);
     EXPECT_LT(gain_at(f, 0.3, 10), 0.01);
-    EXPECT_LT(gain_at(f, 0.5, 10), 0.01);         // the 0.5 Hz second harmonic of the rig
+    EXPECT_LT(gain_at(f, 0.5, 10), 0.01);  // the 0.5 Hz second harmonic of the rig
 }
 
 TEST(Fir, StepResponseDelay) {
@@ -64,7 +65,7 @@ TEST(Fir, PrimesWithFirstSampleAndRejectsBadDesigns) {
     EXPECT_NEAR(f.step(350.0f), 350.0f, 1e-3f);  // no start-up dip towards zero
     EXPECT_FALSE(f.design(84, 0.1f, 10.0f));     // even
     EXPECT_FALSE(f.design(FirLowpass::kMaxTaps + 2, 0.1f, 10.0f));
-    EXPECT_FALSE(f.design(85, 6.0f, 10.0f));     // above Nyquist
+    EXPECT_FALSE(f.design(85, 6.0f, 10.0f));  // above Nyquist
     EXPECT_FALSE(f.design(85, 0.0f, 10.0f));
-    EXPECT_FLOAT_EQ(f.step(3.0f), 3.0f);         // an unusable filter passes through
+    EXPECT_FLOAT_EQ(f.step(3.0f), 3.0f);  // an unusable filter passes through
 }

@@ -53,8 +53,7 @@ std::vector<CalibRecord> make_paper_data(int per_mass, double noise_g, unsigned 
     double t = 0.0;
     for (double m : kMasses) {
         for (int k = 0; k < per_mass; ++k, t += kDt) {
-            const double th = tone_value(kTheta, t, 0), w = tone_value(kTheta, t, 1),
-                         a = tone_value(kTheta, t, 2);
+            const double th = tone_value(kTheta, t, 0), w = tone_value(kTheta, t, 1), a = tone_value(kTheta, t, 2);
             const double dyn = c[2] * th + c[3] * w * w + c[4] * w + c[5] * a;
             double y = m;
             for (int it = 0; it < 50; ++it)
@@ -94,8 +93,7 @@ std::vector<double> best_truth() {
 // lag term has something to find); the angular-acceleration window means are the rate
 // differences, exactly as the firmware forms them; counts come from the model's forward form
 // Y = (M + m)(axial + k(m) across) with noise on the reading.
-std::vector<CalibRecord> make_best_data(const std::vector<double>& p, int per_mass,
-                                        double noise_g, unsigned seed) {
+std::vector<CalibRecord> make_best_data(const std::vector<double>& p, int per_mass, double noise_g, unsigned seed) {
     std::mt19937 rng(seed);
     std::normal_distribution<double> noise(0.0, noise_g);
     const Tone heave_tones[4][2] = {{{0.3, 0.31, 0.2}, {0.1, 0.9, 1.0}},
@@ -119,8 +117,7 @@ std::vector<CalibRecord> make_best_data(const std::vector<double>& p, int per_ma
             f.alx_mean = (f.wx[0] - f.wx[1]) / static_cast<float>(kDt);
             f.aly_mean = (f.wy[0] - f.wy[1]) / static_cast<float>(kDt);
             for (int j = 0; j < 4; ++j)
-                f.heave[j] = static_cast<float>(
-                    tone_value({heave_tones[j][0], heave_tones[j][1]}, t, 0));
+                f.heave[j] = static_cast<float>(tone_value({heave_tones[j][0], heave_tones[j][1]}, t, 0));
             double axial, across;
             feeder::best_factors(f, p.data(), axial, across);
             const double kc = 1.0 + p[feeder::kCl] * std::exp(-m / p[feeder::kCdG]);
@@ -134,8 +131,7 @@ std::vector<CalibRecord> make_best_data(const std::vector<double>& p, int per_ma
 }
 
 void print_fit(const char* name, const FitResult& r) {
-    std::printf("[ %-9s] cost %.6g g^2  %.4f s  %d it  %s\n", name, r.cost, r.seconds,
-                r.iterations, r.message.c_str());
+    std::printf("[ %-9s] cost %.6g g^2  %.4f s  %d it  %s\n", name, r.cost, r.seconds, r.iterations, r.message.c_str());
 }
 
 // ---------------------------------------------------------------------------------------
@@ -253,8 +249,7 @@ TEST(FitBest, LmRecoversCoefficientsFromDataGuess) {
     EXPECT_EQ(lm.coeffs[feeder::kSpare], 0.0);
     // the zero reading o + s M is sharp; o and M apart only through the axial swing
     const double z_true = p[feeder::kOffsetCounts] + p[feeder::kCountsPerG] * p[feeder::kTareG];
-    const double z_fit = lm.coeffs[feeder::kOffsetCounts] +
-                         lm.coeffs[feeder::kCountsPerG] * lm.coeffs[feeder::kTareG];
+    const double z_fit = lm.coeffs[feeder::kOffsetCounts] + lm.coeffs[feeder::kCountsPerG] * lm.coeffs[feeder::kTareG];
     EXPECT_NEAR(z_fit, z_true, 0.1 * p[feeder::kCountsPerG]);
     EXPECT_NEAR(lm.coeffs[feeder::kCountsPerG], p[feeder::kCountsPerG], 0.05);
     EXPECT_NEAR(lm.coeffs[feeder::kTareG], p[feeder::kTareG], 3.0);
@@ -264,15 +259,14 @@ TEST(FitBest, LmRecoversCoefficientsFromDataGuess) {
     EXPECT_NEAR(lm.coeffs[feeder::kCy], p[feeder::kCy], 0.01);
     EXPECT_NEAR(lm.coeffs[feeder::kCl], p[feeder::kCl], 0.15);
     EXPECT_NEAR(lm.coeffs[feeder::kCdG], p[feeder::kCdG], 15.0);
-    for (int j = 0; j < 4; ++j)
-        EXPECT_NEAR(lm.coeffs[feeder::kW0 + j], p[feeder::kW0 + j], 0.02) << "w" << j;
+    for (int j = 0; j < 4; ++j) EXPECT_NEAR(lm.coeffs[feeder::kW0 + j], p[feeder::kW0 + j], 0.02) << "w" << j;
 }
 
 TEST(FitBest, FixedParametersStayPut) {
     const auto p = best_truth();
     const auto data = make_best_data(p, 400, 0.3, 3);
     auto start = p;
-    start[feeder::kTareG] = 300.0;       // held at a wrong value...
+    start[feeder::kTareG] = 300.0;  // held at a wrong value...
     start[feeder::kLagS] = 0.0;
     start[feeder::kCl] = 0.5;
     start[feeder::kSpare] = 0.0;

@@ -4,10 +4,10 @@
 #include <cstdint>
 #include <vector>
 
+#include "feeder/board/host_board.hpp"
 #include "feeder/modbus_rtu.hpp"
 #include "feeder/proto/codec.hpp"
 #include "feeder/proto/registers.hpp"
-#include "feeder/board/host_board.hpp"
 #include "feeder/sim/plant.hpp"
 #include "sil_support.hpp"
 
@@ -52,7 +52,9 @@ struct Rig {
         b.push_back(static_cast<uint8_t>(v >> 8));
         b.push_back(static_cast<uint8_t>(v & 0xFF));
     }
-    Words read_holding(uint16_t addr, uint16_t n, uint8_t* exception = nullptr) { return read(0x03, addr, n, exception); }
+    Words read_holding(uint16_t addr, uint16_t n, uint8_t* exception = nullptr) {
+        return read(0x03, addr, n, exception);
+    }
     Words read_input(uint16_t addr, uint16_t n) { return read(0x04, addr, n, nullptr); }
     Words read(uint8_t fn, uint16_t addr, uint16_t n, uint8_t* exception) {
         Bytes f{kAddr, fn};

@@ -173,8 +173,8 @@ struct Unit {
     // CRC over the staged blocks as they read back now (what a bridge computes from its own copy)
     uint16_t staged_crc_from_reads() {
         uint16_t crc = 0xFFFF;
-        for (uint8_t b : {pr::kBlockConfigUnit, pr::kBlockConfigDose, pr::kBlockConfigController,
-                          pr::kBlockConfigCalibration}) {
+        for (uint8_t b :
+             {pr::kBlockConfigUnit, pr::kBlockConfigDose, pr::kBlockConfigController, pr::kBlockConfigCalibration}) {
             const Reply r = read_holding(pr::kBlocks[b].first, pr::kBlocks[b].words);
             EXPECT_EQ(r.exception, 0);
             crc = pr::crc16_modbus(r.words.data(), r.words.size(), crc);
@@ -452,8 +452,9 @@ TEST(ModbusBank, ConfigCommitChecksTheCrcAndAppliesWhole) {
     EXPECT_EQ(ccl.fuzzy_in_center_g[2], best_config().dose.controllers[1].fuzzy.in_center_g[2]);
 
     // a wrong CRC with nothing staged: refused, nothing changes
-    EXPECT_EQ(u.write(pr::kRegCfgCrc, {static_cast<uint16_t>(st0.active_crc ^ 1), pr::config_command::kCommit}).exception,
-              kMbIllegalDataValue);
+    EXPECT_EQ(
+        u.write(pr::kRegCfgCrc, {static_cast<uint16_t>(st0.active_crc ^ 1), pr::config_command::kCommit}).exception,
+        kMbIllegalDataValue);
     EXPECT_EQ(u.config_status().state, pr::config_state::kRejectedCrc);
 
     // stage a smaller max dose (1 g), out-of-range first

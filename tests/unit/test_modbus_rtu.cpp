@@ -17,7 +17,11 @@ namespace {
 class FakeBank final : public RegisterBank {
 public:
     uint16_t holding[100] = {};
-    struct Call { char kind; uint16_t addr, count; bool broadcast; };
+    struct Call {
+        char kind;
+        uint16_t addr, count;
+        bool broadcast;
+    };
     std::vector<Call> calls;
     uint8_t forced = 0;  // returned instead of doing anything, when non-zero
 
@@ -52,7 +56,8 @@ uint16_t crc_bitwise(const Bytes& d) {
     uint16_t c = 0xFFFF;
     for (uint8_t b : d) {
         c ^= b;
-        for (int i = 0; i < 8; ++i) c = (c & 1) ? static_cast<uint16_t>((c >> 1) ^ 0xA001) : static_cast<uint16_t>(c >> 1);
+        for (int i = 0; i < 8; ++i)
+            c = (c & 1) ? static_cast<uint16_t>((c >> 1) ^ 0xA001) : static_cast<uint16_t>(c >> 1);
     }
     return c;
 }
@@ -155,8 +160,7 @@ TEST(ModbusPdu, ReadHolding) {
     bank.holding[0x6B - 60] = 0x022B;  // any values: the spec example's, shifted into range
     bank.holding[0x6C - 60] = 0x0000;
     bank.holding[0x6D - 60] = 0x0064;
-    EXPECT_EQ(pdu(bank, {0x03, 0x00, 0x6B - 60, 0x00, 0x03}),
-              (Bytes{0x03, 0x06, 0x02, 0x2B, 0x00, 0x00, 0x00, 0x64}));
+    EXPECT_EQ(pdu(bank, {0x03, 0x00, 0x6B - 60, 0x00, 0x03}), (Bytes{0x03, 0x06, 0x02, 0x2B, 0x00, 0x00, 0x00, 0x64}));
     ASSERT_EQ(bank.calls.size(), 1u);
     EXPECT_EQ(bank.calls[0].kind, 'h');
     EXPECT_EQ(bank.calls[0].addr, 0x6B - 60);
@@ -259,13 +263,13 @@ TEST(ModbusPdu, WriteMultiple) {
 
 TEST(ModbusPdu, WriteMultipleQuantityAndByteCount) {
     FakeBank bank;
-    EXPECT_EQ(pdu(bank, {0x10, 0, 0, 0, 0, 0}), ex(0x10, 3));               // count 0
+    EXPECT_EQ(pdu(bank, {0x10, 0, 0, 0, 0, 0}), ex(0x10, 3));  // count 0
     Bytes r124{0x10, 0, 0, 0, 124, 248};
     r124.resize(6 + 248, 0);
-    EXPECT_EQ(pdu(bank, r124), ex(0x10, 3));                                 // count 124
-    EXPECT_EQ(pdu(bank, {0x10, 0, 0, 0, 2, 3, 0, 1, 0}), ex(0x10, 3));      // byte count != 2 * count
-    EXPECT_EQ(pdu(bank, {0x10, 0, 0, 0, 2, 4, 0, 1, 0}), ex(0x10, 3));      // data shorter than byte count
-    EXPECT_EQ(pdu(bank, {0x10, 0, 0, 0, 1, 2, 0, 1, 0}), ex(0x10, 3));      // trailing byte
+    EXPECT_EQ(pdu(bank, r124), ex(0x10, 3));                            // count 124
+    EXPECT_EQ(pdu(bank, {0x10, 0, 0, 0, 2, 3, 0, 1, 0}), ex(0x10, 3));  // byte count != 2 * count
+    EXPECT_EQ(pdu(bank, {0x10, 0, 0, 0, 2, 4, 0, 1, 0}), ex(0x10, 3));  // data shorter than byte count
+    EXPECT_EQ(pdu(bank, {0x10, 0, 0, 0, 1, 2, 0, 1, 0}), ex(0x10, 3));  // trailing byte
     EXPECT_TRUE(bank.calls.empty());
     EXPECT_EQ(pdu(bank, {0x10, 0xFF, 0xFF, 0, 2, 4, 0, 1, 0, 2}), ex(0x10, 2));  // passes 0xFFFF
     EXPECT_TRUE(bank.calls.empty());
@@ -288,8 +292,8 @@ TEST(ModbusPdu, DiagnosticsEcho) {
 
 TEST(ModbusPdu, UnknownFunctions) {
     FakeBank bank;
-    for (uint8_t fn : {uint8_t{0x00}, uint8_t{0x01}, uint8_t{0x02}, uint8_t{0x05}, uint8_t{0x0F},
-                       uint8_t{0x17}, uint8_t{0x2B}, uint8_t{0x7F}, uint8_t{0x83}}) {
+    for (uint8_t fn : {uint8_t{0x00}, uint8_t{0x01}, uint8_t{0x02}, uint8_t{0x05}, uint8_t{0x0F}, uint8_t{0x17},
+                       uint8_t{0x2B}, uint8_t{0x7F}, uint8_t{0x83}}) {
         EXPECT_EQ(pdu(bank, {fn, 0, 0, 0, 1}), ex(fn, 1)) << int(fn);
     }
     EXPECT_TRUE(bank.calls.empty());
@@ -364,12 +368,14 @@ TEST(ModbusRtu, ReadHoldingRoundTrip) {
 TEST(ModbusRtu, EachFunctionThroughTheFramer) {
     Line l;
     EXPECT_EQ(l.transact(with_crc({0x07, 0x04, 0x00, 0x02, 0x00, 0x01})), with_crc({0x07, 0x04, 0x02, 0x10, 0x02}));
-    EXPECT_EQ(l.transact(with_crc({0x07, 0x06, 0x00, 0x09, 0x00, 0x2A})), with_crc({0x07, 0x06, 0x00, 0x09, 0x00, 0x2A}));
+    EXPECT_EQ(l.transact(with_crc({0x07, 0x06, 0x00, 0x09, 0x00, 0x2A})),
+              with_crc({0x07, 0x06, 0x00, 0x09, 0x00, 0x2A}));
     EXPECT_EQ(l.bank.holding[9], 42);
     EXPECT_EQ(l.transact(with_crc({0x07, 0x10, 0x00, 0x0A, 0x00, 0x01, 0x02, 0x00, 0x2B})),
               with_crc({0x07, 0x10, 0x00, 0x0A, 0x00, 0x01}));
     EXPECT_EQ(l.bank.holding[10], 43);
-    EXPECT_EQ(l.transact(with_crc({0x07, 0x08, 0x00, 0x00, 0x12, 0x34})), with_crc({0x07, 0x08, 0x00, 0x00, 0x12, 0x34}));
+    EXPECT_EQ(l.transact(with_crc({0x07, 0x08, 0x00, 0x00, 0x12, 0x34})),
+              with_crc({0x07, 0x08, 0x00, 0x00, 0x12, 0x34}));
     EXPECT_EQ(l.transact(with_crc({0x07, 0x01, 0x00, 0x00, 0x00, 0x01})), with_crc({0x07, 0x81, 0x01}));
     EXPECT_EQ(l.transact(with_crc({0x07, 0x03, 0x00, 0x00, 0x00, 0x00})), with_crc({0x07, 0x83, 0x03}));
     EXPECT_EQ(l.transact(with_crc({0x07, 0x03, 0x00, 0x64, 0x00, 0x01})), with_crc({0x07, 0x83, 0x02}));
@@ -437,7 +443,7 @@ TEST(ModbusRtu, GapOverT15MidFrameDiscards) {
     Line l(115200);
     const Bytes f = with_crc({0x07, 0x06, 0x00, 0x03, 0x00, 0x05});
     l.send(Bytes(f.begin(), f.begin() + 3), 100);
-    l.slave.poll(l.now_us + 500);  // polls in the gap change nothing
+    l.slave.poll(l.now_us + 500);                 // polls in the gap change nothing
     l.send(Bytes(f.begin() + 3, f.end()), 1000);  // 1000 us apart: 905 us of silence > 750
     l.silence(1750);
     EXPECT_EQ(l.take(), Bytes{});
@@ -510,7 +516,10 @@ TEST(ModbusRtu, OverlongFrameDiscarded) {
 TEST(ModbusRtu, WriteOf123RegistersFitsOneFrame) {
     Line l;
     Bytes f{0x07, 0x10, 0x00, 0x00, 0x00, 50, 100};
-    for (int i = 0; i < 50; ++i) { f.push_back(0); f.push_back(static_cast<uint8_t>(i)); }
+    for (int i = 0; i < 50; ++i) {
+        f.push_back(0);
+        f.push_back(static_cast<uint8_t>(i));
+    }
     EXPECT_EQ(l.transact(with_crc(f)), with_crc({0x07, 0x10, 0x00, 0x00, 0x00, 50}));
     EXPECT_EQ(l.bank.holding[49], 49);
     Bytes g{0x07, 0x10, 0x00, 0x00, 0x00, 123, 246};

@@ -60,7 +60,8 @@ TEST(Plant, StillReadingEqualsMass) {
 TEST(Plant, SliderCrankAmplitudeAndDerivatives) {
     const double r = 0.05, d = 0.2517, w = 2 * M_PI * 15 / 60.0;
     double peak = 0;
-    for (int i = 0; i < 200000; ++i) peak = std::max(peak, std::fabs(slider_crank(r, d, w, 2 * M_PI * i / 200000).pitch));
+    for (int i = 0; i < 200000; ++i)
+        peak = std::max(peak, std::fabs(slider_crank(r, d, w, 2 * M_PI * i / 200000).pitch));
     EXPECT_NEAR(peak, std::asin(r / d), 1e-7);
     // derivatives against central differences in time
     const double h = 1e-5;
@@ -86,7 +87,7 @@ TEST(Plant, SpecificForcePurePitchClosedForm) {
         double f[3];
         specific_force_body(m, g, r, f);
         EXPECT_NEAR(f[2], g * std::cos(th) - R * m.pitch_rate * m.pitch_rate, 1e-12);  // axial
-        EXPECT_NEAR(f[0], R * m.pitch_acc - g * std::sin(th), 1e-12);                   // tangential
+        EXPECT_NEAR(f[0], R * m.pitch_acc - g * std::sin(th), 1e-12);                  // tangential
         EXPECT_NEAR(f[1], 0.0, 1e-12);
     }
     // heave adds along the cell axis by cos(theta) cos(phi)
@@ -110,8 +111,10 @@ TEST(Plant, AccelerometerReadsSpecificForceAtLeverArm) {
     for (int k = 0; k < 37; ++k) p.tick({});
     const SensorSample smp = p.tick({});
     const double w = 2 * M_PI * s.platform.crank_rpm / 60.0;
-    const MotionState m = slider_crank(s.platform.crank_radius_m, s.platform.pivot_distance_m, w, w * p.time_s() + s.platform.crank_phase_rad);
-    const double r[3] = {s.imu.lever_arm_m[0], s.imu.lever_arm_m[1], s.platform.pivot_to_scale_m + s.imu.lever_arm_m[2]};
+    const MotionState m = slider_crank(s.platform.crank_radius_m, s.platform.pivot_distance_m, w,
+                                       w * p.time_s() + s.platform.crank_phase_rad);
+    const double r[3] = {s.imu.lever_arm_m[0], s.imu.lever_arm_m[1],
+                         s.platform.pivot_to_scale_m + s.imu.lever_arm_m[2]};
     double f[3];
     specific_force_body(m, s.gravity_m_s2, r, f);
     for (int i = 0; i < 3; ++i) EXPECT_NEAR(smp.accel_m_s2[i], f[i], 1e-4);
@@ -128,7 +131,8 @@ TEST(Plant, FullDutyFlowIsMaxFlowAndHopperGainDrops) {
         Plant p(s, po);
         for (int i = 0; i < 30; ++i) p.tick(duty(1.0f));  // 3 s: motor lag settled
         const Truth& t = p.truth();
-        const double expect = s.feeder.max_flow_g_s * (1 - s.feeder.hopper_gain_drop * t.hopper_g / s.feeder.hopper_capacity_g);
+        const double expect =
+            s.feeder.max_flow_g_s * (1 - s.feeder.hopper_gain_drop * t.hopper_g / s.feeder.hopper_capacity_g);
         EXPECT_NEAR(t.flow_g_s, expect, 1e-3 * expect) << "hopper " << hopper;
         // at an empty-hopper gain the belt delivers exactly max_flow_g_s
         EXPECT_NEAR(t.flow_g_s / (1 - s.feeder.hopper_gain_drop * t.hopper_g / s.feeder.hopper_capacity_g),
@@ -139,7 +143,8 @@ TEST(Plant, FullDutyFlowIsMaxFlowAndHopperGainDrops) {
     Plant p(s, po);
     for (int i = 0; i < 200; ++i) p.tick(duty(0.8f));
     const Truth& t = p.truth();
-    EXPECT_NEAR(s.feeder.hopper_capacity_g - t.hopper_g, t.tray_g + t.in_flight_g, 0.05);  // < 2 pellets in the accumulator
+    EXPECT_NEAR(s.feeder.hopper_capacity_g - t.hopper_g, t.tray_g + t.in_flight_g,
+                0.05);  // < 2 pellets in the accumulator
     EXPECT_GT(t.in_flight_g, 0.0);
 }
 
@@ -235,7 +240,8 @@ TEST(PlantFaults, LoadcellStuckRepeatsAndDisconnectedReadsFullScale) {
     Plant q(with_fault(FaultKind::kLoadcellDisconnected, 1.05, 2.0), PlantOptions{});
     for (int i = 0; i < 12; ++i) q.tick({});
     const Scale& sc = q.scenario().scale;
-    EXPECT_EQ(q.tick({}).load_counts, static_cast<int32_t>(std::lround(sc.adc_offset_counts + sc.adc_counts_per_g * sc.adc_full_scale_g)));
+    EXPECT_EQ(q.tick({}).load_counts,
+              static_cast<int32_t>(std::lround(sc.adc_offset_counts + sc.adc_counts_per_g * sc.adc_full_scale_g)));
 }
 
 TEST(PlantFaults, ImuStuckAndSilent) {

@@ -43,7 +43,7 @@ struct Elem {  // one register, or one element of an array register
     uint16_t address = 0;
     int words = 1, count = 1, index = 0;
     double scale = 1.0;
-    int64_t min_i = 0, max_i = 0;  // integer types
+    int64_t min_i = 0, max_i = 0;     // integer types
     double min_f = 0.0, max_f = 0.0;  // f32
 };
 
@@ -58,11 +58,13 @@ const json& schema() {
 
 int type_words(const std::string& t) { return (t == "u16" || t == "i16") ? 1 : 2; }
 uint8_t type_code(const std::string& t) {
-    static const std::map<std::string, uint8_t> m{{"u16", proto::kU16}, {"i16", proto::kI16}, {"u32", proto::kU32},
-                                                  {"i32", proto::kI32}, {"f32", proto::kF32}};
+    static const std::map<std::string, uint8_t> m{
+        {"u16", proto::kU16}, {"i16", proto::kI16}, {"u32", proto::kU32}, {"i32", proto::kI32}, {"f32", proto::kF32}};
     return m.at(t);
 }
-uint8_t access_code(const std::string& a) { return a == "R" ? proto::kRead : a == "W" ? proto::kWrite : proto::kReadWrite; }
+uint8_t access_code(const std::string& a) {
+    return a == "R" ? proto::kRead : a == "W" ? proto::kWrite : proto::kReadWrite;
+}
 
 std::vector<Elem> elements() {
     std::vector<Elem> out;
@@ -108,14 +110,14 @@ const json* find_enum(const std::string& name) {
 // ---- SHA-256 (FIPS 180-4), for the documented schema hash ----
 std::array<uint8_t, 32> sha256(const std::string& msg) {
     static const uint32_t k[64] = {
-        0x428a2f98, 0x71374491, 0xb5c0fbcf, 0xe9b5dba5, 0x3956c25b, 0x59f111f1, 0x923f82a4, 0xab1c5ed5, 0xd807aa98,
-        0x12835b01, 0x243185be, 0x550c7dc3, 0x72be5d74, 0x80deb1fe, 0x9bdc06a7, 0xc19bf174, 0xe49b69c1, 0xefbe4786,
-        0x0fc19dc6, 0x240ca1cc, 0x2de92c6f, 0x4a7484aa, 0x5cb0a9dc, 0x76f988da, 0x983e5152, 0xa831c66d, 0xb00327c8,
-        0xbf597fc7, 0xc6e00bf3, 0xd5a79147, 0x06ca6351, 0x14292967, 0x27b70a85, 0x2e1b2138, 0x4d2c6dfc, 0x53380d13,
-        0x650a7354, 0x766a0abb, 0x81c2c92e, 0x92722c85, 0xa2bfe8a1, 0xa81a664b, 0xc24b8b70, 0xc76c51a3, 0xd192e819,
-        0xd6990624, 0xf40e3585, 0x106aa070, 0x19a4c116, 0x1e376c08, 0x2748774c, 0x34b0bcb5, 0x391c0cb3, 0x4ed8aa4a,
-        0x5b9cca4f, 0x682e6ff3, 0x748f82ee, 0x78a5636f, 0x84c87814, 0x8cc70208, 0x90befffa, 0xa4506ceb, 0xbef9a3f7,
-        0xc67178f2};
+        0x428a2f98, 0x71374491, 0xb5c0fbcf, 0xe9b5dba5, 0x3956c25b, 0x59f111f1, 0x923f82a4, 0xab1c5ed5,
+        0xd807aa98, 0x12835b01, 0x243185be, 0x550c7dc3, 0x72be5d74, 0x80deb1fe, 0x9bdc06a7, 0xc19bf174,
+        0xe49b69c1, 0xefbe4786, 0x0fc19dc6, 0x240ca1cc, 0x2de92c6f, 0x4a7484aa, 0x5cb0a9dc, 0x76f988da,
+        0x983e5152, 0xa831c66d, 0xb00327c8, 0xbf597fc7, 0xc6e00bf3, 0xd5a79147, 0x06ca6351, 0x14292967,
+        0x27b70a85, 0x2e1b2138, 0x4d2c6dfc, 0x53380d13, 0x650a7354, 0x766a0abb, 0x81c2c92e, 0x92722c85,
+        0xa2bfe8a1, 0xa81a664b, 0xc24b8b70, 0xc76c51a3, 0xd192e819, 0xd6990624, 0xf40e3585, 0x106aa070,
+        0x19a4c116, 0x1e376c08, 0x2748774c, 0x34b0bcb5, 0x391c0cb3, 0x4ed8aa4a, 0x5b9cca4f, 0x682e6ff3,
+        0x748f82ee, 0x78a5636f, 0x84c87814, 0x8cc70208, 0x90befffa, 0xa4506ceb, 0xbef9a3f7, 0xc67178f2};
     uint32_t h[8] = {0x6a09e667, 0xbb67ae85, 0x3c6ef372, 0xa54ff53a, 0x510e527f, 0x9b05688c, 0x1f83d9ab, 0x5be0cd19};
     std::vector<uint8_t> m(msg.begin(), msg.end());
     const uint64_t bits = static_cast<uint64_t>(m.size()) * 8;
@@ -137,9 +139,23 @@ std::array<uint8_t, 32> sha256(const std::string& msg) {
         for (int i = 0; i < 64; ++i) {
             const uint32_t t1 = hh + (rotr(e, 6) ^ rotr(e, 11) ^ rotr(e, 25)) + ((e & f) ^ (~e & g)) + k[i] + w[i];
             const uint32_t t2 = (rotr(a, 2) ^ rotr(a, 13) ^ rotr(a, 22)) + ((a & b) ^ (a & c) ^ (b & c));
-            hh = g; g = f; f = e; e = d + t1; d = c; c = b; b = a; a = t1 + t2;
+            hh = g;
+            g = f;
+            f = e;
+            e = d + t1;
+            d = c;
+            c = b;
+            b = a;
+            a = t1 + t2;
         }
-        h[0] += a; h[1] += b; h[2] += c; h[3] += d; h[4] += e; h[5] += f; h[6] += g; h[7] += hh;
+        h[0] += a;
+        h[1] += b;
+        h[2] += c;
+        h[3] += d;
+        h[4] += e;
+        h[5] += f;
+        h[6] += g;
+        h[7] += hh;
     }
     std::array<uint8_t, 32> out{};
     for (int i = 0; i < 8; ++i)
@@ -155,7 +171,11 @@ std::string g9(double x) {
 
 // The canonical text of generate.py's docstring, rebuilt from the JSON.
 std::string canonical() {
-    struct Line { int table; int64_t addr; std::string text; };
+    struct Line {
+        int table;
+        int64_t addr;
+        std::string text;
+    };
     std::vector<Line> lines;
     for (const auto& b : schema()["blocks"]) {
         const std::string table = b["table"];
@@ -167,15 +187,14 @@ std::string canonical() {
             char addr[8];
             std::snprintf(addr, sizeof addr, "%04llx", static_cast<long long>(as_int(r["address"])));
             std::ostringstream s;
-            s << table << ' ' << addr << ' ' << r["name"].get<std::string>() << ' ' << type << ' ' << r.value("count", 1)
-              << ' ' << r["access"].get<std::string>() << ' ' << g9(r.value("scale", 1.0)) << ' ' << lo << ' ' << hi
-              << ' ' << (unit.empty() ? "-" : unit) << '\n';
+            s << table << ' ' << addr << ' ' << r["name"].get<std::string>() << ' ' << type << ' '
+              << r.value("count", 1) << ' ' << r["access"].get<std::string>() << ' ' << g9(r.value("scale", 1.0)) << ' '
+              << lo << ' ' << hi << ' ' << (unit.empty() ? "-" : unit) << '\n';
             lines.push_back({table == "input" ? 0 : 1, as_int(r["address"]), s.str()});
         }
     }
-    std::sort(lines.begin(), lines.end(), [](const Line& a, const Line& b) {
-        return a.table != b.table ? a.table < b.table : a.addr < b.addr;
-    });
+    std::sort(lines.begin(), lines.end(),
+              [](const Line& a, const Line& b) { return a.table != b.table ? a.table < b.table : a.addr < b.addr; });
     std::string out;
     for (const auto& l : lines) out += l.text;
     std::vector<json> enums(schema()["enums"].begin(), schema()["enums"].end());
@@ -307,13 +326,14 @@ TEST(ProtocolTables, LookupsAndRequestChecks) {
     EXPECT_EQ(proto::find_holding(proto::kRegPaperC + 2)->address, proto::kRegPaperC + 2);
     EXPECT_STREQ(proto::find_holding(proto::kRegPaperC + 2)->name, "paper_c[1]");
 
-    using proto::kInput;
     using proto::kHolding;
+    using proto::kInput;
     EXPECT_EQ(proto::check_read(kInput, proto::kIdentifyAddress, proto::kIdentifyWords), proto::kExNone);
     EXPECT_EQ(proto::check_read(kInput, proto::kLiveStateAddress, proto::kLiveStateWords), proto::kExNone);
     EXPECT_EQ(proto::check_read(kInput, proto::kRegMassFilteredMg + 1, 1), proto::kExIllegalDataAddress);
     EXPECT_EQ(proto::check_read(kInput, proto::kRegMassFilteredMg, 1), proto::kExIllegalDataAddress);  // half
-    EXPECT_EQ(proto::check_read(kInput, proto::kLiveStateAddress, proto::kLiveStateWords + 1), proto::kExIllegalDataAddress);
+    EXPECT_EQ(proto::check_read(kInput, proto::kLiveStateAddress, proto::kLiveStateWords + 1),
+              proto::kExIllegalDataAddress);
     EXPECT_EQ(proto::check_read(kHolding, proto::kLiveStateAddress, 1), proto::kExIllegalDataAddress);  // wrong table
     EXPECT_EQ(proto::check_read(kInput, 0, 0), proto::kExIllegalDataAddress);
     EXPECT_EQ(proto::check_read(kInput, 0, 126), proto::kExIllegalDataAddress);
@@ -324,7 +344,8 @@ TEST(ProtocolTables, LookupsAndRequestChecks) {
 
     // dose command: whole block or nothing
     EXPECT_EQ(proto::check_write(proto::kDoseCommandAddress, proto::kDoseCommandWords), proto::kExNone);
-    EXPECT_EQ(proto::check_write(proto::kDoseCommandAddress, proto::kDoseCommandWords - 1), proto::kExIllegalDataAddress);
+    EXPECT_EQ(proto::check_write(proto::kDoseCommandAddress, proto::kDoseCommandWords - 1),
+              proto::kExIllegalDataAddress);
     EXPECT_EQ(proto::check_write(proto::kRegCmdCommit, 1), proto::kExIllegalDataAddress);  // FC 0x06 of the key alone
     EXPECT_EQ(proto::check_write(proto::kRegCmdTargetMg, 5), proto::kExIllegalDataAddress);
     // 32-bit values whole; read-only refused; staged config writable in part
@@ -386,20 +407,24 @@ BlockCodec codec(const char* name, proto::CodecResult (*dec)(const uint16_t*, si
 
 #define FEEDER_BLOCK(b) codec(#b, &proto::decode_##b, &proto::encode_##b)
 std::vector<BlockCodec> all_codecs() {
-    return {FEEDER_BLOCK(identify),       FEEDER_BLOCK(live_state),     FEEDER_BLOCK(config_status),
-            FEEDER_BLOCK(config_commit),  FEEDER_BLOCK(config_unit),    FEEDER_BLOCK(config_dose),
+    return {FEEDER_BLOCK(identify),          FEEDER_BLOCK(live_state),         FEEDER_BLOCK(config_status),
+            FEEDER_BLOCK(config_commit),     FEEDER_BLOCK(config_unit),        FEEDER_BLOCK(config_dose),
             FEEDER_BLOCK(config_controller), FEEDER_BLOCK(config_calibration), FEEDER_BLOCK(dose_command),
-            FEEDER_BLOCK(dose_result),    FEEDER_BLOCK(unit_control),   FEEDER_BLOCK(journal_select),
-            FEEDER_BLOCK(journal_status), FEEDER_BLOCK(journal_entry),  FEEDER_BLOCK(sample_control),
-            FEEDER_BLOCK(sample_select),  FEEDER_BLOCK(sample_status),  FEEDER_BLOCK(sample_entry),
-            FEEDER_BLOCK(broadcast_stop), FEEDER_BLOCK(broadcast_time)};
+            FEEDER_BLOCK(dose_result),       FEEDER_BLOCK(unit_control),       FEEDER_BLOCK(journal_select),
+            FEEDER_BLOCK(journal_status),    FEEDER_BLOCK(journal_entry),      FEEDER_BLOCK(sample_control),
+            FEEDER_BLOCK(sample_select),     FEEDER_BLOCK(sample_status),      FEEDER_BLOCK(sample_entry),
+            FEEDER_BLOCK(broadcast_stop),    FEEDER_BLOCK(broadcast_time)};
 }
 #undef FEEDER_BLOCK
 
 void put_raw(const Elem& e, uint16_t* w, int64_t raw) {
     const auto u = static_cast<uint32_t>(raw);
-    if (e.words == 1) w[0] = static_cast<uint16_t>(u);
-    else { w[0] = static_cast<uint16_t>(u >> 16); w[1] = static_cast<uint16_t>(u); }
+    if (e.words == 1)
+        w[0] = static_cast<uint16_t>(u);
+    else {
+        w[0] = static_cast<uint16_t>(u >> 16);
+        w[1] = static_cast<uint16_t>(u);
+    }
 }
 void put_f32(uint16_t* w, float f) {
     const uint32_t b = proto::f32_to_bits(f);
@@ -475,10 +500,16 @@ TEST(ProtocolCodec, DecodeRefusesEveryOutOfRangeRegister) {
                 put_f32(p, std::numeric_limits<float>::quiet_NaN());
             } else {
                 const int64_t tmin = e.type == "u16" || e.type == "u32" ? 0 : e.type == "i16" ? -32768 : INT32_MIN;
-                const int64_t tmax = e.type == "u16" ? 65535 : e.type == "i16" ? 32767 : e.type == "u32" ? 0xFFFFFFFFll : INT32_MAX;
-                if (e.max_i < tmax) put_raw(e, p, e.max_i + 1);
-                else if (e.min_i > tmin) put_raw(e, p, e.min_i - 1);
-                else continue;  // the whole type is legal
+                const int64_t tmax = e.type == "u16"   ? 65535
+                                     : e.type == "i16" ? 32767
+                                     : e.type == "u32" ? 0xFFFFFFFFll
+                                                       : INT32_MAX;
+                if (e.max_i < tmax)
+                    put_raw(e, p, e.max_i + 1);
+                else if (e.min_i > tmin)
+                    put_raw(e, p, e.min_i - 1);
+                else
+                    continue;  // the whole type is legal
             }
             const proto::CodecResult r = codecs[bi].roundtrip(w.data(), w.size(), back);
             EXPECT_EQ(r.error, proto::CodecError::kRange);
@@ -549,8 +580,8 @@ TEST(ProtocolCodec, LiveStateScaledValues) {
     s.dose_state = proto::dose_state::kFill;
     s.fault_bits = static_cast<uint16_t>(proto::fault_bits::kNoFlow | proto::fault_bits::kTimeUnsynced);
     s.mass_filtered_mg = -1500;
-    s.duty = 42.37;       // %
-    s.pitch = -0.2618;    // rad
+    s.duty = 42.37;     // %
+    s.pitch = -0.2618;  // rad
     s.roll = 3.1416;
     s.dose_progress = 100.0;
     s.encoder_counts = 0xFFFFFFF0u;
@@ -701,7 +732,8 @@ struct GenRun {
 };
 
 GenRun run_generator(const json& doc, const std::string& tag, bool check_only = true) {
-    const auto dir = std::filesystem::temp_directory_path() / ("feeder-proto-" + tag + "-" + std::to_string(::getpid()));
+    const auto dir =
+        std::filesystem::temp_directory_path() / ("feeder-proto-" + tag + "-" + std::to_string(::getpid()));
     std::filesystem::create_directories(dir);
     const auto schema_path = dir / "schema.json";
     const auto err_path = dir / "stderr.txt";

@@ -173,8 +173,8 @@ TEST(OneSource, ConfigImageRoundTripsThroughAppConfig) {
     for (size_t i = 0; i < proto::kConfigFieldCount; ++i) {
         const proto::ConfigField& f = proto::kConfigFields[i];
         for (int k = 0; k < proto::kHoldingRegisters[f.reg].words; ++k)
-            EXPECT_EQ(back[f.image + k], img[f.image + k]) << "row " << i << ", register 0x" << std::hex
-                                                           << proto::kHoldingRegisters[f.reg].address;
+            EXPECT_EQ(back[f.image + k], img[f.image + k])
+                << "row " << i << ", register 0x" << std::hex << proto::kHoldingRegisters[f.reg].address;
     }
     EXPECT_EQ(back, img);
 

@@ -45,43 +45,62 @@ TEST(Scenario, ShippedFilesLoad) {
 }
 
 TEST(Scenario, RejectsMissingField) {
-    EXPECT_NE(error_after([](json& j) { j["feeder"].erase("max_flow_g_s"); }).find("feeder.max_flow_g_s: required"), std::string::npos);
+    EXPECT_NE(error_after([](json& j) { j["feeder"].erase("max_flow_g_s"); }).find("feeder.max_flow_g_s: required"),
+              std::string::npos);
     EXPECT_NE(error_after([](json& j) { j.erase("scale"); }).find("scale: required"), std::string::npos);
     EXPECT_NE(error_after([](json& j) { j["imu"].erase("lever_arm_m"); }).find("imu.lever_arm_m"), std::string::npos);
 }
 
 TEST(Scenario, RejectsUnknownField) {
-    EXPECT_NE(error_after([](json& j) { j["feeder"]["max_flow"] = 4; }).find("feeder.max_flow: unknown field"), std::string::npos);
+    EXPECT_NE(error_after([](json& j) { j["feeder"]["max_flow"] = 4; }).find("feeder.max_flow: unknown field"),
+              std::string::npos);
     EXPECT_NE(error_after([](json& j) { j["extra"] = 1; }).find("extra: unknown field"), std::string::npos);
     // a field of another motion kind is unknown here
-    EXPECT_NE(error_after([](json& j) { j["platform"]["gamma"] = 3.3; }).find("platform.gamma: unknown field"), std::string::npos);
+    EXPECT_NE(error_after([](json& j) { j["platform"]["gamma"] = 3.3; }).find("platform.gamma: unknown field"),
+              std::string::npos);
 }
 
 TEST(Scenario, RejectsBadTypesAndRanges) {
-    EXPECT_NE(error_after([](json& j) { j["feeder"]["max_flow_g_s"] = "4"; }).find("must be a number"), std::string::npos);
-    EXPECT_NE(error_after([](json& j) { j["feeder"]["max_flow_g_s"] = -1; }).find("feeder.max_flow_g_s: must be > 0"), std::string::npos);
-    EXPECT_NE(error_after([](json& j) { j["feeder"]["encoder_cpr"] = 2.5; }).find("feeder.encoder_cpr: must be an integer"), std::string::npos);
-    EXPECT_NE(error_after([](json& j) { j["feeder"]["residue_g"] = {0.3, 0.1}; }).find("feeder.residue_g"), std::string::npos);
+    EXPECT_NE(error_after([](json& j) { j["feeder"]["max_flow_g_s"] = "4"; }).find("must be a number"),
+              std::string::npos);
+    EXPECT_NE(error_after([](json& j) { j["feeder"]["max_flow_g_s"] = -1; }).find("feeder.max_flow_g_s: must be > 0"),
+              std::string::npos);
+    EXPECT_NE(
+        error_after([](json& j) { j["feeder"]["encoder_cpr"] = 2.5; }).find("feeder.encoder_cpr: must be an integer"),
+        std::string::npos);
+    EXPECT_NE(error_after([](json& j) {
+                  j["feeder"]["residue_g"] = {0.3, 0.1};
+              }).find("feeder.residue_g"),
+              std::string::npos);
     EXPECT_NE(error_after([](json& j) { j["schema"] = "feeder-scenario/2"; }).find("schema"), std::string::npos);
-    EXPECT_NE(error_after([](json& j) { j["platform"]["motion"] = "tornado"; }).find("platform.motion"), std::string::npos);
-    EXPECT_NE(error_after([](json& j) { j["physics_rate_hz"] = 1005; }).find("physics_rate_hz: must be a whole multiple"), std::string::npos);
-    EXPECT_NE(error_after([](json& j) { j["platform"]["crank_radius_m"] = 0.3; }).find("platform.crank_radius_m"), std::string::npos);
-    EXPECT_NE(error_after([](json& j) { j["scale"]["adc_window_s"] = 0.5; }).find("scale.adc_window_s"), std::string::npos);
+    EXPECT_NE(error_after([](json& j) { j["platform"]["motion"] = "tornado"; }).find("platform.motion"),
+              std::string::npos);
+    EXPECT_NE(
+        error_after([](json& j) { j["physics_rate_hz"] = 1005; }).find("physics_rate_hz: must be a whole multiple"),
+        std::string::npos);
+    EXPECT_NE(error_after([](json& j) { j["platform"]["crank_radius_m"] = 0.3; }).find("platform.crank_radius_m"),
+              std::string::npos);
+    EXPECT_NE(error_after([](json& j) { j["scale"]["adc_window_s"] = 0.5; }).find("scale.adc_window_s"),
+              std::string::npos);
 }
 
 TEST(Scenario, Faults) {
     EXPECT_EQ(error_after([](json& j) {
-                  j["faults"] = json::array({{{"kind", "motor_stall"}, {"at_s", 5}, {"duration_s", 2}},
-                                             {{"kind", "brownout"}, {"at_s", 9}}});
+                  j["faults"] = json::array(
+                      {{{"kind", "motor_stall"}, {"at_s", 5}, {"duration_s", 2}}, {{"kind", "brownout"}, {"at_s", 9}}});
               }),
               "");
-    EXPECT_NE(error_after([](json& j) { j["faults"] = json::array({{{"kind", "gremlins"}, {"at_s", 5}}}); })
-                  .find("faults[0].kind: unknown fault kind"),
+    EXPECT_NE(error_after([](json& j) {
+                  j["faults"] = json::array({{{"kind", "gremlins"}, {"at_s", 5}}});
+              }).find("faults[0].kind: unknown fault kind"),
               std::string::npos);
-    EXPECT_NE(error_after([](json& j) { j["faults"] = json::array({{{"kind", "imu_stuck"}}}); }).find("faults[0].at_s: required"),
+    EXPECT_NE(error_after([](json& j) {
+                  j["faults"] = json::array({{{"kind", "imu_stuck"}}});
+              }).find("faults[0].at_s: required"),
               std::string::npos);
-    EXPECT_NE(error_after([](json& j) { j["faults"] = json::array({{{"kind", "imu_stuck"}, {"at_s", 1}, {"when", 2}}}); })
-                  .find("faults[0].when: unknown field"),
+    EXPECT_NE(error_after([](json& j) {
+                  j["faults"] = json::array({{{"kind", "imu_stuck"}, {"at_s", 1}, {"when", 2}}});
+              }).find("faults[0].when: unknown field"),
               std::string::npos);
 }
 

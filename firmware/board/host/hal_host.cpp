@@ -3,8 +3,8 @@
 #include <stdexcept>
 
 #include "feeder/board/hal.hpp"
-#include "feeder/modbus_bank.hpp"
 #include "feeder/board/host_board.hpp"
+#include "feeder/modbus_bank.hpp"
 
 namespace feeder::board {
 

@@ -126,9 +126,12 @@ float fuzzy_infer(const FuzzySystem& fs, float error_g) {
             if (j < p.rise || j >= p.end) continue;
             const int i = active[a];
             float m;
-            if (j < p.peak) m = (x - fs.out_left_duty[i]) / (fs.out_center_duty[i] - fs.out_left_duty[i]);
-            else if (j < p.fall) m = 1.0f;
-            else m = (fs.out_right_duty[i] - x) / (fs.out_right_duty[i] - fs.out_center_duty[i]);
+            if (j < p.peak)
+                m = (x - fs.out_left_duty[i]) / (fs.out_center_duty[i] - fs.out_left_duty[i]);
+            else if (j < p.fall)
+                m = 1.0f;
+            else
+                m = (fs.out_right_duty[i] - x) / (fs.out_right_duty[i] - fs.out_center_duty[i]);
             if (m > w[i]) m = w[i];  // min implication
             if (m > mu) mu = m;      // max aggregation
         }
@@ -268,8 +271,7 @@ bool DoseController::configure(const ControllerConfig& cfg) {
             est_.configure(s.lambda, s.p0, s.trace_max, s.theta0);
             break;
         }
-        default:
-            return false;
+        default: return false;
     }
     configured_ = true;
     start();
@@ -314,12 +316,8 @@ float DoseController::step(float target_g, float mass_g) {
     const float e = target_g - mass_g;
     float u = cfg_.duty_min;
     switch (cfg_.kind) {
-        case ControllerKind::kP:
-            u = cfg_.kp_duty_per_g * e;
-            break;
-        case ControllerKind::kFuzzy:
-            u = fuzzy_infer(cfg_.fuzzy, e);
-            break;
+        case ControllerKind::kP: u = cfg_.kp_duty_per_g * e; break;
+        case ControllerKind::kFuzzy: u = fuzzy_infer(cfg_.fuzzy, e); break;
         case ControllerKind::kStr: {
             // Mass since the segment started: the integrating model does not care about the
             // offset, and float RLS keeps more digits on small numbers.
@@ -339,12 +337,9 @@ float DoseController::step(float target_g, float mass_g) {
 
 float DoseController::gain() const {
     switch (cfg_.kind) {
-        case ControllerKind::kP:
-            return cfg_.kp_duty_per_g;
-        case ControllerKind::kFuzzy:
-            return (last_error_g_ != 0.0f) ? last_duty_ / last_error_g_ : 0.0f;
-        case ControllerKind::kStr:
-            return tuned_ ? k_ : 0.0f;
+        case ControllerKind::kP: return cfg_.kp_duty_per_g;
+        case ControllerKind::kFuzzy: return (last_error_g_ != 0.0f) ? last_duty_ / last_error_g_ : 0.0f;
+        case ControllerKind::kStr: return tuned_ ? k_ : 0.0f;
     }
     return 0.0f;
 }

@@ -7,18 +7,18 @@ namespace feeder {
 
 const char* fault_name(FaultCode f) {
     switch (f) {
-    case FaultCode::kNone: return "none";
-    case FaultCode::kMotorStall: return "motor_stall";
-    case FaultCode::kNoFlow: return "no_flow";
-    case FaultCode::kLoadcellStuck: return "loadcell_stuck";
-    case FaultCode::kLoadcellRange: return "loadcell_range";
-    case FaultCode::kLoadcellStale: return "loadcell_stale";
-    case FaultCode::kImuStuck: return "imu_stuck";
-    case FaultCode::kImuStale: return "imu_stale";
-    case FaultCode::kReset: return "reset";
-    case FaultCode::kTimeout: return "timeout";
-    case FaultCode::kStopped: return "stopped";
-    case FaultCode::kOverfill: return "overfill";
+        case FaultCode::kNone: return "none";
+        case FaultCode::kMotorStall: return "motor_stall";
+        case FaultCode::kNoFlow: return "no_flow";
+        case FaultCode::kLoadcellStuck: return "loadcell_stuck";
+        case FaultCode::kLoadcellRange: return "loadcell_range";
+        case FaultCode::kLoadcellStale: return "loadcell_stale";
+        case FaultCode::kImuStuck: return "imu_stuck";
+        case FaultCode::kImuStale: return "imu_stale";
+        case FaultCode::kReset: return "reset";
+        case FaultCode::kTimeout: return "timeout";
+        case FaultCode::kStopped: return "stopped";
+        case FaultCode::kOverfill: return "overfill";
     }
     return "?";
 }
@@ -295,7 +295,8 @@ ActuatorCommand DoseCycle::step(const SensorSample& s, const MassEstimate& e) {
     last_enc_ = s.encoder_counts;
     no_motion_ticks_ = moved ? 0 : no_motion_ticks_ + 1;
     // how long the tray has been left alone: no belt, no release (idle time counts too)
-    still_ticks_ = (moved || state_ == DoseState::kRelease) ? 0 : (still_ticks_ < 60000 ? still_ticks_ + 1 : still_ticks_);
+    still_ticks_ =
+        (moved || state_ == DoseState::kRelease) ? 0 : (still_ticks_ < 60000 ? still_ticks_ + 1 : still_ticks_);
 
     const bool dose_active = cur_slot_ != nullptr;
     if (f != FaultCode::kNone) last_fault_ = f;
@@ -333,161 +334,163 @@ ActuatorCommand DoseCycle::step(const SensorSample& s, const MassEstimate& e) {
     const bool paper = cfg_.pipeline != Pipeline::kBest;
     const float fir_wait_s = 8.6f;  // the paper's 85-tap filter must see a still tray
     switch (state_) {
-    case DoseState::kIdle:
-        duty_ = 0.0f;
-        if (release_requested_) {
-            release_requested_ = false;
-            release_then_idle_ = true;
-            state_ = DoseState::kRelease;
-            state_ticks_ = 0;
-        }
-        break;
-
-    case DoseState::kRecover: {
-        duty_ = 0.0f;
-        const bool ready = ticks_to_s(state_ticks_) >= (paper ? fir_wait_s : cfg_.tare_s) &&
-                           (paper || e.sigma_g <= cfg_.sigma_ready_g);
-        if (ready || ticks_to_s(state_ticks_) > 10.0f) {
-            delivered_now_g_ = cur_.cycle_delivered_g + (e.mass_g - cur_.tare_g);
-            auto_release_ = false;  // the gateway decides what happens to a tray after a reset
-            finish(DoseStatus::kAborted, FaultCode::kReset);
-        }
-        break;
-    }
-
-    case DoseState::kTare:
-    case DoseState::kRetare: {
-        duty_ = 0.0f;
-        const float t = ticks_to_s(state_ticks_);
-        // the paper's filter must have seen a still tray for its whole length: after a release
-        // (or a hand on the tray) anything sooner is a mix of before and after
-        // best: the tray must have been still for tare_s (idle time before the dose counts:
-        // the filter has been averaging it all along), and the tare, which enters the delivered
-        // mass one to one, is taken at half the uncertainty the verify accepts. After a release
-        // the filter has restarted: without this the second dose of a pair would start from a
-        // tare averaged over a second or two, twice as uncertain as the first dose's after idling.
-        // At least one whole tick in this state: the tare is a sample taken with the dose under
-        // way, and the live state shows the tare.
-        const bool ready = paper ? t >= fir_wait_s
-                                 : (state_ticks_ >= 2 && ticks_to_s(still_ticks_) >= cfg_.tare_s &&
-                                    e.sigma_g <= 0.5f * cfg_.sigma_ready_g);
-        if (ready || t > 8.0f + fir_wait_s) {
-            tare_g_ = e.mass_g;
-            cur_.tare_g = tare_g_;
-            const float remaining = target_g() - cur_.cycle_delivered_g;
-            const float room = cfg_.tray_capacity_g - tare_g_ - cfg_.cycle_margin_g;
-            if (room <= 1.0f) {
-                finish(DoseStatus::kFailed, FaultCode::kOverfill);
-                break;
-            }
-            last_cycle_ = remaining <= room;
-            cycle_target_g_ = last_cycle_ ? remaining : room;
-            ++cur_.cycles;
-            topups_ = 0;
-            if (cur_slot_ != nullptr) *cur_slot_ = cur_;
-            persist();
-            begin_fill();
-        }
-        break;
-    }
-
-    case DoseState::kFill: {
-        const float m = e.mass_g - tare_g_;
-        delivered_now_g_ = cur_.cycle_delivered_g + m;
-        if (paper) {
-            // the paper's rule: reference lowered by a fixed offset against the filter's delay
-            const float ref = cycle_target_g_ - cfg_.reference_offset_g;
-            const float u = ctrl_.step(ref, m);
-            ctrl_error_g_ = ref - m;
-            ctrl_out_ = u;
-            duty_ = u;
-            // ends when the estimate reaches the reference or the P law no longer moves the belt
-            if (m >= ref || (state_ticks_ > 20 && no_motion_ticks_ >= 20)) {
-                duty_ = 0.0f;
-                cut_mass_g_ = m;
-                state_ = DoseState::kSettle;
+        case DoseState::kIdle:
+            duty_ = 0.0f;
+            if (release_requested_) {
+                release_requested_ = false;
+                release_then_idle_ = true;
+                state_ = DoseState::kRelease;
                 state_ticks_ = 0;
             }
-        } else {
-            // best: predicted stop. What lands after the cut scales with the belt's flow. The
-            // estimate grows by a tick's flow between two looks, so the crossing is caught
-            // anywhere within that tick: looking half a tick ahead centres it on the target.
-            const float after_g = e.flow_g_s * (after_.after_s() + 0.5f / cfg_.tick_hz);
-            if (m + after_g >= cycle_target_g_) {
-                duty_ = 0.0f;
-                cut_ = true;
-                cut_mass_g_ = m;
-                cut_flow_g_s_ = e.flow_g_s;
-                cut_sigma_g_ = e.sigma_g;
-                state_ = DoseState::kSettle;
-                state_ticks_ = 0;
-            } else {
-                const float u = ctrl_.step(cycle_target_g_ - after_g, m);
-                ctrl_error_g_ = cycle_target_g_ - after_g - m;
+            break;
+
+        case DoseState::kRecover: {
+            duty_ = 0.0f;
+            const bool ready = ticks_to_s(state_ticks_) >= (paper ? fir_wait_s : cfg_.tare_s) &&
+                               (paper || e.sigma_g <= cfg_.sigma_ready_g);
+            if (ready || ticks_to_s(state_ticks_) > 10.0f) {
+                delivered_now_g_ = cur_.cycle_delivered_g + (e.mass_g - cur_.tare_g);
+                auto_release_ = false;  // the gateway decides what happens to a tray after a reset
+                finish(DoseStatus::kAborted, FaultCode::kReset);
+            }
+            break;
+        }
+
+        case DoseState::kTare:
+        case DoseState::kRetare: {
+            duty_ = 0.0f;
+            const float t = ticks_to_s(state_ticks_);
+            // the paper's filter must have seen a still tray for its whole length: after a release
+            // (or a hand on the tray) anything sooner is a mix of before and after
+            // best: the tray must have been still for tare_s (idle time before the dose counts:
+            // the filter has been averaging it all along), and the tare, which enters the delivered
+            // mass one to one, is taken at half the uncertainty the verify accepts. After a release
+            // the filter has restarted: without this the second dose of a pair would start from a
+            // tare averaged over a second or two, twice as uncertain as the first dose's after idling.
+            // At least one whole tick in this state: the tare is a sample taken with the dose under
+            // way, and the live state shows the tare.
+            const bool ready = paper ? t >= fir_wait_s
+                                     : (state_ticks_ >= 2 && ticks_to_s(still_ticks_) >= cfg_.tare_s &&
+                                        e.sigma_g <= 0.5f * cfg_.sigma_ready_g);
+            if (ready || t > 8.0f + fir_wait_s) {
+                tare_g_ = e.mass_g;
+                cur_.tare_g = tare_g_;
+                const float remaining = target_g() - cur_.cycle_delivered_g;
+                const float room = cfg_.tray_capacity_g - tare_g_ - cfg_.cycle_margin_g;
+                if (room <= 1.0f) {
+                    finish(DoseStatus::kFailed, FaultCode::kOverfill);
+                    break;
+                }
+                last_cycle_ = remaining <= room;
+                cycle_target_g_ = last_cycle_ ? remaining : room;
+                ++cur_.cycles;
+                topups_ = 0;
+                if (cur_slot_ != nullptr) *cur_slot_ = cur_;
+                persist();
+                begin_fill();
+            }
+            break;
+        }
+
+        case DoseState::kFill: {
+            const float m = e.mass_g - tare_g_;
+            delivered_now_g_ = cur_.cycle_delivered_g + m;
+            if (paper) {
+                // the paper's rule: reference lowered by a fixed offset against the filter's delay
+                const float ref = cycle_target_g_ - cfg_.reference_offset_g;
+                const float u = ctrl_.step(ref, m);
+                ctrl_error_g_ = ref - m;
                 ctrl_out_ = u;
-                duty_ = drive(topups_ > 0 ? cfg_.dribble : u);
+                duty_ = u;
+                // ends when the estimate reaches the reference or the P law no longer moves the belt
+                if (m >= ref || (state_ticks_ > 20 && no_motion_ticks_ >= 20)) {
+                    duty_ = 0.0f;
+                    cut_mass_g_ = m;
+                    state_ = DoseState::kSettle;
+                    state_ticks_ = 0;
+                }
+            } else {
+                // best: predicted stop. What lands after the cut scales with the belt's flow. The
+                // estimate grows by a tick's flow between two looks, so the crossing is caught
+                // anywhere within that tick: looking half a tick ahead centres it on the target.
+                const float after_g = e.flow_g_s * (after_.after_s() + 0.5f / cfg_.tick_hz);
+                if (m + after_g >= cycle_target_g_) {
+                    duty_ = 0.0f;
+                    cut_ = true;
+                    cut_mass_g_ = m;
+                    cut_flow_g_s_ = e.flow_g_s;
+                    cut_sigma_g_ = e.sigma_g;
+                    state_ = DoseState::kSettle;
+                    state_ticks_ = 0;
+                } else {
+                    const float u = ctrl_.step(cycle_target_g_ - after_g, m);
+                    ctrl_error_g_ = cycle_target_g_ - after_g - m;
+                    ctrl_out_ = u;
+                    duty_ = drive(topups_ > 0 ? cfg_.dribble : u);
+                }
             }
+            break;
         }
-        break;
-    }
 
-    case DoseState::kSettle: {
-        duty_ = 0.0f;
-        const float m = e.mass_g - tare_g_;
-        delivered_now_g_ = cur_.cycle_delivered_g + m;
-        const float t = ticks_to_s(state_ticks_);
-        bool ready;
-        if (paper) {
-            ready = t >= fir_wait_s;
-        } else {
-            ready = no_motion_ticks_ >= 3 && t >= after_.after_s() + cfg_.settle_s && e.sigma_g <= cfg_.sigma_ready_g;
-            ready = ready || t > 8.0f;
-        }
-        if (!ready) break;
-        if (!paper) {
-            if (cfg_.learn_after && cut_flow_g_s_ > 0.0f) {
-                // learn how long the flow goes on after the cut from where this stop ended,
-                // weighted by what it can tell: the estimate's uncertainty at the cut and now,
-                // and the grain of what landed in between
-                const float landed = m - cut_mass_g_;
-                const float var_g2 = cut_sigma_g_ * cut_sigma_g_ + e.sigma_g * e.sigma_g +
-                                     kFeedGrainG * (landed > 0.0f ? landed : 0.0f);
-                if (after_.observe(m - cycle_target_g_, cut_flow_g_s_, var_g2) > 0.0f && after_n_ < 1000) ++after_n_;
+        case DoseState::kSettle: {
+            duty_ = 0.0f;
+            const float m = e.mass_g - tare_g_;
+            delivered_now_g_ = cur_.cycle_delivered_g + m;
+            const float t = ticks_to_s(state_ticks_);
+            bool ready;
+            if (paper) {
+                ready = t >= fir_wait_s;
+            } else {
+                ready =
+                    no_motion_ticks_ >= 3 && t >= after_.after_s() + cfg_.settle_s && e.sigma_g <= cfg_.sigma_ready_g;
+                ready = ready || t > 8.0f;
             }
-            cut_flow_g_s_ = 0.0f;
-            if (cycle_target_g_ - m > cfg_.verify_tol_g && topups_ < cfg_.max_topups) {
-                ++topups_;
-                ctrl_.start();
-                cut_ = false;
-                state_ = DoseState::kFill;
+            if (!ready) break;
+            if (!paper) {
+                if (cfg_.learn_after && cut_flow_g_s_ > 0.0f) {
+                    // learn how long the flow goes on after the cut from where this stop ended,
+                    // weighted by what it can tell: the estimate's uncertainty at the cut and now,
+                    // and the grain of what landed in between
+                    const float landed = m - cut_mass_g_;
+                    const float var_g2 = cut_sigma_g_ * cut_sigma_g_ + e.sigma_g * e.sigma_g +
+                                         kFeedGrainG * (landed > 0.0f ? landed : 0.0f);
+                    if (after_.observe(m - cycle_target_g_, cut_flow_g_s_, var_g2) > 0.0f && after_n_ < 1000)
+                        ++after_n_;
+                }
+                cut_flow_g_s_ = 0.0f;
+                if (cycle_target_g_ - m > cfg_.verify_tol_g && topups_ < cfg_.max_topups) {
+                    ++topups_;
+                    ctrl_.start();
+                    cut_ = false;
+                    state_ = DoseState::kFill;
+                    state_ticks_ = 0;
+                    no_motion_ticks_ = 0;
+                    break;
+                }
+            }
+            cur_.cycle_delivered_g += m;
+            delivered_now_g_ = cur_.cycle_delivered_g;
+            if (last_cycle_) {
+                finish(DoseStatus::kDelivered, FaultCode::kNone);
+            } else {
+                if (cur_slot_ != nullptr) *cur_slot_ = cur_;
+                persist();
+                release_then_idle_ = false;
+                state_ = DoseState::kRelease;
                 state_ticks_ = 0;
-                no_motion_ticks_ = 0;
-                break;
             }
+            break;
         }
-        cur_.cycle_delivered_g += m;
-        delivered_now_g_ = cur_.cycle_delivered_g;
-        if (last_cycle_) {
-            finish(DoseStatus::kDelivered, FaultCode::kNone);
-        } else {
-            if (cur_slot_ != nullptr) *cur_slot_ = cur_;
-            persist();
-            release_then_idle_ = false;
-            state_ = DoseState::kRelease;
-            state_ticks_ = 0;
-        }
-        break;
-    }
 
-    case DoseState::kRelease:
-        duty_ = 0.0f;
-        out.release = ticks_to_s(state_ticks_) < cfg_.release_s * 0.5f;
-        if (ticks_to_s(state_ticks_) >= cfg_.release_s) {
-            state_ticks_ = 0;
-            state_ = release_then_idle_ ? DoseState::kIdle : DoseState::kRetare;
-            release_then_idle_ = false;
-        }
-        break;
+        case DoseState::kRelease:
+            duty_ = 0.0f;
+            out.release = ticks_to_s(state_ticks_) < cfg_.release_s * 0.5f;
+            if (ticks_to_s(state_ticks_) >= cfg_.release_s) {
+                state_ticks_ = 0;
+                state_ = release_then_idle_ ? DoseState::kIdle : DoseState::kRetare;
+                release_then_idle_ = false;
+            }
+            break;
     }
     out.motor_duty = duty_;
     return out;

@@ -18,8 +18,7 @@ void FeatureTracker::reset() {
     best_ = BestFeatures{};
     best_.gravity_m_s2 = g;
     bias_.configure(dt_s_);
-    for (int i = 0; i < 3; ++i)
-        acc_hist_[i] = grav_hist_[i] = pxz_hist_[i] = pyz_hist_[i] = w2_hist_[i] = 0.0f;
+    for (int i = 0; i < 3; ++i) acc_hist_[i] = grav_hist_[i] = pxz_hist_[i] = pyz_hist_[i] = w2_hist_[i] = 0.0f;
     last_accel_z_ = 0.0f;
     count_ = 0;
 }
@@ -209,7 +208,7 @@ float FlowKalman::step(float z, uint32_t enc, bool measured) {
         // make the filter follow the noisy cell during the slow dribble at the end of a dose.
         qm += kFeedGrainG * inc + 0.05f * inc * inc;
         const float rel = 0.03f * (gpc_ > 0.0f ? gpc_ : 0.003f);
-        qg = rel * rel;                          // flow noise, hopper gain change
+        qg = rel * rel;  // flow noise, hopper gain change
     }
     p_mm_ = pmm + qm;
     p_mg_ = pmg;
@@ -278,11 +277,8 @@ bool MassEstimator::configure(const EstimatorConfig& cfg, Pipeline pipeline, flo
     pipeline_ = pipeline;
     if (!(cfg.tick_hz > 0.0f) || cfg.lin_counts_per_g == 0.0f) return false;
     tracker_.configure(cfg.tick_hz, cfg.washout_s, gravity_m_s2);
-    if (pipeline == Pipeline::kPaper && !fir_.design(cfg.fir_taps, cfg.fir_cutoff_hz, cfg.tick_hz))
-        return false;
-    if (pipeline == Pipeline::kBest &&
-        (cfg.best_p[kCountsPerG] == 0.0f || !(cfg.best_p[kCdG] > 0.0f)))
-        return false;
+    if (pipeline == Pipeline::kPaper && !fir_.design(cfg.fir_taps, cfg.fir_cutoff_hz, cfg.tick_hz)) return false;
+    if (pipeline == Pipeline::kBest && (cfg.best_p[kCountsPerG] == 0.0f || !(cfg.best_p[kCdG] > 0.0f))) return false;
     kf_.configure(cfg.noise_g, cfg.flow_delay_ticks, cfg.g_per_count, cfg.tick_hz);
     reset();
     return true;
@@ -316,54 +312,54 @@ MassEstimate MassEstimator::step(const SensorSample& s) {
 
     MassEstimate out;
     switch (pipeline_) {
-    case Pipeline::kUncompensated:
-        out.raw_g = linear_g(in.load_counts);
-        out.mass_g = out.raw_g;
-        out.valid = true;
-        break;
-    case Pipeline::kPaper: {
-        PaperFeatures f;
-        f.y_g = linear_g(in.load_counts);
-        f.theta_rad = tracker_.pitch_rad();
-        f.rate_rad_s = tracker_.pitch_rate_rad_s();
-        f.accel_rad_s2 = tracker_.pitch_accel_rad_s2();
-        out.raw_g = paper_mass(f, cfg_.paper_c);
-        out.mass_g = fir_.step(out.raw_g);
-        out.valid = ticks_ > static_cast<uint32_t>(fir_.taps());
-        break;
-    }
-    case Pipeline::kBest: {
-        out.raw_g = best_mass(tracker_.best(), cfg_.best_p);
-        // The heave bias observer refines its estimates every tick (fast after a start, then
-        // ever slower). Every sample the filter has averaged was compensated with the older
-        // estimates: carry the filtered mass to the newer ones, or the start-up transient stays
-        // in the average for as long as the filter remembers (its idle memory is many seconds).
-        // A heave bias b moves the axial factor by -W b / g, the mass by (M + m) W b / g.
-        if (kf_.started()) {
-            float dax = 0.0f;
-            for (int i = 0; i < BiasObserver::kChannels; ++i)
-                dax += cfg_.best_p[kW0 + i] * (tracker_.bias_observer().bias(i) - bias_before[i]);
-            kf_.shift((cfg_.best_p[kTareG] + kf_.mass_g()) * dax / tracker_.best().gravity_m_s2);
+        case Pipeline::kUncompensated:
+            out.raw_g = linear_g(in.load_counts);
+            out.mass_g = out.raw_g;
+            out.valid = true;
+            break;
+        case Pipeline::kPaper: {
+            PaperFeatures f;
+            f.y_g = linear_g(in.load_counts);
+            f.theta_rad = tracker_.pitch_rad();
+            f.rate_rad_s = tracker_.pitch_rate_rad_s();
+            f.accel_rad_s2 = tracker_.pitch_accel_rad_s2();
+            out.raw_g = paper_mass(f, cfg_.paper_c);
+            out.mass_g = fir_.step(out.raw_g);
+            out.valid = ticks_ > static_cast<uint32_t>(fir_.taps());
+            break;
         }
-        // Right after a start the observer knows the heave biases only to its prior: samples
-        // whose compensation is less certain than their own noise would dominate the average
-        // for the filter's whole memory. They are skipped until the observer has converged
-        // that far (a second or two), or in any case after ten seconds.
-        if (!comp_ready_) {
-            float w2 = 0.0f;
-            for (int i = 0; i < BiasObserver::kChannels; ++i) w2 += cfg_.best_p[kW0 + i] * cfg_.best_p[kW0 + i];
-            const float k = (cfg_.best_p[kTareG] + out.raw_g) / tracker_.best().gravity_m_s2;
-            const float noise = kf_.noise_g();
-            comp_ready_ = tracker_.primed() && (k * k * w2 * tracker_.bias_observer().bias_var() <= noise * noise ||
-                                                static_cast<float>(ticks_) > 10.0f * cfg_.tick_hz);
+        case Pipeline::kBest: {
+            out.raw_g = best_mass(tracker_.best(), cfg_.best_p);
+            // The heave bias observer refines its estimates every tick (fast after a start, then
+            // ever slower). Every sample the filter has averaged was compensated with the older
+            // estimates: carry the filtered mass to the newer ones, or the start-up transient stays
+            // in the average for as long as the filter remembers (its idle memory is many seconds).
+            // A heave bias b moves the axial factor by -W b / g, the mass by (M + m) W b / g.
+            if (kf_.started()) {
+                float dax = 0.0f;
+                for (int i = 0; i < BiasObserver::kChannels; ++i)
+                    dax += cfg_.best_p[kW0 + i] * (tracker_.bias_observer().bias(i) - bias_before[i]);
+                kf_.shift((cfg_.best_p[kTareG] + kf_.mass_g()) * dax / tracker_.best().gravity_m_s2);
+            }
+            // Right after a start the observer knows the heave biases only to its prior: samples
+            // whose compensation is less certain than their own noise would dominate the average
+            // for the filter's whole memory. They are skipped until the observer has converged
+            // that far (a second or two), or in any case after ten seconds.
+            if (!comp_ready_) {
+                float w2 = 0.0f;
+                for (int i = 0; i < BiasObserver::kChannels; ++i) w2 += cfg_.best_p[kW0 + i] * cfg_.best_p[kW0 + i];
+                const float k = (cfg_.best_p[kTareG] + out.raw_g) / tracker_.best().gravity_m_s2;
+                const float noise = kf_.noise_g();
+                comp_ready_ = tracker_.primed() && (k * k * w2 * tracker_.bias_observer().bias_var() <= noise * noise ||
+                                                    static_cast<float>(ticks_) > 10.0f * cfg_.tick_hz);
+            }
+            out.mass_g = kf_.step(out.raw_g, in.encoder_counts, s.load_new && comp_ready_);
+            out.sigma_g = kf_.sigma_g();
+            out.noise_g = kf_.noise_g();
+            out.flow_g_s = kf_.flow_g_s();
+            out.valid = comp_ready_;
+            break;
         }
-        out.mass_g = kf_.step(out.raw_g, in.encoder_counts, s.load_new && comp_ready_);
-        out.sigma_g = kf_.sigma_g();
-        out.noise_g = kf_.noise_g();
-        out.flow_g_s = kf_.flow_g_s();
-        out.valid = comp_ready_;
-        break;
-    }
     }
     return out;
 }

@@ -20,7 +20,8 @@ bool FirLowpass::design(int taps, float cutoff_hz, float rate_hz) {
     for (int n = 0; n <= m / 2; ++n) {
         const float k = static_cast<float>(n) - 0.5f * static_cast<float>(m);
         const float sinc = (k == 0.0f) ? 2.0f * fc : sinf(2.0f * kPi * fc * k) / (kPi * k);
-        const float w = (m == 0) ? 1.0f : 0.54f - 0.46f * cosf(2.0f * kPi * static_cast<float>(n) / static_cast<float>(m));
+        const float w =
+            (m == 0) ? 1.0f : 0.54f - 0.46f * cosf(2.0f * kPi * static_cast<float>(n) / static_cast<float>(m));
         h_[n] = sinc * w;
         h_[m - n] = h_[n];
     }

@@ -97,7 +97,10 @@ int32_t sat(float v, float lo, float hi) {
 }  // namespace
 
 DispenserRegisters::DispenserRegisters(DispenserApp& app, const UnitIdentity& id)
-    : app_(app), serial_(id.serial), boot_count_(id.boot_count), fw_{id.fw_major, id.fw_minor, id.fw_patch},
+    : app_(app),
+      serial_(id.serial),
+      boot_count_(id.boot_count),
+      fw_{id.fw_major, id.fw_minor, id.fw_patch},
       hw_revision_(id.hw_revision) {
     // The running configuration becomes the active image (on the board it will come from flash).
     p::ConfigImageOnly u{};  // the schema's defaults
@@ -159,7 +162,8 @@ uint8_t DispenserRegisters::read(uint8_t table, uint16_t addr, uint16_t count, u
         const p::BlockInfo& b = p::kBlocks[r->block];
         uint16_t w[kMaxBlockWords];
         fill(r->block, w);
-        const uint32_t stop = end < static_cast<uint32_t>(b.first) + b.words ? end : static_cast<uint32_t>(b.first) + b.words;
+        const uint32_t stop =
+            end < static_cast<uint32_t>(b.first) + b.words ? end : static_cast<uint32_t>(b.first) + b.words;
         for (; a < stop; ++a) out[a - addr] = w[a - b.first];
     }
     return kMbOk;
@@ -225,8 +229,10 @@ void DispenserRegisters::fill_live(uint16_t* w) const {
     const bool running = last != nullptr && last->status == static_cast<uint8_t>(DoseStatus::kRunning);
 
     uint16_t mode = p::unit_mode::kReady;
-    if (!app_.ok()) mode = p::unit_mode::kNotConfigured;
-    else if (d.busy()) mode = p::unit_mode::kDosing;
+    if (!app_.ok())
+        mode = p::unit_mode::kNotConfigured;
+    else if (d.busy())
+        mode = p::unit_mode::kDosing;
     else if (last != nullptr && last->status == static_cast<uint8_t>(DoseStatus::kAborted) &&
              last->fault == static_cast<uint8_t>(FaultCode::kStopped))
         mode = p::unit_mode::kStopped;

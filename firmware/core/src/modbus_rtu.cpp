@@ -36,8 +36,16 @@ size_t exception_pdu(uint8_t fn, uint8_t code, uint8_t* resp) {
 // A bank returning a code the spec does not define must not put garbage on the wire.
 uint8_t sanitize_exception(uint8_t code) {
     switch (code) {
-    case 1: case 2: case 3: case 4: case 5: case 6: case 8: case 0x0A: case 0x0B: return code;
-    default: return kMbServerDeviceFailure;
+        case 1:
+        case 2:
+        case 3:
+        case 4:
+        case 5:
+        case 6:
+        case 8:
+        case 0x0A:
+        case 0x0B: return code;
+        default: return kMbServerDeviceFailure;
     }
 }
 
@@ -66,8 +74,8 @@ uint16_t modbus_crc16(const uint8_t* data, size_t len) {
     return crc;
 }
 
-size_t modbus_handle_pdu(const uint8_t* req, size_t req_len, bool broadcast, RegisterBank& bank,
-                         uint8_t* resp, size_t resp_cap) {
+size_t modbus_handle_pdu(const uint8_t* req, size_t req_len, bool broadcast, RegisterBank& bank, uint8_t* resp,
+                         size_t resp_cap) {
     if (req == nullptr || resp == nullptr || req_len < 1 || resp_cap < kMbMaxPduBytes) return 0;
     const uint8_t fn = req[0];
     // One scratch array for reads and writes; zeroed so a sloppy bank cannot leak stack.
@@ -75,65 +83,98 @@ size_t modbus_handle_pdu(const uint8_t* req, size_t req_len, bool broadcast, Reg
     size_t n = 0;
 
     switch (fn) {
-    case kMbReadHolding:
-    case kMbReadInput: {
-        if (broadcast) return 0;  // a read cannot be broadcast: no action, no reply
-        if (req_len != 5) { n = exception_pdu(fn, kMbIllegalDataValue, resp); break; }
-        const uint16_t addr = be16(req + 1);
-        const uint16_t count = be16(req + 3);
-        // Order of the spec's state diagrams: quantity (3), then address range (2), then the bank.
-        if (count < 1 || count > kMbMaxReadCount) { n = exception_pdu(fn, kMbIllegalDataValue, resp); break; }
-        if (static_cast<uint32_t>(addr) + count > 0x10000u) { n = exception_pdu(fn, kMbIllegalDataAddress, resp); break; }
-        for (uint16_t i = 0; i < count; ++i) regs[i] = 0;
-        const uint8_t code = fn == kMbReadHolding ? bank.read_holding(addr, count, regs)
-                                                  : bank.read_input(addr, count, regs);
-        if (code != kMbOk) { n = exception_pdu(fn, sanitize_exception(code), resp); break; }
-        resp[0] = fn;
-        resp[1] = static_cast<uint8_t>(2u * count);
-        for (uint16_t i = 0; i < count; ++i) put_be16(resp + 2 + 2u * i, regs[i]);
-        n = 2u + 2u * count;
-        break;
-    }
-    case kMbWriteSingle: {
-        if (req_len != 5) { n = exception_pdu(fn, kMbIllegalDataValue, resp); break; }
-        // Any 16-bit value is a legal encoding; whether it is acceptable is the bank's call.
-        regs[0] = be16(req + 3);
-        const uint8_t code = bank.write_holding(be16(req + 1), 1, regs, broadcast);
-        if (code != kMbOk) { n = exception_pdu(fn, sanitize_exception(code), resp); break; }
-        for (size_t i = 0; i < 5; ++i) resp[i] = req[i];  // the reply echoes the request
-        n = 5;
-        break;
-    }
-    case kMbWriteMultiple: {
-        if (req_len < 6) { n = exception_pdu(fn, kMbIllegalDataValue, resp); break; }
-        const uint16_t addr = be16(req + 1);
-        const uint16_t count = be16(req + 3);
-        const uint8_t byte_count = req[5];
-        if (count < 1 || count > kMbMaxWriteCount || byte_count != 2u * count ||
-            req_len != 6u + byte_count) {
-            n = exception_pdu(fn, kMbIllegalDataValue, resp);
+        case kMbReadHolding:
+        case kMbReadInput: {
+            if (broadcast) return 0;  // a read cannot be broadcast: no action, no reply
+            if (req_len != 5) {
+                n = exception_pdu(fn, kMbIllegalDataValue, resp);
+                break;
+            }
+            const uint16_t addr = be16(req + 1);
+            const uint16_t count = be16(req + 3);
+            // Order of the spec's state diagrams: quantity (3), then address range (2), then the bank.
+            if (count < 1 || count > kMbMaxReadCount) {
+                n = exception_pdu(fn, kMbIllegalDataValue, resp);
+                break;
+            }
+            if (static_cast<uint32_t>(addr) + count > 0x10000u) {
+                n = exception_pdu(fn, kMbIllegalDataAddress, resp);
+                break;
+            }
+            for (uint16_t i = 0; i < count; ++i) regs[i] = 0;
+            const uint8_t code =
+                fn == kMbReadHolding ? bank.read_holding(addr, count, regs) : bank.read_input(addr, count, regs);
+            if (code != kMbOk) {
+                n = exception_pdu(fn, sanitize_exception(code), resp);
+                break;
+            }
+            resp[0] = fn;
+            resp[1] = static_cast<uint8_t>(2u * count);
+            for (uint16_t i = 0; i < count; ++i) put_be16(resp + 2 + 2u * i, regs[i]);
+            n = 2u + 2u * count;
             break;
         }
-        if (static_cast<uint32_t>(addr) + count > 0x10000u) { n = exception_pdu(fn, kMbIllegalDataAddress, resp); break; }
-        for (uint16_t i = 0; i < count; ++i) regs[i] = be16(req + 6 + 2u * i);
-        const uint8_t code = bank.write_holding(addr, count, regs, broadcast);
-        if (code != kMbOk) { n = exception_pdu(fn, sanitize_exception(code), resp); break; }
-        for (size_t i = 0; i < 5; ++i) resp[i] = req[i];  // function, address, quantity
-        n = 5;
-        break;
-    }
-    case kMbDiagnostics: {
-        if (req_len < 3) { n = exception_pdu(fn, kMbIllegalDataValue, resp); break; }
-        if (be16(req + 1) != 0x0000) { n = exception_pdu(fn, kMbIllegalFunction, resp); break; }
-        // Return query data: the request comes back unchanged (req_len <= 253 from the framer).
-        if (req_len > resp_cap) { n = exception_pdu(fn, kMbIllegalDataValue, resp); break; }
-        for (size_t i = 0; i < req_len; ++i) resp[i] = req[i];
-        n = req_len;
-        break;
-    }
-    default:
-        n = exception_pdu(fn, kMbIllegalFunction, resp);
-        break;
+        case kMbWriteSingle: {
+            if (req_len != 5) {
+                n = exception_pdu(fn, kMbIllegalDataValue, resp);
+                break;
+            }
+            // Any 16-bit value is a legal encoding; whether it is acceptable is the bank's call.
+            regs[0] = be16(req + 3);
+            const uint8_t code = bank.write_holding(be16(req + 1), 1, regs, broadcast);
+            if (code != kMbOk) {
+                n = exception_pdu(fn, sanitize_exception(code), resp);
+                break;
+            }
+            for (size_t i = 0; i < 5; ++i) resp[i] = req[i];  // the reply echoes the request
+            n = 5;
+            break;
+        }
+        case kMbWriteMultiple: {
+            if (req_len < 6) {
+                n = exception_pdu(fn, kMbIllegalDataValue, resp);
+                break;
+            }
+            const uint16_t addr = be16(req + 1);
+            const uint16_t count = be16(req + 3);
+            const uint8_t byte_count = req[5];
+            if (count < 1 || count > kMbMaxWriteCount || byte_count != 2u * count || req_len != 6u + byte_count) {
+                n = exception_pdu(fn, kMbIllegalDataValue, resp);
+                break;
+            }
+            if (static_cast<uint32_t>(addr) + count > 0x10000u) {
+                n = exception_pdu(fn, kMbIllegalDataAddress, resp);
+                break;
+            }
+            for (uint16_t i = 0; i < count; ++i) regs[i] = be16(req + 6 + 2u * i);
+            const uint8_t code = bank.write_holding(addr, count, regs, broadcast);
+            if (code != kMbOk) {
+                n = exception_pdu(fn, sanitize_exception(code), resp);
+                break;
+            }
+            for (size_t i = 0; i < 5; ++i) resp[i] = req[i];  // function, address, quantity
+            n = 5;
+            break;
+        }
+        case kMbDiagnostics: {
+            if (req_len < 3) {
+                n = exception_pdu(fn, kMbIllegalDataValue, resp);
+                break;
+            }
+            if (be16(req + 1) != 0x0000) {
+                n = exception_pdu(fn, kMbIllegalFunction, resp);
+                break;
+            }
+            // Return query data: the request comes back unchanged (req_len <= 253 from the framer).
+            if (req_len > resp_cap) {
+                n = exception_pdu(fn, kMbIllegalDataValue, resp);
+                break;
+            }
+            for (size_t i = 0; i < req_len; ++i) resp[i] = req[i];
+            n = req_len;
+            break;
+        }
+        default: n = exception_pdu(fn, kMbIllegalFunction, resp); break;
     }
     return broadcast ? 0 : n;
 }
@@ -192,39 +233,37 @@ void RtuSlave::on_byte(uint8_t b, uint32_t now_us) {
     const uint32_t silence_us = delta_us > char_us_ ? delta_us - char_us_ : 0u;
 
     switch (rx_) {
-    case Rx::kOff:
-        return;
-    case Rx::kInit:
-        // A byte before t3.5 of silence restarts the initial wait (spec figure 14).
-        if (!timer_started_ || silence_us < t35_us_) {
-            timer_started_ = true;
-            last_rx_us_ = now_us;
-            return;
-        }
-        rx_ = Rx::kIdle;
-        break;
-    case Rx::kIdle:
-        break;
-    case Rx::kReceiving:
-        if (silence_us >= t35_us_) {
-            // poll() came too late to see the end of the previous frame: close it now.
-            finish_frame();
+        case Rx::kOff: return;
+        case Rx::kInit:
+            // A byte before t3.5 of silence restarts the initial wait (spec figure 14).
+            if (!timer_started_ || silence_us < t35_us_) {
+                timer_started_ = true;
+                last_rx_us_ = now_us;
+                return;
+            }
+            rx_ = Rx::kIdle;
             break;
-        }
-        last_rx_us_ = now_us;
-        if (rx_bad_) return;
-        if (silence_us > t15_us_) {
-            ++counters_.framing_errors;
-            rx_bad_ = true;
+        case Rx::kIdle: break;
+        case Rx::kReceiving:
+            if (silence_us >= t35_us_) {
+                // poll() came too late to see the end of the previous frame: close it now.
+                finish_frame();
+                break;
+            }
+            last_rx_us_ = now_us;
+            if (rx_bad_) return;
+            if (silence_us > t15_us_) {
+                ++counters_.framing_errors;
+                rx_bad_ = true;
+                return;
+            }
+            if (rx_len_ >= kMbMaxAduBytes) {
+                ++counters_.overruns;
+                rx_bad_ = true;
+                return;
+            }
+            rx_buf_[rx_len_++] = b;
             return;
-        }
-        if (rx_len_ >= kMbMaxAduBytes) {
-            ++counters_.overruns;
-            rx_bad_ = true;
-            return;
-        }
-        rx_buf_[rx_len_++] = b;
-        return;
     }
     // A new frame starts. A reply not yet taken would now collide with the master's next
     // request: it is stale, drop it.
@@ -257,21 +296,19 @@ void RtuSlave::on_rx_error(uint32_t now_us) {
 
 void RtuSlave::poll(uint32_t now_us) {
     switch (rx_) {
-    case Rx::kOff:
-        return;
-    case Rx::kInit:
-        if (!timer_started_) {
-            timer_started_ = true;
-            last_rx_us_ = now_us;
-        } else if (elapsed_us(now_us, last_rx_us_) >= t35_us_) {
-            rx_ = Rx::kIdle;
-        }
-        break;
-    case Rx::kReceiving:
-        if (elapsed_us(now_us, last_rx_us_) >= t35_us_) finish_frame();
-        break;
-    case Rx::kIdle:
-        break;
+        case Rx::kOff: return;
+        case Rx::kInit:
+            if (!timer_started_) {
+                timer_started_ = true;
+                last_rx_us_ = now_us;
+            } else if (elapsed_us(now_us, last_rx_us_) >= t35_us_) {
+                rx_ = Rx::kIdle;
+            }
+            break;
+        case Rx::kReceiving:
+            if (elapsed_us(now_us, last_rx_us_) >= t35_us_) finish_frame();
+            break;
+        case Rx::kIdle: break;
     }
 
     // DE watchdog: a lost TC interrupt must not hold the whole multi-drop line.
@@ -279,8 +316,7 @@ void RtuSlave::poll(uint32_t now_us) {
         if (!tx_timer_started_) {
             tx_timer_started_ = true;
             tx_start_us_ = now_us;
-        } else if (elapsed_us(now_us, tx_start_us_) >
-                   static_cast<uint32_t>(tx_len_) * char_us_ + kTxMarginUs) {
+        } else if (elapsed_us(now_us, tx_start_us_) > static_cast<uint32_t>(tx_len_) * char_us_ + kTxMarginUs) {
             ++counters_.tx_timeouts;
             on_tx_complete();
         }
@@ -300,8 +336,7 @@ void RtuSlave::finish_frame() {
         return;
     }
     const uint16_t crc = modbus_crc16(rx_buf_, len - 2);
-    if (rx_buf_[len - 2] != static_cast<uint8_t>(crc & 0xFFu) ||
-        rx_buf_[len - 1] != static_cast<uint8_t>(crc >> 8)) {
+    if (rx_buf_[len - 2] != static_cast<uint8_t>(crc & 0xFFu) || rx_buf_[len - 1] != static_cast<uint8_t>(crc >> 8)) {
         ++counters_.crc_errors;
         return;
     }
@@ -314,8 +349,7 @@ void RtuSlave::finish_frame() {
     ++counters_.frames_ok;
     if (broadcast) ++counters_.broadcasts;
 
-    const size_t n = modbus_handle_pdu(rx_buf_ + 1, len - 3, broadcast, *bank_, tx_buf_ + 1,
-                                       kMbMaxAduBytes - 3);
+    const size_t n = modbus_handle_pdu(rx_buf_ + 1, len - 3, broadcast, *bank_, tx_buf_ + 1, kMbMaxAduBytes - 3);
     if (n == 0) return;
     tx_buf_[0] = unit_;
     const uint16_t out_crc = modbus_crc16(tx_buf_, n + 1);

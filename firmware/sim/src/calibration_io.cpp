@@ -91,7 +91,8 @@ EstimatorConfig calibration_from_json(const json& j) {
     c.noise_g = number(b, "noise_g", "best", 1e-3, 1e4);
     c.washout_s = number(b, "washout_s", "best", 0.1, 1e5);
     const json& d = need(b, "flow_delay_ticks", "best");
-    if (!d.is_number_integer() || d.get<int>() < 0 || d.get<int>() > 7) fail("best.flow_delay_ticks", "must be an integer in [0, 7]");
+    if (!d.is_number_integer() || d.get<int>() < 0 || d.get<int>() > 7)
+        fail("best.flow_delay_ticks", "must be an integer in [0, 7]");
     c.flow_delay_ticks = static_cast<int16_t>(d.get<int>());
     c.g_per_count = number(b, "g_per_count", "best", 0.0, 1e3);
     return c;

@@ -17,9 +17,15 @@ namespace feeder::sim {
 using nlohmann::json;
 
 json Identification::to_json() const {
-    return {{"k_g_s", fit.k_g_s}, {"t_s", fit.t_s}, {"dead_time_s", fit.dead_time_s}, {"rmse_g", fit.rmse_g},
-            {"kp_duty_per_g", fit.kp_duty_per_g}, {"deadzone_duty", deadzone_duty}, {"g_per_count", g_per_count},
-            {"motor_tau_s", motor_tau_s}, {"transport_s", transport_s}};
+    return {{"k_g_s", fit.k_g_s},
+            {"t_s", fit.t_s},
+            {"dead_time_s", fit.dead_time_s},
+            {"rmse_g", fit.rmse_g},
+            {"kp_duty_per_g", fit.kp_duty_per_g},
+            {"deadzone_duty", deadzone_duty},
+            {"g_per_count", g_per_count},
+            {"motor_tau_s", motor_tau_s},
+            {"transport_s", transport_s}};
 }
 
 double fit_motor_lag(const std::vector<double>& t, const std::vector<double>& c) {
@@ -48,7 +54,10 @@ double fit_motor_lag(const std::vector<double>& t, const std::vector<double>& c)
     const double gr = 0.5 * (std::sqrt(5.0) - 1.0);
     for (int it = 0; it < 60; ++it) {
         const double x1 = b - gr * (b - a), x2 = a + gr * (b - a);
-        if (sse(x1) < sse(x2)) b = x2; else a = x1;
+        if (sse(x1) < sse(x2))
+            b = x2;
+        else
+            a = x1;
     }
     return 0.5 * (a + b);
 }
@@ -301,8 +310,7 @@ AppConfig commission(const Scenario& s, Pipeline p, const CommissionOptions& o, 
         // The step fit cannot tell the motor's lag from a slow wander of the flow (its T and
         // dead time trade against each other and against the flow noise from one run to the
         // next); the encoder shows the belt itself, and pulses the delay from belt to reading.
-        cfg.estimator.flow_delay_ticks =
-            static_cast<int16_t>(std::clamp<long>(std::lround(id.transport_s * hz), 0, 7));
+        cfg.estimator.flow_delay_ticks = static_cast<int16_t>(std::clamp<long>(std::lround(id.transport_s * hz), 0, 7));
         dc.deadzone_duty = static_cast<float>(id.deadzone_duty);
         // what lands after a cut: the belt's coast plus the feed in flight, refined by the trial
         // doses; known to about a tenth of a second (the filter's whole-tick delay, the impact)
@@ -459,10 +467,15 @@ json bench_table4(const Scenario& s, const Table4Options& o) {
                         ratio_sum += ratio;
                         ++n_ratio;
                         if (res.error_g > 1.0) ++over;
-                        doses.push_back({{"pipeline", pname}, {"controller", controller_name(k)}, {"target_g", target},
-                                         {"storage", stage == 0 ? "first" : "second"}, {"run", r},
-                                         {"error_g", res.error_g}, {"reported_g", res.reported_g},
-                                         {"duration_s", res.duration_s}, {"time_ratio", ratio},
+                        doses.push_back({{"pipeline", pname},
+                                         {"controller", controller_name(k)},
+                                         {"target_g", target},
+                                         {"storage", stage == 0 ? "first" : "second"},
+                                         {"run", r},
+                                         {"error_g", res.error_g},
+                                         {"reported_g", res.reported_g},
+                                         {"duration_s", res.duration_s},
+                                         {"time_ratio", ratio},
                                          {"hopper_start_g", hopper_g},
                                          {"status", static_cast<int>(res.status)},
                                          {"fault", fault_name(res.fault)}});
@@ -489,29 +502,34 @@ json bench_table4(const Scenario& s, const Table4Options& o) {
     out["pipelines"] = pipes;
     out["doses"] = doses;
     out["commissioning"] = commissioning;
-    out["protocol"] = {{"targets_g", {100, 250, 500}}, {"hopper_start_g", s.feeder.hopper_capacity_g},
-                       {"second_dose_hopper", "what the first dose left, topped up to 1.1 x target when less"},
-                       {"error", "true tray mass 2 s after done minus the tray mass at the dose's start, minus the target"},
-                       {"robustness", "|MAE(second) - MAE(first)| / MAE(first), %"},
-                       {"critical", "the larger of first and second"}};
+    out["protocol"] = {
+        {"targets_g", {100, 250, 500}},
+        {"hopper_start_g", s.feeder.hopper_capacity_g},
+        {"second_dose_hopper", "what the first dose left, topped up to 1.1 x target when less"},
+        {"error", "true tray mass 2 s after done minus the tray mass at the dose's start, minus the target"},
+        {"robustness", "|MAE(second) - MAE(first)| / MAE(first), %"},
+        {"critical", "the larger of first and second"}};
 
     if (!o.markdown.empty()) {
         std::ofstream md(o.markdown);
         md << "# Table 4 on " << s.name << " (" << o.runs << " runs per target, seed " << o.seed << ")\n\n";
-        md << "| pipeline | controller | first MAE [g] | first SD [g] | second MAE [g] | second SD [g] | robustness [%] | critical MAE [g] | critical SD [g] | overshoots > 1 g | time ratio |\n";
+        md << "| pipeline | controller | first MAE [g] | first SD [g] | second MAE [g] | second SD [g] | robustness "
+              "[%] | critical MAE [g] | critical SD [g] | overshoots > 1 g | time ratio |\n";
         md << "|---|---|---|---|---|---|---|---|---|---|---|\n";
         for (auto& [pn, pv] : pipes.items())
             for (auto& [cn, c] : pv["controllers"].items()) {
                 char line[512];
-                std::snprintf(line, sizeof line, "| %s | %s | %.2f | %.2f | %.2f | %.2f | %.1f | %.2f | %.2f | %d | %.2f |\n",
-                              pn.c_str(), cn.c_str(), c["first"]["mae_g"].get<double>(), c["first"]["std_g"].get<double>(),
+                std::snprintf(line, sizeof line,
+                              "| %s | %s | %.2f | %.2f | %.2f | %.2f | %.1f | %.2f | %.2f | %d | %.2f |\n", pn.c_str(),
+                              cn.c_str(), c["first"]["mae_g"].get<double>(), c["first"]["std_g"].get<double>(),
                               c["second"]["mae_g"].get<double>(), c["second"]["std_g"].get<double>(),
                               c["robustness_pct"].get<double>(), c["critical_mae_g"].get<double>(),
                               c["critical_std_g"].get<double>(), c["overshoots_over_1g"].get<int>(),
                               c["mean_time_ratio"].get<double>());
                 md << line;
             }
-        md << "\nThe paper (Table 4, its rig): critical MAE 0.70 g (Fuzzy-P), 1.03 g (P), 1.53 g (STR); robustness 2.9 %, 56.3 %, 18.6 %.\n";
+        md << "\nThe paper (Table 4, its rig): critical MAE 0.70 g (Fuzzy-P), 1.03 g (P), 1.53 g (STR); robustness 2.9 "
+              "%, 56.3 %, 18.6 %.\n";
     }
     if (!o.plot_png.empty() && !figs.empty()) {
         const std::string dir = std::filesystem::path(o.plot_png).parent_path().empty()
@@ -520,10 +538,12 @@ json bench_table4(const Scenario& s, const Table4Options& o) {
         const std::string base = o.plot_png + ".data";
         std::filesystem::create_directories(base);
         std::ofstream gp(base + "/fig12.gp");
-        gp << "set terminal png size 1600," << 330 * static_cast<int>(figs.size()) << "\nset output '" << o.plot_png << "'\n"
+        gp << "set terminal png size 1600," << 330 * static_cast<int>(figs.size()) << "\nset output '" << o.plot_png
+           << "'\n"
            << "set datafile separator ','\nset grid\nset key bottom right\nset multiplot layout " << figs.size()
            << ",1 title 'Dose responses, 100 g (" << s.name << "): mass and duty, first and second dose'\n"
-           << "set ylabel 'mass [g]'\nset y2label 'duty'\nset y2range [0:1.05]\nset ytics nomirror\nset y2tics\nset xlabel 't [s]'\n";
+           << "set ylabel 'mass [g]'\nset y2label 'duty'\nset y2range [0:1.05]\nset ytics nomirror\nset y2tics\nset "
+              "xlabel 't [s]'\n";
         for (auto& [name, f] : figs) {
             std::string fn = name;
             std::replace(fn.begin(), fn.end(), '/', '_');
@@ -533,8 +553,9 @@ json bench_table4(const Scenario& s, const Table4Options& o) {
                 for (const auto& r : st ? f.second : f.first)
                     csv << r.t_s << ',' << r.true_g << ',' << r.estimate_g << ',' << r.duty << '\n';
             }
-            gp << "set title '" << name << "'\nplot '" << base << "/" << fn << "_first.csv' every ::1 u 1:2 w l lw 2 t 'true, first', '"
-               << base << "/" << fn << "_second.csv' every ::1 u 1:2 w l lw 2 t 'true, second', '" << base << "/" << fn
+            gp << "set title '" << name << "'\nplot '" << base << "/" << fn
+               << "_first.csv' every ::1 u 1:2 w l lw 2 t 'true, first', '" << base << "/" << fn
+               << "_second.csv' every ::1 u 1:2 w l lw 2 t 'true, second', '" << base << "/" << fn
                << "_first.csv' every ::1 u 1:3 w l dt 2 t 'estimate, first', '" << base << "/" << fn
                << "_first.csv' every ::1 u 1:4 axes x1y2 w l lc rgb '#888888' t 'duty, first'\n";
         }
@@ -567,8 +588,12 @@ json demo_dose(const Scenario& s, uint64_t seed, double target_g) {
         cmd.controller = static_cast<ControllerKind>(k);
         cmd.auto_release = false;
         const DoseOutcome r = run_dose(d, cmd);
-        results.push_back({{"controller", controller_name(k)}, {"target_g", target_g}, {"reported_g", r.reported_g},
-                           {"true_g", r.true_delivered_g}, {"error_g", r.error_g}, {"duration_s", r.duration_s},
+        results.push_back({{"controller", controller_name(k)},
+                           {"target_g", target_g},
+                           {"reported_g", r.reported_g},
+                           {"true_g", r.true_delivered_g},
+                           {"error_g", r.error_g},
+                           {"duration_s", r.duration_s},
                            {"status", r.status == DoseStatus::kDelivered ? "delivered" : "not delivered"},
                            {"fault", fault_name(r.fault)}});
     }

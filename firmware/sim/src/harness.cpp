@@ -83,8 +83,8 @@ CalibrationResult calibrate(const Scenario& s, uint64_t seed, FitMethod method, 
     out.config.lin_offset_counts = static_cast<float>(rec.lin_offset_counts);
     out.config.lin_counts_per_g = static_cast<float>(rec.lin_counts_per_g);
     const auto p0 = calib::paper_initial_guess(rec.records);
-    out.paper_fit = method == FitMethod::kGa ? calib::fit_paper_ga(rec.records, p0, ga)
-                                             : calib::fit_paper_lm(rec.records, p0);
+    out.paper_fit =
+        method == FitMethod::kGa ? calib::fit_paper_ga(rec.records, p0, ga) : calib::fit_paper_lm(rec.records, p0);
     for (int i = 0; i < kPaperCoeffs; ++i) out.config.paper_c[i] = static_cast<float>(out.paper_fit.coeffs[i]);
     const auto b0 = calib::best_initial_guess(rec.records);
     out.best_fit = calib::fit_best_lm(rec.records, b0, {}, kBestFitBlock);
@@ -95,15 +95,21 @@ CalibrationResult calibrate(const Scenario& s, uint64_t seed, FitMethod method, 
 
 json CalibrationResult::to_json() const {
     json j = calibration_to_json(config);
-    j["fit"] = {{"paper", {{"cost_g2", paper_fit.cost}, {"seconds", paper_fit.seconds},
-                           {"iterations", paper_fit.iterations}, {"converged", paper_fit.converged}}},
-                {"best", {{"cost_g2", best_fit.cost}, {"seconds", best_fit.seconds},
-                          {"iterations", best_fit.iterations}, {"converged", best_fit.converged}}}};
+    j["fit"] = {{"paper",
+                 {{"cost_g2", paper_fit.cost},
+                  {"seconds", paper_fit.seconds},
+                  {"iterations", paper_fit.iterations},
+                  {"converged", paper_fit.converged}}},
+                {"best",
+                 {{"cost_g2", best_fit.cost},
+                  {"seconds", best_fit.seconds},
+                  {"iterations", best_fit.iterations},
+                  {"converged", best_fit.converged}}}};
     return j;
 }
 
-std::vector<TickRecord> run_pipelines(const Scenario& s, const EstimatorConfig& cfg, const PlantOptions& po,
-                                      int ticks, const Script& script) {
+std::vector<TickRecord> run_pipelines(const Scenario& s, const EstimatorConfig& cfg, const PlantOptions& po, int ticks,
+                                      const Script& script) {
     Plant plant(s, po);
     MassEstimator est[3];
     const Pipeline kinds[3] = {Pipeline::kPaper, Pipeline::kBest, Pipeline::kUncompensated};
@@ -147,11 +153,11 @@ void write_trace_csv(const std::string& path, const std::vector<TickRecord>& row
     for (const auto& r : rows) {
         const SensorSample& s = r.sensors;
         out << r.t_s << ',' << r.tray_g << ',' << r.in_flight_g << ',' << r.duty << ',' << r.est_g[0] << ','
-            << r.est_g[1] << ',' << r.est_g[2] << ',' << r.raw_g[0] << ',' << r.raw_g[1] << ',' << s.load_counts
-            << ',' << s.load_new << ',' << s.pitch_rad << ',' << s.roll_rad << ',' << s.gyro_rad_s[0] << ','
-            << s.gyro_rad_s[1] << ',' << s.gyro_rad_s[2] << ',' << s.accel_m_s2[0] << ',' << s.accel_m_s2[1] << ','
-            << s.accel_m_s2[2] << ',' << s.imu_new << ',' << s.encoder_counts << ',' << r.release << ','
-            << r.hopper_g << ',' << r.true_pitch_rad << ',' << r.true_roll_rad << ',' << r.true_heave_m << '\n';
+            << r.est_g[1] << ',' << r.est_g[2] << ',' << r.raw_g[0] << ',' << r.raw_g[1] << ',' << s.load_counts << ','
+            << s.load_new << ',' << s.pitch_rad << ',' << s.roll_rad << ',' << s.gyro_rad_s[0] << ',' << s.gyro_rad_s[1]
+            << ',' << s.gyro_rad_s[2] << ',' << s.accel_m_s2[0] << ',' << s.accel_m_s2[1] << ',' << s.accel_m_s2[2]
+            << ',' << s.imu_new << ',' << s.encoder_counts << ',' << r.release << ',' << r.hopper_g << ','
+            << r.true_pitch_rad << ',' << r.true_roll_rad << ',' << r.true_heave_m << '\n';
     }
 }
 
@@ -166,9 +172,7 @@ double percentile(std::vector<double> v, double p) {
     return v[lo] + (v[hi] - v[lo]) * (idx - lo);
 }
 
-const char* pipeline_name(int i) {
-    return i == 0 ? "paper" : i == 1 ? "best" : "uncompensated";
-}
+const char* pipeline_name(int i) { return i == 0 ? "paper" : i == 1 ? "best" : "uncompensated"; }
 
 // gnuplot figure like the paper's Figs. 9-10: estimate against truth for a hold, the step, the ramp
 void plot(const std::string& png, const std::string& dir, const std::string& title) {
@@ -178,11 +182,18 @@ void plot(const std::string& png, const std::string& dir, const std::string& tit
        << "set datafile separator ','\nset key top left\nset grid\nset multiplot layout 3,1 title '" << title << "'\n"
        << "set xlabel 't [s]'\nset ylabel 'mass [g]'\n"
        << "set title 'hold 100 g under motion'\n"
-       << "plot '" << dir << "/hold100.csv' every ::1 u 1:7 w l lc rgb '#bbbbbb' t 'uncompensated', '' every ::1 u 1:5 w l lw 2 t 'paper', '' every ::1 u 1:2 w l lw 3 lc rgb 'black' t 'true', '' every ::1 u 1:6 w l lw 1 lc rgb '#0072b2' t 'best'\n"
+       << "plot '" << dir
+       << "/hold100.csv' every ::1 u 1:7 w l lc rgb '#bbbbbb' t 'uncompensated', '' every ::1 u 1:5 w l lw 2 t "
+          "'paper', '' every ::1 u 1:2 w l lw 3 lc rgb 'black' t 'true', '' every ::1 u 1:6 w l lw 1 lc rgb '#0072b2' "
+          "t 'best'\n"
        << "set title 'step 0 -> 100 g'\n"
-       << "plot '" << dir << "/step.csv' every ::1 u 1:7 w l lc rgb '#bbbbbb' t 'uncompensated', '' every ::1 u 1:5 w l lw 2 t 'paper', '' every ::1 u 1:2 w l lw 3 lc rgb 'black' t 'true', '' every ::1 u 1:6 w l lw 1 lc rgb '#0072b2' t 'best'\n"
+       << "plot '" << dir
+       << "/step.csv' every ::1 u 1:7 w l lc rgb '#bbbbbb' t 'uncompensated', '' every ::1 u 1:5 w l lw 2 t 'paper', "
+          "'' every ::1 u 1:2 w l lw 3 lc rgb 'black' t 'true', '' every ::1 u 1:6 w l lw 1 lc rgb '#0072b2' t 'best'\n"
        << "set title 'ramp from the belt, about 3 g/s'\n"
-       << "plot '" << dir << "/ramp.csv' every ::1 u 1:7 w l lc rgb '#bbbbbb' t 'uncompensated', '' every ::1 u 1:5 w l lw 2 t 'paper', '' every ::1 u 1:2 w l lw 3 lc rgb 'black' t 'true', '' every ::1 u 1:6 w l lw 1 lc rgb '#0072b2' t 'best'\n"
+       << "plot '" << dir
+       << "/ramp.csv' every ::1 u 1:7 w l lc rgb '#bbbbbb' t 'uncompensated', '' every ::1 u 1:5 w l lw 2 t 'paper', "
+          "'' every ::1 u 1:2 w l lw 3 lc rgb 'black' t 'true', '' every ::1 u 1:6 w l lw 1 lc rgb '#0072b2' t 'best'\n"
        << "unset multiplot\n";
     gp.close();
     const std::string cmd = "gnuplot '" + script + "' 2>&1";
@@ -331,8 +342,11 @@ json bench_estimator(const Scenario& s, const EstimatorBenchOptions& o) {
             {"per_mass", per_mass[i]}};
     }
     out["pipelines"] = pipes;
-    out["protocol"] = {{"eval_seeds", o.eval_seeds}, {"hold_s", 120}, {"dropped_s", 30},
-                       {"masses_g", masses}, {"step", "0 -> 100 g at t = 30 s"},
+    out["protocol"] = {{"eval_seeds", o.eval_seeds},
+                       {"hold_s", 120},
+                       {"dropped_s", 30},
+                       {"masses_g", masses},
+                       {"step", "0 -> 100 g at t = 30 s"},
                        {"ramp", "belt duty for about 3 g/s at a full hopper, 40 s, first 3 s skipped"}};
 
     if (!o.trace_dir.empty() || !o.plot_png.empty()) {

@@ -28,8 +28,8 @@
 #include <nlohmann/json.hpp>
 
 #include "feeder/board/firmware.hpp"
-#include "feeder/board/pil_link.hpp"
 #include "feeder/board/host_board.hpp"
+#include "feeder/board/pil_link.hpp"
 #include "feeder/sim/dose_bench.hpp"
 #include "feeder/sim/plant.hpp"
 #include "feeder/sim/scenario.hpp"
@@ -79,7 +79,9 @@ struct CostStats {
     json to_json(double budget) const {
         std::vector<uint32_t> s = all;
         std::sort(s.begin(), s.end());
-        const auto pct = [&](double q) { return s.empty() ? 0u : s[std::min(s.size() - 1, static_cast<size_t>(q * s.size()))]; };
+        const auto pct = [&](double q) {
+            return s.empty() ? 0u : s[std::min(s.size() - 1, static_cast<size_t>(q * s.size()))];
+        };
         return {{"ticks", n},
                 {"mean_instructions", n ? sum / static_cast<double>(n) : 0.0},
                 {"p99_instructions", pct(0.99)},
@@ -103,9 +105,11 @@ int fail(const std::string& msg) {
 }  // namespace
 
 int main(int argc, char** argv) {
-    CLI::App cli{"feeder-pil: the dispenser firmware image under QEMU on one RS-485 line (a pseudo-terminal), "
-                 "its plant simulated on the host"};
-    std::string firmware, qemu = "qemu-system-arm", bus, scenario_path, truth_path, report_path, storage_out, pipeline_text = "best";
+    CLI::App cli{
+        "feeder-pil: the dispenser firmware image under QEMU on one RS-485 line (a pseudo-terminal), "
+        "its plant simulated on the host"};
+    std::string firmware, qemu = "qemu-system-arm", bus, scenario_path, truth_path, report_path, storage_out,
+                          pipeline_text = "best";
     uint64_t seed = 1;
     int address = 1;
     double duration_s = 0;
@@ -119,7 +123,8 @@ int main(int argc, char** argv) {
         ->check(CLI::IsMember({"best", "paper"}));
     cli.add_option("--truth", truth_path, "append one JSON line per finished dose: the plant's ground truth of it");
     cli.add_option("--report", report_path, "write the run's figures (tick instructions, stack, RAM) as JSON at exit");
-    cli.add_option("--write-storage", storage_out, "only write the commissioned flash journal image to this file and exit");
+    cli.add_option("--write-storage", storage_out,
+                   "only write the commissioned flash journal image to this file and exit");
     cli.add_option("--duration", duration_s, "stop after this many seconds (0 = until SIGTERM)");
     CLI11_PARSE(cli, argc, argv);
 
@@ -178,11 +183,13 @@ int main(int argc, char** argv) {
     // -icount shift=0: one instruction per virtual nanosecond, which TIM2 counts (hal_pil.cpp).
     int out_pipe[2];
     if (pipe(out_pipe) != 0) return fail("pipe failed");
-    const std::vector<std::string> qargs = {qemu, "-M", "netduino2", "-nographic", "-monitor", "none", "-icount",
-                                            "shift=0", "-kernel", firmware, "-device",
-                                            "loader,file=" + storage_file.string() + ",addr=" + kStorageAddr,
-                                            "-serial", "null", "-serial", "pty", "-serial",
-                                            "unix:" + sock_path.string()};
+    const std::vector<std::string> qargs = {
+        qemu,         "-M",       "netduino2",
+        "-nographic", "-monitor", "none",
+        "-icount",    "shift=0",  "-kernel",
+        firmware,     "-device",  "loader,file=" + storage_file.string() + ",addr=" + kStorageAddr,
+        "-serial",    "null",     "-serial",
+        "pty",        "-serial",  "unix:" + sock_path.string()};
     const pid_t qpid = fork();
     if (qpid == 0) {
         prctl(PR_SET_PDEATHSIG, SIGTERM);  // QEMU goes with feeder-pil, however that ends
@@ -284,7 +291,8 @@ int main(int argc, char** argv) {
               << ", scenario " << sc.name << ", pipeline " << pipeline_text << "\n";
 
     while (!g_stop) {
-        if (duration_s > 0 && std::chrono::steady_clock::now() - t_start > std::chrono::duration<double>(duration_s)) break;
+        if (duration_s > 0 && std::chrono::steady_clock::now() - t_start > std::chrono::duration<double>(duration_s))
+            break;
         pollfd pf[2] = {{link, POLLIN, 0}, {out_pipe[0], POLLIN, 0}};
         if (poll(pf, 2, 200) <= 0) continue;
         char qbuf[512];
@@ -305,9 +313,9 @@ int main(int argc, char** argv) {
                     continue;
                 }
                 booted = true;
-                std::cerr << "feeder-pil: firmware booted: configured=" << int(boot.configured) << " journal mount="
-                          << int(boot.mount_status) << " static RAM " << boot.static_ram_bytes << " B (stack "
-                          << boot.stack_bytes << " B)\n";
+                std::cerr << "feeder-pil: firmware booted: configured=" << int(boot.configured)
+                          << " journal mount=" << int(boot.mount_status) << " static RAM " << boot.static_ram_bytes
+                          << " B (stack " << boot.stack_bytes << " B)\n";
                 continue;
             }
             if (reader.type() != pil::MsgType::kTick) continue;
@@ -325,7 +333,8 @@ int main(int argc, char** argv) {
                 missed = m.missed_ticks;
                 const bool busy = m.dose_state != static_cast<uint8_t>(DoseState::kIdle);
                 if (busy) {
-                    const std::string key = std::string(pipeline_name(m.pipeline)) + "/" + controller_name(m.controller);
+                    const std::string key =
+                        std::string(pipeline_name(m.pipeline)) + "/" + controller_name(m.controller);
                     costs[key].add(m.tick_cycles);
                 } else {
                     idle_cost.add(m.tick_cycles);

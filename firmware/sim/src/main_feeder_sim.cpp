@@ -81,7 +81,8 @@ int main(int argc, char** argv) {
     best->add_option("--pipeline", pipeline, "paper, best or both")->check(CLI::IsMember({"paper", "best", "both"}));
     best->add_option("--seed", seed, "calibration seed; evaluation uses other seeds");
     best->add_option("--eval-seeds", eval_seeds, "evaluation runs per case")->check(CLI::Range(1, 50));
-    best->add_option("--paper-solver", method, "solver for the paper pipeline's coefficients")->check(CLI::IsMember({"ga", "lm"}));
+    best->add_option("--paper-solver", method, "solver for the paper pipeline's coefficients")
+        ->check(CLI::IsMember({"ga", "lm"}));
     best->add_option("--population", population, "GA population")->check(CLI::PositiveNumber);
     best->add_option("--generations", generations, "GA generation limit")->check(CLI::PositiveNumber);
     best->add_option("--json", json_path, "output JSON (default: stdout)");
@@ -89,22 +90,26 @@ int main(int argc, char** argv) {
     best->add_option("--trace-dir", trace_path, "folder for the CSV traces behind the figure");
     int runs = 4;
     std::string markdown;
-    auto* t4 = bench->add_subcommand("table4", "The paper's Table 4: P, Fuzzy-P and STR doses of 100/250/500 g, first and second");
+    auto* t4 = bench->add_subcommand(
+        "table4", "The paper's Table 4: P, Fuzzy-P and STR doses of 100/250/500 g, first and second");
     t4->add_option("--scenario", scenario_path, "scenario JSON")->required();
     t4->add_option("--pipeline", pipeline, "paper, best or both")->check(CLI::IsMember({"paper", "best", "both"}));
     t4->add_option("--runs", runs, "runs per controller and target")->check(CLI::Range(1, 200));
     t4->add_option("--seed", seed, "random seed");
-    t4->add_option("--paper-solver", method, "solver of the paper model's coefficients: ga or lm (same cost)")->check(CLI::IsMember({"ga", "lm"}));
+    t4->add_option("--paper-solver", method, "solver of the paper model's coefficients: ga or lm (same cost)")
+        ->check(CLI::IsMember({"ga", "lm"}));
     t4->add_option("--json", json_path, "output JSON (default: stdout)");
     t4->add_option("--markdown", markdown, "Table 4 in Markdown");
     t4->add_option("--plot", plot_png, "PNG of 100 g dose responses (gnuplot)");
 
-    auto* ident = app.add_subcommand("identify", "The step test (full duty, no motion): K and T of K/(s(Ts+1)), P gain, dead zone");
+    auto* ident = app.add_subcommand("identify",
+                                     "The step test (full duty, no motion): K and T of K/(s(Ts+1)), P gain, dead zone");
     ident->add_option("--scenario", scenario_path, "scenario JSON")->required();
     ident->add_option("--seed", seed, "random seed");
     ident->add_option("--json", json_path, "output JSON (default: stdout)");
 
-    auto* fz = app.add_subcommand("train-fuzzy", "Fuzzy-P sets by Fuzzy C-Means on P-controller doses; JSON and fuzzylite FLL");
+    auto* fz = app.add_subcommand("train-fuzzy",
+                                  "Fuzzy-P sets by Fuzzy C-Means on P-controller doses; JSON and fuzzylite FLL");
     fz->add_option("--scenario", scenario_path, "scenario JSON")->required();
     fz->add_option("--pipeline", pipeline, "whose P doses: paper or best")->check(CLI::IsMember({"paper", "best"}));
     fz->add_option("--seed", seed, "random seed");
@@ -140,15 +145,17 @@ int main(int argc, char** argv) {
         if (cal->parsed()) {
             const CalibrationResult r = calibrate(sc, seed, parse_method(method), ga);
             save_calibration(out_path, r.to_json());
-            std::cerr << "feeder-sim: calibration written to " << out_path << " (paper " << method
-                      << " cost " << r.paper_fit.cost << " g^2 in " << r.paper_fit.seconds << " s; best cost "
-                      << r.best_fit.cost << " g^2 in " << r.best_fit.seconds << " s)\n";
+            std::cerr << "feeder-sim: calibration written to " << out_path << " (paper " << method << " cost "
+                      << r.paper_fit.cost << " g^2 in " << r.paper_fit.seconds << " s; best cost " << r.best_fit.cost
+                      << " g^2 in " << r.best_fit.seconds << " s)\n";
             return 0;
         }
         if (trace->parsed()) {
             EstimatorConfig cfg;
-            if (!out_path.empty()) cfg = load_calibration(out_path);
-            else cfg = calibrate(sc, seed, FitMethod::kLm, ga).config;
+            if (!out_path.empty())
+                cfg = load_calibration(out_path);
+            else
+                cfg = calibrate(sc, seed, FitMethod::kLm, ga).config;
             PlantOptions po;
             po.seed = seed;
             const int ticks = static_cast<int>(seconds * sc.control_rate_hz);
@@ -215,10 +222,12 @@ int main(int argc, char** argv) {
             std::cout << "\nResult on " << sc.name << ":\n";
             for (const auto& d : j["doses"]) {
                 char line[256];
-                std::snprintf(line, sizeof line, "  %-6s target %.1f g  delivered %.2f g (dispenser says %.2f g)  error %+.2f g  in %.1f s  %s\n",
-                              d["controller"].get<std::string>().c_str(), d["target_g"].get<double>(),
-                              d["true_g"].get<double>(), d["reported_g"].get<double>(), d["error_g"].get<double>(),
-                              d["duration_s"].get<double>(), d["status"].get<std::string>().c_str());
+                std::snprintf(
+                    line, sizeof line,
+                    "  %-6s target %.1f g  delivered %.2f g (dispenser says %.2f g)  error %+.2f g  in %.1f s  %s\n",
+                    d["controller"].get<std::string>().c_str(), d["target_g"].get<double>(), d["true_g"].get<double>(),
+                    d["reported_g"].get<double>(), d["error_g"].get<double>(), d["duration_s"].get<double>(),
+                    d["status"].get<std::string>().c_str());
                 std::cout << line;
             }
             return 0;

@@ -16,16 +16,16 @@
 #include <map>
 #include <memory>
 #include <random>
+#include <set>
 #include <sstream>
 #include <string>
-#include <set>
 #include <vector>
 
 #include <CLI/CLI.hpp>
 
+#include "feeder/board/host_board.hpp"
 #include "feeder/modbus_rtu.hpp"
 #include "feeder/sim/dose_bench.hpp"
-#include "feeder/board/host_board.hpp"
 #include "feeder/sim/plant.hpp"
 #include "feeder/sim/scenario.hpp"
 
@@ -57,7 +57,8 @@ std::vector<int> parse_units(const std::string& text) {
         } catch (const std::exception&) {
             throw std::invalid_argument("--units: \"" + part + "\" is not a unit address or range (e.g. 1,2,5-8)");
         }
-        if (a < 1 || b > 247 || a > b) throw std::invalid_argument("--units: addresses must be 1..247 (got \"" + part + "\")");
+        if (a < 1 || b > 247 || a > b)
+            throw std::invalid_argument("--units: addresses must be 1..247 (got \"" + part + "\")");
         for (int u = a; u <= b; ++u) out.push_back(u);
     }
     if (out.empty()) throw std::invalid_argument("--units: no unit given");
@@ -87,12 +88,18 @@ Faults parse_faults(const std::string& text) {
         } catch (const std::exception&) {
             v = -1;
         }
-        if (v < 0 || v > 1) throw std::invalid_argument("--faults: \"" + kv + "\" needs a probability in [0, 1], e.g. corrupt=0.02");
-        if (k == "corrupt") f.corrupt = v;
-        else if (k == "drop") f.drop = v;
-        else if (k == "delay") f.delay = v;
-        else if (k == "reset") f.reset = v;
-        else throw std::invalid_argument("--faults: unknown kind \"" + k + "\" (corrupt, drop, delay, reset)");
+        if (v < 0 || v > 1)
+            throw std::invalid_argument("--faults: \"" + kv + "\" needs a probability in [0, 1], e.g. corrupt=0.02");
+        if (k == "corrupt")
+            f.corrupt = v;
+        else if (k == "drop")
+            f.drop = v;
+        else if (k == "delay")
+            f.delay = v;
+        else if (k == "reset")
+            f.reset = v;
+        else
+            throw std::invalid_argument("--faults: unknown kind \"" + k + "\" (corrupt, drop, delay, reset)");
     }
     return f;
 }
@@ -141,14 +148,16 @@ void watch_doses(Unit& u, const Truth& before, std::FILE* out) {
         const auto it = u.doses.find(e->dose_id);
         const char* status = e->status == static_cast<uint8_t>(DoseStatus::kDelivered) ? "delivered"
                              : e->status == static_cast<uint8_t>(DoseStatus::kAborted) ? "aborted"
-                                                                                        : "failed";
+                                                                                       : "failed";
         if (it == u.doses.end()) {
-            std::fprintf(out, "{\"unit\":%d,\"dose_id\":%u,\"status\":\"%s\",\"reported_mg\":%d,"
+            std::fprintf(out,
+                         "{\"unit\":%d,\"dose_id\":%u,\"status\":\"%s\",\"reported_mg\":%d,"
                          "\"true_delivered_mg\":null,\"executions\":0}\n",
                          u.address, e->dose_id, status, e->delivered_mg);
         } else {
             const double true_g = (now.tray_g - it->second.tray0_g) + (now.pond_g - it->second.pond0_g);
-            std::fprintf(out, "{\"unit\":%d,\"dose_id\":%u,\"status\":\"%s\",\"reported_mg\":%d,"
+            std::fprintf(out,
+                         "{\"unit\":%d,\"dose_id\":%u,\"status\":\"%s\",\"reported_mg\":%d,"
                          "\"true_delivered_mg\":%.1f,\"executions\":%d}\n",
                          u.address, e->dose_id, status, e->delivered_mg, true_g * 1000.0, it->second.executions);
         }
@@ -188,9 +197,10 @@ int main(int argc, char** argv) {
     app.add_option("--scenario", scenario_path, "scenario JSON of the plant")->required();
     app.add_option("--seed", seed, "random seed of the plants and faults");
     app.add_option("--baud", baud, "line speed (character timing of the slaves)")->check(CLI::Range(1200, 921600));
-    app.add_option("--faults", faults_text,
-                   "corrupt=P,drop=P,delay=P,reset=P: corruption and loss per frame (requests and replies), 50 ms reply delay; "
-                   "per-tick unit reset");
+    app.add_option(
+        "--faults", faults_text,
+        "corrupt=P,drop=P,delay=P,reset=P: corruption and loss per frame (requests and replies), 50 ms reply delay; "
+        "per-tick unit reset");
     app.add_option("--speed", speed, "control ticks per real tick period: simulated time runs this many times faster")
         ->check(CLI::Range(1, 1000));
     app.add_option("--truth", truth_path, "append one JSON line per finished dose: the plant's ground truth of it");
@@ -234,7 +244,7 @@ int main(int argc, char** argv) {
     }
     cfmakeraw(&tio);
     tcsetattr(keep, TCSANOW, &tio);
-    struct stat st{};
+    struct stat st {};
     if (lstat(bus.c_str(), &st) == 0 && !S_ISLNK(st.st_mode)) {
         std::cerr << "feeder-sitl: " << bus << " exists and is not a link; not replacing it\n";
         return 2;
@@ -270,8 +280,8 @@ int main(int argc, char** argv) {
         std::cerr << "feeder-sitl: cannot link " << bus << " -> " << pts << ": " << std::strerror(errno) << "\n";
         return 1;
     }
-    std::cerr << "feeder-sitl: units " << units_text << " on " << bus << " (" << pts << "), " << baud << " baud, scenario "
-              << sc.name << "\n";
+    std::cerr << "feeder-sitl: units " << units_text << " on " << bus << " (" << pts << "), " << baud
+              << " baud, scenario " << sc.name << "\n";
 
     signal(SIGINT, on_signal);
     signal(SIGTERM, on_signal);

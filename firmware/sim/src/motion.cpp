@@ -26,8 +26,8 @@ double jonswap(double omega, double hs, double tp, double gamma) {
     const double wp = 2.0 * kPi / tp;
     const double sigma = omega <= wp ? 0.07 : 0.09;
     const double rr = std::exp(-(omega - wp) * (omega - wp) / (2.0 * sigma * sigma * wp * wp));
-    const double pm = (5.0 / 16.0) * hs * hs * std::pow(wp, 4) / std::pow(omega, 5) *
-                      std::exp(-1.25 * std::pow(wp / omega, 4));
+    const double pm =
+        (5.0 / 16.0) * hs * hs * std::pow(wp, 4) / std::pow(omega, 5) * std::exp(-1.25 * std::pow(wp / omega, 4));
     return pm * std::pow(gamma, rr);
 }
 
@@ -53,7 +53,10 @@ void SpectralProcess::build(const Platform& p, const DofSpectrum& dof, std::mt19
             b = std::max(b, w);
         }
     }
-    if (!(b > a)) { a = w_lo; b = w_hi; }
+    if (!(b > a)) {
+        a = w_lo;
+        b = w_hi;
+    }
     const double dw = (b - a) / n;
     std::uniform_real_distribution<double> u01(0.0, 1.0);
     amp_.assign(n, 0);
@@ -126,18 +129,18 @@ MotionModel::MotionModel(const Scenario& s, uint64_t seed, bool random_phase) : 
 
 MotionState MotionModel::at_step() const {
     switch (p_.motion) {
-    case Motion::kStill: return MotionState{};
-    case Motion::kSliderCrank: {
-        const double w = 2.0 * kPi * p_.crank_rpm / 60.0;
-        return slider_crank(p_.crank_radius_m, p_.pivot_distance_m, w, w * t_ + phase_);
-    }
-    case Motion::kRandomSea: {
-        MotionState m;
-        pitch_.sample(m.pitch, m.pitch_rate, m.pitch_acc);
-        roll_.sample(m.roll, m.roll_rate, m.roll_acc);
-        heave_.sample(m.heave, m.heave_rate, m.heave_acc);
-        return m;
-    }
+        case Motion::kStill: return MotionState{};
+        case Motion::kSliderCrank: {
+            const double w = 2.0 * kPi * p_.crank_rpm / 60.0;
+            return slider_crank(p_.crank_radius_m, p_.pivot_distance_m, w, w * t_ + phase_);
+        }
+        case Motion::kRandomSea: {
+            MotionState m;
+            pitch_.sample(m.pitch, m.pitch_rate, m.pitch_acc);
+            roll_.sample(m.roll, m.roll_rate, m.roll_acc);
+            heave_.sample(m.heave, m.heave_rate, m.heave_acc);
+            return m;
+        }
     }
     return MotionState{};
 }

@@ -33,9 +33,7 @@ struct Kinematics {
         grav = {-up * sth, up * cth * sph, up * cth * cph};
     }
     // specific force (what an accelerometer reads) at body position r from the rotation centre
-    Vec3 specific_force(const Vec3& r) const {
-        return add(grav, add(cross(al, r), cross(w, cross(w, r))));
-    }
+    Vec3 specific_force(const Vec3& r) const { return add(grav, add(cross(al, r), cross(w, cross(w, r)))); }
     // body vector to world
     Vec3 to_world(const Vec3& v) const {
         // Rx(roll) then Ry(pitch)
@@ -122,7 +120,8 @@ void Plant::physics_step(const ActuatorCommand& cmd_in, double t_tick_end) {
     ou_ = ou_ * e + std::sqrt(1.0 - e * e) * gauss();
     const double factor = std::max(0.0, 1.0 + fd.flow_noise_cv * ou_);
     const bool bridged = fault_active(FaultKind::kHopperBridge);
-    double rate = fd.max_flow_g_s * speed * (1.0 - fd.hopper_gain_drop * truth_.hopper_g / fd.hopper_capacity_g) * factor;
+    double rate =
+        fd.max_flow_g_s * speed * (1.0 - fd.hopper_gain_drop * truth_.hopper_g / fd.hopper_capacity_g) * factor;
     if (bridged || truth_.hopper_g <= 0) rate = 0;
     const double out = std::min(rate * dt_, truth_.hopper_g);
     truth_.hopper_g -= out;
@@ -133,9 +132,9 @@ void Plant::physics_step(const ActuatorCommand& cmd_in, double t_tick_end) {
         pellet_acc_g_ -= next_pellet_g_;
         next_pellet_g_ = draw_pellet();
     }
-    if (!bridged && truth_.hopper_g > 0 && fd.clump_rate_hz > 0 &&
-        uni_(rng_) < fd.clump_rate_hz * speed * dt_) {
-        const double m = std::min(truth_.hopper_g, fd.clump_mass_min_g + (fd.clump_mass_max_g - fd.clump_mass_min_g) * uni_(rng_));
+    if (!bridged && truth_.hopper_g > 0 && fd.clump_rate_hz > 0 && uni_(rng_) < fd.clump_rate_hz * speed * dt_) {
+        const double m =
+            std::min(truth_.hopper_g, fd.clump_mass_min_g + (fd.clump_mass_max_g - fd.clump_mass_min_g) * uni_(rng_));
         truth_.hopper_g -= m;
         launch(m, t);
     }
@@ -146,7 +145,8 @@ void Plant::physics_step(const ActuatorCommand& cmd_in, double t_tick_end) {
     if (cmd.release && !release_cmd_prev_ && release_t0_ < 0) {
         release_t0_ = t;
         release_from_g_ = truth_.tray_g;
-        release_residue_g_ = std::min(truth_.tray_g, fd.residue_min_g + (fd.residue_max_g - fd.residue_min_g) * uni_(rng_));
+        release_residue_g_ =
+            std::min(truth_.tray_g, fd.residue_min_g + (fd.residue_max_g - fd.residue_min_g) * uni_(rng_));
     }
     release_cmd_prev_ = cmd.release;
     truth_.releasing = release_t0_ >= 0;
@@ -182,8 +182,8 @@ void Plant::physics_step(const ActuatorCommand& cmd_in, double t_tick_end) {
     const double R = s_.platform.pivot_to_scale_m;
     const Vec3 f_cell = k.specific_force({0, 0, R});
     const double load_kg = (sc.tare_mass_g + truth_.tray_g) * 1e-3;
-    const double coupling = sc.transverse_coupling *
-                            (1.0 + sc.transverse_light_load_gain * std::exp(-truth_.tray_g / sc.transverse_mass_decay_g));
+    const double coupling = sc.transverse_coupling * (1.0 + sc.transverse_light_load_gain *
+                                                                std::exp(-truth_.tray_g / sc.transverse_mass_decay_g));
     const double axial_n = load_kg * f_cell.z + impulse_n_s / dt_ * k.cth * k.cph;
     const double across_n = load_kg * (f_cell.x + f_cell.y);
     const double force_n = axial_n + coupling * across_n;
@@ -241,8 +241,8 @@ SensorSample Plant::tick(const ActuatorCommand& cmd) {
     const double force_g = (win_n_ > 0 ? win_sum_ / win_n_ : res_x_) / s_.gravity_m_s2 * 1e3;
     truth_.cell_force_g = force_g;
     drift_g_ += sc.drift_g_per_sqrt_h * std::sqrt(tick_s / 3600.0) * gauss();
-    double grams = force_g + sc.noise_g_rms * gauss() + drift_g_ +
-                   sc.motor_vibration_g_rms * truth_.belt_speed * gauss();
+    double grams =
+        force_g + sc.noise_g_rms * gauss() + drift_g_ + sc.motor_vibration_g_rms * truth_.belt_speed * gauss();
     grams = std::clamp(grams, -sc.adc_full_scale_g, sc.adc_full_scale_g);
     int32_t counts = static_cast<int32_t>(std::lround(sc.adc_offset_counts + sc.adc_counts_per_g * grams));
     if (fault_active(FaultKind::kLoadcellDisconnected)) {
@@ -268,11 +268,15 @@ SensorSample Plant::tick(const ActuatorCommand& cmd) {
         out.imu_new = !silent;
     } else {
         const double kt = im.fusion_accel_sensitivity_rad_per_m_s2;
-        out.pitch_rad = static_cast<float>(quantize(lag_pitch_ + kt * imu_horiz_[0] + im.euler_noise_rad * gauss(), im.euler_resolution_rad));
-        out.roll_rad = static_cast<float>(quantize(lag_roll_ + kt * imu_horiz_[1] + im.euler_noise_rad * gauss(), im.euler_resolution_rad));
+        out.pitch_rad = static_cast<float>(
+            quantize(lag_pitch_ + kt * imu_horiz_[0] + im.euler_noise_rad * gauss(), im.euler_resolution_rad));
+        out.roll_rad = static_cast<float>(
+            quantize(lag_roll_ + kt * imu_horiz_[1] + im.euler_noise_rad * gauss(), im.euler_resolution_rad));
         for (int i = 0; i < 3; ++i) {
-            out.gyro_rad_s[i] = static_cast<float>(quantize(imu_gyro_[i] + gyro_bias_[i] + im.gyro_noise_rad_s * gauss(), im.gyro_resolution_rad_s));
-            out.accel_m_s2[i] = static_cast<float>(quantize(imu_acc_[i] + accel_bias_[i] + im.accel_noise_m_s2 * gauss(), im.accel_resolution_m_s2));
+            out.gyro_rad_s[i] = static_cast<float>(
+                quantize(imu_gyro_[i] + gyro_bias_[i] + im.gyro_noise_rad_s * gauss(), im.gyro_resolution_rad_s));
+            out.accel_m_s2[i] = static_cast<float>(
+                quantize(imu_acc_[i] + accel_bias_[i] + im.accel_noise_m_s2 * gauss(), im.accel_resolution_m_s2));
         }
         out.imu_new = true;
         last_imu_ = out;

@@ -14,26 +14,22 @@ using nlohmann::json;
 
 const char* fault_kind_name(FaultKind k) {
     switch (k) {
-    case FaultKind::kMotorStall: return "motor_stall";
-    case FaultKind::kHopperBridge: return "hopper_bridge";
-    case FaultKind::kLoadcellStuck: return "loadcell_stuck";
-    case FaultKind::kLoadcellDisconnected: return "loadcell_disconnected";
-    case FaultKind::kImuStuck: return "imu_stuck";
-    case FaultKind::kImuSilent: return "imu_silent";
-    case FaultKind::kBrownout: return "brownout";
+        case FaultKind::kMotorStall: return "motor_stall";
+        case FaultKind::kHopperBridge: return "hopper_bridge";
+        case FaultKind::kLoadcellStuck: return "loadcell_stuck";
+        case FaultKind::kLoadcellDisconnected: return "loadcell_disconnected";
+        case FaultKind::kImuStuck: return "imu_stuck";
+        case FaultKind::kImuSilent: return "imu_silent";
+        case FaultKind::kBrownout: return "brownout";
     }
     return "?";
 }
 
-int Scenario::substeps() const {
-    return static_cast<int>(std::lround(physics_rate_hz / control_rate_hz));
-}
+int Scenario::substeps() const { return static_cast<int>(std::lround(physics_rate_hz / control_rate_hz)); }
 
 namespace {
 
-[[noreturn]] void fail(const std::string& path, const std::string& what) {
-    throw ScenarioError(path + ": " + what);
-}
+[[noreturn]] void fail(const std::string& path, const std::string& what) { throw ScenarioError(path + ": " + what); }
 
 // Walks one JSON object, records which keys were used, and rejects the rest.
 class Obj {
@@ -160,8 +156,8 @@ Scenario parse_scenario(const std::string& text) {
             pl.roll = parse_dof(p.child("roll"), "rms_rad", 1.0);
             pl.heave = parse_dof(p.child("heave"), "rms_m", 10.0);
         } else {
-            fail("platform.motion", "must be one of \"still\", \"slider_crank\", \"random_sea\" (got \"" +
-                                        motion + "\")");
+            fail("platform.motion",
+                 "must be one of \"still\", \"slider_crank\", \"random_sea\" (got \"" + motion + "\")");
         }
         p.finish();
     }

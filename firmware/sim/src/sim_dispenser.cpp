@@ -3,8 +3,7 @@
 
 namespace feeder::sim {
 
-SimDispenser::SimDispenser(const Scenario& s, const PlantOptions& po, const AppConfig& cfg)
-    : plant_(s, po), cfg_(cfg) {
+SimDispenser::SimDispenser(const Scenario& s, const PlantOptions& po, const AppConfig& cfg) : plant_(s, po), cfg_(cfg) {
     power_up();
 }
 

@@ -143,7 +143,8 @@ bool is_date_time(const std::string& s) {
 // Checks the query against the route's declared parameters and fills ctx.args and ctx.list.
 void parse_query_params(const Route& r, const Request& req, Ctx& ctx) {
     for (const auto& [name, value] : req.query) {
-        auto spec = std::find_if(r.query.begin(), r.query.end(), [&](const detail::Param& p) { return p.name == name; });
+        auto spec =
+            std::find_if(r.query.begin(), r.query.end(), [&](const detail::Param& p) { return p.name == name; });
         if (spec == r.query.end()) {
             std::string known;
             for (const auto& p : r.query) known += (known.empty() ? "" : ", ") + p.name;
@@ -154,8 +155,7 @@ void parse_query_params(const Route& r, const Request& req, Ctx& ctx) {
         switch (spec->kind) {
             case ParamKind::kLimit: {
                 if (value.empty() || value.size() > 9 ||
-                    value.find_first_not_of("0123456789", value[0] == '-' ? 1 : 0) != std::string::npos ||
-                    value == "-")
+                    value.find_first_not_of("0123456789", value[0] == '-' ? 1 : 0) != std::string::npos || value == "-")
                     throw ParamError{name, "limit must be an integer from 1 to 500, got '" + value + "'"};
                 // Out-of-range limits are clamped (the port promises 1..500), not refused.
                 const long n = std::stol(value);
@@ -163,7 +163,8 @@ void parse_query_params(const Route& r, const Request& req, Ctx& ctx) {
                 break;
             }
             case ParamKind::kCursor:
-                if (value.empty() || value.size() > 512) throw ParamError{name, "cursor must be a next_cursor of a previous page"};
+                if (value.empty() || value.size() > 512)
+                    throw ParamError{name, "cursor must be a next_cursor of a previous page"};
                 ctx.list.cursor = value;
                 break;
             case ParamKind::kText:
@@ -190,14 +191,22 @@ void parse_query_params(const Route& r, const Request& req, Ctx& ctx) {
                 break;
         }
         ctx.args[name] = value;
-        if (name == "pond") ctx.list.pond = value;
-        else if (name == "zone") ctx.list.zone = value;
-        else if (name == "dispenser") ctx.list.dispenser = value;
-        else if (name == "status") ctx.list.status = value;
-        else if (name == "kind") ctx.list.kind = value;
-        else if (name == "meal") ctx.list.meal = value;
-        else if (name == "from") ctx.list.from = value;
-        else if (name == "to") ctx.list.to = value;
+        if (name == "pond")
+            ctx.list.pond = value;
+        else if (name == "zone")
+            ctx.list.zone = value;
+        else if (name == "dispenser")
+            ctx.list.dispenser = value;
+        else if (name == "status")
+            ctx.list.status = value;
+        else if (name == "kind")
+            ctx.list.kind = value;
+        else if (name == "meal")
+            ctx.list.meal = value;
+        else if (name == "from")
+            ctx.list.from = value;
+        else if (name == "to")
+            ctx.list.to = value;
     }
     for (const auto& p : r.query)
         if (p.required && !ctx.args.count(p.name)) throw ParamError{p.name, p.name + " is required"};
@@ -209,8 +218,7 @@ std::string summary_of(const Request& req, const Response& res) {
         try {
             const json p = json::parse(res.body);
             s += ": " + p.value("title", std::string()) + ": " + p.value("detail", std::string());
-        } catch (const json::exception&) {
-        }
+        } catch (const json::exception&) {}
         return s;
     }
     // The raw body, not a re-serialisation: cheap and never recursive, whatever was sent.
@@ -409,12 +417,12 @@ Response Api::handle(const Request& req) {
                 if (!errors.empty()) {
                     json list = json::array();
                     for (const auto& e : errors) list.push_back({{"pointer", e.pointer}, {"detail", e.detail}});
-                    const std::string first = (errors[0].pointer.empty() ? "body" : errors[0].pointer) + " " +
-                                              errors[0].detail;
-                    throw refuse(400, "Invalid request",
-                                 errors.size() == 1 ? first : first + " (and " + std::to_string(errors.size() - 1) +
-                                                                  " more)",
-                                 list);
+                    const std::string first =
+                        (errors[0].pointer.empty() ? "body" : errors[0].pointer) + " " + errors[0].detail;
+                    throw refuse(
+                        400, "Invalid request",
+                        errors.size() == 1 ? first : first + " (and " + std::to_string(errors.size() - 1) + " more)",
+                        list);
                 }
             }
         }
@@ -435,7 +443,8 @@ Response Api::handle(const Request& req) {
             res.content_type = "application/json";
             res.body = openapi_text();
         } else {  // /api/v1/stream without an upgrade
-            Refusal r = refuse(426, "Upgrade required", "/api/v1/stream is a WebSocket; connect with Upgrade: websocket");
+            Refusal r =
+                refuse(426, "Upgrade required", "/api/v1/stream is a WebSocket; connect with Upgrade: websocket");
             r.response.headers.emplace("Upgrade", "websocket");
             throw r;
         }
@@ -452,10 +461,10 @@ Response Api::handle(const Request& req) {
     } catch (const std::exception& e) {
         const auto n = ++impl_->incidents;
         spdlog::error("api: incident {}: {} {} by '{}': {}", n, req.method, req.path, who.user, e.what());
-        res = problem(500, "Internal error",
-                      "the gateway could not answer this request; its log has the cause under incident " +
-                          std::to_string(n),
-                      instance);
+        res = problem(
+            500, "Internal error",
+            "the gateway could not answer this request; its log has the cause under incident " + std::to_string(n),
+            instance);
     }
 
     // Refused writes are audited too, so the trail shows attempts; 429s are not (a flood would fill it).
@@ -494,10 +503,9 @@ Api::StreamAdmission Api::admit_stream(const Request& req) {
         out.refusal = problem(429, "Too many requests", "rate limit exceeded; retry later", req.path);
         out.refusal.headers.emplace("Retry-After", std::to_string(std::max(1, static_cast<int>(std::ceil(*wait)))));
     } else if (!who) {
-        out.refusal = problem(401, "Unauthorized",
-                              token.empty() ? "the stream needs ?access_token= or a bearer token"
-                                            : "the token is not valid",
-                              req.path);
+        out.refusal = problem(
+            401, "Unauthorized",
+            token.empty() ? "the stream needs ?access_token= or a bearer token" : "the token is not valid", req.path);
         out.refusal.headers.emplace("WWW-Authenticate", "Bearer realm=\"feeder\"");
     } else {
         out.who = who;

@@ -7,6 +7,7 @@
 #include <mutex>
 #include <unordered_set>
 
+#include <spdlog/spdlog.h>
 #include <boost/asio/dispatch.hpp>
 #include <boost/asio/ip/tcp.hpp>
 #include <boost/asio/steady_timer.hpp>
@@ -14,7 +15,6 @@
 #include <boost/beast/core.hpp>
 #include <boost/beast/http.hpp>
 #include <boost/beast/websocket.hpp>
-#include <spdlog/spdlog.h>
 
 #include "feeder/api/api.hpp"
 #include "feeder/api/static_files.hpp"
@@ -293,7 +293,8 @@ private:
     }
 
     void read_body() {
-        http::async_read(stream_, buffer_, *parser_, beast::bind_front_handler(&HttpSession::on_read, shared_from_this()));
+        http::async_read(stream_, buffer_, *parser_,
+                         beast::bind_front_handler(&HttpSession::on_read, shared_from_this()));
     }
 
     void on_read_error(beast::error_code ec) {
@@ -428,15 +429,16 @@ HttpServer::HttpServer(boost::asio::io_context& ioc, Api& api, ServerOptions opt
     try {
         impl_->listener = std::make_shared<Listener>(ioc, endpoint, impl_->hub);
     } catch (const boost::system::system_error& e) {
-        throw std::system_error(e.code(), "http_server: cannot listen on " + address.to_string() + ":" +
-                                              std::to_string(endpoint.port()));
+        throw std::system_error(
+            e.code(), "http_server: cannot listen on " + address.to_string() + ":" + std::to_string(endpoint.port()));
     }
     impl_->port = impl_->listener->port();
     // The callback may be called from any thread, and after this server is gone: it holds the hub weakly.
     std::weak_ptr<Hub> weak = impl_->hub;
     api.service().set_stream([weak](const json& message) {
-        if (auto hub = weak.lock()) hub->send(std::make_shared<const std::string>(message.dump(-1, ' ', false,
-                                                                                  json::error_handler_t::replace)));
+        if (auto hub = weak.lock())
+            hub->send(
+                std::make_shared<const std::string>(message.dump(-1, ' ', false, json::error_handler_t::replace)));
     });
     impl_->listener->run();
     spdlog::info("http_server: listening on {}:{}", address.to_string(), impl_->port);

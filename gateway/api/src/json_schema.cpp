@@ -12,9 +12,12 @@ using nlohmann::json;
 std::string escape_token(const std::string& key) {
     std::string out;
     for (char c : key) {
-        if (c == '~') out += "~0";
-        else if (c == '/') out += "~1";
-        else out += c;
+        if (c == '~')
+            out += "~0";
+        else if (c == '/')
+            out += "~1";
+        else
+            out += c;
     }
     return out;
 }
@@ -107,7 +110,8 @@ public:
         }
         if (auto it = schema.find("type"); it != schema.end()) {
             bool ok = false;
-            if (it->is_string()) ok = has_type(v, it->get<std::string>());
+            if (it->is_string())
+                ok = has_type(v, it->get<std::string>());
             else if (it->is_array())
                 for (const auto& t : *it) ok = ok || (t.is_string() && has_type(v, t.get<std::string>()));
             if (!ok) {
@@ -138,13 +142,17 @@ public:
             for (const auto& sub : *it) {
                 std::vector<SchemaError> errs;
                 check(sub, v, ptr, errs, depth + 1);
-                if (errs.empty()) ++matched;
-                else if (first.empty()) first = errs;
+                if (errs.empty())
+                    ++matched;
+                else if (first.empty())
+                    first = errs;
             }
             bool ok = std::string(kw) == "anyOf" ? matched >= 1 : matched == 1;
             if (!ok) {
-                if (matched == 0 && !first.empty()) out.insert(out.end(), first.begin(), first.end());
-                else out.push_back({ptr, "matches more than one of the allowed forms"});
+                if (matched == 0 && !first.empty())
+                    out.insert(out.end(), first.begin(), first.end());
+                else
+                    out.push_back({ptr, "matches more than one of the allowed forms"});
             }
         }
         if (auto it = schema.find("allOf"); it != schema.end() && it->is_array())
@@ -181,8 +189,8 @@ private:
                       std::vector<SchemaError>& out) const {
         const std::size_t len = utf8_length(v);
         if (auto it = s.find("minLength"); it != s.end() && count(*it) && len < *count(*it))
-            out.push_back({ptr, *count(*it) == 1 ? "must not be empty"
-                                                            : "must be at least " + num(*it) + " characters"});
+            out.push_back(
+                {ptr, *count(*it) == 1 ? "must not be empty" : "must be at least " + num(*it) + " characters"});
         if (auto it = s.find("maxLength"); it != s.end() && count(*it) && len > *count(*it))
             out.push_back({ptr, "must be at most " + num(*it) + " characters"});
         if (auto it = s.find("pattern"); it != s.end() && it->is_string()) {
@@ -227,8 +235,10 @@ private:
                 if (extra->is_boolean() && !extra->get<bool>()) {
                     std::string known;
                     if (props)
-                        for (auto p = props->begin(); p != props->end(); ++p) known += (known.empty() ? "" : ", ") + p.key();
-                    out.push_back({child, "is not a known field" + (known.empty() ? std::string() : " (known: " + known + ")")});
+                        for (auto p = props->begin(); p != props->end(); ++p)
+                            known += (known.empty() ? "" : ", ") + p.key();
+                    out.push_back(
+                        {child, "is not a known field" + (known.empty() ? std::string() : " (known: " + known + ")")});
                 } else {
                     check(*extra, it.value(), child, out, depth + 1);
                 }

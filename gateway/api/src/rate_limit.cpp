@@ -33,8 +33,10 @@ void RateLimiter::prune(Clock::time_point now) {
     // A bucket that would have refilled by now is the same as no bucket.
     const double refill_s = burst_ / rate_;
     for (auto it = buckets_.begin(); it != buckets_.end();) {
-        if (std::chrono::duration<double>(now - it->second.at).count() >= refill_s) it = buckets_.erase(it);
-        else ++it;
+        if (std::chrono::duration<double>(now - it->second.at).count() >= refill_s)
+            it = buckets_.erase(it);
+        else
+            ++it;
     }
 }
 

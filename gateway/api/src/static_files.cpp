@@ -37,16 +37,26 @@ StaticFiles::StaticFiles(fs::path root) {
 
 const char* StaticFiles::mime_type(const std::string& ext) {
     static const std::pair<const char*, const char*> kTypes[] = {
-        {".html", "text/html; charset=utf-8"},  {".htm", "text/html; charset=utf-8"},
-        {".js", "text/javascript; charset=utf-8"}, {".mjs", "text/javascript; charset=utf-8"},
-        {".css", "text/css; charset=utf-8"},    {".json", "application/json"},
-        {".map", "application/json"},           {".svg", "image/svg+xml"},
-        {".png", "image/png"},                  {".jpg", "image/jpeg"},
-        {".jpeg", "image/jpeg"},                {".gif", "image/gif"},
-        {".webp", "image/webp"},                {".ico", "image/vnd.microsoft.icon"},
-        {".woff", "font/woff"},                 {".woff2", "font/woff2"},
-        {".ttf", "font/ttf"},                   {".txt", "text/plain; charset=utf-8"},
-        {".webmanifest", "application/manifest+json"}, {".wasm", "application/wasm"},
+        {".html", "text/html; charset=utf-8"},
+        {".htm", "text/html; charset=utf-8"},
+        {".js", "text/javascript; charset=utf-8"},
+        {".mjs", "text/javascript; charset=utf-8"},
+        {".css", "text/css; charset=utf-8"},
+        {".json", "application/json"},
+        {".map", "application/json"},
+        {".svg", "image/svg+xml"},
+        {".png", "image/png"},
+        {".jpg", "image/jpeg"},
+        {".jpeg", "image/jpeg"},
+        {".gif", "image/gif"},
+        {".webp", "image/webp"},
+        {".ico", "image/vnd.microsoft.icon"},
+        {".woff", "font/woff"},
+        {".woff2", "font/woff2"},
+        {".ttf", "font/ttf"},
+        {".txt", "text/plain; charset=utf-8"},
+        {".webmanifest", "application/manifest+json"},
+        {".wasm", "application/wasm"},
     };
     std::string e;
     for (char c : ext) e += static_cast<char>(std::tolower(static_cast<unsigned char>(c)));

@@ -66,7 +66,9 @@ public:
     const std::string& name() const { return cfg_.name; }
     bool has_unit(int u) const { return std::find(cfg_.units.begin(), cfg_.units.end(), u) != cfg_.units.end(); }
 
-    void start() { th_ = std::thread([this] { run(); }); }
+    void start() {
+        th_ = std::thread([this] { run(); });
+    }
     void stop() {
         {
             std::lock_guard<std::mutex> g(mu_);
@@ -98,9 +100,9 @@ private:
         int fails = 0;
         bool have_live = false;
         p::LiveState live;
-        std::deque<DoseRecord> doses;  // not final, in submission order; front is the one in work
-        bool running_on_unit = false;  // front confirmed started on the unit
-        bool reconcile = true;         // re-derive the front dose's state from the unit
+        std::deque<DoseRecord> doses;    // not final, in submission order; front is the one in work
+        bool running_on_unit = false;    // front confirmed started on the unit
+        bool reconcile = true;           // re-derive the front dose's state from the unit
         Clock::time_point not_before{};  // backoff before the next send
     };
 
@@ -159,7 +161,8 @@ void LineWorker::run() {
         try {
             line_ = std::make_unique<RtuLine>(o);
         } catch (const BusError& e) {
-            if (!told) event(Level::kError, 0, 0, "line_open_failed", std::string(e.what()) + "; retrying every second");
+            if (!told)
+                event(Level::kError, 0, 0, "line_open_failed", std::string(e.what()) + "; retrying every second");
             told = true;
             std::unique_lock<std::mutex> g(mu_);
             if (cv_.wait_for(g, std::chrono::seconds(1), [this] { return quit_; })) return;
@@ -197,7 +200,8 @@ void LineWorker::run() {
         if (++rr == units_.size()) {
             rr = 0;
             const auto t = Clock::now();
-            round_ms_ = static_cast<uint32_t>(std::chrono::duration_cast<std::chrono::milliseconds>(t - round_start).count());
+            round_ms_ =
+                static_cast<uint32_t>(std::chrono::duration_cast<std::chrono::milliseconds>(t - round_start).count());
             round_start = t;
         }
         if (Clock::now() >= next_health) {
@@ -281,7 +285,8 @@ void LineWorker::do_stop_all() {
 }
 
 void LineWorker::sync_time() {
-    const auto s = std::chrono::duration_cast<std::chrono::seconds>(std::chrono::system_clock::now().time_since_epoch()).count();
+    const auto s =
+        std::chrono::duration_cast<std::chrono::seconds>(std::chrono::system_clock::now().time_since_epoch()).count();
     try {
         broadcast_time(*line_, static_cast<uint32_t>(s));
     } catch (const BusError& e) {
@@ -326,13 +331,13 @@ void LineWorker::identify(Unit& u) {
     std::snprintf(mine, sizeof mine, "0x%08X", p::kSchemaHash);
     if (m.compatible) {
         event(Level::kInfo, u.addr, 0, "unit_identified",
-              "fw " + std::to_string(id.fw_major) + "." + std::to_string(id.fw_minor) + "." + std::to_string(id.fw_patch) +
-                  ", serial " + std::to_string(id.serial) + ", schema " + hash);
+              "fw " + std::to_string(id.fw_major) + "." + std::to_string(id.fw_minor) + "." +
+                  std::to_string(id.fw_patch) + ", serial " + std::to_string(id.serial) + ", schema " + hash);
     } else {
         event(Level::kError, u.addr, 0, "unit_incompatible",
-              std::string("identify mismatch on ") + m.mismatch + " (vendor " + std::to_string(id.vendor) + ", protocol " +
-                  std::to_string(id.protocol_version) + ", schema " + hash + ", bridge " + mine + ", unit id " +
-                  std::to_string(id.unit_id) + "): this unit is never dosed");
+              std::string("identify mismatch on ") + m.mismatch + " (vendor " + std::to_string(id.vendor) +
+                  ", protocol " + std::to_string(id.protocol_version) + ", schema " + hash + ", bridge " + mine +
+                  ", unit id " + std::to_string(id.unit_id) + "): this unit is never dosed");
     }
 }
 
@@ -380,12 +385,13 @@ void LineWorker::service(Unit& u) {
         }
         if (u.have_live && (live.boot_count != u.live.boot_count || live.uptime_s < u.live.uptime_s)) {
             event(Level::kWarn, u.addr, 0, "unit_reset",
-                  "boot count " + std::to_string(u.live.boot_count) + " -> " + std::to_string(live.boot_count) + ", uptime " +
-                      std::to_string(u.live.uptime_s) + " -> " + std::to_string(live.uptime_s) + " s");
+                  "boot count " + std::to_string(u.live.boot_count) + " -> " + std::to_string(live.boot_count) +
+                      ", uptime " + std::to_string(u.live.uptime_s) + " -> " + std::to_string(live.uptime_s) + " s");
             u.reconcile = true;
         }
         // a unit that booted (or missed the broadcast) has no time: sync again soon, not in a minute
-        if ((live.fault_bits & p::fault_bits::kTimeUnsynced) != 0 && Clock::now() - last_sync_ > std::chrono::seconds(5))
+        if ((live.fault_bits & p::fault_bits::kTimeUnsynced) != 0 &&
+            Clock::now() - last_sync_ > std::chrono::seconds(5))
             next_sync_ = Clock::now();
         u.live = live;
         u.have_live = true;
@@ -446,10 +452,12 @@ void LineWorker::reconcile(Unit& u) {
         return finalize_from_entry(u, *jl.entry);
     }
     if (!jl.complete)
-        return finalize_bridge(u, "unknown",
-                               "not in the unit's journal, and the journal no longer covers the send (wiped or rolled over)");
+        return finalize_bridge(
+            u, "unknown",
+            "not in the unit's journal, and the journal no longer covers the send (wiped or rolled over)");
     // proven never started on the unit
-    if (d.cancel) return finalize_bridge(u, "cancelled", "stop_all before the unit started it", p::fault_code::kStopped);
+    if (d.cancel)
+        return finalize_bridge(u, "cancelled", "stop_all before the unit started it", p::fault_code::kStopped);
     if (d.attempts > 0)
         event(Level::kWarn, u.addr, d.dose_id, "dose_resend",
               "not in the unit's journal and not running: sending again with the same id (attempt " +
@@ -485,9 +493,7 @@ void LineWorker::try_send(Unit& u) {
             u.not_before = Clock::now() + std::chrono::milliseconds(500);
             event(Level::kInfo, u.addr, s.dose_id, "dose_busy", "unit busy; will send again when idle");
             break;
-        default:
-            finalize_bridge(u, "rejected", start_result_name(r.result));
-            break;
+        default: finalize_bridge(u, "rejected", start_result_name(r.result)); break;
     }
 }
 
@@ -536,8 +542,10 @@ void LineWorker::emit_final(Unit& u, const DoseRecord& f) {
 
 void LineWorker::reject_all(Unit& u, const std::string& why) {
     while (!u.doses.empty()) {
-        if (u.doses.front().phase == DosePhase::kPending) finalize_bridge(u, "rejected", why);
-        else finalize_bridge(u, "unknown", "sent, then the unit identified incompatible: " + why);
+        if (u.doses.front().phase == DosePhase::kPending)
+            finalize_bridge(u, "rejected", why);
+        else
+            finalize_bridge(u, "unknown", "sent, then the unit identified incompatible: " + why);
     }
 }
 

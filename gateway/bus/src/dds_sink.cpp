@@ -54,8 +54,7 @@ void DdsSink::on_dose_result(const DoseResultMsg& m) {
     key.dose_id = m.dose_id;
     try {
         progress_.unregister(dds::to_dds(key));
-    } catch (const std::exception&) {
-    }
+    } catch (const std::exception&) {}
     if (next_) next_->on_dose_result(m);
 }
 
@@ -65,8 +64,7 @@ void DdsSink::on_event(const BridgeEvent& e) {
     if (next_) next_->on_event(e);  // events have no topic (yet): log only
 }
 
-DdsCommandListener::DdsCommandListener(const dds::Participant& pp, Bridge& bridge, std::string bus,
-                                       BridgeSink* results)
+DdsCommandListener::DdsCommandListener(const dds::Participant& pp, Bridge& bridge, std::string bus, BridgeSink* results)
     : bridge_(bridge), bus_(std::move(bus)), results_(results), cmd_reader_(pp), stop_reader_(pp) {
     // the readers exist before the loops start, and the loops before the first sample is taken
     cmd_loop_ = std::make_unique<dds::TakeLoop<feeder_DoseCommandMsg>>(

@@ -33,10 +33,17 @@ DosePhase phase_from(const std::string& s) {
 }
 
 nlohmann::json to_json(const DoseRecord& r) {
-    nlohmann::json j = {{"line", r.line},         {"unit", r.unit},         {"dose_id", r.dose_id},
-                        {"target_mg", r.target_mg}, {"controller", r.controller}, {"flags", r.flags},
-                        {"phase", to_string(r.phase)}, {"order", r.order},  {"seq_before", r.seq_before},
-                        {"attempts", r.attempts},  {"cancel", r.cancel}};
+    nlohmann::json j = {{"line", r.line},
+                        {"unit", r.unit},
+                        {"dose_id", r.dose_id},
+                        {"target_mg", r.target_mg},
+                        {"controller", r.controller},
+                        {"flags", r.flags},
+                        {"phase", to_string(r.phase)},
+                        {"order", r.order},
+                        {"seq_before", r.seq_before},
+                        {"attempts", r.attempts},
+                        {"cancel", r.cancel}};
     if (r.phase == DosePhase::kFinal) {
         j["outcome"] = r.outcome;
         j["reason"] = r.reason;

@@ -5,18 +5,18 @@
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
-#include <memory>
 #include <fstream>
 #include <iostream>
+#include <memory>
 #include <mutex>
 #include <set>
 #include <sstream>
 #include <thread>
 
-#include <CLI/CLI.hpp>
-#include <nlohmann/json.hpp>
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
+#include <CLI/CLI.hpp>
+#include <nlohmann/json.hpp>
 
 #include "feeder/bus/bridge.hpp"
 #include "feeder/bus/dds_sink.hpp"
@@ -49,7 +49,8 @@ DoseRequest parse_dose(const std::string& text, uint16_t flags) {
     std::stringstream ss(text);
     std::string part;
     while (std::getline(ss, part, ':')) f.push_back(part);
-    if (f.size() < 3 || f.size() > 4) throw std::invalid_argument("--dose " + text + ": expected UNIT:ID:TARGET_MG[:controller]");
+    if (f.size() < 3 || f.size() > 4)
+        throw std::invalid_argument("--dose " + text + ": expected UNIT:ID:TARGET_MG[:controller]");
     DoseRequest r;
     r.unit = std::stoi(f[0]);
     r.dose_id = static_cast<uint32_t>(std::stoul(f[1]));
@@ -66,7 +67,8 @@ DoseRequest parse_dose(const std::string& text, uint16_t flags) {
 class LogSink final : public BridgeSink {
 public:
     void on_unit_identity(const UnitIdentityMsg& m) override {
-        spdlog::info("{} unit {}: identify {} (serial {})", m.bus, m.unit, m.compatible ? "ok" : m.mismatch, m.id.serial);
+        spdlog::info("{} unit {}: identify {} (serial {})", m.bus, m.unit, m.compatible ? "ok" : m.mismatch,
+                     m.id.serial);
     }
     void on_unit_state(const UnitStateMsg& m) override {
         spdlog::trace("{} unit {}: mode {} mass {} mg", m.bus, m.unit, m.live.mode, m.live.mass_filtered_mg);
@@ -75,11 +77,21 @@ public:
         spdlog::debug("{} unit {} dose {}: {:.1f} % ({} mg)", m.bus, m.unit, m.dose_id, m.progress, m.delivered_mg);
     }
     void on_dose_result(const DoseResultMsg& m) override {
-        nlohmann::json j = {{"bus", m.bus},           {"unit", m.unit},         {"dose_id", m.dose_id},
-                            {"outcome", m.outcome},   {"reason", m.reason},     {"target_mg", m.target_mg},
-                            {"delivered_mg", m.delivered_mg}, {"status", m.status}, {"fault", m.fault},
-                            {"controller", m.controller}, {"cycles", m.cycles}, {"journal_sequence", m.journal_sequence},
-                            {"start_s", m.start_s},   {"duration_ds", m.duration_ds}, {"attempts", m.attempts}};
+        nlohmann::json j = {{"bus", m.bus},
+                            {"unit", m.unit},
+                            {"dose_id", m.dose_id},
+                            {"outcome", m.outcome},
+                            {"reason", m.reason},
+                            {"target_mg", m.target_mg},
+                            {"delivered_mg", m.delivered_mg},
+                            {"status", m.status},
+                            {"fault", m.fault},
+                            {"controller", m.controller},
+                            {"cycles", m.cycles},
+                            {"journal_sequence", m.journal_sequence},
+                            {"start_s", m.start_s},
+                            {"duration_ds", m.duration_ds},
+                            {"attempts", m.attempts}};
         std::lock_guard<std::mutex> g(mu_);
         if (printed_.count({m.unit, m.dose_id})) {
             reported_.insert({m.unit, m.dose_id});
@@ -114,9 +126,12 @@ public:
         const auto lvl = e.level == BridgeEvent::Level::kError  ? spdlog::level::err
                          : e.level == BridgeEvent::Level::kWarn ? spdlog::level::warn
                                                                 : spdlog::level::info;
-        if (e.dose_id != 0) spdlog::log(lvl, "{} unit {} dose {}: {}: {}", e.bus, e.unit, e.dose_id, e.kind, e.text);
-        else if (e.unit != 0) spdlog::log(lvl, "{} unit {}: {}: {}", e.bus, e.unit, e.kind, e.text);
-        else spdlog::log(lvl, "{}: {}: {}", e.bus, e.kind, e.text);
+        if (e.dose_id != 0)
+            spdlog::log(lvl, "{} unit {} dose {}: {}: {}", e.bus, e.unit, e.dose_id, e.kind, e.text);
+        else if (e.unit != 0)
+            spdlog::log(lvl, "{} unit {}: {}: {}", e.bus, e.unit, e.kind, e.text);
+        else
+            spdlog::log(lvl, "{}: {}: {}", e.bus, e.kind, e.text);
     }
     // every (unit, id) in `want` has had its result printed by this run
     bool reported_all(const std::vector<std::pair<int, uint32_t>>& want) {
@@ -148,7 +163,8 @@ int main(int argc, char** argv) {
     int domain = -1;
     std::vector<std::string> doses;
     app.add_option("--bus", bus, "serial device of the line (or a feeder-sitl pty link)");
-    app.add_option("--name,--bus-name", name, "bus name in results, state and DDS keys (default: the device's file name)");
+    app.add_option("--name,--bus-name", name,
+                   "bus name in results, state and DDS keys (default: the device's file name)");
     app.add_option("--baud", baud, "line speed")->check(CLI::Range(1200, 921600));
     app.add_option("--units", units_text, "unit addresses, e.g. 1-8 or 1,3,5");
     app.add_option("--state", state_dir, "state directory: the dose record that makes doses exactly-once");
@@ -230,7 +246,8 @@ int main(int argc, char** argv) {
         while (!g_stop) {
             std::this_thread::sleep_for(std::chrono::milliseconds(100));
             if (exit_when_done && sink.reported_all(expected)) break;
-            if (exit_after_s > 0 && std::chrono::steady_clock::now() - t0 > std::chrono::duration<double>(exit_after_s)) break;
+            if (exit_after_s > 0 && std::chrono::steady_clock::now() - t0 > std::chrono::duration<double>(exit_after_s))
+                break;
         }
         if (commands) commands->stop();  // no submit_dose after the line threads are gone
         bridge.stop();

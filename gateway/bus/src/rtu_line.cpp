@@ -132,8 +132,12 @@ void RtuLine::send_raw(const uint8_t* req, int len) {
 }
 
 void RtuLine::broadcast_single(uint16_t addr, uint16_t value) {
-    const uint8_t req[] = {0, 0x06, static_cast<uint8_t>(addr >> 8), static_cast<uint8_t>(addr),
-                           static_cast<uint8_t>(value >> 8), static_cast<uint8_t>(value)};
+    const uint8_t req[] = {0,
+                           0x06,
+                           static_cast<uint8_t>(addr >> 8),
+                           static_cast<uint8_t>(addr),
+                           static_cast<uint8_t>(value >> 8),
+                           static_cast<uint8_t>(value)};
     send_raw(req, sizeof req);
 }
 

@@ -158,9 +158,7 @@ JournalLookup UnitClient::find_in_journal(uint32_t dose_id, uint32_t after_seque
                    "unit " + std::to_string(address_) + ": journal kept shifting while read");
 }
 
-void UnitClient::stop() {
-    line_.write_single(address_, p::kUnitControlAddress, p::unit_command::kStop);
-}
+void UnitClient::stop() { line_.write_single(address_, p::kUnitControlAddress, p::unit_command::kStop); }
 
 void broadcast_stop_all(RtuLine& line) {
     p::BroadcastStop b;

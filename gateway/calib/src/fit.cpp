@@ -10,8 +10,8 @@
 #include <sstream>
 #include <stdexcept>
 
-#include <Eigen/Dense>
 #include <ceres/ceres.h>
+#include <Eigen/Dense>
 
 namespace feeder::calib {
 namespace {
@@ -26,12 +26,9 @@ T exp_any(const T& x) {
     return exp(x);
 }
 
-double seconds_since(Clock::time_point t0) {
-    return std::chrono::duration<double>(Clock::now() - t0).count();
-}
+double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
 
-void check_inputs(const std::vector<CalibRecord>& data, const std::vector<double>& c, size_t n,
-                  const char* who) {
+void check_inputs(const std::vector<CalibRecord>& data, const std::vector<double>& c, size_t n, const char* who) {
     if (data.empty()) throw std::invalid_argument(std::string(who) + ": no calibration records");
     if (c.size() != n) {
         std::ostringstream os;
@@ -129,13 +126,13 @@ std::vector<double> paper_ga_spread(const PaperSoA& d, const std::vector<double>
     const double rms_r = std::max(std::sqrt(std::min(r2, 1e12)), 1.0);  // g
     auto per = [&](double ms) { return rms_r / std::max(std::sqrt(ms * inv_n), 1e-6); };
     std::vector<double> floor = {
-        100.0,          // c0, tare [g]
-        0.05,           // c1, gain
-        per(th2),       // c2 * theta
-        per(w4),        // c3 * theta_dot^2
-        per(w2),        // c4 * theta_dot
-        per(a2),        // c5 * theta_ddot
-        0.002,          // c6 [1/g]: exp(-c6 * 500 g) spans 0.37 .. 1
+        100.0,     // c0, tare [g]
+        0.05,      // c1, gain
+        per(th2),  // c2 * theta
+        per(w4),   // c3 * theta_dot^2
+        per(w2),   // c4 * theta_dot
+        per(a2),   // c5 * theta_ddot
+        0.002,     // c6 [1/g]: exp(-c6 * 500 g) spans 0.37 .. 1
     };
     std::vector<double> s(kPaperCoeffs);
     for (int j = 0; j < kPaperCoeffs; ++j) s[j] = std::max(0.5 * std::abs(init[j]), floor[j]);
@@ -175,8 +172,8 @@ struct BestMap {
         for (int i = 0; i < kBestCoeffs; ++i) p[i] = T(p0[i]) + T(scale[i]) * q[i];
         p[kCdG] = T(p0[kCdG]) * exp_any(q[kCdG]);
         if (use_z) {
-            const T z = T(p0[kOffsetCounts] + p0[kCountsPerG] * p0[kTareG]) +
-                        T(scale[kOffsetCounts]) * q[kOffsetCounts];
+            const T z =
+                T(p0[kOffsetCounts] + p0[kCountsPerG] * p0[kTareG]) + T(scale[kOffsetCounts]) * q[kOffsetCounts];
             p[kOffsetCounts] = z - p[kCountsPerG] * p[kTareG];
         }
     }
@@ -241,9 +238,7 @@ FitResult from_summary(const ceres::Solver::Summary& s) {
 
 // Solves min |X b - t| for a small dense system (QR with column pivoting copes with the
 // collinear columns a record set without motion produces).
-Eigen::VectorXd lstsq(const Eigen::MatrixXd& X, const Eigen::VectorXd& t) {
-    return X.colPivHouseholderQr().solve(t);
-}
+Eigen::VectorXd lstsq(const Eigen::MatrixXd& X, const Eigen::VectorXd& t) { return X.colPivHouseholderQr().solve(t); }
 
 }  // namespace
 
@@ -278,8 +273,7 @@ double best_cost(const std::vector<CalibRecord>& data, const std::vector<double>
 //   elitism    the best 2% pass unchanged
 // No bounds: genes may take any value; non-finite costs rank last.
 // ---------------------------------------------------------------------------------------
-FitResult fit_paper_ga(const std::vector<CalibRecord>& data, const std::vector<double>& initial,
-                       const GaOptions& opt) {
+FitResult fit_paper_ga(const std::vector<CalibRecord>& data, const std::vector<double>& initial, const GaOptions& opt) {
     check_inputs(data, initial, kPaperCoeffs, "fit_paper_ga");
     if (opt.population < 4) throw std::invalid_argument("fit_paper_ga: population < 4");
     const auto t0 = Clock::now();
@@ -402,8 +396,8 @@ FitResult fit_paper_ga(const std::vector<CalibRecord>& data, const std::vector<d
     r.iterations = gen;
     r.converged = converged;
     std::ostringstream os;
-    os << "GA stopped (" << why << ") after " << gen << " generations, population " << P
-       << ", best cost " << r.cost << " g^2";
+    os << "GA stopped (" << why << ") after " << gen << " generations, population " << P << ", best cost " << r.cost
+       << " g^2";
     r.message = os.str();
     return r;
 }
@@ -416,10 +410,9 @@ FitResult fit_paper_lm(const std::vector<CalibRecord>& data, const std::vector<d
     ceres::Problem problem;
     for (size_t i = 0; i < data.size(); i += kChunk) {
         const size_t n = std::min(kChunk, data.size() - i);
-        problem.AddResidualBlock(
-            new ceres::AutoDiffCostFunction<PaperResidual, ceres::DYNAMIC, kPaperCoeffs>(
-                new PaperResidual{&data[i], n}, static_cast<int>(n)),
-            nullptr, c.data());
+        problem.AddResidualBlock(new ceres::AutoDiffCostFunction<PaperResidual, ceres::DYNAMIC, kPaperCoeffs>(
+                                     new PaperResidual{&data[i], n}, static_cast<int>(n)),
+                                 nullptr, c.data());
     }
     ceres::Solver::Options options;
     set_lm_options(options);
@@ -436,10 +429,8 @@ FitResult fit_paper_lm(const std::vector<CalibRecord>& data, const std::vector<d
 FitResult fit_best_lm(const std::vector<CalibRecord>& data, const std::vector<double>& initial,
                       const std::vector<int>& fixed, int average) {
     check_inputs(data, initial, kBestCoeffs, "fit_best_lm");
-    if (!(initial[kCdG] > 0.0))
-        throw std::invalid_argument("fit_best_lm: initial cd must be > 0");
-    if (initial[kCountsPerG] == 0.0)
-        throw std::invalid_argument("fit_best_lm: initial s must be non-zero");
+    if (!(initial[kCdG] > 0.0)) throw std::invalid_argument("fit_best_lm: initial cd must be > 0");
+    if (initial[kCountsPerG] == 0.0) throw std::invalid_argument("fit_best_lm: initial s must be non-zero");
     std::vector<int> constant = fixed;
     constant.push_back(kSpare);
     for (int i : constant)
@@ -453,16 +444,16 @@ FitResult fit_best_lm(const std::vector<CalibRecord>& data, const std::vector<do
     std::copy(initial.begin(), initial.end(), map.p0);
     const double s0 = std::abs(initial[kCountsPerG]);
     const double typical[kBestCoeffs] = {
-        s0,          // o (or z): 1 g worth of counts
-        1e-3 * s0,   // s
-        1.0,         // M [g]
-        0.01,        // R [m]
-        1e-3,        // lag [s]
-        0.01, 0.01,  // cx, cy
-        0.1,         // cl
-        1.0,         // cd: log-parametrised, scale unused
-        0.01, 0.01, 0.01, 0.01,  // heave weights
-        1.0,         // spare (fixed)
+        s0,                           // o (or z): 1 g worth of counts
+        1e-3 * s0,                    // s
+        1.0,                          // M [g]
+        0.01,                         // R [m]
+        1e-3,                         // lag [s]
+        0.01,      0.01,              // cx, cy
+        0.1,                          // cl
+        1.0,                          // cd: log-parametrised, scale unused
+        0.01,      0.01, 0.01, 0.01,  // heave weights
+        1.0,                          // spare (fixed)
     };
     std::copy(typical, typical + kBestCoeffs, map.scale);
     map.use_z = !o_fixed;
@@ -473,10 +464,9 @@ FitResult fit_best_lm(const std::vector<CalibRecord>& data, const std::vector<do
     if (average <= 1) {
         for (size_t i = 0; i < data.size(); i += kChunk) {
             const size_t n = std::min(kChunk, data.size() - i);
-            problem.AddResidualBlock(
-                new ceres::AutoDiffCostFunction<BestResidual, ceres::DYNAMIC, kBestCoeffs>(
-                    new BestResidual{&data[i], n, &map}, static_cast<int>(n)),
-                nullptr, q.data());
+            problem.AddResidualBlock(new ceres::AutoDiffCostFunction<BestResidual, ceres::DYNAMIC, kBestCoeffs>(
+                                         new BestResidual{&data[i], n, &map}, static_cast<int>(n)),
+                                     nullptr, q.data());
         }
     } else {
         // blocks of `average` consecutive records that share one known mass
@@ -494,10 +484,9 @@ FitResult fit_best_lm(const std::vector<CalibRecord>& data, const std::vector<do
         const size_t per = 16;
         for (size_t b = 0; b < blocks.size(); b += per) {
             const size_t n = std::min(per, blocks.size() - b);
-            problem.AddResidualBlock(
-                new ceres::AutoDiffCostFunction<BestBlockResidual, ceres::DYNAMIC, kBestCoeffs>(
-                    new BestBlockResidual{data.data(), &blocks, b, n, &map}, static_cast<int>(n)),
-                nullptr, q.data());
+            problem.AddResidualBlock(new ceres::AutoDiffCostFunction<BestBlockResidual, ceres::DYNAMIC, kBestCoeffs>(
+                                         new BestBlockResidual{data.data(), &blocks, b, n, &map}, static_cast<int>(n)),
+                                     nullptr, q.data());
         }
     }
     if (static_cast<int>(constant.size()) >= kBestCoeffs)
@@ -542,8 +531,7 @@ std::vector<double> paper_initial_guess(const std::vector<CalibRecord>& data) {
         Eigen::Matrix<double, B, 1> v;
         for (size_t i = 0; i < N; ++i) {
             const double E = std::exp(-c6 * d.load[i]);
-            v << d.y[i] * d.inv_cos[i], d.inv_cos[i], E * d.th[i], E * d.w2[i], E * d.w[i],
-                E * d.a[i], d.m[i], 1.0;
+            v << d.y[i] * d.inv_cos[i], d.inv_cos[i], E * d.th[i], E * d.w2[i], E * d.w[i], E * d.a[i], d.m[i], 1.0;
             G.noalias() += v * v.transpose();
         }
         for (double c0 = -3000.0; c0 <= 3000.0; c0 += 10.0) {  // no sign assumed: the paper bounds nothing

@@ -23,8 +23,7 @@ double dist2(const Point2& a, const Point2& b) {
 // standard libraries, and the seed is meant to reproduce a training run anywhere.
 double uniform01(std::mt19937_64& rng) { return static_cast<double>(rng() >> 11) * 0x1.0p-53; }
 
-void update_membership(const std::vector<Point2>& x, const std::vector<Point2>& c, double m,
-                       std::vector<double>& u) {
+void update_membership(const std::vector<Point2>& x, const std::vector<Point2>& c, double m, std::vector<double>& u) {
     const std::size_t n = x.size(), k = c.size();
     const double p = 1.0 / (m - 1.0);
     std::vector<double> d2(k);
@@ -124,7 +123,8 @@ FcmResult fcm(const std::vector<Point2>& points, const FcmOptions& opt) {
     r.iterations = std::min(r.iterations, opt.max_iter);
     double obj = 0.0;
     for (std::size_t i = 0; i < k; ++i)
-        for (std::size_t j = 0; j < n; ++j) obj += std::pow(r.membership[i * n + j], opt.m) * dist2(points[j], r.centers[i]);
+        for (std::size_t j = 0; j < n; ++j)
+            obj += std::pow(r.membership[i * n + j], opt.m) * dist2(points[j], r.centers[i]);
     r.objective = obj;
     return r;
 }
@@ -134,8 +134,10 @@ FuzzySystem build_fuzzy_system(std::vector<Point2> centers, double e_min_g, doub
     if (centers.size() != static_cast<std::size_t>(kFuzzySets))
         throw std::invalid_argument("build_fuzzy_system: need exactly 5 centres");
     if (!(e_min_g < e_max_g)) throw std::invalid_argument("build_fuzzy_system: empty error range");
-    if (resolution < 10 || resolution > 10000) throw std::invalid_argument("build_fuzzy_system: resolution out of [10, 10000]");
-    if (!(min_half_width_duty > 0.0)) throw std::invalid_argument("build_fuzzy_system: min_half_width_duty must be > 0");
+    if (resolution < 10 || resolution > 10000)
+        throw std::invalid_argument("build_fuzzy_system: resolution out of [10, 10000]");
+    if (!(min_half_width_duty > 0.0))
+        throw std::invalid_argument("build_fuzzy_system: min_half_width_duty must be > 0");
     std::sort(centers.begin(), centers.end(), [](const Point2& a, const Point2& b) { return a[0] < b[0]; });
 
     FuzzySystem fs;

@@ -18,8 +18,8 @@ struct Profile {
 };
 
 // For fixed T and dead time the model is linear in K (and the offset): solve it exactly.
-Profile solve_linear(const std::vector<double>& t, const std::vector<double>& y, double duty, double tc,
-                     double td, bool fit_offset) {
+Profile solve_linear(const std::vector<double>& t, const std::vector<double>& y, double duty, double tc, double td,
+                     bool fit_offset) {
     const std::size_t n = t.size();
     double sf = 0, sff = 0, sy = 0, syf = 0;
     for (std::size_t i = 0; i < n; ++i) {
@@ -103,8 +103,7 @@ double p_gain_for_damping(double k_g_s, double t_const_s, double zeta) {
     return 1.0 / (4.0 * k_g_s * t_const_s * zeta * zeta);
 }
 
-StepFit fit_step_response(const std::vector<double>& t_s, const std::vector<double>& mass_g, double duty,
-                          double zeta) {
+StepFit fit_step_response(const std::vector<double>& t_s, const std::vector<double>& mass_g, double duty, double zeta) {
     StepFitOptions o;
     o.zeta = zeta;
     return fit_step_response(t_s, mass_g, duty, o);

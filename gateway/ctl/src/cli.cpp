@@ -72,15 +72,14 @@ const CLI::Validator kFinitePositive(
             std::size_t used = 0;
             const double v = std::stod(s, &used);
             if (used == s.size() && std::isfinite(v) && v > 0) return {};
-        } catch (const std::exception&) {
-        }
+        } catch (const std::exception&) {}
         return "must be a number above 0, not '" + s + "'";
     },
     "POSITIVE");
 
 // An empty id would otherwise drop the filter and quietly list everything.
-const CLI::Validator kNonEmpty([](std::string& s) { return s.empty() ? std::string("must not be empty") : std::string(); },
-                               "");
+const CLI::Validator kNonEmpty(
+    [](std::string& s) { return s.empty() ? std::string("must not be empty") : std::string(); }, "");
 
 const CLI::Validator kFinite(
     [](std::string& s) -> std::string {
@@ -88,8 +87,7 @@ const CLI::Validator kFinite(
             std::size_t used = 0;
             const double v = std::stod(s, &used);
             if (used == s.size() && std::isfinite(v)) return {};
-        } catch (const std::exception&) {
-        }
+        } catch (const std::exception&) {}
         return "must be a number, not '" + s + "'";
     },
     "NUMBER");
@@ -132,15 +130,14 @@ std::string new_request_id() {
     return s;
 }
 
-void print_json(Ctx& c, const json& j) {
-    c.io.out << j.dump(2, ' ', false, json::error_handler_t::replace) << '\n';
-}
+void print_json(Ctx& c, const json& j) { c.io.out << j.dump(2, ' ', false, json::error_handler_t::replace) << '\n'; }
 
 std::string id_text(const json& id) { return id.is_string() ? id.get<std::string>() : id.dump(); }
 
 std::string check_token(const std::string& token, const char* from) {
     for (unsigned char ch : token)
-        if (ch < 0x21 || ch == 0x7f) throw UsageError(std::string("the token from ") + from + " holds blanks or control characters");
+        if (ch < 0x21 || ch == 0x7f)
+            throw UsageError(std::string("the token from ") + from + " holds blanks or control characters");
     return token;
 }
 
@@ -150,8 +147,10 @@ int cmd_status(Ctx& c) {
     const json farm = c.api.get(Target("/farm"));
     const json ponds = c.api.list(Target("/ponds"), kAllRows, 0);
     const json dispensers = c.api.list(Target("/dispensers"), kAllRows, 0);
-    if (c.json) print_json(c, {{"farm", farm}, {"ponds", ponds}, {"dispensers", dispensers}});
-    else c.io.out << render_status(farm, ponds, dispensers);
+    if (c.json)
+        print_json(c, {{"farm", farm}, {"ponds", ponds}, {"dispensers", dispensers}});
+    else
+        c.io.out << render_status(farm, ponds, dispensers);
     return kExitOk;
 }
 
@@ -183,12 +182,16 @@ int cmd_dose(Ctx& c, const DoseArgs& a) {
     // 201: a new dose; 200: the dose made earlier with this request_id.
     const json answer = json::parse(posted.body, nullptr, /*allow_exceptions=*/false);
     json dose = answer.is_object() && answer.contains("dose") ? answer["dose"] : answer;  // {dose, created} taken too
-    const bool created = answer.is_object() && answer.contains("created") ? answer["created"] != false : posted.status == 201;
+    const bool created =
+        answer.is_object() && answer.contains("created") ? answer["created"] != false : posted.status == 201;
     if (!dose.is_object() || !dose.contains("id")) throw BadAnswer("the answer to POST /doses holds no dose id");
 
     if (!a.wait) {
-        if (c.json) print_json(c, dose);
-        else c.io.out << (created ? "" : "request id " + sanitize(request_id) + " was used before; ") << describe_dose(dose);
+        if (c.json)
+            print_json(c, dose);
+        else
+            c.io.out << (created ? "" : "request id " + sanitize(request_id) + " was used before; ")
+                     << describe_dose(dose);
         return kExitOk;
     }
 
@@ -204,8 +207,10 @@ int cmd_dose(Ctx& c, const DoseArgs& a) {
     std::chrono::milliseconds waited{0};
     while (!dose_is_final(dose.value("status", std::string()))) {
         if (waited >= give_up) {
-            if (c.json) print_json(c, dose);
-            else c.io.out << describe_dose(dose);
+            if (c.json)
+                print_json(c, dose);
+            else
+                c.io.out << describe_dose(dose);
             c.io.err << "feederctl: dose " << sanitize(id) << " did not end within " << fixed(a.wait_s, 0)
                      << " s (--wait-timeout); it goes on at the gateway (GET /api/v1/doses/" << sanitize(id) << ")\n";
             return kExitNotDelivered;
@@ -240,16 +245,17 @@ int cmd_dose(Ctx& c, const DoseArgs& a) {
                 dispenser = c.api.get(Target("/dispensers" + segment(dose.value("dispenser", a.dispenser))));
             } catch (const ConnectionError&) {
             } catch (const HttpFailure&) {
-            } catch (const BadAnswer&) {
-            }
+            } catch (const BadAnswer&) {}
         }
         const std::string line = progress_line(dose, dispenser);
         if (line != last) c.io.err << line << std::flush;
         last = line;
     }
 
-    if (c.json) print_json(c, dose);
-    else c.io.out << describe_dose(dose);
+    if (c.json)
+        print_json(c, dose);
+    else
+        c.io.out << describe_dose(dose);
     if (dose.value("status", std::string()) == "delivered") return kExitOk;
     c.io.err << "feederctl: dose " << sanitize(id) << " was not delivered: " << cell_field(dose, "status")
              << (dose.contains("fault") && !dose["fault"].is_null() ? " (" + cell_field(dose, "fault") + ")" : "")
@@ -271,15 +277,19 @@ int cmd_plan(Ctx& c, const std::string& pond, std::string date) {
         date = *today;
     }
     const json plan = c.api.get(Target("/plans").param("pond", pond).param("date", date));
-    if (c.json) print_json(c, plan);
-    else c.io.out << render_plan(plan);
+    if (c.json)
+        print_json(c, plan);
+    else
+        c.io.out << render_plan(plan);
     return kExitOk;
 }
 
 int cmd_meals(Ctx& c, const std::string& date, const std::string& pond) {
     const json items = c.api.list(Target("/meals").param("date", opt(date)).param("pond", opt(pond)), kAllRows);
-    if (c.json) print_json(c, items);
-    else c.io.out << render_meals(items);
+    if (c.json)
+        print_json(c, items);
+    else
+        c.io.out << render_meals(items);
     return kExitOk;
 }
 
@@ -297,8 +307,10 @@ int cmd_history(Ctx& c, const HistoryArgs& a) {
                          .param("from", opt(a.from))
                          .param("to", opt(a.to));
     const json items = c.api.list(t, a.limit);
-    if (c.json) print_json(c, items);
-    else c.io.out << render_doses(items);
+    if (c.json)
+        print_json(c, items);
+    else
+        c.io.out << render_doses(items);
     return kExitOk;
 }
 
@@ -326,8 +338,11 @@ int cmd_pause(Ctx& c, const std::string& pond, const std::string& reason, bool p
     json body = json::object();
     if (!reason.empty()) body["reason"] = reason;
     const json answer = c.api.post("/ponds" + segment(pond) + (paused ? "/pause" : "/resume"), body);
-    if (c.json) print_json(c, answer);
-    else c.io.out << describe_pond(answer.is_object() && answer.contains("id") ? answer : json{{"id", pond}, {"paused", paused}});
+    if (c.json)
+        print_json(c, answer);
+    else
+        c.io.out << describe_pond(answer.is_object() && answer.contains("id") ? answer
+                                                                              : json{{"id", pond}, {"paused", paused}});
     return kExitOk;
 }
 
@@ -345,7 +360,8 @@ int cmd_stop_all(Ctx& c, const std::string& reason, bool yes) {
         }
     }
     const json answer = c.api.post("/stop-all", json{{"reason", reason}});
-    if (c.json) print_json(c, answer);
+    if (c.json)
+        print_json(c, answer);
     else {
         c.io.out << "stop-all sent: every dispenser stops now and every pond is paused (resume each pond with "
                     "feederctl resume --pond P)\n";
@@ -366,22 +382,29 @@ int cmd_observe(Ctx& c, const ObserveArgs& a) {
     if (!a.zone.empty()) body["zone"] = a.zone;
     if (!a.at.empty()) body["at"] = a.at;
     const json answer = c.api.post("/observations", body);
-    if (c.json) print_json(c, answer);
-    else c.io.out << describe_observation(answer);
+    if (c.json)
+        print_json(c, answer);
+    else
+        c.io.out << describe_observation(answer);
     return kExitOk;
 }
 
 int cmd_events(Ctx& c, bool active, std::size_t limit) {
-    const json items = c.api.list(Target("/events").param("active", active ? std::optional<std::string>("true") : std::nullopt), limit);
-    if (c.json) print_json(c, items);
-    else c.io.out << render_events(items);
+    const json items = c.api.list(
+        Target("/events").param("active", active ? std::optional<std::string>("true") : std::nullopt), limit);
+    if (c.json)
+        print_json(c, items);
+    else
+        c.io.out << render_events(items);
     return kExitOk;
 }
 
 int cmd_ack(Ctx& c, std::int64_t id) {
     const json answer = c.api.post("/events/" + std::to_string(id) + "/ack");
-    if (c.json) print_json(c, answer);
-    else c.io.out << describe_event(answer);
+    if (c.json)
+        print_json(c, answer);
+    else
+        c.io.out << describe_event(answer);
     return kExitOk;
 }
 
@@ -398,8 +421,10 @@ int cmd_health(Ctx& c) {
         health = j;
         code = kExitServer;
     }
-    if (c.json) print_json(c, health);
-    else c.io.out << render_health(health);
+    if (c.json)
+        print_json(c, health);
+    else
+        c.io.out << render_health(health);
     return code;
 }
 
@@ -418,11 +443,13 @@ int run(int argc, const char* const* argv, Io& io, const Transport& transport) {
     });
 
     Globals g;
-    app.add_option("--url", g.url, "gateway address http://HOST[:PORT][/PREFIX] (default $FEEDER_URL or " +
-                                       std::string(kDefaultUrl) + ")")
+    app.add_option(
+           "--url", g.url,
+           "gateway address http://HOST[:PORT][/PREFIX] (default $FEEDER_URL or " + std::string(kDefaultUrl) + ")")
         ->check(kNonEmpty)
         ->take_last();  // an alias with --url and one more --url on the line: the last one counts
-    auto* tok = app.add_option("--token", g.token, "bearer token (default $FEEDER_TOKEN)")->check(kNonEmpty)->take_last();
+    auto* tok =
+        app.add_option("--token", g.token, "bearer token (default $FEEDER_TOKEN)")->check(kNonEmpty)->take_last();
     auto* tokf = app.add_option("--token-file", g.token_file, "read the bearer token from PATH (must be mode 600)")
                      ->check(kNonEmpty)
                      ->take_last();
@@ -440,15 +467,20 @@ int run(int argc, const char* const* argv, Io& io, const Transport& transport) {
     dose_cmd->add_option("--grams", dose.grams, "target mass in grams")->required()->check(kFinitePositive);
     dose_cmd->add_option("--controller", dose.controller, "dose controller (default: the dispenser's)")
         ->check(CLI::IsMember({"p", "fuzzy", "str"}));
-    dose_cmd->add_option("--request-id", dose.request_id,
-                         "idempotency key: the same id returns the dose made the first time (default: a new UUID)")
+    dose_cmd
+        ->add_option("--request-id", dose.request_id,
+                     "idempotency key: the same id returns the dose made the first time (default: a new UUID)")
         ->check(CLI::Validator(
-            [](std::string& v) { return v.empty() || v.size() > 128 ? std::string("must be 1 to 128 characters") : std::string(); },
+            [](std::string& v) {
+                return v.empty() || v.size() > 128 ? std::string("must be 1 to 128 characters") : std::string();
+            },
             "1..128 CHARS"));
     dose_cmd->add_flag("--wait", dose.wait, "follow the dose until it ends; exit 0 only when delivered");
-    dose_cmd->add_option("--poll", dose.poll_s, "seconds between polls with --wait (default 1)")->check(kFinitePositive);
-    dose_cmd->add_option("--wait-timeout", dose.wait_s,
-                         "give up waiting after this many seconds (default 900; the dose goes on; exit 5)")
+    dose_cmd->add_option("--poll", dose.poll_s, "seconds between polls with --wait (default 1)")
+        ->check(kFinitePositive);
+    dose_cmd
+        ->add_option("--wait-timeout", dose.wait_s,
+                     "give up waiting after this many seconds (default 900; the dose goes on; exit 5)")
         ->check(kFinitePositive);
 
     std::string plan_pond, plan_date;
@@ -478,12 +510,15 @@ int run(int argc, const char* const* argv, Io& io, const Transport& transport) {
     exp->add_option("--from", ex_from, "from this day or instant")->required()->check(kDateOrTime);
     exp->add_option("--to", ex_to, "up to this day or instant")->required()->check(kDateOrTime);
     exp->add_option("--pond", ex_pond, "only this pond")->check(kNonEmpty);
-    exp->add_option("-o,--output", ex_out, "write to FILE (atomically: all or nothing) instead of stdout")->check(kNonEmpty);
+    exp->add_option("-o,--output", ex_out, "write to FILE (atomically: all or nothing) instead of stdout")
+        ->check(kNonEmpty);
 
     std::string pause_pond, pause_reason;
     auto* pause = app.add_subcommand("pause", "start no new doses in a pond (running ones finish)");
     pause->add_option("--pond", pause_pond, "pond id")->required()->check(kNonEmpty);
-    pause->add_option("--reason", pause_reason, "why, for the audit log and the other operators")->required()->check(kNonEmpty);
+    pause->add_option("--reason", pause_reason, "why, for the audit log and the other operators")
+        ->required()
+        ->check(kNonEmpty);
 
     std::string resume_pond, resume_reason;
     auto* resume = app.add_subcommand("resume", "let a paused pond feed again");
@@ -516,12 +551,14 @@ int run(int argc, const char* const* argv, Io& io, const Transport& transport) {
     std::size_t ev_limit = 50;
     auto* events = app.add_subcommand("events", "events and alarms, newest first");
     events->add_flag("--active", ev_active, "only alarms not yet cleared or acknowledged");
-    events->add_option("--limit", ev_limit, "print at most N events (default 50)")->check(CLI::Range(std::size_t{1}, kAllRows));
+    events->add_option("--limit", ev_limit, "print at most N events (default 50)")
+        ->check(CLI::Range(std::size_t{1}, kAllRows));
 
     std::int64_t ack_id = 0;
     auto* ack = app.add_subcommand("ack", "acknowledge an alarm");
-    ack->add_option("ID", ack_id, "event id")->required()->check(
-        CLI::Range(std::int64_t{1}, std::numeric_limits<std::int64_t>::max()));
+    ack->add_option("ID", ack_id, "event id")
+        ->required()
+        ->check(CLI::Range(std::int64_t{1}, std::numeric_limits<std::int64_t>::max()));
 
     auto* health = app.add_subcommand("health", "the gateway's health checks (exit 3 when not ok)");
 
@@ -539,9 +576,12 @@ int run(int argc, const char* const* argv, Io& io, const Transport& transport) {
         if (url.empty()) url = io.getenv("FEEDER_URL").value_or("");
         if (url.empty()) url = kDefaultUrl;
         options.endpoint = parse_endpoint(url);
-        if (!g.token.empty()) options.token = check_token(g.token, "--token");
-        else if (!g.token_file.empty()) options.token = read_token_file(g.token_file);
-        else options.token = check_token(io.getenv("FEEDER_TOKEN").value_or(""), "$FEEDER_TOKEN");
+        if (!g.token.empty())
+            options.token = check_token(g.token, "--token");
+        else if (!g.token_file.empty())
+            options.token = read_token_file(g.token_file);
+        else
+            options.token = check_token(io.getenv("FEEDER_TOKEN").value_or(""), "$FEEDER_TOKEN");
         have_token = !options.token.empty();
         options.timeout = std::chrono::milliseconds(
             std::max<long long>(1, static_cast<long long>(std::min(g.timeout_s, 86400.0) * 1000)));

@@ -44,9 +44,12 @@ json ApiClient::list(const Target& filters, std::size_t max_items, std::size_t p
         if (!cursor.empty()) t.param("cursor", cursor);
         const json page = get(t);
         const json* rows = nullptr;
-        if (page.is_array()) rows = &page;
-        else if (page.is_object() && page.contains("items") && page["items"].is_array()) rows = &page["items"];
-        else throw BadAnswer("the answer to " + t.str() + " is not a list ({items, next_cursor})");
+        if (page.is_array())
+            rows = &page;
+        else if (page.is_object() && page.contains("items") && page["items"].is_array())
+            rows = &page["items"];
+        else
+            throw BadAnswer("the answer to " + t.str() + " is not a list ({items, next_cursor})");
         for (const auto& row : *rows) {
             if (items.size() >= max_items) break;
             items.push_back(row);

@@ -60,7 +60,8 @@ std::string read_token_file(const std::string& path) {
     token = token.substr(first, token.find_last_not_of(" \t\r\n") - first + 1);
     for (unsigned char c : token)
         if (c < 0x21 || c == 0x7f)
-            throw UsageError("token file " + path + " holds more than one word or control characters; it must hold the token only");
+            throw UsageError("token file " + path +
+                             " holds more than one word or control characters; it must hold the token only");
     return token;
 }
 

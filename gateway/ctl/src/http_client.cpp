@@ -113,9 +113,9 @@ HttpResult request(const Endpoint& endpoint, const std::string& method, const st
     http::async_read(stream, buffer, parser, [&](beast::error_code e, std::size_t) { ec = e; });
     run();
     if (ec == beast::error::timeout)
-        throw ConnectionError("no answer from " + where + " within " + seconds_text(timeout) +
-                                  " (--timeout); the request was sent",
-                              true);
+        throw ConnectionError(
+            "no answer from " + where + " within " + seconds_text(timeout) + " (--timeout); the request was sent",
+            true);
     if (ec)
         throw ConnectionError("connection to " + where + " broken before the whole answer came: " + ec.message() +
                                   "; the request was sent",
@@ -128,7 +128,8 @@ HttpResult request(const Endpoint& endpoint, const std::string& method, const st
     HttpResult result;
     result.status = static_cast<int>(msg.result_int());
     result.content_type = std::string(msg[http::field::content_type]);
-    for (const auto& field : msg) result.headers.emplace_back(std::string(field.name_string()), std::string(field.value()));
+    for (const auto& field : msg)
+        result.headers.emplace_back(std::string(field.name_string()), std::string(field.value()));
     result.body = std::move(msg.body());
     return result;
 }

@@ -23,8 +23,10 @@ std::optional<std::string> local_date(const std::string& iana_zone, std::time_t 
     ::tzset();
     std::tm tm{};
     const bool ok = ::localtime_r(&t, &tm) != nullptr;
-    if (saved) ::setenv("TZ", saved->c_str(), 1);
-    else ::unsetenv("TZ");
+    if (saved)
+        ::setenv("TZ", saved->c_str(), 1);
+    else
+        ::unsetenv("TZ");
     ::tzset();
     if (!ok) return std::nullopt;
     char buf[16];

@@ -102,8 +102,9 @@ std::string render_problem(const HttpResult& r) {
         const std::string location = sanitize(header_value(r.headers, "Location"));
         out += ": redirected";
         if (!location.empty()) out += " to " + location;
-        out += "; feederctl does not follow redirects (plain http to the gateway, TLS belongs to a reverse proxy)"
-               " — give the gateway's own address with --url";
+        out +=
+            "; feederctl does not follow redirects (plain http to the gateway, TLS belongs to a reverse proxy)"
+            " — give the gateway's own address with --url";
         return out + '\n';
     }
     // A proxy's HTML error page has nothing useful on its first line.

@@ -60,7 +60,12 @@ std::string render_status(const json& farm, const json& ponds, const json& dispe
     if (field(farm, "timezone").is_string()) out += " (" + cell_field(farm, "timezone") + ")";
     out += "\n\n";
 
-    Table p({{"pond"}, {"name"}, {"paused"}, {"do_mg_l", Align::kRight}, {"temperature_c", Align::kRight}, {"conditions_at"}});
+    Table p({{"pond"},
+             {"name"},
+             {"paused"},
+             {"do_mg_l", Align::kRight},
+             {"temperature_c", Align::kRight},
+             {"conditions_at"}});
     for (const auto& pond : as_array(ponds)) {
         const json& cond = field(pond, "conditions");
         p.add_row({cell_field(pond, "id"), cell_field(pond, "name"), cell_field(pond, "paused"),
@@ -96,7 +101,8 @@ std::string render_plan(const json& plan) {
         for (const auto& [k, v] : f.items()) line += (line.empty() ? "" : ", ") + k + " " + fixed(v, 2);
         out += "factors: " + line + '\n';
     }
-    if (const json& r = field(plan, "reasons"); r.is_array() && !r.empty()) out += "reasons: " + joined_text(r, "; ") + '\n';
+    if (const json& r = field(plan, "reasons"); r.is_array() && !r.empty())
+        out += "reasons: " + joined_text(r, "; ") + '\n';
 
     for (const auto& meal : as_array(field(plan, "meals"))) {
         const std::string status = cell_field(meal, "status");
@@ -135,20 +141,36 @@ std::string render_plan(const json& plan) {
 }
 
 std::string render_meals(const json& meal_runs) {
-    Table t({{"id", Align::kRight}, {"pond"}, {"meal"}, {"date"}, {"time"}, {"status"}, {"planned_g", Align::kRight},
-             {"delivered_g", Align::kRight}, {"doses", Align::kRight}, {"reason"}});
+    Table t({{"id", Align::kRight},
+             {"pond"},
+             {"meal"},
+             {"date"},
+             {"time"},
+             {"status"},
+             {"planned_g", Align::kRight},
+             {"delivered_g", Align::kRight},
+             {"doses", Align::kRight},
+             {"reason"}});
     for (const auto& m : as_array(meal_runs))
-        t.add_row({cell_field(m, "id"), cell_field(m, "pond"), cell_field(m, "meal"), cell_field(m, "date"),
-                   cell_field(m, "time"), cell_field(m, "status"), mass(field(m, "planned_g")),
-                   mass(field(m, "delivered_g")),
-                   field(m, "doses").is_array() ? std::to_string(field(m, "doses").size()) : "-",
-                   cell_field(m, "reason")});
+        t.add_row(
+            {cell_field(m, "id"), cell_field(m, "pond"), cell_field(m, "meal"), cell_field(m, "date"),
+             cell_field(m, "time"), cell_field(m, "status"), mass(field(m, "planned_g")), mass(field(m, "delivered_g")),
+             field(m, "doses").is_array() ? std::to_string(field(m, "doses").size()) : "-", cell_field(m, "reason")});
     return t.empty() ? "no meals\n" : t.render();
 }
 
 std::string render_doses(const json& doses) {
-    Table t({{"id", Align::kRight}, {"created_at"}, {"pond"}, {"zone"}, {"dispenser"}, {"meal"}, {"controller"},
-             {"status"}, {"target_g", Align::kRight}, {"delivered_g", Align::kRight}, {"error_g", Align::kRight},
+    Table t({{"id", Align::kRight},
+             {"created_at"},
+             {"pond"},
+             {"zone"},
+             {"dispenser"},
+             {"meal"},
+             {"controller"},
+             {"status"},
+             {"target_g", Align::kRight},
+             {"delivered_g", Align::kRight},
+             {"error_g", Align::kRight},
              {"fault"}});
     for (const auto& d : as_array(doses))
         t.add_row({cell_field(d, "id"), cell_field(d, "created_at"), cell_field(d, "pond"), cell_field(d, "zone"),
@@ -159,8 +181,16 @@ std::string render_doses(const json& doses) {
 }
 
 std::string render_events(const json& events) {
-    Table t({{"id", Align::kRight}, {"at"}, {"severity"}, {"kind"}, {"pond"}, {"dispenser"}, {"dose"}, {"active"},
-             {"acked_by"}, {"text"}});
+    Table t({{"id", Align::kRight},
+             {"at"},
+             {"severity"},
+             {"kind"},
+             {"pond"},
+             {"dispenser"},
+             {"dose"},
+             {"active"},
+             {"acked_by"},
+             {"text"}});
     for (const auto& e : as_array(events))
         t.add_row({cell_field(e, "id"), cell_field(e, "at"), cell_field(e, "severity"), cell_field(e, "kind"),
                    cell_field(e, "pond"), cell_field(e, "dispenser"), cell_field(e, "dose"), cell_field(e, "active"),
@@ -186,7 +216,8 @@ std::string describe_dose(const json& dose) {
         out += ", delivered " + mass(field(dose, "delivered_g")) + " g";
         if (field(dose, "error_g").is_number()) out += " (error " + mass(field(dose, "error_g")) + " g)";
     }
-    if (!field(dose, "fault").is_null() && cell_field(dose, "fault") != "-") out += ", fault " + cell_field(dose, "fault");
+    if (!field(dose, "fault").is_null() && cell_field(dose, "fault") != "-")
+        out += ", fault " + cell_field(dose, "fault");
     return out + '\n';
 }
 
@@ -201,7 +232,8 @@ std::string describe_pond(const json& pond) {
 std::string describe_event(const json& e) {
     std::string out = "event " + cell_field(e, "id") + " [" + cell_field(e, "severity") + "] " + cell_field(e, "kind") +
                       ": " + cell_field(e, "text");
-    if (!field(e, "acked_by").is_null()) out += " — acknowledged by " + cell_field(e, "acked_by") + " at " + cell_field(e, "acked_at");
+    if (!field(e, "acked_by").is_null())
+        out += " — acknowledged by " + cell_field(e, "acked_by") + " at " + cell_field(e, "acked_at");
     return out + '\n';
 }
 
@@ -217,10 +249,10 @@ std::string progress_line(const json& dose, const json& dispenser) {
     std::string out = "dose " + cell_field(dose, "id") + ": " + cell_field(dose, "status");
     const json& st = field(dispenser, "state");
     // The dispenser's state may already be on the next dose: use its progress only when it is ours.
-    if (!field(st, "dose_id").is_null() && field(st, "dose_id") == field(dose, "id") && field(st, "progress_pct").is_number()) {
+    if (!field(st, "dose_id").is_null() && field(st, "dose_id") == field(dose, "id") &&
+        field(st, "progress_pct").is_number()) {
         out += " " + fixed(field(st, "progress_pct"), 0) + "%";
-        if (field(dose, "target_g").is_number())
-            out += " of " + mass(field(dose, "target_g")) + " g";
+        if (field(dose, "target_g").is_number()) out += " of " + mass(field(dose, "target_g")) + " g";
     } else if (field(dose, "delivered_g").is_number()) {
         out += ", " + mass(field(dose, "delivered_g")) + " of " + mass(field(dose, "target_g")) + " g";
     }

@@ -106,8 +106,10 @@ std::string joined(const json& array, const char* sep) {
     for (const auto& e : array) {
         if (!out.empty()) out += sep;
         // faults may come as objects; their code is what an operator looks up
-        if (e.is_object() && e.contains("code")) out += cell(e["code"]);
-        else out += cell(e);
+        if (e.is_object() && e.contains("code"))
+            out += cell(e["code"]);
+        else
+            out += cell(e);
     }
     return out.empty() ? "-" : out;
 }

@@ -30,8 +30,9 @@ Endpoint parse_endpoint(const std::string& url) {
     } else {
         const std::string scheme = lower(url.substr(0, scheme_end));
         if (scheme == "https")
-            throw bad("https is not supported: feederctl speaks plain http to the gateway on the farm LAN, "
-                      "TLS is expected from a reverse proxy in front of it; give an http:// address");
+            throw bad(
+                "https is not supported: feederctl speaks plain http to the gateway on the farm LAN, "
+                "TLS is expected from a reverse proxy in front of it; give an http:// address");
         if (scheme != "http") throw bad("only http:// addresses are supported");
         rest = url.substr(scheme_end + 3);
     }
@@ -62,7 +63,8 @@ Endpoint parse_endpoint(const std::string& url) {
     }
     if (ep.host.empty()) throw bad("no host");
     if (!port.empty()) {
-        if (port.size() > 5 || !std::all_of(port.begin(), port.end(), [](unsigned char c) { return std::isdigit(c); }) ||
+        if (port.size() > 5 ||
+            !std::all_of(port.begin(), port.end(), [](unsigned char c) { return std::isdigit(c); }) ||
             std::stoi(port) < 1 || std::stoi(port) > 65535)
             throw bad("the port must be a number from 1 to 65535");
         ep.port = std::to_string(std::stoi(port));

@@ -18,8 +18,7 @@ Participant::~Participant() {
     if (handle_ > 0) dds_delete(handle_);  // a destructor cannot throw; nothing to do on failure
 }
 
-Participant::Participant(Participant&& o) noexcept
-    : handle_(std::exchange(o.handle_, 0)), domain_(o.domain_) {}
+Participant::Participant(Participant&& o) noexcept : handle_(std::exchange(o.handle_, 0)), domain_(o.domain_) {}
 
 Participant& Participant::operator=(Participant&& o) noexcept {
     if (this != &o) {

@@ -12,8 +12,8 @@ Qos::Qos(const TopicQos& s) : qos_(dds_create_qos()) {
     dds_qset_history(qos_, s.history, s.depth);
     dds_qset_lifespan(qos_, s.lifespan);
     if (s.durability != DDS_DURABILITY_VOLATILE)
-        dds_qset_durability_service(qos_, 0, s.history, s.depth, DDS_LENGTH_UNLIMITED,
-                                    DDS_LENGTH_UNLIMITED, DDS_LENGTH_UNLIMITED);
+        dds_qset_durability_service(qos_, 0, s.history, s.depth, DDS_LENGTH_UNLIMITED, DDS_LENGTH_UNLIMITED,
+                                    DDS_LENGTH_UNLIMITED);
 }
 
 Qos::~Qos() { dds_delete_qos(qos_); }

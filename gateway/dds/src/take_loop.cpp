@@ -4,8 +4,7 @@
 namespace feeder::dds::detail {
 
 TakeWaiter::TakeWaiter(dds_entity_t reader)
-    : ws_(check(dds_create_waitset(check(dds_get_participant(reader), "dds_get_participant")),
-                "dds_create_waitset")),
+    : ws_(check(dds_create_waitset(check(dds_get_participant(reader), "dds_get_participant")), "dds_create_waitset")),
       cond_(check(dds_create_readcondition(reader, DDS_ANY_STATE), "dds_create_readcondition")),
       wake_(check(dds_create_guardcondition(check(dds_get_participant(reader), "dds_get_participant")),
                   "dds_create_guardcondition")) {

@@ -12,11 +12,11 @@
 
 namespace feeder::farm {
 
-bool operator==(const ConfigError& a, const ConfigError& b) {
-    return a.pointer == b.pointer && a.message == b.message;
-}
+bool operator==(const ConfigError& a, const ConfigError& b) { return a.pointer == b.pointer && a.message == b.message; }
 
-std::string to_string(const ConfigError& e) { return (e.pointer.empty() ? "(document)" : e.pointer) + ": " + e.message; }
+std::string to_string(const ConfigError& e) {
+    return (e.pointer.empty() ? "(document)" : e.pointer) + ": " + e.message;
+}
 
 namespace {
 
@@ -104,14 +104,14 @@ bool read_number(ObjectReader& o, const char* key, Need need, Range r, const std
 // ---- feeding table -------------------------------------------------------------------------------------------
 std::vector<FeedingRow> read_feeding_table(const json& arr, const std::string& p, Errors& e) {
     std::vector<FeedingRow> rows;
-    if (arr.size() < 2) e.add(p, "needs at least 2 rows {abw_g, rate_pct_bw_day} to interpolate, got " +
-                                     std::to_string(arr.size()));
+    if (arr.size() < 2)
+        e.add(p, "needs at least 2 rows {abw_g, rate_pct_bw_day} to interpolate, got " + std::to_string(arr.size()));
     for (std::size_t i = 0; i < arr.size(); ++i) {
         ObjectReader o(arr[i], ptr(p, i), e, {"abw_g", "rate_pct_bw_day"});
         FeedingRow row;
         const bool a = read_number(o, "abw_g", Need::kRequired, {0.0, {}, {}, 200.0}, "g", row.abw_g, e);
-        const bool r = read_number(o, "rate_pct_bw_day", Need::kRequired, {0.0, {}, {}, 100.0}, "%/day",
-                                   row.rate_pct_bw_day, e);
+        const bool r =
+            read_number(o, "rate_pct_bw_day", Need::kRequired, {0.0, {}, {}, 100.0}, "%/day", row.rate_pct_bw_day, e);
         if (a && !rows.empty() && row.abw_g <= rows.back().abw_g)
             e.add(o.at("abw_g"), "rows must be sorted by strictly increasing abw_g: " + num(row.abw_g) +
                                      " g comes after " + num(rows.back().abw_g) + " g");
@@ -126,8 +126,8 @@ void read_temperature(const json& j, const std::string& p, TemperaturePolicy& t,
     const bool mn = read_number(o, "optimum_min_c", Need::kOptional, {{}, 0.0, {}, 45.0}, "°C", t.optimum_min_c, e);
     const bool mx = read_number(o, "optimum_max_c", Need::kOptional, {{}, 0.0, {}, 45.0}, "°C", t.optimum_max_c, e);
     if (mn && mx && t.optimum_max_c < t.optimum_min_c)
-        e.add(o.at("optimum_max_c"), "must be >= optimum_min_c (" + num(t.optimum_min_c) + " °C), got " +
-                                         num(t.optimum_max_c));
+        e.add(o.at("optimum_max_c"),
+              "must be >= optimum_min_c (" + num(t.optimum_min_c) + " °C), got " + num(t.optimum_max_c));
     if (const json* arr = o.array("table", Need::kOptional)) {
         t.table.clear();
         const std::string tp = o.at("table");
@@ -135,13 +135,13 @@ void read_temperature(const json& j, const std::string& p, TemperaturePolicy& t,
         for (std::size_t i = 0; i < arr->size(); ++i) {
             ObjectReader r((*arr)[i], ptr(tp, i), e, {"temperature_c", "factor"});
             TemperatureRow row;
-            const bool tc = read_number(r, "temperature_c", Need::kRequired, {{}, 0.0, {}, 45.0}, "°C",
-                                        row.temperature_c, e);
+            const bool tc =
+                read_number(r, "temperature_c", Need::kRequired, {{}, 0.0, {}, 45.0}, "°C", row.temperature_c, e);
             const bool f = read_number(r, "factor", Need::kRequired, {{}, 0.0, {}, 1.5}, "", row.factor, e);
             if (tc && !t.table.empty() && row.temperature_c <= t.table.back().temperature_c)
-                e.add(r.at("temperature_c"), "rows must be sorted by strictly increasing temperature_c: " +
-                                                 num(row.temperature_c) + " °C comes after " +
-                                                 num(t.table.back().temperature_c) + " °C");
+                e.add(r.at("temperature_c"),
+                      "rows must be sorted by strictly increasing temperature_c: " + num(row.temperature_c) +
+                          " °C comes after " + num(t.table.back().temperature_c) + " °C");
             // Heat: shrimp eat more without growing faster (DOMAIN.md), so above the optimum the table may cap
             // or cut rations but never raise them.
             if (tc && f && mx && row.temperature_c > t.optimum_max_c && row.factor > 1.0)
@@ -187,10 +187,10 @@ void read_zone_model(const json& j, const std::string& p, ZoneModelPolicy& z, Er
 Policies read_policies(const json* j, const std::string& p, Errors& e) {
     Policies pol = default_policies();
     if (!j) return pol;
-    ObjectReader o(*j, p, e,
-                   {"missed_meal", "catch_up_window_min", "do_hold_below_mg_l", "do_reduce_below_mg_l",
-                    "do_reduce_factor", "temperature", "tray", "zone_model", "max_dose_g", "min_dose_g",
-                    "refill_margin_g", "observation_max_age_h"});
+    ObjectReader o(
+        *j, p, e,
+        {"missed_meal", "catch_up_window_min", "do_hold_below_mg_l", "do_reduce_below_mg_l", "do_reduce_factor",
+         "temperature", "tray", "zone_model", "max_dose_g", "min_dose_g", "refill_margin_g", "observation_max_age_h"});
     if (auto s = o.string("missed_meal", Need::kOptional)) {
         if (auto m = missed_meal_from_string(*s))
             pol.missed_meal = *m;
@@ -203,17 +203,19 @@ Policies read_policies(const json* j, const std::string& p, Errors& e) {
         else
             pol.catch_up_window_min = static_cast<int>(*v);
     }
-    const bool hold = read_number(o, "do_hold_below_mg_l", Need::kOptional, {{}, 0.0, {}, 20.0}, "mg/L",
-                                  pol.do_hold_below_mg_l, e);
+    const bool hold =
+        read_number(o, "do_hold_below_mg_l", Need::kOptional, {{}, 0.0, {}, 20.0}, "mg/L", pol.do_hold_below_mg_l, e);
     const bool reduce = read_number(o, "do_reduce_below_mg_l", Need::kOptional, {{}, 0.0, {}, 20.0}, "mg/L",
                                     pol.do_reduce_below_mg_l, e);
     if (hold && reduce && pol.do_reduce_below_mg_l < pol.do_hold_below_mg_l)
         e.add(o.at("do_reduce_below_mg_l"), "must be >= do_hold_below_mg_l (" + num(pol.do_hold_below_mg_l) +
                                                 " mg/L), got " + num(pol.do_reduce_below_mg_l));
     read_number(o, "do_reduce_factor", Need::kOptional, {0.0, {}, {}, 1.0}, "", pol.do_reduce_factor, e);
-    if (const json* t = o.object("temperature", Need::kOptional)) read_temperature(*t, o.at("temperature"), pol.temperature, e);
+    if (const json* t = o.object("temperature", Need::kOptional))
+        read_temperature(*t, o.at("temperature"), pol.temperature, e);
     if (const json* t = o.object("tray", Need::kOptional)) read_tray(*t, o.at("tray"), pol.tray, e);
-    if (const json* z = o.object("zone_model", Need::kOptional)) read_zone_model(*z, o.at("zone_model"), pol.zone_model, e);
+    if (const json* z = o.object("zone_model", Need::kOptional))
+        read_zone_model(*z, o.at("zone_model"), pol.zone_model, e);
     const bool mx = read_number(o, "max_dose_g", Need::kOptional, {0.0, {}, {}, 100000.0}, "g", pol.max_dose_g, e);
     const bool mn = read_number(o, "min_dose_g", Need::kOptional, {{}, 0.0, {}, {}}, "g", pol.min_dose_g, e);
     // A share just over max_dose_g becomes two doses of about max/2 each; they must not fall below the minimum.
@@ -277,8 +279,8 @@ void read_meals(const json& arr, const std::string& p, std::vector<Meal>& meals,
         meals.push_back(m);
     }
     if (with_share != 0 && with_share != arr.size()) {
-        e.add(p, "give a share on every meal or on none (none: equal shares); " + std::to_string(with_share) +
-                     " of " + std::to_string(arr.size()) + " have one");
+        e.add(p, "give a share on every meal or on none (none: equal shares); " + std::to_string(with_share) + " of " +
+                     std::to_string(arr.size()) + " have one");
         return;
     }
     if (!all_ok || meals.empty()) return;
@@ -351,8 +353,8 @@ void check_zone_links(const std::vector<Pond>& ponds, Errors& e) {
             if (z.id.empty()) continue;
             auto [it, fresh] = seen.emplace(z.id, std::make_pair(ponds[pi].id, ptr(zp, zi)));
             if (!fresh)
-                e.add(ptr(ptr(zp, zi), "id"), "zone id " + in_quotes(z.id) + " is already used at " + it->second.second +
-                                                  " (zone ids are unique farm-wide)");
+                e.add(ptr(ptr(zp, zi), "id"), "zone id " + in_quotes(z.id) + " is already used at " +
+                                                  it->second.second + " (zone ids are unique farm-wide)");
         }
     }
     for (std::size_t pi = 0; pi < ponds.size(); ++pi) {
@@ -414,12 +416,12 @@ std::vector<Bus> read_buses(const json& arr, const std::string& p, Errors& e) {
 }
 
 void read_dispensers(const json& arr, const std::string& p, Farm& f, const BadRects& bad_rects, Errors& e) {
-    std::map<std::string, std::string> ids;                       // id -> pointer
+    std::map<std::string, std::string> ids;                        // id -> pointer
     std::map<std::pair<std::string, int>, std::string> addresses;  // (bus, unit) -> dispenser id
     for (std::size_t i = 0; i < arr.size(); ++i) {
-        ObjectReader o(arr[i], ptr(p, i), e,
-                       {"id", "pond", "zone", "bus", "unit_id", "position_m", "hopper_capacity_g", "controller",
-                        "enabled"});
+        ObjectReader o(
+            arr[i], ptr(p, i), e,
+            {"id", "pond", "zone", "bus", "unit_id", "position_m", "hopper_capacity_g", "controller", "enabled"});
         Dispenser d;
         if (!o.valid()) continue;
         if (auto id = read_slug(o, "id", e)) {
@@ -444,8 +446,8 @@ void read_dispensers(const json& arr, const std::string& p, Farm& f, const BadRe
                 zone = pond->find_zone(*zid);
                 if (!zone) {
                     if (const Pond* other = f.pond_of_zone(*zid)) {
-                        e.add(o.at("zone"), "zone " + in_quotes(*zid) + " is in pond " + in_quotes(other->id) + ", not in " +
-                                                in_quotes(pond->id));
+                        e.add(o.at("zone"), "zone " + in_quotes(*zid) + " is in pond " + in_quotes(other->id) +
+                                                ", not in " + in_quotes(pond->id));
                     } else {
                         std::vector<std::string> zids;
                         for (const auto& z : pond->zones) zids.push_back(z.id);
@@ -528,12 +530,15 @@ std::vector<User> read_users(const json& arr, const std::string& p, Errors& e) {
             if (auto role = role_from_string(*r))
                 u.role = *role;
             else
-                e.add(o.at("role"), "must be \"viewer\", \"operator\", \"admin\" or \"integration\", got " + in_quotes(*r));
+                e.add(o.at("role"),
+                      "must be \"viewer\", \"operator\", \"admin\" or \"integration\", got " + in_quotes(*r));
         }
         if (auto h = o.string("token_hash", Need::kOptional)) {
             if (!lower_hex_64(*h)) {
-                e.add(o.at("token_hash"), "must be 64 lowercase hex digits (BLAKE2b-256 of the token, see "
-                                          "config/README.md), got " + in_quotes(h->substr(0, 70)));
+                e.add(o.at("token_hash"),
+                      "must be 64 lowercase hex digits (BLAKE2b-256 of the token, see "
+                      "config/README.md), got " +
+                          in_quotes(h->substr(0, 70)));
             } else {
                 auto [it, fresh] = hashes.emplace(*h, u.name);
                 if (!fresh)
@@ -566,7 +571,8 @@ LoadResult load_farm(const json& doc) {
         if (auto n = read_name(fo, "name", e)) f.name = *n;
         if (auto tz = fo.string("timezone", Need::kRequired)) {
             if (!timezone_shape_ok(*tz))
-                e.add("/farm/timezone", "must be an IANA time zone name such as \"Asia/Ho_Chi_Minh\", got " + in_quotes(*tz));
+                e.add("/farm/timezone",
+                      "must be an IANA time zone name such as \"Asia/Ho_Chi_Minh\", got " + in_quotes(*tz));
             f.timezone = *tz;
         }
     }
@@ -584,7 +590,8 @@ LoadResult load_farm(const json& doc) {
             if (!pond.id.empty()) {
                 auto [it, fresh] = ids.emplace(pond.id, ptr("/ponds", i));
                 if (!fresh)
-                    e.add(ptr(ptr("/ponds", i), "id"), "pond id " + in_quotes(pond.id) + " is already used at " + it->second);
+                    e.add(ptr(ptr("/ponds", i), "id"),
+                          "pond id " + in_quotes(pond.id) + " is already used at " + it->second);
             }
             f.ponds.push_back(std::move(pond));
         }

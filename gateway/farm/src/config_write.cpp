@@ -43,10 +43,12 @@ json dispenser_json(const Dispenser& d) {
 
 json policies_json(const Policies& p) {
     json temp_rows = json::array();
-    for (const auto& r : p.temperature.table) temp_rows.push_back({{"temperature_c", r.temperature_c}, {"factor", r.factor}});
+    for (const auto& r : p.temperature.table)
+        temp_rows.push_back({{"temperature_c", r.temperature_c}, {"factor", r.factor}});
     json tray_rows = json::array();
     for (const auto& r : p.tray.rules)
-        tray_rows.push_back({{"up_to_pct", r.up_to_pct}, {"adjust_pct", r.adjust_pct}, {"skip_next_meal", r.skip_next_meal}});
+        tray_rows.push_back(
+            {{"up_to_pct", r.up_to_pct}, {"adjust_pct", r.adjust_pct}, {"skip_next_meal", r.skip_next_meal}});
     return {{"missed_meal", to_string(p.missed_meal)},
             {"catch_up_window_min", p.catch_up_window_min},
             {"do_hold_below_mg_l", p.do_hold_below_mg_l},
@@ -58,7 +60,9 @@ json policies_json(const Policies& p) {
               {"table", temp_rows}}},
             {"tray", {{"max_age_h", p.tray.max_age_h}, {"rules", tray_rows}}},
             {"zone_model",
-             {{"alpha", p.zone_model.alpha}, {"half_life_h", p.zone_model.half_life_h}, {"window_h", p.zone_model.window_h}}},
+             {{"alpha", p.zone_model.alpha},
+              {"half_life_h", p.zone_model.half_life_h},
+              {"window_h", p.zone_model.window_h}}},
             {"max_dose_g", p.max_dose_g},
             {"min_dose_g", p.min_dose_g},
             {"refill_margin_g", p.refill_margin_g},
@@ -80,12 +84,9 @@ json to_json(const Farm& f) {
         if (u.token_hash) j["token_hash"] = *u.token_hash;
         users.push_back(j);
     }
-    json doc = {{"format", kFarmFormat},
-                {"farm", {{"name", f.name}, {"timezone", f.timezone}}},
-                {"feeding_table", table},
-                {"policies", policies_json(f.policies)},
-                {"ponds", ponds},
-                {"dispensers", dispensers},
+    json doc = {{"format", kFarmFormat},  {"farm", {{"name", f.name}, {"timezone", f.timezone}}},
+                {"feeding_table", table}, {"policies", policies_json(f.policies)},
+                {"ponds", ponds},         {"dispensers", dispensers},
                 {"users", users}};
     if (f.buses) {
         json buses = json::array();

@@ -158,8 +158,8 @@ bool operator==(const Pond& a, const Pond& b) {
 }
 bool operator==(const Dispenser& a, const Dispenser& b) {
     return a.id == b.id && a.pond == b.pond && a.zone == b.zone && a.bus == b.bus && a.unit_id == b.unit_id &&
-           a.position_m == b.position_m && a.hopper_capacity_g == b.hopper_capacity_g &&
-           a.controller == b.controller && a.enabled == b.enabled;
+           a.position_m == b.position_m && a.hopper_capacity_g == b.hopper_capacity_g && a.controller == b.controller &&
+           a.enabled == b.enabled;
 }
 bool operator==(const Bus& a, const Bus& b) { return a.name == b.name && a.device == b.device && a.baud == b.baud; }
 bool operator==(const FeedingRow& a, const FeedingRow& b) {
@@ -190,8 +190,7 @@ bool operator==(const User& a, const User& b) {
 }
 bool operator==(const Farm& a, const Farm& b) {
     return a.name == b.name && a.timezone == b.timezone && a.ponds == b.ponds && a.dispensers == b.dispensers &&
-           a.buses == b.buses && a.feeding_table == b.feeding_table && a.policies == b.policies &&
-           a.users == b.users;
+           a.buses == b.buses && a.feeding_table == b.feeding_table && a.policies == b.policies && a.users == b.users;
 }
 
 }  // namespace feeder::farm

@@ -74,7 +74,8 @@ std::string join(const std::vector<std::string>& items, const char* sep) {
 
 bool is_slug(const std::string& s) {
     if (s.empty() || s.size() > 64) return false;
-    return std::all_of(s.begin(), s.end(), [](char c) { return (c >= 'a' && c <= 'z') || (c >= '0' && c <= '9') || c == '-'; });
+    return std::all_of(s.begin(), s.end(),
+                       [](char c) { return (c >= 'a' && c <= 'z') || (c >= '0' && c <= '9') || c == '-'; });
 }
 
 ObjectReader::ObjectReader(const json& j, std::string pointer, Errors& errors,

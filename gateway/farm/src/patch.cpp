@@ -97,9 +97,9 @@ EditResult apply_merge_patch(const Farm& farm, PatchScope scope, const std::stri
         case PatchScope::kDispenser: {
             const std::size_t i = index_of_dispenser(farm, id);
             if (i == farm.dispensers.size()) return {std::nullopt, {{"", "no dispenser " + in_quotes(id)}}};
-            json p = allowed_part(patch,
-                                  {"zone", "bus", "unit_id", "position_m", "hopper_capacity_g", "controller", "enabled"},
-                                  "dispenser", errors);
+            json p = allowed_part(
+                patch, {"zone", "bus", "unit_id", "position_m", "hopper_capacity_g", "controller", "enabled"},
+                "dispenser", errors);
             doc["dispensers"][i].merge_patch(p);
             PointerMap map{{{"/dispensers/" + std::to_string(i), ""}}};
             return finish(doc, map, std::move(errors));

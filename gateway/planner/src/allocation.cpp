@@ -43,11 +43,11 @@ std::vector<Dg> apportion(Dg total, const std::vector<double>& weights) {
 struct Slot {
     const farm::Dispenser* d = nullptr;
     std::size_t zone = 0;
-    bool up = false;       // can serve if its hopper had feed: enabled, online, not faulted
-    bool serves = false;   // up and feed above the margin (or hoppers ignored)
-    Dg cap = 0;            // most it can take in this meal
+    bool up = false;      // can serve if its hopper had feed: enabled, online, not faulted
+    bool serves = false;  // up and feed above the margin (or hoppers ignored)
+    Dg cap = 0;           // most it can take in this meal
     Dg got = 0;
-    std::string why_not;   // when !serves
+    std::string why_not;  // when !serves
     std::optional<double> hopper_g;
     double remaining_g = 0;  // hopper content after earlier meals of the plan
 };
@@ -191,7 +191,8 @@ Dg merge_small(Work& w, Dg min_dg, std::string& reason) {
             break;
         }
         if (Slot* to = merge_target(w, *small, small->got)) {
-            w.note(small->d->id + " share below min_dose_g " + detail::grams(to_g(min_dg)) + ": merged onto " + to->d->id);
+            w.note(small->d->id + " share below min_dose_g " + detail::grams(to_g(min_dg)) + ": merged onto " +
+                   to->d->id);
             to->got += small->got;
             small->got = 0;
         } else {
@@ -328,7 +329,8 @@ MealAllocation allocate_meal(const farm::Farm& farm, const std::string& pond_id,
             const Dg dropped = merge_small(w, to_dg(pol.min_dose_g), merge_reason);
             if (dropped > 0) {
                 unserved += dropped;
-                out.unserved_reason = out.unserved_reason.empty() ? merge_reason : out.unserved_reason + "; " + merge_reason;
+                out.unserved_reason =
+                    out.unserved_reason.empty() ? merge_reason : out.unserved_reason + "; " + merge_reason;
             }
         }
         out.unserved_g = to_g(unserved);
@@ -342,7 +344,8 @@ MealAllocation allocate_meal(const farm::Farm& farm, const std::string& pond_id,
         out.zones.push_back({pond->zones[z].id, w.weight[z], to_g(mass)});
     }
     for (const auto& s : w.slots)
-        if (s.got > 0) out.dispensers.push_back({s.d->id, pond->zones[s.zone].id, to_g(s.got), cut_doses(s.got, max_dg)});
+        if (s.got > 0)
+            out.dispensers.push_back({s.d->id, pond->zones[s.zone].id, to_g(s.got), cut_doses(s.got, max_dg)});
     return out;
 }
 

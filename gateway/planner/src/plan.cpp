@@ -85,12 +85,12 @@ Day day_factors(const farm::Farm& farm, const std::string& pond_id, const farm::
     if (!in.last_tray_check || in.last_tray_check->trays.empty()) {
         d.tray = {1.0, "no tray check: no tray adjustment"};
     } else if (!fresh(in.last_tray_check->at, in.now, pol.tray.max_age_h, age)) {
-        d.tray = {1.0, "tray check " + hours(age) + " old (> " + hours(pol.tray.max_age_h) + "): ignored, no tray adjustment"};
+        d.tray = {1.0, "tray check " + hours(age) + " old (> " + hours(pol.tray.max_age_h) +
+                           "): ignored, no tray adjustment"};
     } else {
         double sum = 0;
         for (const auto& t : in.last_tray_check->trays) sum += t.leftover_pct;
-        const TrayOutcome o =
-            tray_rule(pol.tray, sum / static_cast<double>(in.last_tray_check->trays.size()));
+        const TrayOutcome o = tray_rule(pol.tray, sum / static_cast<double>(in.last_tray_check->trays.size()));
         d.tray = o.factor;
         d.tray_skip = o.skip_next_meal;
         d.tray_at = in.last_tray_check->at;
@@ -126,7 +126,7 @@ Day day_factors(const farm::Farm& farm, const std::string& pond_id, const farm::
 
 // The first meal of the schedule strictly after `t` (looking at the day of t and the next).
 std::optional<std::pair<farm::Date, std::string>> next_meal_after(const farm::Pond& pond, const farm::UtcTime& t,
-                                                                 const time::Zone& zone) {
+                                                                  const time::Zone& zone) {
     const farm::Date first = zone.local_date(t);
     for (int k = 0; k <= 1; ++k) {
         const farm::Date day = farm::civil_from_days(farm::days_from_civil(first) + k);
@@ -186,7 +186,7 @@ Plan plan_pond_day(const farm::Farm& farm, const std::string& pond_id, const far
     const std::vector<Dg> nominal = split_by_shares(d.before_gate_dg, d.pond->meals);
     const std::vector<Dg> total = split_by_shares(d.daily_dg, d.pond->meals);
 
-    std::map<std::string, double> used_g;      // hopper draw of the upcoming meals so far
+    std::map<std::string, double> used_g;       // hopper draw of the upcoming meals so far
     std::map<std::string, double> rest_of_day;  // full-hopper share over the upcoming meals
     std::map<std::string, std::string> first_short;
     for (std::size_t i = 0; i < d.pond->meals.size(); ++i) {
@@ -218,7 +218,8 @@ Plan plan_pond_day(const farm::Farm& farm, const std::string& pond_id, const far
                 }
             }
             for (const auto& n : pm.allocation.notes)
-                if (std::find(plan.reasons.begin(), plan.reasons.end(), n) == plan.reasons.end()) plan.reasons.push_back(n);
+                if (std::find(plan.reasons.begin(), plan.reasons.end(), n) == plan.reasons.end())
+                    plan.reasons.push_back(n);
         }
         plan.meals.push_back(std::move(pm));
     }
@@ -276,10 +277,12 @@ json to_json(const RefillRequest& r) {
 json to_json(const PlannedMeal& pm) {
     const MealAllocation& a = pm.allocation;
     json zones = json::array();
-    for (const auto& z : a.zones) zones.push_back({{"zone", z.zone}, {"weight", round_to(z.weight, 1e-4)}, {"mass_g", z.mass_g}});
+    for (const auto& z : a.zones)
+        zones.push_back({{"zone", z.zone}, {"weight", round_to(z.weight, 1e-4)}, {"mass_g", z.mass_g}});
     json dispensers = json::array();
     for (const auto& s : a.dispensers)
-        dispensers.push_back({{"dispenser", s.dispenser}, {"zone", s.zone}, {"mass_g", s.mass_g}, {"doses", s.doses_g}});
+        dispensers.push_back(
+            {{"dispenser", s.dispenser}, {"zone", s.zone}, {"mass_g", s.mass_g}, {"doses", s.doses_g}});
     json refills = json::array();
     for (const auto& r : a.refill_requests) refills.push_back(to_json(r));
     return {{"meal", pm.meal},

@@ -69,7 +69,8 @@ Factor temperature_factor(const farm::TemperaturePolicy& p, double temperature_c
         else
             for (std::size_t i = 1; i < t.size(); ++i)
                 if (temperature_c <= t[i].temperature_c) {
-                    const double u = (temperature_c - t[i - 1].temperature_c) / (t[i].temperature_c - t[i - 1].temperature_c);
+                    const double u =
+                        (temperature_c - t[i - 1].temperature_c) / (t[i].temperature_c - t[i - 1].temperature_c);
                     v = t[i - 1].factor + u * (t[i].factor - t[i - 1].factor);
                     break;
                 }
@@ -82,7 +83,8 @@ Factor temperature_factor(const farm::TemperaturePolicy& p, double temperature_c
         f.reason = at + " above the optimum " + optimum + ": ration capped at x" + fixed(v, 2) +
                    " (in heat shrimp eat more without growing faster)";
     } else if (temperature_c < p.optimum_min_c) {
-        f.reason = at + " below the optimum " + optimum + ": ration " + (v < 1.0 ? "cut to" : "kept at") + " x" + fixed(v, 2);
+        f.reason =
+            at + " below the optimum " + optimum + ": ration " + (v < 1.0 ? "cut to" : "kept at") + " x" + fixed(v, 2);
     } else {
         f.reason = at + " within the optimum " + optimum + ": x" + fixed(v, 2);
     }
@@ -103,16 +105,17 @@ TrayOutcome tray_rule(const farm::TrayPolicy& p, double leftover_pct) {
         lower = r.up_to_pct;
     }
     if (!band) {
-        out.factor = {1.0, "trays " + fixed(leftover_pct, 0) + " % left: no band of the tray rule covers it, ration kept"};
+        out.factor = {1.0,
+                      "trays " + fixed(leftover_pct, 0) + " % left: no band of the tray rule covers it, ration kept"};
         return out;
     }
     out.skip_next_meal = band->skip_next_meal;
     out.factor.value = 1.0 + band->adjust_pct / 100.0;
-    std::string text = band->up_to_pct <= 0 ? "trays all eaten (0 % left)"
-                       : &*p.rules.begin() == band
-                           ? "trays " + fixed(leftover_pct, 0) + " % left (band up to " + fixed(band->up_to_pct, 0) + " %)"
-                           : "trays " + fixed(leftover_pct, 0) + " % left (band " + fixed(lower, 0) + "-" +
-                                 fixed(band->up_to_pct, 0) + " %)";
+    std::string text = band->up_to_pct <= 0        ? "trays all eaten (0 % left)"
+                       : &*p.rules.begin() == band ? "trays " + fixed(leftover_pct, 0) + " % left (band up to " +
+                                                         fixed(band->up_to_pct, 0) + " %)"
+                                                   : "trays " + fixed(leftover_pct, 0) + " % left (band " +
+                                                         fixed(lower, 0) + "-" + fixed(band->up_to_pct, 0) + " %)";
     if (band->adjust_pct == 0.0)
         text += band->skip_next_meal ? "" : ": ration kept";
     else

@@ -131,8 +131,8 @@ std::string ZoneEstimator::observe(ObservationKind kind, const farm::UtcTime& at
                         : kind == ObservationKind::kActivityIndex ? v.value >= 0 && v.value <= 1
                                                                   : v.value >= 0;
         if (!ok || !std::isfinite(v.value))
-            throw std::invalid_argument(std::string(to_string(kind)) + " of zone '" + v.zone + "' out of range: " +
-                                        std::to_string(v.value));
+            throw std::invalid_argument(std::string(to_string(kind)) + " of zone '" + v.zone +
+                                        "' out of range: " + std::to_string(v.value));
     }
     if (values.empty()) return "no observations";
     advance(at);
@@ -191,7 +191,8 @@ void ZoneEstimator::drop_expired_overrides(const farm::UtcTime& now) {
         if (z.operator_override && !z.operator_override->active_at(now)) z.operator_override.reset();
 }
 
-std::vector<ZoneWeight> ZoneEstimator::weights(const farm::UtcTime& now, const std::vector<std::string>* servable) const {
+std::vector<ZoneWeight> ZoneEstimator::weights(const farm::UtcTime& now,
+                                               const std::vector<std::string>* servable) const {
     const std::vector<double> e = shares_at(now);
     std::vector<ZoneWeight> out;
     double sum = 0;
@@ -246,7 +247,8 @@ json ZoneEstimator::to_json() const {
 
 ZoneEstimator ZoneEstimator::from_json(const json& j) {
     if (!j.is_object()) bad("", "must be an object");
-    if (j.value("format", std::string()) != kEstimatorFormat) bad("/format", std::string("must be \"") + kEstimatorFormat + "\"");
+    if (j.value("format", std::string()) != kEstimatorFormat)
+        bad("/format", std::string("must be \"") + kEstimatorFormat + "\"");
     ZoneEstimator e;
     if (!j.contains("pond") || !j["pond"].is_string()) bad("/pond", "must be a pond id");
     e.pond_ = j["pond"].get<std::string>();

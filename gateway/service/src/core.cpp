@@ -27,8 +27,8 @@ GatewayCore::GatewayCore(CoreOptions options)
       store_(open_store(options_)),
       editor_(std::make_unique<FarmEditor>(*store_, options_.clock, options_.config_path, options_.reset_farm)),
       units_(*store_, options_.clock),
-      dispatcher_(*store_, options_.clock, DoseDispatcher::Options{options_.dose_answer_timeout_ms,
-                                                                   options_.resend_max_age_ms}),
+      dispatcher_(*store_, options_.clock,
+                  DoseDispatcher::Options{options_.dose_answer_timeout_ms, options_.resend_max_age_ms}),
       scheduler_(std::make_unique<MealScheduler>(
           *store_, options_.clock, *editor_, units_, dispatcher_,
           MealScheduler::Options{options_.resend_max_age_ms, options_.first_start_lookback_ms})) {}

@@ -206,8 +206,10 @@ json GatewayCore::health() const {
     if (dispatcher_.has_link() && bridges == 0) ok = false;
     json buses = json::object();
     for (const auto& [name, h] : units_.buses())
-        buses[name] = {{"units_online", h.units_online}, {"units_configured", h.units_configured},
-                       {"poll_period_ms", h.poll_period_ms}, {"timeouts", h.timeouts}};
+        buses[name] = {{"units_online", h.units_online},
+                       {"units_configured", h.units_configured},
+                       {"poll_period_ms", h.poll_period_ms},
+                       {"timeouts", h.timeouts}};
     checks["buses"] = buses;
     checks["dispensers_online"] = units_.online_count();
     checks["dispensers"] = editor_->farm()->dispensers.size();

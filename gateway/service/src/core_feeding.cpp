@@ -19,14 +19,20 @@ store::DoseFilter dose_filter(const api::ListQuery& q) {
     if (q.status) {
         f.status = store::dose_status_from_string(*q.status);
         if (!f.status)
-            throw ApiError::bad_request("status", "status must be one of pending, sent, running, delivered, aborted, "
-                                                  "failed, lost; got '" + *q.status + "'");
+            throw ApiError::bad_request("status",
+                                        "status must be one of pending, sent, running, delivered, aborted, "
+                                        "failed, lost; got '" +
+                                            *q.status + "'");
     }
     // a bare date is a farm-local day; a full time is an instant
-    if (q.from && is_day(*q.from)) f.from_day = *q.from;
-    else f.from_ms = time_param(q.from, "from");
-    if (q.to && is_day(*q.to)) f.to_day = *q.to;
-    else f.to_ms = time_param(q.to, "to");
+    if (q.from && is_day(*q.from))
+        f.from_day = *q.from;
+    else
+        f.from_ms = time_param(q.from, "from");
+    if (q.to && is_day(*q.to))
+        f.to_day = *q.to;
+    else
+        f.to_ms = time_param(q.to, "to");
     if (q.meal) {
         try {
             f.meal_run = std::stoll(*q.meal);
@@ -99,8 +105,7 @@ json GatewayCore::create_manual_dose(const json& body, const api::Principal& who
         const auto s = editor_->snapshot();
         const std::string id = body.at("dispenser").get<std::string>();
         const farm::Dispenser* d = s.farm->find_dispenser(id);
-        if (!d)
-            throw ApiError::bad_request("/dispenser", "no dispenser '" + id + "' (see GET /api/v1/dispensers)");
+        if (!d) throw ApiError::bad_request("/dispenser", "no dispenser '" + id + "' (see GET /api/v1/dispensers)");
         const double target = body.at("target_g").get<double>();
         const double max_g = s.farm->policies.max_dose_g;
         if (target > max_g)

@@ -1,10 +1,10 @@
 // DdsLink: DoseCommandMsg / StopAll written to the bridges, their topics read back as bus::*Msg.
 #include <atomic>
+#include <cstring>
 #include <map>
 #include <mutex>
-#include <utility>
-#include <cstring>
 #include <stdexcept>
+#include <utility>
 
 #include <spdlog/spdlog.h>
 
@@ -45,27 +45,32 @@ public:
           // Unit states come at the poll rate of every unit (5 Hz each): only the newest per unit
           // matters, so they are coalesced and at most one drain is queued at a time. A slow core
           // then never builds a backlog of stale states in front of the scheduler's tick.
-          state_loop_(state_r_, [this](const dds::Sample<feeder_UnitState>& s) {
-              if (!s.valid()) return;
-              bus::UnitStateMsg m = from_dds(s.value);
-              bool schedule = false;
-              {
-                  std::lock_guard<std::mutex> g(pending_mu_);
-                  pending_states_[{m.bus, m.unit}] = std::move(m);
-                  schedule = !drain_queued_;
-                  drain_queued_ = true;
-              }
-              if (schedule) forward([this] { drain_states(); });
-          }),
-          progress_loop_(progress_r_, [this](const dds::Sample<feeder_DoseProgress>& s) {
-              if (s.valid()) forward([m = from_dds(s.value), this] { sink_.on_dose_progress(m); });
-          }),
-          result_loop_(result_r_, [this](const dds::Sample<feeder_DoseResult>& s) {
-              if (s.valid()) forward([m = from_dds(s.value), this] { sink_.on_dose_result(m); });
-          }),
-          identity_loop_(identity_r_, [this](const dds::Sample<feeder_UnitIdentity>& s) {
-              if (s.valid()) forward([m = identity_from_dds(s.value), this] { sink_.on_unit_identity(m); });
-          }),
+          state_loop_(state_r_,
+                      [this](const dds::Sample<feeder_UnitState>& s) {
+                          if (!s.valid()) return;
+                          bus::UnitStateMsg m = from_dds(s.value);
+                          bool schedule = false;
+                          {
+                              std::lock_guard<std::mutex> g(pending_mu_);
+                              pending_states_[{m.bus, m.unit}] = std::move(m);
+                              schedule = !drain_queued_;
+                              drain_queued_ = true;
+                          }
+                          if (schedule) forward([this] { drain_states(); });
+                      }),
+          progress_loop_(progress_r_,
+                         [this](const dds::Sample<feeder_DoseProgress>& s) {
+                             if (s.valid()) forward([m = from_dds(s.value), this] { sink_.on_dose_progress(m); });
+                         }),
+          result_loop_(result_r_,
+                       [this](const dds::Sample<feeder_DoseResult>& s) {
+                           if (s.valid()) forward([m = from_dds(s.value), this] { sink_.on_dose_result(m); });
+                       }),
+          identity_loop_(identity_r_,
+                         [this](const dds::Sample<feeder_UnitIdentity>& s) {
+                             if (s.valid())
+                                 forward([m = identity_from_dds(s.value), this] { sink_.on_unit_identity(m); });
+                         }),
           health_loop_(health_r_, [this](const dds::Sample<feeder_BusHealth>& s) {
               if (s.valid()) forward([m = from_dds(s.value), this] { sink_.on_bus_health(m); });
           }) {}

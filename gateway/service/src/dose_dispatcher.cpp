@@ -139,8 +139,8 @@ std::optional<store::DoseRecord> DoseDispatcher::prior_request(const std::string
     if (!prior) return std::nullopt;
     if (prior->dispenser != d.dispenser || std::fabs(prior->target_g - d.target_g) > 1e-6 ||
         prior->controller != d.controller)
-        throw api::ApiError::conflict("request_id '" + request_id + "' was used for dose " +
-                                      std::to_string(prior->id) + " with other parameters");
+        throw api::ApiError::conflict("request_id '" + request_id + "' was used for dose " + std::to_string(prior->id) +
+                                      " with other parameters");
     return prior;
 }
 
@@ -148,8 +148,8 @@ store::DoseRecord DoseDispatcher::create_manual(const store::NewDose& nd, Outbox
     Lock lock(mu_);  // the busy check and the creation are one step
     for (const auto& x : store_.unfinished_doses())
         if (x.dispenser == nd.dispenser)
-            throw api::ApiError::conflict("dispenser '" + nd.dispenser + "' is busy with dose " +
-                                          std::to_string(x.id) + " (" + store::to_string(x.status) + ")");
+            throw api::ApiError::conflict("dispenser '" + nd.dispenser + "' is busy with dose " + std::to_string(x.id) +
+                                          " (" + store::to_string(x.status) + ")");
     return create_and_send_locked(nd, out);
 }
 
@@ -191,8 +191,8 @@ void DoseDispatcher::watch(Outbox& out) {
             w.warned = true;
             raise_event(store_, clock_.now_ms(), store::Severity::kAlarm, "dose_no_answer",
                         "dose " + std::to_string(d.id) + " on " + d.dispenser + ": no word from bridge '" + d.bus +
-                            "' for " + std::to_string(opt_.answer_timeout_ms / 1000) + " s (is feeder-bridge@" +
-                            d.bus + " running and the unit on the line?)",
+                            "' for " + std::to_string(opt_.answer_timeout_ms / 1000) + " s (is feeder-bridge@" + d.bus +
+                            " running and the unit on the line?)",
                         d.pond, d.dispenser, d.id, out);
         }
     }
@@ -246,8 +246,10 @@ std::optional<DoseDispatcher::Completed> DoseDispatcher::on_result(const bus::Do
         default: r.status = store::DoseStatus::kFailed; break;
     }
     // a bridge-side end (rejected, cancelled) has no journal entry and measured nothing
-    if (m.journal_sequence != 0 || m.delivered_mg != 0) r.delivered_g = m.delivered_mg / 1000.0;
-    else r.delivered_g = 0.0;
+    if (m.journal_sequence != 0 || m.delivered_mg != 0)
+        r.delivered_g = m.delivered_mg / 1000.0;
+    else
+        r.delivered_g = 0.0;
     const char* fault = m.fault ? p::fault_code::name(m.fault) : nullptr;
     r.fault = fault ? fault : (m.fault ? "fault" + std::to_string(m.fault) : "");
     if (m.journal_sequence == 0 && r.status == store::DoseStatus::kFailed && r.fault.empty())

@@ -12,8 +12,7 @@ namespace feeder::service {
 using api::ApiError;
 using api::json;
 
-FarmEditor::FarmEditor(store::Store& store, const FarmClock& clock, std::filesystem::path config_path,
-                       bool reset_farm)
+FarmEditor::FarmEditor(store::Store& store, const FarmClock& clock, std::filesystem::path config_path, bool reset_farm)
     : store_(store), clock_(clock) {
     Lock lock(mu_);
     // zone estimates survive restarts; loaded first so the model's zones sync them
@@ -41,9 +40,11 @@ void FarmEditor::load_locked(const std::filesystem::path& config_path, bool rese
     if (!reset_farm) {
         if (auto kv = store_.get_kv("farm")) {
             auto r = farm::load_farm(json::parse(kv->value_json));
-            if (r.ok()) kept = std::move(*r.farm);
-            else spdlog::error("the farm kept in the store is invalid ({} errors); using {}", r.errors.size(),
-                               config_path.string());
+            if (r.ok())
+                kept = std::move(*r.farm);
+            else
+                spdlog::error("the farm kept in the store is invalid ({} errors); using {}", r.errors.size(),
+                              config_path.string());
         }
     }
     if (kept) {

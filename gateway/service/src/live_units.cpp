@@ -84,8 +84,7 @@ void LiveUnits::on_state(const farm::Farm& farm, const bus::UnitStateMsg& m, Out
                 const std::string text = d->id + " reports " + fault_list(bits) + ": it will not dose until cleared";
                 lu.fault_event = raise_event(store_, now, store::Severity::kAlarm, "unit_fault", text, d->pond, d->id,
                                              std::nullopt, out);
-            }
-            else
+            } else
                 raise_event(store_, now, store::Severity::kInfo, "unit_fault_cleared", d->id + ": faults cleared",
                             d->pond, d->id, std::nullopt, out);
         }

@@ -9,13 +9,13 @@
 #include <thread>
 #include <vector>
 
+#include <spdlog/sinks/stdout_color_sinks.h>
+#include <spdlog/spdlog.h>
+#include <CLI/CLI.hpp>
 #include <boost/asio/io_context.hpp>
 #include <boost/asio/post.hpp>
 #include <boost/asio/signal_set.hpp>
 #include <boost/asio/steady_timer.hpp>
-#include <CLI/CLI.hpp>
-#include <spdlog/sinks/stdout_color_sinks.h>
-#include <spdlog/spdlog.h>
 
 #include "feeder/api/api.hpp"
 #include "feeder/api/http_server.hpp"
@@ -62,8 +62,9 @@ void schedule_tick(asio::steady_timer& t, feeder::service::GatewayCore& core) {
 }  // namespace
 
 int main(int argc, char** argv) {
-    CLI::App app{"feeder-gateway: plans and schedules the farm's meals, doses them through the bridges (DDS), "
-                 "serves the REST/WebSocket API and the dashboard, and records all dispensing history"};
+    CLI::App app{
+        "feeder-gateway: plans and schedules the farm's meals, doses them through the bridges (DDS), "
+        "serves the REST/WebSocket API and the dashboard, and records all dispensing history"};
     std::string config, listen_text = "0.0.0.0:8080", data = "/var/lib/feeder", web, log_level = "info";
     std::string start_time, port_file;
     int domain = -1, threads = 2;
@@ -102,19 +103,20 @@ int main(int argc, char** argv) {
             TimeMs start = feeder::service::FarmClock().now_ms();
             if (!start_time.empty()) {
                 start = feeder::service::parse_utc(start_time);
-                if (start < 0) throw std::invalid_argument("--start-time must be RFC 3339, e.g. 2026-12-13T05:55:00+07:00");
+                if (start < 0)
+                    throw std::invalid_argument("--start-time must be RFC 3339, e.g. 2026-12-13T05:55:00+07:00");
             }
             co.clock = feeder::service::FarmClock(start, time_scale);
-            spdlog::warn("simulated farm clock: starts at {}, runs x{}", feeder::service::format_utc(start), time_scale);
+            spdlog::warn("simulated farm clock: starts at {}, runs x{}", feeder::service::format_utc(start),
+                         time_scale);
         }
         feeder::service::GatewayCore core(std::move(co));
 
         asio::io_context ioc(threads);
         std::unique_ptr<feeder::service::DoseLink> link;
         if (!no_dds) {
-            link = feeder::service::make_dds_link(domain, core, [&ioc](std::function<void()> f) {
-                asio::post(ioc, std::move(f));
-            });
+            link = feeder::service::make_dds_link(domain, core,
+                                                  [&ioc](std::function<void()> f) { asio::post(ioc, std::move(f)); });
             core.set_link(link.get());
         } else {
             spdlog::warn("--no-dds: no bridge is reachable, nothing will be dosed");

@@ -170,8 +170,10 @@ planner::PlanInputs MealScheduler::plan_inputs(const farm::Farm& farm, const Mea
         const auto page = store_.list_observations(f, 1);
         if (!page.items.empty()) {
             planner::Reading r{page.items.front().value, to_utc_s(page.items.front().at_ms)};
-            if (std::string(kind) == "do_mg_l") in.do_mg_l = r;
-            else in.temperature_c = r;
+            if (std::string(kind) == "do_mg_l")
+                in.do_mg_l = r;
+            else
+                in.temperature_c = r;
         }
     }
     // the last tray check: the newest tray reading and those of the same round (within 3 h before it)

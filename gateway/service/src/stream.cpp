@@ -58,8 +58,8 @@ void Stream::emit(Outbox& out) {
 }
 
 std::int64_t raise_event(store::Store& store, TimeMs at_ms, store::Severity sev, const std::string& kind,
-                         const std::string& text, std::optional<std::string> pond,
-                         std::optional<std::string> dispenser, std::optional<std::uint32_t> dose, Outbox& out) {
+                         const std::string& text, std::optional<std::string> pond, std::optional<std::string> dispenser,
+                         std::optional<std::uint32_t> dose, Outbox& out) {
     store::NewEvent e;
     e.at_ms = at_ms;
     e.severity = sev;

@@ -20,9 +20,9 @@ json dispenser_json(const farm::Dispenser& d, const UnitView* unit) {
               {"hopper_capacity_g", d.hopper_capacity_g},
               {"controller", farm::to_string(d.controller)},
               {"enabled", d.enabled}};
-    json st = {{"online", false}, {"seen", false}, {"mode", "unknown"}, {"dose_state", "unknown"},
-               {"faults", json::array()}, {"hopper_g", nullptr}, {"mass_g", nullptr}, {"flow_g_s", nullptr},
-               {"dose_id", nullptr}, {"progress_pct", nullptr}, {"duty_pct", nullptr}, {"updated_at", nullptr}};
+    json st = {{"online", false},         {"seen", false},           {"mode", "unknown"},   {"dose_state", "unknown"},
+               {"faults", json::array()}, {"hopper_g", nullptr},     {"mass_g", nullptr},   {"flow_g_s", nullptr},
+               {"dose_id", nullptr},      {"progress_pct", nullptr}, {"duty_pct", nullptr}, {"updated_at", nullptr}};
     if (unit && unit->seen) {
         const auto& u = *unit;
         const auto& l = u.last.live;
@@ -75,11 +75,11 @@ json zone_json(const farm::Farm& farm, const farm::Pond& pond, const farm::Zone&
         j["density_index"] = zw.density_index;
         if (zw.overridden && zw.operator_override) {
             j["weight_source"] = "override";
-            j["override"] = {{"weight", zw.operator_override->weight},
-                             {"until", zw.operator_override->until
-                                           ? json(farm::to_rfc3339(*zw.operator_override->until))
-                                           : json(nullptr)},
-                             {"by", zw.operator_override->by}};
+            j["override"] = {
+                {"weight", zw.operator_override->weight},
+                {"until",
+                 zw.operator_override->until ? json(farm::to_rfc3339(*zw.operator_override->until)) : json(nullptr)},
+                {"by", zw.operator_override->by}};
         }
     }
     for (const auto& zs : estimator->zones()) {

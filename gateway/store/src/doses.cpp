@@ -30,7 +30,8 @@ DoseRecord read_dose(const sql::Stmt& st) {
     const std::string status = st.col_text(11);
     auto s = dose_status_from_string(status);
     // the CHECK constraint admits only known names; anything else is a damaged file
-    if (!s) throw StoreError(ErrorCode::kCorrupt, "doses: dose " + std::to_string(d.id) + " has status '" + status + "'");
+    if (!s)
+        throw StoreError(ErrorCode::kCorrupt, "doses: dose " + std::to_string(d.id) + " has status '" + status + "'");
     d.status = *s;
     d.fault = st.col_text(12);
     d.requested_by = st.col_text(13);
@@ -112,8 +113,8 @@ CreatedDose Store::create_locked(const NewDose& d, bool idempotent) {
         q.bind(1, *d.request_id);
         if (q.step()) {
             DoseRecord old = read_dose(q);
-            std::string msg = "doses: request_id " + quoted(*d.request_id) + " already used by dose " +
-                              std::to_string(old.id);
+            std::string msg =
+                "doses: request_id " + quoted(*d.request_id) + " already used by dose " + std::to_string(old.id);
             if (!idempotent) conflict(msg);
             if (old.dispenser != d.dispenser || old.controller != d.controller ||
                 std::fabs(old.target_g - d.target_g) > kSameMassTolerance_g) {
@@ -132,10 +133,11 @@ CreatedDose Store::create_locked(const NewDose& d, bool idempotent) {
     if (db_.query_int("SELECT seq FROM sqlite_sequence WHERE name = 'doses'") >= 4294967295LL) {
         conflict("doses: the uint32 dose id space is used up");
     }
-    db_.prepare("INSERT INTO doses (pond, zone, dispenser, bus, unit_id, meal_run, target_g, controller, status, "
-                "requested_by, request_id, created_at, local_day) VALUES (?,?,?,?,?,?,?,?,'pending',?,?,?,?)")
-        .bind_all(d.pond, d.zone, d.dispenser, d.bus, d.unit_id, d.meal_run, d.target_g, d.controller,
-                  d.requested_by, d.request_id, d.created_at_ms, d.local_day)
+    db_.prepare(
+           "INSERT INTO doses (pond, zone, dispenser, bus, unit_id, meal_run, target_g, controller, status, "
+           "requested_by, request_id, created_at, local_day) VALUES (?,?,?,?,?,?,?,?,'pending',?,?,?,?)")
+        .bind_all(d.pond, d.zone, d.dispenser, d.bus, d.unit_id, d.meal_run, d.target_g, d.controller, d.requested_by,
+                  d.request_id, d.created_at_ms, d.local_day)
         .run();
     const auto id = static_cast<std::uint32_t>(db_.last_insert_rowid());
     DoseRecord rec = load_dose(id, "doses: create");
@@ -174,8 +176,9 @@ bool Store::mark_running(std::uint32_t id, TimeMs at_ms) {
     return locked("doses: mark_running " + std::to_string(id), [&] {
         sql::Txn txn(db_);
         // A running dose was sent, even if our own mark_sent has not landed yet.
-        db_.prepare("UPDATE doses SET status = 'running', sent_at = coalesce(sent_at, ?1), "
-                    "started_at = coalesce(started_at, ?1) WHERE id = ?2 AND status IN ('pending', 'sent')")
+        db_.prepare(
+               "UPDATE doses SET status = 'running', sent_at = coalesce(sent_at, ?1), "
+               "started_at = coalesce(started_at, ?1) WHERE id = ?2 AND status IN ('pending', 'sent')")
             .bind_all(at_ms, id)
             .run();
         if (db_.changes() == 0) {
@@ -191,8 +194,9 @@ bool Store::update_progress(std::uint32_t id, double delivered_g) {
     check_finite(delivered_g, "doses", "delivered_g");
     return locked("doses: update_progress " + std::to_string(id), [&] {
         sql::Txn txn(db_);
-        db_.prepare("UPDATE doses SET delivered_g = ?1, error_g = ?1 - target_g "
-                    "WHERE id = ?2 AND status IN ('pending', 'sent', 'running')")
+        db_.prepare(
+               "UPDATE doses SET delivered_g = ?1, error_g = ?1 - target_g "
+               "WHERE id = ?2 AND status IN ('pending', 'sent', 'running')")
             .bind_all(delivered_g, id)
             .run();
         if (db_.changes() == 0) {
@@ -211,17 +215,19 @@ Completion Store::complete_locked(std::uint32_t id, const DoseResult& r) {
         if (same_result(d, r)) return {CompleteOutcome::kSameResult, d};
         // Refused, and kept where an operator will see it: two different outcomes for one dose
         // mean a bug or a unit that reused an id, and feed may be unaccounted for.
-        const std::string text = "dose " + std::to_string(id) + ": second result " + describe(r) +
-                                 " refused; kept " + describe(d);
-        db_.prepare("INSERT INTO events (at, severity, kind, pond, dispenser, dose, text, active) "
-                    "VALUES (?, 'warning', 'dose_result_conflict', ?, ?, ?, ?, 1)")
+        const std::string text =
+            "dose " + std::to_string(id) + ": second result " + describe(r) + " refused; kept " + describe(d);
+        db_.prepare(
+               "INSERT INTO events (at, severity, kind, pond, dispenser, dose, text, active) "
+               "VALUES (?, 'warning', 'dose_result_conflict', ?, ?, ?, ?, 1)")
             .bind_all(r.finished_at_ms, d.pond, d.dispenser, id, text)
             .run();
         txn.commit();
         return {CompleteOutcome::kConflict, d};
     }
-    db_.prepare("UPDATE doses SET status = ?1, delivered_g = ?2, error_g = ?2 - target_g, fault = ?3, "
-                "finished_at = ?4, started_at = coalesce(started_at, ?5) WHERE id = ?6")
+    db_.prepare(
+           "UPDATE doses SET status = ?1, delivered_g = ?2, error_g = ?2 - target_g, fault = ?3, "
+           "finished_at = ?4, started_at = coalesce(started_at, ?5) WHERE id = ?6")
         .bind_all(std::string(to_string(r.status)), r.delivered_g, r.fault, r.finished_at_ms, r.started_at_ms, id)
         .run();
     DoseRecord after = load_dose(id, "doses: complete");
@@ -272,8 +278,8 @@ Page<DoseRecord> Store::list_doses(const DoseFilter& f, std::size_t limit, const
     add_dose_filter(w, f);
     w.add("id < ?", before);
     return locked("doses: list", [&] {
-        sql::Stmt st(db_, std::string("SELECT ") + kDoseColumns + " FROM doses" + w.sql() +
-                              " ORDER BY id DESC LIMIT ?");
+        sql::Stmt st(db_,
+                     std::string("SELECT ") + kDoseColumns + " FROM doses" + w.sql() + " ORDER BY id DESC LIMIT ?");
         st.bind(w.bind(st), static_cast<std::int64_t>(limit + 1));
         Page<DoseRecord> page;
         while (st.step()) {

@@ -60,8 +60,8 @@ public:
         values_.push_back(std::move(v));
     }
     void add_raw(const std::string& clause) { clauses_.push_back(clause); }  // no parameter
-    std::string sql() const;  // "" or " WHERE a AND b"
-    int bind(sql::Stmt& st, int first = 1) const;  // returns the next parameter index
+    std::string sql() const;                                                 // "" or " WHERE a AND b"
+    int bind(sql::Stmt& st, int first = 1) const;                            // returns the next parameter index
 
 private:
     std::vector<std::string> clauses_;

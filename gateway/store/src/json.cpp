@@ -49,8 +49,8 @@ void to_json(nlohmann::json& j, const MealRunRecord& m) {
 }
 
 void to_json(nlohmann::json& j, const ObservationRecord& o) {
-    j = {{"id", o.id},       {"pond", o.pond},   {"zone", opt(o.zone)},
-         {"kind", o.kind},   {"value", o.value}, {"at", time::format_utc_ms(o.at_ms)},
+    j = {{"id", o.id},         {"pond", o.pond},   {"zone", opt(o.zone)},
+         {"kind", o.kind},     {"value", o.value}, {"at", time::format_utc_ms(o.at_ms)},
          {"source", o.source}, {"by", o.by}};
 }
 
@@ -74,8 +74,10 @@ void to_json(nlohmann::json& j, const EventRecord& e) {
 }
 
 void to_json(nlohmann::json& j, const AuditRecord& a) {
-    j = {{"id", a.id},         {"at", time::format_utc_ms(a.at_ms)}, {"user", a.user},     {"role", a.role},
-         {"method", a.method}, {"path", a.path},               {"status", a.status}, {"summary", a.summary}};
+    j = {{"id", a.id},         {"at", time::format_utc_ms(a.at_ms)},
+         {"user", a.user},     {"role", a.role},
+         {"method", a.method}, {"path", a.path},
+         {"status", a.status}, {"summary", a.summary}};
 }
 
 void to_json(nlohmann::json& j, const UserRecord& u) {
@@ -88,12 +90,8 @@ void to_json(nlohmann::json& j, const FeedRow& r) {
 }
 
 void to_json(nlohmann::json& j, const FcrRow& r) {
-    j = {{"pond", r.pond},
-         {"from", r.from_day},  // the API's FCR report speaks farm-local days
-         {"to", r.to_day},
-         {"feed_g", r.feed_g},
-         {"biomass_gain_g", r.biomass_gain_g},
-         {"fcr", opt(r.fcr)}};
+    j = {{"pond", r.pond}, {"from", r.from_day},  // the API's FCR report speaks farm-local days
+         {"to", r.to_day}, {"feed_g", r.feed_g}, {"biomass_gain_g", r.biomass_gain_g}, {"fcr", opt(r.fcr)}};
     if (!r.reason.empty()) j["reason"] = r.reason;
 }
 

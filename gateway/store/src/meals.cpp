@@ -27,7 +27,9 @@ MealRunRecord read_meal(const sql::Stmt& st) {
     m.plan_json = st.col_text(7);
     const std::string status = st.col_text(8);
     auto s = meal_status_from_string(status);
-    if (!s) throw StoreError(ErrorCode::kCorrupt, "meals: meal run " + std::to_string(m.id) + " has status '" + status + "'");
+    if (!s)
+        throw StoreError(ErrorCode::kCorrupt,
+                         "meals: meal run " + std::to_string(m.id) + " has status '" + status + "'");
     m.status = *s;
     m.reason = st.col_text(9);
     m.created_at_ms = st.col_int(10);
@@ -64,11 +66,11 @@ MealClaim Store::claim_meal_run(const NewMealRun& m) {
         sql::Txn txn(db_);
         // The UNIQUE constraint decides, not a read-then-write: a second claim (another thread,
         // or the scheduler again after a restart) finds the row and does not insert.
-        db_.prepare("INSERT INTO meal_runs (pond, meal, local_date, local_time, scheduled_at, planned_g, plan_json, "
-                    "status, created_at, updated_at) VALUES (?,?,?,?,?,?,?,'pending',?8,?8) "
-                    "ON CONFLICT (pond, meal, local_date) DO NOTHING")
-            .bind_all(m.pond, m.meal, m.local_date, m.local_time, m.scheduled_at_ms, m.planned_g, m.plan_json,
-                      m.now_ms)
+        db_.prepare(
+               "INSERT INTO meal_runs (pond, meal, local_date, local_time, scheduled_at, planned_g, plan_json, "
+               "status, created_at, updated_at) VALUES (?,?,?,?,?,?,?,'pending',?8,?8) "
+               "ON CONFLICT (pond, meal, local_date) DO NOTHING")
+            .bind_all(m.pond, m.meal, m.local_date, m.local_time, m.scheduled_at_ms, m.planned_g, m.plan_json, m.now_ms)
             .run();
         MealClaim claim;
         if (db_.changes() == 1) {
@@ -105,9 +107,10 @@ bool Store::set_meal_status(std::int64_t id, MealStatus status, const std::strin
             conflict(what + ": it is " + to_string(current) + " and cannot become " + to_string(status));
         }
         const bool final = is_final(status);
-        db_.prepare("UPDATE meal_runs SET status = ?1, reason = ?2, updated_at = ?3, "
-                    "started_at = CASE WHEN ?1 = 'running' THEN coalesce(started_at, ?3) ELSE started_at END, "
-                    "finished_at = CASE WHEN ?4 THEN ?3 ELSE finished_at END WHERE id = ?5")
+        db_.prepare(
+               "UPDATE meal_runs SET status = ?1, reason = ?2, updated_at = ?3, "
+               "started_at = CASE WHEN ?1 = 'running' THEN coalesce(started_at, ?3) ELSE started_at END, "
+               "finished_at = CASE WHEN ?4 THEN ?3 ELSE finished_at END WHERE id = ?5")
             .bind_all(std::string(to_string(status)), reason, now_ms, final, id)
             .run();
         txn.commit();
@@ -145,8 +148,8 @@ Page<MealRunRecord> Store::list_meal_runs(const MealFilter& f, std::size_t limit
     if (f.status) w.add("m.status = ?", std::string(to_string(*f.status)));
     w.add("m.id < ?", before);
     return locked("meals: list", [&] {
-        sql::Stmt st(db_, std::string("SELECT ") + kMealColumns + " FROM meal_runs m" + w.sql() +
-                              " ORDER BY m.id DESC LIMIT ?");
+        sql::Stmt st(
+            db_, std::string("SELECT ") + kMealColumns + " FROM meal_runs m" + w.sql() + " ORDER BY m.id DESC LIMIT ?");
         st.bind(w.bind(st), static_cast<std::int64_t>(limit + 1));
         Page<MealRunRecord> page;
         while (st.step()) {

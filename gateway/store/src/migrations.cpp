@@ -170,10 +170,9 @@ int migrate(sql::Db& db, int target) {
     if (target < 0) target = latest;
     int version = static_cast<int>(db.query_int("PRAGMA user_version"));
     if (version > target) {
-        throw StoreError(ErrorCode::kSchema,
-                         "store: database schema version " + std::to_string(version) +
-                             " is newer than this build knows (" + std::to_string(latest) +
-                             "); run a newer gateway or restore a matching backup");
+        throw StoreError(ErrorCode::kSchema, "store: database schema version " + std::to_string(version) +
+                                                 " is newer than this build knows (" + std::to_string(latest) +
+                                                 "); run a newer gateway or restore a matching backup");
     }
     for (const Migration& m : migrations()) {
         if (m.version <= version || m.version > target) continue;

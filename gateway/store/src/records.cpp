@@ -12,8 +12,8 @@ using namespace detail;
 namespace {
 const char* const kObservationColumns = "id, pond, zone, kind, value, at, source, by_user";
 ObservationRecord read_observation(const sql::Stmt& st) {
-    return {st.col_int(0), st.col_text(1), st.col_opt_text(2), st.col_text(3), st.col_double(4),
-            st.col_int(5), st.col_text(6), st.col_text(7)};
+    return {st.col_int(0),    st.col_text(1), st.col_opt_text(2), st.col_text(3),
+            st.col_double(4), st.col_int(5),  st.col_text(6),     st.col_text(7)};
 }
 }  // namespace
 
@@ -95,9 +95,8 @@ Page<SamplingRecord> Store::list_samplings(const std::optional<std::string>& pon
                 page.next_cursor = make_cursor("p", page.items.back().id);
                 break;
             }
-            page.items.push_back(
-                {st.col_int(0), st.col_text(1), st.col_int(2), st.col_int(3), st.col_double(4), st.col_text(5),
-                 st.col_text(6)});
+            page.items.push_back({st.col_int(0), st.col_text(1), st.col_int(2), st.col_int(3), st.col_double(4),
+                                  st.col_text(5), st.col_text(6)});
         }
         return page;
     });
@@ -138,10 +137,10 @@ EventRecord Store::add_event(const NewEvent& e) {
     const bool active = e.active.value_or(e.severity != Severity::kInfo);
     return locked("events: add", [&] {
         sql::Txn txn(db_);
-        db_.prepare("INSERT INTO events (at, severity, kind, text, pond, dispenser, dose, active) "
-                    "VALUES (?,?,?,?,?,?,?,?)")
-            .bind_all(e.at_ms, std::string(to_string(e.severity)), e.kind, e.text, e.pond, e.dispenser, e.dose,
-                      active)
+        db_.prepare(
+               "INSERT INTO events (at, severity, kind, text, pond, dispenser, dose, active) "
+               "VALUES (?,?,?,?,?,?,?,?)")
+            .bind_all(e.at_ms, std::string(to_string(e.severity)), e.kind, e.text, e.pond, e.dispenser, e.dose, active)
             .run();
         EventRecord r = load_event(db_, db_.last_insert_rowid());
         txn.commit();
@@ -198,8 +197,8 @@ Page<EventRecord> Store::list_events(const EventFilter& f, std::size_t limit, co
     w.add("at < ?", f.to_ms);
     w.add("id < ?", before);
     return locked("events: list", [&] {
-        sql::Stmt st(db_, std::string("SELECT ") + kEventColumns + " FROM events" + w.sql() +
-                              " ORDER BY id DESC LIMIT ?");
+        sql::Stmt st(db_,
+                     std::string("SELECT ") + kEventColumns + " FROM events" + w.sql() + " ORDER BY id DESC LIMIT ?");
         st.bind(w.bind(st), static_cast<std::int64_t>(limit + 1));
         Page<EventRecord> page;
         while (st.step()) {

@@ -25,9 +25,9 @@ std::int64_t day_number(const std::string& day) {
 }  // namespace
 
 const char* const kDoseCsvColumns[] = {
-    "id",          "created_at", "local_day",  "pond",       "zone",         "dispenser",  "bus",
-    "unit_id",     "meal_run",   "target_g",   "delivered_g", "error_g",     "controller", "status",
-    "fault",       "requested_by", "request_id", "sent_at",   "started_at",   "finished_at", nullptr};
+    "id",      "created_at",   "local_day",  "pond",        "zone",       "dispenser",   "bus",
+    "unit_id", "meal_run",     "target_g",   "delivered_g", "error_g",    "controller",  "status",
+    "fault",   "requested_by", "request_id", "sent_at",     "started_at", "finished_at", nullptr};
 
 std::vector<FeedRow> Store::feed_report(const FeedQuery& q) const {
     check_day(q.from_day, "reports", "from_day");
@@ -63,7 +63,8 @@ std::vector<FcrRow> Store::fcr_report(const std::optional<std::string>& pond) co
     return locked("reports: fcr", [&] {
         // One read transaction: the samplings and the feed sums come from the same snapshot.
         sql::Txn txn(db_, sql::Txn::Kind::kDeferred);
-        sql::Stmt st(db_, "SELECT pond, at, count, abw_g, local_day FROM samplings" + w.sql() + " ORDER BY pond, at, id");
+        sql::Stmt st(db_,
+                     "SELECT pond, at, count, abw_g, local_day FROM samplings" + w.sql() + " ORDER BY pond, at, id");
         w.bind(st);
         struct S {
             std::string pond;
@@ -73,11 +74,12 @@ std::vector<FcrRow> Store::fcr_report(const std::optional<std::string>& pond) co
         };
         std::vector<S> samplings;
         while (st.step()) {
-            samplings.push_back({st.col_text(0), st.col_int(1), static_cast<double>(st.col_int(2)) * st.col_double(3),
-                                 st.col_text(4)});
+            samplings.push_back(
+                {st.col_text(0), st.col_int(1), static_cast<double>(st.col_int(2)) * st.col_double(3), st.col_text(4)});
         }
         sql::Stmt feed(db_, std::string("SELECT total(delivered_g) FROM doses WHERE pond = ? AND finished_at >= ? "
-                                        "AND finished_at < ? AND ") + kFedDoses);
+                                        "AND finished_at < ? AND ") +
+                                kFedDoses);
         std::vector<FcrRow> rows;
         for (std::size_t i = 1; i < samplings.size(); ++i) {
             const S& a = samplings[i - 1];
@@ -121,8 +123,8 @@ void Store::export_doses_csv(const DoseFilter& f, const std::function<void(std::
         // One page per lock: a long export lets dose writes in between pages. Oldest first, and
         // keyed on id, so every row that existed when the export began is written exactly once.
         std::vector<DoseRecord> page = locked("doses: export", [&] {
-            sql::Stmt st(db_, std::string("SELECT ") + kDoseColumns + " FROM doses" + w.sql() +
-                                  " ORDER BY id LIMIT " + std::to_string(kChunk));
+            sql::Stmt st(db_, std::string("SELECT ") + kDoseColumns + " FROM doses" + w.sql() + " ORDER BY id LIMIT " +
+                                  std::to_string(kChunk));
             w.bind(st);
             std::vector<DoseRecord> out;
             while (st.step()) out.push_back(read_dose(st));

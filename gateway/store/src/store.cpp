@@ -119,8 +119,10 @@ std::optional<std::int64_t> parse_cursor(const std::string& cursor, const char* 
               cursor.compare(0, prefix.size(), prefix) == 0;
     std::int64_t v = 0;
     for (std::size_t i = prefix.size(); ok && i < cursor.size(); ++i) {
-        if (cursor[i] < '0' || cursor[i] > '9') ok = false;
-        else v = v * 10 + (cursor[i] - '0');
+        if (cursor[i] < '0' || cursor[i] > '9')
+            ok = false;
+        else
+            v = v * 10 + (cursor[i] - '0');
     }
     if (!ok) invalid(std::string(what) + ": cursor '" + cursor + "' is not one of this list");
     return v;
@@ -149,8 +151,10 @@ std::optional<std::string> parse_text_cursor(const std::string& cursor, const ch
     std::string key;
     for (std::size_t i = prefix.size(); ok && i + 1 < cursor.size(); i += 2) {
         int hi = nibble(cursor[i]), lo = nibble(cursor[i + 1]);
-        if (hi < 0 || lo < 0) ok = false;
-        else key += static_cast<char>(hi * 16 + lo);
+        if (hi < 0 || lo < 0)
+            ok = false;
+        else
+            key += static_cast<char>(hi * 16 + lo);
     }
     if (!ok) invalid(std::string(what) + ": cursor '" + cursor + "' is not one of this list");
     return key;
@@ -188,20 +192,20 @@ std::unique_ptr<Store> Store::open(const std::string& path, const StoreOptions& 
         const int version = static_cast<int>(db.query_int("PRAGMA user_version"));
         const int app_id = static_cast<int>(db.query_int("PRAGMA application_id"));
         if (app_id != 0 && app_id != kApplicationId) {
-            throw StoreError(ErrorCode::kSchema, what + ": not a feeder store (application_id " +
-                                                     std::to_string(app_id) + ")");
+            throw StoreError(ErrorCode::kSchema,
+                             what + ": not a feeder store (application_id " + std::to_string(app_id) + ")");
         }
         if (version > latest_schema_version()) {
-            throw StoreError(ErrorCode::kSchema,
-                             what + ": database schema version " + std::to_string(version) +
-                                 " is newer than this build knows (" + std::to_string(latest_schema_version()) +
-                                 "); run a newer gateway or restore a matching backup");
+            throw StoreError(ErrorCode::kSchema, what + ": database schema version " + std::to_string(version) +
+                                                     " is newer than this build knows (" +
+                                                     std::to_string(latest_schema_version()) +
+                                                     "); run a newer gateway or restore a matching backup");
         }
         if (path != ":memory:" && !path.empty()) {
             const std::string mode = db.query_text("PRAGMA journal_mode = WAL");
             if (mode != "wal") {
-                throw StoreError(ErrorCode::kIo, what + ": cannot use WAL journal here (got '" + mode +
-                                                     "'; a network file system?)");
+                throw StoreError(ErrorCode::kIo,
+                                 what + ": cannot use WAL journal here (got '" + mode + "'; a network file system?)");
             }
         }
         // FULL in WAL mode fsyncs the log on every commit: a committed dose is on disk.
@@ -305,9 +309,10 @@ UserRecord Store::add_user(const std::string& name, const std::string& role, con
         t.bind(1, token_hash);
         if (t.step()) conflict("users: token hash already in use by " + quoted(t.col_text(0)));
         // A revoked name may come back: its row is replaced, the old token stays dead.
-        db_.prepare("INSERT INTO users (name, role, token_hash, created_at, revoked_at) VALUES (?,?,?,?,NULL) "
-                    "ON CONFLICT (name) DO UPDATE SET role = excluded.role, token_hash = excluded.token_hash, "
-                    "created_at = excluded.created_at, revoked_at = NULL")
+        db_.prepare(
+               "INSERT INTO users (name, role, token_hash, created_at, revoked_at) VALUES (?,?,?,?,NULL) "
+               "ON CONFLICT (name) DO UPDATE SET role = excluded.role, token_hash = excluded.token_hash, "
+               "created_at = excluded.created_at, revoked_at = NULL")
             .bind_all(name, role, token_hash, now_ms)
             .run();
         txn.commit();
@@ -326,8 +331,8 @@ std::optional<UserRecord> Store::get_user(const std::string& name) const {
 
 std::optional<UserRecord> Store::user_by_token_hash(const std::string& token_hash) const {
     return locked("users: by token", [&]() -> std::optional<UserRecord> {
-        sql::Stmt st(db_, std::string("SELECT ") + kUserColumns +
-                              " FROM users WHERE token_hash = ? AND revoked_at IS NULL");
+        sql::Stmt st(db_,
+                     std::string("SELECT ") + kUserColumns + " FROM users WHERE token_hash = ? AND revoked_at IS NULL");
         st.bind(1, token_hash);
         if (!st.step()) return std::nullopt;
         return read_user(st);
@@ -383,8 +388,9 @@ void Store::put_kv(const std::string& key, const std::string& value_json, TimeMs
         v.bind(1, value_json);
         if (!v.step() || v.col_int(0) != 1) invalid("kv: value for " + quoted(key) + " is not valid JSON");
         sql::Txn txn(db_);
-        db_.prepare("INSERT INTO kv (key, value, updated_at) VALUES (?,?,?) "
-                    "ON CONFLICT (key) DO UPDATE SET value = excluded.value, updated_at = excluded.updated_at")
+        db_.prepare(
+               "INSERT INTO kv (key, value, updated_at) VALUES (?,?,?) "
+               "ON CONFLICT (key) DO UPDATE SET value = excluded.value, updated_at = excluded.updated_at")
             .bind_all(key, value_json, now_ms)
             .run();
         txn.commit();

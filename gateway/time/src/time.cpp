@@ -60,9 +60,7 @@ std::string to_string(const Date& d) { return date::format("%F", ymd_of(d)); }
 
 std::int64_t days_from_civil(const Date& d) { return date::sys_days{ymd_of(d)}.time_since_epoch().count(); }
 
-Date civil_from_days(std::int64_t days) {
-    return date_of(date::year_month_day{date::sys_days{date::days{days}}});
-}
+Date civil_from_days(std::int64_t days) { return date_of(date::year_month_day{date::sys_days{date::days{days}}}); }
 
 std::int64_t days_between(const Date& a, const Date& b) { return days_from_civil(b) - days_from_civil(a); }
 
@@ -77,9 +75,7 @@ std::optional<LocalTime> parse_local_time(const std::string& s) {
     return LocalTime{h * 60 + m};
 }
 
-std::string to_string(const LocalTime& t) {
-    return date::format("%R", date::sys_seconds{minutes{t.minutes}});
-}
+std::string to_string(const LocalTime& t) { return date::format("%R", date::sys_seconds{minutes{t.minutes}}); }
 
 bool operator==(const UtcTime& a, const UtcTime& b) { return a.unix_s == b.unix_s; }
 bool operator!=(const UtcTime& a, const UtcTime& b) { return !(a == b); }
@@ -125,7 +121,9 @@ std::optional<UtcTime> parse_rfc3339(const std::string& s) {
 
 std::string to_rfc3339(const UtcTime& t) { return date::format("%FT%TZ", sys_of(t)); }
 
-std::string format_utc_ms(TimeMs t_ms) { return date::format("%FT%TZ", date::sys_time<milliseconds>{milliseconds{t_ms}}); }
+std::string format_utc_ms(TimeMs t_ms) {
+    return date::format("%FT%TZ", date::sys_time<milliseconds>{milliseconds{t_ms}});
+}
 
 Zone::Zone() : Zone("UTC") {}
 

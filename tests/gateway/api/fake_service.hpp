@@ -27,10 +27,10 @@ public:
     static constexpr const char* kIntegration = "integration-token";
 
     // ---- test controls
-    std::optional<ApiError> fail_next;         // thrown by the next non-auth, non-audit call
-    std::optional<std::string> crash_next;     // thrown as std::runtime_error
-    json next_cursor = nullptr;                // of every list answer
-    bool created = true;                       // create_manual_dose: a new dose (201) or a repeat (200)
+    std::optional<ApiError> fail_next;      // thrown by the next non-auth, non-audit call
+    std::optional<std::string> crash_next;  // thrown as std::runtime_error
+    json next_cursor = nullptr;             // of every list answer
+    bool created = true;                    // create_manual_dose: a new dose (201) or a repeat (200)
     std::string health_status = "ok";
 
     std::vector<std::string> calls() const {
@@ -86,8 +86,14 @@ public:
 
     // ---- canned shapes (as in openapi.json)
     static json zone() {
-        return {{"id", "z1"}, {"pond", "p1"}, {"name", "North"}, {"rect_m", {{"x", 0}, {"y", 0}, {"w", 20}, {"h", 10}}},
-                {"neighbours", {"z2"}}, {"weight", 0.25}, {"weight_source", "estimate"}, {"override", nullptr},
+        return {{"id", "z1"},
+                {"pond", "p1"},
+                {"name", "North"},
+                {"rect_m", {{"x", 0}, {"y", 0}, {"w", 20}, {"h", 10}}},
+                {"neighbours", {"z2"}},
+                {"weight", 0.25},
+                {"weight_source", "estimate"},
+                {"override", nullptr},
                 {"density_index", 1.1}};
     }
     static json pond() {
@@ -101,36 +107,77 @@ public:
                 {"conditions", {{"do_mg_l", 5.1}, {"temperature_c", 29.5}, {"at", "2024-05-01T06:00:00Z"}}}};
     }
     static json dispenser() {
-        return {{"id", "d1"}, {"pond", "p1"}, {"zone", "z1"}, {"bus", "rs485-0"}, {"unit_id", 1},
-                {"position_m", {{"x", 1}, {"y", 2}}}, {"hopper_capacity_g", 5000}, {"controller", "pid"},
+        return {{"id", "d1"},
+                {"pond", "p1"},
+                {"zone", "z1"},
+                {"bus", "rs485-0"},
+                {"unit_id", 1},
+                {"position_m", {{"x", 1}, {"y", 2}}},
+                {"hopper_capacity_g", 5000},
+                {"controller", "pid"},
                 {"enabled", true},
                 {"state",
-                 {{"online", true}, {"mode", "auto"}, {"dose_state", "idle"}, {"faults", json::array()},
-                  {"hopper_g", 4000}, {"mass_g", 0}, {"flow_g_s", 0}, {"dose_id", nullptr}, {"progress_pct", nullptr},
+                 {{"online", true},
+                  {"mode", "auto"},
+                  {"dose_state", "idle"},
+                  {"faults", json::array()},
+                  {"hopper_g", 4000},
+                  {"mass_g", 0},
+                  {"flow_g_s", 0},
+                  {"dose_id", nullptr},
+                  {"progress_pct", nullptr},
                   {"updated_at", "2024-05-01T06:00:00Z"}}}};
     }
     static json dose() {
-        return {{"id", 7},         {"pond", "p1"},         {"zone", "z1"},           {"dispenser", "d1"},
-                {"meal", nullptr}, {"target_g", 50},       {"delivered_g", nullptr}, {"error_g", nullptr},
-                {"controller", "pid"}, {"status", "pending"}, {"fault", nullptr},     {"requested_by", "op"},
-                {"created_at", "2024-05-01T06:00:00Z"},     {"started_at", nullptr},  {"finished_at", nullptr}};
+        return {{"id", 7},
+                {"pond", "p1"},
+                {"zone", "z1"},
+                {"dispenser", "d1"},
+                {"meal", nullptr},
+                {"target_g", 50},
+                {"delivered_g", nullptr},
+                {"error_g", nullptr},
+                {"controller", "pid"},
+                {"status", "pending"},
+                {"fault", nullptr},
+                {"requested_by", "op"},
+                {"created_at", "2024-05-01T06:00:00Z"},
+                {"started_at", nullptr},
+                {"finished_at", nullptr}};
     }
     static json event() {
-        return {{"id", 3}, {"at", "2024-05-01T06:00:00Z"}, {"severity", "alarm"}, {"kind", "hopper_low"},
-                {"pond", "p1"}, {"dispenser", "d1"}, {"dose", nullptr}, {"text", "hopper low"}, {"active", true},
-                {"acked_by", nullptr}, {"acked_at", nullptr}};
+        return {{"id", 3},
+                {"at", "2024-05-01T06:00:00Z"},
+                {"severity", "alarm"},
+                {"kind", "hopper_low"},
+                {"pond", "p1"},
+                {"dispenser", "d1"},
+                {"dose", nullptr},
+                {"text", "hopper low"},
+                {"active", true},
+                {"acked_by", nullptr},
+                {"acked_at", nullptr}};
     }
     static json job() {
-        return {{"id", 4}, {"dispenser", "d1"}, {"state", "created"}, {"steps", {{{"mass_g", 50}, {"state", "todo"}}}},
-                {"fit", nullptr}, {"created_at", "2024-05-01T06:00:00Z"}, {"by", "op"}};
+        return {{"id", 4},
+                {"dispenser", "d1"},
+                {"state", "created"},
+                {"steps", {{{"mass_g", 50}, {"state", "todo"}}}},
+                {"fit", nullptr},
+                {"created_at", "2024-05-01T06:00:00Z"},
+                {"by", "op"}};
     }
     json page(const json& item) const { return {{"items", {item}}, {"next_cursor", next_cursor}}; }
 
     // ---- Service
     json get_farm() const override {
         note("get_farm");
-        return {{"name", "Farm"}, {"timezone", "Asia/Ho_Chi_Minh"}, {"policies", json::object()},
-                {"feeding_table", json::array()}, {"ponds", {pond()}}, {"dispensers", {dispenser()}}};
+        return {{"name", "Farm"},
+                {"timezone", "Asia/Ho_Chi_Minh"},
+                {"policies", json::object()},
+                {"feeding_table", json::array()},
+                {"ponds", {pond()}},
+                {"dispensers", {dispenser()}}};
     }
     json patch_farm(const json& p, const Principal& who) override {
         note("patch_farm", p, who);
@@ -162,12 +209,18 @@ public:
         return note("clear_zone_override", nullptr, who, id), zone();
     }
     json list_dispensers() const override { return note("list_dispensers"), json::array({dispenser()}); }
-    json get_dispenser(const std::string& id) const override { return note("get_dispenser", nullptr, {}, id), dispenser(); }
-    json add_dispenser(const json& b, const Principal& who) override { return note("add_dispenser", b, who), dispenser(); }
+    json get_dispenser(const std::string& id) const override {
+        return note("get_dispenser", nullptr, {}, id), dispenser();
+    }
+    json add_dispenser(const json& b, const Principal& who) override {
+        return note("add_dispenser", b, who), dispenser();
+    }
     json patch_dispenser(const std::string& id, const json& p, const Principal& who) override {
         return note("patch_dispenser", p, who, id), dispenser();
     }
-    void remove_dispenser(const std::string& id, const Principal& who) override { note("remove_dispenser", nullptr, who, id); }
+    void remove_dispenser(const std::string& id, const Principal& who) override {
+        note("remove_dispenser", nullptr, who, id);
+    }
     json refill_dispenser(const std::string& id, const json& b, const Principal& who) override {
         return note("refill_dispenser", b, who, id), dispenser();
     }
@@ -183,16 +236,29 @@ public:
                   {"water_quality", {{"value", 1}, {"reason", "DO 5.0 mg/L"}}}}},
                 {"reasons", json::array()},
                 {"meals",
-                 {{{"meal", "m1"}, {"time", "06:30"}, {"status", "planned"}, {"reason", nullptr}, {"total_g", 3600},
+                 {{{"meal", "m1"},
+                   {"time", "06:30"},
+                   {"status", "planned"},
+                   {"reason", nullptr},
+                   {"total_g", 3600},
                    {"zones", {{{"zone", "z1"}, {"weight", 0.25}, {"mass_g", 900}}}},
                    {"dispensers", {{{"dispenser", "d1"}, {"zone", "z1"}, {"mass_g", 900}, {"doses", {450, 450}}}}}}}},
                 {"refill_requests", json::array()}};
     }
     json list_meals(const ListQuery& q) const override {
         note_query("list_meals", q);
-        return page({{"id", 11}, {"pond", "p1"}, {"meal", "m1"}, {"date", "2024-05-01"}, {"time", "06:30"},
-                     {"status", "done"}, {"reason", nullptr}, {"planned_g", 3600}, {"delivered_g", 3590},
-                     {"doses", {7}}, {"started_at", "2024-05-01T06:30:00Z"}, {"finished_at", "2024-05-01T06:40:00Z"}});
+        return page({{"id", 11},
+                     {"pond", "p1"},
+                     {"meal", "m1"},
+                     {"date", "2024-05-01"},
+                     {"time", "06:30"},
+                     {"status", "done"},
+                     {"reason", nullptr},
+                     {"planned_g", 3600},
+                     {"delivered_g", 3590},
+                     {"doses", {7}},
+                     {"started_at", "2024-05-01T06:30:00Z"},
+                     {"finished_at", "2024-05-01T06:40:00Z"}});
     }
     json list_doses(const ListQuery& q) const override { return note_query("list_doses", q), page(dose()); }
     json get_dose(std::uint32_t id) const override { return note("get_dose", nullptr, {}, std::to_string(id)), dose(); }
@@ -220,15 +286,23 @@ public:
     }
     json list_audit(const ListQuery& q) const override {
         note_query("list_audit", q);
-        return page({{"id", 1}, {"at", "2024-05-01T06:00:00Z"}, {"user", "op"}, {"role", "operator"}, {"method", "POST"},
-                     {"path", "/api/v1/doses"}, {"status", 201}, {"summary", "{}"}});
+        return page({{"id", 1},
+                     {"at", "2024-05-01T06:00:00Z"},
+                     {"user", "op"},
+                     {"role", "operator"},
+                     {"method", "POST"},
+                     {"path", "/api/v1/doses"},
+                     {"status", 201},
+                     {"summary", "{}"}});
     }
     void audit(const Principal& who, const std::string& method, const std::string& path, int status,
                const std::string& summary) override {
         std::lock_guard<std::mutex> l(mu_);
         audits_.push_back({who.user, who.role, method, path, status, summary});
     }
-    json list_calibration_jobs(const ListQuery& q) const override { return note_query("list_calibration_jobs", q), page(job()); }
+    json list_calibration_jobs(const ListQuery& q) const override {
+        return note_query("list_calibration_jobs", q), page(job());
+    }
     json get_calibration_job(std::int64_t id) const override {
         return note("get_calibration_job", nullptr, {}, std::to_string(id)), job();
     }
@@ -244,8 +318,13 @@ public:
     }
     json report_fcr(const std::optional<std::string>& p) const override {
         note("report_fcr", nullptr, {}, p.value_or(""));
-        return {{"items", {{{"pond", "p1"}, {"from", "2024-04-01"}, {"to", "2024-05-01"}, {"feed_g", 100000},
-                            {"biomass_gain_g", 80000}, {"fcr", 1.25}}}}};
+        return {{"items",
+                 {{{"pond", "p1"},
+                   {"from", "2024-04-01"},
+                   {"to", "2024-05-01"},
+                   {"feed_g", 100000},
+                   {"biomass_gain_g", 80000},
+                   {"fcr", 1.25}}}}};
     }
     std::string export_doses_csv(const ListQuery& q) const override {
         note_query("export_doses_csv", q);
@@ -263,13 +342,16 @@ public:
         return std::nullopt;
     }
     json list_users() const override {
-        return note("list_users"), json::array({{{"name", "ada"}, {"role", "admin"}, {"created_at", "2024-05-01T06:00:00Z"}}});
+        return note("list_users"),
+               json::array({{{"name", "ada"}, {"role", "admin"}, {"created_at", "2024-05-01T06:00:00Z"}}});
     }
     json create_user(const json& b, const Principal& who) override {
         note("create_user", b, who);
         return {{"name", b.value("name", "")}, {"role", b.value("role", "")}, {"token", "t0ken"}};
     }
-    void remove_user(const std::string& name, const Principal& who) override { note("remove_user", nullptr, who, name); }
+    void remove_user(const std::string& name, const Principal& who) override {
+        note("remove_user", nullptr, who, name);
+    }
     json health() const override {
         note("health");
         return {{"status", health_status}, {"checks", {{"store", "ok"}, {"dds", "ok"}, {"buses", json::object()}}}};
@@ -295,12 +377,17 @@ public:
 
 private:
     static json observation() {
-        return {{"id", 5}, {"pond", "p1"}, {"zone", nullptr}, {"kind", "do_mg_l"}, {"value", 5.1},
-                {"at", "2024-05-01T06:00:00Z"}, {"source", "probe"}, {"by", "erp"}};
+        return {{"id", 5},           {"pond", "p1"}, {"zone", nullptr},
+                {"kind", "do_mg_l"}, {"value", 5.1}, {"at", "2024-05-01T06:00:00Z"},
+                {"source", "probe"}, {"by", "erp"}};
     }
     json get_farm_unrecorded() const {
-        return {{"name", "Farm"}, {"timezone", "Asia/Ho_Chi_Minh"}, {"policies", json::object()},
-                {"feeding_table", json::array()}, {"ponds", {pond()}}, {"dispensers", {dispenser()}}};
+        return {{"name", "Farm"},
+                {"timezone", "Asia/Ho_Chi_Minh"},
+                {"policies", json::object()},
+                {"feeding_table", json::array()},
+                {"ponds", {pond()}},
+                {"dispensers", {dispenser()}}};
     }
     // Records a call, then throws if told to: the record shows the service was reached.
     int note(const std::string& name, const json& body = nullptr, const std::optional<Principal>& who = {},

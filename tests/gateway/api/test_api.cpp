@@ -25,7 +25,8 @@ Request req(const std::string& method, const std::string& target, const std::str
 json problem_of(const Response& r) {
     EXPECT_EQ(r.content_type, "application/problem+json");
     json p = json::parse(r.body);
-    for (const char* k : {"type", "title", "status", "detail", "instance"}) EXPECT_TRUE(p.contains(k)) << k << " in " << r.body;
+    for (const char* k : {"type", "title", "status", "detail", "instance"})
+        EXPECT_TRUE(p.contains(k)) << k << " in " << r.body;
     EXPECT_EQ(p.value("status", 0), r.status);
     return p;
 }
@@ -63,7 +64,8 @@ TEST_F(ApiTest, BodyFieldErrorsNameThePointerAndSkipTheService) {
 }
 
 TEST_F(ApiTest, NestedFieldPointers) {
-    const Response r = api.handle(req("PATCH", "/api/v1/ponds/p1", R"({"meals":[{"time":"06:30","share":0.3},{"time":"25:00","share":2}]})"));
+    const Response r = api.handle(
+        req("PATCH", "/api/v1/ponds/p1", R"({"meals":[{"time":"06:30","share":0.3},{"time":"25:00","share":2}]})"));
     ASSERT_EQ(r.status, 400);
     const json p = problem_of(r);
     std::set<std::string> pointers;
@@ -152,10 +154,10 @@ TEST_F(ApiTest, WrongContentTypeIs415) {
                              "Application/JSON; charset=utf-8"))
                   .status,
               200);
-    EXPECT_EQ(api.handle(req("PATCH", "/api/v1/farm", R"({"name":"x"})", FakeService::kAdmin,
-                             "application/merge-patch+json"))
-                  .status,
-              200);
+    EXPECT_EQ(
+        api.handle(req("PATCH", "/api/v1/farm", R"({"name":"x"})", FakeService::kAdmin, "application/merge-patch+json"))
+            .status,
+        200);
     EXPECT_EQ(api.handle(req("POST", "/api/v1/stop-all", R"({"reason":"x"})", FakeService::kAdmin,
                              "application/merge-patch+json"))
                   .status,
@@ -253,18 +255,12 @@ TEST_F(ApiTest, QueryValuesAreChecked) {
     struct Bad {
         std::string target, parameter;
     } bad[] = {
-        {"/api/v1/doses?limit=abc", "limit"},
-        {"/api/v1/doses?limit=", "limit"},
-        {"/api/v1/doses?status=done", "status"},
-        {"/api/v1/doses?from=yesterday", "from"},
-        {"/api/v1/doses?to=2024-13-01", "to"},
-        {"/api/v1/doses?pnd=p1", "pnd"},
-        {"/api/v1/doses?pond=p1&pond=p2", "pond"},
-        {"/api/v1/events?active=yes", "active"},
-        {"/api/v1/reports/feed?group=day", "group"},
-        {"/api/v1/plans?pond=p1", "date"},
-        {"/api/v1/plans?date=2024-05-01", "pond"},
-        {"/api/v1/farm?verbose=1", "verbose"},
+        {"/api/v1/doses?limit=abc", "limit"},        {"/api/v1/doses?limit=", "limit"},
+        {"/api/v1/doses?status=done", "status"},     {"/api/v1/doses?from=yesterday", "from"},
+        {"/api/v1/doses?to=2024-13-01", "to"},       {"/api/v1/doses?pnd=p1", "pnd"},
+        {"/api/v1/doses?pond=p1&pond=p2", "pond"},   {"/api/v1/events?active=yes", "active"},
+        {"/api/v1/reports/feed?group=day", "group"}, {"/api/v1/plans?pond=p1", "date"},
+        {"/api/v1/plans?date=2024-05-01", "pond"},   {"/api/v1/farm?verbose=1", "verbose"},
     };
     for (const auto& b : bad) {
         SCOPED_TRACE(b.target);
@@ -279,8 +275,9 @@ TEST_F(ApiTest, QueryValuesAreChecked) {
 }
 
 TEST_F(ApiTest, ListQueryCarriesFiltersAndClampedLimit) {
-    ASSERT_EQ(api.handle(req("GET", "/api/v1/doses?pond=p1&zone=z1&dispenser=d1&status=running&meal=11"
-                                    "&from=2024-05-01&to=2024-05-02T00:00:00Z&cursor=c1"))
+    ASSERT_EQ(api.handle(req("GET",
+                             "/api/v1/doses?pond=p1&zone=z1&dispenser=d1&status=running&meal=11"
+                             "&from=2024-05-01&to=2024-05-02T00:00:00Z&cursor=c1"))
                   .status,
               200);
     ListQuery q = fake.last_query();
@@ -328,8 +325,8 @@ TEST_F(ApiTest, NextPageLinkKeepsTheFilters) {
 // ---- answers ------------------------------------------------------------------------------------------
 TEST_F(ApiTest, RepeatedDoseRequestIs200WithLocation) {
     fake.created = false;
-    const Response r = api.handle(req("POST", "/api/v1/doses", R"({"dispenser":"d1","target_g":50,"request_id":"r-1"})",
-                                      FakeService::kOperator));
+    const Response r = api.handle(
+        req("POST", "/api/v1/doses", R"({"dispenser":"d1","target_g":50,"request_id":"r-1"})", FakeService::kOperator));
     EXPECT_EQ(r.status, 200);
     EXPECT_EQ(r.header("Location"), "/api/v1/doses/7");
     EXPECT_EQ(json::parse(r.body)["id"], 7);
@@ -351,8 +348,8 @@ TEST_F(ApiTest, NewUserTokenIsNotCached) {
 }
 
 TEST_F(ApiTest, CsvExport) {
-    const Response r = api.handle(req("GET", "/api/v1/export/doses.csv?from=2024-05-01&to=2024-05-02", "",
-                                      FakeService::kViewer));
+    const Response r =
+        api.handle(req("GET", "/api/v1/export/doses.csv?from=2024-05-01&to=2024-05-02", "", FakeService::kViewer));
     EXPECT_EQ(r.status, 200);
     EXPECT_EQ(r.content_type, "text/csv; charset=utf-8");
     EXPECT_EQ(r.body.substr(0, 3), "id,");

@@ -117,11 +117,14 @@ TEST(JsonSchema, SubsetKeywords) {
                       {"d", {{"type", "string"}, {"format", "date-time"}}},
                       {"e", {{"oneOf", {{{"type", "integer"}}, {{"type", "null"}}}}}},
                       {"f", {{"type", "string"}, {"pattern", "^[a-z]+$"}}}}}};
-    EXPECT_TRUE(validate_schema(root, s, {{"a", 1}, {"b", nullptr}, {"c", {"x"}}, {"d", "2024-05-01T06:00:00Z"},
-                                          {"e", nullptr}, {"f", "abc"}})
-                    .empty());
-    auto errs = validate_schema(root, s, {{"a", -1}, {"b", "long"}, {"c", json::array()}, {"d", "2024-05-01"},
-                                          {"e", 1.5}, {"f", "ABC"}, {"g", 0}});
+    EXPECT_TRUE(
+        validate_schema(
+            root, s,
+            {{"a", 1}, {"b", nullptr}, {"c", {"x"}}, {"d", "2024-05-01T06:00:00Z"}, {"e", nullptr}, {"f", "abc"}})
+            .empty());
+    auto errs = validate_schema(
+        root, s,
+        {{"a", -1}, {"b", "long"}, {"c", json::array()}, {"d", "2024-05-01"}, {"e", 1.5}, {"f", "ABC"}, {"g", 0}});
     std::set<std::string> ptrs;
     for (const auto& e : errs) ptrs.insert(e.pointer);
     EXPECT_EQ(ptrs, (std::set<std::string>{"/a", "/b", "/c", "/d", "/e", "/f", "/g"}));

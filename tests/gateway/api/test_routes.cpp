@@ -20,7 +20,7 @@ struct Case {
     std::string body;    // "" = none
     const char* token;   // the role of the happy path; nullptr = none
     int status;
-    std::string call;    // the service call it makes; "" = none
+    std::string call;  // the service call it makes; "" = none
 };
 
 std::vector<Case> cases() {
@@ -36,7 +36,8 @@ std::vector<Case> cases() {
         {"GET", "/api/v1/ponds/{pond}", "/api/v1/ponds/p1", "", V, 200, "get_pond"},
         {"PATCH", "/api/v1/ponds/{pond}", "/api/v1/ponds/p1", R"({"area_m2":2100,"stock":{"count":90000}})", A, 200,
          "patch_pond"},
-        {"POST", "/api/v1/ponds/{pond}/pause", "/api/v1/ponds/p1/pause", R"({"reason":"harvest"})", O, 200, "pause_pond"},
+        {"POST", "/api/v1/ponds/{pond}/pause", "/api/v1/ponds/p1/pause", R"({"reason":"harvest"})", O, 200,
+         "pause_pond"},
         {"POST", "/api/v1/ponds/{pond}/resume", "/api/v1/ponds/p1/resume", "", O, 200, "resume_pond"},
         {"POST", "/api/v1/ponds/{pond}/samplings", "/api/v1/ponds/p1/samplings", R"({"count":50,"abw_g":5.5})", I, 201,
          "post_sampling"},
@@ -50,7 +51,8 @@ std::vector<Case> cases() {
          R"({"id":"d9","pond":"p1","zone":"z1","bus":"rs485-0","unit_id":9,"hopper_capacity_g":5000})", A, 201,
          "add_dispenser"},
         {"GET", "/api/v1/dispensers/{id}", "/api/v1/dispensers/d1", "", V, 200, "get_dispenser"},
-        {"PATCH", "/api/v1/dispensers/{id}", "/api/v1/dispensers/d1", R"({"enabled":false})", A, 200, "patch_dispenser"},
+        {"PATCH", "/api/v1/dispensers/{id}", "/api/v1/dispensers/d1", R"({"enabled":false})", A, 200,
+         "patch_dispenser"},
         {"DELETE", "/api/v1/dispensers/{id}", "/api/v1/dispensers/d1", "", A, 204, "remove_dispenser"},
         {"POST", "/api/v1/dispensers/{id}/refill", "/api/v1/dispensers/d1/refill", "", O, 200, "refill_dispenser"},
         {"GET", "/api/v1/plans", "/api/v1/plans?pond=p1&date=2024-05-01", "", V, 200, "get_plan"},
@@ -61,17 +63,18 @@ std::vector<Case> cases() {
         {"GET", "/api/v1/doses/{id}", "/api/v1/doses/7", "", V, 200, "get_dose"},
         {"POST", "/api/v1/stop-all", "/api/v1/stop-all", R"({"reason":"storm"})", O, 200, "stop_all"},
         {"GET", "/api/v1/observations", "/api/v1/observations?kind=do_mg_l", "", V, 200, "list_observations"},
-        {"POST", "/api/v1/observations", "/api/v1/observations", R"({"pond":"p1","kind":"do_mg_l","value":5.1})", I, 201,
-         "post_observation"},
+        {"POST", "/api/v1/observations", "/api/v1/observations", R"({"pond":"p1","kind":"do_mg_l","value":5.1})", I,
+         201, "post_observation"},
         {"GET", "/api/v1/events", "/api/v1/events?active=true", "", V, 200, "list_events"},
         {"POST", "/api/v1/events/{id}/ack", "/api/v1/events/3/ack", "", O, 200, "ack_event"},
         {"GET", "/api/v1/audit", "/api/v1/audit?from=2024-05-01", "", A, 200, "list_audit"},
-        {"GET", "/api/v1/calibration-jobs", "/api/v1/calibration-jobs?dispenser=d1", "", V, 200, "list_calibration_jobs"},
+        {"GET", "/api/v1/calibration-jobs", "/api/v1/calibration-jobs?dispenser=d1", "", V, 200,
+         "list_calibration_jobs"},
         {"POST", "/api/v1/calibration-jobs", "/api/v1/calibration-jobs", R"({"dispenser":"d1","masses_g":[50,100]})", O,
          201, "create_calibration_job"},
         {"GET", "/api/v1/calibration-jobs/{id}", "/api/v1/calibration-jobs/4", "", V, 200, "get_calibration_job"},
-        {"POST", "/api/v1/calibration-jobs/{id}/actions", "/api/v1/calibration-jobs/4/actions", R"({"action":"next"})", O,
-         200, "calibration_action"},
+        {"POST", "/api/v1/calibration-jobs/{id}/actions", "/api/v1/calibration-jobs/4/actions", R"({"action":"next"})",
+         O, 200, "calibration_action"},
         {"GET", "/api/v1/reports/feed", "/api/v1/reports/feed?from=2024-05-01&to=2024-05-07&group=zone", "", V, 200,
          "report_feed"},
         {"GET", "/api/v1/reports/fcr", "/api/v1/reports/fcr?pond=p1", "", V, 200, "report_fcr"},

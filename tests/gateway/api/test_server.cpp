@@ -98,11 +98,14 @@ protected:
 
     beast::error_code connect(beast::tcp_stream& s) {
         s.expires_after(10s);
-        return await(client, [&](auto h) { s.async_connect(tcp::endpoint(net::ip::make_address("127.0.0.1"), server->port()), h); });
+        return await(client, [&](auto h) {
+            s.async_connect(tcp::endpoint(net::ip::make_address("127.0.0.1"), server->port()), h);
+        });
     }
 
     using Ws = websocket::stream<beast::tcp_stream>;
-    std::unique_ptr<Ws> open_stream(const std::string& target, beast::error_code& ec, http::response<http::string_body>* res = nullptr) {
+    std::unique_ptr<Ws> open_stream(const std::string& target, beast::error_code& ec,
+                                    http::response<http::string_body>* res = nullptr) {
         auto ws = std::make_unique<Ws>(client);
         ec = connect(beast::get_lowest_layer(*ws));
         if (ec) return ws;
@@ -119,7 +122,8 @@ protected:
 
     std::string read_text(Ws& ws, beast::error_code& ec, std::chrono::milliseconds limit = 10s) {
         beast::flat_buffer b;
-        ec = await(client, [&](auto h) { ws.async_read(b, h); }, limit);
+        ec = await(
+            client, [&](auto h) { ws.async_read(b, h); }, limit);
         return beast::buffers_to_string(b.data());
     }
 

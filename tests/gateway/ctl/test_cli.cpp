@@ -16,9 +16,17 @@ using namespace feeder::ctl::test;
 namespace {
 
 json dose_json(int id, const std::string& status, json delivered = nullptr) {
-    return {{"id", id},          {"pond", "p1"},       {"zone", "z1"},         {"dispenser", "d1"},
-            {"meal", nullptr},   {"target_g", 120},    {"delivered_g", delivered}, {"error_g", nullptr},
-            {"controller", "p"}, {"status", status},   {"fault", nullptr}};
+    return {{"id", id},
+            {"pond", "p1"},
+            {"zone", "z1"},
+            {"dispenser", "d1"},
+            {"meal", nullptr},
+            {"target_g", 120},
+            {"delivered_g", delivered},
+            {"error_g", nullptr},
+            {"controller", "p"},
+            {"status", status},
+            {"fault", nullptr}};
 }
 
 std::string header(const Call& c, const std::string& name) { return header_value(c.headers, name); }
@@ -131,7 +139,8 @@ TEST(CtlCli, StatusReadsFarmPondsAndDispensers) {
     r.gateway.answers = {
         answer({{"name", "Farm A"}, {"timezone", "UTC"}}),
         answer({{"items", json::array({{{"id", "p1"}, {"name", "N"}, {"paused", true}}})}, {"next_cursor", nullptr}}),
-        answer(json::array({{{"id", "d1"}, {"pond", "p1"}, {"zone", "z1"}, {"state", {{"online", true}, {"hopper_g", 500}}}}})),
+        answer(json::array(
+            {{{"id", "d1"}, {"pond", "p1"}, {"zone", "z1"}, {"state", {{"online", true}, {"hopper_g", 500}}}}})),
     };
     EXPECT_EQ(r.run({"status"}), 0) << r.err;
     ASSERT_EQ(r.gateway.calls.size(), 3u);
@@ -229,8 +238,9 @@ TEST(CtlCli, DoseWaitPollsUntilDeliveredAndShowsProgress) {
     EXPECT_EQ(r.call(2).target, "/api/v1/dispensers/d1");
     EXPECT_EQ(r.sleeps.size(), 3u);
     EXPECT_EQ(r.sleeps[0], std::chrono::milliseconds(200));
-    EXPECT_EQ(r.err, "dose 42: pending\ndose 42: running 50% of 120.0 g\ndose 42: running 90% of 120.0 g\n"
-                     "dose 42: delivered, 119.8 of 120.0 g\n");
+    EXPECT_EQ(r.err,
+              "dose 42: pending\ndose 42: running 50% of 120.0 g\ndose 42: running 90% of 120.0 g\n"
+              "dose 42: delivered, 119.8 of 120.0 g\n");
     EXPECT_NE(r.out.find("delivered 119.8 g"), std::string::npos) << r.out;
 }
 
@@ -265,7 +275,8 @@ TEST(CtlCli, DoseWaitGivesUpAfterTheWaitTimeout) {
     r.gateway.handler = [](const Call& c) {
         return c.method == "POST" ? answer(dose_json(42, "pending"), 201) : answer(dose_json(42, "pending"));
     };
-    EXPECT_EQ(r.run({"dose", "--dispenser", "d1", "--grams", "120", "--wait", "--poll", "2", "--wait-timeout", "10"}), 5);
+    EXPECT_EQ(r.run({"dose", "--dispenser", "d1", "--grams", "120", "--wait", "--poll", "2", "--wait-timeout", "10"}),
+              5);
     EXPECT_EQ(r.sleeps.size(), 5u);  // 5 polls of 2 s
     EXPECT_NE(r.err.find("did not end within 10 s (--wait-timeout)"), std::string::npos) << r.err;
 }
@@ -295,8 +306,7 @@ TEST(CtlCli, PlanAndMealsQueries) {
     Runner r;
     r.now = 1797117600;  // 2026-12-12T23:20:00Z: already the 13th in Ho Chi Minh City (UTC+7)
     r.gateway.answers = {answer({{"pond", "p 1"}, {"date", "2026-03-01"}, {"meals", json::array()}}),
-                         answer({{"name", "F"}, {"timezone", "Asia/Ho_Chi_Minh"}}),
-                         answer({{"pond", "p1"}}),
+                         answer({{"name", "F"}, {"timezone", "Asia/Ho_Chi_Minh"}}), answer({{"pond", "p1"}}),
                          answer({{"items", json::array()}, {"next_cursor", nullptr}})};
     EXPECT_EQ(r.run({"plan", "--pond", "p 1", "--date", "2026-03-01"}), 0) << r.err;
     EXPECT_EQ(r.call(0).target, "/api/v1/plans?pond=p%201&date=2026-03-01");
@@ -432,16 +442,23 @@ TEST(CtlCli, StopAllAsksUnlessYes) {
 
 TEST(CtlCli, ObserveBody) {
     Runner r;
-    r.gateway.answers = {answer({{"id", 17}, {"pond", "p1"}, {"zone", "z2"}, {"kind", "tray_leftover_pct"},
-                                 {"value", 12.5}, {"at", "2026-03-01T07:00:00Z"}},
+    r.gateway.answers = {answer({{"id", 17},
+                                 {"pond", "p1"},
+                                 {"zone", "z2"},
+                                 {"kind", "tray_leftover_pct"},
+                                 {"value", 12.5},
+                                 {"at", "2026-03-01T07:00:00Z"}},
                                 201),
                          answer({{"id", 18}}, 201)};
     EXPECT_EQ(r.run({"observe", "--pond", "p1", "--zone", "z2", "--kind", "tray_leftover_pct", "--value", "12.5"}), 0)
         << r.err;
     EXPECT_EQ(r.call(0).target, "/api/v1/observations");
-    EXPECT_EQ(r.call(0).body_json(), json({{"pond", "p1"}, {"zone", "z2"}, {"kind", "tray_leftover_pct"}, {"value", 12.5}}));
+    EXPECT_EQ(r.call(0).body_json(),
+              json({{"pond", "p1"}, {"zone", "z2"}, {"kind", "tray_leftover_pct"}, {"value", 12.5}}));
     EXPECT_EQ(r.out, "observation 17: pond p1 zone z2 tray_leftover_pct = 12.50 at 2026-03-01T07:00:00Z\n");
-    EXPECT_EQ(r.run({"observe", "--pond", "p1", "--kind", "do_mg_l", "--value", "4.2", "--at", "2026-03-01T05:00:00+07:00"}), 0);
+    EXPECT_EQ(
+        r.run({"observe", "--pond", "p1", "--kind", "do_mg_l", "--value", "4.2", "--at", "2026-03-01T05:00:00+07:00"}),
+        0);
     EXPECT_FALSE(r.call(1).body_json().contains("zone"));
     EXPECT_EQ(r.call(1).body_json()["at"], "2026-03-01T05:00:00+07:00");
     EXPECT_EQ(r.run({"observe", "--pond", "p1", "--kind", "do_mg_l", "--value", "4.2", "--at", "5am"}), 1);
@@ -449,9 +466,12 @@ TEST(CtlCli, ObserveBody) {
 
 TEST(CtlCli, EventsAndAck) {
     Runner r;
-    r.gateway.answers = {answer({{"items", json::array()}, {"next_cursor", nullptr}}),
-                         answer({{"id", 9}, {"severity", "alarm"}, {"kind", "jam"}, {"text", "auger jammed"},
-                                 {"acked_by", "ana"}, {"acked_at", "t"}})};
+    r.gateway.answers = {answer({{"items", json::array()}, {"next_cursor", nullptr}}), answer({{"id", 9},
+                                                                                               {"severity", "alarm"},
+                                                                                               {"kind", "jam"},
+                                                                                               {"text", "auger jammed"},
+                                                                                               {"acked_by", "ana"},
+                                                                                               {"acked_at", "t"}})};
     EXPECT_EQ(r.run({"events", "--active", "--limit", "10"}), 0) << r.err;
     EXPECT_EQ(r.call(0).target, "/api/v1/events?active=true&limit=10");
     EXPECT_EQ(r.run({"ack", "9"}), 0) << r.err;
@@ -481,11 +501,12 @@ TEST(CtlCli, ExitCodesOfServerErrorsAndConnectionFailures) {
     EXPECT_EQ(r.run({"plan", "--pond", "p9"}), 2);
 
     r.gateway.handler = [](const Call&) -> HttpResult {
-        throw ConnectionError("cannot connect to 127.0.0.1:8080: Connection refused — is feeder-gateway running? (--url)",
-                              false);
+        throw ConnectionError(
+            "cannot connect to 127.0.0.1:8080: Connection refused — is feeder-gateway running? (--url)", false);
     };
     EXPECT_EQ(r.run({"status"}), 4);
-    EXPECT_EQ(r.err, "feederctl: cannot connect to 127.0.0.1:8080: Connection refused — is feeder-gateway running? (--url)\n");
+    EXPECT_EQ(r.err,
+              "feederctl: cannot connect to 127.0.0.1:8080: Connection refused — is feeder-gateway running? (--url)\n");
 }
 
 TEST(CtlCli, MalformedFieldTypesFromTheGatewayDoNotCrash) {

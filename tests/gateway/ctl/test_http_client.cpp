@@ -79,7 +79,8 @@ private:
             const auto end = received_.find("\r\n\r\n");
             if (end != std::string::npos && need == std::string::npos) {
                 std::string head = received_.substr(0, end);
-                std::transform(head.begin(), head.end(), head.begin(), [](unsigned char ch) { return std::tolower(ch); });
+                std::transform(head.begin(), head.end(), head.begin(),
+                               [](unsigned char ch) { return std::tolower(ch); });
                 const auto cl = head.find("\r\ncontent-length:");
                 need = end + 4 + (cl == std::string::npos ? 0 : std::stoul(head.substr(cl + 17)));
             }
@@ -148,8 +149,9 @@ struct ClosedPort {
 
 TEST(CtlHttpClient, SendsRequestLineHostAuthorizationContentTypeAndBody) {
     const std::string body = R"({"dose":{"id":42,"dispenser":"d1","target_g":120,"status":"pending"},"created":true})";
-    const std::string created = "HTTP/1.1 201 Created\r\nContent-Type: application/json\r\nContent-Length: " + std::to_string(body.size()) +
-              "\r\nConnection: close\r\n\r\n" + body;
+    const std::string created =
+        "HTTP/1.1 201 Created\r\nContent-Type: application/json\r\nContent-Length: " + std::to_string(body.size()) +
+        "\r\nConnection: close\r\n\r\n" + body;
     OneShotServer server(created);
     const std::string sent = R"({"dispenser":"d1","target_g":120.0})";
     const HttpResult r = request(server.endpoint(), "POST", "/api/v1/doses", sent,
@@ -171,7 +173,8 @@ TEST(CtlHttpClient, SendsRequestLineHostAuthorizationContentTypeAndBody) {
 }
 
 TEST(CtlHttpClient, FeederctlEndToEndSendsTheDoseWithToken) {
-    const std::string body = R"({"dose":{"id":42,"pond":"p1","zone":"z1","dispenser":"d1","target_g":120,"status":"pending"},"created":true})";
+    const std::string body =
+        R"({"dose":{"id":42,"pond":"p1","zone":"z1","dispenser":"d1","target_g":120,"status":"pending"},"created":true})";
     OneShotServer server("HTTP/1.1 201 Created\r\nContent-Type: application/json\r\nContent-Length: " +
                          std::to_string(body.size()) + "\r\n\r\n" + body);
     test::Runner runner;
@@ -193,8 +196,9 @@ TEST(CtlHttpClient, ProblemJson400IsAResultAndRenderedWithExitTwo) {
     const std::string problem =
         R"({"type":"about:blank","title":"Invalid request","status":400,"detail":"target_g is out of range",)"
         R"("errors":[{"pointer":"/target_g","detail":"must be at most 2000"}]})";
-    const std::string response = "HTTP/1.1 400 Bad Request\r\nContent-Type: application/problem+json\r\nContent-Length: " +
-                                 std::to_string(problem.size()) + "\r\n\r\n" + problem;
+    const std::string response =
+        "HTTP/1.1 400 Bad Request\r\nContent-Type: application/problem+json\r\nContent-Length: " +
+        std::to_string(problem.size()) + "\r\n\r\n" + problem;
     {
         OneShotServer server(response);
         const HttpResult r = request(server.endpoint(), "POST", "/api/v1/doses", "{}", {}, 5s);

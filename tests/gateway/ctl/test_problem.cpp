@@ -17,7 +17,8 @@ TEST(CtlProblem, ExitCodePerStatusClass) {
 }
 
 TEST(CtlProblem, TitleDetailAndEveryFieldError) {
-    HttpResult r{400, "application/problem+json; charset=utf-8",
+    HttpResult r{400,
+                 "application/problem+json; charset=utf-8",
                  R"({"type":"about:blank","title":"Invalid request","status":400,"detail":"2 fields are wrong",
                      "errors":[{"pointer":"/target_g","detail":"must be at most 2000"},
                                {"pointer":"/dispenser","detail":"unknown dispenser d9"}]})",
@@ -29,7 +30,8 @@ TEST(CtlProblem, TitleDetailAndEveryFieldError) {
 }
 
 TEST(CtlProblem, ProblemWithoutDetailOrTitle) {
-    EXPECT_EQ(render_problem({409, "application/problem+json", R"({"title":"Conflict"})", {}}), "feederctl: Conflict\n");
+    EXPECT_EQ(render_problem({409, "application/problem+json", R"({"title":"Conflict"})", {}}),
+              "feederctl: Conflict\n");
     EXPECT_EQ(render_problem({404, "application/problem+json", R"({"detail":"no pond p9"})", {}}),
               "feederctl: HTTP 404 Not Found: no pond p9\n");
 }
@@ -40,8 +42,10 @@ TEST(CtlProblem, ProblemSentAsPlainJsonIsStillReadAsOne) {
 }
 
 TEST(CtlProblem, NonProblemBodies) {
-    EXPECT_EQ(render_problem({502, "text/plain", "upstream down\nmore", {}}), "feederctl: HTTP 502 Bad Gateway: upstream down\n");
-    EXPECT_EQ(render_problem({502, "text/html", "<html><body>Bad</body></html>", {}}), "feederctl: HTTP 502 Bad Gateway\n");
+    EXPECT_EQ(render_problem({502, "text/plain", "upstream down\nmore", {}}),
+              "feederctl: HTTP 502 Bad Gateway: upstream down\n");
+    EXPECT_EQ(render_problem({502, "text/html", "<html><body>Bad</body></html>", {}}),
+              "feederctl: HTTP 502 Bad Gateway\n");
     EXPECT_EQ(render_problem({500, "", "", {}}), "feederctl: HTTP 500 Internal Server Error\n");
     EXPECT_EQ(render_problem({500, "application/problem+json", "{not json", {}}),
               "feederctl: HTTP 500 Internal Server Error: {not json\n");
@@ -55,24 +59,30 @@ TEST(CtlProblem, RedirectNamesTheLocationAndIsNotFollowed) {
 }
 
 TEST(CtlProblem, ServerTextCannotDriveTheTerminal) {
-    const std::string s = render_problem(
-        {400, "application/problem+json", "{\"title\":\"Bad\\u001b[31m\",\"detail\":\"x\\ny\"}", {}});
+    const std::string s =
+        render_problem({400, "application/problem+json", "{\"title\":\"Bad\\u001b[31m\",\"detail\":\"x\\ny\"}", {}});
     EXPECT_EQ(s, "feederctl: Bad?[31m: x y\n");
 }
 
 TEST(CtlProblem, ParameterErrorsAndRetryAfter) {
-    HttpResult r{400, "application/problem+json",
-                 R"({"title":"Invalid request","detail":"bad query","errors":[{"parameter":"date","detail":"must be YYYY-MM-DD"}]})",
-                 {}};
+    HttpResult r{
+        400,
+        "application/problem+json",
+        R"({"title":"Invalid request","detail":"bad query","errors":[{"parameter":"date","detail":"must be YYYY-MM-DD"}]})",
+        {}};
     EXPECT_EQ(render_problem(r), "feederctl: Invalid request: bad query\n  parameter date: must be YYYY-MM-DD\n");
-    HttpResult limited{429, "application/problem+json", R"({"title":"Too many requests","detail":"slow down"})",
+    HttpResult limited{429,
+                       "application/problem+json",
+                       R"({"title":"Too many requests","detail":"slow down"})",
                        {{"Retry-After", "3"}}};
     EXPECT_EQ(render_problem(limited), "feederctl: Too many requests: slow down\n  retry after 3 s\n");
 }
 
 TEST(CtlProblem, AFieldlessErrorRepeatingTheDetailIsNotPrintedTwice) {
     // what the API sends for a core error without a field: errors [{pointer: "", detail}]
-    HttpResult r{409, "application/problem+json",
-                 R"({"title":"Conflict","detail":"d1 is dosing","errors":[{"pointer":"","detail":"d1 is dosing"}]})", {}};
+    HttpResult r{409,
+                 "application/problem+json",
+                 R"({"title":"Conflict","detail":"d1 is dosing","errors":[{"pointer":"","detail":"d1 is dosing"}]})",
+                 {}};
     EXPECT_EQ(render_problem(r), "feederctl: Conflict: d1 is dosing\n");
 }

@@ -36,7 +36,9 @@ TEST(CtlTable, Utf8NamesCountAsOneColumnPerCharacter) {
 TEST(CtlTable, ControlCharactersFromTheGatewayAreDefused) {
     EXPECT_EQ(sanitize("a\x1b[2Jb"), "a?[2Jb");
     EXPECT_EQ(sanitize("line1\nline2\tx"), "line1 line2 x");
-    EXPECT_EQ(sanitize("x\xc2\x9b" "31m"), "x?31m");  // C1 CSI
+    EXPECT_EQ(sanitize("x\xc2\x9b"
+                       "31m"),
+              "x?31m");  // C1 CSI
     EXPECT_EQ(sanitize("Tôm"), "Tôm");
     Table t({{"text"}});
     t.add_row({"\x1b]0;owned\x07"});

@@ -61,7 +61,9 @@ TEST(CtlUrl, PercentEncodingOfIdsAndQueryValues) {
 
 TEST(CtlUrl, TargetAddsOnlyGivenParametersInOrder) {
     Target t("/doses");
-    t.param("pond", std::optional<std::string>("p 1")).param("zone", std::nullopt).param("from", "2026-03-01T06:00:00+07:00");
+    t.param("pond", std::optional<std::string>("p 1"))
+        .param("zone", std::nullopt)
+        .param("from", "2026-03-01T06:00:00+07:00");
     EXPECT_EQ(t.str(), "/doses?pond=p%201&from=2026-03-01T06%3A00%3A00%2B07%3A00");
     EXPECT_EQ(Target("/farm").param("x", std::nullopt).str(), "/farm");
 }

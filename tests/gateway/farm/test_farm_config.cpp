@@ -300,14 +300,15 @@ TEST(FarmConfig, FeedingTableRules) {
 TEST(FarmConfig, TemperatureFactorAboveOptimumMustNotRaise) {
     json doc = small_doc();
     doc["policies"]["temperature"]["table"] = {{{"temperature_c", 30}, {"factor", 1}},
-                                              {{"temperature_c", 33}, {"factor", 1.2}}};
+                                               {{"temperature_c", 33}, {"factor", 1.2}}};
     const ConfigError e = expect_error(doc, "/policies/temperature/table/1/factor");
     EXPECT_NE(e.message.find("<= 1 above the optimum"), std::string::npos) << e.message;
 }
 
 TEST(FarmConfig, TrayRulesMustCoverEveryLeftover) {
     json doc = small_doc();
-    doc["policies"]["tray"]["rules"] = {{{"up_to_pct", 10}, {"adjust_pct", 0}}, {{"up_to_pct", 50}, {"adjust_pct", -30}}};
+    doc["policies"]["tray"]["rules"] = {{{"up_to_pct", 10}, {"adjust_pct", 0}},
+                                        {{"up_to_pct", 50}, {"adjust_pct", -30}}};
     expect_error(doc, "/policies/tray/rules/1/up_to_pct");
 }
 

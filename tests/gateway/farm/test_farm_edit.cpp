@@ -58,8 +58,8 @@ TEST(FarmPatch, PondStockChangeLeavesTheInputAlone) {
 TEST(FarmPatch, ErrorPointsIntoThePatchedPondAndChangesNothing) {
     const Farm f = example();
     const Farm before = f;
-    EditResult r = apply_merge_patch(f, PatchScope::kPond, "pond-b",
-                                     json::parse(R"({"area_m2": -3, "stock": {"abw_g": 9.5},
+    EditResult r =
+        apply_merge_patch(f, PatchScope::kPond, "pond-b", json::parse(R"({"area_m2": -3, "stock": {"abw_g": 9.5},
                                                      "meals": [{"id": "m", "time": "25:00"}]})"));
     ASSERT_FALSE(r.ok());
     EXPECT_FALSE(r.farm.has_value());
@@ -95,14 +95,16 @@ TEST(FarmPatch, FarmPoliciesMergeAndNullRestoresTheDefault) {
     EXPECT_EQ(r.farm->policies.max_dose_g, 300.0);
     EXPECT_EQ(r.farm->policies.min_dose_g, f.policies.min_dose_g);
 
-    EditResult back = apply_merge_patch(*r.farm, PatchScope::kFarm, "", json::parse(R"({"policies": {"max_dose_g": null}})"));
+    EditResult back =
+        apply_merge_patch(*r.farm, PatchScope::kFarm, "", json::parse(R"({"policies": {"max_dose_g": null}})"));
     ASSERT_TRUE(back.ok());
     EXPECT_EQ(back.farm->policies.max_dose_g, Policies{}.max_dose_g);
 }
 
 TEST(FarmPatch, FarmNameErrorIsRelative) {
     const Farm f = example();
-    EditResult r = apply_merge_patch(f, PatchScope::kFarm, "", json::parse(R"({"name": "", "timezone": "Asia/Bangkok"})"));
+    EditResult r =
+        apply_merge_patch(f, PatchScope::kFarm, "", json::parse(R"({"name": "", "timezone": "Asia/Bangkok"})"));
     ASSERT_FALSE(r.ok());
     ASSERT_NE(error_at(r.errors, "/name"), nullptr) << dump(r.errors);
     EditResult tz = apply_merge_patch(f, PatchScope::kFarm, "", json::parse(R"({"timezone": "Asia/Bangkok"})"));
@@ -113,8 +115,9 @@ TEST(FarmPatch, FarmNameErrorIsRelative) {
 
 TEST(FarmPatch, DispenserMoveAndBadPosition) {
     const Farm f = example();
-    EditResult ok = apply_merge_patch(f, PatchScope::kDispenser, "d-a-inlet",
-                                      json::parse(R"({"zone": "a-centre", "position_m": {"x": 12}, "enabled": false})"));
+    EditResult ok =
+        apply_merge_patch(f, PatchScope::kDispenser, "d-a-inlet",
+                          json::parse(R"({"zone": "a-centre", "position_m": {"x": 12}, "enabled": false})"));
     ASSERT_TRUE(ok.ok()) << dump(ok.errors);
     const Dispenser* d = ok.farm->find_dispenser("d-a-inlet");
     EXPECT_EQ(d->zone, "a-centre");
@@ -141,8 +144,8 @@ TEST(FarmPatch, UnknownTargets) {
 TEST(FarmEdit, AddAndRemoveDispenser) {
     const Farm f = example();
     const Farm before = f;
-    json nd = {{"id", "d-a-extra"}, {"pond", "pond-a"}, {"zone", "a-drain"}, {"bus", "line-a"}, {"unit_id", 4},
-               {"position_m", {{"x", 22}, {"y", 5}}}};
+    json nd = {{"id", "d-a-extra"}, {"pond", "pond-a"}, {"zone", "a-drain"},
+               {"bus", "line-a"},   {"unit_id", 4},     {"position_m", {{"x", 22}, {"y", 5}}}};
     EditResult added = add_dispenser(f, nd);
     ASSERT_TRUE(added.ok()) << dump(added.errors);
     EXPECT_EQ(added.farm->dispensers.size(), f.dispensers.size() + 1);

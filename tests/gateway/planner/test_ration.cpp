@@ -7,7 +7,7 @@ namespace feeder::planner::test {
 namespace {
 
 TEST(Ration, FeedingTableInterpolatesOnAbwAndClamps) {
-    const auto table = farm::default_feeding_table();  // 0.1:25, 1:11, 3:7, 12:3, 25:1.3 (% per day)
+    const auto table = farm::default_feeding_table();      // 0.1:25, 1:11, 3:7, 12:3, 25:1.3 (% per day)
     EXPECT_DOUBLE_EQ(feeding_rate_pct(table, 12.0), 3.0);  // Kasetsart: a 12 g shrimp at 3 %/day
     // 7.5 g lies halfway between 3 g (7 %) and 12 g (3 %): 7 - 0.5 x 4 = 5 %
     EXPECT_NEAR(feeding_rate_pct(table, 7.5), 5.0, 1e-12);

@@ -41,7 +41,8 @@ protected:
         for (const char* bus : {"line-a", "line-b"})
             for (int u = 1; u <= 3; ++u) c.on_unit_state(testing::ready_unit(bus, u, fault_bits));
     }
-    static void deliver(GatewayCore& c, const bus::DoseRequest& r, std::uint16_t status = proto::dose_status::kDelivered) {
+    static void deliver(GatewayCore& c, const bus::DoseRequest& r,
+                        std::uint16_t status = proto::dose_status::kDelivered) {
         c.on_dose_result(testing::result_of(r, status));
     }
     json meals(GatewayCore& c) { return c.list_meals(api::ListQuery{})["items"]; }

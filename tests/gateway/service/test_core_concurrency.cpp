@@ -38,8 +38,7 @@ protected:
                 try {
                     f();
                     ++ok;
-                } catch (const api::ApiError&) {
-                }
+                } catch (const api::ApiError&) {}
             });
         for (auto& t : threads) t.join();
         return ok;

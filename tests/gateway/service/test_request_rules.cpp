@@ -39,9 +39,9 @@ TEST(RequestRules, ObservationRangesAndZonesFollowTheKind) {
     EXPECT_EQ(errors("ObservationRequest", {{"pond", "p"}, {"kind", "temperature_c"}, {"value", 46}}), "/value");
     EXPECT_EQ(errors("ObservationRequest", {{"pond", "p"}, {"kind", "temperature_c"}, {"value", 30}}), "");
     EXPECT_EQ(errors("ObservationRequest", {{"pond", "p"}, {"kind", "tray_leftover_pct"}, {"value", 10}}), "/zone");
-    EXPECT_EQ(errors("ObservationRequest",
-                     {{"pond", "p"}, {"zone", nullptr}, {"kind", "tray_leftover_pct"}, {"value", 10}}),
-              "/zone");
+    EXPECT_EQ(
+        errors("ObservationRequest", {{"pond", "p"}, {"zone", nullptr}, {"kind", "tray_leftover_pct"}, {"value", 10}}),
+        "/zone");
     const auto tray = [](double value_pct) {
         return json{{"pond", "p"}, {"zone", "z"}, {"kind", "tray_leftover_pct"}, {"value", value_pct}};
     };

@@ -72,9 +72,17 @@ TEST(StreamSchema, TheDocumentDefinesEveryMessageOnceWithOneNamePerValue) {
     // and a message with a duplicate is refused
     const json dup = {{"type", "dose_progress"},
                       {"data",
-                       {{"dose_id", 7}, {"dose", 7}, {"dispenser", "d"}, {"pond", "p"}, {"zone", "z"},
-                        {"target_g", 10}, {"delivered_g", 5}, {"progress_pct", 50}, {"dose_state", "fill"},
-                        {"elapsed_s", 4.2}, {"at", "2026-12-14T00:00:00Z"}}}};
+                       {{"dose_id", 7},
+                        {"dose", 7},
+                        {"dispenser", "d"},
+                        {"pond", "p"},
+                        {"zone", "z"},
+                        {"target_g", 10},
+                        {"delivered_g", 5},
+                        {"progress_pct", 50},
+                        {"dose_state", "fill"},
+                        {"elapsed_s", 4.2},
+                        {"at", "2026-12-14T00:00:00Z"}}}};
     EXPECT_NE(stream_errors(dup), "");
 }
 

@@ -48,7 +48,8 @@ double target_of(std::int64_t i) { return 100.0 + static_cast<double>(i % 97); }
             ack(id, 3);
             store->complete_dose(id, {DoseStatus::kDelivered, target_of(i) + 0.25, "", kT0 + i + 3, {}});
             ack(id, 4);
-            if (n % 7 == 0) store->add_event({kT0 + i, Severity::kInfo, "tick", "dose " + std::to_string(id), {}, {}, id, {}});
+            if (n % 7 == 0)
+                store->add_event({kT0 + i, Severity::kInfo, "tick", "dose " + std::to_string(id), {}, {}, id, {}});
         }
     } catch (...) {
         _exit(3);
@@ -111,7 +112,8 @@ TEST_F(StoreTest, SigkilledWriterLeavesOnlyWholeRows) {
         int status = 0;
         ASSERT_EQ(waitpid(pid, &status, 0), pid);
         ASSERT_TRUE(WIFSIGNALED(status)) << "child ended on its own, status " << status;
-        while (read(fds[0], &a, sizeof a) == static_cast<ssize_t>(sizeof a)) acked[a.id] = std::max(acked[a.id], a.stage);
+        while (read(fds[0], &a, sizeof a) == static_cast<ssize_t>(sizeof a))
+            acked[a.id] = std::max(acked[a.id], a.stage);
         close(fds[0]);
 
         auto store = open();
@@ -138,8 +140,8 @@ TEST_F(StoreTest, SigkilledWriterLeavesOnlyWholeRows) {
             ASSERT_TRUE(found.count(id)) << "acked dose " << id << " missing";
             const DoseRecord& d = found[id];
             if (d.status == DoseStatus::kLost) continue;  // finished by a later round's restart path
-            const int have = d.status == DoseStatus::kPending ? 0
-                             : d.status == DoseStatus::kSent  ? 1
+            const int have = d.status == DoseStatus::kPending   ? 0
+                             : d.status == DoseStatus::kSent    ? 1
                              : d.status == DoseStatus::kRunning ? (d.delivered_g ? 3 : 2)
                                                                 : 4;
             EXPECT_GE(have, stage) << "dose " << id;

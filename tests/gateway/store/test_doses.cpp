@@ -278,9 +278,8 @@ TEST_F(StoreTest, DoseAndPageJsonHaveTheApiShape) {
     auto id = store->create_dose(nd).id;
     store->mark_running(id, kT0 + 1500);
     nlohmann::json j = *store->get_dose(id);
-    for (const char* k : {"id", "pond", "zone", "dispenser", "meal", "target_g", "delivered_g", "error_g",
-                          "controller", "status", "fault", "requested_by", "created_at", "started_at",
-                          "finished_at"}) {
+    for (const char* k : {"id", "pond", "zone", "dispenser", "meal", "target_g", "delivered_g", "error_g", "controller",
+                          "status", "fault", "requested_by", "created_at", "started_at", "finished_at"}) {
         EXPECT_TRUE(j.contains(k)) << k;
     }
     EXPECT_EQ(j["status"], "running");

@@ -10,8 +10,9 @@ namespace feeder::store::test {
 namespace {
 
 std::string table_list(sql::Db& db) {
-    sql::Stmt st(db, "SELECT group_concat(name, ',') FROM (SELECT name FROM sqlite_master "
-                     "WHERE type = 'table' AND name NOT LIKE 'sqlite_%' ORDER BY name)");
+    sql::Stmt st(db,
+                 "SELECT group_concat(name, ',') FROM (SELECT name FROM sqlite_master "
+                 "WHERE type = 'table' AND name NOT LIKE 'sqlite_%' ORDER BY name)");
     return st.step() ? st.col_text(0) : "";
 }
 
@@ -45,11 +46,13 @@ TEST_F(StoreTest, MigratesVersion1DatabaseToLatest) {
         // A database as the first release left it: only migration 1, with a dose in it.
         sql::Db db = sql::Db::open(tmp.file());
         ASSERT_EQ(migrate(db, 1), 1);
-        db.exec("INSERT INTO meal_runs (pond, meal, local_date, scheduled_at, planned_g, created_at, updated_at) "
-                "VALUES ('P1', 'm1', '2027-01-15', 1, 500, 1, 1)");
-        db.exec("INSERT INTO doses (pond, zone, dispenser, bus, unit_id, meal_run, target_g, controller, "
-                "requested_by, created_at, local_day) VALUES ('P1','Z1','D7','b',3,1,120.5,'p','scheduler',5,"
-                "'2027-01-15')");
+        db.exec(
+            "INSERT INTO meal_runs (pond, meal, local_date, scheduled_at, planned_g, created_at, updated_at) "
+            "VALUES ('P1', 'm1', '2027-01-15', 1, 500, 1, 1)");
+        db.exec(
+            "INSERT INTO doses (pond, zone, dispenser, bus, unit_id, meal_run, target_g, controller, "
+            "requested_by, created_at, local_day) VALUES ('P1','Z1','D7','b',3,1,120.5,'p','scheduler',5,"
+            "'2027-01-15')");
         EXPECT_EQ(table_list(db), "audit,doses,events,kv,meal_runs,users");
     }
     auto store = open();

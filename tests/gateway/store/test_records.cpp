@@ -69,8 +69,7 @@ TEST_F(StoreTest, UsersTokensAndTheLastAdmin) {
     store->add_user("root", "admin", "h-root", kT0);
     store->add_user("ana", "operator", "h-ana", kT0 + 1);
     EXPECT_EQ(expect_store_error([&] { store->add_user("ana", "viewer", "h-x", kT0); }).code(), ErrorCode::kConflict);
-    EXPECT_EQ(expect_store_error([&] { store->add_user("bob", "viewer", "h-ana", kT0); }).code(),
-              ErrorCode::kConflict);
+    EXPECT_EQ(expect_store_error([&] { store->add_user("bob", "viewer", "h-ana", kT0); }).code(), ErrorCode::kConflict);
     ASSERT_TRUE(store->user_by_token_hash("h-ana"));
     EXPECT_EQ(store->user_by_token_hash("h-ana")->name, "ana");
 
@@ -132,7 +131,10 @@ TEST_F(StoreTest, ObservationsAndSamplingsListWithFilters) {
     EXPECT_EQ(j["at"], "2027-01-15T08:00:00.001Z");
 
     store->add_sampling({"P1", kT0, 100000, 2.0, "ana", "2027-01-15"});
-    EXPECT_EQ(expect_store_error([&] { store->add_sampling({"P1", kT0, 0, 2.0, "", "2027-01-15"}); }).code(), ErrorCode::kInvalid);
+    EXPECT_EQ(expect_store_error([&] {
+                  store->add_sampling({"P1", kT0, 0, 2.0, "", "2027-01-15"});
+              }).code(),
+              ErrorCode::kInvalid);
     EXPECT_EQ(store->list_samplings(std::string("P1"), 10).items.size(), 1u);
 }
 

@@ -12,8 +12,8 @@ namespace {
 constexpr TimeMs kDay = 86'400'000;
 
 // A finished dose of `delivered_g` in pond/zone on local day `day`, finished at `finished`.
-std::uint32_t fed(Store& s, const std::string& pond, const std::string& zone, const std::string& day,
-                  DoseStatus status, std::optional<double> delivered_g, TimeMs finished = kT0) {
+std::uint32_t fed(Store& s, const std::string& pond, const std::string& zone, const std::string& day, DoseStatus status,
+                  std::optional<double> delivered_g, TimeMs finished = kT0) {
     NewDose d = dose_template("D-" + zone, delivered_g.value_or(100) > 0 ? delivered_g.value_or(100) : 100);
     d.pond = pond;
     d.zone = zone;
@@ -30,12 +30,12 @@ protected:
         Store& s = *store;
         fed(s, "P1", "P1-Z1", "2027-01-15", DoseStatus::kDelivered, 250);
         fed(s, "P1", "P1-Z1", "2027-01-15", DoseStatus::kDelivered, 240.5);
-        fed(s, "P1", "P1-Z2", "2027-01-15", DoseStatus::kAborted, 100);   // partial feed still went in
+        fed(s, "P1", "P1-Z2", "2027-01-15", DoseStatus::kAborted, 100);           // partial feed still went in
         fed(s, "P1", "P1-Z2", "2027-01-15", DoseStatus::kPending, std::nullopt);  // not finished: not counted
         fed(s, "P1", "P1-Z2", "2027-01-15", DoseStatus::kLost, std::nullopt);     // nothing measured
         fed(s, "P2", "P2-Z1", "2027-01-15", DoseStatus::kDelivered, 500);
         fed(s, "P1", "P1-Z1", "2027-01-16", DoseStatus::kDelivered, 300);
-        fed(s, "P1", "P1-Z2", "2027-01-16", DoseStatus::kFailed, 0.0);   // a dose, no feed
+        fed(s, "P1", "P1-Z2", "2027-01-16", DoseStatus::kFailed, 0.0);     // a dose, no feed
         fed(s, "P1", "P1-Z1", "2027-01-17", DoseStatus::kDelivered, 999);  // outside the range
     }
     std::unique_ptr<Store> store;
@@ -85,11 +85,13 @@ TEST_F(ReportTest, FeedPerDayPerZone) {
 }
 
 TEST_F(ReportTest, FeedRangeIsChecked) {
-    EXPECT_EQ(expect_store_error([&] { store->feed_report({"2027-01-16", "2027-01-15", FeedGroup::kPond, {}}); })
-                  .code(),
+    EXPECT_EQ(expect_store_error([&] {
+                  store->feed_report({"2027-01-16", "2027-01-15", FeedGroup::kPond, {}});
+              }).code(),
               ErrorCode::kInvalid);
-    EXPECT_EQ(expect_store_error([&] { store->feed_report({"2026-01-01", "2027-03-01", FeedGroup::kPond, {}}); })
-                  .code(),
+    EXPECT_EQ(expect_store_error([&] {
+                  store->feed_report({"2026-01-01", "2027-03-01", FeedGroup::kPond, {}});
+              }).code(),
               ErrorCode::kInvalid);
     EXPECT_TRUE(store->feed_report({"2027-02-01", "2027-02-01", FeedGroup::kPond, {}}).empty());
 }
@@ -101,7 +103,7 @@ TEST_F(StoreTest, FcrBetweenConsecutiveSamplings) {
     s.add_sampling({"P1", kT0 + 7 * kDay, 95000, 3.0, "", "2027-01-22"});   // 285 000 g: +85 000
     s.add_sampling({"P1", kT0 + 14 * kDay, 80000, 3.5, "", "2027-01-29"});  // 280 000 g: -5 000 (mortality)
     s.add_sampling({"P2", kT0, 5000, 1.0, "", "2027-01-15"});               // one sampling only: no interval
-    fed(s, "P1", "Z", "2027-01-14", DoseStatus::kDelivered, 777, kT0 - 1);      // before the first sampling
+    fed(s, "P1", "Z", "2027-01-14", DoseStatus::kDelivered, 777, kT0 - 1);  // before the first sampling
     fed(s, "P1", "Z", "2027-01-16", DoseStatus::kDelivered, 60000, kT0 + 1 * kDay);
     fed(s, "P1", "Z", "2027-01-21", DoseStatus::kDelivered, 42000, kT0 + 6 * kDay);
     fed(s, "P1", "Z", "2027-01-22", DoseStatus::kAborted, 10000, kT0 + 7 * kDay);  // [from, to): the second

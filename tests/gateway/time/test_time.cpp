@@ -103,4 +103,4 @@ TEST(Time, FallBackOverlapTakesTheFirstOccurrence) {
 }
 
 }  // namespace
-}  // namespace feeder::farm
+}  // namespace feeder::time

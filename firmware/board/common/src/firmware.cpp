@@ -92,8 +92,7 @@ void Firmware::pump_bus() {
     if (hal::bus_sent()) {
         slave_.on_tx_complete();
         // a written Modbus address takes effect after the reply went out on the old one
-        if (bank().modbus_address() != slave_.unit_address())
-            slave_.configure(bank().modbus_address(), baud_, &bank());
+        if (bank().modbus_address() != slave_.unit_address()) slave_.configure(bank().modbus_address(), baud_, &bank());
     }
 }
 

@@ -16,9 +16,7 @@ float quat(const uint8_t* p) { return static_cast<float>(bno055_le16(p)) / bno05
 }  // namespace
 
 Bno055Vec3 bno055_decode_accel(const uint8_t* raw6) { return vec(raw6, bno055::kAccelLsbPerMs2, 1.0f); }
-Bno055Vec3 bno055_decode_gyro(const uint8_t* raw6) {
-    return vec(raw6, bno055::kGyroLsbPerDps, bno055::kRadPerDeg);
-}
+Bno055Vec3 bno055_decode_gyro(const uint8_t* raw6) { return vec(raw6, bno055::kGyroLsbPerDps, bno055::kRadPerDeg); }
 
 void bno055_decode_block(const uint8_t (&raw)[bno055::kBlockBytes], Bno055Data* out) {
     constexpr int b = bno055::kBlockFirst;

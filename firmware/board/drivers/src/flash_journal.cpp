@@ -15,9 +15,8 @@ uint32_t record_bytes(uint32_t n_bytes) { return FlashJournal::kRecordOverheadBy
 
 // Nibble table: 64 bytes of flash instead of 1 KB, fast enough for a few hundred bytes a dose.
 constexpr uint32_t kCrcNibble[16] = {
-    0x00000000u, 0x1DB71064u, 0x3B6E20C8u, 0x26D930ACu, 0x76DC4190u, 0x6B6B51F4u,
-    0x4DB26158u, 0x5005713Cu, 0xEDB88320u, 0xF00F9344u, 0xD6D6A3E8u, 0xCB61B38Cu,
-    0x9B64C2B0u, 0x86D3D2D4u, 0xA00AE278u, 0xBDBDF21Cu,
+    0x00000000u, 0x1DB71064u, 0x3B6E20C8u, 0x26D930ACu, 0x76DC4190u, 0x6B6B51F4u, 0x4DB26158u, 0x5005713Cu,
+    0xEDB88320u, 0xF00F9344u, 0xD6D6A3E8u, 0xCB61B38Cu, 0x9B64C2B0u, 0x86D3D2D4u, 0xA00AE278u, 0xBDBDF21Cu,
 };
 }  // namespace
 
@@ -148,8 +147,8 @@ FlashJournal::Status FlashJournal::open_page(uint16_t page) {
     state_[page] = PageState::kDirty;  // until the magic is in
     // Magic last: a page is in use only once its whole header is.
     if (!dev_->program_halfword(a + 4, static_cast<uint16_t>(pseq & 0xFFFFu)) ||
-        !dev_->program_halfword(a + 6, static_cast<uint16_t>(pseq >> 16)) ||
-        !dev_->program_halfword(a + 2, kFormat) || !dev_->program_halfword(a + 0, kPageMagic)) {
+        !dev_->program_halfword(a + 6, static_cast<uint16_t>(pseq >> 16)) || !dev_->program_halfword(a + 2, kFormat) ||
+        !dev_->program_halfword(a + 0, kPageMagic)) {
         return Status::kFlashError;
     }
     state_[page] = PageState::kValid;
@@ -176,7 +175,7 @@ FlashJournal::Status FlashJournal::append(uint8_t type, const uint8_t* src, uint
     head_free_ = static_cast<uint16_t>(head_free_ + size);
     seq_ = seq;
     const uint16_t h0 = static_cast<uint16_t>((static_cast<uint32_t>(type) << 10) | n_bytes);
-    const uint8_t head[6] = {static_cast<uint8_t>(h0 & 0xFF), static_cast<uint8_t>(h0 >> 8),
+    const uint8_t head[6] = {static_cast<uint8_t>(h0 & 0xFF),          static_cast<uint8_t>(h0 >> 8),
                              static_cast<uint8_t>(seq & 0xFF),         static_cast<uint8_t>((seq >> 8) & 0xFF),
                              static_cast<uint8_t>((seq >> 16) & 0xFF), static_cast<uint8_t>(seq >> 24)};
     uint32_t crc = crc32_update(0, head, sizeof head);

@@ -35,16 +35,16 @@ using namespace feeder::chip;
 // ------------------------------------------------------------------ clocks and busy-waits
 constexpr uint32_t kHseHz = 8000000;  // the Blue Pill's crystal
 constexpr uint32_t kHsiHz = 8000000;
-constexpr uint32_t kPllMulHse = 9;     // 8 MHz x9 = 72 MHz
-constexpr uint32_t kPllMulHsi = 16;    // HSI/2 x16 = 64 MHz
+constexpr uint32_t kPllMulHse = 9;   // 8 MHz x9 = 72 MHz
+constexpr uint32_t kPllMulHsi = 16;  // HSI/2 x16 = 64 MHz
 constexpr uint32_t kHzPerMhz = 1000000;
-constexpr uint32_t kHseStartupUs = 50000;   // crystals start in ~2 ms; ST's HAL allows 100 ms
-constexpr uint32_t kPllLockUs = 2000;       // t_LOCK 200 us max
+constexpr uint32_t kHseStartupUs = 50000;  // crystals start in ~2 ms; ST's HAL allows 100 ms
+constexpr uint32_t kPllLockUs = 2000;      // t_LOCK 200 us max
 constexpr uint32_t kClockSwitchUs = 1000;
 
 uint32_t g_sysclk_hz = kHsiHz;  // the real clock, whichever source came up; every divider derives from it
 uint32_t g_cycles_per_us = kHsiHz / kHzPerMhz;
-bool g_hse_ok = false;          // false: running from HSI (nothing reports it; see the debugger)
+bool g_hse_ok = false;  // false: running from HSI (nothing reports it; see the debugger)
 
 uint32_t pclk1_hz() { return g_sysclk_hz / 2; }
 
@@ -69,8 +69,7 @@ bool wait_reg(const volatile uint32_t& reg, uint32_t mask, uint32_t value, uint3
 
 void spin_us(uint32_t us) {
     Deadline d(us);
-    while (!d.expired()) {
-    }
+    while (!d.expired()) {}
 }
 
 void clock_init() {
@@ -97,7 +96,7 @@ void clock_init() {
 }
 
 // ------------------------------------------------------------------ pins
-constexpr uint32_t kPinDe = 1, kPinTx = 2, kPinRx = 3, kPinMotor = 6, kPinServo = 8;                  // port A
+constexpr uint32_t kPinDe = 1, kPinTx = 2, kPinRx = 3, kPinMotor = 6, kPinServo = 8;                     // port A
 constexpr uint32_t kPinEncA = 6, kPinEncB = 7, kPinScl = 10, kPinSda = 11, kPinSck = 12, kPinDout = 13;  // port B
 constexpr uint32_t bit(uint32_t pin) { return 1u << pin; }
 
@@ -215,7 +214,7 @@ volatile uint32_t g_rx_head, g_rx_tail;
 volatile uint32_t g_bus_rx_errors;   // framing, noise, overrun, parity: byte dropped
 volatile uint32_t g_bus_rx_dropped;  // ring full
 
-uint8_t g_tx_buf[kBusTxBytes];       // written by bus_send while idle, read by the ISR
+uint8_t g_tx_buf[kBusTxBytes];  // written by bus_send while idle, read by the ISR
 volatile uint16_t g_tx_len, g_tx_pos;
 volatile bool g_tx_busy, g_tx_sent, g_bus_open;
 
@@ -249,10 +248,10 @@ Hx711Gpio g_hx711;
 // 400 kHz fast mode: the 38-byte burst then takes ~1 ms of the tick instead of ~4 ms.
 constexpr uint32_t kI2cHz = 400000;
 constexpr uint32_t kI2cCcrMin = 4;
-constexpr uint32_t kI2cTriseMaxNs = 300;   // fast mode t_r
+constexpr uint32_t kI2cTriseMaxNs = 300;     // fast mode t_r
 constexpr uint32_t kI2cFlagTimeoutUs = 500;  // a byte is 23 us; the BNO055 stretches SCL at times
 constexpr uint32_t kI2cRecoveryClocks = 9;
-constexpr uint32_t kI2cRecoveryHalfUs = 5;   // 100 kHz while bit-banging
+constexpr uint32_t kI2cRecoveryHalfUs = 5;  // 100 kHz while bit-banging
 constexpr uint32_t kI2cErrors = I2C_SR1_AF | I2C_SR1_ARLO | I2C_SR1_BERR;
 constexpr uint8_t kI2cRead = 1;
 
@@ -384,7 +383,7 @@ bool i2c_read_raw(uint8_t addr, uint8_t reg, uint8_t* buf, uint32_t n) {
         if (!i2c_wait(I2C_SR1_BTF)) return false;  // N-2 in DR, N-1 in the shift register, SCL held
         I2C2->CR1 &= ~I2C_CR1_ACK;                 // byte N will be NACKed
         const uint32_t m = irq_save();
-        buf[n - 3] = i2c_dr();                     // releases SCL: byte N starts
+        buf[n - 3] = i2c_dr();  // releases SCL: byte N starts
         I2C2->CR1 |= I2C_CR1_STOP;
         buf[n - 2] = i2c_dr();
         irq_restore(m);
@@ -414,12 +413,12 @@ constexpr uint8_t kBnoUnitSel = 0x3B;
 constexpr uint8_t kBnoOprMode = 0x3D;
 constexpr uint8_t kBnoModeConfig = 0x00;
 constexpr uint8_t kBnoModeNdof = 0x0C;
-constexpr uint8_t kBnoUnitsSi = 0x00;  // m/s^2, dps, degrees (what bno055_decode_block scales)
+constexpr uint8_t kBnoUnitsSi = 0x00;        // m/s^2, dps, degrees (what bno055_decode_block scales)
 constexpr uint32_t kBnoToConfigUs = 19000;   // any mode -> CONFIG (datasheet table 3-6)
 constexpr uint32_t kBnoFromConfigUs = 7000;  // CONFIG -> any mode
 constexpr uint32_t kBnoRetryUs = 1000000;
-constexpr uint32_t kBnoInitWaitMs = 40;      // both mode switches, at boot only
-constexpr uint8_t kBnoMaxFailures = 10;      // a second of failed reads: start over
+constexpr uint32_t kBnoInitWaitMs = 40;  // both mode switches, at boot only
+constexpr uint8_t kBnoMaxFailures = 10;  // a second of failed reads: start over
 // OPR_MODE is re-read once a second: a BNO055 that reset itself comes back in CONFIG mode,
 // still answering, with data registers that no longer move.
 constexpr uint8_t kBnoModeCheckReads = 10;
@@ -433,7 +432,7 @@ struct Imu {
     ImuState state = ImuState::kAbsent;
     uint8_t addr = board::bno055::kAddrLow;
     uint8_t failures = 0;
-    uint8_t reads = 0;      // good bursts since OPR_MODE was last checked
+    uint8_t reads = 0;  // good bursts since OPR_MODE was last checked
     bool tried = false;
 };
 Imu g_imu;
@@ -454,26 +453,26 @@ bool imu_begin() {
 void imu_service(uint32_t now) {
     const uint32_t since = now - g_imu.since_us;
     switch (g_imu.state) {
-    case ImuState::kAbsent:
-        if (g_imu.tried && since < kBnoRetryUs) return;
-        g_imu.tried = true;
-        g_imu.since_us = now;
-        if (imu_begin()) g_imu.state = ImuState::kConfigMode;
-        return;
-    case ImuState::kConfigMode:
-        if (since < kBnoToConfigUs) return;
-        g_imu.since_us = now;
-        g_imu.state = i2c_write(g_imu.addr, kBnoUnitSel, kBnoUnitsSi) && i2c_write(g_imu.addr, kBnoOprMode, kBnoModeNdof)
-                          ? ImuState::kFusionStarting
-                          : ImuState::kAbsent;
-        return;
-    case ImuState::kFusionStarting:
-        if (since < kBnoFromConfigUs) return;
-        g_imu.failures = 0;
-        g_imu.state = ImuState::kReady;
-        return;
-    case ImuState::kReady:
-        return;
+        case ImuState::kAbsent:
+            if (g_imu.tried && since < kBnoRetryUs) return;
+            g_imu.tried = true;
+            g_imu.since_us = now;
+            if (imu_begin()) g_imu.state = ImuState::kConfigMode;
+            return;
+        case ImuState::kConfigMode:
+            if (since < kBnoToConfigUs) return;
+            g_imu.since_us = now;
+            g_imu.state =
+                i2c_write(g_imu.addr, kBnoUnitSel, kBnoUnitsSi) && i2c_write(g_imu.addr, kBnoOprMode, kBnoModeNdof)
+                    ? ImuState::kFusionStarting
+                    : ImuState::kAbsent;
+            return;
+        case ImuState::kFusionStarting:
+            if (since < kBnoFromConfigUs) return;
+            g_imu.failures = 0;
+            g_imu.state = ImuState::kReady;
+            return;
+        case ImuState::kReady: return;
     }
 }
 
@@ -540,8 +539,8 @@ constexpr uint16_t kJournalPages = kStoragePages;
 constexpr uint32_t kJournalBytes = kJournalPages * board::FlashDevice::kPageBytes;
 constexpr uintptr_t kFlashEnd = 0x08010000;  // 64 KB
 static_assert(kJournalBase + kJournalBytes == kFlashEnd);
-constexpr uint32_t kFlashEraseUs = 100000;   // t_ERASE 40 ms max
-constexpr uint32_t kFlashProgramUs = 1000;   // t_PROG 70 us max
+constexpr uint32_t kFlashEraseUs = 100000;  // t_ERASE 40 ms max
+constexpr uint32_t kFlashProgramUs = 1000;  // t_PROG 70 us max
 constexpr uint32_t kFlashSrFlags = FLASH_SR_EOP | FLASH_SR_PGERR | FLASH_SR_WRPRTERR;
 constexpr uint32_t kErasedWord = 0xFFFFFFFFu;
 
@@ -667,8 +666,8 @@ ResetCause init() {
 
     clock_init();
     RCC->APB2ENR |= RCC_APB2ENR_TIM1EN;
-    RCC->APB1ENR |= RCC_APB1ENR_TIM2EN | RCC_APB1ENR_TIM3EN | RCC_APB1ENR_TIM4EN | RCC_APB1ENR_USART2EN |
-                    RCC_APB1ENR_I2C2EN;
+    RCC->APB1ENR |=
+        RCC_APB1ENR_TIM2EN | RCC_APB1ENR_TIM3EN | RCC_APB1ENR_TIM4EN | RCC_APB1ENR_USART2EN | RCC_APB1ENR_I2C2EN;
     (void)RCC->APB1ENR;  // the enable has reached the bus before the first peripheral write
 
     pwm_init();  // motor off, tray closed, then the pins go to the timers

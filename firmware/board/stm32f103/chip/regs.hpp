@@ -95,7 +95,8 @@ constexpr uint32_t GPIO_CR_FIELD_Msk = 0xFu;
 struct UsartRegs {
     volatile uint32_t SR, DR, BRR, CR1, CR2, CR3, GTPR;
 };
-static_assert(offsetof(UsartRegs, BRR) == 0x08 && offsetof(UsartRegs, CR1) == 0x0C && offsetof(UsartRegs, GTPR) == 0x18);
+static_assert(offsetof(UsartRegs, BRR) == 0x08 && offsetof(UsartRegs, CR1) == 0x0C &&
+              offsetof(UsartRegs, GTPR) == 0x18);
 inline constexpr Periph<UsartRegs, 0x40004400> USART2{};
 inline constexpr Periph<UsartRegs, 0x40004800> USART3{};  // the PIL board's plant link
 

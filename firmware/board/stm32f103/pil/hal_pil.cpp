@@ -17,9 +17,9 @@
 #include <stdint.h>
 #include <string.h>
 
+#include "../chip/regs.hpp"
 #include "feeder/board/hal.hpp"
 #include "feeder/board/pil_link.hpp"
-#include "../chip/regs.hpp"
 
 extern "C" {
 extern uint32_t _ebss, _sstack, _estack;
@@ -67,8 +67,7 @@ void enable_irq(int n) { NVIC->ISER[n / 32] = 1u << (n % 32); }
 void link_send(const uint8_t* p, size_t n) {
     UsartRegs& u = usart3();
     for (size_t i = 0; i < n; ++i) {
-        while ((u.SR & USART_SR_TXE) == 0) {
-        }
+        while ((u.SR & USART_SR_TXE) == 0) {}
         u.DR = p[i];
     }
 }
@@ -204,8 +203,7 @@ bool bus_send(const uint8_t* data, uint16_t n) {
     // DE would go high here (no GPIO in QEMU); the model sends each byte as DR is written.
     UsartRegs& u = usart2();
     for (uint16_t i = 0; i < n; ++i) {
-        while ((u.SR & USART_SR_TXE) == 0) {
-        }
+        while ((u.SR & USART_SR_TXE) == 0) {}
         u.DR = data[i];
     }
     g_sent = true;
@@ -232,8 +230,10 @@ void booted(bool configured, uint8_t mount_status) {
     b.configured = configured ? 1 : 0;
     b.mount_status = mount_status;
     // RAM from the stack's bottom (its start) to the end of .bss: stack + .data + .bss
-    b.static_ram_bytes = static_cast<uint32_t>(reinterpret_cast<uintptr_t>(&_ebss) - reinterpret_cast<uintptr_t>(&_sstack));
-    b.stack_bytes = static_cast<uint32_t>(reinterpret_cast<uintptr_t>(&_estack) - reinterpret_cast<uintptr_t>(&_sstack));
+    b.static_ram_bytes =
+        static_cast<uint32_t>(reinterpret_cast<uintptr_t>(&_ebss) - reinterpret_cast<uintptr_t>(&_sstack));
+    b.stack_bytes =
+        static_cast<uint32_t>(reinterpret_cast<uintptr_t>(&_estack) - reinterpret_cast<uintptr_t>(&_sstack));
     uint8_t frame[pil::kMaxPayload + 5];
     link_send(frame, pil::encode_boot(b, frame));
 }

@@ -41,13 +41,13 @@ struct FuzzySystem {
 // while the error is positive, duty_min otherwise; from then on u = K e, with K taken from
 // every valid tick and held through invalid ones.
 struct StrParams {
-    float lambda = 0.98f;          // forgetting factor, 0 < lambda <= 1
-    float p0 = 1000.0f;            // initial covariance P = p0 * I
-    float init_duty = 0.5f;        // constant effort until the estimates are valid
-    int16_t min_ticks = 80;        // ticks of constant effort at least (paper: 8 s at 10 Hz)
-    float constraint_tol = 0.02f;  // |1 + a1 + a2| allowed (Eq. 17, pole at z = 1)
-    float kmax = 1.0f;             // duty per g; a larger tuned gain means the model is not there yet
-    float trace_max = 0.0f;        // covariance trace above which forgetting stops; 0 = 4 * p0
+    float lambda = 0.98f;                        // forgetting factor, 0 < lambda <= 1
+    float p0 = 1000.0f;                          // initial covariance P = p0 * I
+    float init_duty = 0.5f;                      // constant effort until the estimates are valid
+    int16_t min_ticks = 80;                      // ticks of constant effort at least (paper: 8 s at 10 Hz)
+    float constraint_tol = 0.02f;                // |1 + a1 + a2| allowed (Eq. 17, pole at z = 1)
+    float kmax = 1.0f;                           // duty per g; a larger tuned gain means the model is not there yet
+    float trace_max = 0.0f;                      // covariance trace above which forgetting stops; 0 = 4 * p0
     float theta0[4] = {0.0f, 0.0f, 0.0f, 0.0f};  // initial a1, a2, b1, b2
     // Pseudo-random +-dither on the constant effort (0 = the paper's plain constant effort).
     // A constant duty only shows b1 + b2, not b1 and b2 apart; the dither excites them.

@@ -13,17 +13,17 @@ enum class DoseStatus : uint8_t { kNone = 0, kRunning = 1, kDelivered = 2, kAbor
 // One reason id per way a dose can end badly (Klipper-style: a fixed code, never a string).
 enum class FaultCode : uint8_t {
     kNone = 0,
-    kMotorStall,      // drive commanded, belt encoder not moving
-    kNoFlow,          // belt moving, no mass arriving: hopper bridged or empty
-    kLoadcellStuck,   // converter repeating one value
-    kLoadcellRange,   // converter at full scale or far outside the calibrated range
-    kLoadcellStale,   // converter silent
-    kImuStuck,        // IMU repeating one sample
-    kImuStale,        // IMU silent
-    kReset,           // the dispenser restarted during the dose (brownout, watchdog)
-    kTimeout,         // dose exceeded its maximum duration
-    kStopped,         // emergency stop
-    kOverfill,        // tray mass beyond its capacity
+    kMotorStall,     // drive commanded, belt encoder not moving
+    kNoFlow,         // belt moving, no mass arriving: hopper bridged or empty
+    kLoadcellStuck,  // converter repeating one value
+    kLoadcellRange,  // converter at full scale or far outside the calibrated range
+    kLoadcellStale,  // converter silent
+    kImuStuck,       // IMU repeating one sample
+    kImuStale,       // IMU silent
+    kReset,          // the dispenser restarted during the dose (brownout, watchdog)
+    kTimeout,        // dose exceeded its maximum duration
+    kStopped,        // emergency stop
+    kOverfill,       // tray mass beyond its capacity
 };
 const char* fault_name(FaultCode f);
 
@@ -32,20 +32,20 @@ struct JournalEntry {
     uint32_t dose_id = 0;
     int32_t target_mg = 0;
     int32_t delivered_mg = 0;
-    uint32_t start_s = 0;      // dispenser uptime (or synced time) when it started
-    uint32_t duration_ds = 0;  // tenths of a second
-    float tare_g = 0.0f;       // tray mass at the start of the current cycle
+    uint32_t start_s = 0;            // dispenser uptime (or synced time) when it started
+    uint32_t duration_ds = 0;        // tenths of a second
+    float tare_g = 0.0f;             // tray mass at the start of the current cycle
     float cycle_delivered_g = 0.0f;  // completed cycles, before the current one
-    uint8_t status = 0;        // DoseStatus
-    uint8_t fault = 0;         // FaultCode
-    uint8_t controller = 0;    // ControllerKind
+    uint8_t status = 0;              // DoseStatus
+    uint8_t fault = 0;               // FaultCode
+    uint8_t controller = 0;          // ControllerKind
     uint8_t cycles = 0;
 };
 
 struct Journal {
     static constexpr int kCapacity = 16;
     JournalEntry entries[kCapacity];
-    uint16_t head = 0;   // next slot to write
+    uint16_t head = 0;  // next slot to write
     uint16_t count = 0;
     uint32_t sequence = 0;
     // most recent first: i = 0 is the last dose
@@ -67,29 +67,29 @@ protected:
 struct DoseConfig {
     float tick_hz = 10.0f;
     Pipeline pipeline = Pipeline::kBest;
-    ControllerConfig controllers[3]{};   // indexed by ControllerKind
+    ControllerConfig controllers[3]{};  // indexed by ControllerKind
     // paper pipeline: one fixed reference offset, set from trial doses at full storage
     float reference_offset_g = 0.0f;
     // best pipeline: predicted stop and dribble
-    float deadzone_duty = 0.0f;          // identified; the drive is compensated for it
-    float after_s = 0.45f;               // mass still to come after cut-off = flow * after_s
-    bool learn_after = true;             // refine after_s dose by dose from what landed
-    uint16_t after_n = 0;                // doses after_s has learned from (kept with it)
-    float after_var_s2 = 0.0f;           // its variance, kept with it (0 = unknown: a guess)
-    float dribble = 0.12f;               // minimum drive above the dead zone near the end
-    float verify_tol_g = 0.15f;          // a shortfall above this is topped up
+    float deadzone_duty = 0.0f;  // identified; the drive is compensated for it
+    float after_s = 0.45f;       // mass still to come after cut-off = flow * after_s
+    bool learn_after = true;     // refine after_s dose by dose from what landed
+    uint16_t after_n = 0;        // doses after_s has learned from (kept with it)
+    float after_var_s2 = 0.0f;   // its variance, kept with it (0 = unknown: a guess)
+    float dribble = 0.12f;       // minimum drive above the dead zone near the end
+    float verify_tol_g = 0.15f;  // a shortfall above this is topped up
     int16_t max_topups = 3;
     // both
-    float settle_s = 1.2f;               // after the belt stops and the in-flight feed landed
-    float tare_s = 1.5f;                 // minimum averaging before the tare is taken
-    float sigma_ready_g = 0.04f;         // estimator uncertainty good enough to tare or verify
+    float settle_s = 1.2f;        // after the belt stops and the in-flight feed landed
+    float tare_s = 1.5f;          // minimum averaging before the tare is taken
+    float sigma_ready_g = 0.04f;  // estimator uncertainty good enough to tare or verify
     float tray_capacity_g = 600.0f;
-    float cycle_margin_g = 20.0f;        // headroom kept on the tray per cycle
+    float cycle_margin_g = 20.0f;  // headroom kept on the tray per cycle
     float max_dose_g = 5000.0f;
     float max_duration_s = 1200.0f;
-    float nominal_flow_g_s = 3.0f;       // identified flow at full drive (timeouts, no-flow check)
-    float g_per_count = 0.0f;            // identified belt mass per encoder count (0 = unknown)
-    float release_s = 2.5f;              // servo held, then the tray settles
+    float nominal_flow_g_s = 3.0f;  // identified flow at full drive (timeouts, no-flow check)
+    float g_per_count = 0.0f;       // identified belt mass per encoder count (0 = unknown)
+    float release_s = 2.5f;         // servo held, then the tray settles
 };
 
 // What still lands after the belt is told to stop is flow x after_s: the belt's coast (its lag)
@@ -124,7 +124,7 @@ struct DoseCommand {
     uint32_t dose_id = 0;
     int32_t target_mg = 0;
     ControllerKind controller = ControllerKind::kFuzzy;
-    bool auto_release = true;            // tip the tray when done (the bench holds it to weigh)
+    bool auto_release = true;  // tip the tray when done (the bench holds it to weigh)
 };
 
 enum class StartResult : uint8_t { kAccepted = 0, kDuplicate, kBusy, kBadTarget, kFaulted, kNotReady };
@@ -167,7 +167,7 @@ public:
     // the mass the tray holds once the estimate has settled (kRecover).
     void boot(uint32_t uptime_s = 0);
     StartResult start(const DoseCommand& cmd, uint32_t now_s = 0);
-    void stop_all();  // emergency stop: motor off now, the dose ends aborted
+    void stop_all();         // emergency stop: motor off now, the dose ends aborted
     bool request_release();  // tip the tray while idle
     // One tick. The returned command is what the motor and servo get this tick.
     ActuatorCommand step(const SensorSample& s, const MassEstimate& e);

@@ -28,10 +28,10 @@ struct EstimatorConfig {
     float fir_cutoff_hz = 0.1f;
     // best pipeline
     float best_p[kBestCoeffs] = {};
-    float noise_g = 0.5f;           // per-sample model residual (1 sigma) seen at calibration
-    float washout_s = 20.0f;        // high-pass time constant for the accelerometer heave
-    int16_t flow_delay_ticks = 2;   // belt slot to tray: fall time, in ticks
-    float g_per_count = 0.0f;       // belt flow per encoder count, 0 = unknown (learned online)
+    float noise_g = 0.5f;          // per-sample model residual (1 sigma) seen at calibration
+    float washout_s = 20.0f;       // high-pass time constant for the accelerometer heave
+    int16_t flow_delay_ticks = 2;  // belt slot to tray: fall time, in ticks
+    float g_per_count = 0.0f;      // belt flow per encoder count, 0 = unknown (learned online)
 };
 
 // Finds the constant bias of an acceleration whose double integral must stay bounded (heave);
@@ -78,12 +78,12 @@ private:
 };
 
 struct MassEstimate {
-    float mass_g = 0.0f;      // filtered estimate of the feed on the tray
-    float raw_g = 0.0f;       // this tick's model output before filtering
-    float sigma_g = 0.0f;     // 1-sigma uncertainty of mass_g (best only; 0 when unknown)
-    float noise_g = 0.0f;     // 1-sigma noise of one raw sample now (best only)
-    float flow_g_s = 0.0f;    // estimated inflow rate (best only)
-    bool valid = false;       // false until the filter has enough history
+    float mass_g = 0.0f;    // filtered estimate of the feed on the tray
+    float raw_g = 0.0f;     // this tick's model output before filtering
+    float sigma_g = 0.0f;   // 1-sigma uncertainty of mass_g (best only; 0 when unknown)
+    float noise_g = 0.0f;   // 1-sigma noise of one raw sample now (best only)
+    float flow_g_s = 0.0f;  // estimated inflow rate (best only)
+    bool valid = false;     // false until the filter has enough history
 };
 
 // Kalman filter over [mass, grams per encoder count]: the belt encoder predicts the inflow,
@@ -109,10 +109,10 @@ private:
     float m_ = 0.0f, gpc_ = 0.0f;
     float p_mm_ = 1.0e4f, p_mg_ = 0.0f, p_gg_ = 0.0f;
     float gpc_prior_ = 0.0f;
-    float r_ = 0.25f;           // measurement variance of a still belt, adapted online
-    float kv_ = 0.0f;           // vibration variance per (encoder counts per tick)^2, learned
+    float r_ = 0.25f;                  // measurement variance of a still belt, adapted online
+    float kv_ = 0.0f;                  // vibration variance per (encoder counts per tick)^2, learned
     float s_ww_ = 0.0f, s_wv_ = 0.0f;  // its least-squares sums
-    float r_now_ = 0.25f;       // this tick's measurement variance: r_ + kv_ * counts^2
+    float r_now_ = 0.25f;              // this tick's measurement variance: r_ + kv_ * counts^2
     float z_hist_[1] = {};
     bool jump_pending_ = false;
     int8_t jump_sign_ = 0;

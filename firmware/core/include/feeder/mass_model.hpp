@@ -2,8 +2,8 @@
 // (Eq. 5), and this project's rigid-body model. Templates so that the firmware (float) and
 // the host calibration (double, Ceres jets) evaluate exactly the same expression.
 #pragma once
-#include <cmath>
 #include <stdint.h>
+#include <cmath>
 
 namespace feeder {
 
@@ -20,10 +20,10 @@ namespace feeder {
 constexpr int kPaperCoeffs = 7;
 
 struct PaperFeatures {
-    float y_g = 0.0f;            // (counts - a) / b
-    float theta_rad = 0.0f;      // fused pitch
-    float rate_rad_s = 0.0f;     // pitch rate (gyro)
-    float accel_rad_s2 = 0.0f;   // pitch angular acceleration (gyro difference)
+    float y_g = 0.0f;           // (counts - a) / b
+    float theta_rad = 0.0f;     // fused pitch
+    float rate_rad_s = 0.0f;    // pitch rate (gyro)
+    float accel_rad_s2 = 0.0f;  // pitch angular acceleration (gyro difference)
 };
 
 template <typename T>
@@ -69,17 +69,20 @@ T physics_mass(T total_g, T theta_rad, T rate_rad_s, T radius_m, T tare_g, T gra
 // ---------------------------------------------------------------------------------------
 constexpr int kBestCoeffs = 14;
 enum BestCoeff : int {
-    kOffsetCounts = 0,   // o
-    kCountsPerG,         // s
-    kTareG,              // M
-    kRadiusM,            // R
-    kLagS,               // lag
+    kOffsetCounts = 0,  // o
+    kCountsPerG,        // s
+    kTareG,             // M
+    kRadiusM,           // R
+    kLagS,              // lag
     kCx,
     kCy,
     kCl,
     kCdG,
-    kW0, kW1, kW2, kW3,  // heave regressor weights
-    kSpare,              // reserved, kept zero
+    kW0,
+    kW1,
+    kW2,
+    kW3,     // heave regressor weights
+    kSpare,  // reserved, kept zero
 };
 
 struct BestFeatures {
@@ -117,12 +120,9 @@ void best_factors(const BestFeatures& f, const T* p, T& axial, T& across) {
         px[i] = wx * wz;
         py[i] = wy * wz;
     }
-    const T tx = window_mean(sx[0], sx[1], sx[2]) +
-                 r_g * (T(f.aly_mean) + window_mean(px[0], px[1], px[2]));
-    const T ty = window_mean(sy[0], sy[1], sy[2]) +
-                 r_g * (-T(f.alx_mean) + window_mean(py[0], py[1], py[2]));
-    const T heave = p[kW0] * T(f.heave[0]) + p[kW1] * T(f.heave[1]) + p[kW2] * T(f.heave[2]) +
-                    p[kW3] * T(f.heave[3]);
+    const T tx = window_mean(sx[0], sx[1], sx[2]) + r_g * (T(f.aly_mean) + window_mean(px[0], px[1], px[2]));
+    const T ty = window_mean(sy[0], sy[1], sy[2]) + r_g * (-T(f.alx_mean) + window_mean(py[0], py[1], py[2]));
+    const T heave = p[kW0] * T(f.heave[0]) + p[kW1] * T(f.heave[1]) + p[kW2] * T(f.heave[2]) + p[kW3] * T(f.heave[3]);
     axial = window_mean(ax[0], ax[1], ax[2]) + heave / g;
     across = p[kCx] * tx + p[kCy] * ty;
 }

@@ -11,11 +11,11 @@ namespace feeder {
 
 // What the board knows about itself at power-up; the identify block reports it.
 struct UnitIdentity {
-    uint8_t unit_id = 247;      // Modbus address at power-up (flash or switches), 1..247
-    uint32_t serial = 0;        // STM32 unique id folded to 32 bits
+    uint8_t unit_id = 247;  // Modbus address at power-up (flash or switches), 1..247
+    uint32_t serial = 0;    // STM32 unique id folded to 32 bits
     uint8_t fw_major = 0, fw_minor = 0, fw_patch = 0;
     uint8_t hw_revision = 0;
-    uint16_t boot_count = 0;    // power-ups counted by the board's flash layer (0 = not counted)
+    uint16_t boot_count = 0;  // power-ups counted by the board's flash layer (0 = not counted)
 };
 
 // RegisterBank of one dispenser. Wiring (board or simulator):
@@ -97,8 +97,8 @@ private:
     uint32_t res_dose_id_ = 0;
     uint32_t base_frames_ = 0, base_crc_ = 0, base_exceptions_ = 0;  // clear_counters baseline
     uint32_t seen_finished_ = 0;
-    int32_t hopper_base_mg_ = -1;         // at the last refill minus finished doses since; -1 unknown
-    int32_t hopper_dose_offset_mg_ = 0;   // delivered by the running dose before the refill
+    int32_t hopper_base_mg_ = -1;        // at the last refill minus finished doses since; -1 unknown
+    int32_t hopper_dose_offset_mg_ = 0;  // delivered by the running dose before the refill
     uint16_t boot_count_;
     uint16_t active_crc_ = 0;
     uint16_t cfg_state_ = proto::config_state::kActive;

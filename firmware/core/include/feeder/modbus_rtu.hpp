@@ -18,7 +18,7 @@ constexpr uint8_t kMbServerBusy = 6;
 constexpr uint8_t kMbReadHolding = 0x03;
 constexpr uint8_t kMbReadInput = 0x04;
 constexpr uint8_t kMbWriteSingle = 0x06;
-constexpr uint8_t kMbDiagnostics = 0x08;   // sub-function 0 (return query data) only
+constexpr uint8_t kMbDiagnostics = 0x08;  // sub-function 0 (return query data) only
 constexpr uint8_t kMbWriteMultiple = 0x10;
 
 // Frame limits of the serial line spec (V1.02, 2.5.1): address + PDU (<= 253) + CRC.
@@ -54,22 +54,22 @@ protected:
 // Returns the response length, 0 when nothing is to be sent (broadcast, or bad arguments).
 // `resp_cap` must be at least kMbMaxPduBytes. Reads are not executed when broadcast (the spec
 // allows broadcast for writes only). Uses about 250 bytes of stack for the register values.
-size_t modbus_handle_pdu(const uint8_t* req, size_t req_len, bool broadcast, RegisterBank& bank,
-                         uint8_t* resp, size_t resp_cap);
+size_t modbus_handle_pdu(const uint8_t* req, size_t req_len, bool broadcast, RegisterBank& bank, uint8_t* resp,
+                         size_t resp_cap);
 
 // Link statistics, exposed by the application as registers. 32-bit so a busy bus does not
 // wrap them within hours; they wrap silently after that.
 struct RtuCounters {
-    uint32_t frames_ok = 0;        // good CRC, addressed to this unit or broadcast
-    uint32_t frames_other = 0;     // good CRC, addressed to another unit (bus is alive)
+    uint32_t frames_ok = 0;     // good CRC, addressed to this unit or broadcast
+    uint32_t frames_other = 0;  // good CRC, addressed to another unit (bus is alive)
     uint32_t crc_errors = 0;
-    uint32_t framing_errors = 0;   // gap > t1.5 inside a frame, frame under 4 bytes, UART error
-    uint32_t overruns = 0;         // frame longer than 256 bytes
+    uint32_t framing_errors = 0;  // gap > t1.5 inside a frame, frame under 4 bytes, UART error
+    uint32_t overruns = 0;        // frame longer than 256 bytes
     uint32_t broadcasts = 0;
     uint32_t exceptions_sent = 0;
-    uint32_t responses_sent = 0;   // handed to the board with take_response()
+    uint32_t responses_sent = 0;     // handed to the board with take_response()
     uint32_t responses_dropped = 0;  // not taken before the master started a new frame
-    uint32_t tx_timeouts = 0;      // on_tx_complete() never came: DE forced off
+    uint32_t tx_timeouts = 0;        // on_tx_complete() never came: DE forced off
 };
 
 // Slave side of the RTU line. The board feeds every received byte with the time it arrived
@@ -126,8 +126,8 @@ private:
     uint32_t char_us_ = 0;
     uint32_t t15_us_ = 0;
     uint32_t t35_us_ = 0;
-    uint32_t last_rx_us_ = 0;     // arrival of the last byte (or start of the initial wait)
-    uint32_t tx_start_us_ = 0;    // first poll() after take_response(), for the DE watchdog
+    uint32_t last_rx_us_ = 0;   // arrival of the last byte (or start of the initial wait)
+    uint32_t tx_start_us_ = 0;  // first poll() after take_response(), for the DE watchdog
     size_t rx_len_ = 0;
     size_t tx_len_ = 0;
     Rx rx_ = Rx::kOff;

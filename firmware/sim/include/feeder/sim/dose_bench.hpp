@@ -23,8 +23,8 @@ struct Identification {
     calib::StepFit fit;
     double deadzone_duty = 0;
     double g_per_count = 0;
-    double motor_tau_s = 0;   // first-order lag of the belt speed, fitted to the encoder
-    double transport_s = 0;   // belt slot to the reading (fall, converter, impact), from pulses
+    double motor_tau_s = 0;  // first-order lag of the belt speed, fitted to the encoder
+    double transport_s = 0;  // belt slot to the reading (fall, converter, impact), from pulses
     nlohmann::json to_json() const;
 };
 // The encoder's counts after a duty step at t = 0 from rest: A (t - tau (1 - exp(-t / tau))).
@@ -35,8 +35,7 @@ double fit_motor_lag(const std::vector<double>& t_s, const std::vector<double>& 
 // capped at what the pulse carried; b_j and g_j in closed form, d by a scan to max_s.
 // The per-pulse gain absorbs the flow's slow irregularity, the free level its drift.
 double fit_transport_delay(const std::vector<double>& t_s, const std::vector<double>& mass_g,
-                           const std::vector<double>& counts, const std::vector<int>& pulse_start,
-                           double max_s = 1.5);
+                           const std::vector<double>& counts, const std::vector<int>& pulse_start, double max_s = 1.5);
 Identification identify(const Scenario& s, uint64_t seed, const EstimatorConfig& cal);
 
 struct DoseTraceRow {
@@ -47,9 +46,9 @@ struct DoseOutcome {
     DoseStatus status = DoseStatus::kNone;
     FaultCode fault = FaultCode::kNone;
     double duration_s = 0;
-    double reported_g = 0;       // what the dispenser says it delivered
-    double true_delivered_g = 0; // truth: tray 2 s after done minus tray at the start
-    double error_g = 0;          // true_delivered - target
+    double reported_g = 0;        // what the dispenser says it delivered
+    double true_delivered_g = 0;  // truth: tray 2 s after done minus tray at the start
+    double error_g = 0;           // true_delivered - target
     std::vector<DoseTraceRow> trace;
 };
 // Runs one dose on `d` to its end, then 2 s more for the true mass (the paper's protocol).

@@ -21,8 +21,8 @@ struct CalibrationRecording {
     double lin_offset_counts = 0, lin_counts_per_g = 1;  // mean counts against known mass
 };
 CalibrationRecording record_calibration(const Scenario& s, uint64_t seed,
-                                        const std::vector<double>& masses_g = {0, 100, 250, 500},
-                                        double hold_s = 60.0, double settle_s = 3.0);
+                                        const std::vector<double>& masses_g = {0, 100, 250, 500}, double hold_s = 60.0,
+                                        double settle_s = 3.0);
 
 enum class FitMethod { kGa, kLm };
 struct CalibrationResult {
@@ -31,8 +31,7 @@ struct CalibrationResult {
     calib::FitResult best_fit;
     nlohmann::json to_json() const;  // the calibration file, plus fit metadata
 };
-CalibrationResult calibrate(const Scenario& s, uint64_t seed, FitMethod method,
-                            const calib::GaOptions& ga = {});
+CalibrationResult calibrate(const Scenario& s, uint64_t seed, FitMethod method, const calib::GaOptions& ga = {});
 // Fills config defaults that come from the firmware's own build (tick rate of its timer).
 EstimatorConfig base_config(const Scenario& s);
 
@@ -47,18 +46,18 @@ struct TickRecord {
     bool release;
 };
 using Script = std::function<ActuatorCommand(Plant&, int tick)>;
-std::vector<TickRecord> run_pipelines(const Scenario& s, const EstimatorConfig& cfg, const PlantOptions& po,
-                                      int ticks, const Script& script);
+std::vector<TickRecord> run_pipelines(const Scenario& s, const EstimatorConfig& cfg, const PlantOptions& po, int ticks,
+                                      const Script& script);
 
 struct EstimatorBenchOptions {
     uint64_t seed = 1;
-    int eval_seeds = 3;          // evaluated on seed+1 .. seed+eval_seeds
+    int eval_seeds = 3;  // evaluated on seed+1 .. seed+eval_seeds
     bool paper = true, best = true;
     FitMethod paper_method = FitMethod::kGa;
     bool compare_solvers = true;  // run both GA and LM on the paper model and report both
     calib::GaOptions ga{};
-    std::string plot_png;        // optional figure of estimate against truth
-    std::string trace_dir;       // optional CSV traces
+    std::string plot_png;   // optional figure of estimate against truth
+    std::string trace_dir;  // optional CSV traces
 };
 nlohmann::json bench_estimator(const Scenario& s, const EstimatorBenchOptions& o);
 

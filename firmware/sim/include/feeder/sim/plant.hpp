@@ -26,13 +26,13 @@ struct PlantOptions {
 // Ground truth, for scoring only: the firmware never sees it.
 struct Truth {
     double t_s = 0;
-    double tray_g = 0;        // feed resting on the tray
-    double in_flight_g = 0;   // left the belt, not landed yet
+    double tray_g = 0;       // feed resting on the tray
+    double in_flight_g = 0;  // left the belt, not landed yet
     double hopper_g = 0;
-    double pond_g = 0;        // released into the pond (and pellets that fell past a tipped tray)
-    double spilled_g = 0;     // overflowed a full tray
-    double belt_speed = 0;    // 0..1 of full speed
-    double flow_g_s = 0;      // mass leaving the belt
+    double pond_g = 0;      // released into the pond (and pellets that fell past a tipped tray)
+    double spilled_g = 0;   // overflowed a full tray
+    double belt_speed = 0;  // 0..1 of full speed
+    double flow_g_s = 0;    // mass leaving the belt
     double pitch_rad = 0, roll_rad = 0, heave_m = 0;
     double cell_force_g = 0;  // the converter's window mean before noise, grams
     bool releasing = false;

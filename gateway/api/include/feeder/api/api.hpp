@@ -27,8 +27,8 @@ bool permits(Role role, Permission needed);
 
 // One row of the route table, as the tests and the OpenAPI comparison see it.
 struct RouteInfo {
-    std::string method;              // "GET", "POST", "PUT", "PATCH", "DELETE"
-    std::string path;                // template, e.g. "/api/v1/doses/{id}"
+    std::string method;  // "GET", "POST", "PUT", "PATCH", "DELETE"
+    std::string path;    // template, e.g. "/api/v1/doses/{id}"
     Permission permission;
     std::vector<std::string> query;  // accepted query parameters; any other is a 400
     bool takes_body;                 // a JSON body is read (maybe optional)

@@ -15,10 +15,10 @@ using Headers = std::multimap<std::string, std::string, CaseInsensitiveLess>;
 using Query = std::multimap<std::string, std::string>;
 
 struct Request {
-    std::string method;       // "GET", "POST", ...
-    std::string target;       // as received: path and query, still percent-encoded
-    std::string path;         // target up to '?', still percent-encoded (segments are decoded by the router)
-    Query query;              // decoded names and values ('+' is a space)
+    std::string method;  // "GET", "POST", ...
+    std::string target;  // as received: path and query, still percent-encoded
+    std::string path;    // target up to '?', still percent-encoded (segments are decoded by the router)
+    Query query;         // decoded names and values ('+' is a space)
     Headers headers;
     std::string body;
     std::string remote_addr;  // peer IP, the rate-limit key of anonymous callers

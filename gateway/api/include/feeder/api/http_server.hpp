@@ -19,12 +19,12 @@ class Api;
 
 struct ServerOptions {
     std::string address = "0.0.0.0";
-    std::uint16_t port = 8080;  // 0 = an ephemeral port; HttpServer::port() says which
-    std::string web_root;       // built dashboard; "" = no static files
+    std::uint16_t port = 8080;                       // 0 = an ephemeral port; HttpServer::port() says which
+    std::string web_root;                            // built dashboard; "" = no static files
     std::chrono::milliseconds read_timeout{30'000};  // per request (headers and body) and idle keep-alive
     bool keep_alive = true;
-    std::size_t body_limit = 64 * 1024;       // bytes; larger is 413 before the body is read
-    std::size_t ws_queue_limit = 256;         // messages queued for one /stream client before it is dropped
+    std::size_t body_limit = 64 * 1024;              // bytes; larger is 413 before the body is read
+    std::size_t ws_queue_limit = 256;                // messages queued for one /stream client before it is dropped
     std::chrono::milliseconds ws_drop_grace{5'000};  // wait for the close handshake of a dropped client
 };
 

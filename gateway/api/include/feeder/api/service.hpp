@@ -43,7 +43,10 @@ struct Principal {
 class ApiError : public std::runtime_error {
 public:
     ApiError(int status, std::string title, std::string detail, std::string field = {})
-        : std::runtime_error(detail), status_(status), title_(std::move(title)), detail_(std::move(detail)),
+        : std::runtime_error(detail),
+          status_(status),
+          title_(std::move(title)),
+          detail_(std::move(detail)),
           field_(std::move(field)) {}
     int status() const { return status_; }
     const std::string& title() const { return title_; }

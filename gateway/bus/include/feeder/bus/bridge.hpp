@@ -70,7 +70,7 @@ enum class SubmitResult {
     kConflict,      // same id with other parameters: refused, an id is never reused
     kUnknownBus,
     kUnknownUnit,
-    kInvalid,       // id 0, target out of range, bad controller/flags
+    kInvalid,  // id 0, target out of range, bad controller/flags
 };
 const char* to_string(SubmitResult r);
 

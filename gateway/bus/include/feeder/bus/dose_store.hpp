@@ -2,11 +2,11 @@
 #pragma once
 #include <cstdint>
 #include <filesystem>
+#include <map>
 #include <mutex>
 #include <optional>
 #include <string>
 #include <tuple>
-#include <map>
 #include <vector>
 
 namespace feeder::bus {
@@ -25,13 +25,13 @@ struct DoseRecord {
     uint16_t controller = 1;
     uint16_t flags = 0;
     DosePhase phase = DosePhase::kPending;
-    uint64_t order = 0;          // submission order, kept so a restart resumes in the same order
-    uint32_t seq_before = 0;     // unit's journal sequence read just before the last send
-    int attempts = 0;            // writes of the command (re-sends keep the same id)
-    bool cancel = false;         // stop-all came: never (re)send it
+    uint64_t order = 0;       // submission order, kept so a restart resumes in the same order
+    uint32_t seq_before = 0;  // unit's journal sequence read just before the last send
+    int attempts = 0;         // writes of the command (re-sends keep the same id)
+    bool cancel = false;      // stop-all came: never (re)send it
     // final only
-    std::string outcome;         // delivered, aborted, failed (unit's journal) / rejected, cancelled, unknown (bridge)
-    std::string reason;          // why, for rejected / cancelled / unknown
+    std::string outcome;  // delivered, aborted, failed (unit's journal) / rejected, cancelled, unknown (bridge)
+    std::string reason;   // why, for rejected / cancelled / unknown
     int32_t delivered_mg = 0;
     uint16_t status = 0, fault = 0, cycles = 0, used_controller = 0;
     uint32_t journal_sequence = 0, start_s = 0, duration_ds = 0;

@@ -35,7 +35,7 @@ struct JournalRead {
 // Result of looking a dose id up in the journal.
 struct JournalLookup {
     std::optional<proto::JournalEntry> entry;  // found
-    bool complete = false;  // not found, and every entry newer than `after_sequence` was seen
+    bool complete = false;                     // not found, and every entry newer than `after_sequence` was seen
     proto::JournalStatus status;
 };
 

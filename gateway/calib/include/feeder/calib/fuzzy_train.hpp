@@ -15,10 +15,10 @@ using Point2 = std::array<double, 2>;  // (error_g, duty)
 
 struct FcmOptions {
     int clusters = kFuzzySets;
-    double m = 2.0;           // fuzzifier
-    double tol = 1e-6;        // stop when no membership changes by more than this
+    double m = 2.0;     // fuzzifier
+    double tol = 1e-6;  // stop when no membership changes by more than this
     int max_iter = 1000;
-    std::uint64_t seed = 1;   // initial centres: k-means++ style draw from the data
+    std::uint64_t seed = 1;  // initial centres: k-means++ style draw from the data
 };
 
 struct FcmResult {
@@ -26,7 +26,7 @@ struct FcmResult {
     std::vector<double> membership;  // clusters x points, row-major: u[i * n + j]
     int iterations = 0;
     bool converged = false;
-    double objective = 0.0;          // sum_ij u_ij^m |x_j - c_i|^2
+    double objective = 0.0;  // sum_ij u_ij^m |x_j - c_i|^2
 };
 
 // Fuzzy C-Means (Bezdek). Deterministic for a given seed. Throws std::invalid_argument for
@@ -35,8 +35,8 @@ FcmResult fcm(const std::vector<Point2>& points, const FcmOptions& options = Fcm
 
 struct FuzzyTrainOptions {
     FcmOptions fcm{};
-    bool normalize = true;   // cluster on min-max scaled axes: grams would swamp duty otherwise
-    int resolution = 200;    // centroid points (also written to the FLL)
+    bool normalize = true;              // cluster on min-max scaled axes: grams would swamp duty otherwise
+    int resolution = 200;               // centroid points (also written to the FLL)
     double min_half_width_duty = 0.02;  // output triangles never narrower than this each side
 };
 

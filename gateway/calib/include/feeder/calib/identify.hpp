@@ -16,10 +16,10 @@ struct StepFit {
 };
 
 struct StepFitOptions {
-    double zeta = 1.0;              // damping ratio for the P gain (>= 1: no overshoot)
-    bool fit_dead_time = false;     // also fit a transport delay before the response starts
-    double max_dead_time_s = 2.0;   // search range of the delay
-    bool fit_offset = false;        // also fit a constant mass offset (scale not tared)
+    double zeta = 1.0;             // damping ratio for the P gain (>= 1: no overshoot)
+    bool fit_dead_time = false;    // also fit a transport delay before the response starts
+    double max_dead_time_s = 2.0;  // search range of the delay
+    bool fit_offset = false;       // also fit a constant mass offset (scale not tared)
 };
 
 // Step response of K/(s(Ts+1)) to a duty step `duty` at t = dead_time:

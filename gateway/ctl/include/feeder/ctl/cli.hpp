@@ -18,7 +18,7 @@ struct Io {
     std::ostream& err;  // errors, prompts, dose progress
     std::istream& in;   // the stop-all confirmation
     std::function<std::optional<std::string>(const std::string&)> getenv;
-    std::function<void(std::chrono::milliseconds)> sleep;  // between polls of dose --wait
+    std::function<void(std::chrono::milliseconds)> sleep;                  // between polls of dose --wait
     std::function<std::time_t()> now = [] { return std::time(nullptr); };  // for plan's default --date
 };
 

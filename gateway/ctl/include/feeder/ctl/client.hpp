@@ -21,7 +21,8 @@ inline constexpr const char* kApiPrefix = "/api/v1";
 // A non-2xx answer; rendered by render_problem, exit code by exit_code_for_status.
 class HttpFailure : public std::runtime_error {
 public:
-    explicit HttpFailure(HttpResult r) : std::runtime_error("HTTP " + std::to_string(r.status)), result_(std::move(r)) {}
+    explicit HttpFailure(HttpResult r)
+        : std::runtime_error("HTTP " + std::to_string(r.status)), result_(std::move(r)) {}
     const HttpResult& result() const { return result_; }
 
 private:

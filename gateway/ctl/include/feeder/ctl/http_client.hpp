@@ -13,7 +13,7 @@ namespace feeder::ctl {
 // Where the gateway is: parsed from --url (see url.hpp). http only: TLS, where wanted, is the
 // job of a reverse proxy in front of the gateway.
 struct Endpoint {
-    std::string host;       // name or IP; an IPv6 literal without brackets
+    std::string host;  // name or IP; an IPv6 literal without brackets
     std::string port = "80";
     std::string base_path;  // "" or "/prefix" (no trailing slash) when a proxy maps the API under a path
     std::string url;        // as the operator gave it, for messages
@@ -56,8 +56,8 @@ HttpResult request(const Endpoint& endpoint, const std::string& method, const st
                    const std::string& body, const Headers& headers, std::chrono::milliseconds timeout);
 
 // The same, as a replaceable function: the CLI takes one so that it can be tested without a network.
-using Transport = std::function<HttpResult(const Endpoint&, const std::string& method, const std::string& target,
-                                           const std::string& body, const Headers& headers,
-                                           std::chrono::milliseconds timeout)>;
+using Transport =
+    std::function<HttpResult(const Endpoint&, const std::string& method, const std::string& target,
+                             const std::string& body, const Headers& headers, std::chrono::milliseconds timeout)>;
 
 }  // namespace feeder::ctl

@@ -39,10 +39,10 @@ std::string sanitize(const std::string& s);
 std::size_t display_width(const std::string& s);
 
 // Cells from JSON values. Absent or null -> "-".
-std::string cell(const json& v);                               // strings as-is, numbers, yes/no
-std::string cell_field(const json& obj, const char* key);      // cell(obj[key]) when obj is an object
-std::string mass(const json& v);                               // grams, one decimal: "120.0"
-std::string fixed(const json& v, int decimals);                // "0.25"
+std::string cell(const json& v);                           // strings as-is, numbers, yes/no
+std::string cell_field(const json& obj, const char* key);  // cell(obj[key]) when obj is an object
+std::string mass(const json& v);                           // grams, one decimal: "120.0"
+std::string fixed(const json& v, int decimals);            // "0.25"
 std::string fixed(double v, int decimals);
 std::string joined(const json& array, const char* sep = ",");  // ["a","b"] -> "a,b"; [] -> "-"
 

@@ -107,8 +107,8 @@ public:
         std::vector<void*> ptrs(max);
         std::vector<dds_sample_info_t> infos(max);
         for (std::size_t i = 0; i < max; ++i) ptrs[i] = &data[i];
-        const auto n = static_cast<std::size_t>(check(
-            dds_take(reader_.get(), ptrs.data(), infos.data(), max, static_cast<uint32_t>(max)), "dds_take"));
+        const auto n = static_cast<std::size_t>(
+            check(dds_take(reader_.get(), ptrs.data(), infos.data(), max, static_cast<uint32_t>(max)), "dds_take"));
         std::vector<Sample<T>> out(n);
         for (std::size_t i = 0; i < n; ++i) out[i] = Sample<T>{data[i], infos[i]};
         return out;

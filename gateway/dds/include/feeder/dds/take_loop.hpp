@@ -48,8 +48,9 @@ public:
     using Callback = std::function<void(const Sample<T>&)>;
 
     TakeLoop(Reader<T>& reader, Callback on_sample, std::size_t batch = 16)
-        : reader_(reader), on_sample_(std::move(on_sample)), batch_(batch), waiter_(reader.handle()),
-          thread_([this] { run(); }) {}
+        : reader_(reader), on_sample_(std::move(on_sample)), batch_(batch), waiter_(reader.handle()), thread_([this] {
+              run();
+          }) {}
 
     ~TakeLoop() { stop(); }
     TakeLoop(const TakeLoop&) = delete;

@@ -54,21 +54,25 @@ static_assert(std::is_array_v<decltype(feeder_StopAll::reason)>, "feeder.idl str
 
 inline constexpr dds_duration_t kDoseCommandLifespan = DDS_SECS(60);
 
-#define FEEDER_DDS_TOPIC(TYPE, QOS)                                                       \
-    template <>                                                                           \
-    struct TopicTraits<feeder_##TYPE> {                                                   \
-        static constexpr const char* name = "feeder_" #TYPE;                              \
+#define FEEDER_DDS_TOPIC(TYPE, QOS)                                                        \
+    template <>                                                                            \
+    struct TopicTraits<feeder_##TYPE> {                                                    \
+        static constexpr const char* name = "feeder_" #TYPE;                               \
         static const dds_topic_descriptor_t& descriptor() { return feeder_##TYPE##_desc; } \
-        static constexpr TopicQos qos = QOS;                                              \
-    };                                                                                    \
+        static constexpr TopicQos qos = QOS;                                               \
+    };                                                                                     \
     static_assert(std::is_trivially_copyable_v<feeder_##TYPE>)
 
-FEEDER_DDS_TOPIC(UnitIdentity, (TopicQos{DDS_RELIABILITY_RELIABLE, DDS_DURABILITY_TRANSIENT_LOCAL, DDS_HISTORY_KEEP_LAST, 1}));
+FEEDER_DDS_TOPIC(UnitIdentity,
+                 (TopicQos{DDS_RELIABILITY_RELIABLE, DDS_DURABILITY_TRANSIENT_LOCAL, DDS_HISTORY_KEEP_LAST, 1}));
 FEEDER_DDS_TOPIC(UnitState, (TopicQos{DDS_RELIABILITY_BEST_EFFORT, DDS_DURABILITY_VOLATILE, DDS_HISTORY_KEEP_LAST, 1}));
 FEEDER_DDS_TOPIC(DoseProgress, (TopicQos{DDS_RELIABILITY_RELIABLE, DDS_DURABILITY_VOLATILE, DDS_HISTORY_KEEP_LAST, 1}));
-FEEDER_DDS_TOPIC(DoseResult, (TopicQos{DDS_RELIABILITY_RELIABLE, DDS_DURABILITY_TRANSIENT_LOCAL, DDS_HISTORY_KEEP_LAST, 1}));
-FEEDER_DDS_TOPIC(BusHealth, (TopicQos{DDS_RELIABILITY_RELIABLE, DDS_DURABILITY_TRANSIENT_LOCAL, DDS_HISTORY_KEEP_LAST, 1}));
-FEEDER_DDS_TOPIC(DoseCommandMsg, (TopicQos{DDS_RELIABILITY_RELIABLE, DDS_DURABILITY_TRANSIENT_LOCAL, DDS_HISTORY_KEEP_LAST, 1, kDoseCommandLifespan}));
+FEEDER_DDS_TOPIC(DoseResult,
+                 (TopicQos{DDS_RELIABILITY_RELIABLE, DDS_DURABILITY_TRANSIENT_LOCAL, DDS_HISTORY_KEEP_LAST, 1}));
+FEEDER_DDS_TOPIC(BusHealth,
+                 (TopicQos{DDS_RELIABILITY_RELIABLE, DDS_DURABILITY_TRANSIENT_LOCAL, DDS_HISTORY_KEEP_LAST, 1}));
+FEEDER_DDS_TOPIC(DoseCommandMsg, (TopicQos{DDS_RELIABILITY_RELIABLE, DDS_DURABILITY_TRANSIENT_LOCAL,
+                                           DDS_HISTORY_KEEP_LAST, 1, kDoseCommandLifespan}));
 FEEDER_DDS_TOPIC(StopAll, (TopicQos{DDS_RELIABILITY_RELIABLE, DDS_DURABILITY_VOLATILE, DDS_HISTORY_KEEP_ALL, 1}));
 
 #undef FEEDER_DDS_TOPIC

@@ -50,13 +50,13 @@ struct Stock {
 };
 
 struct Meal {
-    std::string id;      // slug, unique in the pond
-    LocalTime time;      // farm-local
-    double share = 0;    // fraction of the daily ration; the pond's shares sum to 1
+    std::string id;    // slug, unique in the pond
+    LocalTime time;    // farm-local
+    double share = 0;  // fraction of the daily ration; the pond's shares sum to 1
 };
 
 struct Zone {
-    std::string id;                       // slug, unique farm-wide (the API addresses /zones/{id})
+    std::string id;  // slug, unique farm-wide (the API addresses /zones/{id})
     std::string name;
     RectM rect_m;
     std::vector<std::string> neighbours;  // zone ids of the same pond, in failover order
@@ -81,12 +81,12 @@ const char* to_string(Controller c);
 std::optional<Controller> controller_from_string(const std::string& s);
 
 struct Dispenser {
-    std::string id;    // slug, unique farm-wide
-    std::string pond;  // pond id
-    std::string zone;  // zone id in that pond
-    std::string bus;   // RS-485 line name (<= 31 chars: the bridge's line name field)
-    int unit_id = 1;   // Modbus address 1..247, unique on its bus
-    PointM position_m; // inside its zone's rect
+    std::string id;     // slug, unique farm-wide
+    std::string pond;   // pond id
+    std::string zone;   // zone id in that pond
+    std::string bus;    // RS-485 line name (<= 31 chars: the bridge's line name field)
+    int unit_id = 1;    // Modbus address 1..247, unique on its bus
+    PointM position_m;  // inside its zone's rect
     double hopper_capacity_g = 1000;
     Controller controller = Controller::kFuzzy;
     bool enabled = true;
@@ -128,9 +128,9 @@ struct TrayPolicy {
 
 // Parameters of the planner's ZoneEstimator (see feeder/planner/zone_estimator.hpp for the model).
 struct ZoneModelPolicy {
-    double alpha = 0.3;        // exponential smoothing weight of a new observation, 0 < alpha <= 1
-    double half_life_h = 48;   // estimates decay toward the priors with this half-life
-    double window_h = 12;      // other zones' observations of the same kind this recent normalise a new one
+    double alpha = 0.3;       // exponential smoothing weight of a new observation, 0 < alpha <= 1
+    double half_life_h = 48;  // estimates decay toward the priors with this half-life
+    double window_h = 12;     // other zones' observations of the same kind this recent normalise a new one
 };
 
 enum class MissedMeal { kSkip, kCatchUp };
@@ -146,8 +146,8 @@ struct Policies {
     TemperaturePolicy temperature;
     TrayPolicy tray;
     ZoneModelPolicy zone_model;
-    double max_dose_g = 500;  // one command to one dispenser at most this; larger shares become several doses
-    double min_dose_g = 5;    // smaller shares are merged onto another dispenser rather than sent
+    double max_dose_g = 500;           // one command to one dispenser at most this; larger shares become several doses
+    double min_dose_g = 5;             // smaller shares are merged onto another dispenser rather than sent
     double refill_margin_g = 20;       // never plan a hopper below this (the belt needs feed on it)
     double observation_max_age_h = 6;  // DO and temperature older than this are ignored (the plan says so)
 };

@@ -26,7 +26,7 @@ namespace feeder::planner {
 
 // What the gateway knows of a dispenser now (from the bus).
 struct DispenserStatus {
-    bool enabled = true;             // run-time switch; the config's `enabled` must be true as well
+    bool enabled = true;  // run-time switch; the config's `enabled` must be true as well
     bool online = false;
     bool faulted = false;
     std::optional<double> hopper_g;  // feed in the hopper; none: unknown (then up to the capacity is assumed)
@@ -56,7 +56,7 @@ struct RefillRequest {
 
 struct MealAllocation {
     std::string meal;
-    double total_g = 0;  // the mass asked for, 0.1 g resolution
+    double total_g = 0;                      // the mass asked for, 0.1 g resolution
     std::vector<ZoneShare> zones;            // every zone of the pond, pond order
     std::vector<DispenserShare> dispensers;  // those that get feed, config order
     double unserved_g = 0;

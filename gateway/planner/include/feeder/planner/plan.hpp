@@ -63,10 +63,10 @@ struct PlannedMeal {
     farm::LocalTime time;
     farm::UtcTime at;
     MealStatus status = MealStatus::kPlanned;
-    std::string reason;        // why held / reduced ("" when planned)
+    std::string reason;  // why held / reduced ("" when planned)
     double share = 0;
-    double nominal_g = 0;      // its share of the ration before the meal gates (DO, tray skip)
-    MealAllocation allocation; // total_g, zones, dispensers, doses, unserved_g; empty when held
+    double nominal_g = 0;       // its share of the ration before the meal gates (DO, tray skip)
+    MealAllocation allocation;  // total_g, zones, dispensers, doses, unserved_g; empty when held
 };
 
 struct Plan {

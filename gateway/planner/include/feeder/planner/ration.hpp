@@ -38,9 +38,9 @@ Factor rate_factor(const std::vector<farm::FeedingRow>& table, double abw_g);  /
 Factor temperature_factor(const farm::TemperaturePolicy& policy, double temperature_c);
 
 struct TrayOutcome {
-    Factor factor;                // 1 + adjust_pct / 100 of the matching band
+    Factor factor;  // 1 + adjust_pct / 100 of the matching band
     bool skip_next_meal = false;
-    double leftover_pct = 0;      // the pond's mean over the trays checked
+    double leftover_pct = 0;  // the pond's mean over the trays checked
 };
 // The band with the smallest up_to_pct >= leftover_pct (the aqtinfo rule by default).
 TrayOutcome tray_rule(const farm::TrayPolicy& policy, double leftover_pct);

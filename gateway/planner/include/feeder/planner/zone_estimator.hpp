@@ -66,11 +66,11 @@ bool operator==(const ZoneOverride& a, const ZoneOverride& b);
 
 struct ZoneWeight {
     std::string zone;
-    double weight = 0;         // normalised over the servable zones
-    double estimate = 0;       // e_z(now), before overrides and serving
-    double prior = 0;          // p_z
-    double density_index = 1;  // e_z / p_z
-    bool overridden = false;   // an active override decided the weight
+    double weight = 0;                              // normalised over the servable zones
+    double estimate = 0;                            // e_z(now), before overrides and serving
+    double prior = 0;                               // p_z
+    double density_index = 1;                       // e_z / p_z
+    bool overridden = false;                        // an active override decided the weight
     std::optional<ZoneOverride> operator_override;  // the active override, if any
 };
 

@@ -26,7 +26,7 @@ namespace feeder::service {
 class DoseDispatcher {
 public:
     struct Options {
-        std::int64_t answer_timeout_ms = 60'000;  // a sent dose with no word this long raises an alarm (real time)
+        std::int64_t answer_timeout_ms = 60'000;       // a sent dose with no word this long raises an alarm (real time)
         std::int64_t resend_max_age_ms = 10 * 60'000;  // older unfinished doses are waited for, not re-sent
     };
     struct Counters {

@@ -17,7 +17,9 @@ public:
     FarmClock(TimeMs start_ms, double scale);  // simulated
     // A clock that moves only when told (tests); copies share the time.
     static FarmClock manual(TimeMs start_ms);
-    void set_ms(TimeMs t) const { if (manual_) manual_->store(t); }
+    void set_ms(TimeMs t) const {
+        if (manual_) manual_->store(t);
+    }
     TimeMs now_ms() const;
     double scale() const { return scale_; }
 

@@ -58,7 +58,7 @@ private:
 
 // What to do with missed meals after downtime or a clock jump.
 struct MissedMealPolicy {
-    bool catch_up = false;         // false: skip
+    bool catch_up = false;          // false: skip
     TimeMs catch_up_window_ms = 0;  // catch_up: a meal this late or less still fires
     TimeMs on_time_ms = 120'000;    // lateness that is normal scheduling (tick period, start-up)
 };

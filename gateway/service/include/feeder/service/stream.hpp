@@ -26,8 +26,8 @@ namespace feeder::service {
 struct UnitView {
     bool seen = false, online = false, compatible = true;
     bus::UnitStateMsg last;
-    TimeMs updated_ms = 0;          // farm time of the last report
-    std::uint32_t fault_bits = 0;   // as last reported
+    TimeMs updated_ms = 0;           // farm time of the last report
+    std::uint32_t fault_bits = 0;    // as last reported
     std::optional<double> hopper_g;  // from the unit; refill sets it until the unit reports
     // the unit's current or last dose, from DoseProgress / DoseResult (UnitState has no progress)
     std::uint32_t dose_id = 0;
@@ -62,8 +62,8 @@ struct DoseProgressMessage {  // "dose_progress": a DoseProgress
     TimeMs at_ms = 0;
 };
 
-using StreamMessage = std::variant<UnitStateMessage, DoseMessage, EventMessage, MealMessage, PondMessage,
-                                   ZoneMessage, DoseProgressMessage>;
+using StreamMessage = std::variant<UnitStateMessage, DoseMessage, EventMessage, MealMessage, PondMessage, ZoneMessage,
+                                   DoseProgressMessage>;
 
 // {"type": ..., "data": ...}
 api::json to_json(const StreamMessage& m);
@@ -93,7 +93,7 @@ private:
 
 // Writes an event to the store, logs it and queues its stream message; returns its id.
 std::int64_t raise_event(store::Store& store, TimeMs at_ms, store::Severity sev, const std::string& kind,
-                         const std::string& text, std::optional<std::string> pond,
-                         std::optional<std::string> dispenser, std::optional<std::uint32_t> dose, Outbox& out);
+                         const std::string& text, std::optional<std::string> pond, std::optional<std::string> dispenser,
+                         std::optional<std::uint32_t> dose, Outbox& out);
 
 }  // namespace feeder::service

@@ -106,8 +106,7 @@ public:
 
     // ---- users -------------------------------------------------------------------------------
     // A new user, or a revoked one again with a new role and token; an active name: kConflict.
-    UserRecord add_user(const std::string& name, const std::string& role, const std::string& token_hash,
-                        TimeMs now_ms);
+    UserRecord add_user(const std::string& name, const std::string& role, const std::string& token_hash, TimeMs now_ms);
     std::optional<UserRecord> get_user(const std::string& name) const;
     std::optional<UserRecord> user_by_token_hash(const std::string& token_hash) const;  // active only
     // Idempotent (false when already revoked). Revoking the last active "admin": kConflict.

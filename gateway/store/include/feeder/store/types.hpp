@@ -36,14 +36,14 @@ inline bool is_final(DoseStatus s) { return s >= DoseStatus::kDelivered; }
 
 struct NewDose {
     std::string pond, zone, dispenser, bus;
-    int unit_id = 0;                      // Modbus address 1..247
+    int unit_id = 0;                       // Modbus address 1..247
     std::optional<std::int64_t> meal_run;  // meal run id, none for a manual dose
     double target_g = 0;
-    std::string controller;               // "fuzzy", "p", "str", ...
-    std::string requested_by;             // user name, or "scheduler"
+    std::string controller;                 // "fuzzy", "p", "str", ...
+    std::string requested_by;               // user name, or "scheduler"
     std::optional<std::string> request_id;  // client idempotency key (manual doses)
     TimeMs created_at_ms = 0;
-    std::string local_day;                // farm-local day of created_at, for the daily reports
+    std::string local_day;  // farm-local day of created_at, for the daily reports
 };
 
 struct DoseRecord {
@@ -93,7 +93,7 @@ struct Completion {
 struct DoseFilter {
     std::optional<std::string> pond, zone, dispenser;
     std::optional<DoseStatus> status;
-    std::optional<TimeMs> from_ms, to_ms;          // created_at in [from, to)
+    std::optional<TimeMs> from_ms, to_ms;         // created_at in [from, to)
     std::optional<std::string> from_day, to_day;  // local_day in [from_day, to_day] (inclusive)
     std::optional<std::int64_t> meal_run;
 };
@@ -133,7 +133,7 @@ struct MealRunRecord {
     std::string reason;
     TimeMs created_at_ms = 0, updated_at_ms = 0;
     std::optional<TimeMs> started_at_ms, finished_at_ms;
-    double delivered_g = 0;              // sum over its doses' delivered_g (running ones: so far)
+    double delivered_g = 0;               // sum over its doses' delivered_g (running ones: so far)
     std::vector<std::uint32_t> dose_ids;  // ascending
 };
 
@@ -174,7 +174,7 @@ struct NewSampling {
     std::int64_t count = 0;  // shrimp in the pond (estimate)
     double abw_g = 0;        // average body weight
     std::string by;
-    std::string local_day;   // farm-local day of at_ms (the FCR report's from/to)
+    std::string local_day;  // farm-local day of at_ms (the FCR report's from/to)
 };
 
 struct SamplingRecord {
@@ -292,10 +292,10 @@ struct FcrRow {
     std::string pond;
     TimeMs from_ms = 0, to_ms = 0;
     std::string from_day, to_day;  // the samplings' local days
-    double feed_g = 0;          // delivered by doses finished in [from, to)
-    double biomass_gain_g = 0;  // count2 * abw2 - count1 * abw1
-    std::optional<double> fcr;  // feed_g / biomass_gain_g; none when the gain is <= 0
-    std::string reason;         // why fcr is none ("" otherwise)
+    double feed_g = 0;             // delivered by doses finished in [from, to)
+    double biomass_gain_g = 0;     // count2 * abw2 - count1 * abw1
+    std::optional<double> fcr;     // feed_g / biomass_gain_g; none when the gain is <= 0
+    std::string reason;            // why fcr is none ("" otherwise)
 };
 
 }  // namespace feeder::store

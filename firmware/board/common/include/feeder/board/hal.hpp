@@ -24,10 +24,10 @@ enum class ResetCause : uint8_t { kPowerOn = 0, kPin = 1, kWatchdog = 2, kSoftwa
 // runs from here on. The reason for this reset is returned (and cleared in the hardware).
 ResetCause init();
 
-uint32_t now_us();                      // free-running, wraps after 71 minutes
-bool take_tick();                       // a control period began (clears the flag)
-uint32_t missed_ticks();                // periods that passed while the previous one was still set
-void idle();                            // sleep until the next interrupt (WFI)
+uint32_t now_us();        // free-running, wraps after 71 minutes
+bool take_tick();         // a control period began (clears the flag)
+uint32_t missed_ticks();  // periods that passed while the previous one was still set
+void idle();              // sleep until the next interrupt (WFI)
 
 // One control tick of sensor data. Load cell: the newest HX711 conversion (load_new false when
 // none arrived since the last call); IMU: one burst read; encoder: the free-running count.
@@ -41,7 +41,7 @@ bool bus_receive(uint8_t* byte, uint32_t* at_us);
 bool bus_send(const uint8_t* data, uint16_t n);  // false while a frame is still going out
 bool bus_sent();
 
-void watchdog_start();                   // independent watchdog, about 0.5 s
+void watchdog_start();  // independent watchdog, about 0.5 s
 void watchdog_kick();
 
 // The flash journal's pages: the top 16 KB of the F103C8's 64 KB, everything the 48 KB image
@@ -49,8 +49,8 @@ void watchdog_kick();
 // oldest, so the page count sets the wear: 16 pages x 10k erase cycles = 160k saves, some
 // 50k doses of two or three saves each.
 constexpr uint16_t kStoragePages = 16;
-board::FlashDevice& storage();          // the pages of the flash journal (kStoragePages)
-uint32_t unique_id();                   // the 96-bit device id folded to 32 bits
+board::FlashDevice& storage();  // the pages of the flash journal (kStoragePages)
+uint32_t unique_id();           // the 96-bit device id folded to 32 bits
 
 // Cost of a stretch of code: CPU cycles on the chip (DWT), instructions under QEMU (-icount).
 uint32_t cycles();
@@ -59,13 +59,13 @@ uint32_t cycles();
 // board keeps nothing of it).
 struct TickReport {
     uint32_t tick = 0;
-    uint32_t tick_cycles = 0;   // cycles() across app.tick() + bank.tick()
+    uint32_t tick_cycles = 0;  // cycles() across app.tick() + bank.tick()
     uint32_t stack_used_bytes = 0;
     uint8_t dose_state = 0;
     uint8_t pipeline = 0;
     uint8_t controller = 0;
-    float mass_g = 0.0f;        // the estimate, for the host's trace
-    uint32_t dose_id = 0;       // the running (or last) dose
+    float mass_g = 0.0f;   // the estimate, for the host's trace
+    uint32_t dose_id = 0;  // the running (or last) dose
 };
 void report(const TickReport& r);
 // Once after Firmware::boot(): whether a configuration came from flash, the journal's mount

@@ -22,10 +22,10 @@ enum class MsgType : uint8_t {
 
 struct BootMsg {
     uint8_t reset_cause = 0;
-    uint8_t configured = 0;     // a valid configuration came from the flash journal
-    uint8_t mount_status = 0;   // FlashJournal::Status
-    uint32_t static_ram_bytes = 0;   // .data + .bss + stack region, from the linker symbols
-    uint32_t stack_bytes = 0;        // size of the stack region
+    uint8_t configured = 0;         // a valid configuration came from the flash journal
+    uint8_t mount_status = 0;       // FlashJournal::Status
+    uint32_t static_ram_bytes = 0;  // .data + .bss + stack region, from the linker symbols
+    uint32_t stack_bytes = 0;       // size of the stack region
 };
 
 // Sent at the start of tick k: the actuator command of tick k-1 (the plant applies it over the
@@ -41,8 +41,8 @@ struct TickMsg {
     uint32_t stack_used_bytes = 0;
     uint32_t missed_ticks = 0;
     float mass_g = 0.0f;
-    uint32_t dose_id = 0;       // the running (or last) dose
-    uint32_t exchange = 0;      // numbers this request: the sample that answers it echoes it
+    uint32_t dose_id = 0;   // the running (or last) dose
+    uint32_t exchange = 0;  // numbers this request: the sample that answers it echoes it
 };
 
 // Encoders return the frame length written to `out` (at least kMaxPayload + 5 bytes).

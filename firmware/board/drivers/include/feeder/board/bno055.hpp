@@ -14,8 +14,8 @@ constexpr uint8_t kPageId = 0x07;
 constexpr uint8_t kAccData = 0x08;
 constexpr uint8_t kMagData = 0x0E;
 constexpr uint8_t kGyrData = 0x14;
-constexpr uint8_t kEulData = 0x1A;   // heading, roll, pitch
-constexpr uint8_t kQuaData = 0x20;   // w, x, y, z
+constexpr uint8_t kEulData = 0x1A;  // heading, roll, pitch
+constexpr uint8_t kQuaData = 0x20;  // w, x, y, z
 constexpr uint8_t kLiaData = 0x28;
 constexpr uint8_t kGrvData = 0x2E;
 constexpr uint8_t kCalibStat = 0x35;
@@ -58,9 +58,7 @@ struct I2cBurstRead {
     uint8_t n_bytes = 0;
 };
 
-inline int16_t bno055_le16(const uint8_t* p) {
-    return static_cast<int16_t>(static_cast<uint16_t>(p[0] | (p[1] << 8)));
-}
+inline int16_t bno055_le16(const uint8_t* p) { return static_cast<int16_t>(static_cast<uint16_t>(p[0] | (p[1] << 8))); }
 // Decodes the 38 bytes read from 0x08..0x2D.
 void bno055_decode_block(const uint8_t (&raw)[bno055::kBlockBytes], Bno055Data* out);
 Bno055Vec3 bno055_decode_accel(const uint8_t* raw6);  // accel, linear accel or gravity

@@ -47,7 +47,7 @@ public:
     static constexpr uint16_t kMaxPayloadBytes =
         static_cast<uint16_t>(FlashDevice::kPageBytes - kPageHeaderBytes - kRecordOverheadBytes);
     static constexpr uint16_t kMaxPages = 64;
-    static constexpr uint8_t kMaxTypes = 8;  // types 1..kMaxTypes
+    static constexpr uint8_t kMaxTypes = 8;         // types 1..kMaxTypes
     static constexpr uint16_t kPageMagic = 0x464A;  // "JF"
     static constexpr uint16_t kFormat = 1;
 
@@ -94,9 +94,9 @@ private:
     FlashDevice* dev_ = nullptr;
     uint16_t pages_ = 0;
     int16_t head_ = -1;
-    uint16_t head_free_ = 0;   // offset of the first free byte in the head page
-    uint32_t page_seq_ = 0;    // of the head page
-    uint32_t seq_ = 0;         // newest record sequence seen or written
+    uint16_t head_free_ = 0;  // offset of the first free byte in the head page
+    uint32_t page_seq_ = 0;   // of the head page
+    uint32_t seq_ = 0;        // newest record sequence seen or written
     PageState state_[kMaxPages] = {};
     Slot slots_[kMaxTypes + 1] = {};
 };

@@ -25,8 +25,8 @@ struct Hx711Timing {
     // the caller masks interrupts around read(); 1 us clears the 0.2 us minimum of each phase.
     uint32_t sck_high_us = 1;
     uint32_t sck_low_us = 1;
-    uint32_t poll_us = 50;        // between looks at DOUT while waiting for data ready
-    uint32_t timeout_us = 120000; // > one 10 SPS conversion (100 ms)
+    uint32_t poll_us = 50;         // between looks at DOUT while waiting for data ready
+    uint32_t timeout_us = 120000;  // > one 10 SPS conversion (100 ms)
 };
 
 constexpr uint32_t kHx711PowerDownUs = 60;  // SCK high this long powers the chip down

@@ -65,7 +65,7 @@ public:
     bool powered() const { return budget_ != 0; }
     uint32_t erase_count(uint16_t page) const { return erases_[page]; }
     uint32_t programs() const { return programs_; }
-    uint32_t ops() const { return ops_; }           // operations that happened
+    uint32_t ops() const { return ops_; }                // operations that happened
     uint32_t violations() const { return violations_; }  // programs over written cells, odd addresses
     uint8_t* raw() { return mem_; }
 

@@ -19,13 +19,13 @@ namespace feeder::board {
 struct HostBoard {
     static constexpr uint16_t kStoragePages = hal::kStoragePages;  // as on the chip
 
-    SensorSample sample{};            // what read_sensors() returns this tick
-    ActuatorCommand command{};        // the last drive()
-    bool tick_pending = false;        // set by the simulation at each control period
-    uint32_t now_us = 0;              // the simulation's clock
+    SensorSample sample{};      // what read_sensors() returns this tick
+    ActuatorCommand command{};  // the last drive()
+    bool tick_pending = false;  // set by the simulation at each control period
+    uint32_t now_us = 0;        // the simulation's clock
     uint32_t unique_id = 0;
     std::deque<std::pair<uint8_t, uint32_t>> rx;  // bytes from the line, with arrival times
-    std::vector<uint8_t> tx;          // the frame the firmware sent (taken by the simulation)
+    std::vector<uint8_t> tx;                      // the frame the firmware sent (taken by the simulation)
     bool sent = false;
     RamFlash<kStoragePages> storage;
 };

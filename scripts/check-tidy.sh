@@ -22,9 +22,12 @@ for e in json.load(open(db)):
         print(f)
 PY
 )
+# Headers of the project's own folders, by absolute path so that the build tree (idlc's and the protocol
+# generator's output) is not among them.
+HEADERS="^$ROOT/(firmware|gateway|protocol|tests)/"
 echo "check-tidy: ${#units[@]} translation units, $JOBS jobs"
 # xargs exits non-zero when any clang-tidy does, i.e. when any unit has a finding (WarningsAsErrors: '*').
-if ! printf '%s\n' "${units[@]}" | xargs -P "$JOBS" -n 4 "$TIDY" --quiet -p "$BUILD" > "$BUILD/clang-tidy.log" 2>&1; then
+if ! printf '%s\n' "${units[@]}" | xargs -P "$JOBS" -n 4 "$TIDY" --quiet -p "$BUILD" --header-filter="$HEADERS" > "$BUILD/clang-tidy.log" 2>&1; then
     grep -E "error:|warning:" "$BUILD/clang-tidy.log" | sort -u | head -100 >&2
     echo "check-tidy: findings above (full log: $BUILD/clang-tidy.log)" >&2
     exit 1

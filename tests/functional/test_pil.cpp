@@ -40,7 +40,7 @@ bool pil_image_built() { return std::string(FEEDER_FW_PIL_ELF).size() > 0 && fs:
                                       "\"): configure with -DFEEDER_CROSS=ON (arm-none-eabi toolchain) and build"
 
 fs::path fresh_dir(const std::string& name) {
-    const fs::path d = fs::temp_directory_path() / ("feeder-" + name + "-" + std::to_string(getpid()));
+    fs::path d = fs::temp_directory_path() / ("feeder-" + name + "-" + std::to_string(getpid()));
     fs::remove_all(d);
     fs::create_directories(d);
     return d;

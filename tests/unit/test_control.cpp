@@ -482,7 +482,8 @@ TEST(FuzzyInfer, IndexRangesGiveTheSameResultToTheBit) {
         for (int k = 0; k <= 60; ++k) {
             const float e = -20.0f + (fs.e_max_g + 40.0f) * static_cast<float>(k) / 60.0f;
             const float got = feeder::fuzzy_infer(fs, e), want = fuzzy_infer_reference(fs, e);
-            ASSERT_EQ(std::memcmp(&got, &want, sizeof got), 0)
+            // bit for bit (a -0 or a NaN must match too), not by value
+            ASSERT_EQ(std::memcmp(&got, &want, sizeof got), 0)  // NOLINT(bugprone-suspicious-memory-comparison)
                 << "system " << sys << " error " << e << ": " << got << " vs " << want;
             ++compared;
         }

@@ -11,7 +11,6 @@
 namespace {
 
 using feeder::BestFeatures;
-using feeder::PaperFeatures;
 using feeder::calib::CalibRecord;
 using feeder::calib::FitResult;
 using feeder::calib::GaOptions;

@@ -644,7 +644,10 @@ TEST(ProtocolCodec, ConfigurationDefaultsEncodeAndTheCommitCrcChainsTheStagedBlo
     ASSERT_TRUE(proto::encode_config_calibration(cal, w, proto::kConfigCalibrationWords));
     proto::ConfigCalibration back;
     ASSERT_TRUE(proto::decode_config_calibration(w, proto::kConfigCalibrationWords, back));
-    EXPECT_EQ(std::memcmp(back.best_p.data(), cal.best_p.data(), sizeof(float) * feeder::kBestCoeffs), 0);
+    // bit for bit, as the registers carry them
+    EXPECT_EQ(std::memcmp(back.best_p.data(), cal.best_p.data(),  // NOLINT(bugprone-suspicious-memory-comparison)
+                          sizeof(float) * feeder::kBestCoeffs),
+              0);
     EXPECT_EQ(back.paper_c, cal.paper_c);
     EXPECT_EQ(back.lin_counts_per_g, cal.lin_counts_per_g);
     proto::ConfigCalibration bad = cal;

@@ -213,10 +213,11 @@ void DispenserRegisters::fill(uint8_t block, uint16_t* w) const {
             break;
         case p::kBlockJournalEntry: fill_journal_entry(w); break;
         case p::kBlockSampleSelect: put32(w, 0, smp_select_); break;
-        // no recorder: idle, nothing held (first = next = 0), the selected sample not valid
-        case p::kBlockSampleStatus: break;
-        case p::kBlockSampleEntry: break;
-        default: break;  // write-only blocks
+        // no recorder: idle, nothing held (first = next = 0), the selected sample not valid; the rest is
+        // write-only blocks
+        case p::kBlockSampleStatus:
+        case p::kBlockSampleEntry:
+        default: break;
     }
 }
 

@@ -10,6 +10,7 @@
 
 #include <cerrno>
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <cstring>
 #include <iostream>
@@ -270,7 +271,7 @@ int main(int argc, char** argv) {
         line.push_back(std::move(u));
     }
     // 11 bits a character (start, 8 data, parity or second stop, stop): the RTU slave's timing
-    const uint32_t char_us = static_cast<uint32_t>(11.0e6 / baud + 0.5);
+    const uint32_t char_us = static_cast<uint32_t>(std::lround(11.0e6 / baud));
 
     // The line appears only now that every unit can answer: a master that waits for the link
     // never talks into a line nobody listens to (its bytes would pile up and time out).

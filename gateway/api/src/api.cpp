@@ -143,8 +143,9 @@ bool is_date_time(const std::string& s) {
 // Checks the query against the route's declared parameters and fills ctx.args and ctx.list.
 void parse_query_params(const Route& r, const Request& req, Ctx& ctx) {
     for (const auto& [name, value] : req.query) {
-        auto spec =
-            std::find_if(r.query.begin(), r.query.end(), [&](const detail::Param& p) { return p.name == name; });
+        // a structured binding is not captured by a lambda before C++20: name it
+        const std::string& key = name;
+        auto spec = std::find_if(r.query.begin(), r.query.end(), [&](const detail::Param& p) { return p.name == key; });
         if (spec == r.query.end()) {
             std::string known;
             for (const auto& p : r.query) known += (known.empty() ? "" : ", ") + p.name;

@@ -49,7 +49,7 @@ struct Hub {
 
     void join(WebsocketSession* s);
     void leave(WebsocketSession* s);
-    void send(std::shared_ptr<const std::string> message);
+    void send(const std::shared_ptr<const std::string>& message);
     std::size_t stream_count() const {
         std::lock_guard<std::mutex> lock(mu);
         return streams.size();
@@ -108,7 +108,7 @@ public:
         }
     }
 
-    void run(http::request<http::string_body> req) {
+    void run(const http::request<http::string_body>& req) {
         // The websocket stream has its own timeouts (handshake, idle pings); the tcp_stream's would fight them.
         beast::get_lowest_layer(ws_).expires_never();
         ws_.set_option(websocket::stream_base::timeout::suggested(beast::role_type::server));
@@ -124,7 +124,7 @@ public:
                   beast::bind_front_handler(&WebsocketSession::on_send, shared_from_this(), std::move(message)));
     }
 
-    void close(websocket::close_reason why) {
+    void close(const websocket::close_reason& why) {
         net::post(ws_.get_executor(), beast::bind_front_handler(&WebsocketSession::do_close, shared_from_this(), why));
     }
 
@@ -191,7 +191,7 @@ private:
         if (!queue_.empty() && !closing_) do_write();
     }
 
-    void do_close(websocket::close_reason why) {
+    void do_close(const websocket::close_reason& why) {
         if (closing_) return;
         closing_ = true;
         // The close frame waits for a write in flight; a client that reads nothing would hold it forever.
@@ -229,7 +229,7 @@ void Hub::leave(WebsocketSession* s) {
     streams.erase(s);
 }
 
-void Hub::send(std::shared_ptr<const std::string> message) {
+void Hub::send(const std::shared_ptr<const std::string>& message) {
     if (stopped) return;
     // Copy weak pointers under the lock, send without it: a session's send only posts.
     std::vector<std::weak_ptr<WebsocketSession>> targets;
@@ -372,7 +372,7 @@ private:
 // ---- accepting ----------------------------------------------------------------------------------------
 class Listener : public std::enable_shared_from_this<Listener> {
 public:
-    Listener(net::io_context& ioc, tcp::endpoint endpoint, std::shared_ptr<Hub> hub)
+    Listener(net::io_context& ioc, const tcp::endpoint& endpoint, std::shared_ptr<Hub> hub)
         : ioc_(ioc), acceptor_(net::make_strand(ioc)), hub_(std::move(hub)) {
         acceptor_.open(endpoint.protocol());
         acceptor_.set_option(net::socket_base::reuse_address(true));

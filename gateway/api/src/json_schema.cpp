@@ -94,7 +94,7 @@ public:
         if (!schema.is_object()) return;
         if (auto it = schema.find("$ref"); it != schema.end() && it->is_string()) {
             const std::string ref = it->get<std::string>();
-            if (ref.rfind("#", 0) != 0) {
+            if (ref.rfind('#', 0) != 0) {
                 out.push_back({ptr, "schema reference " + ref + " is not local"});
                 return;
             }

@@ -29,7 +29,7 @@ bool inside(const fs::path& root, const fs::path& p) {
 
 }  // namespace
 
-StaticFiles::StaticFiles(fs::path root) {
+StaticFiles::StaticFiles(const fs::path& root) {
     std::error_code ec;
     if (!root.empty()) root_ = fs::canonical(root, ec);
     if (ec) root_.clear();

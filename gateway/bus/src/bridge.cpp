@@ -130,7 +130,7 @@ private:
     void try_send(Unit& u);
     void finalize_from_entry(Unit& u, const p::JournalEntry& e);
     void finalize_bridge(Unit& u, const char* outcome, const std::string& reason, uint16_t fault = 0);
-    void finalize(Unit& u, DoseRecord f);  // the front dose
+    void finalize(Unit& u, const DoseRecord& f);  // the front dose
     void emit_final(Unit& u, const DoseRecord& f);
     void reject_all(Unit& u, const std::string& why);
 
@@ -523,7 +523,7 @@ void LineWorker::finalize_bridge(Unit& u, const char* outcome, const std::string
     finalize(u, std::move(f));
 }
 
-void LineWorker::finalize(Unit& u, DoseRecord f) {
+void LineWorker::finalize(Unit& u, const DoseRecord& f) {
     emit_final(u, f);
     u.doses.pop_front();
     u.running_on_unit = false;

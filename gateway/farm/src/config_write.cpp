@@ -29,18 +29,6 @@ json pond_json(const Pond& p) {
             {"zones", zones}};
 }
 
-json dispenser_json(const Dispenser& d) {
-    return {{"id", d.id},
-            {"pond", d.pond},
-            {"zone", d.zone},
-            {"bus", d.bus},
-            {"unit_id", d.unit_id},
-            {"position_m", {{"x", d.position_m.x}, {"y", d.position_m.y}}},
-            {"hopper_capacity_g", d.hopper_capacity_g},
-            {"controller", to_string(d.controller)},
-            {"enabled", d.enabled}};
-}
-
 json policies_json(const Policies& p) {
     json temp_rows = json::array();
     for (const auto& r : p.temperature.table)
@@ -70,6 +58,18 @@ json policies_json(const Policies& p) {
 }
 
 }  // namespace
+
+json dispenser_json(const Dispenser& d) {
+    return {{"id", d.id},
+            {"pond", d.pond},
+            {"zone", d.zone},
+            {"bus", d.bus},
+            {"unit_id", d.unit_id},
+            {"position_m", {{"x", d.position_m.x}, {"y", d.position_m.y}}},
+            {"hopper_capacity_g", d.hopper_capacity_g},
+            {"controller", to_string(d.controller)},
+            {"enabled", d.enabled}};
+}
 
 json to_json(const Farm& f) {
     json ponds = json::array();

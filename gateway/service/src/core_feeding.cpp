@@ -101,7 +101,7 @@ json GatewayCore::create_manual_dose(const json& body, const api::Principal& who
     Outbox out;
     // Under the scheduler's run lock, as a meal's doses are made: the checks (busy, paused, offline),
     // the request id's first use and the creation are one step, as they were behind the one mutex.
-    const json result = scheduler_->exclusive([&]() -> json {
+    json result = scheduler_->exclusive([&]() -> json {
         const auto s = editor_->snapshot();
         const std::string id = body.at("dispenser").get<std::string>();
         const farm::Dispenser* d = s.farm->find_dispenser(id);

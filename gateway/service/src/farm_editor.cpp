@@ -12,7 +12,8 @@ namespace feeder::service {
 using api::ApiError;
 using api::json;
 
-FarmEditor::FarmEditor(store::Store& store, const FarmClock& clock, std::filesystem::path config_path, bool reset_farm)
+FarmEditor::FarmEditor(store::Store& store, const FarmClock& clock, const std::filesystem::path& config_path,
+                       bool reset_farm)
     : store_(store), clock_(clock) {
     Lock lock(mu_);
     // zone estimates survive restarts; loaded first so the model's zones sync them
@@ -174,7 +175,7 @@ std::optional<api::Principal> FarmEditor::authenticate(const std::string& token)
 std::vector<store::UserRecord> FarmEditor::list_users() const { return store_.list_users(1000).items; }
 
 std::string FarmEditor::create_user(const std::string& name, const std::string& role) {
-    const std::string token = api::new_token();
+    std::string token = api::new_token();
     detail::guard_store([&] { return store_.add_user(name, role, api::hash_token(token), clock_.now_ms()); });
     return token;
 }

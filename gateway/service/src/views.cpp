@@ -11,15 +11,7 @@ namespace p = feeder::proto;
 using api::json;
 
 json dispenser_json(const farm::Dispenser& d, const UnitView* unit) {
-    json j = {{"id", d.id},
-              {"pond", d.pond},
-              {"zone", d.zone},
-              {"bus", d.bus},
-              {"unit_id", d.unit_id},
-              {"position_m", {{"x", d.position_m.x}, {"y", d.position_m.y}}},
-              {"hopper_capacity_g", d.hopper_capacity_g},
-              {"controller", farm::to_string(d.controller)},
-              {"enabled", d.enabled}};
+    json j = farm::dispenser_json(d);
     json st = {{"online", false},         {"seen", false},           {"mode", "unknown"},   {"dose_state", "unknown"},
                {"faults", json::array()}, {"hopper_g", nullptr},     {"mass_g", nullptr},   {"flow_g_s", nullptr},
                {"dose_id", nullptr},      {"progress_pct", nullptr}, {"duty_pct", nullptr}, {"updated_at", nullptr}};

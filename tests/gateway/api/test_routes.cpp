@@ -93,7 +93,7 @@ std::vector<Case> cases() {
 // Who may call what, written out from the brief independently of Api's permits(): reads are for every
 // role unless listed; writes are for the roles listed.
 std::set<Role> allowed_roles(const std::string& method, const std::string& route) {
-    const std::set<Role> all{Role::kViewer, Role::kOperator, Role::kAdmin, Role::kIntegration};
+    std::set<Role> all{Role::kViewer, Role::kOperator, Role::kAdmin, Role::kIntegration};
     const std::set<Role> admin{Role::kAdmin};
     const std::set<Role> ops{Role::kOperator, Role::kAdmin};
     const std::set<Role> ingest{Role::kOperator, Role::kAdmin, Role::kIntegration};

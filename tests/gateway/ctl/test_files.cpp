@@ -26,7 +26,7 @@ protected:
     void TearDown() override { fs::remove_all(dir_); }
 
     std::string write(const std::string& name, const std::string& text, mode_t mode) {
-        const std::string p = (dir_ / name).string();
+        std::string p = (dir_ / name).string();
         std::ofstream(p) << text;
         ::chmod(p.c_str(), mode);
         return p;

@@ -47,7 +47,7 @@ TEST(FarmRoundTrip, EqualityNoticesAChange) {
 
 TEST(FarmPatch, PondStockChangeLeavesTheInputAlone) {
     const Farm f = example();
-    const Farm before = f;
+    const Farm before = f;  // NOLINT(performance-unnecessary-copy-initialization): the input as it was, to compare
     EditResult r = apply_merge_patch(f, PatchScope::kPond, "pond-b", json::parse(R"({"stock": {"abw_g": 9.5}})"));
     ASSERT_TRUE(r.ok()) << dump(r.errors);
     EXPECT_EQ(r.farm->find_pond("pond-b")->stock.abw_g, 9.5);
@@ -57,7 +57,7 @@ TEST(FarmPatch, PondStockChangeLeavesTheInputAlone) {
 
 TEST(FarmPatch, ErrorPointsIntoThePatchedPondAndChangesNothing) {
     const Farm f = example();
-    const Farm before = f;
+    const Farm before = f;  // NOLINT(performance-unnecessary-copy-initialization): the input as it was, to compare
     EditResult r =
         apply_merge_patch(f, PatchScope::kPond, "pond-b", json::parse(R"({"area_m2": -3, "stock": {"abw_g": 9.5},
                                                      "meals": [{"id": "m", "time": "25:00"}]})"));

@@ -16,7 +16,7 @@ using namespace feeder::service::testing;
 
 TEST(FarmClock, AManualClockMovesOnlyWhenToldAndCopiesShareIt) {
     const auto c = FarmClock::manual(1'000);
-    const FarmClock copy = c;
+    const FarmClock copy = c;  // NOLINT(performance-unnecessary-copy-initialization): the copy is the test
     EXPECT_EQ(c.now_ms(), 1'000);
     c.set_ms(5'000);
     EXPECT_EQ(copy.now_ms(), 5'000);

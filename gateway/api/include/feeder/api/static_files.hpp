@@ -11,7 +11,7 @@ namespace feeder::api {
 class StaticFiles {
 public:
     // An empty root serves nothing (every path is 404).
-    explicit StaticFiles(std::filesystem::path root);
+    explicit StaticFiles(const std::filesystem::path& root);
 
     // The file at the request path; "/" and directories give their index.html; an unknown path without
     // a dot in its last segment gives /index.html (client-side routes of the dashboard). Paths with ".."

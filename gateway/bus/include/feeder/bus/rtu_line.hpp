@@ -5,7 +5,7 @@
 #include <stdexcept>
 #include <string>
 
-struct _modbus;  // libmodbus's modbus_t, kept out of this header
+struct _modbus;  // NOLINT(bugprone-reserved-identifier): libmodbus's own name for modbus_t, kept out of this header
 
 namespace feeder::bus {
 

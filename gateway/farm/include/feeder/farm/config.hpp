@@ -43,6 +43,8 @@ LoadResult load_farm_file(const std::filesystem::path& path);
 
 // The config document of a farm, every default written out: load_farm(to_json(f)).farm == f.
 json to_json(const Farm& farm);
+// One dispenser as it stands in that document (the API's Dispenser view adds the live state to it).
+json dispenser_json(const Dispenser& d);
 
 // ---- edits ---------------------------------------------------------------------------------------------------
 enum class PatchScope {

@@ -35,7 +35,7 @@ public:
 
     // The kept model unless `reset_farm` or it is invalid, else the config file (then kept).
     // Throws std::runtime_error with every config error listed (pointer: message).
-    FarmEditor(store::Store& store, const FarmClock& clock, std::filesystem::path config_path, bool reset_farm);
+    FarmEditor(store::Store& store, const FarmClock& clock, const std::filesystem::path& config_path, bool reset_farm);
 
     Snapshot snapshot() const;
     std::shared_ptr<const farm::Farm> farm() const { return snapshot().farm; }

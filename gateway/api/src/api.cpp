@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <atomic>
 #include <cmath>
+#include <mutex>
 
 #include <spdlog/spdlog.h>
 
@@ -231,6 +232,46 @@ struct Refusal {
     Response response;
 };
 
+// The JSON pointer of the value at which json::parse(text) throws out_of_range (a number no double can
+// hold), found by parsing again with a callback that follows the path; "" when it cannot be placed.
+std::string pointer_of_overflow(const std::string& text) {
+    struct Frame {
+        bool array;
+        std::string key;
+        std::size_t index = 0;
+    };
+    std::vector<Frame> path;
+    auto follow = [&](int, json::parse_event_t event, json& parsed) {
+        switch (event) {
+            case json::parse_event_t::object_start: path.push_back({false, {}}); break;
+            case json::parse_event_t::array_start: path.push_back({true, {}}); break;
+            case json::parse_event_t::key: path.back().key = parsed.get<std::string>(); break;
+            case json::parse_event_t::object_end:
+            case json::parse_event_t::array_end:
+                path.pop_back();
+                if (!path.empty() && path.back().array) ++path.back().index;
+                break;
+            case json::parse_event_t::value:
+                if (!path.empty() && path.back().array) ++path.back().index;
+                break;
+        }
+        return true;
+    };
+    try {
+        (void)json::parse(text, follow);
+    } catch (const json::out_of_range&) {
+        std::string pointer;
+        for (const Frame& f : path) {
+            std::string token = f.array ? std::to_string(f.index) : f.key;
+            for (std::size_t at = 0; (at = token.find_first_of("~/", at)) != std::string::npos; at += 2)
+                token.replace(at, 1, token[at] == '~' ? "~0" : "~1");  // RFC 6901 escapes
+            pointer += "/" + token;
+        }
+        return pointer;
+    } catch (const json::exception&) {}
+    return {};
+}
+
 }  // namespace
 
 struct Api::Impl {
@@ -239,6 +280,8 @@ struct Api::Impl {
     json openapi;
     std::map<std::pair<std::string, std::string>, const json*> body_schemas;  // (method, path) -> schema
     std::atomic<std::uint64_t> incidents{0};
+    std::mutex revoked_mu;
+    Api::RevokedFn revoked;  // guarded by revoked_mu
 
     enum class Auth { kNone, kValid, kInvalid };
 };
@@ -407,6 +450,17 @@ Response Api::handle(const Request& req) {
                     const std::string detail =
                         "the body is not valid JSON (at byte " + std::to_string(e.byte) + "): " + msg;
                     throw refuse(400, "Invalid request", detail, json::array({{{"pointer", ""}, {"detail", detail}}}));
+                } catch (const json::out_of_range& e) {
+                    // Valid JSON, but a number beyond a double's range (nlohmann's out_of_range.406).
+                    std::string number = e.what();
+                    if (auto q = number.find('\''); q != std::string::npos)
+                        number = number.substr(q + 1, number.rfind('\'') - q - 1);
+                    if (number.size() > 40) number = number.substr(0, 40) + "...";
+                    const std::string pointer = pointer_of_overflow(req.body);
+                    const std::string detail =
+                        "number " + number + " is too large: numbers must lie within +-1.7976931348623157e308";
+                    throw refuse(400, "Invalid request", (pointer.empty() ? "body" : pointer) + " " + detail,
+                                 json::array({{{"pointer", pointer}, {"detail", detail}}}));
                 }
                 if (!ctx.body.is_object())
                     throw refuse(400, "Invalid request", "the body must be a JSON object",
@@ -430,6 +484,10 @@ Response Api::handle(const Request& req) {
         // 6. Answer.
         if (route->handler) {
             res = route->handler(ctx);
+            if (route->method == "DELETE" && route->path == "/api/v1/users/{name}" && res.status == 204) {
+                std::lock_guard<std::mutex> lock(impl_->revoked_mu);
+                if (impl_->revoked) impl_->revoked(ctx.param("name"));
+            }
         } else if (route->path == "/healthz" || route->path == "/api/v1/healthz") {
             const json h = service_.health();
             res = detail::json_response(h.value("status", "") == "ok" ? 200 : 503, h);
@@ -480,6 +538,11 @@ Response Api::handle(const Request& req) {
     return res;
 }
 
+void Api::on_user_revoked(RevokedFn fn) {
+    std::lock_guard<std::mutex> lock(impl_->revoked_mu);
+    impl_->revoked = std::move(fn);
+}
+
 Api::StreamAdmission Api::admit_stream(const Request& req) {
     StreamAdmission out;
     std::string token;
@@ -509,6 +572,7 @@ Api::StreamAdmission Api::admit_stream(const Request& req) {
         out.refusal.headers.emplace("WWW-Authenticate", "Bearer realm=\"feeder\"");
     } else {
         out.who = who;
+        out.token = token;
     }
     metrics_.observe("/api/v1/stream", "GET", out.who ? 101 : out.refusal.status,
                      std::chrono::duration<double>(options_.clock() - t0).count());

@@ -30,6 +30,7 @@ using tcp = net::ip::tcp;
 using Clock = std::chrono::steady_clock;
 
 constexpr const char* kServerName = "feeder-gateway";
+constexpr const char* kStreamPath = "/api/v1/stream";  // the one path that upgrades to a WebSocket
 
 class WebsocketSession;
 class HttpSession;
@@ -46,10 +47,20 @@ struct Hub {
     mutable std::mutex mu;
     std::unordered_set<WebsocketSession*> streams;
     std::unordered_set<HttpSession*> https;
+    // Users revoked so far (guarded by mu): a stream admitted before a revocation but joined after it
+    // re-checks its token, so no revoked user slips in between the check and the join.
+    std::uint64_t revocations = 0;
 
-    void join(WebsocketSession* s);
+    // Returns whether a user was revoked since `revocations_seen`.
+    bool join(WebsocketSession* s, std::uint64_t revocations_seen);
     void leave(WebsocketSession* s);
     void send(std::shared_ptr<const std::string> message);
+    // Closes every stream of `user` (policy violation, "user revoked").
+    void close_user(const std::string& user);
+    std::uint64_t revocation_count() const {
+        std::lock_guard<std::mutex> lock(mu);
+        return revocations;
+    }
     std::size_t stream_count() const {
         std::lock_guard<std::mutex> lock(mu);
         return streams.size();
@@ -98,8 +109,14 @@ bool is_api_path(const std::string& path) {
 // ---- /api/v1/stream ------------------------------------------------------------------------------
 class WebsocketSession : public std::enable_shared_from_this<WebsocketSession> {
 public:
-    WebsocketSession(tcp::socket&& socket, std::shared_ptr<Hub> hub, Principal who)
-        : ws_(std::move(socket)), hub_(std::move(hub)), who_(std::move(who)), drop_timer_(ws_.get_executor()) {}
+    WebsocketSession(tcp::socket&& socket, std::shared_ptr<Hub> hub, Principal who, std::string token,
+                     std::uint64_t revocations_seen)
+        : ws_(std::move(socket)),
+          hub_(std::move(hub)),
+          who_(std::move(who)),
+          token_(std::move(token)),
+          revocations_seen_(revocations_seen),
+          drop_timer_(ws_.get_executor()) {}
 
     ~WebsocketSession() {
         if (joined_) {
@@ -128,6 +145,8 @@ public:
         net::post(ws_.get_executor(), beast::bind_front_handler(&WebsocketSession::do_close, shared_from_this(), why));
     }
 
+    const std::string& user() const { return who_.user; }
+
 private:
     void on_accept(beast::error_code ec) {
         if (ec) return log_failure(ec, "websocket accept");
@@ -137,9 +156,21 @@ private:
         }
         // Join first, then snapshot, both on this strand: a broadcast that races the snapshot is queued
         // behind it, so the client never sees an update overtaken by older state.
-        hub_->join(this);
+        const bool revoked_since = hub_->join(this, revocations_seen_);
         joined_ = true;
         hub_->api.metrics().ws_clients_add(1);
+        if (revoked_since) {
+            std::optional<Principal> still;
+            try {
+                still = hub_->api.service().authenticate(token_);
+            } catch (const std::exception& e) {
+                spdlog::error("http_server: stream re-check of '{}' failed: {}", who_.user, e.what());
+            }
+            if (!still || still->user != who_.user) {
+                do_close(websocket::close_reason(websocket::close_code::policy_error, "user revoked"));
+                return;
+            }
+        }
         try {
             // The snapshot may be longer than the queue limit: it is allowed on top of the limit.
             auto messages = hub_->api.snapshot_messages();
@@ -211,7 +242,9 @@ private:
     websocket::stream<beast::tcp_stream> ws_;
     beast::flat_buffer buffer_;
     std::shared_ptr<Hub> hub_;
-    Principal who_;
+    const Principal who_;
+    const std::string token_;
+    const std::uint64_t revocations_seen_;
     net::steady_timer drop_timer_;
     std::deque<std::shared_ptr<const std::string>> queue_;
     std::size_t snapshot_size_ = 0;
@@ -219,9 +252,10 @@ private:
     bool closing_ = false;
 };
 
-void Hub::join(WebsocketSession* s) {
+bool Hub::join(WebsocketSession* s, std::uint64_t revocations_seen) {
     std::lock_guard<std::mutex> lock(mu);
     streams.insert(s);
+    return revocations != revocations_seen;
 }
 
 void Hub::leave(WebsocketSession* s) {
@@ -240,6 +274,21 @@ void Hub::send(std::shared_ptr<const std::string> message) {
     }
     for (const auto& w : targets)
         if (auto s = w.lock()) s->send(message);
+}
+
+void Hub::close_user(const std::string& user) {
+    std::vector<std::weak_ptr<WebsocketSession>> targets;
+    {
+        std::lock_guard<std::mutex> lock(mu);
+        ++revocations;
+        for (auto* s : streams)
+            if (s->user() == user) targets.push_back(s->weak_from_this());
+    }
+    for (const auto& w : targets)
+        if (auto s = w.lock()) {
+            spdlog::info("http_server: closing a stream of revoked user '{}'", user);
+            s->close(websocket::close_reason(websocket::close_code::policy_error, "user revoked"));
+        }
 }
 
 // ---- plain HTTP -------------------------------------------------------------------------------------
@@ -351,9 +400,22 @@ private:
 
     void upgrade() {
         auto req = parser_->release();
-        auto admission = hub_->api.admit_stream(to_plain(req, remote_));
+        const Request plain = to_plain(req, remote_);
+        if (plain.path != kStreamPath) {
+            // Only the stream is a WebSocket; an upgrade elsewhere is refused as plain HTTP.
+            return reply(Api::problem(400, "Bad request",
+                                      "a WebSocket upgrade is only served on " + std::string(kStreamPath) + ", not " +
+                                          plain.path,
+                                      plain.path),
+                         req.version(), false, "upgrade_refused");
+        }
+        // Read before the token is checked: a revocation from here on makes the session check it again.
+        const std::uint64_t revocations_seen = hub_->revocation_count();
+        auto admission = hub_->api.admit_stream(plain);
         if (!admission.who) return reply(admission.refusal, req.version(), false, {});
-        std::make_shared<WebsocketSession>(stream_.release_socket(), hub_, *admission.who)->run(std::move(req));
+        std::make_shared<WebsocketSession>(stream_.release_socket(), hub_, *admission.who, std::move(admission.token),
+                                           revocations_seen)
+            ->run(std::move(req));
     }
 
     void do_close() {
@@ -435,6 +497,9 @@ HttpServer::HttpServer(boost::asio::io_context& ioc, Api& api, ServerOptions opt
     impl_->port = impl_->listener->port();
     // The callback may be called from any thread, and after this server is gone: it holds the hub weakly.
     std::weak_ptr<Hub> weak = impl_->hub;
+    api.on_user_revoked([weak](const std::string& user) {
+        if (auto hub = weak.lock()) hub->close_user(user);
+    });
     api.service().set_stream([weak](const json& message) {
         if (auto hub = weak.lock())
             hub->send(

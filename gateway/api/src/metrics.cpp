@@ -31,9 +31,17 @@ std::string fmt(double d) {
 
 }  // namespace
 
+const char* Metrics::method_label(const std::string& method) {
+    // Methods are case-sensitive (RFC 9110): "get" is not GET, and is "other" like any invented one.
+    static constexpr const char* kKnown[] = {"GET", "HEAD", "POST", "PUT", "PATCH", "DELETE", "OPTIONS"};
+    for (const char* m : kKnown)
+        if (method == m) return m;
+    return "other";
+}
+
 void Metrics::observe(const std::string& route, const std::string& method, int status, double seconds) {
     std::lock_guard<std::mutex> lock(mu_);
-    ++requests_[{route, method, status}];
+    ++requests_[{route, method_label(method), status}];
     Histogram& h = latency_[route];
     ++h.count;
     h.sum += seconds;
@@ -46,7 +54,7 @@ void Metrics::observe(const std::string& route, const std::string& method, int s
 
 std::uint64_t Metrics::requests(const std::string& route, const std::string& method, int status) const {
     std::lock_guard<std::mutex> lock(mu_);
-    auto it = requests_.find({route, method, status});
+    auto it = requests_.find({route, method_label(method), status});
     return it == requests_.end() ? 0 : it->second;
 }
 

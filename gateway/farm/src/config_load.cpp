@@ -41,10 +41,13 @@ bool timezone_shape_ok(const std::string& tz) {
     return true;
 }
 
+// The rule of openapi.json UserCreate.name (^[a-z0-9_.-]{1,64}$): a user the config makes is one the API
+// could have made, so both name the same people. This module does not read the schema: the farm and API
+// tests check both against the same names.
 bool user_name_ok(const std::string& s) {
     if (s.empty() || s.size() > 64) return false;
     return std::all_of(s.begin(), s.end(), [](char c) {
-        return std::isalnum(static_cast<unsigned char>(c)) || c == '.' || c == '_' || c == '-';
+        return (c >= 'a' && c <= 'z') || (c >= '0' && c <= '9') || c == '.' || c == '_' || c == '-';
     });
 }
 
@@ -521,7 +524,8 @@ std::vector<User> read_users(const json& arr, const std::string& p, Errors& e) {
         User u;
         if (auto n = o.string("name", Need::kRequired)) {
             if (!user_name_ok(*n))
-                e.add(o.at("name"), "must be 1-64 characters of A-Z, a-z, 0-9, '.', '_', '-', got " + in_quotes(*n));
+                e.add(o.at("name"),
+                      "must be 1-64 characters of a-z, 0-9, '.', '_', '-' (lower case only), got " + in_quotes(*n));
             else if (!names.emplace(*n, o.pointer()).second)
                 e.add(o.at("name"), "duplicate user name " + in_quotes(*n));
             u.name = *n;

@@ -132,30 +132,32 @@ void Store::export_doses_csv(const DoseFilter& f, const std::function<void(std::
         });
         std::string text;
         for (const DoseRecord& d : page) {
-            const std::string fields[] = {std::to_string(d.id),
-                                          time::format_utc_ms(d.created_at_ms),
-                                          d.local_day,
-                                          d.pond,
-                                          d.zone,
-                                          d.dispenser,
-                                          d.bus,
-                                          std::to_string(d.unit_id),
-                                          d.meal_run ? std::to_string(*d.meal_run) : std::string(),
-                                          format_number(d.target_g),
-                                          opt_num(d.delivered_g),
-                                          opt_num(d.error_g),
-                                          d.controller,
-                                          to_string(d.status),
-                                          d.fault,
-                                          d.requested_by,
-                                          d.request_id.value_or(""),
-                                          opt_time(d.sent_at_ms),
-                                          opt_time(d.started_at_ms),
-                                          opt_time(d.finished_at_ms)};
+            // Text from outside the server (config ids, user names, request ids, faults) is defused;
+            // numbers and times the server formats itself are written as they are.
+            const std::string t[] = {csv_field(std::to_string(d.id)),
+                                     csv_field(time::format_utc_ms(d.created_at_ms)),
+                                     csv_text_field(d.local_day),
+                                     csv_text_field(d.pond),
+                                     csv_text_field(d.zone),
+                                     csv_text_field(d.dispenser),
+                                     csv_text_field(d.bus),
+                                     csv_field(std::to_string(d.unit_id)),
+                                     csv_field(d.meal_run ? std::to_string(*d.meal_run) : std::string()),
+                                     csv_field(format_number(d.target_g)),
+                                     csv_field(opt_num(d.delivered_g)),
+                                     csv_field(opt_num(d.error_g)),
+                                     csv_text_field(d.controller),
+                                     csv_text_field(to_string(d.status)),
+                                     csv_text_field(d.fault),
+                                     csv_text_field(d.requested_by),
+                                     csv_text_field(d.request_id.value_or("")),
+                                     csv_field(opt_time(d.sent_at_ms)),
+                                     csv_field(opt_time(d.started_at_ms)),
+                                     csv_field(opt_time(d.finished_at_ms))};
             bool first = true;
-            for (const std::string& s : fields) {
+            for (const std::string& s : t) {
                 if (!first) text += ',';
-                text += csv_field(s);
+                text += s;
                 first = false;
             }
             text += "\r\n";

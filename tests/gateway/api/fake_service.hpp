@@ -3,6 +3,7 @@
 #pragma once
 
 #include <mutex>
+#include <set>
 #include <string>
 #include <vector>
 
@@ -335,11 +336,14 @@ public:
             std::lock_guard<std::mutex> l(mu_);
             ++authentications_;
         }
-        if (token == kViewer) return Principal{"vic", Role::kViewer};
-        if (token == kOperator) return Principal{"olga", Role::kOperator};
-        if (token == kAdmin) return Principal{"ada", Role::kAdmin};
-        if (token == kIntegration) return Principal{"erp", Role::kIntegration};
-        return std::nullopt;
+        std::optional<Principal> p;
+        if (token == kViewer) p = Principal{"vic", Role::kViewer};
+        if (token == kOperator) p = Principal{"olga", Role::kOperator};
+        if (token == kAdmin) p = Principal{"ada", Role::kAdmin};
+        if (token == kIntegration) p = Principal{"erp", Role::kIntegration};
+        std::lock_guard<std::mutex> l(mu_);
+        if (p && removed_.count(p->user)) return std::nullopt;  // a removed user's token is dead, as in the core
+        return p;
     }
     json list_users() const override {
         return note("list_users"),
@@ -351,6 +355,8 @@ public:
     }
     void remove_user(const std::string& name, const Principal& who) override {
         note("remove_user", nullptr, who, name);
+        std::lock_guard<std::mutex> l(mu_);
+        removed_.insert(name);
     }
     json health() const override {
         note("health");
@@ -422,6 +428,7 @@ private:
     mutable std::string last_arg_;
     mutable std::optional<Principal> last_who_;
     mutable int authentications_ = 0;
+    std::set<std::string> removed_;  // users removed with remove_user
     std::vector<AuditRecord> audits_;
     StreamFn stream_;
 };

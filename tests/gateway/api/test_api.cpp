@@ -81,6 +81,33 @@ TEST_F(ApiTest, InvalidJsonSaysAtWhichByte) {
     EXPECT_EQ(p["errors"][0]["pointer"], "");
 }
 
+// Issue 17, defect 4: a number no double can hold (nlohmann's out_of_range.406) is the client's fault.
+TEST_F(ApiTest, NumberTooLargeForADoubleIs400WithItsPointer) {
+    struct Case {
+        std::string path, body, pointer;
+    } cases[] = {
+        {"/api/v1/doses", R"({"dispenser":"d1","target_g":1e400})", "/target_g"},
+        {"/api/v1/doses", R"({"dispenser":"d1","target_g":-1e400})", "/target_g"},
+        {"/api/v1/doses", R"({"dispenser":"d1","target_g":1)" + std::string(400, '0') + "}", "/target_g"},
+        {"/api/v1/observations", R"({"pond":"p1","kind":"do_mg_l","value":1e999})", "/value"},
+        {"/api/v1/ponds/p1/samplings", R"({"count":1e400,"abw_g":2})", "/count"},
+        {"/api/v1/calibration-jobs", R"({"dispenser":"d1","masses_g":[10,1e400]})", "/masses_g/1"},
+    };
+    for (const auto& c : cases) {
+        SCOPED_TRACE(c.body);
+        fake.clear();
+        const Response r = api.handle(req("POST", c.path, c.body));
+        ASSERT_EQ(r.status, 400) << r.body;
+        const json p = problem_of(r);
+        ASSERT_TRUE(p.contains("errors")) << p.dump();
+        EXPECT_EQ(p["errors"][0]["pointer"], c.pointer);
+        const std::string detail = p["detail"];
+        EXPECT_NE(detail.find(c.pointer), std::string::npos) << detail;
+        EXPECT_NE(detail.find("too large"), std::string::npos) << detail;
+        EXPECT_TRUE(fake.calls().empty());
+    }
+}
+
 TEST_F(ApiTest, BodyMustBeAnObject) {
     const Response r = api.handle(req("POST", "/api/v1/doses", "[1,2]"));
     ASSERT_EQ(r.status, 400);
@@ -347,6 +374,23 @@ TEST_F(ApiTest, NewUserTokenIsNotCached) {
     EXPECT_EQ(api.handle(req("POST", "/api/v1/users", R"({"name":"bob","role":"root"})")).status, 400);
 }
 
+// Issue 17, defect 6: one user name rule, the schema's; the same names as FarmConfig.UserNamesAreLowerCaseAsInTheApi.
+TEST_F(ApiTest, UserNameRuleIsTheSchemasLowerCaseOne) {
+    const json spec = json::parse(Api::openapi_text());
+    EXPECT_EQ(spec["components"]["schemas"]["UserCreate"]["properties"]["name"]["pattern"], "^[a-z0-9_.-]{1,64}$");
+    for (const std::string& bad : std::vector<std::string>{"Bob", "ADMIN", "bob smith", "", std::string(65, 'a')}) {
+        SCOPED_TRACE(bad);
+        fake.clear();
+        const Response r = api.handle(req("POST", "/api/v1/users", json{{"name", bad}, {"role", "viewer"}}.dump()));
+        ASSERT_EQ(r.status, 400);
+        EXPECT_EQ(problem_of(r)["errors"][0]["pointer"], "/name");
+        EXPECT_TRUE(fake.calls().empty()) << "refused by the schema before the core";
+    }
+    for (const char* good : {"bob", "b.o-b_2", "x"})
+        EXPECT_EQ(api.handle(req("POST", "/api/v1/users", json{{"name", good}, {"role", "viewer"}}.dump())).status, 201)
+            << good;
+}
+
 TEST_F(ApiTest, CsvExport) {
     const Response r =
         api.handle(req("GET", "/api/v1/export/doses.csv?from=2024-05-01&to=2024-05-02", "", FakeService::kViewer));
@@ -386,6 +430,39 @@ TEST_F(ApiTest, MetricsHaveCoreAndApiSeries) {
     EXPECT_NE(m.find("feeder_http_request_duration_seconds_count{route=\"/api/v1/ponds/{pond}\"} 2\n"),
               std::string::npos);
     EXPECT_NE(m.find("feeder_ws_clients 0\n"), std::string::npos);
+}
+
+// Issue 17, defect 3: the method label comes from a closed set, so anonymous clients cannot add series.
+TEST_F(ApiTest, MetricsMethodLabelIsFromAClosedSet) {
+    ApiOptions o;
+    auto now = std::chrono::steady_clock::time_point{} + std::chrono::hours(1);
+    o.rate_per_s = 1;
+    o.rate_burst = 5;  // most of the 300 are answered 429: those must not add series either
+    o.clock = [&] { return now; };
+    Api limited(fake, o);
+    for (int i = 1; i <= 300; ++i) limited.handle(req("M" + std::to_string(i), "/api/v1/farm", "", nullptr));
+    limited.handle(req("get", "/nowhere", "", nullptr));
+    now += std::chrono::hours(1);
+    const std::string m = limited.handle(req("GET", "/metrics", "", nullptr)).body;
+    EXPECT_EQ(m.find("method=\"M"), std::string::npos) << m;
+    EXPECT_EQ(m.find("method=\"get\""), std::string::npos) << m;
+    std::size_t series = 0;
+    for (std::size_t at = m.find("feeder_http_requests_total{"); at != std::string::npos;
+         at = m.find("feeder_http_requests_total{", at + 1))
+        ++series;
+    EXPECT_LE(series, 4u) << m;
+    EXPECT_EQ(
+        limited.metrics().requests("unmatched", "other", 405) + limited.metrics().requests("unmatched", "other", 429),
+        301u)
+        << m;
+    // Every known method keeps its name; anything else (and the server's "?" of unparsed requests) is "other".
+    Metrics direct;
+    for (const char* known : {"GET", "HEAD", "POST", "PUT", "PATCH", "DELETE", "OPTIONS"}) {
+        direct.observe("/r", known, 200, 0);
+        EXPECT_EQ(direct.requests("/r", known, 200), 1u) << known;
+    }
+    for (const char* odd : {"M1", "?", "get", "BREW", ""}) direct.observe("/r", odd, 200, 0);
+    EXPECT_EQ(direct.requests("/r", "other", 200), 5u);
 }
 
 TEST(MetricsTest, HistogramBucketsAreCumulative) {

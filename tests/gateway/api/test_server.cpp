@@ -260,6 +260,54 @@ TEST_F(ServerTest, StreamWithoutAValidTokenIs401) {
     EXPECT_EQ(request(http::verb::get, "/api/v1/stream").status, 426);
 }
 
+// Issue 17, defect 5: only /api/v1/stream upgrades; an upgrade elsewhere is a plain HTTP refusal.
+TEST_F(ServerTest, UpgradeOnAnyOtherPathIsRefusedAsPlainHttp) {
+    start();
+    for (const char* path :
+         {"/index.html", "/api/v1/users", "/does/not/exist", "/api/v1/streams", "/api/v1/stream/x"}) {
+        SCOPED_TRACE(path);
+        beast::error_code ec;
+        http::response<http::string_body> res;
+        auto ws = open_stream(std::string(path) + "?access_token=" + FakeService::kAdmin, ec, &res);
+        EXPECT_EQ(ec, websocket::error::upgrade_declined);
+        EXPECT_EQ(res.result_int(), 400u);
+        EXPECT_NE(res.body().find("/api/v1/stream"), std::string::npos) << res.body();
+    }
+    EXPECT_EQ(server->stream_clients(), 0u);
+    EXPECT_EQ(api.metrics().ws_clients(), 0);
+}
+
+// Issue 17, defect 1: DELETE /api/v1/users/X closes X's open streams at once; other users keep theirs.
+TEST_F(ServerTest, RevokedUserLosesTheStreamAtOnce) {
+    start();
+    beast::error_code ec;
+    auto vic = open_stream(std::string("/api/v1/stream?access_token=") + FakeService::kViewer, ec);
+    ASSERT_FALSE(ec) << ec.message();
+    auto olga = open_stream(std::string("/api/v1/stream?access_token=") + FakeService::kOperator, ec);
+    ASSERT_FALSE(ec) << ec.message();
+    ASSERT_TRUE(eventually([&] { return server->stream_clients() == 2; }));
+    for (auto* ws : {vic.get(), olga.get()}) {  // the snapshot
+        read_text(*ws, ec);
+        read_text(*ws, ec);
+    }
+
+    EXPECT_EQ(request(http::verb::delete_, "/api/v1/users/vic", {}, FakeService::kAdmin).status, 204);
+    // vic's next read ends with the close frame, at once (well within the 5 s drop grace), not a message.
+    const std::string got = read_text(*vic, ec, 2s);
+    EXPECT_EQ(ec, websocket::error::closed) << ec.message() << ": " << got;
+    EXPECT_EQ(vic->reason().code, websocket::close_code::policy_error);
+    EXPECT_EQ(vic->reason().reason, "user revoked");
+    EXPECT_TRUE(eventually([&] { return server->stream_clients() == 1; }));
+    // olga's stream goes on.
+    fake.emit({{"type", "event"}, {"data", json::object()}});
+    EXPECT_EQ(json::parse(read_text(*olga, ec))["type"], "event");
+    EXPECT_FALSE(ec);
+    // And vic cannot come back with the same token.
+    http::response<http::string_body> res;
+    open_stream(std::string("/api/v1/stream?access_token=") + FakeService::kViewer, ec, &res);
+    EXPECT_EQ(res.result_int(), 401u);
+}
+
 TEST_F(ServerTest, SlowStreamClientIsDropped) {
     ServerOptions o;
     o.ws_queue_limit = 8;

@@ -287,6 +287,27 @@ TEST(FarmConfig, SlugsAndTokenHash) {
     EXPECT_NE(error_at(r.errors, "/users/0/token_hash")->message.find("64 lowercase hex"), std::string::npos);
 }
 
+// Issue 17, defect 6: user names follow the one rule of openapi.json UserCreate (^[a-z0-9_.-]{1,64}$),
+// so a user the config makes is one the API could have made too.
+TEST(FarmConfig, UserNamesAreLowerCaseAsInTheApi) {
+    for (const char* bad : {"Bob", "ADMIN", "bob smith", "", "b\u00f6b"}) {
+        SCOPED_TRACE(bad);
+        json doc = small_doc();
+        doc["users"][0]["name"] = bad;
+        const auto& e = expect_error(doc, "/users/0/name");
+        EXPECT_NE(e.message.find("a-z"), std::string::npos) << e.message;
+        EXPECT_EQ(e.message.find("A-Z"), std::string::npos) << e.message;
+    }
+    for (const char* good : {"bob", "b.o-b_2", "x"}) {
+        json doc = small_doc();
+        doc["users"][0]["name"] = good;
+        EXPECT_TRUE(load_farm(doc).ok()) << good;
+    }
+    json doc = small_doc();
+    doc["users"][0]["name"] = std::string(65, 'a');
+    expect_error(doc, "/users/0/name");
+}
+
 TEST(FarmConfig, FeedingTableRules) {
     json doc = small_doc();
     doc["feeding_table"] = {{{"abw_g", 3}, {"rate_pct_bw_day", 7}}, {{"abw_g", 1}, {"rate_pct_bw_day", 11}}};

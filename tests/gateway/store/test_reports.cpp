@@ -207,6 +207,37 @@ TEST_F(StoreTest, CsvExportQuotesCommasAndQuotes) {
     EXPECT_EQ(parse_csv(store->export_doses_csv(f)).size(), 2u);
 }
 
+// Issue 17, defect 2: text a spreadsheet would evaluate is defused (OWASP: a leading ' and the field
+// quoted); the numbers the server writes, negative ones included, stay numbers.
+TEST_F(StoreTest, CsvExportDefusesFormulasInTextFields) {
+    auto store = open();
+    const std::string attacks[] = {
+        "=HYPERLINK(\"http://x\"&A1,\"x\")", "+1+1", "-2+3", "@SUM(A1:A2)", "\t=1+1", "\r=1+1"};
+    for (const std::string& a : attacks) {
+        NewDose d = dose_template("D1", 250);
+        d.request_id = a;
+        d.requested_by = a;
+        auto id = store->create_dose(d).id;
+        store->mark_running(id, kT0 + 1000);
+        store->complete_dose(id, {DoseStatus::kAborted, 12.5, a, kT0 + 2000, {}});
+    }
+    const std::string csv = store->export_doses_csv({});
+    const auto rows = parse_csv(csv);
+    ASSERT_EQ(rows.size(), 1u + std::size(attacks));
+    for (std::size_t i = 0; i < std::size(attacks); ++i) {
+        SCOPED_TRACE(attacks[i]);
+        const auto& r = rows[i + 1];
+        ASSERT_EQ(r.size(), 20u);
+        for (std::size_t col : {14u, 15u, 16u}) EXPECT_EQ(r[col], "'" + attacks[i]) << "column " << col;
+        EXPECT_EQ(r[11], "-237.5") << "a number the server wrote stays a number";
+    }
+    // The defused field is quoted in the file, so the quote is the first thing a spreadsheet sees.
+    EXPECT_NE(csv.find(",\"'+1+1\","), std::string::npos) << csv;
+    EXPECT_NE(csv.find(",\"'=HYPERLINK(\"\"http://x\"\"&A1,\"\"x\"\")\","), std::string::npos) << csv;
+    EXPECT_EQ(csv.find(",=HYPERLINK"), std::string::npos) << csv;
+    EXPECT_EQ(csv.find(",+1+1"), std::string::npos) << csv;
+}
+
 TEST_F(StoreTest, CsvExportPagesThroughManyRows) {
     StoreOptions fast;  // 1203 commits: skip the fsync of each, durability is not under test here
     fast.synchronous = StoreOptions::Sync::kNormal;
@@ -234,6 +265,12 @@ TEST(Format, TimesNumbersAndFields) {
     EXPECT_EQ(csv_field("a,b"), "\"a,b\"");
     EXPECT_EQ(csv_field("say \"hi\""), "\"say \"\"hi\"\"\"");
     EXPECT_EQ(csv_field(""), "");
+    EXPECT_EQ(csv_text_field("plain"), "plain");
+    EXPECT_EQ(csv_text_field("a,b"), "\"a,b\"");
+    EXPECT_EQ(csv_text_field(""), "");
+    for (const char* formula : {"=1+1", "+1", "-1", "@A1", "\t=1", "\r=1"})
+        EXPECT_EQ(csv_text_field(formula), "\"'" + std::string(formula) + "\"") << formula;
+    EXPECT_EQ(csv_text_field("a=1"), "a=1");  // only the first character makes a formula
 }
 
 }  // namespace

@@ -55,11 +55,18 @@ public:
     // The WebSocket upgrade of GET /api/v1/stream: who may connect, or the answer to send instead.
     struct StreamAdmission {
         std::optional<Principal> who;
-        Response refusal;  // meaningful when !who
+        std::string token;  // the one `who` was authenticated by, for a re-check (see on_user_revoked)
+        Response refusal;   // meaningful when !who
     };
     StreamAdmission admit_stream(const Request& req);
     // Service::stream_snapshot() as one serialised message each (an array is split, an object is one).
     std::vector<std::string> snapshot_messages();
+
+    // Called with the user's name after DELETE /api/v1/users/{name} succeeded, so the server can end that
+    // user's open streams at once (the REST routes refuse the token from then on by themselves). Set once,
+    // by HttpServer; the callback runs on the thread that handled the DELETE.
+    using RevokedFn = std::function<void(const std::string& user)>;
+    void on_user_revoked(RevokedFn fn);
 
     Service& service() { return service_; }
     Metrics& metrics() { return metrics_; }

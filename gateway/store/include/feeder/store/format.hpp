@@ -1,4 +1,4 @@
-// Text forms used by the store's exports: shortest round-trip numbers, RFC 4180 fields (RFC 3339 times are
+// Text forms used by the store's exports: shortest round-trip numbers, RFC 4180 fields, defused text fields (RFC 3339 times are
 // the time module's, time::format_utc_ms).
 #pragma once
 
@@ -11,5 +11,10 @@ namespace feeder::store {
 std::string format_number(double v);
 // One CSV field: quoted (with inner quotes doubled) when it holds a comma, quote, CR or LF.
 std::string csv_field(std::string_view s);
+// One CSV field of text that came from outside (ids, names, request ids, faults): as csv_field, but a value
+// that starts with = + - @, tab or CR, which a spreadsheet would evaluate as a formula, is defused as
+// OWASP recommends: prefixed with ' and quoted. Numbers the server writes go through csv_field instead,
+// so a negative error_g stays a number.
+std::string csv_text_field(std::string_view s);
 
 }  // namespace feeder::store

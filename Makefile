@@ -20,6 +20,7 @@ build: configure
 
 test: build
 	@cd $(BUILD) && ctest --output-on-failure -j $(JOBS) --timeout 900
+	@$(MAKE) --no-print-directory test-asan
 
 # The unit tests again, built by the asan preset (AddressSanitizer and UBSan, host only, Debug) in
 # build-asan/: only the unit test programs are built there, so it costs a few minutes, not a second build.

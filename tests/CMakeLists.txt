@@ -88,3 +88,10 @@ add_test(NAME scenario_copies_identical
           -DPUBLISHED_DIR=${CMAKE_SOURCE_DIR}/../shared/scenarios -P ${CMAKE_SOURCE_DIR}/scenarios/check_copies.cmake)
 set_tests_properties(scenario_copies_identical PROPERTIES LABELS unit)
 
+# Habits: every C++ file laid out by .clang-format, and clang-tidy (.clang-tidy) clean on every project unit of
+# this build (it reads compile_commands.json and the generated headers, so it runs after the build).
+add_test(NAME lint_format COMMAND ${CMAKE_SOURCE_DIR}/scripts/check-format.sh)
+add_test(NAME lint_tidy COMMAND ${CMAKE_SOURCE_DIR}/scripts/check-tidy.sh ${CMAKE_BINARY_DIR} 2)
+set_tests_properties(lint_format lint_tidy PROPERTIES LABELS lint TIMEOUT 1800)
+# clang-tidy is CPU work of several minutes; started first, it runs beside the system tests, which mostly wait.
+set_tests_properties(lint_tidy PROPERTIES COST 10000)

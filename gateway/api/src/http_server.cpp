@@ -415,7 +415,7 @@ private:
         if (!admission.who) return reply(admission.refusal, req.version(), false, {});
         std::make_shared<WebsocketSession>(stream_.release_socket(), hub_, *admission.who, std::move(admission.token),
                                            revocations_seen)
-            ->run(std::move(req));
+            ->run(req);  // the handshake builds its response from req at once: no copy kept
     }
 
     void do_close() {

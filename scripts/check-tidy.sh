@@ -27,7 +27,8 @@ PY
 HEADERS="^$ROOT/(firmware|gateway|protocol|tests)/"
 echo "check-tidy: ${#units[@]} translation units, $JOBS jobs"
 # xargs exits non-zero when any clang-tidy does, i.e. when any unit has a finding (WarningsAsErrors: '*').
-if ! printf '%s\n' "${units[@]}" | xargs -P "$JOBS" -n 4 "$TIDY" --quiet -p "$BUILD" --header-filter="$HEADERS" > "$BUILD/clang-tidy.log" 2>&1; then
+# nice: it runs beside the real-time system tests, whose timing must not suffer.
+if ! printf '%s\n' "${units[@]}" | nice -n 10 xargs -P "$JOBS" -n 4 "$TIDY" --quiet -p "$BUILD" --header-filter="$HEADERS" > "$BUILD/clang-tidy.log" 2>&1; then
     grep -E "error:|warning:" "$BUILD/clang-tidy.log" | sort -u | head -100 >&2
     echo "check-tidy: findings above (full log: $BUILD/clang-tidy.log)" >&2
     exit 1

@@ -509,7 +509,7 @@ void LineWorker::finalize_from_entry(Unit& u, const p::JournalEntry& e) {
     f.journal_sequence = e.sequence;
     f.start_s = e.start_s;
     f.duration_ds = e.duration_ds;
-    finalize(u, std::move(f));
+    finalize(u, f);
 }
 
 void LineWorker::finalize_bridge(Unit& u, const char* outcome, const std::string& reason, uint16_t fault) {
@@ -520,7 +520,7 @@ void LineWorker::finalize_bridge(Unit& u, const char* outcome, const std::string
     f.status = p::dose_status::kFailed;
     f.fault = fault;
     f.used_controller = f.controller;
-    finalize(u, std::move(f));
+    finalize(u, f);
 }
 
 void LineWorker::finalize(Unit& u, const DoseRecord& f) {

@@ -132,8 +132,8 @@ TEST_F(StreamContract, DoseProgressCarriesEachValueOnceUnderItsDocumentedName) {
     const json& d = seen[0]["data"];
     EXPECT_EQ(seen[0]["type"], "dose_progress");
     EXPECT_EQ(d["dose_id"], r.dose_id);
-    EXPECT_NEAR(d["delivered_g"].get<double>(), static_cast<double>(r.target_mg / 2) / 1000.0,
-                1e-9);  // the fixture reports half, in whole mg
+    const auto half_mg = r.target_mg / 2;  // the fixture reports half the target, in whole mg
+    EXPECT_NEAR(d["delivered_g"].get<double>(), static_cast<double>(half_mg) / 1000.0, 1e-9);
     EXPECT_EQ(d["dose_state"], "fill");
     EXPECT_NEAR(d["elapsed_s"].get<double>(), 4.2, 1e-9);
     for (const char* gone : {"dose", "mass_g", "state"}) EXPECT_FALSE(d.contains(gone)) << gone;

@@ -65,11 +65,13 @@ std::string render_status(const json& farm, const json& ponds, const json& dispe
              {"paused"},
              {"do_mg_l", Align::kRight},
              {"temperature_c", Align::kRight},
-             {"conditions_at"}});
+             {"do_at"},
+             {"temperature_at"}});
     for (const auto& pond : as_array(ponds)) {
         const json& cond = field(pond, "conditions");
         p.add_row({cell_field(pond, "id"), cell_field(pond, "name"), cell_field(pond, "paused"),
-                   fixed(field(cond, "do_mg_l"), 1), fixed(field(cond, "temperature_c"), 1), cell_field(cond, "at")});
+                   fixed(field(cond, "do_mg_l"), 1), fixed(field(cond, "temperature_c"), 1), cell_field(cond, "do_at"),
+                   cell_field(cond, "temperature_at")});
     }
     out += p.empty() ? "no ponds\n" : p.render();
     out += '\n';

@@ -105,7 +105,11 @@ public:
                 {"stock", {{"count", 100000}, {"abw_g", 5.2}, {"sampled_on", "2024-05-01"}, {"growth_g_day", 0.2}}},
                 {"meals", {{{"id", "m1"}, {"time", "06:30"}, {"share", 0.3}}}},
                 {"zones", {zone()}},
-                {"conditions", {{"do_mg_l", 5.1}, {"temperature_c", 29.5}, {"at", "2024-05-01T06:00:00Z"}}}};
+                {"conditions",
+                 {{"do_mg_l", 5.1},
+                  {"temperature_c", 29.5},
+                  {"do_at", "2024-05-01T06:00:00Z"},
+                  {"temperature_at", nullptr}}}};
     }
     static json dispenser() {
         return {{"id", "d1"},

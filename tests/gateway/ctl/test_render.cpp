@@ -27,17 +27,18 @@ json dispenser(const std::string& id, bool online, json dose_id, json pct) {
 
 TEST(CtlRender, StatusShowsFarmPausedPondsAndDoseProgress) {
     const json farm = {{"name", "Ao Tôm"}, {"timezone", "Asia/Ho_Chi_Minh"}};
-    const json ponds = json::array({{{"id", "p1"},
-                                     {"name", "North"},
-                                     {"paused", false},
-                                     {"conditions", {{"do_mg_l", 5.23}, {"temperature_c", 28.06}, {"at", "t"}}}},
-                                    {{"id", "p2"}, {"name", "South"}, {"paused", true}, {"conditions", nullptr}}});
+    const json ponds = json::array(
+        {{{"id", "p1"},
+          {"name", "North"},
+          {"paused", false},
+          {"conditions", {{"do_mg_l", 5.23}, {"temperature_c", 28.06}, {"do_at", "t1"}, {"temperature_at", "t2"}}}},
+         {{"id", "p2"}, {"name", "South"}, {"paused", true}, {"conditions", nullptr}}});
     const json disps = json::array({dispenser("d1", true, 42, 35.4), dispenser("d2", false, nullptr, nullptr)});
     const std::string s = render_status(farm, ponds, disps);
     EXPECT_NE(s.find("farm: Ao Tôm (Asia/Ho_Chi_Minh)\n"), std::string::npos) << s;
-    EXPECT_NE(s.find("pond  name   paused  do_mg_l  temperature_c  conditions_at\n"), std::string::npos) << s;
-    EXPECT_NE(s.find("p1    North  no          5.2           28.1  t\n"), std::string::npos) << s;
-    EXPECT_NE(s.find("p2    South  yes           -              -  -\n"), std::string::npos) << s;
+    EXPECT_NE(s.find("pond  name   paused  do_mg_l  temperature_c  do_at  temperature_at\n"), std::string::npos) << s;
+    EXPECT_NE(s.find("p1    North  no          5.2           28.1  t1     t2\n"), std::string::npos) << s;
+    EXPECT_NE(s.find("p2    South  yes           -              -  -      -\n"), std::string::npos) << s;
     EXPECT_NE(s.find("id  pond  zone  online  mode  faults                hopper_g  dose\n"), std::string::npos) << s;
     EXPECT_NE(s.find("d1  p1    z1    yes     auto  -                      12345.7  #42 running 35%\n"),
               std::string::npos)

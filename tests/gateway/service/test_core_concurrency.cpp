@@ -80,7 +80,10 @@ TEST_F(CoreConcurrency, AMealAndItsResultsFromOtherThreadsEndDone) {
     });
     for (auto& t : results) t.join();
     reader.join();
-    for (const auto& m : core->list_meals(api::ListQuery{})["items"]) EXPECT_EQ(m["status"], "done") << m.dump();
+    // the page is held by name: a range-for over a temporary's member reads freed memory (ASan found it)
+    const json meals = core->list_meals(api::ListQuery{});
+    ASSERT_FALSE(meals["items"].empty());
+    for (const auto& m : meals["items"]) EXPECT_EQ(m["status"], "done") << m.dump();
 }
 
 }  // namespace

@@ -5,7 +5,7 @@ JOBS ?= $(shell nproc)
 SCENARIOS ?= $(abspath scenarios)
 CMAKE_FLAGS ?=
 
-.PHONY: all deps configure build test test-asan demo demo-dose bench bench-api bench-fw clean
+.PHONY: all deps configure build test asan-configure test-asan demo demo-dose bench bench-api bench-fw clean
 
 all: build
 
@@ -18,16 +18,24 @@ configure: deps
 build: configure
 	@cmake --build $(BUILD) -j $(JOBS)
 
-test: build
-	@cd $(BUILD) && ctest --output-on-failure -j $(JOBS) --timeout 900
-	@$(MAKE) --no-print-directory test-asan
+# Every test: the main build's (unit, functional, system, fuzz, lint), then the unit tests again under ASan and
+# UBSan. The asan build compiles, niced, while the system tests run: they mostly wait on real time, and the
+# compiler takes the idle CPU, so CI stays well inside its time. Its log is build-asan/build.log.
+test: build asan-configure
+	@nice -n 15 cmake --build --preset asan -j $(JOBS) --target $(ASAN_TARGETS) > $(CURDIR)/build-asan/build.log 2>&1 & \
+	  asan=$$!; cd $(BUILD) && ctest --output-on-failure -j $(JOBS) --timeout 900; rc=$$?; \
+	  if ! wait $$asan; then echo "asan build failed (build-asan/build.log):"; tail -40 $(CURDIR)/build-asan/build.log; exit 1; fi; \
+	  exit $$rc
+	@ctest --preset asan-unit -j $(JOBS) --timeout 900
 
 # The unit tests again, built by the asan preset (AddressSanitizer and UBSan, host only, Debug) in
 # build-asan/: only the unit test programs are built there, so it costs a few minutes, not a second build.
 ASAN_TARGETS = unit_tests gateway_time_tests gateway_farm_tests gateway_planner_tests gateway_store_tests \
                gateway_api_tests gateway_service_tests gateway_ctl_tests
-test-asan: deps
+asan-configure: deps
 	@cmake --preset asan -DFEEDER_SCENARIO_DIR=$(SCENARIOS) >/dev/null
+
+test-asan: asan-configure
 	@cmake --build --preset asan -j $(JOBS) --target $(ASAN_TARGETS)
 	@ctest --preset asan-unit -j $(JOBS) --timeout 900
 

@@ -6,6 +6,7 @@
 
 #include <filesystem>
 #include <fstream>
+#include <memory>
 #include <mutex>
 #include <stdexcept>
 #include <string>
@@ -14,6 +15,7 @@
 #include "feeder/api/api.hpp"
 #include "feeder/bus/bridge.hpp"
 #include "feeder/proto/registers.hpp"
+#include "feeder/service/core.hpp"
 #include "feeder/service/dose_link.hpp"
 #include "feeder/service/meal_calendar.hpp"
 
@@ -61,6 +63,17 @@ public:
     fs::path db() const { return dir / "gateway.db"; }
     fs::path dir;
 };
+
+// A core on the farm folder's config and data, on `clock`, sending its doses to `link`.
+inline std::unique_ptr<GatewayCore> core_on(const FarmDir& farm, const FarmClock& clock, DoseLink& link) {
+    CoreOptions o;
+    o.config_path = farm.config();
+    o.data_dir = farm.dir / "data";
+    o.clock = clock;
+    auto core = std::make_unique<GatewayCore>(o);
+    core->set_link(&link);
+    return core;
+}
 
 // gateway/api/openapi.json, as the API embeds it.
 inline const json& openapi() {

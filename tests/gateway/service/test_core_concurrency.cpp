@@ -19,12 +19,7 @@ using namespace feeder::service::testing;
 class CoreConcurrency : public ::testing::Test {
 protected:
     CoreConcurrency() {
-        CoreOptions o;
-        o.config_path = farm.config();
-        o.data_dir = farm.dir / "data";
-        o.clock = clock;
-        core = std::make_unique<GatewayCore>(o);
-        core->set_link(&link);
+        core = core_on(farm, clock, link);
         for (const char* bus : {"line-a", "line-b"})
             for (int u = 1; u <= 3; ++u) core->on_unit_state(ready_unit(bus, u));
         core->start();

@@ -28,12 +28,7 @@ std::string stream_errors(const json& m) {
 class StreamContract : public ::testing::Test {
 protected:
     StreamContract() {
-        CoreOptions o;
-        o.config_path = farm.config();
-        o.data_dir = farm.dir / "data";
-        o.clock = clock;
-        core = std::make_unique<GatewayCore>(o);
-        core->set_link(&link);
+        core = core_on(farm, clock, link);
         core->set_stream([this](const json& m) { seen.push_back(m); });
     }
     void all_online() {

@@ -1,6 +1,8 @@
 # Gateway side: host libraries and services. Calibration fitting lives here because the
 # gateway runs calibration jobs for the dispensers; feeder-sim reuses it.
 add_subdirectory(calib)
+# Commissioning analysis and procedure (the gateway's jobs; the simulator's harness reuses the analysis).
+add_subdirectory(commission)
 # Cyclone DDS: topics of the Modbus-to-DDS bridge, typed writers and readers with the QoS per topic.
 add_subdirectory(dds)
 # The RS-485 side: Modbus RTU master and the exactly-once dose bridge (feeder-bridge).

@@ -17,7 +17,7 @@ inline const AppConfig& best_config() {
     static const AppConfig c = [] {
         sim::CommissionOptions o;
         o.seed = 5;
-        return sim::commission(lab(), Pipeline::kBest, o, nullptr);
+        return sim::commission_by_harness(lab(), Pipeline::kBest, o, nullptr);
     }();
     return c;
 }

@@ -22,7 +22,7 @@ const AppConfig& paper_config() {
     static const AppConfig c = [] {
         sim::CommissionOptions o;
         o.seed = 5;
-        return sim::commission(test::lab(), Pipeline::kPaper, o, nullptr);
+        return sim::commission_by_harness(test::lab(), Pipeline::kPaper, o, nullptr);
     }();
     return c;
 }

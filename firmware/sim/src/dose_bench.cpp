@@ -16,95 +16,6 @@ namespace feeder::sim {
 
 using nlohmann::json;
 
-json Identification::to_json() const {
-    return {{"k_g_s", fit.k_g_s},
-            {"t_s", fit.t_s},
-            {"dead_time_s", fit.dead_time_s},
-            {"rmse_g", fit.rmse_g},
-            {"kp_duty_per_g", fit.kp_duty_per_g},
-            {"deadzone_duty", deadzone_duty},
-            {"g_per_count", g_per_count},
-            {"motor_tau_s", motor_tau_s},
-            {"transport_s", transport_s}};
-}
-
-double fit_motor_lag(const std::vector<double>& t, const std::vector<double>& c) {
-    if (t.size() != c.size() || t.size() < 3) throw std::invalid_argument("fit_motor_lag: too few samples");
-    const auto sse = [&](double tau) {
-        double sxy = 0, sxx = 0;
-        std::vector<double> x(t.size());
-        for (size_t i = 0; i < t.size(); ++i) {
-            x[i] = tau > 0 ? t[i] - tau * (1.0 - std::exp(-t[i] / tau)) : t[i];
-            sxy += x[i] * c[i];
-            sxx += x[i] * x[i];
-        }
-        const double a = sxx > 0 ? sxy / sxx : 0.0;
-        double r = 0;
-        for (size_t i = 0; i < t.size(); ++i) r += (c[i] - a * x[i]) * (c[i] - a * x[i]);
-        return r;
-    };
-    // coarse scan up to a third of the record, then golden section around the best
-    const double hi = t.back() / 3.0, step = hi / 300.0;
-    double best = 0, best_r = sse(0);
-    for (double tau = step; tau <= hi; tau += step) {
-        const double r = sse(tau);
-        if (r < best_r) best_r = r, best = tau;
-    }
-    double a = std::max(0.0, best - step), b = best + step;
-    const double gr = 0.5 * (std::sqrt(5.0) - 1.0);
-    for (int it = 0; it < 60; ++it) {
-        const double x1 = b - gr * (b - a), x2 = a + gr * (b - a);
-        if (sse(x1) < sse(x2))
-            b = x2;
-        else
-            a = x1;
-    }
-    return 0.5 * (a + b);
-}
-
-double fit_transport_delay(const std::vector<double>& t, const std::vector<double>& m, const std::vector<double>& c,
-                           const std::vector<int>& start, double max_s) {
-    if (t.size() != m.size() || t.size() != c.size() || t.size() < 4 || start.size() < 2)
-        throw std::invalid_argument("fit_transport_delay: too few samples or pulses");
-    const double dt = t[1] - t[0];
-    // counts at any time, by linear interpolation between the samples
-    const auto counts_at = [&](double tt) {
-        const double x = (tt - t[0]) / dt;
-        if (x <= 0) return c.front();
-        const size_t i = static_cast<size_t>(x);
-        if (i + 1 >= c.size()) return c.back();
-        const double f = x - static_cast<double>(i);
-        return c[i] * (1.0 - f) + c[i + 1] * f;
-    };
-    const auto sse = [&](double d) {
-        double r = 0;
-        for (size_t j = 0; j + 1 < start.size(); ++j) {
-            const int a = start[j], b = start[j + 1];
-            const double c0 = c[a], carried = c[b - 1] - c0;
-            double n = 0, sx = 0, sy = 0, sxx = 0, sxy = 0;
-            for (int i = a; i < b; ++i) {
-                const double x = std::clamp(counts_at(t[i] - d) - c0, 0.0, carried);
-                n += 1, sx += x, sy += m[i], sxx += x * x, sxy += x * m[i];
-            }
-            const double det = n * sxx - sx * sx;
-            const double g = det > 0 ? (n * sxy - sx * sy) / det : 0.0;
-            const double lvl = (sy - g * sx) / n;
-            for (int i = a; i < b; ++i) {
-                const double x = std::clamp(counts_at(t[i] - d) - c0, 0.0, carried);
-                const double e = m[i] - lvl - g * x;
-                r += e * e;
-            }
-        }
-        return r;
-    };
-    double best = 0, best_r = sse(0);
-    for (double d = 0.005; d <= max_s; d += 0.005) {
-        const double r = sse(d);
-        if (r < best_r) best_r = r, best = d;
-    }
-    return best;
-}
-
 Identification identify(const Scenario& scen, uint64_t seed, const EstimatorConfig& cal) {
     Scenario s = scen;
     s.platform.motion = Motion::kStill;  // the paper's step test is run without motion
@@ -133,22 +44,8 @@ Identification identify(const Scenario& scen, uint64_t seed, const EstimatorConf
             m.push_back(est.step(smp).mass_g - base);
             enc.push_back(smp.encoder_counts);
         }
-        // The paper's structure, K/(s(Ts+1)) without dead time: T then carries every lag of the
-        // loop (motor, fall, converter), which is what the P gain of Eq. (11) must respect. A
-        // second fit with a dead time gives the fall delay for the flow model only: with both
-        // free, T and the delay trade against each other and T can collapse to zero.
-        calib::StepFitOptions fo;
-        fo.fit_offset = true;
-        id.fit = calib::fit_step_response(t, m, 1.0, fo);
-        calib::StepFitOptions fd = fo;
-        fd.fit_dead_time = true;
-        id.fit.dead_time_s = calib::fit_step_response(t, m, 1.0, fd).dead_time_s;
-        // grams per encoder count over the steady part, encoder shifted by the dead time
-        const int lag = static_cast<int>(std::lround(id.fit.dead_time_s * rate));
-        const int a = static_cast<int>(5 * rate), b = n - 1;
-        const int ea = std::max(0, a - lag), eb = std::max(0, b - lag);
-        const double dc = static_cast<double>(enc[eb]) - static_cast<double>(enc[ea]);
-        id.g_per_count = dc > 0 ? (m[b] - m[a]) / dc : 0.0;
+        std::vector<double> encd(enc.begin(), enc.end());
+        commission::fit_step(t, m, encd, 1.0, rate, id);
     }
     {
         // the belt's own lag from the step's encoder: counts from rest, first order
@@ -196,20 +93,19 @@ Identification identify(const Scenario& scen, uint64_t seed, const EstimatorConf
         PlantOptions po;
         po.seed = seed + 1;
         Plant p(s, po);
-        uint32_t last = p.tick({}).encoder_counts;
-        id.deadzone_duty = 1.0;
+        // raise the duty slowly until the belt's encoder moves, as the unit's profile does
+        std::vector<double> duty{0.0}, enc{static_cast<double>(p.tick({}).encoder_counts)};
         const int hold = std::max(1, static_cast<int>(0.5 * rate));
         for (int step = 1; step <= 100; ++step) {
             ActuatorCommand c;
             c.motor_duty = 0.01f * step;
-            uint32_t e = last;
-            for (int k = 0; k < hold; ++k) e = p.tick(c).encoder_counts;
-            if (e != last) {
-                id.deadzone_duty = 0.01 * step - 0.01;
-                break;
+            for (int k = 0; k < hold; ++k) {
+                duty.push_back(0.01 * step);
+                enc.push_back(static_cast<double>(p.tick(c).encoder_counts));
             }
-            last = e;
+            if (enc.back() != enc.front()) break;
         }
+        id.deadzone_duty = commission::deadzone_from_ramp(duty, enc);
     }
     return id;
 }
@@ -270,15 +166,6 @@ void release_tray(SimDispenser& d) {
 
 namespace {
 
-ControllerConfig base_controller(ControllerKind k, float tick_hz) {
-    ControllerConfig c;
-    c.kind = k;
-    c.tick_hz = tick_hz;
-    c.duty_min = 0.0f;
-    c.duty_max = 1.0f;
-    return c;
-}
-
 void idle(SimDispenser& d, double s) {
     const int n = static_cast<int>(s * d.plant().scenario().control_rate_hz);
     for (int k = 0; k < n; ++k) d.tick();
@@ -286,49 +173,16 @@ void idle(SimDispenser& d, double s) {
 
 }  // namespace
 
-AppConfig commission(const Scenario& s, Pipeline p, const CommissionOptions& o, json* report) {
+AppConfig commission_by_harness(const Scenario& s, Pipeline p, const CommissionOptions& o, json* report) {
     const CalibrationResult cal = calibrate(s, o.seed, o.paper_solver);
     const Identification id = identify(s, o.seed + 17, cal.config);
     const float hz = static_cast<float>(s.control_rate_hz);
-
-    AppConfig cfg;
-    cfg.pipeline = p;
-    cfg.estimator = cal.config;
-    DoseConfig& dc = cfg.dose;
-    dc.tick_hz = hz;
-    dc.pipeline = p;
-    for (int k = 0; k < 3; ++k) dc.controllers[k] = base_controller(static_cast<ControllerKind>(k), hz);
-    const float kp = static_cast<float>(id.fit.kp_duty_per_g);  // damping ratio 1, Eq. (11)
-    for (auto& c : dc.controllers) c.kp_duty_per_g = kp;
-    dc.controllers[2].str.init_duty = 0.6f;
-    dc.controllers[2].str.kmax = 20.0f * kp;  // a tuned gain far beyond the identified one is not believed
-    dc.nominal_flow_g_s = static_cast<float>(id.fit.k_g_s);
-    dc.g_per_count = static_cast<float>(id.g_per_count);
-    dc.tray_capacity_g = static_cast<float>(s.feeder.tray_capacity_g);  // a property of the design
-    if (p == Pipeline::kBest) {
-        cfg.estimator.g_per_count = static_cast<float>(id.g_per_count);
-        // The step fit cannot tell the motor's lag from a slow wander of the flow (its T and
-        // dead time trade against each other and against the flow noise from one run to the
-        // next); the encoder shows the belt itself, and pulses the delay from belt to reading.
-        cfg.estimator.flow_delay_ticks = static_cast<int16_t>(std::clamp<long>(std::lround(id.transport_s * hz), 0, 7));
-        dc.deadzone_duty = static_cast<float>(id.deadzone_duty);
-        // what lands after a cut: the belt's coast plus the feed in flight, refined by the trial
-        // doses; known to about a tenth of a second (the filter's whole-tick delay, the impact)
-        dc.after_s = static_cast<float>(id.motor_tau_s + id.transport_s);
-        dc.after_var_s2 = 0.01f;
-        // Eq. 11 on the lag that is left in the loop: the predicted stop already accounts for
-        // the transport, so the motor's lag is what the P gain must respect.
-        const float kp_best = static_cast<float>(
-            calib::p_gain_for_damping(id.fit.k_g_s, std::max(id.motor_tau_s, 1.0 / s.control_rate_hz), 1.0));
-        for (auto& c : dc.controllers) c.kp_duty_per_g = kp_best;
-        dc.controllers[2].str.kmax = 20.0f * kp_best;
-    }
+    // the tray's capacity is a property of the design
+    AppConfig cfg = commission::initial_config(cal.config, id, p, hz, static_cast<float>(s.feeder.tray_capacity_g));
 
     // trial doses with the P controller at full storage: the paper's offset, the best
     // pipeline's after-flow, and the data the fuzzy sets are clustered from
-    std::vector<calib::Point2> pts;
-    json trials = json::array();
-    double offset_sum = 0;
+    commission::TrialData td;
     const double targets[] = {250, 100, 500, 250, 100};
     for (int i = 0; i < o.trial_doses; ++i) {
         AppConfig tcfg = cfg;
@@ -347,46 +201,29 @@ AppConfig commission(const Scenario& s, Pipeline p, const CommissionOptions& o, 
         for (int k = 0; k < static_cast<int>(900 * hz) && d.app().dose().finished_doses() == before; ++k) {
             d.tick();
             if (d.app().dose().filling())
-                pts.push_back({d.app().dose().controller_error_g(), d.app().dose().controller_output()});
+                td.fill_points.push_back({d.app().dose().controller_error_g(), d.app().dose().controller_output()});
         }
         const JournalEntry* e = d.app().dose().last_result();
-        const double reported = e ? e->delivered_mg * 1e-3 : 0.0;
-        offset_sum += reported - targets[i % 5];
-        if (p == Pipeline::kBest) {  // learned, kept in flash
-            dc.after_s = d.app().dose().after_s();
-            dc.after_n = d.app().dose().after_n();
-            dc.after_var_s2 = d.app().dose().after_var_s2();
+        td.target_g.push_back(targets[i % 5]);
+        td.reported_g.push_back(e ? e->delivered_mg * 1e-3 : 0.0);
+        // learned, kept in flash: each trial starts from the configuration, as the harness's
+        // units do not share a dose cycle; the last trial's learning is what is kept
+        td.after_s = d.app().dose().after_s();
+        td.after_n = d.app().dose().after_n();
+        td.after_var_s2 = d.app().dose().after_var_s2();
+        td.learned = true;
+        if (p == Pipeline::kBest) {
+            cfg.dose.after_s = td.after_s;
+            cfg.dose.after_n = td.after_n;
+            cfg.dose.after_var_s2 = td.after_var_s2;
         }
-        trials.push_back({{"target_g", targets[i % 5]}, {"reported_g", reported}});
     }
-    if (p == Pipeline::kPaper) dc.reference_offset_g = static_cast<float>(offset_sum / std::max(1, o.trial_doses));
-    dc.max_duration_s = 1200.0f;
-
-    calib::FuzzyTrainOptions fo;
-    fo.fcm.seed = o.seed;
-    if (p == Pipeline::kBest) {
-        // Most of a P dose is spent saturated at full duty far from the target: clustered as
-        // they are, those points take four of the five rules and leave one to span the whole
-        // approach, which then crawls over tens of grams. The law only has a shape where it
-        // is not saturated, so the best pipeline trains on the approach: errors up to three
-        // times the P law's saturation knee (1 / kp); beyond that the input saturates to the
-        // last rule, full duty.
-        const double knee_g = 1.0 / std::max(1e-6f, dc.controllers[0].kp_duty_per_g);
-        std::vector<calib::Point2> near;
-        for (const auto& q : pts)
-            if (q[0] <= 3.0 * knee_g) near.push_back(q);
-        if (near.size() >= 50) pts.swap(near);
-    }
-    dc.controllers[1].fuzzy = calib::train_fuzzy(pts, fo);
-
+    json rep;
+    commission::apply_trials(cfg, td, o.seed, &rep);
     if (report != nullptr) {
         (*report)["identification"] = id.to_json();
         (*report)["calibration"] = {{"paper_cost_g2", cal.paper_fit.cost}, {"best_cost_g2", cal.best_fit.cost}};
-        (*report)["trial_doses"] = trials;
-        (*report)["reference_offset_g"] = dc.reference_offset_g;
-        (*report)["after_s"] = dc.after_s;
-        (*report)["fuzzy"] = dc.controllers[1].fuzzy;
-        (*report)["fuzzy_training_points"] = pts.size();
+        for (auto it = rep.begin(); it != rep.end(); ++it) (*report)[it.key()] = it.value();
     }
     return cfg;
 }
@@ -438,7 +275,7 @@ json bench_table4(const Scenario& s, const Table4Options& o) {
         co.seed = o.seed;
         co.paper_solver = o.paper_solver;
         json rep;
-        const AppConfig cfg = commission(s, p, co, &rep);
+        const AppConfig cfg = commission_by_harness(s, p, co, &rep);
         commissioning[pname] = rep;
         json ctrls = json::object();
         for (int k = 0; k < 3; ++k) {
@@ -572,7 +409,7 @@ json demo_dose(const Scenario& s, uint64_t seed, double target_g) {
     CommissionOptions co;
     co.seed = seed;
     json rep;
-    const AppConfig cfg = commission(s, Pipeline::kBest, co, &rep);
+    const AppConfig cfg = commission_by_harness(s, Pipeline::kBest, co, &rep);
     json out;
     out["scenario"] = s.name;
     out["commissioning"] = {{"identification", rep["identification"]}, {"after_s", rep["after_s"]}};

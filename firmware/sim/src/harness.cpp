@@ -10,6 +10,7 @@
 #include <numeric>
 #include <stdexcept>
 
+#include "feeder/commission/analysis.hpp"
 #include "feeder/sim/calibration_io.hpp"
 
 namespace feeder::sim {
@@ -31,65 +32,40 @@ CalibrationRecording record_calibration(const Scenario& s, uint64_t seed, const 
     PlantOptions po;
     po.seed = seed;
     Plant plant(s, po);
-    FeatureTracker ft;
     const EstimatorConfig base = base_config(s);
-    ft.configure(base.tick_hz, base.washout_s, 9.80665f);
-    CalibrationRecording rec;
+    // the same builder the gateway feeds with a unit's recorded samples
+    commission::CalibrationBuilder b(base.tick_hz, base.washout_s);
     const int hold = static_cast<int>(std::lround(hold_s * s.control_rate_hz));
     const int settle = static_cast<int>(std::lround(settle_s * s.control_rate_hz));
-    // per-mass mean of the raw counts, for the scale's ordinary linear calibration
-    std::vector<double> mean_counts;
     for (double m : masses) {
         plant.set_tray(m);
-        double sum = 0;
-        int n = 0;
-        for (int k = 0; k < hold; ++k) {
-            const SensorSample smp = plant.tick(ActuatorCommand{});
-            ft.step(smp);
-            if (k < settle) continue;  // the converter window and the hand placing the weight
-            calib::CalibRecord r;
-            r.best = ft.best();
-            r.paper.theta_rad = ft.pitch_rad();
-            r.paper.rate_rad_s = ft.pitch_rate_rad_s();
-            r.paper.accel_rad_s2 = ft.pitch_accel_rad_s2();
-            r.paper.y_g = static_cast<float>(smp.load_counts);  // converted below
-            r.known_mass_g = m;
-            rec.records.push_back(r);
-            sum += smp.load_counts;
-            ++n;
-        }
-        mean_counts.push_back(sum / std::max(1, n));
+        b.begin_mass(m, settle);  // the converter window and the hand placing the weight
+        for (int k = 0; k < hold; ++k) b.add(plant.tick(ActuatorCommand{}));
     }
-    // least-squares line through (mass, mean counts)
-    const size_t n = masses.size();
-    const double mx = std::accumulate(masses.begin(), masses.end(), 0.0) / n;
-    const double my = std::accumulate(mean_counts.begin(), mean_counts.end(), 0.0) / n;
-    double sxy = 0, sxx = 0;
-    for (size_t i = 0; i < n; ++i) {
-        sxy += (masses[i] - mx) * (mean_counts[i] - my);
-        sxx += (masses[i] - mx) * (masses[i] - mx);
-    }
-    rec.lin_counts_per_g = sxx > 0 ? sxy / sxx : 1.0;
-    rec.lin_offset_counts = my - rec.lin_counts_per_g * mx;
-    for (auto& r : rec.records)
-        r.paper.y_g = static_cast<float>((r.paper.y_g - rec.lin_offset_counts) / rec.lin_counts_per_g);
+    const commission::CalibrationData d = b.finish(0.0);
+    CalibrationRecording rec;
+    rec.records = d.records;
+    rec.lin_offset_counts = d.lin_offset_counts;
+    rec.lin_counts_per_g = d.lin_counts_per_g;
     return rec;
 }
 
 CalibrationResult calibrate(const Scenario& s, uint64_t seed, FitMethod method, const calib::GaOptions& ga) {
     const CalibrationRecording rec = record_calibration(s, seed);
+    commission::CalibrationData d;
+    d.records = rec.records;
+    d.held_out.assign(rec.records.size(), false);
+    d.lin_offset_counts = rec.lin_offset_counts;
+    d.lin_counts_per_g = rec.lin_counts_per_g;
+    commission::CalibrationOptions o;
+    o.paper_ga = method == FitMethod::kGa;
+    o.ga = ga;
+    o.best_block = kBestFitBlock;
+    const commission::CalibrationFit f = commission::fit_calibration(d, base_config(s), o);
     CalibrationResult out;
-    out.config = base_config(s);
-    out.config.lin_offset_counts = static_cast<float>(rec.lin_offset_counts);
-    out.config.lin_counts_per_g = static_cast<float>(rec.lin_counts_per_g);
-    const auto p0 = calib::paper_initial_guess(rec.records);
-    out.paper_fit =
-        method == FitMethod::kGa ? calib::fit_paper_ga(rec.records, p0, ga) : calib::fit_paper_lm(rec.records, p0);
-    for (int i = 0; i < kPaperCoeffs; ++i) out.config.paper_c[i] = static_cast<float>(out.paper_fit.coeffs[i]);
-    const auto b0 = calib::best_initial_guess(rec.records);
-    out.best_fit = calib::fit_best_lm(rec.records, b0, {}, kBestFitBlock);
-    for (int i = 0; i < kBestCoeffs; ++i) out.config.best_p[i] = static_cast<float>(out.best_fit.coeffs[i]);
-    out.config.noise_g = static_cast<float>(std::max(0.05, std::sqrt(out.best_fit.cost)));
+    out.config = f.config;
+    out.paper_fit = f.paper;
+    out.best_fit = f.best;
     return out;
 }
 

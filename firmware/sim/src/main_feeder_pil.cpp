@@ -145,7 +145,7 @@ int main(int argc, char** argv) {
     std::cerr << "feeder-pil: commissioning the dispenser on " << sc.name << "...\n";
     CommissionOptions co;
     co.seed = seed;
-    const AppConfig cfg = commission(sc, pipeline, co, nullptr);
+    const AppConfig cfg = commission_by_harness(sc, pipeline, co, nullptr);
     std::vector<uint8_t> storage;
     try {
         storage = storage_image(cfg, address);

@@ -191,7 +191,7 @@ int main(int argc, char** argv) {
             CommissionOptions co;
             co.seed = seed;
             nlohmann::json rep;
-            const AppConfig cfg = commission(sc, pipeline == "paper" ? Pipeline::kPaper : Pipeline::kBest, co, &rep);
+            const AppConfig cfg = commission_by_harness(sc, pipeline == "paper" ? Pipeline::kPaper : Pipeline::kBest, co, &rep);
             nlohmann::json j;
             j["schema"] = "feeder-fuzzy/1";
             j["scenario"] = sc.name;

@@ -254,7 +254,7 @@ int main(int argc, char** argv) {
     std::cerr << "feeder-sitl: commissioning the simulated dispensers on " << sc.name << "...\n";
     CommissionOptions co;
     co.seed = seed;
-    const AppConfig cfg = commission(sc, Pipeline::kBest, co, nullptr);
+    const AppConfig cfg = commission_by_harness(sc, Pipeline::kBest, co, nullptr);
     std::vector<std::unique_ptr<Unit>> line;
     for (int a : addrs) {
         auto u = std::make_unique<Unit>();

@@ -10,6 +10,7 @@
 #include "feeder/app.hpp"
 #include "feeder/calib/fuzzy_train.hpp"
 #include "feeder/calib/identify.hpp"
+#include "feeder/commission/analysis.hpp"
 #include "feeder/sim/harness.hpp"
 #include "feeder/sim/sim_dispenser.hpp"
 
@@ -19,23 +20,9 @@ namespace feeder::sim {
 // belt's dead zone (slow duty sweep), grams per encoder count, the motor's own lag from the
 // encoder (which the flow noise does not touch, unlike the mass) and the delay from the belt to
 // the reading from a few start/stop pulses.
-struct Identification {
-    calib::StepFit fit;
-    double deadzone_duty = 0;
-    double g_per_count = 0;
-    double motor_tau_s = 0;  // first-order lag of the belt speed, fitted to the encoder
-    double transport_s = 0;  // belt slot to the reading (fall, converter, impact), from pulses
-    nlohmann::json to_json() const;
-};
-// The encoder's counts after a duty step at t = 0 from rest: A (t - tau (1 - exp(-t / tau))).
-// Least squares over tau (A in closed form for each); samples at t_s[i] > 0.
-double fit_motor_lag(const std::vector<double>& t_s, const std::vector<double>& counts);
-// Delay d of the mass behind the belt over start/stop pulses: in pulse j (samples
-// [start[j], start[j+1]) ), mass = b_j + g_j * (counts(t - d) - counts at the pulse's start),
-// capped at what the pulse carried; b_j and g_j in closed form, d by a scan to max_s.
-// The per-pulse gain absorbs the flow's slow irregularity, the free level its drift.
-double fit_transport_delay(const std::vector<double>& t_s, const std::vector<double>& mass_g,
-                           const std::vector<double>& counts, const std::vector<int>& pulse_start, double max_s = 1.5);
+using commission::fit_motor_lag;
+using commission::fit_transport_delay;
+using commission::Identification;
 Identification identify(const Scenario& s, uint64_t seed, const EstimatorConfig& cal);
 
 struct DoseTraceRow {
@@ -69,7 +56,7 @@ struct CommissionOptions {
 // Everything a dispenser is given before it doses on its own: calibration, identification,
 // P gain (damping 1), the paper's reference offset or the best pipeline's learned after-flow,
 // and fuzzy sets trained on that pipeline's P doses. `report` gets the figures.
-AppConfig commission(const Scenario& s, Pipeline p, const CommissionOptions& o, nlohmann::json* report);
+AppConfig commission_by_harness(const Scenario& s, Pipeline p, const CommissionOptions& o, nlohmann::json* report);
 
 struct Table4Options {
     uint64_t seed = 1;

@@ -213,6 +213,14 @@ def validate(doc, errors):
                "registers": []}
         if blk["broadcast"] and access != "W":
             errors.append(f"{what}: broadcast blocks are write-only (access W)")
+        # remote: the gateway may reach the block through the bridge's register tunnel (RegisterRequest)
+        remote = b.get("remote", False)
+        if not isinstance(remote, bool):
+            errors.append(f"{what}: remote must be true or false, got {remote!r}")
+            remote = False
+        if remote and blk["broadcast"]:
+            errors.append(f"{what}: a broadcast block goes to address 0, never through the tunnel (remote)")
+        blk["remote"] = remote
         if blk["staged"] and access != "RW":
             errors.append(f"{what}: staged (committed) blocks are RW")
         if not blk["description"]:
@@ -260,6 +268,30 @@ def validate(doc, errors):
 
     by_name = {r["name"]: r for r in regs}
     topics = []
+    # Enumerations of topic fields (not of registers): declared in a topic's "enums", usable by any topic;
+    # generated into the gateway's messages.hpp, and not part of the schema hash (not on the Modbus wire).
+    topic_enums = {}
+    for t in doc.get("topics", []):
+        for e in t.get("enums", []) if isinstance(t, dict) else []:
+            what = f"enum '{e.get('name')}' of topic '{t.get('name')}'"
+            if not claim(e.get("name"), what):
+                continue
+            vals, seen_v, seen_n = [], set(), set()
+            for v in e.get("values", []):
+                vn, vw = v.get("name"), f"{what} value '{v.get('name')}'"
+                val = as_int(v.get("value"), vw, errors)
+                if not isinstance(vn, str) or not NAME_RE.match(vn) or vn in seen_n or val is None:
+                    errors.append(f"{vw}: bad or repeated name, or no value")
+                    continue
+                if not 0 <= val <= 0xFFFF or val in seen_v:
+                    errors.append(f"{vw}: value must be 0..65535 and not repeated")
+                seen_v.add(val)
+                seen_n.add(vn)
+                vals.append({"name": vn, "value": val, "description": v.get("description", "")})
+            if not vals:
+                errors.append(f"{what}: no values")
+            topic_enums[e["name"]] = {"name": e["name"], "description": e.get("description", ""),
+                                      "values": sorted(vals, key=lambda x: x["value"])}
     for i, t in enumerate(doc.get("topics", [])):
         tname = t.get("name")
         what = f"topic '{tname}'"
@@ -288,8 +320,8 @@ def validate(doc, errors):
                     fld[k] = f[k]
             if fld["local"]:
                 # in the gateway's struct only, never on the wire: no IDL type, a C++ one
-                if "register" in f or "type" in f or "key" in f or "cpp_type" not in f:
-                    errors.append(f"{fw}: a local field has a cpp_type and no register, type or key")
+                if "register" in f or "type" in f or "key" in f or "array" in f or "cpp_type" not in f:
+                    errors.append(f"{fw}: a local field has a cpp_type and no register, type, array or key")
                     continue
                 fields.append(fld)
                 continue
@@ -311,6 +343,27 @@ def validate(doc, errors):
                     errors.append(f"{fw}: IDL type {ty!r} not supported")
                     continue
                 fld["idl"] = ty
+            if "array" in f:
+                # a fixed-size array (IDL `T name[N];`): a plain C array in the DDS type, so samples stay
+                # free of heap memory; std::array<T, N> in the gateway's struct
+                n = f["array"]
+                if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= 4096:
+                    errors.append(f"{fw}: array must be a length 1..4096, got {n!r}")
+                    continue
+                if "register" in f or fld["key"] or fld["idl"] not in IDL_C or "cpp_type" in f:
+                    errors.append(f"{fw}: an array field has a numeric IDL type, no register, key or cpp_type")
+                    continue
+                fld["array"] = n
+            if "enum" in f:
+                e = f["enum"]
+                if "register" in f:
+                    errors.append(f"{fw}: a register field takes its register's enum")
+                elif e not in topic_enums:
+                    errors.append(f"{fw}: unknown topic enum {e!r} (declare it in a topic's \"enums\")")
+                elif fld["idl"] not in ("octet", "unsigned short", "unsigned long") or "array" in fld:
+                    errors.append(f"{fw}: an enum field is an unsigned integer (octet, unsigned short or long)")
+                else:
+                    fld["enum"] = e
             fields.append(fld)
         topic = {"name": tname, "extensibility": t.get("extensibility"), "why": t.get("why", ""),
                  "fields": fields, "cpp": None}
@@ -324,7 +377,8 @@ def validate(doc, errors):
 
     return {"name": doc["schema"], "version": version, "title": doc.get("title", doc["schema"]),
             "notes": doc.get("notes", ""), "constants": constants, "enums": enums, "blocks": blocks,
-            "registers": regs, "topics": topics, "max_read": max_read, "max_write": max_write}
+            "registers": regs, "topics": topics, "topic_enums": topic_enums, "max_read": max_read,
+            "max_write": max_write}
 
 
 CPP_ID_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
@@ -369,7 +423,10 @@ def validate_topic_cpp(c, topic, blocks, enums, what, errors):
             if not CPP_ID_RE.match(name):
                 errors.append(f"{fw}: cpp_name {name!r} is not a C++ identifier")
             g["path"] = name
-            if "cpp_type" in f:
+            if f.get("array"):
+                g["type"] = f"std::array<{IDL_C[f['idl']]}, {f['array']}>"
+                g["array"] = f["array"]
+            elif "cpp_type" in f:
                 g["type"] = f["cpp_type"]
             elif r is not None:
                 g["type"] = field_ctype(r)
@@ -605,7 +662,8 @@ def gen_registers(s, h):
     o.append("\nenum Type : uint8_t { kU16 = 0, kI16 = 1, kU32 = 2, kI32 = 3, kF32 = 4 };\n")
     o.append("enum Access : uint8_t { kRead = 1, kWrite = 2, kReadWrite = 3 };  // bit 0 read, bit 1 write\n")
     o.append("enum Table : uint8_t { kInput = 0, kHolding = 1 };  // FC 0x04; FC 0x03/0x06/0x10\n")
-    o.append("enum BlockFlags : uint8_t { kAtomic = 1, kStaged = 2, kBroadcast = 4 };\n\n")
+    o.append("// kRemote: the gateway may reach the block through the bridge's register tunnel (RegisterRequest).\n")
+    o.append("enum BlockFlags : uint8_t { kAtomic = 1, kStaged = 2, kBroadcast = 4, kRemote = 8 };\n\n")
     o.append("// Modbus exception codes this slave answers with.\n")
     for code, name, why in EXCEPTIONS:
         o.append(f"constexpr uint8_t kEx{camel(name)} = 0x{code:02X};  // {why}\n")
@@ -643,10 +701,15 @@ def gen_registers(s, h):
         o.append(f"constexpr uint8_t kBlock{camel(b['name'])} = {i};\n")
     o.append("\nconstexpr BlockInfo kBlocks[] = {\n")
     for b in s["blocks"]:
-        flags = " | ".join(f for f, on in (("kAtomic", b["atomic"]), ("kStaged", b["staged"]), ("kBroadcast", b["broadcast"])) if on) or "0"
+        flags = " | ".join(f for f, on in (("kAtomic", b["atomic"]), ("kStaged", b["staged"]), ("kBroadcast", b["broadcast"]),
+                                           ("kRemote", b["remote"])) if on) or "0"
         o.append(f"    {{0x{b['start']:04X}, {b['words']}, {b['size']}, {'kInput' if b['table'] == 'input' else 'kHolding'}, "
                  f"{ {'R': 'kRead', 'W': 'kWrite', 'RW': 'kReadWrite'}[b['access']]}, {flags}, {c_str(b['name'])}}},\n")
     o.append("};\nconstexpr size_t kBlockCount = sizeof(kBlocks) / sizeof(kBlocks[0]);\n\n")
+    remote = [f"kBlock{camel(b['name'])}" for b in s["blocks"] if b["remote"]]
+    o.append("// The blocks the gateway may reach through the bridge's register tunnel (flag kRemote), by index.\n")
+    o.append("constexpr uint8_t kRemoteBlocks[] = {" + ", ".join(remote or ["0"]) + "};\n")
+    o.append(f"constexpr size_t kRemoteBlockCount = {len(remote)};\n\n")
     o.append("""// One row per register (array registers: one row per element), sorted by address.
 // Integer registers: min_raw..max_raw are raw register values; value = raw * scale in unit.
 // f32 registers: min_f..max_f in unit (min_raw/max_raw are 0); NaN and infinities are refused.
@@ -980,6 +1043,9 @@ def gen_idl(s, h):
                 f"{v['value'] if v['value'] < 256 else hex(v['value'])} = {v['name']}" for v in e["values"]) + "\n")
         else:
             o.append(f"  // {e['name']} (bits): {e['description']} " + ", ".join(f"bit {v['value']} = {v['name']}" for v in e["values"]) + "\n")
+    for e in s["topic_enums"].values():
+        o.append(f"  // {e['name']} (topic field): {e['description']} " + ", ".join(
+            f"{v['value']} = {v['name']}" for v in e["values"]) + "\n")
     o.append("\n")
     for t in s["topics"]:
         o.append(f"  // {t['why']}\n" if t["why"] else "")
@@ -994,7 +1060,10 @@ def gen_idl(s, h):
                 unit = f" [{r['unit']}]" if r["unit"] else ""
                 enum = f" ({r['enum']})" if r["enum"] else ""
                 note = f"{note}{unit}{enum}; register {r['name']} 0x{r['address']:04X}"
-            o.append(f"    {key}{f['idl']} {f['name']};  // {note}\n")
+            elif f.get("enum"):
+                note = f"{note} ({f['enum']})"
+            dim = f"[{f['array']}]" if f.get("array") else ""
+            o.append(f"    {key}{f['idl']} {f['name']}{dim};  // {note}\n")
         o.append("  };\n\n")
     o.append("};\n")
     return "".join(o)
@@ -1059,9 +1128,17 @@ def gen_markdown(s, h):
              "Only the broadcast blocks act on address 0 (`bc_stop_all` = 0x5AFE by FC 0x06: every unit stops its motor and "
              "ends its dose aborted/stopped; `bc_time_s` by FC 0x10: time sync, Unix seconds). Units never answer a "
              "broadcast; anything else sent to address 0 is ignored.\n\n")
+    remote = [b for b in s["blocks"] if b["remote"]]
+    o.append("## Through the bridge (remote blocks)\n\n"
+             "The gateway reaches a unit's registers only through its bridge (topics `RegisterRequest` / `RegisterReply`), "
+             "and only inside one **remote** block per request, with the function its table and access allow (input: "
+             "FC 0x04; holding R: FC 0x03; W: FC 0x06/0x10; RW: all three). Remote: " +
+             ", ".join(f"`{b['name']}`" for b in remote) + ". Everything else is refused by the bridge with a reason; "
+             "in particular a dose goes only through `DoseCommandMsg`, which the bridge runs exactly once.\n\n")
     o.append("## Blocks\n\n| block | table | addresses | used / reserved | access | flags |\n|---|---|---|---|---|---|\n")
     for b in s["blocks"]:
-        flags = ", ".join(f for f, on in (("atomic", b["atomic"]), ("staged", b["staged"]), ("broadcast", b["broadcast"])) if on)
+        flags = ", ".join(f for f, on in (("atomic", b["atomic"]), ("staged", b["staged"]), ("broadcast", b["broadcast"]),
+                                           ("remote", b["remote"])) if on)
         o.append(f"| [{b['name']}](#{b['name']}) | {b['table']} | 0x{b['start']:04X}..0x{b['start'] + b['size'] - 1:04X} "
                  f"| {b['words']} / {b['size']} | {b['access']} | {flags} |\n")
     o.append("\n")
@@ -1108,9 +1185,20 @@ def gen_messages(s):
     o = [HEADER,
          "// The bridge's topics as the gateway's plain C++ structs (feeder.idl's topics, same fields, gateway types),\n",
          "// with a visitor over the fields that go on the wire; feeder/dds/topic_map.hpp maps them to the DDS types.\n",
-         "#pragma once\n#include <cstdint>\n#include <string>\n#include <type_traits>\n\n",
+         "#pragma once\n#include <array>\n#include <cstdint>\n#include <string>\n#include <type_traits>\n\n",
          '#include "feeder/proto/codec.hpp"\n\n',
          "namespace feeder::bus {\n\n"]
+    if s["topic_enums"]:
+        o.append("// Enumerations of topic fields (values of the fields that name them), with their names.\n")
+    for e in s["topic_enums"].values():
+        ty = "uint8_t" if max(v["value"] for v in e["values"]) <= 0xFF else "uint16_t"
+        o.append(f"namespace {e['name']} {{  // {e['description']}\n")
+        for v in e["values"]:
+            note = f"  // {v['description']}" if v["description"] else ""
+            o.append(f"constexpr {ty} k{camel(v['name'])} = {v['value']};{note}\n")
+        cases = " ".join(f"case {v['value']}: return \"{v['name']}\";" for v in e["values"])
+        o.append(f"constexpr const char* name(uint32_t v) {{ switch (v) {{ {cases} default: return nullptr; }} }}\n")
+        o.append(f"}}  // namespace {e['name']}\n\n")
     for t in cpp_topics(s):
         c = t["cpp"]
         if c["description"]:
@@ -1161,6 +1249,9 @@ def topic_copy(g, to_wire):
     """One field's assignment in to_dds (to_wire) or from_dds: strings through put/get (cut to their bound),
     numbers cast to the receiving side's type."""
     wire, plain = f"s.{g['topic_field']}", f"m.{g['path']}"
+    if g.get("array"):
+        dst, src = (wire, plain) if to_wire else (plain, wire)
+        return (f"    for (size_t i = 0; i < {g['array']}; ++i) {dst}[i] = static_cast<{IDL_C[g['idl']]}>({src}[i]);\n")
     if g["idl"].startswith("string"):
         return f"    put({wire}, {plain});\n" if to_wire else f"    {plain} = get({wire});\n"
     dst, src, ty = (wire, plain, IDL_C[g["idl"]]) if to_wire else (plain, wire, g["type"])
@@ -1171,7 +1262,7 @@ def gen_topic_map(s):
     o = [HEADER,
          "// The gateway's topic structs (feeder/bus/messages.hpp) to and from the DDS samples of feeder.idl's C types.\n",
          "// Host C++ over Cyclone DDS's generated feeder.h; bounded strings are cut to their bound.\n",
-         "#pragma once\n#include <cstdint>\n#include <string>\n\n",
+         "#pragma once\n#include <cstddef>\n#include <cstdint>\n#include <string>\n\n",
          '#include "feeder.h"\n#include "feeder/bus/messages.hpp"\n#include "feeder/dds/strings.hpp"\n\n',
          "namespace feeder::dds {\n\n"]
     for t in cpp_topics(s):

@@ -1,4 +1,4 @@
-// Bridge: one thread per line polls its units round-robin and drives each unit's dose queue exactly once.
+// Bridge: one thread per line polls its units round-robin, drives each unit's dose queue exactly once, runs tunnelled register requests.
 #include "feeder/bus/bridge.hpp"
 
 #include <algorithm>
@@ -8,6 +8,8 @@
 
 #include <spdlog/spdlog.h>
 
+#include "feeder/bus/register_port.hpp"
+#include "feeder/bus/register_tunnel.hpp"
 #include "feeder/bus/rtu_line.hpp"
 #include "feeder/bus/unit_client.hpp"
 
@@ -81,6 +83,18 @@ public:
         std::lock_guard<std::mutex> g(mu_);
         incoming_.push_back(std::move(r));
     }
+    // false when the line's tunnel queue is full (the caller answers busy)
+    bool enqueue_register(RegisterRequest r) {
+        {
+            std::lock_guard<std::mutex> g(mu_);
+            if (tunnel_.size() >= cfg_.tunnel_queue) return false;
+            tunnel_.push_back(std::move(r));
+            ++tunnel_arrivals_;
+        }
+        cv_.notify_all();
+        return true;
+    }
+    std::size_t tunnel_capacity() const { return cfg_.tunnel_queue; }
     void request_stop_all() {
         {
             std::lock_guard<std::mutex> g(mu_);
@@ -133,6 +147,9 @@ private:
     void finalize(Unit& u, const DoseRecord& f);  // the front dose
     void emit_final(Unit& u, const DoseRecord& f);
     void reject_all(Unit& u, const std::string& why);
+    void run_tunnel(Clock::time_point slot_end);
+    void wait_for_slot(Clock::time_point slot_end);
+    RegisterReply execute_register(const RegisterRequest& r);
 
     LineConfig cfg_;
     DoseStore& store_;
@@ -146,6 +163,10 @@ private:
     bool quit_ = false;
     bool stop_all_ = false;
     std::deque<DoseRecord> incoming_;
+    std::deque<RegisterRequest> tunnel_;  // register tunnel requests, oldest first (under mu_)
+    uint64_t tunnel_arrivals_ = 0;        // requests enqueued so far (under mu_): wakes the slot wait
+    uint64_t tunnel_seen_ = 0;            // arrivals already looked at by run_tunnel (under mu_)
+    Clock::time_point last_tunnel_{};     // start of the last tunnelled transaction (line thread)
     uint32_t round_ms_ = 0;
     Clock::time_point next_sync_{}, last_sync_{};
 };
@@ -210,9 +231,77 @@ void LineWorker::run() {
         }
         next_slot += slot;
         if (next_slot < Clock::now() - slot) next_slot = Clock::now();  // overloaded line: no burst to catch up
-        std::unique_lock<std::mutex> g(mu_);
-        cv_.wait_until(g, next_slot, [this] { return quit_ || stop_all_; });
+        run_tunnel(next_slot);
+        wait_for_slot(next_slot);
     }
+}
+
+// The tunnel's share of the line. Polls and doses come first: after each unit's slot, tunnelled
+// requests run while the next one still fits in the idle rest of the slot (its line time from
+// register_request_time); one that does not fit waits for a later slot, unless none has run for
+// a whole poll period, then it runs anyway. So the polls keep their period whenever the line has
+// idle time, a busy line delays its polls by at most one tunnelled transaction per poll period,
+// and the tunnel never starves.
+void LineWorker::run_tunnel(Clock::time_point slot_end) {
+    for (;;) {
+        RegisterRequest r;
+        {
+            std::lock_guard<std::mutex> g(mu_);
+            tunnel_seen_ = tunnel_arrivals_;
+            if (tunnel_.empty() || quit_ || stop_all_) return;  // a stop goes before anything queued
+            const auto now = Clock::now();
+            const bool fits = now + register_request_time(tunnel_.front(), cfg_.baud) <= slot_end;
+            const bool starved = now - last_tunnel_ >= cfg_.poll_period;
+            if (!fits && !starved) return;
+            r = std::move(tunnel_.front());
+            tunnel_.pop_front();
+        }
+        last_tunnel_ = Clock::now();
+        RegisterReply reply;
+        try {
+            reply = execute_register(r);
+        } catch (const std::exception& e) {
+            reply = make_register_reply(r, register_status::kTimeout, std::string("bridge error: ") + e.what());
+        }
+        sink_.on_register_reply(reply);
+    }
+}
+
+// Until the next slot; a tunnelled request arriving meanwhile runs at once if it fits.
+void LineWorker::wait_for_slot(Clock::time_point slot_end) {
+    for (;;) {
+        {
+            std::unique_lock<std::mutex> g(mu_);
+            const bool woke =
+                cv_.wait_until(g, slot_end, [this] { return quit_ || stop_all_ || tunnel_arrivals_ != tunnel_seen_; });
+            if (!woke || quit_ || stop_all_) return;
+        }
+        run_tunnel(slot_end);
+    }
+}
+
+// The unit's state decides first: only a unit identified compatible and answering its polls is
+// sent anything (an incompatible unit may not even have these registers where we think).
+RegisterReply LineWorker::execute_register(const RegisterRequest& r) {
+    const std::string who = "unit " + std::to_string(r.unit);
+    Unit* u = nullptr;
+    for (auto& x : units_)
+        if (x->addr == r.unit) u = x.get();
+    if (u == nullptr)
+        return make_register_reply(r, register_status::kRefused, who + " is not configured on " + cfg_.name);
+    if (!u->identified)
+        return make_register_reply(r, register_status::kOffline,
+                                   who + " not identified yet (not answering, or the bridge just started)");
+    if (u->client.compat() != UnitClient::Compat::kCompatible)
+        return make_register_reply(
+            r, register_status::kRefused,
+            who + " identified incompatible (" + to_string(u->client.identify_check()) + "): not this register map");
+    if (!u->online)
+        return make_register_reply(r, register_status::kOffline, who + " is offline: its last polls were not answered");
+    RegisterReply rep = run_register_request(*line_, r);
+    spdlog::debug("{} {}: tunnel #{} fc {} 0x{:04X} x {}: {}", cfg_.name, who, r.request_id, r.function, r.address,
+                  r.count, describe(rep));
+    return rep;
 }
 
 void LineWorker::drain() {
@@ -622,6 +711,26 @@ SubmitResult Bridge::submit_dose(const DoseRequest& req) {
     store_->put(r);  // throws on a disk error: then the dose is not accepted
     w->enqueue(std::move(r));
     return SubmitResult::kQueued;
+}
+
+bool Bridge::submit_register(const RegisterRequest& req) {
+    LineWorker* w = nullptr;
+    if (req.bus.empty() && lines_.size() == 1) w = lines_.front().get();
+    for (auto& l : lines_)
+        if (l->name() == req.bus) w = l.get();
+    const auto refuse = [&](uint8_t status, const std::string& why) {
+        sink_.on_register_reply(make_register_reply(req, status, why));
+        return false;
+    };
+    if (w == nullptr) return refuse(register_status::kRefused, "bus '" + req.bus + "' is not served by this bridge");
+    if (!w->has_unit(req.unit))
+        return refuse(register_status::kRefused,
+                      "unit " + std::to_string(req.unit) + " is not configured on bus " + w->name());
+    if (std::string why = check_register_request(req); !why.empty()) return refuse(register_status::kRefused, why);
+    if (!w->enqueue_register(req))
+        return refuse(register_status::kBusy, "tunnel queue of bus " + w->name() + " is full (" +
+                                                  std::to_string(w->tunnel_capacity()) + "): ask again later");
+    return true;
 }
 
 void Bridge::stop_all(const std::string& bus) {

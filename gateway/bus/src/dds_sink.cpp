@@ -36,11 +36,12 @@ void DdsSink::publish(Writer& writer, const Msg& m, void (BridgeSink::*pass_on)(
 }
 
 DdsSink::DdsSink(dds_domainid_t domain, BridgeSink* next)
-    : pp_(domain), identity_(pp_), state_(pp_), progress_(pp_), result_(pp_), health_(pp_), next_(next) {}
+    : pp_(domain), identity_(pp_), state_(pp_), progress_(pp_), result_(pp_), health_(pp_), reply_(pp_), next_(next) {}
 
 DdsSink::~DdsSink() = default;
 
 void DdsSink::on_unit_identity(const UnitIdentityMsg& m) { publish(identity_, m, &BridgeSink::on_unit_identity); }
+void DdsSink::on_register_reply(const RegisterReply& m) { publish(reply_, m, &BridgeSink::on_register_reply); }
 void DdsSink::on_unit_state(const UnitStateMsg& m) { publish(state_, m, &BridgeSink::on_unit_state); }
 void DdsSink::on_dose_progress(const DoseProgressMsg& m) { publish(progress_, m, &BridgeSink::on_dose_progress); }
 
@@ -65,12 +66,14 @@ void DdsSink::on_event(const BridgeEvent& e) {
 }
 
 DdsCommandListener::DdsCommandListener(const dds::Participant& pp, Bridge& bridge, std::string bus, BridgeSink* results)
-    : bridge_(bridge), bus_(std::move(bus)), results_(results), cmd_reader_(pp), stop_reader_(pp) {
+    : bridge_(bridge), bus_(std::move(bus)), results_(results), cmd_reader_(pp), stop_reader_(pp), reg_reader_(pp) {
     // the readers exist before the loops start, and the loops before the first sample is taken
     cmd_loop_ = std::make_unique<dds::TakeLoop<feeder_DoseCommandMsg>>(
         cmd_reader_, [this](const dds::Sample<feeder_DoseCommandMsg>& s) { on_command(s); });
     stop_loop_ = std::make_unique<dds::TakeLoop<feeder_StopAll>>(
         stop_reader_, [this](const dds::Sample<feeder_StopAll>& s) { on_stop(s); });
+    reg_loop_ = std::make_unique<dds::TakeLoop<feeder_RegisterRequest>>(
+        reg_reader_, [this](const dds::Sample<feeder_RegisterRequest>& s) { on_register(s); });
 }
 
 DdsCommandListener::~DdsCommandListener() { stop(); }
@@ -78,6 +81,7 @@ DdsCommandListener::~DdsCommandListener() { stop(); }
 void DdsCommandListener::stop() {
     if (cmd_loop_) cmd_loop_->stop();
     if (stop_loop_) stop_loop_->stop();
+    if (reg_loop_) reg_loop_->stop();
 }
 
 // TakeLoop thread. A callback that throws would end the loop: catch everything.
@@ -114,6 +118,18 @@ void DdsCommandListener::on_stop(const dds::Sample<feeder_StopAll>& s) {
         bridge_.stop_all(bus_);
     } catch (const std::exception& e) {
         spdlog::error("dds: stop-all: {}", e.what());
+    }
+}
+
+// TakeLoop thread. Refusals are published from here (submit_register answers them at once).
+void DdsCommandListener::on_register(const dds::Sample<feeder_RegisterRequest>& s) {
+    if (!s.valid()) return;
+    if (get(s.value.bus) != bus_) return;  // another bridge's line
+    ++registers_;
+    try {
+        bridge_.submit_register(dds::from_dds(s.value));
+    } catch (const std::exception& e) {
+        spdlog::error("dds: register request #{} for unit {}: {}", s.value.request_id, s.value.unit_id, e.what());
     }
 }
 

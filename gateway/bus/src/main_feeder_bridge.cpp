@@ -21,6 +21,7 @@
 #include "feeder/bus/bridge.hpp"
 #include "feeder/bus/dds_sink.hpp"
 #include "feeder/bus/line_budget.hpp"
+#include "feeder/bus/register_port.hpp"
 
 using namespace feeder::bus;
 
@@ -69,6 +70,9 @@ public:
     void on_unit_identity(const UnitIdentityMsg& m) override {
         spdlog::info("{} unit {}: identify {} (serial {})", m.bus, m.unit, m.compatible ? "ok" : m.mismatch,
                      m.id.serial);
+    }
+    void on_register_reply(const RegisterReply& m) override {
+        spdlog::debug("{} unit {}: register request #{}: {}", m.bus, m.unit, m.request_id, describe(m));
     }
     void on_unit_state(const UnitStateMsg& m) override {
         spdlog::trace("{} unit {}: mode {} mass {} mg", m.bus, m.unit, m.live.mode, m.live.mass_filtered_mg);

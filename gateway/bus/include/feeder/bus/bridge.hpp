@@ -2,6 +2,7 @@
 #pragma once
 #include <atomic>
 #include <chrono>
+#include <cstddef>
 #include <cstdint>
 #include <filesystem>
 #include <memory>
@@ -31,11 +32,13 @@ struct BridgeEvent {
 };
 
 // Called from the line threads (one per line): an implementation shared by several lines must
-// be thread-safe. Calls must return quickly; the line waits for them.
+// be thread-safe. Calls must return quickly; the line waits for them. on_register_reply is also
+// called from the thread of Bridge::submit_register (refusals and busy answers).
 class BridgeSink {
 public:
     virtual ~BridgeSink() = default;
     virtual void on_unit_identity(const UnitIdentityMsg&) {}
+    virtual void on_register_reply(const RegisterReply&) {}
     virtual void on_unit_state(const UnitStateMsg&) = 0;
     virtual void on_dose_progress(const DoseProgressMsg&) = 0;
     virtual void on_dose_result(const DoseResultMsg&) = 0;
@@ -55,6 +58,9 @@ struct LineConfig {
     int retries = 2;
     std::chrono::seconds time_sync_period{60};
     int offline_after = 3;  // failed polls in a row before a unit is reported offline
+    // Register tunnel requests waiting on this line; one more is answered busy. Small: the
+    // requester waits for each reply before its next request to a unit.
+    std::size_t tunnel_queue = 8;
 };
 
 struct BridgeConfig {
@@ -93,6 +99,12 @@ public:
     // doses not yet started on a unit are cancelled (a stop must not be followed by a new dose).
     void stop_all(const std::string& bus = "");
     std::optional<DoseResultMsg> final_result(const std::string& bus, int unit, uint32_t dose_id) const;
+    // Any thread. Queues a register tunnel request (check_register_request: one remote block) for
+    // its line's thread, which runs it between the polls (see LineWorker::run_tunnel) and answers
+    // through BridgeSink::on_register_reply with the same request_id. A request for another bus
+    // or an unknown unit, outside the remote blocks, or finding the queue full is answered at
+    // once, from this thread (refused / busy). True when queued.
+    bool submit_register(const RegisterRequest& r);
     void stop();  // joins the line threads; idempotent
 
 private:

@@ -11,8 +11,8 @@
 
 namespace feeder::bus {
 
-// Publishes what the bridge reports on UnitIdentity, UnitState, DoseProgress, DoseResult and
-// BusHealth, and passes every call on to `next` (if any) as well, so the logging output stays.
+// Publishes what the bridge reports on UnitIdentity, UnitState, DoseProgress, DoseResult,
+// BusHealth and RegisterReply, and passes every call on to `next` (if any) as well, so the logging output stays.
 // Owns the domain participant; a DdsCommandListener made from participant() must be destroyed
 // before this sink. Thread-safe (dds_write is); a failed write is logged, never thrown into the
 // line thread.
@@ -24,6 +24,7 @@ public:
     DdsSink& operator=(const DdsSink&) = delete;
 
     void on_unit_identity(const UnitIdentityMsg& m) override;
+    void on_register_reply(const RegisterReply& m) override;
     void on_unit_state(const UnitStateMsg& m) override;
     void on_dose_progress(const DoseProgressMsg& m) override;
     void on_dose_result(const DoseResultMsg& m) override;
@@ -42,12 +43,14 @@ private:
     dds::Writer<feeder_DoseProgress> progress_;
     dds::Writer<feeder_DoseResult> result_;
     dds::Writer<feeder_BusHealth> health_;
+    dds::Writer<feeder_RegisterReply> reply_;
     BridgeSink* next_;
 };
 
-// Takes DoseCommandMsg (only those for `bus`) into bridge.submit_dose and StopAll (for `bus` or
-// every bus) into bridge.stop_all, each on a TakeLoop thread of its own. submit_dose only
-// persists the dose (no bus I/O), stop_all only flags the line, so the callbacks stay short.
+// Takes DoseCommandMsg (only those for `bus`) into bridge.submit_dose, StopAll (for `bus` or
+// every bus) into bridge.stop_all and RegisterRequest (for `bus`) into bridge.submit_register,
+// each on a TakeLoop thread of its own. submit_dose only persists the dose (no bus I/O), stop_all
+// only flags the line, submit_register only checks and queues, so the callbacks stay short.
 // Destroy (or stop()) before the Bridge and before the participant's owner.
 class DdsCommandListener {
 public:
@@ -62,19 +65,23 @@ public:
     // Counters, for logs and tests.
     uint64_t commands_taken() const noexcept { return commands_; }
     uint64_t stops_taken() const noexcept { return stops_; }
+    uint64_t registers_taken() const noexcept { return registers_; }
 
 private:
     void on_command(const dds::Sample<feeder_DoseCommandMsg>& s);
     void on_stop(const dds::Sample<feeder_StopAll>& s);
+    void on_register(const dds::Sample<feeder_RegisterRequest>& s);
 
     Bridge& bridge_;
     std::string bus_;
     BridgeSink* results_ = nullptr;
-    std::atomic<uint64_t> commands_{0}, stops_{0};
+    std::atomic<uint64_t> commands_{0}, stops_{0}, registers_{0};
     dds::Reader<feeder_DoseCommandMsg> cmd_reader_;
     dds::Reader<feeder_StopAll> stop_reader_;
+    dds::Reader<feeder_RegisterRequest> reg_reader_;
     std::unique_ptr<dds::TakeLoop<feeder_DoseCommandMsg>> cmd_loop_;
     std::unique_ptr<dds::TakeLoop<feeder_StopAll>> stop_loop_;
+    std::unique_ptr<dds::TakeLoop<feeder_RegisterRequest>> reg_loop_;
 };
 
 }  // namespace feeder::bus

@@ -30,6 +30,18 @@
 //                                                                        Keyless: keep-last 1 would let a stop
 //                                                                        for bus B overwrite an untaken stop
 //                                                                        for bus A, so keep-all (stops are rare)
+//  RegisterRequest reliable    volatile         keep-last 4    -         the register tunnel, one instance per
+//  RegisterReply   reliable    volatile         keep-last 4    -         (bus, unit): must not be lost, must NOT
+//                                                                        reach a late joiner (a bridge restarted
+//                                                                        minutes later would run a stale write,
+//                                                                        a commit; a requester restarted has
+//                                                                        forgotten its request). The requester
+//                                                                        waits for each reply before its next
+//                                                                        request to a unit, so one sample per
+//                                                                        instance is in flight; 4 leaves room for
+//                                                                        a retry after a timeout, and keep-last
+//                                                                        never blocks a writer behind a stalled
+//                                                                        reader the way keep-all would
 #pragma once
 
 #include "feeder/dds/qos.hpp"
@@ -53,6 +65,8 @@ static_assert(std::is_array_v<decltype(feeder_UnitState::bus)>, "feeder.idl stri
 static_assert(std::is_array_v<decltype(feeder_StopAll::reason)>, "feeder.idl strings must be bounded");
 
 inline constexpr dds_duration_t kDoseCommandLifespan = DDS_SECS(60);
+// Samples kept per (bus, unit) instance of the register tunnel's topics (see the table above).
+inline constexpr int32_t kRegisterTunnelDepth = 4;
 
 #define FEEDER_DDS_TOPIC(TYPE, QOS)                                                        \
     template <>                                                                            \
@@ -74,6 +88,10 @@ FEEDER_DDS_TOPIC(BusHealth,
 FEEDER_DDS_TOPIC(DoseCommandMsg, (TopicQos{DDS_RELIABILITY_RELIABLE, DDS_DURABILITY_TRANSIENT_LOCAL,
                                            DDS_HISTORY_KEEP_LAST, 1, kDoseCommandLifespan}));
 FEEDER_DDS_TOPIC(StopAll, (TopicQos{DDS_RELIABILITY_RELIABLE, DDS_DURABILITY_VOLATILE, DDS_HISTORY_KEEP_ALL, 1}));
+FEEDER_DDS_TOPIC(RegisterRequest, (TopicQos{DDS_RELIABILITY_RELIABLE, DDS_DURABILITY_VOLATILE, DDS_HISTORY_KEEP_LAST,
+                                            kRegisterTunnelDepth}));
+FEEDER_DDS_TOPIC(RegisterReply, (TopicQos{DDS_RELIABILITY_RELIABLE, DDS_DURABILITY_VOLATILE, DDS_HISTORY_KEEP_LAST,
+                                          kRegisterTunnelDepth}));
 
 #undef FEEDER_DDS_TOPIC
 

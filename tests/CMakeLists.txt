@@ -14,7 +14,7 @@ gtest_discover_tests(unit_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)
 # target stops the configuration ("No target feeder-sitl") instead of the tests that need it vanishing.
 file(GLOB FUNCTIONAL_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/functional/*.cpp)
 add_executable(functional_tests ${FUNCTIONAL_TEST_SOURCES})
-target_link_libraries(functional_tests PRIVATE feeder_sim feeder_calib feeder_core feeder_protocol feeder_dds feeder_bus
+target_link_libraries(functional_tests PRIVATE feeder_sim feeder_calib feeder_core feeder_protocol feeder_dds feeder_bus feeder_bus_dds
                       GTest::gtest_main)
 # The QEMU image exists only in a cross build; without one, the PIL tests (label sil) fail saying so.
 if(FEEDER_CROSS)

@@ -9,7 +9,7 @@ add_library(feeder_service STATIC ${FEEDER_SERVICE_SOURCES})
 target_include_directories(feeder_service PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(feeder_service
   PUBLIC feeder_bus feeder_time nlohmann_json::nlohmann_json
-  PRIVATE feeder_dds spdlog::spdlog)
+  PRIVATE feeder_dds feeder_bus_dds spdlog::spdlog)
 target_link_libraries(feeder_service PUBLIC feeder_farm feeder_planner feeder_store feeder_api)
 
 if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/src/main_feeder_gateway.cpp)

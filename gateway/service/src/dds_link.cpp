@@ -1,4 +1,4 @@
-// DdsLink: DoseCommandMsg / StopAll written to the bridges, their topics read back as bus::*Msg.
+// DdsLink: DoseCommandMsg / StopAll written to the bridges, their topics read back as bus::*Msg; the register tunnel beside them.
 #include <atomic>
 #include <cstring>
 #include <map>
@@ -8,6 +8,7 @@
 
 #include <spdlog/spdlog.h>
 
+#include "feeder/bus/dds_register_client.hpp"
 #include "feeder/dds/dds.hpp"
 #include "feeder/dds/strings.hpp"
 #include "feeder/dds/topic_map.hpp"
@@ -39,6 +40,7 @@ public:
           result_r_(pp_),
           identity_r_(pp_),
           health_r_(pp_),
+          registers_(pp_),
           sink_(sink),
           post_(std::move(post)),
           // Each loop converts on its DDS thread and posts the plain struct to the core.
@@ -103,6 +105,8 @@ public:
 
     int bridges_matched() const override { return static_cast<int>(cmd_.matched_readers()); }
 
+    bus::RegisterPort* registers() override { return &registers_; }
+
 private:
     void drain_states() {
         std::map<std::pair<std::string, int>, bus::UnitStateMsg> batch;
@@ -127,6 +131,7 @@ private:
     dds::Reader<feeder_DoseResult> result_r_;
     dds::Reader<feeder_UnitIdentity> identity_r_;
     dds::Reader<feeder_BusHealth> health_r_;
+    bus::DdsRegisterClient registers_;  // its own reader thread: replies wake callers, never the core
     bus::BridgeSink& sink_;
     Post post_;
     std::atomic<uint32_t> stop_seq_{0};

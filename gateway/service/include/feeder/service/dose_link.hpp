@@ -10,6 +10,7 @@
 #include <string>
 
 #include "feeder/bus/bridge.hpp"
+#include "feeder/bus/register_port.hpp"
 
 namespace feeder::service {
 
@@ -23,6 +24,9 @@ public:
     virtual void stop_all(const std::string& bus, const std::string& reason) = 0;
     // Bridges currently matched (readers of our commands), for /healthz.
     virtual int bridges_matched() const = 0;
+    // The register tunnel to the units through their bridges (commissioning), on the same
+    // participant; null when this link has none. Owned by the link, valid while it lives.
+    virtual bus::RegisterPort* registers() { return nullptr; }
 };
 
 // Runs f on the core's executor (the I/O context): DDS threads never touch core state directly.

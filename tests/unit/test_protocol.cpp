@@ -277,6 +277,31 @@ TEST(ProtocolSchema, NoOverlapsAndBlocksHoldTheirRegisters) {
     }
 }
 
+// "remote": the blocks the bridge's register tunnel reaches are the schema's, in kBlocks' flags and in
+// kRemoteBlocks; a dose never goes through the tunnel, a broadcast never does.
+TEST(ProtocolSchema, RemoteBlocksAreTheSchemasAndNeverTheDoseCommand) {
+    std::vector<std::string> remote;
+    size_t i = 0;
+    for (const auto& b : schema()["blocks"]) {
+        SCOPED_TRACE(b["name"].get<std::string>());
+        ASSERT_LT(i, proto::kBlockCount);
+        const bool flagged = (proto::kBlocks[i].flags & proto::kRemote) != 0;
+        EXPECT_EQ(flagged, b.value("remote", false));
+        if (flagged) remote.push_back(proto::kBlocks[i].name);
+        ++i;
+    }
+    ASSERT_EQ(proto::kRemoteBlockCount, remote.size());
+    for (size_t k = 0; k < proto::kRemoteBlockCount; ++k)
+        EXPECT_EQ(proto::kBlocks[proto::kRemoteBlocks[k]].name, remote[k]);
+    EXPECT_EQ(proto::kBlocks[proto::kBlockDoseCommand].flags & proto::kRemote, 0);
+    EXPECT_EQ(proto::kBlocks[proto::kBlockBroadcastStop].flags & proto::kRemote, 0);
+    EXPECT_EQ(proto::kBlocks[proto::kBlockJournalEntry].flags & proto::kRemote, 0);
+    // what commissioning needs: identify, the configuration with its commit, the recorder's control
+    for (uint8_t b : {proto::kBlockIdentify, proto::kBlockConfigStatus, proto::kBlockConfigCommit,
+                      proto::kBlockConfigCalibration, proto::kBlockSampleControl, proto::kBlockSampleSelect})
+        EXPECT_NE(proto::kBlocks[b].flags & proto::kRemote, 0) << proto::kBlocks[b].name;
+}
+
 TEST(ProtocolSchema, HashIsTheDocumentedSha256OfTheCanonicalList) {
     const auto d = sha256(canonical());
     const uint32_t h = (uint32_t(d[0]) << 24) | (uint32_t(d[1]) << 16) | (uint32_t(d[2]) << 8) | d[3];
@@ -732,9 +757,11 @@ namespace {
 struct GenRun {
     int status;
     std::string err;
+    std::map<std::string, std::string> files;  // output path -> text (runs with outputs only)
 };
 
-GenRun run_generator(const json& doc, const std::string& tag, bool check_only = true) {
+GenRun run_generator(const json& doc, const std::string& tag, bool check_only = true,
+                     const std::vector<std::string>& keep = {}) {
     const auto dir =
         std::filesystem::temp_directory_path() / ("feeder-proto-" + tag + "-" + std::to_string(::getpid()));
     std::filesystem::create_directories(dir);
@@ -749,7 +776,13 @@ GenRun run_generator(const json& doc, const std::string& tag, bool check_only = 
     std::ifstream ef(err_path);
     std::stringstream ss;
     ss << ef.rdbuf();
-    GenRun r{rc, ss.str()};
+    GenRun r{rc, ss.str(), {}};
+    for (const auto& k : keep) {
+        std::ifstream in(dir / "out" / k);
+        std::stringstream text;
+        text << in.rdbuf();
+        r.files[k] = text.str();
+    }
     std::filesystem::remove_all(dir);
     return r;
 }
@@ -816,5 +849,102 @@ TEST(ProtocolGenerator, RejectsBadRangesTypesAndBlocks) {
         const GenRun r = run_generator(doc, "dup");
         EXPECT_NE(r.status, 0);
         EXPECT_NE(r.err.find("'max_dose_mg'"), std::string::npos) << r.err;
+    }
+}
+
+namespace {
+
+json& topic_field(json& doc, const std::string& topic, const std::string& field) {
+    for (auto& t : doc["topics"])
+        if (t["name"] == topic)
+            for (auto& f : t["fields"])
+                if (f["name"] == field) return f;
+    throw std::runtime_error("no field " + topic + "." + field);
+}
+
+json& block(json& doc, const std::string& name) {
+    for (auto& b : doc["blocks"])
+        if (b["name"] == name) return b;
+    throw std::runtime_error("no block " + name);
+}
+
+}  // namespace
+
+// "array": N on a topic field is a fixed-size array in every output; "remote" a block flag; a topic enum
+// the gateway's named constants. Read from the generator's own output files.
+TEST(ProtocolGenerator, ArrayFieldsRemoteFlagsAndTopicEnumsInItsOutputs) {
+    const GenRun r = run_generator(schema(), "arrays", false,
+                                   {"feeder.idl", "feeder/bus/messages.hpp", "feeder/dds/topic_map.hpp",
+                                    "feeder/proto/registers.hpp", "register-map.md"});
+    ASSERT_EQ(r.status, 0) << r.err;
+    const std::string& idl = r.files.at("feeder.idl");
+    EXPECT_NE(idl.find("unsigned short words[123];"), std::string::npos) << idl;
+    EXPECT_NE(idl.find("unsigned short words[125];"), std::string::npos);
+    EXPECT_NE(idl.find("octet status;  // how it ended (register_status)"), std::string::npos);
+    EXPECT_NE(idl.find("@final\n  struct RegisterRequest"), std::string::npos);
+    EXPECT_NE(idl.find("@appendable\n  struct RegisterReply"), std::string::npos);
+    const std::string& msg = r.files.at("feeder/bus/messages.hpp");
+    EXPECT_NE(msg.find("std::array<uint16_t, 123> words{};"), std::string::npos) << msg;
+    EXPECT_NE(msg.find("std::array<uint16_t, 125> words{};"), std::string::npos);
+    EXPECT_NE(msg.find("namespace register_status {"), std::string::npos);
+    EXPECT_NE(msg.find("constexpr uint8_t kBusy = 5;"), std::string::npos);
+    const std::string& map = r.files.at("feeder/dds/topic_map.hpp");
+    EXPECT_NE(map.find("for (size_t i = 0; i < 125; ++i) s.words[i] = static_cast<uint16_t>(m.words[i]);"),
+              std::string::npos)
+        << map;
+    EXPECT_NE(map.find("for (size_t i = 0; i < 125; ++i) m.words[i] = static_cast<uint16_t>(s.words[i]);"),
+              std::string::npos);
+    const std::string& regs = r.files.at("feeder/proto/registers.hpp");
+    EXPECT_NE(regs.find("kStaged | kRemote, \"config_calibration\""), std::string::npos);
+    EXPECT_NE(regs.find("kAtomic, \"dose_command\""), std::string::npos) << "dose_command stays not remote";
+    EXPECT_NE(r.files.at("register-map.md").find("## Through the bridge (remote blocks)"), std::string::npos);
+    // topics and their enums do not enter the hash: without them, the same kSchemaHash
+    json bare = schema();
+    bare.erase("topics");
+    for (auto& b : bare["blocks"]) b.erase("remote");
+    const GenRun plain = run_generator(bare, "bare", false, {"feeder/proto/registers.hpp"});
+    ASSERT_EQ(plain.status, 0) << plain.err;
+    const auto hash_line = [](const std::string& text) {
+        const auto at = text.find("constexpr uint32_t kSchemaHash");
+        return text.substr(at, text.find('\n', at) - at);
+    };
+    EXPECT_EQ(hash_line(plain.files.at("feeder/proto/registers.hpp")), hash_line(regs));
+}
+
+TEST(ProtocolGenerator, RejectsBadRemoteFlagsArraysAndTopicEnums) {
+    const auto refused = [](json doc, const std::string& tag, const std::vector<std::string>& needles) {
+        const GenRun r = run_generator(doc, tag);
+        EXPECT_NE(r.status, 0) << tag;
+        for (const auto& n : needles) EXPECT_NE(r.err.find(n), std::string::npos) << tag << ": " << r.err;
+    };
+    {
+        json doc = schema();
+        block(doc, "identify")["remote"] = "yes";
+        refused(doc, "remote-type", {"block 'identify'", "remote must be true or false"});
+    }
+    {
+        json doc = schema();
+        block(doc, "broadcast_stop")["remote"] = true;
+        refused(doc, "remote-bc", {"block 'broadcast_stop'", "broadcast"});
+    }
+    {
+        json doc = schema();
+        topic_field(doc, "RegisterReply", "words")["array"] = 0;
+        refused(doc, "array-0", {"field 'words'", "array must be a length"});
+    }
+    {
+        json doc = schema();
+        topic_field(doc, "RegisterReply", "reason")["array"] = 4;  // an array of strings
+        refused(doc, "array-str", {"field 'reason'", "numeric IDL type"});
+    }
+    {
+        json doc = schema();
+        topic_field(doc, "RegisterReply", "unit_id")["array"] = 2;  // a key
+        refused(doc, "array-key", {"field 'unit_id'"});
+    }
+    {
+        json doc = schema();
+        topic_field(doc, "RegisterReply", "status")["enum"] = "no_such_enum";
+        refused(doc, "enum", {"field 'status'", "unknown topic enum"});
     }
 }

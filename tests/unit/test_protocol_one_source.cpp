@@ -41,8 +41,14 @@ std::vector<std::string> schema_wire_fields(const std::string& topic) {
     return names;
 }
 
-// Gives every wire field a value of its own (its position, 1-based; strings "f<n>"), so a field that a mapping
-// drops, or crosses with another, in either direction shows in the round trip.
+template <class T>
+struct IsStdArray : std::false_type {};
+template <class T, std::size_t N>
+struct IsStdArray<std::array<T, N>> : std::true_type {};
+
+// Gives every wire field a value of its own (its position, 1-based; strings "f<n>"; array elements
+// position x 1000 + index + 1), so a field or element that a mapping drops, or crosses with another,
+// in either direction shows in the round trip.
 struct FillDistinct {
     int n = 0;
     std::vector<std::string> names;
@@ -50,7 +56,10 @@ struct FillDistinct {
     void operator()(const char* name, T& v) {
         ++n;
         names.emplace_back(name);
-        if constexpr (std::is_same_v<T, std::string>)
+        if constexpr (IsStdArray<T>::value) {
+            for (std::size_t i = 0; i < v.size(); ++i)
+                v[i] = static_cast<typename T::value_type>(n * 1000 + static_cast<int>(i) + 1);
+        } else if constexpr (std::is_same_v<T, std::string>)
             v = "f" + std::to_string(n);
         else if constexpr (std::is_same_v<T, bool>)
             v = (n % 2) == 1;
@@ -64,7 +73,9 @@ struct DumpValues {
     std::vector<std::string> values;
     template <class T>
     void operator()(const char*, const T& v) {
-        if constexpr (std::is_same_v<T, std::string>)
+        if constexpr (IsStdArray<T>::value) {
+            for (const auto& e : v) values.push_back(std::to_string(e));
+        } else if constexpr (std::is_same_v<T, std::string>)
             values.push_back(v);
         else
             values.push_back(std::to_string(v));
@@ -143,6 +154,8 @@ TEST(OneSource, TopicStructsRoundTripThroughDds) {
     expect_dds_round_trip<bus::DoseResultMsg>();
     expect_dds_round_trip<bus::BusHealthMsg>();
     expect_dds_round_trip<bus::DoseRequest>();
+    expect_dds_round_trip<bus::RegisterRequest>();
+    expect_dds_round_trip<bus::RegisterReply>();
 
     bus::DoseResultMsg r;
     r.outcome = "delivered";
@@ -152,6 +165,25 @@ TEST(OneSource, TopicStructsRoundTripThroughDds) {
     EXPECT_EQ(back.attempts, 0);
     // the schema's cpp_default
     EXPECT_EQ(bus::DoseRequest{}.controller, proto::controller::kFuzzy);
+}
+
+// Array fields ("array": N in the schema) are fixed-size on both sides: a C array of N in the DDS type (no heap,
+// so samples copy by value), std::array of N in the gateway's struct; the lengths are the schema's Modbus limits.
+TEST(OneSource, ArrayFieldsAreFixedSizeOnBothSides) {
+    static_assert(std::is_same_v<decltype(bus::RegisterRequest::words), std::array<uint16_t, 123>>);
+    static_assert(std::is_same_v<decltype(bus::RegisterReply::words), std::array<uint16_t, 125>>);
+    static_assert(sizeof(feeder_RegisterRequest::words) == sizeof(uint16_t) * proto::kMaxWriteWords);
+    static_assert(sizeof(feeder_RegisterReply::words) == sizeof(uint16_t) * proto::kMaxReadWords);
+    static_assert(std::is_array_v<decltype(feeder_RegisterReply::words)>);
+    size_t from_schema = 0;
+    const json doc = read_schema();  // by name: a range-for over a temporary's member reads freed memory
+    for (const auto& t : doc.at("topics"))
+        for (const auto& f : t.at("fields"))
+            if (f.contains("array")) ++from_schema;
+    EXPECT_EQ(from_schema, 2u) << "a new array field: add it to the asserts above";
+    // the topic enum of RegisterReply::status, with its names
+    EXPECT_STREQ(bus::register_status::name(bus::register_status::kRefused), "refused");
+    EXPECT_EQ(bus::register_status::name(77), nullptr);
 }
 
 // Bus names are bounded on the wire (string<32>): cut to the bound, never past it.

@@ -4,10 +4,14 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <atomic>
 #include <chrono>
+#include <cstdio>
 #include <cstdlib>
+#include <cstring>
 #include <ctime>
 #include <filesystem>
+#include <map>
 #include <string>
 #include <thread>
 #include <vector>
@@ -177,6 +181,79 @@ TEST(RegisterTunnel, ConfigurationCommitThroughTheBridgeAndRefusals) {
         EXPECT_NE(ls.mode, p::unit_mode::kDosing);
     }
     EXPECT_LT(Clock::now() - t0, 30s);
+    const int status = bridge.stop();
+    EXPECT_TRUE(status >= 0 && WIFEXITED(status) && WEXITSTATUS(status) == 0) << "feeder-bridge exit status " << status;
+    sitl.stop();
+    fs::remove_all(dir);
+}
+
+// The line is shared, not taken: three units polled every 200 ms while three callers keep the
+// tunnel busy (one request in flight per unit, as the client allows). Each unit keeps most of its
+// poll rate, and the tunnel still gets its requests through (it never starves).
+TEST(RegisterTunnel, PollsKeepTheirRateWhileTheTunnelIsBusy) {
+    setenv("CYCLONEDDS_URI", "file://" FEEDER_DDS_LOOPBACK_XML, 1);
+    const dds_domainid_t domain = 1 + static_cast<dds_domainid_t>((getpid() * 6007u + time(nullptr) + 29) % 200);
+    const std::string name = "tunl-" + std::to_string(getpid());
+    SCOPED_TRACE("domain " + std::to_string(domain) + ", bus " + name);
+    const fs::path dir = fs::temp_directory_path() / ("feeder-tunnel-load-" + std::to_string(getpid()));
+    fs::remove_all(dir);
+    fs::create_directories(dir);
+    const std::string link = (dir / "bus").string();
+    Child sitl({FEEDER_SITL_EXE, "--bus", link, "--units", "1,2,3", "--scenario",
+                std::string(FEEDER_SCENARIO_DIR) + "/paper-lab.json", "--duration", "60"},
+               dir / "sitl.log");
+    for (int i = 0; i < 600 && !fs::is_symlink(link); ++i) std::this_thread::sleep_for(50ms);
+    ASSERT_TRUE(fs::is_symlink(link)) << slurp(dir / "sitl.log");
+    Child bridge({FEEDER_BRIDGE_EXE, "--bus", link, "--units", "1-3", "--poll-ms", "200", "--state",
+                  (dir / "state").string(), "--dds", "--domain", std::to_string(domain), "--bus-name", name},
+                 dir / "bridge.log");
+    {
+        feeder::dds::Participant pp(domain);
+        bus::DdsRegisterClient client(pp);
+        feeder::dds::Reader<feeder_UnitState> states(pp);
+        ASSERT_TRUE(client.wait_for_bridges(1, 15s)) << slurp(dir / "bridge.log");
+        for (int unit = 1; unit <= 3; ++unit) {
+            bus::RegisterReply id;
+            for (const auto until = Clock::now() + 10s; Clock::now() < until; std::this_thread::sleep_for(100ms)) {
+                id = client.read_input(name, unit, p::kIdentifyAddress, p::kIdentifyWords, kCallTimeout);
+                if (id.status != bus::register_status::kOffline) break;
+            }
+            ASSERT_TRUE(bus::ok(id)) << "unit " << unit << ": " << bus::describe(id) << slurp(dir / "bridge.log");
+        }
+        (void)states.take(1000);  // count from here
+
+        constexpr auto kWindow = 4s;
+        std::atomic<int> replies{0}, failures{0};
+        std::vector<std::thread> callers;
+        const auto end = Clock::now() + kWindow;
+        for (int unit = 1; unit <= 3; ++unit)
+            callers.emplace_back([&, unit] {
+                while (Clock::now() < end) {
+                    const bus::RegisterReply r = client.read_holding(name, unit, p::kConfigControllerAddress,
+                                                                     p::kConfigControllerWords, kCallTimeout);
+                    ++(bus::ok(r) ? replies : failures);
+                }
+            });
+        std::map<int, int> polls;
+        while (Clock::now() < end) {
+            states.wait_for_data(100ms);
+            for (const auto& st : states.take(1000))
+                if (st.valid() && std::string(st.value.bus, strnlen(st.value.bus, sizeof st.value.bus)) == name &&
+                    st.value.online)
+                    ++polls[st.value.unit_id];
+        }
+        for (auto& t : callers) t.join();
+        std::printf("tunnel under load: %d replies in 4 s, polls per unit %d / %d / %d\n", replies.load(), polls[1],
+                    polls[2], polls[3]);
+        // 4 s at 200 ms: 20 polls per unit undisturbed; UnitState is best-effort, but on loopback
+        // hardly a sample is lost
+        for (int unit = 1; unit <= 3; ++unit)
+            EXPECT_GE(polls[unit], 15) << "unit " << unit << slurp(dir / "bridge.log");
+        EXPECT_EQ(failures.load(), 0);
+        // the rule guarantees one tunnelled request per poll period; the slots' idle time carries
+        // many more (two 78-word reads fit beside each 66 ms slot's poll at 115200 baud)
+        EXPECT_GE(replies.load(), 3 * 20) << "tunnel replies in " << kWindow.count() << " s";
+    }
     const int status = bridge.stop();
     EXPECT_TRUE(status >= 0 && WIFEXITED(status) && WEXITSTATUS(status) == 0) << "feeder-bridge exit status " << status;
     sitl.stop();

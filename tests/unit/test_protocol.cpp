@@ -912,7 +912,7 @@ TEST(ProtocolGenerator, ArrayFieldsRemoteFlagsAndTopicEnumsInItsOutputs) {
 }
 
 TEST(ProtocolGenerator, RejectsBadRemoteFlagsArraysAndTopicEnums) {
-    const auto refused = [](json doc, const std::string& tag, const std::vector<std::string>& needles) {
+    const auto refused = [](const json& doc, const std::string& tag, const std::vector<std::string>& needles) {
         const GenRun r = run_generator(doc, tag);
         EXPECT_NE(r.status, 0) << tag;
         for (const auto& n : needles) EXPECT_NE(r.err.find(n), std::string::npos) << tag << ": " << r.err;

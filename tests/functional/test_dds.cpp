@@ -328,6 +328,37 @@ TEST(DdsLoopback, LateJoinerGetsResultsButNotStops) {
     EXPECT_EQ(live->stop_sequence, 2u);
 }
 
+// The register tunnel is volatile: a request written before any bridge read it is never run by a
+// bridge that starts later (it could be a configuration commit nobody waits for any more); one
+// written while the reader exists arrives whole, its fixed-size words included.
+TEST(DdsLoopback, RegisterRequestsReachOnlyMatchedBridges) {
+    use_loopback_config();
+    const std::string bus = run_bus() + "-tunnel";
+    Participant pp(run_domain());
+    Writer<feeder_RegisterRequest> requests(pp);
+    feeder_RegisterRequest r{};
+    set_str(r.bus, bus);
+    r.unit_id = 3;
+    r.request_id = 41;
+    r.function = 16;
+    r.address = 0x1008;
+    r.count = 2;
+    r.words[0] = 0xBEEF;
+    r.words[1] = 0x5A01;
+    requests.write(r);
+    Reader<feeder_RegisterRequest> late(pp);
+    ASSERT_TRUE(requests.wait_for_readers(1, kWait));
+    EXPECT_FALSE(wait_for_bus(late, bus, 300ms).has_value()) << "a RegisterRequest was replayed to a late joiner";
+    r.request_id = 42;
+    r.words[122] = 0x1234;
+    requests.write(r);
+    const auto got = wait_for_bus(late, bus, kWait);
+    ASSERT_TRUE(got.has_value());
+    EXPECT_EQ(got->request_id, 42u);
+    EXPECT_EQ(got->words[1], 0x5A01);
+    EXPECT_EQ(got->words[122], 0x1234);
+}
+
 // TakeLoop calls back on its own thread; the callback posts onto the caller's executor (here a
 // minimal queue drained by the test thread), and nothing is called back after stop().
 TEST(DdsLoopback, TakeLoopPostsOntoTheCallersExecutor) {
@@ -433,7 +464,17 @@ TEST(DdsLoopback, WritersRunWithTheDocumentedQos) {
     expect_writer_qos<feeder_BusHealth>(pp);
     expect_writer_qos<feeder_DoseCommandMsg>(pp);
     expect_writer_qos<feeder_StopAll>(pp);
+    expect_writer_qos<feeder_RegisterRequest>(pp);
+    expect_writer_qos<feeder_RegisterReply>(pp);
     EXPECT_EQ(feeder::dds::TopicTraits<feeder_DoseCommandMsg>::qos.lifespan, DDS_SECS(60));
+    // the register tunnel as README.md documents it: reliable, volatile, keep-last 4 per (bus, unit)
+    for (const auto& q :
+         {feeder::dds::TopicTraits<feeder_RegisterRequest>::qos, feeder::dds::TopicTraits<feeder_RegisterReply>::qos}) {
+        EXPECT_EQ(q.reliability, DDS_RELIABILITY_RELIABLE);
+        EXPECT_EQ(q.durability, DDS_DURABILITY_VOLATILE);
+        EXPECT_EQ(q.history, DDS_HISTORY_KEEP_LAST);
+        EXPECT_EQ(q.depth, 4);
+    }
 }
 
 // A negative Cyclone return code becomes an exception carrying dds_strretcode's text.

@@ -78,6 +78,14 @@ public:
         }
         cv_.notify_all();
         if (th_.joinable()) th_.join();
+        // requests still queued were never sent: say so now rather than let each caller time out
+        std::deque<RegisterRequest> left;
+        {
+            std::lock_guard<std::mutex> g(mu_);
+            left.swap(tunnel_);
+        }
+        for (const auto& r : left)
+            sink_.on_register_reply(make_register_reply(r, register_status::kOffline, "bridge stopping: not sent"));
     }
     void enqueue(DoseRecord r) {
         std::lock_guard<std::mutex> g(mu_);

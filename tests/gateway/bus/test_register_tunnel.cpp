@@ -175,6 +175,13 @@ TEST(RegisterTunnelBridge, AnswersUnknownUnitsAndBusesAndAFullQueueAtOnce) {
         EXPECT_EQ(got[3].unit, 1);
         EXPECT_NE(got[3].reason.find("DoseCommandMsg"), std::string::npos) << got[3].reason;
     }
+    // the two queued requests were never sent: stopping the bridge answers them
+    const auto left = sink.take();
+    ASSERT_EQ(left.size(), 2u);
+    EXPECT_EQ(left[0].request_id, 10u);
+    EXPECT_EQ(left[1].request_id, 11u);
+    EXPECT_EQ(left[1].unit, 2);
+    for (const auto& r : left) EXPECT_EQ(r.status, bus::register_status::kOffline) << bus::describe(r);
     std::filesystem::remove_all(dir);
 }
 

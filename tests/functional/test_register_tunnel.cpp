@@ -38,7 +38,7 @@ std::vector<uint16_t> words_of(const bus::RegisterReply& r) { return {r.words.be
 }  // namespace
 
 // One test, one sitl and one bridge (start-up dominates): identify through the tunnel, a
-// configuration written and committed with its CRC and read back, and the refusals.
+// configuration written and committed with its CRC and read back, the refusals, an absent unit.
 TEST(RegisterTunnel, ConfigurationCommitThroughTheBridgeAndRefusals) {
     setenv("CYCLONEDDS_URI", "file://" FEEDER_DDS_LOOPBACK_XML, 1);
     const dds_domainid_t domain = 1 + static_cast<dds_domainid_t>((getpid() * 7919u + time(nullptr) + 13) % 200);
@@ -55,7 +55,8 @@ TEST(RegisterTunnel, ConfigurationCommitThroughTheBridgeAndRefusals) {
                dir / "sitl.log");
     for (int i = 0; i < 600 && !fs::is_symlink(link); ++i) std::this_thread::sleep_for(50ms);
     ASSERT_TRUE(fs::is_symlink(link)) << slurp(dir / "sitl.log");
-    Child bridge({FEEDER_BRIDGE_EXE, "--bus", link, "--units", "1", "--state", (dir / "state").string(), "--dds",
+    // unit 2 is configured on the bridge but absent from the line: it never answers
+    Child bridge({FEEDER_BRIDGE_EXE, "--bus", link, "--units", "1,2", "--state", (dir / "state").string(), "--dds",
                   "--domain", std::to_string(domain), "--bus-name", name, "--log-level", "debug"},
                  dir / "bridge.log");
     const auto t0 = Clock::now();
@@ -166,6 +167,9 @@ TEST(RegisterTunnel, ConfigurationCommitThroughTheBridgeAndRefusals) {
         const bus::RegisterReply u9 = client.read_input(name, 9, p::kIdentifyAddress, p::kIdentifyWords, kCallTimeout);
         EXPECT_EQ(u9.status, bus::register_status::kRefused) << bus::describe(u9);
         EXPECT_NE(u9.reason.find("unit 9"), std::string::npos) << u9.reason;
+        const bus::RegisterReply u2 = client.read_input(name, 2, p::kIdentifyAddress, p::kIdentifyWords, kCallTimeout);
+        EXPECT_EQ(u2.status, bus::register_status::kOffline) << bus::describe(u2);
+        EXPECT_NE(u2.reason.find("unit 2"), std::string::npos) << u2.reason;
         // another bus: no bridge answers for it, the client times out
         const bus::RegisterReply other =
             client.read_input(name + "-other", 1, p::kIdentifyAddress, p::kIdentifyWords, 300ms);

@@ -650,6 +650,9 @@ def gen_registers(s, h):
     o.append("""// One row per register (array registers: one row per element), sorted by address.
 // Integer registers: min_raw..max_raw are raw register values; value = raw * scale in unit.
 // f32 registers: min_f..max_f in unit (min_raw/max_raw are 0); NaN and infinities are refused.
+// The firmware build (FEEDER_PROTO_NO_NAMES) keeps an array outside the staged blocks as one row
+// of `count` elements (words each): the sample batch's 104 elements would otherwise take 4 KB
+// of its 48 KB flash. A lookup by address then returns the array's row for any element start.
 struct RegisterInfo {
     uint16_t address;
     uint8_t words;
@@ -666,6 +669,7 @@ struct RegisterInfo {
     float min_f, max_f;
     uint8_t enum_kind;  // 0 none, 1 values, 2 bits: valid_value() also checks membership
     uint8_t enum_id;    // index of the enumeration (see enum_valid)
+    uint8_t count = 1;  // elements in this row (words each): > 1 only for a compact array row
 };
 
 """)
@@ -685,23 +689,41 @@ struct RegisterInfo {
         o.append(f"    case {i}: return {name}::valid(v);\n")
     o.append("    default: return false;\n    }\n}\n\n")
     block_idx = {b["name"]: i for i, b in enumerate(s["blocks"])}
+    blocks_by_name = {b["name"]: b for b in s["blocks"]}
+
+    def row_text(r, addr, ename, count):
+        if r["type"] == "f32":
+            rmin = rmax = "0"
+            fmin, fmax = c_float(r["min"]), c_float(r["max"])
+        else:
+            rmin, rmax = c_int64(r["min"]), c_int64(r["max"])
+            fmin, fmax = c_float(r["min"] * r["scale"]), c_float(r["max"] * r["scale"])
+        ek = 0 if not r["enum"] else (1 if s["enums"][r["enum"]]["kind"] == "values" else 2)
+        eid = enum_ids.get(r["enum"], 0)
+        acc = {"R": "kRead", "W": "kWrite", "RW": "kReadWrite"}[r["access"]]
+        tail = f", {count}" if count != 1 else ""
+        return (f"    {{0x{addr:04X}, {r['elem_words']}, k{r['type'].upper()}, {acc}, "
+                f"{'kInput' if table == 'input' else 'kHolding'}, {block_idx[r['block']]}, {rmin}, {rmax}, "
+                f"FEEDER_PROTO_TEXT({c_str(ename)}, {c_str(r['unit'])}) {c_float(r['scale'])}, {fmin}, {fmax}, {ek}, {eid}{tail}}},\n")
+
     for table in TABLES:
         arr = "kInputRegisters" if table == "input" else "kHoldingRegisters"
         rows = []
         for r in sorted((r for r in s["registers"] if r["table"] == table), key=lambda r: r["address"]):
+            # compact only after every staged row: kConfigFields' row indices are the same in both builds
+            compact = r["count"] > 1 and not blocks_by_name[r["block"]]["staged"]
+            if compact and any(q["address"] > r["address"] for q in s["registers"]
+                               if q["table"] == table and blocks_by_name[q["block"]]["staged"]):
+                raise SchemaError(f"register '{r['name']}': a compact array row before a staged register "
+                                  "would shift kConfigFields' row indices in the firmware build")
+            if compact:
+                rows.append("#if defined(FEEDER_PROTO_NO_NAMES)\n")
+                rows.append(row_text(r, r["address"], r["name"], r["count"]))
+                rows.append("#else\n")
             for ename, addr in elements(r):
-                if r["type"] == "f32":
-                    rmin = rmax = "0"
-                    fmin, fmax = c_float(r["min"]), c_float(r["max"])
-                else:
-                    rmin, rmax = c_int64(r["min"]), c_int64(r["max"])
-                    fmin, fmax = c_float(r["min"] * r["scale"]), c_float(r["max"] * r["scale"])
-                ek = 0 if not r["enum"] else (1 if s["enums"][r["enum"]]["kind"] == "values" else 2)
-                eid = enum_ids.get(r["enum"], 0)
-                acc = {"R": "kRead", "W": "kWrite", "RW": "kReadWrite"}[r["access"]]
-                rows.append(f"    {{0x{addr:04X}, {r['elem_words']}, k{r['type'].upper()}, {acc}, "
-                            f"{'kInput' if table == 'input' else 'kHolding'}, {block_idx[r['block']]}, {rmin}, {rmax}, "
-                            f"FEEDER_PROTO_TEXT({c_str(ename)}, {c_str(r['unit'])}) {c_float(r['scale'])}, {fmin}, {fmax}, {ek}, {eid}}},\n")
+                rows.append(row_text(r, addr, ename, 1))
+            if compact:
+                rows.append("#endif\n")
         o.append(f"constexpr RegisterInfo {arr}[] = {{\n" + "".join(rows) + "};\n")
         o.append(f"constexpr size_t {arr[:-9]}Count = sizeof({arr}) / sizeof({arr}[0]);\n\n".replace("kInputCount", "kInputRegisterCount").replace("kHoldingCount", "kHoldingRegisterCount"))
     o.append("""// ---- lookups (binary search over the sorted tables) ----
@@ -709,13 +731,14 @@ constexpr const RegisterInfo* find_in(const RegisterInfo* t, size_t n, uint16_t 
     size_t lo = 0, hi = n;
     while (lo < hi) {
         const size_t mid = lo + (hi - lo) / 2;
-        if (t[mid].address + t[mid].words <= addr) lo = mid + 1;
+        if (t[mid].address + t[mid].words * t[mid].count <= addr) lo = mid + 1;
         else hi = mid;
     }
     if (lo == n || t[lo].address > addr) return nullptr;
-    return (containing || t[lo].address == addr) ? &t[lo] : nullptr;
+    return (containing || (addr - t[lo].address) % t[lo].words == 0) ? &t[lo] : nullptr;
 }
-// The register that starts at addr, or nullptr.
+""")
+    o.append("""// The register that starts at addr, or nullptr.
 constexpr const RegisterInfo* find_input(uint16_t addr) { return find_in(kInputRegisters, kInputRegisterCount, addr, false); }
 constexpr const RegisterInfo* find_holding(uint16_t addr) { return find_in(kHoldingRegisters, kHoldingRegisterCount, addr, false); }
 // The register that holds addr (also the second word of a 32-bit value), or nullptr.

@@ -209,7 +209,8 @@ TEST(ModbusBank, IdentifyDecodesAndMatchesTheSchema) {
     EXPECT_EQ(id.fw_patch, 3);
     EXPECT_EQ(id.hw_revision, 4);
     EXPECT_EQ(id.journal_capacity, pr::kJournalCapacity);
-    EXPECT_EQ(id.sample_capacity, 0);  // no recorder yet
+    EXPECT_EQ(id.sample_capacity, pr::kSampleCapacity);
+    EXPECT_EQ(id.sample_capacity, feeder::SampleRecorder::kCapacity);
     // part of a 32-bit value, unmapped gap, input register via FC 0x03
     EXPECT_EQ(u.read_input(pr::kRegIdSchemaHash + 1, 1).exception, kMbIllegalDataAddress);
     EXPECT_EQ(u.read_input(pr::kIdentifyAddress, pr::kIdentifyWords + 1).exception, kMbIllegalDataAddress);
@@ -281,7 +282,8 @@ TEST(ModbusBank, DoseCommandRunsJournalsAndNeverDosesTwice) {
     EXPECT_EQ(s.dose_status, pr::dose_status::kDelivered);
     EXPECT_NEAR(s.dose_delivered_mg, 20000, 600);
     EXPECT_EQ(s.doses_finished, finished0 + 1);
-    EXPECT_EQ(s.dose_progress, s.dose_delivered_mg >= 20000 ? 100.0 : s.dose_delivered_mg / 200.0);
+    // the register carries 0.01 %: the delivered mass divided out, rounded to that
+    EXPECT_NEAR(s.dose_progress, s.dose_delivered_mg >= 20000 ? 100.0 : s.dose_delivered_mg / 200.0, 0.005 + 1e-9);
 
     const pr::JournalEntry e = u.journal(0);
     EXPECT_EQ(e.dose_id, 4711u);

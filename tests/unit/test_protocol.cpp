@@ -412,8 +412,9 @@ std::vector<BlockCodec> all_codecs() {
             FEEDER_BLOCK(config_controller), FEEDER_BLOCK(config_calibration), FEEDER_BLOCK(dose_command),
             FEEDER_BLOCK(dose_result),       FEEDER_BLOCK(unit_control),       FEEDER_BLOCK(journal_select),
             FEEDER_BLOCK(journal_status),    FEEDER_BLOCK(journal_entry),      FEEDER_BLOCK(sample_control),
-            FEEDER_BLOCK(sample_select),     FEEDER_BLOCK(sample_status),      FEEDER_BLOCK(sample_entry),
-            FEEDER_BLOCK(broadcast_stop),    FEEDER_BLOCK(broadcast_time)};
+            FEEDER_BLOCK(sample_select),     FEEDER_BLOCK(sample_status),      FEEDER_BLOCK(sample_batch),
+            FEEDER_BLOCK(ident_profile),     FEEDER_BLOCK(ident_status),       FEEDER_BLOCK(broadcast_stop),
+            FEEDER_BLOCK(broadcast_time)};
 }
 #undef FEEDER_BLOCK
 
@@ -629,7 +630,6 @@ TEST(ProtocolCodec, ConfigurationDefaultsEncodeAndTheCommitCrcChainsTheStagedBlo
     EXPECT_FLOAT_EQ(dose.after_s, dc.after_s);
     EXPECT_FLOAT_EQ(dose.dribble, dc.dribble);
     EXPECT_EQ(cal.fir_taps, ec.fir_taps);
-    EXPECT_FLOAT_EQ(cal.washout_s, ec.washout_s);
     EXPECT_EQ(cal.flow_delay_ticks, ec.flow_delay_ticks);
     EXPECT_FLOAT_EQ(ctrl.str_lambda, feeder::StrParams{}.lambda);
     EXPECT_EQ(ctrl.str_min_ticks, feeder::StrParams{}.min_ticks);

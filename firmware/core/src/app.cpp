@@ -34,7 +34,7 @@ void DispenserApp::config(AppConfig& c) const {
 }
 
 bool DispenserApp::reconfigure(const AppConfig& cfg) {
-    if (dose_.busy()) return false;
+    if (busy()) return false;
     if (cfg.dose.pipeline != cfg.pipeline || !(cfg.dose.tick_hz == cfg.estimator.tick_hz)) return false;
     // kept for the way back: MassEstimator::configure overwrites its copy before it checks
     const EstimatorConfig old = est_.config();
@@ -51,17 +51,58 @@ bool DispenserApp::reconfigure(const AppConfig& cfg) {
     return true;
 }
 
+StartResult DispenserApp::start_ident() {
+    if (!ok_) return StartResult::kNotReady;
+    if (busy()) return StartResult::kBusy;
+    const DoseConfig& d = dose_.config();
+    const StartResult r = ident_.start(tick_hz_, est_out_.mass_g, d.tray_capacity_g - d.cycle_margin_g);
+    // sample 0 is the next tick: the profile's first baseline tick
+    if (r == StartResult::kAccepted) rec_.start(ticks_ + 1, 1);
+    return r;
+}
+
+bool DispenserApp::start_recording(uint16_t period_ticks) {
+    if (ident_.running()) return false;
+    rec_.start(ticks_ + 1, period_ticks);
+    return true;
+}
+void DispenserApp::stop_recording() {
+    if (!ident_.running()) rec_.stop();
+}
+void DispenserApp::clear_recording() {
+    if (!ident_.running()) rec_.clear();
+}
+
+void DispenserApp::stop_all() {
+    dose_.stop_all();
+    if (ident_.running()) {
+        ident_.abort(FaultCode::kStopped);
+        rec_.stop();  // what was recorded up to the stop stays readable
+    }
+}
+
 ActuatorCommand DispenserApp::tick(const SensorSample& s) {
     ++ticks_;
     last_ = s;
-    if (!ok_) return ActuatorCommand{};
-    est_out_ = est_.step(s);
-    const bool was_releasing = dose_.state() == DoseState::kRelease;
-    const ActuatorCommand out = dose_.step(s, est_out_);
-    // The tray was tipped: its mass fell gradually over the release, which the slow idle filter
-    // would follow for many seconds (a few grams never look like a jump). Start afresh from the
-    // tray as it now is, so the next tare waits for a fresh, settled estimate.
-    if (was_releasing && dose_.state() != DoseState::kRelease) est_.restart(est_out_.raw_g);
+    ActuatorCommand out{};
+    if (ok_) {
+        est_out_ = est_.step(s);
+        if (ident_.running()) {
+            // the dose cycle's guards watch the profile's drive: one set of safety rules
+            const FaultCode f = dose_.guard(s, est_out_, ident_.duty(), ident_.expects_motion());
+            out.motor_duty = ident_.step(est_out_, s.encoder_counts, f);
+            if (!ident_.running()) rec_.stop();
+        } else {
+            const bool was_releasing = dose_.state() == DoseState::kRelease;
+            out = dose_.step(s, est_out_);
+            // The tray was tipped: its mass fell gradually over the release, which the slow idle
+            // filter would follow for many seconds (a few grams never look like a jump). Start
+            // afresh from the tray as it now is, so the next tare waits for a fresh, settled estimate.
+            if (was_releasing && dose_.state() != DoseState::kRelease) est_.restart(est_out_.raw_g);
+        }
+    }
+    // after the decision: the sample pairs what was seen with what was commanded
+    rec_.record(ticks_, s, out.motor_duty, ok_ && dose_.controller_ran(), dose_.controller_error_g());
     return out;
 }
 

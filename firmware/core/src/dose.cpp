@@ -284,22 +284,37 @@ void DoseCycle::begin_fill() {
     no_motion_ticks_ = 0;
 }
 
-ActuatorCommand DoseCycle::step(const SensorSample& s, const MassEstimate& e) {
-    ActuatorCommand out;
-    const bool filling = state_ == DoseState::kFill;
-    const bool driving = duty_ > (cfg_.pipeline == Pipeline::kBest ? cfg_.deadzone_duty + 0.05f : 0.35f);
-    const FaultCode f = safety_.step(s, e, driving, filling && duty_ > 0.0f);
-    ++state_ticks_;
-    if (busy()) ++dose_ticks_;
+FaultCode DoseCycle::watch(const SensorSample& s, const MassEstimate& e, float duty, bool expect_motion, bool filling) {
+    const bool driving =
+        expect_motion && duty > (cfg_.pipeline == Pipeline::kBest ? cfg_.deadzone_duty + 0.05f : 0.35f);
+    const FaultCode f = safety_.step(s, e, driving, filling && duty > 0.0f);
     const bool moved = s.encoder_counts != last_enc_;
     last_enc_ = s.encoder_counts;
     no_motion_ticks_ = moved ? 0 : no_motion_ticks_ + 1;
     // how long the tray has been left alone: no belt, no release (idle time counts too)
     still_ticks_ =
         (moved || state_ == DoseState::kRelease) ? 0 : (still_ticks_ < 60000 ? still_ticks_ + 1 : still_ticks_);
-
-    const bool dose_active = cur_slot_ != nullptr;
     if (f != FaultCode::kNone) last_fault_ = f;
+    return f;
+}
+
+FaultCode DoseCycle::guard(const SensorSample& s, const MassEstimate& e, float duty, bool expect_motion) {
+    // the cycle stays idle; only its watch runs, on the drive the caller gave the belt
+    return watch(s, e, duty, expect_motion, expect_motion);
+}
+
+void DoseCycle::restore_learned(float after_s, uint16_t after_n, float after_var_s2) {
+    after_.reset(after_s, after_var_s2);
+    after_n_ = after_n;
+}
+
+ActuatorCommand DoseCycle::step(const SensorSample& s, const MassEstimate& e) {
+    ActuatorCommand out;
+    const FaultCode f = watch(s, e, duty_, true, state_ == DoseState::kFill);
+    ctrl_ran_ = false;
+    ++state_ticks_;
+    if (busy()) ++dose_ticks_;
+    const bool dose_active = cur_slot_ != nullptr;
     if (dose_active && f != FaultCode::kNone) {
         // motor off in this very tick; report what was delivered before the fault plus what
         // the belt had already sent on its way (the estimate itself may be what failed)
@@ -401,6 +416,7 @@ ActuatorCommand DoseCycle::step(const SensorSample& s, const MassEstimate& e) {
                 const float u = ctrl_.step(ref, m);
                 ctrl_error_g_ = ref - m;
                 ctrl_out_ = u;
+                ctrl_ran_ = true;
                 duty_ = u;
                 // ends when the estimate reaches the reference or the P law no longer moves the belt
                 if (m >= ref || (state_ticks_ > 20 && no_motion_ticks_ >= 20)) {
@@ -426,6 +442,7 @@ ActuatorCommand DoseCycle::step(const SensorSample& s, const MassEstimate& e) {
                     const float u = ctrl_.step(cycle_target_g_ - after_g, m);
                     ctrl_error_g_ = cycle_target_g_ - after_g - m;
                     ctrl_out_ = u;
+                    ctrl_ran_ = true;
                     duty_ = drive(topups_ > 0 ? cfg_.dribble : u);
                 }
             }

@@ -1,5 +1,6 @@
 // Feature tracking, the encoder-driven Kalman filter, and the two estimator pipelines.
 #include "feeder/estimator.hpp"
+#include "feeder/trig.hpp"
 
 #include <math.h>
 
@@ -68,7 +69,7 @@ void FeatureTracker::step(const SensorSample& s) {
     // Heave regressors at the IMU: what the accelerometer reads along the cell axis beyond
     // gravity, minus the rotation terms whose weights are the IMU's position (fitted).
     shift3(acc_hist_, az);
-    shift3(grav_hist_, gravity_ * cosf(th) * cosf(ph));
+    shift3(grav_hist_, gravity_ * cos_rad(th) * cos_rad(ph));
     shift3(pxz_hist_, wz * wx);
     shift3(pyz_hist_, wz * wy);
     shift3(w2_hist_, wx * wx + wy * wy);

@@ -1,5 +1,6 @@
 // Hamming-window FIR low-pass design and a circular-buffer convolution.
 #include "feeder/fir.hpp"
+#include "feeder/trig.hpp"
 
 #include <math.h>
 
@@ -19,9 +20,9 @@ bool FirLowpass::design(int taps, float cutoff_hz, float rate_hz) {
     // compute one half and mirror it: exact symmetry, hence exactly linear phase in float
     for (int n = 0; n <= m / 2; ++n) {
         const float k = static_cast<float>(n) - 0.5f * static_cast<float>(m);
-        const float sinc = (k == 0.0f) ? 2.0f * fc : sinf(2.0f * kPi * fc * k) / (kPi * k);
+        const float sinc = (k == 0.0f) ? 2.0f * fc : sin_rad(2.0f * kPi * fc * k) / (kPi * k);
         const float w =
-            (m == 0) ? 1.0f : 0.54f - 0.46f * cosf(2.0f * kPi * static_cast<float>(n) / static_cast<float>(m));
+            (m == 0) ? 1.0f : 0.54f - 0.46f * cos_rad(2.0f * kPi * static_cast<float>(n) / static_cast<float>(m));
         h_[n] = sinc * w;
         h_[m - n] = h_[n];
     }

@@ -1,4 +1,4 @@
-// Register bank of the dispenser: identify, live state, dose command, journal window, unit and broadcast commands, staged configuration.
+// Register bank of the dispenser: identify, live state, dose command, journal window, sample batches, identification profile, unit and broadcast commands, staged configuration.
 #include "feeder/modbus_bank.hpp"
 
 #include <math.h>
@@ -22,6 +22,13 @@ constexpr uint16_t max_block_words() {
 constexpr uint16_t kMaxBlockWords = max_block_words();
 static_assert(kMaxBlockWords <= p::kMaxReadWords, "a block fits one read");
 static_assert(Journal::kCapacity == static_cast<int>(p::kJournalCapacity), "journal capacity as in the schema");
+static_assert(SampleRecorder::kCapacity == p::kSampleCapacity, "recorder capacity as in the schema");
+constexpr uint16_t kBatch = static_cast<uint16_t>(p::kSampleBatchCapacity);
+static_assert(kBatch == p::kRegSmpBLoadCountsCount && kBatch == p::kRegSmpBErrorMgCount &&
+                  kBatch == p::kRegSmpBDutyCount && kBatch == p::kRegSmpBGyroZCount,
+              "every batch array holds one batch");
+static_assert(static_cast<int>(IdentState::kAborted) == p::ident_state::kAborted, "ident_state");
+static_assert(static_cast<int>(IdentPhase::kFinished) == p::ident_phase::kFinished, "ident_phase");
 static_assert(kPaperCoeffs == p::kRegPaperCCount && kBestCoeffs == p::kRegBestPCount, "calibration arrays");
 static_assert(kFuzzySets == p::kRegFuzzyInCenterGCount && p::kRegStrTheta0Count == 4, "controller arrays");
 // the firmware enumerations carry the wire values
@@ -164,6 +171,11 @@ uint8_t DispenserRegisters::read(uint8_t table, uint16_t addr, uint16_t count, u
         fill(r->block, w);
         const uint32_t stop =
             end < static_cast<uint32_t>(b.first) + b.words ? end : static_cast<uint32_t>(b.first) + b.words;
+        // a whole batch read takes the batch: the cursor moves past what it returned (a partial
+        // read only looks), so a master pulls with one request per batch
+        if (r->block == p::kBlockSampleBatch && a == b.first && stop == static_cast<uint32_t>(b.first) + b.words)
+            smp_select_ = p::join32(w[p::kRegSmpBFirst - b.first], w[p::kRegSmpBFirst - b.first + 1]) +
+                          w[p::kRegSmpBCount - b.first];
         for (; a < stop; ++a) out[a - addr] = w[a - b.first];
     }
     return kMbOk;
@@ -186,7 +198,7 @@ void DispenserRegisters::fill(uint8_t block, uint16_t* w) const {
             w[p::kRegIdUnitId] = modbus_address();
             put32(w, p::kRegIdSerial, serial_);
             w[p::kRegIdJournalCapacity] = static_cast<uint16_t>(Journal::kCapacity);
-            w[p::kRegIdSampleCapacity] = 0;  // no calibration recorder in this firmware yet
+            w[p::kRegIdSampleCapacity] = SampleRecorder::kCapacity;
             break;
         case p::kBlockLiveState: fill_live(w); break;
         case p::kBlockConfigStatus:
@@ -213,10 +225,48 @@ void DispenserRegisters::fill(uint8_t block, uint16_t* w) const {
             break;
         case p::kBlockJournalEntry: fill_journal_entry(w); break;
         case p::kBlockSampleSelect: put32(w, 0, smp_select_); break;
-        // no recorder: idle, nothing held (first = next = 0), the selected sample not valid; the rest is
-        // write-only blocks
-        case p::kBlockSampleStatus:
-        case p::kBlockSampleEntry:
+        case p::kBlockSampleStatus: {
+            const SampleRecorder& rec = app_.recorder();
+            w[p::kRegSmpState - b.first] = rec.recording() ? p::sample_state::kRecording : p::sample_state::kIdle;
+            put32(w, p::kRegSmpFirst - b.first, rec.first());
+            put32(w, p::kRegSmpNext - b.first, rec.next());
+            put32(w, p::kRegSmpStartTick - b.first, rec.start_tick());
+            w[p::kRegSmpPeriodTicks - b.first] = rec.period_ticks();
+            break;
+        }
+        case p::kBlockSampleBatch: fill_batch(w); break;
+        case p::kBlockIdentProfile: {
+            const IdentParams& ip = app_.ident().params();
+            const uint16_t o = b.first;
+            w[p::kRegIdpBaselineDs - o] = ip.baseline_ds;
+            w[p::kRegIdpStepDuty - o] = ip.step_duty_cp;
+            w[p::kRegIdpStepDs - o] = ip.step_ds;
+            w[p::kRegIdpRestDs - o] = ip.rest_ds;
+            w[p::kRegIdpPulses - o] = ip.pulses;
+            w[p::kRegIdpPulseOnDs - o] = ip.pulse_on_ds;
+            w[p::kRegIdpPulseOffDs - o] = ip.pulse_off_ds;
+            w[p::kRegIdpRampStepDuty - o] = ip.ramp_step_cp;
+            w[p::kRegIdpRampHoldDs - o] = ip.ramp_hold_ds;
+            w[p::kRegIdpRampMaxDuty - o] = ip.ramp_max_cp;
+            w[p::kRegIdpMaxS - o] = ip.max_s;
+            put32(w, p::kRegIdpMaxMassMg - o, static_cast<uint32_t>(ip.max_mass_mg));
+            break;
+        }
+        case p::kBlockIdentStatus: {
+            const IdentProfile& id = app_.ident();
+            const uint16_t o = b.first;
+            w[p::kRegIdsState - o] = static_cast<uint16_t>(id.state());
+            w[p::kRegIdsPhase - o] = static_cast<uint16_t>(id.phase());
+            w[p::kRegIdsReason - o] = static_cast<uint16_t>(id.reason());
+            w[p::kRegIdsResult - o] = ids_result_;
+            const float ds = static_cast<float>(id.elapsed_ticks()) * 10.0f / id.tick_hz();
+            put32(w, p::kRegIdsElapsedDs - o, static_cast<uint32_t>(lroundf(ds)));
+            w[p::kRegIdsMovedDuty - o] = id.moved_duty_cp();
+            put32(w, p::kRegIdsStartMassMg - o,
+                  static_cast<uint32_t>(sat(id.start_mass_g() * 1000.0f, -1.0e6f, 5.0e7f)));
+            break;
+        }
+        // the rest is write-only blocks
         default: break;
     }
 }
@@ -234,6 +284,8 @@ void DispenserRegisters::fill_live(uint16_t* w) const {
         mode = p::unit_mode::kNotConfigured;
     else if (d.busy())
         mode = p::unit_mode::kDosing;
+    else if (app_.recorder().recording())
+        mode = p::unit_mode::kRecording;  // a recording outside a dose (the profile's included)
     else if (last != nullptr && last->status == static_cast<uint8_t>(DoseStatus::kAborted) &&
              last->fault == static_cast<uint8_t>(FaultCode::kStopped))
         mode = p::unit_mode::kStopped;
@@ -251,7 +303,7 @@ void DispenserRegisters::fill_live(uint16_t* w) const {
     w[p::kRegMassSigmaMg - o] = static_cast<uint16_t>(sat(est.sigma_g * 1000.0f, 0.0f, 65535.0f));
     put32(w, p::kRegFlowMgS - o, static_cast<uint32_t>(sat(est.flow_g_s * 1000.0f, -1.0e6f, 1.0e6f)));
     put32(w, p::kRegHopperMg - o, static_cast<uint32_t>(hopper_mg()));
-    w[p::kRegDuty - o] = static_cast<uint16_t>(sat(d.duty() * 10000.0f, 0.0f, 10000.0f));
+    w[p::kRegDuty - o] = static_cast<uint16_t>(sat(app_.duty() * 10000.0f, 0.0f, 10000.0f));
     w[p::kRegPitch - o] = static_cast<uint16_t>(static_cast<int16_t>(sat(s.pitch_rad * 10000.0f, -31416.0f, 31416.0f)));
     w[p::kRegRoll - o] = static_cast<uint16_t>(static_cast<int16_t>(sat(s.roll_rad * 10000.0f, -31416.0f, 31416.0f)));
 
@@ -291,6 +343,33 @@ void DispenserRegisters::fill_live(uint16_t* w) const {
         put32(w, p::kRegBusCrcErrors - o, c.crc_errors - base_crc_);
         put32(w, p::kRegBusExceptions - o, c.exceptions_sent - base_exceptions_);
     }
+}
+
+void DispenserRegisters::fill_batch(uint16_t* w) const {
+    const uint16_t o = p::kBlocks[p::kBlockSampleBatch].first;
+    const SampleRecorder& rec = app_.recorder();
+    // from the cursor, or from the oldest held when the cursor's samples were overwritten
+    const uint32_t from = smp_select_ < rec.first() ? rec.first() : smp_select_;
+    uint16_t n = 0;
+    for (; n < kBatch; ++n) {
+        const CompactSample* c = rec.at(from + n);
+        if (c == nullptr) break;
+        put32(w, static_cast<uint16_t>(p::kRegSmpBLoadCounts - o + 2 * n), static_cast<uint32_t>(c->load_counts));
+        w[p::kRegSmpBPitch - o + n] = static_cast<uint16_t>(c->pitch_e4);
+        w[p::kRegSmpBRoll - o + n] = static_cast<uint16_t>(c->roll_e4);
+        w[p::kRegSmpBGyroX - o + n] = static_cast<uint16_t>(c->gyro_e3[0]);
+        w[p::kRegSmpBGyroY - o + n] = static_cast<uint16_t>(c->gyro_e3[1]);
+        w[p::kRegSmpBGyroZ - o + n] = static_cast<uint16_t>(c->gyro_e3[2]);
+        w[p::kRegSmpBAccelX - o + n] = static_cast<uint16_t>(c->accel_e3[0]);
+        w[p::kRegSmpBAccelY - o + n] = static_cast<uint16_t>(c->accel_e3[1]);
+        w[p::kRegSmpBAccelZ - o + n] = static_cast<uint16_t>(c->accel_e3[2]);
+        w[p::kRegSmpBEncoder - o + n] = c->encoder_low;
+        w[p::kRegSmpBDuty - o + n] = c->duty_cp();
+        w[p::kRegSmpBFresh - o + n] = c->fresh();
+        put32(w, static_cast<uint16_t>(p::kRegSmpBErrorMg - o + 2 * n), static_cast<uint32_t>(c->error_mg));
+    }
+    put32(w, p::kRegSmpBFirst - o, from);
+    w[p::kRegSmpBCount - o] = n;
 }
 
 void DispenserRegisters::fill_journal_entry(uint16_t* w) const {
@@ -377,6 +456,11 @@ uint8_t DispenserRegisters::write_holding(uint16_t addr, uint16_t count, const u
                     hopper_dose_offset_mg_ = running ? sat(app_.dose().delivered_g() * 1000.0f, 0.0f, 5.0e7f) : 0;
                     break;
                 }
+                case p::unit_command::kIdentifyProfile:
+                    // the answer is kept for ids_result; a refusal is also an exception, as for release
+                    ids_result_ = static_cast<uint8_t>(app_.start_ident());
+                    if (ids_result_ != static_cast<uint8_t>(StartResult::kAccepted)) return kMbServerBusy;
+                    break;
                 case p::unit_command::kClearCounters:
                     if (link_ != nullptr) {
                         base_frames_ = link_->counters().frames_ok;
@@ -389,10 +473,43 @@ uint8_t DispenserRegisters::write_holding(uint16_t addr, uint16_t count, const u
             return kMbOk;
         case p::kBlockJournalSelect: jrn_select_ = v[0]; return kMbOk;
         case p::kBlockSampleControl:
-            // no recorder in this firmware (id_sample_capacity = 0): start cannot be done;
-            // stop and clear have nothing to act on
-            return v[0] == p::sample_command::kStart ? kMbServerDeviceFailure : kMbOk;
+            // the profile owns the recorder while it runs: the master is told, nothing changes
+            if (app_.ident().running()) return kMbServerBusy;
+            if (v[0] == p::sample_command::kStart) {
+                app_.start_recording(get_u16(active_, p::kRegSamplePeriodTicks));
+                smp_select_ = 0;
+            } else if (v[0] == p::sample_command::kStop) {
+                app_.stop_recording();
+            } else {
+                app_.clear_recording();
+                smp_select_ = 0;
+            }
+            return kMbOk;
         case p::kBlockSampleSelect: smp_select_ = p::join32(v[0], v[1]); return kMbOk;
+        case p::kBlockIdentProfile: {
+            if (app_.ident().running()) return kMbServerBusy;  // a profile runs with what it started with
+            // written in part or whole: the block's words as they are now, the request over them
+            uint16_t w[p::kRegIdpMaxMassMg + 2 - p::kRegIdpBaselineDs];
+            fill(p::kBlockIdentProfile, w);
+            for (uint16_t i = 0; i < count; ++i) w[addr - b.first + i] = v[i];
+            const uint16_t o = b.first;
+            IdentParams ip;
+            ip.baseline_ds = w[p::kRegIdpBaselineDs - o];
+            ip.step_duty_cp = w[p::kRegIdpStepDuty - o];
+            ip.step_ds = w[p::kRegIdpStepDs - o];
+            ip.rest_ds = w[p::kRegIdpRestDs - o];
+            ip.pulses = w[p::kRegIdpPulses - o];
+            ip.pulse_on_ds = w[p::kRegIdpPulseOnDs - o];
+            ip.pulse_off_ds = w[p::kRegIdpPulseOffDs - o];
+            ip.ramp_step_cp = w[p::kRegIdpRampStepDuty - o];
+            ip.ramp_hold_ds = w[p::kRegIdpRampHoldDs - o];
+            ip.ramp_max_cp = w[p::kRegIdpRampMaxDuty - o];
+            ip.max_s = w[p::kRegIdpMaxS - o];
+            ip.max_mass_mg =
+                static_cast<int32_t>(p::join32(w[p::kRegIdpMaxMassMg - o], w[p::kRegIdpMaxMassMg - o + 1]));
+            app_.ident().set_params(ip);
+            return kMbOk;
+        }
         case p::kBlockBroadcastStop: app_.stop_all(); return kMbOk;
         case p::kBlockBroadcastTime:
             time_offset_s_ = p::join32(v[0], v[1]) - app_.uptime_s();
@@ -403,7 +520,7 @@ uint8_t DispenserRegisters::write_holding(uint16_t addr, uint16_t count, const u
 }
 
 uint8_t DispenserRegisters::commit(uint16_t crc) {
-    if (app_.dose().busy()) {
+    if (app_.busy()) {
         cfg_state_ = p::config_state::kRejectedBusy;
         return kMbServerBusy;
     }

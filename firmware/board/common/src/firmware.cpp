@@ -71,6 +71,15 @@ void Firmware::boot(hal::ResetCause /*cause*/, const FirmwareVersion& v, uint32_
             bank->adopt_active(rec.words, rec.generation);
     }
     bank->attach_config_store(&config_store_);
+    // What the dose cycle learned under this very configuration, over its configured values
+    if (mount_ == FlashJournal::Status::kOk && app_.ok()) {
+        LearnedRecord l;
+        if (journal_.read(RecordType::kLearned, &l, sizeof l) == static_cast<int32_t>(sizeof l) &&
+            l.schema_hash == proto::kSchemaHash && l.generation == bank->config_generation()) {
+            app_.restore_learned(l.after_s, l.after_n, l.after_var_s2);
+            learned_ = l;
+        }
+    }
     // After the configuration: a dose the power cut left running is closed with the estimator
     // of the configuration it ran under.
     app_.boot();
@@ -96,11 +105,31 @@ void Firmware::pump_bus() {
     }
 }
 
+void Firmware::keep_learned() {
+    const DoseCycle& d = app_.dose();
+    // nothing learned: the configured values are what a boot starts from anyway
+    if (!app_.ok() || d.after_n() == 0 || mount_ != FlashJournal::Status::kOk) return;
+    LearnedRecord l;
+    l.schema_hash = proto::kSchemaHash;
+    l.generation = bank().config_generation();
+    l.after_s = d.after_s();
+    l.after_var_s2 = d.after_var_s2();
+    l.after_n = d.after_n();
+    if (l.generation == learned_.generation && l.after_n == learned_.after_n && l.after_s == learned_.after_s &&
+        l.after_var_s2 == learned_.after_var_s2)
+        return;
+    // a failed write is tried again at the next tick; the dose journal's own store reports flash faults
+    if (journal_.write(RecordType::kLearned, &l, sizeof l) == FlashJournal::Status::kOk) learned_ = l;
+}
+
 void Firmware::control_tick() {
     const SensorSample s = hal::read_sensors();
     const uint32_t c0 = hal::cycles();
     const ActuatorCommand cmd = app_.tick(s);
     bank().tick();
+    // only when idle: the values change when a dose's cut is verified, the write then waits for
+    // its end (a page erase must not fall in the middle of a fill)
+    if (!app_.busy()) keep_learned();
     const uint32_t cost = hal::cycles() - c0;
     hal::drive(cmd);
     hal::watchdog_kick();

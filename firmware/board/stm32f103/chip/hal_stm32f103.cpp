@@ -207,9 +207,13 @@ constexpr uint16_t kBusTxBytes = 256;
 static_assert((kBusRxRing & (kBusRxRing - 1)) == 0, "free-running indices need a power of two");
 
 // Ring of received bytes: g_rx_head is written by the ISR only, g_rx_tail by bus_receive only.
-// Two arrays instead of {byte, time} structs: the padding would cost 768 bytes of RAM.
+// Two arrays instead of {byte, time} structs: the padding would cost 768 bytes of RAM. The
+// arrival times keep their low 16 bits (512 B less RAM, for the calibration recorder):
+// bus_receive() restores the full time from now, which is exact while a byte waits less than
+// 65 ms in the ring; the main loop takes them every pass and the slowest tick is ~3 ms (a
+// flash page erase, ~40 ms, stalls the ISR as well).
 volatile uint8_t g_rx_byte[kBusRxRing];
-volatile uint32_t g_rx_at_us[kBusRxRing];
+volatile uint16_t g_rx_at_us[kBusRxRing];
 volatile uint32_t g_rx_head, g_rx_tail;
 volatile uint32_t g_bus_rx_errors;   // framing, noise, overrun, parity: byte dropped
 volatile uint32_t g_bus_rx_dropped;  // ring full
@@ -631,7 +635,7 @@ extern "C" void USART2_IRQHandler() noexcept {
             g_bus_rx_dropped = g_bus_rx_dropped + 1;
         } else {
             g_rx_byte[head % kBusRxRing] = b;
-            g_rx_at_us[head % kBusRxRing] = now_us();
+            g_rx_at_us[head % kBusRxRing] = static_cast<uint16_t>(now_us());
             g_rx_head = head + 1;
         }
     }
@@ -773,7 +777,9 @@ bool bus_receive(uint8_t* byte, uint32_t* at_us) {
     const uint32_t tail = g_rx_tail;
     if (tail == g_rx_head) return false;
     *byte = g_rx_byte[tail % kBusRxRing];
-    *at_us = g_rx_at_us[tail % kBusRxRing];
+    const uint32_t now = now_us();
+    // the byte's age modulo 2^16 us, taken back from now (unsigned arithmetic wraps as the clock does)
+    *at_us = now - static_cast<uint16_t>(static_cast<uint16_t>(now) - g_rx_at_us[tail % kBusRxRing]);
     g_rx_tail = tail + 1;  // after the reads: the slot is the ISR's again
     return true;
 }

@@ -52,7 +52,7 @@ volatile uint32_t g_missed = 0;
 constexpr uint32_t kRing = 256;  // a whole RTU frame: QEMU delivers bytes faster than the baud rate
 // two arrays, not an array of {byte, time}: that would pad every slot to 8 bytes
 volatile uint8_t g_rx_byte[kRing];
-volatile uint32_t g_rx_at_us[kRing];
+volatile uint16_t g_rx_at_us[kRing];  // low 16 bits, as on the chip (feeder-fw's hal)
 volatile uint32_t g_rx_head = 0, g_rx_tail = 0;
 bool g_sent = false;
 uint32_t g_exchange = 0;  // numbers the TickMsg/sample pairs
@@ -193,7 +193,8 @@ bool bus_receive(uint8_t* byte, uint32_t* at_us) {
     const uint32_t tail = g_rx_tail;
     if (tail == g_rx_head) return false;
     *byte = g_rx_byte[tail % kRing];
-    *at_us = g_rx_at_us[tail % kRing];
+    const uint32_t now = now_us();
+    *at_us = now - static_cast<uint16_t>(static_cast<uint16_t>(now) - g_rx_at_us[tail % kRing]);
     __asm volatile("" ::: "memory");  // the slot is read before it is handed back to the ISR
     g_rx_tail = tail + 1;
     return true;
@@ -260,7 +261,7 @@ extern "C" void USART2_IRQHandler() noexcept {
         const uint32_t head = g_rx_head;
         if (head - g_rx_tail < kRing) {
             g_rx_byte[head % kRing] = b;
-            g_rx_at_us[head % kRing] = now_us();
+            g_rx_at_us[head % kRing] = static_cast<uint16_t>(now_us());
             __asm volatile("" ::: "memory");  // the slot is written before the head moves
             g_rx_head = head + 1;
         }

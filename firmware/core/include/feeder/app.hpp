@@ -2,6 +2,8 @@
 #pragma once
 #include "feeder/dose.hpp"
 #include "feeder/estimator.hpp"
+#include "feeder/ident.hpp"
+#include "feeder/recorder.hpp"
 
 namespace feeder {
 
@@ -21,7 +23,27 @@ public:
     StartResult start_dose(const DoseCommand& cmd) { return start_dose(cmd, uptime_s()); }
     // start_s: what the journal records as the start (synced time when the unit has it).
     StartResult start_dose(const DoseCommand& cmd, uint32_t start_s) {
-        return ok_ ? dose_.start(cmd, start_s) : StartResult::kNotReady;
+        if (!ok_) return StartResult::kNotReady;
+        return ident_.running() ? StartResult::kBusy : dose_.start(cmd, start_s);
+    }
+    // The identification profile: only configured (the estimator must be calibrated: the
+    // profile is bounded by the tray mass it estimates) and idle. Clears the recorder and
+    // records every tick until the profile ends.
+    StartResult start_ident();
+    IdentProfile& ident() { return ident_; }
+    const IdentProfile& ident() const { return ident_; }
+    // The calibration recorder runs configured or not (a blank unit is calibrated from what it
+    // records); false while the profile owns it.
+    bool start_recording(uint16_t period_ticks);
+    void stop_recording();
+    void clear_recording();
+    const SampleRecorder& recorder() const { return rec_; }
+    // A dose or the profile drives the belt: no other may start, no configuration applies.
+    bool busy() const { return dose_.busy() || ident_.running(); }
+    float duty() const { return ident_.running() ? ident_.duty() : dose_.duty(); }
+    // The after-flow learned before a reset, put back over the configured values at boot.
+    void restore_learned(float after_s, uint16_t after_n, float after_var_s2) {
+        dose_.restore_learned(after_s, after_n, after_var_s2);
     }
     // A new configuration while no dose runs (the register bank's commit). Refused (false) when
     // busy or when the estimator rejects it; a refused set leaves the previous one running
@@ -39,8 +61,8 @@ public:
     // What runs now, learned after-flow included (the counterpart of restore()). Written into
     // `out`: an AppConfig is 708 B, not something to return through the stack.
     void config(AppConfig& out) const;
-    void stop_all() { dose_.stop_all(); }
-    bool release() { return dose_.request_release(); }
+    void stop_all();
+    bool release() { return !ident_.running() && dose_.request_release(); }
     const MassEstimate& estimate() const { return est_out_; }
     const DoseCycle& dose() const { return dose_; }
     const MassEstimator& estimator() const { return est_; }
@@ -55,6 +77,8 @@ private:
     DoseCycle dose_{};
     MassEstimate est_out_{};
     SensorSample last_{};
+    SampleRecorder rec_{};
+    IdentProfile ident_{};
     JournalStore* store_ = nullptr;
     float tick_hz_ = 10.0f;
     uint32_t ticks_ = 0;

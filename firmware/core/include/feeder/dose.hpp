@@ -171,6 +171,13 @@ public:
     bool request_release();  // tip the tray while idle
     // One tick. The returned command is what the motor and servo get this tick.
     ActuatorCommand step(const SensorSample& s, const MassEstimate& e);
+    // Instead of step() while something else drives the belt with the cycle idle (the
+    // identification profile): the same safety watch on `duty`, the drive of the last period.
+    // expect_motion false while the belt may rightly stand under a drive (a dead-zone search):
+    // no stall or no-flow verdict then. Returns the fault found (kNone: carry on).
+    FaultCode guard(const SensorSample& s, const MassEstimate& e, float duty, bool expect_motion);
+    // The after-flow learned before a reset (the board's flash journal), over the configured one.
+    void restore_learned(float after_s, uint16_t after_n, float after_var_s2);
 
     DoseState state() const { return state_; }
     FaultCode last_fault() const { return last_fault_; }
@@ -191,11 +198,13 @@ public:
     // what the controller saw and said on the last fill tick (for training and traces)
     float controller_error_g() const { return ctrl_error_g_; }
     float controller_output() const { return ctrl_out_; }
+    bool controller_ran() const { return ctrl_ran_; }  // in the last step(): the two above are this tick's
     bool filling() const { return state_ == DoseState::kFill; }
     const DoseController& controller() const { return ctrl_; }
 
 private:
     void finish(DoseStatus st, FaultCode f);
+    FaultCode watch(const SensorSample& s, const MassEstimate& e, float duty, bool expect_motion, bool filling);
     void persist();
     float ticks_to_s(uint32_t t) const { return static_cast<float>(t) / cfg_.tick_hz; }
     float drive(float u_ctrl) const;
@@ -230,6 +239,7 @@ private:
     bool last_cycle_ = true;
     float duty_ = 0.0f;
     float ctrl_error_g_ = 0.0f, ctrl_out_ = 0.0f;
+    bool ctrl_ran_ = false;
     uint32_t last_enc_ = 0;
     uint32_t finished_ = 0;
 };

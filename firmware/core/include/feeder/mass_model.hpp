@@ -5,6 +5,8 @@
 #include <stdint.h>
 #include <cmath>
 
+#include "feeder/trig.hpp"
+
 namespace feeder {
 
 // ---------------------------------------------------------------------------------------
@@ -17,6 +19,22 @@ namespace feeder {
 //   m_hat  = c1 * (y + c0) / cos(theta) - c0
 //          + exp(-c6 * max(y, 0)) * (c2*theta + c3*theta_dot^2 + c4*theta_dot + c5*theta_ddot)
 // ---------------------------------------------------------------------------------------
+// The models' trigonometry: the host fits evaluate them in double or in Ceres' Jets (found by
+// ADL), the firmware in float through feeder/trig.hpp, which spares the image newlib's
+// large-argument reduction (the angles here are platform tilts, below pi).
+template <typename T>
+T cos_of(const T& x) {
+    using std::cos;
+    return cos(x);
+}
+template <typename T>
+T sin_of(const T& x) {
+    using std::sin;
+    return sin(x);
+}
+inline float cos_of(const float& x) { return cos_rad(x); }
+inline float sin_of(const float& x) { return sin_rad(x); }
+
 constexpr int kPaperCoeffs = 7;
 
 struct PaperFeatures {
@@ -28,14 +46,13 @@ struct PaperFeatures {
 
 template <typename T>
 T paper_mass(const PaperFeatures& f, const T* c) {
-    using std::cos;
     using std::exp;
     const T y = T(f.y_g);
     const T th = T(f.theta_rad);
     const T w = T(f.rate_rad_s);
     const T a = T(f.accel_rad_s2);
     const T load = f.y_g > 0.0f ? y : T(0);
-    const T stat = c[1] * (y + c[0]) / cos(th) - c[0];
+    const T stat = c[1] * (y + c[0]) / cos_of(th) - c[0];
     const T dyn = c[2] * th + c[3] * w * w + c[4] * w + c[5] * a;
     return stat + exp(-c[6] * load) * dyn;
 }
@@ -44,8 +61,7 @@ T paper_mass(const PaperFeatures& f, const T* c) {
 // `total_g` is the reading in grams including the balance mass M (tare).
 template <typename T>
 T physics_mass(T total_g, T theta_rad, T rate_rad_s, T radius_m, T tare_g, T gravity_m_s2) {
-    using std::cos;
-    const T axial = cos(theta_rad) - radius_m * rate_rad_s * rate_rad_s / gravity_m_s2;
+    const T axial = cos_of(theta_rad) - radius_m * rate_rad_s * rate_rad_s / gravity_m_s2;
     return total_g / axial - tare_g;
 }
 
@@ -104,8 +120,6 @@ inline T window_mean(const T& x0, const T& x1, const T& x2) {
 
 template <typename T>
 void best_factors(const BestFeatures& f, const T* p, T& axial, T& across) {
-    using std::cos;
-    using std::sin;
     const T g = T(f.gravity_m_s2);
     const T r_g = p[kRadiusM] / g;
     T ax[3], sx[3], sy[3], px[3], py[3];
@@ -113,10 +127,10 @@ void best_factors(const BestFeatures& f, const T* p, T& axial, T& across) {
         const T wx = T(f.wx[i]), wy = T(f.wy[i]), wz = T(f.wz[i]);
         const T th = T(f.theta_rad[i]) + p[kLagS] * wy;
         const T ph = T(f.phi_rad[i]) + p[kLagS] * wx;
-        const T ct = cos(th);
-        ax[i] = ct * cos(ph) - r_g * (wx * wx + wy * wy);
-        sx[i] = -sin(th);
-        sy[i] = ct * sin(ph);
+        const T ct = cos_of(th);
+        ax[i] = ct * cos_of(ph) - r_g * (wx * wx + wy * wy);
+        sx[i] = -sin_of(th);
+        sy[i] = ct * sin_of(ph);
         px[i] = wx * wz;
         py[i] = wy * wz;
     }

@@ -78,10 +78,11 @@ public:
     const uint16_t* active_image() const { return active_; }  // kConfigWords, for a flash layer
 
 private:
-    uint8_t read(uint8_t table, uint16_t addr, uint16_t count, uint16_t* out);
+    uint8_t read(uint8_t table, uint16_t addr, uint16_t count, uint16_t* out);  // moves the batch cursor
     void fill(uint8_t block, uint16_t* w) const;
     void fill_live(uint16_t* w) const;
     void fill_journal_entry(uint16_t* w) const;
+    void fill_batch(uint16_t* w) const;
     uint8_t commit(uint16_t crc);
     bool apply(const uint16_t* img);
     uint32_t start_time_s() const { return synced_ ? time_s() : app_.uptime_s(); }
@@ -104,6 +105,7 @@ private:
     uint16_t cfg_state_ = proto::config_state::kActive;
     uint16_t jrn_select_ = 0;
     uint8_t res_result_ = 0;
+    uint8_t ids_result_ = 0;  // answer to the last 'ID' command (start_result)
     uint8_t fw_[3];
     uint8_t hw_revision_;
     bool synced_ = false;

@@ -22,6 +22,23 @@ struct ConfigRecord {
 };
 static_assert(sizeof(ConfigRecord) == 8 + 2 * DispenserRegisters::kConfigWords, "no padding in the record");
 
+// What the dose cycle learned dose by dose (the after-flow: DoseCycle::after_s, its count and
+// variance), kept so a reset does not forget it. Tied to the configuration it was learned
+// under: a record whose generation is not the active configuration's is ignored at boot, so a
+// commit that gave after_s anew (DispenserRegisters::apply) starts from the configured value
+// after a reset too; a commit that kept the learned value re-writes the record under its own
+// generation. Written only when a value changed (one 30 B record per dose at most: the 16 KB
+// journal then wears a page per ~30 doses, each page rated for 10,000 erases).
+struct LearnedRecord {
+    uint32_t schema_hash = 0;
+    uint32_t generation = 0;
+    float after_s = 0.0f;
+    float after_var_s2 = 0.0f;
+    uint16_t after_n = 0;
+    uint16_t reserved = 0;
+};
+static_assert(sizeof(LearnedRecord) == 20, "no padding in the record");
+
 // A commit of the register bank, written to the journal before it counts.
 class JournalConfigStore final : public ConfigStore {
 public:
@@ -60,6 +77,7 @@ public:
 private:
     void control_tick();
     void pump_bus();
+    void keep_learned();  // after a tick: a new learned value or a new generation goes to flash
     DispenserRegisters& bank() { return *bank_; }
 
     FlashJournal journal_{};
@@ -71,6 +89,7 @@ private:
     alignas(DispenserRegisters) uint8_t bank_storage_[sizeof(DispenserRegisters)] = {};
     DispenserRegisters* bank_ = nullptr;  // what placement new returned (no laundering needed)
     FlashJournal::Status mount_ = FlashJournal::Status::kNotMounted;
+    LearnedRecord learned_{};  // as last read or written (generation 0: none)
     uint32_t ticks_ = 0;
     uint32_t max_tick_cycles_ = 0;
     uint32_t baud_ = kBaud;

@@ -23,7 +23,13 @@ protected:
 };
 
 // Record types kept by the journal; the newest valid record of each type is its value.
-enum class RecordType : uint8_t { kCalibration = 1, kConfiguration = 2, kDoseJournal = 3, kBootCount = 4 };
+enum class RecordType : uint8_t {
+    kCalibration = 1,
+    kConfiguration = 2,
+    kDoseJournal = 3,
+    kBootCount = 4,
+    kLearned = 5,  // what the dose cycle learned dose by dose (board::LearnedRecord)
+};
 
 // Page layout: an 8-byte header (magic, format, page sequence) written magic-last, then
 // records packed from offset 8. Record: h0 = type << 10 | payload bytes (bit 15 clear, so a

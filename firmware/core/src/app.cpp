@@ -85,13 +85,13 @@ ActuatorCommand DispenserApp::tick(const SensorSample& s) {
     ++ticks_;
     last_ = s;
     ActuatorCommand out{};
+    const bool profiling = ident_.running();
     if (ok_) {
         est_out_ = est_.step(s);
         if (ident_.running()) {
             // the dose cycle's guards watch the profile's drive: one set of safety rules
             const FaultCode f = dose_.guard(s, est_out_, ident_.duty(), ident_.expects_motion());
             out.motor_duty = ident_.step(est_out_, s.encoder_counts, f);
-            if (!ident_.running()) rec_.stop();
         } else {
             const bool was_releasing = dose_.state() == DoseState::kRelease;
             out = dose_.step(s, est_out_);
@@ -103,6 +103,8 @@ ActuatorCommand DispenserApp::tick(const SensorSample& s) {
     }
     // after the decision: the sample pairs what was seen with what was commanded
     rec_.record(ticks_, s, out.motor_duty, ok_ && dose_.controller_ran(), dose_.controller_error_g());
+    // the tick the profile ended in (motor off) is its last sample
+    if (profiling && !ident_.running()) rec_.stop();
     return out;
 }
 

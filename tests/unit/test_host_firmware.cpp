@@ -1,10 +1,11 @@
-// The chip's main loop (board::Firmware) on the host hal: boot from the flash journal, a config commit kept across a reset, a failed flash write rolled back, a dose the power cut interrupted closed after the reboot.
+// The chip's main loop (board::Firmware) on the host hal: boot from the flash journal, a config commit kept across a reset, a failed flash write rolled back, a dose the power cut interrupted closed after the reboot, the learned after-flow kept, a blank unit.
 #include <gtest/gtest.h>
 
 #include <cstdint>
 #include <vector>
 
 #include "feeder/board/host_board.hpp"
+#include "feeder/modbus_bank.hpp"
 #include "feeder/modbus_rtu.hpp"
 #include "feeder/proto/codec.hpp"
 #include "feeder/proto/registers.hpp"
@@ -29,6 +30,9 @@ struct Rig {
     HostUnit unit{0xABCD0009u, test::best_config(), kAddr};
     uint32_t now_us = 1000000;
     ActuatorCommand cmd{};
+
+    Rig() = default;
+    explicit Rig(HostUnit::Blank b) : unit(0xABCD0010u, b) {}
 
     void tick(int n = 1) {
         for (int i = 0; i < n; ++i) {
@@ -57,7 +61,7 @@ struct Rig {
     }
     Words read_input(uint16_t addr, uint16_t n) { return read(0x04, addr, n, nullptr); }
     Words read(uint8_t fn, uint16_t addr, uint16_t n, uint8_t* exception) {
-        Bytes f{kAddr, fn};
+        Bytes f{kAddr, fn};  // a blank rig's switches are set to kAddr too
         put16(f, addr);
         put16(f, n);
         const Bytes r = transact(f);
@@ -101,6 +105,21 @@ struct Rig {
         EXPECT_EQ(write(pr::kConfigUnitAddress, w), 0);
         const uint16_t crc = config_status().staged_crc;
         return write(pr::kRegCfgCrc, {crc, pr::config_command::kCommit});
+    }
+    uint8_t commit() { return write(pr::kRegCfgCrc, {config_status().staged_crc, pr::config_command::kCommit}); }
+    // A dose by the bus, run to its end; false when it was not accepted or did not end.
+    bool dose(uint32_t id, int32_t target_mg, uint16_t controller = pr::controller::kP) {
+        pr::DoseCommand c;
+        c.dose_id = id;
+        c.target_mg = target_mg;
+        c.controller = controller;
+        c.flags = 0;  // no release: the tray keeps what landed
+        Words w(pr::kDoseCommandWords);
+        EXPECT_TRUE(pr::encode_dose_command(c, w.data(), w.size()));
+        if (write(pr::kDoseCommandAddress, w) != 0) return false;
+        if (read_holding(pr::kRegResResult, 1) != Words{pr::start_result::kAccepted}) return false;
+        for (int i = 0; i < 3000 && unit.app().dose().busy(); ++i) tick();
+        return !unit.app().dose().busy();
     }
 };
 
@@ -176,6 +195,97 @@ TEST(HostFirmware, ADoseCutByAPowerLossIsClosedAfterTheReboot) {
     ASSERT_EQ(r.write(pr::kDoseCommandAddress, w), 0);
     r.tick();
     EXPECT_FALSE(r.unit.app().dose().busy());
+}
+
+// ---------------------------------------------------------------- the learned after-flow
+TEST(HostFirmware, TheLearnedAfterFlowSurvivesAResetAndANewAfterSStartsAfresh) {
+    Rig r;
+    r.tick(80);
+    const DoseConfig& configured = test::best_config().dose;
+    ASSERT_TRUE(r.dose(1, 40000));
+    const float learned = r.unit.app().dose().after_s(), var = r.unit.app().dose().after_var_s2();
+    const uint16_t n = r.unit.app().dose().after_n();
+    ASSERT_GT(n, 0);
+    ASSERT_NE(learned, configured.after_s);
+    r.tick(2);  // the record is written once the unit is idle
+
+    r.unit.power_up();  // RAM lost: the journal gives it back
+    r.tick(3);          // the slave's first t3.5 of silence
+    EXPECT_FLOAT_EQ(r.unit.app().dose().after_s(), learned);
+    EXPECT_FLOAT_EQ(r.unit.app().dose().after_var_s2(), var);
+    EXPECT_EQ(r.unit.app().dose().after_n(), n);
+
+    // a commit that leaves after_s alone keeps learning from where it was, across a reset too
+    ASSERT_EQ(r.commit_max_dose(7000), 0);
+    r.tick(2);
+    r.unit.power_up();
+    r.tick(3);
+    EXPECT_EQ(r.config_status().generation, 2u);
+    EXPECT_FLOAT_EQ(r.unit.app().dose().after_s(), learned);
+    EXPECT_EQ(r.unit.app().dose().after_n(), n);
+
+    // a commit that gives after_s anew starts from the configured value, after a reset too: the
+    // record learned under generation 2 does not belong to generation 3
+    const uint32_t bits = pr::f32_to_bits(0.5f);
+    ASSERT_EQ(r.write(pr::kRegAfterS, {pr::high16(bits), pr::low16(bits)}), 0);
+    ASSERT_EQ(r.commit(), 0);
+    EXPECT_FLOAT_EQ(r.unit.app().dose().after_s(), 0.5f);
+    r.tick(2);
+    r.unit.power_up();
+    r.tick(3);
+    EXPECT_EQ(r.config_status().generation, 3u);
+    EXPECT_FLOAT_EQ(r.unit.app().dose().after_s(), 0.5f);
+    EXPECT_EQ(r.unit.app().dose().after_n(), 0);
+
+    // and it learns again from there, kept again
+    r.tick(80);
+    ASSERT_TRUE(r.dose(2, 6000));  // under the 7 g max_dose committed above
+    const float again = r.unit.app().dose().after_s();
+    EXPECT_NE(again, 0.5f);
+    r.tick(2);
+    r.unit.power_up();
+    r.tick(3);
+    EXPECT_FLOAT_EQ(r.unit.app().dose().after_s(), again);
+}
+
+// ---------------------------------------------------------------- a blank unit
+TEST(HostFirmware, ABlankUnitAnswersOnItsSwitchAddressAndKeepsItsFirstCommit) {
+    Rig r(HostUnit::Blank{kAddr});
+    EXPECT_FALSE(r.unit.firmware().configured());
+    r.tick(5);
+    const Words id = r.read_input(pr::kIdentifyAddress, pr::kIdentifyWords);
+    ASSERT_EQ(id.size(), pr::kIdentifyWords) << "the blank unit answers on its switches' address";
+    pr::Identify ident;
+    ASSERT_TRUE(pr::decode_identify(id.data(), id.size(), ident));
+    EXPECT_EQ(ident.unit_id, kAddr);
+    const Words lw = r.read_input(pr::kLiveStateAddress, pr::kLiveStateWords);
+    pr::LiveState live;
+    ASSERT_TRUE(pr::decode_live_state(lw.data(), lw.size(), live));
+    EXPECT_EQ(live.mode, pr::unit_mode::kNotConfigured);
+    EXPECT_EQ(r.config_status().generation, 0u);
+    EXPECT_FALSE(r.dose(1, 5000)) << "refused: not_ready";
+    EXPECT_EQ(r.read_holding(pr::kRegResResult, 1), Words{pr::start_result::kNotReady});
+
+    // the commissioned image, block by block, then the commit with the CRC the unit reports
+    DispenserApp donor;
+    ASSERT_TRUE(donor.configure(test::best_config(), nullptr));
+    UnitIdentity did;
+    did.unit_id = kAddr;
+    DispenserRegisters dbank(donor, did);
+    for (uint8_t b :
+         {pr::kBlockConfigUnit, pr::kBlockConfigDose, pr::kBlockConfigController, pr::kBlockConfigCalibration}) {
+        Words img(pr::kBlocks[b].words);
+        ASSERT_EQ(dbank.read_holding(pr::kBlocks[b].first, pr::kBlocks[b].words, img.data()), 0);
+        ASSERT_EQ(r.write(pr::kBlocks[b].first, img), 0) << int(b);
+    }
+    ASSERT_EQ(r.commit(), 0);
+    EXPECT_TRUE(r.unit.firmware().configured());
+    r.unit.power_up();
+    r.tick(3);
+    EXPECT_TRUE(r.unit.firmware().configured()) << "the commit is in flash";
+    EXPECT_EQ(r.config_status().generation, 1u);
+    r.tick(80);
+    EXPECT_TRUE(r.dose(2, 10000));
 }
 
 }  // namespace

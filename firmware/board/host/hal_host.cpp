@@ -39,6 +39,12 @@ HostUnit::HostUnit(uint32_t unique_id, const AppConfig& cfg, uint8_t address, ui
     power_up();
 }
 
+HostUnit::HostUnit(uint32_t unique_id, Blank blank, uint32_t baud) : baud_(baud) {
+    board_.unique_id = unique_id;
+    board_.address_switches = blank.switch_address;
+    power_up();
+}
+
 void HostUnit::power_up() {
     select_board(&board_);
     board_.rx.clear();
@@ -126,6 +132,7 @@ void watchdog_start() {}
 void watchdog_kick() {}
 board::FlashDevice& storage() { return board::selected().storage; }
 uint32_t unique_id() { return board::selected().unique_id; }
+uint8_t address_switches() { return board::selected().address_switches; }
 uint32_t cycles() { return 0; }
 uint32_t stack_used_bytes() { return 0; }
 void report(const TickReport&) {}

@@ -9,6 +9,7 @@
 namespace feeder::hal {
 __attribute__((weak)) void booted(bool, uint8_t) {}
 __attribute__((weak)) void report(const TickReport&) {}
+__attribute__((weak)) uint8_t address_switches() { return 0; }
 }  // namespace feeder::hal
 
 namespace feeder::board {
@@ -54,7 +55,9 @@ void Firmware::boot(hal::ResetCause /*cause*/, const FirmwareVersion& v, uint32_
     }
 
     UnitIdentity id;
-    id.unit_id = 247;  // the Modbus default address until a configuration says otherwise
+    // the Modbus default address (or the switches') until a configuration says otherwise
+    const uint8_t switches = hal::address_switches();
+    id.unit_id = switches >= 1 && switches <= 247 ? switches : 247;
     id.serial = hal::unique_id();
     id.fw_major = v.major;
     id.fw_minor = v.minor;

@@ -51,6 +51,10 @@ void watchdog_kick();
 constexpr uint16_t kStoragePages = 16;
 board::FlashDevice& storage();  // the pages of the flash journal (kStoragePages)
 uint32_t unique_id();           // the 96-bit device id folded to 32 bits
+// The Modbus address set by hand on the board (DIP switches), 0 = none: a unit without a
+// configuration answers there instead of on 247, so blank units can share a line. The boards
+// without switches keep Firmware's weak default (0); the host board sets it per unit.
+uint8_t address_switches();
 
 // Cost of a stretch of code: CPU cycles on the chip (DWT), instructions under QEMU (-icount).
 uint32_t cycles();

@@ -24,6 +24,7 @@ struct HostBoard {
     bool tick_pending = false;  // set by the simulation at each control period
     uint32_t now_us = 0;        // the simulation's clock
     uint32_t unique_id = 0;
+    uint8_t address_switches = 0;                 // hal::address_switches(): a blank unit's address (0 = 247)
     std::deque<std::pair<uint8_t, uint32_t>> rx;  // bytes from the line, with arrival times
     std::vector<uint8_t> tx;                      // the frame the firmware sent (taken by the simulation)
     bool sent = false;
@@ -43,6 +44,12 @@ void write_factory_config(HostBoard& b, const AppConfig& cfg, uint8_t address);
 class HostUnit {
 public:
     HostUnit(uint32_t unique_id, const AppConfig& cfg, uint8_t address, uint32_t baud = Firmware::kBaud);
+    // A unit as it leaves the factory: an empty flash journal (no configuration), answering on
+    // the address its switches set (0: the default 247).
+    struct Blank {
+        uint8_t switch_address = 0;
+    };
+    HostUnit(uint32_t unique_id, Blank blank, uint32_t baud = Firmware::kBaud);
     HostUnit(const HostUnit&) = delete;  // the firmware's journal points into board_
     HostUnit& operator=(const HostUnit&) = delete;
     void power_up();

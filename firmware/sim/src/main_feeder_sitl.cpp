@@ -1,13 +1,18 @@
 // feeder-sitl: several simulated dispensers (firmware + plant) on one RS-485 line, a pseudo-terminal.
 // Each unit runs the chip's firmware (board::Firmware: boot from the flash journal, Modbus slave,
 // control tick) over the host implementation of the hardware interface (board/host/hal_host.cpp).
+// --blank starts units from an empty journal (as they leave the factory); --hands is a socket
+// where a test or a demo plays the commissioner's hands (known masses on and off a tray).
 #include <fcntl.h>
 #include <poll.h>
 #include <signal.h>
+#include <sys/socket.h>
 #include <sys/stat.h>
+#include <sys/un.h>
 #include <termios.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <chrono>
 #include <cmath>
@@ -23,6 +28,7 @@
 #include <vector>
 
 #include <CLI/CLI.hpp>
+#include <nlohmann/json.hpp>
 
 #include "feeder/board/host_board.hpp"
 #include "feeder/modbus_rtu.hpp"
@@ -45,7 +51,7 @@ uint32_t now_us() {
 }
 
 // "1,2,5-8" -> {1, 2, 5, 6, 7, 8}; addresses 1..247
-std::vector<int> parse_units(const std::string& text) {
+std::vector<int> parse_units(const std::string& text, const std::string& option = "--units") {
     std::vector<int> out;
     std::stringstream ss(text);
     std::string part;
@@ -56,13 +62,13 @@ std::vector<int> parse_units(const std::string& text) {
             a = std::stoi(part.substr(0, dash));
             b = dash == std::string::npos ? a : std::stoi(part.substr(dash + 1));
         } catch (const std::exception&) {
-            throw std::invalid_argument("--units: \"" + part + "\" is not a unit address or range (e.g. 1,2,5-8)");
+            throw std::invalid_argument(option + ": \"" + part + "\" is not a unit address or range (e.g. 1,2,5-8)");
         }
         if (a < 1 || b > 247 || a > b)
-            throw std::invalid_argument("--units: addresses must be 1..247 (got \"" + part + "\")");
+            throw std::invalid_argument(option + ": addresses must be 1..247 (got \"" + part + "\")");
         for (int u = a; u <= b; ++u) out.push_back(u);
     }
-    if (out.empty()) throw std::invalid_argument("--units: no unit given");
+    if (out.empty()) throw std::invalid_argument(option + ": no unit given");
     return out;
 }
 
@@ -108,6 +114,7 @@ Faults parse_faults(const std::string& text) {
 // One dispenser on the line: its plant and the firmware on its (host) board.
 struct Unit {
     int address = 0;
+    bool blank = false;  // started from an empty flash journal
     std::unique_ptr<Plant> plant;
     std::unique_ptr<HostUnit> fw;
     ActuatorCommand cmd{};  // applied by the plant over the next period
@@ -183,6 +190,133 @@ void tick_unit(Unit& u, uint32_t now) {
     u.cmd = u.fw->tick(s, now);
 }
 
+// ---- the commissioner's hands (--hands): one command per line, one JSON line back
+//   place UNIT MASS_G   a known mass onto the unit's tray (added to what is there)
+//   remove UNIT         every known mass off it
+//   tray UNIT           what the tray holds
+// The line of a client that sends more than kMaxLine bytes without a newline is answered with
+// an error and dropped; a client that goes away is forgotten.
+constexpr size_t kMaxLine = 256;
+constexpr double kMaxCalibrationG = 5000.0;
+
+nlohmann::json tray_state(const Unit& u) {
+    const Truth& t = u.plant->truth();
+    return {{"ok", true},         {"unit", u.address},        {"calibration_g", t.calibration_g},
+            {"feed_g", t.tray_g}, {"releasing", t.releasing}, {"blank", u.blank}};
+}
+
+nlohmann::json hands_error(const std::string& why) { return {{"ok", false}, {"error", why}}; }
+
+nlohmann::json hands_command(const std::string& line, std::vector<std::unique_ptr<Unit>>& units) {
+    std::istringstream in(line);
+    std::string verb, unit_text, mass_text, extra;
+    in >> verb >> unit_text >> mass_text >> extra;
+    const char* usage = "commands: place UNIT MASS_G, remove UNIT, tray UNIT";
+    if (verb.empty()) return hands_error(std::string("empty command; ") + usage);
+    if (verb != "place" && verb != "remove" && verb != "tray")
+        return hands_error("unknown command \"" + verb + "\"; " + usage);
+    const size_t want = verb == "place" ? 2 : 1;
+    const size_t got = (unit_text.empty() ? 0 : 1) + (mass_text.empty() ? 0 : 1) + (extra.empty() ? 0 : 1);
+    if (got != want)
+        return hands_error(verb + " takes " + (want == 2 ? "UNIT MASS_G" : "UNIT") + " (got " + std::to_string(got) +
+                           " arguments)");
+    int address = 0;
+    size_t used = 0;
+    try {
+        address = std::stoi(unit_text, &used);
+    } catch (const std::exception&) {
+        used = 0;
+    }
+    if (used != unit_text.size() || address < 1 || address > 247)
+        return hands_error("UNIT must be a unit address 1..247 (got \"" + unit_text + "\")");
+    Unit* u = nullptr;
+    for (auto& x : units)
+        if (x->address == address) u = x.get();
+    if (u == nullptr) return hands_error("unit " + std::to_string(address) + " is not on this line");
+    if (verb == "place") {
+        double g = 0;
+        try {
+            g = std::stod(mass_text, &used);
+        } catch (const std::exception&) {
+            used = 0;
+        }
+        if (used != mass_text.size() || !(g > 0.0) || g > kMaxCalibrationG)
+            return hands_error("MASS_G must be a mass in grams, 0 < MASS_G <= 5000 (got \"" + mass_text + "\")");
+        u->plant->add_calibration_mass(g);
+    } else if (verb == "remove") {
+        u->plant->remove_calibration_mass();
+    }
+    return tray_state(*u);
+}
+
+struct HandsClient {
+    int fd = -1;
+    std::string pending;
+};
+
+// A listening Unix stream socket at `path` (an old socket file there is replaced), non-blocking.
+int open_hands(const std::string& path) {
+    sockaddr_un a{};
+    if (path.size() >= sizeof a.sun_path) throw std::invalid_argument("--hands: path too long for a Unix socket");
+    struct stat st {};
+    if (lstat(path.c_str(), &st) == 0) {
+        if (!S_ISSOCK(st.st_mode)) throw std::invalid_argument("--hands: " + path + " exists and is not a socket");
+        unlink(path.c_str());
+    }
+    const int fd = socket(AF_UNIX, SOCK_STREAM | SOCK_NONBLOCK | SOCK_CLOEXEC, 0);
+    if (fd < 0) throw std::runtime_error(std::string("--hands: socket: ") + std::strerror(errno));
+    a.sun_family = AF_UNIX;
+    std::memcpy(a.sun_path, path.c_str(), path.size());
+    if (bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0 || listen(fd, 8) != 0) {
+        const std::string why = std::strerror(errno);
+        close(fd);
+        throw std::runtime_error("--hands: cannot listen on " + path + ": " + why);
+    }
+    return fd;
+}
+
+// Everything that is there now, without blocking: new clients, their lines, their answers.
+void serve_hands(int listen_fd, std::vector<HandsClient>& clients, std::vector<std::unique_ptr<Unit>>& units) {
+    for (;;) {
+        const int c = accept4(listen_fd, nullptr, nullptr, SOCK_NONBLOCK | SOCK_CLOEXEC);
+        if (c < 0) break;
+        clients.push_back({c, {}});
+    }
+    for (auto& cl : clients) {
+        char buf[512];
+        for (;;) {
+            const ssize_t n = read(cl.fd, buf, sizeof buf);
+            if (n == 0 || (n < 0 && errno != EAGAIN && errno != EWOULDBLOCK && errno != EINTR)) {
+                close(cl.fd);
+                cl.fd = -1;
+                break;
+            }
+            if (n < 0) break;
+            cl.pending.append(buf, static_cast<size_t>(n));
+        }
+        if (cl.fd < 0) continue;
+        std::string out;
+        for (size_t nl; (nl = cl.pending.find('\n')) != std::string::npos;) {
+            std::string line = cl.pending.substr(0, nl);
+            cl.pending.erase(0, nl + 1);
+            if (!line.empty() && line.back() == '\r') line.pop_back();
+            out += hands_command(line, units).dump() + "\n";
+        }
+        if (cl.pending.size() > kMaxLine) {
+            out += hands_error("line longer than 256 bytes").dump() + "\n";
+            cl.pending.clear();
+        }
+        // replies are short; a client that does not read them loses them rather than stalling the line
+        // MSG_NOSIGNAL: a client gone between its line and our answer must not SIGPIPE the line
+        if (!out.empty() && send(cl.fd, out.data(), out.size(), MSG_NOSIGNAL) < 0 && errno != EAGAIN) {
+            close(cl.fd);
+            cl.fd = -1;
+        }
+    }
+    clients.erase(std::remove_if(clients.begin(), clients.end(), [](const HandsClient& c) { return c.fd < 0; }),
+                  clients.end());
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -192,7 +326,7 @@ int main(int argc, char** argv) {
     uint32_t baud = 115200;
     double duration_s = 0;
     int speed = 1;
-    std::string truth_path;
+    std::string truth_path, blank_text, hands_path;
     app.add_option("--bus", bus, "path of the line: a link to the pseudo-terminal is made there")->required();
     app.add_option("--units", units_text, "unit addresses, e.g. 1,2,3 or 1-8");
     app.add_option("--scenario", scenario_path, "scenario JSON of the plant")->required();
@@ -206,14 +340,28 @@ int main(int argc, char** argv) {
         ->check(CLI::Range(1, 1000));
     app.add_option("--truth", truth_path, "append one JSON line per finished dose: the plant's ground truth of it");
     app.add_option("--duration", duration_s, "stop after this many seconds (0 = until Ctrl-C)");
+    app.add_option("--blank", blank_text,
+                   "units (of --units) that start as they leave the factory: an empty flash journal, no configuration; "
+                   "they answer on their own address (set by switches), mode not_configured");
+    app.add_option(
+        "--hands", hands_path,
+        "Unix stream socket for the commissioner's hands, one command a line: place UNIT MASS_G, remove UNIT, "
+        "tray UNIT; one JSON line answers each");
     CLI11_PARSE(app, argc, argv);
 
     Scenario sc;
     std::vector<int> addrs;
+    std::set<int> blank;
     Faults faults;
     try {
         sc = load_scenario(scenario_path);
         addrs = parse_units(units_text);
+        if (!blank_text.empty())
+            for (int a : parse_units(blank_text, "--blank")) {
+                if (std::find(addrs.begin(), addrs.end(), a) == addrs.end())
+                    throw std::invalid_argument("--blank: unit " + std::to_string(a) + " is not in --units");
+                blank.insert(a);
+            }
         faults = parse_faults(faults_text);
     } catch (const ScenarioError& e) {
         std::cerr << "feeder-sitl: bad scenario: " << e.what() << "\n";
@@ -251,19 +399,40 @@ int main(int argc, char** argv) {
         return 2;
     }
 
-    std::cerr << "feeder-sitl: commissioning the simulated dispensers on " << sc.name << "...\n";
-    CommissionOptions co;
-    co.seed = seed;
-    const AppConfig cfg = commission(sc, Pipeline::kBest, co, nullptr);
+    int hands_fd = -1;
+    if (!hands_path.empty()) {
+        try {
+            hands_fd = open_hands(hands_path);
+        } catch (const std::exception& e) {
+            std::cerr << "feeder-sitl: " << e.what() << "\n";
+            return 2;
+        }
+    }
+
+    AppConfig cfg{};
+    if (blank.size() < addrs.size()) {  // commissioning takes a while: only when a unit needs it
+        std::cerr << "feeder-sitl: commissioning the simulated dispensers on " << sc.name << "...\n";
+        CommissionOptions co;
+        co.seed = seed;
+        cfg = commission(sc, Pipeline::kBest, co, nullptr);
+    }
     std::vector<std::unique_ptr<Unit>> line;
     for (int a : addrs) {
         auto u = std::make_unique<Unit>();
         u->address = a;
+        u->blank = blank.count(a) != 0;
         PlantOptions po;
         po.seed = seed * 1000 + static_cast<uint64_t>(a);
         u->plant = std::make_unique<Plant>(sc, po);
+        const uint32_t uid = 0x5100u + static_cast<uint32_t>(a);
+        if (u->blank) {
+            // factory state: nothing in the journal; the switches give it its address on the line
+            u->fw = std::make_unique<HostUnit>(uid, HostUnit::Blank{static_cast<uint8_t>(a)}, baud);
+            line.push_back(std::move(u));
+            continue;
+        }
         // the factory's flash: the commissioned configuration at this address
-        u->fw = std::make_unique<HostUnit>(0x5100u + static_cast<uint32_t>(a), cfg, static_cast<uint8_t>(a), baud);
+        u->fw = std::make_unique<HostUnit>(uid, cfg, static_cast<uint8_t>(a), baud);
         if (!u->fw->firmware().configured()) {
             std::cerr << "feeder-sitl: unit " << a << " did not boot configured from its flash journal\n";
             return 1;
@@ -282,7 +451,9 @@ int main(int argc, char** argv) {
         return 1;
     }
     std::cerr << "feeder-sitl: units " << units_text << " on " << bus << " (" << pts << "), " << baud
-              << " baud, scenario " << sc.name << "\n";
+              << " baud, scenario " << sc.name << (blank.empty() ? "" : ", blank " + blank_text)
+              << (hands_path.empty() ? "" : ", hands on " + hands_path) << "\n";
+    std::vector<HandsClient> hands;
 
     signal(SIGINT, on_signal);
     signal(SIGTERM, on_signal);
@@ -318,7 +489,10 @@ int main(int argc, char** argv) {
         }
         pollfd pfd{master, POLLIN, 0};
         const int wait_ms = 1;  // the RTU frame end (t3.5) is under 2 ms at 115200 baud
-        if (poll(&pfd, 1, wait_ms) > 0 && (pfd.revents & POLLIN)) {
+        // the hands never wait: they are looked at once per pass, after the line's poll
+        const bool line_ready = poll(&pfd, 1, wait_ms) > 0 && (pfd.revents & POLLIN);
+        if (hands_fd >= 0) serve_hands(hands_fd, hands, line);
+        if (line_ready) {
             ssize_t n = read(master, buf, sizeof buf);
             now = now_us();
             // request-side faults: a pty read is one frame from the master
@@ -366,6 +540,11 @@ int main(int argc, char** argv) {
     unlink(bus.c_str());
     close(keep);
     close(master);
+    for (auto& c : hands) close(c.fd);
+    if (hands_fd >= 0) {
+        close(hands_fd);
+        unlink(hands_path.c_str());
+    }
     if (truth_out != nullptr) std::fclose(truth_out);
     std::cerr << "feeder-sitl: stopped; faults: " << resets << " resets, requests " << req_corrupted << " corrupted "
               << req_dropped << " dropped, replies " << rep_corrupted << " corrupted " << rep_dropped << " dropped\n";

@@ -168,7 +168,7 @@ void Plant::physics_step(const ActuatorCommand& cmd_in, double t_tick_end) {
         truth_.in_flight_g -= m;
         if (truth_.releasing) {
             truth_.pond_g += m;
-        } else if (truth_.tray_g + m > fd.tray_capacity_g) {
+        } else if (truth_.tray_g + truth_.calibration_g + m > fd.tray_capacity_g) {
             truth_.spilled_g += m;
         } else {
             truth_.tray_g += m;
@@ -181,9 +181,10 @@ void Plant::physics_step(const ActuatorCommand& cmd_in, double t_tick_end) {
     const Kinematics k(ms, g);
     const double R = s_.platform.pivot_to_scale_m;
     const Vec3 f_cell = k.specific_force({0, 0, R});
-    const double load_kg = (sc.tare_mass_g + truth_.tray_g) * 1e-3;
-    const double coupling = sc.transverse_coupling * (1.0 + sc.transverse_light_load_gain *
-                                                                std::exp(-truth_.tray_g / sc.transverse_mass_decay_g));
+    const double on_tray_g = truth_.tray_g + truth_.calibration_g;  // the cell cannot tell feed from a weight
+    const double load_kg = (sc.tare_mass_g + on_tray_g) * 1e-3;
+    const double coupling = sc.transverse_coupling *
+                            (1.0 + sc.transverse_light_load_gain * std::exp(-on_tray_g / sc.transverse_mass_decay_g));
     const double axial_n = load_kg * f_cell.z + impulse_n_s / dt_ * k.cth * k.cph;
     const double across_n = load_kg * (f_cell.x + f_cell.y);
     const double force_n = axial_n + coupling * across_n;

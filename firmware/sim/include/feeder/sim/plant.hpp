@@ -26,8 +26,9 @@ struct PlantOptions {
 // Ground truth, for scoring only: the firmware never sees it.
 struct Truth {
     double t_s = 0;
-    double tray_g = 0;       // feed resting on the tray
-    double in_flight_g = 0;  // left the belt, not landed yet
+    double tray_g = 0;         // feed resting on the tray
+    double calibration_g = 0;  // known masses placed on it by hand (not feed: a release keeps them)
+    double in_flight_g = 0;    // left the belt, not landed yet
     double hopper_g = 0;
     double pond_g = 0;      // released into the pond (and pellets that fell past a tipped tray)
     double spilled_g = 0;   // overflowed a full tray
@@ -51,6 +52,10 @@ public:
     // Hand actions on the rig (calibration weights, the step test). Mass placed on the tray.
     void place_mass(double g) { truth_.tray_g = std::max(0.0, truth_.tray_g + g); }
     void set_tray(double g) { truth_.tray_g = std::max(0.0, g); }
+    // The commissioner's known masses: on the tray with the feed, weighed with it, never
+    // released into the pond (held there, as a calibration weight is), taken off whole.
+    void add_calibration_mass(double g) { truth_.calibration_g = std::max(0.0, truth_.calibration_g + g); }
+    void remove_calibration_mass() { truth_.calibration_g = 0.0; }
     void set_hopper(double g) { truth_.hopper_g = std::max(0.0, g); }
     // Brownout: the dispenser's MCU is unpowered; each power-up edge counts a reset.
     bool mcu_powered() const { return truth_.mcu_powered; }

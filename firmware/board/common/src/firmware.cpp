@@ -9,6 +9,7 @@
 namespace feeder::hal {
 __attribute__((weak)) void booted(bool, uint8_t) {}
 __attribute__((weak)) void report(const TickReport&) {}
+__attribute__((weak)) uint8_t address_switches() { return 0; }
 }  // namespace feeder::hal
 
 namespace feeder::board {
@@ -54,7 +55,9 @@ void Firmware::boot(hal::ResetCause /*cause*/, const FirmwareVersion& v, uint32_
     }
 
     UnitIdentity id;
-    id.unit_id = 247;  // the Modbus default address until a configuration says otherwise
+    // the Modbus default address (or the switches') until a configuration says otherwise
+    const uint8_t switches = hal::address_switches();
+    id.unit_id = switches >= 1 && switches <= 247 ? switches : 247;
     id.serial = hal::unique_id();
     id.fw_major = v.major;
     id.fw_minor = v.minor;
@@ -71,6 +74,15 @@ void Firmware::boot(hal::ResetCause /*cause*/, const FirmwareVersion& v, uint32_
             bank->adopt_active(rec.words, rec.generation);
     }
     bank->attach_config_store(&config_store_);
+    // What the dose cycle learned under this very configuration, over its configured values
+    if (mount_ == FlashJournal::Status::kOk && app_.ok()) {
+        LearnedRecord l;
+        if (journal_.read(RecordType::kLearned, &l, sizeof l) == static_cast<int32_t>(sizeof l) &&
+            l.schema_hash == proto::kSchemaHash && l.generation == bank->config_generation()) {
+            app_.restore_learned(l.after_s, l.after_n, l.after_var_s2);
+            learned_ = l;
+        }
+    }
     // After the configuration: a dose the power cut left running is closed with the estimator
     // of the configuration it ran under.
     app_.boot();
@@ -96,11 +108,31 @@ void Firmware::pump_bus() {
     }
 }
 
+void Firmware::keep_learned() {
+    const DoseCycle& d = app_.dose();
+    // nothing learned: the configured values are what a boot starts from anyway
+    if (!app_.ok() || d.after_n() == 0 || mount_ != FlashJournal::Status::kOk) return;
+    LearnedRecord l;
+    l.schema_hash = proto::kSchemaHash;
+    l.generation = bank().config_generation();
+    l.after_s = d.after_s();
+    l.after_var_s2 = d.after_var_s2();
+    l.after_n = d.after_n();
+    if (l.generation == learned_.generation && l.after_n == learned_.after_n && l.after_s == learned_.after_s &&
+        l.after_var_s2 == learned_.after_var_s2)
+        return;
+    // a failed write is tried again at the next tick; the dose journal's own store reports flash faults
+    if (journal_.write(RecordType::kLearned, &l, sizeof l) == FlashJournal::Status::kOk) learned_ = l;
+}
+
 void Firmware::control_tick() {
     const SensorSample s = hal::read_sensors();
     const uint32_t c0 = hal::cycles();
     const ActuatorCommand cmd = app_.tick(s);
     bank().tick();
+    // only when idle: the values change when a dose's cut is verified, the write then waits for
+    // its end (a page erase must not fall in the middle of a fill)
+    if (!app_.busy()) keep_learned();
     const uint32_t cost = hal::cycles() - c0;
     hal::drive(cmd);
     hal::watchdog_kick();

@@ -27,8 +27,8 @@ static_assert(sizeof(ConfigRecord) == 8 + 2 * DispenserRegisters::kConfigWords, 
 // under: a record whose generation is not the active configuration's is ignored at boot, so a
 // commit that gave after_s anew (DispenserRegisters::apply) starts from the configured value
 // after a reset too; a commit that kept the learned value re-writes the record under its own
-// generation. Written only when a value changed (one 30 B record per dose at most: the 16 KB
-// journal then wears a page per ~30 doses, each page rated for 10,000 erases).
+// generation. Written only when a value changed, after the dose ended: one 30 B record per dose
+// at most, beside the dose journal's two or three 530 B saves of the same dose (some 5 % more wear).
 struct LearnedRecord {
     uint32_t schema_hash = 0;
     uint32_t generation = 0;

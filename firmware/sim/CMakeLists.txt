@@ -5,7 +5,7 @@ file(GLOB FEEDER_SIM_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*
 list(FILTER FEEDER_SIM_SOURCES EXCLUDE REGEX ".*/main_.*\\.cpp$")
 add_library(feeder_sim STATIC ${FEEDER_SIM_SOURCES})
 target_include_directories(feeder_sim PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
-target_link_libraries(feeder_sim PUBLIC feeder_core feeder_calib feeder_commission nlohmann_json::nlohmann_json)
+target_link_libraries(feeder_sim PUBLIC feeder_core feeder_calib feeder_commission feeder_board_host nlohmann_json::nlohmann_json)
 
 add_executable(feeder-sim ${CMAKE_CURRENT_SOURCE_DIR}/src/main_feeder_sim.cpp)
 target_link_libraries(feeder-sim PRIVATE feeder_sim CLI11::CLI11)

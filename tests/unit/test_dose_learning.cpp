@@ -422,7 +422,7 @@ TEST(NoFlow, NoFalseBridgeUnderRandomSeaNoise) {
     const sim::Scenario s = sim::load_scenario(std::string(FEEDER_SCENARIO_DIR) + "/random-sea.json");
     sim::CommissionOptions o;
     o.seed = 3;
-    const AppConfig cfg = sim::commission(s, Pipeline::kBest, o, nullptr);
+    const AppConfig cfg = sim::commission_by_harness(s, Pipeline::kBest, o, nullptr);
     for (int r = 0; r < 3; ++r) {
         sim::SimDispenser d(s, sim::PlantOptions{static_cast<uint64_t>(71 + r)}, cfg);
         for (int i = 0; i < 100; ++i) d.tick();

@@ -438,8 +438,8 @@ std::vector<BlockCodec> all_codecs() {
             FEEDER_BLOCK(dose_result),       FEEDER_BLOCK(unit_control),       FEEDER_BLOCK(journal_select),
             FEEDER_BLOCK(journal_status),    FEEDER_BLOCK(journal_entry),      FEEDER_BLOCK(sample_control),
             FEEDER_BLOCK(sample_select),     FEEDER_BLOCK(sample_status),      FEEDER_BLOCK(sample_batch),
-            FEEDER_BLOCK(ident_profile),     FEEDER_BLOCK(ident_status),       FEEDER_BLOCK(broadcast_stop),
-            FEEDER_BLOCK(broadcast_time)};
+            FEEDER_BLOCK(ident_profile),     FEEDER_BLOCK(ident_status),       FEEDER_BLOCK(learned),
+            FEEDER_BLOCK(broadcast_stop),    FEEDER_BLOCK(broadcast_time)};
 }
 #undef FEEDER_BLOCK
 

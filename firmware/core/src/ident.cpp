@@ -103,17 +103,18 @@ float IdentProfile::step(const MassEstimate& e, uint32_t enc, FaultCode guard) {
             }
             case IdentPhase::kRamp: {
                 // the belt has come to rest after the last pulse (its off time); raise the duty
-                // one step per hold until the encoder moves: the step before is the dead zone
+                // one step per hold until the encoder moves: the step before is the dead zone.
+                // Moved means kMoveCounts within the step: a shaft at rest may still flip one
+                // edge (a quadrature edge on the threshold, the last of the coast)
                 if (p_.ramp_step_cp == 0) {
                     end(IdentState::kDone, FaultCode::kNone);
                     return 0.0f;
                 }
-                if (ramp_cp_ > 0 && enc != ramp_enc_) {
+                if (ramp_cp_ > 0 && enc - ramp_enc_ >= kMoveCounts) {
                     moved_cp_ = ramp_cp_;
                     end(IdentState::kDone, FaultCode::kNone);
                     return 0.0f;
                 }
-                ramp_enc_ = enc;
                 if (ramp_cp_ == 0 || phase_ticks_ > ds_ticks(p_.ramp_hold_ds)) {
                     const uint32_t next = static_cast<uint32_t>(ramp_cp_) + p_.ramp_step_cp;
                     if (next > p_.ramp_max_cp) {
@@ -121,6 +122,7 @@ float IdentProfile::step(const MassEstimate& e, uint32_t enc, FaultCode guard) {
                         return 0.0f;
                     }
                     ramp_cp_ = static_cast<uint16_t>(next);
+                    ramp_enc_ = enc;  // each step counts from its own start
                     phase_ticks_ = 1;
                 }
                 duty_ = static_cast<float>(ramp_cp_) * 1e-4f;

@@ -266,6 +266,15 @@ void DispenserRegisters::fill(uint8_t block, uint16_t* w) const {
                   static_cast<uint32_t>(sat(id.start_mass_g() * 1000.0f, -1.0e6f, 5.0e7f)));
             break;
         }
+        case p::kBlockLearned: {
+            const DoseCycle& d = app_.dose();
+            const uint16_t o = b.first;
+            put32(w, p::kRegLrnAfterS - o, p::f32_to_bits(d.after_s()));
+            put32(w, p::kRegLrnAfterVarS2 - o, p::f32_to_bits(d.after_var_s2()));
+            w[p::kRegLrnAfterN - o] = d.after_n();
+            put32(w, p::kRegLrnGeneration - o, cfg_generation_);
+            break;
+        }
         // the rest is write-only blocks
         default: break;
     }

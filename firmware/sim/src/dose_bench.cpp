@@ -99,11 +99,12 @@ Identification identify(const Scenario& scen, uint64_t seed, const EstimatorConf
         for (int step = 1; step <= 100; ++step) {
             ActuatorCommand c;
             c.motor_duty = 0.01f * step;
+            const size_t first = enc.size();
             for (int k = 0; k < hold; ++k) {
                 duty.push_back(0.01 * step);
                 enc.push_back(static_cast<double>(p.tick(c).encoder_counts));
             }
-            if (enc.back() != enc.front()) break;
+            if (enc.back() - enc[first] >= IdentProfile::kMoveCounts) break;
         }
         id.deadzone_duty = commission::deadzone_from_ramp(duty, enc);
     }

@@ -8,6 +8,7 @@
 
 #include "feeder/calib/fuzzy_train.hpp"
 #include "feeder/sim/calibration_io.hpp"
+#include "feeder/sim/commission_bench.hpp"
 #include "feeder/sim/dose_bench.hpp"
 #include "feeder/sim/harness.hpp"
 #include "feeder/sim/scenario.hpp"
@@ -102,6 +103,15 @@ int main(int argc, char** argv) {
     t4->add_option("--markdown", markdown, "Table 4 in Markdown");
     t4->add_option("--plot", plot_png, "PNG of 100 g dose responses (gnuplot)");
 
+    int commission_doses = 10;
+    auto* bc = bench->add_subcommand(
+        "commission", "A blank unit commissioned over its registers by the gateway's procedure, against the harness");
+    bc->add_option("--scenario", scenario_path, "scenario JSON")->required();
+    bc->add_option("--seed", seed, "random seed (plant and commissioning)");
+    bc->add_option("--doses", commission_doses, "evaluation doses after commissioning (25 g and 100 g)")
+        ->check(CLI::Range(2, 100));
+    bc->add_option("--json", json_path, "output JSON (default: stdout)");
+
     auto* ident = app.add_subcommand("identify",
                                      "The step test (full duty, no motion): K and T of K/(s(Ts+1)), P gain, dead zone");
     ident->add_option("--scenario", scenario_path, "scenario JSON")->required();
@@ -168,6 +178,12 @@ int main(int argc, char** argv) {
             write_trace_csv(trace_path, rows);
             return 0;
         }
+        if (bc->parsed()) {
+            CommissionBenchOptions o;
+            o.seed = seed;
+            o.doses = commission_doses;
+            return emit(json_path, bench_commission(sc, o));
+        }
         if (t4->parsed()) {
             Table4Options o;
             o.seed = seed;
@@ -191,7 +207,8 @@ int main(int argc, char** argv) {
             CommissionOptions co;
             co.seed = seed;
             nlohmann::json rep;
-            const AppConfig cfg = commission_by_harness(sc, pipeline == "paper" ? Pipeline::kPaper : Pipeline::kBest, co, &rep);
+            const AppConfig cfg =
+                commission_by_harness(sc, pipeline == "paper" ? Pipeline::kPaper : Pipeline::kBest, co, &rep);
             nlohmann::json j;
             j["schema"] = "feeder-fuzzy/1";
             j["scenario"] = sc.name;

@@ -72,7 +72,7 @@ Param one_of(const char* name, std::vector<std::string> v) { return Param{name, 
 std::vector<Route> make_table() {
     const auto dose_status = one_of("status", {"pending", "sent", "running", "delivered", "aborted", "failed", "lost"});
     const auto meal_status = one_of("status", {"pending", "running", "done", "held", "skipped", "missed"});
-    const auto job_state = one_of("status", {"created", "recording", "fitted", "applied", "failed"});
+    const auto job_state = one_of("status", {"running", "waiting", "done", "failed", "aborted", "rolled_back"});
     const auto obs_kind =
         one_of("kind", {"tray_leftover_pct", "shrimp_count", "activity_index", "do_mg_l", "temperature_c"});
     const Body none = Body::kNone, optional = Body::kOptional, required = Body::kRequired;
@@ -273,34 +273,40 @@ std::vector<Route> make_table() {
          {when("from"), when("to"), limit, cursor},
          none,
          [](Ctx& c) { return page(c, c.service.list_audit(c.list)); }},
-        // ---- calibration
+        // ---- commissioning
         {"GET",
-         v1 + "/calibration-jobs",
+         v1 + "/commissioning-jobs",
          P::kRead,
          {text("dispenser"), job_state, limit, cursor},
          none,
-         [](Ctx& c) { return page(c, c.service.list_calibration_jobs(c.list)); }},
+         [](Ctx& c) { return page(c, c.service.list_commissioning_jobs(c.list)); }},
         {"POST",
-         v1 + "/calibration-jobs",
+         v1 + "/commissioning-jobs",
          P::kOperate,
          {},
          required,
          [v1](Ctx& c) {
-             json j = c.service.create_calibration_job(c.body, c.who);
-             return created(j, id_location(v1 + "/calibration-jobs", j));
+             json j = c.service.create_commissioning_job(c.body, c.who);
+             return created(j, id_location(v1 + "/commissioning-jobs", j));
          }},
         {"GET",
-         v1 + "/calibration-jobs/{id}",
+         v1 + "/commissioning-jobs/{id}",
          P::kRead,
          {},
          none,
-         [](Ctx& c) { return ok(c.service.get_calibration_job(id_param<std::int64_t>(c, "id"))); }},
+         [](Ctx& c) { return ok(c.service.get_commissioning_job(id_param<std::int64_t>(c, "id"))); }},
+        {"GET",
+         v1 + "/commissioning-jobs/{id}/report",
+         P::kRead,
+         {},
+         none,
+         [](Ctx& c) { return ok(c.service.commissioning_report(id_param<std::int64_t>(c, "id"))); }},
         {"POST",
-         v1 + "/calibration-jobs/{id}/actions",
+         v1 + "/commissioning-jobs/{id}/actions",
          P::kOperate,
          {},
          required,
-         [](Ctx& c) { return ok(c.service.calibration_action(id_param<std::int64_t>(c, "id"), c.body, c.who)); }},
+         [](Ctx& c) { return ok(c.service.commissioning_action(id_param<std::int64_t>(c, "id"), c.body, c.who)); }},
         // ---- reports and export
         {"GET",
          v1 + "/reports/feed",

@@ -6,6 +6,7 @@
 #include <numeric>
 #include <stdexcept>
 
+#include "feeder/ident.hpp"
 #include "feeder/mass_model.hpp"
 
 namespace feeder::commission {
@@ -267,13 +268,19 @@ void fit_step(const std::vector<double>& t, const std::vector<double>& m, const 
 
 double deadzone_from_ramp(const std::vector<double>& duty, const std::vector<double>& enc) {
     if (duty.size() != enc.size()) throw std::invalid_argument("deadzone_from_ramp: mismatched samples");
-    for (size_t i = 1; i < enc.size(); ++i)
-        if (enc[i] != enc[0]) {
-            // the duty that moved it is one ramp step above the answer: the last duty that did not
-            size_t j = i;
-            while (j > 0 && duty[j - 1] == duty[i]) --j;
-            return j > 0 ? duty[j - 1] : 0.0;
-        }
+    // the firmware's rule (IdentProfile::kMoveCounts): a duty step moved the belt when the
+    // encoder gained that many counts from the step's first sample to the next step's first
+    // (the last step: to its last sample); the answer is the duty of the step before
+    double prev_duty = 0.0;
+    size_t start = 0;
+    for (size_t i = 1; i <= enc.size(); ++i) {
+        if (i < enc.size() && duty[i] == duty[start]) continue;
+        const double gained = (i < enc.size() ? enc[i] : enc[i - 1]) - enc[start];
+        if (duty[start] > 0 && gained >= IdentProfile::kMoveCounts) return prev_duty;
+        if (i == enc.size()) break;
+        prev_duty = duty[start];
+        start = i;
+    }
     return 1.0;
 }
 

@@ -31,11 +31,35 @@ GatewayCore::GatewayCore(CoreOptions options)
                   DoseDispatcher::Options{options_.dose_answer_timeout_ms, options_.resend_max_age_ms}),
       scheduler_(std::make_unique<MealScheduler>(
           *store_, options_.clock, *editor_, units_, dispatcher_,
-          MealScheduler::Options{options_.resend_max_age_ms, options_.first_start_lookback_ms})) {}
+          MealScheduler::Options{options_.resend_max_age_ms, options_.first_start_lookback_ms})) {
+    CommissioningHooks h;
+    h.registers = [this](const std::string& bus, int unit) -> std::unique_ptr<commission::Registers> {
+        bus::RegisterPort* port = link_ != nullptr ? link_->registers() : nullptr;
+        if (port == nullptr) throw commission::LinkError("no register tunnel to the bridges");
+        return tunnel_registers(*port, bus, unit);
+    };
+    h.dose = [this](const std::string& dispenser, double target_g, ControllerKind k, double timeout_s,
+                    const std::function<void()>& meanwhile, const std::string& by) {
+        return commissioning_dose(dispenser, target_g, k, timeout_s, meanwhile, by);
+    };
+    h.event = [this](const std::string& dispenser, bool warning, const std::string& text) {
+        Outbox out;
+        raise_event(*store_, options_.clock.now_ms(), warning ? store::Severity::kWarning : store::Severity::kInfo,
+                    "commissioning", text, std::nullopt,
+                    dispenser.empty() ? std::nullopt : std::optional<std::string>(dispenser), std::nullopt, out);
+        emit(out);
+    };
+    commissioning_ = std::make_unique<Commissioning>(*store_, options_.clock, std::move(h));
+    scheduler_->set_out_of_service([this](const std::string& d) { return commissioning_->busy(d); });
+}
 
-GatewayCore::~GatewayCore() = default;
+// The commissioning jobs first: their threads dose and read the units through the others.
+GatewayCore::~GatewayCore() { commissioning_.reset(); }
 
-void GatewayCore::set_link(DoseLink* link) { dispatcher_.set_link(link); }
+void GatewayCore::set_link(DoseLink* link) {
+    link_ = link;
+    dispatcher_.set_link(link);
+}
 
 void GatewayCore::set_stream(StreamFn fn) { stream_.set(std::move(fn)); }
 
@@ -43,6 +67,7 @@ void GatewayCore::start() {
     Outbox out;
     // doses an earlier run left unfinished first, then the meals they belong to
     dispatcher_.reconcile();
+    commissioning_->start();  // jobs a killed gateway left: ended, their units made safe
     scheduler_->start(out);
     emit(out);
 }

@@ -1,4 +1,4 @@
-// GatewayCore's API for operations: events, audit, calibration jobs, reports, users, health, metrics, stream snapshot.
+// GatewayCore's API for operations: events, audit, commissioning jobs, reports, users, health, metrics, stream snapshot.
 #include <algorithm>
 #include <sstream>
 
@@ -67,68 +67,37 @@ void GatewayCore::audit(const api::Principal& who, const std::string& method, co
     }
 }
 
-// ---- calibration ------------------------------------------------------------------------------------
-// The jobs are kept in the store's kv; the recording step needs the unit's sample recorder, which
-// the firmware does not have yet (capacity 0), so a job cannot get past "created" on real units.
-// Bodies (CalibrationJobRequest, CalibrationAction) are openapi.json's rules.
+// ---- commissioning --------------------------------------------------------------------------------
+// The jobs are the Commissioning component's; bodies (CommissioningJobRequest, CommissioningAction)
+// are openapi.json's rules.
 
-json GatewayCore::list_calibration_jobs(const api::ListQuery&) const {
-    json items = json::array();
-    if (auto kv = store_->get_kv("calibration_jobs")) items = json::parse(kv->value_json);
-    std::reverse(items.begin(), items.end());
-    return {{"items", items}, {"next_cursor", nullptr}};
-}
-
-json GatewayCore::get_calibration_job(std::int64_t id) const {
-    if (auto kv = store_->get_kv("calibration_jobs"))
-        for (const auto& j : json::parse(kv->value_json))
-            if (j.value("id", 0) == id) return j;
-    throw ApiError::not_found("no calibration job " + std::to_string(id));
-}
-
-json GatewayCore::create_calibration_job(const json& body, const api::Principal& who) {
-    const std::string id = body.at("dispenser").get<std::string>();
-    if (!editor_->farm()->find_dispenser(id)) throw ApiError::bad_request("/dispenser", "no dispenser '" + id + "'");
-    json steps = json::array();
-    for (const auto& m : body.at("masses_g")) steps.push_back({{"mass_g", m.get<double>()}, {"state", "waiting"}});
-    // the list is read, extended and written whole: two creations cannot take the same id
-    std::lock_guard<std::mutex> lock(calibration_mu_);
-    json jobs = json::array();
-    if (auto kv = store_->get_kv("calibration_jobs")) jobs = json::parse(kv->value_json);
-    const std::int64_t next = jobs.empty() ? 1 : jobs.back().value("id", 0) + 1;
-    json job = {{"id", next},
-                {"dispenser", id},
-                {"state", "created"},
-                {"steps", steps},
-                {"fit", nullptr},
-                {"created_at", format_utc(options_.clock.now_ms())},
-                {"by", who.user},
-                {"note", "the unit firmware has no sample recorder yet: recording cannot start on this version"}};
-    jobs.push_back(job);
-    store_->put_kv("calibration_jobs", jobs.dump(), options_.clock.now_ms());
-    return job;
-}
-
-json GatewayCore::calibration_action(std::int64_t id, const json& body, const api::Principal&) {
-    const std::string action = body.at("action").get<std::string>();
-    std::lock_guard<std::mutex> lock(calibration_mu_);
-    json jobs = json::array();
-    if (auto kv = store_->get_kv("calibration_jobs")) jobs = json::parse(kv->value_json);
-    for (auto& j : jobs) {
-        if (j.value("id", 0) != id) continue;
-        const std::string st = j.value("state", "");
-        if (st == "applied" || st == "failed" || st == "cancelled")
-            throw ApiError::conflict("calibration job " + std::to_string(id) + " is " + st);
-        if (action != "cancel")
-            throw ApiError(501, "Not implemented",
-                           "calibration job " + std::to_string(id) + ": '" + action +
-                               "' needs the unit's sample recorder, which this firmware does not have (capacity 0); "
-                               "calibrate with feeder-sim calibrate on a recorded run for now");
-        j["state"] = "cancelled";
-        store_->put_kv("calibration_jobs", jobs.dump(), options_.clock.now_ms());
-        return j;
+json GatewayCore::list_commissioning_jobs(const api::ListQuery& q) const {
+    json page = commissioning_->list(q.dispenser);
+    if (q.status) {
+        json kept = json::array();
+        for (auto& j : page["items"])
+            if (j.value("state", "") == *q.status) kept.push_back(std::move(j));
+        page["items"] = std::move(kept);
     }
-    throw ApiError::not_found("no calibration job " + std::to_string(id));
+    return page;
+}
+
+json GatewayCore::get_commissioning_job(std::int64_t id) const { return commissioning_->get(id); }
+
+json GatewayCore::commissioning_report(std::int64_t id) const { return commissioning_->report(id); }
+
+json GatewayCore::create_commissioning_job(const json& body, const api::Principal& who) {
+    const auto farm = editor_->farm();
+    const std::string id = body.at("dispenser").get<std::string>();
+    if (!farm->find_dispenser(id))
+        throw ApiError::bad_request("/dispenser", "no dispenser '" + id + "' (see GET /api/v1/dispensers)");
+    if (link_ == nullptr || link_->registers() == nullptr)
+        throw ApiError::unavailable("this gateway has no link to the bridges' register tunnel: commissioning needs it");
+    return commissioning_->create(body, *farm, who.user);
+}
+
+json GatewayCore::commissioning_action(std::int64_t id, const json& body, const api::Principal& who) {
+    return commissioning_->action(id, body, who.user);
 }
 
 // ---- reports ----------------------------------------------------------------------------------------

@@ -1,4 +1,7 @@
 // GatewayCore's API for feeding: plans, meals, doses, stop-all, observations (bodies validated by openapi.json).
+#include <chrono>
+#include <thread>
+
 #include <spdlog/spdlog.h>
 
 #include "api_support.hpp"
@@ -144,6 +147,53 @@ json GatewayCore::create_manual_dose(const json& body, const api::Principal& who
     });
     emit(out);
     return result;
+}
+
+commission::DoseOutcomeOnLink GatewayCore::commissioning_dose(const std::string& dispenser, double target_g,
+                                                              ControllerKind k, double timeout_s,
+                                                              const std::function<void()>& meanwhile,
+                                                              const std::string& by) {
+    Outbox out;
+    commission::DoseOutcomeOnLink r;
+    // Under the run lock, as a manual dose: the dispenser's meals leave it alone meanwhile (it is
+    // out of service while its commissioning runs), but its doses are ordinary history records.
+    const store::DoseRecord rec = scheduler_->exclusive([&] {
+        const auto s = editor_->snapshot();
+        const farm::Dispenser* d = s.farm->find_dispenser(dispenser);
+        if (!d) throw std::runtime_error("dispenser '" + dispenser + "' is no longer in the farm");
+        store::NewDose nd;
+        nd.pond = d->pond;
+        nd.zone = d->zone;
+        nd.dispenser = dispenser;
+        nd.bus = d->bus;
+        nd.unit_id = d->unit_id;
+        nd.target_g = target_g;
+        nd.controller = k == ControllerKind::kP ? "p" : k == ControllerKind::kStr ? "str" : "fuzzy";
+        nd.requested_by = by;
+        nd.created_at_ms = options_.clock.now_ms();
+        nd.local_day = s.calendar->local_date(nd.created_at_ms);
+        return guard_store([&] { return dispatcher_.create_manual(nd, out); });
+    });
+    emit(out);
+    const auto t0 = std::chrono::steady_clock::now();
+    for (;;) {
+        const auto d = store_->get_dose(rec.id);
+        if (d && store::is_final(d->status)) {
+            r.outcome = store::to_string(d->status);
+            r.delivered = d->status == store::DoseStatus::kDelivered;
+            r.reported_g = d->delivered_g.value_or(0.0);
+            r.reason = d->fault;
+            return r;
+        }
+        if (std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() > timeout_s) {
+            r.outcome = "timeout";
+            r.reason = "dose " + std::to_string(rec.id) + " had no result after " +
+                       std::to_string(static_cast<int>(timeout_s)) + " s";
+            return r;
+        }
+        if (meanwhile) meanwhile();
+        std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    }
 }
 
 json GatewayCore::stop_all(const json& body, const api::Principal& who) {

@@ -198,6 +198,10 @@ planner::PlanInputs MealScheduler::plan_inputs(const farm::Farm& farm, const Mea
     }
     if (auto est = editor_.estimator(pond_id)) in.zones = std::move(*est);
     in.dispensers = units_.availability(farm, pond_id);
+    // a unit in the middle of its commissioning is not the meal's: its line and its tray are taken
+    if (out_of_service_)
+        for (auto& [id, a] : in.dispensers)
+            if (out_of_service_(id)) a.enabled = false;
     return in;
 }
 

@@ -164,13 +164,25 @@ public:
                 {"acked_at", nullptr}};
     }
     static json job() {
-        return {{"id", 4},
-                {"dispenser", "d1"},
-                {"state", "created"},
-                {"steps", {{{"mass_g", 50}, {"state", "todo"}}}},
-                {"fit", nullptr},
-                {"created_at", "2024-05-01T06:00:00Z"},
-                {"by", "op"}};
+        return {
+            {"id", 4},
+            {"dispenser", "d1"},
+            {"bus", "line-a"},
+            {"unit_id", 1},
+            {"state", "waiting"},
+            {"step", "calibration"},
+            {"progress", {{"fraction", 0.25}, {"text", "Place the 100 g calibration mass on the tray"}}},
+            {"prompt", {{"kind", "place"}, {"mass_g", 100}, {"text", "Place the 100 g calibration mass on the tray"}}},
+            {"accepts", {"next", "abort"}},
+            {"created_at", "2024-05-01T06:00:00Z"},
+            {"by", "op"}};
+    }
+    static json report() {
+        return {{"calibration", json::object()},
+                {"identification", json::object()},
+                {"trials", json::object()},
+                {"verification", json::array({{{"target_g", 25}, {"reported_g", 25.1}, {"error_g", 0.1}}})},
+                {"final_generation", 3}};
     }
     json page(const json& item) const { return {{"items", {item}}, {"next_cursor", next_cursor}}; }
 
@@ -305,17 +317,20 @@ public:
         std::lock_guard<std::mutex> l(mu_);
         audits_.push_back({who.user, who.role, method, path, status, summary});
     }
-    json list_calibration_jobs(const ListQuery& q) const override {
-        return note_query("list_calibration_jobs", q), page(job());
+    json list_commissioning_jobs(const ListQuery& q) const override {
+        return note_query("list_commissioning_jobs", q), page(job());
     }
-    json get_calibration_job(std::int64_t id) const override {
-        return note("get_calibration_job", nullptr, {}, std::to_string(id)), job();
+    json get_commissioning_job(std::int64_t id) const override {
+        return note("get_commissioning_job", nullptr, {}, std::to_string(id)), job();
     }
-    json create_calibration_job(const json& b, const Principal& who) override {
-        return note("create_calibration_job", b, who), job();
+    json commissioning_report(std::int64_t id) const override {
+        return note("commissioning_report", nullptr, {}, std::to_string(id)), report();
     }
-    json calibration_action(std::int64_t id, const json& b, const Principal& who) override {
-        return note("calibration_action", b, who, std::to_string(id)), job();
+    json create_commissioning_job(const json& b, const Principal& who) override {
+        return note("create_commissioning_job", b, who), job();
+    }
+    json commissioning_action(std::int64_t id, const json& b, const Principal& who) override {
+        return note("commissioning_action", b, who, std::to_string(id)), job();
     }
     json report_feed(const ListQuery& q, const std::string& group) const override {
         note_query("report_feed", q, group);

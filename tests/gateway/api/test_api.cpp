@@ -91,7 +91,7 @@ TEST_F(ApiTest, NumberTooLargeForADoubleIs400WithItsPointer) {
         {"/api/v1/doses", R"({"dispenser":"d1","target_g":1)" + std::string(400, '0') + "}", "/target_g"},
         {"/api/v1/observations", R"({"pond":"p1","kind":"do_mg_l","value":1e999})", "/value"},
         {"/api/v1/ponds/p1/samplings", R"({"count":1e400,"abw_g":2})", "/count"},
-        {"/api/v1/calibration-jobs", R"({"dispenser":"d1","masses_g":[10,1e400]})", "/masses_g/1"},
+        {"/api/v1/commissioning-jobs", R"({"dispenser":"d1","masses_g":[10,1e400]})", "/masses_g/1"},
     };
     for (const auto& c : cases) {
         SCOPED_TRACE(c.body);

@@ -23,14 +23,17 @@ std::string errors(const std::string& name, const json& body) {
     return out;
 }
 
-TEST(RequestRules, CalibrationMassesHaveOneRule) {
-    EXPECT_EQ(errors("CalibrationJobRequest", {{"dispenser", "d"}, {"masses_g", {50, 100, 200, 500}}}), "");
-    EXPECT_EQ(errors("CalibrationJobRequest", {{"dispenser", "d"}, {"masses_g", {0, 50}}}), "/masses_g/0");
-    EXPECT_EQ(errors("CalibrationJobRequest", {{"dispenser", "d"}, {"masses_g", {2001}}}), "/masses_g/0");
-    EXPECT_EQ(errors("CalibrationJobRequest", {{"dispenser", "d"}, {"masses_g", json::array()}}), "/masses_g");
+TEST(RequestRules, CommissioningMassesHaveOneRule) {
+    EXPECT_EQ(errors("CommissioningJobRequest", {{"dispenser", "d"}, {"masses_g", {0, 100, 250, 500}}}), "");
+    EXPECT_EQ(errors("CommissioningJobRequest", {{"dispenser", "d"}}), "");  // every other field has a default
+    EXPECT_EQ(errors("CommissioningJobRequest", {{"dispenser", "d"}, {"masses_g", {-1, 50}}}), "/masses_g/0");
+    EXPECT_EQ(errors("CommissioningJobRequest", {{"dispenser", "d"}, {"masses_g", {2001, 0}}}), "/masses_g/0");
+    EXPECT_EQ(errors("CommissioningJobRequest", {{"dispenser", "d"}, {"masses_g", {100}}}), "/masses_g");
     json thirteen = json::array();
     for (int i = 1; i <= 13; ++i) thirteen.push_back(i * 10);
-    EXPECT_EQ(errors("CalibrationJobRequest", {{"dispenser", "d"}, {"masses_g", thirteen}}), "/masses_g");
+    EXPECT_EQ(errors("CommissioningJobRequest", {{"dispenser", "d"}, {"masses_g", thirteen}}), "/masses_g");
+    EXPECT_EQ(errors("CommissioningJobRequest", {{"dispenser", "d"}, {"pipeline", "fast"}}), "/pipeline");
+    EXPECT_EQ(errors("CommissioningJobRequest", {{"dispenser", "d"}, {"hold_s", 5}}), "/hold_s");
 }
 
 TEST(RequestRules, ObservationRangesAndZonesFollowTheKind) {
@@ -66,7 +69,8 @@ TEST(RequestRules, TheOtherBodiesCarryTheCoresFormerLimits) {
     EXPECT_EQ(errors("ZoneOverrideRequest", {{"weight", 0.4}}), "");
     EXPECT_EQ(errors("UserCreate", {{"name", "Bob"}, {"role", "viewer"}}), "/name");
     EXPECT_EQ(errors("UserCreate", {{"name", "bob.2"}, {"role", "viewer"}}), "");
-    EXPECT_EQ(errors("CalibrationAction", {{"action", "start"}}), "/action");
+    EXPECT_EQ(errors("CommissioningAction", {{"action", "start"}}), "/action");
+    EXPECT_EQ(errors("CommissioningAction", {{"action", "rollback"}}), "");
     EXPECT_EQ(errors("RefillRequest", {{"mass_g", 0}}), "/mass_g");
 }
 
@@ -100,11 +104,8 @@ TEST(RequestRules, TheCoreKeepsOnlyTheSemanticChecks) {
     o.clock = FarmClock::manual(local("2026-12-14T05:50"));
     GatewayCore core(o);
     const api::Principal op{"operator", api::Role::kOperator};
-    const auto job = core.create_calibration_job({{"dispenser", "d-a-inlet"}, {"masses_g", {50, 100, 200, 500}}}, op);
-    EXPECT_EQ(job["steps"].size(), 4u);
-    EXPECT_EQ(job["steps"][0]["mass_g"], 50);
     try {
-        core.create_calibration_job({{"dispenser", "nope"}, {"masses_g", {50}}}, op);
+        core.create_commissioning_job({{"dispenser", "nope"}, {"masses_g", {0, 50}}}, op);
         ADD_FAILURE() << "an unknown dispenser is refused";
     } catch (const api::ApiError& e) {
         EXPECT_EQ(e.status(), 400);

@@ -35,6 +35,9 @@ enum class IdentPhase : uint8_t { kNone = 0, kBaseline, kStep, kRest, kPulses, k
 // tray's capacity less the cycle margin).
 class IdentProfile {
 public:
+    // Encoder counts within one ramp step that mean the belt moved (the gateway's analysis,
+    // commission::deadzone_from_ramp, uses the same rule on the recorded samples).
+    static constexpr uint32_t kMoveCounts = 3;
     void set_params(const IdentParams& p) { p_ = p; }
     const IdentParams& params() const { return p_; }
     // Refused (kBadTarget, nothing changes) when max_mass_mg does not fit between the tray's

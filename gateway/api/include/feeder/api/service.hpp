@@ -169,15 +169,17 @@ public:
     virtual void audit(const Principal& who, const std::string& method, const std::string& path, int status,
                        const std::string& summary) = 0;
 
-    // ---- calibration -----------------------------------------------------------------------
-    // CalibrationJob: {id, dispenser, state: "created"|"recording"|"fitted"|"applied"|"failed",
-    //   steps:[{mass_g, state}], fit{rms_g, p95_g}|null, created_at, by}
-    virtual json list_calibration_jobs(const ListQuery& q) const = 0;
-    virtual json get_calibration_job(std::int64_t id) const = 0;
-    // POST /calibration-jobs (operator): {dispenser, masses_g:[...]} -> CalibrationJob (201)
-    virtual json create_calibration_job(const json& body, const Principal& who) = 0;
-    // POST /calibration-jobs/{id}/actions (operator): {action: "next"|"fit"|"apply"|"cancel"}
-    virtual json calibration_action(std::int64_t id, const json& body, const Principal& who) = 0;
+    // ---- commissioning ---------------------------------------------------------------------
+    // CommissioningJob (openapi.json): {id, dispenser, bus, unit_id, state, step, progress, prompt,
+    //   accepts, plan, summary, error, created_at, by, ...}; jobs run on the gateway and wait for
+    //   the operator through `prompt`, answered with an action.
+    virtual json list_commissioning_jobs(const ListQuery& q) const = 0;
+    virtual json get_commissioning_job(std::int64_t id) const = 0;
+    virtual json commissioning_report(std::int64_t id) const = 0;
+    // POST /commissioning-jobs (operator): CommissioningJobRequest -> CommissioningJob (201)
+    virtual json create_commissioning_job(const json& body, const Principal& who) = 0;
+    // POST /commissioning-jobs/{id}/actions (operator): {action: next|accept|redo|abort|rollback}
+    virtual json commissioning_action(std::int64_t id, const json& body, const Principal& who) = 0;
 
     // ---- reports ---------------------------------------------------------------------------
     // GET /reports/feed?from=&to=&group=pond|zone -> {items:[{day, pond, zone?, delivered_g, doses}]}

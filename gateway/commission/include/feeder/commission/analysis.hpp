@@ -37,6 +37,8 @@ public:
     CalibrationBuilder(float tick_hz, float washout_s);
     // From the next sample on, `mass_g` is on the tray; the first `settle_samples` are not kept.
     void begin_mass(double mass_g, int settle_samples);
+    // The mass is being changed: samples go on feeding the tracker but are not kept.
+    void pause() { on_ = false; }
     void add(const SensorSample& s);
     // The last `holdout_fraction` of each mass's records are marked held out; the scale's line
     // is fitted on the per-mass mean counts and the records converted to grams with it.

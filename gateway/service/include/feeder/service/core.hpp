@@ -5,14 +5,17 @@
 //   MealScheduler  due meals, claims, planning, holds and pauses, refill requests, meal completion
 //   DoseDispatcher doses into the store and over the DoseLink, re-sends, the watchdog, results
 //   LiveUnits      the units' reports: live state, alarms, hopper estimates, unit_state throttling
+//   Commissioning  a job per dispenser from blank to verified over its line (recorder, step test,
+//                  trial doses, configuration), its prompts answered over the API
 // and the Stream the messages of a call go out on once every lock is released.
 //
 // Lock order (no deadlock), outermost first:
 //   1. MealScheduler::run_mu_   a tick, the start-up, a meal's completion, a manual dose, removing a
 //                               dispenser; taken with no other lock held
 //   2. one component data lock  FarmEditor, MealScheduler (pond switches), DoseDispatcher, LiveUnits,
-//                               the facade's calibration_mu_, Stream: each a leaf, held only inside its
-//                               own method, never two at once
+//                               Commissioning, Stream: each a leaf, held only inside its own method,
+//                               never two at once (a commissioning job's thread calls the dose path
+//                               and the units with no lock of its own held)
 //   3. the Store's own lock     innermost (one connection, one mutex); the DoseLink calls nothing back
 // A component may call the store and the DoseLink with its lock held, never another component. The
 // facade holds no lock across calls, and emits an Outbox only once every lock is released.
@@ -32,6 +35,7 @@
 
 #include "feeder/api/service.hpp"
 #include "feeder/bus/bridge.hpp"
+#include "feeder/service/commissioning.hpp"
 #include "feeder/service/dose_dispatcher.hpp"
 #include "feeder/service/dose_link.hpp"
 #include "feeder/service/farm_clock.hpp"
@@ -111,10 +115,11 @@ public:
     api::json list_audit(const api::ListQuery& q) const override;
     void audit(const api::Principal& who, const std::string& method, const std::string& path, int status,
                const std::string& summary) override;
-    api::json list_calibration_jobs(const api::ListQuery& q) const override;
-    api::json get_calibration_job(std::int64_t id) const override;
-    api::json create_calibration_job(const api::json& body, const api::Principal& who) override;
-    api::json calibration_action(std::int64_t id, const api::json& body, const api::Principal& who) override;
+    api::json list_commissioning_jobs(const api::ListQuery& q) const override;
+    api::json get_commissioning_job(std::int64_t id) const override;
+    api::json commissioning_report(std::int64_t id) const override;
+    api::json create_commissioning_job(const api::json& body, const api::Principal& who) override;
+    api::json commissioning_action(std::int64_t id, const api::json& body, const api::Principal& who) override;
     api::json report_feed(const api::ListQuery& q, const std::string& group) const override;
     api::json report_fcr(const std::optional<std::string>& pond) const override;
     std::string export_doses_csv(const api::ListQuery& q) const override;
@@ -139,6 +144,10 @@ private:
     api::json pond_view(const farm::Farm& farm, const farm::Pond& p) const;
     api::json zone_view(const farm::Farm& farm, const farm::Pond& p, const farm::Zone& z) const;
     api::json dispenser_view(const farm::Dispenser& d) const;
+    // A commissioning job's dose: made like a manual one (history, exactly once), waited for.
+    commission::DoseOutcomeOnLink commissioning_dose(const std::string& dispenser, double target_g, ControllerKind k,
+                                                     double timeout_s, const std::function<void()>& meanwhile,
+                                                     const std::string& by);
 
     CoreOptions options_;
     std::unique_ptr<store::Store> store_;
@@ -147,7 +156,8 @@ private:
     DoseDispatcher dispatcher_;
     std::unique_ptr<MealScheduler> scheduler_;
     Stream stream_;
-    std::mutex calibration_mu_;  // leaf: the calibration jobs' list is read and written whole
+    DoseLink* link_ = nullptr;  // set before start(); its register port is the commissioning's way to a unit
+    std::unique_ptr<Commissioning> commissioning_;  // last: its job threads use the components above
 };
 
 }  // namespace feeder::service

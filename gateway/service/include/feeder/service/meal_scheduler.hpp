@@ -13,6 +13,7 @@
 
 #include <atomic>
 #include <cstdint>
+#include <functional>
 #include <map>
 #include <mutex>
 #include <optional>
@@ -47,6 +48,8 @@ public:
 
     // Resumes the meals an earlier run was dosing, then schedules from the mark on.
     void start(Outbox& out);
+    // Dispensers the plans leave out while it says so (a commissioning runs); set before start().
+    void set_out_of_service(std::function<bool(const std::string& dispenser)> f) { out_of_service_ = std::move(f); }
     // Due meals since the last tick, the refill check (every 30 s real), the mark kept.
     void tick(Outbox& out);
     bool started() const { return started_.load(); }
@@ -73,6 +76,7 @@ public:
     Counters counters() const { return {fired_.load(), held_.load(), missed_.load()}; }
 
 private:
+    std::function<bool(const std::string&)> out_of_service_;
     using Lock = std::unique_lock<std::mutex>;
     planner::PlanInputs plan_inputs(const farm::Farm& farm, const MealCalendar& cal, const std::string& pond,
                                     TimeMs now_ms) const;

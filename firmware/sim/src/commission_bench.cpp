@@ -183,7 +183,8 @@ public:
     void place(double mass_g, const std::string&, const std::function<void()>& meanwhile) override {
         u_.run_s(2.0);  // a person takes a moment
         meanwhile();
-        u_.plant().set_tray(mass_g);
+        u_.plant().remove_calibration_mass();
+        if (mass_g > 0) u_.plant().add_calibration_mass(mass_g);
     }
     void fill_hopper(const std::string&, const std::function<void()>& meanwhile) override {
         u_.run_s(2.0);

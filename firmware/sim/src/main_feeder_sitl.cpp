@@ -194,6 +194,8 @@ void tick_unit(Unit& u, uint32_t now) {
 //   place UNIT MASS_G   a known mass onto the unit's tray (added to what is there)
 //   remove UNIT         every known mass off it
 //   tray UNIT           what the tray holds
+//   refill UNIT         the hopper filled to its capacity (the unit is not told: the operator
+//                       records a refill over the API, which tells it)
 // The line of a client that sends more than kMaxLine bytes without a newline is answered with
 // an error and dropped; a client that goes away is forgotten.
 constexpr size_t kMaxLine = 256;
@@ -201,8 +203,13 @@ constexpr double kMaxCalibrationG = 5000.0;
 
 nlohmann::json tray_state(const Unit& u) {
     const Truth& t = u.plant->truth();
-    return {{"ok", true},         {"unit", u.address},        {"calibration_g", t.calibration_g},
-            {"feed_g", t.tray_g}, {"releasing", t.releasing}, {"blank", u.blank}};
+    return {{"ok", true},
+            {"unit", u.address},
+            {"calibration_g", t.calibration_g},
+            {"feed_g", t.tray_g},
+            {"releasing", t.releasing},
+            {"blank", u.blank},
+            {"hopper_g", t.hopper_g}};
 }
 
 nlohmann::json hands_error(const std::string& why) { return {{"ok", false}, {"error", why}}; }
@@ -211,9 +218,9 @@ nlohmann::json hands_command(const std::string& line, std::vector<std::unique_pt
     std::istringstream in(line);
     std::string verb, unit_text, mass_text, extra;
     in >> verb >> unit_text >> mass_text >> extra;
-    const char* usage = "commands: place UNIT MASS_G, remove UNIT, tray UNIT";
+    const char* usage = "commands: place UNIT MASS_G, remove UNIT, tray UNIT, refill UNIT";
     if (verb.empty()) return hands_error(std::string("empty command; ") + usage);
-    if (verb != "place" && verb != "remove" && verb != "tray")
+    if (verb != "place" && verb != "remove" && verb != "tray" && verb != "refill")
         return hands_error("unknown command \"" + verb + "\"; " + usage);
     const size_t want = verb == "place" ? 2 : 1;
     const size_t got = (unit_text.empty() ? 0 : 1) + (mass_text.empty() ? 0 : 1) + (extra.empty() ? 0 : 1);
@@ -245,6 +252,8 @@ nlohmann::json hands_command(const std::string& line, std::vector<std::unique_pt
         u->plant->add_calibration_mass(g);
     } else if (verb == "remove") {
         u->plant->remove_calibration_mass();
+    } else if (verb == "refill") {
+        u->plant->set_hopper(u->plant->scenario().feeder.hopper_capacity_g);
     }
     return tray_state(*u);
 }
@@ -343,10 +352,10 @@ int main(int argc, char** argv) {
     app.add_option("--blank", blank_text,
                    "units (of --units) that start as they leave the factory: an empty flash journal, no configuration; "
                    "they answer on their own address (set by switches), mode not_configured");
-    app.add_option(
-        "--hands", hands_path,
-        "Unix stream socket for the commissioner's hands, one command a line: place UNIT MASS_G, remove UNIT, "
-        "tray UNIT; one JSON line answers each");
+    app.add_option("--hands", hands_path,
+                   "Unix stream socket for the commissioner's hands, one command a line: place UNIT MASS_G, remove "
+                   "UNIT, refill UNIT, "
+                   "tray UNIT; one JSON line answers each");
     CLI11_PARSE(app, argc, argv);
 
     Scenario sc;

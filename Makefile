@@ -30,7 +30,7 @@ test: build asan-configure
 
 # The unit tests again, built by the asan preset (AddressSanitizer and UBSan, host only, Debug) in
 # build-asan/: only the unit test programs are built there, so it costs a few minutes, not a second build.
-ASAN_TARGETS = unit_tests gateway_time_tests gateway_farm_tests gateway_planner_tests gateway_store_tests \
+ASAN_TARGETS = unit_tests firmware_table_tests gateway_time_tests gateway_farm_tests gateway_planner_tests gateway_store_tests \
                gateway_api_tests gateway_service_tests gateway_ctl_tests
 asan-configure: deps
 	@cmake --preset asan -DFEEDER_SCENARIO_DIR=$(SCENARIOS) >/dev/null

@@ -10,6 +10,13 @@ target_compile_definitions(unit_tests PRIVATE
   FEEDER_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data")
 gtest_discover_tests(unit_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)
 
+# The register table as the firmware image builds it (no names, compact array rows): its own
+# executable, since RegisterInfo's layout differs from the host build's.
+add_executable(firmware_table_tests ${CMAKE_CURRENT_SOURCE_DIR}/firmware_table/test_register_table_compact.cpp)
+target_link_libraries(firmware_table_tests PRIVATE feeder_protocol GTest::gtest_main)
+target_compile_definitions(firmware_table_tests PRIVATE FEEDER_PROTO_NO_NAMES)
+gtest_discover_tests(firmware_table_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)
+
 # Functional and system tests. Every program they start is named here, unconditionally: a missing
 # target stops the configuration ("No target feeder-sitl") instead of the tests that need it vanishing.
 file(GLOB FUNCTIONAL_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/functional/*.cpp)

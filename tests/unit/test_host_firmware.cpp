@@ -208,6 +208,10 @@ TEST(HostFirmware, TheLearnedAfterFlowSurvivesAResetAndANewAfterSStartsAfresh) {
     ASSERT_GT(n, 0);
     ASSERT_NE(learned, configured.after_s);
     r.tick(2);  // the record is written once the unit is idle
+    // and only then: an idle unit does not write the same values again
+    const uint32_t programs = r.unit.board().storage.programs();
+    r.tick(100);
+    EXPECT_EQ(r.unit.board().storage.programs(), programs);
 
     r.unit.power_up();  // RAM lost: the journal gives it back
     r.tick(3);          // the slave's first t3.5 of silence

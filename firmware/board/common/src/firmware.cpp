@@ -83,6 +83,7 @@ void Firmware::boot(hal::ResetCause /*cause*/, const FirmwareVersion& v, uint32_
             learned_ = l;
         }
     }
+    learned_seen_generation_ = bank->config_generation();  // nothing new to keep yet
     // After the configuration: a dose the power cut left running is closed with the estimator
     // of the configuration it ran under.
     app_.boot();
@@ -110,6 +111,10 @@ void Firmware::pump_bus() {
 
 void Firmware::keep_learned() {
     const DoseCycle& d = app_.dose();
+    const uint32_t generation = bank().config_generation();
+    if (d.finished_doses() == learned_seen_finished_ && generation == learned_seen_generation_) return;
+    learned_seen_finished_ = d.finished_doses();
+    learned_seen_generation_ = generation;
     // nothing learned: the configured values are what a boot starts from anyway
     if (!app_.ok() || d.after_n() == 0 || mount_ != FlashJournal::Status::kOk) return;
     LearnedRecord l;
@@ -121,7 +126,7 @@ void Firmware::keep_learned() {
     if (l.generation == learned_.generation && l.after_n == learned_.after_n && l.after_s == learned_.after_s &&
         l.after_var_s2 == learned_.after_var_s2)
         return;
-    // a failed write is tried again at the next tick; the dose journal's own store reports flash faults
+    // a failed write is tried again after the next dose; the dose journal's own store reports flash faults
     if (journal_.write(RecordType::kLearned, &l, sizeof l) == FlashJournal::Status::kOk) learned_ = l;
 }
 

@@ -90,6 +90,9 @@ private:
     DispenserRegisters* bank_ = nullptr;  // what placement new returned (no laundering needed)
     FlashJournal::Status mount_ = FlashJournal::Status::kNotMounted;
     LearnedRecord learned_{};  // as last read or written (generation 0: none)
+    // what the last write attempt was for: one attempt per finished dose or commit, so a flash
+    // that refuses the write is not worn (and the tick not stalled) by a retry every tick
+    uint32_t learned_seen_finished_ = 0, learned_seen_generation_ = 0;
     uint32_t ticks_ = 0;
     uint32_t max_tick_cycles_ = 0;
     uint32_t baud_ = kBaud;

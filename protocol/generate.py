@@ -1325,8 +1325,11 @@ def gen_config_image(s):
     layout, words = staged_layout(s)
     holding = sorted((e for r in s["registers"] if r["table"] == "holding" for e in elements(r)), key=lambda e: e[1])
     row_of = {addr: i for i, (_, addr) in enumerate(holding)}
-    if len(holding) > 255 or words > 255:
-        raise SchemaError("config image: more than 255 holding rows or image words; widen ConfigField")
+    # ConfigField keeps a row index and an image word in a byte each: only the staged rows (which
+    # come before the windows and arrays at higher addresses) must fit, not the whole table
+    staged_rows = [row_of[addr] for _, r, _ in layout for _, addr in elements(r)]
+    if (staged_rows and max(staged_rows) > 255) or words > 255:
+        raise SchemaError("config image: a staged row past 255 or more than 255 image words; widen ConfigField")
     roots = []
     for _, r, _ in layout:
         root = app_root(r["app"])

@@ -600,10 +600,13 @@ bool DispenserRegisters::apply(const uint16_t* img) {
         c.dose.after_s = app_.dose().after_s();
         c.dose.after_n = app_.dose().after_n();
         c.dose.after_var_s2 = app_.dose().after_var_s2();
-    } else {
+    } else if (get_bits(img, p::kRegAfterVarS2) == get_bits(active_, p::kRegAfterVarS2) &&
+               get_u16(img, p::kRegAfterN) == get_u16(active_, p::kRegAfterN)) {
         c.dose.after_n = 0;
         c.dose.after_var_s2 = 0.0f;  // a value given by hand: learned afresh from it
     }
+    // else a new after_s with a confidence given anew (after_var_s2, after_n): taken as given, so
+    // a commissioning hands on what its trial doses learned
     // the controller the bridge uses by default must accept the set; the others are checked when
     // a dose starts with them (the dose then ends failed, answered bad_target)
     if (!controller_accepts(c.dose.controllers[def])) return false;

@@ -88,17 +88,43 @@ double p95(std::vector<double> v) {
     return v[i];
 }
 
+bool finite(const calib::FitResult& f) {
+    if (!std::isfinite(f.cost)) return false;
+    for (double c : f.coeffs)
+        if (!std::isfinite(c)) return false;
+    return true;
+}
+
+// A solver that diverged (a model term the data does not excite: on still water the angle, rate
+// and acceleration are only the IMU's quantisation) is not taken: the linear starting point is,
+// which the data did determine, and the result says so.
+calib::FitResult guarded(calib::FitResult f, const std::vector<double>& start, double start_cost) {
+    if (finite(f) && f.cost <= start_cost) return f;
+    calib::FitResult g;
+    g.coeffs = start;
+    g.cost = start_cost;
+    g.converged = false;
+    g.iterations = f.iterations;
+    g.seconds = f.seconds;
+    g.message = "the solver diverged (" + f.message + "); the linear starting point is kept";
+    return g;
+}
+
 calib::FitResult fit_paper(const std::vector<calib::CalibRecord>& r, const CalibrationOptions& o) {
     const auto p0 = calib::paper_initial_guess(r);
-    return o.paper_ga ? calib::fit_paper_ga(r, p0, o.ga) : calib::fit_paper_lm(r, p0);
+    return guarded(o.paper_ga ? calib::fit_paper_ga(r, p0, o.ga) : calib::fit_paper_lm(r, p0), p0,
+                   calib::paper_cost(r, p0));
 }
 
 calib::FitResult fit_best(const std::vector<calib::CalibRecord>& r, const CalibrationOptions& o) {
-    return calib::fit_best_lm(r, calib::best_initial_guess(r), {}, o.best_block);
+    const auto b0 = calib::best_initial_guess(r);
+    return guarded(calib::fit_best_lm(r, b0, {}, o.best_block), b0, calib::best_cost(r, b0));
 }
 
 json fit_json(const calib::FitResult& f) {
-    return {{"cost_g2", f.cost}, {"seconds", f.seconds}, {"iterations", f.iterations}, {"converged", f.converged}};
+    json j = {{"cost_g2", f.cost}, {"seconds", f.seconds}, {"iterations", f.iterations}, {"converged", f.converged}};
+    if (!f.converged && !f.message.empty()) j["message"] = f.message;
+    return j;
 }
 
 }  // namespace
@@ -113,6 +139,10 @@ CalibrationFit fit_calibration(const CalibrationData& d, const EstimatorConfig& 
     for (int i = 0; i < kPaperCoeffs; ++i) out.config.paper_c[i] = static_cast<float>(out.paper.coeffs[i]);
     out.best = fit_best(d.records, o);
     for (int i = 0; i < kBestCoeffs; ++i) out.config.best_p[i] = static_cast<float>(out.best.coeffs[i]);
+    // The load scale cd is kept positive (log-parametrised) but, where the data does not excite
+    // the load term (still water), it may run below float's range; the firmware refuses cd = 0.
+    // Any tiny cd gives the same model: exp(-load / cd) is 0 for a load and 1 at none.
+    if (!(out.config.best_p[kCdG] > 0.0f)) out.config.best_p[kCdG] = 1e-30f;
     out.config.noise_g = static_cast<float>(std::max(0.05, std::sqrt(out.best.cost)));
     out.paper_rmse_g = std::sqrt(out.paper.cost);
     out.best_rmse_g = std::sqrt(out.best.cost);

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <numeric>
 #include <sstream>
 
 #include "feeder/proto/config_image.hpp"
@@ -91,7 +92,8 @@ json CommissionRecord::to_json() const {
             {"trials", trials_json},
             {"verification", verification_json},
             {"final_generation", final_generation},
-            {"seconds", seconds}};
+            {"seconds", seconds},
+            {"step_seconds", step_seconds}};
 }
 
 Commissioner::Commissioner(UnitLink& link, Operator& op, CommissionPlan plan, std::atomic<bool>* cancel)
@@ -118,12 +120,20 @@ void Commissioner::record_for(double seconds, std::vector<RecordedSample>& into)
 void Commissioner::commit(const AppConfig& cfg, const char* what, ControllerKind default_controller) {
     AppConfig prev;
     proto::ConfigImageOnly only{};
-    uint8_t address = 247;
-    if (rec_.previous_image.size() == proto::kConfigImageWords) {
+    if (rec_.previous_image.size() == proto::kConfigImageWords)
         proto::decode_config(rec_.previous_image.data(), prev, &only);
-        address = static_cast<uint8_t>(only.modbus_address);
+    // what is the unit's own (its address, the recorder's period) stays; it learns its hopper
+    only.default_controller = static_cast<uint16_t>(default_controller);
+    if (only.hopper_full_mg <= 0)
+        only.hopper_full_mg = static_cast<int32_t>(std::lround(plan_.hopper_capacity_g * 1000.0));
+    std::vector<uint16_t> img(proto::kConfigImageWords);
+    proto::encode_config(only, cfg.pipeline, cfg.dose, cfg.estimator, img.data());
+    // a unit takes a configuration only when idle: the last dose's tray may still be tipping
+    // after its result came (the result is final once measured, the release follows)
+    for (int i = 0; i < 300 && link_.live().busy; ++i) {
+        check_cancel();
+        link_.wait_s(0.2);
     }
-    const std::vector<uint16_t> img = encode_image(cfg, address, default_controller);
     const CommitOutcome c = link_.write_configuration(img);
     if (!c.ok) throw std::runtime_error(std::string("the unit refused the ") + what + " configuration: " + c.reason);
     uint32_t gen = 0;
@@ -360,23 +370,36 @@ Identification Commissioner::identify(const EstimatorConfig& cal) {
     }
 }
 
+void Commissioner::fill_hopper(const std::string& why, const std::function<void()>& meanwhile) {
+    op_.fill_hopper(why, meanwhile);
+    link_.hopper_refilled();
+    fed_g_ = 0;
+}
+
+void Commissioner::ensure_hopper(double target_g, const std::function<void()>& meanwhile) {
+    const LiveView lv = link_.live();
+    const double left_g = lv.hopper_g >= 0 ? lv.hopper_g : plan_.hopper_capacity_g - fed_g_;
+    if (left_g < 1.2 * target_g + 50.0)
+        fill_hopper("Fill the hopper: the next dose is " + std::to_string(static_cast<int>(target_g)) +
+                        " g and about " + std::to_string(static_cast<int>(std::max(0.0, left_g))) + " g are left",
+                    meanwhile);
+}
+
 TrialData Commissioner::trials(const AppConfig& cfg) {
     rec_.step = "trial_doses";
     TrialData td;
     std::vector<RecordedSample> s;
-    double fed_g = 0;
+    // the trial doses are the paper's full-storage doses: from a full hopper, filled again
+    // before one that could run it low (a dose that runs dry teaches the wrong after-flow)
     link_.start_recording();
+    fill_hopper("Fill the hopper to the brim: the trial doses follow (" +
+                    std::to_string(static_cast<int>(
+                        std::accumulate(plan_.trial_targets_g.begin(), plan_.trial_targets_g.end(), 0.0))) +
+                    " g in all)",
+                [&] { pull(s); });
     for (size_t i = 0; i < plan_.trial_targets_g.size(); ++i) {
         const double target = plan_.trial_targets_g[i];
-        const LiveView lv = link_.live();
-        // the hopper must hold the dose with room to spare: the trial doses are the paper's
-        // "full storage" doses, and a dose that runs the hopper dry teaches the wrong after-flow
-        if (lv.hopper_g >= 0 ? lv.hopper_g < 1.2 * target : fed_g + 1.2 * target > plan_.hopper_capacity_g) {
-            op_.fill_hopper(
-                "Fill the hopper: the next trial dose is " + std::to_string(static_cast<int>(target)) + " g",
-                [&] { pull(s); });
-            fed_g = 0;
-        }
+        ensure_hopper(target, [&] { pull(s); });
         op_.progress("trial_doses", static_cast<double>(i) / static_cast<double>(plan_.trial_targets_g.size()),
                      "trial dose " + std::to_string(i + 1) + " of " + std::to_string(plan_.trial_targets_g.size()) +
                          ": " + std::to_string(static_cast<int>(target)) + " g with the P controller");
@@ -399,7 +422,7 @@ TrialData Commissioner::trials(const AppConfig& cfg) {
         }
         td.target_g.push_back(target);
         td.reported_g.push_back(r.reported_g);
-        fed_g += r.reported_g;
+        fed_g_ += r.reported_g;
     }
     link_.stop_recording();
     td.learned = link_.read_learned(td.after_s, td.after_n, td.after_var_s2);
@@ -409,16 +432,17 @@ TrialData Commissioner::trials(const AppConfig& cfg) {
 json Commissioner::verify() {
     rec_.step = "verification";
     json out = json::array();
-    std::vector<RecordedSample> none;
     for (size_t i = 0; i < plan_.verify_targets_g.size(); ++i) {
         const double target = plan_.verify_targets_g[i];
         op_.progress(
             "verification", static_cast<double>(i) / static_cast<double>(plan_.verify_targets_g.size()),
             "verification dose " + std::to_string(i + 1) + ": " + std::to_string(static_cast<int>(target)) + " g");
+        ensure_hopper(target, [&] { check_cancel(); });
         const DoseOutcomeOnLink r = link_.dose(target, ControllerKind::kFuzzy, 1200.0, [&] { check_cancel(); });
         if (!r.delivered)
             throw std::runtime_error("verification dose " + std::to_string(i + 1) + " ended " + r.outcome + ": " +
                                      r.reason);
+        fed_g_ += r.reported_g;
         out.push_back({{"target_g", target}, {"reported_g", r.reported_g}, {"error_g", r.reported_g - target}});
     }
     return out;
@@ -432,8 +456,15 @@ AppConfig Commissioner::run() {
     if (!lv.online) throw LinkError("the unit does not answer");
     if (lv.busy) throw std::runtime_error("the unit is busy (" + lv.mode + "): let it finish or stop it first");
     rec_.previous_image = link_.read_configuration(rec_.previous_generation);
+    double mark = link_.now_s();
+    const auto lap = [&](const char* step) {
+        const double now = link_.now_s();
+        rec_.step_seconds[step] = rec_.step_seconds.value(step, 0.0) + (now - mark);
+        mark = now;
+    };
     try {
         const CalibrationFit cal = calibrate();
+        lap("calibration");
         // the calibration alone first: the unit's step test guards the tray with its own estimate
         // (the rest as the unit had it: a blank unit's factory values are valid but for the scale)
         AppConfig interim;
@@ -447,15 +478,21 @@ AppConfig Commissioner::run() {
         interim.dose.pipeline = plan_.pipeline;
         interim.dose.tray_capacity_g = plan_.tray_capacity_g;
         commit(interim, "calibration", ControllerKind::kP);
+        lap("commits");
         const Identification id = identify(cal.config);
+        lap("identification");
         AppConfig cfg = initial_config(cal.config, id, plan_.pipeline, hz_, plan_.tray_capacity_g);
         commit(cfg, "identified", ControllerKind::kP);
+        lap("commits");
         const TrialData td = trials(cfg);
+        lap("trial_doses");
         json rep;
         apply_trials(cfg, td, plan_.seed, &rep);
         rec_.trials_json = rep;
         commit(cfg, "final", ControllerKind::kFuzzy);
+        lap("commits");
         rec_.verification_json = verify();
+        lap("verification");
         rec_.step = "done";
         rec_.seconds = link_.now_s() - t0_;
         op_.progress("done", 1.0, "commissioned");

@@ -171,6 +171,8 @@ std::string RegisterLink::identification_state() {
 
 void RegisterLink::stop_unit() { command(p::unit_command::kStop); }
 
+void RegisterLink::hopper_refilled() { command(p::unit_command::kHopperRefilled); }
+
 void RegisterLink::release_tray() {
     command(p::unit_command::kRelease);
     // the tray tips and comes back; the procedure goes on once the unit is idle again

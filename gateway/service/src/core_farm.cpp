@@ -1,7 +1,10 @@
 // GatewayCore's API for the farm model: farm, ponds, samplings, zones, dispensers (bodies validated by openapi.json).
+#include <chrono>
+
 #include <spdlog/spdlog.h>
 
 #include "api_support.hpp"
+#include "feeder/proto/registers.hpp"
 #include "feeder/service/core.hpp"
 #include "feeder/store/json.hpp"
 
@@ -211,9 +214,21 @@ json GatewayCore::refill_dispenser(const std::string& id, const json& body, cons
                                                    std::to_string(static_cast<int>(d->hopper_capacity_g)) + " g)");
     Outbox out;
     auto msg = units_.refill(*d, mass);
+    // The unit keeps its own hopper estimate (it refuses doses it cannot hold): tell it too, over
+    // the register tunnel. A unit that is not reached keeps its old estimate; the event says so.
+    std::string told = "the unit was told";
+    try {
+        bus::RegisterPort* port = link_ != nullptr ? link_->registers() : nullptr;
+        if (port == nullptr) throw std::runtime_error("no register tunnel to the bridges");
+        const bus::RegisterReply r = port->write_single(d->bus, d->unit_id, proto::kRegUnitCommand,
+                                                        proto::unit_command::kHopperRefilled, std::chrono::seconds(2));
+        if (!bus::ok(r)) throw std::runtime_error(bus::describe(r));
+    } catch (const std::exception& e) {
+        told = std::string("the unit was NOT told (") + e.what() + "): its own estimate stays until it is";
+    }
     raise_event(*store_, options_.clock.now_ms(), store::Severity::kInfo, "refilled",
-                id + " refilled to " + std::to_string(static_cast<int>(mass)) + " g by " + who.user, d->pond, id,
-                std::nullopt, out);
+                id + " refilled to " + std::to_string(static_cast<int>(mass)) + " g by " + who.user + "; " + told,
+                d->pond, id, std::nullopt, out);
     json j = dispenser_json(msg.dispenser, &msg.unit);
     out.push(std::move(msg));
     emit(out);

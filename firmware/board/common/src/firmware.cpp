@@ -115,8 +115,10 @@ void Firmware::keep_learned() {
     if (d.finished_doses() == learned_seen_finished_ && generation == learned_seen_generation_) return;
     learned_seen_finished_ = d.finished_doses();
     learned_seen_generation_ = generation;
-    // nothing learned: the configured values are what a boot starts from anyway
-    if (!app_.ok() || d.after_n() == 0 || mount_ != FlashJournal::Status::kOk) return;
+    // Kept also when nothing was learned yet: a commit that gave after_s by hand reset the
+    // learning (after_n 0) while its image may still state an older confidence, and a boot must
+    // come back with the reset (one record per commit at most: the values are compared below)
+    if (!app_.ok() || mount_ != FlashJournal::Status::kOk) return;
     LearnedRecord l;
     l.schema_hash = proto::kSchemaHash;
     l.generation = bank().config_generation();

@@ -35,10 +35,10 @@ struct IdentProfile {
     double baseline_s = 2.0;
     double step_duty = 1.0;
     double step_s = 25.0;
-    double rest_s = 6.0;
+    double rest_s = 4.0;
     int pulses = 4;
     double pulse_on_s = 3.0;
-    double pulse_off_s = 6.0;
+    double pulse_off_s = 6.0;  // the belt coasts out and the last feed lands (4 s left the delay noisy)
     double ramp_step_duty = 0.01;
     double ramp_hold_s = 0.5;
     double ramp_max_duty = 0.5;
@@ -85,6 +85,8 @@ public:
     virtual std::string identification_state() = 0;
     virtual void stop_unit() = 0;  // motor off now, whatever runs
     virtual void release_tray() = 0;
+    // The hopper was filled: the unit's estimate restarts at its configured full content.
+    virtual void hopper_refilled() = 0;
     // The configuration the unit runs now, as its image (empty when it has none).
     virtual std::vector<uint16_t> read_configuration(uint32_t& generation) = 0;
     virtual CommitOutcome write_configuration(const std::vector<uint16_t>& image) = 0;
@@ -121,10 +123,13 @@ public:
 struct CommissionPlan {
     Pipeline pipeline = Pipeline::kBest;
     std::vector<double> masses_g{0, 100, 250, 500};
-    double hold_s = 60.0, settle_s = 3.0;
+    // 45 s a mass (the harness holds 60 s): four masses in 3 minutes, so that commissioning
+    // stays within 15 minutes on rough water, where doses take longest
+    double hold_s = 45.0, settle_s = 3.0;
     double holdout_fraction = 0.2;
     CalibrationOptions calibration{};
     IdentProfile ident{};
+    // The harness's protocol (today's commissioning in the simulator), so the two compare.
     std::vector<double> trial_targets_g{250, 100, 500, 250, 100};
     std::vector<double> verify_targets_g{25, 100};
     float tray_capacity_g = 600.0f;  // the dispenser model's
@@ -145,7 +150,8 @@ struct CommissionRecord {
     nlohmann::json plot;  // fitted against measured, decimated, for the dashboard
     std::vector<uint16_t> final_image;
     uint32_t final_generation = 0;
-    double seconds = 0;  // link time from start to the end
+    double seconds = 0;                                      // link time from start to the end
+    nlohmann::json step_seconds = nlohmann::json::object();  // link time each step took
     nlohmann::json to_json() const;
 };
 
@@ -164,6 +170,9 @@ private:
     TrialData trials(const AppConfig& cfg);
     nlohmann::json verify();
     void commit(const AppConfig& cfg, const char* what, ControllerKind default_controller);
+    void fill_hopper(const std::string& why, const std::function<void()>& meanwhile);
+    // asks for a fill when the hopper may not hold the dose with a margin
+    void ensure_hopper(double target_g, const std::function<void()>& meanwhile);
     void restore_previous();
     void check_cancel() const;
     void record_for(double seconds, std::vector<RecordedSample>& into);
@@ -176,6 +185,7 @@ private:
     CommissionRecord rec_;
     double t0_ = 0;
     float hz_ = 10.0f;
+    double fed_g_ = 0;  // fed since the last fill, for a unit that does not know its hopper
 };
 
 // The configuration image of an AppConfig and back (the generated table of the register map).

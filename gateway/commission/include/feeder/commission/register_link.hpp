@@ -46,6 +46,7 @@ public:
     std::string identification_state() override;
     void stop_unit() override;
     void release_tray() override;
+    void hopper_refilled() override;
     std::vector<uint16_t> read_configuration(uint32_t& generation) override;
     CommitOutcome write_configuration(const std::vector<uint16_t>& image) override;
     bool read_learned(float& after_s, uint16_t& after_n, float& after_var_s2) override;

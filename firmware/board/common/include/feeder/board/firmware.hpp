@@ -18,9 +18,11 @@ namespace feeder::board {
 struct ConfigRecord {
     uint32_t schema_hash = 0;
     uint32_t generation = 0;
-    uint16_t words[DispenserRegisters::kConfigWords] = {};
+    // an even count (a spare word after an odd image): the record has no padding to be undefined
+    uint16_t words[DispenserRegisters::kConfigWords + DispenserRegisters::kConfigWords % 2] = {};
 };
-static_assert(sizeof(ConfigRecord) == 8 + 2 * DispenserRegisters::kConfigWords, "no padding in the record");
+static_assert(sizeof(ConfigRecord) == 8 + 2 * (DispenserRegisters::kConfigWords + DispenserRegisters::kConfigWords % 2),
+              "no padding in the record");
 
 // What the dose cycle learned dose by dose (the after-flow: DoseCycle::after_s, its count and
 // variance), kept so a reset does not forget it. Tied to the configuration it was learned

@@ -12,7 +12,7 @@ import * as livePage from './pages/live.js';
 import * as historyPage from './pages/history.js';
 import * as alarmsPage from './pages/alarms.js';
 import * as actionsPage from './pages/actions.js';
-import * as calibrationPage from './pages/calibration.js';
+import * as commissioningPage from './pages/commissioning.js';
 
 // name -> {label, module, visible()}; the order is the nav's.
 const PAGES = {
@@ -22,7 +22,7 @@ const PAGES = {
   history: { label: 'History', module: historyPage },
   alarms: { label: 'Alarms', module: alarmsPage },
   actions: { label: 'Actions', module: actionsPage, visible: () => can('ingest') },
-  calibration: { label: 'Calibration', module: calibrationPage },
+  commissioning: { label: 'Commissioning', module: commissioningPage },
 };
 
 const app = document.getElementById('app');

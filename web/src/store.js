@@ -41,7 +41,7 @@ export const state = {
 const PERMS = {
   read: ['viewer', 'operator', 'admin', 'integration'],
   ingest: ['operator', 'admin', 'integration'], // POST /doses, /observations
-  operate: ['operator', 'admin'], // pause/resume, stop-all, overrides, refill, ack, calibration
+  operate: ['operator', 'admin'], // pause/resume, stop-all, overrides, refill, ack, commissioning
   admin: ['admin'], // farm, ponds (meal times), dispensers, users
 };
 export function can(perm) {

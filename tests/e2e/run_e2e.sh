@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
 # Browser test of the dashboard against the real system (ctest: e2e_dashboard):
-# two feeder-sitl lines (pond-a on paper-lab, pond-b on random-sea; units 1-3 each, --speed 3), a
-# feeder-bridge --dds per line, and feeder-gateway with config/farm-example.json serving a dashboard
-# built into the build folder, all on a private DDS domain over loopback; then web/tests/e2e.mjs.
+# two feeder-sitl lines (pond-a on paper-lab, units 1-4 of which unit 4 blank, with the
+# commissioner's hands on $run/hands-a.sock; pond-b on random-sea, units 1-3; --speed 3), a
+# feeder-bridge --dds per line, and feeder-gateway with the demo's farm (config/farm-example.json
+# and the blank d-a-new, tests/e2e/demo_farm.mjs) serving a dashboard built into the build folder,
+# all on a private DDS domain over loopback; then web/tests/e2e.mjs.
 #
 #   tests/e2e/run_e2e.sh [--build DIR] [--source DIR] [--scenarios DIR] [--sitl EXE] [--bridge EXE]
 #                        [--gateway EXE] [--keep] [--serve]
@@ -35,7 +37,7 @@ while [ $# -gt 0 ]; do
     --gateway) gateway=$2; shift 2 ;;
     --keep) keep=1; shift ;;
     --serve) serve=1; shift ;;
-    -h|--help) sed -n '2,22p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,24p' "$0"; exit 0 ;;
     *) echo "run_e2e.sh: unknown option $1" >&2; exit 2 ;;
   esac
 done
@@ -75,7 +77,7 @@ teardown() {
   trap - EXIT INT TERM
   for ((i = ${#pids[@]} - 1; i >= 0; i--)); do stop_pid "${pids[i]}"; done # gateway first, lines last
   if [ "$rc" -ne 0 ]; then
-    for f in gateway bridge-a bridge-b sitl-a sitl-b; do
+    for f in gateway bridge-a bridge-b sitl-a sitl-b hands-a; do
       [ -s "$run/$f.log" ] && { echo "--- $run/$f.log (tail)"; tail -n 25 "$run/$f.log"; }
     done
   elif [ "$keep" -eq 0 ]; then
@@ -100,13 +102,16 @@ dist=$("$here/build_web.sh" "$source_dir/web" "$build_dir/web" | tail -n 1)
 # ---- the farm: two lines, two bridges, the gateway ----------------------------------------------
 export CYCLONEDDS_URI="file://$source_dir/tests/data/cyclonedds-loopback.xml"
 domain=$(( (RANDOM + $$) % 200 + 1 ))
-start sitl-a "$sitl" --bus "$run/line-a" --units 1-3 --scenario "$scenarios/paper-lab.json" --speed 3 --seed 21
+start sitl-a "$sitl" --bus "$run/line-a" --units 1-4 --blank 4 --hands "$run/hands-a.sock" \
+  --scenario "$scenarios/paper-lab.json" --speed 3 --seed 21
 start sitl-b "$sitl" --bus "$run/line-b" --units 1-3 --scenario "$scenarios/random-sea.json" --speed 3 --seed 22
 sitl_b_pid=${pids[1]}
 for i in $(seq 1200); do [ -L "$run/line-a" ] && [ -L "$run/line-b" ] && break; sleep 0.1; done
 [ -L "$run/line-a" ] && [ -L "$run/line-b" ] || fail "the SITL lines did not come up within 120 s"
 for l in a b; do
-  start "bridge-$l" "$bridge" --bus "$run/line-$l" --bus-name "line-$l" --units 1-3 --state "$run/state-$l" \
+  units=1-3
+  [ "$l" = a ] && units=1-4
+  start "bridge-$l" "$bridge" --bus "$run/line-$l" --bus-name "line-$l" --units "$units" --state "$run/state-$l" \
     --dds --domain "$domain"
 done
 # The farm clock: real time, but from 08:00 farm-local of today (between the 06:00 and 11:30
@@ -116,17 +121,19 @@ done
 farm_tz=$(node -e 'console.log(JSON.parse(require("fs").readFileSync(process.argv[1])).farm.timezone)' \
   "$source_dir/config/farm-example.json")
 start_time="$(TZ=$farm_tz date +%F)T08:00:00$(TZ=$farm_tz date +%:z)"
-start gateway "$gateway" --config "$source_dir/config/farm-example.json" --data "$run/data" --web "$dist" \
+node "$here/demo_farm.mjs" "$source_dir/config/farm-example.json" "$run/farm.json" || fail "cannot write the demo farm"
+start gateway "$gateway" --config "$run/farm.json" --data "$run/data" --web "$dist" \
   --listen 127.0.0.1:0 --port-file "$run/port" --domain "$domain" --rate-limit 0 \
   --time-scale 1 --start-time "$start_time"
 for i in $(seq 200); do [ -s "$run/port" ] && break; sleep 0.1; done
 [ -s "$run/port" ] || fail "the gateway did not listen within 20 s"
 url="http://127.0.0.1:$(cat "$run/port")"
-node "$here/wait.mjs" online "$url" 6 60 || fail "not all 6 dispensers online within 60 s"
+node "$here/wait.mjs" online "$url" 7 60 || fail "not all 7 dispensers online within 60 s"
 echo "run_e2e.sh: gateway $url (DDS domain $domain), dashboard $dist"
 
 if [ "$serve" -eq 1 ]; then
-  echo "run_e2e.sh: serving; pond-b's feeder-sitl is pid $sitl_b_pid; Ctrl-C stops everything"
+  start hands-a node "$here/hands.mjs" "$url" "$run/hands-a.sock" line-a
+  echo "run_e2e.sh: serving; pond-b's feeder-sitl is pid $sitl_b_pid; d-a-new is blank (hands: $run/hands-a.sock); Ctrl-C stops everything"
   sleep infinity &
   pids+=($!)
   wait $! || true
@@ -139,7 +146,9 @@ pids+=($!)
 export FEEDER_FAULT_CMD="kill -STOP $sitl_b_pid"
 
 # ---- the browser test ----------------------------------------------------------------------------
-export FEEDER_URL="$url" FEEDER_SHOTS="$shots" FEEDER_CHROMIUM="$chromium"
+export FEEDER_URL="$url" FEEDER_SHOTS="$shots" FEEDER_CHROMIUM="$chromium" FEEDER_UNITS=7
+# the blank unit and the hands the test plays at its prompts (tests/e2e/hands.mjs, imported)
+export FEEDER_BLANK=d-a-new FEEDER_HANDS="$run/hands-a.sock" FEEDER_HANDS_JS="$here/hands.mjs"
 # the build copy of web/tests/e2e.mjs (build_web.sh copied it), so playwright-core resolves from
 # the copy's node_modules; in the background, so a signal reaches the trap at once
 # (its output also in $run/e2e.log)

@@ -10,13 +10,17 @@
 //                           is skipped when unset). FEEDER_URL is in its environment.
 //   FEEDER_OPERATOR_TOKEN   default demo-operator;  FEEDER_VIEWER_TOKEN  default demo-viewer;
 //   FEEDER_ADMIN_TOKEN      default demo-admin (set it to "" to skip the admin step)
-//   FEEDER_UNITS            dispensers expected on the map (default 6)
+//   FEEDER_UNITS            dispensers expected on the map (default 7: six and the blank one)
 //   FEEDER_DOSE_G           grams of the manual dose (default 10)
 //   FEEDER_DOSE_TIMEOUT_S   how long the dose may take (default 120)
 //   FEEDER_ALARM_TIMEOUT_S  how long the alarm may take to show (default 60)
-//   FEEDER_CALIB_TIMEOUT_S  how long a calibration job may take to record and fit (default 120;
-//                           0 skips the calibration step). The job is cancelled at the end, so
-//                           the unit keeps its calibration.
+//   FEEDER_BLANK            the blank dispenser to commission (default d-a-new)
+//   FEEDER_HANDS            feeder-sitl's --hands socket of the blank unit's line (the step that
+//                           commissions it is skipped when unset); FEEDER_HANDS_JS the path of
+//                           tests/e2e/hands.mjs, which plays the hands (run_e2e.sh sets both)
+//   FEEDER_COMMISSION_TIMEOUT_S  how long the commissioning may take (default 300; 0 skips it). It
+//                           runs short settings: masses 0, 100, 250 g held 15 s, trial doses 60 and
+//                           30 g, one 25 g verification dose.
 //   FEEDER_E2E_STOP_ALL     0 skips the stop-all step (it stops every unit, then resumes every pond)
 //   FEEDER_CHROMIUM         browser binary (default /usr/bin/chromium)
 //
@@ -26,6 +30,7 @@ import { exec } from 'node:child_process';
 import fs from 'node:fs';
 import os from 'node:os';
 import path from 'node:path';
+import { pathToFileURL } from 'node:url';
 
 const BASE = (process.env.FEEDER_URL || '').replace(/\/+$/, '');
 if (!BASE) {
@@ -38,13 +43,16 @@ fs.mkdirSync(SHOTS, { recursive: true });
 const OPERATOR = process.env.FEEDER_OPERATOR_TOKEN || 'demo-operator';
 const VIEWER = process.env.FEEDER_VIEWER_TOKEN || 'demo-viewer';
 const ADMIN = process.env.FEEDER_ADMIN_TOKEN ?? 'demo-admin';
-const CALIB_TIMEOUT = Number(process.env.FEEDER_CALIB_TIMEOUT_S ?? 120) * 1000;
-const UNITS = Number(process.env.FEEDER_UNITS || 6);
+const COMMISSION_TIMEOUT = Number(process.env.FEEDER_COMMISSION_TIMEOUT_S ?? 300) * 1000;
+const BLANK = process.env.FEEDER_BLANK || 'd-a-new';
+const HANDS = process.env.FEEDER_HANDS || '';
+const HANDS_JS = process.env.FEEDER_HANDS_JS || '';
+const UNITS = Number(process.env.FEEDER_UNITS || 7);
 const DOSE_G = Number(process.env.FEEDER_DOSE_G || 10);
 const DOSE_TIMEOUT = Number(process.env.FEEDER_DOSE_TIMEOUT_S || 120) * 1000;
 const ALARM_TIMEOUT = Number(process.env.FEEDER_ALARM_TIMEOUT_S || 60) * 1000;
 const FAULT_CMD = process.env.FEEDER_FAULT_CMD || '';
-const PAGES = ['map', 'today', 'live', 'history', 'alarms', 'actions', 'calibration'];
+const PAGES = ['map', 'today', 'live', 'history', 'alarms', 'actions', 'commissioning'];
 const WIDTHS = [390, 1280];
 const FINAL = ['delivered', 'aborted', 'failed', 'lost'];
 
@@ -307,61 +315,99 @@ await step('an injected fault raises an alarm, and it can be acknowledged', asyn
   return `alarm #${id} shown live, acknowledged`;
 }, { needs: ['operator'] });
 
-await step('a calibration job records, fits and shows its quality', async () => {
-  if (!CALIB_TIMEOUT) throw new Skip('FEEDER_CALIB_TIMEOUT_S=0');
-  await go(`calibration?d=${encodeURIComponent(ctx.unit)}`);
-  await tid('calib-form').waitFor();
-  await tid('calib-dispenser').selectOption(ctx.unit);
-  await tid('calib-masses').fill('50, 100, 200');
-  const created = page.waitForResponse((r) => r.url().endsWith('/api/v1/calibration-jobs') && r.request().method() === 'POST');
-  await tid('calib-start').click();
+await step(`the blank ${BLANK} is commissioned from the dashboard to a verified dose`, async () => {
+  if (!COMMISSION_TIMEOUT) throw new Skip('FEEDER_COMMISSION_TIMEOUT_S=0');
+  if (!HANDS || !HANDS_JS) throw new Skip('FEEDER_HANDS / FEEDER_HANDS_JS are not set (no hands to place the masses)');
+  const { playPrompt } = await import(pathToFileURL(HANDS_JS).href);
+  await go(`commissioning?d=${encodeURIComponent(BLANK)}`);
+  await tid(`needs-${BLANK}`).waitFor({ timeout: 20000 });
+  await tid(`commission-pick-${BLANK}`).click();
+  assert(await tid('commission-dispenser').inputValue() === BLANK, 'Commission did not choose the blank unit');
+  await tid('commission-masses').fill('0, 100, 250');
+  await tid('commission-advanced').locator('summary').click();
+  await tid('commission-hold').fill('15');
+  await tid('commission-trials-input').fill('60, 30');
+  await tid('commission-verify-input').fill('25');
+  for (const w of WIDTHS) await shoot('operator-commissioning-start', w);
+  await page.setViewportSize({ width: 1280, height: 900 });
+  const created = page.waitForResponse((r) => r.url().endsWith('/api/v1/commissioning-jobs') && r.request().method() === 'POST');
+  await tid('commission-start').click();
   const cr = await created;
-  assert(cr.status() === 201 || cr.status() === 200, `POST /calibration-jobs answered ${cr.status()}`);
+  assert(cr.status() === 201, `POST /commissioning-jobs answered ${cr.status()} ${(await cr.text()).slice(0, 200)}`);
   const job = await cr.json();
-  await page.locator(`[data-testid="calib-state"]`).waitFor();
-  const deadline = Date.now() + CALIB_TIMEOUT;
-  let clicks = 0;
+  ctx.commissionJob = job.id;
+  await page.locator(`[data-testid="commission-state"]`).waitFor();
+  const deadline = Date.now() + COMMISSION_TIMEOUT;
+  const acts = [];
+  const shot = new Set();
+  let st = '';
+  const answer = async (action) => {
+    const resp = page.waitForResponse((r) => /\/api\/v1\/commissioning-jobs\/[^/]+\/actions$/.test(r.url()) && r.request().method() === 'POST');
+    await tid(`commission-${action}`).click();
+    const r = await resp;
+    assert(r.ok(), `POST .../actions {${action}} answered ${r.status()} ${(await r.text()).slice(0, 200)}`);
+    // the buttons go until the job has moved on: the same prompt is never answered twice
+    await tid(`commission-${action}`).waitFor({ state: 'detached', timeout: 10000 });
+  };
   while (Date.now() < deadline) {
-    if (await tid('calib-fit').first().isVisible()) break;
-    const next = tid('calib-next');
-    if (await next.isVisible() && await next.isEnabled()) {
-      const before = await page.locator('[data-testid="calib-steps"] [data-state="done"]').count();
-      const acted = page.waitForResponse((r) => /\/api\/v1\/calibration-jobs\/[^/]+\/actions$/.test(r.url()) && r.request().method() === 'POST');
-      await next.click();
-      clicks++;
-      const ar = await acted;
-      if (ar.status() === 501) {
-        // A gateway whose units cannot record yet answers 501: the page must say so, and the job
-        // is cancelled; the rest of the step cannot run there.
-        const problem = await ar.json().catch(() => ({}));
-        await tid('calib-detail').getByTestId('form-error').waitFor();
-        await sleep(3500); // the job page polls every 3 s: the message must survive a redraw
-        assert(await tid('calib-detail').getByTestId('form-error').count() === 1, 'the 501 message went away');
-        await shoot('operator-calibration-refused', 1280);
-        await tid('calib-cancel').click();
-        await tid('calib-confirm-cancel-ok').click();
-        await page.locator('[data-testid="calib-state"][data-state="failed"], [data-testid="calib-state"][data-state="cancelled"]').waitFor();
-        throw new Skip(`job #${job.id}: the gateway cannot record (501 ${problem.detail || problem.title || ''}); shown and cancelled`);
+    st = await tid('commission-state').getAttribute('data-state');
+    if (!['running', 'waiting'].includes(st)) break;
+    const prompt = await page.evaluate(() => {
+      const p = document.querySelector('[data-testid="commission-prompt"]');
+      const has = (id) => Boolean(document.querySelector(`[data-testid="commission-${id}"]`));
+      return p ? { kind: p.dataset.kind, mass_g: p.dataset.massG === '' ? undefined : Number(p.dataset.massG), next: has('next'), accept: has('accept') } : null;
+    });
+    if (prompt && (prompt.kind === 'place' || prompt.kind === 'fill_hopper') && prompt.next) {
+      const sent = await playPrompt(HANDS, job.unit_id, prompt);
+      if (prompt.kind === 'fill_hopper') {
+        const rr = await fetch(`${BASE}/api/v1/dispensers/${encodeURIComponent(BLANK)}/refill`, { method: 'POST', headers: { Authorization: `Bearer ${OPERATOR}`, 'Content-Type': 'application/json' }, body: '{}' });
+        sent.push(`refill ${rr.status}`);
       }
-      assert(ar.ok(), `POST .../actions {next} answered ${ar.status()}`);
-      await page.waitForFunction((n) => document.querySelectorAll('[data-testid="calib-steps"] [data-state="done"]').length > n
-        || document.querySelector('[data-testid="calib-recording"]') || document.querySelector('[data-testid="calib-fit"]'), before, { timeout: 30000 });
+      if (prompt.kind === 'place' && prompt.mass_g > 0 && !shot.has('place')) {
+        shot.add('place');
+        for (const w of WIDTHS) await shoot('operator-commissioning-place', w);
+        await page.setViewportSize({ width: 1280, height: 900 });
+      }
+      await answer('next');
+      acts.push(`${prompt.kind}${prompt.mass_g !== undefined ? ` ${prompt.mass_g}` : ''}`);
+    } else if (prompt && prompt.kind === 'review' && prompt.accept) {
+      const which = await tid('commission-review').getAttribute('data-step');
+      if (!shot.has(which)) {
+        shot.add(which);
+        if (which === 'calibration') {
+          const rms = await tid('commission-rms').textContent();
+          assert(/\d/.test(rms), `no RMS shown at the calibration review (${rms})`);
+        } else {
+          const k = await tid('commission-k').textContent();
+          assert(/\d/.test(k), `no K shown at the step test review (${k})`);
+        }
+        await sleep(300); // the plot is drawn on the next frame
+        for (const w of WIDTHS) await shoot(`operator-commissioning-review-${which}`, w);
+        await page.setViewportSize({ width: 1280, height: 900 });
+      }
+      await answer('accept');
+      acts.push(`accept ${which}`);
     } else {
-      await sleep(250);
+      await sleep(300);
     }
   }
-  await tid('calib-fit').click();
-  await tid('calib-rms').waitFor({ timeout: Math.max(5000, deadline - Date.now()) });
-  const rms = await tid('calib-rms').textContent();
-  const p95 = await tid('calib-p95').textContent();
-  assert(/\d/.test(rms) && /\d/.test(p95), `no fit quality shown (${rms}, ${p95})`);
-  for (const w of WIDTHS) await shoot('operator-calibration-fitted', w);
+  if (st !== 'done') {
+    const err = await page.locator('[data-testid="commission-error"]').textContent().catch(() => '');
+    throw new Error(`job #${job.id} ended "${st}" (${acts.join(', ')})${err ? `: ${err}` : ''}${Date.now() >= deadline ? ` — not done within ${COMMISSION_TIMEOUT / 1000} s` : ''}`);
+  }
+  await tid('commission-verified').waitFor();
+  const rows = await tid('commission-verify-row').evaluateAll((els) => els.map((e) => Number(e.dataset.errorG)));
+  assert(rows.length >= 1 && rows.every((e) => Number.isFinite(e)), `no verification dose shown (${rows})`);
+  await tid('commission-report').waitFor({ timeout: 15000 });
+  assert(await tid('commission-step-done').getAttribute('data-status') === 'done', 'the stepper does not show Done');
+  await sleep(300);
+  for (const w of WIDTHS) await shoot('operator-commissioning-done', w);
   await page.setViewportSize({ width: 1280, height: 900 });
-  await tid('calib-cancel').click();
-  await tid('calib-confirm-cancel-ok').click();
-  await page.locator('[data-testid="calib-state"][data-state="failed"], [data-testid="calib-state"][data-state="cancelled"]').waitFor();
-  return `job #${job.id}: ${clicks} steps, rms ${rms}, p95 ${p95}, cancelled`;
-}, { needs: ['unit'] });
+  // the unit is configured now: it leaves the list of those that need it
+  await tid(`needs-${BLANK}`).waitFor({ state: 'detached', timeout: 30000 }).catch(() => {});
+  ctx.commissioned = job.id;
+  return `job #${job.id}: ${acts.join(', ')}; verification error ${rows.map((e) => `${e.toFixed(2)} g`).join(', ')}`;
+}, { needs: ['operator'] });
 
 await step('screenshots of every page as operator (390 and 1280 px)', async () => {
   await shootPages('operator', PAGES);
@@ -438,17 +484,17 @@ await step('sign out, then sign in as viewer', async () => {
 
 await step('the viewer sees no dose button nor any other action', async () => {
   const found = [];
-  for (const p of ['map', 'live', 'today', 'alarms', 'calibration']) {
+  for (const p of ['map', 'live', 'today', 'alarms', 'commissioning']) {
     await go(p);
     await tid(`page-${p}`).waitFor();
     await page.waitForLoadState('networkidle').catch(() => {});
     await sleep(300);
-    const n = await page.locator('[data-testid^="dose-open"], [data-testid="dose-submit"], [data-testid="stop-all"], [data-testid^="ack-"], [data-testid^="refill-open"], [data-testid^="pause-"], [data-testid="calib-start"]').count();
+    const n = await page.locator('[data-testid^="dose-open"], [data-testid="dose-submit"], [data-testid="stop-all"], [data-testid^="ack-"], [data-testid^="refill-open"], [data-testid^="pause-"], [data-testid="commission-start"], [data-testid^="commission-pick-"], [data-testid="commission-next"], [data-testid="commission-accept"], [data-testid="commission-abort"], [data-testid="commission-rollback"]').count();
     if (n) found.push(`${p}:${n}`);
   }
   assert(await tid('nav-actions').count() === 0, 'the viewer has an Actions page in the nav');
   assert(!found.length, `action buttons shown to a viewer (${found.join(', ')})`);
-  await shootPages('viewer', ['map', 'live']);
+  await shootPages('viewer', ['map', 'live', 'commissioning']);
 }, { needs: ['viewer'] });
 
 await step('POST /doses with the viewer token is refused with 403', async () => {
@@ -460,6 +506,16 @@ await step('POST /doses with the viewer token is refused with 403', async () => 
   const type = r.headers.get('content-type') || '';
   assert(r.status === 403, `answered ${r.status}`);
   return `403 ${type}`;
+});
+
+await step('POST /commissioning-jobs with the viewer token is refused with 403', async () => {
+  const r = await fetch(`${BASE}/api/v1/commissioning-jobs`, {
+    method: 'POST',
+    headers: { Authorization: `Bearer ${VIEWER}`, 'Content-Type': 'application/json' },
+    body: JSON.stringify({ dispenser: BLANK }),
+  });
+  assert(r.status === 403, `answered ${r.status}`);
+  return '403';
 });
 
 await step('no request left the machine', async () => {

@@ -67,6 +67,17 @@ std::unique_ptr<commission::Registers> tunnel_registers(bus::RegisterPort& port,
     return std::make_unique<TunnelRegisters>(port, std::move(bus), unit, timeout);
 }
 
+bool wait_until_released(commission::UnitLink& link, const std::function<void()>& meanwhile, double max_s) {
+    constexpr double kPollS = 0.2;
+    for (double waited = 0;; waited += kPollS) {
+        const commission::LiveView v = link.live();
+        if (!v.online || v.mode != "dosing") return true;  // an offline unit is the next step's to report
+        if (waited >= max_s) return false;
+        if (meanwhile) meanwhile();
+        link.wait_s(kPollS);
+    }
+}
+
 // One job's live part: its state as stored, what the operator was asked, and the answer.
 struct Commissioning::Job {
     json doc;                 // the stored job (under Commissioning::mu_)
@@ -391,11 +402,16 @@ json Commissioning::create(const json& body, const farm::Farm& farm, const std::
                     return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
                 };
                 lh.wait_s = [](double s) { std::this_thread::sleep_for(std::chrono::duration<double>(s)); };
-                lh.dose = [this, disp, who](double t, ControllerKind k, double timeout,
-                                            const std::function<void()>& mw) {
-                    return hooks_.dose(disp, t, k, timeout, mw, who);
+                commission::RegisterLink* unit = nullptr;  // the link below, once made
+                lh.dose = [this, disp, who, &unit](double t, ControllerKind k, double timeout,
+                                                   const std::function<void()>& mw) {
+                    const commission::DoseOutcomeOnLink r = hooks_.dose(disp, t, k, timeout, mw, who);
+                    // the next step (a commit, another dose) needs the unit with its tray back
+                    if (unit != nullptr) wait_until_released(*unit, mw);
+                    return r;
                 };
                 commission::RegisterLink link(*regs, lh);
+                unit = &link;
                 JobOperator op(*this, job);
                 commission::Commissioner* cp = nullptr;
                 CheckpointingOperator cop(op, [&] {

@@ -53,6 +53,12 @@ struct CommissioningHooks {
 std::unique_ptr<commission::Registers> tunnel_registers(bus::RegisterPort& port, std::string bus, int unit,
                                                         std::chrono::milliseconds timeout = std::chrono::seconds(3));
 
+// A dose through the dispatcher ends at the unit's final result, before the tray release that
+// follows a delivered dose; until the tray is back the unit reports mode dosing and refuses a
+// configuration commit or another dose. Waits for that (at most max_s of link time, calling
+// `meanwhile` at each poll); returns whether the unit was free in time.
+bool wait_until_released(commission::UnitLink& link, const std::function<void()>& meanwhile, double max_s = 40.0);
+
 class Commissioning {
 public:
     Commissioning(store::Store& store, FarmClock clock, CommissioningHooks hooks);

@@ -179,14 +179,21 @@ private:
 };
 
 // The operator with a checkpoint after each step: the procedure tells us through progress().
+// A review's figures also carry the step's fitted-against-measured plot (`plot`, as the report's),
+// so the operator sees the fit before accepting it.
 namespace {
 class CheckpointingOperator final : public commission::Operator {
 public:
-    CheckpointingOperator(commission::Operator& inner, std::function<void()> on_step)
-        : inner_(inner), on_step_(std::move(on_step)) {}
+    CheckpointingOperator(commission::Operator& inner, std::function<void()> on_step,
+                          std::function<json(const std::string&)> plot_of)
+        : inner_(inner), on_step_(std::move(on_step)), plot_of_(std::move(plot_of)) {}
     void place(double m, const std::string& p, const std::function<void()>& mw) override { inner_.place(m, p, mw); }
     void fill_hopper(const std::string& p, const std::function<void()>& mw) override { inner_.fill_hopper(p, mw); }
-    commission::Verdict review(const std::string& s, const json& f) override { return inner_.review(s, f); }
+    commission::Verdict review(const std::string& s, const json& f) override {
+        json shown = f;
+        if (json plot = plot_of_(s); shown.is_object() && plot.is_object()) shown["plot"] = std::move(plot);
+        return inner_.review(s, shown);
+    }
     void progress(const std::string& step, double f, const std::string& t) override {
         if (step != last_) {
             last_ = step;
@@ -198,6 +205,7 @@ public:
 private:
     commission::Operator& inner_;
     std::function<void()> on_step_;
+    std::function<json(const std::string&)> plot_of_;
     std::string last_;
 };
 }  // namespace
@@ -414,9 +422,17 @@ json Commissioning::create(const json& body, const farm::Farm& farm, const std::
                 unit = &link;
                 JobOperator op(*this, job);
                 commission::Commissioner* cp = nullptr;
-                CheckpointingOperator cop(op, [&] {
-                    if (cp != nullptr) op.checkpoint(cp->record());
-                });
+                CheckpointingOperator cop(
+                    op,
+                    [&] {
+                        if (cp != nullptr) op.checkpoint(cp->record());
+                    },
+                    [&](const std::string& step) {
+                        // the record's plots are named calibration and step (the step test's)
+                        const json& plots = cp != nullptr ? cp->record().plot : json();
+                        const std::string key = step == "identification" ? "step" : step;
+                        return plots.is_object() && plots.contains(key) ? plots.at(key) : json();
+                    });
                 commission::Commissioner c(link, cop, plan, &job->cancel);
                 cp = &c;
                 c.run();

@@ -21,7 +21,10 @@ const POLL_MS = 1000;
 
 const numbers = (text) => String(text).split(/[\s,;]+/).filter(Boolean).map(Number);
 const fixed = (v, digits = 2, unit = '') => (v === null || v === undefined || Number.isNaN(Number(v)) ? '—' : `${Number(v).toFixed(digits)}${unit}`);
+const g3 = (v) => fixed(v, 3, ' g');
 const needsCommissioning = (d) => d && d.state && d.state.mode === 'not_configured';
+
+const optionLabel = (d) => `${d.id}${needsCommissioning(d) ? ' (not configured)' : ''} · ${pondName(d.pond)} / ${zoneName(d.zone)}`;
 
 // What the operator has to do now, in big clear words.
 function promptWords(p) {
@@ -42,11 +45,11 @@ function calibrationFigures(c) {
   const best = c.best || {};
   const paper = c.paper || {};
   return h('div', { class: 'fit', testid: 'commission-fit-calibration' },
-    stat('RMS error (best)', grams(best.rmse_g), 'commission-rms'),
-    stat('Held-out p95 (best)', grams(best.heldout_p95_g), 'commission-p95'),
-    stat('RMS error (paper)', grams(paper.rmse_g)),
-    stat('Held-out p95 (paper)', grams(paper.heldout_p95_g)),
-    stat('Load-cell noise', grams(c.noise_g)),
+    stat('RMS error (best)', g3(best.rmse_g), 'commission-rms'),
+    stat('Held-out p95 (best)', g3(best.heldout_p95_g), 'commission-p95'),
+    stat('RMS error (paper)', g3(paper.rmse_g)),
+    stat('Held-out p95 (paper)', g3(paper.heldout_p95_g)),
+    stat('Load-cell noise', g3(c.noise_g)),
     stat('Records / held out', `${c.records ?? '—'} / ${c.held_out ?? '—'}`),
     h('p', { class: 'muted small' }, verdict(best.heldout_p95_g)));
 }
@@ -67,7 +70,7 @@ function identificationFigures(i) {
     stat('Belt-to-reading delay', fixed(i.transport_s, 2, ' s')),
     stat('Feed per encoder count', fixed(i.g_per_count, 4, ' g')),
     stat('P gain', fixed(i.kp_duty_per_g, 4, ' duty/g')),
-    stat('Fit RMS', grams(i.rmse_g)),
+    stat('Fit RMS', g3(i.rmse_g)),
     i.samples !== undefined ? stat('Samples', String(i.samples)) : null);
 }
 
@@ -84,8 +87,8 @@ function fitPlot(data, title, testid) {
     axes: [{ label: 's' }, { label: 'g', size: 50 }],
     series: [
       { label: 't', value: (u, v) => (v == null ? '—' : `${v.toFixed(1)} s`) },
-      { label: 'measured', stroke: '#868e96', width: 1, points: { show: false }, value: (u, v) => (v == null ? '—' : `${v.toFixed(1)} g`) },
-      { label: 'fitted', stroke: '#e8590c', width: 2, points: { show: false }, value: (u, v) => (v == null ? '—' : `${v.toFixed(1)} g`) },
+      { label: 'measured', stroke: 'rgba(24, 100, 171, 0.45)', width: 4, points: { show: false }, value: (u, v) => (v == null ? '—' : `${v.toFixed(1)} g`) },
+      { label: 'fitted', stroke: '#e8590c', width: 1.5, dash: [6, 3], points: { show: false }, value: (u, v) => (v == null ? '—' : `${v.toFixed(1)} g`) },
     ],
   };
   let plot = null;
@@ -128,9 +131,9 @@ function reportView(rep, plots) {
       ['Linear scale', `${fixed(c.lin_counts_per_g, 3)} counts/g, offset ${fixed(c.lin_offset_counts, 0)} counts`],
       ['Paper model', coeffs(c.paper_c)],
       ['Best model', coeffs(c.best_p)],
-      ['Residual (best)', `RMS ${grams((c.best || {}).rmse_g)}, held-out p95 ${grams((c.best || {}).heldout_p95_g)}`],
-      ['Residual (paper)', `RMS ${grams((c.paper || {}).rmse_g)}, held-out p95 ${grams((c.paper || {}).heldout_p95_g)}`],
-      ['Records', `${c.records ?? '—'} (${c.held_out ?? '—'} held out), noise ${grams(c.noise_g)}`],
+      ['Residual (best)', `RMS ${g3((c.best || {}).rmse_g)}, held-out p95 ${g3((c.best || {}).heldout_p95_g)}`],
+      ['Residual (paper)', `RMS ${g3((c.paper || {}).rmse_g)}, held-out p95 ${g3((c.paper || {}).heldout_p95_g)}`],
+      ['Records', `${c.records ?? '—'} (${c.held_out ?? '—'} held out), noise ${g3(c.noise_g)}`],
     ]),
     calPlot.el,
     h('h4', {}, 'Step test'),
@@ -139,7 +142,7 @@ function reportView(rep, plots) {
       ['Dead time, dead zone', `${fixed(i.dead_time_s, 2, ' s')}, ${fixed(i.deadzone_duty, 3, ' duty')}`],
       ['Motor lag, belt delay', `${fixed(i.motor_tau_s, 2, ' s')}, ${fixed(i.transport_s, 2, ' s')}`],
       ['g per count, P gain', `${fixed(i.g_per_count, 4, ' g')}, ${fixed(i.kp_duty_per_g, 4, ' duty/g')}`],
-      ['Fit RMS', grams(i.rmse_g)],
+      ['Fit RMS', g3(i.rmse_g)],
     ]),
     stepPlot.el,
     h('h4', {}, 'Trial doses'),
@@ -174,6 +177,12 @@ export function render({ params, navigate }) {
     const key = need.map((d) => d.id).join(',');
     if (keys.needs === key) return;
     keys.needs = key;
+    if (dispSel) {
+      for (const o of dispSel.options) {
+        const d = state.dispensers.get(o.value);
+        if (d) o.textContent = optionLabel(d);
+      }
+    }
     replace(needsBody, need.length
       ? h('ul', { class: 'pond-list' }, need.map((d) => h('li', { class: 'pond-line', testid: `needs-${d.id}` },
         h('strong', {}, d.id), h('span', { class: 'muted small' }, `${pondName(d.pond)} / ${zoneName(d.zone)} · ${d.bus || ''} unit ${d.unit_id ?? '?'}`),
@@ -190,7 +199,7 @@ export function render({ params, navigate }) {
     if (!operator) return h('section', { class: 'card' }, h('h2', {}, 'New commissioning'), h('p', { class: 'muted', testid: 'commission-readonly' }, 'Read-only: an operator or an admin starts and answers commissioning jobs.'));
     const all = dispensers();
     const first = params.d || (all.find(needsCommissioning) || all[0] || {}).id;
-    dispSel = select({ name: 'dispenser', testid: 'commission-dispenser' }, all.map((d) => ({ value: d.id, label: `${d.id}${needsCommissioning(d) ? ' (not configured)' : ''} · ${pondName(d.pond)} / ${zoneName(d.zone)}` })), first);
+    dispSel = select({ name: 'dispenser', testid: 'commission-dispenser' }, all.map((d) => ({ value: d.id, label: optionLabel(d) })), first);
     const masses = h('input', { name: 'masses_g', type: 'text', testid: 'commission-masses', value: DEFAULTS.masses, inputmode: 'decimal', autocomplete: 'off', 'data-pointer': '/masses_g' });
     const hold = h('input', { name: 'hold_s', type: 'number', testid: 'commission-hold', value: DEFAULTS.hold, min: 10, max: 600, step: 1 });
     const pipeline = select({ name: 'pipeline', testid: 'commission-pipeline' }, [{ value: 'best', label: 'best (motion-compensated)' }, { value: 'paper', label: 'paper' }], 'best');

@@ -172,9 +172,11 @@ export function render({ params, navigate }) {
   // ---- dispensers that need it -------------------------------------------------------------
   const needsBody = h('div', { testid: 'commission-needed' });
   let dispSel = null;
+  let openJobs = new Map(); // dispenser -> its running job's id
   const drawNeeds = () => {
-    const need = dispensers().filter(needsCommissioning);
-    const key = need.map((d) => d.id).join(',');
+    // not configured, or configured part-way by a job still running (its calibration is committed first)
+    const need = dispensers().filter((d) => needsCommissioning(d) || openJobs.has(d.id));
+    const key = need.map((d) => `${d.id}:${openJobs.get(d.id) || ''}`).join(',');
     if (keys.needs === key) return;
     keys.needs = key;
     if (dispSel) {
@@ -186,8 +188,11 @@ export function render({ params, navigate }) {
     replace(needsBody, need.length
       ? h('ul', { class: 'pond-list' }, need.map((d) => h('li', { class: 'pond-line', testid: `needs-${d.id}` },
         h('strong', {}, d.id), h('span', { class: 'muted small' }, `${pondName(d.pond)} / ${zoneName(d.zone)} · ${d.bus || ''} unit ${d.unit_id ?? '?'}`),
-        h('span', { class: 'chip chip-warn' }, 'not configured'), h('span', { class: 'spacer' }),
-        operator ? h('button', {
+        openJobs.has(d.id)
+          ? h('a', { class: 'chip chip-info', href: `#/commissioning?job=${openJobs.get(d.id)}` }, `being commissioned (job #${openJobs.get(d.id)})`)
+          : h('span', { class: 'chip chip-warn' }, 'not configured'),
+        h('span', { class: 'spacer' }),
+        operator && !openJobs.has(d.id) ? h('button', {
           type: 'button', class: 'btn btn-small', testid: `commission-pick-${d.id}`,
           onclick: () => { if (dispSel) { dispSel.value = d.id; dispSel.focus(); } },
         }, 'Commission') : null)))
@@ -244,6 +249,8 @@ export function render({ params, navigate }) {
   const refreshList = async () => {
     try {
       const jobs = items(await api('GET', '/commissioning-jobs', { query: { limit: 50 } }));
+      openJobs = new Map(jobs.filter((j) => OPEN.has(j.state)).map((j) => [j.dispenser, j.id]));
+      drawNeeds();
       const key = JSON.stringify(jobs.map((j) => [j.id, j.state, j.step, String(j.id) === String(selected)]));
       if (keys.list !== key) {
         keys.list = key;
@@ -283,7 +290,8 @@ export function render({ params, navigate }) {
   };
 
   const act = (job, action, label, cls, confirmText) => {
-    const b = h('button', { type: 'button', class: ['btn', 'btn-big', cls], testid: `commission-${action}` }, label);
+    // the answers are big (a wet hand on a phone); rolling back a finished job is not an answer
+    const b = h('button', { type: 'button', class: ['btn', action === 'rollback' ? '' : 'btn-big', cls], testid: `commission-${action}` }, label);
     b.addEventListener('click', async () => {
       if (confirmText && !(await confirmDialog({ title: label, message: confirmText, confirmLabel: label, danger: true, testid: `commission-confirm-${action}` }))) return;
       refused = null;

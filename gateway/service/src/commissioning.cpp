@@ -136,7 +136,7 @@ public:
 private:
     // Shows the prompt, then waits for one of `accepted` (or abort), pulling samples meanwhile.
     std::string ask(const std::string& what, json prompt, const std::function<void()>& meanwhile,
-                    std::vector<std::string> accepted) {
+                    const std::vector<std::string>& accepted) {
         json copy;
         {
             std::lock_guard<std::mutex> lock(c_.mu_);
@@ -413,7 +413,7 @@ json Commissioning::create(const json& body, const farm::Farm& farm, const std::
                 commission::RegisterLink* unit = nullptr;  // the link below, once made
                 lh.dose = [this, disp, who, &unit](double t, ControllerKind k, double timeout,
                                                    const std::function<void()>& mw) {
-                    const commission::DoseOutcomeOnLink r = hooks_.dose(disp, t, k, timeout, mw, who);
+                    commission::DoseOutcomeOnLink r = hooks_.dose(disp, t, k, timeout, mw, who);
                     // the next step (a commit, another dose) needs the unit with its tray back
                     if (unit != nullptr) wait_until_released(*unit, mw);
                     return r;

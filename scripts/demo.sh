@@ -126,8 +126,8 @@ if [ ${#blank_a[@]} -gt 0 ]; then
   New unit    d-a-new (pond-a, line-a unit 4) arrives blank and stays out of the meals: sign in as
               demo-operator, open Commissioning, press Commission beside d-a-new, then Start; answer
               each prompt with Next (the demo's hands put the masses on the tray and fill the
-              hopper: $run/hands-a.log) and each fit with Accept; about 10 minutes with the defaults
-              (shorter: fewer masses and a 15 s hold under Advanced)"
+              hopper: $run/hands-a.log) and each fit with Accept; about 5 minutes with the defaults
+              (shorter: fewer masses, a 15 s hold and smaller trial doses under Advanced)"
 fi
 
 cat <<EOF

@@ -328,6 +328,16 @@ await step(`the blank ${BLANK} is commissioned from the dashboard to a verified 
   await tid('commission-hold').fill('15');
   await tid('commission-trials-input').fill('60, 30');
   await tid('commission-verify-input').fill('25');
+  // a refused request shows its problem on the form, at the field it names
+  await tid('commission-hold').fill('5');
+  const bad = page.waitForResponse((r) => r.url().endsWith('/api/v1/commissioning-jobs') && r.request().method() === 'POST');
+  await tid('commission-start').click();
+  const br = await bad;
+  assert(br.status() === 400, `hold_s 5 (below the minimum 10) answered ${br.status()}`);
+  await tid('commission-form').getByTestId('form-error').waitFor();
+  const badProblem = await br.json().catch(() => ({}));
+  if ((badProblem.errors || []).some((e) => e.pointer === '/hold_s')) await tid('field-error-hold_s').waitFor();
+  await tid('commission-hold').fill('15');
   for (const w of WIDTHS) await shoot('operator-commissioning-start', w);
   await page.setViewportSize({ width: 1280, height: 900 });
   const created = page.waitForResponse((r) => r.url().endsWith('/api/v1/commissioning-jobs') && r.request().method() === 'POST');
@@ -337,6 +347,13 @@ await step(`the blank ${BLANK} is commissioned from the dashboard to a verified 
   const job = await cr.json();
   ctx.commissionJob = job.id;
   await page.locator(`[data-testid="commission-state"]`).waitFor();
+  // a second job on the same line is refused (one at a time per line): 409, shown on the form
+  const again = page.waitForResponse((r) => r.url().endsWith('/api/v1/commissioning-jobs') && r.request().method() === 'POST');
+  await tid('commission-dispenser').selectOption(BLANK);
+  await tid('commission-start').click();
+  const ar = await again;
+  assert(ar.status() === 409, `a second job for ${BLANK} answered ${ar.status()}`);
+  await tid('commission-form').getByTestId('form-error').waitFor();
   const deadline = Date.now() + COMMISSION_TIMEOUT;
   const acts = [];
   const shot = new Set();

@@ -319,7 +319,10 @@ await step(`the blank ${BLANK} is commissioned from the dashboard to a verified 
   if (!COMMISSION_TIMEOUT) throw new Skip('FEEDER_COMMISSION_TIMEOUT_S=0');
   if (!HANDS || !HANDS_JS) throw new Skip('FEEDER_HANDS / FEEDER_HANDS_JS are not set (no hands to place the masses)');
   const { playPrompt } = await import(pathToFileURL(HANDS_JS).href);
-  await go(`commissioning?d=${encodeURIComponent(BLANK)}`);
+  // from the map: the blank unit's card leads to the commissioning page
+  await go('map');
+  await tid(`commission-open-${BLANK}`).click();
+  await tid('page-commissioning').waitFor();
   await tid(`needs-${BLANK}`).waitFor({ timeout: 20000 });
   await tid(`commission-pick-${BLANK}`).click();
   assert(await tid('commission-dispenser').inputValue() === BLANK, 'Commission did not choose the blank unit');

@@ -3,7 +3,7 @@
 // progress; kept current by the live stream.
 import { doseButton, pauseButton, refillButton } from '../dialogs.js';
 import { grams, h, pct, replace } from '../dom.js';
-import { doseTarget, fmtTime, KIND_LABEL, on, pondDispensers, pondZones, ponds, state, unitKind, zoneName } from '../store.js';
+import { can, doseTarget, fmtTime, KIND_LABEL, on, pondDispensers, pondZones, ponds, state, unitKind, zoneName } from '../store.js';
 
 // Light-to-dark blue: low to high density. t in 0..1.
 export function heat(t) {
@@ -102,7 +102,10 @@ function unitCard(d) {
     h('p', { class: 'unit-meta muted' }, `mode ${s.mode ?? '—'} · ${s.online === false ? 'no answer since' : 'updated'} ${fmtTime(s.updated_at, { seconds: true })}`),
     h('div', { class: 'unit-actions' },
       h('a', { class: 'btn btn-small', href: `#/live?d=${encodeURIComponent(d.id)}`, testid: `live-open-${d.id}` }, 'Live'),
-      doseButton(d.id, { className: 'btn btn-small' }),
+      // a blank unit is taken to a configured one on the commissioning page
+      s.mode === 'not_configured'
+        ? can('operate') && h('a', { class: 'btn btn-small btn-primary', href: `#/commissioning?d=${encodeURIComponent(d.id)}`, testid: `commission-open-${d.id}` }, 'Commission…')
+        : doseButton(d.id, { className: 'btn btn-small' }),
       refillButton(d)));
 }
 

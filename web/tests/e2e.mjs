@@ -17,7 +17,12 @@
 //   FEEDER_BLANK            the blank dispenser to commission (default d-a-new)
 //   FEEDER_HANDS            feeder-sitl's --hands socket of the blank unit's line (the step that
 //                           commissions it is skipped when unset); FEEDER_HANDS_JS the path of
-//                           tests/e2e/hands.mjs, which plays the hands (run_e2e.sh sets both)
+//                           tests/e2e/hands.mjs, which plays the hands (run_e2e.sh sets both).
+//                           FEEDER_HANDS_BY=demo: someone else's hands play (make demo runs
+//                           hands.mjs): the test only reads the tray through the socket and
+//                           presses Next once the prompt's mass is on it. Against make demo:
+//                           FEEDER_HANDS=../build/demo/hands-a.sock FEEDER_HANDS_JS=../tests/e2e/hands.mjs
+//                           FEEDER_HANDS_BY=demo (the step is skipped once d-a-new is configured)
 //   FEEDER_COMMISSION_TIMEOUT_S  how long the commissioning may take (default 300; 0 skips it). It
 //                           runs short settings: masses 0, 100, 250 g held 15 s, trial doses 60 and
 //                           30 g, one 25 g verification dose.
@@ -47,6 +52,7 @@ const COMMISSION_TIMEOUT = Number(process.env.FEEDER_COMMISSION_TIMEOUT_S ?? 300
 const BLANK = process.env.FEEDER_BLANK || 'd-a-new';
 const HANDS = process.env.FEEDER_HANDS || '';
 const HANDS_JS = process.env.FEEDER_HANDS_JS || '';
+const HANDS_BY_DEMO = process.env.FEEDER_HANDS_BY === 'demo';
 const UNITS = Number(process.env.FEEDER_UNITS || 7);
 const DOSE_G = Number(process.env.FEEDER_DOSE_G || 10);
 const DOSE_TIMEOUT = Number(process.env.FEEDER_DOSE_TIMEOUT_S || 120) * 1000;
@@ -318,9 +324,11 @@ await step('an injected fault raises an alarm, and it can be acknowledged', asyn
 await step(`the blank ${BLANK} is commissioned from the dashboard to a verified dose`, async () => {
   if (!COMMISSION_TIMEOUT) throw new Skip('FEEDER_COMMISSION_TIMEOUT_S=0');
   if (!HANDS || !HANDS_JS) throw new Skip('FEEDER_HANDS / FEEDER_HANDS_JS are not set (no hands to place the masses)');
-  const { playPrompt } = await import(pathToFileURL(HANDS_JS).href);
+  const { handsCommand, playPrompt } = await import(pathToFileURL(HANDS_JS).href);
   // from the map: the blank unit's card leads to the commissioning page
   await go('map');
+  await tid(`unit-card-${BLANK}`).waitFor();
+  if (!(await tid(`commission-open-${BLANK}`).count())) throw new Skip(`${BLANK} is not blank (configured already)`);
   await tid(`commission-open-${BLANK}`).click();
   await tid('page-commissioning').waitFor();
   await tid(`needs-${BLANK}`).waitFor({ timeout: 20000 });
@@ -378,8 +386,22 @@ await step(`the blank ${BLANK} is commissioned from the dashboard to a verified 
       return p ? { kind: p.dataset.kind, mass_g: p.dataset.massG === '' ? undefined : Number(p.dataset.massG), next: has('next'), accept: has('accept') } : null;
     });
     if (prompt && (prompt.kind === 'place' || prompt.kind === 'fill_hopper') && prompt.next) {
-      const sent = await playPrompt(HANDS, job.unit_id, prompt);
-      if (prompt.kind === 'fill_hopper') {
+      let sent = [];
+      if (HANDS_BY_DEMO) {
+        // the demo's hands act on the prompt: the tray tells when they have
+        const until = Date.now() + 15000;
+        for (;;) {
+          const t = await handsCommand(HANDS, `tray ${job.unit_id}`);
+          if (prompt.kind !== 'place' || Math.abs(t.calibration_g - (prompt.mass_g || 0)) < 0.01) break;
+          assert(Date.now() < until, `the demo's hands did not put ${prompt.mass_g} g on the tray (it holds ${t.calibration_g} g)`);
+          await sleep(250);
+        }
+        if (prompt.kind === 'fill_hopper') await sleep(3000); // the refill, and its POST /refill
+        sent.push('by the demo');
+      } else {
+        sent = await playPrompt(HANDS, job.unit_id, prompt);
+      }
+      if (prompt.kind === 'fill_hopper' && !HANDS_BY_DEMO) {
         const rr = await fetch(`${BASE}/api/v1/dispensers/${encodeURIComponent(BLANK)}/refill`, { method: 'POST', headers: { Authorization: `Bearer ${OPERATOR}`, 'Content-Type': 'application/json' }, body: '{}' });
         sent.push(`refill ${rr.status}`);
       }

@@ -490,6 +490,34 @@ await step('stop-all (confirmed, with a reason) pauses every pond; each pond res
   return `paused and resumed ${ids.join(', ')}`;
 }, { needs: ['operator'] });
 
+// Rolling back a first commissioning: the unit's previous configuration is its blank factory
+// image, which a unit may refuse (409). The page must show either outcome: the job rolled back
+// (and the unit blank again), or the refusal with its reason, kept on screen.
+await step('Roll back (confirmed) rolls the job back or shows why the unit refused', async () => {
+  await go(`commissioning?job=${ctx.commissioned}`);
+  await tid('commission-rollback').click();
+  await tid('commission-confirm-rollback').waitFor();
+  const resp = page.waitForResponse((r) => /\/api\/v1\/commissioning-jobs\/[^/]+\/actions$/.test(r.url()) && r.request().method() === 'POST');
+  await tid('commission-confirm-rollback-ok').click();
+  const r = await resp;
+  if (r.ok()) {
+    await page.locator('[data-testid="commission-state"][data-state="rolled_back"]').waitFor();
+    await tid('commission-rolled-back').waitFor();
+    await tid(`needs-${BLANK}`).waitFor({ timeout: 30000 });
+    return `job #${ctx.commissioned} rolled back; ${BLANK} needs commissioning again`;
+  }
+  assert(r.status() === 409, `POST .../actions {rollback} answered ${r.status()}`);
+  const problem = await r.json().catch(() => ({}));
+  const shown = tid('commission-detail').getByTestId('form-error');
+  await shown.waitFor();
+  const text = await shown.textContent();
+  assert(problem.detail && text.includes(problem.detail.slice(0, 40)), `the refusal is not shown with its reason (${text})`);
+  assert(await page.locator('[data-testid="commission-state"][data-state="done"]').count() === 1, 'the job is no longer done after a refused roll back');
+  await shoot('operator-commissioning-rollback-refused', 390);
+  await page.setViewportSize({ width: 1280, height: 900 });
+  return `409 shown: ${problem.detail}`;
+}, { needs: ['commissioned'] });
+
 await step('admin: meal times can be edited, and a bad share is shown at its field', async () => {
   if (!ADMIN) throw new Skip('FEEDER_ADMIN_TOKEN is empty');
   await go('map');

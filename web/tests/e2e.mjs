@@ -518,6 +518,28 @@ await step('Roll back (confirmed) rolls the job back or shows why the unit refus
   return `409 shown: ${problem.detail}`;
 }, { needs: ['commissioned'] });
 
+await step('a job aborted (confirmed) at its first prompt shows its error and cleanup', async () => {
+  await go(`commissioning?d=${encodeURIComponent(BLANK)}`);
+  await tid('commission-form').waitFor();
+  await tid('commission-dispenser').selectOption(BLANK);
+  await tid('commission-masses').fill('0, 100');
+  const created = page.waitForResponse((r) => r.url().endsWith('/api/v1/commissioning-jobs') && r.request().method() === 'POST');
+  await tid('commission-start').click();
+  const cr = await created;
+  assert(cr.status() === 201, `POST /commissioning-jobs answered ${cr.status()}`);
+  const job = await cr.json();
+  await tid('commission-prompt').waitFor({ timeout: 30000 });
+  await tid('commission-abort').click();
+  await tid('commission-confirm-abort-ok').click();
+  await page.locator('[data-testid="commission-state"][data-state="aborted"]').waitFor({ timeout: 30000 });
+  const err = await tid('commission-error').textContent();
+  await tid('commission-cleanup').waitFor();
+  assert(await tid('commission-abort').count() === 0, 'an aborted job still offers Abort');
+  await shoot('operator-commissioning-aborted', 390);
+  await page.setViewportSize({ width: 1280, height: 900 });
+  return `job #${job.id}: ${err}`;
+}, { needs: ['commissioned'] });
+
 await step('admin: meal times can be edited, and a bad share is shown at its field', async () => {
   if (!ADMIN) throw new Skip('FEEDER_ADMIN_TOKEN is empty');
   await go('map');

@@ -186,9 +186,10 @@ std::vector<uint16_t> RegisterLink::read_configuration(uint32_t& generation) {
     const p::BlockInfo& cs = block(p::kBlockConfigStatus);
     std::vector<uint16_t> st(cs.words);
     read(kReadHolding, cs.first, cs.words, st.data());
-    if (st[p::kRegCfgState - cs.first] == p::config_state::kStaged) {
-        // someone staged values and never committed them: the blocks read back the staged
-        // image, so put the active one back first
+    if (st[p::kRegCfgState - cs.first] != p::config_state::kActive) {
+        // someone staged values and never committed them, or a commit was refused (a rollback
+        // the unit would not take): the blocks read back the staged image, so put the active
+        // one back first
         const uint16_t c[2] = {0, p::config_command::kDiscard};
         write(p::kRegCfgCrc, 2, c);
         read(kReadHolding, cs.first, cs.words, st.data());

@@ -338,13 +338,16 @@ export function render({ params, navigate }) {
     const frac = Math.max(0, Math.min(1, Number((job.progress || {}).fraction) || 0));
     if (!sec.progress.firstChild) {
       replace(sec.progress, h('div', { class: 'bar big progress-bar', testid: 'commission-progress', role: 'progressbar', 'aria-valuemin': 0, 'aria-valuemax': 100 },
-        h('div', { class: 'bar-fill' }), h('span', { class: 'bar-text' })));
+        h('div', { class: 'bar-fill' }), h('span', { class: 'bar-text' })),
+      h('p', { class: 'muted small progress-text', testid: 'commission-progress-text' }));
     }
     const bar = sec.progress.firstChild;
+    sec.progress.lastChild.textContent = (job.progress || {}).text || '';
+    sec.progress.lastChild.hidden = !open;
     bar.dataset.fraction = String(frac);
     bar.setAttribute('aria-valuenow', String(Math.round(frac * 100)));
     bar.firstChild.style.width = `${(frac * 100).toFixed(1)}%`;
-    bar.lastChild.textContent = `${stepLabel(job.step)} · ${Math.round(frac * 100)} % · ${(job.progress || {}).text || ''}`;
+    bar.lastChild.textContent = `${stepLabel(job.step)} · ${Math.round(frac * 100)} %`;
     bar.hidden = !open && job.state !== 'done';
 
     draw('prompt', JSON.stringify([job.state, p]), () => (p && open

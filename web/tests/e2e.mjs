@@ -532,7 +532,7 @@ await step('a job aborted (confirmed) at its first prompt shows its error and cl
   await tid('commission-abort').click();
   await tid('commission-confirm-abort-ok').click();
   await page.locator('[data-testid="commission-state"][data-state="aborted"]').waitFor({ timeout: 30000 });
-  const err = await tid('commission-error').textContent();
+  const err = (await tid('commission-error').innerText()).replace(/\s*\n\s*/g, '; ');
   await tid('commission-cleanup').waitFor();
   assert(await tid('commission-abort').count() === 0, 'an aborted job still offers Abort');
   await shoot('operator-commissioning-aborted', 390);

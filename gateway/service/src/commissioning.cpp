@@ -67,6 +67,17 @@ std::unique_ptr<commission::Registers> tunnel_registers(bus::RegisterPort& port,
     return std::make_unique<TunnelRegisters>(port, std::move(bus), unit, timeout);
 }
 
+bool wait_until_released(commission::UnitLink& link, const std::function<void()>& meanwhile, double max_s) {
+    constexpr double kPollS = 0.2;
+    for (double waited = 0;; waited += kPollS) {
+        const commission::LiveView v = link.live();
+        if (!v.online || v.mode != "dosing") return true;  // an offline unit is the next step's to report
+        if (waited >= max_s) return false;
+        if (meanwhile) meanwhile();
+        link.wait_s(kPollS);
+    }
+}
+
 // One job's live part: its state as stored, what the operator was asked, and the answer.
 struct Commissioning::Job {
     json doc;                 // the stored job (under Commissioning::mu_)
@@ -125,7 +136,7 @@ public:
 private:
     // Shows the prompt, then waits for one of `accepted` (or abort), pulling samples meanwhile.
     std::string ask(const std::string& what, json prompt, const std::function<void()>& meanwhile,
-                    std::vector<std::string> accepted) {
+                    const std::vector<std::string>& accepted) {
         json copy;
         {
             std::lock_guard<std::mutex> lock(c_.mu_);
@@ -168,14 +179,21 @@ private:
 };
 
 // The operator with a checkpoint after each step: the procedure tells us through progress().
+// A review's figures also carry the step's fitted-against-measured plot (`plot`, as the report's),
+// so the operator sees the fit before accepting it.
 namespace {
 class CheckpointingOperator final : public commission::Operator {
 public:
-    CheckpointingOperator(commission::Operator& inner, std::function<void()> on_step)
-        : inner_(inner), on_step_(std::move(on_step)) {}
+    CheckpointingOperator(commission::Operator& inner, std::function<void()> on_step,
+                          std::function<json(const std::string&)> plot_of)
+        : inner_(inner), on_step_(std::move(on_step)), plot_of_(std::move(plot_of)) {}
     void place(double m, const std::string& p, const std::function<void()>& mw) override { inner_.place(m, p, mw); }
     void fill_hopper(const std::string& p, const std::function<void()>& mw) override { inner_.fill_hopper(p, mw); }
-    commission::Verdict review(const std::string& s, const json& f) override { return inner_.review(s, f); }
+    commission::Verdict review(const std::string& s, const json& f) override {
+        json shown = f;
+        if (json plot = plot_of_(s); shown.is_object() && plot.is_object()) shown["plot"] = std::move(plot);
+        return inner_.review(s, shown);
+    }
     void progress(const std::string& step, double f, const std::string& t) override {
         if (step != last_) {
             last_ = step;
@@ -187,6 +205,7 @@ public:
 private:
     commission::Operator& inner_;
     std::function<void()> on_step_;
+    std::function<json(const std::string&)> plot_of_;
     std::string last_;
 };
 }  // namespace
@@ -391,16 +410,29 @@ json Commissioning::create(const json& body, const farm::Farm& farm, const std::
                     return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
                 };
                 lh.wait_s = [](double s) { std::this_thread::sleep_for(std::chrono::duration<double>(s)); };
-                lh.dose = [this, disp, who](double t, ControllerKind k, double timeout,
-                                            const std::function<void()>& mw) {
-                    return hooks_.dose(disp, t, k, timeout, mw, who);
+                commission::RegisterLink* unit = nullptr;  // the link below, once made
+                lh.dose = [this, disp, who, &unit](double t, ControllerKind k, double timeout,
+                                                   const std::function<void()>& mw) {
+                    commission::DoseOutcomeOnLink r = hooks_.dose(disp, t, k, timeout, mw, who);
+                    // the next step (a commit, another dose) needs the unit with its tray back
+                    if (unit != nullptr) wait_until_released(*unit, mw);
+                    return r;
                 };
                 commission::RegisterLink link(*regs, lh);
+                unit = &link;
                 JobOperator op(*this, job);
                 commission::Commissioner* cp = nullptr;
-                CheckpointingOperator cop(op, [&] {
-                    if (cp != nullptr) op.checkpoint(cp->record());
-                });
+                CheckpointingOperator cop(
+                    op,
+                    [&] {
+                        if (cp != nullptr) op.checkpoint(cp->record());
+                    },
+                    [&](const std::string& step) {
+                        // the record's plots are named calibration and step (the step test's)
+                        const json& plots = cp != nullptr ? cp->record().plot : json();
+                        const std::string key = step == "identification" ? "step" : step;
+                        return plots.is_object() && plots.contains(key) ? plots.at(key) : json();
+                    });
                 commission::Commissioner c(link, cop, plan, &job->cancel);
                 cp = &c;
                 c.run();

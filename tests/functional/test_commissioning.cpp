@@ -8,7 +8,9 @@
 #include <gtest/gtest.h>
 
 #include <sys/wait.h>
+
 #include <unistd.h>
+#include <csignal>
 
 #include <array>
 #include <chrono>
@@ -57,7 +59,8 @@ struct Line {
 // One line per scenario, its unit 1 blank; the gateway on a farm of just those two dispensers.
 class CommissioningRig {
 public:
-    explicit CommissioningRig(const std::string& name) {
+    // lines: 2 = paper-lab and random-sea, 1 = paper-lab only
+    explicit CommissioningRig(const std::string& name, int lines = 2) : n_(lines) {
         setenv("CYCLONEDDS_URI", "file://" FEEDER_DDS_LOOPBACK_XML, 1);
         domain_ = 1 + static_cast<int>((getpid() * 7919u + time(nullptr) + 29) % 200);
         dir_ = fs::temp_directory_path() / ("feeder-" + name + "-" + std::to_string(getpid()));
@@ -76,7 +79,8 @@ public:
             lines_[i].dispenser = kept[i]["id"].get<std::string>();
             lines_[i].sock = dir_ / ("hands-" + lines_[i].letter + ".sock");
         }
-        for (auto& l : lines_) {
+        for (int i = 0; i < n_; ++i) {
+            Line& l = lines_[i];
             l.sitl.start(
                 {FEEDER_SITL_EXE, "--bus", (dir_ / ("line-" + l.letter)).string(), "--units", "1", "--blank", "1",
                  "--hands", l.sock.string(), "--scenario",
@@ -84,20 +88,21 @@ public:
                  "--seed", std::to_string(kSeed), "--truth", (dir_ / ("truth-" + l.letter + ".jsonl")).string()},
                 dir_ / ("sitl-" + l.letter + ".log"));
         }
-        for (int i = 0; i < 600 && !(fs::is_symlink(dir_ / "line-a") && fs::is_symlink(dir_ / "line-b")); ++i)
+        for (int i = 0; i < 600 && !(fs::is_symlink(dir_ / "line-a") && (n_ < 2 || fs::is_symlink(dir_ / "line-b")));
+             ++i)
             std::this_thread::sleep_for(50ms);
-        for (auto& l : lines_)
-            l.bridge.start({FEEDER_BRIDGE_EXE, "--bus", (dir_ / ("line-" + l.letter)).string(), "--units", "1",
-                            "--state", (dir_ / ("state-" + l.letter)).string(), "--dds", "--domain",
-                            std::to_string(domain_), "--bus-name", "line-" + l.letter},
-                           dir_ / ("bridge-" + l.letter + ".log"));
+        for (int i = 0; i < n_; ++i)
+            lines_[i].bridge.start({FEEDER_BRIDGE_EXE, "--bus", (dir_ / ("line-" + lines_[i].letter)).string(),
+                                    "--units", "1", "--state", (dir_ / ("state-" + lines_[i].letter)).string(), "--dds",
+                                    "--domain", std::to_string(domain_), "--bus-name", "line-" + lines_[i].letter},
+                                   dir_ / ("bridge-" + lines_[i].letter + ".log"));
         start_gateway();
     }
     ~CommissioningRig() {
         gateway_.stop();
-        for (auto& l : lines_) {
-            l.bridge.stop();
-            l.sitl.stop();
+        for (int i = 0; i < n_; ++i) {
+            lines_[i].bridge.stop();
+            lines_[i].sitl.stop();
         }
         if (!::testing::Test::HasFailure()) fs::remove_all(dir_);
     }
@@ -147,10 +152,11 @@ public:
         return "--- gateway.log\n" + tail(slurp(dir_ / "gateway.log")) + "\n--- bridge-a.log\n" +
                tail(slurp(dir_ / "bridge-a.log"));
     }
-    std::array<Line, 2>& lines() { return lines_; }
+    std::array<Line, 2>& lines() { return lines_; }  // both: a rig of two lines
+    Line& line(int i) { return lines_[i]; }
 
 private:
-    int domain_ = 0, port_ = 0;
+    int n_ = 2, domain_ = 0, port_ = 0;
     fs::path dir_;
     std::array<Line, 2> lines_;  // Child is neither copied nor moved: the lines live here
     Child gateway_;
@@ -298,4 +304,64 @@ TEST(Commissioning, BlankUnitsThroughTheApiDoseAsWellAsTheHarnessOnTheSameSeed) 
     }
     std::printf("COMMISSIONING %s\n", figures.dump().c_str());
     std::ofstream(fs::path(FEEDER_BENCH_OUT_DIR) / "commissioning-e2e.json") << figures.dump(2) << "\n";
+}
+
+// A gateway killed with kill -9 in the middle of a commissioning (after it committed the unit's
+// new calibration, while the unit runs its step test): on restart the job is ended aborted, the
+// unit stopped and put back as it was (a blank unit: its factory state, not configured), and the
+// line takes a new job.
+TEST(Commissioning, AGatewayKilledMidwayEndsTheJobAndPutsTheUnitBackAsItWas) {
+    CommissioningRig rig("commission-kill", 1);
+    Line& l = rig.line(0);
+    bool up = false;
+    for (const auto until = Clock::now() + 60s; Clock::now() < until && !up; std::this_thread::sleep_for(250ms))
+        up = rig.online(l.dispenser);
+    ASSERT_TRUE(up) << rig.logs();
+    const auto r = rig.post("/api/v1/commissioning-jobs", {{"dispenser", l.dispenser}});
+    ASSERT_EQ(r.status, 201) << r.body;
+    const int id = r.json()["id"].get<int>();
+    Hands hands(l.sock.string());
+    std::string step;
+    for (const auto until = Clock::now() + 300s; Clock::now() < until && step != "identification";
+         std::this_thread::sleep_for(200ms)) {
+        const json j = rig.get("/api/v1/commissioning-jobs/" + std::to_string(id));
+        ASSERT_NE(j["state"], "failed") << j.dump(2);
+        step = j["step"].get<std::string>();
+        if (j["state"] == "waiting" && step == "calibration") answer(rig, hands, j);
+    }
+    ASSERT_EQ(step, "identification") << rig.logs();
+    std::this_thread::sleep_for(3s);  // the step test runs on the unit: the belt moves
+    EXPECT_EQ(rig.get("/api/v1/dispensers/" + l.dispenser)["state"]["mode"], "recording");
+    const int st = rig.kill_gateway();
+    EXPECT_TRUE(WIFSIGNALED(st) && WTERMSIG(st) == SIGKILL) << st;
+
+    rig.start_gateway();
+    json j;
+    for (const auto until = Clock::now() + 60s; Clock::now() < until; std::this_thread::sleep_for(250ms)) {
+        try {
+            j = rig.get("/api/v1/commissioning-jobs/" + std::to_string(id));
+        } catch (const std::exception&) {
+            continue;  // not listening yet
+        }
+        if (j.contains("cleanup")) break;
+    }
+    ASSERT_TRUE(j.contains("cleanup")) << j.dump(2) << rig.logs();
+    EXPECT_EQ(j["state"], "aborted");
+    EXPECT_NE(j["error"].get<std::string>().find("gateway stopped during identification"), std::string::npos)
+        << j["error"];
+    EXPECT_NE(j["cleanup"].get<std::string>().find("factory state"), std::string::npos) << j["cleanup"];
+    // the unit: stopped and not configured, as it arrived
+    json unit;
+    for (const auto until = Clock::now() + 20s; Clock::now() < until; std::this_thread::sleep_for(250ms)) {
+        unit = rig.get("/api/v1/dispensers/" + l.dispenser)["state"];
+        if (unit["mode"] == "not_configured" && unit["dose_state"] == "idle") break;
+    }
+    EXPECT_EQ(unit["mode"], "not_configured") << unit.dump();
+    EXPECT_EQ(unit["dose_state"], "idle") << unit.dump();
+    // and the line is free for the next attempt
+    const auto again = rig.post("/api/v1/commissioning-jobs", {{"dispenser", l.dispenser}});
+    EXPECT_EQ(again.status, 201) << again.body;
+    if (again.status == 201)
+        rig.post("/api/v1/commissioning-jobs/" + std::to_string(again.json()["id"].get<int>()) + "/actions",
+                 {{"action", "abort"}});
 }

@@ -89,6 +89,12 @@ __attribute__((noinline)) void stage_factory(uint16_t address, uint16_t* img) {
     p::encode_config(u, defaults.pipeline, defaults.dose, defaults.estimator, img);
 }
 
+// Own frame, as stage_factory: the 704 B of defaults must not sit in the commit path's frame.
+__attribute__((noinline)) void unconfigure(DispenserApp& app) {
+    const AppConfig defaults{};
+    app.restore(defaults, false);
+}
+
 // ---- block words
 void put32(uint16_t* w, uint16_t i, uint32_t v) {
     w[i] = p::high16(v);
@@ -426,9 +432,11 @@ uint8_t DispenserRegisters::write_holding(uint16_t addr, uint16_t count, const u
             if (cmd == p::config_command::kDiscard) {
                 memcpy(staged_, active_, sizeof staged_);
                 cfg_state_ = p::config_state::kActive;
+                factory_staged_ = false;
             } else {  // factory: the firmware's own defaults; the address stays so the unit stays reachable
                 stage_factory(modbus_address(), staged_);
                 cfg_state_ = p::config_state::kStaged;
+                factory_staged_ = true;
             }
             return kMbOk;
         }
@@ -438,6 +446,7 @@ uint8_t DispenserRegisters::write_holding(uint16_t addr, uint16_t count, const u
         case p::kBlockConfigCalibration:
             memcpy(staged_ + p::config_image_word(addr), v, count * sizeof(uint16_t));
             cfg_state_ = p::config_state::kStaged;
+            factory_staged_ = false;
             return kMbOk;
         case p::kBlockDoseCommand: {
             DoseCommand c;
@@ -528,6 +537,23 @@ uint8_t DispenserRegisters::write_holding(uint16_t addr, uint16_t count, const u
     }
 }
 
+// The factory's defaults committed as they are: the unit goes back to not configured (a
+// commissioning that a blank unit aborted puts it back as it was), kept in flash like any commit
+// so a reset comes back unconfigured too. The estimator refuses the defaults, which is the point.
+uint8_t DispenserRegisters::commit_factory(uint16_t crc) {
+    if (store_ != nullptr && !store_->save(staged_, kConfigWords, cfg_generation_ + 1)) {
+        cfg_state_ = p::config_state::kFlashError;
+        return kMbServerDeviceFailure;
+    }
+    unconfigure(app_);
+    memcpy(active_, staged_, sizeof active_);
+    active_crc_ = crc;
+    ++cfg_generation_;
+    cfg_state_ = p::config_state::kActive;
+    factory_staged_ = false;
+    return kMbOk;
+}
+
 uint8_t DispenserRegisters::commit(uint16_t crc) {
     if (app_.busy()) {
         cfg_state_ = p::config_state::kRejectedBusy;
@@ -537,6 +563,7 @@ uint8_t DispenserRegisters::commit(uint16_t crc) {
         cfg_state_ = p::config_state::kRejectedCrc;
         return kMbIllegalDataValue;
     }
+    if (factory_staged_) return commit_factory(crc);
     if (store_ != nullptr) {
         app_.config(before_cfg());
         g_before_ok = app_.ok();

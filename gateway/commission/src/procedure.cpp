@@ -87,6 +87,7 @@ json CommissionPlan::to_json() const {
 json CommissionRecord::to_json() const {
     return {{"step", step},
             {"previous_generation", previous_generation},
+            {"was_blank", was_blank},
             {"calibration", calibration_json},
             {"identification", identification_json},
             {"trials", trials_json},
@@ -151,7 +152,7 @@ void Commissioner::restore_previous() {
     } catch (const std::exception&) {}
     if (rec_.previous_image.empty() || rec_.final_image.empty()) return;  // nothing was changed
     try {
-        const CommitOutcome c = link_.write_configuration(rec_.previous_image);
+        const CommitOutcome c = rec_.was_blank ? link_.factory_reset() : link_.write_configuration(rec_.previous_image);
         if (c.ok) rec_.final_image.clear();
     } catch (const std::exception&) {}
 }
@@ -456,6 +457,7 @@ AppConfig Commissioner::run() {
     if (!lv.online) throw LinkError("the unit does not answer");
     if (lv.busy) throw std::runtime_error("the unit is busy (" + lv.mode + "): let it finish or stop it first");
     rec_.previous_image = link_.read_configuration(rec_.previous_generation);
+    rec_.was_blank = !lv.configured;
     double mark = link_.now_s();
     const auto lap = [&](const char* step) {
         const double now = link_.now_s();

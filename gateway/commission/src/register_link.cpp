@@ -249,6 +249,30 @@ CommitOutcome RegisterLink::write_configuration(const std::vector<uint16_t>& ima
     return out;
 }
 
+CommitOutcome RegisterLink::factory_reset() {
+    CommitOutcome out;
+    const uint16_t f[2] = {0, p::config_command::kFactory};
+    write(p::kRegCfgCrc, 2, f);  // the unit stages its own defaults (its address kept)
+    const p::BlockInfo& cs = block(p::kBlockConfigStatus);
+    std::vector<uint16_t> st(cs.words);
+    read(kReadHolding, cs.first, cs.words, st.data());
+    const uint16_t c[2] = {st[p::kRegCfgStagedCrc - cs.first], p::config_command::kCommit};
+    std::string failure;
+    try {
+        write(p::kRegCfgCrc, 2, c);
+    } catch (const LinkError& e) {
+        failure = e.what();
+    }
+    read(kReadHolding, cs.first, cs.words, st.data());
+    const uint16_t state = st[p::kRegCfgState - cs.first];
+    out.generation = u32_at(st.data(), cs.first, p::kRegCfgGeneration);
+    out.ok = failure.empty() && state == p::config_state::kActive;
+    if (!out.ok)
+        out.reason = "factory reset " + name_or(p::config_state::name(state), state) +
+                     (failure.empty() ? "" : " (" + failure + ")");
+    return out;
+}
+
 bool RegisterLink::read_learned(float& after_s, uint16_t& after_n, float& after_var_s2) {
     const p::BlockInfo& b = block(p::kBlockLearned);
     std::vector<uint16_t> w(b.words);

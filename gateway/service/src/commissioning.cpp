@@ -127,6 +127,7 @@ public:
             json& d = j_->doc;
             d["previous_generation"] = r.previous_generation;
             d["previous_image"] = image_json(r.previous_image);
+            d["was_blank"] = r.was_blank;
             d["changed"] = !r.final_image.empty();
             copy = d;
         }
@@ -264,7 +265,7 @@ void Commissioning::abort_left_over(json j) {
     const std::string bus = j.value("bus", "");
     const int unit = j.value("unit_id", 0);
     const std::vector<uint16_t> prev = image_from(j.value("previous_image", json::array()));
-    const bool changed = j.value("changed", true);
+    const bool changed = j.value("changed", false);
     std::string outcome;
     for (int attempt = 0; attempt < 60; ++attempt) {
         try {
@@ -277,9 +278,16 @@ void Commissioning::abort_left_over(json j) {
             try {
                 link.stop_recording();
             } catch (const std::exception&) {}
-            if (changed && !prev.empty()) {
-                const commission::CommitOutcome c = link.write_configuration(prev);
-                outcome = c.ok ? "previous configuration put back (generation " + std::to_string(c.generation) + ")"
+            // changed since the job read it (the gateway may have died right after a commit, before
+            // it noted it): the unit's generation says
+            uint32_t gen = 0;
+            link.read_configuration(gen);
+            if (!prev.empty() && (changed || gen != j.value("previous_generation", 0u))) {
+                const commission::CommitOutcome c =
+                    j.value("was_blank", false) ? link.factory_reset() : link.write_configuration(prev);
+                outcome = c.ok ? std::string(j.value("was_blank", false) ? "back to its factory state, not configured"
+                                                                         : "previous configuration put back") +
+                                     " (generation " + std::to_string(c.generation) + ")"
                                : "previous configuration NOT put back: " + c.reason;
             } else {
                 outcome = "its configuration was not changed";
@@ -543,7 +551,8 @@ json Commissioning::action(std::int64_t id, const json& body, const std::string&
         lh.now_s = [] { return 0.0; };
         lh.wait_s = [](double s) { std::this_thread::sleep_for(std::chrono::duration<double>(s)); };
         commission::RegisterLink link(*regs, lh);
-        c = link.write_configuration(prev);
+        // a unit that arrived blank goes back to its factory state (its blank image cannot be committed)
+        c = j.value("was_blank", false) ? link.factory_reset() : link.write_configuration(prev);
     } catch (const std::exception& e) {
         throw ApiError::unavailable(std::string("the unit cannot be reached to roll back: ") + e.what());
     }

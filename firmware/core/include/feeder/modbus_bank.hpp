@@ -84,6 +84,7 @@ private:
     void fill_journal_entry(uint16_t* w) const;
     void fill_batch(uint16_t* w) const;
     uint8_t commit(uint16_t crc);
+    uint8_t commit_factory(uint16_t crc);
     bool apply(const uint16_t* img);
     uint32_t start_time_s() const { return synced_ ? time_s() : app_.uptime_s(); }
     int32_t hopper_mg() const;
@@ -109,6 +110,7 @@ private:
     uint8_t fw_[3];
     uint8_t hw_revision_;
     bool synced_ = false;
+    bool factory_staged_ = false;  // the staged image is the factory's (config_command factory)
     uint16_t staged_[kConfigWords];
     uint16_t active_[kConfigWords];
 };

@@ -90,6 +90,8 @@ public:
     // The configuration the unit runs now, as its image (empty when it has none).
     virtual std::vector<uint16_t> read_configuration(uint32_t& generation) = 0;
     virtual CommitOutcome write_configuration(const std::vector<uint16_t>& image) = 0;
+    // Back to the factory's state, not configured (a blank unit's "previous configuration").
+    virtual CommitOutcome factory_reset() = 0;
     // What the dose cycle learned on the unit since the last commit (after-flow).
     virtual bool read_learned(float& after_s, uint16_t& after_n, float& after_var_s2) = 0;
     // A dose through the ordinary dose path, to its end; `meanwhile` is called at least every
@@ -144,6 +146,7 @@ struct CommissionRecord {
     std::string step = "prepare";  // the step now, or the last one
     uint32_t previous_generation = 0;
     std::vector<uint16_t> previous_image;  // the configuration before (rollback)
+    bool was_blank = false;                // it had none: going back is a factory reset
     std::optional<CalibrationFit> calibration;
     std::optional<Identification> identification;
     nlohmann::json calibration_json, identification_json, trials_json, verification_json;

@@ -49,6 +49,7 @@ public:
     void hopper_refilled() override;
     std::vector<uint16_t> read_configuration(uint32_t& generation) override;
     CommitOutcome write_configuration(const std::vector<uint16_t>& image) override;
+    CommitOutcome factory_reset() override;
     bool read_learned(float& after_s, uint16_t& after_n, float& after_var_s2) override;
     DoseOutcomeOnLink dose(double target_g, ControllerKind k, double timeout_s,
                            const std::function<void()>& meanwhile) override {

@@ -1,14 +1,14 @@
 // libFuzzer target: arbitrary register words into every generated codec decoder and UnitClient's parsing (fake RtuLine).
 //
 // Input: [selector] [mode] then big-endian register words (or raw struct bytes).
-//   selector % 25 <  22: decode block #sel from `mode` (0..127) words (exactly that many, heap-
+//   selector % 26 <  23: decode block #sel from `mode` (0..127) words (exactly that many, heap-
 //                        allocated, so ASan sees any read past n), or with mode bit 7 from a valid
 //                        block's words patched by (index, word) pairs; accepted values must
 //                        re-encode to the same words and decode again to the same encoding.
-//   selector % 25 == 22: encode block #(length % 22) from raw struct bytes (NaN, huge doubles, ...);
+//   selector % 26 == 23: encode block #(length % 23) from raw struct bytes (NaN, huge doubles, ...);
 //                        accepted structs must decode back and re-encode to the same words.
-//   selector % 25 == 23: the four config blocks decoded, then config_crc over them.
-//   selector % 25 == 24: a script of UnitClient calls over a fake RtuLine whose answers are the
+//   selector % 26 == 24: the four config blocks decoded, then config_crc over them.
+//   selector % 26 == 25: a script of UnitClient calls over a fake RtuLine whose answers are the
 //                        input's words (gateway/bus/src/unit_client.cpp compiled unchanged).
 #include <stddef.h>
 #include <stdint.h>
@@ -74,6 +74,7 @@ struct Reader {
     X(sample_batch, SampleBatch, kSampleBatchAddress, kSampleBatchWords)                         \
     X(ident_profile, IdentProfile, kIdentProfileAddress, kIdentProfileWords)                     \
     X(ident_status, IdentStatus, kIdentStatusAddress, kIdentStatusWords)                         \
+    X(learned, Learned, kLearnedAddress, kLearnedWords)                                          \
     X(broadcast_stop, BroadcastStop, kBroadcastStopAddress, kBroadcastStopWords)                 \
     X(broadcast_time, BroadcastTime, kBroadcastTimeAddress, kBroadcastTimeWords)
 
@@ -82,7 +83,7 @@ constexpr size_t kBlocks = 0
     FEEDER_BLOCKS(COUNT_BLOCK)
 #undef COUNT_BLOCK
     ;
-static_assert(kBlocks == 22, "a block was added to the schema: extend the selector comment");
+static_assert(kBlocks == 23, "a block was added to the schema: extend the selector comment");
 constexpr size_t kTargets = kBlocks + 3;
 
 // A refusal names a register of the block (or the block itself, for a short buffer).

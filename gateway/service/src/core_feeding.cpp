@@ -10,6 +10,22 @@
 
 namespace feeder::service {
 
+namespace {
+
+// A dose for dispenser d, where it is: what a manual dose and a commissioning dose share.
+store::NewDose new_dose(const farm::Dispenser& d, double target_g) {
+    store::NewDose nd;
+    nd.pond = d.pond;
+    nd.zone = d.zone;
+    nd.dispenser = d.id;
+    nd.bus = d.bus;
+    nd.unit_id = d.unit_id;
+    nd.target_g = target_g;
+    return nd;
+}
+
+}  // namespace
+
 using namespace detail;  // api::json, api::ApiError and the helpers of api_support.hpp
 
 namespace {
@@ -115,13 +131,7 @@ json GatewayCore::create_manual_dose(const json& body, const api::Principal& who
             throw ApiError::bad_request("/target_g", "target_g must be between 1 and " +
                                                          std::to_string(static_cast<int>(max_g)) +
                                                          " g (policies.max_dose_g); split larger doses");
-        store::NewDose nd;
-        nd.pond = d->pond;
-        nd.zone = d->zone;
-        nd.dispenser = id;
-        nd.bus = d->bus;
-        nd.unit_id = d->unit_id;
-        nd.target_g = target;
+        store::NewDose nd = new_dose(*d, target);
         nd.controller = body.value("controller", farm::to_string(d->controller));
         nd.requested_by = who.user;
         if (auto r = body.find("request_id"); r != body.end()) {
@@ -161,13 +171,7 @@ commission::DoseOutcomeOnLink GatewayCore::commissioning_dose(const std::string&
         const auto s = editor_->snapshot();
         const farm::Dispenser* d = s.farm->find_dispenser(dispenser);
         if (!d) throw std::runtime_error("dispenser '" + dispenser + "' is no longer in the farm");
-        store::NewDose nd;
-        nd.pond = d->pond;
-        nd.zone = d->zone;
-        nd.dispenser = dispenser;
-        nd.bus = d->bus;
-        nd.unit_id = d->unit_id;
-        nd.target_g = target_g;
+        store::NewDose nd = new_dose(*d, target_g);
         nd.controller = k == ControllerKind::kP ? "p" : k == ControllerKind::kStr ? "str" : "fuzzy";
         nd.requested_by = by;
         nd.created_at_ms = options_.clock.now_ms();

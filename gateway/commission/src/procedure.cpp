@@ -3,8 +3,6 @@
 
 #include <algorithm>
 #include <cmath>
-#include <cstdio>
-#include <cstdlib>
 #include <numeric>
 #include <sstream>
 
@@ -56,15 +54,6 @@ json decimate_plot(const std::vector<double>& t, const std::vector<double>& meas
 
 }  // namespace
 
-std::vector<uint16_t> encode_image(const AppConfig& cfg, uint8_t modbus_address, ControllerKind default_controller) {
-    std::vector<uint16_t> img(proto::kConfigImageWords);
-    proto::ConfigImageOnly only{};
-    only.modbus_address = modbus_address;
-    only.default_controller = static_cast<uint16_t>(default_controller);
-    proto::encode_config(only, cfg.pipeline, cfg.dose, cfg.estimator, img.data());
-    return img;
-}
-
 bool decode_image(const std::vector<uint16_t>& image, AppConfig& cfg) {
     if (image.size() != proto::kConfigImageWords) return false;
     proto::decode_config(image.data(), cfg);
@@ -107,15 +96,6 @@ void Commissioner::check_cancel() const {
 void Commissioner::pull(std::vector<RecordedSample>& into) {
     check_cancel();
     link_.pull_samples(into);
-}
-
-void Commissioner::record_for(double seconds, std::vector<RecordedSample>& into) {
-    // counted in samples, not in the link's clock: a simulated unit may run faster than real time
-    const size_t want = into.size() + static_cast<size_t>(std::lround(seconds * hz_));
-    while (into.size() < want) {
-        link_.wait_s(0.2);
-        pull(into);
-    }
 }
 
 void Commissioner::commit(const AppConfig& cfg, const char* what, ControllerKind default_controller) {
@@ -283,12 +263,6 @@ Identification Commissioner::identify(const EstimatorConfig& cal) {
         std::vector<double> mass(s.size());
         for (size_t i = 0; i < s.size(); ++i) mass[i] = est.step(s[i].sensors).raw_g;
         const std::vector<double> enc = unwrap_encoder(s, 0, s.size());
-        if (const char* dbg = std::getenv("FEEDER_DEBUG_IDENT")) {
-            FILE* f = std::fopen(dbg, "w");
-            for (size_t i = 0; i < s.size(); ++i)
-                std::fprintf(f, "%u,%.4f,%.3f,%.0f\n", s[i].number, s[i].duty, mass[i], enc[i]);
-            std::fclose(f);
-        }
         const float step_duty = static_cast<float>(plan_.ident.step_duty);
         // phases from the recorded duty: the first run at the step duty is the step, the later
         // runs at it the pulses, then the ramp below it

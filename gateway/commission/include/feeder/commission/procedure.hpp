@@ -178,7 +178,6 @@ private:
     void ensure_hopper(double target_g, const std::function<void()>& meanwhile);
     void restore_previous();
     void check_cancel() const;
-    void record_for(double seconds, std::vector<RecordedSample>& into);
     void pull(std::vector<RecordedSample>& into);
 
     UnitLink& link_;
@@ -191,11 +190,8 @@ private:
     double fed_g_ = 0;  // fed since the last fill, for a unit that does not know its hopper
 };
 
-// The configuration image of an AppConfig and back (the generated table of the register map).
-// default_controller: the one a command that does not choose gets, which the unit checks at the
-// commit (the fuzzy sets are only trained after the trial doses: P until then).
-std::vector<uint16_t> encode_image(const AppConfig& cfg, uint8_t modbus_address,
-                                   ControllerKind default_controller = ControllerKind::kFuzzy);
+// A configuration image into an AppConfig (the generated table of the register map); false for a
+// wrong size. The controllers keep their kinds, as the unit indexes them.
 bool decode_image(const std::vector<uint16_t>& image, AppConfig& cfg);
 
 }  // namespace feeder::commission

@@ -86,7 +86,11 @@ public:
     }
     void on_dose_progress(const DoseProgressMsg& m) override {
         std::lock_guard<std::mutex> g(mu_);
-        ++progress[m.dose_id];
+        // status none is the bridge's "held" acknowledgement, not a progress of the unit
+        if (m.status == feeder::proto::dose_status::kNone)
+            ++held[m.dose_id];
+        else
+            ++progress[m.dose_id];
     }
     void on_dose_result(const DoseResultMsg& m) override {
         std::lock_guard<std::mutex> g(mu_);
@@ -110,7 +114,7 @@ public:
     std::map<int, UnitIdentityMsg> identity;
     std::map<int, int> states;
     std::map<int, UnitStateMsg> last_state;
-    std::map<uint32_t, int> progress;
+    std::map<uint32_t, int> progress, held;
     std::map<uint32_t, std::vector<DoseResultMsg>> results;
     std::map<std::string, int> events;
     BusHealthMsg health;
@@ -160,7 +164,7 @@ std::string counts_json(const char* test, RecordingSink& a, RecordingSink* b, co
         s->with([&](RecordingSink& r) {
             for (auto& [id, v] : r.results) {
                 finals += static_cast<int>(v.size());
-                for (auto& m : v) ++outcomes[m.outcome];
+                for (auto& m : v) ++outcomes[outcome_name(m)];
             }
             for (auto& [k, n] : r.events) events[k] += n;
         });
@@ -249,7 +253,7 @@ TEST(Bridge, IdentifiesTwoUnitsAndDeliversSixDosesExactlyOnce) {
         for (uint32_t id : ids) {
             ASSERT_EQ(r.results[id].size(), 1u) << "dose " << id;
             const DoseResultMsg& m = r.results[id][0];
-            EXPECT_EQ(m.outcome, "delivered") << "dose " << id << " " << m.reason;
+            EXPECT_EQ(outcome_name(m), "delivered") << "dose " << id << " " << m.reason;
             EXPECT_NEAR(m.delivered_mg, 3000, 450) << "dose " << id;
             EXPECT_EQ(m.attempts, 1);
             EXPECT_GT(r.progress[id], 0) << "progress of dose " << id;
@@ -264,7 +268,7 @@ TEST(Bridge, IdentifiesTwoUnitsAndDeliversSixDosesExactlyOnce) {
         EXPECT_EQ(bridge.submit_dose(DoseRequest{"pond-a", 1, 1001, 3000}), SubmitResult::kAlreadyFinal);
         const auto r = bridge.final_result("pond-a", 2, 1002);
         ASSERT_TRUE(r.has_value());
-        EXPECT_EQ(r->outcome, "delivered");
+        EXPECT_EQ(outcome_name(*r), "delivered");
         std::this_thread::sleep_for(std::chrono::seconds(1));
     }
     EXPECT_TRUE(after.results.empty());
@@ -319,7 +323,7 @@ TEST(Bridge, FaultyLineAndRestartStillEndEveryDoseExactlyOnce) {
         const size_t b = second.results.count(id) ? second.results[id].size() : 0;
         EXPECT_EQ(a + b, 1u) << "dose " << id << ": " << a << " before and " << b << " after the restart";
         const DoseResultMsg& m = a ? first.results[id][0] : second.results[id][0];
-        EXPECT_EQ(m.outcome, "delivered") << "dose " << id << " " << m.reason;
+        EXPECT_EQ(outcome_name(m), "delivered") << "dose " << id << " " << m.reason;
         EXPECT_NEAR(m.delivered_mg, 2500, 400) << "dose " << id;
     }
     // the restarted bridge reports none of those the first one did
@@ -387,9 +391,9 @@ TEST(Bridge, ReconcilesSentDosesFromTheUnitsJournal) {
     }
     ASSERT_EQ(sink.results[3003].size(), 1u);
     ASSERT_EQ(sink.results[3002].size(), 1u);
-    EXPECT_EQ(sink.results[3003][0].outcome, "delivered");
+    EXPECT_EQ(outcome_name(sink.results[3003][0]), "delivered");
     EXPECT_EQ(sink.results[3003][0].attempts, 1) << "the running dose was not sent again";
-    EXPECT_EQ(sink.results[3002][0].outcome, "delivered");
+    EXPECT_EQ(outcome_name(sink.results[3002][0]), "delivered");
     EXPECT_EQ(sink.results[3002][0].attempts, 2) << "the unsent dose was sent, with the same id";
     EXPECT_EQ(sink.events["dose_resend"], 1);
     EXPECT_EQ(sink.events["dose_sent"], 1);
@@ -415,10 +419,12 @@ TEST(Bridge, StopAllAbortsTheRunningDoseAndCancelsTheQueue) {
     }
     ASSERT_EQ(sink.results[4001].size(), 1u);
     ASSERT_EQ(sink.results[4002].size(), 1u);
-    EXPECT_EQ(sink.results[4001][0].outcome, "aborted");
+    EXPECT_EQ(outcome_name(sink.results[4001][0]), "aborted");
     EXPECT_EQ(sink.results[4001][0].fault, feeder::proto::fault_code::kStopped);
     EXPECT_LT(sink.results[4001][0].delivered_mg, 20000);
-    EXPECT_EQ(sink.results[4002][0].outcome, "cancelled");
+    EXPECT_EQ(outcome_name(sink.results[4002][0]), "cancelled");
+    EXPECT_EQ(sink.results[4002][0].reason, "stop_all before it was sent");
+    EXPECT_GT(sink.held[4002], 0) << "the queued dose was acknowledged as held while it waited";
     EXPECT_EQ(sink.events["stop_unicast"], 0) << "the broadcast itself stopped the unit";
     std::printf("%s\n", counts_json("stop_all", sink, nullptr, {4001, 4002}).c_str());
 }

@@ -67,6 +67,7 @@ TEST(FeederBridgeDds, DoseCommandOverDdsGivesExactlyOneDeliveredResult) {
         Writer<feeder_DoseCommandMsg> commands(pp);
         Reader<feeder_DoseResult> results(pp);
         Reader<feeder_UnitState> states(pp);
+        Reader<feeder_DoseProgress> progress(pp);
         ASSERT_TRUE(commands.wait_for_readers(1, 20s)) << slurp(dir / "bridge.log");
 
         feeder_DoseCommandMsg cmd{};
@@ -82,17 +83,27 @@ TEST(FeederBridgeDds, DoseCommandOverDdsGivesExactlyOneDeliveredResult) {
         std::snprintf(other.bus, sizeof other.bus, "%s-other", bus_name.c_str());
         other.dose_id = 4343;
         commands.write(other);
+        // a command for a unit this bridge does not serve is refused with a result, not only a log line
+        feeder_DoseCommandMsg stray = cmd;
+        stray.unit_id = 9;
+        stray.dose_id = 4444;
+        commands.write(stray);
 
-        std::vector<feeder_DoseResult> mine;
-        int foreign = 0, unit_states = 0, online_states = 0;
+        std::vector<feeder_DoseResult> mine, refused;
+        int foreign = 0, unit_states = 0, online_states = 0, held = 0;
         const auto drain = [&] {
             for (const auto& s : results.take())
                 if (s.valid() && str(s.value.bus) == bus_name) {
                     if (s.value.dose_id == cmd.dose_id)
                         mine.push_back(s.value);
+                    else if (s.value.dose_id == stray.dose_id)
+                        refused.push_back(s.value);
                     else
                         ++foreign;
                 }
+            for (const auto& s : progress.take())
+                if (s.valid() && str(s.value.bus) == bus_name && s.value.dose_id == cmd.dose_id && s.value.status == 0)
+                    ++held;
             for (const auto& s : states.take())
                 if (s.valid() && str(s.value.bus) == bus_name && s.value.unit_id == 1) {
                     ++unit_states;
@@ -119,6 +130,13 @@ TEST(FeederBridgeDds, DoseCommandOverDdsGivesExactlyOneDeliveredResult) {
         EXPECT_NEAR(r.delivered_mg, 3000, 500);
         EXPECT_EQ(r.controller, 1);
         EXPECT_GT(r.journal_sequence, 0u);
+        EXPECT_EQ(r.outcome, 1) << "dose_outcome delivered";
+        EXPECT_EQ(r.attempts, 1);
+        EXPECT_GT(held, 0) << "the bridge acknowledged the command as held before the unit ran it";
+        ASSERT_EQ(refused.size(), 1u) << slurp(dir / "bridge.log");
+        EXPECT_EQ(refused[0].outcome, 4) << "dose_outcome rejected";
+        EXPECT_EQ(refused[0].journal_sequence, 0u);
+        EXPECT_NE(str(refused[0].reason).find("unit 9 is not served"), std::string::npos) << str(refused[0].reason);
         EXPECT_EQ(foreign, 0) << "the command for another bus must not have run here";
         EXPECT_GT(unit_states, 5);
         EXPECT_GT(online_states, 0);

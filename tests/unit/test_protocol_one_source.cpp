@@ -157,12 +157,20 @@ TEST(OneSource, TopicStructsRoundTripThroughDds) {
     expect_dds_round_trip<bus::RegisterRequest>();
     expect_dds_round_trip<bus::RegisterReply>();
 
+    // DoseResult's outcome, reason and attempts are on the wire (schema 2, appended) ...
     bus::DoseResultMsg r;
-    r.outcome = "delivered";
+    r.outcome = bus::dose_outcome::kRejected;
+    r.reason = "unit 9 is not served by the bridge of line-a";
     r.attempts = 3;
     const bus::DoseResultMsg back = feeder::dds::from_dds(feeder::dds::to_dds(r));
-    EXPECT_EQ(back.outcome, "");
-    EXPECT_EQ(back.attempts, 0);
+    EXPECT_EQ(back.outcome, bus::dose_outcome::kRejected);
+    EXPECT_EQ(back.reason, r.reason);
+    EXPECT_EQ(back.attempts, 3);
+    EXPECT_STREQ(bus::dose_outcome::name(back.outcome), "rejected");
+    // ... a local field (the bridge's own statistics) is not
+    bus::BusHealthMsg h;
+    h.bad_frames = 7;
+    EXPECT_EQ(feeder::dds::from_dds(feeder::dds::to_dds(h)).bad_frames, 0u);
     // the schema's cpp_default
     EXPECT_EQ(bus::DoseRequest{}.controller, proto::controller::kFuzzy);
 }

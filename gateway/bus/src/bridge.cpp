@@ -31,6 +31,30 @@ const char* to_string(SubmitResult r) {
     return "?";
 }
 
+uint8_t outcome_code(const std::string& name) {
+    for (uint8_t v = dose_outcome::kDelivered; v <= dose_outcome::kUnknown; ++v)
+        if (name == dose_outcome::name(v)) return v;
+    return dose_outcome::kNone;
+}
+
+std::string outcome_name(const DoseResultMsg& m) {
+    const char* n = dose_outcome::name(m.outcome);
+    return n ? n : "outcome" + std::to_string(m.outcome);
+}
+
+DoseResultMsg refusal_result(const DoseRequest& req, const std::string& reason) {
+    DoseResultMsg m;
+    m.bus = req.bus;
+    m.unit = req.unit;
+    m.dose_id = req.dose_id;
+    m.target_mg = req.target_mg;
+    m.status = p::dose_status::kFailed;
+    m.controller = req.controller;
+    m.outcome = dose_outcome::kRejected;
+    m.reason = reason;
+    return m;
+}
+
 DoseResultMsg to_result_msg(const DoseRecord& r) {
     DoseResultMsg m;
     m.bus = r.line;
@@ -45,7 +69,7 @@ DoseResultMsg to_result_msg(const DoseRecord& r) {
     m.cycles = r.cycles;
     m.start_s = r.start_s;
     m.duration_ds = r.duration_ds;
-    m.outcome = r.outcome;
+    m.outcome = outcome_code(r.outcome);
     m.reason = r.reason;
     m.attempts = r.attempts;
     return m;
@@ -144,6 +168,7 @@ private:
     void do_stop_all();
     void sync_time();
     void publish_health();
+    void acknowledge(const Unit& u, const DoseRecord& d);
     void service(Unit& u);
     void identify(Unit& u);
     void on_failure(Unit& u, const std::string& what);
@@ -329,6 +354,7 @@ void LineWorker::drain() {
             if (r.phase == DosePhase::kPending && r.cancel == false && stop_all) r.cancel = true;
             u->doses.push_back(std::move(r));
             u->reconcile = true;
+            acknowledge(*u, u->doses.back());
             break;
         }
     }
@@ -409,6 +435,25 @@ void LineWorker::publish_health() {
     h.retries = s.retries;
     h.poll_period_ms = round_ms_;
     sink_.on_bus_health(h);
+    // every dose held here and not running on its unit is acknowledged again, so a commander that
+    // restarted (or missed one) knows it is held, not lost, however long the unit stays away
+    for (auto& u : units_)
+        for (std::size_t i = 0; i < u->doses.size(); ++i)
+            if (i > 0 || !u->running_on_unit) acknowledge(*u, u->doses[i]);
+}
+
+// A DoseProgress with status none: "this bridge holds the dose" (queued, or sent and not yet seen
+// running). The running dose's own progress comes from the polls (drive()).
+void LineWorker::acknowledge(const Unit& u, const DoseRecord& d) {
+    DoseProgressMsg m;
+    m.bus = cfg_.name;
+    m.unit = u.addr;
+    m.dose_id = d.dose_id;
+    m.stamp_ns = wall_ns();
+    m.dose_state = p::dose_state::kIdle;
+    m.status = p::dose_status::kNone;
+    m.target_mg = d.target_mg;
+    sink_.on_dose_progress(m);
 }
 
 void LineWorker::identify(Unit& u) {

@@ -9,6 +9,7 @@
 
 #include "feeder/dds/strings.hpp"
 #include "feeder/dds/topic_map.hpp"
+#include "feeder/proto/codec.hpp"
 
 namespace feeder::bus {
 
@@ -84,6 +85,20 @@ void DdsCommandListener::stop() {
     if (reg_loop_) reg_loop_->stop();
 }
 
+namespace {
+// The register of a dose command the codec refuses (the same check submit_dose made).
+std::string invalid_field(const DoseRequest& r) {
+    proto::DoseCommand c;
+    c.dose_id = r.dose_id;
+    c.target_mg = r.target_mg;
+    c.controller = r.controller;
+    c.flags = r.flags;
+    uint16_t words[proto::kDoseCommandWords];
+    const proto::CodecResult res = proto::encode_dose_command(c, words, proto::kDoseCommandWords);
+    return res ? std::string("a field") : std::string(res.field);
+}
+}  // namespace
+
 // TakeLoop thread. A callback that throws would end the loop: catch everything.
 void DdsCommandListener::on_command(const dds::Sample<feeder_DoseCommandMsg>& s) {
     if (!s.valid()) return;  // disposed / no writers: nothing to do
@@ -102,6 +117,21 @@ void DdsCommandListener::on_command(const dds::Sample<feeder_DoseCommandMsg>& s)
         // the transient-local sample was gone with an earlier bridge process). Answer it again.
         if (res == SubmitResult::kAlreadyFinal && results_ != nullptr)
             if (auto fr = bridge_.final_result(r.bus, r.unit, r.dose_id)) results_->on_dose_result(*fr);
+        // A command this bridge will never run ends here, with a result the operator sees, not
+        // only in this log. A conflict (same id, other parameters) is not answered: a result
+        // would overwrite the original dose's instance, which keeps its own.
+        if ((res == SubmitResult::kUnknownUnit || res == SubmitResult::kInvalid) && results_ != nullptr) {
+            const std::string why = res == SubmitResult::kUnknownUnit
+                                        ? "unit " + std::to_string(r.unit) + " is not served by the bridge of " + bus_ +
+                                              ": add it to the bridge's units or correct the dispenser's unit_id"
+                                        : "invalid command: " + invalid_field(r) + " out of range (target " +
+                                              std::to_string(r.target_mg) + " mg, controller " +
+                                              std::to_string(r.controller) + ", flags " + std::to_string(r.flags) +
+                                              "); see the register map's dose_command";
+            DoseResultMsg m = refusal_result(r, why);
+            m.bus = bus_;
+            results_->on_dose_result(m);
+        }
     } catch (const std::exception& e) {
         spdlog::error("dds: dose {} on unit {}: {}", r.dose_id, r.unit, e.what());
     }

@@ -84,7 +84,7 @@ public:
         nlohmann::json j = {{"bus", m.bus},
                             {"unit", m.unit},
                             {"dose_id", m.dose_id},
-                            {"outcome", m.outcome},
+                            {"outcome", outcome_name(m)},
                             {"reason", m.reason},
                             {"target_mg", m.target_mg},
                             {"delivered_mg", m.delivered_mg},

@@ -28,7 +28,12 @@ GatewayCore::GatewayCore(CoreOptions options)
       editor_(std::make_unique<FarmEditor>(*store_, options_.clock, options_.config_path, options_.reset_farm)),
       units_(*store_, options_.clock),
       dispatcher_(*store_, options_.clock,
-                  DoseDispatcher::Options{options_.dose_answer_timeout_ms, options_.resend_max_age_ms}),
+                  [this] {
+                      DoseDispatcher::Options o;
+                      o.answer_timeout_ms = options_.dose_answer_timeout_ms;
+                      o.resend_max_age_ms = options_.resend_max_age_ms;
+                      return o;
+                  }()),
       scheduler_(std::make_unique<MealScheduler>(
           *store_, options_.clock, *editor_, units_, dispatcher_,
           MealScheduler::Options{options_.resend_max_age_ms, options_.first_start_lookback_ms})) {
@@ -75,7 +80,24 @@ void GatewayCore::start() {
 void GatewayCore::tick() {
     Outbox out;
     scheduler_->tick(out);
+    if (scheduler_->started()) {
+        try {
+            // the dispatcher's watchdog: re-sends, alarms, and doses that end lost by its rule
+            for (const auto& c : dispatcher_.watch(out)) dose_ended(c, out);
+        } catch (const std::exception& e) {
+            spdlog::error("dose watchdog: {}", e.what());
+        }
+    }
     emit(out);
+}
+
+// A dose reached its final status: the unit's state, the stream, and its meal when that was the last.
+void GatewayCore::dose_ended(const DoseDispatcher::Completed& c, Outbox& out) {
+    const auto farm = editor_->farm();
+    units_.note_result(farm->find_dispenser(c.dose.dispenser), c.dose.dispenser, c.dose.id, store::to_string(c.status),
+                       c.delivered_g, c.dose.target_g, out);
+    out.push(DoseMessage{c.dose});
+    if (c.dose.meal_run) scheduler_->finish_meal_if_done(*c.dose.meal_run, out);
 }
 
 // ---- views ----------------------------------------------------------------------------------------
@@ -122,13 +144,7 @@ void GatewayCore::on_dose_progress(const bus::DoseProgressMsg& m) {
 void GatewayCore::on_dose_result(const bus::DoseResultMsg& m) {
     units_.count_report();
     Outbox out;
-    if (auto c = dispatcher_.on_result(m, out)) {
-        const auto farm = editor_->farm();
-        units_.note_result(farm->find_dispenser(c->dose.dispenser), c->dose.dispenser, c->dose.id,
-                           store::to_string(c->status), c->delivered_g, c->dose.target_g, out);
-        out.push(DoseMessage{c->dose});
-        if (c->dose.meal_run) scheduler_->finish_meal_if_done(*c->dose.meal_run, out);
-    }
+    if (auto c = dispatcher_.on_result(m, out)) dose_ended(*c, out);
     emit(out);
 }
 

@@ -27,6 +27,12 @@ std::uint16_t controller_code(farm::Controller c) {
 
 }  // namespace
 
+DoseDispatcher::DoseDispatcher(store::Store& store, const FarmClock& clock, Options o)
+    : store_(store), clock_(clock), opt_([&o] {
+          if (!o.steady_clock_ms) o.steady_clock_ms = [] { return steady_ms(); };
+          return o;
+      }()) {}
+
 void DoseDispatcher::set_link(DoseLink* link) {
     Lock lock(mu_);
     link_ = link;
@@ -55,7 +61,7 @@ void DoseDispatcher::send_locked(const store::DoseRecord& d) {
     link_->send(r);
     store_.mark_sent(d.id, clock_.now_ms());
     auto& w = watch_[d.id];
-    w.sent_steady_ms = steady_ms();
+    w.sent_steady_ms = now_steady();
     w.warned = false;
 }
 
@@ -76,7 +82,7 @@ void DoseDispatcher::reconcile() {
                 spdlog::error("dose {}: re-send failed: {}", d.id, e.what());
             }
         } else {
-            watch_[d.id] = DoseWatch{steady_ms(), false, false};
+            watch_[d.id] = DoseWatch{now_steady(), false, false};
             spdlog::warn("dose {} ({}): {} and {} min old at start-up: waiting for its result, not re-sent", d.id,
                          d.dispenser, store::to_string(d.status), age / 60'000);
         }
@@ -165,9 +171,10 @@ bool DoseDispatcher::stop_all(const std::string& reason, std::string& error) {
     }
 }
 
-void DoseDispatcher::watch(Outbox& out) {
+std::vector<DoseDispatcher::Completed> DoseDispatcher::watch(Outbox& out) {
     Lock lock(mu_);
-    const std::int64_t now_steady = steady_ms();
+    std::vector<Completed> ended;
+    const std::int64_t now_steady = this->now_steady();
     for (const auto& d : store_.unfinished_doses()) {
         auto it = watch_.find(d.id);
         if (d.status == store::DoseStatus::kPending) {
@@ -195,7 +202,18 @@ void DoseDispatcher::watch(Outbox& out) {
                             " running and the unit on the line?)",
                         d.pond, d.dispenser, d.id, out);
         }
+        if (!w.heard && d.status == store::DoseStatus::kSent && now_steady - w.sent_steady_ms > opt_.lost_after_ms) {
+            store::DoseResult r;
+            r.status = store::DoseStatus::kLost;
+            r.fault = "not_taken";
+            r.reason = "no bridge took the command within its 60 s lifespan (is feeder-bridge@" + d.bus +
+                       " running, and does it serve unit " + std::to_string(d.unit_id) +
+                       "?); if a bridge ran it after all, its result replaces this";
+            r.finished_at_ms = clock_.now_ms();
+            if (auto c = complete_locked(d, r, out)) ended.push_back(std::move(*c));
+        }
     }
+    return ended;
 }
 
 std::optional<DoseProgressMessage> DoseDispatcher::on_progress(const bus::DoseProgressMsg& m) {
@@ -205,13 +223,15 @@ std::optional<DoseProgressMessage> DoseDispatcher::on_progress(const bus::DosePr
     auto& w = watch_[m.dose_id];
     w.heard = true;
     if (store::is_final(rec->status)) return std::nullopt;
+    // status none: the bridge's "held" (queued or sent, not yet running on the unit): heard, not running
+    if (m.status == p::dose_status::kNone) return std::nullopt;
     // each write is an fsync: mark running once, keep the mass so far every 2 s (the result
     // has the final figure; this is for a meal's "delivered so far" and a crash's record)
     if (!w.running_marked) {
         store_.mark_running(m.dose_id, clock_.now_ms());
         w.running_marked = true;
     }
-    const std::int64_t st = steady_ms();
+    const std::int64_t st = now_steady();
     if (st - w.progress_saved_steady_ms >= 2'000) {
         store_.update_progress(m.dose_id, m.delivered_mg / 1000.0);
         w.progress_saved_steady_ms = st;
@@ -245,27 +265,43 @@ std::optional<DoseDispatcher::Completed> DoseDispatcher::on_result(const bus::Do
         case p::dose_status::kAborted: r.status = store::DoseStatus::kAborted; break;
         default: r.status = store::DoseStatus::kFailed; break;
     }
-    // a bridge-side end (rejected, cancelled) has no journal entry and measured nothing
+    // a bridge-side end (rejected, cancelled, unknown) has no journal entry and measured nothing
     if (m.journal_sequence != 0 || m.delivered_mg != 0)
         r.delivered_g = m.delivered_mg / 1000.0;
     else
         r.delivered_g = 0.0;
     const char* fault = m.fault ? p::fault_code::name(m.fault) : nullptr;
     r.fault = fault ? fault : (m.fault ? "fault" + std::to_string(m.fault) : "");
-    if (m.journal_sequence == 0 && r.status == store::DoseStatus::kFailed && r.fault.empty())
-        r.fault = m.outcome.empty() ? "refused_by_bridge" : m.outcome;
+    r.reason = m.reason;
+    const char* outcome = bus::dose_outcome::name(m.outcome);
+    if (m.outcome == bus::dose_outcome::kUnknown) {
+        // the unit may have run it, and nothing can tell any more: nothing is claimed as fed
+        r.status = store::DoseStatus::kLost;
+        r.delivered_g = std::nullopt;
+        r.fault = "unknown";
+    } else if (m.journal_sequence == 0 && r.status == store::DoseStatus::kFailed && r.fault.empty()) {
+        // rejected (or, from a bridge older than the outcome field, not stated)
+        r.fault = m.outcome != bus::dose_outcome::kNone && outcome ? outcome : "refused_by_bridge";
+    }
     r.finished_at_ms = clock_.now_ms();
-    const auto c = store_.complete_dose(m.dose_id, r);
-    watch_.erase(m.dose_id);
+    return complete_locked(*rec, r, out);
+}
+
+std::optional<DoseDispatcher::Completed> DoseDispatcher::complete_locked(const store::DoseRecord& rec,
+                                                                         const store::DoseResult& r, Outbox& out) {
+    const auto c = store_.complete_dose(rec.id, r);
+    watch_.erase(rec.id);
     if (!c.changed()) return std::nullopt;
     ++final_;
     if (r.status != store::DoseStatus::kDelivered) {
         char buf[200];
-        std::snprintf(buf, sizeof buf, "dose %u on %s %s: %.1f g of %.1f g (%s)", m.dose_id, rec->dispenser.c_str(),
-                      store::to_string(r.status), r.delivered_g.value_or(0), rec->target_g,
+        std::snprintf(buf, sizeof buf, "dose %u on %s %s: %.1f g of %.1f g (%s)", rec.id, rec.dispenser.c_str(),
+                      store::to_string(r.status), r.delivered_g.value_or(0), rec.target_g,
                       r.fault.empty() ? "no fault code" : r.fault.c_str());
+        std::string text = buf;
+        if (!r.reason.empty()) text += ": " + r.reason;
         raise_event(store_, clock_.now_ms(), store::Severity::kAlarm, "dose_" + std::string(store::to_string(r.status)),
-                    buf, rec->pond, rec->dispenser, m.dose_id, out);
+                    text, rec.pond, rec.dispenser, rec.id, out);
     }
     return Completed{c.dose, r.status, r.delivered_g};
 }

@@ -124,7 +124,6 @@ void MealScheduler::tick(Outbox& out) {
     try {
         const auto s = editor_.snapshot();
         run_due_meals(s, now, out);
-        dispatcher_.watch(out);
         refill_check(s, now, out);
         // the mark moves on at most every 10 s of real time (and after any meal) to spare the disk
         if (now - last_mark_saved_ms_ >= static_cast<TimeMs>(10'000 * clock_.scale()) || !out.empty()) {

@@ -12,7 +12,7 @@ namespace detail {
 
 const char* const kDoseColumns =
     "id, pond, zone, dispenser, bus, unit_id, meal_run, target_g, delivered_g, error_g, controller, status, "
-    "fault, requested_by, request_id, created_at, sent_at, started_at, finished_at, local_day";
+    "fault, requested_by, request_id, created_at, sent_at, started_at, finished_at, local_day, reason";
 
 DoseRecord read_dose(const sql::Stmt& st) {
     DoseRecord d;
@@ -41,6 +41,7 @@ DoseRecord read_dose(const sql::Stmt& st) {
     d.started_at_ms = st.col_opt_int(17);
     d.finished_at_ms = st.col_opt_int(18);
     d.local_day = st.col_text(19);
+    d.reason = st.col_text(20);
     return d;
 }
 
@@ -211,7 +212,8 @@ bool Store::update_progress(std::uint32_t id, double delivered_g) {
 Completion Store::complete_locked(std::uint32_t id, const DoseResult& r) {
     sql::Txn txn(db_);
     DoseRecord d = load_dose(id, "doses: complete");
-    if (is_final(d.status)) {
+    const bool found_after_lost = d.status == DoseStatus::kLost && r.status != DoseStatus::kLost;
+    if (is_final(d.status) && !found_after_lost) {
         if (same_result(d, r)) return {CompleteOutcome::kSameResult, d};
         // Refused, and kept where an operator will see it: two different outcomes for one dose
         // mean a bug or a unit that reused an id, and feed may be unaccounted for.
@@ -225,10 +227,22 @@ Completion Store::complete_locked(std::uint32_t id, const DoseResult& r) {
         txn.commit();
         return {CompleteOutcome::kConflict, d};
     }
+    if (found_after_lost) {
+        // "lost" said the outcome could not be known; now it is: the record takes it, and the
+        // journal of events keeps that it was first recorded lost (the feed report changes).
+        const std::string text = "dose " + std::to_string(id) + ": recorded lost (" + d.reason + "), then reported " +
+                                 describe(r) + ": the report is kept";
+        db_.prepare(
+               "INSERT INTO events (at, severity, kind, pond, dispenser, dose, text, active) "
+               "VALUES (?, 'warning', 'dose_found_after_lost', ?, ?, ?, ?, 0)")
+            .bind_all(r.finished_at_ms, d.pond, d.dispenser, id, text)
+            .run();
+    }
     db_.prepare(
            "UPDATE doses SET status = ?1, delivered_g = ?2, error_g = ?2 - target_g, fault = ?3, "
-           "finished_at = ?4, started_at = coalesce(started_at, ?5) WHERE id = ?6")
-        .bind_all(std::string(to_string(r.status)), r.delivered_g, r.fault, r.finished_at_ms, r.started_at_ms, id)
+           "finished_at = ?4, started_at = coalesce(started_at, ?5), reason = ?6 WHERE id = ?7")
+        .bind_all(std::string(to_string(r.status)), r.delivered_g, r.fault, r.finished_at_ms, r.started_at_ms, r.reason,
+                  id)
         .run();
     DoseRecord after = load_dose(id, "doses: complete");
     txn.commit();

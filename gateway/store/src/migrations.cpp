@@ -152,6 +152,11 @@ CREATE INDEX state_samples_at ON state_samples (at);
 CREATE INDEX doses_finished ON doses (pond, finished_at) WHERE finished_at IS NOT NULL;
 )sql";
 
+// v4: why a dose ended as it did, in words (a bridge's refusal, a lost command), beside its fault code.
+const char* const kV4 = R"sql(
+ALTER TABLE doses ADD COLUMN reason TEXT NOT NULL DEFAULT '';
+)sql";
+
 }  // namespace
 
 const std::vector<Migration>& migrations() {
@@ -159,6 +164,7 @@ const std::vector<Migration>& migrations() {
         {1, "doses, meal runs, events, audit, users, kv", kV1},
         {2, "observations, samplings", kV2},
         {3, "state samples, dose end-time index", kV3},
+        {4, "dose reason", kV4},
     };
     return list;
 }

@@ -25,9 +25,9 @@ std::int64_t day_number(const std::string& day) {
 }  // namespace
 
 const char* const kDoseCsvColumns[] = {
-    "id",      "created_at",   "local_day",  "pond",        "zone",       "dispenser",   "bus",
-    "unit_id", "meal_run",     "target_g",   "delivered_g", "error_g",    "controller",  "status",
-    "fault",   "requested_by", "request_id", "sent_at",     "started_at", "finished_at", nullptr};
+    "id",         "created_at", "local_day",   "pond",        "zone",       "dispenser", "bus",   "unit_id",
+    "meal_run",   "target_g",   "delivered_g", "error_g",     "controller", "status",    "fault", "requested_by",
+    "request_id", "sent_at",    "started_at",  "finished_at", "reason",     nullptr};
 
 std::vector<FeedRow> Store::feed_report(const FeedQuery& q) const {
     check_day(q.from_day, "reports", "from_day");
@@ -153,7 +153,8 @@ void Store::export_doses_csv(const DoseFilter& f, const std::function<void(std::
                                      csv_text_field(d.request_id.value_or("")),
                                      csv_field(opt_time(d.sent_at_ms)),
                                      csv_field(opt_time(d.started_at_ms)),
-                                     csv_field(opt_time(d.finished_at_ms))};
+                                     csv_field(opt_time(d.finished_at_ms)),
+                                     csv_text_field(d.reason)};
             bool first = true;
             for (const std::string& s : t) {
                 if (!first) text += ',';

@@ -119,7 +119,20 @@ inline bus::DoseProgressMsg progress_of(const bus::DoseRequest& r) {
     m.delivered_mg = r.target_mg / 2;
     m.progress = 50;
     m.dose_state = proto::dose_state::kFill;
+    m.status = proto::dose_status::kRunning;
     m.elapsed_ds = 42;
+    return m;
+}
+
+// The bridge's "I hold it" for a command: a progress of status none, nothing measured yet.
+inline bus::DoseProgressMsg held_of(const bus::DoseRequest& r) {
+    bus::DoseProgressMsg m;
+    m.bus = r.bus;
+    m.unit = r.unit;
+    m.dose_id = r.dose_id;
+    m.target_mg = r.target_mg;
+    m.dose_state = proto::dose_state::kIdle;
+    m.status = proto::dose_status::kNone;
     return m;
 }
 

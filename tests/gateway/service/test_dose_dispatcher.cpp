@@ -40,7 +40,12 @@ protected:
     std::unique_ptr<store::Store> store = store::Store::open(dir.db().string());
     FarmClock clock = FarmClock::manual(local("2026-12-14T06:00"));
     FakeLink link;
-    DoseDispatcher dispatcher{*store, clock, {}};
+    std::int64_t steady_now_ms = 1'000'000;  // the dispatcher's real time, driven by the test
+    DoseDispatcher dispatcher{*store, clock, [this] {
+                                  DoseDispatcher::Options o;
+                                  o.steady_clock_ms = [this] { return steady_now_ms; };
+                                  return o;
+                              }()};
 };
 
 TEST_F(DispatcherTest, ADoseIsKeptThenSentWithItsId) {
@@ -90,6 +95,91 @@ TEST_F(DispatcherTest, ProgressAndResultOfOurDosesOnly) {
     EXPECT_FALSE(dispatcher.on_result(result_of(link.sent[0]), out)) << "a repeated result changes nothing";
     EXPECT_FALSE(dispatcher.on_progress(progress_of(link.sent[0]))) << "no progress after the end";
     EXPECT_EQ(dispatcher.counters().final, 1u);
+}
+
+// Issue 13 item 5, the lost rule: a sent dose that no bridge acknowledged within the command's
+// lifespan plus a grace (70 s of real time) ends lost, with its reason; one a bridge holds does not.
+TEST_F(DispatcherTest, ADoseNoBridgeTookEndsLostAndOneABridgeHoldsDoesNot) {
+    Outbox out;
+    const auto untaken = dispatcher.create_and_send(dose_of("d-a-inlet", 1, 20), out);
+    const auto held = dispatcher.create_and_send(dose_of("d-a-centre", 2, 20), out);
+    ASSERT_EQ(link.sent.size(), 2u);
+    out.take();
+    steady_now_ms += 30'000;
+    EXPECT_FALSE(dispatcher.on_progress(held_of(link.sent[1]))) << "held is heard, not streamed";
+    EXPECT_EQ(store->get_dose(held.id)->status, store::DoseStatus::kSent) << "held is not running";
+    steady_now_ms += 39'000;  // 69 s after the send: not yet
+    EXPECT_TRUE(dispatcher.watch(out).empty());
+    steady_now_ms += 2'000;  // 71 s
+    const auto ended = dispatcher.watch(out);
+    ASSERT_EQ(ended.size(), 1u);
+    EXPECT_EQ(ended[0].dose.id, untaken.id);
+    EXPECT_EQ(ended[0].status, store::DoseStatus::kLost);
+    const auto lost = *store->get_dose(untaken.id);
+    EXPECT_EQ(lost.status, store::DoseStatus::kLost);
+    EXPECT_FALSE(lost.delivered_g) << "nothing claimed as fed";
+    EXPECT_EQ(lost.fault, "not_taken");
+    EXPECT_NE(lost.reason.find("no bridge took the command"), std::string::npos) << lost.reason;
+    EXPECT_NE(lost.reason.find("feeder-bridge@line-a"), std::string::npos) << lost.reason;
+    EXPECT_EQ(count_events(out, "dose_lost"), 1);
+    EXPECT_EQ(store->get_dose(held.id)->status, store::DoseStatus::kSent) << "a held dose waits for its unit";
+    steady_now_ms += 600'000;
+    EXPECT_TRUE(dispatcher.watch(out).empty()) << "lost once";
+
+    // A bridge that ran it after all (it had taken the command and crashed before saying so): its
+    // journal entry replaces lost, and an event keeps that it was first recorded lost.
+    const auto late = dispatcher.on_result(result_of(link.sent[0]), out);
+    ASSERT_TRUE(late);
+    EXPECT_EQ(late->status, store::DoseStatus::kDelivered);
+    EXPECT_EQ(store->get_dose(untaken.id)->status, store::DoseStatus::kDelivered);
+    store::EventFilter ef;
+    int found = 0;
+    for (const auto& e : store->list_events(ef, 100).items) found += e.kind == "dose_found_after_lost";
+    EXPECT_EQ(found, 1);
+}
+
+// Issue 13 item 5: a bridge's own end of a dose reaches the record with its outcome and reason.
+TEST_F(DispatcherTest, ABridgesRefusalAndAnUnknownOutcomeKeepTheirReasons) {
+    Outbox out;
+    dispatcher.create_and_send(dose_of("d-a-inlet", 1, 20), out);
+    dispatcher.create_and_send(dose_of("d-a-centre", 2, 20), out);
+    dispatcher.create_and_send(dose_of("d-b-inlet", 3, 20), out);
+    ASSERT_EQ(link.sent.size(), 3u);
+    auto bridge_end = [&](const bus::DoseRequest& r, std::uint8_t outcome, const std::string& reason,
+                          std::uint16_t fault) {
+        bus::DoseResultMsg m;
+        m.bus = r.bus;
+        m.unit = r.unit;
+        m.dose_id = r.dose_id;
+        m.target_mg = r.target_mg;
+        m.status = proto::dose_status::kFailed;
+        m.fault = fault;
+        m.outcome = outcome;
+        m.reason = reason;
+        return dispatcher.on_result(m, out);
+    };
+    const auto rejected = bridge_end(link.sent[0], bus::dose_outcome::kRejected, "unit 1 is not served", 0);
+    ASSERT_TRUE(rejected);
+    EXPECT_EQ(rejected->status, store::DoseStatus::kFailed);
+    EXPECT_EQ(rejected->dose.fault, "rejected");
+    EXPECT_EQ(rejected->dose.reason, "unit 1 is not served");
+    EXPECT_DOUBLE_EQ(*rejected->delivered_g, 0.0);
+    const auto cancelled = bridge_end(link.sent[1], bus::dose_outcome::kCancelled, "stop_all before it was sent",
+                                      proto::fault_code::kStopped);
+    ASSERT_TRUE(cancelled);
+    EXPECT_EQ(cancelled->dose.fault, "stopped");
+    EXPECT_EQ(cancelled->dose.reason, "stop_all before it was sent");
+    const auto unknown = bridge_end(link.sent[2], bus::dose_outcome::kUnknown, "journal rolled over", 0);
+    ASSERT_TRUE(unknown);
+    EXPECT_EQ(unknown->status, store::DoseStatus::kLost);
+    EXPECT_FALSE(unknown->delivered_g);
+    EXPECT_EQ(unknown->dose.reason, "journal rolled over");
+    // the alarm carries the reason to the operator
+    int with_reason = 0;
+    for (const auto& m : out.take())
+        if (const auto* e = std::get_if<EventMessage>(&m))
+            with_reason += e->event.text.find("unit 1 is not served") != std::string::npos;
+    EXPECT_EQ(with_reason, 1);
 }
 
 TEST_F(DispatcherTest, AFailedDoseRaisesAnAlarm) {

@@ -28,7 +28,7 @@ double target_of(std::int64_t i) { return 100.0 + static_cast<double>(i % 97); }
         auto store = Store::open(path);
         // The restart path: whatever the last child left unfinished is lost.
         for (const auto& d : store->unfinished_doses()) {
-            store->complete_dose(d.id, {DoseStatus::kLost, std::nullopt, "restart", kT0, {}});
+            store->complete_dose(d.id, {DoseStatus::kLost, std::nullopt, "restart", kT0, {}, {}});
         }
         auto ack = [&](std::uint32_t id, int stage) {
             Ack a{id, stage};
@@ -46,7 +46,7 @@ double target_of(std::int64_t i) { return 100.0 + static_cast<double>(i % 97); }
             ack(id, 2);
             store->update_progress(id, target_of(i) / 2);
             ack(id, 3);
-            store->complete_dose(id, {DoseStatus::kDelivered, target_of(i) + 0.25, "", kT0 + i + 3, {}});
+            store->complete_dose(id, {DoseStatus::kDelivered, target_of(i) + 0.25, "", kT0 + i + 3, {}, {}});
             ack(id, 4);
             if (n % 7 == 0)
                 store->add_event({kT0 + i, Severity::kInfo, "tick", "dose " + std::to_string(id), {}, {}, id, {}});

@@ -31,7 +31,7 @@ TEST_F(StoreTest, DoseLifecycleFromPendingToDelivered) {
     EXPECT_DOUBLE_EQ(*mid->delivered_g, 100);
     EXPECT_DOUBLE_EQ(*mid->error_g, -150);
 
-    Completion c = store->complete_dose(d.id, {DoseStatus::kDelivered, 249.5, "", kT0 + 5000, std::nullopt});
+    Completion c = store->complete_dose(d.id, {DoseStatus::kDelivered, 249.5, "", kT0 + 5000, std::nullopt, {}});
     EXPECT_EQ(c.outcome, CompleteOutcome::kApplied);
     EXPECT_TRUE(c.changed());
     EXPECT_EQ(c.dose.status, DoseStatus::kDelivered);
@@ -51,7 +51,7 @@ TEST_F(StoreTest, DoseLifecycleFromPendingToDelivered) {
 TEST_F(StoreTest, CompletingTwiceIsIdempotentAndAnotherResultIsRefused) {
     auto store = open();
     const auto id = store->create_dose(dose_template()).id;
-    const DoseResult first{DoseStatus::kDelivered, 251.0, "", kT0 + 1000, kT0 + 10};
+    const DoseResult first{DoseStatus::kDelivered, 251.0, "", kT0 + 1000, kT0 + 10, {}};
     EXPECT_EQ(store->complete_dose(id, first).outcome, CompleteOutcome::kApplied);
 
     DoseResult again = first;
@@ -62,7 +62,7 @@ TEST_F(StoreTest, CompletingTwiceIsIdempotentAndAnotherResultIsRefused) {
     EXPECT_EQ(same.dose.finished_at_ms, kT0 + 1000);
     EXPECT_TRUE(store->list_events({}, 10).items.empty());
 
-    Completion other = store->complete_dose(id, {DoseStatus::kAborted, 30.0, "jam", kT0 + 2000, std::nullopt});
+    Completion other = store->complete_dose(id, {DoseStatus::kAborted, 30.0, "jam", kT0 + 2000, std::nullopt, {}});
     EXPECT_EQ(other.outcome, CompleteOutcome::kConflict);
     EXPECT_FALSE(other.changed());
     auto kept = store->get_dose(id);
@@ -83,12 +83,35 @@ TEST_F(StoreTest, CompletingTwiceIsIdempotentAndAnotherResultIsRefused) {
 TEST_F(StoreTest, LostDoseHasNoMassAndPendingCanBeCompletedDirectly) {
     auto store = open();
     const auto id = store->create_dose(dose_template()).id;
-    Completion c = store->complete_dose(id, {DoseStatus::kLost, std::nullopt, "journal rolled over", kT0, {}});
+    Completion c = store->complete_dose(id, {DoseStatus::kLost, std::nullopt, "journal rolled over", kT0, {}, {}});
     EXPECT_EQ(c.outcome, CompleteOutcome::kApplied);
     EXPECT_FALSE(c.dose.delivered_g);
     EXPECT_FALSE(c.dose.error_g);
-    EXPECT_EQ(store->complete_dose(id, {DoseStatus::kLost, std::nullopt, "journal rolled over", kT0, {}}).outcome,
+    EXPECT_EQ(store->complete_dose(id, {DoseStatus::kLost, std::nullopt, "journal rolled over", kT0, {}, {}}).outcome,
               CompleteOutcome::kSameResult);
+}
+
+// Issue 13 item 5: lost is the one final status a later word replaces (a unit's journal entry that
+// turns up after all), with an event that keeps the first record; other final statuses stay refused.
+TEST_F(StoreTest, ALostDoseTakesALaterResultAndKeepsItsReason) {
+    auto store = open();
+    const auto id = store->create_dose(dose_template()).id;
+    DoseResult lost{
+        DoseStatus::kLost, std::nullopt, "not_taken", kT0, {}, "no bridge took the command within its 60 s lifespan"};
+    ASSERT_EQ(store->complete_dose(id, lost).outcome, CompleteOutcome::kApplied);
+    EXPECT_EQ(store->get_dose(id)->reason, lost.reason);
+    const Completion found = store->complete_dose(id, {DoseStatus::kDelivered, 20.1, "", kT0 + 5'000, kT0 + 1'000, {}});
+    EXPECT_EQ(found.outcome, CompleteOutcome::kApplied);
+    EXPECT_EQ(found.dose.status, DoseStatus::kDelivered);
+    EXPECT_NEAR(*found.dose.delivered_g, 20.1, 1e-9);
+    EXPECT_EQ(found.dose.reason, "");
+    const auto events = store->list_events({}, 10).items;
+    ASSERT_EQ(events.size(), 1u);
+    EXPECT_EQ(events[0].kind, "dose_found_after_lost");
+    EXPECT_NE(events[0].text.find("no bridge took the command"), std::string::npos) << events[0].text;
+    // delivered is final: a later lost (or anything else) is a conflict, as before
+    EXPECT_EQ(store->complete_dose(id, lost).outcome, CompleteOutcome::kConflict);
+    EXPECT_EQ(store->get_dose(id)->status, DoseStatus::kDelivered);
 }
 
 TEST_F(StoreTest, DoseCallsRefuseBadInputWithClearErrors) {
@@ -98,9 +121,9 @@ TEST_F(StoreTest, DoseCallsRefuseBadInputWithClearErrors) {
     EXPECT_NE(std::string(e.what()).find("no dose 99"), std::string::npos) << e.what();
 
     const auto id = store->create_dose(dose_template()).id;
-    e = expect_store_error([&] { store->complete_dose(id, {DoseStatus::kRunning, 1.0, "", kT0, {}}); });
+    e = expect_store_error([&] { store->complete_dose(id, {DoseStatus::kRunning, 1.0, "", kT0, {}, {}}); });
     EXPECT_EQ(e.code(), ErrorCode::kInvalid);
-    e = expect_store_error([&] { store->complete_dose(id, {DoseStatus::kDelivered, std::nullopt, "", kT0, {}}); });
+    e = expect_store_error([&] { store->complete_dose(id, {DoseStatus::kDelivered, std::nullopt, "", kT0, {}, {}}); });
     EXPECT_EQ(e.code(), ErrorCode::kInvalid);
 
     NewDose bad = dose_template();
@@ -179,8 +202,8 @@ TEST_F(StoreTest, UnfinishedDosesAreWhatARestartMustReconcile) {
     for (int i = 0; i < 5; ++i) ids.push_back(store->create_dose(dose_template()).id);
     store->mark_sent(ids[1], kT0);
     store->mark_running(ids[2], kT0);
-    store->complete_dose(ids[3], {DoseStatus::kDelivered, 250.0, "", kT0, {}});
-    store->complete_dose(ids[4], {DoseStatus::kFailed, 0.0, "motor", kT0, {}});
+    store->complete_dose(ids[3], {DoseStatus::kDelivered, 250.0, "", kT0, {}, {}});
+    store->complete_dose(ids[4], {DoseStatus::kFailed, 0.0, "motor", kT0, {}, {}});
     store.reset();
     store = open();
     auto open_doses = store->unfinished_doses();
@@ -220,7 +243,7 @@ TEST_F(StoreTest, ListFiltersAndRejectsForeignCursors) {
     auto store = open();
     for (int i = 0; i < 6; ++i) {
         auto d = store->create_dose(dose_template(i % 2 ? "D2" : "D1", 100, kT0 + i * 1000));
-        if (i < 2) store->complete_dose(d.id, {DoseStatus::kDelivered, 100.0, "", kT0 + i * 1000 + 1, {}});
+        if (i < 2) store->complete_dose(d.id, {DoseStatus::kDelivered, 100.0, "", kT0 + i * 1000 + 1, {}, {}});
     }
     DoseFilter f;
     f.dispenser = "D2";

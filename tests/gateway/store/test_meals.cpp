@@ -95,8 +95,8 @@ TEST_F(StoreTest, MealRunLinksItsDosesAndSumsDelivered) {
         ids.push_back(store->create_dose(d).id);
     }
     store->create_dose(dose_template());  // a manual dose, not in the meal
-    store->complete_dose(ids[0], {DoseStatus::kDelivered, 398.5, "", kT0, {}});
-    store->complete_dose(ids[1], {DoseStatus::kAborted, 120.25, "stop-all", kT0, {}});
+    store->complete_dose(ids[0], {DoseStatus::kDelivered, 398.5, "", kT0, {}, {}});
+    store->complete_dose(ids[1], {DoseStatus::kAborted, 120.25, "stop-all", kT0, {}, {}});
     auto m = store->find_meal_run("P1", "m1", "2027-01-15");
     ASSERT_TRUE(m);
     EXPECT_EQ(m->dose_ids, ids);

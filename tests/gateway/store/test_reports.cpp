@@ -19,7 +19,7 @@ std::uint32_t fed(Store& s, const std::string& pond, const std::string& zone, co
     d.zone = zone;
     d.local_day = day;
     auto id = s.create_dose(d).id;
-    if (status != DoseStatus::kPending) s.complete_dose(id, {status, delivered_g, "", finished, {}});
+    if (status != DoseStatus::kPending) s.complete_dose(id, {status, delivered_g, "", finished, {}, {}});
     return id;
 }
 
@@ -172,13 +172,13 @@ TEST_F(StoreTest, CsvExportQuotesCommasAndQuotes) {
     d.request_id = "r-1";
     auto id = store->create_dose(d).id;
     store->mark_running(id, kT0 + 1000);
-    store->complete_dose(id, {DoseStatus::kAborted, 12.5, "jam\nline 2", kT0 + 2000, {}});
+    store->complete_dose(id, {DoseStatus::kAborted, 12.5, "jam\nline 2", kT0 + 2000, {}, {}});
     store->create_dose(dose_template("D2", 100));
 
     const std::string csv = store->export_doses_csv({});
     const std::string header =
         "id,created_at,local_day,pond,zone,dispenser,bus,unit_id,meal_run,target_g,delivered_g,error_g,"
-        "controller,status,fault,requested_by,request_id,sent_at,started_at,finished_at\r\n";
+        "controller,status,fault,requested_by,request_id,sent_at,started_at,finished_at,reason\r\n";
     ASSERT_EQ(csv.substr(0, header.size()), header);
     EXPECT_NE(csv.find(",\"Smith, \"\"J\"\"\","), std::string::npos) << csv;
     EXPECT_NE(csv.find(",\"jam\nline 2\","), std::string::npos) << csv;
@@ -186,7 +186,7 @@ TEST_F(StoreTest, CsvExportQuotesCommasAndQuotes) {
 
     auto rows = parse_csv(csv);
     ASSERT_EQ(rows.size(), 3u);
-    for (const auto& r : rows) EXPECT_EQ(r.size(), 20u);
+    for (const auto& r : rows) EXPECT_EQ(r.size(), 21u);
     const auto& r1 = rows[1];  // oldest first
     EXPECT_EQ(r1[0], std::to_string(id));
     EXPECT_EQ(r1[1], "2027-01-15T08:00:00.000Z");
@@ -219,7 +219,7 @@ TEST_F(StoreTest, CsvExportDefusesFormulasInTextFields) {
         d.requested_by = a;
         auto id = store->create_dose(d).id;
         store->mark_running(id, kT0 + 1000);
-        store->complete_dose(id, {DoseStatus::kAborted, 12.5, a, kT0 + 2000, {}});
+        store->complete_dose(id, {DoseStatus::kAborted, 12.5, a, kT0 + 2000, {}, {}});
     }
     const std::string csv = store->export_doses_csv({});
     const auto rows = parse_csv(csv);
@@ -227,7 +227,7 @@ TEST_F(StoreTest, CsvExportDefusesFormulasInTextFields) {
     for (std::size_t i = 0; i < std::size(attacks); ++i) {
         SCOPED_TRACE(attacks[i]);
         const auto& r = rows[i + 1];
-        ASSERT_EQ(r.size(), 20u);
+        ASSERT_EQ(r.size(), 21u);
         for (std::size_t col : {14u, 15u, 16u}) EXPECT_EQ(r[col], "'" + attacks[i]) << "column " << col;
         EXPECT_EQ(r[11], "-237.5") << "a number the server wrote stays a number";
     }

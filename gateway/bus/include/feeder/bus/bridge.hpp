@@ -117,5 +117,12 @@ private:
 };
 
 DoseResultMsg to_result_msg(const DoseRecord& r);
+// The outcome's code for a DoseRecord's outcome name (none for a name it does not know), and back.
+uint8_t outcome_code(const std::string& name);
+std::string outcome_name(const DoseResultMsg& m);
+// The final result of a command the bridge refused before keeping it (a unit it does not serve,
+// an invalid command): rejected, with the reason, no journal entry. Not stored: the same command
+// asked again gets the same answer.
+DoseResultMsg refusal_result(const DoseRequest& req, const std::string& reason);
 
 }  // namespace feeder::bus

@@ -138,6 +138,7 @@ public:
     std::string whoami_role(const api::Principal& p) const;
 
 private:
+    void dose_ended(const DoseDispatcher::Completed& c, Outbox& out);
     // Stream messages out; call with no lock held.
     void emit(Outbox& out) { stream_.emit(out); }
     // Views with the current state of the other components.

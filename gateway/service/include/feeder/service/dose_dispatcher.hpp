@@ -7,6 +7,7 @@
 
 #include <atomic>
 #include <cstdint>
+#include <functional>
 #include <map>
 #include <mutex>
 #include <optional>
@@ -28,6 +29,13 @@ public:
     struct Options {
         std::int64_t answer_timeout_ms = 60'000;       // a sent dose with no word this long raises an alarm (real time)
         std::int64_t resend_max_age_ms = 10 * 60'000;  // older unfinished doses are waited for, not re-sent
+        // The lost rule: a sent dose that no bridge has acknowledged (a progress, even the
+        // "held" one of status none, or a result) this long after its last send ends `lost`. The
+        // command lives 60 s on the data space (kDoseCommandLifespan): after that no bridge can
+        // take it any more, and every bridge that holds a dose says so each second. 10 s covers a
+        // bridge's acknowledgement period and a slow start. Real time, like the command's life.
+        std::int64_t lost_after_ms = 70'000;
+        std::function<std::int64_t()> steady_clock_ms;  // real time in ms (tests drive it); default steady_ms
     };
     struct Counters {
         std::uint64_t sent = 0, resent = 0, final = 0;
@@ -39,7 +47,7 @@ public:
         std::optional<double> delivered_g;
     };
 
-    DoseDispatcher(store::Store& store, const FarmClock& clock, Options o) : store_(store), clock_(clock), opt_(o) {}
+    DoseDispatcher(store::Store& store, const FarmClock& clock, Options o);
 
     void set_link(DoseLink* link);
     bool has_link() const;
@@ -61,8 +69,9 @@ public:
     // Emergency stop of every bus; false (and why) when it could not be sent.
     bool stop_all(const std::string& reason, std::string& error);
 
-    // The watchdog (each tick): pending doses sent again, an alarm for a dose no bridge answers.
-    void watch(Outbox& out);
+    // The watchdog (each tick): pending doses sent again, an alarm for a dose no bridge answers,
+    // and the doses that end lost by the rule above (returned, for the unit's state and the meal).
+    std::vector<Completed> watch(Outbox& out);
     // The bridges' reports of our doses; others' are ignored.
     std::optional<DoseProgressMessage> on_progress(const bus::DoseProgressMsg& m);
     std::optional<Completed> on_result(const bus::DoseResultMsg& m, Outbox& out);
@@ -79,6 +88,8 @@ private:
     };
     using Lock = std::unique_lock<std::mutex>;
     store::DoseRecord create_and_send_locked(const store::NewDose& d, Outbox& out);
+    std::optional<Completed> complete_locked(const store::DoseRecord& rec, const store::DoseResult& r, Outbox& out);
+    std::int64_t now_steady() const { return opt_.steady_clock_ms(); }
     void send_locked(const store::DoseRecord& d);
 
     store::Store& store_;

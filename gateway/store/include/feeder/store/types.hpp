@@ -28,7 +28,9 @@ constexpr std::size_t kMaxPageLimit = 1000;  // limit must be 1..kMaxPageLimit
 // ---- doses ---------------------------------------------------------------------------------
 
 // pending: written, command not yet out; sent: written to the bus; running: the unit reports it;
-// delivered/aborted/failed: the unit's final word; lost: the outcome can never be known.
+// delivered/aborted/failed: the unit's final word; lost: the outcome can never be known (the
+// command expired with no bridge holding it, or the unit's evidence is gone). A lost dose is the
+// one final status a later word may replace: a unit's journal entry that turns up after all.
 enum class DoseStatus { kPending, kSent, kRunning, kDelivered, kAborted, kFailed, kLost };
 const char* to_string(DoseStatus s);
 std::optional<DoseStatus> dose_status_from_string(const std::string& s);
@@ -55,7 +57,8 @@ struct DoseRecord {
     std::optional<double> delivered_g, error_g;  // error_g = delivered_g - target_g
     std::string controller;
     DoseStatus status = DoseStatus::kPending;
-    std::string fault;  // "" = none
+    std::string fault;   // "" = none
+    std::string reason;  // why it ended so, in words ("" = nothing to add to the status and fault)
     std::string requested_by;
     std::optional<std::string> request_id;
     TimeMs created_at_ms = 0;
@@ -75,6 +78,7 @@ struct DoseResult {
     std::string fault;
     TimeMs finished_at_ms = 0;
     std::optional<TimeMs> started_at_ms;  // kept only when the dose has none yet
+    std::string reason;                   // why, in words (not compared: a repeated report may word it anew)
 };
 
 enum class CompleteOutcome {

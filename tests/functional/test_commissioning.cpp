@@ -290,11 +290,10 @@ TEST(Commissioning, BlankUnitsThroughTheApiDoseAsWellAsTheHarnessOnTheSameSeed) 
         const double harness = b["harness"]["mae_g"].get<double>();
         figures[l.scenario]["harness_mae_g"] = harness;
         figures[l.scenario]["in_process_wire_mae_g"] = b["wire"]["mae_g"];
-        // The issue asks for 0.1 g. Measured over seeds 1-4 and 7 (feeder-sim bench commission)
-        // the wire is within 0.1 g of the harness on paper-lab and still, but 0.05-0.13 g worse
-        // on random-sea (the step test under waves, see the closing note): this bound holds on
-        // every seed measured, the 0.1 g target does not yet on rough water.
-        EXPECT_LE(std::fabs(wire - harness), l.scenario == "paper-lab" ? 0.1 : 0.15) << l.scenario;
+        // Issue 13's bound. The two are not paired: the harness's ten doses run on a fresh plant,
+        // these on the commissioned one, under other waves (feeder-sim bench commission's
+        // "paired" key takes that noise out; see docs/commissioning.md).
+        EXPECT_LE(std::fabs(wire - harness), 0.1) << l.scenario;
         EXPECT_LE(wire, l.scenario == "paper-lab" ? 0.35 : 0.7) << l.scenario;
         EXPECT_LE(figures[l.scenario]["report"]["seconds_simulated"].get<double>(), 15 * 60.0) << l.scenario;
         // the scale's line is a property of the load cell: the wire's and the harness's agree

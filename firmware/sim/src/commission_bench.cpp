@@ -299,6 +299,19 @@ json bench_commission(const Scenario& s, const CommissionBenchOptions& o) {
     double mae = 0;
     out["wire"]["doses"] = evaluate(wu, o.doses, 2000, mae);
     out["wire"]["mae_g"] = mae;
+    // The wire's doses above run on the commissioned plant some 900 s on, the harness's on a fresh
+    // one at 10 s: other waves and flow noise, which moves a 10-dose MAE by some 0.05 g. Paired:
+    // the wire's configuration on the harness's evaluation plant (same seed, same start), dose
+    // for dose under the same sea, so the difference is the commissioning's alone.
+    {
+        BenchUnit pu(s, plant_seed, &wcfg, 1);
+        pu.run_s(10);
+        double pmae = 0;
+        out["paired"]["doses"] = evaluate(pu, o.doses, 1000, pmae);
+        out["paired"]["wire_mae_g"] = pmae;
+        out["paired"]["harness_mae_g"] = out["harness"]["mae_g"];
+        out["paired"]["difference_g"] = pmae - out["harness"]["mae_g"].get<double>();
+    }
     out["coefficients"] = {{"wire", out["wire"]["coefficients"]}, {"harness", out["harness"]["coefficients"]}};
     return out;
 }

@@ -184,8 +184,10 @@ AppConfig commission_by_harness(const Scenario& s, Pipeline p, const CommissionO
     // trial doses with the P controller at full storage: the paper's offset, the best
     // pipeline's after-flow, and the data the fuzzy sets are clustered from
     commission::TrialData td;
-    const double targets[] = {250, 100, 500, 250, 100};
+    const std::vector<double> targets =
+        o.trial_targets_g.empty() ? commission::design_trial_targets_g(s.feeder.tray_capacity_g) : o.trial_targets_g;
     for (int i = 0; i < o.trial_doses; ++i) {
+        const double target_g = targets[static_cast<size_t>(i) % targets.size()];
         AppConfig tcfg = cfg;
         tcfg.dose.max_duration_s = 1200.0f;
         PlantOptions po;
@@ -194,7 +196,7 @@ AppConfig commission_by_harness(const Scenario& s, Pipeline p, const CommissionO
         idle(d, 10);
         DoseCommand cmd;
         cmd.dose_id = 900000 + i;
-        cmd.target_mg = static_cast<int32_t>(targets[i % 5] * 1000);
+        cmd.target_mg = static_cast<int32_t>(target_g * 1000);
         cmd.controller = ControllerKind::kP;
         cmd.auto_release = false;
         const uint32_t before = d.app().dose().finished_doses();
@@ -205,7 +207,7 @@ AppConfig commission_by_harness(const Scenario& s, Pipeline p, const CommissionO
                 td.fill_points.push_back({d.app().dose().controller_error_g(), d.app().dose().controller_output()});
         }
         const JournalEntry* e = d.app().dose().last_result();
-        td.target_g.push_back(targets[i % 5]);
+        td.target_g.push_back(target_g);
         td.reported_g.push_back(e ? e->delivered_mg * 1e-3 : 0.0);
         // learned, kept in flash: each trial starts from the configuration, as the harness's
         // units do not share a dose cycle; the last trial's learning is what is kept
@@ -263,7 +265,8 @@ json bench_table4(const Scenario& s, const Table4Options& o) {
     json pipes = json::object();
     json doses = json::array();
     json commissioning = json::object();
-    const double targets[] = {100, 250, 500};
+    const std::vector<double>& targets = o.targets_g;
+    if (targets.empty()) throw std::invalid_argument("bench table4: no targets");
     struct Fig {
         std::vector<DoseTraceRow> first, second;
     };
@@ -290,7 +293,7 @@ json bench_table4(const Scenario& s, const Table4Options& o) {
                     po.seed = o.seed * 1000003ULL + k * 100000ULL + static_cast<uint64_t>(target) * 100 + r;
                     SimDispenser d(s, po, cfg);
                     idle(d, 10);
-                    const bool fig = (target == 100 && r == 0);
+                    const bool fig = (target == targets.front() && r == 0);  // the figure's responses
                     for (int stage = 0; stage < 2; ++stage) {
                         if (stage == 1) d.plant().set_hopper(second_dose_hopper_g(d.plant().truth().hopper_g, target));
                         const double hopper_g = d.plant().truth().hopper_g;
@@ -341,7 +344,8 @@ json bench_table4(const Scenario& s, const Table4Options& o) {
     out["doses"] = doses;
     out["commissioning"] = commissioning;
     out["protocol"] = {
-        {"targets_g", {100, 250, 500}},
+        {"targets_g", json(targets)},
+        {"trial_targets_g", json(commission::design_trial_targets_g(s.feeder.tray_capacity_g))},
         {"hopper_start_g", s.feeder.hopper_capacity_g},
         {"second_dose_hopper", "what the first dose left, topped up to 1.1 x target when less"},
         {"error", "true tray mass 2 s after done minus the tray mass at the dose's start, minus the target"},
@@ -379,7 +383,8 @@ json bench_table4(const Scenario& s, const Table4Options& o) {
         gp << "set terminal png size 1600," << 330 * static_cast<int>(figs.size()) << "\nset output '" << o.plot_png
            << "'\n"
            << "set datafile separator ','\nset grid\nset key bottom right\nset multiplot layout " << figs.size()
-           << ",1 title 'Dose responses, 100 g (" << s.name << "): mass and duty, first and second dose'\n"
+           << ",1 title 'Dose responses, " << targets.front() << " g (" << s.name
+           << "): mass and duty, first and second dose'\n"
            << "set ylabel 'mass [g]'\nset y2label 'duty'\nset y2range [0:1.05]\nset ytics nomirror\nset y2tics\nset "
               "xlabel 't [s]'\n";
         for (auto& [name, f] : figs) {

@@ -92,13 +92,17 @@ int main(int argc, char** argv) {
     int runs = 4;
     std::string markdown;
     auto* t4 = bench->add_subcommand(
-        "table4", "The paper's Table 4: P, Fuzzy-P and STR doses of 100/250/500 g, first and second");
+        "table4", "The paper's Table 4: P, Fuzzy-P and STR doses of 100/250/500 g (or --targets), first and second");
     t4->add_option("--scenario", scenario_path, "scenario JSON")->required();
     t4->add_option("--pipeline", pipeline, "paper, best or both")->check(CLI::IsMember({"paper", "best", "both"}));
     t4->add_option("--runs", runs, "runs per controller and target")->check(CLI::Range(1, 200));
     t4->add_option("--seed", seed, "random seed");
     t4->add_option("--paper-solver", method, "solver of the paper model's coefficients: ga or lm (same cost)")
         ->check(CLI::IsMember({"ga", "lm"}));
+    std::vector<double> t4_targets{100, 250, 500};
+    t4->add_option("--targets", t4_targets, "dose sizes to score, g (default the paper's 100,250,500)")
+        ->delimiter(',')
+        ->check(CLI::Range(1.0, 2000.0));
     t4->add_option("--json", json_path, "output JSON (default: stdout)");
     t4->add_option("--markdown", markdown, "Table 4 in Markdown");
     t4->add_option("--plot", plot_png, "PNG of 100 g dose responses (gnuplot)");
@@ -193,6 +197,7 @@ int main(int argc, char** argv) {
             o.paper_solver = parse_method(method);
             o.markdown = markdown;
             o.plot_png = plot_png;
+            o.targets_g = t4_targets;
             const auto j = bench_table4(sc, o);
             return emit(json_path, j);
         }

@@ -410,4 +410,10 @@ void apply_trials(AppConfig& cfg, const TrialData& t, uint64_t fcm_seed, json* r
     }
 }
 
+std::vector<double> design_trial_targets_g(double tray_capacity_g) {
+    std::vector<double> out;
+    for (const double f : {0.35, 0.15, 0.65, 0.25, 0.10}) out.push_back(std::round(f * tray_capacity_g));
+    return out;
+}
+
 }  // namespace feeder::commission

@@ -61,6 +61,10 @@ bool decode_image(const std::vector<uint16_t>& image, AppConfig& cfg) {
     return true;
 }
 
+std::vector<double> CommissionPlan::effective_trial_targets_g() const {
+    return trial_targets_g.empty() ? design_trial_targets_g(tray_capacity_g) : trial_targets_g;
+}
+
 json CommissionPlan::to_json() const {
     return {{"pipeline", pipeline == Pipeline::kPaper ? "paper" : "best"},
             {"masses_g", masses_g},
@@ -68,7 +72,7 @@ json CommissionPlan::to_json() const {
             {"settle_s", settle_s},
             {"holdout_fraction", holdout_fraction},
             {"paper_solver", calibration.paper_ga ? "ga" : "lm"},
-            {"trial_targets_g", trial_targets_g},
+            {"trial_targets_g", effective_trial_targets_g()},
             {"verify_targets_g", verify_targets_g},
             {"tray_capacity_g", tray_capacity_g}};
 }
@@ -366,18 +370,18 @@ TrialData Commissioner::trials(const AppConfig& cfg) {
     std::vector<RecordedSample> s;
     // the trial doses are the paper's full-storage doses: from a full hopper, filled again
     // before one that could run it low (a dose that runs dry teaches the wrong after-flow)
+    const std::vector<double> targets = plan_.effective_trial_targets_g();
     link_.start_recording();
     fill_hopper("Fill the hopper to the brim: the trial doses follow (" +
-                    std::to_string(static_cast<int>(
-                        std::accumulate(plan_.trial_targets_g.begin(), plan_.trial_targets_g.end(), 0.0))) +
+                    std::to_string(static_cast<int>(std::accumulate(targets.begin(), targets.end(), 0.0))) +
                     " g in all)",
                 [&] { pull(s); });
-    for (size_t i = 0; i < plan_.trial_targets_g.size(); ++i) {
-        const double target = plan_.trial_targets_g[i];
+    for (size_t i = 0; i < targets.size(); ++i) {
+        const double target = targets[i];
         ensure_hopper(target, [&] { pull(s); });
-        op_.progress("trial_doses", static_cast<double>(i) / static_cast<double>(plan_.trial_targets_g.size()),
-                     "trial dose " + std::to_string(i + 1) + " of " + std::to_string(plan_.trial_targets_g.size()) +
-                         ": " + std::to_string(static_cast<int>(target)) + " g with the P controller");
+        op_.progress("trial_doses", static_cast<double>(i) / static_cast<double>(targets.size()),
+                     "trial dose " + std::to_string(i + 1) + " of " + std::to_string(targets.size()) + ": " +
+                         std::to_string(static_cast<int>(target)) + " g with the P controller");
         const size_t before = s.size();
         const DoseOutcomeOnLink r = link_.dose(target, ControllerKind::kP, 1200.0, [&] { pull(s); });
         pull(s);

@@ -52,6 +52,9 @@ struct CommissionOptions {
     uint64_t seed = 1;
     FitMethod paper_solver = FitMethod::kLm;
     int trial_doses = 5;
+    // empty: from the unit's design (commission::design_trial_targets_g of the tray's capacity), as
+    // the gateway's commissioning does; never the sizes a benchmark scores
+    std::vector<double> trial_targets_g;
 };
 // Everything a dispenser is given before it doses on its own: calibration, identification,
 // P gain (damping 1), the paper's reference offset or the best pipeline's learned after-flow,
@@ -63,8 +66,9 @@ struct Table4Options {
     int runs = 4;
     bool paper = true, best = true;
     FitMethod paper_solver = FitMethod::kLm;
-    std::string markdown;  // optional Table 4 in Markdown
-    std::string plot_png;  // optional Figure 12 style responses
+    std::vector<double> targets_g{100, 250, 500};  // the paper's Table 4 sizes; any others can be scored
+    std::string markdown;                          // optional Table 4 in Markdown
+    std::string plot_png;                          // optional Figure 12 style responses
 };
 nlohmann::json bench_table4(const Scenario& s, const Table4Options& o);
 

@@ -118,4 +118,11 @@ struct TrialData {
 // the trial doses. `report` (optional) gets the figures.
 void apply_trials(AppConfig& cfg, const TrialData& t, uint64_t fcm_seed, nlohmann::json* report);
 
+// The trial doses a unit is commissioned with, from its design alone: fractions of its tray's
+// capacity over the range a meal asks of it (a tenth of the tray, where the after-flow weighs
+// most, to two thirds, where the fill rate does), large and small alternating so that the learned
+// after-flow is not a drift of one size. Whole grams; 210, 90, 390, 150, 60 g (900 g) for a 600 g
+// tray. Not the benchmark's targets: a unit is scored on sizes its commissioning never ran.
+std::vector<double> design_trial_targets_g(double tray_capacity_g);
+
 }  // namespace feeder::commission

@@ -131,13 +131,15 @@ struct CommissionPlan {
     double holdout_fraction = 0.2;
     CalibrationOptions calibration{};
     IdentProfile ident{};
-    // The harness's protocol (today's commissioning in the simulator), so the two compare.
-    std::vector<double> trial_targets_g{250, 100, 500, 250, 100};
+    // Empty: from the unit's design (design_trial_targets_g of the tray's capacity), never from
+    // the sizes a benchmark scores.
+    std::vector<double> trial_targets_g;
     std::vector<double> verify_targets_g{25, 100};
     float tray_capacity_g = 600.0f;  // the dispenser model's
     double hopper_capacity_g = 1000.0;
     uint64_t seed = 1;   // of the fuzzy clustering's initial draw
     int redo_limit = 2;  // a step whose recording lost samples is redone this many times, then fails
+    std::vector<double> effective_trial_targets_g() const;
     nlohmann::json to_json() const;
 };
 

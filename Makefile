@@ -5,7 +5,7 @@ JOBS ?= $(shell nproc)
 SCENARIOS ?= $(abspath scenarios)
 CMAKE_FLAGS ?=
 
-.PHONY: all deps configure build test asan-configure test-asan demo demo-dose bench bench-api bench-fw clean
+.PHONY: all deps configure build test asan-configure test-asan demo demo-dose bench bench-api bench-fw bench-regen clean
 
 all: build
 
@@ -66,6 +66,12 @@ bench-api: build
 bench-fw: build
 	@cd $(BUILD) && ctest -R "Pil.TickBudget|firmware_arm_elf" --output-on-failure
 	@python3 scripts/fw_budget_report.py $(BUILD) docs/bench/firmware-budget.json
+
+# docs/bench/ rewritten from the current code: the seeded simulation benchmarks (checked against the
+# committed files by the bench_files_* tests), the firmware budget; bench-api stays its own (wall clock).
+bench-regen: build
+	@python3 scripts/bench_check.py --build $(BUILD) --scenarios $(SCENARIOS) --update
+	@$(MAKE) --no-print-directory bench-fw
 
 clean:
 	@rm -rf $(BUILD) build-asan

@@ -95,6 +95,19 @@ add_test(NAME scenario_copies_identical
           -DPUBLISHED_DIR=${CMAKE_SOURCE_DIR}/../shared/scenarios -P ${CMAKE_SOURCE_DIR}/scenarios/check_copies.cmake)
 set_tests_properties(scenario_copies_identical PROPERTIES LABELS unit)
 
+# The committed benchmark figures (docs/bench/) are what the current code computes: the cheap, seeded
+# benchmarks rerun and compared figure by figure (scripts/bench_check.py; `make bench-regen` rewrites them).
+find_package(Python3 REQUIRED COMPONENTS Interpreter)
+foreach(_bench estimator table4 commission)
+  add_test(NAME bench_files_${_bench}
+    COMMAND ${Python3_EXECUTABLE} ${CMAKE_SOURCE_DIR}/scripts/bench_check.py --build ${CMAKE_BINARY_DIR}
+            --scenarios ${FEEDER_SCENARIO_DIR} --only ${_bench})
+endforeach()
+add_test(NAME bench_files_checker_catches_a_stale_file
+  COMMAND ${Python3_EXECUTABLE} ${CMAKE_SOURCE_DIR}/scripts/bench_check.py --self-test)
+set_tests_properties(bench_files_estimator bench_files_table4 bench_files_commission
+  bench_files_checker_catches_a_stale_file PROPERTIES LABELS bench TIMEOUT 900)
+
 # Habits: every C++ file laid out by .clang-format, and clang-tidy (.clang-tidy) clean on every project unit of
 # this build (it reads compile_commands.json and the generated headers, so it runs after the build).
 add_test(NAME lint_format COMMAND ${CMAKE_SOURCE_DIR}/scripts/check-format.sh)

@@ -1,9 +1,15 @@
 // The bus bridge against feeder-sitl: identify, live state, exactly-once doses through faults and a restart, line budget.
 #include <gtest/gtest.h>
 
+#include <fcntl.h>
+#include <modbus.h>
+#include <poll.h>
 #include <signal.h>
+#include <stdlib.h>
 #include <sys/wait.h>
 #include <unistd.h>
+
+#include <atomic>
 
 #include <chrono>
 #include <cstdio>
@@ -176,7 +182,104 @@ std::string counts_json(const char* test, RecordingSink& a, RecordingSink* b, co
     return j.dump();
 }
 
+// A unit that runs an older register schema: it answers identify (the one block every schema
+// keeps at 0x0000) with protocol version 1 and another hash, and nothing else of our map. A
+// libmodbus RTU server on the master side of a pseudo-terminal; it counts the writes addressed to it.
+class OldSchemaUnit {
+public:
+    explicit OldSchemaUnit(int address) {
+        master_ = posix_openpt(O_RDWR | O_NOCTTY);
+        if (master_ < 0 || grantpt(master_) != 0 || unlockpt(master_) != 0) throw std::runtime_error("pty");
+        path_ = ptsname(master_);
+        namespace p = feeder::proto;
+        p::Identify id;
+        id.vendor = p::kVendorId;
+        id.model = p::kModelId;
+        id.fw_major = 0;
+        id.fw_minor = 9;
+        id.protocol_version = 1;  // the schema before this one
+        id.schema_hash = p::kSchemaHash ^ 0x5A5A5A5Au;
+        id.unit_id = static_cast<uint16_t>(address);
+        id.serial = 0x01D5C4E3u;
+        id.journal_capacity = 16;
+        map_ = modbus_mapping_new(0, 0, 0, static_cast<int>(p::kIdentifyWords));
+        uint16_t w[p::kIdentifyWords] = {};
+        (void)p::encode_identify(id, w, p::kIdentifyWords);
+        for (size_t i = 0; i < p::kIdentifyWords; ++i) map_->tab_input_registers[i] = w[i];
+        ctx_ = modbus_new_rtu("/dev/null", 115200, 'N', 8, 1);  // the device is never opened: the pty is ours
+        modbus_set_slave(ctx_, address);
+        modbus_set_socket(ctx_, master_);
+        th_ = std::thread([this] { serve(); });
+    }
+    ~OldSchemaUnit() {
+        quit_ = true;
+        th_.join();
+        modbus_free(ctx_);
+        modbus_mapping_free(map_);
+        close(master_);
+    }
+    const std::string& path() const { return path_; }
+    int requests() const { return requests_; }
+    int writes() const { return writes_; }
+
+private:
+    void serve() {
+        uint8_t req[MODBUS_RTU_MAX_ADU_LENGTH];
+        while (!quit_) {
+            pollfd pfd{master_, POLLIN, 0};
+            if (poll(&pfd, 1, 50) <= 0 || (pfd.revents & POLLIN) == 0) continue;
+            const int n = modbus_receive(ctx_, req);
+            if (n <= 0) continue;
+            ++requests_;
+            const int fc = req[1];
+            // addressed to this unit; a broadcast (address 0: the time sync, a stop-all) goes to the whole line
+            if (req[0] != 0 && (fc == 0x05 || fc == 0x06 || fc == 0x0F || fc == 0x10 || fc == 0x16 || fc == 0x17))
+                ++writes_;
+            modbus_reply(ctx_, req, n, map_);  // out of the map: an illegal-address exception
+        }
+    }
+    int master_ = -1;
+    std::string path_;
+    modbus_t* ctx_ = nullptr;
+    modbus_mapping_t* map_ = nullptr;
+    std::thread th_;
+    std::atomic<bool> quit_{false};
+    std::atomic<int> requests_{0}, writes_{0};
+};
+
 }  // namespace
+
+// Issue 13 item 5: a unit still on an older schema is identified (and reported incompatible), never
+// written to, and a dose for it ends rejected with a reason that says why, instead of waiting forever.
+TEST(Bridge, AUnitOnAnOlderSchemaIsIdentifiedAndItsDoseRefusedClearly) {
+    TempDir dir("oldschema");
+    OldSchemaUnit unit(1);
+    RecordingSink sink;
+    {
+        Bridge bridge(config_for(unit.path(), dir.path / "state", {1}), sink);
+        ASSERT_EQ(bridge.submit_dose(DoseRequest{"pond-a", 1, 5001, 3000}), SubmitResult::kQueued);
+        ASSERT_TRUE(wait_for([&] { return sink.with([](RecordingSink& r) { return r.results.count(5001) > 0; }); },
+                             std::chrono::seconds(15)))
+            << "requests served: " << unit.requests();
+        ASSERT_TRUE(wait_for([&] { return sink.with([](RecordingSink& r) { return r.health_count > 0; }); },
+                             std::chrono::seconds(5)));
+    }
+    sink.with([&](RecordingSink& r) {
+        ASSERT_EQ(r.results[5001].size(), 1u);
+        const DoseResultMsg& m = r.results[5001][0];
+        EXPECT_EQ(outcome_name(m), "rejected");
+        EXPECT_EQ(m.journal_sequence, 0u);
+        EXPECT_EQ(m.delivered_mg, 0);
+        EXPECT_NE(m.reason.find("incompatible"), std::string::npos) << m.reason;
+        EXPECT_NE(m.reason.find("protocol"), std::string::npos) << "says which check failed: " << m.reason;
+        ASSERT_TRUE(r.identity.count(1));
+        EXPECT_FALSE(r.identity[1].compatible);
+        EXPECT_EQ(r.identity[1].id.protocol_version, 1);
+        EXPECT_EQ(r.health.units_incompatible, 1);
+    });
+    EXPECT_GT(unit.requests(), 0);
+    EXPECT_EQ(unit.writes(), 0) << "nothing is written to a unit of another map";
+}
 
 TEST(DoseStore, KeepsTheLatestRecordAndDropsATornLastLine) {
     TempDir dir("store");

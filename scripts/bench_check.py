@@ -59,6 +59,14 @@ def entries(build, scen):
                             "--targets", "30,170,420", "--json", "{out}/table4-unseen-%s.json" % s,
                             "--markdown", "{out}/table4-unseen-%s.md" % s],
                     "plot": [], "files": [f"table4-unseen-{s}.json", f"table4-unseen-{s}.md"], "plots": []})
+    # the seed-to-seed spread of the best pipeline on the paper's rig
+    for seed in ("2", "3"):
+        sc = os.path.join(scen, "paper-lab.json")
+        out.append({"name": f"table4-paper-lab-best-seed{seed}",
+                    "cmd": [sim, "bench", "table4", "--scenario", sc, "--pipeline", "best", "--runs", "20", "--seed",
+                            seed, "--json", "{out}/t4-seed%s.json" % seed,
+                            "--markdown", "{out}/table4-paper-lab-best-seed%s.md" % seed],
+                    "plot": [], "files": [f"table4-paper-lab-best-seed{seed}.md"], "plots": []})
     for s in SCENARIOS:
         sc = os.path.join(scen, s + ".json")
         out.append({"name": f"commission-{s}",

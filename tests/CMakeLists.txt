@@ -98,15 +98,16 @@ set_tests_properties(scenario_copies_identical PROPERTIES LABELS unit)
 # The committed benchmark figures (docs/bench/) are what the current code computes: the cheap, seeded
 # benchmarks rerun and compared figure by figure (scripts/bench_check.py; `make bench-regen` rewrites them).
 find_package(Python3 REQUIRED COMPONENTS Interpreter)
-foreach(_bench estimator table4 commission)
+foreach(_bench estimator table4-paper-lab table4-unseen-paper-lab table4-random-sea table4-unseen-random-sea
+        commission)
   add_test(NAME bench_files_${_bench}
     COMMAND ${Python3_EXECUTABLE} ${CMAKE_SOURCE_DIR}/scripts/bench_check.py --build ${CMAKE_BINARY_DIR}
             --scenarios ${FEEDER_SCENARIO_DIR} --only ${_bench})
+  set_tests_properties(bench_files_${_bench} PROPERTIES LABELS bench TIMEOUT 900)
 endforeach()
 add_test(NAME bench_files_checker_catches_a_stale_file
   COMMAND ${Python3_EXECUTABLE} ${CMAKE_SOURCE_DIR}/scripts/bench_check.py --self-test)
-set_tests_properties(bench_files_estimator bench_files_table4 bench_files_commission
-  bench_files_checker_catches_a_stale_file PROPERTIES LABELS bench TIMEOUT 900)
+set_tests_properties(bench_files_checker_catches_a_stale_file PROPERTIES LABELS bench)
 
 # Habits: every C++ file laid out by .clang-format, and clang-tidy (.clang-tidy) clean on every project unit of
 # this build (it reads compile_commands.json and the generated headers, so it runs after the build).

@@ -290,10 +290,12 @@ TEST(Commissioning, BlankUnitsThroughTheApiDoseAsWellAsTheHarnessOnTheSameSeed) 
         const double harness = b["harness"]["mae_g"].get<double>();
         figures[l.scenario]["harness_mae_g"] = harness;
         figures[l.scenario]["in_process_wire_mae_g"] = b["wire"]["mae_g"];
-        // Issue 13's bound. The two are not paired: the harness's ten doses run on a fresh plant,
-        // these on the commissioned one, under other waves (feeder-sim bench commission's
-        // "paired" key takes that noise out; see docs/commissioning.md).
-        EXPECT_LE(std::fabs(wire - harness), 0.1) << l.scenario;
+        // Issue 13's bound, one-sided: the wire is at most 0.1 g worse than the harness. The two
+        // are not paired (the harness's ten doses run on a fresh plant, these on the commissioned
+        // one, under other waves: a 10-dose MAE moves by some 0.05-0.1 g on random-sea between
+        // realizations), and a wire better than the harness by more is no fault; feeder-sim bench
+        // commission's "paired" key takes that noise out (docs/commissioning.md).
+        EXPECT_LE(wire - harness, 0.1) << l.scenario;
         EXPECT_LE(wire, l.scenario == "paper-lab" ? 0.35 : 0.7) << l.scenario;
         EXPECT_LE(figures[l.scenario]["report"]["seconds_simulated"].get<double>(), 15 * 60.0) << l.scenario;
         // the scale's line is a property of the load cell: the wire's and the harness's agree

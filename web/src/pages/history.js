@@ -24,7 +24,9 @@ function doseRow(d) {
     grams(d.delivered_g),
     d.error_g == null ? '—' : `${d.error_g > 0 ? '+' : ''}${grams(d.error_g)}`,
     d.controller || '—',
-    [h('span', { class: ['chip', `status-${d.status}`] }, d.status), d.fault ? h('span', { class: 'muted small' }, ` ${d.fault}`) : null],
+    // the reason (a bridge's refusal, why a dose is lost) in words, under the status: a phone has no hover
+    [h('span', { class: ['chip', `status-${d.status}`] }, d.status), d.fault ? h('span', { class: 'muted small' }, ` ${d.fault}`) : null,
+      d.reason ? h('div', { class: 'muted small', testid: 'history-reason' }, d.reason) : null],
     d.requested_by || '—',
   ];
   return h('tr', { testid: 'history-row', 'data-dose-id': d.id, 'data-status': d.status, class: `status-row-${d.status}` },

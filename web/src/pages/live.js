@@ -55,6 +55,7 @@ export function render({ params, navigate }) {
         dose.status = r.status;
         dose.delivered_g = r.delivered_g;
         dose.fault = r.fault;
+        dose.reason = r.reason;
       }
       draw();
     } catch {
@@ -132,7 +133,7 @@ export function render({ params, navigate }) {
       h('div', { class: 'bar progress-bar big', testid: 'live-progress', 'data-pct': Math.round(prog), role: 'progressbar', 'aria-valuenow': String(Math.round(prog)), 'aria-valuemin': '0', 'aria-valuemax': '100' },
         h('div', { class: 'bar-fill', style: { width: `${prog}%` } }),
         h('span', { class: 'bar-text' }, `${pct(prog)}${s.dose_state && status === 'running' ? ` · ${s.dose_state}` : ''}`)),
-      dose && dose.fault ? h('p', { class: 'faults' }, `Fault: ${dose.fault}`) : null,
+      dose && dose.fault ? h('p', { class: 'faults', testid: 'live-dose-fault' }, `Fault: ${dose.fault}${dose.reason ? ` (${dose.reason})` : ''}`) : null,
       s.faults && s.faults.length ? h('p', { class: 'faults' }, `Unit fault: ${s.faults.join(', ')}`) : null,
       h('p', { class: 'muted small' }, `updated ${fmtTime(s.updated_at, { seconds: true })}`));
   }
@@ -187,6 +188,7 @@ export function render({ params, navigate }) {
       dose.target_g = r.target_g ?? dose.target_g;
       dose.status = FINAL.has(r.status) ? r.status : 'running';
       dose.fault = r.fault;
+      dose.reason = r.reason;
       if (FINAL.has(r.status)) {
         dose.delivered_g = r.delivered_g;
         if (r.delivered_g != null) push(r.delivered_g);

@@ -5,7 +5,7 @@ JOBS ?= $(shell nproc)
 SCENARIOS ?= $(abspath scenarios)
 CMAKE_FLAGS ?=
 
-.PHONY: all deps configure build test asan-configure test-asan demo demo-dose bench bench-api bench-fw bench-regen clean
+.PHONY: all deps configure build test asan-configure test-asan demo demo-dose bench bench-api bench-fw bench-regen bench-check clean
 
 all: build
 
@@ -72,6 +72,10 @@ bench-fw: build
 bench-regen: build
 	@python3 scripts/bench_check.py --build $(BUILD) --scenarios $(SCENARIOS) --update
 	@$(MAKE) --no-print-directory bench-fw
+
+# Every seeded simulation file of docs/bench/ against a rerun (make test checks the cheap ones).
+bench-check: build
+	@python3 scripts/bench_check.py --build $(BUILD) --scenarios $(SCENARIOS)
 
 clean:
 	@rm -rf $(BUILD) build-asan

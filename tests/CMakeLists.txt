@@ -97,9 +97,9 @@ set_tests_properties(scenario_copies_identical PROPERTIES LABELS unit)
 
 # The committed benchmark figures (docs/bench/) are what the current code computes: the cheap, seeded
 # benchmarks rerun and compared figure by figure (scripts/bench_check.py; `make bench-regen` rewrites them).
+# Table 4 on random-sea takes minutes of CPU: `make bench-check` checks it with everything else.
 find_package(Python3 REQUIRED COMPONENTS Interpreter)
-foreach(_bench estimator table4-paper-lab table4-unseen-paper-lab table4-random-sea table4-unseen-random-sea
-        commission)
+foreach(_bench estimator table4-paper-lab table4-unseen-paper-lab commission)
   add_test(NAME bench_files_${_bench}
     COMMAND ${Python3_EXECUTABLE} ${CMAKE_SOURCE_DIR}/scripts/bench_check.py --build ${CMAKE_BINARY_DIR}
             --scenarios ${FEEDER_SCENARIO_DIR} --only ${_bench})

@@ -6,6 +6,7 @@
 #include <atomic>
 #include <cmath>
 #include <mutex>
+#include <set>
 
 #include <spdlog/spdlog.h>
 
@@ -111,6 +112,12 @@ std::optional<std::map<std::string, std::string>> match(const Route& r, const st
         }
     }
     return params;
+}
+
+// GET /healthz and GET /api/v1/healthz, the routes a load balancer or an orchestrator probes.
+bool is_health_probe(const std::string& method, const std::vector<std::string>& segs) {
+    static const std::vector<std::string> root{"healthz"}, v1{"api", "v1", "healthz"};
+    return method == "GET" && (segs == root || segs == v1);
 }
 
 bool is_date(const std::string& s) {
@@ -233,43 +240,70 @@ struct Refusal {
     Response response;
 };
 
+// Where a parse callback is in the text: one frame per open object or array, with the current key or index
+// and, for objects, the keys seen so far.
+struct BodyFrame {
+    bool array;
+    std::string key;
+    std::size_t index = 0;
+    std::set<std::string> keys;
+};
+
+// The RFC 6901 pointer of the value the frames point at.
+std::string pointer_of(const std::vector<BodyFrame>& path) {
+    std::string pointer;
+    for (const BodyFrame& f : path) {
+        std::string token = f.array ? std::to_string(f.index) : f.key;
+        for (std::size_t at = 0; (at = token.find_first_of("~/", at)) != std::string::npos; at += 2)
+            token.replace(at, 1, token[at] == '~' ? "~0" : "~1");  // RFC 6901 escapes
+        pointer += "/" + token;
+    }
+    return pointer;
+}
+
+// Follows the parse events of json::parse(text, callback) in `path`; throws DuplicateKey at the first key an
+// object has twice (`{"a":1,"\u0061":2}` included: keys are compared decoded).
+struct DuplicateKey {
+    std::string pointer, key;
+};
+bool follow(std::vector<BodyFrame>& path, json::parse_event_t event, json& parsed) {
+    switch (event) {
+        case json::parse_event_t::object_start: path.push_back({false, {}}); break;
+        case json::parse_event_t::array_start: path.push_back({true, {}}); break;
+        case json::parse_event_t::key:
+            path.back().key = parsed.get<std::string>();
+            if (!path.back().keys.insert(path.back().key).second) throw DuplicateKey{pointer_of(path), path.back().key};
+            break;
+        case json::parse_event_t::object_end:
+        case json::parse_event_t::array_end:
+            path.pop_back();
+            if (!path.empty() && path.back().array) ++path.back().index;
+            break;
+        case json::parse_event_t::value:
+            if (!path.empty() && path.back().array) ++path.back().index;
+            break;
+    }
+    return true;
+}
+
+// A request body as JSON. nlohmann keeps the last of two equal keys silently, so {"target_g":5,"target_g":900}
+// would reach the core as 900 while a log or a proxy that reads the first sees 5: a duplicate key is refused.
+json parse_body(const std::string& text) {
+    std::vector<BodyFrame> path;
+    return json::parse(text, [&](int, json::parse_event_t event, json& parsed) { return follow(path, event, parsed); });
+}
+
 // The JSON pointer of the value at which json::parse(text) throws out_of_range (a number no double can
 // hold), found by parsing again with a callback that follows the path; "" when it cannot be placed.
 std::string pointer_of_overflow(const std::string& text) {
-    struct Frame {
-        bool array;
-        std::string key;
-        std::size_t index = 0;
-    };
-    std::vector<Frame> path;
-    auto follow = [&](int, json::parse_event_t event, json& parsed) {
-        switch (event) {
-            case json::parse_event_t::object_start: path.push_back({false, {}}); break;
-            case json::parse_event_t::array_start: path.push_back({true, {}}); break;
-            case json::parse_event_t::key: path.back().key = parsed.get<std::string>(); break;
-            case json::parse_event_t::object_end:
-            case json::parse_event_t::array_end:
-                path.pop_back();
-                if (!path.empty() && path.back().array) ++path.back().index;
-                break;
-            case json::parse_event_t::value:
-                if (!path.empty() && path.back().array) ++path.back().index;
-                break;
-        }
-        return true;
-    };
+    std::vector<BodyFrame> path;
     try {
-        (void)json::parse(text, follow);
+        (void)json::parse(text,
+                          [&](int, json::parse_event_t event, json& parsed) { return follow(path, event, parsed); });
     } catch (const json::out_of_range&) {
-        std::string pointer;
-        for (const Frame& f : path) {
-            std::string token = f.array ? std::to_string(f.index) : f.key;
-            for (std::size_t at = 0; (at = token.find_first_of("~/", at)) != std::string::npos; at += 2)
-                token.replace(at, 1, token[at] == '~' ? "~0" : "~1");  // RFC 6901 escapes
-            pointer += "/" + token;
-        }
-        return pointer;
-    } catch (const json::exception&) {}
+        return pointer_of(path);
+    } catch (const json::exception&) {
+    } catch (const DuplicateKey&) {}
     return {};
 }
 
@@ -369,8 +403,12 @@ Response Api::handle(const Request& req) {
         }
 
         // 2. Rate limit per principal, per address for everyone else (bad tokens included: no guessing spree).
+        // Health probes are never limited and take no token: a load balancer or proxy probes from the
+        // address a flood of failed logins may come from, and a 429 there would take the gateway out of service.
+        const auto segs = split_path(req.path);
         const std::string key = auth == Impl::Auth::kValid ? "user:" + who.user : "addr:" + req.remote_addr;
-        if (auto wait = impl_->limiter.take(key, t0)) {
+        const bool exempt = is_health_probe(req.method, segs);
+        if (auto wait = exempt ? std::nullopt : impl_->limiter.take(key, t0)) {
             limited = true;
             Response r = problem(429, "Too many requests",
                                  "rate limit of " + std::to_string(static_cast<int>(options_.rate_per_s)) +
@@ -381,7 +419,6 @@ Response Api::handle(const Request& req) {
         }
 
         // 3. Route.
-        const auto segs = split_path(req.path);
         const Route* route = nullptr;
         std::map<std::string, std::string> params;
         std::vector<std::string> allowed;
@@ -444,7 +481,12 @@ Response Api::handle(const Request& req) {
                                      std::string(req.method == "PATCH" ? " or application/merge-patch+json" : "") +
                                      (mt.empty() ? ", and no Content-Type was given" : ", not " + mt));
                 try {
-                    ctx.body = json::parse(req.body);
+                    ctx.body = parse_body(req.body);
+                } catch (const DuplicateKey& e) {
+                    const std::string key = e.key.size() > 64 ? e.key.substr(0, 64) + "..." : e.key;
+                    const std::string detail = "duplicate key '" + key + "': give each field once";
+                    throw refuse(400, "Invalid request", e.pointer + " " + detail,
+                                 json::array({{{"pointer", e.pointer}, {"detail", detail}}}));
                 } catch (const json::parse_error& e) {
                     std::string msg = e.what();
                     if (auto at = msg.find("] "); at != std::string::npos) msg = msg.substr(at + 2);

@@ -108,6 +108,45 @@ TEST_F(ApiTest, NumberTooLargeForADoubleIs400WithItsPointer) {
     }
 }
 
+// Issue 17, risk: duplicate keys were accepted, the last one winning. Rule: a key given twice in one object
+// of a body is a 400 naming it (its pointer), before the schema and the core see the body; equal keys in
+// different objects are fine.
+TEST_F(ApiTest, DuplicateKeysAre400NamingTheKey) {
+    struct Case {
+        std::string method, path, body, pointer, key;
+    } cases[] = {
+        {"POST", "/api/v1/doses", R"({"dispenser":"d1","target_g":5,"target_g":900})", "/target_g", "target_g"},
+        {"POST", "/api/v1/doses", R"({"dispenser":"d1","target_g":5,"dispens\u0065r":"d2"})", "/dispenser",
+         "dispenser"},
+        {"PATCH", "/api/v1/farm", R"({"policies":{"max_dose_g":100,"max_dose_g":5000}})", "/policies/max_dose_g",
+         "max_dose_g"},
+        {"PATCH", "/api/v1/farm", R"({"feeding_table":[{"abw_g":1},{"abw_g":2,"abw_g":3}]})", "/feeding_table/1/abw_g",
+         "abw_g"},
+        {"PATCH", "/api/v1/farm", R"({"name":"a","policies":{},"name":"b"})", "/name", "name"},
+        {"POST", "/api/v1/doses", R"({"a/b~":1,"a/b~":2})", "/a~1b~0", "a/b~"},
+    };
+    for (const auto& c : cases) {
+        SCOPED_TRACE(c.body);
+        fake.clear();
+        const Response r = api.handle(req(c.method, c.path, c.body));
+        ASSERT_EQ(r.status, 400) << r.body;
+        const json p = problem_of(r);
+        ASSERT_TRUE(p.contains("errors")) << p.dump();
+        EXPECT_EQ(p["errors"][0]["pointer"], c.pointer);
+        const std::string detail = p["detail"];
+        EXPECT_NE(detail.find("duplicate key '" + c.key + "'"), std::string::npos) << detail;
+        EXPECT_EQ(detail.rfind(c.pointer, 0), 0u) << detail;
+        EXPECT_TRUE(fake.calls().empty()) << "refused before the core";
+    }
+    // The same key in sibling objects (and in an object nested under itself) is no duplicate.
+    fake.clear();
+    EXPECT_EQ(api.handle(req("PATCH", "/api/v1/farm",
+                             R"({"feeding_table":[{"abw_g":1,"x":{"abw_g":1}},{"abw_g":2}],"policies":{"name":"n"}})"))
+                  .status,
+              200);
+    EXPECT_EQ(fake.last_body()["feeding_table"][1]["abw_g"], 2);
+}
+
 TEST_F(ApiTest, BodyMustBeAnObject) {
     const Response r = api.handle(req("POST", "/api/v1/doses", "[1,2]"));
     ASSERT_EQ(r.status, 400);
@@ -227,6 +266,44 @@ TEST(ApiLimits, RateLimitPerPrincipalAndAddress) {
     w.remote_addr = "10.0.0.1";
     EXPECT_EQ(api.handle(w).status, 429);
     EXPECT_TRUE(fake.audits().empty());
+}
+
+// Issue 17, risk: a flood of failed logins from a proxy's address put its health probes behind 429. Rule:
+// GET /healthz and /api/v1/healthz are never rate-limited and take no token from the caller's bucket.
+TEST(ApiLimits, HealthIsNeverRateLimited) {
+    FakeService fake;
+    const auto now = std::chrono::steady_clock::time_point{} + std::chrono::hours(1);
+    ApiOptions o;
+    o.rate_per_s = 1;
+    o.rate_burst = 2;
+    o.clock = [&] { return now; };
+    Api api(fake, o);
+    auto from_proxy = [&](const std::string& method, const std::string& path, const char* token) {
+        Request r = req(method, path, method == "POST" ? R"({"reason":"x"})" : "", token);
+        r.remote_addr = "10.0.0.9";
+        return api.handle(r);
+    };
+    for (int i = 0; i < 20; ++i) from_proxy("POST", "/api/v1/stop-all", "not-a-token");
+    ASSERT_EQ(from_proxy("GET", "/api/v1/farm", nullptr).status, 429) << "the address is behind 429";
+    for (int i = 0; i < 50; ++i) {
+        EXPECT_EQ(from_proxy("GET", "/healthz", nullptr).status, 200);
+        EXPECT_EQ(from_proxy("GET", "/api/v1/healthz", nullptr).status, 200);
+        EXPECT_EQ(from_proxy("GET", "/healthz/", "not-a-token").status, 200);
+    }
+    // The rest of the public routes stay limited (health is the only exemption).
+    EXPECT_EQ(from_proxy("GET", "/metrics", nullptr).status, 429);
+    EXPECT_EQ(from_proxy("GET", "/api/v1/openapi.json", nullptr).status, 429);
+    // Probes take no token: a fresh address probing 100 times still has its whole burst.
+    for (int i = 0; i < 100; ++i) {
+        Request r = req("GET", "/healthz", "", nullptr);
+        r.remote_addr = "10.0.0.10";
+        ASSERT_EQ(api.handle(r).status, 200);
+    }
+    Request r = req("GET", "/api/v1/farm", "", nullptr);
+    r.remote_addr = "10.0.0.10";
+    EXPECT_EQ(api.handle(r).status, 401);
+    EXPECT_EQ(api.handle(r).status, 401);
+    EXPECT_EQ(api.handle(r).status, 429);
 }
 
 TEST(ApiLimits, RateLimiterForgetsIdleKeys) {

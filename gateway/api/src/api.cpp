@@ -571,7 +571,7 @@ Response Api::handle(const Request& req) {
     // Refused writes are audited too, so the trail shows attempts; 429s are not (a flood would fill it).
     if (is_write(req.method) && !limited) {
         try {
-            service_.audit(who, req.method, req.path, res.status, summary_of(req, res));
+            service_.audit(who, req.method, req.path, res.status, summary_of(req, res), req.remote_addr);
         } catch (const std::exception& e) {
             spdlog::error("api: audit of {} {} failed: {}", req.method, req.path, e.what());
         }

@@ -16,6 +16,7 @@ namespace {
 std::unique_ptr<store::Store> open_store(const CoreOptions& o) {
     std::filesystem::create_directories(o.data_dir);
     store::StoreOptions so;
+    so.audit_retention_days = o.audit_retention_days;
     so.first_dose_id = std::max<std::int64_t>(1, system_ms() / 1000 - 1'735'689'600);  // s since 2025-01-01
     return store::Store::open((o.data_dir / "gateway.db").string(), so);
 }

@@ -12,6 +12,10 @@ namespace feeder::service {
 
 using namespace detail;  // api::json, api::ApiError and the helpers of api_support.hpp
 
+namespace {
+constexpr std::int64_t kAnonymousAuditWindow_ms = 60'000;  // one audit row a minute per anonymous address
+}  // namespace
+
 // ---- events, audit ----------------------------------------------------------------------------------
 
 json GatewayCore::list_events(const api::ListQuery& q) const {
@@ -50,8 +54,11 @@ json GatewayCore::list_audit(const api::ListQuery& q) const {
     });
 }
 
+// Rule (issue 17): every write is audited, but an anonymous attempt (always refused: a write needs a token) is
+// counted into the row its address began less than a minute ago, so a flood of refused writes adds at most
+// one row a minute per address; authenticated users' writes are each a row. Retention: StoreOptions.
 void GatewayCore::audit(const api::Principal& who, const std::string& method, const std::string& path, int status,
-                        const std::string& summary) {
+                        const std::string& summary, const std::string& address) {
     store::NewAudit a;
     a.at_ms = options_.clock.now_ms();
     a.user = who.user.empty() ? "(anonymous)" : who.user;
@@ -60,6 +67,8 @@ void GatewayCore::audit(const api::Principal& who, const std::string& method, co
     a.path = path;
     a.status = status;
     a.summary = summary;
+    a.address = address;
+    if (who.user.empty()) a.coalesce_window_ms = kAnonymousAuditWindow_ms;
     try {
         store_->append_audit(a);
     } catch (const std::exception& e) {

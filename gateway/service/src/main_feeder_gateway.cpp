@@ -67,7 +67,7 @@ int main(int argc, char** argv) {
         "serves the REST/WebSocket API and the dashboard, and records all dispensing history"};
     std::string config, listen_text = "0.0.0.0:8080", data = "/var/lib/feeder", web, log_level = "info";
     std::string start_time, port_file;
-    int domain = -1, threads = 2;
+    int domain = -1, threads = 2, audit_retention_days = 400;
     double time_scale = 1.0;
     bool no_dds = false, reset_farm = false;
     double rate = 20.0;
@@ -86,6 +86,9 @@ int main(int argc, char** argv) {
                    "run the farm clock this many times faster than real time (simulation and demos)")
         ->check(CLI::Range(1.0, 100000.0));
     app.add_option("--start-time", start_time, "with --time-scale: the farm time to start at (RFC 3339)");
+    app.add_option("--audit-retention-days", audit_retention_days,
+                   "delete audit rows older than this many days (default 400)")
+        ->check(CLI::Range(1, 100000));
     app.add_option("--port-file", port_file, "write the bound HTTP port to this file once listening");
     app.add_option("--log-level", log_level, "trace, debug, info, warn, error");
     CLI11_PARSE(app, argc, argv);
@@ -99,6 +102,7 @@ int main(int argc, char** argv) {
         co.config_path = config;
         co.data_dir = data;
         co.reset_farm = reset_farm;
+        co.audit_retention_days = audit_retention_days;
         if (time_scale != 1.0 || !start_time.empty()) {
             TimeMs start = feeder::service::FarmClock().now_ms();
             if (!start_time.empty()) {

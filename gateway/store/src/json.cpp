@@ -74,10 +74,17 @@ void to_json(nlohmann::json& j, const EventRecord& e) {
 }
 
 void to_json(nlohmann::json& j, const AuditRecord& a) {
-    j = {{"id", a.id},         {"at", time::format_utc_ms(a.at_ms)},
-         {"user", a.user},     {"role", a.role},
-         {"method", a.method}, {"path", a.path},
-         {"status", a.status}, {"summary", a.summary}};
+    j = {{"id", a.id},
+         {"at", time::format_utc_ms(a.at_ms)},
+         {"user", a.user},
+         {"role", a.role},
+         {"method", a.method},
+         {"path", a.path},
+         {"status", a.status},
+         {"summary", a.summary},
+         {"address", a.address},
+         {"repeats", a.repeats},
+         {"last_at", opt_time(a.last_at_ms)}};
 }
 
 void to_json(nlohmann::json& j, const UserRecord& u) {

@@ -152,6 +152,28 @@ CREATE INDEX state_samples_at ON state_samples (at);
 CREATE INDEX doses_finished ON doses (pond, finished_at) WHERE finished_at IS NOT NULL;
 )sql";
 
+// v4: audit retention and coalescing (issue 17). The table stays append-only in spirit: an UPDATE may only grow
+// a row's repeat count (and move its last_at), a DELETE only takes rows older than the retention watermark
+// that Store::prune_audit records in kv 'audit.pruned_before' in the same transaction.
+const char* const kV4 = R"sql(
+ALTER TABLE audit ADD COLUMN address TEXT NOT NULL DEFAULT '';
+ALTER TABLE audit ADD COLUMN repeats INTEGER NOT NULL DEFAULT 1 CHECK (repeats >= 1);
+ALTER TABLE audit ADD COLUMN last_at INTEGER;
+CREATE INDEX audit_at ON audit (at);
+CREATE INDEX audit_anonymous ON audit (address, id) WHERE address <> '';
+DROP TRIGGER audit_no_update;
+DROP TRIGGER audit_no_delete;
+CREATE TRIGGER audit_no_update BEFORE UPDATE ON audit
+WHEN NEW.id IS NOT OLD.id OR NEW.at IS NOT OLD.at OR NEW.user_name IS NOT OLD.user_name
+  OR NEW.role IS NOT OLD.role OR NEW.method IS NOT OLD.method OR NEW.path IS NOT OLD.path
+  OR NEW.status IS NOT OLD.status OR NEW.summary IS NOT OLD.summary OR NEW.address IS NOT OLD.address
+  OR NEW.repeats < OLD.repeats
+BEGIN SELECT RAISE(ABORT, 'audit is append-only (only a repeat count may grow)'); END;
+CREATE TRIGGER audit_no_delete BEFORE DELETE ON audit
+WHEN OLD.at >= coalesce((SELECT CAST(value AS INTEGER) FROM kv WHERE key = 'audit.pruned_before'), -9223372036854775808)
+BEGIN SELECT RAISE(ABORT, 'audit is append-only (rows go only when older than the retention)'); END;
+)sql";
+
 }  // namespace
 
 const std::vector<Migration>& migrations() {
@@ -159,6 +181,7 @@ const std::vector<Migration>& migrations() {
         {1, "doses, meal runs, events, audit, users, kv", kV1},
         {2, "observations, samplings", kV2},
         {3, "state samples, dose end-time index", kV3},
+        {4, "audit retention and coalescing", kV4},
     };
     return list;
 }

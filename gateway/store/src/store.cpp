@@ -252,13 +252,56 @@ std::string Store::integrity_check() const {
 std::int64_t Store::append_audit(const NewAudit& a) {
     return locked("audit: append", [&] {
         sql::Txn txn(db_);
-        db_.prepare("INSERT INTO audit (at, user_name, role, method, path, status, summary) VALUES (?,?,?,?,?,?,?)")
-            .bind_all(a.at_ms, a.user, a.role, a.method, a.path, a.status, a.summary)
-            .run();
-        std::int64_t id = db_.last_insert_rowid();
+        std::int64_t id = 0;
+        if (a.coalesce_window_ms > 0 && !a.address.empty()) {
+            sql::Stmt q(db_,
+                        "SELECT id FROM audit WHERE address = ? AND user_name = ? AND at > ? AND at <= ? "
+                        "ORDER BY id DESC LIMIT 1");
+            q.bind_all(a.address, a.user, a.at_ms - a.coalesce_window_ms, a.at_ms);
+            if (q.step()) id = q.col_int(0);
+        }
+        if (id != 0) {
+            db_.prepare("UPDATE audit SET repeats = repeats + 1, last_at = max(coalesce(last_at, at), ?) WHERE id = ?")
+                .bind_all(a.at_ms, id)
+                .run();
+        } else {
+            db_.prepare(
+                   "INSERT INTO audit (at, user_name, role, method, path, status, summary, address) "
+                   "VALUES (?,?,?,?,?,?,?,?)")
+                .bind_all(a.at_ms, a.user, a.role, a.method, a.path, a.status, a.summary, a.address)
+                .run();
+            id = db_.last_insert_rowid();
+        }
+        // Pruned here, by the writes that grow the table, so no timer is needed to keep it bounded.
+        if (!last_audit_prune_ms_ || a.at_ms - *last_audit_prune_ms_ >= options_.audit_prune_period_ms ||
+            a.at_ms < *last_audit_prune_ms_) {
+            prune_audit_locked(a.at_ms);
+            last_audit_prune_ms_ = a.at_ms;
+        }
         txn.commit();
         return id;
     });
+}
+
+std::size_t Store::prune_audit(TimeMs now_ms) {
+    return locked("audit: prune", [&] {
+        sql::Txn txn(db_);
+        const std::size_t n = prune_audit_locked(now_ms);
+        txn.commit();
+        return n;
+    });
+}
+
+std::size_t Store::prune_audit_locked(TimeMs now_ms) {
+    const TimeMs cutoff = now_ms - static_cast<TimeMs>(options_.audit_retention_days) * 86'400'000;
+    // The watermark only moves forward: a clock stepped back does not reopen rows to deletion it had closed.
+    db_.prepare(
+           "INSERT INTO kv (key, value, updated_at) VALUES ('audit.pruned_before', ?, ?) ON CONFLICT (key) DO UPDATE "
+           "SET value = max(CAST(value AS INTEGER), CAST(excluded.value AS INTEGER)), updated_at = excluded.updated_at")
+        .bind_all(cutoff, now_ms)
+        .run();
+    db_.prepare("DELETE FROM audit WHERE at < ?").bind(1, cutoff).run();
+    return static_cast<std::size_t>(db_.changes());
 }
 
 Page<AuditRecord> Store::list_audit(const AuditFilter& f, std::size_t limit, const std::string& cursor) const {
@@ -270,8 +313,9 @@ Page<AuditRecord> Store::list_audit(const AuditFilter& f, std::size_t limit, con
     w.add("at < ?", f.to_ms);
     w.add("id < ?", after);
     return locked("audit: list", [&] {
-        sql::Stmt st(db_, "SELECT id, at, user_name, role, method, path, status, summary FROM audit" + w.sql() +
-                              " ORDER BY id DESC LIMIT ?");
+        sql::Stmt st(
+            db_, "SELECT id, at, user_name, role, method, path, status, summary, address, repeats, last_at FROM audit" +
+                     w.sql() + " ORDER BY id DESC LIMIT ?");
         st.bind(w.bind(st), static_cast<std::int64_t>(limit + 1));
         Page<AuditRecord> page;
         while (st.step()) {
@@ -280,7 +324,8 @@ Page<AuditRecord> Store::list_audit(const AuditFilter& f, std::size_t limit, con
                 break;
             }
             page.items.push_back({st.col_int(0), st.col_int(1), st.col_text(2), st.col_text(3), st.col_text(4),
-                                  st.col_text(5), static_cast<int>(st.col_int(6)), st.col_text(7)});
+                                  st.col_text(5), static_cast<int>(st.col_int(6)), st.col_text(7), st.col_text(8),
+                                  st.col_int(9), st.col_opt_int(10)});
         }
         return page;
     });

@@ -17,6 +17,7 @@ struct AuditRecord {
     std::string method, path;
     int status;
     std::string summary;
+    std::string address;
 };
 
 class FakeService : public Service {
@@ -313,9 +314,9 @@ public:
                      {"summary", "{}"}});
     }
     void audit(const Principal& who, const std::string& method, const std::string& path, int status,
-               const std::string& summary) override {
+               const std::string& summary, const std::string& address) override {
         std::lock_guard<std::mutex> l(mu_);
-        audits_.push_back({who.user, who.role, method, path, status, summary});
+        audits_.push_back({who.user, who.role, method, path, status, summary, address});
     }
     json list_commissioning_jobs(const ListQuery& q) const override {
         return note_query("list_commissioning_jobs", q), page(job());

@@ -3,10 +3,12 @@
 
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <memory>
 #include <set>
 #include <vector>
 
+#include "feeder/api/api.hpp"
 #include "feeder/proto/registers.hpp"
 #include "feeder/service/core.hpp"
 #include "service_fixture.hpp"
@@ -268,6 +270,43 @@ TEST_F(CoreTest, StopAllReachesTheBridgesAndPausesEveryPond) {
     c.reset();
     c = make();
     for (const auto& p : c->list_ponds()) EXPECT_TRUE(p["paused"].get<bool>());
+}
+
+// Issue 17, risk: refused anonymous writes were audited at ~20 rows/s per address with no retention. Rule: an
+// anonymous attempt (refused: writes need a token) is counted into the row its address began less than a minute
+// ago, through the whole chain (Api passes the address, the core asks the store to coalesce); a named user's
+// writes stay one row each.
+TEST_F(CoreTest, AnonymousWritesAreAuditedOneRowAMinutePerAddress) {
+    auto c = make();
+    api::ApiOptions ao;
+    ao.rate_per_s = 0;  // the limiter would stop the flood before the audit: here the audit itself is tested
+    api::Api a(*c, ao);
+    const TimeMs t0 = clock.now_ms();
+    auto attempt = [&](const std::string& addr, const std::string& path) {
+        const api::Request r =
+            api::Request::make("POST", path, R"({"reason":"x"})", {{"Content-Type", "application/json"}}, addr);
+        EXPECT_EQ(a.handle(r).status, 401);
+    };
+    for (int i = 0; i < 1200; ++i) {  // 20 a second for a minute and a half, two paths
+        clock.set_ms(t0 + i * 50 * 3 / 2);
+        attempt("10.0.0.9", i % 2 == 0 ? "/api/v1/stop-all" : "/api/v1/doses");
+        if (i % 20 == 0) attempt("10.0.0.10", "/api/v1/stop-all");
+    }
+    for (int i = 0; i < 3; ++i) c->audit(op, "POST", "/api/v1/stop-all", 200, "{}", "10.0.0.9");
+    api::ListQuery q;
+    q.limit = 100;
+    const json items = c->list_audit(q)["items"];
+    std::map<std::string, std::vector<json>> by;
+    for (const json& e : items) by[e["user"].get<std::string>() + "@" + e["address"].get<std::string>()].push_back(e);
+    ASSERT_EQ(by["(anonymous)@10.0.0.9"].size(), 2u) << items.dump();
+    ASSERT_EQ(by["(anonymous)@10.0.0.10"].size(), 2u) << items.dump();
+    EXPECT_EQ(by["operator@10.0.0.9"].size(), 3u);
+    EXPECT_EQ(by["(anonymous)@10.0.0.9"][0]["repeats"].get<int>() + by["(anonymous)@10.0.0.9"][1]["repeats"].get<int>(),
+              1200);
+    EXPECT_EQ(by["(anonymous)@10.0.0.9"][1]["repeats"], 800);  // the first minute: 800 attempts, 75 ms apart
+    EXPECT_EQ(by["(anonymous)@10.0.0.9"][1]["status"], 401);
+    EXPECT_TRUE(by["(anonymous)@10.0.0.9"][1]["last_at"].is_string());
+    EXPECT_EQ(by["operator@10.0.0.9"][0]["repeats"], 1);
 }
 
 }  // namespace

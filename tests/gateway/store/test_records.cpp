@@ -1,4 +1,7 @@
 // Events (idempotent ack), audit (append-only), users, kv, observations and the state downsampler.
+#include <map>
+#include <vector>
+
 #include <nlohmann/json.hpp>
 
 #include "feeder/store/json.hpp"
@@ -62,6 +65,79 @@ TEST_F(StoreTest, AuditIsAppendOnly) {
     EXPECT_THROW(db.exec("UPDATE audit SET status = 500"), StoreError);
     EXPECT_THROW(db.exec("DELETE FROM audit"), StoreError);
     EXPECT_EQ(db.query_int("SELECT count(*) FROM audit WHERE status = 200"), 3);
+}
+
+// Issue 17, risk: refused anonymous writes were audited at ~20 rows/s per address, kept forever. Rule: an
+// attempt with coalesce_window_ms is counted into the row of the same user and address begun less than that
+// long ago; others (another address, a named user, the next minute) make their own row.
+TEST_F(StoreTest, AnonymousAuditFloodIsOneRowAMinutePerAddress) {
+    auto store = open();
+    auto anon = [](TimeMs at, const std::string& addr, const std::string& path = "/api/v1/doses") {
+        NewAudit a{at, "(anonymous)", "viewer", "POST", path, 401, "refused: Unauthorized", addr};
+        a.coalesce_window_ms = 60'000;
+        return a;
+    };
+    // 20 a second for 3 minutes from one address, varying the path; 1 a second from a second address.
+    for (TimeMs t = 0; t < 180'000; t += 50) store->append_audit(anon(kT0 + t, "10.0.0.9", "/p" + std::to_string(t)));
+    for (TimeMs t = 0; t < 180'000; t += 1000) store->append_audit(anon(kT0 + t, "10.0.0.10"));
+    // A named user's writes are never coalesced, even from the flooding address.
+    for (int i = 0; i < 3; ++i)
+        store->append_audit({kT0 + 1000 + i, "ana", "admin", "PATCH", "/api/v1/farm", 200, "x", "10.0.0.9", 0});
+    const auto items = store->list_audit({}, 100).items;  // newest first
+    std::map<std::string, std::vector<AuditRecord>> by;
+    for (const auto& a : items) by[a.user + "@" + a.address].push_back(a);
+    ASSERT_EQ(by["(anonymous)@10.0.0.9"].size(), 3u);
+    ASSERT_EQ(by["(anonymous)@10.0.0.10"].size(), 3u);
+    EXPECT_EQ(by["ana@10.0.0.9"].size(), 3u);
+    const auto& flood = by["(anonymous)@10.0.0.9"];
+    std::int64_t total = 0;
+    for (const auto& a : flood) {
+        total += a.repeats;
+        EXPECT_EQ(a.repeats, 1200);  // 60 s at 20/s
+        ASSERT_TRUE(a.last_at_ms);
+        EXPECT_EQ(*a.last_at_ms - a.at_ms, 59'950);
+    }
+    EXPECT_EQ(total, 3600);               // every attempt is counted
+    EXPECT_EQ(flood.back().path, "/p0");  // the oldest row keeps its first attempt's request
+    EXPECT_EQ(flood.back().at_ms, kT0);
+    EXPECT_EQ(by["ana@10.0.0.9"][0].repeats, 1);
+    EXPECT_FALSE(by["ana@10.0.0.9"][0].last_at_ms);
+}
+
+// Rule: rows older than audit_retention_days go, pruned by append_audit at most once per audit_prune_period_ms;
+// the triggers still refuse any other DELETE and any UPDATE but a repeat count growing.
+TEST_F(StoreTest, AuditRowsOlderThanTheRetentionArePruned) {
+    StoreOptions o;
+    o.audit_retention_days = 10;
+    o.audit_prune_period_ms = 3'600'000;
+    constexpr TimeMs kDay_ms = 86'400'000;
+    auto store = open(o);
+    for (int day = 0; day < 30; ++day)
+        store->append_audit({kT0 + day * kDay_ms, "ana", "admin", "PATCH", "/farm", 200, "d" + std::to_string(day)});
+    // Each append a day later pruned what was older than 10 days by then: days 19..29 are left.
+    auto items = store->list_audit({}, 100).items;
+    ASSERT_EQ(items.size(), 11u);
+    EXPECT_EQ(items.back().summary, "d19");
+    EXPECT_EQ(items.front().summary, "d29");
+    // Pruning again at day 29 finds nothing more...
+    EXPECT_EQ(store->prune_audit(kT0 + 29 * kDay_ms), 0u);
+    // ...an explicit prune 5 days on takes days 19..23.
+    EXPECT_EQ(store->prune_audit(kT0 + 34 * kDay_ms), 5u);
+    EXPECT_EQ(store->list_audit({}, 100).items.size(), 6u);
+    store.reset();
+    sql::Db db = sql::Db::open(tmp.file());
+    // Younger rows cannot be deleted, nor any column but the count changed, nor the count lowered.
+    EXPECT_THROW(db.exec("DELETE FROM audit"), StoreError);
+    EXPECT_THROW(db.exec("UPDATE audit SET status = 500"), StoreError);
+    EXPECT_THROW(db.exec("UPDATE audit SET repeats = 0"), StoreError);
+    db.exec("UPDATE audit SET repeats = repeats + 1");  // what coalescing does
+    EXPECT_EQ(db.query_int("SELECT count(*) FROM audit"), 6);
+    // A clock stepped back cannot lower the watermark: days 24..29 stay undeletable.
+    {
+        auto again = open(o);
+        EXPECT_EQ(again->prune_audit(kT0), 0u);
+    }
+    EXPECT_THROW(db.exec("DELETE FROM audit WHERE summary = 'd24'"), StoreError);
 }
 
 TEST_F(StoreTest, UsersTokensAndTheLastAdmin) {

@@ -165,9 +165,10 @@ public:
     virtual json ack_event(std::int64_t id, const Principal& who) = 0;
     // GET /audit (admin): {id, at, user, role, method, path, status, summary}
     virtual json list_audit(const ListQuery& q) const = 0;
-    // Called by the API after every authorised write (also a refused one), so the audit is complete.
+    // Called by the API after every write (also a refused one, an anonymous one included), so the audit is
+    // complete; `address` is the client's. Anonymous attempts may be counted into one row a minute per address.
     virtual void audit(const Principal& who, const std::string& method, const std::string& path, int status,
-                       const std::string& summary) = 0;
+                       const std::string& summary, const std::string& address) = 0;
 
     // ---- commissioning ---------------------------------------------------------------------
     // CommissioningJob (openapi.json): {id, dispenser, bus, unit_id, state, step, progress, prompt,

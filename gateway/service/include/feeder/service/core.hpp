@@ -52,6 +52,7 @@ struct CoreOptions {
     std::filesystem::path config_path;  // the farm config file (feeder-farm/1)
     std::filesystem::path data_dir;     // gateway.db lives here
     bool reset_farm = false;            // use the config file even if the store holds an edited model
+    int audit_retention_days = 400;     // audit rows older than this are deleted (store::StoreOptions)
     FarmClock clock;
     // A sent dose with no word from the bridge this long raises a warning (real time).
     std::int64_t dose_answer_timeout_ms = 60'000;
@@ -114,7 +115,7 @@ public:
     api::json ack_event(std::int64_t id, const api::Principal& who) override;
     api::json list_audit(const api::ListQuery& q) const override;
     void audit(const api::Principal& who, const std::string& method, const std::string& path, int status,
-               const std::string& summary) override;
+               const std::string& summary, const std::string& address) override;
     api::json list_commissioning_jobs(const api::ListQuery& q) const override;
     api::json get_commissioning_job(std::int64_t id) const override;
     api::json commissioning_report(std::int64_t id) const override;

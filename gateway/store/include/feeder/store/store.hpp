@@ -30,6 +30,10 @@ struct StoreOptions {
     // seconds since 2025-01-01 at creation: a reinstalled gateway never reissues an id a unit has run
     // unless the old one averaged more than a dose per second. 1 = start at 1 (tests).
     std::int64_t first_dose_id = 1;
+    // Audit rows older than this are deleted (Store::prune_audit, run by append_audit at most once per
+    // audit_prune_period_ms of the rows' clock): 400 days keeps a year and its season's turn for a review.
+    int audit_retention_days = 400;
+    TimeMs audit_prune_period_ms = 3'600'000;
 };
 
 class Store {
@@ -100,8 +104,12 @@ public:
     // The condition went away: inactive, cleared_at set. false when it was already cleared.
     bool clear_event(std::int64_t id, TimeMs now_ms);
     Page<EventRecord> list_events(const EventFilter& f, std::size_t limit, const std::string& cursor = {}) const;
-    // Append-only (triggers refuse UPDATE and DELETE on the table).
+    // Append-only: triggers refuse any UPDATE but a repeat count growing (a.coalesce_window_ms) and any DELETE
+    // but prune_audit's. Returns the row's id (the earlier row's when coalesced).
     std::int64_t append_audit(const NewAudit& a);
+    // Deletes the audit rows older than now_ms - audit_retention_days (recording that watermark in kv
+    // 'audit.pruned_before', which the delete trigger checks); returns how many.
+    std::size_t prune_audit(TimeMs now_ms);
     Page<AuditRecord> list_audit(const AuditFilter& f, std::size_t limit, const std::string& cursor = {}) const;
 
     // ---- users -------------------------------------------------------------------------------
@@ -152,6 +160,8 @@ private:
     mutable std::mutex mu_;
     mutable sql::Db db_;
     std::map<std::string, TimeMs> last_state_ms_;  // maybe_record_state's memory, loaded lazily
+    std::optional<TimeMs> last_audit_prune_ms_;    // append_audit's, so it prunes once a period
+    std::size_t prune_audit_locked(TimeMs now_ms);
 };
 
 extern const char* const kDoseCsvColumns[];  // the CSV header, in order (nullptr-terminated)

@@ -233,6 +233,10 @@ struct NewAudit {
     std::string user, role, method, path;
     int status = 0;  // HTTP status of the answer
     std::string summary;
+    std::string address;  // the client's address ("" when unknown)
+    // > 0: counted into the row of the same user and address begun less than this long ago, if any, instead of
+    // a new row (the core sets one minute for anonymous attempts, so a flood makes one row a minute).
+    TimeMs coalesce_window_ms = 0;
 };
 
 struct AuditRecord {
@@ -241,6 +245,9 @@ struct AuditRecord {
     std::string user, role, method, path;
     int status = 0;
     std::string summary;
+    std::string address;
+    std::int64_t repeats = 1;          // attempts this row stands for (the first one's method, path, status)
+    std::optional<TimeMs> last_at_ms;  // the last of them, when repeats > 1
 };
 
 struct AuditFilter {

@@ -1,5 +1,7 @@
 // GatewayCore's API for feeding: plans, meals, doses, stop-all, observations (bodies validated by openapi.json).
 #include <chrono>
+#include <cmath>
+#include <optional>
 #include <thread>
 
 #include <spdlog/spdlog.h>
@@ -60,6 +62,19 @@ store::DoseFilter dose_filter(const api::ListQuery& q) {
         }
     }
     return f;
+}
+
+// Rule (issue 17): an idempotency key is the requesting user's own, as a payment API scopes it per account. The
+// same request_id from the same user returns the first dose (409 when its parameters differ); from another user
+// it is a new dose. (DoseDispatcher::prior_request looks the key up across all users; this replaces it.)
+std::optional<store::DoseRecord> prior_request(const store::Store& s, const store::NewDose& d) {
+    auto prior = s.find_request(d.requested_by, *d.request_id);
+    if (!prior) return std::nullopt;
+    if (prior->dispenser != d.dispenser || std::fabs(prior->target_g - d.target_g) > 1e-6 ||
+        prior->controller != d.controller)
+        throw ApiError::conflict("request_id '" + *d.request_id + "' was used for dose " + std::to_string(prior->id) +
+                                 " with other parameters");
+    return prior;
 }
 
 }  // namespace
@@ -136,8 +151,7 @@ json GatewayCore::create_manual_dose(const json& body, const api::Principal& who
         nd.requested_by = who.user;
         if (auto r = body.find("request_id"); r != body.end()) {
             nd.request_id = r->get<std::string>();
-            if (auto prior = dispatcher_.prior_request(*nd.request_id, nd))
-                return {{"dose", json(*prior)}, {"created", false}};
+            if (auto prior = prior_request(*store_, nd)) return {{"dose", json(*prior)}, {"created", false}};
         }
         if (!d->enabled) throw ApiError::conflict("dispenser '" + id + "' is disabled in the farm model");
         const PondRuntime rt = scheduler_->runtime(d->pond);

@@ -109,8 +109,10 @@ DoseRecord Store::load_dose(std::uint32_t id, const char* what) const {
 CreatedDose Store::create_locked(const NewDose& d, bool idempotent) {
     sql::Txn txn(db_);
     if (d.request_id) {
-        sql::Stmt q(db_, std::string("SELECT ") + kDoseColumns + " FROM doses WHERE request_id = ?");
-        q.bind(1, *d.request_id);
+        // Per user: another user's dose with the same key is no repeat of this request.
+        sql::Stmt q(db_,
+                    std::string("SELECT ") + kDoseColumns + " FROM doses WHERE requested_by = ? AND request_id = ?");
+        q.bind_all(d.requested_by, *d.request_id);
         if (q.step()) {
             DoseRecord old = read_dose(q);
             std::string msg =
@@ -252,9 +254,20 @@ std::optional<DoseRecord> Store::get_dose(std::uint32_t id) const {
     });
 }
 
+std::optional<DoseRecord> Store::find_request(const std::string& requested_by, const std::string& request_id) const {
+    return locked("doses: find request_id " + quoted(request_id) + " of " + quoted(requested_by),
+                  [&]() -> std::optional<DoseRecord> {
+                      sql::Stmt st(db_, std::string("SELECT ") + kDoseColumns +
+                                            " FROM doses WHERE requested_by = ? AND request_id = ?");
+                      st.bind_all(requested_by, request_id);
+                      if (!st.step()) return std::nullopt;
+                      return read_dose(st);
+                  });
+}
+
 std::optional<DoseRecord> Store::find_by_request_id(const std::string& request_id) const {
     return locked("doses: find request_id " + quoted(request_id), [&]() -> std::optional<DoseRecord> {
-        sql::Stmt st(db_, std::string("SELECT ") + kDoseColumns + " FROM doses WHERE request_id = ?");
+        sql::Stmt st(db_, std::string("SELECT ") + kDoseColumns + " FROM doses WHERE request_id = ? ORDER BY id");
         st.bind(1, request_id);
         if (!st.step()) return std::nullopt;
         return read_dose(st);

@@ -174,6 +174,53 @@ WHEN OLD.at >= coalesce((SELECT CAST(value AS INTEGER) FROM kv WHERE key = 'audi
 BEGIN SELECT RAISE(ABORT, 'audit is append-only (rows go only when older than the retention)'); END;
 )sql";
 
+// v5: request_id scoped per user (issue 17): the idempotency key is unique per requested_by, as a payment API
+// scopes it per account, so one user's key never returns another's dose. SQLite cannot drop a column's UNIQUE,
+// so the table is rebuilt (same columns and checks, same indexes), keeping AUTOINCREMENT's high-water mark: ids
+// go to the units, which refuse one they have seen, so a rebuilt table must not hand out max(id)+1 again.
+const char* const kV5 = R"sql(
+CREATE TABLE doses_v5 (
+  id           INTEGER PRIMARY KEY AUTOINCREMENT CHECK (id BETWEEN 1 AND 4294967295),
+  pond         TEXT NOT NULL CHECK (pond <> ''),
+  zone         TEXT NOT NULL,
+  dispenser    TEXT NOT NULL CHECK (dispenser <> ''),
+  bus          TEXT NOT NULL,
+  unit_id      INTEGER NOT NULL CHECK (unit_id BETWEEN 1 AND 247),
+  meal_run     INTEGER REFERENCES meal_runs (id),
+  target_g     REAL NOT NULL CHECK (target_g > 0),
+  delivered_g  REAL,
+  error_g      REAL,
+  controller   TEXT NOT NULL,
+  status       TEXT NOT NULL DEFAULT 'pending'
+               CHECK (status IN ('pending','sent','running','delivered','aborted','failed','lost')),
+  fault        TEXT NOT NULL DEFAULT '',
+  requested_by TEXT NOT NULL,
+  request_id   TEXT,  -- unique per requested_by (below); NULLs are distinct: unique only when given
+  created_at   INTEGER NOT NULL,
+  sent_at      INTEGER,
+  started_at   INTEGER,
+  finished_at  INTEGER,
+  local_day    TEXT NOT NULL CHECK (local_day GLOB '[0-9][0-9][0-9][0-9]-[0-9][0-9]-[0-9][0-9]'),
+  CHECK ((status IN ('delivered','aborted','failed','lost')) = (finished_at IS NOT NULL)),
+  CHECK (status <> 'sent' OR sent_at IS NOT NULL),
+  CHECK (status <> 'running' OR started_at IS NOT NULL),
+  CHECK ((delivered_g IS NULL) = (error_g IS NULL)),
+  UNIQUE (requested_by, request_id)
+);
+INSERT INTO doses_v5 SELECT id, pond, zone, dispenser, bus, unit_id, meal_run, target_g, delivered_g, error_g,
+  controller, status, fault, requested_by, request_id, created_at, sent_at, started_at, finished_at, local_day
+  FROM doses;
+DELETE FROM sqlite_sequence WHERE name = 'doses_v5';
+INSERT INTO sqlite_sequence (name, seq) SELECT 'doses_v5', seq FROM sqlite_sequence WHERE name = 'doses';
+DROP TABLE doses;
+ALTER TABLE doses_v5 RENAME TO doses;
+CREATE INDEX doses_unfinished ON doses (id) WHERE status IN ('pending','sent','running');
+CREATE INDEX doses_meal ON doses (meal_run) WHERE meal_run IS NOT NULL;
+CREATE INDEX doses_day ON doses (local_day, pond);
+CREATE INDEX doses_dispenser ON doses (dispenser, id);
+CREATE INDEX doses_finished ON doses (pond, finished_at) WHERE finished_at IS NOT NULL;
+)sql";
+
 }  // namespace
 
 const std::vector<Migration>& migrations() {
@@ -182,6 +229,7 @@ const std::vector<Migration>& migrations() {
         {2, "observations, samplings", kV2},
         {3, "state samples, dose end-time index", kV3},
         {4, "audit retention and coalescing", kV4},
+        {5, "request_id unique per user", kV5},
     };
     return list;
 }

@@ -272,6 +272,31 @@ TEST_F(CoreTest, StopAllReachesTheBridgesAndPausesEveryPond) {
     for (const auto& p : c->list_ponds()) EXPECT_TRUE(p["paused"].get<bool>());
 }
 
+// Issue 17, risk: request_id was one namespace for all users, so one user's id returned another's dose. Rule: the
+// key is the caller's own: another user's equal key makes a new dose; the same user gets the first one back.
+TEST_F(CoreTest, RequestIdIsTheCallersOwn) {
+    auto c = make();
+    c->start();
+    all_online(*c);
+    const api::Principal other{"integration", api::Role::kIntegration};
+    const json body = {{"dispenser", "d-a-inlet"}, {"target_g", 12.5}, {"request_id", "shared-key"}};
+    const json mine = c->create_manual_dose(body, op);
+    ASSERT_TRUE(mine["created"].get<bool>());
+    deliver(*c, link.sent.at(0));  // the dispenser is free again
+    json theirs_body = body;
+    theirs_body["target_g"] = 30;  // other parameters: not a conflict, a request of its own
+    const json theirs = c->create_manual_dose(theirs_body, other);
+    EXPECT_TRUE(theirs["created"].get<bool>()) << theirs.dump();
+    EXPECT_NE(theirs["dose"]["id"], mine["dose"]["id"]);
+    EXPECT_EQ(theirs["dose"]["requested_by"], "integration");
+    EXPECT_EQ(link.sent.size(), 2u);
+    const json again = c->create_manual_dose(body, op);
+    EXPECT_FALSE(again["created"].get<bool>());
+    EXPECT_EQ(again["dose"]["id"], mine["dose"]["id"]);
+    EXPECT_EQ(c->create_manual_dose(theirs_body, other)["dose"]["id"], theirs["dose"]["id"]);
+    EXPECT_EQ(link.sent.size(), 2u) << "repeats send nothing";
+}
+
 // Issue 17, risk: refused anonymous writes were audited at ~20 rows/s per address with no retention. Rule: an
 // anonymous attempt (refused: writes need a token) is counted into the row its address began less than a minute
 // ago, through the whole chain (Api passes the address, the core asks the store to coalesce); a named user's

@@ -5,6 +5,7 @@
 #include <thread>
 
 #include "feeder/store/json.hpp"
+#include "feeder/store/migrations.hpp"
 #include "store_test_util.hpp"
 
 namespace feeder::store::test {
@@ -171,6 +172,74 @@ TEST_F(StoreTest, RequestIdMakesManualDosesIdempotent) {
     // without a request_id nothing is unique
     EXPECT_NE(store->create_dose(dose_template()).id, store->create_dose(dose_template()).id);
     EXPECT_EQ(store->list_doses({}, 100).items.size(), 3u);
+}
+
+// Issue 17, risk: request_id was one namespace for all users, so one user's id returned another's dose. Rule: the
+// key is unique per requested_by: the same key from another user is a new dose, from the same user the first one.
+TEST_F(StoreTest, RequestIdIsScopedPerUser) {
+    auto store = open();
+    NewDose ana = dose_template("D2", 300);
+    ana.requested_by = "ana";
+    ana.request_id = "k-1";
+    NewDose bob = ana;
+    bob.requested_by = "bob";
+    bob.target_g = 40;  // other parameters: no conflict, it is bob's own key
+    const CreatedDose a1 = store->create_or_get_dose(ana);
+    const CreatedDose b1 = store->create_or_get_dose(bob);
+    ASSERT_TRUE(a1.created);
+    ASSERT_TRUE(b1.created);
+    EXPECT_NE(a1.dose.id, b1.dose.id);
+    EXPECT_EQ(b1.dose.requested_by, "bob");
+    EXPECT_DOUBLE_EQ(b1.dose.target_g, 40);
+    const CreatedDose a2 = store->create_or_get_dose(ana);
+    EXPECT_FALSE(a2.created);
+    EXPECT_EQ(a2.dose.id, a1.dose.id);
+    EXPECT_EQ(store->create_or_get_dose(bob).dose.id, b1.dose.id);
+    ASSERT_TRUE(store->find_request("bob", "k-1"));
+    EXPECT_EQ(store->find_request("bob", "k-1")->id, b1.dose.id);
+    EXPECT_EQ(store->find_request("ana", "k-1")->id, a1.dose.id);
+    EXPECT_FALSE(store->find_request("cy", "k-1"));
+    // The database itself holds the rule: a second row with the same user and key is refused.
+    EXPECT_EQ(expect_store_error([&] { store->create_dose(ana); }).code(), ErrorCode::kConflict);
+}
+
+// Migration 5 rebuilds the doses table: rows, ids and the id high-water mark (ids handed to units) survive, and
+// two users' equal keys, impossible before, are possible after.
+TEST_F(StoreTest, Migration5KeepsDosesAndTheIdHighWaterMark) {
+    std::uint32_t kept = 0;
+    {
+        auto store = open();
+        kept = store->create_dose(dose_template("D1", 100)).id;
+        NewDose d = dose_template("D2", 200);
+        d.requested_by = "ana";
+        d.request_id = "r";
+        store->create_dose(d);
+        store->create_dose(dose_template("D3", 300));  // the newest, deleted below: its id must not come back
+    }
+    {
+        sql::Db db = sql::Db::open(tmp.file());
+        db.exec("PRAGMA user_version = 4");
+        // Back to the v4 table: request_id UNIQUE on its own (as v1 made it), the newest row gone.
+        db.exec(
+            "CREATE TABLE d4 AS SELECT * FROM doses; DROP TABLE doses;"
+            "CREATE TABLE doses (id INTEGER PRIMARY KEY AUTOINCREMENT, pond TEXT, zone TEXT, dispenser TEXT, bus TEXT,"
+            " unit_id INTEGER, meal_run INTEGER, target_g REAL, delivered_g REAL, error_g REAL, controller TEXT,"
+            " status TEXT, fault TEXT, requested_by TEXT, request_id TEXT UNIQUE, created_at INTEGER, sent_at INTEGER,"
+            " started_at INTEGER, finished_at INTEGER, local_day TEXT);"
+            "INSERT INTO doses SELECT * FROM d4 WHERE id < (SELECT max(id) FROM d4); DROP TABLE d4;"
+            "UPDATE sqlite_sequence SET seq = 3 WHERE name = 'doses'");
+        EXPECT_THROW(db.exec("INSERT INTO doses (requested_by, request_id) VALUES ('bob', 'r')"), StoreError);
+    }
+    auto store = open();
+    EXPECT_EQ(store->schema_version(), latest_schema_version());
+    EXPECT_EQ(store->integrity_check(), "ok");
+    ASSERT_TRUE(store->get_dose(kept));
+    EXPECT_EQ(store->find_request("ana", "r")->dispenser, "D2");
+    NewDose bob = dose_template("D2", 200);
+    bob.requested_by = "bob";
+    bob.request_id = "r";
+    EXPECT_TRUE(store->create_or_get_dose(bob).created);
+    EXPECT_EQ(store->find_request("bob", "r")->id, 4u) << "above the high-water mark 3, not max(id) + 1";
 }
 
 TEST_F(StoreTest, UnfinishedDosesAreWhatARestartMustReconcile) {

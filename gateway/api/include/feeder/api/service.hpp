@@ -144,8 +144,9 @@ public:
     virtual json list_doses(const ListQuery& q) const = 0;
     virtual json get_dose(std::uint32_t id) const = 0;
     // POST /doses (operator, integration): {dispenser, target_g, controller?, request_id?}.
-    // request_id makes the call idempotent: the same request_id returns the dose made the first
-    // time (200) instead of a new one (201). Returns {dose: Dose, created: bool}.
+    // request_id makes the call idempotent per user: the same user's same request_id returns the dose made
+    // the first time (200) instead of a new one (201); another user's equal key is their own request.
+    // Returns {dose: Dose, created: bool}.
     virtual json create_manual_dose(const json& body, const Principal& who) = 0;
     // POST /stop-all (operator): {reason}. Stops every dispenser now and pauses every pond.
     virtual json stop_all(const json& body, const Principal& who) = 0;

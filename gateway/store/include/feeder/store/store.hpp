@@ -69,6 +69,11 @@ public:
     // written (at result.finished_at_ms). "Same" = status, delivered_g (within 1 mg) and fault.
     Completion complete_dose(std::uint32_t id, const DoseResult& result);
     std::optional<DoseRecord> get_dose(std::uint32_t id) const;
+    // The dose `requested_by` made with this idempotency key. Keys are scoped per user (issue 17): the same
+    // request_id from two users is two doses, so one user's key never hands out another's dose.
+    std::optional<DoseRecord> find_request(const std::string& requested_by, const std::string& request_id) const;
+    // Any user's dose with this key (the oldest). Only DoseDispatcher::prior_request still calls it, which the
+    // core no longer uses (it calls find_request): to go when the dispatcher moves to find_request.
     std::optional<DoseRecord> find_by_request_id(const std::string& request_id) const;
     // pending, sent and running doses, oldest first: what a restarted gateway must reconcile.
     std::vector<DoseRecord> unfinished_doses() const;

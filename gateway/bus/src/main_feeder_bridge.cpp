@@ -1,5 +1,6 @@
 // feeder-bridge: runs the Bridge on one RS-485 line; events to the log, dose results as JSON lines on stdout, optionally DDS.
 #include <signal.h>
+#include <sys/stat.h>
 
 #include <atomic>
 #include <chrono>
@@ -185,6 +186,9 @@ int main(int argc, char** argv) {
     app.add_option("--log-level", log_level, "trace, debug, info, warn, error");
     app.add_flag("--line-budget", budget, "print the computed line budget for --baud as JSON and exit");
     CLI11_PARSE(app, argc, argv);
+    // Nothing the bridge creates (state files, the ledger) is for other users, whatever the caller's umask
+    // (issue 17); the dose store makes its files 0600 by itself too.
+    ::umask(::umask(0) | 027);
 
     spdlog::set_default_logger(spdlog::stderr_color_mt("feeder-bridge"));
     spdlog::set_level(spdlog::level::from_str(log_level));

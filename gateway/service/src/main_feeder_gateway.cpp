@@ -1,4 +1,6 @@
 // feeder-gateway: the farm's gateway service — planner, scheduler, REST/WebSocket API, history, DDS link to the bridges.
+#include <sys/stat.h>
+
 #include <csignal>
 #include <cstdlib>
 #include <fstream>
@@ -92,6 +94,9 @@ int main(int argc, char** argv) {
     app.add_option("--port-file", port_file, "write the bound HTTP port to this file once listening");
     app.add_option("--log-level", log_level, "trace, debug, info, warn, error");
     CLI11_PARSE(app, argc, argv);
+    // Nothing the gateway creates is for other users (issue 17: started by hand with umask 000, gateway.db came out
+    // 0644): others lose every bit whatever the caller's umask; the store makes gateway.db 0600 by itself too.
+    ::umask(::umask(0) | 027);
 
     spdlog::set_default_logger(spdlog::stderr_color_mt("feeder-gateway"));
     spdlog::set_level(spdlog::level::from_str(log_level));

@@ -1,5 +1,8 @@
 // Store: opening (pragmas, migrations), helpers shared by the tables, users, kv and audit.
+#include <fcntl.h>
 #include <sqlite3.h>
+#include <sys/stat.h>
+#include <unistd.h>
 
 #include <cstdio>
 #include <utility>
@@ -178,6 +181,25 @@ int Where::bind(sql::Stmt& st, int first) const {
 
 // ---- open ----------------------------------------------------------------------------------------
 
+namespace {
+
+// Rule (issue 17): the database holds the users' token hashes and the whole history, so it is the owner's only
+// (0600) whoever starts the gateway, with any umask (000 outside systemd included). The file is made here before
+// SQLite opens it, because SQLite creates it 0644 and gives -wal and -shm the mode of the database file; one
+// that an older build left readable by others is tightened, with its -wal and -shm.
+void make_private(const std::string& path) {
+    const int fd = ::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC | O_NOCTTY, 0600);
+    if (fd < 0) return;  // SQLite's open reports why, in its words
+    struct stat st {};
+    if (::fstat(fd, &st) == 0 && S_ISREG(st.st_mode) && (st.st_mode & 077) != 0) {
+        (void)::fchmod(fd, st.st_mode & 0700);
+        for (const char* suffix : {"-wal", "-shm"}) (void)::chmod((path + suffix).c_str(), st.st_mode & 0700);
+    }
+    ::close(fd);
+}
+
+}  // namespace
+
 Store::Store(std::string path, sql::Db db, const StoreOptions& options)
     : path_(std::move(path)), options_(options), db_(std::move(db)) {}
 
@@ -186,6 +208,7 @@ Store::~Store() = default;
 std::unique_ptr<Store> Store::open(const std::string& path, const StoreOptions& options) {
     const std::string what = "store: open '" + path + "'";
     try {
+        if (path != ":memory:" && !path.empty() && path.rfind("file:", 0) != 0) make_private(path);
         sql::Db db = sql::Db::open(path);
         sqlite3_busy_timeout(db.handle(), options.busy_timeout_ms);
         // Reading the header first: a file that is not a database fails here, before any write.

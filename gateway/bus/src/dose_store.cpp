@@ -9,7 +9,9 @@
 #include <cerrno>
 #include <cstring>
 #include <fstream>
+#include <limits>
 #include <stdexcept>
+#include <type_traits>
 
 #include <nlohmann/json.hpp>
 
@@ -25,6 +27,9 @@ const char* to_string(DosePhase p) {
 }
 
 namespace {
+// The state files are the bridge's alone (issue 17): 0600 whatever the umask it was started with.
+constexpr mode_t kPrivate = 0600;
+
 DosePhase phase_from(const std::string& s) {
     if (s == "pending") return DosePhase::kPending;
     if (s == "sent") return DosePhase::kSent;
@@ -59,30 +64,48 @@ nlohmann::json to_json(const DoseRecord& r) {
     return j;
 }
 
+// An integer field of a record, in T's range. nlohmann's get<T>() casts a float or an out-of-range integer
+// without a word (1e300 into int is undefined behaviour; -1 into uint32_t wraps), and a record read wrong could
+// send a dose twice: any other number is an error, and the line counts as unreadable.
+template <class T>
+T integer(const nlohmann::json& j, const char* key) {
+    const nlohmann::json& v = j.at(key);
+    if (v.is_number_unsigned()) {
+        const auto u = v.get<std::uint64_t>();
+        if (u <= static_cast<std::uint64_t>(std::numeric_limits<T>::max())) return static_cast<T>(u);
+    } else if (v.is_number_integer()) {
+        const auto i = v.get<std::int64_t>();
+        if (std::is_signed_v<T> && i >= static_cast<std::int64_t>(std::numeric_limits<T>::min()) &&
+            i <= static_cast<std::int64_t>(std::numeric_limits<T>::max()))
+            return static_cast<T>(i);
+    }
+    throw std::runtime_error(std::string("field ") + key + ": not an integer in range: " + v.dump());
+}
+
 DoseRecord from_json(const nlohmann::json& j) {
     DoseRecord r;
     r.line = j.at("line").get<std::string>();
-    r.unit = j.at("unit").get<int>();
-    r.dose_id = j.at("dose_id").get<uint32_t>();
-    r.target_mg = j.at("target_mg").get<int32_t>();
-    r.controller = j.at("controller").get<uint16_t>();
-    r.flags = j.at("flags").get<uint16_t>();
+    r.unit = integer<int>(j, "unit");
+    r.dose_id = integer<uint32_t>(j, "dose_id");
+    r.target_mg = integer<int32_t>(j, "target_mg");
+    r.controller = integer<uint16_t>(j, "controller");
+    r.flags = integer<uint16_t>(j, "flags");
     r.phase = phase_from(j.at("phase").get<std::string>());
-    r.order = j.at("order").get<uint64_t>();
-    r.seq_before = j.at("seq_before").get<uint32_t>();
-    r.attempts = j.at("attempts").get<int>();
+    r.order = integer<uint64_t>(j, "order");
+    r.seq_before = integer<uint32_t>(j, "seq_before");
+    r.attempts = integer<int>(j, "attempts");
     r.cancel = j.at("cancel").get<bool>();
     if (r.phase == DosePhase::kFinal) {
         r.outcome = j.at("outcome").get<std::string>();
         r.reason = j.value("reason", "");
-        r.delivered_mg = j.at("delivered_mg").get<int32_t>();
-        r.status = j.at("status").get<uint16_t>();
-        r.fault = j.at("fault").get<uint16_t>();
-        r.cycles = j.at("cycles").get<uint16_t>();
-        r.used_controller = j.at("used_controller").get<uint16_t>();
-        r.journal_sequence = j.at("journal_sequence").get<uint32_t>();
-        r.start_s = j.at("start_s").get<uint32_t>();
-        r.duration_ds = j.at("duration_ds").get<uint32_t>();
+        r.delivered_mg = integer<int32_t>(j, "delivered_mg");
+        r.status = integer<uint16_t>(j, "status");
+        r.fault = integer<uint16_t>(j, "fault");
+        r.cycles = integer<uint16_t>(j, "cycles");
+        r.used_controller = integer<uint16_t>(j, "used_controller");
+        r.journal_sequence = integer<uint32_t>(j, "journal_sequence");
+        r.start_s = integer<uint32_t>(j, "start_s");
+        r.duration_ds = integer<uint32_t>(j, "duration_ds");
     }
     return r;
 }
@@ -108,16 +131,23 @@ void fsync_dir(const std::filesystem::path& dir) {
 
 DoseStore::DoseStore(const std::filesystem::path& dir) : dir_(dir), file_(dir / "doses.jsonl") {
     std::filesystem::create_directories(dir_);
-    lock_fd_ = ::open((dir_ / "bridge.lock").c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+    lock_fd_ = ::open((dir_ / "bridge.lock").c_str(), O_RDWR | O_CREAT | O_CLOEXEC, kPrivate);
     if (lock_fd_ < 0 || ::flock(lock_fd_, LOCK_EX | LOCK_NB) != 0) {
         const std::string e = std::strerror(errno);
         if (lock_fd_ >= 0) ::close(lock_fd_);
         throw std::runtime_error("state dir " + dir_.string() + " is in use by another bridge (" + e + ")");
     }
-    load();
-    compact();
-    fd_ = ::open(file_.c_str(), O_WRONLY | O_APPEND | O_CREAT | O_CLOEXEC, 0644);
-    if (fd_ < 0) throw std::runtime_error("cannot open " + file_.string() + ": " + std::strerror(errno));
+    // A constructor that throws runs no destructor: the lock (and its fd) must be let go here, or a caller
+    // that reports the error and retries (or a test opening the directory again) finds it "in use".
+    try {
+        load();
+        compact();
+        fd_ = ::open(file_.c_str(), O_WRONLY | O_APPEND | O_CREAT | O_CLOEXEC, kPrivate);
+        if (fd_ < 0) throw std::runtime_error("cannot open " + file_.string() + ": " + std::strerror(errno));
+    } catch (...) {
+        ::close(lock_fd_);
+        throw;
+    }
 }
 
 DoseStore::~DoseStore() {
@@ -154,7 +184,7 @@ void DoseStore::load() {
 void DoseStore::compact() {
     // rewrite with one line per dose: tmp, fsync, rename, fsync dir, so a crash leaves old or new
     const auto tmp = dir_ / "doses.jsonl.tmp";
-    const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+    const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, kPrivate);
     if (fd < 0) throw std::runtime_error("cannot write " + tmp.string() + ": " + std::strerror(errno));
     std::vector<const DoseRecord*> v;
     for (const auto& [k, r] : records_) v.push_back(&r);

@@ -92,3 +92,61 @@ add_test(NAME fuzz_master_decode
           "-DFUZZ_ARGS=-max_total_time=15;-rss_limit_mb=1024"
           -P ${CMAKE_CURRENT_SOURCE_DIR}/run_fuzzer.cmake)
 set_tests_properties(fuzz_master_decode PROPERTIES LABELS fuzz TIMEOUT 120)
+
+# feeder_fuzz_target(NAME SOURCES a.cpp ... [INCLUDES dirs] [FLAGS f] [LIBS libs] [DEPENDS files] [SEEDS dirs]
+#                    [SECONDS n]): one more libFuzzer binary, built like the two above, and its bounded ctest
+# run: a fresh corpus each time, read-only seeds from the tree (tests/fuzz/corpus/NAME and any SEEDS) so the run
+# starts from real inputs, and SECONDS (default 5) so the whole fuzz label stays within CI's budget. `make fuzz`
+# runs the same binaries for FUZZ_SECONDS each (scripts/fuzz.py).
+set(FEEDER_FUZZ_SEED_ROOT ${CMAKE_CURRENT_SOURCE_DIR}/corpus)
+function(feeder_fuzz_target name)
+  cmake_parse_arguments(F "" "SECONDS" "SOURCES;INCLUDES;FLAGS;LIBS;DEPENDS;SEEDS" ${ARGN})
+  if(NOT F_SECONDS)
+    set(F_SECONDS 5)
+  endif()
+  set(exe ${CMAKE_CURRENT_BINARY_DIR}/${name})
+  set(includes)
+  foreach(d IN LISTS F_INCLUDES)
+    list(APPEND includes -I${d})
+  endforeach()
+  add_custom_command(
+    OUTPUT ${exe}
+    COMMAND ${FEEDER_FUZZ_CXX} ${FEEDER_FUZZ_FLAGS} ${F_FLAGS} ${includes} ${F_SOURCES} ${F_LIBS} -o ${exe}
+    DEPENDS ${F_SOURCES} ${F_DEPENDS}
+    COMMENT "fuzz: ${name} (clang++, libFuzzer + ASan + UBSan)"
+    VERBATIM)
+  add_custom_target(${name}_build ALL DEPENDS ${exe})
+  add_dependencies(fuzz_targets ${name}_build)
+  set(seeds ${FEEDER_FUZZ_SEED_ROOT}/${name} ${F_SEEDS})
+  add_test(NAME ${name}
+    COMMAND ${CMAKE_COMMAND}
+            -DFUZZER=${exe}
+            -DCORPUS=${CMAKE_CURRENT_BINARY_DIR}/corpus/${name}
+            -DARTIFACTS=${CMAKE_CURRENT_BINARY_DIR}/fuzz-artifacts
+            "-DSEEDS=${seeds}"
+            "-DFUZZ_ARGS=-max_total_time=${F_SECONDS};-rss_limit_mb=1024"
+            -P ${CMAKE_CURRENT_SOURCE_DIR}/run_fuzzer.cmake)
+  set_tests_properties(${name} PROPERTIES LABELS fuzz TIMEOUT 120)
+endfunction()
+
+# Firmware: the flash journal's records, over the RAM flash (pages built by the harness, CRCs made right).
+set(FEEDER_BOARD_DRIVERS ${PROJECT_SOURCE_DIR}/firmware/board/drivers)
+feeder_fuzz_target(fuzz_flash_journal
+  SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/fuzz_flash_journal.cpp ${FEEDER_BOARD_DRIVERS}/src/flash_journal.cpp
+  INCLUDES ${FEEDER_BOARD_DRIVERS}/include ${FEEDER_CORE_DIR}/include
+  DEPENDS ${FEEDER_BOARD_DRIVERS}/include/feeder/board/flash_journal.hpp
+          ${FEEDER_BOARD_DRIVERS}/include/feeder/board/ram_flash.hpp)
+
+# The bridge's dose store lines (doses.jsonl), loaded and compacted.
+feeder_fuzz_target(fuzz_dose_store
+  SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/fuzz_dose_store.cpp ${FEEDER_BUS_DIR}/src/dose_store.cpp
+  INCLUDES ${FEEDER_BUS_DIR}/include
+  DEPENDS ${FEEDER_BUS_DIR}/include/feeder/bus/dose_store.hpp)
+
+# The simulator's scenario loader, seeded with the public scenarios.
+set(FEEDER_SIM_DIR ${PROJECT_SOURCE_DIR}/firmware/sim)
+feeder_fuzz_target(fuzz_scenario
+  SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/fuzz_scenario.cpp ${FEEDER_SIM_DIR}/src/scenario.cpp
+  INCLUDES ${FEEDER_SIM_DIR}/include ${FEEDER_CORE_DIR}/include
+  DEPENDS ${FEEDER_SIM_DIR}/include/feeder/sim/scenario.hpp
+  SEEDS ${PROJECT_SOURCE_DIR}/scenarios)

@@ -113,3 +113,18 @@ TEST(Scenario, RejectsInvalidJson) {
     }
     EXPECT_THROW(load_scenario("/nonexistent/file.json"), ScenarioError);
 }
+
+// fuzz_scenario finding: a number no double can hold (1e400) escaped as nlohmann's out_of_range, not a
+// ScenarioError, so feeder-sim died with "terminate called" instead of naming the problem. Rule: every bad file
+// is a ScenarioError (reproducer: tests/fuzz/corpus/fuzz_scenario/number-overflow).
+TEST(Scenario, NumberTooLargeForADoubleIsAScenarioError) {
+    for (const std::string text : {std::string("22222222320e222320ig}\n"), std::string(R"({"schema": 1e400})")}) {
+        SCOPED_TRACE(text);
+        try {
+            parse_scenario(text);
+            FAIL() << "accepted";
+        } catch (const ScenarioError& e) {
+            EXPECT_NE(std::string(e.what()).find("out of range for a double"), std::string::npos) << e.what();
+        }
+    }
+}

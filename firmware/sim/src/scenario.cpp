@@ -117,6 +117,9 @@ Scenario parse_scenario(const std::string& text) {
         j = json::parse(text);
     } catch (const json::parse_error& e) {
         throw ScenarioError(std::string("(file): not valid JSON: ") + e.what());
+    } catch (const json::out_of_range& e) {
+        // A number no double can hold (1e400) is a range error in nlohmann, not a parse error (fuzz_scenario).
+        throw ScenarioError(std::string("(file): a number is out of range for a double: ") + e.what());
     }
     Scenario s;
     Obj top(j, "");

@@ -5,7 +5,7 @@ JOBS ?= $(shell nproc)
 SCENARIOS ?= $(abspath scenarios)
 CMAKE_FLAGS ?=
 
-.PHONY: all deps configure build test asan-configure test-asan demo demo-dose bench bench-api bench-fw clean
+.PHONY: all deps configure build test asan-configure test-asan demo demo-dose bench bench-api bench-fw fuzz clean
 
 all: build
 
@@ -66,6 +66,14 @@ bench-api: build
 bench-fw: build
 	@cd $(BUILD) && ctest -R "Pil.TickBudget|firmware_arm_elf" --output-on-failure
 	@python3 scripts/fw_budget_report.py $(BUILD) docs/bench/firmware-budget.json
+
+# Every libFuzzer target (tests/fuzz: ASan + UBSan) for FUZZ_SECONDS each, one after the other, from a fresh
+# corpus plus the seeds kept in the tree; prints each target's executions and edges (libFuzzer's cov) as JSON,
+# also written to $(BUILD)/fuzz-report.json. CI runs the same targets for a few seconds each (ctest -L fuzz).
+FUZZ_SECONDS ?= 600
+fuzz: configure
+	@cmake --build $(BUILD) -j $(JOBS) --target fuzz_targets
+	@python3 scripts/fuzz.py $(BUILD) $(FUZZ_SECONDS) $(BUILD)/fuzz-report.json
 
 clean:
 	@rm -rf $(BUILD) build-asan

@@ -71,6 +71,9 @@ add_custom_command(
   COMMENT "fuzz: fuzz_master_decode (clang++, libFuzzer + ASan + UBSan)"
   VERBATIM)
 add_custom_target(fuzz_targets ALL DEPENDS ${FUZZ_RTU_SLAVE} ${FUZZ_MASTER_DECODE})
+# The list `make fuzz` (scripts/fuzz.py) runs: one line per target, "name;binary;seed dir;...".
+set(FEEDER_FUZZ_MANIFEST ${CMAKE_CURRENT_BINARY_DIR}/fuzz_targets.txt)
+file(WRITE ${FEEDER_FUZZ_MANIFEST} "fuzz_rtu_slave;${FUZZ_RTU_SLAVE}\nfuzz_master_decode;${FUZZ_MASTER_DECODE}\n")
 add_dependencies(fuzz_targets feeder_protocol_generate)  # codec.hpp exists before the compile
 
 # A fresh, empty corpus on every run, so the run time and the result do not drift with history;
@@ -118,6 +121,7 @@ function(feeder_fuzz_target name)
   add_custom_target(${name}_build ALL DEPENDS ${exe})
   add_dependencies(fuzz_targets ${name}_build)
   set(seeds ${FEEDER_FUZZ_SEED_ROOT}/${name} ${F_SEEDS})
+  file(APPEND ${FEEDER_FUZZ_MANIFEST} "${name};${exe};${seeds}\n")
   add_test(NAME ${name}
     COMMAND ${CMAKE_COMMAND}
             -DFUZZER=${exe}

@@ -154,3 +154,16 @@ feeder_fuzz_target(fuzz_scenario
   INCLUDES ${FEEDER_SIM_DIR}/include ${FEEDER_CORE_DIR}/include
   DEPENDS ${FEEDER_SIM_DIR}/include/feeder/sim/scenario.hpp
   SEEDS ${PROJECT_SOURCE_DIR}/scenarios)
+
+# The farm config loader and the merge patches (gateway/farm), seeded with the example farm and patches of each
+# scope. date-tz: gateway/time's time zones.
+set(FEEDER_FARM_DIR ${PROJECT_SOURCE_DIR}/gateway/farm)
+set(FEEDER_TIME_DIR ${PROJECT_SOURCE_DIR}/gateway/time)
+file(GLOB FEEDER_FUZZ_FARM_SOURCES CONFIGURE_DEPENDS ${FEEDER_FARM_DIR}/src/*.cpp)
+feeder_fuzz_target(fuzz_farm_config
+  SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/fuzz_farm_config.cpp ${FEEDER_FUZZ_FARM_SOURCES} ${FEEDER_TIME_DIR}/src/time.cpp
+  INCLUDES ${FEEDER_FARM_DIR}/include ${FEEDER_FARM_DIR}/src ${FEEDER_TIME_DIR}/include
+  FLAGS -DFEEDER_FARM_EXAMPLE="${PROJECT_SOURCE_DIR}/config/farm-example.json"
+  LIBS -ldate-tz
+  DEPENDS ${FEEDER_FARM_DIR}/include/feeder/farm/config.hpp ${FEEDER_FARM_DIR}/include/feeder/farm/farm.hpp
+          ${FEEDER_FARM_DIR}/src/json_reader.hpp ${PROJECT_SOURCE_DIR}/config/farm-example.json)

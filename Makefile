@@ -5,7 +5,7 @@ JOBS ?= $(shell nproc)
 SCENARIOS ?= $(abspath scenarios)
 CMAKE_FLAGS ?=
 
-.PHONY: all deps configure build test asan-configure test-asan demo demo-dose bench bench-api bench-fw bench-regen bench-check clean
+.PHONY: all deps configure build test asan-configure test-asan demo demo-dose bench bench-api bench-fw bench-regen bench-check fuzz clean
 
 all: build
 
@@ -76,6 +76,14 @@ bench-regen: build
 # Every seeded simulation file of docs/bench/ against a rerun (make test checks the cheap ones).
 bench-check: build
 	@python3 scripts/bench_check.py --build $(BUILD) --scenarios $(SCENARIOS)
+
+# Every libFuzzer target (tests/fuzz: ASan + UBSan) for FUZZ_SECONDS each, one after the other, from a fresh
+# corpus plus the seeds kept in the tree; prints each target's executions and edges (libFuzzer's cov) as JSON,
+# also written to $(BUILD)/fuzz-report.json. CI runs the same targets for a few seconds each (ctest -L fuzz).
+FUZZ_SECONDS ?= 600
+fuzz: configure
+	@cmake --build $(BUILD) -j $(JOBS) --target fuzz_targets
+	@python3 scripts/fuzz.py $(BUILD) $(FUZZ_SECONDS) $(BUILD)/fuzz-report.json
 
 clean:
 	@rm -rf $(BUILD) build-asan

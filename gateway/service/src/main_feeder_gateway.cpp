@@ -1,4 +1,6 @@
 // feeder-gateway: the farm's gateway service — planner, scheduler, REST/WebSocket API, history, DDS link to the bridges.
+#include <sys/stat.h>
+
 #include <csignal>
 #include <cstdlib>
 #include <fstream>
@@ -67,7 +69,7 @@ int main(int argc, char** argv) {
         "serves the REST/WebSocket API and the dashboard, and records all dispensing history"};
     std::string config, listen_text = "0.0.0.0:8080", data = "/var/lib/feeder", web, log_level = "info";
     std::string start_time, port_file;
-    int domain = -1, threads = 2;
+    int domain = -1, threads = 2, audit_retention_days = 400;
     double time_scale = 1.0;
     bool no_dds = false, reset_farm = false;
     double rate = 20.0;
@@ -86,9 +88,15 @@ int main(int argc, char** argv) {
                    "run the farm clock this many times faster than real time (simulation and demos)")
         ->check(CLI::Range(1.0, 100000.0));
     app.add_option("--start-time", start_time, "with --time-scale: the farm time to start at (RFC 3339)");
+    app.add_option("--audit-retention-days", audit_retention_days,
+                   "delete audit rows older than this many days (default 400)")
+        ->check(CLI::Range(1, 100000));
     app.add_option("--port-file", port_file, "write the bound HTTP port to this file once listening");
     app.add_option("--log-level", log_level, "trace, debug, info, warn, error");
     CLI11_PARSE(app, argc, argv);
+    // Nothing the gateway creates is for other users (issue 17: started by hand with umask 000, gateway.db came out
+    // 0644): others lose every bit whatever the caller's umask; the store makes gateway.db 0600 by itself too.
+    ::umask(::umask(0) | 027);
 
     spdlog::set_default_logger(spdlog::stderr_color_mt("feeder-gateway"));
     spdlog::set_level(spdlog::level::from_str(log_level));
@@ -99,6 +107,7 @@ int main(int argc, char** argv) {
         co.config_path = config;
         co.data_dir = data;
         co.reset_farm = reset_farm;
+        co.audit_retention_days = audit_retention_days;
         if (time_scale != 1.0 || !start_time.empty()) {
             TimeMs start = feeder::service::FarmClock().now_ms();
             if (!start_time.empty()) {

@@ -144,8 +144,9 @@ public:
     virtual json list_doses(const ListQuery& q) const = 0;
     virtual json get_dose(std::uint32_t id) const = 0;
     // POST /doses (operator, integration): {dispenser, target_g, controller?, request_id?}.
-    // request_id makes the call idempotent: the same request_id returns the dose made the first
-    // time (200) instead of a new one (201). Returns {dose: Dose, created: bool}.
+    // request_id makes the call idempotent per user: the same user's same request_id returns the dose made
+    // the first time (200) instead of a new one (201); another user's equal key is their own request.
+    // Returns {dose: Dose, created: bool}.
     virtual json create_manual_dose(const json& body, const Principal& who) = 0;
     // POST /stop-all (operator): {reason}. Stops every dispenser now and pauses every pond.
     virtual json stop_all(const json& body, const Principal& who) = 0;
@@ -165,9 +166,10 @@ public:
     virtual json ack_event(std::int64_t id, const Principal& who) = 0;
     // GET /audit (admin): {id, at, user, role, method, path, status, summary}
     virtual json list_audit(const ListQuery& q) const = 0;
-    // Called by the API after every authorised write (also a refused one), so the audit is complete.
+    // Called by the API after every write (also a refused one, an anonymous one included), so the audit is
+    // complete; `address` is the client's. Anonymous attempts may be counted into one row a minute per address.
     virtual void audit(const Principal& who, const std::string& method, const std::string& path, int status,
-                       const std::string& summary) = 0;
+                       const std::string& summary, const std::string& address) = 0;
 
     // ---- commissioning ---------------------------------------------------------------------
     // CommissioningJob (openapi.json): {id, dispenser, bus, unit_id, state, step, progress, prompt,

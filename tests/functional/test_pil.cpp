@@ -110,6 +110,62 @@ void budget_run(const std::string& pipeline) {
 TEST(Pil, TickBudgetBestPipeline) { budget_run("best"); }
 TEST(Pil, TickBudgetPaperPipeline) { budget_run("paper"); }
 
+// The motor dead-man (board::MotorLease) on the image itself: mid-dose, with the belt driven, the
+// plant tells the firmware to hang its main loop (a PIL-link frame only the QEMU board knows; the
+// loop then spins in read_sensors() with interrupts on). The tick interrupt keeps sending the motor
+// driver's output, so the plant sees what the motor would: the duty must be gone within two
+// ticks and stay gone. QEMU models no IWDG, so nothing resets the image: on the chip the watchdog
+// would act at 0.33 s at the earliest (625 counts of LSI/32 at the LSI's fastest, 60 kHz), after
+// the dead-man's two ticks.
+TEST(Pil, HungLoopLosesTheMotorWithinTwoTicks) {
+    REQUIRE_PIL_IMAGE();
+    constexpr double kTickS = 0.1;
+    constexpr int kLeaseTicks = 2;                                 // the claim: lost within two control ticks
+    constexpr double kWatchdogEarliestS = 625.0 * 32.0 / 60000.0;  // hal_stm32f103.cpp: kIwdgReload, DIV32
+    const fs::path dir = fresh_dir("pil-hang");
+    const std::string scen = std::string(FEEDER_SCENARIO_DIR) + "/paper-lab.json";
+    Child pil(
+        {FEEDER_PIL_EXE, "--firmware", FEEDER_FW_PIL_ELF, "--bus", (dir / "line").string(), "--scenario", scen,
+         "--seed", "5", "--address", "1", "--report", (dir / "report.json").string(), "--hang-after-motor-ticks", "5"},
+        dir / "pil.log");
+    ASSERT_TRUE(wait_until([&] { return fs::is_symlink(dir / "line"); }, 60s)) << slurp(dir / "pil.log");
+    // a dose big enough to still be filling five ticks after the belt started
+    Child bridge({FEEDER_BRIDGE_EXE, "--bus", (dir / "line").string(), "--units", "1", "--state",
+                  (dir / "state").string(), "--dose", "1:11:30000:p", "--exit-after", "120"},
+                 dir / "bridge.log");
+    ASSERT_TRUE(wait_until([&] { return slurp(dir / "pil.log").find("hang recorded") != std::string::npos; }, 180s))
+        << slurp(dir / "pil.log");
+    bridge.stop();
+    pil.stop();
+    const json r = json::parse(slurp(dir / "report.json"));
+    ASSERT_TRUE(r.contains("hang")) << r.dump(2);
+    const json& h = r["hang"];
+    ASSERT_GT(h["motor_duty"].get<double>(), 0.0) << "the belt was driven when the loop hung";
+    const json& after = h["after"];
+    ASSERT_EQ(after.size(), 30u);
+    int first_cut = -1;
+    for (size_t i = 0; i < after.size(); ++i) {
+        const json& a = after[i];
+        // one entry per timer period: the tick interrupt kept going, the loop did not (its report is stale)
+        EXPECT_EQ(a["exchange"].get<uint32_t>(), h["exchange"].get<uint32_t>() + i + 1) << a.dump();
+        EXPECT_EQ(a["tick"], h["tick"]) << "the loop ticked again: " << a.dump();
+        if (first_cut < 0 && a["motor_duty"].get<double>() == 0.0) first_cut = static_cast<int>(i);
+        if (first_cut >= 0) EXPECT_EQ(a["motor_duty"].get<double>(), 0.0) << "the motor came back: " << a.dump();
+    }
+    ASSERT_GE(first_cut, 0) << "the plant kept the motor driven for " << after.size() << " ticks: " << h.dump();
+    const int ticks_to_cut = first_cut + 1;  // periods after the one the loop hung in
+    EXPECT_LE(ticks_to_cut, kLeaseTicks) << h.dump();
+    EXPECT_LT(ticks_to_cut * kTickS, kWatchdogEarliestS) << "the dead-man, not the watchdog, stops the belt";
+    const double belt_end = after.back()["belt_speed"].get<double>();
+    EXPECT_LT(belt_end, 0.01) << "the belt itself stopped";
+    std::printf(
+        "PIL hang: loop hung at exchange %u with duty %.3f; the plant got duty 0 %d tick(s) later "
+        "(%.1f s; watchdog earliest %.2f s); belt speed %.4f after %zu ticks\n",
+        h["exchange"].get<uint32_t>(), h["motor_duty"].get<double>(), ticks_to_cut, ticks_to_cut * kTickS,
+        kWatchdogEarliestS, belt_end, after.size());
+    if (!::testing::Test::HasFailure()) fs::remove_all(dir);
+}
+
 // The example farm with line-a's unit 1 the QEMU firmware and line-b's unit 1 the host SITL
 // build, on the same scenario, seed and address, so that their plants and commissioning are the
 // same. A manual dose to each through the REST API, the bridges and DDS.

@@ -113,6 +113,7 @@ int main(int argc, char** argv) {
     uint64_t seed = 1;
     int address = 1;
     double duration_s = 0;
+    int hang_after_motor_ticks = 0;
     cli.add_option("--firmware", firmware, "the PIL image (feeder-fw-pil.elf)");
     cli.add_option("--qemu", qemu, "qemu-system-arm to run it with");
     cli.add_option("--bus", bus, "path of the line: a link to QEMU's pseudo-terminal of USART2 is made there");
@@ -126,6 +127,9 @@ int main(int argc, char** argv) {
     cli.add_option("--write-storage", storage_out,
                    "only write the commissioned flash journal image to this file and exit");
     cli.add_option("--duration", duration_s, "stop after this many seconds (0 = until SIGTERM)");
+    cli.add_option("--hang-after-motor-ticks", hang_after_motor_ticks,
+                   "tests only: once a dose has driven the motor for this many ticks, tell the firmware to hang "
+                   "its main loop (PIL link kHang) and record the motor output the plant gets from then on");
     CLI11_PARSE(cli, argc, argv);
 
     Scenario sc;
@@ -266,6 +270,12 @@ int main(int argc, char** argv) {
     bool in_dose = false;
     std::vector<json> doses;
     const double budget = 7.2e6;  // cycles of one 100 ms tick at 72 MHz
+    // The hang test: exchanges seen with the motor driven, and what the plant got after the hang.
+    constexpr size_t kHangRecordExchanges = 30;  // 3 s: well past the watchdog's 0.67 s at the LSI's slowest
+    int motor_ticks = 0;
+    bool hang_sent = false;
+    json hang = json::object();
+    json after_hang = json::array();
 
     auto finish_dose = [&](const Truth& now) {
         const double true_g = now.tray_g + now.pond_g - dose.start_g;
@@ -324,6 +334,15 @@ int main(int argc, char** argv) {
                 ++bad_frames;
                 continue;
             }
+            const bool driving = m.dose_state != static_cast<uint8_t>(DoseState::kIdle) && m.motor_duty > 0.0f;
+            const bool record_hang = hang_sent && after_hang.size() < kHangRecordExchanges;
+            bool hang_now = false;
+            if (hang_after_motor_ticks > 0 && !hang_sent && driving && ++motor_ticks >= hang_after_motor_ticks) {
+                hang_now = hang_sent = true;
+                hang = {{"exchange", m.exchange}, {"tick", m.tick}, {"motor_duty", m.motor_duty}};
+                std::cerr << "feeder-pil: hanging the firmware's loop at exchange " << m.exchange << " (duty "
+                          << m.motor_duty << ")\n";
+            }
             // m carries tick k-1's command and figures (m.tick 0: the first tick, nothing yet)
             if (m.tick > 0) {
                 ++ticks;
@@ -355,8 +374,17 @@ int main(int argc, char** argv) {
             cmd.motor_duty = m.motor_duty;
             cmd.release = m.release != 0;
             const SensorSample s = plant.tick(cmd);
-            uint8_t frame[pil::kMaxPayload + 5];
-            const size_t len = pil::encode_sample(m.exchange, s, frame);
+            if (record_hang)  // the output the plant held over this period, and the belt at its end
+                after_hang.push_back({{"exchange", m.exchange},
+                                      {"tick", m.tick},
+                                      {"motor_duty", m.motor_duty},
+                                      {"belt_speed", plant.truth().belt_speed}});
+            if (record_hang && after_hang.size() == kHangRecordExchanges)
+                std::cerr << "feeder-pil: hang recorded (" << kHangRecordExchanges << " exchanges)\n";
+            uint8_t frame[2 * (pil::kMaxPayload + 5)];
+            // the hang goes first: the firmware meets it while it waits for this sample
+            size_t len = hang_now ? pil::encode_hang(frame) : 0;
+            len += pil::encode_sample(m.exchange, s, frame + len);
             if (write(link, frame, len) != static_cast<ssize_t>(len)) {
                 std::cerr << "feeder-pil: write to the plant link failed\n";
                 g_stop = 1;
@@ -392,6 +420,10 @@ int main(int argc, char** argv) {
                   {"stack_used_max_bytes", stack_max},
                   {"ram_used_bytes", boot.static_ram_bytes - boot.stack_bytes + stack_max},
                   {"doses", doses}};
+        if (hang_sent) {
+            hang["after"] = after_hang;  // one entry per later exchange: the output the plant held
+            r["hang"] = hang;
+        }
         std::ofstream(report_path) << r.dump(2) << "\n";
     }
     std::cerr << "feeder-pil: stopped after " << ticks << " ticks; stack high-water " << stack_max << " B\n";

@@ -105,6 +105,8 @@ void sample_fields(IO& io, M& m) {
 
 }  // namespace
 
+size_t encode_hang(uint8_t* out) { return Writer(out).finish(MsgType::kHang); }
+
 size_t encode_boot(const BootMsg& m, uint8_t* out) {
     Writer w(out);
     boot_fields(w, m);

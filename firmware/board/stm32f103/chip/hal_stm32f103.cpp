@@ -15,11 +15,14 @@
 //   PB13  HX711 DOUT          GPIO         input, pull-up (also TIM1_CH1N: CC1NE stays 0)
 // Clock: HSE 8 MHz x9 = 72 MHz (fallback HSI/2 x16 = 64 MHz), AHB /1, APB1 /2, APB2 /1, so every
 // timer clock (APB1 x2, APB2 x1) equals SYSCLK. Interrupt priorities: USART2 1, SysTick 2, TIM2 3.
+// Motor dead-man: TIM2's interrupt (the tick) forces TIM3_CH1 low when two periods pass without a
+// drive() (board::MotorLease), so a hung main loop loses the belt within two control ticks.
 #include <string.h>
 
 #include "feeder/board/bno055.hpp"
 #include "feeder/board/hal.hpp"
 #include "feeder/board/hx711.hpp"
+#include "feeder/board/motor_lease.hpp"
 #include "regs.hpp"
 
 extern "C" {
@@ -163,6 +166,12 @@ constexpr uint32_t kServoReleaseUs = 2000;
 static_assert(kServoReleaseUs < kServoPeriodUs && kServoPeriodUs <= 0x10000);
 
 uint32_t g_motor_period;  // TIM3 counts per PWM period (ARR + 1): 3600 at 72 MHz
+board::MotorLease g_motor_lease;
+
+// Force-inactive, not CCR1 = 0: the mode acts on the pin at once (OC1M is not preloaded, CCR1 is,
+// so a zero duty would wait for the period's end) and a stray CCR1 write cannot revive the
+// motor; only drive(), which renews the lease, puts the channel back in PWM mode.
+void motor_cut() { TIM3->CCMR1 = TIM_CCMR1_OC1M_FORCE_LOW | TIM_CCMR1_OC1PE; }
 
 void pwm_channel1(TimRegs& t, uint32_t psc, uint32_t period, uint32_t ccr) {
     t.PSC = psc;
@@ -622,6 +631,7 @@ extern "C" void TIM2_IRQHandler() noexcept {
     TIM2->SR = ~TIM_SR_UIF;  // first: a clear at the very end may not land before the return and re-enters
     if (g_tick) g_missed_ticks = g_missed_ticks + 1;
     g_tick = true;
+    if (g_motor_lease.spend()) motor_cut();  // the loop has not driven for two periods
 }
 
 extern "C" void USART2_IRQHandler() noexcept {
@@ -746,10 +756,12 @@ SensorSample read_sensors() {
 }
 
 void drive(const ActuatorCommand& cmd) {
+    g_motor_lease.renew();  // first: the tick interrupt must not cut the duty written below
     float duty = cmd.motor_duty;
     if (!(duty > 0.0f)) duty = 0.0f;  // NaN too
     if (duty > 1.0f) duty = 1.0f;
     TIM3->CCR1 = static_cast<uint32_t>(duty * static_cast<float>(g_motor_period) + 0.5f);
+    TIM3->CCMR1 = TIM_CCMR1_OC1M_PWM1 | TIM_CCMR1_OC1PE;  // back from a dead-man cut, if there was one
     TIM1->CCR1 = cmd.release ? kServoReleaseUs : kServoClosedUs;
 }
 

@@ -136,6 +136,7 @@ constexpr uint32_t TIM_SR_UIF = 1u << 0;
 constexpr uint32_t TIM_EGR_UG = 1u << 0;
 constexpr uint32_t TIM_CCMR1_OC1PE = 1u << 3;
 constexpr uint32_t TIM_CCMR1_OC1M_PWM1 = 6u << 4;
+constexpr uint32_t TIM_CCMR1_OC1M_FORCE_LOW = 4u << 4;  // OC1REF held inactive at once, whatever CCR1 says
 constexpr uint32_t TIM_CCMR1_CC1S_TI1 = 1u << 0;
 constexpr uint32_t TIM_CCMR1_IC1F_Pos = 4;
 constexpr uint32_t TIM_CCMR1_CC2S_TI2 = 1u << 8;

@@ -13,12 +13,22 @@
 //     RS-485 driver enable and the watchdog are no-ops, and the journal's flash pages are 16 KB
 //     of the F205's SRAM beyond the F103's 20 KB (0x20010000), which the host preloads with
 //     `-device loader`. None of this RAM is counted as the firmware's: on the chip it is flash.
+//
+// The plant exchange is clocked by the tick timer, not by the loop: TIM3's interrupt latches the
+// motor driver's output (the last drive(), unless the dead-man cut it: board::MotorLease, as on
+// the chip) and sends it to the plant, which steps one period and answers with the sensors that
+// read_sensors() then takes. The plant so keeps time and sees the motor whatever the loop does,
+// which is what lets a PIL test hang the loop and watch the belt stop.
+//
+// Test-only fault injection (this file is in the QEMU image only): a kHang frame from the plant
+// makes read_sensors() spin for ever with interrupts enabled, a main loop stuck in a driver.
 #include <stddef.h>
 #include <stdint.h>
 #include <string.h>
 
 #include "../chip/regs.hpp"
 #include "feeder/board/hal.hpp"
+#include "feeder/board/motor_lease.hpp"
 #include "feeder/board/pil_link.hpp"
 
 extern "C" {
@@ -55,9 +65,12 @@ volatile uint8_t g_rx_byte[kRing];
 volatile uint16_t g_rx_at_us[kRing];  // low 16 bits, as on the chip (feeder-fw's hal)
 volatile uint32_t g_rx_head = 0, g_rx_tail = 0;
 bool g_sent = false;
-uint32_t g_exchange = 0;  // numbers the TickMsg/sample pairs
+volatile uint32_t g_exchange = 0;  // numbers the TickMsg/sample pairs; the tick interrupt counts them
+volatile bool g_link_up = false;   // booted() has sent its frame: the tick interrupt may use the link
 
+// The motor driver's output as the plant gets it: set by drive(), cut by the tick interrupt
 ActuatorCommand g_cmd{};
+board::MotorLease g_lease;
 TickReport g_report{};
 SensorSample g_last{};
 pil::FrameReader g_reader;
@@ -139,12 +152,14 @@ bool take_tick() {
 uint32_t missed_ticks() { return g_missed; }
 void idle() { __asm volatile("wfi"); }
 
-SensorSample read_sensors() {
-    // Tick k begins: the command of tick k-1 and its report go to the plant, which steps one
-    // period under that command and answers with the sensors as they are now.
+namespace {
+// Tick interrupt, tick k begins: the motor driver's output over tick k-1 (the command of tick k-1,
+// or nothing if the dead-man cut it) and tick k-1's report go to the plant, which steps one period
+// under that output and answers with the sensors as they are now.
+void send_exchange() {
     pil::TickMsg m;
     m.tick = g_report.tick;
-    ++g_exchange;
+    g_exchange = g_exchange + 1;
     m.motor_duty = g_cmd.motor_duty;
     m.release = g_cmd.release ? 1 : 0;
     m.dose_state = g_report.dose_state;
@@ -158,13 +173,21 @@ SensorSample read_sensors() {
     m.exchange = g_exchange;
     uint8_t frame[pil::kMaxPayload + 5];
     link_send(frame, pil::encode_tick(m, frame));
+}
+}  // namespace
+
+SensorSample read_sensors() {
     // The plant answers within microseconds of host time; 50 ms of virtual time is generous and
     // still leaves the tick its period. No answer: the sensors produced nothing new.
     const uint32_t t0 = now_us();
     UsartRegs& u = usart3();
     while (now_us() - t0 < 50000u) {
         if ((u.SR & USART_SR_RXNE) == 0) continue;
-        if (!g_reader.push(static_cast<uint8_t>(u.DR)) || g_reader.type() != pil::MsgType::kSample) continue;
+        if (!g_reader.push(static_cast<uint8_t>(u.DR))) continue;
+        if (g_reader.type() == pil::MsgType::kHang) {
+            for (;;) __asm volatile("" ::: "memory");  // see the file comment: the loop is gone, interrupts are not
+        }
+        if (g_reader.type() != pil::MsgType::kSample) continue;
         SensorSample s;
         uint32_t answered = 0;
         // an answer to an earlier exchange came after its timeout: not this tick's sensors
@@ -179,8 +202,17 @@ SensorSample read_sensors() {
     return stale;
 }
 
-void drive(const ActuatorCommand& cmd) { g_cmd = cmd; }
-void safe_outputs() { g_cmd = ActuatorCommand{}; }
+void drive(const ActuatorCommand& cmd) {
+    __asm volatile("cpsid i" ::: "memory");  // the tick interrupt sends whole commands, never half of one
+    g_lease.renew();
+    g_cmd = cmd;
+    __asm volatile("cpsie i" ::: "memory");
+}
+void safe_outputs() {
+    __asm volatile("cpsid i" ::: "memory");
+    g_cmd = ActuatorCommand{};
+    __asm volatile("cpsie i" ::: "memory");
+}
 
 void bus_open(uint32_t baud) {
     UsartRegs& u = usart2();
@@ -223,7 +255,11 @@ void watchdog_kick() {}
 board::FlashDevice& storage() { return g_storage; }
 uint32_t unique_id() { return 0x51100001u; }
 
-void report(const TickReport& r) { g_report = r; }
+void report(const TickReport& r) {
+    __asm volatile("cpsid i" ::: "memory");  // the tick interrupt sends it: whole, never half updated
+    g_report = r;
+    __asm volatile("cpsie i" ::: "memory");
+}
 
 void booted(bool configured, uint8_t mount_status) {
     pil::BootMsg b;
@@ -237,6 +273,12 @@ void booted(bool configured, uint8_t mount_status) {
         static_cast<uint32_t>(reinterpret_cast<uintptr_t>(&_estack) - reinterpret_cast<uintptr_t>(&_sstack));
     uint8_t frame[pil::kMaxPayload + 5];
     link_send(frame, pil::encode_boot(b, frame));
+    // From here the tick interrupt owns the link's sending side. A tick that came during the boot
+    // asked the plant nothing: dropped, so that the loop's first tick has an exchange to read.
+    __asm volatile("cpsid i" ::: "memory");
+    g_tick = false;
+    g_link_up = true;
+    __asm volatile("cpsie i" ::: "memory");
 }
 
 uint32_t stack_used_bytes() {
@@ -248,9 +290,13 @@ uint32_t stack_used_bytes() {
 }  // namespace feeder::hal
 
 extern "C" void TIM3_IRQHandler() noexcept {
-    feeder::hal::tim3().SR = 0;
-    if (feeder::hal::g_tick) ++feeder::hal::g_missed;
-    feeder::hal::g_tick = true;
+    using namespace feeder::hal;
+    tim3().SR = 0;
+    if (g_tick) ++g_missed;
+    g_tick = true;
+    // the dead-man, as in hal_stm32f103.cpp's TIM2 interrupt: two periods without a drive()
+    if (g_lease.spend()) g_cmd.motor_duty = 0.0f;
+    if (g_link_up) send_exchange();
 }
 
 extern "C" void USART2_IRQHandler() noexcept {

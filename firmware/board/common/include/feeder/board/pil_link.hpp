@@ -18,6 +18,7 @@ enum class MsgType : uint8_t {
     kBoot = 1,    // firmware -> host: it (re)started; BootMsg
     kTick = 2,    // firmware -> host: a control tick begins; TickMsg (asks for the sample)
     kSample = 3,  // host -> firmware: the sensors of this tick; the tick number, SensorSample
+    kHang = 4,    // host -> firmware, tests only: the main loop stops for good (no payload)
 };
 
 struct BootMsg {
@@ -28,7 +29,7 @@ struct BootMsg {
     uint32_t stack_bytes = 0;       // size of the stack region
 };
 
-// Sent at the start of tick k: the actuator command of tick k-1 (the plant applies it over the
+// Sent at the start of tick k, by the tick interrupt (so also while the main loop is hung): the actuator command of tick k-1 (the plant applies it over the
 // coming period, as the motor driver holds it on the chip) and the cost figures of tick k-1.
 struct TickMsg {
     uint32_t tick = 0;
@@ -50,6 +51,7 @@ size_t encode_boot(const BootMsg& m, uint8_t* out);
 size_t encode_tick(const TickMsg& m, uint8_t* out);
 // The sample answers the TickMsg of the same tick number: a late answer is told from the next.
 size_t encode_sample(uint32_t tick, const SensorSample& s, uint8_t* out);
+size_t encode_hang(uint8_t* out);
 bool decode_boot(const uint8_t* payload, uint8_t len, BootMsg* m);
 bool decode_tick(const uint8_t* payload, uint8_t len, TickMsg* m);
 bool decode_sample(const uint8_t* payload, uint8_t len, uint32_t* tick, SensorSample* s);

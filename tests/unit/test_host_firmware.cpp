@@ -176,10 +176,12 @@ TEST(HostFirmware, ADoseCutByAPowerLossIsClosedAfterTheReboot) {
     c.controller = pr::controller::kFuzzy;
     Words w(pr::kDoseCommandWords);
     ASSERT_TRUE(pr::encode_dose_command(c, w.data(), w.size()));
+    const double before_g = r.plant.truth().tray_g + r.plant.truth().pond_g;
     ASSERT_EQ(r.write(pr::kDoseCommandAddress, w), 0);
     for (int i = 0; i < 600 && r.unit.app().dose().state() != DoseState::kFill; ++i) r.tick();
     r.tick(20);  // filling
     ASSERT_TRUE(r.unit.app().dose().busy());
+    ASSERT_GT(r.plant.truth().tray_g + r.plant.truth().in_flight_g - before_g, 1.0) << "feed was on its way";
     r.unit.power_up();
     r.cmd = ActuatorCommand{};
     EXPECT_EQ(r.unit.app().dose().state(), DoseState::kRecover) << "the journal said it was running";
@@ -190,7 +192,22 @@ TEST(HostFirmware, ADoseCutByAPowerLossIsClosedAfterTheReboot) {
         if (j.recent(i)->dose_id == 4242u) e = j.recent(i);
     ASSERT_NE(e, nullptr);
     EXPECT_EQ(e->dose_id, 4242u);
-    EXPECT_NE(e->status, static_cast<uint8_t>(DoseStatus::kRunning));
+    // the design (dose.cpp, kRecover): closed as aborted by a reset, never as delivered
+    EXPECT_EQ(e->status, static_cast<uint8_t>(DoseStatus::kAborted));
+    EXPECT_EQ(e->fault, static_cast<uint8_t>(FaultCode::kReset));
+    // What it recorded is what reached the tray, the part that fell after the cut included: the
+    // tare from before the cut (kept in the journal) against the tray weighed after the reboot.
+    // Two still-tray readings, the second by an estimator restarted at the reboot, each within
+    // the best pipeline's worst steady-state error on the motionless public scenarios
+    // (docs/bench/estimator-{paper-lab,still}.json: max 0.053 g and 0.092 g), so 2 x 0.092 g.
+    // Measured: 0.177 g short (the tare 0.087 g over an empty tray, the tray after the reboot
+    // 0.089 g under), both well beyond the filter's own sigma (0.02 g and 0.04 g).
+    constexpr double kTwoSteadyReadingsG = 2 * 0.092;
+    const Truth& t = r.plant.truth();
+    ASSERT_LT(t.in_flight_g, 1e-9) << "everything has landed";
+    const double true_g = t.tray_g + t.pond_g - before_g;
+    EXPECT_GT(true_g, 1.0);
+    EXPECT_NEAR(e->delivered_mg * 1e-3, true_g, kTwoSteadyReadingsG) << "plant " << true_g << " g";
     // the same id is never dosed twice, also after the reboot
     ASSERT_EQ(r.write(pr::kDoseCommandAddress, w), 0);
     r.tick();

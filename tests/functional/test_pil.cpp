@@ -245,29 +245,55 @@ TEST(Pil, GatewayDoseMatchesSitlOnTheSameSeed) {
     pil.stop();
     sitl.stop();
 
-    auto truth_g = [&](const fs::path& f, std::uint32_t id) {
+    auto truth_of = [&](const fs::path& f, std::uint32_t id) {
         for (const auto& j : read_json_lines(f))
-            if (j["dose_id"].get<std::uint32_t>() == id) return j["true_delivered_mg"].get<double>() / 1000.0;
-        return -1.0;
+            if (j["dose_id"].get<std::uint32_t>() == id) return j;
+        return json::object();
     };
+    const json pil_line = truth_of(dir / "truth-pil.jsonl", dose_of["d-a-inlet"]);
+    const json sitl_line = truth_of(dir / "truth-sitl.jsonl", dose_of["d-b-inlet"]);
+    auto truth_g = [](const json& line) { return line.value("true_delivered_mg", -1000.0) / 1000.0; };
     const json& pil_dose = final_of["d-a-inlet"];
     const json& sitl_dose = final_of["d-b-inlet"];
     EXPECT_EQ(pil_dose["status"], "delivered") << pil_dose.dump();
     EXPECT_EQ(sitl_dose["status"], "delivered") << sitl_dose.dump();
-    const double pil_true = truth_g(dir / "truth-pil.jsonl", dose_of["d-a-inlet"]);
-    const double sitl_true = truth_g(dir / "truth-sitl.jsonl", dose_of["d-b-inlet"]);
+    const double pil_true = truth_g(pil_line);
+    const double sitl_true = truth_g(sitl_line);
     const double pil_rec = pil_dose["delivered_g"].get<double>(), sitl_rec = sitl_dose["delivered_g"].get<double>();
     ASSERT_GT(pil_true, 0) << "the PIL plant saw the dose " << dose_of["d-a-inlet"];
     ASSERT_GT(sitl_true, 0) << "the SITL plant saw the dose " << dose_of["d-b-inlet"];
-    // The estimator's error (the paper's bar: under 1 g) bounds what each unit records against its
-    // plant, and so how far the chip's dose may be from the host build's on the same plant.
-    EXPECT_LT(std::fabs(pil_rec - pil_true), 1.0);
-    EXPECT_LT(std::fabs(sitl_rec - sitl_true), 1.0);
-    EXPECT_LT(std::fabs(pil_true - sitl_true), 1.0) << "PIL " << pil_true << " g, SITL " << sitl_true << " g";
+    // What each unit records against its plant: a tare and a verify, two still-tray readings, each
+    // within the best pipeline's worst steady-state error on the motionless public scenarios
+    // (docs/bench/estimator-{paper-lab,still}.json: 0.053 g and 0.092 g).
+    constexpr double kTwoSteadyReadingsG = 2 * 0.092;
+    EXPECT_LT(std::fabs(pil_rec - pil_true), kTwoSteadyReadingsG);
+    EXPECT_LT(std::fabs(sitl_rec - sitl_true), kTwoSteadyReadingsG);
+    // The premise of the match: both fills began on the same plant tick. The plants are the same
+    // (seed, address) and step once per firmware tick from boot, and the tare waits for the
+    // estimator to converge after boot (the fills begin at 5.8 s of plant time), so doses that
+    // reach both units before then start their fills on the same tick whenever the gateway sent
+    // them (checked: a 0.35 s gap between the two requests changes nothing; 3 s moves the SITL
+    // fill and its dose by 0.15 g).
+    ASSERT_GE(pil_line.value("fill_t_s", -1.0), 0.0) << pil_line.dump();
+    EXPECT_EQ(pil_line["fill_t_s"], sitl_line["fill_t_s"])
+        << "the fills began on different plant ticks (the doses reached a unit after it could tare), so the "
+           "plants were in different states: PIL "
+        << pil_line.dump() << ", SITL " << sitl_line.dump();
+    // From there it is the same computation: the same firmware code on the same plant stream, in
+    // IEEE-754 single precision both (soft-float on the Cortex-M3, SSE on the host, no FMA
+    // contraction under -std=c++17, the firmware's own sin/cos). Only an ulp of a libm function
+    // (newlib against glibc) could differ, far below the 1 mg resolution of the recorded mass
+    // on the wire; measured: equal to the 0.1 mg of the truth lines.
+    constexpr double kSameComputationG = 0.001;
+    EXPECT_LE(std::fabs(pil_true - sitl_true), kSameComputationG)
+        << "PIL " << pil_true << " g, SITL " << sitl_true << " g";
+    EXPECT_LE(std::fabs(pil_rec - sitl_rec), kSameComputationG) << "PIL " << pil_rec << " g, SITL " << sitl_rec << " g";
     std::printf(
         "gateway dose of 25 g: PIL (QEMU firmware) recorded %.3f g, plant %.3f g; SITL recorded %.3f g, "
-        "plant %.3f g; PIL - SITL = %+.3f g\n",
-        pil_rec, pil_true, sitl_rec, sitl_true, pil_true - sitl_true);
+        "plant %.3f g; PIL - SITL = %+.4f g (fills began at plant %.1f s and %.1f s; the PIL unit got the dose "
+        "at %.1f s)\n",
+        pil_rec, pil_true, sitl_rec, sitl_true, pil_true - sitl_true, pil_line.value("fill_t_s", -1.0),
+        sitl_line.value("fill_t_s", -1.0), pil_line.value("start_t_s", -1.0));
     if (!::testing::Test::HasFailure()) fs::remove_all(dir);
 }
 

@@ -95,6 +95,8 @@ struct DoseWatch {
     double start_g = 0;  // tray + pond when it began
     int controller = 0, pipeline = 0;
     uint32_t ticks = 0;
+    double start_t_s = 0;  // plant time when the firmware first reported the dose
+    double fill_t_s = -1;  // plant time of the sample the first fill began from (feeder-sitl writes the same)
 };
 
 int fail(const std::string& msg) {
@@ -285,7 +287,9 @@ int main(int argc, char** argv) {
                   {"executions", 1},
                   {"pipeline", pipeline_name(dose.pipeline)},
                   {"controller", controller_name(dose.controller)},
-                  {"ticks", dose.ticks}};
+                  {"ticks", dose.ticks},
+                  {"start_t_s", std::round(dose.start_t_s * 10.0) / 10.0},
+                  {"fill_t_s", std::round(dose.fill_t_s * 10.0) / 10.0}};
         doses.push_back(d);
         if (truth_out != nullptr) {
             std::fprintf(truth_out, "%s\n", d.dump().c_str());
@@ -361,10 +365,13 @@ int main(int argc, char** argv) {
                 const Truth& before = plant.truth();
                 if (busy && (!in_dose || m.dose_id != dose.id)) {
                     if (in_dose) finish_dose(before);
-                    dose = DoseWatch{m.dose_id, before.tray_g + before.pond_g, m.controller, m.pipeline, 0};
+                    dose = DoseWatch{m.dose_id, before.tray_g + before.pond_g, m.controller, m.pipeline, 0, before.t_s};
                     in_dose = true;
                 }
                 if (busy) ++dose.ticks;
+                // m reports the state after the firmware's tick on the sample taken at `before`
+                if (busy && m.dose_state == static_cast<uint8_t>(DoseState::kFill) && dose.fill_t_s < 0)
+                    dose.fill_t_s = before.t_s;
                 if (!busy && in_dose) {
                     in_dose = false;
                     finish_dose(before);

@@ -80,6 +80,7 @@ struct Faults {
 struct DoseTruth {
     double tray0_g = 0, pond0_g = 0;
     int executions = 0;
+    double fill_t_s = -1;  // plant time of the sample the first fill began from (feeder-pil writes the same)
 };
 Faults parse_faults(const std::string& text) {
     Faults f;
@@ -142,6 +143,10 @@ void watch_doses(Unit& u, const Truth& before, std::FILE* out) {
             t.pond0_g = before.pond_g;
         }
     }
+    if (busy && st == DoseState::kFill) {
+        const auto it = u.doses.find(d.current_id());
+        if (it != u.doses.end() && it->second.fill_t_s < 0) it->second.fill_t_s = u.plant->truth().t_s;
+    }
     if (busy) u.last_id = d.current_id();
     u.last_busy = busy;
     u.last_state = st;
@@ -166,8 +171,9 @@ void watch_doses(Unit& u, const Truth& before, std::FILE* out) {
             const double true_g = (now.tray_g - it->second.tray0_g) + (now.pond_g - it->second.pond0_g);
             std::fprintf(out,
                          "{\"unit\":%d,\"dose_id\":%u,\"status\":\"%s\",\"reported_mg\":%d,"
-                         "\"true_delivered_mg\":%.1f,\"executions\":%d}\n",
-                         u.address, e->dose_id, status, e->delivered_mg, true_g * 1000.0, it->second.executions);
+                         "\"true_delivered_mg\":%.1f,\"executions\":%d,\"fill_t_s\":%.1f}\n",
+                         u.address, e->dose_id, status, e->delivered_mg, true_g * 1000.0, it->second.executions,
+                         it->second.fill_t_s);
         }
         std::fflush(out);
     }

@@ -153,14 +153,18 @@ TEST(Pil, HungLoopLosesTheMotorWithinTwoTicks) {
         if (first_cut >= 0) EXPECT_EQ(a["motor_duty"].get<double>(), 0.0) << "the motor came back: " << a.dump();
     }
     ASSERT_GE(first_cut, 0) << "the plant kept the motor driven for " << after.size() << " ticks: " << h.dump();
-    const int ticks_to_cut = first_cut + 1;  // periods after the one the loop hung in
+    // Counted from the timer edge that began the last tick that drove (and kicked the watchdog),
+    // edge h["exchange"] - 1: that tick's report went out at the next edge, h["exchange"], and the
+    // loop hung in the tick that edge began. after[i] is that edge + i + 2, so a lease one period
+    // longer would cut at + 3 and fail.
+    const int ticks_to_cut = first_cut + 2;
     EXPECT_LE(ticks_to_cut, kLeaseTicks) << h.dump();
     EXPECT_LT(ticks_to_cut * kTickS, kWatchdogEarliestS) << "the dead-man, not the watchdog, stops the belt";
     const double belt_end = after.back()["belt_speed"].get<double>();
     EXPECT_LT(belt_end, 0.01) << "the belt itself stopped";
     std::printf(
-        "PIL hang: loop hung at exchange %u with duty %.3f; the plant got duty 0 %d tick(s) later "
-        "(%.1f s; watchdog earliest %.2f s); belt speed %.4f after %zu ticks\n",
+        "PIL hang: loop hung at exchange %u with duty %.3f; the plant got duty 0 %d tick(s) after the last "
+        "tick that drove began (%.1f s; watchdog earliest %.2f s); belt speed %.4f after %zu ticks\n",
         h["exchange"].get<uint32_t>(), h["motor_duty"].get<double>(), ticks_to_cut, ticks_to_cut * kTickS,
         kWatchdogEarliestS, belt_end, after.size());
     if (!::testing::Test::HasFailure()) fs::remove_all(dir);

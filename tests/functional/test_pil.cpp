@@ -110,6 +110,66 @@ void budget_run(const std::string& pipeline) {
 TEST(Pil, TickBudgetBestPipeline) { budget_run("best"); }
 TEST(Pil, TickBudgetPaperPipeline) { budget_run("paper"); }
 
+// The motor dead-man (board::MotorLease) on the image itself: mid-dose, with the belt driven, the
+// plant tells the firmware to hang its main loop (a PIL-link frame only the QEMU board knows; the
+// loop then spins in read_sensors() with interrupts on). The tick interrupt keeps sending the motor
+// driver's output, so the plant sees what the motor would: the duty must be gone within two
+// ticks and stay gone. QEMU models no IWDG, so nothing resets the image: on the chip the watchdog
+// would act at 0.33 s at the earliest (625 counts of LSI/32 at the LSI's fastest, 60 kHz), after
+// the dead-man's two ticks.
+TEST(Pil, HungLoopLosesTheMotorWithinTwoTicks) {
+    REQUIRE_PIL_IMAGE();
+    constexpr double kTickS = 0.1;
+    constexpr int kLeaseTicks = 2;                                 // the claim: lost within two control ticks
+    constexpr double kWatchdogEarliestS = 625.0 * 32.0 / 60000.0;  // hal_stm32f103.cpp: kIwdgReload, DIV32
+    const fs::path dir = fresh_dir("pil-hang");
+    const std::string scen = std::string(FEEDER_SCENARIO_DIR) + "/paper-lab.json";
+    Child pil(
+        {FEEDER_PIL_EXE, "--firmware", FEEDER_FW_PIL_ELF, "--bus", (dir / "line").string(), "--scenario", scen,
+         "--seed", "5", "--address", "1", "--report", (dir / "report.json").string(), "--hang-after-motor-ticks", "5"},
+        dir / "pil.log");
+    ASSERT_TRUE(wait_until([&] { return fs::is_symlink(dir / "line"); }, 60s)) << slurp(dir / "pil.log");
+    // a dose big enough to still be filling five ticks after the belt started
+    Child bridge({FEEDER_BRIDGE_EXE, "--bus", (dir / "line").string(), "--units", "1", "--state",
+                  (dir / "state").string(), "--dose", "1:11:30000:p", "--exit-after", "120"},
+                 dir / "bridge.log");
+    ASSERT_TRUE(wait_until([&] { return slurp(dir / "pil.log").find("hang recorded") != std::string::npos; }, 180s))
+        << slurp(dir / "pil.log");
+    bridge.stop();
+    pil.stop();
+    const json r = json::parse(slurp(dir / "report.json"));
+    ASSERT_TRUE(r.contains("hang")) << r.dump(2);
+    const json& h = r["hang"];
+    ASSERT_GT(h["motor_duty"].get<double>(), 0.0) << "the belt was driven when the loop hung";
+    const json& after = h["after"];
+    ASSERT_EQ(after.size(), 30u);
+    int first_cut = -1;
+    for (size_t i = 0; i < after.size(); ++i) {
+        const json& a = after[i];
+        // one entry per timer period: the tick interrupt kept going, the loop did not (its report is stale)
+        EXPECT_EQ(a["exchange"].get<uint32_t>(), h["exchange"].get<uint32_t>() + i + 1) << a.dump();
+        EXPECT_EQ(a["tick"], h["tick"]) << "the loop ticked again: " << a.dump();
+        if (first_cut < 0 && a["motor_duty"].get<double>() == 0.0) first_cut = static_cast<int>(i);
+        if (first_cut >= 0) EXPECT_EQ(a["motor_duty"].get<double>(), 0.0) << "the motor came back: " << a.dump();
+    }
+    ASSERT_GE(first_cut, 0) << "the plant kept the motor driven for " << after.size() << " ticks: " << h.dump();
+    // Counted from the timer edge that began the last tick that drove (and kicked the watchdog),
+    // edge h["exchange"] - 1: that tick's report went out at the next edge, h["exchange"], and the
+    // loop hung in the tick that edge began. after[i] is that edge + i + 2, so a lease one period
+    // longer would cut at + 3 and fail.
+    const int ticks_to_cut = first_cut + 2;
+    EXPECT_LE(ticks_to_cut, kLeaseTicks) << h.dump();
+    EXPECT_LT(ticks_to_cut * kTickS, kWatchdogEarliestS) << "the dead-man, not the watchdog, stops the belt";
+    const double belt_end = after.back()["belt_speed"].get<double>();
+    EXPECT_LT(belt_end, 0.01) << "the belt itself stopped";
+    std::printf(
+        "PIL hang: loop hung at exchange %u with duty %.3f; the plant got duty 0 %d tick(s) after the last "
+        "tick that drove began (%.1f s; watchdog earliest %.2f s); belt speed %.4f after %zu ticks\n",
+        h["exchange"].get<uint32_t>(), h["motor_duty"].get<double>(), ticks_to_cut, ticks_to_cut * kTickS,
+        kWatchdogEarliestS, belt_end, after.size());
+    if (!::testing::Test::HasFailure()) fs::remove_all(dir);
+}
+
 // The example farm with line-a's unit 1 the QEMU firmware and line-b's unit 1 the host SITL
 // build, on the same scenario, seed and address, so that their plants and commissioning are the
 // same. A manual dose to each through the REST API, the bridges and DDS.
@@ -189,29 +249,55 @@ TEST(Pil, GatewayDoseMatchesSitlOnTheSameSeed) {
     pil.stop();
     sitl.stop();
 
-    auto truth_g = [&](const fs::path& f, std::uint32_t id) {
+    auto truth_of = [&](const fs::path& f, std::uint32_t id) {
         for (const auto& j : read_json_lines(f))
-            if (j["dose_id"].get<std::uint32_t>() == id) return j["true_delivered_mg"].get<double>() / 1000.0;
-        return -1.0;
+            if (j["dose_id"].get<std::uint32_t>() == id) return j;
+        return json::object();
     };
+    const json pil_line = truth_of(dir / "truth-pil.jsonl", dose_of["d-a-inlet"]);
+    const json sitl_line = truth_of(dir / "truth-sitl.jsonl", dose_of["d-b-inlet"]);
+    auto truth_g = [](const json& line) { return line.value("true_delivered_mg", -1000.0) / 1000.0; };
     const json& pil_dose = final_of["d-a-inlet"];
     const json& sitl_dose = final_of["d-b-inlet"];
     EXPECT_EQ(pil_dose["status"], "delivered") << pil_dose.dump();
     EXPECT_EQ(sitl_dose["status"], "delivered") << sitl_dose.dump();
-    const double pil_true = truth_g(dir / "truth-pil.jsonl", dose_of["d-a-inlet"]);
-    const double sitl_true = truth_g(dir / "truth-sitl.jsonl", dose_of["d-b-inlet"]);
+    const double pil_true = truth_g(pil_line);
+    const double sitl_true = truth_g(sitl_line);
     const double pil_rec = pil_dose["delivered_g"].get<double>(), sitl_rec = sitl_dose["delivered_g"].get<double>();
     ASSERT_GT(pil_true, 0) << "the PIL plant saw the dose " << dose_of["d-a-inlet"];
     ASSERT_GT(sitl_true, 0) << "the SITL plant saw the dose " << dose_of["d-b-inlet"];
-    // The estimator's error (the paper's bar: under 1 g) bounds what each unit records against its
-    // plant, and so how far the chip's dose may be from the host build's on the same plant.
-    EXPECT_LT(std::fabs(pil_rec - pil_true), 1.0);
-    EXPECT_LT(std::fabs(sitl_rec - sitl_true), 1.0);
-    EXPECT_LT(std::fabs(pil_true - sitl_true), 1.0) << "PIL " << pil_true << " g, SITL " << sitl_true << " g";
+    // What each unit records against its plant: a tare and a verify, two still-tray readings, each
+    // within the best pipeline's worst steady-state error on the motionless public scenarios
+    // (docs/bench/estimator-{paper-lab,still}.json: 0.053 g and 0.092 g).
+    constexpr double kTwoSteadyReadingsG = 2 * 0.092;
+    EXPECT_LT(std::fabs(pil_rec - pil_true), kTwoSteadyReadingsG);
+    EXPECT_LT(std::fabs(sitl_rec - sitl_true), kTwoSteadyReadingsG);
+    // The premise of the match: both fills began on the same plant tick. The plants are the same
+    // (seed, address) and step once per firmware tick from boot, and the tare waits for the
+    // estimator to converge after boot (the fills begin at 5.8 s of plant time), so doses that
+    // reach both units before then start their fills on the same tick whenever the gateway sent
+    // them (checked: a 0.35 s gap between the two requests changes nothing; 3 s moves the SITL
+    // fill and its dose by 0.15 g).
+    ASSERT_GE(pil_line.value("fill_t_s", -1.0), 0.0) << pil_line.dump();
+    EXPECT_EQ(pil_line["fill_t_s"], sitl_line["fill_t_s"])
+        << "the fills began on different plant ticks (the doses reached a unit after it could tare), so the "
+           "plants were in different states: PIL "
+        << pil_line.dump() << ", SITL " << sitl_line.dump();
+    // From there it is the same computation: the same firmware code on the same plant stream, in
+    // IEEE-754 single precision both (soft-float on the Cortex-M3, SSE on the host, no FMA
+    // contraction under -std=c++17, the firmware's own sin/cos). Only an ulp of a libm function
+    // (newlib against glibc) could differ, far below the 1 mg resolution of the recorded mass
+    // on the wire; measured: equal to the 0.1 mg of the truth lines.
+    constexpr double kSameComputationG = 0.001;
+    EXPECT_LE(std::fabs(pil_true - sitl_true), kSameComputationG)
+        << "PIL " << pil_true << " g, SITL " << sitl_true << " g";
+    EXPECT_LE(std::fabs(pil_rec - sitl_rec), kSameComputationG) << "PIL " << pil_rec << " g, SITL " << sitl_rec << " g";
     std::printf(
         "gateway dose of 25 g: PIL (QEMU firmware) recorded %.3f g, plant %.3f g; SITL recorded %.3f g, "
-        "plant %.3f g; PIL - SITL = %+.3f g\n",
-        pil_rec, pil_true, sitl_rec, sitl_true, pil_true - sitl_true);
+        "plant %.3f g; PIL - SITL = %+.4f g (fills began at plant %.1f s and %.1f s; the PIL unit got the dose "
+        "at %.1f s)\n",
+        pil_rec, pil_true, sitl_rec, sitl_true, pil_true - sitl_true, pil_line.value("fill_t_s", -1.0),
+        sitl_line.value("fill_t_s", -1.0), pil_line.value("start_t_s", -1.0));
     if (!::testing::Test::HasFailure()) fs::remove_all(dir);
 }
 

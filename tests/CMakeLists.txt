@@ -32,6 +32,7 @@ endif()
 target_compile_definitions(functional_tests PRIVATE
   FEEDER_SCENARIO_DIR="${FEEDER_SCENARIO_DIR}"
   FEEDER_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data"
+  FEEDER_BENCH_DIR="${PROJECT_SOURCE_DIR}/docs/bench"
   FEEDER_SIM_EXE="$<TARGET_FILE:feeder-sim>"
   FEEDER_SITL_EXE="$<TARGET_FILE:feeder-sitl>"
   FEEDER_BRIDGE_EXE="$<TARGET_FILE:feeder-bridge>"

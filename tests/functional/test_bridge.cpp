@@ -12,6 +12,7 @@
 #include <atomic>
 
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -29,6 +30,8 @@
 #include "feeder/bus/line_budget.hpp"
 #include "feeder/bus/rtu_line.hpp"
 #include "feeder/bus/unit_client.hpp"
+#include "proc_support.hpp"
+#include "truth_tolerance.hpp"
 
 namespace fs = std::filesystem;
 using namespace feeder::bus;
@@ -40,7 +43,9 @@ namespace {
 struct SitlLine {
     pid_t pid = -1;
     std::string bus;
-    SitlLine(const std::string& dir, const std::string& units, const std::string& faults = "", int duration_s = 120) {
+    // truth: the plant's own record of each dose (feeder-sitl --truth); log: its stderr (the fault counts)
+    SitlLine(const std::string& dir, const std::string& units, const std::string& faults = "", int duration_s = 120,
+             const std::string& truth = "", const std::string& log = "") {
         bus = dir + "/bus";
         pid = fork();
         if (pid == 0) {
@@ -52,6 +57,14 @@ struct SitlLine {
                 argv.push_back("--faults");
                 argv.push_back(faults.c_str());
             }
+            if (!truth.empty()) {
+                argv.push_back("--truth");
+                argv.push_back(truth.c_str());
+            }
+            if (!log.empty()) {
+                const int fd = ::open(log.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
+                if (fd >= 0) dup2(fd, 2);
+            }
             argv.push_back(nullptr);
             execv(FEEDER_SITL_EXE, const_cast<char* const*>(argv.data()));
             _exit(127);
@@ -59,13 +72,16 @@ struct SitlLine {
         for (int i = 0; i < 600 && !fs::is_symlink(bus); ++i)
             std::this_thread::sleep_for(std::chrono::milliseconds(50));
     }
-    ~SitlLine() {
+    // SIGTERM and the wait: the truth file is complete and the fault counts written after this
+    void stop() {
         if (pid > 0) {
             kill(pid, SIGTERM);
             int st = 0;
             waitpid(pid, &st, 0);
+            pid = -1;
         }
     }
+    ~SitlLine() { stop(); }
 };
 
 struct TempDir {
@@ -380,60 +396,90 @@ TEST(Bridge, IdentifiesTwoUnitsAndDeliversSixDosesExactlyOnce) {
     std::printf("{\"test\":\"doses\",\"seconds\":%.1f}\n", secs);
 }
 
+// Exactly once through a faulty line and a bridge killed with -9 in the middle of a dose: every dose has
+// one final record across the two bridge processes, and the plant (feeder-sitl --truth) started it once
+// and recorded what reached its tray, within the estimator's stated bound of the mass the unit reported.
 TEST(Bridge, FaultyLineAndRestartStillEndEveryDoseExactlyOnce) {
     TempDir dir("faults");
-    SitlLine sitl(dir.path.string(), "1,2", "corrupt=0.02,drop=0.05", 120);
+    const fs::path truth = dir.path / "truth.jsonl", sitl_log = dir.path / "sitl.log";
+    SitlLine sitl(dir.path.string(), "1,2", "corrupt=0.02,drop=0.05", 150, truth.string(), sitl_log.string());
     ASSERT_TRUE(fs::is_symlink(sitl.bus));
     const auto t0 = Clock::now();
+    constexpr int kTargetMg = 2500;
+    std::vector<std::string> args = {
+        FEEDER_BRIDGE_EXE,  "--bus",       sitl.bus, "--units", "1,2", "--state", (dir.path / "state").string(),
+        "--exit-when-done", "--log-level", "warn"};
     std::vector<uint32_t> ids;
-    RecordingSink first, second;
-    {
-        Bridge bridge(config_for(sitl.bus, dir.path / "state", {1, 2}), first);
-        ASSERT_TRUE(wait_for([&] { return identified(first, {1, 2}); }, std::chrono::seconds(20)));
-        for (uint32_t i = 0; i < 6; ++i) {
-            DoseRequest q{"pond-a", 1 + static_cast<int>(i % 2), 2001 + i, 2500};
-            ASSERT_EQ(bridge.submit_dose(q), SubmitResult::kQueued);
-            ids.push_back(q.dose_id);
-        }
-        // stop the bridge in the middle of the second round of doses
-        ASSERT_TRUE(wait_for([&] { return first.with([](RecordingSink& r) { return r.results.size() >= 2; }); },
-                             std::chrono::seconds(30)));
-        std::this_thread::sleep_for(std::chrono::seconds(2));
+    for (uint32_t i = 0; i < 6; ++i) {
+        ids.push_back(2001 + i);
+        args.push_back("--dose");
+        args.push_back(std::to_string(1 + i % 2) + ":" + std::to_string(2001 + i) + ":" + std::to_string(kTargetMg));
     }
-    const size_t before = first.results.size();
-    // no bridge for a while: a running dose may end unseen; the journal keeps it
+    const fs::path out1 = dir.path / "bridge-1.jsonl", out2 = dir.path / "bridge-2.jsonl";
+    const auto finals_in = [](const fs::path& p) {
+        std::vector<nlohmann::json> v;
+        for (auto& j : feeder::test::read_json_lines(p))
+            if (j.contains("dose_id") && j.contains("outcome")) v.push_back(j);
+        return v;
+    };
+    {
+        // killed as soon as the second result is out: the other unit is then in the middle of its dose
+        feeder::test::Child bridge(args, out1);
+        ASSERT_TRUE(feeder::test::wait_until([&] { return finals_in(out1).size() >= 2 || !bridge.running(); },
+                                             std::chrono::seconds(60)));
+        ASSERT_TRUE(bridge.running()) << feeder::test::slurp(out1);
+        const int st = bridge.kill_hard();
+        EXPECT_TRUE(WIFSIGNALED(st) && WTERMSIG(st) == SIGKILL);
+    }
+    const size_t before = finals_in(out1).size();
+    // no bridge for a while: a running dose ends unseen; the unit's journal keeps it
     std::this_thread::sleep_for(std::chrono::seconds(3));
     {
-        Bridge bridge(config_for(sitl.bus, dir.path / "state", {1, 2}), second);
-        ASSERT_TRUE(wait_for(
-            [&] {
-                size_t n = 0;
-                for (uint32_t id : ids)
-                    n += first.with([&](RecordingSink& r) { return r.results.count(id); }) +
-                         second.with([&](RecordingSink& r) { return r.results.count(id); });
-                return n >= ids.size();
-            },
-            std::chrono::seconds(50)))
-            << counts_json("faults", first, &second, ids);
-        std::this_thread::sleep_for(std::chrono::milliseconds(600));
-        second.with([](RecordingSink& r) {
-            // the faults were real: the line saw errors and recovered from them
-            EXPECT_GT(r.health.timeouts + r.health.crc_errors, 0u);
-        });
+        feeder::test::Child bridge(args, out2);
+        ASSERT_TRUE(feeder::test::wait_until([&] { return !bridge.running(); }, std::chrono::seconds(60)))
+            << "the restarted bridge did not end every dose: " << feeder::test::slurp(out2);
     }
+    sitl.stop();
+
+    std::map<uint32_t, std::vector<nlohmann::json>> finals;
+    for (const auto& p : {out1, out2})
+        for (auto& j : finals_in(p)) finals[j["dose_id"].get<uint32_t>()].push_back(j);
+    std::map<uint32_t, std::vector<nlohmann::json>> plant;
+    for (auto& j : feeder::test::read_json_lines(truth))
+        if (j.contains("dose_id")) plant[j["dose_id"].get<uint32_t>()].push_back(j);
+    const feeder::test::DoseTolerance tol = feeder::test::dose_tolerance_worst();  // per dose: the tail's bound
+    const double bound_mg = 1e3 * tol.at(1e-3 * kTargetMg);
+    double worst_mg = 0;
     for (uint32_t id : ids) {
-        const size_t a = first.results.count(id) ? first.results[id].size() : 0;
-        const size_t b = second.results.count(id) ? second.results[id].size() : 0;
-        EXPECT_EQ(a + b, 1u) << "dose " << id << ": " << a << " before and " << b << " after the restart";
-        const DoseResultMsg& m = a ? first.results[id][0] : second.results[id][0];
-        EXPECT_EQ(outcome_name(m), "delivered") << "dose " << id << " " << m.reason;
-        EXPECT_NEAR(m.delivered_mg, 2500, 400) << "dose " << id;
+        ASSERT_EQ(finals[id].size(), 1u) << "dose " << id << " final records across both bridges";
+        const auto& f = finals[id].front();
+        EXPECT_EQ(f["outcome"], "delivered") << f.dump();
+        ASSERT_EQ(plant[id].size(), 1u) << "dose " << id << ": the plant finished it " << plant[id].size() << " times";
+        const auto& t = plant[id].front();
+        EXPECT_EQ(t["executions"].get<int>(), 1) << "dose " << id << " started on the unit " << t["executions"];
+        EXPECT_EQ(f["delivered_mg"].get<int>(), t["reported_mg"].get<int>()) << "dose " << id;
+        ASSERT_FALSE(t["true_delivered_mg"].is_null()) << t.dump();
+        const double err = std::fabs(f["delivered_mg"].get<double>() - t["true_delivered_mg"].get<double>());
+        worst_mg = std::max(worst_mg, err);
+        EXPECT_LE(err, bound_mg) << "dose " << id << ": reported " << f["delivered_mg"] << " mg, truth "
+                                 << t["true_delivered_mg"] << " mg";
     }
-    // the restarted bridge reports none of those the first one did
-    for (auto& [id, v] : first.results) EXPECT_EQ(second.results.count(id), 0u) << "dose " << id << " reported twice";
-    std::printf("%s\n", counts_json("faults", first, &second, ids).c_str());
-    std::printf("{\"test\":\"faults\",\"final_before_restart\":%zu,\"final_after_restart\":%zu,\"seconds\":%.1f}\n",
-                before, second.results.size(), std::chrono::duration<double>(Clock::now() - t0).count());
+    // the faults were real: the simulator corrupted and dropped frames of this run
+    const std::string log = feeder::test::slurp(sitl_log);
+    unsigned long resets = 0, req_c = 0, req_d = 0, rep_c = 0, rep_d = 0;
+    const auto at = log.rfind("faults:");
+    ASSERT_NE(at, std::string::npos) << log;
+    ASSERT_EQ(std::sscanf(log.c_str() + at,
+                          "faults: %lu resets, requests %lu corrupted %lu dropped, replies %lu corrupted %lu dropped",
+                          &resets, &req_c, &req_d, &rep_c, &rep_d),
+              5)
+        << log.substr(at);
+    EXPECT_GT(req_c + req_d + rep_c + rep_d, 0u) << log.substr(at);
+    std::printf(
+        "{\"test\":\"faults\",\"final_before_kill\":%zu,\"final_after_restart\":%zu,\"frames_corrupted\":%lu,"
+        "\"frames_dropped\":%lu,\"worst_mass_error_mg\":%.1f,\"mass_bound_mg\":%.1f,\"seconds\":%.1f}\n",
+        before, finals_in(out2).size(), req_c + rep_c, req_d + rep_d, worst_mg, bound_mg,
+        std::chrono::duration<double>(Clock::now() - t0).count());
 }
 
 // The two crash windows of a send, made by hand: "sent" on disk but the write never made (must be

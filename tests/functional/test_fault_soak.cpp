@@ -6,6 +6,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -20,6 +21,7 @@
 #include <nlohmann/json.hpp>
 
 #include "proc_support.hpp"
+#include "truth_tolerance.hpp"
 
 namespace fs = std::filesystem;
 using feeder::test::read_json_lines;
@@ -151,7 +153,15 @@ TEST(FaultSoak, ThousandDosesThroughFaultsResetsAndBridgeKills) {
     // ---- ground truth: each id executed at most once; delivered mass against the plant
     std::map<int, nlohmann::json> truth_of;
     int truth_dups = 0, twice = 0, compared = 0, mass_bad = 0;
-    double worst_err_mg = 0;
+    double worst_err_mg = 0, worst_share_of_tolerance = 0;
+    std::vector<double> errs_mg;
+    // The bounds of a record against the plant come from the estimator's benchmark files, not from
+    // this test's runs: 95 % of the doses within the scenario's own bound (two steady readings and
+    // the scale's error per gram), every dose within the roughest public scenario's (see
+    // truth_tolerance.hpp for why the tail needs it).
+    const feeder::test::DoseTolerance lab = feeder::test::dose_tolerance_for("paper-lab");
+    const feeder::test::DoseTolerance tol = feeder::test::dose_tolerance_worst();
+    int beyond_lab = 0;
     for (auto& j : read_json_lines(truth)) {
         const int id = j["dose_id"].get<int>();
         if (truth_of.count(id)) {
@@ -184,10 +194,14 @@ TEST(FaultSoak, ThousandDosesThroughFaultsResetsAndBridgeKills) {
         const double err = std::fabs(j["delivered_mg"].get<double>() - t->second["true_delivered_mg"].get<double>());
         ++compared;
         worst_err_mg = std::max(worst_err_mg, err);
-        if (err > 500.0) {
+        errs_mg.push_back(err);
+        const double bound_mg = 1e3 * tol.at(1e-3 * target_of[id]);
+        if (err > 1e3 * lab.at(1e-3 * target_of[id])) ++beyond_lab;
+        worst_share_of_tolerance = std::max(worst_share_of_tolerance, err / bound_mg);
+        if (err > bound_mg) {
             ++mass_bad;
             ADD_FAILURE() << "dose " << id << ": reported " << j["delivered_mg"] << " mg, truth "
-                          << t->second["true_delivered_mg"] << " mg";
+                          << t->second["true_delivered_mg"] << " mg, bound " << bound_mg << " mg";
         }
     }
 
@@ -211,6 +225,17 @@ TEST(FaultSoak, ThousandDosesThroughFaultsResetsAndBridgeKills) {
     c["mass_compared"] = compared;
     c["mass_out_of_tolerance"] = mass_bad;
     c["worst_mass_error_mg"] = worst_err_mg;
+    std::sort(errs_mg.begin(), errs_mg.end());
+    const auto pct = [&](double q) {
+        return errs_mg.empty() ? 0.0 : errs_mg[static_cast<size_t>(q * (errs_mg.size() - 1))];
+    };
+    c["mass_error_p50_mg"] = pct(0.5);
+    c["mass_error_p95_mg"] = pct(0.95);
+    c["mass_tolerance_mg"] = {{"every_dose_at_3g", 1e3 * tol.at(3)}, {"p95_at_3g", 1e3 * lab.at(3)}};
+    c["mass_beyond_scenario_bound"] = beyond_lab;
+    EXPECT_LE(beyond_lab, compared / 20) << "more than 5 % of the records beyond paper-lab's bound " << 1e3 * lab.at(3)
+                                         << " mg";
+    c["worst_share_of_tolerance"] = worst_share_of_tolerance;
     c["bridge_restarts"] = restarts;
     c["sitl"] = sitl_stats;
     c["wall_s"] = std::chrono::duration<double>(Clock::now() - t_start).count();

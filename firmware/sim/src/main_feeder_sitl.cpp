@@ -80,7 +80,11 @@ struct Faults {
 struct DoseTruth {
     double tray0_g = 0, pond0_g = 0;
     int executions = 0;
-    double fill_t_s = -1;  // plant time of the sample the first fill began from (feeder-pil writes the same)
+    double fill_t_s = -1;      // plant time of the sample the first fill began from (feeder-pil writes the same)
+    double since_boot_s = -1;  // how long the firmware had been up when the dose first began (a fresh estimator?)
+    // the first tare: the unit's estimate then minus the tray's true load, its stated sigma and the wait:
+    // a record's error against the truth is (final reading's error) - (tare's error)
+    double tare_err_g = 0, tare_sigma_g = -1, tare_wait_s = -1, tare_t0_s = -1;
 };
 Faults parse_faults(const std::string& text) {
     Faults f;
@@ -126,6 +130,7 @@ struct Unit {
     DoseState last_state = DoseState::kIdle;
     std::map<uint32_t, DoseTruth> doses;
     std::set<uint32_t> reported;
+    double boot_t_s = 0;  // plant time of the firmware's last boot (a reset or a power return)
 };
 
 // After a tick: count dose starts (the running id changes, or a fresh tare from idle; a reset's
@@ -141,6 +146,21 @@ void watch_doses(Unit& u, const Truth& before, std::FILE* out) {
         if (t.executions++ == 0) {
             t.tray0_g = before.tray_g;
             t.pond0_g = before.pond_g;
+            t.since_boot_s = before.t_s - u.boot_t_s;
+        }
+    }
+    if (busy && st == DoseState::kTare && u.last_state != DoseState::kTare) {
+        const auto it = u.doses.find(d.current_id());
+        if (it != u.doses.end() && it->second.tare_sigma_g < 0) it->second.tare_t0_s = before.t_s;
+    }
+    if (busy && u.last_state == DoseState::kTare && st != DoseState::kTare) {
+        const auto it = u.doses.find(d.current_id());
+        if (it != u.doses.end() && it->second.tare_sigma_g < 0) {
+            const Truth& now = u.plant->truth();
+            const MassEstimate& e = u.fw->app().estimate();
+            it->second.tare_err_g = e.mass_g - (now.tray_g + now.calibration_g);
+            it->second.tare_sigma_g = e.sigma_g;
+            it->second.tare_wait_s = it->second.tare_t0_s >= 0 ? now.t_s - it->second.tare_t0_s : -1;
         }
     }
     if (busy && st == DoseState::kFill) {
@@ -171,9 +191,11 @@ void watch_doses(Unit& u, const Truth& before, std::FILE* out) {
             const double true_g = (now.tray_g - it->second.tray0_g) + (now.pond_g - it->second.pond0_g);
             std::fprintf(out,
                          "{\"unit\":%d,\"dose_id\":%u,\"status\":\"%s\",\"reported_mg\":%d,"
-                         "\"true_delivered_mg\":%.1f,\"executions\":%d,\"fill_t_s\":%.1f}\n",
+                         "\"true_delivered_mg\":%.1f,\"executions\":%d,\"fill_t_s\":%.1f,\"since_boot_s\":%.1f,"
+                         "\"tare_err_mg\":%.1f,\"tare_sigma_mg\":%.1f,\"tare_wait_s\":%.1f,\"state_at_end\":\"%d\"}\n",
                          u.address, e->dose_id, status, e->delivered_mg, true_g * 1000.0, it->second.executions,
-                         it->second.fill_t_s);
+                         it->second.fill_t_s, it->second.since_boot_s, it->second.tare_err_g * 1000.0,
+                         it->second.tare_sigma_g * 1000.0, it->second.tare_wait_s, static_cast<int>(st));
         }
         std::fflush(out);
     }
@@ -192,6 +214,7 @@ void tick_unit(Unit& u, uint32_t now) {
     if (!u.powered) {
         u.powered = true;
         u.fw->power_up();
+        u.boot_t_s = u.plant->truth().t_s;
     }
     u.cmd = u.fw->tick(s, now);
 }
@@ -494,6 +517,7 @@ int main(int argc, char** argv) {
             for (auto& u : line) {
                 if (faults.reset > 0 && u01(rng) < faults.reset && u->powered) {
                     u->fw->power_up();  // a reset: RAM lost, the flash journal kept
+                    u->boot_t_s = u->plant->truth().t_s;
                     ++resets;
                 }
                 const Truth before = u->plant->truth();

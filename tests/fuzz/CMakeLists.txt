@@ -167,3 +167,39 @@ feeder_fuzz_target(fuzz_farm_config
   LIBS -ldate-tz
   DEPENDS ${FEEDER_FARM_DIR}/include/feeder/farm/config.hpp ${FEEDER_FARM_DIR}/include/feeder/farm/farm.hpp
           ${FEEDER_FARM_DIR}/src/json_reader.hpp ${PROJECT_SOURCE_DIR}/config/farm-example.json)
+
+# The API's pure handler (gateway/api without its one Beast TU, http_server.cpp) over the tests' FakeService:
+# HTTP requests of any shape, and each write route's JSON body against its openapi.json schema (seeds: one
+# request per route). The embedded openapi.json is generated here again: the api library's copy is an output of
+# another directory, which a custom command here cannot depend on portably. spdlog is the system's shared library
+# (not instrumented; the target turns logging off), with the definitions its CMake package gives its users.
+set(FEEDER_API_DIR ${PROJECT_SOURCE_DIR}/gateway/api)
+set(FEEDER_FUZZ_OPENAPI_CPP ${CMAKE_CURRENT_BINARY_DIR}/openapi_embedded.cpp)
+add_custom_command(OUTPUT ${FEEDER_FUZZ_OPENAPI_CPP}
+  COMMAND ${CMAKE_COMMAND} -DINPUT=${FEEDER_API_DIR}/openapi.json -DOUTPUT=${FEEDER_FUZZ_OPENAPI_CPP}
+          -DSYMBOL=kOpenApiJson -P ${FEEDER_API_DIR}/cmake/embed.cmake
+  DEPENDS ${FEEDER_API_DIR}/openapi.json ${FEEDER_API_DIR}/cmake/embed.cmake
+  COMMENT "fuzz: embedding gateway/api/openapi.json"
+  VERBATIM)
+set(FEEDER_FUZZ_API_SOURCES
+    ${FEEDER_API_DIR}/src/api.cpp ${FEEDER_API_DIR}/src/http.cpp ${FEEDER_API_DIR}/src/json_schema.cpp
+    ${FEEDER_API_DIR}/src/metrics.cpp ${FEEDER_API_DIR}/src/rate_limit.cpp ${FEEDER_API_DIR}/src/routes.cpp
+    ${FEEDER_API_DIR}/src/service.cpp ${FEEDER_FUZZ_OPENAPI_CPP})
+file(GLOB FEEDER_FUZZ_API_HEADERS CONFIGURE_DEPENDS ${FEEDER_API_DIR}/include/feeder/api/*.hpp
+     ${FEEDER_API_DIR}/src/*.hpp)
+set(FEEDER_FUZZ_SPDLOG_FLAGS -DSPDLOG_SHARED_LIB -DSPDLOG_COMPILED_LIB -DSPDLOG_FMT_EXTERNAL -DFMT_SHARED)
+feeder_fuzz_target(fuzz_api_http
+  SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/fuzz_api_http.cpp ${FEEDER_FUZZ_API_SOURCES}
+  INCLUDES ${FEEDER_API_DIR}/include ${FEEDER_API_DIR}/src
+  FLAGS ${FEEDER_FUZZ_SPDLOG_FLAGS}
+  LIBS -lspdlog -lfmt
+  DEPENDS ${FEEDER_FUZZ_API_HEADERS} ${PROJECT_SOURCE_DIR}/tests/gateway/api/fake_service.hpp
+  SECONDS 10)
+
+# WebSocket frames a client sends on /api/v1/stream, read by Beast's websocket stream with the session's settings
+# (the gateway drops client messages unread: Beast's frame parser is the only code that parses them). Header-only
+# Beast and Asio, one TU, no gateway sources.
+feeder_fuzz_target(fuzz_ws_frames
+  SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/fuzz_ws_frames.cpp
+  LIBS -lpthread
+  SECONDS 10)

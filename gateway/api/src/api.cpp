@@ -261,15 +261,28 @@ std::string pointer_of(const std::vector<BodyFrame>& path) {
     return pointer;
 }
 
+// How deep a body may nest: objects and arrays, the body itself being level 1. nlohmann copies, compares, dumps
+// and merge-patches a value by recursing once per level, so 30,000 nested arrays in a farm patch's free-form
+// feeding_table overflowed the stack (found by fuzz_api_http). The bodies the schemas describe nest a few levels,
+// the whole farm config 6.
+constexpr std::size_t kMaxBodyDepth = 32;
+
 // Follows the parse events of json::parse(text, callback) in `path`; throws DuplicateKey at the first key an
-// object has twice (`{"a":1,"\u0061":2}` included: keys are compared decoded).
+// object has twice (`{"a":1,"\u0061":2}` included: keys are compared decoded), TooDeep at the first object or
+// array deeper than kMaxBodyDepth.
 struct DuplicateKey {
     std::string pointer, key;
 };
+struct TooDeep {
+    std::string pointer;
+};
 bool follow(std::vector<BodyFrame>& path, json::parse_event_t event, json& parsed) {
     switch (event) {
-        case json::parse_event_t::object_start: path.push_back({false, {}}); break;
-        case json::parse_event_t::array_start: path.push_back({true, {}}); break;
+        case json::parse_event_t::object_start:
+        case json::parse_event_t::array_start:
+            if (path.size() >= kMaxBodyDepth) throw TooDeep{pointer_of(path)};
+            path.push_back({event == json::parse_event_t::array_start, {}, 0, {}});
+            break;
         case json::parse_event_t::key:
             path.back().key = parsed.get<std::string>();
             if (!path.back().keys.insert(path.back().key).second) throw DuplicateKey{pointer_of(path), path.back().key};
@@ -303,7 +316,8 @@ std::string pointer_of_overflow(const std::string& text) {
     } catch (const json::out_of_range&) {
         return pointer_of(path);
     } catch (const json::exception&) {
-    } catch (const DuplicateKey&) {}
+    } catch (const DuplicateKey&) {
+    } catch (const TooDeep&) {}
     return {};
 }
 
@@ -485,6 +499,11 @@ Response Api::handle(const Request& req) {
                 } catch (const DuplicateKey& e) {
                     const std::string key = e.key.size() > 64 ? e.key.substr(0, 64) + "..." : e.key;
                     const std::string detail = "duplicate key '" + key + "': give each field once";
+                    throw refuse(400, "Invalid request", e.pointer + " " + detail,
+                                 json::array({{{"pointer", e.pointer}, {"detail", detail}}}));
+                } catch (const TooDeep& e) {
+                    const std::string detail =
+                        "nests deeper than " + std::to_string(kMaxBodyDepth) + " levels of objects and arrays";
                     throw refuse(400, "Invalid request", e.pointer + " " + detail,
                                  json::array({{{"pointer", e.pointer}, {"detail", detail}}}));
                 } catch (const json::parse_error& e) {

@@ -1,6 +1,7 @@
 // JSON Schema subset validator: enough of 2020-12 for the request bodies in openapi.json.
 #include "feeder/api/json_schema.hpp"
 
+#include <cmath>
 #include <optional>
 #include <regex>
 
@@ -8,6 +9,8 @@ namespace feeder::api {
 namespace {
 
 using nlohmann::json;
+
+constexpr std::size_t kPatternMax = 1024;  // bytes of a string a `pattern` is matched against
 
 std::string escape_token(const std::string& key) {
     std::string out;
@@ -32,8 +35,10 @@ bool has_type(const json& v, const std::string& t) {
     if (t == "integer") {
         if (v.is_number_integer()) return true;
         if (v.is_number_float()) {
-            double d = v.get<double>();
-            return d == static_cast<double>(static_cast<long long>(d));
+            // A float with no fraction is an integer (2.0, 1e3), within what the core reads it into: an int64.
+            // 1e300 is not one (casting it to long long, as this once did, is undefined behaviour).
+            const double d = v.get<double>();
+            return std::isfinite(d) && d >= -9223372036854775808.0 && d < 9223372036854775808.0 && std::trunc(d) == d;
         }
         return false;
     }
@@ -50,14 +55,40 @@ std::string type_phrase(const json& type) {
     return out;
 }
 
+bool digits(const std::string& s, std::size_t at, std::size_t n) {
+    if (at + n > s.size()) return false;
+    for (std::size_t i = at; i < at + n; ++i)
+        if (s[i] < '0' || s[i] > '9') return false;
+    return true;
+}
+
+// YYYY-MM-DD at `at` (syntax only; whether 2024-02-30 exists is the core's business).
+bool is_date_at(const std::string& s, std::size_t at) {
+    return digits(s, at, 4) && s[at + 4] == '-' && digits(s, at + 5, 2) && s[at + 7] == '-' && digits(s, at + 8, 2);
+}
+
+// Hand-written, not std::regex: libstdc++ matches `\d+` by recursing once per character, so a fraction of seconds
+// of 60,000 digits overflowed the stack and took the gateway down (found by fuzz_api_http).
 bool matches_format(const std::string& format, const std::string& s) {
-    // Syntax only; whether 2024-02-30 exists is the core's business.
-    static const std::regex date(R"(^\d{4}-\d{2}-\d{2}$)");
-    static const std::regex date_time(R"(^\d{4}-\d{2}-\d{2}[Tt]\d{2}:\d{2}:\d{2}(\.\d+)?([Zz]|[+-]\d{2}:\d{2})$)");
-    static const std::regex time(R"(^\d{2}:\d{2}(:\d{2})?$)");
-    if (format == "date") return std::regex_match(s, date);
-    if (format == "date-time") return std::regex_match(s, date_time);
-    if (format == "time") return std::regex_match(s, time);
+    if (format == "date") return s.size() == 10 && is_date_at(s, 0);
+    if (format == "date-time") {
+        // RFC 3339: YYYY-MM-DDTHH:MM:SS[.fraction](Z|+HH:MM|-HH:MM)
+        if (s.size() < 20 || !is_date_at(s, 0) || (s[10] != 'T' && s[10] != 't')) return false;
+        if (!digits(s, 11, 2) || s[13] != ':' || !digits(s, 14, 2) || s[16] != ':' || !digits(s, 17, 2)) return false;
+        std::size_t i = 19;
+        if (s[i] == '.') {
+            const std::size_t first = ++i;
+            while (i < s.size() && s[i] >= '0' && s[i] <= '9') ++i;
+            if (i == first) return false;
+        }
+        const std::string zone = s.substr(i);
+        if (zone == "Z" || zone == "z") return true;
+        return zone.size() == 6 && (zone[0] == '+' || zone[0] == '-') && digits(zone, 1, 2) && zone[3] == ':' &&
+               digits(zone, 4, 2);
+    }
+    if (format == "time")
+        return (s.size() == 5 || (s.size() == 8 && s[5] == ':' && digits(s, 6, 2))) && digits(s, 0, 2) && s[2] == ':' &&
+               digits(s, 3, 2);
     return true;  // unknown formats are annotations
 }
 
@@ -194,8 +225,11 @@ private:
         if (auto it = s.find("maxLength"); it != s.end() && count(*it) && len > *count(*it))
             out.push_back({ptr, "must be at most " + num(*it) + " characters"});
         if (auto it = s.find("pattern"); it != s.end() && it->is_string()) {
+            // std::regex recurses per character matched: a string longer than kPatternMax is refused unmatched
+            // (openapi.json's patterns allow at most 64 characters).
             try {
-                if (!std::regex_search(v, std::regex(it->get<std::string>(), std::regex::ECMAScript)))
+                if (v.size() > kPatternMax ||
+                    !std::regex_search(v, std::regex(it->get<std::string>(), std::regex::ECMAScript)))
                     out.push_back({ptr, "must match " + it->get<std::string>()});
             } catch (const std::regex_error&) {
                 out.push_back({ptr, "schema pattern " + it->get<std::string>() + " is not a valid regex"});

@@ -108,6 +108,98 @@ TEST_F(ApiTest, NumberTooLargeForADoubleIs400WithItsPointer) {
     }
 }
 
+// Found by fuzz_api_http: nlohmann copies, dumps and merge-patches a value by recursing once per level, so a farm
+// patch with 30,000 nested arrays in its free-form feeding_table overflowed the stack. Rule: a body nests at most
+// 32 levels of objects and arrays (the body itself is level 1); deeper is a 400 at the first value too deep.
+TEST_F(ApiTest, BodiesNestAtMost32Levels) {
+    auto nest = [](int levels) {  // {"policies": {"a": {"a": ... 1}}} with `levels` objects in all
+        std::string open = R"({"policies":)", close = "}";
+        for (int i = 1; i < levels; ++i) open += i + 1 < levels ? R"({"a":)" : R"({"a":1)", close += "}";
+        return open + close;
+    };
+    const Response ok = api.handle(req("PATCH", "/api/v1/farm", nest(32)));
+    EXPECT_EQ(ok.status, 200) << ok.body;
+
+    std::string pointer = "/policies";
+    for (int i = 1; i < 32; ++i) pointer += "/a";
+    struct Case {
+        std::string body, pointer;
+    } cases[] = {
+        {nest(33), pointer},
+        {R"({"feeding_table":[{"a":)" + std::string(30000, '[') + std::string(30000, ']') + "}]}",
+         "/feeding_table/0/a" +
+             [] {
+                 std::string p;
+                 for (int i = 3; i < 32; ++i) p += "/0";
+                 return p;
+             }()},
+    };
+    for (const auto& c : cases) {
+        SCOPED_TRACE(c.body.substr(0, 80));
+        fake.clear();
+        const Response r = api.handle(req("PATCH", "/api/v1/farm", c.body));
+        ASSERT_EQ(r.status, 400) << r.body.substr(0, 400);
+        const json p = problem_of(r);
+        ASSERT_TRUE(p.contains("errors")) << p.dump();
+        EXPECT_EQ(p["errors"][0]["pointer"], c.pointer);
+        EXPECT_NE(p["detail"].get<std::string>().find("deeper than 32 levels"), std::string::npos) << p["detail"];
+        EXPECT_TRUE(fake.calls().empty()) << "refused before the core";
+    }
+}
+
+// Found by fuzz_api_http: the date-time format was a std::regex, which libstdc++ matches by recursing once per
+// character of `(\.\d+)?`, so an "at" with 60,000 digits of fraction overflowed the stack. RFC 3339 sets no limit on
+// the fraction: such a time is valid (the core rounds it), a malformed one a 400, and neither crashes.
+TEST_F(ApiTest, LongDateTimesAreCheckedWithoutOverflowingTheStack) {
+    const std::string digits(60000, '5');
+    const Response ok = api.handle(req("POST", "/api/v1/ponds/p1/samplings",
+                                       R"({"count":9,"abw_g":2,"at":"2024-05-01T06:30:00.)" + digits + R"(Z"})"));
+    EXPECT_EQ(ok.status, 201) << ok.body.substr(0, 400);
+    for (const std::string& at : {"2024-05-01T06:30:00." + digits + "x", "2024-05-01T06:30:00." + digits + "+07:0",
+                                  "2024-05-01T06:30:00" + digits + "Z", std::string("2024-05-01T06:30:00.Z")}) {
+        SCOPED_TRACE(at.substr(0, 30) + "..." + at.substr(at.size() - 6));
+        const Response r =
+            api.handle(req("POST", "/api/v1/ponds/p1/samplings", R"({"count":9,"abw_g":2,"at":")" + at + R"("})"));
+        ASSERT_EQ(r.status, 400) << r.body.substr(0, 400);
+        EXPECT_EQ(problem_of(r)["errors"][0]["pointer"], "/at");
+    }
+    // The formats as before: date, date-time with and without fraction and zone offsets.
+    for (const char* at : {"2024-05-01T06:30:00Z", "2024-05-01t06:30:00.25+07:00", "2024-05-01T06:30:00-03:30"})
+        EXPECT_EQ(api.handle(req("POST", "/api/v1/ponds/p1/samplings",
+                                 std::string(R"({"count":9,"abw_g":2,"at":")") + at + R"("})"))
+                      .status,
+                  201)
+            << at;
+    for (const char* at : {"2024-05-01 06:30:00Z", "2024-05-01T06:30Z", "24-05-01T06:30:00Z",
+                           "2024-05-01T06:30:00+0700", "2024-05-01T06:30:00.5"})
+        EXPECT_EQ(api.handle(req("POST", "/api/v1/ponds/p1/samplings",
+                                 std::string(R"({"count":9,"abw_g":2,"at":")") + at + R"("})"))
+                      .status,
+                  400)
+            << at;
+}
+
+// Found by fuzz_api_http under UBSan: an integer field's float was checked by casting it to long long, undefined
+// for 1e300 (x86 happens to give LLONG_MIN, so g++ builds refused it by luck). Rule: a float is an integer when it
+// has no fraction and an int64 holds it; 2.0 and 1e15 are integers, 1e300, 9.3e18 and 2.5 are not.
+TEST_F(ApiTest, IntegerFieldsAreWholeNumbersAnInt64Holds) {
+    for (const char* count : {"2.0", "1e15", "9007199254740992"}) {
+        const Response r = api.handle(
+            req("POST", "/api/v1/ponds/p1/samplings", std::string(R"({"count":)") + count + R"(,"abw_g":2})"));
+        EXPECT_EQ(r.status, 201) << count << ": " << r.body;
+    }
+    for (const char* count : {"1e300", "-1e300", "9.3e18", "2.5"}) {
+        fake.clear();
+        const Response r = api.handle(
+            req("POST", "/api/v1/ponds/p1/samplings", std::string(R"({"count":)") + count + R"(,"abw_g":2})"));
+        ASSERT_EQ(r.status, 400) << count << ": " << r.body;
+        const json p = problem_of(r);
+        EXPECT_EQ(p["errors"][0]["pointer"], "/count") << count;
+        EXPECT_NE(p["errors"][0]["detail"].get<std::string>().find("integer"), std::string::npos) << p.dump();
+        EXPECT_TRUE(fake.calls().empty());
+    }
+}
+
 // Issue 17, risk: duplicate keys were accepted, the last one winning. Rule: a key given twice in one object
 // of a body is a 400 naming it (its pointer), before the schema and the core see the body; equal keys in
 // different objects are fine.

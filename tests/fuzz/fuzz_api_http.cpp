@@ -5,8 +5,9 @@
 // keys, numbers beyond a double) and the openapi.json schema validation of each POST/PUT/PATCH body. The core's own
 // checks behind the Service port are not reached (the fake accepts whatever passed the schema).
 //
-// Input: "METHOD TARGET\n", header lines "Name: value\n" up to an empty line, then the body; a missing part is
-// empty. Tokens the fake knows: viewer-token, operator-token, admin-token, integration-token.
+// Input: "METHOD TARGET\n", header lines "Name: value\n" up to an empty line, then the body (api_input.hpp); a
+// missing part is empty. Seeds use the example farm's ids, so that the corpus replay on the real core
+// (tests/gateway/service/test_api_corpus.cpp) reaches past its lookups. Tokens the fake knows: viewer-token, operator-token, admin-token, integration-token.
 // Promises checked:
 //  - Api::handle never throws, and never answers 5xx: the fake is healthy and never fails, so any 5xx comes from
 //    the client's input (a 500 is an exception the handler did not map, as `{"target_g": 1e400}` once was);
@@ -29,6 +30,7 @@
 #include <spdlog/spdlog.h>
 
 #include "../gateway/api/fake_service.hpp"
+#include "api_input.hpp"
 #include "feeder/api/api.hpp"
 
 #define CHECK(c)                                                                              \
@@ -49,36 +51,6 @@ class StatelessFake : public testing::FakeService {
 public:
     void remove_user(const std::string&, const Principal&) override {}
 };
-
-// One line of the input, without its "\n" (or "\r\n"); false at the end.
-bool next_line(const std::string& in, std::size_t& at, std::string& line) {
-    if (at >= in.size()) return false;
-    std::size_t end = in.find('\n', at);
-    if (end == std::string::npos) end = in.size();
-    line = in.substr(at, end - at);
-    if (!line.empty() && line.back() == '\r') line.pop_back();
-    at = end + 1;
-    return true;
-}
-
-Request parse_input(const std::string& in) {
-    std::size_t at = 0;
-    std::string line, method, target;
-    if (next_line(in, at, line)) {
-        const std::size_t sp = line.find(' ');
-        method = line.substr(0, sp);
-        target = sp == std::string::npos ? "" : line.substr(sp + 1);
-    }
-    Headers headers;
-    while (next_line(in, at, line) && !line.empty()) {
-        const std::size_t colon = line.find(':');
-        std::string value = colon == std::string::npos ? "" : line.substr(colon + 1);
-        if (!value.empty() && value.front() == ' ') value.erase(0, 1);
-        headers.emplace(line.substr(0, colon), value);
-    }
-    const std::string body = at < in.size() ? in.substr(at) : "";
-    return Request::make(method, target, body, headers, "10.0.0.1");
-}
 
 void check_problem(const Response& res, const json& p) {
     CHECK(p.is_object());
@@ -131,7 +103,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     }();
     fake->clear();  // the calls and audit rows it records would grow without bound
 
-    const Request req = parse_input(std::string(reinterpret_cast<const char*>(data), size));
+    const Request req = fuzz::parse_request(std::string(reinterpret_cast<const char*>(data), size));
     if (req.method == "GET" && lower(req.header("Upgrade")).find("websocket") != std::string::npos) {
         if (req.path != "/api/v1/stream") return 0;
         const Api::StreamAdmission a = api->admit_stream(req);

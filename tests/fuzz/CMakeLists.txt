@@ -194,6 +194,7 @@ feeder_fuzz_target(fuzz_api_http
   FLAGS ${FEEDER_FUZZ_SPDLOG_FLAGS}
   LIBS -lspdlog -lfmt
   DEPENDS ${FEEDER_FUZZ_API_HEADERS} ${PROJECT_SOURCE_DIR}/tests/gateway/api/fake_service.hpp
+          ${CMAKE_CURRENT_SOURCE_DIR}/api_input.hpp
   SECONDS 10)
 
 # WebSocket frames a client sends on /api/v1/stream, read by Beast's websocket stream with the session's settings

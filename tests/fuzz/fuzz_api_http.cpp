@@ -14,7 +14,8 @@
 //  - every status is a real one (100..499 here), with a content type;
 //  - a JSON or problem+json answer parses as JSON; a problem has the answer's status, a title, and errors whose
 //    pointers are RFC 6901 pointers ("" or "/...") or named parameters;
-//  - 401 says how to authenticate (WWW-Authenticate), 405 what is allowed (Allow).
+//  - 401 says how to authenticate (WWW-Authenticate), 405 what is allowed (Allow);
+//  - the metrics' request series stay bounded (closed label sets), however many inputs ran.
 // A GET with "Upgrade: websocket" on /api/v1/stream goes to Api::admit_stream instead, as HttpSession::upgrade sends
 // it (the upgrade on any other path is refused by the server before the Api sees it): an admitted client has a user
 // and the token it came with, a refused one a 401 problem; the frames after the upgrade are fuzz_ws_frames'.
@@ -117,5 +118,17 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
         return 0;
     }
     check_answer(api->handle(req));
+
+    // Metrics labels come from a closed set (issue 17, defect 3: a method per request once made a series each): the
+    // request series stay within routes x methods x statuses however many inputs ran. Checked now and then: the
+    // text is long.
+    static std::size_t runs = 0;
+    if (++runs % 4096 == 0) {
+        const std::string text = api->metrics().text();
+        std::size_t series = 0;
+        for (std::size_t at = 0; (at = text.find("\nfeeder_http_requests_total{", at)) != std::string::npos; ++at)
+            ++series;
+        CHECK(series <= (Api::routes().size() + 1) * 10 * 20);
+    }
     return 0;
 }

@@ -7,13 +7,15 @@
 //
 // Input: "METHOD TARGET\n", header lines "Name: value\n" up to an empty line, then the body (api_input.hpp); a
 // missing part is empty. Seeds use the example farm's ids, so that the corpus replay on the real core
-// (tests/gateway/service/test_api_corpus.cpp) reaches past its lookups. Tokens the fake knows: viewer-token, operator-token, admin-token, integration-token.
+// (tests/gateway/service/test_api_corpus.cpp) reaches past its lookups. Tokens the fake knows: viewer-token,
+// operator-token, admin-token, integration-token.
 // Promises checked:
 //  - Api::handle never throws, and never answers 5xx: the fake is healthy and never fails, so any 5xx comes from
 //    the client's input (a 500 is an exception the handler did not map, as `{"target_g": 1e400}` once was);
 //  - every status is a real one (100..499 here), with a content type;
 //  - a JSON or problem+json answer parses as JSON; a problem has the answer's status, a title, and errors whose
 //    pointers are RFC 6901 pointers ("" or "/...") or named parameters;
+//  - no header name or value carries CR or LF (what the client sent never splits the answer's headers);
 //  - 401 says how to authenticate (WWW-Authenticate), 405 what is allowed (Allow);
 //  - the metrics' request series stay bounded (closed label sets), however many inputs ran.
 // A GET with "Upgrade: websocket" on /api/v1/stream goes to Api::admit_stream instead, as HttpSession::upgrade sends
@@ -81,6 +83,8 @@ void check_answer(const Response& res) {
     CHECK(!res.content_type.empty() || res.status == 204);
     if (res.status == 401) CHECK(!res.header("WWW-Authenticate").empty());
     if (res.status == 405) CHECK(!res.header("Allow").empty());
+    for (const auto& [name, value] : res.headers)  // no header splitting: the server copies these verbatim
+        CHECK(name.find_first_of("\r\n") == std::string::npos && value.find_first_of("\r\n") == std::string::npos);
     const bool json_answer = res.content_type.find("json") != std::string::npos;
     if (json_answer && !res.body.empty()) {
         const json j = json::parse(res.body, nullptr, false);

@@ -197,7 +197,7 @@ public:
         id.model = p::kModelId;
         id.fw_major = 0;
         id.fw_minor = 9;
-        id.protocol_version = 1;  // the schema before this one
+        id.protocol_version = 1;  // the first schema: older than this one (kSchemaVersion)
         id.schema_hash = p::kSchemaHash ^ 0x5A5A5A5Au;
         id.unit_id = static_cast<uint16_t>(address);
         id.serial = 0x01D5C4E3u;
@@ -275,6 +275,7 @@ TEST(Bridge, AUnitOnAnOlderSchemaIsIdentifiedAndItsDoseRefusedClearly) {
         ASSERT_TRUE(r.identity.count(1));
         EXPECT_FALSE(r.identity[1].compatible);
         EXPECT_EQ(r.identity[1].id.protocol_version, 1);
+        static_assert(feeder::proto::kSchemaVersion > 1, "the unit's schema must be an older one");
         EXPECT_EQ(r.health.units_incompatible, 1);
     });
     EXPECT_GT(unit.requests(), 0);

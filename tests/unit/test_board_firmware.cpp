@@ -115,8 +115,17 @@ TEST(PaperPipeline, RefusesATargetItsOffsetWouldSwallow) {
     app.boot();
     DoseCommand c;
     c.dose_id = 9;
+    c.controller = ControllerKind::kP;
     c.target_mg = static_cast<int32_t>(cfg.dose.reference_offset_g * 1000.0f);  // "delivered" 0 g before the fix
     EXPECT_EQ(app.start_dose(c), StartResult::kBadTarget);
+    // each controller has its own offset: Fuzzy-P's slower approach overshoots less, so the
+    // same target is one it can dose
+    ASSERT_LT(cfg.dose.reference_offset_fuzzy_g, cfg.dose.reference_offset_g - 1.0f);
+    c.controller = ControllerKind::kFuzzy;
+    EXPECT_EQ(app.start_dose(c), StartResult::kAccepted);
+    app.stop_all();
+    c.dose_id = 10;
+    c.controller = ControllerKind::kP;
     c.target_mg += 5000;
     EXPECT_EQ(app.start_dose(c), StartResult::kAccepted);
 }

@@ -208,7 +208,8 @@ StartResult DoseCycle::start(const DoseCommand& cmd, uint32_t now_s) {
     if (static_cast<int>(cmd.controller) > 2) return StartResult::kBadTarget;
     // The paper's rule stops the belt when the estimate reaches target - offset: a target at or
     // under the offset would stop it at once and end "delivered" with nothing on the tray.
-    if (cfg_.pipeline != Pipeline::kBest && target_g <= cfg_.reference_offset_g) return StartResult::kBadTarget;
+    if (cfg_.pipeline != Pipeline::kBest && target_g <= cfg_.reference_offset_for(cmd.controller))
+        return StartResult::kBadTarget;
     JournalEntry e;
     e.dose_id = cmd.dose_id;
     e.target_mg = cmd.target_mg;
@@ -412,7 +413,7 @@ ActuatorCommand DoseCycle::step(const SensorSample& s, const MassEstimate& e) {
             delivered_now_g_ = cur_.cycle_delivered_g + m;
             if (paper) {
                 // the paper's rule: reference lowered by a fixed offset against the filter's delay
-                const float ref = cycle_target_g_ - cfg_.reference_offset_g;
+                const float ref = cycle_target_g_ - cfg_.reference_offset_for(current_controller());
                 const float u = ctrl_.step(ref, m);
                 ctrl_error_g_ = ref - m;
                 ctrl_out_ = u;
@@ -456,6 +457,9 @@ ActuatorCommand DoseCycle::step(const SensorSample& s, const MassEstimate& e) {
             const float t = ticks_to_s(state_ticks_);
             bool ready;
             if (paper) {
+                ctrl_error_g_ = cycle_target_g_ - cfg_.reference_offset_for(current_controller()) - m;
+                ctrl_out_ = 0.0f;
+                ctrl_ran_ = true;
                 ready = t >= fir_wait_s;
             } else {
                 ready =

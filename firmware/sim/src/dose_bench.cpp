@@ -2,12 +2,14 @@
 #include "feeder/sim/dose_bench.hpp"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <random>
 #include <stdexcept>
 
 #include "feeder/sim/calibration_io.hpp"
@@ -174,6 +176,54 @@ void idle(SimDispenser& d, double s) {
 
 }  // namespace
 
+namespace {
+
+// Trial doses with controller `k` at full storage, each from a fresh unit with `cfg` (the
+// harness's units do not share a dose cycle); the reported masses into `reported_g`. With
+// `points`, the (error, duty) pairs of every tick the controller ran (on the paper pipeline also
+// the settling after the cut), and with `td` the after-flow the last one learned.
+void run_trials(const Scenario& s, const AppConfig& cfg, ControllerKind k, const std::vector<double>& targets,
+                uint64_t seed_base, uint32_t id_base, std::vector<double>& reported_g, commission::TrialData* td) {
+    const float hz = static_cast<float>(s.control_rate_hz);
+    for (size_t i = 0; i < targets.size(); ++i) {
+        const double target_g = targets[i];
+        AppConfig tcfg = cfg;
+        tcfg.dose.max_duration_s = 1200.0f;
+        PlantOptions po;
+        po.seed = seed_base + i;
+        SimDispenser d(s, po, tcfg);
+        idle(d, 10);
+        DoseCommand cmd;
+        cmd.dose_id = id_base + static_cast<uint32_t>(i);
+        cmd.target_mg = static_cast<int32_t>(target_g * 1000);
+        cmd.controller = k;
+        cmd.auto_release = false;
+        const uint32_t before = d.app().dose().finished_doses();
+        d.app().start_dose(cmd);
+        for (int t = 0; t < static_cast<int>(900 * hz) && d.app().dose().finished_doses() == before; ++t) {
+            d.tick();
+            // the best pipeline trains on its fill ticks; the paper pipeline on every tick its
+            // controller ran (DoseCycle records the settle after the cut for it)
+            const bool take =
+                cfg.pipeline == Pipeline::kBest ? d.app().dose().filling() : d.app().dose().controller_ran();
+            if (td != nullptr && take)
+                td->fill_points.push_back({d.app().dose().controller_error_g(), d.app().dose().controller_output()});
+        }
+        const JournalEntry* e = d.app().dose().last_result();
+        reported_g.push_back(e ? e->delivered_mg * 1e-3 : 0.0);
+        if (td != nullptr) {
+            td->target_g.push_back(target_g);
+            // learned, kept in flash: the last trial's learning is what is kept
+            td->after_s = d.app().dose().after_s();
+            td->after_n = d.app().dose().after_n();
+            td->after_var_s2 = d.app().dose().after_var_s2();
+            td->learned = true;
+        }
+    }
+}
+
+}  // namespace
+
 AppConfig commission_by_harness(const Scenario& s, Pipeline p, const CommissionOptions& o, json* report) {
     const CalibrationResult cal = calibrate(s, o.seed, o.paper_solver);
     const Identification id = identify(s, o.seed + 17, cal.config);
@@ -184,45 +234,36 @@ AppConfig commission_by_harness(const Scenario& s, Pipeline p, const CommissionO
     // trial doses with the P controller at full storage: the paper's offset, the best
     // pipeline's after-flow, and the data the fuzzy sets are clustered from
     commission::TrialData td;
-    const std::vector<double> targets =
+    const std::vector<double> design =
         o.trial_targets_g.empty() ? commission::design_trial_targets_g(s.feeder.tray_capacity_g) : o.trial_targets_g;
-    for (int i = 0; i < o.trial_doses; ++i) {
-        const double target_g = targets[static_cast<size_t>(i) % targets.size()];
-        AppConfig tcfg = cfg;
-        tcfg.dose.max_duration_s = 1200.0f;
-        PlantOptions po;
-        po.seed = o.seed * 7919 + 101 + i;
-        SimDispenser d(s, po, tcfg);
-        idle(d, 10);
-        DoseCommand cmd;
-        cmd.dose_id = 900000 + i;
-        cmd.target_mg = static_cast<int32_t>(target_g * 1000);
-        cmd.controller = ControllerKind::kP;
-        cmd.auto_release = false;
-        const uint32_t before = d.app().dose().finished_doses();
-        d.app().start_dose(cmd);
-        for (int k = 0; k < static_cast<int>(900 * hz) && d.app().dose().finished_doses() == before; ++k) {
-            d.tick();
-            if (d.app().dose().filling())
-                td.fill_points.push_back({d.app().dose().controller_error_g(), d.app().dose().controller_output()});
-        }
-        const JournalEntry* e = d.app().dose().last_result();
-        td.target_g.push_back(target_g);
-        td.reported_g.push_back(e ? e->delivered_mg * 1e-3 : 0.0);
-        // learned, kept in flash: each trial starts from the configuration, as the harness's
-        // units do not share a dose cycle; the last trial's learning is what is kept
-        td.after_s = d.app().dose().after_s();
-        td.after_n = d.app().dose().after_n();
-        td.after_var_s2 = d.app().dose().after_var_s2();
-        td.learned = true;
-        if (p == Pipeline::kBest) {
+    std::vector<double> targets;
+    for (int i = 0; i < o.trial_doses; ++i) targets.push_back(design[static_cast<size_t>(i) % design.size()]);
+    if (p == Pipeline::kBest) {
+        // the best pipeline's after-flow is learned dose by dose, carried from trial to trial
+        for (size_t i = 0; i < targets.size(); ++i) {
+            std::vector<double> rep1;
+            run_trials(s, cfg, ControllerKind::kP, {targets[i]}, o.seed * 7919 + 101 + i,
+                       900000 + static_cast<uint32_t>(i), rep1, &td);
+            td.reported_g.push_back(rep1.front());
             cfg.dose.after_s = td.after_s;
             cfg.dose.after_n = td.after_n;
             cfg.dose.after_var_s2 = td.after_var_s2;
         }
+    } else {
+        run_trials(s, cfg, ControllerKind::kP, targets, o.seed * 7919 + 101, 900000, td.reported_g, &td);
     }
     json rep;
-    commission::apply_trials(cfg, td, o.seed, &rep);
+    commission::apply_trials(cfg, td, o.seed, &rep, o.offset_rule);
+    if (commission::controller_trials_needed(cfg, o.offset_rule)) {
+        // the paper's fixed offset for Fuzzy-P and the STR: each from its own trial doses, run
+        // with offset 0 on the trained configuration (the same design sizes, other plant seeds)
+        for (const ControllerKind k : {ControllerKind::kFuzzy, ControllerKind::kStr}) {
+            std::vector<double> reported;
+            run_trials(s, cfg, k, targets, o.seed * 7919 + 101 + 1000 * static_cast<uint64_t>(k), 900000, reported,
+                       nullptr);
+            commission::apply_controller_trials(cfg, k, targets, reported, &rep);
+        }
+    }
     if (report != nullptr) {
         (*report)["identification"] = id.to_json();
         (*report)["calibration"] = {{"paper_cost_g2", cal.paper_fit.cost}, {"best_cost_g2", cal.best_fit.cost}};
@@ -255,6 +296,39 @@ Stats stats(const std::vector<double>& e) {
 }
 json stats_json(const Stats& s) { return {{"mae_g", s.mae}, {"std_g", s.std}, {"max_abs_g", s.max_abs}}; }
 
+// The bootstrap's own seed, fixed: the interval is a property of the runs, and the same runs
+// give the same interval whatever seed drew them (so two seeds' intervals differ by their data).
+constexpr uint64_t kBootstrapSeed = 20240915;
+constexpr int kBootstrapResamples = 2000;
+
+// The 95 % percentile-bootstrap interval of MAE(second) - MAE(first): runs (a first dose and
+// the second on the same unit, e1[i] and e2[i]) resampled with replacement within their stratum
+// (the target), as the paper's design fixes the count per target. Raw engine bits, not a
+// std distribution, so the figures are the same with any standard library.
+std::array<double, 2> bootstrap_mae_diff_ci95(const std::vector<double>& e1, const std::vector<double>& e2,
+                                              const std::vector<int>& stratum) {
+    if (e1.empty() || e1.size() != e2.size() || e1.size() != stratum.size()) return {0.0, 0.0};
+    std::map<int, std::vector<size_t>> by;
+    for (size_t i = 0; i < stratum.size(); ++i) by[stratum[i]].push_back(i);
+    std::mt19937_64 rng(kBootstrapSeed);
+    const int kResamples = kBootstrapResamples;
+    std::vector<double> d;
+    d.reserve(kResamples);
+    for (int b = 0; b < kResamples; ++b) {
+        double s1 = 0, s2 = 0;
+        for (const auto& [k, idx] : by) {
+            for (size_t j = 0; j < idx.size(); ++j) {
+                const size_t pick = idx[static_cast<size_t>(rng() % idx.size())];
+                s1 += std::fabs(e1[pick]);
+                s2 += std::fabs(e2[pick]);
+            }
+        }
+        d.push_back((s2 - s1) / static_cast<double>(e1.size()));
+    }
+    std::sort(d.begin(), d.end());
+    return {d[static_cast<size_t>(0.025 * (kResamples - 1))], d[static_cast<size_t>(0.975 * (kResamples - 1))]};
+}
+
 }  // namespace
 
 json bench_table4(const Scenario& s, const Table4Options& o) {
@@ -271,22 +345,37 @@ json bench_table4(const Scenario& s, const Table4Options& o) {
         std::vector<DoseTraceRow> first, second;
     };
     std::map<std::string, Fig> figs;
-    for (int pi = 0; pi < 2; ++pi) {
-        const Pipeline p = pi == 0 ? Pipeline::kPaper : Pipeline::kBest;
-        if ((p == Pipeline::kPaper && !o.paper) || (p == Pipeline::kBest && !o.best)) continue;
-        const std::string pname = pi == 0 ? "paper" : "best";
+    // the paper pipeline, its sensitivity rows (the same method with one ambiguous detail of the
+    // paper read the other way) and the best pipeline
+    struct Row {
+        const char* name;
+        Pipeline p;
+        commission::OffsetRule offset;
+        bool on;
+    };
+    const Row rows[] = {
+        {"paper", Pipeline::kPaper, commission::OffsetRule::kPerController, o.paper},
+        {"paper-shared-offset", Pipeline::kPaper, commission::OffsetRule::kShared, o.paper && o.paper_shared_offset},
+        {"best", Pipeline::kBest, commission::OffsetRule::kPerController, o.best}};
+    for (const Row& row : rows) {
+        if (!row.on) continue;
+        const Pipeline p = row.p;
+        const std::string pname = row.name;
         CommissionOptions co;
         co.seed = o.seed;
         co.paper_solver = o.paper_solver;
+        co.offset_rule = row.offset;
         json rep;
         const AppConfig cfg = commission_by_harness(s, p, co, &rep);
         commissioning[pname] = rep;
         json ctrls = json::object();
         for (int k = 0; k < 3; ++k) {
             std::vector<double> e1, e2;
+            std::vector<int> stratum;  // per run: its target's index (the bootstrap resamples within it)
             double ratio_sum = 0;
             int n_ratio = 0, over = 0;
-            for (double target : targets) {
+            for (size_t ti = 0; ti < targets.size(); ++ti) {
+                const double target = targets[ti];
                 for (int r = 0; r < o.runs; ++r) {
                     PlantOptions po;
                     // the same seeds for both pipelines
@@ -305,6 +394,7 @@ json bench_table4(const Scenario& s, const Table4Options& o) {
                         DoseOutcome res = run_dose(d, cmd, 900, fig);
                         const double ratio = res.duration_s / (target / s.feeder.max_flow_g_s);
                         (stage == 0 ? e1 : e2).push_back(res.error_g);
+                        if (stage == 0) stratum.push_back(static_cast<int>(ti));
                         ratio_sum += ratio;
                         ++n_ratio;
                         if (res.error_g > 1.0) ++over;
@@ -329,15 +419,22 @@ json bench_table4(const Scenario& s, const Table4Options& o) {
                 }
             }
             const Stats f = stats(e1), sc = stats(e2);
+            const auto ci = bootstrap_mae_diff_ci95(e1, e2, stratum);
             ctrls[controller_name(k)] = {
                 {"first", stats_json(f)},
                 {"second", stats_json(sc)},
                 {"robustness_pct", f.mae > 0 ? 100.0 * std::fabs(sc.mae - f.mae) / f.mae : 0.0},
+                {"robustness_diff_g", sc.mae - f.mae},
+                {"robustness_diff_ci95_g", {ci[0], ci[1]}},
+                {"reference_offset_g", p == Pipeline::kPaper
+                                           ? json(cfg.dose.reference_offset_for(static_cast<ControllerKind>(k)))
+                                           : json(nullptr)},
                 {"critical_mae_g", std::max(f.mae, sc.mae)},
                 {"critical_std_g", std::max(f.std, sc.std)},
                 {"overshoots_over_1g", over},
                 {"mean_time_ratio", n_ratio ? ratio_sum / n_ratio : 0.0}};
         }
+        if (rep.contains("fuzzy_surface")) ctrls["fuzzy"]["surface"] = rep["fuzzy_surface"];
         pipes[pname] = {{"controllers", ctrls}};
     }
     out["pipelines"] = pipes;
@@ -350,24 +447,36 @@ json bench_table4(const Scenario& s, const Table4Options& o) {
         {"second_dose_hopper", "what the first dose left, topped up to 1.1 x target when less"},
         {"error", "true tray mass 2 s after done minus the tray mass at the dose's start, minus the target"},
         {"robustness", "|MAE(second) - MAE(first)| / MAE(first), %"},
+        {"robustness_diff", "MAE(second) - MAE(first), g, signed; its 95 % interval: percentile bootstrap, " +
+                                std::to_string(kBootstrapResamples) +
+                                " resamples of the runs (a run's first and second dose together, resampled within each "
+                                "target), bootstrap seed fixed (" +
+                                std::to_string(kBootstrapSeed) + ")"},
+        {"reference_offset",
+         "paper pipelines: the controller's fixed reference offset; paper: from its own "
+         "zero-offset trial doses; paper-shared-offset: the P trials' for all three"},
         {"critical", "the larger of first and second"}};
 
     if (!o.markdown.empty()) {
         std::ofstream md(o.markdown);
         md << "# Table 4 on " << s.name << " (" << o.runs << " runs per target, seed " << o.seed << ")\n\n";
         md << "| pipeline | controller | first MAE [g] | first SD [g] | second MAE [g] | second SD [g] | robustness "
-              "[%] | critical MAE [g] | critical SD [g] | overshoots > 1 g | time ratio |\n";
-        md << "|---|---|---|---|---|---|---|---|---|---|---|\n";
+              "[%] | MAE2 - MAE1 [g] (95 % CI) | critical MAE [g] | critical SD [g] | overshoots > 1 g | time ratio "
+              "|\n";
+        md << "|---|---|---|---|---|---|---|---|---|---|---|---|\n";
         for (auto& [pn, pv] : pipes.items())
             for (auto& [cn, c] : pv["controllers"].items()) {
                 char line[512];
-                std::snprintf(line, sizeof line,
-                              "| %s | %s | %.2f | %.2f | %.2f | %.2f | %.1f | %.2f | %.2f | %d | %.2f |\n", pn.c_str(),
-                              cn.c_str(), c["first"]["mae_g"].get<double>(), c["first"]["std_g"].get<double>(),
-                              c["second"]["mae_g"].get<double>(), c["second"]["std_g"].get<double>(),
-                              c["robustness_pct"].get<double>(), c["critical_mae_g"].get<double>(),
-                              c["critical_std_g"].get<double>(), c["overshoots_over_1g"].get<int>(),
-                              c["mean_time_ratio"].get<double>());
+                std::snprintf(
+                    line, sizeof line,
+                    "| %s | %s | %.2f | %.2f | %.2f | %.2f | %.1f | %+.2f [%+.2f, %+.2f] | %.2f | %.2f | %d | "
+                    "%.2f |\n",
+                    pn.c_str(), cn.c_str(), c["first"]["mae_g"].get<double>(), c["first"]["std_g"].get<double>(),
+                    c["second"]["mae_g"].get<double>(), c["second"]["std_g"].get<double>(),
+                    c["robustness_pct"].get<double>(), c["robustness_diff_g"].get<double>(),
+                    c["robustness_diff_ci95_g"][0].get<double>(), c["robustness_diff_ci95_g"][1].get<double>(),
+                    c["critical_mae_g"].get<double>(), c["critical_std_g"].get<double>(),
+                    c["overshoots_over_1g"].get<int>(), c["mean_time_ratio"].get<double>());
                 md << line;
             }
         md << "\nThe paper (Table 4, its rig): critical MAE 0.70 g (Fuzzy-P), 1.03 g (P), 1.53 g (STR); robustness 2.9 "

@@ -366,7 +366,7 @@ AppConfig initial_config(const EstimatorConfig& cal, const Identification& id, P
     return cfg;
 }
 
-void apply_trials(AppConfig& cfg, const TrialData& t, uint64_t fcm_seed, json* report) {
+void apply_trials(AppConfig& cfg, const TrialData& t, uint64_t fcm_seed, json* report, OffsetRule rule) {
     DoseConfig& dc = cfg.dose;
     const Pipeline p = cfg.pipeline;
     double offset_sum = 0;
@@ -375,8 +375,12 @@ void apply_trials(AppConfig& cfg, const TrialData& t, uint64_t fcm_seed, json* r
         offset_sum += t.reported_g[i] - t.target_g[i];
         trials.push_back({{"target_g", t.target_g[i]}, {"reported_g", t.reported_g[i]}});
     }
-    if (p == Pipeline::kPaper && !t.target_g.empty())
+    if (p == Pipeline::kPaper && !t.target_g.empty()) {
         dc.reference_offset_g = static_cast<float>(offset_sum / static_cast<double>(t.target_g.size()));
+        const bool shared = rule == OffsetRule::kShared;
+        dc.reference_offset_fuzzy_g = shared ? dc.reference_offset_g : 0.0f;
+        dc.reference_offset_str_g = shared ? dc.reference_offset_g : 0.0f;
+    }
     if (p == Pipeline::kBest && t.learned) {  // learned on the unit, kept in its configuration
         dc.after_s = t.after_s;
         dc.after_n = t.after_n;
@@ -404,10 +408,74 @@ void apply_trials(AppConfig& cfg, const TrialData& t, uint64_t fcm_seed, json* r
     if (report != nullptr) {
         (*report)["trial_doses"] = trials;
         (*report)["reference_offset_g"] = dc.reference_offset_g;
+        (*report)["offset_rule"] = rule == OffsetRule::kShared ? "shared" : "per_controller";
         (*report)["after_s"] = dc.after_s;
         (*report)["fuzzy"] = dc.controllers[1].fuzzy;
         (*report)["fuzzy_training_points"] = pts.size();
+        const std::string clustering =
+            std::string("fcm: ") + std::to_string(fo.fcm.clusters) + " centres on joint (error, duty), " +
+            (fo.normalize ? "min-max scaled, " : "") + "m = " + std::to_string(fo.fcm.m).substr(0, 3) +
+            (p == Pipeline::kBest ? "; the P doses' approach (error up to 3 / kp)"
+                                  : "; the P doses' whole time response (fill, cut, settle)");
+        (*report)["fuzzy_surface"] =
+            fuzzy_surface(dc.controllers[1].fuzzy, dc.controllers[1].kp_duty_per_g, clustering);
     }
+}
+
+bool controller_trials_needed(const AppConfig& cfg, OffsetRule rule) {
+    return cfg.pipeline == Pipeline::kPaper && rule == OffsetRule::kPerController;
+}
+
+void apply_controller_trials(AppConfig& cfg, ControllerKind k, const std::vector<double>& target_g,
+                             const std::vector<double>& reported_g, json* report) {
+    if (target_g.empty() || target_g.size() != reported_g.size())
+        throw std::invalid_argument("apply_controller_trials: one reported mass per target");
+    double sum = 0;
+    json trials = json::array();
+    for (size_t i = 0; i < target_g.size(); ++i) {
+        sum += reported_g[i] - target_g[i];
+        trials.push_back({{"target_g", target_g[i]}, {"reported_g", reported_g[i]}});
+    }
+    // The paper's offset counteracts "the delay-induced overshoot": a controller whose trials end
+    // short on average has none to counteract, and raising its reference is a correction the paper
+    // does not make; its offset is 0 (the measured mean is reported).
+    const double mean_over_g = sum / static_cast<double>(target_g.size());
+    const float off = static_cast<float>(std::max(0.0, mean_over_g));
+    DoseConfig& dc = cfg.dose;
+    (k == ControllerKind::kFuzzy ? dc.reference_offset_fuzzy_g
+     : k == ControllerKind::kStr ? dc.reference_offset_str_g
+                                 : dc.reference_offset_g) = off;
+    if (report != nullptr) {
+        const char* name = k == ControllerKind::kFuzzy ? "fuzzy" : k == ControllerKind::kStr ? "str" : "p";
+        (*report)["controller_trials"][name] = {
+            {"trial_doses", trials}, {"mean_overshoot_g", mean_over_g}, {"reference_offset_g", off}};
+    }
+}
+
+json fuzzy_surface(const FuzzySystem& fs, float kp_duty_per_g, const std::string& clustering) {
+    json out;
+    out["clustering"] = clustering;
+    out["duty_at_zero_error"] = fuzzy_infer(fs, 0.0f);
+    out["e_min_g"] = fs.e_min_g;
+    out["e_max_g"] = fs.e_max_g;
+    // a fine scan of the training range (the input is clipped to it; beyond it the surface is flat)
+    const int n = 2000;
+    const double lo = fs.e_min_g, hi = fs.e_max_g;
+    json at95 = nullptr;
+    double sx = 0, sy = 0, sxx = 0, sxy = 0;
+    int m = 0;
+    for (int i = 0; i <= n; ++i) {
+        const double e = lo + (hi - lo) * i / n;
+        const double u = fuzzy_infer(fs, static_cast<float>(e));
+        if (at95.is_null() && u >= 0.95) at95 = e;
+        if (u >= 0.1 && u <= 0.9) sx += e, sy += u, sxx += e * e, sxy += e * u, ++m;
+    }
+    out["error_at_duty_0_95_g"] = at95;
+    const double det = m * sxx - sx * sx;
+    out["mid_slope_over_kp"] =
+        (m >= 3 && det > 0 && kp_duty_per_g > 0) ? json((m * sxy - sx * sy) / det / kp_duty_per_g) : json(nullptr);
+    out["kp_duty_per_g"] = kp_duty_per_g;
+    return out;
 }
 
 std::vector<double> design_trial_targets_g(double tray_capacity_g) {

@@ -408,6 +408,30 @@ TrialData Commissioner::trials(const AppConfig& cfg) {
     return td;
 }
 
+void Commissioner::controller_trials(AppConfig& cfg, json& report) {
+    rec_.step = "controller_trials";
+    const std::vector<double> targets = plan_.effective_trial_targets_g();
+    for (const ControllerKind k : {ControllerKind::kFuzzy, ControllerKind::kStr}) {
+        const char* name = k == ControllerKind::kFuzzy ? "Fuzzy-P" : "the STR";
+        std::vector<double> reported;
+        for (size_t i = 0; i < targets.size(); ++i) {
+            const double target = targets[i];
+            ensure_hopper(target, [&] { check_cancel(); });
+            op_.progress("controller_trials", static_cast<double>(i) / static_cast<double>(targets.size()),
+                         std::string("offset trial dose ") + std::to_string(i + 1) + " of " +
+                             std::to_string(targets.size()) + ": " + std::to_string(static_cast<int>(target)) +
+                             " g with " + name);
+            const DoseOutcomeOnLink r = link_.dose(target, k, 1200.0, [&] { check_cancel(); });
+            if (!r.delivered)
+                throw std::runtime_error(std::string("offset trial dose ") + std::to_string(i + 1) + " with " + name +
+                                         " ended " + r.outcome + ": " + r.reason);
+            reported.push_back(r.reported_g);
+            fed_g_ += r.reported_g;
+        }
+        apply_controller_trials(cfg, k, targets, reported, &report);
+    }
+}
+
 json Commissioner::verify() {
     rec_.step = "verification";
     json out = json::array();
@@ -468,6 +492,13 @@ AppConfig Commissioner::run() {
         lap("trial_doses");
         json rep;
         apply_trials(cfg, td, plan_.seed, &rep);
+        if (controller_trials_needed(cfg, OffsetRule::kPerController)) {
+            // the trained sets on the unit, every offset 0, before Fuzzy-P's and the STR's own trials
+            commit(cfg, "trained", ControllerKind::kP);
+            lap("commits");
+            controller_trials(cfg, rep);
+            lap("controller_trials");
+        }
         rec_.trials_json = rep;
         commit(cfg, "final", ControllerKind::kFuzzy);
         lap("commits");

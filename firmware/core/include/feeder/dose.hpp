@@ -68,8 +68,18 @@ struct DoseConfig {
     float tick_hz = 10.0f;
     Pipeline pipeline = Pipeline::kBest;
     ControllerConfig controllers[3]{};  // indexed by ControllerKind
-    // paper pipeline: one fixed reference offset, set from trial doses at full storage
-    float reference_offset_g = 0.0f;
+    // paper pipeline: the paper's fixed reference offset against the filter's delay, one per
+    // controller (a slower approach overshoots less), each the mean overshoot of that
+    // controller's own zero-offset trial doses at full storage. The paper does not say whether
+    // its controllers shared one; a shared one is the configuration with all three equal.
+    float reference_offset_g = 0.0f;  // P
+    float reference_offset_fuzzy_g = 0.0f;
+    float reference_offset_str_g = 0.0f;
+    float reference_offset_for(ControllerKind k) const {
+        return k == ControllerKind::kFuzzy ? reference_offset_fuzzy_g
+               : k == ControllerKind::kStr ? reference_offset_str_g
+                                           : reference_offset_g;
+    }
     // best pipeline: predicted stop and dribble
     float deadzone_duty = 0.0f;  // identified; the drive is compensated for it
     float after_s = 0.45f;       // mass still to come after cut-off = flow * after_s
@@ -195,7 +205,9 @@ public:
     const Journal& journal() const { return journal_; }
     const JournalEntry* last_result() const { return journal_.recent(0); }
     uint32_t finished_doses() const { return finished_; }
-    // what the controller saw and said on the last fill tick (for training and traces)
+    // what the controller saw and said on the last fill tick (for training and traces); on the
+    // paper pipeline also while it settles after the cut (the error the law would see, duty 0):
+    // Fuzzy-P is trained on the P controller's whole time response, not its filling alone
     float controller_error_g() const { return ctrl_error_g_; }
     float controller_output() const { return ctrl_out_; }
     bool controller_ran() const { return ctrl_ran_; }  // in the last step(): the two above are this tick's

@@ -55,6 +55,9 @@ struct CommissionOptions {
     // empty: from the unit's design (commission::design_trial_targets_g of the tray's capacity), as
     // the gateway's commissioning does; never the sizes a benchmark scores
     std::vector<double> trial_targets_g;
+    // the paper pipeline's reference offset: each controller's own (the paper pipeline) or the
+    // P trials' for all three (the `paper-shared-offset` sensitivity row)
+    commission::OffsetRule offset_rule = commission::OffsetRule::kPerController;
 };
 // Everything a dispenser is given before it doses on its own: calibration, identification,
 // P gain (damping 1), the paper's reference offset or the best pipeline's learned after-flow,
@@ -65,6 +68,7 @@ struct Table4Options {
     uint64_t seed = 1;
     int runs = 4;
     bool paper = true, best = true;
+    bool paper_shared_offset = true;  // with paper: the row `paper-shared-offset` too
     FitMethod paper_solver = FitMethod::kLm;
     std::vector<double> targets_g{100, 250, 500};  // the paper's Table 4 sizes; any others can be scored
     std::string markdown;                          // optional Table 4 in Markdown

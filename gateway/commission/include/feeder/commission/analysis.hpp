@@ -6,6 +6,7 @@
 // what was recorded, never by how it was fitted.
 #pragma once
 #include <cstdint>
+#include <string>
 #include <vector>
 
 #include <nlohmann/json.hpp>
@@ -106,7 +107,9 @@ AppConfig initial_config(const EstimatorConfig& cal, const Identification& id, P
                          float tray_capacity_g);
 
 // What the trial doses (P controller, full storage) leave: the reported masses, the learned
-// after-flow, the (error, duty) pairs the unit recorded while filling.
+// after-flow, the (error, duty) pairs the unit recorded while its controller ran: while filling,
+// and on the paper pipeline also while settling after the cut (duty 0), the P controller's whole
+// time response the paper trains Fuzzy-P on.
 struct TrialData {
     std::vector<double> target_g, reported_g;
     float after_s = 0, after_var_s2 = 0;
@@ -114,9 +117,27 @@ struct TrialData {
     bool learned = false;  // after_* were learned on the unit
     std::vector<calib::Point2> fill_points;
 };
-// The paper's reference offset or the best pipeline's after-flow, and the fuzzy sets trained on
-// the trial doses. `report` (optional) gets the figures.
-void apply_trials(AppConfig& cfg, const TrialData& t, uint64_t fcm_seed, nlohmann::json* report);
+// The paper's "fixed offset" on the reference: measured per controller from each one's own
+// zero-offset trial doses (the paper pipeline), or the P trials' offset for all three (the
+// reading this project used before; the `paper-shared-offset` row of the benchmark).
+enum class OffsetRule : uint8_t { kPerController, kShared };
+// The paper's reference offset (P's; with kShared every controller's) or the best pipeline's
+// after-flow, and the fuzzy sets trained on the trial doses. With kPerController, Fuzzy-P's and
+// the STR's offsets are left 0: their own trial doses (controller_trials_needed) run next, and
+// apply_controller_trials sets them. `report` (optional) gets the figures.
+void apply_trials(AppConfig& cfg, const TrialData& t, uint64_t fcm_seed, nlohmann::json* report,
+                  OffsetRule rule = OffsetRule::kPerController);
+// Whether Fuzzy-P and the STR need trial doses of their own after apply_trials.
+bool controller_trials_needed(const AppConfig& cfg, OffsetRule rule);
+// A controller's fixed offset from its own trial doses run with offset 0: the mean of what the
+// unit reported over the target (what its approach and the filter's delay overshoot by), 0 when they end short.
+// `report` (optional) gets the trials and the offset under "controller_trials".<controller>.
+void apply_controller_trials(AppConfig& cfg, ControllerKind k, const std::vector<double>& target_g,
+                             const std::vector<double>& reported_g, nlohmann::json* report);
+// The trained Fuzzy-P surface in figures (the paper's Fig. 11c is linear through the middle and
+// saturates at 0 and 1): duty at zero error, the error where the duty first reaches 0.95 (null:
+// never), and the slope over the surface's middle (duty 0.1 to 0.9, least squares) over kp.
+nlohmann::json fuzzy_surface(const FuzzySystem& fs, float kp_duty_per_g, const std::string& clustering);
 
 // The trial doses a unit is commissioned with, from its design alone: fractions of its tray's
 // capacity over the range a meal asks of it (a tenth of the tray, where the after-flow weighs

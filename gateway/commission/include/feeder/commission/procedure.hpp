@@ -27,7 +27,7 @@ struct RecordedSample {
     SensorSample sensors{};
     float duty = 0.0f;     // the drive the tick commanded (dead zone compensated in the best pipeline)
     float error_g = 0.0f;  // the dose controller's error (target minus mass) at that tick
-    bool filling = false;  // a dose was filling (the controller's law was in charge)
+    bool filling = false;  // the controller's law ran (filling; on the paper pipeline also the settle after the cut)
 };
 
 // The step test the unit runs itself while recording (times in s, duties 0..1).
@@ -173,6 +173,8 @@ private:
     CalibrationFit calibrate();
     Identification identify(const EstimatorConfig& cal);
     TrialData trials(const AppConfig& cfg);
+    // the paper pipeline: Fuzzy-P's and the STR's own trial doses (offset 0), their offsets into cfg
+    void controller_trials(AppConfig& cfg, nlohmann::json& report);
     nlohmann::json verify();
     void commit(const AppConfig& cfg, const char* what, ControllerKind default_controller);
     void fill_hopper(const std::string& why, const std::function<void()>& meanwhile);

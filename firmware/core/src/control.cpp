@@ -283,6 +283,17 @@ void DoseController::start() {
     y0_g_ = 0.0f;
     k_ = 0.0f;
     tuned_ = false;
+    law_running_ = false;
+    k_valid_ = false;
+    if (cfg_.kind == ControllerKind::kStr) {
+        // the prior's K: what the law holds until the estimates give a valid one of their own
+        const float* t = cfg_.str.theta0;
+        const float k0 = str_gain(t[0], t[1], t[2], t[3]);
+        if (fabsf(1.0f + t[0] + t[1]) <= cfg_.str.constraint_tol && finite(k0) && k0 > 0.0f && k0 <= cfg_.str.kmax) {
+            k_ = k0;
+            k_valid_ = true;
+        }
+    }
     estimate_valid_ = false;
     last_error_g_ = 0.0f;
     last_duty_ = cfg_.duty_min;
@@ -298,9 +309,12 @@ float DoseController::str_law(float error_g) {
     if (estimate_valid_) {
         k_ = k;
         tuned_ = true;
+        k_valid_ = true;
     }
-    // Once tuned, a tick of bad estimates keeps the last good gain instead of falling back.
-    if (tuned_) return k_ * error_g;
+    // After the constant effort, a tick of bad estimates keeps the last valid gain instead of
+    // falling back.
+    law_running_ = k_valid_ && ticks_ >= static_cast<uint32_t>(s.min_ticks);
+    if (law_running_) return k_ * error_g;
     if (!(error_g > 0.0f)) return cfg_.duty_min;
     if (s.dither_duty > 0.0f) {
         // 7-bit maximal-length LFSR (x^7 + x^6 + 1): deterministic, period 127 ticks.
@@ -339,7 +353,7 @@ float DoseController::gain() const {
     switch (cfg_.kind) {
         case ControllerKind::kP: return cfg_.kp_duty_per_g;
         case ControllerKind::kFuzzy: return (last_error_g_ != 0.0f) ? last_duty_ / last_error_g_ : 0.0f;
-        case ControllerKind::kStr: return tuned_ ? k_ : 0.0f;
+        case ControllerKind::kStr: return k_valid_ ? k_ : 0.0f;
     }
     return 0.0f;
 }

@@ -121,9 +121,27 @@ DoseOutcome run_dose(SimDispenser& d, const DoseCommand& cmd, double max_s, bool
     if (d.app().start_dose(cmd) != StartResult::kAccepted) return out;
     int ticks = 0;
     const int max_ticks = static_cast<int>(max_s * rate);
+    const bool str = cmd.controller == ControllerKind::kStr;
+    const uint32_t at_6_6 = static_cast<uint32_t>(std::lround(6.6 * rate)),
+                   at_8 = static_cast<uint32_t>(std::lround(8 * rate));
     while (ticks < max_ticks) {
         d.tick();
         ++ticks;
+        if (str && d.app().dose().filling()) {
+            const DoseController& c = d.app().dose().controller();
+            StrSnapshot snap;
+            snap.taken = true;
+            snap.t_s = c.ticks() / rate;
+            snap.a1 = c.a1();
+            snap.a2 = c.a2();
+            snap.b1 = c.b1();
+            snap.b2 = c.b2();
+            snap.k = str_gain(c.a1(), c.a2(), c.b1(), c.b2());
+            snap.k_law = c.gain();
+            if (c.ticks() == at_6_6) out.str_at_6_6s = snap;
+            if (c.ticks() == at_8) out.str_at_8s = snap;
+            out.str_at_end = snap;
+        }
         if (trace)
             out.trace.push_back({ticks / rate, d.plant().truth().tray_g - tray0,
                                  d.app().estimate().mass_g - d.app().dose().journal().recent(0)->tare_g,
@@ -230,6 +248,7 @@ AppConfig commission_by_harness(const Scenario& s, Pipeline p, const CommissionO
     const float hz = static_cast<float>(s.control_rate_hz);
     // the tray's capacity is a property of the design
     AppConfig cfg = commission::initial_config(cal.config, id, p, hz, static_cast<float>(s.feeder.tray_capacity_g));
+    if (!o.str_prior) commission::set_str_zero_prior(cfg);
 
     // trial doses with the P controller at full storage: the paper's offset, the best
     // pipeline's after-flow, and the data the fuzzy sets are clustered from
@@ -329,6 +348,79 @@ std::array<double, 2> bootstrap_mae_diff_ci95(const std::vector<double>& e1, con
     return {d[static_cast<size_t>(0.025 * (kResamples - 1))], d[static_cast<size_t>(0.975 * (kResamples - 1))]};
 }
 
+json finite_or_null(double v) { return std::isfinite(v) ? json(v) : json(nullptr); }
+
+json snapshot_json(const StrSnapshot& x) {
+    if (!x.taken) return nullptr;  // the dose ended before
+    return {{"t_s", x.t_s},    {"a1", x.a1}, {"a2", x.a2}, {"b1", x.b1}, {"b2", x.b2}, {"k", finite_or_null(x.k)},
+            {"k_law", x.k_law}};
+}
+
+double median(std::vector<double> v) {
+    if (v.empty()) return NAN;
+    std::sort(v.begin(), v.end());
+    const size_t n = v.size();
+    return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+
+// The STR's logged estimates summarised over its doses (medians; each dose's own under
+// doses[].str_parameters) and the checks the paper's text implies, as counts of doses.
+json str_parameters_json(const std::vector<std::array<StrSnapshot, 3>>& log, const StrParams& st) {
+    json out;
+    const double k_model = str_gain(st.theta0[0], st.theta0[1], st.theta0[2], st.theta0[3]);
+    const bool prior = std::isfinite(k_model) && k_model > 0;
+    out["summary"] = "median over the STR's doses (both storages, every target and run); per dose in doses[]";
+    out["prior"] = {
+        {"theta0_a1_a2_b1_b2", {st.theta0[0], st.theta0[1], st.theta0[2], st.theta0[3]}},
+        {"k_model", prior ? json(k_model) : json(nullptr)},
+        {"p0", st.p0},
+        {"lambda", st.lambda},
+        {"constant_effort_ticks", st.min_ticks},
+        {"init_duty", st.init_duty},
+        {"source", prior ? "theta0: ZOH of the identified K/(s(Ts+1)) (commissioning); p0, lambda: assumptions"
+                         : "no prior (theta0 = 0)"}};
+    const char* names[3] = {"at_6_6s", "at_8s", "at_end"};
+    for (int w = 0; w < 3; ++w) {
+        std::vector<double> a1, a2, b1, b2, k, kl;
+        for (const auto& d : log) {
+            const StrSnapshot& x = d[static_cast<size_t>(w)];
+            if (!x.taken) continue;
+            a1.push_back(x.a1), a2.push_back(x.a2), b1.push_back(x.b1), b2.push_back(x.b2), kl.push_back(x.k_law);
+            if (std::isfinite(x.k)) k.push_back(x.k);
+        }
+        out[names[w]] = {{"doses", a1.size()},
+                         {"a1", finite_or_null(median(a1))},
+                         {"a2", finite_or_null(median(a2))},
+                         {"b1", finite_or_null(median(b1))},
+                         {"b2", finite_or_null(median(b2))},
+                         {"k", finite_or_null(median(k))},
+                         {"k_doses_finite", k.size()},
+                         {"k_law", finite_or_null(median(kl))}};
+    }
+    // the paper's account (Section 3.3, Discussion): |1 + a1 + a2| small by 6.6 s and stable by
+    // 8 s, the STR then a P controller with a fixed gain
+    int n = 0, c8 = 0, a2ok = 0, kmodel = 0, kstable = 0, n8 = 0;
+    for (const auto& d : log) {
+        const StrSnapshot &at8 = d[1], &end = d[2];
+        if (!end.taken) continue;
+        ++n;
+        if (at8.taken) {
+            ++n8;
+            if (std::fabs(1.0 + at8.a1 + at8.a2) <= 0.02) ++c8;
+            if (at8.k_law > 0 && std::fabs(end.k_law - at8.k_law) < 0.2 * at8.k_law) ++kstable;
+        }
+        if (end.a2 > 0 && end.a2 < 0.95) ++a2ok;
+        if (prior && end.k_law >= 0.5 * k_model && end.k_law <= 2.0 * k_model) ++kmodel;
+    }
+    out["checks"] = {{"doses", n},
+                     {"doses_reaching_8s", n8},
+                     {"constraint_within_0_02_at_8s", c8},
+                     {"a2_in_0_0_95_at_end", a2ok},
+                     {"k_end_within_0_5_2x_model", prior ? json(kmodel) : json(nullptr)},
+                     {"k_change_after_8s_under_20pct", kstable}};
+    return out;
+}
+
 }  // namespace
 
 json bench_table4(const Scenario& s, const Table4Options& o) {
@@ -351,12 +443,15 @@ json bench_table4(const Scenario& s, const Table4Options& o) {
         const char* name;
         Pipeline p;
         commission::OffsetRule offset;
+        bool str_prior;
         bool on;
     };
-    const Row rows[] = {
-        {"paper", Pipeline::kPaper, commission::OffsetRule::kPerController, o.paper},
-        {"paper-shared-offset", Pipeline::kPaper, commission::OffsetRule::kShared, o.paper && o.paper_shared_offset},
-        {"best", Pipeline::kBest, commission::OffsetRule::kPerController, o.best}};
+    const Row rows[] = {{"paper", Pipeline::kPaper, commission::OffsetRule::kPerController, true, o.paper},
+                        {"paper-shared-offset", Pipeline::kPaper, commission::OffsetRule::kShared, true,
+                         o.paper && o.paper_shared_offset},
+                        {"paper-str-zero-prior", Pipeline::kPaper, commission::OffsetRule::kPerController, false,
+                         o.paper && o.paper_str_zero_prior},
+                        {"best", Pipeline::kBest, commission::OffsetRule::kPerController, true, o.best}};
     for (const Row& row : rows) {
         if (!row.on) continue;
         const Pipeline p = row.p;
@@ -365,10 +460,12 @@ json bench_table4(const Scenario& s, const Table4Options& o) {
         co.seed = o.seed;
         co.paper_solver = o.paper_solver;
         co.offset_rule = row.offset;
+        co.str_prior = row.str_prior;
         json rep;
         const AppConfig cfg = commission_by_harness(s, p, co, &rep);
         commissioning[pname] = rep;
         json ctrls = json::object();
+        std::vector<std::array<StrSnapshot, 3>> str_log_all;  // the STR's doses: at 6.6 s, 8 s, the end
         for (int k = 0; k < 3; ++k) {
             std::vector<double> e1, e2;
             std::vector<int> stratum;  // per run: its target's index (the bootstrap resamples within it)
@@ -398,6 +495,7 @@ json bench_table4(const Scenario& s, const Table4Options& o) {
                         ratio_sum += ratio;
                         ++n_ratio;
                         if (res.error_g > 1.0) ++over;
+                        if (k == 2) str_log_all.push_back({res.str_at_6_6s, res.str_at_8s, res.str_at_end});
                         doses.push_back({{"pipeline", pname},
                                          {"controller", controller_name(k)},
                                          {"target_g", target},
@@ -410,6 +508,10 @@ json bench_table4(const Scenario& s, const Table4Options& o) {
                                          {"hopper_start_g", hopper_g},
                                          {"status", static_cast<int>(res.status)},
                                          {"fault", fault_name(res.fault)}});
+                        if (k == 2)
+                            doses.back()["str_parameters"] = {{"at_6_6s", snapshot_json(res.str_at_6_6s)},
+                                                              {"at_8s", snapshot_json(res.str_at_8s)},
+                                                              {"at_end", snapshot_json(res.str_at_end)}};
                         if (fig) {
                             auto& f = figs[pname + "/" + controller_name(k)];
                             (stage == 0 ? f.first : f.second) = std::move(res.trace);
@@ -435,6 +537,10 @@ json bench_table4(const Scenario& s, const Table4Options& o) {
                 {"mean_time_ratio", n_ratio ? ratio_sum / n_ratio : 0.0}};
         }
         if (rep.contains("fuzzy_surface")) ctrls["fuzzy"]["surface"] = rep["fuzzy_surface"];
+        {
+            const StrParams& st = cfg.dose.controllers[2].str;
+            ctrls["str"]["parameters"] = str_parameters_json(str_log_all, st);
+        }
         pipes[pname] = {{"controllers", ctrls}};
     }
     out["pipelines"] = pipes;

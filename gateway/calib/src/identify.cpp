@@ -99,6 +99,14 @@ double step_response_g(double t_s, double k_g_s, double t_const_s, double duty, 
     return k_g_s * duty * (tau + t_const_s * std::expm1(-tau / t_const_s));
 }
 
+ArxModel zoh_arx(double k_g_s, double t_const_s, double dt_s) {
+    if (!(std::isfinite(k_g_s) && std::isfinite(t_const_s) && std::isfinite(dt_s)) || !(k_g_s > 0) ||
+        !(t_const_s > 0) || !(dt_s > 0))
+        throw std::invalid_argument("zoh_arx: K, T and dt must be finite and > 0");
+    const double p = std::exp(-dt_s / t_const_s);
+    return {-(1.0 + p), p, k_g_s * (dt_s - t_const_s * (1.0 - p)), k_g_s * (t_const_s * (1.0 - p) - p * dt_s)};
+}
+
 double p_gain_for_damping(double k_g_s, double t_const_s, double zeta) {
     return 1.0 / (4.0 * k_g_s * t_const_s * zeta * zeta);
 }

@@ -329,6 +329,31 @@ ControllerConfig base_controller(ControllerKind k, float tick_hz) {
 
 }  // namespace
 
+void set_str_prior(AppConfig& cfg, const Identification& id, float hz) {
+    StrParams& st = cfg.dose.controllers[2].str;
+    // From the paper: the 8 s of constant effort (min_ticks, 80 at 10 Hz; the default) and the
+    // model, Eq. 15, the ZOH discretisation of the identified K/(s(Ts+1)) (Eq. 8) as the prior.
+    // From commissioning: K and T of the step test. Assumptions (the paper leaves them to its
+    // Appendix A): P0 = 1 (the prior weighs about one tick of unit regressors: the dose's own
+    // data outweigh it within the constant effort), lambda = 0.98 (this project's value before,
+    // kept: a memory of about 50 ticks, 5 s). Neither was chosen on a scenario's results.
+    if (!(id.fit.k_g_s > 0) || !(id.fit.t_s > 0) || !(hz > 0)) return;  // no model: no prior
+    const calib::ArxModel m = calib::zoh_arx(id.fit.k_g_s, id.fit.t_s, 1.0 / hz);
+    st.theta0[0] = static_cast<float>(m.a1);
+    st.theta0[1] = static_cast<float>(m.a2);
+    st.theta0[2] = static_cast<float>(m.b1);
+    st.theta0[3] = static_cast<float>(m.b2);
+    st.p0 = 1.0f;
+    st.lambda = 0.98f;
+}
+
+void set_str_zero_prior(AppConfig& cfg) {
+    StrParams& st = cfg.dose.controllers[2].str;
+    for (float& t : st.theta0) t = 0.0f;
+    st.p0 = StrParams{}.p0;
+    st.lambda = StrParams{}.lambda;
+}
+
 AppConfig initial_config(const EstimatorConfig& cal, const Identification& id, Pipeline p, float hz,
                          float tray_capacity_g) {
     AppConfig cfg;
@@ -345,6 +370,7 @@ AppConfig initial_config(const EstimatorConfig& cal, const Identification& id, P
     dc.nominal_flow_g_s = static_cast<float>(id.fit.k_g_s);
     dc.g_per_count = static_cast<float>(id.g_per_count);
     dc.tray_capacity_g = tray_capacity_g;
+    if (p == Pipeline::kPaper) set_str_prior(cfg, id, hz);
     if (p == Pipeline::kBest) {
         cfg.estimator.g_per_count = static_cast<float>(id.g_per_count);
         // The step fit cannot tell the motor's lag from a slow wander of the flow (its T and

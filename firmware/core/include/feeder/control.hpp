@@ -37,9 +37,12 @@ struct FuzzySystem {
 // Self-tuning regulator: RLS on y_k = -a1 y_{k-1} - a2 y_{k-2} + b1 u_{k-1} + b2 u_{k-2},
 // y = mass since the segment started, u = applied duty. The estimates of a tick are valid when
 // ticks since start() >= min_ticks, |1 + a1 + a2| <= constraint_tol, and K = str_gain() is
-// finite with 0 < K <= kmax. Until the first valid tick the duty is init_duty (+- dither)
-// while the error is positive, duty_min otherwise; from then on u = K e, with K taken from
-// every valid tick and held through invalid ones.
+// finite with 0 < K <= kmax. For min_ticks the duty is init_duty (+- dither) while the error
+// is positive, duty_min otherwise (the paper's 8 s of constant effort); from then on u = K e,
+// with K taken from every valid tick and held through invalid ones. The prior theta0's own K
+// (when it passes the same test but the tick count) is the valid K a segment starts with: with
+// a prior the law switches at min_ticks whatever the estimates then are; without one (theta0
+// all 0 has no K) the constant effort lasts until the first valid tick.
 struct StrParams {
     float lambda = 0.98f;                        // forgetting factor, 0 < lambda <= 1
     float p0 = 1000.0f;                          // initial covariance P = p0 * I
@@ -134,10 +137,12 @@ public:
     // One tick: error = target - mass; returns the duty in [duty_min, duty_max].
     float step(float target_g, float mass_g);
     // Effective gain in duty per g: kp for P; last duty / last error for fuzzy (0 at zero
-    // error); the tuned K for the STR (0 before it is valid).
+    // error); for the STR the valid K it holds (tuned, else the prior's; 0 when it has none).
     float gain() const;
-    // STR: true once a valid gain has been tuned in this segment (the P law is running).
+    // STR: true once a valid gain has been tuned in this segment from its own estimates.
     bool str_valid() const { return tuned_; }
+    // STR: the P law u = K e is running (min_ticks passed and a valid K, tuned or the prior's).
+    bool str_law_running() const { return law_running_; }
     // STR: the current estimates pass the validity test this tick.
     bool str_estimate_valid() const { return estimate_valid_; }
     float a1() const { return est_.a1(); }
@@ -158,6 +163,8 @@ private:
     float y0_g_ = 0.0f;
     float k_ = 0.0f;
     bool tuned_ = false;
+    bool k_valid_ = false;  // k_ is a valid K (tuned, or the prior's)
+    bool law_running_ = false;
     bool estimate_valid_ = false;
     float last_error_g_ = 0.0f;
     float last_duty_ = 0.0f;

@@ -28,7 +28,16 @@ Identification identify(const Scenario& s, uint64_t seed, const EstimatorConfig&
 struct DoseTraceRow {
     double t_s, true_g, estimate_g, duty;
 };
+// The STR's estimates at one instant of a dose: a1..b2, the K Eqs. 15-22 give on them (NaN:
+// none) and the K the law holds (tuned, else the prior's; 0: none yet).
+struct StrSnapshot {
+    bool taken = false;
+    double t_s = 0, a1 = 0, a2 = 0, b1 = 0, b2 = 0, k = 0, k_law = 0;
+};
 struct DoseOutcome {
+    // STR doses: at 6.6 s (where the paper's |1 + a1 + a2| is small), at 8 s (the end of the
+    // constant effort) and on the dose's last controller tick
+    StrSnapshot str_at_6_6s, str_at_8s, str_at_end;
     bool finished = false;
     DoseStatus status = DoseStatus::kNone;
     FaultCode fault = FaultCode::kNone;
@@ -58,6 +67,9 @@ struct CommissionOptions {
     // the paper pipeline's reference offset: each controller's own (the paper pipeline) or the
     // P trials' for all three (the `paper-shared-offset` sensitivity row)
     commission::OffsetRule offset_rule = commission::OffsetRule::kPerController;
+    // the paper pipeline's STR: the identified model as its prior (the paper pipeline), or none
+    // (the `paper-str-zero-prior` sensitivity row, this project's STR before)
+    bool str_prior = true;
 };
 // Everything a dispenser is given before it doses on its own: calibration, identification,
 // P gain (damping 1), the paper's reference offset or the best pipeline's learned after-flow,
@@ -68,7 +80,8 @@ struct Table4Options {
     uint64_t seed = 1;
     int runs = 4;
     bool paper = true, best = true;
-    bool paper_shared_offset = true;  // with paper: the row `paper-shared-offset` too
+    bool paper_shared_offset = true;   // with paper: the row `paper-shared-offset` too
+    bool paper_str_zero_prior = true;  // with paper: the row `paper-str-zero-prior` too
     FitMethod paper_solver = FitMethod::kLm;
     std::vector<double> targets_g{100, 250, 500};  // the paper's Table 4 sizes; any others can be scored
     std::string markdown;                          // optional Table 4 in Markdown

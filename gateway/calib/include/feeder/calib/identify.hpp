@@ -30,6 +30,15 @@ double step_response_g(double t_s, double k_g_s, double t_const_s, double duty, 
 // Kp = 1 / (4 K T zeta^2).
 double p_gain_for_damping(double k_g_s, double t_const_s, double zeta);
 
+// The zero-order-hold discretisation of K/(s(Ts+1)) at the sampling period dt, in the STR's ARX
+// form y_k = -a1 y_{k-1} - a2 y_{k-2} + b1 u_{k-1} + b2 u_{k-2}: poles at 1 and p = exp(-dt/T),
+// a1 = -(1 + p), a2 = p, b1 = K (dt - T (1 - p)), b2 = K (T (1 - p) - p dt). Throws
+// std::invalid_argument unless K, T and dt are finite and > 0.
+struct ArxModel {
+    double a1 = 0, a2 = 0, b1 = 0, b2 = 0;
+};
+ArxModel zoh_arx(double k_g_s, double t_const_s, double dt_s);
+
 // Least squares on the step response (t = 0 is the step). K (and the offset) are solved in
 // closed form for each T (and dead time), T by a log-spaced scan refined by golden section.
 // Throws std::invalid_argument for mismatched or too few samples, duty <= 0 or zeta <= 0.

@@ -101,6 +101,13 @@ double deadzone_from_ramp(const std::vector<double>& duty, const std::vector<dou
 
 // ---- the configuration --------------------------------------------------------------------------
 
+// The paper pipeline's STR prior (initial_config sets it): theta0 the ZOH discretisation of the
+// identified K/(s(Ts+1)) at the tick, P0 and lambda stated in the code as assumptions.
+void set_str_prior(AppConfig& cfg, const Identification& id, float tick_hz);
+// The STR as this project ran it before (the `paper-str-zero-prior` sensitivity row): theta0 = 0,
+// P0 = 1000, lambda 0.98, no prior K (the constant effort lasts until the first valid estimate).
+void set_str_zero_prior(AppConfig& cfg);
+
 // Everything known before the trial doses: calibration, identification, P gain (damping 1),
 // the best pipeline's flow model and after-flow guess. tray_capacity_g is the design's.
 AppConfig initial_config(const EstimatorConfig& cal, const Identification& id, Pipeline p, float tick_hz,

@@ -208,7 +208,10 @@ float FlowKalman::step(float z, uint32_t enc, bool measured) {
         // with the mass (kFeedGrainG), plus a share of the flow itself. A constant instead would
         // make the filter follow the noisy cell during the slow dribble at the end of a dose.
         qm += kFeedGrainG * inc + 0.05f * inc * inc;
-        const float rel = 0.03f * (gpc_ > 0.0f ? gpc_ : 0.003f);
+        // the gain's scale: the online estimate, else the commissioned one (an online estimate
+        // clipped at zero), else an unidentified unit's order of magnitude
+        const float scale = gpc_ > 0.0f ? gpc_ : (gpc_prior_ > 0.0f ? gpc_prior_ : kUnidentifiedGPerCount);
+        const float rel = kFlowGainWalkPerTick * scale;
         qg = rel * rel;  // flow noise, hopper gain change
     }
     p_mm_ = pmm + qm;

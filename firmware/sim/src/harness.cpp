@@ -17,8 +17,14 @@ namespace feeder::sim {
 
 using nlohmann::json;
 
-// The best model is fitted per sample (block means, calib::fit_best_lm's `average`, leave the
-// mass-dependent terms poorly determined: measured worse on random-sea).
+// The best model is fitted per sample (calib::fit_best_lm's `average` = 1). Not a property of the
+// unit but of the data: the converter's window is one tick and every record holds that tick's own
+// motion, so per-tick residuals (white cell noise, the aliased part of the wave) are close to
+// independent and the per-sample fit is plain least squares over every excitation the motion
+// gave. Block means of k ticks average the motion's regressors away first, and with them what
+// separates the mass-dependent terms; they would be warranted only by errors correlated over k
+// ticks. (Block means were also measured worse on random-sea; the check rigs agree:
+// docs/constants.md.)
 constexpr int kBestFitBlock = 1;
 
 EstimatorConfig base_config(const Scenario& s) {

@@ -596,11 +596,24 @@ std::vector<double> best_initial_guess(const std::vector<CalibRecord>& data) {
             X2.col(1) = mass;
             const Eigen::VectorXd b2 = lstsq(X2, cnt);
             s = b2(1);
+            // Without motion only o + s M is determined, and every M gives the same still
+            // estimate: M enters the model only through the motion's axial factor F, as
+            // (M + m)(F - 1). 300 g is the order of a tray and its platform on a feeder of this
+            // design (a tray that holds a few hundred grams of feed, 240-520 g on the rigs); a
+            // wrong split costs (M_true - 300) (1 - F) grams once the platform moves, under
+            // 0.1 g for 200 g off at 0.03 rad. A moving calibration determines M itself.
             M = 300.0;
             o = b2(0) - s * M;
         }
     }
-    if (!(s != 0.0) || !std::isfinite(s)) s = 420.0;  // datasheet-like fallback, counts/g
+    // The scale's gain comes from the unit's own records: the static line through the known
+    // masses. It is zero or undefined only when the records carry no change of mass (one mass,
+    // or a converter that repeats one value); a fixed counts-per-gram (a datasheet's 420 once
+    // stood here) would then be another cell's gain, off by its whole ratio on any other unit
+    // (212 and 1050 counts/g on the check rigs), so the calibration is refused instead, as
+    // CalibrationBuilder::finish refuses masses that are all equal.
+    if (!(s != 0.0) || !std::isfinite(s))
+        throw std::invalid_argument("best_initial_guess: the records do not determine the scale's counts per gram");
     p[kOffsetCounts] = o;
     p[kCountsPerG] = s;
     p[kTareG] = M;

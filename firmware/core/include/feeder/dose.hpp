@@ -72,7 +72,14 @@ struct DoseConfig {
     float reference_offset_g = 0.0f;
     // best pipeline: predicted stop and dribble
     float deadzone_duty = 0.0f;  // identified; the drive is compensated for it
-    float after_s = 0.45f;       // mass still to come after cut-off = flow * after_s
+    // Mass still to come after cut-off = flow * after_s. Commissioning replaces this default by
+    // the unit's identified motor lag plus transport delay (initial_config), then the trial doses
+    // refine it; 0.45 s serves only a unit never identified. Physical reason for that magnitude:
+    // the belt coasts for about its motor's time constant (0.1-0.4 s for a small geared DC motor
+    // and belt) and the feed then falls from the slot to the tray (5-15 cm and its chute,
+    // 0.1-0.3 s): 0.2-0.7 s for any unit of this design, 0.45 s the middle, and the learner's
+    // prior sigma (0.25 s, AfterFlowLearner::kPriorVarS2) spans that range.
+    float after_s = 0.45f;
     bool learn_after = true;     // refine after_s dose by dose from what landed
     uint16_t after_n = 0;        // doses after_s has learned from (kept with it)
     float after_var_s2 = 0.0f;   // its variance, kept with it (0 = unknown: a guess)
@@ -80,9 +87,15 @@ struct DoseConfig {
     float verify_tol_g = 0.15f;  // a shortfall above this is topped up
     int16_t max_topups = 3;
     // both
-    float settle_s = 1.2f;        // after the belt stops and the in-flight feed landed
-    float tare_s = 1.5f;          // minimum averaging before the tare is taken
-    float sigma_ready_g = 0.04f;  // estimator uncertainty good enough to tare or verify
+    float settle_s = 1.2f;  // after the belt stops and the in-flight feed landed
+    float tare_s = 1.5f;    // minimum averaging before the tare is taken
+    // Estimator uncertainty (1 sigma, g) good enough to verify; the tare, which enters the dose one
+    // to one, waits for half of it. Not a property of the unit but the dosing goal's budget: the
+    // delivered mass is verify minus tare, sqrt(0.04^2 + 0.02^2) = 0.045 g 1 sigma, a mean absolute
+    // error of 0.036 g, a tenth of the 0.35 g critical MAE a dose may have; the rest is left to
+    // the cut and the after-flow. Its price is time: a still tray averages noise sigma_n down to
+    // it in (sigma_n / sigma)^2 ticks, capped by the settle and tare time limits.
+    float sigma_ready_g = 0.04f;
     float tray_capacity_g = 600.0f;
     float cycle_margin_g = 20.0f;  // headroom kept on the tray per cycle
     float max_dose_g = 5000.0f;
@@ -116,7 +129,7 @@ public:
     float var_s2() const { return var_s2_; }
 
 private:
-    float after_s_ = 0.45f;
+    float after_s_ = 0.45f;  // DoseConfig::after_s's default until reset() gives the configured one
     float var_s2_ = kPriorVarS2;
 };
 

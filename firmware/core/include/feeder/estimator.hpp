@@ -12,9 +12,28 @@ namespace feeder {
 enum class Pipeline : uint8_t { kPaper = 0, kBest = 1, kUncompensated = 2 };
 
 // Grain of the feed: beyond what the belt's encoder predicts, a tick's mass varies as if it came
-// in grains of this many grams (variance = grain x mass, g^2 per g). Less than a pellet of 2-3 mm:
-// pellets leave the slot in a file, not at random; clumps come on top, rarely.
+// in grains of this many grams (variance = grain x mass, g^2 per g). Physical reason: pellets
+// arriving at random (Poisson) would give var = m p (1 + cv^2) for pellets of mass p; shrimp feed
+// of 1.5-3 mm is p = 0.01-0.05 g. A belt meters them from its slot in a file, more regular
+// than at random, so the grain is below a pellet: 0.01 g, the bottom of that range, for any unit
+// of this design (clumps come on top, rarely). Not fitted to a scenario; the check rigs with
+// 0.015 g and 0.04 g pellets are in docs/constants.md.
 constexpr float kFeedGrainG = 0.01f;
+
+// Relative random walk of the belt's grams per encoder count, per tick the belt moves (1 sigma).
+// Physical reason: the mass a belt carries per count wanders with how the feed fills it, a flow
+// irregularity of coefficient of variation c over correlation times tau of seconds; such a
+// factor changes by c sqrt(2 dt / tau) per tick dt. Belt feeders of this kind have c = 0.05-0.2
+// and tau = 1-5 s, 0.01-0.09 at 10 Hz; 0.03 sits in that range (and the hopper's slow gain drop,
+// tens of percent over a whole hopper, is far below it). The public rig is at 0.038, the check
+// rigs at 0.021 and 0.073 (docs/constants.md).
+constexpr float kFlowGainWalkPerTick = 0.03f;
+
+// Grams per encoder count assumed only to scale that walk while the filter has no gain at all
+// (a unit not yet identified: no commissioned g_per_count and no online estimate). A belt of this
+// design carries a few grams a revolution on an encoder of a few hundred counts: 1e-3 to 1e-2
+// g/count. A commissioned unit uses its identified g_per_count instead.
+constexpr float kUnidentifiedGPerCount = 0.003f;
 
 // Everything the estimators know about the dispenser: fitted by calibration, stored in flash.
 struct EstimatorConfig {

@@ -23,8 +23,9 @@ using nlohmann::json;
 // independent and the per-sample fit is plain least squares over every excitation the motion
 // gave. Block means of k ticks average the motion's regressors away first, and with them what
 // separates the mass-dependent terms; they would be warranted only by errors correlated over k
-// ticks. (Block means were also measured worse on random-sea; the check rigs agree:
-// docs/constants.md.)
+// ticks. Block means were measured worse on random-sea, but on both check rigs a block of 5 gave
+// a lower steady error (p95 0.066 against 0.077 g, 0.065 against 0.086 g; docs/constants.md): the
+// choice is the plain estimator, not one the rigs confirm, and it is not retuned on them.
 constexpr int kBestFitBlock = 1;
 
 EstimatorConfig base_config(const Scenario& s) {

@@ -607,12 +607,13 @@ std::vector<double> best_initial_guess(const std::vector<CalibRecord>& data) {
         }
     }
     // The scale's gain comes from the unit's own records: the static line through the known
-    // masses. It is zero or undefined only when the records carry no change of mass (one mass,
-    // or a converter that repeats one value); a fixed counts-per-gram (a datasheet's 420 once
-    // stood here) would then be another cell's gain, off by its whole ratio on any other unit
-    // (212 and 1050 counts/g on the check rigs), so the calibration is refused instead, as
-    // CalibrationBuilder::finish refuses masses that are all equal.
-    if (!(s != 0.0) || !std::isfinite(s))
+    // masses. It is (near) zero or undefined only when the records carry no change of reading
+    // (a converter that repeats one value, a cell not loaded): under one count a gram no
+    // converter weighs feed to the 0.35 g a dose may miss by. A fixed counts-per-gram (a
+    // datasheet's 420 once stood here) would then be another cell's gain, off by its whole ratio
+    // on any other unit (212 and 1050 counts/g on the check rigs), so the calibration is refused
+    // instead, as CalibrationBuilder::finish refuses masses that are all equal.
+    if (!std::isfinite(s) || std::fabs(s) < 1.0)
         throw std::invalid_argument("best_initial_guess: the records do not determine the scale's counts per gram");
     p[kOffsetCounts] = o;
     p[kCountsPerG] = s;

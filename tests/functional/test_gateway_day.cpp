@@ -170,7 +170,8 @@ const json* find_meal(const std::vector<json>& meals, const std::string& pond, c
 
 bool meal_final(const std::vector<json>& meals, const std::string& pond, const std::string& meal) {
     const json* m = find_meal(meals, pond, meal);
-    return m && ((*m)["status"] == "done" || (*m)["status"] == "held" || (*m)["status"] == "missed");
+    return m && ((*m)["status"] == "done" || (*m)["status"] == "short" || (*m)["status"] == "stopped" ||
+                 (*m)["status"] == "held" || (*m)["status"] == "missed");
 }
 
 }  // namespace

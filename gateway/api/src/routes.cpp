@@ -71,7 +71,8 @@ Param one_of(const char* name, std::vector<std::string> v) { return Param{name, 
 
 std::vector<Route> make_table() {
     const auto dose_status = one_of("status", {"pending", "sent", "running", "delivered", "aborted", "failed", "lost"});
-    const auto meal_status = one_of("status", {"pending", "running", "done", "held", "skipped", "missed"});
+    const auto meal_status =
+        one_of("status", {"pending", "running", "done", "short", "stopped", "held", "skipped", "missed"});
     const auto job_state = one_of("status", {"running", "waiting", "done", "failed", "aborted", "rolled_back"});
     const auto obs_kind =
         one_of("kind", {"tray_leftover_pct", "shrimp_count", "activity_index", "do_mg_l", "temperature_c"});

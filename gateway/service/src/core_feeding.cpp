@@ -94,6 +94,13 @@ json GatewayCore::get_plan(const std::string& pond, const std::string& date) con
     try {
         json j = planner::to_json(scheduler_->preview(*f, pond, *d));
         j["preview"] = true;
+        // what the pond was fed that day, every dose (meal or manual): the plan's day against the truth
+        const auto fed = guard_store([&] { return store_->day_delivered(pond, date); });
+        j["delivered"] = {{"total_g", fed.total_g},
+                          {"meals_g", fed.meals_g},
+                          {"manual_g", fed.manual_g},
+                          {"doses", fed.doses},
+                          {"manual_doses", fed.manual_doses}};
         return j;
     } catch (const std::invalid_argument& e) {
         throw ApiError::bad_request("", e.what());

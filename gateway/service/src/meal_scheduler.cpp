@@ -6,6 +6,7 @@
 
 #include <spdlog/spdlog.h>
 
+#include "feeder/service/meal_outcome.hpp"
 #include "feeder/store/json.hpp"
 
 namespace feeder::service {
@@ -311,19 +312,18 @@ void MealScheduler::finish_locked(std::int64_t meal_run, TimeMs now, Outbox& out
     store::DoseFilter f;
     f.meal_run = meal_run;
     const auto doses = store_.list_doses(f, 500).items;
-    for (const auto& d : doses)
-        if (!store::is_final(d.status)) return;
-    int bad = 0;
-    for (const auto& d : doses) bad += d.status != store::DoseStatus::kDelivered;
-    char buf[160];
-    std::snprintf(buf, sizeof buf, "%zu doses, %.1f g of %.1f g planned", doses.size(), m->delivered_g, m->planned_g);
-    std::string why = buf;
-    if (bad) why += ", " + std::to_string(bad) + " not delivered";
-    if (doses.empty()) why = "nothing to dose (no dispenser could serve it)";
-    store_.set_meal_status(meal_run, store::MealStatus::kDone, why, now);
-    if (bad || doses.empty())
+    // stop-all pauses every pond with its reason ("stop-all: ... (user)"): that is who stopped the meal
+    const PondRuntime rt = runtime(m->pond);
+    const bool by_stop_all = rt.paused && rt.paused_reason.rfind("stop-all", 0) == 0;
+    const auto o = meal_outcome(m->planned_g, doses, by_stop_all ? rt.paused_reason : std::string());
+    if (!o) return;
+    store_.set_meal_status(meal_run, o->status, o->reason, now);
+    if (o->status == store::MealStatus::kShort)
         raise_event(store_, clock_.now_ms(), store::Severity::kWarning, "meal_short",
-                    "meal " + m->pond + " " + m->meal + ": " + why, m->pond, std::nullopt, std::nullopt, out);
+                    "meal " + m->pond + " " + m->meal + ": " + o->reason, m->pond, std::nullopt, std::nullopt, out);
+    else if (o->status == store::MealStatus::kStopped)
+        raise_event(store_, clock_.now_ms(), store::Severity::kWarning, "meal_stopped",
+                    "meal " + m->pond + " " + m->meal + ": " + o->reason, m->pond, std::nullopt, std::nullopt, out);
     if (auto mm = store_.get_meal_run(meal_run)) out.push(MealMessage{*mm});
 }
 

@@ -44,6 +44,7 @@ void to_json(nlohmann::json& j, const MealRunRecord& m) {
          {"reason", m.reason},
          {"planned_g", m.planned_g},
          {"delivered_g", m.delivered_g},
+         {"short_g", opt(m.short_g)},
          {"doses", m.dose_ids},
          {"started_at", opt_time(m.started_at_ms)},
          {"finished_at", opt_time(m.finished_at_ms)}};

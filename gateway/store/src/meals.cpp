@@ -46,6 +46,7 @@ MealRunRecord read_meal(const sql::Stmt& st) {
         pos = comma + 1;
     }
     std::sort(m.dose_ids.begin(), m.dose_ids.end());
+    if (is_final(m.status) || m.status == MealStatus::kHeld) m.short_g = std::max(0.0, m.planned_g - m.delivered_g);
     return m;
 }
 

@@ -226,6 +226,37 @@ const char* const kV6 = R"sql(
 ALTER TABLE doses ADD COLUMN reason TEXT NOT NULL DEFAULT '';
 )sql";
 
+// v7: meal outcomes that tell the truth (issue 14): a meal ends short or stopped as well. SQLite cannot change a
+// CHECK, so meal_runs is rebuilt (same columns, constraints and index, AUTOINCREMENT's mark kept). doses refer to
+// meal_runs (id): the rebuild runs with foreign keys off, and migrate() checks them before it commits.
+const char* const kV7 = R"sql(
+CREATE TABLE meal_runs_v7 (
+  id           INTEGER PRIMARY KEY AUTOINCREMENT,
+  pond         TEXT NOT NULL CHECK (pond <> ''),
+  meal         TEXT NOT NULL CHECK (meal <> ''),
+  local_date   TEXT NOT NULL CHECK (local_date GLOB '[0-9][0-9][0-9][0-9]-[0-9][0-9]-[0-9][0-9]'),
+  local_time   TEXT NOT NULL DEFAULT '',
+  scheduled_at INTEGER NOT NULL,
+  planned_g    REAL NOT NULL CHECK (planned_g >= 0),
+  plan_json    TEXT NOT NULL DEFAULT '{}' CHECK (json_valid(plan_json)),
+  status       TEXT NOT NULL DEFAULT 'pending'
+               CHECK (status IN ('pending','running','done','held','skipped','missed','short','stopped')),
+  reason       TEXT NOT NULL DEFAULT '',
+  created_at   INTEGER NOT NULL,
+  updated_at   INTEGER NOT NULL,
+  started_at   INTEGER,
+  finished_at  INTEGER,
+  UNIQUE (pond, meal, local_date)
+);
+INSERT INTO meal_runs_v7 SELECT id, pond, meal, local_date, local_time, scheduled_at, planned_g, plan_json, status,
+  reason, created_at, updated_at, started_at, finished_at FROM meal_runs;
+DELETE FROM sqlite_sequence WHERE name = 'meal_runs_v7';
+INSERT INTO sqlite_sequence (name, seq) SELECT 'meal_runs_v7', seq FROM sqlite_sequence WHERE name = 'meal_runs';
+DROP TABLE meal_runs;
+ALTER TABLE meal_runs_v7 RENAME TO meal_runs;
+CREATE INDEX meal_runs_date ON meal_runs (local_date, pond);
+)sql";
+
 }  // namespace
 
 const std::vector<Migration>& migrations() {
@@ -236,6 +267,7 @@ const std::vector<Migration>& migrations() {
         {4, "audit retention and coalescing", kV4},
         {5, "request_id unique per user", kV5},
         {6, "dose reason", kV6},
+        {7, "meal outcomes short and stopped", kV7, true},
     };
     return list;
 }
@@ -253,9 +285,30 @@ int migrate(sql::Db& db, int target) {
     }
     for (const Migration& m : migrations()) {
         if (m.version <= version || m.version > target) continue;
+        // A table rebuild (SQLite's twelve steps): foreign keys off outside the transaction (the pragma is a
+        // no-op inside one), checked before the commit, put back as they were whatever happens.
+        const bool fk_on = m.rebuilds_table && db.query_int("PRAGMA foreign_keys") == 1;
+        if (fk_on) db.exec("PRAGMA foreign_keys = OFF");
+        struct FkBack {
+            sql::Db& db;
+            bool on;
+            ~FkBack() {
+                if (!on) return;
+                try {
+                    db.exec("PRAGMA foreign_keys = ON");
+                } catch (...) {  // a destructor does not throw; the next open sets it again
+                }
+            }
+        } fk_back{db, fk_on};
         try {
             sql::Txn txn(db);
             db.exec(m.sql);
+            if (m.rebuilds_table) {
+                sql::Stmt fk(db, "PRAGMA foreign_key_check");
+                if (fk.step())
+                    throw StoreError(ErrorCode::kCorrupt,
+                                     "a row of " + fk.col_text(0) + " refers to a missing " + fk.col_text(2) + " row");
+            }
             // user_version lives in the database header and is part of the transaction: a
             // migration and its version number are committed together or not at all.
             db.exec("PRAGMA user_version = " + std::to_string(m.version));

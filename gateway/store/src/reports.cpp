@@ -57,6 +57,28 @@ std::vector<FeedRow> Store::feed_report(const FeedQuery& q) const {
     });
 }
 
+DayDelivered Store::day_delivered(const std::string& pond, const std::string& local_day) const {
+    check_nonempty(pond, "reports", "pond");
+    check_day(local_day, "reports", "local_day");
+    return locked("reports: day delivered", [&] {
+        // every dose of the day: a manual one lands in the pond as a meal's does
+        sql::Stmt st(db_,
+                     "SELECT total(delivered_g), total(CASE WHEN meal_run IS NULL THEN delivered_g END), "
+                     "total(CASE WHEN meal_run IS NOT NULL THEN delivered_g END), count(*), "
+                     "count(CASE WHEN meal_run IS NULL THEN 1 END) FROM doses WHERE pond = ? AND local_day = ?");
+        st.bind_all(pond, local_day);
+        DayDelivered d;
+        if (st.step()) {
+            d.total_g = st.col_double(0);
+            d.manual_g = st.col_double(1);
+            d.meals_g = st.col_double(2);
+            d.doses = st.col_int(3);
+            d.manual_doses = st.col_int(4);
+        }
+        return d;
+    });
+}
+
 std::vector<FcrRow> Store::fcr_report(const std::optional<std::string>& pond) const {
     Where w;
     w.add("pond = ?", pond);

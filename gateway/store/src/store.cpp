@@ -54,13 +54,15 @@ const char* to_string(MealStatus s) {
         case MealStatus::kHeld: return "held";
         case MealStatus::kSkipped: return "skipped";
         case MealStatus::kMissed: return "missed";
+        case MealStatus::kShort: return "short";
+        case MealStatus::kStopped: return "stopped";
     }
     return "?";
 }
 
 std::optional<MealStatus> meal_status_from_string(const std::string& s) {
     for (auto v : {MealStatus::kPending, MealStatus::kRunning, MealStatus::kDone, MealStatus::kHeld,
-                   MealStatus::kSkipped, MealStatus::kMissed}) {
+                   MealStatus::kSkipped, MealStatus::kMissed, MealStatus::kShort, MealStatus::kStopped}) {
         if (s == to_string(v)) return v;
     }
     return std::nullopt;

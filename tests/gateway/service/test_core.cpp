@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "feeder/api/api.hpp"
+#include "feeder/api/json_schema.hpp"
 #include "feeder/proto/registers.hpp"
 #include "feeder/service/core.hpp"
 #include "service_fixture.hpp"
@@ -270,6 +271,97 @@ TEST_F(CoreTest, StopAllReachesTheBridgesAndPausesEveryPond) {
     c.reset();
     c = make();
     for (const auto& p : c->list_ponds()) EXPECT_TRUE(p["paused"].get<bool>());
+}
+
+// "" when `j` is the openapi.json schema `name`, else every error.
+std::string schema_errors(const std::string& name, const json& j) {
+    const json& schema = testing::openapi().at(json::json_pointer("/components/schemas/" + name));
+    std::string out;
+    for (const auto& e : api::validate_schema(testing::openapi(), schema, j)) out += e.pointer + ": " + e.detail + "; ";
+    return out;
+}
+
+// The bridge's end of a dose a stop-all caught: cancelled before it started, fault stopped, nothing delivered.
+bus::DoseResultMsg stopped_result(const bus::DoseRequest& r) {
+    bus::DoseResultMsg m;
+    m.bus = r.bus;
+    m.unit = r.unit;
+    m.dose_id = r.dose_id;
+    m.target_mg = r.target_mg;
+    m.status = proto::dose_status::kFailed;
+    m.fault = proto::fault_code::kStopped;
+    m.outcome = bus::dose_outcome::kCancelled;
+    m.reason = "stop_all before it was sent";
+    return m;
+}
+
+// Issue 14, finding 1: a meal stopped by stop-all read "Done" with 0.0 g of 162.1 g. Rule: it is stopped, its
+// reason names the stop-all, and short_g is what it did not deliver; the other pond's meal, whose doses a motor
+// stall cut, is short (service/meal_outcome.hpp's rule).
+TEST_F(CoreTest, AStopAllMidMealEndsItStoppedWithItsGramsShort) {
+    auto c = make();
+    all_online(*c);
+    c->start();
+    clock.set_ms(local("2026-12-14T06:00") + 500);
+    c->tick();
+    ASSERT_FALSE(link.sent.empty());
+    c->stop_all({{"reason", "storm"}}, op);
+    double b_delivered_g = 0;
+    for (const auto& r : link.sent) {
+        if (r.bus == "line-a") {
+            c->on_dose_result(stopped_result(r));
+        } else {
+            deliver(*c, r, proto::dose_status::kAborted);  // half of it, motor stall
+            b_delivered_g += r.target_mg / 2 / 1000.0;
+        }
+    }
+    for (const auto& m : meals(*c)) {
+        EXPECT_EQ(schema_errors("MealRun", m), "") << m.dump();
+        const double planned = m["planned_g"].get<double>();
+        if (m["pond"] == "pond-a") {
+            EXPECT_EQ(m["status"], "stopped") << m.dump();
+            EXPECT_NEAR(m["short_g"].get<double>(), planned, 1e-6);
+            EXPECT_NE(m["reason"].get<std::string>().find("stop-all: storm (operator)"), std::string::npos) << m.dump();
+        } else {
+            EXPECT_EQ(m["status"], "short") << m.dump();
+            EXPECT_NEAR(m["short_g"].get<double>(), planned - b_delivered_g, 0.01);
+            EXPECT_NE(m["reason"].get<std::string>().find("motor_stall"), std::string::npos) << m.dump();
+        }
+    }
+    api::ListQuery q;
+    q.status = "stopped";
+    const auto stopped = c->list_meals(q)["items"];
+    EXPECT_EQ(stopped.size(), 1u) << "the status filter knows the new outcomes";
+}
+
+// Issue 14, finding 6: the pond's day total left out manual doses (381 g stayed 381 g after a 25.1 g manual dose).
+// Rule: the plan's `delivered` counts every dose of the pond's day, meal or manual.
+TEST_F(CoreTest, TheDaysDeliveredTotalCountsManualDoses) {
+    auto c = make();
+    all_online(*c);
+    c->start();
+    clock.set_ms(local("2026-12-14T06:00") + 500);
+    c->tick();
+    for (const auto& r : link.sent) deliver(*c, r);
+    double meal_a_g = 0;
+    for (const auto& m : meals(*c))
+        if (m["pond"] == "pond-a") meal_a_g = m["delivered_g"].get<double>();
+    ASSERT_GT(meal_a_g, 0);
+    json plan = c->get_plan("pond-a", "2026-12-14");
+    EXPECT_NEAR(plan["delivered"]["total_g"].get<double>(), meal_a_g, 1e-6);
+    const auto n = link.sent.size();
+    c->create_manual_dose({{"dispenser", "d-a-inlet"}, {"target_g", 25.1}}, op);
+    ASSERT_EQ(link.sent.size(), n + 1);
+    deliver(*c, link.sent.back());  // 25.14 g
+    plan = c->get_plan("pond-a", "2026-12-14");
+    EXPECT_EQ(schema_errors("Plan", plan), "") << plan["delivered"].dump();
+    EXPECT_NEAR(plan["delivered"]["total_g"].get<double>(), meal_a_g + 25.14, 1e-6);
+    EXPECT_NEAR(plan["delivered"]["manual_g"].get<double>(), 25.14, 1e-6);
+    EXPECT_NEAR(plan["delivered"]["meals_g"].get<double>(), meal_a_g, 1e-6);
+    EXPECT_EQ(plan["delivered"]["manual_doses"], 1);
+    EXPECT_NEAR(c->get_plan("pond-b", "2026-12-14")["delivered"]["manual_g"].get<double>(), 0.0, 1e-9)
+        << "another pond's dose is not this one's";
+    EXPECT_NEAR(c->get_plan("pond-a", "2026-12-15")["delivered"]["total_g"].get<double>(), 0.0, 1e-9);
 }
 
 // Issue 17, risk: request_id was one namespace for all users, so one user's id returned another's dose. Rule: the

@@ -2,6 +2,7 @@
 #include <atomic>
 #include <thread>
 
+#include "feeder/store/json.hpp"
 #include "store_test_util.hpp"
 
 namespace feeder::store::test {
@@ -42,6 +43,33 @@ TEST_F(StoreTest, MealRunIsClaimedOnceAcrossReopen) {
     EXPECT_TRUE(store->claim_meal_run(meal("P1", "m2")).inserted);
     EXPECT_TRUE(store->claim_meal_run(meal("P2", "m1")).inserted);
     EXPECT_TRUE(store->claim_meal_run(meal("P1", "m1", "2027-01-16")).inserted);
+}
+
+// Issue 14: short and stopped are final, and an ended meal says how many grams it did not deliver.
+TEST_F(StoreTest, ShortAndStoppedAreFinalWithTheGramsShort) {
+    auto store = open();
+    const auto id = store->claim_meal_run(meal()).id;
+    EXPECT_FALSE(store->get_meal_run(id)->short_g) << "pending: nothing to say yet";
+    store->set_meal_status(id, MealStatus::kRunning, "", kT0);
+    EXPECT_FALSE(store->get_meal_run(id)->short_g);
+    NewDose d = dose_template("D1", 100);
+    d.meal_run = id;
+    const auto dose_id = store->create_dose(d).id;
+    store->complete_dose(dose_id, {DoseStatus::kAborted, 40.0, "stopped", kT0 + 10, {}, {}});
+    EXPECT_TRUE(store->set_meal_status(id, MealStatus::kStopped, "stopped (stop-all)", kT0 + 20));
+    const auto m = store->get_meal_run(id);
+    ASSERT_TRUE(m->short_g);
+    EXPECT_DOUBLE_EQ(*m->short_g, m->planned_g - 40.0);
+    EXPECT_TRUE(m->finished_at_ms);
+    EXPECT_EQ(nlohmann::json(*m)["status"], "stopped");
+    EXPECT_EQ(expect_store_error([&] { store->set_meal_status(id, MealStatus::kRunning, "", kT0 + 30); }).code(),
+              ErrorCode::kConflict);
+    const auto other = store->claim_meal_run(meal("P1", "m2")).id;
+    store->set_meal_status(other, MealStatus::kRunning, "", kT0);
+    EXPECT_TRUE(store->set_meal_status(other, MealStatus::kShort, "short", kT0 + 20));
+    EXPECT_TRUE(is_final(MealStatus::kShort));
+    EXPECT_EQ(meal_status_from_string("short"), MealStatus::kShort);
+    EXPECT_EQ(meal_status_from_string("stopped"), MealStatus::kStopped);
 }
 
 TEST_F(StoreTest, ConcurrentClaimsInsertOnce) {

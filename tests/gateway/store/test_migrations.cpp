@@ -111,6 +111,47 @@ TEST_F(StoreTest, FailedMigrationLeavesPreviousVersionIntact) {
     EXPECT_EQ(db.query_int("SELECT count(*) FROM sqlite_master WHERE name = 'observations'"), 0);
 }
 
+// Migration 7 rebuilds meal_runs (a CHECK cannot be altered) while doses refer to it: the rows, their links, the
+// id sequence and the foreign keys survive, and the new outcomes are accepted.
+TEST_F(StoreTest, Migration7KeepsMealRunsAndTheirDosesAndAcceptsShortAndStopped) {
+    {
+        sql::Db db = sql::Db::open(tmp.file());
+        db.exec("PRAGMA foreign_keys = ON");  // as Store::open runs the migrations
+        ASSERT_EQ(migrate(db, 6), 6);
+        db.exec(
+            "INSERT INTO meal_runs (pond, meal, local_date, local_time, scheduled_at, planned_g, status, reason, "
+            "created_at, updated_at, finished_at) VALUES ('P1', 'm1', '2027-01-15', '06:00', 1, 162.1, 'done', "
+            "'3 doses, 0.0 g of 162.1 g planned, 3 not delivered', 1, 2, 2)");
+        db.exec(
+            "INSERT INTO doses (pond, zone, dispenser, bus, unit_id, meal_run, target_g, controller, "
+            "requested_by, created_at, local_day) VALUES ('P1','Z1','D7','b',3,1,54.0,'p','scheduler',5,"
+            "'2027-01-15')");
+        db.exec("DELETE FROM meal_runs WHERE id > 1");  // nothing: the sequence stays at 1 anyway
+        EXPECT_THROW(db.exec("UPDATE meal_runs SET status = 'short' WHERE id = 1"), StoreError) << "v6 refuses it";
+        ASSERT_EQ(migrate(db, 7), 7);
+        EXPECT_EQ(db.query_int("PRAGMA foreign_keys"), 1) << "put back after the rebuild";
+        db.exec("UPDATE meal_runs SET status = 'stopped' WHERE id = 1");
+        EXPECT_THROW(db.exec("UPDATE meal_runs SET status = 'bogus' WHERE id = 1"), StoreError);
+        EXPECT_THROW(db.exec("UPDATE doses SET meal_run = 99 WHERE id = 1"), StoreError) << "doses still refer to it";
+    }
+    auto store = open();
+    const auto m = store->get_meal_run(1);
+    ASSERT_TRUE(m);
+    EXPECT_EQ(m->status, MealStatus::kStopped);
+    EXPECT_DOUBLE_EQ(m->planned_g, 162.1);
+    EXPECT_EQ(m->local_time, "06:00");
+    EXPECT_EQ(m->dose_ids, std::vector<std::uint32_t>{1});
+    ASSERT_TRUE(m->short_g);
+    EXPECT_DOUBLE_EQ(*m->short_g, 162.1);
+    NewMealRun next;
+    next.pond = "P1";
+    next.meal = "m2";
+    next.local_date = "2027-01-15";
+    next.planned_g = 10;
+    EXPECT_EQ(store->claim_meal_run(next).id, 2) << "ids continue";
+    EXPECT_EQ(store->integrity_check(), "ok");
+}
+
 TEST(Migrations, VersionsAreConsecutiveFromOne) {
     int expect = 1;
     for (const Migration& m : migrations()) EXPECT_EQ(m.version, expect++);

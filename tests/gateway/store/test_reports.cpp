@@ -61,6 +61,33 @@ TEST_F(ReportTest, FeedPerDayPerPond) {
     EXPECT_DOUBLE_EQ(p2[0].delivered_g, 500);
 }
 
+// Issue 14, finding 6: the pond's day total must count manual doses beside the meals' (381 g + 25.1 g manual).
+TEST_F(ReportTest, TheDaysDeliveredCountsMealAndManualDosesAlike) {
+    NewMealRun m;
+    m.pond = "P1";
+    m.meal = "m1";
+    m.local_date = "2027-01-15";
+    m.planned_g = 381;
+    const auto run = store->claim_meal_run(m).id;
+    NewDose meal_dose = dose_template("D-P1-Z1", 190.5);
+    meal_dose.meal_run = run;
+    const auto a = store->create_dose(meal_dose).id;
+    store->complete_dose(a, {DoseStatus::kDelivered, 190.5, "", kT0, {}, {}});
+    const auto b = store->create_dose(meal_dose).id;
+    store->mark_running(b, kT0);
+    store->update_progress(b, 90.0);  // running: what it delivered so far counts, as in the meal's own total
+    const auto day = store->day_delivered("P1", "2027-01-15");
+    // manual (the fixture's): 250 + 240.5 + 100 (aborted, partly in) + pending 0 + lost nothing
+    EXPECT_DOUBLE_EQ(day.manual_g, 590.5);
+    EXPECT_DOUBLE_EQ(day.meals_g, 280.5);
+    EXPECT_DOUBLE_EQ(day.total_g, 871.0);
+    EXPECT_EQ(day.doses, 7);
+    EXPECT_EQ(day.manual_doses, 5);
+    EXPECT_DOUBLE_EQ(store->day_delivered("P2", "2027-01-15").total_g, 500);
+    EXPECT_DOUBLE_EQ(store->day_delivered("P1", "2027-01-18").total_g, 0);
+    EXPECT_EQ(expect_store_error([&] { store->day_delivered("P1", "15/01/2027"); }).code(), ErrorCode::kInvalid);
+}
+
 TEST_F(ReportTest, FeedPerDayPerZone) {
     auto rows = store->feed_report({"2027-01-15", "2027-01-16", FeedGroup::kZone, std::nullopt});
     ASSERT_EQ(rows.size(), 5u);

@@ -18,7 +18,10 @@ export async function all(path, query, maxPages = 20) {
   return out;
 }
 
-const STATUS_CLASS = { done: 'ok', running: 'info', pending: 'muted', planned: 'muted', held: 'warn', reduced: 'warn', skipped: 'warn', missed: 'bad' };
+const STATUS_CLASS = { done: 'ok', short: 'warn', stopped: 'bad', running: 'info', pending: 'muted', planned: 'muted', held: 'warn', reduced: 'warn', skipped: 'warn', missed: 'bad' };
+// What an ended meal's reason starts with (the gateway's reason says the rest, with the grams).
+const REASON_LEAD = { held: 'Held: ', skipped: 'Skipped: ', missed: 'Missed: ' };
+const ENDED = ['done', 'short', 'stopped'];
 
 function mealCard(pondId, m, run, doses) {
   const status = run ? run.status : m.status;
@@ -32,19 +35,23 @@ function mealCard(pondId, m, run, doses) {
     byZone.set(d.zone, (byZone.get(d.zone) || 0) + d.delivered_g);
   }
   // Delivered counts once the meal started (a pending run's 0 g says nothing yet).
-  const started = run && (run.started_at || ['running', 'done'].includes(run.status) || Number(run.delivered_g) > 0);
+  const started = run && (run.started_at || ['running', ...ENDED].includes(run.status) || Number(run.delivered_g) > 0);
   const shownDelivered = started ? delivered : null;
   const frac = planned > 0 && shownDelivered != null ? shownDelivered / planned : 0;
-  const reason = m.reason || (run && run.reason);
+  // the run's own word once it exists (how it ended), the plan's before
+  const reason = (run && run.reason) || m.reason;
+  // the grams not delivered, shown when the meal did not deliver its plan
+  const shortG = run && ['short', 'stopped'].includes(run.status) && Number(run.short_g) > 0 ? Number(run.short_g) : null;
   return h('article', { class: ['meal', `meal-${status}`], testid: `meal-${pondId}-${m.meal}`, 'data-status': status },
     h('div', { class: 'meal-head' },
       h('strong', { class: 'meal-time' }, m.time || (run && run.time) || ''),
       h('span', { class: 'muted' }, m.meal),
       h('span', { class: ['chip', `chip-${STATUS_CLASS[status] || 'muted'}`], testid: `meal-status-${pondId}-${m.meal}` }, status),
       m.status && run && m.status !== 'planned' && m.status !== run.status ? h('span', { class: 'chip chip-warn' }, m.status) : null,
+      shortG != null ? h('span', { class: ['chip', `chip-${STATUS_CLASS[status]}`], testid: `meal-short-${pondId}-${m.meal}`, 'data-short-g': shortG }, `${grams(shortG)} short`) : null,
       h('span', { class: 'spacer' }),
       h('span', { class: 'meal-total', testid: `meal-total-${pondId}-${m.meal}` }, shownDelivered != null ? `${grams(shownDelivered)} of ${grams(planned)}` : `${grams(planned)} planned`)),
-    reason ? h('p', { class: ['meal-reason', status === 'held' ? 'warn' : 'muted'], testid: `meal-reason-${pondId}-${m.meal}` }, `${status === 'held' ? 'Held: ' : ''}${reason}`) : null,
+    reason ? h('p', { class: ['meal-reason', STATUS_CLASS[status] === 'warn' || STATUS_CLASS[status] === 'bad' ? STATUS_CLASS[status] : 'muted'], testid: `meal-reason-${pondId}-${m.meal}` }, `${REASON_LEAD[status] || ''}${reason}`) : null,
     shownDelivered != null ? h('div', { class: 'bar progress-bar', 'data-pct': Math.round(frac * 100) }, h('div', { class: 'bar-fill', style: { width: `${Math.min(1, frac) * 100}%` } }), h('span', { class: 'bar-text' }, pct(frac * 100))) : null,
     run && (run.started_at || run.finished_at) ? h('p', { class: 'muted small' }, `started ${fmtTime(run.started_at)}${run.finished_at ? ` · finished ${fmtTime(run.finished_at)}` : ''}`) : null,
     h('div', { class: 'meal-tables' },
@@ -95,11 +102,18 @@ async function pondSection(pondId, date) {
   // Runs of meals the plan no longer lists (edited times) still show.
   const extra = runs.filter((r) => !planMeals.some((m) => m.meal === r.meal)).map((r) => ({ meal: r.meal, time: r.time, status: r.status, total_g: r.planned_g, zones: [], dispensers: [] }));
   const list = [...planMeals, ...extra].sort((a, b) => String(a.time).localeCompare(String(b.time)));
-  const delivered = runs.reduce((a, r) => a + (Number(r.delivered_g) || 0), 0);
+  // The day's total is the gateway's (Plan.delivered): every dose of the pond's day, meal or manual. An older
+  // gateway without it: every dose listed for the day, not only the meals' (a manual dose is feed too).
+  const fed = plan.delivered || {
+    total_g: doses.reduce((a, d) => a + (Number(d.delivered_g) || 0), 0),
+    manual_g: doses.filter((d) => d.meal == null).reduce((a, d) => a + (Number(d.delivered_g) || 0), 0),
+  };
+  const delivered = Number(fed.total_g) || 0;
   return h('section', { class: 'card today-pond', testid: `today-${pondId}` },
     h('div', { class: 'card-head' },
       h('h2', {}, pondName(pondId)),
-      h('span', { class: 'muted small' }, `ration ${grams(plan.daily_ration_g)} · delivered ${grams(delivered)}`),
+      h('span', { class: 'muted small', testid: `today-delivered-${pondId}`, 'data-delivered-g': delivered },
+        `ration ${grams(plan.daily_ration_g)} · delivered ${grams(delivered)}${Number(fed.manual_g) > 0 ? ` (${grams(fed.manual_g)} by hand)` : ''}`),
       state.ponds.get(pondId) && state.ponds.get(pondId).paused ? h('span', { class: 'chip chip-warn' }, 'Paused') : null),
     factorText ? h('p', { class: 'muted small' }, factorText) : null,
     (plan.reasons || []).length ? h('ul', { class: 'reasons' }, plan.reasons.map((r) => h('li', {}, r))) : null,

@@ -130,11 +130,12 @@ public:
     //   daily_ration_g, factors{rate_pct, temperature, tray, water_quality}, reasons[],
     //   meals:[{meal, time, status: "planned"|"held"|"reduced", reason, total_g,
     //   zones:[{zone, weight, mass_g}], dispensers:[{dispenser, zone, mass_g, doses:[mass_g]}]}],
-    //   refill_requests:[{dispenser, needed_g, hopper_g, before_meal}]}
+    //   refill_requests:[{dispenser, needed_g, hopper_g, before_meal}],
+    //   delivered:{total_g, meals_g, manual_g, doses, manual_doses} (every dose of the day, meal or manual)}
     virtual json get_plan(const std::string& pond, const std::string& date) const = 0;
     // GET /meals?date=&pond= -> list of MealRun: {id, pond, meal, date, time, status:
-    //   "pending"|"running"|"done"|"held"|"skipped"|"missed", reason, planned_g, delivered_g,
-    //   doses:[dose ids], started_at, finished_at}
+    //   "pending"|"running"|"done"|"short"|"stopped"|"held"|"skipped"|"missed", reason, planned_g, delivered_g,
+    //   short_g (once ended), doses:[dose ids], started_at, finished_at}
     virtual json list_meals(const ListQuery& q) const = 0;
 
     // ---- doses -----------------------------------------------------------------------------

@@ -13,6 +13,7 @@ struct Migration {
     int version;
     const char* description;
     const char* sql;
+    bool rebuilds_table = false;  // drops and recreates a table others refer to: run with foreign keys off
 };
 
 const std::vector<Migration>& migrations();

@@ -143,6 +143,8 @@ public:
     // ---- reports -----------------------------------------------------------------------------
     // Per day and pond (or zone), ascending; at most 366 days.
     std::vector<FeedRow> feed_report(const FeedQuery& q) const;
+    // Everything pond was fed on local_day, meal and manual doses alike (the Today page's total).
+    DayDelivered day_delivered(const std::string& pond, const std::string& local_day) const;
     // Per pond and consecutive pair of samplings, ascending by time.
     std::vector<FcrRow> fcr_report(const std::optional<std::string>& pond) const;
     // RFC 4180 CSV of the filtered doses, oldest first: header row, CRLF line ends, the columns of

@@ -104,12 +104,16 @@ struct DoseFilter {
 
 // ---- meal runs -----------------------------------------------------------------------------
 
-enum class MealStatus { kPending, kRunning, kDone, kHeld, kSkipped, kMissed };
+// How a meal ended (issue 14: a status tells the truth): done (delivered its plan, within the tolerance of
+// service/meal_outcome.hpp), short (delivered less: short_g says how much), stopped (an emergency stop ended
+// its doses), skipped (pond paused), missed (the gateway was down at its time); held is the planner's hold.
+enum class MealStatus { kPending, kRunning, kDone, kHeld, kSkipped, kMissed, kShort, kStopped };
 const char* to_string(MealStatus s);
 std::optional<MealStatus> meal_status_from_string(const std::string& s);
-// done, skipped and missed are final: a meal that ended is never started again.
+// done, short, stopped, skipped and missed are final: a meal that ended is never started again.
 inline bool is_final(MealStatus s) {
-    return s == MealStatus::kDone || s == MealStatus::kSkipped || s == MealStatus::kMissed;
+    return s == MealStatus::kDone || s == MealStatus::kSkipped || s == MealStatus::kMissed || s == MealStatus::kShort ||
+           s == MealStatus::kStopped;
 }
 
 struct NewMealRun {
@@ -139,6 +143,8 @@ struct MealRunRecord {
     std::optional<TimeMs> started_at_ms, finished_at_ms;
     double delivered_g = 0;               // sum over its doses' delivered_g (running ones: so far)
     std::vector<std::uint32_t> dose_ids;  // ascending
+    // Once it ended (final or held): planned_g - delivered_g, at least 0; none while pending or running.
+    std::optional<double> short_g;
 };
 
 struct MealFilter {
@@ -288,6 +294,13 @@ struct FeedQuery {
     std::string from_day, to_day;  // inclusive, "YYYY-MM-DD" farm-local
     FeedGroup group = FeedGroup::kPond;
     std::optional<std::string> pond;
+};
+
+// What a pond was fed on one farm-local day: every dose of the day, meal or manual (a running one counts
+// what it delivered so far, a lost one nothing).
+struct DayDelivered {
+    double total_g = 0, meals_g = 0, manual_g = 0;
+    std::int64_t doses = 0, manual_doses = 0;
 };
 
 // Feed of final doses (delivered, aborted, failed) that recorded a delivered mass.

@@ -190,10 +190,10 @@ void read_zone_model(const json& j, const std::string& p, ZoneModelPolicy& z, Er
 Policies read_policies(const json* j, const std::string& p, Errors& e) {
     Policies pol = default_policies();
     if (!j) return pol;
-    ObjectReader o(
-        *j, p, e,
-        {"missed_meal", "catch_up_window_min", "do_hold_below_mg_l", "do_reduce_below_mg_l", "do_reduce_factor",
-         "temperature", "tray", "zone_model", "max_dose_g", "min_dose_g", "refill_margin_g", "observation_max_age_h"});
+    ObjectReader o(*j, p, e,
+                   {"missed_meal", "catch_up_window_min", "do_hold_below_mg_l", "do_reduce_below_mg_l",
+                    "do_reduce_factor", "temperature", "tray", "zone_model", "max_dose_g", "min_dose_g",
+                    "refill_margin_g", "observation_max_age_h", "make_up", "make_up_window_min", "make_up_max_pct"});
     if (auto s = o.string("missed_meal", Need::kOptional)) {
         if (auto m = missed_meal_from_string(*s))
             pol.missed_meal = *m;
@@ -228,6 +228,19 @@ Policies read_policies(const json* j, const std::string& p, Errors& e) {
                                       num(pol.max_dose_g));
     read_number(o, "refill_margin_g", Need::kOptional, {{}, 0.0, {}, {}}, "g", pol.refill_margin_g, e);
     read_number(o, "observation_max_age_h", Need::kOptional, {0.0, {}, {}, {}}, "h", pol.observation_max_age_h, e);
+    if (auto s = o.string("make_up", Need::kOptional)) {
+        if (auto m = make_up_from_string(*s))
+            pol.make_up = *m;
+        else
+            e.add(o.at("make_up"), "must be \"none\", \"next_meal\" or \"window\", got " + in_quotes(*s));
+    }
+    if (auto v = o.integer("make_up_window_min", Need::kOptional)) {
+        if (*v < 0 || *v > 1440)
+            e.add(o.at("make_up_window_min"), "must be between 0 and 1440 min, got " + std::to_string(*v));
+        else
+            pol.make_up_window_min = static_cast<int>(*v);
+    }
+    read_number(o, "make_up_max_pct", Need::kOptional, {{}, 0.0, {}, 100.0}, "%", pol.make_up_max_pct, e);
     return pol;
 }
 

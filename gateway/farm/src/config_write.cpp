@@ -54,7 +54,10 @@ json policies_json(const Policies& p) {
             {"max_dose_g", p.max_dose_g},
             {"min_dose_g", p.min_dose_g},
             {"refill_margin_g", p.refill_margin_g},
-            {"observation_max_age_h", p.observation_max_age_h}};
+            {"observation_max_age_h", p.observation_max_age_h},
+            {"make_up", to_string(p.make_up)},
+            {"make_up_window_min", p.make_up_window_min},
+            {"make_up_max_pct", p.make_up_max_pct}};
 }
 
 }  // namespace

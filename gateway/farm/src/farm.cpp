@@ -97,6 +97,21 @@ std::optional<MissedMeal> missed_meal_from_string(const std::string& s) {
     return std::nullopt;
 }
 
+const char* to_string(MakeUp m) {
+    switch (m) {
+        case MakeUp::kNone: return "none";
+        case MakeUp::kNextMeal: return "next_meal";
+        case MakeUp::kWindow: return "window";
+    }
+    return "none";
+}
+
+std::optional<MakeUp> make_up_from_string(const std::string& s) {
+    for (auto m : {MakeUp::kNone, MakeUp::kNextMeal, MakeUp::kWindow})
+        if (s == to_string(m)) return m;
+    return std::nullopt;
+}
+
 const char* to_string(Role r) {
     switch (r) {
         case Role::kViewer: return "viewer";
@@ -183,7 +198,9 @@ bool operator==(const Policies& a, const Policies& b) {
            a.do_hold_below_mg_l == b.do_hold_below_mg_l && a.do_reduce_below_mg_l == b.do_reduce_below_mg_l &&
            a.do_reduce_factor == b.do_reduce_factor && a.temperature == b.temperature && a.tray == b.tray &&
            a.zone_model == b.zone_model && a.max_dose_g == b.max_dose_g && a.min_dose_g == b.min_dose_g &&
-           a.refill_margin_g == b.refill_margin_g && a.observation_max_age_h == b.observation_max_age_h;
+           a.refill_margin_g == b.refill_margin_g && a.observation_max_age_h == b.observation_max_age_h &&
+           a.make_up == b.make_up && a.make_up_window_min == b.make_up_window_min &&
+           a.make_up_max_pct == b.make_up_max_pct;
 }
 bool operator==(const User& a, const User& b) {
     return a.name == b.name && a.role == b.role && a.token_hash == b.token_hash;

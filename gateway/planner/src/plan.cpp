@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <map>
 #include <stdexcept>
 
@@ -252,10 +253,52 @@ PlannedMeal plan_meal(const farm::Farm& farm, const std::string& pond_id, const 
     pm.allocation.meal = m.id;
     if (pm.status != MealStatus::kHeld) {
         const auto weights = d.zones.weights(later(in.now, pm.at), &d.servable);
-        pm.allocation = allocate_meal(farm, pond_id, m.id, to_g(split_by_shares(d.daily_dg, d.pond->meals)[i]), weights,
-                                      in.dispensers);
+        const auto per_meal = split_by_shares(d.daily_dg, d.pond->meals);
+        const double meal_g = to_g(per_meal[i]);
+        double this_and_later_g = 0;
+        for (std::size_t j = i; j < per_meal.size(); ++j) this_and_later_g += to_g(per_meal[j]);
+        const MakeUpGrant mu =
+            cap_make_up(farm.policies, in.make_up_g, meal_g, to_g(d.daily_dg) - in.delivered_today_g - this_and_later_g,
+                        d.tray.value, pm.status != MealStatus::kPlanned);
+        pm.make_up_g = mu.granted_g;
+        pm.make_up_reason = mu.reason;
+        pm.allocation = allocate_meal(farm, pond_id, m.id, meal_g + mu.granted_g, weights, in.dispensers);
     }
     return pm;
+}
+
+MakeUpGrant cap_make_up(const farm::Policies& pol, double asked_g, double meal_g, double ration_left_g,
+                        double tray_factor, bool held_or_reduced) {
+    MakeUpGrant g;
+    if (!(asked_g > 0)) return g;
+    char buf[200];
+    const auto say = [&](const char* fmt, double a, double b = 0) {
+        std::snprintf(buf, sizeof buf, fmt, a, b);
+        return std::string(buf);
+    };
+    if (pol.make_up == farm::MakeUp::kNone) {
+        g.reason = say("%.1f g short earlier, not made up (policy none)", asked_g);
+        return g;
+    }
+    if (held_or_reduced) {
+        g.reason = say("%.1f g short earlier, not made up: this meal is held or reduced", asked_g);
+        return g;
+    }
+    if (tray_factor < 1.0) {
+        g.reason = say("%.1f g short earlier, not made up: the trays had feed left (tray x%.2f)", asked_g, tray_factor);
+        return g;
+    }
+    const double by_meal = meal_g * pol.make_up_max_pct / 100.0;
+    const double cap = std::max(0.0, std::min(by_meal, ration_left_g));
+    g.granted_g = std::floor(std::min(asked_g, cap) * 10.0 + 1e-9) / 10.0;
+    if (g.granted_g >= asked_g)
+        g.reason = say("+%.1f g make-up of the earlier shortfall", g.granted_g);
+    else if (cap == by_meal)
+        g.reason =
+            say("+%.1f g make-up of %.1f g short (capped at make_up_max_pct of this meal)", g.granted_g, asked_g);
+    else
+        g.reason = say("+%.1f g make-up of %.1f g short (capped by the day's ration)", g.granted_g, asked_g);
+    return g;
 }
 
 namespace {
@@ -292,6 +335,8 @@ json to_json(const PlannedMeal& pm) {
             {"reason", pm.reason},
             {"share", pm.share},
             {"nominal_g", pm.nominal_g},
+            {"make_up_g", pm.make_up_g},
+            {"make_up_reason", pm.make_up_reason.empty() ? json() : json(pm.make_up_reason)},
             {"total_g", a.total_g},
             {"unserved_g", a.unserved_g},
             {"unserved_reason", a.unserved_reason.empty() ? json() : json(a.unserved_reason)},

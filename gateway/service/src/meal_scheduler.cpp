@@ -220,7 +220,10 @@ void MealScheduler::run_meal(const FarmEditor::Snapshot& s, const MealDecision& 
     std::optional<planner::PlannedMeal> plan;
     std::string hold_reason;
     try {
-        plan = planner::plan_meal(farm, pond->id, *date, d.slot.meal, plan_inputs(farm, *s.calendar, pond->id, now));
+        auto in = plan_inputs(farm, *s.calendar, pond->id, now);
+        in.make_up_g = make_up_asked(farm, *pond, d.slot);
+        if (in.make_up_g > 0) in.delivered_today_g = store_.day_delivered(pond->id, d.slot.local_date).total_g;
+        plan = planner::plan_meal(farm, pond->id, *date, d.slot.meal, in);
         if (plan->status == planner::MealStatus::kHeld) hold_reason = plan->reason.empty() ? "held" : plan->reason;
     } catch (const std::exception& e) {
         hold_reason = std::string("no plan: ") + e.what();
@@ -266,12 +269,36 @@ void MealScheduler::run_meal(const FarmEditor::Snapshot& s, const MealDecision& 
         return;
     }
     ++fired_;
-    store_.set_meal_status(claim.id, store::MealStatus::kRunning, d.reason, now);
+    store_.set_meal_status(claim.id, store::MealStatus::kRunning,
+                           plan->make_up_reason.empty() ? d.reason : d.reason + "; " + plan->make_up_reason, now);
     spdlog::info("meal {}: {:.1f} g {}", name, nm.planned_g, d.reason);
     dispatcher_.send_meal_doses(claim.id, plan->allocation.dispensers, farm, pond->id, s.calendar->local_date(now), now,
                                 out);
     finish_locked(claim.id, now, out);
     if (auto m = store_.get_meal_run(claim.id)) out.push(MealMessage{*m});
+}
+
+// The make-up the policy asks for this meal: what the pond's previous meal of the day did not deliver, when it
+// ended short, stopped or missed (not skipped: an operator's pause is a decision not to feed; not held: the
+// planner's); under "window" only when this meal begins within make_up_window_min of it. Under "none" it is
+// still asked, so that the plan says it was not made up. planner::cap_make_up caps it.
+double MealScheduler::make_up_asked(const farm::Farm& farm, const farm::Pond& pond, const MealSlot& slot) const {
+    const farm::Meal* prev = nullptr;
+    int this_min = -1;
+    for (const auto& m : pond.meals)
+        if (m.id == slot.meal) this_min = m.time.minutes;
+    for (const auto& m : pond.meals)
+        if (m.time.minutes < this_min && (!prev || m.time.minutes > prev->time.minutes)) prev = &m;
+    if (!prev) return 0;  // the first meal of the day: a shortfall is not carried over midnight
+    const auto run = store_.find_meal_run(pond.id, prev->id, slot.local_date);
+    if (!run || !run->short_g) return 0;
+    if (run->status != store::MealStatus::kShort && run->status != store::MealStatus::kStopped &&
+        run->status != store::MealStatus::kMissed)
+        return 0;
+    if (farm.policies.make_up == farm::MakeUp::kWindow &&
+        this_min - prev->time.minutes > farm.policies.make_up_window_min)
+        return 0;
+    return *run->short_g;
 }
 
 // Ahead of the meals: the rest of today's plan per pond, and an event for each dispenser whose
@@ -317,13 +344,24 @@ void MealScheduler::finish_locked(std::int64_t meal_run, TimeMs now, Outbox& out
     const bool by_stop_all = rt.paused && rt.paused_reason.rfind("stop-all", 0) == 0;
     const auto o = meal_outcome(m->planned_g, doses, by_stop_all ? rt.paused_reason : std::string());
     if (!o) return;
-    store_.set_meal_status(meal_run, o->status, o->reason, now);
+    std::string why = o->reason;
+    // a made-up meal says so: its plan (and so its shortfall) includes the earlier meal's grams
+    try {
+        const double make_up_g = json::parse(m->plan_json).value("make_up_g", 0.0);
+        if (make_up_g > 0) {
+            char buf[64];
+            std::snprintf(buf, sizeof buf, " (the plan includes %.1f g make-up)", make_up_g);
+            why += buf;
+        }
+    } catch (const std::exception&) {  // an old or empty record: nothing to add
+    }
+    store_.set_meal_status(meal_run, o->status, why, now);
     if (o->status == store::MealStatus::kShort)
         raise_event(store_, clock_.now_ms(), store::Severity::kWarning, "meal_short",
-                    "meal " + m->pond + " " + m->meal + ": " + o->reason, m->pond, std::nullopt, std::nullopt, out);
+                    "meal " + m->pond + " " + m->meal + ": " + why, m->pond, std::nullopt, std::nullopt, out);
     else if (o->status == store::MealStatus::kStopped)
         raise_event(store_, clock_.now_ms(), store::Severity::kWarning, "meal_stopped",
-                    "meal " + m->pond + " " + m->meal + ": " + o->reason, m->pond, std::nullopt, std::nullopt, out);
+                    "meal " + m->pond + " " + m->meal + ": " + why, m->pond, std::nullopt, std::nullopt, out);
     if (auto mm = store_.get_meal_run(meal_run)) out.push(MealMessage{*mm});
 }
 

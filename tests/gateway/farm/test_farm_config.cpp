@@ -85,6 +85,24 @@ TEST(FarmConfig, SmallDocLoadsWithDefaults) {
     EXPECT_EQ(f.find_pond("nope"), nullptr);
 }
 
+// Issue 14: the make-up policy is read, written back, and a wrong value named at its field.
+TEST(FarmConfig, MakeUpPolicyIsReadAndChecked) {
+    json doc = small_doc();
+    doc["policies"]["make_up"] = "window";
+    doc["policies"]["make_up_window_min"] = 240;
+    doc["policies"]["make_up_max_pct"] = 30;
+    const Farm f = load_ok(doc);
+    EXPECT_EQ(f.policies.make_up, MakeUp::kWindow);
+    EXPECT_EQ(f.policies.make_up_window_min, 240);
+    EXPECT_EQ(f.policies.make_up_max_pct, 30.0);
+    EXPECT_EQ(load_ok(to_json(f)).policies, f.policies) << "round trip";
+    doc["policies"]["make_up"] = "always";
+    EXPECT_NE(expect_error(doc, "/policies/make_up").message.find("next_meal"), std::string::npos);
+    doc["policies"]["make_up"] = "none";
+    doc["policies"]["make_up_max_pct"] = 150;
+    expect_error(doc, "/policies/make_up_max_pct");
+}
+
 TEST(FarmConfig, NegativeAreaNamesTheField) {
     json doc = small_doc();
     doc["ponds"][0]["area_m2"] = -3;

@@ -1,6 +1,7 @@
 // GatewayCore without sockets or DDS: meals fire once, doses go out with their ids, restarts, holds, pauses, manual doses.
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -362,6 +363,76 @@ TEST_F(CoreTest, TheDaysDeliveredTotalCountsManualDoses) {
     EXPECT_NEAR(c->get_plan("pond-b", "2026-12-14")["delivered"]["manual_g"].get<double>(), 0.0, 1e-9)
         << "another pond's dose is not this one's";
     EXPECT_NEAR(c->get_plan("pond-a", "2026-12-15")["delivered"]["total_g"].get<double>(), 0.0, 1e-9);
+}
+
+// Issue 14, the make-up rule (policies.make_up): the grams a short meal did not deliver go into the pond's next
+// meal of the day, capped at make_up_max_pct of that meal and by the day's ration; under "window" only when the
+// next meal begins within make_up_window_min; under "none" (the default) the plan only says so.
+class MakeUpTest : public CoreTest {
+protected:
+    // The early meal (06:00) ends short (every dose half delivered, motor stall); returns each pond's short_g.
+    std::map<std::string, double> short_early_meal(GatewayCore& c) {
+        all_online(c);
+        c.start();
+        clock.set_ms(local("2026-12-14T06:00") + 500);
+        c.tick();
+        for (const auto& r : link.sent) deliver(c, r, proto::dose_status::kAborted);
+        std::map<std::string, double> short_g;
+        for (const auto& m : meals(c)) {
+            EXPECT_EQ(m["status"], "short") << m.dump();
+            short_g[m["pond"]] = m["short_g"].get<double>();
+        }
+        all_online(c);  // the units ready again
+        return short_g;
+    }
+    // The midday meal's plan now (a preview knows no outcome: no make-up), then its run at 11:30.
+    std::pair<double, json> midday(GatewayCore& c, const std::string& pond) {
+        double base_g = 0;
+        const json plan = c.get_plan(pond, "2026-12-14");
+        for (const auto& m : plan["meals"])
+            if (m["meal"] == "midday") base_g = m["total_g"].get<double>();
+        EXPECT_GT(base_g, 0) << plan.dump();
+        clock.set_ms(local("2026-12-14T11:30") + 500);
+        c.tick();
+        for (const auto& m : meals(c))
+            if (m["pond"] == pond && m["meal"] == "midday") return {base_g, m};
+        ADD_FAILURE() << "no midday run";
+        return {base_g, json()};
+    }
+    void policy(const json& p) {
+        json farm = json::parse(std::ifstream(dir / "farm.json"));
+        for (auto it = p.begin(); it != p.end(); ++it) farm["policies"][it.key()] = it.value();
+        std::ofstream(dir / "farm.json") << farm.dump();
+    }
+};
+
+TEST_F(MakeUpTest, NextMealAddsTheShortfallCapped) {
+    policy({{"make_up", "next_meal"}});
+    auto c = make();
+    const auto short_g = short_early_meal(*c);
+    ASSERT_GT(short_g.at("pond-a"), 0);
+    const auto [base_g, run] = midday(*c, "pond-a");
+    ASSERT_GT(base_g, 0);
+    const double expect_g = std::floor(std::min(short_g.at("pond-a"), 0.5 * base_g) * 10.0 + 1e-9) / 10.0;
+    EXPECT_NEAR(run["planned_g"].get<double>(), base_g + expect_g, 0.05) << run.dump();
+    EXPECT_NE(run["reason"].get<std::string>().find("make-up"), std::string::npos) << run.dump();
+    EXPECT_EQ(schema_errors("MealRun", run), "");
+}
+
+TEST_F(MakeUpTest, PolicyNoneCarriesNothingAndSaysSo) {
+    auto c = make();  // make_up none: the default
+    short_early_meal(*c);
+    const auto [base_g, run] = midday(*c, "pond-a");
+    EXPECT_NEAR(run["planned_g"].get<double>(), base_g, 0.05) << run.dump();
+    EXPECT_NE(run["reason"].get<std::string>().find("not made up (policy none)"), std::string::npos) << run.dump();
+}
+
+TEST_F(MakeUpTest, AWindowShorterThanTheGapCarriesNothing) {
+    policy({{"make_up", "window"}, {"make_up_window_min", 60}});  // 06:00 -> 11:30 is 330 min
+    auto c = make();
+    short_early_meal(*c);
+    const auto [base_g, run] = midday(*c, "pond-a");
+    EXPECT_NEAR(run["planned_g"].get<double>(), base_g, 0.05) << run.dump();
 }
 
 // Issue 17, risk: request_id was one namespace for all users, so one user's id returned another's dose. Rule: the

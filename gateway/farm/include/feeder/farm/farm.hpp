@@ -134,6 +134,12 @@ struct ZoneModelPolicy {
 };
 
 enum class MissedMeal { kSkip, kCatchUp };
+// Make-up feeding (issue 14): what a meal that ended short, stopped or missed did not deliver is added to the
+// pond's next meal of the same day (kNextMeal), or only when that meal comes within make_up_window_min of it
+// (kWindow); kNone carries nothing. The planner caps it (planner::cap_make_up).
+enum class MakeUp { kNone, kNextMeal, kWindow };
+const char* to_string(MakeUp m);
+std::optional<MakeUp> make_up_from_string(const std::string& s);
 const char* to_string(MissedMeal m);
 std::optional<MissedMeal> missed_meal_from_string(const std::string& s);
 
@@ -150,6 +156,9 @@ struct Policies {
     double min_dose_g = 5;             // smaller shares are merged onto another dispenser rather than sent
     double refill_margin_g = 20;       // never plan a hopper below this (the belt needs feed on it)
     double observation_max_age_h = 6;  // DO and temperature older than this are ignored (the plan says so)
+    MakeUp make_up = MakeUp::kNone;
+    int make_up_window_min = 180;  // kWindow: the next meal must begin within this of the short one
+    double make_up_max_pct = 50;   // a make-up adds at most this % of the meal's own plan
 };
 
 // ---- users ---------------------------------------------------------------------------------------------------

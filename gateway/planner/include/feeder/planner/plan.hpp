@@ -53,7 +53,23 @@ struct PlanInputs {
     std::optional<TrayCheck> last_tray_check;
     ZoneEstimator zones;      // the pond's; an empty one or another pond's means the priors
     Availability dispensers;  // by dispenser id
+    // plan_meal only: the make-up the farm's policy asks for this meal (what an earlier meal did not deliver),
+    // and what the pond was fed so far today (the ration cap); cap_make_up decides what is granted.
+    double make_up_g = 0;
+    double delivered_today_g = 0;
 };
+
+// The make-up rule's caps (issue 14). Granted, to 0.1 g: the asked grams, but
+//  - nothing when the policy is none, the meal is held or reduced (DO or temperature say feed less), or the
+//    tray rule cut the day's ration (tray factor below 1: feed was left on the trays);
+//  - at most make_up_max_pct of the meal's own plan;
+//  - at most what keeps the day within its ration: ration - delivered today - this and the later meals' plans.
+struct MakeUpGrant {
+    double granted_g = 0;
+    std::string reason;  // why granted or capped ("" when nothing was asked)
+};
+MakeUpGrant cap_make_up(const farm::Policies& policies, double asked_g, double meal_g, double ration_left_g,
+                        double tray_factor, bool held_or_reduced);
 
 enum class MealStatus { kPlanned, kHeld, kReduced };
 const char* to_string(MealStatus s);  // "planned", "held", "reduced"
@@ -65,7 +81,9 @@ struct PlannedMeal {
     MealStatus status = MealStatus::kPlanned;
     std::string reason;  // why held / reduced ("" when planned)
     double share = 0;
-    double nominal_g = 0;       // its share of the ration before the meal gates (DO, tray skip)
+    double nominal_g = 0;  // its share of the ration before the meal gates (DO, tray skip)
+    double make_up_g = 0;  // added by the make-up rule (in allocation.total_g)
+    std::string make_up_reason;
     MealAllocation allocation;  // total_g, zones, dispensers, doses, unserved_g; empty when held
 };
 

@@ -83,6 +83,7 @@ private:
     void run_due_meals(const FarmEditor::Snapshot& s, TimeMs now_ms, Outbox& out);
     void run_meal(const FarmEditor::Snapshot& s, const MealDecision& d, TimeMs now_ms, Outbox& out);
     void finish_locked(std::int64_t meal_run, TimeMs now_ms, Outbox& out);  // run_mu_ held
+    double make_up_asked(const farm::Farm& farm, const farm::Pond& pond, const MealSlot& slot) const;
     void refill_check(const FarmEditor::Snapshot& s, TimeMs now_ms, Outbox& out);
     void persist_runtime_locked();
 

@@ -280,6 +280,25 @@ await step('the dose is in the history', async () => {
   return `row #${ctx.doseId} ${st}`;
 }, { needs: ['doseId'] });
 
+// Issue 14, finding 6: a manual dose counts in the pond's day total (it stayed 381 g after a 25.1 g dose).
+await step('a manual dose counts in the day\'s total on Today', async () => {
+  const auth = { headers: { Authorization: `Bearer ${OPERATOR}` } };
+  const dose = await (await fetch(`${BASE}/api/v1/doses/${ctx.doseId}`, auth)).json();
+  await go(`today?pond=${encodeURIComponent(dose.pond)}`);
+  const total = tid(`today-delivered-${dose.pond}`);
+  await total.waitFor({ timeout: 15000 });
+  const shown = Number(await total.getAttribute('data-delivered-g'));
+  const date = await tid('today-date').inputValue(); // the farm's today, as the page reads it
+  const plan = await (await fetch(`${BASE}/api/v1/plans?pond=${encodeURIComponent(dose.pond)}&date=${date}`, auth)).json();
+  const fed = plan.delivered || {};
+  assert(Number(fed.manual_g) >= Number(dose.delivered_g) - 1e-6, `Plan.delivered.manual_g ${fed.manual_g} g leaves out the ${dose.delivered_g} g manual dose`);
+  // read after the page: a meal may have delivered meanwhile, never less
+  assert(shown >= Number(dose.delivered_g) - 1e-6 && shown <= Number(fed.total_g) + 0.05, `Today shows ${shown} g: the manual dose is ${dose.delivered_g} g, the gateway's day total ${fed.total_g} g`);
+  const text = await total.textContent();
+  assert(/by hand/.test(text), `the total does not say what was fed by hand: "${text}"`);
+  return `${text.trim()}`;
+}, { needs: ['doseId'] });
+
 await step('history pages with next_cursor and downloads the CSV', async () => {
   await go('history');
   await tid('history-row').first().waitFor();

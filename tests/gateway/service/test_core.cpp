@@ -312,8 +312,8 @@ TEST_F(CoreTest, AStopAllMidMealEndsItStoppedWithItsGramsShort) {
         if (r.bus == "line-a") {
             c->on_dose_result(stopped_result(r));
         } else {
-            deliver(*c, r, proto::dose_status::kAborted);  // half of it, motor stall
-            b_delivered_g += r.target_mg / 2 / 1000.0;
+            deliver(*c, r, proto::dose_status::kAborted);             // half of it, motor stall
+            b_delivered_g += std::floor(r.target_mg / 2.0) / 1000.0;  // the fixture delivers target_mg / 2 (integer)
         }
     }
     for (const auto& m : meals(*c)) {

@@ -1,6 +1,7 @@
 // GatewayCore without sockets or DDS: meals fire once, doses go out with their ids, restarts, holds, pauses, manual doses.
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -9,6 +10,7 @@
 #include <vector>
 
 #include "feeder/api/api.hpp"
+#include "feeder/api/json_schema.hpp"
 #include "feeder/proto/registers.hpp"
 #include "feeder/service/core.hpp"
 #include "service_fixture.hpp"
@@ -270,6 +272,167 @@ TEST_F(CoreTest, StopAllReachesTheBridgesAndPausesEveryPond) {
     c.reset();
     c = make();
     for (const auto& p : c->list_ponds()) EXPECT_TRUE(p["paused"].get<bool>());
+}
+
+// "" when `j` is the openapi.json schema `name`, else every error.
+std::string schema_errors(const std::string& name, const json& j) {
+    const json& schema = testing::openapi().at(json::json_pointer("/components/schemas/" + name));
+    std::string out;
+    for (const auto& e : api::validate_schema(testing::openapi(), schema, j)) out += e.pointer + ": " + e.detail + "; ";
+    return out;
+}
+
+// The bridge's end of a dose a stop-all caught: cancelled before it started, fault stopped, nothing delivered.
+bus::DoseResultMsg stopped_result(const bus::DoseRequest& r) {
+    bus::DoseResultMsg m;
+    m.bus = r.bus;
+    m.unit = r.unit;
+    m.dose_id = r.dose_id;
+    m.target_mg = r.target_mg;
+    m.status = proto::dose_status::kFailed;
+    m.fault = proto::fault_code::kStopped;
+    m.outcome = bus::dose_outcome::kCancelled;
+    m.reason = "stop_all before it was sent";
+    return m;
+}
+
+// Issue 14, finding 1: a meal stopped by stop-all read "Done" with 0.0 g of 162.1 g. Rule: it is stopped, its
+// reason names the stop-all, and short_g is what it did not deliver; the other pond's meal, whose doses a motor
+// stall cut, is short (service/meal_outcome.hpp's rule).
+TEST_F(CoreTest, AStopAllMidMealEndsItStoppedWithItsGramsShort) {
+    auto c = make();
+    all_online(*c);
+    c->start();
+    clock.set_ms(local("2026-12-14T06:00") + 500);
+    c->tick();
+    ASSERT_FALSE(link.sent.empty());
+    c->stop_all({{"reason", "storm"}}, op);
+    double b_delivered_g = 0;
+    for (const auto& r : link.sent) {
+        if (r.bus == "line-a") {
+            c->on_dose_result(stopped_result(r));
+        } else {
+            deliver(*c, r, proto::dose_status::kAborted);             // half of it, motor stall
+            b_delivered_g += std::floor(r.target_mg / 2.0) / 1000.0;  // the fixture delivers target_mg / 2 (integer)
+        }
+    }
+    for (const auto& m : meals(*c)) {
+        EXPECT_EQ(schema_errors("MealRun", m), "") << m.dump();
+        const double planned = m["planned_g"].get<double>();
+        if (m["pond"] == "pond-a") {
+            EXPECT_EQ(m["status"], "stopped") << m.dump();
+            EXPECT_NEAR(m["short_g"].get<double>(), planned, 1e-6);
+            EXPECT_NE(m["reason"].get<std::string>().find("stop-all: storm (operator)"), std::string::npos) << m.dump();
+        } else {
+            EXPECT_EQ(m["status"], "short") << m.dump();
+            EXPECT_NEAR(m["short_g"].get<double>(), planned - b_delivered_g, 0.01);
+            EXPECT_NE(m["reason"].get<std::string>().find("motor_stall"), std::string::npos) << m.dump();
+        }
+    }
+    api::ListQuery q;
+    q.status = "stopped";
+    const auto stopped = c->list_meals(q)["items"];
+    EXPECT_EQ(stopped.size(), 1u) << "the status filter knows the new outcomes";
+}
+
+// Issue 14, finding 6: the pond's day total left out manual doses (381 g stayed 381 g after a 25.1 g manual dose).
+// Rule: the plan's `delivered` counts every dose of the pond's day, meal or manual.
+TEST_F(CoreTest, TheDaysDeliveredTotalCountsManualDoses) {
+    auto c = make();
+    all_online(*c);
+    c->start();
+    clock.set_ms(local("2026-12-14T06:00") + 500);
+    c->tick();
+    for (const auto& r : link.sent) deliver(*c, r);
+    double meal_a_g = 0;
+    for (const auto& m : meals(*c))
+        if (m["pond"] == "pond-a") meal_a_g = m["delivered_g"].get<double>();
+    ASSERT_GT(meal_a_g, 0);
+    json plan = c->get_plan("pond-a", "2026-12-14");
+    EXPECT_NEAR(plan["delivered"]["total_g"].get<double>(), meal_a_g, 1e-6);
+    const auto n = link.sent.size();
+    c->create_manual_dose({{"dispenser", "d-a-inlet"}, {"target_g", 25.1}}, op);
+    ASSERT_EQ(link.sent.size(), n + 1);
+    deliver(*c, link.sent.back());  // 25.14 g
+    plan = c->get_plan("pond-a", "2026-12-14");
+    EXPECT_EQ(schema_errors("Plan", plan), "") << plan["delivered"].dump();
+    EXPECT_NEAR(plan["delivered"]["total_g"].get<double>(), meal_a_g + 25.14, 1e-6);
+    EXPECT_NEAR(plan["delivered"]["manual_g"].get<double>(), 25.14, 1e-6);
+    EXPECT_NEAR(plan["delivered"]["meals_g"].get<double>(), meal_a_g, 1e-6);
+    EXPECT_EQ(plan["delivered"]["manual_doses"], 1);
+    EXPECT_NEAR(c->get_plan("pond-b", "2026-12-14")["delivered"]["manual_g"].get<double>(), 0.0, 1e-9)
+        << "another pond's dose is not this one's";
+    EXPECT_NEAR(c->get_plan("pond-a", "2026-12-15")["delivered"]["total_g"].get<double>(), 0.0, 1e-9);
+}
+
+// Issue 14, the make-up rule (policies.make_up): the grams a short meal did not deliver go into the pond's next
+// meal of the day, capped at make_up_max_pct of that meal and by the day's ration; under "window" only when the
+// next meal begins within make_up_window_min; under "none" (the default) the plan only says so.
+class MakeUpTest : public CoreTest {
+protected:
+    // The early meal (06:00) ends short (every dose half delivered, motor stall); returns each pond's short_g.
+    std::map<std::string, double> short_early_meal(GatewayCore& c) {
+        all_online(c);
+        c.start();
+        clock.set_ms(local("2026-12-14T06:00") + 500);
+        c.tick();
+        for (const auto& r : link.sent) deliver(c, r, proto::dose_status::kAborted);
+        std::map<std::string, double> short_g;
+        for (const auto& m : meals(c)) {
+            EXPECT_EQ(m["status"], "short") << m.dump();
+            short_g[m["pond"]] = m["short_g"].get<double>();
+        }
+        all_online(c);  // the units ready again
+        return short_g;
+    }
+    // The midday meal's plan now (a preview knows no outcome: no make-up), then its run at 11:30.
+    std::pair<double, json> midday(GatewayCore& c, const std::string& pond) {
+        double base_g = 0;
+        const json plan = c.get_plan(pond, "2026-12-14");
+        for (const auto& m : plan["meals"])
+            if (m["meal"] == "midday") base_g = m["total_g"].get<double>();
+        EXPECT_GT(base_g, 0) << plan.dump();
+        clock.set_ms(local("2026-12-14T11:30") + 500);
+        c.tick();
+        for (const auto& m : meals(c))
+            if (m["pond"] == pond && m["meal"] == "midday") return {base_g, m};
+        ADD_FAILURE() << "no midday run";
+        return {base_g, json()};
+    }
+    void policy(const json& p) {
+        json farm = json::parse(std::ifstream(dir / "farm.json"));
+        for (auto it = p.begin(); it != p.end(); ++it) farm["policies"][it.key()] = it.value();
+        std::ofstream(dir / "farm.json") << farm.dump();
+    }
+};
+
+TEST_F(MakeUpTest, NextMealAddsTheShortfallCapped) {
+    policy({{"make_up", "next_meal"}});
+    auto c = make();
+    const auto short_g = short_early_meal(*c);
+    ASSERT_GT(short_g.at("pond-a"), 0);
+    const auto [base_g, run] = midday(*c, "pond-a");
+    ASSERT_GT(base_g, 0);
+    const double expect_g = std::floor(std::min(short_g.at("pond-a"), 0.5 * base_g) * 10.0 + 1e-9) / 10.0;
+    EXPECT_NEAR(run["planned_g"].get<double>(), base_g + expect_g, 0.05) << run.dump();
+    EXPECT_NE(run["reason"].get<std::string>().find("make-up"), std::string::npos) << run.dump();
+    EXPECT_EQ(schema_errors("MealRun", run), "");
+}
+
+TEST_F(MakeUpTest, PolicyNoneCarriesNothingAndSaysSo) {
+    auto c = make();  // make_up none: the default
+    short_early_meal(*c);
+    const auto [base_g, run] = midday(*c, "pond-a");
+    EXPECT_NEAR(run["planned_g"].get<double>(), base_g, 0.05) << run.dump();
+    EXPECT_NE(run["reason"].get<std::string>().find("not made up (policy none)"), std::string::npos) << run.dump();
+}
+
+TEST_F(MakeUpTest, AWindowShorterThanTheGapCarriesNothing) {
+    policy({{"make_up", "window"}, {"make_up_window_min", 60}});  // 06:00 -> 11:30 is 330 min
+    auto c = make();
+    short_early_meal(*c);
+    const auto [base_g, run] = midday(*c, "pond-a");
+    EXPECT_NEAR(run["planned_g"].get<double>(), base_g, 0.05) << run.dump();
 }
 
 // Issue 17, risk: request_id was one namespace for all users, so one user's id returned another's dose. Rule: the

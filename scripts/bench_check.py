@@ -31,7 +31,7 @@ REL_TOL = 1e-9
 ABS_TOL = 1e-12
 
 # Wall-clock figures inside otherwise deterministic files (JSON pointers, fnmatch patterns).
-IGNORED = ["*/fit/seconds", "/calibration/*/seconds"]
+IGNORED = ["*/fit/seconds", "/calibration/*/seconds", "/calibration/lm_speedup"]
 
 SCENARIOS = ["paper-lab", "random-sea", "still"]
 

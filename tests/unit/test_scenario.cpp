@@ -118,7 +118,7 @@ TEST(Scenario, RejectsInvalidJson) {
 // ScenarioError, so feeder-sim died with "terminate called" instead of naming the problem. Rule: every bad file
 // is a ScenarioError (reproducer: tests/fuzz/corpus/fuzz_scenario/number-overflow).
 TEST(Scenario, NumberTooLargeForADoubleIsAScenarioError) {
-    for (const std::string text : {std::string("22222222320e222320ig}\n"), std::string(R"({"schema": 1e400})")}) {
+    for (const std::string& text : {std::string("22222222320e222320ig}\n"), std::string(R"({"schema": 1e400})")}) {
         SCOPED_TRACE(text);
         try {
             parse_scenario(text);

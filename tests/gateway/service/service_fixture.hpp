@@ -124,6 +124,22 @@ inline bus::DoseProgressMsg progress_of(const bus::DoseRequest& r) {
     return m;
 }
 
+// A dose the bridge ended itself, without a unit's journal entry (refused, cancelled by a stop-all, unknown to
+// the unit): failed, nothing delivered, with the bridge's outcome, reason and fault.
+inline bus::DoseResultMsg bridge_end_of(const bus::DoseRequest& r, std::uint8_t outcome, const std::string& reason,
+                                        std::uint16_t fault = 0) {
+    bus::DoseResultMsg m;
+    m.bus = r.bus;
+    m.unit = r.unit;
+    m.dose_id = r.dose_id;
+    m.target_mg = r.target_mg;
+    m.status = proto::dose_status::kFailed;
+    m.fault = fault;
+    m.outcome = outcome;
+    m.reason = reason;
+    return m;
+}
+
 // The bridge's "I hold it" for a command: a progress of status none, nothing measured yet.
 inline bus::DoseProgressMsg held_of(const bus::DoseRequest& r) {
     bus::DoseProgressMsg m;

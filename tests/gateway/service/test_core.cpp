@@ -185,7 +185,9 @@ TEST_F(CoreTest, APausedPondSkipsItsMealAndResumesLater) {
     c->tick();
     for (const auto& r : link.sent) EXPECT_EQ(r.bus, "line-a");
     for (const auto& m : meals(*c))
-        if (m["pond"] == "pond-b") EXPECT_EQ(m["status"], "skipped") << m.dump();
+        if (m["pond"] == "pond-b") {
+            EXPECT_EQ(m["status"], "skipped") << m.dump();
+        }
     EXPECT_THROW(c->create_manual_dose({{"dispenser", "d-b-inlet"}, {"target_g", 10}}, op), api::ApiError);
     c->set_pond_paused("pond-b", false, "", op);
     const auto r = c->create_manual_dose({{"dispenser", "d-b-inlet"}, {"target_g", 10}}, op);
@@ -217,7 +219,9 @@ TEST_F(CoreTest, AFaultedOrOfflineDispenserGetsNothingAndRaisesAnAlarm) {
     for (const auto& r : link.sent)
         if (r.bus == "line-a") a_g += r.target_mg / 1000.0;
     for (const auto& meal : meals(*c))
-        if (meal["pond"] == "pond-a") EXPECT_NEAR(a_g, meal["planned_g"].get<double>(), 0.01);
+        if (meal["pond"] == "pond-a") {
+            EXPECT_NEAR(a_g, meal["planned_g"].get<double>(), 0.01);
+        }
 }
 
 TEST_F(CoreTest, ManualDosesAreValidatedAndIdempotentByRequestId) {
@@ -284,16 +288,8 @@ std::string schema_errors(const std::string& name, const json& j) {
 
 // The bridge's end of a dose a stop-all caught: cancelled before it started, fault stopped, nothing delivered.
 bus::DoseResultMsg stopped_result(const bus::DoseRequest& r) {
-    bus::DoseResultMsg m;
-    m.bus = r.bus;
-    m.unit = r.unit;
-    m.dose_id = r.dose_id;
-    m.target_mg = r.target_mg;
-    m.status = proto::dose_status::kFailed;
-    m.fault = proto::fault_code::kStopped;
-    m.outcome = bus::dose_outcome::kCancelled;
-    m.reason = "stop_all before it was sent";
-    return m;
+    return testing::bridge_end_of(r, bus::dose_outcome::kCancelled, "stop_all before it was sent",
+                                  proto::fault_code::kStopped);
 }
 
 // Issue 14, finding 1: a meal stopped by stop-all read "Done" with 0.0 g of 162.1 g. Rule: it is stopped, its

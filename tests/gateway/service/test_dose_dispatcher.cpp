@@ -147,16 +147,7 @@ TEST_F(DispatcherTest, ABridgesRefusalAndAnUnknownOutcomeKeepTheirReasons) {
     ASSERT_EQ(link.sent.size(), 3u);
     auto bridge_end = [&](const bus::DoseRequest& r, std::uint8_t outcome, const std::string& reason,
                           std::uint16_t fault) {
-        bus::DoseResultMsg m;
-        m.bus = r.bus;
-        m.unit = r.unit;
-        m.dose_id = r.dose_id;
-        m.target_mg = r.target_mg;
-        m.status = proto::dose_status::kFailed;
-        m.fault = fault;
-        m.outcome = outcome;
-        m.reason = reason;
-        return dispatcher.on_result(m, out);
+        return dispatcher.on_result(bridge_end_of(r, outcome, reason, fault), out);
     };
     const auto rejected = bridge_end(link.sent[0], bus::dose_outcome::kRejected, "unit 1 is not served", 0);
     ASSERT_TRUE(rejected);

@@ -18,15 +18,20 @@ configure: deps
 build: configure
 	@cmake --build $(BUILD) -j $(JOBS)
 
-# Every test: the main build's (unit, functional, system, fuzz, lint), then the unit tests again under ASan and
-# UBSan. The asan build compiles, niced, while the system tests run: they mostly wait on real time, and the
-# compiler takes the idle CPU, so CI stays well inside its time. Its log is build-asan/build.log.
+# Every test: the main build's (unit, functional, system, fuzz, lint), and the unit tests again under ASan and
+# UBSan. The system tests mostly wait on real time (Commissioning: 41 s of CPU in 392 s), so ctest runs one test
+# more than there are cores (TEST_JOBS), and the asan preset (clang) compiles and then runs its unit tests, niced,
+# in the background on the CPU they leave idle; make waits for both. Logs: build-asan/build.log, build-asan/ctest.log.
+TEST_JOBS ?= $(shell echo $$(( $(JOBS) + 1 )))
 test: build asan-configure
-	@nice -n 15 cmake --build --preset asan -j $(JOBS) --target $(ASAN_TARGETS) > $(CURDIR)/build-asan/build.log 2>&1 & \
-	  asan=$$!; cd $(BUILD) && ctest --output-on-failure -j $(JOBS) --timeout 900; rc=$$?; \
-	  if ! wait $$asan; then echo "asan build failed (build-asan/build.log):"; tail -40 $(CURDIR)/build-asan/build.log; exit 1; fi; \
+	@( nice -n 15 cmake --build --preset asan -j $(JOBS) --target $(ASAN_TARGETS) > $(CURDIR)/build-asan/build.log 2>&1 || exit 2; \
+	   nice -n 10 ctest --preset asan-unit -j $(JOBS) --timeout 900 > $(CURDIR)/build-asan/ctest.log 2>&1 || exit 3 ) & \
+	  asan=$$!; cd $(BUILD) && ctest --output-on-failure -j $(TEST_JOBS) --timeout 900; rc=$$?; \
+	  wait $$asan; arc=$$?; \
+	  if [ $$arc = 2 ]; then echo "asan build failed (build-asan/build.log):"; tail -40 $(CURDIR)/build-asan/build.log; exit 1; fi; \
+	  if [ $$arc != 0 ]; then echo "unit tests under ASan/UBSan failed (build-asan/ctest.log):"; tail -300 $(CURDIR)/build-asan/ctest.log; exit 1; fi; \
+	  echo "unit tests under ASan/UBSan (build-asan/ctest.log):"; grep -E "tests passed|Total Test time" $(CURDIR)/build-asan/ctest.log; \
 	  exit $$rc
-	@ctest --preset asan-unit -j $(JOBS) --timeout 900
 
 # The unit tests again, built by the asan preset (AddressSanitizer and UBSan, host only, Debug) in
 # build-asan/: only the unit test programs are built there, so it costs a few minutes, not a second build.

@@ -5,7 +5,7 @@ JOBS ?= $(shell nproc)
 SCENARIOS ?= $(abspath scenarios)
 CMAKE_FLAGS ?=
 
-.PHONY: all deps configure build test asan-configure test-asan demo demo-dose bench bench-api bench-fw bench-regen bench-check fuzz clean
+.PHONY: all deps configure build test asan-configure test-asan demo demo-dose bench bench-api bench-line bench-fw bench-regen bench-check fuzz clean
 
 all: build
 
@@ -60,6 +60,11 @@ bench: build
 # wrk against GET /api/v1/dispensers and nginx serving the same JSON, while the bridges poll (issue 5).
 bench-api: build
 	@BUILD=$(BUILD) SCENARIOS=$(SCENARIOS) tests/bench/api_vs_nginx.sh docs/bench/api-vs-nginx.json
+
+# The paced line (issue 16): units one 115200 baud line serves at 2 Hz, and at 5 Hz with one unit
+# dosing, measured with feeder-sitl --pace and the real bridge, beside the computed budget (about 4 min).
+bench-line: build
+	@python3 tests/bench/line_bench.py --build $(BUILD) --scenarios $(SCENARIOS) --out docs/bench/line.json
 
 # Firmware budgets: both images' flash/RAM and, under QEMU, instructions per control tick for both
 # pipelines and all three controllers, stack high-water and RAM in use (docs/bench/firmware-budget.json).

@@ -3,6 +3,8 @@
 // control tick) over the host implementation of the hardware interface (board/host/hal_host.cpp).
 // --blank starts units from an empty journal (as they leave the factory); --hands is a socket
 // where a test or a demo plays the commissioner's hands (known masses on and off a tray).
+// --pace gives the line its wire time (sim/paced_wire.hpp): every character 10 bit times at
+// --baud, the t3.5 silence between frames and a driver turnaround, in both directions.
 #include <fcntl.h>
 #include <poll.h>
 #include <signal.h>
@@ -33,6 +35,7 @@
 #include "feeder/board/host_board.hpp"
 #include "feeder/modbus_rtu.hpp"
 #include "feeder/sim/dose_bench.hpp"
+#include "feeder/sim/paced_wire.hpp"
 #include "feeder/sim/plant.hpp"
 #include "feeder/sim/scenario.hpp"
 
@@ -365,6 +368,8 @@ int main(int argc, char** argv) {
     double duration_s = 0;
     int speed = 1;
     std::string truth_path, blank_text, hands_path;
+    bool pace = false;
+    uint32_t turnaround_us = WireTiming{}.turnaround_us;
     app.add_option("--bus", bus, "path of the line: a link to the pseudo-terminal is made there")->required();
     app.add_option("--units", units_text, "unit addresses, e.g. 1,2,3 or 1-8");
     app.add_option("--scenario", scenario_path, "scenario JSON of the plant")->required();
@@ -385,6 +390,13 @@ int main(int argc, char** argv) {
                    "Unix stream socket for the commissioner's hands, one command a line: place UNIT MASS_G, remove "
                    "UNIT, refill UNIT, "
                    "tray UNIT; one JSON line answers each");
+    app.add_flag("--pace", pace,
+                 "give the line its wire time: each character 10 bits at --baud, the t3.5 silence before every frame "
+                 "and --turnaround-us, both directions (without it a frame passes the pty at once)");
+    app.add_option("--turnaround-us", turnaround_us,
+                   "with --pace: a driver's turn-on before a frame's first start bit (default 10: one bit time at "
+                   "115200, an auto-direction adapter's lead; a MAX485's own enable is under 0.1 us)")
+        ->check(CLI::Range(0, 100000));
     CLI11_PARSE(app, argc, argv);
 
     Scenario sc;
@@ -489,7 +501,8 @@ int main(int argc, char** argv) {
         return 1;
     }
     std::cerr << "feeder-sitl: units " << units_text << " on " << bus << " (" << pts << "), " << baud
-              << " baud, scenario " << sc.name << (blank.empty() ? "" : ", blank " + blank_text)
+              << (pace ? " baud paced (turnaround " + std::to_string(turnaround_us) + " us)" : " baud")
+              << ", scenario " << sc.name << (blank.empty() ? "" : ", blank " + blank_text)
               << (hands_path.empty() ? "" : ", hands on " + hands_path) << "\n";
     std::vector<HandsClient> hands;
 
@@ -508,6 +521,19 @@ int main(int argc, char** argv) {
     std::vector<Pending> delayed;
     uint8_t buf[512];
     uint64_t resets = 0, req_dropped = 0, req_corrupted = 0, rep_dropped = 0, rep_corrupted = 0;
+    // --pace: the line between the pty and the units has its wire time
+    std::unique_ptr<PacedWire> wire;
+    if (pace) {
+        WireTiming wt;
+        wt.baud = baud;
+        wt.turnaround_us = turnaround_us;
+        wire = std::make_unique<PacedWire>(wt);
+    }
+    // the units' t3.5 after the last request byte reached them: they end the frame then and answer
+    const uint32_t unit_t35_us = WireTiming::t35_for(baud);
+    bool frame_end_pending = false;
+    uint32_t frame_end_us = 0;
+    uint64_t wire_frames_in = 0, wire_frames_out = 0, wire_bytes = 0;
 
     while (!g_stop) {
         uint32_t now = now_us();
@@ -527,9 +553,18 @@ int main(int argc, char** argv) {
             next_tick += tick_us;
         }
         pollfd pfd{master, POLLIN, 0};
-        const int wait_ms = 1;  // the RTU frame end (t3.5) is under 2 ms at 115200 baud
+        // the RTU frame end (t3.5) is under 2 ms at 115200 baud: 1 ms passes; a paced line wakes
+        // when its next character or a unit's frame end falls due, if that is sooner
+        int32_t wait_us = 1000;
+        if (wire) {
+            const auto until = [&](uint32_t due) { return std::max<int32_t>(0, static_cast<int32_t>(due - now)); };
+            wait_us = std::min(wait_us, until(next_tick));
+            if (!wire->idle()) wait_us = std::min(wait_us, until(wire->next_due_us()));
+            if (frame_end_pending) wait_us = std::min(wait_us, until(frame_end_us));
+        }
+        const timespec wait_ts{0, static_cast<long>(wait_us) * 1000L};
         // the hands never wait: they are looked at once per pass, after the line's poll
-        const bool line_ready = poll(&pfd, 1, wait_ms) > 0 && (pfd.revents & POLLIN);
+        const bool line_ready = ppoll(&pfd, 1, &wait_ts, nullptr) > 0 && (pfd.revents & POLLIN);
         if (hands_fd >= 0) serve_hands(hands_fd, hands, line);
         if (line_ready) {
             ssize_t n = read(master, buf, sizeof buf);
@@ -544,11 +579,29 @@ int main(int argc, char** argv) {
                 buf[static_cast<size_t>(u01(rng) * static_cast<double>(n)) % static_cast<size_t>(n)] ^=
                     static_cast<uint8_t>(1u << (rng() % 8));
             }
-            // a pty delivers a frame in one burst: give its bytes the line's character timing
-            if (n > 0)
+            if (n > 0 && wire) {
+                // onto the wire: the units hear each character when its stop bit has passed
+                wire->put(PacedWire::From::kMaster, buf, static_cast<size_t>(n), now);
+                ++wire_frames_in;
+                wire_bytes += static_cast<uint64_t>(n);
+            } else if (n > 0) {
+                // a pty delivers a frame in one burst: give its bytes the line's character timing
                 for (auto& u : line) u->fw->receive(buf, static_cast<size_t>(n), now, char_us);
+            }
         }
         now = now_us();
+        if (wire) {
+            // every character due by now, before any unit looks at its t3.5 timer: a late pass
+            // must not end a frame whose next characters were already on the wire
+            const std::vector<PacedWire::Arrived> in = wire->take_for_units(now);
+            for (const auto& a : in)
+                for (auto& u : line) u->fw->receive(&a.byte, 1, a.at_us, char_us);
+            if (!in.empty()) {
+                frame_end_pending = true;
+                frame_end_us = in.back().at_us + unit_t35_us + 1;
+            }
+            if (frame_end_pending && static_cast<int32_t>(now - frame_end_us) >= 0) frame_end_pending = false;
+        }
         for (auto& u : line) {
             // a pass of the unit's main loop: it ends frames on its t3.5 timer and answers
             std::vector<uint8_t> out = u->fw->poll(now);
@@ -565,15 +618,31 @@ int main(int argc, char** argv) {
                 delayed.push_back({now + 50000, out});
                 continue;
             }
+            if (wire) {
+                wire->put(PacedWire::From::kUnit, out.data(), out.size(), now);
+                ++wire_frames_out;
+                wire_bytes += out.size();
+                continue;
+            }
             if (write(master, out.data(), out.size()) < 0 && errno != EAGAIN) break;
         }
         for (size_t i = 0; i < delayed.size();) {
             if (static_cast<int32_t>(now - delayed[i].due_us) >= 0) {
-                (void)!write(master, delayed[i].bytes.data(), delayed[i].bytes.size());
+                if (wire) {
+                    wire->put(PacedWire::From::kUnit, delayed[i].bytes.data(), delayed[i].bytes.size(), now);
+                    ++wire_frames_out;
+                    wire_bytes += delayed[i].bytes.size();
+                } else {
+                    (void)!write(master, delayed[i].bytes.data(), delayed[i].bytes.size());
+                }
                 delayed.erase(delayed.begin() + static_cast<long>(i));
             } else {
                 ++i;
             }
+        }
+        if (wire) {
+            const std::vector<uint8_t> back = wire->take_for_master(now_us());
+            if (!back.empty()) (void)!write(master, back.data(), back.size());
         }
     }
     unlink(bus.c_str());
@@ -587,5 +656,8 @@ int main(int argc, char** argv) {
     if (truth_out != nullptr) std::fclose(truth_out);
     std::cerr << "feeder-sitl: stopped; faults: " << resets << " resets, requests " << req_corrupted << " corrupted "
               << req_dropped << " dropped, replies " << rep_corrupted << " corrupted " << rep_dropped << " dropped\n";
+    if (wire)
+        std::cerr << "feeder-sitl: paced line: " << wire_frames_in << " reads from the master, " << wire_frames_out
+                  << " replies, " << wire_bytes << " characters\n";
     return 0;
 }

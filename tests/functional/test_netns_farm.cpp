@@ -92,8 +92,7 @@ public:
             made_.push_back(ns(h));
         }
         const std::string gw = ip_ + " -n " + ns("gw") + " ";
-        std::vector<std::string> cmds = {gw + "link add br0 type bridge",
-                                         gw + "link set br0 up",
+        std::vector<std::string> cmds = {gw + "link add br0 type bridge", gw + "link set br0 up",
                                          gw + "addr add " + std::string(kSubnet) + "1/24 dev br0",
                                          gw + "link set lo up"};
         int last = 2;
@@ -118,7 +117,8 @@ public:
     }
     // The argv that runs `args` in `host`'s namespace with its Cyclone configuration.
     std::vector<std::string> in(const std::string& host, const fs::path& cyclone, std::vector<std::string> args) const {
-        std::vector<std::string> v = {ip_, "netns", "exec", ns(host), "/usr/bin/env", "CYCLONEDDS_URI=file://" + cyclone.string()};
+        std::vector<std::string> v = {ip_,      "netns",        "exec",
+                                      ns(host), "/usr/bin/env", "CYCLONEDDS_URI=file://" + cyclone.string()};
         v.insert(v.end(), args.begin(), args.end());
         return v;
     }
@@ -223,22 +223,22 @@ TEST(NetnsFarm, TwoBridgeHostsAndTheGatewayHostThroughAMeal) {
                      dir / "sitl-b.log");
         ASSERT_TRUE(wait_until([&] { return fs::is_symlink(dir / "line-a") && fs::is_symlink(dir / "line-b"); }, 120s))
             << tail(slurp(dir / "sitl-a.log"));
-        Child bridge_a(lab.in("a", dir / "cyclone-a.xml",
-                              {FEEDER_BRIDGE_EXE, "--bus", (dir / "line-a").string(), "--units", "1-3", "--state",
-                               (dir / "state-a").string(), "--dds", "--domain", std::to_string(domain), "--bus-name",
-                               "line-a"}),
-                       dir / "bridge-a.log");
-        Child bridge_b(lab.in("b", dir / "cyclone-b.xml",
-                              {FEEDER_BRIDGE_EXE, "--bus", (dir / "line-b").string(), "--units", "1-3", "--state",
-                               (dir / "state-b").string(), "--dds", "--domain", std::to_string(domain), "--bus-name",
-                               "line-b"}),
-                       dir / "bridge-b.log");
+        Child bridge_a(
+            lab.in("a", dir / "cyclone-a.xml",
+                   {FEEDER_BRIDGE_EXE, "--bus", (dir / "line-a").string(), "--units", "1-3", "--state",
+                    (dir / "state-a").string(), "--dds", "--domain", std::to_string(domain), "--bus-name", "line-a"}),
+            dir / "bridge-a.log");
+        Child bridge_b(
+            lab.in("b", dir / "cyclone-b.xml",
+                   {FEEDER_BRIDGE_EXE, "--bus", (dir / "line-b").string(), "--units", "1-3", "--state",
+                    (dir / "state-b").string(), "--dds", "--domain", std::to_string(domain), "--bus-name", "line-b"}),
+            dir / "bridge-b.log");
         // 11:20 local at x60: ten real seconds for discovery before the 11:30 meal
         Child gateway(lab.in("gw", dir / "cyclone-gw.xml",
                              {FEEDER_GATEWAY_EXE, "--config", (dir / "farm.json").string(), "--data",
-                              (dir / "data").string(), "--listen", "127.0.0.1:0", "--port-file", (dir / "port").string(),
-                              "--domain", std::to_string(domain), "--time-scale", "60", "--start-time",
-                              "2026-12-14T11:20:00+07:00", "--rate-limit", "0"}),
+                              (dir / "data").string(), "--listen", "127.0.0.1:0", "--port-file",
+                              (dir / "port").string(), "--domain", std::to_string(domain), "--time-scale", "60",
+                              "--start-time", "2026-12-14T11:20:00+07:00", "--rate-limit", "0"}),
                       dir / "gateway.log");
         ASSERT_TRUE(wait_until([&] { return fs::exists(dir / "port") && fs::file_size(dir / "port") > 0; }, 30s))
             << tail(slurp(dir / "gateway.log"));
@@ -329,8 +329,7 @@ TEST(NetnsFarm, TwoBridgeHostsAndTheGatewayHostThroughAMeal) {
         }
         EXPECT_EQ(truth.size(), doses.size()) << "a plant ran a dose the gateway has no record of";
         std::printf("netns farm: %d meals, %zu doses over UDP from 2 bridge hosts (%s, %s) to the gateway host (%s)\n",
-                    middays, doses.size(), Lab::addr("a").c_str(), Lab::addr("b").c_str(),
-                    Lab::addr("gw").c_str());
+                    middays, doses.size(), Lab::addr("a").c_str(), Lab::addr("b").c_str(), Lab::addr("gw").c_str());
         ok = !::testing::Test::HasFailure();
     }
     if (ok) fs::remove_all(dir);

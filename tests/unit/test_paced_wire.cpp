@@ -11,8 +11,8 @@ using feeder::sim::WireTiming;
 
 TEST(PacedWire, TimingAt115200) {
     WireTiming t;
-    EXPECT_EQ(t.char_us(), 87u);  // 10 bits at 115200 baud: 86.8 us
-    EXPECT_EQ(t.t35_us(), 1750u);  // fixed above 19200 baud
+    EXPECT_EQ(t.char_us(), 87u);                  // 10 bits at 115200 baud: 86.8 us
+    EXPECT_EQ(t.t35_us(), 1750u);                 // fixed above 19200 baud
     EXPECT_EQ(WireTiming::t35_for(9600), 4010u);  // 3.5 characters of 11 bits
     t.interframe_us = 500;
     EXPECT_EQ(t.t35_us(), 500u);

@@ -501,8 +501,8 @@ int main(int argc, char** argv) {
         return 1;
     }
     std::cerr << "feeder-sitl: units " << units_text << " on " << bus << " (" << pts << "), " << baud
-              << (pace ? " baud paced (turnaround " + std::to_string(turnaround_us) + " us)" : " baud")
-              << ", scenario " << sc.name << (blank.empty() ? "" : ", blank " + blank_text)
+              << (pace ? " baud paced (turnaround " + std::to_string(turnaround_us) + " us)" : " baud") << ", scenario "
+              << sc.name << (blank.empty() ? "" : ", blank " + blank_text)
               << (hands_path.empty() ? "" : ", hands on " + hands_path) << "\n";
     std::vector<HandsClient> hands;
 

@@ -22,8 +22,8 @@ struct WireTiming {
     uint32_t turnaround_us = 10;
     uint32_t interframe_us = 0;  // 0: t3.5 for the baud rate (see t35_us)
 
-    uint32_t char_us() const;       // one character on the wire, rounded to the microsecond
-    uint32_t t35_us() const;        // the silence kept between frames
+    uint32_t char_us() const;                // one character on the wire, rounded to the microsecond
+    uint32_t t35_us() const;                 // the silence kept between frames
     static uint32_t t35_for(uint32_t baud);  // the spec's t3.5 for `baud` (11-bit characters below 19200)
 };
 

@@ -45,9 +45,8 @@ TEST(PacedWire, AReplyWaitsForTheSilenceAndTheTurnaround) {
     const std::vector<uint8_t> reply(95, 0x55);
     w.put(PacedWire::From::kUnit, reply.data(), reply.size(), req_end + 100);
     const uint32_t first_due = req_end + 1750 + 10 + 87;
-    EXPECT_TRUE(w.take_for_master(first_due - 1).empty());
-    EXPECT_EQ(w.take_for_master(first_due).size(), 1u);
-    EXPECT_EQ(w.take_for_master(first_due + 94 * 87).size(), 94u);
+    EXPECT_TRUE(w.take_for_master(first_due + 94 * 87 - 1).empty()) << "the frame is whole only at its end";
+    EXPECT_EQ(w.take_for_master(first_due + 94 * 87).size(), 95u);
     // the master's next request, written at once, also keeps the silence after the reply
     const uint32_t reply_end = w.free_at_us();
     EXPECT_EQ(reply_end, first_due + 94 * 87);
@@ -67,13 +66,14 @@ TEST(PacedWire, BytesThatContinueAFrameFollowWithoutAGap) {
     EXPECT_EQ(all[7].at_us, 10u + 8 * 87);
 }
 
-TEST(PacedWire, NextDueBatchesTheMastersBytes) {
+TEST(PacedWire, TheMasterGetsWholeFrames) {
     PacedWire w(WireTiming{});
     const std::vector<uint8_t> reply(20, 0);
     w.put(PacedWire::From::kUnit, reply.data(), reply.size(), 0);
-    EXPECT_EQ(w.next_due_us(), 10u + 8 * 87) << "the eighth character";
-    (void)w.take_for_master(10 + 16 * 87);
-    EXPECT_EQ(w.next_due_us(), 10u + 20 * 87) << "the last four";
+    EXPECT_EQ(w.next_due_us(), 10u + 20 * 87) << "the frame's last character";
+    EXPECT_TRUE(w.take_for_master(10 + 19 * 87).empty()) << "no part of a frame";
+    EXPECT_EQ(w.take_for_master(10 + 20 * 87).size(), 20u);
+    EXPECT_TRUE(w.idle());
 }
 
 TEST(PacedWire, TheClockMayWrap) {

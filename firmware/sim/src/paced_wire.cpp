@@ -10,9 +10,6 @@ namespace {
 // a - b on the wrapping microsecond clock
 int32_t diff_us(uint32_t a, uint32_t b) { return static_cast<int32_t>(a - b); }
 uint32_t later(uint32_t a, uint32_t b) { return diff_us(a, b) >= 0 ? a : b; }
-// how many bytes for the master are written together: the master reads whole frames, and a
-// wake-up for every character (87 us at 115200) would cost more than it tells
-constexpr std::size_t kMasterBatch = 8;
 }  // namespace
 
 uint32_t WireTiming::char_us() const {
@@ -45,7 +42,7 @@ void PacedWire::put(From from, const uint8_t* data, std::size_t n, uint32_t now_
     uint32_t end = start;
     for (std::size_t i = 0; i < n; ++i) {
         end += char_us_;
-        q.push_back({data[i], end});
+        q.push_back({data[i], end, i + 1 == n});
     }
     used_ = true;
     last_from_ = from;
@@ -63,10 +60,12 @@ std::vector<PacedWire::Arrived> PacedWire::take_for_units(uint32_t now_us) {
 
 std::vector<uint8_t> PacedWire::take_for_master(uint32_t now_us) {
     std::vector<uint8_t> out;
-    while (!to_master_.empty() && diff_us(now_us, to_master_.front().due_us) >= 0) {
-        out.push_back(to_master_.front().byte);
-        to_master_.pop_front();
-    }
+    // whole frames only: up to the last frame end that has passed
+    std::size_t upto = 0;
+    for (std::size_t i = 0; i < to_master_.size() && diff_us(now_us, to_master_[i].due_us) >= 0; ++i)
+        if (to_master_[i].ends_frame) upto = i + 1;
+    for (std::size_t i = 0; i < upto; ++i) out.push_back(to_master_[i].byte);
+    to_master_.erase(to_master_.begin(), to_master_.begin() + static_cast<std::ptrdiff_t>(upto));
     return out;
 }
 
@@ -77,10 +76,10 @@ uint32_t PacedWire::next_due_us() const {
         due = to_units_.front().due_us;
         have = true;
     }
-    if (!to_master_.empty()) {
-        const std::size_t k = std::min(kMasterBatch, to_master_.size()) - 1;
-        const uint32_t m = to_master_[k].due_us;
-        due = have && diff_us(due, m) <= 0 ? due : m;
+    for (const Char& c : to_master_) {
+        if (!c.ends_frame) continue;
+        due = have && diff_us(due, c.due_us) <= 0 ? due : c.due_us;
+        break;
     }
     return due;
 }

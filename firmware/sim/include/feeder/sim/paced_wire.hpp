@@ -44,11 +44,14 @@ public:
         uint32_t at_us;
     };
     std::vector<Arrived> take_for_units(uint32_t now_us);
-    // Bytes from the units whose wire time has passed, in order (for the master side of the pty).
+    // Bytes from the units, in order, for the master side of the pty: whole frames whose last
+    // stop bit has passed. The master acts on whole frames only, and a frame written in pieces
+    // would meet its inter-byte timeout whenever this process is descheduled mid-frame (a USB
+    // adapter's latency timer batches the same way).
     std::vector<uint8_t> take_for_master(uint32_t now_us);
     bool idle() const { return to_units_.empty() && to_master_.empty(); }
-    // When something next falls due: the next byte for the units, or the end of the next few
-    // bytes for the master (batched: the master only acts on whole frames). Only when !idle().
+    // When something next falls due: the next byte for the units, or the end of the next frame
+    // for the master. Only when !idle().
     uint32_t next_due_us() const;
     // The instant the last character put on the wire ends (the line is free from then on).
     uint32_t free_at_us() const { return free_us_; }
@@ -58,6 +61,7 @@ private:
     struct Char {
         uint8_t byte;
         uint32_t due_us;
+        bool ends_frame;  // the last character of one put()
     };
     WireTiming t_;
     uint32_t char_us_;

@@ -22,7 +22,8 @@ import sys
 import tempfile
 import time
 
-STATE_RE = re.compile(rb" unit (\d+): mode ")
+STATE_RE = re.compile(rb" unit (\d+): mode (\d+)")
+MODE_DOSING = 2  # unit_mode dosing (protocol/feeder-registers.json)
 CRITERION = 0.9
 
 
@@ -40,7 +41,7 @@ class Trial:
     """One feeder-bridge polling units 1..n of the line; counts each unit's published states."""
 
     def __init__(self, args, work, n, rate_hz, dosing, tag, index):
-        self.n, self.rate_hz = n, rate_hz
+        self.n, self.rate_hz, self.dosing = n, rate_hz, dosing
         state = os.path.join(work, f"state-{tag}")
         cmd = [args.bridge, "--bus", args.bus_path, "--units", f"1-{n}", "--state", state,
                "--poll-ms", str(round(1000 / rate_hz)), "--log-level", "trace", "--baud", str(args.baud)]
@@ -53,6 +54,8 @@ class Trial:
         self.p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         self.counts = {}
         self.offline = 0
+        self.unit1_dosing_states = 0  # unit 1's states in the window that say it is dosing
+        self.dose_events = {"dose_sent": 0, "dose_running": 0, "dose_final": 0}  # the whole run
         self.buf = b""
 
     def pump(self, until, counting):
@@ -72,10 +75,16 @@ class Trial:
                     u = int(m.group(1))
                     if counting:
                         self.counts[u] = self.counts.get(u, 0) + 1
+                        if u == 1 and int(m.group(2)) == MODE_DOSING:
+                            self.unit1_dosing_states += 1
                     else:
                         self.counts.setdefault(u, 0)
-                elif b"unit_offline" in line and counting:
+                    continue
+                if b"unit_offline" in line and counting:
                     self.offline += 1
+                for k in self.dose_events:
+                    if (b" " + k.encode() + b":") in line:
+                        self.dose_events[k] += 1
         sel.close()
 
     def run(self, window_s, warmup_limit_s):
@@ -97,10 +106,13 @@ class Trial:
             self.p.wait()
         rates = [self.counts.get(u, 0) / elapsed for u in range(1, self.n + 1)]
         total = sum(self.counts.values()) / elapsed
+        dosing_share = self.unit1_dosing_states / max(1, self.counts.get(1, 0))
         return {"units": self.n, "rate_hz": self.rate_hz, "seen_in_warmup": seen, "window_s": round(elapsed, 2),
                 "min_unit_hz": round(min(rates), 3), "mean_unit_hz": round(sum(rates) / len(rates), 3),
                 "unit1_hz": round(rates[0], 3), "polls_per_s": round(total, 2), "offline_events": self.offline,
-                "served": seen == self.n and min(rates) >= CRITERION * self.rate_hz and self.offline == 0}
+                "unit1_dosing_share": round(dosing_share, 3), "dose_events": self.dose_events,
+                "served": seen == self.n and min(rates) >= CRITERION * self.rate_hz and self.offline == 0
+                and (not self.dosing or dosing_share >= 0.5)}
 
 
 def largest_served(args, work, rate_hz, dosing, start, window_s):
@@ -198,7 +210,7 @@ def main():
         "baud": args.baud,
         "bits_per_char": 10,
         "criterion": f"every unit's published state rate >= {CRITERION:.0%} of nominal over the window, "
-                     "every unit answered, no unit_offline",
+                     "every unit answered, no unit_offline; at 5 Hz also unit 1 dosing in at least half its states",
         "wire_model": "feeder-sitl --pace: 10 bits a character, t3.5 = 1750 us before every frame (both directions), "
                       "10 us driver turnaround (one bit time: an auto-direction adapter's DE lead; a MAX485's "
                       "own enable is under 70 ns)",
@@ -212,6 +224,8 @@ def main():
         "measured_polls_per_s_2hz": best_polls(trials2),
         "measured_polls_per_s_5hz": best_polls(trials5),
         "measured_poll_ms": round(1000.0 / max(best_polls(trials2), best_polls(trials5)), 3),
+        # the wire alone: request, t3.5, reply, t3.5, two turnarounds (what --pace imposes)
+        "wire_poll_ms": round(budget_5["bytes_per_poll"] * 10e3 / args.baud + 2 * 1.75 + 2 * 0.01, 3),
         "computed_budget": budget_5,
         "trials_2hz": trials2,
         "trials_5hz_one_dosing": trials5,

@@ -256,7 +256,8 @@ TEST(NetnsFarm, TwoBridgeHostsAndTheGatewayHostThroughAMeal) {
             std::vector<json> out;
             const auto r = get(target + "?limit=200");
             if (r.status != 200) return out;
-            for (auto& x : r.json()["items"]) out.push_back(x);
+            const json page = r.json();  // kept: a range over r.json()["items"] would outlive its temporary
+            for (const auto& x : page["items"]) out.push_back(x);
             return out;
         };
         // the host's loopback is not the gateway's: nothing answers there on that port from a bridge host
@@ -278,7 +279,9 @@ TEST(NetnsFarm, TwoBridgeHostsAndTheGatewayHostThroughAMeal) {
                 const auto m = all("/api/v1/meals");
                 return meal_final(m, "pond-a", "midday") && meal_final(m, "pond-b", "midday");
             },
-            180s))
+            120s))
+            << "meals " << get("/api/v1/meals?limit=200").body << "\ndoses " << get("/api/v1/doses?limit=200").body
+            << "\n"
             << logs();
         const auto meals = all("/api/v1/meals");
         const auto doses = all("/api/v1/doses");

@@ -77,7 +77,8 @@ void remove_leftovers(const std::string& ip) {
 // one veth pair to each bridge host's namespace. Removed, with everything in it, on destruction.
 class Lab {
 public:
-    Lab(std::string ip, std::string tag) : ip_(std::move(ip)), tag_(kPrefix + std::to_string(getpid()) + "-" + tag) {}
+    Lab(std::string ip, const std::string& tag)
+        : ip_(std::move(ip)), tag_(kPrefix + std::to_string(getpid()) + "-" + tag) {}
     ~Lab() {
         for (const auto& n : made_) (void)sh(ip_ + " netns del " + n);
     }

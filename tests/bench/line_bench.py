@@ -163,8 +163,8 @@ def main():
     ap.add_argument("--out", default="")
     ap.add_argument("--baud", type=int, default=115200)
     ap.add_argument("--max-units", type=int, default=48)
-    ap.add_argument("--window-2hz-s", type=float, default=12.0)
-    ap.add_argument("--window-5hz-s", type=float, default=8.0)
+    ap.add_argument("--window-2hz-s", type=float, default=20.0)
+    ap.add_argument("--window-5hz-s", type=float, default=12.0)
     args = ap.parse_args()
     sitl = os.path.join(args.build, "firmware/sim/feeder-sitl")
     args.bridge = os.path.join(args.build, "gateway/bus/feeder-bridge")
@@ -223,6 +223,9 @@ def main():
         "computed_poll_ms": round(budget_5["poll_ms"], 3),
         "measured_polls_per_s_2hz": best_polls(trials2),
         "measured_polls_per_s_5hz": best_polls(trials5),
+        # every unit at its full rate: the measured capacity shared out (the 90 % criterion admits more)
+        "full_rate_units_2hz": int(best_polls(trials2) // 2.0),
+        "full_rate_units_5hz": int(best_polls(trials5) // 5.0),
         "measured_poll_ms": round(1000.0 / max(best_polls(trials2), best_polls(trials5)), 3),
         # the wire alone: request, t3.5, reply, t3.5, two turnarounds (what --pace imposes)
         "wire_poll_ms": round(budget_5["bytes_per_poll"] * 10e3 / args.baud + 2 * 1.75 + 2 * 0.01, 3),

@@ -29,6 +29,8 @@ PACKAGES=(
   # gateway service: HTTP/WebSocket (Boost.Beast, headers only; 1.81, not 1.74: they conflict),
   # history (SQLite), API tokens (libsodium), meal times in the farm's time zone (date/tz)
   libboost1.81-dev libsqlite3-dev sqlite3 libsodium-dev libhowardhinnant-date-dev tzdata
+  # bridges on other hosts: the functional test's network namespaces and veth pairs (ip netns)
+  iproute2
   # load test of the API against nginx serving the same JSON
   wrk nginx-light
   # deployment test: systemd-analyze verify and systemd-sysusers on the installed units

@@ -1,6 +1,7 @@
 // Doses: written pending before the command goes out, then sent/running/final; ids never reused.
 #include <cmath>
 #include <cstdint>
+#include <memory>
 
 #include "internal.hpp"
 
@@ -100,19 +101,25 @@ bool same_result(const DoseRecord& d, const DoseResult& r) {
 
 }  // namespace
 
-DoseRecord Store::load_dose(std::uint32_t id, const char* what) const {
-    sql::Stmt st(db_, std::string("SELECT ") + kDoseColumns + " FROM doses WHERE id = ?");
+DoseRecord Store::load_dose(sql::Db& db, std::uint32_t id, const char* what) {
+    sql::Stmt st(db, std::string("SELECT ") + kDoseColumns + " FROM doses WHERE id = ?");
     st.bind(1, id);
     if (!st.step()) not_found(std::string(what) + ": no dose " + std::to_string(id));
     return read_dose(st);
 }
 
-CreatedDose Store::create_locked(const NewDose& d, bool idempotent) {
-    sql::Txn txn(db_);
+namespace {
+const std::string kLoadDoseSql = std::string("SELECT ") + kDoseColumns + " FROM doses WHERE id = ?";
+const std::string kFindRequestSql =
+    std::string("SELECT ") + kDoseColumns + " FROM doses WHERE requested_by = ? AND request_id = ?";
+}  // namespace
+
+// The writer's statements are prepared once (cached): at thousands of writes a second, preparing
+// each one again would cost more than running it.
+CreatedDose Store::create_locked(sql::Db& db, const NewDose& d, bool idempotent) {
     if (d.request_id) {
         // Per user: another user's dose with the same key is no repeat of this request.
-        sql::Stmt q(db_,
-                    std::string("SELECT ") + kDoseColumns + " FROM doses WHERE requested_by = ? AND request_id = ?");
+        sql::Stmt& q = cached(db, kFindRequestSql.c_str());
         q.bind_all(d.requested_by, *d.request_id);
         if (q.step()) {
             DoseRecord old = read_dose(q);
@@ -124,96 +131,120 @@ CreatedDose Store::create_locked(const NewDose& d, bool idempotent) {
                 conflict(msg + " with other parameters (dispenser " + quoted(old.dispenser) + ", " +
                          std::to_string(old.target_g) + " g, controller " + quoted(old.controller) + ")");
             }
-            return {old, false};  // the transaction rolls back: nothing was written
+            return {old, false};  // nothing was written
         }
     }
     if (d.meal_run) {
-        sql::Stmt q(db_, "SELECT 1 FROM meal_runs WHERE id = ?");
+        sql::Stmt& q = cached(db, "SELECT 1 FROM meal_runs WHERE id = ?");
         q.bind(1, *d.meal_run);
         if (!q.step()) not_found("doses: meal run " + std::to_string(*d.meal_run) + " does not exist");
     }
     // The CHECK on id is the backstop; this gives the reason in words.
-    if (db_.query_int("SELECT seq FROM sqlite_sequence WHERE name = 'doses'") >= 4294967295LL) {
-        conflict("doses: the uint32 dose id space is used up");
-    }
-    db_.prepare(
+    sql::Stmt& seq = cached(db, "SELECT seq FROM sqlite_sequence WHERE name = 'doses'");
+    if (seq.step() && seq.col_int(0) >= 4294967295LL) conflict("doses: the uint32 dose id space is used up");
+    cached(db,
            "INSERT INTO doses (pond, zone, dispenser, bus, unit_id, meal_run, target_g, controller, status, "
            "requested_by, request_id, created_at, local_day) VALUES (?,?,?,?,?,?,?,?,'pending',?,?,?,?)")
         .bind_all(d.pond, d.zone, d.dispenser, d.bus, d.unit_id, d.meal_run, d.target_g, d.controller, d.requested_by,
                   d.request_id, d.created_at_ms, d.local_day)
         .run();
-    const auto id = static_cast<std::uint32_t>(db_.last_insert_rowid());
-    DoseRecord rec = load_dose(id, "doses: create");
-    // With synchronous=FULL the commit returns after the WAL is fsync'd: once the caller has the
-    // id, a power cut cannot make the store forget it (and hand it out again).
-    txn.commit();
+    // The row as the INSERT wrote it (its defaults), without reading it back.
+    DoseRecord rec;
+    rec.id = static_cast<std::uint32_t>(db.last_insert_rowid());
+    rec.pond = d.pond;
+    rec.zone = d.zone;
+    rec.dispenser = d.dispenser;
+    rec.bus = d.bus;
+    rec.unit_id = d.unit_id;
+    rec.meal_run = d.meal_run;
+    rec.target_g = d.target_g;
+    rec.controller = d.controller;
+    rec.status = DoseStatus::kPending;
+    rec.requested_by = d.requested_by;
+    rec.request_id = d.request_id;
+    rec.created_at_ms = d.created_at_ms;
+    rec.local_day = d.local_day;
+    // The caller hears of the id only after the batch's commit (synchronous=FULL: the WAL fsync'd),
+    // so a power cut cannot make the store forget an id a dispenser was given (and hand it out again).
     return {rec, true};
 }
 
 DoseRecord Store::create_dose(const NewDose& d) {
     validate(d);
-    return locked("doses: create", [&] { return create_locked(d, false).dose; });
+    return write("doses: create", [&](sql::Db& db) { return create_locked(db, d, false).dose; });
 }
 
 CreatedDose Store::create_or_get_dose(const NewDose& d) {
     validate(d);
-    return locked("doses: create", [&] { return create_locked(d, true); });
+    return write("doses: create", [&](sql::Db& db) { return create_locked(db, d, true); });
+}
+
+bool Store::mark_sent_locked(sql::Db& db, std::uint32_t id, TimeMs at_ms) {
+    cached(db, "UPDATE doses SET status = 'sent', sent_at = ? WHERE id = ? AND status = 'pending'")
+        .bind_all(at_ms, id)
+        .run();
+    if (db.changes() == 0) {
+        sql::Stmt& q = cached(db, "SELECT 1 FROM doses WHERE id = ?");
+        q.bind(1, id);
+        if (!q.step()) not_found("doses: mark_sent: no dose " + std::to_string(id));
+        return false;
+    }
+    return true;
+}
+
+bool Store::mark_running_locked(sql::Db& db, std::uint32_t id, TimeMs at_ms) {
+    // A running dose was sent, even if our own mark_sent has not landed yet.
+    cached(db,
+           "UPDATE doses SET status = 'running', sent_at = coalesce(sent_at, ?1), "
+           "started_at = coalesce(started_at, ?1) WHERE id = ?2 AND status IN ('pending', 'sent')")
+        .bind_all(at_ms, id)
+        .run();
+    if (db.changes() == 0) {
+        sql::Stmt& q = cached(db, "SELECT 1 FROM doses WHERE id = ?");
+        q.bind(1, id);
+        if (!q.step()) not_found("doses: mark_running: no dose " + std::to_string(id));
+        return false;
+    }
+    return true;
+}
+
+bool Store::update_progress_locked(sql::Db& db, std::uint32_t id, double delivered_g) {
+    cached(db,
+           "UPDATE doses SET delivered_g = ?1, error_g = ?1 - target_g "
+           "WHERE id = ?2 AND status IN ('pending', 'sent', 'running')")
+        .bind_all(delivered_g, id)
+        .run();
+    if (db.changes() == 0) {
+        sql::Stmt& q = cached(db, "SELECT 1 FROM doses WHERE id = ?");
+        q.bind(1, id);
+        if (!q.step()) not_found("doses: update_progress: no dose " + std::to_string(id));
+        return false;  // final: a late report never overwrites the result
+    }
+    return true;
 }
 
 bool Store::mark_sent(std::uint32_t id, TimeMs at_ms) {
-    return locked("doses: mark_sent " + std::to_string(id), [&] {
-        sql::Txn txn(db_);
-        db_.prepare("UPDATE doses SET status = 'sent', sent_at = ? WHERE id = ? AND status = 'pending'")
-            .bind_all(at_ms, id)
-            .run();
-        if (db_.changes() == 0) {
-            load_dose(id, "doses: mark_sent");  // throws for an unknown id
-            return false;
-        }
-        txn.commit();
-        return true;
-    });
+    return write("doses: mark_sent " + std::to_string(id),
+                 [&](sql::Db& db) { return mark_sent_locked(db, id, at_ms); });
 }
 
 bool Store::mark_running(std::uint32_t id, TimeMs at_ms) {
-    return locked("doses: mark_running " + std::to_string(id), [&] {
-        sql::Txn txn(db_);
-        // A running dose was sent, even if our own mark_sent has not landed yet.
-        db_.prepare(
-               "UPDATE doses SET status = 'running', sent_at = coalesce(sent_at, ?1), "
-               "started_at = coalesce(started_at, ?1) WHERE id = ?2 AND status IN ('pending', 'sent')")
-            .bind_all(at_ms, id)
-            .run();
-        if (db_.changes() == 0) {
-            load_dose(id, "doses: mark_running");
-            return false;
-        }
-        txn.commit();
-        return true;
-    });
+    return write("doses: mark_running " + std::to_string(id),
+                 [&](sql::Db& db) { return mark_running_locked(db, id, at_ms); });
 }
 
 bool Store::update_progress(std::uint32_t id, double delivered_g) {
     check_finite(delivered_g, "doses", "delivered_g");
-    return locked("doses: update_progress " + std::to_string(id), [&] {
-        sql::Txn txn(db_);
-        db_.prepare(
-               "UPDATE doses SET delivered_g = ?1, error_g = ?1 - target_g "
-               "WHERE id = ?2 AND status IN ('pending', 'sent', 'running')")
-            .bind_all(delivered_g, id)
-            .run();
-        if (db_.changes() == 0) {
-            load_dose(id, "doses: update_progress");
-            return false;  // final: a late report never overwrites the result
-        }
-        txn.commit();
-        return true;
-    });
+    return write("doses: update_progress " + std::to_string(id),
+                 [&](sql::Db& db) { return update_progress_locked(db, id, delivered_g); });
 }
 
-Completion Store::complete_locked(std::uint32_t id, const DoseResult& r) {
-    sql::Txn txn(db_);
-    DoseRecord d = load_dose(id, "doses: complete");
+Completion Store::complete_locked(sql::Db& db, std::uint32_t id, const DoseResult& r) {
+    sql::Stmt& q = cached(db, kLoadDoseSql.c_str());
+    q.bind(1, id);
+    if (!q.step()) not_found("doses: complete: no dose " + std::to_string(id));
+    DoseRecord d = read_dose(q);
+    q.reset();
     const bool found_after_lost = d.status == DoseStatus::kLost && r.status != DoseStatus::kLost;
     if (is_final(d.status) && !found_after_lost) {
         if (same_result(d, r)) return {CompleteOutcome::kSameResult, d};
@@ -221,12 +252,11 @@ Completion Store::complete_locked(std::uint32_t id, const DoseResult& r) {
         // mean a bug or a unit that reused an id, and feed may be unaccounted for.
         const std::string text =
             "dose " + std::to_string(id) + ": second result " + describe(r) + " refused; kept " + describe(d);
-        db_.prepare(
-               "INSERT INTO events (at, severity, kind, pond, dispenser, dose, text, active) "
-               "VALUES (?, 'warning', 'dose_result_conflict', ?, ?, ?, ?, 1)")
+        db.prepare(
+              "INSERT INTO events (at, severity, kind, pond, dispenser, dose, text, active) "
+              "VALUES (?, 'warning', 'dose_result_conflict', ?, ?, ?, ?, 1)")
             .bind_all(r.finished_at_ms, d.pond, d.dispenser, id, text)
             .run();
-        txn.commit();
         return {CompleteOutcome::kConflict, d};
     }
     if (found_after_lost) {
@@ -234,34 +264,94 @@ Completion Store::complete_locked(std::uint32_t id, const DoseResult& r) {
         // journal of events keeps that it was first recorded lost (the feed report changes).
         const std::string text = "dose " + std::to_string(id) + ": recorded lost (" + d.reason + "), then reported " +
                                  describe(r) + ": the report is kept";
-        db_.prepare(
-               "INSERT INTO events (at, severity, kind, pond, dispenser, dose, text, active) "
-               "VALUES (?, 'warning', 'dose_found_after_lost', ?, ?, ?, ?, 0)")
+        db.prepare(
+              "INSERT INTO events (at, severity, kind, pond, dispenser, dose, text, active) "
+              "VALUES (?, 'warning', 'dose_found_after_lost', ?, ?, ?, ?, 0)")
             .bind_all(r.finished_at_ms, d.pond, d.dispenser, id, text)
             .run();
     }
-    db_.prepare(
+    cached(db,
            "UPDATE doses SET status = ?1, delivered_g = ?2, error_g = ?2 - target_g, fault = ?3, "
            "finished_at = ?4, started_at = coalesce(started_at, ?5), reason = ?6 WHERE id = ?7")
         .bind_all(std::string(to_string(r.status)), r.delivered_g, r.fault, r.finished_at_ms, r.started_at_ms, r.reason,
                   id)
         .run();
-    DoseRecord after = load_dose(id, "doses: complete");
-    txn.commit();
+    // The row as the UPDATE left it, without reading it back.
+    DoseRecord after = d;
+    after.status = r.status;
+    after.delivered_g = r.delivered_g;
+    after.error_g = r.delivered_g ? std::optional<double>(*r.delivered_g - d.target_g) : std::nullopt;
+    after.fault = r.fault;
+    after.finished_at_ms = r.finished_at_ms;
+    if (!after.started_at_ms) after.started_at_ms = r.started_at_ms;
+    after.reason = r.reason;
     return {CompleteOutcome::kApplied, after};
 }
 
-Completion Store::complete_dose(std::uint32_t id, const DoseResult& r) {
+namespace {
+void check_result(std::uint32_t id, const DoseResult& r) {
     const std::string what = "doses: complete " + std::to_string(id);
     if (!is_final(r.status)) invalid(what + ": status '" + to_string(r.status) + "' is not final");
     if (r.delivered_g) check_finite(*r.delivered_g, "doses", "delivered_g");
     if (r.status == DoseStatus::kDelivered && !r.delivered_g) invalid(what + ": delivered without delivered_g");
-    return locked(what, [&] { return complete_locked(id, r); });
+}
+}  // namespace
+
+Completion Store::complete_dose(std::uint32_t id, const DoseResult& r) {
+    check_result(id, r);
+    return write("doses: complete " + std::to_string(id), [&](sql::Db& db) { return complete_locked(db, id, r); });
+}
+
+// ---- the asynchronous forms: the same checks at the call, the same writes in the batch ----------
+
+void Store::create_dose_async(const NewDose& d, DoseDone done) {
+    validate(d);
+    auto rec = std::make_shared<DoseRecord>();
+    submit({[this, d, rec](sql::Db& db) {
+                *rec = named("doses: create", [&] { return create_locked(db, d, false).dose; });
+            },
+            [rec, done = std::move(done)](std::exception_ptr e) {
+                if (done) done(e ? nullptr : rec.get(), e);
+            }});
+}
+
+void Store::complete_dose_async(std::uint32_t id, const DoseResult& r, CompletionDone done) {
+    check_result(id, r);
+    auto out = std::make_shared<Completion>();
+    submit({[this, id, r, out](sql::Db& db) {
+                *out = named("doses: complete " + std::to_string(id), [&] { return complete_locked(db, id, r); });
+            },
+            [out, done = std::move(done)](std::exception_ptr e) {
+                if (done) done(e ? nullptr : out.get(), e);
+            }});
+}
+
+void Store::mark_sent_async(std::uint32_t id, TimeMs at_ms, Done done) {
+    submit({[this, id, at_ms](sql::Db& db) {
+                named("doses: mark_sent " + std::to_string(id), [&] { return mark_sent_locked(db, id, at_ms); });
+            },
+            std::move(done)});
+}
+
+void Store::mark_running_async(std::uint32_t id, TimeMs at_ms, Done done) {
+    submit({[this, id, at_ms](sql::Db& db) {
+                named("doses: mark_running " + std::to_string(id), [&] { return mark_running_locked(db, id, at_ms); });
+            },
+            std::move(done)});
+}
+
+void Store::update_progress_async(std::uint32_t id, double delivered_g, Done done) {
+    check_finite(delivered_g, "doses", "delivered_g");
+    submit({[this, id, delivered_g](sql::Db& db) {
+                named("doses: update_progress " + std::to_string(id),
+                      [&] { return update_progress_locked(db, id, delivered_g); });
+            },
+            std::move(done)});
 }
 
 std::optional<DoseRecord> Store::get_dose(std::uint32_t id) const {
-    return locked("doses: get " + std::to_string(id), [&]() -> std::optional<DoseRecord> {
-        sql::Stmt st(db_, std::string("SELECT ") + kDoseColumns + " FROM doses WHERE id = ?");
+    return read("doses: get " + std::to_string(id), [&](sql::Db& db) -> std::optional<DoseRecord> {
+        sql::Stmt st(db, std::string("SELECT ") + kDoseColumns + " FROM doses WHERE id = ?");
         st.bind(1, id);
         if (!st.step()) return std::nullopt;
         return read_dose(st);
@@ -269,9 +359,9 @@ std::optional<DoseRecord> Store::get_dose(std::uint32_t id) const {
 }
 
 std::optional<DoseRecord> Store::find_request(const std::string& requested_by, const std::string& request_id) const {
-    return locked("doses: find request_id " + quoted(request_id) + " of " + quoted(requested_by),
-                  [&]() -> std::optional<DoseRecord> {
-                      sql::Stmt st(db_, std::string("SELECT ") + kDoseColumns +
+    return read("doses: find request_id " + quoted(request_id) + " of " + quoted(requested_by),
+                  [&](sql::Db& db) -> std::optional<DoseRecord> {
+                      sql::Stmt st(db, std::string("SELECT ") + kDoseColumns +
                                             " FROM doses WHERE requested_by = ? AND request_id = ?");
                       st.bind_all(requested_by, request_id);
                       if (!st.step()) return std::nullopt;
@@ -280,8 +370,8 @@ std::optional<DoseRecord> Store::find_request(const std::string& requested_by, c
 }
 
 std::optional<DoseRecord> Store::find_by_request_id(const std::string& request_id) const {
-    return locked("doses: find request_id " + quoted(request_id), [&]() -> std::optional<DoseRecord> {
-        sql::Stmt st(db_, std::string("SELECT ") + kDoseColumns + " FROM doses WHERE request_id = ? ORDER BY id");
+    return read("doses: find request_id " + quoted(request_id), [&](sql::Db& db) -> std::optional<DoseRecord> {
+        sql::Stmt st(db, std::string("SELECT ") + kDoseColumns + " FROM doses WHERE request_id = ? ORDER BY id");
         st.bind(1, request_id);
         if (!st.step()) return std::nullopt;
         return read_dose(st);
@@ -289,8 +379,8 @@ std::optional<DoseRecord> Store::find_by_request_id(const std::string& request_i
 }
 
 std::vector<DoseRecord> Store::unfinished_doses() const {
-    return locked("doses: unfinished", [&] {
-        sql::Stmt st(db_, std::string("SELECT ") + kDoseColumns +
+    return read("doses: unfinished", [&](sql::Db& db) {
+        sql::Stmt st(db, std::string("SELECT ") + kDoseColumns +
                               " FROM doses WHERE status IN ('pending', 'sent', 'running') ORDER BY id");
         std::vector<DoseRecord> out;
         while (st.step()) out.push_back(read_dose(st));
@@ -304,8 +394,8 @@ Page<DoseRecord> Store::list_doses(const DoseFilter& f, std::size_t limit, const
     Where w;
     add_dose_filter(w, f);
     w.add("id < ?", before);
-    return locked("doses: list", [&] {
-        sql::Stmt st(db_,
+    return read("doses: list", [&](sql::Db& db) {
+        sql::Stmt st(db,
                      std::string("SELECT ") + kDoseColumns + " FROM doses" + w.sql() + " ORDER BY id DESC LIMIT ?");
         st.bind(w.bind(st), static_cast<std::int64_t>(limit + 1));
         Page<DoseRecord> page;

@@ -2,6 +2,9 @@
 #pragma once
 
 #include <cmath>
+#include <future>
+#include <optional>
+#include <type_traits>
 #include <string>
 #include <variant>
 #include <vector>
@@ -10,19 +13,60 @@
 
 namespace feeder::store {
 
+namespace detail {
+// An SqlError becomes a StoreError named by `what`: SQLite's message alone ("database or disk is full") says too
+// little. Anything else (bad_alloc) is still a StoreError.
 template <class F>
-auto Store::locked(const std::string& what, F&& fn) const -> decltype(fn()) {
-    std::lock_guard<std::mutex> lock(mu_);
+auto named(const std::string& what, F&& fn) -> decltype(fn()) {
     try {
         return fn();
     } catch (const sql::SqlError& e) {
-        // name the operation: SQLite's message alone ("database or disk is full") says too little
         throw StoreError(e.code(), what + ": " + e.what());
     } catch (const StoreError&) {
         throw;  // already says what failed
     } catch (const std::exception& e) {
-        throw StoreError(ErrorCode::kSql, what + ": " + e.what());  // e.g. bad_alloc: still a StoreError
+        throw StoreError(ErrorCode::kSql, what + ": " + e.what());
     }
+}
+}  // namespace detail
+
+template <class F>
+auto Store::read(const std::string& what, F&& fn) const -> decltype(fn(std::declval<sql::Db&>())) {
+    if (read_db_) {
+        std::lock_guard<std::mutex> lock(read_mu_);
+        return detail::named(what, [&] { return fn(read_db_); });
+    }
+    std::lock_guard<std::mutex> lock(db_mu_);  // in-memory: one connection, shared with the writer
+    return detail::named(what, [&] { return fn(const_cast<sql::Db&>(db_)); });
+}
+
+template <class F>
+auto Store::write(const std::string& what, F&& fn) -> decltype(fn(std::declval<sql::Db&>())) {
+    using R = decltype(fn(std::declval<sql::Db&>()));
+    // The caller waits below, so the job may refer to its frame.
+    std::promise<void> committed;
+    std::future<void> f = committed.get_future();
+    std::optional<std::conditional_t<std::is_void_v<R>, bool, R>> result;
+    Job job;
+    job.run = [&](sql::Db& db) {
+        detail::named(what, [&] {
+            if constexpr (std::is_void_v<R>) {
+                fn(db);
+                result.emplace(true);
+            } else {
+                result.emplace(fn(db));
+            }
+        });
+    };
+    job.done = [&](std::exception_ptr e) {
+        if (e)
+            committed.set_exception(e);
+        else
+            committed.set_value();
+    };
+    submit(std::move(job));
+    f.get();  // rethrows this write's own error
+    if constexpr (!std::is_void_v<R>) return std::move(*result);
 }
 
 namespace detail {

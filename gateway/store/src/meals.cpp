@@ -60,47 +60,43 @@ MealClaim Store::claim_meal_run(const NewMealRun& m) {
     check_finite(m.planned_g, w, "planned_g");
     if (m.planned_g < 0) invalid("meals: planned_g is negative");
     const std::string what = "meals: claim " + m.pond + "/" + m.meal + "/" + m.local_date;
-    return locked(what, [&] {
-        sql::Stmt v(db_, "SELECT json_valid(?)");
+    return write(what, [&](sql::Db& db) {
+        sql::Stmt v(db, "SELECT json_valid(?)");
         v.bind(1, m.plan_json);
         if (!v.step() || v.col_int(0) != 1) invalid(what + ": plan_json is not valid JSON");
-        sql::Txn txn(db_);
         // The UNIQUE constraint decides, not a read-then-write: a second claim (another thread,
         // or the scheduler again after a restart) finds the row and does not insert.
-        db_.prepare(
+        db.prepare(
                "INSERT INTO meal_runs (pond, meal, local_date, local_time, scheduled_at, planned_g, plan_json, "
                "status, created_at, updated_at) VALUES (?,?,?,?,?,?,?,'pending',?8,?8) "
                "ON CONFLICT (pond, meal, local_date) DO NOTHING")
             .bind_all(m.pond, m.meal, m.local_date, m.local_time, m.scheduled_at_ms, m.planned_g, m.plan_json, m.now_ms)
             .run();
         MealClaim claim;
-        if (db_.changes() == 1) {
-            claim = {db_.last_insert_rowid(), true, MealStatus::kPending};
+        if (db.changes() == 1) {
+            claim = {db.last_insert_rowid(), true, MealStatus::kPending};
         } else {
-            sql::Stmt q(db_, "SELECT id, status FROM meal_runs WHERE pond = ? AND meal = ? AND local_date = ?");
+            sql::Stmt q(db, "SELECT id, status FROM meal_runs WHERE pond = ? AND meal = ? AND local_date = ?");
             q.bind_all(m.pond, m.meal, m.local_date);
             if (!q.step()) throw StoreError(ErrorCode::kSql, what + ": conflict without a row");
             claim = {q.col_int(0), false, meal_status_from_string(q.col_text(1)).value_or(MealStatus::kPending)};
         }
-        txn.commit();
         return claim;
     });
 }
 
 bool Store::set_meal_status(std::int64_t id, MealStatus status, const std::string& reason, TimeMs now_ms) {
     const std::string what = "meals: set status of meal run " + std::to_string(id);
-    return locked(what, [&] {
-        sql::Txn txn(db_);
-        sql::Stmt q(db_, "SELECT status, reason FROM meal_runs WHERE id = ?");
+    return write(what, [&](sql::Db& db) {
+        sql::Stmt q(db, "SELECT status, reason FROM meal_runs WHERE id = ?");
         q.bind(1, id);
         if (!q.step()) not_found("meals: no meal run " + std::to_string(id));
         const auto current = meal_status_from_string(q.col_text(0)).value_or(MealStatus::kPending);
         if (current == status) {
             if (q.col_text(1) != reason) {
-                db_.prepare("UPDATE meal_runs SET reason = ?, updated_at = ? WHERE id = ?")
+                db.prepare("UPDATE meal_runs SET reason = ?, updated_at = ? WHERE id = ?")
                     .bind_all(reason, now_ms, id)
                     .run();
-                txn.commit();
             }
             return false;
         }
@@ -108,20 +104,19 @@ bool Store::set_meal_status(std::int64_t id, MealStatus status, const std::strin
             conflict(what + ": it is " + to_string(current) + " and cannot become " + to_string(status));
         }
         const bool final = is_final(status);
-        db_.prepare(
+        db.prepare(
                "UPDATE meal_runs SET status = ?1, reason = ?2, updated_at = ?3, "
                "started_at = CASE WHEN ?1 = 'running' THEN coalesce(started_at, ?3) ELSE started_at END, "
                "finished_at = CASE WHEN ?4 THEN ?3 ELSE finished_at END WHERE id = ?5")
             .bind_all(std::string(to_string(status)), reason, now_ms, final, id)
             .run();
-        txn.commit();
         return true;
     });
 }
 
 std::optional<MealRunRecord> Store::get_meal_run(std::int64_t id) const {
-    return locked("meals: get " + std::to_string(id), [&]() -> std::optional<MealRunRecord> {
-        sql::Stmt st(db_, std::string("SELECT ") + kMealColumns + " FROM meal_runs m WHERE m.id = ?");
+    return read("meals: get " + std::to_string(id), [&](sql::Db& db) -> std::optional<MealRunRecord> {
+        sql::Stmt st(db, std::string("SELECT ") + kMealColumns + " FROM meal_runs m WHERE m.id = ?");
         st.bind(1, id);
         if (!st.step()) return std::nullopt;
         return read_meal(st);
@@ -130,8 +125,8 @@ std::optional<MealRunRecord> Store::get_meal_run(std::int64_t id) const {
 
 std::optional<MealRunRecord> Store::find_meal_run(const std::string& pond, const std::string& meal,
                                                   const std::string& local_date) const {
-    return locked("meals: find", [&]() -> std::optional<MealRunRecord> {
-        sql::Stmt st(db_, std::string("SELECT ") + kMealColumns +
+    return read("meals: find", [&](sql::Db& db) -> std::optional<MealRunRecord> {
+        sql::Stmt st(db, std::string("SELECT ") + kMealColumns +
                               " FROM meal_runs m WHERE m.pond = ? AND m.meal = ? AND m.local_date = ?");
         st.bind_all(pond, meal, local_date);
         if (!st.step()) return std::nullopt;
@@ -148,9 +143,9 @@ Page<MealRunRecord> Store::list_meal_runs(const MealFilter& f, std::size_t limit
     w.add("m.local_date = ?", f.local_date);
     if (f.status) w.add("m.status = ?", std::string(to_string(*f.status)));
     w.add("m.id < ?", before);
-    return locked("meals: list", [&] {
+    return read("meals: list", [&](sql::Db& db) {
         sql::Stmt st(
-            db_, std::string("SELECT ") + kMealColumns + " FROM meal_runs m" + w.sql() + " ORDER BY m.id DESC LIMIT ?");
+            db, std::string("SELECT ") + kMealColumns + " FROM meal_runs m" + w.sql() + " ORDER BY m.id DESC LIMIT ?");
         st.bind(w.bind(st), static_cast<std::int64_t>(limit + 1));
         Page<MealRunRecord> page;
         while (st.step()) {

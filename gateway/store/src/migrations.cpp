@@ -257,6 +257,63 @@ ALTER TABLE meal_runs_v7 RENAME TO meal_runs;
 CREATE INDEX meal_runs_date ON meal_runs (local_date, pond);
 )sql";
 
+// v8: trends at the units' rate (issue 16): every sample in trend_raw, per-minute and per-hour aggregates
+// (the rules and their reasons: store.hpp). A dispenser is a small integer here (trend_series): 5,000 rows/s
+// of a text key would double the table. WITHOUT ROWID on (series, time): one B-tree, and a dispenser's day is
+// one range of it. The doses get the indexes of the API's and dashboard's filters: a dispenser's day, a
+// pond's page (newest first).
+const char* const kV8 = R"sql(
+CREATE TABLE trend_series (
+  id        INTEGER PRIMARY KEY,
+  dispenser TEXT NOT NULL UNIQUE CHECK (dispenser <> '')
+);
+CREATE TABLE trend_raw (
+  series   INTEGER NOT NULL,
+  at       INTEGER NOT NULL,
+  mass_g   REAL,
+  hopper_g REAL,
+  online   INTEGER NOT NULL CHECK (online IN (0, 1)),
+  PRIMARY KEY (series, at)
+) WITHOUT ROWID;
+CREATE TABLE trend_minute (
+  series      INTEGER NOT NULL,
+  bucket      INTEGER NOT NULL,  -- the minute's start, ms
+  n           INTEGER NOT NULL CHECK (n > 0),
+  online_n    INTEGER NOT NULL,
+  mass_n      INTEGER NOT NULL,
+  mass_sum    REAL NOT NULL,
+  mass_min    REAL,
+  mass_max    REAL,
+  hopper_at   INTEGER,           -- the time of hopper_last
+  hopper_last REAL,
+  hopper_min  REAL,
+  hopper_max  REAL,
+  PRIMARY KEY (series, bucket)
+) WITHOUT ROWID;
+CREATE TABLE trend_hour (
+  series      INTEGER NOT NULL,
+  bucket      INTEGER NOT NULL,  -- the hour's start, ms
+  n           INTEGER NOT NULL CHECK (n > 0),
+  online_n    INTEGER NOT NULL,
+  mass_n      INTEGER NOT NULL,
+  mass_sum    REAL NOT NULL,
+  mass_min    REAL,
+  mass_max    REAL,
+  hopper_at   INTEGER,
+  hopper_last REAL,
+  hopper_min  REAL,
+  hopper_max  REAL,
+  PRIMARY KEY (series, bucket)
+) WITHOUT ROWID;
+-- per tier: every row before before_ms has been rolled up (or dropped)
+CREATE TABLE trend_marks (
+  tier      TEXT PRIMARY KEY CHECK (tier IN ('raw', 'minute', 'hour')),
+  before_ms INTEGER NOT NULL
+);
+CREATE INDEX doses_dispenser_day ON doses (dispenser, local_day, id);
+CREATE INDEX doses_pond ON doses (pond, id);
+)sql";
+
 }  // namespace
 
 const std::vector<Migration>& migrations() {
@@ -268,6 +325,7 @@ const std::vector<Migration>& migrations() {
         {5, "request_id unique per user", kV5},
         {6, "dose reason", kV6},
         {7, "meal outcomes short and stopped", kV7, true},
+        {8, "trends at the units' rate, dose indexes of the API's filters", kV8},
     };
     return list;
 }

@@ -21,13 +21,11 @@ ObservationRecord Store::add_observation(const NewObservation& o) {
     check_nonempty(o.pond, "observations", "pond");
     check_nonempty(o.kind, "observations", "kind");
     check_finite(o.value, "observations", "value");
-    return locked("observations: add", [&] {
-        sql::Txn txn(db_);
-        db_.prepare("INSERT INTO observations (pond, zone, kind, value, at, source, by_user) VALUES (?,?,?,?,?,?,?)")
+    return write("observations: add", [&](sql::Db& db) {
+        db.prepare("INSERT INTO observations (pond, zone, kind, value, at, source, by_user) VALUES (?,?,?,?,?,?,?)")
             .bind_all(o.pond, o.zone, o.kind, o.value, o.at_ms, o.source, o.by)
             .run();
-        ObservationRecord r{db_.last_insert_rowid(), o.pond, o.zone, o.kind, o.value, o.at_ms, o.source, o.by};
-        txn.commit();
+        ObservationRecord r{db.last_insert_rowid(), o.pond, o.zone, o.kind, o.value, o.at_ms, o.source, o.by};
         return r;
     });
 }
@@ -43,8 +41,8 @@ Page<ObservationRecord> Store::list_observations(const ObservationFilter& f, std
     w.add("at >= ?", f.from_ms);
     w.add("at < ?", f.to_ms);
     w.add("id < ?", before);
-    return locked("observations: list", [&] {
-        sql::Stmt st(db_, std::string("SELECT ") + kObservationColumns + " FROM observations" + w.sql() +
+    return read("observations: list", [&](sql::Db& db) {
+        sql::Stmt st(db, std::string("SELECT ") + kObservationColumns + " FROM observations" + w.sql() +
                               " ORDER BY id DESC LIMIT ?");
         st.bind(w.bind(st), static_cast<std::int64_t>(limit + 1));
         Page<ObservationRecord> page;
@@ -67,13 +65,11 @@ SamplingRecord Store::add_sampling(const NewSampling& s) {
     if (s.count <= 0) invalid("samplings: count " + std::to_string(s.count) + " is not positive");
     if (s.abw_g <= 0) invalid("samplings: abw_g is not positive");
     check_day(s.local_day, "samplings", "local_day");
-    return locked("samplings: add", [&] {
-        sql::Txn txn(db_);
-        db_.prepare("INSERT INTO samplings (pond, at, count, abw_g, by_user, local_day) VALUES (?,?,?,?,?,?)")
+    return write("samplings: add", [&](sql::Db& db) {
+        db.prepare("INSERT INTO samplings (pond, at, count, abw_g, by_user, local_day) VALUES (?,?,?,?,?,?)")
             .bind_all(s.pond, s.at_ms, s.count, s.abw_g, s.by, s.local_day)
             .run();
-        SamplingRecord r{db_.last_insert_rowid(), s.pond, s.at_ms, s.count, s.abw_g, s.by, s.local_day};
-        txn.commit();
+        SamplingRecord r{db.last_insert_rowid(), s.pond, s.at_ms, s.count, s.abw_g, s.by, s.local_day};
         return r;
     });
 }
@@ -85,8 +81,8 @@ Page<SamplingRecord> Store::list_samplings(const std::optional<std::string>& pon
     Where w;
     w.add("pond = ?", pond);
     w.add("id < ?", before);
-    return locked("samplings: list", [&] {
-        sql::Stmt st(db_, "SELECT id, pond, at, count, abw_g, by_user, local_day FROM samplings" + w.sql() +
+    return read("samplings: list", [&](sql::Db& db) {
+        sql::Stmt st(db, "SELECT id, pond, at, count, abw_g, by_user, local_day FROM samplings" + w.sql() +
                               " ORDER BY id DESC LIMIT ?");
         st.bind(w.bind(st), static_cast<std::int64_t>(limit + 1));
         Page<SamplingRecord> page;
@@ -135,22 +131,20 @@ EventRecord load_event(sql::Db& db, std::int64_t id) {
 EventRecord Store::add_event(const NewEvent& e) {
     check_nonempty(e.kind, "events", "kind");
     const bool active = e.active.value_or(e.severity != Severity::kInfo);
-    return locked("events: add", [&] {
-        sql::Txn txn(db_);
-        db_.prepare(
+    return write("events: add", [&](sql::Db& db) {
+        db.prepare(
                "INSERT INTO events (at, severity, kind, text, pond, dispenser, dose, active) "
                "VALUES (?,?,?,?,?,?,?,?)")
             .bind_all(e.at_ms, std::string(to_string(e.severity)), e.kind, e.text, e.pond, e.dispenser, e.dose, active)
             .run();
-        EventRecord r = load_event(db_, db_.last_insert_rowid());
-        txn.commit();
+        EventRecord r = load_event(db, db.last_insert_rowid());
         return r;
     });
 }
 
 std::optional<EventRecord> Store::get_event(std::int64_t id) const {
-    return locked("events: get " + std::to_string(id), [&]() -> std::optional<EventRecord> {
-        sql::Stmt st(db_, std::string("SELECT ") + kEventColumns + " FROM events WHERE id = ?");
+    return read("events: get " + std::to_string(id), [&](sql::Db& db) -> std::optional<EventRecord> {
+        sql::Stmt st(db, std::string("SELECT ") + kEventColumns + " FROM events WHERE id = ?");
         st.bind(1, id);
         if (!st.step()) return std::nullopt;
         return read_event(st);
@@ -159,27 +153,23 @@ std::optional<EventRecord> Store::get_event(std::int64_t id) const {
 
 AckResult Store::ack_event(std::int64_t id, const std::string& user, TimeMs now_ms) {
     check_nonempty(user, "events", "user");
-    return locked("events: ack " + std::to_string(id), [&] {
-        sql::Txn txn(db_);
-        db_.prepare("UPDATE events SET acked_by = ?, acked_at = ?, active = 0 WHERE id = ? AND acked_at IS NULL")
+    return write("events: ack " + std::to_string(id), [&](sql::Db& db) {
+        db.prepare("UPDATE events SET acked_by = ?, acked_at = ?, active = 0 WHERE id = ? AND acked_at IS NULL")
             .bind_all(user, now_ms, id)
             .run();
-        const bool changed = db_.changes() > 0;
-        EventRecord e = load_event(db_, id);  // throws for an unknown id (and rolls back)
-        txn.commit();
+        const bool changed = db.changes() > 0;
+        EventRecord e = load_event(db, id);  // throws for an unknown id (and rolls back)
         return AckResult{e, changed};
     });
 }
 
 bool Store::clear_event(std::int64_t id, TimeMs now_ms) {
-    return locked("events: clear " + std::to_string(id), [&] {
-        sql::Txn txn(db_);
-        db_.prepare("UPDATE events SET cleared_at = ?, active = 0 WHERE id = ? AND cleared_at IS NULL")
+    return write("events: clear " + std::to_string(id), [&](sql::Db& db) {
+        db.prepare("UPDATE events SET cleared_at = ?, active = 0 WHERE id = ? AND cleared_at IS NULL")
             .bind_all(now_ms, id)
             .run();
-        const bool changed = db_.changes() > 0;
-        load_event(db_, id);
-        txn.commit();
+        const bool changed = db.changes() > 0;
+        load_event(db, id);
         return changed;
     });
 }
@@ -196,8 +186,8 @@ Page<EventRecord> Store::list_events(const EventFilter& f, std::size_t limit, co
     w.add("at >= ?", f.from_ms);
     w.add("at < ?", f.to_ms);
     w.add("id < ?", before);
-    return locked("events: list", [&] {
-        sql::Stmt st(db_,
+    return read("events: list", [&](sql::Db& db) {
+        sql::Stmt st(db,
                      std::string("SELECT ") + kEventColumns + " FROM events" + w.sql() + " ORDER BY id DESC LIMIT ?");
         st.bind(w.bind(st), static_cast<std::int64_t>(limit + 1));
         Page<EventRecord> page;
@@ -218,35 +208,38 @@ bool Store::maybe_record_state(const std::string& dispenser, TimeMs at_ms, std::
                                std::optional<double> mass_g, bool online) {
     check_nonempty(dispenser, "state", "dispenser");
     const TimeMs period = options_.state_sample_period_ms;
-    return locked("state: record " + quoted(dispenser), [&] {
-        // Called at poll rate for every dispenser: the usual "too soon" answer comes from memory.
+    {
+        // Called at poll rate for every dispenser: the usual "too soon" answer comes from memory,
+        // without a trip through the writer.
+        std::lock_guard<std::mutex> lock(state_mu_);
         auto it = last_state_ms_.find(dispenser);
         if (it != last_state_ms_.end() && std::llabs(at_ms - it->second) < period) return false;
+    }
+    return write("state: record " + quoted(dispenser), [&](sql::Db& db) {
         // The window check against the table covers what memory does not (a restart, a clock
         // that stepped back past older rows).
-        sql::Stmt q(db_, "SELECT max(at) FROM state_samples WHERE dispenser = ? AND at > ? AND at < ?");
+        sql::Stmt q(db, "SELECT max(at) FROM state_samples WHERE dispenser = ? AND at > ? AND at < ?");
         q.bind_all(dispenser, at_ms - period, at_ms + period);
         if (q.step() && !q.is_null(0)) {
+            std::lock_guard<std::mutex> lock(state_mu_);
             last_state_ms_[dispenser] = q.col_int(0);  // remember the kept row, not this sample
             return false;
         }
-        sql::Txn txn(db_);
-        db_.prepare("INSERT OR IGNORE INTO state_samples (dispenser, at, hopper_g, mass_g, online) VALUES (?,?,?,?,?)")
+        db.prepare("INSERT OR IGNORE INTO state_samples (dispenser, at, hopper_g, mass_g, online) VALUES (?,?,?,?,?)")
             .bind_all(dispenser, at_ms, hopper_g, mass_g, online)
             .run();
-        const bool written = db_.changes() > 0;
-        txn.commit();
+        const bool written = db.changes() > 0;
+        std::lock_guard<std::mutex> lock(state_mu_);
         last_state_ms_[dispenser] = at_ms;
         return written;
     });
 }
 
 std::size_t Store::prune_state_samples(TimeMs older_than_ms) {
-    return locked("state: prune", [&] {
-        sql::Txn txn(db_);
-        db_.prepare("DELETE FROM state_samples WHERE at < ?").bind(1, older_than_ms).run();
-        const auto n = static_cast<std::size_t>(db_.changes());
-        txn.commit();
+    return write("state: prune", [&](sql::Db& db) {
+        db.prepare("DELETE FROM state_samples WHERE at < ?").bind(1, older_than_ms).run();
+        const auto n = static_cast<std::size_t>(db.changes());
+        std::lock_guard<std::mutex> lock(state_mu_);
         last_state_ms_.clear();  // the table is the truth again
         return n;
     });
@@ -259,8 +252,8 @@ Page<StateSample> Store::list_state_samples(const std::string& dispenser, std::s
     Where w;
     w.add("dispenser = ?", Where::Value(dispenser));
     w.add("at < ?", before);
-    return locked("state: list", [&] {
-        sql::Stmt st(db_, "SELECT dispenser, at, hopper_g, mass_g, online FROM state_samples" + w.sql() +
+    return read("state: list", [&](sql::Db& db) {
+        sql::Stmt st(db, "SELECT dispenser, at, hopper_g, mass_g, online FROM state_samples" + w.sql() +
                               " ORDER BY at DESC LIMIT ?");
         st.bind(w.bind(st), static_cast<std::int64_t>(limit + 1));
         Page<StateSample> page;

@@ -44,8 +44,8 @@ std::vector<FeedRow> Store::feed_report(const FeedQuery& q) const {
     w.add_raw(kFedDoses);
     w.add("pond = ?", q.pond);
     const std::string keys = by_zone ? "local_day, pond, zone" : "local_day, pond";
-    return locked("reports: feed", [&] {
-        sql::Stmt st(db_, "SELECT local_day, pond, " + std::string(by_zone ? "zone" : "NULL") +
+    return read("reports: feed", [&](sql::Db& db) {
+        sql::Stmt st(db, "SELECT local_day, pond, " + std::string(by_zone ? "zone" : "NULL") +
                               ", total(delivered_g), count(*) FROM doses" + w.sql() + " GROUP BY " + keys +
                               " ORDER BY " + keys);
         w.bind(st);
@@ -60,9 +60,9 @@ std::vector<FeedRow> Store::feed_report(const FeedQuery& q) const {
 DayDelivered Store::day_delivered(const std::string& pond, const std::string& local_day) const {
     check_nonempty(pond, "reports", "pond");
     check_day(local_day, "reports", "local_day");
-    return locked("reports: day delivered", [&] {
+    return read("reports: day delivered", [&](sql::Db& db) {
         // every dose of the day: a manual one lands in the pond as a meal's does
-        sql::Stmt st(db_,
+        sql::Stmt st(db,
                      "SELECT total(delivered_g), total(CASE WHEN meal_run IS NULL THEN delivered_g END), "
                      "total(CASE WHEN meal_run IS NOT NULL THEN delivered_g END), count(*), "
                      "count(CASE WHEN meal_run IS NULL THEN 1 END) FROM doses WHERE pond = ? AND local_day = ?");
@@ -82,10 +82,10 @@ DayDelivered Store::day_delivered(const std::string& pond, const std::string& lo
 std::vector<FcrRow> Store::fcr_report(const std::optional<std::string>& pond) const {
     Where w;
     w.add("pond = ?", pond);
-    return locked("reports: fcr", [&] {
+    return read("reports: fcr", [&](sql::Db& db) {
         // One read transaction: the samplings and the feed sums come from the same snapshot.
-        sql::Txn txn(db_, sql::Txn::Kind::kDeferred);
-        sql::Stmt st(db_,
+        sql::Txn txn(db, sql::Txn::Kind::kDeferred);
+        sql::Stmt st(db,
                      "SELECT pond, at, count, abw_g, local_day FROM samplings" + w.sql() + " ORDER BY pond, at, id");
         w.bind(st);
         struct S {
@@ -99,7 +99,7 @@ std::vector<FcrRow> Store::fcr_report(const std::optional<std::string>& pond) co
             samplings.push_back(
                 {st.col_text(0), st.col_int(1), static_cast<double>(st.col_int(2)) * st.col_double(3), st.col_text(4)});
         }
-        sql::Stmt feed(db_, std::string("SELECT total(delivered_g) FROM doses WHERE pond = ? AND finished_at >= ? "
+        sql::Stmt feed(db, std::string("SELECT total(delivered_g) FROM doses WHERE pond = ? AND finished_at >= ? "
                                         "AND finished_at < ? AND ") +
                                 kFedDoses);
         std::vector<FcrRow> rows;
@@ -144,8 +144,8 @@ void Store::export_doses_csv(const DoseFilter& f, const std::function<void(std::
         w.add("id > ?", Where::Value(after));
         // One page per lock: a long export lets dose writes in between pages. Oldest first, and
         // keyed on id, so every row that existed when the export began is written exactly once.
-        std::vector<DoseRecord> page = locked("doses: export", [&] {
-            sql::Stmt st(db_, std::string("SELECT ") + kDoseColumns + " FROM doses" + w.sql() + " ORDER BY id LIMIT " +
+        std::vector<DoseRecord> page = read("doses: export", [&](sql::Db& db) {
+            sql::Stmt st(db, std::string("SELECT ") + kDoseColumns + " FROM doses" + w.sql() + " ORDER BY id LIMIT " +
                                   std::to_string(kChunk));
             w.bind(st);
             std::vector<DoseRecord> out;

@@ -202,10 +202,20 @@ void make_private(const std::string& path) {
 
 }  // namespace
 
-Store::Store(std::string path, sql::Db db, const StoreOptions& options)
-    : path_(std::move(path)), options_(options), db_(std::move(db)) {}
+Store::Store(std::string path, sql::Db db, sql::Db read_db, const StoreOptions& options)
+    : path_(std::move(path)), options_(options), db_(std::move(db)), read_db_(std::move(read_db)) {
+    writer_ = std::thread([this] { writer_loop(); });
+}
 
-Store::~Store() = default;
+Store::~Store() {
+    {
+        std::lock_guard<std::mutex> lock(q_mu_);
+        stop_ = true;  // the writer commits what is queued, then ends
+    }
+    q_cv_.notify_all();
+    writer_.join();
+    stmts_.clear();  // before the connection closes
+}
 
 std::unique_ptr<Store> Store::open(const std::string& path, const StoreOptions& options) {
     const std::string what = "store: open '" + path + "'";
@@ -247,7 +257,15 @@ std::unique_ptr<Store> Store::open(const std::string& path, const StoreOptions& 
                     std::to_string(options.first_dose_id - 1) + ")");
         }
         if (app_id == 0) db.exec("PRAGMA application_id = " + std::to_string(kApplicationId));
-        return std::unique_ptr<Store>(new Store(path, std::move(db), options));
+        // Reads get their own connection: in WAL mode they read the last committed batch and never
+        // wait for the writer's transaction (an in-memory database cannot be shared: reads use db).
+        sql::Db read_db;
+        if (path != ":memory:" && !path.empty()) {
+            read_db = sql::Db::open(path);
+            sqlite3_busy_timeout(read_db.handle(), options.busy_timeout_ms);
+            read_db.exec("PRAGMA query_only = 1");
+        }
+        return std::unique_ptr<Store>(new Store(path, std::move(db), std::move(read_db), options));
     } catch (const sql::SqlError& e) {
         throw StoreError(e.code(), what + ": " + e.what());
     } catch (const StoreError& e) {
@@ -257,12 +275,12 @@ std::unique_ptr<Store> Store::open(const std::string& path, const StoreOptions& 
 }
 
 int Store::schema_version() const {
-    return locked("store: schema_version", [&] { return static_cast<int>(db_.query_int("PRAGMA user_version")); });
+    return read("store: schema_version", [&](sql::Db& db) { return static_cast<int>(db.query_int("PRAGMA user_version")); });
 }
 
 std::string Store::integrity_check() const {
-    return locked("store: integrity_check", [&] {
-        sql::Stmt st(db_, "PRAGMA integrity_check");
+    return read("store: integrity_check", [&](sql::Db& db) {
+        sql::Stmt st(db, "PRAGMA integrity_check");
         std::string out;
         while (st.step()) {
             if (!out.empty()) out += '\n';
@@ -275,58 +293,54 @@ std::string Store::integrity_check() const {
 // ---- audit ---------------------------------------------------------------------------------------
 
 std::int64_t Store::append_audit(const NewAudit& a) {
-    return locked("audit: append", [&] {
-        sql::Txn txn(db_);
+    return write("audit: append", [&](sql::Db& db) {
         std::int64_t id = 0;
         if (a.coalesce_window_ms > 0 && !a.address.empty()) {
-            sql::Stmt q(db_,
+            sql::Stmt q(db,
                         "SELECT id FROM audit WHERE address = ? AND user_name = ? AND at > ? AND at <= ? "
                         "ORDER BY id DESC LIMIT 1");
             q.bind_all(a.address, a.user, a.at_ms - a.coalesce_window_ms, a.at_ms);
             if (q.step()) id = q.col_int(0);
         }
         if (id != 0) {
-            db_.prepare("UPDATE audit SET repeats = repeats + 1, last_at = max(coalesce(last_at, at), ?) WHERE id = ?")
+            db.prepare("UPDATE audit SET repeats = repeats + 1, last_at = max(coalesce(last_at, at), ?) WHERE id = ?")
                 .bind_all(a.at_ms, id)
                 .run();
         } else {
-            db_.prepare(
+            db.prepare(
                    "INSERT INTO audit (at, user_name, role, method, path, status, summary, address) "
                    "VALUES (?,?,?,?,?,?,?,?)")
                 .bind_all(a.at_ms, a.user, a.role, a.method, a.path, a.status, a.summary, a.address)
                 .run();
-            id = db_.last_insert_rowid();
+            id = db.last_insert_rowid();
         }
         // Pruned here, by the writes that grow the table, so no timer is needed to keep it bounded.
         if (!last_audit_prune_ms_ || a.at_ms - *last_audit_prune_ms_ >= options_.audit_prune_period_ms ||
             a.at_ms < *last_audit_prune_ms_) {
-            prune_audit_locked(a.at_ms);
+            prune_audit_locked(db, a.at_ms);
             last_audit_prune_ms_ = a.at_ms;
         }
-        txn.commit();
         return id;
     });
 }
 
 std::size_t Store::prune_audit(TimeMs now_ms) {
-    return locked("audit: prune", [&] {
-        sql::Txn txn(db_);
-        const std::size_t n = prune_audit_locked(now_ms);
-        txn.commit();
+    return write("audit: prune", [&](sql::Db& db) {
+        const std::size_t n = prune_audit_locked(db, now_ms);
         return n;
     });
 }
 
-std::size_t Store::prune_audit_locked(TimeMs now_ms) {
+std::size_t Store::prune_audit_locked(sql::Db& db, TimeMs now_ms) {
     const TimeMs cutoff = now_ms - static_cast<TimeMs>(options_.audit_retention_days) * 86'400'000;
     // The watermark only moves forward: a clock stepped back does not reopen rows to deletion it had closed.
-    db_.prepare(
+    db.prepare(
            "INSERT INTO kv (key, value, updated_at) VALUES ('audit.pruned_before', ?, ?) ON CONFLICT (key) DO UPDATE "
            "SET value = max(CAST(value AS INTEGER), CAST(excluded.value AS INTEGER)), updated_at = excluded.updated_at")
         .bind_all(cutoff, now_ms)
         .run();
-    db_.prepare("DELETE FROM audit WHERE at < ?").bind(1, cutoff).run();
-    return static_cast<std::size_t>(db_.changes());
+    db.prepare("DELETE FROM audit WHERE at < ?").bind(1, cutoff).run();
+    return static_cast<std::size_t>(db.changes());
 }
 
 Page<AuditRecord> Store::list_audit(const AuditFilter& f, std::size_t limit, const std::string& cursor) const {
@@ -337,9 +351,9 @@ Page<AuditRecord> Store::list_audit(const AuditFilter& f, std::size_t limit, con
     w.add("at >= ?", f.from_ms);
     w.add("at < ?", f.to_ms);
     w.add("id < ?", after);
-    return locked("audit: list", [&] {
+    return read("audit: list", [&](sql::Db& db) {
         sql::Stmt st(
-            db_, "SELECT id, at, user_name, role, method, path, status, summary, address, repeats, last_at FROM audit" +
+            db, "SELECT id, at, user_name, role, method, path, status, summary, address, repeats, last_at FROM audit" +
                      w.sql() + " ORDER BY id DESC LIMIT ?");
         st.bind(w.bind(st), static_cast<std::int64_t>(limit + 1));
         Page<AuditRecord> page;
@@ -370,29 +384,27 @@ UserRecord Store::add_user(const std::string& name, const std::string& role, con
     check_nonempty(name, "users", "name");
     check_nonempty(role, "users", "role");
     check_nonempty(token_hash, "users", "token_hash");
-    return locked("users: add " + quoted(name), [&] {
-        sql::Txn txn(db_);
-        sql::Stmt q(db_, "SELECT revoked_at FROM users WHERE name = ?");
+    return write("users: add " + quoted(name), [&](sql::Db& db) {
+        sql::Stmt q(db, "SELECT revoked_at FROM users WHERE name = ?");
         q.bind(1, name);
         if (q.step() && q.is_null(0)) conflict("users: " + quoted(name) + " already exists");
-        sql::Stmt t(db_, "SELECT name FROM users WHERE token_hash = ? AND revoked_at IS NULL");
+        sql::Stmt t(db, "SELECT name FROM users WHERE token_hash = ? AND revoked_at IS NULL");
         t.bind(1, token_hash);
         if (t.step()) conflict("users: token hash already in use by " + quoted(t.col_text(0)));
         // A revoked name may come back: its row is replaced, the old token stays dead.
-        db_.prepare(
+        db.prepare(
                "INSERT INTO users (name, role, token_hash, created_at, revoked_at) VALUES (?,?,?,?,NULL) "
                "ON CONFLICT (name) DO UPDATE SET role = excluded.role, token_hash = excluded.token_hash, "
                "created_at = excluded.created_at, revoked_at = NULL")
             .bind_all(name, role, token_hash, now_ms)
             .run();
-        txn.commit();
         return UserRecord{name, role, token_hash, now_ms, std::nullopt};
     });
 }
 
 std::optional<UserRecord> Store::get_user(const std::string& name) const {
-    return locked("users: get " + quoted(name), [&]() -> std::optional<UserRecord> {
-        sql::Stmt st(db_, std::string("SELECT ") + kUserColumns + " FROM users WHERE name = ?");
+    return read("users: get " + quoted(name), [&](sql::Db& db) -> std::optional<UserRecord> {
+        sql::Stmt st(db, std::string("SELECT ") + kUserColumns + " FROM users WHERE name = ?");
         st.bind(1, name);
         if (!st.step()) return std::nullopt;
         return read_user(st);
@@ -400,8 +412,8 @@ std::optional<UserRecord> Store::get_user(const std::string& name) const {
 }
 
 std::optional<UserRecord> Store::user_by_token_hash(const std::string& token_hash) const {
-    return locked("users: by token", [&]() -> std::optional<UserRecord> {
-        sql::Stmt st(db_,
+    return read("users: by token", [&](sql::Db& db) -> std::optional<UserRecord> {
+        sql::Stmt st(db,
                      std::string("SELECT ") + kUserColumns + " FROM users WHERE token_hash = ? AND revoked_at IS NULL");
         st.bind(1, token_hash);
         if (!st.step()) return std::nullopt;
@@ -410,20 +422,18 @@ std::optional<UserRecord> Store::user_by_token_hash(const std::string& token_has
 }
 
 bool Store::revoke_user(const std::string& name, TimeMs now_ms) {
-    return locked("users: revoke " + quoted(name), [&] {
-        sql::Txn txn(db_);
-        sql::Stmt q(db_, "SELECT role, revoked_at FROM users WHERE name = ?");
+    return write("users: revoke " + quoted(name), [&](sql::Db& db) {
+        sql::Stmt q(db, "SELECT role, revoked_at FROM users WHERE name = ?");
         q.bind(1, name);
         if (!q.step()) not_found("users: no user " + quoted(name));
         if (!q.is_null(1)) return false;
         // Checked in the same transaction as the revoke, so two admins revoking each other at
         // the same moment cannot leave the farm with none.
         if (q.col_text(0) == "admin" &&
-            db_.query_int("SELECT count(*) FROM users WHERE role = 'admin' AND revoked_at IS NULL") <= 1) {
+            db.query_int("SELECT count(*) FROM users WHERE role = 'admin' AND revoked_at IS NULL") <= 1) {
             conflict("users: " + quoted(name) + " is the last admin");
         }
-        db_.prepare("UPDATE users SET revoked_at = ? WHERE name = ?").bind_all(now_ms, name).run();
-        txn.commit();
+        db.prepare("UPDATE users SET revoked_at = ? WHERE name = ?").bind_all(now_ms, name).run();
         return true;
     });
 }
@@ -434,8 +444,8 @@ Page<UserRecord> Store::list_users(std::size_t limit, const std::string& cursor,
     Where w;
     if (!include_revoked) w.add_raw("revoked_at IS NULL");
     w.add("name > ?", after);
-    return locked("users: list", [&] {
-        sql::Stmt st(db_, std::string("SELECT ") + kUserColumns + " FROM users" + w.sql() + " ORDER BY name LIMIT ?");
+    return read("users: list", [&](sql::Db& db) {
+        sql::Stmt st(db, std::string("SELECT ") + kUserColumns + " FROM users" + w.sql() + " ORDER BY name LIMIT ?");
         st.bind(w.bind(st), static_cast<std::int64_t>(limit + 1));
         Page<UserRecord> page;
         while (st.step()) {
@@ -453,23 +463,21 @@ Page<UserRecord> Store::list_users(std::size_t limit, const std::string& cursor,
 
 void Store::put_kv(const std::string& key, const std::string& value_json, TimeMs now_ms) {
     check_nonempty(key, "kv", "key");
-    locked("kv: put " + quoted(key), [&] {
-        sql::Stmt v(db_, "SELECT json_valid(?)");
+    write("kv: put " + quoted(key), [&](sql::Db& db) {
+        sql::Stmt v(db, "SELECT json_valid(?)");
         v.bind(1, value_json);
         if (!v.step() || v.col_int(0) != 1) invalid("kv: value for " + quoted(key) + " is not valid JSON");
-        sql::Txn txn(db_);
-        db_.prepare(
+        db.prepare(
                "INSERT INTO kv (key, value, updated_at) VALUES (?,?,?) "
                "ON CONFLICT (key) DO UPDATE SET value = excluded.value, updated_at = excluded.updated_at")
             .bind_all(key, value_json, now_ms)
             .run();
-        txn.commit();
     });
 }
 
 std::optional<KvEntry> Store::get_kv(const std::string& key) const {
-    return locked("kv: get " + quoted(key), [&]() -> std::optional<KvEntry> {
-        sql::Stmt st(db_, "SELECT key, value, updated_at FROM kv WHERE key = ?");
+    return read("kv: get " + quoted(key), [&](sql::Db& db) -> std::optional<KvEntry> {
+        sql::Stmt st(db, "SELECT key, value, updated_at FROM kv WHERE key = ?");
         st.bind(1, key);
         if (!st.step()) return std::nullopt;
         return KvEntry{st.col_text(0), st.col_text(1), st.col_int(2)};
@@ -477,11 +485,9 @@ std::optional<KvEntry> Store::get_kv(const std::string& key) const {
 }
 
 bool Store::erase_kv(const std::string& key) {
-    return locked("kv: erase " + quoted(key), [&] {
-        sql::Txn txn(db_);
-        db_.prepare("DELETE FROM kv WHERE key = ?").bind(1, key).run();
-        bool changed = db_.changes() > 0;
-        txn.commit();
+    return write("kv: erase " + quoted(key), [&](sql::Db& db) {
+        db.prepare("DELETE FROM kv WHERE key = ?").bind(1, key).run();
+        bool changed = db.changes() > 0;
         return changed;
     });
 }

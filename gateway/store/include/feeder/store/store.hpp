@@ -1,16 +1,39 @@
-// The gateway's history store: one SQLite file (WAL, synchronous=FULL) behind a mutex.
+// The gateway's history store: one SQLite file (WAL, synchronous=FULL), written by group commit.
 //
-// Every public call is thread-safe (one connection, one mutex), every write is one transaction,
-// and every failure throws StoreError with a message saying what failed. Calls that depend on
-// the time take it as a parameter: the store has no clock of its own.
+// Writes go to a queue that one writer thread drains in batches: one transaction and one WAL fsync
+// per batch (synchronous=FULL), each write in its own savepoint, so a write that fails rolls back
+// alone and its error goes to its own caller, never to the others of its batch. A synchronous write
+// (create_dose, complete_dose, claim_meal_run, append_audit, ...) returns only after its batch
+// committed: callers that arrive together share one fsync (classic group commit). The *_async
+// forms and record_state return at once; their callback runs after the commit, on the writer thread.
+// Reads use a second connection (WAL: readers never wait for the writer, and see only committed
+// batches), behind their own mutex. Every failure throws StoreError saying what failed. Calls that
+// depend on the time take it as a parameter: the store has no clock of its own.
+//
+// Trends (issue 16): every state sample of every unit, in three tiers, so 1,000 units at 5 Hz fit:
+//  - trend_raw: every sample, kept trend_raw_keep_ms (1 h): a meal's doses seen sample by sample
+//    while an operator still asks about them (18 M rows at 1,000 units x 5 Hz, about 0.7 GB);
+//  - trend_minute: per-minute aggregates (samples, mass mean/min/max, hopper last/min/max, online
+//    share), kept trend_minute_keep_days (7): a week of meals compared minute by minute, about 10 M
+//    rows at 1,000 units;
+//  - trend_hour: per-hour aggregates, kept trend_hour_keep_days (400, as the audit: a year and its
+//    season's turn), about 9 M rows at 1,000 units; older hours are dropped.
+// The writer rolls raw rows into minutes, minutes into hours and drops old hours as the samples'
+// own clock (the newest `at` seen) passes the limits, a bounded slice per batch so a roll-up never
+// holds a durable write back for long. Aggregates merge (sums, counts, min, max, the latest value):
+// a late sample is added to its bucket, and every sample is counted in exactly one tier.
 #pragma once
 
+#include <condition_variable>
+#include <exception>
 #include <functional>
 #include <map>
 #include <memory>
 #include <mutex>
 #include <string>
 #include <string_view>
+#include <thread>
+#include <unordered_map>
 #include <vector>
 
 #include "feeder/store/error.hpp"
@@ -34,7 +57,42 @@ struct StoreOptions {
     // audit_prune_period_ms of the rows' clock): 400 days keeps a year and its season's turn for a review.
     int audit_retention_days = 400;
     TimeMs audit_prune_period_ms = 3'600'000;
+    // Trend tiers (see the top of this file for the reasons of each figure).
+    TimeMs trend_raw_keep_ms = 3'600'000;
+    int trend_minute_keep_days = 7;
+    int trend_hour_keep_days = 400;
+    // record_state's queue: beyond this many rows waiting for the writer a sample is dropped and
+    // counted (WriterStats::trend_dropped) rather than letting a stalled disk grow the gateway's memory.
+    std::size_t trend_queue_max = 500'000;
+    // At most this many trend rows and jobs per batch, so one batch's fsync never waits behind
+    // seconds of work (the rest goes into the next batch).
+    std::size_t batch_max_trend_rows = 50'000;
+    std::size_t batch_max_jobs = 20'000;
 };
+
+// The writer's counters, for the benchmark and /metrics. One batch = one transaction = one commit.
+struct WriterStats {
+    std::int64_t batches = 0;         // committed batches (each one WAL fsync with synchronous=FULL)
+    std::int64_t jobs = 0;            // writes committed (each in its own savepoint)
+    std::int64_t failed_jobs = 0;     // writes that failed alone (their caller got the error)
+    std::int64_t trend_rows = 0;      // trend samples committed
+    std::int64_t trend_dropped = 0;   // samples refused because the queue was full
+    std::int64_t max_batch_jobs = 0;  // the largest batch seen (jobs + trend rows)
+    std::int64_t max_batch_trend_rows = 0;
+};
+
+// One point of a trend series: a raw sample (span_ms 0) or an aggregate of the bucket
+// [at_ms, at_ms + span_ms). Means and shares are over the samples that had the value.
+struct TrendPoint {
+    TimeMs at_ms = 0;
+    TimeMs span_ms = 0;
+    std::int64_t samples = 0;
+    std::optional<double> mass_g, mass_min_g, mass_max_g;        // mean, min, max
+    std::optional<double> hopper_g, hopper_min_g, hopper_max_g;  // last, min, max
+    double online_share = 0;                                     // 0..1
+};
+
+enum class TrendResolution { kRaw, kMinute, kHour };
 
 class Store {
 public:
@@ -134,11 +192,44 @@ public:
     // ---- dispenser state history -------------------------------------------------------------
     // Records the sample unless this dispenser has one less than state_sample_period_ms away
     // (either side: a clock stepped back does not stop the history). true when written.
+    // The older, thinned history (state_samples), kept for the files and tools that read it; the gateway
+    // records every sample with record_state now.
     bool maybe_record_state(const std::string& dispenser, TimeMs at_ms, std::optional<double> hopper_g,
                             std::optional<double> mass_g, bool online);
     std::size_t prune_state_samples(TimeMs older_than_ms);  // deletes at < older_than_ms; returns rows
     Page<StateSample> list_state_samples(const std::string& dispenser, std::size_t limit,
                                          const std::string& cursor = {}) const;  // newest first
+
+    // ---- trends (every sample; tiers and retention at the top of this file) --------------------
+    // Queues the sample for the next batch and returns at once (durable when that batch commits; flush()
+    // waits for it). kInvalid for an empty dispenser or a non-finite mass; false when the queue is full
+    // and the sample was dropped (counted in WriterStats::trend_dropped). A repeated (dispenser, at_ms)
+    // keeps the first sample.
+    bool record_state(const StateSample& s);
+    // The series of one dispenser over [from_ms, to_ms), ascending: buckets of `resolution` where the
+    // store still holds that detail or finer, coarser buckets where only those are left (each sample
+    // counted once). kRaw at most 6 h per call, kMinute at most 31 days.
+    std::vector<TrendPoint> list_trend(const std::string& dispenser, TimeMs from_ms, TimeMs to_ms,
+                                       TrendResolution resolution) const;
+    // Rolls up and drops everything the tiers' limits put behind now_ms, in one batch (the writer does
+    // the same on its own, a slice at a time, by the samples' clock). Returns the rows it moved or dropped.
+    std::size_t compact_trends(TimeMs now_ms);
+
+    // ---- the writer ---------------------------------------------------------------------------
+    // Callbacks of the *_async writes: run on the writer thread after the batch committed (error
+    // nullptr; the pointer valid during the call) or with the write's own StoreError. Keep them short:
+    // they may submit further writes (those go into the next batch), never wait for one.
+    using DoseDone = std::function<void(const DoseRecord* dose, std::exception_ptr error)>;
+    using CompletionDone = std::function<void(const Completion* completion, std::exception_ptr error)>;
+    using Done = std::function<void(std::exception_ptr error)>;
+    void create_dose_async(const NewDose& d, DoseDone done);
+    void mark_sent_async(std::uint32_t id, TimeMs at_ms, Done done = {});
+    void mark_running_async(std::uint32_t id, TimeMs at_ms, Done done = {});
+    void update_progress_async(std::uint32_t id, double delivered_g, Done done = {});
+    void complete_dose_async(std::uint32_t id, const DoseResult& result, CompletionDone done);
+    // Returns when every write and sample submitted before the call has committed.
+    void flush();
+    WriterStats writer_stats() const;
 
     // ---- reports -----------------------------------------------------------------------------
     // Per day and pond (or zone), ascending; at most 366 days.
@@ -154,21 +245,68 @@ public:
     std::string export_doses_csv(const DoseFilter& f) const;
 
 private:
-    Store(std::string path, sql::Db db, const StoreOptions& options);
-    // Runs fn under the mutex; an SqlError becomes a StoreError named by `what`.
+    // A write waiting for the writer: run() in the batch's transaction (its own savepoint), done()
+    // after the commit with nullptr, or with run()'s error, or the batch's when the commit failed.
+    struct Job {
+        std::function<void(sql::Db&)> run;
+        std::function<void(std::exception_ptr)> done;
+    };
+    struct TrendRow {
+        std::string dispenser;
+        TimeMs at_ms;
+        std::optional<double> hopper_g, mass_g;
+        bool online;
+    };
+
+    Store(std::string path, sql::Db db, sql::Db read_db, const StoreOptions& options);
+    // Runs fn(db) on the read connection under its mutex; an SqlError becomes a StoreError named by `what`.
     template <class F>
-    auto locked(const std::string& what, F&& fn) const -> decltype(fn());
-    DoseRecord load_dose(std::uint32_t id, const char* what) const;  // mutex held; kNotFound
-    Completion complete_locked(std::uint32_t id, const DoseResult& r);
-    CreatedDose create_locked(const NewDose& d, bool idempotent);
+    auto read(const std::string& what, F&& fn) const -> decltype(fn(std::declval<sql::Db&>()));
+    // Runs fn(db) as one write of the next batch and returns its result once the batch committed.
+    template <class F>
+    auto write(const std::string& what, F&& fn) -> decltype(fn(std::declval<sql::Db&>()));
+    void submit(Job job);
+    void writer_loop();
+    void run_batch(std::vector<Job>& jobs, std::vector<TrendRow>& trends);
+    void insert_trends(sql::Db& db, const std::vector<TrendRow>& rows);
+    std::size_t compact_slice(sql::Db& db, TimeMs now_ms, bool all);  // writer thread
+    std::int64_t series_id(sql::Db& db, const std::string& dispenser);  // writer thread; creates
+    sql::Stmt& cached(sql::Db& db, const char* sql);                    // writer thread; reset on return
+
+    static DoseRecord load_dose(sql::Db& db, std::uint32_t id, const char* what);  // kNotFound
+    Completion complete_locked(sql::Db& db, std::uint32_t id, const DoseResult& r);
+    CreatedDose create_locked(sql::Db& db, const NewDose& d, bool idempotent);
+    bool mark_sent_locked(sql::Db& db, std::uint32_t id, TimeMs at_ms);
+    bool mark_running_locked(sql::Db& db, std::uint32_t id, TimeMs at_ms);
+    bool update_progress_locked(sql::Db& db, std::uint32_t id, double delivered_g);
 
     std::string path_;
     StoreOptions options_;
-    mutable std::mutex mu_;
-    mutable sql::Db db_;
+    sql::Db db_;                // the writer's connection: only the writer thread uses it once open() returned
+    mutable sql::Db read_db_;   // reads; empty for an in-memory database (reads then share db_, under db_mu_)
+    mutable std::mutex read_mu_;
+    mutable std::mutex db_mu_;  // held by the writer over a batch; by reads when there is no read_db_
+
+    std::mutex q_mu_;  // the queue, its counters and stop_
+    std::condition_variable q_cv_;
+    std::condition_variable idle_cv_;  // flush() waits on it
+    std::vector<Job> jobs_;
+    std::vector<TrendRow> trend_q_;
+    // flush()'s watermarks: each queue is drained in order, so "finished >= what was submitted then" means done.
+    std::int64_t jobs_in_ = 0, jobs_out_ = 0, trends_in_ = 0, trends_out_ = 0;
+    bool stop_ = false;
+    WriterStats stats_;
+    std::thread writer_;
+
+    // Writer thread only.
+    std::unordered_map<std::string, std::unique_ptr<sql::Stmt>> stmts_;
+    std::unordered_map<std::string, std::int64_t> series_;
+    TimeMs trend_clock_ms_ = 0;  // the newest sample's at: the clock of the automatic roll-up
+
+    std::mutex state_mu_;
     std::map<std::string, TimeMs> last_state_ms_;  // maybe_record_state's memory, loaded lazily
-    std::optional<TimeMs> last_audit_prune_ms_;    // append_audit's, so it prunes once a period
-    std::size_t prune_audit_locked(TimeMs now_ms);
+    std::optional<TimeMs> last_audit_prune_ms_;    // append_audit's (writer thread), so it prunes once a period
+    std::size_t prune_audit_locked(sql::Db& db, TimeMs now_ms);
 };
 
 extern const char* const kDoseCsvColumns[];  // the CSV header, in order (nullptr-terminated)

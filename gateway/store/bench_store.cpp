@@ -486,12 +486,22 @@ int main(int argc, char** argv) {
             }
         } cleanup{dir};
 
-        const DoseFigures base_d = dose_baseline(dir / "dose-baseline.sqlite", secs);
-        const DoseFigures group_d = dose_group(dir / "dose-group.sqlite", secs, 1000);
-        const DoseFigures threads_d = dose_threads(dir / "dose-threads.sqlite", secs, 16);
-        const TrendFigures base_t = trend_baseline(dir / "trend-baseline.sqlite", secs / 2);
-        const TrendFigures group_t = trend_group(dir / "trend-group.sqlite", 1'500'000);
-        const YearFigures y = year(dir / "year.sqlite");
+        // A third argument picks phases (profiling): "dose", "trend", "year"; the figures of the others are 0.
+        const std::string only = argc > 3 ? argv[3] : "dose,trend,year";
+        auto want = [&](const char* phase) { return only.find(phase) != std::string::npos; };
+        DoseFigures base_d, group_d, threads_d;
+        TrendFigures base_t, group_t;
+        YearFigures y;
+        if (want("dose")) {
+            base_d = dose_baseline(dir / "dose-baseline.sqlite", secs);
+            group_d = dose_group(dir / "dose-group.sqlite", secs, 1000);
+            threads_d = dose_threads(dir / "dose-threads.sqlite", secs, 16);
+        }
+        if (want("trend")) {
+            base_t = trend_baseline(dir / "trend-baseline.sqlite", secs / 2);
+            group_t = trend_group(dir / "trend-group.sqlite", 1'500'000);
+        }
+        if (want("year")) y = year(dir / "year.sqlite");
 
         const double trend_batches = static_cast<double>(std::max<std::int64_t>(1, group_t.stats.batches));
         std::printf("{\"bench\": \"store_scale\", \"journal\": \"wal\", \"synchronous\": \"FULL\", \"dir\": \"%s\",\n",

@@ -51,7 +51,10 @@ void add_dose_filter(Where& w, const DoseFilter& f) {
     if (f.to_day) check_day(*f.to_day, "doses", "to_day");
     w.add("pond = ?", f.pond);
     w.add("zone = ?", f.zone);
-    w.add("dispenser = ?", f.dispenser);
+    // One dispenser's one day: the day index (a farm's day, a few thousand rows at most) leads, not the
+    // dispenser's (its whole history); "+" keeps SQLite's planner off doses_dispenser for this filter.
+    const bool one_day = f.dispenser && f.from_day && f.to_day && *f.from_day == *f.to_day;
+    w.add(one_day ? "+dispenser = ?" : "dispenser = ?", f.dispenser);
     if (f.status) w.add("status = ?", std::string(to_string(*f.status)));
     w.add("created_at >= ?", f.from_ms);
     w.add("created_at < ?", f.to_ms);
@@ -171,12 +174,12 @@ CreatedDose Store::create_locked(sql::Db& db, const NewDose& d, bool idempotent)
 
 DoseRecord Store::create_dose(const NewDose& d) {
     validate(d);
-    return write("doses: create", [&](sql::Db& db) { return create_locked(db, d, false).dose; });
+    return write("doses: create", [&](sql::Db& db) { return create_locked(db, d, false).dose; }, true);
 }
 
 CreatedDose Store::create_or_get_dose(const NewDose& d) {
     validate(d);
-    return write("doses: create", [&](sql::Db& db) { return create_locked(db, d, true); });
+    return write("doses: create", [&](sql::Db& db) { return create_locked(db, d, true); }, true);
 }
 
 bool Store::mark_sent_locked(sql::Db& db, std::uint32_t id, TimeMs at_ms) {
@@ -225,18 +228,18 @@ bool Store::update_progress_locked(sql::Db& db, std::uint32_t id, double deliver
 
 bool Store::mark_sent(std::uint32_t id, TimeMs at_ms) {
     return write("doses: mark_sent " + std::to_string(id),
-                 [&](sql::Db& db) { return mark_sent_locked(db, id, at_ms); });
+                 [&](sql::Db& db) { return mark_sent_locked(db, id, at_ms); }, true);
 }
 
 bool Store::mark_running(std::uint32_t id, TimeMs at_ms) {
     return write("doses: mark_running " + std::to_string(id),
-                 [&](sql::Db& db) { return mark_running_locked(db, id, at_ms); });
+                 [&](sql::Db& db) { return mark_running_locked(db, id, at_ms); }, true);
 }
 
 bool Store::update_progress(std::uint32_t id, double delivered_g) {
     check_finite(delivered_g, "doses", "delivered_g");
     return write("doses: update_progress " + std::to_string(id),
-                 [&](sql::Db& db) { return update_progress_locked(db, id, delivered_g); });
+                 [&](sql::Db& db) { return update_progress_locked(db, id, delivered_g); }, true);
 }
 
 Completion Store::complete_locked(sql::Db& db, std::uint32_t id, const DoseResult& r) {
@@ -308,18 +311,19 @@ void Store::create_dose_async(const NewDose& d, DoseDone done) {
     validate(d);
     auto rec = std::make_shared<DoseRecord>();
     submit({[this, d, rec](sql::Db& db) {
-                *rec = named("doses: create", [&] { return create_locked(db, d, false).dose; });
+                *rec = named_by([] { return std::string("doses: create"); }, [&] { return create_locked(db, d, false).dose; });
             },
             [rec, done = std::move(done)](std::exception_ptr e) {
                 if (done) done(e ? nullptr : rec.get(), e);
-            }});
+            },
+            true});  // one INSERT
 }
 
 void Store::complete_dose_async(std::uint32_t id, const DoseResult& r, CompletionDone done) {
     check_result(id, r);
     auto out = std::make_shared<Completion>();
     submit({[this, id, r, out](sql::Db& db) {
-                *out = named("doses: complete " + std::to_string(id), [&] { return complete_locked(db, id, r); });
+                *out = named_by([id] { return "doses: complete " + std::to_string(id); }, [&] { return complete_locked(db, id, r); });
             },
             [out, done = std::move(done)](std::exception_ptr e) {
                 if (done) done(e ? nullptr : out.get(), e);
@@ -328,25 +332,25 @@ void Store::complete_dose_async(std::uint32_t id, const DoseResult& r, Completio
 
 void Store::mark_sent_async(std::uint32_t id, TimeMs at_ms, Done done) {
     submit({[this, id, at_ms](sql::Db& db) {
-                named("doses: mark_sent " + std::to_string(id), [&] { return mark_sent_locked(db, id, at_ms); });
+                named_by([id] { return "doses: mark_sent " + std::to_string(id); }, [&] { return mark_sent_locked(db, id, at_ms); });
             },
-            std::move(done)});
+            std::move(done), true});  // one UPDATE
 }
 
 void Store::mark_running_async(std::uint32_t id, TimeMs at_ms, Done done) {
     submit({[this, id, at_ms](sql::Db& db) {
-                named("doses: mark_running " + std::to_string(id), [&] { return mark_running_locked(db, id, at_ms); });
+                named_by([id] { return "doses: mark_running " + std::to_string(id); }, [&] { return mark_running_locked(db, id, at_ms); });
             },
-            std::move(done)});
+            std::move(done), true});  // one UPDATE
 }
 
 void Store::update_progress_async(std::uint32_t id, double delivered_g, Done done) {
     check_finite(delivered_g, "doses", "delivered_g");
     submit({[this, id, delivered_g](sql::Db& db) {
-                named("doses: update_progress " + std::to_string(id),
+                named_by([id] { return "doses: update_progress " + std::to_string(id); },
                       [&] { return update_progress_locked(db, id, delivered_g); });
             },
-            std::move(done)});
+            std::move(done), true});  // one UPDATE
 }
 
 std::optional<DoseRecord> Store::get_dose(std::uint32_t id) const {

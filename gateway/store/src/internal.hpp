@@ -28,6 +28,19 @@ auto named(const std::string& what, F&& fn) -> decltype(fn()) {
         throw StoreError(ErrorCode::kSql, what + ": " + e.what());
     }
 }
+// The same, with the name made only when something failed (the writer's hot path builds no strings for it).
+template <class W, class F>
+auto named_by(W&& what, F&& fn) -> decltype(fn()) {
+    try {
+        return fn();
+    } catch (const sql::SqlError& e) {
+        throw StoreError(e.code(), what() + ": " + e.what());
+    } catch (const StoreError&) {
+        throw;
+    } catch (const std::exception& e) {
+        throw StoreError(ErrorCode::kSql, what() + ": " + e.what());
+    }
+}
 }  // namespace detail
 
 template <class F>
@@ -41,7 +54,7 @@ auto Store::read(const std::string& what, F&& fn) const -> decltype(fn(std::decl
 }
 
 template <class F>
-auto Store::write(const std::string& what, F&& fn) -> decltype(fn(std::declval<sql::Db&>())) {
+auto Store::write(const std::string& what, F&& fn, bool one_statement) -> decltype(fn(std::declval<sql::Db&>())) {
     using R = decltype(fn(std::declval<sql::Db&>()));
     // The caller waits below, so the job may refer to its frame.
     std::promise<void> committed;
@@ -64,6 +77,7 @@ auto Store::write(const std::string& what, F&& fn) -> decltype(fn(std::declval<s
         else
             committed.set_value();
     };
+    job.one_statement = one_statement;
     submit(std::move(job));
     f.get();  // rethrows this write's own error
     if constexpr (!std::is_void_v<R>) return std::move(*result);

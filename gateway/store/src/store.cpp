@@ -247,6 +247,11 @@ std::unique_ptr<Store> Store::open(const std::string& path, const StoreOptions& 
         db.exec(options.synchronous == StoreOptions::Sync::kFull ? "PRAGMA synchronous = FULL"
                                                                  : "PRAGMA synchronous = NORMAL");
         db.exec("PRAGMA foreign_keys = ON");
+        // The writer's batches touch thousands of index pages: a 64 MiB cache keeps them in memory between
+        // batches, and checkpoints every 8,192 pages (32 MiB of WAL) instead of 1,000 keep the copy into the
+        // database file (and its fsyncs) from running after almost every batch.
+        db.exec("PRAGMA cache_size = -65536");
+        db.exec("PRAGMA wal_autocheckpoint = 8192");
         migrate(db);
         // A new database starts its dose ids above first_dose_id: the bridges and the units remember
         // the ids they ran, so a gateway reinstalled with an empty database must not issue 1, 2, ...
@@ -264,6 +269,7 @@ std::unique_ptr<Store> Store::open(const std::string& path, const StoreOptions& 
             read_db = sql::Db::open(path);
             sqlite3_busy_timeout(read_db.handle(), options.busy_timeout_ms);
             read_db.exec("PRAGMA query_only = 1");
+            read_db.exec("PRAGMA cache_size = -32768");
         }
         return std::unique_ptr<Store>(new Store(path, std::move(db), std::move(read_db), options));
     } catch (const sql::SqlError& e) {

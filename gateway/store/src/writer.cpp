@@ -10,6 +10,12 @@ namespace feeder::store {
 
 using namespace detail;
 
+namespace {
+// SQLite's memory statistics take a global mutex on every allocation; the store does not read them.
+// Only possible before SQLite initialises: later it refuses (SQLITE_MISUSE), which is harmless.
+[[maybe_unused]] const int kNoMemStatus = sqlite3_config(SQLITE_CONFIG_MEMSTATUS, 0);
+}  // namespace
+
 void Store::submit(Job job) {
     {
         std::lock_guard<std::mutex> lock(q_mu_);
@@ -89,10 +95,11 @@ void Store::run_batch(std::vector<Job>& jobs, std::vector<TrendRow>& trends) {
             exec("BEGIN IMMEDIATE");
             for (std::size_t i = 0; i < jobs.size(); ++i) {
                 // Each write in its own savepoint: a write that fails is undone alone, and only its caller hears.
-                exec("SAVEPOINT job");
+                const bool savepoint = !jobs[i].one_statement;
+                if (savepoint) exec("SAVEPOINT job");
                 try {
                     jobs[i].run(db_);
-                    exec("RELEASE job");
+                    if (savepoint) exec("RELEASE job");
                 } catch (...) {
                     errors[i] = std::current_exception();
                     if (sqlite3_get_autocommit(h) != 0) {
@@ -102,7 +109,7 @@ void Store::run_batch(std::vector<Job>& jobs, std::vector<TrendRow>& trends) {
                             if (!errors[k]) errors[k] = errors[i];
                         first_in_txn = i + 1;
                         exec("BEGIN IMMEDIATE");
-                    } else {
+                    } else if (savepoint) {
                         exec("ROLLBACK TO job");
                         exec("RELEASE job");
                     }

@@ -252,7 +252,10 @@ TEST_F(StoreTest, Migration5KeepsDosesAndTheIdHighWaterMark) {
             " status TEXT, fault TEXT, requested_by TEXT, request_id TEXT UNIQUE, created_at INTEGER, sent_at INTEGER,"
             " started_at INTEGER, finished_at INTEGER, local_day TEXT);"
             "INSERT INTO doses SELECT * FROM d4 WHERE id < (SELECT max(id) FROM d4); DROP TABLE d4;"
-            "UPDATE sqlite_sequence SET seq = 3 WHERE name = 'doses'");
+            "UPDATE sqlite_sequence SET seq = 3 WHERE name = 'doses';"
+            // and without the tables of v8
+            "DROP TABLE trend_series; DROP TABLE trend_raw; DROP TABLE trend_minute; DROP TABLE trend_hour;"
+            "DROP TABLE trend_marks");
         EXPECT_THROW(db.exec("INSERT INTO doses (requested_by, request_id) VALUES ('bob', 'r')"), StoreError);
     }
     auto store = open();

@@ -3,6 +3,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <future>
@@ -177,6 +178,11 @@ TEST_F(StoreTest, AsyncLifecycleEndsAsTheSyncOne) {
 constexpr TimeMs kMin = 60'000, kHour = 3'600'000, kDay = 86'400'000;
 constexpr TimeMs kStart = kT0 / kHour * kHour;  // an hour boundary, so buckets are easy to count
 
+// How many points of a list are raw samples (span 0), not aggregates.
+std::size_t raw_points(const std::vector<TrendPoint>& v) {
+    return static_cast<std::size_t>(std::count_if(v.begin(), v.end(), [](const TrendPoint& p) { return p.span_ms == 0; }));
+}
+
 // One sample a second for `seconds`; mass = the minute's index, hopper falls by 1 g a sample.
 void record_seconds(Store& store, const std::string& dispenser, TimeMs from, int seconds) {
     for (int s = 0; s < seconds; ++s) {
@@ -196,7 +202,10 @@ TEST_F(StoreTest, TrendRollsRawIntoMinutesThenHoursThenDropsThem) {
         counted += p.samples;
     EXPECT_EQ(counted, 3 * 3600);
     store->compact_trends(kStart + 3 * kHour);
-    EXPECT_TRUE(store->list_trend("D1", kStart, kStart + 2 * kHour, TrendResolution::kRaw).empty());
+    // A raw view of rolled-up time gets the minutes, never a sample twice.
+    auto rolled = store->list_trend("D1", kStart, kStart + 2 * kHour, TrendResolution::kRaw);
+    EXPECT_EQ(raw_points(rolled), 0u);
+    EXPECT_EQ(rolled.size(), 120u);
     EXPECT_EQ(store->list_trend("D1", kStart + 2 * kHour, kStart + 3 * kHour, TrendResolution::kRaw).size(), 3600u);
     auto minutes = store->list_trend("D1", kStart, kStart + 2 * kHour, TrendResolution::kMinute);
     ASSERT_EQ(minutes.size(), 120u);
@@ -225,7 +234,7 @@ TEST_F(StoreTest, TrendRollsRawIntoMinutesThenHoursThenDropsThem) {
 
     // 8 days on: minutes older than 7 days become hours.
     store->compact_trends(kStart + 8 * kDay);
-    EXPECT_TRUE(store->list_trend("D1", kStart, kStart + 3 * kHour, TrendResolution::kRaw).empty());
+    EXPECT_EQ(raw_points(store->list_trend("D1", kStart, kStart + 3 * kHour, TrendResolution::kRaw)), 0u);
     auto hours = store->list_trend("D1", kStart, kStart + 3 * kHour, TrendResolution::kMinute);
     ASSERT_EQ(hours.size(), 3u);  // only hours are left: the minute view gets them at their span
     std::int64_t total = 0;
@@ -251,8 +260,8 @@ TEST_F(StoreTest, TrendRollUpRunsOnTheSamplesClock) {
     store->flush();
     // However the writer cut the batches, what lies well behind the raw limit was rolled up on its own,
     // for every dispenser.
-    EXPECT_TRUE(store->list_trend("D1", kStart, kStart + 50 * kMin, TrendResolution::kRaw).empty());
-    EXPECT_TRUE(store->list_trend("D2", kStart, kStart + kMin, TrendResolution::kRaw).empty());
+    EXPECT_EQ(raw_points(store->list_trend("D1", kStart, kStart + 50 * kMin, TrendResolution::kRaw)), 0u);
+    EXPECT_EQ(raw_points(store->list_trend("D2", kStart, kStart + kMin, TrendResolution::kRaw)), 0u);
     auto m = store->list_trend("D2", kStart, kStart + kMin, TrendResolution::kMinute);
     ASSERT_EQ(m.size(), 1u);
     EXPECT_EQ(m[0].samples, 60);

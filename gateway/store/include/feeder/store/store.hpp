@@ -250,6 +250,9 @@ private:
     struct Job {
         std::function<void(sql::Db&)> run;
         std::function<void(std::exception_ptr)> done;
+        // run() changes the database in at most one statement: SQLite undoes a failed statement by itself,
+        // so the job needs no savepoint of its own (two statements fewer per write on the hot path).
+        bool one_statement = false;
     };
     struct TrendRow {
         std::string dispenser;
@@ -263,8 +266,9 @@ private:
     template <class F>
     auto read(const std::string& what, F&& fn) const -> decltype(fn(std::declval<sql::Db&>()));
     // Runs fn(db) as one write of the next batch and returns its result once the batch committed.
+    // one_statement: see Job.
     template <class F>
-    auto write(const std::string& what, F&& fn) -> decltype(fn(std::declval<sql::Db&>()));
+    auto write(const std::string& what, F&& fn, bool one_statement = false) -> decltype(fn(std::declval<sql::Db&>()));
     void submit(Job job);
     void writer_loop();
     void run_batch(std::vector<Job>& jobs, std::vector<TrendRow>& trends);

@@ -5,7 +5,7 @@ JOBS ?= $(shell nproc)
 SCENARIOS ?= $(abspath scenarios)
 CMAKE_FLAGS ?=
 
-.PHONY: all deps configure build test asan-configure test-asan demo demo-dose bench bench-api bench-fw bench-regen bench-check fuzz clean
+.PHONY: all deps configure build test asan-configure test-asan demo demo-dose bench bench-api bench-store bench-fw bench-regen bench-check fuzz clean
 
 all: build
 
@@ -60,6 +60,16 @@ bench: build
 # wrk against GET /api/v1/dispensers and nginx serving the same JSON, while the bridges poll (issue 5).
 bench-api: build
 	@BUILD=$(BUILD) SCENARIOS=$(SCENARIOS) tests/bench/api_vs_nginx.sh docs/bench/api-vs-nginx.json
+
+# The history store at farm scale (issue 16): group-committed dose records and trend rows per second with
+# synchronous=FULL beside the per-call-transaction baseline, fsyncs per batch, one dispenser's day out of a
+# year of 64 units. About a minute; files in a temp dir on the disk of /tmp (set STORE_BENCH_DIR to the
+# gateway's disk for its figures).
+STORE_BENCH_DIR ?= /tmp
+bench-store: build
+	@mkdir -p docs/bench
+	@$(BUILD)/gateway/store/bench_store $(STORE_BENCH_DIR) 5 > docs/bench/store-scale.json.tmp && \
+	  mv docs/bench/store-scale.json.tmp docs/bench/store-scale.json && cat docs/bench/store-scale.json
 
 # Firmware budgets: both images' flash/RAM and, under QEMU, instructions per control tick for both
 # pipelines and all three controllers, stack high-water and RAM in use (docs/bench/firmware-budget.json).

@@ -17,6 +17,7 @@
 #include <algorithm>
 #include <atomic>
 #include <chrono>
+#include <cmath>
 #include <condition_variable>
 #include <cstdio>
 #include <cstring>
@@ -47,7 +48,9 @@ struct CountFile {
 sqlite3_file* real_of(sqlite3_file* f) { return reinterpret_cast<CountFile*>(f)->real; }
 
 int c_close(sqlite3_file* f) { return real_of(f)->pMethods->xClose(real_of(f)); }
-int c_read(sqlite3_file* f, void* b, int n, sqlite3_int64 o) { return real_of(f)->pMethods->xRead(real_of(f), b, n, o); }
+int c_read(sqlite3_file* f, void* b, int n, sqlite3_int64 o) {
+    return real_of(f)->pMethods->xRead(real_of(f), b, n, o);
+}
 int c_write(sqlite3_file* f, const void* b, int n, sqlite3_int64 o) {
     return real_of(f)->pMethods->xWrite(real_of(f), b, n, o);
 }
@@ -69,13 +72,14 @@ int c_shmmap(sqlite3_file* f, int i, int sz, int ext, void volatile** p) {
 int c_shmlock(sqlite3_file* f, int o, int n, int fl) { return real_of(f)->pMethods->xShmLock(real_of(f), o, n, fl); }
 void c_shmbarrier(sqlite3_file* f) { real_of(f)->pMethods->xShmBarrier(real_of(f)); }
 int c_shmunmap(sqlite3_file* f, int d) { return real_of(f)->pMethods->xShmUnmap(real_of(f), d); }
-int c_fetch(sqlite3_file* f, sqlite3_int64 o, int n, void** p) { return real_of(f)->pMethods->xFetch(real_of(f), o, n, p); }
+int c_fetch(sqlite3_file* f, sqlite3_int64 o, int n, void** p) {
+    return real_of(f)->pMethods->xFetch(real_of(f), o, n, p);
+}
 int c_unfetch(sqlite3_file* f, sqlite3_int64 o, void* p) { return real_of(f)->pMethods->xUnfetch(real_of(f), o, p); }
 
-const sqlite3_io_methods kCountMethods = {3,        c_close,  c_read,   c_write,  c_truncate,  c_sync,
-                                          c_size,   c_lock,   c_unlock, c_check,  c_fctl,      c_sector,
-                                          c_dev,    c_shmmap, c_shmlock, c_shmbarrier, c_shmunmap, c_fetch,
-                                          c_unfetch};
+const sqlite3_io_methods kCountMethods = {3,         c_close,      c_read,     c_write, c_truncate, c_sync, c_size,
+                                          c_lock,    c_unlock,     c_check,    c_fctl,  c_sector,   c_dev,  c_shmmap,
+                                          c_shmlock, c_shmbarrier, c_shmunmap, c_fetch, c_unfetch};
 
 int c_open(sqlite3_vfs*, sqlite3_filename name, sqlite3_file* f, int flags, int* out) {
     auto* cf = reinterpret_cast<CountFile*>(f);
@@ -128,7 +132,9 @@ NewDose dose_for(int unit, std::int64_t n) {
     return d;
 }
 
-DoseResult delivered(std::int64_t n) { return {DoseStatus::kDelivered, 251.0, "", 1'800'000'000'000 + n + 60'000, {}, {}}; }
+DoseResult delivered(std::int64_t n) {
+    return {DoseStatus::kDelivered, 251.0, "", 1'800'000'000'000 + n + 60'000, {}, {}};
+}
 
 struct DoseFigures {
     long records = 0;
@@ -173,18 +179,19 @@ DoseFigures dose_group(const fs::path& file, double seconds, int in_flight) {
             return;
         }
         const std::int64_t n = next++;
-        store->create_dose_async(dose_for(static_cast<int>(n % 1000), n), [&, n](const DoseRecord* d, std::exception_ptr e) {
-            die_on(e);
-            const auto id = d->id;
-            store->mark_sent_async(id, 1);
-            store->mark_running_async(id, 2);
-            store->update_progress_async(id, 100);
-            store->complete_dose_async(id, delivered(n), [&](const Completion*, std::exception_ptr e2) {
-                die_on(e2);
-                ++done;
-                start_one();
+        store->create_dose_async(
+            dose_for(static_cast<int>(n % 1000), n), [&, n](const DoseRecord* d, const std::exception_ptr& e) {
+                die_on(e);
+                const auto id = d->id;
+                store->mark_sent_async(id, 1);
+                store->mark_running_async(id, 2);
+                store->update_progress_async(id, 100);
+                store->complete_dose_async(id, delivered(n), [&](const Completion*, const std::exception_ptr& e2) {
+                    die_on(e2);
+                    ++done;
+                    start_one();
+                });
             });
-        });
     };
     DoseFigures f;
     const long s0 = g_syncs;
@@ -259,8 +266,9 @@ TrendFigures trend_group(const fs::path& file, long rows) {
     const auto t0 = Clock::now();
     for (long i = 0; i < rows; ++i) {
         const int u = static_cast<int>(i % 1000);
-        StateSample s{names[static_cast<std::size_t>(u)], 1'800'000'000'000 + (i / 1000) * 200 + u % 200,
-                      5000.0 - static_cast<double>(i / 1000), static_cast<double>(i % 7), true};
+        const long round = i / 1000;  // every unit once a round, a round every 200 ms (5 Hz)
+        StateSample s{names[static_cast<std::size_t>(u)], 1'800'000'000'000 + round * 200 + u % 200,
+                      5000.0 - static_cast<double>(round), static_cast<double>(i % 7), true};
         while (!store->record_state(s)) std::this_thread::sleep_for(std::chrono::milliseconds(1));  // queue full
     }
     store->flush();
@@ -279,8 +287,8 @@ TrendFigures trend_baseline(const fs::path& file, double seconds) {
     TrendFigures f;
     const auto t0 = Clock::now();
     for (long i = 0; since(t0) < seconds; ++i) {
-        store->maybe_record_state("D" + std::to_string(i % 1000), 1'800'000'000'000 + (i / 1000) * 200, 5000.0,
-                                  1.0, true);
+        store->maybe_record_state("D" + std::to_string(i % 1000), 1'800'000'000'000 + (i / 1000) * 200, 5000.0, 1.0,
+                                  true);
         ++f.rows;
     }
     f.seconds = since(t0);
@@ -417,8 +425,8 @@ YearFigures year(const fs::path& file) {
         f.from_day = f.to_day = day_name(d);
         const auto doses = store->list_doses(f, 100);
         const std::int64_t from = kYearStart + d * 86'400'000LL;
-        const auto trend = store->list_trend("D" + std::to_string(unit), from, from + 86'400'000LL,
-                                             TrendResolution::kMinute);
+        const auto trend =
+            store->list_trend("D" + std::to_string(unit), from, from + 86'400'000LL, TrendResolution::kMinute);
         const double ms = since(q0) * 1000;
         if (doses.items.size() != kDosesPerDay || trend.empty()) {
             std::fprintf(stderr, "bench_store: day %d of D%d: %zu doses, %zu trend points\n", d, unit,
@@ -451,7 +459,7 @@ YearFigures year(const fs::path& file) {
 double quantile(std::vector<double> v, double q) {
     if (v.empty()) return 0;
     std::sort(v.begin(), v.end());
-    return v[static_cast<std::size_t>(q * static_cast<double>(v.size() - 1) + 0.5)];
+    return v[static_cast<std::size_t>(std::lround(q * static_cast<double>(v.size() - 1)))];
 }
 
 std::string dose_json(const DoseFigures& f) {

@@ -90,14 +90,11 @@ void LiveUnits::on_state(const farm::Farm& farm, const bus::UnitStateMsg& m, Out
         }
         u.fault_bits = m.live.fault_bits;
     }
-    // The trend history: the store keeps one row per period of farm time; at least 10 s of real
-    // time apart as well, so a simulated clock does not turn it into a write per poll.
+    // The trend history: every sample, queued for the store's next batch (it returns at once; the store
+    // rolls old samples up into minutes and hours). A full queue drops the sample and counts it.
     const std::int64_t st = steady_ms();
-    if (st - lu.sampled_steady_ms >= 10'000 &&
-        store_.maybe_record_state(d->id, now, u.hopper_g,
-                                  m.online ? std::optional<double>(m.live.mass_filtered_mg / 1000.0) : std::nullopt,
-                                  m.online))
-        lu.sampled_steady_ms = st;
+    store_.record_state({d->id, now, u.hopper_g,
+                         m.online ? std::optional<double>(m.live.mass_filtered_mg / 1000.0) : std::nullopt, m.online});
     // Live stream: at once when something an operator sees changes, else at most 2 per second
     // per unit (the mass of a running dose moves smoothly; 5 Hz per unit to every browser is waste).
     const bool changed = m.online != lu.streamed_online || m.live.mode != lu.streamed_mode ||

@@ -113,6 +113,12 @@ DoseRecord Store::load_dose(sql::Db& db, std::uint32_t id, const char* what) {
 
 namespace {
 const std::string kLoadDoseSql = std::string("SELECT ") + kDoseColumns + " FROM doses WHERE id = ?";
+const std::string kApplyResultSql =
+    std::string(
+        "UPDATE doses SET status = ?1, delivered_g = ?2, error_g = ?2 - target_g, fault = ?3, finished_at = ?4, "
+        "started_at = coalesce(started_at, ?5), reason = ?6 WHERE id = ?7 AND status IN ('pending', 'sent', "
+        "'running') RETURNING ") +
+    kDoseColumns;
 const std::string kFindRequestSql =
     std::string("SELECT ") + kDoseColumns + " FROM doses WHERE requested_by = ? AND request_id = ?";
 }  // namespace
@@ -174,12 +180,14 @@ CreatedDose Store::create_locked(sql::Db& db, const NewDose& d, bool idempotent)
 
 DoseRecord Store::create_dose(const NewDose& d) {
     validate(d);
-    return write("doses: create", [&](sql::Db& db) { return create_locked(db, d, false).dose; }, true);
+    return write(
+        "doses: create", [&](sql::Db& db) { return create_locked(db, d, false).dose; }, true);
 }
 
 CreatedDose Store::create_or_get_dose(const NewDose& d) {
     validate(d);
-    return write("doses: create", [&](sql::Db& db) { return create_locked(db, d, true); }, true);
+    return write(
+        "doses: create", [&](sql::Db& db) { return create_locked(db, d, true); }, true);
 }
 
 bool Store::mark_sent_locked(sql::Db& db, std::uint32_t id, TimeMs at_ms) {
@@ -227,22 +235,33 @@ bool Store::update_progress_locked(sql::Db& db, std::uint32_t id, double deliver
 }
 
 bool Store::mark_sent(std::uint32_t id, TimeMs at_ms) {
-    return write("doses: mark_sent " + std::to_string(id),
-                 [&](sql::Db& db) { return mark_sent_locked(db, id, at_ms); }, true);
+    return write(
+        "doses: mark_sent " + std::to_string(id), [&](sql::Db& db) { return mark_sent_locked(db, id, at_ms); }, true);
 }
 
 bool Store::mark_running(std::uint32_t id, TimeMs at_ms) {
-    return write("doses: mark_running " + std::to_string(id),
-                 [&](sql::Db& db) { return mark_running_locked(db, id, at_ms); }, true);
+    return write(
+        "doses: mark_running " + std::to_string(id), [&](sql::Db& db) { return mark_running_locked(db, id, at_ms); },
+        true);
 }
 
 bool Store::update_progress(std::uint32_t id, double delivered_g) {
     check_finite(delivered_g, "doses", "delivered_g");
-    return write("doses: update_progress " + std::to_string(id),
-                 [&](sql::Db& db) { return update_progress_locked(db, id, delivered_g); }, true);
+    return write(
+        "doses: update_progress " + std::to_string(id),
+        [&](sql::Db& db) { return update_progress_locked(db, id, delivered_g); }, true);
 }
 
 Completion Store::complete_locked(sql::Db& db, std::uint32_t id, const DoseResult& r) {
+    // The usual case first, in one statement: a dose not final yet takes the result.
+    sql::Stmt& apply = cached(db, kApplyResultSql.c_str());
+    apply.bind_all(std::string(to_string(r.status)), r.delivered_g, r.fault, r.finished_at_ms, r.started_at_ms,
+                   r.reason, id);
+    if (apply.step()) {
+        DoseRecord after = read_dose(apply);
+        apply.run();  // to its end: the UPDATE is done when the statement is
+        return {CompleteOutcome::kApplied, after};
+    }
     sql::Stmt& q = cached(db, kLoadDoseSql.c_str());
     q.bind(1, id);
     if (!q.step()) not_found("doses: complete: no dose " + std::to_string(id));
@@ -311,9 +330,10 @@ void Store::create_dose_async(const NewDose& d, DoseDone done) {
     validate(d);
     auto rec = std::make_shared<DoseRecord>();
     submit({[this, d, rec](sql::Db& db) {
-                *rec = named_by([] { return std::string("doses: create"); }, [&] { return create_locked(db, d, false).dose; });
+                *rec = named_by([] { return std::string("doses: create"); },
+                                [&] { return create_locked(db, d, false).dose; });
             },
-            [rec, done = std::move(done)](std::exception_ptr e) {
+            [rec, done = std::move(done)](const std::exception_ptr& e) {
                 if (done) done(e ? nullptr : rec.get(), e);
             },
             true});  // one INSERT
@@ -323,23 +343,26 @@ void Store::complete_dose_async(std::uint32_t id, const DoseResult& r, Completio
     check_result(id, r);
     auto out = std::make_shared<Completion>();
     submit({[this, id, r, out](sql::Db& db) {
-                *out = named_by([id] { return "doses: complete " + std::to_string(id); }, [&] { return complete_locked(db, id, r); });
+                *out = named_by([id] { return "doses: complete " + std::to_string(id); },
+                                [&] { return complete_locked(db, id, r); });
             },
-            [out, done = std::move(done)](std::exception_ptr e) {
+            [out, done = std::move(done)](const std::exception_ptr& e) {
                 if (done) done(e ? nullptr : out.get(), e);
             }});
 }
 
 void Store::mark_sent_async(std::uint32_t id, TimeMs at_ms, Done done) {
     submit({[this, id, at_ms](sql::Db& db) {
-                named_by([id] { return "doses: mark_sent " + std::to_string(id); }, [&] { return mark_sent_locked(db, id, at_ms); });
+                named_by([id] { return "doses: mark_sent " + std::to_string(id); },
+                         [&] { return mark_sent_locked(db, id, at_ms); });
             },
             std::move(done), true});  // one UPDATE
 }
 
 void Store::mark_running_async(std::uint32_t id, TimeMs at_ms, Done done) {
     submit({[this, id, at_ms](sql::Db& db) {
-                named_by([id] { return "doses: mark_running " + std::to_string(id); }, [&] { return mark_running_locked(db, id, at_ms); });
+                named_by([id] { return "doses: mark_running " + std::to_string(id); },
+                         [&] { return mark_running_locked(db, id, at_ms); });
             },
             std::move(done), true});  // one UPDATE
 }
@@ -348,7 +371,7 @@ void Store::update_progress_async(std::uint32_t id, double delivered_g, Done don
     check_finite(delivered_g, "doses", "delivered_g");
     submit({[this, id, delivered_g](sql::Db& db) {
                 named_by([id] { return "doses: update_progress " + std::to_string(id); },
-                      [&] { return update_progress_locked(db, id, delivered_g); });
+                         [&] { return update_progress_locked(db, id, delivered_g); });
             },
             std::move(done), true});  // one UPDATE
 }
@@ -364,13 +387,13 @@ std::optional<DoseRecord> Store::get_dose(std::uint32_t id) const {
 
 std::optional<DoseRecord> Store::find_request(const std::string& requested_by, const std::string& request_id) const {
     return read("doses: find request_id " + quoted(request_id) + " of " + quoted(requested_by),
-                  [&](sql::Db& db) -> std::optional<DoseRecord> {
-                      sql::Stmt st(db, std::string("SELECT ") + kDoseColumns +
-                                            " FROM doses WHERE requested_by = ? AND request_id = ?");
-                      st.bind_all(requested_by, request_id);
-                      if (!st.step()) return std::nullopt;
-                      return read_dose(st);
-                  });
+                [&](sql::Db& db) -> std::optional<DoseRecord> {
+                    sql::Stmt st(db, std::string("SELECT ") + kDoseColumns +
+                                         " FROM doses WHERE requested_by = ? AND request_id = ?");
+                    st.bind_all(requested_by, request_id);
+                    if (!st.step()) return std::nullopt;
+                    return read_dose(st);
+                });
 }
 
 std::optional<DoseRecord> Store::find_by_request_id(const std::string& request_id) const {
@@ -385,7 +408,7 @@ std::optional<DoseRecord> Store::find_by_request_id(const std::string& request_i
 std::vector<DoseRecord> Store::unfinished_doses() const {
     return read("doses: unfinished", [&](sql::Db& db) {
         sql::Stmt st(db, std::string("SELECT ") + kDoseColumns +
-                              " FROM doses WHERE status IN ('pending', 'sent', 'running') ORDER BY id");
+                             " FROM doses WHERE status IN ('pending', 'sent', 'running') ORDER BY id");
         std::vector<DoseRecord> out;
         while (st.step()) out.push_back(read_dose(st));
         return out;
@@ -399,8 +422,7 @@ Page<DoseRecord> Store::list_doses(const DoseFilter& f, std::size_t limit, const
     add_dose_filter(w, f);
     w.add("id < ?", before);
     return read("doses: list", [&](sql::Db& db) {
-        sql::Stmt st(db,
-                     std::string("SELECT ") + kDoseColumns + " FROM doses" + w.sql() + " ORDER BY id DESC LIMIT ?");
+        sql::Stmt st(db, std::string("SELECT ") + kDoseColumns + " FROM doses" + w.sql() + " ORDER BY id DESC LIMIT ?");
         st.bind(w.bind(st), static_cast<std::int64_t>(limit + 1));
         Page<DoseRecord> page;
         while (st.step()) {

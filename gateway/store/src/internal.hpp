@@ -4,8 +4,8 @@
 #include <cmath>
 #include <future>
 #include <optional>
-#include <type_traits>
 #include <string>
+#include <type_traits>
 #include <variant>
 #include <vector>
 

@@ -67,9 +67,9 @@ MealClaim Store::claim_meal_run(const NewMealRun& m) {
         // The UNIQUE constraint decides, not a read-then-write: a second claim (another thread,
         // or the scheduler again after a restart) finds the row and does not insert.
         db.prepare(
-               "INSERT INTO meal_runs (pond, meal, local_date, local_time, scheduled_at, planned_g, plan_json, "
-               "status, created_at, updated_at) VALUES (?,?,?,?,?,?,?,'pending',?8,?8) "
-               "ON CONFLICT (pond, meal, local_date) DO NOTHING")
+              "INSERT INTO meal_runs (pond, meal, local_date, local_time, scheduled_at, planned_g, plan_json, "
+              "status, created_at, updated_at) VALUES (?,?,?,?,?,?,?,'pending',?8,?8) "
+              "ON CONFLICT (pond, meal, local_date) DO NOTHING")
             .bind_all(m.pond, m.meal, m.local_date, m.local_time, m.scheduled_at_ms, m.planned_g, m.plan_json, m.now_ms)
             .run();
         MealClaim claim;
@@ -105,9 +105,9 @@ bool Store::set_meal_status(std::int64_t id, MealStatus status, const std::strin
         }
         const bool final = is_final(status);
         db.prepare(
-               "UPDATE meal_runs SET status = ?1, reason = ?2, updated_at = ?3, "
-               "started_at = CASE WHEN ?1 = 'running' THEN coalesce(started_at, ?3) ELSE started_at END, "
-               "finished_at = CASE WHEN ?4 THEN ?3 ELSE finished_at END WHERE id = ?5")
+              "UPDATE meal_runs SET status = ?1, reason = ?2, updated_at = ?3, "
+              "started_at = CASE WHEN ?1 = 'running' THEN coalesce(started_at, ?3) ELSE started_at END, "
+              "finished_at = CASE WHEN ?4 THEN ?3 ELSE finished_at END WHERE id = ?5")
             .bind_all(std::string(to_string(status)), reason, now_ms, final, id)
             .run();
         return true;
@@ -127,7 +127,7 @@ std::optional<MealRunRecord> Store::find_meal_run(const std::string& pond, const
                                                   const std::string& local_date) const {
     return read("meals: find", [&](sql::Db& db) -> std::optional<MealRunRecord> {
         sql::Stmt st(db, std::string("SELECT ") + kMealColumns +
-                              " FROM meal_runs m WHERE m.pond = ? AND m.meal = ? AND m.local_date = ?");
+                             " FROM meal_runs m WHERE m.pond = ? AND m.meal = ? AND m.local_date = ?");
         st.bind_all(pond, meal, local_date);
         if (!st.step()) return std::nullopt;
         return read_meal(st);

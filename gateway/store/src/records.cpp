@@ -43,7 +43,7 @@ Page<ObservationRecord> Store::list_observations(const ObservationFilter& f, std
     w.add("id < ?", before);
     return read("observations: list", [&](sql::Db& db) {
         sql::Stmt st(db, std::string("SELECT ") + kObservationColumns + " FROM observations" + w.sql() +
-                              " ORDER BY id DESC LIMIT ?");
+                             " ORDER BY id DESC LIMIT ?");
         st.bind(w.bind(st), static_cast<std::int64_t>(limit + 1));
         Page<ObservationRecord> page;
         while (st.step()) {
@@ -83,7 +83,7 @@ Page<SamplingRecord> Store::list_samplings(const std::optional<std::string>& pon
     w.add("id < ?", before);
     return read("samplings: list", [&](sql::Db& db) {
         sql::Stmt st(db, "SELECT id, pond, at, count, abw_g, by_user, local_day FROM samplings" + w.sql() +
-                              " ORDER BY id DESC LIMIT ?");
+                             " ORDER BY id DESC LIMIT ?");
         st.bind(w.bind(st), static_cast<std::int64_t>(limit + 1));
         Page<SamplingRecord> page;
         while (st.step()) {
@@ -133,8 +133,8 @@ EventRecord Store::add_event(const NewEvent& e) {
     const bool active = e.active.value_or(e.severity != Severity::kInfo);
     return write("events: add", [&](sql::Db& db) {
         db.prepare(
-               "INSERT INTO events (at, severity, kind, text, pond, dispenser, dose, active) "
-               "VALUES (?,?,?,?,?,?,?,?)")
+              "INSERT INTO events (at, severity, kind, text, pond, dispenser, dose, active) "
+              "VALUES (?,?,?,?,?,?,?,?)")
             .bind_all(e.at_ms, std::string(to_string(e.severity)), e.kind, e.text, e.pond, e.dispenser, e.dose, active)
             .run();
         EventRecord r = load_event(db, db.last_insert_rowid());
@@ -254,7 +254,7 @@ Page<StateSample> Store::list_state_samples(const std::string& dispenser, std::s
     w.add("at < ?", before);
     return read("state: list", [&](sql::Db& db) {
         sql::Stmt st(db, "SELECT dispenser, at, hopper_g, mass_g, online FROM state_samples" + w.sql() +
-                              " ORDER BY at DESC LIMIT ?");
+                             " ORDER BY at DESC LIMIT ?");
         st.bind(w.bind(st), static_cast<std::int64_t>(limit + 1));
         Page<StateSample> page;
         while (st.step()) {

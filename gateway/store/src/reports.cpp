@@ -46,8 +46,8 @@ std::vector<FeedRow> Store::feed_report(const FeedQuery& q) const {
     const std::string keys = by_zone ? "local_day, pond, zone" : "local_day, pond";
     return read("reports: feed", [&](sql::Db& db) {
         sql::Stmt st(db, "SELECT local_day, pond, " + std::string(by_zone ? "zone" : "NULL") +
-                              ", total(delivered_g), count(*) FROM doses" + w.sql() + " GROUP BY " + keys +
-                              " ORDER BY " + keys);
+                             ", total(delivered_g), count(*) FROM doses" + w.sql() + " GROUP BY " + keys +
+                             " ORDER BY " + keys);
         w.bind(st);
         std::vector<FeedRow> rows;
         while (st.step()) {
@@ -100,8 +100,8 @@ std::vector<FcrRow> Store::fcr_report(const std::optional<std::string>& pond) co
                 {st.col_text(0), st.col_int(1), static_cast<double>(st.col_int(2)) * st.col_double(3), st.col_text(4)});
         }
         sql::Stmt feed(db, std::string("SELECT total(delivered_g) FROM doses WHERE pond = ? AND finished_at >= ? "
-                                        "AND finished_at < ? AND ") +
-                                kFedDoses);
+                                       "AND finished_at < ? AND ") +
+                               kFedDoses);
         std::vector<FcrRow> rows;
         for (std::size_t i = 1; i < samplings.size(); ++i) {
             const S& a = samplings[i - 1];
@@ -146,7 +146,7 @@ void Store::export_doses_csv(const DoseFilter& f, const std::function<void(std::
         // keyed on id, so every row that existed when the export began is written exactly once.
         std::vector<DoseRecord> page = read("doses: export", [&](sql::Db& db) {
             sql::Stmt st(db, std::string("SELECT ") + kDoseColumns + " FROM doses" + w.sql() + " ORDER BY id LIMIT " +
-                                  std::to_string(kChunk));
+                                 std::to_string(kChunk));
             w.bind(st);
             std::vector<DoseRecord> out;
             while (st.step()) out.push_back(read_dose(st));

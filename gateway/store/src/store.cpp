@@ -281,7 +281,8 @@ std::unique_ptr<Store> Store::open(const std::string& path, const StoreOptions& 
 }
 
 int Store::schema_version() const {
-    return read("store: schema_version", [&](sql::Db& db) { return static_cast<int>(db.query_int("PRAGMA user_version")); });
+    return read("store: schema_version",
+                [&](sql::Db& db) { return static_cast<int>(db.query_int("PRAGMA user_version")); });
 }
 
 std::string Store::integrity_check() const {
@@ -314,8 +315,8 @@ std::int64_t Store::append_audit(const NewAudit& a) {
                 .run();
         } else {
             db.prepare(
-                   "INSERT INTO audit (at, user_name, role, method, path, status, summary, address) "
-                   "VALUES (?,?,?,?,?,?,?,?)")
+                  "INSERT INTO audit (at, user_name, role, method, path, status, summary, address) "
+                  "VALUES (?,?,?,?,?,?,?,?)")
                 .bind_all(a.at_ms, a.user, a.role, a.method, a.path, a.status, a.summary, a.address)
                 .run();
             id = db.last_insert_rowid();
@@ -341,8 +342,8 @@ std::size_t Store::prune_audit_locked(sql::Db& db, TimeMs now_ms) {
     const TimeMs cutoff = now_ms - static_cast<TimeMs>(options_.audit_retention_days) * 86'400'000;
     // The watermark only moves forward: a clock stepped back does not reopen rows to deletion it had closed.
     db.prepare(
-           "INSERT INTO kv (key, value, updated_at) VALUES ('audit.pruned_before', ?, ?) ON CONFLICT (key) DO UPDATE "
-           "SET value = max(CAST(value AS INTEGER), CAST(excluded.value AS INTEGER)), updated_at = excluded.updated_at")
+          "INSERT INTO kv (key, value, updated_at) VALUES ('audit.pruned_before', ?, ?) ON CONFLICT (key) DO UPDATE "
+          "SET value = max(CAST(value AS INTEGER), CAST(excluded.value AS INTEGER)), updated_at = excluded.updated_at")
         .bind_all(cutoff, now_ms)
         .run();
     db.prepare("DELETE FROM audit WHERE at < ?").bind(1, cutoff).run();
@@ -360,7 +361,7 @@ Page<AuditRecord> Store::list_audit(const AuditFilter& f, std::size_t limit, con
     return read("audit: list", [&](sql::Db& db) {
         sql::Stmt st(
             db, "SELECT id, at, user_name, role, method, path, status, summary, address, repeats, last_at FROM audit" +
-                     w.sql() + " ORDER BY id DESC LIMIT ?");
+                    w.sql() + " ORDER BY id DESC LIMIT ?");
         st.bind(w.bind(st), static_cast<std::int64_t>(limit + 1));
         Page<AuditRecord> page;
         while (st.step()) {
@@ -399,9 +400,9 @@ UserRecord Store::add_user(const std::string& name, const std::string& role, con
         if (t.step()) conflict("users: token hash already in use by " + quoted(t.col_text(0)));
         // A revoked name may come back: its row is replaced, the old token stays dead.
         db.prepare(
-               "INSERT INTO users (name, role, token_hash, created_at, revoked_at) VALUES (?,?,?,?,NULL) "
-               "ON CONFLICT (name) DO UPDATE SET role = excluded.role, token_hash = excluded.token_hash, "
-               "created_at = excluded.created_at, revoked_at = NULL")
+              "INSERT INTO users (name, role, token_hash, created_at, revoked_at) VALUES (?,?,?,?,NULL) "
+              "ON CONFLICT (name) DO UPDATE SET role = excluded.role, token_hash = excluded.token_hash, "
+              "created_at = excluded.created_at, revoked_at = NULL")
             .bind_all(name, role, token_hash, now_ms)
             .run();
         return UserRecord{name, role, token_hash, now_ms, std::nullopt};
@@ -474,8 +475,8 @@ void Store::put_kv(const std::string& key, const std::string& value_json, TimeMs
         v.bind(1, value_json);
         if (!v.step() || v.col_int(0) != 1) invalid("kv: value for " + quoted(key) + " is not valid JSON");
         db.prepare(
-               "INSERT INTO kv (key, value, updated_at) VALUES (?,?,?) "
-               "ON CONFLICT (key) DO UPDATE SET value = excluded.value, updated_at = excluded.updated_at")
+              "INSERT INTO kv (key, value, updated_at) VALUES (?,?,?) "
+              "ON CONFLICT (key) DO UPDATE SET value = excluded.value, updated_at = excluded.updated_at")
             .bind_all(key, value_json, now_ms)
             .run();
     });

@@ -105,7 +105,8 @@ std::string upsert_sql(const char* table) {
 
 const std::string kUpsertMinute = upsert_sql("trend_minute");
 const std::string kUpsertHour = upsert_sql("trend_hour");
-const std::string kMinuteRows = std::string("SELECT ") + kAggColumns + " FROM trend_minute WHERE series = ? AND bucket < ?";
+const std::string kMinuteRows =
+    std::string("SELECT ") + kAggColumns + " FROM trend_minute WHERE series = ? AND bucket < ?";
 
 void bind_agg(sql::Stmt& st, std::int64_t series, TimeMs bucket, const Agg& a) {
     st.bind_all(series, bucket, a.n, a.online_n, a.mass_n, a.mass_sum, a.mass_min, a.mass_max, a.hopper_at,
@@ -162,8 +163,8 @@ std::int64_t Store::series_id(sql::Db& db, const std::string& dispenser) {
 
 void Store::insert_trends(sql::Db& db, const std::vector<TrendRow>& rows) {
     // A repeated (dispenser, at) keeps the first sample: a re-delivered report is not a second sample.
-    sql::Stmt& ins = cached(
-        db, "INSERT OR IGNORE INTO trend_raw (series, at, mass_g, hopper_g, online) VALUES (?,?,?,?,?)");
+    sql::Stmt& ins =
+        cached(db, "INSERT OR IGNORE INTO trend_raw (series, at, mass_g, hopper_g, online) VALUES (?,?,?,?,?)");
     for (const TrendRow& r : rows) {
         const std::int64_t series = series_id(db, r.dispenser);
         ins.reset();
@@ -187,8 +188,7 @@ std::size_t Store::compact_slice(sql::Db& db, TimeMs now_ms, bool all) {
         {"raw", floor_to(now_ms - options_.trend_raw_keep_ms, kMinuteMs), kRawSliceMs},
         {"minute", floor_to(now_ms - static_cast<TimeMs>(options_.trend_minute_keep_days) * kDayMs, kHourMs),
          kMinuteSliceMs},
-        {"hour", floor_to(now_ms - static_cast<TimeMs>(options_.trend_hour_keep_days) * kDayMs, kHourMs),
-         kHourSliceMs},
+        {"hour", floor_to(now_ms - static_cast<TimeMs>(options_.trend_hour_keep_days) * kDayMs, kHourMs), kHourSliceMs},
     };
     std::size_t moved = 0;
     for (int t = 0; t < 3; ++t) {
@@ -288,19 +288,46 @@ std::vector<TrendPoint> Store::list_trend(const std::string& dispenser, TimeMs f
         sql::Txn txn(db, sql::Txn::Kind::kDeferred);
         // (span, bucket) -> aggregate: each tier's rows fold into buckets of max(resolution, its own span).
         std::map<std::pair<TimeMs, TimeMs>, Agg> buckets;
-        {
+        if (res == 0) {
             sql::Stmt q(db,
                         "SELECT at, mass_g, hopper_g, online FROM trend_raw WHERE series = ? AND at >= ? AND at < ? "
                         "ORDER BY at");
             q.bind_all(series, from_ms, to_ms);
             while (q.step()) {
                 const TimeMs at = q.col_int(0);
-                Agg a = Agg::of_sample(at, q.col_opt_double(1), q.col_opt_double(2), q.col_int(3) != 0);
-                if (res == 0) {
-                    out.push_back(to_point(at, 0, a));
-                } else {
-                    buckets[{floor_to(at, res), res}].merge(a);
-                }
+                out.push_back(
+                    to_point(at, 0, Agg::of_sample(at, q.col_opt_double(1), q.col_opt_double(2), q.col_int(3) != 0)));
+            }
+        } else {
+            // Raw samples into buckets in SQL: an hour of 5 Hz is 18,000 rows, which need not come out one by one.
+            sql::Stmt q(db,
+                        "SELECT (at / ?1) * ?1 AS b, count(*), sum(online), count(mass_g), total(mass_g), min(mass_g), "
+                        "max(mass_g), min(hopper_g), max(hopper_g) FROM trend_raw WHERE series = ?2 AND at >= ?3 "
+                        "AND at < ?4 GROUP BY b");
+            q.bind_all(res, series, from_ms, to_ms);
+            while (q.step()) {
+                Agg a;
+                a.n = q.col_int(1);
+                a.online_n = q.col_int(2);
+                a.mass_n = q.col_int(3);
+                a.mass_sum = q.col_double(4);
+                a.mass_min = q.col_opt_double(5);
+                a.mass_max = q.col_opt_double(6);
+                a.hopper_min = q.col_opt_double(7);
+                a.hopper_max = q.col_opt_double(8);
+                buckets[{q.col_int(0), res}].merge(a);
+            }
+            // The bucket's latest hopper reading: with max() the only aggregate, SQLite takes the bare column
+            // from the row holding the maximum (documented behaviour).
+            sql::Stmt h(db,
+                        "SELECT (at / ?1) * ?1 AS b, max(at), hopper_g FROM trend_raw WHERE series = ?2 AND at >= ?3 "
+                        "AND at < ?4 AND hopper_g IS NOT NULL GROUP BY b");
+            h.bind_all(res, series, from_ms, to_ms);
+            while (h.step()) {
+                Agg a;
+                a.hopper_at = h.col_int(1);
+                a.hopper_last = h.col_opt_double(2);
+                buckets[{h.col_int(0), res}].merge(a);
             }
         }
         for (const auto& [table, span] : {std::pair{"trend_minute", kMinuteMs}, std::pair{"trend_hour", kHourMs}}) {

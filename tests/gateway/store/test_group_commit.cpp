@@ -24,7 +24,7 @@ public:
     explicit WriterHold(Store& store) {
         std::promise<void> entered;
         auto in = entered.get_future();
-        store.mark_sent_async(0, 0, [this, &entered](std::exception_ptr) {
+        store.mark_sent_async(0, 0, [this, &entered](const std::exception_ptr&) {
             entered.set_value();
             release_.get_future().wait();
         });
@@ -90,11 +90,11 @@ TEST_F(StoreTest, OneFailingWriteInABatchFailsOnlyItsCaller) {
     std::promise<ErrorCode> unknown, conflicting, bad_meal;
     NewDose a = dose_template("D1");
     a.request_id = "k1";
-    store->create_dose_async(a, [&](const DoseRecord* d, std::exception_ptr e) {
+    store->create_dose_async(a, [&](const DoseRecord* d, const std::exception_ptr& e) {
         first.set_value(e ? 0 : d->id);  // 0: failed, which the test refuses below
     });
     auto code_of = [](std::promise<ErrorCode>& p) {
-        return [&p](std::exception_ptr e) {
+        return [&p](const std::exception_ptr& e) {
             try {
                 if (e) std::rethrow_exception(e);
                 p.set_value(ErrorCode::kSql);  // "no error" would be wrong here
@@ -106,14 +106,15 @@ TEST_F(StoreTest, OneFailingWriteInABatchFailsOnlyItsCaller) {
     store->mark_sent_async(424242, kT0, code_of(unknown));
     NewDose again = dose_template("D2");
     again.request_id = "k1";  // the key of the dose just before it, in the same uncommitted batch
-    store->create_dose_async(again, [&, f = code_of(conflicting)](const DoseRecord*, std::exception_ptr e) { f(e); });
+    store->create_dose_async(again,
+                             [&, f = code_of(conflicting)](const DoseRecord*, const std::exception_ptr& e) { f(e); });
     NewDose orphan = dose_template("D3");
     orphan.meal_run = 777;  // no such meal run
-    store->create_dose_async(orphan, [&, f = code_of(bad_meal)](const DoseRecord*, std::exception_ptr e) { f(e); });
+    store->create_dose_async(orphan,
+                             [&, f = code_of(bad_meal)](const DoseRecord*, const std::exception_ptr& e) { f(e); });
     NewDose b = dose_template("D4");
-    store->create_dose_async(b, [&](const DoseRecord* d, std::exception_ptr e) {
-        second.set_value(e ? 0 : d->id);
-    });
+    store->create_dose_async(
+        b, [&](const DoseRecord* d, const std::exception_ptr& e) { second.set_value(e ? 0 : d->id); });
     const WriterStats before = store->writer_stats();
     hold.release();
     store->flush();
@@ -147,7 +148,7 @@ TEST_F(StoreTest, SyncWriteIsCommittedWhenItReturns) {
 TEST_F(StoreTest, AsyncLifecycleEndsAsTheSyncOne) {
     auto store = open();
     std::promise<Completion> done;
-    store->create_dose_async(dose_template(), [&](const DoseRecord* d, std::exception_ptr e) {
+    store->create_dose_async(dose_template(), [&](const DoseRecord* d, const std::exception_ptr& e) {
         ASSERT_FALSE(e);
         const std::uint32_t id = d->id;
         // Submitted from the writer's callback: into the next batch, in this order.
@@ -155,7 +156,7 @@ TEST_F(StoreTest, AsyncLifecycleEndsAsTheSyncOne) {
         store->mark_running_async(id, kT0 + 2);
         store->update_progress_async(id, 100.0);
         store->complete_dose_async(id, {DoseStatus::kDelivered, 250.5, "", kT0 + 3, {}, {}},
-                                   [&](const Completion* c, std::exception_ptr e2) {
+                                   [&](const Completion* c, const std::exception_ptr& e2) {
                                        ASSERT_FALSE(e2);
                                        done.set_value(*c);
                                    });
@@ -180,14 +181,16 @@ constexpr TimeMs kStart = kT0 / kHour * kHour;  // an hour boundary, so buckets 
 
 // How many points of a list are raw samples (span 0), not aggregates.
 std::size_t raw_points(const std::vector<TrendPoint>& v) {
-    return static_cast<std::size_t>(std::count_if(v.begin(), v.end(), [](const TrendPoint& p) { return p.span_ms == 0; }));
+    return static_cast<std::size_t>(
+        std::count_if(v.begin(), v.end(), [](const TrendPoint& p) { return p.span_ms == 0; }));
 }
 
 // One sample a second for `seconds`; mass = the minute's index, hopper falls by 1 g a sample.
 void record_seconds(Store& store, const std::string& dispenser, TimeMs from, int seconds) {
     for (int s = 0; s < seconds; ++s) {
         const TimeMs at = from + s * 1000LL;
-        const double minute = static_cast<double>((at - kStart) / kMin);
+        const TimeMs minute_index = (at - kStart) / kMin;
+        const auto minute = static_cast<double>(minute_index);
         ASSERT_TRUE(store.record_state({dispenser, at, 10'000.0 - s, minute + (s % 2 == 0 ? 0.5 : -0.5), s % 4 != 0}));
     }
 }
@@ -255,7 +258,7 @@ TEST_F(StoreTest, TrendRollsRawIntoMinutesThenHoursThenDropsThem) {
 TEST_F(StoreTest, TrendRollUpRunsOnTheSamplesClock) {
     auto store = open();
     record_seconds(*store, "D1", kStart, 2 * 3600);
-    record_seconds(*store, "D2", kStart, 60);  // late: behind the samples' clock already
+    record_seconds(*store, "D2", kStart, 60);              // late: behind the samples' clock already
     record_seconds(*store, "D1", kStart + 2 * kHour, 30);  // the clock moves on: a roll-up after D2's rows
     store->flush();
     // However the writer cut the batches, what lies well behind the raw limit was rolled up on its own,
@@ -367,7 +370,8 @@ TEST_F(StoreTest, SigkilledGroupCommitKeepsEveryAcknowledgedRecord) {
         };
         ASSERT_EQ(read(fds[0], &a, sizeof a), static_cast<ssize_t>(sizeof a)) << "child wrote nothing";
         take(a);
-        std::this_thread::sleep_for(std::chrono::microseconds(std::uniform_int_distribution<int>(50'000, 300'000)(rng)));
+        std::this_thread::sleep_for(
+            std::chrono::microseconds(std::uniform_int_distribution<int>(50'000, 300'000)(rng)));
         ASSERT_EQ(kill(pid, SIGKILL), 0);
         int status = 0;
         ASSERT_EQ(waitpid(pid, &status, 0), pid);

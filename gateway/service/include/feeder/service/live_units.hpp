@@ -56,7 +56,6 @@ private:
     struct LiveUnit {
         UnitView view;
         std::optional<std::int64_t> fault_event, offline_event;  // active alarms of this unit
-        std::int64_t sampled_steady_ms = -1'000'000;             // last state history row (real time)
         std::int64_t streamed_steady_ms = -1'000'000;            // last unit_state stream message (real time)
         std::uint16_t streamed_mode = 0xFFFF, streamed_dose_state = 0xFFFF;
         std::uint32_t streamed_faults = 0xFFFFFFFF;

@@ -273,7 +273,7 @@ private:
     void writer_loop();
     void run_batch(std::vector<Job>& jobs, std::vector<TrendRow>& trends);
     void insert_trends(sql::Db& db, const std::vector<TrendRow>& rows);
-    std::size_t compact_slice(sql::Db& db, TimeMs now_ms, bool all);  // writer thread
+    std::size_t compact_slice(sql::Db& db, TimeMs now_ms, bool all);    // writer thread
     std::int64_t series_id(sql::Db& db, const std::string& dispenser);  // writer thread; creates
     sql::Stmt& cached(sql::Db& db, const char* sql);                    // writer thread; reset on return
 
@@ -286,8 +286,8 @@ private:
 
     std::string path_;
     StoreOptions options_;
-    sql::Db db_;                // the writer's connection: only the writer thread uses it once open() returned
-    mutable sql::Db read_db_;   // reads; empty for an in-memory database (reads then share db_, under db_mu_)
+    sql::Db db_;               // the writer's connection: only the writer thread uses it once open() returned
+    mutable sql::Db read_db_;  // reads; empty for an in-memory database (reads then share db_, under db_mu_)
     mutable std::mutex read_mu_;
     mutable std::mutex db_mu_;  // held by the writer over a batch; by reads when there is no read_db_
 

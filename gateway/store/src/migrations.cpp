@@ -260,7 +260,8 @@ CREATE INDEX meal_runs_date ON meal_runs (local_date, pond);
 // v8: trends at the units' rate (issue 16): every sample in trend_raw, per-minute and per-hour aggregates
 // (the rules and their reasons: store.hpp). A dispenser is a small integer here (trend_series): 5,000 rows/s
 // of a text key would double the table. WITHOUT ROWID on (series, time): one B-tree, and a dispenser's day is
-// one range of it. The doses get the index of the Doses page's pond filter (newest first). A dispenser's day
+// one range of it. The doses get the indexes of the Doses page's pond and status filters (newest first; a status
+// change moves a row to the end of another status's range, a page or two per batch). A dispenser's day
 // is served by doses_dispenser (dispenser, id): a year of one dispenser is a few thousand entries, while one more
 // index keyed by dispenser would cost a page write per dispenser per batch (1,000 pages, 4 MB a batch).
 const char* const kV8 = R"sql(
@@ -312,6 +313,7 @@ CREATE TABLE trend_marks (
   before_ms INTEGER NOT NULL
 );
 CREATE INDEX doses_pond ON doses (pond, id);
+CREATE INDEX doses_status ON doses (status, id);
 )sql";
 
 }  // namespace

@@ -527,14 +527,15 @@ int main(int argc, char** argv) {
                     base_t.rows, base_t.seconds, static_cast<double>(base_t.rows) / base_t.seconds);
         std::printf(
             " \"trend_group\": {\"rows\": %ld, \"units\": 1000, \"rate_hz\": 5, \"seconds\": %.3f, \"rows_per_s\": "
-            "%.1f, \"batches\": %lld, \"rows_per_batch\": %.1f, \"max_batch_rows\": %lld, \"dropped\": %lld, "
+            "%.1f, \"batches\": %lld, \"rows_per_batch\": %.1f, \"max_batch_rows\": %lld, \"committed\": %lld, "
+            "\"queue_full_retries\": %lld, "
             "\"syncs\": %ld, \"fsyncs_per_batch\": %.3f, \"raw_keep_s\": 60},\n",
             group_t.rows, group_t.seconds, static_cast<double>(group_t.rows) / group_t.seconds,
             static_cast<long long>(group_t.stats.batches),
             static_cast<double>(group_t.stats.trend_rows) / trend_batches,
             static_cast<long long>(group_t.stats.max_batch_trend_rows),
-            static_cast<long long>(group_t.stats.trend_dropped), group_t.syncs,
-            static_cast<double>(group_t.syncs) / trend_batches);
+            static_cast<long long>(group_t.stats.trend_rows), static_cast<long long>(group_t.stats.trend_dropped),
+            group_t.syncs, static_cast<double>(group_t.syncs) / trend_batches);
         std::printf(
             " \"year\": {\"units\": %d, \"days\": %d, \"dose_rows\": %ld, \"trend_hour_rows\": %ld, "
             "\"trend_minute_rows\": %ld, \"trend_raw_rows\": %ld, \"file_mb\": %.1f, \"build_s\": %.2f,\n"

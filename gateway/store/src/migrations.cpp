@@ -260,10 +260,11 @@ CREATE INDEX meal_runs_date ON meal_runs (local_date, pond);
 // v8: trends at the units' rate (issue 16): every sample in trend_raw, per-minute and per-hour aggregates
 // (the rules and their reasons: store.hpp). A dispenser is a small integer here (trend_series): 5,000 rows/s
 // of a text key would double the table. WITHOUT ROWID on (series, time): one B-tree, and a dispenser's day is
-// one range of it. The doses get the indexes of the Doses page's pond and status filters (newest first; a status
-// change moves a row to the end of another status's range, a page or two per batch). A dispenser's day
-// is served by doses_dispenser (dispenser, id): a year of one dispenser is a few thousand entries, while one more
-// index keyed by dispenser would cost a page write per dispenser per batch (1,000 pages, 4 MB a batch).
+// one range of it. No new dose index: a dispenser's day is served by doses_day (list_doses keeps the planner on
+// it), a pond's or a status's page by walking the ids down. Each index keyed by pond, dispenser or status costs
+// a page write per key per batch: measured, doses (pond, id) and (status, id) took the group commit from about
+// 9,000 to 5,300 dose records/s on this machine, and a partial index of the rare statuses is not chosen by
+// SQLite's planner for a bound status.
 const char* const kV8 = R"sql(
 CREATE TABLE trend_series (
   id        INTEGER PRIMARY KEY,
@@ -312,8 +313,6 @@ CREATE TABLE trend_marks (
   tier      TEXT PRIMARY KEY CHECK (tier IN ('raw', 'minute', 'hour')),
   before_ms INTEGER NOT NULL
 );
-CREATE INDEX doses_pond ON doses (pond, id);
-CREATE INDEX doses_status ON doses (status, id);
 )sql";
 
 }  // namespace
@@ -327,7 +326,7 @@ const std::vector<Migration>& migrations() {
         {5, "request_id unique per user", kV5},
         {6, "dose reason", kV6},
         {7, "meal outcomes short and stopped", kV7, true},
-        {8, "trends at the units' rate, dose indexes of the API's filters", kV8},
+        {8, "trends at the units' rate", kV8},
     };
     return list;
 }

@@ -11,7 +11,9 @@ namespace {
 
 // Feed that went into the water: final doses with a measured mass (an aborted or failed dose
 // still dropped what it delivered). Running doses are not counted until they end.
-const char* const kFedDoses = "status IN ('delivered', 'aborted', 'failed') AND delivered_g IS NOT NULL";
+// "+status": no index on status may lead these queries to every final dose of the history; the reports' own
+// indexes (day and pond, pond and end time) narrow far better.
+const char* const kFedDoses = "+status IN ('delivered', 'aborted', 'failed') AND delivered_g IS NOT NULL";
 
 constexpr int kMaxReportDays = 366;
 

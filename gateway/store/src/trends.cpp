@@ -299,12 +299,16 @@ std::vector<TrendPoint> Store::list_trend(const std::string& dispenser, TimeMs f
                     to_point(at, 0, Agg::of_sample(at, q.col_opt_double(1), q.col_opt_double(2), q.col_int(3) != 0)));
             }
         } else {
-            // Raw samples into buckets in SQL: an hour of 5 Hz is 18,000 rows, which need not come out one by one.
+            // Raw samples into buckets in SQL (an hour of 5 Hz is 18,000 rows, which need not come out one by one),
+            // in one pass; each bucket's latest hopper reading by one seek down the primary key.
             sql::Stmt q(db,
                         "SELECT (at / ?1) * ?1 AS b, count(*), sum(online), count(mass_g), total(mass_g), min(mass_g), "
-                        "max(mass_g), min(hopper_g), max(hopper_g) FROM trend_raw WHERE series = ?2 AND at >= ?3 "
-                        "AND at < ?4 GROUP BY b");
+                        "max(mass_g), min(hopper_g), max(hopper_g), "
+                        "(SELECT r.at FROM trend_raw r WHERE r.series = ?2 AND r.at >= max((at / ?1) * ?1, ?3) AND "
+                        "r.at < min((at / ?1) * ?1 + ?1, ?4) AND r.hopper_g IS NOT NULL ORDER BY r.at DESC LIMIT 1) "
+                        "FROM trend_raw WHERE series = ?2 AND at >= ?3 AND at < ?4 GROUP BY b");
             q.bind_all(res, series, from_ms, to_ms);
+            std::vector<std::pair<TimeMs, TimeMs>> last_hopper;  // (bucket, time of its last hopper reading)
             while (q.step()) {
                 Agg a;
                 a.n = q.col_int(1);
@@ -316,18 +320,17 @@ std::vector<TrendPoint> Store::list_trend(const std::string& dispenser, TimeMs f
                 a.hopper_min = q.col_opt_double(7);
                 a.hopper_max = q.col_opt_double(8);
                 buckets[{q.col_int(0), res}].merge(a);
+                if (auto t = q.col_opt_int(9)) last_hopper.emplace_back(q.col_int(0), *t);
             }
-            // The bucket's latest hopper reading: with max() the only aggregate, SQLite takes the bare column
-            // from the row holding the maximum (documented behaviour).
-            sql::Stmt h(db,
-                        "SELECT (at / ?1) * ?1 AS b, max(at), hopper_g FROM trend_raw WHERE series = ?2 AND at >= ?3 "
-                        "AND at < ?4 AND hopper_g IS NOT NULL GROUP BY b");
-            h.bind_all(res, series, from_ms, to_ms);
-            while (h.step()) {
+            sql::Stmt h(db, "SELECT hopper_g FROM trend_raw WHERE series = ? AND at = ?");
+            for (const auto& [bucket, at] : last_hopper) {
+                h.reset();
+                h.bind_all(series, at);
+                if (!h.step()) continue;
                 Agg a;
-                a.hopper_at = h.col_int(1);
-                a.hopper_last = h.col_opt_double(2);
-                buckets[{h.col_int(0), res}].merge(a);
+                a.hopper_at = at;
+                a.hopper_last = h.col_opt_double(0);
+                buckets[{bucket, res}].merge(a);
             }
         }
         for (const auto& [table, span] : {std::pair{"trend_minute", kMinuteMs}, std::pair{"trend_hour", kHourMs}}) {

@@ -210,6 +210,14 @@ TEST_F(StoreTest, TrendRollsRawIntoMinutesThenHoursThenDropsThem) {
     EXPECT_EQ(raw_points(rolled), 0u);
     EXPECT_EQ(rolled.size(), 120u);
     EXPECT_EQ(store->list_trend("D1", kStart + 2 * kHour, kStart + 3 * kHour, TrendResolution::kRaw).size(), 3600u);
+    // Minutes made on the fly from raw samples read as the stored ones do (the hopper: the minute's last reading).
+    auto fresh = store->list_trend("D1", kStart + 2 * kHour, kStart + 2 * kHour + kMin, TrendResolution::kMinute);
+    ASSERT_EQ(fresh.size(), 1u);
+    EXPECT_EQ(fresh[0].samples, 60);
+    EXPECT_NEAR(*fresh[0].hopper_g, 10'000.0 - (2 * 3600 + 59), 1e-9);
+    EXPECT_NEAR(*fresh[0].hopper_min_g, 10'000.0 - (2 * 3600 + 59), 1e-9);
+    EXPECT_NEAR(*fresh[0].mass_g, 120.0, 1e-9);
+    EXPECT_NEAR(fresh[0].online_share, 0.75, 1e-9);
     auto minutes = store->list_trend("D1", kStart, kStart + 2 * kHour, TrendResolution::kMinute);
     ASSERT_EQ(minutes.size(), 120u);
     for (std::size_t i = 0; i < minutes.size(); ++i) {

@@ -64,7 +64,7 @@ bench-api: build
 # Firmware budgets: both images' flash/RAM and, under QEMU, instructions per control tick for both
 # pipelines and all three controllers, stack high-water and RAM in use (docs/bench/firmware-budget.json).
 bench-fw: build
-	@cd $(BUILD) && ctest -R "Pil.TickBudget|firmware_arm_elf" --output-on-failure
+	@cd $(BUILD) && ctest -R "Pil.TickBudget|firmware_arm_elf|HostFirmware.JournalWear" --output-on-failure
 	@python3 scripts/fw_budget_report.py $(BUILD) docs/bench/firmware-budget.json
 
 # docs/bench/ rewritten from the current code: the seeded simulation benchmarks (checked against the

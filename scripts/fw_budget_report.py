@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
 """Merges the firmware budget figures of one run into one JSON: both images' flash and RAM
-(tests/arm/check_elf.sh) and the PIL reports of both pipelines (functional/test_pil.cpp)."""
+(tests/arm/check_elf.sh), the PIL reports of both pipelines (functional/test_pil.cpp) and the
+flash journal's wear over days of doses (unit/test_host_firmware.cpp, JournalWearOverDaysOfDoses)."""
 import json
 import subprocess
 import sys
@@ -31,16 +32,27 @@ def main() -> int:
         pil[p] = {k: r[k] for k in ("ticks", "worst_tick_instructions", "worst_share_of_tick", "idle", "dosing",
                                    "static_ram_bytes", "stack_region_bytes", "stack_used_max_bytes",
                                    "ram_used_bytes", "doses")}
+    wear_file = build / "journal-wear.json"
+    if not wear_file.exists():
+        print(f"fw_budget_report.py: {wear_file} missing: run ctest -R HostFirmware.JournalWear first", file=sys.stderr)
+        return 1
+    wear = json.loads(wear_file.read_text())
+    wear["what"] = ("the flash journal over 6 days of 50 doses through the firmware's main loop on the host board, "
+                    "programs and erases counted by the RAM flash model (board::RamFlash); life = pages x "
+                    "cycles_per_page / pages_erased_per_dose (wear is even over the ring)")
     doc = {
         "what": "firmware budgets: image sizes (check_elf.sh) and tick cost, stack and RAM measured under "
                 "qemu-system-arm -M netduino2 -icount shift=0 (instructions stand in for cycles)",
         "budgets": {"flash_bytes": 49152, "ram_bytes": 12288, "tick_cycles": 7.2e6, "tick_share": 0.05},
         "images": images,
         "pil": pil,
+        "journal": wear,
     }
     out.write_text(json.dumps(doc, indent=2) + "\n")
     print(json.dumps({"images": images, "worst_tick_instructions": {p: pil[p]["worst_tick_instructions"] for p in pil},
-                      "ram_used_bytes": {p: pil[p]["ram_used_bytes"] for p in pil}}))
+                      "ram_used_bytes": {p: pil[p]["ram_used_bytes"] for p in pil},
+                      "journal": {k: wear[k] for k in ("bytes_programmed_per_dose", "pages_erased_per_dose",
+                                                        "erase_life_doses")}}))
     return 0
 
 

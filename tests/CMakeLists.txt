@@ -7,7 +7,8 @@ add_executable(unit_tests ${UNIT_TEST_SOURCES})
 target_link_libraries(unit_tests PRIVATE feeder_sim feeder_calib feeder_core GTest::gtest_main)
 target_compile_definitions(unit_tests PRIVATE
   FEEDER_SCENARIO_DIR="${FEEDER_SCENARIO_DIR}"
-  FEEDER_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data")
+  FEEDER_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data"
+  FEEDER_BENCH_OUT_DIR="${CMAKE_BINARY_DIR}")
 gtest_discover_tests(unit_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)
 
 # The register table as the firmware image builds it (no names, compact array rows): its own
@@ -26,8 +27,10 @@ target_link_libraries(functional_tests PRIVATE feeder_sim feeder_calib feeder_co
 # The QEMU image exists only in a cross build; without one, the PIL tests (label sil) fail saying so.
 if(FEEDER_CROSS)
   set(_feeder_pil_elf ${FEEDER_ARM_PIL_ELF})
+  set(_feeder_fw_elf ${FEEDER_ARM_ELF})
 else()
   set(_feeder_pil_elf "")
+  set(_feeder_fw_elf "")
 endif()
 target_compile_definitions(functional_tests PRIVATE
   FEEDER_SCENARIO_DIR="${FEEDER_SCENARIO_DIR}"
@@ -39,6 +42,7 @@ target_compile_definitions(functional_tests PRIVATE
   FEEDER_GATEWAY_EXE="$<TARGET_FILE:feeder-gateway>"
   FEEDER_PIL_EXE="$<TARGET_FILE:feeder-pil>"
   FEEDER_FW_PIL_ELF="${_feeder_pil_elf}"
+  FEEDER_FW_ELF="${_feeder_fw_elf}"
   FEEDER_BENCH_OUT_DIR="${CMAKE_BINARY_DIR}"
   FEEDER_CONFIG_DIR="${CMAKE_SOURCE_DIR}/config"
   FEEDER_DDS_LOOPBACK_XML="${CMAKE_CURRENT_SOURCE_DIR}/data/cyclonedds-loopback.xml")

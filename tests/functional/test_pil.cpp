@@ -13,7 +13,17 @@
 #include <thread>
 #include <vector>
 
+#include <fcntl.h>
+#include <poll.h>
+#include <termios.h>
+#include <unistd.h>
+
+#include <cctype>
 #include <nlohmann/json.hpp>
+
+#include "feeder/modbus_rtu.hpp"
+#include "feeder/proto/codec.hpp"
+#include "feeder/proto/registers.hpp"
 
 #include "proc_support.hpp"
 
@@ -298,6 +308,96 @@ TEST(Pil, GatewayDoseMatchesSitlOnTheSameSeed) {
         "at %.1f s)\n",
         pil_rec, pil_true, sitl_rec, sitl_true, pil_true - sitl_true, pil_line.value("fill_t_s", -1.0),
         sitl_line.value("fill_t_s", -1.0), pil_line.value("start_t_s", -1.0));
+    if (!::testing::Test::HasFailure()) fs::remove_all(dir);
+}
+
+// ---------------------------------------------------------------- the board image itself
+// One Modbus RTU transaction on a raw pseudo-terminal: the frame (CRC appended) out, then
+// whatever comes back within `wait`; empty when nothing does.
+std::vector<uint8_t> rtu_transact(int fd, std::vector<uint8_t> f, std::chrono::milliseconds wait) {
+    const uint16_t c = feeder::modbus_crc16(f.data(), f.size());
+    f.push_back(static_cast<uint8_t>(c & 0xFF));
+    f.push_back(static_cast<uint8_t>(c >> 8));
+    tcflush(fd, TCIFLUSH);
+    if (write(fd, f.data(), f.size()) != static_cast<ssize_t>(f.size())) return {};
+    std::vector<uint8_t> got;
+    const auto end = std::chrono::steady_clock::now() + wait;
+    while (std::chrono::steady_clock::now() < end) {
+        pollfd p{fd, POLLIN, 0};
+        if (poll(&p, 1, 20) == 1) {
+            uint8_t b[256];
+            const ssize_t n = read(fd, b, sizeof b);
+            if (n > 0) got.insert(got.end(), b, b + n);
+        } else if (!got.empty()) {
+            break;  // a quiet line after bytes: the frame is over
+        }
+    }
+    return got;
+}
+
+// The board image (feeder-fw.elf: the chip's hal, not the PIL one) under QEMU's netduino2
+// answers a Modbus read of its identify block on USART2, twice (the receiver is back on after
+// the first reply). QEMU 7.2's stm32f2xx USART raises its interrupt for received bytes only,
+// never for TXE or TC, so the transmitter runs from the main loop's poll there (on the chip
+// the same code runs from the interrupt). The netduino2 flash is read-only and has no F103
+// flash controller, so the journal does not mount: the unit boots blank and answers on the
+// default address 247.
+TEST(Pil, BoardImageAnswersIdentifyUnderQemu) {
+    ASSERT_TRUE(std::string(FEEDER_FW_ELF).size() > 0 && fs::exists(FEEDER_FW_ELF))
+        << "the board image feeder-fw.elf is missing (\"" FEEDER_FW_ELF "\"): configure with -DFEEDER_CROSS=ON";
+    const fs::path dir = fresh_dir("board-qemu");
+    Child qemu({"qemu-system-arm", "-M", "netduino2", "-nographic", "-monitor", "none", "-kernel", FEEDER_FW_ELF,
+                "-serial", "null", "-serial", "pty", "-serial", "null"},
+               dir / "qemu.log");
+    std::string pty;
+    ASSERT_TRUE(wait_until(
+        [&] {
+            const std::string log = slurp(dir / "qemu.log");
+            const size_t at = log.find("/dev/pts/");
+            if (at == std::string::npos) return false;
+            size_t e = at + 9;
+            while (e < log.size() && std::isdigit(static_cast<unsigned char>(log[e]))) ++e;
+            pty = log.substr(at, e - at);
+            return e > at + 9;
+        },
+        30s))
+        << slurp(dir / "qemu.log");
+    const int fd = open(pty.c_str(), O_RDWR | O_NOCTTY);
+    ASSERT_GE(fd, 0) << pty;
+    termios t{};
+    ASSERT_EQ(tcgetattr(fd, &t), 0);
+    cfmakeraw(&t);
+    ASSERT_EQ(tcsetattr(fd, TCSANOW, &t), 0);
+    const std::vector<uint8_t> read_identify{247,  0x04,
+                                             0x00, static_cast<uint8_t>(feeder::proto::kIdentifyAddress),
+                                             0x00, static_cast<uint8_t>(feeder::proto::kIdentifyWords)};
+    // the boot waits out the clock and IMU start-up timeouts first (no RCC or I2C in the model)
+    std::vector<uint8_t> r;
+    for (int attempt = 0; attempt < 40 && r.empty(); ++attempt) r = rtu_transact(fd, read_identify, 1000ms);
+    ASSERT_EQ(r.size(), 5 + 2 * feeder::proto::kIdentifyWords) << "no answer from the board image";
+    for (int again = 0; again < 2; ++again) {
+        ASSERT_EQ(feeder::modbus_crc16(r.data(), r.size()), 0) << "CRC";
+        ASSERT_EQ(r[0], 247);
+        ASSERT_EQ(r[1], 0x04);
+        ASSERT_EQ(r[2], 2 * feeder::proto::kIdentifyWords);
+        std::vector<uint16_t> w;
+        for (size_t i = 0; i < feeder::proto::kIdentifyWords; ++i)
+            w.push_back(static_cast<uint16_t>((r[3 + 2 * i] << 8) | r[4 + 2 * i]));
+        feeder::proto::Identify id;
+        ASSERT_TRUE(feeder::proto::decode_identify(w.data(), w.size(), id));
+        EXPECT_EQ(id.vendor, 0x5346);
+        EXPECT_EQ(id.model, 1);
+        EXPECT_EQ(id.schema_hash, feeder::proto::kSchemaHash);
+        EXPECT_EQ(id.protocol_version, feeder::proto::kSchemaVersion);
+        EXPECT_EQ(id.unit_id, 247);
+        EXPECT_EQ(id.fw_major, 0);
+        EXPECT_EQ(id.fw_minor, 2);  // firmware/board/stm32f103/main.cpp
+        EXPECT_EQ(id.journal_capacity, 16);
+        // the second read: the unit still hears the line after its reply
+        if (again == 0) r = rtu_transact(fd, read_identify, 2000ms);
+    }
+    close(fd);
+    qemu.stop();
     if (!::testing::Test::HasFailure()) fs::remove_all(dir);
 }
 

@@ -9,8 +9,10 @@
 //   3 torn record: as 1, with the CRC wrong
 // Correct CRCs are made here so the fuzzer reaches the scan and compaction logic instead of guessing CRCs.
 // Record and page sequences are kept below 2^24: a journal cannot write 2^32 records (or turn 2^32 pages: 10k
-// erases of 64 pages) in a unit's life, so wrap-around is out of scope. Then: mount; every read within limits; one write; the written value and every other type's value
-// as before, also after a remount (the journal keeps the newest record of each type).
+// erases of 32 pages) in a unit's life, so wrap-around is out of scope. Then: mount; every read within limits; one write
+// (from two pieces when the fill byte is odd); the written value and every other type's value as before, also after
+// the deferred erase (maintain()) and after a remount (the journal keeps the newest record of each type; type 3, the
+// retired whole dose journal, is never read or written).
 #include <stddef.h>
 #include <stdint.h>
 #include <stdio.h>
@@ -163,7 +165,8 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     const uint16_t len = static_cast<uint16_t>(w_len % 65);
     uint8_t payload[64];
     memset(payload, w_fill, sizeof payload);
-    const FlashJournal::Status st = j.write(type, payload, len);
+    const uint16_t split = (w_fill & 1) != 0 ? static_cast<uint16_t>(len / 2) : len;
+    const FlashJournal::Status st = j.write(type, payload, split, payload + split, static_cast<uint16_t>(len - split));
     Value want[FlashJournal::kMaxTypes + 1];
     for (uint8_t t = 1; t <= FlashJournal::kMaxTypes; ++t) want[t] = before[t];
     if (st == FlashJournal::Status::kOk) {
@@ -172,6 +175,10 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     } else if (st == FlashJournal::Status::kFlashError) {
         return 0;  // flash refused a program over cells the input left written: no promise beyond this
     }
+    for (uint8_t t = 1; t <= FlashJournal::kMaxTypes; ++t) CHECK(read_value(j, t) == want[t]);
+    if (type == static_cast<uint8_t>(RecordType::kDoseJournal)) CHECK(st == FlashJournal::Status::kBadType);
+    const FlashJournal::Status mst = j.maintain();
+    CHECK(mst != FlashJournal::Status::kNotMounted);
     for (uint8_t t = 1; t <= FlashJournal::kMaxTypes; ++t) CHECK(read_value(j, t) == want[t]);
     FlashJournal again;
     CHECK(again.mount(*flash) == FlashJournal::Status::kOk);

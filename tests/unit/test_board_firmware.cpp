@@ -44,7 +44,9 @@ AppConfig through_the_image(const AppConfig& cfg) {
     board::FlashJournal j2;
     EXPECT_EQ(j2.mount(flash), board::FlashJournal::Status::kOk);
     board::ConfigRecord back;
-    EXPECT_EQ(j2.read(board::RecordType::kConfiguration, &back, sizeof back), static_cast<int32_t>(sizeof back));
+    // the header and the image, written from the bank's words as they are (no spare word)
+    EXPECT_EQ(j2.read(board::RecordType::kConfiguration, &back, sizeof back),
+              static_cast<int32_t>(8 + 2 * DispenserRegisters::kConfigWords));
     EXPECT_EQ(back.schema_hash, proto::kSchemaHash);
 
     DispenserApp dst;

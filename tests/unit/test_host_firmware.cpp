@@ -2,6 +2,9 @@
 #include <gtest/gtest.h>
 
 #include <cstdint>
+#include <cstdio>
+#include <fstream>
+#include <string>
 #include <vector>
 
 #include "feeder/board/host_board.hpp"
@@ -108,12 +111,12 @@ struct Rig {
     }
     uint8_t commit() { return write(pr::kRegCfgCrc, {config_status().staged_crc, pr::config_command::kCommit}); }
     // A dose by the bus, run to its end; false when it was not accepted or did not end.
-    bool dose(uint32_t id, int32_t target_mg, uint16_t controller = pr::controller::kP) {
+    bool dose(uint32_t id, int32_t target_mg, uint16_t controller = pr::controller::kP, uint16_t flags = 0) {
         pr::DoseCommand c;
         c.dose_id = id;
         c.target_mg = target_mg;
         c.controller = controller;
-        c.flags = 0;  // no release: the tray keeps what landed
+        c.flags = flags;  // 0, no release: the tray keeps what landed
         Words w(pr::kDoseCommandWords);
         EXPECT_TRUE(pr::encode_dose_command(c, w.data(), w.size()));
         if (write(pr::kDoseCommandAddress, w) != 0) return false;
@@ -307,6 +310,73 @@ TEST(HostFirmware, ABlankUnitAnswersOnItsSwitchAddressAndKeepsItsFirstCommit) {
     EXPECT_EQ(r.config_status().generation, 1u);
     r.tick(80);
     EXPECT_TRUE(r.dose(2, 10000));
+}
+
+// ---------------------------------------------------------------- flash wear
+uint32_t total_erases(const HostBoard& b) {
+    uint32_t n = 0;
+    for (uint16_t p = 0; p < HostBoard::kStoragePages; ++p) n += b.storage.erase_count(p);
+    return n;
+}
+
+// Days of doses through the firmware's own loop, the flash counted by the RAM model: what one
+// dose costs the journal (bytes programmed, pages erased) and so the erase life in doses at
+// 10k cycles a page (wear is even over the ring). No erase falls inside a dose: each waits for
+// an idle reply (Firmware::pump_bus). The figures go to journal-wear.json for make bench-fw.
+TEST(HostFirmware, JournalWearOverDaysOfDoses) {
+    Rig r;
+    r.tick(80);
+    // 50 doses a day (a day's meals over one dispenser) for 6 days: one day does not fill the
+    // 16 KB ring once, so it would show no erase at all
+    constexpr uint32_t kDoses = 300;
+    const uint32_t programs0 = r.unit.board().storage.programs();
+    const uint32_t erases0 = total_erases(r.unit.board());
+    uint32_t erases_in_doses = 0, delivered = 0;
+    for (uint32_t id = 1; id <= kDoses; ++id) {
+        // 5 g to 45 g, each one tray cycle (its checkpoint record)
+        const int32_t target_mg = static_cast<int32_t>(5000 + 10000 * (id % 5));
+        if (id % 30 == 0) r.plant.set_hopper(3000.0);  // the farm tops the hopper up
+        const uint32_t e0 = total_erases(r.unit.board());
+        ASSERT_TRUE(r.dose(id, target_mg, pr::controller::kP, pr::dose_flags::kAutoRelease)) << id;
+        erases_in_doses += total_erases(r.unit.board()) - e0;
+        const JournalEntry* e = r.unit.app().dose().last_result();
+        ASSERT_NE(e, nullptr);
+        ASSERT_EQ(e->dose_id, id);
+        if (e->status == static_cast<uint8_t>(DoseStatus::kDelivered)) ++delivered;
+        // the tray tips and settles; the bridge polls the idle unit meanwhile (each reply is
+        // where a pending erase may run)
+        for (int i = 0; i < 60; ++i) {
+            r.tick();
+            if (i % 10 == 0) EXPECT_EQ(r.read_holding(pr::kRegResResult, 1).size(), 1u);
+        }
+    }
+    EXPECT_EQ(delivered, kDoses);
+    const double bytes_per_dose = 2.0 * (r.unit.board().storage.programs() - programs0) / kDoses;
+    const double erases_per_dose = static_cast<double>(total_erases(r.unit.board()) - erases0) / kDoses;
+    constexpr double kCyclesPerPage = 10000.0;
+    const double life_doses = HostBoard::kStoragePages * kCyclesPerPage / erases_per_dose;
+    // Bounds from the design, not from a run: three to six 46 B entry records and one 30 B
+    // learned record a dose, plus the copies forward a page switch makes (against 1,060 B and
+    // one erase for nearly every save with the whole 520 B journal rewritten).
+    EXPECT_LT(bytes_per_dose, 400.0);
+    EXPECT_LT(erases_per_dose, 0.5);
+    EXPECT_EQ(erases_in_doses, 0u) << "an erase fell inside a dose";
+    // the journal still gives the day back after a reset
+    r.unit.power_up();
+    r.tick(3);
+    EXPECT_EQ(r.unit.app().dose().journal().sequence, kDoses);
+    EXPECT_EQ(r.unit.app().dose().last_result()->dose_id, kDoses);
+
+    char json[512];
+    snprintf(json, sizeof json,
+             "{\"doses\": %u, \"bytes_programmed\": %u, \"pages_erased\": %u, \"bytes_programmed_per_dose\": %.1f, "
+             "\"pages_erased_per_dose\": %.4f, \"erases_inside_doses\": %u, \"pages\": %u, \"cycles_per_page\": %.0f, "
+             "\"erase_life_doses\": %.0f, \"erase_life_years_at_50_doses_a_day\": %.1f}",
+             kDoses, 2 * (r.unit.board().storage.programs() - programs0), total_erases(r.unit.board()) - erases0,
+             bytes_per_dose, erases_per_dose, erases_in_doses, static_cast<unsigned>(HostBoard::kStoragePages),
+             kCyclesPerPage, life_doses, life_doses / 50.0 / 365.0);
+    printf("%s\n", json);
+    std::ofstream(std::string(FEEDER_BENCH_OUT_DIR) + "/journal-wear.json") << json << "\n";
 }
 
 }  // namespace

@@ -175,8 +175,10 @@ void DoseCycle::configure(const DoseConfig& cfg, JournalStore* store) {
     state_ = DoseState::kIdle;
 }
 
+// Every save is about the running dose's entry: its start, a cycle's checkpoint, its end.
 void DoseCycle::persist() {
-    if (store_ != nullptr) store_->save(journal_);
+    if (store_ != nullptr)
+        store_->save(journal_, cur_slot_ != nullptr ? static_cast<int>(cur_slot_ - journal_.entries) : -1);
 }
 
 void DoseCycle::boot(uint32_t) {

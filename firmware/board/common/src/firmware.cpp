@@ -1,6 +1,8 @@
 // Main loop of the dispenser firmware: flash-journal boot, Modbus slave, control tick, watchdog.
 #include "feeder/board/firmware.hpp"
 
+#include <stddef.h>
+
 #include <new>
 
 #include "feeder/proto/registers.hpp"
@@ -14,19 +16,14 @@ __attribute__((weak)) uint8_t address_switches() { return 0; }
 
 namespace feeder::board {
 
-namespace {
-// One record buffer for the boot read and every commit's write (never both at once): 340 B is
-// too much for the stack under the commit path, which already holds an AppConfig.
-ConfigRecord g_record;
-}  // namespace
-
+// The record is its header and the image, written from where the bank keeps the image: no
+// 340 B buffer to assemble it (RAM is the scarce thing on the F103C8).
 bool JournalConfigStore::save(const uint16_t* image, uint16_t words, uint32_t generation) {
     if (words != DispenserRegisters::kConfigWords) return false;
-    ConfigRecord& r = g_record;
-    r.schema_hash = proto::kSchemaHash;
-    r.generation = generation;
-    for (uint16_t i = 0; i < words; ++i) r.words[i] = image[i];
-    return j_.write(RecordType::kConfiguration, &r, sizeof r) == FlashJournal::Status::kOk;
+    const uint32_t head[2] = {proto::kSchemaHash, generation};
+    static_assert(sizeof head == offsetof(ConfigRecord, words), "the record's header, as ConfigRecord lays it out");
+    return j_.write(static_cast<uint8_t>(RecordType::kConfiguration), head, static_cast<uint16_t>(sizeof head), image,
+                    static_cast<uint16_t>(words * sizeof(uint16_t))) == FlashJournal::Status::kOk;
 }
 
 void Firmware::boot(hal::ResetCause /*cause*/, const FirmwareVersion& v, uint32_t baud) {
@@ -68,9 +65,13 @@ void Firmware::boot(hal::ResetCause /*cause*/, const FirmwareVersion& v, uint32_
     DispenserRegisters* bank = bank_;
 
     if (mount_ == FlashJournal::Status::kOk) {
-        ConfigRecord& rec = g_record;
-        if (journal_.read(RecordType::kConfiguration, &rec, sizeof rec) == static_cast<int32_t>(sizeof rec) &&
-            rec.schema_hash == proto::kSchemaHash)
+        // on the boot stack, which is shallow here (the tick's deepest path is far deeper)
+        ConfigRecord rec;
+        // the image alone, or with the spare word that records written before the two-piece
+        // write carried
+        constexpr int32_t kRecordBytes = offsetof(ConfigRecord, words) + 2 * DispenserRegisters::kConfigWords;
+        const int32_t n = journal_.read(RecordType::kConfiguration, &rec, sizeof rec);
+        if ((n == kRecordBytes || n == static_cast<int32_t>(sizeof rec)) && rec.schema_hash == proto::kSchemaHash)
             bank->adopt_active(rec.words, rec.generation);
     }
     bank->attach_config_store(&config_store_);
@@ -106,6 +107,14 @@ void Firmware::pump_bus() {
         slave_.on_tx_complete();
         // a written Modbus address takes effect after the reply went out on the old one
         if (bank().modbus_address() != slave_.unit_address()) slave_.configure(bank().modbus_address(), baud_, &bank());
+        // The erase rule: a page is erased (20-40 ms with the CPU stalled, the receive interrupt
+        // too) only here, right after our own reply has left and while no dose or profile runs,
+        // so no tick of a dose is late and the master is busy reading our answer. Bytes lost
+        // meanwhile belong to other units' frames (we ignore those anyway) or to a request to
+        // us sent within the erase time, which goes unanswered and is retried by the master.
+        // Writes themselves only program; one finds its page unerased only when a page filled
+        // before such a reply came (then that write erases inline).
+        if (!app_.busy() && journal_.erase_pending()) (void)journal_.maintain();
     }
 }
 

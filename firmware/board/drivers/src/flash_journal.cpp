@@ -1,4 +1,4 @@
-// Wear-levelled, checksummed record log over F103 flash pages: scan, append, compaction, recovery.
+// Wear-levelled, checksummed record log over F103 flash pages: scan, append, deferred compaction, recovery.
 #include "feeder/board/flash_journal.hpp"
 
 #include <string.h>
@@ -37,7 +37,9 @@ uint16_t FlashJournal::read16(uint32_t addr) const {
     return static_cast<uint16_t>(b[0] | (b[1] << 8));
 }
 
-bool FlashJournal::page_erased(uint16_t page) const { return range_erased(page_addr(page), kPage); }
+uint32_t FlashJournal::read32(uint32_t addr) const {
+    return static_cast<uint32_t>(read16(addr)) | (static_cast<uint32_t>(read16(addr + 2)) << 16);
+}
 
 bool FlashJournal::range_erased(uint32_t addr, uint32_t n_bytes) const {
     uint8_t buf[32];
@@ -52,7 +54,7 @@ bool FlashJournal::range_erased(uint32_t addr, uint32_t n_bytes) const {
     return true;
 }
 
-bool FlashJournal::record_ok(uint32_t addr, uint16_t h0, uint32_t* seq) const {
+bool FlashJournal::record_ok(uint32_t addr, uint16_t h0) const {
     const uint16_t len = static_cast<uint16_t>(h0 & 0x3FFu);
     uint8_t head[6];
     dev_->read(addr, head, sizeof head);
@@ -64,13 +66,7 @@ bool FlashJournal::record_ok(uint32_t addr, uint16_t h0, uint32_t* seq) const {
         crc = crc32_update(crc, buf, n);
         done += n;
     }
-    uint8_t stored[4];
-    dev_->read(addr + 6 + padded(len), stored, sizeof stored);
-    const uint32_t want = static_cast<uint32_t>(stored[0]) | (static_cast<uint32_t>(stored[1]) << 8) |
-                          (static_cast<uint32_t>(stored[2]) << 16) | (static_cast<uint32_t>(stored[3]) << 24);
-    *seq = static_cast<uint32_t>(head[2]) | (static_cast<uint32_t>(head[3]) << 8) |
-           (static_cast<uint32_t>(head[4]) << 16) | (static_cast<uint32_t>(head[5]) << 24);
-    return crc == want;
+    return crc == read32(addr + 6 + padded(len));
 }
 
 // Walks one page's records. A torn record (bad CRC) is skipped by its extent; an h0 that
@@ -87,11 +83,12 @@ void FlashJournal::scan_page(uint16_t page, bool is_head) {
             off = kPage;
             break;
         }
-        uint32_t seq = 0;
-        if (record_ok(addr, h0, &seq)) {
+        if (record_ok(addr, h0)) {
+            const uint32_t seq = read32(addr + 2);
             const uint8_t type = static_cast<uint8_t>((h0 >> 10) & 0x1Fu);
-            if (type >= 1 && type <= kMaxTypes && (!slots_[type].valid || seq > slots_[type].seq)) {
-                slots_[type] = Slot{seq, page, static_cast<uint16_t>(off), static_cast<uint16_t>(h0 & 0x3FFu), true};
+            const bool retired = type == static_cast<uint8_t>(RecordType::kDoseJournal);
+            if (type >= 1 && !retired && (slots_[type] == kNoSlot || seq > read32(slot_addr(slots_[type]) + 2))) {
+                slots_[type] = static_cast<uint16_t>((static_cast<uint32_t>(page) << 9) | (off >> 1));
             }
             if (seq > seq_) seq_ = seq;
         }
@@ -109,14 +106,11 @@ FlashJournal::Status FlashJournal::mount(FlashDevice& dev) {
     head_free_ = 0;
     page_seq_ = 0;
     seq_ = 0;
-    for (Slot& s : slots_) s = Slot{};
+    for (uint16_t& s : slots_) s = kNoSlot;
     for (uint16_t p = 0; p < pages_; ++p) {
-        uint8_t h[8];
-        dev_->read(page_addr(p), h, sizeof h);
-        const uint16_t magic = static_cast<uint16_t>(h[0] | (h[1] << 8));
-        const uint16_t format = static_cast<uint16_t>(h[2] | (h[3] << 8));
-        const uint32_t pseq = static_cast<uint32_t>(h[4]) | (static_cast<uint32_t>(h[5]) << 8) |
-                              (static_cast<uint32_t>(h[6]) << 16) | (static_cast<uint32_t>(h[7]) << 24);
+        const uint16_t magic = read16(page_addr(p));
+        const uint16_t format = read16(page_addr(p) + 2);
+        const uint32_t pseq = read32(page_addr(p) + 4);
         if (magic == kPageMagic && format == kFormat) {
             state_[p] = PageState::kValid;
             if (head_ < 0 || pseq > page_seq_) {
@@ -124,7 +118,7 @@ FlashJournal::Status FlashJournal::mount(FlashDevice& dev) {
                 page_seq_ = pseq;
             }
         } else {
-            state_[p] = page_erased(p) ? PageState::kErased : PageState::kDirty;
+            state_[p] = range_erased(page_addr(p), kPage) ? PageState::kErased : PageState::kDirty;
         }
     }
     // A page whose header never got its magic holds no committed record: a power cut hit
@@ -134,11 +128,19 @@ FlashJournal::Status FlashJournal::mount(FlashDevice& dev) {
         if (!dev_->erase_page(p)) return Status::kFlashError;
         state_[p] = PageState::kErased;
     }
-    for (uint16_t p = 0; p < pages_; ++p) {
+    // Oldest page first, so that among records of equal sequence (none the journal writes)
+    // the choice does not depend on where the ring starts.
+    for (uint16_t i = 1; i <= pages_; ++i) {
+        const uint16_t p = static_cast<uint16_t>((head_ < 0 ? 0 : head_ + i) % pages_);
         if (state_[p] == PageState::kValid) scan_page(p, static_cast<int16_t>(p) == head_);
     }
-    // The page after the head must be erased; if not, a compaction was cut short.
-    return head_ >= 0 ? reclaim_after_head() : Status::kOk;
+    // The page after the head holds nothing live once its records went forward: finish the
+    // copies a power cut interrupted (programs only). Its erase stays pending for maintain()
+    // or the next page switch, as after any switch. A page whose records do not fit stays as
+    // it is: everything stays readable, writes say kNoSpace.
+    if (head_ < 0) return Status::kOk;
+    const Status st = copy_live(next_page(head_));
+    return st == Status::kFlashError ? st : Status::kOk;
 }
 
 FlashJournal::Status FlashJournal::open_page(uint16_t page) {
@@ -158,7 +160,16 @@ FlashJournal::Status FlashJournal::open_page(uint16_t page) {
     return Status::kOk;
 }
 
-FlashJournal::Status FlashJournal::append(uint8_t type, const uint8_t* src, uint32_t src_addr, uint16_t n_bytes) {
+// What a record's payload is made of: up to two pieces in RAM, or a record already in flash.
+struct FlashJournal::Source {
+    const uint8_t* a = nullptr;
+    uint16_t a_bytes = 0;
+    const uint8_t* b = nullptr;
+    uint32_t flash_addr = 0;
+    bool from_flash = false;
+};
+
+FlashJournal::Status FlashJournal::append(uint8_t type, const Source& src, uint16_t n_bytes) {
     const uint32_t size = record_bytes(n_bytes);
     if (head_ < 0 || head_free_ + size > kPage) return Status::kNoSpace;
     const uint16_t off = head_free_;
@@ -187,10 +198,10 @@ FlashJournal::Status FlashJournal::append(uint8_t type, const uint8_t* src, uint
     for (uint32_t i = 0; i < n_bytes; i += 2) {
         uint8_t b[2] = {0xFF, 0xFF};  // the pad byte stays erased
         const uint32_t n = (n_bytes - i >= 2) ? 2u : 1u;
-        if (src != nullptr) {
-            memcpy(b, src + i, n);
+        if (src.from_flash) {
+            dev_->read(src.flash_addr + i, b, n);
         } else {
-            dev_->read(src_addr + i, b, n);
+            for (uint32_t k = 0; k < n; ++k) b[k] = i + k < src.a_bytes ? src.a[i + k] : src.b[i + k - src.a_bytes];
         }
         crc = crc32_update(crc, b, n);
         if (!dev_->program_halfword(a + 6 + i, static_cast<uint16_t>(b[0] | (b[1] << 8)))) {
@@ -203,88 +214,131 @@ FlashJournal::Status FlashJournal::append(uint8_t type, const uint8_t* src, uint
         !dev_->program_halfword(c + 2, static_cast<uint16_t>(crc >> 16))) {
         return Status::kFlashError;
     }
-    slots_[type] = Slot{seq, static_cast<uint16_t>(head_), off, n_bytes, true};
+    slots_[type] = static_cast<uint16_t>((static_cast<uint32_t>(head_) << 9) | (off >> 1));
     return Status::kOk;
 }
 
-// Copies forward what the page after the head still holds as newest, then erases it.
-FlashJournal::Status FlashJournal::reclaim_after_head() {
-    const uint16_t t = static_cast<uint16_t>((head_ + 1) % pages_);
-    if (state_[t] == PageState::kErased) return Status::kOk;
-    if (state_[t] == PageState::kValid) {
-        for (uint8_t type = 1; type <= kMaxTypes; ++type) {
-            Slot& s = slots_[type];
-            if (!s.valid || s.page != t) continue;
-            const uint32_t a = page_addr(t) + s.offset;
-            uint32_t seq = 0;
-            if (!record_ok(a, read16(a), &seq)) {  // rotted since the scan: nothing left to keep
-                s.valid = false;
-                continue;
-            }
-            const Status st = append(type, nullptr, a + 6, s.len);
-            if (st != Status::kOk) return st;  // the old page stays: nothing is lost
+// Copies forward into the head what `page` still holds as the newest of its type.
+FlashJournal::Status FlashJournal::copy_live(uint16_t page) {
+    if (state_[page] != PageState::kValid) return Status::kOk;
+    for (uint8_t type = 1; type <= kMaxTypes; ++type) {
+        uint16_t& s = slots_[type];
+        if (s == kNoSlot || (s >> 9) != page) continue;
+        const uint32_t a = slot_addr(s);
+        const uint16_t h0 = read16(a);
+        if (!record_ok(a, h0)) {  // rotted since the scan: nothing left to keep
+            s = kNoSlot;
+            continue;
         }
+        Source src;
+        src.from_flash = true;
+        src.flash_addr = a + 6;
+        const Status st = append(type, src, static_cast<uint16_t>(h0 & 0x3FFu));
+        if (st != Status::kOk) return st;  // the old page stays: nothing is lost
     }
-    if (!dev_->erase_page(t)) return Status::kFlashError;
-    state_[t] = PageState::kErased;
     return Status::kOk;
 }
 
-FlashJournal::Status FlashJournal::write(uint8_t type, const void* data, uint16_t n_bytes) {
-    if (dev_ == nullptr) return Status::kNotMounted;
-    if (type < 1 || type > kMaxTypes) return Status::kBadType;
-    if (n_bytes > kMaxPayloadBytes) return Status::kTooLarge;
-    const uint8_t* src = static_cast<const uint8_t*>(data);
-    if (head_ >= 0 && head_free_ + record_bytes(n_bytes) <= kPage) {
-        const Status st = append(type, src, 0, n_bytes);
-        if (st != Status::kNoSpace) return st;  // kNoSpace: the head was closed, go on to the next page
-    }
-    const uint16_t next = head_ < 0 ? 0 : static_cast<uint16_t>((head_ + 1) % pages_);
-    if (state_[next] != PageState::kErased) return Status::kNoSpace;  // an earlier compaction failed
-    Status st = open_page(next);
+FlashJournal::Status FlashJournal::reclaim(uint16_t page) {
+    if (state_[page] == PageState::kErased) return Status::kOk;
+    const Status st = copy_live(page);
     if (st != Status::kOk) return st;
-    // The new record first: the oldest page's copy of this type is then no longer live.
-    st = append(type, src, 0, n_bytes);
-    if (st != Status::kOk) return st;
-    // The record is committed: it is what a reset reads back, so the write happened, whatever
-    // the compaction after it does. A failed compaction leaves the next page not erased: the
-    // write that needs it then answers kNoSpace (mount() finishes an interrupted one).
-    (void)reclaim_after_head();
+    if (!dev_->erase_page(page)) return Status::kFlashError;
+    state_[page] = PageState::kErased;
     return Status::kOk;
+}
+
+bool FlashJournal::erase_pending() const {
+    return dev_ != nullptr && head_ >= 0 && state_[next_page(head_)] != PageState::kErased;
+}
+
+FlashJournal::Status FlashJournal::maintain() {
+    if (dev_ == nullptr) return Status::kNotMounted;
+    return head_ < 0 ? Status::kOk : reclaim(next_page(head_));
+}
+
+FlashJournal::Status FlashJournal::write(uint8_t type, const void* head, uint16_t head_bytes, const void* body,
+                                         uint16_t body_bytes) {
+    if (dev_ == nullptr) return Status::kNotMounted;
+    if (type < 1 || type > kMaxTypes || type == static_cast<uint8_t>(RecordType::kDoseJournal)) {
+        return Status::kBadType;
+    }
+    const uint32_t n = static_cast<uint32_t>(head_bytes) + body_bytes;
+    if (n > kMaxPayloadBytes) return Status::kTooLarge;
+    Source src;
+    src.a = static_cast<const uint8_t*>(head);
+    src.a_bytes = head_bytes;
+    src.b = static_cast<const uint8_t*>(body);
+    const uint16_t n_bytes = static_cast<uint16_t>(n);
+    Status st = append(type, src, n_bytes);
+    // kNoSpace: the head is full (or was closed): switch pages, as many times as it takes
+    // for the copies forward and the record to fit together, once around the ring at most.
+    for (uint16_t tries = 0; st == Status::kNoSpace && tries < pages_; ++tries) {
+        const uint16_t next = next_page(head_);
+        // Normally erased already (maintain()); if not, its erase stalls this write.
+        st = reclaim(next);
+        if (st != Status::kOk) return st;
+        st = open_page(next);
+        if (st != Status::kOk) return st;
+        // The oldest page's live records first, so they fit in the empty page; the page
+        // itself waits for its erase.
+        st = copy_live(next_page(head_));
+        if (st != Status::kOk) return st;
+        st = append(type, src, n_bytes);
+    }
+    return st;
 }
 
 bool FlashJournal::has(uint8_t type) const {
-    return dev_ != nullptr && type >= 1 && type <= kMaxTypes && slots_[type].valid;
+    return dev_ != nullptr && type >= 1 && type <= kMaxTypes && slots_[type] != kNoSlot;
 }
 
 int32_t FlashJournal::read(uint8_t type, void* buf, uint16_t cap_bytes) const {
     if (!has(type)) return -1;
-    const Slot& s = slots_[type];
-    if (s.len > cap_bytes) return -1;
-    const uint32_t a = page_addr(s.page) + s.offset;
-    uint32_t seq = 0;
-    if (!record_ok(a, read16(a), &seq) || seq != s.seq) return -1;
-    dev_->read(a + 6, buf, s.len);
-    return s.len;
+    const uint32_t a = slot_addr(slots_[type]);
+    const uint16_t h0 = read16(a);
+    const uint16_t len = static_cast<uint16_t>(h0 & 0x3FFu);
+    if (len > cap_bytes || ((h0 >> 10) & 0x1Fu) != type || !record_ok(a, h0)) return -1;
+    dev_->read(a + 6, buf, len);
+    return len;
 }
 
 // ---------------------------------------------------------------- FlashJournalStore
-static_assert(std::is_trivially_copyable<Journal>::value, "the journal is stored as its bytes");
-static_assert(sizeof(Journal) <= FlashJournal::kMaxPayloadBytes, "the journal must fit one record");
+static_assert(std::is_trivially_copyable<DoseEntryRecord>::value, "the entry is stored as its bytes");
+static_assert(Journal::kCapacity == 16, "one record type per ring entry: kDoseEntry0 .. 31");
 
 bool FlashJournalStore::load(Journal& out) {
-    Journal j{};
-    const int32_t n = j_.read(RecordType::kDoseJournal, &j, static_cast<uint16_t>(sizeof j));
-    // Another size is another firmware's layout: start empty rather than misread it.
-    if (n != static_cast<int32_t>(sizeof j) || j.head >= Journal::kCapacity || j.count > Journal::kCapacity) {
-        return false;
+    out = Journal{};
+    uint32_t newest = 0;
+    for (int i = 0; i < Journal::kCapacity; ++i) {
+        DoseEntryRecord r;
+        const uint8_t type = static_cast<uint8_t>(static_cast<int>(RecordType::kDoseEntry0) + i);
+        // Another size is another firmware's layout, another slot a corrupt one: left empty.
+        if (j_.read(type, &r, sizeof r) != static_cast<int32_t>(sizeof r) || r.number == 0 ||
+            static_cast<int>((r.number - 1) % Journal::kCapacity) != i) {
+            continue;
+        }
+        out.entries[i] = r.entry;
+        if (r.number > newest) newest = r.number;
     }
-    out = j;
+    if (newest == 0) return false;
+    // An entry whose newer write tore holds the ring's previous occupant of its slot, which is
+    // exactly what the ring holds there once that newer entry is not counted.
+    out.sequence = newest;
+    out.head = static_cast<uint16_t>(newest % Journal::kCapacity);
+    out.count = static_cast<uint16_t>(newest < Journal::kCapacity ? newest : Journal::kCapacity);
     return true;
 }
 
-bool FlashJournalStore::save(const Journal& j) {
-    return j_.write(RecordType::kDoseJournal, &j, static_cast<uint16_t>(sizeof j)) == FlashJournal::Status::kOk;
+bool FlashJournalStore::save(const Journal& j, int changed) {
+    if (changed < 0 || changed >= Journal::kCapacity) return true;  // nothing changed
+    DoseEntryRecord r;
+    r.entry = j.entries[changed];
+    // how far back from the newest the entry is: its number follows from the journal's sequence
+    const uint32_t back = static_cast<uint32_t>((j.head - 1 - changed + 2 * Journal::kCapacity) % Journal::kCapacity);
+    r.number = j.sequence - back;
+    const uint8_t type = static_cast<uint8_t>(static_cast<int>(RecordType::kDoseEntry0) + changed);
+    return j_.write(type, &r, static_cast<uint16_t>(sizeof r)) == FlashJournal::Status::kOk;
 }
 
 }  // namespace feeder::board

@@ -619,6 +619,35 @@ public:
 };
 InternalFlash g_flash;
 
+// The transmitter's next step, from the USART2 interrupt or from the main loop (bus_sent()),
+// never both at once (the loop calls it masked): a byte into DR while TXE, the driver released
+// at TC. On the chip the interrupt does it, at once. Polled too because QEMU's stm32f2xx USART
+// (7.2) raises its interrupt for received bytes only, never for TXE or TC: the board image then
+// sends from the loop. The loop's pass never releases DE early either: only TC does it.
+void bus_tx_service(uint32_t sr) {
+    uint32_t cr1 = USART2->CR1;
+    // several bytes when DR empties at once (the emulator's synchronous DR; the chip's DR
+    // takes one byte more while the shift register is busy)
+    while ((cr1 & USART_CR1_TXEIE) != 0 && (sr & USART_SR_TXE) != 0) {
+        const uint16_t pos = g_tx_pos;
+        USART2->DR = g_tx_buf[pos];
+        g_tx_pos = static_cast<uint16_t>(pos + 1);
+        // Last byte in DR: wait for TC, i.e. until its stop bit has left the shift register.
+        if (pos + 1 >= g_tx_len) {
+            cr1 = (cr1 & ~USART_CR1_TXEIE) | USART_CR1_TCIE;
+            USART2->CR1 = cr1;
+            return;  // TC of an earlier byte may still read set: look again at the next pass
+        }
+        sr = USART2->SR;
+    }
+    if ((cr1 & USART_CR1_TCIE) != 0 && (sr & USART_SR_TC) != 0) {
+        GPIOA->BRR = bit(kPinDe);
+        USART2->CR1 = (cr1 & ~USART_CR1_TCIE) | USART_CR1_RE;
+        g_tx_busy = false;
+        g_tx_sent = true;
+    }
+}
+
 // ------------------------------------------------------------------ sensors
 SensorSample g_sample;  // persists: values without news keep the last reading
 
@@ -649,19 +678,7 @@ extern "C" void USART2_IRQHandler() noexcept {
             g_rx_head = head + 1;
         }
     }
-    const uint32_t cr1 = USART2->CR1;
-    if ((cr1 & USART_CR1_TXEIE) != 0 && (sr & USART_SR_TXE) != 0) {
-        const uint16_t pos = g_tx_pos;
-        USART2->DR = g_tx_buf[pos];
-        g_tx_pos = static_cast<uint16_t>(pos + 1);
-        // Last byte in DR: wait for TC, i.e. until its stop bit has left the shift register.
-        if (pos + 1 >= g_tx_len) USART2->CR1 = (cr1 & ~USART_CR1_TXEIE) | USART_CR1_TCIE;
-    } else if ((cr1 & USART_CR1_TCIE) != 0 && (sr & USART_SR_TC) != 0) {
-        GPIOA->BRR = bit(kPinDe);
-        USART2->CR1 = (cr1 & ~USART_CR1_TCIE) | USART_CR1_RE;
-        g_tx_busy = false;
-        g_tx_sent = true;
-    }
+    bus_tx_service(sr);
 }
 
 // ------------------------------------------------------------------ feeder::hal
@@ -816,6 +833,11 @@ bool bus_send(const uint8_t* data, uint16_t n) {
 }
 
 bool bus_sent() {
+    if (g_tx_busy) {
+        const uint32_t m = irq_save();
+        bus_tx_service(USART2->SR);
+        irq_restore(m);
+    }
     if (!g_tx_sent) return false;
     g_tx_sent = false;  // the ISR sets it once per frame and only after bus_send, so no race
     return true;

@@ -55,10 +55,12 @@ struct Journal {
 };
 
 // Where the journal lives. The board writes flash pages; the host keeps a blob across resets.
+// save() names the one entry that changed (its index in j.entries, -1: none), so a store can
+// write that entry alone (the board's flash journal does: one small record per event).
 class JournalStore {
 public:
     virtual bool load(Journal& out) = 0;
-    virtual bool save(const Journal& j) = 0;
+    virtual bool save(const Journal& j, int changed) = 0;
 
 protected:
     ~JournalStore() = default;

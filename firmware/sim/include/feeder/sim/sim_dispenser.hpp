@@ -15,7 +15,7 @@ public:
         out = j_;
         return true;
     }
-    bool save(const Journal& j) override {
+    bool save(const Journal& j, int /*changed*/) override {
         j_ = j;
         has_ = true;
         ++writes_;

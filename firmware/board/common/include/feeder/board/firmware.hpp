@@ -30,7 +30,7 @@ static_assert(sizeof(ConfigRecord) == 8 + 2 * (DispenserRegisters::kConfigWords 
 // commit that gave after_s anew (DispenserRegisters::apply) starts from the configured value
 // after a reset too; a commit that kept the learned value re-writes the record under its own
 // generation. Written only when a value changed, after the dose ended: one 30 B record per dose
-// at most, beside the dose journal's two or three 530 B saves of the same dose (some 5 % more wear).
+// at most, beside the dose journal's two or three 46 B entry records of the same dose.
 struct LearnedRecord {
     uint32_t schema_hash = 0;
     uint32_t generation = 0;

@@ -37,7 +37,7 @@ def main() -> int:
         print(f"fw_budget_report.py: {wear_file} missing: run ctest -R HostFirmware.JournalWear first", file=sys.stderr)
         return 1
     wear = json.loads(wear_file.read_text())
-    wear["what"] = ("the flash journal over 6 days of 50 doses through the firmware's main loop on the host board, "
+    wear["what"] = ("the flash journal over 6 days of 50 doses (after warm_up_doses past the ring's first, erase-free trip) through the firmware's main loop on the host board, "
                     "programs and erases counted by the RAM flash model (board::RamFlash); life = pages x "
                     "cycles_per_page / pages_erased_per_dose (wear is even over the ring)")
     doc = {

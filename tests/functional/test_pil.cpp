@@ -336,18 +336,32 @@ std::vector<uint8_t> rtu_transact(int fd, std::vector<uint8_t> f, std::chrono::m
 }
 
 // The board image (feeder-fw.elf: the chip's hal, not the PIL one) under QEMU's netduino2
-// answers a Modbus read of its identify block on USART2, twice (the receiver is back on after
-// the first reply). QEMU 7.2's stm32f2xx USART raises its interrupt for received bytes only,
-// never for TXE or TC, so the transmitter runs from the main loop's poll there (on the chip
-// the same code runs from the interrupt). The netduino2 flash is read-only and has no F103
-// flash controller, so the journal does not mount: the unit boots blank and answers on the
-// default address 247.
+// answers Modbus reads of its identify block on USART2, more than once (the receiver is back on
+// after each reply). QEMU 7.2's stm32f2xx USART raises its interrupt for received bytes only,
+// never for TXE or TC, so the transmitter runs from the main loop's poll there (on the chip the
+// same code runs from the interrupt). The netduino2 flash is read-only and has no F103 flash
+// controller, so the journal does not mount: the unit boots blank, on the default address 247.
+// Not every request is answered there, and that is the emulator's: without an RCC the board
+// believes it runs at 8 MHz while the model's SysTick counts 120 MHz, so the board's clock runs
+// 15 times fast, and the model hands received bytes over one per QEMU main-loop pass; a pass
+// slower than the board's t1.5 (50 us of real time then) splits the frame, which the slave
+// drops as RTU says. So the test asks until two answers came, and reports how many it asked.
 TEST(Pil, BoardImageAnswersIdentifyUnderQemu) {
     ASSERT_TRUE(std::string(FEEDER_FW_ELF).size() > 0 && fs::exists(FEEDER_FW_ELF))
         << "the board image feeder-fw.elf is missing (\"" FEEDER_FW_ELF "\"): configure with -DFEEDER_CROSS=ON";
+    // Child execs a path: qemu-system-arm from PATH, as feeder-pil takes it
+    std::string qemu_exe;
+    for (std::string path = std::getenv("PATH") != nullptr ? std::getenv("PATH") : ""; qemu_exe.empty();) {
+        const size_t colon = path.find(':');
+        const fs::path cand = fs::path(path.substr(0, colon)) / "qemu-system-arm";
+        if (!path.empty() && fs::exists(cand)) qemu_exe = cand.string();
+        if (colon == std::string::npos) break;
+        path = path.substr(colon + 1);
+    }
+    ASSERT_FALSE(qemu_exe.empty()) << "qemu-system-arm is not on PATH (apt-get install qemu-system-arm)";
     const fs::path dir = fresh_dir("board-qemu");
-    Child qemu({"qemu-system-arm", "-M", "netduino2", "-nographic", "-monitor", "none", "-kernel", FEEDER_FW_ELF,
-                "-serial", "null", "-serial", "pty", "-serial", "null"},
+    Child qemu({qemu_exe, "-M", "netduino2", "-nographic", "-monitor", "none", "-kernel", FEEDER_FW_ELF, "-serial",
+                "null", "-serial", "pty", "-serial", "null"},
                dir / "qemu.log");
     std::string pty;
     ASSERT_TRUE(wait_until(
@@ -371,15 +385,20 @@ TEST(Pil, BoardImageAnswersIdentifyUnderQemu) {
     const std::vector<uint8_t> read_identify{247,  0x04,
                                              0x00, static_cast<uint8_t>(feeder::proto::kIdentifyAddress),
                                              0x00, static_cast<uint8_t>(feeder::proto::kIdentifyWords)};
-    // the boot waits out the clock and IMU start-up timeouts first (no RCC or I2C in the model)
-    std::vector<uint8_t> r;
-    for (int attempt = 0; attempt < 40 && r.empty(); ++attempt) r = rtu_transact(fd, read_identify, 1000ms);
-    ASSERT_EQ(r.size(), 5 + 2 * feeder::proto::kIdentifyWords) << "no answer from the board image";
-    for (int again = 0; again < 2; ++again) {
-        ASSERT_EQ(feeder::modbus_crc16(r.data(), r.size()), 0) << "CRC";
-        ASSERT_EQ(r[0], 247);
-        ASSERT_EQ(r[1], 0x04);
-        ASSERT_EQ(r[2], 2 * feeder::proto::kIdentifyWords);
+    int asked = 0, answered = 0, wrong = 0;
+    for (; asked < 120 && answered < 2; ++asked) {
+        const std::vector<uint8_t> r = rtu_transact(fd, read_identify, 500ms);
+        if (r.empty()) continue;
+        // whatever comes back is a whole, correct answer: a split request is dropped, never
+        // answered wrongly
+        EXPECT_EQ(r.size(), 5 + 2 * feeder::proto::kIdentifyWords);
+        if (r.size() != 5 + 2 * feeder::proto::kIdentifyWords || feeder::modbus_crc16(r.data(), r.size()) != 0) {
+            ++wrong;
+            continue;
+        }
+        EXPECT_EQ(r[0], 247);
+        EXPECT_EQ(r[1], 0x04);
+        EXPECT_EQ(r[2], 2 * feeder::proto::kIdentifyWords);
         std::vector<uint16_t> w;
         for (size_t i = 0; i < feeder::proto::kIdentifyWords; ++i)
             w.push_back(static_cast<uint16_t>((r[3 + 2 * i] << 8) | r[4 + 2 * i]));
@@ -393,9 +412,11 @@ TEST(Pil, BoardImageAnswersIdentifyUnderQemu) {
         EXPECT_EQ(id.fw_major, 0);
         EXPECT_EQ(id.fw_minor, 2);  // firmware/board/stm32f103/main.cpp
         EXPECT_EQ(id.journal_capacity, 16);
-        // the second read: the unit still hears the line after its reply
-        if (again == 0) r = rtu_transact(fd, read_identify, 2000ms);
+        ++answered;
     }
+    printf("{\"board_image_under_qemu\": {\"asked\": %d, \"answered\": %d, \"wrong\": %d}}\n", asked, answered, wrong);
+    EXPECT_EQ(answered, 2) << "the board image never answered (or once only) in " << asked << " requests";
+    EXPECT_EQ(wrong, 0);
     close(fd);
     qemu.stop();
     if (!::testing::Test::HasFailure()) fs::remove_all(dir);

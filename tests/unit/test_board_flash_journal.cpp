@@ -403,7 +403,15 @@ struct Kept {
         if (has_dose != o.has_dose || cfg != o.cfg || learned != o.learned) return false;
         if (!has_dose) return true;
         if (dose.head != o.dose.head || dose.count != o.dose.count || dose.sequence != o.dose.sequence) return false;
-        return memcmp(dose.entries, o.dose.entries, sizeof dose.entries) == 0;
+        for (int i = 0; i < Journal::kCapacity; ++i) {
+            const JournalEntry &a = dose.entries[i], &b = o.dose.entries[i];
+            if (a.dose_id != b.dose_id || a.target_mg != b.target_mg || a.delivered_mg != b.delivered_mg ||
+                a.start_s != b.start_s || a.duration_ds != b.duration_ds || !(a.tare_g == b.tare_g) ||
+                !(a.cycle_delivered_g == b.cycle_delivered_g) || a.status != b.status || a.fault != b.fault ||
+                a.controller != b.controller || a.cycles != b.cycles)
+                return false;
+        }
+        return true;
     }
 };
 

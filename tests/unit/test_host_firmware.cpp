@@ -326,13 +326,11 @@ uint32_t total_erases(const HostBoard& b) {
 TEST(HostFirmware, JournalWearOverDaysOfDoses) {
     Rig r;
     r.tick(80);
-    // 50 doses a day (a day's meals over one dispenser) for 6 days: one day does not fill the
-    // 16 KB ring once, so it would show no erase at all
-    constexpr uint32_t kDoses = 300;
-    const uint32_t programs0 = r.unit.board().storage.programs();
-    const uint32_t erases0 = total_erases(r.unit.board());
-    uint32_t erases_in_doses = 0, delivered = 0;
-    for (uint32_t id = 1; id <= kDoses; ++id) {
+    uint32_t id = 0, erases_in_doses = 0, delivered = 0;
+    // One dose with the bridge's polls after it, as on the line: each idle reply is where a
+    // pending erase may run. Counts erases that fell inside the dose itself.
+    auto one_dose = [&] {
+        ++id;
         // 5 g to 45 g, each one tray cycle (its checkpoint record)
         const int32_t target_mg = static_cast<int32_t>(5000 + 10000 * (id % 5));
         if (id % 30 == 0) r.plant.set_hopper(3000.0);  // the farm tops the hopper up
@@ -343,12 +341,27 @@ TEST(HostFirmware, JournalWearOverDaysOfDoses) {
         ASSERT_NE(e, nullptr);
         ASSERT_EQ(e->dose_id, id);
         if (e->status == static_cast<uint8_t>(DoseStatus::kDelivered)) ++delivered;
-        // the tray tips and settles; the bridge polls the idle unit meanwhile (each reply is
-        // where a pending erase may run)
-        for (int i = 0; i < 60; ++i) {
+        for (int i = 0; i < 60; ++i) {  // the tray tips and settles
             r.tick();
             if (i % 10 == 0) EXPECT_EQ(r.read_holding(pr::kRegResResult, 1).size(), 1u);
         }
+    };
+    // The first trip around the 16 KB ring needs no erase (some 90 doses): warm up past it, so
+    // the figures are the steady state's.
+    while (total_erases(r.unit.board()) == 0 && id < 400) {
+        one_dose();
+        if (HasFatalFailure()) return;
+    }
+    ASSERT_GT(total_erases(r.unit.board()), 0u) << "the ring never wrapped";
+    // then 50 doses a day (a day's meals over one dispenser) for 6 days
+    constexpr uint32_t kDoses = 300;
+    const uint32_t first_id = id + 1;
+    const uint32_t programs0 = r.unit.board().storage.programs();
+    const uint32_t erases0 = total_erases(r.unit.board());
+    erases_in_doses = delivered = 0;
+    for (uint32_t n = 0; n < kDoses; ++n) {
+        one_dose();
+        if (HasFatalFailure()) return;
     }
     EXPECT_EQ(delivered, kDoses);
     const double bytes_per_dose = 2.0 * (r.unit.board().storage.programs() - programs0) / kDoses;
@@ -364,17 +377,18 @@ TEST(HostFirmware, JournalWearOverDaysOfDoses) {
     // the journal still gives the day back after a reset
     r.unit.power_up();
     r.tick(3);
-    EXPECT_EQ(r.unit.app().dose().journal().sequence, kDoses);
-    EXPECT_EQ(r.unit.app().dose().last_result()->dose_id, kDoses);
+    EXPECT_EQ(r.unit.app().dose().journal().sequence, id);
+    EXPECT_EQ(r.unit.app().dose().last_result()->dose_id, id);
 
     char json[512];
     snprintf(json, sizeof json,
-             "{\"doses\": %u, \"bytes_programmed\": %u, \"pages_erased\": %u, \"bytes_programmed_per_dose\": %.1f, "
+             "{\"warm_up_doses\": %u, \"doses\": %u, \"bytes_programmed\": %u, \"pages_erased\": %u, "
+             "\"bytes_programmed_per_dose\": %.1f, "
              "\"pages_erased_per_dose\": %.4f, \"erases_inside_doses\": %u, \"pages\": %u, \"cycles_per_page\": %.0f, "
              "\"erase_life_doses\": %.0f, \"erase_life_years_at_50_doses_a_day\": %.1f}",
-             kDoses, 2 * (r.unit.board().storage.programs() - programs0), total_erases(r.unit.board()) - erases0,
-             bytes_per_dose, erases_per_dose, erases_in_doses, static_cast<unsigned>(HostBoard::kStoragePages),
-             kCyclesPerPage, life_doses, life_doses / 50.0 / 365.0);
+             first_id - 1, kDoses, 2 * (r.unit.board().storage.programs() - programs0),
+             total_erases(r.unit.board()) - erases0, bytes_per_dose, erases_per_dose, erases_in_doses,
+             static_cast<unsigned>(HostBoard::kStoragePages), kCyclesPerPage, life_doses, life_doses / 50.0 / 365.0);
     printf("%s\n", json);
     std::ofstream(std::string(FEEDER_BENCH_OUT_DIR) + "/journal-wear.json") << json << "\n";
 }

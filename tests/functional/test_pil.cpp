@@ -346,7 +346,9 @@ std::vector<uint8_t> rtu_transact(int fd, std::vector<uint8_t> f, std::chrono::m
 // 15 times fast, and the model hands received bytes over one per QEMU main-loop pass; a pass
 // slower than the board's t1.5 (50 us of real time then) splits the frame, which the slave
 // drops as RTU says. So the test asks until two answers came, and reports how many it asked.
-TEST(Pil, BoardImageAnswersIdentifyUnderQemu) {
+// Runs QEMU with `image` (the arguments that load the board image and anything else) and asks
+// for the identify block at `address` until two answers came, checking each.
+void board_image_identify(const std::string& name, const std::vector<std::string>& image, uint8_t address) {
     ASSERT_TRUE(std::string(FEEDER_FW_ELF).size() > 0 && fs::exists(FEEDER_FW_ELF))
         << "the board image feeder-fw.elf is missing (\"" FEEDER_FW_ELF "\"): configure with -DFEEDER_CROSS=ON";
     // Child execs a path: qemu-system-arm from PATH, as feeder-pil takes it
@@ -359,10 +361,11 @@ TEST(Pil, BoardImageAnswersIdentifyUnderQemu) {
         path = path.substr(colon + 1);
     }
     ASSERT_FALSE(qemu_exe.empty()) << "qemu-system-arm is not on PATH (apt-get install qemu-system-arm)";
-    const fs::path dir = fresh_dir("board-qemu");
-    Child qemu({qemu_exe, "-M", "netduino2", "-nographic", "-monitor", "none", "-kernel", FEEDER_FW_ELF, "-serial",
-                "null", "-serial", "pty", "-serial", "null"},
-               dir / "qemu.log");
+    const fs::path dir = fresh_dir(name);
+    std::vector<std::string> args{qemu_exe, "-M", "netduino2", "-nographic", "-monitor", "none"};
+    args.insert(args.end(), image.begin(), image.end());
+    for (const char* a : {"-serial", "null", "-serial", "pty", "-serial", "null"}) args.emplace_back(a);
+    Child qemu(args, dir / "qemu.log");
     std::string pty;
     ASSERT_TRUE(wait_until(
         [&] {
@@ -396,7 +399,7 @@ TEST(Pil, BoardImageAnswersIdentifyUnderQemu) {
             ++wrong;
             continue;
         }
-        EXPECT_EQ(r[0], 247);
+        EXPECT_EQ(r[0], address);
         EXPECT_EQ(r[1], 0x04);
         EXPECT_EQ(r[2], 2 * feeder::proto::kIdentifyWords);
         std::vector<uint16_t> w;
@@ -408,18 +411,24 @@ TEST(Pil, BoardImageAnswersIdentifyUnderQemu) {
         EXPECT_EQ(id.model, 1);
         EXPECT_EQ(id.schema_hash, feeder::proto::kSchemaHash);
         EXPECT_EQ(id.protocol_version, feeder::proto::kSchemaVersion);
-        EXPECT_EQ(id.unit_id, 247);
+        EXPECT_EQ(id.unit_id, address);
         EXPECT_EQ(id.fw_major, 0);
         EXPECT_EQ(id.fw_minor, 2);  // firmware/board/stm32f103/main.cpp
         EXPECT_EQ(id.journal_capacity, 16);
         ++answered;
     }
-    printf("{\"board_image_under_qemu\": {\"asked\": %d, \"answered\": %d, \"wrong\": %d}}\n", asked, answered, wrong);
+    printf("{\"%s\": {\"asked\": %d, \"answered\": %d, \"wrong\": %d}}\n", name.c_str(), asked, answered, wrong);
     EXPECT_EQ(answered, 2) << "the board image never answered (or once only) in " << asked << " requests";
     EXPECT_EQ(wrong, 0);
     close(fd);
     qemu.stop();
     if (!::testing::Test::HasFailure()) fs::remove_all(dir);
+}
+
+TEST(Pil, BoardImageAnswersIdentifyUnderQemu) {
+    // -kernel: QEMU loads the ELF's segments, .bss's too (zero-filled at its load address,
+    // over the journal's pages), so the flash there reads 0: no journal, a blank unit
+    board_image_identify("board-qemu", {"-kernel", FEEDER_FW_ELF}, 247);
 }
 
 }  // namespace

@@ -13,7 +13,17 @@
 #include <thread>
 #include <vector>
 
+#include <fcntl.h>
+#include <poll.h>
+#include <termios.h>
+#include <unistd.h>
+
+#include <cctype>
 #include <nlohmann/json.hpp>
+
+#include "feeder/modbus_rtu.hpp"
+#include "feeder/proto/codec.hpp"
+#include "feeder/proto/registers.hpp"
 
 #include "proc_support.hpp"
 
@@ -299,6 +309,126 @@ TEST(Pil, GatewayDoseMatchesSitlOnTheSameSeed) {
         pil_rec, pil_true, sitl_rec, sitl_true, pil_true - sitl_true, pil_line.value("fill_t_s", -1.0),
         sitl_line.value("fill_t_s", -1.0), pil_line.value("start_t_s", -1.0));
     if (!::testing::Test::HasFailure()) fs::remove_all(dir);
+}
+
+// ---------------------------------------------------------------- the board image itself
+// One Modbus RTU transaction on a raw pseudo-terminal: the frame (CRC appended) out, then
+// whatever comes back within `wait`; empty when nothing does.
+std::vector<uint8_t> rtu_transact(int fd, std::vector<uint8_t> f, std::chrono::milliseconds wait) {
+    const uint16_t c = feeder::modbus_crc16(f.data(), f.size());
+    f.push_back(static_cast<uint8_t>(c & 0xFF));
+    f.push_back(static_cast<uint8_t>(c >> 8));
+    tcflush(fd, TCIFLUSH);
+    if (write(fd, f.data(), f.size()) != static_cast<ssize_t>(f.size())) return {};
+    std::vector<uint8_t> got;
+    const auto end = std::chrono::steady_clock::now() + wait;
+    while (std::chrono::steady_clock::now() < end) {
+        pollfd p{fd, POLLIN, 0};
+        if (poll(&p, 1, 20) == 1) {
+            uint8_t b[256];
+            const ssize_t n = read(fd, b, sizeof b);
+            if (n > 0) got.insert(got.end(), b, b + n);
+        } else if (!got.empty()) {
+            break;  // a quiet line after bytes: the frame is over
+        }
+    }
+    return got;
+}
+
+// The board image (feeder-fw.elf: the chip's hal, not the PIL one) under QEMU's netduino2
+// answers Modbus reads of its identify block on USART2, more than once (the receiver is back on
+// after each reply). QEMU 7.2's stm32f2xx USART raises its interrupt for received bytes only,
+// never for TXE or TC, so the transmitter runs from the main loop's poll there (on the chip the
+// same code runs from the interrupt). The netduino2 flash is read-only and has no F103 flash
+// controller, so the journal does not mount: the unit boots blank, on the default address 247.
+// Not every request is answered there, and that is the emulator's: without an RCC the board
+// believes it runs at 8 MHz while the model's SysTick counts 120 MHz, so the board's clock runs
+// 15 times fast, and the model hands received bytes over one per QEMU main-loop pass; a pass
+// slower than the board's t1.5 (50 us of real time then) splits the frame, which the slave
+// drops as RTU says. So the test asks until two answers came, and reports how many it asked.
+// Runs QEMU with `image` (the arguments that load the board image and anything else) and asks
+// for the identify block at `address` until two answers came, checking each.
+void board_image_identify(const std::string& name, const std::vector<std::string>& image, uint8_t address) {
+    ASSERT_TRUE(std::string(FEEDER_FW_ELF).size() > 0 && fs::exists(FEEDER_FW_ELF))
+        << "the board image feeder-fw.elf is missing (\"" FEEDER_FW_ELF "\"): configure with -DFEEDER_CROSS=ON";
+    // Child execs a path: qemu-system-arm from PATH, as feeder-pil takes it
+    std::string qemu_exe;
+    for (std::string path = std::getenv("PATH") != nullptr ? std::getenv("PATH") : ""; qemu_exe.empty();) {
+        const size_t colon = path.find(':');
+        const fs::path cand = fs::path(path.substr(0, colon)) / "qemu-system-arm";
+        if (!path.empty() && fs::exists(cand)) qemu_exe = cand.string();
+        if (colon == std::string::npos) break;
+        path = path.substr(colon + 1);
+    }
+    ASSERT_FALSE(qemu_exe.empty()) << "qemu-system-arm is not on PATH (apt-get install qemu-system-arm)";
+    const fs::path dir = fresh_dir(name);
+    std::vector<std::string> args{qemu_exe, "-M", "netduino2", "-nographic", "-monitor", "none"};
+    args.insert(args.end(), image.begin(), image.end());
+    for (const char* a : {"-serial", "null", "-serial", "pty", "-serial", "null"}) args.emplace_back(a);
+    Child qemu(args, dir / "qemu.log");
+    std::string pty;
+    ASSERT_TRUE(wait_until(
+        [&] {
+            const std::string log = slurp(dir / "qemu.log");
+            const size_t at = log.find("/dev/pts/");
+            if (at == std::string::npos) return false;
+            size_t e = at + 9;
+            while (e < log.size() && std::isdigit(static_cast<unsigned char>(log[e]))) ++e;
+            pty = log.substr(at, e - at);
+            return e > at + 9;
+        },
+        30s))
+        << slurp(dir / "qemu.log");
+    const int fd = open(pty.c_str(), O_RDWR | O_NOCTTY);
+    ASSERT_GE(fd, 0) << pty;
+    termios t{};
+    ASSERT_EQ(tcgetattr(fd, &t), 0);
+    cfmakeraw(&t);
+    ASSERT_EQ(tcsetattr(fd, TCSANOW, &t), 0);
+    const std::vector<uint8_t> read_identify{247,  0x04,
+                                             0x00, static_cast<uint8_t>(feeder::proto::kIdentifyAddress),
+                                             0x00, static_cast<uint8_t>(feeder::proto::kIdentifyWords)};
+    int asked = 0, answered = 0, wrong = 0;
+    for (; asked < 120 && answered < 2; ++asked) {
+        const std::vector<uint8_t> r = rtu_transact(fd, read_identify, 500ms);
+        if (r.empty()) continue;
+        // whatever comes back is a whole, correct answer: a split request is dropped, never
+        // answered wrongly
+        EXPECT_EQ(r.size(), 5 + 2 * feeder::proto::kIdentifyWords);
+        if (r.size() != 5 + 2 * feeder::proto::kIdentifyWords || feeder::modbus_crc16(r.data(), r.size()) != 0) {
+            ++wrong;
+            continue;
+        }
+        EXPECT_EQ(r[0], address);
+        EXPECT_EQ(r[1], 0x04);
+        EXPECT_EQ(r[2], 2 * feeder::proto::kIdentifyWords);
+        std::vector<uint16_t> w;
+        for (size_t i = 0; i < feeder::proto::kIdentifyWords; ++i)
+            w.push_back(static_cast<uint16_t>((r[3 + 2 * i] << 8) | r[4 + 2 * i]));
+        feeder::proto::Identify id;
+        ASSERT_TRUE(feeder::proto::decode_identify(w.data(), w.size(), id));
+        EXPECT_EQ(id.vendor, 0x5346);
+        EXPECT_EQ(id.model, 1);
+        EXPECT_EQ(id.schema_hash, feeder::proto::kSchemaHash);
+        EXPECT_EQ(id.protocol_version, feeder::proto::kSchemaVersion);
+        EXPECT_EQ(id.unit_id, address);
+        EXPECT_EQ(id.fw_major, 0);
+        EXPECT_EQ(id.fw_minor, 2);  // firmware/board/stm32f103/main.cpp
+        EXPECT_EQ(id.journal_capacity, 16);
+        ++answered;
+    }
+    printf("{\"%s\": {\"asked\": %d, \"answered\": %d, \"wrong\": %d}}\n", name.c_str(), asked, answered, wrong);
+    EXPECT_EQ(answered, 2) << "the board image never answered (or once only) in " << asked << " requests";
+    EXPECT_EQ(wrong, 0);
+    close(fd);
+    qemu.stop();
+    if (!::testing::Test::HasFailure()) fs::remove_all(dir);
+}
+
+TEST(Pil, BoardImageAnswersIdentifyUnderQemu) {
+    // -kernel: QEMU loads the ELF's segments, .bss's too (zero-filled at its load address,
+    // over the journal's pages), so the flash there reads 0: no journal, a blank unit
+    board_image_identify("board-qemu", {"-kernel", FEEDER_FW_ELF}, 247);
 }
 
 }  // namespace

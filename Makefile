@@ -5,7 +5,7 @@ JOBS ?= $(shell nproc)
 SCENARIOS ?= $(abspath scenarios)
 CMAKE_FLAGS ?=
 
-.PHONY: all deps configure build test asan-configure test-asan demo demo-dose bench bench-api bench-fw bench-regen bench-check fuzz clean
+.PHONY: all deps configure build test asan-configure test-asan demo demo-dose bench bench-api bench-scale bench-fw bench-regen bench-check fuzz clean
 
 all: build
 
@@ -60,6 +60,14 @@ bench: build
 # wrk against GET /api/v1/dispensers and nginx serving the same JSON, while the bridges poll (issue 5).
 bench-api: build
 	@BUILD=$(BUILD) SCENARIOS=$(SCENARIOS) tests/bench/api_vs_nginx.sh docs/bench/api-vs-nginx.json
+
+# The gateway at farm scale (issue 16): 1,000 feeder-loadgen units over 20 stand-in bridges for 5 minutes, with wrk
+# vs nginx and 500 WebSocket clients in the same run (docs/bench/scale.json; about 8 minutes, it occupies the
+# machine). A short try: make bench-scale SCALE_UNITS=100 SCALE_S=60 SCALE_WS_CLIENTS=50 SCALE_OUT=/tmp/scale.json
+SCALE_OUT ?= docs/bench/scale.json
+bench-scale: build
+	@BUILD=$(BUILD) SCALE_UNITS=$(SCALE_UNITS) SCALE_S=$(SCALE_S) SCALE_WS_CLIENTS=$(SCALE_WS_CLIENTS) \
+	  bash scripts/bench_scale.sh $(SCALE_OUT)
 
 # Firmware budgets: both images' flash/RAM and, under QEMU, instructions per control tick for both
 # pipelines and all three controllers, stack high-water and RAM in use (docs/bench/firmware-budget.json).

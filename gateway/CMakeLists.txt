@@ -12,3 +12,5 @@ add_subdirectory(bus)
 foreach(part time farm planner store api service ctl)
   add_subdirectory(${part})
 endforeach()
+# feeder-loadgen: the load of a farm at scale (stand-in bridges, stream clients), for make bench-scale.
+add_subdirectory(loadgen)

@@ -3,6 +3,8 @@
 # as a static file, in one run on this machine, while the bridges poll two lines of simulated
 # dispensers. Prints one JSON object (and writes it to $1 if given): both throughputs, the
 # gateway's latency percentiles, and the bus poll period before and during the load.
+# With GATEWAY_PORT set (a gateway already running on 127.0.0.1:GATEWAY_PORT, e.g. under make bench-scale's
+# load), no rig is started: wrk and nginx run against that gateway as it is.
 set -euo pipefail
 BUILD=${BUILD:-build}
 SCEN=${SCENARIOS:-scenarios}
@@ -25,25 +27,32 @@ cleanup() {
 }
 trap cleanup EXIT INT TERM
 
-export CYCLONEDDS_URI="file://$SRC/tests/data/cyclonedds-loopback.xml"
-DOMAIN=$(( (RANDOM % 200) + 1 ))
-"$BUILD/firmware/sim/feeder-sitl" --bus "$W/line-a" --units 1-3 --scenario "$SCEN/paper-lab.json" >"$W/sitl-a.log" 2>&1 & PIDS+=($!)
-"$BUILD/firmware/sim/feeder-sitl" --bus "$W/line-b" --units 1-3 --scenario "$SCEN/random-sea.json" >"$W/sitl-b.log" 2>&1 & PIDS+=($!)
-for _ in $(seq 1 300); do [ -L "$W/line-a" ] && [ -L "$W/line-b" ] && break; sleep 0.1; done
-for l in a b; do
-  "$BUILD/gateway/bus/feeder-bridge" --bus "$W/line-$l" --units 1-3 --state "$W/state-$l" --dds --domain $DOMAIN \
-    --bus-name line-$l >"$W/bridge-$l.log" 2>&1 & PIDS+=($!)
-done
-"$BUILD/gateway/service/feeder-gateway" --config "$SRC/config/farm-example.json" --data "$W/data" --listen 127.0.0.1:0 \
-  --port-file "$W/port" --domain $DOMAIN --rate-limit 0 --threads 2 --log-level warn >"$W/gateway.log" 2>&1 & PIDS+=($!)
-for _ in $(seq 1 200); do [ -s "$W/port" ] && break; sleep 0.1; done
-PORT=$(cat "$W/port")
-AUTH="Authorization: Bearer demo-viewer"
-# wait for the six units to be online, so the JSON is the real one
-for _ in $(seq 1 300); do
-  n=$(curl -s -H "$AUTH" "http://127.0.0.1:$PORT/api/v1/dispensers" | python3 -c 'import json,sys; print(sum(d["state"]["online"] for d in json.load(sys.stdin)))' 2>/dev/null || echo 0)
-  [ "$n" = 6 ] && break; sleep 0.2
-done
+if [ -n "${GATEWAY_PORT:-}" ]; then
+  PORT=$GATEWAY_PORT
+  AUTH="Authorization: Bearer ${GATEWAY_TOKEN:-demo-viewer}"
+  curl -sf -H "$AUTH" "http://127.0.0.1:$PORT/api/v1/dispensers" >/dev/null ||
+    { echo "api_vs_nginx: no gateway answering GET /api/v1/dispensers on 127.0.0.1:$PORT (GATEWAY_PORT)" >&2; exit 1; }
+else
+  export CYCLONEDDS_URI="file://$SRC/tests/data/cyclonedds-loopback.xml"
+  DOMAIN=$(( (RANDOM % 200) + 1 ))
+  "$BUILD/firmware/sim/feeder-sitl" --bus "$W/line-a" --units 1-3 --scenario "$SCEN/paper-lab.json" >"$W/sitl-a.log" 2>&1 & PIDS+=($!)
+  "$BUILD/firmware/sim/feeder-sitl" --bus "$W/line-b" --units 1-3 --scenario "$SCEN/random-sea.json" >"$W/sitl-b.log" 2>&1 & PIDS+=($!)
+  for _ in $(seq 1 300); do [ -L "$W/line-a" ] && [ -L "$W/line-b" ] && break; sleep 0.1; done
+  for l in a b; do
+    "$BUILD/gateway/bus/feeder-bridge" --bus "$W/line-$l" --units 1-3 --state "$W/state-$l" --dds --domain $DOMAIN \
+      --bus-name line-$l >"$W/bridge-$l.log" 2>&1 & PIDS+=($!)
+  done
+  "$BUILD/gateway/service/feeder-gateway" --config "$SRC/config/farm-example.json" --data "$W/data" --listen 127.0.0.1:0 \
+    --port-file "$W/port" --domain $DOMAIN --rate-limit 0 --threads 2 --log-level warn >"$W/gateway.log" 2>&1 & PIDS+=($!)
+  for _ in $(seq 1 200); do [ -s "$W/port" ] && break; sleep 0.1; done
+  PORT=$(cat "$W/port")
+  AUTH="Authorization: Bearer demo-viewer"
+  # wait for the six units to be online, so the JSON is the real one
+  for _ in $(seq 1 300); do
+    n=$(curl -s -H "$AUTH" "http://127.0.0.1:$PORT/api/v1/dispensers" | python3 -c 'import json,sys; print(sum(d["state"]["online"] for d in json.load(sys.stdin)))' 2>/dev/null || echo 0)
+    [ "$n" = 6 ] && break; sleep 0.2
+  done
+fi
 
 poll_ms() { curl -s "http://127.0.0.1:$PORT/healthz" | python3 -c 'import json,sys; b=json.load(sys.stdin)["checks"]["buses"]; print(max([v["poll_period_ms"] for v in b.values()] or [0]))'; }
 

@@ -1,6 +1,6 @@
 # Gateway tests: one executable per gateway folder (tests/gateway/<part>/*.cpp -> gateway_<part>_tests),
 # linked against that folder's library feeder_<part>, so one part can be built and tested alone.
-foreach(part time farm planner store api service ctl bus)
+foreach(part time farm planner store api service ctl bus loadgen)
   file(GLOB GW_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${part}/*.cpp)
   if(GW_TEST_SOURCES)
     add_executable(gateway_${part}_tests ${GW_TEST_SOURCES})

@@ -10,7 +10,8 @@
 #            every dose as a bridge does; the farm (scripts/scale_farm.py) has SCALE_UNITS/SCALE_PER_POND ponds
 #   t=0      feeder-gateway on that farm, farm clock x(36000/SCALE_S) from 05:00 farm time: the meals of 06:00,
 #            09:00 and 12:00 fall at 0.1, 0.4 and 0.7 of the window (x120 for 300 s: at 30, 120 and 210 s), so every
-#            pond has three meals in it; one WebSocket client (the monitor) times every unit_state to the end
+#            pond has three meals in it; one WebSocket client (the monitor, reconnecting when dropped) times
+#            every unit_state to the end
 #   t=0.2 S  wrk on GET /api/v1/dispensers, then nginx on the same bytes (tests/bench/api_vs_nginx.sh with
 #            GATEWAY_PORT: its wrk and nginx, this gateway under this load)
 #   t=0.45 S SCALE_WS_CLIENTS WebSocket clients for min(60 s, 0.3 S)
@@ -106,7 +107,7 @@ PIDS+=($!)
 # every unit online (bounded), then the monitor client for the rest of the window
 online=0
 for _ in $(seq 150); do
-  online=$(curl -s -H "$AUTH" "$URL/api/v1/dispensers" |
+  online=$(curl -s --max-time 20 -H "$AUTH" "$URL/api/v1/dispensers" |
     python3 -c 'import json,sys; print(sum(d["state"]["online"] for d in json.load(sys.stdin)))' 2>/dev/null || echo 0)
   [ "$online" = "$UNITS" ] && break
   sleep 0.2
@@ -115,7 +116,7 @@ T_ONLINE=$(elapsed)
 say "$online of $UNITS units online after ${T_ONLINE} s"
 SNAPSHOT=$((PONDS + UNITS))
 MON_S=$(python3 -c "print(max(5.0, $WINDOW - $T_ONLINE))")
-"$LOADGEN" ws --port "$PORT" --clients 1 --duration-s "$MON_S" --snapshot "$SNAPSHOT" --report "$W/monitor.json" \
+"$LOADGEN" ws --port "$PORT" --clients 1 --duration-s "$MON_S" --snapshot "$SNAPSHOT" --reconnect --report "$W/monitor.json" \
   >/dev/null 2>"$W/monitor.log" &
 MON_PID=$!
 PIDS+=("$MON_PID")
@@ -138,21 +139,35 @@ wait_until "$WINDOW"
 T_END=$(elapsed)
 wait "$MON_PID" || say "the monitor client failed: $(tail -1 "$W/monitor.log")"
 cp "$W/gw-proc.txt" "$W/gw-proc-window.txt"
-say "window over at ${T_END} s; waiting for the doses still running (at most 120 s)"
+# no new meals after the window (a fast farm clock would start the next day's): every pond paused, as an
+# operator would (running doses finish), then the doses still running are waited for
+say "window over at ${T_END} s; pausing the ponds, waiting for the doses still running (at most 120 s)"
+python3 - "$URL" "$W/farm.json" <<'PY' || say "pausing the ponds failed: new meals may have started after the window"
+import json, sys, urllib.request
+url, farm = sys.argv[1], json.load(open(sys.argv[2]))
+for p in farm["ponds"]:
+    r = urllib.request.Request(f"{url}/api/v1/ponds/{p['id']}/pause", method="POST", data=b'{}',
+                               headers={"Authorization": "Bearer demo-operator", "Content-Type": "application/json"})
+    urllib.request.urlopen(r, timeout=30).read()
+PY
 open_doses() {
   local n=0 s c
   for s in pending sent running; do
-    c=$(curl -s -H "$AUTH" "$URL/api/v1/doses?status=$s&limit=500" | python3 -c 'import json,sys; print(len(json.load(sys.stdin)["items"]))' 2>/dev/null || echo 999)
+    c=$(curl -s --max-time 20 -H "$AUTH" "$URL/api/v1/doses?status=$s&limit=500" |
+      python3 -c 'import json,sys; print(len(json.load(sys.stdin)["items"]))' 2>/dev/null || echo 999)
     n=$((n + c))
   done
   echo "$n"
 }
-for _ in $(seq 60); do
+DRAIN_END=$(python3 -c "import time; print(time.time() + 120)")
+while python3 -c "import sys, time; sys.exit(0 if time.time() < $DRAIN_END else 1)"; do
   n=$(open_doses)
   [ "$n" = 0 ] && break
   sleep 2
 done
-say "doses not final: $(open_doses)"
+T_DRAINED=$(elapsed)
+OPEN_AT_END=$(open_doses)
+say "doses not final at ${T_DRAINED} s: $OPEN_AT_END"
 kill -TERM "$LG_PID"
 for _ in $(seq 100); do kill -0 "$LG_PID" 2>/dev/null || break; sleep 0.1; done
 [ -s "$W/units.json" ] || die "the loadgen wrote no report ($W/units.log)"
@@ -176,11 +191,12 @@ json.dump({"doses": get_all("/api/v1/doses"), "meals": get_all("/api/v1/meals")}
 PY
 
 # ---- the figures -----------------------------------------------------------------------------------------
-python3 - "$W" "$OUT" "$UNITS" "$BRIDGES" "$PONDS" "$WINDOW" "$SCALE" "$START" "$T_ONLINE" "$T_END" "$WS_CLIENTS" <<'PY'
+python3 - "$W" "$OUT" "$UNITS" "$BRIDGES" "$PONDS" "$WINDOW" "$SCALE" "$START" "$T_ONLINE" "$T_END" "$WS_CLIENTS" "$T_DRAINED" "$OPEN_AT_END" <<'PY'
 import datetime, json, os, sys
 w, out = sys.argv[1], sys.argv[2]
 units, bridges, ponds, window = int(sys.argv[3]), int(sys.argv[4]), int(sys.argv[5]), float(sys.argv[6])
 scale, start, t_online, t_end, ws_clients = float(sys.argv[7]), sys.argv[8], float(sys.argv[9]), float(sys.argv[10]), int(sys.argv[11])
+t_drained, open_at_end = float(sys.argv[12]), int(sys.argv[13])
 load = lambda n: json.load(open(os.path.join(w, n))) if os.path.exists(os.path.join(w, n)) else None
 farm, lg, store = load("farm.json"), load("units.json"), load("store.json")
 mon, ws, api = load("monitor.json"), load("ws.json"), load("api.json")
@@ -276,7 +292,8 @@ doc = {
     "date_utc": datetime.datetime.utcnow().strftime("%Y-%m-%dT%H:%M:%SZ"),
     "setup": {"units": units, "bridges": bridges, "units_per_bridge": units // bridges, "ponds": ponds, "state_hz": 5,
               "window_s": window, "farm_clock_scale": scale, "farm_start": start,
-              "units_online_after_s": round(t_online, 1), "machine_cpus": os.cpu_count(),
+              "units_online_after_s": round(t_online, 1), "window_ended_at_s": round(t_end, 1),
+              "drained_at_s": round(t_drained, 1), "doses_open_after_drain": open_at_end, "machine_cpus": os.cpu_count(),
               "meal_late_after_real_s": late_s,
               "lag": "state sample (send ms in UnitState.mass_filtered_mg) to a WebSocket client's read, same host clock, 1 ms resolution"},
     **fig,

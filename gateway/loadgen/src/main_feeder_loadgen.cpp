@@ -68,6 +68,7 @@ int main(int argc, char** argv) {
         ->check(CLI::Range(0, 1000000));
     ws->add_option("--connect-per-s", w.connect_per_s, "clients connected per second at the start (default 200)")
         ->check(CLI::Range(1.0, 100000.0));
+    ws->add_flag("--reconnect", w.reconnect, "a dropped client connects again after 1 s, as a dashboard would");
     ws->add_option("--threads", w.threads, "I/O threads (default 1)")->check(CLI::Range(1, 16));
     ws->add_option("--report", w.report, "write the report (JSON) here too");
 

@@ -350,7 +350,7 @@ private:
 };
 
 std::string bus_name(const std::string& prefix, int i) {
-    char b[8];
+    char b[16];
     std::snprintf(b, sizeof b, "%02d", i);
     return prefix + b;
 }

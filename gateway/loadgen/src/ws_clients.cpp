@@ -1,4 +1,5 @@
 // feeder-loadgen ws: K WebSocket clients of /api/v1/stream, the lag of every unit_state they read, and who was dropped.
+#include <array>
 #include <chrono>
 #include <cstdio>
 #include <deque>
@@ -39,9 +40,18 @@ double cpu_s() {
 
 // What every client adds to; the histogram is lock-free, the rest under one small lock.
 struct Shared {
+    // the stream's message types (openapi.json StreamMessage), and anything else
+    static constexpr std::array<std::string_view, 8> kTypes = {"unit_state", "dose", "dose_progress", "event",
+                                                               "meal",       "pond", "zone",          "other"};
+    std::array<std::atomic<std::uint64_t>, kTypes.size()> by_type{};
+    void count_type(std::string_view t) {
+        std::size_t i = 0;
+        while (i + 1 < kTypes.size() && kTypes[i] != t) ++i;
+        by_type[i].fetch_add(1, std::memory_order_relaxed);
+    }
     LagHistogram lag;
     std::atomic<std::uint64_t> messages{0}, bytes{0}, unit_states{0}, snapshot{0};
-    std::atomic<int> connected{0}, connect_failed{0}, dropped{0};
+    std::atomic<int> connected{0}, connect_failed{0}, dropped{0}, reconnects{0};
     std::atomic<bool> stopping{false};
     std::mutex mu;
     std::map<std::string, int> drop_reasons;
@@ -52,11 +62,24 @@ struct Shared {
     }
 };
 
+class Client;
+// Every client made, reconnected ones included, so that the end of the run closes them all.
+struct Registry {
+    std::mutex mu;
+    std::vector<std::weak_ptr<Client>> all;
+    void add(const std::shared_ptr<Client>& c) {
+        std::lock_guard<std::mutex> g(mu);
+        all.push_back(c);
+    }
+};
+
 class Client : public std::enable_shared_from_this<Client> {
 public:
-    Client(net::io_context& ioc, const WsOptions& o, Shared& sh) : ws_(net::make_strand(ioc)), o_(o), sh_(sh) {}
+    Client(net::io_context& ioc, const WsOptions& o, Shared& sh, Registry& reg)
+        : ioc_(ioc), ws_(net::make_strand(ioc)), o_(o), sh_(sh), reg_(reg), retry_(ioc) {}
 
     void start(const tcp::resolver::results_type& addr) {
+        addr_ = addr;
         beast::get_lowest_layer(ws_).expires_after(std::chrono::seconds(10));
         beast::get_lowest_layer(ws_).async_connect(addr,
                                                    beast::bind_front_handler(&Client::on_connect, shared_from_this()));
@@ -104,6 +127,7 @@ private:
                              ? "closed by the gateway: " + std::to_string(reason.code) + " " +
                                    std::string(reason.reason.data(), reason.reason.size())
                              : "read: " + ec.message());
+                if (o_.reconnect) reconnect();
             }
             return;
         }
@@ -112,6 +136,7 @@ private:
         const std::string_view text(static_cast<const char*>(data.data()), data.size());
         ++sh_.messages;
         sh_.bytes += n;
+        sh_.count_type(message_type(text));
         if (seen_ < o_.snapshot_messages) {
             ++seen_;
             ++sh_.snapshot;
@@ -123,10 +148,26 @@ private:
         read();
     }
 
+    // A dashboard that was dropped connects again a second later, with a new stream (and its snapshot).
+    void reconnect() {
+        retry_.expires_after(std::chrono::seconds(1));
+        retry_.async_wait([self = shared_from_this()](beast::error_code ec) {
+            if (ec || self->sh_.stopping) return;
+            ++self->sh_.reconnects;
+            auto c = std::make_shared<Client>(self->ioc_, self->o_, self->sh_, self->reg_);
+            self->reg_.add(c);
+            c->start(self->addr_);
+        });
+    }
+
+    net::io_context& ioc_;
     websocket::stream<beast::tcp_stream> ws_;
     beast::flat_buffer buf_;
     const WsOptions& o_;
     Shared& sh_;
+    Registry& reg_;
+    net::steady_timer retry_;
+    tcp::resolver::results_type addr_;
     int seen_ = 0;
     bool connected_ = false;
 };
@@ -148,11 +189,13 @@ json run_ws(const WsOptions& o, Signals& sig) {
     std::vector<std::thread> threads;
     for (int i = 0; i < o.threads; ++i) threads.emplace_back([&ioc] { ioc.run(); });
 
+    Registry reg;
     std::vector<std::shared_ptr<Client>> clients;
     const auto t0 = std::chrono::steady_clock::now();
     const auto gap = std::chrono::microseconds(static_cast<std::int64_t>(1e6 / std::max(1.0, o.connect_per_s)));
     for (int i = 0; i < o.clients && !sig.stop; ++i) {
-        auto c = std::make_shared<Client>(ioc, o, sh);
+        auto c = std::make_shared<Client>(ioc, o, sh, reg);
+        reg.add(c);
         c->start(addr);
         clients.push_back(std::move(c));
         std::this_thread::sleep_until(t0 + gap * (i + 1));
@@ -166,7 +209,11 @@ json run_ws(const WsOptions& o, Signals& sig) {
     const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     const double measured = std::chrono::duration<double>(std::chrono::steady_clock::now() - connected_at).count();
     sh.stopping = true;
-    for (auto& c : clients) c->close();
+    {
+        std::lock_guard<std::mutex> g(reg.mu);
+        for (auto& w : reg.all)
+            if (auto c = w.lock()) c->close();
+    }
     guard.reset();
     // the sessions end on their own once their sockets close; do not wait for a gateway that hangs
     std::this_thread::sleep_for(std::chrono::milliseconds(300));
@@ -177,17 +224,22 @@ json run_ws(const WsOptions& o, Signals& sig) {
     json reasons = json::object();
     for (const auto& [k, v] : sh.drop_reasons) reasons[k] = v;
     const auto q = [&](double x) { return sh.lag.quantile(x); };
+    json types = json::object();
+    for (std::size_t i = 0; i < Shared::kTypes.size(); ++i)
+        types[std::string(Shared::kTypes[i])] = sh.by_type[i].load();
     json r = {{"tool", "feeder-loadgen ws"},
               {"clients", o.clients},
               {"connected", sh.connected.load()},
               {"connect_failed", sh.connect_failed.load()},
               {"dropped", sh.dropped.load()},
               {"still_connected", sh.connected.load() - sh.dropped.load()},
+              {"reconnects", sh.reconnects.load()},
               {"reasons", reasons},
               {"elapsed_s", elapsed},
               {"messages", sh.messages.load()},
               {"bytes", sh.bytes.load()},
               {"snapshot_messages", sh.snapshot.load()},
+              {"messages_by_type", types},
               {"unit_state_messages", sh.unit_states.load()},
               {"unit_states_per_s_per_client",
                measured > 0 ? static_cast<double>(sh.unit_states.load()) / measured / o.clients : 0.0},

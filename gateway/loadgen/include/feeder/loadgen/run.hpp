@@ -41,6 +41,7 @@ struct WsOptions {
     int snapshot_messages = 0;   // the stream's first messages (the snapshot: ponds + dispensers) carry old samples
     double connect_per_s = 200;  // clients connected per second at the start
     int threads = 1;
+    bool reconnect = false;  // a dropped client connects again after 1 s (as the dashboard does)
     std::string report;
 };
 

@@ -106,7 +106,8 @@ PIDS+=($!)
 
 # every unit online (bounded), then the monitor client for the rest of the window
 online=0
-for _ in $(seq 150); do
+ONLINE_END=$(python3 -c "import time; print(time.time() + 60)")
+while python3 -c "import sys, time; sys.exit(0 if time.time() < $ONLINE_END else 1)"; do
   online=$(curl -s --max-time 20 -H "$AUTH" "$URL/api/v1/dispensers" |
     python3 -c 'import json,sys; print(sum(d["state"]["online"] for d in json.load(sys.stdin)))' 2>/dev/null || echo 0)
   [ "$online" = "$UNITS" ] && break

@@ -117,3 +117,13 @@ add_test(NAME lint_tidy COMMAND ${CMAKE_SOURCE_DIR}/scripts/check-tidy.sh ${CMAK
 set_tests_properties(lint_format lint_tidy PROPERTIES LABELS lint TIMEOUT 1800)
 # clang-tidy is CPU work of several minutes; started first, it runs beside the system tests, which mostly wait.
 set_tests_properties(lint_tidy PROPERTIES COST 10000)
+
+# feeder-loadgen on DDS (functional/loadgen): a small program of its own, so the scale bench's tool is checked
+# without rebuilding functional_tests.
+add_executable(loadgen_functional_tests ${CMAKE_CURRENT_SOURCE_DIR}/functional/loadgen/test_loadgen_dds.cpp)
+target_link_libraries(loadgen_functional_tests PRIVATE feeder_loadgen feeder_dds feeder_protocol GTest::gtest_main)
+target_compile_definitions(loadgen_functional_tests PRIVATE
+  FEEDER_LOADGEN_EXE="$<TARGET_FILE:feeder-loadgen>"
+  FEEDER_DDS_LOOPBACK_XML="${CMAKE_CURRENT_SOURCE_DIR}/data/cyclonedds-loopback.xml")
+add_dependencies(loadgen_functional_tests feeder-loadgen)
+gtest_discover_tests(loadgen_functional_tests PROPERTIES LABELS functional DISCOVERY_TIMEOUT 60)

@@ -296,6 +296,8 @@ doc = {
               "units_online_after_s": round(t_online, 1), "window_ended_at_s": round(t_end, 1),
               "drained_at_s": round(t_drained, 1), "doses_open_after_drain": open_at_end, "machine_cpus": os.cpu_count(),
               "meal_late_after_real_s": late_s,
+              "loadavg_1_5_15_at_end": [round(x, 2) for x in os.getloadavg()],
+              "loadgen_units_cpu_s": lg.get("cpu_s"), "loadgen_units_elapsed_s": lg.get("elapsed_s"),
               "lag": "state sample (send ms in UnitState.mass_filtered_mg) to a WebSocket client's read, same host clock, 1 ms resolution"},
     **fig,
     "gateway_cpu_pct_mean": round(total_cpu, 1) if total_cpu is not None else None,

@@ -174,7 +174,9 @@ for _ in $(seq 100); do kill -0 "$LG_PID" 2>/dev/null || break; sleep 0.1; done
 [ -s "$W/units.json" ] || die "the loadgen wrote no report ($W/units.log)"
 
 # ---- the gateway's store through the API -----------------------------------------------------------------
-python3 - "$URL" "$W" <<'PY'
+# A gateway that no longer answers under the load (each page waits at most 30 s) is stopped and started again on
+# the same data without DDS and without load, and the store is read from that one: the records are the same.
+cat >"$W/store.py" <<'PY'
 import json, sys, urllib.request
 url, w = sys.argv[1], sys.argv[2]
 def get_all(path):
@@ -190,14 +192,28 @@ def get_all(path):
     return items
 json.dump({"doses": get_all("/api/v1/doses"), "meals": get_all("/api/v1/meals")}, open(f"{w}/store.json", "w"))
 PY
+STORE_READ=live
+if ! python3 "$W/store.py" "$URL" "$W" 2>"$W/store.log"; then
+  say "the loaded gateway did not answer the store queries: reading its store after a restart without DDS"
+  kill -TERM "$GW_PID" 2>/dev/null || true
+  for _ in $(seq 150); do kill -0 "$GW_PID" 2>/dev/null || break; sleep 0.1; done
+  kill -KILL "$GW_PID" 2>/dev/null || true
+  "$GATEWAY" --config "$W/farm.json" --data "$W/data" --listen 127.0.0.1:0 --port-file "$W/port-readback" --no-dds \
+    --rate-limit 0 --log-level warn >"$W/gateway-readback.log" 2>&1 &
+  RB_PID=$!
+  PIDS+=("$RB_PID")
+  for _ in $(seq 300); do [ -s "$W/port-readback" ] && break; sleep 0.1; done
+  python3 "$W/store.py" "http://127.0.0.1:$(cat "$W/port-readback")" "$W" || die "the store could not be read ($W)"
+  STORE_READ="after a restart of the gateway on the same data, --no-dds (the loaded one did not answer in 30 s)"
+fi
 
 # ---- the figures -----------------------------------------------------------------------------------------
-python3 - "$W" "$OUT" "$UNITS" "$BRIDGES" "$PONDS" "$WINDOW" "$SCALE" "$START" "$T_ONLINE" "$T_END" "$WS_CLIENTS" "$T_DRAINED" "$OPEN_AT_END" <<'PY'
+python3 - "$W" "$OUT" "$UNITS" "$BRIDGES" "$PONDS" "$WINDOW" "$SCALE" "$START" "$T_ONLINE" "$T_END" "$WS_CLIENTS" "$T_DRAINED" "$OPEN_AT_END" "$STORE_READ" <<'PY'
 import datetime, json, os, sys
 w, out = sys.argv[1], sys.argv[2]
 units, bridges, ponds, window = int(sys.argv[3]), int(sys.argv[4]), int(sys.argv[5]), float(sys.argv[6])
 scale, start, t_online, t_end, ws_clients = float(sys.argv[7]), sys.argv[8], float(sys.argv[9]), float(sys.argv[10]), int(sys.argv[11])
-t_drained, open_at_end = float(sys.argv[12]), int(sys.argv[13])
+t_drained, open_at_end, store_read = float(sys.argv[12]), int(sys.argv[13]), sys.argv[14]
 load = lambda n: json.load(open(os.path.join(w, n))) if os.path.exists(os.path.join(w, n)) else None
 farm, lg, store = load("farm.json"), load("units.json"), load("store.json")
 mon, ws, api = load("monitor.json"), load("ws.json"), load("api.json")
@@ -285,6 +301,9 @@ def ok(v, op, x):
     if v is None: return False
     return v <= x if op == "<=" else v >= x if op == ">=" else v == x
 result = {k: {"value": fig[k], "target": f"{op} {x}", "pass": ok(fig[k], op, x)} for k, (op, x) in targets.items()}
+for k, h in (("stream_lag_p99_ms", mon), ("ws_lag_p99_ms", ws)):
+    if not h or h["lag_ms"]["samples"] == 0:
+        result[k]["note"] = "no unit_state reached a client: " + json.dumps((h or {}).get("reasons", "no report"))
 if ws and ws.get("still_connected", 0) < ws_clients:
     result["ws_lag_p99_ms"]["pass"] = False
     result["ws_lag_p99_ms"]["note"] = f"{ws_clients - ws.get('still_connected', 0)} of {ws_clients} clients failed or were dropped"
@@ -294,7 +313,8 @@ doc = {
     "setup": {"units": units, "bridges": bridges, "units_per_bridge": units // bridges, "ponds": ponds, "state_hz": 5,
               "window_s": window, "farm_clock_scale": scale, "farm_start": start,
               "units_online_after_s": round(t_online, 1), "window_ended_at_s": round(t_end, 1),
-              "drained_at_s": round(t_drained, 1), "doses_open_after_drain": open_at_end, "machine_cpus": os.cpu_count(),
+              "drained_at_s": round(t_drained, 1), "doses_open_after_drain": open_at_end,
+              "store_read": store_read, "machine_cpus": os.cpu_count(),
               "meal_late_after_real_s": late_s,
               "loadavg_1_5_15_at_end": [round(x, 2) for x in os.getloadavg()],
               "loadgen_units_cpu_s": lg.get("cpu_s"), "loadgen_units_elapsed_s": lg.get("elapsed_s"),

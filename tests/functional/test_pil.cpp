@@ -71,9 +71,12 @@ void budget_run(const std::string& pipeline) {
     const std::string mg = pipeline == "paper" ? "30000" : "12000";
     Child bridge({FEEDER_BRIDGE_EXE, "--bus", (dir / "line").string(), "--units", "1", "--state",
                   (dir / "state").string(), "--dose", "1:11:" + mg + ":p", "--dose", "1:12:" + mg + ":fuzzy", "--dose",
-                  "1:13:" + mg + ":str", "--auto-release", "--exit-when-done", "--exit-after", "240"},
+                  "1:13:" + mg + ":str", "--auto-release", "--exit-when-done", "--exit-after", "480"},
                  dir / "bridge.log");
-    ASSERT_TRUE(wait_until([&] { return !bridge.running(); }, 260s)) << slurp(dir / "bridge.log");
+    // The image runs in lockstep with the plant, as fast as the host allows: three paper doses take about 190 s
+    // on a quiet 2-core machine and over 240 s beside other tests. What is measured (instructions) does not
+    // depend on it, so the limits leave room for a loaded machine.
+    ASSERT_TRUE(wait_until([&] { return !bridge.running(); }, 500s)) << slurp(dir / "bridge.log");
     // the last dose's release and re-tare finish on the unit after its result was read
     ASSERT_TRUE(wait_until([&] { return read_json_lines(dir / "truth.jsonl").size() >= 3; }, 30s))
         << slurp(dir / "pil.log");

@@ -163,7 +163,9 @@ TEST(Pil, HungLoopLosesTheMotorWithinTwoTicks) {
         EXPECT_EQ(a["exchange"].get<uint32_t>(), h["exchange"].get<uint32_t>() + i + 1) << a.dump();
         EXPECT_EQ(a["tick"], h["tick"]) << "the loop ticked again: " << a.dump();
         if (first_cut < 0 && a["motor_duty"].get<double>() == 0.0) first_cut = static_cast<int>(i);
-        if (first_cut >= 0) EXPECT_EQ(a["motor_duty"].get<double>(), 0.0) << "the motor came back: " << a.dump();
+        if (first_cut >= 0) {
+            EXPECT_EQ(a["motor_duty"].get<double>(), 0.0) << "the motor came back: " << a.dump();
+        }
     }
     ASSERT_GE(first_cut, 0) << "the plant kept the motor driven for " << after.size() << " ticks: " << h.dump();
     // Counted from the timer edge that began the last tick that drove (and kicked the watchdog),

@@ -72,6 +72,7 @@ DoseResultMsg to_result_msg(const DoseRecord& r) {
     m.outcome = outcome_code(r.outcome);
     m.reason = r.reason;
     m.attempts = r.attempts;
+    m.started_by_line = r.by_line;
     return m;
 }
 
@@ -731,7 +732,10 @@ void Bridge::stop() {
     for (auto& w : lines_) w->stop();
 }
 
-SubmitResult Bridge::submit_dose(const DoseRequest& req) {
+SubmitResult Bridge::submit_dose(const DoseRequest& req) { return submit(req, false); }
+SubmitResult Bridge::submit_planned_dose(const DoseRequest& req) { return submit(req, true); }
+
+SubmitResult Bridge::submit(const DoseRequest& req, bool by_line) {
     LineWorker* w = nullptr;
     if (req.bus.empty() && lines_.size() == 1) w = lines_.front().get();
     for (auto& l : lines_)
@@ -759,11 +763,40 @@ SubmitResult Bridge::submit_dose(const DoseRequest& req) {
     r.target_mg = req.target_mg;
     r.controller = req.controller;
     r.flags = req.flags;
+    r.by_line = by_line;
     r.phase = DosePhase::kPending;
     r.order = store_->next_order();
     store_->put(r);  // throws on a disk error: then the dose is not accepted
     w->enqueue(std::move(r));
     return SubmitResult::kQueued;
+}
+
+bool Bridge::end_unstarted(const DoseRequest& req, const std::string& reason) {
+    LineWorker* w = nullptr;
+    for (auto& l : lines_)
+        if (l->name() == req.bus || (req.bus.empty() && lines_.size() == 1)) w = l.get();
+    if (w == nullptr || !w->has_unit(req.unit)) return false;
+    DoseRecord r;
+    {
+        std::lock_guard<std::mutex> g(submit_mu_);
+        if (store_->get(w->name(), req.unit, req.dose_id)) return false;
+        r.line = w->name();
+        r.unit = req.unit;
+        r.dose_id = req.dose_id;
+        r.target_mg = req.target_mg;
+        r.controller = req.controller;
+        r.flags = req.flags;
+        r.by_line = true;
+        r.cancel = true;
+        r.phase = DosePhase::kFinal;
+        r.outcome = "cancelled";
+        r.reason = reason;
+        r.status = p::dose_status::kFailed;  // as the line's own cancelled ends: never ran
+        r.order = store_->next_order();
+        store_->put(r);  // final before it is reported: a restart never reports it as anything else
+    }
+    sink_.on_dose_result(to_result_msg(r));
+    return true;
 }
 
 bool Bridge::submit_register(const RegisterRequest& req) {

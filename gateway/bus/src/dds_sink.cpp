@@ -1,6 +1,7 @@
 // DdsSink and DdsCommandListener: the bridge's reports published on the feeder.idl topics (generated mappings), and commands back.
 #include "feeder/bus/dds_sink.hpp"
 
+#include <chrono>
 #include <cstring>
 #include <exception>
 #include <utility>
@@ -161,6 +162,79 @@ void DdsCommandListener::on_register(const dds::Sample<feeder_RegisterRequest>& 
     } catch (const std::exception& e) {
         spdlog::error("dds: register request #{} for unit {}: {}", s.value.request_id, s.value.unit_id, e.what());
     }
+}
+
+namespace {
+int64_t steady_now_ms() {
+    using namespace std::chrono;
+    return duration_cast<milliseconds>(steady_clock::now().time_since_epoch()).count();
+}
+int64_t system_now_ms() {
+    using namespace std::chrono;
+    return duration_cast<milliseconds>(system_clock::now().time_since_epoch()).count();
+}
+// A callback that throws would end its TakeLoop: the plan's disk errors are logged instead.
+template <class F>
+void plan_guarded(const char* what, F f) {
+    try {
+        f();
+    } catch (const std::exception& e) {
+        spdlog::error("line plan: {}: {}", what, e.what());
+    }
+}
+}  // namespace
+
+DdsPlanListener::DdsPlanListener(const dds::Participant& pp, LinePlan& plan, std::string bus)
+    : plan_(plan), bus_(std::move(bus)), planned_r_(pp), claim_r_(pp), hold_r_(pp), beat_r_(pp) {
+    planned_loop_ = std::make_unique<dds::TakeLoop<feeder_PlannedDose>>(
+        planned_r_, [this](const dds::Sample<feeder_PlannedDose>& s) {
+            // an unregistered instance (the meal is over at the gateway) is not a change of plan
+            if (!s.valid() || get(s.value.bus) != bus_) return;
+            PlannedDoseIn d;
+            d.unit = s.value.unit_id;
+            d.dose_id = s.value.dose_id;
+            d.target_mg = s.value.target_mg;
+            d.controller = s.value.controller;
+            d.flags = s.value.flags;
+            d.pond = get(s.value.pond);
+            d.meal_key = get(s.value.meal_key);
+            d.local_date = get(s.value.local_date);
+            d.start_ms = static_cast<int64_t>(s.value.start_ms);
+            d.grace_ms = s.value.grace_ms;
+            d.window_end_ms = static_cast<int64_t>(s.value.window_end_ms);
+            d.meal_doses = s.value.meal_doses;
+            d.meal_cap = s.value.meal_cap;
+            d.day_cap = s.value.day_cap;
+            plan_guarded("planned dose", [&] { plan_.on_planned(d); });
+        });
+    claim_loop_ =
+        std::make_unique<dds::TakeLoop<feeder_MealClaim>>(claim_r_, [this](const dds::Sample<feeder_MealClaim>& s) {
+            if (s.valid())
+                plan_guarded("meal claim", [&] { plan_.on_claim(get(s.value.meal_key), get(s.value.decision)); });
+        });
+    hold_loop_ =
+        std::make_unique<dds::TakeLoop<feeder_FeedingHold>>(hold_r_, [this](const dds::Sample<feeder_FeedingHold>& s) {
+            if (s.valid())
+                plan_guarded("feeding hold",
+                             [&] { plan_.on_hold(get(s.value.pond), s.value.held, get(s.value.reason)); });
+        });
+    beat_loop_ = std::make_unique<dds::TakeLoop<feeder_GatewayHeartbeat>>(
+        beat_r_, [this](const dds::Sample<feeder_GatewayHeartbeat>& s) {
+            if (s.valid())
+                plan_guarded("heartbeat", [&] {
+                    plan_.on_heartbeat(static_cast<int64_t>(s.value.farm_time_ms), s.value.farm_scale,
+                                       steady_now_ms(), system_now_ms());
+                });
+        });
+}
+
+DdsPlanListener::~DdsPlanListener() { stop(); }
+
+void DdsPlanListener::stop() {
+    if (planned_loop_) planned_loop_->stop();
+    if (claim_loop_) claim_loop_->stop();
+    if (hold_loop_) hold_loop_->stop();
+    if (beat_loop_) beat_loop_->stop();
 }
 
 }  // namespace feeder::bus

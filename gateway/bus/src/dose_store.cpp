@@ -48,7 +48,8 @@ nlohmann::json to_json(const DoseRecord& r) {
                         {"order", r.order},
                         {"seq_before", r.seq_before},
                         {"attempts", r.attempts},
-                        {"cancel", r.cancel}};
+                        {"cancel", r.cancel},
+                        {"by_line", r.by_line}};
     if (r.phase == DosePhase::kFinal) {
         j["outcome"] = r.outcome;
         j["reason"] = r.reason;
@@ -95,6 +96,7 @@ DoseRecord from_json(const nlohmann::json& j) {
     r.seq_before = integer<uint32_t>(j, "seq_before");
     r.attempts = integer<int>(j, "attempts");
     r.cancel = j.at("cancel").get<bool>();
+    r.by_line = j.value("by_line", false);  // absent in records written before issue 20
     if (r.phase == DosePhase::kFinal) {
         r.outcome = j.at("outcome").get<std::string>();
         r.reason = j.value("reason", "");

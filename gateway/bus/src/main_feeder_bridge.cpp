@@ -157,6 +157,28 @@ private:
     std::ofstream ledger_;
 };
 
+// The line plan's hands on the bridge.
+class BridgeActions final : public LineActions {
+public:
+    explicit BridgeActions(Bridge& b) : b_(b) {}
+    SubmitResult start(const DoseRequest& r) override { return b_.submit_planned_dose(r); }
+    void end_unstarted(const DoseRequest& r, const std::string& reason) override { b_.end_unstarted(r, reason); }
+    std::optional<int32_t> delivered_mg(int unit, uint32_t dose_id) const override {
+        if (auto f = b_.final_result(bus_, unit, dose_id)) return f->delivered_mg;
+        return std::nullopt;
+    }
+    std::string bus_;
+
+private:
+    Bridge& b_;
+};
+
+int64_t now_ms(bool steady) {
+    using namespace std::chrono;
+    return steady ? duration_cast<milliseconds>(steady_clock::now().time_since_epoch()).count()
+                  : duration_cast<milliseconds>(system_clock::now().time_since_epoch()).count();
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -164,7 +186,7 @@ int main(int argc, char** argv) {
     std::string bus, name, units_text = "1", state_dir, log_level = "info";
     int baud = 115200, poll_ms = 200, timeout_ms = 100, retries = 2;
     double exit_after_s = 0;
-    bool auto_release = false, budget = false, exit_when_done = false, use_dds = false;
+    bool auto_release = false, budget = false, exit_when_done = false, use_dds = false, no_line_plan = false;
     int domain = -1;
     std::vector<std::string> doses;
     app.add_option("--bus", bus, "serial device of the line (or a feeder-sitl pty link)");
@@ -183,6 +205,8 @@ int main(int argc, char** argv) {
     app.add_flag("--dds", use_dds, "publish the feeder topics on DDS and take DoseCommandMsg / StopAll for this bus");
     app.add_option("--domain", domain, "DDS domain id (default: Cyclone's default, i.e. CYCLONEDDS_URI's)")
         ->check(CLI::Range(0, 232));
+    app.add_flag("--no-line-plan", no_line_plan,
+                 "with --dds: never feed from the gateway's handed-over meal plan, even when the gateway is gone");
     app.add_option("--log-level", log_level, "trace, debug, info, warn, error");
     app.add_flag("--line-budget", budget, "print the computed line budget for --baud as JSON and exit");
     CLI11_PARSE(app, argc, argv);
@@ -238,6 +262,15 @@ int main(int argc, char** argv) {
             commands = std::make_unique<DdsCommandListener>(dds_sink->participant(), bridge, name, dds_sink.get());
             spdlog::info("dds: domain {}, bus {}", domain < 0 ? std::string("default") : std::to_string(domain), name);
         }
+        // the meals handed over ahead, fed by the line when the gateway is gone (issue 20)
+        std::unique_ptr<LinePlan> plan;
+        std::unique_ptr<DdsPlanListener> plan_listener;
+        BridgeActions actions(bridge);
+        actions.bus_ = name;
+        if (dds_sink && !no_line_plan) {
+            plan = std::make_unique<LinePlan>(std::filesystem::path(state_dir) / "line-plan.json", name);
+            plan_listener = std::make_unique<DdsPlanListener>(dds_sink->participant(), *plan, name);
+        }
         // by id, not by count: a dose resumed from the state directory may finish (and be reported)
         // before its own submit_dose, which then says kAlreadyFinal
         std::vector<std::pair<int, uint32_t>> expected;
@@ -253,10 +286,18 @@ int main(int argc, char** argv) {
         const auto t0 = std::chrono::steady_clock::now();
         while (!g_stop) {
             std::this_thread::sleep_for(std::chrono::milliseconds(100));
+            if (plan) {
+                try {
+                    plan->tick(now_ms(true), now_ms(false), actions);
+                } catch (const std::exception& e) {
+                    spdlog::error("line plan: {}", e.what());
+                }
+            }
             if (exit_when_done && sink.reported_all(expected)) break;
             if (exit_after_s > 0 && std::chrono::steady_clock::now() - t0 > std::chrono::duration<double>(exit_after_s))
                 break;
         }
+        if (plan_listener) plan_listener->stop();
         if (commands) commands->stop();  // no submit_dose after the line threads are gone
         bridge.stop();
     } catch (const std::exception& e) {

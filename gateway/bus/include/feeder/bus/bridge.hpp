@@ -95,6 +95,14 @@ public:
 
     // Any thread. The dose is on disk (fdatasync'd) when this returns kQueued.
     SubmitResult submit_dose(const DoseRequest& r);
+    // The same for a dose the bridge starts itself from the meal plan it holds (the gateway is
+    // away): recorded and reported with started_by_line. An id already known keeps its starter.
+    SubmitResult submit_planned_dose(const DoseRequest& r);
+    // Any thread. Ends a planned dose the line will never start (its meal held, past its window,
+    // or over a cap while the gateway is away): kept final as `cancelled` with the reason and
+    // reported once, so a returning gateway learns how it ended. False, and nothing changes, for
+    // an id already known (whoever started it, its own end stands) or a bus/unit not served.
+    bool end_unstarted(const DoseRequest& r, const std::string& reason);
     // Any thread. Broadcast stop on the line (empty: every line), done before any queued work;
     // doses not yet started on a unit are cancelled (a stop must not be followed by a new dose).
     void stop_all(const std::string& bus = "");
@@ -112,6 +120,7 @@ private:
     BridgeSink& sink_;
     std::unique_ptr<DoseStore> store_;
     std::vector<std::unique_ptr<LineWorker>> lines_;
+    SubmitResult submit(const DoseRequest& r, bool by_line);
     std::mutex submit_mu_;  // makes "look up the id, then persist it" one step
     bool stopped_ = false;
 };

@@ -7,6 +7,7 @@
 #include <string>
 
 #include "feeder/bus/bridge.hpp"
+#include "feeder/bus/line_plan.hpp"
 #include "feeder/dds/dds.hpp"
 
 namespace feeder::bus {
@@ -82,6 +83,32 @@ private:
     std::unique_ptr<dds::TakeLoop<feeder_DoseCommandMsg>> cmd_loop_;
     std::unique_ptr<dds::TakeLoop<feeder_StopAll>> stop_loop_;
     std::unique_ptr<dds::TakeLoop<feeder_RegisterRequest>> reg_loop_;
+};
+
+// Takes the gateway's hand-over (PlannedDose for `bus`, MealClaim, FeedingHold) and its
+// GatewayHeartbeat into a LinePlan, each on a TakeLoop thread. Presence is a heartbeat topic, not
+// DDS liveliness: a lease is counted in real time by Cyclone's participant lease (10 s by default,
+// the same for every topic), while the grace is in farm time and per meal; the beat also carries
+// the gateway's farm clock, which the line needs to feed on time once the gateway is gone.
+class DdsPlanListener {
+public:
+    DdsPlanListener(const dds::Participant& pp, LinePlan& plan, std::string bus);
+    ~DdsPlanListener();
+    DdsPlanListener(const DdsPlanListener&) = delete;
+    DdsPlanListener& operator=(const DdsPlanListener&) = delete;
+    void stop();
+
+private:
+    LinePlan& plan_;
+    std::string bus_;
+    dds::Reader<feeder_PlannedDose> planned_r_;
+    dds::Reader<feeder_MealClaim> claim_r_;
+    dds::Reader<feeder_FeedingHold> hold_r_;
+    dds::Reader<feeder_GatewayHeartbeat> beat_r_;
+    std::unique_ptr<dds::TakeLoop<feeder_PlannedDose>> planned_loop_;
+    std::unique_ptr<dds::TakeLoop<feeder_MealClaim>> claim_loop_;
+    std::unique_ptr<dds::TakeLoop<feeder_FeedingHold>> hold_loop_;
+    std::unique_ptr<dds::TakeLoop<feeder_GatewayHeartbeat>> beat_loop_;
 };
 
 }  // namespace feeder::bus

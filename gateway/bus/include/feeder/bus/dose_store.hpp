@@ -29,6 +29,7 @@ struct DoseRecord {
     uint32_t seq_before = 0;  // unit's journal sequence read just before the last send
     int attempts = 0;         // writes of the command (re-sends keep the same id)
     bool cancel = false;      // stop-all came: never (re)send it
+    bool by_line = false;     // started by the bridge from its held meal plan (the gateway was away)
     // final only
     std::string outcome;  // delivered, aborted, failed (unit's journal) / rejected, cancelled, unknown (bridge)
     std::string reason;   // why, for rejected / cancelled / unknown

@@ -42,6 +42,18 @@
 //                                                                        a retry after a timeout, and keep-last
 //                                                                        never blocks a writer behind a stalled
 //                                                                        reader the way keep-all would
+//  PlannedDose    reliable     transient-local  keep-last 1    -         the meals handed to the line ahead
+//                                                                        (issue 20): a bridge that starts later
+//                                                                        must still get them; one instance per
+//                                                                        dose, the gateway unregisters it when
+//                                                                        the meal is over
+//  MealClaim      reliable     transient-local  keep-last 1    -         "the gateway runs this meal": must reach
+//                                                                        a bridge restarted since, or it would
+//                                                                        feed it too (per-id safe, but late)
+//  FeedingHold    reliable     transient-local  keep-last 1    -         per pond, the newest hold wins; a late
+//                                                                        bridge must know of a pause at once
+//  GatewayHeartbeat best-effort volatile        keep-last 1    -         presence: a lost beat is replaced by
+//                                                                        the next; an old one means nothing
 #pragma once
 
 #include "feeder/dds/qos.hpp"
@@ -92,6 +104,15 @@ FEEDER_DDS_TOPIC(RegisterRequest, (TopicQos{DDS_RELIABILITY_RELIABLE, DDS_DURABI
                                             kRegisterTunnelDepth}));
 FEEDER_DDS_TOPIC(RegisterReply, (TopicQos{DDS_RELIABILITY_RELIABLE, DDS_DURABILITY_VOLATILE, DDS_HISTORY_KEEP_LAST,
                                           kRegisterTunnelDepth}));
+
+FEEDER_DDS_TOPIC(PlannedDose,
+                 (TopicQos{DDS_RELIABILITY_RELIABLE, DDS_DURABILITY_TRANSIENT_LOCAL, DDS_HISTORY_KEEP_LAST, 1}));
+FEEDER_DDS_TOPIC(MealClaim,
+                 (TopicQos{DDS_RELIABILITY_RELIABLE, DDS_DURABILITY_TRANSIENT_LOCAL, DDS_HISTORY_KEEP_LAST, 1}));
+FEEDER_DDS_TOPIC(FeedingHold,
+                 (TopicQos{DDS_RELIABILITY_RELIABLE, DDS_DURABILITY_TRANSIENT_LOCAL, DDS_HISTORY_KEEP_LAST, 1}));
+FEEDER_DDS_TOPIC(GatewayHeartbeat,
+                 (TopicQos{DDS_RELIABILITY_BEST_EFFORT, DDS_DURABILITY_VOLATILE, DDS_HISTORY_KEEP_LAST, 1}));
 
 #undef FEEDER_DDS_TOPIC
 

@@ -65,6 +65,33 @@ GatewayCore::~GatewayCore() { commissioning_.reset(); }
 void GatewayCore::set_link(DoseLink* link) {
     link_ = link;
     dispatcher_.set_link(link);
+    scheduler_->set_claim_sink([link](const std::string& key, const std::string& decision) {
+        if (link != nullptr) link->meal_claim(key, decision);
+    });
+}
+
+// Issue 20: the heartbeat (4 a second, real time: the lines count the gateway absent after a
+// meal's grace in real time) and each pond's hold when it changes, re-sent every 10 s so that a
+// lost write is repaired. A pause (an operator's or stop-all's) is a hold the lines obey.
+void GatewayCore::tell_lines() {
+    if (link_ == nullptr) return;
+    const std::int64_t now = steady_ms();
+    if (now - last_beat_steady_ms_ < 250) return;
+    last_beat_steady_ms_ = now;
+    try {
+        link_->heartbeat(options_.clock.now_ms(), options_.clock.scale());
+        const bool refresh = now - last_holds_steady_ms_ >= 10'000;
+        if (refresh) last_holds_steady_ms_ = now;
+        for (const auto& p : editor_->farm()->ponds) {
+            const PondRuntime rt = scheduler_->runtime(p.id);
+            auto& told = holds_told_[p.id];
+            if (!refresh && told.has_value() && told->first == rt.paused && told->second == rt.paused_reason) continue;
+            link_->feeding_hold(p.id, rt.paused, rt.paused ? "pond paused: " + rt.paused_reason : "");
+            told = std::make_pair(rt.paused, rt.paused_reason);
+        }
+    } catch (const std::exception& e) {
+        spdlog::warn("heartbeat to the lines: {}", e.what());
+    }
 }
 
 void GatewayCore::set_stream(StreamFn fn) { stream_.set(std::move(fn)); }
@@ -80,6 +107,7 @@ void GatewayCore::start() {
 
 void GatewayCore::tick() {
     Outbox out;
+    tell_lines();
     scheduler_->tick(out);
     if (scheduler_->started()) {
         try {

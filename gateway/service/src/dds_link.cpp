@@ -35,6 +35,9 @@ public:
         : pp_(static_cast<dds_domainid_t>(domain)),
           cmd_(pp_),
           stop_(pp_),
+          beat_w_(pp_),
+          hold_w_(pp_),
+          claim_w_(pp_),
           state_r_(pp_),
           progress_r_(pp_),
           result_r_(pp_),
@@ -103,6 +106,32 @@ public:
         stop_.write(s);
     }
 
+    void heartbeat(std::int64_t farm_ms, double scale) override {
+        feeder_GatewayHeartbeat b{};
+        b.beat = ++beat_;
+        b.farm_time_ms = static_cast<uint64_t>(farm_ms);
+        b.farm_scale = static_cast<float>(scale);
+        b.stamp_ns = static_cast<uint64_t>(dds_time());
+        beat_w_.write(b);
+    }
+
+    void feeding_hold(const std::string& pond, bool held, const std::string& reason) override {
+        feeder_FeedingHold h{};
+        put(h.pond, pond);
+        h.held = held;
+        put(h.reason, reason);
+        h.stamp_ns = static_cast<uint64_t>(dds_time());
+        hold_w_.write(h);
+    }
+
+    void meal_claim(const std::string& meal_key, const std::string& decision) override {
+        feeder_MealClaim c{};
+        put(c.meal_key, meal_key);
+        put(c.decision, decision);
+        c.stamp_ns = static_cast<uint64_t>(dds_time());
+        claim_w_.write(c);
+    }
+
     int bridges_matched() const override { return static_cast<int>(cmd_.matched_readers()); }
 
     bus::RegisterPort* registers() override { return &registers_; }
@@ -126,6 +155,10 @@ private:
     dds::Participant pp_;
     dds::Writer<feeder_DoseCommandMsg> cmd_;
     dds::Writer<feeder_StopAll> stop_;
+    dds::Writer<feeder_GatewayHeartbeat> beat_w_;
+    dds::Writer<feeder_FeedingHold> hold_w_;
+    dds::Writer<feeder_MealClaim> claim_w_;
+    std::atomic<uint32_t> beat_{0};
     dds::Reader<feeder_UnitState> state_r_;
     dds::Reader<feeder_DoseProgress> progress_r_;
     dds::Reader<feeder_DoseResult> result_r_;

@@ -246,7 +246,19 @@ void MealScheduler::run_meal(const FarmEditor::Snapshot& s, const MealDecision& 
     }
     const PondRuntime rt = runtime(pond->id);
     const std::string name = pond->id + " " + d.slot.meal + " (" + nm.local_time + ")";
+    const std::string meal_key = pond->id + "/" + d.slot.meal + "/" + d.slot.local_date;
+    const auto tell_lines = [&](const char* decision) {
+        if (!claim_sink_) return;
+        try {
+            claim_sink_(meal_key, decision);
+        } catch (const std::exception& e) {  // the line waits for its grace then; the dose ids stay safe
+            spdlog::warn("meal {}: claim not published: {}", name, e.what());
+        }
+    };
     auto finish = [&](store::MealStatus st, const std::string& why, store::Severity sev, const char* kind) {
+        tell_lines(st == store::MealStatus::kMissed    ? "missed"
+                   : st == store::MealStatus::kSkipped ? "skipped"
+                                                       : "held");
         store_.set_meal_status(claim.id, st, why, now);
         raise_event(store_, clock_.now_ms(), sev, kind, "meal " + name + ": " + why, pond->id, std::nullopt,
                     std::nullopt, out);
@@ -269,6 +281,7 @@ void MealScheduler::run_meal(const FarmEditor::Snapshot& s, const MealDecision& 
         return;
     }
     ++fired_;
+    tell_lines("fed");
     store_.set_meal_status(claim.id, store::MealStatus::kRunning,
                            plan->make_up_reason.empty() ? d.reason : d.reason + "; " + plan->make_up_reason, now);
     spdlog::info("meal {}: {:.1f} g {}", name, nm.planned_g, d.reason);

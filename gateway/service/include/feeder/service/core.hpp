@@ -28,10 +28,12 @@
 
 #include <cstdint>
 #include <filesystem>
+#include <map>
 #include <memory>
 #include <mutex>
 #include <optional>
 #include <string>
+#include <utility>
 
 #include "feeder/api/service.hpp"
 #include "feeder/bus/bridge.hpp"
@@ -158,6 +160,9 @@ private:
     DoseDispatcher dispatcher_;
     std::unique_ptr<MealScheduler> scheduler_;
     Stream stream_;
+    void tell_lines();
+    std::int64_t last_beat_steady_ms_ = 0, last_holds_steady_ms_ = 0;
+    std::map<std::string, std::optional<std::pair<bool, std::string>>> holds_told_;
     DoseLink* link_ = nullptr;  // set before start(); its register port is the commissioning's way to a unit
     std::unique_ptr<Commissioning> commissioning_;  // last: its job threads use the components above
 };

@@ -5,6 +5,7 @@
 // or from a Bridge in the same process (tests).
 #pragma once
 
+#include <cstdint>
 #include <functional>
 #include <memory>
 #include <string>
@@ -27,6 +28,12 @@ public:
     // The register tunnel to the units through their bridges (commissioning), on the same
     // participant; null when this link has none. Owned by the link, valid while it lives.
     virtual bus::RegisterPort* registers() { return nullptr; }
+    // Issue 20, what the lines need to feed on their own when the gateway is gone (a link without
+    // it, e.g. a test's, ignores them): the gateway's presence with its farm clock, each pond's
+    // hold, and the word that the gateway itself decided a meal ("fed", "skipped", ...).
+    virtual void heartbeat(std::int64_t /*farm_ms*/, double /*scale*/) {}
+    virtual void feeding_hold(const std::string& /*pond*/, bool /*held*/, const std::string& /*reason*/) {}
+    virtual void meal_claim(const std::string& /*meal_key*/, const std::string& /*decision*/) {}
 };
 
 // Runs f on the core's executor (the I/O context): DDS threads never touch core state directly.

@@ -50,6 +50,11 @@ public:
     void start(Outbox& out);
     // Dispensers the plans leave out while it says so (a commissioning runs); set before start().
     void set_out_of_service(std::function<bool(const std::string& dispenser)> f) { out_of_service_ = std::move(f); }
+    // Told each meal the scheduler decided (pond/meal/local date, and "fed", "skipped", "held" or
+    // "missed"): the lines then never feed it on their own (issue 20).
+    void set_claim_sink(std::function<void(const std::string& meal_key, const std::string& decision)> f) {
+        claim_sink_ = std::move(f);
+    }
     // Due meals since the last tick, the refill check (every 30 s real), the mark kept.
     void tick(Outbox& out);
     bool started() const { return started_.load(); }
@@ -77,6 +82,7 @@ public:
 
 private:
     std::function<bool(const std::string&)> out_of_service_;
+    std::function<void(const std::string&, const std::string&)> claim_sink_;
     using Lock = std::unique_lock<std::mutex>;
     planner::PlanInputs plan_inputs(const farm::Farm& farm, const MealCalendar& cal, const std::string& pond,
                                     TimeMs now_ms) const;

@@ -10,6 +10,7 @@
 #include <fstream>
 #include <map>
 #include <set>
+#include <sstream>
 #include <string>
 #include <thread>
 #include <vector>
@@ -61,14 +62,17 @@ public:
             dir_ / "sitl-b.log");
         for (int i = 0; i < 1200 && !(fs::is_symlink(dir_ / "line-a") && fs::is_symlink(dir_ / "line-b")); ++i)
             std::this_thread::sleep_for(50ms);
-        for (const char* l : {"a", "b"}) {
-            auto& b = std::string(l) == "a" ? bridge_a_ : bridge_b_;
-            b.start({FEEDER_BRIDGE_EXE, "--bus", (dir_ / ("line-" + std::string(l))).string(), "--units", "1-3",
-                     "--state", (dir_ / ("state-" + std::string(l))).string(), "--dds", "--domain",
-                     std::to_string(domain_), "--bus-name", "line-" + std::string(l)},
-                    dir_ / ("bridge-" + std::string(l) + ".log"));
-        }
+        for (const char* l : {"a", "b"}) start_bridge(l);
     }
+    // The bridge of line "a" or "b" on its state folder (again, after stop_bridge: a restart).
+    void start_bridge(const std::string& l) {
+        auto& b = l == "a" ? bridge_a_ : bridge_b_;
+        b.start({FEEDER_BRIDGE_EXE, "--bus", (dir_ / ("line-" + l)).string(), "--units", "1-3", "--state",
+                 (dir_ / ("state-" + l)).string(), "--dds", "--domain", std::to_string(domain_), "--bus-name",
+                 "line-" + l},
+                dir_ / ("bridge-" + l + ".log"));
+    }
+    int stop_bridge(const std::string& l) { return (l == "a" ? bridge_a_ : bridge_b_).stop(); }
     ~FarmRig() {
         gateway_.stop();
         bridge_a_.stop();
@@ -81,13 +85,27 @@ public:
     bool lines_up() const { return fs::is_symlink(dir_ / "line-a") && fs::is_symlink(dir_ / "line-b"); }
 
     // Starts the gateway with its farm clock at `start` (RFC 3339), `scale` times real time.
-    void start_gateway(const std::string& start, int scale) {
+    void start_gateway(const std::string& start, int scale, const std::vector<std::string>& extra = {}) {
         fs::remove(dir_ / "port");
-        gateway_.start(
-            {FEEDER_GATEWAY_EXE, "--config", (dir_ / "farm.json").string(), "--data", (dir_ / "data").string(),
-             "--listen", "127.0.0.1:0", "--port-file", (dir_ / "port").string(), "--domain", std::to_string(domain_),
-             "--time-scale", std::to_string(scale), "--start-time", start, "--rate-limit", "0"},
-            dir_ / "gateway.log");
+        std::vector<std::string> args = {FEEDER_GATEWAY_EXE,
+                                         "--config",
+                                         (dir_ / "farm.json").string(),
+                                         "--data",
+                                         (dir_ / "data").string(),
+                                         "--listen",
+                                         "127.0.0.1:0",
+                                         "--port-file",
+                                         (dir_ / "port").string(),
+                                         "--domain",
+                                         std::to_string(domain_),
+                                         "--time-scale",
+                                         std::to_string(scale),
+                                         "--start-time",
+                                         start,
+                                         "--rate-limit",
+                                         "0"};
+        args.insert(args.end(), extra.begin(), extra.end());
+        gateway_.start(args, dir_ / "gateway.log");
         for (int i = 0; i < 400 && !fs::exists(dir_ / "port"); ++i) std::this_thread::sleep_for(50ms);
         port_ = std::atoi(slurp(dir_ / "port").c_str());
     }
@@ -141,7 +159,19 @@ public:
     }
     std::string logs() const {
         return "--- gateway.log (tail)\n" + tail(slurp(dir_ / "gateway.log")) + "\n--- bridge-a.log (tail)\n" +
-               tail(slurp(dir_ / "bridge-a.log"));
+               tail(slurp(dir_ / "bridge-a.log")) + "\n--- bridge-b.log (tail)\n" + tail(slurp(dir_ / "bridge-b.log"));
+    }
+    // The farm clock as the gateway's API says it (RFC 3339 UTC, compared as text: one format).
+    std::string farm_now() const { return get("/api/v1/farm")["now"].get<std::string>(); }
+    // The dose results both bridges printed (a JSON line each on their stdout, in their logs).
+    std::vector<json> bridge_results() const {
+        std::vector<json> out;
+        for (const char* f : {"bridge-a.log", "bridge-b.log"}) {
+            std::istringstream in(slurp(dir_ / f));
+            for (std::string line; std::getline(in, line);)
+                if (!line.empty() && line.front() == '{') out.push_back(json::parse(line));
+        }
+        return out;
     }
     const fs::path& dir() const { return dir_; }
 
@@ -360,4 +390,232 @@ TEST(GatewayDay, KillNineDuringAMealLosesAndRepeatsNothing) {
     const std::string out = fgets(buf, sizeof buf, f) ? buf : "";
     pclose(f);
     EXPECT_EQ(out, "ok\n");
+}
+
+// ---- issue 20: the plan travels ahead; the lines feed when the gateway is gone ----------------------
+
+namespace {
+
+constexpr int kOfflineScale = 300;  // 15 farm minutes of grace are 3 s real
+const std::vector<std::string> kHandover = {"--handover-ahead-min", "720"};
+
+// The meals of the day of these ponds and names, by "pond/meal".
+std::map<std::string, json> meals_by_name(const std::vector<json>& meals) {
+    std::map<std::string, json> out;
+    for (const auto& m : meals) out[m["pond"].get<std::string>() + "/" + m["meal"].get<std::string>()] = m;
+    return out;
+}
+
+// "taken by the line (N farm min after its start" in the bridges' logs: N per meal key.
+std::map<std::string, int> lateness_min(const fs::path& dir) {
+    std::map<std::string, int> out;
+    for (const char* f : {"bridge-a.log", "bridge-b.log"}) {
+        std::istringstream in(slurp(dir / f));
+        for (std::string line; std::getline(in, line);) {
+            const auto at = line.find("line plan: meal ");
+            const auto taken = line.find(" taken by the line (");
+            if (at == std::string::npos || taken == std::string::npos) continue;
+            const std::string key = line.substr(at + 16, taken - at - 16);
+            out[key] = std::atoi(line.c_str() + taken + 20);
+        }
+    }
+    return out;
+}
+
+}  // namespace
+
+// kill -9 of the gateway five farm minutes before the early meal, down through the midday meal:
+// both are fed by the lines from the plan handed over ahead, each dose once on the plants, within
+// the grace and the caps; bridge a restarts while the gateway is away and still feeds midday from
+// its stored plan. The gateway, back before the evening meal, records both as fed by the line and
+// feeds the evening meal itself.
+TEST(GatewayDay, GatewayGoneForTwoMealsTheLinesFeedThemOnce) {
+    FarmRig rig("gwoffline", 600);
+    ASSERT_TRUE(rig.lines_up());
+    rig.start_gateway("2026-12-14T05:20:00+07:00", kOfflineScale, kHandover);
+    ASSERT_TRUE(wait_until([&] { return rig.all_online(); }, 30s)) << rig.logs();
+    // the plan travels: early, midday and evening of both ponds, claimed ahead with their doses
+    ASSERT_TRUE(wait_until(
+        [&] {
+            const auto m = meals_by_name(rig.all("/api/v1/meals"));
+            for (const char* k : {"pond-a/early", "pond-b/early", "pond-a/midday", "pond-b/midday", "pond-a/evening",
+                                  "pond-b/evening"})
+                if (!m.count(k) || m.at(k)["doses"].empty()) return false;
+            return true;
+        },
+        20s))
+        << rig.logs();
+    ASSERT_TRUE(wait_until([&] { return rig.farm_now() >= "2026-12-13T22:55:00"; }, 30s));  // 05:55 local
+    const auto handed = meals_by_name(rig.all("/api/v1/meals"));
+    ASSERT_EQ(handed.at("pond-a/early")["status"], "pending") << "killed before the meal";
+    const int st = rig.kill_gateway();
+    EXPECT_TRUE(WIFSIGNALED(st) && WTERMSIG(st) == SIGKILL);
+
+    std::set<std::uint32_t> line_ids, early_ids, midday_ids;
+    for (const char* pond : {"pond-a", "pond-b"}) {
+        for (const auto& id : handed.at(std::string(pond) + "/early")["doses"]) early_ids.insert(id.get<std::uint32_t>());
+        for (const auto& id : handed.at(std::string(pond) + "/midday")["doses"])
+            midday_ids.insert(id.get<std::uint32_t>());
+    }
+    line_ids = early_ids;
+    line_ids.insert(midday_ids.begin(), midday_ids.end());
+    const auto all_ran = [&](const std::set<std::uint32_t>& ids) {
+        const auto t = rig.truth();
+        for (auto id : ids)
+            if (!t.count(id)) return false;
+        return true;
+    };
+    // early, by the lines (06:15 at the latest: 4 s real after the kill, a meal takes some more)
+    ASSERT_TRUE(wait_until([&] { return all_ran(early_ids); }, 60s)) << rig.logs();
+    // bridge a restarts while the gateway is away: midday comes from its stored plan
+    rig.stop_bridge("a");
+    rig.start_bridge("a");
+    ASSERT_TRUE(wait_until([&] { return all_ran(midday_ids); }, 150s)) << rig.logs();
+    // every doses's result is in (the plants' truth comes before the bridge's word)
+    ASSERT_TRUE(wait_until(
+        [&] {
+            std::set<std::uint32_t> got;
+            for (const auto& r : rig.bridge_results()) got.insert(r["dose_id"].get<std::uint32_t>());
+            for (auto id : line_ids)
+                if (!got.count(id)) return false;
+            return true;
+        },
+        60s))
+        << rig.logs();
+
+    // the gateway comes back before the evening meal, on the same data
+    rig.start_gateway("2026-12-14T17:00:00+07:00", kOfflineScale, kHandover);
+    ASSERT_TRUE(wait_until(
+        [&] {
+            try {
+                const auto m = rig.all("/api/v1/meals");
+                for (const char* pond : {"pond-a", "pond-b"})
+                    for (const char* meal : {"early", "midday", "evening"})
+                        if (!meal_final(m, pond, meal)) return false;
+                return true;
+            } catch (const std::exception&) {
+                return false;
+            }
+        },
+        120s))
+        << rig.logs();
+    const auto meals = meals_by_name(rig.all("/api/v1/meals"));
+    const auto doses = rig.all("/api/v1/doses");
+    const auto truth = rig.truth();
+    std::map<std::uint32_t, json> dose_of;
+    for (const auto& d : doses) dose_of[d["id"].get<std::uint32_t>()] = d;
+
+    int line_doses = 0, gateway_doses = 0;
+    double worst_over = 0;
+    std::string figures;
+    for (const char* pond : {"pond-a", "pond-b"}) {
+        for (const char* meal : {"early", "midday", "evening"}) {
+            const json& m = meals.at(std::string(pond) + "/" + meal);
+            const bool by_line = std::string(meal) != "evening";
+            EXPECT_EQ(m["status"], "done") << m.dump();
+            if (by_line)
+                EXPECT_NE(m["reason"].get<std::string>().find("fed by the line"), std::string::npos) << m.dump();
+            double delivered = 0;
+            for (const auto& idj : m["doses"]) {
+                const auto id = idj.get<std::uint32_t>();
+                const json& d = dose_of.at(id);
+                EXPECT_EQ(d["status"], "delivered") << d.dump();
+                EXPECT_EQ(d["started_by"], by_line ? "line" : "gateway") << d.dump();
+                (by_line ? line_doses : gateway_doses) += 1;
+                auto t = truth.find(id);
+                ASSERT_NE(t, truth.end()) << "dose " << id << " never ran";
+                EXPECT_EQ(t->second.first, 1) << "dose " << id << " ran " << t->second.first << " times";
+                delivered += t->second.second;
+            }
+            const double planned = m["planned_g"].get<double>();
+            EXPECT_LE(delivered, 1.10 * planned + 0.5) << "within the meal cap: " << m.dump();
+            worst_over = std::max(worst_over, delivered / planned - 1.0);
+            char buf[160];
+            std::snprintf(buf, sizeof buf, "%s %s: %zu doses, %.1f g of %.1f g planned (%s); ", pond, meal,
+                          m["doses"].size(), delivered, planned, by_line ? "line" : "gateway");
+            figures += buf;
+        }
+    }
+    // nothing ran that the gateway has no record of, nothing twice
+    for (const auto& [id, t] : truth) {
+        EXPECT_TRUE(dose_of.count(id)) << "a plant ran dose " << id << " the gateway has no record of";
+        EXPECT_EQ(t.first, 1) << "dose " << id;
+    }
+    // on time: taken by the line within the grace (15 farm min; the ticks are 100 ms = 0.5 farm min)
+    const auto late = lateness_min(rig.dir());
+    int worst_late = 0;
+    for (const char* key : {"pond-a/early/2026-12-14", "pond-b/early/2026-12-14", "pond-a/midday/2026-12-14",
+                            "pond-b/midday/2026-12-14"}) {
+        ASSERT_TRUE(late.count(key)) << key << "\n" << rig.logs();
+        EXPECT_LE(late.at(key), 17) << key;
+        EXPECT_GE(late.at(key), 15) << key << ": the line waits out the grace";
+        worst_late = std::max(worst_late, late.at(key));
+    }
+    std::printf("gateway away for two meals: %d doses fed by the lines, %d by the gateway after its return, "
+                "latest line start %d farm min after the meal, worst meal %+.1f %% of plan; %s\n",
+                line_doses, gateway_doses, worst_late, worst_over * 100, figures.c_str());
+}
+
+// The same kill, with pond-b paused and a DO reading of 2.0 mg/L in pond-a (below the 3 mg/L hold)
+// before it: the holds travel to the lines, which end the early meals' doses unstarted.
+TEST(GatewayDay, HeldMealsAreNotFedByTheLinesWhileTheGatewayIsGone) {
+    FarmRig rig("gwoffhold", 600);
+    ASSERT_TRUE(rig.lines_up());
+    rig.start_gateway("2026-12-14T05:10:00+07:00", kOfflineScale, kHandover);
+    ASSERT_TRUE(wait_until([&] { return rig.all_online(); }, 30s)) << rig.logs();
+    ASSERT_TRUE(wait_until(
+        [&] {
+            const auto m = meals_by_name(rig.all("/api/v1/meals"));
+            return m.count("pond-a/early") && m.count("pond-b/early") && !m.at("pond-a/early")["doses"].empty() &&
+                   !m.at("pond-b/early")["doses"].empty();
+        },
+        20s))
+        << rig.logs();
+    auto r = rig.post("/api/v1/ponds/pond-b/pause", {{"reason", "harvest netting"}});
+    ASSERT_EQ(r.status / 100, 2) << r.body;
+    r = rig.post("/api/v1/observations", {{"pond", "pond-a"}, {"kind", "do_mg_l"}, {"value", 2.0}});
+    ASSERT_EQ(r.status, 201) << r.body;
+    ASSERT_TRUE(wait_until([&] { return rig.farm_now() >= "2026-12-13T22:55:00"; }, 30s));  // 05:55 local
+    const auto handed = meals_by_name(rig.all("/api/v1/meals"));
+    const int st = rig.kill_gateway();
+    EXPECT_TRUE(WIFSIGNALED(st) && WTERMSIG(st) == SIGKILL);
+    std::set<std::uint32_t> held;
+    for (const char* k : {"pond-a/early", "pond-b/early"})
+        for (const auto& id : handed.at(k)["doses"]) held.insert(id.get<std::uint32_t>());
+    // every held dose ends at the line, unstarted, with the hold's reason
+    std::map<std::uint32_t, std::string> why;
+    ASSERT_TRUE(wait_until(
+        [&] {
+            for (const auto& res : rig.bridge_results())
+                if (held.count(res["dose_id"].get<std::uint32_t>()))
+                    why[res["dose_id"].get<std::uint32_t>()] = res["reason"].get<std::string>();
+            return why.size() == held.size();
+        },
+        60s))
+        << rig.logs();
+    const auto truth = rig.truth();
+    for (auto id : held) {
+        EXPECT_FALSE(truth.count(id)) << "held dose " << id << " ran on a plant";
+        EXPECT_NE(why[id].find("held at the line"), std::string::npos) << id << ": " << why[id];
+    }
+    // the gateway, back, records them as not fed
+    rig.start_gateway("2026-12-14T07:00:00+07:00", kOfflineScale, kHandover);
+    ASSERT_TRUE(wait_until(
+        [&] {
+            try {
+                const auto m = rig.all("/api/v1/meals");
+                return meal_final(m, "pond-a", "early") && meal_final(m, "pond-b", "early");
+            } catch (const std::exception&) {
+                return false;
+            }
+        },
+        60s))
+        << rig.logs();
+    for (const auto& d : rig.all("/api/v1/doses"))
+        if (held.count(d["id"].get<std::uint32_t>())) {
+            EXPECT_NE(d["status"], "delivered") << d.dump();
+            EXPECT_EQ(d["delivered_g"].is_null() ? 0.0 : d["delivered_g"].get<double>(), 0.0) << d.dump();
+        }
+    std::printf("holds while the gateway is away: %zu doses of the two early meals held at the lines, none ran\n",
+                held.size());
 }

@@ -37,7 +37,9 @@ GatewayCore::GatewayCore(CoreOptions options)
                   }()),
       scheduler_(std::make_unique<MealScheduler>(
           *store_, options_.clock, *editor_, units_, dispatcher_,
-          MealScheduler::Options{options_.resend_max_age_ms, options_.first_start_lookback_ms})) {
+          MealScheduler::Options{options_.resend_max_age_ms, options_.first_start_lookback_ms,
+                                 options_.handover_ahead_ms, options_.line_grace_ms, options_.line_window_ms,
+                                 options_.meal_cap, options_.day_cap})) {
     CommissioningHooks h;
     h.registers = [this](const std::string& bus, int unit) -> std::unique_ptr<commission::Registers> {
         bus::RegisterPort* port = link_ != nullptr ? link_->registers() : nullptr;
@@ -68,6 +70,9 @@ void GatewayCore::set_link(DoseLink* link) {
     scheduler_->set_claim_sink([link](const std::string& key, const std::string& decision) {
         if (link != nullptr) link->meal_claim(key, decision);
     });
+    scheduler_->set_plan_sink([link](const std::string& bus, const bus::PlannedDoseIn& d) {
+        if (link != nullptr) link->planned_dose(bus, d);
+    });
 }
 
 // Issue 20: the heartbeat (4 a second, real time: the lines count the gateway absent after a
@@ -82,12 +87,18 @@ void GatewayCore::tell_lines() {
         link_->heartbeat(options_.clock.now_ms(), options_.clock.scale());
         const bool refresh = now - last_holds_steady_ms_ >= 10'000;
         if (refresh) last_holds_steady_ms_ = now;
+        const auto plan_holds = scheduler_->line_holds();
         for (const auto& p : editor_->farm()->ponds) {
             const PondRuntime rt = scheduler_->runtime(p.id);
+            const auto ph = plan_holds.find(p.id);
+            const bool held = rt.paused || ph != plan_holds.end();
+            const std::string why = rt.paused ? "pond paused: " + rt.paused_reason
+                                    : held    ? "plan held: " + ph->second
+                                              : std::string();
             auto& told = holds_told_[p.id];
-            if (!refresh && told.has_value() && told->first == rt.paused && told->second == rt.paused_reason) continue;
-            link_->feeding_hold(p.id, rt.paused, rt.paused ? "pond paused: " + rt.paused_reason : "");
-            told = std::make_pair(rt.paused, rt.paused_reason);
+            if (!refresh && told.has_value() && told->first == held && told->second == why) continue;
+            link_->feeding_hold(p.id, held, why);
+            told = std::make_pair(held, why);
         }
     } catch (const std::exception& e) {
         spdlog::warn("heartbeat to the lines: {}", e.what());
@@ -98,7 +109,9 @@ void GatewayCore::set_stream(StreamFn fn) { stream_.set(std::move(fn)); }
 
 void GatewayCore::start() {
     Outbox out;
-    // doses an earlier run left unfinished first, then the meals they belong to
+    // doses an earlier run left unfinished first, then the meals they belong to; the doses of
+    // meals handed to the lines ahead and not released are not the gateway's to send
+    scheduler_->hold_handed_over();
     dispatcher_.reconcile();
     commissioning_->start();  // jobs a killed gateway left: ended, their units made safe
     scheduler_->start(out);

@@ -38,6 +38,7 @@ public:
           beat_w_(pp_),
           hold_w_(pp_),
           claim_w_(pp_),
+          planned_w_(pp_),
           state_r_(pp_),
           progress_r_(pp_),
           result_r_(pp_),
@@ -132,6 +133,26 @@ public:
         claim_w_.write(c);
     }
 
+    void planned_dose(const std::string& bus, const bus::PlannedDoseIn& d) override {
+        feeder_PlannedDose p{};
+        put(p.bus, bus);
+        p.unit_id = static_cast<uint16_t>(d.unit);
+        p.dose_id = d.dose_id;
+        p.target_mg = d.target_mg;
+        p.controller = d.controller;
+        p.flags = d.flags;
+        put(p.pond, d.pond);
+        put(p.meal_key, d.meal_key);
+        put(p.local_date, d.local_date);
+        p.start_ms = static_cast<uint64_t>(d.start_ms);
+        p.grace_ms = static_cast<uint32_t>(d.grace_ms);
+        p.window_end_ms = static_cast<uint64_t>(d.window_end_ms);
+        p.meal_doses = static_cast<uint16_t>(d.meal_doses);
+        p.meal_cap = static_cast<float>(d.meal_cap);
+        p.day_cap = static_cast<float>(d.day_cap);
+        planned_w_.write(p);
+    }
+
     int bridges_matched() const override { return static_cast<int>(cmd_.matched_readers()); }
 
     bus::RegisterPort* registers() override { return &registers_; }
@@ -158,6 +179,7 @@ private:
     dds::Writer<feeder_GatewayHeartbeat> beat_w_;
     dds::Writer<feeder_FeedingHold> hold_w_;
     dds::Writer<feeder_MealClaim> claim_w_;
+    dds::Writer<feeder_PlannedDose> planned_w_;
     std::atomic<uint32_t> beat_{0};
     dds::Reader<feeder_UnitState> state_r_;
     dds::Reader<feeder_DoseProgress> progress_r_;

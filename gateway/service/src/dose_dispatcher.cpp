@@ -48,8 +48,7 @@ int DoseDispatcher::bridges_matched() const {
     return link_ ? link_->bridges_matched() : 0;
 }
 
-void DoseDispatcher::send_locked(const store::DoseRecord& d) {
-    if (!link_) throw std::runtime_error("no link to the bridges");
+bus::DoseRequest DoseDispatcher::request_of(const store::DoseRecord& d) {
     bus::DoseRequest r;
     r.bus = d.bus;
     r.unit = d.unit_id;
@@ -58,7 +57,12 @@ void DoseDispatcher::send_locked(const store::DoseRecord& d) {
     const auto c = farm::controller_from_string(d.controller);
     r.controller = controller_code(c.value_or(farm::Controller::kFuzzy));
     r.flags = static_cast<std::uint16_t>(1u << 0);  // auto_release: the tray tips the feed into the pond
-    link_->send(r);
+    return r;
+}
+
+void DoseDispatcher::send_locked(const store::DoseRecord& d) {
+    if (!link_) throw std::runtime_error("no link to the bridges");
+    link_->send(request_of(d));
     store_.mark_sent(d.id, clock_.now_ms());
     auto& w = watch_[d.id];
     w.sent_steady_ms = now_steady();
@@ -71,6 +75,7 @@ void DoseDispatcher::reconcile() {
     // Ask again with the same id (the bridge runs an id once and answers again for one that is
     // over); a very old one is only waited for.
     for (const auto& d : store_.unfinished_doses()) {
+        if (d.status == store::DoseStatus::kPending && d.meal_run && held_meals_.count(*d.meal_run)) continue;
         const TimeMs age = now - d.created_at_ms;
         if (age <= opt_.resend_max_age_ms || clock_.scale() != 1.0) {
             try {
@@ -139,6 +144,78 @@ void DoseDispatcher::send_meal_doses(std::int64_t meal_run, const std::vector<pl
     }
 }
 
+std::vector<store::DoseRecord> DoseDispatcher::create_held_doses(std::int64_t meal_run,
+                                                                 const std::vector<planner::DispenserShare>& shares,
+                                                                 const farm::Farm& farm, const std::string& pond,
+                                                                 const std::string& local_day, TimeMs now,
+                                                                 Outbox& out) {
+    Lock lock(mu_);
+    held_meals_.insert(meal_run);  // before the first is created: the watchdog must not send it
+    std::vector<store::DoseRecord> made;
+    for (const auto& share : shares) {
+        const farm::Dispenser* disp = farm.find_dispenser(share.dispenser);
+        if (!disp) continue;
+        for (double g : share.doses_g) {
+            store::NewDose nd;
+            nd.pond = pond;
+            nd.zone = disp->zone;
+            nd.dispenser = disp->id;
+            nd.bus = disp->bus;
+            nd.unit_id = disp->unit_id;
+            nd.meal_run = meal_run;
+            nd.target_g = g;
+            nd.controller = farm::to_string(disp->controller);
+            nd.requested_by = "scheduler";
+            nd.created_at_ms = now;
+            nd.local_day = local_day;
+            made.push_back(store_.create_dose(nd));
+            out.push(DoseMessage{made.back()});
+        }
+    }
+    return made;
+}
+
+void DoseDispatcher::hold_back(std::int64_t meal_run) {
+    Lock lock(mu_);
+    held_meals_.insert(meal_run);
+}
+
+void DoseDispatcher::release(std::int64_t meal_run) {
+    Lock lock(mu_);
+    held_meals_.erase(meal_run);
+    store::DoseFilter f;
+    f.meal_run = meal_run;
+    for (const auto& d : store_.list_doses(f, 500).items) {
+        if (d.status != store::DoseStatus::kPending) continue;
+        try {
+            send_locked(d);
+            ++sent_;
+        } catch (const std::exception& e) {  // stays pending: the watchdog sends it again
+            spdlog::warn("dose {}: not sent yet: {}", d.id, e.what());
+        }
+    }
+}
+
+std::vector<DoseDispatcher::Completed> DoseDispatcher::withdraw(std::int64_t meal_run, const std::string& reason,
+                                                                Outbox& out) {
+    Lock lock(mu_);
+    std::vector<Completed> ended;
+    store::DoseFilter f;
+    f.meal_run = meal_run;
+    for (const auto& d : store_.list_doses(f, 500).items) {
+        if (d.status != store::DoseStatus::kPending) continue;
+        store::DoseResult r;
+        r.status = store::DoseStatus::kFailed;
+        r.fault = "not_fed";
+        r.reason = reason;
+        r.delivered_g = 0.0;
+        r.finished_at_ms = clock_.now_ms();
+        if (auto c = complete_locked(d, r, out)) ended.push_back(std::move(*c));
+    }
+    held_meals_.erase(meal_run);
+    return ended;
+}
+
 std::optional<store::DoseRecord> DoseDispatcher::prior_request(const std::string& request_id,
                                                                const store::NewDose& d) const {
     auto prior = store_.find_by_request_id(request_id);
@@ -177,6 +254,7 @@ std::vector<DoseDispatcher::Completed> DoseDispatcher::watch(Outbox& out) {
     const std::int64_t now_steady = this->now_steady();
     for (const auto& d : store_.unfinished_doses()) {
         auto it = watch_.find(d.id);
+        if (d.status == store::DoseStatus::kPending && d.meal_run && held_meals_.count(*d.meal_run)) continue;
         if (d.status == store::DoseStatus::kPending) {
             // never went out (the link failed): try again every few seconds
             if (it == watch_.end() || now_steady - it->second.sent_steady_ms > 5'000) {
@@ -259,6 +337,11 @@ std::optional<DoseDispatcher::Completed> DoseDispatcher::on_result(const bus::Do
         return std::nullopt;
     }
     watch_[m.dose_id].heard = true;
+    // the line started it from the plan handed over ahead: recorded as such (issue 20)
+    if (m.started_by_line && rec->started_by != "line") {
+        store_.set_started_by_line(m.dose_id);
+        rec->started_by = "line";
+    }
     store::DoseResult r;
     switch (m.status) {
         case p::dose_status::kDelivered: r.status = store::DoseStatus::kDelivered; break;

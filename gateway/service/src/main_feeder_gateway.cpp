@@ -73,6 +73,8 @@ int main(int argc, char** argv) {
     double time_scale = 1.0;
     bool no_dds = false, reset_farm = false;
     double rate = 20.0;
+    int handover_ahead_min = 0, line_grace_min = 15, line_window_min = 60;
+    double meal_cap = 1.10, day_cap = 1.10;
     app.add_option("--config", config, "farm configuration (feeder-farm/1 JSON), e.g. /etc/feeder/farm.json")
         ->required()
         ->check(CLI::ExistingFile);
@@ -91,6 +93,21 @@ int main(int argc, char** argv) {
     app.add_option("--audit-retention-days", audit_retention_days,
                    "delete audit rows older than this many days (default 400)")
         ->check(CLI::Range(1, 100000));
+    app.add_option("--handover-ahead-min", handover_ahead_min,
+                   "hand the meals due within this many farm minutes to the bridges ahead, so a line feeds them "
+                   "if the gateway is gone (0 = off; a handed-over meal's plan is fixed when handed over)")
+        ->check(CLI::Range(0, 2880));
+    app.add_option("--line-grace-min", line_grace_min,
+                   "a bridge feeds a handed-over meal on its own once it is this many farm minutes past its time "
+                   "and the gateway has been silent that long")
+        ->check(CLI::Range(1, 240));
+    app.add_option("--line-window-min", line_window_min,
+                   "a bridge starts no dose of a handed-over meal later than this many farm minutes after its time")
+        ->check(CLI::Range(1, 720));
+    app.add_option("--line-meal-cap", meal_cap, "most a unit feeds on its own in a meal, as a fraction of its plan")
+        ->check(CLI::Range(0.5, 2.0));
+    app.add_option("--line-day-cap", day_cap, "most a unit feeds on its own in a day, as a fraction of its plan")
+        ->check(CLI::Range(0.5, 2.0));
     app.add_option("--port-file", port_file, "write the bound HTTP port to this file once listening");
     app.add_option("--log-level", log_level, "trace, debug, info, warn, error");
     CLI11_PARSE(app, argc, argv);
@@ -108,6 +125,15 @@ int main(int argc, char** argv) {
         co.data_dir = data;
         co.reset_farm = reset_farm;
         co.audit_retention_days = audit_retention_days;
+        if (line_window_min <= line_grace_min)
+            throw std::invalid_argument("--line-window-min (" + std::to_string(line_window_min) +
+                                        ") must be more than --line-grace-min (" + std::to_string(line_grace_min) +
+                                        "): the line needs time to feed after the grace");
+        co.handover_ahead_ms = static_cast<std::int64_t>(handover_ahead_min) * 60'000;
+        co.line_grace_ms = static_cast<std::int64_t>(line_grace_min) * 60'000;
+        co.line_window_ms = static_cast<std::int64_t>(line_window_min) * 60'000;
+        co.meal_cap = meal_cap;
+        co.day_cap = day_cap;
         if (time_scale != 1.0 || !start_time.empty()) {
             TimeMs start = feeder::service::FarmClock().now_ms();
             if (!start_time.empty()) {

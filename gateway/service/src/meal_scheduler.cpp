@@ -17,6 +17,19 @@ namespace {
 
 farm::UtcTime to_utc_s(TimeMs ms) { return farm::UtcTime{ms / 1000}; }
 
+// A meal run's record says the meal was handed to the lines ahead (issue 20), with its terms.
+std::optional<json> handover_of(const store::MealRunRecord& m) {
+    try {
+        const json j = json::parse(m.plan_json);
+        if (auto h = j.find("handover"); h != j.end() && h->is_object()) return *h;
+    } catch (const std::exception&) {  // an old or empty record
+    }
+    return std::nullopt;
+}
+
+// The reason a handed-over meal left to the line starts with: a restart keeps its doses held back.
+constexpr const char* kLeftToLine = "left to the line";
+
 // The dispenser shares of a meal run's kept plan (the record planner::to_json(PlannedMeal) wrote).
 std::vector<planner::DispenserShare> shares_of_record(const json& plan) {
     std::vector<planner::DispenserShare> out;
@@ -105,6 +118,10 @@ void MealScheduler::start(Outbox& out) {
     for (auto st : {store::MealStatus::kPending, store::MealStatus::kRunning}) {
         mf.status = st;
         for (const auto& m : store_.list_meal_runs(mf, 200).items) {
+            if (handover_of(m) && (m.status == store::MealStatus::kPending || m.reason.rfind(kLeftToLine, 0) == 0)) {
+                finish_locked(m.id, now, out);  // its time comes (run_due_meals), or the line's results do
+                continue;
+            }
             try {
                 if (now - m.scheduled_at_ms <= opt_.resend_max_age_ms || clock_.scale() != 1.0)
                     dispatcher_.send_meal_doses(m.id, shares_of_record(json::parse(m.plan_json)), *s.farm, m.pond,
@@ -125,6 +142,7 @@ void MealScheduler::tick(Outbox& out) {
     try {
         const auto s = editor_.snapshot();
         run_due_meals(s, now, out);
+        hand_over(s, now, out);
         refill_check(s, now, out);
         // the mark moves on at most every 10 s of real time (and after any meal) to spare the disk
         if (now - last_mark_saved_ms_ >= static_cast<TimeMs>(10'000 * clock_.scale()) || !out.empty()) {
@@ -239,6 +257,12 @@ void MealScheduler::run_meal(const FarmEditor::Snapshot& s, const MealDecision& 
     nm.plan_json = plan ? planner::to_json(*plan).dump() : "{}";  // the meal run's record
     nm.now_ms = now;
     const auto claim = store_.claim_meal_run(nm);
+    if (!claim.inserted && claim.status == store::MealStatus::kPending) {
+        if (auto run = store_.get_meal_run(claim.id); run && handover_of(*run)) {
+            run_handed_meal(s, d, *run, hold_reason, now, out);
+            return;
+        }
+    }
     if (!claim.inserted) {
         spdlog::info("meal {} {} {}: already {} (not run again)", pond->id, d.slot.meal, d.slot.local_date,
                      store::to_string(claim.status));
@@ -247,14 +271,7 @@ void MealScheduler::run_meal(const FarmEditor::Snapshot& s, const MealDecision& 
     const PondRuntime rt = runtime(pond->id);
     const std::string name = pond->id + " " + d.slot.meal + " (" + nm.local_time + ")";
     const std::string meal_key = pond->id + "/" + d.slot.meal + "/" + d.slot.local_date;
-    const auto tell_lines = [&](const char* decision) {
-        if (!claim_sink_) return;
-        try {
-            claim_sink_(meal_key, decision);
-        } catch (const std::exception& e) {  // the line waits for its grace then; the dose ids stay safe
-            spdlog::warn("meal {}: claim not published: {}", name, e.what());
-        }
-    };
+    const auto tell_lines = [&](const char* decision) { this->tell_lines(meal_key, decision); };
     auto finish = [&](store::MealStatus st, const std::string& why, store::Severity sev, const char* kind) {
         tell_lines(st == store::MealStatus::kMissed    ? "missed"
                    : st == store::MealStatus::kSkipped ? "skipped"
@@ -358,6 +375,8 @@ void MealScheduler::finish_locked(std::int64_t meal_run, TimeMs now, Outbox& out
     const auto o = meal_outcome(m->planned_g, doses, by_stop_all ? rt.paused_reason : std::string());
     if (!o) return;
     std::string why = o->reason;
+    if (std::any_of(doses.begin(), doses.end(), [](const store::DoseRecord& x) { return x.started_by == "line"; }))
+        why += " (fed by the line while the gateway was away)";
     // a made-up meal says so: its plan (and so its shortfall) includes the earlier meal's grams
     try {
         const double make_up_g = json::parse(m->plan_json).value("make_up_g", 0.0);
@@ -376,6 +395,192 @@ void MealScheduler::finish_locked(std::int64_t meal_run, TimeMs now, Outbox& out
         raise_event(store_, clock_.now_ms(), store::Severity::kWarning, "meal_stopped",
                     "meal " + m->pond + " " + m->meal + ": " + why, m->pond, std::nullopt, std::nullopt, out);
     if (auto mm = store_.get_meal_run(meal_run)) out.push(MealMessage{*mm});
+}
+
+// ---- issue 20: the meals handed to the lines ahead -----------------------------------------------
+
+void MealScheduler::tell_lines(const std::string& meal_key, const char* decision) const {
+    if (!claim_sink_) return;
+    try {
+        claim_sink_(meal_key, decision);
+    } catch (const std::exception& e) {  // the line then waits for its grace; the dose ids stay safe
+        spdlog::warn("meal {}: claim not published: {}", meal_key, e.what());
+    }
+}
+
+void MealScheduler::hold_handed_over() {
+    Lock run(run_mu_);
+    store::MealFilter mf;
+    for (auto st : {store::MealStatus::kPending, store::MealStatus::kRunning}) {
+        mf.status = st;
+        for (const auto& m : store_.list_meal_runs(mf, 200).items)
+            if (handover_of(m) && (m.status == store::MealStatus::kPending || m.reason.rfind(kLeftToLine, 0) == 0))
+                dispatcher_.hold_back(m.id);
+    }
+}
+
+std::map<std::string, std::string> MealScheduler::line_holds() const {
+    Lock lock(mu_);
+    return line_holds_;
+}
+
+// Every 2 s real: the meals due within handover_ahead_ms that are not claimed yet are planned
+// now, claimed (pending) and their doses created with their ids, held back; then published. The
+// lines' holds (the DO gate, a tray rule) are the next plan of each pond as it would be now.
+void MealScheduler::hand_over(const FarmEditor::Snapshot& s, TimeMs now, Outbox& out) {
+    if (opt_.handover_ahead_ms <= 0) return;
+    const std::int64_t st = steady_ms();
+    if (st - last_handover_steady_ms_ < 2'000) return;
+    last_handover_steady_ms_ = st;
+    const farm::Farm& farm = *s.farm;
+    std::vector<MealTime> meals;
+    for (const auto& pond : farm.ponds)
+        for (const auto& m : pond.meals) meals.push_back({pond.id, m.id, m.time.minutes});
+    std::map<std::string, std::string> holds;
+    std::set<std::string> next_seen;
+    for (const auto& slot : s.calendar->occurrences(meals, now, now + std::max<TimeMs>(opt_.handover_ahead_ms, 86'400'000))) {
+        const bool next = next_seen.insert(slot.pond).second;  // occurrences come in time order
+        const bool ahead = slot.scheduled_ms <= now + opt_.handover_ahead_ms;
+        if (!next && !ahead) continue;
+        if (ahead && store_.find_meal_run(slot.pond, slot.meal, slot.local_date)) {
+            if (!next) continue;
+        }
+        std::optional<planner::PlannedMeal> plan;
+        try {
+            plan = planner::plan_meal(farm, slot.pond, *farm::parse_date(slot.local_date), slot.meal,
+                                      plan_inputs(farm, *s.calendar, slot.pond, now));
+        } catch (const std::exception& e) {
+            spdlog::warn("meal {} {} {}: not handed over: {}", slot.pond, slot.meal, slot.local_date, e.what());
+            continue;
+        }
+        if (plan->status == planner::MealStatus::kHeld) {
+            if (next) holds[slot.pond] = plan->reason.empty() ? "held" : plan->reason;
+            continue;  // not handed over: it is decided at its time
+        }
+        if (!ahead || store_.find_meal_run(slot.pond, slot.meal, slot.local_date)) continue;
+        json rec = planner::to_json(*plan);
+        rec["handover"] = {{"at_ms", now},
+                           {"grace_ms", opt_.line_grace_ms},
+                           {"window_ms", opt_.line_window_ms},
+                           {"meal_cap", opt_.meal_cap},
+                           {"day_cap", opt_.day_cap}};
+        store::NewMealRun nm;
+        nm.pond = slot.pond;
+        nm.meal = slot.meal;
+        nm.local_date = slot.local_date;
+        nm.local_time = format_hh_mm(slot.minute_of_day);
+        nm.scheduled_at_ms = slot.scheduled_ms;
+        nm.planned_g = plan->allocation.total_g;
+        nm.plan_json = rec.dump();
+        nm.now_ms = now;
+        const auto claim = store_.claim_meal_run(nm);
+        if (!claim.inserted) continue;
+        const auto doses = dispatcher_.create_held_doses(claim.id, plan->allocation.dispensers, farm, slot.pond,
+                                                         slot.local_date, now, out);
+        spdlog::info("meal {} {} {}: {:.1f} g in {} doses handed to the lines ahead", slot.pond, slot.meal,
+                     slot.local_date, nm.planned_g, doses.size());
+        if (auto m = store_.get_meal_run(claim.id)) out.push(MealMessage{*m});
+    }
+    {
+        Lock lock(mu_);
+        line_holds_ = std::move(holds);
+    }
+    publish_handed_over(now);
+}
+
+// The handed-over meals not published by this run yet (all of them after a restart: the
+// transient-local samples went with the old process), each dose on PlannedDose.
+void MealScheduler::publish_handed_over(TimeMs now) {
+    if (!plan_sink_) return;
+    store::MealFilter mf;
+    mf.status = store::MealStatus::kPending;
+    for (const auto& m : store_.list_meal_runs(mf, 200).items) {
+        if (published_.count(m.id)) continue;
+        const auto h = handover_of(m);
+        if (!h) continue;
+        store::DoseFilter f;
+        f.meal_run = m.id;
+        const auto doses = store_.list_doses(f, 500).items;
+        std::map<std::string, int> per_bus;
+        for (const auto& d : doses) ++per_bus[d.bus];
+        try {
+            for (const auto& d : doses) {
+                const bus::DoseRequest r = DoseDispatcher::request_of(d);
+                bus::PlannedDoseIn p;
+                p.unit = r.unit;
+                p.dose_id = r.dose_id;
+                p.target_mg = r.target_mg;
+                p.controller = r.controller;
+                p.flags = r.flags;
+                p.pond = m.pond;
+                p.meal_key = m.pond + "/" + m.meal + "/" + m.local_date;
+                p.local_date = m.local_date;
+                p.start_ms = m.scheduled_at_ms;
+                p.grace_ms = h->value("grace_ms", opt_.line_grace_ms);
+                p.window_end_ms = m.scheduled_at_ms + h->value("window_ms", opt_.line_window_ms);
+                p.meal_doses = per_bus[d.bus];
+                p.meal_cap = h->value("meal_cap", opt_.meal_cap);
+                p.day_cap = h->value("day_cap", opt_.day_cap);
+                plan_sink_(d.bus, p);
+            }
+            published_.insert(m.id);
+        } catch (const std::exception& e) {  // tried again on the next hand-over tick
+            spdlog::warn("meal run {}: hand-over not published: {}", m.id, e.what());
+        }
+    }
+    (void)now;
+}
+
+// A handed-over meal at its time. Up to its grace the gateway decides it as any meal, with the
+// plan handed over (the doses exist with their ids); past it the meal is the line's: the gateway
+// says so (the line then takes it even if it saw the gateway back) and waits for the results.
+void MealScheduler::run_handed_meal(const FarmEditor::Snapshot& s, const MealDecision& d,
+                                    const store::MealRunRecord& run, const std::string& hold_reason, TimeMs now,
+                                    Outbox& out) {
+    (void)s;
+    const auto h = handover_of(run);
+    const TimeMs grace = h ? h->value("grace_ms", opt_.line_grace_ms) : opt_.line_grace_ms;
+    const std::string meal_key = run.pond + "/" + run.meal + "/" + run.local_date;
+    const std::string name = run.pond + " " + run.meal + " (" + run.local_time + ")";
+    if (now > run.scheduled_at_ms + grace) {
+        const std::string why = std::string(kLeftToLine) + ": the gateway was not up by its time + " +
+                                std::to_string(grace / 60'000) + " min; the line feeds it or ends its doses";
+        tell_lines(meal_key, "line");
+        store_.set_meal_status(run.id, store::MealStatus::kRunning, why, now);
+        raise_event(store_, clock_.now_ms(), store::Severity::kWarning, "meal_left_to_line", "meal " + name + ": " + why,
+                    run.pond, std::nullopt, std::nullopt, out);
+        finish_locked(run.id, now, out);
+        if (auto m = store_.get_meal_run(run.id)) out.push(MealMessage{*m});
+        return;
+    }
+    const PondRuntime rt = runtime(run.pond);
+    auto not_fed = [&](store::MealStatus st, const std::string& why, const char* kind, const char* decision) {
+        tell_lines(meal_key, decision);
+        dispatcher_.withdraw(run.id, "not fed: " + why, out);
+        store_.set_meal_status(run.id, st, why, now);
+        raise_event(store_, clock_.now_ms(), store::Severity::kWarning, kind, "meal " + name + ": " + why, run.pond,
+                    std::nullopt, std::nullopt, out);
+        if (auto m = store_.get_meal_run(run.id)) out.push(MealMessage{*m});
+    };
+    if (rt.paused) {
+        ++missed_;
+        not_fed(store::MealStatus::kSkipped, "pond paused" + (rt.paused_reason.empty() ? "" : ": " + rt.paused_reason),
+                "meal_skipped", "skipped");
+        return;
+    }
+    if (!hold_reason.empty()) {
+        ++held_;
+        not_fed(store::MealStatus::kHeld, hold_reason, "meal_held", "held");
+        return;
+    }
+    ++fired_;
+    tell_lines(meal_key, "fed");
+    store_.set_meal_status(run.id, store::MealStatus::kRunning,
+                           (d.fire ? d.reason : std::string("within its grace")) + "; the plan handed over ahead", now);
+    spdlog::info("meal {}: {:.1f} g, the plan handed over ahead", name, run.planned_g);
+    dispatcher_.release(run.id);
+    finish_locked(run.id, now, out);
+    if (auto m = store_.get_meal_run(run.id)) out.push(MealMessage{*m});
 }
 
 }  // namespace feeder::service

@@ -12,7 +12,7 @@ namespace detail {
 
 const char* const kDoseColumns =
     "id, pond, zone, dispenser, bus, unit_id, meal_run, target_g, delivered_g, error_g, controller, status, "
-    "fault, requested_by, request_id, created_at, sent_at, started_at, finished_at, local_day, reason";
+    "fault, requested_by, request_id, created_at, sent_at, started_at, finished_at, local_day, reason, started_by";
 
 DoseRecord read_dose(const sql::Stmt& st) {
     DoseRecord d;
@@ -42,6 +42,7 @@ DoseRecord read_dose(const sql::Stmt& st) {
     d.finished_at_ms = st.col_opt_int(18);
     d.local_day = st.col_text(19);
     d.reason = st.col_text(20);
+    d.started_by = st.col_text(21);
     return d;
 }
 
@@ -168,6 +169,19 @@ bool Store::mark_sent(std::uint32_t id, TimeMs at_ms) {
             .run();
         if (db_.changes() == 0) {
             load_dose(id, "doses: mark_sent");  // throws for an unknown id
+            return false;
+        }
+        txn.commit();
+        return true;
+    });
+}
+
+bool Store::set_started_by_line(std::uint32_t id) {
+    return locked("doses: set_started_by_line " + std::to_string(id), [&] {
+        sql::Txn txn(db_);
+        db_.prepare("UPDATE doses SET started_by = 'line' WHERE id = ? AND started_by <> 'line'").bind_all(id).run();
+        if (db_.changes() == 0) {
+            load_dose(id, "doses: set_started_by_line");  // throws for an unknown id
             return false;
         }
         txn.commit();

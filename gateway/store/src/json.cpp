@@ -29,6 +29,7 @@ void to_json(nlohmann::json& j, const DoseRecord& d) {
          {"fault", d.fault.empty() ? nlohmann::json(nullptr) : nlohmann::json(d.fault)},
          {"reason", d.reason.empty() ? nlohmann::json(nullptr) : nlohmann::json(d.reason)},
          {"requested_by", d.requested_by},
+         {"started_by", d.started_by},
          {"created_at", time::format_utc_ms(d.created_at_ms)},
          {"started_at", opt_time(d.started_at_ms)},
          {"finished_at", opt_time(d.finished_at_ms)}};

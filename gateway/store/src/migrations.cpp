@@ -257,6 +257,11 @@ ALTER TABLE meal_runs_v7 RENAME TO meal_runs;
 CREATE INDEX meal_runs_date ON meal_runs (local_date, pond);
 )sql";
 
+// Issue 20: a dose the bridge started from its held plan while the gateway was away says so.
+const char* const kV8 = R"sql(
+ALTER TABLE doses ADD COLUMN started_by TEXT NOT NULL DEFAULT 'gateway' CHECK (started_by IN ('gateway', 'line'));
+)sql";
+
 }  // namespace
 
 const std::vector<Migration>& migrations() {
@@ -268,6 +273,7 @@ const std::vector<Migration>& migrations() {
         {5, "request_id unique per user", kV5},
         {6, "dose reason", kV6},
         {7, "meal outcomes short and stopped", kV7, true},
+        {8, "dose started_by (gateway or line)", kV8},
     };
     return list;
 }

@@ -38,7 +38,7 @@ public:
 struct LinePlanOptions {
     // The gateway is absent when no heartbeat came for longer than the meal's grace in real time,
     // and never sooner than this (a few lost best-effort beats are not an absence).
-    int64_t min_absent_ms = 1500;
+    int64_t min_absent_ms = 3000;
 };
 
 // Thread-safe (one mutex): the DDS readers feed it, a ticker thread asks it what to do.

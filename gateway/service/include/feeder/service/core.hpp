@@ -62,6 +62,12 @@ struct CoreOptions {
     std::int64_t resend_max_age_ms = 10 * 60'000;
     // Farm-time look-back when the store has no scheduler mark (first start): meals before are ignored.
     std::int64_t first_start_lookback_ms = 0;
+    // Issue 20: the meals handed to the lines ahead, and the terms of the line feeding them
+    // (MealScheduler::Options: ahead 0 = none).
+    std::int64_t handover_ahead_ms = 0;
+    std::int64_t line_grace_ms = 15 * 60'000;
+    std::int64_t line_window_ms = 60 * 60'000;
+    double meal_cap = 1.10, day_cap = 1.10;
 };
 
 class GatewayCore final : public api::Service, public bus::BridgeSink {

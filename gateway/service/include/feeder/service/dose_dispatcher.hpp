@@ -9,6 +9,7 @@
 #include <cstdint>
 #include <functional>
 #include <map>
+#include <set>
 #include <mutex>
 #include <optional>
 #include <string>
@@ -62,6 +63,20 @@ public:
     void send_meal_doses(std::int64_t meal_run, const std::vector<planner::DispenserShare>& shares,
                          const farm::Farm& farm, const std::string& pond, const std::string& local_day, TimeMs now_ms,
                          Outbox& out);
+    // Issue 20, a meal handed over to the lines ahead: its doses created now (pending, with their
+    // ids) and held back, neither sent nor re-sent, until release() (the gateway feeds it itself)
+    // or their results come from the line. hold_back() marks an existing meal's doses so (start-up).
+    std::vector<store::DoseRecord> create_held_doses(std::int64_t meal_run,
+                                                     const std::vector<planner::DispenserShare>& shares,
+                                                     const farm::Farm& farm, const std::string& pond,
+                                                     const std::string& local_day, TimeMs now_ms, Outbox& out);
+    void hold_back(std::int64_t meal_run);
+    // The command of a dose as it goes to its bridge (auto_release, the controller's code).
+    static bus::DoseRequest request_of(const store::DoseRecord& d);
+    // Sends the held-back doses of the meal (same ids) and lets the watchdog look after them.
+    void release(std::int64_t meal_run);
+    // Ends the held-back doses of a meal the gateway decided not to feed: failed, fault not_fed.
+    std::vector<Completed> withdraw(std::int64_t meal_run, const std::string& reason, Outbox& out);
     // A manual dose: the dose of the same request_id if any (409 when its parameters differ) ...
     std::optional<store::DoseRecord> prior_request(const std::string& request_id, const store::NewDose& d) const;
     // ... else created, unless the dispenser is busy with another dose (409), in one step.
@@ -98,6 +113,7 @@ private:
     mutable std::mutex mu_;
     DoseLink* link_ = nullptr;
     std::map<std::uint32_t, DoseWatch> watch_;
+    std::set<std::int64_t> held_meals_;  // meal runs whose pending doses are not sent
     std::atomic<std::uint64_t> sent_{0}, resent_{0}, final_{0};
 };
 

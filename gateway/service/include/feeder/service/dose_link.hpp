@@ -11,6 +11,7 @@
 #include <string>
 
 #include "feeder/bus/bridge.hpp"
+#include "feeder/bus/line_plan.hpp"
 #include "feeder/bus/register_port.hpp"
 
 namespace feeder::service {
@@ -34,6 +35,8 @@ public:
     virtual void heartbeat(std::int64_t /*farm_ms*/, double /*scale*/) {}
     virtual void feeding_hold(const std::string& /*pond*/, bool /*held*/, const std::string& /*reason*/) {}
     virtual void meal_claim(const std::string& /*meal_key*/, const std::string& /*decision*/) {}
+    // One dose of a meal handed over ahead to the line of `bus`.
+    virtual void planned_dose(const std::string& /*bus*/, const bus::PlannedDoseIn& /*d*/) {}
 };
 
 // Runs f on the core's executor (the I/O context): DDS threads never touch core state directly.

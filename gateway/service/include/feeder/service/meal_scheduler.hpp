@@ -37,6 +37,14 @@ public:
     struct Options {
         std::int64_t resend_max_age_ms = 10 * 60'000;  // an older unfinished meal is not resumed
         std::int64_t first_start_lookback_ms = 0;      // farm time looked back on a first start
+        // Issue 20: meals due within this much farm time are planned now and handed to the lines
+        // (0: none). Such a meal's plan is fixed when it is handed over; holds are still checked
+        // at its time, and travel to the lines as FeedingHold.
+        std::int64_t handover_ahead_ms = 0;
+        std::int64_t line_grace_ms = 15 * 60'000;   // the gateway claims a handed-over meal by its time + this
+        std::int64_t line_window_ms = 60 * 60'000;  // after its time + this, the line starts none of its doses
+        double meal_cap = 1.10;                     // most a unit feeds on its own in a meal, x its plan
+        double day_cap = 1.10;                      // the same for the day
     };
     struct Counters {
         std::uint64_t fired = 0, held = 0, missed = 0;
@@ -55,6 +63,15 @@ public:
     void set_claim_sink(std::function<void(const std::string& meal_key, const std::string& decision)> f) {
         claim_sink_ = std::move(f);
     }
+    // The planned doses of a meal handed over ahead, for the line of their bus.
+    void set_plan_sink(std::function<void(const std::string& bus, const bus::PlannedDoseIn&)> f) {
+        plan_sink_ = std::move(f);
+    }
+    // Before the dispatcher's reconcile at start-up: the doses of handed-over meals the gateway
+    // has not released (not yet due, or left to the line) are held back, never re-sent.
+    void hold_handed_over();
+    // Each pond's hold for the lines other than a pause (the DO gate, a tray rule), "" none.
+    std::map<std::string, std::string> line_holds() const;
     // Due meals since the last tick, the refill check (every 30 s real), the mark kept.
     void tick(Outbox& out);
     bool started() const { return started_.load(); }
@@ -83,6 +100,15 @@ public:
 private:
     std::function<bool(const std::string&)> out_of_service_;
     std::function<void(const std::string&, const std::string&)> claim_sink_;
+    std::function<void(const std::string&, const bus::PlannedDoseIn&)> plan_sink_;
+    void hand_over(const FarmEditor::Snapshot& s, TimeMs now_ms, Outbox& out);
+    void publish_handed_over(TimeMs now_ms);
+    void run_handed_meal(const FarmEditor::Snapshot& s, const MealDecision& d, const store::MealRunRecord& run,
+                         const std::string& hold_reason, TimeMs now_ms, Outbox& out);
+    void tell_lines(const std::string& meal_key, const char* decision) const;
+    std::int64_t last_handover_steady_ms_ = -1'000'000;
+    std::set<std::int64_t> published_;                   // handed-over meal runs published by this run
+    std::map<std::string, std::string> line_holds_;      // under mu_
     using Lock = std::unique_lock<std::mutex>;
     planner::PlanInputs plan_inputs(const farm::Farm& farm, const MealCalendar& cal, const std::string& pond,
                                     TimeMs now_ms) const;

@@ -60,6 +60,8 @@ public:
     // pending -> sent. false (no change) when it is already sent, running or final: repeated or
     // late reports are normal. kNotFound for an unknown id (as for every per-dose call).
     bool mark_sent(std::uint32_t id, TimeMs at_ms);
+    // The bridge started it from its held plan (the gateway was away); false when already so.
+    bool set_started_by_line(std::uint32_t id);
     // pending|sent -> running (a progress report may overtake our own mark_sent).
     bool mark_running(std::uint32_t id, TimeMs at_ms);
     // Mass delivered so far; false for a final dose (a late progress report), which keeps its result.

@@ -64,6 +64,9 @@ struct DoseRecord {
     TimeMs created_at_ms = 0;
     std::optional<TimeMs> sent_at_ms, started_at_ms, finished_at_ms;
     std::string local_day;
+    // who started it: "gateway" (its command) or "line" (the bridge, from the meal plan handed
+    // over ahead, while the gateway was away: issue 20)
+    std::string started_by = "gateway";
 };
 
 struct CreatedDose {

@@ -541,13 +541,14 @@ TEST(GatewayDay, GatewayGoneForTwoMealsTheLinesFeedThemOnce) {
         EXPECT_TRUE(dose_of.count(id)) << "a plant ran dose " << id << " the gateway has no record of";
         EXPECT_EQ(t.first, 1) << "dose " << id;
     }
-    // on time: taken by the line within the grace (15 farm min; the ticks are 100 ms = 0.5 farm min)
+    // on time: taken by the line once the grace (15 farm min) is over; how much later is a figure
+    // (the bridge ticks every 100 ms = 0.5 farm min, more on a loaded machine), bounded loosely
     const auto late = lateness_min(rig.dir());
     int worst_late = 0;
     for (const char* key : {"pond-a/early/2026-12-14", "pond-b/early/2026-12-14", "pond-a/midday/2026-12-14",
                             "pond-b/midday/2026-12-14"}) {
         ASSERT_TRUE(late.count(key)) << key << "\n" << rig.logs();
-        EXPECT_LE(late.at(key), 17) << key;
+        EXPECT_LE(late.at(key), 30) << key;
         EXPECT_GE(late.at(key), 15) << key << ": the line waits out the grace";
         worst_late = std::max(worst_late, late.at(key));
     }

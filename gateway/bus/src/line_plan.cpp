@@ -132,6 +132,11 @@ void LinePlan::on_planned(const PlannedDoseIn& d) {
         m.key = d.meal_key;
         m.pond = d.pond;
         m.local_date = d.local_date;
+        // the claim may come before the plan (two topics, no order between them)
+        if (auto c = early_claims_.find(d.meal_key); c != early_claims_.end()) {
+            m.claim = c->second;
+            early_claims_.erase(c);
+        }
     }
     if (m.ended || m.line) return;  // decided: a late sample changes nothing
     m.start_ms = d.start_ms;
@@ -149,7 +154,12 @@ void LinePlan::on_planned(const PlannedDoseIn& d) {
 void LinePlan::on_claim(const std::string& meal_key, const std::string& decision) {
     std::lock_guard<std::mutex> g(mu_);
     auto it = meals_.find(meal_key);
-    if (it == meals_.end() || it->second.claim == decision) return;
+    if (it == meals_.end()) {
+        // a meal not handed over (yet): kept in memory only, the gateway's claims are transient-local
+        if (early_claims_.size() < 1000) early_claims_[meal_key] = decision;
+        return;
+    }
+    if (it->second.claim == decision) return;
     it->second.claim = decision;
     save_locked();
 }
@@ -205,6 +215,15 @@ void LinePlan::tick(int64_t steady_ms, int64_t system_ms, LineActions& act) {
     if (start_steady_ms_ < 0) start_steady_ms_ = steady_ms;
     const auto farm = farm_now(system_ms);
     if (!farm) return;  // never heard a gateway: no clock to feed by
+    // meals over for two days are forgotten (their doses stay in the bridge's journal)
+    for (auto it = meals_.begin(); it != meals_.end();) {
+        if (it->second.ended && it->second.window_end_ms < *farm - 2 * 86'400'000LL) {
+            it = meals_.erase(it);
+            save_locked();
+        } else {
+            ++it;
+        }
+    }
     for (auto& [key, m] : meals_) {
         if (m.ended) continue;
         if (!m.line) {

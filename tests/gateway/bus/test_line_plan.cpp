@@ -178,6 +178,17 @@ TEST_F(LinePlanTest, ARestartedBridgeFeedsFromItsStoredPlanAndDecidesNothingTwic
     EXPECT_EQ(line.runs.size(), 3u) << "the midday meal is not due yet";
 }
 
+TEST_F(LinePlanTest, AClaimThatCameBeforeThePlanStillKeepsTheLineOff) {
+    LinePlan p(file(), "line-a");
+    FakeLine line;
+    p.on_claim("pond-a/early/2027-01-15", "fed");
+    hand_over(p);
+    p.on_heartbeat(kMeal - 5 * kMin, 1.0, kMeal - 5 * kMin, kMeal - 5 * kMin);
+    for (int64_t t = kMeal; t < kMeal + 60 * kMin; t += kMin) p.tick(t, t, line);
+    EXPECT_TRUE(line.runs.empty());
+    EXPECT_TRUE(line.ended.empty());
+}
+
 TEST_F(LinePlanTest, AnUnreadablePlanIsRefusedWithWhatToDo) {
     { std::ofstream(file()) << "{not json"; }
     try {

@@ -96,6 +96,7 @@ private:
     mutable std::mutex mu_;
     std::map<std::string, Meal> meals_;
     std::map<std::string, std::pair<bool, std::string>> holds_;
+    std::map<std::string, std::string> early_claims_;  // claims of meals not (yet) handed over
     // the farm clock of the last heartbeat
     bool have_clock_ = false;
     int64_t clock_farm_ms_ = 0, clock_system_ms_ = 0;

@@ -513,8 +513,9 @@ TEST(GatewayDay, GatewayGoneForTwoMealsTheLinesFeedThemOnce) {
             const json& m = meals.at(std::string(pond) + "/" + meal);
             const bool by_line = std::string(meal) != "evening";
             EXPECT_EQ(m["status"], "done") << m.dump();
-            if (by_line)
+            if (by_line) {
                 EXPECT_NE(m["reason"].get<std::string>().find("fed by the line"), std::string::npos) << m.dump();
+            }
             double delivered = 0;
             for (const auto& idj : m["doses"]) {
                 const auto id = idj.get<std::uint32_t>();

@@ -138,7 +138,7 @@ TEST_F(LinePlanTest, TheGatewayGivingAMealBackLetsTheLineEndIt) {
 TEST_F(LinePlanTest, AUnitsNextDoseWaitsForItsLastAndStopsAtTheMealCap) {
     LinePlan p(file(), "line-a");
     FakeLine line;
-    line.fraction = 1.15;  // each dose overshoots by 15 %
+    line.fraction = 1.25;  // each dose overshoots by 25 %
     hand_over(p);
     p.on_heartbeat(kMeal - 5 * kMin, 1.0, kMeal - 5 * kMin, kMeal - 5 * kMin);
     line.held_back = true;
@@ -146,7 +146,7 @@ TEST_F(LinePlanTest, AUnitsNextDoseWaitsForItsLastAndStopsAtTheMealCap) {
     EXPECT_EQ(line.runs, (std::map<uint32_t, int>{{100, 1}, {102, 1}})) << "one dose per unit at a time";
     line.held_back = false;
     p.tick(kMeal + kGrace + 2 * kMin, kMeal + kGrace + 2 * kMin, line);
-    // unit 1: 115 g done + 100 g > 1.1 x 200 g planned: its second dose is not started
+    // unit 1: 125 g done + 100 g > 1.1 x 200 g planned: its second dose is not started
     EXPECT_EQ(line.runs.count(101), 0u);
     EXPECT_EQ(line.ended[101], "over the meal cap (110 % of the plan)");
 }
@@ -168,6 +168,8 @@ TEST_F(LinePlanTest, ARestartedBridgeFeedsFromItsStoredPlanAndDecidesNothingTwic
         p.tick(5'000, t0, line);  // first tick: absence is counted from here
         EXPECT_TRUE(line.runs.empty()) << "absent only after the grace in real time since this start";
         p.tick(5'000 + kGrace + 1, t0 + kGrace + 1, line);
+        EXPECT_EQ(line.runs.size(), 2u) << "one dose per unit at a time";
+        p.tick(5'000 + kGrace + 2, t0 + kGrace + 2, line);
         EXPECT_EQ(line.runs.size(), 3u);
     }
     LinePlan again(file(), "line-a");

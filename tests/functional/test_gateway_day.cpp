@@ -67,10 +67,10 @@ public:
     // The bridge of line "a" or "b" on its state folder (again, after stop_bridge: a restart).
     void start_bridge(const std::string& l) {
         auto& b = l == "a" ? bridge_a_ : bridge_b_;
-        b.start({FEEDER_BRIDGE_EXE, "--bus", (dir_ / ("line-" + l)).string(), "--units", "1-3", "--state",
-                 (dir_ / ("state-" + l)).string(), "--dds", "--domain", std::to_string(domain_), "--bus-name",
-                 "line-" + l},
-                dir_ / ("bridge-" + l + ".log"));
+        b.start(
+            {FEEDER_BRIDGE_EXE, "--bus", (dir_ / ("line-" + l)).string(), "--units", "1-3", "--state",
+             (dir_ / ("state-" + l)).string(), "--dds", "--domain", std::to_string(domain_), "--bus-name", "line-" + l},
+            dir_ / ("bridge-" + l + ".log"));
     }
     int stop_bridge(const std::string& l) { return (l == "a" ? bridge_a_ : bridge_b_).stop(); }
     ~FarmRig() {
@@ -438,8 +438,8 @@ TEST(GatewayDay, GatewayGoneForTwoMealsTheLinesFeedThemOnce) {
     ASSERT_TRUE(wait_until(
         [&] {
             const auto m = meals_by_name(rig.all("/api/v1/meals"));
-            for (const char* k : {"pond-a/early", "pond-b/early", "pond-a/midday", "pond-b/midday", "pond-a/evening",
-                                  "pond-b/evening"})
+            for (const char* k :
+                 {"pond-a/early", "pond-b/early", "pond-a/midday", "pond-b/midday", "pond-a/evening", "pond-b/evening"})
                 if (!m.count(k) || m.at(k)["doses"].empty()) return false;
             return true;
         },
@@ -453,7 +453,8 @@ TEST(GatewayDay, GatewayGoneForTwoMealsTheLinesFeedThemOnce) {
 
     std::set<std::uint32_t> line_ids, early_ids, midday_ids;
     for (const char* pond : {"pond-a", "pond-b"}) {
-        for (const auto& id : handed.at(std::string(pond) + "/early")["doses"]) early_ids.insert(id.get<std::uint32_t>());
+        for (const auto& id : handed.at(std::string(pond) + "/early")["doses"])
+            early_ids.insert(id.get<std::uint32_t>());
         for (const auto& id : handed.at(std::string(pond) + "/midday")["doses"])
             midday_ids.insert(id.get<std::uint32_t>());
     }
@@ -553,9 +554,10 @@ TEST(GatewayDay, GatewayGoneForTwoMealsTheLinesFeedThemOnce) {
         EXPECT_GE(late.at(key), 15) << key << ": the line waits out the grace";
         worst_late = std::max(worst_late, late.at(key));
     }
-    std::printf("gateway away for two meals: %d doses fed by the lines, %d by the gateway after its return, "
-                "latest line start %d farm min after the meal, worst meal %+.1f %% of plan; %s\n",
-                line_doses, gateway_doses, worst_late, worst_over * 100, figures.c_str());
+    std::printf(
+        "gateway away for two meals: %d doses fed by the lines, %d by the gateway after its return, "
+        "latest line start %d farm min after the meal, worst meal %+.1f %% of plan; %s\n",
+        line_doses, gateway_doses, worst_late, worst_over * 100, figures.c_str());
 }
 
 // The same kill, with pond-b paused and a DO reading of 2.0 mg/L in pond-a (below the 3 mg/L hold)

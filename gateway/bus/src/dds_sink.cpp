@@ -222,8 +222,8 @@ DdsPlanListener::DdsPlanListener(const dds::Participant& pp, LinePlan& plan, std
         beat_r_, [this](const dds::Sample<feeder_GatewayHeartbeat>& s) {
             if (s.valid())
                 plan_guarded("heartbeat", [&] {
-                    plan_.on_heartbeat(static_cast<int64_t>(s.value.farm_time_ms), s.value.farm_scale,
-                                       steady_now_ms(), system_now_ms());
+                    plan_.on_heartbeat(static_cast<int64_t>(s.value.farm_time_ms), s.value.farm_scale, steady_now_ms(),
+                                       system_now_ms());
                 });
         });
 }

@@ -76,9 +76,11 @@ void LinePlan::load() {
 
 void LinePlan::save_locked() const {
     json j;
-    if (have_clock_) j["clock"] = {{"farm_ms", clock_farm_ms_}, {"system_ms", clock_system_ms_}, {"scale", clock_scale_}};
+    if (have_clock_)
+        j["clock"] = {{"farm_ms", clock_farm_ms_}, {"system_ms", clock_system_ms_}, {"scale", clock_scale_}};
     j["holds"] = json::array();
-    for (const auto& [pond, h] : holds_) j["holds"].push_back({{"pond", pond}, {"held", h.first}, {"reason", h.second}});
+    for (const auto& [pond, h] : holds_)
+        j["holds"].push_back({{"pond", pond}, {"held", h.first}, {"reason", h.second}});
     j["meals"] = json::array();
     for (const auto& [key, m] : meals_) {
         json doses = json::array();

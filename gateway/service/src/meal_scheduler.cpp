@@ -438,7 +438,8 @@ void MealScheduler::hand_over(const FarmEditor::Snapshot& s, TimeMs now, Outbox&
         for (const auto& m : pond.meals) meals.push_back({pond.id, m.id, m.time.minutes});
     std::map<std::string, std::string> holds;
     std::set<std::string> next_seen;
-    for (const auto& slot : s.calendar->occurrences(meals, now, now + std::max<TimeMs>(opt_.handover_ahead_ms, 86'400'000))) {
+    for (const auto& slot :
+         s.calendar->occurrences(meals, now, now + std::max<TimeMs>(opt_.handover_ahead_ms, 86'400'000))) {
         const bool next = next_seen.insert(slot.pond).second;  // occurrences come in time order
         const bool ahead = slot.scheduled_ms <= now + opt_.handover_ahead_ms;
         if (!next && !ahead) continue;
@@ -547,8 +548,8 @@ void MealScheduler::run_handed_meal(const FarmEditor::Snapshot& s, const MealDec
                                 std::to_string(grace / 60'000) + " min; the line feeds it or ends its doses";
         tell_lines(meal_key, "line");
         store_.set_meal_status(run.id, store::MealStatus::kRunning, why, now);
-        raise_event(store_, clock_.now_ms(), store::Severity::kWarning, "meal_left_to_line", "meal " + name + ": " + why,
-                    run.pond, std::nullopt, std::nullopt, out);
+        raise_event(store_, clock_.now_ms(), store::Severity::kWarning, "meal_left_to_line",
+                    "meal " + name + ": " + why, run.pond, std::nullopt, std::nullopt, out);
         finish_locked(run.id, now, out);
         if (auto m = store_.get_meal_run(run.id)) out.push(MealMessage{*m});
         return;

@@ -79,8 +79,8 @@ private:
         int64_t start_ms = 0, grace_ms = 0, window_end_ms = 0;
         int meal_doses = 0;
         double meal_cap = 1.1, day_cap = 1.1;
-        std::string claim;  // the gateway's decision, "" none
-        bool line = false;  // the line took it
+        std::string claim;   // the gateway's decision, "" none
+        bool line = false;   // the line took it
         bool ended = false;  // nothing more to do
         std::string why;
         std::map<uint32_t, Dose> doses;

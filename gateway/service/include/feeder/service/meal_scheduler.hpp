@@ -107,8 +107,8 @@ private:
                          const std::string& hold_reason, TimeMs now_ms, Outbox& out);
     void tell_lines(const std::string& meal_key, const char* decision) const;
     std::int64_t last_handover_steady_ms_ = -1'000'000;
-    std::set<std::int64_t> published_;                   // handed-over meal runs published by this run
-    std::map<std::string, std::string> line_holds_;      // under mu_
+    std::set<std::int64_t> published_;               // handed-over meal runs published by this run
+    std::map<std::string, std::string> line_holds_;  // under mu_
     using Lock = std::unique_lock<std::mutex>;
     planner::PlanInputs plan_inputs(const farm::Farm& farm, const MealCalendar& cal, const std::string& pond,
                                     TimeMs now_ms) const;

@@ -397,7 +397,7 @@ TEST(GatewayDay, KillNineDuringAMealLosesAndRepeatsNothing) {
 namespace {
 
 constexpr int kOfflineScale = 300;  // 15 farm minutes of grace are 3 s real
-const std::vector<std::string> kHandover = {"--handover-ahead-min", "720"};
+const std::vector<std::string> kHandover = {"--handover-ahead-min", "720", "--log-level", "debug"};
 
 // The meals of the day of these ponds and names, by "pond/meal".
 std::map<std::string, json> meals_by_name(const std::vector<json>& meals) {

@@ -88,7 +88,8 @@ void GatewayCore::tell_lines() {
         const bool refresh = now - last_holds_steady_ms_ >= 10'000;
         if (refresh) last_holds_steady_ms_ = now;
         const auto plan_holds = scheduler_->line_holds();
-        for (const auto& p : editor_->farm()->ponds) {
+        const auto farm = editor_->farm();  // held: a range over a temporary's member would dangle
+        for (const auto& p : farm->ponds) {
             const PondRuntime rt = scheduler_->runtime(p.id);
             const auto ph = plan_holds.find(p.id);
             const bool held = rt.paused || ph != plan_holds.end();

@@ -430,6 +430,9 @@ std::map<std::string, std::string> MealScheduler::line_holds() const {
 void MealScheduler::hand_over(const FarmEditor::Snapshot& s, TimeMs now, Outbox& out) {
     if (opt_.handover_ahead_ms <= 0) return;
     const std::int64_t st = steady_ms();
+    if (started_steady_ms_ < 0) started_steady_ms_ = st;
+    // the units report within a second or two of a start: a plan made before would leave them out
+    if (st - started_steady_ms_ < 10'000) return;
     if (st - last_handover_steady_ms_ < 2'000) return;
     last_handover_steady_ms_ = st;
     const farm::Farm& farm = *s.farm;
@@ -459,6 +462,9 @@ void MealScheduler::hand_over(const FarmEditor::Snapshot& s, TimeMs now, Outbox&
             continue;  // not handed over: it is decided at its time
         }
         if (!ahead || store_.find_meal_run(slot.pond, slot.meal, slot.local_date)) continue;
+        std::size_t planned_doses = 0;
+        for (const auto& share : plan->allocation.dispensers) planned_doses += share.doses_g.size();
+        if (planned_doses == 0) continue;  // no dispenser to feed it now: tried again, decided at its time
         json rec = planner::to_json(*plan);
         rec["handover"] = {{"at_ms", now},
                            {"grace_ms", opt_.line_grace_ms},

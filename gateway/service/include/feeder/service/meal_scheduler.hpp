@@ -107,6 +107,7 @@ private:
                          const std::string& hold_reason, TimeMs now_ms, Outbox& out);
     void tell_lines(const std::string& meal_key, const char* decision) const;
     std::int64_t last_handover_steady_ms_ = -1'000'000;
+    std::int64_t started_steady_ms_ = -1;
     std::set<std::int64_t> published_;               // handed-over meal runs published by this run
     std::map<std::string, std::string> line_holds_;  // under mu_
     using Lock = std::unique_lock<std::mutex>;

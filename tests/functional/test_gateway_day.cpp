@@ -397,7 +397,7 @@ TEST(GatewayDay, KillNineDuringAMealLosesAndRepeatsNothing) {
 namespace {
 
 constexpr int kOfflineScale = 300;  // 15 farm minutes of grace are 3 s real
-const std::vector<std::string> kHandover = {"--handover-ahead-min", "720", "--log-level", "debug"};
+const std::vector<std::string> kHandover = {"--handover-ahead-min", "720"};
 
 // The meals of the day of these ponds and names, by "pond/meal".
 std::map<std::string, json> meals_by_name(const std::vector<json>& meals) {
@@ -432,7 +432,7 @@ std::map<std::string, int> lateness_min(const fs::path& dir) {
 TEST(GatewayDay, GatewayGoneForTwoMealsTheLinesFeedThemOnce) {
     FarmRig rig("gwoffline", 600);
     ASSERT_TRUE(rig.lines_up());
-    rig.start_gateway("2026-12-14T05:20:00+07:00", kOfflineScale, kHandover);
+    rig.start_gateway("2026-12-14T05:10:00+07:00", kOfflineScale, kHandover);
     ASSERT_TRUE(wait_until([&] { return rig.all_online(); }, 30s)) << rig.logs();
     // the plan travels: early, midday and evening of both ponds, claimed ahead with their doses
     ASSERT_TRUE(wait_until(

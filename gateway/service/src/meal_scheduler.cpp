@@ -432,7 +432,7 @@ void MealScheduler::hand_over(const FarmEditor::Snapshot& s, TimeMs now, Outbox&
     const std::int64_t st = steady_ms();
     if (started_steady_ms_ < 0) started_steady_ms_ = st;
     // the units report within a second or two of a start: a plan made before would leave them out
-    if (st - started_steady_ms_ < 10'000) return;
+    if (st - started_steady_ms_ < 3'000) return;
     if (st - last_handover_steady_ms_ < 2'000) return;
     last_handover_steady_ms_ = st;
     const farm::Farm& farm = *s.farm;

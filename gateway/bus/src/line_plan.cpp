@@ -327,6 +327,14 @@ void LinePlan::step_meal_locked(Meal& m, int64_t farm_ms, LineActions& act) {
     }
 }
 
+std::vector<std::pair<int, uint32_t>> LinePlan::doses() const {
+    std::lock_guard<std::mutex> g(mu_);
+    std::vector<std::pair<int, uint32_t>> out;
+    for (const auto& [key, m] : meals_)
+        for (const auto& [id, d] : m.doses) out.emplace_back(d.in.unit, id);
+    return out;
+}
+
 std::vector<LinePlan::MealView> LinePlan::meals() const {
     std::lock_guard<std::mutex> g(mu_);
     std::vector<MealView> out;

@@ -270,6 +270,9 @@ int main(int argc, char** argv) {
         if (dds_sink && !no_line_plan) {
             plan = std::make_unique<LinePlan>(std::filesystem::path(state_dir) / "line-plan.json", name);
             plan_listener = std::make_unique<DdsPlanListener>(dds_sink->participant(), *plan, name);
+            // the results of the plan's doses that are final, kept again for a gateway that comes back
+            for (const auto& [unit, id] : plan->doses())
+                if (auto f = bridge.final_result(name, unit, id)) dds_sink->on_dose_result(*f);
         }
         // by id, not by count: a dose resumed from the state directory may finish (and be reported)
         // before its own submit_dose, which then says kAlreadyFinal

@@ -68,6 +68,9 @@ public:
         int doses = 0;
     };
     std::vector<MealView> meals() const;
+    // Every (unit, dose id) of the meals it holds: a restarted bridge reports their results again,
+    // since its DoseResult samples went with the earlier process and a returning gateway needs them.
+    std::vector<std::pair<int, uint32_t>> doses() const;
 
 private:
     struct Dose {

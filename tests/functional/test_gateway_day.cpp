@@ -437,7 +437,7 @@ TEST(GatewayDay, GatewayGoneForTwoMealsTheLinesFeedThemOnce) {
     // the plan travels: early, midday and evening of both ponds, claimed ahead with their doses
     ASSERT_TRUE(wait_until(
         [&] {
-            const auto m = meals_by_name(rig.all("/api/v1/meals"));
+            const auto m = meals_by_name(rig.all("/api/v1/meals?date=2026-12-14"));
             for (const char* k :
                  {"pond-a/early", "pond-b/early", "pond-a/midday", "pond-b/midday", "pond-a/evening", "pond-b/evening"})
                 if (!m.count(k) || m.at(k)["doses"].empty()) return false;
@@ -446,7 +446,7 @@ TEST(GatewayDay, GatewayGoneForTwoMealsTheLinesFeedThemOnce) {
         20s))
         << rig.logs();
     ASSERT_TRUE(wait_until([&] { return rig.farm_now() >= "2026-12-13T22:55:00"; }, 30s));  // 05:55 local
-    const auto handed = meals_by_name(rig.all("/api/v1/meals"));
+    const auto handed = meals_by_name(rig.all("/api/v1/meals?date=2026-12-14"));
     ASSERT_EQ(handed.at("pond-a/early")["status"], "pending") << "killed before the meal";
     const int st = rig.kill_gateway();
     EXPECT_TRUE(WIFSIGNALED(st) && WTERMSIG(st) == SIGKILL);
@@ -489,7 +489,7 @@ TEST(GatewayDay, GatewayGoneForTwoMealsTheLinesFeedThemOnce) {
     ASSERT_TRUE(wait_until(
         [&] {
             try {
-                const auto m = rig.all("/api/v1/meals");
+                const auto m = rig.all("/api/v1/meals?date=2026-12-14");
                 for (const char* pond : {"pond-a", "pond-b"})
                     for (const char* meal : {"early", "midday", "evening"})
                         if (!meal_final(m, pond, meal)) return false;
@@ -500,7 +500,7 @@ TEST(GatewayDay, GatewayGoneForTwoMealsTheLinesFeedThemOnce) {
         },
         120s))
         << rig.logs();
-    const auto meals = meals_by_name(rig.all("/api/v1/meals"));
+    const auto meals = meals_by_name(rig.all("/api/v1/meals?date=2026-12-14"));
     const auto doses = rig.all("/api/v1/doses");
     const auto truth = rig.truth();
     std::map<std::uint32_t, json> dose_of;
@@ -569,7 +569,7 @@ TEST(GatewayDay, HeldMealsAreNotFedByTheLinesWhileTheGatewayIsGone) {
     ASSERT_TRUE(wait_until([&] { return rig.all_online(); }, 30s)) << rig.logs();
     ASSERT_TRUE(wait_until(
         [&] {
-            const auto m = meals_by_name(rig.all("/api/v1/meals"));
+            const auto m = meals_by_name(rig.all("/api/v1/meals?date=2026-12-14"));
             return m.count("pond-a/early") && m.count("pond-b/early") && !m.at("pond-a/early")["doses"].empty() &&
                    !m.at("pond-b/early")["doses"].empty();
         },
@@ -580,7 +580,7 @@ TEST(GatewayDay, HeldMealsAreNotFedByTheLinesWhileTheGatewayIsGone) {
     r = rig.post("/api/v1/observations", {{"pond", "pond-a"}, {"kind", "do_mg_l"}, {"value", 2.0}});
     ASSERT_EQ(r.status, 201) << r.body;
     ASSERT_TRUE(wait_until([&] { return rig.farm_now() >= "2026-12-13T22:55:00"; }, 30s));  // 05:55 local
-    const auto handed = meals_by_name(rig.all("/api/v1/meals"));
+    const auto handed = meals_by_name(rig.all("/api/v1/meals?date=2026-12-14"));
     const int st = rig.kill_gateway();
     EXPECT_TRUE(WIFSIGNALED(st) && WTERMSIG(st) == SIGKILL);
     std::set<std::uint32_t> held;
@@ -607,7 +607,7 @@ TEST(GatewayDay, HeldMealsAreNotFedByTheLinesWhileTheGatewayIsGone) {
     ASSERT_TRUE(wait_until(
         [&] {
             try {
-                const auto m = rig.all("/api/v1/meals");
+                const auto m = rig.all("/api/v1/meals?date=2026-12-14");
                 return meal_final(m, "pond-a", "early") && meal_final(m, "pond-b", "early");
             } catch (const std::exception&) {
                 return false;

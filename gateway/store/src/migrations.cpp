@@ -315,6 +315,11 @@ CREATE TABLE trend_marks (
 );
 )sql";
 
+// Issue 20: a dose the bridge started from its held plan while the gateway was away says so.
+const char* const kV9 = R"sql(
+ALTER TABLE doses ADD COLUMN started_by TEXT NOT NULL DEFAULT 'gateway' CHECK (started_by IN ('gateway', 'line'));
+)sql";
+
 }  // namespace
 
 const std::vector<Migration>& migrations() {
@@ -327,6 +332,7 @@ const std::vector<Migration>& migrations() {
         {6, "dose reason", kV6},
         {7, "meal outcomes short and stopped", kV7, true},
         {8, "trends at the units' rate", kV8},
+        {9, "dose started_by (gateway or line)", kV9},
     };
     return list;
 }

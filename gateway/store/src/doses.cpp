@@ -241,16 +241,19 @@ bool Store::mark_sent(std::uint32_t id, TimeMs at_ms) {
 }
 
 bool Store::set_started_by_line(std::uint32_t id) {
-    return locked("doses: set_started_by_line " + std::to_string(id), [&] {
-        sql::Txn txn(db_);
-        db_.prepare("UPDATE doses SET started_by = 'line' WHERE id = ? AND started_by <> 'line'").bind_all(id).run();
-        if (db_.changes() == 0) {
-            load_dose(id, "doses: set_started_by_line");  // throws for an unknown id
-            return false;
-        }
-        txn.commit();
-        return true;
-    });
+    return write(
+        "doses: set_started_by_line " + std::to_string(id),
+        [&](sql::Db& db) {
+            cached(db, "UPDATE doses SET started_by = 'line' WHERE id = ? AND started_by <> 'line'").bind_all(id).run();
+            if (db.changes() == 0) {
+                sql::Stmt& q = cached(db, "SELECT 1 FROM doses WHERE id = ?");
+                q.bind(1, id);
+                if (!q.step()) not_found("doses: set_started_by_line: no dose " + std::to_string(id));
+                return false;  // already the line's
+            }
+            return true;
+        },
+        true);
 }
 
 bool Store::mark_running(std::uint32_t id, TimeMs at_ms) {

@@ -71,7 +71,7 @@ auto Store::write(const std::string& what, F&& fn, bool one_statement) -> declty
             }
         });
     };
-    job.done = [&](std::exception_ptr e) {
+    job.done = [&](const std::exception_ptr& e) {
         if (e)
             committed.set_exception(e);
         else

@@ -1,8 +1,11 @@
-// The loadgen's pure parts: send stamps in mass_filtered_mg, the lag histogram, the per-bridge dose ledger.
+// The loadgen's pure parts: send stamps in mass_filtered_mg, the lag histogram, the dose ledger, the reports' clocks.
 #include "feeder/loadgen/loadgen.hpp"
+
+#include <sys/resource.h>
 
 #include <algorithm>
 #include <charconv>
+#include <chrono>
 #include <cmath>
 
 #include "feeder/bus/messages.hpp"
@@ -11,6 +14,18 @@
 namespace feeder::loadgen {
 
 namespace p = feeder::proto;
+
+std::int64_t wall_clock_ms() {
+    using namespace std::chrono;
+    return duration_cast<milliseconds>(system_clock::now().time_since_epoch()).count();
+}
+
+double process_cpu_s() {
+    rusage ru{};
+    getrusage(RUSAGE_SELF, &ru);
+    return static_cast<double>(ru.ru_utime.tv_sec + ru.ru_stime.tv_sec) +
+           static_cast<double>(ru.ru_utime.tv_usec + ru.ru_stime.tv_usec) / 1e6;
+}
 
 std::int32_t encode_stamp_mg(std::int64_t wall_ms) {
     return static_cast<std::int32_t>(((wall_ms % kStampModulus_ms) + kStampModulus_ms) % kStampModulus_ms);

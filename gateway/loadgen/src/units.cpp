@@ -9,8 +9,6 @@
 #include <thread>
 #include <vector>
 
-#include <sys/resource.h>
-
 #include "feeder/bus/messages.hpp"
 #include "feeder/dds/dds.hpp"
 #include "feeder/dds/strings.hpp"
@@ -28,16 +26,6 @@ namespace {
 std::int64_t steady_ms() {
     using namespace std::chrono;
     return duration_cast<milliseconds>(steady_clock::now().time_since_epoch()).count();
-}
-std::int64_t wall_ms() {
-    using namespace std::chrono;
-    return duration_cast<milliseconds>(system_clock::now().time_since_epoch()).count();
-}
-double cpu_s() {
-    rusage ru{};
-    getrusage(RUSAGE_SELF, &ru);
-    return static_cast<double>(ru.ru_utime.tv_sec + ru.ru_stime.tv_sec) +
-           static_cast<double>(ru.ru_utime.tv_usec + ru.ru_stime.tv_usec) / 1e6;
 }
 
 // The writers every stand-in bridge publishes on (one set per bridge, as each real bridge has its own).
@@ -179,7 +167,7 @@ private:
         m.bus = bus_;
         m.unit = d.unit;
         m.dose_id = d.dose_id;
-        m.stamp_ns = static_cast<std::uint64_t>(wall_ms()) * 1'000'000u;
+        m.stamp_ns = static_cast<std::uint64_t>(wall_clock_ms()) * 1'000'000u;
         m.dose_state = p::dose_state::kIdle;
         m.status = p::dose_status::kNone;
         m.target_mg = d.target_mg;
@@ -321,11 +309,11 @@ private:
             for (int u = 1; u <= n && running_; ++u) {
                 std::this_thread::sleep_until(next);
                 next += step;
-                const std::int64_t now_wall = wall_ms();
+                const std::int64_t now_wall = wall_clock_ms();
                 poll(u, steady_ms(), now_wall, static_cast<std::uint32_t>((steady_ms() - t0) / 1000 + 3600));
             }
             if (std::chrono::steady_clock::now() >= next_health) {
-                housekeeping(wall_ms(), std::chrono::duration_cast<std::chrono::milliseconds>(round).count());
+                housekeeping(wall_clock_ms(), std::chrono::duration_cast<std::chrono::milliseconds>(round).count());
                 next_health += std::chrono::seconds(1);
             }
             // a loaded machine that fell behind does not burst to catch up: the next round starts now
@@ -373,7 +361,7 @@ json collect(const std::vector<std::unique_ptr<StandInBridge>>& bridges, const U
         {"units", o.bridges * o.units},
         {"state_hz", o.state_hz},
         {"elapsed_s", elapsed_s},
-        {"cpu_s", cpu_s() - cpu0},
+        {"cpu_s", process_cpu_s() - cpu0},
         {"stamp", "UnitState.mass_filtered_mg = wall-clock ms of the send modulo 1e6 (see feeder/loadgen/loadgen.hpp)"},
         {"totals", totals},
         {"per_bridge", per}};
@@ -400,7 +388,7 @@ json run_units(const UnitsOptions& o, Signals& sig) {
         throw std::invalid_argument("--units must be 1..247 (Modbus addresses), got " + std::to_string(o.units));
     if (!(o.state_hz > 0 && o.state_hz <= 50))
         throw std::invalid_argument("--state-hz must be in (0, 50], got " + std::to_string(o.state_hz));
-    const double cpu0 = cpu_s();
+    const double cpu0 = process_cpu_s();
     dds::Participant pp(o.domain < 0 ? DDS_DOMAIN_DEFAULT : static_cast<dds_domainid_t>(o.domain));
     std::vector<std::unique_ptr<StandInBridge>> bridges;
     for (int i = 1; i <= o.bridges; ++i)

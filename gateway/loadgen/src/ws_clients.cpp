@@ -9,8 +9,6 @@
 #include <thread>
 #include <vector>
 
-#include <sys/resource.h>
-
 #include <boost/asio.hpp>
 #include <boost/beast/core.hpp>
 #include <boost/beast/websocket.hpp>
@@ -26,17 +24,6 @@ using tcp = net::ip::tcp;
 using json = nlohmann::json;
 
 namespace {
-
-std::int64_t wall_ms() {
-    using namespace std::chrono;
-    return duration_cast<milliseconds>(system_clock::now().time_since_epoch()).count();
-}
-double cpu_s() {
-    rusage ru{};
-    getrusage(RUSAGE_SELF, &ru);
-    return static_cast<double>(ru.ru_utime.tv_sec + ru.ru_stime.tv_sec) +
-           static_cast<double>(ru.ru_utime.tv_usec + ru.ru_stime.tv_usec) / 1e6;
-}
 
 // What every client adds to; the histogram is lock-free, the rest under one small lock.
 struct Shared {
@@ -131,7 +118,7 @@ private:
             }
             return;
         }
-        const std::int64_t now = wall_ms();
+        const std::int64_t now = wall_clock_ms();
         const auto data = buf_.cdata();
         const std::string_view text(static_cast<const char*>(data.data()), data.size());
         ++sh_.messages;
@@ -180,7 +167,7 @@ json run_ws(const WsOptions& o, Signals& sig) {
         throw std::invalid_argument("--clients must be 1..5000, got " + std::to_string(o.clients));
     if (!(o.duration_s > 0)) throw std::invalid_argument("--duration-s must be > 0");
     if (o.threads < 1 || o.threads > 16) throw std::invalid_argument("--threads must be 1..16");
-    const double cpu0 = cpu_s();
+    const double cpu0 = process_cpu_s();
     net::io_context ioc(o.threads);
     auto guard = net::make_work_guard(ioc);
     Shared sh;
@@ -252,7 +239,7 @@ json run_ws(const WsOptions& o, Signals& sig) {
                 {"mean", sh.lag.mean()},
                 {"over_60s", sh.lag.over()},
                 {"resolution_ms", 1}}},
-              {"cpu_s", cpu_s() - cpu0}};
+              {"cpu_s", process_cpu_s() - cpu0}};
     write_report(o.report, r);
     return r;
 }

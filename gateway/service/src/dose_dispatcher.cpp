@@ -25,6 +25,24 @@ std::uint16_t controller_code(farm::Controller c) {
     return p::controller::kFuzzy;
 }
 
+// One dose of a meal's plan for one dispenser, as the scheduler asks it (sent now or held for the line).
+store::NewDose meal_dose(const farm::Dispenser& disp, const std::string& pond, std::int64_t meal_run, double target_g,
+                         const std::string& local_day, TimeMs now) {
+    store::NewDose nd;
+    nd.pond = pond;
+    nd.zone = disp.zone;
+    nd.dispenser = disp.id;
+    nd.bus = disp.bus;
+    nd.unit_id = disp.unit_id;
+    nd.meal_run = meal_run;
+    nd.target_g = target_g;
+    nd.controller = farm::to_string(disp.controller);
+    nd.requested_by = "scheduler";
+    nd.created_at_ms = now;
+    nd.local_day = local_day;
+    return nd;
+}
+
 }  // namespace
 
 DoseDispatcher::DoseDispatcher(store::Store& store, const FarmClock& clock, Options o)
@@ -127,18 +145,7 @@ void DoseDispatcher::send_meal_doses(std::int64_t meal_run, const std::vector<pl
         const farm::Dispenser* disp = farm.find_dispenser(share.dispenser);
         if (!disp) continue;
         for (std::size_t i = have[share.dispenser]; i < share.doses_g.size(); ++i) {
-            store::NewDose nd;
-            nd.pond = pond;
-            nd.zone = disp->zone;
-            nd.dispenser = disp->id;
-            nd.bus = disp->bus;
-            nd.unit_id = disp->unit_id;
-            nd.meal_run = meal_run;
-            nd.target_g = share.doses_g[i];
-            nd.controller = farm::to_string(disp->controller);
-            nd.requested_by = "scheduler";
-            nd.created_at_ms = now;
-            nd.local_day = local_day;
+            const store::NewDose nd = meal_dose(*disp, pond, meal_run, share.doses_g[i], local_day, now);
             create_and_send_locked(nd, out);
         }
     }
@@ -156,18 +163,7 @@ std::vector<store::DoseRecord> DoseDispatcher::create_held_doses(std::int64_t me
         const farm::Dispenser* disp = farm.find_dispenser(share.dispenser);
         if (!disp) continue;
         for (double g : share.doses_g) {
-            store::NewDose nd;
-            nd.pond = pond;
-            nd.zone = disp->zone;
-            nd.dispenser = disp->id;
-            nd.bus = disp->bus;
-            nd.unit_id = disp->unit_id;
-            nd.meal_run = meal_run;
-            nd.target_g = g;
-            nd.controller = farm::to_string(disp->controller);
-            nd.requested_by = "scheduler";
-            nd.created_at_ms = now;
-            nd.local_day = local_day;
+            const store::NewDose nd = meal_dose(*disp, pond, meal_run, g, local_day, now);
             made.push_back(store_.create_dose(nd));
             out.push(DoseMessage{made.back()});
         }

@@ -24,6 +24,11 @@ namespace feeder::loadgen {
 // send time back and the lag is its own clock minus that. Lags up to 1000 s decode unambiguously.
 inline constexpr std::int64_t kStampModulus_ms = 1'000'000;
 
+// The host's wall clock (the stamps' clock: units and ws run on the same host) and this process's CPU time
+// (user + system), for the reports.
+std::int64_t wall_clock_ms();
+double process_cpu_s();
+
 std::int32_t encode_stamp_mg(std::int64_t wall_ms);
 // The lag of a sample stamped `stamp_mg` seen at `recv_wall_ms`, in [0, kStampModulus_ms).
 std::int64_t lag_ms(std::int32_t stamp_mg, std::int64_t recv_wall_ms);

@@ -23,16 +23,19 @@ struct Child {
     Child() = default;
     Child(std::vector<std::string> args, const std::filesystem::path& log) { start(std::move(args), log); }
     void start(std::vector<std::string> args, const std::filesystem::path& log) {
+        // Everything the child needs is made before the fork: between fork and exec only async-signal-safe
+        // calls are allowed (a malloc there can hang for good if another thread held the heap's lock).
+        std::vector<char*> argv;
+        for (auto& a : args) argv.push_back(a.data());
+        argv.push_back(nullptr);
+        const std::string log_path = log.string();
         pid = fork();
         if (pid == 0) {
-            const int fd = open(log.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
+            const int fd = open(log_path.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
             if (fd >= 0) {
                 dup2(fd, 1);
                 dup2(fd, 2);
             }
-            std::vector<char*> argv;
-            for (auto& a : args) argv.push_back(a.data());
-            argv.push_back(nullptr);
             execv(argv[0], argv.data());
             _exit(127);
         }

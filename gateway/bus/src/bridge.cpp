@@ -81,6 +81,18 @@ uint64_t wall_ns() {
     using namespace std::chrono;
     return static_cast<uint64_t>(duration_cast<nanoseconds>(system_clock::now().time_since_epoch()).count());
 }
+// A dose record of a request on `line`, before its phase and order are decided.
+DoseRecord record_of(const std::string& line, const DoseRequest& req) {
+    DoseRecord r;
+    r.line = line;
+    r.unit = req.unit;
+    r.dose_id = req.dose_id;
+    r.target_mg = req.target_mg;
+    r.controller = req.controller;
+    r.flags = req.flags;
+    return r;
+}
+
 }  // namespace
 
 // ---------------------------------------------------------------- one line, its thread
@@ -732,14 +744,18 @@ void Bridge::stop() {
     for (auto& w : lines_) w->stop();
 }
 
+LineWorker* Bridge::line_for(const std::string& bus) const {
+    if (bus.empty() && lines_.size() == 1) return lines_.front().get();
+    for (const auto& l : lines_)
+        if (l->name() == bus) return l.get();
+    return nullptr;
+}
+
 SubmitResult Bridge::submit_dose(const DoseRequest& req) { return submit(req, false); }
 SubmitResult Bridge::submit_planned_dose(const DoseRequest& req) { return submit(req, true); }
 
 SubmitResult Bridge::submit(const DoseRequest& req, bool by_line) {
-    LineWorker* w = nullptr;
-    if (req.bus.empty() && lines_.size() == 1) w = lines_.front().get();
-    for (auto& l : lines_)
-        if (l->name() == req.bus) w = l.get();
+    LineWorker* w = line_for(req.bus);
     if (w == nullptr) return SubmitResult::kUnknownBus;
     if (!w->has_unit(req.unit)) return SubmitResult::kUnknownUnit;
     p::DoseCommand c;
@@ -756,13 +772,7 @@ SubmitResult Bridge::submit(const DoseRequest& req, bool by_line) {
             return SubmitResult::kConflict;
         return old->phase == DosePhase::kFinal ? SubmitResult::kAlreadyFinal : SubmitResult::kAlreadyKnown;
     }
-    DoseRecord r;
-    r.line = w->name();
-    r.unit = req.unit;
-    r.dose_id = req.dose_id;
-    r.target_mg = req.target_mg;
-    r.controller = req.controller;
-    r.flags = req.flags;
+    DoseRecord r = record_of(w->name(), req);
     r.by_line = by_line;
     r.phase = DosePhase::kPending;
     r.order = store_->next_order();
@@ -772,20 +782,13 @@ SubmitResult Bridge::submit(const DoseRequest& req, bool by_line) {
 }
 
 bool Bridge::end_unstarted(const DoseRequest& req, const std::string& reason) {
-    LineWorker* w = nullptr;
-    for (auto& l : lines_)
-        if (l->name() == req.bus || (req.bus.empty() && lines_.size() == 1)) w = l.get();
+    LineWorker* w = line_for(req.bus);
     if (w == nullptr || !w->has_unit(req.unit)) return false;
     DoseRecord r;
     {
         std::lock_guard<std::mutex> g(submit_mu_);
         if (store_->get(w->name(), req.unit, req.dose_id)) return false;
-        r.line = w->name();
-        r.unit = req.unit;
-        r.dose_id = req.dose_id;
-        r.target_mg = req.target_mg;
-        r.controller = req.controller;
-        r.flags = req.flags;
+        r = record_of(w->name(), req);
         r.by_line = true;
         r.cancel = true;
         r.phase = DosePhase::kFinal;
@@ -800,10 +803,7 @@ bool Bridge::end_unstarted(const DoseRequest& req, const std::string& reason) {
 }
 
 bool Bridge::submit_register(const RegisterRequest& req) {
-    LineWorker* w = nullptr;
-    if (req.bus.empty() && lines_.size() == 1) w = lines_.front().get();
-    for (auto& l : lines_)
-        if (l->name() == req.bus) w = l.get();
+    LineWorker* w = line_for(req.bus);
     const auto refuse = [&](uint8_t status, const std::string& why) {
         sink_.on_register_reply(make_register_reply(req, status, why));
         return false;

@@ -121,6 +121,8 @@ private:
     std::unique_ptr<DoseStore> store_;
     std::vector<std::unique_ptr<LineWorker>> lines_;
     SubmitResult submit(const DoseRequest& r, bool by_line);
+    // The line a request names (an empty bus on a one-line bridge is that line); nullptr when not served.
+    LineWorker* line_for(const std::string& bus) const;
     std::mutex submit_mu_;  // makes "look up the id, then persist it" one step
     bool stopped_ = false;
 };

@@ -67,7 +67,9 @@ TEST(FeederBridgeDds, DoseCommandOverDdsGivesExactlyOneDeliveredResult) {
         Writer<feeder_DoseCommandMsg> commands(pp);
         Reader<feeder_DoseResult> results(pp);
         Reader<feeder_UnitState> states(pp);
-        Reader<feeder_DoseProgress> progress(pp);
+        // DoseProgress is keep-last 1 per dose: with the topic's own depth a test thread starved for a
+        // moment (CI runs tests beside a build) would see only "running", the held state overwritten
+        Reader<feeder_DoseProgress> progress(pp, 64);
         ASSERT_TRUE(commands.wait_for_readers(1, 20s)) << slurp(dir / "bridge.log");
 
         feeder_DoseCommandMsg cmd{};
@@ -101,7 +103,7 @@ TEST(FeederBridgeDds, DoseCommandOverDdsGivesExactlyOneDeliveredResult) {
                     else
                         ++foreign;
                 }
-            for (const auto& s : progress.take())
+            for (const auto& s : progress.take(64))
                 if (s.valid() && str(s.value.bus) == bus_name && s.value.dose_id == cmd.dose_id && s.value.status == 0)
                     ++held;
             for (const auto& s : states.take())

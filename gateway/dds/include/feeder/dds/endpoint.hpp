@@ -97,6 +97,14 @@ public:
         : topic_(detail::create_topic(p.handle(), TopicTraits<T>::descriptor(), TopicTraits<T>::name,
                                       TopicTraits<T>::qos)),
           reader_(detail::create_reader(p.handle(), topic_.get(), TopicTraits<T>::qos)) {}
+    // A reader that keeps the last `depth` samples of each instance instead of the topic's own
+    // history: for an observer that must see every state a keep-last-1 instance passes through
+    // (a test that checks a dose was held before it ran), not only the newest one when it gets to
+    // take. History is a local reader setting, so this still matches the topic's writers.
+    Reader(const Participant& p, int32_t depth)
+        : topic_(detail::create_topic(p.handle(), TopicTraits<T>::descriptor(), TopicTraits<T>::name,
+                                      TopicTraits<T>::qos)),
+          reader_(detail::create_reader(p.handle(), topic_.get(), with_depth(TopicTraits<T>::qos, depth))) {}
 
     // Takes (removes) up to max samples, valid or not; empty when there are none. Never blocks.
     std::vector<Sample<T>> take(std::size_t max = 16) {
@@ -124,6 +132,11 @@ public:
     dds_entity_t handle() const noexcept { return reader_.get(); }
 
 private:
+    static TopicQos with_depth(TopicQos q, int32_t depth) {
+        q.history = DDS_HISTORY_KEEP_LAST;
+        q.depth = depth;
+        return q;
+    }
     detail::Entity topic_;
     detail::Entity reader_;
 };

@@ -2,6 +2,13 @@
 find_package(GTest REQUIRED)
 include(GoogleTest)
 
+# Test programs (and the product sources they compile in) carry line tables only: enough for
+# backtraces and sanitizer reports with file:line, and g++ spends about a third less CPU on a test
+# unit than with full -g (test_records.cpp 10.8 -> 7.5 CPU-s, http_server.cpp 55.7 -> 38.9), most of
+# what a cold CI build spends on tests. The installed programs keep full debug information. clang
+# (the asan preset) gains almost nothing from it (4.7 -> 4.4 CPU-s) and reads -g1 the same way.
+add_compile_options($<$<CONFIG:RelWithDebInfo,Debug>:-g1>)
+
 file(GLOB UNIT_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/unit/*.cpp)
 add_executable(unit_tests ${UNIT_TEST_SOURCES})
 target_link_libraries(unit_tests PRIVATE feeder_sim feeder_calib feeder_core GTest::gtest_main)

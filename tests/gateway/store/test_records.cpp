@@ -55,7 +55,7 @@ TEST_F(StoreTest, EventsFilterByActiveAndClear) {
 
 TEST_F(StoreTest, AuditIsAppendOnly) {
     auto store = open();
-    for (int i = 0; i < 3; ++i) store->append_audit({kT0 + i, "ana", "admin", "PATCH", "/farm", 200, "name"});
+    for (int i = 0; i < 3; ++i) store->append_audit({kT0 + i, "ana", "admin", "PATCH", "/farm", 200, "name", "", 0});
     auto page = store->list_audit({}, 2);
     ASSERT_EQ(page.items.size(), 2u);
     EXPECT_EQ(page.items[0].at_ms, kT0 + 2);
@@ -113,7 +113,8 @@ TEST_F(StoreTest, AuditRowsOlderThanTheRetentionArePruned) {
     constexpr TimeMs kDay_ms = 86'400'000;
     auto store = open(o);
     for (int day = 0; day < 30; ++day)
-        store->append_audit({kT0 + day * kDay_ms, "ana", "admin", "PATCH", "/farm", 200, "d" + std::to_string(day)});
+        store->append_audit(
+            {kT0 + day * kDay_ms, "ana", "admin", "PATCH", "/farm", 200, "d" + std::to_string(day), "", 0});
     // Each append a day later pruned what was older than 10 days by then: days 19..29 are left.
     auto items = store->list_audit({}, 100).items;
     ASSERT_EQ(items.size(), 11u);

@@ -4,6 +4,7 @@
 #   scripts/bench_scale.sh [OUT.json]      (default docs/bench/scale.json)
 #   environment: BUILD=build SCALE_UNITS=1000 SCALE_BRIDGES=20 SCALE_S=300 SCALE_WS_CLIENTS=500
 #                SCALE_PER_POND=10 SCALE_WRK_S=20 (a short try: SCALE_UNITS=100 SCALE_S=60 SCALE_WS_CLIENTS=50)
+#                GATEWAY=$BUILD/gateway/service/feeder-gateway LOADGEN=$BUILD/gateway/loadgen/feeder-loadgen
 #
 # One run, side by side on this machine, loopback only (Cyclone on lo, unicast discovery: the tests' XML):
 #   t<0      feeder-loadgen units: SCALE_BRIDGES bridges of SCALE_UNITS/SCALE_BRIDGES units at 5 Hz, answering
@@ -30,8 +31,9 @@ WINDOW=${SCALE_S:-300}
 WS_CLIENTS=${SCALE_WS_CLIENTS:-500}
 PER_POND=${SCALE_PER_POND:-10}
 WRK_S=${SCALE_WRK_S:-20}
-LOADGEN="$BUILD/gateway/loadgen/feeder-loadgen"
-GATEWAY="$BUILD/gateway/service/feeder-gateway"
+LOADGEN=${LOADGEN:-$BUILD/gateway/loadgen/feeder-loadgen}
+# GATEWAY: another build's gateway under the same load (scripts/bench_scale_compare.sh: before and after)
+GATEWAY=${GATEWAY:-$BUILD/gateway/service/feeder-gateway}
 
 say() { echo "bench-scale: $*" >&2; }
 die() { echo "bench-scale: $*" >&2; exit 1; }

@@ -122,4 +122,20 @@ const char* reason_phrase(int status) {
     }
 }
 
+bool etag_matches(const std::string& if_none_match, const std::string& etag) {
+    std::size_t at = 0;
+    while (at < if_none_match.size()) {
+        std::size_t end = if_none_match.find(',', at);
+        if (end == std::string::npos) end = if_none_match.size();
+        std::string tag = if_none_match.substr(at, end - at);
+        const auto b = tag.find_first_not_of(" \t"), e = tag.find_last_not_of(" \t");
+        tag = b == std::string::npos ? std::string() : tag.substr(b, e - b + 1);
+        if (tag == "*") return true;
+        if (tag.rfind("W/", 0) == 0) tag.erase(0, 2);  // If-None-Match compares weakly (RFC 9110 13.1.2)
+        if (!tag.empty() && tag == etag) return true;
+        at = end + 1;
+    }
+    return false;
+}
+
 }  // namespace feeder::api

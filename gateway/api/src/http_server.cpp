@@ -3,9 +3,12 @@
 // state (Hub) knows the stream clients. The only TU of feeder_api that includes Beast.
 #include "feeder/api/http_server.hpp"
 
-#include <deque>
 #include <mutex>
+#include <string_view>
+#include <type_traits>
+#include <unordered_map>
 #include <unordered_set>
+#include <vector>
 
 #include <spdlog/spdlog.h>
 #include <boost/asio/dispatch.hpp>
@@ -14,6 +17,7 @@
 #include <boost/asio/strand.hpp>
 #include <boost/beast/core.hpp>
 #include <boost/beast/http.hpp>
+#include <boost/beast/http/span_body.hpp>
 #include <boost/beast/websocket.hpp>
 
 #include "feeder/api/api.hpp"
@@ -35,6 +39,29 @@ constexpr const char* kStreamPath = "/api/v1/stream";  // the one path that upgr
 class WebsocketSession;
 class HttpSession;
 
+// One stream message, serialised once for every client. `key` names what it is the state of (the type and
+// the id of its data: "unit_state/d-a-inlet", "dose_progress/17", "dose/17", "event/5"): a newer message of
+// the same key replaces one a client has not been sent yet, so a client gets every thing's newest state and
+// what it has pending is bounded by the things that changed, not by their rate. "" (no id) is never replaced.
+struct StreamItem {
+    std::string key;
+    std::string text;
+};
+
+std::shared_ptr<const StreamItem> stream_item(const json& message) {
+    auto item = std::make_shared<StreamItem>();
+    item->text = message.dump(-1, ' ', false, json::error_handler_t::replace);
+    const auto type = message.find("type");
+    const auto data = message.find("data");
+    if (type != message.end() && type->is_string() && data != message.end() && data->is_object()) {
+        const std::string& t = type->get_ref<const std::string&>();
+        const auto v = data->find(t == "dose_progress" ? "dose_id" : "id");
+        if (v != data->end() && (v->is_string() || v->is_number_integer()))
+            item->key = t + "/" + (v->is_string() ? v->get_ref<const std::string&>() : v->dump());
+    }
+    return item;
+}
+
 // What every session shares: the Api, the files, and the set of live sessions (for broadcast and stop).
 struct Hub {
     Hub(Api& a, ServerOptions o) : api(a), options(std::move(o)), files(options.web_root) {}
@@ -54,7 +81,7 @@ struct Hub {
     // Returns whether a user was revoked since `revocations_seen`.
     bool join(WebsocketSession* s, std::uint64_t revocations_seen);
     void leave(WebsocketSession* s);
-    void send(const std::shared_ptr<const std::string>& message);
+    void send(const std::shared_ptr<const StreamItem>& item);
     // Closes every stream of `user` (policy violation, "user revoked").
     void close_user(const std::string& user);
     std::uint64_t revocation_count() const {
@@ -90,13 +117,18 @@ Request to_plain(const http::request<http::string_body>& req, const std::string&
                          remote);
 }
 
-// plain Response -> Beast response.
-http::response<http::string_body> to_beast(const Response& r, unsigned version, bool keep_alive) {
-    http::response<http::string_body> res{static_cast<http::status>(r.status), version};
+// plain Response -> Beast response: the body copied, or for a shared body a view of it (the caller keeps the
+// shared bytes alive until the write is done).
+template <class Body>
+http::response<Body> to_beast(const Response& r, unsigned version, bool keep_alive) {
+    http::response<Body> res{static_cast<http::status>(r.status), version};
     res.set(http::field::server, kServerName);
     if (!r.content_type.empty()) res.set(http::field::content_type, r.content_type);
     for (const auto& [k, v] : r.headers) res.insert(k, v);
-    res.body() = r.body;
+    if constexpr (std::is_same_v<Body, http::string_body>)
+        res.body() = r.body;
+    else
+        res.body() = typename Body::value_type(r.shared_body->data(), r.shared_body->size());
     res.keep_alive(keep_alive);
     res.prepare_payload();
     return res;
@@ -135,10 +167,32 @@ public:
         ws_.async_accept(req, beast::bind_front_handler(&WebsocketSession::on_accept, shared_from_this()));
     }
 
-    // Any thread: queue onto this session's strand.
-    void send(std::shared_ptr<const std::string> message) {
-        net::post(ws_.get_executor(),
-                  beast::bind_front_handler(&WebsocketSession::on_send, shared_from_this(), std::move(message)));
+    // Any thread: the message joins this client's pending ones, replacing a pending one of the same key, and
+    // the strand is woken when it is idle. Cheap (a short lock, no allocation per client once warm), so one
+    // broadcast to hundreds of clients costs the core little; the client's writes then go at its own pace.
+    void offer(const std::shared_ptr<const StreamItem>& item) {
+        bool wake = false;
+        {
+            std::lock_guard<std::mutex> lock(pending_mu_);
+            if (dropped_) return;
+            add_pending_locked(item);
+            const std::int64_t writing_since = write_since_ms_.load(std::memory_order_relaxed);
+            if (live_ > std::max<std::size_t>(1, hub_->options.ws_queue_limit) + snapshot_size_ ||
+                (writing_since >= 0 && steady_now_ms() - writing_since > hub_->options.ws_stall_limit.count())) {
+                // A client that cannot keep up is dropped rather than let its pending messages grow without
+                // bound or hold them for ever: one that has more things pending than the limit, or whose
+                // write has not gone out for ws_stall_limit. A client that reads is neither.
+                dropped_ = true;
+                clear_pending_locked();
+                post_close(websocket::close_reason(websocket::close_code::policy_error, "client too slow"));
+                return;
+            }
+            wake = !draining_;
+            draining_ = true;
+        }
+        if (wake)
+            if (auto self = weak_from_this().lock())
+                net::post(ws_.get_executor(), beast::bind_front_handler(&WebsocketSession::drain, std::move(self)));
     }
 
     void close(const websocket::close_reason& why) {
@@ -172,11 +226,30 @@ private:
             }
         }
         try {
-            // The snapshot may be longer than the queue limit: it is allowed on top of the limit.
-            auto messages = hub_->api.snapshot_messages();
-            snapshot_size_ = messages.size();
-            for (auto& m : messages) queue_.push_back(std::make_shared<const std::string>(std::move(m)));
-            if (!queue_.empty()) do_write();
+            // The snapshot may be longer than the queue limit: it is allowed on top of the limit. Its unit
+            // states are keyed like the live ones, so a newer state that arrives before it is sent replaces it.
+            // (Api::snapshot_messages' split, each message keyed as stream_item does.)
+            const json snap = hub_->api.service().stream_snapshot();
+            std::vector<std::shared_ptr<const StreamItem>> items;
+            if (snap.is_array())
+                for (const auto& m : snap) items.push_back(stream_item(m));
+            else if (!snap.is_null())
+                items.push_back(stream_item(snap));
+            bool wake = false;
+            {
+                std::lock_guard<std::mutex> lock(pending_mu_);
+                // what was broadcast since the join goes after the snapshot, as newer
+                std::vector<std::shared_ptr<const StreamItem>> since_join;
+                for (auto& p : pending_)
+                    if (p) since_join.push_back(std::move(p));
+                clear_pending_locked();
+                snapshot_size_ = items.size();
+                for (const auto& item : items) add_pending_locked(item);
+                for (const auto& item : since_join) add_pending_locked(item);
+                wake = !draining_ && live_ > 0;
+                draining_ = draining_ || wake;
+            }
+            if (wake) drain();
         } catch (const std::exception& e) {
             spdlog::error("http_server: stream snapshot for '{}' failed: {}", who_.user, e.what());
             do_close(websocket::close_reason(websocket::close_code::internal_error, "snapshot failed"));
@@ -195,36 +268,99 @@ private:
         do_read();
     }
 
-    void on_send(std::shared_ptr<const std::string> message) {
-        if (closing_) return;
-        if (queue_.size() >= std::max<std::size_t>(1, hub_->options.ws_queue_limit) + snapshot_size_) {
-            // A client that cannot keep up is dropped rather than let its queue grow without bound.
-            spdlog::warn("http_server: stream client '{}' is {} messages behind; dropping it", who_.user,
-                         queue_.size());
-            queue_.erase(queue_.begin() + 1, queue_.end());  // the front one is being written
-            do_close(websocket::close_reason(websocket::close_code::policy_error, "client too slow"));
-            return;
+    // Pending messages, in the order of their newest version (pending_mu_ held).
+    void add_pending_locked(const std::shared_ptr<const StreamItem>& item) {
+        if (!item->key.empty()) {
+            auto [at, fresh] = pending_at_.try_emplace(std::string_view(item->key), pending_.size());
+            if (!fresh) {
+                pending_[at->second].reset();  // superseded: the newer one goes to the end
+                --live_;
+                // the map's key views the string of the item it indexes: point it at the new one's
+                pending_at_.erase(at);
+                pending_at_.emplace(std::string_view(item->key), pending_.size());
+            }
         }
-        queue_.push_back(std::move(message));
-        if (queue_.size() > 1) return;  // a write is in flight; on_write takes the next
+        pending_.push_back(item);
+        ++live_;
+        if (pending_.size() > 64 && pending_.size() > 2 * live_) compact_pending_locked();
+    }
+
+    void compact_pending_locked() {
+        std::vector<std::shared_ptr<const StreamItem>> kept;
+        kept.reserve(live_);
+        pending_at_.clear();
+        for (auto& p : pending_)
+            if (p) {
+                if (!p->key.empty()) pending_at_.emplace(std::string_view(p->key), kept.size());
+                kept.push_back(std::move(p));
+            }
+        pending_.swap(kept);
+    }
+
+    void clear_pending_locked() {
+        pending_at_.clear();
+        pending_.clear();
+        live_ = 0;
+    }
+
+    void post_close(const websocket::close_reason& why) {
+        if (auto self = weak_from_this().lock()) {
+            spdlog::warn("http_server: stream client '{}' is too far behind; dropping it", who_.user);
+            net::post(ws_.get_executor(), beast::bind_front_handler(&WebsocketSession::do_close, std::move(self), why));
+        }
+    }
+
+    // On the strand: takes every pending message (newest versions only) and writes them one after the other;
+    // what arrives meanwhile waits for the next round, coalesced per key.
+    void drain() {
+        {
+            std::lock_guard<std::mutex> lock(pending_mu_);
+            batch_.clear();
+            batch_next_ = 0;
+            if (!closing_ && !dropped_)
+                for (auto& p : pending_)
+                    if (p) batch_.push_back(std::move(p));
+            clear_pending_locked();
+            if (batch_.empty()) {
+                draining_ = false;
+                write_since_ms_.store(-1, std::memory_order_relaxed);
+                return;
+            }
+        }
         do_write();
     }
 
+    static std::int64_t steady_now_ms() {
+        return std::chrono::duration_cast<std::chrono::milliseconds>(Clock::now().time_since_epoch()).count();
+    }
+
     void do_write() {
+        write_since_ms_.store(steady_now_ms(), std::memory_order_relaxed);
         ws_.text(true);
-        ws_.async_write(net::buffer(*queue_.front()),
+        ws_.async_write(net::buffer(batch_[batch_next_]->text),
                         beast::bind_front_handler(&WebsocketSession::on_write, shared_from_this()));
     }
 
     void on_write(beast::error_code ec, std::size_t) {
-        if (ec) return log_failure(ec, "websocket write");
-        queue_.pop_front();
-        if (!queue_.empty() && !closing_) do_write();
+        if (ec) {
+            std::lock_guard<std::mutex> lock(pending_mu_);
+            dropped_ = true;
+            clear_pending_locked();
+            return log_failure(ec, "websocket write");
+        }
+        if (closing_) return;
+        if (++batch_next_ < batch_.size()) return do_write();
+        drain();
     }
 
     void do_close(const websocket::close_reason& why) {
         if (closing_) return;
         closing_ = true;
+        {
+            std::lock_guard<std::mutex> lock(pending_mu_);  // nothing more is taken for a closing client
+            dropped_ = true;
+            clear_pending_locked();
+        }
         // The close frame waits for a write in flight; a client that reads nothing would hold it forever.
         drop_timer_.expires_after(hub_->options.ws_drop_grace);
         drop_timer_.async_wait([self = shared_from_this()](beast::error_code ec) {
@@ -246,8 +382,18 @@ private:
     const std::string token_;
     const std::uint64_t revocations_seen_;
     net::steady_timer drop_timer_;
-    std::deque<std::shared_ptr<const std::string>> queue_;
+    // What is still to be sent (any thread, under pending_mu_): superseded slots are null, pending_at_ finds a
+    // key's slot, live_ counts the others; draining_ says the strand has a drain posted or writes in flight.
+    std::mutex pending_mu_;
+    std::vector<std::shared_ptr<const StreamItem>> pending_;
+    std::unordered_map<std::string_view, std::size_t> pending_at_;
+    std::size_t live_ = 0;
     std::size_t snapshot_size_ = 0;
+    bool draining_ = false, dropped_ = false;
+    std::atomic<std::int64_t> write_since_ms_{-1};  // steady ms the write in flight began; -1 = none
+    // The round being written (strand only).
+    std::vector<std::shared_ptr<const StreamItem>> batch_;
+    std::size_t batch_next_ = 0;
     bool joined_ = false;
     bool closing_ = false;
 };
@@ -263,17 +409,12 @@ void Hub::leave(WebsocketSession* s) {
     streams.erase(s);
 }
 
-void Hub::send(const std::shared_ptr<const std::string>& message) {
+void Hub::send(const std::shared_ptr<const StreamItem>& item) {
     if (stopped) return;
-    // Copy weak pointers under the lock, send without it: a session's send only posts.
-    std::vector<std::weak_ptr<WebsocketSession>> targets;
-    {
-        std::lock_guard<std::mutex> lock(mu);
-        targets.reserve(streams.size());
-        for (auto* s : streams) targets.push_back(s->weak_from_this());
-    }
-    for (const auto& w : targets)
-        if (auto s = w.lock()) s->send(message);
+    // Under the lock: a session in the set is alive (its destructor leaves first), and offer() only takes the
+    // session's own short lock and maybe posts.
+    std::lock_guard<std::mutex> lock(mu);
+    for (auto* s : streams) s->offer(item);
 }
 
 void Hub::close_user(const std::string& user) {
@@ -389,13 +530,26 @@ private:
 
     void reply(const Response& r, unsigned version, bool keep_alive, const std::string& metric_label) {
         if (!metric_label.empty()) hub_->api.metrics().observe(metric_label, "?", r.status, 0);
-        auto res = std::make_shared<http::response<http::string_body>>(to_beast(r, version, keep_alive));
         stream_.expires_after(hub_->options.read_timeout);  // a slow handler must not eat the write's time
-        http::async_write(stream_, *res, [self = shared_from_this(), res](beast::error_code ec, std::size_t) {
-            if (ec) return log_failure(ec, "write");
-            if (!res->keep_alive()) return self->do_close();
-            self->do_read();
-        });
+        if (r.shared_body)
+            write(std::make_shared<http::response<http::span_body<const char>>>(
+                      to_beast<http::span_body<const char>>(r, version, keep_alive)),
+                  r.shared_body);
+        else
+            write(std::make_shared<http::response<http::string_body>>(
+                      to_beast<http::string_body>(r, version, keep_alive)),
+                  nullptr);
+    }
+
+    // `keep` holds the bytes a span body points into until the write is done.
+    template <class Message>
+    void write(std::shared_ptr<Message> res, std::shared_ptr<const std::string> keep) {
+        http::async_write(stream_, *res,
+                          [self = shared_from_this(), res, keep = std::move(keep)](beast::error_code ec, std::size_t) {
+                              if (ec) return log_failure(ec, "write");
+                              if (!res->keep_alive()) return self->do_close();
+                              self->do_read();
+                          });
     }
 
     void upgrade() {
@@ -501,9 +655,7 @@ HttpServer::HttpServer(boost::asio::io_context& ioc, Api& api, ServerOptions opt
         if (auto hub = weak.lock()) hub->close_user(user);
     });
     api.service().set_stream([weak](const json& message) {
-        if (auto hub = weak.lock())
-            hub->send(
-                std::make_shared<const std::string>(message.dump(-1, ' ', false, json::error_handler_t::replace)));
+        if (auto hub = weak.lock()) hub->send(stream_item(message));
     });
     impl_->listener->run();
     spdlog::info("http_server: listening on {}:{}", address.to_string(), impl_->port);
@@ -529,9 +681,7 @@ void HttpServer::stop() {
         if (auto s = w.lock()) s->shutdown();
 }
 
-void HttpServer::broadcast(const nlohmann::json& message) {
-    impl_->hub->send(std::make_shared<const std::string>(message.dump(-1, ' ', false, json::error_handler_t::replace)));
-}
+void HttpServer::broadcast(const nlohmann::json& message) { impl_->hub->send(stream_item(message)); }
 
 std::size_t HttpServer::stream_clients() const { return impl_->hub->stream_count(); }
 

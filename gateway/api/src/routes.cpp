@@ -24,6 +24,20 @@ Response no_content() {
     return r;
 }
 
+// A kept answer: its bytes shared, not copied, and 304 without them when the client has them already.
+Response serialised(const Ctx& c, Service::Serialised s) {
+    Response r;
+    r.headers.emplace("ETag", s.etag);
+    r.headers.emplace("Cache-Control", "no-cache");  // live state: a client revalidates every time
+    if (etag_matches(c.req.header("If-None-Match"), s.etag)) {
+        r.status = 304;
+        r.content_type.clear();
+        return r;
+    }
+    r.shared_body = std::move(s.body);
+    return r;
+}
+
 // A list answer {items, next_cursor}, with `Link: <...>; rel="next"` carrying the same filters onward.
 Response page(const Ctx& c, const json& body) {
     Response r = ok(body);
@@ -154,7 +168,12 @@ std::vector<Route> make_table() {
          none,
          [](Ctx& c) { return ok(c.service.clear_zone_override(c.param("zone"), c.who)); }},
         // ---- dispensers
-        {"GET", v1 + "/dispensers", P::kRead, {}, none, [](Ctx& c) { return ok(c.service.list_dispensers()); }},
+        {"GET",
+         v1 + "/dispensers",
+         P::kRead,
+         {},
+         none,
+         [](Ctx& c) { return serialised(c, c.service.list_dispensers_serialised()); }},
         {"POST",
          v1 + "/dispensers",
          P::kAdmin,

@@ -1,5 +1,9 @@
-// Role names of the service port (service.hpp declares them; the API owns the header, so it defines them).
+// Role names of the service port and its default serialised answers (service.hpp declares them; the API owns the
+// header, so it defines them).
 #include "feeder/api/service.hpp"
+
+#include <cstdio>
+#include <functional>
 
 namespace feeder::api {
 
@@ -11,6 +15,14 @@ const char* to_string(Role r) {
         case Role::kIntegration: return "integration";
     }
     return "viewer";
+}
+
+Service::Serialised Service::list_dispensers_serialised() const {
+    auto body =
+        std::make_shared<const std::string>(list_dispensers().dump(-1, ' ', false, json::error_handler_t::replace));
+    char tag[32];
+    std::snprintf(tag, sizeof tag, "\"%016zx\"", std::hash<std::string>{}(*body));
+    return {std::move(body), tag};
 }
 
 std::optional<Role> role_from_string(const std::string& s) {

@@ -1,5 +1,7 @@
 // GatewayCore's API for the farm model: farm, ponds, samplings, zones, dispensers (bodies validated by openapi.json).
+#include <atomic>
 #include <chrono>
+#include <memory>
 
 #include <spdlog/spdlog.h>
 
@@ -167,6 +169,56 @@ json GatewayCore::list_dispensers() const {
     json a = json::array();
     for (const auto& d : f->dispensers) a.push_back(dispenser_view(d));
     return a;
+}
+
+api::Service::Serialised GatewayCore::list_dispensers_serialised() const {
+    const auto farm = editor_->farm();
+    auto kept = std::atomic_load(&list_);
+    if (kept && kept->farm == farm && kept->unit_changes == units_.changes()) return kept->answer;
+    std::unique_lock<std::mutex> lock(list_mu_, std::try_to_lock);
+    if (!lock.owns_lock()) {
+        // another caller is rebuilding: the list as last built, unless the farm was edited since
+        if (kept && kept->farm == farm) return kept->answer;
+        lock.lock();
+    }
+    kept = std::atomic_load(&list_);
+    if (kept && kept->farm == farm && kept->unit_changes == units_.changes()) return kept->answer;
+    kept = build_dispenser_list(farm);
+    std::atomic_store(&list_, kept);
+    return kept->answer;
+}
+
+// list_mu_ held. The bytes are list_dispensers().dump(): "[" the dispensers' texts joined by "," "]".
+std::shared_ptr<const GatewayCore::DispenserList> GatewayCore::build_dispenser_list(
+    const std::shared_ptr<const farm::Farm>& farm) const {
+    const auto prev = std::atomic_load(&list_);
+    const bool all = !prev || prev->farm != farm;
+    std::map<std::string, UnitView> changed;
+    auto next = std::make_shared<DispenserList>();
+    next->farm = farm;
+    next->unit_changes = units_.changed_since(all ? 0 : prev->unit_changes, changed);
+    if (all) list_fragments_.clear();
+    const UnitView unseen;
+    std::size_t size = 2;
+    for (const auto& d : farm->dispensers) {
+        auto it = changed.find(d.id);
+        auto& text = list_fragments_[d.id];
+        if (it != changed.end() || all)
+            text = dispenser_json(d, it != changed.end() ? &it->second : &unseen)
+                       .dump(-1, ' ', false, json::error_handler_t::replace);
+        size += text.size() + 1;
+    }
+    std::string body;
+    body.reserve(size);
+    body += '[';
+    for (const auto& d : farm->dispensers) {
+        if (body.size() > 1) body += ',';
+        body += list_fragments_[d.id];
+    }
+    body += ']';
+    next->answer.body = std::make_shared<const std::string>(std::move(body));
+    next->answer.etag = "\"" + list_nonce_ + "-" + std::to_string(++list_generation_) + "\"";
+    return next;
 }
 
 json GatewayCore::get_dispenser(const std::string& id) const {

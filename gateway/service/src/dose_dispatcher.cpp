@@ -3,6 +3,8 @@
 
 #include <cmath>
 #include <cstdio>
+#include <future>
+#include <memory>
 
 #include <spdlog/spdlog.h>
 
@@ -65,6 +67,22 @@ int DoseDispatcher::bridges_matched() const {
     Lock lock(mu_);
     return link_ ? link_->bridges_matched() : 0;
 }
+
+namespace {
+
+// The completion of a write that is not waited for: its failure is logged (it runs on the store's writer thread).
+store::Store::Done log_failure(const char* what, std::uint32_t dose_id) {
+    return [what, dose_id](const std::exception_ptr& error) {
+        if (!error) return;
+        try {
+            std::rethrow_exception(error);
+        } catch (const std::exception& e) {
+            spdlog::warn("dose {}: {} not stored: {}", dose_id, what, e.what());
+        }
+    };
+}
+
+}  // namespace
 
 bus::DoseRequest DoseDispatcher::request_of(const store::DoseRecord& d) {
     bus::DoseRequest r;
@@ -141,14 +159,70 @@ void DoseDispatcher::send_meal_doses(std::int64_t meal_run, const std::vector<pl
     f.meal_run = meal_run;
     std::map<std::string, std::size_t> have;
     for (const auto& d : store_.list_doses(f, 500).items) ++have[d.dispenser];
+    std::vector<store::NewDose> todo;
     for (const auto& share : shares) {
         const farm::Dispenser* disp = farm.find_dispenser(share.dispenser);
         if (!disp) continue;
-        for (std::size_t i = have[share.dispenser]; i < share.doses_g.size(); ++i) {
-            const store::NewDose nd = meal_dose(*disp, pond, meal_run, share.doses_g[i], local_day, now);
-            create_and_send_locked(nd, out);
+        for (std::size_t i = have[share.dispenser]; i < share.doses_g.size(); ++i)
+            todo.push_back(meal_dose(*disp, pond, meal_run, share.doses_g[i], local_day, now));
+    }
+    // Issue 16: the meal's doses are created in one batch of the store (one commit), then sent, then marked sent
+    // in one more, instead of two commits a dose one after the other (100 ponds' meals at once were 2,000 fsyncs
+    // in a row, and the last pond's meal started seconds late). Each is still durable as pending before its
+    // command goes out, and marked sent before this returns (the watchdog sends a pending one again).
+    std::vector<std::future<store::DoseRecord>> created;
+    for (const auto& nd : todo) {
+        auto p = std::make_shared<std::promise<store::DoseRecord>>();
+        created.push_back(p->get_future());
+        store_.create_dose_async(nd, [p](const store::DoseRecord* r, const std::exception_ptr& e) {
+            if (e)
+                p->set_exception(e);
+            else
+                p->set_value(*r);
+        });
+    }
+    std::vector<store::DoseRecord> recs;
+    std::exception_ptr first_error;
+    for (auto& c : created) try {
+            recs.push_back(c.get());
+        } catch (...) {
+            if (!first_error) first_error = std::current_exception();
+        }
+    std::vector<std::pair<std::size_t, std::future<void>>> marked;
+    const TimeMs sent_at = clock_.now_ms();
+    for (std::size_t i = 0; i < recs.size(); ++i) {
+        auto& rec = recs[i];
+        try {
+            if (!link_) throw std::runtime_error("no link to the bridges");
+            link_->send(request_of(rec));
+            auto& w = watch_[rec.id];
+            w.sent_steady_ms = now_steady();
+            w.warned = false;
+            ++sent_;
+            auto p = std::make_shared<std::promise<void>>();
+            marked.emplace_back(i, p->get_future());
+            store_.mark_sent_async(rec.id, sent_at, [p](const std::exception_ptr& e) {
+                if (e)
+                    p->set_exception(e);
+                else
+                    p->set_value();
+            });
+        } catch (const std::exception& e) {
+            // stays pending; the tick sends it again
+            raise_event(store_, clock_.now_ms(), store::Severity::kWarning, "dose_send_failed",
+                        "dose " + std::to_string(rec.id) + " not sent yet: " + e.what(), rec.pond, rec.dispenser,
+                        rec.id, out);
         }
     }
+    for (auto& [i, m] : marked) try {
+            m.get();
+            recs[i].status = store::DoseStatus::kSent;
+            recs[i].sent_at_ms = sent_at;
+        } catch (const std::exception& e) {
+            spdlog::warn("dose {}: sent, but not marked sent: {}", recs[i].id, e.what());
+        }
+    for (const auto& rec : recs) out.push(DoseMessage{rec});
+    if (first_error) std::rethrow_exception(first_error);
 }
 
 std::vector<store::DoseRecord> DoseDispatcher::create_held_doses(std::int64_t meal_run,
@@ -299,15 +373,16 @@ std::optional<DoseProgressMessage> DoseDispatcher::on_progress(const bus::DosePr
     if (store::is_final(rec->status)) return std::nullopt;
     // status none: the bridge's "held" (queued or sent, not yet running on the unit): heard, not running
     if (m.status == p::dose_status::kNone) return std::nullopt;
-    // each write is an fsync: mark running once, keep the mass so far every 2 s (the result
-    // has the final figure; this is for a meal's "delivered so far" and a crash's record)
+    // mark running once, keep the mass so far every 2 s (the result has the final figure; this is for a
+    // meal's "delivered so far" and a crash's record). Both are queued for the store's next batch and not
+    // waited for: waiting for their commit under mu_ held every report and request behind an fsync (issue 16).
     if (!w.running_marked) {
-        store_.mark_running(m.dose_id, clock_.now_ms());
+        store_.mark_running_async(m.dose_id, clock_.now_ms(), log_failure("mark_running", m.dose_id));
         w.running_marked = true;
     }
     const std::int64_t st = now_steady();
     if (st - w.progress_saved_steady_ms >= 2'000) {
-        store_.update_progress(m.dose_id, m.delivered_mg / 1000.0);
+        store_.update_progress_async(m.dose_id, m.delivered_mg / 1000.0, log_failure("update_progress", m.dose_id));
         w.progress_saved_steady_ms = st;
     }
     const char* state_name = p::dose_state::name(m.dose_state);

@@ -165,11 +165,30 @@ std::string FarmEditor::observe(const std::string& pond, planner::ObservationKin
 
 std::optional<api::Principal> FarmEditor::authenticate(const std::string& token) const {
     if (token.empty() || token.size() > 256) return std::nullopt;
-    auto u = store_.user_by_token_hash(api::hash_token(token));
+    const std::string hash = api::hash_token(token);
+    std::uint64_t generation = 0;
+    {
+        std::lock_guard<std::mutex> lock(users_mu_);
+        if (auto it = principals_.find(hash); it != principals_.end()) return it->second;
+        generation = users_generation_;
+    }
+    auto u = store_.user_by_token_hash(hash);
     if (!u) return std::nullopt;
     auto role = api::role_from_string(u->role);
     if (!role) return std::nullopt;
-    return api::Principal{u->name, *role};
+    api::Principal who{u->name, *role};
+    std::lock_guard<std::mutex> lock(users_mu_);
+    if (generation == users_generation_) {
+        if (principals_.size() >= 4096) principals_.clear();  // bounded, whatever the number of tokens
+        principals_.emplace(hash, who);
+    }
+    return who;
+}
+
+void FarmEditor::forget_principals() const {
+    std::lock_guard<std::mutex> lock(users_mu_);
+    ++users_generation_;
+    principals_.clear();
 }
 
 std::vector<store::UserRecord> FarmEditor::list_users() const { return store_.list_users(1000).items; }
@@ -177,12 +196,14 @@ std::vector<store::UserRecord> FarmEditor::list_users() const { return store_.li
 std::string FarmEditor::create_user(const std::string& name, const std::string& role) {
     std::string token = api::new_token();
     detail::guard_store([&] { return store_.add_user(name, role, api::hash_token(token), clock_.now_ms()); });
+    forget_principals();
     return token;
 }
 
 void FarmEditor::remove_user(const std::string& name) {
     if (!store_.get_user(name)) throw ApiError::not_found("no user '" + name + "'");
     detail::guard_store([&] { return store_.revoke_user(name, clock_.now_ms()); });
+    forget_principals();  // after the revocation is stored: a lookup from now on reads it
 }
 
 }  // namespace feeder::service

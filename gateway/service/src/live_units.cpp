@@ -37,7 +37,9 @@ void LiveUnits::on_identity(const farm::Farm& farm, const bus::UnitIdentityMsg& 
     const auto* d = by_address(farm, m.bus, m.unit);
     if (!d) return;
     Lock lock(mu_);
-    auto& u = units_[d->id].view;
+    auto& lu = units_[d->id];
+    auto& u = lu.view;
+    if (u.compatible != m.compatible) touch(lu);
     if (u.compatible && !m.compatible)
         raise_event(store_, clock_.now_ms(), store::Severity::kAlarm, "unit_incompatible",
                     d->id + " (" + m.bus + " unit " + std::to_string(m.unit) +
@@ -54,6 +56,7 @@ void LiveUnits::on_state(const farm::Farm& farm, const bus::UnitStateMsg& m, Out
     auto& lu = units_[d->id];
     auto& u = lu.view;
     const TimeMs now = clock_.now_ms();
+    touch(lu);
     const bool was_online = u.online, was_seen = u.seen;
     u.seen = true;
     u.online = m.online;
@@ -116,7 +119,9 @@ void LiveUnits::on_bus_health(const bus::BusHealthMsg& m) {
 
 void LiveUnits::note_progress(const std::string& dispenser, std::uint32_t dose_id, double progress_pct) {
     Lock lock(mu_);
-    auto& u = units_[dispenser].view;
+    auto& lu = units_[dispenser];
+    touch(lu);
+    auto& u = lu.view;
     u.dose_id = dose_id;
     u.progress_pct = progress_pct;
     u.dose_status = "running";
@@ -127,7 +132,9 @@ void LiveUnits::note_result(const farm::Dispenser* d, const std::string& dispens
                             Outbox& out) {
     Lock lock(mu_);
     // the hopper lost what was delivered; the unit's own figure replaces this at its next poll
-    auto& u = units_[dispenser].view;
+    auto& lu = units_[dispenser];
+    touch(lu);
+    auto& u = lu.view;
     if (u.hopper_g && delivered_g) u.hopper_g = std::max(0.0, *u.hopper_g - *delivered_g);
     u.dose_id = dose_id;
     u.dose_status = status;
@@ -137,14 +144,19 @@ void LiveUnits::note_result(const farm::Dispenser* d, const std::string& dispens
 
 UnitStateMessage LiveUnits::refill(const farm::Dispenser& d, double mass_g) {
     Lock lock(mu_);
-    auto& u = units_[d.id].view;
+    auto& lu = units_[d.id];
+    touch(lu);
+    auto& u = lu.view;
     u.hopper_g = mass_g;
     return {d, u};
 }
 
 void LiveUnits::forget(const std::string& dispenser) {
     Lock lock(mu_);
-    units_.erase(dispenser);
+    if (units_.erase(dispenser) != 0) {
+        ++changes_;
+        changes_seen_.store(changes_, std::memory_order_release);
+    }
 }
 
 UnitView LiveUnits::view(const std::string& dispenser) const {
@@ -158,6 +170,13 @@ std::map<std::string, UnitView> LiveUnits::views() const {
     std::map<std::string, UnitView> v;
     for (const auto& [id, u] : units_) v.emplace(id, u.view);
     return v;
+}
+
+std::uint64_t LiveUnits::changed_since(std::uint64_t since, std::map<std::string, UnitView>& out) const {
+    Lock lock(mu_);
+    for (const auto& [id, u] : units_)
+        if (u.changed > since || since == 0) out.insert_or_assign(id, u.view);
+    return changes_;
 }
 
 planner::Availability LiveUnits::availability(const farm::Farm& farm, const std::string& pond) const {

@@ -14,6 +14,7 @@
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 #include <CLI/CLI.hpp>
+#include <boost/asio/executor_work_guard.hpp>
 #include <boost/asio/io_context.hpp>
 #include <boost/asio/post.hpp>
 #include <boost/asio/signal_set.hpp>
@@ -148,10 +149,15 @@ int main(int argc, char** argv) {
         feeder::service::GatewayCore core(std::move(co));
 
         asio::io_context ioc(threads);
+        // The core's own thread: the bridges' reports and the tick run there, one at a time, never on the
+        // HTTP threads. A report or a tick that waits for the store (a dose's commit) then holds no request up
+        // (issue 16: with both on the HTTP threads, two progress reports waiting for their fsync stalled the API).
+        asio::io_context core_ioc(1);
+        auto core_work = asio::make_work_guard(core_ioc);
         std::unique_ptr<feeder::service::DoseLink> link;
         if (!no_dds) {
-            link = feeder::service::make_dds_link(domain, core,
-                                                  [&ioc](std::function<void()> f) { asio::post(ioc, std::move(f)); });
+            link = feeder::service::make_dds_link(
+                domain, core, [&core_ioc](std::function<void()> f) { asio::post(core_ioc, std::move(f)); });
             core.set_link(link.get());
         } else {
             spdlog::warn("--no-dds: no bridge is reachable, nothing will be dosed");
@@ -174,21 +180,25 @@ int main(int argc, char** argv) {
         }
 
         core.start();
-        asio::steady_timer tick(ioc);
+        asio::steady_timer tick(core_ioc);
         schedule_tick(tick, core);
 
         asio::signal_set signals(ioc, SIGINT, SIGTERM);
         signals.async_wait([&](const boost::system::error_code&, int sig) {
             spdlog::info("signal {}: stopping", sig);
-            tick.cancel();
+            asio::post(core_ioc, [&] { tick.cancel(); });
             server.stop();
             ioc.stop();
         });
 
+        std::thread core_thread([&core_ioc] { core_ioc.run(); });
         std::vector<std::thread> pool;
         for (int i = 1; i < threads; ++i) pool.emplace_back([&ioc] { ioc.run(); });
         ioc.run();
         for (auto& t : pool) t.join();
+        core_work.reset();
+        core_ioc.stop();
+        core_thread.join();
         core.set_link(nullptr);
         link.reset();  // joins the DDS threads before the core goes
         spdlog::info("stopped");

@@ -48,6 +48,11 @@ std::vector<MealDecision> decide_due(const std::vector<MealSlot>& due, TimeMs no
         const long late_min = static_cast<long>(late_ms / 60'000);
         if (late_ms <= p.on_time_ms) {
             d.fire = true;
+        } else if (s.scheduled_ms > p.running_since_ms && late_ms <= p.late_tick_window_ms) {
+            // the gateway was up at the meal's time: its tick came late (a loaded machine), it was not down
+            d.fire = true;
+            d.reason = "started " + std::to_string(late_min) + " min late: the scheduler ran late (window " +
+                       std::to_string(p.late_tick_window_ms / 60'000) + " min)";
         } else if (p.catch_up && late_ms <= p.catch_up_window_ms) {
             d.fire = true;
             d.reason = "caught up " + std::to_string(late_min) + " min late (policy catch_up, window " +

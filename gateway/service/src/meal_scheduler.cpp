@@ -112,6 +112,7 @@ void MealScheduler::start(Outbox& out) {
         }
     }
     last_tick_ms_ = mark;
+    running_since_ms_ = now;
     // Meals that were being dosed: create the doses the plan had that were not made yet.
     const auto s = editor_.snapshot();
     store::MealFilter mf;
@@ -169,6 +170,9 @@ void MealScheduler::run_due_meals(const FarmEditor::Snapshot& s, TimeMs now, Out
     pol.catch_up_window_ms = static_cast<TimeMs>(farm.policies.catch_up_window_min) * 60'000;
     // "on time" is a few ticks of the farm clock
     pol.on_time_ms = std::max<TimeMs>(120'000, static_cast<TimeMs>(5'000 * clock_.scale()));
+    // a meal due since the start that a starved tick finds late is still fed within the catch-up window
+    pol.running_since_ms = running_since_ms_;
+    pol.late_tick_window_ms = pol.catch_up_window_ms;
     if (!due.empty())
         spdlog::debug("scheduler: {} meal(s) due in ({}, {}]", due.size(), format_utc(last_tick_ms_), format_utc(now));
     for (const auto& d : decide_due(due, now, pol)) run_meal(s, d, now, out);

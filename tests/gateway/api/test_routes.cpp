@@ -174,7 +174,7 @@ protected:
 TEST_P(RouteTest, HappyPath) {
     const Case& c = GetParam();
     const Response r = api.handle(make(c, c.token));
-    ASSERT_EQ(r.status, c.status) << r.body;
+    ASSERT_EQ(r.status, c.status) << r.payload();
     if (!c.call.empty()) {
         ASSERT_FALSE(fake.calls().empty());
         EXPECT_EQ(fake.calls().back(), c.call);
@@ -186,14 +186,14 @@ TEST_P(RouteTest, HappyPath) {
     const json& op = doc["paths"][c.route];
     ASSERT_FALSE(op.is_null()) << c.route << " is not in openapi.json";
     if (r.status == 204) {
-        EXPECT_TRUE(r.body.empty());
+        EXPECT_TRUE(r.payload().empty());
     } else {
         const json* schema = documented(doc, c, r.status, r.content_type);
         ASSERT_NE(schema, nullptr) << "no documented " << r.status << " " << r.content_type << " answer";
         if (r.content_type.rfind("application/", 0) == 0 && r.content_type.find("json") != std::string::npos) {
-            const json body = json::parse(r.body);
+            const json body = json::parse(r.payload());
             for (const auto& e : validate_schema(doc, *schema, body))
-                ADD_FAILURE() << "answer" << e.pointer << " " << e.detail << "\n" << r.body;
+                ADD_FAILURE() << "answer" << e.pointer << " " << e.detail << "\n" << r.payload();
         }
     }
     // A write is audited once, with the caller and the status.

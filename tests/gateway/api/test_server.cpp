@@ -3,6 +3,7 @@
 // io_context with deadlines so a broken server fails a test instead of hanging it.
 #include <gtest/gtest.h>
 
+#include <map>
 #include <thread>
 
 #include <boost/asio/connect.hpp>
@@ -330,6 +331,59 @@ TEST_F(ServerTest, SlowStreamClientIsDropped) {
         ended = ec.failed();
     }
     EXPECT_TRUE(ended);
+}
+
+// Issue 16 (b): a burst of unit states far beyond the queue limit drops no client that reads: a unit's newer
+// state replaces its unsent one, and every unit's newest state arrives. Then a client that reads nothing is
+// dropped while the one that reads keeps receiving every message.
+TEST_F(ServerTest, FastStreamClientKeepsUpAndOnlyTheSlowOneIsDropped) {
+    ServerOptions o;
+    o.ws_queue_limit = 16;
+    o.ws_drop_grace = 300ms;
+    start(o);
+    beast::error_code ec;
+    auto fast = open_stream(std::string("/api/v1/stream?access_token=") + FakeService::kViewer, ec);
+    ASSERT_FALSE(ec) << ec.message();
+    auto slow = open_stream(std::string("/api/v1/stream?access_token=") + FakeService::kOperator, ec);
+    ASSERT_FALSE(ec) << ec.message();
+    ASSERT_TRUE(eventually([&] { return server->stream_clients() == 2; }));
+    for (auto* ws : {fast.get(), slow.get()}) {  // the snapshot
+        read_text(*ws, ec);
+        read_text(*ws, ec);
+    }
+
+    constexpr int kUnits = 10, kStates = 2000;
+    for (int i = 0; i < kStates; ++i)
+        fake.emit({{"type", "unit_state"}, {"data", {{"id", "d" + std::to_string(i % kUnits)}, {"seq", i}}}});
+    std::map<std::string, int> newest;
+    int read = 0;
+    auto complete = [&] {
+        if (newest.size() < kUnits) return false;
+        for (const auto& [id, seq] : newest)
+            if (seq < kStates - kUnits) return false;
+        return true;
+    };
+    while (!complete() && read < kStates) {
+        const json m = json::parse(read_text(*fast, ec));
+        ASSERT_FALSE(ec) << "the fast client was dropped: " << ec.message() << " " << fast->reason().reason;
+        ++read;
+        newest[m["data"]["id"]] = m["data"]["seq"];
+    }
+    EXPECT_TRUE(complete()) << "every unit's newest state reaches the client";
+    EXPECT_EQ(server->stream_clients(), 2u) << "neither client is dropped by a burst of unit states";
+
+    // Events are never replaced: the one that reads nothing falls behind and is dropped, the other reads each.
+    int events = 0;
+    for (; events < 400 && server->stream_clients() == 2; ++events) {
+        fake.emit({{"type", "event"}, {"data", {{"n", events}, {"blob", std::string(64 * 1024, 'x')}}}});
+        const json m = json::parse(read_text(*fast, ec));
+        ASSERT_FALSE(ec) << "the fast client was dropped: " << ec.message();
+        EXPECT_EQ(m["data"]["n"], events);
+    }
+    EXPECT_TRUE(eventually([&] { return server->stream_clients() == 1; })) << "the slow client is dropped";
+    fake.emit({{"type", "event"}, {"data", {{"n", -1}}}});
+    EXPECT_EQ(json::parse(read_text(*fast, ec))["data"]["n"], -1) << "the fast client goes on";
+    EXPECT_FALSE(ec);
 }
 
 TEST_F(ServerTest, StopEndsRunWithClientsConnected) {

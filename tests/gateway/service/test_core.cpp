@@ -58,6 +58,47 @@ protected:
     api::Principal op{"operator", api::Role::kOperator};
 };
 
+// Issue 16, item 4: GET /dispensers is kept serialised with an ETag: the same bytes as the JSON view, 304 for
+// a matching If-None-Match, and a new ETag (and body) once a unit's state changed or the farm was edited.
+TEST_F(CoreTest, TheDispenserListHasAnETagThatChangesWithTheState) {
+    auto c = make();
+    all_online(*c);
+    api::Api a(*c);
+    auto get = [&](const std::string& if_none_match) {
+        api::Headers h{{"Authorization", "Bearer demo-viewer"}};
+        if (!if_none_match.empty()) h.emplace("If-None-Match", if_none_match);
+        return a.handle(api::Request::make("GET", "/api/v1/dispensers", {}, h));
+    };
+    const auto first = get("");
+    ASSERT_EQ(first.status, 200) << first.payload();
+    const std::string etag = first.header("ETag");
+    ASSERT_FALSE(etag.empty());
+    EXPECT_EQ(json::parse(first.payload()), c->list_dispensers()) << "the kept bytes are the view";
+    EXPECT_EQ(first.payload(), c->list_dispensers().dump());
+
+    const auto same = get(etag);
+    EXPECT_EQ(same.status, 304);
+    EXPECT_TRUE(same.payload().empty());
+    EXPECT_EQ(same.header("ETag"), etag);
+    EXPECT_EQ(get("\"other\", " + etag).status, 304) << "a list of tags";
+    EXPECT_EQ(get("\"other\"").status, 200);
+
+    auto m = testing::ready_unit("line-a", 2);
+    m.live.mass_filtered_mg = 12'345;
+    c->on_unit_state(m);
+    const auto changed = get(etag);
+    ASSERT_EQ(changed.status, 200) << "a unit's new state is a new list";
+    EXPECT_NE(changed.header("ETag"), etag);
+    EXPECT_EQ(changed.payload(), c->list_dispensers().dump());
+    EXPECT_NE(changed.payload().find("12.345"), std::string::npos);
+    EXPECT_EQ(get(changed.header("ETag")).status, 304);
+
+    c->patch_dispenser("d-a-centre", json{{"enabled", false}}, {"admin", api::Role::kAdmin});
+    const auto edited = get(changed.header("ETag"));
+    ASSERT_EQ(edited.status, 200) << "an edit of the farm is a new list";
+    EXPECT_EQ(edited.payload(), c->list_dispensers().dump());
+}
+
 TEST_F(CoreTest, AMealFiresOnceAndEachDoseGoesOutWithItsOwnId) {
     auto c = make();
     all_online(*c);

@@ -87,6 +87,7 @@ TEST_F(DispatcherTest, ProgressAndResultOfOurDosesOnly) {
     EXPECT_EQ(msg->dispenser, "d-a-inlet");
     EXPECT_DOUBLE_EQ(msg->delivered_g, 10.0);
     EXPECT_EQ(msg->dose_state, "fill");
+    store->flush();  // the running mark is queued for the store's next batch, not waited for (issue 16)
     EXPECT_EQ(store->get_dose(rec.id)->status, store::DoseStatus::kRunning);
     const auto done = dispatcher.on_result(result_of(link.sent[0]), out);
     ASSERT_TRUE(done);

@@ -81,6 +81,24 @@ TEST(MissedMeals, OnTimeFiresLateIsSkippedOrCaughtUp) {
     EXPECT_FALSE(d[0].fire);
 }
 
+// Issue 16 (a): a meal that fell due while the gateway ran, found late by a starved tick, is fed within its
+// window whatever the missed-meal policy; one due before the start (downtime) follows the policy still.
+TEST(MissedMeals, ALateTickFeedsAMealDueWhileRunningWithinItsWindow) {
+    MealSlot s{"a", "m1", "2026-12-13", 360, parse_utc("2026-12-13T06:00:00Z")};
+    MissedMealPolicy skip;
+    skip.running_since_ms = s.scheduled_ms - 60'000;
+    skip.late_tick_window_ms = 60 * 60'000;
+    auto d = decide_due({s}, s.scheduled_ms + 40 * 60'000, skip);
+    EXPECT_TRUE(d[0].fire);
+    EXPECT_NE(d[0].reason.find("40 min late: the scheduler ran late"), std::string::npos) << d[0].reason;
+    d = decide_due({s}, s.scheduled_ms + 61 * 60'000, skip);
+    EXPECT_FALSE(d[0].fire) << "past its window";
+    skip.running_since_ms = s.scheduled_ms + 1;  // started after the meal's time: it was missed while down
+    d = decide_due({s}, s.scheduled_ms + 40 * 60'000, skip);
+    EXPECT_FALSE(d[0].fire);
+    EXPECT_NE(d[0].reason.find("policy skip"), std::string::npos);
+}
+
 TEST(TimeText, ParseAndFormat) {
     EXPECT_EQ(parse_hh_mm("06:00"), 360);
     EXPECT_EQ(parse_hh_mm("23:59"), 1439);

@@ -79,6 +79,21 @@ TEST_F(SchedulerTest, ADueMealIsDosedAsPlannedAndDoneWhenEveryDoseIs) {
     EXPECT_GE(meal_messages, 4) << "running and done, per pond";
 }
 
+// Issue 16 (a): the tick after 06:00 comes 30 farm minutes late (a starved executor); the farm's policy is
+// skip, yet the gateway was running at 06:00, so the meal is dispatched, not marked missed.
+TEST_F(SchedulerTest, ALateTickStillDispatchesAMealInsideItsWindow) {
+    all_online();
+    Outbox out;
+    scheduler.start(out);
+    scheduler.tick(out);
+    clock.set_ms(local("2026-12-14T06:30"));
+    scheduler.tick(out);
+    ASSERT_FALSE(link.sent.empty()) << "the meal is dispatched late";
+    const auto runs = meals("pond-a");
+    ASSERT_EQ(runs.size(), 1u);
+    EXPECT_EQ(runs[0].status, store::MealStatus::kRunning) << runs[0].reason;
+}
+
 TEST_F(SchedulerTest, APausedPondSkipsItsMealAndThePauseIsKept) {
     all_online();
     EXPECT_TRUE(scheduler.set_paused("pond-b", true, "harvest"));

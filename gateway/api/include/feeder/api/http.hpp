@@ -2,6 +2,7 @@
 #pragma once
 
 #include <map>
+#include <memory>
 #include <optional>
 #include <string>
 
@@ -36,9 +37,16 @@ struct Response {
     std::string content_type = "application/json";
     Headers headers;
     std::string body;
+    // Set instead of body for an answer whose bytes are kept and shared (a cached list): sent as they are,
+    // not copied per request.
+    std::shared_ptr<const std::string> shared_body;
 
     std::string header(const std::string& name) const;
+    const std::string& payload() const { return shared_body ? *shared_body : body; }
 };
+
+// Whether an If-None-Match header names this strong ETag (or is "*"); weak tags compare by their opaque part.
+bool etag_matches(const std::string& if_none_match, const std::string& etag);
 
 // Percent-decoding of one path segment or query component; nullopt for a malformed escape.
 std::optional<std::string> percent_decode(const std::string& s, bool plus_is_space = false);

@@ -23,9 +23,12 @@ struct ServerOptions {
     std::string web_root;                            // built dashboard; "" = no static files
     std::chrono::milliseconds read_timeout{30'000};  // per request (headers and body) and idle keep-alive
     bool keep_alive = true;
-    std::size_t body_limit = 64 * 1024;              // bytes; larger is 413 before the body is read
-    std::size_t ws_queue_limit = 256;                // messages queued for one /stream client before it is dropped
-    std::chrono::milliseconds ws_drop_grace{5'000};  // wait for the close handshake of a dropped client
+    std::size_t body_limit = 64 * 1024;  // bytes; larger is 413 before the body is read
+    // A /stream client is dropped when it has more than this many messages pending (beyond its snapshot); a
+    // newer state of a thing replaces its pending one, so this counts things changed, not messages sent.
+    std::size_t ws_queue_limit = 8192;
+    std::chrono::milliseconds ws_stall_limit{10'000};  // ... or when one write to it has not gone out this long
+    std::chrono::milliseconds ws_drop_grace{5'000};    // wait for the close handshake of a dropped client
 };
 
 // Construct after the Api and the io_context, destroy before them (sessions refer to both). The

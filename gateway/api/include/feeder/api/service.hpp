@@ -17,6 +17,7 @@
 
 #include <cstdint>
 #include <functional>
+#include <memory>
 #include <optional>
 #include <stdexcept>
 #include <string>
@@ -115,6 +116,15 @@ public:
     //   enabled, state{online, mode, dose_state, faults[], hopper_g, mass_g, flow_g_s, dose_id,
     //   progress_pct, updated_at}}
     virtual json list_dispensers() const = 0;
+    // GET /dispensers as the bytes of its answer and their entity tag (a quoted strong ETag: it changes
+    // whenever the bytes do). The default serialises list_dispensers() each call; a core keeps the bytes and
+    // rebuilds them only when something they show changed (issue 16: a farm of 1,000 dispensers polled by
+    // many dashboards).
+    struct Serialised {
+        std::shared_ptr<const std::string> body;
+        std::string etag;
+    };
+    virtual Serialised list_dispensers_serialised() const;
     virtual json get_dispenser(const std::string& id) const = 0;
     // POST /dispensers (admin): a new Dispenser without state -> Dispenser (201)
     virtual json add_dispenser(const json& body, const Principal& who) = 0;

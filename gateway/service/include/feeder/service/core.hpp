@@ -106,6 +106,7 @@ public:
     api::json set_zone_override(const std::string& zone, const api::json& body, const api::Principal& who) override;
     api::json clear_zone_override(const std::string& zone, const api::Principal& who) override;
     api::json list_dispensers() const override;
+    Serialised list_dispensers_serialised() const override;
     api::json get_dispenser(const std::string& id) const override;
     api::json add_dispenser(const api::json& body, const api::Principal& who) override;
     api::json patch_dispenser(const std::string& id, const api::json& merge_patch, const api::Principal& who) override;
@@ -158,6 +159,21 @@ private:
     commission::DoseOutcomeOnLink commissioning_dose(const std::string& dispenser, double target_g, ControllerKind k,
                                                      double timeout_s, const std::function<void()>& meanwhile,
                                                      const std::string& by);
+
+    // GET /dispensers kept serialised (issue 16): each dispenser's JSON is redone only when its unit or the farm
+    // changed, by one caller at a time; the others meanwhile answer with the list as last built (at most one
+    // rebuild behind the units, never behind an edit of the farm). No lock is held to read the kept answer.
+    struct DispenserList {
+        std::shared_ptr<const farm::Farm> farm;  // the model the bytes are of
+        std::uint64_t unit_changes = 0;          // LiveUnits::changes() they include
+        Serialised answer;
+    };
+    std::shared_ptr<const DispenserList> build_dispenser_list(const std::shared_ptr<const farm::Farm>& farm) const;
+    mutable std::mutex list_mu_;                                 // one rebuild at a time; guards the two below
+    mutable std::map<std::string, std::string> list_fragments_;  // by dispenser id: its JSON text
+    mutable std::uint64_t list_generation_ = 0;
+    mutable std::shared_ptr<const DispenserList> list_;           // std::atomic_load / atomic_store only
+    const std::string list_nonce_ = std::to_string(system_ms());  // ETags of another run never match
 
     CoreOptions options_;
     std::unique_ptr<store::Store> store_;

@@ -15,6 +15,7 @@
 #include <mutex>
 #include <optional>
 #include <string>
+#include <unordered_map>
 #include <vector>
 
 #include "feeder/api/service.hpp"
@@ -66,6 +67,7 @@ public:
 
 private:
     using Lock = std::unique_lock<std::mutex>;
+    void forget_principals() const;
     void load_locked(const std::filesystem::path& config_path, bool reset_farm);
     void apply_locked(farm::Farm f, bool persist);  // the calendar first: an unknown zone changes nothing
     void persist_estimators_locked();
@@ -73,6 +75,12 @@ private:
     store::Store& store_;
     const FarmClock& clock_;
     mutable std::mutex mu_;
+    // Principals of the token hashes authenticated so far: every request authenticates, and a read of the store
+    // per request queued each one behind the store's read lock (issue 16). Emptied when a user is added or
+    // revoked; users_generation_ keeps a lookup that raced a revocation from putting its answer back.
+    mutable std::mutex users_mu_;
+    mutable std::unordered_map<std::string, api::Principal> principals_;
+    mutable std::uint64_t users_generation_ = 0;
     std::shared_ptr<const farm::Farm> farm_;
     std::shared_ptr<const MealCalendar> calendar_;
     std::map<std::string, planner::ZoneEstimator> estimators_;  // by pond

@@ -46,6 +46,11 @@ public:
 
     UnitView view(const std::string& dispenser) const;
     std::map<std::string, UnitView> views() const;
+    // Every change of a unit's view counts one: changes() is the count so far (any thread, no lock), and
+    // changed_since(n, out) adds the views changed after count n to `out` and returns the count they are of
+    // (n = 0: every unit). What a cache of the views needs to redo only what moved.
+    std::uint64_t changes() const { return changes_seen_.load(std::memory_order_acquire); }
+    std::uint64_t changed_since(std::uint64_t since, std::map<std::string, UnitView>& out) const;
     // What the planner may count on, for the pond's dispensers.
     planner::Availability availability(const farm::Farm& farm, const std::string& pond) const;
     std::map<std::string, bus::BusHealthMsg> buses() const;
@@ -60,7 +65,13 @@ private:
         std::uint16_t streamed_mode = 0xFFFF, streamed_dose_state = 0xFFFF;
         std::uint32_t streamed_faults = 0xFFFFFFFF;
         bool streamed_online = false;
+        std::uint64_t changed = 0;  // changes_ at this unit's last change
     };
+    // A unit's view changed (mu_ held).
+    void touch(LiveUnit& u) {
+        u.changed = ++changes_;
+        changes_seen_.store(changes_, std::memory_order_release);
+    }
     using Lock = std::unique_lock<std::mutex>;
 
     store::Store& store_;
@@ -69,6 +80,8 @@ private:
     std::map<std::string, LiveUnit> units_;  // by dispenser id
     std::map<std::string, bus::BusHealthMsg> bus_health_;
     std::atomic<std::uint64_t> reports_{0};
+    std::uint64_t changes_ = 0;                   // guarded by mu_
+    std::atomic<std::uint64_t> changes_seen_{0};  // changes_, for readers without the lock
 };
 
 }  // namespace feeder::service

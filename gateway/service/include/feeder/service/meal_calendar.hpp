@@ -12,6 +12,7 @@
 #pragma once
 
 #include <cstdint>
+#include <limits>
 #include <string>
 #include <vector>
 
@@ -61,6 +62,10 @@ struct MissedMealPolicy {
     bool catch_up = false;          // false: skip
     TimeMs catch_up_window_ms = 0;  // catch_up: a meal this late or less still fires
     TimeMs on_time_ms = 120'000;    // lateness that is normal scheduling (tick period, start-up)
+    // A meal due after this instant fell while the gateway ran: a late one was only a starved tick, not
+    // downtime, and fires up to late_tick_window_ms late whatever the policy. The default: none did.
+    TimeMs running_since_ms = std::numeric_limits<TimeMs>::max();
+    TimeMs late_tick_window_ms = 0;
 };
 
 struct MealDecision {

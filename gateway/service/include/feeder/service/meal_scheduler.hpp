@@ -129,6 +129,8 @@ private:
 
     std::mutex run_mu_;  // a tick, the start-up, a meal's completion
     TimeMs last_tick_ms_ = 0;
+    TimeMs running_since_ms_ =
+        std::numeric_limits<TimeMs>::max();  // farm time of start(): meals after it fell while up
     TimeMs last_mark_saved_ms_ = 0;
     std::int64_t last_refill_check_steady_ms_ = -1'000'000;
     std::set<std::string> refills_raised_;  // "date/dispenser/meal" already announced

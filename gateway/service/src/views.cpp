@@ -86,10 +86,11 @@ json zone_json(const farm::Farm& farm, const farm::Pond& pond, const farm::Zone&
 
 json pond_json(const farm::Farm& farm, const farm::Pond& pond, const PondRuntime& rt,
                const planner::ZoneEstimator* estimator, store::Store& store, TimeMs now_ms) {
-    const json cfg = farm::to_json(farm);
-    json j;
-    for (const auto& pj : cfg.at("ponds"))
-        if (pj.at("id") == pond.id) j = pj;
+    // The pond's own config: to_json of a farm holding only this pond. The whole farm's, once per pond, made a
+    // stream snapshot of 50 ponds and 500 dispensers 50 serialisations of the farm per client (issue 16).
+    farm::Farm only;
+    only.ponds.push_back(pond);
+    json j = farm::to_json(only).at("ponds").at(0);
     j["paused"] = rt.paused;
     j["paused_reason"] = rt.paused_reason;
     json zones = json::array();

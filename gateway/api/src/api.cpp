@@ -189,7 +189,7 @@ void parse_query_params(const Route& r, const Request& req, Ctx& ctx) {
             case ParamKind::kBool:
                 if (value != "true" && value != "false")
                     throw ParamError{name, name + " must be true or false, got '" + value + "'"};
-                ctx.list.active = value == "true";
+                (name == "upcoming" ? ctx.list.upcoming : ctx.list.active) = value == "true";
                 break;
             case ParamKind::kEnum:
                 if (std::find(spec->values.begin(), spec->values.end(), value) == spec->values.end()) {

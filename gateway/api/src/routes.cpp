@@ -201,7 +201,7 @@ std::vector<Route> make_table() {
         {"GET",
          v1 + "/meals",
          P::kRead,
-         {text("pond"), date("date"), meal_status, limit, cursor},
+         {text("pond"), date("date"), meal_status, flag("upcoming"), limit, cursor},
          none,
          [](Ctx& c) {
              // One farm-local day is the range [date, date].
@@ -212,8 +212,8 @@ std::vector<Route> make_table() {
         {"GET",
          v1 + "/doses",
          P::kRead,
-         {text("pond"), text("zone"), text("dispenser"), dose_status, text("meal"), when("from"), when("to"), limit,
-          cursor},
+         {text("pond"), text("zone"), text("dispenser"), dose_status, text("meal"), flag("upcoming"), when("from"),
+          when("to"), limit, cursor},
          none,
          [](Ctx& c) { return page(c, c.service.list_doses(c.list)); }},
         {"POST",

@@ -12,6 +12,7 @@
 #include "feeder/bus/register_tunnel.hpp"
 #include "feeder/bus/rtu_line.hpp"
 #include "feeder/bus/unit_client.hpp"
+#include "feeder/bus/unit_clock.hpp"
 
 namespace feeder::bus {
 namespace p = feeder::proto;
@@ -163,7 +164,12 @@ private:
         bool running_on_unit = false;    // front confirmed started on the unit
         bool reconcile = true;           // re-derive the front dose's state from the unit
         Clock::time_point not_before{};  // backoff before the next send
+        // its clock against ours (issue 20): bad (never synced or wrong) since clock_since; reported
+        // once per episode, which ends after a whole sync period ok
+        bool clock_bad = false, clock_reported = false;
+        Clock::time_point clock_since{};
     };
+    void check_clock(Unit& u, const UnitClockCheck& c, bool unsynced_bit);
 
     void event(Level l, int unit, uint32_t dose, const char* kind, const std::string& text) {
         BridgeEvent e;
@@ -420,6 +426,43 @@ void LineWorker::do_stop_all() {
     }
 }
 
+// A unit that booted or missed the broadcast has no time, one whose oscillator runs off has a wrong
+// one: either is synced again soon (every 5 s at most), not in a minute, and reported once per
+// episode. Never synced is normal for the first polls after a boot, so it counts after 15 s (three
+// broadcasts); wrong counts at once, since a sync had reached it.
+void LineWorker::check_clock(Unit& u, const UnitClockCheck& c, bool unsynced_bit) {
+    const auto now = Clock::now();
+    const bool bad = c.state != UnitClockState::kOk || unsynced_bit;
+    if (bad != u.clock_bad) {
+        u.clock_bad = bad;
+        u.clock_since = now;
+    }
+    if (!bad) {
+        if (u.clock_reported && now - u.clock_since >= cfg_.time_sync_period) {
+            event(Level::kInfo, u.addr, 0, "unit_clock_ok",
+                  "clock within " + std::to_string(kUnitClockToleranceS) + " s of the bridge's again (offset " +
+                      std::to_string(c.offset_s) + " s)");
+            u.clock_reported = false;
+        }
+        return;
+    }
+    if (now - last_sync_ > std::chrono::seconds(5)) next_sync_ = now;
+    if (u.clock_reported) return;
+    if (c.state == UnitClockState::kWrong) {
+        event(Level::kWarn, u.addr, 0, "unit_clock_wrong",
+              "clock " + std::to_string(c.offset_s < 0 ? -c.offset_s : c.offset_s) + " s " +
+                  (c.offset_s < 0 ? "behind" : "ahead of") + " the bridge's (tolerance " +
+                  std::to_string(kUnitClockToleranceS) +
+                  " s): synced again; if it keeps drifting, its oscillator or firmware is at fault");
+        u.clock_reported = true;
+    } else if (now - u.clock_since >= std::chrono::seconds(15)) {
+        event(Level::kWarn, u.addr, 0, "unit_clock_unsynced",
+              "never synced (time_s 0) after 15 s of time broadcasts: does it hear broadcasts (address 0) on " +
+                  cfg_.path + "?");
+        u.clock_reported = true;
+    }
+}
+
 void LineWorker::sync_time() {
     const auto s =
         std::chrono::duration_cast<std::chrono::seconds>(std::chrono::system_clock::now().time_since_epoch()).count();
@@ -544,10 +587,8 @@ void LineWorker::service(Unit& u) {
                       ", uptime " + std::to_string(u.live.uptime_s) + " -> " + std::to_string(live.uptime_s) + " s");
             u.reconcile = true;
         }
-        // a unit that booted (or missed the broadcast) has no time: sync again soon, not in a minute
-        if ((live.fault_bits & p::fault_bits::kTimeUnsynced) != 0 &&
-            Clock::now() - last_sync_ > std::chrono::seconds(5))
-            next_sync_ = Clock::now();
+        check_clock(u, check_unit_clock(live.time_s, static_cast<std::int64_t>(wall_ns() / 1'000'000)),
+                    (live.fault_bits & p::fault_bits::kTimeUnsynced) != 0);
         u.live = live;
         u.have_live = true;
         UnitStateMsg m;

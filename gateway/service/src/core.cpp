@@ -39,7 +39,7 @@ GatewayCore::GatewayCore(CoreOptions options)
           *store_, options_.clock, *editor_, units_, dispatcher_,
           MealScheduler::Options{options_.resend_max_age_ms, options_.first_start_lookback_ms,
                                  options_.handover_ahead_ms, options_.line_grace_ms, options_.line_window_ms,
-                                 options_.meal_cap, options_.day_cap})) {
+                                 options_.meal_cap, options_.day_cap, options_.line_report_wait_real_ms})) {
     CommissioningHooks h;
     h.registers = [this](const std::string& bus, int unit) -> std::unique_ptr<commission::Registers> {
         bus::RegisterPort* port = link_ != nullptr ? link_->registers() : nullptr;
@@ -72,6 +72,9 @@ void GatewayCore::set_link(DoseLink* link) {
     });
     scheduler_->set_plan_sink([link](const std::string& bus, const bus::PlannedDoseIn& d) {
         if (link != nullptr) link->planned_dose(bus, d);
+    });
+    scheduler_->set_plan_over_sink([link](const std::string& bus, int unit, std::uint32_t dose_id) {
+        if (link != nullptr) link->planned_dose_over(bus, unit, dose_id);
     });
 }
 

@@ -32,8 +32,11 @@ using namespace detail;  // api::json, api::ApiError and the helpers of api_supp
 
 namespace {
 
-store::DoseFilter dose_filter(const api::ListQuery& q) {
+// `now`: the doses of meals not due by then (handed to the lines ahead) are left out unless the
+// query asks for them (upcoming=true): a day's list is what was fed or is being fed.
+store::DoseFilter dose_filter(const api::ListQuery& q, TimeMs now) {
     store::DoseFilter f;
+    if (!q.upcoming.value_or(false)) f.meal_due_by_ms = now;
     f.pond = q.pond;
     f.zone = q.zone;
     f.dispenser = q.dispenser;
@@ -80,7 +83,7 @@ std::optional<store::DoseRecord> prior_request(const store::Store& s, const stor
 }  // namespace
 
 std::string GatewayCore::export_doses_csv(const api::ListQuery& q) const {
-    const auto f = dose_filter(q);
+    const auto f = dose_filter(q, options_.clock.now_ms());
     return guard_store([&] { return store_->export_doses_csv(f); });
 }
 
@@ -111,7 +114,8 @@ json GatewayCore::list_meals(const api::ListQuery& q) const {
     store::MealFilter f;
     f.pond = q.pond;
     if (q.from && !is_day(*q.from)) throw ApiError::bad_request("date", "date must be YYYY-MM-DD");
-    f.local_date = q.from;  // the API passes ?date= as from
+    f.local_date = q.from;                                                   // the API passes ?date= as from
+    if (!q.upcoming.value_or(false)) f.due_by_ms = options_.clock.now_ms();  // meals handed over ahead: on request
     if (q.status) {
         f.status = store::meal_status_from_string(*q.status);
         if (!f.status) throw ApiError::bad_request("status", "unknown meal status '" + *q.status + "'");
@@ -125,7 +129,7 @@ json GatewayCore::list_meals(const api::ListQuery& q) const {
 // ---- doses ------------------------------------------------------------------------------------------
 
 json GatewayCore::list_doses(const api::ListQuery& q) const {
-    const auto f = dose_filter(q);
+    const auto f = dose_filter(q, options_.clock.now_ms());
     return guard_store([&] {
         return page_json<store::DoseRecord>(store_->list_doses(f, q.limit, q.cursor),
                                             [](const store::DoseRecord& d) { return json(d); });

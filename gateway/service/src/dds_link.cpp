@@ -153,6 +153,14 @@ public:
         planned_w_.write(p);
     }
 
+    void planned_dose_over(const std::string& bus, int unit, std::uint32_t dose_id) override {
+        feeder_PlannedDose key{};  // only the key fields count for an unregister
+        put(key.bus, bus);
+        key.unit_id = static_cast<uint16_t>(unit);
+        key.dose_id = dose_id;
+        planned_w_.unregister(key);
+    }
+
     int bridges_matched() const override { return static_cast<int>(cmd_.matched_readers()); }
 
     bus::RegisterPort* registers() override { return &registers_; }

@@ -212,6 +212,25 @@ std::vector<DoseDispatcher::Completed> DoseDispatcher::withdraw(std::int64_t mea
     return ended;
 }
 
+std::vector<DoseDispatcher::Completed> DoseDispatcher::end_unreported(std::int64_t meal_run, const std::string& reason,
+                                                                      Outbox& out) {
+    Lock lock(mu_);
+    std::vector<Completed> ended;
+    store::DoseFilter f;
+    f.meal_run = meal_run;
+    for (const auto& d : store_.list_doses(f, 500).items) {
+        if (store::is_final(d.status)) continue;
+        store::DoseResult r;
+        r.status = store::DoseStatus::kLost;
+        r.fault = "no_line_report";
+        r.reason = reason + " (is feeder-bridge@" + d.bus + " running, on its state folder?)";
+        r.delivered_g = d.delivered_g;  // what a progress report said so far, if any
+        r.finished_at_ms = clock_.now_ms();
+        if (auto c = complete_locked(d, r, out)) ended.push_back(std::move(*c));
+    }
+    return ended;
+}
+
 std::optional<store::DoseRecord> DoseDispatcher::prior_request(const std::string& request_id,
                                                                const store::NewDose& d) const {
     auto prior = store_.find_by_request_id(request_id);

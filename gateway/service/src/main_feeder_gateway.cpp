@@ -73,7 +73,7 @@ int main(int argc, char** argv) {
     double time_scale = 1.0;
     bool no_dds = false, reset_farm = false;
     double rate = 20.0;
-    int handover_ahead_min = 0, line_grace_min = 15, line_window_min = 60;
+    int handover_ahead_min = feeder::service::kDefaultHandoverAheadMin, line_grace_min = 15, line_window_min = 60;
     double meal_cap = 1.10, day_cap = 1.10;
     app.add_option("--config", config, "farm configuration (feeder-farm/1 JSON), e.g. /etc/feeder/farm.json")
         ->required()
@@ -95,7 +95,8 @@ int main(int argc, char** argv) {
         ->check(CLI::Range(1, 100000));
     app.add_option("--handover-ahead-min", handover_ahead_min,
                    "hand the meals due within this many farm minutes to the bridges ahead, so a line feeds them "
-                   "if the gateway is gone (0 = off; a handed-over meal's plan is fixed when handed over)")
+                   "if the gateway is gone (0 = off; default 120: the next meal of every pond; a handed-over meal's "
+                   "plan is fixed when handed over)")
         ->check(CLI::Range(0, 2880));
     app.add_option("--line-grace-min", line_grace_min,
                    "a bridge feeds a handed-over meal on its own once it is this many farm minutes past its time "

@@ -30,6 +30,14 @@ std::optional<json> handover_of(const store::MealRunRecord& m) {
 // The reason a handed-over meal left to the line starts with: a restart keeps its doses held back.
 constexpr const char* kLeftToLine = "left to the line";
 
+// A meal left to the line whose doses no bridge reported on is ended this long (farm time) after its
+// window, and not before this gateway has run Options::line_report_wait_real_ms. The line starts no
+// dose after the window and a dose runs at most its max_duration_s (1200 s by default), so 30 min is
+// past every dose a line could still be running; a bridge's results reach a gateway that (re)joins
+// DDS within a few seconds (DoseResult is transient-local), so the default 60 s real is ten times that.
+constexpr TimeMs kLineReportWaitFarmMs = 30 * 60'000;
+constexpr const char* kNoLineReport = "no_line_report";
+
 // The dispenser shares of a meal run's kept plan (the record planner::to_json(PlannedMeal) wrote).
 std::vector<planner::DispenserShare> shares_of_record(const json& plan) {
     std::vector<planner::DispenserShare> out;
@@ -112,6 +120,7 @@ void MealScheduler::start(Outbox& out) {
         }
     }
     last_tick_ms_ = mark;
+    started_steady_ms_ = steady_ms();  // the hand-over's and the line watch's waits count from here
     // Meals that were being dosed: create the doses the plan had that were not made yet.
     const auto s = editor_.snapshot();
     store::MealFilter mf;
@@ -143,6 +152,7 @@ void MealScheduler::tick(Outbox& out) {
         const auto s = editor_.snapshot();
         run_due_meals(s, now, out);
         hand_over(s, now, out);
+        end_unreported_line_meals(now, out);
         refill_check(s, now, out);
         // the mark moves on at most every 10 s of real time (and after any meal) to spare the disk
         if (now - last_mark_saved_ms_ >= static_cast<TimeMs>(10'000 * clock_.scale()) || !out.empty()) {
@@ -377,6 +387,12 @@ void MealScheduler::finish_locked(std::int64_t meal_run, TimeMs now, Outbox& out
     std::string why = o->reason;
     if (std::any_of(doses.begin(), doses.end(), [](const store::DoseRecord& x) { return x.started_by == "line"; }))
         why += " (fed by the line while the gateway was away)";
+    if (const auto n = std::count_if(doses.begin(), doses.end(),
+                                     [](const store::DoseRecord& x) { return x.fault == kNoLineReport; })) {
+        why += " (left to the line: no bridge reported on " + std::to_string(n) + " of its " +
+               std::to_string(doses.size()) +
+               " doses by the end of its window + 30 min; they are recorded lost, a late report replaces that)";
+    }
     // a made-up meal says so: its plan (and so its shortfall) includes the earlier meal's grams
     try {
         const double make_up_g = json::parse(m->plan_json).value("make_up_g", 0.0);
@@ -428,6 +444,7 @@ std::map<std::string, std::string> MealScheduler::line_holds() const {
 // now, claimed (pending) and their doses created with their ids, held back; then published. The
 // lines' holds (the DO gate, a tray rule) are the next plan of each pond as it would be now.
 void MealScheduler::hand_over(const FarmEditor::Snapshot& s, TimeMs now, Outbox& out) {
+    unpublish_over();
     if (opt_.handover_ahead_ms <= 0) return;
     const std::int64_t st = steady_ms();
     if (started_steady_ms_ < 0) started_steady_ms_ = st;
@@ -588,6 +605,56 @@ void MealScheduler::run_handed_meal(const FarmEditor::Snapshot& s, const MealDec
     dispatcher_.release(run.id);
     finish_locked(run.id, now, out);
     if (auto m = store_.get_meal_run(run.id)) out.push(MealMessage{*m});
+}
+
+// The planned doses this run published whose meal is over (ended, held, skipped, missed, or gone)
+// are unregistered: keep-last 1 per dose id would otherwise keep every dose of the year in the
+// writer's transient-local history, replayed to every bridge that joins.
+void MealScheduler::unpublish_over() {
+    for (auto it = published_.begin(); it != published_.end();) {
+        const auto m = store_.get_meal_run(*it);
+        if (m && !store::is_final(m->status) && m->status != store::MealStatus::kHeld) {
+            ++it;
+            continue;
+        }
+        store::DoseFilter f;
+        f.meal_run = *it;
+        const auto doses = store_.list_doses(f, 500).items;
+        try {
+            if (plan_over_sink_)
+                for (const auto& d : doses) plan_over_sink_(d.bus, d.unit_id, d.id);
+        } catch (const std::exception& e) {  // tried again on the next hand-over tick
+            spdlog::warn("meal run {}: planned doses not unregistered: {}", *it, e.what());
+            ++it;
+            continue;
+        }
+        it = published_.erase(it);
+    }
+}
+
+// A meal left to the line stays running until the bridges' results end its doses. If no bridge ever
+// reports (its line, its computer or its state folder is gone), it would run forever: past its window
+// (+ kLineReportWaitFarmMs) its doses still open end lost (fault no_line_report), and the meal with
+// them, short, its reason saying why (finish_locked). Every 10 s real.
+void MealScheduler::end_unreported_line_meals(TimeMs now, Outbox& out) {
+    const std::int64_t st = steady_ms();
+    if (st - started_steady_ms_ < opt_.line_report_wait_real_ms || st - line_watch_steady_ms_ < 10'000) return;
+    line_watch_steady_ms_ = st;
+    store::MealFilter mf;
+    mf.status = store::MealStatus::kRunning;
+    for (const auto& m : store_.list_meal_runs(mf, 200).items) {
+        if (m.reason.rfind(kLeftToLine, 0) != 0) continue;
+        const auto h = handover_of(m);
+        if (!h) continue;
+        const TimeMs window_end = m.scheduled_at_ms + h->value("window_ms", opt_.line_window_ms);
+        if (now <= window_end + kLineReportWaitFarmMs) continue;
+        const auto ended = dispatcher_.end_unreported(
+            m.id, "left to the line, and no bridge reported on it by the end of the meal's window + 30 min", out);
+        if (!ended.empty())
+            spdlog::warn("meal {} {} {}: {} doses no bridge reported on, ended lost", m.pond, m.meal, m.local_date,
+                         ended.size());
+        finish_locked(m.id, now, out);
+    }
 }
 
 }  // namespace feeder::service

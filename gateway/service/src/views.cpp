@@ -1,6 +1,7 @@
 // JSON views of dispensers, zones and ponds for the API and the stream.
 #include "feeder/service/views.hpp"
 
+#include "feeder/bus/unit_clock.hpp"
 #include "feeder/farm/config.hpp"
 #include "feeder/planner/allocation.hpp"
 #include "feeder/proto/registers.hpp"
@@ -12,9 +13,13 @@ using api::json;
 
 json dispenser_json(const farm::Dispenser& d, const UnitView* unit) {
     json j = farm::dispenser_json(d);
-    json st = {{"online", false},         {"seen", false},           {"mode", "unknown"},   {"dose_state", "unknown"},
-               {"faults", json::array()}, {"hopper_g", nullptr},     {"mass_g", nullptr},   {"flow_g_s", nullptr},
-               {"dose_id", nullptr},      {"progress_pct", nullptr}, {"duty_pct", nullptr}, {"updated_at", nullptr}};
+    json st = {{"online", false},         {"seen", false},
+               {"mode", "unknown"},       {"dose_state", "unknown"},
+               {"faults", json::array()}, {"hopper_g", nullptr},
+               {"mass_g", nullptr},       {"flow_g_s", nullptr},
+               {"dose_id", nullptr},      {"progress_pct", nullptr},
+               {"duty_pct", nullptr},     {"updated_at", nullptr},
+               {"clock", "unknown"},      {"clock_offset_s", nullptr}};
     if (unit && unit->seen) {
         const auto& u = *unit;
         const auto& l = u.last.live;
@@ -26,6 +31,8 @@ json dispenser_json(const farm::Dispenser& d, const UnitView* unit) {
                 const char* n = p::fault_bits::name(b);
                 faults.push_back(n ? n : "bit" + std::to_string(b));
             }
+        // the unit's clock against its bridge's at the poll (the bridge stamps the poll with its own clock)
+        const auto clk = bus::check_unit_clock(l.time_s, static_cast<std::int64_t>(u.last.stamp_ns / 1'000'000));
         st = {{"online", u.online},
               {"seen", true},
               {"compatible", u.compatible},
@@ -39,7 +46,9 @@ json dispenser_json(const farm::Dispenser& d, const UnitView* unit) {
               {"dose_id", u.dose_id ? json(u.dose_id) : (l.dose_id ? json(l.dose_id) : json(nullptr))},
               {"dose_status", u.dose_status.empty() ? json(nullptr) : json(u.dose_status)},
               {"progress_pct", u.dose_id ? json(u.progress_pct) : json(nullptr)},
-              {"updated_at", format_utc(u.updated_ms)}};
+              {"updated_at", format_utc(u.updated_ms)},
+              {"clock", bus::to_string(clk.state)},
+              {"clock_offset_s", clk.state == bus::UnitClockState::kNeverSynced ? json(nullptr) : json(clk.offset_s)}};
     }
     j["state"] = st;
     return j;

@@ -62,6 +62,10 @@ void add_dose_filter(Where& w, const DoseFilter& f) {
     w.add("local_day >= ?", f.from_day);
     w.add("local_day <= ?", f.to_day);
     w.add("meal_run = ?", f.meal_run);
+    w.add(
+        "(meal_run IS NULL OR meal_run NOT IN (SELECT id FROM meal_runs WHERE status = 'pending' AND "
+        "scheduled_at > ?))",
+        f.meal_due_by_ms);
 }
 
 }  // namespace detail

@@ -142,6 +142,7 @@ Page<MealRunRecord> Store::list_meal_runs(const MealFilter& f, std::size_t limit
     w.add("m.pond = ?", f.pond);
     w.add("m.local_date = ?", f.local_date);
     if (f.status) w.add("m.status = ?", std::string(to_string(*f.status)));
+    w.add("NOT (m.status = 'pending' AND m.scheduled_at > ?)", f.due_by_ms);
     w.add("m.id < ?", before);
     return read("meals: list", [&](sql::Db& db) {
         sql::Stmt st(

@@ -34,8 +34,18 @@ public:
     }
     void stop_all(const std::string& bus, const std::string&) override { stops.push_back(bus); }
     int bridges_matched() const override { return 2; }
+    // issue 20: the doses handed to the lines ahead, and those unregistered once their meal is over
+    void planned_dose(const std::string&, const bus::PlannedDoseIn& d) override {
+        std::lock_guard<std::mutex> g(mu);
+        planned.push_back(d.dose_id);
+    }
+    void planned_dose_over(const std::string&, int, std::uint32_t dose_id) override {
+        std::lock_guard<std::mutex> g(mu);
+        planned_over.push_back(dose_id);
+    }
     std::mutex mu;
     std::vector<bus::DoseRequest> sent;
+    std::vector<std::uint32_t> planned, planned_over;
     std::vector<std::string> stops;
     bool fail = false;
 };

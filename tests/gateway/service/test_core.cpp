@@ -1,12 +1,15 @@
 // GatewayCore without sockets or DDS: meals fire once, doses go out with their ids, restarts, holds, pauses, manual doses.
 #include <gtest/gtest.h>
 
+#include <chrono>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <map>
 #include <memory>
+#include <mutex>
 #include <set>
+#include <thread>
 #include <vector>
 
 #include "feeder/api/api.hpp"
@@ -95,6 +98,100 @@ TEST_F(CoreTest, AMealFiresOnceAndEachDoseGoesOutWithItsOwnId) {
     clock.set_ms(local("2026-12-14T06:02"));
     c->tick();
     EXPECT_TRUE(link.sent.empty()) << "the 06:00 meal ran already";
+}
+
+// ---- issue 20: the meals handed to the lines ahead (on by default) ---------------------------------
+
+// The hand-over waits 3 s (real) after the start for the units' reports, then plans on its next tick.
+void wait_for_hand_over() { std::this_thread::sleep_for(std::chrono::milliseconds(3'100)); }
+
+// The next meals are handed over two hours ahead (the default): they exist, pending, with their
+// doses, but the lists a user reads show them only with upcoming=true; fed by the gateway at their
+// time; once over, every planned dose it published is unregistered.
+TEST_F(CoreTest, MealsHandedOverAheadAreListedWhenDueAndUnregisteredWhenOver) {
+    auto c = make();
+    all_online(*c);
+    c->start();
+    wait_for_hand_over();
+    c->tick();  // 05:50: the 06:00 meals are within 120 min
+    std::set<std::uint32_t> planned;
+    {
+        std::lock_guard<std::mutex> g(link.mu);
+        planned.insert(link.planned.begin(), link.planned.end());
+    }
+    ASSERT_FALSE(planned.empty()) << "the next meals are handed to the lines by default";
+    EXPECT_TRUE(link.sent.empty()) << "held back until their time";
+    EXPECT_TRUE(meals(*c).empty()) << "not due yet: not in the default list";
+    api::ListQuery up;
+    up.upcoming = true;
+    const json ahead = c->list_meals(up)["items"];
+    ASSERT_EQ(ahead.size(), 2u) << ahead.dump();
+    for (const auto& m : ahead) EXPECT_EQ(m["status"], "pending");
+    EXPECT_TRUE(c->list_doses(api::ListQuery{})["items"].empty()) << "their doses neither";
+    EXPECT_EQ(c->list_doses(up)["items"].size(), planned.size());
+    api::ListQuery pending;
+    pending.status = "pending";
+    EXPECT_TRUE(c->list_doses(pending)["items"].empty()) << "status=pending does not bring them back";
+    EXPECT_TRUE(c->export_doses_csv(api::ListQuery{}).find('\n') == c->export_doses_csv(api::ListQuery{}).rfind('\n'))
+        << "the CSV has its header only";
+
+    clock.set_ms(local("2026-12-14T06:00") + 500);
+    c->tick();
+    ASSERT_EQ(link.sent.size(), planned.size()) << "fed by the gateway at their time, with the planned ids";
+    for (const auto& r : link.sent) EXPECT_TRUE(planned.count(r.dose_id)) << r.dose_id;
+    EXPECT_EQ(meals(*c).size(), 2u) << "due: listed";
+    for (const auto& r : link.sent) deliver(*c, r);
+    for (const auto& m : meals(*c)) EXPECT_EQ(m["status"], "done") << m.dump();
+    {
+        std::lock_guard<std::mutex> g(link.mu);
+        EXPECT_TRUE(link.planned_over.empty()) << "not before the next hand-over tick";
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(2'100));  // the hand-over's 2 s cadence
+    c->tick();
+    std::lock_guard<std::mutex> g(link.mu);
+    EXPECT_EQ(std::set<std::uint32_t>(link.planned_over.begin(), link.planned_over.end()), planned)
+        << "every planned dose of the meals over is unregistered";
+    EXPECT_EQ(link.planned_over.size(), planned.size()) << "once each";
+}
+
+// A meal left to the line that no bridge ever reports on (the gateway down through its window, and
+// its bridges too): on the gateway's return it does not stay running; past its window + 30 min its
+// doses end lost (no_line_report) and the meal short, saying why.
+TEST_F(CoreTest, AMealLeftToTheLineThatNoBridgeReportsOnEndsShortWithItsReason) {
+    auto c = make();
+    all_online(*c);
+    c->start();
+    wait_for_hand_over();
+    c->tick();  // 05:50: the 06:00 meals handed over
+    api::ListQuery up;
+    up.upcoming = true;
+    ASSERT_EQ(c->list_meals(up)["items"].size(), 2u);
+    c.reset();  // the gateway is gone through the meals' window (06:00 + 60 min)
+    clock.set_ms(local("2026-12-14T07:40"));
+    CoreOptions o;
+    o.config_path = dir / "farm.json";
+    o.data_dir = dir / "data";
+    o.clock = clock;
+    o.line_report_wait_real_ms = 0;  // the bridges' results would have come by now: none will
+    c = std::make_unique<GatewayCore>(o);
+    c->set_link(&link);
+    all_online(*c);
+    c->start();
+    c->tick();
+    EXPECT_TRUE(link.sent.empty()) << "a meal left to the line is never sent by the gateway";
+    const json ms = meals(*c);
+    ASSERT_EQ(ms.size(), 2u) << ms.dump();
+    for (const auto& m : ms) {
+        EXPECT_EQ(m["status"], "short") << m.dump();
+        const std::string why = m["reason"];
+        EXPECT_NE(why.find("left to the line: no bridge reported on"), std::string::npos) << why;
+        api::ListQuery q;
+        q.meal = std::to_string(m["id"].get<std::int64_t>());
+        for (const auto& d : c->list_doses(q)["items"]) {
+            EXPECT_EQ(d["status"], "lost") << d.dump();
+            EXPECT_EQ(d["fault"], "no_line_report") << d.dump();
+        }
+    }
 }
 
 TEST_F(CoreTest, ARestartSendsUnfinishedDosesAgainWithTheSameIds) {

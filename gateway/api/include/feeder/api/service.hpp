@@ -75,6 +75,7 @@ struct ListQuery {
     std::optional<std::string> pond, zone, dispenser, status, kind, meal;
     std::optional<std::string> from, to;  // RFC 3339 or YYYY-MM-DD (farm-local day)
     std::optional<bool> active;           // events: only alarms not yet cleared / acknowledged
+    std::optional<bool> upcoming;         // meals, doses: also those of meals handed over ahead, not due yet
 };
 // Every list answer is {"items": [...], "next_cursor": "..." | null}.
 

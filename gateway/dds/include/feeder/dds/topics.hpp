@@ -49,7 +49,8 @@
 //                                                                        the meal is over
 //  MealClaim      reliable     transient-local  keep-last 1    -         "the gateway runs this meal": must reach
 //                                                                        a bridge restarted since, or it would
-//                                                                        feed it too (per-id safe, but late)
+//                                                                        feed it too (per-id safe, but late);
+//                                                                        one instance per meal, kept (small)
 //  FeedingHold    reliable     transient-local  keep-last 1    -         per pond, the newest hold wins; a late
 //                                                                        bridge must know of a pause at once
 //  GatewayHeartbeat best-effort volatile        keep-last 1    -         presence: a lost beat is replaced by

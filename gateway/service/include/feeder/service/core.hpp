@@ -63,11 +63,12 @@ struct CoreOptions {
     // Farm-time look-back when the store has no scheduler mark (first start): meals before are ignored.
     std::int64_t first_start_lookback_ms = 0;
     // Issue 20: the meals handed to the lines ahead, and the terms of the line feeding them
-    // (MealScheduler::Options: ahead 0 = none).
-    std::int64_t handover_ahead_ms = 0;
+    // (MealScheduler::Options: ahead 0 = none; on by default).
+    std::int64_t handover_ahead_ms = kDefaultHandoverAheadMin * 60'000;
     std::int64_t line_grace_ms = 15 * 60'000;
     std::int64_t line_window_ms = 60 * 60'000;
     double meal_cap = 1.10, day_cap = 1.10;
+    std::int64_t line_report_wait_real_ms = 60'000;  // MealScheduler::Options (tests shorten it)
 };
 
 class GatewayCore final : public api::Service, public bus::BridgeSink {

@@ -77,6 +77,9 @@ public:
     void release(std::int64_t meal_run);
     // Ends the held-back doses of a meal the gateway decided not to feed: failed, fault not_fed.
     std::vector<Completed> withdraw(std::int64_t meal_run, const std::string& reason, Outbox& out);
+    // Ends every dose of a meal left to the line that is not final yet: lost, fault no_line_report
+    // (the line may have fed it: nothing tells; a bridge's later result replaces it).
+    std::vector<Completed> end_unreported(std::int64_t meal_run, const std::string& reason, Outbox& out);
     // A manual dose: the dose of the same request_id if any (409 when its parameters differ) ...
     std::optional<store::DoseRecord> prior_request(const std::string& request_id, const store::NewDose& d) const;
     // ... else created, unless the dispenser is busy with another dose (409), in one step.

@@ -37,6 +37,9 @@ public:
     virtual void meal_claim(const std::string& /*meal_key*/, const std::string& /*decision*/) {}
     // One dose of a meal handed over ahead to the line of `bus`.
     virtual void planned_dose(const std::string& /*bus*/, const bus::PlannedDoseIn& /*d*/) {}
+    // Its meal is over: the instance is unregistered, so the writer's transient-local history does
+    // not keep every dose of the year for late joiners (a bridge has what it needs in its own plan).
+    virtual void planned_dose_over(const std::string& /*bus*/, int /*unit*/, std::uint32_t /*dose_id*/) {}
 };
 
 // Runs f on the core's executor (the I/O context): DDS threads never touch core state directly.

@@ -32,6 +32,15 @@
 
 namespace feeder::service {
 
+// The default hand-over horizon (issue 20), in farm minutes: every pond's next meal is at the lines
+// from two hours before its time, so a gateway that dies in those two hours (its most likely
+// failure to matter: the meal it was about to feed) still has the meal fed. Not longer, because a
+// handed-over plan is fixed: tray checks, done 1.5-2.5 h after a meal, must still shape the next
+// one (the example farm's meals are 4.5-8 h apart), and a dispenser refilled or repaired after the
+// hand-over is not in the plan. A farm that wants a whole day fed without its gateway sets
+// --handover-ahead-min 720 and gives that up (docs/when-something-is-gone.md).
+inline constexpr int kDefaultHandoverAheadMin = 120;
+
 class MealScheduler {
 public:
     struct Options {
@@ -40,11 +49,14 @@ public:
         // Issue 20: meals due within this much farm time are planned now and handed to the lines
         // (0: none). Such a meal's plan is fixed when it is handed over; holds are still checked
         // at its time, and travel to the lines as FeedingHold.
-        std::int64_t handover_ahead_ms = 0;
+        std::int64_t handover_ahead_ms = kDefaultHandoverAheadMin * 60'000;
         std::int64_t line_grace_ms = 15 * 60'000;   // the gateway claims a handed-over meal by its time + this
         std::int64_t line_window_ms = 60 * 60'000;  // after its time + this, the line starts none of its doses
         double meal_cap = 1.10;                     // most a unit feeds on its own in a meal, x its plan
         double day_cap = 1.10;                      // the same for the day
+        // A meal left to the line that no bridge reports on is ended no sooner than this after the
+        // start (real time): the bridges' kept results reach a (re)started gateway within seconds.
+        std::int64_t line_report_wait_real_ms = 60'000;
     };
     struct Counters {
         std::uint64_t fired = 0, held = 0, missed = 0;
@@ -66,6 +78,10 @@ public:
     // The planned doses of a meal handed over ahead, for the line of their bus.
     void set_plan_sink(std::function<void(const std::string& bus, const bus::PlannedDoseIn&)> f) {
         plan_sink_ = std::move(f);
+    }
+    // A planned dose published by this run whose meal is over (ended, held, skipped): unregistered.
+    void set_plan_over_sink(std::function<void(const std::string& bus, int unit, std::uint32_t dose_id)> f) {
+        plan_over_sink_ = std::move(f);
     }
     // Before the dispatcher's reconcile at start-up: the doses of handed-over meals the gateway
     // has not released (not yet due, or left to the line) are held back, never re-sent.
@@ -101,6 +117,9 @@ private:
     std::function<bool(const std::string&)> out_of_service_;
     std::function<void(const std::string&, const std::string&)> claim_sink_;
     std::function<void(const std::string&, const bus::PlannedDoseIn&)> plan_sink_;
+    std::function<void(const std::string&, int, std::uint32_t)> plan_over_sink_;
+    void unpublish_over();
+    void end_unreported_line_meals(TimeMs now_ms, Outbox& out);
     void hand_over(const FarmEditor::Snapshot& s, TimeMs now_ms, Outbox& out);
     void publish_handed_over(TimeMs now_ms);
     void run_handed_meal(const FarmEditor::Snapshot& s, const MealDecision& d, const store::MealRunRecord& run,
@@ -108,8 +127,9 @@ private:
     void tell_lines(const std::string& meal_key, const char* decision) const;
     std::int64_t last_handover_steady_ms_ = -1'000'000;
     std::int64_t started_steady_ms_ = -1;
-    std::set<std::int64_t> published_;               // handed-over meal runs published by this run
-    std::map<std::string, std::string> line_holds_;  // under mu_
+    std::set<std::int64_t> published_;                // handed-over meal runs published by this run
+    std::int64_t line_watch_steady_ms_ = -1'000'000;  // last look for meals the line never reported on
+    std::map<std::string, std::string> line_holds_;   // under mu_
     using Lock = std::unique_lock<std::mutex>;
     planner::PlanInputs plan_inputs(const farm::Farm& farm, const MealCalendar& cal, const std::string& pond,
                                     TimeMs now_ms) const;

@@ -103,6 +103,9 @@ struct DoseFilter {
     std::optional<TimeMs> from_ms, to_ms;         // created_at in [from, to)
     std::optional<std::string> from_day, to_day;  // local_day in [from_day, to_day] (inclusive)
     std::optional<std::int64_t> meal_run;
+    // Leaves out the doses of meals not due yet (meal runs pending with scheduled_at after this):
+    // those of a meal handed to the lines ahead (issue 20), made with their ids hours before it.
+    std::optional<TimeMs> meal_due_by_ms;
 };
 
 // ---- meal runs -----------------------------------------------------------------------------
@@ -153,6 +156,9 @@ struct MealRunRecord {
 struct MealFilter {
     std::optional<std::string> pond, local_date;
     std::optional<MealStatus> status;
+    // Leaves out the meal runs pending with scheduled_at after this: meals handed to the lines
+    // ahead (issue 20) whose time has not come.
+    std::optional<TimeMs> due_by_ms;
 };
 
 // ---- observations and samplings ------------------------------------------------------------

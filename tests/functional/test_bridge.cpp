@@ -30,6 +30,7 @@
 #include "feeder/bus/line_budget.hpp"
 #include "feeder/bus/rtu_line.hpp"
 #include "feeder/bus/unit_client.hpp"
+#include "feeder/bus/unit_clock.hpp"
 #include "proc_support.hpp"
 #include "truth_tolerance.hpp"
 
@@ -45,7 +46,7 @@ struct SitlLine {
     std::string bus;
     // truth: the plant's own record of each dose (feeder-sitl --truth); log: its stderr (the fault counts)
     SitlLine(const std::string& dir, const std::string& units, const std::string& faults = "", int duration_s = 120,
-             const std::string& truth = "", const std::string& log = "") {
+             const std::string& truth = "", const std::string& log = "", const std::vector<std::string>& extra = {}) {
         bus = dir + "/bus";
         pid = fork();
         if (pid == 0) {
@@ -61,6 +62,7 @@ struct SitlLine {
                 argv.push_back("--truth");
                 argv.push_back(truth.c_str());
             }
+            for (const auto& x : extra) argv.push_back(x.c_str());
             if (!log.empty()) {
                 const int fd = ::open(log.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
                 if (fd >= 0) dup2(fd, 2);
@@ -105,6 +107,13 @@ public:
         std::lock_guard<std::mutex> g(mu_);
         if (m.online) ++states[m.unit];
         last_state[m.unit] = m;
+        if (m.online) {
+            // the unit's clock as the bridge saw it at the poll, after any clock event so far
+            const auto c = check_unit_clock(m.live.time_s, static_cast<int64_t>(m.stamp_ns / 1'000'000));
+            ++clock_polls[{m.unit, to_string(c.state)}];
+            if (unit_events.count({"unit_clock_wrong", m.unit}) && c.state == UnitClockState::kOk)
+                ++clock_ok_after_wrong[m.unit];
+        }
     }
     void on_dose_progress(const DoseProgressMsg& m) override {
         std::lock_guard<std::mutex> g(mu_);
@@ -126,6 +135,7 @@ public:
     void on_event(const BridgeEvent& e) override {
         std::lock_guard<std::mutex> g(mu_);
         ++events[e.kind];
+        ++unit_events[{e.kind, e.unit}];
     }
     template <class F>
     auto with(F f) {
@@ -139,6 +149,9 @@ public:
     std::map<uint32_t, int> progress, held;
     std::map<uint32_t, std::vector<DoseResultMsg>> results;
     std::map<std::string, int> events;
+    std::map<std::pair<std::string, int>, int> unit_events;  // (kind, unit)
+    std::map<std::pair<int, std::string>, int> clock_polls;  // (unit, ok / wrong / never_synced)
+    std::map<int, int> clock_ok_after_wrong;                 // polls in tolerance after the report
     BusHealthMsg health;
     int health_count = 0;
 
@@ -325,6 +338,40 @@ TEST(DoseStore, KeepsTheLatestRecordAndDropsATornLastLine) {
     EXPECT_EQ(r->phase, DosePhase::kSent);
     EXPECT_EQ(r->attempts, 1);
     EXPECT_EQ(s.all().size(), 1u);
+}
+
+// The units' clocks against the bridge's (issue 20 item 4): unit 2's oscillator runs 1.5 times its rate
+// (feeder-sitl --clock-rate: the simulator plays the board, the firmware does not know), so its time_s
+// gains 0.5 s a second after each sync and leaves the 5 s tolerance 10 s after it. The bridge reports
+// it once (unit_clock_wrong) and syncs it again: polls within the tolerance follow the report, well
+// before the 60 s periodic sync. Unit 1, on its nominal rate, is never reported.
+TEST(Bridge, AUnitWhoseClockRunsFastIsReportedAndSyncedAgain) {
+    TempDir dir("clock");
+    SitlLine sitl(dir.path.string(), "1,2", "", 90, "", "", {"--clock-rate", "2:1.5"});
+    ASSERT_TRUE(fs::is_symlink(sitl.bus));
+    RecordingSink sink;
+    Bridge bridge(config_for(sitl.bus, dir.path / "state", {1, 2}), sink);
+    ASSERT_TRUE(wait_for([&] { return identified(sink, {1, 2}); }, std::chrono::seconds(20)));
+    const auto t0 = Clock::now();
+    ASSERT_TRUE(wait_for(
+        [&] { return sink.with([](RecordingSink& r) {
+                  return r.unit_events.count({"unit_clock_wrong", 2}) > 0;
+              }); },
+        std::chrono::seconds(30)))
+        << counts_json("clock", sink, nullptr, {});
+    const double report_s = std::chrono::duration<double>(Clock::now() - t0).count();
+    ASSERT_TRUE(wait_for([&] { return sink.with([](RecordingSink& r) { return r.clock_ok_after_wrong[2] > 0; }); },
+                         std::chrono::seconds(15)))
+        << "synced again after the report";
+    sink.with([&](RecordingSink& r) {
+        EXPECT_EQ((r.unit_events[{"unit_clock_wrong", 2}]), 1) << "reported once, not at every poll";
+        EXPECT_EQ(r.unit_events.count({"unit_clock_wrong", 1}), 0u) << "unit 1 runs on its nominal rate";
+        EXPECT_EQ(r.unit_events.count({"unit_clock_unsynced", 1}), 0u);
+        EXPECT_EQ((r.clock_polls[{1, "wrong"}]), 0) << "unit 1's clock within the tolerance at every poll";
+        EXPECT_GT((r.clock_polls[{1, "ok"}]), 0);
+        std::printf("clock: unit 2 reported wrong %.1f s after identify; polls unit 1 ok %d, unit 2 ok %d wrong %d\n",
+                    report_s, r.clock_polls[{1, "ok"}], r.clock_polls[{2, "ok"}], r.clock_polls[{2, "wrong"}]);
+    });
 }
 
 TEST(Bridge, IdentifiesTwoUnitsAndDeliversSixDosesExactlyOnce) {

@@ -435,9 +435,10 @@ TEST(GatewayDay, GatewayGoneForTwoMealsTheLinesFeedThemOnce) {
     rig.start_gateway("2026-12-14T05:10:00+07:00", kOfflineScale, kHandover);
     ASSERT_TRUE(wait_until([&] { return rig.all_online(); }, 30s)) << rig.logs();
     // the plan travels: early, midday and evening of both ponds, claimed ahead with their doses
+    // (listed before their time only with upcoming=true)
     ASSERT_TRUE(wait_until(
         [&] {
-            const auto m = meals_by_name(rig.all("/api/v1/meals?date=2026-12-14"));
+            const auto m = meals_by_name(rig.all("/api/v1/meals?date=2026-12-14&upcoming=true"));
             for (const char* k :
                  {"pond-a/early", "pond-b/early", "pond-a/midday", "pond-b/midday", "pond-a/evening", "pond-b/evening"})
                 if (!m.count(k) || m.at(k)["doses"].empty()) return false;
@@ -446,8 +447,9 @@ TEST(GatewayDay, GatewayGoneForTwoMealsTheLinesFeedThemOnce) {
         20s))
         << rig.logs();
     ASSERT_TRUE(wait_until([&] { return rig.farm_now() >= "2026-12-13T22:55:00"; }, 30s));  // 05:55 local
-    const auto handed = meals_by_name(rig.all("/api/v1/meals?date=2026-12-14"));
+    const auto handed = meals_by_name(rig.all("/api/v1/meals?date=2026-12-14&upcoming=true"));
     ASSERT_EQ(handed.at("pond-a/early")["status"], "pending") << "killed before the meal";
+    EXPECT_TRUE(rig.all("/api/v1/meals?date=2026-12-14").empty()) << "not due yet: not in the default list";
     const int st = rig.kill_gateway();
     EXPECT_TRUE(WIFSIGNALED(st) && WTERMSIG(st) == SIGKILL);
 
@@ -569,7 +571,7 @@ TEST(GatewayDay, HeldMealsAreNotFedByTheLinesWhileTheGatewayIsGone) {
     ASSERT_TRUE(wait_until([&] { return rig.all_online(); }, 30s)) << rig.logs();
     ASSERT_TRUE(wait_until(
         [&] {
-            const auto m = meals_by_name(rig.all("/api/v1/meals?date=2026-12-14"));
+            const auto m = meals_by_name(rig.all("/api/v1/meals?date=2026-12-14&upcoming=true"));
             return m.count("pond-a/early") && m.count("pond-b/early") && !m.at("pond-a/early")["doses"].empty() &&
                    !m.at("pond-b/early")["doses"].empty();
         },
@@ -580,7 +582,7 @@ TEST(GatewayDay, HeldMealsAreNotFedByTheLinesWhileTheGatewayIsGone) {
     r = rig.post("/api/v1/observations", {{"pond", "pond-a"}, {"kind", "do_mg_l"}, {"value", 2.0}});
     ASSERT_EQ(r.status, 201) << r.body;
     ASSERT_TRUE(wait_until([&] { return rig.farm_now() >= "2026-12-13T22:55:00"; }, 30s));  // 05:55 local
-    const auto handed = meals_by_name(rig.all("/api/v1/meals?date=2026-12-14"));
+    const auto handed = meals_by_name(rig.all("/api/v1/meals?date=2026-12-14&upcoming=true"));
     const int st = rig.kill_gateway();
     EXPECT_TRUE(WIFSIGNALED(st) && WTERMSIG(st) == SIGKILL);
     std::set<std::uint32_t> held;

@@ -217,6 +217,92 @@ TEST(HostFirmware, ADoseCutByAPowerLossIsClosedAfterTheReboot) {
     EXPECT_FALSE(r.unit.app().dose().busy());
 }
 
+// ---------------------------------------------------------------- the unit on its own (issue 20 item 4)
+// At boot the motor is off until a dose is commanded: a fresh boot, polled on its line, and a reboot
+// out of a dose the power cut (the journal says it was running: recovery must not drive the motor).
+// The last part commands a dose and sees the motor run, so the checks above can fail.
+TEST(HostFirmware, AtBootTheMotorIsOffUntilADoseIsCommanded) {
+    Rig r;
+    for (int i = 0; i < 100; ++i) {  // 10 s of ticks, the line polling the live state every tick
+        r.tick();
+        ASSERT_FALSE(r.read_input(pr::kLiveStateAddress, pr::kLiveStateWords).empty());
+        ASSERT_EQ(r.cmd.motor_duty, 0.0f) << "motor on at tick " << i << " after boot";
+    }
+    pr::DoseCommand c;
+    c.dose_id = 5151;
+    c.target_mg = 15000;
+    c.controller = pr::controller::kP;
+    Words w(pr::kDoseCommandWords);
+    ASSERT_TRUE(pr::encode_dose_command(c, w.data(), w.size()));
+    ASSERT_EQ(r.write(pr::kDoseCommandAddress, w), 0);
+    for (int i = 0; i < 600 && r.unit.app().dose().state() != DoseState::kFill; ++i) r.tick();
+    r.tick(5);
+    ASSERT_TRUE(r.unit.app().dose().busy());
+    // the power is cut while the motor runs: after the reboot it stays off, through the recovery
+    r.unit.power_up();
+    r.cmd = r.unit.tick(r.plant.tick(ActuatorCommand{}), r.now_us += 100000);
+    ASSERT_EQ(r.unit.app().dose().state(), DoseState::kRecover) << "the journal said it was running";
+    for (int i = 0; i < 300; ++i) {
+        ASSERT_EQ(r.cmd.motor_duty, 0.0f) << "motor on at tick " << i << " after the reboot";
+        r.tick();
+    }
+    EXPECT_FALSE(r.unit.app().dose().busy()) << "the interrupted dose is closed";
+    // commanded: the motor runs (the same check sees it)
+    c.dose_id = 5152;
+    ASSERT_TRUE(pr::encode_dose_command(c, w.data(), w.size()));
+    ASSERT_EQ(r.write(pr::kDoseCommandAddress, w), 0);
+    bool ran = false;
+    for (int i = 0; i < 600 && !ran; ++i) {
+        r.tick();
+        ran = r.cmd.motor_duty > 0.0f;
+    }
+    EXPECT_TRUE(ran) << "a commanded dose drives the motor";
+}
+
+// A unit whose line goes silent during a dose finishes it by its own rules: no frame after the
+// command, and the dose still ends delivered, its motor off, its journal holding the result the
+// bridge reads when the line is back. Bound: the one of ADoseCutByAPowerLoss (two steady readings
+// of the best pipeline, 2 x 0.092 g), against the plant's truth.
+TEST(HostFirmware, ALineSilentDuringADoseLetsTheUnitFinishItAlone) {
+    Rig r;
+    r.tick(40);
+    pr::DoseCommand c;
+    c.dose_id = 6161;
+    c.target_mg = 12000;
+    c.controller = pr::controller::kP;
+    c.flags = 0;  // the tray keeps what landed
+    Words w(pr::kDoseCommandWords);
+    ASSERT_TRUE(pr::encode_dose_command(c, w.data(), w.size()));
+    const double before_g = r.plant.truth().tray_g + r.plant.truth().pond_g;
+    ASSERT_EQ(r.write(pr::kDoseCommandAddress, w), 0);
+    // from here the line is silent: ticks only, bounded (the dose's own timeout is far shorter)
+    int ticks = 0;
+    bool motor_ran = false;
+    for (; ticks < 3000 && r.unit.app().dose().busy(); ++ticks) {
+        r.tick();
+        motor_ran = motor_ran || r.cmd.motor_duty > 0.0f;
+    }
+    ASSERT_FALSE(r.unit.app().dose().busy()) << "the dose did not end in " << ticks << " silent ticks";
+    EXPECT_TRUE(motor_ran);
+    for (int i = 0; i < 50; ++i) {
+        r.tick();
+        ASSERT_EQ(r.cmd.motor_duty, 0.0f) << "motor on " << i << " ticks after the dose ended";
+    }
+    const JournalEntry* e = nullptr;
+    const Journal& j = r.unit.app().dose().journal();
+    for (int i = 0; i < j.count; ++i)
+        if (j.recent(i)->dose_id == 6161u) e = j.recent(i);
+    ASSERT_NE(e, nullptr) << "the journal has the dose for the bridge to read";
+    EXPECT_EQ(e->status, static_cast<uint8_t>(DoseStatus::kDelivered));
+    const Truth& t = r.plant.truth();
+    ASSERT_LT(t.in_flight_g, 1e-9) << "everything has landed";
+    const double true_g = t.tray_g + t.pond_g - before_g;
+    EXPECT_NEAR(e->delivered_mg * 1e-3, true_g, 2 * 0.092) << "plant " << true_g << " g";
+    // the line is back: the unit answers, idle, the dose finished
+    const Words live = r.read_input(pr::kLiveStateAddress, pr::kLiveStateWords);
+    EXPECT_FALSE(live.empty());
+}
+
 // ---------------------------------------------------------------- the learned after-flow
 TEST(HostFirmware, TheLearnedAfterFlowSurvivesAResetAndANewAfterSStartsAfresh) {
     Rig r;

@@ -134,6 +134,9 @@ struct Unit {
     std::map<uint32_t, DoseTruth> doses;
     std::set<uint32_t> reported;
     double boot_t_s = 0;  // plant time of the firmware's last boot (a reset or a power return)
+    // --clock-rate: its oscillator's rate against nominal; ticks owed at that rate (the firmware's
+    // clock, its control loop and its plant all run on them, as on a board with a wrong crystal)
+    double tick_rate = 1.0, tick_credit = 0.0;
 };
 
 // After a tick: count dose starts (the running id changes, or a fresh tare from idle; a reset's
@@ -397,9 +400,15 @@ int main(int argc, char** argv) {
                    "with --pace: a driver's turn-on before a frame's first start bit (default 10: one bit time at "
                    "115200, an auto-direction adapter's lead; a MAX485's own enable is under 0.1 us)")
         ->check(CLI::Range(0, 100000));
+    std::string clock_rate_text;
+    app.add_option("--clock-rate", clock_rate_text,
+                   "UNIT:RATE[,UNIT:RATE...]: that unit's oscillator runs RATE (0.25 to 4) times its nominal rate, so "
+                   "its clock gains or loses against the line's (its control loop and plant run on the same ticks; "
+                   "the firmware does not know), e.g. 2:1.5");
     CLI11_PARSE(app, argc, argv);
 
     Scenario sc;
+    std::map<int, double> clock_rates;
     std::vector<int> addrs;
     std::set<int> blank;
     Faults faults;
@@ -413,6 +422,25 @@ int main(int argc, char** argv) {
                 blank.insert(a);
             }
         faults = parse_faults(faults_text);
+        std::stringstream rates(clock_rate_text);
+        for (std::string item; std::getline(rates, item, ',');) {
+            const auto colon = item.find(':');
+            const std::string what = "--clock-rate: '" + item + "' must be UNIT:RATE, RATE from 0.25 to 4";
+            if (colon == std::string::npos) throw std::invalid_argument(what);
+            const std::vector<int> a = parse_units(item.substr(0, colon), "--clock-rate");
+            double rate = 0;
+            try {
+                std::size_t used = 0;
+                rate = std::stod(item.substr(colon + 1), &used);
+                if (used != item.size() - colon - 1) rate = 0;
+            } catch (const std::exception&) {
+                rate = 0;
+            }
+            if (a.size() != 1 || !(rate >= 0.25 && rate <= 4.0)) throw std::invalid_argument(what);
+            if (std::find(addrs.begin(), addrs.end(), a[0]) == addrs.end())
+                throw std::invalid_argument("--clock-rate: unit " + std::to_string(a[0]) + " is not in --units");
+            clock_rates[a[0]] = rate;
+        }
     } catch (const ScenarioError& e) {
         std::cerr << "feeder-sitl: bad scenario: " << e.what() << "\n";
         return 2;
@@ -471,6 +499,7 @@ int main(int argc, char** argv) {
         auto u = std::make_unique<Unit>();
         u->address = a;
         u->blank = blank.count(a) != 0;
+        if (auto r = clock_rates.find(a); r != clock_rates.end()) u->tick_rate = r->second;
         PlantOptions po;
         po.seed = seed * 1000 + static_cast<uint64_t>(a);
         u->plant = std::make_unique<Plant>(sc, po);
@@ -541,14 +570,17 @@ int main(int argc, char** argv) {
         // firmware ticks at the control rate, in real time: the master polls a live line
         while (static_cast<int32_t>(now - next_tick) >= 0) {
             for (auto& u : line) {
-                if (faults.reset > 0 && u01(rng) < faults.reset && u->powered) {
-                    u->fw->power_up();  // a reset: RAM lost, the flash journal kept
-                    u->boot_t_s = u->plant->truth().t_s;
-                    ++resets;
+                // bounded: a rate is at most 4, so at most 4 ticks of a unit per line tick
+                for (u->tick_credit += u->tick_rate; u->tick_credit >= 1.0; u->tick_credit -= 1.0) {
+                    if (faults.reset > 0 && u01(rng) < faults.reset && u->powered) {
+                        u->fw->power_up();  // a reset: RAM lost, the flash journal kept
+                        u->boot_t_s = u->plant->truth().t_s;
+                        ++resets;
+                    }
+                    const Truth before = u->plant->truth();
+                    tick_unit(*u, now);
+                    if (truth_out != nullptr) watch_doses(*u, before, truth_out);
                 }
-                const Truth before = u->plant->truth();
-                tick_unit(*u, now);
-                if (truth_out != nullptr) watch_doses(*u, before, truth_out);
             }
             next_tick += tick_us;
         }

@@ -5,7 +5,7 @@ JOBS ?= $(shell nproc)
 SCENARIOS ?= $(abspath scenarios)
 CMAKE_FLAGS ?=
 
-.PHONY: all deps configure build test asan-configure test-asan demo demo-dose bench bench-api bench-line bench-store bench-scale bench-fw bench-regen bench-check fuzz clean
+.PHONY: all deps configure build test asan-configure test-asan demo demo-dose bench bench-api bench-line bench-store bench-scale bench-fw bench-regen bench-check fuzz soak week clean
 
 all: build
 
@@ -110,6 +110,30 @@ FUZZ_SECONDS ?= 600
 fuzz: configure
 	@cmake --build $(BUILD) -j $(JOBS) --target fuzz_targets
 	@python3 scripts/fuzz.py $(BUILD) $(FUZZ_SECONDS) $(BUILD)/fuzz-report.json
+
+# Crash soak (issue 17): the example farm's gateway killed -9 at random points of meals SOAK_GATEWAY_KILLS times, a
+# bridge SOAK_BRIDGE_KILLS times at random points of doses (a third of them inside a configuration commit through
+# the register tunnel), the units' power cut at random (feeder-sitl --faults reset); every dose against the plants'
+# truth and PRAGMA integrity_check after each gateway kill (tests/functional/test_soak.cpp, seeded: SOAK_SEED).
+# Writes docs/bench/soak.json as it goes; ctest runs the same test with a few kills of each kind.
+SOAK_GATEWAY_KILLS ?= 100
+SOAK_BRIDGE_KILLS ?= 100
+SOAK_SEED ?= 17
+SOAK_MAX_S ?= 14400
+SOAK_OUT ?= docs/bench/soak.json
+soak: build
+	@FEEDER_SOAK_GATEWAY_KILLS=$(SOAK_GATEWAY_KILLS) FEEDER_SOAK_BRIDGE_KILLS=$(SOAK_BRIDGE_KILLS) \
+	  FEEDER_SOAK_SEED=$(SOAK_SEED) FEEDER_SOAK_MAX_S=$(SOAK_MAX_S) FEEDER_SOAK_OUT=$(abspath $(SOAK_OUT)) \
+	  nice -n 10 $(BUILD)/tests/functional_tests --gtest_filter='Soak.*'
+
+# The long unattended week (issue 17): the example farm through 7 farm days at x600 with line noise, a line unplugged
+# for an hour, a unit's power cut mid-dose, a hopper left to run dry, a gateway kill and a restart
+# (tests/functional/test_week.cpp, about 20 min); writes docs/bench/week.json.
+WEEK_SEED ?= 5
+WEEK_OUT ?= docs/bench/week.json
+week: build
+	@FEEDER_WEEK_SEED=$(WEEK_SEED) FEEDER_WEEK_OUT=$(abspath $(WEEK_OUT)) \
+	  nice -n 10 $(BUILD)/tests/functional_tests --gtest_filter='Week.*'
 
 clean:
 	@rm -rf $(BUILD) build-asan

@@ -23,6 +23,7 @@ gtest_discover_tests(firmware_table_tests PROPERTIES LABELS unit DISCOVERY_TIMEO
 file(GLOB FUNCTIONAL_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/functional/*.cpp)
 add_executable(functional_tests ${FUNCTIONAL_TEST_SOURCES})
 target_link_libraries(functional_tests PRIVATE feeder_sim feeder_calib feeder_core feeder_protocol feeder_dds feeder_bus feeder_bus_dds
+                      feeder_service feeder_commission
                       GTest::gtest_main)
 # The QEMU image exists only in a cross build; without one, the PIL tests (label sil) fail saying so.
 if(FEEDER_CROSS)
@@ -47,7 +48,11 @@ target_compile_definitions(functional_tests PRIVATE
   FEEDER_CONFIG_DIR="${CMAKE_SOURCE_DIR}/config"
   FEEDER_DDS_LOOPBACK_XML="${CMAKE_CURRENT_SOURCE_DIR}/data/cyclonedds-loopback.xml")
 add_dependencies(functional_tests feeder-sim feeder-sitl feeder-bridge feeder-gateway feeder-pil)
-gtest_discover_tests(functional_tests TEST_FILTER "-FaultSoak.*:Pil.*" PROPERTIES LABELS functional DISCOVERY_TIMEOUT 60)
+gtest_discover_tests(functional_tests TEST_FILTER "-FaultSoak.*:Pil.*:Soak.*:Week.*" PROPERTIES LABELS functional
+                     DISCOVERY_TIMEOUT 60)
+# functional/test_soak.cpp bounded (a few kills of each kind, about 90 s); `make soak` runs it with 100 of each.
+gtest_discover_tests(functional_tests TEST_FILTER "Soak.*" PROPERTIES LABELS functional TIMEOUT 400 DISCOVERY_TIMEOUT 60)
+# functional/test_week.cpp (Week.*, 7 farm days, about 20 min) is not a ctest: `make week` runs it.
 # functional/test_fault_soak.cpp: 1,000 doses through faults and bridge kills, ~4 min of wall time.
 # Its own discovery call only for the longer timeout; it runs in every `make test`.
 gtest_discover_tests(functional_tests TEST_FILTER "FaultSoak.*" PROPERTIES LABELS functional TIMEOUT 900

@@ -17,6 +17,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "farm_rig.hpp"
 #include "http_support.hpp"
 #include "proc_support.hpp"
 
@@ -31,157 +32,9 @@ using feeder::test::slurp;
 using feeder::test::wait_until;
 using json = nlohmann::json;
 
-constexpr const char* kOperator = "demo-operator";
-constexpr const char* kViewer = "demo-viewer";
-
-// Two RS-485 lines of simulated dispensers (pond-a on paper-lab motion, pond-b on random-sea), a
-// bridge per line on a private DDS domain, and the gateway on a simulated farm clock.
-class FarmRig {
-public:
-    FarmRig(const std::string& name, int shrimp_count) {
-        setenv("CYCLONEDDS_URI", "file://" FEEDER_DDS_LOOPBACK_XML, 1);
-        domain_ = 1 + static_cast<int>((getpid() * 7919u + time(nullptr)) % 200);
-        dir_ = fs::temp_directory_path() / ("feeder-" + name + "-" + std::to_string(getpid()));
-        fs::remove_all(dir_);
-        fs::create_directories(dir_);
-        // the example farm with a stock small enough that a meal is tens of grams
-        json farm = json::parse(slurp(std::string(FEEDER_CONFIG_DIR) + "/farm-example.json"));
-        for (auto& p : farm["ponds"]) {
-            p["stock"]["count"] = shrimp_count;
-            p["stock"]["sampled_on"] = "2026-12-10";
-        }
-        std::ofstream(dir_ / "farm.json") << farm.dump(2);
-        const std::string scen = FEEDER_SCENARIO_DIR;
-        sitl_a_.start(
-            {FEEDER_SITL_EXE, "--bus", (dir_ / "line-a").string(), "--units", "1-3", "--scenario",
-             scen + "/paper-lab.json", "--speed", "3", "--seed", "11", "--truth", (dir_ / "truth-a.jsonl").string()},
-            dir_ / "sitl-a.log");
-        sitl_b_.start(
-            {FEEDER_SITL_EXE, "--bus", (dir_ / "line-b").string(), "--units", "1-3", "--scenario",
-             scen + "/random-sea.json", "--speed", "3", "--seed", "12", "--truth", (dir_ / "truth-b.jsonl").string()},
-            dir_ / "sitl-b.log");
-        for (int i = 0; i < 1200 && !(fs::is_symlink(dir_ / "line-a") && fs::is_symlink(dir_ / "line-b")); ++i)
-            std::this_thread::sleep_for(50ms);
-        for (const char* l : {"a", "b"}) start_bridge(l);
-    }
-    // The bridge of line "a" or "b" on its state folder (again, after stop_bridge: a restart).
-    void start_bridge(const std::string& l) {
-        auto& b = l == "a" ? bridge_a_ : bridge_b_;
-        b.start(
-            {FEEDER_BRIDGE_EXE, "--bus", (dir_ / ("line-" + l)).string(), "--units", "1-3", "--state",
-             (dir_ / ("state-" + l)).string(), "--dds", "--domain", std::to_string(domain_), "--bus-name", "line-" + l},
-            dir_ / ("bridge-" + l + ".log"));
-    }
-    int stop_bridge(const std::string& l) { return (l == "a" ? bridge_a_ : bridge_b_).stop(); }
-    ~FarmRig() {
-        gateway_.stop();
-        bridge_a_.stop();
-        bridge_b_.stop();
-        sitl_a_.stop();
-        sitl_b_.stop();
-        if (!::testing::Test::HasFailure()) fs::remove_all(dir_);
-    }
-
-    bool lines_up() const { return fs::is_symlink(dir_ / "line-a") && fs::is_symlink(dir_ / "line-b"); }
-
-    // Starts the gateway with its farm clock at `start` (RFC 3339), `scale` times real time.
-    void start_gateway(const std::string& start, int scale, const std::vector<std::string>& extra = {}) {
-        fs::remove(dir_ / "port");
-        std::vector<std::string> args = {FEEDER_GATEWAY_EXE,
-                                         "--config",
-                                         (dir_ / "farm.json").string(),
-                                         "--data",
-                                         (dir_ / "data").string(),
-                                         "--listen",
-                                         "127.0.0.1:0",
-                                         "--port-file",
-                                         (dir_ / "port").string(),
-                                         "--domain",
-                                         std::to_string(domain_),
-                                         "--time-scale",
-                                         std::to_string(scale),
-                                         "--start-time",
-                                         start,
-                                         "--rate-limit",
-                                         "0"};
-        args.insert(args.end(), extra.begin(), extra.end());
-        gateway_.start(args, dir_ / "gateway.log");
-        for (int i = 0; i < 400 && !fs::exists(dir_ / "port"); ++i) std::this_thread::sleep_for(50ms);
-        port_ = std::atoi(slurp(dir_ / "port").c_str());
-    }
-    int kill_gateway() { return gateway_.kill_hard(); }
-    int stop_gateway() { return gateway_.stop(); }
-
-    json get(const std::string& target, const char* token = kViewer) const {
-        const auto r = http(port_, "GET", target, token);
-        if (r.status != 200) throw std::runtime_error("GET " + target + ": " + std::to_string(r.status) + " " + r.body);
-        return r.json();
-    }
-    feeder::test::HttpReply post(const std::string& target, const json& body, const char* token = kOperator) const {
-        return http(port_, "POST", target, token, body.dump());
-    }
-    // every item of a paged list
-    std::vector<json> all(const std::string& target) const {
-        std::vector<json> out;
-        std::string cursor;
-        for (int guard = 0; guard < 100; ++guard) {
-            const std::string sep = target.find('?') == std::string::npos ? "?" : "&";
-            json page = get(target + sep + "limit=200" + (cursor.empty() ? "" : "&cursor=" + cursor));
-            for (auto& x : page["items"]) out.push_back(x);
-            if (page["next_cursor"].is_null()) break;
-            cursor = page["next_cursor"].get<std::string>();
-        }
-        return out;
-    }
-    bool all_online() const {
-        try {
-            int n = 0;
-            for (const auto& d : get("/api/v1/dispensers")) n += d["state"]["online"].get<bool>();
-            return n == 6;
-        } catch (const std::exception&) {
-            return false;
-        }
-    }
-    // truth lines of both lines: dose id -> (physical executions, true delivered g)
-    std::map<std::uint32_t, std::pair<int, double>> truth() const {
-        std::map<std::uint32_t, std::pair<int, double>> t;
-        for (const char* f : {"truth-a.jsonl", "truth-b.jsonl"}) {
-            std::ifstream in(dir_ / f);
-            for (std::string line; std::getline(in, line);) {
-                if (line.empty()) continue;
-                const json j = json::parse(line);
-                auto& e = t[j["dose_id"].get<std::uint32_t>()];
-                e.first += j["executions"].get<int>();
-                e.second = j["true_delivered_mg"].get<double>() / 1000.0;
-            }
-        }
-        return t;
-    }
-    std::string logs() const {
-        return "--- gateway.log (tail)\n" + tail(slurp(dir_ / "gateway.log")) + "\n--- bridge-a.log (tail)\n" +
-               tail(slurp(dir_ / "bridge-a.log")) + "\n--- bridge-b.log (tail)\n" + tail(slurp(dir_ / "bridge-b.log"));
-    }
-    // The farm clock as the gateway's API says it (RFC 3339 UTC, compared as text: one format).
-    std::string farm_now() const { return get("/api/v1/farm")["now"].get<std::string>(); }
-    // The dose results both bridges printed (a JSON line each on their stdout, in their logs).
-    std::vector<json> bridge_results() const {
-        std::vector<json> out;
-        for (const char* f : {"bridge-a.log", "bridge-b.log"}) {
-            std::istringstream in(slurp(dir_ / f));
-            for (std::string line; std::getline(in, line);)
-                if (!line.empty() && line.front() == '{') out.push_back(json::parse(line));
-        }
-        return out;
-    }
-    const fs::path& dir() const { return dir_; }
-
-private:
-    static std::string tail(const std::string& s) { return s.size() > 4000 ? s.substr(s.size() - 4000) : s; }
-    int domain_ = 0;
-    int port_ = 0;
-    fs::path dir_;
-    Child sitl_a_, sitl_b_, bridge_a_, bridge_b_, gateway_;
-};
+using feeder::test::FarmRig;
+using feeder::test::kOperator;
+using feeder::test::kViewer;
 
 std::map<std::string, double> target_by_zone(const std::vector<json>& doses, const json& meal_ids) {
     std::set<std::uint32_t> ids;

@@ -165,6 +165,47 @@ TEST(SitlHands, BlankUnitsAnswerAndTheHandsPlaceAndRemoveKnownMasses) {
     fs::remove_all(dir);
 }
 
+// The hands' line faults: "unplug" takes one unit off the line (it answers nothing, the others still do) until
+// "plug"; "reset" is a power cut (counted in the simulator's last line, apart from --faults resets).
+TEST(SitlHands, UnplugSilencesOneUnitUntilPluggedAndResetCutsItsPower) {
+    const fs::path dir = fs::temp_directory_path() / ("sitl-unplug-" + std::to_string(getpid()));
+    fs::create_directories(dir);
+    const std::string bus = (dir / "line").string(), sock = (dir / "hands.sock").string();
+    Child sitl({FEEDER_SITL_EXE, "--bus", bus, "--units", "2,3", "--blank", "2,3", "--hands", sock, "--scenario",
+                std::string(FEEDER_SCENARIO_DIR) + "/paper-lab.json", "--duration", "60"},
+               dir / "sitl.log");
+    ASSERT_TRUE(
+        feeder::test::wait_until([&] { return fs::is_symlink(bus) && fs::exists(sock); }, std::chrono::seconds(30)))
+        << feeder::test::slurp(dir / "sitl.log");
+    std::this_thread::sleep_for(std::chrono::milliseconds(500));
+    Line line(bus);
+    ASSERT_GE(line.fd, 0);
+    Hands hands(sock);
+    ASSERT_GE(hands.fd, 0);
+    pr::LiveState s;
+    ASSERT_TRUE(line.live(3, s));
+    json r = hands.ask("unplug 3");
+    EXPECT_EQ(r["ok"], true) << r;
+    EXPECT_EQ(r["unplugged"], true) << r;
+    for (int i = 0; i < 3; ++i) {
+        EXPECT_FALSE(line.live(3, s)) << "an unplugged unit answered";
+        EXPECT_TRUE(line.live(2, s)) << "the other unit of the line is still on it";
+    }
+    r = hands.ask("plug 3");
+    EXPECT_EQ(r["unplugged"], false) << r;
+    EXPECT_TRUE(line.live(3, s));
+    r = hands.ask("reset 2");
+    EXPECT_EQ(r["ok"], true) << r;
+    EXPECT_TRUE(feeder::test::wait_until([&] { return line.live(2, s); }, std::chrono::seconds(5)))
+        << "the unit boots again";
+    EXPECT_EQ(hands.ask("reset")["ok"], false);
+    EXPECT_EQ(sitl.stop(), 0);
+    const std::string log = feeder::test::slurp(dir / "sitl.log");
+    EXPECT_NE(log.find("faults: 0 resets"), std::string::npos) << log;
+    EXPECT_NE(log.find("hands: 1 resets"), std::string::npos) << log;
+    fs::remove_all(dir);
+}
+
 TEST(SitlHands, ABlankListOutsideTheUnitsIsRefused) {
     const fs::path dir = fs::temp_directory_path() / ("sitl-blank-" + std::to_string(getpid()));
     fs::create_directories(dir);

@@ -127,6 +127,8 @@ struct Unit {
     std::unique_ptr<HostUnit> fw;
     ActuatorCommand cmd{};  // applied by the plant over the next period
     bool powered = true;
+    bool unplugged = false;    // hands "unplug": its transceiver off the line, it hears and answers nothing
+    uint64_t hand_resets = 0;  // hands "reset": power cuts made by hand
     // --truth bookkeeping: kept across firmware resets (it watches from outside the firmware)
     uint32_t last_id = 0;
     bool last_busy = false;
@@ -228,6 +230,9 @@ void tick_unit(Unit& u, uint32_t now) {
 //   tray UNIT           what the tray holds
 //   refill UNIT         the hopper filled to its capacity (the unit is not told: the operator
 //                       records a refill over the API, which tells it)
+//   unplug UNIT         its line cable pulled: it keeps running (a dose goes on) but hears and
+//                       answers nothing until "plug UNIT"
+//   reset UNIT          a power cut: RAM lost, the flash journal kept, as the --faults reset
 // The line of a client that sends more than kMaxLine bytes without a newline is answered with
 // an error and dropped; a client that goes away is forgotten.
 constexpr size_t kMaxLine = 256;
@@ -250,9 +255,12 @@ nlohmann::json hands_command(const std::string& line, std::vector<std::unique_pt
     std::istringstream in(line);
     std::string verb, unit_text, mass_text, extra;
     in >> verb >> unit_text >> mass_text >> extra;
-    const char* usage = "commands: place UNIT MASS_G, remove UNIT, tray UNIT, refill UNIT";
+    const char* usage =
+        "commands: place UNIT MASS_G, remove UNIT, tray UNIT, refill UNIT, unplug UNIT, plug UNIT, "
+        "reset UNIT";
     if (verb.empty()) return hands_error(std::string("empty command; ") + usage);
-    if (verb != "place" && verb != "remove" && verb != "tray" && verb != "refill")
+    if (verb != "place" && verb != "remove" && verb != "tray" && verb != "refill" && verb != "unplug" &&
+        verb != "plug" && verb != "reset")
         return hands_error("unknown command \"" + verb + "\"; " + usage);
     const size_t want = verb == "place" ? 2 : 1;
     const size_t got = (unit_text.empty() ? 0 : 1) + (mass_text.empty() ? 0 : 1) + (extra.empty() ? 0 : 1);
@@ -286,8 +294,16 @@ nlohmann::json hands_command(const std::string& line, std::vector<std::unique_pt
         u->plant->remove_calibration_mass();
     } else if (verb == "refill") {
         u->plant->set_hopper(u->plant->scenario().feeder.hopper_capacity_g);
+    } else if (verb == "unplug" || verb == "plug") {
+        u->unplugged = verb == "unplug";
+    } else if (verb == "reset" && u->powered) {
+        u->fw->power_up();
+        u->boot_t_s = u->plant->truth().t_s;
+        ++u->hand_resets;
     }
-    return tray_state(*u);
+    nlohmann::json st = tray_state(*u);
+    st["unplugged"] = u->unplugged;
+    return st;
 }
 
 struct HandsClient {
@@ -386,10 +402,12 @@ int main(int argc, char** argv) {
     app.add_option("--blank", blank_text,
                    "units (of --units) that start as they leave the factory: an empty flash journal, no configuration; "
                    "they answer on their own address (set by switches), mode not_configured");
-    app.add_option("--hands", hands_path,
-                   "Unix stream socket for the commissioner's hands, one command a line: place UNIT MASS_G, remove "
-                   "UNIT, refill UNIT, "
-                   "tray UNIT; one JSON line answers each");
+    app.add_option(
+        "--hands", hands_path,
+        "Unix stream socket for the commissioner's hands, one command a line: place UNIT MASS_G, remove "
+        "UNIT, refill UNIT, "
+        "tray UNIT, unplug UNIT / plug UNIT (its line cable), reset UNIT (a power cut); one JSON line answers "
+        "each");
     app.add_flag("--pace", pace,
                  "give the line its wire time: each character 10 bits at --baud, the t3.5 silence before every frame "
                  "and --turnaround-us, both directions (without it a frame passes the pty at once)");
@@ -586,7 +604,8 @@ int main(int argc, char** argv) {
                 wire_bytes += static_cast<uint64_t>(n);
             } else if (n > 0) {
                 // a pty delivers a frame in one burst: give its bytes the line's character timing
-                for (auto& u : line) u->fw->receive(buf, static_cast<size_t>(n), now, char_us);
+                for (auto& u : line)
+                    if (!u->unplugged) u->fw->receive(buf, static_cast<size_t>(n), now, char_us);
             }
         }
         now = now_us();
@@ -595,7 +614,8 @@ int main(int argc, char** argv) {
             // must not end a frame whose next characters were already on the wire
             const std::vector<PacedWire::Arrived> in = wire->take_for_units(now);
             for (const auto& a : in)
-                for (auto& u : line) u->fw->receive(&a.byte, 1, a.at_us, char_us);
+                for (auto& u : line)
+                    if (!u->unplugged) u->fw->receive(&a.byte, 1, a.at_us, char_us);
             if (!in.empty()) {
                 frame_end_pending = true;
                 frame_end_us = in.back().at_us + unit_t35_us + 1;
@@ -655,7 +675,13 @@ int main(int argc, char** argv) {
     }
     if (truth_out != nullptr) std::fclose(truth_out);
     std::cerr << "feeder-sitl: stopped; faults: " << resets << " resets, requests " << req_corrupted << " corrupted "
-              << req_dropped << " dropped, replies " << rep_corrupted << " corrupted " << rep_dropped << " dropped\n";
+              << req_dropped << " dropped, replies " << rep_corrupted << " corrupted " << rep_dropped
+              << " dropped; hands: " <<
+        [&] {
+            uint64_t n = 0;
+            for (const auto& u : line) n += u->hand_resets;
+            return n;
+        }() << " resets\n";
     if (wire)
         std::cerr << "feeder-sitl: paced line: " << wire_frames_in << " reads from the master, " << wire_frames_out
                   << " replies, " << wire_bytes << " characters\n";

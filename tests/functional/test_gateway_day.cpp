@@ -26,14 +26,12 @@ namespace {
 namespace fs = std::filesystem;
 using namespace std::chrono_literals;
 using Clock = std::chrono::steady_clock;
-using feeder::test::Child;
 using feeder::test::http;
 using feeder::test::slurp;
 using feeder::test::wait_until;
 using json = nlohmann::json;
 
 using feeder::test::FarmRig;
-using feeder::test::kOperator;
 using feeder::test::kViewer;
 
 std::map<std::string, double> target_by_zone(const std::vector<json>& doses, const json& meal_ids) {

@@ -55,6 +55,32 @@ void LiveUnits::on_state(const farm::Farm& farm, const bus::UnitStateMsg& m, Out
     auto& u = lu.view;
     const TimeMs now = clock_.now_ms();
     const bool was_online = u.online, was_seen = u.seen;
+    // The first report since this gateway started: the unit's alarms still active in the store (raised before a
+    // restart, when the ids lived only in the last process's memory) are this unit's, to be cleared as usual;
+    // without this an offline or fault alarm raised before a kill -9 stayed active for good (the week run).
+    if (!was_seen) {
+        store::EventFilter f;
+        f.dispenser = d->id;
+        f.active = true;
+        for (const auto& e : store_.list_events(f, 100).items) {
+            std::optional<std::int64_t>* slot = e.kind == "unit_offline" ? &lu.offline_event
+                                                : e.kind == "unit_fault" ? &lu.fault_event
+                                                                         : nullptr;
+            if (slot == nullptr) continue;
+            if (*slot) {
+                // newest first: an older one of the same kind is a leftover
+                store_.clear_event(e.id, now);
+                continue;
+            }
+            *slot = e.id;
+        }
+        // an adopted fault alarm whose faults are gone: cleared now (the bits below compare with none known)
+        if (lu.fault_event && m.online && blocking_faults(m.live.fault_bits) == 0) {
+            store_.clear_event(*lu.fault_event, now);
+            if (auto e = store_.get_event(*lu.fault_event)) out.push(EventMessage{*e});
+            lu.fault_event.reset();
+        }
+    }
     u.seen = true;
     u.online = m.online;
     u.last = m;

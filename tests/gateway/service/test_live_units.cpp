@@ -68,6 +68,33 @@ TEST_F(LiveUnitsTest, AUnitThatStopsAnsweringRaisesOneAlarmClearedWhenItIsBack) 
     EXPECT_TRUE(store->list_events(f, 10).items.empty()) << "nothing left active";
 }
 
+// Issue 17's week run: the alarm ids lived only in the process, so an offline or fault alarm raised before a gateway
+// restart stayed active for good once the unit was back. The restarted gateway (a new LiveUnits on the same store)
+// takes them over at the unit's first report and clears them as usual.
+TEST_F(LiveUnitsTest, AlarmsRaisedBeforeARestartAreClearedWhenTheUnitIsBackAfterIt) {
+    Outbox out;
+    units.on_state(model, ready_unit("line-a", 1), out);
+    auto gone = ready_unit("line-a", 1);
+    gone.online = false;
+    units.on_state(model, gone, out);
+    units.on_state(model, ready_unit("line-a", 2, proto::fault_bits::kMotorStall), out);
+    EXPECT_EQ(event_kinds(out), (std::vector<std::string>{"unit_offline", "unit_fault"}));
+    store::EventFilter active;
+    active.active = true;
+    ASSERT_EQ(store->list_events(active, 10).items.size(), 2u);
+
+    LiveUnits restarted{*store, clock};
+    restarted.on_state(model, gone, out);
+    EXPECT_TRUE(event_kinds(out).empty()) << "still away: its alarm stays, no second one";
+    EXPECT_EQ(store->list_events(active, 10).items.size(), 2u);
+    restarted.on_state(model, ready_unit("line-a", 1), out);
+    EXPECT_EQ(event_kinds(out), (std::vector<std::string>{"unit_offline", "unit_online"}))
+        << "the old alarm (cleared), then the notice";
+    restarted.on_state(model, ready_unit("line-a", 2), out);
+    EXPECT_EQ(event_kinds(out), (std::vector<std::string>{"unit_fault"})) << "the old fault alarm, cleared";
+    EXPECT_TRUE(store->list_events(active, 10).items.empty()) << "nothing left active";
+}
+
 TEST_F(LiveUnitsTest, AFaultBlocksTheUnitForThePlannerUntilCleared) {
     Outbox out;
     units.on_state(model, ready_unit("line-a", 2, proto::fault_bits::kMotorStall), out);

@@ -75,6 +75,8 @@ stop_pid() { # SIGCONT first (a stopped process never sees SIGTERM), SIGTERM, 15
 teardown() {
   local rc=$? i
   trap - EXIT INT TERM
+  # a gateway restarted by the test (gateway-restart.sh) first
+  if [ -s "$run/gateway.pid" ]; then stop_pid "$(cat "$run/gateway.pid")" || true; fi
   for ((i = ${#pids[@]} - 1; i >= 0; i--)); do stop_pid "${pids[i]}"; done # gateway first, lines last
   if [ "$rc" -ne 0 ]; then
     for f in gateway bridge-a bridge-b sitl-a sitl-b hands-a; do
@@ -122,12 +124,28 @@ farm_tz=$(node -e 'console.log(JSON.parse(require("fs").readFileSync(process.arg
   "$source_dir/config/farm-example.json")
 start_time="$(TZ=$farm_tz date +%F)T08:00:00$(TZ=$farm_tz date +%:z)"
 node "$here/demo_farm.mjs" "$source_dir/config/farm-example.json" "$run/farm.json" || fail "cannot write the demo farm"
-start gateway "$gateway" --config "$run/farm.json" --data "$run/data" --web "$dist" \
-  --listen 127.0.0.1:0 --port-file "$run/port" --domain "$domain" --rate-limit 0 \
-  --time-scale 1 --start-time "$start_time"
+gateway_args=(--config "$run/farm.json" --data "$run/data" --web "$dist" --domain "$domain" --rate-limit 0 --time-scale 1)
+start gateway "$gateway" "${gateway_args[@]}" --listen 127.0.0.1:0 --port-file "$run/port" --start-time "$start_time"
+gateway_pid=${pids[-1]}
+started_s=$(date +%s)
 for i in $(seq 200); do [ -s "$run/port" ] && break; sleep 0.1; done
 [ -s "$run/port" ] || fail "the gateway did not listen within 20 s"
-url="http://127.0.0.1:$(cat "$run/port")"
+port=$(cat "$run/port")
+url="http://127.0.0.1:$port"
+# The gateway gone and back (issue 14 finding 3, the stale-data banner): FEEDER_GATEWAY_KILL_CMD kills it
+# with SIGKILL, FEEDER_GATEWAY_START_CMD starts it again on the same port and data, its farm clock where
+# the first one's is now (real time from $start_time). The restarted one's pid is in $run/gateway.pid,
+# which the teardown stops too.
+cat >"$run/gateway-restart.sh" <<EOS
+#!/usr/bin/env bash
+# written by run_e2e.sh: the e2e gateway started again where the first one left off
+set -euo pipefail
+now=\$(( \$(date -d $(printf %q "$start_time") +%s) + \$(date +%s) - $started_s ))
+start=\$(TZ=$(printf %q "$farm_tz") date -d "@\$now" +%FT%T%:z)
+$(printf '%q ' "$gateway" "${gateway_args[@]}") --listen 127.0.0.1:$port --start-time "\$start" >>$(printf %q "$run/gateway.log") 2>&1 &
+echo \$! >$(printf %q "$run/gateway.pid")
+EOS
+chmod +x "$run/gateway-restart.sh"
 node "$here/wait.mjs" online "$url" 7 60 || fail "not all 7 dispensers online within 60 s"
 echo "run_e2e.sh: gateway $url (DDS domain $domain), dashboard $dist"
 
@@ -144,6 +162,7 @@ fi
 node "$here/wait.mjs" resume "$url" "$sitl_b_pid" 300 >"$run/fault-watcher.log" 2>&1 &
 pids+=($!)
 export FEEDER_FAULT_CMD="kill -STOP $sitl_b_pid"
+export FEEDER_GATEWAY_KILL_CMD="kill -KILL $gateway_pid" FEEDER_GATEWAY_START_CMD="$run/gateway-restart.sh"
 
 # ---- the browser test ----------------------------------------------------------------------------
 export FEEDER_URL="$url" FEEDER_SHOTS="$shots" FEEDER_CHROMIUM="$chromium" FEEDER_UNITS=7

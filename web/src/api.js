@@ -30,6 +30,12 @@ let onUnauthorized = () => {};
 export function setUnauthorizedHandler(fn) {
   onUnauthorized = fn;
 }
+// Told of every HTTP answer (true) and every request that reached nothing (false): the gateway's
+// presence as the stale-data banner needs it (store.js).
+let onReach = () => {};
+export function setReachHandler(fn) {
+  onReach = fn;
+}
 
 export function query(params = {}) {
   const q = new URLSearchParams();
@@ -58,8 +64,11 @@ export async function api(method, path, opts = {}) {
     res = await fetch(`${API_BASE}${path}${query(opts.query)}`, { method, headers, body, signal: opts.signal, cache: 'no-store' });
   } catch (e) {
     if (e.name === 'AbortError') throw e;
+    onReach(false);
     throw new ApiError(0, { title: 'Gateway unreachable', detail: 'the request did not reach the gateway; check the network and retry' });
   }
+  // 502 and 504 come from a proxy in front (vite dev) when the gateway is gone; the gateway never sends them
+  onReach(res.status !== 502 && res.status !== 504);
   if (!res.ok) {
     let problem = {};
     const type = res.headers.get('content-type') || '';

@@ -1,7 +1,7 @@
 // Dialogs of the operational writes shared by several pages: manual dose, stop-all, refill, pause.
 import { api } from './api.js';
-import { busy, field, grams, h, modal, replace, select, showProblem, toast, uuid } from './dom.js';
-import { can, dispenserChanged, dispensers, pondChanged, pondName, state, unitKind, zoneName } from './store.js';
+import { busy, clearProblems, field, grams, h, modal, replace, select, showProblem, toast, uuid } from './dom.js';
+import { can, dispenserChanged, dispensers, KIND_LABEL, pondChanged, pondName, state, unitKind, zoneName } from './store.js';
 
 export const CONTROLLERS = [
   { value: '', label: 'Unit default' },
@@ -34,20 +34,37 @@ export function openDoseDialog(dispenserId, onDone) {
   const ctrl = select({ name: 'controller', testid: 'dose-controller' }, CONTROLLERS, '');
   const summary = h('p', { class: 'dose-summary', testid: 'dose-summary' });
   const submit = h('button', { type: 'submit', class: 'btn btn-primary', testid: 'dose-submit' }, 'Dose');
+  // Only current, true warnings: the unit's state as the gateway knows it, the hopper only when its
+  // content is known (null = no refill recorded), and nothing for a unit stopped by a stop-all (it is
+  // ready: this dose clears the stop).
   const update = () => {
     const d = state.dispensers.get(dispSel.value);
     const g = Number(target.value);
     const kind = d ? unitKind(d) : 'offline';
-    const hopper = d && d.state ? d.state.hopper_g : undefined;
+    const raw = d && d.state ? d.state.hopper_g : null;
+    const hopper = raw === null || raw === undefined || raw === '' ? NaN : Number(raw);
+    const note = {
+      stopped: h('span', { class: 'muted', testid: 'dose-note' }, ' It was stopped by an operator\'s stop-all; this dose clears the stop.'),
+      feeding: h('span', { class: 'warn kind-feeding', testid: 'dose-warning' }, ' The unit is feeding a dose now.'),
+      faulted: h('span', { class: 'warn kind-faulted', testid: 'dose-warning' }, ' The unit is faulted.'),
+      offline: h('span', { class: 'warn kind-offline', testid: 'dose-warning' }, ' The unit is offline.'),
+      empty: h('span', { class: 'warn kind-empty', testid: 'dose-warning' }, ` The unit is ${KIND_LABEL.empty.toLowerCase()}.`),
+    }[kind];
     replace(summary,
       g > 0 ? `Dose ${grams(g)} from ${dispSel.value} into ${d ? zoneName(d.zone) : '?'} (${d ? pondName(d.pond) : '?'}).` : 'Enter the mass to dose.',
-      kind !== 'idle' ? h('span', { class: `warn kind-${kind}` }, ` The unit is ${kind}.`) : null,
-      hopper !== undefined && g > hopper ? h('span', { class: 'warn' }, ` Its hopper holds only ${grams(hopper)}.`) : null,
+      note || null,
+      Number.isFinite(hopper) && g > hopper ? h('span', { class: 'warn', testid: 'dose-hopper-warning' }, ` Its hopper holds only ${grams(hopper)}.`) : null,
     );
     submit.textContent = g > 0 ? `Dose ${grams(g)}` : 'Dose';
   };
-  dispSel.addEventListener('change', update);
-  target.addEventListener('input', update);
+  // a problem the gateway found with the values before is not about the values now
+  const edited = () => {
+    if (form) clearProblems(form);
+    update();
+  };
+  dispSel.addEventListener('change', edited);
+  target.addEventListener('input', edited);
+  ctrl.addEventListener('change', edited);
   update();
   let form;
   const { close } = modal({
@@ -86,6 +103,10 @@ export function openDoseDialog(dispenserId, onDone) {
 
 // Stop-all: stops every dispenser now and pauses every pond (POST /stop-all {reason}).
 export function openStopAllDialog() {
+  if (state.gatewayLost) {
+    toast('Stop all is unavailable: it reaches the units through the gateway, which does not answer.', 'error', 8000);
+    return;
+  }
   const reason = h('input', { name: 'reason', type: 'text', testid: 'stop-all-reason', placeholder: 'why (kept in the audit)', autocomplete: 'off', maxlength: '500', required: true });
   const ok = h('button', { type: 'submit', class: 'btn btn-danger', testid: 'stop-all-confirm' }, 'Stop every dispenser');
   modal({
@@ -151,17 +172,52 @@ export function openRefillDialog(id) {
   });
 }
 
-// Pause / resume one pond (POST /ponds/{id}/pause|resume {reason}).
+// Pause / resume one pond (POST /ponds/{id}/pause|resume {reason}). A pause is confirmed in a dialog
+// with its reason (it goes into the audit and onto the pond); a resume is one click.
 export function pauseButton(pond) {
   if (!can('operate')) return null;
   const pausing = !pond.paused;
   const b = h('button', {
     type: 'button', class: ['btn', pausing ? 'btn-warn' : 'btn-primary'], testid: `${pausing ? 'pause' : 'resume'}-${pond.id}`,
-    onclick: () => busy(b, async () => {
-      const r = await api('POST', `/ponds/${encodeURIComponent(pond.id)}/${pausing ? 'pause' : 'resume'}`, { body: { reason: pausing ? 'paused from the dashboard' : '' } });
+    onclick: () => (pausing ? openPauseDialog(pond) : busy(b, async () => {
+      const r = await api('POST', `/ponds/${encodeURIComponent(pond.id)}/resume`, { body: { reason: 'resumed from the dashboard' } });
       pondChanged(r);
-      toast(`${(r && r.name) || pond.id} ${pausing ? 'paused' : 'resumed'}.`, 'ok');
-    }),
-  }, pausing ? 'Pause pond' : 'Resume pond');
+      toast(`${(r && r.name) || pond.id} resumed.`, 'ok');
+    })),
+  }, pausing ? 'Pause pond…' : 'Resume pond');
   return b;
+}
+
+export function openPauseDialog(pond) {
+  const reason = h('input', { name: 'reason', type: 'text', testid: 'pause-reason', placeholder: 'why (kept in the audit)', autocomplete: 'off', maxlength: '500', required: true });
+  const ok = h('button', { type: 'submit', class: 'btn btn-warn', testid: 'pause-confirm' }, 'Pause pond');
+  const name = pond.name || pond.id;
+  modal({
+    title: `Pause ${name}?`,
+    testid: 'pause-dialog',
+    content: (close) => {
+      const form = h('form', {
+        class: 'modal-body form', novalidate: true,
+        onsubmit: (e) => {
+          e.preventDefault();
+          if (!reason.value.trim()) {
+            showProblem(form, { title: 'Reason required', detail: 'say why the pond is paused (it goes into the audit)', errors: [{ pointer: '/reason', detail: 'required' }] });
+            return;
+          }
+          busy(ok, async () => {
+            const r = await api('POST', `/ponds/${encodeURIComponent(pond.id)}/pause`, { body: { reason: reason.value.trim() } });
+            pondChanged(r);
+            toast(`${name} paused: no meal starts until it is resumed.`, 'warn', 8000);
+            close();
+          }, form);
+        },
+      },
+      h('p', {}, `No meal of ${name} starts while it is paused (a running dose finishes); the meals due meanwhile are skipped. It stays paused until resumed, also across a gateway restart.`),
+      field('Reason', reason),
+      h('div', { class: 'actions' },
+        h('button', { type: 'button', class: 'btn', testid: 'pause-cancel', onclick: close }, 'Cancel'), ok));
+      return form;
+    },
+  });
+  setTimeout(() => reason.focus(), 0);
 }

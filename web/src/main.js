@@ -4,7 +4,7 @@ import './style.css';
 import { setUnauthorizedHandler } from './api.js';
 import { openStopAllDialog } from './dialogs.js';
 import { h, replace, toast } from './dom.js';
-import { can, on, signIn, signOut, state, storedToken } from './store.js';
+import { can, fmtTime, on, signIn, signOut, state, storedToken } from './store.js';
 import * as signinPage from './pages/signin.js';
 import * as mapPage from './pages/map.js';
 import * as todayPage from './pages/today.js';
@@ -51,8 +51,54 @@ const header = h('header', { class: 'header' },
   nav);
 const main = h('main', { class: 'main', id: 'main', tabindex: '-1' });
 const banner = h('div', { class: 'banner', testid: 'banner', hidden: true });
+const staleBanner = h('div', { class: 'stale-banner', testid: 'stale-banner', role: 'alert', hidden: true });
+const STOP_ALL_GONE = 'Stop all is unavailable: it reaches the units through the gateway, which does not answer.';
+
+// What the lines do without the gateway, as docs/when-something-is-gone.md says, with the settings of
+// this gateway as its last GET /farm gave them (line_handover).
+function withoutGateway() {
+  const lh = state.farm && state.farm.line_handover;
+  let meals;
+  if (!lh) meals = 'This gateway did not say whether it hands the meals to the lines ahead: a meal may not be fed until it is back.';
+  else if (!(Number(lh.ahead_min) > 0)) meals = 'Meals are not handed to the lines ahead on this gateway: no meal is fed until it is back.';
+  else meals = `Meals already handed to the lines (those due within ${lh.ahead_min} min of the loss) are fed by the bridges once ${lh.grace_min} min past their time, each dose once, within the caps, never more than ${lh.window_min} min late.`;
+  return [
+    meals,
+    'Held meals stay held (a pause, a stop-all, an oxygen or tray hold).',
+    'A dose in progress finishes or aborts at the unit by its own rules.',
+    STOP_ALL_GONE,
+  ];
+}
+function renderStale() {
+  const lost = state.gatewayLost;
+  document.body.dataset.stale = lost ? 'true' : 'false';
+  staleBanner.hidden = !lost;
+  if (lost) {
+    const since = fmtTime(new Date(lost.sinceMs).toISOString());
+    staleBanner.dataset.since = new Date(lost.sinceMs).toISOString();
+    replace(staleBanner,
+      h('div', {}, h('strong', { testid: 'stale-since' }, `Data stale: gateway lost since ${since}`),
+        ` (farm time). What you see is the last the gateway sent; it is greyed and does not change until the gateway answers again.`),
+      h('ul', { testid: 'stale-what' }, withoutGateway().map((t) => h('li', {}, t))));
+    badge.textContent = 'gateway lost';
+    badge.dataset.status = 'lost';
+  } else {
+    setBadge(state.streamStatus);
+  }
+  // every Stop all button: unavailable with its reason while the gateway is gone
+  for (const b of document.querySelectorAll('[data-needs-gateway]')) markUnavailable(b, lost);
+}
+function markUnavailable(b, lost) {
+  b.disabled = Boolean(lost);
+  b.dataset.unavailable = lost ? 'true' : 'false';
+  if (lost) b.title = STOP_ALL_GONE;
+  else b.removeAttribute('title');
+  if (b.dataset.label === undefined) b.dataset.label = b.textContent;
+  b.textContent = lost ? 'Stop all unavailable' : b.dataset.label;
+}
 
 function setBadge(status) {
+  if (state.gatewayLost) return; // the stale banner's word stands until the gateway is back
   const text = { live: 'live', reconnecting: 'reconnecting', connecting: 'connecting', offline: 'offline' }[status] || status;
   badge.textContent = text;
   badge.dataset.status = status;
@@ -75,7 +121,7 @@ function renderShell() {
     replace(who, h('span', { class: 'who-user' }, state.me.user || 'signed in'), ' ',
       h('span', { class: ['role', `role-${state.me.role}`], testid: 'role' }, state.me.role));
     replace(headerActions,
-      can('operate') ? h('button', { type: 'button', class: 'btn btn-danger btn-small', testid: 'stop-all', onclick: openStopAllDialog }, 'Stop all') : null,
+      can('operate') ? h('button', { type: 'button', class: 'btn btn-danger btn-small', testid: 'stop-all', 'data-needs-gateway': 'stop-all', onclick: openStopAllDialog }, 'Stop all') : null,
       h('button', { type: 'button', class: 'btn btn-small', testid: 'signout', onclick: () => { signOut(); navigate('signin'); } }, 'Sign out'));
     banner.hidden = state.roleKnown;
     banner.textContent = state.roleKnown ? '' : 'This gateway does not say which role the token has (no /api/v1/whoami): only read-only pages are shown.';
@@ -84,6 +130,7 @@ function renderShell() {
   }
   setAlarmCount();
   markNav();
+  renderStale();
 }
 function markNav() {
   const { name } = parseHash();
@@ -107,6 +154,7 @@ async function route() {
   const view = mod.render({ params, navigate, onSignedIn });
   current = { name, view };
   replace(main, view.el || view);
+  renderStale(); // the new page's Stop all
   document.title = `${name === 'signin' ? 'Sign in' : PAGES[name].label} · Feeder`;
   main.dataset.page = name;
   window.scrollTo(0, 0);
@@ -126,13 +174,14 @@ setUnauthorizedHandler(() => {
   navigate('signin');
 });
 on('stream', setBadge);
+on('gateway', renderStale);
 on('alarms', setAlarmCount);
 on('session', renderShell);
 on('farm', renderShell);
 window.addEventListener('hashchange', route);
 
 async function boot() {
-  app.replaceChildren(header, banner, main);
+  app.replaceChildren(header, staleBanner, banner, main);
   renderShell();
   const token = storedToken();
   if (token) {

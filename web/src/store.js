@@ -1,6 +1,6 @@
 // The dashboard's shared state: who is signed in, the farm model (ponds, zones, dispensers with
 // live state), the active alarms, and the live stream that keeps them current.
-import { api, getToken, items, setToken } from './api.js';
+import { API_BASE, api, getToken, items, setReachHandler, setToken } from './api.js';
 import { LiveStream } from './stream.js';
 
 const listeners = new Map(); // topic -> Set<fn>
@@ -34,6 +34,8 @@ export const state = {
   streamStatus: 'offline',
   stream: null,
   clockOffsetMs: 0, // the farm clock (GET /farm `now`) minus this browser's
+  lastContactMs: 0, // farm clock of the gateway's last word (a stream message or an HTTP answer)
+  gatewayLost: null, // {sinceMs}: the stream is down and the API does not answer; the data on screen is stale
 };
 
 // ---- roles ----------------------------------------------------------------------------------
@@ -200,6 +202,8 @@ function doseProgress(data) {
 }
 
 function onMessage({ type, data }) {
+  lastMessageMs = Date.now();
+  state.lastContactMs = farmNow();
   if (!data || typeof data !== 'object') return;
   switch (type) {
     case 'unit_state':
@@ -244,6 +248,8 @@ function startStream() {
       // After a gap, the REST state may have moved on (events missed while away).
       if (s === 'live' && !wasLive && state.streamEverLive) loadAlarms();
       if (s === 'live') state.streamEverLive = true;
+      // a dropped stream: is the gateway gone, or only the socket? A live one while lost: is it back?
+      if (s !== 'live' || state.gatewayLost) probe();
     },
     onAuthFailure: () => {
       // A REST call tells whether the token still holds; a 401 signs out (api.js handler).
@@ -251,13 +257,92 @@ function startStream() {
     },
   });
   state.stream.start();
+  clearInterval(watchTimer);
+  lastMessageMs = Date.now();
+  watchTimer = setInterval(watch, 1000);
 }
 function stopStream() {
+  clearInterval(watchTimer);
+  watchTimer = null;
+  setLost(null);
   if (state.stream) state.stream.stop();
   state.stream = null;
   state.streamStatus = 'offline';
   state.streamEverLive = false;
 }
+
+// ---- is the gateway there? ---------------------------------------------------------------------
+// The data on screen is stale once the stream has dropped and the API does not answer either: a
+// probe of /healthz that gets no HTTP answer within PROBE_MS, sent at once when the socket closes
+// (a gateway killed: its socket closes with it) and every second until it answers. A link that
+// hangs never closes its socket: a stream silent for SILENT_MS (a quiet farm may be silent too) is
+// probed every SILENT_PROBE_MS. It is clear again when the stream is live and the API answers; the
+// farm is read again then, since it moved on meanwhile.
+const SILENT_MS = 3000;
+const SILENT_PROBE_MS = 5000;
+const PROBE_MS = 1500;
+let lastMessageMs = 0;
+let lastProbeMs = 0;
+let watchTimer = null;
+let probing = null;
+function setLost(lost) {
+  if (!lost === !state.gatewayLost) return;
+  state.gatewayLost = lost;
+  emit('gateway', lost);
+}
+function watch() {
+  if (!state.stream) return;
+  const silent = Date.now() - lastMessageMs > SILENT_MS;
+  if (state.streamStatus !== 'live' || state.gatewayLost) probe();
+  else if (silent && Date.now() - lastProbeMs >= SILENT_PROBE_MS) probe();
+}
+export function probe() {
+  if (probing || !state.stream) return probing;
+  lastProbeMs = Date.now();
+  const ctl = new AbortController();
+  const timer = setTimeout(() => ctl.abort(), PROBE_MS);
+  probing = fetch(`${API_BASE}/healthz`, { cache: 'no-store', signal: ctl.signal })
+    .then((r) => r.status !== 502 && r.status !== 504)
+    .catch(() => false)
+    .then(async (answered) => {
+      clearTimeout(timer);
+      if (!state.stream) return;
+      if (!answered) {
+        gatewayUnreachable();
+        return;
+      }
+      if (!state.gatewayLost) {
+        state.lastContactMs = farmNow();
+        return;
+      }
+      // back: reconnect the stream at once (its backoff may be at 15 s), and clear once it is live
+      if (state.streamStatus !== 'live') {
+        state.stream.nudge();
+        return;
+      }
+      try {
+        await loadFarm();
+        await loadAlarms();
+      } catch {
+        return; // not quite back: the next probe tells
+      }
+      setLost(null);
+    })
+    .finally(() => {
+      probing = null;
+    });
+  return probing;
+}
+function gatewayUnreachable() {
+  const silent = Date.now() - lastMessageMs > SILENT_MS;
+  // an API call that failed while the stream still speaks is a network blip, not a lost gateway
+  if (state.streamStatus === 'live' && !silent) return;
+  if (!state.gatewayLost) setLost({ sinceMs: state.lastContactMs || farmNow() });
+}
+setReachHandler((answered) => {
+  if (answered && !state.gatewayLost) state.lastContactMs = farmNow();
+  else if (!answered && state.stream) probe();
+});
 
 // ---- session --------------------------------------------------------------------------------
 // Validates a token (GET /farm), learns the role (GET /whoami), loads the farm, starts the stream.
@@ -303,19 +388,27 @@ document.addEventListener('visibilitychange', () => {
 window.addEventListener('online', () => state.stream && state.stream.nudge());
 
 // ---- derived unit state ---------------------------------------------------------------------
-// One of feeding / idle / faulted / offline / empty (the map's colours).
+// One of feeding / idle / stopped / faulted / offline / empty (the map's colours). `stopped` is the
+// unit's mode after a stop-all caught its dose (the only emergency stop there is: the bridges'
+// broadcast, on an operator's POST /stop-all). The firmware says it is cleared by the next accepted
+// dose, so the unit is ready: no re-arm. time_unsynced is a notice, not a fault (the gateway doses
+// such a unit).
 export const EMPTY_FRACTION = 0.05;
+export const NOTICE_FAULTS = new Set(['time_unsynced']);
+export const blockingFaults = (s) => ((s && s.faults) || []).filter((f) => !NOTICE_FAULTS.has(f));
 export function unitKind(d) {
   const s = (d && d.state) || {};
   if (s.online === false || d.enabled === false) return 'offline';
-  if ((s.faults && s.faults.length) || s.mode === 'stopped' || s.mode === 'not_configured') return 'faulted';
+  if (blockingFaults(s).length || s.mode === 'not_configured') return 'faulted';
   const dosing = s.mode === 'dosing' || (s.dose_state && s.dose_state !== 'idle');
   if (dosing) return 'feeding';
+  if (s.mode === 'stopped') return 'stopped';
   const cap = Number(d.hopper_capacity_g) || 0;
   if (s.hopper_g !== undefined && s.hopper_g !== null && (Number(s.hopper_g) <= 0 || (cap > 0 && Number(s.hopper_g) / cap < EMPTY_FRACTION))) return 'empty';
   return 'idle';
 }
-export const KIND_LABEL = { feeding: 'Feeding', idle: 'Idle', faulted: 'Faulted', offline: 'Offline', empty: 'Empty' };
+export const KIND_LABEL = { feeding: 'Feeding', idle: 'Idle', stopped: 'Stopped by operator', faulted: 'Faulted', offline: 'Offline', empty: 'Empty' };
+export const STOPPED_NOTE = 'Ready: a stop-all ended its last dose. No re-arm is needed; the next dose clears the stop.';
 
 // "YYYY-MM-DD" of now in the farm's time zone.
 export function farmToday() {
@@ -336,6 +429,23 @@ export function tz() {
   } catch {
     return undefined;
   }
+}
+// "YYYY-MM-DDTHH:MM" (a datetime-local field) read as the farm's wall clock, to ms since the epoch: the
+// zone's offset at that instant, found by formatting a guess in the zone (twice, for a DST change).
+export function farmLocalToUtcMs(local) {
+  const m = /^(\d{4})-(\d{2})-(\d{2})T(\d{2}):(\d{2})(?::(\d{2}))?$/.exec(local || '');
+  if (!m) return NaN;
+  const wall = Date.UTC(+m[1], +m[2] - 1, +m[3], +m[4], +m[5], +(m[6] || 0));
+  const zone = tz();
+  if (!zone) return wall - new Date(wall).getTimezoneOffset() * -60000;
+  const offsetAt = (t) => {
+    const p = Object.fromEntries(new Intl.DateTimeFormat('en-US', { timeZone: zone, hourCycle: 'h23', year: 'numeric', month: '2-digit', day: '2-digit', hour: '2-digit', minute: '2-digit', second: '2-digit' })
+      .formatToParts(new Date(t)).map((x) => [x.type, x.value]));
+    return Date.UTC(+p.year, +p.month - 1, +p.day, +p.hour % 24, +p.minute, +p.second) - t;
+  };
+  let t = wall - offsetAt(wall);
+  t = wall - offsetAt(t);
+  return t;
 }
 // A time as the farm reads it: "14:05:09" today, "12 Dec 14:05" otherwise.
 export function fmtTime(isoString, { seconds = false, date = 'auto' } = {}) {

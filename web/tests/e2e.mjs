@@ -27,6 +27,9 @@
 //                           runs short settings: masses 0, 100, 250 g held 15 s, trial doses 60 and
 //                           30 g, one 25 g verification dose.
 //   FEEDER_E2E_STOP_ALL     0 skips the stop-all step (it stops every unit, then resumes every pond)
+//   FEEDER_GATEWAY_KILL_CMD / FEEDER_GATEWAY_START_CMD  shell commands that kill the gateway (SIGKILL) and
+//                           start it again on the same address and data (run_e2e.sh sets both): the
+//                           stale-data banner step is skipped when unset
 //   FEEDER_CHROMIUM         browser binary (default /usr/bin/chromium)
 //
 // Prints one line per step and closes with "e2e: N passed, N failed, N skipped"; exits 1 on a failure.
@@ -58,6 +61,8 @@ const DOSE_G = Number(process.env.FEEDER_DOSE_G || 10);
 const DOSE_TIMEOUT = Number(process.env.FEEDER_DOSE_TIMEOUT_S || 120) * 1000;
 const ALARM_TIMEOUT = Number(process.env.FEEDER_ALARM_TIMEOUT_S || 60) * 1000;
 const FAULT_CMD = process.env.FEEDER_FAULT_CMD || '';
+const GW_KILL = process.env.FEEDER_GATEWAY_KILL_CMD || '';
+const GW_START = process.env.FEEDER_GATEWAY_START_CMD || '';
 const PAGES = ['map', 'today', 'live', 'history', 'alarms', 'actions', 'commissioning'];
 const WIDTHS = [390, 1280];
 const FINAL = ['delivered', 'aborted', 'failed', 'lost'];
@@ -99,6 +104,25 @@ function assert(cond, msg) {
   if (!cond) throw new Error(msg);
 }
 const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
+function sh(cmd, timeout = 60000) {
+  return new Promise((resolve, reject) => exec(cmd, { env: { ...process.env, FEEDER_URL: BASE }, timeout }, (err, out, errOut) => {
+    if (err) reject(new Error(`${cmd} failed: ${err.message} ${errOut}`));
+    else resolve(out);
+  }));
+}
+async function apiGet(p, token = OPERATOR) {
+  const r = await fetch(`${BASE}/api/v1${p}`, { headers: { Authorization: `Bearer ${token}` } });
+  if (!r.ok) throw new Error(`GET ${p}: ${r.status}`);
+  return r.json();
+}
+async function apiPost(p, body, token = OPERATOR) {
+  const r = await fetch(`${BASE}/api/v1${p}`, { method: 'POST', headers: { Authorization: `Bearer ${token}`, 'Content-Type': 'application/json' }, body: JSON.stringify(body) });
+  const text = await r.text();
+  if (!r.ok) throw new Error(`POST ${p}: ${r.status} ${text.slice(0, 200)}`);
+  return text ? JSON.parse(text) : null;
+}
+// HH:MM of a farm clock instant in the farm's zone
+const hhmm = (ms, timeZone) => new Intl.DateTimeFormat('en-GB', { timeZone, hour: '2-digit', minute: '2-digit', hourCycle: 'h23' }).format(new Date(ms));
 
 // ---- browser --------------------------------------------------------------------------------
 const userDataDir = fs.mkdtempSync(path.join(os.tmpdir(), 'feeder-e2e-profile-'));
@@ -213,8 +237,19 @@ await step('a bad dose shows the API error next to the field', async () => {
   const problem = await r.json().catch(() => ({}));
   const pointed = (problem.errors || []).some((e) => e.pointer === '/target_g');
   if (pointed) await tid('field-error-target_g').waitFor();
+  // Issue 14, finding 4: the old error goes once the value is corrected (it stayed after -5 -> 25 g)
+  await tid('dose-target').fill('25');
+  assert(await tid('dose-dialog').getByTestId('form-error').count() === 0, 'the error of -5 g still shows after correcting it to 25 g');
+  assert(await tid('field-error-target_g').count() === 0, 'the field error of -5 g still shows after correcting it');
+  // ... and warns of the hopper only when its content is known (it said "holds only —")
+  const unit = await apiGet(`/dispensers/${encodeURIComponent(ctx.unit)}`);
+  const hopper = unit.state ? unit.state.hopper_g : null;
+  const warned = await tid('dose-hopper-warning').count();
+  assert(hopper == null ? warned === 0 : warned === (25 > hopper ? 1 : 0), `hopper ${hopper} g: ${warned} hopper warning(s) for 25 g`);
+  const summary = await tid('dose-summary').textContent();
+  assert(!summary.includes('—'), `the summary shows an unknown value: "${summary}"`);
   await tid('dose-cancel').click();
-  return `${r.status()} ${problem.title || ''}${pointed ? ', shown at target_g' : ''}`;
+  return `${r.status()} ${problem.title || ''}${pointed ? ', shown at target_g' : ''}; cleared at 25 g; hopper ${hopper ?? 'unknown'}, ${warned} warning`;
 }, { needs: ['unit'] });
 
 await step('a manual dose runs to completion on the live page', async () => {
@@ -482,6 +517,61 @@ await step('the stream badge survives a reload (token kept in the tab)', async (
   assert(await tid('signin-token').count() === 0, 'asked to sign in again after a reload');
 }, { needs: ['operator'] });
 
+// Issue 14, finding 3 and issue 20 item 5: the gateway killed while a page is open. Within 5 s a banner says
+// the data is stale since HH:MM (the farm's zone) and what the units do without the gateway, the live values
+// are greyed and Stop all is unavailable with its reason; all of it goes once the gateway is back.
+await step('the gateway killed shows the stale banner within 5 s; it clears after the restart', async () => {
+  if (!GW_KILL || !GW_START) throw new Skip('FEEDER_GATEWAY_KILL_CMD / FEEDER_GATEWAY_START_CMD are not set');
+  await go('map');
+  await tid('page-map').waitFor();
+  await waitLive();
+  assert(await tid('stale-banner').isHidden(), 'the stale banner shows while the gateway answers');
+  const farm = await apiGet('/farm');
+  const clock0 = { farm: Date.parse(farm.now), real: Date.now() };
+  const tKill = Date.now();
+  await sh(GW_KILL);
+  await tid('stale-banner').waitFor({ state: 'visible', timeout: 5000 });
+  const took = Date.now() - tKill;
+  assert(took <= 5000, `the banner came ${took} ms after the kill`);
+  const since = (await tid('stale-since').textContent()).trim();
+  const m = /lost since (\d\d:\d\d)/.exec(since);
+  assert(m, `the banner does not say "lost since HH:MM": "${since}"`);
+  // the last word came at most a few seconds before the kill, read in the farm's zone
+  const atKill = clock0.farm + (tKill - clock0.real);
+  const ok = [atKill, atKill - 5000].map((t) => hhmm(t, farm.timezone));
+  assert(ok.includes(m[1]), `lost since ${m[1]}, the farm clock (${farm.timezone}) read ${ok[0]} at the kill`);
+  const what = await tid('stale-what').innerText();
+  for (const t of ['Held meals stay held', 'finishes or aborts at the unit', 'Stop all is unavailable'])
+    assert(what.includes(t), `the banner does not say "${t}": ${what}`);
+  const lh = farm.line_handover;
+  assert(lh && what.includes(Number(lh.ahead_min) > 0 ? `fed by the bridges once ${lh.grace_min} min` : 'not handed to the lines'),
+    `the banner does not say what this gateway's handover (${JSON.stringify(lh)}) does: ${what}`);
+  assert(await page.evaluate(() => document.body.dataset.stale) === 'true', 'the page is not marked stale');
+  const grey = await page.locator('.unit-card').first().evaluate((e) => getComputedStyle(e).filter);
+  assert(/grayscale/.test(grey), `a unit card is not greyed (filter ${grey})`);
+  assert(await tid('stop-all').isDisabled(), 'Stop all is still usable without the gateway');
+  assert(/unavailable/i.test(await tid('stop-all').textContent()), 'Stop all does not say it is unavailable');
+  assert(await tid('live-badge').getAttribute('data-status') === 'lost', 'the badge does not say the gateway is lost');
+  for (const w of WIDTHS) await shoot('operator-stale-map', w);
+  await page.setViewportSize({ width: 1280, height: 900 });
+  await sh(GW_START);
+  const tStart = Date.now();
+  await tid('stale-banner').waitFor({ state: 'hidden', timeout: 60000 });
+  const back = Date.now() - tStart;
+  await waitLive();
+  assert(await page.evaluate(() => document.body.dataset.stale) === 'false', 'the page is still marked stale');
+  assert(!(await tid('stop-all').isDisabled()), 'Stop all is still unavailable with the gateway back');
+  // the units report to the new gateway before the next steps dose
+  const until = Date.now() + 60000;
+  for (;;) {
+    const ds = await apiGet('/dispensers').catch(() => []);
+    if (ds.filter((d) => d.state && d.state.online).length >= UNITS) break;
+    assert(Date.now() < until, 'the units did not come back online within 60 s of the restart');
+    await sleep(500);
+  }
+  return `banner ${took} ms after the kill, "${since}"; cleared ${(back / 1000).toFixed(1)} s after the restart`;
+}, { needs: ['operator'] });
+
 await step('stop-all (confirmed, with a reason) pauses every pond; each pond resumes', async () => {
   if (process.env.FEEDER_E2E_STOP_ALL === '0') throw new Skip('FEEDER_E2E_STOP_ALL=0');
   await go('actions');
@@ -491,6 +581,17 @@ await step('stop-all (confirmed, with a reason) pauses every pond; each pond res
   await tid('stop-all-confirm').click();
   await tid('field-error-reason').waitFor(); // a reason is required
   await tid('stop-all-reason').fill('e2e test');
+  // a dose running when the stop comes (issue 14, finding 2: its unit read red "Faulted" afterwards)
+  let running = null;
+  if (ctx.unit) {
+    const r0 = await apiPost('/doses', { dispenser: ctx.unit, target_g: 300, request_id: crypto.randomUUID() });
+    running = (r0 && r0.dose) || r0;
+    const until = Date.now() + 30000;
+    while ((await apiGet(`/doses/${running.id}`)).status !== 'running') {
+      assert(Date.now() < until, `the dose #${running.id} to stop did not start within 30 s`);
+      await sleep(200);
+    }
+  }
   const resp = page.waitForResponse((r) => r.url().endsWith('/api/v1/stop-all'));
   await tid('stop-all-confirm').click();
   const r = await resp;
@@ -502,11 +603,165 @@ await step('stop-all (confirmed, with a reason) pauses every pond; each pond res
     return ps.length > 0 && ps.every((p) => p.dataset.paused === 'true');
   }, null, { timeout: 15000 });
   const ids = await page.locator('[data-testid^="pond-"][data-paused]').evaluateAll((els) => els.map((e) => e.dataset.testid.slice(5)));
+  let unitNote = '';
+  if (running) {
+    // the stopped dose's unit: "Stopped by operator", ready (no fault), dose button there
+    const u = ctx.unit;
+    await page.locator(`[data-testid="dispenser-${u}"][data-state="stopped"]`).waitFor({ timeout: 30000 });
+    const chip = (await tid(`unit-state-${u}`).textContent()).trim();
+    assert(chip === 'Stopped by operator', `${u} reads "${chip}" after the stop-all`);
+    await tid(`unit-stopped-${u}`).waitFor();
+    assert(await tid(`faults-${u}`).count() === 0, `${u} shows a fault after the stop-all`);
+    const dose = await apiGet(`/doses/${running.id}`);
+    assert(dose.status === 'aborted' || dose.status === 'failed' || dose.fault === 'stopped', `the running dose #${running.id} ended ${dose.status}`);
+    await tid(`unit-card-${u}`).scrollIntoViewIfNeeded();
+    for (const w of WIDTHS) await shoot('operator-map-stopped-by-operator', w);
+    await page.setViewportSize({ width: 1280, height: 900 });
+    unitNote = `; ${u} stopped by operator (dose #${running.id} ${dose.status})`;
+  }
   for (const id of ids) {
     await tid(`resume-${id}`).click();
     await page.locator(`[data-testid="pond-${id}"][data-paused="false"]`).waitFor();
   }
-  return `paused and resumed ${ids.join(', ')}`;
+  if (running) {
+    // the unit needs no re-arm: the next dose runs and clears the stop
+    const u = ctx.unit;
+    assert(await page.locator(`[data-testid="dispenser-${u}"][data-state="stopped"]`).count() === 1, `${u} is no longer "stopped" after the resume alone`);
+    await tid(`dose-open-${u}`).click();
+    await tid('dose-dialog').waitFor();
+    const note = await tid('dose-summary').textContent();
+    assert(!/faulted/.test(note), `the dose dialog calls the stopped unit faulted: "${note}"`);
+    assert(await tid('dose-warning').count() === 0, `the dose dialog warns of a stopped unit: "${note}"`);
+    await tid('dose-target').fill(String(DOSE_G));
+    const posted = page.waitForResponse((r) => r.url().endsWith('/api/v1/doses') && r.request().method() === 'POST');
+    await tid('dose-submit').click();
+    const pr = await posted;
+    assert(pr.ok(), `the dose on the stopped unit answered ${pr.status()}`);
+    const again = await pr.json();
+    const id = (again.dose || again).id;
+    const until = Date.now() + DOSE_TIMEOUT;
+    let st = '';
+    while (Date.now() < until) {
+      st = (await apiGet(`/doses/${id}`)).status;
+      if (FINAL.includes(st)) break;
+      await sleep(300);
+    }
+    assert(st === 'delivered', `the dose #${id} after the stop ended "${st}"`);
+    await page.waitForFunction((uid) => {
+      const m = document.querySelector(`[data-testid="dispenser-${uid}"]`);
+      return m && !['stopped', 'feeding'].includes(m.dataset.state);
+    }, u, { timeout: 15000 });
+    unitNote += `; dose #${id} delivered, ${u} ${await tid(`dispenser-${u}`).getAttribute('data-state')}`;
+  }
+  return `paused and resumed ${ids.join(', ')}${unitNote}`;
+}, { needs: ['operator'] });
+
+// Issue 14, finding 9: a pause is confirmed with its reason (it paused at one click, reason "paused from the dashboard").
+await step('pause asks for a confirmation and a reason; the pond resumes', async () => {
+  await go('map');
+  const first = page.locator('[data-testid^="pause-"]').first();
+  await first.waitFor();
+  const pond = (await first.getAttribute('data-testid')).slice('pause-'.length);
+  await first.click();
+  await tid('pause-dialog').waitFor();
+  assert(await page.locator(`[data-testid="pond-${pond}"][data-paused="true"]`).count() === 0, 'the pond paused before the confirmation');
+  await tid('pause-confirm').click();
+  await tid('field-error-reason').waitFor(); // a reason is required
+  await tid('pause-reason').fill('e2e: net check');
+  const resp = page.waitForResponse((r) => r.url().endsWith(`/api/v1/ponds/${pond}/pause`));
+  await tid('pause-confirm').click();
+  const r = await resp;
+  assert(r.ok(), `POST .../pause answered ${r.status()}`);
+  const sent = JSON.parse(r.request().postData() || '{}');
+  assert(sent.reason === 'e2e: net check', `the pause was sent with reason ${JSON.stringify(sent.reason)}`);
+  await page.locator(`[data-testid="pond-${pond}"][data-paused="true"]`).waitFor();
+  await tid(`resume-${pond}`).click();
+  await page.locator(`[data-testid="pond-${pond}"][data-paused="false"]`).waitFor();
+  return `${pond} paused with its reason, resumed`;
+}, { needs: ['operator'] });
+
+// Issue 14, finding 9: acknowledge all; an alarm cleared before anyone acknowledged it stands out.
+await step('alarms: cleared but unacknowledged ones stand out; acknowledge all', async () => {
+  await go('alarms');
+  await tid('page-alarms').waitFor();
+  await page.waitForLoadState('networkidle').catch(() => {});
+  const events = (await apiGet('/events?limit=100')).items || [];
+  const clearedUnacked = events.filter((e) => e.severity !== 'info' && !e.active && !e.acked_by).map((e) => String(e.id));
+  const marked = await page.locator('[data-testid="alarm-row"][data-cleared-unacked="true"]').evaluateAll((els) => els.map((e) => e.dataset.eventId));
+  assert(clearedUnacked.every((id) => marked.includes(id)) && marked.every((id) => clearedUnacked.includes(id)),
+    `cleared-unacknowledged: the API has ${clearedUnacked.join(',') || 'none'}, the page marks ${marked.join(',') || 'none'}`);
+  if (marked.length) {
+    const bg = await page.locator(`[data-testid="alarm-row"][data-event-id="${marked[0]}"]`).evaluate((e) => getComputedStyle(e).backgroundColor);
+    assert(bg !== 'rgba(0, 0, 0, 0)' && bg !== 'rgb(255, 255, 255)', `a cleared-unacknowledged row does not stand out (background ${bg})`);
+    await tid(`cleared-unacked-${marked[0]}`).waitFor();
+  }
+  const open = await page.locator('[data-testid="alarm-row"][data-acked="false"]').count();
+  if (!open) throw new Skip('no unacknowledged alarm to acknowledge');
+  for (const w of WIDTHS) await shoot('operator-alarms-unacked', w);
+  await page.setViewportSize({ width: 1280, height: 900 });
+  await tid('ack-all').click();
+  await tid('ack-all-confirm').waitFor();
+  await tid('ack-all-confirm-ok').click();
+  await page.waitForFunction(() => document.querySelectorAll('[data-testid="alarm-row"][data-acked="false"]').length === 0, null, { timeout: 20000 });
+  const after = ((await apiGet('/events?limit=100')).items || []).filter((e) => e.severity !== 'info' && !e.acked_by);
+  const shownIds = new Set(await page.locator('[data-testid="alarm-row"]').evaluateAll((els) => els.map((e) => e.dataset.eventId)));
+  const left = after.filter((e) => shownIds.has(String(e.id)));
+  assert(!left.length, `still unacknowledged at the gateway: ${left.map((e) => e.id).join(', ')}`);
+  return `${marked.length} cleared-unacknowledged marked; ${open} acknowledged at once`;
+}, { needs: ['operator'] });
+
+// Issue 14, finding 7: a sampling entered from the dashboard yields an FCR (there was no way to enter one).
+await step('two samplings entered on History yield the FCR the gateway computes', async () => {
+  const farm = await apiGet('/farm');
+  const pond = farm.ponds[0].id;
+  const today = farm.local_date;
+  await go(`history?pond=${encodeURIComponent(pond)}`);
+  await tid('sampling-form').waitFor();
+  const enter = async (count, abw, at) => {
+    await tid('sampling-pond').selectOption(pond);
+    await tid('sampling-count').fill(String(count));
+    await tid('sampling-abw').fill(String(abw));
+    await tid('sampling-at').fill(at);
+    const resp = page.waitForResponse((r) => r.url().endsWith(`/api/v1/ponds/${pond}/samplings`));
+    await tid('sampling-submit').click();
+    const r = await resp;
+    assert(r.status() === 201, `POST .../samplings answered ${r.status()} ${(await r.text()).slice(0, 200)}`);
+    return r;
+  };
+  // before the test's doses (the farm clock started at 08:00), then now: the feed between is the test's doses
+  const r1 = await enter(1000, 5, `${today}T07:00`);
+  const at1 = JSON.parse(r1.request().postData()).at;
+  const offset = Number(farm.utc_offset_min);
+  const expected = new Date(Date.parse(`${today}T07:00:00Z`) - offset * 60000).toISOString();
+  assert(Date.parse(at1) === Date.parse(expected), `07:00 farm time was sent as ${at1}, expected ${expected} (${farm.timezone})`);
+  await enter(1000, 5.2, '');
+  const fcr = ((await apiGet(`/reports/fcr?pond=${encodeURIComponent(pond)}`)).items || []).filter((x) => x.pond === pond).pop();
+  assert(fcr && fcr.fcr != null, `the gateway has no FCR for ${pond}: ${JSON.stringify(fcr)}`);
+  const cell = page.locator(`[data-testid="fcr-${pond}"]`).last();
+  await page.waitForFunction(([p, v]) => [...document.querySelectorAll(`[data-testid="fcr-${p}"]`)].some((e) => e.textContent.trim() === v), [pond, Number(fcr.fcr).toFixed(2)], { timeout: 10000 });
+  const shown = (await cell.textContent()).trim();
+  for (const w of WIDTHS) await shoot('operator-history-fcr', w);
+  await page.setViewportSize({ width: 1280, height: 900 });
+  return `FCR ${shown} (feed ${fcr.feed_g} g over ${fcr.biomass_gain_g} g gained)`;
+}, { needs: ['operator'] });
+
+// Issue 14, finding 7: the meal column names the meal, errors are never "-0 g", an aborted dose has no error.
+await step('history names meals, shows no -0 g and no error for a dose that did not finish', async () => {
+  await go('history');
+  await tid('history-row').first().waitFor();
+  const rows = await tid('history-row').evaluateAll((els) => els.map((e) => ({
+    id: e.dataset.doseId, status: e.dataset.status,
+    meal: e.querySelector('[data-testid="history-meal"]')?.textContent || '',
+    error: e.querySelector('[data-testid="history-error"]')?.textContent || '',
+  })));
+  const asRun = rows.filter((r) => /run #|^meal run/.test(r.meal));
+  assert(!asRun.length, `a meal shows as a run number: ${asRun.map((r) => r.meal).join(', ')}`);
+  const named = rows.filter((r) => r.meal);
+  assert(named.every((r) => /^\d\d:\d\d \S+/.test(r.meal)), `a meal is not shown as "HH:MM name": ${named.map((r) => r.meal).join(', ')}`);
+  assert(!rows.some((r) => /^[-−]0(\.0)? g$/.test(r.error)), 'an error shows as -0 g');
+  const bad = rows.filter((r) => r.status !== 'delivered' && r.error !== '—');
+  assert(!bad.length, `doses that did not finish show an error: ${bad.map((r) => `#${r.id} ${r.status} ${r.error}`).join(', ')}`);
+  return `${rows.length} rows, ${named.length} meal doses (${named[0] ? named[0].meal : 'none'}), ${rows.filter((r) => r.status !== 'delivered').length} not delivered without an error`;
 }, { needs: ['operator'] });
 
 // Rolling back a first commissioning: the unit's previous configuration is its blank factory

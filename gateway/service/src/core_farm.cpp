@@ -34,6 +34,10 @@ json GatewayCore::get_farm() const {
     j["now"] = format_utc(now);
     j["local_date"] = s.calendar->local_date(now);
     j["utc_offset_min"] = s.calendar->utc_offset_min(now);
+    // what the lines do while the gateway is away: the dashboard's stale-data banner says it from the last answer
+    j["line_handover"] = {{"ahead_min", options_.handover_ahead_ms / 60'000},
+                          {"grace_min", options_.line_grace_ms / 60'000},
+                          {"window_min", options_.line_window_ms / 60'000}};
     return j;
 }
 

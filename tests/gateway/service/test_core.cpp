@@ -361,6 +361,28 @@ TEST_F(CoreTest, TheDaysDeliveredTotalCountsManualDoses) {
     EXPECT_NEAR(c->get_plan("pond-a", "2026-12-15")["delivered"]["total_g"].get<double>(), 0.0, 1e-9);
 }
 
+// Issue 14, finding 3 / issue 20 item 5: the dashboard's stale-data banner says what the lines do without the
+// gateway, from the farm it last read. Rule: GET /farm states the handover (0 = off: no meal is fed without it).
+TEST_F(CoreTest, TheFarmSaysWhatTheLinesDoWithoutTheGateway) {
+    auto off = make();
+    json f = off->get_farm();
+    EXPECT_EQ(schema_errors("Farm", f), "") << f["line_handover"].dump();
+    EXPECT_EQ(f["line_handover"]["ahead_min"], 0) << "handover is off by default";
+    EXPECT_EQ(f["line_handover"]["grace_min"], 15);
+    off.reset();
+    CoreOptions o;
+    o.config_path = dir / "farm.json";
+    o.data_dir = dir / "data-on";
+    o.clock = clock;
+    o.handover_ahead_ms = 45 * 60'000;
+    o.line_grace_ms = 10 * 60'000;
+    o.line_window_ms = 50 * 60'000;
+    GatewayCore on(o);
+    f = on.get_farm();
+    EXPECT_EQ(schema_errors("Farm", f), "");
+    EXPECT_EQ(f["line_handover"], json({{"ahead_min", 45}, {"grace_min", 10}, {"window_min", 50}}));
+}
+
 // Issue 14, the make-up rule (policies.make_up): the grams a short meal did not deliver go into the pond's next
 // meal of the day, capped at make_up_max_pct of that meal and by the day's ration; under "window" only when the
 // next meal begins within make_up_window_min; under "none" (the default) the plan only says so.

@@ -31,7 +31,7 @@ function pondsPanel() {
       h('span', { class: 'spacer' }), pauseButton(p)))),
     h('div', { class: 'danger-zone' },
       h('div', {}, h('strong', {}, 'Stop all'), h('p', { class: 'muted small' }, 'Stops every running dose now and pauses every pond.')),
-      h('button', { type: 'button', class: 'btn btn-danger', testid: 'stop-all-page', onclick: openStopAllDialog }, 'Stop all…')));
+      h('button', { type: 'button', class: 'btn btn-danger', testid: 'stop-all-page', 'data-needs-gateway': 'stop-all', onclick: openStopAllDialog }, 'Stop all…')));
 }
 
 function mealForm(p) {

@@ -2,8 +2,8 @@
 // table, and the CSV export (fetched with the token as a blob, then saved).
 import uPlot from 'uplot';
 import { api, download, items } from '../api.js';
-import { busy, field, grams, h, problemText, replace, select, showProblem } from '../dom.js';
-import { dispensers, farmDay, farmNow, farmToday, fmtTime, on, pondName, ponds, zoneName, zones } from '../store.js';
+import { busy, clearProblems, field, grams, h, problemText, replace, select, showProblem, toast } from '../dom.js';
+import { can, dispensers, farmDay, farmLocalToUtcMs, farmNow, farmToday, fmtTime, on, pondName, ponds, zoneName, zones } from '../store.js';
 
 const STATUSES = ['', 'pending', 'sent', 'running', 'delivered', 'aborted', 'failed', 'lost'];
 const PALETTE = ['#1971c2', '#e8590c', '#2b8a3e', '#9c36b5', '#c92a2a', '#0c8599', '#5f3dc4', '#a61e4d', '#364fc7', '#5c940d'];
@@ -11,23 +11,68 @@ const PALETTE = ['#1971c2', '#e8590c', '#2b8a3e', '#9c36b5', '#c92a2a', '#0c8599
 const COLS = ['Dose', 'Created', 'Pond', 'Zone', 'Unit', 'Meal', 'Target', 'Delivered', 'Error', 'Ctrl', 'Status', 'By'];
 const NUM = new Set([0, 6, 7, 8]);
 
+// The meal runs of the days shown (GET /meals?date=), by run id: the meal column names the meal
+// ("11:30 midday"), not the run's number.
+const runs = new Map(); // run id -> MealRun
+const daysAsked = new Set(); // "pond|day" asked already
+async function learnRuns(doses) {
+  const want = new Set();
+  for (const d of doses) {
+    if (d.meal == null || runs.has(String(d.meal))) continue;
+    const day = d.created_at ? farmDay(new Date(d.created_at)) : '';
+    if (day && !daysAsked.has(`${d.pond}|${day}`)) want.add(`${d.pond}|${day}`);
+  }
+  await Promise.all([...want].slice(0, 31).map(async (k) => {
+    daysAsked.add(k);
+    const [pond, date] = k.split('|');
+    try {
+      const r = await api('GET', '/meals', { query: { pond, date, limit: 500 } });
+      for (const m of items(r)) runs.set(String(m.id), m);
+    } catch {
+      daysAsked.delete(k); // asked again with the next page
+    }
+  }));
+}
+function mealCell(d) {
+  if (d.meal == null) return h('span', { class: 'chip chip-info' }, 'manual');
+  const run = runs.get(String(d.meal));
+  // a run id "pond:day:meal" names the meal itself; a bare number needs its run
+  const label = run ? [run.time, run.meal].filter(Boolean).join(' ') : typeof d.meal === 'number' ? `meal run ${d.meal}` : String(d.meal).split(':').pop();
+  return h('span', { title: `meal run ${d.meal}${run && run.date ? ` of ${run.date}` : ''}`, testid: 'history-meal' }, label);
+}
+// The dosing error of a delivered dose (what the controller missed by), "+0.3 g", never "-0 g"; a
+// dose that did not finish has no error: what it did not deliver is shown as short instead.
+export function errorText(d) {
+  if (d.status !== 'delivered' || d.error_g == null || !Number.isFinite(Number(d.error_g))) return '—';
+  const v = Math.round(Number(d.error_g) * 10) / 10;
+  if (v === 0) return '0 g';
+  return `${v > 0 ? '+' : '−'}${grams(Math.abs(v))}`;
+}
+function shortText(d) {
+  if (!['aborted', 'failed', 'lost'].includes(d.status) || d.target_g == null) return null;
+  const short = Number(d.target_g) - (Number(d.delivered_g) || 0);
+  return short > 0.05 ? `${grams(short)} short` : null;
+}
+
 function doseRow(d) {
+  const short = shortText(d);
   const cells = [
     `#${d.id}`,
     fmtTime(d.created_at, { date: 'always' }),
     pondName(d.pond),
     zoneName(d.zone),
     d.dispenser,
-    // a MealRun id: "pond:day:meal" names the meal; a bare number is only the run's id
-    d.meal != null ? h('span', { title: `meal run ${d.meal}` }, typeof d.meal === 'number' ? `run #${d.meal}` : String(d.meal).split(':').pop()) : h('span', { class: 'chip chip-info' }, 'manual'),
+    mealCell(d),
     grams(d.target_g),
     grams(d.delivered_g),
-    d.error_g == null ? '—' : `${d.error_g > 0 ? '+' : ''}${grams(d.error_g)}`,
+    h('span', { testid: 'history-error', 'data-error': errorText(d) }, errorText(d)),
     d.controller || '—',
     // the reason (a bridge's refusal, why a dose is lost) in words, under the status: a phone has no hover
-    [h('span', { class: ['chip', `status-${d.status}`] }, d.status), d.fault ? h('span', { class: 'muted small' }, ` ${d.fault}`) : null,
+    [h('span', { class: ['chip', `status-${d.status}`] }, d.status), d.fault ? h('span', { class: 'muted small' }, ` ${d.fault === 'stopped' ? 'stopped by operator' : d.fault}`) : null,
+      short ? h('div', { class: 'muted small', testid: 'history-short' }, short) : null,
       d.reason ? h('div', { class: 'muted small', testid: 'history-reason' }, d.reason) : null],
-    d.requested_by || '—',
+    // who started it: the line's bridge while the gateway was away (issue 20), else the gateway for the requester
+    d.started_by === 'line' ? h('span', { class: 'chip chip-info', testid: 'history-line', title: 'started by the line\'s bridge from the plan handed over ahead, while the gateway was away' }, 'fed by the line') : d.requested_by || '—',
   ];
   return h('tr', { testid: 'history-row', 'data-dose-id': d.id, 'data-status': d.status, class: `status-row-${d.status}` },
     cells.map((c, i) => h('td', { class: NUM.has(i) ? 'num' : '', 'data-label': COLS[i] }, c)));
@@ -77,6 +122,40 @@ function feedChart(box, rows) {
   return plot;
 }
 
+// A stock sampling (POST /ponds/{id}/samplings {count, abw_g}): cast-net count and average body weight,
+// taken now. Two of a pond give an FCR.
+function samplingForm(onDone) {
+  if (!can('ingest')) return null;
+  const pondSel = select({ name: 'pond', testid: 'sampling-pond' }, ponds().map((p) => ({ value: p.id, label: p.name || p.id })));
+  const count = h('input', { name: 'count', type: 'number', min: '1', step: '1', inputmode: 'numeric', required: true, testid: 'sampling-count', placeholder: 'shrimp in the pond' });
+  const abw = h('input', { name: 'abw_g', type: 'number', min: '0.01', max: '200', step: 'any', inputmode: 'decimal', required: true, testid: 'sampling-abw', placeholder: 'g per shrimp' });
+  const at = h('input', { name: 'at', type: 'datetime-local', testid: 'sampling-at' });
+  const submit = h('button', { type: 'submit', class: 'btn btn-primary', testid: 'sampling-submit' }, 'Record sampling');
+  const form = h('form', {
+    class: 'form sampling-form', testid: 'sampling-form', novalidate: true,
+    onsubmit: (e) => {
+      e.preventDefault();
+      const body = { count: count.value === '' ? null : Number(count.value), abw_g: abw.value === '' ? null : Number(abw.value) };
+      if (at.value) body.at = new Date(farmLocalToUtcMs(at.value)).toISOString(); // read in the farm's zone, not the browser's
+      busy(submit, async () => {
+        await api('POST', `/ponds/${encodeURIComponent(pondSel.value)}/samplings`, { body });
+        toast(`Sampling of ${pondName(pondSel.value)} recorded.`, 'ok');
+        count.value = '';
+        abw.value = '';
+        onDone();
+      }, form);
+    },
+  },
+  h('h3', {}, 'New sampling'),
+  h('div', { class: 'form-grid' }, field('Pond', pondSel), field('Count', count), field('Average body weight (g)', abw), field('Taken at (farm time; blank = now)', at)),
+  h('div', { class: 'actions' }, submit));
+  const edited = () => clearProblems(form);
+  count.addEventListener('input', edited);
+  at.addEventListener('input', edited);
+  abw.addEventListener('input', edited);
+  return form;
+}
+
 export function render({ params, navigate }) {
   const pondSel = select({ name: 'pond', testid: 'filter-pond' }, [{ value: '', label: 'All' }, ...ponds().map((p) => ({ value: p.id, label: p.name || p.id }))], params.pond);
   const zoneSel = select({ name: 'zone', testid: 'filter-zone' }, [{ value: '', label: 'All' }, ...zones().map((z) => ({ value: z.id, label: z.name || z.id }))], params.zone);
@@ -117,9 +196,11 @@ export function render({ params, navigate }) {
     h('div', { class: 'grid-2' },
       h('div', { class: 'card' }, h('h2', {}, 'Feed per zone and day'), chartBox),
       h('div', { class: 'card' }, h('h2', {}, 'Feed conversion (FCR)'),
+        h('p', { class: 'muted small' }, 'From two samplings of a pond: the feed delivered between them over the biomass gained (count × average body weight).'),
         h('div', { class: 'table-wrap' }, h('table', { class: 'table compact' },
           h('thead', {}, h('tr', {}, h('th', {}, 'Pond'), h('th', {}, 'Period'), h('th', { class: 'num' }, 'Feed'), h('th', { class: 'num' }, 'Gain'), h('th', { class: 'num' }, 'FCR'))),
-          fcrBody)))));
+          fcrBody)),
+        samplingForm(() => loadFcr()))));
 
   let cursor = null;
   let shown = 0;
@@ -127,6 +208,7 @@ export function render({ params, navigate }) {
   const loadPage = async () => {
     const r = await api('GET', '/doses', { query: { ...q, limit: 50, cursor: cursor || undefined } });
     const rows = items(r);
+    await learnRuns(rows);
     tbody.append(...rows.map(doseRow));
     shown += rows.length;
     cursor = r.next_cursor || null;
@@ -141,11 +223,13 @@ export function render({ params, navigate }) {
   api('GET', '/reports/feed', { query: { group: 'zone', from: q.from, to: q.to, pond: q.pond || undefined } })
     .then((r) => { plot = feedChart(chartBox, items(r).filter((x) => !q.zone || x.zone === q.zone)); })
     .catch((e) => replace(chartBox, h('p', { class: 'form-error' }, problemText(e))));
-  api('GET', '/reports/fcr', { query: { pond: q.pond || undefined } })
-    .then((r) => replace(fcrBody, !items(r).length ? h('tr', {}, h('td', { colspan: '5', class: 'muted' }, 'No feed conversion figures yet.')) : items(r).map((x) => h('tr', { testid: 'fcr-row' },
+  const loadFcr = () => api('GET', '/reports/fcr', { query: { pond: q.pond || undefined } })
+    .then((r) => replace(fcrBody, !items(r).length ? h('tr', {}, h('td', { colspan: '5', class: 'muted' }, 'No feed conversion figures yet: enter two samplings of a pond below.')) : items(r).map((x) => h('tr', { testid: 'fcr-row', 'data-pond': x.pond },
       h('td', {}, pondName(x.pond)), h('td', {}, `${x.from || '?'} – ${x.to || '?'}`), h('td', { class: 'num' }, grams(x.feed_g)),
-      h('td', { class: 'num' }, grams(x.biomass_gain_g)), h('td', { class: 'num', testid: `fcr-${x.pond}` }, x.fcr == null ? '—' : Number(x.fcr).toFixed(2))))))
+      h('td', { class: 'num' }, grams(x.biomass_gain_g)),
+      h('td', { class: 'num', testid: `fcr-${x.pond}`, 'data-fcr': x.fcr == null ? '' : x.fcr, title: x.reason || '' }, x.fcr == null ? (x.reason ? `— (${x.reason})` : '—') : Number(x.fcr).toFixed(2))))))
     .catch((e) => replace(fcrBody, h('tr', {}, h('td', { colspan: '5', class: 'form-error' }, problemText(e)))));
+  loadFcr();
 
   // A dose that ends while the page is open updates its row (or appears on top when it matches).
   const off = on('dose', (d) => {

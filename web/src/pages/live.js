@@ -5,7 +5,7 @@ import uPlot from 'uplot';
 import { api } from '../api.js';
 import { doseButton } from '../dialogs.js';
 import { field, grams, h, pct, replace, select } from '../dom.js';
-import { dispensers, doseTarget, fmtTime, KIND_LABEL, on, pondName, rememberDose, state, unitKind, zoneName } from '../store.js';
+import { blockingFaults, dispensers, doseTarget, fmtTime, KIND_LABEL, on, pondName, rememberDose, state, STOPPED_NOTE, unitKind, zoneName } from '../store.js';
 
 const FINAL = new Set(['delivered', 'aborted', 'failed', 'lost']);
 
@@ -133,8 +133,11 @@ export function render({ params, navigate }) {
       h('div', { class: 'bar progress-bar big', testid: 'live-progress', 'data-pct': Math.round(prog), role: 'progressbar', 'aria-valuenow': String(Math.round(prog)), 'aria-valuemin': '0', 'aria-valuemax': '100' },
         h('div', { class: 'bar-fill', style: { width: `${prog}%` } }),
         h('span', { class: 'bar-text' }, `${pct(prog)}${s.dose_state && status === 'running' ? ` · ${s.dose_state}` : ''}`)),
-      dose && dose.fault ? h('p', { class: 'faults', testid: 'live-dose-fault' }, `Fault: ${dose.fault}${dose.reason ? ` (${dose.reason})` : ''}`) : null,
-      s.faults && s.faults.length ? h('p', { class: 'faults' }, `Unit fault: ${s.faults.join(', ')}`) : null,
+      // a dose a stop-all ended is not a fault of the unit: an operator stopped it
+      dose && dose.fault === 'stopped' ? h('p', { class: 'stopped-note', testid: 'live-dose-stopped' }, `Stopped by operator (stop-all)${dose.reason ? `: ${dose.reason}` : ''}`) : null,
+      dose && dose.fault && dose.fault !== 'stopped' ? h('p', { class: 'faults', testid: 'live-dose-fault' }, `Fault: ${dose.fault}${dose.reason ? ` (${dose.reason})` : ''}`) : null,
+      blockingFaults(s).length ? h('p', { class: 'faults' }, `Unit fault: ${blockingFaults(s).join(', ')}`) : null,
+      kind === 'stopped' ? h('p', { class: 'stopped-note', testid: 'live-unit-stopped' }, STOPPED_NOTE) : null,
       h('p', { class: 'muted small' }, `updated ${fmtTime(s.updated_at, { seconds: true })}`));
   }
 

@@ -3,7 +3,7 @@
 // progress; kept current by the live stream.
 import { doseButton, pauseButton, refillButton } from '../dialogs.js';
 import { grams, h, pct, replace } from '../dom.js';
-import { can, doseTarget, fmtTime, KIND_LABEL, on, pondDispensers, pondZones, ponds, state, unitKind, zoneName } from '../store.js';
+import { blockingFaults, can, doseTarget, fmtTime, KIND_LABEL, NOTICE_FAULTS, on, pondDispensers, pondZones, ponds, state, STOPPED_NOTE, unitKind, zoneName } from '../store.js';
 
 // Light-to-dark blue: low to high density. t in 0..1.
 export function heat(t) {
@@ -98,7 +98,9 @@ function unitCard(d) {
     kind === 'feeding' || s.dose_id
       ? bar(prog / 100, { testid: `progress-${d.id}`, cls: 'progress-bar', pctValue: Math.round(prog), label: kind === 'feeding' ? `Dose #${s.dose_id ?? '?'}: ${grams(s.mass_g)}${target ? ` of ${grams(target)}` : ''} · ${pct(prog)}${s.dose_state ? ` · ${s.dose_state}` : ''}` : `Last dose #${s.dose_id}${lastDoseNote(s, prog)}` })
       : null,
-    s.faults && s.faults.length ? h('p', { class: 'faults', testid: `faults-${d.id}` }, 'Fault: ', s.faults.map((f) => String(f).replace(/_/g, ' ')).join(', ')) : null,
+    blockingFaults(s).length ? h('p', { class: 'faults', testid: `faults-${d.id}` }, 'Fault: ', blockingFaults(s).map((f) => String(f).replace(/_/g, ' ')).join(', ')) : null,
+    (s.faults || []).some((f) => NOTICE_FAULTS.has(f)) ? h('p', { class: 'muted small' }, 'Clock not set by the line yet (time unsynced): it doses.') : null,
+    kind === 'stopped' ? h('p', { class: 'stopped-note', testid: `unit-stopped-${d.id}` }, STOPPED_NOTE) : null,
     h('p', { class: 'unit-meta muted' }, `mode ${s.mode ?? '—'} · ${s.online === false ? 'no answer since' : 'updated'} ${fmtTime(s.updated_at, { seconds: true })}`),
     h('div', { class: 'unit-actions' },
       h('a', { class: 'btn btn-small', href: `#/live?d=${encodeURIComponent(d.id)}`, testid: `live-open-${d.id}` }, 'Live'),
@@ -195,7 +197,7 @@ function pondCard(p) {
 }
 
 function legend() {
-  const kinds = ['feeding', 'idle', 'empty', 'faulted', 'offline'];
+  const kinds = ['feeding', 'idle', 'stopped', 'empty', 'faulted', 'offline'];
   return h('div', { class: 'legend', testid: 'map-legend' },
     h('span', { class: 'legend-heat' }, 'Shrimp density',
       h('span', { class: 'heat-scale' }, [0, 0.25, 0.5, 0.75, 1].map((t) => h('span', { style: { background: heat(t) } }))),

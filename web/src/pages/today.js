@@ -42,6 +42,8 @@ function mealCard(pondId, m, run, doses) {
   const reason = (run && run.reason) || m.reason;
   // the grams not delivered, shown when the meal did not deliver its plan
   const shortG = run && ['short', 'stopped'].includes(run.status) && Number(run.short_g) > 0 ? Number(run.short_g) : null;
+  // fed by the line's bridges while the gateway was away (issue 20): the doses say who started them
+  const byLine = doses.some((d) => d.started_by === 'line') || /fed by the line/.test(String((run && run.reason) || ''));
   return h('article', { class: ['meal', `meal-${status}`], testid: `meal-${pondId}-${m.meal}`, 'data-status': status },
     h('div', { class: 'meal-head' },
       h('strong', { class: 'meal-time' }, m.time || (run && run.time) || ''),
@@ -49,6 +51,7 @@ function mealCard(pondId, m, run, doses) {
       h('span', { class: ['chip', `chip-${STATUS_CLASS[status] || 'muted'}`], testid: `meal-status-${pondId}-${m.meal}` }, status),
       m.status && run && m.status !== 'planned' && m.status !== run.status ? h('span', { class: 'chip chip-warn' }, m.status) : null,
       shortG != null ? h('span', { class: ['chip', `chip-${STATUS_CLASS[status]}`], testid: `meal-short-${pondId}-${m.meal}`, 'data-short-g': shortG }, `${grams(shortG)} short`) : null,
+      byLine ? h('span', { class: 'chip chip-info', testid: `meal-line-${pondId}-${m.meal}`, title: 'the line\'s bridge fed this meal from the plan handed over ahead, while the gateway was away' }, 'fed by the line') : null,
       h('span', { class: 'spacer' }),
       h('span', { class: 'meal-total', testid: `meal-total-${pondId}-${m.meal}` }, shownDelivered != null ? `${grams(shownDelivered)} of ${grams(planned)}` : `${grams(planned)} planned`)),
     reason ? h('p', { class: ['meal-reason', STATUS_CLASS[status] === 'warn' || STATUS_CLASS[status] === 'bad' ? STATUS_CLASS[status] : 'muted'], testid: `meal-reason-${pondId}-${m.meal}` }, `${REASON_LEAD[status] || ''}${reason}`) : null,
@@ -156,6 +159,7 @@ export function render({ params, navigate }) {
     on('dose', (d) => { if (['delivered', 'aborted', 'failed', 'lost'].includes(d.status)) soon(); }),
     on('pond', soon),
     on('zone', soon),
+    on('gateway', (lost) => { if (!lost) soon(); }), // back: what the lines fed meanwhile
   ];
   return { el, destroy: () => { offs.forEach((f) => f()); clearTimeout(timer); } };
 }

@@ -81,7 +81,9 @@ std::optional<store::DoseRecord> prior_request(const store::Store& s, const stor
 
 std::string GatewayCore::export_doses_csv(const api::ListQuery& q) const {
     const auto f = dose_filter(q);
-    return guard_store([&] { return store_->export_doses_csv(f); });
+    // the local columns in the farm's zone (issue 14, finding 7: UTC times only)
+    const time::Zone zone = editor_->snapshot().calendar->zone();
+    return guard_store([&] { return store_->export_doses_csv(f, zone); });
 }
 
 // ---- plans and meals --------------------------------------------------------------------------------

@@ -2,6 +2,7 @@
 #include "feeder/store/format.hpp"
 
 #include <charconv>
+#include <cmath>
 
 namespace feeder::store {
 
@@ -9,6 +10,11 @@ std::string format_number(double v) {
     char buf[64];
     auto r = std::to_chars(buf, buf + sizeof buf, v);
     return std::string(buf, r.ptr);
+}
+
+std::string format_grams(double g) {
+    const double mg = std::round(g * 1000.0);
+    return format_number(mg == 0.0 ? 0.0 : mg / 1000.0);  // -0.0 == 0.0: written as "0"
 }
 
 namespace {

@@ -9,6 +9,13 @@ using namespace detail;
 
 namespace {
 
+// "+07:00", "-05:00" (minutes east of UTC)
+std::string utc_offset_text(int off_min) {
+    const int a = (off_min < 0 ? -off_min : off_min) % (24 * 60);
+    const auto digit = [](int v) { return static_cast<char>('0' + v); };
+    return {off_min < 0 ? '-' : '+', digit(a / 600), digit(a / 60 % 10), ':', digit(a % 60 / 10), digit(a % 10)};
+}
+
 // Feed that went into the water: final doses with a measured mass (an aborted or failed dose
 // still dropped what it delivered). Running doses are not counted until they end.
 // "+status": no index on status may lead these queries to every final dose of the history; the reports' own
@@ -27,9 +34,11 @@ std::int64_t day_number(const std::string& day) {
 }  // namespace
 
 const char* const kDoseCsvColumns[] = {
-    "id",         "created_at", "local_day",   "pond",        "zone",       "dispenser", "bus",   "unit_id",
-    "meal_run",   "target_g",   "delivered_g", "error_g",     "controller", "status",    "fault", "requested_by",
-    "request_id", "sent_at",    "started_at",  "finished_at", "reason",     nullptr};
+    "id",           "created_at",    "local_day",     "pond",           "zone",
+    "dispenser",    "bus",           "unit_id",       "meal_run",       "target_g",
+    "delivered_g",  "error_g",       "controller",    "status",         "fault",
+    "requested_by", "request_id",    "sent_at",       "started_at",     "finished_at",
+    "reason",       "created_local", "started_local", "finished_local", nullptr};
 
 std::vector<FeedRow> Store::feed_report(const FeedQuery& q) const {
     check_day(q.from_day, "reports", "from_day");
@@ -132,9 +141,17 @@ std::vector<FcrRow> Store::fcr_report(const std::optional<std::string>& pond) co
     });
 }
 
-void Store::export_doses_csv(const DoseFilter& f, const std::function<void(std::string_view)>& sink) const {
+void Store::export_doses_csv(const DoseFilter& f, const std::function<void(std::string_view)>& sink,
+                             const time::Zone& zone) const {
     auto opt_time = [](const std::optional<TimeMs>& t) { return t ? time::format_utc_ms(*t) : std::string(); };
-    auto opt_num = [](const std::optional<double>& v) { return v ? format_number(*v) : std::string(); };
+    // the farm's wall clock with its offset at that instant, to the second: "2026-12-14T08:05:03+07:00"
+    auto local = [&zone](const std::optional<TimeMs>& t) {
+        if (!t) return std::string();
+        const int off = zone.utc_offset_min(time::utc_of_ms(*t));
+        const std::string wall = time::format_utc_ms(*t + static_cast<TimeMs>(off) * 60'000).substr(0, 19);
+        return wall + utc_offset_text(off);
+    };
+    auto opt_num = [](const std::optional<double>& v) { return v ? format_grams(*v) : std::string(); };
     std::string header;
     for (const char* const* c = kDoseCsvColumns; *c; ++c) header += (c == kDoseCsvColumns ? "" : ",") + std::string(*c);
     sink(header + "\r\n");
@@ -167,7 +184,7 @@ void Store::export_doses_csv(const DoseFilter& f, const std::function<void(std::
                                      csv_text_field(d.bus),
                                      csv_field(std::to_string(d.unit_id)),
                                      csv_field(d.meal_run ? std::to_string(*d.meal_run) : std::string()),
-                                     csv_field(format_number(d.target_g)),
+                                     csv_field(format_grams(d.target_g)),
                                      csv_field(opt_num(d.delivered_g)),
                                      csv_field(opt_num(d.error_g)),
                                      csv_text_field(d.controller),
@@ -178,7 +195,10 @@ void Store::export_doses_csv(const DoseFilter& f, const std::function<void(std::
                                      csv_field(opt_time(d.sent_at_ms)),
                                      csv_field(opt_time(d.started_at_ms)),
                                      csv_field(opt_time(d.finished_at_ms)),
-                                     csv_text_field(d.reason)};
+                                     csv_text_field(d.reason),
+                                     csv_field(local(d.created_at_ms)),
+                                     csv_field(local(d.started_at_ms)),
+                                     csv_field(local(d.finished_at_ms))};
             bool first = true;
             for (const std::string& s : t) {
                 if (!first) text += ',';
@@ -193,9 +213,10 @@ void Store::export_doses_csv(const DoseFilter& f, const std::function<void(std::
     }
 }
 
-std::string Store::export_doses_csv(const DoseFilter& f) const {
+std::string Store::export_doses_csv(const DoseFilter& f, const time::Zone& zone) const {
     std::string out;
-    export_doses_csv(f, [&](std::string_view s) { out.append(s); });
+    export_doses_csv(
+        f, [&](std::string_view s) { out.append(s); }, zone);
     return out;
 }
 

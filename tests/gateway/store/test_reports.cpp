@@ -205,7 +205,8 @@ TEST_F(StoreTest, CsvExportQuotesCommasAndQuotes) {
     const std::string csv = store->export_doses_csv({});
     const std::string header =
         "id,created_at,local_day,pond,zone,dispenser,bus,unit_id,meal_run,target_g,delivered_g,error_g,"
-        "controller,status,fault,requested_by,request_id,sent_at,started_at,finished_at,reason\r\n";
+        "controller,status,fault,requested_by,request_id,sent_at,started_at,finished_at,reason,created_local,"
+        "started_local,finished_local\r\n";
     ASSERT_EQ(csv.substr(0, header.size()), header);
     EXPECT_NE(csv.find(",\"Smith, \"\"J\"\"\","), std::string::npos) << csv;
     EXPECT_NE(csv.find(",\"jam\nline 2\","), std::string::npos) << csv;
@@ -213,7 +214,7 @@ TEST_F(StoreTest, CsvExportQuotesCommasAndQuotes) {
 
     auto rows = parse_csv(csv);
     ASSERT_EQ(rows.size(), 3u);
-    for (const auto& r : rows) EXPECT_EQ(r.size(), 21u);
+    for (const auto& r : rows) EXPECT_EQ(r.size(), 24u);
     const auto& r1 = rows[1];  // oldest first
     EXPECT_EQ(r1[0], std::to_string(id));
     EXPECT_EQ(r1[1], "2027-01-15T08:00:00.000Z");
@@ -232,6 +233,31 @@ TEST_F(StoreTest, CsvExportQuotesCommasAndQuotes) {
     DoseFilter f;
     f.dispenser = "D2";
     EXPECT_EQ(parse_csv(store->export_doses_csv(f)).size(), 2u);
+}
+
+// Issue 14, finding 7: the CSV had float noise (0.12000000000000455) and UTC times only. Rule: grams to the
+// milligram (never "-0"), and the times also in the farm's zone with its offset.
+TEST_F(StoreTest, CsvExportHasNoFloatNoiseAndFarmLocalTimes) {
+    auto store = open();
+    NewDose d = dose_template("D1", 25.1);
+    auto id = store->create_dose(d).id;
+    store->mark_running(id, kT0 + 1000);
+    store->complete_dose(id, {DoseStatus::kDelivered, 25.1 + 0.12000000000000455, "", kT0 + 2000, {}, {}});
+    auto id2 = store->create_dose(dose_template("D1", 10)).id;
+    store->mark_running(id2, kT0 + 3000);
+    store->complete_dose(id2, {DoseStatus::kDelivered, 10.0 - 1e-9, "", kT0 + 4000, {}, {}});
+    const auto rows = parse_csv(store->export_doses_csv({}, time::Zone("Asia/Ho_Chi_Minh")));
+    ASSERT_EQ(rows.size(), 3u);
+    const auto& r = rows[1];
+    EXPECT_EQ(r[9], "25.1");
+    EXPECT_EQ(r[10], "25.22");
+    EXPECT_EQ(r[11], "0.12") << "the error to the milligram";
+    EXPECT_EQ(rows[2][11], "0") << "not -0";
+    EXPECT_EQ(r[1], "2027-01-15T08:00:00.000Z");
+    EXPECT_EQ(r[21], "2027-01-15T15:00:00+07:00") << "created, farm-local";
+    EXPECT_EQ(r[22], "2027-01-15T15:00:01+07:00");
+    EXPECT_EQ(r[23], "2027-01-15T15:00:02+07:00");
+    EXPECT_EQ(parse_csv(store->export_doses_csv({}))[1][21], "2027-01-15T08:00:00+00:00") << "UTC without a zone";
 }
 
 // Issue 17, defect 2: text a spreadsheet would evaluate is defused (OWASP: a leading ' and the field
@@ -254,7 +280,7 @@ TEST_F(StoreTest, CsvExportDefusesFormulasInTextFields) {
     for (std::size_t i = 0; i < std::size(attacks); ++i) {
         SCOPED_TRACE(attacks[i]);
         const auto& r = rows[i + 1];
-        ASSERT_EQ(r.size(), 21u);
+        ASSERT_EQ(r.size(), 24u);
         for (std::size_t col : {14u, 15u, 16u}) EXPECT_EQ(r[col], "'" + attacks[i]) << "column " << col;
         EXPECT_EQ(r[11], "-237.5") << "a number the server wrote stays a number";
     }

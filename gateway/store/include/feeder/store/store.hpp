@@ -243,8 +243,10 @@ public:
     // RFC 4180 CSV of the filtered doses, oldest first: header row, CRLF line ends, the columns of
     // kDoseCsvColumns, times RFC 3339 UTC, null as an empty field. Written to `sink` a page at a
     // time so a long export never holds the connection for long.
-    void export_doses_csv(const DoseFilter& f, const std::function<void(std::string_view)>& sink) const;
-    std::string export_doses_csv(const DoseFilter& f) const;
+    // The *_local columns are in `zone` (the farm's; UTC when not given), the UTC ones as stored.
+    void export_doses_csv(const DoseFilter& f, const std::function<void(std::string_view)>& sink,
+                          const time::Zone& zone = time::Zone()) const;
+    std::string export_doses_csv(const DoseFilter& f, const time::Zone& zone = time::Zone()) const;
 
 private:
     // A write waiting for the writer: run() in the batch's transaction (its own savepoint), done()

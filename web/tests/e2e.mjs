@@ -745,6 +745,32 @@ await step('two samplings entered on History yield the FCR the gateway computes'
   return `FCR ${shown} (feed ${fcr.feed_g} g over ${fcr.biomass_gain_g} g gained)`;
 }, { needs: ['operator'] });
 
+// A meal to name in History: the last pond's midday meal moved to two farm minutes from now (admin, PATCH
+// /ponds/{id}), run by the scheduler like any other.
+await step('a meal moved to now runs (to be named in History)', async () => {
+  if (!ADMIN) throw new Skip('FEEDER_ADMIN_TOKEN is empty');
+  const farm = await apiGet('/farm');
+  const pond = farm.ponds[farm.ponds.length - 1];
+  const meals = (pond.meals || []).map((m) => ({ ...m }));
+  const moved = meals.find((m) => m.id === 'midday') || meals[1] || meals[0];
+  if (!moved) throw new Skip(`${pond.id} has no meals`);
+  const at = Date.parse(farm.now) + 120000;
+  moved.time = hhmm(at, farm.timezone);
+  const r = await fetch(`${BASE}/api/v1/ponds/${encodeURIComponent(pond.id)}`, { method: 'PATCH', headers: { Authorization: `Bearer ${ADMIN}`, 'Content-Type': 'application/json' }, body: JSON.stringify({ meals }) });
+  assert(r.ok, `PATCH /ponds/${pond.id} answered ${r.status} ${(await r.text()).slice(0, 200)}`);
+  const until = Date.now() + 240000;
+  let run;
+  for (;;) {
+    run = ((await apiGet(`/meals?pond=${encodeURIComponent(pond.id)}&date=${farm.local_date}`)).items || []).find((m) => m.meal === moved.id && m.time === moved.time);
+    if (run && ['done', 'short', 'stopped', 'held', 'skipped', 'missed'].includes(run.status)) break;
+    assert(Date.now() < until, `the ${moved.time} ${moved.id} meal of ${pond.id} did not end within 4 min (${run ? run.status : 'no run'})`);
+    await sleep(1000);
+  }
+  assert(run.status === 'done' || run.status === 'short', `the meal ended ${run.status}: ${run.reason}`);
+  ctx.mealRun = { pond: pond.id, label: `${moved.time} ${moved.id}`, id: run.id };
+  return `${pond.id} ${moved.time} ${moved.id}: ${run.status}, ${run.delivered_g} of ${run.planned_g} g`;
+}, { needs: ['operator'] });
+
 // Issue 14, finding 7: the meal column names the meal, errors are never "-0 g", an aborted dose has no error.
 await step('history names meals, shows no -0 g and no error for a dose that did not finish', async () => {
   await go('history');
@@ -758,6 +784,7 @@ await step('history names meals, shows no -0 g and no error for a dose that did 
   assert(!asRun.length, `a meal shows as a run number: ${asRun.map((r) => r.meal).join(', ')}`);
   const named = rows.filter((r) => r.meal);
   assert(named.every((r) => /^\d\d:\d\d \S+/.test(r.meal)), `a meal is not shown as "HH:MM name": ${named.map((r) => r.meal).join(', ')}`);
+  if (ctx.mealRun) assert(named.some((r) => r.meal === ctx.mealRun.label), `the meal run ${ctx.mealRun.id} is not shown as "${ctx.mealRun.label}" (${named.map((r) => r.meal).join(', ') || 'no meal doses'})`);
   assert(!rows.some((r) => /^[-−]0(\.0)? g$/.test(r.error)), 'an error shows as -0 g');
   const bad = rows.filter((r) => r.status !== 'delivered' && r.error !== '—');
   assert(!bad.length, `doses that did not finish show an error: ${bad.map((r) => `#${r.id} ${r.status} ${r.error}`).join(', ')}`);

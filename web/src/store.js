@@ -280,7 +280,7 @@ function stopStream() {
 // farm is read again then, since it moved on meanwhile.
 const SILENT_MS = 3000;
 const SILENT_PROBE_MS = 5000;
-const PROBE_MS = 1500;
+const PROBE_MS = 2500;
 let lastMessageMs = 0;
 let lastProbeMs = 0;
 let watchTimer = null;
@@ -301,8 +301,12 @@ export function probe() {
   lastProbeMs = Date.now();
   const ctl = new AbortController();
   const timer = setTimeout(() => ctl.abort(), PROBE_MS);
+  // the body is read to its end: an unread one keeps its connection busy, and a browser has only six per host
   probing = fetch(`${API_BASE}/healthz`, { cache: 'no-store', signal: ctl.signal })
-    .then((r) => r.status !== 502 && r.status !== 504)
+    .then(async (r) => {
+      await r.text();
+      return r.status !== 502 && r.status !== 504;
+    })
     .catch(() => false)
     .then(async (answered) => {
       clearTimeout(timer);

@@ -604,7 +604,14 @@ await step('stop-all (confirmed, with a reason) pauses every pond; each pond res
   }, null, { timeout: 15000 });
   const ids = await page.locator('[data-testid^="pond-"][data-paused]').evaluateAll((els) => els.map((e) => e.dataset.testid.slice(5)));
   let unitNote = '';
-  if (running) {
+  const resumeAll = async () => {
+    for (const id of ids) {
+      await tid(`resume-${id}`).click();
+      await page.locator(`[data-testid="pond-${id}"][data-paused="false"]`).waitFor();
+    }
+  };
+  // the ponds are resumed whatever the checks of the stopped unit find (the later steps feed)
+  if (running) try {
     // the stopped dose's unit: "Stopped by operator", ready (no fault), dose button there
     const u = ctx.unit;
     await page.locator(`[data-testid="dispenser-${u}"][data-state="stopped"]`).waitFor({ timeout: 30000 });
@@ -614,15 +621,14 @@ await step('stop-all (confirmed, with a reason) pauses every pond; each pond res
     assert(await tid(`faults-${u}`).count() === 0, `${u} shows a fault after the stop-all`);
     const dose = await apiGet(`/doses/${running.id}`);
     assert(dose.status === 'aborted' || dose.status === 'failed' || dose.fault === 'stopped', `the running dose #${running.id} ended ${dose.status}`);
-    await tid(`unit-card-${u}`).scrollIntoViewIfNeeded();
     for (const w of WIDTHS) await shoot('operator-map-stopped-by-operator', w);
     await page.setViewportSize({ width: 1280, height: 900 });
     unitNote = `; ${u} stopped by operator (dose #${running.id} ${dose.status})`;
+  } catch (e) {
+    await resumeAll().catch(() => {});
+    throw e;
   }
-  for (const id of ids) {
-    await tid(`resume-${id}`).click();
-    await page.locator(`[data-testid="pond-${id}"][data-paused="false"]`).waitFor();
-  }
+  await resumeAll();
   if (running) {
     // the unit needs no re-arm: the next dose runs and clears the stop
     const u = ctx.unit;

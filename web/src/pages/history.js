@@ -104,7 +104,8 @@ function feedChart(box, rows) {
     height: Math.round(Math.min(320, Math.max(220, width * 0.42))),
     // fixed to the days shown, half a day either side (the points sit at noon): left to itself,
     // uPlot spans a single day's point over 1,000 days
-    scales: { x: { time: true, auto: false, min: xs[0] - 43200, max: xs[xs.length - 1] + 43200 }, y: { range: (u, min, max) => [0, Math.max(1, max * 1.1)] } },
+    // y from 0 to just above the largest day (a floor of 1 kg squeezed a pond's zones into its bottom fifth)
+    scales: { x: { time: true, auto: false, min: xs[0] - 43200, max: xs[xs.length - 1] + 43200 }, y: { range: (u, min, max) => [0, max > 0 ? max * 1.15 : 0.1] } },
     axes: [
       // a tick per day shown (up to two weeks), so a short period does not repeat one date
       { values: (u, vals) => vals.map((v) => new Date(v * 1000).toISOString().slice(5, 10)), space: 50, ...(xs.length <= 14 ? { splits: () => xs } : {}) },
@@ -115,10 +116,12 @@ function feedChart(box, rows) {
       ...keys.map((k, i) => ({
         label: seriesLabel(k),
         stroke: PALETTE[i % PALETTE.length], width: 2, points: { show: true, size: 6 },
-        value: (u, v) => (v == null ? '—' : `${v.toFixed(1)} kg`),
+        value: (u, v) => (v == null ? '—' : `${v.toFixed(2)} kg`),
       })),
     ],
   }, [xs, ...series], box);
+  // the farm's today is not over: its point is what was fed so far, not a drop
+  if (days[days.length - 1] === farmToday()) box.append(h('p', { class: 'muted small', testid: 'feed-partial' }, `${days[days.length - 1]} is today: fed so far, the day is not over.`));
   return plot;
 }
 

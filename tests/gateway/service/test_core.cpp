@@ -502,12 +502,12 @@ TEST_F(CoreTest, TheDaysDeliveredTotalCountsManualDoses) {
 // Issue 14, finding 3 / issue 20 item 5: the dashboard's stale-data banner says what the lines do without the
 // gateway, from the farm it last read. Rule: GET /farm states the handover (0 = off: no meal is fed without it).
 TEST_F(CoreTest, TheFarmSaysWhatTheLinesDoWithoutTheGateway) {
-    auto off = make();
-    json f = off->get_farm();
+    auto dflt = make();
+    json f = dflt->get_farm();
     EXPECT_EQ(schema_errors("Farm", f), "") << f["line_handover"].dump();
-    EXPECT_EQ(f["line_handover"]["ahead_min"], 0) << "handover is off by default";
+    EXPECT_EQ(f["line_handover"]["ahead_min"], kDefaultHandoverAheadMin) << "handover is on by default (issue 20)";
     EXPECT_EQ(f["line_handover"]["grace_min"], 15);
-    off.reset();
+    dflt.reset();
     CoreOptions o;
     o.config_path = dir / "farm.json";
     o.data_dir = dir / "data-on";

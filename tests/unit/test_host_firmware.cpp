@@ -172,10 +172,7 @@ TEST(HostFirmware, AFailedFlashWriteLeavesThePreviousConfigurationRunning) {
 
 TEST(HostFirmware, ADoseCutByAPowerLossIsClosedAfterTheReboot) {
     Rig r;
-    // idle until the still tray's estimate is steady (the tare below is then a steady reading,
-    // as the bound assumes): the tare no longer waits for 0.02 g but for its even share of the
-    // delivered mass's budget (0.032 g, DoseConfig::sigma_ready_g), reached 4 s after power-up
-    r.tick(150);
+    r.tick(40);
     pr::DoseCommand c;
     c.dose_id = 4242;
     c.target_mg = 15000;

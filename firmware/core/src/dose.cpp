@@ -382,28 +382,16 @@ ActuatorCommand DoseCycle::step(const SensorSample& s, const MassEstimate& e) {
             // (or a hand on the tray) anything sooner is a mix of before and after
             // best: the tray must have been still for tare_s (idle time before the dose counts:
             // the filter has been averaging it all along), and the tare, which enters the delivered
-            // mass one to one, is taken at its even share of the delivered mass's budget
-            // (DoseConfig::sigma_ready_g). After a release
+            // mass one to one, is taken at half the uncertainty the verify accepts. After a release
             // the filter has restarted: without this the second dose of a pair would start from a
             // tare averaged over a second or two, twice as uncertain as the first dose's after idling.
             // At least one whole tick in this state: the tare is a sample taken with the dose under
             // way, and the live state shows the tare.
-            // On rough water the budget may be out of reach in any useful time (the filter's idle
-            // floor (q r)^1/4 can lie above it): the tare is then taken once the still tray has been
-            // averaged over two periods of the platform's rocking, so the wave part of the
-            // residual, correlated over a period, is averaged out. Waiting longer shrinks only the
-            // white part, as 1/sqrt(t), while the verify that ends the dose decides on an average of
-            // about one such window (DoseState::kSettle): the delivered mass, verify minus tare, would
-            // gain little from a tare many times more certain than that reading.
-            const float still_s = ticks_to_s(still_ticks_);
-            const float wave_s = 2.0f * e.wave_period_s;
             const bool ready = paper ? t >= fir_wait_s
-                                     : (state_ticks_ >= 2 && still_s >= cfg_.tare_s &&
-                                        (e.sigma_g * e.sigma_g <= 0.5f * cfg_.delivered_budget_g2() ||
-                                         (wave_s > 0.0f && still_s >= wave_s)));
+                                     : (state_ticks_ >= 2 && ticks_to_s(still_ticks_) >= cfg_.tare_s &&
+                                        e.sigma_g <= 0.5f * cfg_.sigma_ready_g);
             if (ready || t > 8.0f + fir_wait_s) {
                 tare_g_ = e.mass_g;
-                tare_sigma_g_ = e.sigma_g;
                 cur_.tare_g = tare_g_;
                 const float remaining = target_g() - cur_.cycle_delivered_g;
                 const float room = cfg_.tray_capacity_g - tare_g_ - cfg_.cycle_margin_g;
@@ -476,31 +464,8 @@ ActuatorCommand DoseCycle::step(const SensorSample& s, const MassEstimate& e) {
                 ctrl_ran_ = true;
                 ready = t >= fir_wait_s;
             } else {
-                // landed: the belt stands and the after-flow is down; then the reading is good
-                // enough once it meets the budget. The decision it feeds on the last cycle (top up or
-                // not) often needs less: once the shortfall is more than two sigmas from the top-up
-                // tolerance, either way, more averaging would not change it. That early answer is
-                // taken only after a period of the platform's rocking (the sigma, which assumes
-                // independent samples, is not yet true over a shorter window). An earlier cycle's
-                // reading carries into the next cycle's target, so it waits for the budget. In
-                // waves the budget may be out of reach: after two periods the estimate is taken as
-                // it is (as the tare is), never later than the 8 s limit.
-                const float after_s = after_.after_s();
-                const bool landed = no_motion_ticks_ >= 3 && t >= after_s;
-                const float wave_s = e.wave_period_s;
-                const float window_s = wave_s > cfg_.settle_s ? wave_s : cfg_.settle_s;
-                const float shortfall = cycle_target_g_ - m, two_sigma = 2.0f * e.sigma_g;
-                const bool clear = last_cycle_ && (shortfall + two_sigma <= cfg_.verify_tol_g ||
-                                                   shortfall - two_sigma > cfg_.verify_tol_g);
-                // the verify's share of the delivered mass's budget: what the tare left of it (a
-                // tare better than its half, after idling, leaves the verify more), never less
-                // than the half an even split gives it
-                const float budget_g2 = cfg_.delivered_budget_g2();
-                const float left_g2 = budget_g2 - tare_sigma_g_ * tare_sigma_g_;
-                const float verify_g2 = left_g2 > 0.5f * budget_g2 ? left_g2 : 0.5f * budget_g2;
-                ready = landed && ((t >= after_s + cfg_.settle_s && e.sigma_g * e.sigma_g <= verify_g2) ||
-                                   (t >= after_s + window_s && clear) ||
-                                   (wave_s > 0.0f && t >= after_s + cfg_.settle_s + 2.0f * wave_s));
+                ready =
+                    no_motion_ticks_ >= 3 && t >= after_.after_s() + cfg_.settle_s && e.sigma_g <= cfg_.sigma_ready_g;
                 ready = ready || t > 8.0f;
             }
             if (!ready) break;

@@ -167,6 +167,7 @@ private:
         // its clock against ours (issue 20): bad (never synced or wrong) since clock_since; reported
         // once per episode, which ends after a whole sync period ok
         bool clock_bad = false, clock_reported = false;
+        bool clock_resynced = false;  // the one early sync of this wrong-clock episode was asked for
         Clock::time_point clock_since{};
     };
     void check_clock(Unit& u, const UnitClockCheck& c, bool unsynced_bit);
@@ -438,6 +439,8 @@ void LineWorker::check_clock(Unit& u, const UnitClockCheck& c, bool unsynced_bit
         u.clock_since = now;
     }
     if (!bad) {
+        // a whole sync period within the tolerance ends the episode: a later drift gets its early sync
+        if (now - u.clock_since >= cfg_.time_sync_period) u.clock_resynced = false;
         if (u.clock_reported && now - u.clock_since >= cfg_.time_sync_period) {
             event(Level::kInfo, u.addr, 0, "unit_clock_ok",
                   "clock within " + std::to_string(kUnitClockToleranceS) + " s of the bridge's again (offset " +
@@ -446,7 +449,15 @@ void LineWorker::check_clock(Unit& u, const UnitClockCheck& c, bool unsynced_bit
         }
         return;
     }
-    if (now - last_sync_ > std::chrono::seconds(5)) next_sync_ = now;
+    // Never synced: sync again within 5 s, every time (a unit that booted needs its time). Wrong: one
+    // early sync per episode, then the periodic one: a clock that keeps drifting (its oscillator, or
+    // every unit of a simulator run at --speed N) is reported, not re-synced every 5 s, which only
+    // filled the line with broadcasts (a faulty line's fault sequence shifted with them).
+    const bool early = unsynced_bit || c.state != UnitClockState::kWrong || !u.clock_resynced;
+    if (early && now - last_sync_ > std::chrono::seconds(5)) {
+        next_sync_ = now;
+        if (c.state == UnitClockState::kWrong) u.clock_resynced = true;
+    }
     if (u.clock_reported) return;
     if (c.state == UnitClockState::kWrong) {
         event(Level::kWarn, u.addr, 0, "unit_clock_wrong",

@@ -261,4 +261,23 @@ private:
     Child sitl_a_, sitl_b_, bridge_a_, bridge_b_, gateway_;
 };
 
+// A farm instant as the gateway's --start takes it, and the gateway's farm clock (GET /healthz) read
+// back: UTC, whole seconds (the soak and the week restart the gateway where its farm clock stood).
+inline std::string rfc3339_utc(std::time_t t) {
+    std::tm tm{};
+    gmtime_r(&t, &tm);
+    char buf[32];
+    std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", &tm);
+    return buf;
+}
+inline std::time_t parse_utc(const std::string& s) {
+    std::tm tm{};
+    if (std::sscanf(s.c_str(), "%d-%d-%dT%d:%d:%d", &tm.tm_year, &tm.tm_mon, &tm.tm_mday, &tm.tm_hour, &tm.tm_min,
+                    &tm.tm_sec) != 6)
+        throw std::runtime_error("not an RFC 3339 time: " + s);
+    tm.tm_year -= 1900;
+    tm.tm_mon -= 1;
+    return timegm(&tm);
+}
+
 }  // namespace feeder::test

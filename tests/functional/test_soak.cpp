@@ -38,6 +38,8 @@ namespace p = feeder::proto;
 using namespace std::chrono_literals;
 using Clock = std::chrono::steady_clock;
 using feeder::test::FarmRig;
+using feeder::test::parse_utc;
+using feeder::test::rfc3339_utc;
 using feeder::test::RigOptions;
 using feeder::test::slurp;
 using feeder::test::wait_until;
@@ -62,22 +64,6 @@ double env_double(const char* name, double fallback) {
     return v != nullptr && *v != '\0' ? std::strtod(v, nullptr) : fallback;
 }
 
-std::string rfc3339_utc(std::time_t t) {
-    std::tm tm{};
-    gmtime_r(&t, &tm);
-    char buf[32];
-    std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", &tm);
-    return buf;
-}
-std::time_t parse_utc(const std::string& s) {
-    std::tm tm{};
-    if (std::sscanf(s.c_str(), "%d-%d-%dT%d:%d:%d", &tm.tm_year, &tm.tm_mon, &tm.tm_mday, &tm.tm_hour, &tm.tm_min,
-                    &tm.tm_sec) != 6)
-        throw std::runtime_error("not an RFC 3339 time: " + s);
-    tm.tm_year -= 1900;
-    tm.tm_mon -= 1;
-    return timegm(&tm);
-}
 // The farm-local date of day `day` after 2026-12-14.
 std::string local_date(int day) {
     std::tm tm{};

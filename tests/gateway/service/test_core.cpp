@@ -228,7 +228,8 @@ TEST_F(CoreTest, AMealLeftToTheLineThatNoBridgeReportsOnEndsShortWithItsReason) 
         EXPECT_NE(why.find("left to the line: no bridge reported on"), std::string::npos) << why;
         api::ListQuery q;
         q.meal = std::to_string(m["id"].get<std::int64_t>());
-        for (const auto& d : c->list_doses(q)["items"]) {
+        const json doses = c->list_doses(q);  // kept: a range-for over a temporary's member dangles
+        for (const auto& d : doses["items"]) {
             EXPECT_EQ(d["status"], "lost") << d.dump();
             EXPECT_EQ(d["fault"], "no_line_report") << d.dump();
         }

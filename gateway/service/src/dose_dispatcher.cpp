@@ -266,22 +266,32 @@ void DoseDispatcher::release(std::int64_t meal_run) {
     }
 }
 
-std::vector<DoseDispatcher::Completed> DoseDispatcher::withdraw(std::int64_t meal_run, const std::string& reason,
-                                                                Outbox& out) {
-    Lock lock(mu_);
+std::vector<DoseDispatcher::Completed> DoseDispatcher::end_meal_doses_locked(
+    std::int64_t meal_run, Outbox& out,
+    const std::function<std::optional<store::DoseResult>(const store::DoseRecord&)>& result_for) {
     std::vector<Completed> ended;
     store::DoseFilter f;
     f.meal_run = meal_run;
-    for (const auto& d : store_.list_doses(f, 500).items) {
-        if (d.status != store::DoseStatus::kPending) continue;
-        store::DoseResult r;
-        r.status = store::DoseStatus::kFailed;
-        r.fault = "not_fed";
-        r.reason = reason;
-        r.delivered_g = 0.0;
-        r.finished_at_ms = clock_.now_ms();
-        if (auto c = complete_locked(d, r, out)) ended.push_back(std::move(*c));
-    }
+    for (const auto& d : store_.list_doses(f, 500).items)
+        if (auto r = result_for(d))
+            if (auto c = complete_locked(d, *r, out)) ended.push_back(std::move(*c));
+    return ended;
+}
+
+std::vector<DoseDispatcher::Completed> DoseDispatcher::withdraw(std::int64_t meal_run, const std::string& reason,
+                                                                Outbox& out) {
+    Lock lock(mu_);
+    auto ended =
+        end_meal_doses_locked(meal_run, out, [&](const store::DoseRecord& d) -> std::optional<store::DoseResult> {
+            if (d.status != store::DoseStatus::kPending) return std::nullopt;
+            store::DoseResult r;
+            r.status = store::DoseStatus::kFailed;
+            r.fault = "not_fed";
+            r.reason = reason;
+            r.delivered_g = 0.0;
+            r.finished_at_ms = clock_.now_ms();
+            return r;
+        });
     held_meals_.erase(meal_run);
     return ended;
 }
@@ -289,20 +299,16 @@ std::vector<DoseDispatcher::Completed> DoseDispatcher::withdraw(std::int64_t mea
 std::vector<DoseDispatcher::Completed> DoseDispatcher::end_unreported(std::int64_t meal_run, const std::string& reason,
                                                                       Outbox& out) {
     Lock lock(mu_);
-    std::vector<Completed> ended;
-    store::DoseFilter f;
-    f.meal_run = meal_run;
-    for (const auto& d : store_.list_doses(f, 500).items) {
-        if (store::is_final(d.status)) continue;
+    return end_meal_doses_locked(meal_run, out, [&](const store::DoseRecord& d) -> std::optional<store::DoseResult> {
+        if (store::is_final(d.status)) return std::nullopt;
         store::DoseResult r;
         r.status = store::DoseStatus::kLost;
         r.fault = "no_line_report";
         r.reason = reason + " (is feeder-bridge@" + d.bus + " running, on its state folder?)";
         r.delivered_g = d.delivered_g;  // what a progress report said so far, if any
         r.finished_at_ms = clock_.now_ms();
-        if (auto c = complete_locked(d, r, out)) ended.push_back(std::move(*c));
-    }
-    return ended;
+        return r;
+    });
 }
 
 std::optional<store::DoseRecord> DoseDispatcher::prior_request(const std::string& request_id,

@@ -107,6 +107,10 @@ private:
     using Lock = std::unique_lock<std::mutex>;
     store::DoseRecord create_and_send_locked(const store::NewDose& d, Outbox& out);
     std::optional<Completed> complete_locked(const store::DoseRecord& rec, const store::DoseResult& r, Outbox& out);
+    // Ends each dose of a meal run that result_for gives a result for (withdraw, end_unreported).
+    std::vector<Completed> end_meal_doses_locked(
+        std::int64_t meal_run, Outbox& out,
+        const std::function<std::optional<store::DoseResult>(const store::DoseRecord&)>& result_for);
     std::int64_t now_steady() const { return opt_.steady_clock_ms(); }
     void send_locked(const store::DoseRecord& d);
 

@@ -113,10 +113,22 @@ Identification identify(const Scenario& scen, uint64_t seed, const EstimatorConf
     return id;
 }
 
+namespace {
+
+// The feed that has left the hopper and landed: on the tray, in the pond (released with a full
+// tray between the cycles of a large dose, or fallen past the tipped tray) or spilled over a full
+// tray's rim. The tray alone would score a dose of several cycles by its last cycle only, and a
+// dose whose tray overflowed by less than it delivered; a release moves feed from the tray to the
+// pond and leaves this sum unchanged. Feed still in flight is not counted: 2 s after the belt
+// stopped it has landed (its fall takes tenths of a second).
+double landed_g(const Truth& t) { return t.tray_g + t.pond_g + t.spilled_g; }
+
+}  // namespace
+
 DoseOutcome run_dose(SimDispenser& d, const DoseCommand& cmd, double max_s, bool trace) {
     DoseOutcome out;
     const double rate = d.plant().scenario().control_rate_hz;
-    const double tray0 = d.plant().truth().tray_g;
+    const double landed0 = landed_g(d.plant().truth());
     const uint32_t before = d.app().dose().finished_doses();
     if (d.app().start_dose(cmd) != StartResult::kAccepted) return out;
     int ticks = 0;
@@ -124,9 +136,41 @@ DoseOutcome run_dose(SimDispenser& d, const DoseCommand& cmd, double max_s, bool
     const bool str = cmd.controller == ControllerKind::kStr;
     const uint32_t at_6_6 = static_cast<uint32_t>(std::lround(6.6 * rate)),
                    at_8 = static_cast<uint32_t>(std::lround(8 * rate));
+    int settle_ticks = 0;  // ticks in the current settle (the cycle's own count is private)
+    bool tared = false;
     while (ticks < max_ticks) {
+        const bool in_tare = d.app().dose().state() == DoseState::kTare;
         d.tick();
         ++ticks;
+        {
+            const DoseCycle& dc = d.app().dose();
+            // the cycle decides on this tick's estimate: the tare when it leaves the tare, the
+            // final reading when it finishes
+            const MassEstimate& est = d.app().estimate();
+            if (in_tare && !tared && dc.state() != DoseState::kTare) {
+                tared = true;
+                out.tare_error_g = est.mass_g - d.plant().truth().tray_g;
+                out.tare_sigma_g = est.sigma_g;
+                out.noise_g = est.noise_g;
+            }
+            if (dc.finished_doses() != before) {
+                out.final_error_g = est.mass_g - d.plant().truth().tray_g;
+                out.final_sigma_g = est.sigma_g;
+            }
+            const double dt = 1.0 / rate;
+            switch (dc.state()) {
+                case DoseState::kTare:
+                case DoseState::kRetare: out.tare_s += dt; break;
+                case DoseState::kFill: out.fill_s += dt; break;
+                case DoseState::kSettle:
+                    ++settle_ticks;
+                    (settle_ticks / rate <= dc.after_s() + dc.config().settle_s ? out.settle_s : out.verify_s) += dt;
+                    break;
+                case DoseState::kRelease: out.release_s += dt; break;
+                default: break;
+            }
+            if (dc.state() != DoseState::kSettle) settle_ticks = 0;
+        }
         if (str && d.app().dose().filling()) {
             const DoseController& c = d.app().dose().controller();
             StrSnapshot snap;
@@ -143,7 +187,7 @@ DoseOutcome run_dose(SimDispenser& d, const DoseCommand& cmd, double max_s, bool
             out.str_at_end = snap;
         }
         if (trace)
-            out.trace.push_back({ticks / rate, d.plant().truth().tray_g - tray0,
+            out.trace.push_back({ticks / rate, landed_g(d.plant().truth()) - landed0,
                                  d.app().estimate().mass_g - d.app().dose().journal().recent(0)->tare_g,
                                  d.command().motor_duty});
         if (d.app().dose().finished_doses() != before) break;
@@ -163,10 +207,10 @@ DoseOutcome run_dose(SimDispenser& d, const DoseCommand& cmd, double max_s, bool
     for (int k = 0; k < static_cast<int>(2 * rate); ++k) {
         d.tick();
         if (trace)
-            out.trace.push_back({(ticks + k + 1) / rate, d.plant().truth().tray_g - tray0,
+            out.trace.push_back({(ticks + k + 1) / rate, landed_g(d.plant().truth()) - landed0,
                                  d.app().estimate().mass_g - (e ? e->tare_g : 0.0f), d.command().motor_duty});
     }
-    out.true_delivered_g = d.plant().truth().tray_g - tray0;
+    out.true_delivered_g = landed_g(d.plant().truth()) - landed0;
     out.error_g = out.true_delivered_g - cmd.target_mg * 1e-3;
     return out;
 }
@@ -471,6 +515,7 @@ json bench_table4(const Scenario& s, const Table4Options& o) {
             std::vector<int> stratum;  // per run: its target's index (the bootstrap resamples within it)
             double ratio_sum = 0;
             int n_ratio = 0, over = 0;
+            std::array<double, 5> phase_sum{};  // tare, fill, settle, verify, release
             for (size_t ti = 0; ti < targets.size(); ++ti) {
                 const double target = targets[ti];
                 for (int r = 0; r < o.runs; ++r) {
@@ -494,6 +539,11 @@ json bench_table4(const Scenario& s, const Table4Options& o) {
                         if (stage == 0) stratum.push_back(static_cast<int>(ti));
                         ratio_sum += ratio;
                         ++n_ratio;
+                        phase_sum[0] += res.tare_s;
+                        phase_sum[1] += res.fill_s;
+                        phase_sum[2] += res.settle_s;
+                        phase_sum[3] += res.verify_s;
+                        phase_sum[4] += res.release_s;
                         if (res.error_g > 1.0) ++over;
                         if (k == 2) str_log_all.push_back({res.str_at_6_6s, res.str_at_8s, res.str_at_end});
                         doses.push_back({{"pipeline", pname},
@@ -504,6 +554,17 @@ json bench_table4(const Scenario& s, const Table4Options& o) {
                                          {"error_g", res.error_g},
                                          {"reported_g", res.reported_g},
                                          {"duration_s", res.duration_s},
+                                         {"phase_s",
+                                          {{"tare", res.tare_s},
+                                           {"fill", res.fill_s},
+                                           {"settle", res.settle_s},
+                                           {"verify", res.verify_s},
+                                           {"release", res.release_s}}},
+                                         {"tare_error_g", res.tare_error_g},
+                                         {"tare_sigma_g", res.tare_sigma_g},
+                                         {"final_error_g", res.final_error_g},
+                                         {"final_sigma_g", res.final_sigma_g},
+                                         {"noise_g", res.noise_g},
                                          {"time_ratio", ratio},
                                          {"hopper_start_g", hopper_g},
                                          {"status", static_cast<int>(res.status)},
@@ -534,7 +595,13 @@ json bench_table4(const Scenario& s, const Table4Options& o) {
                 {"critical_mae_g", std::max(f.mae, sc.mae)},
                 {"critical_std_g", std::max(f.std, sc.std)},
                 {"overshoots_over_1g", over},
-                {"mean_time_ratio", n_ratio ? ratio_sum / n_ratio : 0.0}};
+                {"mean_time_ratio", n_ratio ? ratio_sum / n_ratio : 0.0},
+                {"mean_phase_s",
+                 {{"tare", n_ratio ? phase_sum[0] / n_ratio : 0.0},
+                  {"fill", n_ratio ? phase_sum[1] / n_ratio : 0.0},
+                  {"settle", n_ratio ? phase_sum[2] / n_ratio : 0.0},
+                  {"verify", n_ratio ? phase_sum[3] / n_ratio : 0.0},
+                  {"release", n_ratio ? phase_sum[4] / n_ratio : 0.0}}}};
         }
         if (rep.contains("fuzzy_surface")) ctrls["fuzzy"]["surface"] = rep["fuzzy_surface"];
         {
@@ -551,7 +618,12 @@ json bench_table4(const Scenario& s, const Table4Options& o) {
         {"trial_targets_g", json(commission::design_trial_targets_g(s.feeder.tray_capacity_g))},
         {"hopper_start_g", s.feeder.hopper_capacity_g},
         {"second_dose_hopper", "what the first dose left, topped up to 1.1 x target when less"},
-        {"error", "true tray mass 2 s after done minus the tray mass at the dose's start, minus the target"},
+        {"error",
+         "the feed landed (tray + pond + spilled) 2 s after done minus the same at the dose's start, minus the "
+         "target"},
+        {"phase_s",
+         "mean seconds per dose in tare (and re-tare), fill (and top-ups), settle (after_s + settle_s after each "
+         "cut), verify (the settle's wait beyond that) and release (between cycles)"},
         {"robustness", "|MAE(second) - MAE(first)| / MAE(first), %"},
         {"robustness_diff", "MAE(second) - MAE(first), g, signed; its 95 % interval: percentile bootstrap, " +
                                 std::to_string(kBootstrapResamples) +

@@ -42,9 +42,18 @@ struct DoseOutcome {
     DoseStatus status = DoseStatus::kNone;
     FaultCode fault = FaultCode::kNone;
     double duration_s = 0;
-    double reported_g = 0;        // what the dispenser says it delivered
-    double true_delivered_g = 0;  // truth: tray 2 s after done minus tray at the start
-    double error_g = 0;           // true_delivered - target
+    double reported_g = 0;  // what the dispenser says it delivered
+    // truth: what left the hopper and landed (tray + pond + spilled) 2 s after done, minus the
+    // same at the start: a dose of several cycles releases its full trays into the pond
+    double true_delivered_g = 0;
+    double error_g = 0;  // true_delivered - target
+    // where the dose's time went, s: tare (and re-tare), fill (and top-ups), settle (the belt
+    // stopping and the after-flow landing: after_s + settle_s), verify (waiting beyond that for
+    // the estimate to be certain enough), release (a full tray tipped between cycles)
+    double tare_s = 0, fill_s = 0, settle_s = 0, verify_s = 0, release_s = 0;
+    // the estimator's claims against the truth: the (first) tare's error and the sigma it was
+    // taken at, and the same for the reading the dose ended on (what the stated sigma is worth)
+    double tare_error_g = 0, tare_sigma_g = 0, final_error_g = 0, final_sigma_g = 0, noise_g = 0;
     std::vector<DoseTraceRow> trace;
 };
 // Runs one dose on `d` to its end, then 2 s more for the true mass (the paper's protocol).

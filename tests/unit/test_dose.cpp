@@ -175,6 +175,7 @@ struct FaultCase {
     FaultKind kind;
     FaultCode expect;
     bool mass_trusted;  // the estimate before the fault is still right
+    bool settles;       // the sensors are sound: the dose ends on a settled tray
 };
 
 class DoseFaults : public ::testing::TestWithParam<FaultCase> {};
@@ -185,36 +186,48 @@ TEST_P(DoseFaults, EndsAbortedWithMotorOffAndTheMassSoFar) {
     run(d, 8);
     ASSERT_EQ(d.app().start_dose(dose(77, 200.0)), StartResult::kAccepted);
     bool ended = false;
+    double t_found = -1.0;
     for (int i = 0; i < 600; ++i) {
         d.tick();
+        if (t_found < 0.0 && d.app().dose().last_fault() != FaultCode::kNone) {
+            t_found = d.plant().time_s();
+            EXPECT_EQ(d.command().motor_duty, 0.0f) << "motor must stop in the tick of detection";
+        }
+        if (t_found >= 0.0) EXPECT_EQ(d.command().motor_duty, 0.0f) << "and stay off while the tray settles";
         if (!d.app().dose().busy()) {
             ended = true;
-            EXPECT_EQ(d.command().motor_duty, 0.0f) << "motor must stop in the tick of detection";
             break;
         }
     }
     ASSERT_TRUE(ended);
-    const double t_end = d.plant().time_s();
-    EXPECT_LT(t_end, 20.05 + 2.0) << "detected within two seconds";
+    EXPECT_GE(t_found, 0.0);
+    EXPECT_LT(t_found, 20.05 + 2.0) << "detected within two seconds";
+    // a fault that leaves the sensors sound ends after the tray settled, the others at once
+    if (fc.settles)
+        EXPECT_LT(d.plant().time_s(), t_found + 8.5) << "the settle is bounded as after a cut";
+    else
+        EXPECT_EQ(d.plant().time_s(), t_found) << "a sensor fault ends the dose in the tick it is found";
     const JournalEntry* e = d.app().dose().last_result();
     ASSERT_NE(e, nullptr);
     EXPECT_EQ(e->status, static_cast<uint8_t>(DoseStatus::kAborted));
     EXPECT_EQ(e->fault, static_cast<uint8_t>(fc.expect)) << fault_name(static_cast<FaultCode>(e->fault));
     run(d, 3);
     EXPECT_EQ(d.command().motor_duty, 0.0f);
-    if (fc.mass_trusted) {
+    if (fc.settles) {
+        // read off a settled tray, as a delivered dose is: within the verify's own tolerance
+        EXPECT_NEAR(e->delivered_mg * 1e-3, d.plant().truth().tray_g, 3.0 * d.app().dose().config().sigma_ready_g);
+    } else if (fc.mass_trusted) {
         // what the tray holds once the last feed landed, against what the dispenser reported
         EXPECT_NEAR(e->delivered_mg * 1e-3, d.plant().truth().tray_g, 1.5);
     }
 }
 
-INSTANTIATE_TEST_SUITE_P(EveryKind, DoseFaults,
-                         ::testing::Values(FaultCase{FaultKind::kMotorStall, FaultCode::kMotorStall, true},
-                                           FaultCase{FaultKind::kHopperBridge, FaultCode::kNoFlow, true},
-                                           FaultCase{FaultKind::kLoadcellStuck, FaultCode::kLoadcellStuck, false},
-                                           FaultCase{FaultKind::kLoadcellDisconnected, FaultCode::kLoadcellRange, true},
-                                           FaultCase{FaultKind::kImuStuck, FaultCode::kImuStuck, true},
-                                           FaultCase{FaultKind::kImuSilent, FaultCode::kImuStale, true}),
-                         [](const ::testing::TestParamInfo<FaultCase>& i) {
-                             return std::string(fault_kind_name(i.param.kind));
-                         });
+INSTANTIATE_TEST_SUITE_P(
+    EveryKind, DoseFaults,
+    ::testing::Values(FaultCase{FaultKind::kMotorStall, FaultCode::kMotorStall, true, true},
+                      FaultCase{FaultKind::kHopperBridge, FaultCode::kNoFlow, true, true},
+                      FaultCase{FaultKind::kLoadcellStuck, FaultCode::kLoadcellStuck, false, false},
+                      FaultCase{FaultKind::kLoadcellDisconnected, FaultCode::kLoadcellRange, true, false},
+                      FaultCase{FaultKind::kImuStuck, FaultCode::kImuStuck, true, false},
+                      FaultCase{FaultKind::kImuSilent, FaultCode::kImuStale, true, false}),
+    [](const ::testing::TestParamInfo<FaultCase>& i) { return std::string(fault_kind_name(i.param.kind)); });

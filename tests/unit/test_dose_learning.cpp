@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <random>
 #include <vector>
 
@@ -376,7 +377,8 @@ TEST(BestCommissioning, PGainFromTheBeltLagAndAFuzzySurfaceOverTheApproach) {
 // ---------------------------------------------------------------- no-flow detection
 TEST(NoFlow, ABridgedHopperIsFoundWithinTwoSecondsWhereverTheWindowsStand) {
     // the belt turns, nothing lands: wherever the flow stops relative to the detector's
-    // windows, the dose ends aborted no_flow within two seconds, the motor off
+    // windows, no_flow is found within two seconds, the motor off in that tick, and the dose
+    // ends aborted no_flow once the tray has settled
     for (int k = 0; k < 8; ++k) {
         const double at_s = 20.05 + 0.25 * k;
         sim::SimDispenser d(feeder::test::with_fault(sim::FaultKind::kHopperBridge, at_s), sim::PlantOptions{31},
@@ -388,10 +390,18 @@ TEST(NoFlow, ABridgedHopperIsFoundWithinTwoSecondsWhereverTheWindowsStand) {
         c.controller = ControllerKind::kP;
         c.auto_release = false;
         ASSERT_EQ(d.app().start_dose(c), StartResult::kAccepted);
-        for (int i = 0; i < 600 && d.app().dose().busy(); ++i) d.tick();
+        double found_s = -1.0;
+        for (int i = 0; i < 600 && d.app().dose().busy(); ++i) {
+            d.tick();
+            if (found_s < 0.0 && d.app().dose().last_fault() != FaultCode::kNone) {
+                found_s = d.plant().time_s();
+                EXPECT_EQ(d.command().motor_duty, 0.0f) << at_s;
+            }
+        }
         ASSERT_FALSE(d.app().dose().busy()) << at_s;
         EXPECT_EQ(d.command().motor_duty, 0.0f);
-        EXPECT_LT(d.plant().time_s(), at_s + 2.0) << at_s;
+        ASSERT_GE(found_s, 0.0) << at_s;
+        EXPECT_LT(found_s, at_s + 2.0) << at_s;
         EXPECT_EQ(d.app().dose().last_result()->fault, static_cast<uint8_t>(FaultCode::kNoFlow)) << at_s;
     }
 }
@@ -435,6 +445,56 @@ TEST(NoFlow, NoFalseBridgeUnderRandomSeaNoise) {
         EXPECT_EQ(out.status, DoseStatus::kDelivered) << fault_name(out.fault);
         EXPECT_NEAR(out.error_g, 0.0, 1.5);
     }
+}
+
+TEST(NoFlow, ABridgeInWavesIsRecordedOffASettledTray) {
+    // An emptied or bridged hopper on a rough pond: the dose ends aborted no_flow, and its record
+    // is read off the tray once it has settled, as a delivered dose's is. Read in the tick the
+    // fault was found (what the unit recorded before), one wave-tossed reading carried 0.5-1.2 g
+    // of error in the week run; the settled one carries the final reading's own uncertainty.
+    const sim::Scenario base = sim::load_scenario(std::string(FEEDER_SCENARIO_DIR) + "/random-sea.json");
+    sim::CommissionOptions o;
+    o.seed = 3;
+    const AppConfig cfg = sim::commission_by_harness(base, Pipeline::kBest, o, nullptr);
+    double worst_settled_g = 0.0, worst_at_fault_g = 0.0;
+    for (int r = 0; r < 4; ++r) {
+        sim::Scenario s = base;
+        sim::Fault f;
+        f.kind = sim::FaultKind::kHopperBridge;
+        f.at_s = 30.0 + 1.7 * r;  // mid-fill: the tare on this rig may take up to 16.6 s
+        f.duration_s = 1e9;
+        s.faults.push_back(f);
+        sim::SimDispenser d(s, sim::PlantOptions{static_cast<uint64_t>(91 + r)}, cfg);
+        for (int i = 0; i < 100; ++i) d.tick();
+        DoseCommand c;
+        c.dose_id = 900 + r;
+        c.target_mg = 200000;
+        c.controller = ControllerKind::kP;
+        c.auto_release = false;
+        const double tray_before_g = d.plant().truth().tray_g;
+        ASSERT_EQ(d.app().start_dose(c), StartResult::kAccepted);
+        double at_fault_g = -1.0;
+        for (int i = 0; i < 1200 && d.app().dose().busy(); ++i) {
+            d.tick();
+            if (at_fault_g < 0.0 && d.app().dose().last_fault() != FaultCode::kNone)
+                at_fault_g = d.app().dose().delivered_g();
+        }
+        ASSERT_FALSE(d.app().dose().busy()) << r;
+        for (int i = 0; i < 30; ++i) d.tick();  // anything still falling has landed
+        const JournalEntry* e = d.app().dose().last_result();
+        ASSERT_NE(e, nullptr);
+        EXPECT_EQ(e->fault, static_cast<uint8_t>(FaultCode::kNoFlow)) << r;
+        const double landed_g = d.plant().truth().tray_g - tray_before_g;
+        const double settled_err_g = std::abs(e->delivered_mg * 1e-3 - landed_g);
+        worst_settled_g = std::max(worst_settled_g, settled_err_g);
+        worst_at_fault_g = std::max(worst_at_fault_g, std::abs(at_fault_g - landed_g));
+        // the bound a delivered dose's final reading is held to on this rig: three of the
+        // estimator's sea-state sigmas at a settled tray (0.208 g stated in the benchmarks)
+        EXPECT_LT(settled_err_g, 0.6) << "dose " << r << ": recorded " << e->delivered_mg * 1e-3 << " g, landed "
+                                      << landed_g << " g; read at the fault " << at_fault_g << " g";
+    }
+    std::printf("no_flow records on random-sea: worst settled %.3f g, worst read at the fault %.3f g\n",
+                worst_settled_g, worst_at_fault_g);
 }
 
 TEST(NoFlow, TheWindowGrowsWithTheSampleNoise) {

@@ -173,6 +173,7 @@ void DoseCycle::configure(const DoseConfig& cfg, JournalStore* store) {
     after_n_ = cfg.after_n;
     safety_.configure(cfg);
     state_ = DoseState::kIdle;
+    settling_fault_ = FaultCode::kNone;
 }
 
 // Every save is about the running dose's entry: its start, a cycle's checkpoint, its end.
@@ -185,6 +186,7 @@ void DoseCycle::boot(uint32_t) {
     journal_ = Journal{};
     if (store_ != nullptr && !store_->load(journal_)) journal_ = Journal{};
     state_ = DoseState::kIdle;
+    settling_fault_ = FaultCode::kNone;
     cur_slot_ = nullptr;
     // a dose that was running when the power went: close it with what the tray holds
     for (int i = 0; i < journal_.count; ++i) {
@@ -241,7 +243,9 @@ void DoseCycle::stop_all() {
         state_ = DoseState::kIdle;
         return;
     }
-    if (busy()) finish(DoseStatus::kAborted, FaultCode::kStopped);
+    // an abort already settling keeps its own cause; the stop only ends it now
+    if (busy())
+        finish(DoseStatus::kAborted, settling_fault_ != FaultCode::kNone ? settling_fault_ : FaultCode::kStopped);
 }
 
 bool DoseCycle::request_release() {
@@ -252,6 +256,7 @@ bool DoseCycle::request_release() {
 
 void DoseCycle::finish(DoseStatus st, FaultCode f) {
     duty_ = 0.0f;
+    settling_fault_ = FaultCode::kNone;
     last_fault_ = f;
     cur_.status = static_cast<uint8_t>(st);
     cur_.fault = static_cast<uint8_t>(f);
@@ -331,6 +336,16 @@ ActuatorCommand DoseCycle::step(const SensorSample& s, const MassEstimate& e) {
                 mass = hist_mass_[back] + cfg_.g_per_count * static_cast<float>(s.encoder_counts - hist_enc_[back]);
         }
         delivered_now_g_ = cur_.cycle_delivered_g + (mass - tare_g_) + after_g;
+        if ((f == FaultCode::kNoFlow || f == FaultCode::kMotorStall) && settling_fault_ == FaultCode::kNone) {
+            // The load cell and the IMU are sound: the record is read off a settled tray, as a
+            // delivered dose's is. One reading under way carries the waves' noise (1-1.8 g on a
+            // rough pond) and the feed still falling; the figure above is only the fallback.
+            duty_ = 0.0f;
+            settling_fault_ = f;
+            state_ = DoseState::kSettle;
+            state_ticks_ = 0;
+            return out;
+        }
         finish(DoseStatus::kAborted, f);
         return out;
     }
@@ -343,7 +358,8 @@ ActuatorCommand DoseCycle::step(const SensorSample& s, const MassEstimate& e) {
     hist_head_ = static_cast<uint8_t>((hist_head_ + 1) % kHist);
     if (hist_count_ < kHist) ++hist_count_;
     const float limit_s = cfg_.max_duration_s;
-    if (dose_active && state_ != DoseState::kRecover && ticks_to_s(dose_ticks_) > limit_s) {
+    if (dose_active && state_ != DoseState::kRecover && settling_fault_ == FaultCode::kNone &&
+        ticks_to_s(dose_ticks_) > limit_s) {
         delivered_now_g_ = cur_.cycle_delivered_g + (e.mass_g - tare_g_);
         finish(DoseStatus::kAborted, FaultCode::kTimeout);
         return out;
@@ -457,6 +473,15 @@ ActuatorCommand DoseCycle::step(const SensorSample& s, const MassEstimate& e) {
             const float m = e.mass_g - tare_g_;
             delivered_now_g_ = cur_.cycle_delivered_g + m;
             const float t = ticks_to_s(state_ticks_);
+            if (settling_fault_ != FaultCode::kNone) {
+                // an aborted dose: the same settle as after a cut, then the end with its fault
+                const bool settled = paper ? t >= fir_wait_s
+                                           : (no_motion_ticks_ >= 3 && t >= after_.after_s() + cfg_.settle_s &&
+                                              e.sigma_g <= cfg_.sigma_ready_g) ||
+                                                 t > 8.0f;
+                if (settled) finish(DoseStatus::kAborted, settling_fault_);
+                break;
+            }
             bool ready;
             if (paper) {
                 ctrl_error_g_ = cycle_target_g_ - cfg_.reference_offset_for(current_controller()) - m;

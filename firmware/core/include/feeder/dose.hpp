@@ -192,7 +192,7 @@ public:
     // the mass the tray holds once the estimate has settled (kRecover).
     void boot(uint32_t uptime_s = 0);
     StartResult start(const DoseCommand& cmd, uint32_t now_s = 0);
-    void stop_all();         // emergency stop: motor off now, the dose ends aborted
+    void stop_all();         // emergency stop: motor off now, the dose ends aborted now
     bool request_release();  // tip the tray while idle
     // One tick. The returned command is what the motor and servo get this tick.
     ActuatorCommand step(const SensorSample& s, const MassEstimate& e);
@@ -264,6 +264,9 @@ private:
     int16_t topups_ = 0;
     bool cut_ = false;
     bool last_cycle_ = true;
+    // A fault that leaves the sensors trustworthy (no flow, a stalled belt) stops the motor at
+    // once, but the dose ends only after the tray has settled: kNone while no such end is pending.
+    FaultCode settling_fault_ = FaultCode::kNone;
     float duty_ = 0.0f;
     float ctrl_error_g_ = 0.0f, ctrl_out_ = 0.0f;
     bool ctrl_ran_ = false;

@@ -57,3 +57,14 @@ else()
     RUN_SERIAL TRUE
     ENVIRONMENT "FEEDER_CHROMIUM=${FEEDER_CHROMIUM}")
 endif()
+
+# The dashboard's message catalogue (web/src/i18n): every language complete, no English left in a
+# translation, every key used exists, no literal text on the screen (web/tests/i18n-check.mjs). Node only,
+# no browser: a unit test.
+if(FEEDER_NODE)
+  add_test(NAME web_i18n_catalogue COMMAND ${FEEDER_NODE} ${CMAKE_SOURCE_DIR}/web/tests/i18n-check.mjs ${CMAKE_SOURCE_DIR}/web)
+  set_tests_properties(web_i18n_catalogue PROPERTIES LABELS unit)
+else()
+  add_test(NAME web_i18n_catalogue COMMAND ${CMAKE_COMMAND} -E echo "web_i18n_catalogue: cannot run, node not found: install nodejs (deploy/install-deps.sh)")
+  set_tests_properties(web_i18n_catalogue PROPERTIES LABELS unit FAIL_REGULAR_EXPRESSION "cannot run")
+endif()

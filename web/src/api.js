@@ -1,4 +1,5 @@
 // REST client of the gateway's /api/v1: bearer token, JSON in and out, problem+json errors.
+import { t } from './i18n/index.js';
 
 export const API_BASE = '/api/v1';
 const TOKEN_KEY = 'feeder.token';
@@ -16,7 +17,7 @@ export class ApiError extends Error {
   constructor(status, problem = {}) {
     super(problem.detail || problem.title || `HTTP ${status}`);
     this.status = status;
-    this.title = problem.title || (status ? `HTTP ${status}` : 'Network error');
+    this.title = problem.title || (status ? `HTTP ${status}` : t('api.networkError'));
     this.detail = problem.detail || '';
     this.errors = Array.isArray(problem.errors) ? problem.errors : [];
     // A single-field problem some servers send as {field}: treat it as one pointer.
@@ -65,7 +66,7 @@ export async function api(method, path, opts = {}) {
   } catch (e) {
     if (e.name === 'AbortError') throw e;
     onReach(false);
-    throw new ApiError(0, { title: 'Gateway unreachable', detail: 'the request did not reach the gateway; check the network and retry' });
+    throw new ApiError(0, { title: t('api.unreachable'), detail: t('api.unreachableDetail') });
   }
   // 502 and 504 come from a proxy in front (vite dev) when the gateway is gone; the gateway never sends them
   onReach(res.status !== 502 && res.status !== 504);

@@ -1,17 +1,18 @@
 // Dialogs of the operational writes shared by several pages: manual dose, stop-all, refill, pause.
 import { api } from './api.js';
+import { t } from './i18n/index.js';
 import { busy, clearProblems, field, grams, h, modal, replace, select, showProblem, toast, uuid } from './dom.js';
-import { can, dispenserChanged, dispensers, KIND_LABEL, pondChanged, pondName, state, unitKind, zoneName } from './store.js';
+import { can, dispenserChanged, dispensers, pondChanged, pondName, state, unitKind, zoneName } from './store.js';
 
-export const CONTROLLERS = [
-  { value: '', label: 'Unit default' },
-  { value: 'p', label: 'P (fixed gain)' },
-  { value: 'fuzzy', label: 'Fuzzy-P' },
-  { value: 'str', label: 'Self-tuning (STR)' },
+export const controllers = () => [
+  { value: '', label: t('dose.ctrl.default') },
+  { value: 'p', label: t('dose.ctrl.p') },
+  { value: 'fuzzy', label: t('dose.ctrl.fuzzy') },
+  { value: 'str', label: t('dose.ctrl.str') },
 ];
 
 // A "Dose…" button for a dispenser (or a chooser when none), only for roles that may dose.
-export function doseButton(dispenserId, { label = 'Dose…', testid, onDone, className = 'btn' } = {}) {
+export function doseButton(dispenserId, { label = t('dose.open'), testid, onDone, className = 'btn' } = {}) {
   if (!can('ingest')) return null;
   return h('button', {
     type: 'button', class: className, testid: testid || (dispenserId ? `dose-open-${dispenserId}` : 'dose-open'),
@@ -29,11 +30,11 @@ export function openDoseDialog(dispenserId, onDone) {
     list.map((d) => ({ value: d.id, label: `${d.id} · ${pondName(d.pond)} / ${zoneName(d.zone)}` })), first);
   const target = h('input', {
     name: 'target_g', type: 'number', inputmode: 'decimal', min: '0.1', step: 'any', required: true,
-    testid: 'dose-target', placeholder: 'grams', autocomplete: 'off',
+    testid: 'dose-target', placeholder: t('dose.placeholder'), autocomplete: 'off',
   });
-  const ctrl = select({ name: 'controller', testid: 'dose-controller' }, CONTROLLERS, '');
+  const ctrl = select({ name: 'controller', testid: 'dose-controller' }, controllers(), '');
   const summary = h('p', { class: 'dose-summary', testid: 'dose-summary' });
-  const submit = h('button', { type: 'submit', class: 'btn btn-primary', testid: 'dose-submit' }, 'Dose');
+  const submit = h('button', { type: 'submit', class: 'btn btn-primary', testid: 'dose-submit' }, t('dose.submit'));
   // Only current, true warnings: the unit's state as the gateway knows it, the hopper only when its
   // content is known (null = no refill recorded), and nothing for a unit stopped by a stop-all (it is
   // ready: this dose clears the stop).
@@ -44,18 +45,18 @@ export function openDoseDialog(dispenserId, onDone) {
     const raw = d && d.state ? d.state.hopper_g : null;
     const hopper = raw === null || raw === undefined || raw === '' ? NaN : Number(raw);
     const note = {
-      stopped: h('span', { class: 'muted', testid: 'dose-note' }, ' It was stopped by an operator\'s stop-all; this dose clears the stop.'),
-      feeding: h('span', { class: 'warn kind-feeding', testid: 'dose-warning' }, ' The unit is feeding a dose now.'),
-      faulted: h('span', { class: 'warn kind-faulted', testid: 'dose-warning' }, ' The unit is faulted.'),
-      offline: h('span', { class: 'warn kind-offline', testid: 'dose-warning' }, ' The unit is offline.'),
-      empty: h('span', { class: 'warn kind-empty', testid: 'dose-warning' }, ` The unit is ${KIND_LABEL.empty.toLowerCase()}.`),
+      stopped: h('span', { class: 'muted', testid: 'dose-note' }, ` ${t('dose.noteStopped')}`),
+      feeding: h('span', { class: 'warn kind-feeding', testid: 'dose-warning' }, ` ${t('dose.warnFeeding')}`),
+      faulted: h('span', { class: 'warn kind-faulted', testid: 'dose-warning' }, ` ${t('dose.warnFaulted')}`),
+      offline: h('span', { class: 'warn kind-offline', testid: 'dose-warning' }, ` ${t('dose.warnOffline')}`),
+      empty: h('span', { class: 'warn kind-empty', testid: 'dose-warning' }, ` ${t('dose.warnEmpty')}`),
     }[kind];
     replace(summary,
-      g > 0 ? `Dose ${grams(g)} from ${dispSel.value} into ${d ? zoneName(d.zone) : '?'} (${d ? pondName(d.pond) : '?'}).` : 'Enter the mass to dose.',
+      g > 0 ? t('dose.summary', { mass: grams(g), unit: dispSel.value, zone: d ? zoneName(d.zone) : '?', pond: d ? pondName(d.pond) : '?' }) : t('dose.enterMass'),
       note || null,
-      Number.isFinite(hopper) && g > hopper ? h('span', { class: 'warn', testid: 'dose-hopper-warning' }, ` Its hopper holds only ${grams(hopper)}.`) : null,
+      Number.isFinite(hopper) && g > hopper ? h('span', { class: 'warn', testid: 'dose-hopper-warning' }, ` ${t('dose.hopperOnly', { mass: grams(hopper) })}`) : null,
     );
-    submit.textContent = g > 0 ? `Dose ${grams(g)}` : 'Dose';
+    submit.textContent = g > 0 ? t('dose.submitMass', { mass: grams(g) }) : t('dose.submit');
   };
   // a problem the gateway found with the values before is not about the values now
   const edited = () => {
@@ -68,7 +69,7 @@ export function openDoseDialog(dispenserId, onDone) {
   update();
   let form;
   const { close } = modal({
-    title: 'Manual dose',
+    title: t('dose.title'),
     testid: 'dose-dialog',
     content: (close) => {
       form = h('form', {
@@ -80,19 +81,19 @@ export function openDoseDialog(dispenserId, onDone) {
           busy(submit, async () => {
             const r = await api('POST', '/doses', { body });
             const dose = r.dose || r;
-            toast(h('span', {}, `Dose #${dose.id} ${r.created === false ? 'already requested' : 'started'} on ${dose.dispenser}. `,
-              h('a', { href: `#/live?d=${encodeURIComponent(dose.dispenser)}` }, 'Watch it')), 'ok');
+            toast(h('span', {}, `${t(r.created === false ? 'dose.toastAgain' : 'dose.toastStarted', { id: dose.id, unit: dose.dispenser })} `,
+              h('a', { href: `#/live?d=${encodeURIComponent(dose.dispenser)}` }, t('dose.watch'))), 'ok');
             close();
             if (onDone) onDone(dose);
           }, form);
         },
       },
-      field('Dispenser', dispSel),
-      field('Target mass (g)', target),
-      field('Controller', ctrl),
+      field(t('common.dispenser'), dispSel),
+      field(t('dose.target'), target),
+      field(t('dose.controller'), ctrl),
       summary,
       h('div', { class: 'actions' },
-        h('button', { type: 'button', class: 'btn', testid: 'dose-cancel', onclick: close }, 'Cancel'),
+        h('button', { type: 'button', class: 'btn', testid: 'dose-cancel', onclick: close }, t('common.cancel')),
         submit));
       return form;
     },
@@ -104,13 +105,13 @@ export function openDoseDialog(dispenserId, onDone) {
 // Stop-all: stops every dispenser now and pauses every pond (POST /stop-all {reason}).
 export function openStopAllDialog() {
   if (state.gatewayLost) {
-    toast('Stop all is unavailable: it reaches the units through the gateway, which does not answer.', 'error', 8000);
+    toast(t('stale.stopAllGone'), 'error', 8000);
     return;
   }
-  const reason = h('input', { name: 'reason', type: 'text', testid: 'stop-all-reason', placeholder: 'why (kept in the audit)', autocomplete: 'off', maxlength: '500', required: true });
-  const ok = h('button', { type: 'submit', class: 'btn btn-danger', testid: 'stop-all-confirm' }, 'Stop every dispenser');
+  const reason = h('input', { name: 'reason', type: 'text', testid: 'stop-all-reason', placeholder: t('common.reasonPlaceholder'), autocomplete: 'off', maxlength: '500', required: true });
+  const ok = h('button', { type: 'submit', class: 'btn btn-danger', testid: 'stop-all-confirm' }, t('stopAll.confirm'));
   modal({
-    title: 'Stop all dispensers?',
+    title: t('stopAll.title'),
     testid: 'stop-all-dialog',
     content: (close) => {
       const form = h('form', {
@@ -118,20 +119,20 @@ export function openStopAllDialog() {
         onsubmit: (e) => {
           e.preventDefault();
           if (!reason.value.trim()) {
-            showProblem(form, { title: 'Reason required', detail: 'say why everything is stopped (it goes into the audit)', errors: [{ pointer: '/reason', detail: 'required' }] });
+            showProblem(form, { title: t('common.reasonRequired'), detail: t('stopAll.reasonDetail'), errors: [{ pointer: '/reason', detail: t('common.required') }] });
             return;
           }
           busy(ok, async () => {
             await api('POST', '/stop-all', { body: { reason: reason.value.trim() } });
-            toast('Every dispenser stopped and every pond paused.', 'warn', 8000);
+            toast(t('stopAll.done'), 'warn', 8000);
             close();
           }, form);
         },
       },
-      h('p', {}, 'Every running dose is stopped now and every pond is paused: no meal starts until a pond is resumed.'),
-      field('Reason', reason),
+      h('p', {}, t('stopAll.explain')),
+      field(t('common.reason'), reason),
       h('div', { class: 'actions' },
-        h('button', { type: 'button', class: 'btn', testid: 'stop-all-cancel', onclick: close }, 'Cancel'), ok));
+        h('button', { type: 'button', class: 'btn', testid: 'stop-all-cancel', onclick: close }, t('common.cancel')), ok));
       return form;
     },
   });
@@ -141,14 +142,14 @@ export function openStopAllDialog() {
 // Refill: POST /dispensers/{id}/refill {mass_g?} (empty = filled up).
 export function refillButton(d, { testid } = {}) {
   if (!can('operate')) return null;
-  return h('button', { type: 'button', class: 'btn', testid: testid || `refill-open-${d.id}`, onclick: () => openRefillDialog(d.id) }, 'Refill…');
+  return h('button', { type: 'button', class: 'btn', testid: testid || `refill-open-${d.id}`, onclick: () => openRefillDialog(d.id) }, t('refill.open'));
 }
 export function openRefillDialog(id) {
   const d = state.dispensers.get(id) || { id };
-  const mass = h('input', { name: 'mass_g', type: 'number', min: '1', step: 'any', inputmode: 'decimal', testid: 'refill-mass', placeholder: 'blank = filled to the top' });
-  const ok = h('button', { type: 'submit', class: 'btn btn-primary', testid: 'refill-submit' }, 'Record refill');
+  const mass = h('input', { name: 'mass_g', type: 'number', min: '1', step: 'any', inputmode: 'decimal', testid: 'refill-mass', placeholder: t('refill.placeholder') });
+  const ok = h('button', { type: 'submit', class: 'btn btn-primary', testid: 'refill-submit' }, t('refill.submit'));
   modal({
-    title: `Refill ${id}`,
+    title: t('refill.title', { unit: id }),
     testid: 'refill-dialog',
     content: (close) => {
       const form = h('form', {
@@ -159,14 +160,14 @@ export function openRefillDialog(id) {
             const body = mass.value === '' ? {} : { mass_g: Number(mass.value) };
             const r = await api('POST', `/dispensers/${encodeURIComponent(id)}/refill`, { body });
             dispenserChanged(r);
-            toast(`Refill of ${id} recorded.`, 'ok');
+            toast(t('refill.done', { unit: id }), 'ok');
             close();
           }, form);
         },
       },
-      h('p', {}, `Hopper now ${grams(d.state && d.state.hopper_g)} of ${grams(d.hopper_capacity_g)}.`),
-      field('Feed added (g)', mass),
-      h('div', { class: 'actions' }, h('button', { type: 'button', class: 'btn', onclick: close }, 'Cancel'), ok));
+      h('p', {}, d.state && d.state.hopper_g != null ? t('refill.now', { mass: grams(d.state.hopper_g), capacity: grams(d.hopper_capacity_g) }) : t('refill.unknown', { capacity: grams(d.hopper_capacity_g) })),
+      field(t('refill.added'), mass),
+      h('div', { class: 'actions' }, h('button', { type: 'button', class: 'btn', onclick: close }, t('common.cancel')), ok));
       return form;
     },
   });
@@ -180,20 +181,20 @@ export function pauseButton(pond) {
   const b = h('button', {
     type: 'button', class: ['btn', pausing ? 'btn-warn' : 'btn-primary'], testid: `${pausing ? 'pause' : 'resume'}-${pond.id}`,
     onclick: () => (pausing ? openPauseDialog(pond) : busy(b, async () => {
-      const r = await api('POST', `/ponds/${encodeURIComponent(pond.id)}/resume`, { body: { reason: 'resumed from the dashboard' } });
+      const r = await api('POST', `/ponds/${encodeURIComponent(pond.id)}/resume`, { body: { reason: 'resumed from the dashboard' } }); // i18n-ignore: the audit's words, not the screen's
       pondChanged(r);
-      toast(`${(r && r.name) || pond.id} resumed.`, 'ok');
+      toast(t('pause.resumed', { pond: (r && r.name) || pond.id }), 'ok');
     })),
-  }, pausing ? 'Pause pond…' : 'Resume pond');
+  }, pausing ? t('pause.open') : t('pause.resume'));
   return b;
 }
 
 export function openPauseDialog(pond) {
-  const reason = h('input', { name: 'reason', type: 'text', testid: 'pause-reason', placeholder: 'why (kept in the audit)', autocomplete: 'off', maxlength: '500', required: true });
-  const ok = h('button', { type: 'submit', class: 'btn btn-warn', testid: 'pause-confirm' }, 'Pause pond');
+  const reason = h('input', { name: 'reason', type: 'text', testid: 'pause-reason', placeholder: t('common.reasonPlaceholder'), autocomplete: 'off', maxlength: '500', required: true });
+  const ok = h('button', { type: 'submit', class: 'btn btn-warn', testid: 'pause-confirm' }, t('pause.confirm'));
   const name = pond.name || pond.id;
   modal({
-    title: `Pause ${name}?`,
+    title: t('pause.title', { pond: name }),
     testid: 'pause-dialog',
     content: (close) => {
       const form = h('form', {
@@ -201,21 +202,21 @@ export function openPauseDialog(pond) {
         onsubmit: (e) => {
           e.preventDefault();
           if (!reason.value.trim()) {
-            showProblem(form, { title: 'Reason required', detail: 'say why the pond is paused (it goes into the audit)', errors: [{ pointer: '/reason', detail: 'required' }] });
+            showProblem(form, { title: t('common.reasonRequired'), detail: t('pause.reasonDetail'), errors: [{ pointer: '/reason', detail: t('common.required') }] });
             return;
           }
           busy(ok, async () => {
             const r = await api('POST', `/ponds/${encodeURIComponent(pond.id)}/pause`, { body: { reason: reason.value.trim() } });
             pondChanged(r);
-            toast(`${name} paused: no meal starts until it is resumed.`, 'warn', 8000);
+            toast(t('pause.done', { pond: name }), 'warn', 8000);
             close();
           }, form);
         },
       },
-      h('p', {}, `No meal of ${name} starts while it is paused (a running dose finishes); the meals due meanwhile are skipped. It stays paused until resumed, also across a gateway restart.`),
-      field('Reason', reason),
+      h('p', {}, t('pause.explain', { pond: name })),
+      field(t('common.reason'), reason),
       h('div', { class: 'actions' },
-        h('button', { type: 'button', class: 'btn', testid: 'pause-cancel', onclick: close }, 'Cancel'), ok));
+        h('button', { type: 'button', class: 'btn', testid: 'pause-cancel', onclick: close }, t('common.cancel')), ok));
       return form;
     },
   });

@@ -1,4 +1,5 @@
 // Tiny DOM helpers: element creation, dialogs, toasts and showing API problems next to fields.
+import { fmtNumber, t } from './i18n/index.js';
 
 // h('div', {class: 'x', testid: 'y', onclick: fn, 'data-id': 1}, child, [children], 'text')
 export function h(tag, props, ...children) {
@@ -53,17 +54,24 @@ export function field(label, input, hint) {
 }
 
 // ---- toasts ---------------------------------------------------------------------------------
+// The toasts sit in the page's flow under the header (main.js places the box), so they push the cards
+// down instead of covering them, and a page change clears them (a toast is about the page it came from).
 let toastBox;
+export function toastArea() {
+  if (!toastBox) toastBox = h('div', { class: 'toasts', role: 'status', 'aria-live': 'polite', testid: 'toasts' });
+  return toastBox;
+}
+export function clearToasts() {
+  if (toastBox) clear(toastBox);
+}
 export function toast(message, kind = 'info', timeoutMs = 5000) {
-  if (!toastBox) {
-    toastBox = h('div', { class: 'toasts', role: 'status', 'aria-live': 'polite', testid: 'toasts' });
-    document.body.append(toastBox);
-  }
-  const t = h('div', { class: ['toast', `toast-${kind}`], testid: `toast-${kind}` }, message,
-    h('button', { class: 'toast-close', 'aria-label': 'Dismiss', onclick: () => t.remove() }, '×'));
-  toastBox.append(t);
-  if (timeoutMs) setTimeout(() => t.remove(), timeoutMs);
-  return t;
+  const box = toastArea();
+  if (!box.isConnected) document.body.prepend(box);
+  const el = h('div', { class: ['toast', `toast-${kind}`], testid: `toast-${kind}` }, h('span', { class: 'toast-text' }, message),
+    h('button', { type: 'button', class: 'toast-close', 'aria-label': t('common.dismiss'), onclick: () => el.remove() }, '×'));
+  box.append(el);
+  if (timeoutMs) setTimeout(() => el.remove(), timeoutMs);
+  return el;
 }
 
 // ---- dialogs --------------------------------------------------------------------------------
@@ -82,7 +90,7 @@ export function modal({ title, testid, content, onclose }) {
   });
   append(dialog, [
     h('div', { class: 'modal-head' }, h('h2', {}, title),
-      h('button', { type: 'button', class: 'icon-btn', 'aria-label': 'Close', testid: `${testid}-close`, onclick: close }, '×')),
+      h('button', { type: 'button', class: 'icon-btn', 'aria-label': t('common.close'), testid: `${testid}-close`, onclick: close }, '×')),
     content(close),
   ]);
   document.body.append(dialog);
@@ -91,7 +99,7 @@ export function modal({ title, testid, content, onclose }) {
 }
 
 // A yes/no dialog; resolves true when confirmed.
-export function confirmDialog({ title, message, confirmLabel = 'Confirm', danger = false, testid = 'confirm-dialog' }) {
+export function confirmDialog({ title, message, confirmLabel = t('common.confirm'), danger = false, testid = 'confirm-dialog' }) {
   return new Promise((resolve) => {
     let answer = false;
     modal({
@@ -101,7 +109,7 @@ export function confirmDialog({ title, message, confirmLabel = 'Confirm', danger
       content: (close) => h('div', { class: 'modal-body' },
         h('p', {}, message),
         h('div', { class: 'actions' },
-          h('button', { type: 'button', class: 'btn', testid: `${testid}-cancel`, onclick: close }, 'Cancel'),
+          h('button', { type: 'button', class: 'btn', testid: `${testid}-cancel`, onclick: close }, t('common.cancel')),
           h('button', {
             type: 'button', class: ['btn', danger ? 'btn-danger' : 'btn-primary'], testid: `${testid}-ok`,
             onclick: () => { answer = true; close(); },
@@ -124,8 +132,9 @@ export function clearProblems(form) {
 // -> data-pointer="/meals/1/time" first, then name="time" inside data-pointer="/meals/1").
 export function showProblem(form, err) {
   clearProblems(form);
-  const box = h('div', { class: 'form-error', role: 'alert', testid: 'form-error' },
-    h('strong', {}, err.title || 'Error'), err.detail ? h('span', {}, ` — ${err.detail}`) : null);
+  // a problem the gateway sent is in its words (English); one of the dashboard's own is in the catalogue's
+  const box = h('div', { class: 'form-error', role: 'alert', testid: 'form-error', lang: err.status > 0 ? 'en' : null },
+    h('strong', {}, err.title || t('common.error')), err.detail ? h('span', {}, ` — ${err.detail}`) : null);
   const unplaced = [];
   for (const e of err.errors || []) {
     const pointer = e.pointer || '';
@@ -186,26 +195,26 @@ export async function busy(button, fn, form) {
 }
 
 export function problemText(err) {
-  const parts = [err.title || 'Error'];
+  const parts = [err.title || t('common.error')];
   if (err.detail) parts.push(err.detail);
   for (const e of err.errors || []) parts.push(`${e.pointer || e.parameter || ''} ${e.detail}`.trim());
   return parts.join(' — ');
 }
 
 // ---- formatting -----------------------------------------------------------------------------
+// Grams in the language's digits: 1 decimal under 100 g, whole grams to 10 kg, then kg.
 export function grams(g, { unit = true } = {}) {
-  if (g === null || g === undefined || Number.isNaN(Number(g))) return '—';
+  if (g === null || g === undefined || g === '' || Number.isNaN(Number(g))) return '—';
   const v = Number(g);
   const abs = Math.abs(v);
-  let s;
-  if (abs >= 10000) s = `${(v / 1000).toLocaleString('en', { maximumFractionDigits: 1 })}${unit ? ' kg' : ''}`;
-  else s = `${v.toLocaleString('en', { maximumFractionDigits: abs < 100 ? 1 : 0 })}${unit ? ' g' : ''}`;
-  return s;
+  if (abs >= 10000) return `${fmtNumber(v / 1000, 1)}${unit ? ' kg' : ''}`;
+  return `${fmtNumber(v, abs < 100 ? 1 : 0)}${unit ? ' g' : ''}`;
 }
 
+// A percentage, rounded once here for every page (the map and Today read the same figure).
 export function pct(x, digits = 0) {
-  if (x === null || x === undefined) return '—';
-  return `${Number(x).toFixed(digits)} %`;
+  if (x === null || x === undefined || !Number.isFinite(Number(x))) return '—';
+  return `${fmtNumber(x, digits, digits)} %`;
 }
 
 // A random UUID v4. crypto.randomUUID needs a secure context (https or localhost), which a

@@ -3,7 +3,8 @@ import 'uplot/dist/uPlot.min.css';
 import './style.css';
 import { setUnauthorizedHandler } from './api.js';
 import { openStopAllDialog } from './dialogs.js';
-import { h, replace, toast } from './dom.js';
+import { clearToasts, h, replace, toast, toastArea } from './dom.js';
+import { currentLang, LANGUAGES, rememberLang, setLang, storedLang, t } from './i18n/index.js';
 import { can, fmtTime, on, signIn, signOut, state, storedToken } from './store.js';
 import * as signinPage from './pages/signin.js';
 import * as mapPage from './pages/map.js';
@@ -14,16 +15,17 @@ import * as alarmsPage from './pages/alarms.js';
 import * as actionsPage from './pages/actions.js';
 import * as commissioningPage from './pages/commissioning.js';
 
-// name -> {label, module, visible()}; the order is the nav's.
+// name -> {module, visible()}; the order is the nav's, the label the catalogue's `nav.<name>`.
 const PAGES = {
-  map: { label: 'Pond map', module: mapPage },
-  today: { label: 'Today', module: todayPage },
-  live: { label: 'Live dose', module: livePage },
-  history: { label: 'History', module: historyPage },
-  alarms: { label: 'Alarms', module: alarmsPage },
-  actions: { label: 'Actions', module: actionsPage, visible: () => can('ingest') },
-  commissioning: { label: 'Commissioning', module: commissioningPage },
+  map: { module: mapPage },
+  today: { module: todayPage },
+  live: { module: livePage },
+  history: { module: historyPage },
+  alarms: { module: alarmsPage },
+  actions: { module: actionsPage, visible: () => can('ingest') },
+  commissioning: { module: commissioningPage },
 };
+const pageLabel = (name) => t(`nav.${name}`);
 
 const app = document.getElementById('app');
 let current = null; // {name, view}
@@ -39,35 +41,57 @@ export function navigate(name, params) {
 }
 
 // ---- shell ----------------------------------------------------------------------------------
-const badge = h('span', { class: 'live-badge', testid: 'live-badge', 'data-status': 'offline', title: 'live updates from the gateway' }, 'offline');
+const badge = h('span', { class: 'live-badge', testid: 'live-badge', 'data-status': 'offline' });
 const alarmCount = h('span', { class: 'count', testid: 'alarm-count', hidden: true }, '0');
-const nav = h('nav', { class: 'nav', 'aria-label': 'Pages' });
+const nav = h('nav', { class: 'nav' });
 const who = h('span', { class: 'who', testid: 'whoami' });
 const headerActions = h('div', { class: 'header-actions' });
-const header = h('header', { class: 'header' },
-  h('div', { class: 'header-row' },
-    h('a', { class: 'brand', href: '#/map', testid: 'brand' }, h('span', { class: 'brand-mark', 'aria-hidden': 'true' }), h('span', { class: 'brand-name' }, 'Feeder')),
-    badge, h('span', { class: 'spacer' }), who, headerActions),
-  nav);
+// the language, kept per user on this browser (i18n/index.js); the same chooser is on the sign-in page
+export function languageSelect(onChange) {
+  const sel = h('select', { class: 'lang-select', testid: 'lang', name: 'lang', 'aria-label': t('common.language') },
+    Object.entries(LANGUAGES).map(([code, l]) => h('option', { value: code, selected: code === currentLang() }, l.name)));
+  sel.addEventListener('change', () => {
+    setLang(sel.value);
+    rememberLang(sel.value, state.me && state.me.user);
+    if (onChange) onChange();
+    renderShell();
+    route();
+  });
+  return sel;
+}
+const langBox = h('span', { class: 'lang-box' });
+const signOutBox = h('span', { class: 'signout-box' });
+const brandName = h('span', { class: 'brand-name', testid: 'farm-name' });
+// language, role and sign out: in the header row from 760 px; on a phone in a strip under the header
+// (not sticky), so the header keeps one line with the farm's name, the badge and Stop all
+const userBox = h('div', { class: 'user-box', testid: 'user-box' }, langBox, who, signOutBox);
+const headerRow = h('div', { class: 'header-row' },
+  h('a', { class: 'brand', href: '#/map', testid: 'brand' }, h('span', { class: 'brand-mark', 'aria-hidden': 'true' }), brandName),
+  badge, h('span', { class: 'spacer' }), userBox, headerActions);
+const header = h('header', { class: 'header' }, headerRow, nav);
+const userStrip = h('div', { class: 'user-strip', testid: 'user-strip' });
+const wide = window.matchMedia('(min-width: 760px)');
+function placeUserBox() {
+  if (wide.matches) headerRow.insertBefore(userBox, headerActions);
+  else userStrip.append(userBox);
+  userStrip.hidden = wide.matches || header.hidden;
+}
+wide.addEventListener('change', placeUserBox);
+// the sticky toasts sit right under the sticky header, whatever its height
+new ResizeObserver(() => document.documentElement.style.setProperty('--header-h', `${header.offsetHeight}px`)).observe(header);
 const main = h('main', { class: 'main', id: 'main', tabindex: '-1' });
 const banner = h('div', { class: 'banner', testid: 'banner', hidden: true });
 const staleBanner = h('div', { class: 'stale-banner', testid: 'stale-banner', role: 'alert', hidden: true });
-const STOP_ALL_GONE = 'Stop all is unavailable: it reaches the units through the gateway, which does not answer.';
 
 // What the lines do without the gateway, as docs/when-something-is-gone.md says, with the settings of
 // this gateway as its last GET /farm gave them (line_handover).
 function withoutGateway() {
   const lh = state.farm && state.farm.line_handover;
   let meals;
-  if (!lh) meals = 'This gateway did not say whether it hands the meals to the lines ahead: a meal may not be fed until it is back.';
-  else if (!(Number(lh.ahead_min) > 0)) meals = 'Meals are not handed to the lines ahead on this gateway: no meal is fed until it is back.';
-  else meals = `Meals already handed to the lines (those due within ${lh.ahead_min} min of the loss) are fed by the bridges once ${lh.grace_min} min past their time, each dose once, within the caps, never more than ${lh.window_min} min late.`;
-  return [
-    meals,
-    'Held meals stay held (a pause, a stop-all, an oxygen or tray hold).',
-    'A dose in progress finishes or aborts at the unit by its own rules.',
-    STOP_ALL_GONE,
-  ];
+  if (!lh) meals = t('stale.handoverUnknown');
+  else if (!(Number(lh.ahead_min) > 0)) meals = t('stale.noHandover');
+  else meals = t('stale.handover', { ahead: lh.ahead_min, grace: lh.grace_min, window: lh.window_min });
+  return [meals, t('stale.heldStay'), t('stale.doseFinishes'), t('stale.stopAllGone')];
 }
 function renderStale() {
   const lost = state.gatewayLost;
@@ -77,10 +101,9 @@ function renderStale() {
     const since = fmtTime(new Date(lost.sinceMs).toISOString());
     staleBanner.dataset.since = new Date(lost.sinceMs).toISOString();
     replace(staleBanner,
-      h('div', {}, h('strong', { testid: 'stale-since' }, `Data stale: gateway lost since ${since}`),
-        ` (farm time). What you see is the last the gateway sent; it is greyed and does not change until the gateway answers again.`),
+      h('div', {}, h('strong', { testid: 'stale-since' }, t('stale.since', { time: since })), ' ', t('stale.explain')),
       h('ul', { testid: 'stale-what' }, withoutGateway().map((t) => h('li', {}, t))));
-    badge.textContent = 'gateway lost';
+    badge.textContent = t('badge.lost');
     badge.dataset.status = 'lost';
   } else {
     setBadge(state.streamStatus);
@@ -91,16 +114,16 @@ function renderStale() {
 function markUnavailable(b, lost) {
   b.disabled = Boolean(lost);
   b.dataset.unavailable = lost ? 'true' : 'false';
-  if (lost) b.title = STOP_ALL_GONE;
+  if (lost) b.title = t('stale.stopAllGone');
   else b.removeAttribute('title');
   if (b.dataset.label === undefined) b.dataset.label = b.textContent;
-  b.textContent = lost ? 'Stop all unavailable' : b.dataset.label;
+  b.textContent = lost ? t('stale.stopAllUnavailable') : b.dataset.label;
 }
 
 function setBadge(status) {
   if (state.gatewayLost) return; // the stale banner's word stands until the gateway is back
-  const text = { live: 'live', reconnecting: 'reconnecting', connecting: 'connecting', offline: 'offline' }[status] || status;
-  badge.textContent = text;
+  badge.textContent = ['live', 'reconnecting', 'connecting', 'offline'].includes(status) ? t(`badge.${status}`) : status;
+  badge.title = t('badge.title');
   badge.dataset.status = status;
 }
 function setAlarmCount() {
@@ -112,22 +135,27 @@ function setAlarmCount() {
 function renderShell() {
   const signedIn = Boolean(state.me);
   header.hidden = !signedIn;
-  replace(nav, signedIn ? Object.entries(PAGES).filter(([, p]) => !p.visible || p.visible()).map(([name, p]) =>
+  nav.setAttribute('aria-label', t('nav.label'));
+  replace(nav, signedIn ? Object.keys(PAGES).filter((name) => !PAGES[name].visible || PAGES[name].visible()).map((name) =>
     h('a', { href: `#/${name}`, class: 'nav-link', testid: `nav-${name}`, 'data-page': name },
-      p.label, name === 'alarms' ? alarmCount : null)) : []);
+      pageLabel(name), name === 'alarms' ? alarmCount : null)) : []);
   if (signedIn) {
-    const farmName = (state.farm && state.farm.name) || '';
-    header.querySelector('.brand-name').textContent = farmName || 'Feeder';
-    replace(who, h('span', { class: 'who-user' }, state.me.user || 'signed in'), ' ',
-      h('span', { class: ['role', `role-${state.me.role}`], testid: 'role' }, state.me.role));
+    // the farm's name stays on a phone too: it shrinks with an ellipsis, the whole name in its title
+    const farmName = (state.farm && state.farm.name) || t('app.name');
+    brandName.textContent = farmName;
+    brandName.title = farmName;
+    replace(langBox, languageSelect());
+    replace(who, h('span', { class: 'who-user' }, state.me.user || t('app.signedIn')), ' ',
+      h('span', { class: ['role', `role-${state.me.role}`], testid: 'role', 'data-role': state.me.role }, t(`role.${state.me.role}`)));
     replace(headerActions,
-      can('operate') ? h('button', { type: 'button', class: 'btn btn-danger btn-small', testid: 'stop-all', 'data-needs-gateway': 'stop-all', onclick: openStopAllDialog }, 'Stop all') : null,
-      h('button', { type: 'button', class: 'btn btn-small', testid: 'signout', onclick: () => { signOut(); navigate('signin'); } }, 'Sign out'));
+      can('operate') ? h('button', { type: 'button', class: 'btn btn-danger btn-small', testid: 'stop-all', 'data-needs-gateway': 'stop-all', onclick: openStopAllDialog }, t('stopAll.button')) : null);
+    replace(signOutBox, h('button', { type: 'button', class: 'btn btn-small', testid: 'signout', onclick: () => { signOut(); navigate('signin'); } }, t('app.signOut')));
     banner.hidden = state.roleKnown;
-    banner.textContent = state.roleKnown ? '' : 'This gateway does not say which role the token has (no /api/v1/whoami): only read-only pages are shown.';
+    banner.textContent = state.roleKnown ? '' : t('app.noWhoami');
   } else {
     banner.hidden = true;
   }
+  placeUserBox();
   setAlarmCount();
   markNav();
   renderStale();
@@ -135,8 +163,13 @@ function renderShell() {
 function markNav() {
   const { name } = parseHash();
   for (const a of nav.querySelectorAll('a')) {
-    if (a.dataset.page === name) a.setAttribute('aria-current', 'page');
-    else a.removeAttribute('aria-current');
+    if (a.dataset.page === name) {
+      a.setAttribute('aria-current', 'page');
+      // the phone's nav is one scrolling row: the page's own link in view
+      if (nav.scrollWidth > nav.clientWidth) nav.scrollLeft = Math.max(0, a.offsetLeft - (nav.clientWidth - a.offsetWidth) / 2);
+    } else {
+      a.removeAttribute('aria-current');
+    }
   }
 }
 
@@ -148,20 +181,25 @@ async function route() {
     return navigate('map');
   }
   if (current && current.view && current.view.destroy) current.view.destroy();
+  if (!current || current.name !== name) clearToasts(); // a toast belongs to the page it came from
   current = null;
   markNav();
   const mod = name === 'signin' ? signinPage : PAGES[name].module;
-  const view = mod.render({ params, navigate, onSignedIn });
+  const view = mod.render({ params, navigate, onSignedIn, languageSelect });
   current = { name, view };
   replace(main, view.el || view);
   renderStale(); // the new page's Stop all
-  document.title = `${name === 'signin' ? 'Sign in' : PAGES[name].label} · Feeder`;
+  document.title = `${name === 'signin' ? t('signin.title') : pageLabel(name)} · ${(state.farm && state.farm.name) || t('app.name')}`;
   main.dataset.page = name;
   window.scrollTo(0, 0);
   return undefined;
 }
 
 function onSignedIn(next) {
+  // the language this user chose before on this browser, else the one in use stays and becomes theirs
+  const own = storedLang(state.me && state.me.user);
+  if (own !== currentLang()) setLang(own);
+  rememberLang(currentLang(), state.me && state.me.user);
   renderShell();
   const target = next && !next.startsWith('signin') ? next : 'map';
   location.hash = `#/${target}`;
@@ -170,7 +208,7 @@ function onSignedIn(next) {
 setUnauthorizedHandler(() => {
   if (!state.me) return;
   signOut();
-  toast('The gateway refused the token (expired or revoked): sign in again.', 'error', 10000);
+  toast(t('app.tokenRefused'), 'error', 10000);
   navigate('signin');
 });
 on('stream', setBadge);
@@ -181,18 +219,20 @@ on('farm', renderShell);
 window.addEventListener('hashchange', route);
 
 async function boot() {
-  app.replaceChildren(header, staleBanner, banner, main);
+  setLang(storedLang(''));
+  app.replaceChildren(header, userStrip, staleBanner, banner, toastArea(), main);
   renderShell();
   const token = storedToken();
   if (token) {
-    main.replaceChildren(h('p', { class: 'muted pad' }, 'Connecting to the gateway…'));
+    main.replaceChildren(h('p', { class: 'muted pad' }, t('app.connecting')));
     try {
       await signIn(token);
     } catch (e) {
       // A refused token is forgotten; an unreachable gateway keeps it in the sign-in field.
       if (e.status === 401) signOut();
-      else toast(`Could not reach the gateway: ${e.title}${e.detail ? ` — ${e.detail}` : ''}`, 'error', 10000);
+      else toast(t('app.unreachable', { problem: `${e.title}${e.detail ? ` — ${e.detail}` : ''}` }), 'error', 10000);
     }
+    if (state.me) setLang(storedLang(state.me.user));
     renderShell();
   }
   route();

@@ -1,6 +1,7 @@
 // The dashboard's shared state: who is signed in, the farm model (ponds, zones, dispensers with
 // live state), the active alarms, and the live stream that keeps them current.
 import { API_BASE, api, getToken, items, setReachHandler, setToken } from './api.js';
+import { localeTag, t } from './i18n/index.js';
 import { LiveStream } from './stream.js';
 
 const listeners = new Map(); // topic -> Set<fn>
@@ -411,8 +412,9 @@ export function unitKind(d) {
   if (s.hopper_g !== undefined && s.hopper_g !== null && (Number(s.hopper_g) <= 0 || (cap > 0 && Number(s.hopper_g) / cap < EMPTY_FRACTION))) return 'empty';
   return 'idle';
 }
-export const KIND_LABEL = { feeding: 'Feeding', idle: 'Idle', stopped: 'Stopped by operator', faulted: 'Faulted', offline: 'Offline', empty: 'Empty' };
-export const STOPPED_NOTE = 'Ready: a stop-all ended its last dose. No re-arm is needed; the next dose clears the stop.';
+// The words of a state in the language in use (KIND_LABEL.idle), read when drawn: a language change redraws.
+export const KIND_LABEL = new Proxy({}, { get: (_, kind) => t(`kind.${String(kind)}`) });
+export const stoppedNote = () => t('unit.stoppedNote');
 
 // "YYYY-MM-DD" of now in the farm's time zone.
 export function farmToday() {
@@ -451,7 +453,8 @@ export function farmLocalToUtcMs(local) {
   t = wall - offsetAt(t);
   return t;
 }
-// A time as the farm reads it: "14:05:09" today, "12 Dec 14:05" otherwise.
+// A time as the farm reads it, always in the farm's zone and the language's words: "14:05:09" today,
+// "12 Dec 14:05" ("12 thg 12 14:05") otherwise.
 export function fmtTime(isoString, { seconds = false, date = 'auto' } = {}) {
   if (!isoString) return '—';
   const d = new Date(isoString);
@@ -462,8 +465,24 @@ export function fmtTime(isoString, { seconds = false, date = 'auto' } = {}) {
   if (seconds) opts.second = '2-digit';
   if (date === 'always' || (date === 'auto' && !sameDay)) Object.assign(opts, { day: 'numeric', month: 'short' });
   try {
-    return new Intl.DateTimeFormat('en-GB', opts).format(d);
+    return new Intl.DateTimeFormat(localeTag(), opts).format(d);
   } catch {
     return d.toISOString();
   }
+}
+// A farm day "YYYY-MM-DD" in the language's words ("25 Dec 2026", "25 thg 12, 2026"): the day itself,
+// not an instant, so no zone moves it.
+export function fmtDay(day, { year = true, weekday = false } = {}) {
+  const m = /^(\d{4})-(\d{2})-(\d{2})$/.exec(day || '');
+  if (!m) return day ? String(day) : '—';
+  const opts = { timeZone: 'UTC', day: 'numeric', month: 'short' };
+  if (year) opts.year = 'numeric';
+  if (weekday) opts.weekday = 'short';
+  return new Intl.DateTimeFormat(localeTag(), opts).format(new Date(Date.UTC(+m[1], +m[2] - 1, +m[3])));
+}
+// A datetime-local value "YYYY-MM-DDTHH:MM" of an instant on the farm's wall clock (what its field shows).
+export function farmLocalValue(ms) {
+  const p = Object.fromEntries(new Intl.DateTimeFormat('en-CA', { timeZone: tz(), hourCycle: 'h23', year: 'numeric', month: '2-digit', day: '2-digit', hour: '2-digit', minute: '2-digit' })
+    .formatToParts(new Date(ms)).map((x) => [x.type, x.value]));
+  return `${p.year}-${p.month}-${p.day}T${p.hour}:${p.minute}`;
 }

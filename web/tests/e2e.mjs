@@ -159,7 +159,7 @@ async function signIn(token, role) {
   await tid('signin-token').fill(token);
   await tid('signin-submit').click();
   await tid('page-map').waitFor({ timeout: 20000 });
-  const shown = (await tid('role').textContent()).trim();
+  const shown = await tid('role').getAttribute('data-role');
   assert(shown === role, `the header shows role "${shown}", expected "${role}"`);
 }
 async function waitLive() {

@@ -5,7 +5,8 @@ import uPlot from 'uplot';
 import { api } from '../api.js';
 import { doseButton } from '../dialogs.js';
 import { field, grams, h, pct, replace, select } from '../dom.js';
-import { blockingFaults, dispensers, doseTarget, fmtTime, KIND_LABEL, on, pondName, rememberDose, state, STOPPED_NOTE, unitKind, zoneName } from '../store.js';
+import { fmtNumber, t, tCode } from '../i18n/index.js';
+import { blockingFaults, dispensers, doseTarget, fmtTime, KIND_LABEL, on, pondName, rememberDose, state, stoppedNote, unitKind, zoneName } from '../store.js';
 
 const FINAL = new Set(['delivered', 'aborted', 'failed', 'lost']);
 
@@ -18,12 +19,12 @@ export function render({ params, navigate }) {
 
   const info = h('div', { class: 'live-info', testid: 'live-info' });
   const chartBox = h('div', { class: 'chart', testid: 'live-chart' });
-  const empty = h('p', { class: 'chart-empty muted', testid: 'live-empty' }, 'No dose running on this dispenser. The chart starts with the next dose.');
+  const empty = h('p', { class: 'chart-empty muted', testid: 'live-empty' }, t('live.empty'));
   const actions = h('div', { class: 'actions-inline' });
   const el = h('section', { class: 'page page-live', testid: 'page-live' },
-    h('div', { class: 'page-head' }, h('h1', {}, 'Live dose')),
+    h('div', { class: 'page-head' }, h('h1', {}, t('nav.live'))),
     h('div', { class: 'card' },
-      h('div', { class: 'filters' }, field('Dispenser', sel), actions),
+      h('div', { class: 'filters' }, field(t('common.dispenser'), sel), actions),
       info,
       h('div', { class: 'chart-wrap' }, chartBox, empty)));
 
@@ -81,13 +82,13 @@ export function render({ params, navigate }) {
       width,
       height: Math.round(Math.min(360, Math.max(220, width * 0.45))),
       scales: { x: { time: false }, y: { range: (u, min, max) => [0, Math.max(max, (dose && dose.target_g) || 0) * 1.1 || 1] } },
-      axes: [{ label: 'seconds', size: 40 }, { label: 'grams on the tray', size: 56 }],
+      axes: [{ label: t('live.axisSeconds'), size: 40, values: (u, vals) => vals.map((v) => fmtNumber(v, 1)) }, { label: t('live.axisGrams'), size: 56, values: (u, vals) => vals.map((v) => fmtNumber(v, 1)) }],
       legend: { live: true },
       cursor: { drag: { x: false, y: false } },
       series: [
-        { label: 't', value: (u, v) => (v == null ? '—' : `${v.toFixed(1)} s`) },
-        { label: 'mass', stroke: '#1971c2', width: 2, fill: 'rgba(25,113,194,0.08)', value: (u, v) => (v == null ? '—' : grams(v)) },
-        { label: 'target', stroke: '#2b8a3e', width: 1.5, dash: [6, 4], points: { show: false }, value: (u, v) => (v == null ? '—' : grams(v)) },
+        { label: 't', value: (u, v) => (v == null ? '—' : `${fmtNumber(v, 1, 1)} s`) },
+        { label: t('live.seriesMass'), stroke: '#1971c2', width: 2, fill: 'rgba(25,113,194,0.08)', value: (u, v) => (v == null ? '—' : grams(v)) },
+        { label: t('live.seriesTarget'), stroke: '#2b8a3e', width: 1.5, dash: [6, 4], points: { show: false }, value: (u, v) => (v == null ? '—' : grams(v)) },
       ],
     }, [[], [], []], chartBox);
     return plot;
@@ -110,7 +111,7 @@ export function render({ params, navigate }) {
   function renderInfo() {
     const d = state.dispensers.get(id);
     if (!d) {
-      replace(info, h('p', { class: 'muted' }, 'No dispenser.'));
+      replace(info, h('p', { class: 'muted' }, t('live.noDispenser')));
       return;
     }
     const kind = unitKind(d);
@@ -122,26 +123,26 @@ export function render({ params, navigate }) {
       : target ? Math.min(100, (100 * (Number(mass) || 0)) / target) : Number(s.progress_pct) || 0;
     replace(info,
       h('div', { class: 'live-stats' },
-        h('div', { class: 'stat' }, h('span', { class: 'stat-label' }, 'Unit'), h('span', { class: ['chip', `kind-${kind}`], testid: 'live-unit-state' }, KIND_LABEL[kind])),
-        h('div', { class: 'stat' }, h('span', { class: 'stat-label' }, 'Dose'), h('span', { testid: 'live-dose-id', 'data-dose-id': dose && dose.id != null ? dose.id : '' }, dose && dose.id != null ? `#${dose.id}` : '—')),
-        h('div', { class: 'stat' }, h('span', { class: 'stat-label' }, 'Status'),
-          h('span', { class: ['chip', `status-${status}`], testid: 'live-status', 'data-status': status }, status === 'delivered' ? 'done · delivered' : status)),
-        h('div', { class: 'stat' }, h('span', { class: 'stat-label' }, 'Mass'), h('span', { class: 'stat-big', testid: 'live-mass' }, grams(mass))),
-        h('div', { class: 'stat' }, h('span', { class: 'stat-label' }, 'Target'), h('span', {}, grams(target))),
-        h('div', { class: 'stat' }, h('span', { class: 'stat-label' }, 'Flow'), h('span', {}, s.flow_g_s != null && status === 'running' ? `${Number(s.flow_g_s).toFixed(1)} g/s` : '—')),
-        h('div', { class: 'stat' }, h('span', { class: 'stat-label' }, 'Hopper'), h('span', {}, grams(s.hopper_g)))),
+        h('div', { class: 'stat' }, h('span', { class: 'stat-label' }, t('live.unit')), h('span', { class: ['chip', `kind-${kind}`], testid: 'live-unit-state' }, KIND_LABEL[kind])),
+        h('div', { class: 'stat' }, h('span', { class: 'stat-label' }, t('live.dose')), h('span', { testid: 'live-dose-id', 'data-dose-id': dose && dose.id != null ? dose.id : '' }, dose && dose.id != null ? `#${dose.id}` : '—')),
+        h('div', { class: 'stat' }, h('span', { class: 'stat-label' }, t('live.status')),
+          h('span', { class: ['chip', `status-${status}`], testid: 'live-status', 'data-status': status }, status === 'delivered' ? t('live.doneDelivered') : tCode('doseStatus', status))),
+        h('div', { class: 'stat' }, h('span', { class: 'stat-label' }, t('live.mass')), h('span', { class: 'stat-big', testid: 'live-mass' }, grams(mass))),
+        h('div', { class: 'stat' }, h('span', { class: 'stat-label' }, t('live.target')), h('span', {}, grams(target))),
+        h('div', { class: 'stat' }, h('span', { class: 'stat-label' }, t('live.flow')), h('span', {}, s.flow_g_s != null && status === 'running' ? `${fmtNumber(s.flow_g_s, 1, 1)} g/s` : '—')),
+        h('div', { class: 'stat' }, h('span', { class: 'stat-label' }, t('live.hopper')), h('span', {}, grams(s.hopper_g)))),
       h('div', { class: 'bar progress-bar big', testid: 'live-progress', 'data-pct': Math.round(prog), role: 'progressbar', 'aria-valuenow': String(Math.round(prog)), 'aria-valuemin': '0', 'aria-valuemax': '100' },
         h('div', { class: 'bar-fill', style: { width: `${prog}%` } }),
-        h('span', { class: 'bar-text' }, `${pct(prog)}${s.dose_state && status === 'running' ? ` · ${s.dose_state}` : ''}`)),
+        h('span', { class: 'bar-text' }, `${pct(prog)}${s.dose_state && status === 'running' ? ` · ${tCode('doseState', s.dose_state)}` : ''}`)),
       // a dose a stop-all ended is not a fault of the unit: an operator stopped it
-      dose && dose.fault === 'stopped' ? h('p', { class: 'stopped-note', testid: 'live-dose-stopped' }, `Stopped by operator (stop-all)${dose.reason ? `: ${dose.reason}` : ''}`) : null,
-      dose && dose.fault && dose.fault !== 'stopped' ? h('p', { class: 'faults', testid: 'live-dose-fault' }, `Fault: ${dose.fault}${dose.reason ? ` (${dose.reason})` : ''}`) : null,
-      blockingFaults(s).length ? h('p', { class: 'faults' }, `Unit fault: ${blockingFaults(s).join(', ')}`) : null,
-      kind === 'stopped' ? h('p', { class: 'stopped-note', testid: 'live-unit-stopped' }, STOPPED_NOTE) : null,
-      h('p', { class: 'muted small' }, `updated ${fmtTime(s.updated_at, { seconds: true })}`));
+      dose && dose.fault === 'stopped' ? h('p', { class: 'stopped-note', testid: 'live-dose-stopped' }, t('live.stopped'), dose.reason ? [': ', h('span', { lang: 'en' }, dose.reason)] : null) : null,
+      dose && dose.fault && dose.fault !== 'stopped' ? h('p', { class: 'faults', testid: 'live-dose-fault' }, t('live.fault', { fault: tCode('fault', dose.fault) }), dose.reason ? [' (', h('span', { lang: 'en' }, dose.reason), ')'] : null) : null,
+      blockingFaults(s).length ? h('p', { class: 'faults' }, t('live.unitFault', { faults: blockingFaults(s).map((f) => tCode('fault', f)).join(', ') })) : null,
+      kind === 'stopped' ? h('p', { class: 'stopped-note', testid: 'live-unit-stopped' }, stoppedNote()) : null,
+      h('p', { class: 'muted small' }, t('live.updated', { time: fmtTime(s.updated_at, { seconds: true }) })));
   }
 
-  replace(actions, doseButton(id, { label: 'Manual dose…', testid: 'dose-open', onDone: (d) => { if (d.dispenser === id) { reset(d.id, d.target_g); if (FINAL.has(d.status)) dose.status = d.status; } } }));
+  replace(actions, doseButton(id, { label: t('dose.openManual'), testid: 'dose-open', onDone: (d) => { if (d.dispenser === id) { reset(d.id, d.target_g); if (FINAL.has(d.status)) dose.status = d.status; } } }));
 
   // What the dispenser is doing now.
   const d0 = state.dispensers.get(id);

@@ -1,13 +1,15 @@
 // Pond map: each pond's zones to scale (rect_m), coloured by the estimated shrimp density (zone
 // weight), and its dispensers at position_m coloured by state, with hopper level and dose
 // progress; kept current by the live stream.
+import { api } from '../api.js';
 import { doseButton, pauseButton, refillButton } from '../dialogs.js';
+import { fmtNumber, t, tCode } from '../i18n/index.js';
 import { grams, h, pct, replace } from '../dom.js';
-import { blockingFaults, can, doseTarget, fmtTime, KIND_LABEL, NOTICE_FAULTS, on, pondDispensers, pondZones, ponds, state, STOPPED_NOTE, unitKind, zoneName } from '../store.js';
+import { blockingFaults, can, doseTarget, fmtTime, KIND_LABEL, NOTICE_FAULTS, on, pondDispensers, pondZones, ponds, state, stoppedNote, unitKind, zoneName } from '../store.js';
 
 // Light-to-dark blue: low to high density. t in 0..1.
-export function heat(t) {
-  const x = Math.max(0, Math.min(1, t));
+export function heat(level) {
+  const x = Math.max(0, Math.min(1, level));
   const l = 95 - x * 55; // lightness 95 % .. 40 %
   const s = 55 + x * 25;
   return `hsl(203 ${s}% ${l}%)`;
@@ -49,7 +51,7 @@ function marker(d, r, fs) {
     transform: `translate(${p.x} ${p.y})`, tabindex: '0', role: 'button',
     'aria-label': `${d.id}: ${KIND_LABEL[kind]}`,
   },
-  h('svg:title', {}, `${d.id} — ${KIND_LABEL[kind]}${frac !== null ? `, hopper ${Math.round(frac * 100)} %` : ''}${kind === 'feeding' ? `, dose ${Math.round(prog)} %` : ''}`),
+  h('svg:title', {}, [`${d.id} — ${KIND_LABEL[kind]}`, frac !== null ? t('map.markerHopper', { pct: pct(frac * 100) }) : null, kind === 'feeding' ? t('map.markerDose', { pct: pct(prog) }) : null].filter(Boolean).join(', ')),
   kind === 'feeding' ? h('svg:circle', { class: 'ring-bg', r: r * 1.35, 'stroke-width': r * 0.35 }) : null,
   kind === 'feeding' ? h('svg:circle', {
     class: 'ring', r: r * 1.35, 'stroke-width': r * 0.35, 'stroke-dasharray': `${(circ * prog) / 100} ${circ}`,
@@ -73,12 +75,27 @@ function bar(fraction, { testid, cls, label, pctValue }) {
     h('span', { class: 'bar-text' }, label));
 }
 
-// After a dose: its status when the unit reports one, else its progress if any (the gateway's
-// unit state may carry neither: 0 % would read as "nothing delivered").
-function lastDoseNote(s, prog) {
-  const st = s.dose_status;
-  if (st && st !== 'none' && st !== '?') return `: ${String(st).replace(/_/g, ' ')}`;
-  return prog > 0 ? `: ${pct(prog)}` : '';
+// The unit's last dose as the gateway recorded it (GET /doses/{id}, or its `dose` message): its grams
+// and its time, not only a status. Asked once per dose; the card is drawn again when it comes.
+const lastDoses = new Map(); // dose id -> Dose, or null while asked
+let onLastDose = () => {};
+function lastDose(id) {
+  if (id === undefined || id === null) return undefined;
+  if (!lastDoses.has(id)) {
+    lastDoses.set(id, null);
+    api('GET', `/doses/${encodeURIComponent(id)}`).then((r) => { lastDoses.set(id, r); onLastDose(r); }).catch(() => lastDoses.delete(id));
+  }
+  return lastDoses.get(id) || undefined;
+}
+function lastDoseText(s, prog) {
+  const dose = lastDose(s.dose_id);
+  if (dose) {
+    const at = fmtTime(dose.finished_at || dose.updated_at || dose.created_at);
+    return t('map.lastDose', { id: dose.id, status: tCode('doseStatus', dose.status), delivered: grams(dose.delivered_g), target: grams(dose.target_g), time: at });
+  }
+  // not known yet: the unit's own word, else its progress (0 % would read as "nothing delivered")
+  const st = s.dose_status && s.dose_status !== 'none' && s.dose_status !== '?' ? tCode('doseStatus', s.dose_status) : prog > 0 ? pct(prog) : '';
+  return st ? t('map.lastDoseShort', { id: s.dose_id, status: st }) : t('map.lastDoseId', { id: s.dose_id });
 }
 
 function unitCard(d) {
@@ -91,22 +108,27 @@ function unitCard(d) {
     h('div', { class: 'unit-card-head' },
       h('span', { class: ['dot-chip', `kind-${kind}`], 'aria-hidden': 'true' }),
       h('strong', { class: 'unit-name' }, d.id),
-      h('span', { class: 'muted' }, zoneName(d.zone)),
+      h('span', { class: 'muted unit-zone', title: zoneName(d.zone) }, zoneName(d.zone)),
       h('span', { class: 'spacer' }),
       h('span', { class: ['chip', `kind-${kind}`], testid: `unit-state-${d.id}` }, KIND_LABEL[kind])),
-    bar(frac, { testid: `hopper-${d.id}`, cls: ['hopper-bar', frac !== null && frac < 0.15 ? 'low' : ''], label: `Hopper ${frac === null ? '—' : `${grams(s.hopper_g)} (${Math.round(frac * 100)} %)`}` }),
+    bar(frac, { testid: `hopper-${d.id}`, cls: ['hopper-bar', frac !== null && frac < 0.15 ? 'low' : ''], label: frac === null ? t('map.hopperUnknown') : t('map.hopper', { mass: grams(s.hopper_g), pct: pct(frac * 100) }) }),
     kind === 'feeding' || s.dose_id
-      ? bar(prog / 100, { testid: `progress-${d.id}`, cls: 'progress-bar', pctValue: Math.round(prog), label: kind === 'feeding' ? `Dose #${s.dose_id ?? '?'}: ${grams(s.mass_g)}${target ? ` of ${grams(target)}` : ''} · ${pct(prog)}${s.dose_state ? ` · ${s.dose_state}` : ''}` : `Last dose #${s.dose_id}${lastDoseNote(s, prog)}` })
+      ? bar(prog / 100, {
+        testid: `progress-${d.id}`, cls: 'progress-bar', pctValue: Math.round(prog),
+        label: kind === 'feeding'
+          ? [target ? t('map.doseOf', { id: s.dose_id ?? '?', mass: grams(s.mass_g), target: grams(target) }) : t('map.dose', { id: s.dose_id ?? '?', mass: grams(s.mass_g) }), pct(prog), s.dose_state ? tCode('doseState', s.dose_state) : null].filter(Boolean).join(' · ')
+          : lastDoseText(s, prog),
+      })
       : null,
-    blockingFaults(s).length ? h('p', { class: 'faults', testid: `faults-${d.id}` }, 'Fault: ', blockingFaults(s).map((f) => String(f).replace(/_/g, ' ')).join(', ')) : null,
-    (s.faults || []).some((f) => NOTICE_FAULTS.has(f)) ? h('p', { class: 'muted small' }, 'Clock not set by the line yet (time unsynced): it doses.') : null,
-    kind === 'stopped' ? h('p', { class: 'stopped-note', testid: `unit-stopped-${d.id}` }, STOPPED_NOTE) : null,
-    h('p', { class: 'unit-meta muted' }, `mode ${s.mode ?? '—'} · ${s.online === false ? 'no answer since' : 'updated'} ${fmtTime(s.updated_at, { seconds: true })}`),
+    blockingFaults(s).length ? h('p', { class: 'faults', testid: `faults-${d.id}` }, t('map.fault', { faults: blockingFaults(s).map((f) => tCode('fault', f)).join(', ') })) : null,
+    (s.faults || []).some((f) => NOTICE_FAULTS.has(f)) ? h('p', { class: 'muted small' }, t('map.unsynced')) : null,
+    kind === 'stopped' ? h('p', { class: 'stopped-note', testid: `unit-stopped-${d.id}` }, stoppedNote()) : null,
+    h('p', { class: 'unit-meta muted' }, t(s.online === false ? 'map.metaNoAnswer' : 'map.metaUpdated', { mode: tCode('mode', s.mode), time: fmtTime(s.updated_at, { seconds: true }) })),
     h('div', { class: 'unit-actions' },
-      h('a', { class: 'btn btn-small', href: `#/live?d=${encodeURIComponent(d.id)}`, testid: `live-open-${d.id}` }, 'Live'),
+      h('a', { class: 'btn btn-small', href: `#/live?d=${encodeURIComponent(d.id)}`, testid: `live-open-${d.id}` }, t('map.live')),
       // a blank unit is taken to a configured one on the commissioning page
       s.mode === 'not_configured'
-        ? can('operate') && h('a', { class: 'btn btn-small btn-primary', href: `#/commissioning?d=${encodeURIComponent(d.id)}`, testid: `commission-open-${d.id}` }, 'Commission…')
+        ? can('operate') && h('a', { class: 'btn btn-small btn-primary', href: `#/commissioning?d=${encodeURIComponent(d.id)}`, testid: `commission-open-${d.id}` }, t('map.commission'))
         : doseButton(d.id, { className: 'btn btn-small' }),
       refillButton(d)));
 }
@@ -124,19 +146,28 @@ function pondCard(p) {
   const markers = new Map();
   const svg = h('svg:svg', {
     class: 'pond-svg', viewBox: vb.join(' '), role: 'img', testid: `pond-svg-${p.id}`,
-    'aria-label': `${p.name || p.id}: ${zs.length} zones, ${ds.length} dispensers`, preserveAspectRatio: 'xMidYMid meet',
+    'aria-label': `${p.name || p.id}: ${t('map.zones', { count: zs.length })}, ${t('map.dispensers', { count: ds.length })}`, preserveAspectRatio: 'xMidYMid meet',
   },
   h('svg:rect', { class: 'pond-water', x: b.x0, y: b.y0, width: b.x1 - b.x0, height: b.y1 - b.y0 }),
   zs.map((z) => {
     const rc = z.rect_m || {};
     const w = Number(z.weight) || 0;
-    const t = w / maxW;
+    const dark = w / maxW > 0.6;
+    const name = z.name || z.id;
+    const weightText = `${pct(w * 100)}${z.weight_source === 'override' ? ` ${t('map.zoneSet')}` : ''}`;
+    // the label fits its zone ("Centre third" ran into the next one): smaller type for a long name in
+    // a narrow zone, estimated at 0.62 em a character, and clipped to the zone whatever the font
+    const room = Math.max(0, (Number(rc.w) || 0) - fs * 1.0);
+    const fsName = Math.min(fs, room / Math.max(1, name.length * 0.62));
+    const fsWeight = Math.min(fs * 0.9, room / Math.max(1, weightText.length * 0.6));
+    const clip = `zone-clip-${String(z.id).replace(/[^A-Za-z0-9_-]/g, '_')}`;
     return h('svg:g', { class: 'zone', testid: `zone-${z.id}`, 'data-weight': w },
-      h('svg:rect', { x: rc.x, y: rc.y, width: rc.w, height: rc.h, fill: heat(t), class: 'zone-rect', 'stroke-width': Math.max(0.05, r * 0.12) },
-        h('svg:title', {}, `${z.name || z.id}: ${Math.round(w * 100)} % of the shrimp (${z.weight_source || 'estimate'})`)),
-      h('svg:text', { class: ['zone-label', t > 0.6 ? 'on-dark' : ''], x: rc.x + fs * 0.6, y: rc.y + fs * 1.3, 'font-size': fs }, z.name || z.id),
-      h('svg:text', { class: ['zone-weight', t > 0.6 ? 'on-dark' : ''], x: rc.x + fs * 0.6, y: rc.y + fs * 2.5, 'font-size': fs * 0.9 },
-        `${Math.round(w * 100)} %${z.weight_source === 'override' ? ' (set)' : ''}`));
+      h('svg:clipPath', { id: clip }, h('svg:rect', { x: rc.x, y: rc.y, width: rc.w, height: rc.h })),
+      h('svg:rect', { x: rc.x, y: rc.y, width: rc.w, height: rc.h, fill: heat(w / maxW), class: 'zone-rect', 'stroke-width': Math.max(0.05, r * 0.12) },
+        h('svg:title', {}, t('map.zoneTitle', { zone: name, pct: pct(w * 100), source: tCode('weightSource', z.weight_source || 'estimate') }))),
+      h('svg:g', { 'clip-path': `url(#${clip})` },
+        h('svg:text', { class: ['zone-label', dark ? 'on-dark' : ''], x: rc.x + fs * 0.5, y: rc.y + fs * 1.3, 'font-size': fsName, testid: `zone-label-${z.id}` }, name),
+        h('svg:text', { class: ['zone-weight', dark ? 'on-dark' : ''], x: rc.x + fs * 0.5, y: rc.y + fs * 1.3 + fsName * 0.3 + fsWeight * 1.1, 'font-size': fsWeight, testid: `zone-pct-${z.id}`, 'data-pct': pct(w * 100) }, weightText)));
   }),
   ds.map((d) => {
     const m = marker(d, r, fs);
@@ -148,11 +179,11 @@ function pondCard(p) {
   const el = h('section', { class: 'card pond-card', testid: `pond-${p.id}`, 'data-paused': p.paused ? 'true' : 'false' },
     h('div', { class: 'card-head' },
       h('h2', {}, p.name || p.id),
-      p.paused ? h('span', { class: 'chip chip-warn', testid: `paused-${p.id}` }, 'Paused') : null,
+      p.paused ? h('span', { class: 'chip chip-warn', testid: `paused-${p.id}` }, t('common.paused')) : null,
       h('span', { class: 'muted small' }, [
-        c.do_mg_l != null ? `DO ${c.do_mg_l} mg/l` : null,
-        c.temperature_c != null ? `${c.temperature_c} °C` : null,
-        p.area_m2 ? `${p.area_m2} m²` : null,
+        c.do_mg_l != null ? t('map.do', { value: fmtNumber(c.do_mg_l, 1) }) : null,
+        c.temperature_c != null ? `${fmtNumber(c.temperature_c, 1)} °C` : null,
+        p.area_m2 ? `${fmtNumber(p.area_m2)} m²` : null,
       ].filter(Boolean).join(' · ')),
       h('span', { class: 'spacer' }),
       pauseButton(p)),
@@ -199,9 +230,9 @@ function pondCard(p) {
 function legend() {
   const kinds = ['feeding', 'idle', 'stopped', 'empty', 'faulted', 'offline'];
   return h('div', { class: 'legend', testid: 'map-legend' },
-    h('span', { class: 'legend-heat' }, 'Shrimp density',
-      h('span', { class: 'heat-scale' }, [0, 0.25, 0.5, 0.75, 1].map((t) => h('span', { style: { background: heat(t) } }))),
-      h('span', { class: 'muted small' }, 'low → high')),
+    h('span', { class: 'legend-heat' }, t('map.density'),
+      h('span', { class: 'heat-scale' }, [0, 0.25, 0.5, 0.75, 1].map((x) => h('span', { style: { background: heat(x) } }))),
+      h('span', { class: 'muted small' }, t('map.lowHigh'))),
     kinds.map((k) => h('span', { class: 'legend-item' }, h('span', { class: ['dot-chip', `kind-${k}`] }), KIND_LABEL[k])));
 }
 
@@ -212,9 +243,9 @@ export function render() {
     const ps = ponds();
     views = ps.map(pondCard);
     replace(el,
-      h('div', { class: 'page-head' }, h('h1', {}, 'Pond map'), h('span', { class: 'muted small' }, `${state.dispensers.size} dispensers`)),
+      h('div', { class: 'page-head' }, h('h1', {}, t('nav.map')), h('span', { class: 'muted small' }, t('map.dispensers', { count: state.dispensers.size }))),
       legend(),
-      ps.length ? h('div', { class: 'ponds' }, views.map((v) => v.el)) : h('p', { class: 'muted' }, 'No ponds configured.'));
+      ps.length ? h('div', { class: 'ponds' }, views.map((v) => v.el)) : h('p', { class: 'muted' }, t('map.noPonds')));
   };
   draw();
   let pending = null;
@@ -225,13 +256,22 @@ export function render() {
       draw();
     });
   };
+  const cardOf = (d) => {
+    if (!views.some((v) => v.update(d))) redraw();
+  };
+  // a last dose's figures came: the card of its unit again
+  onLastDose = (dose) => { const d = state.dispensers.get(dose.dispenser); if (d) cardOf(d); };
   const offs = [
-    on('dispenser', (d) => {
-      if (!views.some((v) => v.update(d))) redraw();
+    on('dispenser', cardOf),
+    on('dose', (dose) => {
+      if (dose && dose.id !== undefined && ['delivered', 'aborted', 'failed', 'lost'].includes(dose.status)) {
+        lastDoses.set(dose.id, dose);
+        onLastDose(dose);
+      }
     }),
     on('pond', redraw),
     on('zone', redraw),
     on('farm', redraw),
   ];
-  return { el, destroy: () => { offs.forEach((f) => f()); if (pending) cancelAnimationFrame(pending); } };
+  return { el, destroy: () => { offs.forEach((f) => f()); onLastDose = () => {}; if (pending) cancelAnimationFrame(pending); } };
 }

@@ -3,7 +3,8 @@
 import { api, items } from '../api.js';
 import { refillButton } from '../dialogs.js';
 import { field, grams, h, pct, problemText, replace, select } from '../dom.js';
-import { farmToday, fmtTime, on, pondName, ponds, state, zoneName } from '../store.js';
+import { fmtNumber, t, tCode } from '../i18n/index.js';
+import { farmToday, fmtDay, fmtTime, on, pondName, ponds, state, zoneName } from '../store.js';
 
 // Every page of a list call (bounded).
 export async function all(path, query, maxPages = 20) {
@@ -20,7 +21,7 @@ export async function all(path, query, maxPages = 20) {
 
 const STATUS_CLASS = { done: 'ok', short: 'warn', stopped: 'bad', running: 'info', pending: 'muted', planned: 'muted', held: 'warn', reduced: 'warn', skipped: 'warn', missed: 'bad' };
 // What an ended meal's reason starts with (the gateway's reason says the rest, with the grams).
-const REASON_LEAD = { held: 'Held: ', skipped: 'Skipped: ', missed: 'Missed: ' };
+const REASON_LEAD = new Set(['held', 'skipped', 'missed']);
 const ENDED = ['done', 'short', 'stopped'];
 
 function mealCard(pondId, m, run, doses) {
@@ -47,27 +48,27 @@ function mealCard(pondId, m, run, doses) {
   return h('article', { class: ['meal', `meal-${status}`], testid: `meal-${pondId}-${m.meal}`, 'data-status': status },
     h('div', { class: 'meal-head' },
       h('strong', { class: 'meal-time' }, m.time || (run && run.time) || ''),
-      h('span', { class: 'muted' }, m.meal),
-      h('span', { class: ['chip', `chip-${STATUS_CLASS[status] || 'muted'}`], testid: `meal-status-${pondId}-${m.meal}` }, status),
-      m.status && run && m.status !== 'planned' && m.status !== run.status ? h('span', { class: 'chip chip-warn' }, m.status) : null,
-      shortG != null ? h('span', { class: ['chip', `chip-${STATUS_CLASS[status]}`], testid: `meal-short-${pondId}-${m.meal}`, 'data-short-g': shortG }, `${grams(shortG)} short`) : null,
-      byLine ? h('span', { class: 'chip chip-info', testid: `meal-line-${pondId}-${m.meal}`, title: 'the line\'s bridge fed this meal from the plan handed over ahead, while the gateway was away' }, 'fed by the line') : null,
+      h('span', { class: 'muted' }, tCode('mealName', m.meal)),
+      h('span', { class: ['chip', `chip-${STATUS_CLASS[status] || 'muted'}`], testid: `meal-status-${pondId}-${m.meal}`, 'data-status': status }, tCode('mealStatus', status)),
+      m.status && run && m.status !== 'planned' && m.status !== run.status ? h('span', { class: 'chip chip-warn' }, tCode('mealStatus', m.status)) : null,
+      shortG != null ? h('span', { class: ['chip', `chip-${STATUS_CLASS[status]}`], testid: `meal-short-${pondId}-${m.meal}`, 'data-short-g': shortG }, t('today.short', { mass: grams(shortG) })) : null,
+      byLine ? h('span', { class: 'chip chip-info', testid: `meal-line-${pondId}-${m.meal}`, title: t('today.byLineTitle') }, t('today.byLine')) : null,
       h('span', { class: 'spacer' }),
-      h('span', { class: 'meal-total', testid: `meal-total-${pondId}-${m.meal}` }, shownDelivered != null ? `${grams(shownDelivered)} of ${grams(planned)}` : `${grams(planned)} planned`)),
-    reason ? h('p', { class: ['meal-reason', STATUS_CLASS[status] === 'warn' || STATUS_CLASS[status] === 'bad' ? STATUS_CLASS[status] : 'muted'], testid: `meal-reason-${pondId}-${m.meal}` }, `${REASON_LEAD[status] || ''}${reason}`) : null,
+      h('span', { class: 'meal-total', testid: `meal-total-${pondId}-${m.meal}` }, shownDelivered != null ? t('today.deliveredOf', { delivered: grams(shownDelivered), planned: grams(planned) }) : t('today.planned', { planned: grams(planned) }))),
+    reason ? h('p', { class: ['meal-reason', STATUS_CLASS[status] === 'warn' || STATUS_CLASS[status] === 'bad' ? STATUS_CLASS[status] : 'muted'], testid: `meal-reason-${pondId}-${m.meal}` }, REASON_LEAD.has(status) ? `${t(`today.lead.${status}`)} ` : null, h('span', { lang: 'en' }, reason)) : null,
     shownDelivered != null ? h('div', { class: 'bar progress-bar', 'data-pct': Math.round(frac * 100) }, h('div', { class: 'bar-fill', style: { width: `${Math.min(1, frac) * 100}%` } }), h('span', { class: 'bar-text' }, pct(frac * 100))) : null,
-    run && (run.started_at || run.finished_at) ? h('p', { class: 'muted small' }, `started ${fmtTime(run.started_at)}${run.finished_at ? ` · finished ${fmtTime(run.finished_at)}` : ''}`) : null,
+    run && (run.started_at || run.finished_at) ? h('p', { class: 'muted small' }, [t('today.started', { time: fmtTime(run.started_at) }), run.finished_at ? t('today.finished', { time: fmtTime(run.finished_at) }) : null].filter(Boolean).join(' · ')) : null,
     h('div', { class: 'meal-tables' },
       h('div', { class: 'table-wrap' }, h('table', { class: 'table compact' },
-        h('thead', {}, h('tr', {}, h('th', {}, 'Zone'), h('th', { class: 'num' }, 'Share'), h('th', { class: 'num' }, 'Plan'), h('th', { class: 'num' }, 'Delivered'))),
+        h('thead', {}, h('tr', {}, h('th', {}, t('common.zone')), h('th', { class: 'num' }, t('today.share')), h('th', { class: 'num' }, t('today.plan')), h('th', { class: 'num' }, t('today.delivered')))),
         h('tbody', {}, (m.zones || []).map((z) => h('tr', {},
           h('td', {}, zoneName(z.zone)), h('td', { class: 'num' }, pct((z.weight || 0) * 100)), h('td', { class: 'num' }, grams(z.mass_g)),
           h('td', { class: 'num' }, byZone.has(z.zone) ? grams(byZone.get(z.zone)) : '—')))))),
       h('div', { class: 'table-wrap' }, h('table', { class: 'table compact' },
-        h('thead', {}, h('tr', {}, h('th', {}, 'Dispenser'), h('th', { class: 'num' }, 'Plan'), h('th', { class: 'num' }, 'Doses'), h('th', { class: 'num' }, 'Delivered'))),
+        h('thead', {}, h('tr', {}, h('th', {}, t('common.dispenser')), h('th', { class: 'num' }, t('today.plan')), h('th', { class: 'num' }, t('today.doses')), h('th', { class: 'num' }, t('today.delivered')))),
         h('tbody', {}, (m.dispensers || []).map((d) => h('tr', { testid: `plan-row-${pondId}-${m.meal}-${d.dispenser}` },
           h('td', {}, d.dispenser), h('td', { class: 'num' }, grams(d.mass_g)),
-          h('td', { class: 'num' }, (d.doses || []).length),
+          h('td', { class: 'num' }, fmtNumber((d.doses || []).length)),
           h('td', { class: 'num' }, byDisp.has(d.dispenser) ? grams(byDisp.get(d.dispenser)) : '—'))))))));
 }
 
@@ -75,11 +76,11 @@ function refills(plan) {
   const rr = plan.refill_requests || [];
   if (!rr.length) return null;
   return h('div', { class: 'refills', testid: `refills-${plan.pond}` },
-    h('h3', {}, 'Refill requests'),
+    h('h3', {}, t('today.refills')),
     h('ul', { class: 'refill-list' }, rr.map((r) => h('li', { class: 'refill-item', testid: `refill-row-${r.dispenser}` },
       h('strong', {}, r.dispenser),
-      h('span', {}, 'needs ', h('strong', { class: 'warn' }, `+${grams(r.needed_g)}`), r.before_meal ? ` before ${r.before_meal}` : ''),
-      h('span', { class: 'muted small' }, `hopper ${grams(r.hopper_g)}`),
+      h('span', {}, t(r.before_meal ? 'today.needsBefore' : 'today.needs', { mass: `+${grams(r.needed_g)}`, meal: r.before_meal ? tCode('mealName', r.before_meal) : '' })),
+      h('span', { class: 'muted small' }, t('today.hopper', { mass: grams(r.hopper_g) })),
       h('span', { class: 'spacer' }),
       state.dispensers.has(r.dispenser) ? refillButton(state.dispensers.get(r.dispenser), { testid: `refill-open-${r.dispenser}` }) : null))));
 }
@@ -96,10 +97,10 @@ async function pondSection(pondId, date) {
     return [k, v == null || !Number.isFinite(n) ? null : Math.round(n * 100) / 100];
   }));
   const factorText = [
-    f.rate_pct != null ? `rate ${f.rate_pct} %/day` : null,
-    f.temperature != null ? `temperature ×${f.temperature}` : null,
-    f.tray != null ? `tray ×${f.tray}` : null,
-    f.water_quality != null ? `water ×${f.water_quality}` : null,
+    f.rate_pct != null ? t('today.factorRate', { value: fmtNumber(f.rate_pct, 2) }) : null,
+    f.temperature != null ? t('today.factorTemperature', { value: fmtNumber(f.temperature, 2) }) : null,
+    f.tray != null ? t('today.factorTray', { value: fmtNumber(f.tray, 2) }) : null,
+    f.water_quality != null ? t('today.factorWater', { value: fmtNumber(f.water_quality, 2) }) : null,
   ].filter(Boolean).join(' · ');
   const planMeals = plan.meals || [];
   // Runs of meals the plan no longer lists (edited times) still show.
@@ -116,10 +117,10 @@ async function pondSection(pondId, date) {
     h('div', { class: 'card-head' },
       h('h2', {}, pondName(pondId)),
       h('span', { class: 'muted small', testid: `today-delivered-${pondId}`, 'data-delivered-g': delivered },
-        `ration ${grams(plan.daily_ration_g)} · delivered ${grams(delivered)}${Number(fed.manual_g) > 0 ? ` (${grams(fed.manual_g)} by hand)` : ''}`),
-      state.ponds.get(pondId) && state.ponds.get(pondId).paused ? h('span', { class: 'chip chip-warn' }, 'Paused') : null),
+        Number(fed.manual_g) > 0 ? t('today.rationManual', { ration: grams(plan.daily_ration_g), delivered: grams(delivered), manual: grams(fed.manual_g) }) : t('today.ration', { ration: grams(plan.daily_ration_g), delivered: grams(delivered) })),
+      state.ponds.get(pondId) && state.ponds.get(pondId).paused ? h('span', { class: 'chip chip-warn' }, t('common.paused')) : null),
     factorText ? h('p', { class: 'muted small' }, factorText) : null,
-    (plan.reasons || []).length ? h('ul', { class: 'reasons' }, plan.reasons.map((r) => h('li', {}, r))) : null,
+    (plan.reasons || []).length ? h('ul', { class: 'reasons', lang: 'en' }, plan.reasons.map((r) => h('li', {}, r))) : null,
     refills(plan),
     h('div', { class: 'meals' }, list.map((m) => {
       const run = runs.find((r) => r.meal === m.meal);
@@ -129,24 +130,28 @@ async function pondSection(pondId, date) {
 
 export function render({ params, navigate }) {
   const date = h('input', { type: 'date', name: 'date', value: params.date || farmToday(), testid: 'today-date' });
-  const pondSel = select({ name: 'pond', testid: 'today-pond' }, [{ value: '', label: 'All ponds' }, ...ponds().map((p) => ({ value: p.id, label: p.name || p.id }))], params.pond || '');
+  const pondSel = select({ name: 'pond', testid: 'today-pond' }, [{ value: '', label: t('today.allPonds') }, ...ponds().map((p) => ({ value: p.id, label: p.name || p.id }))], params.pond || '');
+  // the day in the language's words beside its field (the field itself follows the browser's format)
+  const dayWords = h('span', { class: 'field-hint', testid: 'today-date-words' });
+  const sayDay = () => { dayWords.textContent = date.value ? fmtDay(date.value, { weekday: true }) : ''; };
+  sayDay();
   const body = h('div', { class: 'today-body', testid: 'today-body' });
   const el = h('section', { class: 'page page-today', testid: 'page-today' },
-    h('div', { class: 'page-head' }, h('h1', {}, 'Today'), h('span', { class: 'muted small' }, state.farm && state.farm.timezone ? `farm time (${state.farm.timezone})` : '')),
-    h('form', { class: 'filters', onsubmit: (e) => e.preventDefault() }, field('Date', date), field('Pond', pondSel)),
+    h('div', { class: 'page-head' }, h('h1', {}, t('nav.today')), h('span', { class: 'muted small' }, state.farm && state.farm.timezone ? t('common.farmTime', { zone: state.farm.timezone }) : '')),
+    h('form', { class: 'filters', onsubmit: (e) => e.preventDefault() }, field(t('common.date'), date, dayWords), field(t('common.pond'), pondSel)),
     body);
   let seq = 0;
   const load = async () => {
     const my = ++seq;
     const ids = pondSel.value ? [pondSel.value] : ponds().map((p) => p.id);
-    if (!body.firstChild) body.append(h('p', { class: 'muted' }, 'Loading…'));
+    if (!body.firstChild) body.append(h('p', { class: 'muted' }, t('common.loading')));
     const sections = await Promise.all(ids.map((id) => pondSection(id, date.value).catch((e) =>
       h('section', { class: 'card' }, h('h2', {}, pondName(id)), h('p', { class: 'form-error', role: 'alert' }, problemText(e))))));
     if (my !== seq) return;
-    replace(body, sections.length ? sections : h('p', { class: 'muted' }, 'No ponds.'));
+    replace(body, sections.length ? sections : h('p', { class: 'muted' }, t('map.noPonds')));
   };
   const change = () => navigate('today', { date: date.value === farmToday() ? '' : date.value, pond: pondSel.value });
-  date.addEventListener('change', change);
+  date.addEventListener('change', () => { sayDay(); change(); });
   pondSel.addEventListener('change', change);
   load();
   let timer = null;

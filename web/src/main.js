@@ -145,7 +145,7 @@ function renderShell() {
     brandName.textContent = farmName;
     brandName.title = farmName;
     replace(langBox, languageSelect());
-    replace(who, h('span', { class: 'who-user' }, state.me.user || t('app.signedIn')), ' ',
+    replace(who, h('span', { class: 'who-user', translate: state.me.user ? 'no' : null }, state.me.user || t('app.signedIn')), ' ',
       h('span', { class: ['role', `role-${state.me.role}`], testid: 'role', 'data-role': state.me.role }, t(`role.${state.me.role}`)));
     replace(headerActions,
       can('operate') ? h('button', { type: 'button', class: 'btn btn-danger btn-small', testid: 'stop-all', 'data-needs-gateway': 'stop-all', onclick: openStopAllDialog }, t('stopAll.button')) : null);

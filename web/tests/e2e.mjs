@@ -39,6 +39,8 @@ import fs from 'node:fs';
 import os from 'node:os';
 import path from 'node:path';
 import { pathToFileURL } from 'node:url';
+import { layoutProblems } from './layout-check.mjs';
+import { checkPages, chooseLanguage } from './screens.mjs';
 
 const BASE = (process.env.FEEDER_URL || '').replace(/\/+$/, '');
 if (!BASE) {
@@ -191,8 +193,13 @@ console.log(`e2e against ${BASE}, screenshots in ${SHOTS}`);
 await step('sign-in page renders', async () => {
   await go('signin');
   await tid('signin-token').waitFor();
-  for (const w of WIDTHS) await shoot('signin', w);
+  const problems = [];
+  for (const w of WIDTHS) {
+    await shoot('signin', w);
+    problems.push(...(await page.evaluate(layoutProblems)).map((x) => `${w} px: ${x}`));
+  }
   await page.setViewportSize({ width: 1280, height: 900 });
+  assert(!problems.length, problems.slice(0, 5).join(' | '));
 });
 
 await step('a wrong token is refused with a message', async () => {
@@ -505,9 +512,40 @@ await step(`the blank ${BLANK} is commissioned from the dashboard to a verified 
   return `job #${job.id}: ${acts.join(', ')}; verification error ${rows.map((e) => `${e.toFixed(2)} g`).join(', ')}`;
 }, { needs: ['operator'] });
 
-await step('screenshots of every page as operator (390 and 1280 px)', async () => {
-  await shootPages('operator', PAGES);
-  return `${PAGES.length * WIDTHS.length} screenshots`;
+// Issue 14 items 5 and 6: every page in English, Vietnamese and Spanish at 390 and 1280 px, the language
+// chosen in the header as a user would. Each page is screenshot (operator-<lang>-<page>-<width>.png) and
+// checked in the page (tests/layout-check.mjs): no visible element with text is wider than its box (unless
+// it scrolls by design, or ends in an ellipsis with its whole text in a title), no zone label is wider than
+// its zone, the page is not wider than the window, no two siblings in the flow (cards, chips, buttons,
+// fields, labels) intersect, no toast covers a card; in vi and es no English catalogue message shows (text
+// nodes, options, titles, placeholders, aria-labels; the gateway's own English is marked lang="en").
+await step('every page in English, Vietnamese and Spanish at 390 and 1280 px: no clipped text, no overlap, no English left', async () => {
+  const problems = [];
+  let shots = 0;
+  try {
+    for (const lang of ['en', 'vi', 'es']) {
+      await go('map');
+      await tid('page-map').waitFor();
+      await chooseLanguage(page, lang);
+      const r = await checkPages(page, { base: BASE, shots: SHOTS, prefix: 'operator', lang, pages: PAGES, widths: WIDTHS });
+      shots += r.shots;
+      problems.push(...r.problems);
+      if (lang === 'vi') {
+        // kept for this user: a reload stays in Vietnamese
+        await page.reload();
+        await tid('page-commissioning').or(tid('page-map')).first().waitFor({ timeout: 20000 });
+        const kept = await page.evaluate(() => document.documentElement.lang);
+        if (kept !== 'vi') problems.push(`the language after a reload is "${kept}", not vi`);
+      }
+    }
+  } finally {
+    await page.setViewportSize({ width: 1280, height: 900 });
+    await go('map');
+    await tid('page-map').waitFor();
+    await chooseLanguage(page, 'en'); // the later steps read English words
+  }
+  assert(!problems.length, `${problems.length} problem(s): ${problems.slice(0, 8).join(' | ')}`);
+  return `${shots} screenshots (en, vi, es × ${WIDTHS.join(' and ')} px × ${PAGES.length} pages), none clipped, overlapping or with English left`;
 }, { needs: ['operator'] });
 
 await step('the stream badge survives a reload (token kept in the tab)', async () => {
@@ -894,6 +932,26 @@ await step('the viewer sees no dose button nor any other action', async () => {
   assert(await tid('nav-actions').count() === 0, 'the viewer has an Actions page in the nav');
   assert(!found.length, `action buttons shown to a viewer (${found.join(', ')})`);
   await shootPages('viewer', ['map', 'live', 'commissioning']);
+}, { needs: ['viewer'] });
+
+// Issue 14 item 5: the language is kept per user on this browser (localStorage feeder.lang.<user>): the
+// viewer's Vietnamese does not become the operator's, and comes back when the viewer signs in again.
+await step('the language is kept per user', async () => {
+  await go('map');
+  await tid('page-map').waitFor();
+  await chooseLanguage(page, 'vi');
+  const lang = () => page.evaluate(() => document.documentElement.lang);
+  await tid('signout').click();
+  await signIn(OPERATOR, 'operator');
+  const operatorLang = await lang();
+  assert(operatorLang === 'en', `the operator, who chose English, reads "${operatorLang}" after the viewer chose Vietnamese`);
+  await tid('signout').click();
+  await signIn(VIEWER, 'viewer');
+  const viewerLang = await lang();
+  assert(viewerLang === 'vi', `the viewer reads "${viewerLang}" after choosing Vietnamese`);
+  await shoot('viewer-vi-map', 390);
+  await page.setViewportSize({ width: 1280, height: 900 });
+  return 'operator en, viewer vi';
 }, { needs: ['viewer'] });
 
 await step('POST /doses with the viewer token is refused with 403', async () => {

@@ -80,7 +80,7 @@ export function layoutProblems() {
   return [...new Set(out)];
 }
 
-// English catalogue text on a page in another language: `values` are the English messages that language
+// English catalogue text on a page in another language (names and ids are marked translate="no"): `values` are the English messages that language
 // translates (its same-as-en ones left out), placeholders cut out. A text node, an option, or a title,
 // placeholder or aria-label that equals a message, or contains a fragment of several words of one, is
 // English left. Text the gateway wrote (its reasons, event texts, prompts) is marked lang="en" by the
@@ -106,11 +106,11 @@ export function englishLeft(values) {
   const walker = document.createTreeWalker(document.body, NodeFilter.SHOW_TEXT);
   for (let n = walker.nextNode(); n; n = walker.nextNode()) {
     const el = n.parentElement;
-    if (!el || el.closest('[lang="en"], script, style') || (el.closest('[hidden]') && !el.closest('option'))) continue;
+    if (!el || el.closest('[lang="en"], [translate="no"], script, style') || (el.closest('[hidden]') && !el.closest('option'))) continue;
     test(n.textContent, el.tagName.toLowerCase());
   }
   for (const el of document.body.querySelectorAll('[title], [placeholder], [aria-label]')) {
-    if (el.closest('[lang="en"]')) continue;
+    if (el.closest('[lang="en"], [translate="no"]')) continue;
     for (const a of ['title', 'placeholder', 'aria-label']) if (el.hasAttribute(a)) test(el.getAttribute(a), `${el.tagName.toLowerCase()}@${a}`);
   }
   return [...found];

@@ -75,7 +75,7 @@ function doseRow(d) {
       short ? h('div', { class: 'muted small', testid: 'history-short' }, short) : null,
       d.reason ? h('div', { class: 'muted small', testid: 'history-reason', lang: 'en' }, d.reason) : null],
     // who started it: the line's bridge while the gateway was away (issue 20), else the gateway for the requester
-    d.started_by === 'line' ? h('span', { class: 'chip chip-info', testid: 'history-line', title: t('history.byLineTitle') }, t('today.byLine')) : d.requested_by || '—',
+    d.started_by === 'line' ? h('span', { class: 'chip chip-info', testid: 'history-line', title: t('history.byLineTitle') }, t('today.byLine')) : d.requested_by ? h('span', { translate: 'no' }, d.requested_by) : '—',
   ];
   return h('tr', { testid: 'history-row', 'data-dose-id': d.id, 'data-status': d.status, class: `status-row-${d.status}` },
     cells.map((c, i) => h('td', { class: NUM.has(i) ? 'num' : '', 'data-label': colLabel(i) }, c)));

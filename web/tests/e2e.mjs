@@ -530,6 +530,19 @@ await step('every page in English, Vietnamese and Spanish at 390 and 1280 px: no
       const r = await checkPages(page, { base: BASE, shots: SHOTS, prefix: 'operator', lang, pages: PAGES, widths: WIDTHS });
       shots += r.shots;
       problems.push(...r.problems);
+      if (lang === 'en') {
+        // one rounding: a zone's share on the map is the one of Today's plan (37 % against 38 % before)
+        await go('map');
+        await tid('page-map').waitFor();
+        const onMap = await page.locator('[data-testid^="zone-pct-"]').evaluateAll((els) => els.map((e) => [e.dataset.testid.slice(9), e.dataset.pct]));
+        await go('today');
+        await page.locator('[data-testid^="share-"]').first().waitFor();
+        const onToday = await page.locator('[data-testid^="share-"]').evaluateAll((els) => els.map((e) => [e.dataset.testid, e.textContent.trim()]));
+        for (const [zone, p] of onMap) {
+          const cell = onToday.find(([id]) => id.endsWith(`-${zone}`));
+          if (cell && cell[1] !== p) problems.push(`zone ${zone}: ${p} on the map, ${cell[1]} on Today`);
+        }
+      }
       if (lang === 'vi') {
         // kept for this user: a reload stays in Vietnamese
         await page.reload();
@@ -719,9 +732,25 @@ await step('pause asks for a confirmation and a reason; the pond resumes', async
   const sent = JSON.parse(r.request().postData() || '{}');
   assert(sent.reason === 'e2e: net check', `the pause was sent with reason ${JSON.stringify(sent.reason)}`);
   await page.locator(`[data-testid="pond-${pond}"][data-paused="true"]`).waitFor();
+  // issue 14 finding 8: its toast pushes the cards down instead of covering them, at both widths,
+  // and a page change takes it away
+  await tid('toast-warn').waitFor();
+  const covered = [];
+  for (const w of WIDTHS) {
+    await page.setViewportSize({ width: w, height: w < 500 ? 844 : 900 });
+    await sleep(300);
+    covered.push(...(await page.evaluate(layoutProblems)).map((x) => `${w} px: ${x}`));
+    await page.screenshot({ path: path.join(SHOTS, `operator-map-toast-${w}.png`), fullPage: true });
+  }
+  await page.setViewportSize({ width: 1280, height: 900 });
+  assert(!covered.length, `with a toast: ${covered.slice(0, 4).join(' | ')}`);
+  await go('today');
+  await tid('page-today').waitFor();
+  assert(await page.locator('.toast').count() === 0, 'a toast of the map stayed on Today');
+  await go('map');
   await tid(`resume-${pond}`).click();
   await page.locator(`[data-testid="pond-${pond}"][data-paused="false"]`).waitFor();
-  return `${pond} paused with its reason, resumed`;
+  return `${pond} paused with its reason (its toast covers no card, and goes with the page), resumed`;
 }, { needs: ['operator'] });
 
 // Issue 14, finding 9: acknowledge all; an alarm cleared before anyone acknowledged it stands out.

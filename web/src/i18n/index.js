@@ -74,8 +74,9 @@ export function fmtNumber(v, maxDigits = 0, minDigits = 0) {
   if (!numberFormats.has(k)) {
     numberFormats.set(k, new Intl.NumberFormat(localeTag(), { maximumFractionDigits: maxDigits, minimumFractionDigits: Math.min(minDigits, maxDigits) }));
   }
-  // -0 after rounding reads as "−0": shown as 0
-  const n = Number(v);
+  // float noise off first (0.37499999999999994 is 0.375: 38 %, as the plan's 0.375 reads), and -0
+  // after rounding reads as "−0": shown as 0
+  const n = Number(Number(v).toPrecision(12));
   const f = 10 ** maxDigits;
   return numberFormats.get(k).format(Math.round(n * f) / f === 0 ? 0 : n);
 }

@@ -62,7 +62,7 @@ function mealCard(pondId, m, run, doses) {
       h('div', { class: 'table-wrap' }, h('table', { class: 'table compact' },
         h('thead', {}, h('tr', {}, h('th', {}, t('common.zone')), h('th', { class: 'num' }, t('today.share')), h('th', { class: 'num' }, t('today.plan')), h('th', { class: 'num' }, t('today.delivered')))),
         h('tbody', {}, (m.zones || []).map((z) => h('tr', {},
-          h('td', {}, zoneName(z.zone)), h('td', { class: 'num' }, pct((z.weight || 0) * 100)), h('td', { class: 'num' }, grams(z.mass_g)),
+          h('td', {}, zoneName(z.zone)), h('td', { class: 'num', testid: `share-${pondId}-${m.meal}-${z.zone}` }, pct((z.weight || 0) * 100)), h('td', { class: 'num' }, grams(z.mass_g)),
           h('td', { class: 'num' }, byZone.has(z.zone) ? grams(byZone.get(z.zone)) : '—')))))),
       h('div', { class: 'table-wrap' }, h('table', { class: 'table compact' },
         h('thead', {}, h('tr', {}, h('th', {}, t('common.dispenser')), h('th', { class: 'num' }, t('today.plan')), h('th', { class: 'num' }, t('today.doses')), h('th', { class: 'num' }, t('today.delivered')))),

@@ -39,8 +39,8 @@ import fs from 'node:fs';
 import os from 'node:os';
 import path from 'node:path';
 import { pathToFileURL } from 'node:url';
-import { layoutProblems } from './layout-check.mjs';
-import { checkPages, chooseLanguage } from './screens.mjs';
+import { englishLeft, layoutProblems } from './layout-check.mjs';
+import { checkPages, chooseLanguage, englishValues } from './screens.mjs';
 
 const BASE = (process.env.FEEDER_URL || '').replace(/\/+$/, '');
 if (!BASE) {
@@ -198,6 +198,14 @@ await step('sign-in page renders', async () => {
     await shoot('signin', w);
     problems.push(...(await page.evaluate(layoutProblems)).map((x) => `${w} px: ${x}`));
   }
+  // ... and in Vietnamese, chosen on the sign-in page itself
+  await chooseLanguage(page, 'vi');
+  for (const w of WIDTHS) {
+    await shoot('signin-vi', w);
+    problems.push(...(await page.evaluate(layoutProblems)).map((x) => `vi ${w} px: ${x}`));
+  }
+  problems.push(...(await page.evaluate(englishLeft, englishValues('vi'))).map((x) => `vi: English left: ${x}`));
+  await chooseLanguage(page, 'en');
   await page.setViewportSize({ width: 1280, height: 900 });
   assert(!problems.length, problems.slice(0, 5).join(' | '));
 });
@@ -208,6 +216,8 @@ await step('a wrong token is refused with a message', async () => {
   await tid('signin-submit').click();
   await tid('form-error').waitFor();
   assert(await page.locator('[data-testid="page-map"]').count() === 0, 'signed in with a wrong token');
+  const said = await tid('form-error').textContent();
+  assert(said.includes('Token refused'), `the refusal reads "${said}", not the catalogue's "Token refused"`);
 });
 
 await step('sign in as operator', async () => {
@@ -760,6 +770,8 @@ await step('alarms: cleared but unacknowledged ones stand out; acknowledge all',
   await page.waitForLoadState('networkidle').catch(() => {});
   const events = (await apiGet('/events?limit=100')).items || [];
   const clearedUnacked = events.filter((e) => e.severity !== 'info' && !e.active && !e.acked_by).map((e) => String(e.id));
+  // the list is drawn once GET /events answers (networkidle may come first on a busy machine)
+  await page.waitForFunction((ids) => ids.every((id) => document.querySelector(`[data-testid="alarm-row"][data-event-id="${id}"]`)), clearedUnacked, { timeout: 10000 }).catch(() => {});
   const marked = await page.locator('[data-testid="alarm-row"][data-cleared-unacked="true"]').evaluateAll((els) => els.map((e) => e.dataset.eventId));
   assert(clearedUnacked.every((id) => marked.includes(id)) && marked.every((id) => clearedUnacked.includes(id)),
     `cleared-unacknowledged: the API has ${clearedUnacked.join(',') || 'none'}, the page marks ${marked.join(',') || 'none'}`);

@@ -66,9 +66,9 @@ export function render({ params, navigate }) {
   // x is the time the message arrived: the units' own stamps may be whole seconds only.
   const push = (mass) => {
     if (mass === undefined || mass === null || !dose) return;
-    const t = Date.now();
-    if (!t0) t0 = t;
-    const x = Math.max(0, (t - t0) / 1000);
+    const nowMs = Date.now();
+    if (!t0) t0 = nowMs;
+    const x = Math.max(0, (nowMs - t0) / 1000);
     if (xs.length && x < xs[xs.length - 1]) return;
     xs.push(x);
     ms.push(Number(mass));

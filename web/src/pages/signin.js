@@ -14,14 +14,14 @@ export function render({ params, onSignedIn, languageSelect }) {
     class: 'form signin-form', testid: 'signin-form', novalidate: true,
     onsubmit: (e) => {
       e.preventDefault();
-      const t = token.value.trim();
-      if (!t) {
+      const value = token.value.trim();
+      if (!value) {
         showProblem(form, { title: t('signin.required'), detail: t('signin.requiredDetail'), errors: [{ pointer: '/token', detail: t('common.required') }] });
         return;
       }
       busy(submit, async () => {
         try {
-          await signIn(t);
+          await signIn(value);
         } catch (err) {
           if (err.status === 401) {
             err.title = t('signin.refused');

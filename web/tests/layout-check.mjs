@@ -4,8 +4,8 @@
 // Problems of the page as it is drawn now, each a line of words:
 // - clipped: a visible element with text whose content is wider than its box (scrollWidth > clientWidth + 1),
 //   unless it scrolls by design (overflow-x auto/scroll: the nav, wide tables) or it ends in an ellipsis
-//   by design and carries its whole text in a title; an SVG label wider than its zone; the page itself
-//   wider than the window;
+//   by design and carries its whole text in a title; a date or time field narrower than its value; a
+//   placeholder wider than its field; an SVG label wider than its zone; the page wider than the window;
 // - overlap: two visible siblings in the page's flow (not absolutely placed, not inline runs of text)
 //   whose boxes intersect by more than 1 px each way: cards, chips, buttons, fields, labels, toasts.
 export function layoutProblems() {
@@ -36,6 +36,26 @@ export function layoutProblems() {
     if (e.scrollWidth > e.clientWidth + 1) {
       if (cs.textOverflow === 'ellipsis' && e.getAttribute('title')) continue;
       out.push(`clipped: ${name(e)} "${text(e)}" (${e.scrollWidth} px of text in ${e.clientWidth} px)`);
+    }
+  }
+  // fields: a date or time field narrower than what it shows (its own width, measured on a copy of it
+  // with width:auto, which the browser sizes to its content), and a placeholder wider than its field
+  const ctx = document.createElement('canvas').getContext('2d');
+  for (const f of document.querySelectorAll('input, select')) {
+    if (skip(f) || !visible(f) || f.type === 'checkbox' || f.type === 'hidden') continue;
+    const cs = getComputedStyle(f);
+    const inner = f.clientWidth - parseFloat(cs.paddingLeft) - parseFloat(cs.paddingRight);
+    if (['date', 'datetime-local', 'time', 'month', 'week'].includes(f.type)) {
+      const copy = f.cloneNode();
+      Object.assign(copy.style, { width: 'auto', minWidth: '0', maxWidth: 'none', position: 'absolute', visibility: 'hidden' });
+      document.body.append(copy);
+      const need = copy.getBoundingClientRect().width;
+      copy.remove();
+      if (f.getBoundingClientRect().width + 1 < need) out.push(`clipped: the ${f.type} field ${name(f)} is ${Math.round(f.getBoundingClientRect().width)} px wide, its value needs ${Math.round(need)} px`);
+    } else if (f.placeholder && !f.value) {
+      ctx.font = `${cs.fontStyle} ${cs.fontWeight} ${cs.fontSize} ${cs.fontFamily}`;
+      const w = ctx.measureText(f.placeholder).width;
+      if (w > inner + 1) out.push(`clipped: the placeholder "${f.placeholder}" of ${name(f)} (${Math.round(w)} px in ${Math.round(inner)} px)`);
     }
   }
   // SVG labels inside their zone (the label of "Centre third" ran into the next zone)

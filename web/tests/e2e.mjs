@@ -39,6 +39,8 @@ import fs from 'node:fs';
 import os from 'node:os';
 import path from 'node:path';
 import { pathToFileURL } from 'node:url';
+import { englishLeft, layoutProblems } from './layout-check.mjs';
+import { checkPages, chooseLanguage, englishValues } from './screens.mjs';
 
 const BASE = (process.env.FEEDER_URL || '').replace(/\/+$/, '');
 if (!BASE) {
@@ -159,7 +161,7 @@ async function signIn(token, role) {
   await tid('signin-token').fill(token);
   await tid('signin-submit').click();
   await tid('page-map').waitFor({ timeout: 20000 });
-  const shown = (await tid('role').textContent()).trim();
+  const shown = await tid('role').getAttribute('data-role');
   assert(shown === role, `the header shows role "${shown}", expected "${role}"`);
 }
 async function waitLive() {
@@ -191,8 +193,21 @@ console.log(`e2e against ${BASE}, screenshots in ${SHOTS}`);
 await step('sign-in page renders', async () => {
   await go('signin');
   await tid('signin-token').waitFor();
-  for (const w of WIDTHS) await shoot('signin', w);
+  const problems = [];
+  for (const w of WIDTHS) {
+    await shoot('signin', w);
+    problems.push(...(await page.evaluate(layoutProblems)).map((x) => `${w} px: ${x}`));
+  }
+  // ... and in Vietnamese, chosen on the sign-in page itself
+  await chooseLanguage(page, 'vi');
+  for (const w of WIDTHS) {
+    await shoot('signin-vi', w);
+    problems.push(...(await page.evaluate(layoutProblems)).map((x) => `vi ${w} px: ${x}`));
+  }
+  problems.push(...(await page.evaluate(englishLeft, englishValues('vi'))).map((x) => `vi: English left: ${x}`));
+  await chooseLanguage(page, 'en');
   await page.setViewportSize({ width: 1280, height: 900 });
+  assert(!problems.length, problems.slice(0, 5).join(' | '));
 });
 
 await step('a wrong token is refused with a message', async () => {
@@ -201,6 +216,8 @@ await step('a wrong token is refused with a message', async () => {
   await tid('signin-submit').click();
   await tid('form-error').waitFor();
   assert(await page.locator('[data-testid="page-map"]').count() === 0, 'signed in with a wrong token');
+  const said = await tid('form-error').textContent();
+  assert(said.includes('Token refused'), `the refusal reads "${said}", not the catalogue's "Token refused"`);
 });
 
 await step('sign in as operator', async () => {
@@ -505,9 +522,53 @@ await step(`the blank ${BLANK} is commissioned from the dashboard to a verified 
   return `job #${job.id}: ${acts.join(', ')}; verification error ${rows.map((e) => `${e.toFixed(2)} g`).join(', ')}`;
 }, { needs: ['operator'] });
 
-await step('screenshots of every page as operator (390 and 1280 px)', async () => {
-  await shootPages('operator', PAGES);
-  return `${PAGES.length * WIDTHS.length} screenshots`;
+// Issue 14 items 5 and 6: every page in English, Vietnamese and Spanish at 390 and 1280 px, the language
+// chosen in the header as a user would. Each page is screenshot (operator-<lang>-<page>-<width>.png) and
+// checked in the page (tests/layout-check.mjs): no visible element with text is wider than its box (unless
+// it scrolls by design, or ends in an ellipsis with its whole text in a title), no zone label is wider than
+// its zone, the page is not wider than the window, no two siblings in the flow (cards, chips, buttons,
+// fields, labels) intersect, no toast covers a card; in vi and es no English catalogue message shows (text
+// nodes, options, titles, placeholders, aria-labels; the gateway's own English is marked lang="en").
+await step('every page in English, Vietnamese and Spanish at 390 and 1280 px: no clipped text, no overlap, no English left', async () => {
+  const problems = [];
+  let shots = 0;
+  try {
+    for (const lang of ['en', 'vi', 'es']) {
+      await go('map');
+      await tid('page-map').waitFor();
+      await chooseLanguage(page, lang);
+      const r = await checkPages(page, { base: BASE, shots: SHOTS, prefix: 'operator', lang, pages: PAGES, widths: WIDTHS });
+      shots += r.shots;
+      problems.push(...r.problems);
+      if (lang === 'en') {
+        // one rounding: a zone's share on the map is the one of Today's plan (37 % against 38 % before)
+        await go('map');
+        await tid('page-map').waitFor();
+        const onMap = await page.locator('[data-testid^="zone-pct-"]').evaluateAll((els) => els.map((e) => [e.dataset.testid.slice(9), e.dataset.pct]));
+        await go('today');
+        await page.locator('[data-testid^="share-"]').first().waitFor();
+        const onToday = await page.locator('[data-testid^="share-"]').evaluateAll((els) => els.map((e) => [e.dataset.testid, e.textContent.trim()]));
+        for (const [zone, p] of onMap) {
+          const cell = onToday.find(([id]) => id.endsWith(`-${zone}`));
+          if (cell && cell[1] !== p) problems.push(`zone ${zone}: ${p} on the map, ${cell[1]} on Today`);
+        }
+      }
+      if (lang === 'vi') {
+        // kept for this user: a reload stays in Vietnamese
+        await page.reload();
+        await tid('page-commissioning').or(tid('page-map')).first().waitFor({ timeout: 20000 });
+        const kept = await page.evaluate(() => document.documentElement.lang);
+        if (kept !== 'vi') problems.push(`the language after a reload is "${kept}", not vi`);
+      }
+    }
+  } finally {
+    await page.setViewportSize({ width: 1280, height: 900 });
+    await go('map');
+    await tid('page-map').waitFor();
+    await chooseLanguage(page, 'en'); // the later steps read English words
+  }
+  assert(!problems.length, `${problems.length} problem(s): ${problems.slice(0, 8).join(' | ')}`);
+  return `${shots} screenshots (en, vi, es × ${WIDTHS.join(' and ')} px × ${PAGES.length} pages), none clipped, overlapping or with English left`;
 }, { needs: ['operator'] });
 
 await step('the stream badge survives a reload (token kept in the tab)', async () => {
@@ -681,9 +742,25 @@ await step('pause asks for a confirmation and a reason; the pond resumes', async
   const sent = JSON.parse(r.request().postData() || '{}');
   assert(sent.reason === 'e2e: net check', `the pause was sent with reason ${JSON.stringify(sent.reason)}`);
   await page.locator(`[data-testid="pond-${pond}"][data-paused="true"]`).waitFor();
+  // issue 14 finding 8: its toast pushes the cards down instead of covering them, at both widths,
+  // and a page change takes it away
+  await tid('toast-warn').waitFor();
+  const covered = [];
+  for (const w of WIDTHS) {
+    await page.setViewportSize({ width: w, height: w < 500 ? 844 : 900 });
+    await sleep(300);
+    covered.push(...(await page.evaluate(layoutProblems)).map((x) => `${w} px: ${x}`));
+    await page.screenshot({ path: path.join(SHOTS, `operator-map-toast-${w}.png`), fullPage: true });
+  }
+  await page.setViewportSize({ width: 1280, height: 900 });
+  assert(!covered.length, `with a toast: ${covered.slice(0, 4).join(' | ')}`);
+  await go('today');
+  await tid('page-today').waitFor();
+  assert(await page.locator('.toast').count() === 0, 'a toast of the map stayed on Today');
+  await go('map');
   await tid(`resume-${pond}`).click();
   await page.locator(`[data-testid="pond-${pond}"][data-paused="false"]`).waitFor();
-  return `${pond} paused with its reason, resumed`;
+  return `${pond} paused with its reason (its toast covers no card, and goes with the page), resumed`;
 }, { needs: ['operator'] });
 
 // Issue 14, finding 9: acknowledge all; an alarm cleared before anyone acknowledged it stands out.
@@ -693,6 +770,8 @@ await step('alarms: cleared but unacknowledged ones stand out; acknowledge all',
   await page.waitForLoadState('networkidle').catch(() => {});
   const events = (await apiGet('/events?limit=100')).items || [];
   const clearedUnacked = events.filter((e) => e.severity !== 'info' && !e.active && !e.acked_by).map((e) => String(e.id));
+  // the list is drawn once GET /events answers (networkidle may come first on a busy machine)
+  await page.waitForFunction((ids) => ids.every((id) => document.querySelector(`[data-testid="alarm-row"][data-event-id="${id}"]`)), clearedUnacked, { timeout: 10000 }).catch(() => {});
   const marked = await page.locator('[data-testid="alarm-row"][data-cleared-unacked="true"]').evaluateAll((els) => els.map((e) => e.dataset.eventId));
   assert(clearedUnacked.every((id) => marked.includes(id)) && marked.every((id) => clearedUnacked.includes(id)),
     `cleared-unacknowledged: the API has ${clearedUnacked.join(',') || 'none'}, the page marks ${marked.join(',') || 'none'}`);
@@ -894,6 +973,26 @@ await step('the viewer sees no dose button nor any other action', async () => {
   assert(await tid('nav-actions').count() === 0, 'the viewer has an Actions page in the nav');
   assert(!found.length, `action buttons shown to a viewer (${found.join(', ')})`);
   await shootPages('viewer', ['map', 'live', 'commissioning']);
+}, { needs: ['viewer'] });
+
+// Issue 14 item 5: the language is kept per user on this browser (localStorage feeder.lang.<user>): the
+// viewer's Vietnamese does not become the operator's, and comes back when the viewer signs in again.
+await step('the language is kept per user', async () => {
+  await go('map');
+  await tid('page-map').waitFor();
+  await chooseLanguage(page, 'vi');
+  const lang = () => page.evaluate(() => document.documentElement.lang);
+  await tid('signout').click();
+  await signIn(OPERATOR, 'operator');
+  const operatorLang = await lang();
+  assert(operatorLang === 'en', `the operator, who chose English, reads "${operatorLang}" after the viewer chose Vietnamese`);
+  await tid('signout').click();
+  await signIn(VIEWER, 'viewer');
+  const viewerLang = await lang();
+  assert(viewerLang === 'vi', `the viewer reads "${viewerLang}" after choosing Vietnamese`);
+  await shoot('viewer-vi-map', 390);
+  await page.setViewportSize({ width: 1280, height: 900 });
+  return 'operator en, viewer vi';
 }, { needs: ['viewer'] });
 
 await step('POST /doses with the viewer token is refused with 403', async () => {

@@ -28,6 +28,7 @@
 #include <thread>
 #include <vector>
 
+#include "feeder/store/migrations.hpp"
 #include "feeder/store/store.hpp"
 
 namespace fs = std::filesystem;
@@ -410,6 +411,8 @@ YearFigures year(const fs::path& file) {
             }
         }
         sqlite3_finalize(raw);
+        // The raw tier's minute summary, as the store's writer keeps it beside the raw rows it inserts.
+        sqlite3_exec(db, kTrendRawMinuteRebuild, nullptr, nullptr, nullptr);
         sqlite3_exec(db, "COMMIT; PRAGMA wal_checkpoint(TRUNCATE)", nullptr, nullptr, nullptr);
         sqlite3_close(db);
     }

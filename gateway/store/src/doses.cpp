@@ -1,4 +1,6 @@
 // Doses: written pending before the command goes out, then sent/running/final; ids never reused.
+#include <sqlite3.h>
+
 #include <cmath>
 #include <cstdint>
 #include <memory>
@@ -118,12 +120,14 @@ DoseRecord Store::load_dose(sql::Db& db, std::uint32_t id, const char* what) {
 
 namespace {
 const std::string kLoadDoseSql = std::string("SELECT ") + kDoseColumns + " FROM doses WHERE id = ?";
-const std::string kApplyResultSql =
-    std::string(
-        "UPDATE doses SET status = ?1, delivered_g = ?2, error_g = ?2 - target_g, fault = ?3, finished_at = ?4, "
-        "started_at = coalesce(started_at, ?5), reason = ?6 WHERE id = ?7 AND status IN ('pending', 'sent', "
-        "'running') RETURNING ") +
-    kDoseColumns;
+// "=" chains, not IN lists, for the reason of migration 12. No RETURNING here: SQLite keeps a RETURNING statement's rows in an ephemeral table, a temporary B-tree with a
+// page cache of its own opened and closed by every execution. Profiled (perf, bench_store's group commit), that
+// open/close (BtreeBeginTrans, PagerClose, and glibc giving the freed cache back to the kernel, madvise and TLB
+// flushes) was about 40% of the writer's time for a dose record; the UPDATE and a read of the row by id cost little.
+const char* const kApplyResultSql =
+    "UPDATE doses SET status = ?1, delivered_g = ?2, error_g = ?2 - target_g, fault = ?3, finished_at = ?4, "
+    "started_at = coalesce(started_at, ?5), reason = ?6 WHERE id = ?7 AND (status = 'pending' OR status = 'sent' OR "
+    "status = 'running')";
 const std::string kFindRequestSql =
     std::string("SELECT ") + kDoseColumns + " FROM doses WHERE requested_by = ? AND request_id = ?";
 }  // namespace
@@ -153,9 +157,14 @@ CreatedDose Store::create_locked(sql::Db& db, const NewDose& d, bool idempotent)
         q.bind(1, *d.meal_run);
         if (!q.step()) not_found("doses: meal run " + std::to_string(*d.meal_run) + " does not exist");
     }
-    // The CHECK on id is the backstop; this gives the reason in words.
-    sql::Stmt& seq = cached(db, "SELECT seq FROM sqlite_sequence WHERE name = 'doses'");
-    if (seq.step() && seq.col_int(0) >= 4294967295LL) conflict("doses: the uint32 dose id space is used up");
+    // The CHECK on id is the backstop; this gives the reason in words. Asked of sqlite_sequence only until the
+    // writer knows the newest id and when that is the last one: not a query more for every dose.
+    constexpr std::uint32_t kLastId = 4294967295U;
+    if (last_dose_id_ == 0 || last_dose_id_ == kLastId) {
+        sql::Stmt& seq = cached(db, "SELECT seq FROM sqlite_sequence WHERE name = 'doses'");
+        if (seq.step() && seq.col_int(0) >= static_cast<std::int64_t>(kLastId))
+            conflict("doses: the uint32 dose id space is used up");
+    }
     cached(db,
            "INSERT INTO doses (pond, zone, dispenser, bus, unit_id, meal_run, target_g, controller, status, "
            "requested_by, request_id, created_at, local_day) VALUES (?,?,?,?,?,?,?,?,'pending',?,?,?,?)")
@@ -165,6 +174,7 @@ CreatedDose Store::create_locked(sql::Db& db, const NewDose& d, bool idempotent)
     // The row as the INSERT wrote it (its defaults), without reading it back.
     DoseRecord rec;
     rec.id = static_cast<std::uint32_t>(db.last_insert_rowid());
+    last_dose_id_ = rec.id;
     rec.pond = d.pond;
     rec.zone = d.zone;
     rec.dispenser = d.dispenser;
@@ -227,7 +237,7 @@ bool Store::mark_running_locked(sql::Db& db, std::uint32_t id, TimeMs at_ms) {
 bool Store::update_progress_locked(sql::Db& db, std::uint32_t id, double delivered_g) {
     cached(db,
            "UPDATE doses SET delivered_g = ?1, error_g = ?1 - target_g "
-           "WHERE id = ?2 AND status IN ('pending', 'sent', 'running')")
+           "WHERE id = ?2 AND (status = 'pending' OR status = 'sent' OR status = 'running')")
         .bind_all(delivered_g, id)
         .run();
     if (db.changes() == 0) {
@@ -244,20 +254,29 @@ bool Store::mark_sent(std::uint32_t id, TimeMs at_ms) {
         "doses: mark_sent " + std::to_string(id), [&](sql::Db& db) { return mark_sent_locked(db, id, at_ms); }, true);
 }
 
+bool Store::set_started_by_line_locked(sql::Db& db, std::uint32_t id) {
+    cached(db, "UPDATE doses SET started_by = 'line' WHERE id = ? AND started_by <> 'line'").bind_all(id).run();
+    if (db.changes() == 0) {
+        sql::Stmt& q = cached(db, "SELECT 1 FROM doses WHERE id = ?");
+        q.bind(1, id);
+        if (!q.step()) not_found("doses: set_started_by_line: no dose " + std::to_string(id));
+        return false;  // already the line's
+    }
+    return true;
+}
+
 bool Store::set_started_by_line(std::uint32_t id) {
     return write(
         "doses: set_started_by_line " + std::to_string(id),
-        [&](sql::Db& db) {
-            cached(db, "UPDATE doses SET started_by = 'line' WHERE id = ? AND started_by <> 'line'").bind_all(id).run();
-            if (db.changes() == 0) {
-                sql::Stmt& q = cached(db, "SELECT 1 FROM doses WHERE id = ?");
-                q.bind(1, id);
-                if (!q.step()) not_found("doses: set_started_by_line: no dose " + std::to_string(id));
-                return false;  // already the line's
-            }
-            return true;
-        },
-        true);
+        [&](sql::Db& db) { return set_started_by_line_locked(db, id); }, true);
+}
+
+void Store::set_started_by_line_async(std::uint32_t id, Done done) {
+    submit({[this, id](sql::Db& db) {
+                named_by([id] { return "doses: set_started_by_line " + std::to_string(id); },
+                         [&] { return set_started_by_line_locked(db, id); });
+            },
+            std::move(done), true});  // one UPDATE
 }
 
 bool Store::mark_running(std::uint32_t id, TimeMs at_ms) {
@@ -275,13 +294,16 @@ bool Store::update_progress(std::uint32_t id, double delivered_g) {
 
 Completion Store::complete_locked(sql::Db& db, std::uint32_t id, const DoseResult& r) {
     // The usual case first, in one statement: a dose not final yet takes the result.
-    sql::Stmt& apply = cached(db, kApplyResultSql.c_str());
-    apply.bind_all(std::string(to_string(r.status)), r.delivered_g, r.fault, r.finished_at_ms, r.started_at_ms,
-                   r.reason, id);
-    if (apply.step()) {
-        DoseRecord after = read_dose(apply);
-        apply.run();  // to its end: the UPDATE is done when the statement is
-        return {CompleteOutcome::kApplied, after};
+    sql::Stmt& apply = cached(db, kApplyResultSql);
+    apply.bind_all(to_string(r.status), r.delivered_g, r.fault, r.finished_at_ms, r.started_at_ms, r.reason, id);
+    apply.run();
+    if (db.changes() == 1) {
+        sql::Stmt& after = cached(db, kLoadDoseSql.c_str());  // the row as the UPDATE left it
+        after.bind(1, id);
+        if (!after.step()) not_found("doses: complete: no dose " + std::to_string(id));
+        DoseRecord d = read_dose(after);
+        after.reset();
+        return {CompleteOutcome::kApplied, d};
     }
     sql::Stmt& q = cached(db, kLoadDoseSql.c_str());
     q.bind(1, id);
@@ -302,6 +324,24 @@ Completion Store::complete_locked(sql::Db& db, std::uint32_t id, const DoseResul
             .run();
         return {CompleteOutcome::kConflict, d};
     }
+    // Two statements from here (the event, the UPDATE): their own savepoint, so that one failing undoes both. The
+    // job itself runs without one (one_statement), as the usual case above and the refusal are one statement each.
+    struct Savepoint {
+        sql::Db& db;
+        bool open = true;
+        explicit Savepoint(sql::Db& d) : db(d) { db.exec("SAVEPOINT complete_dose"); }
+        void release() {
+            db.exec("RELEASE complete_dose");
+            open = false;
+        }
+        ~Savepoint() {
+            if (open)
+                sqlite3_exec(db.handle(), "ROLLBACK TO complete_dose; RELEASE complete_dose", nullptr, nullptr,
+                             nullptr);
+        }
+        Savepoint(const Savepoint&) = delete;
+        Savepoint& operator=(const Savepoint&) = delete;
+    } savepoint(db);
     if (found_after_lost) {
         // "lost" said the outcome could not be known; now it is: the record takes it, and the
         // journal of events keeps that it was first recorded lost (the feed report changes).
@@ -319,6 +359,7 @@ Completion Store::complete_locked(sql::Db& db, std::uint32_t id, const DoseResul
         .bind_all(std::string(to_string(r.status)), r.delivered_g, r.fault, r.finished_at_ms, r.started_at_ms, r.reason,
                   id)
         .run();
+    savepoint.release();
     // The row as the UPDATE left it, without reading it back.
     DoseRecord after = d;
     after.status = r.status;
@@ -342,7 +383,9 @@ void check_result(std::uint32_t id, const DoseResult& r) {
 
 Completion Store::complete_dose(std::uint32_t id, const DoseResult& r) {
     check_result(id, r);
-    return write("doses: complete " + std::to_string(id), [&](sql::Db& db) { return complete_locked(db, id, r); });
+    return write(
+        "doses: complete " + std::to_string(id), [&](sql::Db& db) { return complete_locked(db, id, r); },
+        true);  // its own savepoint where it needs one (complete_locked)
 }
 
 // ---- the asynchronous forms: the same checks at the call, the same writes in the batch ----------
@@ -369,7 +412,8 @@ void Store::complete_dose_async(std::uint32_t id, const DoseResult& r, Completio
             },
             [out, done = std::move(done)](const std::exception_ptr& e) {
                 if (done) done(e ? nullptr : out.get(), e);
-            }});
+            },
+            true});  // its own savepoint where it needs one (complete_locked)
 }
 
 void Store::mark_sent_async(std::uint32_t id, TimeMs at_ms, Done done) {
@@ -426,10 +470,12 @@ std::optional<DoseRecord> Store::find_by_request_id(const std::string& request_i
     });
 }
 
+// The WHERE is doses_unfinished's, word for word (migration 12), so the planner reads that index, not the table.
 std::vector<DoseRecord> Store::unfinished_doses() const {
     return read("doses: unfinished", [&](sql::Db& db) {
-        sql::Stmt st(db, std::string("SELECT ") + kDoseColumns +
-                             " FROM doses WHERE status IN ('pending', 'sent', 'running') ORDER BY id");
+        sql::Stmt st(db,
+                     std::string("SELECT ") + kDoseColumns +
+                         " FROM doses WHERE status = 'pending' OR status = 'sent' OR status = 'running' ORDER BY id");
         std::vector<DoseRecord> out;
         while (st.step()) out.push_back(read_dose(st));
         return out;

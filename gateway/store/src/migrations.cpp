@@ -320,6 +320,96 @@ const char* const kV9 = R"sql(
 ALTER TABLE doses ADD COLUMN started_by TEXT NOT NULL DEFAULT 'gateway' CHECK (started_by IN ('gateway', 'line'));
 )sql";
 
+// v12 (issue 16; 10 and 11 are other branches', renumbered at the merge): the raw tier's per-minute summary. A
+// dispenser's day at minute resolution read the last hour's 18,000 raw samples (5 Hz) one by one, the slowest
+// query of bench_store's year (p99 24 to 50 ms); it reads the summary's 60 rows instead. Derived from trend_raw by
+// the writer in the same batch (each sample it inserts added to its minute), deleted with the raw rows when they
+// are rolled into trend_minute, so a sample is still counted in one tier only (trend_raw_minute is not a tier).
+//
+// And doses rebuilt (same columns, rows, indexes and AUTOINCREMENT mark) with its status rules written as chains of
+// "=" instead of IN lists: SQLite evaluates an IN list of more than two constants through an ephemeral table (a
+// temporary B-tree with its own page cache, OpenEphemeral in EXPLAIN), built again by every statement that checks it.
+// Every dose write checked three (the two status CHECKs, the unfinished index's WHERE, old row and new): profiled in
+// bench_store's group commit, opening and closing them was about a third of the writer's time for a dose record.
+const char* const kV12 = R"sql(
+CREATE TABLE doses_v12 (
+  id           INTEGER PRIMARY KEY AUTOINCREMENT CHECK (id BETWEEN 1 AND 4294967295),
+  pond         TEXT NOT NULL CHECK (pond <> ''),
+  zone         TEXT NOT NULL,
+  dispenser    TEXT NOT NULL CHECK (dispenser <> ''),
+  bus          TEXT NOT NULL,
+  unit_id      INTEGER NOT NULL CHECK (unit_id BETWEEN 1 AND 247),
+  meal_run     INTEGER REFERENCES meal_runs (id),
+  target_g     REAL NOT NULL CHECK (target_g > 0),
+  delivered_g  REAL,
+  error_g      REAL,
+  controller   TEXT NOT NULL,
+  status       TEXT NOT NULL DEFAULT 'pending'
+               CHECK (status = 'pending' OR status = 'sent' OR status = 'running' OR status = 'delivered' OR
+                      status = 'aborted' OR status = 'failed' OR status = 'lost'),
+  fault        TEXT NOT NULL DEFAULT '',
+  requested_by TEXT NOT NULL,
+  request_id   TEXT,  -- unique per requested_by (below); NULLs are distinct: unique only when given
+  created_at   INTEGER NOT NULL,
+  sent_at      INTEGER,
+  started_at   INTEGER,
+  finished_at  INTEGER,
+  local_day    TEXT NOT NULL CHECK (local_day GLOB '[0-9][0-9][0-9][0-9]-[0-9][0-9]-[0-9][0-9]'),
+  reason       TEXT NOT NULL DEFAULT '',
+  started_by   TEXT NOT NULL DEFAULT 'gateway' CHECK (started_by = 'gateway' OR started_by = 'line'),
+  CHECK ((status = 'delivered' OR status = 'aborted' OR status = 'failed' OR status = 'lost') =
+         (finished_at IS NOT NULL)),
+  CHECK (status <> 'sent' OR sent_at IS NOT NULL),
+  CHECK (status <> 'running' OR started_at IS NOT NULL),
+  CHECK ((delivered_g IS NULL) = (error_g IS NULL)),
+  UNIQUE (requested_by, request_id)
+);
+INSERT INTO doses_v12 SELECT id, pond, zone, dispenser, bus, unit_id, meal_run, target_g, delivered_g, error_g,
+  controller, status, fault, requested_by, request_id, created_at, sent_at, started_at, finished_at, local_day, reason,
+  started_by FROM doses;
+DELETE FROM sqlite_sequence WHERE name = 'doses_v12';
+INSERT INTO sqlite_sequence (name, seq) SELECT 'doses_v12', seq FROM sqlite_sequence WHERE name = 'doses';
+DROP TABLE doses;
+ALTER TABLE doses_v12 RENAME TO doses;
+-- the same WHERE, word for word, in Store::unfinished_doses: SQLite uses a partial index for a query that says so
+CREATE INDEX doses_unfinished ON doses (id) WHERE status = 'pending' OR status = 'sent' OR status = 'running';
+CREATE INDEX doses_meal ON doses (meal_run) WHERE meal_run IS NOT NULL;
+CREATE INDEX doses_day ON doses (local_day, pond);
+CREATE INDEX doses_dispenser ON doses (dispenser, id);
+CREATE INDEX doses_finished ON doses (pond, finished_at) WHERE finished_at IS NOT NULL;
+CREATE TABLE trend_raw_minute (
+  series      INTEGER NOT NULL,
+  bucket      INTEGER NOT NULL,  -- the minute's start, ms
+  n           INTEGER NOT NULL CHECK (n > 0),
+  online_n    INTEGER NOT NULL,
+  mass_n      INTEGER NOT NULL,
+  mass_sum    REAL NOT NULL,
+  mass_min    REAL,
+  mass_max    REAL,
+  hopper_at   INTEGER,
+  hopper_last REAL,
+  hopper_min  REAL,
+  hopper_max  REAL,
+  PRIMARY KEY (series, bucket)
+) WITHOUT ROWID;
+)sql";
+
+}  // namespace
+
+const char* const kTrendRawMinuteRebuild = R"sql(
+DELETE FROM trend_raw_minute;
+INSERT INTO trend_raw_minute (series, bucket, n, online_n, mass_n, mass_sum, mass_min, mass_max, hopper_at,
+                              hopper_min, hopper_max)
+  SELECT series, (at / 60000) * 60000, count(*), sum(online), count(mass_g), total(mass_g), min(mass_g), max(mass_g),
+         max(CASE WHEN hopper_g IS NOT NULL THEN at END), min(hopper_g), max(hopper_g)
+  FROM trend_raw GROUP BY series, (at / 60000) * 60000;
+UPDATE trend_raw_minute SET hopper_last = (SELECT r.hopper_g FROM trend_raw r WHERE r.series = trend_raw_minute.series
+                                           AND r.at = trend_raw_minute.hopper_at)
+  WHERE hopper_at IS NOT NULL;
+)sql";
+
+namespace {
+const std::string kV12All = std::string(kV12) + kTrendRawMinuteRebuild;
 }  // namespace
 
 const std::vector<Migration>& migrations() {
@@ -333,6 +423,7 @@ const std::vector<Migration>& migrations() {
         {7, "meal outcomes short and stopped", kV7, true},
         {8, "trends at the units' rate", kV8},
         {9, "dose started_by (gateway or line)", kV9},
+        {12, "dose rules without IN lists; the raw trend tier's per-minute summary", kV12All.c_str(), true},
     };
     return list;
 }

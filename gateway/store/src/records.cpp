@@ -1,5 +1,6 @@
 // Observations, samplings, events (with idempotent ack) and the downsampled dispenser state history.
 #include <cstdlib>
+#include <memory>
 
 #include "internal.hpp"
 
@@ -128,18 +129,32 @@ EventRecord load_event(sql::Db& db, std::int64_t id) {
 }
 }  // namespace
 
+EventRecord Store::add_event_locked(sql::Db& db, const NewEvent& e) {
+    const bool active = e.active.value_or(e.severity != Severity::kInfo);
+    db.prepare(
+          "INSERT INTO events (at, severity, kind, text, pond, dispenser, dose, active) "
+          "VALUES (?,?,?,?,?,?,?,?)")
+        .bind_all(e.at_ms, std::string(to_string(e.severity)), e.kind, e.text, e.pond, e.dispenser, e.dose, active)
+        .run();
+    return load_event(db, db.last_insert_rowid());
+}
+
 EventRecord Store::add_event(const NewEvent& e) {
     check_nonempty(e.kind, "events", "kind");
-    const bool active = e.active.value_or(e.severity != Severity::kInfo);
-    return write("events: add", [&](sql::Db& db) {
-        db.prepare(
-              "INSERT INTO events (at, severity, kind, text, pond, dispenser, dose, active) "
-              "VALUES (?,?,?,?,?,?,?,?)")
-            .bind_all(e.at_ms, std::string(to_string(e.severity)), e.kind, e.text, e.pond, e.dispenser, e.dose, active)
-            .run();
-        EventRecord r = load_event(db, db.last_insert_rowid());
-        return r;
-    });
+    return write("events: add", [&](sql::Db& db) { return add_event_locked(db, e); });
+}
+
+// The dispatcher's alarms of a batch of results (issue 16): queued with them, not waited for.
+void Store::add_event_async(const NewEvent& e, EventDone done) {
+    check_nonempty(e.kind, "events", "kind");
+    auto rec = std::make_shared<EventRecord>();
+    submit({[this, e, rec](sql::Db& db) {
+                *rec = named_by([] { return std::string("events: add"); }, [&] { return add_event_locked(db, e); });
+            },
+            [rec, done = std::move(done)](const std::exception_ptr& error) {
+                if (done) done(error ? nullptr : rec.get(), error);
+            },
+            true});  // one INSERT (the read of the row back changes nothing)
 }
 
 std::optional<EventRecord> Store::get_event(std::int64_t id) const {

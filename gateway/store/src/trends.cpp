@@ -104,6 +104,7 @@ std::string upsert_sql(const char* table) {
 }
 
 const std::string kUpsertMinute = upsert_sql("trend_minute");
+const std::string kUpsertRawMinute = upsert_sql("trend_raw_minute");
 const std::string kUpsertHour = upsert_sql("trend_hour");
 const std::string kMinuteRows =
     std::string("SELECT ") + kAggColumns + " FROM trend_minute WHERE series = ? AND bucket < ?";
@@ -165,11 +166,23 @@ void Store::insert_trends(sql::Db& db, const std::vector<TrendRow>& rows) {
     // A repeated (dispenser, at) keeps the first sample: a re-delivered report is not a second sample.
     sql::Stmt& ins =
         cached(db, "INSERT OR IGNORE INTO trend_raw (series, at, mass_g, hopper_g, online) VALUES (?,?,?,?,?)");
+    // The raw tier's minute summary (trend_raw_minute, migration 12), added up here and written once per minute
+    // touched: about two rows per unit for a batch of 10 s of samples, against the batch's 50 per unit.
+    std::map<std::pair<std::int64_t, TimeMs>, Agg> minutes;
     for (const TrendRow& r : rows) {
         const std::int64_t series = series_id(db, r.dispenser);
         ins.reset();
         ins.bind_all(series, r.at_ms, r.mass_g, r.hopper_g, r.online).run();
+        if (db.changes() == 1)  // a repeated sample was ignored, and is not counted
+            minutes[{series, floor_to(r.at_ms, kMinuteMs)}].merge(
+                Agg::of_sample(r.at_ms, r.mass_g, r.hopper_g, r.online));
         trend_clock_ms_ = std::max(trend_clock_ms_, r.at_ms);
+    }
+    sql::Stmt& up = cached(db, kUpsertRawMinute.c_str());
+    for (const auto& [key, a] : minutes) {
+        up.reset();
+        bind_agg(up, key.first, key.second, a);
+        up.run();
     }
 }
 
@@ -226,6 +239,8 @@ std::size_t Store::compact_slice(sql::Db& db, TimeMs now_ms, bool all) {
                     up.run();
                 }
                 cached(db, "DELETE FROM trend_raw WHERE series = ? AND at < ?").bind_all(series, upto).run();
+                // upto is a minute's start: the summary's minutes before it are exactly the raw rows just moved
+                cached(db, "DELETE FROM trend_raw_minute WHERE series = ? AND bucket < ?").bind_all(series, upto).run();
             } else if (t == 1) {
                 std::map<TimeMs, Agg> hours;
                 sql::Stmt& q = cached(db, kMinuteRows.c_str());
@@ -299,39 +314,41 @@ std::vector<TrendPoint> Store::list_trend(const std::string& dispenser, TimeMs f
                     to_point(at, 0, Agg::of_sample(at, q.col_opt_double(1), q.col_opt_double(2), q.col_int(3) != 0)));
             }
         } else {
-            // Raw samples into buckets in SQL (an hour of 5 Hz is 18,000 rows, which need not come out one by one),
-            // in one pass; each bucket's latest hopper reading by one seek down the primary key.
+            // The raw tier at minute resolution or coarser: its whole minutes from the summary (trend_raw_minute, 60
+            // rows for the last hour), the partial minutes at the range's two ends from the samples themselves.
+            // Before, every raw sample of the range was read (18,000 rows for the last hour at 5 Hz): the slowest
+            // query of bench_store's year (p99 24 to 50 ms under load). Measured before that, the same samples
+            // grouped in SQL ("USE TEMP B-TREE FOR GROUP BY" in EXPLAIN QUERY PLAN) were slower again than folding
+            // them here in time order (6 to 12 ms of CPU against 4.5 ms).
+            const TimeMs lo = std::min(to_ms, floor_to(from_ms + kMinuteMs - 1, kMinuteMs));  // first whole minute
+            const TimeMs hi = std::max(lo, floor_to(to_ms, kMinuteMs));                       // end of the last one
             sql::Stmt q(db,
-                        "SELECT (at / ?1) * ?1 AS b, count(*), sum(online), count(mass_g), total(mass_g), min(mass_g), "
-                        "max(mass_g), min(hopper_g), max(hopper_g), "
-                        "(SELECT r.at FROM trend_raw r WHERE r.series = ?2 AND r.at >= max((at / ?1) * ?1, ?3) AND "
-                        "r.at < min((at / ?1) * ?1 + ?1, ?4) AND r.hopper_g IS NOT NULL ORDER BY r.at DESC LIMIT 1) "
-                        "FROM trend_raw WHERE series = ?2 AND at >= ?3 AND at < ?4 GROUP BY b");
-            q.bind_all(res, series, from_ms, to_ms);
-            std::vector<std::pair<TimeMs, TimeMs>> last_hopper;  // (bucket, time of its last hopper reading)
-            while (q.step()) {
-                Agg a;
-                a.n = q.col_int(1);
-                a.online_n = q.col_int(2);
-                a.mass_n = q.col_int(3);
-                a.mass_sum = q.col_double(4);
-                a.mass_min = q.col_opt_double(5);
-                a.mass_max = q.col_opt_double(6);
-                a.hopper_min = q.col_opt_double(7);
-                a.hopper_max = q.col_opt_double(8);
-                buckets[{q.col_int(0), res}].merge(a);
-                if (auto t = q.col_opt_int(9)) last_hopper.emplace_back(q.col_int(0), *t);
+                        "SELECT at, mass_g, hopper_g, online FROM trend_raw WHERE series = ? AND at >= ? AND at < ? "
+                        "ORDER BY at");
+            auto fold_samples = [&](TimeMs a, TimeMs b) {
+                if (a >= b) return;
+                q.reset();
+                q.bind_all(series, a, b);
+                Agg* cur = nullptr;  // the bucket being filled: looked up once per bucket, not once per row
+                TimeMs cur_bucket = 0;
+                while (q.step()) {
+                    const TimeMs at = q.col_int(0);
+                    const TimeMs bucket = floor_to(at, res);
+                    if (cur == nullptr || bucket != cur_bucket) {
+                        cur = &buckets[{bucket, res}];
+                        cur_bucket = bucket;
+                    }
+                    cur->merge(Agg::of_sample(at, q.col_opt_double(1), q.col_opt_double(2), q.col_int(3) != 0));
+                }
+            };
+            fold_samples(from_ms, lo);
+            if (lo < hi) {
+                sql::Stmt sm(db, std::string("SELECT ") + kAggColumns +
+                                     " FROM trend_raw_minute WHERE series = ? AND bucket >= ? AND bucket < ?");
+                sm.bind_all(series, lo, hi);
+                while (sm.step()) buckets[{floor_to(sm.col_int(0), res), res}].merge(read_agg(sm));
             }
-            sql::Stmt h(db, "SELECT hopper_g FROM trend_raw WHERE series = ? AND at = ?");
-            for (const auto& [bucket, at] : last_hopper) {
-                h.reset();
-                h.bind_all(series, at);
-                if (!h.step()) continue;
-                Agg a;
-                a.hopper_at = at;
-                a.hopper_last = h.col_opt_double(0);
-                buckets[{bucket, res}].merge(a);
-            }
+            fold_samples(hi, to_ms);
         }
         for (const auto& [table, span] : {std::pair{"trend_minute", kMinuteMs}, std::pair{"trend_hour", kHourMs}}) {
             const TimeMs eff = std::max(res, span);

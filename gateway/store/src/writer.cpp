@@ -37,7 +37,7 @@ WriterStats Store::writer_stats() const {
 }
 
 sql::Stmt& Store::cached(sql::Db& db, const char* sql) {
-    auto it = stmts_.find(sql);
+    auto it = stmts_.find(sql);  // by address (see stmts_)
     if (it == stmts_.end()) it = stmts_.emplace(sql, std::make_unique<sql::Stmt>(db, sql)).first;
     it->second->reset();  // a previous use may have stopped mid-way (a throw, a first row only)
     return *it->second;

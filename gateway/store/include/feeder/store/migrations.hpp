@@ -17,6 +17,8 @@ struct Migration {
 };
 
 const std::vector<Migration>& migrations();
+// Makes trend_raw_minute again from trend_raw (migration 12 runs it; so does a tool that wrote trend_raw itself).
+extern const char* const kTrendRawMinuteRebuild;
 int latest_schema_version();
 
 // 'FEED' in PRAGMA application_id marks a feeder store, so a stray SQLite file is refused.

@@ -229,6 +229,9 @@ public:
     void mark_running_async(std::uint32_t id, TimeMs at_ms, Done done = {});
     void update_progress_async(std::uint32_t id, double delivered_g, Done done = {});
     void complete_dose_async(std::uint32_t id, const DoseResult& result, CompletionDone done);
+    void set_started_by_line_async(std::uint32_t id, Done done = {});
+    using EventDone = std::function<void(const EventRecord* event, std::exception_ptr error)>;
+    void add_event_async(const NewEvent& e, EventDone done);
     // Returns when every write and sample submitted before the call has committed.
     void flush();
     WriterStats writer_stats() const;
@@ -287,6 +290,8 @@ private:
     bool mark_sent_locked(sql::Db& db, std::uint32_t id, TimeMs at_ms);
     bool mark_running_locked(sql::Db& db, std::uint32_t id, TimeMs at_ms);
     bool update_progress_locked(sql::Db& db, std::uint32_t id, double delivered_g);
+    bool set_started_by_line_locked(sql::Db& db, std::uint32_t id);
+    EventRecord add_event_locked(sql::Db& db, const NewEvent& e);
 
     std::string path_;
     StoreOptions options_;
@@ -307,7 +312,11 @@ private:
     std::thread writer_;
 
     // Writer thread only.
-    std::unordered_map<std::string, std::unique_ptr<sql::Stmt>> stmts_;
+    // Prepared statements by the address of their text: every caller passes a literal or a static string, so the
+    // lookup hashes a pointer instead of making a std::string of up to 300 characters and hashing it (several a
+    // write, at tens of thousands of writes a second).
+    std::unordered_map<const char*, std::unique_ptr<sql::Stmt>> stmts_;
+    std::uint32_t last_dose_id_ = 0;  // the newest id the writer inserted (0: not known yet): see create_locked
     std::unordered_map<std::string, std::int64_t> series_;
     TimeMs trend_clock_ms_ = 0;  // the newest sample's at: the clock of the automatic roll-up
 

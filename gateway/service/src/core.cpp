@@ -2,6 +2,7 @@
 #include "feeder/service/core.hpp"
 
 #include <algorithm>
+#include <set>
 
 #include <spdlog/spdlog.h>
 
@@ -61,8 +62,42 @@ GatewayCore::GatewayCore(CoreOptions options)
     scheduler_->set_out_of_service([this](const std::string& d) { return commissioning_->busy(d); });
 }
 
-// The commissioning jobs first: their threads dose and read the units through the others.
-GatewayCore::~GatewayCore() { commissioning_.reset(); }
+// The commissioning jobs first: their threads dose and read the units through the others. Then every write still
+// queued is committed while the dispatcher its callbacks refer to is alive; results committed after the core's thread
+// ended are stored, and not reported to a stream that may be gone (a restart's reconcile reads them back).
+GatewayCore::~GatewayCore() {
+    commissioning_.reset();
+    dispatcher_.set_wake({});
+    store_->flush();
+    Outbox dropped;
+    dispatcher_.take_results(dropped);
+}
+
+void GatewayCore::set_executor(Post post) {
+    if (post) {
+        dispatcher_.set_wake([this, post = std::move(post)] { post([this] { take_results(); }); });
+        return;
+    }
+    dispatcher_.set_wake({});
+    store_->flush();  // every result queued so far is committed (or failed) and handed over below
+    take_results();
+}
+
+void GatewayCore::take_results() {
+    Outbox out;
+    std::set<std::int64_t> meals;
+    try {
+        for (const auto& c : dispatcher_.take_results(out)) {
+            dose_ended(c, out, false);
+            if (c.dose.meal_run) meals.insert(*c.dose.meal_run);
+        }
+        // A meal of 20 doses ending in one batch is one look at its outcome, not 20.
+        for (const std::int64_t m : meals) scheduler_->finish_meal_if_done(m, out);
+    } catch (const std::exception& e) {
+        spdlog::error("dose results: {}", e.what());
+    }
+    emit(out);
+}
 
 void GatewayCore::set_link(DoseLink* link) {
     link_ = link;
@@ -138,12 +173,12 @@ void GatewayCore::tick() {
 }
 
 // A dose reached its final status: the unit's state, the stream, and its meal when that was the last.
-void GatewayCore::dose_ended(const DoseDispatcher::Completed& c, Outbox& out) {
+void GatewayCore::dose_ended(const DoseDispatcher::Completed& c, Outbox& out, bool finish_meal) {
     const auto farm = editor_->farm();
     units_.note_result(farm->find_dispenser(c.dose.dispenser), c.dose.dispenser, c.dose.id, store::to_string(c.status),
                        c.delivered_g, c.dose.target_g, out);
     out.push(DoseMessage{c.dose});
-    if (c.dose.meal_run) scheduler_->finish_meal_if_done(*c.dose.meal_run, out);
+    if (finish_meal && c.dose.meal_run) scheduler_->finish_meal_if_done(*c.dose.meal_run, out);
 }
 
 // ---- views ----------------------------------------------------------------------------------------
@@ -190,6 +225,7 @@ void GatewayCore::on_dose_progress(const bus::DoseProgressMsg& m) {
 void GatewayCore::on_dose_result(const bus::DoseResultMsg& m) {
     units_.count_report();
     Outbox out;
+    // With the core's executor set the result is only queued here (nullopt); take_results reports it once committed.
     if (auto c = dispatcher_.on_result(m, out)) dose_ended(*c, out);
     emit(out);
 }

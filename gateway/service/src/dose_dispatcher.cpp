@@ -269,13 +269,12 @@ void DoseDispatcher::release(std::int64_t meal_run) {
 std::vector<DoseDispatcher::Completed> DoseDispatcher::end_meal_doses_locked(
     std::int64_t meal_run, Outbox& out,
     const std::function<std::optional<store::DoseResult>(const store::DoseRecord&)>& result_for) {
-    std::vector<Completed> ended;
+    std::vector<std::pair<store::DoseRecord, store::DoseResult>> ends;
     store::DoseFilter f;
     f.meal_run = meal_run;
     for (const auto& d : store_.list_doses(f, 500).items)
-        if (auto r = result_for(d))
-            if (auto c = complete_locked(d, *r, out)) ended.push_back(std::move(*c));
-    return ended;
+        if (auto r = result_for(d)) ends.emplace_back(d, std::move(*r));
+    return complete_all_locked(ends, out);
 }
 
 std::vector<DoseDispatcher::Completed> DoseDispatcher::withdraw(std::int64_t meal_run, const std::string& reason,
@@ -345,7 +344,7 @@ bool DoseDispatcher::stop_all(const std::string& reason, std::string& error) {
 
 std::vector<DoseDispatcher::Completed> DoseDispatcher::watch(Outbox& out) {
     Lock lock(mu_);
-    std::vector<Completed> ended;
+    std::vector<std::pair<store::DoseRecord, store::DoseResult>> lost;
     const std::int64_t now_steady = this->now_steady();
     for (const auto& d : store_.unfinished_doses()) {
         auto it = watch_.find(d.id);
@@ -383,10 +382,10 @@ std::vector<DoseDispatcher::Completed> DoseDispatcher::watch(Outbox& out) {
                        " running, and does it serve unit " + std::to_string(d.unit_id) +
                        "?); if a bridge ran it after all, its result replaces this";
             r.finished_at_ms = clock_.now_ms();
-            if (auto c = complete_locked(d, r, out)) ended.push_back(std::move(*c));
+            lost.emplace_back(d, std::move(r));
         }
     }
-    return ended;
+    return complete_all_locked(lost, out);  // one batch for all of this tick's
 }
 
 std::optional<DoseProgressMessage> DoseDispatcher::on_progress(const bus::DoseProgressMsg& m) {
@@ -434,8 +433,9 @@ std::optional<DoseDispatcher::Completed> DoseDispatcher::on_result(const bus::Do
     }
     watch_[m.dose_id].heard = true;
     // the line started it from the plan handed over ahead: recorded as such (issue 20)
+    // Queued before the result, so committed with it or before it (the writer keeps the order of its queue).
     if (m.started_by_line && rec->started_by != "line") {
-        store_.set_started_by_line(m.dose_id);
+        store_.set_started_by_line_async(m.dose_id, log_failure("started_by line", m.dose_id));
         rec->started_by = "line";
     }
     store::DoseResult r;
@@ -463,12 +463,102 @@ std::optional<DoseDispatcher::Completed> DoseDispatcher::on_result(const bus::Do
         r.fault = m.outcome != bus::dose_outcome::kNone && outcome ? outcome : "refused_by_bridge";
     }
     r.finished_at_ms = clock_.now_ms();
-    return complete_locked(*rec, r, out);
+    bool waits = false;
+    {
+        std::lock_guard<std::mutex> g(done_mu_);
+        waits = !wake_;
+    }
+    if (waits) return ended_locked(store_.complete_dose(rec->id, r), r, out, false);
+    // Queued behind this dose's earlier writes (its running mark, its progress): the writer commits its queue in
+    // order, so the result is never overtaken by them, and a late progress finds the dose final and changes nothing.
+    store_.complete_dose_async(
+        rec->id, r, [this, r, id = rec->id](const store::Completion* c, const std::exception_ptr& e) {
+            if (e) {
+                // Not stored, so not reported: the dose stays as it was (the bridge's next repeat of the result, a
+                // restart's reconcile or the watchdog ends it), never shown final without a record.
+                log_failure("result", id)(e);
+                return;
+            }
+            committed(Committed{*c, r}, nullptr);
+        });
+    return std::nullopt;
 }
 
-std::optional<DoseDispatcher::Completed> DoseDispatcher::complete_locked(const store::DoseRecord& rec,
-                                                                         const store::DoseResult& r, Outbox& out) {
-    const auto c = store_.complete_dose(rec.id, r);
+void DoseDispatcher::set_wake(std::function<void()> wake) {
+    std::lock_guard<std::mutex> g(done_mu_);
+    wake_ = std::move(wake);
+}
+
+void DoseDispatcher::committed(Committed c, store::EventRecord* e) {
+    std::function<void()> wake;
+    {
+        std::lock_guard<std::mutex> g(done_mu_);
+        if (e)
+            committed_events_.push_back(*e);
+        else
+            committed_.push_back(std::move(c));
+        // One wake for everything that commits until take_results runs: a batch of 500 results is one post.
+        if (!wake_pending_ && wake_) {
+            wake_pending_ = true;
+            wake = wake_;
+        }
+    }
+    if (wake) wake();
+}
+
+std::vector<DoseDispatcher::Completed> DoseDispatcher::take_results(Outbox& out) {
+    std::vector<Committed> got;
+    std::vector<store::EventRecord> events;
+    bool async = false;
+    {
+        std::lock_guard<std::mutex> g(done_mu_);
+        got.swap(committed_);
+        events.swap(committed_events_);
+        wake_pending_ = false;
+        async = static_cast<bool>(wake_);
+    }
+    for (const auto& e : events) {
+        spdlog::error("event {}: {}: {}", e.id, e.kind, e.text);
+        out.push(EventMessage{e});
+    }
+    Lock lock(mu_);
+    std::vector<Completed> ended;
+    for (const auto& x : got)
+        if (auto c = ended_locked(x.completion, x.result, out, async)) ended.push_back(std::move(*c));
+    return ended;
+}
+
+std::vector<DoseDispatcher::Completed> DoseDispatcher::complete_all_locked(
+    const std::vector<std::pair<store::DoseRecord, store::DoseResult>>& ends, Outbox& out) {
+    std::vector<std::future<store::Completion>> pending;
+    pending.reserve(ends.size());
+    for (const auto& [rec, r] : ends) {
+        auto p = std::make_shared<std::promise<store::Completion>>();
+        pending.push_back(p->get_future());
+        store_.complete_dose_async(rec.id, r, [p](const store::Completion* c, const std::exception_ptr& e) {
+            if (e)
+                p->set_exception(e);
+            else
+                p->set_value(*c);
+        });
+    }
+    std::vector<Completed> ended;
+    for (std::size_t i = 0; i < pending.size(); ++i) {
+        try {
+            if (auto c = ended_locked(pending[i].get(), ends[i].second, out, false)) ended.push_back(std::move(*c));
+        } catch (const std::exception& e) {
+            // That one stays unfinished (the next watch or meal end tries again); the others are still reported.
+            spdlog::warn("dose {}: {} not stored: {}", ends[i].first.id, store::to_string(ends[i].second.status),
+                         e.what());
+        }
+    }
+    return ended;
+}
+
+std::optional<DoseDispatcher::Completed> DoseDispatcher::ended_locked(const store::Completion& c,
+                                                                      const store::DoseResult& r, Outbox& out,
+                                                                      bool alarm_async) {
+    const store::DoseRecord& rec = c.dose;
     watch_.erase(rec.id);
     if (!c.changed()) return std::nullopt;
     ++final_;
@@ -479,8 +569,30 @@ std::optional<DoseDispatcher::Completed> DoseDispatcher::complete_locked(const s
                       r.fault.empty() ? "no fault code" : r.fault.c_str());
         std::string text = buf;
         if (!r.reason.empty()) text += ": " + r.reason;
-        raise_event(store_, clock_.now_ms(), store::Severity::kAlarm, "dose_" + std::string(store::to_string(r.status)),
-                    text, rec.pond, rec.dispenser, rec.id, out);
+        const std::string kind = "dose_" + std::string(store::to_string(r.status));
+        if (alarm_async) {
+            // A stop-all aborts every running dose: 500 alarms, which must not be 500 fsyncs on the core's thread
+            // either. Queued; its EventMessage goes out with a later take_results, once committed.
+            store::NewEvent e;
+            e.at_ms = clock_.now_ms();
+            e.severity = store::Severity::kAlarm;
+            e.kind = kind;
+            e.text = text;
+            e.pond = rec.pond;
+            e.dispenser = rec.dispenser;
+            e.dose = rec.id;
+            store_.add_event_async(e, [this, id = rec.id](const store::EventRecord* ev, const std::exception_ptr& err) {
+                if (err) {
+                    log_failure("alarm", id)(err);
+                    return;
+                }
+                store::EventRecord copy = *ev;
+                committed(Committed{}, &copy);
+            });
+        } else {
+            raise_event(store_, clock_.now_ms(), store::Severity::kAlarm, kind, text, rec.pond, rec.dispenser, rec.id,
+                        out);
+        }
     }
     return Completed{c.dose, r.status, r.delivered_g};
 }

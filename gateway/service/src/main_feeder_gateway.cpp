@@ -155,6 +155,8 @@ int main(int argc, char** argv) {
         // (issue 16: with both on the HTTP threads, two progress reports waiting for their fsync stalled the API).
         asio::io_context core_ioc(1);
         auto core_work = asio::make_work_guard(core_ioc);
+        // Dose results are committed by the store's writer and handed back here: the core never waits for them.
+        core.set_executor([&core_ioc](std::function<void()> f) { asio::post(core_ioc, std::move(f)); });
         std::unique_ptr<feeder::service::DoseLink> link;
         if (!no_dds) {
             link = feeder::service::make_dds_link(
@@ -200,6 +202,7 @@ int main(int argc, char** argv) {
         core_work.reset();
         core_ioc.stop();
         core_thread.join();
+        core.set_executor({});  // the results still queued: committed and reported while the stream is alive
         core.set_link(nullptr);
         link.reset();  // joins the DDS threads before the core goes
         spdlog::info("stopped");

@@ -68,17 +68,17 @@ TEST_F(StoreTest, RawTierMinuteViewsEqualTheSamplesFolded) {
             (at / 1000) % 5 == 0 ? std::nullopt : std::optional<double>(5000.0 - static_cast<double>(at % 1000));
         ASSERT_TRUE(store->record_state({"D1", at, hopper, mass, (at / 1000) % 3 != 0}));
         if ((at / 1000) % 17 == 0) ASSERT_TRUE(store->record_state({"D1", at, 1.0, 999.0, true}));  // repeated: ignored
-        if ((at / 1000) % 200 == 0) store->flush();                                                // another batch
+        if ((at / 1000) % 200 == 0) store->flush();                                                 // another batch
     }
     // late, for minute 3, after minute 39's samples
     ASSERT_TRUE(store->record_state({"D1", kBase + 3 * kMinMs + 999, 4321.0, 0.5, true}));
     store->flush();
 
     const std::pair<TimeMs, TimeMs> ranges[] = {
-        {kBase, kBase + 40 * kMinMs},                               // aligned
-        {kBase + 12'345, kBase + 17 * kMinMs + 4'321},              // both ends in a minute
-        {kBase + 5 * kMinMs + 100, kBase + 5 * kMinMs + 40'000},    // within one minute
-        {kBase + 59 * 1000, kBase + 2 * kMinMs},                    // one partial, one whole
+        {kBase, kBase + 40 * kMinMs},                             // aligned
+        {kBase + 12'345, kBase + 17 * kMinMs + 4'321},            // both ends in a minute
+        {kBase + 5 * kMinMs + 100, kBase + 5 * kMinMs + 40'000},  // within one minute
+        {kBase + 59 * 1000, kBase + 2 * kMinMs},                  // one partial, one whole
     };
     for (const auto& [from, to] : ranges) {
         SCOPED_TRACE("range " + std::to_string(from - kBase) + " .. " + std::to_string(to - kBase));

@@ -28,6 +28,7 @@
 
 #include <cstdint>
 #include <filesystem>
+#include <functional>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -80,6 +81,17 @@ public:
 
     // The link to the bridges; set before start(). Not owned.
     void set_link(DoseLink* link);
+    // The core's own thread (issue 16): `post` runs a function there, after the calls queued before it. With it,
+    // a dose result is queued for the store's group commit and its effects (the unit's state, the stream, the
+    // meal) follow on that thread once committed (take_results), so the core never waits for a result's fsync.
+    // Without it (the default: tests, tools), on_dose_result waits for its commit. Clearing it (an empty post, once
+    // the core's thread has ended and while the stream's receiver is still alive) commits what is queued and
+    // hands it over on the caller's thread.
+    using Post = std::function<void(std::function<void()>)>;
+    void set_executor(Post post);
+    // The results committed since the last call: their units, stream messages and meals (each meal once). Runs
+    // on the core's thread when posted by the store's wake; tests call it after Store::flush().
+    void take_results();
     // Reconciles unfinished doses and meals of an earlier run, then schedules from now on.
     void start();
     // The scheduler and the watchdogs; call about once a second (real time).
@@ -149,7 +161,8 @@ public:
     std::string whoami_role(const api::Principal& p) const;
 
 private:
-    void dose_ended(const DoseDispatcher::Completed& c, Outbox& out);
+    // finish_meal=false: the caller finishes the doses' meals itself, each once (take_results).
+    void dose_ended(const DoseDispatcher::Completed& c, Outbox& out, bool finish_meal = true);
     // Stream messages out; call with no lock held.
     void emit(Outbox& out) { stream_.emit(out); }
     // Views with the current state of the other components.

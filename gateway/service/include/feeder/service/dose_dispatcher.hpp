@@ -92,7 +92,20 @@ public:
     std::vector<Completed> watch(Outbox& out);
     // The bridges' reports of our doses; others' are ignored.
     std::optional<DoseProgressMessage> on_progress(const bus::DoseProgressMsg& m);
+    // A bridge's result. With a wake (the gateway), it is queued for the store's next batch and the call returns at
+    // once (nullopt): the core's thread never waits for an fsync for a result (issue 16: 500 results at a meal's end
+    // were 1,000 fsyncs in a row there, and the next meals went out late). The dose is reported as ended (its
+    // Completed, its stream message, its meal) only once its batch committed, by take_results. Without a wake
+    // (tests, tools) the call waits for the commit and returns the Completed itself.
     std::optional<Completed> on_result(const bus::DoseResultMsg& m, Outbox& out);
+    // wake() is called on the store's writer thread when committed results wait for take_results(); it should
+    // post take_results onto the core's thread (and not run it there: the writer must not wait for itself).
+    // Empty (the default): on_result waits. Set it before results arrive, clear it before the core's thread ends.
+    void set_wake(std::function<void()> wake);
+    // The results committed since the last call, in commit order, each once (a repeated result that changed
+    // nothing is not one): their alarms raised, their watch ended. The alarms of this call's results are queued
+    // as well and come out (EventMessage) with a later call once committed.
+    std::vector<Completed> take_results(Outbox& out);
 
     Counters counters() const { return {sent_.load(), resent_.load(), final_.load()}; }
 
@@ -106,7 +119,13 @@ private:
     };
     using Lock = std::unique_lock<std::mutex>;
     store::DoseRecord create_and_send_locked(const store::NewDose& d, Outbox& out);
-    std::optional<Completed> complete_locked(const store::DoseRecord& rec, const store::DoseResult& r, Outbox& out);
+    // Results the gateway decides (lost, withdrawn), a meal's worth at once: all queued, then waited for together
+    // (one batch, one fsync), then each reported as committed (ended_locked).
+    std::vector<Completed> complete_all_locked(const std::vector<std::pair<store::DoseRecord, store::DoseResult>>& ends,
+                                               Outbox& out);
+    // A committed completion: the watch over, and when it changed the dose, its alarm and its Completed.
+    std::optional<Completed> ended_locked(const store::Completion& c, const store::DoseResult& r, Outbox& out,
+                                          bool alarm_async);
     // Ends each dose of a meal run that result_for gives a result for (withdraw, end_unreported).
     std::vector<Completed> end_meal_doses_locked(
         std::int64_t meal_run, Outbox& out,
@@ -121,6 +140,18 @@ private:
     DoseLink* link_ = nullptr;
     std::map<std::uint32_t, DoseWatch> watch_;
     std::set<std::int64_t> held_meals_;  // meal runs whose pending doses are not sent
+
+    // Handed over by the store's writer thread (after the commit) to take_results on the core's thread.
+    struct Committed {
+        store::Completion completion;
+        store::DoseResult result;
+    };
+    std::mutex done_mu_;  // a leaf: guards the four below; never held while calling out
+    std::function<void()> wake_;
+    std::vector<Committed> committed_;
+    std::vector<store::EventRecord> committed_events_;   // alarms of earlier results, committed
+    bool wake_pending_ = false;                          // a wake was sent and take_results has not run since
+    void committed(Committed c, store::EventRecord* e);  // writer thread: queue one, wake the core once
     std::atomic<std::uint64_t> sent_{0}, resent_{0}, final_{0};
 };
 

@@ -232,16 +232,35 @@ std::vector<store::DoseRecord> DoseDispatcher::create_held_doses(std::int64_t me
                                                                  Outbox& out) {
     Lock lock(mu_);
     held_meals_.insert(meal_run);  // before the first is created: the watchdog must not send it
-    std::vector<store::DoseRecord> made;
+    // All of the meal's doses in one batch (one commit), as send_meal_doses does: the hand-over of 100 ponds' next
+    // meals was one fsync a dose in a row on the core thread's tick. Each is durable before this returns.
+    std::vector<std::future<store::DoseRecord>> created;
     for (const auto& share : shares) {
         const farm::Dispenser* disp = farm.find_dispenser(share.dispenser);
         if (!disp) continue;
         for (double g : share.doses_g) {
-            const store::NewDose nd = meal_dose(*disp, pond, meal_run, g, local_day, now);
-            made.push_back(store_.create_dose(nd));
-            out.push(DoseMessage{made.back()});
+            auto p = std::make_shared<std::promise<store::DoseRecord>>();
+            created.push_back(p->get_future());
+            store_.create_dose_async(meal_dose(*disp, pond, meal_run, g, local_day, now),
+                                     [p](const store::DoseRecord* r, const std::exception_ptr& e) {
+                                         if (e)
+                                             p->set_exception(e);
+                                         else
+                                             p->set_value(*r);
+                                     });
         }
     }
+    std::vector<store::DoseRecord> made;
+    std::exception_ptr first_error;
+    for (auto& c : created) {
+        try {
+            made.push_back(c.get());
+            out.push(DoseMessage{made.back()});
+        } catch (...) {
+            if (!first_error) first_error = std::current_exception();
+        }
+    }
+    if (first_error) std::rethrow_exception(first_error);  // as before: the caller hears the first failure
     return made;
 }
 
@@ -255,13 +274,35 @@ void DoseDispatcher::release(std::int64_t meal_run) {
     held_meals_.erase(meal_run);
     store::DoseFilter f;
     f.meal_run = meal_run;
+    // Sent one by one, marked sent in one batch (one commit for the meal, not one a dose) before this returns.
+    std::vector<std::pair<std::uint32_t, std::future<void>>> marked;
+    const TimeMs sent_at = clock_.now_ms();
     for (const auto& d : store_.list_doses(f, 500).items) {
         if (d.status != store::DoseStatus::kPending) continue;
         try {
-            send_locked(d);
+            if (!link_) throw std::runtime_error("no link to the bridges");
+            link_->send(request_of(d));
+            auto& w = watch_[d.id];
+            w.sent_steady_ms = now_steady();
+            w.warned = false;
             ++sent_;
+            auto p = std::make_shared<std::promise<void>>();
+            marked.emplace_back(d.id, p->get_future());
+            store_.mark_sent_async(d.id, sent_at, [p](const std::exception_ptr& e) {
+                if (e)
+                    p->set_exception(e);
+                else
+                    p->set_value();
+            });
         } catch (const std::exception& e) {  // stays pending: the watchdog sends it again
             spdlog::warn("dose {}: not sent yet: {}", d.id, e.what());
+        }
+    }
+    for (auto& [id, m] : marked) {
+        try {
+            m.get();
+        } catch (const std::exception& e) {
+            spdlog::warn("dose {}: sent, but not marked sent: {}", id, e.what());
         }
     }
 }

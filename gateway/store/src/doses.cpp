@@ -120,7 +120,7 @@ DoseRecord Store::load_dose(sql::Db& db, std::uint32_t id, const char* what) {
 
 namespace {
 const std::string kLoadDoseSql = std::string("SELECT ") + kDoseColumns + " FROM doses WHERE id = ?";
-// "=" chains, not IN lists, for the reason of migration 12. No RETURNING here: SQLite keeps a RETURNING statement's rows in an ephemeral table, a temporary B-tree with a
+// "=" chains, not IN lists, for the reason of migration 10. No RETURNING here: SQLite keeps a RETURNING statement's rows in an ephemeral table, a temporary B-tree with a
 // page cache of its own opened and closed by every execution. Profiled (perf, bench_store's group commit), that
 // open/close (BtreeBeginTrans, PagerClose, and glibc giving the freed cache back to the kernel, madvise and TLB
 // flushes) was about 40% of the writer's time for a dose record; the UPDATE and a read of the row by id cost little.
@@ -470,7 +470,7 @@ std::optional<DoseRecord> Store::find_by_request_id(const std::string& request_i
     });
 }
 
-// The WHERE is doses_unfinished's, word for word (migration 12), so the planner reads that index, not the table.
+// The WHERE is doses_unfinished's, word for word (migration 10), so the planner reads that index, not the table.
 std::vector<DoseRecord> Store::unfinished_doses() const {
     return read("doses: unfinished", [&](sql::Db& db) {
         sql::Stmt st(db,

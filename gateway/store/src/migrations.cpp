@@ -320,7 +320,7 @@ const char* const kV9 = R"sql(
 ALTER TABLE doses ADD COLUMN started_by TEXT NOT NULL DEFAULT 'gateway' CHECK (started_by IN ('gateway', 'line'));
 )sql";
 
-// v12 (issue 16; 10 and 11 are other branches', renumbered at the merge): the raw tier's per-minute summary. A
+// v10 (issue 16): the raw tier's per-minute summary. A
 // dispenser's day at minute resolution read the last hour's 18,000 raw samples (5 Hz) one by one, the slowest
 // query of bench_store's year (p99 24 to 50 ms); it reads the summary's 60 rows instead. Derived from trend_raw by
 // the writer in the same batch (each sample it inserts added to its minute), deleted with the raw rows when they
@@ -331,8 +331,8 @@ ALTER TABLE doses ADD COLUMN started_by TEXT NOT NULL DEFAULT 'gateway' CHECK (s
 // temporary B-tree with its own page cache, OpenEphemeral in EXPLAIN), built again by every statement that checks it.
 // Every dose write checked three (the two status CHECKs, the unfinished index's WHERE, old row and new): profiled in
 // bench_store's group commit, opening and closing them was about a third of the writer's time for a dose record.
-const char* const kV12 = R"sql(
-CREATE TABLE doses_v12 (
+const char* const kV10 = R"sql(
+CREATE TABLE doses_v10 (
   id           INTEGER PRIMARY KEY AUTOINCREMENT CHECK (id BETWEEN 1 AND 4294967295),
   pond         TEXT NOT NULL CHECK (pond <> ''),
   zone         TEXT NOT NULL,
@@ -364,13 +364,13 @@ CREATE TABLE doses_v12 (
   CHECK ((delivered_g IS NULL) = (error_g IS NULL)),
   UNIQUE (requested_by, request_id)
 );
-INSERT INTO doses_v12 SELECT id, pond, zone, dispenser, bus, unit_id, meal_run, target_g, delivered_g, error_g,
+INSERT INTO doses_v10 SELECT id, pond, zone, dispenser, bus, unit_id, meal_run, target_g, delivered_g, error_g,
   controller, status, fault, requested_by, request_id, created_at, sent_at, started_at, finished_at, local_day, reason,
   started_by FROM doses;
-DELETE FROM sqlite_sequence WHERE name = 'doses_v12';
-INSERT INTO sqlite_sequence (name, seq) SELECT 'doses_v12', seq FROM sqlite_sequence WHERE name = 'doses';
+DELETE FROM sqlite_sequence WHERE name = 'doses_v10';
+INSERT INTO sqlite_sequence (name, seq) SELECT 'doses_v10', seq FROM sqlite_sequence WHERE name = 'doses';
 DROP TABLE doses;
-ALTER TABLE doses_v12 RENAME TO doses;
+ALTER TABLE doses_v10 RENAME TO doses;
 -- the same WHERE, word for word, in Store::unfinished_doses: SQLite uses a partial index for a query that says so
 CREATE INDEX doses_unfinished ON doses (id) WHERE status = 'pending' OR status = 'sent' OR status = 'running';
 CREATE INDEX doses_meal ON doses (meal_run) WHERE meal_run IS NOT NULL;
@@ -409,7 +409,7 @@ UPDATE trend_raw_minute SET hopper_last = (SELECT r.hopper_g FROM trend_raw r WH
 )sql";
 
 namespace {
-const std::string kV12All = std::string(kV12) + kTrendRawMinuteRebuild;
+const std::string kV10All = std::string(kV10) + kTrendRawMinuteRebuild;
 }  // namespace
 
 const std::vector<Migration>& migrations() {
@@ -423,7 +423,7 @@ const std::vector<Migration>& migrations() {
         {7, "meal outcomes short and stopped", kV7, true},
         {8, "trends at the units' rate", kV8},
         {9, "dose started_by (gateway or line)", kV9},
-        {12, "dose rules without IN lists; the raw trend tier's per-minute summary", kV12All.c_str(), true},
+        {10, "dose rules without IN lists; the raw trend tier's per-minute summary", kV10All.c_str(), true},
     };
     return list;
 }

@@ -166,7 +166,7 @@ void Store::insert_trends(sql::Db& db, const std::vector<TrendRow>& rows) {
     // A repeated (dispenser, at) keeps the first sample: a re-delivered report is not a second sample.
     sql::Stmt& ins =
         cached(db, "INSERT OR IGNORE INTO trend_raw (series, at, mass_g, hopper_g, online) VALUES (?,?,?,?,?)");
-    // The raw tier's minute summary (trend_raw_minute, migration 12), added up here and written once per minute
+    // The raw tier's minute summary (trend_raw_minute, migration 10), added up here and written once per minute
     // touched: about two rows per unit for a batch of 10 s of samples, against the batch's 50 per unit.
     std::map<std::pair<std::int64_t, TimeMs>, Agg> minutes;
     for (const TrendRow& r : rows) {

@@ -256,7 +256,7 @@ TEST_F(StoreTest, Migration5KeepsDosesAndTheIdHighWaterMark) {
             // and without the tables of v8
             "DROP TABLE trend_series; DROP TABLE trend_raw; DROP TABLE trend_minute; DROP TABLE trend_hour;"
             "DROP TABLE trend_marks;"
-            // and of v12
+            // and of v10
             "DROP TABLE trend_raw_minute");
         EXPECT_THROW(db.exec("INSERT INTO doses (requested_by, request_id) VALUES ('bob', 'r')"), StoreError);
     }

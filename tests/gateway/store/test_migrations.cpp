@@ -158,7 +158,6 @@ TEST_F(StoreTest, Migration7KeepsMealRunsAndTheirDosesAndAcceptsShortAndStopped)
 TEST(Migrations, VersionsAreConsecutiveFromOne) {
     int expect = 1;
     for (const Migration& m : migrations()) {
-        if (expect == 10 && m.version == 12) expect = 12;  // 10 and 11: other branches' (issue 16), renumbered at merge
         EXPECT_EQ(m.version, expect++);
     }
     EXPECT_EQ(latest_schema_version(), expect - 1);

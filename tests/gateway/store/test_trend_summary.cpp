@@ -1,4 +1,4 @@
-// The raw tier's minute summary (migration 12): minute and hour views of raw time read as the samples folded by hand.
+// The raw tier's minute summary (migration 10): minute and hour views of raw time read as the samples folded by hand.
 #include <cmath>
 #include <map>
 #include <random>
@@ -105,8 +105,8 @@ TEST_F(StoreTest, RawTierMinuteViewsEqualTheSamplesFolded) {
                 fold(left, kMinMs), kMinMs);
 }
 
-// An existing database's raw rows get their summary when migration 12 runs.
-TEST_F(StoreTest, MigrationTwelveSummarisesTheRawRowsThere) {
+// An existing database's raw rows get their summary when migration 10 runs.
+TEST_F(StoreTest, MigrationTenSummarisesTheRawRowsThere) {
     {
         sql::Db db = sql::Db::open(tmp.file());
         migrate(db, 9);

@@ -17,7 +17,7 @@ struct Migration {
 };
 
 const std::vector<Migration>& migrations();
-// Makes trend_raw_minute again from trend_raw (migration 12 runs it; so does a tool that wrote trend_raw itself).
+// Makes trend_raw_minute again from trend_raw (migration 10 runs it; so does a tool that wrote trend_raw itself).
 extern const char* const kTrendRawMinuteRebuild;
 int latest_schema_version();
 

@@ -695,7 +695,9 @@ def gen_registers(s, h):
         if r["count"] > 1:
             o.append(f"constexpr uint16_t kReg{camel(r['name'])}Count = {r['count']};\n")
     o.append("\nstruct BlockInfo {\n    uint16_t first;   // first address\n    uint16_t words;   // registers in use (contiguous)\n"
-             "    uint16_t reserved;  // span kept for growth\n    uint8_t table;\n    uint8_t access;\n    uint8_t flags;  // BlockFlags\n    const char* name;\n};\n\n")
+             "    uint16_t reserved;  // span kept for growth\n    uint8_t table;\n    uint8_t access;\n    uint8_t flags;  // BlockFlags\n"
+             "#if !defined(FEEDER_PROTO_NO_NAMES)  // the firmware never prints a block's name\n    const char* name;\n#endif\n};\n"
+             "#if defined(FEEDER_PROTO_NO_NAMES)\n#define FEEDER_PROTO_BLOCK_NAME(name)\n#else\n#define FEEDER_PROTO_BLOCK_NAME(name) , name\n#endif\n\n")
     o.append("// Blocks by index (RegisterInfo::block).\n")
     for i, b in enumerate(s["blocks"]):
         o.append(f"constexpr uint8_t kBlock{camel(b['name'])} = {i};\n")
@@ -704,45 +706,55 @@ def gen_registers(s, h):
         flags = " | ".join(f for f, on in (("kAtomic", b["atomic"]), ("kStaged", b["staged"]), ("kBroadcast", b["broadcast"]),
                                            ("kRemote", b["remote"])) if on) or "0"
         o.append(f"    {{0x{b['start']:04X}, {b['words']}, {b['size']}, {'kInput' if b['table'] == 'input' else 'kHolding'}, "
-                 f"{ {'R': 'kRead', 'W': 'kWrite', 'RW': 'kReadWrite'}[b['access']]}, {flags}, {c_str(b['name'])}}},\n")
+                 f"{ {'R': 'kRead', 'W': 'kWrite', 'RW': 'kReadWrite'}[b['access']]}, {flags} FEEDER_PROTO_BLOCK_NAME({c_str(b['name'])})}},\n")
     o.append("};\nconstexpr size_t kBlockCount = sizeof(kBlocks) / sizeof(kBlocks[0]);\n\n")
     remote = [f"kBlock{camel(b['name'])}" for b in s["blocks"] if b["remote"]]
     o.append("// The blocks the gateway may reach through the bridge's register tunnel (flag kRemote), by index.\n")
     o.append("constexpr uint8_t kRemoteBlocks[] = {" + ", ".join(remote or ["0"]) + "};\n")
     o.append(f"constexpr size_t kRemoteBlockCount = {len(remote)};\n\n")
     o.append("""// One row per register (array registers: one row per element), sorted by address.
-// Integer registers: min_raw..max_raw are raw register values; value = raw * scale in unit.
-// f32 registers: min_f..max_f in unit (min_raw/max_raw are 0); NaN and infinities are refused.
+// A register's range is kRanges[range]: lo..hi in the register's own type, as 32 bits: integer
+// registers the raw register values (u16/u32 as they are, i16/i32 two's complement; value = raw
+// * scale in unit), f32 registers the float's bits, in unit (NaN and infinities are refused).
+// Read it through min_raw()/max_raw() and min_f()/max_f(). Rows share the few distinct ranges,
+// so a row is 8 B in the firmware build (it was 40 B with 64-bit raw and float bounds in each
+// row: some 6 KB of the image).
 // The firmware build (FEEDER_PROTO_NO_NAMES) keeps an array outside the staged blocks as one row
 // of `count` elements (words each): the sample batch's 104 elements would otherwise take 4 KB
-// of its 48 KB flash. A lookup by address then returns the array's row for any element start.
+// of its flash. A lookup by address then returns the array's row for any element start. The
+// firmware never prints a register nor scales one (kConfigFields carries the config's scales):
+// it keeps no name, unit or scale.
+struct RegisterRange {
+    uint32_t lo, hi;
+};
 struct RegisterInfo {
     uint16_t address;
     uint8_t words;
-    uint8_t type;    // Type
-    uint8_t access;  // Access
-    uint8_t table;   // Table
-    uint8_t block;   // index into kBlocks
-    int64_t min_raw, max_raw;  // 64-bit so u32 ranges up to 0xFFFFFFFF fit
+    uint8_t type : 3;       // Type
+    uint8_t access : 2;     // Access
+    uint8_t table : 1;      // Table
+    uint8_t enum_kind : 2;  // 0 none, 1 values, 2 bits: valid_value() also checks membership
+    uint8_t block;          // index into kBlocks
+    uint8_t enum_id;        // index of the enumeration (see enum_valid)
+    uint8_t count;          // elements in this row (words each): > 1 only for a compact array row
+    uint8_t range;          // index into kRanges
 #if !defined(FEEDER_PROTO_NO_NAMES)
     const char* name;
     const char* unit;
-#endif
     float scale;
-    float min_f, max_f;
-    uint8_t enum_kind;  // 0 none, 1 values, 2 bits: valid_value() also checks membership
-    uint8_t enum_id;    // index of the enumeration (see enum_valid)
-    uint8_t count = 1;  // elements in this row (words each): > 1 only for a compact array row
+#endif
 };
 
 """)
     o.append("""// The firmware image builds with FEEDER_PROTO_NO_NAMES: it never prints a register's name or
 // unit, and the strings with their pointers would cost some 5 KB of its 48 KB of flash.
 #if defined(FEEDER_PROTO_NO_NAMES)
-#define FEEDER_PROTO_TEXT(name, unit)
+#define FEEDER_PROTO_TEXT(name, unit, scale)
 #else
-#define FEEDER_PROTO_TEXT(name, unit) name, unit,
+#define FEEDER_PROTO_TEXT(name, unit, scale) , name, unit, scale
 #endif
+// A float bound as the row keeps it (the compiler's own rounding of the literal, as before).
+#define FEEDER_PROTO_F32(x) __builtin_bit_cast(uint32_t, x)
 
 """)
     enum_ids = {name: i for i, name in enumerate(s["enums"])}
@@ -754,20 +766,28 @@ struct RegisterInfo {
     block_idx = {b["name"]: i for i, b in enumerate(s["blocks"])}
     blocks_by_name = {b["name"]: b for b in s["blocks"]}
 
-    def row_text(r, addr, ename, count):
+    def range_of(r):
         if r["type"] == "f32":
-            rmin = rmax = "0"
-            fmin, fmax = c_float(r["min"]), c_float(r["max"])
-        else:
-            rmin, rmax = c_int64(r["min"]), c_int64(r["max"])
-            fmin, fmax = c_float(r["min"] * r["scale"]), c_float(r["max"] * r["scale"])
+            return f"FEEDER_PROTO_F32({c_float(r['min'])})", f"FEEDER_PROTO_F32({c_float(r['max'])})"
+        # the bounds' 32 bits: a negative bound of a signed register in two's complement
+        return tuple(f"0x{v & 0xFFFFFFFF:08X}u" for v in (r["min"], r["max"]))
+
+    ranges = []
+    for r in sorted(s["registers"], key=lambda r: (TABLES[r["table"]], r["address"])):
+        if range_of(r) not in ranges:
+            ranges.append(range_of(r))
+    if len(ranges) > 256:
+        raise SchemaError(f"{len(ranges)} distinct register ranges: RegisterInfo::range indexes 256 at most")
+    o.append("// The distinct ranges of the registers (RegisterInfo::range).\nconstexpr RegisterRange kRanges[] = {\n"
+             + "".join(f"    {{{lo}, {hi}}},\n" for lo, hi in ranges) + "};\n\n")
+
+    def row_text(r, addr, ename, count):
         ek = 0 if not r["enum"] else (1 if s["enums"][r["enum"]]["kind"] == "values" else 2)
         eid = enum_ids.get(r["enum"], 0)
         acc = {"R": "kRead", "W": "kWrite", "RW": "kReadWrite"}[r["access"]]
-        tail = f", {count}" if count != 1 else ""
         return (f"    {{0x{addr:04X}, {r['elem_words']}, k{r['type'].upper()}, {acc}, "
-                f"{'kInput' if table == 'input' else 'kHolding'}, {block_idx[r['block']]}, {rmin}, {rmax}, "
-                f"FEEDER_PROTO_TEXT({c_str(ename)}, {c_str(r['unit'])}) {c_float(r['scale'])}, {fmin}, {fmax}, {ek}, {eid}{tail}}},\n")
+                f"{'kInput' if table == 'input' else 'kHolding'}, {ek}, {block_idx[r['block']]}, {eid}, {count}, {ranges.index(range_of(r))} "
+                f"FEEDER_PROTO_TEXT({c_str(ename)}, {c_str(r['unit'])}, {c_float(r['scale'])})}},\n")
 
     for table in TABLES:
         arr = "kInputRegisters" if table == "input" else "kHoldingRegisters"
@@ -867,14 +887,23 @@ constexpr int64_t raw_value(const RegisterInfo& r, const uint16_t* w) {
     default: return 0;
     }
 }
+// The range of an integer register as raw values (0 for an f32 register).
+constexpr int64_t bound_raw(const RegisterInfo& r, uint32_t b) {
+    return r.type == kF32 ? 0 : (r.type == kI16 || r.type == kI32) ? static_cast<int64_t>(static_cast<int32_t>(b)) : static_cast<int64_t>(b);
+}
+constexpr int64_t min_raw(const RegisterInfo& r) { return bound_raw(r, kRanges[r.range].lo); }
+constexpr int64_t max_raw(const RegisterInfo& r) { return bound_raw(r, kRanges[r.range].hi); }
+// The range of an f32 register, in its unit (meaningless for an integer register).
+inline float min_f(const RegisterInfo& r) { return f32_from_bits(kRanges[r.range].lo); }
+inline float max_f(const RegisterInfo& r) { return f32_from_bits(kRanges[r.range].hi); }
 // Range (and enumeration) check of the words written to register r: false = exception 03.
 inline bool valid_value(const RegisterInfo& r, const uint16_t* w) {
     if (r.type == kF32) {
         const float f = f32_from_bits(join32(w[0], w[1]));
-        return f == f && f >= r.min_f && f <= r.max_f;  // f == f: not NaN; the range excludes inf
+        return f == f && f >= min_f(r) && f <= max_f(r);  // f == f: not NaN; the range excludes inf
     }
     const int64_t v = raw_value(r, w);
-    if (v < r.min_raw || v > r.max_raw) return false;
+    if (v < min_raw(r) || v > max_raw(r)) return false;
     return r.enum_kind == 0 || enum_valid(r.enum_id, static_cast<uint32_t>(v));
 }
 // CRC-16/MODBUS (poly 0xA001 reflected, init 0xFFFF) over words, high byte first; chain blocks
@@ -1501,8 +1530,8 @@ inline void encode_config(const void* const* roots, uint16_t* img) {
         if (r.type == kF32) {
             float v;
             __builtin_memcpy(&v, src, sizeof v);
-            if (!(v >= r.min_f)) v = r.min_f;
-            if (v > r.max_f) v = r.max_f;
+            if (!(v >= min_f(r))) v = min_f(r);
+            if (v > max_f(r)) v = max_f(r);
             const uint32_t b = f32_to_bits(v);
             w[0] = high16(b);
             w[1] = low16(b);
@@ -1522,8 +1551,8 @@ inline void encode_config(const void* const* roots, uint16_t* img) {
             case kAppBool: { bool v; __builtin_memcpy(&v, src, sizeof v); raw = v ? 1 : 0; break; }
             default: { uint8_t v; __builtin_memcpy(&v, src, sizeof v); raw = v; break; }
         }
-        if (raw < r.min_raw) raw = r.min_raw;
-        if (raw > r.max_raw) raw = r.max_raw;
+        if (raw < min_raw(r)) raw = min_raw(r);
+        if (raw > max_raw(r)) raw = max_raw(r);
         const uint32_t u = static_cast<uint32_t>(raw);
         if (r.words == 1) {
             w[0] = static_cast<uint16_t>(u);

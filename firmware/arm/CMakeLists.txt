@@ -22,6 +22,22 @@ endif()
 
 add_compile_options(-Wall -Wextra)
 
+# Link-time optimisation over the whole image: the core, the drivers and the board are separate
+# libraries, so without it no call crosses a library boundary inlined or specialised, and code
+# only one image needs is not dropped (measured: 648 B less flash). CMake picks gcc-ar for the
+# archives of LTO objects. Float code is unchanged in kind (soft-float calls, no -ffast-math),
+# so the image computes what the host build computes.
+# OFF only to measure what each object costs (the map attributes LTO's output to no object).
+option(FEEDER_ARM_LTO "Link the firmware images with link-time optimisation" ON)
+if(FEEDER_ARM_LTO)
+  include(CheckIPOSupported)
+  check_ipo_supported(RESULT FEEDER_ARM_LTO_OK OUTPUT FEEDER_ARM_LTO_WHY LANGUAGES CXX)
+  if(NOT FEEDER_ARM_LTO_OK)
+    message(FATAL_ERROR "arm-none-eabi-g++ cannot do LTO here: ${FEEDER_ARM_LTO_WHY} (or -DFEEDER_ARM_LTO=OFF)")
+  endif()
+  set(CMAKE_INTERPROCEDURAL_OPTIMIZATION ON)
+endif()
+
 # Same list and flags as the host build; the glob (CONFIGURE_DEPENDS) is re-checked on every
 # build, so core files added by others are picked up without touching this file.
 include(${FEEDER_ROOT}/firmware/core/sources.cmake)

@@ -235,11 +235,11 @@ TEST(ProtocolSchema, EveryRegisterIsInTheGeneratedTables) {
         EXPECT_STREQ(r->unit, e.unit.c_str());
         EXPECT_FLOAT_EQ(r->scale, static_cast<float>(e.scale));
         if (e.type == "f32") {
-            EXPECT_EQ(r->min_f, static_cast<float>(e.min_f));
-            EXPECT_EQ(r->max_f, static_cast<float>(e.max_f));
+            EXPECT_EQ(proto::min_f(*r), static_cast<float>(e.min_f));
+            EXPECT_EQ(proto::max_f(*r), static_cast<float>(e.max_f));
         } else {
-            EXPECT_EQ(r->min_raw, e.min_i);
-            EXPECT_EQ(r->max_raw, e.max_i);
+            EXPECT_EQ(proto::min_raw(*r), e.min_i);
+            EXPECT_EQ(proto::max_raw(*r), e.max_i);
         }
         EXPECT_EQ(r->enum_kind != 0, !e.enum_name.empty());
     }
@@ -895,8 +895,9 @@ TEST(ProtocolGenerator, ArrayFieldsRemoteFlagsAndTopicEnumsInItsOutputs) {
     EXPECT_NE(map.find("for (size_t i = 0; i < 125; ++i) m.words[i] = static_cast<uint16_t>(s.words[i]);"),
               std::string::npos);
     const std::string& regs = r.files.at("feeder/proto/registers.hpp");
-    EXPECT_NE(regs.find("kStaged | kRemote, \"config_calibration\""), std::string::npos);
-    EXPECT_NE(regs.find("kAtomic, \"dose_command\""), std::string::npos) << "dose_command stays not remote";
+    EXPECT_NE(regs.find("kStaged | kRemote FEEDER_PROTO_BLOCK_NAME(\"config_calibration\")"), std::string::npos);
+    EXPECT_NE(regs.find("kAtomic FEEDER_PROTO_BLOCK_NAME(\"dose_command\")"), std::string::npos)
+        << "dose_command stays not remote";
     EXPECT_NE(r.files.at("register-map.md").find("## Through the bridge (remote blocks)"), std::string::npos);
     // topics and their enums do not enter the hash: without them, the same kSchemaHash
     json bare = schema();

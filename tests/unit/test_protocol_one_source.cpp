@@ -118,10 +118,11 @@ std::vector<uint16_t> distinct_image() {
         uint16_t* w = img.data() + f.image;
         uint32_t bits = 0;
         if (r.type == proto::kF32) {
-            bits = proto::f32_to_bits(r.min_f + (r.max_f - r.min_f) * static_cast<float>(i + 1) / 256.0f);
+            bits = proto::f32_to_bits(proto::min_f(r) +
+                                      (proto::max_f(r) - proto::min_f(r)) * static_cast<float>(i + 1) / 256.0f);
         } else {
-            const int64_t span = std::min<int64_t>(r.max_raw - r.min_raw, 100000);
-            bits = static_cast<uint32_t>(r.min_raw + static_cast<int64_t>(i + 1) % (span + 1));
+            const int64_t span = std::min<int64_t>(proto::max_raw(r) - proto::min_raw(r), 100000);
+            bits = static_cast<uint32_t>(proto::min_raw(r) + static_cast<int64_t>(i + 1) % (span + 1));
         }
         if (r.words == 1) {
             w[0] = static_cast<uint16_t>(bits);

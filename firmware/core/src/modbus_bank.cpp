@@ -67,7 +67,7 @@ void decode(const uint16_t* img, AppConfig& c) {
 alignas(AppConfig) uint8_t g_before_storage[sizeof(AppConfig)];
 AppConfig* g_before_ptr = nullptr;
 AppConfig& before_cfg() {
-    if (g_before_ptr == nullptr) g_before_ptr = new (g_before_storage) AppConfig();
+    if (g_before_ptr == nullptr) g_before_ptr = new (g_before_storage) AppConfig(kFactoryConfig);
     return *g_before_ptr;
 }
 bool g_before_ok = false;
@@ -81,19 +81,16 @@ __attribute__((noinline)) bool controller_accepts(const ControllerConfig& c) {
     return probe.configure(c);
 }
 
-// Own frame: the 704 B of defaults must not sit in write_holding's frame under every request.
-__attribute__((noinline)) void stage_factory(uint16_t address, uint16_t* img) {
-    const AppConfig defaults{};
+// The defaults from flash (kFactoryConfig): no 704 B copy in write_holding's frame.
+void stage_factory(uint16_t address, uint16_t* img) {
+    const AppConfig& defaults = kFactoryConfig;
     p::ConfigImageOnly u{};  // the schema's defaults
     u.modbus_address = address;
     p::encode_config(u, defaults.pipeline, defaults.dose, defaults.estimator, img);
 }
 
-// Own frame, as stage_factory: the 704 B of defaults must not sit in the commit path's frame.
-__attribute__((noinline)) void unconfigure(DispenserApp& app) {
-    const AppConfig defaults{};
-    app.restore(defaults, false);
-}
+// The defaults from flash (kFactoryConfig), as stage_factory.
+void unconfigure(DispenserApp& app) { app.restore(kFactoryConfig, false); }
 
 // ---- block words
 void put32(uint16_t* w, uint16_t i, uint32_t v) {

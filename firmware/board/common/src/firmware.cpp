@@ -45,11 +45,7 @@ void Firmware::boot(hal::ResetCause /*cause*/, const FirmwareVersion& v, uint32_
     // configuration in flash answers on the bus as not_configured and never drives the motor.
     // The stores are attached even when the mount failed: their writes then fail visibly (the
     // dose journal's fault, a commit's flash_error) instead of being kept in RAM only.
-    static_assert(sizeof(AppConfig) < 1024, "AppConfig lives briefly on the boot stack");
-    {
-        const AppConfig defaults{};
-        app_.configure(defaults, &dose_store_);
-    }
+    app_.configure(kFactoryConfig, &dose_store_);
 
     UnitIdentity id;
     // the Modbus default address (or the switches') until a configuration says otherwise

@@ -13,6 +13,11 @@ struct AppConfig {
     DoseConfig dose{};
 };
 
+// The factory configuration, constant-initialised once in flash. `AppConfig{}` written out at
+// each place that needs the defaults is a few hundred bytes of code storing them one by one,
+// and 708 B of stack while it lives; a reference to this costs neither.
+inline constexpr AppConfig kFactoryConfig{};
+
 class DispenserApp {
 public:
     // False when the estimator rejects the calibration; the app then never drives the motor.

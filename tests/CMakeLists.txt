@@ -11,7 +11,7 @@ add_compile_options($<$<CONFIG:RelWithDebInfo,Debug>:-g1>)
 
 file(GLOB UNIT_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/unit/*.cpp)
 add_executable(unit_tests ${UNIT_TEST_SOURCES})
-target_link_libraries(unit_tests PRIVATE feeder_sim feeder_calib feeder_core GTest::gtest_main)
+target_link_libraries(unit_tests PRIVATE feeder_sim feeder_calib feeder_core feeder_boot GTest::gtest_main)
 target_compile_definitions(unit_tests PRIVATE
   FEEDER_SCENARIO_DIR="${FEEDER_SCENARIO_DIR}"
   FEEDER_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data"

@@ -60,6 +60,7 @@ if(FEEDER_CROSS)
     INSTALL_COMMAND "")
   set(FEEDER_ARM_ELF ${CMAKE_BINARY_DIR}/firmware-arm/feeder-fw.elf CACHE INTERNAL "")
   set(FEEDER_ARM_PIL_ELF ${CMAKE_BINARY_DIR}/firmware-arm/feeder-fw-pil.elf CACHE INTERNAL "")
+  set(FEEDER_ARM_BOOT_ELF ${CMAKE_BINARY_DIR}/firmware-arm/feeder-boot.elf CACHE INTERNAL "")
 endif()
 
 if(FEEDER_TESTS)

@@ -1,8 +1,9 @@
 #!/usr/bin/env python3
-"""Merges the firmware budget figures of one run into one JSON: both images' flash and RAM
-(tests/arm/check_elf.sh), the PIL reports of both pipelines (functional/test_pil.cpp) and the
+"""Merges the firmware budget figures of one run into one JSON: the images' flash and RAM
+(tests/arm/check_elf.sh: the board's, the PIL variant's and the bootloader's), the PIL reports of both pipelines (functional/test_pil.cpp) and the
 flash journal's wear over days of doses (unit/test_host_firmware.cpp, JournalWearOverDaysOfDoses)."""
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -15,9 +16,12 @@ def main() -> int:
     build, out = Path(sys.argv[1]), Path(sys.argv[2])
     root = Path(__file__).resolve().parent.parent
     images = {}
-    for name in ("feeder-fw", "feeder-fw-pil"):
+    # the bootloader is checked against its own 8 KB (pages 0..7, docs/firmware-update.md)
+    budgets = {"feeder-fw": 49152, "feeder-fw-pil": 49152, "feeder-boot": 8192}
+    for name, flash_budget in budgets.items():
         elf = build / "firmware-arm" / f"{name}.elf"
-        r = subprocess.run([str(root / "tests/arm/check_elf.sh"), str(elf)], capture_output=True, text=True)
+        env = dict(os.environ, FLASH_BUDGET=str(flash_budget))
+        r = subprocess.run([str(root / "tests/arm/check_elf.sh"), str(elf)], capture_output=True, text=True, env=env)
         if r.returncode != 0:
             print(r.stderr, file=sys.stderr)
             return 1
@@ -43,7 +47,8 @@ def main() -> int:
     doc = {
         "what": "firmware budgets: image sizes (check_elf.sh) and tick cost, stack and RAM measured under "
                 "qemu-system-arm -M netduino2 -icount shift=0 (instructions stand in for cycles)",
-        "budgets": {"flash_bytes": 49152, "ram_bytes": 12288, "tick_cycles": 7.2e6, "tick_share": 0.05},
+        "budgets": {"flash_bytes": 49152, "boot_flash_bytes": 8192, "ram_bytes": 12288, "tick_cycles": 7.2e6,
+                    "tick_share": 0.05},
         "images": images,
         "pil": pil,
         "journal": wear,

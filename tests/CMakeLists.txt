@@ -76,14 +76,17 @@ if(FEEDER_CROSS)
     COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/arm/check_elf.sh ${FEEDER_ARM_ELF})
   add_test(NAME firmware_arm_elf_pil
     COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/arm/check_elf.sh ${FEEDER_ARM_PIL_ELF})
+  # the bootloader: its 8 KB (pages 0..7, docs/firmware-update.md), the same forbidden symbols
+  add_test(NAME firmware_arm_elf_boot
+    COMMAND ${CMAKE_COMMAND} -E env FLASH_BUDGET=8192 ${CMAKE_CURRENT_SOURCE_DIR}/arm/check_elf.sh ${FEEDER_ARM_BOOT_ELF})
 else()
-  foreach(_elf firmware_arm_elf firmware_arm_elf_pil)
+  foreach(_elf firmware_arm_elf firmware_arm_elf_pil firmware_arm_elf_boot)
     add_test(NAME ${_elf} COMMAND ${CMAKE_COMMAND} -E echo
       "${_elf}: cannot run, no firmware image: configure with -DFEEDER_CROSS=ON (arm-none-eabi toolchain)")
     set_tests_properties(${_elf} PROPERTIES FAIL_REGULAR_EXPRESSION "cannot run")
   endforeach()
 endif()
-set_tests_properties(firmware_arm_elf firmware_arm_elf_pil PROPERTIES LABELS unit)
+set_tests_properties(firmware_arm_elf firmware_arm_elf_pil firmware_arm_elf_boot PROPERTIES LABELS unit)
 
 # fuzzylite (Debian libfuzzylite-dev) for the Fuzzy-P equivalence test.
 find_package(PkgConfig REQUIRED)

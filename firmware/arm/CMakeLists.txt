@@ -1,5 +1,6 @@
-# Cross build of the firmware images for the STM32F103C8: feeder-fw (the board) and feeder-fw-pil
-# (the same firmware on the QEMU netduino2 board variant), each as ELF, BIN and HEX.
+# Cross build of the firmware images for the STM32F103C8: feeder-fw (the board), feeder-fw-pil
+# (the same firmware on the QEMU netduino2 board variant) and feeder-boot (the bootloader), each
+# as ELF, BIN and HEX.
 cmake_minimum_required(VERSION 3.25)
 project(feeder_fw_arm LANGUAGES C CXX)
 
@@ -55,16 +56,19 @@ target_compile_options(feeder_board_firmware PRIVATE ${FEEDER_CORE_FLAGS})
 target_link_libraries(feeder_board_firmware PUBLIC feeder_board_drivers feeder_core)
 
 set(FEEDER_LINKER_SCRIPT ${CMAKE_CURRENT_SOURCE_DIR}/stm32f103c8.ld)
+# Every script INCLUDEs the common sections (stm32f103c8_sections.ld), found through -L.
+set(FEEDER_LINKER_SECTIONS ${CMAKE_CURRENT_SOURCE_DIR}/stm32f103c8_sections.ld)
 
-# One image per board variant: the same startup, main and firmware, a different hal_*.cpp.
-function(feeder_image name)
-  add_executable(${name} ${CMAKE_CURRENT_SOURCE_DIR}/startup_stm32f103.cpp ${FEEDER_BOARD}/stm32f103/main.cpp ${ARGN})
-  set_target_properties(${name} PROPERTIES SUFFIX ".elf" LINK_DEPENDS ${FEEDER_LINKER_SCRIPT})
+# One ELF (and its .bin, .hex, map and size report) from a linker script and its sources.
+function(feeder_elf name script)
+  add_executable(${name} ${CMAKE_CURRENT_SOURCE_DIR}/startup_stm32f103.cpp ${ARGN})
+  set_target_properties(${name} PROPERTIES SUFFIX ".elf" LINK_DEPENDS "${script};${FEEDER_LINKER_SECTIONS}")
   # The image code obeys the core's rules too (no silent float -> double in particular).
   target_compile_options(${name} PRIVATE ${FEEDER_CORE_FLAGS})
-  target_link_libraries(${name} PRIVATE feeder_board_firmware m)
+  target_include_directories(${name} PRIVATE ${FEEDER_ROOT}/firmware/boot/include)
   target_link_options(${name} PRIVATE
-    -T${FEEDER_LINKER_SCRIPT}
+    -L${CMAKE_CURRENT_SOURCE_DIR}
+    -T${script}
     -Wl,-Map=${CMAKE_CURRENT_BINARY_DIR}/${name}.map,--cref
     -Wl,--print-memory-usage)
   add_custom_command(TARGET ${name} POST_BUILD
@@ -76,8 +80,43 @@ function(feeder_image name)
     VERBATIM)
 endfunction()
 
+# One image per board variant: the same startup, main and firmware, a different hal_*.cpp.
+function(feeder_image name)
+  feeder_elf(${name} ${FEEDER_LINKER_SCRIPT} ${FEEDER_BOARD}/stm32f103/main.cpp ${ARGN})
+  target_link_libraries(${name} PRIVATE feeder_board_firmware m)
+endfunction()
+
 file(GLOB FEEDER_CHIP_SOURCES CONFIGURE_DEPENDS ${FEEDER_BOARD}/stm32f103/chip/*.cpp)
 if(FEEDER_CHIP_SOURCES)
   feeder_image(feeder-fw ${FEEDER_CHIP_SOURCES})
 endif()
 feeder_image(feeder-fw-pil ${FEEDER_BOARD}/stm32f103/pil/hal_pil.cpp)
+
+# The bootloader (docs/firmware-update.md): pages 0..7, its logic from firmware/boot, the RTU
+# slave from the core; it links neither the journal nor the application.
+file(GLOB FEEDER_BOOT_SOURCES CONFIGURE_DEPENDS ${FEEDER_ROOT}/firmware/boot/src/*.cpp)
+add_library(feeder_boot STATIC ${FEEDER_BOOT_SOURCES})
+target_include_directories(feeder_boot PUBLIC ${FEEDER_ROOT}/firmware/boot/include ${FEEDER_BOARD}/drivers/include)
+target_compile_options(feeder_boot PRIVATE ${FEEDER_CORE_FLAGS})
+target_link_libraries(feeder_boot PUBLIC feeder_core)
+feeder_elf(feeder-boot ${CMAKE_CURRENT_SOURCE_DIR}/stm32f103c8_boot.ld ${FEEDER_ROOT}/firmware/boot/arm/boot_main.cpp)
+target_include_directories(feeder-boot PRIVATE ${FEEDER_BOARD}/stm32f103)
+target_link_libraries(feeder-boot PRIVATE feeder_boot)
+
+# The board's application linked after the bootloader, into the 39 KB slot, with its header
+# (firmware/arm/app_header.cpp) completed by scripts/fw_image.py into feeder-fw-app.img, the
+# file an update sends. Off by default while the application (46.7 KB) does not fit the slot
+# yet (issue 18 item 4 shrinks it): the link would fail on the FLASH region.
+option(FEEDER_APP_AFTER_BOOT "Also build feeder-fw-app, the application for the bootloader's slot" OFF)
+if(FEEDER_APP_AFTER_BOOT AND FEEDER_CHIP_SOURCES)
+  find_program(FEEDER_PYTHON3 python3 REQUIRED)
+  feeder_elf(feeder-fw-app ${CMAKE_CURRENT_SOURCE_DIR}/stm32f103c8_app.ld ${FEEDER_BOARD}/stm32f103/main.cpp
+             ${CMAKE_CURRENT_SOURCE_DIR}/app_header.cpp ${FEEDER_CHIP_SOURCES})
+  target_link_libraries(feeder-fw-app PRIVATE feeder_board_firmware m)
+  add_custom_command(TARGET feeder-fw-app POST_BUILD
+    COMMAND ${FEEDER_PYTHON3} ${FEEDER_ROOT}/scripts/fw_image.py ${CMAKE_CURRENT_BINARY_DIR}/feeder-fw-app.bin
+            ${CMAKE_CURRENT_BINARY_DIR}/feeder-fw-app.img
+    BYPRODUCTS ${CMAKE_CURRENT_BINARY_DIR}/feeder-fw-app.img
+    COMMENT "feeder-fw-app: header CRCs into feeder-fw-app.img"
+    VERBATIM)
+endif()

@@ -3,6 +3,8 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include "feeder/boot/mailbox.hpp"
+
 // Linker-script symbols (stm32f103c8.ld); only their addresses mean anything.
 extern "C" {
 extern uint32_t _sidata, _sdata, _edata, _sbss, _ebss, _sstack, _estack;
@@ -25,17 +27,35 @@ namespace feeder::hal {
 void safe_outputs();
 }
 
-// Only `used` and noexcept: each weak alias below must declare what its target declares.
-extern "C" __attribute__((used)) void Default_Handler() noexcept {
-    // A fault or a stray interrupt: belt off and tray closed, then a system reset (also before
-    // the watchdog runs); after it the journal closes the dose that was running.
-    feeder::hal::safe_outputs();
+namespace {
+[[noreturn]] void system_reset() {
     constexpr uint32_t kAircrVectKey = 0x05FAu << 16, kAircrSysResetReq = 1u << 2;
     __asm volatile("dsb" ::: "memory");
     *reinterpret_cast<volatile uint32_t*>(0xE000ED0Cu) = kAircrVectKey | kAircrSysResetReq;  // SCB->AIRCR
     __asm volatile("dsb" ::: "memory");
     halt();
 }
+}  // namespace
+
+// Only `used` and noexcept: each weak alias below must declare what its target declares.
+extern "C" __attribute__((used)) void Default_Handler() noexcept {
+    // A fault or a stray interrupt: belt off and tray closed, then a system reset (also before
+    // the watchdog runs); after it the journal closes the dose that was running.
+    feeder::hal::safe_outputs();
+    system_reset();
+}
+
+// The top 16 B of SRAM, outside every image (the linker scripts' _boot_mailbox).
+extern "C" volatile feeder::boot::BootMailbox _boot_mailbox;
+
+// The application's hand-over to the bootloader (hal.hpp): the request survives the reset in
+// SRAM. An image without a bootloader below it simply boots again (nothing reads the mailbox).
+namespace feeder::hal {
+void enter_bootloader(uint8_t unit_address) {
+    feeder::boot::mailbox_request(_boot_mailbox, unit_address);
+    system_reset();
+}
+}  // namespace feeder::hal
 
 // Weak so the board layer overrides any of them just by defining a function of the same name.
 #define FEEDER_WEAK_HANDLER(name) extern "C" void name() noexcept __attribute__((weak, alias("Default_Handler")))

@@ -2,8 +2,9 @@
 # Checks the Cortex-M3 firmware image: no heap, exception or double-precision code; flash/RAM within budget.
 set -euo pipefail
 
-FLASH_BUDGET=49152   # 48 KB of the 64 KB: room left for the bootloader/config pages
-RAM_BUDGET=12288     # 12 KB of the 20 KB, stack reservation included
+# 48 KB of the 64 KB (the journal has the rest); the bootloader's test passes its 8 KB
+FLASH_BUDGET=${FLASH_BUDGET:-49152}
+RAM_BUDGET=${RAM_BUDGET:-12288}     # 12 KB of the 20 KB, stack reservation included
 NM=${ARM_NM:-arm-none-eabi-nm}
 READELF=${ARM_READELF:-arm-none-eabi-readelf}
 

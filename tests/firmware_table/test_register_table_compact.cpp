@@ -35,7 +35,7 @@ TEST(FirmwareRegisterTable, ArraysOutsideTheStagedBlocksAreOneRowFoundByEveryEle
             EXPECT_LE(r.address + r.words * r.count, pr::kHoldingRegisters[i + 1].address);
         }
     }
-    EXPECT_EQ(compact, 13) << "the sample batch's arrays";
+    EXPECT_EQ(compact, 14) << "the sample batch's arrays and the update block's data";
     // staged arrays keep a row per element: kConfigFields indexes them
     EXPECT_EQ(pr::find_holding(pr::kRegBestP + 2)->address, pr::kRegBestP + 2);
     EXPECT_EQ(pr::find_holding(pr::kRegBestP + 2)->count, 1);

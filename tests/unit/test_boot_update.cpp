@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "feeder/board/ram_flash.hpp"
+#include "feeder/boot/mailbox.hpp"
 #include "feeder/boot/update.hpp"
 
 namespace {
@@ -96,6 +97,17 @@ TEST(BootUpdate, Crc32IsTheIeeeOne) {
     EXPECT_EQ(crc32(0, check, sizeof check), 0xCBF43926u);  // the catalogue's check value
     // continued in pieces it is the same CRC
     EXPECT_EQ(crc32(crc32(0, check, 4), check + 4, 5), 0xCBF43926u);
+}
+
+TEST(BootUpdate, TheMailboxCarriesOneRequestAcrossAReset) {
+    volatile BootMailbox m{0x12345678u, 7u, 0x9ABCDEF0u, 0u};  // SRAM as it powers up
+    EXPECT_EQ(mailbox_take(m), 0);
+    mailbox_request(m, 42);
+    EXPECT_EQ(mailbox_take(m), 42);
+    EXPECT_EQ(mailbox_take(m), 0);  // taken: the reset after the update starts the application
+    mailbox_request(m, 42);
+    m.unit_address = 43;  // a bit flipped
+    EXPECT_EQ(mailbox_take(m), 0);
 }
 
 TEST(BootUpdate, BlankChipStaysInUpdateModeAValidAppIsStarted) {
@@ -318,9 +330,10 @@ void cut_everywhere(uint16_t tear_mask) {
     EXPECT_GT(old_boots, 0u);
     EXPECT_GT(new_boots, 0u);
     EXPECT_GT(update_mode, full_ops / 2);
-    printf("{\"flash_ops_per_update\": %u, \"cuts\": %u, \"old_app_boots\": %u, \"new_app_boots\": %u, "
-           "\"update_mode_boots\": %u}\n",
-           full_ops, full_ops, old_boots, new_boots, update_mode);
+    printf(
+        "{\"flash_ops_per_update\": %u, \"cuts\": %u, \"old_app_boots\": %u, \"new_app_boots\": %u, "
+        "\"update_mode_boots\": %u}\n",
+        full_ops, full_ops, old_boots, new_boots, update_mode);
 }
 
 TEST(BootUpdate, PowerCutAtEveryFlashOperation) { cut_everywhere(0); }

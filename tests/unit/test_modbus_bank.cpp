@@ -563,3 +563,31 @@ TEST(ModbusBank, AddressChangeTakesEffectAfterTheCommitReply) {
     EXPECT_EQ(r[1], 0x04);
     EXPECT_EQ(((r[3 + 2 * pr::kRegIdUnitId] << 8) | r[4 + 2 * pr::kRegIdUnitId]), 17);
 }
+
+TEST(ModbusBank, EnterUpdateIsRefusedDuringADoseAndTheTransferIsTheBootloaders) {
+    Unit u(36);
+    u.tick(80);
+    Reply st = u.read_holding(pr::kRegUpsMode, 2);
+    ASSERT_EQ(st.exception, 0);
+    EXPECT_EQ(st.words[0], pr::update_mode::kApplication);
+    // the image is written in place by the bootloader: the application takes no block
+    EXPECT_EQ(u.write(pr::kRegUpbImageBytes, {0, 4000, 0, 1, 0, 1, pr::update_begin_key::kBegin}).exception,
+              kMbIllegalDataAddress);
+    EXPECT_EQ(u.read_holding(pr::kRegUpsStatus, 1).words.at(0), pr::update_status::kNotInUpdateMode);
+
+    ASSERT_EQ(u.command(11, 40.0).exception, 0);
+    ASSERT_EQ(u.result().result, pr::start_result::kAccepted);
+    u.tick(30);
+    ASSERT_TRUE(u.app().dose().busy());
+    EXPECT_EQ(u.write1(pr::kRegUpcCommand, pr::update_command::kEnterUpdate).exception, kMbServerBusy);
+    EXPECT_EQ(u.read_holding(pr::kRegUpsStatus, 1).words.at(0), pr::update_status::kDoseRunning);
+    EXPECT_FALSE(u.bank.take_update_request());
+    EXPECT_TRUE(u.app().dose().busy());  // the dose goes on
+
+    u.run_to_idle();
+    ASSERT_FALSE(u.app().dose().busy());
+    EXPECT_EQ(u.write1(pr::kRegUpcCommand, pr::update_command::kEnterUpdate).exception, 0);
+    EXPECT_EQ(u.read_holding(pr::kRegUpsStatus, 1).words.at(0), pr::update_status::kOk);
+    EXPECT_TRUE(u.bank.take_update_request());
+    EXPECT_FALSE(u.bank.take_update_request());  // once
+}

@@ -439,7 +439,9 @@ std::vector<BlockCodec> all_codecs() {
             FEEDER_BLOCK(journal_status),    FEEDER_BLOCK(journal_entry),      FEEDER_BLOCK(sample_control),
             FEEDER_BLOCK(sample_select),     FEEDER_BLOCK(sample_status),      FEEDER_BLOCK(sample_batch),
             FEEDER_BLOCK(ident_profile),     FEEDER_BLOCK(ident_status),       FEEDER_BLOCK(learned),
-            FEEDER_BLOCK(broadcast_stop),    FEEDER_BLOCK(broadcast_time)};
+            FEEDER_BLOCK(broadcast_stop),    FEEDER_BLOCK(broadcast_time),     FEEDER_BLOCK(update_status),
+            FEEDER_BLOCK(update_control),    FEEDER_BLOCK(update_begin),       FEEDER_BLOCK(update_block),
+            FEEDER_BLOCK(update_commit)};
 }
 #undef FEEDER_BLOCK
 

@@ -16,10 +16,7 @@ alignas(feeder::board::Firmware) uint8_t g_fw_storage[sizeof(feeder::board::Firm
 int main() {
     const feeder::hal::ResetCause cause = feeder::hal::init();
     feeder::board::Firmware& fw = *new (g_fw_storage) feeder::board::Firmware();
-    feeder::board::FirmwareVersion v;
-    v.major = 0;
-    v.minor = 2;
-    fw.boot(cause, v);
+    fw.boot(cause, feeder::board::kImageVersion);
     feeder::hal::booted(fw.configured(), static_cast<uint8_t>(fw.mount_status()));
     for (;;) fw.poll();
 }

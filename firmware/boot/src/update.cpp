@@ -41,7 +41,7 @@ AppCheck check_header(const AppHeader& h) {
 }  // namespace
 
 uint32_t crc32(uint32_t crc, const uint8_t* data, uint32_t n_bytes) {
-    // Bitwise, reflected polynomial 0xEDB88320: no 1 KB table in the bootloader's 4 KB.
+    // Bitwise, reflected polynomial 0xEDB88320: no 1 KB table in the bootloader's 8 KB.
     crc = ~crc;
     for (uint32_t i = 0; i < n_bytes; ++i) {
         crc ^= data[i];
@@ -114,12 +114,12 @@ void Updater::mount() {
     Record r;
     dev_.read(kStatePage * kPageBytes, &r, sizeof r);
     if (r.magic != kRecordMagic ||
-        crc32(0, reinterpret_cast<const uint8_t*>(&r.image_bytes), offsetof(Record, crc) - offsetof(Record, image_bytes)) !=
-            r.crc ||
+        crc32(0, reinterpret_cast<const uint8_t*>(&r.image_bytes),
+              offsetof(Record, crc) - offsetof(Record, image_bytes)) != r.crc ||
         r.image_bytes < kMinImageBytes || r.image_bytes > kAppSlotBytes) {
         return;
     }
-    req_ = BeginRequest{r.image_bytes, r.image_crc32, r.schema_hash};
+    req_ = BeginRequest{r.image_bytes, r.image_crc32, r.schema_hash, static_cast<uint8_t>(r.unit_address)};
     open_ = true;
     const uint32_t done = static_cast<uint32_t>(pages_done()) * kBlocksPerPage;
     next_ = static_cast<uint16_t>(done < total_blocks() ? done : total_blocks());
@@ -148,8 +148,9 @@ Status Updater::begin(const BeginRequest& r) {
     // The point of no return for the old application: its header page goes first, so that no
     // later state (record written, pages of the new image programmed) can boot a mix of both.
     if (!erase(kAppFirstPage) || !erase(kStatePage)) return done(Status::kFlashError);
-    Record rec{kRecordMagic, r.image_bytes, r.image_crc32, r.schema_hash, 0};
-    rec.crc = crc32(0, reinterpret_cast<const uint8_t*>(&rec.image_bytes), offsetof(Record, crc) - offsetof(Record, image_bytes));
+    Record rec{kRecordMagic, r.image_bytes, r.image_crc32, r.schema_hash, r.unit_address, 0};
+    rec.crc = crc32(0, reinterpret_cast<const uint8_t*>(&rec.image_bytes),
+                    offsetof(Record, crc) - offsetof(Record, image_bytes));
     // magic last: a record cut short is no record, and the next begin starts over
     const auto* p = reinterpret_cast<const uint8_t*>(&rec);
     if (!program(kStatePage * kPageBytes + 4, p + 4, sizeof rec - 4) || !program(kStatePage * kPageBytes, p, 4)) {
@@ -200,8 +201,8 @@ Status Updater::block(uint16_t number, const uint8_t* data, uint16_t n_bytes) {
         dev_.read(kAppSlotAddr + static_cast<uint32_t>(number) * kBlockBytes, back, n_bytes);
         // block 0's magic is in flash only after commit; it was checked when the block was taken
         const uint32_t skip = number == 0 ? 4 : 0;
-        const bool same = memcmp(back + skip, data + skip, n_bytes - skip) == 0 &&
-                          (number != 0 || memcmp(data, &kAppMagic, 4) == 0);
+        const bool same =
+            memcmp(back + skip, data + skip, n_bytes - skip) == 0 && (number != 0 || memcmp(data, &kAppMagic, 4) == 0);
         return done(same ? Status::kOk : Status::kBlockMismatch);
     }
     if (number == 0) {

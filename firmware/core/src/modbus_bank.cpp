@@ -281,6 +281,12 @@ void DispenserRegisters::fill(uint8_t block, uint16_t* w) const {
             put32(w, p::kRegLrnGeneration - o, cfg_generation_);
             break;
         }
+        case p::kBlockUpdateStatus:
+            // the application answers: no transfer here, the slot is valid (it runs)
+            w[p::kRegUpsMode - b.first] = p::update_mode::kApplication;
+            w[p::kRegUpsStatus - b.first] = upd_status_;
+            w[p::kRegUpsAppCheck - b.first] = p::app_check::kOk;
+            break;
         // the rest is write-only blocks
         default: break;
     }
@@ -533,6 +539,24 @@ uint8_t DispenserRegisters::write_holding(uint16_t addr, uint16_t count, const u
             time_offset_s_ = p::join32(v[0], v[1]) - app_.uptime_s();
             synced_ = true;
             return kMbOk;
+        case p::kBlockUpdateControl:
+            // The transfer itself is the bootloader's (the image is written in place: the
+            // application cannot overwrite itself), so the application only hands over. Never
+            // in the middle of a dose, a recording or a profile: the motor would stop mid-run.
+            if (v[0] == p::update_command::kEnterUpdate) {
+                if (app_.busy() || app_.recorder().recording()) {
+                    upd_status_ = p::update_status::kDoseRunning;
+                    return kMbServerBusy;
+                }
+                update_requested_ = true;
+            }
+            upd_status_ = p::update_status::kOk;
+            return kMbOk;
+        case p::kBlockUpdateBegin:
+        case p::kBlockUpdateBlock:
+        case p::kBlockUpdateCommit:
+            upd_status_ = p::update_status::kNotInUpdateMode;  // write enter_update first
+            return kMbIllegalDataAddress;
         default: return kMbIllegalDataAddress;  // no other writable block
     }
 }

@@ -12,6 +12,8 @@ namespace feeder::hal {
 __attribute__((weak)) void booted(bool, uint8_t) {}
 __attribute__((weak)) void report(const TickReport&) {}
 __attribute__((weak)) uint8_t address_switches() { return 0; }
+// Boards without a bootloader (the host) stay in the application.
+__attribute__((weak)) void enter_bootloader(uint8_t) {}
 }  // namespace feeder::hal
 
 namespace feeder::board {
@@ -107,6 +109,11 @@ void Firmware::pump_bus() {
         slave_.on_tx_complete();
         // a written Modbus address takes effect after the reply went out on the old one
         if (bank().modbus_address() != slave_.unit_address()) slave_.configure(bank().modbus_address(), baud_, &bank());
+        // enter_update was accepted (never during a dose): the reply is out, hand over
+        if (bank().take_update_request()) {
+            hal::safe_outputs();
+            hal::enter_bootloader(bank().modbus_address());
+        }
         // The erase rule: a page is erased (20-40 ms with the CPU stalled, the receive interrupt
         // too) only here, right after our own reply has left and while no dose or profile runs,
         // so no tick of a dose is late and the master is busy reading our answer. Bytes lost

@@ -72,6 +72,13 @@ public:
     // Address of the active configuration: the one the unit answers on after a commit.
     uint8_t modbus_address() const;
     bool time_synced() const { return synced_; }
+    // enter_update was accepted (answers once): the board resets into the bootloader once the
+    // reply went out.
+    bool take_update_request() {
+        const bool r = update_requested_;
+        update_requested_ = false;
+        return r;
+    }
     uint32_t time_s() const;  // synced Unix time, 0 when never synced
     uint16_t config_state() const { return cfg_state_; }
     uint32_t config_generation() const { return cfg_generation_; }
@@ -106,7 +113,9 @@ private:
     uint16_t cfg_state_ = proto::config_state::kActive;
     uint16_t jrn_select_ = 0;
     uint8_t res_result_ = 0;
-    uint8_t ids_result_ = 0;  // answer to the last 'ID' command (start_result)
+    uint8_t ids_result_ = 0;   // answer to the last 'ID' command (start_result)
+    uint16_t upd_status_ = 0;  // ups_status: the last update request's outcome (update_status)
+    bool update_requested_ = false;
     uint8_t fw_[3];
     uint8_t hw_revision_;
     bool synced_ = false;

@@ -14,16 +14,17 @@ using board::FlashDevice;
 // offsets from 0x08000000.
 constexpr uint32_t kFlashBase = 0x08000000u;
 constexpr uint32_t kPageBytes = FlashDevice::kPageBytes;
-// 0..3: the bootloader. 4 KB is one write-protection group of the F103's option bytes (WRP
-// bit 0 covers pages 0-3), so the boot code can be locked in hardware; nothing here erases or
+// 0..7: the bootloader, 8 KB: two write-protection groups of the F103's option bytes (WRP bits
+// 0 and 1, 4 pages each), so the boot code can be locked in hardware. It measures 5.9 KB with
+// the core's RTU slave; 4 KB would need a second, smaller Modbus slave. Nothing here erases or
 // programs these pages (checked by every host test).
-constexpr uint16_t kBootPages = 4;
-// 4: the update record (the open transfer and its finished pages), kept out of the boot
+constexpr uint16_t kBootPages = 8;
+// 8: the update record (the open transfer and its finished pages), kept out of the boot
 // pages so those stay lockable, and out of the application slot so a transfer survives the
 // slot's erases.
-constexpr uint16_t kStatePage = 4;
-// 5..47: the application slot, 43 KB; its image begins with an AppHeader.
-constexpr uint16_t kAppFirstPage = 5;
+constexpr uint16_t kStatePage = 8;
+// 9..47: the application slot, 39 KB; its image begins with an AppHeader.
+constexpr uint16_t kAppFirstPage = 9;
 constexpr uint16_t kJournalFirstPage = 48;  // 0x0800C000: the flash journal, never touched here
 constexpr uint16_t kAppPages = kJournalFirstPage - kAppFirstPage;
 constexpr uint16_t kDevicePages = kJournalFirstPage;
@@ -47,16 +48,16 @@ constexpr uint16_t kHeaderFormat = 1;
 // catch are a torn flash write and a wrong or partial transfer, which a CRC-32 finds with
 // certainty for bursts under 33 bits and otherwise misses 1 in 4e9; the bus is the farm's own
 // and a hash without a signature stops no attacker who can write to it anyway. It costs no
-// table and ~60 B of code in a 4 KB bootloader where SHA-256 would take ~1.5 KB.
+// table and ~60 B of code in an 8 KB bootloader where SHA-256 would take ~1.5 KB.
 struct AppHeader {
-    uint32_t magic = 0;          // kAppMagic; programmed last by the bootloader (the commit)
-    uint16_t format = 0;         // kHeaderFormat
-    uint16_t header_bytes = 0;   // kHeaderBytes
-    uint32_t image_bytes = 0;    // header included
-    uint32_t body_crc32 = 0;     // over bytes [header_bytes, image_bytes)
-    uint32_t schema_hash = 0;    // kSchemaHash of the register map the application was built for
+    uint32_t magic = 0;         // kAppMagic; programmed last by the bootloader (the commit)
+    uint16_t format = 0;        // kHeaderFormat
+    uint16_t header_bytes = 0;  // kHeaderBytes
+    uint32_t image_bytes = 0;   // header included
+    uint32_t body_crc32 = 0;    // over bytes [header_bytes, image_bytes)
+    uint32_t schema_hash = 0;   // kSchemaHash of the register map the application was built for
     uint8_t fw_major = 0, fw_minor = 0, fw_patch = 0, hw_revision = 0;
-    uint32_t header_crc32 = 0;   // over the fields above
+    uint32_t header_crc32 = 0;  // over the fields above
 };
 static_assert(sizeof(AppHeader) == 28, "no padding in the header");
 
@@ -82,24 +83,32 @@ BootDecision decide_boot(const FlashDevice& dev, bool update_requested);
 // maps it to: see UpdateRegisters). Values are part of the register map.
 enum class Status : uint8_t {
     kOk = 0,
-    kNoTransfer = 1,      // a block or commit without an open begin
-    kBadSize = 2,         // begin: image size 0, under header + vectors or over the slot
-    kOutOfOrder = 3,      // block ahead of the next expected one (upd_next_block says which)
-    kPastEnd = 4,         // block number at or past the image's end
-    kBadLength = 5,       // block shorter than 128 B that is not the image's last
-    kBadHeader = 6,       // block 0 is no application header (magic, format, header CRC, size)
-    kSchemaMismatch = 7,  // the header's schema hash is not the one begin announced
-    kIncomplete = 8,      // commit before the last block
-    kHashMismatch = 9,    // commit hash differs from begin's, or the image in flash has another CRC
-    kBlockMismatch = 10,  // a re-sent block differs from the one already taken
-    kFlashError = 11,     // erase/program/verify failed (power loss, worn page): resend from upd_next_block
-    kDoseRunning = 12,    // (application side) an update is refused while a dose runs
+    kNoTransfer = 1,        // a block or commit without an open begin
+    kBadSize = 2,           // begin: image size 0, under header + vectors or over the slot
+    kOutOfOrder = 3,        // block ahead of the next expected one (upd_next_block says which)
+    kPastEnd = 4,           // block number at or past the image's end
+    kBadLength = 5,         // block shorter than 128 B that is not the image's last
+    kBadHeader = 6,         // block 0 is no application header (magic, format, header CRC, size)
+    kSchemaMismatch = 7,    // the header's schema hash is not the one begin announced
+    kIncomplete = 8,        // commit before the last block
+    kHashMismatch = 9,      // commit hash differs from begin's, or the image in flash has another CRC
+    kBlockMismatch = 10,    // a re-sent block differs from the one already taken
+    kFlashError = 11,       // erase/program/verify failed (power loss, worn page): resend from upd_next_block
+    kDoseRunning = 12,      // (application side) enter_update refused while a dose runs
+    kNotInUpdateMode = 13,  // (application side) begin, block or commit sent to the application
 };
+// The Modbus exception a refusal is answered with (the status register says which refusal):
+// 04 for a flash that failed, 06 busy for a dose, 02 for the registers the application does not
+// serve, 03 illegal data value for every other request that was wrong.
+uint8_t exception_for(Status s);
 
 struct BeginRequest {
     uint32_t image_bytes = 0;
     uint32_t image_crc32 = 0;  // over the whole image as sent (header included)
     uint32_t schema_hash = 0;  // of the register map the image was built for
+    // Not from the wire: the address the bootloader answers on, kept in the update record so
+    // that after a power cut in the middle it answers there again (not on the default 247).
+    uint8_t unit_address = 0;
 };
 
 // The bootloader's side of a transfer. Blocks arrive one Modbus write each, numbered from 0;
@@ -131,14 +140,15 @@ public:
     uint16_t total_blocks() const { return static_cast<uint16_t>((req_.image_bytes + kBlockBytes - 1) / kBlockBytes); }
     const BeginRequest& request() const { return req_; }
     Status last_status() const { return last_; }
+    const FlashDevice& device() const { return dev_; }
 
 private:
     // The update record at the start of the state page (magic last), then one half-word per
     // slot page (0x0000 = that page is in flash and verified) and the commit mark.
     struct Record {
         uint32_t magic;
-        uint32_t image_bytes, image_crc32, schema_hash;
-        uint32_t crc;  // over the three fields before it
+        uint32_t image_bytes, image_crc32, schema_hash, unit_address;
+        uint32_t crc;  // over the four fields before it
     };
     static constexpr uint32_t kRecordMagic = 0x31445055u;  // "UPD1"
     static constexpr uint32_t kMarksOffset = 64;

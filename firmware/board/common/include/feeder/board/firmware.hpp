@@ -54,6 +54,9 @@ private:
 struct FirmwareVersion {
     uint8_t major = 0, minor = 1, patch = 0, hw_revision = 0;
 };
+// The version of the board's image: identify reports it, and the header of an image for the
+// bootloader's slot carries it (firmware/arm/app_header.cpp).
+constexpr FirmwareVersion kImageVersion{0, 2, 0, 0};
 
 // Owns the application, its register bank and the RTU slave. Construct once (it is large:
 // put it in .bss, not on the stack), then boot() and poll() for ever.

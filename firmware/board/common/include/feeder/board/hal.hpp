@@ -41,6 +41,12 @@ bool bus_receive(uint8_t* byte, uint32_t* at_us);
 bool bus_send(const uint8_t* data, uint16_t n);  // false while a frame is still going out
 bool bus_sent();
 
+// The application hands the unit to the bootloader's update mode (upc_command enter_update):
+// the request and the unit's address in the RAM words the bootloader reads at reset
+// (feeder/boot/mailbox.hpp), then a system reset; never returns on the chip. Boards without a
+// bootloader (the host) keep Firmware's weak default, which does nothing.
+void enter_bootloader(uint8_t unit_address);
+
 void watchdog_start();  // independent watchdog, about 0.5 s
 void watchdog_kick();
 

@@ -200,7 +200,8 @@ TEST(BootRegisters, AFlashThatFailsIsExceptionFourAndTheBlockIsResent) {
     EXPECT_EQ(b.status(), pr::update_status::kFlashError);
     EXPECT_EQ(b.next_block(), 0);  // the whole page again
     b.flash.restore_power();
-    for (uint16_t n = b.next_block(); n < (img.size() + kBlockBytes - 1) / kBlockBytes; ++n) {
+    const auto total = static_cast<uint16_t>((img.size() + kBlockBytes - 1) / kBlockBytes);
+    for (uint16_t n = b.next_block(); n < total; ++n) {
         ASSERT_EQ(b.block(img, n).exception, 0);
     }
     ASSERT_EQ(b.commit(crc).exception, 0);

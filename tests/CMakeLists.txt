@@ -11,7 +11,7 @@ add_compile_options($<$<CONFIG:RelWithDebInfo,Debug>:-g1>)
 
 file(GLOB UNIT_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/unit/*.cpp)
 add_executable(unit_tests ${UNIT_TEST_SOURCES})
-target_link_libraries(unit_tests PRIVATE feeder_sim feeder_calib feeder_core GTest::gtest_main)
+target_link_libraries(unit_tests PRIVATE feeder_sim feeder_calib feeder_core feeder_boot GTest::gtest_main)
 target_compile_definitions(unit_tests PRIVATE
   FEEDER_SCENARIO_DIR="${FEEDER_SCENARIO_DIR}"
   FEEDER_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data"
@@ -76,14 +76,17 @@ if(FEEDER_CROSS)
     COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/arm/check_elf.sh ${FEEDER_ARM_ELF})
   add_test(NAME firmware_arm_elf_pil
     COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/arm/check_elf.sh ${FEEDER_ARM_PIL_ELF})
+  # the bootloader: its 8 KB (pages 0..7, docs/firmware-update.md), the same forbidden symbols
+  add_test(NAME firmware_arm_elf_boot
+    COMMAND ${CMAKE_COMMAND} -E env FLASH_BUDGET=8192 ${CMAKE_CURRENT_SOURCE_DIR}/arm/check_elf.sh ${FEEDER_ARM_BOOT_ELF})
 else()
-  foreach(_elf firmware_arm_elf firmware_arm_elf_pil)
+  foreach(_elf firmware_arm_elf firmware_arm_elf_pil firmware_arm_elf_boot)
     add_test(NAME ${_elf} COMMAND ${CMAKE_COMMAND} -E echo
       "${_elf}: cannot run, no firmware image: configure with -DFEEDER_CROSS=ON (arm-none-eabi toolchain)")
     set_tests_properties(${_elf} PROPERTIES FAIL_REGULAR_EXPRESSION "cannot run")
   endforeach()
 endif()
-set_tests_properties(firmware_arm_elf firmware_arm_elf_pil PROPERTIES LABELS unit)
+set_tests_properties(firmware_arm_elf firmware_arm_elf_pil firmware_arm_elf_boot PROPERTIES LABELS unit)
 
 # fuzzylite (Debian libfuzzylite-dev) for the Fuzzy-P equivalence test.
 find_package(PkgConfig REQUIRED)

@@ -193,7 +193,9 @@ TEST_P(DoseFaults, EndsAbortedWithMotorOffAndTheMassSoFar) {
             t_found = d.plant().time_s();
             EXPECT_EQ(d.command().motor_duty, 0.0f) << "motor must stop in the tick of detection";
         }
-        if (t_found >= 0.0) EXPECT_EQ(d.command().motor_duty, 0.0f) << "and stay off while the tray settles";
+        if (t_found >= 0.0) {
+            EXPECT_EQ(d.command().motor_duty, 0.0f) << "and stay off while the tray settles";
+        }
         if (!d.app().dose().busy()) {
             ended = true;
             break;
@@ -203,10 +205,11 @@ TEST_P(DoseFaults, EndsAbortedWithMotorOffAndTheMassSoFar) {
     EXPECT_GE(t_found, 0.0);
     EXPECT_LT(t_found, 20.05 + 2.0) << "detected within two seconds";
     // a fault that leaves the sensors sound ends after the tray settled, the others at once
-    if (fc.settles)
+    if (fc.settles) {
         EXPECT_LT(d.plant().time_s(), t_found + 8.5) << "the settle is bounded as after a cut";
-    else
+    } else {
         EXPECT_EQ(d.plant().time_s(), t_found) << "a sensor fault ends the dose in the tick it is found";
+    }
     const JournalEntry* e = d.app().dose().last_result();
     ASSERT_NE(e, nullptr);
     EXPECT_EQ(e->status, static_cast<uint8_t>(DoseStatus::kAborted));

@@ -67,8 +67,10 @@ TEST_F(StoreTest, RawTierMinuteViewsEqualTheSamplesFolded) {
         const std::optional<double> hopper =
             (at / 1000) % 5 == 0 ? std::nullopt : std::optional<double>(5000.0 - static_cast<double>(at % 1000));
         ASSERT_TRUE(store->record_state({"D1", at, hopper, mass, (at / 1000) % 3 != 0}));
-        if ((at / 1000) % 17 == 0) ASSERT_TRUE(store->record_state({"D1", at, 1.0, 999.0, true}));  // repeated: ignored
-        if ((at / 1000) % 200 == 0) store->flush();                                                 // another batch
+        if ((at / 1000) % 17 == 0) {
+            ASSERT_TRUE(store->record_state({"D1", at, 1.0, 999.0, true}));  // repeated: ignored
+        }
+        if ((at / 1000) % 200 == 0) store->flush();  // another batch
     }
     // late, for minute 3, after minute 39's samples
     ASSERT_TRUE(store->record_state({"D1", kBase + 3 * kMinMs + 999, 4321.0, 0.5, true}));

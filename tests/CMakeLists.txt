@@ -55,6 +55,10 @@ target_compile_definitions(functional_tests PRIVATE
   FEEDER_CONFIG_DIR="${CMAKE_SOURCE_DIR}/config"
   FEEDER_DDS_LOOPBACK_XML="${CMAKE_CURRENT_SOURCE_DIR}/data/cyclonedds-loopback.xml")
 add_dependencies(functional_tests feeder-sim feeder-sitl feeder-bridge feeder-gateway feeder-pil)
+# functional/test_webhooks.cpp checks the gateway's signatures as a receiver would, with libsodium itself
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(SODIUM REQUIRED IMPORTED_TARGET libsodium)
+target_link_libraries(functional_tests PRIVATE PkgConfig::SODIUM)
 gtest_discover_tests(functional_tests TEST_FILTER "-FaultSoak.*:Pil.*:Soak.*:Week.*" PROPERTIES LABELS functional
                      DISCOVERY_TIMEOUT 60)
 # functional/test_soak.cpp bounded (a few kills of each kind, about 90 s); `make soak` runs it with 100 of each.

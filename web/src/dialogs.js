@@ -1,7 +1,7 @@
 // Dialogs of the operational writes shared by several pages: manual dose, stop-all, refill, pause.
 import { api } from './api.js';
 import { busy, clearProblems, field, grams, h, modal, replace, select, showProblem, toast, uuid } from './dom.js';
-import { can, dispenserChanged, dispensers, KIND_LABEL, pondChanged, pondName, state, unitKind, zoneName } from './store.js';
+import { can, dispenserChanged, dispensers, fmtTime, KIND_LABEL, pondChanged, pondName, state, unitKind, zoneName } from './store.js';
 
 export const CONTROLLERS = [
   { value: '', label: 'Unit default' },
@@ -172,7 +172,7 @@ export function openRefillDialog(id) {
   });
 }
 
-// Pause / resume one pond (POST /ponds/{id}/pause|resume {reason}). A pause is confirmed in a dialog
+// Pause / resume one pond (POST /ponds/{id}/pause|resume {reason, until?}). A pause is confirmed in a dialog
 // with its reason (it goes into the audit and onto the pond); a resume is one click.
 export function pauseButton(pond) {
   if (!can('operate')) return null;
@@ -190,6 +190,9 @@ export function pauseButton(pond) {
 
 export function openPauseDialog(pond) {
   const reason = h('input', { name: 'reason', type: 'text', testid: 'pause-reason', placeholder: 'why (kept in the audit)', autocomplete: 'off', maxlength: '500', required: true });
+  // Finding 9: a pause may end by itself. The field's wall-clock value is sent as it is: the gateway
+  // reads it in the farm's time zone, not the browser's.
+  const until = h('input', { name: 'until', type: 'datetime-local', testid: 'pause-until', 'data-pointer': '/until' });
   const ok = h('button', { type: 'submit', class: 'btn btn-warn', testid: 'pause-confirm' }, 'Pause pond');
   const name = pond.name || pond.id;
   modal({
@@ -204,16 +207,19 @@ export function openPauseDialog(pond) {
             showProblem(form, { title: 'Reason required', detail: 'say why the pond is paused (it goes into the audit)', errors: [{ pointer: '/reason', detail: 'required' }] });
             return;
           }
+          const body = { reason: reason.value.trim() };
+          if (until.value) body.until = until.value;
           busy(ok, async () => {
-            const r = await api('POST', `/ponds/${encodeURIComponent(pond.id)}/pause`, { body: { reason: reason.value.trim() } });
+            const r = await api('POST', `/ponds/${encodeURIComponent(pond.id)}/pause`, { body });
             pondChanged(r);
-            toast(`${name} paused: no meal starts until it is resumed.`, 'warn', 8000);
+            toast(r && r.paused_until ? `${name} paused until ${fmtTime(r.paused_until)}.` : `${name} paused: no meal starts until it is resumed.`, 'warn', 8000);
             close();
           }, form);
         },
       },
-      h('p', {}, `No meal of ${name} starts while it is paused (a running dose finishes); the meals due meanwhile are skipped. It stays paused until resumed, also across a gateway restart.`),
+      h('p', {}, `No meal of ${name} starts while it is paused (a running dose finishes); the meals due meanwhile are skipped. It stays paused until resumed, or until the time given below (farm time), also across a gateway restart.`),
       field('Reason', reason),
+      field('Until (optional, farm time)', until),
       h('div', { class: 'actions' },
         h('button', { type: 'button', class: 'btn', testid: 'pause-cancel', onclick: close }, 'Cancel'), ok));
       return form;

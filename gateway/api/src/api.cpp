@@ -230,6 +230,17 @@ std::string summary_of(const Request& req, const Response& res) {
         } catch (const json::exception&) {}
         return s;
     }
+    // A webhook's secret is write-only: it never reaches the audit (the body is re-serialised without it).
+    if (req.body.find("\"secret\"") != std::string::npos) {
+        try {
+            json b = json::parse(req.body);
+            if (b.is_object() && b.contains("secret")) b["secret"] = "(hidden)";
+            std::string s = b.dump().substr(0, 200);
+            return s;
+        } catch (const json::exception&) {
+            return "(a body with a secret, not shown)";
+        }
+    }
     // The raw body, not a re-serialisation: cheap and never recursive, whatever was sent.
     std::string s = req.body.substr(0, 200);
     if (req.body.size() > 200) s += "...";

@@ -569,13 +569,56 @@ std::vector<User> read_users(const json& arr, const std::string& p, Errors& e) {
     return users;
 }
 
+// Issue 14: the endpoints alarms and chosen events are posted to (seeded into the store at start-up).
+std::vector<Webhook> read_webhooks(const json& arr, const std::string& p, Errors& e) {
+    std::vector<Webhook> hooks;
+    std::map<std::string, std::string> ids;
+    for (std::size_t i = 0; i < arr.size(); ++i) {
+        ObjectReader o(arr[i], ptr(p, i), e, {"id", "url", "secret", "events", "enabled", "description"});
+        if (!o.valid()) continue;
+        Webhook w;
+        if (auto id = read_slug(o, "id", e)) {
+            if (!ids.emplace(*id, o.pointer()).second) e.add(o.at("id"), "duplicate webhook id " + in_quotes(*id));
+            w.id = *id;
+        }
+        if (auto u = o.string("url", Need::kRequired)) {
+            std::string why;
+            if (!parse_http_url(*u, why)) e.add(o.at("url"), why);
+            w.url = *u;
+        }
+        if (auto sec = o.string("secret", Need::kRequired)) {
+            if (auto why = webhook_secret_problem(*sec); !why.empty()) e.add(o.at("secret"), why);
+            w.secret = *sec;
+        }
+        if (const json* ev = o.array("events", Need::kOptional)) {
+            w.events.clear();
+            if (ev->empty()) e.add(o.at("events"), "must name at least one event (or leave it out: the alarm changes)");
+            for (std::size_t k = 0; k < ev->size(); ++k) {
+                const json& n = (*ev)[k];
+                if (!n.is_string()) {
+                    e.add(ptr(o.at("events"), k), "must be a string, got " + shown(n));
+                    continue;
+                }
+                if (auto why = webhook_event_problem(n.get<std::string>()); !why.empty())
+                    e.add(ptr(o.at("events"), k), why);
+                w.events.push_back(n.get<std::string>());
+            }
+        }
+        if (auto en = o.boolean("enabled", Need::kOptional)) w.enabled = *en;
+        if (auto d = o.string("description", Need::kOptional)) w.description = *d;
+        hooks.push_back(std::move(w));
+    }
+    return hooks;
+}
+
 }  // namespace
 
 LoadResult load_farm(const json& doc) {
     Errors e;
     Farm f;
-    ObjectReader root(doc, "", e,
-                      {"format", "farm", "ponds", "dispensers", "buses", "feeding_table", "policies", "users"});
+    ObjectReader root(
+        doc, "", e,
+        {"format", "farm", "ponds", "dispensers", "buses", "feeding_table", "policies", "users", "webhooks"});
     if (!root.valid()) return {std::nullopt, e.list};
 
     if (auto fmt = root.string("format", Need::kRequired)) {
@@ -616,6 +659,7 @@ LoadResult load_farm(const json& doc) {
     }
     if (const json* d = root.array("dispensers", Need::kOptional)) read_dispensers(*d, "/dispensers", f, bad_rects, e);
     if (const json* u = root.array("users", Need::kOptional)) f.users = read_users(*u, "/users", e);
+    if (const json* w = root.array("webhooks", Need::kOptional)) f.webhooks = read_webhooks(*w, "/webhooks", e);
 
     if (!e.list.empty()) return {std::nullopt, e.list};
     return {std::move(f), {}};

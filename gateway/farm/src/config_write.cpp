@@ -91,6 +91,17 @@ json to_json(const Farm& f) {
                 {"feeding_table", table}, {"policies", policies_json(f.policies)},
                 {"ponds", ponds},         {"dispensers", dispensers},
                 {"users", users}};
+    if (!f.webhooks.empty()) {  // written only when there are some: older documents stay as they were
+        json hooks = json::array();
+        for (const auto& w : f.webhooks)
+            hooks.push_back({{"id", w.id},
+                             {"url", w.url},
+                             {"secret", w.secret},
+                             {"events", w.events},
+                             {"enabled", w.enabled},
+                             {"description", w.description}});
+        doc["webhooks"] = hooks;
+    }
     if (f.buses) {
         json buses = json::array();
         for (const auto& b : *f.buses) buses.push_back({{"name", b.name}, {"device", b.device}, {"baud", b.baud}});

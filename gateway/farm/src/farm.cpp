@@ -205,9 +205,98 @@ bool operator==(const Policies& a, const Policies& b) {
 bool operator==(const User& a, const User& b) {
     return a.name == b.name && a.role == b.role && a.token_hash == b.token_hash;
 }
+bool operator==(const Webhook& a, const Webhook& b) {
+    return a.id == b.id && a.url == b.url && a.secret == b.secret && a.events == b.events && a.enabled == b.enabled &&
+           a.description == b.description;
+}
 bool operator==(const Farm& a, const Farm& b) {
     return a.name == b.name && a.timezone == b.timezone && a.ponds == b.ponds && a.dispensers == b.dispensers &&
-           a.buses == b.buses && a.feeding_table == b.feeding_table && a.policies == b.policies && a.users == b.users;
+           a.buses == b.buses && a.feeding_table == b.feeding_table && a.policies == b.policies && a.users == b.users &&
+           a.webhooks == b.webhooks;
+}
+
+// ---- webhooks ---------------------------------------------------------------------------------------------
+
+const std::vector<std::string>& webhook_event_kinds() {
+    // the events an operator may want pushed besides alarms (alarms come as alarm.*, whatever their kind)
+    static const std::vector<std::string> kinds = {
+        "meal_short",        "meal_stopped", "meal_missed",  "meal_skipped", "meal_held",
+        "meal_left_to_line", "dose_failed",  "dose_aborted", "dose_lost",    "dose_no_answer",
+        "dose_send_failed",  "unit_offline", "unit_online",  "unit_fault",   "unit_fault_cleared",
+        "refill_needed",     "pond_paused",  "pond_resumed", "stop_all",     "gateway_started",
+        "commissioning"};
+    return kinds;
+}
+
+std::vector<std::string> default_webhook_events() { return {"alarm.raised", "alarm.cleared", "alarm.acknowledged"}; }
+
+std::string webhook_event_problem(const std::string& name) {
+    if (name == "alarm.raised" || name == "alarm.cleared" || name == "alarm.acknowledged" || name == "alarm.*")
+        return {};
+    for (const auto& k : webhook_event_kinds())
+        if (k == name) return {};
+    std::string list;
+    for (const auto& k : webhook_event_kinds()) list += (list.empty() ? "" : ", ") + k;
+    return "must be \"alarm.raised\", \"alarm.cleared\", \"alarm.acknowledged\", \"alarm.*\" or an event kind (" +
+           list + "), got \"" + name + "\"";
+}
+
+std::string webhook_secret_problem(const std::string& secret) {
+    if (secret.size() < 16 || secret.size() > 256)
+        return "must be 16-256 characters (a random string the receiver also holds; 32 or more is good), got " +
+               std::to_string(secret.size());
+    for (unsigned char c : secret)
+        if (c < 0x21 || c > 0x7e) return "must be printable ASCII without spaces";
+    return {};
+}
+
+std::optional<HttpUrl> parse_http_url(const std::string& url, std::string& why) {
+    const std::string scheme = "http://";
+    if (url.rfind("https://", 0) == 0) {
+        why =
+            "https is not supported by the gateway's sender: give an http:// URL (on the farm's network, or to a "
+            "local relay that forwards over https), got \"" +
+            url + "\"";
+        return std::nullopt;
+    }
+    if (url.rfind(scheme, 0) != 0) {
+        why = "must start with http://, got \"" + url + "\"";
+        return std::nullopt;
+    }
+    if (url.size() > 2048) {
+        why = "must be at most 2048 characters";
+        return std::nullopt;
+    }
+    const std::string rest = url.substr(scheme.size());
+    const auto slash = rest.find('/');
+    const std::string authority = rest.substr(0, slash);
+    HttpUrl u;
+    u.target = slash == std::string::npos ? "/" : rest.substr(slash);
+    if (authority.find('@') != std::string::npos) {
+        why = "must not carry a user or password (the signature authenticates the gateway), got \"" + url + "\"";
+        return std::nullopt;
+    }
+    const auto colon = authority.rfind(':');
+    u.host = authority.substr(0, colon);
+    if (colon != std::string::npos) {
+        const std::string port = authority.substr(colon + 1);
+        if (port.empty() || port.size() > 5 || port.find_first_not_of("0123456789") != std::string::npos ||
+            std::stoi(port) < 1 || std::stoi(port) > 65535) {
+            why = "has a bad port \"" + port + "\" (1-65535)";
+            return std::nullopt;
+        }
+        u.port = std::stoi(port);
+    }
+    if (u.host.empty() || u.host.find_first_of(" []#?") != std::string::npos) {
+        why = "has no host name (http://host[:port]/path), got \"" + url + "\"";
+        return std::nullopt;
+    }
+    for (unsigned char c : u.target)
+        if (c <= 0x20 || c >= 0x7f) {
+            why = "has a space or a non-ASCII character in its path: percent-encode it";
+            return std::nullopt;
+        }
+    return u;
 }
 
 }  // namespace feeder::farm

@@ -57,12 +57,29 @@ GatewayCore::GatewayCore(CoreOptions options)
                     dispenser.empty() ? std::nullopt : std::optional<std::string>(dispenser), std::nullopt, out);
         emit(out);
     };
+    WebhookOptions wo;
+    wo.max_attempts = options_.webhook_max_attempts;
+    wo.first_retry_ms = options_.webhook_first_retry_ms;
+    wo.timeout_ms = options_.webhook_timeout_ms;
+    wo.farm_name = editor_->farm()->name;
+    webhooks_ = std::make_unique<WebhookSender>(*store_, wo, options_.webhook_post);
+    seed_webhooks();
     commissioning_ = std::make_unique<Commissioning>(*store_, options_.clock, std::move(h));
     scheduler_->set_out_of_service([this](const std::string& d) { return commissioning_->busy(d); });
 }
 
-// The commissioning jobs first: their threads dose and read the units through the others.
-GatewayCore::~GatewayCore() { commissioning_.reset(); }
+// The commissioning jobs first: their threads dose and read the units through the others; then the
+// webhook sender's thread (what it had not delivered stays queued in the store for the next run).
+GatewayCore::~GatewayCore() {
+    commissioning_.reset();
+    webhooks_->stop();
+}
+
+void GatewayCore::emit(Outbox& out) {
+    for (const auto& m : out.messages())
+        if (const auto* e = std::get_if<EventMessage>(&m)) webhooks_->offer(e->event, e->change);
+    stream_.emit(out);
+}
 
 void GatewayCore::set_link(DoseLink* link) {
     link_ = link;
@@ -119,12 +136,16 @@ void GatewayCore::start() {
     dispatcher_.reconcile();
     commissioning_->start();  // jobs a killed gateway left: ended, their units made safe
     scheduler_->start(out);
+    webhooks_->start();  // what an earlier run left queued goes first
+    raise_event(*store_, options_.clock.now_ms(), store::Severity::kInfo, "gateway_started",
+                "gateway started (farm " + editor_->farm()->name + ")", std::nullopt, std::nullopt, std::nullopt, out);
     emit(out);
 }
 
 void GatewayCore::tick() {
     Outbox out;
     tell_lines();
+    resume_due(out);  // before the tick: a meal due at the end of a timed pause is fed
     scheduler_->tick(out);
     if (scheduler_->started()) {
         try {

@@ -39,7 +39,8 @@ json GatewayCore::list_events(const api::ListQuery& q) const {
 json GatewayCore::ack_event(std::int64_t id, const api::Principal& who) {
     const auto r = guard_store([&] { return store_->ack_event(id, who.user, options_.clock.now_ms()); });
     Outbox out;
-    out.push(EventMessage{r.event});
+    // a repeated ack changes nothing: the stream shows the event again, a webhook is not sent twice
+    out.push(EventMessage{r.event, r.changed ? EventChange::kAcked : EventChange::kUnchanged});
     emit(out);
     return json(r.event);
 }
@@ -211,6 +212,12 @@ std::string GatewayCore::metrics_text() const {
     counter("feeder_meals_held_total", "Meals held by the planner (water quality, tray rule).", mc.held);
     counter("feeder_meals_missed_total", "Meals missed or skipped (downtime, paused pond).", mc.missed);
     counter("feeder_bridge_reports_total", "Reports taken from the bridges.", units_.reports());
+    const auto wc = webhooks_->stats();
+    counter("feeder_webhooks_queued_total", "Webhook deliveries queued (one per endpoint and event change).",
+            wc.queued);
+    counter("feeder_webhooks_delivered_total", "Webhook deliveries a receiver answered 2xx.", wc.delivered);
+    counter("feeder_webhooks_retried_total", "Webhook attempts that failed and were rescheduled.", wc.retried);
+    counter("feeder_webhooks_given_up_total", "Webhook deliveries given up after their last attempt.", wc.given_up);
     const auto f = editor_->farm();
     const auto views = units_.views();
     m << "# HELP feeder_dispenser_online 1 when the dispenser answered its last poll.\n"

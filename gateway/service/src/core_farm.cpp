@@ -20,7 +20,8 @@ json GatewayCore::get_farm() const {
     const auto s = editor_->snapshot();
     const farm::Farm& f = *s.farm;
     json j = farm::to_json(f);
-    j.erase("users");  // token hashes are not for the API; /users lists accounts
+    j.erase("users");     // token hashes are not for the API; /users lists accounts
+    j.erase("webhooks");  // their secrets neither; /webhooks lists the endpoints
     // the API's Farm is flat: name and timezone at the top, no file format tag
     j.erase("format");
     j.erase("farm");

@@ -80,7 +80,7 @@ void LiveUnits::on_state(const farm::Farm& farm, const bus::UnitStateMsg& m, Out
         // an adopted fault alarm whose faults are gone: cleared now (the bits below compare with none known)
         if (lu.fault_event && m.online && blocking_faults(m.live.fault_bits) == 0) {
             store_.clear_event(*lu.fault_event, now);
-            if (auto e = store_.get_event(*lu.fault_event)) out.push(EventMessage{*e});
+            if (auto e = store_.get_event(*lu.fault_event)) out.push(EventMessage{*e, EventChange::kCleared});
             lu.fault_event.reset();
         }
     }
@@ -96,7 +96,7 @@ void LiveUnits::on_state(const farm::Farm& farm, const bus::UnitStateMsg& m, Out
                                        d->pond, d->id, std::nullopt, out);
     if (m.online && lu.offline_event) {
         store_.clear_event(*lu.offline_event, now);
-        if (auto e = store_.get_event(*lu.offline_event)) out.push(EventMessage{*e});
+        if (auto e = store_.get_event(*lu.offline_event)) out.push(EventMessage{*e, EventChange::kCleared});
         lu.offline_event.reset();
         raise_event(store_, now, store::Severity::kInfo, "unit_online", d->id + " answers again", d->pond, d->id,
                     std::nullopt, out);
@@ -106,7 +106,7 @@ void LiveUnits::on_state(const farm::Farm& farm, const bus::UnitStateMsg& m, Out
         if (bits != blocking_faults(u.fault_bits)) {
             if (lu.fault_event) {
                 store_.clear_event(*lu.fault_event, now);
-                if (auto e = store_.get_event(*lu.fault_event)) out.push(EventMessage{*e});
+                if (auto e = store_.get_event(*lu.fault_event)) out.push(EventMessage{*e, EventChange::kCleared});
                 lu.fault_event.reset();
             }
             if (bits) {

@@ -62,14 +62,21 @@ MealScheduler::MealScheduler(store::Store& store, const FarmClock& clock, FarmEd
     // pond pause state survives restarts
     if (auto kv = store_.get_kv("ponds_runtime")) {
         const auto j = json::parse(kv->value_json);
-        for (auto it = j.begin(); it != j.end(); ++it)
-            ponds_rt_[it.key()] = PondRuntime{it->value("paused", false), it->value("reason", "")};
+        for (auto it = j.begin(); it != j.end(); ++it) {
+            PondRuntime rt{it->value("paused", false), it->value("reason", ""), std::nullopt};
+            if (auto u = it->find("until"); u != it->end() && u->is_number_integer())
+                rt.paused_until_ms = u->get<TimeMs>();
+            ponds_rt_[it.key()] = rt;
+        }
     }
 }
 
 void MealScheduler::persist_runtime_locked() {
     json pr = json::object();
-    for (const auto& [id, rt] : ponds_rt_) pr[id] = {{"paused", rt.paused}, {"reason", rt.paused_reason}};
+    for (const auto& [id, rt] : ponds_rt_) {
+        pr[id] = {{"paused", rt.paused}, {"reason", rt.paused_reason}};
+        if (rt.paused_until_ms) pr[id]["until"] = *rt.paused_until_ms;
+    }
     store_.put_kv("ponds_runtime", pr.dump(), clock_.now_ms());
 }
 
@@ -79,14 +86,29 @@ PondRuntime MealScheduler::runtime(const std::string& pond) const {
     return it == ponds_rt_.end() ? PondRuntime{} : it->second;
 }
 
-bool MealScheduler::set_paused(const std::string& pond, bool paused, const std::string& reason) {
+bool MealScheduler::set_paused(const std::string& pond, bool paused, const std::string& reason,
+                               std::optional<TimeMs> until_ms) {
     Lock lock(mu_);
     auto& rt = ponds_rt_[pond];
-    if (rt.paused == paused) return false;
+    // pausing a paused pond again with an end time sets (or moves) that end: the operator's latest word
+    if (rt.paused == paused && !(paused && until_ms && until_ms != rt.paused_until_ms)) return false;
     rt.paused = paused;
     rt.paused_reason = paused ? reason : "";
+    rt.paused_until_ms = paused ? until_ms : std::nullopt;
     persist_runtime_locked();
     return true;
+}
+
+std::vector<std::pair<std::string, PondRuntime>> MealScheduler::resume_due(TimeMs now_ms) {
+    Lock lock(mu_);
+    std::vector<std::pair<std::string, PondRuntime>> out;
+    for (auto& [id, rt] : ponds_rt_) {
+        if (!rt.paused || !rt.paused_until_ms || *rt.paused_until_ms > now_ms) continue;
+        out.emplace_back(id, rt);
+        rt = PondRuntime{};
+    }
+    if (!out.empty()) persist_runtime_locked();
+    return out;
 }
 
 std::vector<std::string> MealScheduler::pause_all(const farm::Farm& farm, const std::string& reason) {
@@ -98,6 +120,10 @@ std::vector<std::string> MealScheduler::pause_all(const farm::Farm& farm, const 
             rt.paused = true;
             rt.paused_reason = reason;
             paused.push_back(p.id);
+        } else if (rt.paused_until_ms) {
+            // a stop-all outranks an operator's timed pause: nothing resumes by itself after it
+            rt.paused_until_ms.reset();
+            rt.paused_reason = reason;
         }
     }
     persist_runtime_locked();

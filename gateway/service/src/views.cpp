@@ -102,6 +102,7 @@ json pond_json(const farm::Farm& farm, const farm::Pond& pond, const PondRuntime
     json j = farm::to_json(only).at("ponds").at(0);
     j["paused"] = rt.paused;
     j["paused_reason"] = rt.paused_reason;
+    j["paused_until"] = rt.paused && rt.paused_until_ms ? json(format_utc(*rt.paused_until_ms)) : json(nullptr);
     json zones = json::array();
     for (const auto& z : pond.zones) zones.push_back(zone_json(farm, pond, z, estimator, now_ms));
     j["zones"] = zones;

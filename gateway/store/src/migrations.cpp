@@ -320,6 +320,52 @@ const char* const kV9 = R"sql(
 ALTER TABLE doses ADD COLUMN started_by TEXT NOT NULL DEFAULT 'gateway' CHECK (started_by IN ('gateway', 'line'));
 )sql";
 
+// Issue 14: outgoing webhooks. The endpoints (from the farm config or the API; the secret is the HMAC
+// key, so it is kept as given and never answered back), the queue of deliveries not yet made (a
+// restart resends them) and every attempt made, kept as a history the API lists. Times of the queue
+// and of the attempts are real (system) time: a receiver checks the signature's timestamp against
+// its own clock, and the backoff is real seconds whatever the farm clock's scale.
+const char* const kV11 = R"sql(
+CREATE TABLE webhook_endpoints (
+  id          TEXT PRIMARY KEY CHECK (id <> ''),
+  url         TEXT NOT NULL CHECK (url <> ''),
+  secret      TEXT NOT NULL CHECK (length(secret) >= 16),
+  events_json TEXT NOT NULL DEFAULT '[]' CHECK (json_valid(events_json)),
+  enabled     INTEGER NOT NULL DEFAULT 1 CHECK (enabled IN (0, 1)),
+  description TEXT NOT NULL DEFAULT '',
+  source      TEXT NOT NULL CHECK (source IN ('config', 'api')),
+  created_at  INTEGER NOT NULL,
+  updated_at  INTEGER NOT NULL
+);
+CREATE TABLE webhook_queue (
+  id          INTEGER PRIMARY KEY AUTOINCREMENT,
+  endpoint    TEXT NOT NULL CHECK (endpoint <> ''),
+  delivery_id TEXT NOT NULL CHECK (delivery_id <> ''),
+  event_id    INTEGER NOT NULL,
+  type        TEXT NOT NULL CHECK (type <> ''),
+  body        TEXT NOT NULL CHECK (json_valid(body)),
+  attempts    INTEGER NOT NULL DEFAULT 0 CHECK (attempts >= 0),
+  next_at     INTEGER NOT NULL,
+  created_at  INTEGER NOT NULL,
+  UNIQUE (endpoint, delivery_id)
+);
+CREATE INDEX webhook_queue_due ON webhook_queue (next_at);
+CREATE TABLE webhook_deliveries (
+  id          INTEGER PRIMARY KEY AUTOINCREMENT,
+  endpoint    TEXT NOT NULL CHECK (endpoint <> ''),
+  delivery_id TEXT NOT NULL,
+  event_id    INTEGER NOT NULL,
+  type        TEXT NOT NULL,
+  attempt     INTEGER NOT NULL CHECK (attempt >= 0),
+  status_code INTEGER,
+  error       TEXT NOT NULL DEFAULT '',
+  outcome     TEXT NOT NULL CHECK (outcome IN ('delivered', 'retry', 'gave_up', 'dropped')),
+  at          INTEGER NOT NULL,
+  duration_ms INTEGER NOT NULL DEFAULT 0 CHECK (duration_ms >= 0)
+);
+CREATE INDEX webhook_deliveries_endpoint ON webhook_deliveries (endpoint, id);
+)sql";
+
 }  // namespace
 
 const std::vector<Migration>& migrations() {
@@ -333,6 +379,8 @@ const std::vector<Migration>& migrations() {
         {7, "meal outcomes short and stopped", kV7, true},
         {8, "trends at the units' rate", kV8},
         {9, "dose started_by (gateway or line)", kV9},
+        // 10 is another branch's (issue 14 was given 11 so that the two merge without renumbering)
+        {11, "webhook endpoints, queue and deliveries", kV11},
     };
     return list;
 }

@@ -212,6 +212,63 @@ public:
         p["paused"] = paused;
         return p;
     }
+    json pause_pond(const std::string& id, const json& b, const Principal& who) override {
+        note("pause_pond", b, who, id);
+        json p = pond();
+        p["paused"] = true;
+        p["paused_reason"] = b.value("reason", "");
+        p["paused_until"] = b.contains("until") ? json("2024-05-01T23:00:00Z") : json(nullptr);  // as the core reads it
+        return p;
+    }
+    json pause_farm(const json& b, const Principal& who) override {
+        note("pause_farm", b, who);
+        return {{"paused_ponds", json::array({"pond-a"})},
+                {"paused_until", b.contains("until") ? json("2024-05-01T23:00:00Z") : json(nullptr)}};
+    }
+    json resume_farm(const Principal& who) override {
+        note("resume_farm", nullptr, who);
+        return {{"resumed_ponds", json::array({"pond-a"})}};
+    }
+    json list_webhooks() const override { return note("list_webhooks"), json{{"items", json::array({webhook()})}}; }
+    json get_webhook(const std::string& id) const override { return note("get_webhook", nullptr, {}, id), webhook(); }
+    json create_webhook(const json& b, const Principal& who) override {
+        return note("create_webhook", b, who), webhook();
+    }
+    json patch_webhook(const std::string& id, const json& p, const Principal& who) override {
+        return note("patch_webhook", p, who, id), webhook();
+    }
+    void remove_webhook(const std::string& id, const Principal& who) override {
+        note("remove_webhook", nullptr, who, id);
+    }
+    json test_webhook(const std::string& id, const Principal& who) override {
+        return note("test_webhook", nullptr, who, id), json{{"delivery_id", "ping-1"}};
+    }
+    json list_webhook_deliveries(const std::string& id, const ListQuery& q) const override {
+        note_query("list_webhook_deliveries", q);
+        return page(json{{"id", 1},
+                         {"endpoint", id},
+                         {"delivery_id", "evt-7-raised"},
+                         {"event", 7},
+                         {"type", "alarm.raised"},
+                         {"attempt", 1},
+                         {"status_code", 200},
+                         {"error", ""},
+                         {"outcome", "delivered"},
+                         {"at", "2024-05-01T06:00:00Z"},
+                         {"duration_ms", 3}});
+    }
+    static json webhook() {
+        return {{"id", "ops-phone"},
+                {"url", "http://127.0.0.1:9000/hook"},
+                {"events", json::array({"alarm.raised", "alarm.cleared"})},
+                {"enabled", true},
+                {"description", "the night shift's relay"},
+                {"source", "api"},
+                {"secret_set", true},
+                {"queued", 0},
+                {"created_at", "2024-05-01T06:00:00Z"},
+                {"updated_at", "2024-05-01T06:00:00Z"}};
+    }
     json post_sampling(const std::string& id, const json& b, const Principal& who) override {
         note("post_sampling", b, who, id);
         return {{"id", 1}, {"pond", id}, {"count", 50}, {"abw_g", 5}, {"at", "2024-05-01T06:00:00Z"}, {"by", who.user}};

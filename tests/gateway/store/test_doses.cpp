@@ -255,7 +255,9 @@ TEST_F(StoreTest, Migration5KeepsDosesAndTheIdHighWaterMark) {
             "UPDATE sqlite_sequence SET seq = 3 WHERE name = 'doses';"
             // and without the tables of v8
             "DROP TABLE trend_series; DROP TABLE trend_raw; DROP TABLE trend_minute; DROP TABLE trend_hour;"
-            "DROP TABLE trend_marks");
+            "DROP TABLE trend_marks;"
+            // and without those of v11
+            "DROP TABLE webhook_endpoints; DROP TABLE webhook_queue; DROP TABLE webhook_deliveries");
         EXPECT_THROW(db.exec("INSERT INTO doses (requested_by, request_id) VALUES ('bob', 'r')"), StoreError);
     }
     auto store = open();

@@ -29,7 +29,7 @@ TEST_F(StoreTest, OpensEmptyFileAtLatestVersionInWalMode) {
     EXPECT_EQ(
         table_list(db),
         "audit,doses,events,kv,meal_runs,observations,samplings,state_samples,trend_hour,trend_marks,trend_minute,"
-        "trend_raw,trend_series,users");
+        "trend_raw,trend_series,users,webhook_deliveries,webhook_endpoints,webhook_queue");
 }
 
 TEST_F(StoreTest, ReopenKeepsDataAndVersion) {

@@ -3,6 +3,7 @@
 import { api, items } from '../api.js';
 import { doseButton, openStopAllDialog, pauseButton } from '../dialogs.js';
 import { busy, field, h, pct, replace, select, toast } from '../dom.js';
+import { webhooksPanel } from './webhooks.js';
 import { can, fmtTime, on, pondChanged, pondName, pondZones, ponds, state, zoneChanged, zoneName } from '../store.js';
 
 const OBS_KINDS = [
@@ -27,7 +28,7 @@ function pondsPanel() {
     h('h2', {}, 'Ponds'),
     h('ul', { class: 'pond-list' }, ponds().map((p) => h('li', { class: 'pond-line', testid: `pond-line-${p.id}` },
       h('strong', {}, p.name || p.id),
-      p.paused ? h('span', { class: 'chip chip-warn' }, 'Paused') : h('span', { class: 'chip chip-ok' }, 'On plan'),
+      p.paused ? h('span', { class: 'chip chip-warn', testid: `paused-until-${p.id}` }, p.paused_until ? `Paused until ${fmtTime(p.paused_until)}` : 'Paused') : h('span', { class: 'chip chip-ok' }, 'On plan'),
       h('span', { class: 'spacer' }), pauseButton(p)))),
     h('div', { class: 'danger-zone' },
       h('div', {}, h('strong', {}, 'Stop all'), h('p', { class: 'muted small' }, 'Stops every running dose now and pauses every pond.')),
@@ -164,7 +165,8 @@ export function render() {
     h('div', { class: 'grid-2' }, dosePanel(), pondsPanel()),
     observationPanel(),
     zonesPanel(),
-    mealsPanel());
+    mealsPanel(),
+    webhooksPanel());
   draw();
   // Pond and zone changes redraw the panels, unless a field has focus (someone is typing).
   // The timer is cleared when the page goes (a redraw after signing out has no role to show).

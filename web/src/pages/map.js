@@ -148,7 +148,7 @@ function pondCard(p) {
   const el = h('section', { class: 'card pond-card', testid: `pond-${p.id}`, 'data-paused': p.paused ? 'true' : 'false' },
     h('div', { class: 'card-head' },
       h('h2', {}, p.name || p.id),
-      p.paused ? h('span', { class: 'chip chip-warn', testid: `paused-${p.id}` }, 'Paused') : null,
+      p.paused ? h('span', { class: 'chip chip-warn', testid: `paused-${p.id}` }, p.paused_until ? `Paused until ${fmtTime(p.paused_until)}` : 'Paused') : null,
       h('span', { class: 'muted small' }, [
         c.do_mg_l != null ? `DO ${c.do_mg_l} mg/l` : null,
         c.temperature_c != null ? `${c.temperature_c} °C` : null,

@@ -101,6 +101,14 @@ public:
     // finish). Returns Pond.
     virtual json set_pond_paused(const std::string& pond, bool paused, const std::string& reason,
                                  const Principal& who) = 0;
+    // POST /ponds/{pond}/pause (operator) with PauseRequest {reason?, until?}: until is RFC 3339 with an
+    // offset, or a farm-local "YYYY-MM-DDTHH:MM" in the farm's time zone; the scheduler resumes the pond by
+    // itself then (audited, streamed). Pond then shows paused_until. 400 for an until not in the future.
+    virtual json pause_pond(const std::string& pond, const json& body, const Principal& who) = 0;
+    // POST /farm/pause (operator): the same for every pond -> {paused_ponds:[...], paused_until|null}
+    // POST /farm/resume (operator): every paused pond resumed -> {resumed_ponds:[...]}
+    virtual json pause_farm(const json& body, const Principal& who) = 0;
+    virtual json resume_farm(const Principal& who) = 0;
     // POST /ponds/{pond}/samplings (operator, integration): {count, abw_g, at?} -> Sampling
     virtual json post_sampling(const std::string& pond, const json& body, const Principal& who) = 0;
 
@@ -202,6 +210,21 @@ public:
     virtual json report_fcr(const std::optional<std::string>& pond) const = 0;
     // GET /export/doses.csv?from=&to=&pond= -> text/csv (header line, one line per dose)
     virtual std::string export_doses_csv(const ListQuery& q) const = 0;
+
+    // ---- webhooks (issue 14; admin) -----------------------------------------------------------
+    // Webhook: {id, url, events[], enabled, description, source: "config"|"api", secret_set, created_at,
+    //   updated_at}; the secret is write-only (never answered).
+    virtual json list_webhooks() const = 0;                     // GET /webhooks -> {items:[Webhook]}
+    virtual json get_webhook(const std::string& id) const = 0;  // 404 if unknown
+    // POST /webhooks: WebhookCreate {id, url, secret, events?, enabled?, description?} -> Webhook (201)
+    virtual json create_webhook(const json& body, const Principal& who) = 0;
+    // PATCH /webhooks/{id}: merge patch of {url, secret, events, enabled, description} -> Webhook
+    virtual json patch_webhook(const std::string& id, const json& merge_patch, const Principal& who) = 0;
+    virtual void remove_webhook(const std::string& id, const Principal& who) = 0;  // DELETE; queued ones go too
+    // POST /webhooks/{id}/test: a "ping" delivery queued -> {delivery_id} (202)
+    virtual json test_webhook(const std::string& id, const Principal& who) = 0;
+    // GET /webhooks/{id}/deliveries -> {items:[WebhookDelivery], next_cursor}, newest first
+    virtual json list_webhook_deliveries(const std::string& id, const ListQuery& q) const = 0;
 
     // ---- users and tokens ------------------------------------------------------------------
     // Who holds this bearer token (the core compares hashes; it never stores a token).

@@ -172,6 +172,31 @@ struct User {
     std::optional<std::string> token_hash;  // lowercase hex BLAKE2b-256 of the bearer token; none: cannot log in
 };
 
+// ---- webhooks (issue 14) -------------------------------------------------------------------------------------
+std::vector<std::string> default_webhook_events();  // the three alarm changes
+// An endpoint the gateway posts alarms and chosen events to (the sender is feeder::service::WebhookSender).
+struct Webhook {
+    std::string id;      // slug
+    std::string url;     // http://host[:port]/path (parse_http_url)
+    std::string secret;  // the HMAC-SHA256 key, 16-256 characters
+    std::vector<std::string> events = default_webhook_events();
+    bool enabled = true;
+    std::string description;
+};
+// What an endpoint may ask for: "alarm.raised", "alarm.cleared", "alarm.acknowledged", "alarm.*", or
+// an event kind (webhook_event_kinds(): a meal short, a dose failed, the gateway started, ...).
+const std::vector<std::string>& webhook_event_kinds();
+// "" when fine, else what to fix (each says what it got).
+std::string webhook_event_problem(const std::string& name);
+std::string webhook_secret_problem(const std::string& secret);
+struct HttpUrl {
+    std::string host;
+    int port = 80;
+    std::string target = "/";  // path and query
+};
+// http only (https: a local relay; see config/README.md). On failure `why` says what to fix.
+std::optional<HttpUrl> parse_http_url(const std::string& url, std::string& why);
+
 // ---- the farm ------------------------------------------------------------------------------------------------
 struct Farm {
     std::string name;
@@ -182,6 +207,7 @@ struct Farm {
     std::vector<FeedingRow> feeding_table;  // sorted by ABW, interpolated, clamped at the ends
     Policies policies;
     std::vector<User> users;
+    std::vector<Webhook> webhooks;  // the initial endpoints; the API's edits live in the store
 
     const Pond* find_pond(const std::string& pond_id) const;
     const Dispenser* find_dispenser(const std::string& dispenser_id) const;
@@ -218,6 +244,7 @@ bool operator==(const TrayPolicy& a, const TrayPolicy& b);
 bool operator==(const ZoneModelPolicy& a, const ZoneModelPolicy& b);
 bool operator==(const Policies& a, const Policies& b);
 bool operator==(const User& a, const User& b);
+bool operator==(const Webhook& a, const Webhook& b);
 bool operator==(const Farm& a, const Farm& b);
 inline bool operator!=(const Pond& a, const Pond& b) { return !(a == b); }
 inline bool operator!=(const Dispenser& a, const Dispenser& b) { return !(a == b); }

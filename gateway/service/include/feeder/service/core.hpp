@@ -46,6 +46,7 @@
 #include "feeder/service/meal_calendar.hpp"
 #include "feeder/service/meal_scheduler.hpp"
 #include "feeder/service/stream.hpp"
+#include "feeder/service/webhooks.hpp"
 #include "feeder/store/store.hpp"
 
 namespace feeder::service {
@@ -69,6 +70,11 @@ struct CoreOptions {
     std::int64_t line_window_ms = 60 * 60'000;
     double meal_cap = 1.10, day_cap = 1.10;
     std::int64_t line_report_wait_real_ms = 60'000;  // MealScheduler::Options (tests shorten it)
+    // Issue 14: the webhook sender's terms (WebhookOptions; the farm name is the model's).
+    int webhook_max_attempts = 8;
+    std::int64_t webhook_first_retry_ms = 1000;
+    std::int64_t webhook_timeout_ms = 5000;
+    WebhookPostFn webhook_post = webhook_http_post;  // tests may post elsewhere
 };
 
 class GatewayCore final : public api::Service, public bus::BridgeSink {
@@ -101,6 +107,9 @@ public:
     api::json patch_pond(const std::string& pond, const api::json& merge_patch, const api::Principal& who) override;
     api::json set_pond_paused(const std::string& pond, bool paused, const std::string& reason,
                               const api::Principal& who) override;
+    api::json pause_pond(const std::string& pond, const api::json& body, const api::Principal& who) override;
+    api::json pause_farm(const api::json& body, const api::Principal& who) override;
+    api::json resume_farm(const api::Principal& who) override;
     api::json post_sampling(const std::string& pond, const api::json& body, const api::Principal& who) override;
     api::json list_zones(const std::optional<std::string>& pond) const override;
     api::json get_zone(const std::string& zone) const override;
@@ -134,6 +143,13 @@ public:
     api::json report_feed(const api::ListQuery& q, const std::string& group) const override;
     api::json report_fcr(const std::optional<std::string>& pond) const override;
     std::string export_doses_csv(const api::ListQuery& q) const override;
+    api::json list_webhooks() const override;
+    api::json get_webhook(const std::string& id) const override;
+    api::json create_webhook(const api::json& body, const api::Principal& who) override;
+    api::json patch_webhook(const std::string& id, const api::json& merge_patch, const api::Principal& who) override;
+    void remove_webhook(const std::string& id, const api::Principal& who) override;
+    api::json test_webhook(const std::string& id, const api::Principal& who) override;
+    api::json list_webhook_deliveries(const std::string& id, const api::ListQuery& q) const override;
     std::optional<api::Principal> authenticate(const std::string& bearer_token) const override;
     api::json list_users() const override;
     api::json create_user(const api::json& body, const api::Principal& who) override;
@@ -150,8 +166,14 @@ public:
 
 private:
     void dose_ended(const DoseDispatcher::Completed& c, Outbox& out);
-    // Stream messages out; call with no lock held.
-    void emit(Outbox& out) { stream_.emit(out); }
+    // Stream messages out, and event changes to the webhooks; call with no lock held.
+    void emit(Outbox& out);
+    // The config's webhook endpoints the store does not have yet (API edits stay, as with users).
+    void seed_webhooks();
+    // A pause's end: RFC 3339 with an offset, or farm-local "YYYY-MM-DDTHH:MM[:SS]"; 400 when bad or past.
+    TimeMs pause_until_ms(const api::json& body) const;
+    // Ponds whose timed pause ended: resumed, with an event, an audit row and their stream message.
+    void resume_due(Outbox& out);
     // Views with the current state of the other components.
     api::json pond_view(const farm::Farm& farm, const farm::Pond& p) const;
     api::json zone_view(const farm::Farm& farm, const farm::Pond& p, const farm::Zone& z) const;
@@ -186,6 +208,7 @@ private:
     void tell_lines();
     std::int64_t last_beat_steady_ms_ = 0, last_holds_steady_ms_ = 0;
     std::map<std::string, std::optional<std::pair<bool, std::string>>> holds_told_;
+    std::unique_ptr<WebhookSender> webhooks_;  // its own thread; before commissioning_: jobs raise events
     DoseLink* link_ = nullptr;  // set before start(); its register port is the commissioning's way to a unit
     std::unique_ptr<Commissioning> commissioning_;  // last: its job threads use the components above
 };

@@ -106,9 +106,13 @@ public:
 
     // ---- the ponds' switches (kept in the store) -----------------------------------------------------
     PondRuntime runtime(const std::string& pond) const;
-    // false when it was so already
-    bool set_paused(const std::string& pond, bool paused, const std::string& reason);
-    // Pauses every pond not paused yet; returns those.
+    // false when it was so already (a pause with a new until_ms moves the end of a pause). until_ms: farm
+    // time the pause ends by itself (resume_due); none: until an operator resumes it.
+    bool set_paused(const std::string& pond, bool paused, const std::string& reason,
+                    std::optional<TimeMs> until_ms = std::nullopt);
+    // The ponds whose timed pause has ended at now_ms, resumed now; each with the pause it had.
+    std::vector<std::pair<std::string, PondRuntime>> resume_due(TimeMs now_ms);
+    // Pauses every pond not paused yet (and ends any timed pause: nothing resumes by itself); returns those.
     std::vector<std::string> pause_all(const farm::Farm& farm, const std::string& reason);
 
     Counters counters() const { return {fired_.load(), held_.load(), missed_.load()}; }

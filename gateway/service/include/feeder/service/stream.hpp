@@ -42,8 +42,11 @@ struct UnitStateMessage {  // "unit_state": a Dispenser with its state
 struct DoseMessage {  // "dose": a Dose
     store::DoseRecord dose;
 };
+// What happened to an event: the stream sends it again on each change, a webhook says which.
+enum class EventChange { kRaised, kCleared, kAcked, kUnchanged };
 struct EventMessage {  // "event": an Event (again when acknowledged or cleared)
     store::EventRecord event;
+    EventChange change = EventChange::kRaised;
 };
 struct MealMessage {  // "meal": a MealRun
     store::MealRunRecord meal;
@@ -73,6 +76,7 @@ class Outbox {
 public:
     void push(StreamMessage m) { messages_.push_back(std::move(m)); }
     bool empty() const { return messages_.empty(); }
+    const std::vector<StreamMessage>& messages() const { return messages_; }
     std::vector<StreamMessage> take() { return std::exchange(messages_, {}); }
 
 private:

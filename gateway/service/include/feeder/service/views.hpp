@@ -1,6 +1,8 @@
 // The API's JSON views of the farm's parts (Dispenser, Zone, Pond), built from typed snapshots in one place each.
 #pragma once
 
+#include <optional>
+
 #include <string>
 
 #include "feeder/api/service.hpp"
@@ -15,6 +17,7 @@ namespace feeder::service {
 struct PondRuntime {
     bool paused = false;
     std::string paused_reason;
+    std::optional<TimeMs> paused_until_ms;  // farm time the scheduler resumes it by itself (finding 9)
 };
 
 // Dispenser: its configuration and `state`; `unit` null or unseen: the state is unknown.

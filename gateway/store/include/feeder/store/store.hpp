@@ -186,6 +186,31 @@ public:
     bool revoke_user(const std::string& name, TimeMs now_ms);
     Page<UserRecord> list_users(std::size_t limit, const std::string& cursor = {}, bool include_revoked = false) const;
 
+    // ---- webhooks (issue 14) -----------------------------------------------------------------
+    // kConflict when the id exists.
+    void add_webhook(const WebhookEndpoint& e);
+    // Replaces every field but id, source and created_at; kNotFound when there is none.
+    void update_webhook(const WebhookEndpoint& e);
+    // The endpoint and its queued deliveries (its attempts stay in the history); false when there was none.
+    bool remove_webhook(const std::string& id);
+    std::optional<WebhookEndpoint> get_webhook(const std::string& id) const;
+    std::vector<WebhookEndpoint> list_webhooks() const;  // by id
+    // Queues a delivery (attempts 0, due at next_at_ms). A repeat of (endpoint, delivery_id) is
+    // ignored (false). When the endpoint then has more than `cap` queued, its oldest are dropped,
+    // each recorded as a delivery with outcome "dropped", so nothing leaves without a trace.
+    bool enqueue_webhook(const WebhookJob& j, std::size_t cap, TimeMs now_ms);
+    // Queued deliveries due at or before now_ms, soonest first, at most `limit`.
+    std::vector<WebhookJob> due_webhooks(TimeMs now_ms, std::size_t limit) const;
+    std::optional<TimeMs> next_webhook_due() const;  // the soonest next_at queued
+    std::size_t queued_webhooks() const;
+    std::size_t queued_webhooks_of(const std::string& endpoint) const;
+    // Records one attempt of job `job_id` and, in the same transaction, either reschedules the job
+    // (retry_at_ms: attempts + 1) or removes it (delivered, gave up).
+    void record_webhook_attempt(std::int64_t job_id, const WebhookDelivery& d, std::optional<TimeMs> retry_at_ms);
+    // Newest first.
+    Page<WebhookDelivery> list_webhook_deliveries(const std::string& endpoint, std::size_t limit,
+                                                  const std::string& cursor = {}) const;
+
     // ---- kv (farm model, planner state) ------------------------------------------------------
     void put_kv(const std::string& key, const std::string& value_json, TimeMs now_ms);  // kInvalid if not JSON
     std::optional<KvEntry> get_kv(const std::string& key) const;

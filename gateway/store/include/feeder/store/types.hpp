@@ -288,6 +288,42 @@ struct KvEntry {
     TimeMs updated_at_ms = 0;
 };
 
+// ---- webhooks (issue 14) --------------------------------------------------------------------
+
+struct WebhookEndpoint {
+    std::string id, url;
+    std::string secret;               // the HMAC-SHA256 key; never answered by the API
+    std::vector<std::string> events;  // what it is sent (see feeder::service::webhook_matches)
+    bool enabled = true;
+    std::string description;
+    std::string source = "api";  // "config" (seeded from the farm config) or "api"
+    TimeMs created_at_ms = 0, updated_at_ms = 0;
+};
+
+// A delivery not made yet: its body is fixed when it is queued, so every attempt signs the same bytes.
+struct WebhookJob {
+    std::int64_t id = 0;
+    std::string endpoint, delivery_id, type;
+    std::int64_t event_id = 0;  // 0: a test send
+    std::string body;
+    int attempts = 0;       // made so far
+    TimeMs next_at_ms = 0;  // real time
+    TimeMs created_at_ms = 0;
+};
+
+// One attempt (or the end of a delivery that was dropped unsent).
+struct WebhookDelivery {
+    std::int64_t id = 0;
+    std::string endpoint, delivery_id, type;
+    std::int64_t event_id = 0;
+    int attempt = 0;
+    std::optional<int> status_code;  // none: no HTTP answer (error says why)
+    std::string error;
+    std::string outcome;  // delivered | retry | gave_up | dropped
+    TimeMs at_ms = 0;     // real time
+    std::int64_t duration_ms = 0;
+};
+
 struct StateSample {
     std::string dispenser;
     TimeMs at_ms = 0;

@@ -2,7 +2,7 @@
 import { api } from './api.js';
 import { t } from './i18n/index.js';
 import { busy, clearProblems, field, grams, h, modal, replace, select, showProblem, toast, uuid } from './dom.js';
-import { can, dispenserChanged, dispensers, pondChanged, pondName, state, unitKind, zoneName } from './store.js';
+import { can, dispenserChanged, dispensers, fmtTime, pondChanged, pondName, state, unitKind, zoneName } from './store.js';
 
 export const controllers = () => [
   { value: '', label: t('dose.ctrl.default') },
@@ -173,7 +173,7 @@ export function openRefillDialog(id) {
   });
 }
 
-// Pause / resume one pond (POST /ponds/{id}/pause|resume {reason}). A pause is confirmed in a dialog
+// Pause / resume one pond (POST /ponds/{id}/pause|resume {reason, until?}). A pause is confirmed in a dialog
 // with its reason (it goes into the audit and onto the pond); a resume is one click.
 export function pauseButton(pond) {
   if (!can('operate')) return null;
@@ -191,6 +191,9 @@ export function pauseButton(pond) {
 
 export function openPauseDialog(pond) {
   const reason = h('input', { name: 'reason', type: 'text', testid: 'pause-reason', placeholder: t('common.reasonPlaceholder'), autocomplete: 'off', maxlength: '500', required: true });
+  // Finding 9: a pause may end by itself. The field's wall-clock value is sent as it is: the gateway
+  // reads it in the farm's time zone, not the browser's.
+  const until = h('input', { name: 'until', type: 'datetime-local', testid: 'pause-until', 'data-pointer': '/until' });
   const ok = h('button', { type: 'submit', class: 'btn btn-warn', testid: 'pause-confirm' }, t('pause.confirm'));
   const name = pond.name || pond.id;
   modal({
@@ -205,16 +208,19 @@ export function openPauseDialog(pond) {
             showProblem(form, { title: t('common.reasonRequired'), detail: t('pause.reasonDetail'), errors: [{ pointer: '/reason', detail: t('common.required') }] });
             return;
           }
+          const body = { reason: reason.value.trim() };
+          if (until.value) body.until = until.value;
           busy(ok, async () => {
-            const r = await api('POST', `/ponds/${encodeURIComponent(pond.id)}/pause`, { body: { reason: reason.value.trim() } });
+            const r = await api('POST', `/ponds/${encodeURIComponent(pond.id)}/pause`, { body });
             pondChanged(r);
-            toast(t('pause.done', { pond: name }), 'warn', 8000);
+            toast(r && r.paused_until ? t('pause.doneUntil', { pond: name, time: fmtTime(r.paused_until) }) : t('pause.done', { pond: name }), 'warn', 8000);
             close();
           }, form);
         },
       },
       h('p', {}, t('pause.explain', { pond: name })),
       field(t('common.reason'), reason),
+      field(t('pause.untilField'), until),
       h('div', { class: 'actions' },
         h('button', { type: 'button', class: 'btn', testid: 'pause-cancel', onclick: close }, t('common.cancel')), ok));
       return form;

@@ -4,6 +4,7 @@ import { api, items } from '../api.js';
 import { doseButton, openStopAllDialog, pauseButton } from '../dialogs.js';
 import { busy, field, h, pct, replace, select, toast } from '../dom.js';
 import { fmtNumber, t, tCode } from '../i18n/index.js';
+import { webhooksPanel } from './webhooks.js';
 import { can, farmLocalToUtcMs, fmtTime, on, pondChanged, pondName, pondZones, ponds, state, zoneChanged, zoneName } from '../store.js';
 
 // the labels are the catalogue's `obs.<value>`
@@ -30,7 +31,7 @@ function pondsPanel() {
     h('h2', {}, t('actions.ponds')),
     h('ul', { class: 'pond-list' }, ponds().map((p) => h('li', { class: 'pond-line', testid: `pond-line-${p.id}` },
       h('strong', {}, p.name || p.id),
-      p.paused ? h('span', { class: 'chip chip-warn' }, t('common.paused')) : h('span', { class: 'chip chip-ok' }, t('actions.onPlan')),
+      p.paused ? h('span', { class: 'chip chip-warn', testid: `paused-until-${p.id}` }, p.paused_until ? t('common.pausedUntil', { time: fmtTime(p.paused_until) }) : t('common.paused')) : h('span', { class: 'chip chip-ok' }, t('actions.onPlan')),
       h('span', { class: 'spacer' }), pauseButton(p)))),
     h('div', { class: 'danger-zone' },
       h('div', {}, h('strong', {}, t('stopAll.button')), h('p', { class: 'muted small' }, t('actions.stopAllExplain'))),
@@ -175,7 +176,8 @@ export function render() {
     h('div', { class: 'grid-2' }, dosePanel(), pondsPanel()),
     observationPanel(),
     zonesPanel(),
-    mealsPanel());
+    mealsPanel(),
+    webhooksPanel());
   draw();
   // Pond and zone changes redraw the panels, unless a field has focus (someone is typing).
   // The timer is cleared when the page goes (a redraw after signing out has no role to show).

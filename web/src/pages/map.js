@@ -179,7 +179,7 @@ function pondCard(p) {
   const el = h('section', { class: 'card pond-card', testid: `pond-${p.id}`, 'data-paused': p.paused ? 'true' : 'false' },
     h('div', { class: 'card-head' },
       h('h2', {}, p.name || p.id),
-      p.paused ? h('span', { class: 'chip chip-warn', testid: `paused-${p.id}` }, t('common.paused')) : null,
+      p.paused ? h('span', { class: 'chip chip-warn', testid: `paused-${p.id}` }, p.paused_until ? t('common.pausedUntil', { time: fmtTime(p.paused_until) }) : t('common.paused')) : null,
       h('span', { class: 'muted small' }, [
         c.do_mg_l != null ? t('map.do', { value: fmtNumber(c.do_mg_l, 1) }) : null,
         c.temperature_c != null ? `${fmtNumber(c.temperature_c, 1)} °C` : null,

@@ -103,10 +103,10 @@ struct Boot {
         return pdu(f);
     }
     Reply begin(uint32_t bytes, uint32_t crc, uint32_t schema) {
-        return write(pr::kRegUpbImageBytes, {static_cast<uint16_t>(bytes >> 16), static_cast<uint16_t>(bytes),
-                                             static_cast<uint16_t>(crc >> 16), static_cast<uint16_t>(crc),
-                                             static_cast<uint16_t>(schema >> 16), static_cast<uint16_t>(schema),
-                                             pr::update_begin_key::kBegin});
+        return write(pr::kRegUpbImageBytes,
+                     {static_cast<uint16_t>(bytes >> 16), static_cast<uint16_t>(bytes),
+                      static_cast<uint16_t>(crc >> 16), static_cast<uint16_t>(crc), static_cast<uint16_t>(schema >> 16),
+                      static_cast<uint16_t>(schema), pr::update_begin_key::kBegin});
     }
     Reply block(const std::vector<uint8_t>& img, uint16_t n) {
         Words w{n};

@@ -76,7 +76,8 @@ public:
         FLASH->AR = addr;
         FLASH->CR |= FLASH_CR_STRT;
         bool ok = flash_finish();
-        for (uint32_t a = addr; ok && a < addr + kPageBytes; a += 4) ok = *reinterpret_cast<const volatile uint32_t*>(a) == ~0u;
+        for (uint32_t a = addr; ok && a < addr + kPageBytes; a += 4)
+            ok = *reinterpret_cast<const volatile uint32_t*>(a) == ~0u;
         return ok;
     }
     bool program_halfword(uint32_t addr, uint16_t value) override {
@@ -131,7 +132,7 @@ void bus_init() {
     pin_mode(kPinTx, GPIO_MODE_OUT_50MHZ | GPIO_CNF_AF_PP);
     GPIOA->BSRR = 1u << kPinRx;  // pull-up
     pin_mode(kPinRx, GPIO_MODE_INPUT | GPIO_CNF_IN_PULL);
-    USART2->BRR = (kHsiHz + kBaud / 2) / kBaud;  // PCLK1 = HSI: 69, 0.6 % off 115200
+    USART2->BRR = (kHsiHz + kBaud / 2) / kBaud;                // PCLK1 = HSI: 69, 0.6 % off 115200
     USART2->CR1 = USART_CR1_UE | USART_CR1_TE | USART_CR1_RE;  // polled: the loop does nothing else
     CoreDebug->DEMCR |= CoreDebug_DEMCR_TRCENA;
     DWT->CYCCNT = 0;

@@ -18,7 +18,8 @@ static_assert(static_cast<uint16_t>(Status::kOutOfOrder) == p::update_status::kO
 static_assert(static_cast<uint16_t>(AppCheck::kBadBodyCrc) == p::app_check::kBadBodyCrc,
               "boot::AppCheck and the register map's app_check differ");
 static_assert(p::kRegUpkDataCount * 2 == kBlockBytes, "one block is upk_data");
-static_assert(kMaxBlocks == 624 && kAppSlotBytes == 39936, "the register map's ranges (ups_next_block, upb_image_bytes)");
+static_assert(kMaxBlocks == 624 && kAppSlotBytes == 39936,
+              "the register map's ranges (ups_next_block, upb_image_bytes)");
 
 namespace {
 
@@ -60,8 +61,8 @@ bool inside(uint16_t addr, uint16_t count, uint16_t first, uint16_t words) {
     return addr >= first && static_cast<uint32_t>(addr) + count <= static_cast<uint32_t>(first) + words;
 }
 bool touches(uint16_t addr, uint16_t count, uint16_t first, uint16_t words) {
-    return static_cast<uint32_t>(addr) < static_cast<uint32_t>(first) + words &&
-           static_cast<uint32_t>(addr) + count > first;
+    return static_cast<uint32_t>(addr)<static_cast<uint32_t>(first) + words&& static_cast<uint32_t>(addr) + count>
+        first;
 }
 }  // namespace
 

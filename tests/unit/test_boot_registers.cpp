@@ -5,6 +5,7 @@
 #include <cstdint>
 #include <vector>
 
+#include "boot_image.hpp"
 #include "feeder/board/ram_flash.hpp"
 #include "feeder/boot/boot_registers.hpp"
 #include "feeder/boot/update.hpp"
@@ -21,23 +22,7 @@ using Bytes = std::vector<uint8_t>;
 using Words = std::vector<uint16_t>;
 
 std::vector<uint8_t> make_image(uint32_t bytes, uint32_t seed, uint32_t schema) {
-    std::vector<uint8_t> img(bytes);
-    uint32_t x = seed;
-    for (uint32_t i = kHeaderBytes; i < bytes; ++i) {
-        x = x * 1103515245u + 12345u;
-        img[i] = static_cast<uint8_t>(x >> 16);
-    }
-    AppHeader h;
-    h.magic = kAppMagic;
-    h.format = kHeaderFormat;
-    h.header_bytes = kHeaderBytes;
-    h.image_bytes = bytes;
-    h.body_crc32 = crc32(0, img.data() + kHeaderBytes, bytes - kHeaderBytes);
-    h.schema_hash = schema;
-    h.fw_minor = 3;
-    h.header_crc32 = header_crc(h);
-    memcpy(img.data(), &h, sizeof h);
-    return img;
+    return test::make_image_from(bytes, seed, schema, 3);
 }
 
 struct Reply {

@@ -7,6 +7,7 @@
 #include <cstdint>
 #include <vector>
 
+#include "boot_image.hpp"
 #include "feeder/board/ram_flash.hpp"
 #include "feeder/boot/mailbox.hpp"
 #include "feeder/boot/update.hpp"
@@ -23,24 +24,7 @@ constexpr uint8_t kBootFill = 0x5A;
 // An application image as scripts/fw_image.py writes it: header, then a body of `bytes` -
 // 256 pseudo-random bytes (seeded, so two seeds give two different applications).
 std::vector<uint8_t> make_image(uint32_t bytes, uint32_t seed, uint32_t schema = kSchemaA, uint8_t minor = 1) {
-    std::vector<uint8_t> img(bytes);
-    uint32_t x = seed * 2654435761u + 1;
-    for (uint32_t i = kHeaderBytes; i < bytes; ++i) {
-        x = x * 1103515245u + 12345u;
-        img[i] = static_cast<uint8_t>(x >> 16);
-    }
-    AppHeader h;
-    h.magic = kAppMagic;
-    h.format = kHeaderFormat;
-    h.header_bytes = kHeaderBytes;
-    h.image_bytes = bytes;
-    h.body_crc32 = crc32(0, img.data() + kHeaderBytes, bytes - kHeaderBytes);
-    h.schema_hash = schema;
-    h.fw_major = 0;
-    h.fw_minor = minor;
-    h.header_crc32 = header_crc(h);
-    memcpy(img.data(), &h, sizeof h);
-    return img;
+    return feeder::boot::test::make_image_from(bytes, seed * 2654435761u + 1, schema, minor);
 }
 
 uint32_t image_crc(const std::vector<uint8_t>& img) { return crc32(0, img.data(), static_cast<uint32_t>(img.size())); }

@@ -22,13 +22,14 @@ namespace {
 struct Sitl {
     pid_t pid = -1;
     std::string bus;
-    Sitl(const std::string& dir, const std::string& units) {
+    Sitl(const std::string& dir, const std::string& units, int speed = 1, const std::string& scenario = "paper-lab") {
         bus = dir + "/bus";
+        const std::string speed_text = std::to_string(speed);
         pid = fork();
         if (pid == 0) {
-            const std::string scen = std::string(FEEDER_SCENARIO_DIR) + "/paper-lab.json";
+            const std::string scen = std::string(FEEDER_SCENARIO_DIR) + "/" + scenario + ".json";
             execl(FEEDER_SITL_EXE, FEEDER_SITL_EXE, "--bus", bus.c_str(), "--units", units.c_str(), "--scenario",
-                  scen.c_str(), "--duration", "60", static_cast<char*>(nullptr));
+                  scen.c_str(), "--duration", "60", "--speed", speed_text.c_str(), static_cast<char*>(nullptr));
             _exit(127);
         }
         // wait for the link to the pty (commissioning takes a moment)
@@ -96,6 +97,29 @@ TEST(Mbpoll, ReadsIdentifyAndLiveStateOfASitlUnit) {
         EXPECT_LT(std::llabs(mass[0]), 3000);
         // a unit that is not on the line does not answer
         EXPECT_TRUE(values(mbpoll(sitl.bus, 9, "3", p::kRegIdVendor, 1)).empty());
+    }
+    fs::remove_all(dir);
+}
+
+// A host slower than its simulated units still has them answer, as a board's UART answers whatever its control
+// loop does: at --speed 1000 three units owe 30,000 control ticks a second, far more than one core runs, and a
+// feeder-sitl that ran every owed tick before looking at the line again never answered (make soak on a loaded
+// machine: a whole line offline for its last 6 minutes). Every read must be answered.
+TEST(Mbpoll, UnitsTheHostCannotSimulateInRealTimeStillAnswer) {
+    const fs::path dir = fs::temp_directory_path() / ("feeder-mbpoll-slow-" + std::to_string(getpid()));
+    fs::create_directories(dir);
+    {
+        Sitl sitl(dir.string(), "1-3", 1000, "random-sea");
+        ASSERT_TRUE(fs::is_symlink(sitl.bus)) << "feeder-sitl did not create the line";
+        // long enough for a host that runs every owed tick first to fall seconds behind
+        std::this_thread::sleep_for(std::chrono::seconds(3));
+        namespace p = feeder::proto;
+        int answered = 0;
+        for (int i = 0; i < 6; ++i) {
+            const auto v = values(mbpoll(sitl.bus, 1 + i % 3, "3", p::kRegIdVendor, 1));
+            if (v.size() == 1 && v[0] == 0x5346) ++answered;
+        }
+        EXPECT_EQ(answered, 6);
     }
     fs::remove_all(dir);
 }

@@ -582,11 +582,34 @@ int main(int argc, char** argv) {
     uint32_t frame_end_us = 0;
     uint64_t wire_frames_in = 0, wire_frames_out = 0, wire_bytes = 0;
 
+    // A host slower than its simulated units (a loaded machine) must not make them stop answering: on a
+    // board the UART is served by interrupts whatever the control loop does. Ticks owed are run for at most
+    // kCatchUpPassUs of wall time before the line is served again, and a backlog over kBacklogMaxUs is
+    // dropped: the plants and the firmware then pause together (simulated time runs slower than --speed
+    // for that moment; counted, printed at the stop). Without this, a pass that owed more ticks than the
+    // host could run never reached the line again, and all its units went offline for good (make soak
+    // at load 15: line b silent for the last 6 minutes while its plants finished their doses).
+    constexpr uint32_t kCatchUpPassUs = 2000;
+    constexpr uint32_t kBacklogMaxUs = 200000;
+    uint64_t ticks_dropped = 0, catch_up_passes = 0;
+
     while (!g_stop) {
         uint32_t now = now_us();
         if (duration_s > 0 && (now - t0) > duration_s * 1e6) break;
+        if (static_cast<int32_t>(now - next_tick) > static_cast<int32_t>(kBacklogMaxUs)) {
+            const uint32_t owed = (now - next_tick) / tick_us;
+            ticks_dropped += owed;
+            next_tick += owed * tick_us;
+        }
+        const uint32_t pass_start = now;
+        bool behind = false;
         // firmware ticks at the control rate, in real time: the master polls a live line
         while (static_cast<int32_t>(now - next_tick) >= 0) {
+            if (now - pass_start > kCatchUpPassUs) {
+                behind = true;  // the line first; the rest of the ticks on the next pass
+                ++catch_up_passes;
+                break;
+            }
             for (auto& u : line) {
                 // bounded: a rate is at most 4, so at most 4 ticks of a unit per line tick
                 for (u->tick_credit += u->tick_rate; u->tick_credit >= 1.0; u->tick_credit -= 1.0) {
@@ -601,11 +624,12 @@ int main(int argc, char** argv) {
                 }
             }
             next_tick += tick_us;
+            now = now_us();
         }
         pollfd pfd{master, POLLIN, 0};
         // the RTU frame end (t3.5) is under 2 ms at 115200 baud: 1 ms passes; a paced line wakes
         // when its next character or a unit's frame end falls due, if that is sooner
-        int32_t wait_us = 1000;
+        int32_t wait_us = behind ? 0 : 1000;
         if (wire) {
             const auto until = [&](uint32_t due) { return std::max<int32_t>(0, static_cast<int32_t>(due - now)); };
             wait_us = std::min(wait_us, until(next_tick));
@@ -714,6 +738,10 @@ int main(int argc, char** argv) {
             for (const auto& u : line) n += u->hand_resets;
             return n;
         }() << " resets\n";
+    if (ticks_dropped > 0 || catch_up_passes > 0)
+        std::cerr << "feeder-sitl: the host fell behind: " << catch_up_passes << " passes served the line before their "
+                  << "ticks were done, " << ticks_dropped << " ticks dropped ("
+                  << (static_cast<double>(ticks_dropped) / sc.control_rate_hz) << " s of simulated time)\n";
     if (wire)
         std::cerr << "feeder-sitl: paced line: " << wire_frames_in << " reads from the master, " << wire_frames_out
                   << " replies, " << wire_bytes << " characters\n";

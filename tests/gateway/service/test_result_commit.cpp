@@ -18,6 +18,7 @@
 #include <variant>
 #include <vector>
 
+#include "../kill_child.hpp"
 #include "feeder/service/core.hpp"
 #include "feeder/service/dose_dispatcher.hpp"
 #include "service_fixture.hpp"
@@ -334,32 +335,13 @@ TEST(ResultCommitCrash, AnAcknowledgedResultSurvivesKill9) {
     std::map<std::uint32_t, std::int32_t> acked;
     for (int round = 0; round < 3; ++round) {
         SCOPED_TRACE("round " + std::to_string(round));
-        int fds[2];
-        ASSERT_EQ(pipe(fds), 0);
-        const pid_t pid = fork();
-        ASSERT_GE(pid, 0);
-        if (pid == 0) {
-            close(fds[0]);
-            result_child(db, fds[1], round);
-        }
-        close(fds[1]);
-        Ack a{};
-        std::size_t this_round = 0;
-        auto take = [&](const Ack& x) {
-            EXPECT_TRUE(acked.emplace(x.id, x.delivered_mg).second) << "dose " << x.id << " acknowledged twice";
-            ++this_round;
-        };
         // Killed right after an acknowledgement: its batch was the last thing the child's writer committed.
-        while (this_round < 60 + 40 * static_cast<std::size_t>(round) &&
-               read(fds[0], &a, sizeof a) == static_cast<ssize_t>(sizeof a))
-            take(a);
-        ASSERT_EQ(kill(pid, SIGKILL), 0);
-        int status = 0;
-        ASSERT_EQ(waitpid(pid, &status, 0), pid);
-        ASSERT_TRUE(WIFSIGNALED(status)) << "child ended on its own, status " << status;
-        while (read(fds[0], &a, sizeof a) == static_cast<ssize_t>(sizeof a)) take(a);
-        close(fds[0]);
-        ASSERT_GT(this_round, 0u);
+        ASSERT_TRUE(feeder::test::kill_child_after<Ack>(
+            60 + 40 * static_cast<std::size_t>(round), std::chrono::microseconds(0),
+            [&](int fd) { result_child(db, fd, round); },
+            [&](const Ack& x) {
+                EXPECT_TRUE(acked.emplace(x.id, x.delivered_mg).second) << "dose " << x.id << " acknowledged twice";
+            }));
 
         auto s = store::Store::open(db);
         ASSERT_EQ(s->integrity_check(), "ok");

@@ -9,6 +9,7 @@
 #include <random>
 #include <thread>
 
+#include "../kill_child.hpp"
 #include "store_test_util.hpp"
 
 namespace feeder::store::test {
@@ -95,26 +96,11 @@ TEST_F(StoreTest, SigkilledWriterLeavesOnlyWholeRows) {
     std::map<std::uint32_t, int> acked;  // highest stage the children saw committed, per dose
     for (int round = 0; round < 4; ++round) {
         SCOPED_TRACE("round " + std::to_string(round));
-        int fds[2];
-        ASSERT_EQ(pipe(fds), 0);
-        const pid_t pid = fork();
-        ASSERT_GE(pid, 0);
-        if (pid == 0) {
-            close(fds[0]);
-            child(tmp.file(), fds[1], round);
-        }
-        close(fds[1]);
-        Ack a{};
-        ASSERT_EQ(read(fds[0], &a, sizeof a), static_cast<ssize_t>(sizeof a)) << "child wrote nothing";
-        acked[a.id] = std::max(acked[a.id], a.stage);
-        std::this_thread::sleep_for(std::chrono::microseconds(std::uniform_int_distribution<int>(0, 250'000)(rng)));
-        ASSERT_EQ(kill(pid, SIGKILL), 0);
-        int status = 0;
-        ASSERT_EQ(waitpid(pid, &status, 0), pid);
-        ASSERT_TRUE(WIFSIGNALED(status)) << "child ended on its own, status " << status;
-        while (read(fds[0], &a, sizeof a) == static_cast<ssize_t>(sizeof a))
-            acked[a.id] = std::max(acked[a.id], a.stage);
-        close(fds[0]);
+        // killed at a random point after its first acknowledgement
+        ASSERT_TRUE(feeder::test::kill_child_after<Ack>(
+            1, std::chrono::microseconds(std::uniform_int_distribution<int>(0, 250'000)(rng)),
+            [&](int fd) { child(tmp.file(), fd, round); },
+            [&](const Ack& a) { acked[a.id] = std::max(acked[a.id], a.stage); }));
 
         auto store = open();
         ASSERT_EQ(store->integrity_check(), "ok");

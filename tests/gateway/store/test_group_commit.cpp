@@ -12,6 +12,7 @@
 #include <set>
 #include <thread>
 
+#include "../kill_child.hpp"
 #include "store_test_util.hpp"
 
 namespace feeder::store::test {
@@ -361,31 +362,15 @@ TEST_F(StoreTest, SigkilledGroupCommitKeepsEveryAcknowledgedRecord) {
     std::map<int, std::int64_t> samples;  // round -> samples acknowledged
     for (int round = 0; round < 3; ++round) {
         SCOPED_TRACE("round " + std::to_string(round));
-        int fds[2];
-        ASSERT_EQ(pipe(fds), 0);
-        const pid_t pid = fork();
-        ASSERT_GE(pid, 0);
-        if (pid == 0) {
-            close(fds[0]);
-            group_child(tmp.file(), fds[1], round);
-        }
-        close(fds[1]);
-        Ack a{};
-        auto take = [&](const Ack& x) {
-            if (x.kind == 0) created.insert(x.value);
-            if (x.kind == 1) delivered.insert(x.value);
-            if (x.kind == 2) samples[x.thread] = std::max(samples[x.thread], x.value);
-        };
-        ASSERT_EQ(read(fds[0], &a, sizeof a), static_cast<ssize_t>(sizeof a)) << "child wrote nothing";
-        take(a);
-        std::this_thread::sleep_for(
-            std::chrono::microseconds(std::uniform_int_distribution<int>(50'000, 300'000)(rng)));
-        ASSERT_EQ(kill(pid, SIGKILL), 0);
-        int status = 0;
-        ASSERT_EQ(waitpid(pid, &status, 0), pid);
-        ASSERT_TRUE(WIFSIGNALED(status)) << "child ended on its own, status " << status;
-        while (read(fds[0], &a, sizeof a) == static_cast<ssize_t>(sizeof a)) take(a);
-        close(fds[0]);
+        // killed at a random point after its first acknowledgement
+        ASSERT_TRUE(feeder::test::kill_child_after<Ack>(
+            1, std::chrono::microseconds(std::uniform_int_distribution<int>(50'000, 300'000)(rng)),
+            [&](int fd) { group_child(tmp.file(), fd, round); },
+            [&](const Ack& x) {
+                if (x.kind == 0) created.insert(x.value);
+                if (x.kind == 1) delivered.insert(x.value);
+                if (x.kind == 2) samples[x.thread] = std::max(samples[x.thread], x.value);
+            }));
 
         auto store = open();
         ASSERT_EQ(store->integrity_check(), "ok");

@@ -1,5 +1,7 @@
-// The live WebSocket /api/v1/stream?access_token=: JSON messages {type, data}, reconnecting with
-// exponential backoff (0.5 s doubling to 15 s, with jitter) whenever the socket closes.
+// The live WebSocket /api/v1/stream?access_token=: frames of messages {type, data}, reconnecting with
+// exponential backoff (0.5 s doubling to 15 s, with jitter) whenever the socket closes. Since protocol v2 a
+// frame is a batch (openapi.json StreamFrame: {type: "batch", v, snapshot, messages}); each of its messages
+// is handed on in order, one at a time, so the pages see the same per-unit updates as with a frame a message.
 import { API_BASE } from './api.js';
 
 export class LiveStream {
@@ -61,7 +63,11 @@ export class LiveStream {
       } catch {
         return;
       }
-      if (msg && typeof msg.type === 'string') this.onMessage(msg);
+      if (msg && msg.type === 'batch' && Array.isArray(msg.messages)) {
+        for (const m of msg.messages) if (m && typeof m.type === 'string') this.onMessage(m);
+      } else if (msg && typeof msg.type === 'string') {
+        this.onMessage(msg);
+      }
     };
     ws.onclose = (ev) => {
       if (this.ws !== ws) return;

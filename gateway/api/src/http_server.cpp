@@ -3,6 +3,7 @@
 // state (Hub) knows the stream clients. The only TU of feeder_api that includes Beast.
 #include "feeder/api/http_server.hpp"
 
+#include <deque>
 #include <mutex>
 #include <string_view>
 #include <type_traits>
@@ -39,32 +40,64 @@ constexpr const char* kStreamPath = "/api/v1/stream";  // the one path that upgr
 class WebsocketSession;
 class HttpSession;
 
-// One stream message, serialised once for every client. `key` names what it is the state of (the type and
-// the id of its data: "unit_state/d-a-inlet", "dose_progress/17", "dose/17", "event/5"): a newer message of
-// the same key replaces one a client has not been sent yet, so a client gets every thing's newest state and
-// what it has pending is bounded by the things that changed, not by their rate. "" (no id) is never replaced.
-struct StreamItem {
+// The stream's frames (openapi.json StreamFrame): the messages of one coalescing window, in the order of their
+// newest versions, as one text built once and shared by every client (an immutable buffer per batch).
+using Frame = std::shared_ptr<const std::string>;
+
+// One message's text with its type first ({"type":...,"data":...}), so a reader can find its messages without
+// parsing the frame, and its key: "unit_state/<id>" or "dose_progress/<dose_id>", the two messages that are
+// a thing's state. A newer state of the same key replaces the older one in the open batch; every other message
+// (dose, event, meal, pond, zone) is kept, in order. "" = never replaced.
+struct BatchEntry {
     std::string key;
     std::string text;
 };
 
-std::shared_ptr<const StreamItem> stream_item(const json& message) {
-    auto item = std::make_shared<StreamItem>();
-    item->text = message.dump(-1, ' ', false, json::error_handler_t::replace);
+BatchEntry batch_entry(const json& message) {
+    BatchEntry e;
     const auto type = message.find("type");
     const auto data = message.find("data");
-    if (type != message.end() && type->is_string() && data != message.end() && data->is_object()) {
+    if (message.is_object() && type != message.end() && type->is_string() && data != message.end() &&
+        message.size() == 2) {
         const std::string& t = type->get_ref<const std::string&>();
-        const auto v = data->find(t == "dose_progress" ? "dose_id" : "id");
-        if (v != data->end() && (v->is_string() || v->is_number_integer()))
-            item->key = t + "/" + (v->is_string() ? v->get_ref<const std::string&>() : v->dump());
+        e.text = "{\"type\":" + type->dump() +
+                 ",\"data\":" + data->dump(-1, ' ', false, json::error_handler_t::replace) + "}";
+        if ((t == "unit_state" || t == "dose_progress") && data->is_object()) {
+            const auto v = data->find(t == "dose_progress" ? "dose_id" : "id");
+            if (v != data->end() && (v->is_string() || v->is_number_integer()))
+                e.key = t + "/" + (v->is_string() ? v->get_ref<const std::string&>() : v->dump());
+        }
+    } else {
+        e.text = message.dump(-1, ' ', false, json::error_handler_t::replace);
     }
-    return item;
+    return e;
 }
 
-// What every session shares: the Api, the files, and the set of live sessions (for broadcast and stop).
-struct Hub {
-    Hub(Api& a, ServerOptions o) : api(a), options(std::move(o)), files(options.web_root) {}
+// {"type":"batch","v":2,"snapshot":...,"messages":[...]} from the messages' texts.
+Frame batch_frame(const std::vector<const std::string*>& texts, bool snapshot) {
+    std::size_t n = 64;
+    for (const auto* t : texts) n += t->size() + 1;
+    std::string f;
+    f.reserve(n);
+    f += snapshot ? R"({"type":"batch","v":2,"snapshot":true,"messages":[)"
+                  : R"({"type":"batch","v":2,"snapshot":false,"messages":[)";
+    for (std::size_t i = 0; i < texts.size(); ++i) {
+        if (i) f += ',';
+        f += *texts[i];
+    }
+    f += "]}";
+    return std::make_shared<const std::string>(std::move(f));
+}
+
+// What every session shares: the Api, the files, the set of live sessions (for broadcast and stop), and the
+// open batch of stream messages with the timer that closes it.
+struct Hub : std::enable_shared_from_this<Hub> {
+    Hub(net::io_context& ioc, Api& a, ServerOptions o)
+        : api(a),
+          options(std::move(o)),
+          files(options.web_root),
+          flush_strand(net::make_strand(ioc)),
+          flush_timer(flush_strand) {}
 
     Api& api;
     const ServerOptions options;
@@ -73,15 +106,28 @@ struct Hub {
 
     mutable std::mutex mu;
     std::unordered_set<WebsocketSession*> streams;
+    // Accepted sessions waiting for the next batch to close (guarded by mu): they join after it, and only then
+    // build their snapshot, so that every message of a batch they miss is in their snapshot.
+    std::vector<std::weak_ptr<WebsocketSession>> joining;
     std::unordered_set<HttpSession*> https;
     // Users revoked so far (guarded by mu): a stream admitted before a revocation but joined after it
     // re-checks its token, so no revoked user slips in between the check and the join.
     std::uint64_t revocations = 0;
 
-    // Returns whether a user was revoked since `revocations_seen`.
-    bool join(WebsocketSession* s, std::uint64_t revocations_seen);
+    // The open batch (under batch_mu, a leaf): superseded entries are empty, batch_at finds a key's entry.
+    std::mutex batch_mu;
+    std::vector<BatchEntry> batch;
+    std::unordered_map<std::string, std::size_t> batch_at;
+    bool flush_armed = false;
+    net::strand<net::io_context::executor_type> flush_strand;
+    net::steady_timer flush_timer;  // on flush_strand
+
+    // Returns whether a user was revoked since `revocations_seen`; the session starts after the next batch.
+    bool join(const std::shared_ptr<WebsocketSession>& s, std::uint64_t revocations_seen);
     void leave(WebsocketSession* s);
-    void send(const std::shared_ptr<const StreamItem>& item);
+    // Any thread (the core's): the message joins the open batch. Costs one serialisation and a short lock,
+    // whatever the number of clients.
+    void send(const json& message);
     // Closes every stream of `user` (policy violation, "user revoked").
     void close_user(const std::string& user);
     std::uint64_t revocation_count() const {
@@ -92,6 +138,11 @@ struct Hub {
         std::lock_guard<std::mutex> lock(mu);
         return streams.size();
     }
+
+private:
+    void arm_locked(const std::shared_ptr<Hub>& self);  // batch_mu held
+    void flush();
+    friend class WebsocketSession;
 };
 
 void log_failure(beast::error_code ec, const char* what) {
@@ -160,6 +211,10 @@ public:
     void run(const http::request<http::string_body>& req) {
         // The websocket stream has its own timeouts (handshake, idle pings); the tcp_stream's would fight them.
         beast::get_lowest_layer(ws_).expires_never();
+        // A batch is one frame written whole: no Nagle wait behind the previous one's ACK, no fragments.
+        beast::error_code ignored;
+        beast::get_lowest_layer(ws_).socket().set_option(tcp::no_delay(true), ignored);
+        ws_.auto_fragment(false);
         ws_.set_option(websocket::stream_base::timeout::suggested(beast::role_type::server));
         ws_.set_option(websocket::stream_base::decorator(
             [](websocket::response_type& res) { res.set(http::field::server, kServerName); }));
@@ -167,32 +222,39 @@ public:
         ws_.async_accept(req, beast::bind_front_handler(&WebsocketSession::on_accept, shared_from_this()));
     }
 
-    // Any thread: the message joins this client's pending ones, replacing a pending one of the same key, and
-    // the strand is woken when it is idle. Cheap (a short lock, no allocation per client once warm), so one
-    // broadcast to hundreds of clients costs the core little; the client's writes then go at its own pace.
-    void offer(const std::shared_ptr<const StreamItem>& item) {
+    // Any thread (the hub's flush, under the hub's lock): the batch joins this client's queue and the strand
+    // is woken when it is idle. A pointer copy and a short lock: one batch to hundreds of clients costs little,
+    // and each client's writes then go at its own pace.
+    void offer(const Frame& frame) {
         bool wake = false;
         {
             std::lock_guard<std::mutex> lock(pending_mu_);
             if (dropped_) return;
-            add_pending_locked(item);
+            queue_.push_back(frame);
+            queued_bytes_ += frame->size();
             const std::int64_t writing_since = write_since_ms_.load(std::memory_order_relaxed);
-            if (live_ > std::max<std::size_t>(1, hub_->options.ws_queue_limit) + snapshot_size_ ||
+            if (queue_.size() > std::max<std::size_t>(1, hub_->options.ws_queue_limit) ||
+                queued_bytes_ > hub_->options.ws_queue_bytes ||
                 (writing_since >= 0 && steady_now_ms() - writing_since > hub_->options.ws_stall_limit.count())) {
-                // A client that cannot keep up is dropped rather than let its pending messages grow without
-                // bound or hold them for ever: one that has more things pending than the limit, or whose
-                // write has not gone out for ws_stall_limit. A client that reads is neither.
+                // A client that cannot keep up is dropped rather than let its queue grow without bound or hold
+                // it for ever: more batches or bytes queued than the limits, or a write that has not gone out
+                // for ws_stall_limit. A client that reads is none of these.
                 dropped_ = true;
                 clear_pending_locked();
                 post_close(websocket::close_reason(websocket::close_code::policy_error, "client too slow"));
                 return;
             }
-            wake = !draining_;
-            draining_ = true;
+            wake = ready_ && !draining_;
+            draining_ = draining_ || wake;
         }
         if (wake)
             if (auto self = weak_from_this().lock())
                 net::post(ws_.get_executor(), beast::bind_front_handler(&WebsocketSession::drain, std::move(self)));
+    }
+
+    // The hub joined this session after a batch closed: its snapshot now, then the batches that follow.
+    void start() {
+        net::post(ws_.get_executor(), beast::bind_front_handler(&WebsocketSession::on_joined, shared_from_this()));
     }
 
     void close(const websocket::close_reason& why) {
@@ -208,9 +270,7 @@ private:
             do_close(websocket::close_reason(websocket::close_code::going_away, "server stopping"));
             return;
         }
-        // Join first, then snapshot, both on this strand: a broadcast that races the snapshot is queued
-        // behind it, so the client never sees an update overtaken by older state.
-        const bool revoked_since = hub_->join(this, revocations_seen_);
+        const bool revoked_since = hub_->join(shared_from_this(), revocations_seen_);
         joined_ = true;
         hub_->api.metrics().ws_clients_add(1);
         if (revoked_since) {
@@ -225,37 +285,37 @@ private:
                 return;
             }
         }
+        do_read();
+    }
+
+    void on_joined() {
+        if (closing_) return;
         try {
-            // The snapshot may be longer than the queue limit: it is allowed on top of the limit. Its unit
-            // states are keyed like the live ones, so a newer state that arrives before it is sent replaces it.
-            // (Api::snapshot_messages' split, each message keyed as stream_item does.)
+            // Built after the batch this session missed had closed: every message in it is in the snapshot.
             const json snap = hub_->api.service().stream_snapshot();
-            std::vector<std::shared_ptr<const StreamItem>> items;
+            std::vector<BatchEntry> entries;
             if (snap.is_array())
-                for (const auto& m : snap) items.push_back(stream_item(m));
+                for (const auto& m : snap) entries.push_back(batch_entry(m));
             else if (!snap.is_null())
-                items.push_back(stream_item(snap));
+                entries.push_back(batch_entry(snap));
+            std::vector<const std::string*> texts;
+            texts.reserve(entries.size());
+            for (const auto& e : entries) texts.push_back(&e.text);
+            Frame frame = batch_frame(texts, true);
             bool wake = false;
             {
                 std::lock_guard<std::mutex> lock(pending_mu_);
-                // what was broadcast since the join goes after the snapshot, as newer
-                std::vector<std::shared_ptr<const StreamItem>> since_join;
-                for (auto& p : pending_)
-                    if (p) since_join.push_back(std::move(p));
-                clear_pending_locked();
-                snapshot_size_ = items.size();
-                for (const auto& item : items) add_pending_locked(item);
-                for (const auto& item : since_join) add_pending_locked(item);
-                wake = !draining_ && live_ > 0;
-                draining_ = draining_ || wake;
+                if (dropped_) return;
+                snapshot_ = std::move(frame);  // written before the batches queued meanwhile
+                ready_ = true;
+                wake = !draining_;
+                draining_ = true;
             }
             if (wake) drain();
         } catch (const std::exception& e) {
             spdlog::error("http_server: stream snapshot for '{}' failed: {}", who_.user, e.what());
             do_close(websocket::close_reason(websocket::close_code::internal_error, "snapshot failed"));
-            return;
         }
-        do_read();
     }
 
     void do_read() {
@@ -268,39 +328,10 @@ private:
         do_read();
     }
 
-    // Pending messages, in the order of their newest version (pending_mu_ held).
-    void add_pending_locked(const std::shared_ptr<const StreamItem>& item) {
-        if (!item->key.empty()) {
-            auto [at, fresh] = pending_at_.try_emplace(std::string_view(item->key), pending_.size());
-            if (!fresh) {
-                pending_[at->second].reset();  // superseded: the newer one goes to the end
-                --live_;
-                // the map's key views the string of the item it indexes: point it at the new one's
-                pending_at_.erase(at);
-                pending_at_.emplace(std::string_view(item->key), pending_.size());
-            }
-        }
-        pending_.push_back(item);
-        ++live_;
-        if (pending_.size() > 64 && pending_.size() > 2 * live_) compact_pending_locked();
-    }
-
-    void compact_pending_locked() {
-        std::vector<std::shared_ptr<const StreamItem>> kept;
-        kept.reserve(live_);
-        pending_at_.clear();
-        for (auto& p : pending_)
-            if (p) {
-                if (!p->key.empty()) pending_at_.emplace(std::string_view(p->key), kept.size());
-                kept.push_back(std::move(p));
-            }
-        pending_.swap(kept);
-    }
-
     void clear_pending_locked() {
-        pending_at_.clear();
-        pending_.clear();
-        live_ = 0;
+        queue_.clear();
+        queued_bytes_ = 0;
+        snapshot_.reset();
     }
 
     void post_close(const websocket::close_reason& why) {
@@ -310,35 +341,34 @@ private:
         }
     }
 
-    // On the strand: takes every pending message (newest versions only) and writes them one after the other;
-    // what arrives meanwhile waits for the next round, coalesced per key.
+    // On the strand: writes the snapshot, then the queued batches one frame each, oldest first.
     void drain() {
         {
             std::lock_guard<std::mutex> lock(pending_mu_);
-            batch_.clear();
-            batch_next_ = 0;
-            if (!closing_ && !dropped_)
-                for (auto& p : pending_)
-                    if (p) batch_.push_back(std::move(p));
-            clear_pending_locked();
-            if (batch_.empty()) {
+            current_.reset();
+            if (!closing_ && !dropped_) {
+                if (snapshot_) {
+                    current_ = std::move(snapshot_);
+                } else if (!queue_.empty()) {
+                    current_ = std::move(queue_.front());
+                    queue_.pop_front();
+                    queued_bytes_ -= current_->size();
+                }
+            }
+            if (!current_) {
                 draining_ = false;
                 write_since_ms_.store(-1, std::memory_order_relaxed);
                 return;
             }
         }
-        do_write();
+        write_since_ms_.store(steady_now_ms(), std::memory_order_relaxed);
+        ws_.text(true);
+        ws_.async_write(net::buffer(*current_),
+                        beast::bind_front_handler(&WebsocketSession::on_write, shared_from_this()));
     }
 
     static std::int64_t steady_now_ms() {
         return std::chrono::duration_cast<std::chrono::milliseconds>(Clock::now().time_since_epoch()).count();
-    }
-
-    void do_write() {
-        write_since_ms_.store(steady_now_ms(), std::memory_order_relaxed);
-        ws_.text(true);
-        ws_.async_write(net::buffer(batch_[batch_next_]->text),
-                        beast::bind_front_handler(&WebsocketSession::on_write, shared_from_this()));
     }
 
     void on_write(beast::error_code ec, std::size_t) {
@@ -349,7 +379,6 @@ private:
             return log_failure(ec, "websocket write");
         }
         if (closing_) return;
-        if (++batch_next_ < batch_.size()) return do_write();
         drain();
     }
 
@@ -382,25 +411,27 @@ private:
     const std::string token_;
     const std::uint64_t revocations_seen_;
     net::steady_timer drop_timer_;
-    // What is still to be sent (any thread, under pending_mu_): superseded slots are null, pending_at_ finds a
-    // key's slot, live_ counts the others; draining_ says the strand has a drain posted or writes in flight.
+    // What is still to be sent (any thread, under pending_mu_): the snapshot, then the batches in order;
+    // ready_ says the snapshot was placed (no write before it); draining_ says a drain is posted or a write
+    // is in flight.
     std::mutex pending_mu_;
-    std::vector<std::shared_ptr<const StreamItem>> pending_;
-    std::unordered_map<std::string_view, std::size_t> pending_at_;
-    std::size_t live_ = 0;
-    std::size_t snapshot_size_ = 0;
-    bool draining_ = false, dropped_ = false;
+    Frame snapshot_;
+    std::deque<Frame> queue_;
+    std::size_t queued_bytes_ = 0;
+    bool ready_ = false, draining_ = false, dropped_ = false;
     std::atomic<std::int64_t> write_since_ms_{-1};  // steady ms the write in flight began; -1 = none
-    // The round being written (strand only).
-    std::vector<std::shared_ptr<const StreamItem>> batch_;
-    std::size_t batch_next_ = 0;
+    Frame current_;                                 // the frame being written (strand only)
     bool joined_ = false;
     bool closing_ = false;
 };
 
-bool Hub::join(WebsocketSession* s, std::uint64_t revocations_seen) {
+bool Hub::join(const std::shared_ptr<WebsocketSession>& s, std::uint64_t revocations_seen) {
     std::lock_guard<std::mutex> lock(mu);
-    streams.insert(s);
+    joining.push_back(s);
+    {
+        std::lock_guard<std::mutex> b(batch_mu);
+        arm_locked(shared_from_this());  // the session starts when the open batch closes, even an empty one
+    }
     return revocations != revocations_seen;
 }
 
@@ -409,12 +440,62 @@ void Hub::leave(WebsocketSession* s) {
     streams.erase(s);
 }
 
-void Hub::send(const std::shared_ptr<const StreamItem>& item) {
+void Hub::send(const json& message) {
     if (stopped) return;
-    // Under the lock: a session in the set is alive (its destructor leaves first), and offer() only takes the
-    // session's own short lock and maybe posts.
-    std::lock_guard<std::mutex> lock(mu);
-    for (auto* s : streams) s->offer(item);
+    BatchEntry e = batch_entry(message);  // serialised here, once, whatever the number of clients
+    std::lock_guard<std::mutex> lock(batch_mu);
+    if (!e.key.empty()) {
+        auto [at, fresh] = batch_at.try_emplace(e.key, batch.size());
+        if (!fresh) {
+            batch[at->second] = BatchEntry{};  // superseded: the newer state goes to the end
+            at->second = batch.size();
+        }
+    }
+    batch.push_back(std::move(e));
+    arm_locked(shared_from_this());
+}
+
+void Hub::arm_locked(const std::shared_ptr<Hub>& self) {
+    if (flush_armed) return;
+    flush_armed = true;
+    net::post(flush_strand, [self] {
+        if (self->options.ws_batch_window.count() <= 0) return self->flush();
+        self->flush_timer.expires_after(self->options.ws_batch_window);
+        self->flush_timer.async_wait([self](beast::error_code ec) {
+            if (!ec) self->flush();
+        });
+    });
+}
+
+void Hub::flush() {
+    std::vector<BatchEntry> taken;
+    {
+        std::lock_guard<std::mutex> lock(batch_mu);
+        taken.swap(batch);
+        batch_at.clear();
+        flush_armed = false;
+    }
+    if (stopped) return;
+    std::vector<const std::string*> texts;
+    texts.reserve(taken.size());
+    for (const auto& e : taken)
+        if (!e.text.empty()) texts.push_back(&e.text);
+    const Frame frame = texts.empty() ? nullptr : batch_frame(texts, false);
+    std::vector<std::shared_ptr<WebsocketSession>> started;
+    {
+        // Under the lock: a session in the set is alive (its destructor leaves first), and offer() only takes the
+        // session's own short lock and maybe posts.
+        std::lock_guard<std::mutex> lock(mu);
+        if (frame)
+            for (auto* s : streams) s->offer(frame);
+        for (const auto& w : joining)
+            if (auto s = w.lock()) {
+                streams.insert(s.get());
+                started.push_back(std::move(s));
+            }
+        joining.clear();
+    }
+    for (const auto& s : started) s->start();
 }
 
 void Hub::close_user(const std::string& user) {
@@ -424,6 +505,8 @@ void Hub::close_user(const std::string& user) {
         ++revocations;
         for (auto* s : streams)
             if (s->user() == user) targets.push_back(s->weak_from_this());
+        for (const auto& w : joining)
+            if (auto s = w.lock(); s && s->user() == user) targets.push_back(w);
     }
     for (const auto& w : targets)
         if (auto s = w.lock()) {
@@ -641,7 +724,7 @@ HttpServer::HttpServer(boost::asio::io_context& ioc, Api& api, ServerOptions opt
     : impl_(std::make_shared<Impl>()) {
     const auto address = net::ip::make_address(options.address);
     const tcp::endpoint endpoint{address, options.port};
-    impl_->hub = std::make_shared<Hub>(api, std::move(options));
+    impl_->hub = std::make_shared<Hub>(ioc, api, std::move(options));
     try {
         impl_->listener = std::make_shared<Listener>(ioc, endpoint, impl_->hub);
     } catch (const boost::system::system_error& e) {
@@ -655,7 +738,7 @@ HttpServer::HttpServer(boost::asio::io_context& ioc, Api& api, ServerOptions opt
         if (auto hub = weak.lock()) hub->close_user(user);
     });
     api.service().set_stream([weak](const json& message) {
-        if (auto hub = weak.lock()) hub->send(stream_item(message));
+        if (auto hub = weak.lock()) hub->send(message);
     });
     impl_->listener->run();
     spdlog::info("http_server: listening on {}:{}", address.to_string(), impl_->port);
@@ -673,6 +756,7 @@ void HttpServer::stop() {
     {
         std::lock_guard<std::mutex> lock(impl_->hub->mu);
         for (auto* s : impl_->hub->streams) streams.push_back(s->weak_from_this());
+        for (const auto& w : impl_->hub->joining) streams.push_back(w);
         for (auto* s : impl_->hub->https) https.push_back(s->weak_from_this());
     }
     for (auto& w : streams)
@@ -681,7 +765,7 @@ void HttpServer::stop() {
         if (auto s = w.lock()) s->shutdown();
 }
 
-void HttpServer::broadcast(const nlohmann::json& message) { impl_->hub->send(stream_item(message)); }
+void HttpServer::broadcast(const nlohmann::json& message) { impl_->hub->send(message); }
 
 std::size_t HttpServer::stream_clients() const { return impl_->hub->stream_count(); }
 

@@ -47,8 +47,10 @@ std::string_view message_type(std::string_view m) {
     return m.substr(from, end - from);
 }
 
-std::optional<std::int32_t> unit_state_stamp_mg(std::string_view m) {
-    if (message_type(m) != "unit_state") return std::nullopt;
+namespace {
+
+// state.mass_g of a unit_state message's text, its type already known.
+std::optional<std::int32_t> state_stamp_mg(std::string_view m) {
     constexpr std::string_view state = "\"state\":{";
     constexpr std::string_view mass = "\"mass_g\":";
     const auto s = m.find(state);
@@ -64,6 +66,42 @@ std::optional<std::int32_t> unit_state_stamp_mg(std::string_view m) {
     const double mg = std::round(g * 1000.0);
     if (mg < 0 || mg >= static_cast<double>(kStampModulus_ms)) return std::nullopt;
     return static_cast<std::int32_t>(mg);
+}
+
+}  // namespace
+
+std::optional<std::int32_t> unit_state_stamp_mg(std::string_view m) {
+    if (message_type(m) != "unit_state") return std::nullopt;
+    return state_stamp_mg(m);
+}
+
+std::optional<std::int32_t> batch_unit_state_stamp_mg(std::string_view m) {
+    constexpr std::string_view head = R"({"type":"unit_state",)";
+    if (m.substr(0, head.size()) != head) return std::nullopt;
+    return state_stamp_mg(m);
+}
+
+bool for_each_message(std::string_view frame, const std::function<void(std::string_view, std::string_view)>& fn) {
+    constexpr std::string_view batch = R"({"type":"batch",)";
+    constexpr std::string_view messages = R"("messages":[)";
+    constexpr std::string_view start = R"({"type":")";
+    if (frame.substr(0, batch.size()) != batch) {
+        fn(message_type(frame), frame);
+        return false;
+    }
+    const auto list = frame.find(messages);
+    if (list == std::string_view::npos) return false;
+    const bool snapshot = frame.substr(0, list).find(R"("snapshot":true)") != std::string_view::npos;
+    auto at = frame.find(start, list);
+    while (at != std::string_view::npos) {
+        const auto next = frame.find(start, at + start.size());
+        const auto msg = frame.substr(at, next == std::string_view::npos ? frame.size() - at : next - at);
+        const auto type_end = msg.find('"', start.size());
+        fn(type_end == std::string_view::npos ? std::string_view() : msg.substr(start.size(), type_end - start.size()),
+           msg);
+        at = next;
+    }
+    return snapshot;
 }
 
 // ---- LagHistogram ---------------------------------------------------------------------------------

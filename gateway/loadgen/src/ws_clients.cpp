@@ -37,7 +37,7 @@ struct Shared {
         by_type[i].fetch_add(1, std::memory_order_relaxed);
     }
     LagHistogram lag;
-    std::atomic<std::uint64_t> messages{0}, bytes{0}, unit_states{0}, snapshot{0};
+    std::atomic<std::uint64_t> frames{0}, messages{0}, bytes{0}, unit_states{0}, snapshot{0};
     std::atomic<int> connected{0}, connect_failed{0}, dropped{0}, reconnects{0};
     std::atomic<bool> stopping{false};
     std::mutex mu;
@@ -121,16 +121,34 @@ private:
         const std::int64_t now = wall_clock_ms();
         const auto data = buf_.cdata();
         const std::string_view text(static_cast<const char*>(data.data()), data.size());
-        ++sh_.messages;
+        ++sh_.frames;
         sh_.bytes += n;
-        sh_.count_type(message_type(text));
-        if (seen_ < o_.snapshot_messages) {
-            ++seen_;
-            ++sh_.snapshot;
-        } else if (const auto stamp = unit_state_stamp_mg(text)) {
-            ++sh_.unit_states;
-            sh_.lag.add(lag_ms(*stamp, now));
+        // the protocol since v2 (a batch a frame, its snapshot one batch) and the one before (a message a frame,
+        // the first snapshot_messages of them the snapshot), so one tool measures gateways of either
+        bool snapshot_batch = false;
+        const auto each = [&](std::string_view type, std::string_view msg) {
+            ++sh_.messages;
+            sh_.count_type(type);
+            if (snapshot_batch || seen_ < o_.snapshot_messages) {
+                if (!snapshot_batch) ++seen_;
+                ++sh_.snapshot;
+                return;
+            }
+            if (type != "unit_state") return;
+            const auto stamp = batch_ ? batch_unit_state_stamp_mg(msg) : unit_state_stamp_mg(msg);
+            if (stamp) {
+                ++sh_.unit_states;
+                sh_.lag.add(lag_ms(*stamp, now));
+            }
+        };
+        constexpr std::string_view batch_head = R"({"type":"batch",)";
+        batch_ = text.substr(0, batch_head.size()) == batch_head;
+        if (batch_) {
+            constexpr std::string_view snap = R"({"type":"batch","v":2,"snapshot":true)";
+            snapshot_batch = text.substr(0, snap.size()) == snap;
+            if (snapshot_batch) seen_ = o_.snapshot_messages;  // a batch protocol's snapshot is its first frame
         }
+        for_each_message(text, each);
         buf_.consume(buf_.size());
         read();
     }
@@ -156,6 +174,7 @@ private:
     net::steady_timer retry_;
     tcp::resolver::results_type addr_;
     int seen_ = 0;
+    bool batch_ = false;  // the frame being read is a batch (type first in its messages)
     bool connected_ = false;
 };
 
@@ -223,6 +242,7 @@ json run_ws(const WsOptions& o, Signals& sig) {
               {"reconnects", sh.reconnects.load()},
               {"reasons", reasons},
               {"elapsed_s", elapsed},
+              {"frames", sh.frames.load()},
               {"messages", sh.messages.load()},
               {"bytes", sh.bytes.load()},
               {"snapshot_messages", sh.snapshot.load()},

@@ -3,6 +3,7 @@
 // io_context with deadlines so a broken server fails a test instead of hanging it.
 #include <gtest/gtest.h>
 
+#include <deque>
 #include <map>
 #include <thread>
 
@@ -128,6 +129,41 @@ protected:
         return beast::buffers_to_string(b.data());
     }
 
+    // One frame's messages (openapi.json StreamFrame: a batch since v2); `snapshot` says whether it was the
+    // snapshot. Checks the frame's shape.
+    std::vector<json> read_frame(Ws& ws, beast::error_code& ec, bool* snapshot = nullptr,
+                                 std::chrono::milliseconds limit = 10s) {
+        const std::string text = read_text(ws, ec, limit);
+        if (ec) return {};
+        const json f = json::parse(text);
+        EXPECT_EQ(f.value("type", ""), "batch") << text.substr(0, 200);
+        EXPECT_EQ(f.value("v", 0), 2);
+        EXPECT_TRUE(f.contains("snapshot") && f["snapshot"].is_boolean());
+        if (snapshot) *snapshot = f.value("snapshot", false);
+        std::vector<json> out;
+        for (const auto& m : f.value("messages", json::array())) out.push_back(m);
+        EXPECT_FALSE(out.empty()) << "a frame is sent only with something in it";
+        return out;
+    }
+    // The stream's next message, frame after frame (`q` keeps the rest of a frame).
+    json next_message(Ws& ws, std::deque<json>& q, beast::error_code& ec, std::chrono::milliseconds limit = 10s) {
+        while (q.empty()) {
+            const auto ms = read_frame(ws, ec, nullptr, limit);
+            if (ec) return json();
+            q.insert(q.end(), ms.begin(), ms.end());
+        }
+        json m = std::move(q.front());
+        q.pop_front();
+        return m;
+    }
+    // Reads the snapshot frame and checks it is one.
+    void read_snapshot(Ws& ws, beast::error_code& ec) {
+        bool snap = false;
+        const auto ms = read_frame(ws, ec, &snap);
+        EXPECT_TRUE(snap) << "the first frame is the snapshot";
+        EXPECT_EQ(ms.size(), 2u) << "the fake's snapshot: a unit_state and a pond";
+    }
+
     testing::WebRoot web;
     FakeService fake;
     Api api{fake};
@@ -212,10 +248,13 @@ TEST_F(ServerTest, StreamSendsSnapshotThenBroadcasts) {
     beast::error_code ec;
     auto ws = open_stream(std::string("/api/v1/stream?access_token=") + FakeService::kViewer, ec);
     ASSERT_FALSE(ec) << ec.message();
-    const json first = json::parse(read_text(*ws, ec));
+    bool snap = false;
+    const auto first = read_frame(*ws, ec, &snap);
     ASSERT_FALSE(ec);
-    EXPECT_EQ(first["type"], "unit_state");
-    EXPECT_EQ(json::parse(read_text(*ws, ec))["type"], "pond");
+    EXPECT_TRUE(snap);
+    ASSERT_EQ(first.size(), 2u);
+    EXPECT_EQ(first[0]["type"], "unit_state");
+    EXPECT_EQ(first[1]["type"], "pond");
     ASSERT_TRUE(eventually([&] { return server->stream_clients() == 1; }));
     EXPECT_EQ(api.metrics().ws_clients(), 1);
 
@@ -223,10 +262,15 @@ TEST_F(ServerTest, StreamSendsSnapshotThenBroadcasts) {
     const json update = {{"type", "dose_progress"}, {"data", {{"dose", 7}, {"progress_pct", 40}}}};
     std::thread core([&] { EXPECT_TRUE(fake.emit(update)); });
     core.join();
-    EXPECT_EQ(json::parse(read_text(*ws, ec)), update);
+    auto frame = read_frame(*ws, ec, &snap);
     ASSERT_FALSE(ec);
+    EXPECT_FALSE(snap);
+    ASSERT_EQ(frame.size(), 1u);
+    EXPECT_EQ(frame[0], update);
     server->broadcast({{"type", "event"}, {"data", json::object()}});
-    EXPECT_EQ(json::parse(read_text(*ws, ec))["type"], "event");
+    frame = read_frame(*ws, ec);
+    ASSERT_EQ(frame.size(), 1u);
+    EXPECT_EQ(frame[0]["type"], "event");
 
     // A second client with the Authorization header gets its own snapshot and the same broadcasts.
     auto ws2 = std::make_unique<Ws>(client);
@@ -235,15 +279,51 @@ TEST_F(ServerTest, StreamSendsSnapshotThenBroadcasts) {
         r.set(http::field::authorization, std::string("Bearer ") + FakeService::kIntegration);
     }));
     ASSERT_FALSE(await(client, [&](auto h) { ws2->async_handshake("127.0.0.1", "/api/v1/stream", h); }));
-    read_text(*ws2, ec);
-    read_text(*ws2, ec);
+    read_snapshot(*ws2, ec);
     ASSERT_TRUE(eventually([&] { return server->stream_clients() == 2; }));
     fake.emit({{"type", "meal"}, {"data", json::object()}});
-    EXPECT_EQ(json::parse(read_text(*ws, ec))["type"], "meal");
-    EXPECT_EQ(json::parse(read_text(*ws2, ec))["type"], "meal");
+    const std::string a = read_text(*ws, ec), b = read_text(*ws2, ec);
+    EXPECT_EQ(a, b) << "one batch, the same bytes for every client";
+    EXPECT_EQ(json::parse(a)["messages"][0]["type"], "meal");
 
     ASSERT_FALSE(await(client, [&](auto h) { ws->async_close(websocket::close_code::normal, h); }));
     EXPECT_TRUE(eventually([&] { return server->stream_clients() == 1; }));
+}
+
+// Issue 16: the messages of one window are one frame: a unit's or a dose's state once (its newest, at the place of
+// the newest), every event, dose and meal in the order it came.
+TEST_F(ServerTest, ABatchHoldsEachUnitsNewestStateOnceAndEveryEventInOrder) {
+    ServerOptions o;
+    o.ws_batch_window = 300ms;  // long enough that everything below falls in one window on a loaded machine
+    start(o);
+    beast::error_code ec;
+    auto ws = open_stream(std::string("/api/v1/stream?access_token=") + FakeService::kViewer, ec);
+    ASSERT_FALSE(ec) << ec.message();
+    read_snapshot(*ws, ec);
+    ASSERT_TRUE(eventually([&] { return server->stream_clients() == 1; }));
+    std::thread core([&] {
+        fake.emit({{"type", "unit_state"}, {"data", {{"id", "d1"}, {"seq", 1}}}});
+        fake.emit({{"type", "event"}, {"data", {{"id", 1}}}});
+        fake.emit({{"type", "unit_state"}, {"data", {{"id", "d2"}, {"seq", 2}}}});
+        fake.emit({{"type", "unit_state"}, {"data", {{"id", "d1"}, {"seq", 3}}}});
+        fake.emit({{"type", "dose"}, {"data", {{"id", 9}, {"status", "sent"}}}});
+        fake.emit({{"type", "dose"}, {"data", {{"id", 9}, {"status", "running"}}}});
+        fake.emit({{"type", "event"}, {"data", {{"id", 1}, {"active", false}}}});
+    });
+    core.join();
+    std::vector<json> got;
+    while (got.size() < 6) {
+        const auto f = read_frame(*ws, ec);
+        ASSERT_FALSE(ec) << ec.message();
+        got.insert(got.end(), f.begin(), f.end());
+    }
+    std::vector<std::string> order;
+    for (const auto& m : got)
+        order.push_back(m["type"].get<std::string>() + ":" + m["data"].value("status", "") +
+                        (m["data"].contains("seq") ? std::to_string(m["data"]["seq"].get<int>()) : ""));
+    EXPECT_EQ(order, (std::vector<std::string>{"event:", "unit_state:2", "unit_state:3", "dose:sent", "dose:running",
+                                               "event:"}));
+    EXPECT_FALSE(got.back()["data"]["active"]) << "the event's second version is kept, after its first";
 }
 
 TEST_F(ServerTest, StreamWithoutAValidTokenIs401) {
@@ -287,10 +367,7 @@ TEST_F(ServerTest, RevokedUserLosesTheStreamAtOnce) {
     auto olga = open_stream(std::string("/api/v1/stream?access_token=") + FakeService::kOperator, ec);
     ASSERT_FALSE(ec) << ec.message();
     ASSERT_TRUE(eventually([&] { return server->stream_clients() == 2; }));
-    for (auto* ws : {vic.get(), olga.get()}) {  // the snapshot
-        read_text(*ws, ec);
-        read_text(*ws, ec);
-    }
+    for (auto* ws : {vic.get(), olga.get()}) read_snapshot(*ws, ec);
 
     EXPECT_EQ(request(http::verb::delete_, "/api/v1/users/vic", {}, FakeService::kAdmin).status, 204);
     // vic's next read ends with the close frame, at once (well within the 5 s drop grace), not a message.
@@ -301,7 +378,9 @@ TEST_F(ServerTest, RevokedUserLosesTheStreamAtOnce) {
     EXPECT_TRUE(eventually([&] { return server->stream_clients() == 1; }));
     // olga's stream goes on.
     fake.emit({{"type", "event"}, {"data", json::object()}});
-    EXPECT_EQ(json::parse(read_text(*olga, ec))["type"], "event");
+    const auto f = read_frame(*olga, ec);
+    ASSERT_FALSE(f.empty());
+    EXPECT_EQ(f[0]["type"], "event");
     EXPECT_FALSE(ec);
     // And vic cannot come back with the same token.
     http::response<http::string_body> res;
@@ -334,8 +413,8 @@ TEST_F(ServerTest, SlowStreamClientIsDropped) {
 }
 
 // Issue 16 (b): a burst of unit states far beyond the queue limit drops no client that reads: a unit's newer
-// state replaces its unsent one, and every unit's newest state arrives. Then a client that reads nothing is
-// dropped while the one that reads keeps receiving every message.
+// state replaces its unsent one in the open batch, and every unit's newest state arrives. Then a client that reads
+// nothing is dropped while the one that reads keeps receiving every message.
 TEST_F(ServerTest, FastStreamClientKeepsUpAndOnlyTheSlowOneIsDropped) {
     ServerOptions o;
     o.ws_queue_limit = 16;
@@ -347,15 +426,13 @@ TEST_F(ServerTest, FastStreamClientKeepsUpAndOnlyTheSlowOneIsDropped) {
     auto slow = open_stream(std::string("/api/v1/stream?access_token=") + FakeService::kOperator, ec);
     ASSERT_FALSE(ec) << ec.message();
     ASSERT_TRUE(eventually([&] { return server->stream_clients() == 2; }));
-    for (auto* ws : {fast.get(), slow.get()}) {  // the snapshot
-        read_text(*ws, ec);
-        read_text(*ws, ec);
-    }
+    for (auto* ws : {fast.get(), slow.get()}) read_snapshot(*ws, ec);
 
     constexpr int kUnits = 10, kStates = 2000;
     for (int i = 0; i < kStates; ++i)
         fake.emit({{"type", "unit_state"}, {"data", {{"id", "d" + std::to_string(i % kUnits)}, {"seq", i}}}});
     std::map<std::string, int> newest;
+    std::deque<json> q;
     int read = 0;
     auto complete = [&] {
         if (newest.size() < kUnits) return false;
@@ -364,25 +441,29 @@ TEST_F(ServerTest, FastStreamClientKeepsUpAndOnlyTheSlowOneIsDropped) {
         return true;
     };
     while (!complete() && read < kStates) {
-        const json m = json::parse(read_text(*fast, ec));
+        const json m = next_message(*fast, q, ec);
         ASSERT_FALSE(ec) << "the fast client was dropped: " << ec.message() << " " << fast->reason().reason;
         ++read;
-        newest[m["data"]["id"]] = m["data"]["seq"];
+        const std::string id = m["data"]["id"];
+        const int seq = m["data"]["seq"];
+        if (const auto it = newest.find(id); it != newest.end()) EXPECT_GT(seq, it->second) << "never an older state";
+        newest[id] = seq;
     }
     EXPECT_TRUE(complete()) << "every unit's newest state reaches the client";
     EXPECT_EQ(server->stream_clients(), 2u) << "neither client is dropped by a burst of unit states";
 
     // Events are never replaced: the one that reads nothing falls behind and is dropped, the other reads each.
+    q.clear();
     int events = 0;
     for (; events < 400 && server->stream_clients() == 2; ++events) {
         fake.emit({{"type", "event"}, {"data", {{"n", events}, {"blob", std::string(64 * 1024, 'x')}}}});
-        const json m = json::parse(read_text(*fast, ec));
+        const json m = next_message(*fast, q, ec);
         ASSERT_FALSE(ec) << "the fast client was dropped: " << ec.message();
         EXPECT_EQ(m["data"]["n"], events);
     }
     EXPECT_TRUE(eventually([&] { return server->stream_clients() == 1; })) << "the slow client is dropped";
     fake.emit({{"type", "event"}, {"data", {{"n", -1}}}});
-    EXPECT_EQ(json::parse(read_text(*fast, ec))["data"]["n"], -1) << "the fast client goes on";
+    EXPECT_EQ(next_message(*fast, q, ec)["data"]["n"], -1) << "the fast client goes on";
     EXPECT_FALSE(ec);
 }
 

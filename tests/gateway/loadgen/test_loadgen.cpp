@@ -1,7 +1,9 @@
 // feeder-loadgen's pure parts: the send stamp through a stream message, lag quantiles, exactly-once dose ledger.
 #include <gtest/gtest.h>
 
+#include <optional>
 #include <string>
+#include <vector>
 
 #include "feeder/bus/messages.hpp"
 #include "feeder/loadgen/loadgen.hpp"
@@ -32,6 +34,38 @@ TEST(LoadgenStamp, OtherMessagesAndUnseenUnitsCarryNoStamp) {
         lg::unit_state_stamp_mg(R"({"data":{"state":{"mass_g":null,"seen":false}},"type":"unit_state"})").has_value());
     EXPECT_FALSE(lg::unit_state_stamp_mg("not json").has_value());
     EXPECT_EQ(lg::message_type(R"({"data":{},"type":"pond"})"), "pond");
+}
+
+// Issue 16: a v2 frame is a batch of messages laid out type first; each is found and stamped, and a frame of the
+// protocol before (one message) is that one message.
+TEST(LoadgenStamp, ABatchFrameIsSplitIntoItsMessagesInOrder) {
+    const std::string frame = R"({"type":"batch","v":2,"snapshot":false,"messages":[)"
+                              R"({"type":"unit_state","data":{"id":"d-1","state":{"mass_g":12.345,"online":true}}},)"
+                              R"({"type":"event","data":{"id":5,"text":"x"}},)"
+                              R"({"type":"unit_state","data":{"id":"d-2","state":{"mass_g":null,"seen":false}}}]})";
+    std::vector<std::string> types;
+    std::vector<std::optional<std::int32_t>> stamps;
+    EXPECT_FALSE(lg::for_each_message(frame, [&](std::string_view t, std::string_view m) {
+        types.emplace_back(t);
+        stamps.push_back(lg::batch_unit_state_stamp_mg(m));
+    }));
+    EXPECT_EQ(types, (std::vector<std::string>{"unit_state", "event", "unit_state"}));
+    ASSERT_EQ(stamps.size(), 3u);
+    EXPECT_EQ(stamps[0], std::optional<std::int32_t>(12'345));
+    EXPECT_FALSE(stamps[1].has_value());
+    EXPECT_FALSE(stamps[2].has_value()) << "the second unit's mass is null";
+
+    const std::string snap = R"({"type":"batch","v":2,"snapshot":true,"messages":[{"type":"pond","data":{}}]})";
+    int n = 0;
+    EXPECT_TRUE(lg::for_each_message(snap, [&](std::string_view t, std::string_view) { n += t == "pond"; }));
+    EXPECT_EQ(n, 1);
+    const std::string old = R"({"data":{"state":{"mass_g":1.5}},"type":"unit_state"})";
+    types.clear();
+    EXPECT_FALSE(lg::for_each_message(old, [&](std::string_view t, std::string_view m) {
+        types.emplace_back(t);
+        EXPECT_EQ(m, old);
+    }));
+    EXPECT_EQ(types, (std::vector<std::string>{"unit_state"}));
 }
 
 TEST(LoadgenHistogram, QuantilesAreTheNearestRankOfWholeMilliseconds) {

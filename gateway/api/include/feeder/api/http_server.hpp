@@ -24,9 +24,13 @@ struct ServerOptions {
     std::chrono::milliseconds read_timeout{30'000};  // per request (headers and body) and idle keep-alive
     bool keep_alive = true;
     std::size_t body_limit = 64 * 1024;  // bytes; larger is 413 before the body is read
-    // A /stream client is dropped when it has more than this many messages pending (beyond its snapshot); a
-    // newer state of a thing replaces its pending one, so this counts things changed, not messages sent.
-    std::size_t ws_queue_limit = 8192;
+    // The stream's messages are sent in batches (openapi.json StreamFrame): those of one window, a unit's or a
+    // dose's newest state once, every other message in order; each batch serialised once for all clients.
+    std::chrono::milliseconds ws_batch_window{20};
+    // A /stream client is dropped when more batches than this are queued for it (beyond its snapshot; at the
+    // default window, 256 batches are about 5 s behind), or more bytes than ws_queue_bytes ...
+    std::size_t ws_queue_limit = 256;
+    std::size_t ws_queue_bytes = 32u * 1024 * 1024;
     std::chrono::milliseconds ws_stall_limit{10'000};  // ... or when one write to it has not gone out this long
     std::chrono::milliseconds ws_drop_grace{5'000};    // wait for the close handshake of a dropped client
 };

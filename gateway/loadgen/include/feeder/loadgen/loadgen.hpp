@@ -7,6 +7,7 @@
 #include <array>
 #include <atomic>
 #include <cstdint>
+#include <functional>
 #include <map>
 #include <optional>
 #include <string>
@@ -38,6 +39,15 @@ std::int64_t lag_ms(std::int32_t stamp_mg, std::int64_t recv_wall_ms);
 std::optional<std::int32_t> unit_state_stamp_mg(std::string_view message);
 // The "type" of a stream message ("" when there is none).
 std::string_view message_type(std::string_view message);
+
+// A text frame of the stream (openapi.json StreamFrame): since v2 a batch {"type":"batch","v":2,"snapshot":..,
+// "messages":[{"type":..,"data":..},...]} whose messages the gateway lays out type first; before, one message a
+// frame. Calls `fn(type, message)` for each of its messages, in order, and returns whether the frame is a snapshot
+// batch. Cheap: a message starts at {"type":" (a nested object whose first key is "type" would split it; no
+// stream data has one), nothing is parsed.
+bool for_each_message(std::string_view frame, const std::function<void(std::string_view, std::string_view)>& fn);
+// state.mass_g of a batch's "unit_state" message (type first), or nothing (as unit_state_stamp_mg).
+std::optional<std::int32_t> batch_unit_state_stamp_mg(std::string_view message);
 
 // ---- lag histogram ------------------------------------------------------------------------------
 // Whole milliseconds 0..kMaxLag_ms (above: counted in the last bin, and in over()). Lock-free, so

@@ -17,7 +17,9 @@
 #            GATEWAY_PORT: its wrk and nginx, this gateway under this load)
 #   t=0.45 S SCALE_WS_CLIENTS WebSocket clients for min(60 s, 0.3 S)
 #   t=S      the monitor ends; the doses still running finish (at most 120 s); the loadgen's report is taken and
-#            held against the gateway's store through the REST API (GET /doses, /meals)
+#            held against the gateway's store through the REST API (GET /doses, /meals); doses_lost counts the
+#            doses that ran or were sent and have no true record; the doses of meals handed over ahead that the
+#            bench's own end-of-run pause withdrew (failed, not_fed, never sent) are doses_withdrawn_unsent instead
 # The gateway's CPU (utime + stime, /proc) and RSS are sampled every second over the window. Everything is
 # bounded: the whole run takes S + at most about 4 minutes. Figures and pass/fail per target go to OUT.
 set -euo pipefail
@@ -227,7 +229,7 @@ for b in lg["per_bridge"]:
     for d in b["doses"]:
         ran[(b["bus"], d["unit"], d["dose_id"])] = d
 final = {"delivered", "aborted", "failed", "lost"}
-lost_ids, why = set(), {"lost": 0, "not_final": 0, "recorded_not_run": 0, "run_not_recorded": 0, "outcome_differs": 0}
+lost_ids, withdrawn_ids, why = set(), set(), {"lost": 0, "not_final": 0, "recorded_not_run": 0, "run_not_recorded": 0, "outcome_differs": 0}
 seen = {}
 for g in store["doses"]:
     seen[g["id"]] = seen.get(g["id"], 0) + 1
@@ -237,6 +239,9 @@ for g in store["doses"]:
         why["lost"] += 1; lost_ids.add(g["id"])
     elif g["status"] not in final:
         why["not_final"] += 1; lost_ids.add(g["id"])
+    elif l is None and g["status"] == "failed" and g.get("fault") == "not_fed" and not g.get("started_at"):
+        # a meal handed over ahead whose pond the bench's end-of-run pause withdrew: never sent, so not lost
+        withdrawn_ids.add(g["id"])
     elif l is None:
         why["recorded_not_run"] += 1; lost_ids.add(g["id"])
     elif (l["outcome"] == "delivered") != (g["status"] == "delivered"):
@@ -290,6 +295,7 @@ gw, ng = (api or {}).get("gateway", {}), (api or {}).get("nginx", {})
 fig = {
     "stream_lag_p99_ms": p99(mon),
     "doses_lost": len(lost_ids),
+    "doses_withdrawn_unsent": len(withdrawn_ids),
     "doses_repeated": doses_repeated,
     "meals_late": late,
     "api_vs_nginx": (api or {}).get("gateway_vs_nginx"),

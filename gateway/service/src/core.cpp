@@ -90,9 +90,22 @@ void GatewayCore::emit(Outbox& out) {
 
 void GatewayCore::set_executor(Post post) {
     if (post) {
+        // a meal's outcome, reported after its commit, on the core's thread like the results
+        scheduler_->set_deliver([this, post](std::function<void(Outbox&)> f) {
+            post([this, f = std::move(f)] {
+                Outbox out;
+                try {
+                    f(out);
+                } catch (const std::exception& e) {
+                    spdlog::error("meal outcome: {}", e.what());
+                }
+                emit(out);
+            });
+        });
         dispatcher_.set_wake([this, post = std::move(post)] { post([this] { take_results(); }); });
         return;
     }
+    scheduler_->set_deliver({});
     dispatcher_.set_wake({});
     store_->flush();  // every result queued so far is committed (or failed) and handed over below
     take_results();

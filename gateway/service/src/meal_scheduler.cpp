@@ -60,20 +60,27 @@ MealScheduler::MealScheduler(store::Store& store, const FarmClock& clock, FarmEd
                              DoseDispatcher& dispatcher, Options o)
     : store_(store), clock_(clock), editor_(editor), units_(units), dispatcher_(dispatcher), opt_(o) {
     // pond pause state survives restarts
+    auto rts = std::make_shared<PondRuntimes>();
     if (auto kv = store_.get_kv("ponds_runtime")) {
         const auto j = json::parse(kv->value_json);
         for (auto it = j.begin(); it != j.end(); ++it) {
             PondRuntime rt{it->value("paused", false), it->value("reason", ""), std::nullopt};
             if (auto u = it->find("until"); u != it->end() && u->is_number_integer())
                 rt.paused_until_ms = u->get<TimeMs>();
-            ponds_rt_[it.key()] = rt;
+            (*rts)[it.key()] = rt;
         }
     }
+    std::atomic_store(&ponds_rt_, std::shared_ptr<const PondRuntimes>(std::move(rts)));
 }
 
-void MealScheduler::persist_runtime_locked() {
+// Writes the switches as they are now (not as a caller left them): persists run one at a time under persist_mu_,
+// each with the newest copy, so the last one stored is never older than the last change. Without mu_ held: a
+// pause waits for no other reader or writer of the switches while the store commits.
+void MealScheduler::persist_runtime() {
+    std::lock_guard<std::mutex> p(persist_mu_);
+    const auto rts = std::atomic_load(&ponds_rt_);
     json pr = json::object();
-    for (const auto& [id, rt] : ponds_rt_) {
+    for (const auto& [id, rt] : *rts) {
         pr[id] = {{"paused", rt.paused}, {"reason", rt.paused_reason}};
         if (rt.paused_until_ms) pr[id]["until"] = *rt.paused_until_ms;
     }
@@ -81,52 +88,75 @@ void MealScheduler::persist_runtime_locked() {
 }
 
 PondRuntime MealScheduler::runtime(const std::string& pond) const {
-    Lock lock(mu_);
-    auto it = ponds_rt_.find(pond);
-    return it == ponds_rt_.end() ? PondRuntime{} : it->second;
+    const auto rts = std::atomic_load(&ponds_rt_);  // no lock: a tick reads while a pause is written
+    auto it = rts->find(pond);
+    return it == rts->end() ? PondRuntime{} : it->second;
+}
+
+template <class F>
+bool MealScheduler::change_runtimes(F&& change) {
+    bool changed = false;
+    {
+        Lock lock(mu_);  // the writers of the switches, one at a time; held for a copy, never for I/O
+        auto next = std::make_shared<PondRuntimes>(*std::atomic_load(&ponds_rt_));
+        changed = change(*next);
+        if (changed) std::atomic_store(&ponds_rt_, std::shared_ptr<const PondRuntimes>(std::move(next)));
+    }
+    if (changed) persist_runtime();
+    return changed;
 }
 
 bool MealScheduler::set_paused(const std::string& pond, bool paused, const std::string& reason,
                                std::optional<TimeMs> until_ms) {
-    Lock lock(mu_);
-    auto& rt = ponds_rt_[pond];
-    // pausing a paused pond again with an end time sets (or moves) that end: the operator's latest word
-    if (rt.paused == paused && !(paused && until_ms && until_ms != rt.paused_until_ms)) return false;
-    rt.paused = paused;
-    rt.paused_reason = paused ? reason : "";
-    rt.paused_until_ms = paused ? until_ms : std::nullopt;
-    persist_runtime_locked();
-    return true;
+    return change_runtimes([&](PondRuntimes& rts) {
+        auto& rt = rts[pond];
+        // pausing a paused pond again with an end time sets (or moves) that end: the operator's latest word
+        if (rt.paused == paused && !(paused && until_ms && until_ms != rt.paused_until_ms)) return false;
+        rt.paused = paused;
+        rt.paused_reason = paused ? reason : "";
+        rt.paused_until_ms = paused ? until_ms : std::nullopt;
+        return true;
+    });
 }
 
 std::vector<std::pair<std::string, PondRuntime>> MealScheduler::resume_due(TimeMs now_ms) {
-    Lock lock(mu_);
     std::vector<std::pair<std::string, PondRuntime>> out;
-    for (auto& [id, rt] : ponds_rt_) {
-        if (!rt.paused || !rt.paused_until_ms || *rt.paused_until_ms > now_ms) continue;
-        out.emplace_back(id, rt);
-        rt = PondRuntime{};
+    const auto due = [&](const PondRuntime& rt) {
+        return rt.paused && rt.paused_until_ms && *rt.paused_until_ms <= now_ms;
+    };
+    {
+        // every tick asks: a look without the writers' lock when nothing is due (the usual case)
+        const auto rts = std::atomic_load(&ponds_rt_);
+        if (std::none_of(rts->begin(), rts->end(), [&](const auto& kv) { return due(kv.second); })) return out;
     }
-    if (!out.empty()) persist_runtime_locked();
+    change_runtimes([&](PondRuntimes& rts) {
+        for (auto& [id, rt] : rts) {
+            if (!due(rt)) continue;
+            out.emplace_back(id, rt);
+            rt = PondRuntime{};
+        }
+        return !out.empty();
+    });
     return out;
 }
 
 std::vector<std::string> MealScheduler::pause_all(const farm::Farm& farm, const std::string& reason) {
-    Lock lock(mu_);
     std::vector<std::string> paused;
-    for (const auto& p : farm.ponds) {
-        auto& rt = ponds_rt_[p.id];
-        if (!rt.paused) {
-            rt.paused = true;
-            rt.paused_reason = reason;
-            paused.push_back(p.id);
-        } else if (rt.paused_until_ms) {
-            // a stop-all outranks an operator's timed pause: nothing resumes by itself after it
-            rt.paused_until_ms.reset();
-            rt.paused_reason = reason;
+    change_runtimes([&](PondRuntimes& rts) {
+        for (const auto& p : farm.ponds) {
+            auto& rt = rts[p.id];
+            if (!rt.paused) {
+                rt.paused = true;
+                rt.paused_reason = reason;
+                paused.push_back(p.id);
+            } else if (rt.paused_until_ms) {
+                // a stop-all outranks an operator's timed pause: nothing resumes by itself after it
+                rt.paused_until_ms.reset();
+                rt.paused_reason = reason;
+            }
         }
-    }
-    persist_runtime_locked();
+        return true;  // stored even when nothing changed, as before: the stop-all's word is on disk
+    });
     return paused;
 }
 
@@ -400,10 +430,19 @@ void MealScheduler::refill_check(const FarmEditor::Snapshot& s, TimeMs now, Outb
 
 void MealScheduler::finish_meal_if_done(std::int64_t meal_run, Outbox& out) {
     Lock run(run_mu_);
-    finish_locked(meal_run, clock_.now_ms(), out);
+    finish_locked(meal_run, clock_.now_ms(), out, true);
 }
 
-void MealScheduler::finish_locked(std::int64_t meal_run, TimeMs now, Outbox& out) {
+void MealScheduler::set_deliver(Deliver deliver) {
+    Lock run(run_mu_);
+    deliver_ = std::move(deliver);
+}
+
+void MealScheduler::finish_locked(std::int64_t meal_run, TimeMs now, Outbox& out, bool queued) {
+    {
+        std::lock_guard<std::mutex> g(finishing_mu_);
+        if (finishing_.count(meal_run)) return;  // its outcome is on its way to the disk
+    }
     auto m = store_.get_meal_run(meal_run);
     if (!m || store::is_final(m->status) || m->status == store::MealStatus::kHeld) return;
     store::DoseFilter f;
@@ -433,6 +472,10 @@ void MealScheduler::finish_locked(std::int64_t meal_run, TimeMs now, Outbox& out
         }
     } catch (const std::exception&) {  // an old or empty record: nothing to add
     }
+    if (queued && deliver_) {
+        queue_outcome(*m, o->status, why, now);
+        return;
+    }
     store_.set_meal_status(meal_run, o->status, why, now);
     if (o->status == store::MealStatus::kShort)
         raise_event(store_, clock_.now_ms(), store::Severity::kWarning, "meal_short",
@@ -441,6 +484,56 @@ void MealScheduler::finish_locked(std::int64_t meal_run, TimeMs now, Outbox& out
         raise_event(store_, clock_.now_ms(), store::Severity::kWarning, "meal_stopped",
                     "meal " + m->pond + " " + m->meal + ": " + why, m->pond, std::nullopt, std::nullopt, out);
     if (auto mm = store_.get_meal_run(meal_run)) out.push(MealMessage{*mm});
+}
+
+// Issue 16: the outcome goes into the writer's queue behind the meal's last results (so it commits with them or
+// after); once committed, its event is queued the same way, and each is reported on the core's thread through the
+// deliverer after its own commit. A write that fails (the meal ended meanwhile by another path) is logged, not
+// reported.
+void MealScheduler::queue_outcome(const store::MealRunRecord& m, store::MealStatus status, const std::string& why,
+                                  TimeMs now) {
+    {
+        std::lock_guard<std::mutex> g(finishing_mu_);
+        finishing_.insert(m.id);
+    }
+    const Deliver deliver = deliver_;
+    const std::string pond = m.pond, name = m.pond + " " + m.meal;
+    store_.set_meal_status_async(
+        m.id, status, why, now,
+        [this, deliver, status, why, pond, name, now, id = m.id](const store::MealRunRecord* run, bool changed,
+                                                                 const std::exception_ptr& error) {
+            {
+                std::lock_guard<std::mutex> g(finishing_mu_);
+                finishing_.erase(id);
+            }
+            if (error || !run) {
+                try {
+                    if (error) std::rethrow_exception(error);
+                } catch (const std::exception& e) {
+                    spdlog::warn("meal run {}: outcome {} not stored: {}", id, store::to_string(status), e.what());
+                }
+                return;
+            }
+            const store::MealRunRecord rec = *run;
+            deliver([rec](Outbox& out) { out.push(MealMessage{rec}); });
+            if (!changed || (status != store::MealStatus::kShort && status != store::MealStatus::kStopped)) return;
+            store::NewEvent e;
+            e.at_ms = now;
+            e.severity = store::Severity::kWarning;
+            e.kind = status == store::MealStatus::kShort ? "meal_short" : "meal_stopped";
+            e.text = "meal " + name + ": " + why;
+            e.pond = pond;
+            // on the writer thread: queued into the next batch, never waited for here
+            store_.add_event_async(e, [deliver](const store::EventRecord* ev, const std::exception_ptr& err) {
+                if (err || !ev) {
+                    spdlog::error("meal event not stored");
+                    return;
+                }
+                spdlog::warn("event {}: {}: {}", ev->id, ev->kind, ev->text);
+                const store::EventRecord copy = *ev;
+                deliver([copy](Outbox& out) { out.push(EventMessage{copy}); });
+            });
+        });
 }
 
 // ---- issue 20: the meals handed to the lines ahead -----------------------------------------------

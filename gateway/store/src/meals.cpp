@@ -85,33 +85,62 @@ MealClaim Store::claim_meal_run(const NewMealRun& m) {
     });
 }
 
+bool Store::set_meal_status_locked(sql::Db& db, std::int64_t id, MealStatus status, const std::string& reason,
+                                   TimeMs now_ms) {
+    const std::string what = "meals: set status of meal run " + std::to_string(id);
+    sql::Stmt q(db, "SELECT status, reason FROM meal_runs WHERE id = ?");
+    q.bind(1, id);
+    if (!q.step()) not_found("meals: no meal run " + std::to_string(id));
+    const auto current = meal_status_from_string(q.col_text(0)).value_or(MealStatus::kPending);
+    if (current == status) {
+        if (q.col_text(1) != reason) {
+            db.prepare("UPDATE meal_runs SET reason = ?, updated_at = ? WHERE id = ?")
+                .bind_all(reason, now_ms, id)
+                .run();
+        }
+        return false;
+    }
+    if (is_final(current)) {
+        conflict(what + ": it is " + to_string(current) + " and cannot become " + to_string(status));
+    }
+    const bool final = is_final(status);
+    db.prepare(
+          "UPDATE meal_runs SET status = ?1, reason = ?2, updated_at = ?3, "
+          "started_at = CASE WHEN ?1 = 'running' THEN coalesce(started_at, ?3) ELSE started_at END, "
+          "finished_at = CASE WHEN ?4 THEN ?3 ELSE finished_at END WHERE id = ?5")
+        .bind_all(std::string(to_string(status)), reason, now_ms, final, id)
+        .run();
+    return true;
+}
+
 bool Store::set_meal_status(std::int64_t id, MealStatus status, const std::string& reason, TimeMs now_ms) {
     const std::string what = "meals: set status of meal run " + std::to_string(id);
-    return write(what, [&](sql::Db& db) {
-        sql::Stmt q(db, "SELECT status, reason FROM meal_runs WHERE id = ?");
-        q.bind(1, id);
-        if (!q.step()) not_found("meals: no meal run " + std::to_string(id));
-        const auto current = meal_status_from_string(q.col_text(0)).value_or(MealStatus::kPending);
-        if (current == status) {
-            if (q.col_text(1) != reason) {
-                db.prepare("UPDATE meal_runs SET reason = ?, updated_at = ? WHERE id = ?")
-                    .bind_all(reason, now_ms, id)
-                    .run();
-            }
-            return false;
-        }
-        if (is_final(current)) {
-            conflict(what + ": it is " + to_string(current) + " and cannot become " + to_string(status));
-        }
-        const bool final = is_final(status);
-        db.prepare(
-              "UPDATE meal_runs SET status = ?1, reason = ?2, updated_at = ?3, "
-              "started_at = CASE WHEN ?1 = 'running' THEN coalesce(started_at, ?3) ELSE started_at END, "
-              "finished_at = CASE WHEN ?4 THEN ?3 ELSE finished_at END WHERE id = ?5")
-            .bind_all(std::string(to_string(status)), reason, now_ms, final, id)
-            .run();
-        return true;
-    });
+    return write(what, [&](sql::Db& db) { return set_meal_status_locked(db, id, status, reason, now_ms); });
+}
+
+// A meal's outcome (issue 16): queued on the writer with the doses' results, reported after its batch commits.
+void Store::set_meal_status_async(std::int64_t id, MealStatus status, const std::string& reason, TimeMs now_ms,
+                                  MealDone done) {
+    struct Out {
+        bool changed = false;
+        MealRunRecord run;
+    };
+    auto out = std::make_shared<Out>();
+    submit({[this, id, status, reason, now_ms, out](sql::Db& db) {
+                named_by([id] { return "meals: set status of meal run " + std::to_string(id); },
+                         [&] {
+                             out->changed = set_meal_status_locked(db, id, status, reason, now_ms);
+                             sql::Stmt st(db,
+                                          std::string("SELECT ") + kMealColumns + " FROM meal_runs m WHERE m.id = ?");
+                             st.bind(1, id);
+                             if (st.step()) out->run = read_meal(st);
+                             return 0;
+                         });
+            },
+            [out, done = std::move(done)](const std::exception_ptr& e) {
+                if (done) done(e ? nullptr : &out->run, out->changed, e);
+            },
+            false});  // a read, then one UPDATE or none: a failure changes nothing, but keep it in its savepoint
 }
 
 std::optional<MealRunRecord> Store::get_meal_run(std::int64_t id) const {

@@ -2,6 +2,7 @@
 #pragma once
 
 #include <gtest/gtest.h>
+#include <sqlite3.h>
 #include <stdlib.h>
 
 #include <filesystem>
@@ -161,5 +162,28 @@ inline bus::DoseProgressMsg held_of(const bus::DoseRequest& r) {
     m.status = proto::dose_status::kNone;
     return m;
 }
+
+// Another connection holding the database's write lock: the store's writer waits (its busy timeout is 5 s) as it
+// would behind a slow disk, so whatever waits for a commit waits too.
+class WriteLockHolder {
+public:
+    explicit WriteLockHolder(const std::string& path) {
+        if (sqlite3_open(path.c_str(), &db_) != SQLITE_OK) throw std::runtime_error("open " + path);
+        if (sqlite3_exec(db_, "BEGIN IMMEDIATE", nullptr, nullptr, nullptr) != SQLITE_OK)
+            throw std::runtime_error(std::string("BEGIN IMMEDIATE: ") + sqlite3_errmsg(db_));
+    }
+    void release() {
+        if (db_ == nullptr) return;
+        sqlite3_exec(db_, "ROLLBACK", nullptr, nullptr, nullptr);
+        sqlite3_close(db_);
+        db_ = nullptr;
+    }
+    ~WriteLockHolder() { release(); }
+    WriteLockHolder(const WriteLockHolder&) = delete;
+    WriteLockHolder& operator=(const WriteLockHolder&) = delete;
+
+private:
+    sqlite3* db_ = nullptr;
+};
 
 }  // namespace feeder::service::testing

@@ -1,6 +1,11 @@
 // MealScheduler: a due meal is claimed once, planned typed, dosed through the dispatcher, completed; pauses and holds.
 #include <gtest/gtest.h>
 
+#include <atomic>
+#include <chrono>
+#include <future>
+#include <memory>
+#include <thread>
 #include <variant>
 
 #include "feeder/service/meal_scheduler.hpp"
@@ -109,6 +114,55 @@ TEST_F(SchedulerTest, APausedPondSkipsItsMealAndThePauseIsKept) {
     EXPECT_TRUE(again.runtime("pond-b").paused);
     EXPECT_EQ(again.runtime("pond-b").paused_reason, "harvest");
     EXPECT_FALSE(again.runtime("pond-a").paused);
+}
+
+// Issue 16, item 4: a pause or resume answers while the scheduler is busy (its run lock held, as across a tick,
+// reading the switches all along), and a pause waiting for its commit (the disk held by another connection) holds
+// none of the scheduler's reads up: the switches are an immutable copy read without a lock.
+TEST_F(SchedulerTest, APauseAnswersWhileTheSchedulerIsBusyAndNeverHoldsItUp) {
+    using namespace std::chrono_literals;
+    all_online();
+    Outbox out;
+    scheduler.start(out);
+    std::promise<void> entered, release;
+    std::atomic<bool> saw_pause{false};
+    auto busy = std::async(std::launch::async, [&] {
+        scheduler.exclusive([&] {
+            entered.set_value();
+            const auto done = release.get_future();
+            while (done.wait_for(1ms) == std::future_status::timeout)
+                if (scheduler.runtime("pond-b").paused) saw_pause = true;
+        });
+    });
+    entered.get_future().wait();
+    auto pause = std::async(std::launch::async, [&] { return scheduler.set_paused("pond-b", true, "harvest"); });
+    const bool answered = pause.wait_for(2s) == std::future_status::ready;
+    const auto t0 = std::chrono::steady_clock::now();
+    while (!saw_pause && std::chrono::steady_clock::now() - t0 < 2s) std::this_thread::sleep_for(1ms);
+    release.set_value();
+    busy.get();
+    ASSERT_TRUE(answered) << "the pause waited for the busy scheduler";
+    EXPECT_TRUE(pause.get());
+    EXPECT_TRUE(saw_pause) << "the busy scheduler sees the pause at once";
+
+    auto lock = std::make_unique<WriteLockHolder>(dir.db().string());
+    auto pausing = std::async(std::launch::async, [&] { return scheduler.set_paused("pond-a", true, "storm"); });
+    auto reads = std::async(std::launch::async, [&] {
+        std::this_thread::sleep_for(200ms);  // the pause is in its commit by now
+        const bool paused = scheduler.runtime("pond-a").paused;
+        scheduler.resume_due(clock.now_ms());  // what every tick asks first
+        return paused;
+    });
+    const bool read_in_time = reads.wait_for(2s) == std::future_status::ready;
+    EXPECT_NE(pausing.wait_for(0ms), std::future_status::ready) << "the pause is durable only after its commit";
+    lock->release();
+    ASSERT_TRUE(read_in_time) << "the scheduler's reads waited for a pause's commit";
+    EXPECT_TRUE(reads.get());
+    EXPECT_TRUE(pausing.get());
+    MealScheduler again{*store, clock, editor, units, dispatcher, {}};
+    EXPECT_TRUE(again.runtime("pond-a").paused) << "stored";
+    EXPECT_EQ(again.runtime("pond-a").paused_reason, "storm");
+    EXPECT_TRUE(again.runtime("pond-b").paused);
 }
 
 TEST_F(SchedulerTest, StopAllPausesEveryPondOnce) {

@@ -68,29 +68,6 @@ private:
     std::deque<std::function<void()>> q_;
 };
 
-// Another connection holding the database's write lock: the store's writer waits (its busy timeout is 5 s) as it
-// would behind a slow disk, so whatever waits for a commit waits too.
-class WriteLockHolder {
-public:
-    explicit WriteLockHolder(const std::string& path) {
-        if (sqlite3_open(path.c_str(), &db_) != SQLITE_OK) throw std::runtime_error("open " + path);
-        if (sqlite3_exec(db_, "BEGIN IMMEDIATE", nullptr, nullptr, nullptr) != SQLITE_OK)
-            throw std::runtime_error(std::string("BEGIN IMMEDIATE: ") + sqlite3_errmsg(db_));
-    }
-    void release() {
-        if (db_ == nullptr) return;
-        sqlite3_exec(db_, "ROLLBACK", nullptr, nullptr, nullptr);
-        sqlite3_close(db_);
-        db_ = nullptr;
-    }
-    ~WriteLockHolder() { release(); }
-    WriteLockHolder(const WriteLockHolder&) = delete;
-    WriteLockHolder& operator=(const WriteLockHolder&) = delete;
-
-private:
-    sqlite3* db_ = nullptr;
-};
-
 constexpr int kBurst = 500;
 
 // kBurst doses as the previous meal of other ponds left them: sent, on line-x, each waiting for its result.
@@ -271,6 +248,52 @@ TEST_F(ResultCommitTest, AMealEndsOnceItsResultsAreCommitted) {
             ++meal_done[m["data"]["id"].get<std::int64_t>()];
     EXPECT_EQ(meal_done.size(), meals.size());
     for (const auto& [id, n] : meal_done) EXPECT_EQ(n, 1) << "meal " << id << " reported done twice";
+}
+
+// Issue 16, item 4: a meal's outcome is queued on the store's group commit like its results. With the disk held,
+// the core's thread takes the meals' ends without waiting; nothing says a meal is done before its commit; after it,
+// each meal is done and reported once.
+TEST_F(ResultCommitTest, AMealsOutcomeDoesNotHoldTheCoreAndIsReportedOnceCommitted) {
+    for (const char* bus : {"line-a", "line-b"})
+        for (int u = 1; u <= 3; ++u) core->on_unit_state(ready_unit(bus, u));
+    core->start();
+    clock.set_ms(local("2026-12-14T06:00") + 500);
+    core->tick();
+    exec.run();
+    ASSERT_FALSE(link.sent.empty());
+    const auto sent = link.sent;
+    for (const auto& r : sent) core->on_dose_result(result_of(r));
+    core->store().flush();  // the results are committed; their hand-over waits on the core's thread
+    auto meal_done = [&] {
+        std::lock_guard<std::mutex> g(seen_mu);
+        std::map<std::int64_t, int> n;
+        for (const auto& m : seen)
+            if (m.value("type", "") == "meal" && m["data"].value("status", "") == "done")
+                ++n[m["data"]["id"].get<std::int64_t>()];
+        return n;
+    };
+
+    auto lock = std::make_unique<WriteLockHolder>((farm.dir / "data" / "gateway.db").string());
+    auto ran = std::async(std::launch::async, [&] { return exec.run(); });
+    const bool in_time = ran.wait_for(std::chrono::seconds(3)) == std::future_status::ready;
+    if (!in_time) lock->release();
+    ASSERT_TRUE(in_time) << "the core's thread waited for a meal outcome's commit with the writer held";
+    EXPECT_GE(ran.get(), 1);
+    EXPECT_TRUE(meal_done().empty()) << "no meal reported done before its outcome committed";
+    auto meals = core->list_meals(api::ListQuery{})["items"];
+    ASSERT_FALSE(meals.empty());
+    for (const auto& m : meals) EXPECT_EQ(m["status"], "running") << m.dump();
+
+    lock->release();
+    for (int i = 0; i < 3; ++i) {  // the outcomes' batch, then what it queued
+        core->store().flush();
+        exec.run();
+    }
+    meals = core->list_meals(api::ListQuery{})["items"];
+    for (const auto& m : meals) EXPECT_EQ(m["status"], "done") << m.dump();
+    const auto done = meal_done();
+    EXPECT_EQ(done.size(), meals.size());
+    for (const auto& [id, n] : done) EXPECT_EQ(n, 1) << "meal " << id << " reported done twice";
 }
 
 // What the child reports: a dose it was told is stored (its result's Completed, handed over after the commit).

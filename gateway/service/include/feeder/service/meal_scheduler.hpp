@@ -8,13 +8,15 @@
 // Locks: run_mu_ is held across a whole tick, a start-up and a meal's completion, so a dose result
 // cannot complete a meal whose doses are still being created, and across exclusive() (a manual dose,
 // removing a dispenser); it is the only lock the core holds while calling other components (see
-// core.hpp). mu_ guards the ponds' switches and is a leaf.
+// core.hpp). mu_ guards the line holds and orders the writers of the ponds' switches, a leaf; the switches
+// themselves are read without a lock (an immutable copy swapped whole), so a pause never waits for a tick.
 #pragma once
 
 #include <atomic>
 #include <cstdint>
 #include <functional>
 #include <map>
+#include <memory>
 #include <mutex>
 #include <optional>
 #include <set>
@@ -93,6 +95,12 @@ public:
     bool started() const { return started_.load(); }
     // Done once every dose of the meal is final (called after each dose result).
     void finish_meal_if_done(std::int64_t meal_run, Outbox& out);
+    // Issue 16: with a deliverer (the core's thread: it runs a function with an outbox, then emits it), a meal's
+    // outcome is queued on the store's group commit with the doses' results, and its meal message (and its
+    // meal_short / meal_stopped event) reported through the deliverer after its batch committed: the core's
+    // thread never waits for that fsync. Without one (tests, tools) it is written and waited for at once.
+    using Deliver = std::function<void(std::function<void(Outbox&)>)>;
+    void set_deliver(Deliver deliver);
     // Runs f under the run lock, so it does not interleave with a meal's dose creation (a manual dose,
     // removing a dispenser). f may take component locks, not call the scheduler's tick, start or finish.
     template <class F>
@@ -139,10 +147,17 @@ private:
                                     TimeMs now_ms) const;
     void run_due_meals(const FarmEditor::Snapshot& s, TimeMs now_ms, Outbox& out);
     void run_meal(const FarmEditor::Snapshot& s, const MealDecision& d, TimeMs now_ms, Outbox& out);
-    void finish_locked(std::int64_t meal_run, TimeMs now_ms, Outbox& out);  // run_mu_ held
+    // run_mu_ held; queued: the outcome through the store's queue when a deliverer is set (the results' path)
+    void finish_locked(std::int64_t meal_run, TimeMs now_ms, Outbox& out, bool queued = false);
+    void queue_outcome(const store::MealRunRecord& m, store::MealStatus status, const std::string& why,
+                       TimeMs now_ms);  // run_mu_ held, deliver_ set
     double make_up_asked(const farm::Farm& farm, const farm::Pond& pond, const MealSlot& slot) const;
     void refill_check(const FarmEditor::Snapshot& s, TimeMs now_ms, Outbox& out);
-    void persist_runtime_locked();
+    using PondRuntimes = std::map<std::string, PondRuntime>;
+    // Copies the switches, applies `change` (returns whether it changed them), publishes and stores the copy.
+    template <class F>
+    bool change_runtimes(F&& change);
+    void persist_runtime();
 
     store::Store& store_;
     const FarmClock& clock_;
@@ -152,6 +167,10 @@ private:
     const Options opt_;
 
     std::mutex run_mu_;  // a tick, the start-up, a meal's completion
+    Deliver deliver_;    // set before the core runs (set_executor), read under run_mu_
+    // Meal runs whose outcome is queued and not yet committed: not judged again meanwhile (a leaf lock).
+    std::mutex finishing_mu_;
+    std::set<std::int64_t> finishing_;
     TimeMs last_tick_ms_ = 0;
     TimeMs running_since_ms_ =
         std::numeric_limits<TimeMs>::max();  // farm time of start(): meals after it fell while up
@@ -160,8 +179,12 @@ private:
     std::set<std::string> refills_raised_;  // "date/dispenser/meal" already announced
     std::atomic<bool> started_{false};
 
-    mutable std::mutex mu_;  // leaf
-    std::map<std::string, PondRuntime> ponds_rt_;
+    mutable std::mutex mu_;  // leaf: line_holds_, and the writers of the switches (never held for I/O)
+    // The ponds' switches (pause, its reason and end): an immutable copy swapped whole (std::atomic_load and
+    // atomic_store), so the tick reads them without a lock and a pause or resume never waits behind the
+    // scheduler; persist_mu_ orders their writes to the store.
+    std::shared_ptr<const PondRuntimes> ponds_rt_;
+    std::mutex persist_mu_;
 
     std::atomic<std::uint64_t> fired_{0}, held_{0}, missed_{0};
 };

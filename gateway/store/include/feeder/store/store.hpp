@@ -148,6 +148,11 @@ public:
     // status. false when it already has this status (the reason is updated). From a final
     // status to another: kConflict (an ended meal never runs again).
     bool set_meal_status(std::int64_t id, MealStatus status, const std::string& reason, TimeMs now_ms);
+    // The same, queued (issue 16): `done` gets the run as committed and whether its status changed, after its batch
+    // committed (or the write's own StoreError: kConflict from a final status, kNotFound).
+    using MealDone = std::function<void(const MealRunRecord* run, bool changed, std::exception_ptr error)>;
+    void set_meal_status_async(std::int64_t id, MealStatus status, const std::string& reason, TimeMs now_ms,
+                               MealDone done);
     std::optional<MealRunRecord> get_meal_run(std::int64_t id) const;
     std::optional<MealRunRecord> find_meal_run(const std::string& pond, const std::string& meal,
                                                const std::string& local_date) const;
@@ -313,6 +318,8 @@ private:
     Completion complete_locked(sql::Db& db, std::uint32_t id, const DoseResult& r);
     CreatedDose create_locked(sql::Db& db, const NewDose& d, bool idempotent);
     bool mark_sent_locked(sql::Db& db, std::uint32_t id, TimeMs at_ms);
+    bool set_meal_status_locked(sql::Db& db, std::int64_t id, MealStatus status, const std::string& reason,
+                                TimeMs now_ms);
     bool mark_running_locked(sql::Db& db, std::uint32_t id, TimeMs at_ms);
     bool update_progress_locked(sql::Db& db, std::uint32_t id, double delivered_g);
     bool set_started_by_line_locked(sql::Db& db, std::uint32_t id);

@@ -3,7 +3,7 @@
 #
 #   scripts/bench_scale.sh [OUT.json]      (default docs/bench/scale.json)
 #   environment: BUILD=build SCALE_UNITS=1000 SCALE_BRIDGES=20 SCALE_S=300 SCALE_WS_CLIENTS=500
-#                SCALE_PER_POND=10 SCALE_WRK_S=20 (a short try: SCALE_UNITS=100 SCALE_S=60 SCALE_WS_CLIENTS=50)
+#                SCALE_PER_POND=10 SCALE_WRK_S=20 SCALE_WS_THREADS=1 (a short try: SCALE_UNITS=100 SCALE_S=60 SCALE_WS_CLIENTS=50)
 #                GATEWAY=$BUILD/gateway/service/feeder-gateway LOADGEN=$BUILD/gateway/loadgen/feeder-loadgen
 #
 # One run, side by side on this machine, loopback only (Cyclone on lo, unicast discovery: the tests' XML):
@@ -33,6 +33,7 @@ WINDOW=${SCALE_S:-300}
 WS_CLIENTS=${SCALE_WS_CLIENTS:-500}
 PER_POND=${SCALE_PER_POND:-10}
 WRK_S=${SCALE_WRK_S:-20}
+WS_THREADS=${SCALE_WS_THREADS:-1}  # the WebSocket clients' loadgen threads (1: all on one, as before)
 LOADGEN=${LOADGEN:-$BUILD/gateway/loadgen/feeder-loadgen}
 # GATEWAY: another build's gateway under the same load (scripts/bench_scale_compare.sh: before and after)
 GATEWAY=${GATEWAY:-$BUILD/gateway/service/feeder-gateway}
@@ -136,7 +137,7 @@ GATEWAY_PORT=$PORT DURATION=$WRK_S BUILD=$BUILD "$ROOT/tests/bench/api_vs_nginx.
 wait_until "$(python3 -c "print(0.45 * $WINDOW)")"
 WS_S=$(python3 -c "print(min(60.0, 0.3 * $WINDOW))")
 say "$WS_CLIENTS WebSocket clients for ${WS_S} s"
-"$LOADGEN" ws --port "$PORT" --clients "$WS_CLIENTS" --duration-s "$WS_S" --snapshot "$SNAPSHOT" --threads 1 \
+"$LOADGEN" ws --port "$PORT" --clients "$WS_CLIENTS" --duration-s "$WS_S" --snapshot "$SNAPSHOT" --threads "$WS_THREADS" \
   --report "$W/ws.json" >/dev/null 2>"$W/ws.log" || say "the WebSocket clients failed: $(tail -1 "$W/ws.log")"
 
 # ---- end of the window: the monitor, then the doses still running ------------------------------------

@@ -1,7 +1,6 @@
 // Issue 16: dose results by group commit: the core never waits for their fsync, reports them only once committed, once each.
 #include <gtest/gtest.h>
 #include <signal.h>
-#include <sqlite3.h>
 #include <sys/wait.h>
 #include <unistd.h>
 

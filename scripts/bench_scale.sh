@@ -3,7 +3,7 @@
 #
 #   scripts/bench_scale.sh [OUT.json]      (default docs/bench/scale.json)
 #   environment: BUILD=build SCALE_UNITS=1000 SCALE_BRIDGES=20 SCALE_S=300 SCALE_WS_CLIENTS=500
-#                SCALE_PER_POND=10 SCALE_WRK_S=20 (a short try: SCALE_UNITS=100 SCALE_S=60 SCALE_WS_CLIENTS=50)
+#                SCALE_PER_POND=10 SCALE_WRK_S=20 SCALE_WS_THREADS=1 (a short try: SCALE_UNITS=100 SCALE_S=60 SCALE_WS_CLIENTS=50)
 #                GATEWAY=$BUILD/gateway/service/feeder-gateway LOADGEN=$BUILD/gateway/loadgen/feeder-loadgen
 #
 # One run, side by side on this machine, loopback only (Cyclone on lo, unicast discovery: the tests' XML):
@@ -17,7 +17,9 @@
 #            GATEWAY_PORT: its wrk and nginx, this gateway under this load)
 #   t=0.45 S SCALE_WS_CLIENTS WebSocket clients for min(60 s, 0.3 S)
 #   t=S      the monitor ends; the doses still running finish (at most 120 s); the loadgen's report is taken and
-#            held against the gateway's store through the REST API (GET /doses, /meals)
+#            held against the gateway's store through the REST API (GET /doses, /meals); doses_lost counts the
+#            doses that ran or were sent and have no true record; the doses of meals handed over ahead that the
+#            bench's own end-of-run pause withdrew (failed, not_fed, never sent) are doses_withdrawn_unsent instead
 # The gateway's CPU (utime + stime, /proc) and RSS are sampled every second over the window. Everything is
 # bounded: the whole run takes S + at most about 4 minutes. Figures and pass/fail per target go to OUT.
 set -euo pipefail
@@ -31,6 +33,7 @@ WINDOW=${SCALE_S:-300}
 WS_CLIENTS=${SCALE_WS_CLIENTS:-500}
 PER_POND=${SCALE_PER_POND:-10}
 WRK_S=${SCALE_WRK_S:-20}
+WS_THREADS=${SCALE_WS_THREADS:-1}  # the WebSocket clients' loadgen threads (1: all on one, as before)
 LOADGEN=${LOADGEN:-$BUILD/gateway/loadgen/feeder-loadgen}
 # GATEWAY: another build's gateway under the same load (scripts/bench_scale_compare.sh: before and after)
 GATEWAY=${GATEWAY:-$BUILD/gateway/service/feeder-gateway}
@@ -134,7 +137,7 @@ GATEWAY_PORT=$PORT DURATION=$WRK_S BUILD=$BUILD "$ROOT/tests/bench/api_vs_nginx.
 wait_until "$(python3 -c "print(0.45 * $WINDOW)")"
 WS_S=$(python3 -c "print(min(60.0, 0.3 * $WINDOW))")
 say "$WS_CLIENTS WebSocket clients for ${WS_S} s"
-"$LOADGEN" ws --port "$PORT" --clients "$WS_CLIENTS" --duration-s "$WS_S" --snapshot "$SNAPSHOT" --threads 1 \
+"$LOADGEN" ws --port "$PORT" --clients "$WS_CLIENTS" --duration-s "$WS_S" --snapshot "$SNAPSHOT" --threads "$WS_THREADS" \
   --report "$W/ws.json" >/dev/null 2>"$W/ws.log" || say "the WebSocket clients failed: $(tail -1 "$W/ws.log")"
 
 # ---- end of the window: the monitor, then the doses still running ------------------------------------
@@ -227,7 +230,7 @@ for b in lg["per_bridge"]:
     for d in b["doses"]:
         ran[(b["bus"], d["unit"], d["dose_id"])] = d
 final = {"delivered", "aborted", "failed", "lost"}
-lost_ids, why = set(), {"lost": 0, "not_final": 0, "recorded_not_run": 0, "run_not_recorded": 0, "outcome_differs": 0}
+lost_ids, withdrawn_ids, why = set(), set(), {"lost": 0, "not_final": 0, "recorded_not_run": 0, "run_not_recorded": 0, "outcome_differs": 0}
 seen = {}
 for g in store["doses"]:
     seen[g["id"]] = seen.get(g["id"], 0) + 1
@@ -237,6 +240,9 @@ for g in store["doses"]:
         why["lost"] += 1; lost_ids.add(g["id"])
     elif g["status"] not in final:
         why["not_final"] += 1; lost_ids.add(g["id"])
+    elif l is None and g["status"] == "failed" and g.get("fault") == "not_fed" and not g.get("started_at"):
+        # a meal handed over ahead whose pond the bench's end-of-run pause withdrew: never sent, so not lost
+        withdrawn_ids.add(g["id"])
     elif l is None:
         why["recorded_not_run"] += 1; lost_ids.add(g["id"])
     elif (l["outcome"] == "delivered") != (g["status"] == "delivered"):
@@ -290,6 +296,7 @@ gw, ng = (api or {}).get("gateway", {}), (api or {}).get("nginx", {})
 fig = {
     "stream_lag_p99_ms": p99(mon),
     "doses_lost": len(lost_ids),
+    "doses_withdrawn_unsent": len(withdrawn_ids),
     "doses_repeated": doses_repeated,
     "meals_late": late,
     "api_vs_nginx": (api or {}).get("gateway_vs_nginx"),

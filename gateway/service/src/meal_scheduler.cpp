@@ -382,13 +382,30 @@ void MealScheduler::run_meal(const FarmEditor::Snapshot& s, const MealDecision& 
 // ended short, stopped or missed (not skipped: an operator's pause is a decision not to feed; not held: the
 // planner's); under "window" only when this meal begins within make_up_window_min of it. Under "none" it is
 // still asked, so that the plan says it was not made up. planner::cap_make_up caps it.
-double MealScheduler::make_up_asked(const farm::Farm& farm, const farm::Pond& pond, const MealSlot& slot) const {
+const farm::Meal* MealScheduler::previous_meal(const farm::Pond& pond, const std::string& meal_id) {
     const farm::Meal* prev = nullptr;
     int this_min = -1;
     for (const auto& m : pond.meals)
-        if (m.id == slot.meal) this_min = m.time.minutes;
+        if (m.id == meal_id) this_min = m.time.minutes;
     for (const auto& m : pond.meals)
         if (m.time.minutes < this_min && (!prev || m.time.minutes > prev->time.minutes)) prev = &m;
+    return prev;
+}
+
+bool MealScheduler::previous_meal_open(const farm::Farm& farm, const MealSlot& slot) const {
+    const farm::Pond* pond = farm.find_pond(slot.pond);
+    if (!pond) return false;
+    const farm::Meal* prev = previous_meal(*pond, slot.meal);
+    if (!prev) return false;  // the day's first meal: nothing is carried over midnight
+    const auto run = store_.find_meal_run(pond->id, prev->id, slot.local_date);
+    return !run || run->status == store::MealStatus::kPending || run->status == store::MealStatus::kRunning;
+}
+
+double MealScheduler::make_up_asked(const farm::Farm& farm, const farm::Pond& pond, const MealSlot& slot) const {
+    const farm::Meal* prev = previous_meal(pond, slot.meal);
+    int this_min = -1;
+    for (const auto& m : pond.meals)
+        if (m.id == slot.meal) this_min = m.time.minutes;
     if (!prev) return 0;  // the first meal of the day: a shortfall is not carried over midnight
     const auto run = store_.find_meal_run(pond.id, prev->id, slot.local_date);
     if (!run || !run->short_g) return 0;
@@ -589,10 +606,21 @@ void MealScheduler::hand_over(const FarmEditor::Snapshot& s, TimeMs now, Outbox&
         if (ahead && store_.find_meal_run(slot.pond, slot.meal, slot.local_date)) {
             if (!next) continue;
         }
+        // A meal is handed over only once the pond's earlier meal of the day has its outcome: a shortfall
+        // there is made up in this one (the make-up rule), and a plan handed to the lines is fixed. Before,
+        // with the default 120 min ahead, the next meal was always handed over before the earlier one
+        // ended, so the make-up rule never applied (the browser test's stop-all mid-meal found it).
+        const bool wait_for_earlier = ahead && previous_meal_open(farm, slot);
         std::optional<planner::PlannedMeal> plan;
         try {
-            plan = planner::plan_meal(farm, slot.pond, *farm::parse_date(slot.local_date), slot.meal,
-                                      plan_inputs(farm, *s.calendar, slot.pond, now));
+            auto in = plan_inputs(farm, *s.calendar, slot.pond, now);
+            if (ahead && !wait_for_earlier)
+                if (const farm::Pond* pond = farm.find_pond(slot.pond)) {
+                    in.make_up_g = make_up_asked(farm, *pond, slot);
+                    if (in.make_up_g > 0)
+                        in.delivered_today_g = store_.day_delivered(pond->id, slot.local_date).total_g;
+                }
+            plan = planner::plan_meal(farm, slot.pond, *farm::parse_date(slot.local_date), slot.meal, in);
         } catch (const std::exception& e) {
             spdlog::warn("meal {} {} {}: not handed over: {}", slot.pond, slot.meal, slot.local_date, e.what());
             continue;
@@ -601,7 +629,7 @@ void MealScheduler::hand_over(const FarmEditor::Snapshot& s, TimeMs now, Outbox&
             if (next) holds[slot.pond] = plan->reason.empty() ? "held" : plan->reason;
             continue;  // not handed over: it is decided at its time
         }
-        if (!ahead || store_.find_meal_run(slot.pond, slot.meal, slot.local_date)) continue;
+        if (!ahead || wait_for_earlier || store_.find_meal_run(slot.pond, slot.meal, slot.local_date)) continue;
         std::size_t planned_doses = 0;
         for (const auto& share : plan->allocation.dispensers) planned_doses += share.doses_g.size();
         if (planned_doses == 0) continue;  // no dispenser to feed it now: tried again, decided at its time
@@ -722,8 +750,14 @@ void MealScheduler::run_handed_meal(const FarmEditor::Snapshot& s, const MealDec
     }
     ++fired_;
     tell_lines(meal_key, "fed");
-    store_.set_meal_status(run.id, store::MealStatus::kRunning,
-                           (d.fire ? d.reason : std::string("within its grace")) + "; the plan handed over ahead", now);
+    std::string why = (d.fire ? d.reason : std::string("within its grace")) + "; the plan handed over ahead";
+    try {  // a made-up meal says so, as one planned at its time does
+        const auto plan = json::parse(run.plan_json);
+        if (const auto r = plan.find("make_up_reason"); r != plan.end() && r->is_string())
+            why += "; " + r->get<std::string>();
+    } catch (const std::exception&) {  // an old or empty record: nothing to add
+    }
+    store_.set_meal_status(run.id, store::MealStatus::kRunning, why, now);
     spdlog::info("meal {}: {:.1f} g, the plan handed over ahead", name, run.planned_g);
     dispatcher_.release(run.id);
     finish_locked(run.id, now, out);

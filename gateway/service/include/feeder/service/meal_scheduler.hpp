@@ -152,6 +152,11 @@ private:
     void queue_outcome(const store::MealRunRecord& m, store::MealStatus status, const std::string& why,
                        TimeMs now_ms);  // run_mu_ held, deliver_ set
     double make_up_asked(const farm::Farm& farm, const farm::Pond& pond, const MealSlot& slot) const;
+    // The meal of the pond that comes before slot's on the same day (nullptr for the day's first).
+    static const farm::Meal* previous_meal(const farm::Pond& pond, const std::string& meal_id);
+    // Whether that earlier meal has no outcome yet (not run, pending or running): its shortfall, which
+    // the make-up rule may add to this meal, is not known.
+    bool previous_meal_open(const farm::Farm& farm, const MealSlot& slot) const;
     void refill_check(const FarmEditor::Snapshot& s, TimeMs now_ms, Outbox& out);
     using PondRuntimes = std::map<std::string, PondRuntime>;
     // Copies the switches, applies `change` (returns whether it changed them), publishes and stores the copy.

@@ -75,9 +75,15 @@ set(FEEDER_LINKER_SCRIPT ${CMAKE_CURRENT_SOURCE_DIR}/stm32f103c8.ld)
 # Every script INCLUDEs the common sections (stm32f103c8_sections.ld), found through -L.
 set(FEEDER_LINKER_SECTIONS ${CMAKE_CURRENT_SOURCE_DIR}/stm32f103c8_sections.ld)
 
+# The images' memcpy/memmove/memset/memcmp (mem.cpp: a fifth of newlib-nano's size): outside LTO
+# and with no loop turned into a library call, so that they neither call themselves nor vanish
+# before the calls LTO's code generation emits.
+set(FEEDER_MEM_SOURCE ${CMAKE_CURRENT_SOURCE_DIR}/mem.cpp)
+set_source_files_properties(${FEEDER_MEM_SOURCE} PROPERTIES COMPILE_OPTIONS "-fno-lto;-fno-tree-loop-distribute-patterns;-ffreestanding")
+
 # One ELF (and its .bin, .hex, map and size report) from a linker script and its sources.
 function(feeder_elf name script)
-  add_executable(${name} ${CMAKE_CURRENT_SOURCE_DIR}/startup_stm32f103.cpp ${ARGN})
+  add_executable(${name} ${CMAKE_CURRENT_SOURCE_DIR}/startup_stm32f103.cpp ${FEEDER_MEM_SOURCE} ${ARGN})
   set_target_properties(${name} PROPERTIES SUFFIX ".elf" LINK_DEPENDS "${script};${FEEDER_LINKER_SECTIONS}")
   # The image code obeys the core's rules too (no silent float -> double in particular).
   target_compile_options(${name} PRIVATE ${FEEDER_CORE_FLAGS})

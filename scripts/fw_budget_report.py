@@ -16,8 +16,9 @@ def main() -> int:
     build, out = Path(sys.argv[1]), Path(sys.argv[2])
     root = Path(__file__).resolve().parent.parent
     images = {}
-    # the bootloader is checked against its own 8 KB (pages 0..7, docs/firmware-update.md)
-    budgets = {"feeder-fw": 49152, "feeder-fw-pil": 49152, "feeder-boot": 8192}
+    # the board's application against its slot (pages 9..47), the bootloader against its 8 KB
+    # (pages 0..7, docs/firmware-update.md), the QEMU image against the 48 KB below the journal
+    budgets = {"feeder-fw": 39936, "feeder-fw-pil": 49152, "feeder-boot": 8192}
     for name, flash_budget in budgets.items():
         elf = build / "firmware-arm" / f"{name}.elf"
         env = dict(os.environ, FLASH_BUDGET=str(flash_budget))
@@ -47,7 +48,8 @@ def main() -> int:
     doc = {
         "what": "firmware budgets: image sizes (check_elf.sh) and tick cost, stack and RAM measured under "
                 "qemu-system-arm -M netduino2 -icount shift=0 (instructions stand in for cycles)",
-        "budgets": {"flash_bytes": 49152, "boot_flash_bytes": 8192, "ram_bytes": 12288, "tick_cycles": 7.2e6,
+        "budgets": {"flash_bytes": 49152, "app_slot_bytes": 39936, "app_aim_bytes": 36864, "boot_flash_bytes": 8192,
+                    "ram_bytes": 12288, "tick_cycles": 7.2e6,
                     "tick_share": 0.05},
         "images": images,
         "pil": pil,

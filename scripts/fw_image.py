@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Completes the header of an application linked for the bootloader's slot: the update image.
 
-usage: fw_image.py <feeder-fw-app.bin> <out.img>  |  fw_image.py --check <file.img>
+usage: fw_image.py <feeder-fw.bin> <out.img>  |  fw_image.py --check <file.img>
 
 The linked .bin starts with the header app_header.cpp leaves (firmware/boot/include/feeder/boot/
 update.hpp, AppHeader): format, header size, schema hash and version set, magic, size and CRCs 0.

@@ -36,9 +36,11 @@ target_link_libraries(functional_tests PRIVATE feeder_sim feeder_calib feeder_co
 if(FEEDER_CROSS)
   set(_feeder_pil_elf ${FEEDER_ARM_PIL_ELF})
   set(_feeder_fw_elf ${FEEDER_ARM_ELF})
+  set(_feeder_boot_elf ${FEEDER_ARM_BOOT_ELF})
 else()
   set(_feeder_pil_elf "")
   set(_feeder_fw_elf "")
+  set(_feeder_boot_elf "")
 endif()
 target_compile_definitions(functional_tests PRIVATE
   FEEDER_SCENARIO_DIR="${FEEDER_SCENARIO_DIR}"
@@ -51,6 +53,7 @@ target_compile_definitions(functional_tests PRIVATE
   FEEDER_PIL_EXE="$<TARGET_FILE:feeder-pil>"
   FEEDER_FW_PIL_ELF="${_feeder_pil_elf}"
   FEEDER_FW_ELF="${_feeder_fw_elf}"
+  FEEDER_BOOT_ELF="${_feeder_boot_elf}"
   FEEDER_BENCH_OUT_DIR="${CMAKE_BINARY_DIR}"
   FEEDER_CONFIG_DIR="${CMAKE_SOURCE_DIR}/config"
   FEEDER_DDS_LOOPBACK_XML="${CMAKE_CURRENT_SOURCE_DIR}/data/cyclonedds-loopback.xml")
@@ -76,8 +79,10 @@ gtest_discover_tests(functional_tests TEST_FILTER "Pil.*" PROPERTIES LABELS sil 
 # they fail saying so (the asan preset, host only, leaves them out by name).
 if(FEEDER_CROSS)
   add_dependencies(functional_tests firmware_arm)
+  # the board's image is the application after the bootloader: its slot, pages 9..47 (39,936 B
+  # with the 256 B header; docs/firmware-update.md)
   add_test(NAME firmware_arm_elf
-    COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/arm/check_elf.sh ${FEEDER_ARM_ELF})
+    COMMAND ${CMAKE_COMMAND} -E env FLASH_BUDGET=39936 ${CMAKE_CURRENT_SOURCE_DIR}/arm/check_elf.sh ${FEEDER_ARM_ELF})
   add_test(NAME firmware_arm_elf_pil
     COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/arm/check_elf.sh ${FEEDER_ARM_PIL_ELF})
   # the bootloader: its 8 KB (pages 0..7, docs/firmware-update.md), the same forbidden symbols

@@ -109,9 +109,27 @@ function(feeder_image name)
 endfunction()
 
 file(GLOB FEEDER_CHIP_SOURCES CONFIGURE_DEPENDS ${FEEDER_BOARD}/stm32f103/chip/*.cpp)
-if(FEEDER_CHIP_SOURCES)
+# The board's image is the application for the bootloader's slot (docs/firmware-update.md): linked
+# at 0x08002400 behind its 256 B header (firmware/arm/app_header.cpp), which scripts/fw_image.py
+# completes into feeder-fw.img, the file an update sends and the one to flash at 0x08002400 beside
+# feeder-boot. OFF: the board image without a bootloader, at 0x08000000 in the 48 KB region (a
+# bench unit flashed by SWD only, nothing to update it over the line).
+option(FEEDER_APP_AFTER_BOOT "feeder-fw is the application after the bootloader (OFF: a bare image at 0x08000000)" ON)
+if(FEEDER_CHIP_SOURCES AND FEEDER_APP_AFTER_BOOT)
+  find_program(FEEDER_PYTHON3 python3 REQUIRED)
+  feeder_elf(feeder-fw ${CMAKE_CURRENT_SOURCE_DIR}/stm32f103c8_app.ld ${FEEDER_BOARD}/stm32f103/main.cpp
+             ${CMAKE_CURRENT_SOURCE_DIR}/app_header.cpp ${FEEDER_CHIP_SOURCES})
+  target_link_libraries(feeder-fw PRIVATE feeder_board_firmware m)
+  add_custom_command(TARGET feeder-fw POST_BUILD
+    COMMAND ${FEEDER_PYTHON3} ${FEEDER_ROOT}/scripts/fw_image.py ${CMAKE_CURRENT_BINARY_DIR}/feeder-fw.bin
+            ${CMAKE_CURRENT_BINARY_DIR}/feeder-fw.img
+    BYPRODUCTS ${CMAKE_CURRENT_BINARY_DIR}/feeder-fw.img
+    COMMENT "feeder-fw: header CRCs into feeder-fw.img"
+    VERBATIM)
+elseif(FEEDER_CHIP_SOURCES)
   feeder_image(feeder-fw ${FEEDER_CHIP_SOURCES})
 endif()
+# The same firmware on QEMU's netduino2 (the PIL runs): at 0x08000000, where QEMU starts it.
 feeder_image(feeder-fw-pil ${FEEDER_BOARD}/stm32f103/pil/hal_pil.cpp)
 
 # The bootloader (docs/firmware-update.md): pages 0..7, its logic from firmware/boot, the RTU
@@ -124,21 +142,3 @@ target_link_libraries(feeder_boot PUBLIC feeder_core)
 feeder_elf(feeder-boot ${CMAKE_CURRENT_SOURCE_DIR}/stm32f103c8_boot.ld ${FEEDER_ROOT}/firmware/boot/arm/boot_main.cpp)
 target_include_directories(feeder-boot PRIVATE ${FEEDER_BOARD}/stm32f103)
 target_link_libraries(feeder-boot PRIVATE feeder_boot)
-
-# The board's application linked after the bootloader, into the 39 KB slot, with its header
-# (firmware/arm/app_header.cpp) completed by scripts/fw_image.py into feeder-fw-app.img, the
-# file an update sends. Off by default while the application (46.7 KB) does not fit the slot
-# yet (issue 18 item 4 shrinks it): the link would fail on the FLASH region.
-option(FEEDER_APP_AFTER_BOOT "Also build feeder-fw-app, the application for the bootloader's slot" OFF)
-if(FEEDER_APP_AFTER_BOOT AND FEEDER_CHIP_SOURCES)
-  find_program(FEEDER_PYTHON3 python3 REQUIRED)
-  feeder_elf(feeder-fw-app ${CMAKE_CURRENT_SOURCE_DIR}/stm32f103c8_app.ld ${FEEDER_BOARD}/stm32f103/main.cpp
-             ${CMAKE_CURRENT_SOURCE_DIR}/app_header.cpp ${FEEDER_CHIP_SOURCES})
-  target_link_libraries(feeder-fw-app PRIVATE feeder_board_firmware m)
-  add_custom_command(TARGET feeder-fw-app POST_BUILD
-    COMMAND ${FEEDER_PYTHON3} ${FEEDER_ROOT}/scripts/fw_image.py ${CMAKE_CURRENT_BINARY_DIR}/feeder-fw-app.bin
-            ${CMAKE_CURRENT_BINARY_DIR}/feeder-fw-app.img
-    BYPRODUCTS ${CMAKE_CURRENT_BINARY_DIR}/feeder-fw-app.img
-    COMMENT "feeder-fw-app: header CRCs into feeder-fw-app.img"
-    VERBATIM)
-endif()

@@ -37,7 +37,7 @@ void* memmove(void* dst, const void* src, size_t n) {
     auto* d = static_cast<unsigned char*>(dst);
     const auto* s = static_cast<const unsigned char*>(src);
     if (d <= s || d >= s + n) return memcpy(dst, src, n);  // no overlap that a forward copy breaks
-    while (n-- > 0) d[n] = s[n];                            // overlapping, destination above: backwards
+    while (n-- > 0) d[n] = s[n];                           // overlapping, destination above: backwards
     return dst;
 }
 

@@ -15,5 +15,7 @@ MEMORY
 _boot_mailbox = ORIGIN(RAM) + LENGTH(RAM);
 _sstorage = ORIGIN(STORAGE);
 _storage_bytes = LENGTH(STORAGE);
+/* 0: no bootloader below this image (stm32f103c8_app.ld says 1); page 8 is this image's code */
+_app_after_boot = 0;
 
 INCLUDE stm32f103c8_sections.ld

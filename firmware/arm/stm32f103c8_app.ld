@@ -13,6 +13,9 @@ MEMORY
 _boot_mailbox = ORIGIN(RAM) + LENGTH(RAM);
 _sstorage = ORIGIN(STORAGE);
 _storage_bytes = LENGTH(STORAGE);
+/* 1: started by the bootloader, so page 8 is its state page and the boot count is confirmed there
+   (hal_stm32f103.cpp); the bare image's script says 0, its page 8 is code */
+_app_after_boot = 1;
 
 INCLUDE stm32f103c8_sections.ld
 

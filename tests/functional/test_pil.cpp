@@ -431,9 +431,23 @@ void board_image_identify(const std::string& name, const std::vector<std::string
 }
 
 TEST(Pil, BoardImageAnswersIdentifyUnderQemu) {
-    // -kernel: QEMU loads the ELF's segments, .bss's too (zero-filled at its load address,
-    // over the journal's pages), so the flash there reads 0: no journal, a blank unit
-    board_image_identify("board-qemu", {"-kernel", FEEDER_FW_ELF}, 247);
+    // The board's layout: the bootloader (feeder-boot.elf) at 0x08000000, where the core takes
+    // its reset vector, and the application's update image (feeder-fw.img: header, then the
+    // vectors at 0x08002500) at the slot. The bootloader checks the header and body CRCs and
+    // jumps; what answers is the application (its identify: firmware 0.2, a 16-entry journal;
+    // the bootloader's says firmware 1.0 and no journal). The netduino2 flash reads 0 where
+    // nothing was loaded (update record, journal), so no transfer is open and the journal does
+    // not mount: a blank unit on 247. The boot count cannot be kept there (no F103 flash
+    // controller: the bootloader's programs read back wrong), which the bootloader takes as
+    // "cannot count" and starts the application, as it does on a chip whose record page failed.
+    ASSERT_TRUE(std::string(FEEDER_BOOT_ELF).size() > 0 && fs::exists(FEEDER_BOOT_ELF))
+        << "the bootloader feeder-boot.elf is missing (\"" FEEDER_BOOT_ELF "\"): configure with -DFEEDER_CROSS=ON";
+    std::string img = FEEDER_FW_ELF;
+    img.replace(img.size() - 4, 4, ".img");
+    ASSERT_TRUE(fs::exists(img)) << img << " missing: scripts/fw_image.py writes it after feeder-fw's link";
+    board_image_identify(
+        "board-qemu", {"-kernel", FEEDER_BOOT_ELF, "-device", "loader,file=" + img + ",addr=0x08002400,force-raw=on"},
+        247);
 }
 
 }  // namespace

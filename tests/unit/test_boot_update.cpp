@@ -1,4 +1,4 @@
-// Bootloader logic on the RAM flash model: boot decision, transfer, bad inputs, a power cut at every flash operation.
+// Bootloader logic on the RAM flash model: boot decision, boot confirmation, transfer, bad inputs, a power cut at every flash operation.
 #include <gtest/gtest.h>
 #include <stddef.h>
 #include <stdio.h>
@@ -9,6 +9,7 @@
 
 #include "boot_image.hpp"
 #include "feeder/board/ram_flash.hpp"
+#include "feeder/boot/boot_count.hpp"
 #include "feeder/boot/mailbox.hpp"
 #include "feeder/boot/update.hpp"
 
@@ -355,5 +356,161 @@ TEST(BootUpdate, TwoPowerCutsInARow) {
         EXPECT_EQ(f.violations(), 0u);
     }
 }
+
+// ---------------------------------------------------------------- boot confirmation
+
+enum class Reset : uint8_t { kAppRan, kUpdateMode, kPowerLost };
+
+// One reset: the bootloader's counted decision, then, if it jumped with the power still on, the
+// application, which confirms its start once it has answered (`answers`) or never does.
+Reset reset_once(Flash& f, bool answers) {
+    const BootDecision d = decide_boot_counted(f, false);
+    if (!f.powered()) return Reset::kPowerLost;  // the cut came during the bootloader's writes
+    if (d.action != BootAction::kJumpToApp) return Reset::kUpdateMode;
+    if (answers) {
+        confirm_boot(f);
+        if (!f.powered()) return Reset::kPowerLost;
+    }
+    return Reset::kAppRan;
+}
+
+// `n` starts the application confirmed, as if it had run that often (written straight into the
+// model: the slots as the bootloader and the application leave them).
+void prefill_confirmed_starts(Flash& f, uint16_t n) { memset(f.raw() + kBootSlotsAddr, 0x00, n * kBootSlotBytes); }
+
+TEST(BootConfirm, AnApplicationThatNeverAnswersIsStartedThreeTimesThenStaysInUpdateMode) {
+    const auto app = make_image(2000, 31);
+    Flash f;
+    factory(f, &app);
+    for (uint16_t i = 0; i < kMaxUnconfirmedBoots; ++i) {
+        EXPECT_EQ(reset_once(f, false), Reset::kAppRan) << i;
+        EXPECT_EQ(boot_count(f).unconfirmed, i + 1);
+    }
+    const BootDecision d = decide_boot_counted(f, false);
+    EXPECT_EQ(d.action, BootAction::kStayInUpdate);
+    EXPECT_EQ(d.app, AppCheck::kOk);  // valid, only unconfirmed: the gateway may run it again or reflash
+    EXPECT_EQ(d.unconfirmed_boots, kMaxUnconfirmedBoots);
+    EXPECT_EQ(reset_once(f, false), Reset::kUpdateMode);  // and so at every reset
+    EXPECT_EQ(decide_boot(f, false).action, BootAction::kJumpToApp) << "decide_boot itself does not count";
+    // run_application from update mode starts the count over: three more tries
+    ASSERT_TRUE(allow_another_boot(f));
+    EXPECT_EQ(boot_count(f).unconfirmed, 0);
+    for (uint16_t i = 0; i < kMaxUnconfirmedBoots; ++i) EXPECT_EQ(reset_once(f, false), Reset::kAppRan) << i;
+    EXPECT_EQ(reset_once(f, false), Reset::kUpdateMode);
+    // an application that answers on one of them is back to normal
+    ASSERT_TRUE(allow_another_boot(f));
+    EXPECT_EQ(reset_once(f, true), Reset::kAppRan);
+    EXPECT_EQ(boot_count(f).unconfirmed, 0);
+    for (uint16_t i = 0; i < kMaxUnconfirmedBoots; ++i) EXPECT_EQ(reset_once(f, false), Reset::kAppRan);
+    EXPECT_EQ(reset_once(f, false), Reset::kUpdateMode);
+    EXPECT_TRUE(boot_pages_intact(f));
+    EXPECT_EQ(f.violations(), 0u);
+}
+
+TEST(BootConfirm, AnApplicationThatAnswersIsStartedAtEveryResetAndThePageWearsSlowly) {
+    const auto app = make_image(1500, 32);
+    Flash f;
+    factory(f, &app);
+    constexpr uint32_t kResets = 1000;
+    for (uint32_t i = 0; i < kResets; ++i) ASSERT_EQ(reset_once(f, true), Reset::kAppRan) << i;
+    // one erase of the state page per 192 starts: 10k cycles are 1.9 million resets
+    EXPECT_EQ(f.erase_count(kStatePage), (kResets - 1) / kBootSlots);
+    EXPECT_TRUE(boot_pages_intact(f));
+    EXPECT_EQ(f.violations(), 0u);
+    printf("{\"resets\": %u, \"state_page_erases\": %u, \"starts_per_erase\": %u}\n", kResets,
+           f.erase_count(kStatePage), static_cast<unsigned>(kBootSlots));
+}
+
+TEST(BootConfirm, ANewImageStartsWithNoStartsCountedAndABlankSlotIsNotCounted) {
+    const auto old_app = make_image(2500, 33, kSchemaA, 1);
+    const auto new_app = make_image(2700, 34, kSchemaA, 2);
+    Flash f;
+    factory(f, &old_app);
+    for (uint16_t i = 0; i < kMaxUnconfirmedBoots; ++i) ASSERT_EQ(reset_once(f, false), Reset::kAppRan);
+    ASSERT_EQ(reset_once(f, false), Reset::kUpdateMode);
+    Updater u(f);
+    u.mount();
+    ASSERT_EQ(push(u, new_app), Status::kOk);  // begin erased the state page, the count with it
+    EXPECT_EQ(boot_count(f).starts, 0);
+    EXPECT_EQ(reset_once(f, false), Reset::kAppRan);
+    EXPECT_TRUE(slot_holds(f, new_app));
+    // update mode for want of an application writes nothing
+    Flash blank;
+    factory(blank, nullptr);
+    const uint32_t ops = blank.ops();
+    EXPECT_EQ(reset_once(blank, false), Reset::kUpdateMode);
+    EXPECT_EQ(blank.ops(), ops);
+    EXPECT_EQ(boot_count(blank).starts, 0);
+}
+
+// The power cut after each flash operation of the count in turn (the start, the confirmation,
+// the state page's erase when its 192 slots are used up and the unconfirmed starts written
+// again), cleanly or tearing the half-word in flight, starting 190 starts into the page so that
+// the erase comes up. Every reset afterwards starts the application or stays in update mode, the
+// boot pages are never touched and no half-word is programmed twice; an application that answers
+// is never kept from starting; one that never answers is started at most 2K - 1 times (K without
+// a cut: a cut between the erase and the rewrite of the unconfirmed starts forgets up to K - 1 of
+// them), then update mode.
+void cut_every_count_write(uint16_t tear_mask) {
+    const auto app = make_image(1800, 35);
+    for (const bool answers : {true, false}) {
+        SCOPED_TRACE(answers ? "answers" : "never answers");
+        uint32_t ops_in_run = 0;
+        {
+            Flash f;
+            factory(f, &app);
+            prefill_confirmed_starts(f, kBootSlots - 2);
+            const uint32_t before = f.ops();
+            uint32_t ran = 0;
+            for (int i = 0; i < 8; ++i) ran += reset_once(f, answers) == Reset::kAppRan ? 1u : 0u;
+            ops_in_run = f.ops() - before;
+            EXPECT_EQ(f.erase_count(kStatePage), 1u);
+            EXPECT_EQ(ran, answers ? 8u : kMaxUnconfirmedBoots);
+        }
+        uint32_t most_starts = 0;  // of the application that never answers, over all the cuts
+        for (uint32_t cut = 0; cut < ops_in_run; ++cut) {
+            SCOPED_TRACE(cut);
+            Flash f;
+            factory(f, &app);
+            prefill_confirmed_starts(f, kBootSlots - 2);
+            f.tear_with(tear_mask);
+            f.power_cut_after(cut);
+            uint32_t ran = 0;
+            for (int i = 0; i < 8 && f.powered(); ++i) ran += reset_once(f, answers) == Reset::kAppRan ? 1u : 0u;
+            ASSERT_FALSE(f.powered());
+            f.restore_power();
+            bool stayed = false;
+            for (int i = 0; i < 12; ++i) {
+                const Reset r = reset_once(f, answers);
+                ASSERT_NE(r, Reset::kPowerLost);
+                if (answers) {
+                    ASSERT_EQ(r, Reset::kAppRan) << "an application that answers was kept from starting";
+                } else if (r == Reset::kAppRan) {
+                    ASSERT_FALSE(stayed) << "started again after update mode";
+                    ++ran;
+                } else {
+                    stayed = true;
+                }
+            }
+            if (!answers) {
+                EXPECT_TRUE(stayed);
+                EXPECT_LE(ran, 2u * kMaxUnconfirmedBoots - 1u);
+                most_starts = ran > most_starts ? ran : most_starts;
+            }
+            ASSERT_TRUE(boot_pages_intact(f));
+            EXPECT_EQ(f.violations(), 0u) << "programmed a half-word that was not erased";
+        }
+        // the bound is reached: a clean cut right after the erase forgets both unconfirmed
+        // starts (a torn rewrite of the first still reads as a start)
+        if (!answers && tear_mask == 0) {
+            EXPECT_EQ(most_starts, 2u * kMaxUnconfirmedBoots - 1u);
+        }
+        printf("{\"answers\": %s, \"count_flash_ops\": %u, \"most_starts_unconfirmed\": %u}\n",
+               answers ? "true" : "false", ops_in_run, most_starts);
+    }
+}
+
+TEST(BootConfirm, PowerCutAtEveryFlashOperationOfTheCount) { cut_every_count_write(0); }
+TEST(BootConfirm, PowerCutAtEveryFlashOperationOfTheCountTearingTheHalfWord) { cut_every_count_write(0x0F0F); }
 
 }  // namespace

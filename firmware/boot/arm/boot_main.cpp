@@ -158,7 +158,8 @@ feeder::RtuSlave g_slave;
 
 int main() {
     const uint8_t asked_at = boot::mailbox_take(_boot_mailbox);
-    const boot::BootDecision d = boot::decide_boot(g_flash, asked_at != 0);
+    // counted: a valid application that never confirmed kMaxUnconfirmedBoots starts stays here
+    const boot::BootDecision d = boot::decide_boot_counted(g_flash, asked_at != 0);
     if (d.action == boot::BootAction::kJumpToApp) jump_to_app();
 
     bus_init();
@@ -189,7 +190,12 @@ int main() {
         if (g_slave.take_response(tx, n)) {
             bus_send(tx, n);
             g_slave.on_tx_complete();
-            if (bank.reset_requested()) system_reset();
+            if (bank.reset_requested()) {
+                // run_application: the gateway asks for the application again (it may have found
+                // it valid but unconfirmed): its count starts over; after a commit it is empty
+                (void)boot::allow_another_boot(g_flash);
+                system_reset();
+            }
         }
     }
 }

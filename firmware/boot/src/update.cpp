@@ -71,6 +71,31 @@ BootDecision decide_boot(const FlashDevice& dev, bool update_requested) {
     return d;
 }
 
+BootDecision decide_boot_counted(FlashDevice& dev, bool update_requested) {
+    BootDecision d = decide_boot(dev, update_requested);
+    if (d.action != BootAction::kJumpToApp) return d;
+    BootCount c = boot_count(dev);
+    d.unconfirmed_boots = c.unconfirmed;
+    if (c.unconfirmed >= kMaxUnconfirmedBoots) {
+        d.action = BootAction::kStayInUpdate;
+        return d;
+    }
+    if (c.starts >= kBootSlots) {
+        // A valid application with no open transfer: the record in this page is a committed one
+        // or none, which nothing needs any more (begin writes a new one). Start over, keeping
+        // the unconfirmed starts.
+        if (!dev.erase_page(kStatePage)) return d;
+        for (uint16_t i = 0; i < c.unconfirmed; ++i) {
+            if (!dev.program_halfword(kBootSlotsAddr + i * kBootSlotBytes, 0x0000)) return d;
+        }
+        c.starts = c.unconfirmed;
+    }
+    (void)dev.program_halfword(kBootSlotsAddr + c.starts * kBootSlotBytes, 0x0000);  // see the header
+    return d;
+}
+
+bool allow_another_boot(FlashDevice& dev) { return confirm_boot(dev); }
+
 // ---------------------------------------------------------------- Updater
 
 bool Updater::erase(uint16_t page) {

@@ -23,11 +23,13 @@
 #include "feeder/board/hal.hpp"
 #include "feeder/board/hx711.hpp"
 #include "feeder/board/motor_lease.hpp"
+#include "feeder/boot/boot_count.hpp"
 #include "regs.hpp"
 
 extern "C" {
-extern uint32_t _sstack, _estack;  // the stack region
-extern const uint32_t kStackFill;  // what Reset_Handler filled it with (startup_stm32f103.cpp)
+extern uint32_t _sstack, _estack;      // the stack region
+extern const uint32_t kStackFill;      // what Reset_Handler filled it with (startup_stm32f103.cpp)
+extern const uint8_t _app_after_boot;  // its address is 1 when a bootloader started this image (the .ld)
 }
 
 namespace feeder::hal {
@@ -550,6 +552,7 @@ constexpr uint32_t kIwdgUpdateUs = 1000;  // PR/RLR reach the LSI domain in <= 5
 constexpr uintptr_t kJournalBase = 0x0800C000;
 constexpr uint16_t kJournalPages = kStoragePages;
 constexpr uint32_t kJournalBytes = kJournalPages * board::FlashDevice::kPageBytes;
+constexpr uintptr_t kFlashBase = 0x08000000;
 constexpr uintptr_t kFlashEnd = 0x08010000;  // 64 KB
 static_assert(kJournalBase + kJournalBytes == kFlashEnd);
 constexpr uint32_t kFlashEraseUs = 100000;  // t_ERASE 40 ms max
@@ -581,6 +584,15 @@ bool flash_finish(uint32_t timeout_us) {
     return idle && (sr & (FLASH_SR_PGERR | FLASH_SR_WRPRTERR)) == 0;
 }
 
+// One half-word at `abs_addr`, checked by reading it back.
+bool flash_program(uintptr_t abs_addr, uint16_t value) {
+    if (!flash_unlock()) return false;
+    volatile uint16_t* const p = reinterpret_cast<volatile uint16_t*>(abs_addr);
+    FLASH->CR |= FLASH_CR_PG;
+    *p = value;  // a half-word store: anything else is a bus error while PG is set
+    return flash_finish(kFlashProgramUs) && *p == value;
+}
+
 // Interrupts stay enabled: the CPU fetches code and vectors from the flash it is writing and
 // simply stalls (up to 40 ms per page erase, 70 us per half-word). Meanwhile UART bytes can be
 // lost and SysTick keeps at most one pending tick, so now_us() falls behind by the stall; both
@@ -601,11 +613,8 @@ public:
     }
 
     bool program_halfword(uint32_t addr, uint16_t value) override {
-        if ((addr & 1u) != 0 || addr >= kJournalBytes || !flash_unlock()) return false;
-        volatile uint16_t* const p = reinterpret_cast<volatile uint16_t*>(kJournalBase + addr);
-        FLASH->CR |= FLASH_CR_PG;
-        *p = value;  // a half-word store: anything else is a bus error while PG is set
-        return flash_finish(kFlashProgramUs) && *p == value;
+        if ((addr & 1u) != 0 || addr >= kJournalBytes) return false;
+        return flash_program(kJournalBase + addr, value);
     }
 
     void read(uint32_t addr, void* buf, uint32_t n_bytes) const override {
@@ -618,6 +627,23 @@ public:
     }
 };
 InternalFlash g_flash;
+
+bool g_boot_confirmed = false;  // this start was confirmed (or there is nothing to confirm)
+bool g_answered = false;        // a reply frame went out since the last bus_sent()
+
+// After the first reply that left the unit: the gateway can reach this application, so the
+// bootloader's count of unconfirmed starts ends here (one half-word program, ~70 us).
+void confirm_boot_once() {
+    if (g_boot_confirmed) return;
+    g_boot_confirmed = true;
+    if (reinterpret_cast<uintptr_t>(&_app_after_boot) == 0) return;
+    // page 8 read where it is mapped, programmed with the journal's sequence (one half-word)
+    const uint32_t a = feeder::boot::confirmation_addr(feeder::boot::count_slots([](uint16_t i, uint16_t* slot) {
+        memcpy(slot, reinterpret_cast<const void*>(kFlashBase + feeder::boot::kBootSlotsAddr + i * 4u), 4);
+    }));
+    // a failed program is counted again at the next start: the safe side
+    if (a != 0) (void)flash_program(kFlashBase + a, 0x0000);
+}
 
 // The transmitter's next step, from the USART2 interrupt or from the main loop (bus_sent()),
 // never both at once (the loop calls it masked): a byte into DR while TXE, the driver released
@@ -820,6 +846,7 @@ bool bus_send(const uint8_t* data, uint16_t n) {
         return true;
     }
     memcpy(g_tx_buf, data, n);
+    g_answered = true;
     g_tx_len = n;
     g_tx_pos = 0;
     g_tx_busy = true;
@@ -840,6 +867,7 @@ bool bus_sent() {
     }
     if (!g_tx_sent) return false;
     g_tx_sent = false;  // the ISR sets it once per frame and only after bus_send, so no race
+    if (g_answered) confirm_boot_once();
     return true;
 }
 

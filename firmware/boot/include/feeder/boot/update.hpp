@@ -3,6 +3,7 @@
 #include <stdint.h>
 
 #include "feeder/board/flash_journal.hpp"  // FlashDevice: the journal's flash interface (1 KB pages)
+#include "feeder/boot/boot_count.hpp"
 
 namespace feeder::boot {
 
@@ -73,10 +74,28 @@ enum class BootAction : uint8_t { kJumpToApp, kStayInUpdate };
 struct BootDecision {
     BootAction action = BootAction::kStayInUpdate;
     AppCheck app = AppCheck::kNoMagic;
+    // decide_boot_counted: the starts in a row the application did not confirm (feeder/boot/
+    // boot_count.hpp); kMaxUnconfirmedBoots of them keep a valid application (app kOk) from being
+    // started again
+    uint16_t unconfirmed_boots = 0;
 };
 // At reset: a valid application is started unless the application itself asked for update
 // mode (the RAM mailbox it leaves before its reset); anything else stays in update mode.
 BootDecision decide_boot(const FlashDevice& dev, bool update_requested);
+static_assert(kStatePageNumber == kStatePage, "boot_count.hpp's state page");
+// decide_boot with the boot confirmation: a valid application is also kept in update mode after
+// kMaxUnconfirmedBoots unconfirmed starts in a row; otherwise the start is recorded before the
+// jump (the bootloader's reset path). When the 192 slots are used up the state page is erased
+// first and the unconfirmed starts are written again (a cut between the erase and those writes
+// forgets up to kMaxUnconfirmedBoots - 1 of them, once per 192 starts). A start that cannot be
+// recorded (the page does not program: a worn page, or QEMU, which has no F103 flash controller)
+// still starts the application: a unit whose record page fails could not be updated either, and
+// the count exists to keep units reachable, not to strand them.
+BootDecision decide_boot_counted(FlashDevice& dev, bool update_requested);
+// The bootloader in update mode told to run the application (run_application): the count starts
+// over for an application that used up its unconfirmed starts (the last one is marked confirmed),
+// so it gets kMaxUnconfirmedBoots more.
+bool allow_another_boot(FlashDevice& dev);
 
 // ---------------------------------------------------------------- transfer
 // Status of a transfer step, reported in upd_status (and as the Modbus exception the bank

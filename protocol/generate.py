@@ -1442,7 +1442,9 @@ struct ConfigScale {
     o.append("""// One row per register element of the staged blocks, in image order.
 struct ConfigField {
     uint16_t offset;       // bytes from the start of the root to the field
-    uint16_t stride;       // bytes between the copies of an array of structs ("[*]"), 0 for one
+    // bytes between the copies of an array of structs ("[*]"), 0 for one; 8 bits keep the row at
+    // 8 B (188 B less flash than 16): a struct over 255 B fails to compile here (narrowing)
+    uint8_t stride;
     uint8_t image;         // word in the image
     uint8_t reg;           // row in kHoldingRegisters: type, words, range
     uint8_t root_kind;     // ConfigRoot | AppKind << 4

@@ -112,10 +112,12 @@ file(GLOB FEEDER_CHIP_SOURCES CONFIGURE_DEPENDS ${FEEDER_BOARD}/stm32f103/chip/*
 # The board's image is the application for the bootloader's slot (docs/firmware-update.md): linked
 # at 0x08002400 behind its 256 B header (firmware/arm/app_header.cpp), which scripts/fw_image.py
 # completes into feeder-fw.img, the file an update sends and the one to flash at 0x08002400 beside
-# feeder-boot. OFF: the board image without a bootloader, at 0x08000000 in the 48 KB region (a
-# bench unit flashed by SWD only, nothing to update it over the line).
-option(FEEDER_APP_AFTER_BOOT "feeder-fw is the application after the bootloader (OFF: a bare image at 0x08000000)" ON)
-if(FEEDER_CHIP_SOURCES AND FEEDER_APP_AFTER_BOOT)
+# feeder-boot. FEEDER_BARE_IMAGE: the board image without a bootloader, at 0x08000000 in the 48 KB
+# region (a bench unit flashed by SWD only, nothing to update it over the line). (The option that
+# made the slot's application an extra target, FEEDER_APP_AFTER_BOOT, is gone: a build directory
+# that still caches it OFF gets this default all the same.)
+option(FEEDER_BARE_IMAGE "Link feeder-fw at 0x08000000 without the bootloader (default: the application after it)" OFF)
+if(FEEDER_CHIP_SOURCES AND NOT FEEDER_BARE_IMAGE)
   find_program(FEEDER_PYTHON3 python3 REQUIRED)
   feeder_elf(feeder-fw ${CMAKE_CURRENT_SOURCE_DIR}/stm32f103c8_app.ld ${FEEDER_BOARD}/stm32f103/main.cpp
              ${CMAKE_CURRENT_SOURCE_DIR}/app_header.cpp ${FEEDER_CHIP_SOURCES})

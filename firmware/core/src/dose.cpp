@@ -49,7 +49,9 @@ JournalEntry& Journal::append(const JournalEntry& e) {
 
 // ---------------------------------------------------------------- SafetyMonitor
 void SafetyMonitor::configure(const DoseConfig& cfg) {
-    cfg_ = cfg;
+    cfg_.pipeline = cfg.pipeline;
+    cfg_.tray_capacity_g = cfg.tray_capacity_g;
+    cfg_.g_per_count = cfg.g_per_count;
     reset();
 }
 

@@ -5,6 +5,7 @@
 #include <string.h>
 
 #include <new>
+#include <type_traits>
 
 namespace feeder {
 
@@ -63,11 +64,18 @@ void decode(const uint16_t* img, AppConfig& c) {
 // fails or the image is refused. One copy for the process: both uses are synchronous, within
 // one call; static because 708 B would not fit next to apply()'s AppConfig on the 3 KB stack.
 // Raw .bss storage made an AppConfig at first use: as a plain global its default member
-// initialisers would put all 708 B in .data as well (a flash copy on top of the RAM).
+// initialisers would put all 708 B in .data as well (a flash copy on top of the RAM). Made by
+// copying kFactoryConfig's bytes, not by its copy constructor: the compiler turns a copy of that
+// constant into 408 B of immediate stores on the chip, a memcpy from flash costs a call (an
+// AppConfig is trivially copyable, so its bytes are the object).
+static_assert(std::is_trivially_copyable<AppConfig>::value, "before_cfg() copies an AppConfig as bytes");
 alignas(AppConfig) uint8_t g_before_storage[sizeof(AppConfig)];
 AppConfig* g_before_ptr = nullptr;
 AppConfig& before_cfg() {
-    if (g_before_ptr == nullptr) g_before_ptr = new (g_before_storage) AppConfig(kFactoryConfig);
+    if (g_before_ptr == nullptr) {
+        memcpy(g_before_storage, &kFactoryConfig, sizeof(AppConfig));
+        g_before_ptr = reinterpret_cast<AppConfig*>(g_before_storage);
+    }
     return *g_before_ptr;
 }
 bool g_before_ok = false;

@@ -163,7 +163,15 @@ public:
     FaultCode step(const SensorSample& s, const MassEstimate& e, bool driving, bool filling);
 
 private:
-    DoseConfig cfg_{};
+    // What step() reads of the DoseConfig (its defaults until configure()), not a copy of it all:
+    // a second DoseConfig, with its three controller configurations, cost the dose cycle 580 B
+    // of RAM and 312 B of constructor code on the chip.
+    struct Limits {
+        Pipeline pipeline = Pipeline::kBest;
+        float tray_capacity_g = 600.0f;
+        float g_per_count = 0.0f;
+    };
+    Limits cfg_{};
     int32_t last_counts_ = 0;
     int same_counts_ = 0;
     SensorSample last_imu_{};

@@ -202,21 +202,22 @@ TEST(DoseTare, AfterIdlingTheTareIsTakenAtOnce) {
     EXPECT_EQ(b.d.state(), DoseState::kFill);
 }
 
-TEST(DoseTare, AfterAReleaseItWaitsForStillnessAndHalfTheVerifyUncertainty) {
+TEST(DoseTare, AfterAReleaseItWaitsForStillnessAndHalfTheDeliveredBudget) {
     Bench b;
     for (int i = 0; i < 30; ++i) b.step();
     ASSERT_TRUE(b.d.request_release());
     for (int i = 0; i < 40 && (i < 2 || b.d.busy()); ++i) b.step();
     ASSERT_FALSE(b.d.busy());
-    // the filter restarted: as uncertain as one sample at first, better than the verify needs
-    // (0.04 g) after a few ticks, but not yet good enough for a tare (0.02 g)
-    b.e.sigma_g = 0.025f;
+    // the filter restarted: as uncertain as one sample at first, better than the verify alone
+    // needs (0.04 g) after a few ticks, but not yet the tare's even share of the delivered
+    // mass's budget (0.045 g / sqrt 2 = 0.032 g)
+    b.e.sigma_g = 0.034f;
     ASSERT_EQ(b.d.start(b.cmd(2, 10.0f)), StartResult::kAccepted);
     for (int i = 0; i < 40; ++i) {
         b.step();
         ASSERT_EQ(b.d.state(), DoseState::kTare) << "tick " << i;
     }
-    b.e.sigma_g = 0.015f;
+    b.e.sigma_g = 0.030f;
     b.step();
     EXPECT_EQ(b.d.state(), DoseState::kFill);
 
@@ -234,6 +235,155 @@ TEST(DoseTare, AfterAReleaseItWaitsForStillnessAndHalfTheVerifyUncertainty) {
     // still since the release ended (1 tick before the start) + 15 ticks of tare_s
     EXPECT_GE(ticks, 13);
     EXPECT_LE(ticks, 16);
+}
+
+TEST(DoseTare, InWavesAnOutOfReachBudgetEndsAfterTwoRockingPeriods) {
+    // after a release, sigma stuck above the tare's budget (rough water): on still water (no
+    // rocking seen) the tare waits to its limit; rocking at 1.2 s, it is taken once the tray was
+    // still for two periods (24 ticks), not at the limit
+    for (const float period_s : {0.0f, 1.2f}) {
+        Bench b;
+        for (int i = 0; i < 30; ++i) b.step();
+        ASSERT_TRUE(b.d.request_release());
+        for (int i = 0; i < 40 && (i < 2 || b.d.busy()); ++i) b.step();
+        // 1 g a sample: 0.1 g down to the even share (0.032 g) takes ~880 ticks, beyond the limit
+        b.e.sigma_g = 0.1f;
+        b.e.noise_g = 1.0f;
+        b.e.wave_period_s = period_s;
+        ASSERT_EQ(b.d.start(b.cmd(7, 10.0f)), StartResult::kAccepted);
+        int ticks = 0;
+        while (b.d.state() == DoseState::kTare && ticks < 400) {
+            b.step();
+            ++ticks;
+        }
+        if (period_s > 0.0f) {
+            EXPECT_GE(ticks, 22) << "still for two periods since the release";
+            EXPECT_LE(ticks, 25);
+        } else {
+            EXPECT_GT(ticks, 160) << "no rocking: the budget or the limit";
+        }
+    }
+}
+
+TEST(DoseTare, InWavesAReachableBudgetIsWaitedFor) {
+    // the same rocking, but a quiet scale (0.1 g a sample): the even share is 8 ticks of
+    // averaging away, well inside the limit, so the tare waits for it instead of the rocking
+    Bench b;
+    for (int i = 0; i < 30; ++i) b.step();
+    ASSERT_TRUE(b.d.request_release());
+    for (int i = 0; i < 40 && (i < 2 || b.d.busy()); ++i) b.step();
+    b.e.sigma_g = 0.04f;
+    b.e.noise_g = 0.1f;
+    b.e.wave_period_s = 1.2f;
+    ASSERT_EQ(b.d.start(b.cmd(7, 10.0f)), StartResult::kAccepted);
+    int ticks = 0;
+    while (b.d.state() == DoseState::kTare && ticks < 400) {
+        b.step();
+        ++ticks;
+        if (ticks == 60) b.e.sigma_g = 0.03f;  // the share reached
+    }
+    EXPECT_GE(ticks, 60) << "not at the rocking's two periods";
+    EXPECT_LE(ticks, 62);
+}
+
+TEST(DoseTare, AfterPowerUpNoEarlyTareUntilTheEstimatorConverged) {
+    // a unit just powered up on rough water: sigma above the tare's budget from the first tick.
+    // A dose 10 s after boot waits until the still tray has been averaged for the tare's limit
+    // since boot (16.6 s), not for two rocking periods; once converged, the next dose's tare is
+    // taken after two periods of still tray
+    Bench b;  // not stepped yet: the cycle has seen no estimate since boot
+    b.e.sigma_g = 0.1f;
+    b.e.noise_g = 1.0f;
+    b.e.wave_period_s = 1.2f;
+    for (int i = 0; i < 100; ++i) b.step();
+    ASSERT_EQ(b.d.start(b.cmd(9, 10.0f)), StartResult::kAccepted);
+    int ticks = 0;
+    while (b.d.state() == DoseState::kTare && ticks < 400) {
+        b.step();
+        ++ticks;
+    }
+    EXPECT_GE(ticks, 64) << "the tare came before the estimator converged since boot";
+    EXPECT_LE(ticks, 68);
+    // the fill begins; a reading as uncertain, but the unit has converged since boot: after the
+    // dose, a second one on the still tray tares after two rocking periods
+    b.e.flow_g_s = 1.0f;
+    for (int i = 0; i < 300 && b.d.busy(); ++i) {
+        if (b.d.state() == DoseState::kFill) b.e.mass_g += 0.1f;
+        b.step();
+    }
+    ASSERT_FALSE(b.d.busy());
+    b.e.flow_g_s = 0.0f;
+    for (int i = 0; i < 30; ++i) b.step();
+    ASSERT_EQ(b.d.start(b.cmd(10, 10.0f)), StartResult::kAccepted);
+    ticks = 0;
+    while (b.d.state() == DoseState::kTare && ticks < 400) {
+        b.step();
+        ++ticks;
+    }
+    EXPECT_LE(ticks, 3) << "still for more than two periods, converged: at once";
+}
+
+namespace {
+// A dose cut at 10 g that lands `over_g` past it, then a settle with sigma fixed at `sigma_g` and
+// rocking of `period_s`: the ticks the settle takes.
+int settle_ticks(float over_g, float sigma_g, float period_s, DoseState* after = nullptr) {
+    Bench b(0.2f);
+    for (int i = 0; i < 30; ++i) b.step();
+    b.e.wave_period_s = period_s;
+    EXPECT_EQ(b.d.start(b.cmd(8, 10.0f)), StartResult::kAccepted);
+    b.step();
+    b.step();
+    b.e.flow_g_s = 1.0f;
+    for (int i = 0; i < 200 && b.d.state() == DoseState::kFill; ++i) {
+        b.e.mass_g += 0.1f;
+        b.step();
+    }
+    EXPECT_EQ(b.d.state(), DoseState::kSettle);
+    b.e.flow_g_s = 0.0f;
+    b.e.mass_g = 10.0f + over_g;
+    b.e.sigma_g = sigma_g;
+    b.e.noise_g = 1.0f;  // rough water: the verify's budget is out of reach
+    int ticks = 0;
+    while (b.d.state() == DoseState::kSettle && ticks < 200) {
+        b.step();
+        ++ticks;
+    }
+    if (after != nullptr) *after = b.d.state();
+    return ticks;
+}
+}  // namespace
+
+TEST(DoseVerify, AClearTopUpDecisionEndsTheSettleAfterOneRockingPeriod) {
+    // 0.3 g over with sigma 0.1 g: no top-up whatever more averaging shows. Rocking at 2 s, the
+    // last cycle ends after the after-flow (0.2 s) and one period, not at the 8 s limit
+    DoseState st{};
+    const int clear = settle_ticks(0.3f, 0.1f, 2.0f, &st);
+    EXPECT_GE(clear, 21);
+    EXPECT_LE(clear, 24);
+    EXPECT_EQ(st, DoseState::kIdle);
+    // 0.1 g short (the tolerance is 0.15 g): within two sigmas of it, so it waits for the
+    // budget, which rough water never gives: after-flow + settle_s + two periods
+    const int unclear = settle_ticks(-0.1f, 0.1f, 2.0f, &st);
+    EXPECT_GE(unclear, 53);
+    EXPECT_LE(unclear, 56);
+    // 0.6 g short: top up at once after the window
+    const int topup = settle_ticks(-0.6f, 0.1f, 2.0f, &st);
+    EXPECT_LE(topup, 24);
+    EXPECT_EQ(st, DoseState::kFill);
+    // still water (no rocking): clear or not, the reading waits for the budget or the 8 s
+    // limit, as before
+    EXPECT_GT(settle_ticks(0.3f, 0.1f, 0.0f), 79);
+    EXPECT_GT(settle_ticks(-0.1f, 0.1f, 0.0f), 79);
+}
+
+TEST(WavePeriod, FindsTheRockingPeriodAndNothingInTheGyroNoise) {
+    WavePeriod w;
+    for (int k = 0; k < 400; ++k) w.step(0.05f * sinf(2.0f * 3.14159265f * 0.1f * static_cast<float>(k) / 2.5f), 0.1f);
+    EXPECT_NEAR(w.period_s(), 2.5f, 0.15f);
+    WavePeriod still;
+    // bias and noise of a few mrad/s stay inside the hysteresis band
+    for (int k = 0; k < 400; ++k) still.step(0.004f + 0.004f * sinf(1.7f * static_cast<float>(k)), 0.1f);
+    EXPECT_EQ(still.period_s(), 0.0f);
 }
 
 TEST(DoseStop, PredictedStopLooksHalfATickAhead) {

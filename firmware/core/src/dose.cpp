@@ -302,8 +302,28 @@ FaultCode DoseCycle::watch(const SensorSample& s, const MassEstimate& e, float d
     // how long the tray has been left alone: no belt, no release (idle time counts too)
     still_ticks_ =
         (moved || state_ == DoseState::kRelease) ? 0 : (still_ticks_ < 60000 ? still_ticks_ + 1 : still_ticks_);
+    // Converged since boot: the estimate of a still tray once met the tare's budget before waves
+    // were taken into account (half the verify's sigma), or averaged a still tray for as long as
+    // the tare's limit lets one tare average. Until then no decision is taken early on the rocking
+    // period: right after power-up the heave compensation's biases and the average of the tray are
+    // both young, and the stated sigma does not yet cover the first.
+    converge_ticks_ =
+        (e.valid && still_ticks_ > 0) ? (converge_ticks_ < 60000 ? converge_ticks_ + 1 : converge_ticks_) : 0;
+    if (!converged_ && e.valid &&
+        (e.sigma_g * e.sigma_g <= 0.25f * cfg_.sigma_ready_g * cfg_.sigma_ready_g ||
+         ticks_to_s(converge_ticks_) >= kTareLimitS))
+        converged_ = true;
     if (f != FaultCode::kNone) last_fault_ = f;
     return f;
+}
+
+bool DoseCycle::out_of_reach(const MassEstimate& e, float share_g2, float left_s) const {
+    // averaging white noise of sigma_n per sample from variance p down to share takes
+    // sigma_n^2 (1/share - 1/p) more samples (the filter adds 1/sigma_n^2 of information a tick)
+    const float p = e.sigma_g * e.sigma_g, r = e.noise_g * e.noise_g;
+    if (p <= share_g2 || !(share_g2 > 0.0f) || !(r > 0.0f)) return false;
+    const float ticks = r * (1.0f / share_g2 - 1.0f / p);
+    return ticks > (left_s > 0.0f ? left_s : 0.0f) * cfg_.tick_hz;
 }
 
 FaultCode DoseCycle::guard(const SensorSample& s, const MassEstimate& e, float duty, bool expect_motion) {
@@ -398,16 +418,36 @@ ActuatorCommand DoseCycle::step(const SensorSample& s, const MassEstimate& e) {
             // (or a hand on the tray) anything sooner is a mix of before and after
             // best: the tray must have been still for tare_s (idle time before the dose counts:
             // the filter has been averaging it all along), and the tare, which enters the delivered
-            // mass one to one, is taken at half the uncertainty the verify accepts. After a release
-            // the filter has restarted: without this the second dose of a pair would start from a
-            // tare averaged over a second or two, twice as uncertain as the first dose's after idling.
-            // At least one whole tick in this state: the tare is a sample taken with the dose under
-            // way, and the live state shows the tare.
-            const bool ready = paper ? t >= fir_wait_s
-                                     : (state_ticks_ >= 2 && ticks_to_s(still_ticks_) >= cfg_.tare_s &&
-                                        e.sigma_g <= 0.5f * cfg_.sigma_ready_g);
-            if (ready || t > 8.0f + fir_wait_s) {
+            // mass one to one, is taken at its share of the delivered mass's budget
+            // (DoseConfig::sigma_ready_g): half the verify's until the estimator has converged since
+            // boot, the even share after. After a release the filter has restarted: without this the
+            // second dose of a pair would start from a tare averaged over a second or two, twice as
+            // uncertain as the first dose's after idling. At least one whole tick in this state: the
+            // tare is a sample taken with the dose under way, and the live state shows the tare.
+            // On rough water the share may be out of reach within the tare's limit (averaging noise
+            // sigma_n from sigma to the share takes sigma_n^2 (1/share^2 - 1/sigma^2) ticks, and the
+            // filter's idle floor (q r)^1/4 can lie above it): once the estimator has converged since
+            // boot, the tare is then taken when the still tray has been averaged over two periods of
+            // the platform's rocking, so the wave part of the residual, correlated over a period, is
+            // averaged out. Waiting longer shrinks only the white part, as 1/sqrt(t), while the
+            // verify that ends the dose decides on an average of about one such window
+            // (DoseState::kSettle): the delivered mass, verify minus tare, would gain little from a
+            // tare many times more certain than that reading. Before that (a unit just powered up:
+            // its heave compensation and its average of the empty tray are both young) it is the
+            // share or the limit, as without waves.
+            const float still_s = ticks_to_s(still_ticks_);
+            const float wave_s = 2.0f * e.wave_period_s;
+            const float tare_limit_s = kTareLimitS;
+            const float share_g2 =
+                converged_ ? 0.5f * cfg_.delivered_budget_g2() : 0.25f * cfg_.sigma_ready_g * cfg_.sigma_ready_g;
+            const bool early =
+                converged_ && wave_s > 0.0f && still_s >= wave_s && out_of_reach(e, share_g2, tare_limit_s - t);
+            const bool ready =
+                paper ? t >= fir_wait_s
+                      : (state_ticks_ >= 2 && still_s >= cfg_.tare_s && (e.sigma_g * e.sigma_g <= share_g2 || early));
+            if (ready || t > tare_limit_s) {
                 tare_g_ = e.mass_g;
+                tare_sigma_g_ = e.sigma_g;
                 cur_.tare_g = tare_g_;
                 const float remaining = target_g() - cur_.cycle_delivered_g;
                 const float room = cfg_.tray_capacity_g - tare_g_ - cfg_.cycle_margin_g;
@@ -489,8 +529,34 @@ ActuatorCommand DoseCycle::step(const SensorSample& s, const MassEstimate& e) {
                 ctrl_ran_ = true;
                 ready = t >= fir_wait_s;
             } else {
-                ready =
-                    no_motion_ticks_ >= 3 && t >= after_.after_s() + cfg_.settle_s && e.sigma_g <= cfg_.sigma_ready_g;
+                // landed: the belt stands and the after-flow is down; then the reading is good
+                // enough once it meets the budget. On rough water the budget may be out of reach
+                // within the 8 s limit (as for the tare); once the estimator has converged since
+                // boot the cycle then decides from what the estimate's sigma and the rocking period
+                // allow. The decision the reading feeds on the last cycle (top up or not) is clear
+                // once the shortfall is more than two sigmas from the top-up tolerance, either way:
+                // more averaging would not change it. That answer is taken only after a period of
+                // the platform's rocking (the sigma, which assumes independent samples, is not yet
+                // true over a shorter window). Otherwise, after two periods the estimate is taken as
+                // it is (as the tare is). An earlier cycle's reading carries into the next cycle's
+                // target, so it waits for the budget or the limit.
+                const float after_s = after_.after_s();
+                const bool landed = no_motion_ticks_ >= 3 && t >= after_s;
+                const float wave_s = e.wave_period_s;
+                const float window_s = wave_s > cfg_.settle_s ? wave_s : cfg_.settle_s;
+                const float shortfall = cycle_target_g_ - m, two_sigma = 2.0f * e.sigma_g;
+                const bool clear =
+                    shortfall + two_sigma <= cfg_.verify_tol_g || shortfall - two_sigma > cfg_.verify_tol_g;
+                // the verify's share of the delivered mass's budget: what the tare left of it (a
+                // tare better than its half, after idling, leaves the verify more), never less
+                // than the half an even split gives it
+                const float budget_g2 = cfg_.delivered_budget_g2();
+                const float left_g2 = budget_g2 - tare_sigma_g_ * tare_sigma_g_;
+                const float verify_g2 = left_g2 > 0.5f * budget_g2 ? left_g2 : 0.5f * budget_g2;
+                const bool waves = converged_ && last_cycle_ && wave_s > 0.0f && out_of_reach(e, verify_g2, 8.0f - t);
+                ready = landed && ((t >= after_s + cfg_.settle_s && e.sigma_g * e.sigma_g <= verify_g2) ||
+                                   (waves && t >= after_s + window_s && clear) ||
+                                   (waves && t >= after_s + cfg_.settle_s + 2.0f * wave_s));
                 ready = ready || t > 8.0f;
             }
             if (!ready) break;

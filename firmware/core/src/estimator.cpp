@@ -22,6 +22,25 @@ void FeatureTracker::reset() {
     for (int i = 0; i < 3; ++i) acc_hist_[i] = grav_hist_[i] = pxz_hist_[i] = pyz_hist_[i] = w2_hist_[i] = 0.0f;
     last_accel_z_ = 0.0f;
     count_ = 0;
+    pitch_wave_.reset();
+    roll_wave_.reset();
+}
+
+void WavePeriod::reset() {
+    half_s_ = 0.0f;
+    ticks_ = 0;
+    sign_ = 0;
+}
+
+void WavePeriod::step(float w, float dt_s) {
+    if (ticks_ < 60000) ++ticks_;
+    const int8_t now = w > kHysteresisRadS ? 1 : (w < -kHysteresisRadS ? -1 : 0);
+    if (now == 0 || now == sign_) return;
+    // a reversal: the time since the last one is half a period (the first has no start)
+    const float half = static_cast<float>(ticks_) * dt_s;
+    if (sign_ != 0) half_s_ = half_s_ > 0.0f ? half_s_ + 0.25f * (half - half_s_) : half;
+    sign_ = now;
+    ticks_ = 0;
 }
 
 namespace {
@@ -98,6 +117,8 @@ void FeatureTracker::step(const SensorSample& s) {
     bias_.predict_update();
     for (int i = 0; i < 4; ++i) b.heave[i] = bias_.apply(i, x[i]);
     ++count_;
+    pitch_wave_.step(wy, dt_s_);  // a held rate (no new IMU sample) reverses nothing
+    roll_wave_.step(wx, dt_s_);
 }
 
 // ---------------------------------------------------------------- BiasObserver
@@ -361,6 +382,7 @@ MassEstimate MassEstimator::step(const SensorSample& s) {
             out.sigma_g = kf_.sigma_g();
             out.noise_g = kf_.noise_g();
             out.flow_g_s = kf_.flow_g_s();
+            out.wave_period_s = tracker_.wave_period_s();
             out.valid = comp_ready_;
             break;
         }

@@ -101,13 +101,19 @@ struct DoseConfig {
     // both
     float settle_s = 1.2f;  // after the belt stops and the in-flight feed landed
     float tare_s = 1.5f;    // minimum averaging before the tare is taken
-    // Estimator uncertainty (1 sigma, g) good enough to verify; the tare, which enters the dose one
-    // to one, waits for half of it. Not a property of the unit but the dosing goal's budget: the
-    // delivered mass is verify minus tare, sqrt(0.04^2 + 0.02^2) = 0.045 g 1 sigma, a mean absolute
-    // error of 0.036 g, a tenth of the 0.35 g critical MAE a dose may have; the rest is left to
-    // the cut and the after-flow. Its price is time: a still tray averages noise sigma_n down to
-    // it in (sigma_n / sigma)^2 ticks, capped by the settle and tare time limits.
+    // Estimator uncertainty (1 sigma, g) that sets the budget of the delivered mass, verify minus
+    // tare: sqrt(0.04^2 + 0.02^2) = 0.045 g 1 sigma (delivered_budget_g2), a mean absolute error
+    // of 0.036 g, a tenth of the 0.35 g critical MAE a dose may have; the rest is left to the cut
+    // and the after-flow. Not a property of the unit but the dosing goal's. The tare and the verify
+    // share it: averaging noise sigma_n down to sigma takes (sigma_n / sigma)^2 ticks, so for two
+    // readings averaged from scratch the split that costs least time is the even one (0.032 g
+    // each); a tare that is better already (after idling) leaves the verify the rest. A unit just
+    // powered up tares at half the verify's sigma (0.02 g) until its estimator has converged
+    // (DoseCycle::watch): its first average of the tray is young. On rough
+    // water the budget may be out of reach: then the platform's rocking period decides (see
+    // DoseCycle::step), and the time limits.
     float sigma_ready_g = 0.04f;
+    float delivered_budget_g2() const { return 1.25f * sigma_ready_g * sigma_ready_g; }
     float tray_capacity_g = 600.0f;
     float cycle_margin_g = 20.0f;  // headroom kept on the tray per cycle
     float max_dose_g = 5000.0f;
@@ -232,6 +238,10 @@ public:
 private:
     void finish(DoseStatus st, FaultCode f);
     FaultCode watch(const SensorSample& s, const MassEstimate& e, float duty, bool expect_motion, bool filling);
+    // whether averaging to a variance of share_g2 would take longer than left_s at this noise
+    bool out_of_reach(const MassEstimate& e, float share_g2, float left_s) const;
+    // the best pipeline's tare waits at most this long: 8 s beyond the paper's 8.6 s FIR wait
+    static constexpr float kTareLimitS = 16.6f;
     void persist();
     float ticks_to_s(uint32_t t) const { return static_cast<float>(t) / cfg_.tick_hz; }
     float drive(float u_ctrl) const;
@@ -253,6 +263,9 @@ private:
     uint16_t still_ticks_ = 0;  // tray left alone: belt still, no release
     float cycle_target_g_ = 0.0f, tare_g_ = 0.0f, delivered_now_g_ = 0.0f;
     float cut_mass_g_ = 0.0f, cut_flow_g_s_ = 0.0f, cut_sigma_g_ = 0.0f;
+    float tare_sigma_g_ = 0.0f;    // the estimate's sigma when this cycle's tare was taken
+    uint16_t converge_ticks_ = 0;  // valid estimates of a still tray in a row
+    bool converged_ = false;       // the estimator converged since boot (see watch())
     AfterFlowLearner after_{};
     uint16_t after_n_ = 0;
     float last_good_mass_g_ = 0.0f, last_good_flow_g_s_ = 0.0f;

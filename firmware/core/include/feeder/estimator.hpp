@@ -71,6 +71,25 @@ private:
     float x_[kChannels][3] = {};
 };
 
+// The period of the platform's rocking about one axis, from the gyro: the mean time between
+// reversals of the rate, with a hysteresis band so the gyro's own noise and bias (a few mrad/s
+// on MEMS parts) make no reversals on still water, while a platform rocking in waves (0.02 rad
+// and more at 1-4 s periods: 0.03 rad/s and more) crosses it on every half cycle. The dose
+// cycle uses it as the correlation time of the wave residual of the compensated reading: an
+// average shorter than a period is not made of independent samples.
+class WavePeriod {
+public:
+    static constexpr float kHysteresisRadS = 0.01f;
+    void reset();
+    void step(float rate_rad_s, float dt_s);
+    float period_s() const { return 2.0f * half_s_; }  // 0: no rocking seen
+
+private:
+    float half_s_ = 0.0f;
+    uint16_t ticks_ = 0;  // since the last reversal
+    int8_t sign_ = 0;
+};
+
 // The estimator's view of inputs common to every pipeline: history of angles and rates,
 // derived angular acceleration, and the washed-out heave regressors.
 class FeatureTracker {
@@ -85,6 +104,11 @@ public:
     float pitch_accel_rad_s2() const { return best_.aly_mean; }
     const BiasObserver& bias_observer() const { return bias_; }
     bool primed() const { return count_ >= 3; }
+    // the slower of the pitch and roll periods (the longer correlation), 0 on still water
+    float wave_period_s() const {
+        const float p = pitch_wave_.period_s(), r = roll_wave_.period_s();
+        return p > r ? p : r;
+    }
 
 private:
     float dt_s_ = 0.1f;
@@ -94,15 +118,17 @@ private:
     float acc_hist_[3] = {}, grav_hist_[3] = {}, pxz_hist_[3] = {}, pyz_hist_[3] = {}, w2_hist_[3] = {};
     float last_accel_z_ = 0.0f;
     uint32_t count_ = 0;
+    WavePeriod pitch_wave_{}, roll_wave_{};
 };
 
 struct MassEstimate {
-    float mass_g = 0.0f;    // filtered estimate of the feed on the tray
-    float raw_g = 0.0f;     // this tick's model output before filtering
-    float sigma_g = 0.0f;   // 1-sigma uncertainty of mass_g (best only; 0 when unknown)
-    float noise_g = 0.0f;   // 1-sigma noise of one raw sample now (best only)
-    float flow_g_s = 0.0f;  // estimated inflow rate (best only)
-    bool valid = false;     // false until the filter has enough history
+    float mass_g = 0.0f;         // filtered estimate of the feed on the tray
+    float raw_g = 0.0f;          // this tick's model output before filtering
+    float sigma_g = 0.0f;        // 1-sigma uncertainty of mass_g (best only; 0 when unknown)
+    float noise_g = 0.0f;        // 1-sigma noise of one raw sample now (best only)
+    float flow_g_s = 0.0f;       // estimated inflow rate (best only)
+    float wave_period_s = 0.0f;  // the platform's rocking period (WavePeriod), 0 on still water
+    bool valid = false;          // false until the filter has enough history
 };
 
 // Kalman filter over [mass, grams per encoder count]: the belt encoder predicts the inflow,

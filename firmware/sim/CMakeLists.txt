@@ -17,3 +17,7 @@ target_link_libraries(feeder-sitl PRIVATE feeder_board_host feeder_sim CLI11::CL
 # feeder-pil: the firmware image under QEMU as one dispenser on a line, its plant on the host
 add_executable(feeder-pil ${CMAKE_CURRENT_SOURCE_DIR}/src/main_feeder_pil.cpp)
 target_link_libraries(feeder-pil PRIVATE feeder_board_host feeder_sim CLI11::CLI11)
+
+# feeder-host-image: application images for the SITL units' slot (the updates a test rolls out)
+add_executable(feeder-host-image ${CMAKE_CURRENT_SOURCE_DIR}/src/main_feeder_host_image.cpp)
+target_link_libraries(feeder-host-image PRIVATE feeder_board_host CLI11::CLI11)

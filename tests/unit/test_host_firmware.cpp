@@ -7,7 +7,10 @@
 #include <string>
 #include <vector>
 
+#include <unistd.h>
+
 #include "feeder/board/host_board.hpp"
+#include "feeder/boot/update.hpp"
 #include "feeder/modbus_bank.hpp"
 #include "feeder/modbus_rtu.hpp"
 #include "feeder/proto/codec.hpp"
@@ -477,6 +480,145 @@ TEST(HostFirmware, JournalWearOverDaysOfDoses) {
              static_cast<unsigned>(HostBoard::kStoragePages), kCyclesPerPage, life_doses, life_doses / 50.0 / 365.0);
     printf("%s\n", json);
     std::ofstream(std::string(FEEDER_BENCH_OUT_DIR) + "/journal-wear.json") << json << "\n";
+}
+
+
+// ---- the host board's bootloader (firmware/boot over the board's program flash): an update over the bus
+
+// The update's requests, as a gateway sends them (protocol/README.md, "Firmware update").
+struct Updating {
+    Rig& r;
+    const Bytes& img;
+    uint32_t crc() const { return boot::crc32(0, img.data(), static_cast<uint32_t>(img.size())); }
+    uint16_t blocks() const { return static_cast<uint16_t>((img.size() + 63) / 64); }
+    uint8_t command(uint16_t key) { return r.write(pr::kRegUpcCommand, {key}); }
+    uint8_t begin() {
+        const uint32_t n = static_cast<uint32_t>(img.size()), c = crc();
+        return r.write(pr::kRegUpbImageBytes,
+                       {static_cast<uint16_t>(n >> 16), static_cast<uint16_t>(n), static_cast<uint16_t>(c >> 16),
+                        static_cast<uint16_t>(c), static_cast<uint16_t>(pr::kSchemaHash >> 16),
+                        static_cast<uint16_t>(pr::kSchemaHash), pr::update_begin_key::kBegin});
+    }
+    uint8_t block(uint16_t k) {
+        Words w{k};
+        for (size_t i = 0; i < 32; ++i) {
+            const size_t at = k * 64u + 2 * i;
+            const uint8_t hi = at < img.size() ? img[at] : 0xFF, lo = at + 1 < img.size() ? img[at + 1] : 0xFF;
+            w.push_back(static_cast<uint16_t>((hi << 8) | lo));
+        }
+        return r.write(pr::kRegUpkNumber, w);
+    }
+    uint8_t commit() {
+        const uint32_t c = crc();
+        return r.write(pr::kRegUpmImageCrc32,
+                       {static_cast<uint16_t>(c >> 16), static_cast<uint16_t>(c), pr::update_commit_key::kCommit});
+    }
+    pr::UpdateStatus status() {
+        const Words w = r.read_holding(pr::kUpdateStatusAddress, pr::kUpdateStatusWords);
+        pr::UpdateStatus s;
+        EXPECT_TRUE(pr::decode_update_status(w.data(), w.size(), s));
+        return s;
+    }
+    pr::Identify identify() {
+        const Words w = r.read_input(pr::kIdentifyAddress, pr::kIdentifyWords);
+        pr::Identify id;
+        EXPECT_TRUE(pr::decode_identify(w.data(), w.size(), id));
+        return id;
+    }
+};
+
+TEST(HostBootloader, EnterUpdateTransferCommitRunsTheNewImagesVersion) {
+    Rig r;
+    r.tick(5);  // the slave's start-up silence
+    ASSERT_TRUE(r.unit.in_application());
+    const Bytes img = make_host_image({0, 3, 1, 0}, 3000, 11);
+    Updating u{r, img};
+    EXPECT_EQ(u.identify().fw_minor, kImageVersion.minor) << "the factory image's header";
+    ASSERT_EQ(u.command(pr::update_command::kEnterUpdate), 0);
+    ASSERT_TRUE(r.unit.in_update_mode()) << "enter_update resets into the bootloader";
+    r.tick(2);
+    EXPECT_EQ(u.status().mode, pr::update_mode::kBootloader);
+    EXPECT_EQ(u.identify().fw_major, 1) << "update mode reports the bootloader's version";
+    EXPECT_EQ(u.identify().unit_id, kAddr) << "at the application's address (the mailbox)";
+    ASSERT_EQ(u.begin(), 0);
+    EXPECT_EQ(u.status().total_blocks, u.blocks());
+    for (uint16_t k = 0; k < u.blocks(); ++k) ASSERT_EQ(u.block(k), 0) << "block " << k;
+    ASSERT_EQ(u.commit(), 0);
+    EXPECT_TRUE(r.unit.in_update_mode()) << "commit alone does not start it";
+    ASSERT_EQ(u.command(pr::update_command::kRunApplication), 0) << "answered before the reset";
+    ASSERT_TRUE(r.unit.in_application());
+    r.tick(2);
+    const pr::Identify id = u.identify();
+    EXPECT_EQ(id.fw_major, 0);
+    EXPECT_EQ(id.fw_minor, 3);
+    EXPECT_EQ(id.fw_patch, 1);
+    EXPECT_EQ(id.schema_hash, pr::kSchemaHash);
+    EXPECT_TRUE(r.unit.firmware().configured()) << "the journal (the configuration) is not the slot";
+    EXPECT_TRUE(r.dose(4242, 2000)) << "the updated unit doses";
+}
+
+TEST(HostBootloader, RefusedDuringADoseAndADamagedSlotStaysInUpdateMode) {
+    Rig r;
+    r.tick(5);
+    const Bytes img = make_host_image({0, 3, 0, 0}, 2000, 12);
+    Updating u{r, img};
+    pr::DoseCommand c;
+    c.dose_id = 77;
+    c.target_mg = 3000;
+    c.controller = pr::controller::kP;
+    Words w(pr::kDoseCommandWords);
+    ASSERT_TRUE(pr::encode_dose_command(c, w.data(), w.size()));
+    ASSERT_EQ(r.write(pr::kDoseCommandAddress, w), 0);
+    r.tick(2);
+    ASSERT_TRUE(r.unit.app().dose().busy());
+    EXPECT_EQ(u.command(pr::update_command::kEnterUpdate), kMbServerBusy) << "exception 06 while a dose runs";
+    EXPECT_TRUE(r.unit.in_application());
+    for (int i = 0; i < 3000 && r.unit.app().dose().busy(); ++i) r.tick();
+    // half a transfer, then a power cut: the bootloader comes back, never a half-written application
+    ASSERT_EQ(u.command(pr::update_command::kEnterUpdate), 0);
+    r.tick(2);
+    ASSERT_EQ(u.begin(), 0);
+    for (uint16_t k = 0; k < 20; ++k) ASSERT_EQ(u.block(k), 0);
+    r.unit.power_down();
+    r.unit.power_up();
+    r.tick(2);
+    ASSERT_TRUE(r.unit.in_update_mode());
+    EXPECT_EQ(u.status().next_block, 16) << "resumes at the first page not in flash";
+    EXPECT_EQ(u.status().image_crc32, u.crc());
+    EXPECT_EQ(u.identify().unit_id, kAddr) << "the update record keeps the address across the cut";
+}
+
+TEST(HostBootloader, ProgramFlashFileKeepsAHalfDoneTransferAcrossAProcessRestart) {
+    const std::string path = testing::TempDir() + "/host-boot-" + std::to_string(::getpid()) + ".flash";
+    std::remove(path.c_str());
+    const Bytes img = make_host_image({0, 4, 0, 0}, 2500, 13);
+    {
+        Rig r;
+        EXPECT_FALSE(r.unit.attach_program_file(path)) << "a new file takes the factory image";
+        r.tick(5);
+        Updating u{r, img};
+        ASSERT_EQ(u.command(pr::update_command::kEnterUpdate), 0);
+        r.tick(2);
+        ASSERT_EQ(u.begin(), 0);
+        for (uint16_t k = 0; k < 35; ++k) ASSERT_EQ(u.block(k), 0);
+    }
+    Rig r;  // another process: the same unit's flash file
+    ASSERT_TRUE(r.unit.attach_program_file(path));
+    r.tick(5);
+    ASSERT_TRUE(r.unit.in_update_mode()) << "no valid application in the slot: update mode";
+    Updating u{r, img};
+    ASSERT_EQ(u.begin(), 0) << "the same begin keeps the progress";
+    const uint16_t next = u.status().next_block;
+    EXPECT_EQ(next, 32);
+    EXPECT_EQ(u.block(static_cast<uint16_t>(next + 1)), kMbIllegalDataValue) << "out of order";
+    EXPECT_EQ(u.status().status, pr::update_status::kOutOfOrder);
+    for (uint16_t k = next; k < u.blocks(); ++k) ASSERT_EQ(u.block(k), 0);
+    ASSERT_EQ(u.commit(), 0);
+    ASSERT_EQ(u.command(pr::update_command::kRunApplication), 0);
+    ASSERT_TRUE(r.unit.in_application());
+    r.tick(2);
+    EXPECT_EQ(u.identify().fw_minor, 4);
+    std::remove(path.c_str());
 }
 
 }  // namespace

@@ -144,7 +144,7 @@ struct Unit {
 // After a tick: count dose starts (the running id changes, or a fresh tare from idle; a reset's
 // recovery of the same id is not a start) and write one truth line per dose that left running.
 void watch_doses(Unit& u, const Truth& before, std::FILE* out) {
-    if (!u.fw->powered()) return;
+    if (!u.fw->in_application()) return;  // off, or the bootloader's update mode
     const DoseCycle& d = u.fw->app().dose();
     const bool busy = d.busy();
     const DoseState st = d.state();
@@ -418,6 +418,11 @@ int main(int argc, char** argv) {
                    "with --pace: a driver's turn-on before a frame's first start bit (default 10: one bit time at "
                    "115200, an auto-direction adapter's lead; a MAX485's own enable is under 0.1 us)")
         ->check(CLI::Range(0, 100000));
+    std::string flash_dir;
+    app.add_option("--flash-dir", flash_dir,
+                   "keep each unit's program flash (bootloader pages, update record, application slot) in "
+                   "DIR/unit-N.flash: a unit restarted comes back with the image (or the half-done update) it had; "
+                   "without it every unit starts from its factory image");
     std::string clock_rate_text;
     app.add_option("--clock-rate", clock_rate_text,
                    "UNIT:RATE[,UNIT:RATE...]: that unit's oscillator runs RATE (0.25 to 4) times its nominal rate, so "
@@ -513,6 +518,23 @@ int main(int argc, char** argv) {
         cfg = commission_by_harness(sc, Pipeline::kBest, co, nullptr);
     }
     std::vector<std::unique_ptr<Unit>> line;
+    const auto attach_flash = [&](Unit& u) {
+        const std::string path = flash_dir + "/unit-" + std::to_string(u.address) + ".flash";
+        bool kept = false;
+        try {
+            kept = u.fw->attach_program_file(path);
+        } catch (const std::runtime_error& e) {
+            std::cerr << "feeder-sitl: --flash-dir: " << e.what() << "\n";
+            std::exit(1);
+        }
+        std::cerr << "feeder-sitl: unit " << u.address << ": program flash " << path
+                  << (kept ? " (kept)" : " (factory image)") << ", "
+                  << (u.fw->in_application() ? "application " + std::to_string(u.fw->running_image().fw_major) + "." +
+                                                   std::to_string(u.fw->running_image().fw_minor) + "." +
+                                                   std::to_string(u.fw->running_image().fw_patch)
+                                             : std::string("update mode"))
+                  << "\n";
+    };
     for (int a : addrs) {
         auto u = std::make_unique<Unit>();
         u->address = a;
@@ -525,12 +547,14 @@ int main(int argc, char** argv) {
         if (u->blank) {
             // factory state: nothing in the journal; the switches give it its address on the line
             u->fw = std::make_unique<HostUnit>(uid, HostUnit::Blank{static_cast<uint8_t>(a)}, baud);
+            if (!flash_dir.empty()) attach_flash(*u);
             line.push_back(std::move(u));
             continue;
         }
         // the factory's flash: the commissioned configuration at this address
         u->fw = std::make_unique<HostUnit>(uid, cfg, static_cast<uint8_t>(a), baud);
-        if (!u->fw->firmware().configured()) {
+        if (!flash_dir.empty()) attach_flash(*u);
+        if (u->fw->in_application() && !u->fw->firmware().configured()) {
             std::cerr << "feeder-sitl: unit " << a << " did not boot configured from its flash journal\n";
             return 1;
         }

@@ -10,7 +10,7 @@ list(FILTER FEEDER_SERVICE_SOURCES EXCLUDE REGEX ".*/main_.*\\.cpp$")
 add_library(feeder_service STATIC ${FEEDER_SERVICE_SOURCES})
 target_include_directories(feeder_service PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(feeder_service
-  PUBLIC feeder_bus feeder_commission feeder_time nlohmann_json::nlohmann_json
+  PUBLIC feeder_bus feeder_commission feeder_time feeder_boot nlohmann_json::nlohmann_json
   PRIVATE feeder_dds feeder_bus_dds spdlog::spdlog PkgConfig::SODIUM)
 target_link_libraries(feeder_service PUBLIC feeder_farm feeder_planner feeder_store feeder_api)
 

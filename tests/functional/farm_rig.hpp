@@ -38,6 +38,7 @@ struct RigOptions {
     std::string sitl_faults;  // feeder-sitl --faults, the same on both lines ("" = none)
     unsigned seed_a = 11, seed_b = 12;
     std::string bridge_log_level;  // "" = the bridge's default
+    bool flash = false;            // feeder-sitl --flash-dir flash-<line>: the units' program flash kept in files
 };
 
 // The plants' ground truth of one dose (feeder-sitl --truth): summed over lines and repeated lines.
@@ -100,6 +101,11 @@ public:
         if (!opt_.sitl_faults.empty()) {
             args.emplace_back("--faults");
             args.push_back(opt_.sitl_faults);
+        }
+        if (opt_.flash) {
+            std::filesystem::create_directories(dir_ / ("flash-" + l));
+            args.emplace_back("--flash-dir");
+            args.push_back((dir_ / ("flash-" + l)).string());
         }
         if (opt_.hands) {
             args.emplace_back("--hands");

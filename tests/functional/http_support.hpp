@@ -23,7 +23,7 @@ struct HttpReply {
 // Sends one request to 127.0.0.1:port and reads the answer to the end (Connection: close).
 // status 0 = could not connect.
 inline HttpReply http(int port, const std::string& method, const std::string& target, const std::string& token = "",
-                      const std::string& body = "") {
+                      const std::string& body = "", const std::string& content_type = "application/json") {
     HttpReply r;
     const int fd = socket(AF_INET, SOCK_STREAM, 0);
     if (fd < 0) return r;
@@ -40,7 +40,7 @@ inline HttpReply http(int port, const std::string& method, const std::string& ta
     std::string req = method + " " + target + " HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n";
     if (!token.empty()) req += "Authorization: Bearer " + token + "\r\n";
     if (!body.empty())
-        req += "Content-Type: application/json\r\nContent-Length: " + std::to_string(body.size()) + "\r\n";
+        req += "Content-Type: " + content_type + "\r\nContent-Length: " + std::to_string(body.size()) + "\r\n";
     req += "\r\n" + body;
     for (std::size_t off = 0; off < req.size();) {
         const ssize_t n = send(fd, req.data() + off, req.size() - off, MSG_NOSIGNAL);

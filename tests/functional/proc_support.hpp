@@ -76,13 +76,13 @@ struct Child {
     ~Child() { stop(); }
 };
 
-// Polls f every 200 ms until it holds or `timeout` passes; f's last answer.
+// Polls f every `period` (200 ms) until it holds or `timeout` passes; f's last answer.
 template <class F>
-bool wait_until(F f, std::chrono::seconds timeout) {
+bool wait_until(F f, std::chrono::seconds timeout, std::chrono::milliseconds period = std::chrono::milliseconds(200)) {
     const auto deadline = std::chrono::steady_clock::now() + timeout;
     while (std::chrono::steady_clock::now() < deadline) {
         if (f()) return true;
-        std::this_thread::sleep_for(std::chrono::milliseconds(200));
+        std::this_thread::sleep_for(period);
     }
     return f();
 }

@@ -11,4 +11,8 @@ foreach(part time farm planner store api service ctl bus loadgen)
       FEEDER_CONFIG_DIR="${CMAKE_SOURCE_DIR}/config")
     gtest_discover_tests(gateway_${part}_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)
   endif()
+  if(part STREQUAL "service")
+    # test_firmware_rollout.cpp: the firmware client against a host unit's real bootloader, no socket
+    target_link_libraries(gateway_service_tests PRIVATE feeder_board_host)
+  endif()
 endforeach()

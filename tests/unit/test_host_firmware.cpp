@@ -482,7 +482,6 @@ TEST(HostFirmware, JournalWearOverDaysOfDoses) {
     std::ofstream(std::string(FEEDER_BENCH_OUT_DIR) + "/journal-wear.json") << json << "\n";
 }
 
-
 // ---- the host board's bootloader (firmware/boot over the board's program flash): an update over the bus
 
 // The update's requests, as a gateway sends them (protocol/README.md, "Firmware update").

@@ -94,7 +94,8 @@ std::vector<uint8_t> make_host_image(const FirmwareVersion& v, uint32_t body_byt
                                      uint32_t schema_hash) {
     const uint32_t bytes = boot::kHeaderBytes + body_bytes;
     if (body_bytes < 8 || bytes > boot::kAppSlotBytes)
-        throw std::invalid_argument("an image body of 8 B .. " + std::to_string(boot::kAppSlotBytes - boot::kHeaderBytes) +
+        throw std::invalid_argument("an image body of 8 B .. " +
+                                    std::to_string(boot::kAppSlotBytes - boot::kHeaderBytes) +
                                     " B fits the slot (got " + std::to_string(body_bytes) + ")");
     std::vector<uint8_t> img(bytes, 0);
     uint32_t x = seed;

@@ -230,6 +230,15 @@ std::string summary_of(const Request& req, const Response& res) {
         } catch (const json::exception&) {}
         return s;
     }
+    // A firmware image is bytes: the audit keeps what it became (the answer names the image), not the bytes.
+    if (media_type(req.header("Content-Type")) == "application/octet-stream") {
+        std::string s = std::to_string(req.body.size()) + " B uploaded";
+        try {
+            const json a = json::parse(res.body);
+            s += ": image " + a.value("id", std::string()) + ", version " + a.value("version", std::string());
+        } catch (const json::exception&) {}
+        return s;
+    }
     // A webhook's secret is write-only: it never reaches the audit (the body is re-serialised without it).
     if (req.body.find("\"secret\"") != std::string::npos) {
         try {
@@ -351,7 +360,7 @@ Api::Api(Service& service, ApiOptions options)
     if (!options_.clock) options_.clock = [] { return std::chrono::steady_clock::now(); };
     impl_->openapi = json::parse(openapi_text());
     for (const Route& r : detail::route_table()) {
-        if (r.body == Body::kNone) continue;
+        if (r.body == Body::kNone || r.body == Body::kOctets) continue;  // bytes: the service checks them
         auto path = impl_->openapi["paths"].find(r.path);
         if (path == impl_->openapi["paths"].end()) continue;
         auto op = path->find(lower(r.method));
@@ -492,7 +501,18 @@ Response Api::handle(const Request& req) {
                 throw refuse(413, "Body too large",
                              "the body has " + std::to_string(req.body.size()) + " bytes; the limit is " +
                                  std::to_string(options_.body_limit));
-            const bool blank = req.body.find_first_not_of(" \t\r\n") == std::string::npos;
+            if (route->body == Body::kOctets) {
+                const std::string mt = media_type(req.header("Content-Type"));
+                if (mt != "application/octet-stream")
+                    throw refuse(415, "Unsupported media type",
+                                 "the body must be the file's bytes as application/octet-stream" +
+                                     (mt.empty() ? std::string(", and no Content-Type was given") : ", not " + mt));
+                if (req.body.empty())
+                    throw refuse(400, "Invalid request", "the body is empty: send the image file's bytes",
+                                 json::array({{{"pointer", ""}, {"detail", "send the image file's bytes"}}}));
+            }
+            const bool blank =
+                route->body == Body::kOctets || req.body.find_first_not_of(" \t\r\n") == std::string::npos;
             if (blank && route->body == Body::kRequired)
                 throw refuse(400, "Invalid request", "a JSON object body is required",
                              json::array({{{"pointer", ""}, {"detail", "a JSON object body is required"}}}));

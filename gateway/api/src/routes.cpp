@@ -403,6 +403,41 @@ std::vector<Route> make_table() {
          {limit, cursor},
          none,
          [](Ctx& c) { return page(c, c.service.list_webhook_deliveries(c.param("id"), c.list)); }},
+        // ---- firmware updates (issue 18): an image uploaded once, rolled out one unit at a time
+        {"POST",
+         v1 + "/firmware",
+         P::kAdmin,
+         {},
+         Body::kOctets,
+         [v1](Ctx& c) {
+             json r = c.service.upload_firmware(c.req.body, c.who);
+             const json& img = r.at("image");
+             if (!r.value("created", false)) return ok(img);
+             return created(img, id_location(v1 + "/firmware", img));
+         }},
+        {"GET", v1 + "/firmware", P::kAdmin, {}, none, [](Ctx& c) { return ok(c.service.list_firmware()); }},
+        {"POST",
+         v1 + "/firmware/rollouts",
+         P::kAdmin,
+         {},
+         required,
+         [v1](Ctx& c) {
+             json r = c.service.create_rollout(c.body, c.who);
+             return created(r, id_location(v1 + "/firmware/rollouts", r));
+         }},
+        {"GET", v1 + "/firmware/rollouts", P::kAdmin, {}, none, [](Ctx& c) { return ok(c.service.list_rollouts()); }},
+        {"GET",
+         v1 + "/firmware/rollouts/{id}",
+         P::kAdmin,
+         {},
+         none,
+         [](Ctx& c) { return ok(c.service.get_rollout(id_param<std::int64_t>(c, "id"))); }},
+        {"POST",
+         v1 + "/firmware/rollouts/{id}/cancel",
+         P::kAdmin,
+         {},
+         none,
+         [](Ctx& c) { return ok(c.service.cancel_rollout(id_param<std::int64_t>(c, "id"), c.who)); }},
         // ---- users
         {"GET", v1 + "/users", P::kAdmin, {}, none, [](Ctx& c) { return ok(c.service.list_users()); }},
         {"POST",

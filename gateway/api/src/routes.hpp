@@ -19,7 +19,8 @@ struct Param {
     bool required = false;
 };
 
-enum class Body { kNone, kOptional, kRequired };
+// kOctets: the raw bytes of an application/octet-stream body (Ctx::req.body), handed over unparsed.
+enum class Body { kNone, kOptional, kRequired, kOctets };
 
 // A bad path or query parameter: problem+json with errors[{parameter, detail}].
 struct ParamError {

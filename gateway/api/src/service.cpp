@@ -25,6 +25,16 @@ Service::Serialised Service::list_dispensers_serialised() const {
     return {std::move(body), tag};
 }
 
+namespace {
+[[noreturn]] void no_updater() { throw ApiError(501, "Not implemented", "this gateway has no firmware updater"); }
+}  // namespace
+json Service::upload_firmware(const std::string&, const Principal&) { no_updater(); }
+json Service::list_firmware() const { no_updater(); }
+json Service::create_rollout(const json&, const Principal&) { no_updater(); }
+json Service::list_rollouts() const { no_updater(); }
+json Service::get_rollout(std::int64_t) const { no_updater(); }
+json Service::cancel_rollout(std::int64_t, const Principal&) { no_updater(); }
+
 std::optional<Role> role_from_string(const std::string& s) {
     for (Role r : {Role::kViewer, Role::kOperator, Role::kAdmin, Role::kIntegration})
         if (s == to_string(r)) return r;

@@ -169,7 +169,12 @@ private:
         bool clock_bad = false, clock_reported = false;
         bool clock_resynced = false;  // the one early sync of this wrong-clock episode was asked for
         Clock::time_point clock_since{};
+        // in the bootloader's update mode (issue 18): only identify and the update registers answer;
+        // online for the register tunnel (the gateway's firmware client), never dosed
+        bool update_mode = false;
     };
+    // The unit's ups_mode says bootloader (its live state was refused with exception 02).
+    bool answers_update_mode(Unit& u);
     void check_clock(Unit& u, const UnitClockCheck& c, bool unsynced_bit);
 
     void event(Level l, int unit, uint32_t dose, const char* kind, const std::string& text) {
@@ -586,7 +591,30 @@ void LineWorker::service(Unit& u) {
                 return;
             }
         }
-        const p::LiveState live = u.client.read_live_state();
+        p::LiveState live;
+        try {
+            live = u.client.read_live_state();
+        } catch (const BusError& e) {
+            if (e.kind() != BusErrorKind::kException || e.exception_code() != 2 || !answers_update_mode(u)) throw;
+            u.fails = 0;
+            if (!u.update_mode)
+                event(Level::kInfo, u.addr, 0, "unit_update_mode",
+                      "in the bootloader's update mode: reachable for the firmware update, not dosed");
+            u.update_mode = true;
+            if (!u.online) {
+                u.online = true;
+                event(Level::kInfo, u.addr, 0, "unit_online", "answering (update mode)");
+            }
+            return;
+        }
+        if (u.update_mode) {
+            // the application again (maybe another version): identify it before anything else
+            u.update_mode = false;
+            u.identified = false;
+            u.next_identify = Clock::now();
+            event(Level::kInfo, u.addr, 0, "unit_application", "out of update mode: identifying the application");
+            return;
+        }
         u.fails = 0;
         if (!u.online) {
             u.online = true;
@@ -618,6 +646,16 @@ void LineWorker::service(Unit& u) {
         u.identified = false;
         on_failure(u, e.what());
     }
+}
+
+bool LineWorker::answers_update_mode(Unit& u) {
+    uint16_t mode = 0;
+    try {
+        line_->read_holding(u.addr, p::kRegUpsMode, 1, &mode, 0);
+    } catch (const BusError&) {
+        return false;
+    }
+    return mode == p::update_mode::kBootloader;
 }
 
 void LineWorker::drive(Unit& u) {

@@ -71,8 +71,32 @@ std::string check_register_request(const RegisterRequest& r) {
     return {};
 }
 
+namespace {
+// The update writes that erase or program the unit's flash before it answers: begin (the header
+// page and the record page), a block that completes a page (erase + 512 half-words + read-back),
+// commit (the CRC over the image in flash, the magic). docs/firmware-update.md: over ~100 ms.
+bool flash_write(const RegisterRequest& r) {
+    return r.function == kFcWriteMultiple &&
+           (r.address == p::kRegUpbImageBytes || r.address == p::kRegUpkNumber || r.address == p::kRegUpmImageCrc32);
+}
+// Restores the line's own reply timeout however the request ends.
+struct LongerReply {
+    RtuLine& line;
+    bool on;
+    LongerReply(RtuLine& l, bool o) : line(l), on(o) {
+        if (on) line.set_response_timeout(kUpdateWriteTimeout);
+    }
+    ~LongerReply() {
+        if (on) line.set_response_timeout(line.options().response_timeout);
+    }
+    LongerReply(const LongerReply&) = delete;
+    LongerReply& operator=(const LongerReply&) = delete;
+};
+}  // namespace
+
 RegisterReply run_register_request(RtuLine& line, const RegisterRequest& r) {
     RegisterReply out = make_register_reply(r, register_status::kOk, "");
+    const LongerReply longer(line, flash_write(r) && line.options().response_timeout < kUpdateWriteTimeout);
     try {
         switch (r.function) {
             case kFcReadHolding: line.read_holding(r.unit, r.address, r.count, out.words.data()); break;

@@ -45,6 +45,12 @@ void RtuLine::open() {
     modbus_set_error_recovery(ctx_, MODBUS_ERROR_RECOVERY_NONE);
 }
 
+void RtuLine::set_response_timeout(std::chrono::milliseconds t) {
+    if (ctx_ == nullptr) return;
+    const auto us = static_cast<uint32_t>(t.count() * 1000);
+    modbus_set_response_timeout(ctx_, us / 1000000, us % 1000000);
+}
+
 void RtuLine::close() {
     if (ctx_ == nullptr) return;
     modbus_close(ctx_);

@@ -66,7 +66,24 @@ GatewayCore::GatewayCore(CoreOptions options)
     webhooks_ = std::make_unique<WebhookSender>(*store_, wo, options_.webhook_post);
     seed_webhooks();
     commissioning_ = std::make_unique<Commissioning>(*store_, options_.clock, std::move(h));
-    scheduler_->set_out_of_service([this](const std::string& d) { return commissioning_->busy(d); });
+    RolloutHooks fh;
+    fh.port = [this]() -> bus::RegisterPort* { return link_ != nullptr ? link_->registers() : nullptr; };
+    fh.farm = [this] { return editor_->farm(); };
+    fh.meal_conflict = [this](const std::string& pond, std::int64_t window_ms) {
+        return meal_conflict(pond, window_ms);
+    };
+    fh.audit = [this](const std::string& path, const std::string& summary) {
+        audit(api::Principal{"gateway", api::Role::kAdmin}, "JOB", path, 200, summary, "");
+    };
+    fh.event = [this](const std::string& text, bool warning) {
+        Outbox out;
+        raise_event(*store_, options_.clock.now_ms(), warning ? store::Severity::kWarning : store::Severity::kInfo,
+                    "firmware", text, std::nullopt, std::nullopt, std::nullopt, out);
+        emit(out);
+    };
+    firmware_ = std::make_unique<FirmwareRollouts>(*store_, options_.clock, std::move(fh), options_.rollout);
+    scheduler_->set_out_of_service(
+        [this](const std::string& d) { return commissioning_->busy(d) || firmware_->updating(d); });
 }
 
 // The commissioning jobs first: their threads dose and read the units through the others; then the
@@ -74,6 +91,7 @@ GatewayCore::GatewayCore(CoreOptions options)
 // still queued is committed while the dispatcher its callbacks refer to is alive; results committed after the core's
 // thread ended are stored, and not reported to a stream that may be gone (a restart's reconcile reads them back).
 GatewayCore::~GatewayCore() {
+    firmware_.reset();  // a unit in the middle stays "updating" in the store: the next run resumes it
     commissioning_.reset();
     webhooks_->stop();
     dispatcher_.set_wake({});
@@ -168,6 +186,7 @@ void GatewayCore::start() {
     scheduler_->hold_handed_over();
     dispatcher_.reconcile();
     commissioning_->start();  // jobs a killed gateway left: ended, their units made safe
+    firmware_->start();       // a roll-out a killed gateway left: resumed (the unit kept its progress)
     scheduler_->start(out);
     webhooks_->start();  // what an earlier run left queued goes first
     raise_event(*store_, options_.clock.now_ms(), store::Severity::kInfo, "gateway_started",

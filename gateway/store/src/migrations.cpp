@@ -456,6 +456,25 @@ CREATE TABLE webhook_deliveries (
 );
 CREATE INDEX webhook_deliveries_endpoint ON webhook_deliveries (endpoint, id);
 )sql";
+
+// Issue 18: the firmware images an admin uploaded (the bytes as hex: an image is at most the 39 KB
+// slot, and TEXT keeps the store's one binding path) and the roll-outs, each one JSON document
+// rewritten at every step so a restarted gateway resumes it where it stood.
+const char* const kV12 = R"sql(
+CREATE TABLE firmware_images (
+  id          TEXT PRIMARY KEY CHECK (id <> ''),
+  image_hex   TEXT NOT NULL CHECK (length(image_hex) % 2 = 0 AND length(image_hex) > 0),
+  meta_json   TEXT NOT NULL CHECK (json_valid(meta_json)),
+  created_at  INTEGER NOT NULL
+);
+CREATE TABLE firmware_rollouts (
+  id          INTEGER PRIMARY KEY AUTOINCREMENT,
+  state_json  TEXT NOT NULL CHECK (json_valid(state_json)),
+  active      INTEGER NOT NULL CHECK (active IN (0, 1)),
+  created_at  INTEGER NOT NULL,
+  updated_at  INTEGER NOT NULL
+);
+)sql";
 }  // namespace
 
 const std::vector<Migration>& migrations() {
@@ -471,6 +490,7 @@ const std::vector<Migration>& migrations() {
         {9, "dose started_by (gateway or line)", kV9},
         {10, "dose rules without IN lists; the raw trend tier's per-minute summary", kV10All.c_str(), true},
         {11, "webhook endpoints, queue and deliveries", kV11},
+        {12, "firmware images and roll-outs", kV12},
     };
     return list;
 }

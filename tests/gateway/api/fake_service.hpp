@@ -229,6 +229,60 @@ public:
         note("resume_farm", nullptr, who);
         return {{"resumed_ponds", json::array({"pond-a"})}};
     }
+    // ---- firmware (issue 18)
+    static json firmware_image() {
+        return {{"id", "fw-0.3.0-1a2b3c4d"},
+                {"version", "0.3.0"},
+                {"image_bytes", 4352},
+                {"blocks", 68},
+                {"image_crc32", "0x1A2B3C4D"},
+                {"schema_hash", "0x9F9F0D0F"},
+                {"hw_revision", 0},
+                {"uploaded_by", "alice"},
+                {"uploaded_at", "2024-05-01T06:00:00Z"}};
+    }
+    static json rollout() {
+        return {{"id", 3},
+                {"image", "fw-0.3.0-1a2b3c4d"},
+                {"version", "0.3.0"},
+                {"state", "running"},
+                {"reason", ""},
+                {"created_by", "alice"},
+                {"created_at", "2024-05-01T06:00:00Z"},
+                {"finished_at", nullptr},
+                {"units", json::array({{{"dispenser", "d1"},
+                                        {"pond", "p1"},
+                                        {"zone", "z1"},
+                                        {"bus", "line-1"},
+                                        {"unit_id", 1},
+                                        {"state", "updating"},
+                                        {"step", "transfer"},
+                                        {"reason", ""},
+                                        {"attempts", 1},
+                                        {"next_block", 32},
+                                        {"total_blocks", 68},
+                                        {"resumed_from", 16},
+                                        {"version_after", nullptr},
+                                        {"started_at", "2024-05-01T06:00:01Z"},
+                                        {"finished_at", nullptr}}})}};
+    }
+    json upload_firmware(const std::string& bytes, const Principal& who) override {
+        return note("upload_firmware", json{{"bytes", bytes.size()}}, who),
+               json{{"image", firmware_image()}, {"created", created}};
+    }
+    json list_firmware() const override {
+        return note("list_firmware"), json{{"items", json::array({firmware_image()})}};
+    }
+    json create_rollout(const json& b, const Principal& who) override {
+        return note("create_rollout", b, who), rollout();
+    }
+    json list_rollouts() const override { return note("list_rollouts"), json{{"items", json::array({rollout()})}}; }
+    json get_rollout(std::int64_t id) const override {
+        return note("get_rollout", nullptr, {}, std::to_string(id)), rollout();
+    }
+    json cancel_rollout(std::int64_t id, const Principal& who) override {
+        return note("cancel_rollout", nullptr, who, std::to_string(id)), rollout();
+    }
     json list_webhooks() const override { return note("list_webhooks"), json{{"items", json::array({webhook()})}}; }
     json get_webhook(const std::string& id) const override { return note("get_webhook", nullptr, {}, id), webhook(); }
     json create_webhook(const json& b, const Principal& who) override {

@@ -55,6 +55,14 @@ std::vector<Case> cases() {
          "list_webhook_deliveries"},
         {"POST", "/api/v1/ponds/{pond}/samplings", "/api/v1/ponds/p1/samplings", R"({"count":50,"abw_g":5.5})", I, 201,
          "post_sampling"},
+        {"POST", "/api/v1/firmware", "/api/v1/firmware", std::string("FDAP\x01\x00", 6), A, 201, "upload_firmware"},
+        {"GET", "/api/v1/firmware", "/api/v1/firmware", "", A, 200, "list_firmware"},
+        {"POST", "/api/v1/firmware/rollouts", "/api/v1/firmware/rollouts", R"({"image":"fw-0.3.0-1a2b3c4d"})", A, 201,
+         "create_rollout"},
+        {"GET", "/api/v1/firmware/rollouts", "/api/v1/firmware/rollouts", "", A, 200, "list_rollouts"},
+        {"GET", "/api/v1/firmware/rollouts/{id}", "/api/v1/firmware/rollouts/3", "", A, 200, "get_rollout"},
+        {"POST", "/api/v1/firmware/rollouts/{id}/cancel", "/api/v1/firmware/rollouts/3/cancel", "", A, 200,
+         "cancel_rollout"},
         {"GET", "/api/v1/zones", "/api/v1/zones?pond=p1", "", V, 200, "list_zones"},
         {"GET", "/api/v1/zones/{zone}", "/api/v1/zones/z1", "", V, 200, "get_zone"},
         {"PUT", "/api/v1/zones/{zone}/override", "/api/v1/zones/z1/override",
@@ -130,6 +138,12 @@ std::set<Role> allowed_roles(const std::string& method, const std::string& route
         {"DELETE /api/v1/webhooks/{id}", 0},
         {"POST /api/v1/webhooks/{id}/test", 0},
         {"GET /api/v1/webhooks/{id}/deliveries", 0},
+        {"POST /api/v1/firmware", 0},
+        {"GET /api/v1/firmware", 0},
+        {"POST /api/v1/firmware/rollouts", 0},
+        {"GET /api/v1/firmware/rollouts", 0},
+        {"GET /api/v1/firmware/rollouts/{id}", 0},
+        {"POST /api/v1/firmware/rollouts/{id}/cancel", 0},
         {"POST /api/v1/ponds/{pond}/pause", 1},
         {"POST /api/v1/farm/pause", 1},
         {"POST /api/v1/farm/resume", 1},
@@ -166,7 +180,8 @@ const char* token_of(Role r) {
 Request make(const Case& c, const char* token) {
     Headers h;
     if (token) h.emplace("Authorization", std::string("Bearer ") + token);
-    if (!c.body.empty()) h.emplace("Content-Type", "application/json");
+    if (!c.body.empty())
+        h.emplace("Content-Type", c.route == "/api/v1/firmware" ? "application/octet-stream" : "application/json");
     return Request::make(c.method, c.target, c.body, h);
 }
 

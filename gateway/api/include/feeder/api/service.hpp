@@ -226,6 +226,22 @@ public:
     // GET /webhooks/{id}/deliveries -> {items:[WebhookDelivery], next_cursor}, newest first
     virtual json list_webhook_deliveries(const std::string& id, const ListQuery& q) const = 0;
 
+    // ---- firmware updates (issue 18; admin) --------------------------------------------------
+    // FirmwareImage: {id, version, image_bytes, blocks, image_crc32, schema_hash, hw_revision, uploaded_by,
+    //   uploaded_at}. POST /firmware: the image file's bytes (application/octet-stream), checked as
+    //   fw_image.py --check does and against this gateway's schema hash -> {image, created} (the same bytes twice:
+    //   the same image, created false). 400/422 say what is wrong with the file.
+    // FirmwareRollout: {id, image, version, state: running|done|failed|cancelled, reason, created_by, created_at,
+    //   finished_at, units:[{dispenser, pond, zone, bus, unit_id, state: pending|waiting|updating|done|failed|
+    //   cancelled, reason, attempts, next_block, total_blocks, resumed_from, version_after, started_at, finished_at}]}
+    // The defaults answer 501 (a core without the updater).
+    virtual json upload_firmware(const std::string& bytes, const Principal& who);
+    virtual json list_firmware() const;
+    virtual json create_rollout(const json& body, const Principal& who);  // {image, dispensers?} -> 201
+    virtual json list_rollouts() const;
+    virtual json get_rollout(std::int64_t id) const;
+    virtual json cancel_rollout(std::int64_t id, const Principal& who);
+
     // ---- users and tokens ------------------------------------------------------------------
     // Who holds this bearer token (the core compares hashes; it never stores a token).
     virtual std::optional<Principal> authenticate(const std::string& bearer_token) const = 0;

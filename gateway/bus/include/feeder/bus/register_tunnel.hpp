@@ -15,6 +15,10 @@ namespace feeder::bus {
 // operator (at most 95 characters: RegisterReply::reason is a string<96>).
 std::string check_register_request(const RegisterRequest& r);
 
+// The reply timeout of an update's begin, blocks and commit (the unit erases and programs a page,
+// up to ~76 ms on the F103, before it answers): the line's own when that is longer.
+inline constexpr std::chrono::milliseconds kUpdateWriteTimeout{300};
+
 // Runs a request that passed check_register_request on the line, with the line's retries (a
 // tunnelled write is a register write: repeating one after a lost answer writes the same values;
 // the command keys it can carry, e.g. a commit of the same CRC, do no harm twice). Line thread

@@ -73,6 +73,10 @@ public:
 
     const LineStats& stats() const { return stats_; }
     const RtuLineOptions& options() const { return opt_; }
+    // The reply timeout of the next requests (the options' again with response_timeout()): an
+    // update's begin, blocks and commit erase and program flash while the unit answers (up to
+    // ~76 ms a page on the F103, docs/firmware-update.md), longer than a poll's 100 ms allows for.
+    void set_response_timeout(std::chrono::milliseconds t);
 
 private:
     template <class F>

@@ -43,6 +43,7 @@
 #include "feeder/service/dose_link.hpp"
 #include "feeder/service/farm_clock.hpp"
 #include "feeder/service/farm_editor.hpp"
+#include "feeder/service/firmware_rollout.hpp"
 #include "feeder/service/live_units.hpp"
 #include "feeder/service/meal_calendar.hpp"
 #include "feeder/service/meal_scheduler.hpp"
@@ -76,6 +77,7 @@ struct CoreOptions {
     std::int64_t webhook_first_retry_ms = 1000;
     std::int64_t webhook_timeout_ms = 5000;
     WebhookPostFn webhook_post = webhook_http_post;  // tests may post elsewhere
+    RolloutOptions rollout;                          // issue 18: the firmware roll-out's terms (tests shorten them)
 };
 
 class GatewayCore final : public api::Service, public bus::BridgeSink {
@@ -162,6 +164,12 @@ public:
     void remove_webhook(const std::string& id, const api::Principal& who) override;
     api::json test_webhook(const std::string& id, const api::Principal& who) override;
     api::json list_webhook_deliveries(const std::string& id, const api::ListQuery& q) const override;
+    api::json upload_firmware(const std::string& bytes, const api::Principal& who) override;
+    api::json list_firmware() const override;
+    api::json create_rollout(const api::json& body, const api::Principal& who) override;
+    api::json list_rollouts() const override;
+    api::json get_rollout(std::int64_t id) const override;
+    api::json cancel_rollout(std::int64_t id, const api::Principal& who) override;
     std::optional<api::Principal> authenticate(const std::string& bearer_token) const override;
     api::json list_users() const override;
     api::json create_user(const api::json& body, const api::Principal& who) override;
@@ -223,7 +231,10 @@ private:
     std::map<std::string, std::optional<std::pair<bool, std::string>>> holds_told_;
     std::unique_ptr<WebhookSender> webhooks_;  // its own thread; before commissioning_: jobs raise events
     DoseLink* link_ = nullptr;  // set before start(); its register port is the commissioning's way to a unit
-    std::unique_ptr<Commissioning> commissioning_;  // last: its job threads use the components above
+    std::unique_ptr<Commissioning> commissioning_;  // its job threads use the components above
+    // Why a pond may not lose a unit for window_ms of farm time (a meal running or due), for the roll-out.
+    std::optional<std::string> meal_conflict(const std::string& pond, std::int64_t window_ms) const;
+    std::unique_ptr<FirmwareRollouts> firmware_;  // last: its thread uses the components above
 };
 
 }  // namespace feeder::service

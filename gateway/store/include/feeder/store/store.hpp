@@ -211,6 +211,17 @@ public:
     Page<WebhookDelivery> list_webhook_deliveries(const std::string& endpoint, std::size_t limit,
                                                   const std::string& cursor = {}) const;
 
+    // ---- firmware images and roll-outs (issue 18) --------------------------------------------
+    // An image is kept once under its id: a second put of the same id changes nothing (false).
+    bool put_firmware_image(const FirmwareImageRow& row);
+    std::optional<FirmwareImageRow> get_firmware_image(const std::string& id) const;
+    std::vector<FirmwareImageRow> list_firmware_images() const;  // newest first, without the bytes
+    // A roll-out's whole state as JSON; create returns its id (the document's "id" is the caller's).
+    std::int64_t create_rollout(const std::string& state_json, TimeMs now_ms);
+    void put_rollout(std::int64_t id, const std::string& state_json, bool active, TimeMs now_ms);
+    std::optional<std::string> get_rollout(std::int64_t id) const;
+    std::vector<std::string> list_rollouts(bool active_only) const;  // newest first
+
     // ---- kv (farm model, planner state) ------------------------------------------------------
     void put_kv(const std::string& key, const std::string& value_json, TimeMs now_ms);  // kInvalid if not JSON
     std::optional<KvEntry> get_kv(const std::string& key) const;

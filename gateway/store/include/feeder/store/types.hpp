@@ -288,6 +288,15 @@ struct KvEntry {
     TimeMs updated_at_ms = 0;
 };
 
+// ---- firmware (issue 18) --------------------------------------------------------------------
+
+struct FirmwareImageRow {
+    std::string id;
+    std::string image_hex;  // empty in lists
+    std::string meta_json;  // the API's FirmwareImage without the bytes
+    TimeMs created_at_ms = 0;
+};
+
 // ---- webhooks (issue 14) --------------------------------------------------------------------
 
 struct WebhookEndpoint {

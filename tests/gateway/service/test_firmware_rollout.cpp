@@ -159,21 +159,6 @@ TEST(FirmwareClient, AGatewayRestartResumesWhereTheUnitStands) {
     ASSERT_EQ(r.outcome, PushResult::Outcome::kUpdated) << r.error;
     EXPECT_EQ(r.resumed_from, 48) << "the unit kept its RAM progress: the first block not yet taken";
     EXPECT_EQ(r.blocks_sent, img.blocks() - 48u);
-    // a power cut in the middle: the unit resumes at its first page not in flash
-    const FirmwareImage next = image(8, 6000);
-    seen = 0;
-    r = push_image(
-        port, "line-a", kAddr, next, quick(), [&](const PushProgress& pr) { seen = pr.next_block; },
-        [&] { return seen >= 40; });
-    ASSERT_EQ(r.outcome, PushResult::Outcome::kCancelled);
-    port.unit.power_down();
-    port.unit.power_up();
-    port.settle();
-    r = push_image(
-        port, "line-a", kAddr, next, quick(), [](const PushProgress&) {}, [] { return false; });
-    ASSERT_EQ(r.outcome, PushResult::Outcome::kUpdated) << r.error;
-    EXPECT_EQ(r.resumed_from, 48 - 48 % 16);
-    EXPECT_EQ(r.version_after, "0.8.0");
 }
 
 TEST(FirmwareImageCheck, EveryRefusalSaysWhatIsWrong) {

@@ -259,7 +259,9 @@ TEST_F(StoreTest, Migration5KeepsDosesAndTheIdHighWaterMark) {
             // and of v10
             "DROP TABLE trend_raw_minute;"
             // and without those of v11
-            "DROP TABLE webhook_endpoints; DROP TABLE webhook_queue; DROP TABLE webhook_deliveries");
+            "DROP TABLE webhook_endpoints; DROP TABLE webhook_queue; DROP TABLE webhook_deliveries;"
+            // v12 (firmware images and roll-outs)
+            "DROP TABLE firmware_images; DROP TABLE firmware_rollouts");
         EXPECT_THROW(db.exec("INSERT INTO doses (requested_by, request_id) VALUES ('bob', 'r')"), StoreError);
     }
     auto store = open();

@@ -26,10 +26,10 @@ TEST_F(StoreTest, OpensEmptyFileAtLatestVersionInWalMode) {
     EXPECT_EQ(db.query_int("PRAGMA user_version"), latest_schema_version());
     EXPECT_EQ(db.query_int("PRAGMA application_id"), kApplicationId);
     EXPECT_EQ(db.query_text("PRAGMA journal_mode"), "wal");  // persistent in the file
-    EXPECT_EQ(
-        table_list(db),
-        "audit,doses,events,kv,meal_runs,observations,samplings,state_samples,trend_hour,trend_marks,trend_minute,"
-        "trend_raw,trend_raw_minute,trend_series,users,webhook_deliveries,webhook_endpoints,webhook_queue");
+    EXPECT_EQ(table_list(db),
+              "audit,doses,events,firmware_images,firmware_rollouts,kv,meal_runs,observations,samplings,state_samples,"
+              "trend_hour,trend_marks,trend_minute,"
+              "trend_raw,trend_raw_minute,trend_series,users,webhook_deliveries,webhook_endpoints,webhook_queue");
 }
 
 TEST_F(StoreTest, ReopenKeepsDataAndVersion) {

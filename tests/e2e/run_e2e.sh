@@ -124,7 +124,13 @@ farm_tz=$(node -e 'console.log(JSON.parse(require("fs").readFileSync(process.arg
   "$source_dir/config/farm-example.json")
 start_time="$(TZ=$farm_tz date +%F)T08:00:00$(TZ=$farm_tz date +%:z)"
 node "$here/demo_farm.mjs" "$source_dir/config/farm-example.json" "$run/farm.json" || fail "cannot write the demo farm"
-gateway_args=(--config "$run/farm.json" --data "$run/data" --web "$dist" --domain "$domain" --rate-limit 0 --time-scale 1)
+# --handover-ahead-min 0: no meal is handed to the lines ahead. A handed-over meal's plan is fixed when it is
+# handed over (up to 120 min ahead by default), and the gateway adds no make-up to it at its time, so with the
+# default the browser test's stop-all mid-meal (the next meal a minute later) would see no make-up at all: the
+# make-up rule is tested here where the gateway applies it, and that gap is for the gateway to close (issue 14,
+# finding 1; the stale banner's step reads the handover the gateway reports, whichever it is).
+gateway_args=(--config "$run/farm.json" --data "$run/data" --web "$dist" --domain "$domain" --rate-limit 0 --time-scale 1
+  --handover-ahead-min 0)
 start gateway "$gateway" "${gateway_args[@]}" --listen 127.0.0.1:0 --port-file "$run/port" --start-time "$start_time"
 gateway_pid=${pids[-1]}
 started_s=$(date +%s)

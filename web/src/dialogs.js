@@ -140,9 +140,9 @@ export function openStopAllDialog() {
 }
 
 // Refill: POST /dispensers/{id}/refill {mass_g?} (empty = filled up).
-export function refillButton(d, { testid } = {}) {
+export function refillButton(d, { testid, label } = {}) {
   if (!can('operate')) return null;
-  return h('button', { type: 'button', class: 'btn', testid: testid || `refill-open-${d.id}`, onclick: () => openRefillDialog(d.id) }, t('refill.open'));
+  return h('button', { type: 'button', class: 'btn', testid: testid || `refill-open-${d.id}`, onclick: () => openRefillDialog(d.id) }, label || t('refill.open'));
 }
 export function openRefillDialog(id) {
   const d = state.dispensers.get(id) || { id };

@@ -35,6 +35,8 @@
 // Prints one line per step and closes with "e2e: N passed, N failed, N skipped"; exits 1 on a failure.
 import { chromium } from 'playwright-core';
 import { exec } from 'node:child_process';
+import { createHmac, timingSafeEqual } from 'node:crypto';
+import http from 'node:http';
 import fs from 'node:fs';
 import os from 'node:os';
 import path from 'node:path';
@@ -241,6 +243,44 @@ await step(`the map shows ${UNITS} units`, async () => {
   return states.join(' ');
 }, { needs: ['operator'] });
 
+// Issue 14, finding 5: hopper levels were "—" everywhere until a refill was recorded, and the plan assumed full
+// hoppers. The map asks for the levels it does not know (a first-run prompt listing each unit, with its Refill
+// button); a refill recorded there reaches the unit, and the level shows. After the manual dose (below), the
+// unit's own estimate has gone down by what it delivered.
+await step('the map asks for unknown hopper levels; a refill recorded there shows the level', async () => {
+  await go('map');
+  await tid(`unit-card-${ctx.unit}`).waitFor();
+  const before = await apiGet(`/dispensers/${encodeURIComponent(ctx.unit)}`);
+  const cap = Number(before.hopper_capacity_g);
+  const known = before.state && before.state.hopper_g != null;
+  if (!known) await tid(`hopper-unknown-${ctx.unit}`).waitFor();
+  else assert(await tid(`hopper-unknown-${ctx.unit}`).count() === 0, `the prompt lists ${ctx.unit}, whose hopper holds ${before.state.hopper_g} g`);
+  const listed = await page.locator('[data-testid^="hopper-unknown-"]').count();
+  const open = known ? tid(`refill-open-${ctx.unit}`) : tid(`hopper-prompt-refill-${ctx.unit}`);
+  await open.click();
+  await tid('refill-dialog').waitFor();
+  const resp = page.waitForResponse((r) => r.url().endsWith(`/api/v1/dispensers/${ctx.unit}/refill`));
+  await tid('refill-submit').click(); // blank: filled to the top
+  const r = await resp;
+  assert(r.ok(), `POST .../refill answered ${r.status()}`);
+  await tid('refill-dialog').waitFor({ state: 'detached' });
+  await tid(`hopper-unknown-${ctx.unit}`).waitFor({ state: 'detached' });
+  const evs = ((await apiGet('/events?limit=100')).items || []).filter((e) => e.kind === 'refilled' && e.dispenser === ctx.unit);
+  assert(evs.some((e) => /the unit was told/.test(e.text)), `the refill did not reach the unit: ${evs.map((e) => e.text).join(' | ') || 'no refilled event'}`);
+  const until = Date.now() + 10000;
+  let pctShown;
+  for (;;) {
+    pctShown = Number(await tid(`hopper-${ctx.unit}`).getAttribute('data-pct'));
+    if (pctShown === 100) break;
+    assert(Date.now() < until, `the hopper of ${ctx.unit} shows ${pctShown} % after a refill to the top`);
+    await sleep(200);
+  }
+  const label = await tid(`hopper-${ctx.unit}`).getAttribute('aria-label');
+  assert(!label.includes('—'), `the hopper reads "${label}"`);
+  ctx.hopper = { before: (await apiGet(`/dispensers/${encodeURIComponent(ctx.unit)}`)).state.hopper_g, cap };
+  return `${known ? 'known already' : `${listed} unit(s) prompted`}; ${ctx.unit} refilled: "${label}"`;
+}, { needs: ['unit'] });
+
 await step('a bad dose shows the API error next to the field', async () => {
   await go(`live?d=${encodeURIComponent(ctx.unit)}`);
   await tid('dose-open').click();
@@ -351,6 +391,25 @@ await step('a manual dose counts in the day\'s total on Today', async () => {
   return `${text.trim()}`;
 }, { needs: ['doseId'] });
 
+await step('after the dose the unit\'s own hopper estimate is down by what it delivered, on the map', async () => {
+  const dose = await apiGet(`/doses/${ctx.doseId}`);
+  const until = Date.now() + 15000;
+  let now;
+  for (;;) {
+    now = Number((await apiGet(`/dispensers/${encodeURIComponent(ctx.unit)}`)).state.hopper_g);
+    const drop = ctx.hopper.before - now;
+    if (drop >= Number(dose.delivered_g) * 0.5) break;
+    assert(Date.now() < until, `${ctx.unit}'s hopper reads ${now} g after delivering ${dose.delivered_g} g from ${ctx.hopper.before} g`);
+    await sleep(300);
+  }
+  const drop = ctx.hopper.before - now;
+  assert(drop <= Number(dose.delivered_g) * 1.5 + 1, `${ctx.unit}'s hopper went down ${drop.toFixed(1)} g for a ${dose.delivered_g} g dose`);
+  await go('map');
+  const want = Math.round((now / ctx.hopper.cap) * 100);
+  await page.waitForFunction(([u, p]) => Number(document.querySelector(`[data-testid="hopper-${u}"]`)?.dataset.pct) === p, [ctx.unit, want], { timeout: 10000 });
+  return `${ctx.hopper.before} → ${now} g (${dose.delivered_g} g delivered), map ${want} %`;
+}, { needs: ['doseId', 'hopper'] });
+
 await step('history pages with next_cursor and downloads the CSV', async () => {
   await go('history');
   await tid('history-row').first().waitFor();
@@ -366,6 +425,97 @@ await step('history pages with next_cursor and downloads the CSV', async () => {
   const text = fs.readFileSync(file, 'utf8');
   assert(text.split('\n')[0].includes(','), 'the CSV has no header line');
   return `${before} → ${after} rows, CSV ${text.split('\n').filter(Boolean).length - 1} lines`;
+}, { needs: ['operator'] });
+
+// ---- a webhook receiver on loopback (issue 14 item 4) ---------------------------------------------
+// It checks each POST as gateway/api/openapi.json's WebhookPayload says a receiver must: HMAC-SHA256 with the
+// endpoint's secret over X-Feeder-Timestamp, a dot and the body's exact bytes, "sha256=<hex>", compared in
+// constant time; the timestamp within 300 s of this clock. It answers 204 to a good one and 401 to a bad one.
+const HOOK_SECRET = `e2e-${crypto.randomUUID()}`;
+const hookSeen = []; // {type, delivery, event, valid, why}
+const receiver = http.createServer((req, res) => {
+  const chunks = [];
+  req.on('data', (c) => chunks.push(c));
+  req.on('end', () => {
+    const raw = Buffer.concat(chunks);
+    const ts = String(req.headers['x-feeder-timestamp'] || '');
+    const sig = String(req.headers['x-feeder-signature'] || '');
+    const want = `sha256=${createHmac('sha256', HOOK_SECRET).update(`${ts}.`).update(raw).digest('hex')}`;
+    let why = '';
+    if (sig.length !== want.length || !timingSafeEqual(Buffer.from(sig), Buffer.from(want))) why = `signature ${sig.slice(0, 20)}… is not the HMAC of the body`;
+    else if (!/^\d+$/.test(ts) || Math.abs(Date.now() / 1000 - Number(ts)) > 300) why = `timestamp ${ts} is more than 300 s off`;
+    let body = null;
+    try {
+      body = JSON.parse(raw.toString('utf8'));
+    } catch {
+      why = why || 'the body is not JSON';
+    }
+    hookSeen.push({ type: req.headers['x-feeder-event'], delivery: req.headers['x-feeder-delivery'], body, valid: !why, why });
+    res.writeHead(why ? 401 : 204).end();
+  });
+});
+await new Promise((resolve) => receiver.listen(0, '127.0.0.1', resolve));
+const HOOK_URL = `http://127.0.0.1:${receiver.address().port}/feeder-hook`;
+async function hookWait(pred, what, timeoutMs) {
+  const until = Date.now() + timeoutMs;
+  for (;;) {
+    const hit = hookSeen.find(pred);
+    if (hit) return hit;
+    assert(Date.now() < until, `the receiver got no ${what} within ${timeoutMs / 1000} s (${hookSeen.map((x) => `${x.type}${x.valid ? '' : ` invalid: ${x.why}`}`).join(', ') || 'nothing'})`);
+    await sleep(250);
+  }
+}
+
+// A second tab signed in as admin (a tab keeps its own token): the admin screens, while the operator's tab goes on.
+let adminPage = null;
+async function adminTab() {
+  if (adminPage) return adminPage;
+  const p = await context.newPage();
+  p.setDefaultTimeout(15000);
+  p.on('pageerror', (e) => pageErrors.push(`admin tab: ${e}`));
+  await p.goto(`${BASE}/#/signin`);
+  await p.getByTestId('signin-token').fill(ADMIN);
+  await p.getByTestId('signin-submit').click();
+  await p.getByTestId('page-map').waitFor({ timeout: 20000 });
+  assert(await p.getByTestId('role').getAttribute('data-role') === 'admin', 'the admin tab is not signed in as admin');
+  adminPage = p;
+  return p;
+}
+// The admin tab in front while `fn` uses it, then the operator's again: a tab behind another renders no frames
+// (no media-query change, no animation frame), and the operator's steps measure layouts and click.
+async function asAdmin(fn) {
+  const p = await adminTab();
+  await p.bringToFront();
+  try {
+    return await fn(p);
+  } finally {
+    await page.bringToFront();
+  }
+}
+
+await step('admin: a webhook endpoint added on the webhook panel answers its test with a valid signature', async () => {
+  if (!ADMIN) throw new Skip('FEEDER_ADMIN_TOKEN is empty');
+  return asAdmin(async (p) => {
+  await p.goto(`${BASE}/#/actions`);
+  await p.getByTestId('webhook-form').waitFor();
+  await p.getByTestId('webhook-id').fill('e2e-hook');
+  await p.getByTestId('webhook-url').fill(HOOK_URL);
+  await p.getByTestId('webhook-secret').fill(HOOK_SECRET);
+  // the panel's default events: alarm.raised, alarm.cleared, alarm.acknowledged
+  const events = await p.getByTestId('webhook-events').inputValue();
+  assert(/alarm\.raised/.test(events) && /alarm\.cleared/.test(events), `the panel's events are "${events}"`);
+  const resp = p.waitForResponse((r) => r.url().endsWith('/api/v1/webhooks') && r.request().method() === 'POST');
+  await p.getByTestId('webhook-add').click();
+  const r = await resp;
+  assert(r.status() === 201, `POST /webhooks answered ${r.status()} ${(await r.text()).slice(0, 200)}`);
+  await p.getByTestId('webhook-e2e-hook').waitFor();
+  assert(!(await p.getByTestId('webhook-list').textContent()).includes(HOOK_SECRET), 'the secret is shown on the panel');
+  await p.getByTestId('webhook-test-e2e-hook').click();
+  const ping = await hookWait((x) => x.type === 'ping', 'ping', 20000);
+  assert(ping.valid, `the ping's ${ping.why}`);
+  ctx.hook = 'e2e-hook';
+  return `${HOOK_URL}: ping ${ping.delivery} signed and in time`;
+  });
 }, { needs: ['operator'] });
 
 await step('an injected fault raises an alarm, and it can be acknowledged', async () => {
@@ -386,10 +536,18 @@ await step('an injected fault raises an alarm, and it can be acknowledged', asyn
   const id = await handle.jsonValue();
   const count = Number(await tid('alarm-count').textContent());
   assert(count >= 1, 'the nav shows no open alarm');
+  let hookNote = '';
+  if (ctx.hook) {
+    // the same alarm reached the receiver, signed (issue 14 item 4: an alarm reaches a person not at the screen)
+    const hit = await hookWait((x) => x.type === 'alarm.raised' && x.body && x.body.event && String(x.body.event.id) === String(id), `alarm.raised for #${id}`, 20000);
+    assert(hit.valid, `alarm.raised of #${id}: ${hit.why}`);
+    assert(hit.body.event.severity === 'alarm' && hit.body.event.active === true, `alarm.raised carries ${JSON.stringify(hit.body.event).slice(0, 200)}`);
+    hookNote = `; webhook ${hit.delivery} signed`;
+  }
   await tid(`ack-${id}`).click();
   await page.locator(`[data-testid="alarm-row"][data-event-id="${id}"][data-acked="true"]`).waitFor();
   ctx.alarm = id;
-  return `alarm #${id} shown live, acknowledged`;
+  return `alarm #${id} shown live, acknowledged${hookNote}`;
 }, { needs: ['operator'] });
 
 await step(`the blank ${BLANK} is commissioned from the dashboard to a verified dose`, async () => {
@@ -522,6 +680,23 @@ await step(`the blank ${BLANK} is commissioned from the dashboard to a verified 
   return `job #${job.id}: ${acts.join(', ')}; verification error ${rows.map((e) => `${e.toFixed(2)} g`).join(', ')}`;
 }, { needs: ['operator'] });
 
+// The alarm cleared (its units answer again once it was acknowledged): alarm.cleared reaches the receiver,
+// signed, and the panel lists the endpoint's deliveries as delivered.
+await step('the cleared alarm reaches the webhook receiver too; the panel lists the deliveries', async () => {
+  const hit = await hookWait((x) => x.type === 'alarm.cleared' && x.body && x.body.event && String(x.body.event.id) === String(ctx.alarm), `alarm.cleared for #${ctx.alarm}`, 90000);
+  assert(hit.valid, `alarm.cleared of #${ctx.alarm}: ${hit.why}`);
+  assert(hit.body.event.active === false, `alarm.cleared carries an active event: ${JSON.stringify(hit.body.event).slice(0, 200)}`);
+  const bad = hookSeen.filter((x) => !x.valid);
+  assert(!bad.length, `${bad.length} delivery(ies) failed the check: ${bad.map((x) => `${x.type} ${x.why}`).join('; ')}`);
+  const n = await asAdmin(async (p) => {
+    await p.goto(`${BASE}/#/actions`);
+    await p.getByTestId(`webhook-show-${ctx.hook}`).click();
+    await p.locator(`[data-testid="webhook-deliveries-${ctx.hook}"] li[data-outcome="delivered"]`).first().waitFor();
+    return p.locator(`[data-testid="webhook-deliveries-${ctx.hook}"] li[data-outcome="delivered"]`).count();
+  });
+  return `${hit.delivery} signed; ${hookSeen.length} deliveries received (${[...new Set(hookSeen.map((x) => x.type))].join(', ')}), ${n} listed delivered`;
+}, { needs: ['hook', 'alarm'] });
+
 // Issue 14 items 5 and 6: every page in English, Vietnamese and Spanish at 390 and 1280 px, the language
 // chosen in the header as a user would. Each page is screenshot (operator-<lang>-<page>-<width>.png) and
 // checked in the page (tests/layout-check.mjs): no visible element with text is wider than its box (unless
@@ -633,25 +808,90 @@ await step('the gateway killed shows the stale banner within 5 s; it clears afte
   return `banner ${took} ms after the kill, "${since}"; cleared ${(back / 1000).toFixed(1)} s after the restart`;
 }, { needs: ['operator'] });
 
-await step('stop-all (confirmed, with a reason) pauses every pond; each pond resumes', async () => {
+// The planner's split of a day's decigrams over the meals' shares (gateway/planner/src/plan.cpp split_by_shares):
+// floors, then the remainders' largest first, one decigram each.
+function splitByShares(totalDg, shares) {
+  const out = shares.map((sh) => Math.floor(totalDg * sh + 1e-9));
+  let given = out.reduce((a, b) => a + b, 0);
+  const rema = shares.map((sh, i) => [totalDg * sh - out[i], i]).sort((a, b) => (a[0] !== b[0] ? b[0] - a[0] : a[1] - b[1]));
+  for (let k = 0; given < totalDg && k < rema.length; ++k, ++given) out[rema[k][1]] += 1;
+  return out;
+}
+// farm-local YYYY-MM-DDTHH:MM of an instant (what a datetime-local field holds)
+const farmLocal = (ms, timeZone) => new Intl.DateTimeFormat('sv-SE', { timeZone, year: 'numeric', month: '2-digit', day: '2-digit', hour: '2-digit', minute: '2-digit', hourCycle: 'h23' }).format(new Date(ms)).replace(' ', 'T');
+async function mealRun(pond, date, meal, time) {
+  return ((await apiGet(`/meals?pond=${encodeURIComponent(pond)}&date=${date}`)).items || []).find((m) => m.meal === meal && m.time === time);
+}
+
+// Issue 14, finding 10 (the admin screens the API has): the farm's make-up rule chosen on the dashboard, and
+// the write in the audit log. The rule is read back from GET /farm: the make-up step computes with it.
+await step('admin: the make-up rule is set on the dashboard; the audit log shows the write', async () => {
+  if (!ADMIN) throw new Skip('FEEDER_ADMIN_TOKEN is empty');
+  return asAdmin(async (p) => {
+  await p.goto(`${BASE}/#/actions`);
+  await p.getByTestId('policy-form').waitFor();
+  await p.getByTestId('policy-make-up').selectOption('next_meal');
+  const resp = p.waitForResponse((r) => r.url().endsWith('/api/v1/farm') && r.request().method() === 'PATCH');
+  await p.getByTestId('policy-save').click();
+  const r = await resp;
+  assert(r.ok(), `PATCH /farm answered ${r.status()} ${(await r.text()).slice(0, 200)}`);
+  const pol = (await apiGet('/farm')).policies || {};
+  assert(pol.make_up === 'next_meal', `the farm's make_up is ${pol.make_up} after saving next_meal`);
+  await p.getByTestId('audit-refresh').click();
+  await p.locator('[data-testid="audit-row"][data-path="/api/v1/farm"]').first().waitFor();
+  ctx.policies = pol;
+  for (const w of WIDTHS) {
+    await p.setViewportSize({ width: w, height: w < 500 ? 844 : 900 });
+    await sleep(300);
+    await p.screenshot({ path: path.join(SHOTS, `admin-policies-audit-${w}.png`), fullPage: true });
+  }
+  await p.setViewportSize({ width: 1280, height: 900 });
+  return `make_up ${pol.make_up}, at most ${pol.make_up_max_pct} % of a meal; PATCH /api/v1/farm in the audit log`;
+  });
+}, { needs: ['operator'] });
+
+// Issue 14, findings 1 and 2: a stop-all while a scheduled meal runs. The last pond's midday meal is moved to
+// the coming farm minute and the next one (evening) a minute after it (admin, PATCH /ponds/{id}); the stop-all
+// dialog is open with its reason before the meal starts, and confirmed once one of the meal's doses runs. The
+// meal ends `stopped` with its grams short, the units that were dosing read "Stopped by operator" with no fault,
+// and every pond is resumed from the map (before the next meal, which makes up the shortfall: a later step).
+await step('stop-all mid-meal: the meal reads stopped with its grams short, its units "Stopped by operator"; every pond resumes', async () => {
   if (process.env.FEEDER_E2E_STOP_ALL === '0') throw new Skip('FEEDER_E2E_STOP_ALL=0');
+  const farm = await apiGet('/farm');
+  const pond = farm.ponds[farm.ponds.length - 1];
+  const meals = (pond.meals || []).map((m) => ({ ...m }));
+  let ia = meals.findIndex((m) => m.id === 'midday');
+  if (ia < 1) ia = 1;
+  if (ia + 1 >= meals.length) throw new Skip(`${pond.id} has no two meals after its first`);
+  const tA = Date.parse(farm.now) + 95000;
+  meals[ia].time = hhmm(tA, farm.timezone);
+  meals[ia + 1].time = hhmm(tA + 60000, farm.timezone);
+  const a = meals[ia];
+  const b = meals[ia + 1];
+  const pr = await fetch(`${BASE}/api/v1/ponds/${encodeURIComponent(pond.id)}`, { method: 'PATCH', headers: { Authorization: `Bearer ${ADMIN}`, 'Content-Type': 'application/json' }, body: JSON.stringify({ meals }) });
+  assert(pr.ok, `PATCH /ponds/${pond.id} answered ${pr.status} ${(await pr.text()).slice(0, 200)}`);
+  const date = farm.local_date;
   await go('actions');
   await tid('page-actions').waitFor();
   await tid('stop-all').click();
   await tid('stop-all-dialog').waitFor();
   await tid('stop-all-confirm').click();
   await tid('field-error-reason').waitFor(); // a reason is required
-  await tid('stop-all-reason').fill('e2e test');
-  // a dose running when the stop comes (issue 14, finding 2: its unit read red "Faulted" afterwards)
-  let running = null;
-  if (ctx.unit) {
-    const r0 = await apiPost('/doses', { dispenser: ctx.unit, target_g: 300, request_id: crypto.randomUUID() });
-    running = (r0 && r0.dose) || r0;
-    const until = Date.now() + 30000;
-    while ((await apiGet(`/doses/${running.id}`)).status !== 'running') {
-      assert(Date.now() < until, `the dose #${running.id} to stop did not start within 30 s`);
-      await sleep(200);
+  await tid('stop-all-reason').fill('e2e: stop mid-meal');
+  // one of the meal's doses running
+  const until = Date.now() + 150000;
+  let run;
+  let running = [];
+  for (;;) {
+    run = await mealRun(pond.id, date, a.id, a.time);
+    if (run && run.status === 'running' && (run.doses || []).length) {
+      const ds = await Promise.all(run.doses.map((id) => apiGet(`/doses/${id}`)));
+      running = ds.filter((d) => d.status === 'running');
+      if (running.length) break;
     }
+    assert(!run || ['pending', 'running'].includes(run.status), `the ${a.time} ${a.id} meal of ${pond.id} ended ${run && run.status} before a dose was seen running`);
+    assert(Date.now() < until, `no dose of the ${a.time} ${a.id} meal of ${pond.id} ran within 150 s (${run ? run.status : 'no run'})`);
+    await sleep(250);
   }
   const resp = page.waitForResponse((r) => r.url().endsWith('/api/v1/stop-all'));
   await tid('stop-all-confirm').click();
@@ -664,64 +904,155 @@ await step('stop-all (confirmed, with a reason) pauses every pond; each pond res
     return ps.length > 0 && ps.every((p) => p.dataset.paused === 'true');
   }, null, { timeout: 15000 });
   const ids = await page.locator('[data-testid^="pond-"][data-paused]').evaluateAll((els) => els.map((e) => e.dataset.testid.slice(5)));
-  let unitNote = '';
   const resumeAll = async () => {
     for (const id of ids) {
-      await tid(`resume-${id}`).click();
+      if (await tid(`resume-${id}`).count()) await tid(`resume-${id}`).click();
       await page.locator(`[data-testid="pond-${id}"][data-paused="false"]`).waitFor();
     }
   };
-  // the ponds are resumed whatever the checks of the stopped unit find (the later steps feed)
-  if (running) try {
-    // the stopped dose's unit: "Stopped by operator", ready (no fault), dose button there
-    const u = ctx.unit;
-    await page.locator(`[data-testid="dispenser-${u}"][data-state="stopped"]`).waitFor({ timeout: 30000 });
-    const chip = (await tid(`unit-state-${u}`).textContent()).trim();
-    assert(chip === 'Stopped by operator', `${u} reads "${chip}" after the stop-all`);
-    await tid(`unit-stopped-${u}`).waitFor();
-    assert(await tid(`faults-${u}`).count() === 0, `${u} shows a fault after the stop-all`);
-    const dose = await apiGet(`/doses/${running.id}`);
-    assert(dose.status === 'aborted' || dose.status === 'failed' || dose.fault === 'stopped', `the running dose #${running.id} ended ${dose.status}`);
+  const units = [...new Set(running.map((d) => d.dispenser))];
+  try {
+    for (const u of units) {
+      await page.locator(`[data-testid="dispenser-${u}"][data-state="stopped"]`).waitFor({ timeout: 30000 });
+      const chip = (await tid(`unit-state-${u}`).textContent()).trim();
+      assert(chip === 'Stopped by operator', `${u} reads "${chip}" after the stop-all`);
+      await tid(`unit-stopped-${u}`).waitFor();
+      assert(await tid(`faults-${u}`).count() === 0, `${u} shows a fault after the stop-all`);
+    }
     for (const w of WIDTHS) await shoot('operator-map-stopped-by-operator', w);
     await page.setViewportSize({ width: 1280, height: 900 });
-    unitNote = `; ${u} stopped by operator (dose #${running.id} ${dose.status})`;
-  } catch (e) {
-    await resumeAll().catch(() => {});
-    throw e;
+  } finally {
+    await resumeAll();
   }
-  await resumeAll();
-  if (running) {
-    // the unit needs no re-arm: the next dose runs and clears the stop
-    const u = ctx.unit;
-    assert(await page.locator(`[data-testid="dispenser-${u}"][data-state="stopped"]`).count() === 1, `${u} is no longer "stopped" after the resume alone`);
-    await tid(`dose-open-${u}`).click();
-    await tid('dose-dialog').waitFor();
-    const note = await tid('dose-summary').textContent();
-    assert(!/faulted/.test(note), `the dose dialog calls the stopped unit faulted: "${note}"`);
-    assert(await tid('dose-warning').count() === 0, `the dose dialog warns of a stopped unit: "${note}"`);
-    await tid('dose-target').fill(String(DOSE_G));
-    const posted = page.waitForResponse((r) => r.url().endsWith('/api/v1/doses') && r.request().method() === 'POST');
-    await tid('dose-submit').click();
-    const pr = await posted;
-    assert(pr.ok(), `the dose on the stopped unit answered ${pr.status()}`);
-    const again = await pr.json();
-    const id = (again.dose || again).id;
-    const until = Date.now() + DOSE_TIMEOUT;
-    let st = '';
-    while (Date.now() < until) {
-      st = (await apiGet(`/doses/${id}`)).status;
-      if (FINAL.includes(st)) break;
-      await sleep(300);
-    }
-    assert(st === 'delivered', `the dose #${id} after the stop ended "${st}"`);
-    await page.waitForFunction((uid) => {
-      const m = document.querySelector(`[data-testid="dispenser-${uid}"]`);
-      return m && !['stopped', 'feeding'].includes(m.dataset.state);
-    }, u, { timeout: 15000 });
-    unitNote += `; dose #${id} delivered, ${u} ${await tid(`dispenser-${u}`).getAttribute('data-state')}`;
+  // the dose dialog of a stopped unit, its pond resumed: no "faulted", no warning (it doses: the next dose re-arms it)
+  await tid(`dose-open-${units[0]}`).click();
+  await tid('dose-dialog').waitFor();
+  const note = await tid('dose-summary').textContent();
+  assert(!/faulted/.test(note), `the dose dialog calls the stopped unit faulted: "${note}"`);
+  assert(await tid('dose-warning').count() === 0, `the dose dialog warns of a stopped unit: "${note}"`);
+  await tid('dose-cancel').click();
+  // the meal ends stopped, with what it did not deliver
+  const endBy = Date.now() + 30000;
+  while (!run || ['pending', 'running'].includes(run.status)) {
+    assert(Date.now() < endBy, `the meal run ${run && run.id} is still ${run && run.status} 30 s after the stop-all`);
+    await sleep(300);
+    run = await mealRun(pond.id, date, a.id, a.time);
   }
-  return `paused and resumed ${ids.join(', ')}${unitNote}`;
+  assert(run.status === 'stopped', `the ${a.time} ${a.id} meal ended ${run.status}: ${run.reason}`);
+  assert(Number(run.short_g) > 0, `the stopped meal has short_g ${run.short_g}`);
+  // what the make-up rule will give the next meal, from the farm's policy and the day as it stands now
+  // (gateway/planner: capped at make_up_max_pct of that meal and by the day's ration left; nothing when the
+  // trays had feed left)
+  const plan = await apiGet(`/plans?pond=${encodeURIComponent(pond.id)}&date=${date}`);
+  const pol = ctx.policies || farm.policies || {};
+  const perMeal = splitByShares(Math.round(Number(plan.daily_ration_g) * 10), meals.map((m) => Number(m.share)));
+  const mealG = perMeal[ia + 1] / 10;
+  const laterG = perMeal.slice(ia + 1).reduce((x, y) => x + y, 0) / 10;
+  const rationLeft = Number(plan.daily_ration_g) - Number((plan.delivered || {}).total_g || 0) - laterG;
+  const tray = plan.factors && plan.factors.tray ? Number(plan.factors.tray.value ?? plan.factors.tray) : 1;
+  const maxPct = Number(pol.make_up_max_pct ?? 50);
+  const asked = Number(run.short_g);
+  const expected = pol.make_up === 'none' || !pol.make_up || tray < 1 ? 0
+    : Math.floor(Math.min(asked, Math.max(0, Math.min(mealG * maxPct / 100, rationLeft))) * 10 + 1e-9) / 10;
+  ctx.midMeal = { pond: pond.id, date, a, b, runA: run, units, expected, asked, mealG, rationLeft, maxPct };
+  ctx.mealRun = { pond: pond.id, label: `${a.time} ${a.id}`, id: run.id };
+  // Today shows it stopped, with the grams short
+  await go(`today?pond=${encodeURIComponent(pond.id)}`);
+  const chip = page.locator(`[data-testid="meal-status-${pond.id}-${a.id}"]`);
+  await page.locator(`[data-testid="meal-status-${pond.id}-${a.id}"][data-status="stopped"]`).waitFor();
+  const short = Number(await tid(`meal-short-${pond.id}-${a.id}`).getAttribute('data-short-g'));
+  assert(Math.abs(short - asked) < 0.05, `Today shows ${short} g short, the run ${asked} g`);
+  const shownShort = await tid(`meal-short-${pond.id}-${a.id}`).textContent();
+  assert(/\d/.test(shownShort), `the short chip reads "${shownShort}"`);
+  for (const w of WIDTHS) await shoot('operator-today-meal-stopped', w);
+  await page.setViewportSize({ width: 1280, height: 900 });
+  return `${pond.id} ${a.time} ${a.id}: ${(await chip.textContent()).trim()}, ${shownShort.trim()} (${run.delivered_g} of ${run.planned_g} g); ${units.join(', ')} stopped by operator; ponds ${ids.join(', ')} resumed; make-up expected at ${b.time}: ${expected} g of ${asked} g`;
 }, { needs: ['operator'] });
+
+// Issue 14, finding 9: a pause with an end time resumes by itself, and the map shows it. The first pond (not the
+// make-up one), until the next farm minute at least 20 s away (the field takes minutes).
+await step('a pause with an end time resumes by itself, shown on the map', async () => {
+  const farm = await apiGet('/farm');
+  const pond = farm.ponds[0].id;
+  const untilMs = Math.ceil((Date.parse(farm.now) + 20000) / 60000) * 60000;
+  const local = farmLocal(untilMs, farm.timezone);
+  await go('map');
+  await tid(`pause-${pond}`).click();
+  await tid('pause-dialog').waitFor();
+  await tid('pause-reason').fill('e2e: pause until');
+  await tid('pause-until').fill(local);
+  const resp = page.waitForResponse((r) => r.url().endsWith(`/api/v1/ponds/${pond}/pause`));
+  await tid('pause-confirm').click();
+  const r = await resp;
+  assert(r.ok(), `POST .../pause with until ${local} answered ${r.status()} ${(await r.text()).slice(0, 200)}`);
+  const sent = JSON.parse(r.request().postData() || '{}');
+  assert(sent.until === local, `the pause was sent with until ${JSON.stringify(sent.until)}, not ${local}`);
+  await page.locator(`[data-testid="pond-${pond}"][data-paused="true"]`).waitFor();
+  const chip = (await tid(`paused-${pond}`).textContent()).trim();
+  assert(chip.includes(local.slice(11)), `the map's chip reads "${chip}", not "until ${local.slice(11)}"`);
+  await page.locator(`[data-testid="pond-${pond}"][data-paused="false"]`).waitFor({ timeout: untilMs - Date.parse(farm.now) + 20000 });
+  const now = Date.parse((await apiGet('/farm')).now);
+  assert(now >= untilMs - 1000, `the pond resumed at ${new Date(now).toISOString()}, before its end ${new Date(untilMs).toISOString()}`);
+  assert(await tid(`paused-${pond}`).count() === 0, 'the paused chip stays after the resume');
+  const evs = ((await apiGet('/events?limit=100')).items || []).filter((e) => e.kind === 'pond_resumed' && e.pond === pond);
+  assert(evs.some((e) => /scheduler/.test(e.text)), `no pond_resumed by the scheduler: ${evs.map((e) => e.text).join(' | ') || 'none'}`);
+  return `${pond} paused until ${local} (${farm.timezone}), chip "${chip}"; resumed by itself ${((now - untilMs) / 1000).toFixed(1)} s after`;
+}, { needs: ['operator'] });
+
+// Issue 14, finding 1: the shortfall of the stopped meal is made up at the next meal as the farm's rule says
+// (the grams the rule gives, computed above from the policy and the day), shown on Today; the units the stop
+// left "Stopped by operator" are re-armed by that meal's doses (the firmware clears the stop with the next
+// accepted dose): they leave the stopped state.
+await step('the next meal makes up the stopped meal\'s shortfall by the farm\'s rule; the stopped units are re-armed', async () => {
+  const m = ctx.midMeal;
+  const until = Date.now() + 120000;
+  let run;
+  for (;;) {
+    run = await mealRun(m.pond, m.date, m.b.id, m.b.time);
+    if (run && run.status !== 'pending') break;
+    assert(Date.now() < until, `the ${m.b.time} ${m.b.id} meal of ${m.pond} did not start within 120 s (${run ? run.status : 'no run'})`);
+    await sleep(500);
+  }
+  assert(['running', 'done', 'short'].includes(run.status), `the ${m.b.time} ${m.b.id} meal ${run.status}: ${run.reason}`);
+  const reason = String(run.reason || '');
+  const said = /\+(\d+(?:\.\d)?) g make-up/.exec(reason);
+  if (m.expected > 0) {
+    assert(said, `the next meal's reason says no make-up ("${reason}"), the rule gives +${m.expected} g`);
+    assert(Math.abs(Number(said[1]) - m.expected) < 0.11, `the next meal made up ${said[1]} g; the rule (${ctx.policies && ctx.policies.make_up}, at most ${m.maxPct} % of ${m.mealG} g, ration left ${m.rationLeft.toFixed(1)} g) gives ${m.expected} g of ${m.asked} g short`);
+  } else {
+    assert(!said && /not made up/.test(reason), `the rule gives no make-up, the reason says "${reason}"`);
+  }
+  await go(`today?pond=${encodeURIComponent(m.pond)}`);
+  const box = tid(`meal-reason-${m.pond}-${m.b.id}`);
+  await box.waitFor();
+  const shown = await box.textContent();
+  assert(m.expected > 0 ? shown.includes(`+${m.expected.toFixed(1)} g make-up`) : /not made up/.test(shown), `Today's reason of ${m.b.id} reads "${shown}"`);
+  for (const w of WIDTHS) await shoot('operator-today-make-up', w);
+  await page.setViewportSize({ width: 1280, height: 900 });
+  // the meal runs to its end, make-up included
+  const endBy = Date.now() + 120000;
+  while (['pending', 'running'].includes(run.status)) {
+    assert(Date.now() < endBy, `the ${m.b.time} ${m.b.id} meal is still ${run.status} after 120 s`);
+    await sleep(500);
+    run = await mealRun(m.pond, m.date, m.b.id, m.b.time);
+  }
+  assert(run.status === 'done', `the ${m.b.time} ${m.b.id} meal with its make-up ended ${run.status}: ${run.reason}`);
+  // re-armed: the stopped units that this meal dosed delivered, and left "stopped"
+  const doses = await Promise.all((run.doses || []).map((id) => apiGet(`/doses/${id}`)));
+  const rearm = m.units.filter((u) => doses.some((d) => d.dispenser === u));
+  for (const u of rearm) {
+    const mine = doses.filter((d) => d.dispenser === u);
+    assert(mine.every((d) => d.status === 'delivered'), `${u}'s doses of the next meal: ${mine.map((d) => `#${d.id} ${d.status}`).join(', ')}`);
+  }
+  await go('map');
+  for (const u of rearm) {
+    await page.waitForFunction((uid) => {
+      const el = document.querySelector(`[data-testid="dispenser-${uid}"]`);
+      return el && !['stopped', 'feeding'].includes(el.dataset.state);
+    }, u, { timeout: 30000 });
+  }
+  return `${m.b.time} ${m.b.id}: ${run.status}, ${run.delivered_g} of ${run.planned_g} g, "${said ? said[0] : 'no make-up'}" (the rule: ${m.expected} g); re-armed ${rearm.join(', ') || 'none dosed'}`;
+}, { needs: ['midMeal'] });
 
 // Issue 14, finding 9: a pause is confirmed with its reason (it paused at one click, reason "paused from the dashboard").
 await step('pause asks for a confirmation and a reason; the pond resumes', async () => {
@@ -828,32 +1159,6 @@ await step('two samplings entered on History yield the FCR the gateway computes'
   for (const w of WIDTHS) await shoot('operator-history-fcr', w);
   await page.setViewportSize({ width: 1280, height: 900 });
   return `FCR ${shown} (feed ${fcr.feed_g} g over ${fcr.biomass_gain_g} g gained)`;
-}, { needs: ['operator'] });
-
-// A meal to name in History: the last pond's midday meal moved to two farm minutes from now (admin, PATCH
-// /ponds/{id}), run by the scheduler like any other.
-await step('a meal moved to now runs (to be named in History)', async () => {
-  if (!ADMIN) throw new Skip('FEEDER_ADMIN_TOKEN is empty');
-  const farm = await apiGet('/farm');
-  const pond = farm.ponds[farm.ponds.length - 1];
-  const meals = (pond.meals || []).map((m) => ({ ...m }));
-  const moved = meals.find((m) => m.id === 'midday') || meals[1] || meals[0];
-  if (!moved) throw new Skip(`${pond.id} has no meals`);
-  const at = Date.parse(farm.now) + 120000;
-  moved.time = hhmm(at, farm.timezone);
-  const r = await fetch(`${BASE}/api/v1/ponds/${encodeURIComponent(pond.id)}`, { method: 'PATCH', headers: { Authorization: `Bearer ${ADMIN}`, 'Content-Type': 'application/json' }, body: JSON.stringify({ meals }) });
-  assert(r.ok, `PATCH /ponds/${pond.id} answered ${r.status} ${(await r.text()).slice(0, 200)}`);
-  const until = Date.now() + 240000;
-  let run;
-  for (;;) {
-    run = ((await apiGet(`/meals?pond=${encodeURIComponent(pond.id)}&date=${farm.local_date}`)).items || []).find((m) => m.meal === moved.id && m.time === moved.time);
-    if (run && ['done', 'short', 'stopped', 'held', 'skipped', 'missed'].includes(run.status)) break;
-    assert(Date.now() < until, `the ${moved.time} ${moved.id} meal of ${pond.id} did not end within 4 min (${run ? run.status : 'no run'})`);
-    await sleep(1000);
-  }
-  assert(run.status === 'done' || run.status === 'short', `the meal ended ${run.status}: ${run.reason}`);
-  ctx.mealRun = { pond: pond.id, label: `${moved.time} ${moved.id}`, id: run.id };
-  return `${pond.id} ${moved.time} ${moved.id}: ${run.status}, ${run.delivered_g} of ${run.planned_g} g`;
 }, { needs: ['operator'] });
 
 // Issue 14, finding 7: the meal column names the meal, errors are never "-0 g", an aborted dose has no error.

@@ -7,7 +7,9 @@
 //    tCode('a', x) need at least one key under `a.`), and every English key is used;
 // 4. no user-visible literal is left in src: a string with words handed to h() as a child, to toast(),
 //    field(), to a title/placeholder/aria-label/label/message/detail/confirmLabel property, or set as
-//    textContent/title. A line that carries `i18n-ignore` is skipped (a value for the API, not the screen).
+//    textContent/title. A line that carries `i18n-ignore` is skipped (a value for the API, not the screen);
+// 5. every code of the gateway's enums the dashboard renders through a family (mealStatus, doseStatus, ...,
+//    the event kinds) has an English message (and by 1 a message in every language).
 // Prints each problem and "i18n: N keys, N problems"; exits 1 on a problem.
 import fs from 'node:fs';
 import path from 'node:path';
@@ -196,6 +198,37 @@ for (const f of files) scan(f);
 
 for (const k of Object.keys(en)) {
   if (!used.has(k) && ![...prefixes].some((p) => k.startsWith(p))) bad(`en: ${k} is used nowhere in src (remove it)`);
+}
+
+// ---- 5: the codes the gateway sends ----------------------------------------------------------------
+// Every value of the gateway's code enums (gateway/api/openapi.json, the one statement of the shapes) that the
+// dashboard renders through a catalogue family has a message there, so a code added at the gateway and
+// not to the catalogue fails here (the rendered pages are checked too: tests/screens.mjs reads the codes
+// tCode found no message for). The event kinds are the ones WebhookCreate.events lists.
+const openapiPath = path.resolve(web, '..', 'gateway', 'api', 'openapi.json');
+if (fs.existsSync(openapiPath)) {
+  const schemas = JSON.parse(fs.readFileSync(openapiPath, 'utf8')).components.schemas;
+  const at = (ref) => ref.split('/').reduce((o, k) => (o == null ? undefined : o[k]), schemas);
+  const CODES = {
+    mealStatus: ['MealRun/properties/status', 'PlanMeal/properties/status'],
+    doseStatus: ['Dose/properties/status'],
+    severity: ['Event/properties/severity'],
+    jobState: ['CommissioningJob/properties/state'],
+    step: ['CommissioningJob/properties/step'],
+    obs: ['ObservationKind'],
+    weightSource: ['Zone/properties/weight_source'],
+    webhookOutcome: ['WebhookDelivery/properties/outcome'],
+  };
+  for (const [family, refs] of Object.entries(CODES)) {
+    for (const ref of refs) {
+      const values = (at(ref) || {}).enum;
+      if (!values) { bad(`openapi.json: ${ref} has no enum (the codes of ${family}.*)`); continue; }
+      for (const v of values) if (!(`${family}.${v}` in en)) bad(`en: no ${family}.${v} for the code ${JSON.stringify(v)} of openapi.json ${ref}`);
+    }
+  }
+  const listed = /an event kind sent when it is raised: ([a-z_, ]+)\./.exec(((at('WebhookCreate/properties/events') || {}).description) || '');
+  if (!listed) bad('openapi.json: WebhookCreate.events no longer lists the event kinds ("an event kind sent when it is raised: ...")');
+  else for (const k of listed[1].split(',').map((x) => x.trim()).filter(Boolean)) if (!(`eventKind.${k}` in en)) bad(`en: no eventKind.${k} for the event kind ${k} (openapi.json WebhookCreate.events)`);
 }
 
 for (const p of problems) console.log(`FAIL  ${p}`);

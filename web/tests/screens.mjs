@@ -32,6 +32,9 @@ export async function chooseLanguage(page, lang) {
   await page.waitForFunction((l) => document.documentElement.lang === l, lang);
 }
 
+// codes reported once (the set in the page keeps growing while the tab lives)
+const seenCodes = new Set();
+
 // Every page at every width in `lang`: screenshots <shots>/<prefix>-<lang>-<page>-<width>.png; returns
 // {shots, problems: ["vi 390 map: clipped: ..."]}. `screenshot` false only checks.
 export async function checkPages(page, { base, shots, prefix, lang, pages, widths, screenshot = true, settleMs = 500 }) {
@@ -52,6 +55,11 @@ export async function checkPages(page, { base, shots, prefix, lang, pages, width
       }
       for (const x of await page.evaluate(layoutProblems)) problems.push(`${lang} ${width} ${p}: ${x}`);
       if (values.length) for (const x of await page.evaluate(englishLeft, values)) problems.push(`${lang} ${width} ${p}: English left: ${x}`);
+      // a code the gateway sent that the catalogue has no message for (src/i18n tCode keeps them)
+      for (const x of await page.evaluate(() => [...(window.__feederUntranslated || [])])) if (!seenCodes.has(x)) {
+        seenCodes.add(x);
+        problems.push(`${lang} ${width} ${p}: untranslated code ${x}`);
+      }
     }
   }
   return { shots: n, problems };

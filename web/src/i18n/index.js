@@ -82,10 +82,17 @@ export function fmtNumber(v, maxDigits = 0, minDigits = 0) {
 }
 
 // A word the gateway sends as a code (a fault, a mode, a dose state) in the language's words when the
-// catalogue has it, else the code made readable ("hopper_jam" -> "hopper jam").
+// catalogue has it, else the code made readable ("hopper_jam" -> "hopper jam"). A code the catalogue lacks
+// is also kept in window.__feederUntranslated ("fault.hopper_jam"), which the browser test reads on every
+// page (tests/screens.mjs): a code the gateway sends that no language has fails it. Meal names are the
+// farm config's own ids (a farm may name a meal anything): they are not codes.
+const NAMES_NOT_CODES = new Set(['mealName']);
+const untranslated = new Set();
+if (typeof window !== 'undefined') window.__feederUntranslated = untranslated;
 export function tCode(prefix, code) {
   if (code === null || code === undefined || code === '') return '—';
   const key = `${prefix}.${code}`;
   const msg = LANGUAGES[lang].messages[key] ?? en[key];
+  if (msg === undefined && !NAMES_NOT_CODES.has(prefix)) untranslated.add(key);
   return msg === undefined ? String(code).replace(/_/g, ' ') : t(key);
 }

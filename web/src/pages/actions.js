@@ -1,9 +1,10 @@
 // Actions, by role (what a role may not do is not shown): manual dose, pause/resume, stop-all,
-// meal times (admin), zone weight overrides, observations.
+// meal times, webhooks, the make-up rule and the audit log (admin), zone weight overrides, observations.
 import { api, items } from '../api.js';
 import { doseButton, openStopAllDialog, pauseButton } from '../dialogs.js';
 import { busy, field, h, pct, replace, select, toast } from '../dom.js';
 import { fmtNumber, t, tCode } from '../i18n/index.js';
+import { farmAdminPanels } from './farmadmin.js';
 import { webhooksPanel } from './webhooks.js';
 import { can, farmLocalToUtcMs, fmtTime, on, pondChanged, pondName, pondZones, ponds, state, zoneChanged, zoneName } from '../store.js';
 
@@ -177,7 +178,8 @@ export function render() {
     observationPanel(),
     zonesPanel(),
     mealsPanel(),
-    webhooksPanel());
+    webhooksPanel(),
+    ...farmAdminPanels());
   draw();
   // Pond and zone changes redraw the panels, unless a field has focus (someone is typing).
   // The timer is cleared when the page goes (a redraw after signing out has no role to show).

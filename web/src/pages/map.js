@@ -236,14 +236,39 @@ function legend() {
     kinds.map((k) => h('span', { class: 'legend-item' }, h('span', { class: ['dot-chip', `kind-${k}`] }), KIND_LABEL[k])));
 }
 
+// Finding 5 (issue 14): the first run asks for the hopper levels. The configured units whose content is not
+// known yet (no refill recorded, no level from the unit) are listed, each a Refill button, until each is
+// recorded. Drawn again only when that list changes (a unit's messages come many times a second, and the
+// cards under the prompt must not move for nothing); a unit that does not answer is left out meanwhile.
+function hopperPrompt(box) {
+  const unknown = can('operate') ? [...state.dispensers.values()].filter((d) => hopperFraction(d) === null && d.state && d.state.mode && d.state.mode !== 'not_configured' && d.state.online !== false) : [];
+  const key = unknown.map((d) => d.id).join(' ');
+  if (box.dataset.units === key && box.childElementCount) return;
+  box.dataset.units = key;
+  box.hidden = !unknown.length;
+  if (!unknown.length) {
+    replace(box);
+    return;
+  }
+  replace(box,
+    h('strong', {}, t('map.hopperPromptTitle', { count: unknown.length })),
+    h('p', { class: 'muted small' }, t('map.hopperPromptExplain')),
+    h('div', { class: 'actions-inline' }, unknown.map((d) => h('span', { testid: `hopper-unknown-${d.id}` },
+      refillButton(d, { testid: `hopper-prompt-refill-${d.id}`, label: t('map.hopperPromptRefill', { unit: d.id }) })))));
+}
+
 export function render() {
   const el = h('section', { class: 'page page-map', testid: 'page-map' });
   let views = [];
+  const prompt = h('section', { class: 'card hopper-prompt', testid: 'hopper-prompt', hidden: true });
   const draw = () => {
     const ps = ponds();
     views = ps.map(pondCard);
+    prompt.dataset.units = '-';
+    hopperPrompt(prompt);
     replace(el,
       h('div', { class: 'page-head' }, h('h1', {}, t('nav.map')), h('span', { class: 'muted small' }, t('map.dispensers', { count: state.dispensers.size }))),
+      prompt,
       legend(),
       ps.length ? h('div', { class: 'ponds' }, views.map((v) => v.el)) : h('p', { class: 'muted' }, t('map.noPonds')));
   };
@@ -258,6 +283,7 @@ export function render() {
   };
   const cardOf = (d) => {
     if (!views.some((v) => v.update(d))) redraw();
+    hopperPrompt(prompt);
   };
   // a last dose's figures came: the card of its unit again
   onLastDose = (dose) => { const d = state.dispensers.get(dose.dispenser); if (d) cardOf(d); };

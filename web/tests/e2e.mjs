@@ -524,6 +524,9 @@ await step('an injected fault raises an alarm, and it can be acknowledged', asyn
   await tid('page-alarms').waitFor();
   await page.waitForLoadState('networkidle').catch(() => {});
   const before = new Set(await page.locator('[data-testid="alarm-row"]').evaluateAll((els) => els.map((e) => e.dataset.eventId)));
+  // every event raised so far, listed or not yet (an alarm raised at start, d-a-new's, may not be drawn yet): the
+  // fault's alarm is one raised after this
+  for (const e of (await apiGet('/events?limit=500')).items || []) before.add(String(e.id));
   await new Promise((resolve, reject) => exec(FAULT_CMD, { env: { ...process.env, FEEDER_URL: BASE }, timeout: 60000 }, (err, out, errOut) => {
     if (err) reject(new Error(`FEEDER_FAULT_CMD failed: ${err.message} ${errOut}`));
     else resolve(out);
@@ -878,10 +881,11 @@ await step('stop-all mid-meal: the meal reads stopped with its grams short, its 
   await tid('stop-all-confirm').click();
   await tid('field-error-reason').waitFor(); // a reason is required
   await tid('stop-all-reason').fill('e2e: stop mid-meal');
-  // one of the meal's doses running
+  // one of the meal's doses running (the dialog is closed whatever happens: a dialog left open blocks the later steps)
   const until = Date.now() + 150000;
   let run;
   let running = [];
+  try {
   for (;;) {
     run = await mealRun(pond.id, date, a.id, a.time);
     if (run && run.status === 'running' && (run.doses || []).length) {
@@ -892,6 +896,10 @@ await step('stop-all mid-meal: the meal reads stopped with its grams short, its 
     assert(!run || ['pending', 'running'].includes(run.status), `the ${a.time} ${a.id} meal of ${pond.id} ended ${run && run.status} before a dose was seen running`);
     assert(Date.now() < until, `no dose of the ${a.time} ${a.id} meal of ${pond.id} ran within 150 s (${run ? run.status : 'no run'})`);
     await sleep(250);
+  }
+  } catch (e) {
+    await page.keyboard.press('Escape').catch(() => {});
+    throw e;
   }
   const resp = page.waitForResponse((r) => r.url().endsWith('/api/v1/stop-all'));
   await tid('stop-all-confirm').click();

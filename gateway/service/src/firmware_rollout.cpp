@@ -221,6 +221,15 @@ PushResult push_image(bus::RegisterPort& port, const std::string& bus, int unit,
                                            static_cast<std::uint16_t>(img.schema_hash >> 16),
                                            static_cast<std::uint16_t>(img.schema_hash),
                                            p::update_begin_key::kBegin};
+    if (!o.may_resume) {
+        // a begin nothing on the unit can match (the CRC inverted): the unit drops what it holds and opens a
+        // transfer of its own, which the real begin then replaces
+        std::vector<std::uint16_t> fresh = begin;
+        fresh[2] = static_cast<std::uint16_t>(~fresh[2]);
+        fresh[3] = static_cast<std::uint16_t>(~fresh[3]);
+        const bus::RegisterReply f = patient([&] { return u.write(p::kRegUpbImageBytes, fresh); });
+        if (!bus::ok(f)) return fail("begin (a fresh transfer): " + bus::describe(f));
+    }
     bus::RegisterReply r = patient([&] { return u.write(p::kRegUpbImageBytes, begin); });
     if (!bus::ok(r)) return fail("begin: " + bus::describe(r));
     st = u.status();
@@ -595,16 +604,23 @@ bool FirmwareRollouts::step() {
         save(r, true);
     }
     auto last_save = Clock::now();
+    PushOptions po = opt_.push;
+    // a later attempt of this roll-out (a link lost, a gateway restart) goes on where the unit stands; the first
+    // starts a fresh transfer, whatever the unit holds (see PushOptions::may_resume)
+    po.may_resume = u.value("transfer_begun", false);
     const PushResult res = push_image(
-        *port, u["bus"].get<std::string>(), u["unit_id"].get<int>(), *image, opt_.push,
+        *port, u["bus"].get<std::string>(), u["unit_id"].get<int>(), *image, po,
         [&](const PushProgress& pr) {
+            // kept before the first block goes: a gateway killed from here on resumes this transfer
+            const bool begun_now = pr.step == "transfer" && !u.value("transfer_begun", false);
+            if (begun_now) u["transfer_begun"] = true;
             u["step"] = pr.step;
             u["next_block"] = pr.next_block;
             u["total_blocks"] = pr.total_blocks;
             if (pr.resumed_from) u["resumed_from"] = *pr.resumed_from;  // this attempt's start
             std::lock_guard<std::mutex> g(mu_);
             if (active_) *active_ = r;
-            if (Clock::now() - last_save > std::chrono::seconds(1) || pr.step != "transfer") {
+            if (begun_now || Clock::now() - last_save > std::chrono::seconds(1) || pr.step != "transfer") {
                 save(r, true);
                 last_save = Clock::now();
             }

@@ -161,6 +161,37 @@ TEST(FirmwareClient, AGatewayRestartResumesWhereTheUnitStands) {
     EXPECT_EQ(r.blocks_sent, img.blocks() - 48u);
 }
 
+// A unit is updated more than once in its life: a second image after a completed update goes over whole, and a power
+// cut in the middle of it resumes at the first page not in flash.
+TEST(FirmwareClient, ASecondUpdateAfterACompletedOneGoesOverAndSurvivesAPowerCut) {
+    HostPort port;
+    port.settle();
+    const FirmwareImage first = image(7, 6000), second = image(8, 6000);
+    PushResult r = push_image(
+        port, "line-a", kAddr, first, quick(), [](const PushProgress&) {}, [] { return false; });
+    ASSERT_EQ(r.outcome, PushResult::Outcome::kUpdated) << r.error;
+    ASSERT_EQ(r.version_after, "0.7.0");
+    // the two images differ only in the header's version: a CRC-32 over the whole image cannot tell them apart
+    ASSERT_EQ(first.image_crc32, second.image_crc32);
+    // the roll-out's first attempt of an image: a fresh transfer
+    PushOptions fresh = quick();
+    fresh.may_resume = false;
+    int seen = 0;
+    r = push_image(
+        port, "line-a", kAddr, second, fresh, [&](const PushProgress& pr) { seen = pr.next_block; },
+        [&] { return seen >= 40; });
+    ASSERT_EQ(r.outcome, PushResult::Outcome::kCancelled) << r.error << " (resumed from " << r.resumed_from << ")";
+    EXPECT_EQ(r.resumed_from, 0) << "another image: its transfer starts at block 0";
+    port.unit.power_down();
+    port.unit.power_up();
+    port.settle();
+    r = push_image(
+        port, "line-a", kAddr, second, quick(), [](const PushProgress&) {}, [] { return false; });
+    ASSERT_EQ(r.outcome, PushResult::Outcome::kUpdated) << r.error;
+    EXPECT_EQ(r.resumed_from, 48 - 48 % 16);
+    EXPECT_EQ(r.version_after, "0.8.0");
+}
+
 TEST(FirmwareImageCheck, EveryRefusalSaysWhatIsWrong) {
     const auto good = board::make_host_image({0, 3, 0, 0}, 2000, 9);
     const auto refused = [](std::vector<uint8_t> b) -> std::pair<int, std::string> {

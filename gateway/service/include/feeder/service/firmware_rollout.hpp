@@ -51,6 +51,13 @@ struct PushOptions {
     // link trouble (no bridge, timeouts: a bridge killed and restarted) tolerated this long in a row
     std::chrono::milliseconds link_patience{45000};
     std::chrono::milliseconds reset_wait{20000};  // for the unit to come back after enter_update / run_application
+    // Whether the unit's open transfer may be resumed. The unit keeps a transfer whose begin (size, whole-image
+    // CRC-32, schema hash) equals the new one, and that CRC is blind to the header's fields: the header's own
+    // CRC-32 follows them, so they cancel out of a CRC over the whole image. Two images that differ only in the
+    // header (a version stamped on the same body) look like one transfer. So a transfer is resumed only when
+    // this caller knows it began it with this image; otherwise a begin nothing can match comes first and the
+    // transfer starts at block 0.
+    bool may_resume = true;
 };
 struct PushProgress {
     std::uint16_t next_block = 0, total_blocks = 0;

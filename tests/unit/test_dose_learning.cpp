@@ -323,6 +323,27 @@ TEST(DoseTare, AfterPowerUpNoEarlyTareUntilTheEstimatorConverged) {
     EXPECT_LE(ticks, 3) << "still for more than two periods, converged: at once";
 }
 
+TEST(DoseTare, ANewConfigurationStartsTheConvergenceOver) {
+    // a configuration starts the estimator over (MassEstimator::configure resets it), as commissioning's new
+    // calibration does: the first dose after it must not tare early on the young estimate. Before, it did,
+    // and commissioning's first verification dose on random-sea aborted no_flow (bench commission)
+    Bench b;
+    b.e.sigma_g = 0.1f;
+    b.e.noise_g = 1.0f;
+    b.e.wave_period_s = 1.2f;
+    for (int i = 0; i < 200; ++i) b.step();  // converged: a still tray averaged past the tare's limit
+    const DoseConfig c = b.d.config();
+    b.d.configure(c, nullptr);
+    for (int i = 0; i < 100; ++i) b.step();
+    ASSERT_EQ(b.d.start(b.cmd(11, 10.0f)), StartResult::kAccepted);
+    int ticks = 0;
+    while (b.d.state() == DoseState::kTare && ticks < 400) {
+        b.step();
+        ++ticks;
+    }
+    EXPECT_GE(ticks, 64) << "the tare came before the estimator converged since the new configuration";
+}
+
 namespace {
 // A dose cut at 10 g that lands `over_g` past it, then a settle with sigma fixed at `sigma_g` and
 // rocking of `period_s`: the ticks the settle takes.

@@ -176,6 +176,11 @@ void DoseCycle::configure(const DoseConfig& cfg, JournalStore* store) {
     safety_.configure(cfg);
     state_ = DoseState::kIdle;
     settling_fault_ = FaultCode::kNone;
+    // A configuration starts the estimator over (MassEstimator::configure resets it): its estimate is young
+    // again, as after power-up, so no early decision until it has converged anew. Without this, the first
+    // dose after commissioning's new calibration tared early on a young estimate and aborted no_flow.
+    converged_ = false;
+    converge_ticks_ = 0;
 }
 
 // Every save is about the running dose's entry: its start, a cycle's checkpoint, its end.

@@ -171,6 +171,7 @@ BenchDose run_bench_dose(BenchUnit& u, uint32_t id, double target_g, ControllerK
                           : st == DoseStatus::kAborted ? "aborted"
                                                        : "failed";
     out.outcome.reported_g = e->delivered_mg * 1e-3;
+    if (!out.outcome.delivered) out.outcome.reason = fault_name(static_cast<FaultCode>(e->fault));
     const Truth& t1 = u.plant().truth();
     out.true_g = (t1.tray_g - t0.tray_g) + (t1.pond_g - t0.pond_g);
     return out;

@@ -606,15 +606,14 @@ void MealScheduler::hand_over(const FarmEditor::Snapshot& s, TimeMs now, Outbox&
         if (ahead && store_.find_meal_run(slot.pond, slot.meal, slot.local_date)) {
             if (!next) continue;
         }
-        // A meal is handed over only once the pond's earlier meal of the day has its outcome: a shortfall
-        // there is made up in this one (the make-up rule), and a plan handed to the lines is fixed. Before,
-        // with the default 120 min ahead, the next meal was always handed over before the earlier one
-        // ended, so the make-up rule never applied (the browser test's stop-all mid-meal found it).
-        const bool wait_for_earlier = ahead && previous_meal_open(farm, slot);
+        // A plan handed to the lines is fixed: the make-up rule's grams go into it when the pond's earlier
+        // meal already has its outcome. A meal handed over before that (the point of handing over ahead: the
+        // lines feed it if the gateway is gone) carries no make-up; waiting for the earlier outcome instead
+        // would leave a gateway gone for two meals with nothing handed over for the second (GatewayDay).
         std::optional<planner::PlannedMeal> plan;
         try {
             auto in = plan_inputs(farm, *s.calendar, slot.pond, now);
-            if (ahead && !wait_for_earlier)
+            if (ahead && !previous_meal_open(farm, slot))
                 if (const farm::Pond* pond = farm.find_pond(slot.pond)) {
                     in.make_up_g = make_up_asked(farm, *pond, slot);
                     if (in.make_up_g > 0)
@@ -629,7 +628,7 @@ void MealScheduler::hand_over(const FarmEditor::Snapshot& s, TimeMs now, Outbox&
             if (next) holds[slot.pond] = plan->reason.empty() ? "held" : plan->reason;
             continue;  // not handed over: it is decided at its time
         }
-        if (!ahead || wait_for_earlier || store_.find_meal_run(slot.pond, slot.meal, slot.local_date)) continue;
+        if (!ahead || store_.find_meal_run(slot.pond, slot.meal, slot.local_date)) continue;
         std::size_t planned_doses = 0;
         for (const auto& share : plan->allocation.dispensers) planned_doses += share.doses_g.size();
         if (planned_doses == 0) continue;  // no dispenser to feed it now: tried again, decided at its time

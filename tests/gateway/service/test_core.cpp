@@ -592,63 +592,38 @@ TEST_F(MakeUpTest, AWindowShorterThanTheGapCarriesNothing) {
     EXPECT_NEAR(run["planned_g"].get<double>(), base_g, 0.05) << run.dump();
 }
 
-// Issue 14, found by the browser test: with meals handed to the lines ahead, a pond's next meal was handed over
-// before its earlier meal ended, and a plan handed over is fixed, so the make-up rule never applied under the
-// default settings. The next meal now waits for the earlier one's outcome, then goes over with the shortfall in
-// its plan, and says so when it runs.
-TEST_F(MakeUpTest, AMealHandedOverAheadWaitsForTheEarlierOutcomeAndCarriesItsMakeUp) {
+// Issue 14, found by the browser test: a plan handed to the lines ahead is fixed, and the hand-over planned it
+// without the make-up rule, so a meal handed over after its pond's earlier meal ended short carried no make-up.
+// It now does (a meal handed over before that outcome cannot: the lines may have to feed it without the gateway),
+// and says so when it runs.
+TEST_F(MakeUpTest, AMealHandedOverAfterTheEarlierOutcomeCarriesItsMakeUp) {
     policy({{"make_up", "next_meal"}});
-    CoreOptions o;
-    o.config_path = dir / "farm.json";
-    o.data_dir = dir / "data";
-    o.clock = clock;
-    o.handover_ahead_ms = 400 * 60'000;  // from 05:50 both the 06:00 and the 11:30 meals are within it
-    GatewayCore c(o);
-    c.set_link(&link);
-    all_online(c);
-    c.start();
-    wait_for_hand_over();
-    c.tick();
-    api::ListQuery up;
-    up.upcoming = true;
-    const auto upcoming = [&](const std::string& meal) {
-        std::vector<json> found;
-        const json items = c.list_meals(up)["items"];  // kept: a loop over a temporary's member would dangle
-        for (const auto& m : items)
-            if (m["meal"] == meal) found.push_back(m);
-        return found;
-    };
-    EXPECT_EQ(upcoming("early").size(), 2u) << "the day's first meals go over: nothing to carry into them";
-    EXPECT_TRUE(upcoming("midday").empty()) << "midday waits for the early meal's outcome";
-
-    clock.set_ms(local("2026-12-14T06:00") + 500);
-    c.tick();
-    ASSERT_FALSE(link.sent.empty());
-    for (const auto& r : link.sent) deliver(c, r, proto::dose_status::kAborted);
-    double short_a_g = 0;
-    for (const auto& m : meals(c))
-        if (m["pond"] == "pond-a" && m["meal"] == "early") short_a_g = m["short_g"].get<double>();
-    ASSERT_GT(short_a_g, 0);
-    all_online(c);
+    auto c = make();  // the default hand-over: 120 min ahead
+    const auto short_g = short_early_meal(*c);
+    ASSERT_GT(short_g.at("pond-a"), 0);
     double base_g = 0;
-    const json plan = c.get_plan("pond-a", "2026-12-14");
+    const json plan = c->get_plan("pond-a", "2026-12-14");
     for (const auto& m : plan["meals"])
         if (m["meal"] == "midday") base_g = m["total_g"].get<double>();
     ASSERT_GT(base_g, 0) << plan.dump();
+    const double expect_g = std::floor(std::min(short_g.at("pond-a"), 0.5 * base_g) * 10.0 + 1e-9) / 10.0;
 
-    std::this_thread::sleep_for(std::chrono::milliseconds(2'100));  // the hand-over's 2 s cadence
-    c.tick();
+    clock.set_ms(local("2026-12-14T09:31"));  // the 11:30 meals are within 120 min now
+    wait_for_hand_over();
+    c->tick();
+    api::ListQuery up;
+    up.upcoming = true;
     json handed;
-    for (const auto& m : upcoming("midday"))
-        if (m["pond"] == "pond-a") handed = m;
-    ASSERT_FALSE(handed.is_null()) << "handed over once the early meal ended short";
-    const double expect_g = std::floor(std::min(short_a_g, 0.5 * base_g) * 10.0 + 1e-9) / 10.0;
+    const json items = c->list_meals(up)["items"];  // kept: a loop over a temporary's member would dangle
+    for (const auto& m : items)
+        if (m["pond"] == "pond-a" && m["meal"] == "midday") handed = m;
+    ASSERT_FALSE(handed.is_null()) << items.dump();
     EXPECT_NEAR(handed["planned_g"].get<double>(), base_g + expect_g, 0.05) << handed.dump();
 
     clock.set_ms(local("2026-12-14T11:30") + 500);
-    c.tick();
+    c->tick();
     json run;
-    for (const auto& m : meals(c))
+    for (const auto& m : meals(*c))
         if (m["pond"] == "pond-a" && m["meal"] == "midday") run = m;
     ASSERT_FALSE(run.is_null());
     EXPECT_NE(run["reason"].get<std::string>().find("handed over ahead"), std::string::npos) << run.dump();

@@ -139,6 +139,29 @@ protected:
         }
         return n;
     }
+    // Stream "meal" messages saying done, by meal id.
+    std::map<std::int64_t, int> meal_done_messages() {
+        std::lock_guard<std::mutex> g(seen_mu);
+        std::map<std::int64_t, int> n;
+        for (const auto& m : seen)
+            if (m.value("type", "") == "meal" && m["data"].value("status", "") == "done")
+                ++n[m["data"]["id"].get<std::int64_t>()];
+        return n;
+    }
+    // Every unit ready, the 06:00 meals fired; each of their doses delivered. The results are queued and
+    // flushed once: what the core's thread does with them is the caller's to run.
+    void early_meals_delivered() {
+        for (const char* bus : {"line-a", "line-b"})
+            for (int u = 1; u <= 3; ++u) core->on_unit_state(ready_unit(bus, u));
+        core->start();
+        clock.set_ms(local("2026-12-14T06:00") + 500);
+        core->tick();
+        exec.run();
+        ASSERT_FALSE(link.sent.empty());
+        const auto sent = link.sent;
+        for (const auto& r : sent) core->on_dose_result(result_of(r));
+        core->store().flush();
+    }
 
     FarmDir farm;
     FarmClock clock = FarmClock::manual(local("2026-12-14T05:50"));
@@ -225,27 +248,14 @@ TEST_F(ResultCommitTest, ABurstOfResultsDoesNotHoldTheCoreAndIsReportedOnceCommi
 
 // The meal's own results through the same path: the meal ends once, after its last dose's commit.
 TEST_F(ResultCommitTest, AMealEndsOnceItsResultsAreCommitted) {
-    for (const char* bus : {"line-a", "line-b"})
-        for (int u = 1; u <= 3; ++u) core->on_unit_state(ready_unit(bus, u));
-    core->start();
-    clock.set_ms(local("2026-12-14T06:00") + 500);
-    core->tick();
-    exec.run();
-    ASSERT_FALSE(link.sent.empty());
-    const auto sent = link.sent;
-    for (const auto& r : sent) core->on_dose_result(result_of(r));
-    core->store().flush();
+    ASSERT_NO_FATAL_FAILURE(early_meals_delivered());
     exec.run();
     core->store().flush();
     exec.run();  // the meals' own writes
     const auto meals = core->list_meals(api::ListQuery{})["items"];
     ASSERT_FALSE(meals.empty());
     for (const auto& m : meals) EXPECT_EQ(m["status"], "done") << m.dump();
-    std::lock_guard<std::mutex> g(seen_mu);
-    std::map<std::int64_t, int> meal_done;
-    for (const auto& m : seen)
-        if (m.value("type", "") == "meal" && m["data"].value("status", "") == "done")
-            ++meal_done[m["data"]["id"].get<std::int64_t>()];
+    const auto meal_done = meal_done_messages();
     EXPECT_EQ(meal_done.size(), meals.size());
     for (const auto& [id, n] : meal_done) EXPECT_EQ(n, 1) << "meal " << id << " reported done twice";
 }
@@ -254,24 +264,8 @@ TEST_F(ResultCommitTest, AMealEndsOnceItsResultsAreCommitted) {
 // the core's thread takes the meals' ends without waiting; nothing says a meal is done before its commit; after it,
 // each meal is done and reported once.
 TEST_F(ResultCommitTest, AMealsOutcomeDoesNotHoldTheCoreAndIsReportedOnceCommitted) {
-    for (const char* bus : {"line-a", "line-b"})
-        for (int u = 1; u <= 3; ++u) core->on_unit_state(ready_unit(bus, u));
-    core->start();
-    clock.set_ms(local("2026-12-14T06:00") + 500);
-    core->tick();
-    exec.run();
-    ASSERT_FALSE(link.sent.empty());
-    const auto sent = link.sent;
-    for (const auto& r : sent) core->on_dose_result(result_of(r));
-    core->store().flush();  // the results are committed; their hand-over waits on the core's thread
-    auto meal_done = [&] {
-        std::lock_guard<std::mutex> g(seen_mu);
-        std::map<std::int64_t, int> n;
-        for (const auto& m : seen)
-            if (m.value("type", "") == "meal" && m["data"].value("status", "") == "done")
-                ++n[m["data"]["id"].get<std::int64_t>()];
-        return n;
-    };
+    // the results are committed; their hand-over waits on the core's thread
+    ASSERT_NO_FATAL_FAILURE(early_meals_delivered());
 
     auto lock = std::make_unique<WriteLockHolder>((farm.dir / "data" / "gateway.db").string());
     auto ran = std::async(std::launch::async, [&] { return exec.run(); });
@@ -279,7 +273,7 @@ TEST_F(ResultCommitTest, AMealsOutcomeDoesNotHoldTheCoreAndIsReportedOnceCommitt
     if (!in_time) lock->release();
     ASSERT_TRUE(in_time) << "the core's thread waited for a meal outcome's commit with the writer held";
     EXPECT_GE(ran.get(), 1);
-    EXPECT_TRUE(meal_done().empty()) << "no meal reported done before its outcome committed";
+    EXPECT_TRUE(meal_done_messages().empty()) << "no meal reported done before its outcome committed";
     auto meals = core->list_meals(api::ListQuery{})["items"];
     ASSERT_FALSE(meals.empty());
     for (const auto& m : meals) EXPECT_EQ(m["status"], "running") << m.dump();
@@ -291,7 +285,7 @@ TEST_F(ResultCommitTest, AMealsOutcomeDoesNotHoldTheCoreAndIsReportedOnceCommitt
     }
     meals = core->list_meals(api::ListQuery{})["items"];
     for (const auto& m : meals) EXPECT_EQ(m["status"], "done") << m.dump();
-    const auto done = meal_done();
+    const auto done = meal_done_messages();
     EXPECT_EQ(done.size(), meals.size());
     for (const auto& [id, n] : done) EXPECT_EQ(n, 1) << "meal " << id << " reported done twice";
 }
